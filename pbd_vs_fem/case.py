@@ -1,0 +1,291 @@
+"""The `Case`: one description that feeds both engines.
+
+A case holds the shape, the lattice and neighbourhood, the follower rule,
+the leader regions with their displacement programs, fracture, the step
+counts and figure settings of the PBD run, and the FEM settings. Neither
+engine knows the other; both read a `Case`.
+
+Every class here is a frozen dataclass of plain values. `pbd_vs_fem.casefile`
+turns them into TOML and back, with validation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .geometry import ASTMD638, Box, Polygon, Rectangle, Shape
+
+LATTICES = ("square", "rectangular", "centred_rectangular", "oblique", "hexagonal", "honeycomb")
+#: Default coordination numbers (DESIGN.md).
+COORDINATION = {
+    "square": 4,
+    "rectangular": 4,
+    "centred_rectangular": 6,
+    "oblique": 6,
+    "hexagonal": 6,
+    "honeycomb": 3,
+}
+RULES = ("barycentre", "distance_weighted", "poisson")
+FEM_MODELS = ("linear", "neo-hookean")
+PLANES = ("stress", "strain")
+FIGURE_FIELDS = ("pe1", "pe2")
+
+
+def _positive(owner: str, name: str, v) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0) or not math.isfinite(v):
+        raise ValueError(f"{owner}.{name} must be a positive number, got {v!r}")
+
+
+def _choice(owner: str, name: str, v, accepted) -> None:
+    if v not in accepted:
+        raise ValueError(f"unknown {owner}.{name} {v!r}; accepted: {', '.join(accepted)}")
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """A 2D lattice: one of `LATTICES`, spacing `a`.
+
+    `b` is the second spacing of the rectangular, centred rectangular and
+    oblique lattices; `angle` (degrees) the angle between the oblique
+    lattice's two primitive vectors. For the honeycomb `a` is the bond length.
+    """
+
+    kind: str = "square"
+    a: float = 1.0
+    b: Optional[float] = None
+    angle: Optional[float] = None
+
+    def __post_init__(self):
+        _choice("lattice", "kind", self.kind, LATTICES)
+        _positive("lattice", "a", self.a)
+        if self.b is not None:
+            _positive("lattice", "b", self.b)
+        if self.angle is not None and not (0 < self.angle < 180):
+            raise ValueError(f"lattice.angle must be in (0, 180) degrees, got {self.angle!r}")
+        if self.kind in ("rectangular", "centred_rectangular", "oblique") and self.b is None:
+            object.__setattr__(self, "b", {"rectangular": 1.5, "centred_rectangular": 1.5, "oblique": 1.2}[self.kind] * self.a)
+        if self.kind == "oblique" and self.angle is None:
+            object.__setattr__(self, "angle", 75.0)
+
+    @property
+    def coordination(self) -> int:
+        return COORDINATION[self.kind]
+
+
+@dataclass(frozen=True)
+class Neighbours:
+    """The neighbourhood: the `k` nearest sites (None: the coordination
+    number), plus a second shell for second-gradient interaction."""
+
+    k: Optional[int] = None
+    second_shell: bool = False
+
+    def __post_init__(self):
+        if self.k is not None and (isinstance(self.k, bool) or not isinstance(self.k, int) or self.k < 1):
+            raise ValueError(f"neighbours.k must be an integer >= 1, got {self.k!r}")
+
+
+@dataclass(frozen=True)
+class Rule:
+    """The follower rule: one of `RULES`.
+
+    `K` is the Poisson rule's coefficient (ignored by the others, and so
+    required to be 0 for them). `anchored` (default) makes neighbour k vote
+    for x_k + (x0_j - x0_k); `anchored=False` is the paper's literal vote x_k.
+    """
+
+    name: str = "barycentre"
+    K: float = 0.0
+    anchored: bool = True
+
+    def __post_init__(self):
+        _choice("rule", "name", self.name, RULES)
+        if isinstance(self.K, bool) or not isinstance(self.K, (int, float)) or not math.isfinite(self.K):
+            raise ValueError(f"rule.K must be a finite number, got {self.K!r}")
+        if self.name != "poisson" and self.K != 0:
+            raise ValueError(f"rule.K = {self.K!r} is used only by rule 'poisson'; got rule {self.name!r}")
+
+
+@dataclass(frozen=True)
+class Program:
+    """A leader displacement program u(t), t the step number (u(0) = 0).
+
+    Either constant `velocity` (units/step) for `ramp_steps` steps then rest,
+    or a `table` of rows (step, ux, uy), linearly interpolated and held after
+    its last row.
+    """
+
+    velocity: tuple[float, float] = (0.0, 0.0)
+    ramp_steps: int = 0
+    table: Optional[tuple[tuple[float, float, float], ...]] = None
+
+    def __post_init__(self):
+        v = tuple(float(c) for c in self.velocity)
+        if len(v) != 2 or not all(math.isfinite(c) for c in v):
+            raise ValueError(f"velocity must be two finite numbers, got {self.velocity!r}")
+        object.__setattr__(self, "velocity", v)
+        if isinstance(self.ramp_steps, bool) or not isinstance(self.ramp_steps, int) or self.ramp_steps < 0:
+            raise ValueError(f"ramp_steps must be an integer >= 0, got {self.ramp_steps!r}")
+        if self.table is not None:
+            t = np.asarray(self.table, dtype=float)
+            if t.ndim != 2 or t.shape[1] != 3 or len(t) < 1:
+                raise ValueError(f"table must be rows of [step, ux, uy], got shape {t.shape}")
+            if np.any(np.diff(t[:, 0]) <= 0) or t[0, 0] < 0:
+                raise ValueError("table steps must be >= 0 and strictly increasing")
+            object.__setattr__(self, "table", tuple(tuple(map(float, r)) for r in t))
+
+    def displacement(self, step) -> np.ndarray:
+        """u at the given step(s): shape (..., 2)."""
+        s = np.asarray(step, dtype=float)
+        if self.table is not None:
+            t = np.asarray(self.table)
+            st = np.concatenate([[0.0], t[:, 0]]) if t[0, 0] > 0 else t[:, 0]
+            ux = np.concatenate([[0.0], t[:, 1]]) if t[0, 0] > 0 else t[:, 1]
+            uy = np.concatenate([[0.0], t[:, 2]]) if t[0, 0] > 0 else t[:, 2]
+            return np.stack([np.interp(s, st, ux), np.interp(s, st, uy)], axis=-1)
+        n = np.clip(s, 0, self.ramp_steps)
+        return np.stack([n * self.velocity[0], n * self.velocity[1]], axis=-1)
+
+    @property
+    def last_move(self) -> int:
+        """The last step at which the program moves."""
+        if self.table is not None:
+            return int(math.ceil(self.table[-1][0]))
+        return self.ramp_steps if any(self.velocity) else 0
+
+
+@dataclass(frozen=True)
+class LeaderRegion:
+    """Body sites inside `region` lead with displacement `program`; from
+    `release_step` on (if given) they become followers (category change)."""
+
+    name: str
+    region: Box
+    program: Program = field(default_factory=Program)
+    release_step: Optional[int] = None
+
+    def __post_init__(self):
+        if self.release_step is not None and (
+            isinstance(self.release_step, bool) or not isinstance(self.release_step, int) or self.release_step < 1
+        ):
+            raise ValueError(f"release_step must be an integer >= 1, got {self.release_step!r}")
+
+
+@dataclass(frozen=True)
+class Fracture:
+    """Bond breaking: a bond breaks the first step its length exceeds the
+    threshold of its shell; broken neighbours are replaced by fictitious
+    points placed at factor `s` of the lattice bond (s = 1: elastic edges)."""
+
+    first_shell: float
+    second_shell: Optional[float] = None
+    s: float = 1.0
+
+    def __post_init__(self):
+        _positive("fracture", "first_shell", self.first_shell)
+        if self.second_shell is not None:
+            _positive("fracture", "second_shell", self.second_shell)
+        if isinstance(self.s, bool) or not isinstance(self.s, (int, float)) or not math.isfinite(self.s) or self.s < 0:
+            raise ValueError(f"fracture.s must be a number >= 0, got {self.s!r}")
+
+
+@dataclass(frozen=True)
+class Tracked:
+    """A site whose trajectory is plotted: the body site nearest (x, y)."""
+
+    label: str
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class FEMSettings:
+    """How the FEM side solves the case."""
+
+    model: str = "linear"
+    nu: float = 0.3
+    plane: str = "stress"
+    order: int = 2
+    h: float = 1.0
+
+    def __post_init__(self):
+        _choice("fem", "model", self.model, FEM_MODELS)
+        _choice("fem", "plane", self.plane, PLANES)
+        if isinstance(self.nu, bool) or not isinstance(self.nu, (int, float)) or not (-1 < self.nu < 1):
+            raise ValueError(f"fem.nu must be in (-1, 1), got {self.nu!r}")
+        if self.order not in (1, 2) or isinstance(self.order, bool):
+            raise ValueError(f"fem.order must be 1 or 2, got {self.order!r}")
+        _positive("fem", "h", self.h)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One experiment, run by both engines.
+
+    `steps` is the number of PBD steps; `saved_steps` the steps the paper's
+    figure shows; `figure_field` the pseudo-energy it contours; `gauge` the
+    section over which the effective Poisson ratio is measured (default:
+    the shape's own gauge section); `relax_tol`, if set, stops the run once
+    max PE2 falls below it after the leaders have stopped.
+    """
+
+    name: str
+    description: str
+    shape: Shape
+    lattice: Lattice = field(default_factory=Lattice)
+    neighbours: Neighbours = field(default_factory=Neighbours)
+    rule: Rule = field(default_factory=Rule)
+    leaders: tuple[LeaderRegion, ...] = ()
+    fracture: Optional[Fracture] = None
+    steps: int = 100
+    saved_steps: tuple[int, ...] = ()
+    tracked: tuple[Tracked, ...] = ()
+    figure_field: str = "pe1"
+    gauge: Optional[Box] = None
+    relax_tol: Optional[float] = None
+    fem: FEMSettings = field(default_factory=FEMSettings)
+
+    def __post_init__(self):
+        if not isinstance(self.shape, (Rectangle, ASTMD638, Polygon)):
+            raise ValueError(f"shape must be a Rectangle, ASTMD638 or Polygon, got {type(self.shape).__name__}")
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 0:
+            raise ValueError(f"steps must be an integer >= 0, got {self.steps!r}")
+        object.__setattr__(self, "leaders", tuple(self.leaders))
+        object.__setattr__(self, "saved_steps", tuple(int(s) for s in self.saved_steps))
+        object.__setattr__(self, "tracked", tuple(self.tracked))
+        if not self.leaders:
+            raise ValueError("a case needs at least one leader region")
+        bad = [s for s in self.saved_steps if s < 0 or s > self.steps]
+        if bad:
+            raise ValueError(f"saved_steps {bad} lie outside the run's steps 0..{self.steps}")
+        _choice("case", "figure_field", self.figure_field, FIGURE_FIELDS)
+        if self.relax_tol is not None:
+            _positive("case", "relax_tol", self.relax_tol)
+        if self.gauge is None:
+            object.__setattr__(self, "gauge", self.shape.gauge())
+        if self.fracture is not None and self.fracture.second_shell is not None and not self.neighbours.second_shell:
+            raise ValueError("fracture.second_shell is set but neighbours.second_shell is false")
+
+    @property
+    def k(self) -> int:
+        """The number of nearest neighbours of the first shell."""
+        return self.neighbours.k if self.neighbours.k is not None else self.lattice.coordination
+
+    def leader_displacements(self, step) -> np.ndarray:
+        """Displacement of each leader region at step(s): (..., n_regions, 2)."""
+        return np.stack([r.program.displacement(step) for r in self.leaders], axis=-2)
+
+    @property
+    def loading_steps(self) -> int:
+        """The last step at which any leader moves."""
+        return max(r.program.last_move for r in self.leaders)
+
+    def max_leader_displacement(self) -> float:
+        """The largest leader displacement magnitude over the run."""
+        s = np.arange(self.steps + 1)
+        u = self.leader_displacements(s)
+        return float(np.max(np.linalg.norm(u, axis=-1))) if u.size else 0.0
