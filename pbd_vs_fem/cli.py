@@ -1,0 +1,234 @@
+"""The `pbd-vs-fem` command line.
+
+Thin by design: one function per subcommand, all work done by the library.
+Exit status 0 on success, 2 on bad input (one line per problem, no
+traceback, nothing half-written in the output directory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from . import __version__
+
+
+class UsageError(ValueError):
+    """Bad command-line input."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, status 2, no usage dump
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _positive_int(name):
+    def conv(s):
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {s!r}") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {v}")
+        return v
+
+    return conv
+
+
+def _nonneg_int(name):
+    def conv(s):
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {s!r}") from None
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {v}")
+        return v
+
+    return conv
+
+
+def _nu(s):
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--nu must be a number in (-1, 1), got {s!r}") from None
+    if not -1 < v < 1:
+        raise argparse.ArgumentTypeError(f"--nu must be in (-1, 1), got {v}")
+    return v
+
+
+def _positive_float(name):
+    def conv(s):
+        try:
+            v = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number > 0, got {s!r}") from None
+        if not (v > 0 and math.isfinite(v)):
+            raise argparse.ArgumentTypeError(f"{name} must be a number > 0, got {v}")
+        return v
+
+    return conv
+
+
+def _load(spec: str):
+    from .casefile import resolve_case
+
+    return resolve_case(spec)
+
+
+def _fem_options(p):
+    p.add_argument("--model", choices=("linear", "neo-hookean"), help="FEM material model (default: the case's)")
+    p.add_argument("--nu", type=_nu, help="Poisson ratio of the FEM material, in (-1, 1) (default: the case's)")
+    p.add_argument("--order", type=int, choices=(1, 2), help="FEM element order (default: the case's)")
+    p.add_argument("--h", type=_positive_float("--h"), help="FEM mesh size in lattice units (default: the case's)")
+    p.add_argument("--plane", choices=("stress", "strain"), help="plane stress or plane strain (default: the case's)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="pbd-vs-fem", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"pbd-vs-fem {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    c = sub.add_parser("cases", help="list the catalogue's cases, or print one as a TOML case file")
+    c.add_argument("--show", metavar="NAME", help="print the case NAME as TOML")
+    c.set_defaults(func=cmd_cases)
+
+    r = sub.add_parser("run", help="run the PBD model of a case")
+    r.add_argument("case", help="a catalogue name or a .toml case file")
+    r.add_argument("--out", required=True, type=Path, help="output directory")
+    r.add_argument("--every", type=_positive_int("--every"), help="save every K-th step (default: the figure's steps)")
+    r.add_argument("--steps", type=_nonneg_int("--steps"), help="number of steps (default: the case's)")
+    r.add_argument("--equilibrium", action="store_true", help="solve the relaxed state directly instead of stepping")
+    r.add_argument("--no-figures", action="store_true", help="write pbd.npz and the VTU series only")
+    r.set_defaults(func=cmd_run)
+
+    f = sub.add_parser("fem", help="solve a case with finite elements")
+    f.add_argument("case", help="a catalogue name or a .toml case file")
+    f.add_argument("--out", required=True, type=Path, help="output directory")
+    _fem_options(f)
+    f.set_defaults(func=cmd_fem)
+
+    m = sub.add_parser("compare", help="compare the PBD model of a case with FEM")
+    m.add_argument("case", help="a catalogue name or a .toml case file")
+    m.add_argument("--out", type=Path, help="output directory (default: out/CASE)")
+    _fem_options(m)
+    m.set_defaults(func=cmd_compare)
+
+    k = sub.add_parser("calibrate", help="sweep lattice x neighbourhood x rule x load into a calibration table")
+    k.add_argument("--out", required=True, type=Path, help="output directory")
+    k.add_argument("--quick", action="store_true", help="a tiny sweep (for trying the command)")
+    k.add_argument("--case", help="specimen to calibrate on: a catalogue name or .toml file (default: the standard specimen)")
+    k.add_argument("--jobs", type=_positive_int("--jobs"), help="worker processes (default: all cores)")
+    k.add_argument("--scheduler", metavar="ADDRESS", help="run the sweep on a Dask distributed cluster at ADDRESS")
+    k.set_defaults(func=cmd_calibrate)
+
+    e = sub.add_parser("report", help="write the calibration report (HTML and Markdown)")
+    e.add_argument("--out", required=True, type=Path, help="output directory")
+    e.add_argument("--quick", action="store_true", help="a small report (tiny sweep, few cases)")
+    e.add_argument("--calibration", type=Path, help="reuse the calibration.csv in this directory")
+    e.set_defaults(func=cmd_report)
+    return p
+
+
+# ----------------------------------------------------------- commands ---
+def _first_sentence(text: str) -> str:
+    s = text.split(". ")[0].strip()
+    return s if s.endswith(".") else s + "."
+
+
+def cmd_cases(args) -> int:
+    from .casefile import dumps
+    from .catalogue import CASES, get_case
+
+    if args.show:
+        sys.stdout.write(dumps(get_case(args.show)))
+        return 0
+    width = max(map(len, CASES))
+    for name, case in CASES.items():
+        print(f"{name:<{width}}  {_first_sentence(case.description)}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .runner import run_case
+
+    case = _load(args.case)
+    summary = run_case(
+        case,
+        args.out,
+        steps=args.steps,
+        every=args.every,
+        equilibrium=args.equilibrium,
+        figures=not args.no_figures,
+    )
+    for line in summary:
+        print(line)
+    return 0
+
+
+def _fem_kw(args) -> dict:
+    return {k: getattr(args, k) for k in ("model", "nu", "order", "h", "plane")}
+
+
+def cmd_fem(args) -> int:
+    from .fem import cli_run
+
+    case = _load(args.case)
+    fem = case.fem
+    kw = {k: (v if v is not None else getattr(fem, k)) for k, v in _fem_kw(args).items()}
+    summary = cli_run(case, args.out, **kw)
+    print(f"{case.name}: {kw['model']} FEM, {summary['n_dofs']} DOFs, strain energy {summary['strain_energy']:.6g} "
+          f"(E = 1), {summary['seconds']:.2f} s")
+    for name, force in summary["reactions"].items():
+        print(f"  reaction on {name}: ({force[0]:.6g}, {force[1]:.6g})")
+    print(f"  wrote {', '.join(str(f) for f in summary['files'])}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .comparisons import compare_case_cli
+
+    case = _load(args.case)
+    out = args.out if args.out is not None else Path("out") / case.name
+    print(compare_case_cli(case, out, **_fem_kw(args)))
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from .comparisons import calibrate_cli
+
+    base = _load(args.case) if args.case else None
+    print(calibrate_cli(args.out, quick=args.quick, base_case=base, jobs=args.jobs, scheduler=args.scheduler))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .comparisons import report_cli
+
+    print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration))
+    return 0
+
+
+def main(argv=None) -> int:
+    """Run the command line; return the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return args.func(args)
+    except SystemExit as e:  # --help, --version
+        return int(e.code or 0)
+    except (ValueError, OSError) as e:
+        for line in str(e).splitlines() or [type(e).__name__]:
+            print(f"pbd-vs-fem: error: {line}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pbd-vs-fem: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""Case files: round trip, validation (one keyed line per error, all at once)."""
+
+import tomllib
+
+import pytest
+
+from pbd_vs_fem.casefile import CaseFileError, case_from_dict, dumps, load_case
+from pbd_vs_fem.catalogue import CASES
+
+BASE = {
+    "name": "strip",
+    "steps": 20,
+    "saved_steps": [0, 10, 20],
+    "shape": {"kind": "rectangle", "width": 10.0, "height": 4.0},
+    "lattice": {"kind": "square", "a": 1.0},
+    "leaders": [
+        {"name": "left", "region": {"xmax": 0.5}},
+        {"name": "right", "region": {"xmin": 9.5}, "velocity": [0.1, 0.0], "ramp_steps": 10},
+    ],
+}
+
+
+def _errors(data):
+    with pytest.raises(CaseFileError) as e:
+        case_from_dict(data, "case.toml")
+    return e.value.errors
+
+
+def _with(path, value):
+    import copy
+
+    d = copy.deepcopy(BASE)
+    *head, last = path
+    t = d
+    for k in head:
+        t = t.setdefault(k, {}) if isinstance(k, str) else t[k]
+    t[last] = value
+    return d
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_catalogue_round_trips_through_toml(name):
+    case = CASES[name]
+    assert case_from_dict(tomllib.loads(dumps(case)), name) == case
+
+
+def test_a_valid_file_loads(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text(dumps(case_from_dict(BASE)))
+    case = load_case(p)
+    assert case.name == "strip" and case.k == 4 and len(case.leaders) == 2
+    assert case.leader_displacements(15).tolist() == [[0, 0], [1.0, 0]]
+
+
+@pytest.mark.parametrize(
+    "path, value, key",
+    [
+        (("stepz",), 3, "stepz: unknown key; did you mean 'steps'?"),
+        (("steps",), -1, "steps = -1"),
+        (("saved_steps",), [0, 30], "saved_steps = [0, 30]"),
+        (("lattice", "a"), 0.0, "lattice.a = 0.0"),
+        (("lattice", "a"), -1, "lattice.a = -1"),
+        (("lattice", "kind"), "squar", "lattice.kind = 'squar'"),
+        (("lattice", "angle"), 190.0, "lattice.angle = 190.0"),
+        (("neighbours", "k"), 0, "neighbours.k = 0"),
+        (("rule", "name"), "median", "rule.name = 'median'"),
+        (("rule", "K"), 0.5, "rule.K = 0.5 is used only by rule 'poisson'"),
+        (("fem", "nu"), 1.0, "fem.nu = 1.0"),
+        (("fem", "nu"), -1.0, "fem.nu = -1.0"),
+        (("fem", "order"), 3, "fem.order = 3"),
+        (("fem", "modle"), "linear", "fem.modle: unknown key; did you mean 'model'?"),
+        (("fracture",), {"first_shell": 0.0}, "fracture.first_shell = 0.0"),
+        (("fracture",), {"first_shell": 2.0, "second_shell": 2.0}, "fracture.second_shell = 2.0"),
+        (("shape",), {"kind": "polygon", "vertices": [[0, 0], [1, 1], [1, 0], [0, 1]]}, "shape.vertices: Polygon is not simple"),
+        (("shape",), {"kind": "circle"}, "shape.kind = 'circle'"),
+        (("shape", "width"), "wide", "shape.width = 'wide'"),
+        (("leaders", 1, "velocity"), [1.0], "leaders[1].velocity = [1.0]"),
+        (("leaders", 0, "region"), {"xmin": 3, "xmax": 1}, "leaders[0].region"),
+        (("leaders", 0, "release_step"), 50, "leaders[0].release_step = 50"),
+        (("leaders", 0, "table"), [[5, 0, 0], [2, 1, 0]], "leaders[0].table"),
+        (("leaders",), [], "leaders = []"),
+        (("relax_tol",), 0, "relax_tol = 0"),
+    ],
+)
+def test_each_error_names_the_file_key_and_value(path, value, key):
+    errors = _errors(_with(path, value))
+    assert any(e.startswith("case.toml: ") and key in e for e in errors), errors
+
+
+def test_all_errors_are_reported_at_once():
+    d = _with(("steps",), -3)
+    d["lattice"]["kind"] = "squar"
+    d["fem"] = {"nu": 2.0, "h": 0}
+    errors = _errors(d)
+    assert len(errors) == 4, errors
+    assert all("\n" not in e for e in errors)
+
+
+def test_missing_required_keys():
+    errors = _errors({"steps": 3})
+    assert any("name = (missing)" in e for e in errors)
+    assert any("shape = (missing)" in e for e in errors)
+    assert any("leaders = (missing)" in e for e in errors)
+
+
+def test_unreadable_and_malformed_files(tmp_path):
+    with pytest.raises(CaseFileError, match="cannot read case file"):
+        load_case(tmp_path / "missing.toml")
+    p = tmp_path / "bad.toml"
+    p.write_text("name = \n")
+    with pytest.raises(CaseFileError, match="not valid TOML"):
+        load_case(p)
