@@ -1,0 +1,23 @@
+"""The lattice position-based-dynamics engine (numpy + scipy.sparse).
+
+`build_model` turns a `Case` into sites and operators, `run` performs the
+paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
+`write_run` writes the `pbd.npz` contract, figures and a VTU series.
+"""
+
+from .energy import pe1, pe2
+from .engine import Engine, State, Trajectory, equilibrium, initial_state, run, step
+from .model import FOLLOWER, FRAME, LEADER, Neighbourhood, PBDModel, build_model
+
+__all__ = [
+    "build_model", "PBDModel", "Neighbourhood", "LEADER", "FOLLOWER", "FRAME",
+    "State", "Trajectory", "Engine", "initial_state", "step", "run", "equilibrium",
+    "pe1", "pe2", "write_run",
+]
+
+
+def write_run(model, trajectory, out_dir, **kwargs):
+    """Write `pbd.npz`, figures and a VTU series; see `output.write_run`."""
+    from .output import write_run as _w
+
+    return _w(model, trajectory, out_dir, **kwargs)

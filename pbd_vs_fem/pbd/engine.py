@@ -1,0 +1,427 @@
+"""The Jacobi time step, relaxation runs and the exact equilibrium.
+
+One step t-1 -> t (DESIGN.md):
+
+1. leaders move to x0 + u(t): the intermediate configuration;
+2. every follower takes its rule's position from its neighbours in that
+   intermediate configuration, all at once (one sparse product);
+3. every frame site moves by the mean displacement of its assigned body
+   site(s) at t.
+
+Internally the engine iterates on displacements u = x - x0 (anchored votes
+then need no source term, and the undeformed lattice is exactly at rest).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse import _sparsetools
+
+from . import rules
+from .energy import pe1 as _pe1
+from .energy import pe2 as _pe2
+from .model import PBDModel
+
+
+@dataclass(frozen=True, eq=False)
+class State:
+    """The configuration after step `t`.
+
+    Attributes
+    ----------
+    t : int, the step number (0: the reference configuration)
+    positions : (N, 2) site positions
+    broken : (nnz,) bool, the broken bonds (all False without fracture)
+    """
+
+    t: int
+    positions: np.ndarray
+    broken: np.ndarray
+
+
+def initial_state(model: PBDModel) -> State:
+    """The reference configuration at step 0."""
+    return State(0, model.reference.copy(), np.zeros(model.neighbours.nnz, dtype=bool))
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """The saved steps of a run.
+
+    Attributes
+    ----------
+    steps : (S,) int, the saved step numbers (0 first, the last step last)
+    positions : (S, N, 2)
+    pe1, pe2 : (S, N) pseudo-energies at those steps
+    broken : (S,) int, number of broken bonds (unordered pairs) at each
+    seconds : float, wall time of the stepping
+    state : the final `State`
+    converged : whether the run stopped on the PE2 tolerance
+    """
+
+    steps: np.ndarray
+    positions: np.ndarray
+    pe1: np.ndarray
+    pe2: np.ndarray
+    broken: np.ndarray
+    seconds: float
+    state: State
+    converged: bool = False
+
+
+def _matvecs(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
+    """out += W @ x for C-contiguous (n, 2) float64 arrays, with no
+    temporaries: x and y go through the operator in one pass."""
+    if not (x.flags.c_contiguous and out.flags.c_contiguous):
+        raise ValueError("internal: _matvecs needs C-contiguous arrays")
+    _sparsetools.csr_matvecs(W.shape[0], W.shape[1], x.shape[1], W.indptr, W.indices, W.data, x.ravel(), out.ravel())
+
+
+class Engine:
+    """Stepping machinery of one model: the operator, built once, and
+    work buffers. `advance` is the whole step; `step` and `run` use it."""
+
+    def __init__(self, model: PBDModel, broken: np.ndarray | None = None):
+        case = model.case
+        self.model = model
+        self.rule = case.rule.name
+        self.anchored = bool(case.rule.anchored)
+        self.K = float(case.rule.K)
+        self.fracture = case.fracture
+        nbh = model.neighbours
+        self.nbh = nbh
+        self.nb = model.n_body
+        self.lay = rules.layout(model, self.fracture is not None)
+        self.s = float(self.fracture.s) if self.fracture is not None else 1.0
+        self.broken = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
+        if self.fracture is not None:
+            t1 = float(self.fracture.first_shell)
+            t2 = float(self.fracture.second_shell) if self.fracture.second_shell is not None else t1
+            self.threshold = np.where(nbh.shell == 1, t1, t2)
+        data = np.empty(len(self.lay.indices))
+        self.W = sp.csr_matrix((data, self.lay.indices, self.lay.indptr), shape=self.lay.shape, copy=False)
+        # scipy may copy on construction; keep a handle on the live data array
+        self.data = self.W.data
+        self.dynamic = self.rule == "distance_weighted"
+        self.source = None
+        if not self.dynamic:
+            self._refill(None)
+        F = model.frame_matrix.tocsr()
+        self.F = F
+        self._leaders_cache: dict[tuple, tuple] = {}
+        self.n_regions = model.n_regions
+
+    def _refill(self, u_int):
+        raw = rules.raw_weights(self.rule, self.nbh, u_int, self.broken, self.s)
+        self.source = rules.fill(
+            self.nbh, self.lay, raw, self.anchored, self.data,
+            self.broken if self.fracture is not None else None, self.s,
+        )
+
+    def leaders(self, t: int):
+        """Indices and region of the sites leading at step t (cached per set)."""
+        key = tuple(r.release_step is None or t < r.release_step for r in self.model.case.leaders)
+        hit = self._leaders_cache.get(key)
+        if hit is None:
+            mask = self.model.leaders_at(t)
+            idx = np.flatnonzero(mask)
+            hit = (idx, self.model.leader_region[idx])
+            self._leaders_cache[key] = hit
+        return hit
+
+    def advance(self, u: np.ndarray, out: np.ndarray, t: int, disp: np.ndarray | None = None) -> int:
+        """One step into step `t`: read displacements `u` (t-1), write `out` (t).
+
+        `u` is used as the intermediate configuration and restored before
+        return; `disp` (n_regions, 2) overrides the leaders' displacement.
+        Returns the number of bonds broken at this step.
+        """
+        nb = self.nb
+        lidx, lreg = self.leaders(t)
+        if disp is None:
+            disp = self.model.case.leader_displacements(t)
+        saved = u[lidx].copy()
+        u[lidx] = disp[lreg]  # 1. the intermediate configuration
+        newly = 0
+        if self.fracture is not None:
+            intact = ~self.broken
+            d = rules.bond_lengths(self.nbh, u)
+            hit = intact & (d > self.threshold)
+            if hit.any():
+                p = self.nbh.partner[hit]
+                self.broken |= hit
+                self.broken[p[p >= 0]] = True
+                newly = int(hit.sum())
+                if not self.dynamic:
+                    self._refill(None)
+        if self.dynamic:
+            self._refill(u)
+        # 2. all followers at once: out = W u_int + c
+        ob = out[:nb]
+        if self.source is None:
+            ob.fill(0.0)
+        else:
+            np.copyto(ob, self.source)
+        _matvecs(self.W, u, ob)
+        if self.rule == "poisson":
+            rules.poisson_coupling(self.model, ob, self.K)
+        ob[lidx] = u[lidx]
+        # 3. the frame follows its assigned body sites
+        if self.F.shape[0]:
+            of = out[nb:]
+            of.fill(0.0)
+            _matvecs(self.F, ob, of)
+        u[lidx] = saved
+        return newly
+
+
+def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(positions - model.reference, dtype=np.float64)
+
+
+def step(model: PBDModel, state: State) -> State:
+    """The state after one Jacobi step from `state` (a new object; `state`
+    is left untouched)."""
+    eng = Engine(model, state.broken)
+    u = _disp(model, state.positions)
+    out = np.empty_like(u)
+    eng.advance(u, out, state.t + 1)
+    return State(state.t + 1, model.reference + out, eng.broken.copy())
+
+
+def _check_finite(model: PBDModel, u: np.ndarray, t: int) -> None:
+    if not np.isfinite(u).all():
+        rule = model.case.rule
+        hint = f"a smaller rule.K than {rule.K!r}" if rule.name == "poisson" else "smaller leader displacements"
+        raise ValueError(f"positions became non-finite at step {t} (rule {rule.name!r}); accepted: {hint}")
+
+
+def run(
+    model: PBDModel,
+    steps: int | None = None,
+    every: int | None = 1,
+    tol: float | None = None,
+    progress: bool | None = None,
+    save_steps=False,
+    state: State | None = None,
+) -> Trajectory:
+    """Run the case's Jacobi steps and keep a trajectory.
+
+    Parameters
+    ----------
+    steps : number of steps (default ``case.steps``)
+    every : save every `every`-th step (step 0 and the last step always);
+        None saves only those two
+    tol : stop once max PE2 < tol after the leaders stopped (default
+        ``case.relax_tol``; None runs all steps)
+    progress : tqdm bar; None shows one if the run looks longer than ~3 s
+    save_steps : True adds the case's ``saved_steps``; an iterable adds those
+    state : start from this state (default the reference)
+    """
+    case = model.case
+    steps = case.steps if steps is None else steps
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+    if every is not None and (isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1):
+        raise ValueError(f"every must be an integer >= 1 or None, got {every!r}")
+    tol = case.relax_tol if tol is None else tol
+    if tol is not None and not (tol > 0 and math.isfinite(tol)):
+        raise ValueError(f"tol must be a positive number, got {tol!r}")
+    extra = set()
+    if save_steps is True:
+        extra = set(case.saved_steps)
+    elif save_steps:
+        extra = {int(s) for s in save_steps}
+    state = initial_state(model) if state is None else state
+    t0 = state.t
+    eng = Engine(model, state.broken)
+    u = _disp(model, state.positions)
+    out = np.empty_like(u)
+    loading = case.loading_steps
+    check_every_step = case.rule.name == "poisson"
+
+    rec_steps, rec_pos, rec_pe1, rec_pe2, rec_broken = [], [], [], [], []
+
+    def record(t, uu, pe2v):
+        x = model.reference + uu
+        rec_steps.append(t)
+        rec_pos.append(x)
+        rec_pe1.append(_pe1(model, x, eng.broken))
+        rec_pe2.append(pe2v)
+        rec_broken.append(int(np.unique(model.neighbours.pair[eng.broken]).size))
+
+    record(t0, u, np.zeros(model.n_sites))
+    bar = None
+    start = time.perf_counter()
+    converged = False
+    last = t0 + steps
+    t = t0
+    diff = np.empty_like(u)
+    while t < last:
+        t += 1
+        eng.advance(u, out, t)
+        if check_every_step:
+            _check_finite(model, out, t)
+        want = (every is not None and t % every == 0) or t in extra or t == last
+        stop = False
+        if tol is not None and t > loading:
+            np.subtract(out, u, out=diff)
+            np.square(diff, out=diff)
+            stop = bool(np.sqrt((diff[:, 0] + diff[:, 1]).max(initial=0.0)) < tol)
+        if want or stop:
+            _check_finite(model, out, t)
+            record(t, out, _pe2(model.reference + u, model.reference + out))
+        u, out = out, u
+        if stop:
+            converged = True
+            break
+        if bar is None and progress is not False:
+            el = time.perf_counter() - start
+            if progress or (t - t0 >= 5 and el / (t - t0) * steps > 3.0):
+                from tqdm.auto import tqdm
+
+                bar = tqdm(total=steps, initial=t - t0, desc=case.name, unit="step", leave=False)
+        elif bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    seconds = time.perf_counter() - start
+    if rec_steps[-1] != t:
+        record(t, u, np.zeros(model.n_sites))
+    _check_finite(model, u, t)
+    final = State(t, model.reference + u, eng.broken.copy())
+    return Trajectory(
+        steps=np.asarray(rec_steps, dtype=np.int64),
+        positions=np.stack(rec_pos),
+        pe1=np.stack(rec_pe1),
+        pe2=np.stack(rec_pe2),
+        broken=np.asarray(rec_broken, dtype=np.int64),
+        seconds=seconds,
+        state=final,
+        converged=converged,
+    )
+
+
+#: Above this many followers `equilibrium` switches from LU to an iterative solve.
+LU_LIMIT = 400_000
+
+
+def fixed_point_system(model: PBDModel):
+    """The linear system of the relaxed state with the frame eliminated.
+
+    Returns ``(W_eff, c, leaders)``: body displacements satisfy
+    ``u = W_eff @ u + c`` at every follower (then the Poisson coupling),
+    ``W_eff = W_body + W_frame @ F`` (n_body, n_body).
+    """
+    case = model.case
+    if case.rule.name == "distance_weighted":
+        raise ValueError(
+            "equilibrium needs a linear rule; got 'distance_weighted'; accepted: 'barycentre', 'poisson' "
+            "(relax with run(..., tol=...) instead)"
+        )
+    if case.fracture is not None:
+        raise ValueError(
+            "equilibrium needs a case without fracture (bonds break along the path); "
+            "accepted: fracture = None (relax with run(..., tol=...) instead)"
+        )
+    W, c = rules.operator(model, case.rule.name, case.rule.anchored)
+    nb = model.n_body
+    Wb = W[:, :nb]
+    if model.n_frame:
+        Wb = Wb + W[:, nb:] @ model.frame_matrix
+    return Wb.tocsr(), c
+
+
+def equilibrium(
+    model: PBDModel,
+    leader_displacements=None,
+    method: str = "auto",
+    rtol: float = 1e-12,
+) -> np.ndarray:
+    """The relaxed positions (N, 2): the fixed point of the Jacobi step.
+
+    Parameters
+    ----------
+    leader_displacements : (n_regions, 2), default the case's displacement
+        at its last step; the leaders are the regions still leading then
+    method : 'lu' (sparse direct), 'iterative' (ILU-preconditioned BiCGSTAB)
+        or 'auto' (LU up to `LU_LIMIT` followers)
+    rtol : relative residual of the iterative solve
+    """
+    methods = ("auto", "lu", "iterative")
+    if method not in methods:
+        raise ValueError(f"unknown method {method!r}; accepted: {', '.join(methods)}")
+    case = model.case
+    Weff, c = fixed_point_system(model)
+    nb = model.n_body
+    last = case.steps
+    if leader_displacements is None:
+        leader_displacements = case.leader_displacements(last)
+    disp = np.asarray(leader_displacements, dtype=float)
+    if disp.shape != (model.n_regions, 2):
+        raise ValueError(f"leader_displacements must have shape ({model.n_regions}, 2), got {disp.shape}")
+    lead = model.leaders_at(last)
+    fol = np.flatnonzero(~lead)
+    lid = np.flatnonzero(lead)
+    ub = np.zeros((nb, 2))
+    ub[lid] = disp[model.leader_region[lid]]
+    if len(fol):
+        A = (sp.identity(nb, format="csr") - Weff)[fol][:, fol].tocsc()
+        B = Weff[fol][:, lid]
+        rhs = B @ ub[lid] + c[fol]
+        if method == "auto":
+            method = "lu" if len(fol) <= LU_LIMIT else "iterative"
+        solve = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
+        ux = solve(rhs[:, 0])
+        ry = rhs[:, 1]
+        if case.rule.name == "poisson":
+            # At the fixed point the barycentre x equals u_x, so the lateral
+            # coupling is a known source for the y equation.
+            ry = ry + case.rule.K * model.da[fol] * ux
+        uy = solve(ry)
+        ub[fol, 0], ub[fol, 1] = ux, uy
+    u = np.zeros((model.n_sites, 2))
+    u[:nb] = ub
+    if model.n_frame:
+        u[nb:] = model.frame_matrix @ ub
+    x = model.reference + u
+    if not np.isfinite(x).all():
+        raise ValueError("equilibrium is not finite: some followers are not connected to any leader")
+    return x
+
+
+def _lu_solver(A):
+    try:
+        lu = spla.splu(A)
+    except RuntimeError as err:
+        raise ValueError(
+            f"the fixed-point system is singular ({err}): some followers are not connected "
+            "to any leader; accepted: a body whose every part touches a leader region"
+        ) from None
+    return lu.solve
+
+
+def _iterative_solver(A, rtol):
+    try:
+        ilu = spla.spilu(A, drop_tol=1e-5, fill_factor=20)
+    except RuntimeError as err:
+        raise ValueError(f"the fixed-point system is singular ({err})") from None
+    M = spla.LinearOperator(A.shape, ilu.solve)
+
+    def solve(b):
+        if not np.any(b):
+            return np.zeros_like(b)
+        x, info = spla.bicgstab(A, b, rtol=rtol, atol=0.0, M=M, maxiter=5000)
+        if info != 0:
+            x, info = spla.gmres(A, b, x0=x, rtol=rtol, atol=0.0, M=M, restart=100, maxiter=200)
+        if info != 0:
+            raise ValueError(f"iterative equilibrium solve did not converge (info {info})")
+        return x
+
+    return solve

@@ -1,0 +1,313 @@
+"""The PBD model of a case: sites, categories, Lagrangian neighbours, frame.
+
+Site ordering (written down once): the body sites come first, in x-major
+order (sorted by x, then y, both rounded), so the paper's 1-based site
+number j is index j - 1; the frame sites follow, in the same order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from ..case import Case
+from ..geometry import BOUNDARY_TOL
+from . import lattice as lat
+
+#: Categories of the paper (fictitious points are never sites).
+LEADER, FOLLOWER, FRAME = 0, 1, 2
+
+
+def _readonly(*arrays):
+    for a in arrays:
+        a.flags.writeable = False
+
+
+@dataclass(frozen=True, eq=False)
+class Neighbourhood:
+    """Lagrangian neighbour lists of the body sites, in CSR layout.
+
+    Row i (a body site) holds its bonds ``indptr[i]:indptr[i+1]``: first
+    shell then second shell, each sorted by (distance, polar angle).
+
+    Attributes
+    ----------
+    indptr : (n_body + 1,) int
+    indices : (nnz,) int32, the neighbour site of each bond (body or frame)
+    rows : (nnz,) int32, the site owning each bond
+    shell : (nnz,) int8, 1 or 2
+    vector : (nnz, 2) reference bond vector x0_k - x0_j
+    length : (nnz,) reference bond length
+    partner : (nnz,) the reverse bond k -> j, or -1 where k has no such bond
+    pair : (nnz,) id of the unordered pair {j, k}; `n_pairs` ids in all
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    rows: np.ndarray
+    shell: np.ndarray
+    vector: np.ndarray
+    length: np.ndarray
+    partner: np.ndarray
+    pair: np.ndarray
+    n_pairs: int
+
+    @property
+    def nnz(self) -> int:
+        return len(self.indices)
+
+    def of(self, i: int) -> np.ndarray:
+        """Neighbour site indices of body site `i`."""
+        return self.indices[self.indptr[i] : self.indptr[i + 1]]
+
+
+@dataclass(frozen=True, eq=False)
+class PBDModel:
+    """A case turned into sites and operators; built once, never mutated.
+
+    Attributes
+    ----------
+    case : the `Case`
+    geometry : the lattice's primitive vectors and basis
+    reference : (N, 2) reference positions, body first then frame
+    sites : (N, 3) integer lattice coordinates (n1, n2, basis)
+    kind : (N,) int, 0 leader / 1 follower / 2 frame at step 0
+    n_body, n_frame : counts; ``N = n_body + n_frame``
+    body, frame : index arrays
+    leader, follower : index arrays of the body's leaders and followers at step 0
+    leader_region : (N,) int, the leader region of each site, -1 for none
+    neighbours : `Neighbourhood` of the body sites
+    frame_matrix : (n_frame, n_body) CSR; frame displacement = this @ body displacement
+    da : (n_body,) the Poisson rule's -(y0 - y_c) / h
+    tracked_indices : (len(case.tracked),) body index of each tracked site
+    """
+
+    case: Case
+    geometry: lat.Geometry
+    reference: np.ndarray
+    sites: np.ndarray
+    kind: np.ndarray
+    n_body: int
+    n_frame: int
+    body: np.ndarray
+    frame: np.ndarray
+    leader: np.ndarray
+    follower: np.ndarray
+    leader_region: np.ndarray
+    neighbours: Neighbourhood
+    frame_matrix: sp.csr_matrix
+    da: np.ndarray
+    tracked_indices: np.ndarray
+
+    @property
+    def n_sites(self) -> int:
+        return self.n_body + self.n_frame
+
+    @property
+    def n_regions(self) -> int:
+        return len(self.case.leaders)
+
+    def site_number(self, index: int) -> int:
+        """The paper's 1-based number of body site `index`."""
+        if not 0 <= index < self.n_body:
+            raise ValueError(f"site index {index} is not a body site; accepted: 0..{self.n_body - 1}")
+        return int(index) + 1
+
+    def site_index(self, number: int) -> int:
+        """Index of the body site with the paper's 1-based number."""
+        if not 1 <= number <= self.n_body:
+            raise ValueError(f"site number {number} does not exist; accepted: 1..{self.n_body}")
+        return int(number) - 1
+
+    def leaders_at(self, step: int) -> np.ndarray:
+        """Boolean mask (n_body,) of the sites that lead at `step`
+        (category change: a region leads before its release step)."""
+        rel = np.array(
+            [r.release_step is None or step < r.release_step for r in self.case.leaders], dtype=bool
+        )
+        lr = self.leader_region[: self.n_body]
+        return (lr >= 0) & rel[np.maximum(lr, 0)]
+
+
+def _xmajor(p: np.ndarray, scale: float) -> np.ndarray:
+    q = np.round(p / (scale * 1e-7)).astype(np.int64)
+    return np.lexsort((q[:, 1], q[:, 0]))
+
+
+def _keys(sites: np.ndarray, lo: np.ndarray, span: np.ndarray, nb: int) -> np.ndarray:
+    s = sites.astype(np.int64)
+    return ((s[:, 0] - lo[0]) * span[1] + (s[:, 1] - lo[1])) * nb + s[:, 2]
+
+
+def build_model(case: Case) -> PBDModel:
+    """Build the PBD model of `case` (sites, categories, neighbours, frame).
+
+    Raises
+    ------
+    ValueError
+        for an unknown lattice, a spacing <= 0, k < 1 or k too large, a shape
+        containing no lattice site, or a leader region selecting no site.
+    """
+    if not isinstance(case, Case):
+        raise ValueError(f"build_model needs a Case, got {type(case).__name__}")
+    g = lat.geometry(case.lattice)
+    spacing = g.spacing
+    offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell)
+
+    # Body: the lattice sites inside the shape, boundary included.
+    cand = lat.window(g, case.shape.bounds)
+    p = lat.positions(g, cand)
+    tol = BOUNDARY_TOL * max(1.0, spacing)
+    inside = case.shape.contains(p, tol) if len(p) else np.zeros(0, bool)
+    body = cand[inside]
+    if len(body) == 0:
+        raise ValueError(
+            f"shape {case.shape!r} contains no site of the {case.lattice.kind} lattice "
+            f"with a = {case.lattice.a}; accepted: a shape at least one spacing across"
+        )
+    body = body[_xmajor(lat.positions(g, body), spacing)]
+    n_body = len(body)
+    nbasis = len(g.basis)
+
+    # Neighbour sites of every body site: first shell then second shell.
+    per_basis = [np.concatenate([offs.first[b], offs.second[b]]) for b in range(nbasis)]
+    shells = [
+        np.concatenate([np.ones(len(offs.first[b]), np.int8), np.full(len(offs.second[b]), 2, np.int8)])
+        for b in range(nbasis)
+    ]
+    counts = np.array([len(o) for o in per_basis])[body[:, 2]]
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    nnz = int(indptr[-1])
+    targets = np.empty((nnz, 3), dtype=np.int64)
+    shell = np.empty(nnz, dtype=np.int8)
+    rows = np.repeat(np.arange(n_body), counts)
+    for b in range(nbasis):
+        sel = np.flatnonzero(body[:, 2] == b)
+        if len(sel) == 0:
+            continue
+        m = len(per_basis[b])
+        pos = indptr[sel][:, None] + np.arange(m)
+        t = body[sel][:, None, :].repeat(m, axis=1)
+        t[:, :, :2] += per_basis[b][None, :, :2]
+        t[:, :, 2] = per_basis[b][None, :, 2]
+        targets[pos.ravel()] = t.reshape(-1, 3)
+        shell[pos.ravel()] = np.tile(shells[b], len(sel))
+
+    # Frame: the neighbour sites outside the body.
+    allsites = np.concatenate([body, targets])
+    lo = allsites[:, :2].min(axis=0)
+    span = allsites[:, :2].max(axis=0) - lo + 1
+    bkeys = _keys(body, lo, span, nbasis)
+    border = np.argsort(bkeys)
+    tkeys = _keys(targets, lo, span, nbasis)
+    pos = np.searchsorted(bkeys[border], tkeys)
+    pos = np.minimum(pos, n_body - 1)
+    in_body = bkeys[border][pos] == tkeys
+    fkeys, finv = np.unique(tkeys[~in_body], return_inverse=True)
+    # one representative site per frame key
+    first_idx = np.zeros(len(fkeys), dtype=np.int64)
+    first_idx[finv[::-1]] = np.flatnonzero(~in_body)[::-1]
+    frame = targets[first_idx]
+    forder = _xmajor(lat.positions(g, frame), spacing) if len(frame) else np.zeros(0, np.int64)
+    frame = frame[forder]
+    rank = np.empty(len(forder), dtype=np.int64)
+    rank[forder] = np.arange(len(forder))
+    n_frame = len(frame)
+    N = n_body + n_frame
+    idx_dtype = np.int32 if N < 2**31 - 1 else np.int64
+    indices = np.empty(nnz, dtype=np.int64)
+    indices[in_body] = border[pos[in_body]]
+    indices[~in_body] = n_body + rank[finv]
+
+    sites = np.concatenate([body, frame])
+    reference = lat.positions(g, sites)
+    kind = np.full(N, FRAME, dtype=np.int64)
+
+    # Leaders: the first region (in case order) that holds a body site wins.
+    leader_region = np.full(N, -1, dtype=np.int64)
+    bref = reference[:n_body]
+    for r, region in enumerate(case.leaders):
+        sel = region.region.contains(bref, tol) & (leader_region[:n_body] < 0)
+        if not sel.any():
+            raise ValueError(
+                f"leader region {region.name!r} ({region.region}) selects no body site; "
+                f"accepted: a box that holds at least one site of the body "
+                f"(x in [{bref[:, 0].min():g}, {bref[:, 0].max():g}], y in [{bref[:, 1].min():g}, {bref[:, 1].max():g}])"
+            )
+        leader_region[:n_body][sel] = r
+    kind[:n_body] = np.where(leader_region[:n_body] >= 0, LEADER, FOLLOWER)
+
+    # Frame assignment: the body site(s) nearest in the reference configuration.
+    if n_frame:
+        tree = cKDTree(bref)
+        fref = reference[n_body:]
+        dmin, _ = tree.query(fref)
+        near = tree.query_ball_point(fref, dmin * (1 + 1e-7) + 1e-9 * spacing)
+        fr_cnt = np.array([len(n) for n in near])
+        fr_cols = np.concatenate([np.sort(np.asarray(n, dtype=np.int64)) for n in near])
+        fr_rows = np.repeat(np.arange(n_frame), fr_cnt)
+        frame_matrix = sp.csr_matrix(
+            (1.0 / fr_cnt[fr_rows], (fr_rows, fr_cols)), shape=(n_frame, n_body)
+        )
+    else:
+        frame_matrix = sp.csr_matrix((0, n_body))
+
+    # Bonds: reference vectors, reverse bonds and unordered pair ids.
+    vector = reference[indices] - reference[rows]
+    length = np.hypot(vector[:, 0], vector[:, 1])
+    key = rows * N + indices
+    rkey = indices * N + rows
+    korder = np.argsort(key)
+    rp = np.minimum(np.searchsorted(key[korder], rkey), nnz - 1)
+    partner = np.where(key[korder][rp] == rkey, korder[rp], -1)
+    pkey = np.minimum(rows, indices) * N + np.maximum(rows, indices)
+    _, pair = np.unique(pkey, return_inverse=True)
+    n_pairs = int(pair.max()) + 1 if nnz else 0
+
+    # Poisson rule: da = -(y0 - y_c)/h about the body's mid-height.
+    ymin, ymax = bref[:, 1].min(), bref[:, 1].max()
+    h = 0.5 * (ymax - ymin)
+    yc = 0.5 * (ymax + ymin)
+    da = -(bref[:, 1] - yc) / h if h > 0 else np.zeros(n_body)
+
+    tracked = np.array(
+        [int(np.argmin(np.hypot(bref[:, 0] - t.x, bref[:, 1] - t.y))) for t in case.tracked], dtype=np.int64
+    )
+
+    nbh = Neighbourhood(
+        indptr=indptr,
+        indices=indices.astype(idx_dtype),
+        rows=rows.astype(idx_dtype),
+        shell=shell,
+        vector=vector,
+        length=length,
+        partner=partner.astype(np.int64),
+        pair=pair.astype(np.int64),
+        n_pairs=n_pairs,
+    )
+    leader = np.flatnonzero(kind == LEADER)
+    follower = np.flatnonzero(kind == FOLLOWER)
+    arrays = [reference, sites, kind, leader, follower, leader_region, da, tracked]
+    arrays += [nbh.indptr, nbh.indices, nbh.rows, nbh.shell, nbh.vector, nbh.length, nbh.partner, nbh.pair]
+    _readonly(*arrays)
+    return PBDModel(
+        case=case,
+        geometry=g,
+        reference=reference,
+        sites=sites,
+        kind=kind,
+        n_body=n_body,
+        n_frame=n_frame,
+        body=np.arange(n_body),
+        frame=np.arange(n_body, N),
+        leader=leader,
+        follower=follower,
+        leader_region=leader_region,
+        neighbours=nbh,
+        frame_matrix=frame_matrix,
+        da=da,
+        tracked_indices=tracked,
+    )

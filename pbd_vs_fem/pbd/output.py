@@ -1,0 +1,123 @@
+"""Writing a run: the `pbd.npz` contract, paper-like figures, a VTU series.
+
+Every file is written under a temporary name in its final directory and
+moved into place with `os.replace`, so a reader never sees half a file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from .engine import Trajectory
+from .model import PBDModel
+
+
+@contextmanager
+def _atomic(path: Path, mode: str = "wb"):
+    """Open a temporary file beside `path`; on success move it to `path`."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as f:
+            yield f
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _atomic_via(path: Path, writer) -> None:
+    """Let `writer(tmp_name)` write a file by name, then move it to `path`."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix="." + path.stem + ".", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        writer(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_npz(model: PBDModel, traj: Trajectory, path) -> Path:
+    """Write the contract arrays: `reference` (N, 2), `kind` (N,) int
+    (0 leader, 1 follower, 2 frame), `steps` (S,), `positions` (S, N, 2),
+    `pe1`, `pe2` (S, N); plus `broken` (S,) and `leader_region` (N,)."""
+    path = Path(path)
+    with _atomic(path) as f:
+        np.savez(
+            f,
+            reference=np.asarray(model.reference, dtype=np.float64),
+            kind=np.asarray(model.kind, dtype=np.int64),
+            steps=np.asarray(traj.steps, dtype=np.int64),
+            positions=np.asarray(traj.positions, dtype=np.float64),
+            pe1=np.asarray(traj.pe1, dtype=np.float64),
+            pe2=np.asarray(traj.pe2, dtype=np.float64),
+            broken=np.asarray(traj.broken, dtype=np.int64),
+            leader_region=np.asarray(model.leader_region, dtype=np.int64),
+        )
+    return path
+
+
+def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pbd") -> list[Path]:
+    """One `.vtu` per saved step (vertex cells; point data kind, PE1, PE2,
+    displacement) and a `.pvd` collection that ParaView opens as a series."""
+    import meshio
+
+    out_dir = Path(out_dir)
+    vdir = out_dir / f"{name}_vtu"
+    vdir.mkdir(parents=True, exist_ok=True)
+    N = model.n_sites
+    cells = [("vertex", np.arange(N, dtype=np.int64).reshape(-1, 1))]
+    files = []
+    entries = []
+    for i, t in enumerate(traj.steps):
+        x = traj.positions[i]
+        pts = np.column_stack([x, np.zeros(N)])
+        u = np.column_stack([x - model.reference, np.zeros(N)])
+        mesh = meshio.Mesh(
+            pts,
+            cells,
+            point_data={
+                "kind": np.asarray(model.kind, dtype=np.int32),
+                "PE1": traj.pe1[i],
+                "PE2": traj.pe2[i],
+                "displacement": u,
+            },
+        )
+        fname = vdir / f"{name}_{int(t):06d}.vtu"
+        _atomic_via(fname, lambda tmp, mesh=mesh: meshio.write(tmp, mesh, file_format="vtu"))
+        files.append(fname)
+        entries.append(f'    <DataSet timestep="{int(t)}" part="0" file="{vdir.name}/{fname.name}"/>')
+    pvd = out_dir / f"{name}.pvd"
+    text = (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+        "  <Collection>\n" + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n"
+    )
+    with _atomic(pvd, "w") as f:
+        f.write(text)
+    files.append(pvd)
+    return files
+
+
+def write_run(model: PBDModel, trajectory: Trajectory, out_dir, figures: bool = True, vtu: bool = True) -> list[Path]:
+    """Write `pbd.npz`, the paper-like figures and the VTU series into
+    `out_dir` (created if missing). Returns the files written."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [write_npz(model, trajectory, out_dir / "pbd.npz")]
+    if figures:
+        from . import plots
+
+        files += plots.write_figures(model, trajectory, out_dir)
+    if vtu:
+        files += write_vtu_series(model, trajectory, out_dir)
+    return files
