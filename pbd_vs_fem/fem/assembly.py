@@ -1,0 +1,176 @@
+"""Vectorised assembly of vector-valued (2D displacement) forms.
+
+DOF numbering is scikit-fem's for ``ElementVector(E)``: vector DOF
+``2 k + c`` is component c of scalar DOF k, and local vector DOF ``2 s + c``
+is component c of local scalar basis function s. So one scalar basis gives
+all the shape-function gradients and the vector basis only the numbering.
+
+Quadrature-point arrays carry the element and point axes last:
+``(..., n_elements, n_points)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import skfem
+
+
+@dataclass(frozen=True)
+class Space:
+    """A P1 or P2 vector space on a triangle mesh.
+
+    vector : skfem CellBasis of ``ElementVector(ElementTriP{order})``.
+    scalar : the scalar basis on the same mesh and quadrature.
+    dphi : (n_local, 2, n_elements, n_points) scalar basis gradients.
+    dx : (n_elements, n_points) quadrature weights times |det J|.
+    order : 1 or 2.
+    """
+
+    vector: skfem.CellBasis
+    scalar: skfem.CellBasis
+    dphi: np.ndarray
+    dx: np.ndarray
+    order: int
+
+    @property
+    def mesh(self) -> skfem.MeshTri:
+        return self.vector.mesh
+
+    @property
+    def n_dofs(self) -> int:
+        return self.vector.N
+
+    @property
+    def element_dofs(self) -> np.ndarray:
+        """(2 n_local, n_elements) global vector DOFs, local order 2 s + c."""
+        return self.vector.element_dofs
+
+    @property
+    def doflocs(self) -> np.ndarray:
+        """(n_dofs, 2) location of every vector DOF."""
+        return self.vector.doflocs.T
+
+    def gradient(self, u: np.ndarray) -> np.ndarray:
+        """(2, 2, n_elements, n_points) displacement gradient du_c/dx_j of DOF vector u."""
+        n = self.dphi.shape[0]
+        ue = u[self.element_dofs].reshape(n, 2, -1)
+        return np.einsum("sce,sjeq->cjeq", ue, self.dphi, optimize=True)
+
+
+ELEMENTS = {1: skfem.ElementTriP1, 2: skfem.ElementTriP2}
+
+
+def make_space(mesh: skfem.MeshTri, order: int, intorder: int | None = None) -> Space:
+    """The P`order` vector space on `mesh`.
+
+    The default quadrature integrates grad-grad forms exactly (1 point for
+    P1, 3 for P2); pass `intorder` for nonlinear integrands.
+    """
+    if order not in ELEMENTS or isinstance(order, bool):
+        raise ValueError(f"element order must be 1 or 2, got {order!r}")
+    if intorder is None:
+        intorder = 2 * (order - 1)
+    elem = ELEMENTS[order]()
+    scalar = skfem.Basis(mesh, elem, intorder=intorder)
+    vector = skfem.Basis(mesh, skfem.ElementVector(elem), quadrature=scalar.quadrature)
+    dphi = np.stack([b[0].grad for b in scalar.basis])
+    return Space(vector=vector, scalar=scalar, dphi=dphi, dx=scalar.dx, order=order)
+
+
+def _coo_indices(space: Space) -> tuple[np.ndarray, np.ndarray]:
+    d = space.element_dofs  # (m, ne)
+    rows = np.broadcast_to(d[:, None, :], (d.shape[0], d.shape[0], d.shape[1]))
+    cols = np.broadcast_to(d[None, :, :], rows.shape)
+    return rows.ravel(), cols.ravel()
+
+
+def to_csr(space: Space, local: np.ndarray) -> sp.csr_matrix:
+    """Sum element matrices `local` (m, m, n_elements) into a CSR matrix."""
+    rows, cols = _coo_indices(space)
+    n = space.n_dofs
+    return sp.coo_matrix((local.ravel(), (rows, cols)), shape=(n, n)).tocsr()
+
+
+class Scatter:
+    """Repeated assembly into one fixed CSR pattern (Newton iterations).
+
+    Built once per space: the position of every element-matrix entry in the
+    CSR data, so each assembly is one `bincount`.
+    """
+
+    def __init__(self, space: Space):
+        rows, cols = _coo_indices(space)
+        n = space.n_dofs
+        pattern = sp.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n)).tocsr()
+        pattern.sort_indices()
+        keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(pattern.indptr)) * n + pattern.indices
+        self._pos = np.searchsorted(keys, rows.astype(np.int64) * n + cols)
+        self._indptr = pattern.indptr
+        self._indices = pattern.indices
+        self._n = n
+        self._dofs = space.element_dofs.ravel()
+
+    def matrix(self, local: np.ndarray) -> sp.csr_matrix:
+        """CSR from element matrices (m, m, n_elements)."""
+        data = np.bincount(self._pos, weights=local.ravel(), minlength=len(self._indices))
+        return sp.csr_matrix((data, self._indices.copy(), self._indptr.copy()), shape=(self._n, self._n))
+
+    def vector(self, local: np.ndarray) -> np.ndarray:
+        """Global vector from element vectors (m, n_elements)."""
+        return np.bincount(self._dofs, weights=local.ravel(), minlength=self._n)
+
+
+def tangent_local(space: Space, A: np.ndarray) -> np.ndarray:
+    """Element matrices (m, m, ne) of ``int A_cjdl dv_c/dx_j du_d/dx_l``.
+
+    A : (2, 2, 2, 2, ne, nq) tangent moduli dP_cj / dF_dl at the quadrature points.
+    """
+    n = space.dphi.shape[0]
+    Adx = A * space.dx
+    Ke = np.einsum("cjdleq,sjeq,tleq->sctde", Adx, space.dphi, space.dphi, optimize=True)
+    return Ke.reshape(2 * n, 2 * n, -1)
+
+
+def internal_local(space: Space, P: np.ndarray) -> np.ndarray:
+    """Element vectors (m, ne) of ``int P_cj dv_c/dx_j``; P : (2, 2, ne, nq)."""
+    n = space.dphi.shape[0]
+    fe = np.einsum("cjeq,sjeq->sce", P * space.dx, space.dphi, optimize=True)
+    return fe.reshape(2 * n, -1)
+
+
+def integrate(space: Space, f: np.ndarray) -> float:
+    """Integral of a quadrature-point field f (ne, nq)."""
+    return float(np.sum(f * space.dx))
+
+
+def body_force(space: Space, f) -> np.ndarray:
+    """Load vector of a body force ``f(x) -> (2, ...)`` for x of shape (2, ...)."""
+    x = space.scalar.mapping.F(space.scalar.X)  # (2, ne, nq)
+    fx = np.asarray(f(x), dtype=float)
+    n = space.dphi.shape[0]
+    phi = np.stack([np.asarray(b[0]) for b in space.scalar.basis])  # (n, ne, nq)
+    fe = np.einsum("ceq,seq->sce", fx * space.dx, phi, optimize=True).reshape(2 * n, -1)
+    return np.bincount(space.element_dofs.ravel(), weights=fe.ravel(), minlength=space.n_dofs)
+
+
+def traction(space: Space, facets: np.ndarray, t, intorder: int | None = None) -> np.ndarray:
+    """Load vector of a surface traction ``t(x) -> (2, ...)`` on boundary `facets`.
+
+    `t` may also be a constant (2,) vector. Used by the verification tests
+    (traction boundary conditions); the case solves are traction-free.
+    """
+    fb = skfem.FacetBasis(space.mesh, space.vector.elem, facets=np.asarray(facets),
+                          intorder=intorder if intorder is not None else 2 * space.order + 2)
+
+    @skfem.LinearForm
+    def load(v, w):
+        if callable(t):
+            tv = np.asarray(t(w.x), dtype=float)
+        else:
+            tv = np.asarray(t, dtype=float).reshape(2, 1, 1) * np.ones_like(w.x)
+        return tv[0] * v[0] + tv[1] * v[1]
+
+    return skfem.asm(load, fb)

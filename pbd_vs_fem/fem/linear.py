@@ -1,0 +1,59 @@
+"""Linear 2D isotropic elasticity.
+
+``K = lam K_lam + mu K_mu`` with ``K_lam = int div u div v`` and
+``K_mu = int 2 eps(u):eps(v)``: both parts are assembled once per mesh, so a
+new Poisson ratio costs a sparse sum, not a re-assembly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .assembly import Space, to_csr
+
+
+@dataclass(frozen=True)
+class StiffnessParts:
+    """K_lam and K_mu (CSR, n_dofs x n_dofs) of one space."""
+
+    K_lam: sp.csr_matrix
+    K_mu: sp.csr_matrix
+
+    def combine(self, lam: float, mu: float) -> sp.csr_matrix:
+        """The stiffness matrix of the material (lam, mu)."""
+        return (lam * self.K_lam + mu * self.K_mu).tocsr()
+
+
+def stiffness_parts(space: Space) -> StiffnessParts:
+    """Assemble K_lam and K_mu (the element integrals are exact)."""
+    # G[s, t, j, l, e] = int dphi_s/dx_j dphi_t/dx_l over element e
+    G = np.einsum("sjeq,tleq,eq->stjle", space.dphi, space.dphi, space.dx, optimize=True)
+    n, ne = G.shape[0], G.shape[-1]
+    Kl = G.transpose(0, 2, 1, 3, 4)  # [s, c, t, d]: dv_c/dx_c du_d/dx_d
+    trace = G[:, :, 0, 0] + G[:, :, 1, 1]  # (s, t, e)
+    eye = np.eye(2)[None, :, None, :, None]
+    # 2 eps(u):eps(v) = grad u : grad v + grad u : grad v^T
+    Km = eye * trace[:, None, :, None, :] + G.transpose(0, 3, 1, 2, 4)
+    return StiffnessParts(to_csr(space, Kl.reshape(2 * n, 2 * n, ne)),
+                          to_csr(space, Km.reshape(2 * n, 2 * n, ne)))
+
+
+def strain(space: Space, u: np.ndarray) -> np.ndarray:
+    """Small strain (2, 2, ne, nq) of DOF vector u."""
+    g = space.gradient(u)
+    return 0.5 * (g + g.transpose(1, 0, 2, 3))
+
+
+def stress(eps: np.ndarray, lam: float, mu: float) -> np.ndarray:
+    """In-plane stress ``lam tr(eps) I + 2 mu eps`` (2, 2, ...)."""
+    tr = eps[0, 0] + eps[1, 1]
+    return lam * tr * np.eye(2).reshape(2, 2, *([1] * (eps.ndim - 2))) + 2 * mu * eps
+
+
+def energy_density(eps: np.ndarray, lam: float, mu: float) -> np.ndarray:
+    """Strain energy density ``lam/2 tr(eps)^2 + mu eps:eps``."""
+    tr = eps[0, 0] + eps[1, 1]
+    return 0.5 * lam * tr * tr + mu * np.einsum("ij...,ij...->...", eps, eps)

@@ -1,0 +1,110 @@
+"""Linear solvers for the condensed (Dirichlet-eliminated) systems.
+
+`direct` is SuperLU (``scipy.sparse.linalg``): fine to about 1e5 DOFs.
+`amg` is pyamg smoothed aggregation with the three 2D rigid-body modes as
+near-nullspace, used as a preconditioner for conjugate gradients: it holds
+at 1e6 DOFs. `auto` picks direct up to `DIRECT_LIMIT` free DOFs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+METHODS = ("auto", "direct", "amg")
+DIRECT_LIMIT = 100_000
+
+
+def _check_method(method: str) -> None:
+    if method not in METHODS:
+        raise ValueError(f"unknown solver {method!r}; accepted: {', '.join(METHODS)}")
+
+
+def rigid_body_modes(doflocs: np.ndarray) -> np.ndarray:
+    """(n_dofs, 3) translations x, y and the rotation about the centroid.
+
+    `doflocs` (n_dofs, 2) are the DOF locations in scikit-fem's interleaved
+    numbering (even DOFs x-components, odd y-components).
+    """
+    n = len(doflocs)
+    comp = np.arange(n) % 2
+    xy = doflocs - doflocs.mean(axis=0)
+    B = np.zeros((n, 3))
+    B[comp == 0, 0] = 1.0
+    B[comp == 1, 1] = 1.0
+    B[comp == 0, 2] = -xy[comp == 0, 1]
+    B[comp == 1, 2] = xy[comp == 1, 0]
+    return B
+
+
+class Factorised:
+    """A reusable solver for one SPD matrix A (free DOFs only).
+
+    ``solve(b)`` accepts b of shape (n,) or (n, k).
+    """
+
+    def __init__(self, A: sp.spmatrix, method: str = "auto", near_nullspace: np.ndarray | None = None,
+                 tol: float = 1e-10):
+        _check_method(method)
+        n = A.shape[0]
+        if method == "auto":
+            method = "direct" if n <= DIRECT_LIMIT else "amg"
+        self.method = method
+        self.tol = tol
+        self.iterations: list[int] = []
+        if method == "direct":
+            self._lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
+                                 options=dict(SymmetricMode=True))
+        else:
+            import pyamg
+
+            B = near_nullspace if near_nullspace is not None else np.ones((n, 1))
+            self._A = A.tocsr()
+            self._ml = pyamg.smoothed_aggregation_solver(
+                self._A, B=B, symmetry="symmetric", strength=("symmetric", {"theta": 0.0}),
+                smooth="jacobi", max_coarse=500,
+            )
+            self._M = self._ml.aspreconditioner(cycle="V")
+
+    def _solve1(self, b: np.ndarray) -> np.ndarray:
+        if self.method == "direct":
+            return self._lu.solve(b)
+        if not np.any(b):
+            return np.zeros_like(b)
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, info = spla.cg(self._A, b, rtol=self.tol, atol=0.0, M=self._M, maxiter=1000, callback=cb)
+        if info != 0:
+            raise RuntimeError(f"AMG-preconditioned CG did not converge in {count[0]} iterations")
+        self.iterations.append(count[0])
+        return x
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, dtype=float)
+        if b.ndim == 1:
+            return self._solve1(b)
+        if self.method == "direct":
+            return self._lu.solve(np.asfortranarray(b))
+        return np.column_stack([self._solve1(b[:, k]) for k in range(b.shape[1])])
+
+
+def solve_dirichlet(K: sp.csr_matrix, f: np.ndarray, fixed: np.ndarray, values: np.ndarray,
+                    method: str = "auto", doflocs: np.ndarray | None = None) -> np.ndarray:
+    """Solve ``K u = f`` with ``u[fixed] = values``; returns the full u.
+
+    `doflocs` (n_dofs, 2) gives the AMG its rigid-body near-nullspace.
+    """
+    _check_method(method)
+    n = K.shape[0]
+    free = np.setdiff1d(np.arange(n), fixed)
+    u = np.zeros(n)
+    u[fixed] = values
+    Kff = K[free][:, free]
+    b = f[free] - K[free][:, fixed] @ values
+    B = rigid_body_modes(doflocs)[free] if doflocs is not None else None
+    u[free] = Factorised(Kff, method, B).solve(b)
+    return u
