@@ -514,11 +514,39 @@ def dumps(case: Case) -> str:
     return tomli_w.dumps(case_to_dict(case))
 
 
+def check_sites(case: Case, source: str) -> None:
+    """Refuse a case whose lattice does not fit its shape or leader regions.
+
+    These checks need the lattice sites, so they run after the schema
+    checks: a shape with no site, a leader region that selects no site, a
+    neighbourhood larger than the lattice offers.
+    """
+    from .pbd import build_model
+
+    try:
+        build_model(case)
+    except ValueError as e:
+        msg = str(e)
+        key = "lattice"
+        if msg.startswith("shape"):
+            key = "shape"
+        elif "neighbours.k" in msg:
+            key = "neighbours.k"
+        else:
+            for i, r in enumerate(case.leaders):
+                if f"leader region {r.name!r}" in msg:
+                    key = f"leaders[{i}].region"
+                    break
+        raise CaseFileError([f"{source}: {key}: {msg}"]) from None
+
+
 def resolve_case(spec: str) -> Case:
-    """A catalogue name or the path of a .toml case file."""
+    """A catalogue name or the path of a .toml case file (fully checked)."""
     from .catalogue import get_case
 
     p = Path(spec)
     if spec.endswith(".toml") or p.is_file():
-        return load_case(p)
+        case = load_case(p)
+        check_sites(case, str(p))
+        return case
     return get_case(spec)

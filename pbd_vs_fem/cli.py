@@ -154,9 +154,9 @@ def cmd_cases(args) -> int:
 
 
 def cmd_run(args) -> int:
+    case = _load(args.case)
     from .runner import run_case
 
-    case = _load(args.case)
     summary = run_case(
         case,
         args.out,
@@ -175,9 +175,9 @@ def _fem_kw(args) -> dict:
 
 
 def cmd_fem(args) -> int:
+    case = _load(args.case)
     from .fem import cli_run
 
-    case = _load(args.case)
     fem = case.fem
     kw = {k: (v if v is not None else getattr(fem, k)) for k, v in _fem_kw(args).items()}
     summary = cli_run(case, args.out, **kw)
@@ -190,9 +190,9 @@ def cmd_fem(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    case = _load(args.case)
     from .comparisons import compare_case_cli
 
-    case = _load(args.case)
     out = args.out if args.out is not None else Path("out") / case.name
     print(compare_case_cli(case, out, **_fem_kw(args)))
     return 0

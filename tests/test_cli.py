@@ -1,0 +1,67 @@
+"""The command line, in-process: listing, case files, bad input."""
+
+import tomllib
+
+import pytest
+
+from pbd_vs_fem.casefile import case_from_dict
+from pbd_vs_fem.catalogue import CASES
+from pbd_vs_fem.cli import main
+
+
+def test_cases_lists_every_case_with_one_line(capsys):
+    assert main(["cases"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [l.split()[0] for l in lines] == list(CASES)
+    assert all(len(l.split(None, 1)) == 2 for l in lines)
+
+
+def test_cases_show_prints_a_loadable_case(capsys):
+    assert main(["cases", "--show", "tensile_square_fracture"]) == 0
+    text = capsys.readouterr().out
+    assert case_from_dict(tomllib.loads(text)) == CASES["tensile_square_fracture"]
+
+
+def _one_error(capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "Traceback" not in err[0]
+    return err[0]
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["run", "no_such_case", "--out", "{out}"], ["no_such_case", "accepted"]),
+        (["run", "shear_squar", "--out", "{out}"], ["did you mean 'shear_square'"]),
+        (["run", "shear_square", "--out", "{out}", "--every", "0"], ["--every", "0"]),
+        (["run", "shear_square", "--out", "{out}", "--steps", "-2"], ["--steps", "-2"]),
+        (["run", "{missing}", "--out", "{out}"], ["cannot read case file"]),
+        (["compare", "astm_square", "--out", "{out}", "--nu", "1.5"], ["--nu", "1.5"]),
+        (["compare", "astm_square", "--out", "{out}", "--model", "hooke"], ["hooke", "linear", "neo-hookean"]),
+        (["fem", "astm_square", "--out", "{out}", "--h", "0"], ["--h", "0"]),
+        (["fem", "astm_square", "--out", "{out}", "--order", "3"], ["--order", "3"]),
+        (["cases", "--show", "nope"], ["nope"]),
+        (["frobnicate"], ["frobnicate"]),
+    ],
+)
+def test_bad_input_is_one_line_status_2_and_writes_nothing(argv, words, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = [a.format(out=out, missing=tmp_path / "missing.toml") for a in argv]
+    assert main(argv) == 2
+    line = _one_error(capsys)
+    for w in words:
+        assert w in line, line
+    assert not out.exists()
+
+
+def test_invalid_case_file_reports_every_error(tmp_path, capsys):
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "x"\nsteps = -1\n[shape]\nkind = "rectangle"\nwidth = 4\nheight = 0\n'
+                 '[[leaders]]\nregion = {xmin = 3}\n[lattice]\nkind = "squar"\n')
+    out = tmp_path / "out"
+    assert main(["run", str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3
+    assert all(str(p) in line for line in err)
+    assert not out.exists()
