@@ -170,7 +170,9 @@ class Engine:
             np.copyto(ob, self.source)
         _matvecs(self.W, u, ob)
         if self.rule == "poisson":
-            rules.poisson_coupling(self.model, ob, self.K)
+            # overflow is reported as a ValueError by the caller's finiteness check
+            with np.errstate(over="ignore", invalid="ignore"):
+                rules.poisson_coupling(self.model, ob, self.K)
         ob[lidx] = u[lidx]
         # 3. the frame follows its assigned body sites
         if self.F.shape[0]:

@@ -1,0 +1,86 @@
+"""Helpers of the PBD tests: small cases built in place, and a plain
+per-site transcription of DESIGN.md's step to check the engine against
+(deliberately slow and literal: loops over sites and their neighbours)."""
+
+import math
+
+import numpy as np
+
+from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program
+from pbd_vs_fem.geometry import Box, Rectangle
+
+
+def tensile(lattice=None, w=10.0, h=6.0, v=(0.5, 0.0), ramp=10, steps=30, **kw):
+    """A rectangle clamped on the left (x <= 0) and pulled on the right."""
+    lattice = lattice or Lattice("square")
+    return Case(
+        name="tensile_test",
+        description="test case",
+        shape=Rectangle(w, h),
+        lattice=lattice,
+        leaders=(
+            LeaderRegion("left", Box(xmax=1e-6)),
+            LeaderRegion("right", Box(xmin=w - 0.9), Program(v, ramp)),
+        ),
+        steps=steps,
+        **kw,
+    )
+
+
+
+def reference_step(model, positions, broken, t):
+    """One Jacobi step t-1 -> t; returns (positions, broken)."""
+    case = model.case
+    x0 = model.reference
+    nbh = model.neighbours
+    nb = model.n_body
+    x_prev = np.array(positions, dtype=float)
+    broken = np.array(broken, dtype=bool)
+    lead = model.leaders_at(t)
+    disp = case.leader_displacements(t)
+    # 1. intermediate configuration
+    xi = x_prev.copy()
+    for j in range(nb):
+        if lead[j]:
+            xi[j] = x0[j] + disp[model.leader_region[j]]
+    # fracture: bonds whose intermediate length exceeds their shell threshold
+    if case.fracture is not None:
+        t1 = case.fracture.first_shell
+        t2 = case.fracture.second_shell if case.fracture.second_shell is not None else t1
+        new = broken.copy()
+        for b in range(nbh.nnz):
+            j, k = nbh.rows[b], nbh.indices[b]
+            thr = t1 if nbh.shell[b] == 1 else t2
+            if not broken[b] and math.dist(xi[j], xi[k]) > thr:
+                new[b] = True
+                if nbh.partner[b] >= 0:
+                    new[nbh.partner[b]] = True
+        broken = new
+    s = case.fracture.s if case.fracture is not None else 1.0
+    # 2. followers
+    xn = xi.copy()
+    rule = case.rule
+    for j in range(nb):
+        if lead[j]:
+            continue
+        votes, weights = [], []
+        for b in range(nbh.indptr[j], nbh.indptr[j + 1]):
+            k = nbh.indices[b]
+            if broken[b]:
+                p = x_prev[j] + s * (x0[k] - x0[j])  # fictitious point
+            else:
+                p = xi[k]
+            vote = p + (x0[j] - x0[k]) if rule.anchored else p
+            w = math.dist(p, xi[j]) if rule.name == "distance_weighted" else 1.0
+            votes.append(vote)
+            weights.append(w)
+        votes, weights = np.array(votes), np.array(weights)
+        xn[j] = (weights[:, None] * votes).sum(axis=0) / weights.sum()
+        if rule.name == "poisson":
+            xn[j, 1] += rule.K * (xn[j, 0] - x0[j, 0]) * model.da[j]
+    # 3. frame
+    F = model.frame_matrix.tocsr()
+    for f in range(model.n_frame):
+        cols = F.indices[F.indptr[f] : F.indptr[f + 1]]
+        xn[nb + f] = x0[nb + f] + np.mean([xn[c] - x0[c] for c in cols], axis=0)
+    return xn, broken
