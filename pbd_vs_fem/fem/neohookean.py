@@ -1,0 +1,213 @@
+"""Compressible neo-Hookean elasticity, solved by Newton with load stepping.
+
+``W = mu/2 (tr C - 3) - mu ln J + lam/2 (ln J)^2`` with the 3D right
+Cauchy-Green tensor C. In plane strain the out-of-plane stretch is 1, so
+``tr C - 3 = tr C2 - 2`` (C2 the in-plane block) and this is the card's
+``W = mu/2 (tr C - 2) - mu ln J + lam/2 (ln J)^2``. In plane stress the
+out-of-plane stretch l3 is solved at each quadrature point from
+``dW/dl3 = 0``, ``mu (l3^2 - 1) + lam ln(J2 l3) = 0``, and the tangent is
+condensed consistently:
+``A = A_0 - (lam / l3)^2 F^-T (x) F^-T / (2 mu + lam / l3^2)``.
+Its small-strain limit is the linear plane-stress model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from .assembly import Scatter, Space, internal_local, tangent_local
+from .solvers import Factorised, rigid_body_modes
+
+
+@dataclass(frozen=True)
+class NeoHookean:
+    """Material constants: lam, mu (see `material.neo_hookean_constants`);
+    `condense` solves the out-of-plane stretch (plane stress)."""
+
+    lam: float
+    mu: float
+    condense: bool
+
+
+def out_of_plane_stretch(lnJ2: np.ndarray, lam: float, mu: float) -> np.ndarray:
+    """ln l3 of the plane-stress stretch l3: ``mu (l3^2 - 1) + lam ln(J2 l3) = 0``.
+
+    Newton on s = ln l3 from the linearised root: g(s) = mu (e^{2s} - 1) +
+    lam (ln J2 + s) is convex and, for lam >= 0, increasing, so Newton
+    converges monotonically after its first step.
+    """
+    s = -lam * lnJ2 / (2 * mu + lam)
+    for _ in range(60):
+        g = mu * np.expm1(2 * s) + lam * (lnJ2 + s)
+        ds = -g / (2 * mu * np.exp(2 * s) + lam)
+        s = s + np.clip(ds, -1.0, 1.0)
+        if np.max(np.abs(ds), initial=0.0) < 1e-15 * (1 + np.max(np.abs(s), initial=0.0)):
+            break
+    return s
+
+
+def response(mat: NeoHookean, H: np.ndarray, tangent: bool = True):
+    """Energy density W, first Piola-Kirchhoff stress P and tangent A.
+
+    H : (2, 2, ...) in-plane displacement gradients, F = I + H, det F > 0.
+    Taking H rather than F keeps small strains free of cancellation
+    (W, P are computed from terms of the order of H, not as 1 - 1).
+    Returns W (...), P (2, 2, ...), A (2, 2, 2, 2, ...) = dP_iJ/dF_kL
+    (None unless `tangent`), and l3 (...).
+    """
+    lam, mu = mat.lam, mat.mu
+    eye = np.eye(2).reshape((2, 2) + (1,) * (H.ndim - 2))
+    F = eye + H
+    detH = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
+    j = H[0, 0] + H[1, 1] + detH  # J2 - 1
+    J2 = 1.0 + j
+    cof0 = np.stack([np.stack([H[1, 1], -H[1, 0]]), np.stack([-H[0, 1], H[0, 0]])])
+    Fit = (eye + cof0) / J2  # F^-T
+    lnJ2 = np.log1p(j)
+    s = out_of_plane_stretch(lnJ2, lam, mu) if mat.condense else np.zeros_like(j)
+    lnJ = lnJ2 + s
+    # tr C - 3 = (|F|^2 - 2) + (l3^2 - 1)
+    trC3 = 2 * (H[0, 0] + H[1, 1]) + np.einsum("ij...,ij...->...", H, H) + np.expm1(2 * s)
+    W = 0.5 * mu * trC3 - mu * lnJ + 0.5 * lam * lnJ * lnJ
+    # F - F^-T = (J2 F - cof F) / J2 = (j I + J2 H - cof0) / J2
+    P = mu * (j * eye + J2 * H - cof0) / J2 + lam * lnJ * Fit
+    l3 = np.exp(s)
+    if not tangent:
+        return W, P, None, l3
+    I = np.eye(2)
+    IkJL = np.einsum("ik,JL->iJkL", I, I).reshape((2, 2, 2, 2) + (1,) * (H.ndim - 2))
+    A = (mu * IkJL
+         + lam * np.einsum("iJ...,kL...->iJkL...", Fit, Fit)
+         - (lam * lnJ - mu) * np.einsum("iL...,kJ...->iJkL...", Fit, Fit))  # dF^-T_iJ/dF_kL = -F^-T_iL F^-T_kJ
+    if mat.condense:
+        c = (lam / l3) ** 2 / (2 * mu + lam / l3 ** 2)
+        A = A - c * np.einsum("iJ...,kL...->iJkL...", Fit, Fit)
+    return W, P, A, l3
+
+
+class LoadError(RuntimeError):
+    """Load stepping could not reach the full load."""
+
+
+@dataclass(frozen=True)
+class NewtonResult:
+    """u (n_dofs,) at full load; `history` one list of residual norms per
+    accepted load step; `fractions` the load fraction after each step."""
+
+    u: np.ndarray
+    history: list = field(default_factory=list)
+    fractions: list = field(default_factory=list)
+
+
+def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
+          f_ext: np.ndarray | None = None, *, first_increment: float = 0.1, max_increment: float = 0.25,
+          min_increment: float = 1e-4, max_iter: int = 20, rtol: float = 1e-9, method: str = "auto",
+          scatter: Scatter | None = None) -> NewtonResult:
+    """Newton with load stepping to ``u[fixed] = values`` and external load `f_ext`.
+
+    Both are scaled by the load fraction t. A step fails when det F <= 0
+    at a quadrature point, the residual grows on two successive iterations,
+    or `max_iter` iterations pass; a failed step is retried with half the
+    increment, a quick one lets the increment grow by half. Convergence:
+    free-DOF residual below `rtol` times the internal-force scale (the
+    largest of the reaction norm, the load norm and the predictor's
+    out-of-balance force).
+
+    Raises
+    ------
+    LoadError
+        naming the load fraction reached when the increment falls below
+        `min_increment`.
+    """
+    n = space.n_dofs
+    fixed = np.asarray(fixed)
+    free = np.setdiff1d(np.arange(n), fixed)
+    f_ext = np.zeros(n) if f_ext is None else np.asarray(f_ext, dtype=float)
+    scatter = scatter or Scatter(space)
+    B = rigid_body_modes(space.doflocs)[free]
+
+    def state(u, tangent=True):
+        H = space.gradient(u)
+        if not np.all((1 + H[0, 0]) * (1 + H[1, 1]) - H[0, 1] * H[1, 0] > 0):
+            return None
+        _, P, A, _ = response(mat, H, tangent)
+        r = scatter.vector(internal_local(space, P))
+        K = scatter.matrix(tangent_local(space, A)) if tangent else None
+        return r, K
+
+    u = np.zeros(n)
+    t, dt = 0.0, min(first_increment, 1.0)
+    history, fractions = [], []
+    last_reason = ""
+    while t < 1.0 - 1e-14:
+        dt = min(dt, 1.0 - t)
+        t_new = t + dt
+        trial = u.copy()
+        # first iteration: the tangent at the converged state carries the
+        # Dirichlet increment into the body (a consistent predictor)
+        du_fixed = t_new * values - trial[fixed]
+        res, ok, reason = [], False, ""
+        st = state(trial)
+        for it in range(max_iter):
+            r, K = st
+            rhs = t_new * f_ext[free] - r[free]
+            if it == 0:
+                rhs = rhs - K[free][:, fixed] @ du_fixed
+                predictor = float(np.linalg.norm(rhs))
+            else:
+                norm = float(np.linalg.norm(rhs))
+                res.append(norm)
+                # internal-force scale: the reactions, the applied load, or (for
+                # a stress-free state such as a rigid rotation) the force the
+                # step's Dirichlet increment exerts in the linearised predictor
+                scale = max(float(np.linalg.norm(r[fixed])), float(np.linalg.norm(t_new * f_ext)),
+                            predictor, 1e-300)
+                if norm <= rtol * scale:
+                    ok = True
+                    break
+                if not np.isfinite(norm) or (len(res) >= 3 and res[-1] > res[-2] > res[-3]):
+                    reason = "residual growing"
+                    break
+            Kff = K[free][:, free]
+            du = Factorised(Kff, method, B).solve(rhs)
+            if it == 0:
+                trial[fixed] = t_new * values
+            trial[free] += du
+            st = state(trial)
+            if st is None:
+                reason = "det F <= 0"
+                break
+        else:
+            reason = f"no convergence in {max_iter} iterations"
+        if ok:
+            u, t = trial, t_new
+            history.append(res)
+            fractions.append(t)
+            if len(res) <= 6:
+                dt = min(1.5 * dt, max_increment)
+        else:
+            last_reason = reason
+            dt *= 0.5
+            if dt < min_increment:
+                raise LoadError(
+                    f"neo-Hookean load stepping reached load fraction {t:.4g} of 1; "
+                    f"the increment fell below {min_increment:g} (last failure: {last_reason})"
+                )
+    return NewtonResult(u=u, history=history, fractions=fractions)
+
+
+def energy_density(mat: NeoHookean, space: Space, u: np.ndarray) -> np.ndarray:
+    """W at the quadrature points (ne, nq)."""
+    return response(mat, space.gradient(u), tangent=False)[0]
+
+
+def cauchy_stress(mat: NeoHookean, space: Space, u: np.ndarray) -> np.ndarray:
+    """In-plane Cauchy stress ``P F^T / J`` (2, 2, ne, nq)."""
+    H = space.gradient(u)
+    F = np.eye(2).reshape(2, 2, 1, 1) + H
+    _, P, _, l3 = response(mat, H, tangent=False)
+    J = (F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]) * l3
+    return np.einsum("iJ...,kJ...->ik...", P, F) / J

@@ -1,0 +1,337 @@
+"""Solving a `Case`: mesh, Dirichlet data from the leader regions, solve.
+
+Every DOF whose location lies in a leader region's box (vertex and, for
+P2, edge-midpoint DOFs alike; both components) takes that region's
+displacement; where boxes overlap the first region listed wins. All other
+boundary is traction-free. E = 1 unless given: under imposed displacement
+the field does not depend on E (energy and reactions scale with it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import skfem
+
+from . import linear as lin
+from . import neohookean as nh
+from .assembly import Scatter, Space, make_space
+from .interpolate import PointLocator, vector_matrix
+from .material import lame_parameters, neo_hookean_constants
+from .mesh import ShapeMesh, case_mesh
+from .solvers import Factorised, rigid_body_modes
+
+MODELS = ("linear", "neo-hookean")
+
+
+@dataclass(frozen=True, eq=False)
+class _Setup:
+    """What one mesh and element order share across materials and loads."""
+
+    shape_mesh: ShapeMesh
+    space: Space
+    fixed: np.ndarray  # (K,) constrained DOFs
+    region_of: np.ndarray  # (K,) index of the leader region of each
+    names: tuple[str, ...]
+    locator: PointLocator
+
+
+def _leader_dofs(space: Space, leaders) -> tuple[np.ndarray, np.ndarray]:
+    loc = space.doflocs
+    owner = np.full(space.n_dofs, -1)
+    for k, r in enumerate(leaders):
+        inside = r.region.contains(loc) & (owner < 0)
+        if not np.any(inside):
+            raise ValueError(
+                f"leader region {r.name!r} ({r.region}) contains no mesh DOF; "
+                "it must overlap the shape"
+            )
+        owner[inside] = k
+    fixed = np.flatnonzero(owner >= 0)
+    return fixed, owner[fixed]
+
+
+@lru_cache(maxsize=16)
+def _setup_cached(shape, h, regions, order: int, intorder) -> _Setup:
+    from ..case import LeaderRegion
+
+    from .mesh import mesh_shape
+
+    sm = mesh_shape(shape, h, dict(regions))
+    space = make_space(sm.mesh, order, intorder)
+    leaders = [LeaderRegion(name, box) for name, box in regions]
+    fixed, region_of = _leader_dofs(space, leaders)
+    return _Setup(sm, space, fixed, region_of, tuple(n for n, _ in regions), PointLocator(sm.mesh))
+
+
+def _setup(case, h, order, intorder=None) -> _Setup:
+    regions = tuple((r.name, r.region) for r in case.leaders)
+    names = [n for n, _ in regions]
+    if len(set(names)) != len(names):
+        raise ValueError(f"leader region names must be distinct, got {names}")
+    return _setup_cached(case.shape, float(h), regions, order, intorder)
+
+
+@lru_cache(maxsize=8)
+def _stiffness_parts(setup: _Setup) -> lin.StiffnessParts:
+    return lin.stiffness_parts(setup.space)
+
+
+@dataclass(frozen=True)
+class FEMSolution:
+    """A solved case.
+
+    mesh : skfem.MeshTri, vertices (2, Nv), triangles (3, Ne).
+    basis : the vector CellBasis (P1 or P2) that `u` lives in.
+    u : (n_dofs,) DOF vector, interleaved (x, y) per scalar DOF.
+    model, nu, plane, order : what was solved; E the Young modulus, h the
+        target mesh size.
+    strain_energy : total strain energy (per unit thickness).
+    reactions : leader region name -> (2,) force the region exerts on the body
+        to hold it (sum of internal forces at its constrained DOFs).
+    newton_history : one list of free-DOF residual norms per accepted load
+        step (empty for the linear model); load_fractions the load fraction
+        after each step.
+    seconds : wall time of assembly and solve (meshing excluded).
+    """
+
+    mesh: skfem.MeshTri
+    basis: skfem.CellBasis
+    u: np.ndarray
+    model: str
+    nu: float
+    plane: str
+    order: int
+    n_dofs: int
+    strain_energy: float
+    reactions: dict
+    newton_history: list
+    seconds: float
+    E: float = 1.0
+    h: float = 0.0
+    load_fractions: list = field(default_factory=list)
+    fixed_dofs: np.ndarray = field(default=None, repr=False)
+    space: Space = field(default=None, repr=False)
+    material: Any = field(default=None, repr=False)
+    locator: PointLocator = field(default=None, repr=False)
+    deviation: float = 0.0
+
+    def displacement_at(self, points, outside: str = "raise", tol: float | None = None) -> np.ndarray:
+        """Displacement (M, 2) at reference points (M, 2).
+
+        Points within `tol` of the mesh (default: the mesh's boundary
+        deviation from the true arcs plus 1e-9 of the body's size) are
+        evaluated at the nearest mesh boundary point. Farther points raise
+        ValueError naming how many and the largest distance, unless
+        ``outside="nearest"`` evaluates all of them that way.
+        """
+        if tol is None:
+            p = self.mesh.p
+            tol = self.deviation + 1e-9 * float(np.ptp(p, axis=1).max())
+        V = vector_matrix(self.space.scalar, self.locator, points, outside, tol)
+        return (V @ self.u).reshape(-1, 2)
+
+    def _stress_q(self) -> np.ndarray:
+        if self.model == "linear":
+            lam, mu = self.material
+            return lin.stress(lin.strain(self.space, self.u), lam, mu)
+        return nh.cauchy_stress(self.material, self.space, self.u)
+
+    def _energy_q(self) -> np.ndarray:
+        if self.model == "linear":
+            lam, mu = self.material
+            return lin.energy_density(lin.strain(self.space, self.u), lam, mu)
+        return nh.energy_density(self.material, self.space, self.u)
+
+    def stress_at_nodes(self) -> np.ndarray:
+        """(Nv, 3) stress [s_xx, s_yy, s_xy] at the mesh vertices, L2-projected
+        onto P1 (Cauchy stress for neo-Hookean, small-strain stress for linear)."""
+        s = self._stress_q()
+        return project_to_vertices(self.space, np.stack([s[0, 0], s[1, 1], s[0, 1]]))
+
+    def strain_energy_density(self) -> np.ndarray:
+        """(Nv,) strain energy density at the mesh vertices, L2-projected onto P1."""
+        return project_to_vertices(self.space, self._energy_q()[None])[:, 0]
+
+    def vertex_displacement(self) -> np.ndarray:
+        """(Nv, 2) displacement at the mesh vertices (their DOFs come first)."""
+        return self.u[: 2 * self.mesh.nvertices].reshape(-1, 2)
+
+
+def project_to_vertices(space: Space, fq: np.ndarray) -> np.ndarray:
+    """L2 projection onto P1 of quadrature fields fq (k, ne, nq); returns (Nv, k)."""
+    b1 = skfem.Basis(space.mesh, skfem.ElementTriP1(), quadrature=space.scalar.quadrature)
+    phi = np.stack([np.asarray(b[0]) for b in b1.basis])  # (3, ne, nq)
+    M = skfem.asm(skfem.BilinearForm(lambda u, v, w: u * v), b1)
+    rhs = np.einsum("keq,seq,eq->kse", fq, phi, space.dx, optimize=True)
+    dofs = b1.element_dofs.ravel()
+    out = np.empty((b1.N, fq.shape[0]))
+    d = M.diagonal()
+    for k in range(fq.shape[0]):
+        b = np.bincount(dofs, weights=rhs[k].ravel(), minlength=b1.N)
+        # the P1 mass matrix is spectrally equivalent to its diagonal
+        x, info = spla.cg(M, b, rtol=1e-12, atol=0.0, M=sp.diags(1.0 / d), maxiter=500)
+        out[:, k] = x
+    return out
+
+
+def _resolve(case, model, nu, order, h, plane):
+    fem = case.fem
+    model = fem.model if model is None else model
+    if model not in MODELS:
+        raise ValueError(f"unknown FEM model {model!r}; accepted: {', '.join(MODELS)}")
+    nu = fem.nu if nu is None else nu
+    order = fem.order if order is None else order
+    if order not in (1, 2) or isinstance(order, bool):
+        raise ValueError(f"element order must be 1 or 2, got {order!r}")
+    h = fem.h if h is None else h
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not (h > 0) or not math.isfinite(h):
+        raise ValueError(f"mesh size h must be a positive number, got {h!r}")
+    plane = fem.plane if plane is None else plane
+    return model, nu, order, float(h), plane
+
+
+def _check_leader_displacements(case, d) -> np.ndarray:
+    d = np.asarray(d, dtype=float)
+    n = len(case.leaders)
+    if d.shape != (n, 2):
+        raise ValueError(f"leader_displacements must have shape ({n}, 2) for {n} leader regions, got {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise ValueError("leader_displacements must be finite numbers")
+    return d
+
+
+def _reactions(setup: _Setup, r_fixed: np.ndarray) -> dict:
+    out = {}
+    comp = setup.fixed % 2
+    for k, name in enumerate(setup.names):
+        m = setup.region_of == k
+        out[name] = np.array([r_fixed[m & (comp == 0)].sum(), r_fixed[m & (comp == 1)].sum()])
+    return out
+
+
+class LinearCaseSolver:
+    """Linear elasticity on a case's mesh, set up once for many leader loads.
+
+    Construction meshes (cached per shape, regions and h), assembles
+    (cached per mesh and order; a new nu only recombines two matrices),
+    factorises, and solves for the unit displacement of every leader region
+    and component. `solve` is then a superposition: a dense product with
+    (n_dofs, 2 n_regions) unit solutions.
+    """
+
+    def __init__(self, case, *, nu: float, order: int, h: float, plane: str = "stress",
+                 E: float = 1.0, method: str = "auto"):
+        model, nu, order, h, plane = _resolve(case, "linear", nu, order, h, plane)
+        lam, mu = lame_parameters(E, nu, plane)
+        t0 = time.perf_counter()
+        self.case, self.nu, self.order, self.h, self.plane, self.E = case, nu, order, h, plane, E
+        self._setup = setup = _setup(case, h, order)
+        K = _stiffness_parts(setup).combine(lam, mu)
+        n = setup.space.n_dofs
+        fixed = setup.fixed
+        free = np.setdiff1d(np.arange(n), fixed)
+        nreg = len(setup.names)
+        # E_unit[:, 2k + c]: the constrained values of unit displacement c of region k
+        E_unit = np.zeros((len(fixed), 2 * nreg))
+        E_unit[np.arange(len(fixed)), 2 * setup.region_of + fixed % 2] = 1.0
+        U = np.zeros((n, 2 * nreg))
+        U[fixed] = E_unit
+        B = rigid_body_modes(setup.space.doflocs)[free]
+        solver = Factorised(K[free][:, free], method, B)
+        U[free] = solver.solve(-(K[free][:, fixed] @ E_unit))
+        Rf = (K[fixed] @ U)  # internal forces at constrained DOFs
+        G = np.stack([np.array(list(_reactions(setup, Rf[:, j]).values())).ravel() for j in range(2 * nreg)], axis=1)
+        self._U, self._G = U, G
+        self._material = (lam, mu)
+        self.method = solver.method
+        self.setup_seconds = time.perf_counter() - t0
+
+    @property
+    def n_dofs(self) -> int:
+        return self._setup.space.n_dofs
+
+    def solve(self, leader_displacements) -> FEMSolution:
+        """The solution for leader displacements (n_regions, 2)."""
+        t0 = time.perf_counter()
+        d = _check_leader_displacements(self.case, leader_displacements).ravel()
+        u = self._U @ d
+        r = self._G @ d
+        s = self._setup
+        reactions = {name: r[2 * k: 2 * k + 2].copy() for k, name in enumerate(s.names)}
+        return FEMSolution(
+            mesh=s.space.mesh, basis=s.space.vector, u=u, model="linear", nu=self.nu, plane=self.plane,
+            order=self.order, n_dofs=s.space.n_dofs, strain_energy=0.5 * float(d @ r), reactions=reactions,
+            newton_history=[], seconds=time.perf_counter() - t0, E=self.E, h=self.h, fixed_dofs=s.fixed,
+            space=s.space, material=self._material, locator=s.locator, deviation=s.shape_mesh.deviation,
+        )
+
+
+def solve_case(case, *, model: str | None = None, nu: float | None = None, order: int | None = None,
+               h: float | None = None, plane: str | None = None, leader_displacements=None,
+               E: float = 1.0, method: str = "auto") -> FEMSolution:
+    """Solve `case` by FEM; None settings come from ``case.fem``.
+
+    leader_displacements : (n_regions, 2), default the displacement at the
+        last step, ``case.leader_displacements(case.steps)``.
+    method : linear solver, "auto" | "direct" | "amg".
+
+    Raises ValueError for a bad setting (naming it and what is accepted),
+    and `neohookean.LoadError` if load stepping cannot reach the load.
+    """
+    model, nu, order, h, plane = _resolve(case, model, nu, order, h, plane)
+    d = case.leader_displacements(case.steps) if leader_displacements is None else leader_displacements
+    d = _check_leader_displacements(case, d)
+    if model == "linear":
+        lam, mu = lame_parameters(E, nu, plane)
+        setup = _setup(case, h, order)
+        t0 = time.perf_counter()
+        K = _stiffness_parts(setup).combine(lam, mu)
+        u = _dirichlet_solve(setup, K, d, method)
+        r_int = K @ u
+        energy = 0.5 * float(u @ r_int)
+        material, history, fractions = (lam, mu), [], []
+    else:
+        lam, mu, condense = neo_hookean_constants(E, nu, plane)
+        material = nh.NeoHookean(lam, mu, condense)
+        # P1: F is constant per element (1 point is exact); P2: 6 points
+        setup = _setup(case, h, order, intorder=0 if order == 1 else 4)
+        t0 = time.perf_counter()
+        values = d[setup.region_of, setup.fixed % 2]
+        res = nh.solve(setup.space, material, setup.fixed, values, method=method)
+        u, history, fractions = res.u, res.history, res.fractions
+        _, P, _, _ = nh.response(material, setup.space.gradient(u), tangent=False)
+        r_int = _internal(setup.space, P)
+        energy = float(np.sum(nh.energy_density(material, setup.space, u) * setup.space.dx))
+    seconds = time.perf_counter() - t0
+    return FEMSolution(
+        mesh=setup.space.mesh, basis=setup.space.vector, u=u, model=model, nu=nu, plane=plane, order=order,
+        n_dofs=setup.space.n_dofs, strain_energy=energy, reactions=_reactions(setup, r_int[setup.fixed]),
+        newton_history=history, seconds=seconds, E=E, h=h, load_fractions=fractions, fixed_dofs=setup.fixed,
+        space=setup.space, material=material, locator=setup.locator, deviation=setup.shape_mesh.deviation,
+    )
+
+
+def _internal(space: Space, P: np.ndarray) -> np.ndarray:
+    from .assembly import internal_local
+
+    return np.bincount(space.element_dofs.ravel(), weights=internal_local(space, P).ravel(),
+                       minlength=space.n_dofs)
+
+
+def _dirichlet_solve(setup: _Setup, K, d, method) -> np.ndarray:
+    n = setup.space.n_dofs
+    fixed = setup.fixed
+    free = np.setdiff1d(np.arange(n), fixed)
+    u = np.zeros(n)
+    u[fixed] = d[setup.region_of, fixed % 2]
+    B = rigid_body_modes(setup.space.doflocs)[free]
+    u[free] = Factorised(K[free][:, free], method, B).solve(-(K[free][:, fixed] @ u[fixed]))
+    return u

@@ -1,0 +1,69 @@
+"""Point evaluation: exact on fields of the space, clear outside the body."""
+
+import numpy as np
+import pytest
+import skfem
+
+from pbd_vs_fem.fem.assembly import make_space
+from pbd_vs_fem.fem.interpolate import PointLocator, scalar_matrix, vector_matrix
+from pbd_vs_fem.fem.mesh import mesh_shape
+from pbd_vs_fem.geometry import ASTMD638
+
+
+@pytest.fixture(scope="module")
+def astm_mesh():
+    return mesh_shape(ASTMD638("I", scale=30 / 19), 3.0)
+
+
+def _points_inside(shape, n, seed=0):
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = shape.bounds
+    p = np.column_stack([rng.uniform(x0, x1, 4 * n), rng.uniform(y0, y1, 4 * n)])
+    return p[shape.contains(p)][:n]
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_interpolation_exact_on_own_space(astm_mesh, order):
+    m = astm_mesh.mesh
+    space = make_space(m, order)
+    shape = ASTMD638("I", scale=30 / 19)
+    pts = _points_inside(shape, 300)
+    u = np.random.default_rng(1).normal(size=space.n_dofs)
+    V = vector_matrix(space.scalar, PointLocator(m), pts, tol=astm_mesh.deviation + 1e-9)
+    ref = space.vector.probes(pts.T) @ u  # scikit-fem's own evaluation (small point set)
+    got = (V @ u).reshape(-1, 2)
+    assert np.max(np.abs(got - ref.reshape(2, -1).T)) < 1e-12
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_interpolation_reproduces_polynomials_of_the_degree(astm_mesh, order):
+    m = astm_mesh.mesh
+    b = skfem.Basis(m, skfem.ElementTriP1() if order == 1 else skfem.ElementTriP2())
+    f = (lambda x, y: 2 * x - 3 * y + 1) if order == 1 else (lambda x, y: x * x - 3 * x * y + 0.5 * y * y + x)
+    pts = _points_inside(ASTMD638("I", scale=30 / 19), 20000, seed=2)
+    S = scalar_matrix(b, PointLocator(m), pts, tol=1.0)
+    exact = f(pts[:, 0], pts[:, 1])
+    assert np.max(np.abs(S @ f(*b.doflocs) - exact)) < 1e-9 * np.max(np.abs(exact))
+
+
+def test_outside_points_raise_or_snap(astm_mesh):
+    m = astm_mesh.mesh
+    space = make_space(m, 1)
+    loc = PointLocator(m)
+    pts = np.array([[100.0, 15.0], [-2.0, 5.0], [50.0, 40.0]])
+    with pytest.raises(ValueError, match=r"2 of 3 points lie outside the body \(largest distance 10,"):
+        vector_matrix(space.scalar, loc, pts, tol=1e-6)
+    u = space.doflocs[:, 0]  # the field u = (x, x)
+    got = (vector_matrix(space.scalar, loc, pts, outside="nearest") @ u).reshape(-1, 2)
+    assert np.allclose(got[:, 0], [100.0, 0.0, 50.0])  # (-2, 5) snaps to x = 0
+    with pytest.raises(ValueError, match="accepted: raise, nearest"):
+        vector_matrix(space.scalar, loc, pts, outside="extrapolate")
+
+
+def test_points_on_curved_boundary_are_within_default_tolerance(astm_mesh):
+    shape = ASTMD638("I", scale=30 / 19)
+    pts = shape.polygon()  # points on the true boundary, arcs included
+    loc = PointLocator(astm_mesh.mesh)
+    space = make_space(astm_mesh.mesh, 2)
+    V = vector_matrix(space.scalar, loc, pts, tol=astm_mesh.deviation + 1e-9)
+    assert V.shape == (2 * len(pts), space.n_dofs)

@@ -1,0 +1,164 @@
+"""Compressible neo-Hookean: consistency, exact homogeneous states, Newton."""
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from pbd_vs_fem.fem import neohookean as nh
+from pbd_vs_fem.fem import solve_case
+from pbd_vs_fem.fem.assembly import make_space
+from pbd_vs_fem.fem.material import neo_hookean_constants
+from pbd_vs_fem.fem.mesh import distorted_square
+
+from conftest import rectangle_case
+
+
+@pytest.mark.parametrize("condense", [False, True])
+def test_stress_and_tangent_are_derivatives(condense):
+    rng = np.random.default_rng(0)
+    H = 0.3 * rng.normal(size=(2, 2, 7))
+    mat = nh.NeoHookean(0.8, 0.5, condense)
+    W, P, A, _ = nh.response(mat, H)
+    e = 1e-6
+    for k in range(2):
+        for L in range(2):
+            d = np.zeros((2, 2, 1))
+            d[k, L] = e
+            Wp, Pp, _, _ = nh.response(mat, H + d)
+            Wm, Pm, _, _ = nh.response(mat, H - d)
+            assert np.allclose((Wp - Wm) / (2 * e), P[k, L], atol=1e-8)
+            assert np.allclose((Pp - Pm) / (2 * e), A[:, :, k, L], atol=1e-7)
+
+
+def test_small_strain_stress_has_no_cancellation():
+    H = 1e-9 * np.array([[1.0, 0.3], [-0.2, 0.5]])[:, :, None]
+    for c in (False, True):
+        mat = nh.NeoHookean(0.8, 0.5, c)
+        P = nh.response(mat, H)[1][..., 0]
+        A = nh.response(mat, np.zeros((2, 2, 1)))[2][..., 0]
+        assert np.allclose(P, np.einsum("ijkl,kl->ij", A, H[..., 0]), rtol=1e-7, atol=0)
+
+
+def test_plane_stress_stretch_zeroes_out_of_plane_stress():
+    lam, mu = 1.3, 0.7
+    J2 = np.array([0.3, 0.9, 1.0, 2.0, 9.0])
+    l3 = np.exp(nh.out_of_plane_stretch(np.log(J2), lam, mu))
+    assert np.allclose(mu * (l3**2 - 1) + lam * np.log(J2 * l3), 0, atol=1e-13)
+    assert l3[2] == 1.0
+
+
+@pytest.mark.parametrize("plane", ["stress", "strain"])
+def test_tangent_at_identity_is_linear_elasticity(plane):
+    from pbd_vs_fem.fem.material import lame_parameters
+
+    lam, mu, c = neo_hookean_constants(1.0, 0.3, plane)
+    A = nh.response(nh.NeoHookean(lam, mu, c), np.zeros((2, 2, 1)))[2][..., 0]
+    l2, m2 = lame_parameters(1.0, 0.3, plane)
+    I = np.eye(2)
+    C = l2 * np.einsum("ij,kl->ijkl", I, I) + m2 * (np.einsum("ik,jl->ijkl", I, I) + np.einsum("il,jk->ijkl", I, I))
+    assert np.allclose(A, C, atol=1e-14)
+
+
+def _roller_stretch(plane, stretch, nu=0.3, E=2.0, order=2):
+    """Unit square stretched to `stretch` in x with roller ends (x = 0 and
+    x = 1 move only along x, y = 0 only along x)."""
+    m = distorted_square(3, amplitude=0.2, seed=1)
+    space = make_space(m, order, intorder=4)
+    vb = space.vector
+    left = vb.get_dofs(lambda x: np.isclose(x[0], 0)).all(["u^1"])
+    right = vb.get_dofs(lambda x: np.isclose(x[0], 1)).all(["u^1"])
+    bottom = vb.get_dofs(lambda x: np.isclose(x[1], 0)).all(["u^2"])
+    fixed = np.unique(np.concatenate([left, right, bottom]))
+    values = np.where(np.isin(fixed, right), stretch - 1.0, 0.0)
+    lam, mu, c = neo_hookean_constants(E, nu, plane)
+    mat = nh.NeoHookean(lam, mu, c)
+    res = nh.solve(space, mat, fixed, values)
+    F = np.eye(2).reshape(2, 2, 1, 1) + space.gradient(res.u)
+    _, P, _, _ = nh.response(mat, F - np.eye(2).reshape(2, 2, 1, 1), tangent=False)
+    from pbd_vs_fem.fem.problem import _internal
+
+    r = _internal(space, P)
+    return res, F, r[right].sum(), lam, mu
+
+
+@pytest.mark.parametrize("plane", ["stress", "strain"])
+def test_uniaxial_stretch_matches_analytic(plane):
+    stretch = 1.8
+    res, F, reaction, lam, mu = _roller_stretch(plane, stretch)
+    # lateral stretch l2 from P22 = 0; in plane stress l3 = l2 by symmetry
+    power = 2 if plane == "stress" else 1
+    g = lambda l2: mu * l2**2 + lam * np.log(stretch * l2**power) - mu  # noqa: E731
+    l2 = brentq(g, 1e-3, 1.0)
+    J = stretch * l2**power
+    P11 = mu * stretch + (lam * np.log(J) - mu) / stretch
+    assert np.allclose(F[0, 0], stretch, atol=1e-9)
+    assert np.allclose(F[1, 1], l2, atol=1e-9)
+    assert np.allclose(F[0, 1], 0, atol=1e-9) and np.allclose(F[1, 0], 0, atol=1e-9)
+    assert reaction == pytest.approx(P11 * 1.0, rel=1e-9)  # height 1
+    assert len(res.history) >= 2  # it needed load steps
+
+
+def test_newton_converges_quadratically():
+    res, *_ = _roller_stretch("stress", 1.8)
+    checked = 0
+    for r in res.history:
+        r = np.asarray(r)
+        floor = 1e-11 * r[0]
+        for k in range(1, len(r) - 1):
+            if r[k + 1] > floor and r[k] < 0.1 * r[k - 1]:
+                # convergence order estimated from three successive residuals
+                p = np.log(r[k + 1] / r[k]) / np.log(r[k] / r[k - 1])
+                assert p > 1.7
+                checked += 1
+    assert checked >= 1
+
+
+def test_rigid_rotation_has_zero_energy():
+    m = distorted_square(4, amplitude=0.2, seed=2)
+    space = make_space(m, 2, intorder=4)
+    th = np.radians(60)
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    x = space.doflocs
+    rot = (x @ (R - np.eye(2)).T)[np.arange(len(x)), np.arange(len(x)) % 2]
+    fixed = space.vector.get_dofs().all()
+    lam, mu, c = neo_hookean_constants(1.0, 0.3, "stress")
+    mat = nh.NeoHookean(lam, mu, c)
+    res = nh.solve(space, mat, fixed, rot[fixed])
+    assert np.max(np.abs(res.u - rot)) < 1e-10
+    W = nh.energy_density(mat, space, res.u)
+    assert abs(np.sum(W * space.dx)) < 1e-12
+    # the linear model, by contrast, stores energy in a finite rotation
+    lin = solve_case(rectangle_case(), model="linear", h=2.0, order=1)
+    assert lin.strain_energy > 0
+
+
+@pytest.mark.parametrize("plane", ["stress", "strain"])
+def test_small_strain_limit_is_linear(plane):
+    case = rectangle_case()
+    d = 1e-7 * np.array([[0.0, 0.0], [2.0, 1.0]])
+    a = solve_case(case, model="linear", plane=plane, nu=0.3, h=2.0, order=2, leader_displacements=d)
+    b = solve_case(case, model="neo-hookean", plane=plane, nu=0.3, h=2.0, order=2, leader_displacements=d)
+    assert np.linalg.norm(a.u - b.u) <= 1e-6 * np.linalg.norm(a.u)
+    assert b.strain_energy == pytest.approx(a.strain_energy, rel=1e-6)
+    for name in a.reactions:
+        assert np.allclose(b.reactions[name], a.reactions[name], rtol=1e-6, atol=1e-6 * np.abs(a.reactions[name]).max())
+
+
+def test_unreachable_load_raises_with_fraction():
+    case = rectangle_case()
+    # pushing the right grip through the held one must invert elements
+    d = np.array([[0.0, 0.0], [-25.0, 0.0]])
+    with pytest.raises(nh.LoadError, match=r"reached load fraction 0\.\d+"):
+        solve_case(case, model="neo-hookean", h=2.5, order=1, leader_displacements=d)
+
+
+def test_astm_reaches_paper_stretch(astm):
+    sol = solve_case(astm, model="neo-hookean", order=1, h=3.0)
+    assert sol.load_fractions[-1] == 1.0
+    assert np.allclose(sol.u[sol.fixed_dofs[sol.fixed_dofs % 2 == 0]].max(), 375.0)
+    Fr = sol.reactions["right"][0]
+    assert Fr > 0 and sol.reactions["left"][0] == pytest.approx(-Fr, rel=1e-8)
+    assert sol.strain_energy > 0
+    # the neo-Hookean bar is softer than the linear one at a stretch of ~3
+    lin = solve_case(astm, model="linear", order=1, h=3.0)
+    assert Fr < lin.reactions["right"][0]
