@@ -75,17 +75,25 @@ class Trajectory:
     converged: bool = False
 
 
-def _matvecs(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
-    """out += W @ x for C-contiguous (n, 2) float64 arrays, with no
-    temporaries: x and y go through the operator in one pass."""
+def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
+    """out += W @ x for contiguous float64 vectors, without temporaries.
+
+    One coordinate at a time: scipy's single-vector kernel is markedly
+    faster than its multi-vector one on (N, 2) data, and the second pass
+    finds the operator in cache.
+    """
     if not (x.flags.c_contiguous and out.flags.c_contiguous):
-        raise ValueError("internal: _matvecs needs C-contiguous arrays")
-    _sparsetools.csr_matvecs(W.shape[0], W.shape[1], x.shape[1], W.indptr, W.indices, W.data, x.ravel(), out.ravel())
+        raise ValueError("internal: _matvec needs contiguous arrays")
+    _sparsetools.csr_matvec(W.shape[0], W.shape[1], W.indptr, W.indices, W.data, x, out)
 
 
 class Engine:
     """Stepping machinery of one model: the operator, built once, and
-    work buffers. `advance` is the whole step; `step` and `run` use it."""
+    work buffers. `advance` is the whole step; `step` and `run` use it.
+
+    Displacements are held as (2, N) arrays (x row, y row), so that each
+    coordinate is one contiguous vector for the sparse product.
+    """
 
     def __init__(self, model: PBDModel, broken: np.ndarray | None = None):
         case = model.case
@@ -112,17 +120,48 @@ class Engine:
         self.source = None
         if not self.dynamic:
             self._refill(None)
-        F = model.frame_matrix.tocsr()
-        self.F = F
+        self.F = model.frame_matrix.tocsr()
         self._leaders_cache: dict[tuple, tuple] = {}
-        self.n_regions = model.n_regions
+
+    def _distance_weights(self, u):
+        """Distance weights written straight into the operator's data, with
+        preallocated buffers (the unbroken distance-weighted hot path; same
+        numbers as `rules.fill`)."""
+        nbh = self.nbh
+        if not hasattr(self, "_gx"):
+            self._gx = np.empty(nbh.nnz)
+            self._gy = np.empty(nbh.nnz)
+            self._ex = np.ascontiguousarray(nbh.vector[:, 0])
+            self._ey = np.ascontiguousarray(nbh.vector[:, 1])
+            self._counts = np.diff(nbh.indptr)
+        gx, gy = self._gx, self._gy
+        np.take(u[0], nbh.indices, out=gx)
+        gx -= np.repeat(u[0, : self.nb], self._counts)
+        gx += self._ex
+        np.take(u[1], nbh.indices, out=gy)
+        gy -= np.repeat(u[1, : self.nb], self._counts)
+        gy += self._ey
+        np.hypot(gx, gy, out=gx)
+        rs = np.add.reduceat(gx, nbh.indptr[:-1])
+        if not (rs > 0).all():
+            self._refill(u)
+            return
+        np.multiply(gx, np.repeat(1.0 / rs, self._counts), out=self.data)
+        if not self.anchored:
+            src = np.empty((2, self.nb))
+            src[0] = np.add.reduceat(self.data * self._ex, nbh.indptr[:-1])
+            src[1] = np.add.reduceat(self.data * self._ey, nbh.indptr[:-1])
+            self.source = src
+        else:
+            self.source = None
 
     def _refill(self, u_int):
-        raw = rules.raw_weights(self.rule, self.nbh, u_int, self.broken, self.s)
-        self.source = rules.fill(
+        raw = rules.raw_weights(self.rule, self.nbh, None if u_int is None else u_int.T, self.broken, self.s)
+        src = rules.fill(
             self.nbh, self.lay, raw, self.anchored, self.data,
             self.broken if self.fracture is not None else None, self.s,
         )
+        self.source = None if src is None else np.ascontiguousarray(src.T)
 
     def leaders(self, t: int):
         """Indices and region of the sites leading at step t (cached per set)."""
@@ -131,28 +170,49 @@ class Engine:
         if hit is None:
             mask = self.model.leaders_at(t)
             idx = np.flatnonzero(mask)
-            hit = (idx, self.model.leader_region[idx])
+            reg = self.model.leader_region[idx]
+            # Leader regions are usually a few contiguous index ranges (grips,
+            # edge columns in x-major order): slices beat fancy indexing.
+            cut = np.flatnonzero((np.diff(idx) != 1) | (np.diff(reg) != 0)) + 1
+            starts = np.concatenate([[0], cut]) if len(idx) else np.zeros(0, int)
+            ends = np.concatenate([cut, [len(idx)]]) if len(idx) else np.zeros(0, int)
+            runs = [(int(idx[a]), int(idx[b - 1]) + 1, int(reg[a])) for a, b in zip(starts, ends)]
+            hit = (idx, reg, runs if len(runs) <= 32 else None)
             self._leaders_cache[key] = hit
         return hit
 
-    def advance(self, u: np.ndarray, out: np.ndarray, t: int, disp: np.ndarray | None = None) -> int:
-        """One step into step `t`: read displacements `u` (t-1), write `out` (t).
+    def _set_leaders(self, u, runs, lidx, values):
+        """u[:, leaders] = values, where values is (n_regions, 2) per region
+        (runs given) or (2, n_leaders) per site."""
+        if runs is not None:
+            for a, b, r in runs:
+                u[0, a:b] = values[r, 0]
+                u[1, a:b] = values[r, 1]
+        else:
+            u[:, lidx] = values
 
-        `u` is used as the intermediate configuration and restored before
+    def advance(self, u: np.ndarray, out: np.ndarray, t: int, disp: np.ndarray | None = None) -> int:
+        """One step into step `t`: read displacements `u` (2, N) at t-1,
+        write `out` (2, N) at t.
+
+        `u` serves as the intermediate configuration and is restored before
         return; `disp` (n_regions, 2) overrides the leaders' displacement.
         Returns the number of bonds broken at this step.
         """
         nb = self.nb
-        lidx, lreg = self.leaders(t)
+        lidx, lreg, runs = self.leaders(t)
         if disp is None:
-            disp = self.model.case.leader_displacements(t)
-        saved = u[lidx].copy()
-        u[lidx] = disp[lreg]  # 1. the intermediate configuration
+            disp = self._displacement(t)
+        if runs is not None:
+            saved = [(u[0, a:b].copy(), u[1, a:b].copy()) for a, b, _ in runs]
+        else:
+            saved = u[:, lidx].copy()
+        # 1. the intermediate configuration
+        self._set_leaders(u, runs, lidx, disp if runs is not None else disp[lreg].T)
         newly = 0
         if self.fracture is not None:
-            intact = ~self.broken
-            d = rules.bond_lengths(self.nbh, u)
-            hit = intact & (d > self.threshold)
+            d = rules.bond_lengths(self.nbh, u.T)
+            hit = ~self.broken & (d > self.threshold)
             if hit.any():
                 p = self.nbh.partner[hit]
                 self.broken |= hit
@@ -161,30 +221,49 @@ class Engine:
                 if not self.dynamic:
                     self._refill(None)
         if self.dynamic:
-            self._refill(u)
+            if self.fracture is None:
+                self._distance_weights(u)
+            else:
+                self._refill(u)
         # 2. all followers at once: out = W u_int + c
-        ob = out[:nb]
-        if self.source is None:
-            ob.fill(0.0)
-        else:
-            np.copyto(ob, self.source)
-        _matvecs(self.W, u, ob)
+        for c in (0, 1):
+            ob = out[c, :nb]
+            if self.source is None:
+                ob.fill(0.0)
+            else:
+                ob[:] = self.source[c]
+            _matvec(self.W, u[c], ob)
         if self.rule == "poisson":
             # overflow is reported as a ValueError by the caller's finiteness check
             with np.errstate(over="ignore", invalid="ignore"):
-                rules.poisson_coupling(self.model, ob, self.K)
-        ob[lidx] = u[lidx]
+                out[1, :nb] += self.K * self.model.da * out[0, :nb]
+        self._set_leaders(out, runs, lidx, disp if runs is not None else disp[lreg].T)
         # 3. the frame follows its assigned body sites
         if self.F.shape[0]:
-            of = out[nb:]
-            of.fill(0.0)
-            _matvecs(self.F, ob, of)
-        u[lidx] = saved
+            for c in (0, 1):
+                of = out[c, nb:]
+                of.fill(0.0)
+                _matvec(self.F, out[c, :nb], of)
+        if runs is not None:
+            for (a, b, _), (sx, sy) in zip(runs, saved):
+                u[0, a:b], u[1, a:b] = sx, sy
+        else:
+            u[:, lidx] = saved
         return newly
+
+    def _displacement(self, t: int) -> np.ndarray:
+        """The leaders' programs at step t; after the last move it is constant."""
+        case = self.model.case
+        tt = min(t, case.loading_steps + 1) if all(r.program.table is None for r in case.leaders) else t
+        if getattr(self, "_disp_t", None) != tt:
+            self._disp_val = case.leader_displacements(tt)
+            self._disp_t = tt
+        return self._disp_val
 
 
 def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(positions - model.reference, dtype=np.float64)
+    """Displacements as a (2, N) array."""
+    return np.ascontiguousarray((np.asarray(positions, dtype=np.float64) - model.reference).T)
 
 
 def step(model: PBDModel, state: State) -> State:
@@ -194,7 +273,7 @@ def step(model: PBDModel, state: State) -> State:
     u = _disp(model, state.positions)
     out = np.empty_like(u)
     eng.advance(u, out, state.t + 1)
-    return State(state.t + 1, model.reference + out, eng.broken.copy())
+    return State(state.t + 1, model.reference + out.T, eng.broken.copy())
 
 
 def _check_finite(model: PBDModel, u: np.ndarray, t: int) -> None:
@@ -251,7 +330,7 @@ def run(
     rec_steps, rec_pos, rec_pe1, rec_pe2, rec_broken = [], [], [], [], []
 
     def record(t, uu, pe2v):
-        x = model.reference + uu
+        x = model.reference + uu.T
         rec_steps.append(t)
         rec_pos.append(x)
         rec_pe1.append(_pe1(model, x, eng.broken))
@@ -275,10 +354,10 @@ def run(
         if tol is not None and t > loading:
             np.subtract(out, u, out=diff)
             np.square(diff, out=diff)
-            stop = bool(np.sqrt((diff[:, 0] + diff[:, 1]).max(initial=0.0)) < tol)
+            stop = bool(np.sqrt((diff[0] + diff[1]).max(initial=0.0)) < tol)
         if want or stop:
             _check_finite(model, out, t)
-            record(t, out, _pe2(model.reference + u, model.reference + out))
+            record(t, out, _pe2(u.T, out.T))
         u, out = out, u
         if stop:
             converged = True
@@ -297,7 +376,7 @@ def run(
     if rec_steps[-1] != t:
         record(t, u, np.zeros(model.n_sites))
     _check_finite(model, u, t)
-    final = State(t, model.reference + u, eng.broken.copy())
+    final = State(t, model.reference + u.T, eng.broken.copy())
     return Trajectory(
         steps=np.asarray(rec_steps, dtype=np.int64),
         positions=np.stack(rec_pos),

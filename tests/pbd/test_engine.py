@@ -56,6 +56,7 @@ CONFIGS = [
     dict(lattice=Lattice("square"), rule=_rule("poisson"), neighbours=Neighbours(second_shell=True)),
     dict(lattice=Lattice("centred_rectangular"), rule=_rule("barycentre", False), neighbours=Neighbours(k=5)),
     dict(lattice=Lattice("honeycomb"), rule=_rule("distance_weighted", False), fracture=Fracture(1.1, s=0.7)),
+    dict(lattice=Lattice("square"), rule=_rule("distance_weighted", False), neighbours=Neighbours(k=5)),
     dict(lattice=Lattice("oblique"), rule=_rule("poisson"), fracture=Fracture(1.3, s=1.0)),
     dict(
         lattice=Lattice("square"), rule=_rule("barycentre"), neighbours=Neighbours(second_shell=True),
