@@ -175,6 +175,18 @@ def astm_square(max_steps: int) -> None:
     print(f"  one Jacobi step from the LU fixed point moves it by {err_eq:.1e} (of d = {d})")
 
     ueq = _disp(m, x_eq)
+    x0 = m.reference[: m.n_body]
+    key = {(round(p[0], 6), round(p[1], 6)): i for i, p in enumerate(x0)}
+    my = np.array([key[(round(p[0], 6), round(30.0 - p[1], 6))] for p in x0])
+    xc = 0.5 * (x0[:, 0].min() + x0[:, 0].max())
+    mx = np.array([key.get((round(2 * xc - p[0], 6), round(p[1], 6)), -1) for p in x0])
+    ok = mx >= 0
+
+    def asymmetry(uu):
+        """Largest departure from the mirror x -> 2 xc - x (u_x + u_x' = d)."""
+        ub = uu[:, : m.n_body]
+        return np.abs(ub[0, ok] + ub[0, mx[ok]] - d).max()
+
     u = np.zeros((2, m.n_sites))
     out = np.empty_like(u)
     tol = max(1e-9 * d, 10 * err_eq)
@@ -185,37 +197,29 @@ def astm_square(max_steps: int) -> None:
         eng.advance(u, out, t)
         u, out = out, u
         if t in (150, 2650, 10000, 100000):
-            report[t] = np.abs(u - ueq).max()
+            report[t] = (np.abs(u - ueq).max(), asymmetry(u))
         if t > 150 and t % 100 == 0 and np.abs(u - ueq).max() < tol:
             reached = t
             break
     t_rel = time.perf_counter() - t0
-    for t, e in report.items():
-        print(f"  step {t:6d}: max |x - x_fixed| = {e:.3e} ({e / d:.1e} of d)")
+    for t, (e, a) in report.items():
+        print(f"  step {t:6d}: max |x - x_fixed| = {e:.3e} ({e / d:.1e} of d); mirror asymmetry {a:.3e}")
     if reached:
-        print(f"  relaxation reaches {tol:.1e} of the fixed point at step {reached} in {t_rel:.1f} s: equilibrium is {t_rel / t_eq:.0f}x faster")
+        print(
+            f"  relaxation reaches {tol:.1e} of the fixed point at step {reached} in {t_rel:.1f} s "
+            f"({t_rel / reached * 1e3:.3f} ms/step): equilibrium (LU) is {t_rel / t_eq:.0f}x faster"
+        )
     else:
-        rate = t_rel / max_steps
         e = np.abs(u - ueq).max()
         print(f"  relaxation: {max_steps} steps in {t_rel:.1f} s, still {e:.2e} away (tol {tol:.1e}); equilibrium is > {t_rel / t_eq:.0f}x faster")
-    # symmetry of the fixed point
-    x0 = m.reference[: m.n_body]
     ub = ueq[:, : m.n_body]
-    key = {(round(p[0], 6), round(p[1], 6)): i for i, p in enumerate(x0)}
-    my = np.array([key[(round(p[0], 6), round(30.0 - p[1], 6))] for p in x0])
-    print(f"  fixed point y-mirror asymmetry: u_x {np.abs(ub[0] - ub[0, my]).max():.1e}, u_y {np.abs(ub[1] + ub[1, my]).max():.1e}")
-    xc = 0.5 * (x0[:, 0].min() + x0[:, 0].max())
-    mx = np.array([key.get((round(2 * xc - p[0], 6), round(p[1], 6)), -1) for p in x0])
-    ok = mx >= 0
-    asym = np.abs(ub[0, ok] - (d - ub[0, mx[ok]])).max()
+    print(f"  fixed point y-mirror asymmetry (y -> 30 - y): u_x {np.abs(ub[0] - ub[0, my]).max():.1e}, u_y {np.abs(ub[1] + ub[1, my]).max():.1e}")
     print(
         f"  body sites x in [{x0[:, 0].min():g}, {x0[:, 0].max():g}] (shape length {shape.dim('L0'):.3f}); "
         f"left grip {np.unique(x0[m.leader_region[:m.n_body] == 0, 0]).size} columns, "
         f"right grip {np.unique(x0[m.leader_region[:m.n_body] == 1, 0]).size} columns"
     )
-    print(f"  fixed point x-mirror asymmetry about x = {xc:g}: max |u_x(x) + u_x(x') - d| = {asym:.3f} ({asym / d:.1e} of d), {ok.mean():.0%} of sites mirrored")
-    for t in (2650, 10000):
-        pass
+    print(f"  fixed point x-mirror asymmetry about x = {xc:g}: {asymmetry(ueq):.3f} ({asymmetry(ueq) / d:.1e} of d)")
 
 
 def main(argv=None):

@@ -6,12 +6,12 @@ paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
 """
 
 from .energy import pe1, pe2
-from .engine import Engine, State, Trajectory, equilibrium, initial_state, run, step
+from .engine import Engine, NumericalError, State, Trajectory, equilibrium, initial_state, run, step
 from .model import FOLLOWER, FRAME, LEADER, Neighbourhood, PBDModel, build_model
 
 __all__ = [
     "build_model", "PBDModel", "Neighbourhood", "LEADER", "FOLLOWER", "FRAME",
-    "State", "Trajectory", "Engine", "initial_state", "step", "run", "equilibrium",
+    "State", "Trajectory", "NumericalError", "Engine", "initial_state", "step", "run", "equilibrium",
     "pe1", "pe2", "write_run",
 ]
 

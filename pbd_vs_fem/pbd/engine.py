@@ -276,11 +276,20 @@ def step(model: PBDModel, state: State) -> State:
     return State(state.t + 1, model.reference + out.T, eng.broken.copy())
 
 
+class NumericalError(ValueError):
+    """The state became non-finite; `partial` holds the trajectory saved
+    up to the last finite step (or None)."""
+
+    def __init__(self, message: str, partial: "Trajectory | None" = None):
+        super().__init__(message)
+        self.partial = partial
+
+
 def _check_finite(model: PBDModel, u: np.ndarray, t: int) -> None:
     if not np.isfinite(u).all():
         rule = model.case.rule
         hint = f"a smaller rule.K than {rule.K!r}" if rule.name == "poisson" else "smaller leader displacements"
-        raise ValueError(f"positions became non-finite at step {t} (rule {rule.name!r}); accepted: {hint}")
+        raise NumericalError(f"positions became non-finite at step {t} (rule {rule.name!r}); accepted: {hint}")
 
 
 def run(
@@ -324,9 +333,6 @@ def run(
     eng = Engine(model, state.broken)
     u = _disp(model, state.positions)
     out = np.empty_like(u)
-    loading = case.loading_steps
-    check_every_step = case.rule.name == "poisson"
-
     rec_steps, rec_pos, rec_pe1, rec_pe2, rec_broken = [], [], [], [], []
 
     def record(t, uu, pe2v):
@@ -338,12 +344,52 @@ def run(
         rec_broken.append(int(np.unique(model.neighbours.pair[eng.broken]).size))
 
     record(t0, u, np.zeros(model.n_sites))
-    bar = None
     start = time.perf_counter()
-    converged = False
     last = t0 + steps
     t = t0
     diff = np.empty_like(u)
+
+    def partial():
+        return Trajectory(
+            steps=np.asarray(rec_steps, dtype=np.int64),
+            positions=np.stack(rec_pos),
+            pe1=np.stack(rec_pe1),
+            pe2=np.stack(rec_pe2),
+            broken=np.asarray(rec_broken, dtype=np.int64),
+            seconds=time.perf_counter() - start,
+            state=State(int(rec_steps[-1]), rec_pos[-1].copy(), eng.broken.copy()),
+        )
+
+    try:
+        t, u, converged = _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, record)
+    except NumericalError as err:
+        err.partial = partial()
+        raise
+    seconds = time.perf_counter() - start
+    if rec_steps[-1] != t:
+        record(t, u, np.zeros(model.n_sites))
+    final = State(t, model.reference + u.T, eng.broken.copy())
+    return Trajectory(
+        steps=np.asarray(rec_steps, dtype=np.int64),
+        positions=np.stack(rec_pos),
+        pe1=np.stack(rec_pe1),
+        pe2=np.stack(rec_pe2),
+        broken=np.asarray(rec_broken, dtype=np.int64),
+        seconds=seconds,
+        state=final,
+        converged=converged,
+    )
+
+
+def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, record):
+    """The stepping loop of `run`; returns (last step, its u, converged)."""
+    case = model.case
+    steps = last - t0
+    loading = case.loading_steps
+    check_every_step = case.rule.name == "poisson"
+    bar = None
+    converged = False
+    start = time.perf_counter()
     while t < last:
         t += 1
         eng.advance(u, out, t)
@@ -372,21 +418,8 @@ def run(
             bar.update(1)
     if bar is not None:
         bar.close()
-    seconds = time.perf_counter() - start
-    if rec_steps[-1] != t:
-        record(t, u, np.zeros(model.n_sites))
     _check_finite(model, u, t)
-    final = State(t, model.reference + u.T, eng.broken.copy())
-    return Trajectory(
-        steps=np.asarray(rec_steps, dtype=np.int64),
-        positions=np.stack(rec_pos),
-        pe1=np.stack(rec_pe1),
-        pe2=np.stack(rec_pe2),
-        broken=np.asarray(rec_broken, dtype=np.int64),
-        seconds=seconds,
-        state=final,
-        converged=converged,
-    )
+    return t, u, converged
 
 
 #: Above this many followers `equilibrium` switches from LU to an iterative solve.

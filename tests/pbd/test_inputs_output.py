@@ -109,6 +109,11 @@ def test_non_finite_state_names_the_step_and_suggests_a_smaller_K():
         run(build_model(c), every=None)
     msg = _one_line(err)
     assert "non-finite at step" in msg and "smaller rule.K" in msg
+    from pbd_vs_fem.pbd import NumericalError
+
+    assert isinstance(err.value, NumericalError)
+    part = err.value.partial
+    assert part.steps[0] == 0 and np.isfinite(part.positions).all()
 
 
 def test_equilibrium_refuses_nonlinear_rules_and_fracture():
