@@ -1,0 +1,463 @@
+"""Calibration: which continuum each lattice and rule choice is.
+
+The sweep runs lattice (all six) x neighbourhood (k = CN, k = CN - 1, the
+second shell) x rule (barycentre, distance-weighted, poisson over a range of
+K) x load (tension along x, tension along y, shear) on one standard
+specimen, and writes per row ν_gauge, ν_fit, the error left at ν_fit, the
+energy scale (total PE1 over FEM strain energy at E = 1 and ν_fit: the
+effective Young's modulus in PE1 units) and an anisotropy measure (the
+tension-x row against the tension-y row of the same configuration).
+
+The standard specimen is a square of side 24 lattice units. A square makes
+the x and y loads geometrically identical, so any x/y difference is the
+lattice's own anisotropy; 24 units leave a central gauge square (12 x 12)
+six units away from the leader bands, with a few hundred sites in it on
+every lattice, while one configuration (three loads, one PBD equilibrium
+and about 25 FEM solves each) stays near a second, so the full sweep runs
+in minutes on two cores. The leader bands are one lattice unit deep (at
+least one column of sites on every lattice), clamped (both components
+imposed, as the grips of the ASTM cases): tension moves the far band by 1 %
+of the side, shear moves the top band along x by 1 % of the side. Strains
+of 1 % keep the linear FEM model and the distance-weighted rule in their
+small-strain range.
+
+Each configuration is one task (its three loads share the model building
+and give the anisotropy). Tasks run over a process pool (or a Dask
+cluster); after each finished task the CSV is rewritten atomically, so an
+interrupted sweep resumes by skipping the configurations already written.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Iterable, Optional
+
+import numpy as np
+
+from ..case import COORDINATION, LATTICES, Case, FEMSettings, LeaderRegion, Lattice, Neighbours, Program, Rule
+from ..geometry import Box, Rectangle
+from ..io import write_text
+from . import engines
+from .energy import total_pe1
+from .fields import follower_field
+from .fit import fit_nu
+from .metrics import displacement_error, nu_gauge
+
+#: Side of the standard specimen (lattice units) and of the quick one.
+SPECIMEN_SIDE = 24.0
+QUICK_SIDE = 12.0
+#: Imposed strain of every load.
+STRAIN = 0.01
+#: Depth of the leader bands (lattice units).
+BAND = 1.0
+#: Poisson coefficients of the sweep.
+POISSON_K = (0.001, 0.003, 0.01, 0.03)
+NEIGHBOURHOODS = ("cn", "cn-1", "2nd-shell")
+LOADS = ("tension_x", "tension_y", "shear")
+#: Relaxation of the rules without exact equilibrium (distance-weighted):
+#: stop once the largest step of a site is below RELAX_TOL x displacement.
+RELAX_TOL = 1e-10
+RELAX_STEPS = 20_000
+#: FEM settings of the calibration (P2 on h = 1: the field error of the FEM
+#: side is far below the PBD-FEM differences being measured).
+FEM_ORDER, FEM_H = 2, 1.0
+#: The lattices of the sweep and their parameters (the catalogue's choices).
+LATTICE_PARAMS = {
+    "square": Lattice("square"),
+    "rectangular": Lattice("rectangular", a=1.0, b=1.5),
+    "centred_rectangular": Lattice("centred_rectangular", a=1.0, b=1.5),
+    "oblique": Lattice("oblique", a=1.0, b=1.2, angle=75.0),
+    "hexagonal": Lattice("hexagonal"),
+    "honeycomb": Lattice("honeycomb"),
+}
+
+COLUMNS = (
+    "lattice", "neighbourhood", "k", "second_shell", "rule", "K", "load",
+    "n_sites", "pbd_state", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "error_rms_at_fit",
+    "error_rms_nu0", "error_rms_nu03", "energy_scale", "anisotropy_nu", "anisotropy_energy",
+    "status", "seconds",
+)
+KEY = ("lattice", "neighbourhood", "rule", "K")
+
+
+@dataclass(frozen=True)
+class Config:
+    """One configuration of the sweep: lattice, neighbourhood, rule (and K)."""
+
+    lattice: str
+    neighbourhood: str
+    rule: str
+    K: float = 0.0
+
+    def __post_init__(self):
+        if self.lattice not in LATTICES:
+            raise ValueError(f"unknown lattice {self.lattice!r}; accepted: {', '.join(LATTICES)}")
+        if self.neighbourhood not in NEIGHBOURHOODS:
+            raise ValueError(f"unknown neighbourhood {self.neighbourhood!r}; accepted: {', '.join(NEIGHBOURHOODS)}")
+        if self.rule not in ("barycentre", "distance_weighted", "poisson"):
+            raise ValueError(f"unknown rule {self.rule!r}; accepted: barycentre, distance_weighted, poisson")
+
+    @property
+    def key(self) -> tuple:
+        return (self.lattice, self.neighbourhood, self.rule, f"{float(self.K):g}")
+
+    @property
+    def neighbours(self) -> Neighbours:
+        cn = COORDINATION[self.lattice]
+        if self.neighbourhood == "cn":
+            return Neighbours()
+        if self.neighbourhood == "cn-1":
+            return Neighbours(k=cn - 1)
+        return Neighbours(second_shell=True)
+
+
+@dataclass(frozen=True)
+class Specimen:
+    """The rectangle the sweep loads: its shape and the FEM settings."""
+
+    width: float = SPECIMEN_SIDE
+    height: float = SPECIMEN_SIDE
+    nu: float = 0.3
+    order: int = FEM_ORDER
+    h: float = FEM_H
+
+    @property
+    def gauge(self) -> Box:
+        w, h = self.width, self.height
+        return Box(0.25 * w, 0.75 * w, 0.25 * h, 0.75 * h)
+
+
+def sweep(quick: bool = False) -> tuple[Config, ...]:
+    """The configurations of the full (or quick) sweep, in table order."""
+    if quick:
+        return (
+            Config("square", "cn", "barycentre"),
+            Config("square", "cn", "poisson", 0.01),
+            Config("hexagonal", "cn", "barycentre"),
+            Config("hexagonal", "cn", "distance_weighted"),
+        )
+    out = []
+    for lat in LATTICES:
+        for nb in NEIGHBOURHOODS:
+            out.append(Config(lat, nb, "barycentre"))
+            out.append(Config(lat, nb, "distance_weighted"))
+            out += [Config(lat, nb, "poisson", K) for K in POISSON_K]
+    return tuple(out)
+
+
+def load_case(config: Config, load: str, specimen: Specimen) -> Case:
+    """The case of one configuration under one load on the specimen."""
+    if load not in LOADS:
+        raise ValueError(f"unknown load {load!r}; accepted: {', '.join(LOADS)}")
+    W, H = specimen.width, specimen.height
+    if load == "tension_x":
+        held, moved, d = Box(xmax=BAND), Box(xmin=W - BAND), (STRAIN * W, 0.0)
+    elif load == "tension_y":
+        held, moved, d = Box(ymax=BAND), Box(ymin=H - BAND), (0.0, STRAIN * H)
+    else:
+        held, moved, d = Box(ymax=BAND), Box(ymin=H - BAND), (STRAIN * H, 0.0)
+    relax = config.rule == "distance_weighted"
+    return Case(
+        name=f"calibration_{config.lattice}_{config.neighbourhood}_{config.rule}_{config.K:g}_{load}",
+        description=f"Calibration specimen {W:g} x {H:g}, {load}, strain {STRAIN:g}.",
+        shape=Rectangle(W, H),
+        lattice=LATTICE_PARAMS[config.lattice],
+        neighbours=config.neighbours,
+        rule=Rule(config.rule, K=config.K),
+        leaders=(
+            LeaderRegion("held", held),
+            LeaderRegion("moved", moved, Program(velocity=d, ramp_steps=1)),
+        ),
+        steps=RELAX_STEPS if relax else 1,
+        gauge=specimen.gauge,
+        relax_tol=RELAX_TOL * STRAIN * max(W, H) if relax else None,
+        fem=FEMSettings(nu=specimen.nu, order=specimen.order, h=specimen.h),
+    )
+
+
+def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
+    case = load_case(config, load, specimen)
+    P = engines.pbd()
+    model = P.build_model(case)
+    kind = np.asarray(model.kind)
+    ref = np.asarray(model.reference, dtype=float)
+    if engines.has_exact_equilibrium(case):
+        x = np.asarray(P.equilibrium(model), dtype=float)
+        state = "equilibrium"
+    else:
+        tr = P.run(model, every=None, progress=False)
+        x = np.asarray(tr.positions[-1], dtype=float)
+        state = "relaxed" if tr.converged else f"not converged after {int(tr.steps[-1])} steps"
+    sites = follower_field(ref, x, kind)
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    settings = engines.resolve_fem(case)
+    field = engines.FEMField(case, settings, sites.points)
+    err = field.error_function(sites.u, d, scale)
+    fit = fit_nu(err)
+    axis = 1 if load == "tension_y" else 0
+    nu_best = fit.nu if fit.identifiable else specimen.nu
+    u_fit = field.at(d, nu_best)
+    gauge_ok = load != "shear"
+    energy = float(total_pe1(P.pe1(model, x), kind)) / float(field.solution(d, nu_best).strain_energy)
+    return {
+        "n_sites": int(len(sites)),
+        "pbd_state": state,
+        "nu_gauge_pbd": nu_gauge(sites.points, sites.u, case.gauge, axis) if gauge_ok else float("nan"),
+        "nu_gauge_fem_at_fit": nu_gauge(sites.points, u_fit, case.gauge, axis) if gauge_ok else float("nan"),
+        "nu_fit": fit.nu,
+        "error_rms_at_fit": displacement_error(sites.u, u_fit, scale).rms,
+        "error_rms_nu0": err(0.0),
+        "error_rms_nu03": err(0.3),
+        "energy_scale": energy,
+    }
+
+
+def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
+    """The rows (one per load) of one configuration; failures become rows
+    with a status, not exceptions, so that one bad configuration (e.g. a
+    neighbourhood that leaves sites unconnected) does not stop a sweep."""
+    rows = []
+    for load in LOADS:
+        t0 = time.perf_counter()
+        row = {"lattice": config.lattice, "neighbourhood": config.neighbourhood,
+               "k": int(config.neighbours.k or COORDINATION[config.lattice]),
+               "second_shell": bool(config.neighbours.second_shell), "rule": config.rule,
+               "K": float(config.K), "load": load}
+        try:
+            row.update(_one_load(config, load, specimen))
+            row["status"] = "ok"
+        except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as e:
+            row["status"] = "failed: " + " ".join(str(e).split())[:160]
+        row["seconds"] = time.perf_counter() - t0
+        rows.append(row)
+    by = {r["load"]: r for r in rows}
+    tx, ty = by["tension_x"], by["tension_y"]
+    a_nu = tx.get("nu_fit", math.nan) - ty.get("nu_fit", math.nan)
+    ex, ey = tx.get("energy_scale", math.nan), ty.get("energy_scale", math.nan)
+    a_en = ex / ey - 1.0 if ey else math.nan
+    for r in rows:
+        r["anisotropy_nu"] = a_nu
+        r["anisotropy_energy"] = a_en
+    return rows
+
+
+# ---------------------------------------------------------------- files ---
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else repr(v)
+    return str(v)
+
+
+def rows_to_csv(rows: Iterable[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([_cell(r.get(c)) for c in COLUMNS])
+    return buf.getvalue()
+
+
+_NUMERIC = {"k", "K", "n_sites", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "error_rms_at_fit",
+            "error_rms_nu0", "error_rms_nu03", "energy_scale", "anisotropy_nu", "anisotropy_energy", "seconds"}
+
+
+def read_rows(path) -> list[dict]:
+    """Rows of a calibration.csv (numbers parsed; blank cells NaN)."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None or "lattice" not in reader.fieldnames:
+            raise ValueError(f"{path} is not a calibration table (no 'lattice' column)")
+        rows = []
+        for r in reader:
+            out = {}
+            for c in COLUMNS:
+                v = r.get(c, "")
+                if c in _NUMERIC:
+                    out[c] = float(v) if v not in ("", None) else math.nan
+                elif c == "second_shell":
+                    out[c] = v == "true"
+                else:
+                    out[c] = v
+            out["k"] = int(out["k"]) if math.isfinite(out["k"]) else out["k"]
+            rows.append(out)
+    return rows
+
+
+def row_key(r: dict) -> tuple:
+    return (r["lattice"], r["neighbourhood"], r["rule"], f"{float(r['K']):g}")
+
+
+def _order(rows: list[dict], configs) -> list[dict]:
+    rank = {c.key: i for i, c in enumerate(configs)}
+    return sorted(rows, key=lambda r: (rank.get(row_key(r), len(rank)), LOADS.index(r["load"]) if r["load"] in LOADS else 9))
+
+
+def _fmt(v, digits=3) -> str:
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "–"
+        v = v + 0.0  # no "-0"
+        return f"{v:.{digits}g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+    return str(v)
+
+
+def table_markdown(rows: list[dict]) -> str:
+    """The calibration table as Markdown."""
+    cols = ("lattice", "neighbourhood", "k", "rule", "K", "load", "nu_gauge_pbd", "nu_fit", "error_rms_at_fit",
+            "error_rms_nu0", "energy_scale", "anisotropy_nu", "anisotropy_energy", "status")
+    head = ("lattice", "neighbours", "k", "rule", "K", "load", "ν_gauge", "ν_fit", "error at ν_fit",
+            "error at ν = 0", "energy scale", "Δν x−y", "E_x/E_y − 1", "status")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        lines.append("| " + " | ".join(_fmt(r.get(c)) if c != "K" or r["rule"] == "poisson" else "" for c in cols) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def calibration_markdown(rows: list[dict], specimen: Specimen, seconds: Optional[float] = None) -> str:
+    from .patterns import patterns_markdown
+
+    head = (
+        f"# Calibration: lattice x neighbourhood x rule x load\n\n"
+        f"Specimen: {specimen.width:g} x {specimen.height:g} lattice units, leader bands {BAND:g} deep, "
+        f"strain {STRAIN:g}; gauge section the central half in x and y; FEM linear P{specimen.order}, "
+        f"h = {specimen.h:g}, plane stress. Errors are RMS over the followers divided by the imposed "
+        f"displacement; the energy scale is total PE1 over the FEM strain energy at E = 1 and ν_fit.\n\n"
+    )
+    if seconds is not None:
+        head += f"{len(rows)} rows, {seconds:.0f} s.\n\n"
+    return head + "## Patterns\n\n" + patterns_markdown(rows) + "\n## Table\n\n" + table_markdown(rows)
+
+
+# ---------------------------------------------------------------- sweep ---
+def _specimen_from(base: Optional[Case], quick: bool) -> Specimen:
+    if base is None:
+        s = QUICK_SIDE if quick else SPECIMEN_SIDE
+        return Specimen(s, s)
+    x0, y0, x1, y1 = base.shape.bounds
+    if not isinstance(base.shape, Rectangle):
+        raise ValueError(
+            f"calibration needs a rectangular specimen; case {base.name!r} has a {type(base.shape).__name__}; "
+            "accepted: a case whose shape is a rectangle"
+        )
+    return Specimen(float(x1 - x0), float(y1 - y0), nu=base.fem.nu, order=base.fem.order, h=base.fem.h)
+
+
+def _executor_results(tasks, jobs, scheduler):
+    """Yield (config, rows) as tasks finish, on processes or a Dask cluster."""
+    if scheduler:
+        try:
+            from distributed import Client, as_completed
+        except ImportError:  # pragma: no cover
+            raise ValueError("--scheduler needs dask.distributed; accepted: pip install 'pbd-vs-fem[dask]'") from None
+        try:
+            client = Client(scheduler, timeout="10s", set_as_default=False)
+        except (OSError, TimeoutError) as e:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r} ({e}); accepted: a running scheduler's address") from None
+        try:
+            futs = {client.submit(run_config, c, s, pure=False): c for c, s in tasks}
+            for f in as_completed(futs):
+                yield futs[f], f.result()
+        finally:
+            client.close()
+        return
+    if jobs == 1:
+        for c, s in tasks:
+            yield c, run_config(c, s)
+        return
+    from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+        futs = {ex.submit(run_config, c, s): c for c, s in tasks}
+        try:
+            for f in cf_completed(futs):
+                yield futs[f], f.result()
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    rows: tuple
+    csv_path: Path
+    md_path: Path
+    computed: int
+    skipped: int
+    seconds: float
+
+
+def calibrate(out, *, quick: bool = False, base_case: Optional[Case] = None, jobs: Optional[int] = None,
+              scheduler: Optional[str] = None, configs=None, progress: bool = True) -> CalibrationResult:
+    """Run (or resume) the sweep into `out`/calibration.csv and calibration.md.
+
+    Parameters
+    ----------
+    quick : a tiny sweep on a 12 x 12 specimen
+    base_case : take the specimen (a rectangle) and FEM settings from this case
+    jobs : worker processes (default: all cores); 1 runs in this process
+    scheduler : address of a Dask distributed scheduler to run the tasks on
+    configs : the configurations (default `sweep(quick)`)
+    """
+    out = Path(out)
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+    specimen = _specimen_from(base_case, quick)
+    configs = tuple(sweep(quick) if configs is None else configs)
+    csv_path, md_path = out / "calibration.csv", out / "calibration.md"
+    rows = [r for r in read_rows(csv_path)]
+    done = {}
+    for r in rows:
+        done.setdefault(row_key(r), set()).add(r["load"])
+    complete = {k for k, v in done.items() if set(LOADS) <= v}
+    rows = [r for r in rows if row_key(r) in complete]  # drop partial configurations
+    todo = [c for c in configs if c.key not in complete]
+    jobs = jobs or os.cpu_count() or 1
+    t0 = time.perf_counter()
+    bar = None
+    if progress and todo:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(configs), initial=len(configs) - len(todo), desc="calibration", unit="config")
+    try:
+        for _, new in _executor_results([(c, specimen) for c in todo], jobs, scheduler):
+            rows += new
+            rows = _order(rows, configs)
+            write_text(csv_path, rows_to_csv(rows))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = _order(rows, configs)
+    write_text(csv_path, rows_to_csv(rows))
+    seconds = time.perf_counter() - t0
+    write_text(md_path, calibration_markdown(rows, specimen))
+    return CalibrationResult(tuple(rows), csv_path, md_path, len(todo), len(configs) - len(todo), seconds)
+
+
+def calibrate_cli(out, *, quick=False, base_case=None, jobs=None, scheduler=None) -> str:
+    """`pbd-vs-fem calibrate`: run the sweep, return a short summary."""
+    res = calibrate(out, quick=quick, base_case=base_case, jobs=jobs, scheduler=scheduler)
+    from .patterns import patterns_text
+
+    return (
+        f"calibration: {len(res.rows)} rows ({res.computed} configurations computed, {res.skipped} already written) "
+        f"in {res.seconds:.1f} s\n" + patterns_text(res.rows) + f"\nwrote {res.csv_path} and {res.md_path}"
+    )

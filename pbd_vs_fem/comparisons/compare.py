@@ -1,0 +1,362 @@
+"""Comparison of one case: the PBD model against FEM on the same geometry.
+
+`compare_case` runs both engines and measures, on the follower sites:
+
+- the displacement error against FEM at the given ν (RMS, max, per
+  component), normalised by the largest leader displacement;
+- ν_gauge of both fields (the same least-squares estimator);
+- ν_fit, the ν whose FEM field is closest, the error left there, and the
+  error curve around it;
+- the energy scale, total PE1 against FEM strain energy (E = 1) at each
+  load level of the history, and how constant the ratio stays;
+- the lag of the relaxation: each saved step against the quasi-static FEM
+  solution, and against the PBD equilibrium at the same load.
+
+The PBD state compared is the exact equilibrium for the linear rules
+without fracture, otherwise the final step of the run. A fractured body is
+not a continuum; its comparison is reported, and flagged, not hidden.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..case import Case
+from ..io import write_json, write_text
+from . import engines
+from .energy import EnergyScale, energy_scale, total_pe1
+from .fields import SiteField, follower_field, follower_history, follower_mask
+from .fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
+from .history import LagCurve, lag_curve
+from .metrics import displacement_error, nu_gauge
+
+#: Target number of saved steps along the run for the lag curve.
+LAG_POINTS = 50
+#: FEM strain energies (E = 1) below this times d^2 count as none (a rigid
+#: motion of the body), d the largest leader displacement.
+ENERGY_FLOOR = 1e-10
+#: Coarse ν scan of the neo-Hookean fit (each point is a Newton solve).
+NU_SCAN_NEOHOOKEAN = (-0.6, -0.2, 0.2, 0.45)
+
+
+@dataclass(frozen=True, eq=False)
+class Comparison:
+    """Everything `compare_case` measured, with the arrays the figures need.
+
+    `sites` holds the followers' reference positions and PBD displacements;
+    `u_fem` and `u_fem_fit` the FEM field there at ν and at ν_fit;
+    `reference`, `kind`, `positions` the whole PBD configuration compared;
+    `fem` the FEM solution at ν; `metrics` the flat dict of metrics.json.
+    """
+
+    case: Case
+    settings: engines.FEMSettings
+    sites: SiteField
+    u_fem: np.ndarray
+    u_fem_fit: np.ndarray
+    reference: np.ndarray
+    kind: np.ndarray
+    positions: np.ndarray
+    fem: object
+    fit: NuFit
+    energy: EnergyScale
+    lag: Optional[LagCurve]
+    metrics: dict
+
+
+def loading_axis(case: Case) -> int:
+    """0 if the largest leader displacement is along x, 1 if along y."""
+    d = case.leader_displacements(np.arange(case.steps + 1))
+    i = np.unravel_index(np.argmax(np.abs(d)), d.shape)
+    return int(i[-1])
+
+
+def _lag_steps(case: Case, every: Optional[int]) -> tuple[int, set]:
+    every = every or max(1, case.steps // LAG_POINTS)
+    extra = set(case.saved_steps) | {case.loading_steps}
+    return every, {s for s in extra if 0 < s <= case.steps}
+
+
+def _nan_to_none(v):
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v
+
+
+def compare_case(
+    case: Case,
+    *,
+    model: Optional[str] = None,
+    nu: Optional[float] = None,
+    order: Optional[int] = None,
+    h: Optional[float] = None,
+    plane: Optional[str] = None,
+    lag: bool = True,
+    lag_every: Optional[int] = None,
+    fit_scan=None,
+) -> Comparison:
+    """Compare the PBD model of `case` with FEM; see the module docstring.
+
+    Parameters
+    ----------
+    model, nu, order, h, plane : FEM settings; None keeps the case's.
+    lag : run the PBD relaxation for the lag curve (needed anyway, and
+        always done, when the case has no exact equilibrium).
+    lag_every : save every this many steps for the lag curve (default: about
+        `LAG_POINTS` along the run, plus the figure's steps and the end of
+        loading).
+    fit_scan : the coarse ν scan of the fit (default `fit.NU_SCAN`, or
+        `NU_SCAN_NEOHOOKEAN` for the neo-Hookean model).
+    """
+    settings = engines.resolve_fem(case, model, nu, order, h, plane)
+    P = engines.pbd()
+    t0 = time.perf_counter()
+    model_ = P.build_model(case)
+    build_seconds = time.perf_counter() - t0
+    kind = np.asarray(model_.kind)
+    reference = np.asarray(model_.reference, dtype=float)
+    if not follower_mask(kind).any():
+        raise ValueError(f"case {case.name!r} has no follower sites to compare; accepted: a case whose leaders leave followers")
+    d_final = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    if not scale > 0:
+        raise ValueError(f"case {case.name!r}: the leaders never move, so there is nothing to compare")
+    exact = engines.has_exact_equilibrium(case)
+
+    traj = None
+    if lag or not exact:
+        every, extra = _lag_steps(case, lag_every)
+        traj = P.run(model_, steps=case.steps, every=every, progress=False, save_steps=sorted(extra))
+    if exact:
+        t0 = time.perf_counter()
+        positions = np.asarray(P.equilibrium(model_), dtype=float)
+        pbd_seconds = build_seconds + time.perf_counter() - t0
+        state_name = "exact equilibrium"
+    else:
+        positions = np.asarray(traj.positions[-1], dtype=float)
+        pbd_seconds = build_seconds + float(traj.seconds)
+        state_name = f"final step {int(traj.steps[-1])} of the relaxation"
+    sites = follower_field(reference, positions, kind)
+
+    field = engines.FEMField(case, settings, sites.points)
+    u_fem = field.at(d_final)
+    fem_sol = field.solution(d_final)
+    fem_seconds = field.seconds
+    err = displacement_error(sites.u, u_fem, scale)
+
+    axis = loading_axis(case)
+    nu_pbd = nu_gauge(sites.points, sites.u, case.gauge, axis)
+    nu_fem = nu_gauge(sites.points, u_fem, case.gauge, axis)
+
+    scan = fit_scan if fit_scan is not None else (NU_SCAN if settings.model == "linear" else NU_SCAN_NEOHOOKEAN)
+    t0 = time.perf_counter()
+    fit = fit_nu(field.error_function(sites.u, d_final, scale), scan=scan,
+                 xatol=1e-4 if settings.model == "linear" else 2e-3)
+    fit_seconds = time.perf_counter() - t0
+    nu_best = fit.nu if fit.identifiable else settings.nu  # a flat curve: every ν is as good
+    u_fit = field.at(d_final, nu_best)
+    err_fit = displacement_error(sites.u, u_fit, scale)
+    nu_fit_gauge = nu_gauge(sites.points, u_fit, case.gauge, axis)
+
+    # Load history: the saved steps with distinct leader displacement.
+    lag_result = None
+    energy_states = "equilibrium" if exact else "trajectory"
+    if traj is not None:
+        steps = np.asarray(traj.steps)
+        D = case.leader_displacements(steps)  # (S, n_regions, 2)
+        u_hist = follower_history(reference, traj.positions, kind)
+        u_q = np.stack([field.at(D[i]) for i in range(len(steps))])
+        u_eq = None
+        eq_cache: dict[tuple, np.ndarray] = {}
+        if exact:
+            u_eq = np.empty_like(u_hist)
+            for i in range(len(steps)):
+                key = tuple(np.round(D[i].ravel(), 12))
+                if key not in eq_cache:
+                    eq_cache[key] = np.asarray(P.equilibrium(model_, D[i]), dtype=float)
+                u_eq[i] = follower_field(reference, eq_cache[key], kind).u
+        lag_result = lag_curve(
+            steps, np.abs(D).max(axis=(1, 2)), u_hist, u_q, scale,
+            u_equilibrium=u_eq, end_error_rms=err.rms,
+        )
+        # Energy: one point per distinct load level (PBD equilibrium or saved state).
+        levels, pe, we = [], [], []
+        seen = set()
+        for i in range(len(steps)):
+            key = tuple(np.round(D[i].ravel(), 12))
+            if exact:
+                if key in seen:
+                    continue
+                seen.add(key)
+                x = eq_cache[key]
+                p1 = P.pe1(model_, x)
+            else:
+                p1 = traj.pe1[i]
+            levels.append(int(steps[i]))
+            pe.append(float(total_pe1(p1, kind)))
+            we.append(float(field.solution(D[i], nu_best).strain_energy))
+        energy = energy_scale(np.array(levels), np.array(pe), np.array(we), floor=ENERGY_FLOOR * scale**2)
+    else:
+        p1 = P.pe1(model_, positions)
+        energy = energy_scale(
+            np.array([case.steps]), np.array([float(total_pe1(p1, kind))]),
+            np.array([float(field.solution(d_final, nu_best).strain_energy)]),
+            floor=ENERGY_FLOOR * scale**2,
+        )
+
+    broken = int(traj.broken[-1]) if (traj is not None and not exact) else 0
+    metrics = {
+        "case": case.name,
+        "n_sites": int(len(sites)),
+        "n_sites_total": int(len(kind)),
+        "fem_model": settings.model,
+        "fem_dofs": int(fem_sol.n_dofs),
+        "fem_order": settings.order,
+        "fem_h": settings.h,
+        "fem_plane": settings.plane,
+        "nu": settings.nu,
+        "pbd_state": state_name,
+        "pbd_step": int(case.steps),
+        "error_rms": err.rms,
+        "error_max": err.max,
+        "error_rms_x": err.rms_x,
+        "error_rms_y": err.rms_y,
+        "error_max_x": err.max_x,
+        "error_max_y": err.max_y,
+        "displacement_scale": float(scale),
+        "loading_axis": "xy"[axis],
+        "nu_gauge_pbd": nu_pbd,
+        "nu_gauge_fem": nu_fem,
+        "nu_gauge_fem_at_fit": nu_fit_gauge,
+        "nu_fit": fit.nu,
+        "error_rms_at_fit": err_fit.rms,
+        "error_max_at_fit": err_fit.max,
+        "error_rms_x_at_fit": err_fit.rms_x,
+        "error_rms_y_at_fit": err_fit.rms_y,
+        "nu_fit_evaluations": fit.evaluations,
+        "nu_fit_converged": fit.converged,
+        "nu_fit_identifiable": fit.identifiable,
+        "nu_fit_at_bound": bool(fit.identifiable and min(abs(fit.nu - b) for b in NU_BOUNDS) < 1e-3),
+        "nu_fit_curve_nu": [float(v) for v in fit.curve_nu],
+        "nu_fit_curve_error": [float(v) for v in fit.curve_error],
+        "energy_ratio_mean": energy.mean,
+        "energy_ratio_spread": energy.spread,
+        "energy_ratio_final": float(energy.ratio[-1]) if len(energy.ratio) else float("nan"),
+        "energy_ratio_steps": [int(s) for s in energy.steps],
+        "energy_ratio": [float(v) for v in energy.ratio],
+        "energy_states": energy_states,
+        "energy_nu": nu_best,
+        "fractured": bool(broken > 0),
+        "broken_bonds": broken,
+        "pbd_seconds": float(pbd_seconds),
+        "pbd_run_seconds": float(traj.seconds) if traj is not None else None,
+        "fem_seconds": float(fem_seconds),
+        "fit_seconds": float(fit_seconds),
+    }
+    if broken:
+        metrics["note"] = (
+            f"the PBD body is fractured ({broken} broken bonds): it is not a continuum, and the "
+            "FEM comparison measures how far the pieces are from the intact continuum"
+        )
+    if lag_result is not None:
+        metrics.update(lag_result.summary())
+    metrics = {k: _nan_to_none(v) for k, v in metrics.items()}
+    return Comparison(
+        case=case, settings=settings, sites=sites, u_fem=u_fem, u_fem_fit=u_fit,
+        reference=reference, kind=kind, positions=positions, fem=fem_sol, fit=fit,
+        energy=energy, lag=lag_result, metrics=metrics,
+    )
+
+
+# ------------------------------------------------------------- tables ---
+def _fmt(v) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, float):
+        return f"{v + 0.0:.4g}"  # no "-0"
+    return str(v)
+
+
+#: The rows of the short table: (label, metrics key).
+TABLE_ROWS = (
+    ("case", "case"),
+    ("PBD state", "pbd_state"),
+    ("follower sites", "n_sites"),
+    ("FEM model", "fem_model"),
+    ("FEM DOFs", "fem_dofs"),
+    ("nu (FEM)", "nu"),
+    ("error RMS / d", "error_rms"),
+    ("error max / d", "error_max"),
+    ("nu_gauge PBD", "nu_gauge_pbd"),
+    ("nu_gauge FEM", "nu_gauge_fem"),
+    ("nu_fit", "nu_fit"),
+    ("error RMS at nu_fit / d", "error_rms_at_fit"),
+    ("energy ratio PE1 / W (E = 1)", "energy_ratio_mean"),
+    ("energy ratio spread", "energy_ratio_spread"),
+    ("fractured", "fractured"),
+    ("PBD seconds", "pbd_seconds"),
+    ("FEM seconds", "fem_seconds"),
+)
+
+
+def table_rows(metrics: dict) -> list[tuple[str, str]]:
+    """(label, formatted value) pairs of the short table."""
+    return [(label, _fmt(metrics.get(key))) for label, key in TABLE_ROWS]
+
+
+def table_text(metrics: dict) -> str:
+    rows = table_rows(metrics)
+    w = max(len(r[0]) for r in rows)
+    return "\n".join(f"{a:<{w}}  {b}" for a, b in rows)
+
+
+def table_markdown(metrics: dict) -> str:
+    lines = ["| quantity | value |", "|---|---|"]
+    lines += [f"| {a} | {b} |" for a, b in table_rows(metrics)]
+    return "\n".join(lines) + "\n"
+
+
+def table_csv(metrics: dict) -> str:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["quantity", "key", "value"])
+    for label, key in TABLE_ROWS:
+        v = metrics.get(key)
+        w.writerow([label, key, "" if v is None else v])
+    return buf.getvalue()
+
+
+def write_comparison(comp: Comparison, out, figures: bool = True) -> list[Path]:
+    """Write metrics.json, comparison.csv, comparison.md and the figures to `out`."""
+    out = Path(out)
+    files = [
+        write_json(out / "metrics.json", comp.metrics),
+        write_text(out / "comparison.csv", table_csv(comp.metrics)),
+        write_text(out / "comparison.md", f"# {comp.case.name}: PBD against FEM\n\n" + table_markdown(comp.metrics)),
+    ]
+    if figures:
+        from .plots import comparison_figures
+
+        files += comparison_figures(comp, out)
+    return files
+
+
+def compare_case_cli(case: Case, out, *, model=None, nu=None, order=None, h=None, plane=None) -> str:
+    """`pbd-vs-fem compare`: compare, write the files, return the short table."""
+    t0 = time.perf_counter()
+    comp = compare_case(case, model=model, nu=nu, order=order, h=h, plane=plane)
+    files = write_comparison(comp, out)
+    text = table_text(comp.metrics)
+    return text + f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"

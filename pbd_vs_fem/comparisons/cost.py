@@ -1,0 +1,128 @@
+"""Cost of PBD against FEM at equal accuracy.
+
+The paper claims its PBD is cheaper than FE analysis. Cost only compares
+at equal accuracy, and each method's accuracy is measured against its own
+converged answer on the same case:
+
+- PBD, the paper's way: Jacobi relaxation from the reference state; its
+  error at step t is the RMS distance of the followers from the exact
+  fixed point (the state infinitely many steps would reach). The exact
+  fixed point itself, solved directly, is the other PBD option.
+- FEM: the RMS distance, at the same follower sites, of the solution on a
+  mesh of size h from a reference solution (P2 on a finer mesh).
+
+Both errors are divided by the largest leader displacement. For each
+tolerance the table gives the cheapest time each method needs to get
+within it; the smallest tolerances are those the two models' own
+disagreement makes relevant (the error left at ν_fit).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..case import Case
+from . import engines
+from .fields import follower_field, follower_history
+
+
+@dataclass(frozen=True)
+class RelaxationCost:
+    """Distance to the fixed point along a relaxation: `steps` (S,),
+    `distance_rms` (S,) (/ d), `seconds_per_step`, `equilibrium_seconds`
+    (build + direct solve)."""
+
+    steps: np.ndarray
+    distance_rms: np.ndarray
+    seconds_per_step: float
+    equilibrium_seconds: float
+
+    def seconds_to(self, tol: float) -> float:
+        """Time to first get within `tol` (NaN if the run never did)."""
+        hit = np.flatnonzero(self.distance_rms <= tol)
+        return float(self.steps[hit[0]] * self.seconds_per_step) if len(hit) else float("nan")
+
+    def steps_to(self, tol: float) -> float:
+        hit = np.flatnonzero(self.distance_rms <= tol)
+        return float(self.steps[hit[0]]) if len(hit) else float("nan")
+
+
+@dataclass(frozen=True)
+class FEMCost:
+    """FEM runs: `order` (R,), `h` (R,), `dofs` (R,), `seconds` (R,) (mesh,
+    assembly, solve and evaluation at the sites), `error_rms` (R,) against
+    the reference (P2 at `reference_h`)."""
+
+    order: np.ndarray
+    h: np.ndarray
+    dofs: np.ndarray
+    seconds: np.ndarray
+    error_rms: np.ndarray
+    reference_h: float
+
+    def seconds_to(self, tol: float) -> tuple[float, str]:
+        ok = np.flatnonzero(self.error_rms <= tol)
+        if not len(ok):
+            return float("nan"), "none"
+        i = ok[np.argmin(self.seconds[ok])]
+        return float(self.seconds[i]), f"P{int(self.order[i])} h = {self.h[i]:g}"
+
+
+def relaxation_cost(case: Case, *, max_steps: int, every: int) -> RelaxationCost:
+    """Run the case's PBD relaxation for `max_steps` and measure its
+    distance to the exact equilibrium every `every` steps."""
+    if not engines.has_exact_equilibrium(case):
+        raise ValueError(f"case {case.name!r} has no exact equilibrium (rule {case.rule.name!r}, "
+                         f"fracture {case.fracture is not None}); accepted: barycentre or poisson without fracture")
+    P = engines.pbd()
+    t0 = time.perf_counter()
+    model = P.build_model(case)
+    x_eq = np.asarray(P.equilibrium(model), dtype=float)
+    eq_seconds = time.perf_counter() - t0
+    # the leaders stay at their final displacement from case.steps on
+    tr = P.run(model, steps=max_steps, every=every, progress=False)
+    ref, kind = np.asarray(model.reference), np.asarray(model.kind)
+    u = follower_history(ref, tr.positions, kind)
+    ue = follower_field(ref, x_eq, kind).u
+    dist = np.sqrt(np.mean(np.sum((u - ue) ** 2, axis=2), axis=1)) / case.max_leader_displacement()
+    return RelaxationCost(np.asarray(tr.steps), dist, float(tr.seconds) / max(int(tr.steps[-1]), 1), eq_seconds)
+
+
+def fem_cost(case: Case, points: np.ndarray, *, nu: float, runs=((1, 4.0), (1, 2.0), (1, 1.0), (2, 4.0), (2, 2.0), (2, 1.0)),
+             reference_h: float = 0.5) -> FEMCost:
+    """Time and error (against P2 at `reference_h`) of linear FEM runs
+    ``(order, h)`` at `points`. Each time is one cold run: meshing,
+    assembly, factorisation, solve and evaluation."""
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    ref = engines.fem_solve_case(case, model="linear", nu=nu, order=2, h=reference_h).displacement_at(points)
+    rows = []
+    for order, h in runs:
+        t0 = time.perf_counter()
+        sol = engines.fem_solve_case(case, model="linear", nu=nu, order=order, h=h, leader_displacements=d)
+        u = sol.displacement_at(points)
+        sec = time.perf_counter() - t0
+        e = float(np.sqrt(np.mean(np.sum((u - ref) ** 2, axis=1))) / scale)
+        rows.append((order, h, sol.n_dofs, sec, e))
+    a = np.array(rows, dtype=float)
+    return FEMCost(a[:, 0].astype(int), a[:, 1], a[:, 2].astype(int), a[:, 3], a[:, 4], reference_h)
+
+
+def cost_table(relax: RelaxationCost, fem: FEMCost, tolerances) -> list[dict]:
+    """Rows: tolerance, PBD relaxation steps and seconds, PBD direct seconds,
+    cheapest FEM run and its seconds."""
+    out = []
+    for tol in tolerances:
+        fs, which = fem.seconds_to(tol)
+        out.append({
+            "tolerance": float(tol),
+            "pbd_relaxation_steps": relax.steps_to(tol),
+            "pbd_relaxation_seconds": relax.seconds_to(tol),
+            "pbd_equilibrium_seconds": relax.equilibrium_seconds,
+            "fem_run": which,
+            "fem_seconds": fs,
+        })
+    return out

@@ -1,0 +1,148 @@
+"""The two engines, as the comparison layer uses them.
+
+`comparisons` is the only package that imports both `pbd_vs_fem.pbd` and
+`pbd_vs_fem.fem`; every call into them goes through this module, so that a
+change of either engine's API is absorbed in one place.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..case import Case
+
+
+def pbd():
+    """The PBD engine package."""
+    from .. import pbd as _pbd
+
+    return _pbd
+
+
+def _fem_problem():
+    try:
+        from ..fem import problem as _p
+    except ImportError:  # pragma: no cover - the package re-exports it
+        from .. import fem as _p
+    return _p
+
+
+def fem_solve_case(case: Case, **kw):
+    """`pbd_vs_fem.fem.solve_case`."""
+    return _fem_problem().solve_case(case, **kw)
+
+
+def fem_linear_solver(case: Case, *, nu: float, order: int, h: float, plane: str):
+    """`pbd_vs_fem.fem.LinearCaseSolver` (assembled and factorised once)."""
+    return _fem_problem().LinearCaseSolver(case, nu=nu, order=order, h=h, plane=plane)
+
+
+def has_exact_equilibrium(case: Case) -> bool:
+    """Whether the PBD engine solves the relaxed state of `case` directly:
+    the linear rules (barycentre, poisson) without fracture."""
+    return case.fracture is None and case.rule.name in ("barycentre", "poisson")
+
+
+@dataclass(frozen=True)
+class FEMSettings:
+    """Resolved FEM settings of one comparison."""
+
+    model: str
+    nu: float
+    order: int
+    h: float
+    plane: str
+
+
+def resolve_fem(case: Case, model=None, nu=None, order=None, h=None, plane=None) -> FEMSettings:
+    """The case's FEM settings with the given overrides (None keeps the case's)."""
+    f = case.fem
+    s = FEMSettings(
+        model=f.model if model is None else model,
+        nu=float(f.nu if nu is None else nu),
+        order=int(f.order if order is None else order),
+        h=float(f.h if h is None else h),
+        plane=f.plane if plane is None else plane,
+    )
+    if s.model not in ("linear", "neo-hookean"):
+        raise ValueError(f"unknown FEM model {s.model!r}; accepted: linear, neo-hookean")
+    if not (-1.0 < s.nu < 1.0):
+        raise ValueError(f"nu must be in (-1, 1), got {s.nu!r}")
+    if s.order not in (1, 2):
+        raise ValueError(f"FEM order must be 1 or 2, got {s.order!r}")
+    if not (s.h > 0 and np.isfinite(s.h)):
+        raise ValueError(f"FEM mesh size h must be a positive number, got {s.h!r}")
+    if s.plane not in ("stress", "strain"):
+        raise ValueError(f"unknown plane {s.plane!r}; accepted: stress, strain")
+    if s.plane == "strain" and not s.nu < 0.5:
+        raise ValueError(f"nu = {s.nu!r} needs plane stress; accepted for plane strain: nu in (-1, 0.5)")
+    return s
+
+
+class FEMField:
+    """FEM displacement at fixed points as a function of leader displacement
+    (and, for the linear model, of ν), with solves cached.
+
+    Linear: one `LinearCaseSolver` per ν (its solve is a superposition of
+    unit solutions, so every load of a history is cheap). Neo-Hookean: one
+    Newton solve per distinct (ν, load).
+    """
+
+    def __init__(self, case: Case, settings: FEMSettings, points: np.ndarray):
+        self.case, self.settings = case, settings
+        self.points = np.asarray(points, dtype=float)
+        self._solvers: dict[float, object] = {}
+        self._solutions: dict[tuple, object] = {}
+        self._fields: dict[tuple, np.ndarray] = {}
+        self.seconds = 0.0  # total FEM time spent (setup, solves, interpolation)
+
+    def _key(self, nu, d) -> tuple:
+        return (float(nu),) + tuple(np.round(np.asarray(d, dtype=float).ravel(), 12))
+
+    def solution(self, d, nu: Optional[float] = None):
+        """The FEM solution at leader displacements `d` (n_regions, 2)."""
+        s = self.settings
+        nu = s.nu if nu is None else float(nu)
+        key = self._key(nu, d)
+        if key in self._solutions:
+            return self._solutions[key]
+        t0 = time.perf_counter()
+        if s.model == "linear":
+            if nu not in self._solvers:
+                self._solvers[nu] = fem_linear_solver(self.case, nu=nu, order=s.order, h=s.h, plane=s.plane)
+            sol = self._solvers[nu].solve(np.asarray(d, dtype=float))
+        else:
+            sol = fem_solve_case(
+                self.case, model=s.model, nu=nu, order=s.order, h=s.h, plane=s.plane,
+                leader_displacements=np.asarray(d, dtype=float),
+            )
+        self.seconds += time.perf_counter() - t0
+        if len(self._solutions) > 64:
+            self._solutions.clear()
+        self._solutions[key] = sol
+        return sol
+
+    def at(self, d, nu: Optional[float] = None) -> np.ndarray:
+        """FEM displacement (M, 2) at the points, for loads `d` and ν."""
+        nu = self.settings.nu if nu is None else float(nu)
+        key = self._key(nu, d)
+        if key not in self._fields:
+            sol = self.solution(d, nu)
+            t0 = time.perf_counter()
+            self._fields[key] = sol.displacement_at(self.points)
+            self.seconds += time.perf_counter() - t0
+        return self._fields[key]
+
+    def error_function(self, u_pbd: np.ndarray, d, scale: float) -> Callable[[float], float]:
+        """ν -> normalised RMS error of `u_pbd` against FEM at ν (loads `d`)."""
+        u_pbd = np.asarray(u_pbd, dtype=float)
+
+        def err(nu: float) -> float:
+            diff = u_pbd - self.at(d, nu)
+            return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
+
+        return err

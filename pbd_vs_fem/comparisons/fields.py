@@ -1,0 +1,96 @@
+"""Site fields: the displacements the comparison works on.
+
+A PBD configuration is turned into the displacements ``u = x - x0`` of its
+follower sites (leaders and frame excluded: leaders carry the imposed data
+that both engines share, the frame stands for the free edge). The FEM field
+is evaluated at the followers' reference positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import LinearNDInterpolator
+
+#: Site kinds of the PBD model (DESIGN.md's contract for ``kind``).
+LEADER, FOLLOWER, FRAME = 0, 1, 2
+
+
+def _points(a, name: str) -> np.ndarray:
+    p = np.asarray(a, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (M, 2), got {p.shape}")
+    return p
+
+
+@dataclass(frozen=True)
+class SiteField:
+    """Displacements `u` (M, 2) of sites at reference positions `points` (M, 2)."""
+
+    points: np.ndarray
+    u: np.ndarray
+
+    def __post_init__(self):
+        p, u = _points(self.points, "points"), _points(self.u, "u")
+        if p.shape != u.shape:
+            raise ValueError(f"points {p.shape} and u {u.shape} must have the same shape")
+        object.__setattr__(self, "points", p)
+        object.__setattr__(self, "u", u)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+def follower_mask(kind) -> np.ndarray:
+    """Boolean mask of the follower sites of a `kind` array (N,)."""
+    kind = np.asarray(kind)
+    if kind.ndim != 1:
+        raise ValueError(f"kind must have shape (N,), got {kind.shape}")
+    return kind == FOLLOWER
+
+
+def follower_field(reference, positions, kind) -> SiteField:
+    """The follower displacements of one configuration `positions` (N, 2)."""
+    ref, pos = _points(reference, "reference"), _points(positions, "positions")
+    if ref.shape != pos.shape:
+        raise ValueError(f"reference {ref.shape} and positions {pos.shape} differ in shape")
+    m = follower_mask(kind)
+    if len(m) != len(ref):
+        raise ValueError(f"kind has {len(m)} entries for {len(ref)} sites")
+    return SiteField(ref[m], pos[m] - ref[m])
+
+
+def follower_history(reference, positions, kind) -> np.ndarray:
+    """Follower displacements of a stack of configurations (S, N, 2) -> (S, M, 2)."""
+    ref = _points(reference, "reference")
+    pos = np.asarray(positions, dtype=float)
+    if pos.ndim != 3 or pos.shape[1:] != ref.shape:
+        raise ValueError(f"positions must have shape (S, {len(ref)}, 2), got {pos.shape}")
+    m = follower_mask(kind)
+    return pos[:, m] - ref[m]
+
+
+def mirror_defect(points, u, *, axis: int, centre: float, offset=(0.0, 0.0)) -> np.ndarray:
+    """How far a site field is from mirror symmetry about a line.
+
+    For the mirror ``x_axis -> 2 centre - x_axis`` (R the matching
+    reflection of vectors), a field symmetric under the problem's symmetry
+    satisfies ``u(p) = R u(m(p)) + offset``; `offset` is the rigid motion the
+    mirror adds (for a strip held at one end and pulled by d at the other,
+    mirrored about its middle, ``offset = (d, 0)``). The field at the mirror
+    points is linearly interpolated over a Delaunay triangulation of the
+    sites, so the sites need not map onto sites.
+
+    Returns the defect (M, 2); rows whose mirror point falls outside the
+    sites' hull are NaN.
+    """
+    p, u = _points(points, "points"), _points(u, "u")
+    if axis not in (0, 1):
+        raise ValueError(f"axis must be 0 (mirror x) or 1 (mirror y), got {axis!r}")
+    m = p.copy()
+    m[:, axis] = 2.0 * float(centre) - m[:, axis]
+    um = LinearNDInterpolator(p, u)(m)
+    r = np.ones(2)
+    r[axis] = -1.0
+    return u - um * r - np.asarray(offset, dtype=float)

@@ -1,0 +1,442 @@
+"""The report: calibration, every paper case, equilibrium against relaxation,
+and the cost of PBD against FEM at equal accuracy.
+
+`report` writes ``report.html`` (self-contained: figures embedded as base64
+PNG) and ``report.md`` (figures as files beside it). Every sentence with a
+number in it is computed from the results it describes.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..catalogue import CASES, get_case
+from ..io import save_figure, write_text
+from . import calibration as cal
+from .compare import compare_case, write_comparison
+from .cost import cost_table, fem_cost
+from .patterns import patterns
+from .relaxation import decay_rate, relaxation_run, symmetry_table
+
+#: Cases of the quick report.
+QUICK_CASES = ("shear_square", "tensile_square_fracture", "astm_square")
+#: The case of the relaxation and cost sections.
+ASTM_CASE = "astm_square"
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    html_path: Path
+    md_path: Path
+    n_cases: int
+    seconds: float
+
+
+# ------------------------------------------------------------ helpers ---
+def _f(v, digits=3) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if not math.isfinite(v):
+            return "n/a"
+        v += 0.0
+        return f"{v:.{digits}g}" if (abs(v) >= 1e-3 or v == 0) else f"{v:.2e}"
+    return str(v)
+
+
+class _Doc:
+    """Builds the HTML and the Markdown side by side."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.h: list[str] = []
+        self.m: list[str] = []
+
+    def heading(self, text, level=2):
+        self.h.append(f"<h{level}>{html.escape(text)}</h{level}>")
+        self.m.append("#" * level + " " + text + "\n")
+
+    def para(self, text):
+        self.h.append(f"<p>{html.escape(text)}</p>")
+        self.m.append(text + "\n")
+
+    def bullets(self, items):
+        self.h.append("<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in items) + "</ul>")
+        self.m.append("".join(f"- {s}\n" for s in items))
+
+    def table(self, head, rows):
+        th = "".join(f"<th>{html.escape(str(c))}</th>" for c in head)
+        tr = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+        self.h.append(f"<table><thead><tr>{th}</tr></thead><tbody>{tr}</tbody></table>")
+        md = ["| " + " | ".join(map(str, head)) + " |", "|" + "---|" * len(head)]
+        md += ["| " + " | ".join(str(c).replace("|", "/") for c in r) + " |" for r in rows]
+        self.m.append("\n".join(md) + "\n")
+
+    def figures(self, paths, caption=None):
+        imgs = []
+        for p in paths:
+            p = Path(p)
+            data = base64.b64encode(p.read_bytes()).decode("ascii")
+            imgs.append(f'<img src="data:image/png;base64,{data}" alt="{html.escape(p.name)}">')
+        cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""
+        self.h.append(f'<figure class="row">{"".join(imgs)}{cap}</figure>')
+        rel = [Path(p).relative_to(self.out).as_posix() for p in paths]
+        self.m.append(" ".join(f"![{Path(r).stem}]({r})" for r in rel) + (f"\n\n*{caption}*" if caption else "") + "\n")
+
+    def html(self, title) -> str:
+        css = (
+            "body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
+            "table{border-collapse:collapse;font-size:12px;margin:0.5em 0}"
+            "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}"
+            "th{background:#eee}figure.row{display:flex;flex-wrap:wrap;gap:6px;margin:0.5em 0}"
+            "figure.row img{max-width:49%;height:auto;border:1px solid #ddd}"
+            "figcaption{width:100%;font-size:12px;color:#555}h2{border-bottom:1px solid #ccc}"
+        )
+        return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+                f"<style>{css}</style></head><body>\n" + "\n".join(self.h) + "\n</body></html>\n")
+
+    def markdown(self) -> str:
+        return "\n".join(self.m)
+
+
+_FIG_RE = re.compile(r"\((Figs?\.[^()]*(?:\([^()]*\)[^()]*)*)\)")
+
+
+def paper_figures(case) -> str:
+    """The paper's figure(s) a catalogue case stands for, from its description."""
+    m = _FIG_RE.search(case.description)
+    return m.group(1) if m else "–"
+
+
+# -------------------------------------------------------- calibration ---
+def calibration_figure(rows, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if r.get("status") == "ok" and r["load"] in ("tension_x", "tension_y")]
+    labels = sorted({(r["rule"], r["K"]) for r in ok}, key=lambda t: (t[0] == "poisson", t[0], t[1]))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    lattices = sorted({r["lattice"] for r in ok})
+    marks = dict(zip(lattices, "os^vDP*X"))
+    for i, (rule, K) in enumerate(labels):
+        for r in ok:
+            if (r["rule"], r["K"]) != (rule, K):
+                continue
+            x = i + (-0.15 if r["load"] == "tension_x" else 0.15) + 0.05 * ["cn", "cn-1", "2nd-shell"].index(r["neighbourhood"])
+            c = "tab:blue" if r["load"] == "tension_x" else "tab:orange"
+            a1.plot(x, r["nu_fit"], marks[r["lattice"]], color=c, ms=4, alpha=0.8)
+            a2.semilogy(x, max(r["error_rms_at_fit"], 1e-16), marks[r["lattice"]], color=c, ms=4, alpha=0.8)
+    names = [f"{rule}\nK={K:g}" if rule == "poisson" else rule.replace("_", "\n") for rule, K in labels]
+    for a in (a1, a2):
+        a.set_xticks(range(len(labels)))
+        a.set_xticklabels(names, fontsize=7)
+    a1.axhline(0, color="k", lw=0.5)
+    a1.set_ylabel("nu_fit")
+    a2.set_ylabel("RMS error at nu_fit / d")
+    for lat, mk in marks.items():
+        a1.plot([], [], mk, color="0.4", label=lat)
+    a1.plot([], [], "s", color="tab:blue", label="tension x")
+    a1.plot([], [], "s", color="tab:orange", label="tension y")
+    a1.legend(fontsize=6, ncol=2)
+    a1.set_title("effective Poisson ratio (tension rows)", fontsize=9)
+    a2.set_title("error left at nu_fit", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=90)
+
+
+def _calibration_section(doc: _Doc, rows, source: str):
+    doc.heading("Calibration: lattice and rule as a continuum")
+    doc.para(source)
+    doc.heading("What the table shows", 3)
+    doc.bullets(patterns(rows))
+    doc.figures([calibration_figure(rows, doc.out / "figures" / "calibration.png")],
+                "ν_fit and the error left at it, per rule; marker: lattice; blue: tension x, orange: tension y.")
+    doc.heading("Table", 3)
+    cols = ("lattice", "neighbourhood", "k", "rule", "K", "load", "nu_gauge_pbd", "nu_fit", "error_rms_at_fit",
+            "error_rms_nu0", "energy_scale", "anisotropy_nu", "anisotropy_energy", "status")
+    head = ("lattice", "neighbours", "k", "rule", "K", "load", "ν_gauge", "ν_fit", "error at ν_fit",
+            "error at ν = 0", "energy scale", "Δν x−y", "E_x/E_y − 1", "status")
+    body = [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c in cols] for r in rows]
+    doc.table(head, body)
+
+
+# -------------------------------------------------------------- cases ---
+CASE_COLS = (
+    ("case", "case"), ("PBD state", "pbd_state"), ("sites", "n_sites"), ("error RMS", "error_rms"),
+    ("error max", "error_max"), ("ν_gauge PBD", "nu_gauge_pbd"), ("ν_gauge FEM", "nu_gauge_fem"),
+    ("ν_fit", "nu_fit"), ("error at ν_fit", "error_rms_at_fit"), ("PE1/W", "energy_ratio_mean"),
+    ("PE1/W spread", "energy_ratio_spread"), ("fractured", "fractured"), ("PBD s", "pbd_seconds"), ("FEM s", "fem_seconds"),
+)
+
+
+def _cases_section(doc: _Doc, comps):
+    doc.heading("Every paper case against FEM")
+    doc.para(
+        "Each case of the catalogue (the paper's figures, CASES.md) compared with linear FEM (P2, the case's mesh "
+        "size, ν = 0.3, plane stress). Errors are RMS / max over the follower sites divided by the largest leader "
+        "displacement; the PBD state is the exact equilibrium where the rule has one (barycentre, poisson without "
+        "fracture), otherwise the last step of the paper's run. Fractured bodies are not continua: their rows "
+        "measure how far the broken pieces are from the intact continuum, and say so."
+    )
+    rows = [[_f(c.metrics.get(k)) for _, k in CASE_COLS] for c in comps]
+    doc.table([h for h, _ in CASE_COLS], rows)
+    for comp in comps:
+        m, case = comp.metrics, comp.case
+        doc.heading(case.name, 3)
+        doc.para(f"{case.description} Paper: {paper_figures(case)}; saved steps of the figure: "
+                 f"{', '.join(map(str, case.saved_steps)) or '–'}.")
+        doc.para(
+            f"Compared: {m['pbd_state']}, {m['n_sites']} followers, FEM {m['fem_model']} P{m['fem_order']} "
+            f"h = {m['fem_h']:g} ({m['fem_dofs']} DOFs). Error RMS {_f(m['error_rms'])} (x {_f(m['error_rms_x'])}, "
+            f"y {_f(m['error_rms_y'])}), max {_f(m['error_max'])} at ν = {m['nu']:g}; ν_fit = {_f(m['nu_fit'])} "
+            f"leaves {_f(m['error_rms_at_fit'])}; ν_gauge PBD {_f(m['nu_gauge_pbd'])}, FEM {_f(m['nu_gauge_fem'])}; "
+            f"PE1 / W = {_f(m['energy_ratio_mean'])} (spread {_f(m['energy_ratio_spread'])} over "
+            f"{len(m['energy_ratio'])} load levels, {m['energy_states']} states)."
+            + (f" {m['note']}." if m.get("note") else "")
+        )
+        d = doc.out / "cases" / case.name
+        figs = [d / n for n in ("overlay.png", "error_map.png", "nu_fit_curve.png", "lag_curve.png") if (d / n).exists()]
+        doc.figures(figs)
+
+
+# --------------------------------------------------------- relaxation ---
+def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    ref, kind = np.asarray(model.reference), np.asarray(model.kind)
+    x0, y0, x1, y1 = case.shape.bounds
+    yc = 0.5 * (y0 + y1)
+    line = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != 2)
+    order = np.argsort(ref[line, 0])
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6.5))
+    steps = list(tr.steps)
+    for s in (2650, 10000):
+        if s in steps:
+            x = tr.positions[steps.index(s)]
+            a1.plot(ref[line, 0][order], (x - ref)[line, 0][order], label=f"step {s}")
+    a1.plot(ref[line, 0][order], (x_eq - ref)[line, 0][order], "k--", label="exact equilibrium")
+    if fem_u_line is not None:
+        a1.plot(ref[line, 0][order], fem_u_line[order], ":", color="tab:red", label="FEM, nu = 0.3")
+    a1.set_xlabel("reference x on the centre line")
+    a1.set_ylabel("u_x")
+    a1.legend(fontsize=8)
+    a1.set_title(f"{case.name}: u_x along the centre line y = {yc:g}", fontsize=9)
+    for s, c in ((2650, "tab:blue"), (10000, "tab:orange")):
+        if s in steps:
+            x = tr.positions[steps.index(s)]
+            m = kind != 2
+            a2.scatter(x[m, 0], x[m, 1], s=0.5, c=c, label=f"step {s}")
+    a2.scatter(x_eq[kind != 2, 0], x_eq[kind != 2, 1], s=0.5, c="k", label="exact equilibrium")
+    a2.set_aspect("equal")
+    a2.legend(fontsize=8, markerscale=8)
+    a2.set_title("configurations (leaders and followers)", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=90)
+
+
+def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
+    case = comp.case
+    doc.heading("The exact equilibrium against the paper's 2650- and 10 000-step relaxations")
+    ref, kind = np.asarray(model.reference), np.asarray(model.kind)
+    fem_u = comp.u_fem
+    rows = symmetry_table(case, model, tr, x_eq, fem_u, (2650, 10000))
+    rate = decay_rate(tr.steps[tr.steps > case.loading_steps], _distances(case, model, tr, x_eq)[tr.steps > case.loading_steps])
+    doc.table(
+        ("state", "RMS distance from the fixed point / d", "max distance / d", "left-right asymmetry / d",
+         "up-down asymmetry / d", "RMS error vs FEM (ν = 0.3) / d"),
+        [[r.label, _f(r.distance_rms), _f(r.distance_max), _f(r.asymmetry_lr), _f(r.asymmetry_ud), _f(r.error_fem_rms)]
+         for r in rows],
+    )
+    by = {r.label: r for r in rows}
+    eq = by["exact equilibrium"]
+    text = []
+    for s in ("step 2650", "step 10000"):
+        if s in by:
+            r = by[s]
+            text.append(
+                f"At {s} the followers are still {_f(r.distance_rms)} d (RMS; max {_f(r.distance_max)} d) from the fixed "
+                f"point, and the left-right asymmetry is {_f(r.asymmetry_lr)} d against {_f(eq.asymmetry_lr)} d at the "
+                f"fixed point."
+            )
+    if math.isfinite(rate) and rate > 0:
+        d10 = by.get("step 10000")
+        more = (math.log(d10.distance_rms / 1e-3) / rate) if d10 and d10.distance_rms > 1e-3 else float("nan")
+        text.append(
+            f"The distance decays as exp(−t/τ) with τ ≈ {1 / rate:.3g} steps (fit over the late relaxation), so "
+            + (f"reaching 1e-3 d from step 10 000 would take about {more:.3g} more steps." if math.isfinite(more) else
+               "the run has reached 1e-3 d.")
+        )
+    text.append(
+        "The asymmetric final shape the paper saw is the unfinished relaxation: the Jacobi step propagates the grip's "
+        "motion one layer per step and damps the longest modes of the long specimen slowly; the fixed point itself is "
+        f"symmetric up to the lattice's own offset (left-right {_f(eq.asymmetry_lr)} d, up-down {_f(eq.asymmetry_ud)} d)."
+    )
+    doc.para(" ".join(text))
+    fol = kind == 1
+    fem_line = None
+    yc = 0.5 * (case.shape.bounds[1] + case.shape.bounds[3])
+    sel = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != 2)
+    if fol.any():
+        full = np.full(len(ref), np.nan)
+        full[fol] = fem_u[:, 0]
+        fem_line = full[sel]
+    doc.figures([relaxation_figure(case, model, tr, x_eq, fem_line, doc.out / "figures" / "relaxation.png")],
+                "Centre-line u_x and configurations: steps 2650 and 10000 of the relaxation against the exact fixed point.")
+    return rows, rate
+
+
+def _distances(case, model, tr, x_eq):
+    ref, kind = np.asarray(model.reference), np.asarray(model.kind)
+    f = kind == 1
+    u = tr.positions[:, f] - x_eq[f]
+    return np.sqrt(np.mean(np.sum(u * u, axis=2), axis=1)) / case.max_leader_displacement()
+
+
+# --------------------------------------------------------------- cost ---
+def cost_figure(relax_steps, relax_dist, sec_per_step, eq_seconds, fem, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    m = relax_steps > 0
+    ax.loglog(relax_steps[m] * sec_per_step, np.maximum(relax_dist[m], 1e-16), "-", label="PBD relaxation (distance to its fixed point)")
+    ax.axvline(eq_seconds, color="k", ls="--", lw=0.8, label=f"PBD exact equilibrium ({eq_seconds:.3g} s)")
+    for o, mk in ((1, "o"), (2, "s")):
+        s = fem.order == o
+        ax.loglog(fem.seconds[s], np.maximum(fem.error_rms[s], 1e-16), mk + "-", label=f"FEM P{o} (error vs P2 h = {fem.reference_h:g})")
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("RMS error / d against the method's converged answer")
+    ax.legend(fontsize=7)
+    ax.set_title("cost at equal accuracy, astm_square", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=90)
+
+
+def _cost_section(doc: _Doc, comp, model, x_eq, tr, eq_seconds, quick: bool):
+    case = comp.case
+    doc.heading("Cost of PBD against FEM at equal accuracy")
+    dist = _distances(case, model, tr, x_eq)
+    steps = np.asarray(tr.steps)
+    sec_per_step = float(tr.seconds) / max(int(steps[-1]), 1)
+    runs = ((1, 4.0), (2, 4.0), (2, 2.0)) if quick else ((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0))
+    fem = fem_cost(case, comp.sites.points, nu=comp.settings.nu, runs=runs, reference_h=1.0 if quick else 0.5)
+
+    from .cost import RelaxationCost
+
+    relax = RelaxationCost(steps, dist, sec_per_step, eq_seconds)
+    tols = sorted({1e-1, 1e-2, 1e-3, float(f"{comp.metrics['error_rms_at_fit']:.2g}")}, reverse=True)
+    table = cost_table(relax, fem, tols)
+    doc.para(
+        "Each method against its own converged answer on astm_square: PBD relaxation (the paper's algorithm, "
+        f"{sec_per_step * 1e3:.3g} ms per step, {len(comp.reference)} sites) by its RMS distance from the exact fixed "
+        f"point; FEM by its RMS distance, at the same follower sites, from P2 on h = {fem.reference_h:g}. One tolerance is "
+        f"the error left between the two models at ν_fit ({comp.metrics['error_rms_at_fit']:.2g}): below it, more "
+        "accuracy on either side is not visible in the comparison. FEM times are cold runs (meshing, assembly, "
+        "factorisation, solve, evaluation at the sites)."
+    )
+    doc.table(("tolerance / d", "PBD relaxation steps", "PBD relaxation s", "PBD exact equilibrium s", "cheapest FEM", "FEM s"),
+              [[_f(r["tolerance"]), _f(r["pbd_relaxation_steps"]), _f(r["pbd_relaxation_seconds"]),
+                _f(r["pbd_equilibrium_seconds"]), r["fem_run"], _f(r["fem_seconds"])] for r in table])
+    doc.table(("FEM run", "DOFs", "seconds", "error vs reference / d"),
+              [[f"P{o} h = {h:g}", int(n), _f(s), _f(e)] for o, h, n, s, e in zip(fem.order, fem.h, fem.dofs, fem.seconds, fem.error_rms)])
+    sent = []
+    for r in table:
+        ps, fs, es = r["pbd_relaxation_seconds"], r["fem_seconds"], r["pbd_equilibrium_seconds"]
+        if math.isfinite(ps) and math.isfinite(fs):
+            sent.append(f"to {r['tolerance']:.2g} d: PBD relaxation {ps:.3g} s vs FEM {fs:.3g} s ({r['fem_run']}), "
+                        f"ratio {ps / fs:.3g}; PBD exact equilibrium {es:.3g} s")
+        elif math.isfinite(fs):
+            sent.append(f"to {r['tolerance']:.2g} d: PBD relaxation did not get there in {int(steps[-1])} steps; "
+                        f"FEM {fs:.3g} s ({r['fem_run']}); PBD exact equilibrium {es:.3g} s")
+        elif math.isfinite(ps):
+            sent.append(f"to {r['tolerance']:.2g} d: PBD relaxation {ps:.3g} s; no FEM run of the list got there")
+    doc.bullets(sent)
+    doc.figures([cost_figure(steps, dist, sec_per_step, eq_seconds, fem, doc.out / "figures" / "cost.png")],
+                "Error against the method's own converged answer, against wall time.")
+    return table, fem
+
+
+# ------------------------------------------------------------- report ---
+def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: Optional[int] = None,
+           progress: bool = True) -> ReportResult:
+    """Write report.html and report.md to `out`.
+
+    Parameters
+    ----------
+    quick : a small report (tiny sweep, three cases, shorter relaxation)
+    calibration_dir : reuse the calibration.csv in this directory instead of
+        running the sweep
+    cases : the catalogue cases to compare (default: all, or `QUICK_CASES`)
+    jobs : worker processes of the sweep
+    """
+    t0 = time.perf_counter()
+    out = Path(out)
+    if calibration_dir is not None:
+        p = Path(calibration_dir) / "calibration.csv"
+        if not p.is_file():
+            raise ValueError(f"no calibration table at {p}; accepted: a directory written by `pbd-vs-fem calibrate`")
+        rows = cal.read_rows(p)
+        source = f"Calibration table read from {p} ({len(rows)} rows)."
+    else:
+        res = cal.calibrate(out / "calibration", quick=quick, jobs=jobs, progress=progress)
+        rows = list(res.rows)
+        source = (f"Calibration sweep{' (quick)' if quick else ''}: {len(rows)} rows written to "
+                  f"{res.csv_path.relative_to(out)}.")
+    names = list(cases) if cases is not None else (list(QUICK_CASES) if quick else list(CASES))
+    case_objs = [get_case(n) for n in names]
+    comps = []
+    it = case_objs
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(case_objs, desc="cases", unit="case")
+    for case in it:
+        comp = compare_case(case)
+        write_comparison(comp, out / "cases" / case.name)
+        comps.append(comp)
+
+    doc = _Doc(out)
+    doc.heading("PBD against FEM: report" + (" (quick)" if quick else ""), 1)
+    astm = next((c for c in comps if c.case.name == ASTM_CASE), None)
+    if astm is None:
+        astm = compare_case(get_case(ASTM_CASE))
+    am = astm.metrics
+    doc.para(
+        f"Main case {ASTM_CASE}: exact PBD equilibrium against linear FEM (P{am['fem_order']}, h = {am['fem_h']:g}, "
+        f"ν = {am['nu']:g}): error RMS {_f(am['error_rms'])} d, max {_f(am['error_max'])} d; ν_gauge PBD "
+        f"{_f(am['nu_gauge_pbd'])} vs FEM {_f(am['nu_gauge_fem'])}; ν_fit {_f(am['nu_fit'])} leaves "
+        f"{_f(am['error_rms_at_fit'])} d; PE1 / W = {_f(am['energy_ratio_mean'])}."
+    )
+    _calibration_section(doc, rows, source)
+    _cases_section(doc, comps)
+
+    case = astm.case
+    extra = (2650, 10000)
+    steps = 10000 if quick else 100_000
+    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=steps, every=50 if quick else 500, extra=extra)
+    _relaxation_section(doc, astm, model, x_eq, tr, quick)
+    _cost_section(doc, astm, model, x_eq, tr, eq_seconds, quick)
+
+    seconds = time.perf_counter() - t0
+    doc.para(f"Report built in {seconds:.0f} s.")
+    html_path = write_text(out / "report.html", doc.html("PBD against FEM"))
+    md_path = write_text(out / "report.md", doc.markdown())
+    return ReportResult(html_path, md_path, len(comps), seconds)
+
+
+def report_cli(out, *, quick=False, calibration_dir=None) -> str:
+    """`pbd-vs-fem report`: write the report, return a one-line summary."""
+    res = report(out, quick=quick, calibration_dir=calibration_dir)
+    return f"report: {res.n_cases} cases in {res.seconds:.1f} s; wrote {res.html_path} and {res.md_path}"
