@@ -60,11 +60,16 @@ def run_case(
     else:
         every = default_every(n_steps) if every is None else every
         try:
-            traj = pbd.run(model, steps=n_steps, every=every, save_steps=True, progress=progress)
-        except getattr(pbd, "NumericalError", ()) as err:
+            # overflow is caught as a NumericalError below, not warned about
+            with np.errstate(over="ignore", invalid="ignore"):
+                traj = pbd.run(model, steps=n_steps, every=every, save_steps=True, progress=progress)
+        except pbd.NumericalError as err:
+            kept = ""
             if err.partial is not None:
-                pbd.write_run(model, err.partial, out, figures=figures)
-            raise
+                # the arrays only: values near overflow cannot be drawn
+                pbd.write_run(model, err.partial, out, figures=False)
+                kept = f"; steps 0..{int(err.partial.steps[-1])} kept in {Path(out) / 'pbd.npz'}"
+            raise pbd.NumericalError(f"case {case.name!r}: {err}{kept}", err.partial) from None
         how = f"{int(traj.steps[-1])} steps in {traj.seconds:.3f} s" + (
             " (stopped on the PE2 tolerance)" if traj.converged else ""
         )
