@@ -1,0 +1,24 @@
+"""The documented example runs and gives the numbers the guide quotes."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pbd_vs_fem.cli import main
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "notched_strip.toml"
+
+
+def test_guide_example_compares_as_documented(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", str(EXAMPLE), "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    # exact: the barycentre u_y is harmonic with zero clamp data
+    assert m["nu_gauge_pbd"] == 0.0
+    # the guide's table (FEM mesh and PBD equilibrium are deterministic;
+    # 1e-2 relative leaves room for the direct solvers' round-off only
+    # many times over)
+    assert m["error_rms"] == pytest.approx(0.174, rel=1e-2)
+    assert m["nu_fit"] == pytest.approx(-0.29, abs=0.01)
+    assert m["error_rms_at_fit"] == pytest.approx(0.167, rel=1e-2)
