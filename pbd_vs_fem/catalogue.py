@@ -26,7 +26,13 @@ _SHEAR_NOTE = (
     "held, and the top row, moved +x at 0.1/step for 100 steps (paper: shear at 0.1 "
     "unit/step; which rows lead is chosen here)."
 )
-_POISSON_K = 0.02  # chosen: visible lateral contraction, bounded state (the paper gives no K)
+# The paper gives no K. The coupling is a source for the harmonic y field,
+# so its effect grows with the pull and with the square of the length:
+# K is chosen per specimen for a visible lateral contraction of a few
+# units, which on astm_rect_centred_cn5_poisson carries the tracked sites
+# across the centre line as the paper reports (Fig. 29).
+_POISSON_K = 0.02  # shear square: 16 units, pull 10
+_POISSON_K_ASTM = 3e-4  # ASTM: 180 units between grips, pull 375
 
 
 def _shear(name, lattice, neighbours, rule, description, fracture=None, steps=100, saved=(2, 45, 85, 100), field="pe2", tracked=()):
@@ -225,17 +231,17 @@ _ALL = [
     _astm("astm_rect_centred_cn5", CRECT, CN5, Rule(), f"ASTM D638, centred rectangular lattice, k = 5 (Fig. 24). {_CRECT_NOTE}"),
     _astm("astm_honeycomb", HONEY, CN, Rule(), "ASTM D638, honeycomb lattice (bond length 1) (Fig. 25)."),
     _astm(
-        "astm_square_poisson", SQ, CN, Rule("poisson", K=_POISSON_K),
-        f"ASTM D638, square lattice, Poisson rule K = {_POISSON_K} (chosen) (Fig. 26).", tracked=_ASTM_TRACKED,
+        "astm_square_poisson", SQ, CN, Rule("poisson", K=_POISSON_K_ASTM),
+        f"ASTM D638, square lattice, Poisson rule K = {_POISSON_K_ASTM} (chosen) (Fig. 26).", tracked=_ASTM_TRACKED,
     ),
     _astm(
-        "astm_square_poisson_2g", SQ, G2, Rule("poisson", K=_POISSON_K),
-        f"ASTM D638, square lattice, second gradient, Poisson rule K = {_POISSON_K} (chosen) (Fig. 27).",
+        "astm_square_poisson_2g", SQ, G2, Rule("poisson", K=_POISSON_K_ASTM),
+        f"ASTM D638, square lattice, second gradient, Poisson rule K = {_POISSON_K_ASTM} (chosen) (Fig. 27).",
         tracked=_ASTM_TRACKED,
     ),
     _astm(
-        "astm_rect_centred_cn5_poisson", CRECT, CN5, Rule("poisson", K=_POISSON_K),
-        f"ASTM D638, centred rectangular lattice, k = 5, Poisson rule K = {_POISSON_K} (chosen) "
+        "astm_rect_centred_cn5_poisson", CRECT, CN5, Rule("poisson", K=_POISSON_K_ASTM),
+        f"ASTM D638, centred rectangular lattice, k = 5, Poisson rule K = {_POISSON_K_ASTM} (chosen) "
         f"(Figs. 28-29: y(t) of two sites symmetric about y = 15, labelled j=344 and j=354). {_CRECT_NOTE}",
         saved=(1, 40, 100, 120, 160, 2500), tracked=_ASTM_TRACKED,
     ),
