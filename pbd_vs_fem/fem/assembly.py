@@ -80,47 +80,57 @@ def make_space(mesh: skfem.MeshTri, order: int, intorder: int | None = None) -> 
     return Space(vector=vector, scalar=scalar, dphi=dphi, dx=scalar.dx, order=order)
 
 
-def _coo_indices(space: Space) -> tuple[np.ndarray, np.ndarray]:
-    d = space.element_dofs  # (m, ne)
-    rows = np.broadcast_to(d[:, None, :], (d.shape[0], d.shape[0], d.shape[1]))
-    cols = np.broadcast_to(d[None, :, :], rows.shape)
-    return rows.ravel(), cols.ravel()
+class Assembler:
+    """Sums element matrices and vectors into global CSR matrices and vectors.
+
+    The interleaved numbering makes the vector matrix a 2 x 2 block matrix
+    over the scalar DOFs, so the sparsity pattern is found once on the
+    scalar element DOFs (n_local^2 entries per element, not 4 n_local^2),
+    and each assembly is four `bincount`s into that pattern. Built once per
+    space, it serves every Newton iteration.
+    """
+
+    def __init__(self, space: Space):
+        d = space.scalar.element_dofs  # (n, ne)
+        N = space.scalar.N
+        n = d.shape[0]
+        rows = np.broadcast_to(d[:, None, :], (n, n, d.shape[1])).astype(np.int64)
+        cols = np.broadcast_to(d[None, :, :], (n, n, d.shape[1])).astype(np.int64)
+        keys, self._inv = np.unique((rows * N + cols).ravel(), return_inverse=True)
+        self._indices = (keys % N).astype(np.int32)
+        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // N, minlength=N))]).astype(np.int32)
+        self._n, self._N = n, N
+        self._dofs = space.element_dofs.ravel()
+
+    def matrix(self, local: np.ndarray) -> sp.csr_matrix:
+        """CSR (2N, 2N) from element matrices (2n, 2n, ne), local index 2 s + c.
+
+        Complex `local` assembles its real and imaginary parts into one
+        complex matrix (two operators on one pattern).
+        """
+        n, N = self._n, self._N
+        L = local.reshape(n, 2, n, 2, -1)
+        nnz = len(self._indices)
+        data = np.empty((nnz, 2, 2), dtype=local.dtype)
+        for c in range(2):
+            for e in range(2):
+                part = L[:, c, :, e, :].ravel()
+                if np.iscomplexobj(part):
+                    data[:, c, e] = (np.bincount(self._inv, weights=part.real, minlength=nnz)
+                                     + 1j * np.bincount(self._inv, weights=part.imag, minlength=nnz))
+                else:
+                    data[:, c, e] = np.bincount(self._inv, weights=part, minlength=nnz)
+        K = sp.bsr_matrix((data, self._indices, self._indptr), shape=(2 * N, 2 * N))
+        return K.tocsr()
+
+    def vector(self, local: np.ndarray) -> np.ndarray:
+        """Global vector (2N,) from element vectors (2n, ne)."""
+        return np.bincount(self._dofs, weights=local.ravel(), minlength=2 * self._N)
 
 
 def to_csr(space: Space, local: np.ndarray) -> sp.csr_matrix:
     """Sum element matrices `local` (m, m, n_elements) into a CSR matrix."""
-    rows, cols = _coo_indices(space)
-    n = space.n_dofs
-    return sp.coo_matrix((local.ravel(), (rows, cols)), shape=(n, n)).tocsr()
-
-
-class Scatter:
-    """Repeated assembly into one fixed CSR pattern (Newton iterations).
-
-    Built once per space: the position of every element-matrix entry in the
-    CSR data, so each assembly is one `bincount`.
-    """
-
-    def __init__(self, space: Space):
-        rows, cols = _coo_indices(space)
-        n = space.n_dofs
-        pattern = sp.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n)).tocsr()
-        pattern.sort_indices()
-        keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(pattern.indptr)) * n + pattern.indices
-        self._pos = np.searchsorted(keys, rows.astype(np.int64) * n + cols)
-        self._indptr = pattern.indptr
-        self._indices = pattern.indices
-        self._n = n
-        self._dofs = space.element_dofs.ravel()
-
-    def matrix(self, local: np.ndarray) -> sp.csr_matrix:
-        """CSR from element matrices (m, m, n_elements)."""
-        data = np.bincount(self._pos, weights=local.ravel(), minlength=len(self._indices))
-        return sp.csr_matrix((data, self._indices.copy(), self._indptr.copy()), shape=(self._n, self._n))
-
-    def vector(self, local: np.ndarray) -> np.ndarray:
-        """Global vector from element vectors (m, n_elements)."""
-        return np.bincount(self._dofs, weights=local.ravel(), minlength=self._n)
+    return Assembler(space).matrix(local)
 
 
 def tangent_local(space: Space, A: np.ndarray) -> np.ndarray:

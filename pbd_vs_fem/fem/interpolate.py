@@ -30,6 +30,12 @@ class PointLocator:
 
     def __init__(self, mesh: skfem.MeshTri):
         self.mesh = mesh
+        self.cache: dict = {}  # interpolation matrices of recent point sets (see FEMSolution)
+        self._finder = None
+
+    def _build(self) -> None:
+        # built on first use: a solve that is never evaluated at points pays nothing
+        mesh = self.mesh
         p, t = mesh.p, mesh.t
         self._finder = Triangulation(p[0], p[1], t.T).get_trifinder()
         bf = mesh.boundary_facets()
@@ -60,6 +66,8 @@ class PointLocator:
             raise ValueError(f"points must have shape (M, 2), got {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise ValueError("points must be finite numbers")
+        if self._finder is None:
+            self._build()
         tri = np.asarray(self._finder(pts[:, 0], pts[:, 1]), dtype=np.int64)
         out = np.flatnonzero(tri < 0)
         used = pts.copy()

@@ -24,7 +24,11 @@ class StiffnessParts:
 
     def combine(self, lam: float, mu: float) -> sp.csr_matrix:
         """The stiffness matrix of the material (lam, mu)."""
-        return (lam * self.K_lam + mu * self.K_mu).tocsr()
+        a, b = self.K_lam, self.K_mu
+        if a.indices is b.indices or (a.nnz == b.nnz and np.array_equal(a.indptr, b.indptr)
+                                      and np.array_equal(a.indices, b.indices)):
+            return sp.csr_matrix((lam * a.data + mu * b.data, a.indices, a.indptr), shape=a.shape)
+        return (lam * a + mu * b).tocsr()
 
 
 def stiffness_parts(space: Space) -> StiffnessParts:
@@ -37,8 +41,14 @@ def stiffness_parts(space: Space) -> StiffnessParts:
     eye = np.eye(2)[None, :, None, :, None]
     # 2 eps(u):eps(v) = grad u : grad v + grad u : grad v^T
     Km = eye * trace[:, None, :, None, :] + G.transpose(0, 3, 1, 2, 4)
-    return StiffnessParts(to_csr(space, Kl.reshape(2 * n, 2 * n, ne)),
-                          to_csr(space, Km.reshape(2 * n, 2 * n, ne)))
+    # one COO -> CSR conversion for both parts (real and imaginary), so they
+    # share one sparsity pattern and a material costs one vector operation
+    K = to_csr(space, (Kl + 1j * Km).reshape(2 * n, 2 * n, ne))
+    return StiffnessParts(_with_data(K, K.data.real), _with_data(K, K.data.imag))
+
+
+def _with_data(K: sp.csr_matrix, data: np.ndarray) -> sp.csr_matrix:
+    return sp.csr_matrix((np.ascontiguousarray(data), K.indices, K.indptr), shape=K.shape)
 
 
 def strain(space: Space, u: np.ndarray) -> np.ndarray:

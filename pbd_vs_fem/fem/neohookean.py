@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from .assembly import Scatter, Space, internal_local, tangent_local
+from .assembly import Assembler, Space, internal_local, tangent_local
 from .solvers import Factorised, rigid_body_modes
 
 
@@ -105,7 +105,7 @@ class NewtonResult:
 def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
           f_ext: np.ndarray | None = None, *, first_increment: float = 0.1, max_increment: float = 0.25,
           min_increment: float = 1e-4, max_iter: int = 20, rtol: float = 1e-9, method: str = "auto",
-          scatter: Scatter | None = None) -> NewtonResult:
+          assembler: Assembler | None = None) -> NewtonResult:
     """Newton with load stepping to ``u[fixed] = values`` and external load `f_ext`.
 
     Both are scaled by the load fraction t. A step fails when det F <= 0
@@ -126,7 +126,7 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
     fixed = np.asarray(fixed)
     free = np.setdiff1d(np.arange(n), fixed)
     f_ext = np.zeros(n) if f_ext is None else np.asarray(f_ext, dtype=float)
-    scatter = scatter or Scatter(space)
+    assembler = assembler or Assembler(space)
     B = rigid_body_modes(space.doflocs)[free]
 
     def state(u, tangent=True):
@@ -134,8 +134,8 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
         if not np.all((1 + H[0, 0]) * (1 + H[1, 1]) - H[0, 1] * H[1, 0] > 0):
             return None
         _, P, A, _ = response(mat, H, tangent)
-        r = scatter.vector(internal_local(space, P))
-        K = scatter.matrix(tangent_local(space, A)) if tangent else None
+        r = assembler.vector(internal_local(space, P))
+        K = assembler.matrix(tangent_local(space, A)) if tangent else None
         return r, K
 
     u = np.zeros(n)

@@ -9,6 +9,7 @@ the field does not depend on E (energy and reactions scale with it).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -22,7 +23,7 @@ import skfem
 
 from . import linear as lin
 from . import neohookean as nh
-from .assembly import Scatter, Space, make_space
+from .assembly import Space, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
 from .mesh import ShapeMesh, case_mesh
@@ -132,11 +133,25 @@ class FEMSolution:
         ValueError naming how many and the largest distance, unless
         ``outside="nearest"`` evaluates all of them that way.
         """
+        return (self.interpolation_matrix(points, outside, tol) @ self.u).reshape(-1, 2)
+
+    def interpolation_matrix(self, points, outside: str = "raise", tol: float | None = None) -> sp.csr_matrix:
+        """(2M, n_dofs) CSR mapping `u` to the interleaved displacement at the points.
+
+        Cached per mesh for the last few point sets, so evaluating many
+        solutions (a load history) at the same sites locates them once.
+        """
         if tol is None:
             p = self.mesh.p
             tol = self.deviation + 1e-9 * float(np.ptp(p, axis=1).max())
-        V = vector_matrix(self.space.scalar, self.locator, points, outside, tol)
-        return (V @ self.u).reshape(-1, 2)
+        pts = np.ascontiguousarray(points, dtype=float)
+        key = (hashlib.sha1(pts.tobytes()).hexdigest(), pts.shape, outside, float(tol), id(self.space))
+        cache = self.locator.cache
+        if key not in cache:
+            if len(cache) >= 8:
+                cache.pop(next(iter(cache)))
+            cache[key] = vector_matrix(self.space.scalar, self.locator, pts, outside, tol)
+        return cache[key]
 
     def _stress_q(self) -> np.ndarray:
         if self.model == "linear":

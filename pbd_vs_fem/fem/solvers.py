@@ -41,11 +41,12 @@ def rigid_body_modes(doflocs: np.ndarray) -> np.ndarray:
 class Factorised:
     """A reusable solver for one SPD matrix A (free DOFs only).
 
-    ``solve(b)`` accepts b of shape (n,) or (n, k).
+    ``solve(b)`` accepts b of shape (n,) or (n, k). The AMG path stops CG
+    at relative residual `tol`.
     """
 
     def __init__(self, A: sp.spmatrix, method: str = "auto", near_nullspace: np.ndarray | None = None,
-                 tol: float = 1e-10):
+                 tol: float = 1e-9):
         _check_method(method)
         n = A.shape[0]
         if method == "auto":
@@ -61,9 +62,12 @@ class Factorised:
 
             B = near_nullspace if near_nullspace is not None else np.ones((n, 1))
             self._A = A.tocsr()
+            # local (Gershgorin-type) weighting of the prolongation smoother
+            # spares the Arnoldi spectral-radius estimates that dominate the
+            # default setup; the coarsest level is factorised, not pseudo-inverted
             self._ml = pyamg.smoothed_aggregation_solver(
-                self._A, B=B, symmetry="symmetric", strength=("symmetric", {"theta": 0.0}),
-                smooth="jacobi", max_coarse=500,
+                self._A, B=B, symmetry="symmetric", smooth=("jacobi", {"weighting": "local"}),
+                coarse_solver="splu",
             )
             self._M = self._ml.aspreconditioner(cycle="V")
 

@@ -3,7 +3,7 @@ import pytest
 import scipy.sparse as sp
 import skfem
 
-from pbd_vs_fem.fem.assembly import Scatter, make_space, tangent_local, to_csr
+from pbd_vs_fem.fem.assembly import Assembler, make_space, tangent_local, to_csr
 from pbd_vs_fem.fem.linear import stiffness_parts
 from pbd_vs_fem.fem.material import lame_3d, lame_parameters, lateral_ratio, neo_hookean_constants
 from pbd_vs_fem.fem.mesh import distorted_square
@@ -62,10 +62,18 @@ def test_stiffness_matches_scikit_fem_and_kills_rigid_modes(order):
     assert np.linalg.matrix_rank(B) == 3
 
 
-def test_scatter_matches_coo_assembly():
+def test_assembler_matches_coo_assembly():
     m = distorted_square(3)
     space = make_space(m, 2)
     local = np.random.default_rng(0).normal(size=(12, 12, m.nelements))
-    assert abs(Scatter(space).matrix(local) - to_csr(space, local)).max() < 1e-13
+    d = space.element_dofs
+    rows = np.broadcast_to(d[:, None, :], local.shape).ravel()
+    cols = np.broadcast_to(d[None, :, :], local.shape).ravel()
+    ref = sp.coo_matrix((local.ravel(), (rows, cols)), shape=(space.n_dofs,) * 2).tocsr()
+    asm = Assembler(space)
+    assert abs(asm.matrix(local) - ref).max() < 1e-13
+    assert abs(asm.matrix(local + 2j * local) - (1 + 2j) * ref).max() < 1e-13
+    v = np.random.default_rng(1).normal(size=(12, m.nelements))
+    assert np.allclose(asm.vector(v), np.bincount(d.ravel(), weights=v.ravel(), minlength=space.n_dofs))
     A = np.zeros((2, 2, 2, 2, m.nelements, space.dx.shape[1]))
     assert sp.linalg.norm(to_csr(space, tangent_local(space, A))) == 0
