@@ -33,6 +33,7 @@ import csv
 import io
 import math
 import os
+import threading
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -49,6 +50,7 @@ from .fields import follower_field
 from .fit import fit_nu
 from .metrics import displacement_error, nu_gauge
 
+_CHILD_LOCK = threading.Lock()
 #: Side of the standard specimen (lattice units) and of the quick one.
 SPECIMEN_SIDE = 24.0
 QUICK_SIDE = 12.0
@@ -248,6 +250,30 @@ def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
     return rows
 
 
+_CHILD = None
+
+
+def run_config_anywhere(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
+    """`run_config`, from any thread.
+
+    The FEM mesher (gmsh) installs a signal handler when it starts, which
+    only a process's main thread may do; Dask workers run tasks in threads.
+    Off the main thread the configuration therefore runs in a child process
+    (one per worker process, started on first use and kept).
+    """
+    if threading.current_thread() is threading.main_thread():
+        return run_config(config, specimen)
+    global _CHILD
+    with _CHILD_LOCK:
+        if _CHILD is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            _CHILD = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+        child = _CHILD
+    return child.submit(run_config, config, specimen).result()
+
+
 # ---------------------------------------------------------------- files ---
 def _cell(v) -> str:
     if v is None:
@@ -364,11 +390,11 @@ def _executor_results(tasks, jobs, scheduler):
         except ImportError:  # pragma: no cover
             raise ValueError("--scheduler needs dask.distributed; accepted: pip install 'pbd-vs-fem[dask]'") from None
         try:
-            client = Client(scheduler, timeout="10s", set_as_default=False)
+            client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as e:
             raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r} ({e}); accepted: a running scheduler's address") from None
         try:
-            futs = {client.submit(run_config, c, s, pure=False): c for c, s in tasks}
+            futs = {client.submit(run_config_anywhere, c, s, pure=False): c for c, s in tasks}
             for f in as_completed(futs):
                 yield futs[f], f.result()
         finally:

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import LinearNDInterpolator
 
 #: Site kinds of the PBD model (DESIGN.md's contract for ``kind``).
 LEADER, FOLLOWER, FRAME = 0, 1, 2
@@ -71,6 +70,64 @@ def follower_history(reference, positions, kind) -> np.ndarray:
     return pos[:, m] - ref[m]
 
 
+@dataclass(frozen=True, eq=False)
+class MirrorMap:
+    """Linear interpolation from sites to their mirror images, built once.
+
+    The mirror is ``x_axis -> 2 centre - x_axis``; each mirror point is
+    located in a Delaunay triangulation of the sites and interpolated with
+    its barycentric weights, so that many fields on the same sites mirror
+    at the cost of a gather. `inside` is False for mirror points outside
+    the sites' hull.
+    """
+
+    axis: int
+    centre: float
+    vertices: np.ndarray  # (M, 3) site indices
+    weights: np.ndarray  # (M, 3)
+    inside: np.ndarray  # (M,)
+
+    def mirrored(self, u) -> np.ndarray:
+        """The field at the mirror points (M, 2), NaN outside the hull."""
+        u = np.asarray(u, dtype=float)
+        out = np.einsum("mk,mkc->mc", self.weights, u[self.vertices])
+        out[~self.inside] = np.nan
+        return out
+
+    def defect(self, u, offset=(0.0, 0.0)) -> np.ndarray:
+        """``u(p) - R u(m(p)) - offset`` (M, 2); see `mirror_defect`."""
+        r = np.ones(2)
+        r[self.axis] = -1.0
+        return np.asarray(u, dtype=float) - self.mirrored(u) * r - np.asarray(offset, dtype=float)
+
+
+def mirror_map(points, *, axis: int, centre: float) -> MirrorMap:
+    """The `MirrorMap` of sites `points` (M, 2) about ``x_axis = centre``.
+
+    Points are located with matplotlib's trapezoid-map `TriFinder` on the
+    Delaunay triangulation: scipy's `find_simplex` falls back to a brute
+    force search for points outside a degenerate (lattice) triangulation,
+    which takes seconds here.
+    """
+    import matplotlib.tri as mtri
+
+    p = _points(points, "points")
+    if axis not in (0, 1):
+        raise ValueError(f"axis must be 0 (mirror x) or 1 (mirror y), got {axis!r}")
+    m = p.copy()
+    m[:, axis] = 2.0 * float(centre) - m[:, axis]
+    tri = mtri.Triangulation(p[:, 0], p[:, 1])
+    cell = np.asarray(tri.get_trifinder()(m[:, 0], m[:, 1]))
+    inside = cell >= 0
+    v = tri.triangles[np.where(inside, cell, 0)]  # (M, 3)
+    a, b, c = p[v[:, 0]], p[v[:, 1]], p[v[:, 2]]
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    l1 = ((m[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (m[:, 1] - a[:, 1])) / det
+    l2 = ((b[:, 0] - a[:, 0]) * (m[:, 1] - a[:, 1]) - (m[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / det
+    w = np.column_stack([1.0 - l1 - l2, l1, l2])
+    return MirrorMap(int(axis), float(centre), v, w, inside)
+
+
 def mirror_defect(points, u, *, axis: int, centre: float, offset=(0.0, 0.0)) -> np.ndarray:
     """How far a site field is from mirror symmetry about a line.
 
@@ -83,14 +140,7 @@ def mirror_defect(points, u, *, axis: int, centre: float, offset=(0.0, 0.0)) -> 
     sites, so the sites need not map onto sites.
 
     Returns the defect (M, 2); rows whose mirror point falls outside the
-    sites' hull are NaN.
+    sites' hull are NaN. For many fields on the same sites, build a
+    `mirror_map` once.
     """
-    p, u = _points(points, "points"), _points(u, "u")
-    if axis not in (0, 1):
-        raise ValueError(f"axis must be 0 (mirror x) or 1 (mirror y), got {axis!r}")
-    m = p.copy()
-    m[:, axis] = 2.0 * float(centre) - m[:, axis]
-    um = LinearNDInterpolator(p, u)(m)
-    r = np.ones(2)
-    r[axis] = -1.0
-    return u - um * r - np.asarray(offset, dtype=float)
+    return mirror_map(points, axis=axis, centre=centre).defect(u, offset)

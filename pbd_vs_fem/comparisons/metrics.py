@@ -15,7 +15,7 @@ import numpy as np
 
 from ..geometry import Box
 
-#: Below this fraction of the gradient's largest entry, the loaded strain
+#: Below this fraction of the largest strain component, the loaded strain
 #: counts as zero and the gauge ratio is undefined (NaN): e.g. under shear.
 STRAIN_FLOOR = 1e-2
 #: Below this fraction of the field's own strain scale (largest |u| over
@@ -91,7 +91,7 @@ def nu_gauge(points, u, gauge: Box, axis: int = 0) -> float:
     """Apparent Poisson ratio ``-eps_lateral / eps_axial`` over the gauge section.
 
     `axis` is the loaded direction (0: x, 1: y). NaN when the axial strain
-    is negligible against the gradient (below `STRAIN_FLOOR` of it: e.g. a
+    is negligible against the strain (below `STRAIN_FLOOR` of it: e.g. a
     shear load) or the gradient is round-off against the field's own strain
     scale (a rigid motion), where the ratio means nothing.
     """
@@ -99,7 +99,7 @@ def nu_gauge(points, u, gauge: Box, axis: int = 0) -> float:
         raise ValueError(f"axis must be 0 (x) or 1 (y), got {axis!r}")
     G = gauge_gradient(points, u, gauge)
     axial, lateral = G[axis, axis], G[1 - axis, 1 - axis]
-    big = float(np.abs(G).max())
+    big = float(np.abs(0.5 * (G + G.T)).max())  # the strain: a rotation does not count
     p = np.asarray(points, dtype=float)
     ref = float(np.abs(np.asarray(u, dtype=float)).max(initial=0.0)) / max(float(np.ptp(p, axis=0).max()), 1e-300)
     if big <= RIGID_FLOOR * ref or abs(axial) <= STRAIN_FLOOR * big:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..case import Case
 from . import engines
-from .fields import follower_field, follower_history, mirror_defect
+from .fields import follower_field, follower_history, mirror_map
 from .metrics import displacement_error
 
 
@@ -61,11 +61,13 @@ def symmetry_table(case: Case, model, trajectory, x_eq, u_fem, steps_of_interest
     off = mirror_offset(case)
     ue = follower_field(ref, x_eq, kind)
     pts = ue.points
+    m_lr = mirror_map(pts, axis=0, centre=0.5 * (x0 + x1))
+    m_ud = mirror_map(pts, axis=1, centre=0.5 * (y0 + y1))
 
     def row(label, step, u):
         dist = u - ue.u
-        lr = mirror_defect(pts, u, axis=0, centre=0.5 * (x0 + x1), offset=off)
-        ud = mirror_defect(pts, u, axis=1, centre=0.5 * (y0 + y1))
+        lr = m_lr.defect(u, off)
+        ud = m_ud.defect(u)
         n = np.hypot(dist[:, 0], dist[:, 1])
         return StateSymmetry(label, int(step), _rms(dist) / scale, float(n.max()) / scale, _rms(lr) / scale,
                              _rms(ud) / scale, displacement_error(u, u_fem, scale).rms)

@@ -369,6 +369,17 @@ def _cost_section(doc: _Doc, comp, model, x_eq, tr, eq_seconds, quick: bool):
 
 
 # ------------------------------------------------------------- report ---
+def load_calibration(calibration_dir) -> tuple[list[dict], str]:
+    """The rows of ``calibration_dir/calibration.csv`` and a sentence saying where they came from."""
+    p = Path(calibration_dir) / "calibration.csv"
+    if not p.is_file():
+        raise ValueError(f"no calibration table at {p}; accepted: a directory written by `pbd-vs-fem calibrate`")
+    rows = cal.read_rows(p)
+    if not rows:
+        raise ValueError(f"the calibration table {p} has no rows; accepted: a table written by `pbd-vs-fem calibrate`")
+    return rows, f"Calibration table read from {p} ({len(rows)} rows)."
+
+
 def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: Optional[int] = None,
            progress: bool = True) -> ReportResult:
     """Write report.html and report.md to `out`.
@@ -384,11 +395,7 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     t0 = time.perf_counter()
     out = Path(out)
     if calibration_dir is not None:
-        p = Path(calibration_dir) / "calibration.csv"
-        if not p.is_file():
-            raise ValueError(f"no calibration table at {p}; accepted: a directory written by `pbd-vs-fem calibrate`")
-        rows = cal.read_rows(p)
-        source = f"Calibration table read from {p} ({len(rows)} rows)."
+        rows, source = load_calibration(calibration_dir)
     else:
         res = cal.calibrate(out / "calibration", quick=quick, jobs=jobs, progress=progress)
         rows = list(res.rows)

@@ -151,3 +151,33 @@ def test_lag_curve_distances():
     assert np.allclose(lc.error_rms, math.sqrt(2) / 2) and np.allclose(lc.lag_rms, 0)
     summ = lc.summary()
     assert summ["lag_final_step"] == 2 and summ["lag_end_error_rms"] == 0.5
+
+
+def test_nu_gauge_ignores_an_infinitesimal_rotation_larger_than_the_strain():
+    p = grid()
+    u = uniaxial(p, 0.001, 0.2) + 0.05 * np.column_stack([-p[:, 1], p[:, 0]])
+    assert nu_gauge(p, u, Box(5, 15, 2, 8)) == pytest.approx(0.2, abs=1e-9)
+
+
+def test_nu_gauge_of_a_rigid_translation_is_undefined():
+    p = grid()
+    u = np.tile([3.0, 0.0], (len(p), 1)) + 1e-15 * np.random.default_rng(1).normal(size=p.shape)
+    assert math.isnan(nu_gauge(p, u, Box(5, 15, 0, 10)))
+
+
+def test_fit_of_a_flat_curve_is_not_identifiable():
+    f = fit_nu(lambda nu: 0.5)
+    assert not f.identifiable and math.isnan(f.nu) and f.error_rms == 0.5
+
+
+def test_mirror_map_interpolates_linear_fields_exactly_off_the_sites():
+    from pbd_vs_fem.comparisons.fields import mirror_map
+
+    p = grid()
+    mm = mirror_map(p, axis=0, centre=10.25)  # mirror points fall between sites
+    u = np.column_stack([2 * p[:, 0] + p[:, 1], -p[:, 1]])
+    got = mm.mirrored(u)
+    want = np.column_stack([2 * (20.5 - p[:, 0]) + p[:, 1], -p[:, 1]])
+    ok = mm.inside
+    assert ok.sum() == len(p) - 11  # the column x = 0 mirrors to 20.5, outside
+    assert np.allclose(got[ok], want[ok], atol=1e-12) and np.isnan(got[~ok]).all()

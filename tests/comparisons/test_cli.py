@@ -1,0 +1,123 @@
+"""`compare`, `calibrate` and `report` end to end, in-process, and bad input."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.cli import main
+from pbd_vs_fem.comparisons import calibration as cal
+from pbd_vs_fem.comparisons.report import load_calibration
+
+
+def _csv_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_compare_writes_metrics_tables_and_figures(tmp_path, capsys):
+    out = tmp_path / "shear"
+    assert main(["compare", "shear_square", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "error RMS / d" in printed and "nu_fit" in printed
+    m = json.loads((out / "metrics.json").read_text())
+    for k in ("case", "n_sites", "fem_model", "fem_dofs", "error_rms", "error_max", "nu_gauge_pbd",
+              "nu_gauge_fem", "nu_fit", "error_rms_at_fit", "pbd_seconds", "fem_seconds"):
+        assert k in m
+    assert isinstance(m["error_rms"], float) and isinstance(m["fem_dofs"], int)
+    for f in ("comparison.csv", "comparison.md", "overlay.png", "error_map.png", "nu_fit_curve.png", "lag_curve.png"):
+        assert (out / f).stat().st_size > 0, f
+    rows = _csv_rows(out / "comparison.csv")
+    assert {r["key"]: r["value"] for r in rows}["case"] == "shear_square"
+
+
+def test_compare_astm_square_the_main_job(tmp_path, capsys):
+    out = tmp_path / "astm"
+    assert main(["compare", "astm_square", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["pbd_state"] == "exact equilibrium" and m["fem_model"] == "linear"
+    assert m["lag_final_step"] == 2650
+    # the barycentre rule: no lateral contraction, a nu = 0 continuum
+    assert abs(m["nu_gauge_pbd"]) < 1e-9 and abs(m["nu_fit"]) < 0.01
+    assert m["error_rms_at_fit"] < m["error_rms"]
+
+
+def test_calibrate_quick_writes_and_resumes(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "cal"
+    assert main(["calibrate", "--quick", "--out", str(out), "--jobs", "1"]) == 0
+    rows = _csv_rows(out / "calibration.csv")
+    configs = cal.sweep(quick=True)
+    assert len(rows) == 3 * len(configs)
+    assert (out / "calibration.md").read_text().count("| square |") >= 3
+    sq = {r["load"]: r for r in rows if r["lattice"] == "square" and r["rule"] == "barycentre"}
+    assert abs(float(sq["tension_x"]["nu_fit"])) < 1e-3 and float(sq["tension_x"]["error_rms_at_fit"]) < 1e-9
+    # interrupt: drop the last configuration's rows (and leave a partial one)
+    keep = rows[:-3] + rows[-3:-2]
+    with open(out / "calibration.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(keep)
+    calls = []
+    real = cal.run_config
+    monkeypatch.setattr(cal, "run_config", lambda c, s: calls.append(c) or real(c, s))
+    assert main(["calibrate", "--quick", "--out", str(out), "--jobs", "1"]) == 0
+    assert calls == [configs[-1]]
+    again = _csv_rows(out / "calibration.csv")
+    assert [(r["lattice"], r["rule"], r["load"]) for r in again] == [(r["lattice"], r["rule"], r["load"]) for r in rows]
+
+
+def test_calibrate_on_a_process_pool(tmp_path):
+    res = cal.calibrate(tmp_path, quick=True, jobs=2, configs=cal.sweep(quick=True)[:2], progress=False)
+    assert res.computed == 2 and len(res.rows) == 6
+    assert all(r["status"] == "ok" for r in res.rows)
+
+
+def test_calibrate_on_a_dask_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    # a threaded worker in this process: the tasks run off the main thread
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
+        res = cal.calibrate(tmp_path, quick=True, scheduler=cl.scheduler_address,
+                            configs=cal.sweep(quick=True)[:1], progress=False)
+    assert res.computed == 1 and [r["load"] for r in res.rows] == list(cal.LOADS)
+    assert all(r["status"] == "ok" for r in res.rows), res.rows[0]["status"]
+    local = cal.run_config(cal.sweep(quick=True)[0], cal.Specimen(cal.QUICK_SIDE, cal.QUICK_SIDE))
+    assert np.isclose(res.rows[0]["nu_fit"], local[0]["nu_fit"], atol=1e-12)
+
+
+def test_report_quick(tmp_path):
+    out = tmp_path / "rep"
+    assert main(["report", "--quick", "--out", str(out)]) == 0
+    html = (out / "report.html").read_text()
+    md = (out / "report.md").read_text()
+    assert html.count("data:image/png;base64,") >= 10
+    for needle in ("Calibration", "astm_square", "step 2650", "step 10000", "exact equilibrium", "equal accuracy"):
+        assert needle in md, needle
+    # the calibration it wrote can be reused
+    rows, source = load_calibration(out / "calibration")
+    assert len(rows) == 3 * len(cal.sweep(quick=True)) and "read from" in source
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["compare", "no_such_case"], "unknown case"),
+        (["compare", "shear_square", "--nu", "1.5"], "--nu"),
+        (["compare", "shear_square", "--model", "elastic"], "--model"),
+        (["compare", "shear_square", "--plane", "strain", "--nu", "0.7"], "plane strain"),
+        (["compare", "shear_square", "--h", "-1"], "--h"),
+        (["calibrate", "--out", "X", "--jobs", "0"], "--jobs"),
+        (["calibrate", "--out", "X", "--case", "astm_square"], "rectangular"),
+        (["report", "--out", "X", "--calibration", "nowhere"], "calibration"),
+    ],
+)
+def test_bad_input_gives_status_2_and_one_line(tmp_path, capsys, argv, needle):
+    argv = [a if a != "X" else str(tmp_path / "x") for a in argv]
+    if argv[0] == "compare":
+        argv += ["--out", str(tmp_path / "x")]
+    if argv[0] == "report" and "nowhere" in argv:
+        argv[argv.index("nowhere")] = str(tmp_path / "nowhere")
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+    assert not (tmp_path / "x").exists()  # nothing half-written

@@ -1,0 +1,124 @@
+"""The comparison of one case, on FEM fields and PBD states with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem import pbd
+from pbd_vs_fem.catalogue import get_case
+from pbd_vs_fem.comparisons import engines
+from pbd_vs_fem.comparisons.calibration import Config, Specimen, load_case
+from pbd_vs_fem.comparisons.compare import compare_case
+from pbd_vs_fem.comparisons.fields import follower_field
+from pbd_vs_fem.comparisons.fit import fit_nu
+from pbd_vs_fem.comparisons.metrics import displacement_error
+
+
+def _lattice_sites(case):
+    m = pbd.build_model(case)
+    return follower_field(m.reference, m.reference, m.kind).points
+
+
+def test_an_fem_field_against_itself_has_error_zero():
+    case = load_case(Config("hexagonal", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
+    pts = _lattice_sites(case)
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    field = engines.FEMField(case, engines.resolve_fem(case), pts)
+    u = field.at(d)
+    e = displacement_error(u, u, scale)
+    assert e.rms == 0 and e.max == 0
+    assert field.error_function(u, d, scale)(case.fem.nu) == 0.0
+
+
+@pytest.mark.parametrize("nu", [-0.4, 0.0, 0.25, 0.45])
+def test_nu_fit_recovers_the_nu_of_an_fem_field_sampled_on_lattice_sites(nu):
+    case = load_case(Config("square", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
+    pts = _lattice_sites(case)
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    field = engines.FEMField(case, engines.resolve_fem(case), pts)
+    target = field.at(d, nu)
+    f = fit_nu(field.error_function(target, d, scale))
+    # Brent's xatol is 1e-4; the curve is V-shaped (zero at nu), so the
+    # located minimum lies within a few xatol.
+    assert f.nu == pytest.approx(nu, abs=3e-4)
+    assert f.error_rms < 1e-3
+
+
+def test_nu_fit_recovers_nu_from_a_finer_mesh_field():
+    """No inverse crime: the "PBD" field comes from a finer FEM mesh."""
+    case = load_case(Config("hexagonal", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
+    pts = _lattice_sites(case)
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    fine = engines.fem_solve_case(case, nu=0.3, order=2, h=0.5).displacement_at(pts)
+    field = engines.FEMField(case, engines.resolve_fem(case), pts)
+    f = fit_nu(field.error_function(fine, d, scale))
+    assert f.nu == pytest.approx(0.3, abs=5e-3)
+    assert f.error_rms < 1e-3
+
+
+def test_barycentre_clamped_strip_is_the_nu_zero_continuum(strip_case):
+    """The barycentre fixed point of a clamped strip is u_x linear, u_y = 0:
+    exactly the nu = 0 elastic solution (no lateral contraction, so the
+    clamps restrain nothing), which P2 represents exactly."""
+    m = compare_case(strip_case(), lag=False).metrics
+    assert m["pbd_state"] == "exact equilibrium"
+    assert abs(m["nu_gauge_pbd"]) < 1e-9
+    assert abs(m["nu_fit"]) < 1e-3
+    assert m["error_rms_at_fit"] < 1e-9
+    # and the nu = 0.3 continuum is visibly different
+    assert m["error_rms"] > 100 * m["error_rms_at_fit"]
+    assert m["nu_gauge_fem"] > 0.2
+
+
+def test_compare_metrics_contract_and_history():
+    comp = compare_case(get_case("shear_square"))
+    m = comp.metrics
+    for k in ("n_sites", "fem_dofs", "error_rms", "error_max", "nu_fit", "error_rms_at_fit", "pbd_seconds", "fem_seconds"):
+        assert isinstance(m[k], (int, float)) and not isinstance(m[k], bool), k
+        assert math.isfinite(m[k])
+    assert m["case"] == "shear_square" and m["fem_model"] == "linear"
+    assert m["n_sites"] == int(np.sum(comp.kind == 1))
+    # shear: the gauge ratio means nothing, and says so
+    assert m["nu_gauge_pbd"] is None and m["nu_gauge_fem"] is None
+    lc = comp.lag
+    assert lc.steps[-1] == 100 and 45 in lc.steps  # figure steps included
+    # the relaxation lags its own fixed point, and the lag shrinks to the end
+    assert lc.lag_rms[-1] > 0
+    assert m["lag_end_error_rms"] == m["error_rms"]
+    # energy ratios at every load level of the history
+    assert len(m["energy_ratio"]) == len(m["energy_ratio_steps"]) > 5
+
+
+def test_changing_nu_changes_the_error_not_the_fit(strip_case):
+    a = compare_case(strip_case(), nu=0.1, lag=False).metrics
+    b = compare_case(strip_case(), nu=0.4, lag=False).metrics
+    assert a["error_rms"] < b["error_rms"]
+    assert a["nu_fit"] == pytest.approx(b["nu_fit"], abs=2e-4)
+
+
+def test_fractured_case_is_reported_not_hidden():
+    m = compare_case(get_case("tensile_square_fracture"), lag=False).metrics
+    assert m["fractured"] is True and m["broken_bonds"] > 0
+    assert "not a continuum" in m["note"]
+    assert m["pbd_state"].startswith("final step")
+    # nothing holds the sample: FEM moves it rigidly, nu plays no part
+    assert m["nu_fit"] is None and m["nu_fit_identifiable"] is False
+
+
+def test_neo_hookean_names_its_model(strip_case):
+    m = compare_case(strip_case(width=12.0, height=4.0, d=0.6), model="neo-hookean", lag=False,
+                     fit_scan=(-0.3, 0.3)).metrics
+    assert m["fem_model"] == "neo-hookean"
+    # the strip at 5 % stretch: PBD barycentre is still closest to nu ~ 0
+    assert abs(m["nu_fit"]) < 0.05
+
+
+def test_bad_fem_settings_are_refused(strip_case):
+    with pytest.raises(ValueError, match="plane strain"):
+        compare_case(strip_case(), plane="strain", nu=0.7, lag=False)
+    with pytest.raises(ValueError, match="model"):
+        compare_case(strip_case(), model="hyperelastic", lag=False)

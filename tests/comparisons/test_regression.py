@@ -1,0 +1,33 @@
+"""Regression of displacement agreement on catalogue cases.
+
+The numbers live in tests/baselines/comparisons.json; the tolerances, and
+why they are what they are, in `pbd_vs_fem.comparisons.baselines`.
+Regenerate on purpose with ``python -m pbd_vs_fem.comparisons.baselines --write``.
+"""
+
+import json
+
+import pytest
+
+from pbd_vs_fem.comparisons import baselines
+
+BASE = json.loads(baselines.PATH.read_text())
+
+
+def test_every_baseline_case_is_stored():
+    assert set(BASE) == set(baselines.BASELINE_CASES)
+
+
+@pytest.mark.parametrize("name", baselines.BASELINE_CASES)
+def test_displacement_agreement_matches_the_baseline(name):
+    got = baselines.compute([name])
+    diff = baselines.differences(got, {name: BASE[name]})
+    assert not diff, "\n".join(diff)
+
+
+def test_the_tolerance_check_can_fail():
+    want = {"c": {"error_rms": 0.1, "nu_fit": 0.2, "nu_gauge_pbd": None, "error_rms_at_fit": 0.01}}
+    assert not baselines.differences(want, want)
+    moved = {"c": dict(want["c"], nu_fit=0.2 + 5e-4)}
+    assert baselines.differences(moved, want) == ["c.nu_fit: baseline 0.2, now 0.2005"]
+    assert baselines.differences({"c": dict(want["c"], nu_gauge_pbd=0.0)}, want)
