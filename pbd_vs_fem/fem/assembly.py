@@ -105,21 +105,21 @@ class Assembler:
     def matrix(self, local: np.ndarray) -> sp.csr_matrix:
         """CSR (2N, 2N) from element matrices (2n, 2n, ne), local index 2 s + c.
 
-        Complex `local` assembles its real and imaginary parts into one
-        complex matrix (two operators on one pattern).
+        Every matrix from one assembler has the same sorted CSR pattern.
         """
-        n, N = self._n, self._N
+        n = self._n
         L = local.reshape(n, 2, n, 2, -1)
+        return self.matrix_from_blocks(lambda c, d: L[:, c, :, d, :])
+
+    def matrix_from_blocks(self, block) -> sp.csr_matrix:
+        """CSR (2N, 2N) whose (c, d) component block has element matrices
+        ``block(c, d)`` of shape (n, n, ne): rows test component c, columns trial d."""
+        N = self._N
         nnz = len(self._indices)
-        data = np.empty((nnz, 2, 2), dtype=local.dtype)
+        data = np.empty((nnz, 2, 2))
         for c in range(2):
-            for e in range(2):
-                part = L[:, c, :, e, :].ravel()
-                if np.iscomplexobj(part):
-                    data[:, c, e] = (np.bincount(self._inv, weights=part.real, minlength=nnz)
-                                     + 1j * np.bincount(self._inv, weights=part.imag, minlength=nnz))
-                else:
-                    data[:, c, e] = np.bincount(self._inv, weights=part, minlength=nnz)
+            for d in range(2):
+                data[:, c, d] = np.bincount(self._inv, weights=np.ravel(block(c, d)), minlength=nnz)
         K = sp.bsr_matrix((data, self._indices, self._indptr), shape=(2 * N, 2 * N))
         return K.tocsr()
 

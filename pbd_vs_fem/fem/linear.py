@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .assembly import Space, to_csr
+from .assembly import Assembler, Space
 
 
 @dataclass(frozen=True)
@@ -33,22 +33,17 @@ class StiffnessParts:
 
 def stiffness_parts(space: Space) -> StiffnessParts:
     """Assemble K_lam and K_mu (the element integrals are exact)."""
-    # G[s, t, j, l, e] = int dphi_s/dx_j dphi_t/dx_l over element e
-    G = np.einsum("sjeq,tleq,eq->stjle", space.dphi, space.dphi, space.dx, optimize=True)
-    n, ne = G.shape[0], G.shape[-1]
-    Kl = G.transpose(0, 2, 1, 3, 4)  # [s, c, t, d]: dv_c/dx_c du_d/dx_d
-    trace = G[:, :, 0, 0] + G[:, :, 1, 1]  # (s, t, e)
-    eye = np.eye(2)[None, :, None, :, None]
-    # 2 eps(u):eps(v) = grad u : grad v + grad u : grad v^T
-    Km = eye * trace[:, None, :, None, :] + G.transpose(0, 3, 1, 2, 4)
-    # one COO -> CSR conversion for both parts (real and imaginary), so they
-    # share one sparsity pattern and a material costs one vector operation
-    K = to_csr(space, (Kl + 1j * Km).reshape(2 * n, 2 * n, ne))
-    return StiffnessParts(_with_data(K, K.data.real), _with_data(K, K.data.imag))
-
-
-def _with_data(K: sp.csr_matrix, data: np.ndarray) -> sp.csr_matrix:
-    return sp.csr_matrix((np.ascontiguousarray(data), K.indices, K.indptr), shape=K.shape)
+    # G[j, l, s, t, e] = int dphi_s/dx_j dphi_t/dx_l over element e
+    G = np.einsum("sjeq,tleq,eq->jlste", space.dphi, space.dphi, space.dx, optimize=True)
+    trace = G[0, 0] + G[1, 1]
+    asm = Assembler(space)
+    # block (c, d): test component c, trial component d.
+    # div u div v -> dphi_s/dx_c dphi_t/dx_d;
+    # 2 eps(u):eps(v) = grad u : grad v + grad u : grad v^T -> delta_cd trace + dphi_s/dx_d dphi_t/dx_c
+    K_lam = asm.matrix_from_blocks(lambda c, d: G[c, d])
+    K_mu = asm.matrix_from_blocks(lambda c, d: G[d, c] + trace if c == d else G[d, c])
+    # one assembler, one sparsity pattern for both: a material costs one vector operation
+    return StiffnessParts(K_lam, K_mu)
 
 
 def strain(space: Space, u: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from .assembly import Space, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
 from .mesh import ShapeMesh, case_mesh
-from .solvers import Factorised, rigid_body_modes
+from .solvers import Factorised, check_method, rigid_body_modes
 
 MODELS = ("linear", "neo-hookean")
 
@@ -242,9 +242,10 @@ class LinearCaseSolver:
     (n_dofs, 2 n_regions) unit solutions.
     """
 
-    def __init__(self, case, *, nu: float, order: int, h: float, plane: str = "stress",
-                 E: float = 1.0, method: str = "auto"):
+    def __init__(self, case, *, nu: float | None = None, order: int | None = None, h: float | None = None,
+                 plane: str | None = None, E: float = 1.0, method: str = "auto"):
         model, nu, order, h, plane = _resolve(case, "linear", nu, order, h, plane)
+        check_method(method)
         lam, mu = lame_parameters(E, nu, plane)
         t0 = time.perf_counter()
         self.case, self.nu, self.order, self.h, self.plane, self.E = case, nu, order, h, plane, E
@@ -302,6 +303,7 @@ def solve_case(case, *, model: str | None = None, nu: float | None = None, order
     and `neohookean.LoadError` if load stepping cannot reach the load.
     """
     model, nu, order, h, plane = _resolve(case, model, nu, order, h, plane)
+    check_method(method)
     d = case.leader_displacements(case.steps) if leader_displacements is None else leader_displacements
     d = _check_leader_displacements(case, d)
     if model == "linear":

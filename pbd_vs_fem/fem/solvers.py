@@ -16,7 +16,8 @@ METHODS = ("auto", "direct", "amg")
 DIRECT_LIMIT = 100_000
 
 
-def _check_method(method: str) -> None:
+def check_method(method: str) -> None:
+    """Raise ValueError unless `method` is one of `METHODS`."""
     if method not in METHODS:
         raise ValueError(f"unknown solver {method!r}; accepted: {', '.join(METHODS)}")
 
@@ -47,7 +48,7 @@ class Factorised:
 
     def __init__(self, A: sp.spmatrix, method: str = "auto", near_nullspace: np.ndarray | None = None,
                  tol: float = 1e-9):
-        _check_method(method)
+        check_method(method)
         n = A.shape[0]
         if method == "auto":
             method = "direct" if n <= DIRECT_LIMIT else "amg"
@@ -102,7 +103,7 @@ def solve_dirichlet(K: sp.csr_matrix, f: np.ndarray, fixed: np.ndarray, values: 
 
     `doflocs` (n_dofs, 2) gives the AMG its rigid-body near-nullspace.
     """
-    _check_method(method)
+    check_method(method)
     n = K.shape[0]
     free = np.setdiff1d(np.arange(n), fixed)
     u = np.zeros(n)
