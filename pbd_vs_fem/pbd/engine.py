@@ -424,7 +424,7 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
             break
         if bar is None and progress is not False:
             el = time.perf_counter() - start
-            if progress or (t - t0 >= 5 and el / (t - t0) * steps > 3.0):
+            if progress or ((t - t0 >= 50 or el > 1.0) and el / (t - t0) * steps > 3.0):
                 from tqdm.auto import tqdm
 
                 bar = tqdm(total=steps, initial=t - t0, desc=case.name, unit="step", leave=False)

@@ -21,26 +21,48 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.ndarray, label: str, norm=None):
-    """Draw one configuration on `ax`: the field contoured over the body
-    (triangles stretched past twice the longest bond left out, so cracks
-    stay open), then the sites coloured by category."""
+def _triangulation(model: PBDModel):
+    """Delaunay triangles of the body in the reference configuration (the
+    lattice's own triangles), without those spanning a concave notch."""
+    import matplotlib.tri as mtri
+
+    xb = model.reference[: model.n_body]
+    tri = mtri.Triangulation(xb[:, 0], xb[:, 1])
+    longest = _longest_edge(xb[tri.triangles])
+    # The lattice's own triangles are the vast majority; the few longer ones
+    # bridge notches of the shape (fillets, concave polygons).
+    return tri.triangles[longest <= 1.01 * np.quantile(longest, 0.9)]
+
+
+def _longest_edge(p: np.ndarray) -> np.ndarray:
+    e = np.stack([p[:, 0] - p[:, 1], p[:, 1] - p[:, 2], p[:, 2] - p[:, 0]], axis=1)
+    return np.hypot(e[..., 0], e[..., 1]).max(axis=1)
+
+
+def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.ndarray, label: str, triangles=None):
+    """Draw one configuration on `ax`: the field contoured over the body's
+    reference triangles carried to the current positions (triangles whose
+    edge is past the fracture threshold left out, so cracks stay open),
+    then the sites coloured by category."""
     import matplotlib.tri as mtri
 
     nb = model.n_body
     xb = positions[:nb]
     cs = None
-    if nb >= 3:
+    if triangles is None:
         try:
-            tri = mtri.Triangulation(xb[:, 0], xb[:, 1])
-            p = xb[tri.triangles]
-            edges = np.stack([p[:, 0] - p[:, 1], p[:, 1] - p[:, 2], p[:, 2] - p[:, 0]], axis=1)
-            longest = np.hypot(edges[..., 0], edges[..., 1]).max(axis=1)
-            bond = float(model.neighbours.length[model.neighbours.shell == 1].max())
-            tri.set_mask(longest > 2.0 * bond)
-            cs = ax.tricontourf(tri, field[:nb], levels=12, cmap="viridis", norm=norm, alpha=0.8)
+            triangles = _triangulation(model)
         except (ValueError, RuntimeError):
-            cs = None  # degenerate (collinear) bodies have no triangulation
+            triangles = np.zeros((0, 3), dtype=int)  # collinear bodies have no triangles
+    if len(triangles):
+        tri = mtri.Triangulation(xb[:, 0], xb[:, 1], triangles)
+        if model.case.fracture is not None:
+            tri.set_mask(_longest_edge(xb[triangles]) > model.case.fracture.first_shell)
+        if np.ptp(field[:nb]) > 0:
+            try:
+                cs = ax.tricontourf(tri, field[:nb], levels=12, cmap="viridis", alpha=0.8)
+            except (ValueError, RuntimeError):
+                cs = None
     size = max(1.0, min(12.0, 4000.0 / max(model.n_sites, 1)))
     for k, colour in COLOURS.items():
         sel = model.kind == k
@@ -61,13 +83,22 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     have = {int(t): i for i, t in enumerate(traj.steps)}
     steps = [t for t in steps if t in have] or [int(traj.steps[-1])]
     n = len(steps)
-    ncol = min(n, 3)
+    last = traj.positions[have[steps[-1]]]
+    aspect = np.ptp(last[:, 0]) / max(np.ptp(last[:, 1]), 1e-12)
+    # wide specimens (ASTM bars) stack one panel per row
+    ncol = 1 if aspect > 3 else min(n, 3)
     nrow = (n + ncol - 1) // ncol
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.5 * ncol, 3.6 * nrow), squeeze=False)
+    w = 12.0 if ncol == 1 else 4.5 * ncol
+    h = (w / min(aspect, 12.0) + 1.0) * nrow if ncol == 1 else 3.6 * nrow
+    fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False)
     values = getattr(traj, field_name)
+    try:
+        triangles = _triangulation(model)
+    except (ValueError, RuntimeError):
+        triangles = np.zeros((0, 3), dtype=int)
     for ax, t in zip(axes.ravel(), steps):
         i = have[t]
-        cs = configuration_axes(ax, model, traj.positions[i], values[i], f"step {t}, {field_name.upper()}")
+        cs = configuration_axes(ax, model, traj.positions[i], values[i], f"step {t}, {field_name.upper()}", triangles)
         if cs is not None:
             fig.colorbar(cs, ax=ax, shrink=0.8)
     for ax in axes.ravel()[n:]:
