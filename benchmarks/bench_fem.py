@@ -23,7 +23,7 @@ from pbd_vs_fem.fem.assembly import make_space
 from pbd_vs_fem.fem.linear import stiffness_parts
 from pbd_vs_fem.fem.material import lame_parameters
 from pbd_vs_fem.fem.mesh import mesh_shape
-from pbd_vs_fem.fem.problem import _leader_dofs
+from pbd_vs_fem.fem.problem import leader_dofs
 from pbd_vs_fem.fem.solvers import Factorised, rigid_body_modes
 from pbd_vs_fem.geometry import ASTMD638, Box, Rectangle
 
@@ -55,7 +55,7 @@ def bench_linear(order: int, dofs: int) -> None:
     lam, mu = lame_parameters(1.0, 0.3, "stress")
     K = stiffness_parts(space).combine(lam, mu)
     t_asm = time.perf_counter() - t0
-    fixed, region = _leader_dofs(space, case.leaders)
+    fixed, region = leader_dofs(space, [(r.name, r.region) for r in case.leaders])
     d = case.leader_displacements(1)
     free = np.setdiff1d(np.arange(space.n_dofs), fixed)
     uD = d[region, fixed % 2]

@@ -26,7 +26,7 @@ from . import neohookean as nh
 from .assembly import Space, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
-from .mesh import ShapeMesh, case_mesh
+from .mesh import ShapeMesh, mesh_shape
 from .solvers import Factorised, check_method, rigid_body_modes
 
 MODELS = ("linear", "neo-hookean")
@@ -44,31 +44,28 @@ class _Setup:
     locator: PointLocator
 
 
-def _leader_dofs(space: Space, leaders) -> tuple[np.ndarray, np.ndarray]:
+def leader_dofs(space: Space, regions) -> tuple[np.ndarray, np.ndarray]:
+    """Constrained DOFs (K,) and the index of the region of each (K,).
+
+    `regions` is a sequence of (name, Box); a DOF belongs to the first
+    region whose box contains its location.
+    """
     loc = space.doflocs
     owner = np.full(space.n_dofs, -1)
-    for k, r in enumerate(leaders):
-        inside = r.region.contains(loc) & (owner < 0)
+    for k, (name, box) in enumerate(regions):
+        inside = box.contains(loc) & (owner < 0)
         if not np.any(inside):
-            raise ValueError(
-                f"leader region {r.name!r} ({r.region}) contains no mesh DOF; "
-                "it must overlap the shape"
-            )
+            raise ValueError(f"leader region {name!r} ({box}) contains no mesh DOF; it must overlap the shape")
         owner[inside] = k
     fixed = np.flatnonzero(owner >= 0)
     return fixed, owner[fixed]
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=4)
 def _setup_cached(shape, h, regions, order: int, intorder) -> _Setup:
-    from ..case import LeaderRegion
-
-    from .mesh import mesh_shape
-
     sm = mesh_shape(shape, h, dict(regions))
     space = make_space(sm.mesh, order, intorder)
-    leaders = [LeaderRegion(name, box) for name, box in regions]
-    fixed, region_of = _leader_dofs(space, leaders)
+    fixed, region_of = leader_dofs(space, regions)
     return _Setup(sm, space, fixed, region_of, tuple(n for n, _ in regions), PointLocator(sm.mesh))
 
 
@@ -80,7 +77,7 @@ def _setup(case, h, order, intorder=None) -> _Setup:
     return _setup_cached(case.shape, float(h), regions, order, intorder)
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=4)
 def _stiffness_parts(setup: _Setup) -> lin.StiffnessParts:
     return lin.stiffness_parts(setup.space)
 
@@ -101,6 +98,9 @@ class FEMSolution:
         step (empty for the linear model); load_fractions the load fraction
         after each step.
     seconds : wall time of assembly and solve (meshing excluded).
+    fixed_dofs : (K,) the constrained DOFs; space, material, locator and
+        deviation serve the evaluation methods (deviation: bound of the
+        mesh boundary's distance from the true arcs).
     """
 
     mesh: skfem.MeshTri

@@ -47,7 +47,7 @@ class Factorised:
     """
 
     def __init__(self, A: sp.spmatrix, method: str = "auto", near_nullspace: np.ndarray | None = None,
-                 tol: float = 1e-9):
+                 tol: float = 1e-8):
         check_method(method)
         n = A.shape[0]
         if method == "auto":
