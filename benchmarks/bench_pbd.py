@@ -26,15 +26,23 @@ from pbd_vs_fem.pbd import build_model, equilibrium
 from pbd_vs_fem.pbd.engine import Engine, _disp
 
 
-def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 10) -> float:
+#: Timings are the best of this many batches: the machine is shared, and the
+#: best batch is the closest to what the hardware does unloaded.
+BATCHES = 3
+
+
+def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 5) -> float:
     """Bytes per second of np.copyto on a large array (read + write counted)."""
     a = np.ones(nbytes // 8)
     b = np.empty_like(a)
     np.copyto(b, a)
-    t = time.perf_counter()
-    for _ in range(reps):
-        np.copyto(b, a)
-    return 2 * a.nbytes * reps / (time.perf_counter() - t)
+    best = math.inf
+    for _ in range(BATCHES):
+        t = time.perf_counter()
+        for _ in range(reps):
+            np.copyto(b, a)
+        best = min(best, (time.perf_counter() - t) / reps)
+    return 2 * a.nbytes / best
 
 
 def square_case(n: int, kind: str, rule: str) -> Case:
@@ -59,11 +67,16 @@ def time_steps(model, reps: int) -> float:
     for t in range(1, 4):
         eng.advance(u, out, t)
         u, out = out, u
-    t0 = time.perf_counter()
-    for t in range(4, 4 + reps):
-        eng.advance(u, out, t)
-        u, out = out, u
-    return (time.perf_counter() - t0) / reps
+    best = math.inf
+    t = 4
+    for _ in range(BATCHES):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            eng.advance(u, out, t)
+            u, out = out, u
+            t += 1
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return best
 
 
 def plain_scipy_step(model, reps: int) -> float:
@@ -76,15 +89,18 @@ def plain_scipy_step(model, reps: int) -> float:
     lead = model.leader
     fol = model.follower
     F = model.frame_matrix
-    t0 = time.perf_counter()
-    for t in range(reps):
-        nx, ny = W @ x, W @ y
-        x2, y2 = x.copy(), y.copy()
-        x2[fol], y2[fol] = nx[fol], ny[fol]
-        x2[lead] += 0.1
-        x2[nb:], y2[nb:] = F @ x2[:nb], F @ y2[:nb]
-        x, y = x2, y2
-    return (time.perf_counter() - t0) / reps
+    best = math.inf
+    for _ in range(BATCHES):
+        t0 = time.perf_counter()
+        for t in range(reps):
+            nx, ny = W @ x, W @ y
+            x2, y2 = x.copy(), y.copy()
+            x2[fol], y2[fol] = nx[fol], ny[fol]
+            x2[lead] += 0.1
+            x2[nb:], y2[nb:] = F @ x2[:nb], F @ y2[:nb]
+            x, y = x2, y2
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return best
 
 
 def must_move(model, rule: str) -> int:
@@ -123,7 +139,7 @@ def bench_steps(bw: float, sizes) -> None:
         for kind in ("square", "hexagonal"):
             for rule in ("barycentre", "distance_weighted"):
                 m = build_model(square_case(n, kind, rule))
-                reps = max(5, int(2e6 / m.n_sites))
+                reps = max(4, int(1e6 / m.n_sites))
                 dt = time_steps(m, reps)
                 byt = must_move(m, rule)
                 ideal = byt / bw
@@ -141,9 +157,11 @@ def bench_python_loop() -> None:
     y = [0.0] * m.n_sites
     for j in m.leader:
         x[j] = 1.0
-    t0 = time.perf_counter()
-    python_loop_step(m, x, y)
-    tp = time.perf_counter() - t0
+    tp = math.inf
+    for _ in range(BATCHES):
+        t0 = time.perf_counter()
+        python_loop_step(m, x, y)
+        tp = min(tp, time.perf_counter() - t0)
     dt = time_steps(m, 200)
     print(f"python per-site loop, {m.n_sites} sites: {tp * 1e3:.1f} ms/step; engine {dt * 1e3:.3f} ms/step; speed-up {tp / dt:.0f}x")
 
@@ -158,9 +176,11 @@ def astm_square(max_steps: int) -> None:
     )
     m = build_model(case)
     d = 375.0
-    t0 = time.perf_counter()
-    x_eq = equilibrium(m)
-    t_eq = time.perf_counter() - t0
+    t_eq = math.inf
+    for _ in range(BATCHES):
+        t0 = time.perf_counter()
+        x_eq = equilibrium(m)
+        t_eq = min(t_eq, time.perf_counter() - t0)
     t0 = time.perf_counter()
     x_it = equilibrium(m, method="iterative")
     t_it = time.perf_counter() - t0

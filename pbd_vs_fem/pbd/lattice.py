@@ -147,8 +147,8 @@ def offsets(g: Geometry, b: int, count: int) -> list[tuple[np.ndarray, np.ndarra
         if len(d) > count and d[count - 1] < 0.5 * r:
             break
         r *= 2.0
+    # the source site is (0, 0, b), so a target's coordinates are its offset
     dn = sites[:count].copy()
-    dn[:, 2] = sites[:count, 2]
     return [(dn[i], vec[i]) for i in range(count)]
 
 
