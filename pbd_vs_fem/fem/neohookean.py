@@ -108,9 +108,11 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
           assembler: Assembler | None = None) -> NewtonResult:
     """Newton with load stepping to ``u[fixed] = values`` and external load `f_ext`.
 
-    Both are scaled by the load fraction t. A step fails when det F <= 0
-    at a quadrature point, the residual grows on two successive iterations,
-    or `max_iter` iterations pass; a failed step is retried with half the
+    Both are scaled by the load fraction t; `f_ext` (n_dofs,) is a dead
+    load (nominal tractions, e.g. from `assembly.traction`). A step fails
+    when det F <= 0 at a quadrature point, the residual grows on two
+    successive iterations, the tangent system cannot be solved, or
+    `max_iter` iterations pass; a failed step is retried with half the
     increment, a quick one lets the increment grow by half. Convergence:
     free-DOF residual below `rtol` times the internal-force scale (the
     largest of the reaction norm, the load norm and the predictor's
@@ -171,8 +173,11 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
                 if not np.isfinite(norm) or (len(res) >= 3 and res[-1] > res[-2] > res[-3]):
                     reason = "residual growing"
                     break
-            Kff = K[free][:, free]
-            du = Factorised(Kff, method, B).solve(rhs)
+            try:
+                du = Factorised(K[free][:, free], method, B).solve(rhs)
+            except RuntimeError as err:  # singular tangent (direct) or CG breakdown (AMG)
+                reason = f"linear solve failed ({err})"
+                break
             if it == 0:
                 trial[fixed] = t_new * values
             trial[free] += du

@@ -98,6 +98,29 @@ def test_uniaxial_stretch_matches_analytic(plane):
     assert len(res.history) >= 2  # it needed load steps
 
 
+@pytest.mark.parametrize("plane", ["stress", "strain"])
+def test_dead_traction_gives_analytic_nominal_stress(plane):
+    """Rollers on x = 0 and y = 0, nominal traction T on x = 1: P11 = T, P22 = 0."""
+    from pbd_vs_fem.fem.assembly import traction
+
+    T = 0.4
+    m = distorted_square(3, amplitude=0.2, seed=4)
+    space = make_space(m, 2, intorder=4)
+    vb = space.vector
+    left = vb.get_dofs(lambda x: np.isclose(x[0], 0)).all(["u^1"])
+    bottom = vb.get_dofs(lambda x: np.isclose(x[1], 0)).all(["u^2"])
+    fixed = np.union1d(left, bottom)
+    f = traction(space, m.facets_satisfying(lambda x: np.isclose(x[0], 1)), (T, 0.0))
+    lam, mu, c = neo_hookean_constants(1.0, 0.3, plane)
+    mat = nh.NeoHookean(lam, mu, c)
+    res = nh.solve(space, mat, fixed, np.zeros(len(fixed)), f)
+    H = space.gradient(res.u)
+    _, P, _, _ = nh.response(mat, H, tangent=False)
+    assert np.allclose(P[0, 0], T, atol=1e-9) and np.allclose(P[1, 1], 0, atol=1e-9)
+    assert np.allclose(P[0, 1], 0, atol=1e-9) and np.allclose(P[1, 0], 0, atol=1e-9)
+    assert np.all(H[0, 0] > 0.2)  # a finite stretch, not a small-strain check
+
+
 def test_newton_converges_quadratically():
     res, *_ = _roller_stretch("stress", 1.8)
     checked = 0
