@@ -23,7 +23,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse import _sparsetools
 
-from . import rules
+from . import fracture, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
 from .model import PBDModel
@@ -109,9 +109,7 @@ class Engine:
         self.s = float(self.fracture.s) if self.fracture is not None else 1.0
         self.broken = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
         if self.fracture is not None:
-            t1 = float(self.fracture.first_shell)
-            t2 = float(self.fracture.second_shell) if self.fracture.second_shell is not None else t1
-            self.threshold = np.where(nbh.shell == 1, t1, t2)
+            self.threshold = fracture.thresholds(model)
         data = np.empty(len(self.lay.indices))
         self.W = sp.csr_matrix((data, self.lay.indices, self.lay.indptr), shape=self.lay.shape, copy=False)
         # scipy may copy on construction; keep a handle on the live data array
@@ -218,12 +216,9 @@ class Engine:
         self._set_leaders(u, runs, lidx, disp if runs is not None else disp[lreg].T)
         newly = 0
         if self.fracture is not None:
-            d = rules.bond_lengths(self.nbh, u.T)
-            hit = ~self.broken & (d > self.threshold)
+            hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold)
             if hit.any():
-                p = self.nbh.partner[hit]
                 self.broken |= hit
-                self.broken[p[p >= 0]] = True
                 newly = int(hit.sum())
                 if not self.dynamic:
                     self._refill(None)

@@ -161,3 +161,21 @@ def test_astm_fixed_point_is_mirror_symmetric_when_the_lattice_is():
     assert np.abs(u[:, 1] - u[mx, 1]).max() < 1e-9 * d
     assert np.abs(u[:, 1] + u[my, 1]).max() < 1e-9 * d
     assert np.abs(u[:, 0] - u[my, 0]).max() < 1e-9 * d
+
+
+def test_fictitious_points_sit_at_s_times_the_lattice_bond_from_the_site():
+    from pbd_vs_fem.pbd.fracture import fictitious_points, thresholds
+
+    c = tensile(w=6.0, h=3.0, fracture=Fracture(1.2, s=0.5), neighbours=Neighbours(second_shell=True))
+    m = build_model(c)
+    thr = thresholds(m)
+    assert set(thr[m.neighbours.shell == 1]) == {1.2} and set(thr[m.neighbours.shell == 2]) == {1.2}
+    rng = np.random.default_rng(0)
+    prev = m.reference + rng.standard_normal(m.reference.shape)
+    broken = np.zeros(m.neighbours.nnz, bool)
+    broken[[0, 5, 9]] = True
+    f = fictitious_points(m, prev, broken)
+    nbh = m.neighbours
+    for row, b in zip(f, [0, 5, 9]):
+        j, k = nbh.rows[b], nbh.indices[b]
+        assert np.allclose(row, prev[j] + 0.5 * (m.reference[k] - m.reference[j]))
