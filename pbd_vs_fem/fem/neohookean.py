@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
 from .assembly import Assembler, Space, internal_local, tangent_local
 from .solvers import Factorised, rigid_body_modes

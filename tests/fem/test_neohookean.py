@@ -10,7 +10,7 @@ from pbd_vs_fem.fem.assembly import make_space
 from pbd_vs_fem.fem.material import neo_hookean_constants
 from pbd_vs_fem.fem.mesh import distorted_square
 
-from conftest import rectangle_case
+from fem_cases import rectangle_case
 
 
 @pytest.mark.parametrize("condense", [False, True])

@@ -7,7 +7,7 @@ import pytest
 from pbd_vs_fem.fem import cli_run, solve_case
 from pbd_vs_fem.fem.output import write_vtu
 
-from conftest import rectangle_case
+from fem_cases import rectangle_case
 
 
 @pytest.mark.parametrize("model", ["linear", "neo-hookean"])

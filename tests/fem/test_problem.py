@@ -5,7 +5,7 @@ import pytest
 
 from pbd_vs_fem.fem import FEMSolution, LinearCaseSolver, solve_case
 
-from conftest import astm_case, rectangle_case
+from fem_cases import rectangle_case
 
 
 def _expected_fixed(sol, case):
