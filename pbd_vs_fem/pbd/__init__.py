@@ -3,6 +3,15 @@
 `build_model` turns a `Case` into sites and operators, `run` performs the
 paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
 `write_run` writes the `pbd.npz` contract, figures and a VTU series.
+
+Modules: `lattice` (the six lattices, neighbour offsets, tie rule), `model`
+(body, frame, leaders, Lagrangian neighbours), `rules` (the follower rules
+as CSR operators), `fracture`, `energy` (PE1, PE2), `engine` (step, run,
+equilibrium), `output` and `plots`.
+
+Conventions: body sites come first in x-major order (the paper's site
+number j is index j - 1), frame sites after them; every lattice has a site
+at the origin and rows along x (see `lattice` for each lattice's vectors).
 """
 
 from .energy import pe1, pe2
