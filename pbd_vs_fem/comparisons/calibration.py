@@ -29,6 +29,7 @@ interrupted sweep resumes by skipping the configurations already written.
 
 from __future__ import annotations
 
+import atexit
 import csv
 import io
 import math
@@ -253,6 +254,14 @@ def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
 _CHILD = None
 
 
+def _shutdown_child() -> None:
+    global _CHILD
+    with _CHILD_LOCK:
+        if _CHILD is not None:
+            _CHILD.shutdown(wait=True, cancel_futures=True)
+            _CHILD = None
+
+
 def run_config_anywhere(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
     """`run_config`, from any thread.
 
@@ -270,6 +279,7 @@ def run_config_anywhere(config: Config, specimen: Specimen = Specimen()) -> list
             from concurrent.futures import ProcessPoolExecutor
 
             _CHILD = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            atexit.register(_shutdown_child)
         child = _CHILD
     return child.submit(run_config, config, specimen).result()
 

@@ -20,7 +20,7 @@ not a continuum; its comparison is reported, and flagged, not hidden.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Optional
 
@@ -40,8 +40,12 @@ LAG_POINTS = 50
 #: FEM strain energies (E = 1) below this times d^2 count as none (a rigid
 #: motion of the body), d the largest leader displacement.
 ENERGY_FLOOR = 1e-10
-#: Coarse ν scan of the neo-Hookean fit (each point is a Newton solve).
-NU_SCAN_NEOHOOKEAN = (-0.6, -0.2, 0.2, 0.45)
+#: Tolerance on ν of the linear fit (Brent's xatol).
+LINEAR_XATOL = 1e-4
+#: The neo-Hookean fit (each evaluation a Newton solve): a scan of ± this
+#: about the linear ν_fit, then Brent to this tolerance.
+NEOHOOKEAN_SPAN = 0.15
+NEOHOOKEAN_XATOL = 5e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,6 +86,22 @@ def _lag_steps(case: Case, every: Optional[int]) -> tuple[int, set]:
     return every, {s for s in extra if 0 < s <= case.steps}
 
 
+def _fit_nonlinear(case, settings, sites, field, d, scale, scan):
+    """ν_fit for a nonlinear model, where each evaluation is a Newton solve.
+
+    The cheap linear fit gives the starting point; a three-point scan
+    around it (± `NEOHOOKEAN_SPAN`) brackets the nonlinear minimum and the
+    bounded search refines it to `NEOHOOKEAN_XATOL`.
+    """
+    if scan is None:
+        lin = engines.FEMField(case, replace(settings, model="linear"), sites.points)
+        nu0 = fit_nu(lin.error_function(sites.u, d, scale), xatol=LINEAR_XATOL).nu
+        nu0 = settings.nu if not np.isfinite(nu0) else nu0
+        lo, hi = NU_BOUNDS
+        scan = sorted({float(np.clip(nu0 + k * NEOHOOKEAN_SPAN, lo + 0.01, hi - 0.01)) for k in (-1, 0, 1)})
+    return fit_nu(field.error_function(sites.u, d, scale), scan=scan, xatol=NEOHOOKEAN_XATOL)
+
+
 def _nan_to_none(v):
     if isinstance(v, float) and not np.isfinite(v):
         return None
@@ -110,8 +130,8 @@ def compare_case(
     lag_every : save every this many steps for the lag curve (default: about
         `LAG_POINTS` along the run, plus the figure's steps and the end of
         loading).
-    fit_scan : the coarse ν scan of the fit (default `fit.NU_SCAN`, or
-        `NU_SCAN_NEOHOOKEAN` for the neo-Hookean model).
+    fit_scan : the coarse ν scan of the fit (default `fit.NU_SCAN`; for the
+        neo-Hookean model three points about the linear ν_fit).
     """
     settings = engines.resolve_fem(case, model, nu, order, h, plane)
     P = engines.pbd()
@@ -153,12 +173,16 @@ def compare_case(
     nu_pbd = nu_gauge(sites.points, sites.u, case.gauge, axis)
     nu_fem = nu_gauge(sites.points, u_fem, case.gauge, axis)
 
-    scan = fit_scan if fit_scan is not None else (NU_SCAN if settings.model == "linear" else NU_SCAN_NEOHOOKEAN)
     t0 = time.perf_counter()
-    fit = fit_nu(field.error_function(sites.u, d_final, scale), scan=scan,
-                 xatol=1e-4 if settings.model == "linear" else 2e-3)
+    if settings.model == "linear":
+        fit = fit_nu(field.error_function(sites.u, d_final, scale), scan=fit_scan or NU_SCAN, xatol=LINEAR_XATOL)
+    else:
+        fit = _fit_nonlinear(case, settings, sites, field, d_final, scale, fit_scan)
     fit_seconds = time.perf_counter() - t0
     nu_best = fit.nu if fit.identifiable else settings.nu  # a flat curve: every ν is as good
+    # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
+    # nonlinear model, where they reuse the lag curve's Newton solves
+    nu_energy = nu_best if settings.model == "linear" else settings.nu
     u_fit = field.at(d_final, nu_best)
     err_fit = displacement_error(sites.u, u_fit, scale)
     nu_fit_gauge = nu_gauge(sites.points, u_fit, case.gauge, axis)
@@ -199,13 +223,13 @@ def compare_case(
                 p1 = traj.pe1[i]
             levels.append(int(steps[i]))
             pe.append(float(total_pe1(p1, kind)))
-            we.append(float(field.solution(D[i], nu_best).strain_energy))
+            we.append(float(field.solution(D[i], nu_energy).strain_energy))
         energy = energy_scale(np.array(levels), np.array(pe), np.array(we), floor=ENERGY_FLOOR * scale**2)
     else:
         p1 = P.pe1(model_, positions)
         energy = energy_scale(
             np.array([case.steps]), np.array([float(total_pe1(p1, kind))]),
-            np.array([float(field.solution(d_final, nu_best).strain_energy)]),
+            np.array([float(field.solution(d_final, nu_energy).strain_energy)]),
             floor=ENERGY_FLOOR * scale**2,
         )
 
@@ -250,7 +274,7 @@ def compare_case(
         "energy_ratio_steps": [int(s) for s in energy.steps],
         "energy_ratio": [float(v) for v in energy.ratio],
         "energy_states": energy_states,
-        "energy_nu": nu_best,
+        "energy_nu": nu_energy,
         "fractured": bool(broken > 0),
         "broken_bonds": broken,
         "pbd_seconds": float(pbd_seconds),

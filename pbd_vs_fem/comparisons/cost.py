@@ -94,13 +94,15 @@ def relaxation_cost(case: Case, *, max_steps: int, every: int) -> RelaxationCost
 def fem_cost(case: Case, points: np.ndarray, *, nu: float, runs=((1, 4.0), (1, 2.0), (1, 1.0), (2, 4.0), (2, 2.0), (2, 1.0)),
              reference_h: float = 0.5) -> FEMCost:
     """Time and error (against P2 at `reference_h`) of linear FEM runs
-    ``(order, h)`` at `points`. Each time is one cold run: meshing,
-    assembly, factorisation, solve and evaluation."""
+    ``(order, h)`` at `points`. Each time is one cold run (the FEM side's
+    caches emptied first): meshing, assembly, factorisation, solve and
+    evaluation."""
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
     ref = engines.fem_solve_case(case, model="linear", nu=nu, order=2, h=reference_h).displacement_at(points)
     rows = []
     for order, h in runs:
+        engines.fem_clear_caches()
         t0 = time.perf_counter()
         sol = engines.fem_solve_case(case, model="linear", nu=nu, order=order, h=h, leader_displacements=d)
         u = sol.displacement_at(points)

@@ -41,6 +41,24 @@ def fem_linear_solver(case: Case, *, nu: float, order: int, h: float, plane: str
     return _fem_problem().LinearCaseSolver(case, nu=nu, order=order, h=h, plane=plane)
 
 
+def fem_clear_caches() -> int:
+    """Empty the FEM side's memoised meshes and assemblies, so that the next
+    solve is timed cold. Returns how many caches were cleared."""
+    import importlib
+
+    n = 0
+    for name in ("mesh", "problem", "linear", "interpolate"):
+        try:
+            mod = importlib.import_module(f"{__package__.rsplit('.', 1)[0]}.fem.{name}")
+        except ImportError:
+            continue
+        for obj in vars(mod).values():
+            if callable(getattr(obj, "cache_clear", None)) and getattr(obj, "__module__", None) == mod.__name__:
+                obj.cache_clear()
+                n += 1
+    return n
+
+
 def has_exact_equilibrium(case: Case) -> bool:
     """Whether the PBD engine solves the relaxed state of `case` directly:
     the linear rules (barycentre, poisson) without fracture."""
@@ -142,7 +160,11 @@ class FEMField:
         u_pbd = np.asarray(u_pbd, dtype=float)
 
         def err(nu: float) -> float:
-            diff = u_pbd - self.at(d, nu)
+            try:
+                u = self.at(d, nu)
+            except RuntimeError:  # a Newton solve that cannot reach the load at this ν
+                return float("inf")
+            diff = u_pbd - u
             return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
 
         return err

@@ -279,11 +279,20 @@ def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
             + (f"reaching 1e-3 d from step 10 000 would take about {more:.3g} more steps." if math.isfinite(more) else
                "the run has reached 1e-3 d.")
         )
-    text.append(
-        "The asymmetric final shape the paper saw is the unfinished relaxation: the Jacobi step propagates the grip's "
-        "motion one layer per step and damps the longest modes of the long specimen slowly; the fixed point itself is "
-        f"symmetric up to the lattice's own offset (left-right {_f(eq.asymmetry_lr)} d, up-down {_f(eq.asymmetry_ud)} d)."
-    )
+    late = [by[s] for s in ("step 2650", "step 10000") if s in by]
+    if late and all(r.asymmetry_lr > 10 * max(eq.asymmetry_lr, 1e-12) for r in late):
+        text.append(
+            f"So the asymmetric final shape is the unfinished relaxation: the saved steps are "
+            f"{min(r.asymmetry_lr for r in late) / max(eq.asymmetry_lr, 1e-300):.3g} times or more as asymmetric as "
+            f"the fixed point, which is symmetric up to the lattice's own offset (left-right {_f(eq.asymmetry_lr)} d, "
+            f"up-down {_f(eq.asymmetry_ud)} d). The Jacobi step moves the grip's motion one layer per step and damps "
+            "the longest modes of the long specimen slowly."
+        )
+    elif late:
+        text.append(
+            f"The saved steps are no more than ten times as asymmetric as the fixed point (left-right "
+            f"{_f(eq.asymmetry_lr)} d): the asymmetry is not the unfinished relaxation alone."
+        )
     doc.para(" ".join(text))
     fol = kind == 1
     fem_line = None

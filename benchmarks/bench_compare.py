@@ -1,0 +1,93 @@
+"""Timings of `pbd-vs-fem compare astm_square`, broken down, and the cost of
+PBD against FEM at equal accuracy. Prints; asserts nothing.
+
+    python benchmarks/bench_compare.py [--relax-steps N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from pbd_vs_fem.catalogue import get_case
+from pbd_vs_fem.comparisons import engines
+from pbd_vs_fem.comparisons.compare import compare_case, write_comparison
+from pbd_vs_fem.comparisons.cost import cost_table, fem_cost, relaxation_cost
+from pbd_vs_fem.comparisons.fields import follower_field
+from pbd_vs_fem.comparisons.fit import fit_nu
+
+
+def _t(f, *a, **k):
+    t0 = time.perf_counter()
+    out = f(*a, **k)
+    return out, time.perf_counter() - t0
+
+
+def breakdown(case):
+    P = engines.pbd()
+    print(f"== compare {case.name}: phases (each timed on its own, warm caches where noted)")
+    model, t_build = _t(P.build_model, case)
+    x, t_eq = _t(P.equilibrium, model)
+    print(f"  PBD build_model            {t_build:8.3f} s   ({model.n_sites} sites)")
+    print(f"  PBD exact equilibrium      {t_eq:8.3f} s")
+    tr, t_run = _t(P.run, model, steps=case.steps, every=max(1, case.steps // 50), progress=False)
+    print(f"  PBD relaxation {case.steps} steps {t_run:8.3f} s   ({1e3 * t_run / case.steps:.3f} ms/step)")
+    sites = follower_field(model.reference, x, model.kind)
+    s = engines.resolve_fem(case)
+    solver, t_setup = _t(engines.fem_linear_solver, case, nu=s.nu, order=s.order, h=s.h, plane=s.plane)
+    print(f"  FEM setup (mesh, assembly, factorisation, unit solves) {t_setup:8.3f} s   ({solver.n_dofs} DOFs)")
+    d = case.leader_displacements(case.steps)
+    sol, t_solve = _t(solver.solve, d)
+    print(f"  FEM solve (superposition)  {t_solve:8.4f} s")
+    u, t_int = _t(sol.displacement_at, sites.points)
+    print(f"  FEM at {len(sites)} sites     {t_int:8.4f} s")
+    _, t_nu = _t(engines.fem_linear_solver, case, nu=0.2, order=s.order, h=s.h, plane=s.plane)
+    print(f"  FEM new nu (recombine, factorise) {t_nu:8.3f} s")
+    field = engines.FEMField(case, s, sites.points)
+    scale = case.max_leader_displacement()
+    f, t_fit = _t(fit_nu, field.error_function(sites.u, d, scale))
+    print(f"  nu fit                     {t_fit:8.3f} s   ({f.evaluations} evaluations, nu_fit = {f.nu:.5f})")
+    comp, t_all = _t(compare_case, case)
+    print(f"  compare_case total         {t_all:8.3f} s")
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        _, t_w = _t(write_comparison, comp, tmp)
+    print(f"  files and figures          {t_w:8.3f} s")
+    m = comp.metrics
+    print(f"  metrics: error_rms {m['error_rms']:.4g}, error_max {m['error_max']:.4g}, nu_gauge pbd {m['nu_gauge_pbd']:.3g} "
+          f"fem {m['nu_gauge_fem']:.4g}, nu_fit {m['nu_fit']:.4g}, error at fit {m['error_rms_at_fit']:.4g}, "
+          f"PE1/W {m['energy_ratio_mean']:.4g} (spread {m['energy_ratio_spread']:.2g})")
+    return comp
+
+
+def equal_accuracy(case, comp, relax_steps):
+    print(f"\n== cost at equal accuracy on {case.name} (each method against its own converged answer)")
+    relax = relaxation_cost(case, max_steps=relax_steps, every=250)
+    fem = fem_cost(case, comp.sites.points, nu=comp.settings.nu,
+                   runs=((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0)), reference_h=0.5)
+    print("  FEM runs (cold: mesh, assembly, factorisation, solve, evaluation):")
+    for o, h, n, sec, e in zip(fem.order, fem.h, fem.dofs, fem.seconds, fem.error_rms):
+        print(f"    P{o} h = {h:<4g} {n:8d} DOFs {sec:8.3f} s   error vs P2 h = {fem.reference_h:g}: {e:.3e}")
+    print(f"  PBD: {1e3 * relax.seconds_per_step:.3f} ms/step; exact equilibrium (build + solve) {relax.equilibrium_seconds:.3f} s; "
+          f"distance after {int(relax.steps[-1])} steps {relax.distance_rms[-1]:.3e}")
+    tols = (1e-1, 1e-2, 1e-3, float(f"{comp.metrics['error_rms_at_fit']:.2g}"))
+    print(f"  {'tolerance':>10} {'PBD steps':>10} {'PBD relax s':>12} {'PBD direct s':>13} {'FEM s':>8}  FEM run")
+    for r in cost_table(relax, fem, sorted(set(tols), reverse=True)):
+        print(f"  {r['tolerance']:10.2g} {r['pbd_relaxation_steps']:10.0f} {r['pbd_relaxation_seconds']:12.3f} "
+              f"{r['pbd_equilibrium_seconds']:13.3f} {r['fem_seconds']:8.3f}  {r['fem_run']}")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--relax-steps", type=int, default=100_000, help="relaxation steps for the equal-accuracy table")
+    args = p.parse_args()
+    case = get_case("astm_square")
+    comp = breakdown(case)
+    equal_accuracy(case, comp, args.relax_steps)
+
+
+if __name__ == "__main__":
+    main()
