@@ -1,0 +1,44 @@
+"""Every catalogue case runs (at a reduced step count) and writes the contract files."""
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.catalogue import CASES
+from pbd_vs_fem.cli import main
+from pbd_vs_fem.pbd import build_model
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_catalogue_case_runs_and_writes_the_contract(name, tmp_path):
+    case = CASES[name]
+    out = tmp_path / name
+    steps = 6
+    assert main(["run", name, "--out", str(out), "--steps", str(steps), "--every", "1"]) == 0
+    with np.load(out / "pbd.npz") as z:
+        N = len(z["reference"])
+        assert z["reference"].shape == (N, 2)
+        assert z["kind"].shape == (N,) and np.issubdtype(z["kind"].dtype, np.integer)
+        assert set(np.unique(z["kind"])) <= {0, 1, 2} and (z["kind"] == 0).any() and (z["kind"] == 1).any()
+        assert z["steps"].tolist() == list(range(steps + 1))
+        assert z["positions"].shape == (steps + 1, N, 2)
+        assert z["pe1"].shape == z["pe2"].shape == (steps + 1, N)
+        assert np.array_equal(z["positions"][0], z["reference"])
+        # the leaders are where their programs put them
+        model = build_model(case)
+        lead = np.flatnonzero(z["kind"] == 0)
+        u = z["positions"][-1, lead] - z["reference"][lead]
+        expect = case.leader_displacements(steps)[model.leader_region[lead]]
+        assert np.allclose(u, expect, atol=1e-12)
+    assert (out / "configuration.png").stat().st_size > 0
+    assert (out / "pbd.pvd").exists()
+    if case.tracked:
+        assert list(out.glob("tracked_*.png"))
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_catalogue_tracked_sites_are_followers_where_the_case_says(name):
+    case = CASES[name]
+    model = build_model(case)
+    for t, i in zip(case.tracked, model.tracked_indices):
+        assert model.kind[i] == 1, (t, model.reference[i])
+        assert np.hypot(*(model.reference[i] - (t.x, t.y))) <= case.lattice.a
