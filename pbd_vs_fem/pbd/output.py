@@ -6,44 +6,13 @@ moved into place with `os.replace`, so a reader never sees half a file.
 
 from __future__ import annotations
 
-import os
-import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+from ..io import atomic_path, write_text
 from .engine import Trajectory
 from .model import PBDModel
-
-
-@contextmanager
-def _atomic(path: Path, mode: str = "wb"):
-    """Open a temporary file beside `path`; on success move it to `path`."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, mode) as f:
-            yield f
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _atomic_via(path: Path, writer) -> None:
-    """Let `writer(tmp_name)` write a file by name, then move it to `path`."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.stem + ".", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        writer(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def write_npz(model: PBDModel, traj: Trajectory, path) -> Path:
@@ -51,7 +20,7 @@ def write_npz(model: PBDModel, traj: Trajectory, path) -> Path:
     (0 leader, 1 follower, 2 frame), `steps` (S,), `positions` (S, N, 2),
     `pe1`, `pe2` (S, N); plus `broken` (S,) and `leader_region` (N,)."""
     path = Path(path)
-    with _atomic(path) as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(
             f,
             reference=np.asarray(model.reference, dtype=np.float64),
@@ -93,7 +62,8 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
             },
         )
         fname = vdir / f"{name}_{int(t):06d}.vtu"
-        _atomic_via(fname, lambda tmp, mesh=mesh: meshio.write(tmp, mesh, file_format="vtu"))
+        with atomic_path(fname) as tmp:
+            meshio.write(tmp, mesh, file_format="vtu")
         files.append(fname)
         entries.append(f'    <DataSet timestep="{int(t)}" part="0" file="{vdir.name}/{fname.name}"/>')
     pvd = out_dir / f"{name}.pvd"
@@ -102,8 +72,7 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
         '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
         "  <Collection>\n" + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n"
     )
-    with _atomic(pvd, "w") as f:
-        f.write(text)
+    write_text(pvd, text)
     files.append(pvd)
     return files
 

@@ -15,9 +15,10 @@ COLOURS = {LEADER: "red", FOLLOWER: "blue", FRAME: "gold"}
 
 
 def _save(fig, path: Path) -> Path:
-    from .output import _atomic_via
+    from ..io import atomic_path
 
-    _atomic_via(path, lambda tmp: fig.savefig(tmp, dpi=110, format=path.suffix[1:]))
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format=path.suffix[1:])
     return path
 
 
