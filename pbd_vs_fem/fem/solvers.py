@@ -57,7 +57,7 @@ class Factorised:
         self.iterations: list[int] = []
         if method == "direct":
             self._lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
-                                 options=dict(SymmetricMode=True))
+                                 options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
         else:
             import pyamg
 
