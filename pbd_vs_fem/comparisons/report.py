@@ -67,7 +67,8 @@ class _Doc:
         self.m: list[str] = []
 
     def heading(self, text, level=2):
-        self.h.append(f"<h{level}>{html.escape(text)}</h{level}>")
+        slug = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+        self.h.append(f'<h{level} id="{slug}">{html.escape(text)}</h{level}>')
         self.m.append("#" * level + " " + text + "\n")
 
     def para(self, text):
@@ -104,6 +105,7 @@ class _Doc:
             "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}"
             "th{background:#eee}figure.row{display:flex;flex-wrap:wrap;gap:6px;margin:0.5em 0}"
             "figure.row img{max-width:49%;height:auto;border:1px solid #ddd}"
+            "figure.row img:only-of-type{max-width:100%}"
             "figcaption{width:100%;font-size:12px;color:#555}h2{border-bottom:1px solid #ccc}"
         )
         return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
@@ -221,7 +223,7 @@ def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
     yc = 0.5 * (y0 + y1)
     line = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != 2)
     order = np.argsort(ref[line, 0])
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6.5))
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7.5), gridspec_kw={"height_ratios": [1.3, 1]})
     steps = list(tr.steps)
     for s in (2650, 10000):
         if s in steps:
@@ -240,9 +242,9 @@ def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
             m = kind != 2
             a2.scatter(x[m, 0], x[m, 1], s=0.5, c=c, label=f"step {s}")
     a2.scatter(x_eq[kind != 2, 0], x_eq[kind != 2, 1], s=0.5, c="k", label="exact equilibrium")
-    a2.set_aspect("equal")
-    a2.legend(fontsize=8, markerscale=8)
-    a2.set_title("configurations (leaders and followers)", fontsize=9)
+    a2.set_aspect(4.0)
+    a2.legend(fontsize=7, markerscale=8, loc="upper left")
+    a2.set_title("configurations (leaders and followers; y stretched 4x)", fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path, dpi=90)
 

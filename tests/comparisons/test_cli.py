@@ -121,3 +121,24 @@ def test_bad_input_gives_status_2_and_one_line(tmp_path, capsys, argv, needle):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
     assert not (tmp_path / "x").exists()  # nothing half-written
+
+
+def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path, monkeypatch):
+    configs = cal.sweep(quick=True)
+    real = cal.run_config
+    done = []
+
+    def flaky(c, s):
+        if len(done) == 2:
+            raise KeyboardInterrupt
+        done.append(c)
+        return real(c, s)
+
+    monkeypatch.setattr(cal, "run_config", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        cal.calibrate(tmp_path, quick=True, jobs=1, progress=False)
+    rows = _csv_rows(tmp_path / "calibration.csv")
+    assert len(rows) == 6 and {r["lattice"] + r["rule"] for r in rows} == {c.lattice + c.rule for c in configs[:2]}
+    monkeypatch.setattr(cal, "run_config", real)
+    res = cal.calibrate(tmp_path, quick=True, jobs=1, progress=False)
+    assert (res.computed, res.skipped, len(res.rows)) == (len(configs) - 2, 2, 3 * len(configs))
