@@ -159,6 +159,27 @@ def calibration_figure(rows, path: Path) -> Path:
     return save_figure(fig, path, dpi=90)
 
 
+def _models_section(doc: _Doc, lin, nh):
+    doc.heading(f"{lin.case.name}: linear against neo-Hookean FEM at the paper's stretch")
+    d = lin.metrics["displacement_scale"]
+    shape = lin.case.shape
+    L = shape.dim("D") if hasattr(shape, "dim") else shape.bounds[2] - shape.bounds[0]
+    doc.para(
+        f"The paper pulls the grip by {d:g} units with {L:.4g} units between the grips (a mean strain of "
+        f"{d / L:.3g}), far past small strain. The same PBD "
+        "equilibrium set against both FEM models (P2, the case's mesh):"
+    )
+    keys = (("error RMS / d at ν", "error_rms"), ("error max / d at ν", "error_max"), ("ν_gauge FEM at ν", "nu_gauge_fem"),
+            ("ν_fit", "nu_fit"), ("error RMS / d at ν_fit", "error_rms_at_fit"), ("PE1 / W mean", "energy_ratio_mean"),
+            ("PE1 / W spread", "energy_ratio_spread"), ("FEM seconds (one solve)", "fem_seconds"),
+            ("ν fit seconds", "fit_seconds"))
+    doc.table(("quantity", "linear", "neo-Hookean"),
+              [[k, _f(lin.metrics.get(v)), _f(nh.metrics.get(v))] for k, v in keys])
+    dd = doc.out / "cases" / f"{lin.case.name}_neo-hookean"
+    doc.figures([dd / n for n in ("overlay.png", "nu_fit_curve.png") if (dd / n).exists()],
+                "Neo-Hookean: PBD over the deformed mesh, and the error against ν.")
+
+
 def _calibration_section(doc: _Doc, rows, source: str):
     doc.heading("Calibration: lattice and rule as a continuum")
     doc.para(source)
@@ -193,8 +214,9 @@ def _cases_section(doc: _Doc, comps):
         "fracture), otherwise the last step of the paper's run. Fractured bodies are not continua: their rows "
         "measure how far the broken pieces are from the intact continuum, and say so."
     )
-    rows = [[_f(c.metrics.get(k)) for _, k in CASE_COLS] for c in comps]
-    doc.table([h for h, _ in CASE_COLS], rows)
+    rows = [[_f(c.metrics.get(k)) for _, k in CASE_COLS[:1]] + [paper_figures(c.case)]
+            + [_f(c.metrics.get(k)) for _, k in CASE_COLS[1:]] for c in comps]
+    doc.table([CASE_COLS[0][0], "paper"] + [h for h, _ in CASE_COLS[1:]], rows)
     for comp in comps:
         m, case = comp.metrics, comp.case
         doc.heading(case.name, 3)
@@ -203,7 +225,8 @@ def _cases_section(doc: _Doc, comps):
         doc.para(
             f"Compared: {m['pbd_state']}, {m['n_sites']} followers, FEM {m['fem_model']} P{m['fem_order']} "
             f"h = {m['fem_h']:g} ({m['fem_dofs']} DOFs). Error RMS {_f(m['error_rms'])} (x {_f(m['error_rms_x'])}, "
-            f"y {_f(m['error_rms_y'])}), max {_f(m['error_max'])} at ν = {m['nu']:g}; ν_fit = {_f(m['nu_fit'])} "
+            f"y {_f(m['error_rms_y'])}), max {_f(m['error_max'])} at ν = {m['nu']:g}; ν_fit = {_f(m['nu_fit'])}"
+            f"{' (at the end of the search range)' if m.get('nu_fit_at_bound') else ''} "
             f"leaves {_f(m['error_rms_at_fit'])}; ν_gauge PBD {_f(m['nu_gauge_pbd'])}, FEM {_f(m['nu_gauge_fem'])}; "
             f"PE1 / W = {_f(m['energy_ratio_mean'])} (spread {_f(m['energy_ratio_spread'])} over "
             f"{len(m['energy_ratio'])} load levels, {m['energy_states']} states)."
@@ -397,7 +420,8 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
 
     Parameters
     ----------
-    quick : a small report (tiny sweep, three cases, shorter relaxation)
+    quick : a small report (tiny sweep, three cases, shorter relaxation, no
+        neo-Hookean comparison)
     calibration_dir : reuse the calibration.csv in this directory instead of
         running the sweep
     cases : the catalogue cases to compare (default: all, or `QUICK_CASES`)
@@ -439,6 +463,10 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     )
     _calibration_section(doc, rows, source)
     _cases_section(doc, comps)
+    if not quick:
+        nh = compare_case(astm.case, model="neo-hookean")
+        write_comparison(nh, out / "cases" / f"{astm.case.name}_neo-hookean")
+        _models_section(doc, astm, nh)
 
     case = astm.case
     extra = (2650, 10000)
