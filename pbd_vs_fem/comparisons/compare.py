@@ -103,6 +103,9 @@ def _fit_nonlinear(case, settings, sites, field, d, scale, scan):
 
 
 def _nan_to_none(v):
+    """JSON has no NaN or infinity: undefined numbers become null."""
+    if isinstance(v, (list, tuple)):
+        return [_nan_to_none(x) for x in v]
     if isinstance(v, float) and not np.isfinite(v):
         return None
     return v

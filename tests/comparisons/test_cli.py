@@ -21,7 +21,8 @@ def test_compare_writes_metrics_tables_and_figures(tmp_path, capsys):
     assert main(["compare", "shear_square", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "error RMS / d" in printed and "nu_fit" in printed
-    m = json.loads((out / "metrics.json").read_text())
+    # strict JSON: undefined numbers are null, never NaN or Infinity
+    m = json.loads((out / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in metrics.json"))
     for k in ("case", "n_sites", "fem_model", "fem_dofs", "error_rms", "error_max", "nu_gauge_pbd",
               "nu_gauge_fem", "nu_fit", "error_rms_at_fit", "pbd_seconds", "fem_seconds"):
         assert k in m
