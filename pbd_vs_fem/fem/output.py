@@ -7,24 +7,12 @@ half-written under the final name.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import meshio
 import numpy as np
 
-
-def _atomic(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+from ..io import atomic_path
 
 
 def write_vtu(solution, path) -> Path:
@@ -43,7 +31,8 @@ def write_vtu(solution, path) -> Path:
             "stress": solution.stress_at_nodes(),
         },
     )
-    _atomic(path, lambda tmp: meshio.write(tmp, mesh, file_format="vtu"))
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, mesh, file_format="vtu")
     return path
 
 
@@ -59,7 +48,8 @@ def write_figure(solution, path) -> Path:
     path = Path(path)
     ax = plot_deformed(solution)
     try:
-        _atomic(path, lambda tmp: ax.figure.savefig(tmp, dpi=150, format="png"))
+        with atomic_path(path) as tmp:
+            ax.figure.savefig(tmp, dpi=150, format="png")
     finally:
         plt.close(ax.figure)
     return path
