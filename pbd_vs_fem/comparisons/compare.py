@@ -285,11 +285,18 @@ def compare_case(
         "fem_seconds": float(fem_seconds),
         "fit_seconds": float(fit_seconds),
     }
+    rigid = float(fem_sol.strain_energy) <= ENERGY_FLOOR * scale**2
+    metrics["fem_rigid_motion"] = bool(rigid)
+    notes = []
     if broken:
-        metrics["note"] = (
+        notes.append(
             f"the PBD body is fractured ({broken} broken bonds): it is not a continuum, and the "
             "FEM comparison measures how far the pieces are from the intact continuum"
         )
+    if rigid:
+        notes.append("the FEM body moves rigidly (no leader region holds it), so it stores no energy and ν plays no part")
+    if notes:
+        metrics["note"] = "; ".join(notes)
     if lag_result is not None:
         metrics.update(lag_result.summary())
     metrics = {k: _nan_to_none(v) for k, v in metrics.items()}

@@ -107,6 +107,7 @@ def test_fractured_case_is_reported_not_hidden():
     assert m["pbd_state"].startswith("final step")
     # nothing holds the sample: FEM moves it rigidly, nu plays no part
     assert m["nu_fit"] is None and m["nu_fit_identifiable"] is False
+    assert m["fem_rigid_motion"] is True and "moves rigidly" in m["note"]
 
 
 def test_neo_hookean_names_its_model(strip_case):
