@@ -68,3 +68,15 @@ def test_equilibrium_is_refused_for_fracture_cases(tmp_path, capsys):
     assert main(["run", "tensile_square_fracture", "--out", str(tmp_path / "x"), "--equilibrium"]) == 2
     assert "fracture" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_output_files_get_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    from pbd_vs_fem.io import write_text
+
+    umask = os.umask(0)
+    os.umask(umask)
+    p = write_text(tmp_path / "a.txt", "x")
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~umask

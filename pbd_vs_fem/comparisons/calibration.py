@@ -29,12 +29,10 @@ interrupted sweep resumes by skipping the configurations already written.
 
 from __future__ import annotations
 
-import atexit
 import csv
 import io
 import math
 import os
-import threading
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -51,7 +49,6 @@ from .fields import follower_field
 from .fit import fit_nu
 from .metrics import displacement_error, nu_gauge
 
-_CHILD_LOCK = threading.Lock()
 #: Side of the standard specimen (lattice units) and of the quick one.
 SPECIMEN_SIDE = 24.0
 QUICK_SIDE = 12.0
@@ -251,39 +248,6 @@ def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
     return rows
 
 
-_CHILD = None
-
-
-def _shutdown_child() -> None:
-    global _CHILD
-    with _CHILD_LOCK:
-        if _CHILD is not None:
-            _CHILD.shutdown(wait=True, cancel_futures=True)
-            _CHILD = None
-
-
-def run_config_anywhere(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
-    """`run_config`, from any thread.
-
-    The FEM mesher (gmsh) installs a signal handler when it starts, which
-    only a process's main thread may do; Dask workers run tasks in threads.
-    Off the main thread the configuration therefore runs in a child process
-    (one per worker process, started on first use and kept).
-    """
-    if threading.current_thread() is threading.main_thread():
-        return run_config(config, specimen)
-    global _CHILD
-    with _CHILD_LOCK:
-        if _CHILD is None:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
-            _CHILD = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-            atexit.register(_shutdown_child)
-        child = _CHILD
-    return child.submit(run_config, config, specimen).result()
-
-
 # ---------------------------------------------------------------- files ---
 def _cell(v) -> str:
     if v is None:
@@ -404,7 +368,7 @@ def _executor_results(tasks, jobs, scheduler):
         except (OSError, TimeoutError) as e:
             raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r} ({e}); accepted: a running scheduler's address") from None
         try:
-            futs = {client.submit(run_config_anywhere, c, s, pure=False): c for c, s in tasks}
+            futs = {client.submit(run_config, c, s, pure=False): c for c, s in tasks}
             for f in as_completed(futs):
                 yield futs[f], f.result()
         finally:

@@ -71,7 +71,10 @@ def _gmsh_triangles(segments: tuple[Segment, ...], lines, h: float):
     import gmsh
 
     with _GMSH_LOCK:
-        gmsh.initialize(["-noenv"], readConfigFiles=False)
+        # gmsh installs a SIGINT handler unless told not to, which only a
+        # process's main thread may do (Dask workers mesh from threads).
+        main = threading.current_thread() is threading.main_thread()
+        gmsh.initialize(["-noenv"], readConfigFiles=False, interruptible=main)
         try:
             gmsh.option.setNumber("General.Terminal", 0)
             gmsh.option.setNumber("General.Verbosity", 0)
