@@ -130,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", required=True, type=Path, help="output directory")
     e.add_argument("--quick", action="store_true", help="a small report (tiny sweep, few cases)")
     e.add_argument("--calibration", type=Path, help="reuse the calibration.csv in this directory")
+    e.add_argument("--case", action="append", metavar="CASE", dest="cases",
+                   help="compare this case (catalogue name or .toml file) in the report; repeat for more "
+                        "(default: the whole catalogue)")
     e.set_defaults(func=cmd_report)
     return p
 
@@ -207,9 +210,10 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_report(args) -> int:
+    cases = [_load(c) for c in args.cases] if args.cases else None
     from .comparisons import report_cli
 
-    print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration))
+    print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases))
     return 0
 
 

@@ -16,11 +16,11 @@ def calibrate_cli(out, *, quick=False, base_case=None, jobs=None, scheduler=None
     return _c(out, quick=quick, base_case=base_case, jobs=jobs, scheduler=scheduler)
 
 
-def report_cli(out, *, quick=False, calibration_dir=None) -> str:
+def report_cli(out, *, quick=False, calibration_dir=None, cases=None) -> str:
     """`pbd-vs-fem report`; see `report.report_cli`."""
     from .report import report_cli as _r
 
-    return _r(out, quick=quick, calibration_dir=calibration_dir)
+    return _r(out, quick=quick, calibration_dir=calibration_dir, cases=cases)
 
 
 __all__ = ["Comparison", "compare_case", "compare_case_cli", "write_comparison", "calibrate_cli", "report_cli"]

@@ -19,6 +19,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..case import Case
 from ..catalogue import CASES, get_case
 from ..io import save_figure, write_text
 from . import calibration as cal
@@ -424,7 +425,8 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
         neo-Hookean comparison)
     calibration_dir : reuse the calibration.csv in this directory instead of
         running the sweep
-    cases : the catalogue cases to compare (default: all, or `QUICK_CASES`)
+    cases : the cases to compare: catalogue names or `Case` objects
+        (default: the whole catalogue, or `QUICK_CASES`)
     jobs : worker processes of the sweep
     """
     t0 = time.perf_counter()
@@ -437,7 +439,7 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
         source = (f"Calibration sweep{' (quick)' if quick else ''}: {len(rows)} rows written to "
                   f"{res.csv_path.relative_to(out)}.")
     names = list(cases) if cases is not None else (list(QUICK_CASES) if quick else list(CASES))
-    case_objs = [get_case(n) for n in names]
+    case_objs = [n if isinstance(n, Case) else get_case(n) for n in names]
     comps = []
     it = case_objs
     if progress:
@@ -482,7 +484,7 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     return ReportResult(html_path, md_path, len(comps), seconds)
 
 
-def report_cli(out, *, quick=False, calibration_dir=None) -> str:
+def report_cli(out, *, quick=False, calibration_dir=None, cases=None) -> str:
     """`pbd-vs-fem report`: write the report, return a one-line summary."""
-    res = report(out, quick=quick, calibration_dir=calibration_dir)
+    res = report(out, quick=quick, calibration_dir=calibration_dir, cases=cases)
     return f"report: {res.n_cases} cases in {res.seconds:.1f} s; wrote {res.html_path} and {res.md_path}"

@@ -3,6 +3,8 @@
 import csv
 import json
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -75,7 +77,7 @@ def test_calibrate_on_a_process_pool(tmp_path):
 
 
 def test_calibrate_on_a_dask_cluster(tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a test dependency: the sweep must run on Dask
     # a threaded worker in this process: the tasks run off the main thread
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
         res = cal.calibrate(tmp_path, quick=True, scheduler=cl.scheduler_address,
@@ -97,6 +99,15 @@ def test_report_quick(tmp_path):
     # the calibration it wrote can be reused
     rows, source = load_calibration(out / "calibration")
     assert len(rows) == 3 * len(cal.sweep(quick=True)) and "read from" in source
+    # and a user's case file can be reported beside a catalogue case
+    example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "notched_strip.toml"
+    out2 = tmp_path / "rep2"
+    argv = ["report", "--quick", "--out", str(out2), "--calibration", str(out / "calibration"),
+            "--case", str(example), "--case", "shear_square"]
+    assert main(argv) == 0
+    md2 = (out2 / "report.md").read_text()
+    assert "notched_strip" in md2 and "shear_square" in md2
+    assert (out2 / "cases" / "notched_strip" / "metrics.json").exists()
 
 
 @pytest.mark.parametrize(
