@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -139,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ----------------------------------------------------------- commands ---
 def _first_sentence(text: str) -> str:
-    s = text.split(". ")[0].strip()
+    # a sentence ends at ". " -- but not at the "Fig. 2" of a figure number
+    s = re.split(r"(?<!\bFig)(?<!\bFigs)\.\s", text, maxsplit=1)[0].strip()
     return s if s.endswith(".") else s + "."
 
 

@@ -14,6 +14,8 @@ def test_cases_lists_every_case_with_one_line(capsys):
     lines = capsys.readouterr().out.splitlines()
     assert [l.split()[0] for l in lines] == list(CASES)
     assert all(len(l.split(None, 1)) == 2 for l in lines)
+    # the figure number is part of the line, not where it is cut
+    assert lines[0].split(None, 1)[1] == "Shear, square lattice, barycentre (Fig. 2)."
 
 
 def test_cases_show_prints_a_loadable_case(capsys):
