@@ -227,6 +227,11 @@ def main(argv=None) -> int:
         return args.func(args)
     except SystemExit as e:  # --help, --version
         return int(e.code or 0)
+    except BrokenPipeError:  # output piped into e.g. `head`, which has closed
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (ValueError, OSError) as e:
         for line in str(e).splitlines() or [type(e).__name__]:
             print(f"pbd-vs-fem: error: {line}", file=sys.stderr)
