@@ -206,6 +206,20 @@ CASE_COLS = (
 )
 
 
+def paper_like_figures(case, out: Path) -> list[Path]:
+    """Run the case's PBD steps and draw the figures the paper shows for it
+    (configurations at its saved steps, tracked sites' time series)."""
+    from ..pbd import build_model, run
+    from ..pbd.plots import write_figures
+    from ..runner import default_every
+
+    model = build_model(case)
+    with np.errstate(over="ignore", invalid="ignore"):
+        traj = run(model, every=default_every(case.steps), save_steps=True, progress=False)
+    out.mkdir(parents=True, exist_ok=True)
+    return write_figures(model, traj, out)
+
+
 def _cases_section(doc: _Doc, comps):
     doc.heading("Every paper case against FEM")
     doc.para(
@@ -234,8 +248,12 @@ def _cases_section(doc: _Doc, comps):
             + (f" {m['note']}." if m.get("note") else "")
         )
         d = doc.out / "cases" / case.name
+        pbd_figs = sorted((d / "pbd").glob("*.png")) if (d / "pbd").is_dir() else []
+        if pbd_figs:
+            doc.figures(pbd_figs, f"The PBD run as the paper draws it ({paper_figures(case)}): "
+                                  "configurations at the figure's steps, tracked sites over time.")
         figs = [d / n for n in ("overlay.png", "error_map.png", "nu_fit_curve.png", "lag_curve.png") if (d / n).exists()]
-        doc.figures(figs)
+        doc.figures(figs, "Against FEM: PBD over the deformed mesh, the error map, the ν_fit curve, the lag of the relaxation.")
 
 
 # --------------------------------------------------------- relaxation ---
@@ -449,6 +467,7 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     for case in it:
         comp = compare_case(case)
         write_comparison(comp, out / "cases" / case.name)
+        paper_like_figures(case, out / "cases" / case.name / "pbd")
         comps.append(comp)
 
     doc = _Doc(out)
