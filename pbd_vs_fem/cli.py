@@ -8,6 +8,7 @@ traceback, nothing half-written in the output directory).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import re
 import sys
@@ -78,6 +79,21 @@ def _load(spec: str):
     from .casefile import resolve_case
 
     return resolve_case(spec)
+
+
+@contextlib.contextmanager
+def _fem_trouble(case):
+    """An FEM solve that cannot reach the load is an error naming the case,
+    how far it got and what to change -- not a traceback."""
+    from .fem import LoadError
+
+    try:
+        yield
+    except LoadError as e:
+        raise ValueError(
+            f"case {case.name!r}: {e}; accepted: a smaller leader displacement, a finer mesh (--h) "
+            "or --model linear"
+        ) from None
 
 
 def _fem_options(p):
@@ -185,7 +201,8 @@ def cmd_fem(args) -> int:
 
     fem = case.fem
     kw = {k: (v if v is not None else getattr(fem, k)) for k, v in _fem_kw(args).items()}
-    summary = cli_run(case, args.out, **kw)
+    with _fem_trouble(case):
+        summary = cli_run(case, args.out, **kw)
     print(f"{case.name}: {kw['model']} FEM, {summary['n_dofs']} DOFs, strain energy {summary['strain_energy']:.6g} "
           f"(E = 1), {summary['seconds']:.2f} s")
     for name, force in summary["reactions"].items():
@@ -199,7 +216,8 @@ def cmd_compare(args) -> int:
     from .comparisons import compare_case_cli
 
     out = args.out if args.out is not None else Path("out") / case.name
-    print(compare_case_cli(case, out, **_fem_kw(args)))
+    with _fem_trouble(case):
+        print(compare_case_cli(case, out, **_fem_kw(args)))
     return 0
 
 

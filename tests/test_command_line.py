@@ -67,3 +67,45 @@ def test_invalid_case_file_reports_every_error(tmp_path, capsys):
     assert len(err) == 3
     assert all(str(p) in line for line in err)
     assert not out.exists()
+
+
+CRUSH = """
+name = "crush"
+steps = 10
+[shape]
+kind = "rectangle"
+width = 10
+height = 4
+[[leaders]]
+region = {xmax = 0.5}
+[[leaders]]
+region = {xmin = 9.5}
+velocity = [-1.5, 0.5]
+ramp_steps = 10
+[fem]
+model = "neo-hookean"
+"""
+
+
+def test_fem_load_that_cannot_be_reached_is_one_line_naming_case_and_fraction(tmp_path, capsys):
+    p = tmp_path / "crush.toml"
+    p.write_text(CRUSH)
+    out = tmp_path / "out"
+    assert main(["fem", str(p), "--out", str(out)]) == 2
+    line = _one_error(capsys)
+    assert "'crush'" in line and "load fraction" in line and "--model linear" in line
+    assert not out.exists()
+
+
+def test_a_mesh_that_fails_is_a_clear_error(monkeypatch):
+    import gmsh
+
+    from pbd_vs_fem.fem.mesh import mesh_shape
+    from pbd_vs_fem.geometry import Rectangle
+
+    def fail(dim):
+        raise Exception("meshing failed")
+
+    monkeypatch.setattr(gmsh.model.mesh, "generate", fail)
+    with pytest.raises(ValueError, match=r"gmsh could not mesh the shape with h = 0.777"):
+        mesh_shape(Rectangle(3.0, 2.0), 0.777)

@@ -114,7 +114,12 @@ def _gmsh_triangles(segments: tuple[Segment, ...], lines, h: float):
             gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
             gmsh.option.setNumber("Mesh.Algorithm", 6)
             gmsh.option.setNumber("Mesh.ElementOrder", 1)
-            gmsh.model.mesh.generate(2)
+            try:
+                gmsh.model.mesh.generate(2)
+            except Exception as e:  # gmsh reports every failure as a bare Exception
+                raise ValueError(
+                    f"gmsh could not mesh the shape with h = {h!r} ({e}); accepted: another mesh size h"
+                ) from None
             tags, coords, _ = gmsh.model.mesh.getNodes()
             etypes, _, enodes = gmsh.model.mesh.getElements(2)
         finally:
