@@ -358,36 +358,28 @@ def run(
     t = t0
     diff = np.empty_like(u)
 
-    def partial():
+    def trajectory(state: State, seconds: float, converged: bool = False) -> Trajectory:
         return Trajectory(
             steps=np.asarray(rec_steps, dtype=np.int64),
             positions=np.stack(rec_pos),
             pe1=np.stack(rec_pe1),
             pe2=np.stack(rec_pe2),
             broken=np.asarray(rec_broken, dtype=np.int64),
-            seconds=time.perf_counter() - start,
-            state=State(int(rec_steps[-1]), rec_pos[-1].copy(), eng.broken.copy()),
+            seconds=seconds,
+            state=state,
+            converged=converged,
         )
 
     try:
         t, u, converged = _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, record)
     except NumericalError as err:
-        err.partial = partial()
+        last_saved = State(int(rec_steps[-1]), rec_pos[-1].copy(), eng.broken.copy())
+        err.partial = trajectory(last_saved, time.perf_counter() - start)
         raise
     seconds = time.perf_counter() - start
     if rec_steps[-1] != t:
         record(t, u, np.zeros(model.n_sites))
-    final = State(t, model.reference + u.T, eng.broken.copy())
-    return Trajectory(
-        steps=np.asarray(rec_steps, dtype=np.int64),
-        positions=np.stack(rec_pos),
-        pe1=np.stack(rec_pe1),
-        pe2=np.stack(rec_pe2),
-        broken=np.asarray(rec_broken, dtype=np.int64),
-        seconds=seconds,
-        state=final,
-        converged=converged,
-    )
+    return trajectory(State(t, model.reference + u.T, eng.broken.copy()), seconds, converged)
 
 
 def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, record):
