@@ -38,6 +38,7 @@ BASELINE_CASES = (
     "astm_square_poisson",
 )
 KEYS = ("error_rms", "nu_fit", "nu_gauge_pbd", "error_rms_at_fit")
+#: The baseline file of a source checkout (pass --path for another).
 PATH = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "comparisons.json"
 
 #: Tolerances, and why.
@@ -96,16 +97,17 @@ def differences(got: dict, want: dict) -> list[str]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.baselines", description=__doc__.splitlines()[0])
-    p.add_argument("--write", action="store_true", help=f"write the baselines to {PATH}")
+    p.add_argument("--write", action="store_true", help="write the baselines to --path")
+    p.add_argument("--path", type=Path, default=PATH, help=f"the baseline file (default: {PATH})")
     args = p.parse_args(argv)
     got = compute()
     if args.write:
         from ..io import write_text
 
-        write_text(PATH, json.dumps(got, indent=2) + "\n")
-        print(f"wrote {PATH}")
+        write_text(args.path, json.dumps(got, indent=2) + "\n")
+        print(f"wrote {args.path}")
         return 0
-    want = json.loads(PATH.read_text()) if PATH.exists() else {}
+    want = json.loads(args.path.read_text()) if args.path.exists() else {}
     diff = differences(got, want)
     print("\n".join(diff) if diff else "baselines match")
     return 1 if diff else 0

@@ -6,12 +6,14 @@ Regenerate on purpose with ``python -m pbd_vs_fem.comparisons.baselines --write`
 """
 
 import json
+from pathlib import Path
 
 import pytest
 
 from pbd_vs_fem.comparisons import baselines
 
-BASE = json.loads(baselines.PATH.read_text())
+# the baselines beside the tests, wherever the package itself is installed
+BASE = json.loads((Path(__file__).resolve().parents[1] / "baselines" / "comparisons.json").read_text())
 
 
 def test_every_baseline_case_is_stored():
