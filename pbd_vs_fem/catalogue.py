@@ -169,7 +169,10 @@ _ALL = [
     _shear(
         "shear_square_fracture", SQ, CN, Rule(),
         "Shear with fracture at 2.5, fictitious points neutral (s = 1), square lattice, PE1 (Fig. 9); "
-        "run to step 114 as the figure shows.",
+        "run to step 114 as the figure shows. Under the Jacobi step the bond from the top row to the "
+        "next peaks at 2.30 (intermediate configuration, step 100; 2.30 on a 34 x 34 specimen too), "
+        "so at the paper's threshold no bond breaks here; a threshold of 2.0 breaks the top row "
+        "loose from step 73.",
         fracture=Fracture(first_shell=2.5), steps=114, saved=(2, 45, 85, 114), field="pe1",
     ),
     # b) tensile

@@ -42,3 +42,18 @@ def test_catalogue_tracked_sites_are_followers_where_the_case_says(name):
     for t, i in zip(case.tracked, model.tracked_indices):
         assert model.kind[i] == 1, (t, model.reference[i])
         assert np.hypot(*(model.reference[i] - (t.x, t.y))) <= case.lattice.a
+
+
+def test_shear_fracture_description_holds():
+    """The description says: no bond breaks at the paper's 2.5, a threshold
+    of 2.0 breaks the top row loose from step 73."""
+    import dataclasses as dc
+
+    from pbd_vs_fem.pbd import run
+
+    case = CASES["shear_square_fracture"]
+    assert run(build_model(case), every=None, progress=False).broken[-1] == 0
+    lower = dc.replace(case, fracture=dc.replace(case.fracture, first_shell=2.0))
+    tr = run(build_model(lower), every=1, progress=False)
+    assert int(tr.steps[np.argmax(tr.broken > 0)]) == 73
+    assert tr.broken[-1] == 17  # the bonds under the 17 top-row leaders
