@@ -84,9 +84,10 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     have = {int(t): i for i, t in enumerate(traj.steps)}
     steps = [t for t in steps if t in have] or [int(traj.steps[-1])]
     n = len(steps)
-    last = traj.positions[have[steps[-1]]]
-    aspect = np.ptp(last[:, 0]) / max(np.ptp(last[:, 1]), 1e-12)
-    # wide specimens (ASTM bars) stack one panel per row
+    # wide specimens (ASTM bars) stack one panel per row; decided on the
+    # specimen's own shape, not on how far fractured pieces drift apart
+    body = model.reference[: model.n_body]
+    aspect = np.ptp(body[:, 0]) / max(np.ptp(body[:, 1]), 1e-12)
     ncol = 1 if aspect > 3 else min(n, 3)
     nrow = (n + ncol - 1) // ncol
     w = 12.0 if ncol == 1 else 4.5 * ncol
@@ -105,7 +106,7 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     fig.suptitle(f"{model.case.name}: leaders red, followers blue, frame yellow", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / h))  # room for the title
     return fig
 
 
