@@ -80,3 +80,15 @@ def test_output_files_get_ordinary_permissions(tmp_path):
     os.umask(umask)
     p = write_text(tmp_path / "a.txt", "x")
     assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~umask
+
+
+def test_an_interrupted_write_leaves_the_old_file(tmp_path):
+    from pbd_vs_fem.io import atomic_path, write_text
+
+    p = write_text(tmp_path / "metrics.json", "old")
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(p) as tmp:
+            tmp.write_text("half of the new")
+            raise KeyboardInterrupt
+    assert p.read_text() == "old"
+    assert [f.name for f in tmp_path.iterdir()] == ["metrics.json"]
