@@ -121,7 +121,7 @@ def tracked_figure(model: PBDModel, traj: Trajectory):
     comp = 1 if model.case.rule.name == "poisson" else 0
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for tr, idx in zip(model.case.tracked, model.tracked_indices):
-        ax.plot(traj.steps, traj.positions[:, idx, comp], label=f"{tr.label} (j = {model.site_number(int(idx))})")
+        ax.plot(traj.steps, traj.positions[:, idx, comp], label=f"{tr.label} (site {model.site_number(int(idx))} here)")
     ax.set_xlabel("step")
     ax.set_ylabel("xy"[comp])
     ax.legend(fontsize=8)
