@@ -9,8 +9,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
-
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons import engines
 from pbd_vs_fem.comparisons.compare import compare_case, write_comparison

@@ -18,7 +18,6 @@ import math
 import time
 
 import numpy as np
-import scipy.sparse as sp
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.geometry import ASTMD638, Box, Rectangle

@@ -19,6 +19,7 @@ not a continuum; its comparison is reported, and flagged, not hidden.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -308,16 +309,25 @@ def compare_case(
 
 
 # ------------------------------------------------------------- tables ---
-def _fmt(v) -> str:
+def format_value(v, digits: int = 4) -> str:
+    """A metric as table text: n/a for missing or non-finite numbers,
+    `digits` significant figures (e-notation below 1e-3), no "-0"."""
     if v is None:
         return "n/a"
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, (int, np.integer)):
         return str(int(v))
-    if isinstance(v, float):
-        return f"{v + 0.0:.4g}"  # no "-0"
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if not math.isfinite(v):
+            return "n/a"
+        v += 0.0
+        return f"{v:.{digits}g}" if (abs(v) >= 1e-3 or v == 0) else f"{v:.{max(digits - 1, 1)}e}"
     return str(v)
+
+
+_fmt = format_value
 
 
 #: The rows of the short table: (label, metrics key).

@@ -23,7 +23,7 @@ from ..case import Case
 from ..catalogue import CASES, get_case
 from ..io import save_figure, write_text
 from . import calibration as cal
-from .compare import compare_case, write_comparison
+from .compare import compare_case, format_value, write_comparison
 from .cost import cost_table, fem_cost
 from .patterns import patterns
 from .relaxation import decay_rate, relaxation_run, symmetry_table
@@ -44,19 +44,7 @@ class ReportResult:
 
 # ------------------------------------------------------------ helpers ---
 def _f(v, digits=3) -> str:
-    if v is None:
-        return "n/a"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if not math.isfinite(v):
-            return "n/a"
-        v += 0.0
-        return f"{v:.{digits}g}" if (abs(v) >= 1e-3 or v == 0) else f"{v:.2e}"
-    return str(v)
+    return format_value(v, digits)
 
 
 class _Doc:
@@ -352,8 +340,7 @@ def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
 
 
 def _distances(case, model, tr, x_eq):
-    ref, kind = np.asarray(model.reference), np.asarray(model.kind)
-    f = kind == 1
+    f = np.asarray(model.kind) == 1
     u = tr.positions[:, f] - x_eq[f]
     return np.sqrt(np.mean(np.sum(u * u, axis=2), axis=1)) / case.max_leader_displacement()
 

@@ -59,7 +59,6 @@ def response(mat: NeoHookean, H: np.ndarray, tangent: bool = True):
     """
     lam, mu = mat.lam, mat.mu
     eye = np.eye(2).reshape((2, 2) + (1,) * (H.ndim - 2))
-    F = eye + H
     detH = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
     j = H[0, 0] + H[1, 1] + detH  # J2 - 1
     J2 = 1.0 + j

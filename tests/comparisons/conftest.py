@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from pbd_vs_fem.case import Case, FEMSettings, LeaderRegion, Lattice, Program, Rule

@@ -4,11 +4,10 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.case import (
-    COORDINATION, LATTICES, RULES, Case, Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule,
+    LATTICES, RULES, Case, Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule,
 )
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import State, build_model, equilibrium, initial_state, run, step
-from pbd_vs_fem.pbd.engine import fixed_point_system
 from pbd_vs_fem.pbd.rules import operator
 
 from pbd_helpers import reference_step, tensile

@@ -1,10 +1,9 @@
-import math
 import os
 
 import numpy as np
 import pytest
 
-from pbd_vs_fem.case import Case, Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule, Tracked
+from pbd_vs_fem.case import Case, Fracture, LeaderRegion, Lattice, Neighbours, Rule, Tracked
 from pbd_vs_fem.geometry import Box, Polygon, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium, pe1, pe2, run, write_run
 from pbd_vs_fem.pbd.rules import raw_weights

@@ -1,10 +1,9 @@
-import math
 
 import numpy as np
 import pytest
 
-from pbd_vs_fem.case import LATTICES, Case, LeaderRegion, Lattice, Neighbours, Program
-from pbd_vs_fem.geometry import ASTMD638, Box, Polygon, Rectangle
+from pbd_vs_fem.case import LATTICES, Case, LeaderRegion, Lattice, Neighbours
+from pbd_vs_fem.geometry import ASTMD638, Box, Polygon
 from pbd_vs_fem.pbd import FRAME, build_model, lattice as lat
 
 from pbd_helpers import tensile
