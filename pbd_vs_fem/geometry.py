@@ -49,10 +49,11 @@ class Segment:
         return c + r * np.column_stack([np.cos(ang), np.sin(ang)])
 
 
-def _as_points(points) -> np.ndarray:
+def as_points(points, name: str = "points") -> np.ndarray:
+    """`points` as a float (N, 2) array; ValueError naming `name` otherwise."""
     p = np.asarray(points, dtype=float)
     if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2), got {p.shape}")
+        raise ValueError(f"{name} must have shape (N, 2), got {p.shape}")
     return p
 
 
@@ -82,7 +83,7 @@ class Box:
 
     def contains(self, points, tol: float = BOUNDARY_TOL) -> np.ndarray:
         """Boolean mask of the points inside the box (boundary included)."""
-        p = _as_points(points)
+        p = as_points(points)
         return (
             (p[:, 0] >= self.xmin - tol)
             & (p[:, 0] <= self.xmax + tol)
@@ -223,7 +224,7 @@ class ASTMD638:
         return float(np.trapezoid(2 * self.half_width(x), x))
 
     def contains(self, points, tol: float = BOUNDARY_TOL) -> np.ndarray:
-        p = _as_points(points)
+        p = as_points(points)
         L0, W0 = self.dim("L0"), self.dim("W0")
         x = np.clip(p[:, 0], 0.0, L0)
         # Near a vertical edge of the profile (where arcs meet straight
@@ -378,7 +379,7 @@ class Polygon:
         return float(0.5 * np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
 
     def contains(self, points, tol: float = BOUNDARY_TOL) -> np.ndarray:
-        p = _as_points(points)
+        p = as_points(points)
         a = self._v
         b = np.roll(a, -1, axis=0)
         px, py = p[:, :1], p[:, 1:]

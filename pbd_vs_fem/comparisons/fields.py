@@ -12,15 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Site kinds of the PBD model (DESIGN.md's contract for ``kind``).
-LEADER, FOLLOWER, FRAME = 0, 1, 2
-
-
-def _points(a, name: str) -> np.ndarray:
-    p = np.asarray(a, dtype=float)
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (M, 2), got {p.shape}")
-    return p
+from ..geometry import as_points
+from ..pbd.model import FOLLOWER
 
 
 @dataclass(frozen=True)
@@ -31,7 +24,7 @@ class SiteField:
     u: np.ndarray
 
     def __post_init__(self):
-        p, u = _points(self.points, "points"), _points(self.u, "u")
+        p, u = as_points(self.points, "points"), as_points(self.u, "u")
         if p.shape != u.shape:
             raise ValueError(f"points {p.shape} and u {u.shape} must have the same shape")
         object.__setattr__(self, "points", p)
@@ -51,7 +44,7 @@ def follower_mask(kind) -> np.ndarray:
 
 def follower_field(reference, positions, kind) -> SiteField:
     """The follower displacements of one configuration `positions` (N, 2)."""
-    ref, pos = _points(reference, "reference"), _points(positions, "positions")
+    ref, pos = as_points(reference, "reference"), as_points(positions, "positions")
     if ref.shape != pos.shape:
         raise ValueError(f"reference {ref.shape} and positions {pos.shape} differ in shape")
     m = follower_mask(kind)
@@ -62,7 +55,7 @@ def follower_field(reference, positions, kind) -> SiteField:
 
 def follower_history(reference, positions, kind) -> np.ndarray:
     """Follower displacements of a stack of configurations (S, N, 2) -> (S, M, 2)."""
-    ref = _points(reference, "reference")
+    ref = as_points(reference, "reference")
     pos = np.asarray(positions, dtype=float)
     if pos.ndim != 3 or pos.shape[1:] != ref.shape:
         raise ValueError(f"positions must have shape (S, {len(ref)}, 2), got {pos.shape}")
@@ -111,7 +104,7 @@ def mirror_map(points, *, axis: int, centre: float) -> MirrorMap:
     """
     import matplotlib.tri as mtri
 
-    p = _points(points, "points")
+    p = as_points(points, "points")
     if axis not in (0, 1):
         raise ValueError(f"axis must be 0 (mirror x) or 1 (mirror y), got {axis!r}")
     m = p.copy()

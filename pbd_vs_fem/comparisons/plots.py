@@ -12,7 +12,7 @@ import matplotlib.tri as mtri  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..io import save_figure  # noqa: E402
-from .fields import FOLLOWER, FRAME, LEADER  # noqa: E402
+from ..pbd.model import FOLLOWER, FRAME, LEADER  # noqa: E402
 
 DPI = 110
 
