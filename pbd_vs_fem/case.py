@@ -29,10 +29,19 @@ COORDINATION = {
     "hexagonal": 6,
     "honeycomb": 3,
 }
-RULES = ("barycentre", "distance_weighted", "poisson")
 FEM_MODELS = ("linear", "neo-hookean")
 PLANES = ("stress", "strain")
 FIGURE_FIELDS = ("pe1", "pe2")
+
+
+def __getattr__(name):
+    # The rule names come from the registry in pbd/rules.py, read lazily
+    # (that package imports this module).
+    if name == "RULES":
+        from .pbd.rules import names
+
+        return names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _positive(owner: str, name: str, v) -> None:
@@ -91,23 +100,31 @@ class Neighbours:
 
 @dataclass(frozen=True)
 class Rule:
-    """The follower rule: one of `RULES`.
+    """The follower rule: one of `RULES` (the registry in `pbd.rules`).
 
-    `K` is the Poisson rule's coefficient (ignored by the others, and so
-    required to be 0 for them). `anchored` (default) makes neighbour k vote
-    for x_k + (x0_j - x0_k); `anchored=False` is the paper's literal vote x_k.
+    `K` is the Poisson rule's coefficient. `anchored` (default) makes
+    neighbour k vote for x_k + (x0_j - x0_k); `anchored=False` is the
+    paper's literal vote x_k. `nu`, `plane` and `damping` are the elastic
+    rule's Poisson ratio, plane stress/strain and relaxation factor (None:
+    its defaults, filled in). A parameter that the rule does not read must
+    keep its default.
     """
 
     name: str = "barycentre"
     K: float = 0.0
     anchored: bool = True
+    nu: Optional[float] = None
+    plane: Optional[str] = None
+    damping: Optional[float] = None
 
     def __post_init__(self):
-        _choice("rule", "name", self.name, RULES)
+        from .pbd.rules import check, names
+
+        _choice("rule", "name", self.name, names())
         if isinstance(self.K, bool) or not isinstance(self.K, (int, float)) or not math.isfinite(self.K):
             raise ValueError(f"rule.K must be a finite number, got {self.K!r}")
-        if self.name != "poisson" and self.K != 0:
-            raise ValueError(f"rule.K = {self.K!r} is used only by rule 'poisson'; got rule {self.name!r}")
+        for k, v in check(self).items():
+            object.__setattr__(self, k, v)
 
 
 @dataclass(frozen=True)

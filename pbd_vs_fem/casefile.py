@@ -27,9 +27,12 @@ The schema (every key optional unless marked required)::
     second_shell = false
 
     [rule]
-    name = "barycentre"   # barycentre | distance_weighted | poisson
+    name = "barycentre"   # barycentre | distance_weighted | poisson | elastic
     K = 0.0               # poisson only
-    anchored = true       # false: the paper's literal vote
+    anchored = true       # false: the paper's literal vote (not elastic)
+    # nu = 0.3            # elastic only: -1 < nu <= 0.5 (stress), < 0.5 (strain)
+    # plane = "stress"    # elastic only: stress | strain
+    # damping = 0.6       # elastic only: relaxation factor in (0, 2)
 
     [[leaders]]           # at least one
     name = "right"
@@ -347,13 +350,16 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
         second_shell=c.get(nt, "neighbours", "second_shell", _boolean, "true | false", False),
     )
 
-    rt = c.table(top.get("rule", {}), "rule", ("name", "K", "anchored"))
+    rt = c.table(top.get("rule", {}), "rule", ("name", "K", "anchored", "nu", "plane", "damping"))
     rkw = dict(
         name=c.get(rt, "rule", "name", _choice(RULES), " | ".join(RULES), "barycentre"),
         K=c.get(rt, "rule", "K", _finite, "a finite number", 0.0),
         anchored=c.get(rt, "rule", "anchored", _boolean, "true | false", True),
+        nu=c.get(rt, "rule", "nu", _finite, "a finite number", None),
+        plane=c.get(rt, "rule", "plane", _choice(PLANES), " | ".join(PLANES), None),
+        damping=c.get(rt, "rule", "damping", _finite, "a finite number", None),
     )
-    kw["rule"] = _make(c, "rule", rt, Rule, **rkw)
+    kw["rule"] = _make(c, "rule", rt, Rule, **rkw) if _MISSING not in rkw.values() else None
 
     # leaders
     leaders = []
@@ -493,7 +499,7 @@ def case_to_dict(case: Case) -> dict:
         shape=shape,
         lattice=lat,
         neighbours=neigh,
-        rule={"name": case.rule.name, "K": float(case.rule.K), "anchored": case.rule.anchored},
+        rule=_rule_dict(case.rule),
         leaders=leaders,
     )
     if case.fracture is not None:
@@ -507,6 +513,15 @@ def case_to_dict(case: Case) -> dict:
     fem = case.fem
     out["fem"] = {"model": fem.model, "nu": float(fem.nu), "plane": fem.plane, "order": fem.order, "h": float(fem.h)}
     return out
+
+
+def _rule_dict(rule: Rule) -> dict:
+    d = {"name": rule.name, "K": float(rule.K), "anchored": rule.anchored}
+    for key in ("nu", "plane", "damping"):
+        v = getattr(rule, key)
+        if v is not None:
+            d[key] = v
+    return d
 
 
 def dumps(case: Case) -> str:

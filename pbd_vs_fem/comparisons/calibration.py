@@ -100,8 +100,10 @@ class Config:
             raise ValueError(f"unknown lattice {self.lattice!r}; accepted: {', '.join(LATTICES)}")
         if self.neighbourhood not in NEIGHBOURHOODS:
             raise ValueError(f"unknown neighbourhood {self.neighbourhood!r}; accepted: {', '.join(NEIGHBOURHOODS)}")
-        if self.rule not in ("barycentre", "distance_weighted", "poisson"):
-            raise ValueError(f"unknown rule {self.rule!r}; accepted: barycentre, distance_weighted, poisson")
+        from ..pbd.rules import names
+
+        if self.rule not in names():
+            raise ValueError(f"unknown rule {self.rule!r}; accepted: {', '.join(names())}")
 
     @property
     def key(self) -> tuple:

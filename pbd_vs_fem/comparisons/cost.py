@@ -76,7 +76,7 @@ def relaxation_cost(case: Case, *, max_steps: int, every: int) -> RelaxationCost
     distance to the exact equilibrium every `every` steps."""
     if not engines.has_exact_equilibrium(case):
         raise ValueError(f"case {case.name!r} has no exact equilibrium (rule {case.rule.name!r}, "
-                         f"fracture {case.fracture is not None}); accepted: barycentre or poisson without fracture")
+                         f"fracture {case.fracture is not None}); accepted: a linear rule without fracture")
     P = engines.pbd()
     t0 = time.perf_counter()
     model = P.build_model(case)

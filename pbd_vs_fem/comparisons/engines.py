@@ -60,9 +60,11 @@ def fem_clear_caches() -> int:
 
 
 def has_exact_equilibrium(case: Case) -> bool:
-    """Whether the PBD engine solves the relaxed state of `case` directly:
-    the linear rules (barycentre, poisson) without fracture."""
-    return case.fracture is None and case.rule.name in ("barycentre", "poisson")
+    """Whether the PBD engine solves the relaxed state of `case` directly
+    (asked of the rule registry: a linear rule, no fracture)."""
+    from ..pbd.rules import has_exact_equilibrium as exact
+
+    return exact(case)
 
 
 @dataclass(frozen=True)

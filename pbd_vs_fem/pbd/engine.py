@@ -99,6 +99,7 @@ class Engine:
         case = model.case
         self.model = model
         self.rule = case.rule.name
+        self.spec = rules.lookup(case.rule)
         self.anchored = bool(case.rule.anchored)
         self.K = float(case.rule.K)
         self.fracture = case.fracture
@@ -114,9 +115,14 @@ class Engine:
         self.W = sp.csr_matrix((data, self.lay.indices, self.lay.indptr), shape=self.lay.shape, copy=False)
         # scipy may copy on construction; keep a handle on the live data array
         self.data = self.W.data
-        self.dynamic = self.rule == "distance_weighted"
+        self.dynamic = not self.spec.linear
         self.source = None
-        if not self.dynamic:
+        # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
+        self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
+        if self.stiff is not None:
+            self._sbuf = np.empty(2 * self.nb)
+            self._refill_elastic()
+        elif not self.dynamic:
             self._refill(None)
         self.F = model.frame_matrix.tocsr()
         self._leaders_cache: dict[tuple, tuple] = {}
@@ -159,6 +165,16 @@ class Engine:
             self.source = src
         else:
             self.source = None
+
+    def _refill_elastic(self):
+        from . import elastic
+
+        st = self.stiff
+        eb = elastic.broken_edges(st, self.nbh, self.broken) if self.broken.any() else None
+        ref = self.model.reference
+        vec = ref[st.cols] - ref[st.rows] if eb is not None and self.s != 1.0 else None
+        self.A, src = elastic.step_operator(st, self.model.n_sites, float(self.model.case.rule.damping), vec, eb, self.s)
+        self.source = src
 
     def _refill(self, u_int):
         raw = rules.raw_weights(self.rule, self.nbh, None if u_int is None else u_int.T, self.broken, self.s)
@@ -220,7 +236,9 @@ class Engine:
             if hit.any():
                 self.broken |= hit
                 newly = int(hit.sum())
-                if not self.dynamic:
+                if self.stiff is not None:
+                    self._refill_elastic()
+                elif not self.dynamic:
                     self._refill(None)
         if self.dynamic:
             if self.fracture is None:
@@ -228,7 +246,16 @@ class Engine:
             else:
                 self._refill(u)
         # 2. all followers at once: out = W u_int + c
-        for c in (0, 1):
+        if self.stiff is not None:
+            buf = self._sbuf
+            if self.source is None:
+                buf.fill(0.0)
+            else:
+                buf[:] = self.source
+            _matvec(self.A, u.reshape(-1), buf)
+            out[0, :nb] = buf[:nb]
+            out[1, :nb] = buf[nb:]
+        for c in (0, 1) if self.stiff is None else ():
             ob = out[c, :nb]
             if self._rownorm is not None:
                 ob.fill(0.0)
@@ -242,7 +269,7 @@ class Engine:
             else:
                 ob[:] = self.source[c]
             _matvec(self.W, u[c], ob)
-        if self.rule == "poisson":
+        if self.spec.lateral:
             # overflow is reported as a ValueError by the caller's finiteness check
             with np.errstate(over="ignore", invalid="ignore"):
                 out[1, :nb] += self.K * self.model.da * out[0, :nb]
@@ -297,7 +324,7 @@ class NumericalError(ValueError):
 def _check_finite(model: PBDModel, u: np.ndarray, t: int) -> None:
     if not np.isfinite(u).all():
         rule = model.case.rule
-        hint = f"a smaller rule.K than {rule.K!r}" if rule.name == "poisson" else "smaller leader displacements"
+        hint = f"a smaller rule.K than {rule.K!r}" if rules.lookup(rule).lateral else "smaller leader displacements"
         raise NumericalError(f"positions became non-finite at step {t} (rule {rule.name!r}); accepted: {hint}")
 
 
@@ -387,7 +414,7 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
     case = model.case
     steps = last - t0
     loading = case.loading_steps
-    check_every_step = case.rule.name == "poisson"
+    check_every_step = rules.lookup(case.rule).lateral
     bar = None
     converged = False
     start = time.perf_counter()
@@ -431,6 +458,24 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
 LU_LIMIT = 4_000_000
 
 
+def _refuse_inexact(model: PBDModel) -> None:
+    """ValueError unless the case's relaxed state has an exact fixed point
+    (`rules.has_exact_equilibrium`)."""
+    case = model.case
+    spec = rules.lookup(case.rule)
+    if not spec.linear:
+        lin = ", ".join(repr(n) for n in rules.names() if rules.lookup(n).linear)
+        raise ValueError(
+            f"equilibrium needs a linear rule; got {spec.name!r}; accepted: {lin} "
+            "(relax with run(..., tol=...) instead)"
+        )
+    if case.fracture is not None:
+        raise ValueError(
+            "equilibrium needs a case without fracture (bonds break along the path); "
+            "accepted: fracture = None (relax with run(..., tol=...) instead)"
+        )
+
+
 def fixed_point_system(model: PBDModel):
     """The linear system of the relaxed state with the frame eliminated.
 
@@ -439,16 +484,9 @@ def fixed_point_system(model: PBDModel):
     ``W_eff = W_body + W_frame @ F`` (n_body, n_body).
     """
     case = model.case
-    if case.rule.name == "distance_weighted":
-        raise ValueError(
-            "equilibrium needs a linear rule; got 'distance_weighted'; accepted: 'barycentre', 'poisson' "
-            "(relax with run(..., tol=...) instead)"
-        )
-    if case.fracture is not None:
-        raise ValueError(
-            "equilibrium needs a case without fracture (bonds break along the path); "
-            "accepted: fracture = None (relax with run(..., tol=...) instead)"
-        )
+    _refuse_inexact(model)
+    if rules.lookup(case.rule).weights == "stiffness":
+        raise ValueError("internal: the elastic rule's fixed point is its stiffness system (see equilibrium)")
     W, c = rules.operator(model, case.rule.name, case.rule.anchored)
     nb = model.n_body
     Wb = W[:, :nb]
@@ -477,6 +515,9 @@ def equilibrium(
     if method not in methods:
         raise ValueError(f"unknown method {method!r}; accepted: {', '.join(methods)}")
     case = model.case
+    if rules.lookup(case.rule).weights == "stiffness":
+        _refuse_inexact(model)
+        return _elastic_equilibrium(model, leader_displacements, method, rtol)
     Weff, c = fixed_point_system(model)
     nb = model.n_body
     last = case.steps
@@ -499,12 +540,53 @@ def equilibrium(
         solve = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
         ux = solve(rhs[:, 0])
         ry = rhs[:, 1]
-        if case.rule.name == "poisson":
+        if rules.lookup(case.rule).lateral:
             # At the fixed point the barycentre x equals u_x, so the lateral
             # coupling is a known source for the y equation.
             ry = ry + case.rule.K * model.da[fol] * ux
         uy = solve(ry)
         ub[fol, 0], ub[fol, 1] = ux, uy
+    u = np.zeros((model.n_sites, 2))
+    u[:nb] = ub
+    if model.n_frame:
+        u[nb:] = model.frame_matrix @ ub
+    x = model.reference + u
+    if not np.isfinite(x).all():
+        raise ValueError("equilibrium is not finite: some followers are not connected to any leader")
+    return x
+
+
+def _leader_data(model, leader_displacements):
+    case = model.case
+    last = case.steps
+    if leader_displacements is None:
+        leader_displacements = case.leader_displacements(last)
+    disp = np.asarray(leader_displacements, dtype=float)
+    if disp.shape != (model.n_regions, 2):
+        raise ValueError(f"leader_displacements must have shape ({model.n_regions}, 2), got {disp.shape}")
+    return disp, model.leaders_at(last)
+
+
+def _elastic_equilibrium(model, leader_displacements, method, rtol):
+    """The elastic rule's fixed point: K_ff u_f = -K_fl u_l, the P1 FEM
+    solution on the rule's triangulation (both components at once)."""
+    disp, lead = _leader_data(model, leader_displacements)
+    nb = model.n_body
+    K = rules.elastic_stiffness(model).matrix()
+    ub = np.zeros((nb, 2))
+    lid = np.flatnonzero(lead)
+    ub[lid] = disp[model.leader_region[lid]]
+    fol = np.flatnonzero(~lead)
+    if len(fol):
+        fd = np.concatenate([fol, fol + nb])
+        ld = np.concatenate([lid, lid + nb])
+        A = K[fd][:, fd].tocsc()
+        rhs = -(K[fd][:, ld] @ ub[lid].T.ravel())
+        if method == "auto":
+            method = "lu" if len(fd) <= LU_LIMIT else "iterative"
+        solve = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
+        x = solve(rhs)
+        ub[fol, 0], ub[fol, 1] = x[: len(fol)], x[len(fol):]
     u = np.zeros((model.n_sites, 2))
     u[:nb] = ub
     if model.n_frame:

@@ -118,7 +118,9 @@ def tracked_figure(model: PBDModel, traj: Trajectory):
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    comp = 1 if model.case.rule.name == "poisson" else 0
+    from .rules import lookup
+
+    comp = 1 if lookup(model.case.rule).lateral else 0
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for tr, idx in zip(model.case.tracked, model.tracked_indices):
         ax.plot(traj.steps, traj.positions[:, idx, comp], label=f"{tr.label} (site {model.site_number(int(idx))} here)")

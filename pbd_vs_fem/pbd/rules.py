@@ -17,7 +17,24 @@ Votes, with e_jk = x0_k - x0_j and lam = 0 anchored, 1 literal:
 Row weights: `barycentre` and `poisson` weigh every vote equally;
 `distance_weighted` by the current distance |x_k - x_j| (for a fictitious
 point, s |e_jk|). The `poisson` rule adds y_j += K * u_x,j * da_j after the
-barycentre; that coupling is applied by the engine (`poisson_coupling`).
+barycentre (`RuleKind.lateral`). The `elastic` rule has no votes: it is the
+block-Jacobi step of a P1 stiffness (`pbd_vs_fem.pbd.elastic`) and couples
+the two components.
+
+The registry (`REGISTRY`, `lookup`, `names`) holds one `RuleKind` per rule:
+everything else asks it what a rule is instead of comparing names.
+
+Stacked layout (the one every coupled computation uses, written down once):
+a displacement field of the N sites is the vector [u_x of sites 0..N-1;
+u_y of sites 0..N-1] (length 2N, i.e. ``u.T.ravel()`` of an (N, 2) array,
+``u.ravel()`` of the engine's (2, N) one). `RuleKind.stacked_operator`
+returns ``(A, c)``: A CSR (2 n_body, 2N) and c (2 n_body,) such that the
+body sites' new displacements are [u_x; u_y] = A @ u + c (body sites in
+model order; leader rows are the rule's rows, the engine overwrites
+leaders afterwards). For the componentwise rules A = diag(W, W); for
+`poisson` the lower-left block is K diag(da) W; for `elastic` it is the
+damped block-Jacobi step. Its fixed point at the followers is the relaxed
+state `equilibrium` solves.
 """
 
 from __future__ import annotations
@@ -27,7 +44,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..case import RULES
 from .model import Neighbourhood, PBDModel
 
 
@@ -70,9 +86,8 @@ def raw_weights(name: str, nbh: Neighbourhood, u: np.ndarray | None, broken=None
     `u` (N, 2) is the configuration the rule reads (needed by
     ``distance_weighted`` only).
     """
-    if name not in RULES:
-        raise ValueError(f"unknown rule {name!r}; accepted: {', '.join(RULES)}")
-    if name != "distance_weighted":
+    spec = lookup(name)
+    if spec.weights != "distance":
         return np.ones(nbh.nnz)
     if u is None:
         raise ValueError("rule 'distance_weighted' needs the current displacements u")
@@ -152,23 +167,170 @@ def operator(
     return W, (np.zeros((model.n_body, 2)) if src is None else src)
 
 
-def barycentre(model: PBDModel, anchored: bool = True, broken=None, s: float = 1.0):
-    """The barycentre rule: the mean of the votes. Returns ``(W, c)``."""
-    return operator(model, "barycentre", anchored, None, broken, s)
+# ------------------------------------------------------------ registry ---
+def _stack_componentwise(model: PBDModel, W: sp.csr_matrix, c: np.ndarray, K: float = 0.0):
+    nb = model.n_body
+    blocks = [[W, None], [None, W]]
+    cy = c[:, 1]
+    if K != 0.0:
+        Wy = sp.diags(K * model.da) @ W
+        blocks[1][0] = Wy
+        cy = cy + K * model.da * c[:, 0]
+    A = sp.bmat(blocks, format="csr")
+    return A, np.concatenate([c[:, 0], cy]).reshape(2 * nb)
 
 
-def distance_weighted(model: PBDModel, u: np.ndarray, anchored: bool = True, broken=None, s: float = 1.0):
-    """Votes weighted by the current distance |x_k - x_j| in configuration
-    ``x0 + u``. Returns ``(W, c)``."""
-    return operator(model, "distance_weighted", anchored, u, broken, s)
+@dataclass(frozen=True)
+class RuleKind:
+    """What a follower rule is.
+
+    Attributes
+    ----------
+    name : the rule's name in a case (`Rule.name`)
+    summary : one line for listings
+    linear : the step is affine in the intermediate configuration with an
+        operator that does not depend on it (fracture aside)
+    componentwise : the step is one operator W applied to u_x and to u_y
+        (the engine's per-coordinate product); False for `poisson`
+        (lateral coupling after W) and `elastic` (2x2 blocks)
+    weights : how a neighbour's vote is weighted: 'uniform', 'distance'
+        (current length), or 'stiffness' (2x2 blocks of a P1 stiffness)
+    lateral : the Poisson coupling y_j += K u_x,j da_j follows the votes
+    params : the `Rule` fields the rule reads beside `name`
+    """
+
+    name: str
+    summary: str
+    linear: bool
+    componentwise: bool
+    weights: str
+    lateral: bool = False
+    params: tuple[str, ...] = ("anchored",)
+
+    @property
+    def coupled(self) -> bool:
+        """x and y interact in the step."""
+        return not self.componentwise
+
+    @property
+    def exact_equilibrium(self) -> bool:
+        """`equilibrium` can solve the relaxed state directly (linear rules,
+        cases without fracture; see `has_exact_equilibrium`)."""
+        return self.linear
+
+    def stacked_operator(self, model: PBDModel) -> tuple[sp.csr_matrix, np.ndarray]:
+        """The rule's step on `model` (no fracture) in the stacked layout:
+        ``(A, c)``, A CSR (2 n_body, 2 N), c (2 n_body,); see the module
+        docstring. Only for linear rules."""
+        if not self.linear:
+            raise ValueError(
+                f"rule {self.name!r} has no fixed operator (its weights depend on the configuration); "
+                f"accepted: {', '.join(n for n in names() if lookup(n).linear)}"
+            )
+        rule = model.case.rule
+        if self.weights == "stiffness":
+            from . import elastic
+
+            A, c = elastic.step_operator(elastic_stiffness(model), model.n_sites, float(rule.damping))
+            return A, np.zeros(2 * model.n_body) if c is None else c
+        W, c = operator(model, self.name, rule.anchored)
+        return _stack_componentwise(model, W, c, float(rule.K) if self.lateral else 0.0)
 
 
-def poisson(model: PBDModel, anchored: bool = True, broken=None, s: float = 1.0):
-    """The Poisson rule's barycentre part ``(W, c)``; the lateral coupling
-    y_j += K u_x,j da_j is `poisson_coupling`."""
-    return operator(model, "poisson", anchored, None, broken, s)
+#: The rules, in listing order.
+REGISTRY: dict[str, RuleKind] = {
+    r.name: r
+    for r in (
+        RuleKind("barycentre", "the mean of the neighbours' votes", True, True, "uniform"),
+        RuleKind("distance_weighted", "votes weighted by the current distance (Hooke-like)", False, True, "distance"),
+        RuleKind("poisson", "barycentre, then y += K u_x da (lateral coupling)", True, False, "uniform", True, ("K", "anchored")),
+        RuleKind("elastic", "block-Jacobi step of the lattice's P1 elastic stiffness (nu chosen)", True, False,
+                 "stiffness", False, ("nu", "plane", "damping")),
+    )
+}
+
+#: The elastic rule's defaults; `ELASTIC_DAMPING` makes the relaxation
+#: converge on every lattice and nu: lambda_max(D^-1 K) <= 3 for any P1
+#: stiffness (three nodes per triangle), so omega * lambda_max <= 1.8 < 2.
+ELASTIC_NU = 0.3
+ELASTIC_PLANE = "stress"
+ELASTIC_DAMPING = 0.6
 
 
-def poisson_coupling(model: PBDModel, u_body: np.ndarray, K: float) -> None:
-    """Apply y_j += K * (x_j - x0_j) * da_j to body displacements (in place)."""
-    u_body[:, 1] += K * model.da * u_body[:, 0]
+def names() -> tuple[str, ...]:
+    """The accepted rule names."""
+    return tuple(REGISTRY)
+
+
+def lookup(rule) -> RuleKind:
+    """The `RuleKind` of a rule name or a `Rule`."""
+    name = getattr(rule, "name", rule)
+    try:
+        return REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown rule {name!r}; accepted: {', '.join(REGISTRY)}") from None
+
+
+def has_exact_equilibrium(case) -> bool:
+    """Whether `equilibrium` solves the relaxed state of `case` directly:
+    a linear rule and no fracture (bonds break along the path)."""
+    return lookup(case.rule).exact_equilibrium and case.fracture is None
+
+
+_UNUSED = {"K": 0.0, "anchored": True, "nu": None, "plane": None, "damping": None}
+
+
+def nu_range(plane: str) -> str:
+    """The accepted nu of the elastic rule, as text."""
+    return "-1 < nu <= 0.5" if plane == "stress" else "-1 < nu < 0.5"
+
+
+def check(rule) -> dict:
+    """Validate a `Rule` against its kind; return the defaults to fill in
+    (field -> value). Raises ValueError naming the key and what is accepted.
+
+    Plane stress admits nu up to 0.5 inclusive (the sheet thickens freely;
+    lambda* = nu / (1 - nu^2) stays finite); plane strain needs nu < 0.5
+    (lambda = nu / ((1 + nu)(1 - 2 nu)) diverges). Both need nu > -1.
+    """
+    spec = lookup(rule)
+    for key, unused in _UNUSED.items():
+        if key in spec.params:
+            continue
+        v = getattr(rule, key)
+        if v != unused or (unused is True and v is not True):
+            users = ", ".join(repr(n) for n, r in REGISTRY.items() if key in r.params)
+            raise ValueError(f"rule.{key} = {v!r} is used only by rule {users}; got rule {spec.name!r}")
+    fill = {}
+    if spec.weights == "stiffness":
+        plane = ELASTIC_PLANE if rule.plane is None else rule.plane
+        if plane not in ("stress", "strain"):
+            raise ValueError(f"unknown rule.plane {plane!r}; accepted: stress, strain")
+        nu = ELASTIC_NU if rule.nu is None else rule.nu
+        if isinstance(nu, bool) or not isinstance(nu, (int, float)) or not (
+            -1 < nu < 0.5 or (plane == "stress" and nu == 0.5)
+        ):
+            raise ValueError(f"rule.nu = {nu!r} is outside the accepted range {nu_range(plane)} (plane {plane})")
+        om = ELASTIC_DAMPING if rule.damping is None else rule.damping
+        if isinstance(om, bool) or not isinstance(om, (int, float)) or not (0 < om < 2):
+            raise ValueError(f"rule.damping = {om!r} is outside the accepted range 0 < damping < 2")
+        fill = {"nu": float(nu), "plane": plane, "damping": float(om)}
+    return fill
+
+
+def elastic_stiffness(model: PBDModel):
+    """The elastic rule's `elastic.Stiffness` on `model` (cached on the model)."""
+    from . import elastic
+
+    rule = model.case.rule
+    key = (float(rule.nu), rule.plane)
+    cache = _STIFFNESS.get(id(model))
+    if cache is None or cache[0] is not model or cache[1] != key:
+        cache = (model, key, elastic.stiffness(model, *key))
+        _STIFFNESS[id(model)] = cache
+        if len(_STIFFNESS) > 8:
+            _STIFFNESS.pop(next(iter(_STIFFNESS)))
+    return cache[2]
+
+
+_STIFFNESS: dict[int, tuple] = {}

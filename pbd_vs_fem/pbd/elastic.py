@@ -1,0 +1,340 @@
+"""The `elastic` follower rule: the block-Jacobi step of the lattice's own
+linear-elastic stiffness.
+
+Construction (written down once):
+
+1. **Triangulation of the reference body sites.** The Delaunay
+   triangulation (Qhull) of the body sites, keeping only triangles whose
+   longest edge is no longer than the longest edge of the *infinite*
+   lattice's Delaunay triangles (this drops the hull-filling triangles
+   across concave boundaries, e.g. along the ASTM fillets, so only
+   triangles of the body are assembled). Where Delaunay is degenerate
+   (cocircular sites: the square and rectangular cells, the honeycomb's
+   hexagons) Qhull's choice of diagonal is arbitrary. Triangles are grouped
+   by circumcentre; each cocircular polygon of m sites is replaced by the
+   average of its m fan triangulations (one from each vertex, weight 1/m
+   each). For a square cell that is both diagonals with weight 1/2: the
+   result is deterministic and has the cell's full symmetry.
+2. **P1 stiffness** (E = 1: the step and the fixed point do not depend on
+   E) assembled on those weighted triangles, plane stress or plane strain
+   with the rule's ν. Every triangle represents an affine field exactly, so
+   the bulk (long-wave) tensor of the stencil is the isotropic tensor of
+   (E = 1, ν) on every lattice: the second moments sum to the triangle areas.
+   Only triangles of the body are assembled, so a free edge is
+   traction-free by the natural boundary condition: the frame takes no part
+   in the balance (it still follows its assigned body sites for drawing).
+3. **Step.** With K_jj = D_j the 2x2 diagonal block of follower j and
+   K_jk its off-diagonal blocks (k shares a triangle with j), follower j
+   moves to the position that balances the elastic forces from its
+   neighbours in the intermediate configuration,
+   u_j <- u_j - omega D_j^-1 sum_k K_jk u_k   (k = j included),
+   i.e. exactly  -D_j^-1 sum_{k != j} K_jk u_k  for omega = 1.
+   The fixed point is K u = 0 at the followers: the P1 FEM solution on the
+   lattice triangulation with the leaders as Dirichlet data.
+4. **Fracture.** A stencil pair j-k that is a Lagrangian bond is broken when
+   that bond is; a stencil pair that is no Lagrangian bond (the square
+   cell's diagonals with k = 4) is broken once every triangle containing it
+   has a broken Lagrangian edge (a crack has crossed it). In j's balance a
+   broken neighbour k is replaced by its fictitious point
+   x_j(t-1) + s (x0_k - x0_j), whose displacement is u_j(t-1) + (s-1) e_jk:
+   weight on j's own block plus a source term.
+
+Convergence: block Jacobi on the SPD matrix K_ff (followers) converges iff
+2 D - K_ff is positive definite, i.e. lambda_max(D^-1 K_ff) < 2; the damped
+step converges iff omega < 2 / lambda_max. `jacobi_spectrum` measures it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import Delaunay
+
+from . import lattice as lat
+
+#: Relative tolerance (of the spacing) for equal circumcentres and edge lengths.
+_TOL = 1e-6
+
+
+def lame(nu: float, plane: str) -> tuple[float, float]:
+    """The 2D Lamé constants (lambda, mu) at E = 1: plane stress uses
+    lambda* = E nu / (1 - nu^2), plane strain lambda = E nu / ((1 + nu)(1 - 2 nu))."""
+    mu = 1.0 / (2.0 * (1.0 + nu))
+    if plane == "stress":
+        return nu / (1.0 - nu * nu), mu
+    return nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), mu
+
+
+def _circumcentres(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    b, c = b - a, c - a
+    d = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
+    bb, cc = (b * b).sum(1), (c * c).sum(1)
+    ux = (c[:, 1] * bb - b[:, 1] * cc) / d
+    uy = (b[:, 0] * cc - c[:, 0] * bb) / d
+    return a + np.column_stack([ux, uy])
+
+
+def _edges(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Edge lengths (T, 3)."""
+    e = [p[tri[:, (i + 1) % 3]] - p[tri[:, i]] for i in range(3)]
+    return np.column_stack([np.hypot(v[:, 0], v[:, 1]) for v in e])
+
+
+def _area2(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+
+
+def lattice_max_edge(g: lat.Geometry) -> float:
+    """The longest edge of the infinite lattice's Delaunay triangles."""
+    r = 8.0 * max(np.hypot(*g.a1), np.hypot(*g.a2))
+    p = lat.positions(g, lat.window(g, (-r, -r, r, r)))
+    tri = Delaunay(p).simplices
+    cc = _circumcentres(p, tri)
+    inner = np.hypot(cc[:, 0], cc[:, 1]) < 0.4 * r
+    return float(_edges(p, tri[inner]).max())
+
+
+def _symmetrised(p: np.ndarray, tri: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Replace every cocircular polygon by the mean of its fan triangulations.
+
+    Returns triangles (T', 3) and weights (T',)."""
+    cc = _circumcentres(p, tri)
+    key = np.round(cc / (scale * _TOL)).astype(np.int64)
+    _, group, size = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    group = group.ravel()
+    out_t, out_w = [tri[size[group] == 1]], [np.ones(int((size[group] == 1).sum()))]
+    for s in np.unique(size[size > 1]):
+        sel = np.flatnonzero(size[group] == s)
+        order = np.argsort(group[sel], kind="stable")
+        sel = sel[order]
+        G = len(sel) // s
+        verts = np.sort(tri[sel].reshape(G, 3 * s), axis=1)
+        m = s + 2  # a triangulated convex polygon of m sites has m - 2 triangles
+        first = np.ones_like(verts, dtype=bool)
+        first[:, 1:] = verts[:, 1:] != verts[:, :-1]
+        if not (first.sum(1) == m).all():  # pragma: no cover - not a convex polygon
+            raise ValueError("internal: a cocircular group is not a triangulated convex polygon")
+        v = verts[first].reshape(G, m)
+        c = cc[sel[::s]]
+        ang = np.arctan2(p[v, 1] - c[:, None, 1], p[v, 0] - c[:, None, 0])
+        v = np.take_along_axis(v, np.argsort(ang, axis=1), axis=1)
+        fans = []
+        for i in range(m):
+            for r in range(m - 2):
+                fans.append(np.column_stack([v[:, i], v[:, (i + 1 + r) % m], v[:, (i + 2 + r) % m]]))
+        out_t.append(np.concatenate(fans))
+        out_w.append(np.full(G * m * (m - 2), 1.0 / m))
+    return np.concatenate(out_t).astype(np.int64), np.concatenate(out_w)
+
+
+@dataclass(frozen=True, eq=False)
+class Triangulation:
+    """Weighted triangles of the reference body sites.
+
+    triangles : (T, 3) body site indices; weights : (T,) (1, or 1/m in a
+    cocircular polygon of m sites)."""
+
+    triangles: np.ndarray
+    weights: np.ndarray
+
+
+def triangulate(model) -> Triangulation:
+    """The rule's triangulation of `model`'s body (see the module docstring)."""
+    nb = model.n_body
+    p = np.asarray(model.reference[:nb], dtype=float)
+    scale = model.geometry.spacing
+    if nb < 3:
+        return Triangulation(np.zeros((0, 3), np.int64), np.zeros(0))
+    try:
+        tri = Delaunay(p).simplices
+    except Exception:  # collinear sites: a single row or column has no triangle
+        return Triangulation(np.zeros((0, 3), np.int64), np.zeros(0))
+    lmax = lattice_max_edge(model.geometry)
+    keep = (_edges(p, tri).max(1) <= lmax * (1 + _TOL)) & (np.abs(_area2(p, tri)) > _TOL * scale * scale)
+    t, w = _symmetrised(p, tri[keep], scale)
+    return Triangulation(t, w)
+
+
+@dataclass(frozen=True, eq=False)
+class Stiffness:
+    """The P1 stiffness of the body in 2x2 blocks (E = 1).
+
+    diag : (n_body, 2, 2) the blocks K_jj; rows, cols : (P,) the directed
+    stencil pairs j -> k (j != k, both body sites), blocks (P, 2, 2) their
+    K_jk; edge (P,) the undirected stencil edge of each pair; triangulation.
+    """
+
+    n_body: int
+    diag: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    blocks: np.ndarray
+    edge: np.ndarray
+    n_edges: int
+    triangulation: Triangulation
+
+    def matrix(self) -> sp.csr_matrix:
+        """K as a CSR (2 n_body, 2 n_body) on stacked [u_x; u_y]."""
+        nb = self.n_body
+        r = np.concatenate([self.rows, np.arange(nb)])
+        c = np.concatenate([self.cols, np.arange(nb)])
+        b = np.concatenate([self.blocks, self.diag])
+        R = np.concatenate([r + a * nb for a in (0, 1) for _ in (0, 1)])
+        C = np.concatenate([c + q * nb for _ in (0, 1) for q in (0, 1)])
+        V = np.concatenate([b[:, a, q] for a in (0, 1) for q in (0, 1)])
+        return sp.csr_matrix((V, (R, C)), shape=(2 * nb, 2 * nb))
+
+
+def stiffness(model, nu: float, plane: str) -> Stiffness:
+    """Assemble the rule's stiffness on `model`'s body (vectorised)."""
+    nb = model.n_body
+    tr = triangulate(model)
+    t, w = tr.triangles, tr.weights
+    p = np.asarray(model.reference[:nb], dtype=float)
+    lam, mu = lame(nu, plane)
+    x, y = p[t, 0], p[t, 1]  # (T, 3)
+    a2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
+    gx = np.column_stack([y[:, 1] - y[:, 2], y[:, 2] - y[:, 0], y[:, 0] - y[:, 1]]) / a2[:, None]
+    gy = np.column_stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]]) / a2[:, None]
+    area = 0.5 * np.abs(a2) * w
+    g = np.stack([gx, gy], axis=2)  # (T, 3 nodes, 2 comps)
+    dot = np.einsum("tic,tjc->tij", g, g)
+    eye = np.eye(2)
+    # K_{ia,jb} = A (lam g_ia g_jb + mu (delta_ab g_i.g_j + g_ib g_ja))
+    Ke = area[:, None, None, None, None] * (
+        lam * np.einsum("tia,tjb->tijab", g, g)
+        + mu * (dot[:, :, :, None, None] * eye + np.einsum("tib,tja->tijab", g, g))
+    )
+    I = np.repeat(t, 3, axis=1).ravel()
+    J = np.tile(t, (1, 3)).ravel()
+    B = Ke.reshape(-1, 2, 2)
+    on = I == J
+    diag = np.zeros((nb, 2, 2))
+    for a in (0, 1):
+        for q in (0, 1):
+            diag[:, a, q] = np.bincount(I[on], B[on, a, q], minlength=nb)
+    key = I[~on] * nb + J[~on]
+    ukey, inv = np.unique(key, return_inverse=True)
+    blocks = np.zeros((len(ukey), 2, 2))
+    for a in (0, 1):
+        for q in (0, 1):
+            blocks[:, a, q] = np.bincount(inv, B[~on][:, a, q], minlength=len(ukey))
+    rows, cols = ukey // nb, ukey % nb
+    ekey = np.minimum(rows, cols) * nb + np.maximum(rows, cols)
+    ue, edge = np.unique(ekey, return_inverse=True)
+    return Stiffness(nb, diag, rows, cols, blocks, edge.ravel(), len(ue), tr)
+
+
+def _safe_inverse(D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of 2x2 blocks (n, 2, 2) and a mask of the invertible ones
+    (a site in no triangle has a zero block)."""
+    det = D[:, 0, 0] * D[:, 1, 1] - D[:, 0, 1] * D[:, 1, 0]
+    scale = np.abs(D).max(axis=(1, 2))
+    ok = det > 1e-12 * np.maximum(scale, 1e-300) ** 2
+    inv = np.zeros_like(D)
+    d = np.where(ok, det, 1.0)
+    inv[:, 0, 0], inv[:, 1, 1] = D[:, 1, 1] / d, D[:, 0, 0] / d
+    inv[:, 0, 1], inv[:, 1, 0] = -D[:, 0, 1] / d, -D[:, 1, 0] / d
+    inv[~ok] = 0.0
+    return inv, ok
+
+
+def broken_edges(stiff: Stiffness, nbh, broken: np.ndarray) -> np.ndarray:
+    """Broken state (n_edges,) of the stencil edges from the Lagrangian
+    bonds' `broken` (nnz,) (see the module docstring, item 4)."""
+    nb = stiff.n_body
+    ekeys = np.unique(np.minimum(stiff.rows, stiff.cols) * nb + np.maximum(stiff.rows, stiff.cols))
+    rows = np.asarray(nbh.rows, dtype=np.int64)
+    cols = np.asarray(nbh.indices, dtype=np.int64)
+    body = cols < nb
+    bkey = np.minimum(rows[body], cols[body]) * nb + np.maximum(rows[body], cols[body])
+    pos = np.minimum(np.searchsorted(ekeys, bkey), len(ekeys) - 1)
+    hit = ekeys[pos] == bkey if len(ekeys) else np.zeros(len(bkey), bool)
+    is_lag = np.zeros(stiff.n_edges, bool)
+    is_lag[pos[hit]] = True
+    lag_broken = np.zeros(stiff.n_edges, bool)
+    lag_broken[pos[hit & broken[body]]] = True
+    t = stiff.triangulation.triangles
+    tk = [np.minimum(t[:, i], t[:, (i + 1) % 3]) * nb + np.maximum(t[:, i], t[:, (i + 1) % 3]) for i in range(3)]
+    te = np.column_stack([np.searchsorted(ekeys, k) for k in tk])  # (T, 3) edge ids
+    flagged = lag_broken[te].any(axis=1)
+    n_in = np.bincount(te.ravel(), minlength=stiff.n_edges)
+    n_flag = np.bincount(te.ravel(), np.repeat(flagged, 3).astype(float), minlength=stiff.n_edges)
+    crossed = (n_in > 0) & (n_flag >= n_in)
+    return np.where(is_lag, lag_broken, crossed)
+
+
+def step_operator(
+    stiff: Stiffness,
+    n_sites: int,
+    omega: float = 1.0,
+    vector: np.ndarray | None = None,
+    edge_broken: np.ndarray | None = None,
+    s: float = 1.0,
+) -> tuple[sp.csr_matrix, np.ndarray | None]:
+    """The step as ``(A, c)``: A CSR (2 n_body, 2 N) on stacked
+    [u_x of all N sites; u_y of all N sites] gives the body sites' new
+    [u_x; u_y] = A u + c.
+
+    Block row j: (1 - omega) I - omega D_j^-1 sum_{broken k} K_jk on site
+    j, -omega D_j^-1 K_jk on each intact neighbour k (frame columns are
+    zero). `vector` (P, 2) the reference vectors x0_k - x0_j of the pairs
+    (needed with broken pairs and s != 1). c is None when zero.
+    A site whose block is singular (in no triangle) keeps its position.
+    """
+    nb = stiff.n_body
+    Dinv, ok = _safe_inverse(stiff.diag)
+    M = np.einsum("pab,pbc->pac", Dinv[stiff.rows], stiff.blocks)  # D_j^-1 K_jk
+    brk = np.zeros(len(stiff.rows), bool) if edge_broken is None else edge_broken[stiff.edge]
+    intact = ~brk
+    diag = np.repeat(((1.0 - omega) * np.eye(2))[None], nb, axis=0)
+    diag[~ok] = np.eye(2)
+    src = None
+    if brk.any():
+        for a in (0, 1):
+            for q in (0, 1):
+                diag[:, a, q] -= omega * np.bincount(stiff.rows[brk], M[brk, a, q], minlength=nb)
+        if s != 1.0:
+            if vector is None:
+                raise ValueError("internal: broken pairs with s != 1 need the pair vectors")
+            f = (s - 1.0) * np.einsum("pab,pb->pa", M[brk], vector[brk])
+            src = np.concatenate([-omega * np.bincount(stiff.rows[brk], f[:, a], minlength=nb) for a in (0, 1)])
+    r = np.concatenate([stiff.rows[intact], np.arange(nb)])
+    c = np.concatenate([stiff.cols[intact], np.arange(nb)])
+    b = np.concatenate([-omega * M[intact], diag])
+    R = np.concatenate([r + a * nb for a in (0, 1) for _ in (0, 1)])
+    C = np.concatenate([c + q * n_sites for _ in (0, 1) for q in (0, 1)])
+    V = np.concatenate([b[:, a, q] for a in (0, 1) for q in (0, 1)])
+    A = sp.csr_matrix((V, (R, C)), shape=(2 * nb, 2 * n_sites))
+    return A, src
+
+
+def jacobi_spectrum(stiff: Stiffness, followers: np.ndarray) -> tuple[float, float]:
+    """(lambda_min, lambda_max) of D^-1 K restricted to the followers.
+
+    Block Jacobi converges iff lambda_max < 2; the step damped by omega
+    iff omega < 2 / lambda_max; its spectral radius is
+    max(|1 - omega lambda_min|, |1 - omega lambda_max|). Computed as the
+    generalised eigenproblem K_ff v = lambda D_ff v (dense below 3000
+    unknowns, else Lanczos)."""
+    import scipy.linalg as sla
+    import scipy.sparse.linalg as spla
+
+    nb = stiff.n_body
+    f = np.asarray(followers, dtype=np.int64)
+    dof = np.concatenate([f, f + nb])
+    K = stiff.matrix()[dof][:, dof]
+    Dfull = sp.bsr_matrix((stiff.diag[f], np.arange(len(f)), np.arange(len(f) + 1)), shape=(2 * len(f),) * 2)
+    # reorder the block-diagonal D from interleaved to stacked layout
+    perm = np.concatenate([2 * np.arange(len(f)), 2 * np.arange(len(f)) + 1])
+    D = Dfull.tocsr()[perm][:, perm]
+    if len(dof) <= 3000:
+        ev = sla.eigh(K.toarray(), D.toarray(), eigvals_only=True)
+        return float(ev[0]), float(ev[-1])
+    hi = spla.eigsh(K, k=1, M=D.tocsc(), which="LA", return_eigenvectors=False)[0]
+    lo = spla.eigsh(K.tocsc(), k=1, M=D.tocsc(), sigma=0.0, which="LM", return_eigenvectors=False)[0]
+    return float(lo), float(hi)
