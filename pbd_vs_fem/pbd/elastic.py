@@ -275,6 +275,7 @@ def step_operator(
     vector: np.ndarray | None = None,
     edge_broken: np.ndarray | None = None,
     s: float = 1.0,
+    prescribed: np.ndarray | None = None,
 ) -> tuple[sp.csr_matrix, np.ndarray | None]:
     """The step as ``(A, c)``: A CSR (2 n_body, 2 N) on stacked
     [u_x of all N sites; u_y of all N sites] gives the body sites' new
@@ -285,13 +286,26 @@ def step_operator(
     zero). `vector` (P, 2) the reference vectors x0_k - x0_j of the pairs
     (needed with broken pairs and s != 1). c is None when zero.
     A site whose block is singular (in no triangle) keeps its position.
+
+    `prescribed` (n_body, 2) bool marks the components a leader prescribes;
+    at a roller grip (one component prescribed) the free component solves
+    its own scalar equation, u_c <- u_c - omega (K u)_jc / K_jc,jc, with the
+    prescribed one held: the step's fixed point is then K u = 0 in every
+    free component. In general the step is u <- u - omega P^-1 K u with
+    P_j = D_j (both components free) or the free component's diagonal entry.
     """
     nb = stiff.n_body
     Dinv, ok = _safe_inverse(stiff.diag)
-    M = np.einsum("pab,pbc->pac", Dinv[stiff.rows], stiff.blocks)  # D_j^-1 K_jk
+    if prescribed is not None:
+        one = prescribed.sum(axis=1) == 1
+        for c in (0, 1):
+            sel = one & ~prescribed[:, c]
+            Dinv[sel] = 0.0
+            Dinv[sel, c, c] = 1.0 / stiff.diag[sel, c, c]
+    M = np.einsum("pab,pbc->pac", Dinv[stiff.rows], stiff.blocks)  # P_j^-1 K_jk
     brk = np.zeros(len(stiff.rows), bool) if edge_broken is None else edge_broken[stiff.edge]
     intact = ~brk
-    diag = np.repeat(((1.0 - omega) * np.eye(2))[None], nb, axis=0)
+    diag = np.eye(2)[None] - omega * np.einsum("nab,nbc->nac", Dinv, stiff.diag)
     diag[~ok] = np.eye(2)
     src = None
     if brk.any():

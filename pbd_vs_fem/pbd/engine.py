@@ -117,10 +117,15 @@ class Engine:
         self.data = self.W.data
         self.dynamic = not self.spec.linear
         self.source = None
+        # (n_regions, 2): the components each leader region prescribes; a
+        # roller grip's other component is the rule's, as at a follower
+        self.cmask = prescribed(case)
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
         if self.stiff is not None:
             self._sbuf = np.empty(2 * self.nb)
+            self._rollers = self._roller_sites(0)
+            self._roller_t = {}
             self._refill_elastic()
         elif not self.dynamic:
             self._refill(None)
@@ -173,8 +178,22 @@ class Engine:
         eb = elastic.broken_edges(st, self.nbh, self.broken) if self.broken.any() else None
         ref = self.model.reference
         vec = ref[st.cols] - ref[st.rows] if eb is not None and self.s != 1.0 else None
-        self.A, src = elastic.step_operator(st, self.model.n_sites, float(self.model.case.rule.damping), vec, eb, self.s)
+        self.A, src = elastic.step_operator(
+            st, self.model.n_sites, float(self.model.case.rule.damping), vec, eb, self.s, self._rollers
+        )
         self.source = src
+
+    def _roller_sites(self, t: int):
+        """(n_body, 2) prescribed components of the sites leading at step t,
+        or None where no roller grip leads."""
+        cm = self.cmask
+        if cm.all():
+            return None
+        lead = self.model.leaders_at(t)
+        out = np.zeros((self.nb, 2), dtype=bool)
+        lid = np.flatnonzero(lead)
+        out[lid] = cm[self.model.leader_region[lid]]
+        return out if (out.sum(axis=1) == 1).any() else None
 
     def _refill(self, u_int):
         raw = rules.raw_weights(self.rule, self.nbh, None if u_int is None else u_int.T, self.broken, self.s)
@@ -184,9 +203,13 @@ class Engine:
         )
         self.source = None if src is None else np.ascontiguousarray(src.T)
 
+    def leaders_key(self, t: int) -> tuple:
+        """Which leader regions still lead at step t."""
+        return tuple(r.release_step is None or t < r.release_step for r in self.model.case.leaders)
+
     def leaders(self, t: int):
         """Indices and region of the sites leading at step t (cached per set)."""
-        key = tuple(r.release_step is None or t < r.release_step for r in self.model.case.leaders)
+        key = self.leaders_key(t)
         hit = self._leaders_cache.get(key)
         if hit is None:
             mask = self.model.leaders_at(t)
@@ -205,12 +228,20 @@ class Engine:
     def _set_leaders(self, u, runs, lidx, values):
         """u[:, leaders] = values, where values is (n_regions, 2) per region
         (runs given) or (2, n_leaders) per site."""
+        cm = self.cmask
         if runs is not None:
             for a, b, r in runs:
-                u[0, a:b] = values[r, 0]
-                u[1, a:b] = values[r, 1]
-        else:
+                if cm[r, 0]:
+                    u[0, a:b] = values[r, 0]
+                if cm[r, 1]:
+                    u[1, a:b] = values[r, 1]
+        elif cm.all():
             u[:, lidx] = values
+        else:
+            lreg = self.model.leader_region[lidx]
+            for c in (0, 1):
+                m = cm[lreg, c]
+                u[c, lidx[m]] = values[c, m]
 
     def advance(self, u: np.ndarray, out: np.ndarray, t: int, disp: np.ndarray | None = None) -> int:
         """One step into step `t`: read displacements `u` (2, N) at t-1,
@@ -231,6 +262,14 @@ class Engine:
         # 1. the intermediate configuration
         self._set_leaders(u, runs, lidx, disp if runs is not None else disp[lreg].T)
         newly = 0
+        if self.stiff is not None and not self.cmask.all():
+            key = self.leaders_key(t)
+            if key not in self._roller_t:
+                self._roller_t[key] = self._roller_sites(t)
+            r = self._roller_t[key]
+            if (r is None) != (self._rollers is None) or (r is not None and not np.array_equal(r, self._rollers)):
+                self._rollers = r
+                self._refill_elastic()
         if self.fracture is not None:
             hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold)
             if hit.any():
@@ -295,6 +334,12 @@ class Engine:
             self._disp_val = case.leader_displacements(tt)
             self._disp_t = tt
         return self._disp_val
+
+
+def prescribed(case) -> np.ndarray:
+    """(n_regions, 2) bool: which components each leader region prescribes
+    ("xy" both; a roller grip "x" or "y" one)."""
+    return np.array([r.components for r in case.leaders], dtype=bool).reshape(-1, 2)
 
 
 def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
@@ -527,25 +572,34 @@ def equilibrium(
     if disp.shape != (model.n_regions, 2):
         raise ValueError(f"leader_displacements must have shape ({model.n_regions}, 2), got {disp.shape}")
     lead = model.leaders_at(last)
-    fol = np.flatnonzero(~lead)
     lid = np.flatnonzero(lead)
+    # fixed[j, c]: component c of site j is prescribed (a leader's, unless
+    # its region is a roller grip free in c); the others are unknowns
+    fixed = np.zeros((nb, 2), dtype=bool)
+    fixed[lid] = prescribed(case)[model.leader_region[lid]]
     ub = np.zeros((nb, 2))
-    ub[lid] = disp[model.leader_region[lid]]
-    if len(fol):
-        A = (sp.identity(nb, format="csr") - Weff)[fol][:, fol].tocsc()
-        B = Weff[fol][:, lid]
-        rhs = B @ ub[lid] + c[fol]
-        if method == "auto":
-            method = "lu" if len(fol) <= LU_LIMIT else "iterative"
-        solve = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
-        ux = solve(rhs[:, 0])
-        ry = rhs[:, 1]
-        if rules.lookup(case.rule).lateral:
-            # At the fixed point the barycentre x equals u_x, so the lateral
-            # coupling is a known source for the y equation.
-            ry = ry + case.rule.K * model.da[fol] * ux
-        uy = solve(ry)
-        ub[fol, 0], ub[fol, 1] = ux, uy
+    ub[fixed] = disp[model.leader_region[:nb]][fixed]
+    if method == "auto":
+        method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "iterative"
+    solvers = {}
+    I_W = sp.identity(nb, format="csr") - Weff
+    for comp in (0, 1):
+        fol = np.flatnonzero(~fixed[:, comp])
+        if not len(fol):
+            continue
+        pre = np.flatnonzero(fixed[:, comp])
+        key = fol.tobytes()
+        if key not in solvers:
+            A = I_W[fol][:, fol].tocsc()
+            solvers[key] = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
+        rhs = Weff[fol][:, pre] @ ub[pre, comp] + c[fol, comp]
+        if comp == 1 and rules.lookup(case.rule).lateral:
+            # The lateral coupling reads the rule's x output (Weff u + c)_x,
+            # which equals u_x at every site whose x is not prescribed: a
+            # known source once u_x is solved.
+            bx = Weff @ ub[:, 0] + c[:, 0]
+            rhs = rhs + case.rule.K * model.da[fol] * bx[fol]
+        ub[fol, comp] = solvers[key](rhs)
     u = np.zeros((model.n_sites, 2))
     u[:nb] = ub
     if model.n_frame:
@@ -568,25 +622,28 @@ def _leader_data(model, leader_displacements):
 
 
 def _elastic_equilibrium(model, leader_displacements, method, rtol):
-    """The elastic rule's fixed point: K_ff u_f = -K_fl u_l, the P1 FEM
-    solution on the rule's triangulation (both components at once)."""
+    """The elastic rule's fixed point: K_ff u_f = -K_fp u_p over the
+    components that are not prescribed (followers both, roller grips one),
+    the P1 FEM solution on the rule's triangulation."""
     disp, lead = _leader_data(model, leader_displacements)
     nb = model.n_body
     K = rules.elastic_stiffness(model).matrix()
-    ub = np.zeros((nb, 2))
     lid = np.flatnonzero(lead)
-    ub[lid] = disp[model.leader_region[lid]]
-    fol = np.flatnonzero(~lead)
-    if len(fol):
-        fd = np.concatenate([fol, fol + nb])
-        ld = np.concatenate([lid, lid + nb])
-        A = K[fd][:, fd].tocsc()
-        rhs = -(K[fd][:, ld] @ ub[lid].T.ravel())
+    fixed = np.zeros((nb, 2), dtype=bool)
+    fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
+    ub = np.zeros((nb, 2))
+    ub[fixed] = disp[model.leader_region[:nb]][fixed]
+    fs = fixed.T.ravel()  # stacked [x; y] layout
+    free, pre = np.flatnonzero(~fs), np.flatnonzero(fs)
+    if len(free):
+        A = K[free][:, free].tocsc()
+        rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
         if method == "auto":
-            method = "lu" if len(fd) <= LU_LIMIT else "iterative"
+            method = "lu" if len(free) <= LU_LIMIT else "iterative"
         solve = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
-        x = solve(rhs)
-        ub[fol, 0], ub[fol, 1] = x[: len(fol)], x[len(fol):]
+        st = ub.T.ravel()
+        st[free] = solve(rhs)
+        ub = st.reshape(2, nb).T.copy()
     u = np.zeros((model.n_sites, 2))
     u[:nb] = ub
     if model.n_frame:

@@ -231,7 +231,15 @@ class RuleKind:
         if self.weights == "stiffness":
             from . import elastic
 
-            A, c = elastic.step_operator(elastic_stiffness(model), model.n_sites, float(rule.damping))
+            from .engine import prescribed
+
+            nb = model.n_body
+            fixed = np.zeros((nb, 2), dtype=bool)
+            lid = np.flatnonzero(model.leaders_at(0))
+            fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
+            A, c = elastic.step_operator(
+                elastic_stiffness(model), model.n_sites, float(rule.damping), prescribed=fixed
+            )
             return A, np.zeros(2 * model.n_body) if c is None else c
         W, c = operator(model, self.name, rule.anchored)
         return _stack_componentwise(model, W, c, float(rule.K) if self.lateral else 0.0)
