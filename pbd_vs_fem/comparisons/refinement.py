@@ -1,0 +1,145 @@
+"""Lattice refinement: does a rule's equilibrium converge to elasticity?
+
+The same shape and leader regions are meshed by finer and finer lattices
+(spacing a / f for f = 1, 2, 4); each level's exact PBD equilibrium is
+compared with one FEM reference (linear, the rule's ν, a fine P2 mesh,
+solved once per shape: the FEM problem does not see the lattice). The
+error is the RMS of |u_pbd - u_fem| over the followers, normalised by the
+largest leader displacement; the order is the slope of log error against
+log a (least squares). The `elastic` rule is the P1 finite element on the
+lattice's triangulation, so its error falls with a; the paper's rules
+converge to a different continuum and level off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..case import Case, FEMSettings, LeaderRegion, Lattice, Program, Rule
+from ..geometry import Box, Rectangle
+from . import engines
+from .fields import follower_field
+
+#: Refinement factors of the lattice spacing.
+LEVELS = (1, 2, 4)
+#: The FEM reference: P2 on a mesh this fine (in units of the coarsest spacing).
+REFERENCE_ORDER = 2
+
+
+def refined(case: Case, factor: float) -> Case:
+    """`case` on its lattice with every spacing divided by `factor`."""
+    lat = case.lattice
+    new = Lattice(lat.kind, lat.a / factor, None if lat.b is None else lat.b / factor, lat.angle)
+    return dataclasses.replace(case, lattice=new, name=f"{case.name}_a{lat.a / factor:g}")
+
+
+def clamped_rectangle(width: float = 8.0, height: float = 4.0, band: float = 0.5, pull: float = 0.4,
+                      lattice: Lattice = Lattice("square"), rule: Rule = Rule("elastic"),
+                      nu: float = 0.3) -> Case:
+    """A rectangle clamped over a band of width `band` at each end, the
+    right band pulled by `pull` in x. The band is wider than half the
+    coarsest row offset, so every lattice level clamps the same area as FEM."""
+    return Case(
+        name="clamped_rectangle", description=f"Clamped rectangle {width:g} x {height:g}, pulled {pull:g}.",
+        shape=Rectangle(width, height), lattice=lattice, rule=rule, steps=1,
+        leaders=(
+            LeaderRegion("left", Box(xmax=band)),
+            LeaderRegion("right", Box(xmin=width - band), Program(velocity=(pull, 0.0), ramp_steps=1)),
+        ),
+        fem=FEMSettings(nu=nu),
+    )
+
+
+@dataclass(frozen=True)
+class Level:
+    """One refinement level: lattice, rule, spacing a, sites, error."""
+
+    lattice: str
+    rule: str
+    a: float
+    n_sites: int
+    error_rms: float
+
+
+def fit_order(a, err) -> float:
+    """Slope of log(err) against log(a) (least squares)."""
+    a, err = np.asarray(a, float), np.asarray(err, float)
+    return float(np.polyfit(np.log(a), np.log(err), 1)[0])
+
+
+class Reference:
+    """The FEM reference of one shape and leader set at one ν: assembled
+    and factorised once, evaluated at any lattice's followers."""
+
+    def __init__(self, case: Case, nu: float, h: float, order: int = REFERENCE_ORDER, plane: str = "stress"):
+        self.case = case
+        self.solver = engines.fem_linear_solver(case, nu=nu, order=order, h=h, plane=plane)
+        self.d = case.leader_displacements(case.steps)
+        self.solution = self.solver.solve(self.d)
+        self.scale = case.max_leader_displacement()
+
+    def error(self, points, u) -> float:
+        diff = np.asarray(u) - self.solution.displacement_at(points)
+        return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / self.scale)
+
+
+def pbd_field(case: Case):
+    """The followers' field at the exact equilibrium of `case`."""
+    P = engines.pbd()
+    model = P.build_model(case)
+    x = np.asarray(P.equilibrium(model), dtype=float)
+    return model, follower_field(np.asarray(model.reference), x, np.asarray(model.kind))
+
+
+def study(case: Case, lattices, rules, *, levels=LEVELS, h: float | None = None, nu: float | None = None,
+          plane: str = "stress") -> list[Level]:
+    """Refine `case` over `lattices` x `rules` x `levels` against one FEM
+    reference (ν defaults to the case's FEM ν, h to a quarter of the
+    finest spacing's... see `Reference`)."""
+    nu = case.fem.nu if nu is None else nu
+    a0 = min(lat.a for lat in lattices)
+    h = 0.5 * a0 / max(levels) if h is None else h
+    ref = Reference(case, nu, h, plane=plane)
+    out = []
+    for lat in lattices:
+        for rule in rules:
+            for f in levels:
+                c = refined(dataclasses.replace(case, lattice=lat, rule=rule), f)
+                model, sites = pbd_field(c)
+                out.append(Level(lat.kind, rule.name, c.lattice.a, model.n_body, ref.error(sites.points, sites.u)))
+    return out
+
+
+def orders(levels: list[Level]) -> dict[tuple[str, str], float]:
+    """The fitted order of each (lattice, rule)."""
+    keys = sorted({(lv.lattice, lv.rule) for lv in levels})
+    res = {}
+    for k in keys:
+        sel = [lv for lv in levels if (lv.lattice, lv.rule) == k]
+        res[k] = fit_order([lv.a for lv in sel], [lv.error_rms for lv in sel])
+    return res
+
+
+def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = Lattice("square"),
+               rule: Rule = Rule("elastic"), nu: float = 0.3) -> Case:
+    """astm_square's specimen and grips at a smaller `scale` (lattice units
+    per mm), the right grip pulled by `pull` in x: the refinement study's
+    dog-bone (astm_square itself has scale 30/19)."""
+    from ..geometry import ASTMD638
+
+    shape = ASTMD638("I", scale=scale)
+    g = 0.5 * (shape.dim("L0") - shape.dim("D"))
+    L0 = shape.dim("L0")
+    return Case(
+        name="astm_refinement", description=f"ASTM D638 Type I at scale {scale:g}, pulled {pull:g}.",
+        shape=shape, lattice=lattice, rule=rule, steps=1,
+        leaders=(
+            LeaderRegion("left grip", Box(xmax=g)),
+            LeaderRegion("right grip", Box(xmin=L0 - g), Program(velocity=(pull, 0.0), ramp_steps=1)),
+        ),
+        fem=FEMSettings(nu=nu),
+    )
