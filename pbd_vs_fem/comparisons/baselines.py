@@ -1,8 +1,10 @@
 """Regression baselines of displacement agreement on catalogue cases.
 
 ``tests/baselines/comparisons.json`` holds, per case, the `error_rms`,
-`nu_fit`, `nu_gauge_pbd` and `error_rms_at_fit` that `compare_case` gives
-(lag curve off: it does not enter these numbers). The regression test
+`nu_fit`, `nu_gauge_pbd`, `error_rms_at_fit` and `energy_ratio_mean` (PE1
+over the FEM strain energy at E = 1 and ν_fit) that `compare_case` gives
+(lag curve off: it does not enter the displacement numbers, and the energy
+ratio is then the one of the compared state). The regression test
 recomputes them and checks them against the tolerances below.
 
 Regenerate on purpose, after a change that is meant to move the numbers::
@@ -37,7 +39,7 @@ BASELINE_CASES = (
     "astm_honeycomb",
     "astm_square_poisson",
 )
-KEYS = ("error_rms", "nu_fit", "nu_gauge_pbd", "error_rms_at_fit")
+KEYS = ("error_rms", "nu_fit", "nu_gauge_pbd", "error_rms_at_fit", "energy_ratio_mean")
 #: The baseline file of a source checkout (pass --path for another).
 PATH = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "comparisons.json"
 
@@ -57,6 +59,11 @@ PATH = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "comparison
 #:   change of ν_fit by δ moves it by about e'' δ^2 / 2 (≤ 1e-6 here); at a
 #:   V-shaped minimum (an exactly matching continuum, error 0) by |e'| δ.
 #:   1e-4 relative plus 1e-6 absolute covers both.
+#: - energy_ratio_mean: taken at ν_fit, so a move of ν_fit by δ moves the
+#:   FEM energy by (dW/dν) δ; |d ln W / dν| stays below 2 on these cases
+#:   (W varies by less than a factor 2 over ν in [0, 0.5]), so 2e-4 on ν_fit
+#:   is at most 4e-4 relative: 1e-3 relative. Where ν_fit is undefined (a
+#:   rigid FEM motion) the ratio is null.
 #: - Fracture cases: a bond breaks at a threshold crossing; a round-off
 #:   change that flips one bond would change everything, and the test would
 #:   rightly fail. The same tolerances apply.
@@ -65,6 +72,7 @@ TOLERANCES = {
     "nu_gauge_pbd": (1e-7, 1e-10),
     "nu_fit": (0.0, 2e-4),
     "error_rms_at_fit": (1e-4, 1e-6),
+    "energy_ratio_mean": (1e-3, 1e-12),
 }
 
 

@@ -28,8 +28,17 @@ def test_displacement_agreement_matches_the_baseline(name):
 
 
 def test_the_tolerance_check_can_fail():
-    want = {"c": {"error_rms": 0.1, "nu_fit": 0.2, "nu_gauge_pbd": None, "error_rms_at_fit": 0.01}}
+    want = {"c": {"error_rms": 0.1, "nu_fit": 0.2, "nu_gauge_pbd": None, "error_rms_at_fit": 0.01,
+                   "energy_ratio_mean": 4.0}}
     assert not baselines.differences(want, want)
     moved = {"c": dict(want["c"], nu_fit=0.2 + 5e-4)}
     assert baselines.differences(moved, want) == ["c.nu_fit: baseline 0.2, now 0.2005"]
     assert baselines.differences({"c": dict(want["c"], nu_gauge_pbd=0.0)}, want)
+
+
+def test_the_energy_scale_is_part_of_the_baseline():
+    assert "energy_ratio_mean" in baselines.KEYS
+    assert all("energy_ratio_mean" in v for v in BASE.values())
+    want = {"c": {"energy_ratio_mean": 4.0}}
+    assert not baselines.differences({"c": {"energy_ratio_mean": 4.0 * (1 + 5e-4)}}, want)
+    assert baselines.differences({"c": {"energy_ratio_mean": 4.0 * (1 + 2e-3)}}, want)
