@@ -8,17 +8,23 @@ leaves either the old file or the new one, never a torn one.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import tempfile
 from pathlib import Path
 from typing import Iterator
 
-# mkstemp creates files readable by their owner only; output files get the
-# mode an ordinary open() would give them. Read once, at import.
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-_MODE = 0o666 & ~_UMASK
+
+
+@functools.lru_cache(maxsize=1)
+def _file_mode() -> int:
+    """The mode an ordinary open() gives a new file (mkstemp creates files
+    readable by their owner only). The umask can only be read by setting
+    it, so it is read once, when the first file is written."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 @contextlib.contextmanager
@@ -37,7 +43,7 @@ def atomic_path(path, suffix: str | None = None) -> Iterator[Path]:
     tmp = Path(tmp)
     try:
         yield tmp
-        os.chmod(tmp, _MODE)
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

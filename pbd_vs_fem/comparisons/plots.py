@@ -5,16 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.pyplot as plt
+import matplotlib.tri as mtri
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.tri as mtri  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..io import save_figure  # noqa: E402
-from ..pbd.model import FOLLOWER, FRAME, LEADER  # noqa: E402
+from ..io import save_figure
+from ..pbd.model import FOLLOWER, FRAME, LEADER
 
 DPI = 110
+
+
+def _headless() -> None:
+    """Draw off screen, unless the caller chose a backend already (importing
+    this module leaves the backend alone)."""
+    matplotlib.use("Agg", force=False)
 
 
 def _aspect_size(reference, width=9.0):
@@ -40,6 +44,7 @@ def _overlay_axes(ax, comp, tri, x, window=None):
 def overlay_figure(comp):
     """PBD sites (deformed) over the deformed FEM mesh at ν: the whole body,
     and a close-up at the middle of the gauge section."""
+    _headless()
     sol = comp.fem
     p = np.asarray(sol.mesh.p, dtype=float)
     t = np.asarray(sol.mesh.t)
@@ -69,6 +74,7 @@ def overlay_figure(comp):
 
 def error_map_figure(comp):
     """|u_pbd − u_fem| / d over the body (reference positions)."""
+    _headless()
     p = comp.sites.points
     e = np.hypot(*(comp.sites.u - comp.u_fem).T) / comp.metrics["displacement_scale"]
     fig, ax = plt.subplots(figsize=_aspect_size(p))
@@ -82,6 +88,7 @@ def error_map_figure(comp):
 
 def nu_curve_figure(comp):
     """The RMS error against ν around ν_fit."""
+    _headless()
     f = comp.fit
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(f.curve_nu, f.curve_error, "o-", ms=3)
@@ -98,6 +105,7 @@ def nu_curve_figure(comp):
 def lag_figure(comp):
     """Error of each saved step against quasi-static FEM, and distance to the
     PBD equilibrium at the same load."""
+    _headless()
     lc = comp.lag
     fig, ax = plt.subplots(figsize=(7, 4))
     keep = lc.steps > 0

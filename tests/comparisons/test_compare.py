@@ -86,11 +86,30 @@ def test_compare_metrics_contract_and_history():
     assert m["nu_gauge_pbd"] is None and m["nu_gauge_fem"] is None
     lc = comp.lag
     assert lc.steps[-1] == 100 and 45 in lc.steps  # figure steps included
-    # the relaxation lags its own fixed point, and the lag shrinks to the end
-    assert lc.lag_rms[-1] > 0
+    # while the leaders move, the relaxation falls further behind its own
+    # fixed point at the same load (the leaders run ahead one step at a time)
+    assert lc.lag_rms[0] == 0 and np.all(np.diff(lc.lag_rms) > 0)
     assert m["lag_end_error_rms"] == m["error_rms"]
     # energy ratios at every load level of the history
     assert len(m["energy_ratio"]) == len(m["energy_ratio_steps"]) > 5
+
+
+def test_the_lag_shrinks_once_the_leaders_stop(strip_case):
+    """A strip pulled over 20 steps, then left to relax: the distance to the
+    fixed point grows during loading and then only shrinks, towards 0."""
+    from dataclasses import replace
+
+    from pbd_vs_fem.case import LeaderRegion, Program
+
+    base = strip_case(width=12.0, height=4.0, d=0.12)
+    held, pulled = base.leaders
+    case = replace(base, steps=600, leaders=(held, LeaderRegion("pulled", pulled.region,
+                                                                 Program(velocity=(0.006, 0.0), ramp_steps=20))))
+    lc = compare_case(case, lag_every=10).lag
+    load, rest = lc.steps <= 20, lc.steps >= 20
+    assert np.all(np.diff(lc.lag_rms[load]) > 0)
+    assert np.all(np.diff(lc.lag_rms[rest]) < 0)
+    assert lc.lag_rms[-1] < 1e-3 * lc.lag_rms[rest][0]
 
 
 def test_changing_nu_changes_the_error_not_the_fit(strip_case):

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-catalogue = pytest.importorskip("pbd_vs_fem.catalogue")
-
-from pbd_vs_fem.fem import solve_case  # noqa: E402
+from pbd_vs_fem import catalogue
+from pbd_vs_fem.fem import solve_case
 
 
 @pytest.mark.parametrize("name", sorted(catalogue.CASES))

@@ -66,4 +66,15 @@ def test_points_on_curved_boundary_are_within_default_tolerance(astm_mesh):
     loc = PointLocator(astm_mesh.mesh)
     space = make_space(astm_mesh.mesh, 2)
     V = vector_matrix(space.scalar, loc, pts, tol=astm_mesh.deviation + 1e-9)
-    assert V.shape == (2 * len(pts), space.n_dofs)
+    # the field u = (x, 2y + 1) at points on the true arcs: exact on the mesh,
+    # and off it by at most the boundary's deviation times the gradient
+    x, y = space.doflocs[:, 0], space.doflocs[:, 1]
+    u = np.where(np.arange(space.n_dofs) % 2 == 0, x, 2 * y + 1)
+    got = (V @ u).reshape(-1, 2)
+    exact = np.column_stack([pts[:, 0], 2 * pts[:, 1] + 1])
+    assert np.max(np.abs(got - exact)) <= 2 * astm_mesh.deviation + 1e-9
+    # and beyond that tolerance the same points are refused
+    if astm_mesh.deviation > 0:
+        far = pts + np.array([0.0, 1.0]) * 10 * astm_mesh.deviation * np.sign(pts[:, 1] - 15.0)[:, None]
+        with pytest.raises(ValueError, match="outside the body"):
+            vector_matrix(space.scalar, loc, far[np.abs(pts[:, 1] - 15.0) > 5.0], tol=astm_mesh.deviation + 1e-9)

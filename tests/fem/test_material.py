@@ -76,5 +76,18 @@ def test_assembler_matches_coo_assembly():
     assert np.array_equal(a.indices, b.indices) and np.array_equal(a.indptr, b.indptr)
     v = np.random.default_rng(1).normal(size=(12, m.nelements))
     assert np.allclose(asm.vector(v), np.bincount(d.ravel(), weights=v.ravel(), minlength=space.n_dofs))
-    A = np.zeros((2, 2, 2, 2, m.nelements, space.dx.shape[1]))
-    assert sp.linalg.norm(to_csr(space, tangent_local(space, A))) == 0
+
+
+def test_isotropic_tangent_assembles_to_the_linear_stiffness():
+    """The tangent path with the constant isotropic tangent
+    A_ijkl = lam d_ij d_kl + mu (d_ik d_jl + d_il d_jk) is the linear stiffness."""
+    m = distorted_square(3, amplitude=0.2)
+    space = make_space(m, 2)
+    lam, mu = 0.7, 0.4
+    d = np.eye(2)
+    C = (lam * np.einsum("ij,kl->ijkl", d, d) + mu * (np.einsum("ik,jl->ijkl", d, d) + np.einsum("il,jk->ijkl", d, d)))
+    A = np.broadcast_to(C[..., None, None], (2, 2, 2, 2, m.nelements, space.dx.shape[1])).copy()
+    K = to_csr(space, tangent_local(space, A))
+    ref = stiffness_parts(space).combine(lam, mu)
+    assert abs(K - ref).max() < 1e-12 * abs(ref).max()
+    assert abs(K - 2 * ref).max() > 0.1 * abs(ref).max()  # and the comparison can fail

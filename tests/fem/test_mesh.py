@@ -55,11 +55,21 @@ def test_interior_box_edges_are_embedded():
 
 
 def test_distorted_square_keeps_boundary_straight():
-    m = distorted_square(5, amplitude=0.3)
-    b = m.p[:, m.boundary_nodes()]
-    assert np.all(np.isclose(b, 0) | np.isclose(b, 1) | ((b > 0) & (b < 1)))
-    on_edge = np.isclose(b[0], 0) | np.isclose(b[0], 1) | np.isclose(b[1], 0) | np.isclose(b[1], 1)
-    assert np.all(on_edge)
+    n, amp, L = 5, 0.3, 2.0
+    m = distorted_square(n, amplitude=amp, L=L)
+    ref = distorted_square(n, amplitude=0.0, L=L)  # the tensor mesh it distorts
+    bnd = m.boundary_nodes()
+    assert len(bnd) == 4 * n
+    # the boundary vertices stay where the tensor mesh has them, on the edges
+    np.testing.assert_array_equal(m.p[:, bnd], ref.p[:, bnd])
+    b = m.p[:, bnd]
+    assert np.all(np.isclose(b[0], 0) | np.isclose(b[0], L) | np.isclose(b[1], 0) | np.isclose(b[1], L))
+    # the interior ones move, by at most amplitude * L / n per component
+    move = np.abs(m.p[:, m.interior_nodes()] - ref.p[:, m.interior_nodes()])
+    assert move.max() <= amp * L / n and move.min(axis=0).max() > 0.1 * amp * L / n
+    # and no triangle inverts (the tensor mesh mixes orientations): the square stays whole
+    assert np.all(np.sign(_area(m)) == np.sign(_area(ref)))
+    assert np.abs(_area(m)).sum() == pytest.approx(L * L, rel=1e-12)
 
 
 @pytest.mark.parametrize("h", [0, -1.0, float("nan"), "1", 1e-6])

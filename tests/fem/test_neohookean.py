@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from pbd_vs_fem.fem import linear as lin
 from pbd_vs_fem.fem import neohookean as nh
 from pbd_vs_fem.fem import solve_case
 from pbd_vs_fem.fem.assembly import make_space
-from pbd_vs_fem.fem.material import neo_hookean_constants
+from pbd_vs_fem.fem.material import lame_parameters, neo_hookean_constants
 from pbd_vs_fem.fem.mesh import distorted_square
 
 from fem_cases import rectangle_case
@@ -150,9 +151,13 @@ def test_rigid_rotation_has_zero_energy():
     assert np.max(np.abs(res.u - rot)) < 1e-10
     W = nh.energy_density(mat, space, res.u)
     assert abs(np.sum(W * space.dx)) < 1e-12
-    # the linear model, by contrast, stores energy in a finite rotation
-    lin = solve_case(rectangle_case(), model="linear", h=2.0, order=1)
-    assert lin.strain_energy > 0
+    # the linear model, by contrast, stores energy in the same rotation: its
+    # strain is sym(R - I) = (cos th - 1) I, of energy density
+    # E (cos th - 1)^2 / (1 - nu) in plane stress (E = 1, nu = 0.3)
+    lam_l, mu_l = lame_parameters(1.0, 0.3, "stress")
+    W_lin = np.sum(lin.energy_density(lin.strain(space, rot), lam_l, mu_l) * space.dx)
+    area = np.sum(space.dx)
+    assert W_lin == pytest.approx((np.cos(th) - 1.0) ** 2 / (1 - 0.3) * area, rel=1e-10)
 
 
 @pytest.mark.parametrize("plane", ["stress", "strain"])

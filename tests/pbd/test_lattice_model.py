@@ -9,11 +9,24 @@ from pbd_vs_fem.pbd import FRAME, build_model, lattice as lat
 from pbd_helpers import tensile
 
 
+#: Nearest-site distance at a = 1.3 with the default second spacings
+#: (b = 1.5 a; oblique b = 1.2 a at 75 degrees): the centred rectangular
+#: lattice's half diagonal is shorter than a; the others' is a (the
+#: honeycomb's a is its bond length).
+SPACING_13 = {"square": 1.3, "rectangular": 1.3, "centred_rectangular": 0.65 * np.hypot(1.0, 1.5), "oblique": 1.3,
+              "hexagonal": 1.3, "honeycomb": 1.3}
+
+
 def test_site_at_origin_and_spacing():
+    assert set(SPACING_13) == set(LATTICES)
     for kind in LATTICES:
         g = lat.geometry(Lattice(kind, a=1.3))
         assert np.array_equal(lat.positions(g, np.array([[0, 0, 0]])), [[0.0, 0.0]])
-        assert g.spacing == pytest.approx(min(1.3, g.spacing))
+        assert g.spacing == pytest.approx(SPACING_13[kind], rel=1e-12), kind
+        # and it is the shortest distance between two sites of a patch
+        p = lat.positions(g, lat.window(g, (-5.0, -5.0, 5.0, 5.0)))
+        d = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1))
+        assert d[d > 1e-9].min() == pytest.approx(g.spacing, rel=1e-12), kind
 
 
 @pytest.mark.parametrize(
