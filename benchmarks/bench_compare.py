@@ -33,7 +33,7 @@ def breakdown(case):
     tr, t_run = _t(P.run, model, steps=case.steps, every=max(1, case.steps // 50), progress=False)
     print(f"  PBD relaxation {case.steps} steps {t_run:8.3f} s   ({1e3 * t_run / case.steps:.3f} ms/step)")
     sites = follower_field(model.reference, x, model.kind)
-    s = engines.resolve_fem(case)
+    s = case.fem
     solver, t_setup = _t(engines.fem_linear_solver, case, nu=s.nu, order=s.order, h=s.h, plane=s.plane)
     print(f"  FEM setup (mesh, assembly, factorisation, unit solves) {t_setup:8.3f} s   ({solver.n_dofs} DOFs)")
     d = case.leader_displacements(case.steps)
@@ -43,7 +43,7 @@ def breakdown(case):
     print(f"  FEM at {len(sites)} sites     {t_int:8.4f} s")
     _, t_nu = _t(engines.fem_linear_solver, case, nu=0.2, order=s.order, h=s.h, plane=s.plane)
     print(f"  FEM new nu (recombine, factorise) {t_nu:8.3f} s")
-    field = engines.FEMField(case, s, sites.points)
+    field = engines.FEMField(case, sites.points)
     scale = case.max_leader_displacement()
     f, t_fit = _t(fit_nu, field.error_function(sites.u, d, scale))
     print(f"  nu fit                     {t_fit:8.3f} s   ({f.evaluations} evaluations, nu_fit = {f.nu:.5f})")
@@ -64,7 +64,7 @@ def breakdown(case):
 def equal_accuracy(case, comp, relax_steps):
     print(f"\n== cost at equal accuracy on {case.name} (each method against its own converged answer)")
     relax = relaxation_cost(case, max_steps=relax_steps, every=250)
-    fem = fem_cost(case, comp.sites.points, nu=comp.settings.nu,
+    fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu,
                    runs=((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0)), reference_h=0.5)
     print("  FEM runs (cold: mesh, assembly, factorisation, solve, evaluation):")
     for o, h, n, sec, e in zip(fem.order, fem.h, fem.dofs, fem.seconds, fem.error_rms):

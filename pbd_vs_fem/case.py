@@ -12,7 +12,7 @@ turns them into TOML and back, with validation.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
@@ -251,6 +251,8 @@ class FEMSettings:
         if self.order not in (1, 2) or isinstance(self.order, bool):
             raise ValueError(f"fem.order must be 1 or 2, got {self.order!r}")
         _positive("fem", "h", self.h)
+        if self.plane == "strain" and not self.nu < 0.5:
+            raise ValueError(f"fem.nu = {self.nu!r} needs plane stress; accepted for plane strain: fem.nu in (-1, 0.5)")
 
 
 @dataclass(frozen=True)
@@ -300,6 +302,12 @@ class Case:
             object.__setattr__(self, "gauge", self.shape.gauge())
         if self.fracture is not None and self.fracture.second_shell is not None and not self.neighbours.second_shell:
             raise ValueError("fracture.second_shell is set but neighbours.second_shell is false")
+
+    def with_fem(self, **changes) -> "Case":
+        """This case with FEM settings changed (`FEMSettings` field names;
+        None keeps the case's value), checked once, here."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        return replace(self, fem=replace(self.fem, **changes)) if changes else self
 
     @property
     def k(self) -> int:

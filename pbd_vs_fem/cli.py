@@ -191,19 +191,19 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _fem_kw(args) -> dict:
-    return {k: getattr(args, k) for k in ("model", "nu", "order", "h", "plane")}
+def _with_fem_options(case, args):
+    """The case with the command line's FEM settings (the only place they
+    are applied; `FEMSettings` checks them)."""
+    return case.with_fem(**{k: getattr(args, k) for k in ("model", "nu", "order", "h", "plane")})
 
 
 def cmd_fem(args) -> int:
-    case = _load(args.case)
+    case = _with_fem_options(_load(args.case), args)
     from .fem import cli_run
 
-    fem = case.fem
-    kw = {k: (v if v is not None else getattr(fem, k)) for k, v in _fem_kw(args).items()}
     with _fem_trouble(case):
-        summary = cli_run(case, args.out, **kw)
-    print(f"{case.name}: {kw['model']} FEM, {summary['n_dofs']} DOFs, strain energy {summary['strain_energy']:.6g} "
+        summary = cli_run(case, args.out)
+    print(f"{case.name}: {case.fem.model} FEM, {summary['n_dofs']} DOFs, strain energy {summary['strain_energy']:.6g} "
           f"(E = 1), {summary['seconds']:.2f} s")
     for name, force in summary["reactions"].items():
         print(f"  reaction on {name}: ({force[0]:.6g}, {force[1]:.6g})")
@@ -212,12 +212,12 @@ def cmd_fem(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    case = _load(args.case)
+    case = _with_fem_options(_load(args.case), args)
     from .comparisons import compare_case_cli
 
     out = args.out if args.out is not None else Path("out") / case.name
     with _fem_trouble(case):
-        print(compare_case_cli(case, out, **_fem_kw(args)))
+        print(compare_case_cli(case, out))
     return 0
 
 

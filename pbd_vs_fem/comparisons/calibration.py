@@ -199,8 +199,7 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
     sites = follower_field(ref, x, kind)
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
-    settings = engines.resolve_fem(case)
-    field = engines.FEMField(case, settings, sites.points)
+    field = engines.FEMField(case, sites.points)
     err = field.error_function(sites.u, d, scale)
     fit = fit_nu(err)
     axis = 1 if load == "tension_y" else 0

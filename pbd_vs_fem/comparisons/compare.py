@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -57,10 +57,10 @@ class Comparison:
     `u_fem` and `u_fem_fit` the FEM field there at ν and at ν_fit;
     `reference`, `kind`, `positions` the whole PBD configuration compared;
     `fem` the FEM solution at ν; `metrics` the flat dict of metrics.json.
+    The FEM settings are the case's, `case.fem`.
     """
 
     case: Case
-    settings: engines.FEMSettings
     sites: SiteField
     u_fem: np.ndarray
     u_fem_fit: np.ndarray
@@ -87,7 +87,7 @@ def _lag_steps(case: Case, every: Optional[int]) -> tuple[int, set]:
     return every, {s for s in extra if 0 < s <= case.steps}
 
 
-def _fit_nonlinear(case, settings, sites, field, d, scale, scan):
+def _fit_nonlinear(case, sites, field, d, scale, scan):
     """ν_fit for a nonlinear model, where each evaluation is a Newton solve.
 
     The cheap linear fit gives the starting point; a three-point scan
@@ -95,9 +95,9 @@ def _fit_nonlinear(case, settings, sites, field, d, scale, scan):
     bounded search refines it to `NEOHOOKEAN_XATOL`.
     """
     if scan is None:
-        lin = engines.FEMField(case, replace(settings, model="linear"), sites.points)
+        lin = engines.FEMField(case.with_fem(model="linear"), sites.points)
         nu0 = fit_nu(lin.error_function(sites.u, d, scale), xatol=LINEAR_XATOL).nu
-        nu0 = settings.nu if not np.isfinite(nu0) else nu0
+        nu0 = float(case.fem.nu) if not np.isfinite(nu0) else nu0
         lo, hi = NU_BOUNDS
         scan = sorted({float(np.clip(nu0 + k * NEOHOOKEAN_SPAN, lo + 0.01, hi - 0.01)) for k in (-1, 0, 1)})
     return fit_nu(field.error_function(sites.u, d, scale), scan=scan, xatol=NEOHOOKEAN_XATOL)
@@ -115,20 +115,17 @@ def _nan_to_none(v):
 def compare_case(
     case: Case,
     *,
-    model: Optional[str] = None,
-    nu: Optional[float] = None,
-    order: Optional[int] = None,
-    h: Optional[float] = None,
-    plane: Optional[str] = None,
     lag: bool = True,
     lag_every: Optional[int] = None,
     fit_scan=None,
 ) -> Comparison:
     """Compare the PBD model of `case` with FEM; see the module docstring.
 
+    The FEM side solves with the case's settings, `case.fem` (change them
+    with `Case.with_fem`).
+
     Parameters
     ----------
-    model, nu, order, h, plane : FEM settings; None keeps the case's.
     lag : run the PBD relaxation for the lag curve (needed anyway, and
         always done, when the case has no exact equilibrium).
     lag_every : save every this many steps for the lag curve (default: about
@@ -137,13 +134,13 @@ def compare_case(
     fit_scan : the coarse ν scan of the fit (default `fit.NU_SCAN`; for the
         neo-Hookean model three points about the linear ν_fit).
     """
-    settings = engines.resolve_fem(case, model, nu, order, h, plane)
+    fem = case.fem
     P = engines.pbd()
     t0 = time.perf_counter()
-    model_ = P.build_model(case)
+    pbd_model = P.build_model(case)
     build_seconds = time.perf_counter() - t0
-    kind = np.asarray(model_.kind)
-    reference = np.asarray(model_.reference, dtype=float)
+    kind = np.asarray(pbd_model.kind)
+    reference = np.asarray(pbd_model.reference, dtype=float)
     if not follower_mask(kind).any():
         raise ValueError(f"case {case.name!r} has no follower sites to compare; accepted: a case whose leaders leave followers")
     d_final = case.leader_displacements(case.steps)
@@ -155,10 +152,10 @@ def compare_case(
     traj = None
     if lag or not exact:
         every, extra = _lag_steps(case, lag_every)
-        traj = P.run(model_, steps=case.steps, every=every, progress=False, save_steps=sorted(extra))
+        traj = P.run(pbd_model, steps=case.steps, every=every, progress=False, save_steps=sorted(extra))
     if exact:
         t0 = time.perf_counter()
-        positions = np.asarray(P.equilibrium(model_), dtype=float)
+        positions = np.asarray(P.equilibrium(pbd_model), dtype=float)
         pbd_seconds = build_seconds + time.perf_counter() - t0
         state_name = "exact equilibrium"
     else:
@@ -167,7 +164,7 @@ def compare_case(
         state_name = f"final step {int(traj.steps[-1])} of the relaxation"
     sites = follower_field(reference, positions, kind)
 
-    field = engines.FEMField(case, settings, sites.points)
+    field = engines.FEMField(case, sites.points)
     u_fem = field.at(d_final)
     fem_sol = field.solution(d_final)
     fem_seconds = field.seconds
@@ -178,15 +175,15 @@ def compare_case(
     nu_fem = nu_gauge(sites.points, u_fem, case.gauge, axis)
 
     t0 = time.perf_counter()
-    if settings.model == "linear":
+    if fem.model == "linear":
         fit = fit_nu(field.error_function(sites.u, d_final, scale), scan=fit_scan or NU_SCAN, xatol=LINEAR_XATOL)
     else:
-        fit = _fit_nonlinear(case, settings, sites, field, d_final, scale, fit_scan)
+        fit = _fit_nonlinear(case, sites, field, d_final, scale, fit_scan)
     fit_seconds = time.perf_counter() - t0
-    nu_best = fit.nu if fit.identifiable else settings.nu  # a flat curve: every ν is as good
+    nu_best = fit.nu if fit.identifiable else float(fem.nu)  # a flat curve: every ν is as good
     # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
     # nonlinear model, where they reuse the lag curve's Newton solves
-    nu_energy = nu_best if settings.model == "linear" else settings.nu
+    nu_energy = nu_best if fem.model == "linear" else float(fem.nu)
     u_fit = field.at(d_final, nu_best)
     err_fit = displacement_error(sites.u, u_fit, scale)
     nu_fit_gauge = nu_gauge(sites.points, u_fit, case.gauge, axis)
@@ -206,7 +203,7 @@ def compare_case(
             for i in range(len(steps)):
                 key = tuple(np.round(D[i].ravel(), 12))
                 if key not in eq_cache:
-                    eq_cache[key] = np.asarray(P.equilibrium(model_, D[i]), dtype=float)
+                    eq_cache[key] = np.asarray(P.equilibrium(pbd_model, D[i]), dtype=float)
                 u_eq[i] = follower_field(reference, eq_cache[key], kind).u
         lag_result = lag_curve(
             steps, np.abs(D).max(axis=(1, 2)), u_hist, u_q, scale,
@@ -222,7 +219,7 @@ def compare_case(
                     continue
                 seen.add(key)
                 x = eq_cache[key]
-                p1 = P.pe1(model_, x)
+                p1 = P.pe1(pbd_model, x)
             else:
                 p1 = traj.pe1[i]
             levels.append(int(steps[i]))
@@ -230,7 +227,7 @@ def compare_case(
             we.append(float(field.solution(D[i], nu_energy).strain_energy))
         energy = energy_scale(np.array(levels), np.array(pe), np.array(we), floor=ENERGY_FLOOR * scale**2)
     else:
-        p1 = P.pe1(model_, positions)
+        p1 = P.pe1(pbd_model, positions)
         energy = energy_scale(
             np.array([case.steps]), np.array([float(total_pe1(p1, kind))]),
             np.array([float(field.solution(d_final, nu_energy).strain_energy)]),
@@ -242,12 +239,12 @@ def compare_case(
         "case": case.name,
         "n_sites": int(len(sites)),
         "n_sites_total": int(len(kind)),
-        "fem_model": settings.model,
+        "fem_model": fem.model,
         "fem_dofs": int(fem_sol.n_dofs),
-        "fem_order": settings.order,
-        "fem_h": settings.h,
-        "fem_plane": settings.plane,
-        "nu": settings.nu,
+        "fem_order": int(fem.order),
+        "fem_h": float(fem.h),
+        "fem_plane": fem.plane,
+        "nu": float(fem.nu),
         "pbd_state": state_name,
         "pbd_step": int(case.steps),
         "error_rms": err.rms,
@@ -302,7 +299,7 @@ def compare_case(
         metrics.update(lag_result.summary())
     metrics = {k: _nan_to_none(v) for k, v in metrics.items()}
     return Comparison(
-        case=case, settings=settings, sites=sites, u_fem=u_fem, u_fem_fit=u_fit,
+        case=case, sites=sites, u_fem=u_fem, u_fem_fit=u_fit,
         reference=reference, kind=kind, positions=positions, fem=fem_sol, fit=fit,
         energy=energy, lag=lag_result, metrics=metrics,
     )
@@ -397,10 +394,10 @@ def write_comparison(comp: Comparison, out, figures: bool = True) -> list[Path]:
     return files
 
 
-def compare_case_cli(case: Case, out, *, model=None, nu=None, order=None, h=None, plane=None) -> str:
+def compare_case_cli(case: Case, out) -> str:
     """`pbd-vs-fem compare`: compare, write the files, return the short table."""
     t0 = time.perf_counter()
-    comp = compare_case(case, model=model, nu=nu, order=order, h=h, plane=plane)
+    comp = compare_case(case)
     files = write_comparison(comp, out)
     text = table_text(comp.metrics)
     return text + f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"

@@ -8,7 +8,6 @@ change of either engine's API is absorbed in one place.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
@@ -67,53 +66,18 @@ def has_exact_equilibrium(case: Case) -> bool:
     return exact(case)
 
 
-@dataclass(frozen=True)
-class FEMSettings:
-    """Resolved FEM settings of one comparison."""
-
-    model: str
-    nu: float
-    order: int
-    h: float
-    plane: str
-
-
-def resolve_fem(case: Case, model=None, nu=None, order=None, h=None, plane=None) -> FEMSettings:
-    """The case's FEM settings with the given overrides (None keeps the case's)."""
-    f = case.fem
-    s = FEMSettings(
-        model=f.model if model is None else model,
-        nu=float(f.nu if nu is None else nu),
-        order=int(f.order if order is None else order),
-        h=float(f.h if h is None else h),
-        plane=f.plane if plane is None else plane,
-    )
-    if s.model not in ("linear", "neo-hookean"):
-        raise ValueError(f"unknown FEM model {s.model!r}; accepted: linear, neo-hookean")
-    if not (-1.0 < s.nu < 1.0):
-        raise ValueError(f"nu must be in (-1, 1), got {s.nu!r}")
-    if s.order not in (1, 2):
-        raise ValueError(f"FEM order must be 1 or 2, got {s.order!r}")
-    if not (s.h > 0 and np.isfinite(s.h)):
-        raise ValueError(f"FEM mesh size h must be a positive number, got {s.h!r}")
-    if s.plane not in ("stress", "strain"):
-        raise ValueError(f"unknown plane {s.plane!r}; accepted: stress, strain")
-    if s.plane == "strain" and not s.nu < 0.5:
-        raise ValueError(f"nu = {s.nu!r} needs plane stress; accepted for plane strain: nu in (-1, 0.5)")
-    return s
-
-
 class FEMField:
     """FEM displacement at fixed points as a function of leader displacement
-    (and, for the linear model, of ν), with solves cached.
+    (and, for the linear model, of ν), with solves cached. The settings are
+    the case's (`case.fem`); ν may be varied per call (the ν fit).
 
     Linear: one `LinearCaseSolver` per ν (its solve is a superposition of
     unit solutions, so every load of a history is cheap). Neo-Hookean: one
     Newton solve per distinct (ν, load).
     """
 
-    def __init__(self, case: Case, settings: FEMSettings, points: np.ndarray):
-        self.case, self.settings = case, settings
+    def __init__(self, case: Case, points: np.ndarray):
+        self.case = case
         self.points = np.asarray(points, dtype=float)
         self._solvers: dict[float, object] = {}
         self._solutions: dict[tuple, object] = {}
@@ -125,8 +89,8 @@ class FEMField:
 
     def solution(self, d, nu: Optional[float] = None):
         """The FEM solution at leader displacements `d` (n_regions, 2)."""
-        s = self.settings
-        nu = s.nu if nu is None else float(nu)
+        s = self.case.fem
+        nu = float(s.nu) if nu is None else float(nu)
         key = self._key(nu, d)
         if key in self._solutions:
             return self._solutions[key]
@@ -148,7 +112,7 @@ class FEMField:
 
     def at(self, d, nu: Optional[float] = None) -> np.ndarray:
         """FEM displacement (M, 2) at the points, for loads `d` and ν."""
-        nu = self.settings.nu if nu is None else float(nu)
+        nu = float(self.case.fem.nu) if nu is None else float(nu)
         key = self._key(nu, d)
         if key not in self._fields:
             sol = self.solution(d, nu)

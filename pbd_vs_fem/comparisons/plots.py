@@ -65,7 +65,7 @@ def overlay_figure(comp):
                                fill=False, ec="k", lw=0.8, zorder=3))
     a1.legend(loc="best", fontsize=7, markerscale=3, framealpha=0.8)
     a1.set_title(f"{comp.case.name}: PBD ({comp.metrics['pbd_state']}) over the deformed FEM mesh "
-                 f"({comp.settings.model}, nu = {comp.settings.nu:g})", fontsize=9)
+                 f"({comp.case.fem.model}, nu = {comp.case.fem.nu:g})", fontsize=9)
     _overlay_axes(a2, comp, tri, x, window)
     a2.set_title("close-up (boxed above)", fontsize=8)
     fig.tight_layout()
@@ -93,7 +93,7 @@ def nu_curve_figure(comp):
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(f.curve_nu, f.curve_error, "o-", ms=3)
     ax.axvline(f.nu, color="tab:red", lw=1, label=f"nu_fit = {f.nu:.4f} (error {f.error_rms:.3g})")
-    ax.axvline(comp.settings.nu, color="0.5", lw=1, ls="--", label=f"nu = {comp.settings.nu:g}")
+    ax.axvline(comp.case.fem.nu, color="0.5", lw=1, ls="--", label=f"nu = {comp.case.fem.nu:g}")
     ax.set_xlabel("FEM Poisson ratio nu")
     ax.set_ylabel("RMS error / d")
     ax.set_title(f"{comp.case.name}: error against nu", fontsize=9)

@@ -371,7 +371,7 @@ def _cost_section(doc: _Doc, comp, model, x_eq, tr, eq_seconds, quick: bool):
     steps = np.asarray(tr.steps)
     sec_per_step = float(tr.seconds) / max(int(steps[-1]), 1)
     runs = ((1, 4.0), (2, 4.0), (2, 2.0)) if quick else ((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0))
-    fem = fem_cost(case, comp.sites.points, nu=comp.settings.nu, runs=runs, reference_h=1.0 if quick else 0.5)
+    fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=runs, reference_h=1.0 if quick else 0.5)
 
     from .cost import RelaxationCost
 
@@ -472,7 +472,7 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     _calibration_section(doc, rows, source)
     _cases_section(doc, comps)
     if not quick:
-        nh = compare_case(astm.case, model="neo-hookean")
+        nh = compare_case(astm.case.with_fem(model="neo-hookean"))
         write_comparison(nh, out / "cases" / f"{astm.case.name}_neo-hookean")
         _models_section(doc, astm, nh)
 

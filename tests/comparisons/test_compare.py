@@ -25,7 +25,7 @@ def test_an_fem_field_against_itself_has_error_zero():
     pts = _lattice_sites(case)
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
-    field = engines.FEMField(case, engines.resolve_fem(case), pts)
+    field = engines.FEMField(case, pts)
     u = field.at(d)
     e = displacement_error(u, u, scale)
     assert e.rms == 0 and e.max == 0
@@ -38,7 +38,7 @@ def test_nu_fit_recovers_the_nu_of_an_fem_field_sampled_on_lattice_sites(nu):
     pts = _lattice_sites(case)
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
-    field = engines.FEMField(case, engines.resolve_fem(case), pts)
+    field = engines.FEMField(case, pts)
     target = field.at(d, nu)
     f = fit_nu(field.error_function(target, d, scale))
     # Brent's xatol is 1e-4; the curve is V-shaped (zero at nu), so the
@@ -54,7 +54,7 @@ def test_nu_fit_recovers_nu_from_a_finer_mesh_field():
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
     fine = engines.fem_solve_case(case, nu=0.3, order=2, h=0.5).displacement_at(pts)
-    field = engines.FEMField(case, engines.resolve_fem(case), pts)
+    field = engines.FEMField(case, pts)
     f = fit_nu(field.error_function(fine, d, scale))
     assert f.nu == pytest.approx(0.3, abs=5e-3)
     assert f.error_rms < 1e-3
@@ -113,8 +113,8 @@ def test_the_lag_shrinks_once_the_leaders_stop(strip_case):
 
 
 def test_changing_nu_changes_the_error_not_the_fit(strip_case):
-    a = compare_case(strip_case(), nu=0.1, lag=False).metrics
-    b = compare_case(strip_case(), nu=0.4, lag=False).metrics
+    a = compare_case(strip_case().with_fem(nu=0.1), lag=False).metrics
+    b = compare_case(strip_case().with_fem(nu=0.4), lag=False).metrics
     assert a["error_rms"] < b["error_rms"]
     assert a["nu_fit"] == pytest.approx(b["nu_fit"], abs=2e-4)
 
@@ -130,7 +130,7 @@ def test_fractured_case_is_reported_not_hidden():
 
 
 def test_neo_hookean_names_its_model(strip_case):
-    m = compare_case(strip_case(width=12.0, height=4.0, d=0.6), model="neo-hookean", lag=False,
+    m = compare_case(strip_case(width=12.0, height=4.0, d=0.6).with_fem(model="neo-hookean"), lag=False,
                      fit_scan=(-0.3, 0.3)).metrics
     assert m["fem_model"] == "neo-hookean"
     # the strip at 5 % stretch: PBD barycentre is still closest to nu ~ 0
@@ -139,6 +139,17 @@ def test_neo_hookean_names_its_model(strip_case):
 
 def test_bad_fem_settings_are_refused(strip_case):
     with pytest.raises(ValueError, match="plane strain"):
-        compare_case(strip_case(), plane="strain", nu=0.7, lag=False)
+        strip_case().with_fem(plane="strain", nu=0.7)
     with pytest.raises(ValueError, match="model"):
-        compare_case(strip_case(), model="hyperelastic", lag=False)
+        strip_case().with_fem(model="hyperelastic")
+
+
+def test_the_comparison_uses_the_cases_fem_settings(strip_case):
+    case = strip_case(width=12.0, height=4.0, d=0.12).with_fem(nu=0.2, order=1, h=2.0)
+    comp = compare_case(case, lag=False)
+    m = comp.metrics
+    assert (m["nu"], m["fem_order"], m["fem_h"], m["fem_plane"], m["fem_model"]) == (0.2, 1, 2.0, "stress", "linear")
+    assert comp.fem.nu == 0.2 and comp.fem.order == 1 and comp.fem.plane == "stress" and comp.fem.h == 2.0
+    assert m["fem_dofs"] == comp.fem.n_dofs
+    # None keeps the case's value; no change is the case itself
+    assert case.with_fem(nu=None) is case and case.with_fem(order=2).fem.nu == 0.2

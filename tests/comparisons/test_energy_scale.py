@@ -40,7 +40,7 @@ def test_levels_below_the_floor_are_left_out():
 
 @pytest.mark.parametrize("height", [8.0, 4.0])
 def test_clamped_strip_pe1_over_w_is_four_times_one_plus_a_over_h(strip_case, height):
-    comp = compare_case(strip_case(height=height), nu=0.3)
+    comp = compare_case(strip_case(height=height).with_fem(nu=0.3))
     m = comp.metrics
     assert abs(m["nu_fit"]) < 1e-3 and m["error_rms_at_fit"] < 1e-9
     assert m["energy_nu"] == m["nu_fit"]  # the energy is taken at nu_fit, not at the case's nu
@@ -48,5 +48,5 @@ def test_clamped_strip_pe1_over_w_is_four_times_one_plus_a_over_h(strip_case, he
     assert m["energy_ratio_final"] == pytest.approx(4.0 * (1.0 + 1.0 / height), rel=1e-5)
     assert m["energy_ratio_spread"] == pytest.approx(0.0, abs=1e-9)
     # and the same without the lag run (one load level, the equilibrium)
-    m1 = compare_case(strip_case(height=height), nu=0.3, lag=False).metrics
+    m1 = compare_case(strip_case(height=height).with_fem(nu=0.3), lag=False).metrics
     assert m1["energy_ratio_mean"] == pytest.approx(4.0 * (1.0 + 1.0 / height), rel=1e-5)
