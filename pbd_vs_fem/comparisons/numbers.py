@@ -1,0 +1,261 @@
+"""The README's numbers, computed, and the file they are published from.
+
+Every number in README.md's results is written between two markers::
+
+    by <!--#astm.error_rms_pct-->1.1<!--/--> % of the pull
+
+The key names an entry of ``docs/numbers.json``; the text between the
+markers must be that entry's ``text`` (a test checks it), so a sentence can
+be rewritten freely as long as its numbers keep their markers. Each entry
+holds the ``value`` (unrounded), the ``text`` (the value formatted by its
+``format``) and the ``condition`` it holds under. Regenerate with::
+
+    python -m pbd_vs_fem.comparisons.numbers --write [--calibration DIR]
+
+(``DIR/calibration.csv`` from ``pbd-vs-fem calibrate --out DIR``; without
+it the full sweep runs, minutes on two cores), then copy the new texts into
+the README: ``--sync`` rewrites the marked texts of README.md from the file.
+Without ``--write`` the command prints the entries whose text would change.
+
+Sources, all as `pbd-vs-fem report` computes them: `compare_case` on
+astm_square (lag curve on); the calibration sweep's rows; the report's
+relaxation of astm_square (100 000 Jacobi steps saved every 500, plus steps
+2650 and 10 000) and its cost study (cold FEM runs against P2 on h = 0.5).
+Times are wall times of the machine that wrote the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: The published file and the README of a source checkout.
+ROOT = Path(__file__).resolve().parents[2]
+PATH = ROOT / "docs" / "numbers.json"
+README = ROOT / "README.md"
+#: A marked number: <!--#key-->text<!--/-->.
+MARK = re.compile(r"<!--#([A-Za-z0-9_.\-]+)-->(.*?)<!--/-->", re.S)
+#: The cases and runs the numbers come from.
+ASTM_CASE = "astm_square"
+RELAX_STEPS, RELAX_EVERY, RELAX_EXTRA = 100_000, 500, (2650, 10000)
+COST_RUNS = ((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0))
+COST_REFERENCE_H = 0.5
+#: The PBD relaxation tolerance the cost sentence quotes (/ d).
+COST_TOL = 1e-3
+
+_SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def fmt(value, spec: str) -> str:
+    """`value` as README text. Specs: ``sig:N`` (N significant figures),
+    ``fixed:N`` (N decimals), ``pct:N`` (100 x value, N significant),
+    ``thousands`` (rounded to the nearest thousand, thin-spaced groups),
+    ``int``, ``sci:N`` (N significant, as a·10ⁿ)."""
+    kind, _, n = spec.partition(":")
+    v = float(value)
+    if not math.isfinite(v):
+        return "n/a"
+    if kind == "sig":
+        return f"{v:.{int(n)}g}"
+    if kind == "fixed":
+        return f"{v + 0.0:.{int(n)}f}"
+    if kind == "pct":
+        return f"{100 * v:.{int(n)}g}"
+    if kind == "int":
+        return str(int(round(v)))
+    if kind == "thousands":
+        return f"{int(round(v / 1000.0)) * 1000:,}".replace(",", " ")
+    if kind == "sci":
+        m, e = f"{v:.{int(n) - 1}e}".split("e")
+        return f"{m}·10{str(int(e)).translate(_SUP)}"
+    raise ValueError(f"unknown number format {spec!r}; accepted: sig:N, fixed:N, pct:N, int, thousands, sci:N")
+
+
+def _entry(value, spec: str, condition: str) -> dict:
+    value = None if value is None or not math.isfinite(float(value)) else float(value)
+    return {"value": value, "format": spec, "text": fmt(math.nan if value is None else value, spec),
+            "condition": condition}
+
+
+# ------------------------------------------------------------ sources ---
+def astm_numbers(comp, wall_seconds=None) -> dict:
+    """The main job's numbers from its `Comparison` (lag curve on)."""
+    m = comp.metrics
+    c = f"{ASTM_CASE}, exact PBD equilibrium against linear FEM P{m['fem_order']} h = {m['fem_h']:g}, plane {m['fem_plane']}"
+    out = {
+        "astm.nu": _entry(m["nu"], "sig:3", c + ": the case's ν"),
+        "astm.error_rms_pct": _entry(m["error_rms"], "pct:2", c + ": RMS error over the followers / pull, at the case's ν"),
+        "astm.nu_fit": _entry(m["nu_fit"], "fixed:3", c + ": ν minimising the RMS error"),
+        "astm.error_rms_at_fit_pct": _entry(m["error_rms_at_fit"], "pct:2", c + ": RMS error at ν_fit / pull"),
+        "astm.energy_ratio_mean": _entry(m["energy_ratio_mean"], "sig:3",
+                                         c + ": total PE1 / FEM strain energy (E = 1, ν_fit), mean over the load levels"),
+        "astm.energy_ratio_spread": _entry(m["energy_ratio_spread"], "sci:1",
+                                           c + ": (max − min) / mean of that ratio over the load levels"),
+    }
+    if wall_seconds is not None:
+        out["astm.wall_seconds"] = _entry(wall_seconds, "int",
+                                          "wall time of `pbd-vs-fem compare astm_square` (figures included), "
+                                          "2-core machine shared with other work")
+    return out
+
+
+def calibration_numbers(rows, side: float) -> dict:
+    """The calibration sentences' numbers from the sweep's rows."""
+    ok = [r for r in rows if r.get("status") == "ok" and math.isfinite(r.get("nu_fit", math.nan))]
+    tension = [r for r in ok if r["load"] in ("tension_x", "tension_y")]
+    cut = [r["error_rms_at_fit"] for r in tension if r["neighbourhood"] == "cn-1" and r["rule"] == "barycentre"]
+    pois = [r for r in tension if r["rule"] == "poisson" and r["load"] == "tension_x" and r["neighbourhood"] == "cn"
+            and math.isfinite(r["nu_gauge_pbd"])]
+    ks = sorted({r["K"] for r in pois})
+    per_k = [np.median([r["nu_gauge_pbd"] for r in pois if r["K"] == k]) / k for k in ks]
+    c = f"calibration sweep on the {side:g}-unit square"
+    return {
+        "cal.side": _entry(side, "sig:3", "side of the calibration specimen (lattice units)"),
+        "cal.poisson_gauge_per_K": _entry(float(np.mean(per_k)) if per_k else math.nan, "sig:3",
+                                          c + ": poisson rule, k = CN, tension x: median ν_gauge over the lattices / K, "
+                                          f"mean over K = {', '.join(f'{k:g}' for k in ks)}"),
+        "cal.cut_error_max_pct": _entry(max(cut) if cut else math.nan, "pct:2",
+                                        c + ": largest RMS error at ν_fit / pull over the barycentre rule's k = CN − 1 tension rows"),
+    }
+
+
+def relaxation_numbers(case, model, tr, x_eq, u_fem) -> dict:
+    """The dog-bone sentence's numbers: distance of steps 2650 and 10 000
+    from the fixed point, and the fixed point's left-right asymmetry."""
+    from .fields import follower_field, mirror_map
+    from .relaxation import mirror_offset, symmetry_table
+
+    rows = {r.label: r for r in symmetry_table(case, model, tr, x_eq, u_fem, RELAX_EXTRA)}
+    eq = follower_field(np.asarray(model.reference), x_eq, np.asarray(model.kind))
+    x0, _, x1, _ = case.shape.bounds
+    lr = mirror_map(eq.points, axis=0, centre=0.5 * (x0 + x1)).defect(eq.u, mirror_offset(case))
+    c = f"{case.name}, Jacobi relaxation from the reference state (150 loading steps, then rest)"
+    return {
+        "dogbone.distance_2650": _entry(rows["step 2650"].distance_rms, "sig:2",
+                                        c + ": RMS distance of the followers at step 2650 from the exact fixed point / pull"),
+        "dogbone.distance_10000": _entry(rows["step 10000"].distance_rms, "sig:2",
+                                         c + ": the same at step 10 000"),
+        "dogbone.asymmetry_lr_pct": _entry(rows["exact equilibrium"].asymmetry_lr, "pct:2",
+                                           f"{case.name}, exact fixed point: RMS left-right mirror defect / pull"),
+        "dogbone.asymmetry_lr_max": _entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))), "sig:2",
+                                           f"{case.name}, exact fixed point: largest left-right mirror defect (lattice units)"),
+    }
+
+
+def cost_numbers(relax, fem) -> dict:
+    """The cost sentence's numbers: PBD relaxation to `COST_TOL`, and the
+    cheapest FEM run that gets there, its error and time."""
+    ok = np.flatnonzero(fem.error_rms <= COST_TOL)
+    i = ok[np.argmin(fem.seconds[ok])] if len(ok) else None
+    c = f"{ASTM_CASE}, each method against its own converged answer (RMS / pull at the followers)"
+    run = f"P{int(fem.order[i])} h = {fem.h[i]:g}" if i is not None else "none"
+    return {
+        "cost.tol": _entry(COST_TOL, "sci:1", c + ": the tolerance"),
+        "cost.pbd_steps": _entry(relax.steps_to(COST_TOL), "thousands",
+                                 c + f": Jacobi steps to get within the tolerance (saved every {RELAX_EVERY})"),
+        "cost.pbd_seconds": _entry(relax.seconds_to(COST_TOL), "sig:2", c + ": their wall time"),
+        "cost.fem_error": _entry(fem.error_rms[i] if i is not None else math.nan, "sci:1",
+                                 c + f": error of the cheapest FEM run within the tolerance ({run}) against P2 on "
+                                 f"h = {fem.reference_h:g}"),
+        "cost.fem_seconds": _entry(fem.seconds[i] if i is not None else math.nan, "sig:1",
+                                   c + f": wall time of that cold FEM run ({run}: mesh, assembly, solve, evaluation)"),
+        "cost.pbd_equilibrium_seconds": _entry(relax.equilibrium_seconds, "sig:1",
+                                               c + ": wall time of the exact PBD fixed point (model build and direct solve)"),
+    }
+
+
+def compute(calibration_dir=None, progress: bool = True) -> dict:
+    """Every entry, computed as the report computes it."""
+    from ..catalogue import get_case
+    from . import calibration as cal
+    from .compare import compare_case_cli, compare_case
+    from .cost import RelaxationCost, fem_cost
+    from .relaxation import relaxation_run
+    from .report import _distances
+
+    case = get_case(ASTM_CASE)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        compare_case_cli(case, tmp)
+        wall = time.perf_counter() - t0
+    comp = compare_case(case)
+    out = astm_numbers(comp, wall)
+    if calibration_dir is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = list(cal.calibrate(tmp, progress=progress).rows)
+    else:
+        rows = cal.read_rows(Path(calibration_dir) / "calibration.csv")
+        if not rows:
+            raise ValueError(f"no calibration rows in {calibration_dir}; accepted: a directory written by `pbd-vs-fem calibrate`")
+    out.update(calibration_numbers(rows, cal.SPECIMEN_SIDE))
+    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=RELAX_STEPS, every=RELAX_EVERY, extra=RELAX_EXTRA)
+    out.update(relaxation_numbers(case, model, tr, x_eq, comp.u_fem))
+    steps = np.asarray(tr.steps)
+    relax = RelaxationCost(steps, _distances(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
+    fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=COST_RUNS, reference_h=COST_REFERENCE_H)
+    out.update(cost_numbers(relax, fem))
+    return dict(sorted(out.items()))
+
+
+# ------------------------------------------------------------ README ---
+def marked(text: str) -> list[tuple[str, str]]:
+    """The (key, text) pairs marked in `text`, in order."""
+    return [(m.group(1), m.group(2)) for m in MARK.finditer(text)]
+
+
+def mismatches(readme: str, numbers: dict) -> list[str]:
+    """Lines naming each marked number whose text is not the file's, each
+    marker with no entry, and each entry the README does not use."""
+    out = []
+    used = set()
+    for key, text in marked(readme):
+        used.add(key)
+        if key not in numbers:
+            out.append(f"README marks {key!r}, which the numbers file does not hold")
+        elif text != numbers[key]["text"]:
+            out.append(f"README {key}: {text!r}, numbers file {numbers[key]['text']!r}")
+    out += [f"numbers file entry {k!r} is not used in the README" for k in numbers if k not in used]
+    return out
+
+
+def sync(readme: str, numbers: dict) -> str:
+    """`readme` with every marked text replaced by the file's."""
+    return MARK.sub(lambda m: f"<!--#{m.group(1)}-->{numbers[m.group(1)]['text'] if m.group(1) in numbers else m.group(2)}<!--/-->",
+                    readme)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.numbers", description=__doc__.splitlines()[0])
+    p.add_argument("--write", action="store_true", help="compute and write the numbers file")
+    p.add_argument("--sync", action="store_true", help="rewrite README.md's marked numbers from the numbers file")
+    p.add_argument("--calibration", type=Path, default=None, help="reuse DIR/calibration.csv instead of running the sweep")
+    p.add_argument("--path", type=Path, default=PATH, help=f"the numbers file (default: {PATH})")
+    p.add_argument("--readme", type=Path, default=README, help=f"the README (default: {README})")
+    args = p.parse_args(argv)
+    from ..io import write_text
+
+    if args.write:
+        got = compute(args.calibration)
+        write_text(args.path, json.dumps(got, indent=2, ensure_ascii=False) + "\n")
+        print(f"wrote {args.path}")
+    numbers = json.loads(args.path.read_text(encoding="utf-8"))
+    readme = args.readme.read_text(encoding="utf-8")
+    if args.sync:
+        write_text(args.readme, sync(readme, numbers))
+        print(f"wrote {args.readme}")
+        return 0
+    diff = mismatches(readme, numbers)
+    print("\n".join(diff) if diff else "README matches the numbers file")
+    return 1 if diff else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""The README's numbers are the published file's, and the file's are what
+the code computes (recomputed here at reduced cost where that is cheap: the
+main comparison and the first 10 000 relaxation steps of astm_square; the
+calibration sweep, the 100 000-step relaxation and the timings are checked
+against the file's own values and formats only)."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.catalogue import get_case
+from pbd_vs_fem.comparisons import numbers as nb
+from pbd_vs_fem.comparisons.compare import compare_case
+from pbd_vs_fem.comparisons.cost import FEMCost, RelaxationCost
+from pbd_vs_fem.comparisons.relaxation import relaxation_run
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+NUMBERS = json.loads((ROOT / "docs" / "numbers.json").read_text(encoding="utf-8"))
+
+
+def test_readme_numbers_are_the_files():
+    assert len(nb.marked(README)) >= 15
+    assert nb.mismatches(README, NUMBERS) == []
+
+
+def test_each_text_is_its_value_formatted_and_has_a_condition():
+    for key, e in NUMBERS.items():
+        assert e["value"] is not None, key
+        assert e["text"] == nb.fmt(e["value"], e["format"]), key
+        assert len(e["condition"]) > 20, key
+
+
+def test_the_check_can_fail():
+    num = {"a.b": {"text": "1.5"}}
+    assert nb.mismatches("x <!--#a.b-->1.5<!--/--> y", num) == []
+    assert nb.mismatches("x <!--#a.b-->1.6<!--/--> y", num) == ["README a.b: '1.6', numbers file '1.5'"]
+    assert nb.mismatches("x", num) == ["numbers file entry 'a.b' is not used in the README"]
+    assert nb.mismatches("<!--#c-->2<!--/-->", {}) == ["README marks 'c', which the numbers file does not hold"]
+    assert nb.sync("x <!--#a.b-->1.6<!--/--> y", num) == "x <!--#a.b-->1.5<!--/--> y"
+
+
+def test_formats():
+    assert nb.fmt(0.010822, "pct:2") == "1.1"
+    assert nb.fmt(0.000932, "fixed:3") == "0.001"
+    assert nb.fmt(-0.0, "fixed:3") == "0.000"
+    assert nb.fmt(71_234.0, "thousands") == "71 000"
+    assert nb.fmt(1.6e-4, "sci:1") == "2·10⁻⁴" and nb.fmt(1e-3, "sci:1") == "1·10⁻³"
+    assert nb.fmt(4.0331, "sig:3") == "4.03" and nb.fmt(4.6, "int") == "5"
+    with pytest.raises(ValueError, match="accepted"):
+        nb.fmt(1.0, "percent")
+
+
+def _close(key, got, want):
+    if key == "astm.nu_fit":
+        return math.isclose(got, want, abs_tol=2e-4)
+    return math.isclose(got, want, rel_tol=1e-4, abs_tol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def astm():
+    return compare_case(get_case(nb.ASTM_CASE))
+
+
+def test_the_main_comparisons_numbers_are_recomputed(astm):
+    got = nb.astm_numbers(astm)
+    assert set(got) == {k for k in NUMBERS if k.startswith("astm.")} - {"astm.wall_seconds"}
+    for k, e in got.items():
+        assert _close(k, e["value"], NUMBERS[k]["value"]), (k, e["value"], NUMBERS[k]["value"])
+
+
+def test_the_relaxation_numbers_are_recomputed(astm):
+    case = astm.case
+    model, x_eq, _, tr = relaxation_run(case, steps=max(nb.RELAX_EXTRA), every=nb.RELAX_EVERY, extra=nb.RELAX_EXTRA)
+    got = nb.relaxation_numbers(case, model, tr, x_eq, astm.u_fem)
+    assert set(got) == {k for k in NUMBERS if k.startswith("dogbone.")}
+    for k, e in got.items():
+        assert _close(k, e["value"], NUMBERS[k]["value"]), (k, e["value"], NUMBERS[k]["value"])
+
+
+def _row(lattice, nbh, rule, K, load, nu_fit, err, nu_gauge=math.nan):
+    return {"lattice": lattice, "neighbourhood": nbh, "rule": rule, "K": K, "load": load, "status": "ok",
+            "nu_fit": nu_fit, "error_rms_at_fit": err, "nu_gauge_pbd": nu_gauge}
+
+
+def test_calibration_numbers_from_rows():
+    rows = [
+        _row("square", "cn", "poisson", 0.01, "tension_x", 0.5, 0.1, 1.0),
+        _row("hexagonal", "cn", "poisson", 0.01, "tension_x", 0.5, 0.1, 1.4),
+        _row("square", "cn", "poisson", 0.02, "tension_x", 0.5, 0.1, 2.4),
+        _row("square", "cn", "poisson", 0.02, "tension_y", 0.0, 0.1, 9.0),  # along y: not counted
+        _row("square", "cn-1", "barycentre", 0.0, "tension_x", 0.0, 0.58),
+        _row("square", "cn-1", "barycentre", 0.0, "shear", 0.99, 0.9),  # shear: not counted
+        _row("square", "cn-1", "barycentre", 0.0, "tension_y", 0.0, 0.3),
+        _row("square", "cn-1", "poisson", 0.03, "tension_x", 0.9, 1.8),  # another rule: not counted
+    ]
+    got = nb.calibration_numbers(rows, 24.0)
+    # median nu_gauge / K: (1.2 / 0.01 + 2.4 / 0.02) / 2
+    assert got["cal.poisson_gauge_per_K"]["value"] == pytest.approx(120.0)
+    assert got["cal.cut_error_max_pct"]["value"] == 0.58 and got["cal.cut_error_max_pct"]["text"] == "58"
+    assert got["cal.side"]["text"] == "24"
+
+
+def test_cost_numbers_pick_the_cheapest_fem_run_within_the_tolerance():
+    relax = RelaxationCost(np.array([0, 1000, 2000]), np.array([1.0, 2e-3, 5e-4]), 1e-4, 0.02)
+    fem = FEMCost(np.array([1, 2, 2]), np.array([1.0, 8.0, 1.0]), np.array([100, 50, 400]),
+                  np.array([0.5, 0.02, 0.3]), np.array([9e-4, 2e-4, 1e-6]), 0.5)
+    got = nb.cost_numbers(relax, fem)
+    assert got["cost.pbd_steps"]["value"] == 2000 and got["cost.pbd_seconds"]["value"] == pytest.approx(0.2)
+    assert got["cost.fem_seconds"]["value"] == 0.02 and got["cost.fem_error"]["value"] == 2e-4
+    assert "P2 h = 8" in got["cost.fem_error"]["condition"]
+    assert got["cost.pbd_equilibrium_seconds"]["value"] == 0.02
