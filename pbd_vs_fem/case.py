@@ -33,6 +33,8 @@ RULES = ("barycentre", "distance_weighted", "poisson")
 FEM_MODELS = ("linear", "neo-hookean")
 PLANES = ("stress", "strain")
 FIGURE_FIELDS = ("pe1", "pe2")
+#: What a leader region prescribes: both components (a clamp) or one (a roller grip).
+CONSTRAINTS = ("xy", "x", "y")
 
 
 def _positive(owner: str, name: str, v) -> None:
@@ -161,14 +163,26 @@ class Program:
 @dataclass(frozen=True)
 class LeaderRegion:
     """Body sites inside `region` lead with displacement `program`; from
-    `release_step` on (if given) they become followers (category change)."""
+    `release_step` on (if given) they become followers (category change).
+
+    `constrain` names the components the program prescribes: "xy" (a
+    clamp, the default), "x" or "y" (a roller grip: the other component
+    follows the rule on the PBD side and is free on the FEM side).
+    """
 
     name: str
     region: Box
     program: Program = field(default_factory=Program)
     release_step: Optional[int] = None
+    constrain: str = "xy"
+
+    @property
+    def components(self) -> tuple[bool, bool]:
+        """Whether the program prescribes (u_x, u_y)."""
+        return ("x" in self.constrain, "y" in self.constrain)
 
     def __post_init__(self):
+        _choice("leaders", "constrain", self.constrain, CONSTRAINTS)
         if self.release_step is not None and (
             isinstance(self.release_step, bool) or not isinstance(self.release_step, int) or self.release_step < 1
         ):

@@ -38,6 +38,7 @@ The schema (every key optional unless marked required)::
     ramp_steps = 150                  # ... for this many steps, then rest
     # table = [[0, 0, 0], [10, 1, 0]] # or rows of [step, ux, uy]
     # release_step = 100              # becomes a follower from this step
+    # constrain = "x"                 # roller grip: prescribe u_x only ("xy" default, "x", "y")
 
     [fracture]
     first_shell = 6.0
@@ -75,6 +76,7 @@ from typing import Any, Callable
 import tomli_w
 
 from .case import (
+    CONSTRAINTS,
     FEM_MODELS,
     FIGURE_FIELDS,
     LATTICES,
@@ -187,6 +189,10 @@ def _choice(options):
         return v if isinstance(v, str) and v in options else _MISSING
 
     return check
+
+
+def _constraint(v):
+    return v if isinstance(v, str) and v in CONSTRAINTS else _MISSING
 
 
 def _string(v):
@@ -364,7 +370,7 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
     else:
         for i, ld in enumerate(lead):
             key = f"leaders[{i}]"
-            t = c.table(ld, key, ("name", "region", "velocity", "ramp_steps", "table", "release_step"), required=("region",))
+            t = c.table(ld, key, ("name", "region", "velocity", "ramp_steps", "table", "release_step", "constrain"), required=("region",))
             if not t:
                 continue
             region = _read_box(c, t.get("region", {}), f"{key}.region") if "region" in t else None
@@ -377,10 +383,11 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
             if isinstance(rel, int) and isinstance(steps, int) and rel > steps:
                 c.error(f"{key}.release_step", rel, f"a step within 1..{steps}")
             name = c.get(t, key, "name", _string, "a string", f"leaders {i}")
-            if region is not None and _MISSING not in (vel, ramp, table, rel, name):
+            con = c.get(t, key, "constrain", _constraint, " | ".join(map(repr, CONSTRAINTS)), "xy")
+            if region is not None and _MISSING not in (vel, ramp, table, rel, name, con):
                 prog = _make(c, key, t, Program, velocity=vel, ramp_steps=ramp, table=table)
                 if prog is not None:
-                    leaders.append(LeaderRegion(name, region, prog, rel))
+                    leaders.append(LeaderRegion(name, region, prog, rel, con))
     kw["leaders"] = tuple(leaders)
 
     kw["fracture"] = None
@@ -479,6 +486,8 @@ def case_to_dict(case: Case) -> dict:
             d["ramp_steps"] = r.program.ramp_steps
         if r.release_step is not None:
             d["release_step"] = r.release_step
+        if r.constrain != "xy":
+            d["constrain"] = r.constrain
         leaders.append(d)
     out = {
         "name": case.name,

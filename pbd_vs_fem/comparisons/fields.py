@@ -4,6 +4,12 @@ A PBD configuration is turned into the displacements ``u = x - x0`` of its
 follower sites (leaders and frame excluded: leaders carry the imposed data
 that both engines share, the frame stands for the free edge). The FEM field
 is evaluated at the followers' reference positions.
+
+Roller-grip leaders (a region with ``constrain = "x"`` or ``"y"``) are
+excluded too, although one component of theirs is computed: the compared
+set of sites is then the same under clamps and rollers, so the two grips'
+errors and fitted ν are measured over the same followers. Their free
+component still shapes the followers' field, which is what is compared.
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Solving a `Case`: mesh, Dirichlet data from the leader regions, solve.
 
 Every DOF whose location lies in a leader region's box (vertex and, for
-P2, edge-midpoint DOFs alike; both components) takes that region's
+P2, edge-midpoint DOFs alike; both components, or only the region's
+`constrain` component for a roller grip) takes that region's
 displacement; where boxes overlap the first region listed wins. All other
 boundary is traction-free. E = 1 unless given: under imposed displacement
 the field does not depend on E (energy and reactions scale with it).
@@ -44,11 +45,13 @@ class _Setup:
     locator: PointLocator
 
 
-def leader_dofs(space: Space, regions) -> tuple[np.ndarray, np.ndarray]:
+def leader_dofs(space: Space, regions, constrain=None) -> tuple[np.ndarray, np.ndarray]:
     """Constrained DOFs (K,) and the index of the region of each (K,).
 
     `regions` is a sequence of (name, Box); a DOF belongs to the first
-    region whose box contains its location.
+    region whose box contains its location. `constrain` (one of "xy", "x",
+    "y" per region; default all "xy") keeps only the components a region
+    prescribes: a roller grip leaves the other one free (traction-free).
     """
     loc = space.doflocs
     owner = np.full(space.n_dofs, -1)
@@ -57,15 +60,20 @@ def leader_dofs(space: Space, regions) -> tuple[np.ndarray, np.ndarray]:
         if not np.any(inside):
             raise ValueError(f"leader region {name!r} ({box}) contains no mesh DOF; it must overlap the shape")
         owner[inside] = k
-    fixed = np.flatnonzero(owner >= 0)
+    keep = owner >= 0
+    if constrain is not None:
+        comp = np.arange(space.n_dofs) % 2
+        allowed = np.array([[c in con for c in "xy"] for con in constrain], dtype=bool).reshape(-1, 2)
+        keep &= allowed[np.maximum(owner, 0), comp]
+    fixed = np.flatnonzero(keep)
     return fixed, owner[fixed]
 
 
 @lru_cache(maxsize=4)
-def _setup_cached(shape, h, regions, order: int, intorder) -> _Setup:
+def _setup_cached(shape, h, regions, order: int, intorder, constrain=None) -> _Setup:
     sm = mesh_shape(shape, h, dict(regions))
     space = make_space(sm.mesh, order, intorder)
-    fixed, region_of = leader_dofs(space, regions)
+    fixed, region_of = leader_dofs(space, regions, constrain)
     return _Setup(sm, space, fixed, region_of, tuple(n for n, _ in regions), PointLocator(sm.mesh))
 
 
@@ -74,7 +82,8 @@ def _setup(case, h, order, intorder=None) -> _Setup:
     names = [n for n, _ in regions]
     if len(set(names)) != len(names):
         raise ValueError(f"leader region names must be distinct, got {names}")
-    return _setup_cached(case.shape, float(h), regions, order, intorder)
+    constrain = tuple(getattr(r, "constrain", "xy") for r in case.leaders)
+    return _setup_cached(case.shape, float(h), regions, order, intorder, constrain)
 
 
 @lru_cache(maxsize=4)

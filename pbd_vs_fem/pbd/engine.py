@@ -119,6 +119,9 @@ class Engine:
         if not self.dynamic:
             self._refill(None)
         self.F = model.frame_matrix.tocsr()
+        # (n_regions, 2): the components each leader region prescribes; a
+        # roller grip's other component is the rule's, as at a follower
+        self.cmask = prescribed(case)
         self._leaders_cache: dict[tuple, tuple] = {}
         self._diff = None  # bond difference operator of the distance weights
         self._rownorm = None  # 1 / row sums when the data holds raw weights
@@ -189,12 +192,20 @@ class Engine:
     def _set_leaders(self, u, runs, lidx, values):
         """u[:, leaders] = values, where values is (n_regions, 2) per region
         (runs given) or (2, n_leaders) per site."""
+        cm = self.cmask
         if runs is not None:
             for a, b, r in runs:
-                u[0, a:b] = values[r, 0]
-                u[1, a:b] = values[r, 1]
-        else:
+                if cm[r, 0]:
+                    u[0, a:b] = values[r, 0]
+                if cm[r, 1]:
+                    u[1, a:b] = values[r, 1]
+        elif cm.all():
             u[:, lidx] = values
+        else:
+            lreg = self.model.leader_region[lidx]
+            for c in (0, 1):
+                m = cm[lreg, c]
+                u[c, lidx[m]] = values[c, m]
 
     def advance(self, u: np.ndarray, out: np.ndarray, t: int, disp: np.ndarray | None = None) -> int:
         """One step into step `t`: read displacements `u` (2, N) at t-1,
@@ -268,6 +279,12 @@ class Engine:
             self._disp_val = case.leader_displacements(tt)
             self._disp_t = tt
         return self._disp_val
+
+
+def prescribed(case) -> np.ndarray:
+    """(n_regions, 2) bool: which components each leader region prescribes
+    ("xy" both; a roller grip "x" or "y" one)."""
+    return np.array([r.components for r in case.leaders], dtype=bool).reshape(-1, 2)
 
 
 def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
@@ -486,25 +503,34 @@ def equilibrium(
     if disp.shape != (model.n_regions, 2):
         raise ValueError(f"leader_displacements must have shape ({model.n_regions}, 2), got {disp.shape}")
     lead = model.leaders_at(last)
-    fol = np.flatnonzero(~lead)
     lid = np.flatnonzero(lead)
+    # fixed[j, c]: component c of site j is prescribed (a leader's, unless
+    # its region is a roller grip free in c); the others are unknowns
+    fixed = np.zeros((nb, 2), dtype=bool)
+    fixed[lid] = prescribed(case)[model.leader_region[lid]]
     ub = np.zeros((nb, 2))
-    ub[lid] = disp[model.leader_region[lid]]
-    if len(fol):
-        A = (sp.identity(nb, format="csr") - Weff)[fol][:, fol].tocsc()
-        B = Weff[fol][:, lid]
-        rhs = B @ ub[lid] + c[fol]
-        if method == "auto":
-            method = "lu" if len(fol) <= LU_LIMIT else "iterative"
-        solve = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
-        ux = solve(rhs[:, 0])
-        ry = rhs[:, 1]
-        if case.rule.name == "poisson":
-            # At the fixed point the barycentre x equals u_x, so the lateral
-            # coupling is a known source for the y equation.
-            ry = ry + case.rule.K * model.da[fol] * ux
-        uy = solve(ry)
-        ub[fol, 0], ub[fol, 1] = ux, uy
+    ub[fixed] = disp[model.leader_region[:nb]][fixed]
+    if method == "auto":
+        method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "iterative"
+    solvers = {}
+    I_W = sp.identity(nb, format="csr") - Weff
+    for comp in (0, 1):
+        fol = np.flatnonzero(~fixed[:, comp])
+        if not len(fol):
+            continue
+        pre = np.flatnonzero(fixed[:, comp])
+        key = fol.tobytes()
+        if key not in solvers:
+            A = I_W[fol][:, fol].tocsc()
+            solvers[key] = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
+        rhs = Weff[fol][:, pre] @ ub[pre, comp] + c[fol, comp]
+        if comp == 1 and case.rule.name == "poisson":
+            # The lateral coupling reads the rule's x output (Weff u + c)_x,
+            # which equals u_x at every site whose x is not prescribed: a
+            # known source once u_x is solved.
+            bx = Weff @ ub[:, 0] + c[:, 0]
+            rhs = rhs + case.rule.K * model.da[fol] * bx[fol]
+        ub[fol, comp] = solvers[key](rhs)
     u = np.zeros((model.n_sites, 2))
     u[:nb] = ub
     if model.n_frame:
