@@ -7,6 +7,10 @@
 - ν_gauge of both fields (the same least-squares estimator);
 - ν_fit, the ν whose FEM field is closest, the error left there, and the
   error curve around it;
+- that error split in two through the rule's continuum limit
+  (`continuum`): the lattice error (PBD against its own continuum limit,
+  which refinement removes) and the model-form error (the continuum limit
+  against elasticity at ν_fit, which it does not);
 - the energy scale, total PE1 against FEM strain energy (E = 1) at each
   load level of the history, and how constant the ratio stays;
 - the lag of the relaxation: each saved step against the quasi-static FEM
@@ -238,6 +242,9 @@ def compare_case(
         )
 
     broken = int(traj.broken[-1]) if (traj is not None and not exact) else 0
+    from .continuum import error_split
+
+    split = error_split(model_, sites, u_fit, scale, settings.h)
     metrics = {
         "case": case.name,
         "n_sites": int(len(sites)),
@@ -264,6 +271,8 @@ def compare_case(
         "nu_fit": fit.nu,
         "error_rms_at_fit": err_fit.rms,
         "error_max_at_fit": err_fit.max,
+        "error_rms_lattice": split["error_rms_lattice"],
+        "error_rms_model": split["error_rms_model"],
         "error_rms_x_at_fit": err_fit.rms_x,
         "error_rms_y_at_fit": err_fit.rms_y,
         "nu_fit_evaluations": fit.evaluations,
@@ -296,6 +305,8 @@ def compare_case(
         )
     if rigid:
         notes.append("the FEM body moves rigidly (no leader region holds it), so it stores no energy and ν plays no part")
+    if "continuum_note" in split:
+        metrics["continuum_note"] = split["continuum_note"]
     if notes:
         metrics["note"] = "; ".join(notes)
     if lag_result is not None:
@@ -344,6 +355,8 @@ TABLE_ROWS = (
     ("nu_gauge FEM", "nu_gauge_fem"),
     ("nu_fit", "nu_fit"),
     ("error RMS at nu_fit / d", "error_rms_at_fit"),
+    ("lattice error RMS / d (PBD vs its continuum limit)", "error_rms_lattice"),
+    ("model-form error RMS / d (continuum limit vs FEM at nu_fit)", "error_rms_model"),
     ("energy ratio PE1 / W (E = 1)", "energy_ratio_mean"),
     ("energy ratio spread", "energy_ratio_spread"),
     ("fractured", "fractured"),

@@ -189,7 +189,8 @@ def _calibration_section(doc: _Doc, rows, source: str):
 CASE_COLS = (
     ("case", "case"), ("PBD state", "pbd_state"), ("sites", "n_sites"), ("error RMS", "error_rms"),
     ("error max", "error_max"), ("ν_gauge PBD", "nu_gauge_pbd"), ("ν_gauge FEM", "nu_gauge_fem"),
-    ("ν_fit", "nu_fit"), ("error at ν_fit", "error_rms_at_fit"), ("PE1/W", "energy_ratio_mean"),
+    ("ν_fit", "nu_fit"), ("error at ν_fit", "error_rms_at_fit"), ("lattice error", "error_rms_lattice"),
+    ("model-form error", "error_rms_model"), ("PE1/W", "energy_ratio_mean"),
     ("PE1/W spread", "energy_ratio_spread"), ("fractured", "fractured"), ("PBD s", "pbd_seconds"), ("FEM s", "fem_seconds"),
 )
 
@@ -230,7 +231,9 @@ def _cases_section(doc: _Doc, comps):
             f"h = {m['fem_h']:g} ({m['fem_dofs']} DOFs). Error RMS {_f(m['error_rms'])} (x {_f(m['error_rms_x'])}, "
             f"y {_f(m['error_rms_y'])}), max {_f(m['error_max'])} at ν = {m['nu']:g}; ν_fit = {_f(m['nu_fit'])}"
             f"{' (at the end of the search range)' if m.get('nu_fit_at_bound') else ''} "
-            f"leaves {_f(m['error_rms_at_fit'])}; ν_gauge PBD {_f(m['nu_gauge_pbd'])}, FEM {_f(m['nu_gauge_fem'])}; "
+            f"leaves {_f(m['error_rms_at_fit'])}, of which the lattice error (PBD against the rule's own continuum "
+            f"limit) is {_f(m.get('error_rms_lattice'))} and the model-form error (that limit against elasticity at "
+            f"ν_fit) {_f(m.get('error_rms_model'))}; ν_gauge PBD {_f(m['nu_gauge_pbd'])}, FEM {_f(m['nu_gauge_fem'])}; "
             f"PE1 / W = {_f(m['energy_ratio_mean'])} (spread {_f(m['energy_ratio_spread'])} over "
             f"{len(m['energy_ratio'])} load levels, {m['energy_states']} states)."
             + (f" {m['note']}." if m.get("note") else "")

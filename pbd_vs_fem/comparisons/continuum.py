@@ -1,0 +1,289 @@
+"""The continuum limit of a linear rule, solved on the case's shape.
+
+From the stencil moments (`stencil.moments`) a linear rule whose zeroth
+moment is at most a position-dependent coupling and whose first moment
+vanishes (a centrosymmetric neighbourhood) has the continuum equilibrium,
+per displacement component alpha,
+
+    div(D_alpha grad u_alpha) + sum_beta m_alpha_beta(x) u_beta = 0,
+
+with D_alpha the symmetric 2 x 2 second-moment tensor of the block
+(alpha, alpha) (`stencil.Moments.D`, xy entry halved) and m the zeroth
+moment: zero for the barycentre rules; for the Poisson rule m_yx = K da(y),
+da = -(y - y_c)/h, because at the fixed point the coupling reads the
+barycentre's x output, which equals u_x. (The coupling's own second moment
+multiplies the x equation's residual and drops out.)
+
+Free edges: a frame site copies the displacement of its nearest body site,
+so u(frame) - u(nearest) ~ (x_f - x_j) . grad u = 0 with x_f - x_j along
+the edge normal: zero normal derivative per component, not the co-normal
+condition n . D grad u = 0 of the operator. Where D has an off-diagonal
+part in the edge frame (D_nt != 0) the weak form keeps the boundary term:
+
+    int grad v . D grad u - int m u v - int_edges D_nt (t . grad u) v = 0.
+
+Leaders are Dirichlet data on the components their region prescribes.
+P2 on a body-fitted mesh of the shape (scalar per component, coupled
+through m).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import skfem
+
+from . import stencil as st
+
+
+@dataclass(frozen=True)
+class ContinuumOperator:
+    """D (2, 2, 2): the second-moment tensor of each component's equation;
+    m0 (2, 2) and m1 (2, 2, 2): the zeroth moment as m0 + m1 . x (linear in
+    the reference position, exact for the Poisson rule's da)."""
+
+    D: np.ndarray
+    m0: np.ndarray
+    m1: np.ndarray
+
+
+def continuum_operator(model) -> ContinuumOperator:
+    """The continuum operator of `model`'s rule, read at its interior sites.
+
+    Raises ValueError where the rule has no second-order continuum limit
+    of this form (a first-order term: an asymmetric neighbourhood; a
+    cross-component second-order term that is not the Poisson coupling's).
+    """
+    m = st.moments(model)
+    inner = st.interior_sites(model)
+    if not len(inner):
+        raise ValueError(f"case {model.case.name!r} has no interior site to read its rule's stencil; accepted: a larger body")
+    a = float(model.case.lattice.a)
+    nD = float(np.sqrt((m.D[inner] ** 2).sum(axis=(1, 2, 3))).max())
+    if np.abs(m.M1[inner]).max() > 1e-9 * nD / a:
+        raise ValueError(
+            f"case {model.case.name!r}: the rule's stencil has a first-order term (neighbourhood k = {model.case.k} "
+            "is not centrosymmetric), so its continuum limit is not a second-order problem; accepted: a symmetric "
+            "neighbourhood"
+        )
+    ref = np.asarray(model.reference, dtype=float)[inner]
+    j = inner[np.argmin(np.hypot(*(ref - ref.mean(axis=0)).T))]
+    Dc = m.D[j]
+    for al in (0, 1):
+        if np.abs(m.D[inner, al, al] - Dc[al, al]).max() > 1e-9 * nD:
+            raise ValueError(f"case {model.case.name!r}: the rule's second-order part changes across the body")
+    D = np.empty((2, 2, 2))
+    for al in (0, 1):
+        cxx, cyy, cxy = Dc[al, al]
+        D[al] = [[cxx, cxy / 2], [cxy / 2, cyy]]
+    # zeroth moment, fitted linear in position (exact for the rules here)
+    X = np.column_stack([np.ones(len(inner)), ref])
+    coef, *_ = np.linalg.lstsq(X, m.M0[inner].reshape(len(inner), 4), rcond=None)
+    if np.abs(X @ coef - m.M0[inner].reshape(len(inner), 4)).max() > 1e-9:
+        raise ValueError(f"case {model.case.name!r}: the rule's zeroth-order term is not linear in position")
+    m0 = coef[0].reshape(2, 2)
+    m1 = coef[1:].T.reshape(2, 2, 2)
+    return ContinuumOperator(D, m0, m1)
+
+
+@dataclass(frozen=True, eq=False)
+class ContinuumSolution:
+    """P2 field of the continuum limit: `u` (2, n_dofs) per component on
+    `basis`; `at(points)` evaluates it."""
+
+    basis: skfem.CellBasis
+    u: np.ndarray
+    locator: object
+    deviation: float
+
+    def at(self, points) -> np.ndarray:
+        from ..fem.interpolate import scalar_matrix
+
+        p = np.ascontiguousarray(points, dtype=float)
+        size = float(np.ptp(self.basis.mesh.p, axis=1).max())
+        S = scalar_matrix(self.basis, self.locator, p, "raise", self.deviation + 1e-9 * size)
+        return np.column_stack([S @ self.u[0], S @ self.u[1]])
+
+
+def _dirichlet(case, doflocs, disp):
+    """(2, n) mask and values of the prescribed scalar DOFs per component."""
+    n = doflocs.shape[1]
+    owner = np.full(n, -1)
+    for k, r in enumerate(case.leaders):
+        owner[(owner < 0) & r.region.contains(doflocs.T)] = k
+    fixed = np.zeros((2, n), dtype=bool)
+    vals = np.zeros((2, n))
+    for k, r in enumerate(case.leaders):
+        for c, on in enumerate(r.components):
+            if on:
+                fixed[c, owner == k] = True
+                vals[c, owner == k] = disp[k, c]
+    return fixed, vals
+
+
+def solve(case, op: ContinuumOperator, leader_displacements=None, h: float | None = None,
+          mesh=None, source=None, dirichlet=None, conormal: bool = False) -> ContinuumSolution:
+    """Solve the continuum limit `op` on `case`'s shape (P2, mesh size h,
+    default the case's FEM h) with the leaders as Dirichlet data.
+
+    For manufactured solutions: `mesh` replaces the shape's mesh, `source`
+    f(x) -> (2, ...) is added to the equations (div(D grad u) + m u + f = 0),
+    and `dirichlet` = (where, value) replaces the leaders: where(x) (2, n)
+    -> mask (n,), value(x) -> (2, n). `conormal` drops the tangential edge
+    term (the natural condition n . D grad u = 0 instead of the frame's).
+    """
+    from ..fem.interpolate import PointLocator
+    from ..fem.mesh import mesh_shape
+
+    deviation = 0.0
+    if mesh is None:
+        h = case.fem.h if h is None else h
+        sm = mesh_shape(case.shape, h, {r.name: r.region for r in case.leaders})
+        mesh, deviation = sm.mesh, sm.deviation
+    basis = skfem.Basis(mesh, skfem.ElementTriP2())
+    fb = skfem.FacetBasis(mesh, skfem.ElementTriP2())
+    n = basis.N
+    blocks = [[None, None], [None, None]]
+    for al in (0, 1):
+        Dm = op.D[al]
+
+        @skfem.BilinearForm
+        def stiff(u, v, w, Dm=Dm):
+            g, q = u.grad, v.grad
+            return (Dm[0, 0] * g[0] * q[0] + Dm[0, 1] * (g[1] * q[0] + g[0] * q[1]) + Dm[1, 1] * g[1] * q[1])
+
+        @skfem.BilinearForm
+        def edge(u, v, w, Dm=Dm):
+            nx, ny = w.n[0], w.n[1]
+            tx, ty = -ny, nx
+            dnt = nx * (Dm[0, 0] * tx + Dm[0, 1] * ty) + ny * (Dm[1, 0] * tx + Dm[1, 1] * ty)
+            return dnt * (tx * u.grad[0] + ty * u.grad[1]) * v
+
+        A = skfem.asm(stiff, basis)
+        if not conormal and abs(Dm[0, 1]) > 1e-14 * np.abs(Dm).max():
+            A = A - skfem.asm(edge, fb)
+        blocks[al][al] = A
+    for al in (0, 1):
+        for be in (0, 1):
+            c0, c1 = op.m0[al, be], op.m1[al, be]
+            if abs(c0) + np.abs(c1).sum() == 0:
+                continue
+
+            @skfem.BilinearForm
+            def mass(u, v, w, c0=c0, c1=c1):
+                return (c0 + c1[0] * w.x[0] + c1[1] * w.x[1]) * u * v
+
+            M = skfem.asm(mass, basis)
+            blocks[al][be] = (-M) if blocks[al][be] is None else blocks[al][be] - M
+    for al in (0, 1):
+        for be in (0, 1):
+            if blocks[al][be] is None:
+                blocks[al][be] = sp.csr_matrix((n, n))
+    K = sp.bmat(blocks, format="csr")
+    if dirichlet is None:
+        disp = case.leader_displacements(case.steps) if leader_displacements is None else np.asarray(leader_displacements, float)
+        fixed, vals = _dirichlet(case, basis.doflocs, disp)
+    else:
+        where, value = dirichlet
+        m = np.asarray(where(basis.doflocs), dtype=bool)
+        fixed, vals = np.stack([m, m]), np.asarray(value(basis.doflocs), dtype=float)
+    fx = fixed.ravel()
+    if not fx.any():
+        raise ValueError(f"case {getattr(case, 'name', '?')!r}: no leader region holds a continuum DOF")
+    u = np.where(fx, vals.ravel(), 0.0)
+    free = np.flatnonzero(~fx)
+    fix = np.flatnonzero(fx)
+    rhs = -(K[free][:, fix] @ u[fix])
+    if source is not None:
+        f = np.concatenate([skfem.asm(skfem.LinearForm(lambda v, w, c=c: source(w.x)[c] * v), basis) for c in (0, 1)])
+        rhs = rhs + f[free]
+    u[free] = spla.spsolve(K[free][:, free].tocsc(), rhs)
+    return ContinuumSolution(basis, u.reshape(2, n), PointLocator(mesh), deviation)
+
+
+def continuum_limit(model, leader_displacements=None, h: float | None = None,
+                    clamp: str = "box") -> ContinuumSolution:
+    """The continuum limit of `model`'s rule on its case's shape, the
+    leaders' Dirichlet data ending where `clamp` says (`clamp_case`)."""
+    return solve(clamp_case(model, clamp), continuum_operator(model), leader_displacements, h)
+
+
+def lattice_error(model, positions, h: float | None = None, clamp: str = "box") -> float:
+    """RMS over the followers of |u_PBD - u_continuum| over the largest
+    leader displacement: how far the lattice is from its own continuum."""
+    from ..pbd.model import FOLLOWER
+
+    sol = continuum_limit(model, h=h, clamp=clamp)
+    kind = np.asarray(model.kind)
+    ref = np.asarray(model.reference, dtype=float)
+    fol = kind == FOLLOWER
+    u = np.asarray(positions, dtype=float)[fol] - ref[fol]
+    uc = sol.at(ref[fol])
+    scale = model.case.max_leader_displacement()
+    return float(math.sqrt(np.mean(np.sum((u - uc) ** 2, axis=1))) / scale)
+
+
+#: Clamp-line conventions: where a leader region's Dirichlet data ends.
+CLAMPS = ("box", "sites", "half")
+
+
+def clamp_case(model, clamp: str = "half"):
+    """`model.case` with each leader box's finite sides moved to where its
+    leader sites end: "sites" on the outermost leader sites, "half" half a
+    lattice spacing beyond them (the line midway to the first followers);
+    "box" keeps the boxes as written."""
+    import dataclasses
+
+    from ..geometry import Box
+
+    if clamp not in CLAMPS:
+        raise ValueError(f"unknown clamp convention {clamp!r}; accepted: {', '.join(CLAMPS)}")
+    case = model.case
+    if clamp == "box":
+        return case
+    off = 0.5 * float(case.lattice.a) if clamp == "half" else 0.0
+    ref = np.asarray(model.reference, dtype=float)[: model.n_body]
+    reg = np.asarray(model.leader_region)[: model.n_body]
+    out = []
+    for k, r in enumerate(case.leaders):
+        p = ref[reg == k]
+        b = r.region
+        side = dict(xmin=b.xmin, xmax=b.xmax, ymin=b.ymin, ymax=b.ymax)
+        if len(p):
+            if math.isfinite(b.xmax):
+                side["xmax"] = float(p[:, 0].max()) + off
+            if math.isfinite(b.xmin):
+                side["xmin"] = float(p[:, 0].min()) - off
+            if math.isfinite(b.ymax):
+                side["ymax"] = float(p[:, 1].max()) + off
+            if math.isfinite(b.ymin):
+                side["ymin"] = float(p[:, 1].min()) - off
+        out.append(dataclasses.replace(r, region=Box(**side)))
+    return dataclasses.replace(case, leaders=tuple(out))
+
+
+def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "box") -> dict:
+    """The comparison's error split in two, over the follower sites:
+    ``error_rms_lattice`` (PBD equilibrium against the rule's continuum
+    limit) and ``error_rms_model`` (that limit against elasticity at
+    ν_fit); NaN with ``continuum_note`` saying why where the rule has no
+    continuum limit of `continuum_operator`'s form."""
+    case = model.case
+    nan = float("nan")
+    if case.rule.name not in ("barycentre", "poisson") or case.fracture is not None:
+        return {"error_rms_lattice": nan, "error_rms_model": nan,
+                "continuum_note": "no linear continuum limit (distance-weighted rule or fracture)"}
+    try:
+        sol = continuum_limit(model, h=h, clamp=clamp)
+    except ValueError as e:
+        return {"error_rms_lattice": nan, "error_rms_model": nan, "continuum_note": " ".join(str(e).split())}
+    uc = sol.at(sites.points)
+
+    def rms(a, b):
+        return float(math.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) / scale)
+
+    return {"error_rms_lattice": rms(sites.u, uc), "error_rms_model": rms(uc, u_fem_fit)}

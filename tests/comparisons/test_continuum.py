@@ -1,0 +1,129 @@
+"""The continuum limit of the linear rules: manufactured solutions, and the
+lattice's convergence to it."""
+
+import math
+
+import numpy as np
+import pytest
+import skfem
+
+from pbd_vs_fem.comparisons import continuum as ct
+
+# an anisotropic operator with an off-diagonal part, and a coupling m_yx linear in y
+OP = ct.ContinuumOperator(
+    D=np.array([[[1.0, 0.3], [0.3, 0.6]], [[0.8, -0.2], [-0.2, 1.2]]]),
+    m0=np.array([[0.0, 0.0], [0.5, 0.0]]),
+    m1=np.array([[[0.0, 0.0], [0.0, 0.0]], [[0.0, -0.7], [0.0, 0.0]]]),
+)
+
+
+def _exact(x):
+    # zero normal derivative on every edge of the unit square, per component
+    return np.stack([np.cos(math.pi * x[0]) * np.cos(math.pi * x[1]),
+                     np.cos(2 * math.pi * x[0]) * np.cos(math.pi * x[1])])
+
+
+def _source(x):
+    # f = -(div(D grad u) + m u)
+    p = math.pi
+    ux = _exact(x)
+    c1, s1 = np.cos(p * x[0]), np.sin(p * x[0])
+    cy, sy = np.cos(p * x[1]), np.sin(p * x[1])
+    c2, s2 = np.cos(2 * p * x[0]), np.sin(2 * p * x[0])
+    D0, D1 = OP.D
+    # u_x = c1 cy: uxx = -p^2 c1 cy, uyy = -p^2 c1 cy, uxy = p^2 s1 sy
+    Lx = D0[0, 0] * (-p * p * c1 * cy) + D0[1, 1] * (-p * p * c1 * cy) + 2 * D0[0, 1] * (p * p * s1 * sy)
+    # u_y = c2 cy: uxx = -4p^2 c2 cy, uyy = -p^2 c2 cy, uxy = 2p^2 s2 sy
+    Ly = D1[0, 0] * (-4 * p * p * c2 * cy) + D1[1, 1] * (-p * p * c2 * cy) + 2 * D1[0, 1] * (2 * p * p * s2 * sy)
+    myx = OP.m0[1, 0] + OP.m1[1, 0, 0] * x[0] + OP.m1[1, 0, 1] * x[1]
+    return np.stack([-Lx, -(Ly + myx * ux[0])])
+
+
+def _solve(n, conormal=False):
+    mesh = skfem.MeshTri.init_tensor(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1))
+    sol = ct.solve(None, OP, mesh=mesh, source=_source, dirichlet=(lambda x: x[0] < 1e-12, _exact),
+                   conormal=conormal)
+    basis = sol.basis
+
+    # L2 error against the exact field at quadrature points
+    def l2(w):
+        ex = _exact(w.x)
+        return (w["ux"] - ex[0]) ** 2 + (w["uy"] - ex[1]) ** 2
+    return math.sqrt(skfem.Functional(l2).assemble(basis, ux=basis.interpolate(sol.u[0]), uy=basis.interpolate(sol.u[1])))
+
+
+def test_manufactured_solution_converges_at_third_order_with_the_tangential_edge_term():
+    errs = [_solve(n) for n in (4, 8, 16)]
+    orders = np.log2(np.array(errs[:-1]) / errs[1:])
+    assert errs[-1] < 1e-3
+    assert orders[-1] == pytest.approx(3.0, abs=0.3), (errs, orders)
+
+
+def test_the_conormal_condition_is_another_problem():
+    # n . D grad u = 0 is not the frame's d_n u = 0: where D_nt != 0 a solve
+    # without the tangential edge term does not converge to the field
+    assert _solve(8, conormal=True) > 30 * _solve(8)
+
+
+# ------------------------------------------------ lattice against its limit ---
+import dataclasses
+
+from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
+from pbd_vs_fem.geometry import Box, Rectangle
+from pbd_vs_fem.pbd import build_model, equilibrium
+
+
+def clamped_rectangle(a, rule=Rule()):
+    return Case(name="clamped", description="clamped rectangle", shape=Rectangle(20.0, 10.0), steps=1,
+                lattice=Lattice("square", a=a), rule=rule,
+                leaders=(LeaderRegion("l", Box(xmax=0.0)),
+                         LeaderRegion("r", Box(xmin=20.0), Program(velocity=(0.2, 0.1), ramp_steps=1))))
+
+
+def test_barycentre_on_the_clamped_rectangle_is_its_continuum_limit_exactly():
+    # clamped ends with constant displacements: the limit is linear in x per
+    # component, and the lattice reproduces linear fields exactly
+    m = build_model(clamped_rectangle(1.0))
+    assert ct.lattice_error(m, equilibrium(m), h=2.0) < 1e-12
+
+
+def test_poisson_lattice_error_shrinks_at_first_order():
+    # K = kappa a^2 keeps the continuum limit fixed as a -> 0 (D ~ a^2 / 4);
+    # the frame puts the free edges' zero-derivative line half a spacing
+    # beyond the edge rows: an O(a) perturbation of the domain
+    errs = []
+    for a in (1.0, 0.5, 0.25):
+        m = build_model(clamped_rectangle(a, Rule("poisson", K=0.02 * a * a)))
+        errs.append(ct.lattice_error(m, equilibrium(m), h=1.0))
+    orders = np.log2(np.array(errs[:-1]) / errs[1:])
+    assert np.all(orders > 0.9) and np.all(orders < 1.3), (errs, orders)
+
+
+def test_poisson_operator_is_read_from_the_stencil():
+    m = build_model(clamped_rectangle(0.5, Rule("poisson", K=0.01)))
+    op = ct.continuum_operator(m)
+    assert np.allclose(op.D[0], 0.25 * 0.25 * np.eye(2)) and np.allclose(op.D[1], op.D[0])
+    # m_yx = K da = -K (y - y_c) / h with y_c = 5, h = 5
+    assert op.m0[1, 0] == pytest.approx(0.01) and op.m1[1, 0] == pytest.approx([0.0, -0.01 / 5])
+    assert np.abs(op.m0[[0, 0, 1], [0, 1, 1]]).max() < 1e-14
+
+
+def test_asymmetric_neighbourhood_has_no_continuum_limit_of_this_form():
+    from pbd_vs_fem.case import Neighbours
+
+    m = build_model(dataclasses.replace(clamped_rectangle(1.0), neighbours=Neighbours(k=3)))
+    with pytest.raises(ValueError, match="first-order term"):
+        ct.continuum_operator(m)
+
+
+def test_compare_splits_its_error_through_the_continuum_limit():
+    from pbd_vs_fem.comparisons.compare import compare_case, table_text
+
+    case = dataclasses.replace(clamped_rectangle(1.0), fem=dataclasses.replace(clamped_rectangle(1.0).fem, h=2.0))
+    m = compare_case(case, lag=False).metrics
+    # the lattice is its continuum limit here, so the whole error is model form
+    assert m["error_rms_lattice"] < 1e-12
+    assert m["error_rms_model"] == pytest.approx(m["error_rms_at_fit"], rel=1e-9, abs=1e-12)
+    assert "lattice error" in table_text(m) and "model-form error" in table_text(m)
+    dw = compare_case(dataclasses.replace(case, rule=Rule("distance_weighted"), steps=200), lag=False).metrics
+    assert dw["error_rms_lattice"] is None and "no linear continuum limit" in dw["continuum_note"]
