@@ -77,13 +77,27 @@ LATTICE_PARAMS = {
     "honeycomb": Lattice("honeycomb"),
 }
 
+#: The rule's bulk constants (stencil.bulk_tensor), the same for every load of a configuration.
+BULK_COLUMNS = ("C11", "C22", "C12", "C66", "C16", "C26", "nu_bulk", "elastic_distance", "anisotropy_bulk",
+                "bulk_flags")
+#: PE1's stiffness under affine strain (stencil.pseudo_energy_stiffness): not the rule's operator.
+PSEUDO_COLUMNS = ("pseudo_energy_C11", "pseudo_energy_C22", "pseudo_energy_C12", "pseudo_energy_C66")
+#: Roller-grip tension (PBD equilibrium, ν_gauge): along x (0°) and y (90°) at spacing a; at a/2 and
+#: the first-order extrapolation a -> 0; on the specimen twice as large; at a/2 with K/4 (K ∝ a²).
+ROLLER_COLUMNS = ("nu_roller", "nu_roller_90", "nu_roller_half", "nu_roller_extrapolated", "nu_roller_2L",
+                  "nu_roller_half_K_a2")
 COLUMNS = (
-    "lattice", "neighbourhood", "k", "second_shell", "rule", "K", "load",
-    "n_sites", "pbd_state", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "error_rms_at_fit",
+    "lattice", "neighbourhood", "k", "second_shell", "rule", "K", "load", "a", "specimen",
+    "n_sites", "pbd_state", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "nu_fit_sigma", "fit_status",
+    "error_rms_at_fit", "error_rms_lattice", "error_rms_model",
     "error_rms_nu0", "error_rms_nu03", "energy_scale", "anisotropy_nu", "anisotropy_energy",
-    "status", "seconds",
-)
-KEY = ("lattice", "neighbourhood", "rule", "K")
+) + BULK_COLUMNS + PSEUDO_COLUMNS + ROLLER_COLUMNS + ("status", "seconds")
+KEY = ("lattice", "neighbourhood", "rule", "K", "a", "specimen")
+#: fit_status "no isotropic continuum fits" where the error left at ν_fit exceeds this fraction of the
+#: imposed displacement.
+FIT_FRACTION = 0.05
+#: Half-width of the ν stencil of the curvature behind nu_fit_sigma.
+SIGMA_STEP = 0.01
 
 
 @dataclass(frozen=True)
@@ -103,9 +117,10 @@ class Config:
         if self.rule not in ("barycentre", "distance_weighted", "poisson"):
             raise ValueError(f"unknown rule {self.rule!r}; accepted: barycentre, distance_weighted, poisson")
 
-    @property
-    def key(self) -> tuple:
-        return (self.lattice, self.neighbourhood, self.rule, f"{float(self.K):g}")
+    def key(self, specimen: "Specimen") -> tuple:
+        """Everything that defines this configuration's rows."""
+        return (self.lattice, self.neighbourhood, self.rule, f"{float(self.K):g}",
+                f"{LATTICE_PARAMS[self.lattice].a:g}", specimen.label)
 
     @property
     def neighbours(self) -> Neighbours:
@@ -126,6 +141,11 @@ class Specimen:
     nu: float = 0.3
     order: int = FEM_ORDER
     h: float = FEM_H
+
+    @property
+    def label(self) -> str:
+        """The specimen as one string (a resume key)."""
+        return f"{self.width:g}x{self.height:g} nu{self.nu:g} P{self.order} h{self.h:g}"
 
     @property
     def gauge(self) -> Box:
@@ -206,7 +226,15 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
     u_fit = field.at(d, nu_best)
     gauge_ok = load != "shear"
     energy = float(total_pe1(P.pe1(model, x), kind)) / float(field.solution(d, nu_best).strain_energy)
+    from .continuum import error_split
+
+    split = error_split(model, sites, u_fit, scale, specimen.h)
+    sigma = nu_sigma(err, fit, len(sites))
     return {
+        "nu_fit_sigma": sigma,
+        "fit_status": fit_status(fit, displacement_error(sites.u, u_fit, scale).rms),
+        "error_rms_lattice": split["error_rms_lattice"],
+        "error_rms_model": split["error_rms_model"],
         "n_sites": int(len(sites)),
         "pbd_state": state,
         "nu_gauge_pbd": nu_gauge(sites.points, sites.u, case.gauge, axis) if gauge_ok else float("nan"),
@@ -219,6 +247,110 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
     }
 
 
+def nu_sigma(err, fit, n_sites: int) -> float:
+    """An uncertainty of ν_fit from the curvature of the error at it.
+
+    With e(ν) the RMS error over M sites, the sum of squares is S = M e²; a
+    least-squares fit whose residual at the optimum were independent noise
+    would have standard error sigma² = (S / (M - 1)) / (S''/2), i.e.
+    sigma = e * sqrt(2 / (M - 1) / (M (e²)'')) with (e²)'' from a central
+    difference of ±SIGMA_STEP. The residual here is a smooth field, not
+    noise, so this is a lower bound; it is infinite on a flat curve, NaN
+    at the search bound (no interior minimum to take the curvature of).
+    """
+    from .fit import NU_BOUNDS
+
+    if not fit.identifiable:
+        return math.inf
+    nu = fit.nu
+    if nu - SIGMA_STEP <= NU_BOUNDS[0] or nu + SIGMA_STEP >= NU_BOUNDS[1]:
+        return math.nan
+    e0, em, ep = (float(err(v)) ** 2 for v in (nu, nu - SIGMA_STEP, nu + SIGMA_STEP))
+    curv = (ep - 2 * e0 + em) / SIGMA_STEP**2
+    if not curv > 0 or n_sites < 2:
+        return math.inf
+    return float(math.sqrt(e0 * 2.0 / ((n_sites - 1) * curv)))
+
+
+def fit_status(fit, error_at_fit: float) -> str:
+    """"ok", "flat" (no ν is better than another), "at bound" (the best ν
+    is at the end of the search range), or "no isotropic continuum fits"
+    (the error left exceeds `FIT_FRACTION` of the imposed displacement)."""
+    from .fit import NU_BOUNDS
+
+    if not fit.identifiable:
+        return "flat"
+    if min(abs(fit.nu - b) for b in NU_BOUNDS) < 1e-3:
+        return "at bound"
+    if error_at_fit > FIT_FRACTION:
+        return "no isotropic continuum fits"
+    return "ok"
+
+
+def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[float] = None,
+                K: Optional[float] = None, scale: float = 1.0) -> Case:
+    """Tension between roller grips along x (axis 0) or y (1): the bands
+    prescribe only the pulled component, one corner row of the held band
+    is clamped (it fixes the free translation)."""
+    W, H = specimen.width * scale, specimen.height * scale
+    lat = LATTICE_PARAMS[config.lattice]
+    if a is not None:
+        lat = Lattice(lat.kind, a=a, b=None if lat.b is None else lat.b * a / lat.a, angle=lat.angle)
+    pin = 0.45 * lat.a
+    if axis == 0:
+        held, moved, corner, d, c = Box(xmax=BAND), Box(xmin=W - BAND), Box(xmax=BAND, ymax=pin), (STRAIN * W, 0.0), "x"
+    else:
+        held, moved, corner, d, c = Box(ymax=BAND), Box(ymin=H - BAND), Box(ymax=BAND, xmax=pin), (0.0, STRAIN * H), "y"
+    return Case(
+        name=f"calibration_roller_{config.lattice}_{config.neighbourhood}_{config.rule}_{axis}",
+        description=f"Roller-grip tension on {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
+        neighbours=config.neighbours, rule=Rule(config.rule, K=config.K if K is None else K),
+        leaders=(LeaderRegion("corner", corner), LeaderRegion("held", held, constrain=c),
+                 LeaderRegion("moved", moved, Program(velocity=d, ramp_steps=1), constrain=c)),
+        steps=1, gauge=Box(0.25 * W, 0.75 * W, 0.25 * H, 0.75 * H),
+    )
+
+
+def roller_nu(config: Config, specimen: Specimen, **kw) -> float:
+    """ν_gauge of the PBD equilibrium under roller-grip tension (NaN for a
+    rule without exact equilibrium)."""
+    case = roller_case(config, specimen, **kw)
+    if not engines.has_exact_equilibrium(case):
+        return math.nan
+    P = engines.pbd()
+    model = P.build_model(case)
+    sites = follower_field(np.asarray(model.reference), np.asarray(P.equilibrium(model)), np.asarray(model.kind))
+    return nu_gauge(sites.points, sites.u, case.gauge, kw.get("axis", 0))
+
+
+def config_columns(config: Config, specimen: Specimen) -> dict:
+    """The columns of a configuration that no load changes: the bulk tensor,
+    the pseudo-energy stiffness and the roller-grip ν."""
+    from . import stencil as st
+
+    out = {}
+    lat = LATTICE_PARAMS[config.lattice]
+    probe = engines.pbd().build_model(st.probe_case(lat, config.neighbours, Rule(config.rule, K=config.K),
+                                                    side=max(specimen.width, 12.0)))
+    if config.rule in ("barycentre", "poisson"):
+        b = st.bulk_tensor(probe)
+        out.update({k: b.C[k] for k in st.VOIGT})
+        out.update(nu_bulk=b.nu_bulk, elastic_distance=b.elastic_distance, anisotropy_bulk=b.anisotropy,
+                   bulk_flags=b.flags or "elastic")
+    else:
+        out["bulk_flags"] = "nonlinear rule: no stencil"
+    pe = st.pseudo_energy_stiffness(probe)
+    out.update({f"pseudo_energy_{k}": pe[k] for k in ("C11", "C22", "C12", "C66")})
+    a = lat.a
+    n0 = roller_nu(config, specimen, axis=0)
+    n_half = roller_nu(config, specimen, axis=0, a=a / 2)
+    out.update(nu_roller=n0, nu_roller_90=roller_nu(config, specimen, axis=1), nu_roller_half=n_half,
+               nu_roller_extrapolated=2 * n_half - n0, nu_roller_2L=roller_nu(config, specimen, axis=0, scale=2.0))
+    if config.rule == "poisson":
+        out["nu_roller_half_K_a2"] = roller_nu(config, specimen, axis=0, a=a / 2, K=config.K / 4)
+    return out
+
+
 def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
     """The rows (one per load) of one configuration; failures become rows
     with a status, not exceptions, so that one bad configuration (e.g. a
@@ -229,7 +361,8 @@ def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
         row = {"lattice": config.lattice, "neighbourhood": config.neighbourhood,
                "k": int(config.neighbours.k or COORDINATION[config.lattice]),
                "second_shell": bool(config.neighbours.second_shell), "rule": config.rule,
-               "K": float(config.K), "load": load}
+               "K": float(config.K), "load": load, "a": float(LATTICE_PARAMS[config.lattice].a),
+               "specimen": specimen.label}
         try:
             row.update(_one_load(config, load, specimen))
             row["status"] = "ok"
@@ -242,9 +375,14 @@ def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
     a_nu = tx.get("nu_fit", math.nan) - ty.get("nu_fit", math.nan)
     ex, ey = tx.get("energy_scale", math.nan), ty.get("energy_scale", math.nan)
     a_en = ex / ey - 1.0 if ey else math.nan
+    try:
+        common = config_columns(config, specimen)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as e:
+        common = {"bulk_flags": "failed: " + " ".join(str(e).split())[:160]}
     for r in rows:
         r["anisotropy_nu"] = a_nu
         r["anisotropy_energy"] = a_en
+        r.update(common)
     return rows
 
 
@@ -268,8 +406,8 @@ def rows_to_csv(rows: Iterable[dict]) -> str:
     return buf.getvalue()
 
 
-_NUMERIC = {"k", "K", "n_sites", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "error_rms_at_fit",
-            "error_rms_nu0", "error_rms_nu03", "energy_scale", "anisotropy_nu", "anisotropy_energy", "seconds"}
+_TEXT = {"lattice", "neighbourhood", "rule", "load", "specimen", "pbd_state", "fit_status", "bulk_flags", "status"}
+_NUMERIC = set(COLUMNS) - _TEXT - {"second_shell"}
 
 
 def read_rows(path) -> list[dict]:
@@ -281,6 +419,10 @@ def read_rows(path) -> list[dict]:
         reader = csv.DictReader(f)
         if reader.fieldnames is None or "lattice" not in reader.fieldnames:
             raise ValueError(f"{path} is not a calibration table (no 'lattice' column)")
+        missing = [c for c in KEY if c not in reader.fieldnames]
+        if missing:
+            raise ValueError(f"{path} is a calibration table of an older layout (no {', '.join(missing)} column); "
+                             "accepted: a table written by this version, or an empty directory")
         rows = []
         for r in reader:
             out = {}
@@ -298,11 +440,12 @@ def read_rows(path) -> list[dict]:
 
 
 def row_key(r: dict) -> tuple:
-    return (r["lattice"], r["neighbourhood"], r["rule"], f"{float(r['K']):g}")
+    """Everything that defines a row's configuration (`Config.key`)."""
+    return (r["lattice"], r["neighbourhood"], r["rule"], f"{float(r['K']):g}", f"{float(r['a']):g}", r["specimen"])
 
 
-def _order(rows: list[dict], configs) -> list[dict]:
-    rank = {c.key: i for i, c in enumerate(configs)}
+def _order(rows: list[dict], configs, specimen) -> list[dict]:
+    rank = {c.key(specimen): i for i, c in enumerate(configs)}
     return sorted(rows, key=lambda r: (rank.get(row_key(r), len(rank)), LOADS.index(r["load"]) if r["load"] in LOADS else 9))
 
 
@@ -422,12 +565,16 @@ def calibrate(out, *, quick: bool = False, base_case: Optional[Case] = None, job
     configs = tuple(sweep(quick) if configs is None else configs)
     csv_path, md_path = out / "calibration.csv", out / "calibration.md"
     rows = [r for r in read_rows(csv_path)]
+    other = sorted({r["specimen"] for r in rows} - {specimen.label})
+    if other:
+        raise ValueError(f"{csv_path} holds rows of another specimen ({', '.join(other)}); accepted: an empty "
+                         f"directory or one calibrated on {specimen.label}")
     done = {}
     for r in rows:
         done.setdefault(row_key(r), set()).add(r["load"])
     complete = {k for k, v in done.items() if set(LOADS) <= v}
     rows = [r for r in rows if row_key(r) in complete]  # drop partial configurations
-    todo = [c for c in configs if c.key not in complete]
+    todo = [c for c in configs if c.key(specimen) not in complete]
     jobs = jobs or os.cpu_count() or 1
     t0 = time.perf_counter()
     bar = None
@@ -438,14 +585,14 @@ def calibrate(out, *, quick: bool = False, base_case: Optional[Case] = None, job
     try:
         for _, new in _executor_results([(c, specimen) for c in todo], jobs, scheduler):
             rows += new
-            rows = _order(rows, configs)
+            rows = _order(rows, configs, specimen)
             write_text(csv_path, rows_to_csv(rows))
             if bar is not None:
                 bar.update(1)
     finally:
         if bar is not None:
             bar.close()
-    rows = _order(rows, configs)
+    rows = _order(rows, configs, specimen)
     write_text(csv_path, rows_to_csv(rows))
     seconds = time.perf_counter() - t0
     write_text(md_path, calibration_markdown(rows, specimen))

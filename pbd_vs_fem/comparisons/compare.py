@@ -40,6 +40,9 @@ from .fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
 from .history import LagCurve, lag_curve
 from .metrics import displacement_error, nu_gauge
 
+#: Where the FEM clamp line of a leader region lies by default (see
+#: `continuum.clamp_case` and docs/model.md).
+CLAMP = "box"
 #: Target number of saved steps along the run for the lag curve.
 LAG_POINTS = 50
 #: FEM strain energies (E = 1) below this times d^2 count as none (a rigid
@@ -127,6 +130,7 @@ def compare_case(
     lag: bool = True,
     lag_every: Optional[int] = None,
     fit_scan=None,
+    clamp: Optional[str] = None,
 ) -> Comparison:
     """Compare the PBD model of `case` with FEM; see the module docstring.
 
@@ -140,6 +144,10 @@ def compare_case(
         loading).
     fit_scan : the coarse ν scan of the fit (default `fit.NU_SCAN`; for the
         neo-Hookean model three points about the linear ν_fit).
+    clamp : where the FEM's (and the continuum limit's) Dirichlet data of a
+        leader region ends: "box" (the region as written), "sites" (the
+        outermost leader sites) or "half" (half a spacing beyond them);
+        default `CLAMP` (docs/model.md, "Where the FEM clamp line lies").
     """
     settings = engines.resolve_fem(case, model, nu, order, h, plane)
     P = engines.pbd()
@@ -171,7 +179,11 @@ def compare_case(
         state_name = f"final step {int(traj.steps[-1])} of the relaxation"
     sites = follower_field(reference, positions, kind)
 
-    field = engines.FEMField(case, settings, sites.points)
+    from .continuum import clamp_case, error_split
+
+    clamp = CLAMP if clamp is None else clamp
+    fem_case = clamp_case(model_, clamp)
+    field = engines.FEMField(fem_case, settings, sites.points)
     u_fem = field.at(d_final)
     fem_sol = field.solution(d_final)
     fem_seconds = field.seconds
@@ -185,7 +197,7 @@ def compare_case(
     if settings.model == "linear":
         fit = fit_nu(field.error_function(sites.u, d_final, scale), scan=fit_scan or NU_SCAN, xatol=LINEAR_XATOL)
     else:
-        fit = _fit_nonlinear(case, settings, sites, field, d_final, scale, fit_scan)
+        fit = _fit_nonlinear(fem_case, settings, sites, field, d_final, scale, fit_scan)
     fit_seconds = time.perf_counter() - t0
     nu_best = fit.nu if fit.identifiable else settings.nu  # a flat curve: every ν is as good
     # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
@@ -242,9 +254,7 @@ def compare_case(
         )
 
     broken = int(traj.broken[-1]) if (traj is not None and not exact) else 0
-    from .continuum import error_split
-
-    split = error_split(model_, sites, u_fit, scale, settings.h)
+    split = error_split(model_, sites, u_fit, scale, settings.h, clamp)
     metrics = {
         "case": case.name,
         "n_sites": int(len(sites)),
@@ -254,6 +264,7 @@ def compare_case(
         "fem_order": settings.order,
         "fem_h": settings.h,
         "fem_plane": settings.plane,
+        "fem_clamp": clamp,
         "nu": settings.nu,
         "pbd_state": state_name,
         "pbd_step": int(case.steps),

@@ -287,3 +287,26 @@ def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "b
         return float(math.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) / scale)
 
     return {"error_rms_lattice": rms(sites.u, uc), "error_rms_model": rms(uc, u_fem_fit)}
+
+
+def clamp_study(cases, clamps=CLAMPS, spacings=(1.0,), progress=None) -> list[dict]:
+    """Where the FEM clamp line should lie: for each case, lattice spacing
+    and convention, the comparison's ν_fit, the error left at it, and its
+    split into lattice and model-form error (linear FEM, the case's mesh)."""
+    import dataclasses
+
+    from .compare import compare_case
+
+    rows = []
+    for case in cases:
+        for a in spacings:
+            c = case if a == case.lattice.a else dataclasses.replace(case, lattice=dataclasses.replace(case.lattice, a=a))
+            for cl in clamps:
+                m = compare_case(c, clamp=cl, lag=False).metrics
+                row = {"case": case.name, "a": a, "clamp": cl, "nu_fit": m["nu_fit"],
+                       "error_rms_at_fit": m["error_rms_at_fit"], "error_rms_lattice": m["error_rms_lattice"],
+                       "error_rms_model": m["error_rms_model"], "nu_gauge_pbd": m["nu_gauge_pbd"]}
+                rows.append(row)
+                if progress:
+                    progress(row)
+    return rows

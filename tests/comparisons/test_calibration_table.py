@@ -1,0 +1,85 @@
+"""The rebuilt calibration table: bulk tensor, pseudo-energy stiffness,
+roller-grip ν, identifiability flags, resume keys."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.comparisons import calibration as cal
+from pbd_vs_fem.comparisons.fit import NU_BOUNDS, NuFit, fit_nu
+
+SMALL = cal.Specimen(12.0, 12.0)
+
+
+@pytest.fixture(scope="module")
+def square_rows():
+    return cal.run_config(cal.Config("square", "cn", "barycentre"), SMALL)
+
+
+def test_square_rows_carry_the_bulk_tensor_and_pe1_stiffness_separately(square_rows):
+    for r in square_rows:
+        assert (r["C11"], r["C22"], r["C12"], r["C66"]) == pytest.approx((1, 1, -1, 1), abs=1e-12)
+        assert r["nu_bulk"] == pytest.approx(-1.0) and r["elastic_distance"] < 1e-12
+        assert r["pseudo_energy_C11"] == pytest.approx(4.0) and r["pseudo_energy_C12"] == pytest.approx(0.0)
+        assert r["a"] == 1.0 and r["specimen"] == SMALL.label
+    by = {r["load"]: r for r in square_rows}
+    # clamped tension: the clamps decide u_y = 0, the fit is exact at nu = 0
+    assert by["tension_x"]["fit_status"] == "ok" and abs(by["tension_x"]["nu_fit"]) < 1e-3
+    # shear runs to the search bound: flagged, no uncertainty
+    assert by["shear"]["fit_status"] == "at bound" and math.isnan(by["shear"]["nu_fit_sigma"])
+
+
+def test_componentwise_rule_gives_zero_roller_nu_at_both_angles(square_rows):
+    # u_y has no source and one pinned row: it is 0 everywhere, rollers or not
+    r = square_rows[0]
+    for c in ("nu_roller", "nu_roller_90", "nu_roller_half", "nu_roller_2L"):
+        assert abs(r[c]) < 1e-9, c
+
+
+def test_poisson_roller_nu_grows_as_one_over_a_squared_and_K_a2_removes_it():
+    cfg = cal.Config("square", "cn", "poisson", 0.01)
+    n1 = cal.roller_nu(cfg, SMALL, axis=0)
+    nh = cal.roller_nu(cfg, SMALL, axis=0, a=0.5)
+    nk = cal.roller_nu(cfg, SMALL, axis=0, a=0.5, K=0.01 / 4)
+    assert nh / n1 == pytest.approx(4.0, rel=0.15)
+    assert nk / n1 == pytest.approx(1.0, rel=0.1)
+    # and with the specimen: twice the side, about four times the ratio (da is relative to the half-height)
+    assert cal.roller_nu(cfg, SMALL, axis=0, scale=2.0) / n1 == pytest.approx(4.0, rel=0.15)
+
+
+def _fit_of(f):
+    return fit_nu(f)
+
+
+def test_nu_sigma_is_the_least_squares_standard_error_of_a_parabola():
+    e0, c, nu0, M = 0.02, 3.0, 0.2, 101
+
+    def err(nu):
+        return math.sqrt(e0**2 + c * (nu - nu0) ** 2)
+
+    fit = _fit_of(err)
+    assert cal.nu_sigma(err, fit, M) == pytest.approx(e0 / math.sqrt((M - 1) * c), rel=1e-3)
+
+
+def test_fit_status_flags():
+    flat = _fit_of(lambda nu: 0.3)
+    assert cal.fit_status(flat, 0.3) == "flat" and cal.nu_sigma(lambda nu: 0.3, flat, 10) == math.inf
+    bound = _fit_of(lambda nu: 1.0 - nu)
+    assert cal.fit_status(bound, 0.01) == "at bound"
+    good = _fit_of(lambda nu: 0.2 + (nu - 0.1) ** 2)
+    assert cal.fit_status(good, 0.2) == "no isotropic continuum fits"
+    assert cal.fit_status(good, cal.FIT_FRACTION / 2) == "ok"
+
+
+def test_resume_key_holds_the_specimen_and_refuses_another(tmp_path, square_rows):
+    cfg = cal.Config("square", "cn", "barycentre")
+    assert cal.row_key(square_rows[0]) == cfg.key(SMALL)
+    assert cfg.key(SMALL) != cfg.key(cal.Specimen(24.0, 24.0))
+    from pbd_vs_fem.io import write_text
+
+    write_text(tmp_path / "calibration.csv", cal.rows_to_csv(square_rows))
+    back = cal.read_rows(tmp_path / "calibration.csv")
+    assert cal.row_key(back[0]) == cfg.key(SMALL)
+    with pytest.raises(ValueError, match="another specimen"):
+        cal.calibrate(tmp_path, configs=[cfg], progress=False, jobs=1)  # the default specimen is 24 x 24
