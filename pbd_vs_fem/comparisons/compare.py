@@ -7,6 +7,10 @@
 - ν_gauge of both fields (the same least-squares estimator);
 - ν_fit, the ν whose FEM field is closest, the error left there, and the
   error curve around it;
+- that error split in two through the rule's continuum limit
+  (`continuum`): the lattice error (PBD against its own continuum limit,
+  which refinement removes) and the model-form error (the continuum limit
+  against elasticity at ν_fit, which it does not);
 - the energy scale, total PE1 against FEM strain energy (E = 1) at each
   load level of the history, and how constant the ratio stays;
 - the lag of the relaxation: each saved step against the quasi-static FEM
@@ -36,6 +40,9 @@ from .fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
 from .history import LagCurve, lag_curve
 from .metrics import displacement_error, nu_gauge
 
+#: Where the FEM clamp line of a leader region lies by default (see
+#: `continuum.clamp_case` and docs/model.md).
+CLAMP = "box"
 #: Target number of saved steps along the run for the lag curve.
 LAG_POINTS = 50
 #: FEM strain energies (E = 1) below this times d^2 count as none (a rigid
@@ -118,6 +125,7 @@ def compare_case(
     lag: bool = True,
     lag_every: Optional[int] = None,
     fit_scan=None,
+    clamp: Optional[str] = None,
 ) -> Comparison:
     """Compare the PBD model of `case` with FEM; see the module docstring.
 
@@ -133,6 +141,10 @@ def compare_case(
         loading).
     fit_scan : the coarse ν scan of the fit (default `fit.NU_SCAN`; for the
         neo-Hookean model three points about the linear ν_fit).
+    clamp : where the FEM's (and the continuum limit's) Dirichlet data of a
+        leader region ends: "box" (the region as written), "sites" (the
+        outermost leader sites) or "half" (half a spacing beyond them);
+        default `CLAMP` (docs/model.md, "Where the FEM clamp line lies").
     """
     fem = case.fem
     P = engines.pbd()
@@ -164,7 +176,11 @@ def compare_case(
         state_name = f"final step {int(traj.steps[-1])} of the relaxation"
     sites = follower_field(reference, positions, kind)
 
-    field = engines.FEMField(case, sites.points)
+    from .continuum import clamp_case, error_split
+
+    clamp = CLAMP if clamp is None else clamp
+    fem_case = clamp_case(pbd_model, clamp)
+    field = engines.FEMField(fem_case, sites.points)
     u_fem = field.at(d_final)
     fem_sol = field.solution(d_final)
     fem_seconds = field.seconds
@@ -178,7 +194,7 @@ def compare_case(
     if fem.model == "linear":
         fit = fit_nu(field.error_function(sites.u, d_final, scale), scan=fit_scan or NU_SCAN, xatol=LINEAR_XATOL)
     else:
-        fit = _fit_nonlinear(case, sites, field, d_final, scale, fit_scan)
+        fit = _fit_nonlinear(fem_case, sites, field, d_final, scale, fit_scan)
     fit_seconds = time.perf_counter() - t0
     nu_best = fit.nu if fit.identifiable else float(fem.nu)  # a flat curve: every ν is as good
     # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
@@ -235,6 +251,7 @@ def compare_case(
         )
 
     broken = int(traj.broken[-1]) if (traj is not None and not exact) else 0
+    split = error_split(pbd_model, sites, u_fit, scale, fem.h, clamp)
     metrics = {
         "case": case.name,
         "n_sites": int(len(sites)),
@@ -244,6 +261,7 @@ def compare_case(
         "fem_order": int(fem.order),
         "fem_h": float(fem.h),
         "fem_plane": fem.plane,
+        "fem_clamp": clamp,
         "nu": float(fem.nu),
         "pbd_state": state_name,
         "pbd_step": int(case.steps),
@@ -261,6 +279,8 @@ def compare_case(
         "nu_fit": fit.nu,
         "error_rms_at_fit": err_fit.rms,
         "error_max_at_fit": err_fit.max,
+        "error_rms_lattice": split["error_rms_lattice"],
+        "error_rms_model": split["error_rms_model"],
         "error_rms_x_at_fit": err_fit.rms_x,
         "error_rms_y_at_fit": err_fit.rms_y,
         "nu_fit_evaluations": fit.evaluations,
@@ -293,6 +313,8 @@ def compare_case(
         )
     if rigid:
         notes.append("the FEM body moves rigidly (no leader region holds it), so it stores no energy and ν plays no part")
+    if "continuum_note" in split:
+        metrics["continuum_note"] = split["continuum_note"]
     if notes:
         metrics["note"] = "; ".join(notes)
     if lag_result is not None:
@@ -341,6 +363,8 @@ TABLE_ROWS = (
     ("nu_gauge FEM", "nu_gauge_fem"),
     ("nu_fit", "nu_fit"),
     ("error RMS at nu_fit / d", "error_rms_at_fit"),
+    ("lattice error RMS / d (PBD vs its continuum limit)", "error_rms_lattice"),
+    ("model-form error RMS / d (continuum limit vs FEM at nu_fit)", "error_rms_model"),
     ("energy ratio PE1 / W (E = 1)", "energy_ratio_mean"),
     ("energy ratio spread", "energy_ratio_spread"),
     ("fractured", "fractured"),
