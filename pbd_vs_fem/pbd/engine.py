@@ -23,7 +23,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse import _sparsetools
 
-from . import fracture, rules
+from . import fracture, kernels, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
 from .model import PBDModel
@@ -87,15 +87,26 @@ def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
     _sparsetools.csr_matvec(W.shape[0], W.shape[1], W.indptr, W.indices, W.data, x, out)
 
 
+#: Step backends: fused numba kernels (`kernels`), or the scipy sparse
+#: products (the reference, and the path of any case the kernels do not cover).
+BACKENDS = ("numba", "scipy")
+
+
 class Engine:
     """Stepping machinery of one model: the operator, built once, and
     work buffers. `advance` is the whole step; `step` and `run` use it.
 
     Displacements are held as (2, N) arrays (x row, y row), so that each
     coordinate is one contiguous vector for the sparse product.
+
+    `backend` 'numba' (default) steps with the fused kernels of
+    `pbd.kernels` where they cover the case (`kernel` is then set), else
+    with scipy; 'scipy' always uses the sparse products.
     """
 
-    def __init__(self, model: PBDModel, broken: np.ndarray | None = None):
+    def __init__(self, model: PBDModel, broken: np.ndarray | None = None, backend: str = "numba"):
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; accepted: {', '.join(BACKENDS)}")
         case = model.case
         self.model = model
         self.rule = case.rule.name
@@ -106,15 +117,8 @@ class Engine:
         nbh = model.neighbours
         self.nbh = nbh
         self.nb = model.n_body
-        self.lay = rules.layout(model, self.fracture is not None)
         self.s = float(self.fracture.s) if self.fracture is not None else 1.0
         self.broken = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
-        if self.fracture is not None:
-            self.threshold = fracture.thresholds(model)
-        data = np.empty(len(self.lay.indices))
-        self.W = sp.csr_matrix((data, self.lay.indices, self.lay.indptr), shape=self.lay.shape, copy=False)
-        # scipy may copy on construction; keep a handle on the live data array
-        self.data = self.W.data
         self.dynamic = not self.spec.linear
         self.source = None
         # (n_regions, 2): the components each leader region prescribes; a
@@ -122,6 +126,26 @@ class Engine:
         self.cmask = prescribed(case)
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
+        covered = backend == "numba" and self.stiff is None and self.cmask.all()
+        self.kernel = kernels.stepper(model, self.broken) if covered else None
+        self._lead_masks: dict[tuple, np.ndarray] = {}
+        if self.kernel is None:
+            self._scipy_operator()
+        self.F = model.frame_matrix.tocsr()
+        self._leaders_cache: dict[tuple, tuple] = {}
+        self._diff = None  # bond difference operator of the distance weights
+        self._rownorm = None  # 1 / row sums when the data holds raw weights
+
+    def _scipy_operator(self):
+        """The scipy path's operator (the kernels need none of it)."""
+        model = self.model
+        self.lay = rules.layout(model, self.fracture is not None)
+        if self.fracture is not None:
+            self.threshold = fracture.thresholds(model)
+        data = np.empty(len(self.lay.indices))
+        self.W = sp.csr_matrix((data, self.lay.indices, self.lay.indptr), shape=self.lay.shape, copy=False)
+        # scipy may copy on construction; keep a handle on the live data array
+        self.data = self.W.data
         if self.stiff is not None:
             self._sbuf = np.empty(2 * self.nb)
             self._rollers = self._roller_sites(0)
@@ -129,10 +153,6 @@ class Engine:
             self._refill_elastic()
         elif not self.dynamic:
             self._refill(None)
-        self.F = model.frame_matrix.tocsr()
-        self._leaders_cache: dict[tuple, tuple] = {}
-        self._diff = None  # bond difference operator of the distance weights
-        self._rownorm = None  # 1 / row sums when the data holds raw weights
 
     def _distance_weights(self, u):
         """Distance weights for the unbroken distance-weighted rule, written
@@ -261,6 +281,11 @@ class Engine:
             saved = u[:, lidx].copy()
         # 1. the intermediate configuration
         self._set_leaders(u, runs, lidx, disp if runs is not None else disp[lreg].T)
+        if self.kernel is not None:
+            # 2. and 3. in one fused pass (pbd/kernels.py)
+            newly = self.kernel(u, out, self._lead_mask(t, lidx))
+            self._restore(u, runs, lidx, saved)
+            return newly
         newly = 0
         if self.stiff is not None and not self.cmask.all():
             key = self.leaders_key(t)
@@ -326,6 +351,24 @@ class Engine:
             u[:, lidx] = saved
         return newly
 
+    def _lead_mask(self, t: int, lidx: np.ndarray) -> np.ndarray:
+        """(n_body,) uint8, 1 at the sites leading at step t (cached per set)."""
+        key = tuple(r.release_step is None or t < r.release_step for r in self.model.case.leaders)
+        m = self._lead_masks.get(key)
+        if m is None:
+            m = np.zeros(self.nb, dtype=np.uint8)
+            m[lidx] = 1
+            self._lead_masks[key] = m
+        return m
+
+    @staticmethod
+    def _restore(u, runs, lidx, saved):
+        if runs is not None:
+            for (a, b, _), (sx, sy) in zip(runs, saved):
+                u[0, a:b], u[1, a:b] = sx, sy
+        else:
+            u[:, lidx] = saved
+
     def _displacement(self, t: int) -> np.ndarray:
         """The leaders' programs at step t; after the last move it is constant."""
         case = self.model.case
@@ -347,10 +390,10 @@ def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((np.asarray(positions, dtype=np.float64) - model.reference).T)
 
 
-def step(model: PBDModel, state: State) -> State:
+def step(model: PBDModel, state: State, backend: str = "numba") -> State:
     """The state after one Jacobi step from `state` (a new object; `state`
     is left untouched)."""
-    eng = Engine(model, state.broken)
+    eng = Engine(model, state.broken, backend)
     u = _disp(model, state.positions)
     out = np.empty_like(u)
     eng.advance(u, out, state.t + 1)
@@ -381,6 +424,7 @@ def run(
     progress: bool | None = None,
     save_steps=False,
     state: State | None = None,
+    backend: str = "numba",
 ) -> Trajectory:
     """Run the case's Jacobi steps and keep a trajectory.
 
@@ -394,6 +438,7 @@ def run(
     progress : tqdm bar; None shows one if the run looks longer than ~3 s
     save_steps : True adds the case's ``saved_steps``; an iterable adds those
     state : start from this state (default the reference)
+    backend : 'numba' (fused kernels where they cover the case) or 'scipy'
     """
     case = model.case
     steps = case.steps if steps is None else steps
@@ -411,7 +456,7 @@ def run(
         extra = {int(s) for s in save_steps}
     state = initial_state(model) if state is None else state
     t0 = state.t
-    eng = Engine(model, state.broken)
+    eng = Engine(model, state.broken, backend)
     u = _disp(model, state.positions)
     out = np.empty_like(u)
     rec_steps, rec_pos, rec_pe1, rec_pe2, rec_broken = [], [], [], [], []
@@ -420,7 +465,7 @@ def run(
         x = model.reference + uu.T
         rec_steps.append(t)
         rec_pos.append(x)
-        rec_pe1.append(_pe1(model, x, eng.broken))
+        rec_pe1.append(_pe1(model, x, eng.broken) if eng.kernel is None else kernels.positions_pe1(model, x, eng.broken))
         rec_pe2.append(pe2v)
         rec_broken.append(int(np.unique(model.neighbours.pair[eng.broken]).size))
 
@@ -470,13 +515,15 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
             _check_finite(model, out, t)
         want = (every is not None and t % every == 0) or t in extra or t == last
         stop = False
-        if tol is not None and t > loading:
+        if tol is not None and t > loading and eng.kernel is not None:
+            stop = bool(kernels.max_pe2(u, out) < tol)
+        elif tol is not None and t > loading:
             np.subtract(out, u, out=diff)
             np.square(diff, out=diff)
             stop = bool(np.sqrt((diff[0] + diff[1]).max(initial=0.0)) < tol)
         if want or stop:
             _check_finite(model, out, t)
-            record(t, out, _pe2(u.T, out.T))
+            record(t, out, _pe2(u.T, out.T) if eng.kernel is None else kernels.displacement_pe2(u, out))
         u, out = out, u
         if stop:
             converged = True

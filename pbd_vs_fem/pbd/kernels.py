@@ -1,0 +1,448 @@
+"""Fused step kernels (numba) of the Jacobi step.
+
+Each kernel is one parallel pass over the CSR neighbour list that does
+steps 2 and 3 of `engine.Engine.advance` (followers, then frame) for one
+rule, reading the intermediate configuration `u` (2, N) (leaders already
+moved) and writing `out` (2, N); no array is allocated per step. The
+weights are computed in the pass (no operator data is read), the
+reference bond vectors come from the reference positions
+(``x0_k - x0_j``, bit for bit what `model.Neighbourhood.vector` stores),
+and the summation order is the scipy path's, so the two backends agree to
+rounding (the tests hold them to 1e-12).
+
+Adding a rule: write its kernel (same arguments as its neighbours here),
+an `_Stepper` method that calls it, and one entry in `KERNELS`. A case
+the table does not cover (a rule, a case option or an input this module
+does not know) gets no stepper, and the engine keeps its scipy path.
+
+The threading layer is chosen by measurement (benchmarks/bench_pbd.py
+``--threading``): on the shared 2-core machine numba's ``workqueue``
+layer was the fastest per call, OpenMP costing much more per parallel
+region under load; an explicit ``NUMBA_THREADING_LAYER`` wins.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from .. import case as _case
+
+#: The threading layer used unless NUMBA_THREADING_LAYER says otherwise.
+THREADING_LAYER = "workqueue"
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = THREADING_LAYER
+
+_opts = dict(parallel=True, cache=True, nogil=True)
+
+
+@njit(**_opts)
+def _frame_pass(nb, out, fptr, fidx, fdat):
+    """Step 3: frame site i takes the mean displacement of its assigned
+    body sites (the frame matrix's row i)."""
+    nf = fptr.shape[0] - 1
+    for i in prange(nf):
+        sx = 0.0
+        sy = 0.0
+        for q in range(fptr[i], fptr[i + 1]):
+            k = fidx[q]
+            sx += fdat[q] * out[0, k]
+            sy += fdat[q] * out[1, k]
+        out[0, nb + i] = sx
+        out[1, nb + i] = sy
+
+
+@njit(**_opts)
+def step_uniform(indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
+    """Barycentre and Poisson rules without fracture: the mean of the votes,
+    plus the source term `src` (2, n_body) of literal votes (a (2, 0) array
+    when anchored), then y += K da x (K = 0: barycentre)."""
+    nb = indptr.shape[0] - 1
+    has_src = src.shape[1] == nb
+    coupled = K != 0.0
+    for j in prange(nb):
+        if lead[j]:
+            out[0, j] = u[0, j]
+            out[1, j] = u[1, j]
+            continue
+        a = indptr[j]
+        b = indptr[j + 1]
+        w = 1.0 / (b - a)
+        if has_src:
+            sx = src[0, j]
+            sy = src[1, j]
+        else:
+            sx = 0.0
+            sy = 0.0
+        for q in range(a, b):
+            k = indices[q]
+            sx += w * u[0, k]
+            sy += w * u[1, k]
+        if coupled:
+            sy += (K * da[j]) * sx
+        out[0, j] = sx
+        out[1, j] = sy
+    _frame_pass(nb, out, fptr, fidx, fdat)
+
+
+@njit(**_opts)
+def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
+    """Distance-weighted rule without fracture: votes weighted by the
+    current bond length |x_k - x_j| of the intermediate configuration;
+    `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
+    votes uniformly."""
+    nb = indptr.shape[0] - 1
+    for j in prange(nb):
+        if lead[j]:
+            out[0, j] = u[0, j]
+            out[1, j] = u[1, j]
+            continue
+        a = indptr[j]
+        b = indptr[j + 1]
+        ujx = u[0, j]
+        ujy = u[1, j]
+        rs = 0.0
+        ax = 0.0
+        ay = 0.0
+        ex_s = 0.0
+        ey_s = 0.0
+        for q in range(a, b):
+            k = indices[q]
+            ex = ref[k, 0] - ref[j, 0]
+            ey = ref[k, 1] - ref[j, 1]
+            d = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+            rs += d
+            ax += d * u[0, k]
+            ay += d * u[1, k]
+            ex_s += d * ex
+            ey_s += d * ey
+        if rs > 0.0:
+            inv = 1.0 / rs
+            ox = ax * inv
+            oy = ay * inv
+            if lam != 0.0:
+                ox += ex_s * inv
+                oy += ey_s * inv
+        else:
+            w = 1.0 / (b - a)
+            ox = 0.0
+            oy = 0.0
+            if lam != 0.0:
+                for q in range(a, b):
+                    k = indices[q]
+                    ox += (lam * w) * (ref[k, 0] - ref[j, 0])
+                    oy += (lam * w) * (ref[k, 1] - ref[j, 1])
+            for q in range(a, b):
+                k = indices[q]
+                ox += w * u[0, k]
+                oy += w * u[1, k]
+        out[0, j] = ox
+        out[1, j] = oy
+    _frame_pass(nb, out, fptr, fidx, fdat)
+
+
+@njit(cache=True, nogil=True)
+def _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da):
+    """Row j of `step_fracture`; returns the number of its bonds broken now."""
+    coupled = K != 0.0
+    a = indptr[j]
+    b = indptr[j + 1]
+    ujx = u[0, j]
+    ujy = u[1, j]
+    rs = 0.0
+    cnt = 0
+    for q in range(a, b):
+        k = indices[q]
+        ex = ref[k, 0] - ref[j, 0]
+        ey = ref[k, 1] - ref[j, 1]
+        if not broken[q]:
+            d = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+            thr = t1 if shell[q] == 1 else t2
+            hit = d > thr
+            p = partner[q]
+            if not hit and p >= 0:
+                dp = math.hypot(-ex + ujx - u[0, k], -ey + ujy - u[1, k])
+                hit = dp > (t1 if shell[p] == 1 else t2)
+            if hit:
+                broken[q] = True
+                cnt += 1
+            elif dist:
+                rs += d
+        if broken[q] and dist:
+            rs += abs(s) * math.hypot(ex, ey)
+    if lead[j]:
+        out[0, j] = ujx
+        out[1, j] = ujy
+    else:
+        deg = b - a
+        uniform = (not dist) or not (rs > 0.0)
+        if uniform:
+            rs = float(deg)
+        # the source (literal votes, fictitious points), then the votes
+        sx = 0.0
+        sy = 0.0
+        wdiag = 0.0
+        for q in range(a, b):
+            k = indices[q]
+            ex = ref[k, 0] - ref[j, 0]
+            ey = ref[k, 1] - ref[j, 1]
+            if uniform:
+                raw = 1.0
+            elif broken[q]:
+                raw = abs(s) * math.hypot(ex, ey)
+            else:
+                raw = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+            w = raw / rs
+            if broken[q]:
+                c = (s - 1.0 + lam) * w
+                wdiag += w
+            else:
+                c = lam * w
+            sx += c * ex
+            sy += c * ey
+        for q in range(a, b):
+            if broken[q]:
+                continue
+            k = indices[q]
+            if uniform:
+                w = 1.0 / rs
+            else:
+                ex = ref[k, 0] - ref[j, 0]
+                ey = ref[k, 1] - ref[j, 1]
+                w = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy) / rs
+            sx += w * u[0, k]
+            sy += w * u[1, k]
+        sx += wdiag * ujx
+        sy += wdiag * ujy
+        if coupled:
+            sy += (K * da[j]) * sx
+        out[0, j] = sx
+        out[1, j] = sy
+    return cnt
+
+
+@njit(**_opts)
+def step_fracture(
+    indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+    lam, s, dist, K, da, fptr, fidx, fdat,
+):
+    """Any linear or distance-weighted rule with fracture.
+
+    Per body site j, in one pass: every intact bond j-k whose length in the
+    intermediate configuration, or its reverse bond's, exceeds its shell's
+    threshold (t1 first shell, t2 second) breaks now (`broken` updated in
+    place; the reverse bond is decided identically in k's row, so no row
+    writes another's bond); then the follower takes its rule's mean of the
+    votes, a broken neighbour replaced by the fictitious point
+    x_j(t-1) + s e_jk (weight |s| |e_jk| under distance weights).
+    `dist` selects distance weights; K couples y to x (Poisson).
+    Returns the number of bonds (directed) broken at this step.
+    """
+    nb = indptr.shape[0] - 1
+    newly = 0
+    for j in prange(nb):
+        newly += _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da)
+    _frame_pass(nb, out, fptr, fidx, fdat)
+    return newly
+
+
+@njit(**_opts)
+def pe1(indptr, indices, x, length, broken, out):
+    """PE1 (written into `out` (N,)): per body site the sum over intact
+    bonds of (|x_k - x_j| - |x0_k - x0_j|)^2; `x` (N, 2) positions; frame
+    sites get 0. `broken` may be a (0,) array (no fracture)."""
+    nb = indptr.shape[0] - 1
+    has_broken = broken.shape[0] > 0
+    for j in prange(out.shape[0]):
+        if j >= nb:
+            out[j] = 0.0
+            continue
+        acc = 0.0
+        for q in range(indptr[j], indptr[j + 1]):
+            if has_broken and broken[q]:
+                r = 0.0
+            else:
+                k = indices[q]
+                r = (math.hypot(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1]) - length[q]) ** 2
+            acc += r
+        out[j] = acc
+
+
+@njit(**_opts)
+def pe2(u_prev, u, out):
+    """PE2 (written into `out` (N,)): |u_j(t) - u_j(t-1)| from (2, N)
+    displacements."""
+    for j in prange(u.shape[1]):
+        out[j] = math.hypot(u[0, j] - u_prev[0, j], u[1, j] - u_prev[1, j])
+
+
+@njit(**_opts)
+def max_pe2(u_prev, u):
+    """max_j |u_j(t) - u_j(t-1)| (the relaxation's stopping measure)."""
+    m = 0.0
+    for j in prange(u.shape[1]):
+        dx = u[0, j] - u_prev[0, j]
+        dy = u[1, j] - u_prev[1, j]
+        m = max(m, dx * dx + dy * dy)
+    return math.sqrt(m)
+
+
+# ---------------------------------------------------------------------------
+# Dispatch
+
+#: Fields of the case's dataclasses the kernels implement. A field added
+#: later (a new reading, a rule parameter) is fine at its default value;
+#: any other value sends the case to the scipy path.
+_KNOWN = {
+    "Case": {
+        "name", "description", "shape", "lattice", "neighbours", "rule", "leaders", "fracture", "steps",
+        "saved_steps", "tracked", "figure_field", "gauge", "relax_tol", "fem",
+    },
+    "Rule": {"name", "K", "anchored"},
+    "Fracture": {"first_shell", "second_shell", "s"},
+    "LeaderRegion": {"name", "region", "program", "release_step"},
+    "Neighbours": {"k", "second_shell"},
+}
+
+
+def _at_defaults(obj) -> bool:
+    """Whether every field of dataclass `obj` outside `_KNOWN` holds its default."""
+    known = _KNOWN.get(type(obj).__name__)
+    if known is None:
+        return False
+    for f in dataclasses.fields(obj):
+        if f.name in known:
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            return False
+        if getattr(obj, f.name) != default:
+            return False
+    return True
+
+
+def covers(case) -> bool:
+    """Whether the kernels implement `case` (its rule, fracture and options)."""
+    if not isinstance(case, _case.Case):
+        return False
+    parts = [case, case.rule, case.neighbours, *case.leaders]
+    if case.fracture is not None:
+        parts.append(case.fracture)
+    if not all(_at_defaults(p) for p in parts):
+        return False
+    return (case.rule.name, case.fracture is not None) in KERNELS
+
+
+class _Stepper:
+    """The kernel arguments of one engine, prepared once."""
+
+    def __init__(self, model, broken: np.ndarray):
+        case = model.case
+        nbh = model.neighbours
+        self.nb = model.n_body
+        self.indptr = np.ascontiguousarray(nbh.indptr, dtype=np.int64)
+        self.indices = nbh.indices
+        self.ref = model.reference
+        F = model.frame_matrix
+        self.fptr, self.fidx, self.fdat = F.indptr, F.indices, F.data
+        self.lam = 0.0 if case.rule.anchored else 1.0
+        self.K = float(case.rule.K) if case.rule.name == "poisson" else 0.0
+        self.da = model.da
+        self.broken = broken
+        self.no_src = np.zeros((2, 0))
+        self.src = self.no_src
+        if self.lam != 0.0 and case.rule.name != "distance_weighted" and case.fracture is None:
+            # literal votes' constant source, summed in bond order as rules.fill does
+            deg = np.diff(nbh.indptr).astype(float)
+            w = (self.lam / deg)[nbh.rows]
+            src = np.empty((2, self.nb))
+            src[0] = np.bincount(nbh.rows, w * nbh.vector[:, 0], minlength=self.nb)
+            src[1] = np.bincount(nbh.rows, w * nbh.vector[:, 1], minlength=self.nb)
+            self.src = src
+        f = case.fracture
+        if f is not None:
+            self.partner = nbh.partner
+            self.shell = nbh.shell
+            self.t1 = float(f.first_shell)
+            self.t2 = float(f.second_shell) if f.second_shell is not None else self.t1
+            self.s = float(f.s)
+        self.call = getattr(self, KERNELS[(case.rule.name, f is not None)])
+
+    def uniform(self, u, out, lead):
+        step_uniform(self.indptr, self.indices, u, out, lead, self.src, self.K, self.da, self.fptr, self.fidx, self.fdat)
+        return 0
+
+    def distance(self, u, out, lead):
+        step_distance(self.indptr, self.indices, self.ref, u, out, lead, self.lam, self.fptr, self.fidx, self.fdat)
+        return 0
+
+    def fracture(self, u, out, lead, dist=False):
+        return int(
+            step_fracture(
+                self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
+                self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat,
+            )
+        )
+
+    def fracture_distance(self, u, out, lead):
+        return self.fracture(u, out, lead, True)
+
+
+#: (rule name, fracture?) -> the `_Stepper` method that runs it.
+KERNELS = {
+    ("barycentre", False): "uniform",
+    ("poisson", False): "uniform",
+    ("distance_weighted", False): "distance",
+    ("barycentre", True): "fracture",
+    ("poisson", True): "fracture",
+    ("distance_weighted", True): "fracture_distance",
+}
+
+
+def stepper(model, broken: np.ndarray):
+    """The fused step of `model` as ``f(u, out, lead) -> newly broken``, or
+    None where the kernels do not cover the case (the engine then keeps
+    its scipy path). `broken` (nnz,) bool is updated in place.
+
+    Bonds must break in reverse pairs (as every run of the engine makes
+    them); a state with a broken bond whose reverse is intact is left to
+    the scipy path.
+    """
+    if not covers(model.case):
+        return None
+    nbh = model.neighbours
+    if model.case.fracture is not None:
+        p = nbh.partner
+        has = p >= 0
+        if not np.array_equal(broken[has], broken[p[has]]):
+            return None
+    elif broken.any():
+        return None
+    if nbh.indices.dtype != np.int32 and nbh.indices.dtype != np.int64:
+        return None
+    return _Stepper(model, broken).call
+
+
+def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None) -> np.ndarray:
+    """PE1 (N,) of positions `x` (N, 2), as `energy.pe1`."""
+    nbh = model.neighbours
+    out = np.empty(model.n_sites)
+    b = broken if broken is not None and model.case.fracture is not None else np.zeros(0, dtype=bool)
+    pe1(np.ascontiguousarray(nbh.indptr, dtype=np.int64), nbh.indices, np.ascontiguousarray(x, dtype=np.float64),
+        nbh.length, b, out)
+    return out
+
+
+def displacement_pe2(u_prev: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """PE2 (N,) between two (2, N) displacement arrays, as `energy.pe2`."""
+    out = np.empty(u.shape[1])
+    pe2(u_prev, u, out)
+    return out

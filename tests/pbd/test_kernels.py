@@ -1,0 +1,154 @@
+"""The fused numba kernels against the scipy path (the reference): every
+catalogue case and the rule variants the catalogue does not hold, same
+positions and PE2 to 1e-12, PE1 to 1e-12 of its largest value (a sum of
+squared stretches: its rounding scales with it), same broken bonds.
+
+The kernels sum in the scipy path's order, so most cases agree bit for bit;
+numpy's `add.reduceat` groups the distance weights' row sums differently
+(first term, then the rest), which the drifting literal k = 5 variants
+amplify step after step."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.case import Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule
+from pbd_vs_fem.catalogue import CASES
+from pbd_vs_fem.geometry import Box, Rectangle
+from pbd_vs_fem.pbd import Engine, build_model, kernels, run
+
+from pbd_helpers import tensile
+
+TOL = 1e-12
+
+#: Steps each catalogue case is run for: its loading (150 for the ASTM
+#: cases) and a few relaxation steps, not its 2500 relaxation steps.
+STEPS = 170
+
+#: Fracture cases whose catalogue threshold no bond reaches within the
+#: steps run here (shear_square_fracture and the k = 5 tensile case reach it
+#: at no step at all: their longest bonds stay near 2.2 and 3.5; the k = 5
+#: ASTM case first breaks at step 880): run with a threshold their bonds do
+#: reach, so that the fracture path is exercised.
+LOWER_THRESHOLD = {
+    "shear_square_fracture": 2.0,
+    "tensile_rect_centred_cn5_fracture": 3.4,
+    "astm_rect_centred_cn5_fracture": 3.8,
+}
+
+
+def _both(case, steps, every=10, **kw):
+    m = build_model(case)
+    a = run(m, steps=steps, every=every, backend="numba", progress=False, **kw)
+    b = run(m, steps=steps, every=every, backend="scipy", progress=False, **kw)
+    return m, a, b
+
+
+def _assert_same(a, b):
+    assert np.array_equal(a.steps, b.steps)
+    for f in ("positions", "pe1", "pe2"):
+        d = np.abs(getattr(a, f) - getattr(b, f)).max()
+        scale = max(1.0, np.abs(b.pe1).max()) if f == "pe1" else 1.0
+        assert d <= TOL * scale, (f, d)
+    assert np.array_equal(a.broken, b.broken)
+    assert np.array_equal(a.state.broken, b.state.broken)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_catalogue_case_same_trajectory_on_both_backends(name):
+    case = CASES[name]
+    if name in LOWER_THRESHOLD:
+        case = dataclasses.replace(case, fracture=dataclasses.replace(case.fracture, first_shell=LOWER_THRESHOLD[name]))
+    m, a, b = _both(case, min(case.steps, STEPS))
+    assert kernels.covers(case) and Engine(m).kernel is not None
+    _assert_same(a, b)
+    # the run moved, and fracture cases broke bonds on both paths
+    assert np.abs(a.positions[-1] - m.reference).max() > 0.1
+    if case.fracture is not None:
+        assert a.broken[-1] > 0
+
+
+VARIANTS = {
+    "literal_k5": dict(neighbours=Neighbours(k=5), rule=Rule(anchored=False)),
+    "literal_poisson_hexagonal": dict(lattice=Lattice("hexagonal"), rule=Rule("poisson", K=0.3, anchored=False)),
+    "distance_weighted": dict(rule=Rule("distance_weighted")),
+    "distance_weighted_literal_k5": dict(neighbours=Neighbours(k=5), rule=Rule("distance_weighted", anchored=False)),
+    "distance_weighted_2nd_fracture": dict(
+        neighbours=Neighbours(second_shell=True), rule=Rule("distance_weighted"),
+        fracture=Fracture(1.15, second_shell=1.6, s=0.8),
+    ),
+    "literal_fracture_plastic": dict(rule=Rule(anchored=False), neighbours=Neighbours(k=5), fracture=Fracture(1.15, s=0.7)),
+    "poisson_fracture": dict(rule=Rule("poisson", K=0.2), fracture=Fracture(1.15, s=1.3)),
+    "distance_weighted_fracture_s0": dict(rule=Rule("distance_weighted"), fracture=Fracture(1.15, s=0.0)),
+}
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_rule_variants_same_trajectory(name):
+    kw = VARIANTS[name]
+    case = tensile(v=(0.3, 0.1), ramp=8, steps=20, **kw)
+    m, a, b = _both(case, 20, every=1)
+    assert Engine(m).kernel is not None
+    _assert_same(a, b)
+    if case.fracture is not None:
+        assert a.broken[-1] > 0
+
+
+def test_release_and_relaxation_stop_agree():
+    c = tensile(steps=300, relax_tol=3e-3)
+    regions = (c.leaders[0], dataclasses.replace(c.leaders[1], release_step=15))
+    case = dataclasses.replace(c, leaders=regions)
+    m, a, b = _both(case, 300, every=5)
+    _assert_same(a, b)
+    assert a.converged and b.converged and a.steps[-1] < 300
+
+
+def test_no_followers_and_single_site():
+    everyone = tensile(steps=5)
+    everyone = dataclasses.replace(everyone, leaders=(LeaderRegion("all", Box(), Program((0.2, 0.1), 5)),))
+    m, a, b = _both(everyone, 5, every=1)
+    _assert_same(a, b)
+    assert len(m.follower) == 0
+    # every site is a leader: the body translates, the frame with it
+    assert np.abs(a.positions[-1] - (m.reference + [1.0, 0.5])).max() < 1e-12
+    one = dataclasses.replace(everyone, shape=Rectangle(0.4, 0.4))
+    m, a, b = _both(one, 5, every=1)
+    assert m.n_body == 1 and m.n_frame > 0
+    _assert_same(a, b)
+
+
+def test_uncovered_cases_fall_back_to_scipy():
+    m = build_model(tensile())
+    assert Engine(m, backend="scipy").kernel is None
+    # a broken bond whose reverse bond is intact: left to the scipy path
+    mf = build_model(tensile(fracture=Fracture(3.0)))
+    broken = np.zeros(mf.neighbours.nnz, bool)
+    broken[np.flatnonzero(mf.neighbours.partner >= 0)[0]] = True
+    assert Engine(mf, broken).kernel is None
+    assert Engine(mf).kernel is not None
+    with pytest.raises(ValueError, match="backend"):
+        Engine(m, backend="cuda")
+
+
+def test_a_case_option_the_kernels_do_not_know_is_left_to_scipy():
+    @dataclasses.dataclass(frozen=True)
+    class Rule(dataclasses.make_dataclass("R", [("name", str), ("K", float), ("anchored", bool), ("damping", float, 0.0)], frozen=True)):
+        pass
+
+    assert kernels._at_defaults(Rule("barycentre", 0.0, True))
+    assert not kernels._at_defaults(Rule("barycentre", 0.0, True, 0.5))
+
+
+def test_pe_kernels_match_energy_module():
+    from pbd_vs_fem.pbd import energy
+
+    m = build_model(tensile(fracture=Fracture(1.1)))
+    rng = np.random.default_rng(0)
+    x = m.reference + rng.normal(scale=0.2, size=m.reference.shape)
+    broken = rng.random(m.neighbours.nnz) < 0.3
+    assert np.abs(kernels.positions_pe1(m, x, broken) - energy.pe1(m, x, broken)).max() <= TOL
+    u0 = (x - m.reference).T.copy()
+    u1 = u0 + rng.normal(size=u0.shape)
+    assert np.abs(kernels.displacement_pe2(u0, u1) - energy.pe2(u0.T, u1.T)).max() <= TOL
+    assert abs(kernels.max_pe2(u0, u1) - energy.pe2(u0.T, u1.T).max()) <= TOL
