@@ -542,12 +542,10 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
     return t, u, converged
 
 
-#: Above this many followers `equilibrium` switches from LU to an iterative
-#: solve. SuperLU factors a 1e6-site square lattice in about 25 s here, far
-#: faster than ILU-preconditioned Krylov iterations on this Laplacian-like
-#: system, so the iterative path is kept for sizes where LU's fill would not
-#: fit in memory.
-LU_LIMIT = 4_000_000
+#: Above this many followers `equilibrium` ('auto') switches from SuperLU
+#: to algebraic multigrid: LU's fill grows faster than n (measured n^1.4),
+#: classical AMG's work as n (benchmarks/bench_pbd.py measures both).
+LU_LIMIT = 60_000
 
 
 def _refuse_inexact(model: PBDModel) -> None:
@@ -599,11 +597,13 @@ def equilibrium(
     ----------
     leader_displacements : (n_regions, 2), default the case's displacement
         at its last step; the leaders are the regions still leading then
-    method : 'lu' (sparse direct), 'iterative' (ILU-preconditioned BiCGSTAB)
-        or 'auto' (LU up to `LU_LIMIT` followers)
-    rtol : relative residual of the iterative solve
+    method : 'lu' (sparse direct), 'amg' (classical algebraic multigrid
+        accelerated by BiCGSTAB: the system is an M-matrix, not always
+        symmetric), 'iterative' (ILU-preconditioned BiCGSTAB) or 'auto'
+        (LU up to `LU_LIMIT` followers, AMG above)
+    rtol : relative residual of the iterative solves
     """
-    methods = ("auto", "lu", "iterative")
+    methods = ("auto", "lu", "amg", "iterative")
     if method not in methods:
         raise ValueError(f"unknown method {method!r}; accepted: {', '.join(methods)}")
     case = model.case
@@ -627,7 +627,7 @@ def equilibrium(
     ub = np.zeros((nb, 2))
     ub[fixed] = disp[model.leader_region[:nb]][fixed]
     if method == "auto":
-        method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "iterative"
+        method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "amg"
     solvers = {}
     I_W = sp.identity(nb, format="csr") - Weff
     for comp in (0, 1):
@@ -638,7 +638,7 @@ def equilibrium(
         key = fol.tobytes()
         if key not in solvers:
             A = I_W[fol][:, fol].tocsc()
-            solvers[key] = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
+            solvers[key] = _solver(method, A, rtol)
         rhs = Weff[fol][:, pre] @ ub[pre, comp] + c[fol, comp]
         if comp == 1 and rules.lookup(case.rule).lateral:
             # The lateral coupling reads the rule's x output (Weff u + c)_x,
@@ -686,8 +686,8 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
         A = K[free][:, free].tocsc()
         rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
         if method == "auto":
-            method = "lu" if len(free) <= LU_LIMIT else "iterative"
-        solve = _lu_solver(A) if method == "lu" else _iterative_solver(A, rtol)
+            method = "lu" if len(free) <= LU_LIMIT else "amg"
+        solve = _solver(method, A, rtol)
         st = ub.T.ravel()
         st[free] = solve(rhs)
         ub = st.reshape(2, nb).T.copy()
@@ -701,6 +701,13 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
     return x
 
 
+def _solver(method, A, rtol):
+    """The solve function of `method` ('lu', 'amg' or 'iterative') for A."""
+    if method == "lu":
+        return _lu_solver(A)
+    return {"amg": _amg_solver, "iterative": _iterative_solver}[method](A, rtol)
+
+
 def _lu_solver(A):
     try:
         lu = spla.splu(A)
@@ -710,6 +717,38 @@ def _lu_solver(A):
             "to any leader; accepted: a body whose every part touches a leader region"
         ) from None
     return lu.solve
+
+
+def _amg_solver(A, rtol):
+    """Ruge-Stueben AMG on A (rows of I - W at the followers: an M-matrix,
+    weakly diagonally dominant), as a BiCGSTAB preconditioner; GMRES with
+    the same preconditioner if BiCGSTAB stalls. The iteration starts from
+    the mean of the right-hand side's leader data, which a common leader
+    translation makes exact (the residual is then at rounding level)."""
+    import pyamg
+
+    A = A.tocsr()
+    ml = pyamg.ruge_stuben_solver(A)
+    ones = np.ones(A.shape[0])
+    a1 = A @ ones
+
+    def solve(b):
+        if not np.any(b):
+            return np.zeros_like(b)
+        # the constant that best explains b (exact for a rigid translation)
+        x0 = ones * (float(a1 @ b) / float(a1 @ a1)) if np.any(a1) else None
+        nb = np.linalg.norm(b)
+        x = ml.solve(b, x0=x0, tol=rtol, accel="bicgstab", maxiter=200)
+        if not np.linalg.norm(b - A @ x) <= 10 * rtol * nb:
+            x, info = spla.gmres(A, b, x0=x, rtol=rtol, atol=0.0, M=ml.aspreconditioner(), restart=50, maxiter=20)
+            if info != 0 or not np.linalg.norm(b - A @ x) <= 10 * rtol * nb:
+                raise ValueError(
+                    "the fixed-point system did not converge under AMG (some followers may not be "
+                    "connected to any leader); accepted: method='lu'"
+                )
+        return x
+
+    return solve
 
 
 def _iterative_solver(A, rtol):
