@@ -178,12 +178,19 @@ def build_model(case: Case) -> PBDModel:
         np.concatenate([np.ones(len(offs.first[b]), np.int8), np.full(len(offs.second[b]), 2, np.int8)])
         for b in range(nbasis)
     ]
+    # the reverse of offset i of basis b: its slot in the target basis's list, or -1
+    slots = [{tuple(o): i for i, o in enumerate(pb.tolist())} for pb in per_basis]
+    reverse = [
+        np.array([slots[o[2]].get((-o[0], -o[1], b), -1) for o in per_basis[b].tolist()], dtype=np.int64)
+        for b in range(nbasis)
+    ]
     counts = np.array([len(o) for o in per_basis])[body[:, 2]]
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     nnz = int(indptr[-1])
     targets = np.empty((nnz, 3), dtype=np.int64)
     shell = np.empty(nnz, dtype=np.int8)
-    rows = np.repeat(np.arange(n_body), counts)
+    revslot = np.empty(nnz, dtype=np.int64)
+    rows = np.repeat(np.arange(n_body, dtype=np.int32 if n_body + nnz < 2**31 - 1 else np.int64), counts)
     for b in range(nbasis):
         sel = np.flatnonzero(body[:, 2] == b)
         if len(sel) == 0:
@@ -195,11 +202,13 @@ def build_model(case: Case) -> PBDModel:
         t[:, :, 2] = per_basis[b][None, :, 2]
         targets[pos.ravel()] = t.reshape(-1, 3)
         shell[pos.ravel()] = np.tile(shells[b], len(sel))
+        revslot[pos.ravel()] = np.tile(reverse[b], len(sel))
+    # (the build's transient memory: drop what is no longer needed as it goes)
+    pos = t = sel = None
 
     # Frame: the neighbour sites outside the body.
-    allsites = np.concatenate([body, targets])
-    lo = allsites[:, :2].min(axis=0)
-    span = allsites[:, :2].max(axis=0) - lo + 1
+    lo = np.minimum(body[:, :2].min(axis=0), targets[:, :2].min(axis=0))
+    span = np.maximum(body[:, :2].max(axis=0), targets[:, :2].max(axis=0)) - lo + 1
     bkeys = _keys(body, lo, span, nbasis)
     border = np.argsort(bkeys)
     tkeys = _keys(targets, lo, span, nbasis)
@@ -211,6 +220,7 @@ def build_model(case: Case) -> PBDModel:
     first_idx = np.zeros(len(fkeys), dtype=np.int64)
     first_idx[finv[::-1]] = np.flatnonzero(~in_body)[::-1]
     frame = targets[first_idx]
+    del targets, tkeys
     forder = _xmajor(lat.positions(g, frame), spacing) if len(frame) else np.zeros(0, np.int64)
     frame = frame[forder]
     rank = np.empty(len(forder), dtype=np.int64)
@@ -221,6 +231,7 @@ def build_model(case: Case) -> PBDModel:
     indices = np.empty(nnz, dtype=np.int64)
     indices[in_body] = border[pos[in_body]]
     indices[~in_body] = n_body + rank[finv]
+    del pos, in_body, finv, bkeys, border
 
     sites = np.concatenate([body, frame])
     reference = lat.positions(g, sites)
@@ -258,14 +269,18 @@ def build_model(case: Case) -> PBDModel:
     # Bonds: reference vectors, reverse bonds and unordered pair ids.
     vector = reference[indices] - reference[rows]
     length = np.hypot(vector[:, 0], vector[:, 1])
-    key = rows * N + indices
-    rkey = indices * N + rows
-    korder = np.argsort(key)
-    rp = np.minimum(np.searchsorted(key[korder], rkey), nnz - 1)
-    partner = np.where(key[korder][rp] == rkey, korder[rp], -1)
-    pkey = np.minimum(rows, indices) * N + np.maximum(rows, indices)
-    _, pair = np.unique(pkey, return_inverse=True)
-    n_pairs = int(pair.max()) + 1 if nnz else 0
+    # The reverse bond k -> j sits at k's slot for the opposite offset (body k only).
+    to_body = (indices < n_body) & (revslot >= 0)
+    partner = np.full(nnz, -1, dtype=np.int64)
+    partner[to_body] = indptr[indices[to_body]] + revslot[to_body]
+    del to_body, revslot
+    # pair id: numbered by the pair's first bond
+    bond = np.arange(nnz)
+    canonical = np.where(partner >= 0, np.minimum(bond, partner), bond)
+    ids = np.cumsum(canonical == bond) - 1
+    pair = ids[canonical]
+    n_pairs = int(ids[-1]) + 1 if nnz else 0
+    del bond, canonical, ids
 
     # Poisson rule: da = -(y0 - y_c)/h about the body's mid-height.
     ymin, ymax = bref[:, 1].min(), bref[:, 1].max()
@@ -280,7 +295,7 @@ def build_model(case: Case) -> PBDModel:
     nbh = Neighbourhood(
         indptr=indptr,
         indices=indices.astype(idx_dtype),
-        rows=rows.astype(idx_dtype),
+        rows=rows.astype(idx_dtype, copy=False),
         shell=shell,
         vector=vector,
         length=length,
