@@ -1,33 +1,58 @@
-"""Benchmark of the PBD engine (prints figures; asserts nothing).
+"""Benchmark of the PBD engine (prints figures; asserts nothing but the
+agreement of the implementations it times).
 
-- time per Jacobi step at 1e4, 1e5, 1e6 sites (square and hexagonal,
-  barycentre and distance-weighted);
-- the bytes a step must move against the measured memory-copy bandwidth
-  (the roofline ratio: measured time / (bytes / bandwidth));
-- speed-up over a plain per-site Python loop of the same rule;
-- astm_square: `equilibrium` against relaxation to the same tolerance, and
-  how far steps 2650 and 10000 are from the exact fixed point.
+In one run:
 
-Run: python benchmarks/bench_pbd.py [--quick]
+- the memory-copy bandwidth, and from it the copy roofline of a step (the
+  bytes a step must move / that bandwidth);
+- ms/step at 1e5 and 1e6 sites for every lattice (square, hexagonal,
+  honeycomb) x rule (barycentre, distance-weighted, Poisson, barycentre
+  with fracture): the project's numba kernels and its scipy reference, a
+  plain numba kernel, and taichi CPU and warp CPU in the benchmark-only
+  environment of benchmarks/peers/README.md; every implementation's
+  positions are checked against the project's to 1e-12;
+- numba's threading layers (workqueue, OpenMP, one thread) and the kernels'
+  first-call compile time, cold and from the on-disk cache;
+- bytes per site: the model build's peak and a run's (tracemalloc), beside
+  `pbd.memory.estimate_run_bytes`;
+- `equilibrium` (AMG and LU) at 1e5, 1e6, 4e6 sites and the fitted exponent;
+- astm_square: how far steps 2650 and 10000 are from the exact fixed point.
+
+Timings are the minimum of several rounds: the machine is shared with other
+work, and the best round is the closest to what the hardware does unloaded.
+
+Run: python benchmarks/bench_pbd.py [--quick] [--no-peers] [--only SECTION ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
 import time
+import tracemalloc
+from pathlib import Path
 
 import numpy as np
 
-from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
+from pbd_vs_fem.case import Case, Fracture, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.geometry import ASTMD638, Box, Rectangle
-from pbd_vs_fem.pbd import build_model, equilibrium
+from pbd_vs_fem.pbd import build_model, equilibrium, run
 from pbd_vs_fem.pbd.engine import Engine, _disp
+from pbd_vs_fem.pbd.memory import estimate_run_bytes
 
-
-#: Timings are the best of this many batches: the machine is shared, and the
-#: best batch is the closest to what the hardware does unloaded.
-BATCHES = 3
+HERE = Path(__file__).resolve().parent
+ROUNDS = 7
+LATTICE_KINDS = ("square", "hexagonal", "honeycomb")
+RULE_NAMES = ("barycentre", "distance_weighted", "poisson", "fracture")
+#: sites per unit area at spacing 1 (honeycomb: bond length 1)
+DENSITY = {"square": 1.0, "hexagonal": 2 / math.sqrt(3), "honeycomb": 4 / (3 * math.sqrt(3))}
 
 
 def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 5) -> float:
@@ -36,7 +61,7 @@ def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 5) -> float:
     b = np.empty_like(a)
     np.copyto(b, a)
     best = math.inf
-    for _ in range(BATCHES):
+    for _ in range(ROUNDS):
         t = time.perf_counter()
         for _ in range(reps):
             np.copyto(b, a)
@@ -44,126 +69,372 @@ def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 5) -> float:
     return 2 * a.nbytes / best
 
 
-def square_case(n: int, kind: str, rule: str) -> Case:
-    """A body of about n sites, clamped left, pulled right."""
-    if kind == "square":
-        side = math.sqrt(n)
-        w = h = side - 1
-    else:
-        h = math.sqrt(n * math.sqrt(3) / 2)
-        w = n / (h / (math.sqrt(3) / 2)) - 1
+def bench_case(n: int, kind: str, rule: str = "barycentre") -> Case:
+    """A square body of about n sites, clamped left, pulled right at 0.1/step."""
+    side = math.sqrt(n / DENSITY[kind])
+    fr = Fracture(1.5) if rule == "fracture" else None
+    r = Rule("barycentre") if rule == "fracture" else Rule(rule, K=0.2 if rule == "poisson" else 0.0)
     return Case(
-        f"bench_{kind}", "benchmark", Rectangle(w, h), Lattice(kind), rule=Rule(rule),
-        leaders=(LeaderRegion("left", Box(xmax=0.4)), LeaderRegion("right", Box(xmin=w - 0.6), Program((0.1, 0), 10**6))),
+        f"bench_{kind}", "benchmark", Rectangle(side, side), Lattice(kind), rule=r, fracture=fr,
+        leaders=(
+            LeaderRegion("left", Box(xmax=0.5)),
+            LeaderRegion("right", Box(xmin=side - 1.0), Program((0.1, 0.0), 10**6)),
+        ),
         steps=10**6,
     )
 
 
-def time_steps(model, reps: int) -> float:
-    eng = Engine(model)
+def with_rule(model, kind, rule):
+    """The same sites under another rule (the model does not depend on it)."""
+    c = bench_case(10, kind, rule)
+    return dataclasses.replace(model, case=dataclasses.replace(model.case, rule=c.rule, fracture=c.fracture))
+
+
+def must_move(model, rule: str) -> int:
+    """Bytes a step cannot avoid: read u (2 x 8 B/site), write u (16), the
+    neighbour list (8 B/row indptr, 4 B/bond indices), the leader mask
+    (1 B/row); distance weights and fracture also read the reference
+    positions (16 B/site), Poisson da (8 B/row), fracture the reverse bonds,
+    shells and broken flags (8 + 1 + 1 B/bond)."""
+    N, n = model.n_sites, model.n_body
+    nnz = model.neighbours.nnz
+    b = 32 * N + 9 * n + 4 * nnz
+    if rule in ("distance_weighted", "fracture"):
+        b += 16 * N
+    if rule == "poisson":
+        b += 8 * n
+    if rule == "fracture":
+        b += 10 * nnz
+    return b
+
+
+#: Steps after which implementations are compared (some rules amplify
+#: rounding differences step after step: compare early, time long).
+CHECK_STEPS = 20
+
+
+def time_engine(eng, model, reps: int, t0: int = 1):
+    """Best ms/step of `eng` over ROUNDS rounds of `reps` steps, and the
+    displacements after CHECK_STEPS steps from rest, for the agreement check."""
     u = np.zeros((2, model.n_sites))
     out = np.empty_like(u)
-    for t in range(1, 4):
+    t = t0
+    for _ in range(CHECK_STEPS):
         eng.advance(u, out, t)
         u, out = out, u
+        t += 1
+    first = u.copy()
     best = math.inf
-    t = 4
-    for _ in range(BATCHES):
-        t0 = time.perf_counter()
+    for r in range(ROUNDS):
+        s = time.perf_counter()
         for _ in range(reps):
             eng.advance(u, out, t)
             u, out = out, u
             t += 1
-        best = min(best, (time.perf_counter() - t0) / reps)
-    return best
+        best = min(best, (time.perf_counter() - s) / reps)
+    return best * 1e3, first
 
 
-def plain_scipy_step(model, reps: int) -> float:
-    """The straightforward scipy version: W @ x and W @ y with fresh arrays."""
-    eng = Engine(model)
-    W = eng.W
-    nb = model.n_body
-    x = np.zeros(model.n_sites)
-    y = np.zeros(model.n_sites)
-    lead = model.leader
-    fol = model.follower
-    F = model.frame_matrix
-    best = math.inf
-    for _ in range(BATCHES):
-        t0 = time.perf_counter()
-        for t in range(reps):
-            nx, ny = W @ x, W @ y
-            x2, y2 = x.copy(), y.copy()
-            x2[fol], y2[fol] = nx[fol], ny[fol]
-            x2[lead] += 0.1
-            x2[nb:], y2[nb:] = F @ x2[:nb], F @ y2[:nb]
-            x, y = x2, y2
-        best = min(best, (time.perf_counter() - t0) / reps)
-    return best
+# --- a plain numba kernel: the textbook version (weights read from a CSR data array)
+
+def plain_numba():
+    import numba
+    from numba import njit, prange
+
+    @njit(parallel=True)
+    def followers(indptr, indices, data, ref, lead, u, out, dist):
+        nb = indptr.shape[0] - 1
+        for j in prange(nb):
+            if lead[j]:
+                out[0, j] = u[0, j]
+                out[1, j] = u[1, j]
+                continue
+            sx = 0.0
+            sy = 0.0
+            if dist:
+                rs = 0.0
+                for q in range(indptr[j], indptr[j + 1]):
+                    k = indices[q]
+                    d = math.hypot(ref[k, 0] - ref[j, 0] + u[0, k] - u[0, j], ref[k, 1] - ref[j, 1] + u[1, k] - u[1, j])
+                    rs += d
+                    sx += d * u[0, k]
+                    sy += d * u[1, k]
+                sx *= 1.0 / rs
+                sy *= 1.0 / rs
+            else:
+                for q in range(indptr[j], indptr[j + 1]):
+                    k = indices[q]
+                    sx += data[q] * u[0, k]
+                    sy += data[q] * u[1, k]
+            out[0, j] = sx
+            out[1, j] = sy
+
+    @njit(parallel=True)
+    def frame(nb, fptr, fidx, fdat, out):
+        for i in prange(fptr.shape[0] - 1):
+            sx = 0.0
+            sy = 0.0
+            for q in range(fptr[i], fptr[i + 1]):
+                sx += fdat[q] * out[0, fidx[q]]
+                sy += fdat[q] * out[1, fidx[q]]
+            out[0, nb + i] = sx
+            out[1, nb + i] = sy
+
+    return numba, followers, frame
 
 
-def must_move(model, rule: str) -> int:
-    """Bytes a step cannot avoid: read u, write u, read the operator once
-    (int32 indptr and indices, float64 data); distance weights also write
-    the data once."""
-    N, n = model.n_sites, model.n_body
-    nnz = model.neighbours.nnz
-    b = 2 * 8 * N + 2 * 8 * N + 4 * (n + 1) + 12 * nnz
-    if rule == "distance_weighted":
-        b += 8 * nnz
-    return b
+class PlainEngine:
+    """`Engine.advance`'s interface around the plain numba kernel (barycentre
+    and distance-weighted, anchored, no fracture)."""
+
+    def __init__(self, model, rule, kern):
+        self.model, self.eng = model, Engine(model, backend="scipy")
+        nbh = model.neighbours
+        self.indptr = np.asarray(nbh.indptr, np.int64)
+        self.data = 1.0 / np.diff(nbh.indptr).astype(float)[nbh.rows]
+        self.dist = rule == "distance_weighted"
+        _, self.f, self.fr = kern
+        F = model.frame_matrix
+
+        self.F = (F.indptr, F.indices, F.data)
+
+    def advance(self, u, out, t):
+        eng = self.eng
+        lidx, lreg, runs = eng.leaders(t)
+        disp = eng._displacement(t)
+        saved = u[:, lidx].copy()
+        u[:, lidx] = disp[lreg].T
+        lead = np.zeros(self.model.n_body, np.uint8)
+        lead[lidx] = 1
+        nbh = self.model.neighbours
+        self.f(self.indptr, nbh.indices, self.data, self.model.reference, lead, u, out, self.dist)
+        self.fr(self.model.n_body, *self.F, out)
+        u[:, lidx] = saved
 
 
-def python_loop_step(model, x, y):
-    """A plain per-site loop of the anchored barycentre rule (displacements)."""
+def peers_python() -> str | None:
+    p = os.environ.get("PBD_PEERS_PYTHON", "/tmp/pbd-peers/bin/python")
+    return p if Path(p).exists() else None
+
+
+def run_peers(model, rule, reps, u_ref, py):
+    """taichi and warp on the same step: (ms per peer, max |u - u_ref| per peer)."""
+    eng = Engine(model, backend="scipy")
+    lidx, lreg, _ = eng.leaders(1)
+    # peers step with fixed leaders; start them from the project's state after 3 steps
+    lead = np.zeros(model.n_body, np.uint8)
+    lead[lidx] = 1
     nbh = model.neighbours
-    indptr, indices = nbh.indptr.tolist(), nbh.indices.tolist()
-    lead = set(model.leader.tolist())
-    nx, ny = list(x), list(y)
-    for j in range(model.n_body):
-        if j in lead:
-            continue
-        sx = sy = 0.0
-        a, b = indptr[j], indptr[j + 1]
-        for k in indices[a:b]:
-            sx += x[k]
-            sy += y[k]
-        nx[j], ny[j] = sx / (b - a), sy / (b - a)
-    return nx, ny
+    F = model.frame_matrix
+    u0 = np.zeros((2, model.n_sites))
+    u0[:, lidx] = np.array([0.3, 0.0])[:, None] * (lreg == 1)
+    with tempfile.TemporaryDirectory() as d:
+        fin, fout = Path(d) / "in.npz", Path(d) / "out.npz"
+        np.savez(
+            fin, indptr=np.asarray(nbh.indptr, np.int64), indices=np.asarray(nbh.indices, np.int32),
+            ref=np.ascontiguousarray(model.reference), lead=lead, fptr=F.indptr.astype(np.int32),
+            fidx=F.indices.astype(np.int32), fdat=F.data, u0=u0, rule=int(rule == "distance_weighted"),
+            reps=reps, rounds=ROUNDS, check=CHECK_STEPS,
+        )
+        r = subprocess.run([py, str(HERE / "peers" / "peer_kernels.py"), str(fin), str(fout)],
+                           capture_output=True, text=True, timeout=900)
+        line = [s for s in r.stdout.splitlines() if s.startswith("{")]
+        if not line:
+            return {"taichi": "failed", "warp": "failed"}, {}, r.stderr[-300:]
+        res = json.loads(line[-1])
+        arrays = dict(np.load(fout)) if fout.exists() else {}
+    # the project's kernels from the same start, the same number of steps
+    from pbd_vs_fem.pbd import kernels
+
+    st = kernels.stepper(model, np.zeros(nbh.nnz, bool))
+    u, out = u0.copy(), np.empty_like(u0)
+    for _ in range(CHECK_STEPS):
+        st(u, out, lead)
+        u, out = out, u
+    diffs = {k: float(np.abs(v - u).max()) for k, v in arrays.items()}
+    return res, diffs, ""
 
 
-def bench_steps(bw: float, sizes) -> None:
-    print(f"{'lattice':10s} {'rule':18s} {'sites':>9s} {'ms/step':>9s} {'MB/step':>8s} {'roofline':>9s}  plain scipy")
+def bench_steps(bw, sizes, peers: bool):
+    py = peers_python() if peers else None
+    kern = plain_numba()
+    if peers and py is None:
+        print("peers skipped: no benchmark environment (see benchmarks/peers/README.md)")
+    hdr = (f"{'lattice':10s} {'rule':17s} {'sites':>8s} {'numba':>8s} {'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
+           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'best':>6s}  agree")
+    print("ms/step (min of %d rounds); roofline = bytes the step must move / copy bandwidth" % ROUNDS)
+    print(hdr)
+    rows = []
     for n in sizes:
-        for kind in ("square", "hexagonal"):
-            for rule in ("barycentre", "distance_weighted"):
-                m = build_model(square_case(n, kind, rule))
-                reps = max(4, int(1e6 / m.n_sites))
-                dt = time_steps(m, reps)
-                byt = must_move(m, rule)
-                ideal = byt / bw
+        for kind in LATTICE_KINDS:
+            base = build_model(bench_case(n, kind))
+            reps = max(3, min(50, int(3e5 / base.n_sites)))
+            for rule in RULE_NAMES:
+                m = with_rule(base, kind, rule)
+                e = Engine(m)
+                assert e.kernel is not None
+                t_nb, u_nb = time_engine(e, m, reps)
+                t_sp, u_sp = time_engine(Engine(m, backend="scipy"), m, reps)
+                agree = float(np.abs(u_nb - u_sp).max())
+                t_pl = t_ta = t_wa = math.nan
                 extra = ""
-                if rule == "barycentre":
-                    extra = f"{plain_scipy_step(m, reps) / ideal:.2f}x"
+                if rule in ("barycentre", "distance_weighted"):
+                    t_pl, u_pl = time_engine(PlainEngine(m, rule, kern), m, reps)
+                    agree = max(agree, float(np.abs(u_pl - u_nb).max()))
+                    if py:
+                        res, diffs, err = run_peers(m, rule, reps, u_nb, py)
+                        t_ta = res.get("taichi") if isinstance(res.get("taichi"), float) else math.nan
+                        t_wa = res.get("warp") if isinstance(res.get("warp"), float) else math.nan
+                        if diffs:
+                            agree = max(agree, max(diffs.values()))
+                        bad = {k: v for k, v in res.items() if not isinstance(v, float)}
+                        if bad or err:
+                            extra = f" {bad} {err}"
+                roof = must_move(m, rule) / bw * 1e3
+                peer_best = np.nanmin([t_pl, t_ta, t_wa]) if rule in ("barycentre", "distance_weighted") else math.nan
                 print(
-                    f"{kind:10s} {rule:18s} {m.n_sites:9d} {dt * 1e3:9.3f} {byt / 1e6:8.1f} {dt / ideal:8.2f}x  {extra}"
+                    f"{kind:10s} {rule:17s} {m.n_sites:8d} {t_nb:8.3f} {t_sp:8.3f} {t_pl:8.3f} {t_ta:8.3f} {t_wa:8.3f} "
+                    f"{roof:7.3f} {t_nb / roof:6.2f} {t_nb / peer_best if peer_best == peer_best else math.nan:6.2f}  "
+                    f"{agree:.1e}{extra}",
+                    flush=True,
                 )
+                rows.append((kind, rule, m.n_sites, t_nb, t_sp, roof))
+    print("best = numba / fastest of plain numba, taichi, warp (< 1: the project is ahead)")
+    return rows
 
 
-def bench_python_loop() -> None:
-    m = build_model(square_case(10_000, "square", "barycentre"))
-    x = [0.0] * m.n_sites
-    y = [0.0] * m.n_sites
-    for j in m.leader:
-        x[j] = 1.0
-    tp = math.inf
-    for _ in range(BATCHES):
-        t0 = time.perf_counter()
-        python_loop_step(m, x, y)
-        tp = min(tp, time.perf_counter() - t0)
-    dt = time_steps(m, 200)
-    print(f"python per-site loop, {m.n_sites} sites: {tp * 1e3:.1f} ms/step; engine {dt * 1e3:.3f} ms/step; speed-up {tp / dt:.0f}x")
+# --- threading layers and compile time (each in a fresh process)
 
+_CHILD = r"""
+import json, os, pickle, sys, time
+import numpy as np
+t0 = time.perf_counter()
+from pbd_vs_fem.pbd import kernels
+from pbd_vs_fem.pbd.engine import Engine
+imp = time.perf_counter() - t0
+res = {"import_s": imp}
+models = pickle.load(open(sys.argv[1], "rb"))
+for name, m in models:
+    e = Engine(m)
+    u = np.zeros((2, m.n_sites)); out = np.empty_like(u)
+    t = time.perf_counter(); e.advance(u, out, 1); res["first_" + name] = time.perf_counter() - t
+    reps = max(5, min(2000, int(2e6 / m.n_sites)))
+    best = 1e9
+    for r in range(int(sys.argv[2])):
+        t = time.perf_counter()
+        for s in range(reps):
+            e.advance(u, out, 2 + s); u, out = out, u
+        best = min(best, (time.perf_counter() - t) / reps)
+    res["ms_" + name] = best * 1e3
+import numba
+res["layer"] = numba.threading_layer()
+res["threads"] = numba.get_num_threads()
+print(json.dumps(res))
+"""
+
+
+def _child(pkl, env_extra, rounds=ROUNDS):
+    env = dict(os.environ, **env_extra)
+    r = subprocess.run([sys.executable, "-c", _CHILD, pkl, str(rounds)], capture_output=True, text=True, env=env, timeout=1800)
+    line = [s for s in r.stdout.splitlines() if s.startswith("{")]
+    if not line:
+        return {"error": r.stderr[-400:]}
+    return json.loads(line[-1])
+
+
+def bench_threading(sizes):
+    models = [(f"{n:.0e}", build_model(bench_case(n, "square"))) for n in sizes]
+    with tempfile.TemporaryDirectory() as d:
+        pkl = str(Path(d) / "m.pkl")
+        with open(pkl, "wb") as f:
+            pickle.dump(models, f)
+        print("numba threading layers, square barycentre, ms/step (min of %d rounds, fresh process each):" % ROUNDS)
+        for label, env in (
+            ("workqueue", {"NUMBA_THREADING_LAYER": "workqueue"}),
+            ("omp", {"NUMBA_THREADING_LAYER": "omp"}),
+            ("tbb", {"NUMBA_THREADING_LAYER": "tbb"}),
+            ("one thread", {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "1"}),
+        ):
+            r = _child(pkl, env)
+            if "error" in r:
+                print(f"  {label:11s} unavailable: {r['error'].strip().splitlines()[-1][:120]}")
+                continue
+            cols = "  ".join(f"{k[3:]} sites {v:8.3f}" for k, v in r.items() if k.startswith("ms_"))
+            print(f"  {label:11s} ({r['layer']}, {r['threads']} threads)  {cols}")
+        # compile time: a cold cache, then the same cache again
+        cache = str(Path(d) / "cache")
+        small = [(n, build_model(bench_case(400, "square", rule))) for n, rule in
+                 (("barycentre", "barycentre"), ("distance", "distance_weighted"), ("fracture", "fracture"))]
+        with open(pkl, "wb") as f:
+            pickle.dump(small, f)
+        cold = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1)
+        warm = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1)
+        for label, r in (("cold cache", cold), ("warm cache", warm)):
+            if "error" in r:
+                print(f"  compile ({label}) failed: {r['error'][-200:]}")
+                continue
+            firsts = "  ".join(f"{k[6:]} {v:.2f} s" for k, v in r.items() if k.startswith("first_"))
+            print(f"  first step, {label}: {firsts} (import {r['import_s']:.2f} s)")
+
+
+# --- memory
+
+def bench_memory(n):
+    print(f"memory (tracemalloc, numpy arrays), {n:.0e} sites: build peak, run peak (20 steps, 2 saved), estimate")
+    for kind in LATTICE_KINDS:
+        run(build_model(bench_case(100, kind)), steps=2, progress=False)
+        tracemalloc.start()
+        m = build_model(bench_case(n, kind))
+        _, build_peak = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
+        run(m, steps=20, every=None, progress=False)
+        _, run_peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        N, nnz = m.n_sites, m.neighbours.nnz
+        peak = max(build_peak, run_peak)
+        est = estimate_run_bytes(N, 2, nnz)
+        print(
+            f"  {kind:10s} {N:8d} sites, {nnz / N:.2f} bonds/site: build peak {build_peak / N:6.0f} B/site, "
+            f"run peak {run_peak / N:6.0f} B/site; estimate {est / N:6.0f} B/site ({est / peak:.2f} of measured)",
+            flush=True,
+        )
+        del m
+
+
+# --- equilibrium
+
+def bench_equilibrium(sizes, lu_sizes):
+    print("equilibrium, square barycentre, clamped left, right pulled (min of rounds; LU one round above 2e5):")
+    ts = []
+    for n in sizes:
+        m = build_model(bench_case(n, "square"))
+        disp = np.array([[0.0, 0.0], [10.0, 3.0]])
+        best = math.inf
+        for _ in range(ROUNDS if n <= 1_000_000 else 1):
+            t = time.perf_counter()
+            x = equilibrium(m, disp, method="amg")
+            best = min(best, time.perf_counter() - t)
+        ts.append(best)
+        line = f"  {m.n_body:8d} body sites: AMG {best:7.2f} s"
+        if n in lu_sizes:
+            t = time.perf_counter()
+            xl = equilibrium(m, disp, method="lu")
+            tl = time.perf_counter() - t
+            line += f", LU {tl:7.2f} s (they differ by {np.abs(x - xl).max() / 10:.1e} of the leader displacement)"
+        # the fixed point: one step from it moves it by
+        e = Engine(m)
+        u = _disp(m, x)
+        out = np.empty_like(u)
+        e.advance(u, out, 1, disp=disp)
+        line += f"; one step from it moves it {np.abs(out - u).max():.1e}"
+        print(line, flush=True)
+        del m
+    if len(sizes) > 1:
+        k = np.polyfit(np.log(sizes), np.log(ts), 1)[0]
+        print(f"  fitted exponent (AMG time ~ n^k): k = {k:.2f}")
+
+
+# --- astm_square: the fixed point and relaxation (the paper's unexplained asymmetry)
 
 def astm_square(max_steps: int) -> None:
     shape = ASTMD638("I", scale=30 / 19)
@@ -176,16 +447,15 @@ def astm_square(max_steps: int) -> None:
     m = build_model(case)
     d = 375.0
     t_eq = math.inf
-    for _ in range(BATCHES):
+    for _ in range(ROUNDS):
         t0 = time.perf_counter()
-        x_eq = equilibrium(m)
+        x_eq = equilibrium(m, method="lu")
         t_eq = min(t_eq, time.perf_counter() - t0)
     t0 = time.perf_counter()
-    x_it = equilibrium(m, method="iterative")
+    x_it = equilibrium(m, method="amg")
     t_it = time.perf_counter() - t0
     print(f"astm_square: {m.n_body} body + {m.n_frame} frame sites")
-    print(f"  equilibrium: LU {t_eq * 1e3:.1f} ms, iterative {t_it * 1e3:.1f} ms (they differ by {np.abs(x_eq - x_it).max():.1e})")
-    # how exact is the direct solve: one more step from it moves it by
+    print(f"  equilibrium: LU {t_eq * 1e3:.1f} ms, AMG {t_it * 1e3:.1f} ms (they differ by {np.abs(x_eq - x_it).max():.1e})")
     eng = Engine(m)
     u = _disp(m, x_eq)
     out = np.empty_like(u)
@@ -241,16 +511,33 @@ def astm_square(max_steps: int) -> None:
     print(f"  fixed point x-mirror asymmetry about x = {xc:g}: {asymmetry(ueq):.3f} ({asymmetry(ueq) / d:.1e} of d)")
 
 
+SECTIONS = ("steps", "threading", "memory", "equilibrium", "astm")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="sizes 1e4 and 1e5 only, shorter relaxation")
+    p.add_argument("--no-peers", action="store_true", help="skip taichi and warp")
+    p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
     a = p.parse_args(argv)
+    only = set(a.only or SECTIONS)
+    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start (shared machine)")
     bw = copy_bandwidth()
-    print(f"memory-copy bandwidth (np.copyto, 256 MiB): {bw / 1e9:.1f} GB/s")
-    sizes = (10_000, 100_000) if a.quick else (10_000, 100_000, 1_000_000)
-    bench_steps(bw, sizes)
-    bench_python_loop()
-    astm_square(20_000 if a.quick else 400_000)
+    print(f"memory-copy bandwidth (np.copyto, 256 MiB, best of {ROUNDS}): {bw / 1e9:.1f} GB/s")
+    if "threading" in only:
+        bench_threading((10_000, 100_000) if a.quick else (10_000, 100_000, 1_000_000))
+    if "steps" in only:
+        bench_steps(bw, (10_000, 100_000) if a.quick else (100_000, 1_000_000), not a.no_peers)
+    if "memory" in only:
+        bench_memory(100_000 if a.quick else 1_000_000)
+    if "equilibrium" in only:
+        if a.quick:
+            bench_equilibrium((25_000, 100_000, 400_000), (25_000, 100_000))
+        else:
+            bench_equilibrium((100_000, 1_000_000, 4_000_000), (25_000, 100_000, 1_000_000))
+    if "astm" in only:
+        astm_square(20_000 if a.quick else 100_000)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":

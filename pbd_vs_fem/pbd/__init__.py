@@ -1,4 +1,4 @@
-"""The lattice position-based-dynamics engine (numpy + scipy.sparse).
+"""The lattice position-based-dynamics engine (numpy + scipy.sparse, numba kernels).
 
 `build_model` turns a `Case` into sites and operators, `run` performs the
 paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
@@ -7,7 +7,8 @@ paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
 Modules: `lattice` (the six lattices, neighbour offsets, tie rule), `model`
 (body, frame, leaders, Lagrangian neighbours), `rules` (the follower rules
 as CSR operators), `fracture`, `energy` (PE1, PE2), `engine` (step, run,
-equilibrium), `output` and `plots`.
+equilibrium), `kernels` (the fused numba step; the scipy operators stay the
+reference), `memory` (bytes a run needs), `output` and `plots`.
 
 Conventions: body sites come first in x-major order (the paper's site
 number j is index j - 1), frame sites after them; every lattice has a site
