@@ -155,7 +155,9 @@ def plain_numba():
                 rs = 0.0
                 for q in range(indptr[j], indptr[j + 1]):
                     k = indices[q]
-                    d = math.hypot(ref[k, 0] - ref[j, 0] + u[0, k] - u[0, j], ref[k, 1] - ref[j, 1] + u[1, k] - u[1, j])
+                    gx = ref[k, 0] - ref[j, 0] + u[0, k] - u[0, j]
+                    gy = ref[k, 1] - ref[j, 1] + u[1, k] - u[1, j]
+                    d = math.sqrt(gx * gx + gy * gy)
                     rs += d
                     sx += d * u[0, k]
                     sy += d * u[1, k]

@@ -41,6 +41,14 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 _opts = dict(parallel=True, cache=True, nogil=True)
 
 
+@njit(inline="always", cache=True)
+def _norm(x, y):
+    # sqrt(x^2 + y^2), not hypot: libm's hypot (overflow-safe, not needed at
+    # lattice scales) costs ~8x a square root here and does not vectorise;
+    # the two differ by an ulp, well inside the backends' 1e-12
+    return math.sqrt(x * x + y * y)
+
+
 @njit(**_opts)
 def _frame_pass(nb, out, fptr, fidx, fdat):
     """Step 3: frame site i takes the mean displacement of its assigned
@@ -115,7 +123,7 @@ def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
             k = indices[q]
             ex = ref[k, 0] - ref[j, 0]
             ey = ref[k, 1] - ref[j, 1]
-            d = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+            d = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
             rs += d
             ax += d * u[0, k]
             ay += d * u[1, k]
@@ -161,12 +169,12 @@ def _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
         ex = ref[k, 0] - ref[j, 0]
         ey = ref[k, 1] - ref[j, 1]
         if not broken[q]:
-            d = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+            d = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
             thr = t1 if shell[q] == 1 else t2
             hit = d > thr
             p = partner[q]
             if not hit and p >= 0:
-                dp = math.hypot(-ex + ujx - u[0, k], -ey + ujy - u[1, k])
+                dp = _norm(-ex + ujx - u[0, k], -ey + ujy - u[1, k])
                 hit = dp > (t1 if shell[p] == 1 else t2)
             if hit:
                 broken[q] = True
@@ -174,7 +182,7 @@ def _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
             elif dist:
                 rs += d
         if broken[q] and dist:
-            rs += abs(s) * math.hypot(ex, ey)
+            rs += abs(s) * _norm(ex, ey)
     if lead[j]:
         out[0, j] = ujx
         out[1, j] = ujy
@@ -194,9 +202,9 @@ def _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
             if uniform:
                 raw = 1.0
             elif broken[q]:
-                raw = abs(s) * math.hypot(ex, ey)
+                raw = abs(s) * _norm(ex, ey)
             else:
-                raw = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+                raw = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
             w = raw / rs
             if broken[q]:
                 c = (s - 1.0 + lam) * w
@@ -214,7 +222,7 @@ def _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
             else:
                 ex = ref[k, 0] - ref[j, 0]
                 ey = ref[k, 1] - ref[j, 1]
-                w = math.hypot(ex + u[0, k] - ujx, ey + u[1, k] - ujy) / rs
+                w = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy) / rs
             sx += w * u[0, k]
             sy += w * u[1, k]
         sx += wdiag * ujx

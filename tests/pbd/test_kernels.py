@@ -3,10 +3,11 @@ catalogue case and the rule variants the catalogue does not hold, same
 positions and PE2 to 1e-12, PE1 to 1e-12 of its largest value (a sum of
 squared stretches: its rounding scales with it), same broken bonds.
 
-The kernels sum in the scipy path's order, so most cases agree bit for bit;
-numpy's `add.reduceat` groups the distance weights' row sums differently
-(first term, then the rest), which the drifting literal k = 5 variants
-amplify step after step."""
+The barycentre and Poisson kernels sum in the scipy path's order and agree
+bit for bit. Distance weights take sqrt(x^2 + y^2) where scipy takes
+hypot (an ulp apart), and numpy's `add.reduceat` groups their row sums
+differently (first term, then the rest): the drifting literal k = 5
+variants amplify such differences step after step."""
 
 import dataclasses
 
