@@ -39,7 +39,8 @@ BASELINE_CASES = (
     "astm_honeycomb",
     "astm_square_poisson",
 )
-KEYS = ("error_rms", "nu_fit", "nu_gauge_pbd", "error_rms_at_fit", "energy_ratio_mean")
+KEYS = ("error_rms", "nu_fit", "nu_gauge_pbd", "error_rms_at_fit", "energy_ratio_mean", "error_rms_lattice",
+        "error_rms_model")
 #: The baseline file of a source checkout (pass --path for another).
 PATH = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "comparisons.json"
 
@@ -64,6 +65,10 @@ PATH = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "comparison
 #:   (W varies by less than a factor 2 over ν in [0, 0.5]), so 2e-4 on ν_fit
 #:   is at most 4e-4 relative: 1e-3 relative. Where ν_fit is undefined (a
 #:   rigid FEM motion) the ratio is null.
+#: - error_rms_lattice: the PBD fixed point against the continuum limit's
+#:   P2 sparse direct solve, both round-off only: 1e-7 relative, 1e-10 absolute.
+#: - error_rms_model: the continuum limit against FEM at ν_fit, so it moves
+#:   with ν_fit as error_rms_at_fit does: the same 1e-4 relative, 1e-6 absolute.
 #: - Fracture cases: a bond breaks at a threshold crossing; a round-off
 #:   change that flips one bond would change everything, and the test would
 #:   rightly fail. The same tolerances apply.
@@ -73,6 +78,8 @@ TOLERANCES = {
     "nu_fit": (0.0, 2e-4),
     "error_rms_at_fit": (1e-4, 1e-6),
     "energy_ratio_mean": (1e-3, 1e-12),
+    "error_rms_lattice": (1e-7, 1e-10),
+    "error_rms_model": (1e-4, 1e-6),
 }
 
 

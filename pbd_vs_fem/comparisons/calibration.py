@@ -64,9 +64,12 @@ LOADS = ("tension_x", "tension_y", "shear")
 #: stop once the largest step of a site is below RELAX_TOL x displacement.
 RELAX_TOL = 1e-10
 RELAX_STEPS = 20_000
-#: FEM settings of the calibration (P2 on h = 1: the field error of the FEM
-#: side is far below the PBD-FEM differences being measured).
-FEM_ORDER, FEM_H = 2, 1.0
+#: FEM settings of the calibration (P2 on h = 2: against h = 1 on the 24-unit
+#: specimen ν_fit moves by < 1e-3 and the error left at it by < 2 % (square
+#: barycentre and hexagonal second-shell Poisson, all three loads), at an
+#: eighth of the cost; the field error of the FEM side stays far below the
+#: PBD-FEM differences being measured).
+FEM_ORDER, FEM_H = 2, 2.0
 #: The lattices of the sweep and their parameters (the catalogue's choices).
 LATTICE_PARAMS = {
     "square": Lattice("square"),
@@ -219,7 +222,10 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
     sites = follower_field(ref, x, kind)
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
-    field = engines.FEMField(case, sites.points)
+    from .compare import CLAMP
+    from .continuum import clamp_case, error_split
+
+    field = engines.FEMField(clamp_case(model, CLAMP), sites.points)
     err = field.error_function(sites.u, d, scale)
     fit = fit_nu(err)
     axis = 1 if load == "tension_y" else 0
@@ -227,9 +233,7 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
     u_fit = field.at(d, nu_best)
     gauge_ok = load != "shear"
     energy = float(total_pe1(P.pe1(model, x), kind)) / float(field.solution(d, nu_best).strain_energy)
-    from .continuum import error_split
-
-    split = error_split(model, sites, u_fit, scale, specimen.h)
+    split = error_split(model, sites, u_fit, scale, specimen.h, CLAMP)
     sigma = nu_sigma(err, fit, len(sites))
     return {
         "nu_fit_sigma": sigma,

@@ -42,7 +42,7 @@ from .metrics import displacement_error, nu_gauge
 
 #: Where the FEM clamp line of a leader region lies by default (see
 #: `continuum.clamp_case` and docs/model.md).
-CLAMP = "box"
+CLAMP = "sites"
 #: Target number of saved steps along the run for the lag curve.
 LAG_POINTS = 50
 #: FEM strain energies (E = 1) below this times d^2 count as none (a rigid

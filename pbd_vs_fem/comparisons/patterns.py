@@ -31,7 +31,8 @@ def _config_label(r) -> str:
 
 
 def patterns(rows) -> list[str]:
-    """Sentences describing the table (tension rows unless said otherwise)."""
+    """Sentences describing the table (tension rows unless said otherwise),
+    then `material_patterns`."""
     rows = list(rows)
     ok = _ok(rows)
     out = []
@@ -60,7 +61,8 @@ def patterns(rows) -> list[str]:
         )
     zero_rules = [k for k in order if np.all(np.abs([r["nu_fit"] for r in by_rule[k]]) < NU_ZERO)]
     pos_rules = [k for k in order if np.any(np.array([r["nu_fit"] for r in by_rule[k]]) > NU_ZERO)]
-    out.append("rules with ν_fit ≈ 0 in every tension row: " + (", ".join(zero_rules) if zero_rules else "none"))
+    out.append("rules with ν_fit ≈ 0 in every tension row: " + (", ".join(zero_rules) if zero_rules else "none")
+               + " (clamped grips: they prescribe u_y = 0, which a componentwise rule then holds everywhere)")
     out.append("rules that reach a positive ν_fit in some tension row: " + (", ".join(pos_rules) if pos_rules else "none"))
     for nb in ("cn", "cn-1", "2nd-shell"):
         rs = [r for r in tension if r["neighbourhood"] == nb and r["rule"] == "barycentre"]
@@ -125,6 +127,94 @@ def patterns(rows) -> list[str]:
                 f"shear: energy scale from {en.min():.3g} to {en.max():.3g}; against tension x it is "
                 f"{ratio.min():.3g} to {ratio.max():.3g} times (1 for one consistent isotropic stiffness)"
             )
+    return out + material_patterns(rows)
+
+
+def _finite(rs, key):
+    return [r for r in rs if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
+
+
+def material_patterns(rows) -> list[str]:
+    """Sentences on what the rule is as a material, from the rebuilt columns:
+    the bulk operator, roller-grip ν, resolution and size dependence of the
+    Poisson rule, identifiability, the error split, PE1 against the operator."""
+    rows = list(rows)
+    out = []
+    cfg = {}
+    for r in rows:
+        cfg.setdefault(_config_label(r), r)
+    cfgs = list(cfg.values())
+    bulk = _finite([r for r in cfgs if r["rule"] == "barycentre"], "elastic_distance")
+    if bulk:
+        zero = sorted({f"{r['lattice']}/{r['neighbourhood']}" for r in bulk if r["elastic_distance"] < 1e-9})
+        pos = sorted(bulk, key=lambda r: -r["elastic_distance"])
+        out.append(
+            f"bulk operator (stencil second moments, an interior site): the barycentre rule is exactly a Navier "
+            f"operator (elastic distance < 1e-9) on {', '.join(zero) or 'no configuration'}; elsewhere the distance "
+            f"to the nearest elastic operator reaches {pos[0]['elastic_distance']:.3g} ({pos[0]['lattice']}/"
+            f"{pos[0]['neighbourhood']})"
+        )
+        nus = np.array([r["nu_bulk"] for r in _finite(bulk, "nu_bulk")])
+        if len(nus):
+            out.append(
+                f"isotropic part of the fitted C: 2D ratio ν_bulk from {nus.min():.3f} to {nus.max():.3f} over "
+                f"{len(nus)} barycentre configurations (−1: λ = −μ, zero bulk modulus, no plane-strain value)"
+            )
+    flagged = [r for r in cfgs if r["rule"] == "poisson" and "not reciprocal" in str(r.get("bulk_flags", ""))]
+    pois = [r for r in cfgs if r["rule"] == "poisson"]
+    if pois:
+        out.append(f"poisson rule: {len(flagged)} of {len(pois)} configurations flagged not reciprocal (D_xy ≠ D_yx: "
+                   "no symmetric elasticity tensor) and not invariant under a rigid translation")
+    roll = _finite([r for r in cfgs if r["rule"] == "barycentre"], "nu_roller")
+    if roll:
+        z0 = sum(1 for r in roll if abs(r["nu_roller"]) < 1e-9)
+        z90 = sum(1 for r in _finite(roll, "nu_roller_90") if abs(r["nu_roller_90"]) < 1e-9)
+        out.append(
+            f"roller-grip tension (u_y free at the grips): ν_roller = 0 (|ν| < 1e-9) in {z0} of {len(roll)} barycentre "
+            f"configurations along x and {z90} along y — the same lattices whose bulk ν is −1: the frame's free edge "
+            "(zero normal derivative per component) is not a traction-free edge"
+        )
+    pr = _finite(pois, "nu_roller")
+    if pr:
+        def ratio(key):
+            v = np.array([r[key] / r["nu_roller"] for r in _finite(pr, key) if abs(r["nu_roller"]) > 1e-9])
+            return v
+        half, size, resc = ratio("nu_roller_half"), ratio("nu_roller_2L"), ratio("nu_roller_half_K_a2")
+        nr = np.array([r["nu_roller"] for r in pr])
+        s = f"poisson rule under roller grips: ν_roller from {nr.min():.3g} to {nr.max():.3g}"
+        if len(half):
+            s += f"; at a/2 and the same K it is {np.median(half):.2f} times larger (median)"
+        if len(size):
+            s += f", on a specimen twice as large {np.median(size):.2f} times"
+        if len(resc):
+            s += (f"; with K scaled as a² (K/4 at a/2) it is {np.median(resc):.2f} times the value at a "
+                  f"(range {resc.min():.2f} to {resc.max():.2f})")
+            if np.all(np.abs(resc - 1) < 0.1):
+                s += ": K ∝ a² removes the resolution dependence (to within 10 %), not the size dependence"
+        out.append(s)
+    loads = [r for r in rows if r.get("status") == "ok" and r.get("fit_status")]
+    if loads:
+        counts = defaultdict(int)
+        for r in loads:
+            counts[r["fit_status"]] += 1
+        shear = [r for r in loads if r["load"] == "shear"]
+        sb = sum(1 for r in shear if r["fit_status"] == "at bound")
+        out.append("fit status of ν_fit: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+                   + (f"; {sb} of {len(shear)} shear rows at the search bound" if shear else ""))
+    split = _finite(_finite([r for r in rows if r.get("status") == "ok"], "error_rms_lattice"), "error_rms_model")
+    if split:
+        lat = np.array([r["error_rms_lattice"] for r in split])
+        mod = np.array([r["error_rms_model"] for r in split])
+        out.append(f"error split over {len(split)} rows: lattice error (PBD against its continuum limit) median "
+                   f"{np.median(lat):.2e}, model-form error (that limit against elasticity at ν_fit) median "
+                   f"{np.median(mod):.2e}; model form dominates in {int(np.sum(mod > lat))} rows")
+    pe = _finite([r for r in cfgs if r["rule"] == "barycentre"], "pseudo_energy_C11")
+    pe = [r for r in pe if r["pseudo_energy_C11"] > 0 and math.isfinite(r.get("C11", math.nan))]
+    if pe:
+        ratios = np.array([r["pseudo_energy_C12"] / r["pseudo_energy_C11"] for r in pe])
+        out.append(f"pseudo-energy stiffness (PE1 under affine strain): C12/C11 from {ratios.min():.3g} to "
+                   f"{ratios.max():.3g}, against −1 for the rule's operator on the elastic lattices: PE1 is not the "
+                   "rule's energy")
     return out
 
 

@@ -83,3 +83,28 @@ def test_resume_key_holds_the_specimen_and_refuses_another(tmp_path, square_rows
     assert cal.row_key(back[0]) == cfg.key(SMALL)
     with pytest.raises(ValueError, match="another specimen"):
         cal.calibrate(tmp_path, configs=[cfg], progress=False, jobs=1)  # the default specimen is 24 x 24
+
+
+def test_material_patterns_follow_the_numbers():
+    from pbd_vs_fem.comparisons.patterns import material_patterns
+
+    def r(lattice, rule, load, **kw):
+        base = {"lattice": lattice, "neighbourhood": "cn", "rule": rule, "K": kw.pop("K", 0.0), "load": load,
+                "status": "ok", "fit_status": "ok", "elastic_distance": 0.0, "nu_bulk": -1.0, "C11": 1.0,
+                "nu_roller": 0.0, "nu_roller_90": 0.0, "pseudo_energy_C11": 4.0, "pseudo_energy_C12": 0.0,
+                "error_rms_lattice": 1e-3, "error_rms_model": 2e-3, "bulk_flags": "elastic"}
+        base.update(kw)
+        return base
+
+    rows = [r("square", "barycentre", "tension_x"), r("square", "barycentre", "shear", fit_status="at bound"),
+            r("rectangular", "barycentre", "tension_x", elastic_distance=0.2538),
+            r("square", "poisson", "tension_x", K=0.01, nu_roller=2.0, nu_roller_half=8.0, nu_roller_2L=8.2,
+              nu_roller_half_K_a2=1.95, bulk_flags="not reciprocal: D_xy != D_yx")]
+    text = "\n".join(material_patterns(rows))
+    assert "exactly a Navier operator (elastic distance < 1e-9) on square/cn" in text
+    assert "reaches 0.254 (rectangular/cn)" in text
+    assert "ν_roller = 0 (|ν| < 1e-9) in 2 of 2 barycentre configurations" in text
+    assert "4.00 times larger" in text and "K ∝ a² removes the resolution dependence" in text
+    assert "1 of 1 shear rows at the search bound" in text and "1 of 1 configurations flagged not reciprocal" in text
+    rows[3]["nu_roller_half_K_a2"] = 3.0
+    assert "removes" not in "\n".join(material_patterns(rows))

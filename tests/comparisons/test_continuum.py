@@ -127,3 +127,26 @@ def test_compare_splits_its_error_through_the_continuum_limit():
     assert "lattice error" in table_text(m) and "model-form error" in table_text(m)
     dw = compare_case(dataclasses.replace(case, rule=Rule("distance_weighted"), steps=200), lag=False).metrics
     assert dw["error_rms_lattice"] is None and "no linear continuum limit" in dw["continuum_note"]
+
+
+def test_clamp_line_on_the_leader_sites_makes_the_clamped_rectangle_exact():
+    # grips ending between lattice columns (as astm_square's do): the lattice
+    # holds its outermost leader columns, so only the FEM clamped there
+    # sees the same problem; under clamps and barycentre both are linear in x
+    from pbd_vs_fem.comparisons.compare import CLAMP, compare_case
+
+    case = Case(name="grips", description="grips between columns", shape=Rectangle(30.0, 6.0), steps=1,
+                leaders=(LeaderRegion("l", Box(xmax=4.4)),
+                         LeaderRegion("r", Box(xmin=25.05), Program(velocity=(0.3, 0.0), ramp_steps=1))))
+    case = dataclasses.replace(case, fem=dataclasses.replace(case.fem, h=2.0))
+    assert CLAMP == "sites"
+    m = build_model(case)
+    moved = ct.clamp_case(m, "sites")
+    assert moved.leaders[0].region.xmax == 4.0 and moved.leaders[1].region.xmin == 26.0
+    assert ct.clamp_case(m, "half").leaders[0].region.xmax == 4.5
+    sites = compare_case(case, lag=False).metrics
+    box = compare_case(case, lag=False, clamp="box").metrics
+    assert sites["error_rms_at_fit"] < 1e-10 and sites["error_rms_lattice"] < 1e-10
+    assert box["error_rms_at_fit"] > 1e-2
+    with pytest.raises(ValueError, match="clamp convention 'edge'"):
+        ct.clamp_case(m, "edge")
