@@ -1,12 +1,19 @@
-"""Calibration: which continuum each lattice and rule choice is.
+"""Calibration: what each lattice and rule choice is as a material.
 
 The sweep runs lattice (all six) x neighbourhood (k = CN, k = CN - 1, the
 second shell) x rule (barycentre, distance-weighted, poisson over a range of
 K) x load (tension along x, tension along y, shear) on one standard
-specimen, and writes per row ν_gauge, ν_fit, the error left at ν_fit, the
-energy scale (total PE1 over FEM strain energy at E = 1 and ν_fit: the
-effective Young's modulus in PE1 units) and an anisotropy measure (the
-tension-x row against the tension-y row of the same configuration).
+specimen, and writes per row ν_gauge, ν_fit (measured under clamped grips,
+which prescribe u_y = 0), its uncertainty and status, the error left at
+ν_fit and its split into lattice and model-form error, the energy scale
+(total PE1 over FEM strain energy at E = 1 and ν_fit: a ratio of quadratic
+forms, not a modulus) and an anisotropy measure (the tension-x row against
+the tension-y row of the same configuration). Per configuration, the same
+on every load row: the rule's bulk operator from its stencil
+(`stencil.bulk_tensor`: C, ν_bulk, elastic distance, flags), PE1's
+stiffness of affine strains (`stencil.pseudo_energy_stiffness`), and ν
+under roller grips along x and y, at a and a/2 (first-order extrapolation),
+on the specimen twice as large, and for the Poisson rule at a/2 with K/4.
 
 The standard specimen is a square of side 24 lattice units. A square makes
 the x and y loads geometrically identical, so any x/y difference is the
@@ -463,12 +470,46 @@ def _fmt(v, digits=3) -> str:
     return str(v)
 
 
+#: The per-load table (clamped grips): (column, heading).
+LOAD_TABLE = (("lattice", "lattice"), ("neighbourhood", "neighbours"), ("k", "k"), ("rule", "rule"), ("K", "K"),
+              ("load", "load (clamped)"), ("nu_gauge_pbd", "ν_gauge"), ("nu_fit", "ν_fit"), ("nu_fit_sigma", "σ(ν_fit)"),
+              ("fit_status", "fit"), ("error_rms_at_fit", "error at ν_fit"), ("error_rms_lattice", "lattice error"),
+              ("error_rms_model", "model-form error"), ("energy_scale", "PE1 / W"), ("status", "status"))
+#: The per-configuration table: the rule's bulk operator, PE1's stiffness, roller-grip ν.
+CONFIG_TABLE = (("lattice", "lattice"), ("neighbourhood", "neighbours"), ("rule", "rule"), ("K", "K"),
+                ("C11", "C11"), ("C22", "C22"), ("C12", "C12"), ("C66", "C66"), ("C16", "C16"), ("C26", "C26"),
+                ("nu_bulk", "ν_bulk"), ("elastic_distance", "elastic distance"), ("bulk_flags", "flags"),
+                ("pseudo_energy_C11", "PE1 C11"), ("pseudo_energy_C12", "PE1 C12"), ("pseudo_energy_C66", "PE1 C66"),
+                ("nu_roller", "ν_roller 0°"), ("nu_roller_90", "ν_roller 90°"), ("nu_roller_half", "ν_roller a/2"),
+                ("nu_roller_extrapolated", "ν_roller a→0"), ("nu_roller_2L", "ν_roller 2L"),
+                ("nu_roller_half_K_a2", "ν_roller a/2, K/4"))
+
+
+def config_rows(rows: list[dict]) -> list[dict]:
+    """One row per configuration (its first load's row)."""
+    seen, out = set(), []
+    for r in rows:
+        k = row_key(r)
+        if k not in seen:
+            seen.add(k)
+            out.append(r)
+    return out
+
+
+def config_table_markdown(rows: list[dict]) -> str:
+    """The per-configuration table as Markdown."""
+    head = [h for _, h in CONFIG_TABLE]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in config_rows(rows):
+        lines.append("| " + " | ".join(_fmt(r.get(c)) if c != "K" or r["rule"] == "poisson" else ""
+                                       for c, _ in CONFIG_TABLE) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def table_markdown(rows: list[dict]) -> str:
-    """The calibration table as Markdown."""
-    cols = ("lattice", "neighbourhood", "k", "rule", "K", "load", "nu_gauge_pbd", "nu_fit", "error_rms_at_fit",
-            "error_rms_nu0", "energy_scale", "anisotropy_nu", "anisotropy_energy", "status")
-    head = ("lattice", "neighbours", "k", "rule", "K", "load", "ν_gauge", "ν_fit", "error at ν_fit",
-            "error at ν = 0", "energy scale", "Δν x−y", "E_x/E_y − 1", "status")
+    """The per-load calibration table as Markdown."""
+    cols = tuple(c for c, _ in LOAD_TABLE)
+    head = tuple(h for _, h in LOAD_TABLE)
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r.get(c)) if c != "K" or r["rule"] == "poisson" else "" for c in cols) + " |")
@@ -482,12 +523,19 @@ def calibration_markdown(rows: list[dict], specimen: Specimen, seconds: Optional
         f"# Calibration: lattice x neighbourhood x rule x load\n\n"
         f"Specimen: {specimen.width:g} x {specimen.height:g} lattice units, leader bands {BAND:g} deep, "
         f"strain {STRAIN:g}; gauge section the central half in x and y; FEM linear P{specimen.order}, "
-        f"h = {specimen.h:g}, plane stress. Errors are RMS over the followers divided by the imposed "
-        f"displacement; the energy scale is total PE1 over the FEM strain energy at E = 1 and ν_fit.\n\n"
+        f"h = {specimen.h:g}, plane stress, clamped on the outermost leader columns. Errors are RMS over "
+        f"the followers divided by the imposed displacement; PE1 / W is total PE1 over the FEM strain energy "
+        f"at E = 1 and ν_fit (a ratio of quadratic forms, not a modulus). ν_fit and ν_gauge are measured "
+        f"under clamped grips, which prescribe u_y = 0; ν_roller under roller grips (the pulled component "
+        f"only, one corner row pinned). C is the stencil's nearest elastic operator (max(C11, C22) = 1), "
+        f"PE1 C the pseudo-energy stiffness of affine strains; σ(ν_fit) the least-squares standard error "
+        f"from the curvature of the error at ν_fit (a lower bound); fit 'no isotropic continuum fits' "
+        f"where the error left exceeds {FIT_FRACTION:g} of the pull.\n\n"
     )
     if seconds is not None:
         head += f"{len(rows)} rows, {seconds:.0f} s.\n\n"
-    return head + "## Patterns\n\n" + patterns_markdown(rows) + "\n## Table\n\n" + table_markdown(rows)
+    return (head + "## Patterns\n\n" + patterns_markdown(rows) + "\n## The rule as a material\n\n"
+            + config_table_markdown(rows) + "\n## Per load (clamped grips)\n\n" + table_markdown(rows))
 
 
 # ---------------------------------------------------------------- sweep ---

@@ -99,6 +99,10 @@ def astm_numbers(comp, wall_seconds=None) -> dict:
                                          c + ": total PE1 / FEM strain energy (E = 1, ν_fit), mean over the load levels"),
         "astm.energy_ratio_spread": _entry(m["energy_ratio_spread"], "sci:1",
                                            c + ": (max − min) / mean of that ratio over the load levels"),
+        "astm.error_rms_lattice_pct": _entry(m["error_rms_lattice"], "pct:2",
+                                             c + ": RMS of PBD equilibrium − the rule's continuum limit / pull"),
+        "astm.error_rms_model_pct": _entry(m["error_rms_model"], "pct:2",
+                                           c + ": RMS of the continuum limit − FEM at ν_fit / pull"),
     }
     if wall_seconds is not None:
         out["astm.wall_seconds"] = _entry(wall_seconds, "int",
@@ -124,7 +128,37 @@ def calibration_numbers(rows, side: float) -> dict:
                                           f"mean over K = {', '.join(f'{k:g}' for k in ks)}"),
         "cal.cut_error_max_pct": _entry(max(cut) if cut else math.nan, "pct:2",
                                         c + ": largest RMS error at ν_fit / pull over the barycentre rule's k = CN − 1 tension rows"),
+        **_material_numbers(rows, c),
     }
+
+
+def _material_numbers(rows, c: str) -> dict:
+    """The rebuilt columns' numbers: the bulk operator's distance from an
+    elastic one per lattice (barycentre, k = CN), and the Poisson rule's
+    roller-grip ν at a/2 and on twice the side against the value at a."""
+    from .calibration import config_rows
+
+    cfg = [r for r in config_rows(rows) if isinstance(r.get("nu_roller"), float)]
+    out = {}
+    for lat in ("rectangular", "centred_rectangular", "oblique"):
+        d = [r["elastic_distance"] for r in cfg if r["lattice"] == lat and r["neighbourhood"] == "cn"
+             and r["rule"] == "barycentre"]
+        out[f"cal.elastic_distance_{lat}"] = _entry(d[0] if d else math.nan, "fixed:3",
+                                                    f"stencil of the barycentre rule, k = CN, {lat} lattice of the "
+                                                    "sweep: relative distance of D from the nearest Navier operator")
+    pois = [r for r in cfg if r["rule"] == "poisson" and math.isfinite(r["nu_roller"]) and abs(r["nu_roller"]) > 1e-9]
+
+    def med(key):
+        v = [r[key] / r["nu_roller"] for r in pois if math.isfinite(r.get(key, math.nan))]
+        return float(np.median(v)) if v else math.nan
+
+    out["cal.poisson_roller_half"] = _entry(med("nu_roller_half"), "sig:2",
+                                            c + ": poisson rule, roller-grip ν_gauge at a/2 over that at a, same K, median")
+    out["cal.poisson_roller_size"] = _entry(med("nu_roller_2L"), "sig:2",
+                                            c + ": poisson rule, roller-grip ν_gauge on twice the side over that on the side, median")
+    out["cal.poisson_roller_K_a2"] = _entry(med("nu_roller_half_K_a2"), "sig:2",
+                                            c + ": poisson rule, roller-grip ν_gauge at a/2 with K/4 over that at a, median")
+    return out
 
 
 def relaxation_numbers(case, model, tr, x_eq, u_fem) -> dict:

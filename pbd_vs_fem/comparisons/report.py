@@ -142,7 +142,7 @@ def calibration_figure(rows, path: Path) -> Path:
     a1.plot([], [], "s", color="tab:blue", label="tension x")
     a1.plot([], [], "s", color="tab:orange", label="tension y")
     a1.legend(fontsize=6, ncol=2)
-    a1.set_title("effective Poisson ratio (tension rows)", fontsize=9)
+    a1.set_title("ν_fit under clamped grips (tension rows)", fontsize=9)
     a2.set_title("error left at nu_fit", fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path, dpi=90)
@@ -176,13 +176,17 @@ def _calibration_section(doc: _Doc, rows, source: str):
     doc.bullets(patterns(rows))
     doc.figures([calibration_figure(rows, doc.out / "figures" / "calibration.png")],
                 "ν_fit and the error left at it, per rule; marker: lattice; blue: tension x, orange: tension y.")
-    doc.heading("Table", 3)
-    cols = ("lattice", "neighbourhood", "k", "rule", "K", "load", "nu_gauge_pbd", "nu_fit", "error_rms_at_fit",
-            "error_rms_nu0", "energy_scale", "anisotropy_nu", "anisotropy_energy", "status")
-    head = ("lattice", "neighbours", "k", "rule", "K", "load", "ν_gauge", "ν_fit", "error at ν_fit",
-            "error at ν = 0", "energy scale", "Δν x−y", "E_x/E_y − 1", "status")
-    body = [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c in cols] for r in rows]
-    doc.table(head, body)
+    doc.heading("The rule as a material: bulk operator, PE1 stiffness, roller-grip ν", 3)
+    doc.para("One row per configuration. C: the stencil's nearest elastic operator (max(C11, C22) = 1); "
+             "ν_bulk: its isotropic part's 2D ratio; PE1 C: the pseudo-energy stiffness of affine strains "
+             "(not the rule's operator); ν_roller: ν_gauge under roller grips (the pulled component only).")
+    cfg = cal.config_rows(rows)
+    doc.table([h for _, h in cal.CONFIG_TABLE],
+              [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in cal.CONFIG_TABLE] for r in cfg])
+    doc.heading("Per load, clamped grips", 3)
+    doc.para("Clamped grips prescribe u_y = 0: a ν_fit ≈ 0 here is the clamps' statement for every componentwise rule.")
+    body = [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in cal.LOAD_TABLE] for r in rows]
+    doc.table([h for _, h in cal.LOAD_TABLE], body)
 
 
 # -------------------------------------------------------------- cases ---

@@ -43,6 +43,8 @@ def test_compare_astm_square_the_main_job(tmp_path, capsys):
     # the barycentre rule: no lateral contraction, a nu = 0 continuum
     assert abs(m["nu_gauge_pbd"]) < 1e-9 and abs(m["nu_fit"]) < 0.01
     assert m["error_rms_at_fit"] < m["error_rms"]
+    # README: PE1 / W along the history, FEM clamped on the leader columns
+    assert m["energy_ratio_mean"] == pytest.approx(4.06, abs=5e-3) and m["fem_clamp"] == "sites"
 
 
 def test_calibrate_quick_writes_and_resumes(tmp_path, capsys, monkeypatch):
