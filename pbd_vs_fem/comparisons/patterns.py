@@ -168,11 +168,13 @@ def material_patterns(rows) -> list[str]:
     roll = _finite([r for r in cfgs if r["rule"] == "barycentre"], "nu_roller")
     if roll:
         z0 = sum(1 for r in roll if abs(r["nu_roller"]) < 1e-9)
-        z90 = sum(1 for r in _finite(roll, "nu_roller_90") if abs(r["nu_roller_90"]) < 1e-9)
+        r90 = _finite(roll, "nu_roller_90")
+        z90 = sum(1 for r in r90 if abs(r["nu_roller_90"]) < 1e-9)
+        both = sum(1 for r in _finite(roll, "nu_bulk") if abs(r["nu_roller"]) < 1e-9 and abs(r["nu_bulk"] + 1) < 1e-9)
         out.append(
             f"roller-grip tension (u_y free at the grips): ν_roller = 0 (|ν| < 1e-9) in {z0} of {len(roll)} barycentre "
-            f"configurations along x and {z90} along y — the same lattices whose bulk ν is −1: the frame's free edge "
-            "(zero normal derivative per component) is not a traction-free edge"
+            f"configurations along x and {z90} of {len(r90)} along y; {both} of them have the bulk ν_bulk = −1: the "
+            "frame's free edge (zero normal derivative per component) is not a traction-free edge"
         )
     pr = _finite(pois, "nu_roller")
     if pr:

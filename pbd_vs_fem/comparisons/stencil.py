@@ -374,7 +374,7 @@ def bulk_table_markdown(rows) -> str:
              "not elastic: D is no Navier operator": "not elastic"}
 
     def f(v):
-        return "–" if not math.isfinite(v) else f"{v + 0.0:.3f}"
+        return "–" if not math.isfinite(v) else f"{round(v, 3) + 0.0:.3f}"
 
     for r in rows:
         flags = ", ".join(short.get(x, x) for x in r["flags"].split("; "))

@@ -103,7 +103,7 @@ def test_material_patterns_follow_the_numbers():
     text = "\n".join(material_patterns(rows))
     assert "exactly a Navier operator (elastic distance < 1e-9) on square/cn" in text
     assert "reaches 0.254 (rectangular/cn)" in text
-    assert "ν_roller = 0 (|ν| < 1e-9) in 2 of 2 barycentre configurations" in text
+    assert "ν_roller = 0 (|ν| < 1e-9) in 2 of 2 barycentre configurations along x and 2 of 2 along y; 2 of" in text
     assert "4.00 times larger" in text and "K ∝ a² removes the resolution dependence" in text
     assert "1 of 1 shear rows at the search bound" in text and "1 of 1 configurations flagged not reciprocal" in text
     rows[3]["nu_roller_half_K_a2"] = 3.0
