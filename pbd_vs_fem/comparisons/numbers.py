@@ -138,15 +138,17 @@ def _material_numbers(rows, c: str) -> dict:
     roller-grip ν at a/2 and on twice the side against the value at a."""
     from .calibration import config_rows
 
-    cfg = [r for r in config_rows(rows) if isinstance(r.get("nu_roller"), float)]
+    keyed = [r for r in rows if all(k in r for k in ("a", "specimen", "nu_roller", "elastic_distance"))]
+    cfg = config_rows(keyed)
     out = {}
     for lat in ("rectangular", "centred_rectangular", "oblique"):
         d = [r["elastic_distance"] for r in cfg if r["lattice"] == lat and r["neighbourhood"] == "cn"
-             and r["rule"] == "barycentre"]
+             and r["rule"] == "barycentre" and math.isfinite(r["elastic_distance"])]
         out[f"cal.elastic_distance_{lat}"] = _entry(d[0] if d else math.nan, "fixed:3",
                                                     f"stencil of the barycentre rule, k = CN, {lat} lattice of the "
                                                     "sweep: relative distance of D from the nearest Navier operator")
-    pois = [r for r in cfg if r["rule"] == "poisson" and math.isfinite(r["nu_roller"]) and abs(r["nu_roller"]) > 1e-9]
+    pois = [r for r in cfg if r["rule"] == "poisson" and isinstance(r["nu_roller"], float)
+            and math.isfinite(r["nu_roller"]) and abs(r["nu_roller"]) > 1e-9]
 
     def med(key):
         v = [r[key] / r["nu_roller"] for r in pois if math.isfinite(r.get(key, math.nan))]

@@ -14,9 +14,11 @@ Square lattice (a = 1): both loads give 4 (1 + 1 / S), so the anisotropy is
 exactly 0. Rectangular lattice (a = 1, b = 1.5): along x the bands hold two
 columns each, L_pbd = L_fem = S - 2 BAND, and PE1 / W = 4 a (S / b + 1) / S;
 along y each band of depth 1 holds one row only (the rows are 1.5 apart),
-so L_pbd = S while FEM clamps the band: L_fem = S - 2 BAND and
-PE1 / W = 4 b (S / a + 1) (S - 2 BAND) / S^2. The x/y stiffness anisotropy
-E_x / E_y - 1 is their ratio minus one.
+so L_pbd = S, and the FEM, clamped where the leader rows end (compare.CLAMP
+= "sites"), has L_fem = S too: PE1 / W = 4 b (S / a + 1) / S. (With the FEM
+clamped on the band boxes instead, L_fem = S - 2 BAND and the ratio carried
+the factor (S - 2 BAND) / S of the clamp line, not of the lattice.) The x/y
+stiffness anisotropy E_x / E_y - 1 is their ratio minus one.
 """
 
 import math
@@ -53,12 +55,15 @@ def test_square_lattice_energy_scale_and_zero_anisotropy(square_rows):
 
 
 def test_rectangular_lattice_energy_scales_and_anisotropy(rect_rows):
-    a, b, band = 1.0, 1.5, cal.BAND
+    a, b = 1.0, 1.5
     ex = 4.0 * a * (S / b + 1.0) / S
-    ey = 4.0 * b * (S / a + 1.0) * (S - 2 * band) / S**2
+    # the FEM is clamped on the outermost leader rows (y = 0 and S: the rows
+    # lie every b), as the lattice is, so both fields are uniaxial strain
+    # over the full height, and ν_fit = 0 along y too
+    ey = 4.0 * b * (S / a + 1.0) / S
     assert rect_rows["tension_x"]["energy_scale"] == pytest.approx(ex, rel=1e-6)
-    # along y nu_fit is not exactly 0 (the clamps differ), the energy is at nu_fit
-    assert rect_rows["tension_y"]["energy_scale"] == pytest.approx(ey, rel=2e-3)
+    assert rect_rows["tension_y"]["energy_scale"] == pytest.approx(ey, rel=1e-6)
+    assert abs(rect_rows["tension_y"]["nu_fit"]) < 1e-3
     for r in rect_rows.values():
         assert r["anisotropy_energy"] == pytest.approx(ex / ey - 1.0, rel=2e-3)
         assert r["anisotropy_energy"] < -0.4  # x is the soft direction of this lattice
