@@ -1,0 +1,62 @@
+"""The elastic rule converges to linear elasticity under lattice refinement;
+the paper's barycentre rule levels off. ν_fit recovers the chosen ν."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.case import FEMSettings, Lattice, Rule
+from pbd_vs_fem.comparisons import engines
+from pbd_vs_fem.comparisons import refinement as R
+from pbd_vs_fem.comparisons.fit import fit_nu
+
+LATTICES = [Lattice("square"), Lattice("hexagonal"), Lattice("centred_rectangular", b=1.5)]
+
+
+def test_fit_order_recovers_a_known_slope():
+    a = np.array([1.0, 0.5, 0.25])
+    assert R.fit_order(a, 3.0 * a**1.5) == pytest.approx(1.5, abs=1e-12)
+
+
+def test_clamped_rectangle_elastic_converges_and_barycentre_levels_off():
+    lv = R.study(R.clamped_rectangle(band=1.0), LATTICES, [Rule("elastic"), Rule("barycentre")], h=0.2)
+    orders = R.orders(lv)
+    err = {(v.lattice, v.rule, v.a): v.error_rms for v in lv}
+    for lat in LATTICES:
+        k = lat.kind
+        # measured: 1.25 (square), 1.03 (hexagonal), 1.25 (centred); the
+        # clamp band's corners are rigid-inclusion corners (r^1/2), which
+        # bounds the L2 order near 1
+        assert orders[(k, "elastic")] > 0.9
+        assert orders[(k, "barycentre")] < 0.3
+        assert err[(k, "barycentre", 0.25)] > 0.04
+        assert err[(k, "barycentre", 0.25)] > 8 * err[(k, "elastic", 0.25)]
+
+
+def test_astm_dogbone_elastic_error_falls_with_refinement():
+    lv = R.study(R.small_astm(scale=6 / 19), LATTICES, [Rule("elastic")], h=0.5)
+    orders = R.orders(lv)
+    err = {(v.lattice, v.a): v.error_rms for v in lv}
+    for lat in LATTICES:
+        # the staircase of the fillets and of the narrow section's edges
+        # aliases with the spacing, so the order is erratic (measured 1.35,
+        # 0.92, 0.59) but positive and the error at a/4 below half that at a
+        assert orders[(lat.kind, "elastic")] > 0.5
+        assert err[(lat.kind, 0.25)] < 0.5 * err[(lat.kind, 1.0)]
+
+
+@pytest.mark.parametrize("lattice", LATTICES[:2], ids=["square", "hexagonal"])
+def test_nu_fit_recovers_the_chosen_nu_whatever_the_size_and_spacing(lattice):
+    nu = 0.3
+    dev = {}
+    for W, H, f in ((8, 4, 1), (8, 4, 2), (16, 8, 2)):
+        c = R.refined(R.clamped_rectangle(W, H, band=1.0, lattice=lattice, rule=Rule("elastic", nu=nu)), f)
+        c = dataclasses.replace(c, fem=FEMSettings(nu=nu, h=0.5))
+        model, sites = R.pbd_field(c)
+        field = engines.FEMField(c, engines.resolve_fem(c), sites.points)
+        res = fit_nu(field.error_function(sites.u, c.leader_displacements(c.steps), c.max_leader_displacement()))
+        dev[(W, f)] = abs(res.nu - nu)
+    # measured: 0.019, 0.007, 0.002 (square); 0.036, 0.009, 0.005 (hexagonal)
+    assert max(dev.values()) < 0.04
+    assert dev[(16, 2)] < dev[(8, 2)] < dev[(8, 1)]
