@@ -249,6 +249,13 @@ _ALL = [
         saved=(1, 40, 100, 120, 160, 2500), tracked=_ASTM_TRACKED,
     ),
     _astm(
+        "astm_square_elastic", SQ, CN, Rule("elastic", nu=0.3, plane="stress"),
+        "ASTM D638, square lattice, the elastic rule (beyond the paper): block-Jacobi step of the lattice's "
+        "P1 stiffness at nu = 0.3, plane stress, damping 0.6; its equilibrium is the P1 FEM solution on the "
+        "lattice.",
+        tracked=_ASTM_TRACKED,
+    ),
+    _astm(
         "astm_rect_centred_cn5_fracture", CRECT, CN5, Rule(),
         f"ASTM D638 with fracture at 11, speed 0.6, centred rectangular lattice, k = 5 (Fig. 30). {_CRECT_NOTE}",
         fracture=Fracture(first_shell=11.0), speed=0.6,

@@ -143,3 +143,131 @@ def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = 
         ),
         fem=FEMSettings(nu=nu),
     )
+
+
+# ------------------------------------------------- model-form residual ---
+NOTCHED_STRIP = Path(__file__).resolve().parents[2] / "docs" / "examples" / "notched_strip.toml"
+
+
+@dataclass(frozen=True)
+class Residual:
+    """The model-form residual of one rule at one spacing: the RMS error
+    left at ν_fit (how well the best isotropic continuum explains the field)."""
+
+    rule: str
+    a: float
+    n_sites: int
+    nu_fit: float
+    error_rms_at_fit: float
+
+
+def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, order: int = 2) -> list[Residual]:
+    """ν_fit and the error left there for each rule and refinement level of
+    `case` (exact equilibria; linear FEM solvers shared across levels)."""
+    from .fit import fit_nu
+
+    solvers: dict[float, object] = {}
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    out = []
+    for rule in rules:
+        for f in levels:
+            c = refined(dataclasses.replace(case, rule=rule), f)
+            model, sites = pbd_field(c)
+            fields: dict[float, np.ndarray] = {}
+
+            def err(nu, sites=sites, fields=fields):
+                nu = float(nu)
+                if nu not in fields:
+                    if nu not in solvers:
+                        solvers[nu] = engines.fem_linear_solver(case, nu=nu, order=order, h=h, plane=case.fem.plane)
+                    fields[nu] = solvers[nu].solve(d).displacement_at(sites.points)
+                diff = sites.u - fields[nu]
+                return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
+
+            res = fit_nu(err)
+            out.append(Residual(rule.name, c.lattice.a, model.n_body, res.nu, res.error_rms))
+    return out
+
+
+def residual_figure(rows: list[Residual], path: Path, title: str) -> Path:
+    """Model-form residual against spacing, one curve per rule (log-log)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from ..io import save_figure
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for rule in dict.fromkeys(r.rule for r in rows):
+        sel = [r for r in rows if r.rule == rule]
+        a = [r.a for r in sel]
+        e = [r.error_rms_at_fit for r in sel]
+        ax.loglog(a, e, "o-", label=f"{rule} (order {fit_order(a, e):.2f})")
+    ax.set_xlabel("lattice spacing a")
+    ax.set_ylabel("RMS error at ν_fit / largest leader displacement")
+    ax.set_title(title, fontsize=10)
+    ax.invert_xaxis()
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------- report ---
+def _fmt(v) -> str:
+    return f"{v:.3g}" if np.isfinite(v) else "n/a"
+
+
+def report_section(doc, out: Path, quick: bool = False) -> None:
+    """The refinement study's report section: the error tables of the
+    elastic, barycentre and Poisson rules on the clamped rectangle and a
+    dog-bone, and the notched strip's model-form residual figure."""
+    from ..catalogue import _POISSON_K_ASTM
+
+    doc.heading("Refinement: the elastic rule against the paper's rules")
+    doc.para(
+        "Each shape is filled by lattices of spacing a, a/2, a/4; each level's exact PBD equilibrium is compared "
+        "with one linear FEM reference (P2, fine mesh, plane stress, the elastic rule's ν = 0.3). Error: RMS of "
+        "|u_pbd - u_fem| over the followers / largest leader displacement; order: least-squares slope of log error "
+        "against log a. The elastic rule's equilibrium is the P1 finite element on the lattice's triangulation; "
+        "the barycentre and Poisson rules are not elasticity at ν = 0.3 in the bulk, so their error against it "
+        "levels off (or grows) where the bulk dominates."
+    )
+    lattices = LATTICES_STUDIED
+    specs = [
+        ("clamped rectangle 8 x 4 (clamp bands 1)", clamped_rectangle(band=1.0), 0.2,
+         [Rule("elastic"), Rule("barycentre"), Rule("poisson", K=0.05)]),
+        ("ASTM D638 Type I at scale 6/19" if quick else "ASTM D638 Type I at scale 8/19",
+         small_astm(scale=6 / 19 if quick else 8 / 19), 0.5 if quick else 0.25,
+         [Rule("elastic"), Rule("barycentre"), Rule("poisson", K=_POISSON_K_ASTM)]),
+    ]
+    for title, case, h, rules in specs:
+        lv = study(case, lattices, rules, h=h)
+        od = orders(lv)
+        head = ["lattice", "rule"] + [f"error a = {a:g}" for a in sorted({v.a for v in lv if v.lattice == 'square'}, reverse=True)] + ["order"]
+        rows = []
+        for lat in lattices:
+            for rule in rules:
+                sel = [v for v in lv if v.lattice == lat.kind and v.rule == rule.name]
+                rows.append([lat.kind, rule.name] + [_fmt(v.error_rms) for v in sel] + [f"{od[(lat.kind, rule.name)]:.2f}"])
+        doc.para(f"{title}; FEM reference P2, h = {h:g}.")
+        doc.table(head, rows)
+    if NOTCHED_STRIP.is_file():
+        from ..casefile import load_case
+
+        case = load_case(NOTCHED_STRIP)
+        levels = (1, 2) if quick else LEVELS
+        res = model_form_residuals(case, [Rule("barycentre"), Rule("elastic")], levels=levels)
+        path = residual_figure(res, out / "refinement" / "notched_strip_residual.png",
+                               "notched strip (docs/guide.md): model-form residual")
+        doc.figures([path], caption=(
+            "Notched strip of docs/guide.md (hexagonal lattice): the RMS error left at ν_fit, per rule and spacing. "
+            + "; ".join(f"{r.rule} a = {r.a:g}: ν_fit {_fmt(r.nu_fit)}, residual {_fmt(r.error_rms_at_fit)}" for r in res)
+        ))
+
+
+#: The lattices of the refinement study.
+LATTICES_STUDIED = (Lattice("square"), Lattice("hexagonal"), Lattice("centred_rectangular", b=1.5))

@@ -23,6 +23,7 @@ from ..case import Case
 from ..catalogue import CASES, get_case
 from ..io import save_figure, write_text
 from . import calibration as cal
+from . import refinement
 from .compare import compare_case, format_value, write_comparison
 from .cost import cost_table, fem_cost
 from .patterns import patterns
@@ -485,6 +486,7 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     model, x_eq, eq_seconds, tr = relaxation_run(case, steps=steps, every=50 if quick else 500, extra=extra)
     _relaxation_section(doc, astm, model, x_eq, tr, quick)
     _cost_section(doc, astm, model, x_eq, tr, eq_seconds, quick)
+    refinement.report_section(doc, out, quick)
 
     seconds = time.perf_counter() - t0
     doc.para(f"Report built in {seconds:.0f} s.")
