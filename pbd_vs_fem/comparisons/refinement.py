@@ -161,7 +161,8 @@ class Residual:
     error_rms_at_fit: float
 
 
-def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, order: int = 2) -> list[Residual]:
+def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, order: int = 2,
+                         xatol: float = 1e-4, scan=None) -> list[Residual]:
     """ν_fit and the error left there for each rule and refinement level of
     `case` (exact equilibria; linear FEM solvers shared across levels)."""
     from .fit import fit_nu
@@ -185,7 +186,7 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
                 diff = sites.u - fields[nu]
                 return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
 
-            res = fit_nu(err)
+            res = fit_nu(err, xatol=xatol) if scan is None else fit_nu(err, xatol=xatol, scan=scan)
             out.append(Residual(rule.name, c.lattice.a, model.n_body, res.nu, res.error_rms))
     return out
 

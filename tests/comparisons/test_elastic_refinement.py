@@ -60,3 +60,17 @@ def test_nu_fit_recovers_the_chosen_nu_whatever_the_size_and_spacing(lattice):
     # measured: 0.019, 0.007, 0.002 (square); 0.036, 0.009, 0.005 (hexagonal)
     assert max(dev.values()) < 0.04
     assert dev[(16, 2)] < dev[(8, 2)] < dev[(8, 1)]
+
+
+def test_notched_strip_model_form_residual_shrinks_for_elastic_not_for_barycentre(tmp_path):
+    from pbd_vs_fem.casefile import load_case
+
+    case = load_case(R.NOTCHED_STRIP)
+    res = R.model_form_residuals(case, [Rule("barycentre"), Rule("elastic")], levels=(1, 2), h=0.8, xatol=2e-2,
+                                  scan=(-0.6, -0.3, 0.0, 0.3, 0.45))
+    by = {(r.rule, r.a): r for r in res}
+    # measured (h = 0.8): barycentre 0.169 -> 0.166 at nu_fit ~ -0.2; elastic 0.062 -> 0.023
+    assert by[("barycentre", 0.5)].error_rms_at_fit > 0.9 * by[("barycentre", 1.0)].error_rms_at_fit > 0.1
+    assert by[("elastic", 0.5)].error_rms_at_fit < 0.5 * by[("elastic", 1.0)].error_rms_at_fit
+    assert abs(by[("elastic", 0.5)].nu_fit - 0.3) < abs(by[("elastic", 1.0)].nu_fit - 0.3)
+    assert R.residual_figure(res, tmp_path / "r.png", "t").stat().st_size > 0
