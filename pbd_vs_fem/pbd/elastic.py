@@ -14,7 +14,10 @@ Construction (written down once):
    by circumcentre; each cocircular polygon of m sites is replaced by the
    average of its m fan triangulations (one from each vertex, weight 1/m
    each). For a square cell that is both diagonals with weight 1/2: the
-   result is deterministic and has the cell's full symmetry.
+   result is deterministic and has the cell's full symmetry. On a Bravais
+   lattice (no basis) the same weighted triangles come straight from the
+   primitive cells, without Qhull (`triangulate(..., 'cells')`: split along
+   the shorter diagonal, both where equal), which is what is used there.
 2. **P1 stiffness** (E = 1: the step and the fixed point do not depend on
    E) assembled on those weighted triangles, plane stress or plane strain
    with the rule's ν. Every triangle represents an affine field exactly, so
@@ -98,14 +101,25 @@ def lattice_max_edge(g: lat.Geometry) -> float:
     return float(_edges(p, tri[inner]).max())
 
 
+def _groups(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Group ids (T,) of equal rows of `key` (T, 2) and each group's size."""
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    k = key[order]
+    new = np.ones(len(k), dtype=bool)
+    new[1:] = (k[1:] != k[:-1]).any(axis=1)
+    gid = np.cumsum(new) - 1
+    group = np.empty(len(k), dtype=np.int64)
+    group[order] = gid
+    return group, np.bincount(gid)
+
+
 def _symmetrised(p: np.ndarray, tri: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Replace every cocircular polygon by the mean of its fan triangulations.
 
     Returns triangles (T', 3) and weights (T',)."""
     cc = _circumcentres(p, tri)
     key = np.round(cc / (scale * _TOL)).astype(np.int64)
-    _, group, size = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    group = group.ravel()
+    group, size = _groups(key)
     out_t, out_w = [tri[size[group] == 1]], [np.ones(int((size[group] == 1).sum()))]
     for s in np.unique(size[size > 1]):
         sel = np.flatnonzero(size[group] == s)
@@ -142,21 +156,96 @@ class Triangulation:
     weights: np.ndarray
 
 
-def triangulate(model) -> Triangulation:
-    """The rule's triangulation of `model`'s body (see the module docstring)."""
+def _cells(model) -> Triangulation | None:
+    """The same triangulation built from a Bravais lattice's cells, without
+    Qhull: each primitive cell (n1, n2)..(n1 + 1, n2 + 1) whose corners are
+    body sites is split along its shorter diagonal, or along both (weight
+    1/2 each) where they are equal; a cell with three corners in the body
+    gives that one triangle. None for a lattice with a basis."""
+    g = model.geometry
+    if len(g.basis) != 1:
+        return None
+    nb = model.n_body
+    s = np.asarray(model.sites[:nb, :2], dtype=np.int64)
+    lo = s.min(axis=0) - 1
+    span = s.max(axis=0) - lo + 2
+    keys = (s[:, 0] - lo[0]) * span[1] + (s[:, 1] - lo[1])
+    order = np.argsort(keys)
+    sk = keys[order]
+
+    # every cell with a corner in the body, named by its (n1, n2) corner
+    cells = np.unique(np.concatenate([keys - d1 * span[1] - d2 for d1, d2 in ((0, 0), (1, 0), (0, 1), (1, 1))]))
+
+    def find(d1, d2):
+        k = cells + d1 * span[1] + d2
+        pos = np.minimum(np.searchsorted(sk, k), nb - 1)
+        return np.where(sk[pos] == k, order[pos], -1)
+
+    c00, c10, c01, c11 = find(0, 0), find(1, 0), find(0, 1), find(1, 1)
+    d_main = np.hypot(*(g.a1 + g.a2))  # c00 - c11
+    d_anti = np.hypot(*(g.a2 - g.a1))  # c10 - c01
+    tie = abs(d_main - d_anti) <= _TOL * min(d_main, d_anti)
+    tris, ws = [], []
+
+    def add(a, b, c, w):
+        ok = (a >= 0) & (b >= 0) & (c >= 0)
+        tris.append(np.column_stack([a[ok], b[ok], c[ok]]))
+        ws.append(np.broadcast_to(np.asarray(w, float), ok.shape)[ok])
+
+    full = (c00 >= 0) & (c10 >= 0) & (c01 >= 0) & (c11 >= 0)
+    if tie:
+        # a full cell: both diagonals at 1/2; three corners: their triangle
+        h = np.where(full, 0.5, 1.0)
+        add(c00, c10, c11, h)
+        add(c00, c11, c01, h)
+        add(c00, c10, c01, h)
+        add(c10, c11, c01, h)
+    elif d_main < d_anti:
+        add(c00, c10, c11, 1.0)
+        add(c00, c11, c01, 1.0)
+    else:
+        add(c00, c10, c01, 1.0)
+        add(c10, c11, c01, 1.0)
+    return Triangulation(np.concatenate(tris).astype(np.int64), np.concatenate(ws))
+
+
+def triangulate(model, method: str = "auto") -> Triangulation:
+    """The rule's triangulation of `model`'s body (see the module docstring).
+
+    `method`: 'delaunay' (Qhull, any lattice), 'cells' (Bravais lattices,
+    O(n), no Qhull; the same weighted triangles) or 'auto' (cells where the
+    lattice allows)."""
+    if method not in ("auto", "cells", "delaunay"):
+        raise ValueError(f"unknown triangulation method {method!r}; accepted: auto, cells, delaunay")
+    if method != "delaunay":
+        cells = _cells(model)
+        if cells is not None or method == "cells":
+            if cells is None:
+                raise ValueError("triangulation method 'cells' needs a lattice without a basis; accepted: delaunay")
+            return cells
     nb = model.n_body
     p = np.asarray(model.reference[:nb], dtype=float)
     scale = model.geometry.spacing
     if nb < 3:
         return Triangulation(np.zeros((0, 3), np.int64), np.zeros(0))
     try:
-        tri = Delaunay(p).simplices
+        # joggled input (QJ): Qhull is slow on the lattices' cocircular sites;
+        # the joggle picks one diagonal of each cocircular polygon, and the
+        # polygons are found again from the exact coordinates below
+        tri = Delaunay(p, qhull_options="QJ Qbb Qc").simplices
     except Exception:  # collinear sites: a single row or column has no triangle
         return Triangulation(np.zeros((0, 3), np.int64), np.zeros(0))
     lmax = lattice_max_edge(model.geometry)
     keep = (_edges(p, tri).max(1) <= lmax * (1 + _TOL)) & (np.abs(_area2(p, tri)) > _TOL * scale * scale)
     t, w = _symmetrised(p, tri[keep], scale)
-    return Triangulation(t, w)
+    # fans from opposite corners of a quad give the same triangles: merge
+    # duplicates (summing their weights) so each triangle is assembled once
+    srt = np.sort(t, axis=1)
+    group, _ = _groups(np.column_stack([srt[:, 0] * nb + srt[:, 1], srt[:, 2]]))
+    first = np.zeros(group.max() + 1 if len(group) else 0, dtype=np.int64)
+    first[group[::-1]] = np.arange(len(group))[::-1]
+    w = np.bincount(group, w, minlength=len(first))
+    return Triangulation(srt[first].astype(np.int64), w)
 
 
 @dataclass(frozen=True, eq=False)
@@ -202,27 +291,35 @@ def stiffness(model, nu: float, plane: str) -> Stiffness:
     gy = np.column_stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]]) / a2[:, None]
     area = 0.5 * np.abs(a2) * w
     g = np.stack([gx, gy], axis=2)  # (T, 3 nodes, 2 comps)
-    dot = np.einsum("tic,tjc->tij", g, g)
-    eye = np.eye(2)
-    # K_{ia,jb} = A (lam g_ia g_jb + mu (delta_ab g_i.g_j + g_ib g_ja))
-    Ke = area[:, None, None, None, None] * (
-        lam * np.einsum("tia,tjb->tijab", g, g)
-        + mu * (dot[:, :, :, None, None] * eye + np.einsum("tib,tja->tijab", g, g))
-    )
+    # pairs (i, j) of every triangle's nodes, in (T, 3, 3) order
     I = np.repeat(t, 3, axis=1).ravel()
     J = np.tile(t, (1, 3)).ravel()
-    B = Ke.reshape(-1, 2, 2)
     on = I == J
-    diag = np.zeros((nb, 2, 2))
-    for a in (0, 1):
-        for q in (0, 1):
-            diag[:, a, q] = np.bincount(I[on], B[on, a, q], minlength=nb)
     key = I[~on] * nb + J[~on]
     ukey, inv = np.unique(key, return_inverse=True)
+    inv = inv.ravel()
+    pos = np.full(len(I), -1, dtype=np.int64)
+    pos[~on] = inv
+    diag = np.zeros((nb, 2, 2))
     blocks = np.zeros((len(ukey), 2, 2))
-    for a in (0, 1):
-        for q in (0, 1):
-            blocks[:, a, q] = np.bincount(inv, B[~on][:, a, q], minlength=len(ukey))
+    eye = np.eye(2)
+    # element blocks in chunks of triangles (bounded memory at 1e6 sites)
+    chunk = 200_000
+    for lo in range(0, len(t), chunk):
+        sl = slice(lo, min(lo + chunk, len(t)))
+        gc = g[sl]
+        gg = gc[:, :, None, :, None] * gc[:, None, :, None, :]  # g_ia g_jb
+        dc = gg[..., 0, 0] + gg[..., 1, 1]  # g_i . g_j
+        # K_{ia,jb} = A (lam g_ia g_jb + mu (delta_ab g_i.g_j + g_ib g_ja))
+        Ke = lam * gg + mu * (dc[:, :, :, None, None] * eye + gg.transpose(0, 1, 2, 4, 3))
+        Ke *= area[sl, None, None, None, None]
+        B = Ke.reshape(-1, 2, 2)
+        r = slice(9 * sl.start, 9 * sl.stop)
+        o, pc, Ic = on[r], pos[r], I[r]
+        for a in (0, 1):
+            for q in (0, 1):
+                diag[:, a, q] += np.bincount(Ic[o], B[o, a, q], minlength=nb)
+                blocks[:, a, q] += np.bincount(pc[~o], B[~o, a, q], minlength=len(ukey))
     rows, cols = ukey // nb, ukey % nb
     ekey = np.minimum(rows, cols) * nb + np.maximum(rows, cols)
     ue, edge = np.unique(ekey, return_inverse=True)

@@ -400,3 +400,18 @@ def test_a_site_with_every_neighbour_fictitious_feels_no_force(lattice):
     eng.advance(u.copy(), out, 4)
     f = m.follower
     assert np.abs(out[:, f] - u[:, f]).max() < 1e-14
+
+
+@pytest.mark.parametrize("lattice", [Lattice("square"), Lattice("hexagonal"), Lattice("rectangular"), Lattice("oblique")],
+                         ids=["square", "hexagonal", "rectangular", "oblique"])
+def test_cell_triangulation_equals_the_symmetrised_delaunay_one(lattice):
+    from pbd_vs_fem.geometry import ASTMD638
+
+    c = Case("t", "t", ASTMD638("I", scale=6 / 19), lattice, rule=Rule("elastic"),
+             leaders=(LeaderRegion("l", Box(xmax=3.0)),))
+    m = build_model(c)
+    canon = lambda tr: sorted(zip(map(tuple, np.sort(tr.triangles, axis=1)), np.round(tr.weights, 12)))
+    a, b = el.triangulate(m, "cells"), el.triangulate(m, "delaunay")
+    assert len(a.triangles) > 100 and canon(a) == canon(b)
+    with pytest.raises(ValueError, match="needs a lattice without a basis"):
+        el.triangulate(build_model(tensile(Lattice("centred_rectangular"))), "cells")

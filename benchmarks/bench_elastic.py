@@ -1,0 +1,137 @@
+"""Benchmark of the elastic rule (prints figures; asserts nothing).
+
+- the elastic step at ~1e6 sites (square lattice) against the barycentre
+  step on the same model: time per step, their ratio, and the bytes each
+  step must move against the measured memory-copy bandwidth (roofline
+  ratio = measured time / (bytes / bandwidth));
+- the set-up: triangulation + P1 stiffness + step operator;
+- the exact equilibrium (sparse LU on the 2 n_followers unknowns) against
+  FEM's linear solve (P1, `LinearCaseSolver`) on about the same number of
+  unknowns.
+
+Run: python benchmarks/bench_elastic.py [--sites N] [--eq-sites M]
+Timings are the best of a few batches; on a shared machine they are upper
+bounds of what the hardware does unloaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
+from pbd_vs_fem.geometry import Box, Rectangle
+from pbd_vs_fem.pbd import build_model, equilibrium, rules
+from pbd_vs_fem.pbd.engine import Engine, _disp
+
+BATCHES = 3
+
+
+def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 5) -> float:
+    """Bytes per second of np.copyto on a large array (read + write counted)."""
+    a = np.ones(nbytes // 8)
+    b = np.empty_like(a)
+    np.copyto(b, a)
+    best = math.inf
+    for _ in range(BATCHES):
+        t = time.perf_counter()
+        for _ in range(reps):
+            np.copyto(b, a)
+        best = min(best, (time.perf_counter() - t) / reps)
+    return 2 * a.nbytes / best
+
+
+def case(n: int, rule: Rule) -> Case:
+    side = math.sqrt(n) - 1
+    return Case(
+        "bench_elastic", "benchmark", Rectangle(side, side), Lattice("square"), rule=rule,
+        leaders=(LeaderRegion("left", Box(xmax=0.4)), LeaderRegion("right", Box(xmin=side - 0.6), Program((0.1, 0), 10**6))),
+        steps=10**6,
+    )
+
+
+def time_steps(model, n_steps: int) -> float:
+    eng = Engine(model)
+    u = _disp(model, model.reference)
+    out = np.empty_like(u)
+    eng.advance(u, out, 1)
+    best = math.inf
+    for _ in range(BATCHES):
+        t0 = time.perf_counter()
+        for t in range(2, 2 + n_steps):
+            eng.advance(u, out, t)
+            u, out = out, u
+        best = min(best, (time.perf_counter() - t0) / n_steps)
+    return best
+
+
+def step_bytes(A, n_out: int, n_in: int) -> int:
+    """Bytes one sparse product must move: data (8) + index (4) per nonzero,
+    the row pointer, the input vector read once and the output written."""
+    return A.nnz * (8 + A.indices.itemsize) + A.indptr.nbytes + 8 * (n_in + n_out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sites", type=float, default=1e6)
+    ap.add_argument("--eq-sites", type=float, default=2.5e5)
+    ap.add_argument("--steps", type=int, default=10)
+    args = ap.parse_args(argv)
+    bw = copy_bandwidth()
+    print(f"copy bandwidth: {bw / 1e9:.2f} GB/s (np.copyto, read + write)")
+
+    n = int(args.sites)
+    t0 = time.perf_counter()
+    mb = build_model(case(n, Rule()))
+    tb = time.perf_counter() - t0
+    me = build_model(case(n, Rule("elastic")))
+    t0 = time.perf_counter()
+    st = rules.elastic_stiffness(me)
+    t_stiff = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    eng = Engine(me)
+    t_op = time.perf_counter() - t0
+    print(f"\n{mb.n_sites} sites ({mb.n_body} body); model build {tb:.1f} s; elastic triangulation + stiffness "
+          f"{t_stiff:.1f} s ({len(st.triangulation.triangles)} triangles), step operator {t_op:.1f} s")
+    sb = time_steps(mb, args.steps)
+    se = time_steps(me, args.steps)
+    W = Engine(mb).W
+    bb = 2 * step_bytes(W, mb.n_body, mb.n_sites)  # one product per coordinate
+    be = step_bytes(eng.A, 2 * me.n_body, 2 * me.n_sites)
+    print(f"barycentre step: {sb * 1e3:.1f} ms, {bb / 1e6:.0f} MB moved, roofline ratio {sb / (bb / bw):.2f}")
+    print(f"elastic step:    {se * 1e3:.1f} ms, {be / 1e6:.0f} MB moved ({eng.A.nnz / me.n_body:.1f} nonzeros per site), "
+          f"roofline ratio {se / (be / bw):.2f}")
+    print(f"elastic / barycentre: {se / sb:.2f} x the time, {be / bb:.2f} x the bytes")
+
+    m = int(args.eq_sites)
+    model = build_model(case(m, Rule("elastic")))
+    rules.elastic_stiffness(model)
+    t0 = time.perf_counter()
+    equilibrium(model)
+    t_eq = time.perf_counter() - t0
+    unknowns = 2 * len(model.follower)
+    print(f"\nelastic equilibrium: {unknowns} unknowns, {t_eq:.1f} s (stiffness cached; sparse LU)")
+    from pbd_vs_fem.fem.problem import LinearCaseSolver
+
+    c = model.case
+    side = c.shape.bounds[2]
+    h = side / math.sqrt(m / 1.15)  # Triangle's quality meshes hold ~1.15 h^-2 nodes per unit area
+    for _ in range(2):
+        t0 = time.perf_counter()
+        solver = LinearCaseSolver(c, nu=0.3, order=1, h=h, plane="stress")
+        sol = solver.solve(c.leader_displacements(c.steps))
+        t_fem = time.perf_counter() - t0
+        dofs = solver.n_dofs
+        if abs(dofs / unknowns - 1) < 0.15:
+            break
+        h *= math.sqrt(dofs / unknowns)
+    print(f"FEM P1 linear solve (mesh + assembly + solve): {dofs} DOFs, {t_fem:.1f} s; "
+          f"elastic equilibrium / FEM = {t_eq / t_fem:.2f}")
+    del sol
+
+
+if __name__ == "__main__":
+    main()
