@@ -5,6 +5,8 @@
   step must move against the measured memory-copy bandwidth (roofline
   ratio = measured time / (bytes / bandwidth));
 - the set-up: triangulation + P1 stiffness + step operator;
+- `--spectrum`: the block-Jacobi spectrum per lattice, nu and plane (the
+  convergence condition lambda_max(D^-1 K_ff) < 2 / omega);
 - the exact equilibrium (sparse LU on the 2 n_followers unknowns) against
   FEM's linear solve (P1, `LinearCaseSolver`) on about the same number of
   unknowns.
@@ -79,7 +81,11 @@ def main(argv=None):
     ap.add_argument("--sites", type=float, default=1e6)
     ap.add_argument("--eq-sites", type=float, default=2.5e5)
     ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--spectrum", action="store_true", help="only print the Jacobi spectrum table")
     args = ap.parse_args(argv)
+    if args.spectrum:
+        spectrum_table()
+        return
     bw = copy_bandwidth()
     print(f"copy bandwidth: {bw / 1e9:.2f} GB/s (np.copyto, read + write)")
 
@@ -131,6 +137,29 @@ def main(argv=None):
     print(f"FEM P1 linear solve (mesh + assembly + solve): {dofs} DOFs, {t_fem:.1f} s; "
           f"elastic equilibrium / FEM = {t_eq / t_fem:.2f}")
     del sol
+
+
+def spectrum_table(nus=(-0.9, 0.0, 0.3, 0.45, 0.49), L=16.0, H=8.0):
+    """lambda_max of D^-1 K_ff and the spectral radius of the plain (omega = 1)
+    and default-damped step, per lattice, nu and plane, on an L x H body
+    clamped over a band of 0.5 at each end (lambda_min is a property of the
+    body's size: ~ (a / L)^2)."""
+    from pbd_vs_fem.pbd import elastic as el
+
+    om = rules.ELASTIC_DAMPING
+    print(f"\n{L:g} x {H:g} body, ends clamped; rho(omega) = max(|1 - omega l_min|, |1 - omega l_max|)")
+    print(f"{'lattice':22s} {'plane':6s} {'nu':>6s} {'l_min':>8s} {'l_max':>7s} {'rho(1)':>7s} {f'rho({om:g})':>9s}")
+    for kind in ("square", "hexagonal", "centred_rectangular", "rectangular", "oblique", "honeycomb"):
+        for plane in ("stress", "strain"):
+            for nu in nus:
+                c = Case("s", "s", Rectangle(L + 0.5 if kind == "honeycomb" else L, H), Lattice(kind),
+                         rule=Rule("elastic", nu=nu, plane=plane),
+                         leaders=(LeaderRegion("l", Box(xmax=0.5)), LeaderRegion("r", Box(xmin=L - 0.5))))
+                m = build_model(c)
+                lo, hi = el.jacobi_spectrum(rules.elastic_stiffness(m), m.follower)
+                r1 = max(abs(1 - lo), abs(1 - hi))
+                rd = max(abs(1 - om * lo), abs(1 - om * hi))
+                print(f"{kind:22s} {plane:6s} {nu:6.2f} {lo:8.5f} {hi:7.4f} {r1:7.4f} {rd:9.5f}")
 
 
 if __name__ == "__main__":

@@ -415,3 +415,19 @@ def test_cell_triangulation_equals_the_symmetrised_delaunay_one(lattice):
     assert len(a.triangles) > 100 and canon(a) == canon(b)
     with pytest.raises(ValueError, match="needs a lattice without a basis"):
         el.triangulate(build_model(tensile(Lattice("centred_rectangular"))), "cells")
+
+
+@pytest.mark.parametrize("kind, plane, nu, lmax", [
+    ("square", "stress", 0.3, 1.9961), ("square", "stress", 0.49, 2.0004), ("hexagonal", "stress", 0.45, 2.0853),
+    ("hexagonal", "strain", 0.3, 2.0680), ("centred_rectangular", "stress", 0.3, 2.1054),
+    ("oblique", "stress", 0.0, 2.0668), ("oblique", "strain", 0.49, 2.6618), ("honeycomb", "stress", 0.0, 2.1501),
+])
+def test_published_jacobi_spectrum(kind, plane, nu, lmax):
+    # docs/model.md and `bench_elastic.py --spectrum`: 16 x 8 body, clamp bands 0.5
+    L = 16.5 if kind == "honeycomb" else 16.0
+    c = Case("s", "s", Rectangle(L, 8.0), Lattice(kind), rule=Rule("elastic", nu=nu, plane=plane),
+             leaders=(LeaderRegion("l", Box(xmax=0.5)), LeaderRegion("r", Box(xmin=15.5))))
+    m = build_model(c)
+    lo, hi = el.jacobi_spectrum(rules.elastic_stiffness(m), m.follower)
+    assert hi == pytest.approx(lmax, abs=1e-4)
+    assert 0.0002 < lo < 0.007
