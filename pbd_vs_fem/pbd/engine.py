@@ -686,8 +686,21 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
         A = K[free][:, free].tocsc()
         rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
         if method == "auto":
-            method = "lu" if len(free) <= LU_LIMIT else "amg"
-        solve = _solver(method, A, rtol)
+            method = "lu" if len(free) <= ELASTIC_LU_LIMIT else "amg"
+        if method == "lu":
+            # K_ff is SPD: a symmetric ordering fills about a third less than COLAMD
+            solve = _lu_solver(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True))
+        elif method == "amg":
+            # smoothed aggregation with the rigid-body modes, CG (K_ff is SPD)
+            p = np.tile(model.reference[:nb], (2, 1))[free]
+            comp = (free >= nb).astype(int)
+            B = np.zeros((len(free), 3))
+            B[comp == 0, 0] = 1.0
+            B[comp == 1, 1] = 1.0
+            B[:, 2] = np.where(comp == 0, -p[:, 1], p[:, 0])
+            solve = _elastic_amg_solver(A, rtol, B)
+        else:
+            solve = _solver(method, A, rtol)
         st = ub.T.ravel()
         st[free] = solve(rhs)
         ub = st.reshape(2, nb).T.copy()
@@ -708,15 +721,39 @@ def _solver(method, A, rtol):
     return {"amg": _amg_solver, "iterative": _iterative_solver}[method](A, rtol)
 
 
-def _lu_solver(A):
+def _lu_solver(A, **kw):
     try:
-        lu = spla.splu(A)
+        lu = spla.splu(A, **kw)
     except RuntimeError as err:
         raise ValueError(
             f"the fixed-point system is singular ({err}): some followers are not connected "
             "to any leader; accepted: a body whose every part touches a leader region"
         ) from None
     return lu.solve
+
+
+#: The elastic rule's equilibrium uses sparse LU up to this many unknowns
+#: (2 per follower), smoothed-aggregation AMG above: on the loaded 2-core
+#: machine LU took 4.8 s on 80 000 unknowns, SA-AMG 18 s, Ruge-Stueben 57 s.
+ELASTIC_LU_LIMIT = 2_000_000
+
+
+def _elastic_amg_solver(A, rtol, B):
+    """Smoothed-aggregation AMG (near-nullspace B: the rigid-body modes) as
+    a CG preconditioner, for the SPD elastic system."""
+    import pyamg
+
+    ml = pyamg.smoothed_aggregation_solver(A.tocsr(), B=B, symmetry="symmetric")
+
+    def solve(b):
+        if not np.any(b):
+            return np.zeros_like(b)
+        x = ml.solve(b, tol=rtol, accel="cg", maxiter=500)
+        if not np.linalg.norm(b - A @ x) <= 10 * rtol * np.linalg.norm(b):
+            raise ValueError("the elastic equilibrium did not converge under AMG; accepted: method='lu'")
+        return x
+
+    return solve
 
 
 def _amg_solver(A, rtol):

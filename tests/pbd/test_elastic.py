@@ -431,3 +431,10 @@ def test_published_jacobi_spectrum(kind, plane, nu, lmax):
     lo, hi = el.jacobi_spectrum(rules.elastic_stiffness(m), m.follower)
     assert hi == pytest.approx(lmax, abs=1e-4)
     assert 0.0002 < lo < 0.007
+
+
+def test_elastic_equilibrium_methods_agree():
+    m = build_model(tensile(Lattice("hexagonal"), rule=Rule("elastic", nu=0.45), L=12, H=6))
+    x = equilibrium(m, method="lu")
+    assert np.abs(equilibrium(m, method="amg", rtol=1e-12) - x).max() < 1e-9
+    assert np.abs(equilibrium(m, method="iterative", rtol=1e-12) - x).max() < 1e-9
