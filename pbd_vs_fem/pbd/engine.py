@@ -546,6 +546,9 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
 #: to algebraic multigrid: LU's fill grows faster than n (measured n^1.4),
 #: classical AMG's work as n (benchmarks/bench_pbd.py measures both).
 LU_LIMIT = 60_000
+#: The elastic rule's stiffness system (a vector problem, not an M-matrix:
+#: classical AMG is not the method for it) keeps LU to this many unknowns.
+ELASTIC_LU_LIMIT = 4_000_000
 
 
 def _refuse_inexact(model: PBDModel) -> None:
@@ -686,7 +689,7 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
         A = K[free][:, free].tocsc()
         rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
         if method == "auto":
-            method = "lu" if len(free) <= LU_LIMIT else "amg"
+            method = "lu" if len(free) <= ELASTIC_LU_LIMIT else "iterative"
         solve = _solver(method, A, rtol)
         st = ub.T.ravel()
         st[free] = solve(rhs)

@@ -62,7 +62,9 @@ def test_catalogue_case_same_trajectory_on_both_backends(name):
     if name in LOWER_THRESHOLD:
         case = dataclasses.replace(case, fracture=dataclasses.replace(case.fracture, first_shell=LOWER_THRESHOLD[name]))
     m, a, b = _both(case, min(case.steps, STEPS))
-    assert kernels.covers(case) and Engine(m).kernel is not None
+    # a rule the kernels do not hold (the elastic rule) steps with scipy on both
+    assert (Engine(m).kernel is not None) == kernels.covers(case)
+    assert kernels.covers(case) or case.rule.name not in {r for r, _ in kernels.KERNELS}
     _assert_same(a, b)
     # the run moved, and fracture cases broke bonds on both paths
     assert np.abs(a.positions[-1] - m.reference).max() > 0.1
@@ -130,6 +132,16 @@ def test_uncovered_cases_fall_back_to_scipy():
     assert Engine(mf).kernel is not None
     with pytest.raises(ValueError, match="backend"):
         Engine(m, backend="cuda")
+
+
+def test_elastic_rule_and_roller_grips_are_left_to_scipy():
+    elastic = build_model(tensile(rule=Rule("elastic")))
+    assert Engine(elastic).kernel is None
+    c = tensile(steps=8)
+    roller = dataclasses.replace(c, leaders=(dataclasses.replace(c.leaders[0], constrain="x"), c.leaders[1]))
+    m, a, b = _both(roller, 8, every=1)
+    assert Engine(m).kernel is None
+    _assert_same(a, b)
 
 
 def test_a_case_option_the_kernels_do_not_know_is_left_to_scipy():
