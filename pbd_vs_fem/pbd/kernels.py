@@ -164,25 +164,47 @@ def _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
     ujy = u[1, j]
     rs = 0.0
     cnt = 0
+    intact = 0
+    # the plain mean of the intact votes, summed as the bonds are checked: the
+    # whole rule for an anchored row with no broken bond (the usual row)
+    w = 1.0 / (b - a)
+    ax = 0.0
+    ay = 0.0
     for q in range(a, b):
         k = indices[q]
-        ex = ref[k, 0] - ref[j, 0]
-        ey = ref[k, 1] - ref[j, 1]
+        ukx = u[0, k]
+        uky = u[1, k]
         if not broken[q]:
-            d = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+            ex = ref[k, 0] - ref[j, 0]
+            ey = ref[k, 1] - ref[j, 1]
+            d = _norm(ex + ukx - ujx, ey + uky - ujy)
             thr = t1 if shell[q] == 1 else t2
             hit = d > thr
             p = partner[q]
             if not hit and p >= 0:
-                dp = _norm(-ex + ujx - u[0, k], -ey + ujy - u[1, k])
-                hit = dp > (t1 if shell[p] == 1 else t2)
+                thr_p = t1 if t1 == t2 else (t1 if shell[p] == 1 else t2)
+                # the reverse bond's length differs from d by rounding only:
+                # compute it where that could decide
+                slack = 1e-9 * (thr_p + abs(ex) + abs(ey) + abs(ukx) + abs(uky) + abs(ujx) + abs(ujy))
+                if d > thr_p - slack:
+                    hit = _norm(-ex + ujx - ukx, -ey + ujy - uky) > thr_p
             if hit:
                 broken[q] = True
                 cnt += 1
-            elif dist:
-                rs += d
+            else:
+                intact += 1
+                ax += w * ukx
+                ay += w * uky
+                if dist:
+                    rs += d
         if broken[q] and dist:
-            rs += abs(s) * _norm(ex, ey)
+            rs += abs(s) * _norm(ref[k, 0] - ref[j, 0], ref[k, 1] - ref[j, 1])
+    if not lead[j] and not dist and lam == 0.0 and intact == b - a:
+        if coupled:
+            ay += (K * da[j]) * ax
+        out[0, j] = ax
+        out[1, j] = ay
+        return cnt
     if lead[j]:
         out[0, j] = ujx
         out[1, j] = ujy
