@@ -16,9 +16,10 @@ the table does not cover (a rule, a case option or an input this module
 does not know) gets no stepper, and the engine keeps its scipy path.
 
 The threading layer is chosen by measurement (benchmarks/bench_pbd.py
-``--threading``): on the shared 2-core machine numba's ``workqueue``
-layer was the fastest per call, OpenMP costing much more per parallel
-region under load; an explicit ``NUMBA_THREADING_LAYER`` wins.
+``--only threading``): on the shared, loaded 2-core machine numba's
+``workqueue`` layer stepped 2-4x faster than OpenMP (whose threads spin
+and yield badly under load; TBB is not installed); an explicit
+``NUMBA_THREADING_LAYER`` wins.
 """
 
 from __future__ import annotations
