@@ -54,7 +54,7 @@ def test_nu_fit_recovers_the_chosen_nu_whatever_the_size_and_spacing(lattice):
         c = R.refined(R.clamped_rectangle(W, H, band=1.0, lattice=lattice, rule=Rule("elastic", nu=nu)), f)
         c = dataclasses.replace(c, fem=FEMSettings(nu=nu, h=0.5))
         model, sites = R.pbd_field(c)
-        field = engines.FEMField(c, engines.resolve_fem(c), sites.points)
+        field = engines.FEMField(c, sites.points)
         res = fit_nu(field.error_function(sites.u, c.leader_displacements(c.steps), c.max_leader_displacement()))
         dev[(W, f)] = abs(res.nu - nu)
     # measured: 0.019, 0.007, 0.002 (square); 0.036, 0.009, 0.005 (hexagonal)
