@@ -52,7 +52,7 @@ from ..geometry import Box, Rectangle
 from ..io import write_text
 from . import engines
 from .energy import total_pe1
-from .fields import follower_field
+from .solve import solve_both
 from .fit import fit_nu
 from .metrics import displacement_error, nu_gauge
 
@@ -214,25 +214,20 @@ def load_case(config: Config, load: str, specimen: Specimen) -> Case:
 
 
 def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
+    from .compare import CLAMP
+    from .continuum import error_split
+
     case = load_case(config, load, specimen)
-    P = engines.pbd()
-    model = P.build_model(case)
-    kind = np.asarray(model.kind)
-    ref = np.asarray(model.reference, dtype=float)
-    if engines.has_exact_equilibrium(case):
-        x = np.asarray(P.equilibrium(model), dtype=float)
+    solved = solve_both(case, every=None, clamp=CLAMP)
+    model, kind, x, sites, field = solved.pbd_model, solved.kind, solved.positions, solved.sites, solved.field
+    tr = solved.trajectory
+    if solved.exact:
         state = "equilibrium"
     else:
-        tr = P.run(model, every=None, progress=False)
-        x = np.asarray(tr.positions[-1], dtype=float)
         state = "relaxed" if tr.converged else f"not converged after {int(tr.steps[-1])} steps"
-    sites = follower_field(ref, x, kind)
+    P = engines.pbd()
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
-    from .compare import CLAMP
-    from .continuum import clamp_case, error_split
-
-    field = engines.FEMField(clamp_case(model, CLAMP), sites.points)
     err = field.error_function(sites.u, d, scale)
     fit = fit_nu(err)
     axis = 1 if load == "tension_y" else 0

@@ -35,9 +35,10 @@ from ..case import Case
 from ..io import write_json, write_text
 from . import engines
 from .energy import EnergyScale, energy_scale, total_pe1
-from .fields import SiteField, follower_field, follower_history, follower_mask
+from .fields import SiteField, follower_field, follower_history
 from .fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
 from .history import LagCurve, lag_curve
+from .solve import solve_both
 from .metrics import displacement_error, nu_gauge
 
 #: Where the FEM clamp line of a leader region lies by default (see
@@ -110,6 +111,66 @@ def _fit_nonlinear(case, sites, field, d, scale, scan):
     return fit_nu(field.error_function(sites.u, d, scale), scan=scan, xatol=NEOHOOKEAN_XATOL)
 
 
+def _fit(case, sites, field, d, scale, fit_scan) -> tuple[NuFit, float]:
+    """ν_fit of the followers' field and the seconds it took."""
+    t0 = time.perf_counter()
+    if case.fem.model == "linear":
+        fit = fit_nu(field.error_function(sites.u, d, scale), scan=fit_scan or NU_SCAN, xatol=LINEAR_XATOL)
+    else:
+        fit = _fit_nonlinear(case, sites, field, d, scale, fit_scan)
+    return fit, time.perf_counter() - t0
+
+
+def _load_history(solved, scale: float, end_error_rms: float, nu_energy: float):
+    """The lag curve (None without a run) and the energy scale along the
+    load history: one level per saved step with a distinct leader
+    displacement (the PBD equilibrium at that load where the rule has one,
+    otherwise the saved state), or the compared state alone without a run."""
+    P = engines.pbd()
+    case, pbd_model, kind, reference = solved.case, solved.pbd_model, solved.kind, solved.reference
+    exact, traj, field = solved.exact, solved.trajectory, solved.field
+    floor = ENERGY_FLOOR * scale**2
+    if traj is None:
+        p1 = P.pe1(pbd_model, solved.positions)
+        d_final = case.leader_displacements(case.steps)
+        return None, energy_scale(
+            np.array([case.steps]), np.array([float(total_pe1(p1, kind))]),
+            np.array([float(field.solution(d_final, nu_energy).strain_energy)]), floor=floor,
+        )
+    steps = np.asarray(traj.steps)
+    D = case.leader_displacements(steps)  # (S, n_regions, 2)
+    u_hist = follower_history(reference, traj.positions, kind)
+    u_q = np.stack([field.at(D[i]) for i in range(len(steps))])
+    u_eq = None
+    eq_cache: dict[tuple, np.ndarray] = {}
+    if exact:
+        u_eq = np.empty_like(u_hist)
+        for i in range(len(steps)):
+            key = tuple(np.round(D[i].ravel(), 12))
+            if key not in eq_cache:
+                eq_cache[key] = np.asarray(P.equilibrium(pbd_model, D[i]), dtype=float)
+            u_eq[i] = follower_field(reference, eq_cache[key], kind).u
+    lag_result = lag_curve(
+        steps, np.abs(D).max(axis=(1, 2)), u_hist, u_q, scale,
+        u_equilibrium=u_eq, end_error_rms=end_error_rms,
+    )
+    levels, pe, we = [], [], []
+    seen = set()
+    for i in range(len(steps)):
+        key = tuple(np.round(D[i].ravel(), 12))
+        if exact:
+            if key in seen:
+                continue
+            seen.add(key)
+            p1 = P.pe1(pbd_model, eq_cache[key])
+        else:
+            p1 = traj.pe1[i]
+        levels.append(int(steps[i]))
+        pe.append(float(total_pe1(p1, kind)))
+        we.append(float(field.solution(D[i], nu_energy).strain_energy))
+    return lag_result, energy_scale(np.array(levels), np.array(pe), np.array(we), floor=floor)
+
+
 def _nan_to_none(v):
     """JSON has no NaN or infinity: undefined numbers become null."""
     if isinstance(v, (list, tuple)):
@@ -146,41 +207,22 @@ def compare_case(
         outermost leader sites) or "half" (half a spacing beyond them);
         default `CLAMP` (docs/model.md, "Where the FEM clamp line lies").
     """
+    from .continuum import error_split
+
     fem = case.fem
-    P = engines.pbd()
-    t0 = time.perf_counter()
-    pbd_model = P.build_model(case)
-    build_seconds = time.perf_counter() - t0
-    kind = np.asarray(pbd_model.kind)
-    reference = np.asarray(pbd_model.reference, dtype=float)
-    if not follower_mask(kind).any():
-        raise ValueError(f"case {case.name!r} has no follower sites to compare; accepted: a case whose leaders leave followers")
+    clamp = CLAMP if clamp is None else clamp
+    every, extra = _lag_steps(case, lag_every)
+    solved = solve_both(case, run=lag, steps=case.steps, every=every, save_steps=sorted(extra), clamp=clamp)
+    pbd_model = solved.pbd_model
+    kind, reference, positions, sites = solved.kind, solved.reference, solved.positions, solved.sites
+    exact, traj, field = solved.exact, solved.trajectory, solved.field
     d_final = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
     if not scale > 0:
         raise ValueError(f"case {case.name!r}: the leaders never move, so there is nothing to compare")
-    exact = engines.has_exact_equilibrium(case)
+    pbd_seconds = solved.pbd_seconds
+    state_name = "exact equilibrium" if exact else f"final step {int(traj.steps[-1])} of the relaxation"
 
-    traj = None
-    if lag or not exact:
-        every, extra = _lag_steps(case, lag_every)
-        traj = P.run(pbd_model, steps=case.steps, every=every, progress=False, save_steps=sorted(extra))
-    if exact:
-        t0 = time.perf_counter()
-        positions = np.asarray(P.equilibrium(pbd_model), dtype=float)
-        pbd_seconds = build_seconds + time.perf_counter() - t0
-        state_name = "exact equilibrium"
-    else:
-        positions = np.asarray(traj.positions[-1], dtype=float)
-        pbd_seconds = build_seconds + float(traj.seconds)
-        state_name = f"final step {int(traj.steps[-1])} of the relaxation"
-    sites = follower_field(reference, positions, kind)
-
-    from .continuum import clamp_case, error_split
-
-    clamp = CLAMP if clamp is None else clamp
-    fem_case = clamp_case(pbd_model, clamp)
-    field = engines.FEMField(fem_case, sites.points)
     u_fem = field.at(d_final)
     fem_sol = field.solution(d_final)
     fem_seconds = field.seconds
@@ -190,12 +232,7 @@ def compare_case(
     nu_pbd = nu_gauge(sites.points, sites.u, case.gauge, axis)
     nu_fem = nu_gauge(sites.points, u_fem, case.gauge, axis)
 
-    t0 = time.perf_counter()
-    if fem.model == "linear":
-        fit = fit_nu(field.error_function(sites.u, d_final, scale), scan=fit_scan or NU_SCAN, xatol=LINEAR_XATOL)
-    else:
-        fit = _fit_nonlinear(fem_case, sites, field, d_final, scale, fit_scan)
-    fit_seconds = time.perf_counter() - t0
+    fit, fit_seconds = _fit(solved.fem_case, sites, field, d_final, scale, fit_scan)
     nu_best = fit.nu if fit.identifiable else float(fem.nu)  # a flat curve: every ν is as good
     # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
     # nonlinear model, where they reuse the lag curve's Newton solves
@@ -204,51 +241,8 @@ def compare_case(
     err_fit = displacement_error(sites.u, u_fit, scale)
     nu_fit_gauge = nu_gauge(sites.points, u_fit, case.gauge, axis)
 
-    # Load history: the saved steps with distinct leader displacement.
-    lag_result = None
+    lag_result, energy = _load_history(solved, scale, err.rms, nu_energy)
     energy_states = "equilibrium" if exact else "trajectory"
-    if traj is not None:
-        steps = np.asarray(traj.steps)
-        D = case.leader_displacements(steps)  # (S, n_regions, 2)
-        u_hist = follower_history(reference, traj.positions, kind)
-        u_q = np.stack([field.at(D[i]) for i in range(len(steps))])
-        u_eq = None
-        eq_cache: dict[tuple, np.ndarray] = {}
-        if exact:
-            u_eq = np.empty_like(u_hist)
-            for i in range(len(steps)):
-                key = tuple(np.round(D[i].ravel(), 12))
-                if key not in eq_cache:
-                    eq_cache[key] = np.asarray(P.equilibrium(pbd_model, D[i]), dtype=float)
-                u_eq[i] = follower_field(reference, eq_cache[key], kind).u
-        lag_result = lag_curve(
-            steps, np.abs(D).max(axis=(1, 2)), u_hist, u_q, scale,
-            u_equilibrium=u_eq, end_error_rms=err.rms,
-        )
-        # Energy: one point per distinct load level (PBD equilibrium or saved state).
-        levels, pe, we = [], [], []
-        seen = set()
-        for i in range(len(steps)):
-            key = tuple(np.round(D[i].ravel(), 12))
-            if exact:
-                if key in seen:
-                    continue
-                seen.add(key)
-                x = eq_cache[key]
-                p1 = P.pe1(pbd_model, x)
-            else:
-                p1 = traj.pe1[i]
-            levels.append(int(steps[i]))
-            pe.append(float(total_pe1(p1, kind)))
-            we.append(float(field.solution(D[i], nu_energy).strain_energy))
-        energy = energy_scale(np.array(levels), np.array(pe), np.array(we), floor=ENERGY_FLOOR * scale**2)
-    else:
-        p1 = P.pe1(pbd_model, positions)
-        energy = energy_scale(
-            np.array([case.steps]), np.array([float(total_pe1(p1, kind))]),
-            np.array([float(field.solution(d_final, nu_energy).strain_energy)]),
-            floor=ENERGY_FLOOR * scale**2,
-        )
 
     broken = int(traj.broken[-1]) if (traj is not None and not exact) else 0
     split = error_split(pbd_model, sites, u_fit, scale, fem.h, clamp)

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..case import Case
 from . import engines
-from .fields import follower_field, follower_history
+from .fields import follower_history
+from .solve import solve_both
 
 
 @dataclass(frozen=True)
@@ -74,21 +75,13 @@ class FEMCost:
 def relaxation_cost(case: Case, *, max_steps: int, every: int) -> RelaxationCost:
     """Run the case's PBD relaxation for `max_steps` and measure its
     distance to the exact equilibrium every `every` steps."""
-    if not engines.has_exact_equilibrium(case):
-        raise ValueError(f"case {case.name!r} has no exact equilibrium (rule {case.rule.name!r}, "
-                         f"fracture {case.fracture is not None}); accepted: a linear rule without fracture")
-    P = engines.pbd()
-    t0 = time.perf_counter()
-    model = P.build_model(case)
-    x_eq = np.asarray(P.equilibrium(model), dtype=float)
-    eq_seconds = time.perf_counter() - t0
     # the leaders stay at their final displacement from case.steps on
-    tr = P.run(model, steps=max_steps, every=every, progress=False)
-    ref, kind = np.asarray(model.reference), np.asarray(model.kind)
-    u = follower_history(ref, tr.positions, kind)
-    ue = follower_field(ref, x_eq, kind).u
-    dist = np.sqrt(np.mean(np.sum((u - ue) ** 2, axis=2), axis=1)) / case.max_leader_displacement()
-    return RelaxationCost(np.asarray(tr.steps), dist, float(tr.seconds) / max(int(tr.steps[-1]), 1), eq_seconds)
+    s = solve_both(case, run=True, steps=max_steps, every=every, require_exact=True)
+    tr = s.trajectory
+    u = follower_history(s.reference, tr.positions, s.kind)
+    dist = np.sqrt(np.mean(np.sum((u - s.sites.u) ** 2, axis=2), axis=1)) / case.max_leader_displacement()
+    return RelaxationCost(np.asarray(tr.steps), dist, float(tr.seconds) / max(int(tr.steps[-1]), 1),
+                          s.equilibrium_seconds)
 
 
 def fem_cost(case: Case, points: np.ndarray, *, nu: float, runs=((1, 4.0), (1, 2.0), (1, 1.0), (2, 4.0), (2, 2.0), (2, 1.0)),

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..case import Case
-from . import engines
 from .fields import follower_field, follower_history, mirror_map
 from .metrics import displacement_error
+from .solve import solve_both
 
 
 @dataclass(frozen=True)
@@ -105,12 +105,6 @@ def relaxation_run(case: Case, *, steps: int, every: int, extra=()):
     Returns ``(model, x_eq, equilibrium_seconds, trajectory)``; the
     equilibrium time includes building the model.
     """
-    import time
-
-    P = engines.pbd()
-    t0 = time.perf_counter()
-    model = P.build_model(case)
-    x_eq = np.asarray(P.equilibrium(model), dtype=float)
-    eq_seconds = time.perf_counter() - t0
-    tr = P.run(model, steps=steps, every=every, progress=False, save_steps=sorted(set(int(s) for s in extra if 0 < s <= steps)))
-    return model, x_eq, eq_seconds, tr
+    s = solve_both(case, run=True, steps=steps, every=every, require_exact=True,
+                   save_steps=sorted(set(int(s) for s in extra if 0 < s <= steps)))
+    return s.pbd_model, s.x_eq, s.equilibrium_seconds, s.trajectory
