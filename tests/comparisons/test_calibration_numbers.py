@@ -10,15 +10,15 @@ load, L_pbd the length strained in the lattice and L_fem in the continuum,
 
     PE1 / W = 4 n s L_fem / (L_pbd S)   (s the bond length along the load).
 
-Square lattice (a = 1): both loads give 4 (1 + 1 / S), so the anisotropy is
-exactly 0. Rectangular lattice (a = 1, b = 1.5): along x the bands hold two
-columns each, L_pbd = L_fem = S - 2 BAND, and PE1 / W = 4 a (S / b + 1) / S;
-along y each band of depth 1 holds one row only (the rows are 1.5 apart),
-so L_pbd = S, and the FEM, clamped where the leader rows end (compare.CLAMP
-= "sites"), has L_fem = S too: PE1 / W = 4 b (S / a + 1) / S. (With the FEM
-clamped on the band boxes instead, L_fem = S - 2 BAND and the ratio carried
-the factor (S - 2 BAND) / S of the clamp line, not of the lattice.) The x/y
-stiffness anisotropy E_x / E_y - 1 is their ratio minus one.
+L_pbd and L_fem are read off the two models (the innermost leader sites,
+the innermost constrained FEM nodes), so the check holds whatever the clamp
+convention. Square lattice (a = 1): both loads give 4 (1 + 1 / S), so the
+anisotropy is exactly 0. Rectangular lattice (a = 1, b = 1.5): along x the
+bands hold two columns each and PE1 / W = 4 a (S / b + 1) / S; along y each
+band of depth 1 holds one row only (the rows are 1.5 apart), so the
+lattice strains its whole height, and PE1 / W = 4 b (S / a + 1) L_fem / S^2:
+with the FEM clamped where the leader rows end (compare.CLAMP = "sites")
+L_fem = S; clamped on the band boxes it would be S - 2 BAND. The x/y stiffness anisotropy E_x / E_y - 1 is their ratio minus one.
 """
 
 import math
@@ -29,7 +29,9 @@ import pytest
 from pbd_vs_fem import pbd
 from pbd_vs_fem.comparisons import calibration as cal
 from pbd_vs_fem.comparisons import engines
+from pbd_vs_fem.comparisons.compare import CLAMP
 from pbd_vs_fem.comparisons.fields import follower_field
+from pbd_vs_fem.comparisons.solve import solve_both
 
 S = 12.0
 
@@ -54,13 +56,29 @@ def test_square_lattice_energy_scale_and_zero_anisotropy(square_rows):
     assert square_rows["shear"]["anisotropy_nu"] == pytest.approx(0.0, abs=1e-9)
 
 
+def _clamped_lengths(case, axis):
+    """(L_pbd, L_fem): the distance between the two leader regions' innermost
+    sites, and between their innermost constrained FEM nodes, along `axis`."""
+    model = pbd.build_model(case)
+    ref, kind = np.asarray(model.reference), np.asarray(model.kind)
+    lead = ref[kind == 0, axis]
+    mid = 0.5 * S
+    l_pbd = lead[lead > mid].min() - lead[lead < mid].max()
+    # the FEM side of the calibration: Dirichlet data where compare.CLAMP puts them
+    fem_case = solve_both(case, clamp=CLAMP).fem_case
+    sol = engines.fem_solve_case(fem_case, order=1, h=2.0)
+    loc = sol.basis.doflocs.T[sol.fixed_dofs, axis]
+    return l_pbd, loc[loc > mid].min() - loc[loc < mid].max()
+
+
 def test_rectangular_lattice_energy_scales_and_anisotropy(rect_rows):
     a, b = 1.0, 1.5
-    ex = 4.0 * a * (S / b + 1.0) / S
-    # the FEM is clamped on the outermost leader rows (y = 0 and S: the rows
-    # lie every b), as the lattice is, so both fields are uniaxial strain
-    # over the full height, and ν_fit = 0 along y too
-    ey = 4.0 * b * (S / a + 1.0) / S
+    config, spec = cal.Config("rectangular", "cn", "barycentre"), cal.Specimen(S, S)
+    lx_pbd, lx_fem = _clamped_lengths(cal.load_case(config, "tension_x", spec), 0)
+    ly_pbd, ly_fem = _clamped_lengths(cal.load_case(config, "tension_y", spec), 1)
+    assert lx_pbd == lx_fem and ly_pbd == S  # the leader bands hold whole columns, single rows
+    ex = 4.0 * a * (S / b + 1.0) * lx_fem / (lx_pbd * S)
+    ey = 4.0 * b * (S / a + 1.0) * ly_fem / (ly_pbd * S)
     assert rect_rows["tension_x"]["energy_scale"] == pytest.approx(ex, rel=1e-6)
     assert rect_rows["tension_y"]["energy_scale"] == pytest.approx(ey, rel=1e-6)
     assert abs(rect_rows["tension_y"]["nu_fit"]) < 1e-3
