@@ -52,6 +52,7 @@ from ..geometry import Box, Rectangle
 from ..io import write_text
 from . import engines
 from .energy import total_pe1
+from .fields import follower_field
 from .solve import solve_both
 from .fit import fit_nu
 from .metrics import displacement_error, nu_gauge
