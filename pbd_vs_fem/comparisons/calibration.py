@@ -162,8 +162,8 @@ class Specimen:
 
     @property
     def gauge(self) -> Box:
-        w, h = self.width, self.height
-        return Box(0.25 * w, 0.75 * w, 0.25 * h, 0.75 * h)
+        W, H = self.width, self.height  # (`h` is the mesh size)
+        return Box(0.25 * W, 0.75 * W, 0.25 * H, 0.75 * H)
 
 
 def sweep(quick: bool = False) -> tuple[Config, ...]:
@@ -184,7 +184,7 @@ def sweep(quick: bool = False) -> tuple[Config, ...]:
     return tuple(out)
 
 
-def load_case(config: Config, load: str, specimen: Specimen) -> Case:
+def specimen_case(config: Config, load: str, specimen: Specimen) -> Case:
     """The case of one configuration under one load on the specimen."""
     if load not in LOADS:
         raise ValueError(f"unknown load {load!r}; accepted: {', '.join(LOADS)}")
@@ -218,7 +218,7 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
     from .compare import CLAMP
     from .continuum import error_split
 
-    case = load_case(config, load, specimen)
+    case = specimen_case(config, load, specimen)
     solved = solve_both(case, every=None, clamp=CLAMP)
     model, kind, x, sites, field = solved.pbd_model, solved.kind, solved.positions, solved.sites, solved.field
     tr = solved.trajectory

@@ -74,8 +74,8 @@ def _clamped_lengths(case, axis):
 def test_rectangular_lattice_energy_scales_and_anisotropy(rect_rows):
     a, b = 1.0, 1.5
     config, spec = cal.Config("rectangular", "cn", "barycentre"), cal.Specimen(S, S)
-    lx_pbd, lx_fem = _clamped_lengths(cal.load_case(config, "tension_x", spec), 0)
-    ly_pbd, ly_fem = _clamped_lengths(cal.load_case(config, "tension_y", spec), 1)
+    lx_pbd, lx_fem = _clamped_lengths(cal.specimen_case(config, "tension_x", spec), 0)
+    ly_pbd, ly_fem = _clamped_lengths(cal.specimen_case(config, "tension_y", spec), 1)
     assert lx_pbd == lx_fem and ly_pbd == S  # the leader bands hold whole columns, single rows
     ex = 4.0 * a * (S / b + 1.0) * lx_fem / (lx_pbd * S)
     ey = 4.0 * b * (S / a + 1.0) * ly_fem / (ly_pbd * S)
@@ -97,7 +97,7 @@ def test_errors_at_fixed_nu_are_at_that_nu(square_rows):
     """error_rms_nu0 and error_rms_nu03 are the errors against FEM at nu = 0
     and nu = 0.3: the fixed point is the nu = 0 field, so the first is 0 and
     the second is the distance between the two FEM fields."""
-    case = cal.load_case(cal.Config("square", "cn", "barycentre"), "tension_x", cal.Specimen(S, S))
+    case = cal.specimen_case(cal.Config("square", "cn", "barycentre"), "tension_x", cal.Specimen(S, S))
     sites = _pbd_followers(case)
     scale = case.max_leader_displacement()
 

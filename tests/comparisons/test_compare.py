@@ -8,7 +8,7 @@ import pytest
 from pbd_vs_fem import pbd
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons import engines
-from pbd_vs_fem.comparisons.calibration import Config, Specimen, load_case
+from pbd_vs_fem.comparisons.calibration import Config, Specimen, specimen_case
 from pbd_vs_fem.comparisons.compare import compare_case
 from pbd_vs_fem.comparisons.fields import follower_field
 from pbd_vs_fem.comparisons.fit import fit_nu
@@ -21,7 +21,7 @@ def _lattice_sites(case):
 
 
 def test_an_fem_field_against_itself_has_error_zero():
-    case = load_case(Config("hexagonal", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
+    case = specimen_case(Config("hexagonal", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
     pts = _lattice_sites(case)
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
@@ -34,7 +34,7 @@ def test_an_fem_field_against_itself_has_error_zero():
 
 @pytest.mark.parametrize("nu", [-0.4, 0.0, 0.25, 0.45])
 def test_nu_fit_recovers_the_nu_of_an_fem_field_sampled_on_lattice_sites(nu):
-    case = load_case(Config("square", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
+    case = specimen_case(Config("square", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
     pts = _lattice_sites(case)
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
@@ -49,7 +49,7 @@ def test_nu_fit_recovers_the_nu_of_an_fem_field_sampled_on_lattice_sites(nu):
 
 def test_nu_fit_recovers_nu_from_a_finer_mesh_field():
     """No inverse crime: the "PBD" field comes from a finer FEM mesh."""
-    case = load_case(Config("hexagonal", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
+    case = specimen_case(Config("hexagonal", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
     pts = _lattice_sites(case)
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
