@@ -230,6 +230,8 @@ def main(argv=None) -> int:
     p.add_argument("--sample", type=int, default=40, help="mutants to run (0: all)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--modules", nargs="*", default=None, help="module file names (default: all but SKIP)")
+    p.add_argument("--functions", nargs="*", default=None,
+                   help="only mutants inside these functions (qualified names, e.g. FEMCost.seconds_to)")
     p.add_argument("--timeout", type=float, default=300.0, help="seconds per test run; longer counts as killed")
     p.add_argument("--list", action="store_true", help="only enumerate the mutants")
     p.add_argument("--check", action="store_true", help="first run each module's tests unmutated (they must pass)")
@@ -242,6 +244,9 @@ def main(argv=None) -> int:
         names = args.modules or sorted(f.name for f in pkg.glob("*.py") if f.name not in SKIP)
         sources = {n: (pkg / n).read_text(encoding="utf-8") for n in names if (pkg / n).exists()}
         mutants = [m for n, s in sources.items() for m in enumerate_mutants(s, n)]
+        if args.functions:
+            mutants = [m for m in mutants if m.function in args.functions
+                       or any(m.function.startswith(f + ".") for f in args.functions)]
         population = len(mutants)
         if args.sample and args.sample < population:
             mutants = sorted(random.Random(args.seed).sample(mutants, args.sample),
