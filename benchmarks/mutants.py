@@ -35,6 +35,7 @@ import copy
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -224,7 +225,12 @@ def run_tests(tree: Path, tests: list[str], timeout: float) -> tuple[str, float]
     return status, time.perf_counter() - t0
 
 
+def _exit_on_term(signum, frame):  # pragma: no cover - a stopped run cleans its scratch tree
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
+    signal.signal(signal.SIGTERM, _exit_on_term)
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rev", default=None, help="git revision to score (default: the work tree)")
     p.add_argument("--sample", type=int, default=40, help="mutants to run (0: all)")
