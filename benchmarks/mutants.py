@@ -64,6 +64,9 @@ TESTS = {
     "numbers.py": ["tests/test_readme_numbers.py"],
     "patterns.py": ["test_patterns.py"],
     "relaxation.py": ["test_relaxation.py"],
+    "solve.py": ["test_cost.py", "test_relaxation.py", "test_compare.py"],
+    "continuum.py": ["test_continuum.py"],
+    "stencil.py": ["test_stencil.py"],
 }
 
 _BIN = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult, ast.Pow: ast.Mult,
