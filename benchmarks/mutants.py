@@ -64,7 +64,7 @@ TESTS = {
     "numbers.py": ["tests/test_readme_numbers.py"],
     "patterns.py": ["test_patterns.py"],
     "relaxation.py": ["test_relaxation.py"],
-    "solve.py": ["test_cost.py", "test_relaxation.py", "test_compare.py"],
+    "solve.py": ["test_solve.py", "test_cost.py", "test_relaxation.py"],
     "continuum.py": ["test_continuum.py"],
     "stencil.py": ["test_stencil.py"],
 }

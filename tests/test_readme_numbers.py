@@ -19,12 +19,13 @@ from pbd_vs_fem.comparisons.relaxation import relaxation_run
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
+DOCUMENTS = {p.name: p.read_text(encoding="utf-8") for p in nb.DOCUMENTS}
 NUMBERS = json.loads((ROOT / "docs" / "numbers.json").read_text(encoding="utf-8"))
 
 
 def test_readme_numbers_are_the_files():
-    assert len(nb.marked(README)) >= 15
-    assert nb.mismatches(README, NUMBERS) == []
+    assert len(nb.marked(README)) >= 15 and len(nb.marked(DOCUMENTS["model.md"])) >= 5
+    assert nb.mismatches(DOCUMENTS, NUMBERS) == []
 
 
 def test_each_text_is_its_value_formatted_and_has_a_condition():

@@ -1,6 +1,8 @@
-"""The README's numbers, computed, and the file they are published from.
+"""The README's (and docs/model.md's) numbers, computed, and the file they
+are published from.
 
-Every number in README.md's results is written between two markers::
+Every number in README.md's results and docs/model.md's is written between
+two markers::
 
     by <!--#astm.error_rms_pct-->1.1<!--/--> % of the pull
 
@@ -41,6 +43,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 PATH = ROOT / "docs" / "numbers.json"
 README = ROOT / "README.md"
+#: The documents whose marked numbers come from the file.
+DOCUMENTS = (README, ROOT / "docs" / "model.md")
 #: A marked number: <!--#key-->text<!--/-->.
 MARK = re.compile(r"<!--#([A-Za-z0-9_.\-]+)-->(.*?)<!--/-->", re.S)
 #: The cases and runs the numbers come from.
@@ -174,7 +178,18 @@ def relaxation_numbers(case, model, tr, x_eq, u_fem) -> dict:
     x0, _, x1, _ = case.shape.bounds
     lr = mirror_map(eq.points, axis=0, centre=0.5 * (x0 + x1)).defect(eq.u, mirror_offset(case))
     c = f"{case.name}, Jacobi relaxation from the reference state (150 loading steps, then rest)"
+    d = case.max_leader_displacement()
+    r2650, r10000 = rows["step 2650"], rows["step 10000"]
     return {
+        "dogbone.pull": _entry(d, "sig:3", f"{case.name}: the largest leader displacement (lattice units)"),
+        "dogbone.distance_max_2650": _entry(r2650.distance_max, "sig:2",
+                                            c + ": largest distance of a follower at step 2650 from the fixed point / pull"),
+        "dogbone.distance_max_2650_units": _entry(r2650.distance_max * d, "sig:3", c + ": the same in lattice units"),
+        "dogbone.distance_max_10000": _entry(r10000.distance_max, "sig:2", c + ": the same at step 10 000 / pull"),
+        "dogbone.distance_max_10000_units": _entry(r10000.distance_max * d, "sig:3",
+                                                   c + ": the same at step 10 000 in lattice units"),
+        "dogbone.asymmetry_lr_max_pct": _entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))) / d, "pct:1",
+                                               f"{case.name}, exact fixed point: largest left-right mirror defect / pull"),
         "dogbone.distance_2650": _entry(rows["step 2650"].distance_rms, "sig:2",
                                         c + ": RMS distance of the followers at step 2650 from the exact fixed point / pull"),
         "dogbone.distance_10000": _entry(rows["step 10000"].distance_rms, "sig:2",
@@ -247,18 +262,22 @@ def marked(text: str) -> list[tuple[str, str]]:
     return [(m.group(1), m.group(2)) for m in MARK.finditer(text)]
 
 
-def mismatches(readme: str, numbers: dict) -> list[str]:
+def mismatches(readme, numbers: dict) -> list[str]:
     """Lines naming each marked number whose text is not the file's, each
-    marker with no entry, and each entry the README does not use."""
+    marker with no entry, and each entry no document uses. `readme` is one
+    document's text or a dict name -> text of several."""
+    docs = {"README": readme} if isinstance(readme, str) else dict(readme)
     out = []
     used = set()
-    for key, text in marked(readme):
-        used.add(key)
-        if key not in numbers:
-            out.append(f"README marks {key!r}, which the numbers file does not hold")
-        elif text != numbers[key]["text"]:
-            out.append(f"README {key}: {text!r}, numbers file {numbers[key]['text']!r}")
-    out += [f"numbers file entry {k!r} is not used in the README" for k in numbers if k not in used]
+    for name, text_of_doc in docs.items():
+        for key, text in marked(text_of_doc):
+            used.add(key)
+            if key not in numbers:
+                out.append(f"{name} marks {key!r}, which the numbers file does not hold")
+            elif text != numbers[key]["text"]:
+                out.append(f"{name} {key}: {text!r}, numbers file {numbers[key]['text']!r}")
+    where = "the README" if len(docs) == 1 else "any document"
+    out += [f"numbers file entry {k!r} is not used in {where}" for k in numbers if k not in used]
     return out
 
 
@@ -271,25 +290,34 @@ def sync(readme: str, numbers: dict) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.numbers", description=__doc__.splitlines()[0])
     p.add_argument("--write", action="store_true", help="compute and write the numbers file")
-    p.add_argument("--sync", action="store_true", help="rewrite README.md's marked numbers from the numbers file")
+    p.add_argument("--sync", action="store_true", help="rewrite the documents' marked numbers from the numbers file")
     p.add_argument("--calibration", type=Path, default=None, help="reuse DIR/calibration.csv instead of running the sweep")
     p.add_argument("--path", type=Path, default=PATH, help=f"the numbers file (default: {PATH})")
-    p.add_argument("--readme", type=Path, default=README, help=f"the README (default: {README})")
+    p.add_argument("--keep", nargs="*", default=(), metavar="KEY",
+                   help="with --write, keep these entries as the file has them (e.g. the wall times "
+                        "astm.wall_seconds cost.pbd_seconds cost.fem_seconds cost.pbd_equilibrium_seconds, "
+                        "measured once on a quieter machine)")
+    p.add_argument("--documents", type=Path, nargs="*", default=list(DOCUMENTS),
+                   help="the documents with marked numbers (default: README.md, docs/model.md)")
     args = p.parse_args(argv)
     from ..io import write_text
 
     if args.write:
         got = compute(args.calibration)
+        if args.keep:
+            old = json.loads(args.path.read_text(encoding="utf-8"))
+            got.update({k: old[k] for k in args.keep if k in old})
         write_text(args.path, json.dumps(got, indent=2, ensure_ascii=False) + "\n")
         print(f"wrote {args.path}")
     numbers = json.loads(args.path.read_text(encoding="utf-8"))
-    readme = args.readme.read_text(encoding="utf-8")
+    docs = {str(p): p.read_text(encoding="utf-8") for p in args.documents}
     if args.sync:
-        write_text(args.readme, sync(readme, numbers))
-        print(f"wrote {args.readme}")
+        for p in args.documents:
+            write_text(p, sync(docs[str(p)], numbers))
+            print(f"wrote {p}")
         return 0
-    diff = mismatches(readme, numbers)
-    print("\n".join(diff) if diff else "README matches the numbers file")
+    diff = mismatches(docs, numbers)
+    print("\n".join(diff) if diff else "the documents match the numbers file")
     return 1 if diff else 0
 
 
