@@ -48,7 +48,8 @@ def mirror_offset(case: Case) -> tuple[float, float]:
     d = case.leader_displacements(case.steps)
     if len(d) != 2:
         raise ValueError(f"left-right symmetry needs two leader regions, case {case.name!r} has {len(d)}")
-    xs = [r.region.xmax if np.isfinite(r.region.xmax) else -np.inf for r in case.leaders]
+    # a region unbounded to the right (xmax = inf) is the right one
+    xs = [r.region.xmax if np.isfinite(r.region.xmax) else np.inf for r in case.leaders]
     left, right = (0, 1) if xs[0] <= xs[1] else (1, 0)
     return (float(d[right, 0] + d[left, 0]), float(d[right, 1] - d[left, 1]))
 

@@ -50,3 +50,12 @@ def test_clamped_strip_pe1_over_w_is_four_times_one_plus_a_over_h(strip_case, he
     # and the same without the lag run (one load level, the equilibrium)
     m1 = compare_case(strip_case(height=height).with_fem(nu=0.3), lag=False).metrics
     assert m1["energy_ratio_mean"] == pytest.approx(4.0 * (1.0 + 1.0 / height), rel=1e-5)
+
+
+def test_levels_at_round_off_of_the_largest_are_left_out():
+    """A level whose FEM energy is below 1e-14 of the largest is round-off
+    (a rigid step), whatever the energies' scale."""
+    e = energy_scale(np.arange(3), np.ones(3), np.array([5e-9, 1.0e6, 2.0e6]))
+    assert list(e.steps) == [1, 2]
+    tiny = energy_scale(np.arange(2), np.ones(2), np.array([1e-16, 1e-3]))  # relative, not absolute
+    assert list(tiny.steps) == [0, 1]

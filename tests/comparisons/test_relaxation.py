@@ -18,6 +18,16 @@ def test_decay_rate_of_an_exponential():
     assert decay_rate(s, np.exp(0.001 * s)) == pytest.approx(-0.001, rel=1e-9)
 
 
+def test_decay_rate_from_four_points_and_without_exact_zeros():
+    s = np.arange(4.0)
+    assert decay_rate(s, np.exp(-0.1 * s)) == pytest.approx(0.1, rel=1e-9)
+    # a distance that reached exactly 0 (converged) is left out of the log fit
+    s = np.arange(0, 200, 10.0)
+    dd = np.exp(-0.02 * s)
+    dd[-1] = 0.0
+    assert decay_rate(s, dd) == pytest.approx(0.02, rel=1e-9)
+
+
 def test_decay_rate_needs_points():
     assert math.isnan(decay_rate([1, 2, 3], [1.0, 0.5, 0.25]))
     assert math.isnan(decay_rate(np.arange(10), np.zeros(10)))
@@ -26,6 +36,24 @@ def test_decay_rate_needs_points():
 def test_mirror_offset_of_a_held_and_pulled_strip(strip_case):
     case = strip_case(d=0.4)
     assert mirror_offset(case) == (pytest.approx(0.4), pytest.approx(0.0))
+
+
+def test_mirror_offset_of_two_moving_ends_in_either_order(strip_case):
+    """u(p) = R u(m(p)) + offset relates the two ends: offset_x = d_right_x +
+    d_left_x, offset_y = d_right_y - d_left_y, whichever region is listed first."""
+    from dataclasses import replace
+
+    from pbd_vs_fem.case import LeaderRegion, Program
+
+    base = strip_case(width=12.0, height=4.0)
+    held, pulled = base.leaders
+    left = LeaderRegion("left", held.region, Program(velocity=(-0.2, 0.1), ramp_steps=1))
+    right = LeaderRegion("right", pulled.region, Program(velocity=(0.3, 0.05), ramp_steps=1))
+    for order in ((left, right), (right, left)):
+        off = mirror_offset(replace(base, leaders=order))
+        assert off == (pytest.approx(0.1), pytest.approx(-0.05))
+    with pytest.raises(ValueError, match="two leader regions"):
+        mirror_offset(replace(base, leaders=(left,)))
 
 
 def test_symmetry_table_of_the_clamped_strip(strip_case):
