@@ -78,3 +78,28 @@ def test_symmetry_table_of_the_clamped_strip(strip_case):
     assert s50.error_fem_rms == pytest.approx(s50.distance_rms)  # the "FEM" field is the fixed point
     # the Jacobi relaxation from the held end is not left-right symmetric on its way
     assert s50.asymmetry_lr > 1e-3
+
+
+def test_symmetry_table_of_a_known_asymmetric_state(strip_case):
+    """A lift u = (0, c y) of the strip 0 <= y <= H: mirrored about y = H/2
+    it becomes (0, -c (H - y)), so its up-down defect is c H at every site;
+    mirrored left-right it is unchanged, so its defect is the pull d the
+    mirror's offset expects."""
+    from types import SimpleNamespace
+
+    d, c, H = 0.2, 0.05, 4.0
+    case = strip_case(width=20.0, height=H, d=d)
+    model, x_eq, _, _ = relaxation_run(case, steps=1, every=1)
+    ref = np.asarray(model.reference)
+    lifted = ref + np.column_stack([np.zeros(len(ref)), c * ref[:, 1]])
+    tr = SimpleNamespace(steps=np.array([0, 7]), positions=np.stack([ref, lifted]))
+    f = np.asarray(model.kind) == 1
+    rows = symmetry_table(case, model, tr, x_eq, (x_eq - ref)[f], (7,))
+    r = rows[0]
+    assert r.label == "step 7" and r.step == 7
+    assert r.asymmetry_ud == pytest.approx(c * H / d, rel=1e-9)
+    assert r.asymmetry_lr == pytest.approx(1.0, rel=1e-9)
+    dist = np.column_stack([-0.01 * ref[f, 0], c * ref[f, 1]])
+    n = np.hypot(dist[:, 0], dist[:, 1])
+    assert r.distance_rms == pytest.approx(np.sqrt(np.mean(n * n)) / d, rel=1e-9)
+    assert r.distance_max == pytest.approx(n.max() / d, rel=1e-9)
