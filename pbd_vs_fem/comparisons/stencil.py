@@ -83,11 +83,28 @@ class Moments:
     source: np.ndarray
 
 
+def _force_form(model, A, c):
+    """I + S (A - I) and S c, S the registry's row scaling (the elastic
+    rule's per-site blocks; the identity for the vote rules)."""
+    from ..pbd import rules
+
+    S = rules.lookup(model.case.rule).row_scaling(model)
+    if S is None:
+        return A, c
+    n = model.n_body
+    I = sp.eye(2 * n, A.shape[1], format="csr")
+    if A.shape[1] != 2 * n:  # columns: [x of N sites; y of N sites]
+        N = model.n_sites
+        I = sp.csr_matrix((np.ones(2 * n), (np.arange(2 * n), np.r_[np.arange(n), N + np.arange(n)])), shape=A.shape)
+    return (I + S @ (A - I)).tocsr(), S @ c
+
+
 def moments(model, A=None, c=None) -> Moments:
     """Moments of the stacked operator about each body site (vectorised:
     A applied to the coordinate monomials)."""
     if A is None:
         A, c = stacked_operator(model)
+        A, c = _force_form(model, A, c)
     n, N = model.n_body, model.n_sites
     x0 = np.asarray(model.reference, dtype=float)
     xj = x0[:n]

@@ -33,8 +33,10 @@ body sites' new displacements are [u_x; u_y] = A @ u + c (body sites in
 model order; leader rows are the rule's rows, the engine overwrites
 leaders afterwards). For the componentwise rules A = diag(W, W); for
 `poisson` the lower-left block is K diag(da) W; for `elastic` it is the
-damped block-Jacobi step. Its fixed point at the followers is the relaxed
-state `equilibrium` solves.
+damped block-Jacobi step, A = I - omega P^-1 K (P the per-site 2x2
+blocks), whose rows must be scaled by `RuleKind.row_scaling` (P / omega) to
+read K, the force balance, from A. Its fixed point at the followers is the
+relaxed state `equilibrium` solves.
 """
 
 from __future__ import annotations
@@ -243,6 +245,37 @@ class RuleKind:
             return A, np.zeros(2 * model.n_body) if c is None else c
         W, c = operator(model, self.name, rule.anchored)
         return _stack_componentwise(model, W, c, float(rule.K) if self.lateral else 0.0)
+
+    def row_scaling(self, model: PBDModel) -> sp.csr_matrix | None:
+        """S (2 n_body, 2 n_body) such that S (A - I), A the stacked
+        operator, is the rule's force-balance operator: None (S = I) for the
+        vote rules; for `elastic` S = P / omega, P the per-site 2x2 blocks of
+        its step, so that S (I - A) = K (the P1 stiffness, frame columns 0).
+        A continuum or bulk-tensor analysis reads the rule from S (A - I):
+        rows scaled by a per-site matrix leave the fixed point unchanged but
+        not the operator's moments."""
+        if self.weights != "stiffness":
+            return None
+        from .engine import prescribed
+
+        st = elastic_stiffness(model)
+        nb = model.n_body
+        fixed = np.zeros((nb, 2), dtype=bool)
+        lid = np.flatnonzero(model.leaders_at(0))
+        fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
+        P = st.diag.copy()
+        one = fixed.sum(axis=1) == 1
+        for c in (0, 1):
+            sel = one & ~fixed[:, c]
+            d = P[sel, c, c]
+            P[sel] = 0.0
+            P[sel, c, c] = d
+        P /= float(model.case.rule.damping)
+        j = np.arange(nb)
+        R = np.concatenate([j + a * nb for a in (0, 1) for _ in (0, 1)])
+        C = np.concatenate([j + q * nb for _ in (0, 1) for q in (0, 1)])
+        V = np.concatenate([P[:, a, q] for a in (0, 1) for q in (0, 1)])
+        return sp.csr_matrix((V, (R, C)), shape=(2 * nb, 2 * nb))
 
 
 #: The rules, in listing order.

@@ -438,3 +438,26 @@ def test_elastic_equilibrium_methods_agree():
     x = equilibrium(m, method="lu")
     assert np.abs(equilibrium(m, method="amg", rtol=1e-12) - x).max() < 1e-9
     assert np.abs(equilibrium(m, method="iterative", rtol=1e-12) - x).max() < 1e-9
+
+
+@pytest.mark.parametrize("lattice", LATTICES, ids=IDS)
+@pytest.mark.parametrize("nu, plane", [(0.3, "stress"), (-0.5, "stress"), (0.45, "strain")])
+def test_calibration_bulk_tensor_of_the_elastic_rule_is_isotropic_elasticity_at_nu(lattice, nu, plane):
+    from pbd_vs_fem.comparisons import stencil
+
+    m = build_model(stencil.probe_case(lattice, rule=Rule("elastic", nu=nu, plane=plane), side=10.0))
+    bt = stencil.bulk_tensor(m)  # the calibration's analysis, through the registry's row scaling
+    assert bt.elastic_distance < 1e-9 and bt.anisotropy < 1e-9 and not bt.flags
+    lam, mu = el.lame(nu, plane)
+    assert bt.nu_bulk == pytest.approx(lam / (lam + 2 * mu), abs=1e-9)
+    S = rules.lookup("elastic").row_scaling(m)
+    A, c = rules.lookup("elastic").stacked_operator(m)
+    nb, N = m.n_body, m.n_sites
+    body = np.r_[np.arange(nb), N + np.arange(nb)]
+    K = rules.elastic_stiffness(m).matrix()
+    f = np.r_[m.follower, nb + m.follower]
+    # S (I - A) is the stiffness at the followers' rows (body columns; the frame's are 0)
+    I = sp.csr_matrix((np.ones(2 * nb), (np.arange(2 * nb), body)), shape=(2 * nb, 2 * N))
+    F = (S @ (I - A)).tocsr()
+    assert abs(F[:, body][f] - K[f]).max() < 1e-12
+    assert F[:, np.setdiff1d(np.arange(2 * N), body)].nnz == 0
