@@ -44,6 +44,12 @@ def __getattr__(name):
 
         return names()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: Readings of the paper (docs/model.md, "Readings of the paper"): each a
+#: hypothesis about the paper's tool, applied to every case at once.
+FRAME_RULES = ("copy", "static")
+FICTITIOUS = ("neutral", "reference")
+DISTANCES = ("euclidean", "squared", "manhattan")
+TIES = ("+x", "-x")
 
 
 def _positive(owner: str, name: str, v) -> None:
@@ -94,10 +100,26 @@ class Neighbours:
 
     k: Optional[int] = None
     second_shell: bool = False
+    #: where equally near sites are cut when k cuts a shell: by polar angle
+    #: counted from "+x" (smaller first) or from "-x"
+    tie: str = "+x"
 
     def __post_init__(self):
         if self.k is not None and (isinstance(self.k, bool) or not isinstance(self.k, int) or self.k < 1):
             raise ValueError(f"neighbours.k must be an integer >= 1, got {self.k!r}")
+        _choice("neighbours", "tie", self.tie, TIES)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """The frame rule: `copy` (each frame site moves with its assigned body
+    site(s), the paper's "same movement of the assigned point") or `static`
+    (the frame stays at its reference position)."""
+
+    rule: str = "copy"
+
+    def __post_init__(self):
+        _choice("frame", "rule", self.rule, FRAME_RULES)
 
 
 @dataclass(frozen=True)
@@ -210,11 +232,21 @@ class LeaderRegion:
 class Fracture:
     """Bond breaking: a bond breaks the first step its length exceeds the
     threshold of its shell; broken neighbours are replaced by fictitious
-    points placed at factor `s` of the lattice bond (s = 1: elastic edges)."""
+    points placed at factor `s` of the lattice bond (s = 1: elastic edges).
+
+    Readings: `fictitious` "neutral" puts the point at x_j(t-1) + s e_jk,
+    "reference" at x0_j + s e_jk (s = 1: the broken neighbour's reference
+    position); `distance` is the measure compared with the threshold
+    ("euclidean" |d|, "squared" |d|^2, "manhattan" |dx| + |dy|);
+    `leader_bonds` False keeps every bond with a leader at one end intact.
+    """
 
     first_shell: float
     second_shell: Optional[float] = None
     s: float = 1.0
+    fictitious: str = "neutral"
+    distance: str = "euclidean"
+    leader_bonds: bool = True
 
     def __post_init__(self):
         _positive("fracture", "first_shell", self.first_shell)
@@ -222,6 +254,10 @@ class Fracture:
             _positive("fracture", "second_shell", self.second_shell)
         if isinstance(self.s, bool) or not isinstance(self.s, (int, float)) or not math.isfinite(self.s) or self.s < 0:
             raise ValueError(f"fracture.s must be a number >= 0, got {self.s!r}")
+        _choice("fracture", "fictitious", self.fictitious, FICTITIOUS)
+        _choice("fracture", "distance", self.distance, DISTANCES)
+        if not isinstance(self.leader_bonds, bool):
+            raise ValueError(f"fracture.leader_bonds must be true or false, got {self.leader_bonds!r}")
 
 
 @dataclass(frozen=True)
@@ -281,6 +317,7 @@ class Case:
     gauge: Optional[Box] = None
     relax_tol: Optional[float] = None
     fem: FEMSettings = field(default_factory=FEMSettings)
+    frame: Frame = field(default_factory=Frame)
 
     def __post_init__(self):
         if not isinstance(self.shape, (Rectangle, ASTMD638, Polygon)):

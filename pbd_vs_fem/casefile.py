@@ -25,6 +25,7 @@ The schema (every key optional unless marked required)::
     [neighbours]
     k = 4             # default: the coordination number
     second_shell = false
+    tie = "+x"        # +x | -x: polar angle origin where k cuts a shell
 
     [rule]
     name = "barycentre"   # barycentre | distance_weighted | poisson | elastic
@@ -47,6 +48,12 @@ The schema (every key optional unless marked required)::
     first_shell = 6.0
     second_shell = 6.0    # needs neighbours.second_shell
     s = 1.0               # fictitious point placement factor
+    fictitious = "neutral"   # neutral: x_j(t-1) + s e_jk | reference: x0_j + s e_jk
+    distance = "euclidean"   # euclidean | squared | manhattan (compared with the threshold)
+    leader_bonds = true      # false: bonds to a leader never break
+
+    [frame]
+    rule = "copy"         # copy: move with the assigned body site(s) | static: stay at rest
 
     [[tracked]]
     label = "j=109"
@@ -80,7 +87,11 @@ import tomli_w
 
 from .case import (
     CONSTRAINTS,
+    DISTANCES,
     FEM_MODELS,
+    FICTITIOUS,
+    FRAME_RULES,
+    TIES,
     FIGURE_FIELDS,
     LATTICES,
     PLANES,
@@ -88,6 +99,7 @@ from .case import (
     Case,
     FEMSettings,
     Fracture,
+    Frame,
     LeaderRegion,
     Lattice,
     Neighbours,
@@ -290,6 +302,7 @@ _TOP = (
     "tracked",
     "gauge",
     "fem",
+    "frame",
 )
 
 
@@ -350,11 +363,14 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
     )
     kw["lattice"] = _make(c, "lattice", lt, Lattice, **lkw) if _MISSING not in lkw.values() else None
 
-    nt = c.table(top.get("neighbours", {}), "neighbours", ("k", "second_shell"))
+    nt = c.table(top.get("neighbours", {}), "neighbours", ("k", "second_shell", "tie"))
     kw["neighbours"] = Neighbours(
         k=c.get(nt, "neighbours", "k", _int_min(1), "an integer >= 1", None),
         second_shell=c.get(nt, "neighbours", "second_shell", _boolean, "true | false", False),
+        tie=c.get(nt, "neighbours", "tie", _choice(TIES), " | ".join(TIES), "+x"),
     )
+    frt = c.table(top.get("frame", {}), "frame", ("rule",))
+    kw["frame"] = Frame(c.get(frt, "frame", "rule", _choice(FRAME_RULES), " | ".join(FRAME_RULES), "copy"))
 
     rt = c.table(top.get("rule", {}), "rule", ("name", "K", "anchored", "nu", "plane", "damping"))
     rkw = dict(
@@ -398,11 +414,17 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
 
     kw["fracture"] = None
     if "fracture" in top:
-        ft = c.table(top["fracture"], "fracture", ("first_shell", "second_shell", "s"), required=("first_shell",))
+        ft = c.table(
+            top["fracture"], "fracture",
+            ("first_shell", "second_shell", "s", "fictitious", "distance", "leader_bonds"), required=("first_shell",),
+        )
         fkw = dict(
             first_shell=c.get(ft, "fracture", "first_shell", _positive, "a threshold > 0"),
             second_shell=c.get(ft, "fracture", "second_shell", _positive, "a threshold > 0", None),
             s=c.get(ft, "fracture", "s", _nonneg, "a number >= 0", 1.0),
+            fictitious=c.get(ft, "fracture", "fictitious", _choice(FICTITIOUS), " | ".join(FICTITIOUS), "neutral"),
+            distance=c.get(ft, "fracture", "distance", _choice(DISTANCES), " | ".join(DISTANCES), "euclidean"),
+            leader_bonds=c.get(ft, "fracture", "leader_bonds", _boolean, "true | false", True),
         )
         if fkw["second_shell"] is not None and not kw["neighbours"].second_shell:
             c.error("fracture.second_shell", fkw["second_shell"], "no value unless neighbours.second_shell = true")
@@ -479,7 +501,7 @@ def case_to_dict(case: Case) -> dict:
         lat["b"] = float(case.lattice.b)
     if case.lattice.angle is not None:
         lat["angle"] = float(case.lattice.angle)
-    neigh = {"second_shell": case.neighbours.second_shell}
+    neigh = {"second_shell": case.neighbours.second_shell, "tie": case.neighbours.tie}
     if case.neighbours.k is not None:
         neigh["k"] = case.neighbours.k
     leaders = []
@@ -512,13 +534,16 @@ def case_to_dict(case: Case) -> dict:
         leaders=leaders,
     )
     if case.fracture is not None:
-        f = {"first_shell": float(case.fracture.first_shell), "s": float(case.fracture.s)}
+        fr = case.fracture
+        f = {"first_shell": float(fr.first_shell), "s": float(fr.s), "fictitious": fr.fictitious,
+             "distance": fr.distance, "leader_bonds": fr.leader_bonds}
         if case.fracture.second_shell is not None:
             f["second_shell"] = float(case.fracture.second_shell)
         out["fracture"] = f
     if case.tracked:
         out["tracked"] = [{"label": t.label, "x": float(t.x), "y": float(t.y)} for t in case.tracked]
     out["gauge"] = _box_dict(case.gauge)
+    out["frame"] = {"rule": case.frame.rule}
     fem = case.fem
     out["fem"] = {"model": fem.model, "nu": float(fem.nu), "plane": fem.plane, "order": fem.order, "h": float(fem.h)}
     return out

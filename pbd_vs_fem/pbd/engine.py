@@ -63,6 +63,7 @@ class Trajectory:
     seconds : float, wall time of the stepping
     state : the final `State`
     converged : whether the run stopped on the PE2 tolerance
+    break_step : (nnz,) int, the step each bond broke at (-1: intact), or None
     """
 
     steps: np.ndarray
@@ -73,6 +74,13 @@ class Trajectory:
     seconds: float
     state: State
     converged: bool = False
+    break_step: np.ndarray | None = None
+
+    def broken_at(self, step: int) -> np.ndarray:
+        """Bonds (nnz,) broken by the end of `step` (bonds break for good)."""
+        if self.break_step is None:
+            raise ValueError("this trajectory holds no break steps")
+        return (self.break_step >= 0) & (self.break_step <= int(step))
 
 
 def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
@@ -119,6 +127,10 @@ class Engine:
         self.nb = model.n_body
         self.s = float(self.fracture.s) if self.fracture is not None else 1.0
         self.broken = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
+        #: the step each bond broke at (-1: intact; 0: broken before this engine)
+        self.break_step = np.where(self.broken, 0, -1).astype(np.int64)
+        self.distance = self.fracture.distance if self.fracture is not None else "euclidean"
+        self.fictitious = self.fracture.fictitious if self.fracture is not None else "neutral"
         self.dynamic = not self.spec.linear
         self.source = None
         # (n_regions, 2): the components each leader region prescribes; a
@@ -132,6 +144,10 @@ class Engine:
         if self.kernel is None:
             self._scipy_operator()
         self.F = model.frame_matrix.tocsr()
+        # frame sites shared by several body sites leave a crack's gap
+        self._frame_split = self.fracture is not None and fracture.has_shared_frame(model)
+        if self._frame_split and self.broken.any():
+            self._set_frame(fracture.frame_operator(model, self.broken))
         self._leaders_cache: dict[tuple, tuple] = {}
         self._diff = None  # bond difference operator of the distance weights
         self._rownorm = None  # 1 / row sums when the data holds raw weights
@@ -219,7 +235,7 @@ class Engine:
         raw = rules.raw_weights(self.rule, self.nbh, None if u_int is None else u_int.T, self.broken, self.s)
         src = rules.fill(
             self.nbh, self.lay, raw, self.anchored, self.data,
-            self.broken if self.fracture is not None else None, self.s,
+            self.broken if self.fracture is not None else None, self.s, self.fictitious,
         )
         self.source = None if src is None else np.ascontiguousarray(src.T)
 
@@ -284,6 +300,15 @@ class Engine:
         if self.kernel is not None:
             # 2. and 3. in one fused pass (pbd/kernels.py)
             newly = self.kernel(u, out, self._lead_mask(t, lidx))
+            if newly:
+                self.break_step[self.broken & (self.break_step < 0)] = t
+                if self._frame_split:
+                    # the frame of this step follows the sides still bonded
+                    self._set_frame(fracture.frame_operator(self.model, self.broken))
+                    for c in (0, 1):
+                        of = out[c, self.nb:]
+                        of.fill(0.0)
+                        _matvec(self.F, out[c, : self.nb], of)
             self._restore(u, runs, lidx, saved)
             return newly
         newly = 0
@@ -296,14 +321,17 @@ class Engine:
                 self._rollers = r
                 self._refill_elastic()
         if self.fracture is not None:
-            hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold)
+            hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold, self.distance)
             if hit.any():
                 self.broken |= hit
+                self.break_step[hit] = t
                 newly = int(hit.sum())
                 if self.stiff is not None:
                     self._refill_elastic()
                 elif not self.dynamic:
                     self._refill(None)
+                if self._frame_split:
+                    self._set_frame(fracture.frame_operator(self.model, self.broken))
         if self.dynamic:
             if self.fracture is None:
                 self._distance_weights(u)
@@ -350,6 +378,13 @@ class Engine:
         else:
             u[:, lidx] = saved
         return newly
+
+    def _set_frame(self, F: sp.csr_matrix) -> None:
+        """Use frame operator `F` from now on (on both paths)."""
+        self.F = F
+        if self.kernel is not None:
+            st = self.kernel.__self__  # the kernels' prepared arguments
+            st.fptr, st.fidx, st.fdat = F.indptr, F.indices, F.data
 
     def _lead_mask(self, t: int, lidx: np.ndarray) -> np.ndarray:
         """(n_body,) uint8, 1 at the sites leading at step t (cached per set)."""
@@ -485,6 +520,7 @@ def run(
             seconds=seconds,
             state=state,
             converged=converged,
+            break_step=eng.break_step.copy(),
         )
 
     try:

@@ -3,36 +3,71 @@ replace broken neighbours.
 
 A bond j-k breaks, for both ends, the first step its length in the
 intermediate configuration exceeds the threshold of its shell. In j's rule
-the broken neighbour k is then replaced by the fictitious point
-x_j(t-1) + s (x0_k - x0_j); fictitious points are never sites (not moved,
-not drawn). The operator side (diagonal weight plus source term) lives in
-`rules.fill`.
+the broken neighbour k is then replaced by a fictitious point; fictitious
+points are never sites (not moved, not drawn). The operator side (diagonal
+weight plus source term) lives in `rules.fill`.
+
+Readings of the paper (`Fracture` fields, docs/model.md):
+
+- `distance`: the bond measure compared with the threshold, "euclidean"
+  |d|, "squared" |d|^2 or "manhattan" |dx| + |dy| (Mathematica's
+  DistanceFunction options);
+- `fictitious`: "neutral" places the point at x_j(t-1) + s e_jk (it moves
+  with j), "reference" at x0_j + s e_jk (s = 1: k's reference position);
+- `leader_bonds`: False keeps every bond with a leader at one end intact.
+
+A frame site never stands in a crack: once the body sites it follows come
+apart, it follows the side it is still bonded to (`frame_operator`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
+from ..case import DISTANCES
 from .model import Neighbourhood, PBDModel
-from .rules import bond_lengths
 
 
 def thresholds(model: PBDModel) -> np.ndarray:
     """Breaking length (nnz,) of every bond: the first-shell threshold, or
-    the second-shell one (which defaults to the first when not given)."""
+    the second-shell one (which defaults to the first when not given);
+    infinite for bonds to a leader when ``leader_bonds`` is False."""
     f = model.case.fracture
     if f is None:
         return np.full(model.neighbours.nnz, np.inf)
     t1 = float(f.first_shell)
     t2 = float(f.second_shell) if f.second_shell is not None else t1
-    return np.where(model.neighbours.shell == 1, t1, t2)
+    nbh = model.neighbours
+    t = np.where(nbh.shell == 1, t1, t2)
+    if not f.leader_bonds:
+        lead = model.leader_region >= 0
+        t = np.where(lead[nbh.rows] | lead[nbh.indices], np.inf, t)
+    return t
 
 
-def newly_broken(nbh: Neighbourhood, u_int: np.ndarray, broken: np.ndarray, threshold: np.ndarray) -> np.ndarray:
-    """Bonds (nnz,) that break at this step: intact, longer than their
-    threshold in the intermediate configuration ``x0 + u_int`` (N, 2), and
-    the reverse bonds of those."""
-    hit = ~broken & (bond_lengths(nbh, u_int) > threshold)
+def bond_distance(nbh: Neighbourhood, u: np.ndarray, distance: str = "euclidean") -> np.ndarray:
+    """The measure (nnz,) of every bond in configuration ``x0 + u`` (N, 2)
+    that the fracture test compares with the threshold."""
+    if distance not in DISTANCES:
+        raise ValueError(f"unknown fracture.distance {distance!r}; accepted: {', '.join(DISTANCES)}")
+    dx = nbh.vector[:, 0] + u[nbh.indices, 0] - u[nbh.rows, 0]
+    dy = nbh.vector[:, 1] + u[nbh.indices, 1] - u[nbh.rows, 1]
+    if distance == "euclidean":
+        return np.hypot(dx, dy)
+    if distance == "squared":
+        return dx * dx + dy * dy
+    return np.abs(dx) + np.abs(dy)
+
+
+def newly_broken(
+    nbh: Neighbourhood, u_int: np.ndarray, broken: np.ndarray, threshold: np.ndarray, distance: str = "euclidean"
+) -> np.ndarray:
+    """Bonds (nnz,) that break at this step: intact, whose `distance` in the
+    intermediate configuration ``x0 + u_int`` (N, 2) exceeds their
+    threshold, and the reverse bonds of those."""
+    hit = ~broken & (bond_distance(nbh, u_int, distance) > threshold)
     if hit.any():
         p = nbh.partner[hit]
         hit[p[p >= 0]] = True
@@ -47,4 +82,66 @@ def fictitious_points(model: PBDModel, previous: np.ndarray, broken: np.ndarray)
     s = float(f.s) if f is not None else 1.0
     nbh = model.neighbours
     b = np.flatnonzero(broken)
-    return np.asarray(previous)[nbh.rows[b]] + s * nbh.vector[b]
+    base = model.reference if (f is not None and f.fictitious == "reference") else np.asarray(previous)
+    return base[nbh.rows[b]] + s * nbh.vector[b]
+
+
+def has_shared_frame(model: PBDModel) -> bool:
+    """Whether some frame site follows more than one body site (so a crack
+    between them could leave it in the gap)."""
+    F = model.frame_matrix
+    return bool(F.nnz) and bool((np.diff(F.indptr) > 1).any())
+
+
+def frame_operator(model: PBDModel, broken: np.ndarray) -> sp.csr_matrix:
+    """The frame operator (n_frame, n_body) once bonds `broken` (nnz,) are
+    broken.
+
+    A frame site that follows several body sites (a corner, or a row of the
+    centred rectangular lattice) keeps following only those still together
+    with its anchor: the assigned site whose piece (connected component of
+    intact bonds) holds the most intact bonds to the frame site (ties: the
+    lowest site number). Two assigned sites are together when the bond
+    between them is intact, or, where they share no bond, when they lie in
+    the same piece.
+    """
+    F = model.frame_matrix.tocsr()
+    nb, nbh = model.n_body, model.neighbours
+    if not broken.any() or not has_shared_frame(model):
+        return F
+    cnt = np.diff(F.indptr)
+    f_of = np.repeat(np.arange(F.shape[0]), cnt)
+    j_of = F.indices.astype(np.int64)
+    rows, idx = nbh.rows.astype(np.int64), nbh.indices.astype(np.int64)
+    body_bond = (idx < nb) & ~broken
+    G = sp.csr_matrix((np.ones(int(body_bond.sum())), (rows[body_bond], idx[body_bond])), shape=(nb, nb))
+    _, label = connected_components(G, directed=False)
+    # intact bonds from each piece to each frame site
+    to_frame = (idx >= nb) & ~broken
+    nl = int(label.max()) + 1
+    key = (idx[to_frame] - nb) * nl + label[rows[to_frame]]
+    ukey, ucount = np.unique(key, return_counts=True)
+    ek = f_of * nl + label[j_of]
+    if len(ukey):
+        pos = np.minimum(np.searchsorted(ukey, ek), len(ukey) - 1)
+        score = np.where(ukey[pos] == ek, ucount[pos], 0)
+    else:  # no intact bond to any frame site
+        score = np.zeros(len(ek), dtype=np.int64)
+    # anchor of each frame row: highest score, then lowest site
+    order = np.lexsort((j_of, -score, f_of))
+    first = np.ones(len(order), bool)
+    first[1:] = f_of[order][1:] != f_of[order][:-1]
+    anchor = np.empty(F.shape[0], np.int64)
+    anchor[f_of[order][first]] = j_of[order][first]
+    a = anchor[f_of]
+    # is the bond a-j there, and intact?
+    N = model.n_sites
+    bkey = rows * N + idx
+    border = np.argsort(bkey)
+    q = a * N + j_of
+    p = np.minimum(np.searchsorted(bkey[border], q), len(bkey) - 1)
+    bonded = bkey[border][p] == q
+    intact = bonded & ~broken[border[p]]
+    keep = (j_of == a) | intact | (~bonded & (label[j_of] == label[a]))
+    kc = np.bincount(f_of[keep], minlength=F.shape[0])
+    return sp.csr_matrix((1.0 / kc[f_of[keep]], (f_of[keep], j_of[keep])), shape=F.shape)

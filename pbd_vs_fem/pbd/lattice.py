@@ -113,10 +113,17 @@ def window(g: Geometry, bounds, margin: float = 0.0) -> np.ndarray:
     return sites[inside]
 
 
-def _sort_key(vec: np.ndarray, scale: float) -> np.ndarray:
-    """Order of bond vectors by (distance, polar angle in [0, 2 pi))."""
+#: Tie rules: the direction the polar angle is counted from.
+TIES = {"+x": 0.0, "-x": np.pi}
+
+
+def _sort_key(vec: np.ndarray, scale: float, tie: str = "+x") -> np.ndarray:
+    """Order of bond vectors by (distance, polar angle in [0, 2 pi) counted
+    anticlockwise from the direction `tie`)."""
+    if tie not in TIES:
+        raise ValueError(f"unknown neighbours.tie {tie!r}; accepted: {', '.join(TIES)}")
     d = np.hypot(vec[:, 0], vec[:, 1])
-    ang = np.mod(np.arctan2(vec[:, 1], vec[:, 0]), 2 * np.pi)
+    ang = np.mod(np.arctan2(vec[:, 1], vec[:, 0]) - TIES[tie], 2 * np.pi)
     # Round so that equal distances (and angles) compare equal despite rounding.
     dq = np.round(d / (scale * TIE_TOL))
     aq = np.round(ang / TIE_TOL)
@@ -125,7 +132,7 @@ def _sort_key(vec: np.ndarray, scale: float) -> np.ndarray:
     return np.lexsort((aq, dq))
 
 
-def offsets(g: Geometry, b: int, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def offsets(g: Geometry, b: int, count: int, tie: str = "+x") -> list[tuple[np.ndarray, np.ndarray]]:
     """The `count` nearest other sites seen from basis site `b`.
 
     Returns a list (nearest first, ties by polar angle) of pairs
@@ -141,7 +148,7 @@ def offsets(g: Geometry, b: int, count: int) -> list[tuple[np.ndarray, np.ndarra
         d = np.hypot(vec[:, 0], vec[:, 1])
         keep = d > TIE_TOL * spacing
         sites, vec, d = sites[keep], vec[keep], d[keep]
-        order = _sort_key(vec, spacing)
+        order = _sort_key(vec, spacing, tie)
         sites, vec, d = sites[order], vec[order], d[order]
         # Every site within the returned radius must lie inside the window.
         if len(d) > count and d[count - 1] < 0.5 * r:
@@ -165,8 +172,11 @@ class Offsets:
     second: tuple[np.ndarray, ...]
 
 
-def neighbour_offsets(g: Geometry, k: int, second_shell: bool) -> Offsets:
+def neighbour_offsets(g: Geometry, k: int, second_shell: bool, tie: str = "+x") -> Offsets:
     """First shell (k nearest) and, if asked, the second shell of each basis site.
+
+    `tie` ("+x" or "-x") is where the polar angle that breaks distance ties
+    is counted from: it decides which equally near sites k keeps.
 
     The second shell of a site is the union of its first-shell neighbours'
     first shells, minus the site itself and its own first shell.
@@ -178,7 +188,7 @@ def neighbour_offsets(g: Geometry, k: int, second_shell: bool) -> Offsets:
     nb = len(g.basis)
     first = []
     for b in range(nb):
-        dn = np.array([o[0] for o in offsets(g, b, k)], dtype=np.int64)
+        dn = np.array([o[0] for o in offsets(g, b, k, tie)], dtype=np.int64)
         first.append(dn)
     second = []
     spacing = min(np.linalg.norm(g.a1), np.linalg.norm(g.a2))
@@ -196,5 +206,5 @@ def neighbour_offsets(g: Geometry, k: int, second_shell: bool) -> Offsets:
         own = {tuple(o) for o in first[b]} | {(0, 0, b)}
         cand = np.array([c for c in cand if tuple(c) not in own], dtype=np.int64).reshape(-1, 3)
         vec = positions(g, cand) - g.basis[b]
-        second.append(cand[_sort_key(vec, spacing)])
+        second.append(cand[_sort_key(vec, spacing, tie)])
     return Offsets(tuple(first), tuple(second))

@@ -81,6 +81,7 @@ class PBDModel:
     leader_region : (N,) int, the leader region of each site, -1 for none
     neighbours : `Neighbourhood` of the body sites
     frame_matrix : (n_frame, n_body) CSR; frame displacement = this @ body displacement
+        (all zero under the frame rule "static")
     da : (n_body,) the Poisson rule's -(y0 - y_c) / h
     tracked_indices : (len(case.tracked),) body index of each tracked site
     """
@@ -155,7 +156,7 @@ def build_model(case: Case) -> PBDModel:
         raise ValueError(f"build_model needs a Case, got {type(case).__name__}")
     g = lat.geometry(case.lattice)
     spacing = g.spacing
-    offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell)
+    offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell, case.neighbours.tie)
 
     # Body: the lattice sites inside the shape, boundary included.
     cand = lat.window(g, case.shape.bounds)
@@ -265,6 +266,9 @@ def build_model(case: Case) -> PBDModel:
         )
     else:
         frame_matrix = sp.csr_matrix((0, n_body))
+    if case.frame.rule == "static":
+        # the frame held at its reference position: it follows no body site
+        frame_matrix = sp.csr_matrix(frame_matrix.shape)
 
     # Bonds: reference vectors, reverse bonds and unordered pair ids.
     vector = reference[indices] - reference[rows]

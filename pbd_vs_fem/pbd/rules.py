@@ -12,7 +12,9 @@ Votes, with e_jk = x0_k - x0_j and lam = 0 anchored, 1 literal:
 - a broken neighbour is replaced by the fictitious point
   x_j(t-1) + s * e_jk, whose vote is u_j(t-1) + (s - 1 + lam) * e_jk; in the
   operator that is weight on the diagonal (u_j of the intermediate
-  configuration is u_j(t-1) for a follower) plus a source term.
+  configuration is u_j(t-1) for a follower) plus a source term. Under the
+  reading ``fictitious = "reference"`` the point is x0_j + s * e_jk, whose
+  vote (s - 1 + lam) * e_jk is a source term only.
 
 Row weights: `barycentre` and `poisson` weigh every vote equally;
 `distance_weighted` by the current distance |x_k - x_j| (for a fictitious
@@ -112,11 +114,15 @@ def fill(
     data: np.ndarray,
     broken: np.ndarray | None = None,
     s: float = 1.0,
+    fictitious: str = "neutral",
 ) -> np.ndarray | None:
     """Write the normalised weights into `data` (in place); return the source.
 
     Returns the source term (n_body, 2), or None where it is zero (anchored
-    votes and no broken bond), so the engine can skip it.
+    votes and no broken bond), so the engine can skip it. `fictitious`
+    "neutral" puts a broken neighbour's fictitious point at
+    x_j(t-1) + s e_jk (weight on the diagonal), "reference" at x0_j + s e_jk
+    (a fixed point: source only).
     """
     n = len(nbh.indptr) - 1
     rs = np.add.reduceat(raw, nbh.indptr[:-1]) if nbh.nnz else np.zeros(n)
@@ -134,7 +140,8 @@ def fill(
         data[:] = w
     else:
         data[lay.bond_pos] = np.where(broken, 0.0, w) if anybroken else w
-        data[lay.diag_pos] = np.bincount(nbh.rows, w * broken, minlength=n) if anybroken else 0.0
+        on_j = anybroken and fictitious == "neutral"
+        data[lay.diag_pos] = np.bincount(nbh.rows, w * broken, minlength=n) if on_j else 0.0
     if not anybroken and anchored:
         return None
     coef = np.where(broken, s - 1.0 + lam, lam) * w if anybroken else lam * w

@@ -48,10 +48,16 @@ def reference_step(model, positions, broken, t):
         t1 = case.fracture.first_shell
         t2 = case.fracture.second_shell if case.fracture.second_shell is not None else t1
         new = broken.copy()
+        lead0 = model.leader_region >= 0
         for b in range(nbh.nnz):
             j, k = nbh.rows[b], nbh.indices[b]
             thr = t1 if nbh.shell[b] == 1 else t2
-            if not broken[b] and math.dist(xi[j], xi[k]) > thr:
+            if not case.fracture.leader_bonds and (lead0[j] or lead0[k]):
+                continue
+            dx, dy = xi[k] - xi[j]
+            d = {"euclidean": math.hypot(dx, dy), "squared": dx * dx + dy * dy,
+                 "manhattan": abs(dx) + abs(dy)}[case.fracture.distance]
+            if not broken[b] and d > thr:
                 new[b] = True
                 if nbh.partner[b] >= 0:
                     new[nbh.partner[b]] = True
@@ -67,7 +73,8 @@ def reference_step(model, positions, broken, t):
         for b in range(nbh.indptr[j], nbh.indptr[j + 1]):
             k = nbh.indices[b]
             if broken[b]:
-                p = x_prev[j] + s * (x0[k] - x0[j])  # fictitious point
+                base = x0[j] if case.fracture.fictitious == "reference" else x_prev[j]
+                p = base + s * (x0[k] - x0[j])  # fictitious point
             else:
                 p = xi[k]
             vote = p + (x0[j] - x0[k]) if rule.anchored else p
@@ -80,7 +87,54 @@ def reference_step(model, positions, broken, t):
             xn[j, 1] += rule.K * (xn[j, 0] - x0[j, 0]) * model.da[j]
     # 3. frame
     F = model.frame_matrix.tocsr()
+    label = _pieces(model, broken) if broken.any() else None
     for f in range(model.n_frame):
-        cols = F.indices[F.indptr[f] : F.indptr[f + 1]]
+        cols = list(F.indices[F.indptr[f] : F.indptr[f + 1]])
+        if label is not None and len(cols) > 1:
+            cols = _still_together(model, broken, label, nb + f, cols)
+        if case.frame.rule == "static":
+            xn[nb + f] = x0[nb + f]  # the frame at rest
+            continue
         xn[nb + f] = x0[nb + f] + np.mean([xn[c] - x0[c] for c in cols], axis=0)
     return xn, broken
+
+
+def _pieces(model, broken):
+    """Connected pieces of the body through intact bonds (a label per site)."""
+    nbh, nb = model.neighbours, model.n_body
+    label = list(range(nb))
+
+    def root(i):
+        while label[i] != i:
+            i = label[i]
+        return i
+
+    for b in range(nbh.nnz):
+        j, k = int(nbh.rows[b]), int(nbh.indices[b])
+        if k < nb and not broken[b]:
+            label[root(j)] = root(k)
+    return [root(i) for i in range(nb)]
+
+
+def _still_together(model, broken, label, f, cols):
+    """The frame site f's assigned sites still together with its anchor (the
+    one whose piece holds the most intact bonds to f; ties: lowest site)."""
+    nbh = model.neighbours
+
+    def score(j):
+        return sum(1 for b in range(nbh.nnz) if nbh.indices[b] == f and not broken[b] and label[nbh.rows[b]] == label[j])
+
+    anchor = sorted(cols, key=lambda j: (-score(j), j))[0]
+
+    def bond(a, j):
+        for b in range(nbh.indptr[a], nbh.indptr[a + 1]):
+            if nbh.indices[b] == j:
+                return b
+        return None
+
+    keep = []
+    for j in cols:
+        b = bond(anchor, j)
+        if j == anchor or (b is not None and not broken[b]) or (b is None and label[j] == label[anchor]):
+            keep.append(j)
+    return keep

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.case import (
+    Frame,
     LATTICES, RULES, Case, Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule,
 )
 from pbd_vs_fem.geometry import Box, Rectangle
@@ -61,6 +62,13 @@ CONFIGS = [
         lattice=Lattice("square"), rule=_rule("barycentre"), neighbours=Neighbours(second_shell=True),
         fracture=Fracture(1.2, second_shell=1.6, s=1.2),
     ),
+    # the readings of the paper
+    dict(
+        lattice=Lattice("centred_rectangular"), rule=_rule("barycentre"), neighbours=Neighbours(k=5, tie="-x"),
+        fracture=Fracture(1.1, fictitious="reference", distance="manhattan", leader_bonds=False),
+    ),
+    dict(lattice=Lattice("centred_rectangular"), rule=_rule("distance_weighted"), fracture=Fracture(1.0, distance="squared", s=0.8)),
+    dict(lattice=Lattice("square"), rule=_rule("poisson"), frame=Frame("static"), fracture=Fracture(1.3, fictitious="reference")),
 ]
 
 
