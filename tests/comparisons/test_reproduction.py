@@ -1,0 +1,189 @@
+"""Shape measures on constructed configurations with known answers, the
+claim machinery, and the reproduce command on a reduced catalogue."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program
+from pbd_vs_fem.catalogue import CASES
+from pbd_vs_fem.comparisons import reproduction as rp
+from pbd_vs_fem.geometry import Box, Rectangle
+from pbd_vs_fem.pbd import build_model
+
+
+def tensile(lattice, w, h):
+    return Case(
+        name="t", description="", shape=Rectangle(w, h), lattice=lattice,
+        leaders=(LeaderRegion("left", Box(xmax=1e-6)), LeaderRegion("right", Box(xmin=w - 0.5), Program((0.5, 0.0), 10))),
+    )
+
+
+@pytest.fixture(scope="module")
+def strip():
+    """10 x 6 square strip, left column held, right column pulled."""
+    return build_model(tensile(Lattice("square"), w=10.0, h=6.0))
+
+
+def _cut(m, xc):
+    """Every bond crossing the vertical line x = xc, broken."""
+    nbh = m.neighbours
+    side = m.reference[:, 0] > xc
+    return side[nbh.rows] != side[nbh.indices]
+
+
+def test_attached_followers_counts_the_pieces_holding_a_moving_leader(strip):
+    m = strip
+    fol = m.kind == 1
+    assert rp.attached_followers(m, np.zeros(m.neighbours.nnz, bool)) == int(fol.sum())
+    # cut between columns x = 7 and 8: followers x = 8 and 9 stay with the pulled column x = 10
+    assert rp.attached_followers(m, _cut(m, 7.5)) == 2 * 7
+    # cut next to the leaders: none attached
+    assert rp.attached_followers(m, _cut(m, 9.5)) == 0
+
+
+def test_crack_front_bulge_and_spread_of_a_constructed_edge(strip):
+    m = strip
+    broken = _cut(m, 6.5)
+    x = m.reference.copy()
+    edge = np.flatnonzero((np.abs(m.reference[:, 0] - 6.0) < 1e-9) & (np.arange(m.n_sites) < m.n_body))
+    y = m.reference[edge, 1]
+    beta = 0.7
+    x[edge, 0] += beta * (1 - ((y - 3.0) / 3.0) ** 2)  # convex towards the pull, by beta at mid-height
+    spread, bulge = rp.crack_front(m, x, broken)
+    assert bulge == pytest.approx(beta, abs=1e-9) and spread == 0.0
+    x[edge, 0] = m.reference[edge, 0] - beta * (1 - ((y - 3.0) / 3.0) ** 2)
+    assert rp.crack_front(m, x, broken)[1] == pytest.approx(-beta, abs=1e-9)  # concave
+    # a crack that steps one column over half-way up: spread one spacing
+    nbh = m.neighbours
+    xc = np.where(m.reference[:, 1] > 3.5, 5.5, 6.5)
+    side = m.reference[:, 0] > xc
+    ragged = side[nbh.rows] != side[nbh.indices]
+    assert rp.crack_front(m, m.reference, ragged)[0] == pytest.approx(1.0)
+    assert all(np.isnan(rp.crack_front(m, m.reference, np.zeros(nbh.nnz, bool))))
+
+
+def test_peak_return_and_reversals():
+    assert rp.peak_and_return([5, 6, 7, 8, 7, 6, 5.3], 5) == (3.0, 3, pytest.approx(0.9))
+    assert rp.peak_and_return([0, 1, 2], 0)[2] == 0.0  # never came back
+    assert rp.reversals([0, 1, 2, 1, 2, 1]) == 3
+    assert rp.reversals([0, 1, 2, 2, 1, 0], start=2) == 0
+
+
+def test_astm_asymmetry_and_thirds_of_constructed_fields(strip):
+    m = strip
+    fol = m.kind == 1
+    pull = 2.0
+    xl, xr = m.reference[fol, 0].min(), m.reference[fol, 0].max()
+    s = (m.reference[:, 0] - xl) / (xr - xl)
+    lin = m.reference.copy()
+    lin[:, 0] += pull * s
+    assert rp.astm_asymmetry(m, lin, pull) == pytest.approx(1.0, abs=1e-12)
+    e = rp.thirds_strain(m, lin)
+    assert e == pytest.approx((pull / (xr - xl),) * 3, rel=1e-12)
+    quad = m.reference.copy()
+    quad[:, 0] += pull * s ** 2
+    # the centre moves a quarter of the pull (plus the window's mean of s^2: 2 (1/8)^2 / 3)
+    assert rp.astm_asymmetry(m, quad, pull) == pytest.approx(2 * (0.25 + 2 / 3 * (1 / 8) ** 2), rel=1e-12)
+    e = rp.thirds_strain(m, quad)
+    assert e[0] < e[1] < e[2]
+
+
+def test_neck_ratio_and_crossed_columns(strip):
+    m = strip
+    x = m.reference.copy()
+    x[:, 1] = 3.0 + 0.8 * (x[:, 1] - 3.0)
+    assert rp.neck_ratio(m, x) == pytest.approx(0.8)
+    assert rp.crossed_columns(m, x) == 0
+    col = np.flatnonzero((np.abs(m.reference[:, 0] - 4.0) < 1e-9) & (np.arange(m.n_sites) < m.n_body))
+    a, b = col[np.argsort(m.reference[col, 1])][[2, 3]]
+    x[[a, b], 1] = x[[b, a], 1]  # two sites of one column pass each other
+    assert rp.crossed_columns(m, x) == 1
+
+
+def test_edge_departure_of_a_bent_edge(strip):
+    m = strip
+    x = m.reference.copy()
+    left = np.flatnonzero((np.abs(m.reference[:, 0]) < 1e-9) & (np.arange(m.n_sites) < m.n_body))
+    assert rp.edge_departure(m, x) == 0.0
+    x[left, 0] += 0.3 * np.sin(np.pi * m.reference[left, 1] / 6.0)
+    assert rp.edge_departure(m, x) == pytest.approx(0.3)
+    x[left, 0] = m.reference[left, 0] + 0.1 * m.reference[left, 1]  # sheared but straight
+    assert rp.edge_departure(m, x) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_first_break_step_and_height(strip):
+    m = strip
+    nbh = m.neighbours
+    bs = np.full(nbh.nnz, -1)
+    assert all(np.isnan(rp.first_break(m, bs)))
+    mid = 0.5 * (m.reference[nbh.rows] + m.reference[nbh.indices])
+    low = np.flatnonzero((mid[:, 1] == 0.0) & (np.abs(mid[:, 0] - 5.5) < 1e-9))  # a bottom-edge bond, both ways
+    bs[low] = 7
+    top = np.flatnonzero((mid[:, 1] == 6.0) & (np.abs(mid[:, 0] - 2.5) < 1e-9))
+    bs[top] = 12
+    assert rp.first_break(m, bs) == (7.0, -1.0)
+    assert rp.crack_duration(bs, m) == 5.0
+
+
+def test_claims_name_real_measures_cases_and_tracked_sites():
+    for name, claims in rp.CLAIMS.items():
+        assert name in CASES
+        for cl in claims:
+            assert cl.quote and cl.figure.startswith("Fig")
+            for c in cl.conditions:
+                assert c.measure.name in rp.MEASURES and c.op in rp._OPS
+                assert c.versus is None or c.versus in CASES
+                for k, v in c.measure.args:
+                    assert v in [t.label for t in CASES[name].tracked]
+    assert set(rp.CLAIMS) == set(CASES)  # every catalogue case states its claims
+
+
+def test_verdicts_from_conditions():
+    cl = rp.Claim("Fig. 0", "q", (rp._c("broken", ">", 0), rp._c("attached", "==", 0)))
+    v = lambda holds: rp.Verdict("c", "r", cl, (0.0, 0.0), holds).verdict
+    assert v((True, True)) == "reproduced" and v((True, False)) == "partly"
+    assert v((False, True)) == "not"  # the premise failed: nothing broke
+    cl2 = rp.Claim("Fig. 0", "q", (rp._c("r", "<", 0.5), rp._c("r", "<", 0.05, change_from=10)))
+    assert rp.Verdict("c", "r", cl2, (0, 0), (False, True)).verdict == "partly"
+
+
+def test_readings_parse_apply_and_drop_where_they_change_nothing():
+    name, d = rp.parse_reading("frame.rule=static,fracture.leader_bonds=false")
+    assert d == {"frame.rule": "static", "fracture.leader_bonds": False}
+    with pytest.raises(ValueError, match="unknown reading 'frame=x'.*accepted"):
+        rp.parse_reading("frame=x")
+    with pytest.raises(ValueError, match="'mirror'"):
+        rp.parse_reading("frame.rule=mirror")
+    shear = CASES["shear_square"]
+    assert rp.apply_reading(shear, {"fracture.distance": "squared"}) == shear  # no fracture: no change
+    assert rp.effective_reading(shear, {"fracture.distance": "squared", "neighbours.tie": "-x"}) == ()
+    cn5 = CASES["tensile_rect_centred_cn5_fracture"]
+    assert rp.effective_reading(cn5, {"neighbours.tie": "-x"}) == (("neighbours.tie", "-x"),)
+    assert rp.apply_reading(cn5, {"neighbours.tie": "-x"}).neighbours.tie == "-x"
+
+
+def test_reproduce_on_a_reduced_catalogue(tmp_path):
+    res = rp.reproduce(tmp_path, cases=["shear_square_poisson_2g", "tensile_square_fracture"],
+                       readings=["default", "frame static"], progress=False)
+    # the case a claim compares with is run too
+    assert set(res.cases) == {"shear_square_poisson", "shear_square_poisson_2g", "tensile_square_fracture"}
+    with open(tmp_path / "reproduction.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0]) == rp.CSV_COLUMNS
+    n_claims = sum(len(rp.CLAIMS[n]) for n in res.cases)
+    assert len(rows) - 1 == 2 * n_claims
+    assert {r[6] for r in rows[1:]} <= set(rp.VERDICTS)
+    for r in ("default", "frame static"):
+        c = res.counts(r)
+        assert sum(c.values()) == n_claims
+    md = (tmp_path / "reproduction.md").read_text()
+    page = (tmp_path / "reproduction.html").read_text()
+    assert "Claims no reading reproduces" in md and res.best_reading() in page
+    thumbs = sorted((tmp_path / "thumbs").glob("*.png"))
+    assert thumbs and all(p.stat().st_size < 40_000 for p in thumbs)
+    # a frame held at rest bends the crack edge: the measured bulge differs
+    b = {v.reading: v.values for v in res.verdicts
+         if v.case == "tensile_square_fracture" and "convexity" in v.claim.quote}
+    assert abs(b["default"][1]) < 1e-9 < abs(b["frame static"][1])
