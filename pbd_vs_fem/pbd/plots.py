@@ -40,11 +40,32 @@ def _longest_edge(p: np.ndarray) -> np.ndarray:
     return np.hypot(e[..., 0], e[..., 1]).max(axis=1)
 
 
-def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.ndarray, label: str, triangles=None):
+def crack_mask(model: PBDModel, triangles: np.ndarray, broken) -> np.ndarray:
+    """Triangles (M,) that a crack opens: those with an edge that is a
+    broken bond (of either shell), from the broken-bond state `broken`
+    (nnz,) -- not from edge lengths, so a stretched lattice diagonal that
+    is no bond never draws a crack."""
+    triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    if broken is None or not np.any(broken) or not len(triangles):
+        return np.zeros(len(triangles), bool)
+    nbh = model.neighbours
+    N = model.n_sites
+    b = np.flatnonzero(broken)
+    r, i = np.asarray(nbh.rows, np.int64)[b], np.asarray(nbh.indices, np.int64)[b]
+    kb = np.unique(np.minimum(r, i) * N + np.maximum(r, i))
+    out = np.zeros(len(triangles), bool)
+    for p, q in ((0, 1), (1, 2), (2, 0)):
+        a, c = triangles[:, p], triangles[:, q]
+        out |= np.isin(np.minimum(a, c) * N + np.maximum(a, c), kb)
+    return out
+
+
+def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.ndarray, label: str, triangles=None,
+                       broken=None):
     """Draw one configuration on `ax`: the field contoured over the body's
-    reference triangles carried to the current positions (triangles whose
-    edge is past the fracture threshold left out, so cracks stay open),
-    then the sites coloured by category."""
+    reference triangles carried to the current positions (triangles with a
+    broken bond, `broken` (nnz,), left out, so cracks stay open), then the
+    sites coloured by category."""
     import matplotlib.tri as mtri
 
     nb = model.n_body
@@ -57,8 +78,9 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
             triangles = np.zeros((0, 3), dtype=int)  # collinear bodies have no triangles
     if len(triangles):
         tri = mtri.Triangulation(xb[:, 0], xb[:, 1], triangles)
-        if model.case.fracture is not None:
-            tri.set_mask(_longest_edge(xb[triangles]) > model.case.fracture.first_shell)
+        mask = crack_mask(model, triangles, broken)
+        if mask.any():
+            tri.set_mask(mask)
         if np.ptp(field[:nb]) > 0:
             try:
                 cs = ax.tricontourf(tri, field[:nb], levels=12, cmap="viridis", alpha=0.8)
@@ -100,7 +122,9 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
         triangles = np.zeros((0, 3), dtype=int)
     for ax, t in zip(axes.ravel(), steps):
         i = have[t]
-        cs = configuration_axes(ax, model, traj.positions[i], values[i], f"step {t}, {field_name.upper()}", triangles)
+        broken = traj.broken_at(t) if getattr(traj, "break_step", None) is not None else None
+        cs = configuration_axes(ax, model, traj.positions[i], values[i], f"step {t}, {field_name.upper()}", triangles,
+                                broken)
         if cs is not None:
             fig.colorbar(cs, ax=ax, shrink=0.8)
     for ax in axes.ravel()[n:]:
