@@ -151,6 +151,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="compare this case (catalogue name or .toml file) in the report; repeat for more "
                         "(default: the whole catalogue)")
     e.set_defaults(func=cmd_report)
+
+    q = sub.add_parser("reproduce", help="run the catalogue under each reading of the paper and tabulate its claims")
+    q.add_argument("--out", required=True, type=Path, help="output directory")
+    q.add_argument("--quick", action="store_true", help="the shear and tensile cases only, no ASTM pair search")
+    q.add_argument("--readings", nargs="+", metavar="READING",
+                   help="reading names (default: all) or key=value,... sets, e.g. frame.rule=static")
+    q.add_argument("--jobs", type=_positive_int("--jobs"), help="worker processes (default: all cores)")
+    q.set_defaults(func=cmd_reproduce)
     return p
 
 
@@ -234,6 +242,14 @@ def cmd_report(args) -> int:
     from .comparisons import report_cli
 
     print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases))
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .comparisons.reproduction import parse_reading, reproduce_cli
+
+    readings = [parse_reading(r) for r in args.readings] if args.readings else None
+    print(reproduce_cli(args.out, quick=args.quick, readings=readings, jobs=args.jobs))
     return 0
 
 

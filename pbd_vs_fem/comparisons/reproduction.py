@@ -371,15 +371,49 @@ def thirds_strain(model, positions) -> tuple[float, float, float]:
 
 
 def neck_ratio(model, positions) -> float:
-    """Width (range of y) of the body sites within half a spacing of the
-    mid-length, now against the reference."""
+    """The narrowest neck: over the columns of followers (body sites of one
+    reference x, leaders' columns left out), the smallest ratio of the
+    column's current width (range of y) to its reference width."""
+    from ..pbd.model import LEADER
+
+    nb = model.n_body
+    ref = np.asarray(model.reference)[:nb]
+    y = np.asarray(positions)[:nb, 1]
+    col = _columns(model, np.arange(nb))
+    lead_cols = np.unique(col[np.asarray(model.kind[:nb]) == LEADER])
+    ok = ~np.isin(col, lead_cols)
+    c, inv = np.unique(col[ok], return_inverse=True)
+    lo0 = np.full(len(c), np.inf)
+    hi0 = np.full(len(c), -np.inf)
+    lo, hi = lo0.copy(), hi0.copy()
+    np.minimum.at(lo0, inv, ref[ok, 1])
+    np.maximum.at(hi0, inv, ref[ok, 1])
+    np.minimum.at(lo, inv, y[ok])
+    np.maximum.at(hi, inv, y[ok])
+    w0 = hi0 - lo0
+    good = w0 > 0
+    return float(np.min((hi - lo)[good] / w0[good])) if good.any() else float("nan")
+
+
+def axial_profile(model, positions, width: float = 5.0) -> np.ndarray:
+    """Mean u_x of the body sites in bins of `width` spacings along x,
+    from the body's left end (the point distribution along the bar)."""
     nb = model.n_body
     ref = np.asarray(model.reference)[:nb]
     a = model.geometry.spacing
-    xc = 0.5 * (ref[:, 0].min() + ref[:, 0].max())
-    near = np.abs(ref[:, 0] - xc) <= 0.5 * a + 1e-9
-    y = np.asarray(positions)[:nb][near, 1]
-    return float(np.ptp(y) / np.ptp(ref[near, 1]))
+    u = np.asarray(positions)[:nb, 0] - ref[:, 0]
+    b = np.floor((ref[:, 0] - ref[:, 0].min()) / (width * a)).astype(np.int64)
+    n = np.bincount(b)
+    return np.bincount(b, u) / np.maximum(n, 1)
+
+
+def profile_distance(run_a, run_b, step: int) -> float:
+    """RMS difference of two runs' axial profiles at `step` over the pull
+    (two lattices on one specimen: the same bins)."""
+    pa = axial_profile(run_a.model, run_a.at(step))
+    pb = axial_profile(run_b.model, run_b.at(step))
+    n = min(len(pa), len(pb))
+    return float(np.sqrt(np.mean((pa[:n] - pb[:n]) ** 2)) / run_a.pull(step))
 
 
 def crossed_columns(model, positions) -> int:
@@ -629,6 +663,7 @@ MEASURES: dict[str, Callable] = {
     "asym": lambda run, step: abs(astm_asymmetry(run.model, run.at(step), run.pull(step)) - 1.0),
     "thirds_spread": lambda run, step: _thirds_spread(run.model, run.at(step)),
     "neck": lambda run, step: neck_ratio(run.model, run.at(step)),
+    "axial_profile": lambda run, step: float(np.abs(axial_profile(run.model, run.at(step))).mean() / run.pull(step)),
     "crossed_columns": lambda run, step: float(crossed_columns(run.model, run.at(step))),
     "front_bulge": lambda run, step: front_bulge(run.model, run.at(step), run.pull(step)),
     "first_break_step": lambda run, step: first_break(run.model, run.break_step)[0],
@@ -695,6 +730,8 @@ class Cond:
         if self.compare == "ratio":
             rhs = self.versus if self.value == 1 else f"{self.value:g} × {self.versus}"
             return f"{lhs} {self.op} {rhs}"
+        if self.compare == "profile":
+            return f"RMS(axial u_x profile − {self.versus}'s)@{self.measure.step} / pull {self.op} {self.value:g}"
         if self.compare == "relative":
             return f"|{lhs} − {self.versus}'s| / |{self.versus}'s| {self.op} {self.value:g}"
         return f"|{lhs} − {self.versus}'s| {self.op} {self.value:g}"
@@ -815,17 +852,17 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     ),
     "astm_rect_centred": (
         Claim("Fig. 23", "little quantitative differences in point distribution ... during the classical elongation",
-              (_c("r", "<", 0.1, step=160, versus="astm_square", compare="relative"),)),
+              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
         Claim("Fig. 23", "differences ... in the convexity of the propagation front of the deformation (Figure20 and Figure23)",
               (_c("front_bulge", ">", 0.5, step=40, versus="astm_square", compare="difference"),)),
     ),
     "astm_rect_centred_cn5": (
         Claim("Fig. 24", "little quantitative differences in point distribution ... during the classical elongation",
-              (_c("r", "<", 0.1, step=160, versus="astm_square", compare="relative"),)),
+              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
     ),
     "astm_honeycomb": (
         Claim("Fig. 25", "little quantitative differences in point distribution ... during the classical elongation",
-              (_c("r", "<", 0.1, step=160, versus="astm_square", compare="relative"),)),
+              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
     ),
     "astm_square_poisson": (
         Claim("Fig. 26", "it is possible to see lateral contraction",
@@ -913,7 +950,9 @@ def _evaluate(cond: Cond, run: Run, runs_same_reading: dict) -> tuple[float, boo
     if cond.versus is not None:
         other = runs_same_reading.get(cond.versus)
         o = cond.measure.of(other) if other is not None else float("nan")
-        if cond.compare == "relative":
+        if cond.compare == "profile":
+            v = profile_distance(run, other, cond.measure.step) if other is not None else float("nan")
+        elif cond.compare == "relative":
             v = abs(v - o) / abs(o) if o else float("nan")
         elif cond.compare == "difference":
             v = abs(v - o)
@@ -954,6 +993,7 @@ class Reproduction:
     seconds: float
     n_runs: int
     out: Optional[Path] = None
+    pair: tuple = ()
 
     def counts(self, reading: str) -> dict:
         c = {v: 0 for v in VERDICTS}
@@ -1029,8 +1069,61 @@ def thumbnail(run: Run, path: Path) -> Path:
     return save_figure(fig, path, dpi=72)
 
 
+_INERT_UNBROKEN = {("fracture.fictitious", "reference"), ("fracture.leader_bonds", False)}
+
+
+def _without_inert(key):
+    """A run key less the options that change nothing until a bond breaks."""
+    n, eff = key
+    return (n, tuple(kv for kv in eff if kv not in _INERT_UNBROKEN))
+
+
+def _task(job):
+    """One run of `reproduce` (a top-level function: it runs in a worker)."""
+    key, case0, rdict, thumb = job
+    case = apply_reading(case0, rdict)
+    keep = set(case.saved_steps) | {s for s in claim_steps(case0.name) if s >= 0}
+    run = simulate(case, run_length(case0), keep)
+    path = thumbnail(run, thumb) if thumb is not None else None
+    # the workers send back only what the measures read
+    return key, run, path
+
+
+def _run_all(jobs_in, jobs, progress, desc):
+    """Run `_task` over `jobs_in` on `jobs` processes (1: here), with a bar."""
+    import os
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(jobs_in), desc=desc, unit="run")
+    results, thumbs = {}, {}
+    jobs = min(jobs or os.cpu_count() or 1, len(jobs_in)) or 1
+    if jobs == 1:
+        done = map(_task, jobs_in)
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        pool = ProcessPoolExecutor(jobs)
+        futures = [pool.submit(_task, j) for j in jobs_in]
+        done = (f.result() for f in as_completed(futures))
+    try:
+        for key, run, path in done:
+            results[key], thumbs[key] = run, path
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(key[0])
+    finally:
+        if jobs != 1:
+            pool.shutdown(cancel_futures=True)
+        if bar is not None:
+            bar.close()
+    return results, thumbs
+
+
 def reproduce(out=None, *, quick: bool = False, readings=None, cases=None, progress: bool = True,
-              thumbnails: bool = True) -> Reproduction:
+              thumbnails: bool = True, jobs: Optional[int] = None, pair_study: Optional[bool] = None) -> Reproduction:
     """Run the catalogue under each reading, evaluate every claim and (with
     `out`) write reproduction.csv, .md and .html there.
 
@@ -1040,6 +1133,8 @@ def reproduce(out=None, *, quick: bool = False, readings=None, cases=None, progr
         default every reading of `READINGS`
     cases : catalogue names (default: all, or `QUICK_CASES`); the cases
         their claims compare with are added
+    jobs : worker processes (default: all cores; 1 runs here)
+    pair_study : run `astm_pair` too (default: for the whole catalogue)
     """
     from ..catalogue import get_case
 
@@ -1058,36 +1153,47 @@ def reproduce(out=None, *, quick: bool = False, readings=None, cases=None, progr
             k = (n, effective_reading(objs[n], rdict))
             keys[(rname, n)] = k
             tasks.setdefault(k, (n, rdict))
-    it = list(tasks.items())
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    ids = {k: i for i, k in enumerate(tasks)}
+    thumb_dir = Path(out) / "thumbs" if (out is not None and thumbnails) else None
 
-        bar = tqdm(total=len(it), desc="reproduce", unit="run")
-    results = {}
-    for k, (n, rdict) in it:
-        case = apply_reading(objs[n], rdict)
-        keep = set(case.saved_steps) | {s for s in claim_steps(n) if s >= 0}
-        results[k] = simulate(case, run_length(case), keep)
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix_str(n)
-    if bar is not None:
-        bar.close()
+    def job(k):
+        n, rdict = tasks[k]
+        return (k, objs[n], rdict, None if thumb_dir is None else thumb_dir / f"{n}_{ids[k]:03d}.png")
+
+    # Where no bond breaks, the fictitious placement and unbreakable leader
+    # bonds change nothing: such runs wait for the run without those
+    # options and reuse it when it broke no bond.
+    later = {k: _without_inert(k) for k in tasks if _without_inert(k) != k}
+    first = [k for k in tasks if k not in later]
+    for base in set(later.values()) - set(tasks):
+        tasks[base] = (base[0], dict(base[1]))
+        ids[base] = len(ids)
+        first.append(base)
+    order = sorted(first, key=lambda k: -run_length(objs[k[0]]) * (4 if objs[k[0]].fracture is not None else 1))
+    results, thumbs = _run_all([job(k) for k in order], jobs, progress, "reproduce")
+    rest = []
+    for k, base in later.items():
+        if not results[base].break_step.max(initial=-1) >= 0:
+            results[k], thumbs[k] = results[base], thumbs[base]
+        else:
+            rest.append(k)
+    if rest:
+        more, more_t = _run_all([job(k) for k in rest], jobs, progress, "reproduce (fracture readings)")
+        results.update(more)
+        thumbs.update(more_t)
     verdicts = []
     for rname, _ in rd:
         same = {n: results[keys[(rname, n)]] for n in names}
         for n in names:
             verdicts.extend(verdicts_for(n, rname, same))
-    thumbs = {}
-    if out is not None and thumbnails:
-        out = Path(out)
-        ids = {k: i for i, k in enumerate(results)}
-        for k, run in results.items():
-            thumbs[k] = thumbnail(run, out / "thumbs" / f"{k[0]}_{ids[k]:03d}.png")
     thumbs_by_cell = {(r, n): thumbs.get(keys[(r, n)]) for r, _ in rd for n in names}
+    pair = ()
+    if pair_study is None:
+        pair_study = not quick and cases is None
+    if pair_study:
+        pair = tuple(astm_pair(jobs=jobs, progress=progress))
     res = Reproduction(tuple(verdicts), rd, tuple(names), thumbs_by_cell, time.perf_counter() - t0, len(results),
-                       Path(out) if out is not None else None)
+                       Path(out) if out is not None else None, pair)
     if out is not None:
         write_reproduction(res, out)
     return res
@@ -1152,6 +1258,16 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     m += [f"- {n} ({cl.figure}): “{cl.quote}” — tried: {', '.join(rnames)}" for n, cl in nev] or ["- none"]
     m.append("\n## Claims of the text not encoded as measures\n")
     m += [f"- {s}" for s in NOT_ENCODED]
+    if res.pair:
+        head, body = pair_table(res.pair)
+        m.append("\n## The ASTM pair (Figs. 20-21)\n")
+        m.append("A stationary asymmetric dog-bone (r < 0.5 at step 2500, change < 5 % to step 10 150) together "
+                 "with a symmetric, equally spaced rectangle (|r - 1| < 0.05, thirds within 10 %), searched over:\n")
+        m.append("| " + " | ".join(head) + " |")
+        m.append("|" + "---|" * len(head))
+        m += ["| " + " | ".join(r) + " |" for r in body]
+        both = [r.variant for r in res.pair if r.dog_reproduced and r.rect_reproduced]
+        m.append("\nBoth figures at once: " + (", ".join(both) if both else "no variant tried") + ".")
     return "\n".join(m) + "\n"
 
 
@@ -1196,6 +1312,11 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
     h.append("</ul><h3>Claims of the text not encoded as measures</h3><ul>")
     h += [f"<li>{e(s)}</li>" for s in NOT_ENCODED]
     h.append("</ul>")
+    if res.pair:
+        head, body = pair_table(res.pair)
+        h.append("<h3>The ASTM pair (Figs. 20-21)</h3><table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in head)
+                 + "</tr></thead><tbody>" + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in body)
+                 + "</tbody></table>")
     if standalone:
         h.append("</body></html>")
     return "\n".join(h) + "\n"
@@ -1220,12 +1341,15 @@ def write_reproduction(res: Reproduction, out) -> list[Path]:
     ]
 
 
-def reproduce_cli(out, *, quick: bool = False, readings=None) -> str:
+def reproduce_cli(out, *, quick: bool = False, readings=None, jobs: Optional[int] = None) -> str:
     """`pbd-vs-fem reproduce`: run, write, and return a summary."""
-    res = reproduce(out, quick=quick, readings=readings)
+    res = reproduce(out, quick=quick, readings=readings, jobs=jobs)
     lines = [f"reproduce: {len(res.cases)} cases × {len(res.readings)} readings, {res.n_runs} runs, "
              f"{res.seconds:.1f} s; best reading: {res.best_reading()}"]
     lines += ["  " + s for s in _summary_lines(res)]
+    for r in res.pair:
+        lines.append(f"  ASTM pair, {r.variant}: dog-bone r@2500 {r.r_dog:.3g} (change to 10150 {100 * r.change:.3g} %), "
+                     f"rectangle r@2500 {r.r_rect:.3g}")
     lines.append(f"  wrote {Path(out) / 'reproduction.csv'}, .md and .html")
     return "\n".join(lines)
 
@@ -1258,3 +1382,203 @@ def _probe_case():
 
 
 _PROBE = _probe_case()
+
+
+# ------------------------------------------------- the ASTM pair (20-21) ---
+#: Step of the paper's Fig. 20-21 configuration, and the end of the
+#: 10 000 relaxation steps it also waited.
+PAIR_STEPS = (2500, 10150)
+
+
+def _scaled_pair(factor: float):
+    """astm_square and astm_square_rectangle with the grip width scaled by
+    `factor` (30 units: the catalogue's)."""
+    from ..catalogue import get_case
+    from ..geometry import ASTMD638, Box, Rectangle
+
+    dog0, rect0 = get_case("astm_square"), get_case("astm_square_rectangle")
+    shape = ASTMD638("I", scale=factor * 30.0 / 19.0)
+    g = 0.5 * (shape.dim("L0") - shape.dim("D"))
+    L0, W0 = shape.dim("L0"), shape.dim("W0")
+    out = []
+    for base, sh in ((dog0, shape), (rect0, Rectangle(L0, W0))):
+        lead = (dataclasses.replace(base.leaders[0], region=Box(xmax=g)),
+                dataclasses.replace(base.leaders[1], region=Box(xmin=L0 - g)))
+        out.append(dataclasses.replace(base, shape=sh, leaders=lead, gauge=shape.gauge(),
+                                       saved_steps=tuple(s for s in base.saved_steps if s <= base.steps)))
+    return tuple(out)
+
+
+def _slow_pair(speed: float):
+    from ..catalogue import get_case
+
+    out = []
+    for n in ("astm_square", "astm_square_rectangle"):
+        c = get_case(n)
+        lead = (c.leaders[0], dataclasses.replace(c.leaders[1], program=dataclasses.replace(
+            c.leaders[1].program, velocity=(speed, 0.0))))
+        out.append(dataclasses.replace(c, leaders=lead))
+    return tuple(out)
+
+
+#: The variants tried on the pair: a reading, a step order, a speed or a
+#: specimen scale (name -> (reading dict, step order, pair factory)).
+PAIR_VARIANTS = {
+    "paper (default reading)": ({}, "jacobi", None),
+    "frame static": ({"frame.rule": "static"}, "jacobi", None),
+    "Gauss-Seidel, sweep from the held grip": ({}, "gs+", None),
+    "Gauss-Seidel, sweep from the pulled grip": ({}, "gs-", None),
+    "speed 0.25 (pull 37.5)": ({}, "jacobi", lambda: _slow_pair(0.25)),
+    "scale 1/2 (grip width 15)": ({}, "jacobi", lambda: _scaled_pair(0.5)),
+    "scale 2 (grip width 60)": ({}, "jacobi", lambda: _scaled_pair(2.0)),
+}
+
+
+def simulate_gauss_seidel(case: Case, until: int, keep, reverse: bool = False) -> Run:
+    """The relaxation with a Gauss-Seidel sweep instead of the Jacobi step:
+    followers updated one after the other in site order (x-major, from the
+    left; `reverse` from the right), each reading its neighbours' newest
+    positions. Linear rules without fracture only: one triangular solve per
+    step on the frame-eliminated fixed-point system."""
+    P = engines.pbd()
+    import scipy.sparse.linalg as spla
+
+    from ..pbd.engine import fixed_point_system
+
+    model = P.build_model(case)
+    Weff, c = fixed_point_system(model)
+    nb = model.n_body
+    lead = model.leaders_at(until)
+    fol, lid = np.flatnonzero(~lead), np.flatnonzero(lead)
+    if reverse:
+        fol = fol[::-1]
+    A = Weff[fol][:, fol].tocsr()
+    Lo = sp.tril(A, -1, format="csc")
+    Up = sp.triu(A, 0, format="csr")
+    B = Weff[fol][:, lid].tocsr()
+    lu = spla.splu((sp.identity(len(fol), format="csc") - Lo).tocsc(), permc_spec="NATURAL")
+    ref = model.reference
+    idx = np.asarray(model.tracked_indices, dtype=np.int64)
+    keepset = {int(s) for s in keep if 0 <= s <= until} | {until}
+    keepset |= {s - 1 for s in keepset if s > 0}
+    uf = np.zeros((len(fol), 2))
+    ub = np.zeros((nb, 2))
+    positions = {0: ref.copy()}
+    tracked = np.empty((until + 1, len(idx), 2))
+    tracked[0] = ref[idx]
+    K = case.rule.K if case.rule.name == "poisson" else 0.0
+    t0 = time.perf_counter()
+    for t in range(1, until + 1):
+        d = case.leader_displacements(t)
+        ul = d[model.leader_region[lid]]
+        rhs = Up @ uf + B @ ul + c[fol]
+        uf = np.column_stack([lu.solve(rhs[:, 0]), lu.solve(rhs[:, 1])])
+        if K:
+            uf[:, 1] += K * model.da[fol] * uf[:, 0]
+        ub[fol], ub[lid] = uf, ul
+        tracked[t] = ref[idx] + ub[idx]
+        if t in keepset:
+            u = np.zeros((model.n_sites, 2))
+            u[:nb] = ub
+            if model.n_frame:
+                u[nb:] = model.frame_matrix @ ub
+            positions[t] = ref + u
+    return Run(case, model, positions, np.full(model.neighbours.nnz, -1), tracked, until, time.perf_counter() - t0)
+
+
+def _pair_task(job):
+    key, case, order = job
+    keep = set(case.saved_steps) | set(PAIR_STEPS)
+    if order == "jacobi":
+        run = simulate(case, PAIR_STEPS[-1], keep)
+    else:
+        run = simulate_gauss_seidel(case, PAIR_STEPS[-1], keep, reverse=order == "gs-")
+    return key, run, None
+
+
+@dataclass(frozen=True)
+class PairRow:
+    """One variant of the ASTM pair: the dog-bone's r at step 2500 and its
+    relative change to step 10 150, the rectangle's r at 2500 and the
+    spread of its thirds' strains."""
+
+    variant: str
+    r_dog: float
+    r_dog_late: float
+    r_rect: float
+    thirds_rect: float
+
+    @property
+    def change(self) -> float:
+        return abs(self.r_dog_late - self.r_dog) / abs(self.r_dog) if self.r_dog else float("nan")
+
+    @property
+    def dog_reproduced(self) -> bool:
+        """Fig. 20: asymmetric (r < 0.5) and stationary (change < 5 %)."""
+        return self.r_dog < 0.5 and self.change < 0.05
+
+    @property
+    def rect_reproduced(self) -> bool:
+        """Fig. 21: symmetric (|r - 1| < 0.05), equally spaced (thirds within 10 %)."""
+        return abs(self.r_rect - 1) < 0.05 and self.thirds_rect < 0.1
+
+
+def astm_pair(variants=None, *, jobs: Optional[int] = None, progress: bool = True) -> list[PairRow]:
+    """Search the variants of `PAIR_VARIANTS` for a stationary asymmetric
+    dog-bone together with a symmetric rectangle (Figs. 20-21)."""
+    from ..catalogue import get_case
+
+    names = list(PAIR_VARIANTS) if variants is None else list(variants)
+    jobs_in = []
+    for v in names:
+        rdict, order, make = PAIR_VARIANTS[v]
+        pair = make() if make is not None else (get_case("astm_square"), get_case("astm_square_rectangle"))
+        for which, c in zip(("dog", "rect"), pair):
+            jobs_in.append(((v, which), apply_reading(c, rdict), order))
+    bar = None
+    results = {}
+    import os
+
+    jobs = min(jobs or os.cpu_count() or 1, len(jobs_in))
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(jobs_in), desc="ASTM pair", unit="run")
+    if jobs <= 1:
+        done = map(_pair_task, jobs_in)
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        pool = ProcessPoolExecutor(jobs)
+        done = (f.result() for f in as_completed([pool.submit(_pair_task, j) for j in jobs_in]))
+    try:
+        for key, run, _ in done:
+            results[key] = run
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if jobs > 1:
+            pool.shutdown(cancel_futures=True)
+        if bar is not None:
+            bar.close()
+    rows = []
+    s0, s1 = PAIR_STEPS
+    for v in names:
+        dog, rect = results[(v, "dog")], results[(v, "rect")]
+        rows.append(PairRow(
+            v,
+            astm_asymmetry(dog.model, dog.at(s0), dog.pull(s0)),
+            astm_asymmetry(dog.model, dog.at(s1), dog.pull(s1)),
+            astm_asymmetry(rect.model, rect.at(s0), rect.pull(s0)),
+            _thirds_spread(rect.model, rect.at(s0)),
+        ))
+    return rows
+
+
+def pair_table(rows) -> tuple[list[str], list[list[str]]]:
+    head = ["variant", "dog-bone r@2500", "r@10150", "change", "rectangle r@2500", "rectangle thirds spread",
+            "Fig. 20", "Fig. 21"]
+    body = [[r.variant, f"{r.r_dog:.3g}", f"{r.r_dog_late:.3g}", f"{100 * r.change:.3g} %", f"{r.r_rect:.3g}",
+             f"{r.thirds_rect:.3g}", "yes" if r.dog_reproduced else "no", "yes" if r.rect_reproduced else "no"]
+            for r in rows]
+    return head, body

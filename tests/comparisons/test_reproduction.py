@@ -187,3 +187,31 @@ def test_reproduce_on_a_reduced_catalogue(tmp_path):
     b = {v.reading: v.values for v in res.verdicts
          if v.case == "tensile_square_fracture" and "convexity" in v.claim.quote}
     assert abs(b["default"][1]) < 1e-9 < abs(b["frame static"][1])
+
+
+def test_reproduce_command_refuses_an_unknown_reading_before_writing(tmp_path, capsys):
+    from pbd_vs_fem.cli import main
+
+    out = tmp_path / "r"
+    assert main(["reproduce", "--out", str(out), "--readings", "frame.rule=mirror"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'mirror'" in err[0] and "accepted" in err[0]
+    assert not out.exists()
+
+
+def test_astm_pair_rows_and_the_gauss_seidel_step(monkeypatch):
+    """The pair search on a small specimen (grip width 6): each variant gives
+    the dog-bone's r and the rectangle's; Gauss-Seidel relaxes faster than
+    Jacobi (nearer the fixed point, r = 1 for the symmetric rectangle)."""
+    monkeypatch.setattr(rp, "PAIR_STEPS", (300, 600))
+    monkeypatch.setattr(rp, "PAIR_VARIANTS", {
+        "jacobi": ({}, "jacobi", lambda: rp._scaled_pair(0.2)),
+        "gs": ({}, "gs+", lambda: rp._scaled_pair(0.2)),
+    })
+    rows = {r.variant: r for r in rp.astm_pair(jobs=1, progress=False)}
+    assert set(rows) == {"jacobi", "gs"}
+    j, g = rows["jacobi"], rows["gs"]
+    assert 0 < j.r_rect < g.r_rect <= 1.0 + 1e-9
+    assert j.r_dog < g.r_dog and j.r_dog < j.r_dog_late and g.r_dog < g.r_dog_late
+    head, body = rp.pair_table(rows.values())
+    assert len(body) == 2 and len(body[0]) == len(head)
