@@ -46,7 +46,7 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 #: Readings of the paper (docs/model.md, "Readings of the paper"): each a
 #: hypothesis about the paper's tool, applied to every case at once.
-FRAME_RULES = ("copy", "static")
+FRAME_RULES = ("copy", "static", "follower")
 FICTITIOUS = ("neutral", "reference")
 DISTANCES = ("euclidean", "squared", "manhattan")
 TIES = ("+x", "-x")
@@ -113,8 +113,10 @@ class Neighbours:
 @dataclass(frozen=True)
 class Frame:
     """The frame rule: `copy` (each frame site moves with its assigned body
-    site(s), the paper's "same movement of the assigned point") or `static`
-    (the frame stays at its reference position)."""
+    site(s), the nearest, the paper's "same movement of the assigned
+    point"), `static` (the frame stays at its reference position) or
+    `follower` (it copies the nearest followers, never a leader: "an
+    assigned follower of its competence")."""
 
     rule: str = "copy"
 

@@ -53,7 +53,8 @@ The schema (every key optional unless marked required)::
     leader_bonds = true      # false: bonds to a leader never break
 
     [frame]
-    rule = "copy"         # copy: move with the assigned body site(s) | static: stay at rest
+    rule = "copy"         # copy: move with the nearest body site(s) | static: stay at rest
+                          # | follower: move with the nearest follower(s), never a leader
 
     [[tracked]]
     label = "j=109"

@@ -479,6 +479,9 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     )
     _calibration_section(doc, rows, source)
     _cases_section(doc, comps)
+    from .reproduction import report_section as _reproduction_section
+
+    _reproduction_section(doc, out, quick=quick, progress=progress)
     if not quick:
         nh = compare_case(astm.case.with_fem(model="neo-hookean"))
         write_comparison(nh, out / "cases" / f"{astm.case.name}_neo-hookean")

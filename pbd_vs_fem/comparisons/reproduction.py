@@ -56,6 +56,7 @@ CSV_COLUMNS = ("case", "reading", "figure", "claim", "measure", "value", "verdic
 READINGS: dict[str, dict] = {
     "default": {},
     "frame static": {"frame.rule": "static"},
+    "frame follows followers": {"frame.rule": "follower"},
     "fictitious reference": {"fracture.fictitious": "reference"},
     "distance squared": {"fracture.distance": "squared"},
     "distance manhattan": {"fracture.distance": "manhattan"},
@@ -982,6 +983,10 @@ QUICK_CASES = (
 )
 
 
+#: Cases of the quick report's reproduction section.
+QUICK_REPORT_CASES = ("tensile_square_fracture",)
+
+
 @dataclass(frozen=True)
 class Reproduction:
     """The outcome of `reproduce`: one `Verdict` per claim and reading."""
@@ -1357,7 +1362,11 @@ def reproduce_cli(out, *, quick: bool = False, readings=None, jobs: Optional[int
 def report_section(doc, out: Path, *, quick: bool = False, progress: bool = True) -> Reproduction:
     """The report's reproduction section: counts per reading, the verdict
     matrix and the claims no reading reproduces (files under out/reproduction)."""
-    res = reproduce(Path(out) / "reproduction", quick=quick, progress=progress)
+    if quick:  # the quick report: one fracture case, two readings
+        res = reproduce(Path(out) / "reproduction", cases=QUICK_REPORT_CASES, readings=("default", "frame static"),
+                        progress=progress, pair_study=False)
+    else:
+        res = reproduce(Path(out) / "reproduction", progress=progress)
     doc.heading("Reproducing the paper's figures")
     doc.para(f"Each claim of the paper as a measure and a condition, under {len(res.readings)} readings of the "
              f"paper's tool ({res.n_runs} runs, {res.seconds:.0f} s); best reading: {res.best_reading()}. "

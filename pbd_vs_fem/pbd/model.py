@@ -254,12 +254,17 @@ def build_model(case: Case) -> PBDModel:
 
     # Frame assignment: the body site(s) nearest in the reference configuration.
     if n_frame:
-        tree = cKDTree(bref)
+        # frame rule "follower": the paper's "assigned follower of its
+        # competence" -- the nearest followers, never a leader
+        pool = np.flatnonzero(kind[:n_body] == FOLLOWER) if case.frame.rule == "follower" else np.arange(n_body)
+        if len(pool) == 0:
+            pool = np.arange(n_body)
+        tree = cKDTree(bref[pool])
         fref = reference[n_body:]
         dmin, _ = tree.query(fref)
         near = tree.query_ball_point(fref, dmin * (1 + 1e-7) + 1e-9 * spacing)
         fr_cnt = np.array([len(n) for n in near])
-        fr_cols = np.concatenate([np.sort(np.asarray(n, dtype=np.int64)) for n in near])
+        fr_cols = pool[np.concatenate([np.sort(np.asarray(n, dtype=np.int64)) for n in near])]
         fr_rows = np.repeat(np.arange(n_frame), fr_cnt)
         frame_matrix = sp.csr_matrix(
             (1.0 / fr_cnt[fr_rows], (fr_rows, fr_cols)), shape=(n_frame, n_body)

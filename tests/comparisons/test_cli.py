@@ -95,7 +95,8 @@ def test_report_quick(tmp_path):
     html = (out / "report.html").read_text()
     md = (out / "report.md").read_text()
     assert html.count("data:image/png;base64,") >= 10
-    for needle in ("Calibration", "astm_square", "step 2650", "step 10000", "exact equilibrium", "equal accuracy"):
+    for needle in ("Calibration", "astm_square", "step 2650", "step 10000", "exact equilibrium", "equal accuracy",
+                   "Reproducing the paper's figures", "Claims no reading reproduces"):
         assert needle in md, needle
     # the calibration it wrote can be reused
     rows, source = load_calibration(out / "calibration")

@@ -146,3 +146,16 @@ def test_a_frame_site_follows_the_side_it_is_still_bonded_to():
     # without the crack it is the mean of its two sites
     s0 = step(m, State(0, m.reference.copy(), np.zeros(nbh.nnz, bool)))
     assert np.allclose(s0.positions, m.reference)
+
+
+def test_follower_frame_never_copies_a_leader():
+    m_copy = build_model(tensile(frame=Frame("copy")))
+    m_fol = build_model(tensile(frame=Frame("follower")))
+    lead = m_copy.leader_region[: m_copy.n_body] >= 0
+    assert lead[m_copy.frame_matrix.tocsr().indices].any()  # copy: frame sites beside the grips copy leaders
+    F = m_fol.frame_matrix.tocsr()
+    assert not lead[F.indices].any() and np.allclose(F.sum(axis=1), 1.0)
+    # the frame beside a moving leader now lags: the runs differ
+    a = run(m_copy, every=None).state.positions
+    b = run(m_fol, every=None).state.positions
+    assert np.abs(a - b).max() > 1e-3
