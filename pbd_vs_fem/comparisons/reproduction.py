@@ -1094,8 +1094,13 @@ def _task(job):
     return key, run, path
 
 
+def _dispatch(job):
+    return _pair_task(job[1]) if job[0] == "pair" else _task(job[1])
+
+
 def _run_all(jobs_in, jobs, progress, desc):
-    """Run `_task` over `jobs_in` on `jobs` processes (1: here), with a bar."""
+    """Run the tagged jobs (("run", ...) for `_task`, ("pair", ...) for
+    `_pair_task`) on `jobs` processes (1: here), with a bar."""
     import os
 
     bar = None
@@ -1106,12 +1111,12 @@ def _run_all(jobs_in, jobs, progress, desc):
     results, thumbs = {}, {}
     jobs = min(jobs or os.cpu_count() or 1, len(jobs_in)) or 1
     if jobs == 1:
-        done = map(_task, jobs_in)
+        done = map(_dispatch, jobs_in)
     else:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         pool = ProcessPoolExecutor(jobs)
-        futures = [pool.submit(_task, j) for j in jobs_in]
+        futures = [pool.submit(_dispatch, j) for j in jobs_in]
         done = (f.result() for f in as_completed(futures))
     try:
         for key, run, path in done:
@@ -1175,7 +1180,21 @@ def reproduce(out=None, *, quick: bool = False, readings=None, cases=None, progr
         ids[base] = len(ids)
         first.append(base)
     order = sorted(first, key=lambda k: -run_length(objs[k[0]]) * (4 if objs[k[0]].fracture is not None else 1))
-    results, thumbs = _run_all([job(k) for k in order], jobs, progress, "reproduce")
+    if pair_study is None:
+        pair_study = not quick and cases is None
+    reuse = {}
+    if pair_study:  # the pair's default and static-frame runs are the catalogue's own
+        for v, eff in (("paper (default reading)", ()), ("frame static", (("frame.rule", "static"),))):
+            for which, n in (("dog", "astm_square"), ("rect", "astm_square_rectangle")):
+                if (n, eff) in tasks:
+                    reuse[(v, which)] = (n, eff)
+        pair_jobs = [("pair", j) for j in _pair_jobs(None) if j[0] not in reuse]
+    else:
+        pair_jobs = []
+    results, thumbs = _run_all([("run", job(k)) for k in order] + pair_jobs, jobs, progress, "reproduce")
+    pair_runs = {k: results.pop(k) for k in list(results) if isinstance(k[0], str) and k[1] in ("dog", "rect")
+                 and k[0] in PAIR_VARIANTS}
+    pair_runs.update({pk: results[rk] for pk, rk in reuse.items()})
     rest = []
     for k, base in later.items():
         if not results[base].break_step.max(initial=-1) >= 0:
@@ -1183,7 +1202,7 @@ def reproduce(out=None, *, quick: bool = False, readings=None, cases=None, progr
         else:
             rest.append(k)
     if rest:
-        more, more_t = _run_all([job(k) for k in rest], jobs, progress, "reproduce (fracture readings)")
+        more, more_t = _run_all([("run", job(k)) for k in rest], jobs, progress, "reproduce (fracture readings)")
         results.update(more)
         thumbs.update(more_t)
     verdicts = []
@@ -1192,11 +1211,7 @@ def reproduce(out=None, *, quick: bool = False, readings=None, cases=None, progr
         for n in names:
             verdicts.extend(verdicts_for(n, rname, same))
     thumbs_by_cell = {(r, n): thumbs.get(keys[(r, n)]) for r, _ in rd for n in names}
-    pair = ()
-    if pair_study is None:
-        pair_study = not quick and cases is None
-    if pair_study:
-        pair = tuple(astm_pair(jobs=jobs, progress=progress))
+    pair = tuple(pair_rows(pair_runs, list(PAIR_VARIANTS))) if pair_study else ()
     res = Reproduction(tuple(verdicts), rd, tuple(names), thumbs_by_cell, time.perf_counter() - t0, len(results),
                        Path(out) if out is not None else None, pair)
     if out is not None:
@@ -1497,11 +1512,13 @@ def simulate_gauss_seidel(case: Case, until: int, keep, reverse: bool = False) -
 
 def _pair_task(job):
     key, case, order = job
-    keep = set(case.saved_steps) | set(PAIR_STEPS)
+    # the rectangle's claim reads step 2500 only; the dog-bone's also the end of 10 000 relaxation steps
+    until = PAIR_STEPS[0] if key[1] == "rect" else PAIR_STEPS[-1]
+    keep = {s for s in case.saved_steps if s <= until} | {s for s in PAIR_STEPS if s <= until}
     if order == "jacobi":
-        run = simulate(case, PAIR_STEPS[-1], keep)
+        run = simulate(case, until, keep)
     else:
-        run = simulate_gauss_seidel(case, PAIR_STEPS[-1], keep, reverse=order == "gs-")
+        run = simulate_gauss_seidel(case, until, keep, reverse=order == "gs-")
     return key, run, None
 
 
@@ -1532,48 +1549,25 @@ class PairRow:
         return abs(self.r_rect - 1) < 0.05 and self.thirds_rect < 0.1
 
 
-def astm_pair(variants=None, *, jobs: Optional[int] = None, progress: bool = True) -> list[PairRow]:
-    """Search the variants of `PAIR_VARIANTS` for a stationary asymmetric
-    dog-bone together with a symmetric rectangle (Figs. 20-21)."""
+def _pair_jobs(variants):
     from ..catalogue import get_case
 
     names = list(PAIR_VARIANTS) if variants is None else list(variants)
-    jobs_in = []
+    out = []
     for v in names:
         rdict, order, make = PAIR_VARIANTS[v]
         pair = make() if make is not None else (get_case("astm_square"), get_case("astm_square_rectangle"))
         for which, c in zip(("dog", "rect"), pair):
-            jobs_in.append(((v, which), apply_reading(c, rdict), order))
-    bar = None
-    results = {}
-    import os
+            out.append(((v, which), apply_reading(c, rdict), order))
+    return out
 
-    jobs = min(jobs or os.cpu_count() or 1, len(jobs_in))
-    if progress:
-        from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(jobs_in), desc="ASTM pair", unit="run")
-    if jobs <= 1:
-        done = map(_pair_task, jobs_in)
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        pool = ProcessPoolExecutor(jobs)
-        done = (f.result() for f in as_completed([pool.submit(_pair_task, j) for j in jobs_in]))
-    try:
-        for key, run, _ in done:
-            results[key] = run
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if jobs > 1:
-            pool.shutdown(cancel_futures=True)
-        if bar is not None:
-            bar.close()
+def pair_rows(runs: dict, variants) -> list[PairRow]:
+    """The rows of the pair search from its runs {(variant, "dog" | "rect"): Run}."""
     rows = []
     s0, s1 = PAIR_STEPS
-    for v in names:
-        dog, rect = results[(v, "dog")], results[(v, "rect")]
+    for v in variants:
+        dog, rect = runs[(v, "dog")], runs[(v, "rect")]
         rows.append(PairRow(
             v,
             astm_asymmetry(dog.model, dog.at(s0), dog.pull(s0)),
@@ -1582,6 +1576,14 @@ def astm_pair(variants=None, *, jobs: Optional[int] = None, progress: bool = Tru
             _thirds_spread(rect.model, rect.at(s0)),
         ))
     return rows
+
+
+def astm_pair(variants=None, *, jobs: Optional[int] = None, progress: bool = True) -> list[PairRow]:
+    """Search the variants of `PAIR_VARIANTS` for a stationary asymmetric
+    dog-bone together with a symmetric rectangle (Figs. 20-21)."""
+    names = list(PAIR_VARIANTS) if variants is None else list(variants)
+    runs, _ = _run_all([("pair", j) for j in _pair_jobs(names)], jobs, progress, "ASTM pair")
+    return pair_rows(runs, names)
 
 
 def pair_table(rows) -> tuple[list[str], list[list[str]]]:

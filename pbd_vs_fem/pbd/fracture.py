@@ -52,8 +52,13 @@ def bond_distance(nbh: Neighbourhood, u: np.ndarray, distance: str = "euclidean"
     that the fracture test compares with the threshold."""
     if distance not in DISTANCES:
         raise ValueError(f"unknown fracture.distance {distance!r}; accepted: {', '.join(DISTANCES)}")
-    dx = nbh.vector[:, 0] + u[nbh.indices, 0] - u[nbh.rows, 0]
-    dy = nbh.vector[:, 1] + u[nbh.indices, 1] - u[nbh.rows, 1]
+    ux, uy = u[:, 0], u[:, 1]  # contiguous rows when u is the engine's (2, N) array transposed
+    dx = np.take(ux, nbh.indices)
+    dx -= np.take(ux, nbh.rows)
+    dx += nbh.vector[:, 0]
+    dy = np.take(uy, nbh.indices)
+    dy -= np.take(uy, nbh.rows)
+    dy += nbh.vector[:, 1]
     if distance == "euclidean":
         return np.hypot(dx, dy)
     if distance == "squared":
