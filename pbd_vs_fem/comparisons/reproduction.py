@@ -265,7 +265,8 @@ def _pull_axes(case: Case):
 
 
 def crack_front(model, positions, broken) -> tuple[float, float]:
-    """Spread and bulge of the detached edge, in lattice spacings.
+    """Spread and bulge of the detached edge, in length units (the same for
+    every lattice: the catalogue's lattice constant is 1).
 
     The detached edge is the set of followers not attached to a moving
     leader that lost a body-body bond. Along the pull direction e and the
@@ -296,13 +297,13 @@ def crack_front(model, positions, broken) -> tuple[float, float]:
     first[1:] = tau0[order][1:] != tau0[order][:-1]
     sel = order[first]
     if len(sel) < 3:
-        return float(np.ptp(s0)) / a, float("nan")
+        return float(np.ptp(s0)), float("nan")
     c = np.polyfit(tau[sel], s[sel], 2)
     lo, hi = tau[sel].min(), tau[sel].max()
     mid = 0.5 * (lo + hi)
     p = np.poly1d(c)
     bulge = p(mid) - 0.5 * (p(lo) + p(hi))
-    return float(np.ptp(s0[sel])) / a, float(bulge) / a
+    return float(np.ptp(s0[sel])), float(bulge)
 
 
 def peak_and_return(series, initial) -> tuple[float, int, float]:
@@ -397,13 +398,13 @@ def neck_ratio(model, positions) -> float:
 
 
 def axial_profile(model, positions, width: float = 5.0) -> np.ndarray:
-    """Mean u_x of the body sites in bins of `width` spacings along x,
-    from the body's left end (the point distribution along the bar)."""
+    """Mean u_x of the body sites in bins `width` units long along x, from
+    x = 0 (the point distribution along the bar; the same bins for every
+    lattice on one specimen)."""
     nb = model.n_body
     ref = np.asarray(model.reference)[:nb]
-    a = model.geometry.spacing
     u = np.asarray(positions)[:nb, 0] - ref[:, 0]
-    b = np.floor((ref[:, 0] - ref[:, 0].min()) / (width * a)).astype(np.int64)
+    b = np.floor(np.maximum(ref[:, 0], 0.0) / width).astype(np.int64)
     n = np.bincount(b)
     return np.bincount(b, u) / np.maximum(n, 1)
 
@@ -513,7 +514,7 @@ def pe1_peak_place(model, positions, broken) -> float:
 
 
 def front_bulge(model, positions, pull: float, tol: float = 1e-3) -> float:
-    """Convexity of the propagation front of the deformation, in spacings:
+    """Convexity of the propagation front of the deformation, in length units:
     per row, the site furthest from the moving grip that moved more than
     `tol` of the pull; bulge of a quadratic fit of those (> 0: the middle
     is ahead)."""
@@ -539,7 +540,7 @@ def front_bulge(model, positions, pull: float, tol: float = 1e-3) -> float:
     p = np.poly1d(np.polyfit(tau[k], s[k], 2))
     lo, hi = tau[k].min(), tau[k].max()
     # ahead = further from the pulled grip = smaller s
-    return float(0.5 * (p(lo) + p(hi)) - p(0.5 * (lo + hi))) / a
+    return float(0.5 * (p(lo) + p(hi)) - p(0.5 * (lo + hi)))
 
 
 # -------------------------------------------------- measures by name ---
@@ -767,7 +768,8 @@ def _c(name, op, value=0.0, step=-1, versus=None, change_from=None, compare="rat
 
 #: The paper's claims, by catalogue case. Conditions read the words once
 #: (e.g. "non linear": more than 2 % of the pull off straight; "small
-#: convexity": a bulge over 0.1 spacing; "pronounced": over 1 spacing).
+#: convexity": a bulge over 0.1 length unit, a tenth of the lattice
+#: constant; "pronounced": over 1).
 CLAIMS: dict[str, tuple[Claim, ...]] = {
     "shear_square": (
         Claim("Fig. 2", "Lateral deformation are non linear",

@@ -215,3 +215,61 @@ def test_astm_pair_rows_and_the_gauss_seidel_step(monkeypatch):
     assert j.r_dog < g.r_dog and j.r_dog < j.r_dog_late and g.r_dog < g.r_dog_late
     head, body = rp.pair_table(rows.values())
     assert len(body) == 2 and len(body[0]) == len(head)
+
+
+def test_axial_profile_bins_are_lengths_not_spacings():
+    """A step field u_x = 1 for x >= 5 gives the same profile on the square
+    and the centred rectangular lattice (spacing 0.90): bins are lengths."""
+    profiles = []
+    for lat in (Lattice("square"), Lattice("centred_rectangular", a=1.0, b=1.5)):
+        m = build_model(tensile(lat, 20.0, 6.0))
+        x = m.reference.copy()
+        x[:, 0] += np.where(m.reference[:, 0] >= 5.0 - 1e-9, 1.0, 0.0)
+        profiles.append(rp.axial_profile(m, x))
+    assert np.array_equal(profiles[0][:4], [0.0, 1.0, 1.0, 1.0])
+    assert np.array_equal(profiles[1][:4], [0.0, 1.0, 1.0, 1.0])
+
+
+def test_the_readings_that_change_verdicts_as_the_model_notes_say():
+    """docs/model.md, 'Readings that do change verdicts': bonds broken at the
+    figure's step (body-body pairs) and the bulge of the crack edge."""
+    def measure(name, reading, m, step):
+        case = rp.apply_reading(CASES[name], reading)
+        run = rp.simulate(case, rp.run_length(CASES[name]), {step})
+        return rp.M(m, step).of(run)
+
+    shear = {r: measure("shear_square_fracture", d, "broken", 114) for r, d in (
+        ("euclidean", {}), ("squared", {"fracture.distance": "squared"}),
+        ("manhattan", {"fracture.distance": "manhattan"}), ("static", {"frame.rule": "static"}))}
+    assert shear == {"euclidean": 0, "squared": 17, "manhattan": 17, "static": 17}
+    cn5 = {r: measure("tensile_rect_centred_cn5_fracture", d, "broken", 63) for r, d in (
+        ("default", {}), ("static", {"frame.rule": "static"}), ("-x", {"neighbours.tie": "-x"}))}
+    assert cn5 == {"default": 0, "static": 30, "-x": 53}
+    assert abs(measure("tensile_square_fracture", {}, "bulge", 100)) < 1e-9
+    assert measure("tensile_square_fracture", {"frame.rule": "static"}, "bulge", 100) == pytest.approx(1.72, abs=5e-3)
+    assert measure("tensile_honeycomb_fracture", {}, "bulge", 54) == pytest.approx(1.41, abs=5e-3)
+    assert abs(measure("tensile_honeycomb_fracture", {"fracture.fictitious": "reference"}, "bulge", 54)) < 0.01
+
+
+def test_the_astm_pair_at_the_papers_step_as_the_model_notes_say():
+    """docs/model.md, 'The ASTM pair': r at step 2500 of the dog-bone and the
+    rectangle, Jacobi with the copying frame and with the frame at rest."""
+    r = {}
+    for name in ("astm_square", "astm_square_rectangle"):
+        for label, d in (("copy", {}), ("static", {"frame.rule": "static"})):
+            run = rp.simulate(rp.apply_reading(CASES[name], d), 2500, {2500})
+            r[name, label] = rp.M("r", 2500).of(run)
+    assert r["astm_square", "copy"] == pytest.approx(0.0204, abs=5e-5)
+    assert r["astm_square_rectangle", "copy"] == pytest.approx(0.0172, abs=5e-5)
+    assert r["astm_square", "static"] == pytest.approx(9.93e-6, rel=1e-2)
+    assert r["astm_square_rectangle", "static"] == pytest.approx(1.76e-4, rel=1e-2)
+
+
+def test_a_frame_at_rest_brings_the_detached_central_site_back():
+    """docs/model.md: j=214 of tensile_rect_centred_2g_fracture comes 99 %
+    of the way back under the frame at rest, not at all under the default."""
+    back = {}
+    for label, d in (("copy", {}), ("static", {"frame.rule": "static"})):
+        run = rp.simulate(rp.apply_reading(CASES["tensile_rect_centred_2g_fracture"], d), 150, {63})
+        back[label] = rp.M("return", -1, (("label", "j=214"),)).of(run)
+    assert back["copy"] == pytest.approx(0.0, abs=1e-9) and back["static"] == pytest.approx(0.992, abs=5e-3)
