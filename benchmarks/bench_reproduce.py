@@ -7,6 +7,7 @@ worker processes; print the verdict counts per reading.
 
 import argparse
 import os
+import resource
 import tempfile
 import time
 
@@ -23,9 +24,12 @@ def main():
     res = reproduce(out, jobs=a.jobs, progress=True)
     wall = time.perf_counter() - t0
     load = os.getloadavg()
+    cpu = sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+              for f in ("ru_utime", "ru_stime"))
     print(f"reproduce: {len(res.cases)} cases x {len(res.readings)} readings, {res.n_runs} runs + "
           f"{2 * len(res.pair)} ASTM-pair runs, {wall:.1f} s wall on {a.jobs} workers "
-          f"(load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} cores)")
+          f"(load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} cores); "
+          f"{cpu:.1f} s CPU in all")
     for r, _ in res.readings:
         c = res.counts(r)
         print(f"  {r}: {c['reproduced']} reproduced, {c['partly']} partly, {c['not']} not")

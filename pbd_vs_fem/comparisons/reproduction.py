@@ -597,13 +597,14 @@ def _m_spread(run, step):
     return crack_front(run.model, run.at(step), run.broken_at(step))[0]
 
 
-def _comp(run, label):
+def _comp(run):
+    """The coordinate a tracked site's figure plots: y for the Poisson rule, x otherwise."""
     return 1 if run.case.rule.name == "poisson" else 0
 
 
 def _m_return(run, step, label):
     i = _tracked_index(run, label)
-    c = _comp(run, label)
+    c = _comp(run)
     s = run.last if step in (-1, None) else step
     series = run.tracked[: s + 1, i, c]
     return peak_and_return(series, series[0])[2]
@@ -611,7 +612,7 @@ def _m_return(run, step, label):
 
 def _m_reversals(run, step, label):
     i = _tracked_index(run, label)
-    c = _comp(run, label)
+    c = _comp(run)
     s = run.last if step in (-1, None) else step
     series = run.tracked[: s + 1, i, c]
     _, k, _ = peak_and_return(series, series[0])
@@ -1092,7 +1093,6 @@ def _task(job):
     keep = set(case.saved_steps) | {s for s in claim_steps(case0.name) if s >= 0}
     run = simulate(case, run_length(case0), keep)
     path = thumbnail(run, thumb) if thumb is not None else None
-    # the workers send back only what the measures read
     return key, run, path
 
 
@@ -1396,10 +1396,8 @@ def report_section(doc, out: Path, *, quick: bool = False, progress: bool = True
     return res
 
 
-_PROBE = None  # set below: a small case on which `parse_reading` validates values
-
-
 def _probe_case():
+    """A small case on which `parse_reading` validates a reading's values."""
     from ..case import Case, Fracture, LeaderRegion
     from ..geometry import Box, Rectangle
 

@@ -6,9 +6,8 @@ import re
 import numpy as np
 import pytest
 
-from pbd_vs_fem.case import Case, Fracture, Frame, LeaderRegion, Lattice, Neighbours, Program
+from pbd_vs_fem.case import Fracture, Frame, Lattice, Neighbours
 from pbd_vs_fem.casefile import CaseFileError, case_from_dict, case_to_dict
-from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import State, build_model, run, step
 from pbd_vs_fem.pbd.fracture import bond_distance, newly_broken, thresholds
 
