@@ -1593,3 +1593,51 @@ def pair_table(rows) -> tuple[list[str], list[list[str]]]:
              f"{r.thirds_rect:.3g}", "yes" if r.dog_reproduced else "no", "yes" if r.rect_reproduced else "no"]
             for r in rows]
     return head, body
+
+
+# ------------------------------------------------------ README numbers ---
+def readme_numbers(res: Optional[Reproduction] = None, wall_seconds: Optional[float] = None,
+                   progress: bool = True) -> dict:
+    """The README's reproduction numbers (`numbers` entries): claim counts
+    of the default and the best reading, the claims no reading reproduces,
+    the ASTM pair's r values, and the wall time of the whole `reproduce`
+    (run here, into a temporary directory, unless `res` is given)."""
+    import tempfile
+
+    from .numbers import _entry
+
+    if res is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            res = reproduce(tmp, progress=progress)
+            wall_seconds = time.perf_counter() - t0
+    n = len({(v.case, v.claim) for v in res.verdicts})
+    c = f"`pbd-vs-fem reproduce`, {len(res.cases)} catalogue cases, {n} claims"
+    d, best = res.counts("default"), res.best_reading()
+    b = res.counts(best)
+    out = {
+        "repro.claims": _entry(n, "int", c + ": claims the paper makes about its figures, as measures and conditions"),
+        "repro.readings": _entry(len(res.readings), "int", c + ": reading sets tried (the default included)"),
+        "repro.default_reproduced": _entry(d["reproduced"], "int", c + ": claims reproduced under the default reading"),
+        "repro.default_partly": _entry(d["partly"], "int", c + ": claims partly reproduced under the default reading"),
+        "repro.default_not": _entry(d["not"], "int", c + ": claims not reproduced under the default reading"),
+        "repro.best_reproduced": _entry(b["reproduced"], "int", c + f": claims reproduced under the best reading ({best})"),
+        "repro.never": _entry(len(res.never_reproduced()), "int", c + ": claims no reading tried reproduces"),
+    }
+    if wall_seconds is not None:
+        out["repro.wall_seconds"] = _entry(wall_seconds, "int", c + ": wall time of the whole command with the ASTM "
+                                           "pair search and thumbnails, 2 worker processes, 2-core machine shared "
+                                           "with other work")
+    rows = {r.variant: r for r in res.pair}
+    p = "ASTM pair, Jacobi from the reference, r = u_x(centre) / (pull / 2)"
+    if "paper (default reading)" in rows and "frame static" in rows:
+        r0, rs = rows["paper (default reading)"], rows["frame static"]
+        out.update({
+            "pair.r_dog": _entry(r0.r_dog, "sig:3", p + ": astm_square at step 2500, default reading"),
+            "pair.r_rect": _entry(r0.r_rect, "sig:3", p + ": astm_square_rectangle at step 2500, default reading"),
+            "pair.r_dog_late": _entry(r0.r_dog_late, "sig:3", p + ": astm_square at step 10 150 (10 000 relaxation steps)"),
+            "pair.static_r_dog": _entry(rs.r_dog, "sci:1", p + ": astm_square at step 2500, frame static"),
+            "pair.static_change_pct": _entry(rs.change, "pct:2", p + ": astm_square, frame static: |r(10 150) - r(2500)| / r(2500)"),
+            "pair.static_r_rect": _entry(rs.r_rect, "sci:1", p + ": astm_square_rectangle at step 2500, frame static"),
+        })
+    return out
