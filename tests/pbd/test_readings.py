@@ -158,3 +158,17 @@ def test_follower_frame_never_copies_a_leader():
     a = run(m_copy, every=None).state.positions
     b = run(m_fol, every=None).state.positions
     assert np.abs(a - b).max() > 1e-3
+
+
+@pytest.mark.parametrize("name", ["tensile_rect_centred_2g_fracture", "tensile_honeycomb_fracture"])
+def test_kernel_and_scipy_paths_agree_on_cracks_under_shared_frame_sites(name):
+    """Bonds break mid-run under frame sites shared by two body sites: both
+    step paths re-assign those frame sites and record the same break steps."""
+    from pbd_vs_fem.catalogue import get_case
+
+    m = build_model(get_case(name))
+    a = run(m, steps=60, every=None, backend="numba", progress=False)
+    b = run(m, steps=60, every=None, backend="scipy", progress=False)
+    assert a.break_step.max() > 0
+    assert np.array_equal(a.break_step, b.break_step)
+    np.testing.assert_allclose(a.state.positions, b.state.positions, atol=1e-9)
