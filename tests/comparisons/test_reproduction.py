@@ -137,7 +137,9 @@ def test_claims_name_real_measures_cases_and_tracked_sites():
                 assert c.versus is None or c.versus in CASES
                 for k, v in c.measure.args:
                     assert v in [t.label for t in CASES[name].tracked]
-    assert set(rp.CLAIMS) == set(CASES)  # every catalogue case states its claims
+    # every catalogue case that stands for a paper figure states its claims
+    paper = {n for n, c in CASES.items() if "beyond the paper" not in c.description}
+    assert set(rp.CLAIMS) == paper
 
 
 def test_verdicts_from_conditions():
