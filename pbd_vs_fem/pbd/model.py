@@ -81,6 +81,7 @@ class PBDModel:
     leader_region : (N,) int, the leader region of each site, -1 for none
     neighbours : `Neighbourhood` of the body sites
     frame_matrix : (n_frame, n_body) CSR; frame displacement = this @ body displacement
+        (all zero under the frame rule "static")
     da : (n_body,) the Poisson rule's -(y0 - y_c) / h
     tracked_indices : (len(case.tracked),) body index of each tracked site
     """
@@ -155,7 +156,7 @@ def build_model(case: Case) -> PBDModel:
         raise ValueError(f"build_model needs a Case, got {type(case).__name__}")
     g = lat.geometry(case.lattice)
     spacing = g.spacing
-    offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell)
+    offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell, case.neighbours.tie)
 
     # Body: the lattice sites inside the shape, boundary included.
     cand = lat.window(g, case.shape.bounds)
@@ -253,18 +254,26 @@ def build_model(case: Case) -> PBDModel:
 
     # Frame assignment: the body site(s) nearest in the reference configuration.
     if n_frame:
-        tree = cKDTree(bref)
+        # frame rule "follower": the paper's "assigned follower of its
+        # competence" -- the nearest followers, never a leader
+        pool = np.flatnonzero(kind[:n_body] == FOLLOWER) if case.frame.rule == "follower" else np.arange(n_body)
+        if len(pool) == 0:
+            pool = np.arange(n_body)
+        tree = cKDTree(bref[pool])
         fref = reference[n_body:]
         dmin, _ = tree.query(fref)
         near = tree.query_ball_point(fref, dmin * (1 + 1e-7) + 1e-9 * spacing)
         fr_cnt = np.array([len(n) for n in near])
-        fr_cols = np.concatenate([np.sort(np.asarray(n, dtype=np.int64)) for n in near])
+        fr_cols = pool[np.concatenate([np.sort(np.asarray(n, dtype=np.int64)) for n in near])]
         fr_rows = np.repeat(np.arange(n_frame), fr_cnt)
         frame_matrix = sp.csr_matrix(
             (1.0 / fr_cnt[fr_rows], (fr_rows, fr_cols)), shape=(n_frame, n_body)
         )
     else:
         frame_matrix = sp.csr_matrix((0, n_body))
+    if case.frame.rule == "static":
+        # the frame held at its reference position: it follows no body site
+        frame_matrix = sp.csr_matrix(frame_matrix.shape)
 
     # Bonds: reference vectors, reverse bonds and unordered pair ids.
     vector = reference[indices] - reference[rows]
