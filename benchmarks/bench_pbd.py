@@ -26,11 +26,17 @@ Run: python benchmarks/bench_pbd.py [--quick] [--no-peers] [--only SECTION ...]
 
 from __future__ import annotations
 
+import os
+
+# OpenBLAS threads spin against the machine's other work: on this shared
+# 2-core machine they doubled the AMG solve (its Krylov dot products and
+# norms); one BLAS thread unless the caller says otherwise.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import dataclasses
 import json
 import math
-import os
 import pickle
 import subprocess
 import sys
@@ -406,13 +412,13 @@ def bench_memory(n):
 # --- equilibrium
 
 def bench_equilibrium(sizes, lu_sizes):
-    print("equilibrium, square barycentre, clamped left, right pulled (min of rounds; LU one round above 2e5):")
+    print("equilibrium, square barycentre, clamped left, right pulled (AMG: min of %d rounds at 1e5, 2 at 1e6, 1 above; LU one round):" % ROUNDS)
     ts = []
     for n in sizes:
         m = build_model(bench_case(n, "square"))
         disp = np.array([[0.0, 0.0], [10.0, 3.0]])
         best = math.inf
-        for _ in range(ROUNDS if n <= 1_000_000 else 1):
+        for _ in range(ROUNDS if n <= 100_000 else 2 if n <= 1_000_000 else 1):
             t = time.perf_counter()
             x = equilibrium(m, disp, method="amg")
             best = min(best, time.perf_counter() - t)
@@ -523,7 +529,8 @@ def main(argv=None):
     p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
     a = p.parse_args(argv)
     only = set(a.only or SECTIONS)
-    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start (shared machine)")
+    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start (shared machine); "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     bw = copy_bandwidth()
     print(f"memory-copy bandwidth (np.copyto, 256 MiB, best of {ROUNDS}): {bw / 1e9:.1f} GB/s")
     if "threading" in only:
