@@ -23,7 +23,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse import _sparsetools
 
-from . import fracture, kernels, rules
+from . import fracture, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
 from .model import PBDModel
@@ -127,7 +127,11 @@ class Engine:
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
         covered = backend == "numba" and self.stiff is None and self.cmask.all()
-        self.kernel = kernels.stepper(model, self.broken) if covered else None
+        self.kernel = None
+        if covered:
+            from . import kernels  # numba loads on first use, not on import
+
+            self.kernel = kernels.stepper(model, self.broken)
         self._lead_masks: dict[tuple, np.ndarray] = {}
         if self.kernel is None:
             self._scipy_operator()
@@ -385,6 +389,12 @@ def prescribed(case) -> np.ndarray:
     return np.array([r.components for r in case.leaders], dtype=bool).reshape(-1, 2)
 
 
+def _kernels():
+    from . import kernels
+
+    return kernels
+
+
 def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
     """Displacements as a (2, N) array."""
     return np.ascontiguousarray((np.asarray(positions, dtype=np.float64) - model.reference).T)
@@ -465,7 +475,7 @@ def run(
         x = model.reference + uu.T
         rec_steps.append(t)
         rec_pos.append(x)
-        rec_pe1.append(_pe1(model, x, eng.broken) if eng.kernel is None else kernels.positions_pe1(model, x, eng.broken))
+        rec_pe1.append(_pe1(model, x, eng.broken) if eng.kernel is None else _kernels().positions_pe1(model, x, eng.broken))
         rec_pe2.append(pe2v)
         rec_broken.append(int(np.unique(model.neighbours.pair[eng.broken]).size))
 
@@ -516,14 +526,14 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
         want = (every is not None and t % every == 0) or t in extra or t == last
         stop = False
         if tol is not None and t > loading and eng.kernel is not None:
-            stop = bool(kernels.max_pe2(u, out) < tol)
+            stop = bool(_kernels().max_pe2(u, out) < tol)
         elif tol is not None and t > loading:
             np.subtract(out, u, out=diff)
             np.square(diff, out=diff)
             stop = bool(np.sqrt((diff[0] + diff[1]).max(initial=0.0)) < tol)
         if want or stop:
             _check_finite(model, out, t)
-            record(t, out, _pe2(u.T, out.T) if eng.kernel is None else kernels.displacement_pe2(u, out))
+            record(t, out, _pe2(u.T, out.T) if eng.kernel is None else _kernels().displacement_pe2(u, out))
         u, out = out, u
         if stop:
             converged = True

@@ -36,7 +36,8 @@ from .. import case as _case
 
 #: The threading layer used unless NUMBA_THREADING_LAYER says otherwise.
 THREADING_LAYER = "workqueue"
-if "NUMBA_THREADING_LAYER" not in os.environ:
+# only where neither the environment nor the program chose one
+if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
     numba.config.THREADING_LAYER = THREADING_LAYER
 
 _opts = dict(parallel=True, cache=True, nogil=True)

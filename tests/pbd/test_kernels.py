@@ -165,3 +165,17 @@ def test_pe_kernels_match_energy_module():
     u1 = u0 + rng.normal(size=u0.shape)
     assert np.abs(kernels.displacement_pe2(u0, u1) - energy.pe2(u0.T, u1.T)).max() <= TOL
     assert abs(kernels.max_pe2(u0, u1) - energy.pe2(u0.T, u1.T).max()) <= TOL
+
+
+def test_numba_loads_on_first_use_not_on_import():
+    import subprocess
+    import sys
+
+    import os
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    code = "import sys, pbd_vs_fem.pbd, pbd_vs_fem.comparisons; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env).stdout.strip()
+    assert out == "False"
