@@ -1,146 +1,307 @@
-"""FEM timings (printed, no asserts): python benchmarks/bench_fem.py [--quick]
+"""FEM timings and memory (printed, no asserts):
 
-1. Linear elasticity, P1 and P2, about 1e4, 1e5 and 1e6 DOFs: gmsh meshing,
-   assembly (spaces and K) and solve, for the direct (SuperLU) and the AMG
-   (pyamg smoothed aggregation + CG, rigid-body near-nullspace) paths.
-   A 400 x 100 strip, one end held, the other pulled and sheared.
-2. Neo-Hookean ASTM D638 Type I (the catalogue's specimen) to the paper's
-   stretch: 150 steps of 2.5 units, 375 units in all.
-3. Interpolation at 1e5 points.
+    python benchmarks/bench_fem.py [--quick] [--rounds R] [--gmsh-large] [--more]
+
+One run prints, for the catalogue's ASTM D638 Type I dog-bone (W0 = 30,
+grips embedded as mesh lines) at about 1e5 and 1e6 P1 DOFs:
+
+1. meshing: Triangle (the project's mesher) and gmsh (when installed; at
+   1e6 only with --gmsh-large, it takes about a minute), vertices and the
+   minimum angle;
+2. linear P1 plane-stress elasticity (nu = 0.3, left grip held, right grip
+   pulled): assembly (space + stiffness) and solve (AMG-CG, and SuperLU
+   where it fits), and mesh + assembly + solve cold, with the peak memory
+   per DOF of that cold run (a child process: peak RSS less the RSS after
+   imports, over the DOFs);
+3. NGSolve beside it in the same run, when its environment exists
+   (benchmarks/peers/README.md): assembly + sparse Cholesky on the
+   project's mesh, and netgen mesh + assembly + solve, with its B/DOF.
+
+Every time is the minimum over R rounds (default 3; 1 at 1e6 for the
+children): the machine may be loaded by other work, and the minimum is the
+least disturbed round. --more adds the P2, neo-Hookean and interpolation
+timings.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-from pbd_vs_fem.case import Case, FEMSettings, LeaderRegion, Program
-from pbd_vs_fem.fem import solve_case
-from pbd_vs_fem.fem.assembly import make_space
-from pbd_vs_fem.fem.linear import stiffness_parts
-from pbd_vs_fem.fem.material import lame_parameters
-from pbd_vs_fem.fem.mesh import mesh_shape
-from pbd_vs_fem.fem.problem import leader_dofs
-from pbd_vs_fem.fem.solvers import Factorised, rigid_body_modes
-from pbd_vs_fem.geometry import ASTMD638, Box, Rectangle
-
-#: SuperLU beyond this many DOFs is hopeless here (minutes, many GiB of fill)
-DIRECT_MAX = 300_000
+ROOT = Path(__file__).resolve().parents[1]
+NGSOLVE_PYTHON = "/tmp/ngsolve-venv/bin/python"
+D = 2.0  # the right grip's displacement
 
 
-def strip_case() -> Case:
-    return Case(
-        name="strip", description="400 x 100 strip", shape=Rectangle(400.0, 100.0), steps=1,
-        leaders=(LeaderRegion("left", Box(xmax=0.0), Program()),
-                 LeaderRegion("right", Box(xmin=400.0), Program(velocity=(4.0, 2.0), ramp_steps=1))),
-    )
+def astm():
+    from pbd_vs_fem.geometry import ASTMD638
+
+    s = ASTMD638("I", scale=30 / 19)
+    return s, s.grips()
 
 
-def h_for(dofs: int, order: int, area: float = 4e4) -> float:
-    # about 1.155 area / h^2 vertices on a Frontal-Delaunay mesh; P2 has ~4x the DOFs
-    return math.sqrt(2 * 1.155 * area * (4 if order == 2 else 1) / dofs)
+def h_for(dofs: int, order: int = 1) -> float:
+    """Mesh size for about `dofs` vector DOFs (about 1.155 area / h^2 vertices)."""
+    s, _ = astm()
+    return math.sqrt(2 * 1.155 * s.area * (4 if order == 2 else 1) / dofs)
 
 
-def bench_linear(order: int, dofs: int) -> None:
-    case = strip_case()
-    h = h_for(dofs, order)
+def rss_mb() -> float:
+    import resource
+
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def peak_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+# ------------------------------------------------------------- children
+
+def child_solve(h: float, method: str, mesh_out: str | None) -> dict:
+    """Mesh + assembly + solve, cold, in this (fresh) process."""
+    from pbd_vs_fem.fem.assembly import make_space
+    from pbd_vs_fem.fem.linear import stiffness
+    from pbd_vs_fem.fem.material import lame_parameters
+    from pbd_vs_fem.fem.mesh import mesh_shape
+    from pbd_vs_fem.fem.problem import leader_dofs
+    from pbd_vs_fem.fem.solvers import Factorised, rigid_body_modes
+
+    import pyamg  # noqa: F401  (imported before the baseline RSS, as NGSolve's modules are)
+    import scipy.sparse.linalg  # noqa: F401
+
+    base = rss_mb()
+    s, (gl, gr) = astm()
+    out = {}
     t0 = time.perf_counter()
-    sm = mesh_shape(case.shape, h, {r.name: r.region for r in case.leaders})
-    t_mesh = time.perf_counter() - t0
+    sm = mesh_shape(s, h, {"l": gl, "r": gr})
+    out["mesh_s"] = time.perf_counter() - t0
+    out["vertices"], out["min_angle"] = int(sm.mesh.nvertices), float(sm.min_angle)
     t0 = time.perf_counter()
-    space = make_space(sm.mesh, order)
+    space = make_space(sm.mesh, 1)
     lam, mu = lame_parameters(1.0, 0.3, "stress")
-    K = stiffness_parts(space).combine(lam, mu)
-    t_asm = time.perf_counter() - t0
-    fixed, region = leader_dofs(space, [(r.name, r.region) for r in case.leaders])
-    d = case.leader_displacements(1)
+    K = stiffness(space, lam, mu)  # one material: one matrix (not the two parts a nu fit keeps)
+    fixed, region = leader_dofs(space, [("l", gl), ("r", gr)])
     free = np.setdiff1d(np.arange(space.n_dofs), fixed)
-    uD = d[region, fixed % 2]
-    t0 = time.perf_counter()
+    uD = np.where((region == 1) & (fixed % 2 == 0), D, 0.0)
     Kff = K[free][:, free]
     b = -(K[free][:, fixed] @ uD)
     B = rigid_body_modes(space.doflocs)[free]
-    t_cond = time.perf_counter() - t0
-    line = f"P{order} {space.n_dofs:>8d} DOFs  mesh {t_mesh:6.2f} s  assembly {t_asm:6.2f} s  condense {t_cond:5.2f} s"
-    ref = None
-    for method in ("direct", "amg"):
-        if method == "direct" and space.n_dofs > DIRECT_MAX:
-            line += "  direct: skipped (SuperLU fill makes it hopeless at this size)"
-            continue
-        t0 = time.perf_counter()
-        solver = Factorised(Kff, method, B)
-        t_setup = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        x = solver.solve(b)
-        t_solve = time.perf_counter() - t0
-        extra = f", {solver.iterations[-1]} CG its" if method == "amg" else ""
-        dev = "" if ref is None else f", |du|/|u| vs direct {np.linalg.norm(x - ref) / np.linalg.norm(ref):.1e}"
-        ref = x if ref is None else ref
-        total = t_asm + t_cond + t_setup + t_solve
-        line += f"  {method}: setup {t_setup:6.2f} s solve {t_solve:6.2f} s{extra}{dev} (assembly+solve {total:6.2f} s)"
-    print(line, flush=True)
+    del K
+    out["assembly_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    solver = Factorised(Kff, method, B)
+    out["setup_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    x = solver.solve(b)
+    out["solve_s"] = time.perf_counter() - t0
+    out["iterations"] = int(solver.iterations[-1]) if solver.iterations else 0
+    u = np.zeros(space.n_dofs)
+    u[fixed], u[free] = uD, x
+    loc = space.doflocs[0::2]
+    probe = np.array([0.5 * s.dim("L0"), 0.5 * s.dim("W0") + 0.25 * s.dim("W")])
+    k = int(np.argmin(np.hypot(*(loc - probe).T)))
+    out["probe_u"], out["probe_xy"] = u[2 * k: 2 * k + 2].tolist(), loc[k].tolist()
+    out["ndof"] = int(space.n_dofs)
+    out["peak_mb"], out["base_mb"] = peak_mb(), base
+    if mesh_out:
+        np.savez(mesh_out, p=sm.mesh.p, t=sm.mesh.t,
+                 spec=json.dumps({"grip_left": gl.xmax, "grip_right": gr.xmin, "d": D, "probe": probe.tolist()}))
+    return out
 
 
-def astm_case() -> Case:
-    s = ASTMD638("I", scale=30 / 19)
-    gl, gr = s.grips()
-    return Case(name="astm", description="ASTM D638 Type I", shape=s, steps=150,
+def run_child(args: list[str], python: str = sys.executable, cwd=None) -> dict:
+    env = dict(os.environ, PBD_VS_FEM_CACHE="off", PYTHONPATH=str(ROOT))
+    r = subprocess.run([python, *args], capture_output=True, text=True, env=env, cwd=cwd)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit {r.returncode}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def best_of(rounds: int, f):
+    """Run f() `rounds` times; each key of the result dicts at its minimum
+    where it is a time (``*_s``), else the first round's value."""
+    res = [f() for _ in range(max(1, rounds))]
+    out = dict(res[0])
+    for k in out:
+        if k.endswith("_s"):
+            out[k] = min(r[k] for r in res)
+    return out
+
+
+def bdof(r: dict) -> float:
+    return (r["peak_mb"] - r["base_mb"]) * 2**20 / r["ndof"]
+
+
+# ------------------------------------------------------------- sections
+
+def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
+    from pbd_vs_fem.fem import mesh as M
+
+    s, (gl, gr) = astm()
+    print("== meshing the ASTM D638 Type I dog-bone, grips embedded (minimum of rounds) ==")
+    print(f"  {'mesher':9s} {'target DOFs':>11s} {'h':>7s} {'vertices':>9s} {'P1 DOFs':>9s} {'seconds':>8s} "
+          f"{'min angle':>9s}  rounds")
+    try:
+        import gmsh  # noqa: F401
+        meshers = ("triangle", "gmsh")
+    except ImportError:
+        meshers = ("triangle",)
+        print("  (gmsh not installed: pip install .[gmsh] to set it beside Triangle)")
+    for dofs in sizes:
+        h = h_for(dofs)
+        for mesher in meshers:
+            if mesher == "gmsh" and dofs > 200_000 and not gmsh_large:
+                print(f"  {'gmsh':9s} {dofs:11.0e} {h:7.4f}  skipped (about a minute; --gmsh-large runs it)")
+                continue
+            n = rounds if (mesher == "triangle" or dofs <= 200_000) else 1
+            ts = []
+            for _ in range(n):
+                M._mesh_cached.cache_clear()
+                t0 = time.perf_counter()
+                sm = M._build(s, h, (("l", gl), ("r", gr)), mesher)
+                ts.append(time.perf_counter() - t0)
+            m = sm.mesh
+            print(f"  {mesher:9s} {dofs:11.0e} {h:7.4f} {m.nvertices:9d} {2 * m.nvertices:9d} {min(ts):8.2f} "
+                  f"{sm.min_angle:9.2f}  {n}", flush=True)
+
+
+def linear(sizes, rounds: int, ngsolve_python: str) -> None:
+    print("== linear P1 plane stress, ASTM dog-bone, left grip held, right grip pulled: cold runs in child "
+          "processes (minimum of rounds) ==")
+    have_ng = Path(ngsolve_python).exists()
+    hdr = (f"  {'who':30s} {'DOFs':>9s} {'mesh s':>7s} {'asm s':>7s} {'setup s':>8s} {'solve s':>8s} "
+           f"{'asm+solve':>9s} {'total':>7s} {'B/DOF':>7s}  notes")
+    print(hdr)
+    for dofs in sizes:
+        h = h_for(dofs)
+        with tempfile.TemporaryDirectory() as tmp:
+            mesh_file = os.path.join(tmp, "mesh.npz")
+            n = rounds if dofs <= 200_000 else 1
+            for method in ("amg", "direct"):
+                if method == "direct" and dofs > 300_000:
+                    print(f"  {'project SuperLU':30s} {dofs:9.0e}  skipped (SuperLU fill: minutes, many GiB)")
+                    continue
+                r = best_of(n, lambda: run_child([__file__, "--child", str(h), method, mesh_file]))
+                sv = r["setup_s"] + r["solve_s"]
+                note = f"{r['iterations']} CG its" if method == "amg" else ""
+                name = "project pyamg SA + CG" if method == "amg" else "project SuperLU"
+                print(f"  {name:30s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} {r['setup_s']:8.2f} "
+                      f"{r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {r['mesh_s'] + r['assembly_s'] + sv:7.2f} "
+                      f"{bdof(r):7.0f}  {note}; u at {np.round(r['probe_xy'], 2).tolist()}: "
+                      f"{np.round(r['probe_u'], 6).tolist()}; min angle {r['min_angle']:.1f}", flush=True)
+            if not have_ng:
+                print(f"  NGSolve: skipped, no {ngsolve_python} (benchmarks/peers/README.md creates it)")
+                continue
+            peer = str(ROOT / "benchmarks" / "peers" / "ngsolve_peer.py")
+            try:
+                r = best_of(n, lambda: run_child([peer, "same", mesh_file], python=ngsolve_python, cwd=tmp))
+                sv = r["dirichlet_s"] + r["solve_s"]
+                print(f"  {'NGSolve, same mesh, Cholesky':30s} {r['ndof']:9d} {'-':>7s} {r['assembly_s']:7.2f} "
+                      f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {'-':>7s} {bdof(r):7.0f}  "
+                      f"import {r['import_s']:.2f} s; u at {np.round(r['probe_xy'], 2).tolist()}: "
+                      f"{np.round(r['probe_u'], 6).tolist()}", flush=True)
+                spec = {"segments": _segments_spec(), "h": h * 1.0}
+                spec.update(json.loads(str(np.load(mesh_file)["spec"])))
+                sp = os.path.join(tmp, "spec.json")
+                Path(sp).write_text(json.dumps(spec))
+                r = best_of(n, lambda: run_child([peer, "netgen", sp], python=ngsolve_python, cwd=tmp))
+                sv = r["dirichlet_s"] + r["solve_s"]
+                print(f"  {'NGSolve, netgen mesh, Cholesky':30s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} "
+                      f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} "
+                      f"{r['mesh_s'] + r['assembly_s'] + sv:7.2f} {bdof(r):7.0f}  netgen maxh = h; "
+                      f"u at {np.round(r['probe_xy'], 2).tolist()}: {np.round(r['probe_u'], 6).tolist()}", flush=True)
+            except RuntimeError as e:
+                print(f"  NGSolve failed: {e}")
+    print("  (setup: AMG hierarchy or factorisation, and for NGSolve the Dirichlet DOF marking; "
+          "B/DOF: peak RSS less the RSS after imports, over the DOFs)")
+
+
+def _segments_spec() -> list[dict]:
+    """The dog-bone's boundary for netgen: lines, and arcs as rational splines
+    through the intersection of the end tangents."""
+    s, _ = astm()
+    out = []
+    for seg in s.boundary():
+        if seg.kind == "line":
+            out.append({"kind": "line", "start": list(seg.start)})
+        else:
+            c = np.asarray(seg.centre)
+            a, b = np.asarray(seg.start), np.asarray(seg.end)
+            m = 0.5 * (a + b)
+            r = np.linalg.norm(a - c)
+            half = np.linalg.norm(b - a) / 2
+            d = r * r / math.sqrt(r * r - half * half)  # centre to the tangents' intersection
+            ctrl = c + (m - c) / np.linalg.norm(m - c) * d
+            out.append({"kind": "arc", "start": list(seg.start), "control": ctrl.tolist()})
+    return out
+
+
+def more() -> None:
+    from pbd_vs_fem.case import Case, FEMSettings, LeaderRegion, Program
+    from pbd_vs_fem.fem import solve_case
+
+    s, (gl, gr) = astm()
+    case = Case(name="astm", description="ASTM D638 Type I", shape=s, steps=150,
                 leaders=(LeaderRegion("left grip", gl, Program()),
                          LeaderRegion("right grip", gr, Program(velocity=(2.5, 0.0), ramp_steps=150))),
                 fem=FEMSettings(model="neo-hookean"))
-
-
-def bench_neohookean(order: int, h: float, plane: str = "stress") -> None:
-    case = astm_case()
-    t0 = time.perf_counter()
-    sol = solve_case(case, model="neo-hookean", order=order, h=h, plane=plane)
-    wall = time.perf_counter() - t0
-    its = sum(len(r) for r in sol.newton_history)
-    print(f"neo-Hookean ASTM P{order} h={h:g} plane {plane}: {sol.n_dofs} DOFs, 375 units in "
-          f"{len(sol.newton_history)} load steps, {its} Newton iterations, assembly+solve {sol.seconds:.2f} s "
-          f"(with meshing {wall:.2f} s); right grip force {sol.reactions['right grip'][0]:.4g} (E = 1)",
-          flush=True)
-
-
-def bench_interpolation(n: int = 100_000) -> None:
-    case = astm_case()
+    print("== neo-Hookean ASTM D638 Type I (W0 = 30), right grip pulled 375 units ==")
+    for order, h in ((1, 1.0), (2, 2.0), (2, 1.0)):
+        t0 = time.perf_counter()
+        sol = solve_case(case, model="neo-hookean", order=order, h=h)
+        wall = time.perf_counter() - t0
+        its = sum(len(r) for r in sol.newton_history)
+        print(f"  P{order} h={h:g}: {sol.n_dofs} DOFs, {len(sol.newton_history)} load steps, {its} Newton iterations, "
+              f"assembly+solve {sol.seconds:.2f} s (with meshing {wall:.2f} s)", flush=True)
     sol = solve_case(case, model="linear", order=2, h=1.0)
-    s = case.shape
     rng = np.random.default_rng(0)
     x0, y0, x1, y1 = s.bounds
-    p = np.column_stack([rng.uniform(x0, x1, 3 * n), rng.uniform(y0, y1, 3 * n)])
-    p = p[s.contains(p)][:n]
-    t0 = time.perf_counter()
-    sol.locator._build()
-    t_loc = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    u = sol.displacement_at(p)
-    t_first = time.perf_counter() - t0
+    p = np.column_stack([rng.uniform(x0, x1, 300_000), rng.uniform(y0, y1, 300_000)])
+    p = p[s.contains(p)][:100_000]
     t0 = time.perf_counter()
     sol.displacement_at(p)
-    t_again = time.perf_counter() - t0
-    print(f"interpolation: {len(p)} points, P2 mesh of {sol.mesh.nelements} triangles: TriFinder build {t_loc:.3f} s, "
-          f"locate + matrix + evaluate {t_first:.3f} s, same points again {t_again:.4f} s; max |u| {np.abs(u).max():.4g}",
-          flush=True)
+    t1 = time.perf_counter()
+    sol.displacement_at(p)
+    print(f"== interpolation: {len(p)} points on P2 ({sol.mesh.nelements} triangles): first {t1 - t0:.3f} s, "
+          f"again {time.perf_counter() - t1:.4f} s")
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="skip the 1e6-DOF runs")
+    ap.add_argument("--quick", action="store_true", help="1e5 DOFs only")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--gmsh-large", action="store_true", help="also mesh 1e6 DOFs with gmsh")
+    ap.add_argument("--more", action="store_true", help="also P2 neo-Hookean and interpolation")
+    ap.add_argument("--ngsolve-python", default=NGSOLVE_PYTHON)
+    ap.add_argument("--child", nargs=3, metavar=("H", "METHOD", "MESH_OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    print("== linear elasticity, strip 400 x 100, plane stress nu = 0.3 ==")
-    for order in (1, 2):
-        for dofs in (10_000, 100_000) + (() if args.quick else (1_000_000,)):
-            bench_linear(order, dofs)
-    print("== neo-Hookean ASTM D638 Type I (W0 = 30), right grip pulled 375 units ==")
-    for order, h in ((1, 1.0), (2, 2.0), (2, 1.0)):
-        bench_neohookean(order, h)
-    bench_neohookean(2, 1.0, "strain")
-    print("== interpolation ==")
-    bench_interpolation()
+    os.environ["PBD_VS_FEM_CACHE"] = "off"  # time meshing, not the disk cache
+    if args.child:
+        h, method, mesh_out = args.child
+        print(json.dumps(child_solve(float(h), method, mesh_out)))
+        return
+    with open("/proc/loadavg") as f:
+        print(f"load average at start: {f.read().split()[0]} on {os.cpu_count()} cores")
+    sizes = (100_000,) if args.quick else (100_000, 1_000_000)
+    meshing(sizes, args.rounds, args.gmsh_large)
+    linear(sizes, args.rounds, args.ngsolve_python)
+    if args.more:
+        more()
+    with open("/proc/loadavg") as f:
+        print(f"load average at end: {f.read().split()[0]}")
 
 
 if __name__ == "__main__":

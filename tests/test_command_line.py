@@ -98,14 +98,14 @@ def test_fem_load_that_cannot_be_reached_is_one_line_naming_case_and_fraction(tm
 
 
 def test_a_mesh_that_fails_is_a_clear_error(monkeypatch):
-    import gmsh
+    import triangle
 
     from pbd_vs_fem.fem.mesh import mesh_shape
     from pbd_vs_fem.geometry import Rectangle
 
-    def fail(dim):
-        raise Exception("meshing failed")
+    def fail(tri, opts=""):
+        raise RuntimeError("meshing failed")
 
-    monkeypatch.setattr(gmsh.model.mesh, "generate", fail)
-    with pytest.raises(ValueError, match=r"gmsh could not mesh the shape with h = 0.777"):
+    monkeypatch.setattr(triangle, "triangulate", fail)
+    with pytest.raises(ValueError, match=r"Triangle could not mesh the shape with h = 0.777"):
         mesh_shape(Rectangle(3.0, 2.0), 0.777)

@@ -20,7 +20,9 @@ def test_guide_example_compares_as_documented(tmp_path):
     # 1e-2 relative leaves room for the direct solvers' round-off only
     # many times over)
     assert m["error_rms"] == pytest.approx(0.174, rel=1e-2)
-    assert m["nu_fit"] == pytest.approx(-0.29, abs=0.01)
+    # nu_fit is not converged in h at h = 0.8 (Triangle -0.301, gmsh -0.286;
+    # at h = 0.4: -0.267 and -0.262): 0.01 bounds round-off, not the mesher
+    assert m["nu_fit"] == pytest.approx(-0.30, abs=0.01)
     assert m["error_rms_at_fit"] == pytest.approx(0.167, rel=1e-2)
     # the guide's split: almost all of it is model form, not lattice
     assert m["error_rms_lattice"] == pytest.approx(0.0150, rel=1e-2)

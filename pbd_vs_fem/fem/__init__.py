@@ -1,7 +1,7 @@
 """Finite-element elasticity (scikit-fem) on the shapes and leader motions of a case.
 
 Linear and compressible neo-Hookean 2D elasticity, P1 or P2, plane stress
-or plane strain, on a body-fitted gmsh mesh whose lines follow the leader
+or plane strain, on a body-fitted Triangle mesh whose lines follow the leader
 regions. Knows nothing of the PBD engine.
 """
 

@@ -12,6 +12,7 @@ Quadrature-point arrays carry the element and point axes last:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -22,36 +23,46 @@ import skfem
 class Space:
     """A P1 or P2 vector space on a triangle mesh.
 
-    vector : skfem CellBasis of ``ElementVector(ElementTriP{order})``.
-    scalar : the scalar basis on the same mesh and quadrature.
+    scalar : the scalar CellBasis (P1 or P2) on the mesh and quadrature.
     dphi : (n_local, 2, n_elements, n_points) scalar basis gradients.
     dx : (n_elements, n_points) quadrature weights times |det J|.
     order : 1 or 2.
+    vector : skfem CellBasis of ``ElementVector(ElementTriP{order})``,
+        built on first use (it holds every vector basis function's values
+        and gradients, about 300 bytes per DOF that the solvers never read:
+        the numbering below comes from the scalar basis).
     """
 
-    vector: skfem.CellBasis
     scalar: skfem.CellBasis
     dphi: np.ndarray
     dx: np.ndarray
     order: int
 
+    @cached_property
+    def vector(self) -> skfem.CellBasis:
+        return skfem.Basis(self.mesh, skfem.ElementVector(self.scalar.elem), quadrature=self.scalar.quadrature)
+
     @property
     def mesh(self) -> skfem.MeshTri:
-        return self.vector.mesh
+        return self.scalar.mesh
 
     @property
     def n_dofs(self) -> int:
-        return self.vector.N
+        return 2 * self.scalar.N
 
-    @property
+    @cached_property
     def element_dofs(self) -> np.ndarray:
         """(2 n_local, n_elements) global vector DOFs, local order 2 s + c."""
-        return self.vector.element_dofs
+        d = self.scalar.element_dofs
+        out = np.empty((2 * d.shape[0], d.shape[1]), dtype=d.dtype)
+        out[0::2] = 2 * d
+        out[1::2] = 2 * d + 1
+        return out
 
-    @property
+    @cached_property
     def doflocs(self) -> np.ndarray:
         """(n_dofs, 2) location of every vector DOF."""
-        return self.vector.doflocs.T
+        return np.repeat(self.scalar.doflocs.T, 2, axis=0)
 
     def gradient(self, u: np.ndarray) -> np.ndarray:
         """(2, 2, n_elements, n_points) displacement gradient du_c/dx_j of DOF vector u."""
@@ -75,9 +86,8 @@ def make_space(mesh: skfem.MeshTri, order: int, intorder: int | None = None) -> 
         intorder = 2 * (order - 1)
     elem = ELEMENTS[order]()
     scalar = skfem.Basis(mesh, elem, intorder=intorder)
-    vector = skfem.Basis(mesh, skfem.ElementVector(elem), quadrature=scalar.quadrature)
     dphi = np.stack([b[0].grad for b in scalar.basis])
-    return Space(vector=vector, scalar=scalar, dphi=dphi, dx=scalar.dx, order=order)
+    return Space(scalar=scalar, dphi=dphi, dx=scalar.dx, order=order)
 
 
 class Assembler:
@@ -91,12 +101,11 @@ class Assembler:
     """
 
     def __init__(self, space: Space):
-        d = space.scalar.element_dofs  # (n, ne)
+        d = space.scalar.element_dofs.astype(np.int64)  # (n, ne)
         N = space.scalar.N
         n = d.shape[0]
-        rows = np.broadcast_to(d[:, None, :], (n, n, d.shape[1])).astype(np.int64)
-        cols = np.broadcast_to(d[None, :, :], (n, n, d.shape[1])).astype(np.int64)
-        keys, self._inv = np.unique((rows * N + cols).ravel(), return_inverse=True)
+        keys = (d[:, None, :] * N + d[None, :, :]).ravel()  # (n, n, ne) row-major keys
+        keys, self._inv = np.unique(keys, return_inverse=True)
         self._indices = (keys % N).astype(np.int32)
         self._indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // N, minlength=N))]).astype(np.int32)
         self._n, self._N = n, N

@@ -33,17 +33,43 @@ class StiffnessParts:
 
 def stiffness_parts(space: Space) -> StiffnessParts:
     """Assemble K_lam and K_mu (the element integrals are exact)."""
-    # G[j, l, s, t, e] = int dphi_s/dx_j dphi_t/dx_l over element e
-    G = np.einsum("sjeq,tleq,eq->jlste", space.dphi, space.dphi, space.dx, optimize=True)
-    trace = G[0, 0] + G[1, 1]
+    # G(j, l)[s, t, e] = int dphi_s/dx_j dphi_t/dx_l over element e, one (j, l) at a time
+    # (the whole (2, 2, n, n, ne) array was the assembly's peak memory)
+    dphi, dx = space.dphi, space.dx
+
+    def G(j, l):
+        return np.einsum("seq,teq,eq->ste", dphi[:, j], dphi[:, l], dx, optimize=True)
+
+    trace = G(0, 0) + G(1, 1)
     asm = Assembler(space)
     # block (c, d): test component c, trial component d.
     # div u div v -> dphi_s/dx_c dphi_t/dx_d;
     # 2 eps(u):eps(v) = grad u : grad v + grad u : grad v^T -> delta_cd trace + dphi_s/dx_d dphi_t/dx_c
-    K_lam = asm.matrix_from_blocks(lambda c, d: G[c, d])
-    K_mu = asm.matrix_from_blocks(lambda c, d: G[d, c] + trace if c == d else G[d, c])
+    K_lam = asm.matrix_from_blocks(lambda c, d: G(c, d))
+    K_mu = asm.matrix_from_blocks(lambda c, d: G(d, c) + trace if c == d else G(d, c))
     # one assembler, one sparsity pattern for both: a material costs one vector operation
     return StiffnessParts(K_lam, K_mu)
+
+
+def stiffness(space: Space, lam: float, mu: float) -> sp.csr_matrix:
+    """The stiffness matrix of one material, assembled directly: the same
+    matrix as ``stiffness_parts(space).combine(lam, mu)`` without holding
+    both parts (a single solve at 1e6 DOFs needs one matrix less at its peak)."""
+    dphi, dx = space.dphi, space.dx
+
+    def G(j, l):
+        return np.einsum("seq,teq,eq->ste", dphi[:, j], dphi[:, l], dx, optimize=True)
+
+    trace = G(0, 0) + G(1, 1)
+    asm = Assembler(space)
+
+    def block(c, d):
+        b = (lam + mu) * G(c, d) if c == d else lam * G(c, d) + mu * G(d, c)
+        if c == d:
+            b += mu * trace
+        return b
+
+    return asm.matrix_from_blocks(block)
 
 
 def strain(space: Space, u: np.ndarray) -> np.ndarray:

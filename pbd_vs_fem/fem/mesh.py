@@ -1,23 +1,33 @@
-"""Body-fitted triangular meshes of the case shapes (gmsh, OCC kernel).
+"""Body-fitted triangular meshes of the case shapes.
 
-The mesh meets the shape's straight edges exactly and puts its boundary
-vertices on the arcs; the finite sides of the given boxes (leader regions)
-are embedded as mesh lines where they cut the shape, so every element lies
-wholly inside or wholly outside each box and a box's DOF set is exactly
-its region. Meshes are first order: P2 elements are built on them by
-scikit-fem (an order-2 gmsh file loses its tags in scikit-fem).
+The default mesher is Triangle (J. R. Shewchuk's, through the `triangle`
+package): the shape's boundary is discretised at the target size (straight
+edges exactly, arcs by vertices on the arc), the finite sides of the given
+boxes (leader regions) are embedded as mesh lines where they cut the shape,
+and Triangle fills the region with a constrained, quality Delaunay mesh
+(minimum angle `MIN_ANGLE`, maximum area that of the equilateral triangle of
+side h). So every element lies wholly inside or wholly outside each box and
+a box's DOF set is exactly its region. gmsh (the optional extra
+``pip install .[gmsh]``) is the other mesher behind `triangulate`.
+Meshes are first order: P2 elements are built on them by scikit-fem.
 
 Region tags: ``mesh.subdomains[name]`` are the elements inside box `name`,
 ``mesh.boundaries[name]`` the boundary facets inside it, and
 ``mesh.boundaries["boundary"]`` every boundary facet.
+
+Meshes are memoised in the process and cached on disk (see `cache_dir`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import tempfile
 import threading
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import skfem
@@ -25,6 +35,23 @@ import skfem
 from ..geometry import Box, Segment
 
 _GMSH_LOCK = threading.Lock()
+
+#: Meshers `triangulate` knows.
+MESHERS = ("triangle", "gmsh")
+#: Triangle's quality bound: no angle below this (degrees) away from input
+#: angles smaller than it (the shape's corners are all 90 degrees or more).
+MIN_ANGLE = 30.0
+#: Triangle's maximum area, in units of the equilateral triangle of side h:
+#: chosen so that Triangle and gmsh (MeshSizeMax = h) give about the same
+#: number of vertices for the same h (measured: benchmarks/bench_fem.py).
+AREA_FACTOR = 1.5
+#: Environment variable choosing the mesher when none is given (default "triangle").
+MESHER_ENV = "PBD_VS_FEM_MESHER"
+#: Environment variable naming the on-disk mesh cache directory; "off"
+#: (or "0", "none", "") disables the cache.
+CACHE_ENV = "PBD_VS_FEM_CACHE"
+#: Part of every cache key: bump it when the meshes a version makes change.
+MESH_FORMAT = 1
 
 
 @dataclass(frozen=True)
@@ -36,11 +63,13 @@ class ShapeMesh:
     h : target element size.
     deviation : an upper bound of the distance between the mesh boundary
         and the true boundary (sagitta of the boundary chords on arcs).
+    min_angle : the smallest interior angle of any triangle (degrees).
     """
 
     mesh: skfem.MeshTri
     h: float
     deviation: float
+    min_angle: float = float("nan")
 
 
 def _check_h(h) -> float:
@@ -67,9 +96,198 @@ def _cut_lines(boxes, bounds) -> list[tuple[tuple[float, float], tuple[float, fl
     return lines
 
 
-def _gmsh_triangles(segments: tuple[Segment, ...], lines, h: float):
-    import gmsh
+# ---------------------------------------------------------------- the PSLG
 
+def _arc_angles(s: Segment) -> tuple[float, float, float]:
+    """Start angle, signed sweep (|sweep| < pi) and radius of an arc segment."""
+    cx, cy = s.centre
+    a0 = math.atan2(s.start[1] - cy, s.start[0] - cx)
+    a1 = math.atan2(s.end[1] - cy, s.end[0] - cx)
+    da = (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
+    return a0, da, math.hypot(s.start[0] - cx, s.start[1] - cy)
+
+
+def _seg_point(s: Segment, f: np.ndarray) -> np.ndarray:
+    """Points (k, 2) at fractions f (k,) of segment s (arc length on arcs)."""
+    f = np.asarray(f, dtype=float)
+    if s.kind == "line":
+        a, b = np.asarray(s.start), np.asarray(s.end)
+        return a + f[:, None] * (b - a)
+    a0, da, r = _arc_angles(s)
+    ang = a0 + da * f
+    return np.asarray(s.centre) + r * np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def _seg_length(s: Segment) -> float:
+    if s.kind == "line":
+        return math.hypot(s.end[0] - s.start[0], s.end[1] - s.start[1])
+    _, da, r = _arc_angles(s)
+    return abs(da) * r
+
+
+def _crossings(s: Segment, line, eps: float) -> list[tuple[float, float]]:
+    """(fraction along s, fraction along the axis-aligned `line`) of their crossings."""
+    (px, py), (qx, qy) = line
+    vertical = px == qx
+    c = px if vertical else py  # the line is {coord[axis] = c}
+    axis, other = (0, 1) if vertical else (1, 0)
+    lo, hi = (py, qy) if vertical else (px, qx)
+    out = []
+    if s.kind == "line":
+        a, b = np.asarray(s.start, float), np.asarray(s.end, float)
+        da = b[axis] - a[axis]
+        if abs(da) <= eps:  # parallel (collinear pieces are dropped later)
+            return out
+        f = (c - a[axis]) / da
+        if -eps <= f <= 1 + eps:
+            f = min(max(f, 0.0), 1.0)
+            o = a[other] + f * (b[other] - a[other])
+            if lo - eps <= o <= hi + eps:
+                out.append((f, (o - lo) / (hi - lo)))
+        return out
+    a0, sweep, r = _arc_angles(s)
+    cen = s.centre
+    d = c - cen[axis]
+    if abs(d) > r:
+        return out
+    w = math.sqrt(max(r * r - d * d, 0.0))
+    for o in (cen[other] - w, cen[other] + w):
+        pt = [0.0, 0.0]
+        pt[axis], pt[other] = c, o
+        ang = math.atan2(pt[1] - cen[1], pt[0] - cen[0])
+        f = ((ang - a0 + math.pi) % (2 * math.pi) - math.pi) / sweep
+        if -eps <= f <= 1 + eps and lo - eps <= o <= hi + eps:
+            out.append((min(max(f, 0.0), 1.0), (o - lo) / (hi - lo)))
+    return out
+
+
+def _on_boundary(segments, q: np.ndarray, eps: float) -> bool:
+    for s in segments:
+        if s.kind == "line":
+            a, b = np.asarray(s.start, float), np.asarray(s.end, float)
+            d = b - a
+            t = np.clip(np.dot(q - a, d) / np.dot(d, d), 0.0, 1.0)
+            if np.linalg.norm(q - a - t * d) <= eps:
+                return True
+        else:
+            a0, sweep, r = _arc_angles(s)
+            v = q - np.asarray(s.centre)
+            ang = math.atan2(v[1], v[0])
+            f = ((ang - a0 + math.pi) % (2 * math.pi) - math.pi) / sweep
+            if abs(np.linalg.norm(v) - r) <= eps and -1e-12 <= f <= 1 + 1e-12:
+                return True
+    return False
+
+
+def shape_pslg(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """The planar straight-line graph Triangle meshes.
+
+    The boundary, split where the `lines` cross it, with every piece
+    divided into ceil(length / h) equal parts (equal angles on arcs, so the
+    vertices lie on the arcs), and the pieces of the lines inside the shape,
+    divided the same way. Returns vertices (M, 2), segments (K, 2) and the
+    number of boundary segments (they come first).
+    """
+    segments = shape.boundary()
+    x0, y0, x1, y1 = shape.bounds
+    size = max(x1 - x0, y1 - y0)
+    eps = 1e-10 * size
+    cuts_on_seg: list[list[float]] = [[0.0, 1.0] for _ in segments]
+    cuts_on_line: list[list[float]] = [[0.0, 1.0] for _ in lines]
+    for j, ln in enumerate(lines):
+        for i, s in enumerate(segments):
+            for fs, fl in _crossings(s, ln, eps):
+                cuts_on_seg[i].append(fs)
+                cuts_on_line[j].append(fl)
+        for k, other in enumerate(lines):  # perpendicular lines cross each other
+            (px, py), (qx, qy) = ln
+            (ox, oy), (rx, ry) = other
+            if (px == qx) and (oy == ry) and min(ox, rx) <= px <= max(ox, rx) and min(py, qy) <= oy <= max(py, qy):
+                cuts_on_line[j].append((oy - py) / (qy - py))
+            elif (py == qy) and (ox == rx) and min(oy, ry) <= py <= max(oy, ry) and min(px, qx) <= ox <= max(px, qx):
+                cuts_on_line[j].append((ox - px) / (qx - px))
+
+    registry: dict[tuple[int, int], int] = {}
+    verts: list[np.ndarray] = []
+    count = [0]
+    quantum = 1e-9 * size
+
+    def vertex(q) -> int:
+        key = (round(q[0] / quantum), round(q[1] / quantum))
+        if key not in registry:
+            registry[key] = count[0]
+            verts.append(np.asarray(q, dtype=float)[None])
+            count[0] += 1
+        return registry[key]
+
+    edges: list[np.ndarray] = []
+
+    def add_piece(pts: np.ndarray) -> None:
+        """A polyline (k, 2) k >= 2: ends through the registry, inner points new."""
+        a, b = vertex(pts[0]), vertex(pts[-1])
+        inner = pts[1:-1]
+        idx = np.arange(count[0], count[0] + len(inner))
+        if len(inner):
+            verts.append(inner)
+            count[0] += len(inner)
+        chain = np.concatenate([[a], idx, [b]])
+        edges.append(np.column_stack([chain[:-1], chain[1:]]))
+
+    def pieces(s_point, length: float, cuts) -> list[np.ndarray]:
+        out = []
+        f = np.unique(np.round(np.asarray(cuts), 14))
+        for fa, fb in zip(f[:-1], f[1:]):
+            if (fb - fa) * length <= eps:
+                continue
+            n = max(1, math.ceil((fb - fa) * length / h - 1e-9))
+            out.append(s_point(fa + (fb - fa) * np.arange(n + 1) / n))
+        return out
+
+    for s, cuts in zip(segments, cuts_on_seg):
+        for pts in pieces(lambda f, s=s: _seg_point(s, f), _seg_length(s), cuts):
+            add_piece(pts)
+    n_boundary = sum(len(e) for e in edges)
+    for ln, cuts in zip(lines, cuts_on_line):
+        p, q = np.asarray(ln[0], float), np.asarray(ln[1], float)
+        line_point = lambda f, p=p, q=q: p + np.asarray(f)[:, None] * (q - p)  # noqa: E731
+        for pts in pieces(line_point, float(np.linalg.norm(q - p)), cuts):
+            mid = 0.5 * (pts[0] + pts[-1])
+            if len(pts) > 2:
+                mid = pts[len(pts) // 2] if len(pts) % 2 else 0.5 * (pts[len(pts) // 2 - 1] + pts[len(pts) // 2])
+            if shape.contains(mid[None], tol=0.0)[0] and not _on_boundary(segments, mid, 1e3 * eps):
+                add_piece(pts)
+    return np.concatenate(verts), np.concatenate(edges), n_boundary
+
+
+# ---------------------------------------------------------------- meshers
+
+def _triangle_triangles(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray]:
+    import triangle
+
+    V, S, nb = shape_pslg(shape, lines, h)
+    area = AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
+    # p: PSLG; q: quality; a: maximum area; Y: no Steiner points on the
+    # boundary (its vertices stay on the arcs); Q: quiet
+    opts = f"pq{MIN_ANGLE:g}a{area:.17g}YQ"
+    try:
+        out = triangle.triangulate({"vertices": V, "segments": S}, opts)
+    except Exception as e:  # Triangle reports failures as bare exceptions
+        raise ValueError(
+            f"Triangle could not mesh the shape with h = {h!r} ({e}); accepted: another mesh size h"
+        ) from None
+    t = out.get("triangles")
+    if t is None or len(t) == 0:
+        raise ValueError(f"Triangle produced no triangles for mesh size h = {h!r}")
+    return np.asarray(out["vertices"], dtype=float), np.asarray(t, dtype=np.int64)
+
+
+def _gmsh_triangles(shape, lines, h: float):
+    try:
+        import gmsh
+    except ImportError:
+        raise ValueError("mesher 'gmsh' needs the gmsh package (pip install .[gmsh]); accepted: mesher 'triangle'") from None
+
+    segments = shape.boundary()
     with _GMSH_LOCK:
         # gmsh installs a SIGINT handler unless told not to, which only a
         # process's main thread may do (Dask workers mesh from threads).
@@ -137,21 +355,39 @@ def _gmsh_triangles(segments: tuple[Segment, ...], lines, h: float):
     return p[used], t.reshape(-1, 3)
 
 
-def _bandwidth_order(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Renumber the vertices by reverse Cuthill-McKee.
+def triangulate(shape, lines, h: float, mesher: str = "triangle") -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (N, 2) and triangles (M, 3) of `shape` at size `h`, with the
+    axis-aligned `lines` ((x0, y0), (x1, y1)) embedded where inside it.
 
-    gmsh numbers vertices in the order it creates them, which scatters
+    The one place a mesher is called: `mesher` is one of `MESHERS`.
+    """
+    if mesher == "triangle":
+        return _triangle_triangles(shape, lines, h)
+    if mesher == "gmsh":
+        return _gmsh_triangles(shape, lines, h)
+    raise ValueError(f"unknown mesher {mesher!r}; accepted: {', '.join(MESHERS)}")
+
+
+# ---------------------------------------------------------------- post-processing
+
+def _bandwidth_order(p: np.ndarray, t: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Renumber the vertices into a banded order.
+
+    Meshers number vertices in the order they create them, which scatters
     neighbours across memory; a banded numbering makes assembly, the
     sparse products and the AMG hierarchy cache-friendly (at 1e6 DOFs the
-    AMG solve is about a third faster, with fewer CG iterations).
+    AMG solve is about a third faster, with fewer CG iterations, than in
+    gmsh's order). The vertices are sorted in strips of width h across the
+    long axis of the shape, serpentine within the strips: the level sets
+    reverse Cuthill-McKee finds on these elongated shapes, at the cost of
+    one sort (RCM's graph search was a third of the meshing time at 1e6).
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-
     n = len(p)
-    a, b = t[:, [0, 1, 2]].ravel(), t[:, [1, 2, 0]].ravel()
-    G = csr_matrix((np.ones(2 * len(a), dtype=np.int8), (np.r_[a, b], np.r_[b, a])), shape=(n, n))
-    perm = reverse_cuthill_mckee(G, symmetric_mode=True)
+    long_axis = int(np.ptp(p[:, 1]) > np.ptp(p[:, 0]))
+    u, v = p[:, long_axis], p[:, 1 - long_axis]
+    strip = np.floor((u - u.min()) / h).astype(np.int64)
+    v = np.where(strip % 2 == 1, -v, v)
+    perm = np.lexsort((v, strip))
     inverse = np.empty(n, dtype=np.int64)
     inverse[perm] = np.arange(n)
     return p[perm], inverse[t]
@@ -166,49 +402,198 @@ def _oriented(p: np.ndarray, t: np.ndarray) -> np.ndarray:
     return t
 
 
+def min_angle(p: np.ndarray, t: np.ndarray) -> float:
+    """The smallest interior angle (degrees) of triangles t (3, M) on vertices p (2, N)."""
+    x, y = p[0][t], p[1][t]  # (3, M)
+    l2 = [(x[(k + 1) % 3] - x[(k + 2) % 3]) ** 2 + (y[(k + 1) % 3] - y[(k + 2) % 3]) ** 2 for k in range(3)]
+    # the smallest angle of a triangle is opposite its shortest edge (law of cosines)
+    a2 = np.minimum(np.minimum(l2[0], l2[1]), l2[2])
+    s = l2[0] + l2[1] + l2[2]
+    bc = np.sqrt(np.maximum(l2[0] * l2[1], np.maximum(l2[1] * l2[2], l2[0] * l2[2])))
+    b2c2 = s - a2
+    # b c is the product of the two longer edges: the largest pairwise product
+    cos = (b2c2 - a2) / (2.0 * bc)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0).max())))
+
+
+def facet_arrays(t: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """scikit-fem's ``facets`` (2, F), ``t2f`` (3, M) and ``f2t`` (2, F) of triangles t (3, M).
+
+    The same arrays as ``MeshTri.facets/t2f/f2t`` (facets sorted, local
+    facet k of a triangle joins its vertices [[0, 1], [1, 2], [0, 2]][k];
+    ``f2t[1] == -1`` on the boundary), from one sort of integer keys
+    instead of scikit-fem's column-wise ``np.unique(axis=1)``.
+    """
+    t = np.asarray(t)
+    m = t.shape[1]
+    a = np.concatenate([t[0], t[1], t[0]]).astype(np.int64)
+    b = np.concatenate([t[1], t[2], t[2]]).astype(np.int64)
+    key = np.minimum(a, b)
+    key *= n_vertices
+    key += np.maximum(a, b)
+    del a, b
+    order = np.argsort(key)
+    ks = key[order]
+    del key
+    first = np.empty(len(ks), dtype=bool)
+    first[0] = True
+    np.not_equal(ks[1:], ks[:-1], out=first[1:])
+    start = np.flatnonzero(first)
+    count = np.diff(np.r_[start, len(ks)])
+    if count.max() > 2:
+        raise ValueError("the triangles are not a valid mesh: a facet is shared by more than two triangles")
+    # scikit-fem lists a facet's two triangles in local-facet-major order:
+    # put each pair's occurrences in that order (the sort above is unstable)
+    pair = start[count == 2]
+    swap = pair[order[pair] > order[pair + 1]]
+    order[swap], order[swap + 1] = order[swap + 1], order[swap].copy()
+    fid = np.empty(len(ks), dtype=np.int32)
+    fid[order] = np.cumsum(first, dtype=np.int32) - 1
+    kf = ks[start]
+    facets = np.vstack([kf // n_vertices, kf % n_vertices]).astype(np.int32)
+    elem = (order % m).astype(np.int32)
+    f2t = np.vstack([elem[start], np.where(count == 2, elem[np.minimum(start + 1, len(ks) - 1)], -1)])
+    return facets, fid.reshape(3, m), f2t.astype(np.int32)
+
+
+def _tagged_mesh(p: np.ndarray, t: np.ndarray, regions: dict[str, Box], facets=None) -> skfem.MeshTri:
+    """A MeshTri of p (2, N), t (3, M) tagged with the regions, its facet
+    arrays built once (`facets` = (facets, t2f, f2t) if known)."""
+    if facets is None:
+        facets = facet_arrays(t, p.shape[1])
+    fa, t2f, f2t = facets
+    bf = np.flatnonzero(f2t[1] == -1).astype(np.int32)
+    centroids = p[:, t].mean(axis=1).T
+    mids = p[:, fa[:, bf]].mean(axis=1).T
+    sub = {name: np.flatnonzero(box.contains(centroids)) for name, box in regions.items()}
+    bnd = {name: bf[box.contains(mids)] for name, box in regions.items()}
+    bnd["boundary"] = bf
+    mesh = skfem.MeshTri(p, t, _boundaries=bnd, _subdomains=sub, sort_t=False)
+    # the facet arrays scikit-fem would otherwise rebuild on first use
+    mesh._facets, mesh._t2f, mesh._f2t = fa, t2f, f2t
+    return mesh
+
+
 def tag_regions(mesh: skfem.MeshTri, regions: dict[str, Box]) -> skfem.MeshTri:
     """The mesh with subdomains and boundaries named after `regions`.
 
     An element belongs to a region when its centroid does; a boundary facet
     when its midpoint does (exact on a mesh conforming to the boxes).
     """
-    centroids = mesh.p[:, mesh.t].mean(axis=1).T
-    bf = mesh.boundary_facets()
-    mids = mesh.p[:, mesh.facets[:, bf]].mean(axis=1).T
-    sub = {name: np.flatnonzero(box.contains(centroids)) for name, box in regions.items()}
-    bnd = {name: bf[box.contains(mids)] for name, box in regions.items()}
-    bnd["boundary"] = bf
-    return mesh.with_subdomains(sub).with_boundaries(bnd)
+    return _tagged_mesh(mesh.p, mesh.t, regions)
 
 
-@lru_cache(maxsize=32)
-def _mesh_cached(shape, h: float, boxes: tuple[tuple[str, Box], ...]) -> ShapeMesh:
-    segments = shape.boundary()
-    p, t = _gmsh_triangles(segments, _cut_lines([b for _, b in boxes], shape.bounds), h)
-    p, t = _bandwidth_order(p, _oriented(p, t))
-    mesh = skfem.MeshTri(np.ascontiguousarray(p.T), np.ascontiguousarray(t.T), sort_t=False)
-    mesh = tag_regions(mesh, dict(boxes))
-    bf = mesh.boundary_facets()
+def _deviation(shape, mesh: skfem.MeshTri) -> float:
+    bf = mesh.boundaries["boundary"]
     ends = mesh.p[:, mesh.facets[:, bf]]
     lmax = float(np.max(np.linalg.norm(ends[:, 0] - ends[:, 1], axis=0)))
     dev = 0.0
-    for s in segments:
+    for s in shape.boundary():
         if s.kind == "arc":
             r = math.hypot(s.start[0] - s.centre[0], s.start[1] - s.centre[1])
             half = min(0.5 * lmax, r)
             dev = max(dev, r - math.sqrt(r * r - half * half))
-    return ShapeMesh(mesh=mesh, h=h, deviation=dev)
+    return dev
 
 
-def mesh_shape(shape, h: float, regions: dict[str, Box] | None = None) -> ShapeMesh:
+# ---------------------------------------------------------------- the disk cache
+
+def cache_dir() -> Path | None:
+    """Where meshes are cached on disk, or None when the cache is off.
+
+    ``$PBD_VS_FEM_CACHE`` if set ("off", "0", "none" or empty: no cache),
+    else ``$XDG_CACHE_HOME/pbd-vs-fem/meshes`` (``~/.cache`` without XDG).
+    """
+    v = os.environ.get(CACHE_ENV)
+    if v is not None:
+        if v.strip().lower() in ("", "0", "off", "none", "false"):
+            return None
+        return Path(v).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pbd-vs-fem" / "meshes"
+
+
+def cache_key(shape, h: float, boxes, mesher: str) -> str:
+    """The file name a mesh is cached under: a hash of everything it depends on."""
+    import triangle
+
+    text = repr((MESH_FORMAT, mesher, MIN_ANGLE, AREA_FACTOR, getattr(triangle, "__version__", ""),
+                 shape, float(h), tuple(boxes)))
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _cache_load(path: Path, regions: dict[str, Box]):
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names = [str(n) for n in z["names"]]
+            if names != list(regions):
+                return None
+            return (z["p"], z["t"], (z["facets"], z["t2f"], z["f2t"]), float(z["deviation"]),
+                    float(z["min_angle"]))
+    except Exception:  # missing, truncated or foreign file: mesh again
+        return None
+
+
+def _cache_store(path: Path, mesh: skfem.MeshTri, regions, deviation: float, angle: float) -> None:
+    """Write atomically: a temporary in the same directory, then rename over."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, p=mesh.p, t=mesh.t, facets=mesh.facets, t2f=mesh.t2f, f2t=mesh.f2t,
+                         names=np.array(list(regions), dtype=str), deviation=deviation, min_angle=angle)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+    except OSError:  # a read-only or full cache directory only costs the next run a re-mesh
+        pass
+
+
+# ---------------------------------------------------------------- public
+
+def _build(shape, h: float, boxes: tuple[tuple[str, Box], ...], mesher: str) -> ShapeMesh:
+    regions = dict(boxes)
+    d = cache_dir()
+    path = d / f"{cache_key(shape, h, boxes, mesher)}.npz" if d is not None else None
+    if path is not None:
+        hit = _cache_load(path, regions)
+        if hit is not None:
+            p, t, facets, dev, angle = hit
+            return ShapeMesh(_tagged_mesh(p, t, regions, facets), h, dev, angle)
+    p, t = triangulate(shape, _cut_lines([b for _, b in boxes], shape.bounds), h, mesher)
+    if mesher != "triangle":  # Triangle's triangles are counter-clockwise already
+        t = _oriented(p, t)
+    p, t = _bandwidth_order(p, t, h)
+    p, t = np.ascontiguousarray(p.T), np.ascontiguousarray(t.T.astype(np.int32))
+    mesh = _tagged_mesh(p, t, regions)
+    dev, angle = _deviation(shape, mesh), min_angle(p, t)
+    if path is not None:
+        _cache_store(path, mesh, regions, dev, angle)
+    return ShapeMesh(mesh=mesh, h=h, deviation=dev, min_angle=angle)
+
+
+@lru_cache(maxsize=32)
+def _mesh_cached(shape, h: float, boxes: tuple[tuple[str, Box], ...], mesher: str) -> ShapeMesh:
+    return _build(shape, h, boxes, mesher)
+
+
+def mesh_shape(shape, h: float, regions: dict[str, Box] | None = None, mesher: str | None = None) -> ShapeMesh:
     """Mesh `shape` (Rectangle, ASTMD638, Polygon) with element size `h`.
 
     The finite sides of each box in `regions` (name -> Box) are embedded
     where they cut the shape, and the mesh is tagged with the region names.
-    Results are cached on (shape, h, regions): meshing the same case for
-    many Poisson ratios costs one gmsh run.
+    Results are memoised on (shape, h, regions, mesher) in the process and
+    cached on disk (`cache_dir`): meshing the same case for many Poisson
+    ratios, or in the next run, costs one meshing. `mesher` is one of
+    `MESHERS`; None takes ``$PBD_VS_FEM_MESHER``, else "triangle".
     """
     h = _check_h(h)
+    if mesher is None:
+        mesher = os.environ.get(MESHER_ENV) or "triangle"
+    if mesher not in MESHERS:
+        raise ValueError(f"unknown mesher {mesher!r}; accepted: {', '.join(MESHERS)}")
     boxes = tuple((regions or {}).items())
     for name, b in boxes:
         if not isinstance(b, Box):
@@ -217,7 +602,7 @@ def mesh_shape(shape, h: float, regions: dict[str, Box] | None = None) -> ShapeM
     n_est = (x1 - x0) * (y1 - y0) / (0.433 * h * h)
     if n_est > 2e7:
         raise ValueError(f"mesh size h = {h!r} would give about {n_est:.1e} triangles; accepted: at most 2e7")
-    return _mesh_cached(shape, h, boxes)
+    return _mesh_cached(shape, h, boxes, mesher)
 
 
 def case_mesh(case, h: float) -> ShapeMesh:

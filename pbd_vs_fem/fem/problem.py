@@ -28,7 +28,7 @@ from .assembly import Space, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
 from .mesh import ShapeMesh, mesh_shape
-from .solvers import Factorised, check_method, rigid_body_modes
+from .solvers import DIRECT_LIMIT, Factorised, check_method, rigid_body_modes
 
 MODELS = ("linear", "neo-hookean")
 
@@ -96,7 +96,7 @@ class FEMSolution:
     """A solved case.
 
     mesh : skfem.MeshTri, vertices (2, Nv), triangles (3, Ne).
-    basis : the vector CellBasis (P1 or P2) that `u` lives in.
+    basis : (property) the vector CellBasis (P1 or P2) that `u` lives in.
     u : (n_dofs,) DOF vector, interleaved (x, y) per scalar DOF.
     model, nu, plane, order : what was solved; E the Young modulus, h the
         target mesh size.
@@ -113,7 +113,6 @@ class FEMSolution:
     """
 
     mesh: skfem.MeshTri
-    basis: skfem.CellBasis
     u: np.ndarray
     model: str
     nu: float
@@ -132,6 +131,11 @@ class FEMSolution:
     material: Any = field(default=None, repr=False)
     locator: PointLocator = field(default=None, repr=False)
     deviation: float = 0.0
+
+    @property
+    def basis(self) -> skfem.CellBasis:
+        """The vector CellBasis (P1 or P2) that `u` lives in (built on first use)."""
+        return self.space.vector
 
     def displacement_at(self, points, outside: str = "raise", tol: float | None = None) -> np.ndarray:
         """Displacement (M, 2) at reference points (M, 2).
@@ -241,13 +245,103 @@ def _reactions(setup: _Setup, r_fixed: np.ndarray) -> dict:
     return out
 
 
+class _Condensed:
+    """The stiffness parts of one setup split into free and constrained
+    DOFs once: a material then costs vector sums of their data."""
+
+    def __init__(self, setup: _Setup):
+        parts = _stiffness_parts(setup)
+        n = setup.space.n_dofs
+        fixed = setup.fixed
+        self.free = free = np.setdiff1d(np.arange(n), fixed)
+        nreg = len(setup.names)
+        # E_unit[:, 2k + c]: the constrained values of unit displacement c of region k
+        self.E_unit = np.zeros((len(fixed), 2 * nreg))
+        self.E_unit[np.arange(len(fixed)), 2 * setup.region_of + fixed % 2] = 1.0
+        Kl, Km = parts.K_lam, parts.K_mu
+        # one pattern for both parts, so one slicing serves both
+        self.ff = [K[free][:, free] for K in (Kl, Km)]
+        self.rhs = [-(K[free][:, fixed] @ self.E_unit) for K in (Kl, Km)]  # (n_free, 2 nreg)
+        self.Kc = [K[fixed] for K in (Kl, Km)]  # rows of the constrained DOFs, for reactions
+        self.B = rigid_body_modes(setup.space.doflocs)[free]
+
+    def Kff(self, lam: float, mu: float) -> sp.csr_matrix:
+        a, b = self.ff
+        return sp.csr_matrix((lam * a.data + mu * b.data, a.indices, a.indptr), shape=a.shape)
+
+    def rhs_of(self, lam: float, mu: float) -> np.ndarray:
+        return lam * self.rhs[0] + mu * self.rhs[1]
+
+
+@lru_cache(maxsize=4)
+def _condensed(setup: _Setup) -> _Condensed:
+    return _Condensed(setup)
+
+
+class NuFamily:
+    """Unit solutions of one setup for any material (a Poisson-ratio fit
+    asks for twenty), reusing what does not change between them.
+
+    The free/constrained split of both stiffness parts, the right-hand
+    sides and the rigid-body modes are built once (`_Condensed`); a
+    material is then a vector sum of matrix data. On the direct path each
+    material is one SuperLU factorisation (SciPy's SuperLU cannot keep a
+    symbolic factorisation between matrices). On the AMG path the
+    smoothed-aggregation hierarchy of the first material preconditions CG
+    for the others, started from the last solution (rebuilt only if CG
+    stalls), so a new material costs CG iterations, not a new hierarchy.
+
+    (The fit's error is not an exact low-order rational function of the
+    Lame parameters: the unit solutions ``(lam A + mu C)^-1 (lam R + mu S)``
+    have one pole per generalised eigenvalue of (A, C), some near nu = -1,
+    and a reduced basis of solutions at other nu was measured to leave
+    residuals of 1e-4 after 20 snapshots on astm_square, so every material
+    is solved in full.)
+    """
+
+    def __init__(self, setup: _Setup, method: str = "auto"):
+        self.setup = setup
+        self.c = _condensed(setup)
+        n_free = len(self.c.free)
+        self.method = ("direct" if n_free <= DIRECT_LIMIT else "amg") if method == "auto" else method
+        self._amg: Factorised | None = None
+        self._last: np.ndarray | None = None
+        self.solves = 0
+        self.hierarchies = 0
+
+    def unit_solutions(self, lam: float, mu: float) -> np.ndarray:
+        """Free-DOF unit solutions (n_free, 2 n_regions) at (lam, mu)."""
+        K = self.c.Kff(lam, mu)
+        b = self.c.rhs_of(lam, mu)
+        self.solves += 1
+        if self.method == "direct":
+            return Factorised(K, "direct").solve(b)
+        if self._amg is not None:
+            try:
+                X = self._amg.with_matrix(K).solve(b, x0=self._last)
+                self._last = X
+                return X
+            except RuntimeError:  # the old hierarchy no longer serves: build one for K
+                pass
+        self._amg = Factorised(K, "amg", self.c.B)
+        self.hierarchies += 1
+        self._last = X = self._amg.solve(b)
+        return X
+
+
+@lru_cache(maxsize=4)
+def _family(setup: _Setup, method: str) -> NuFamily:
+    return NuFamily(setup, method)
+
+
 class LinearCaseSolver:
     """Linear elasticity on a case's mesh, set up once for many leader loads.
 
     Construction meshes (cached per shape, regions and h), assembles
     (cached per mesh and order; a new nu only recombines two matrices),
-    factorises, and solves for the unit displacement of every leader region
-    and component. `solve` is then a superposition: a dense product with
+    and finds the unit displacement of every leader region and component
+    (`NuFamily`, which keeps what does not change between Poisson ratios).
+    `solve` is then a superposition: a dense product with
     (n_dofs, 2 n_regions) unit solutions.
     """
 
@@ -259,24 +353,19 @@ class LinearCaseSolver:
         t0 = time.perf_counter()
         self.case, self.nu, self.order, self.h, self.plane, self.E = case, nu, order, h, plane, E
         self._setup = setup = _setup(case, h, order)
-        K = _stiffness_parts(setup).combine(lam, mu)
-        n = setup.space.n_dofs
+        family = _family(setup, method)
+        c = family.c
         fixed = setup.fixed
-        free = np.setdiff1d(np.arange(n), fixed)
+        n = setup.space.n_dofs
         nreg = len(setup.names)
-        # E_unit[:, 2k + c]: the constrained values of unit displacement c of region k
-        E_unit = np.zeros((len(fixed), 2 * nreg))
-        E_unit[np.arange(len(fixed)), 2 * setup.region_of + fixed % 2] = 1.0
         U = np.zeros((n, 2 * nreg))
-        U[fixed] = E_unit
-        B = rigid_body_modes(setup.space.doflocs)[free]
-        solver = Factorised(K[free][:, free], method, B)
-        U[free] = solver.solve(-(K[free][:, fixed] @ E_unit))
-        Rf = (K[fixed] @ U)  # internal forces at constrained DOFs
+        U[fixed] = c.E_unit
+        U[c.free] = family.unit_solutions(lam, mu)
+        Rf = lam * (c.Kc[0] @ U) + mu * (c.Kc[1] @ U)  # internal forces at constrained DOFs
         G = np.stack([np.array(list(_reactions(setup, Rf[:, j]).values())).ravel() for j in range(2 * nreg)], axis=1)
         self._U, self._G = U, G
         self._material = (lam, mu)
-        self.method = solver.method
+        self.method = family.method
         self.setup_seconds = time.perf_counter() - t0
 
     @property
@@ -292,7 +381,7 @@ class LinearCaseSolver:
         s = self._setup
         reactions = {name: r[2 * k: 2 * k + 2].copy() for k, name in enumerate(s.names)}
         return FEMSolution(
-            mesh=s.space.mesh, basis=s.space.vector, u=u, model="linear", nu=self.nu, plane=self.plane,
+            mesh=s.space.mesh, u=u, model="linear", nu=self.nu, plane=self.plane,
             order=self.order, n_dofs=s.space.n_dofs, strain_energy=0.5 * float(d @ r), reactions=reactions,
             newton_history=[], seconds=time.perf_counter() - t0, E=self.E, h=self.h, fixed_dofs=s.fixed,
             space=s.space, material=self._material, locator=s.locator, deviation=s.shape_mesh.deviation,
@@ -320,7 +409,7 @@ def solve_case(case, *, model: str | None = None, nu: float | None = None, order
         setup = _setup(case, h, order)
         t0 = time.perf_counter()
         K = _stiffness_parts(setup).combine(lam, mu)
-        u = _dirichlet_solve(setup, K, d, method)
+        u = _dirichlet_solve(setup, lam, mu, d, method)
         r_int = K @ u
         energy = 0.5 * float(u @ r_int)
         material, history, fractions = (lam, mu), [], []
@@ -338,7 +427,7 @@ def solve_case(case, *, model: str | None = None, nu: float | None = None, order
         energy = float(np.sum(nh.energy_density(material, setup.space, u) * setup.space.dx))
     seconds = time.perf_counter() - t0
     return FEMSolution(
-        mesh=setup.space.mesh, basis=setup.space.vector, u=u, model=model, nu=nu, plane=plane, order=order,
+        mesh=setup.space.mesh, u=u, model=model, nu=nu, plane=plane, order=order,
         n_dofs=setup.space.n_dofs, strain_energy=energy, reactions=_reactions(setup, r_int[setup.fixed]),
         newton_history=history, seconds=seconds, E=E, h=h, load_fractions=fractions, fixed_dofs=setup.fixed,
         space=setup.space, material=material, locator=setup.locator, deviation=setup.shape_mesh.deviation,
@@ -352,12 +441,9 @@ def _internal(space: Space, P: np.ndarray) -> np.ndarray:
                        minlength=space.n_dofs)
 
 
-def _dirichlet_solve(setup: _Setup, K, d, method) -> np.ndarray:
-    n = setup.space.n_dofs
-    fixed = setup.fixed
-    free = np.setdiff1d(np.arange(n), fixed)
-    u = np.zeros(n)
-    u[fixed] = d[setup.region_of, fixed % 2]
-    B = rigid_body_modes(setup.space.doflocs)[free]
-    u[free] = Factorised(K[free][:, free], method, B).solve(-(K[free][:, fixed] @ u[fixed]))
+def _dirichlet_solve(setup: _Setup, lam: float, mu: float, d, method) -> np.ndarray:
+    c = _condensed(setup)
+    u = np.zeros(setup.space.n_dofs)
+    u[setup.fixed] = c.E_unit @ d.ravel()
+    u[c.free] = Factorised(c.Kff(lam, mu), method, c.B).solve(c.rhs_of(lam, mu) @ d.ravel())
     return u

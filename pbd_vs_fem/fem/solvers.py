@@ -72,7 +72,19 @@ class Factorised:
             )
             self._M = self._ml.aspreconditioner(cycle="V")
 
-    def _solve1(self, b: np.ndarray) -> np.ndarray:
+    def with_matrix(self, A: sp.spmatrix, maxiter: int = 200) -> "Factorised":
+        """An AMG solver for another matrix A of the same pattern that keeps
+        this one's hierarchy as CG's preconditioner (a nearby material: the
+        set-up is reused, CG stops at the same `tol`). Its solve raises
+        RuntimeError if CG needs more than `maxiter` iterations."""
+        if self.method != "amg":
+            raise ValueError(f"with_matrix needs the 'amg' method, this solver is {self.method!r}")
+        other = object.__new__(Factorised)
+        other.__dict__.update(self.__dict__)
+        other._A, other.iterations, other._maxiter = A.tocsr(), [], maxiter
+        return other
+
+    def _solve1(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         if self.method == "direct":
             return self._lu.solve(b)
         if not np.any(b):
@@ -82,19 +94,21 @@ class Factorised:
         def cb(_):
             count[0] += 1
 
-        x, info = spla.cg(self._A, b, rtol=self.tol, atol=0.0, M=self._M, maxiter=1000, callback=cb)
+        maxiter = getattr(self, "_maxiter", 1000)
+        x, info = spla.cg(self._A, b, x0=x0, rtol=self.tol, atol=0.0, M=self._M, maxiter=maxiter, callback=cb)
         if info != 0:
             raise RuntimeError(f"AMG-preconditioned CG did not converge in {count[0]} iterations")
         self.iterations.append(count[0])
         return x
 
-    def solve(self, b: np.ndarray) -> np.ndarray:
+    def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        """x with A x = b; `x0` (same shape as b) starts CG on the AMG path."""
         b = np.asarray(b, dtype=float)
         if b.ndim == 1:
-            return self._solve1(b)
+            return self._solve1(b, x0)
         if self.method == "direct":
             return self._lu.solve(np.asfortranarray(b))
-        return np.column_stack([self._solve1(b[:, k]) for k in range(b.shape[1])])
+        return np.column_stack([self._solve1(b[:, k], None if x0 is None else x0[:, k]) for k in range(b.shape[1])])
 
 
 def solve_dirichlet(K: sp.csr_matrix, f: np.ndarray, fixed: np.ndarray, values: np.ndarray,

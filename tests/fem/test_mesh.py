@@ -1,8 +1,19 @@
 import numpy as np
 import pytest
 
-from pbd_vs_fem.fem.mesh import distorted_square, mesh_shape
+from pbd_vs_fem.fem.mesh import AREA_FACTOR, MIN_ANGLE, distorted_square, mesh_shape
 from pbd_vs_fem.geometry import ASTMD638, Box, Polygon, Rectangle
+
+
+def min_angle_brute(m):
+    """Every angle of every triangle, from the dot products of its edges."""
+    x = m.p[:, m.t]
+    out = []
+    for k in range(3):
+        u, v = x[:, (k + 1) % 3] - x[:, k], x[:, (k + 2) % 3] - x[:, k]
+        c = np.sum(u * v, axis=0) / np.linalg.norm(u, axis=0) / np.linalg.norm(v, axis=0)
+        out.append(np.degrees(np.arccos(np.clip(c, -1, 1))))
+    return float(np.min(out))
 
 
 def _area(m):
@@ -27,7 +38,14 @@ def test_meshes_fit_the_shape(shape, h):
     bnd = m.boundary_nodes()
     assert np.all(shape.contains(m.p[:, bnd].T, tol=1e-7))  # boundary vertices on the boundary
     edges = m.p[:, m.facets]
-    assert np.max(np.linalg.norm(edges[:, 0] - edges[:, 1], axis=0)) < 1.5 * h
+    length = np.linalg.norm(edges[:, 0] - edges[:, 1], axis=0)
+    # the boundary is divided into pieces of at most h, every triangle is at
+    # most AREA_FACTOR equilateral triangles of side h, no angle below MIN_ANGLE
+    assert np.max(length[m.boundaries["boundary"]]) <= h * (1 + 1e-9)
+    assert np.max(area) <= AREA_FACTOR * np.sqrt(3) / 4 * h * h * (1 + 1e-9)
+    assert np.max(length) < 2 * h
+    assert sm.min_angle == pytest.approx(min_angle_brute(m), abs=1e-9)
+    assert sm.min_angle >= MIN_ANGLE - 1e-6
 
 
 def test_mesh_size_controls_resolution():
@@ -76,3 +94,129 @@ def test_distorted_square_keeps_boundary_straight():
 def test_bad_mesh_size(h):
     with pytest.raises(ValueError, match="h"):
         mesh_shape(Rectangle(10, 5), h)
+
+
+def test_facet_arrays_are_scikit_fems():
+    """The facets built once with the tags equal scikit-fem's own construction."""
+    import skfem
+
+    s = ASTMD638("I", scale=30 / 19)
+    gl, gr = s.grips()
+    m = mesh_shape(s, 2.0, {"left": gl, "right": gr}).mesh
+    ref = skfem.MeshTri(m.p, m.t, sort_t=False)
+    for name in ("facets", "t2f", "f2t"):
+        assert np.array_equal(getattr(m, name), getattr(ref, name)), name
+    assert np.array_equal(m.boundaries["boundary"], ref.boundary_facets())
+
+
+def test_arc_vertices_lie_on_the_arcs_and_fillets_are_divided_at_h():
+    s = ASTMD638("I", scale=30 / 19)
+    h = 1.0
+    m = mesh_shape(s, h).mesh
+    arcs = [seg for seg in s.boundary() if seg.kind == "arc"]
+    bnd = m.p[:, m.boundary_nodes()].T
+    for a in arcs:
+        c = np.asarray(a.centre)
+        r = np.hypot(*(np.asarray(a.start) - c))
+        on = np.abs(np.hypot(*(bnd - c).T) - r) < 1e-9 * r
+        # the arc's vertices, its ends included: ceil(length / h) + 1 of them
+        sweep = abs(np.arctan2(*(np.asarray(a.end) - c)[::-1]) - np.arctan2(*(np.asarray(a.start) - c)[::-1]))
+        sweep = min(sweep, 2 * np.pi - sweep)
+        assert np.count_nonzero(on) >= np.ceil(r * sweep / h) + 1
+
+
+def test_a_mesher_name_is_checked():
+    with pytest.raises(ValueError, match="mesher 'tri'.*accepted: triangle, gmsh"):
+        mesh_shape(Rectangle(10, 5), 1.0, mesher="tri")
+
+
+def test_gmsh_and_triangle_mesh_the_same_region():
+    pytest.importorskip("gmsh")
+    s = ASTMD638("IV", scale=2.0)
+    gl, gr = s.grips()
+    tri = mesh_shape(s, 2.0, {"l": gl, "r": gr}, mesher="triangle").mesh
+    gm = mesh_shape(s, 2.0, {"l": gl, "r": gr}, mesher="gmsh").mesh
+    for m in (tri, gm):
+        assert _area(m).sum() == pytest.approx(s.area, rel=2e-3)
+    # the grip region is the same (up to the arcs' chords) on both
+    assert np.sum(_area(tri)[tri.subdomains["l"]]) == pytest.approx(np.sum(_area(gm)[gm.subdomains["l"]]), rel=1e-3)
+    # AREA_FACTOR matches the vertex counts of the two meshers to about 10 %
+    assert tri.nvertices == pytest.approx(gm.nvertices, rel=0.15)
+
+
+def test_disk_cache_returns_the_same_mesh_and_survives_a_bad_file(tmp_path, monkeypatch):
+    import pbd_vs_fem.fem.mesh as M
+
+    monkeypatch.setenv(M.CACHE_ENV, str(tmp_path))
+    s, box = Rectangle(10, 6), {"inner": Box(xmin=3.0, xmax=7.0, ymin=2.0, ymax=4.0)}
+    M._mesh_cached.cache_clear()
+    a = mesh_shape(s, 1.0, box)
+    files = list(tmp_path.glob("*.npz"))
+    assert len(files) == 1 and not list(tmp_path.glob("*.tmp"))
+    calls = []
+    monkeypatch.setattr(M, "triangulate", lambda *a, **k: calls.append(1) or (_ for _ in ()).throw(AssertionError))
+    M._mesh_cached.cache_clear()
+    b = mesh_shape(s, 1.0, box)  # read back, not meshed
+    assert not calls
+    for name in ("p", "t", "facets", "t2f", "f2t"):
+        assert np.array_equal(getattr(a.mesh, name), getattr(b.mesh, name))
+    assert np.array_equal(a.mesh.subdomains["inner"], b.mesh.subdomains["inner"])
+    assert b.min_angle == a.min_angle and b.deviation == a.deviation
+    # another h, or other regions, is another key
+    assert M.cache_key(s, 1.0, tuple(box.items()), "triangle") != M.cache_key(s, 0.9, tuple(box.items()), "triangle")
+    assert M.cache_key(s, 1.0, tuple(box.items()), "triangle") != M.cache_key(s, 1.0, (), "triangle")
+    # a truncated file is meshed again and replaced
+    files[0].write_bytes(files[0].read_bytes()[:100])
+    monkeypatch.undo()
+    monkeypatch.setenv(M.CACHE_ENV, str(tmp_path))
+    M._mesh_cached.cache_clear()
+    c = mesh_shape(s, 1.0, box)
+    assert np.array_equal(a.mesh.t, c.mesh.t)
+    assert M._cache_load(files[0], box) is not None
+    M._mesh_cached.cache_clear()
+
+
+def test_disk_cache_concurrent_writers_leave_one_whole_file(tmp_path, monkeypatch):
+    import threading
+
+    import pbd_vs_fem.fem.mesh as M
+
+    monkeypatch.setenv(M.CACHE_ENV, str(tmp_path))
+    s = Rectangle(30, 10)
+    out = []
+    threads = [threading.Thread(target=lambda: out.append(M._build(s, 0.5, (), "triangle"))) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    files = list(tmp_path.glob("*.npz"))
+    assert len(files) == 1 and not list(tmp_path.glob("*.tmp"))
+    back = M._cache_load(files[0], {})
+    assert back is not None and all(np.array_equal(back[1], o.mesh.t) for o in out)
+
+
+def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
+    import pbd_vs_fem.fem.mesh as M
+
+    monkeypatch.setenv(M.CACHE_ENV, "off")
+    assert M.cache_dir() is None
+    monkeypatch.delenv(M.CACHE_ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert M.cache_dir() == tmp_path / "pbd-vs-fem" / "meshes"
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_space_numbering_is_scikit_fems_vector_numbering(order):
+    """The space derives its vector DOFs from the scalar basis (2 k + c):
+    the same as scikit-fem's ElementVector basis, built lazily."""
+    from pbd_vs_fem.fem.assembly import make_space
+
+    s = ASTMD638("V", scale=4.0)
+    space = make_space(mesh_shape(s, 2.0).mesh, order)
+    assert "vector" not in space.__dict__
+    elem = space.element_dofs.copy()
+    loc = space.doflocs.copy()
+    v = space.vector
+    assert v.N == space.n_dofs
+    assert np.array_equal(v.element_dofs, elem)
+    assert np.array_equal(v.doflocs.T, loc)

@@ -165,3 +165,41 @@ def test_amg_path_agrees_with_direct(astm):
     s = LinearCaseSolver(astm, nu=0.3, order=2, h=3.0, method="amg")
     assert s.method == "amg"
     assert np.allclose(s.solve(astm.leader_displacements(150)).u, a.u, atol=1e-6 * 375)
+
+
+def test_amg_hierarchy_is_reused_across_poisson_ratios(astm):
+    """A nu fit on the AMG path builds one hierarchy; every other nu is CG
+    preconditioned by it and still agrees with a direct solve at that nu."""
+    from pbd_vs_fem.fem import problem as P
+
+    P._family.cache_clear()
+    d = astm.leader_displacements(150)
+    first = LinearCaseSolver(astm, nu=0.3, order=1, h=3.0, method="amg")
+    fam = P._family(first._setup, "amg")
+    for nu in (0.1, -0.4, 0.45):
+        s = LinearCaseSolver(astm, nu=nu, order=1, h=3.0, method="amg")
+        ref = solve_case(astm, nu=nu, order=1, h=3.0, method="direct", leader_displacements=d)
+        assert np.allclose(s.solve(d).u, ref.u, atol=1e-6 * 375)
+        assert s.solve(d).strain_energy == pytest.approx(ref.strain_energy, rel=1e-7)
+    assert fam.solves == 4 and fam.hierarchies == 1
+
+
+def test_with_matrix_is_for_amg_only(rect):
+    from pbd_vs_fem.fem.solvers import Factorised
+
+    import scipy.sparse as sp
+    with pytest.raises(ValueError, match="with_matrix needs the 'amg' method"):
+        Factorised(sp.identity(3, format="csr"), "direct").with_matrix(sp.identity(3, format="csr"))
+
+
+def test_one_material_stiffness_equals_the_parts_combined(astm):
+    from pbd_vs_fem.fem.assembly import make_space
+    from pbd_vs_fem.fem.linear import stiffness, stiffness_parts
+    from pbd_vs_fem.fem.mesh import mesh_shape
+
+    for order in (1, 2):
+        space = make_space(mesh_shape(astm.shape, 4.0).mesh, order)
+        a = stiffness(space, 0.7, 0.3)
+        b = stiffness_parts(space).combine(0.7, 0.3)
+        assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+        assert np.allclose(a.data, b.data, rtol=1e-13, atol=1e-13 * np.abs(b.data).max())

@@ -1,0 +1,57 @@
+"""Do the regression baselines move with the mesher by more than the
+discretisation error? Prints, per baseline case and number, the value on
+the Triangle and the gmsh mesh at the case's h and at h/2, and the
+difference Triangle - gmsh at h beside the discretisation error estimate
+|value(h) - value(h/2)| of each mesher. Needs gmsh (pip install .[gmsh]).
+
+    python benchmarks/mesher_check.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from pbd_vs_fem.comparisons.baselines import BASELINE_CASES, KEYS
+
+CHILD = r"""
+import json, sys
+from pbd_vs_fem.catalogue import get_case
+from pbd_vs_fem.comparisons.compare import compare_case
+out = {}
+for name in sys.argv[2:]:
+    c = get_case(name)
+    m = compare_case(c, h=float(sys.argv[1]) * c.fem.h, lag=False).metrics
+    out[name] = {k: m.get(k) for k in %r}
+print(json.dumps(out))
+""" % (KEYS,)
+
+
+def run(mesher: str, factor: float) -> dict:
+    env = dict(os.environ, PBD_VS_FEM_MESHER=mesher, PBD_VS_FEM_CACHE="off")
+    r = subprocess.run([sys.executable, "-c", CHILD, str(factor), *BASELINE_CASES], env=env,
+                       capture_output=True, text=True, check=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    res = {(m, f): run(m, f) for m in ("triangle", "gmsh") for f in (1.0, 0.5)}
+    print(f"{'case.key':44s} {'triangle h':>12s} {'gmsh h':>12s} {'T-G at h':>10s} "
+          f"{'|T(h)-T(h/2)|':>13s} {'|G(h)-G(h/2)|':>13s} {'T(h/2)-G(h/2)':>13s}  within")
+    for case in BASELINE_CASES:
+        for k in KEYS:
+            v = {mf: r[case][k] for mf, r in res.items()}
+            if any(x is None for x in v.values()):
+                continue
+            t, g = v[("triangle", 1.0)], v[("gmsh", 1.0)]
+            et = abs(t - v[("triangle", 0.5)])
+            eg = abs(g - v[("gmsh", 0.5)])
+            dh2 = v[("triangle", 0.5)] - v[("gmsh", 0.5)]
+            ok = abs(t - g) <= et + eg + 1e-12
+            print(f"{case + '.' + k:44s} {t:12.8f} {g:12.8f} {t - g:10.2e} {et:13.2e} {eg:13.2e} {dh2:13.2e}  {'yes' if ok else 'NO'}")
+
+
+if __name__ == "__main__":
+    main()
