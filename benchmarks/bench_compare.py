@@ -1,13 +1,23 @@
 """Timings of `pbd-vs-fem compare astm_square`, broken down, and the cost of
 PBD against FEM at equal accuracy. Prints; asserts nothing.
 
-    python benchmarks/bench_compare.py [--relax-steps N]
+    python benchmarks/bench_compare.py [--relax-steps N] [--rounds R] [--no-cost]
+
+First the user's wait: the whole CLI command in a fresh process (imports
+included), cold (mesh cache off) and warm (mesh cache on, second run), the
+minimum of R rounds (the machine may be loaded by other work), and the
+import time alone.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons import engines
@@ -46,7 +56,8 @@ def breakdown(case):
     field = engines.FEMField(case, sites.points)
     scale = case.max_leader_displacement()
     f, t_fit = _t(fit_nu, field.error_function(sites.u, d, scale))
-    print(f"  nu fit                     {t_fit:8.3f} s   ({f.evaluations} evaluations, nu_fit = {f.nu:.5f})")
+    print(f"  nu fit                     {t_fit:8.3f} s   ({f.evaluations} evaluations, nu_fit = {f.nu:.5f}; "
+          f"{t_fit / f.evaluations * 1e3:.0f} ms each)")
     comp, t_all = _t(compare_case, case)
     print(f"  compare_case total         {t_all:8.3f} s")
     import tempfile
@@ -78,13 +89,42 @@ def equal_accuracy(case, comp, relax_steps):
               f"{r['pbd_equilibrium_seconds']:13.3f} {r['fem_seconds']:8.3f}  {r['fem_run']}")
 
 
+def _wall(cmd, env) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    return time.perf_counter() - t0
+
+
+def user_wait(rounds: int) -> None:
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    with open("/proc/loadavg") as f:
+        load = f.read().split()[0]
+    print(f"== the user's wait (minimum of {rounds} rounds; load average {load} on {os.cpu_count()} cores)")
+    imp = min(_wall([sys.executable, "-c", "import pbd_vs_fem.cli"], env) for _ in range(rounds))
+    full = min(_wall([sys.executable, "-c", "import pbd_vs_fem.comparisons.compare, pbd_vs_fem.comparisons.plots"], env)
+               for _ in range(rounds))
+    print(f"  import pbd_vs_fem.cli {imp:.2f} s; with the comparison and plotting modules {full:.2f} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        cli = [sys.executable, "-m", "pbd_vs_fem.cli", "compare", "astm_square", "--out", os.path.join(tmp, "o")]
+        cold = min(_wall(cli, dict(env, PBD_VS_FEM_CACHE="off")) for _ in range(rounds))
+        cache = dict(env, PBD_VS_FEM_CACHE=os.path.join(tmp, "cache"))
+        _wall(cli, cache)
+        warm = min(_wall(cli, cache) for _ in range(rounds))
+    print(f"  pbd-vs-fem compare astm_square: {cold:.2f} s cold (no mesh cache), {warm:.2f} s with the mesh cached")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--relax-steps", type=int, default=100_000, help="relaxation steps for the equal-accuracy table")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--no-cost", action="store_true", help="skip the equal-accuracy table")
     args = p.parse_args()
+    user_wait(args.rounds)
     case = get_case("astm_square")
     comp = breakdown(case)
-    equal_accuracy(case, comp, args.relax_steps)
+    if not args.no_cost:
+        equal_accuracy(case, comp, args.relax_steps)
 
 
 if __name__ == "__main__":

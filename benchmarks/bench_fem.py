@@ -63,9 +63,10 @@ def rss_mb() -> float:
 
 
 def peak_mb() -> float:
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    """This process's peak RSS (VmHWM: unlike ru_maxrss it is not inherited
+    from the parent's size at fork)."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM")) / 1024
 
 
 # ------------------------------------------------------------- children
@@ -213,7 +214,9 @@ def linear(sizes, rounds: int, ngsolve_python: str) -> None:
                       f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {'-':>7s} {bdof(r):7.0f}  "
                       f"import {r['import_s']:.2f} s; u at {np.round(r['probe_xy'], 2).tolist()}: "
                       f"{np.round(r['probe_u'], 6).tolist()}", flush=True)
-                spec = {"segments": _segments_spec(), "h": h * 1.0}
+                # netgen's own mesher at 1e6 takes minutes here: mesh at 4 h and refine twice
+                refine = 2 if dofs > 200_000 else 0
+                spec = {"segments": _segments_spec(), "h": h, "refine": refine}
                 spec.update(json.loads(str(np.load(mesh_file)["spec"])))
                 sp = os.path.join(tmp, "spec.json")
                 Path(sp).write_text(json.dumps(spec))
@@ -221,7 +224,7 @@ def linear(sizes, rounds: int, ngsolve_python: str) -> None:
                 sv = r["dirichlet_s"] + r["solve_s"]
                 print(f"  {'NGSolve, netgen mesh, Cholesky':30s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} "
                       f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} "
-                      f"{r['mesh_s'] + r['assembly_s'] + sv:7.2f} {bdof(r):7.0f}  netgen maxh = h; "
+                      f"{r['mesh_s'] + r['assembly_s'] + sv:7.2f} {bdof(r):7.0f}  netgen maxh = h 2^{refine}, refined {refine}x; "
                       f"u at {np.round(r['probe_xy'], 2).tolist()}: {np.round(r['probe_u'], 6).tolist()}", flush=True)
             except RuntimeError as e:
                 print(f"  NGSolve failed: {e}")
@@ -285,6 +288,7 @@ def main(argv=None) -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--gmsh-large", action="store_true", help="also mesh 1e6 DOFs with gmsh")
     ap.add_argument("--more", action="store_true", help="also P2 neo-Hookean and interpolation")
+    ap.add_argument("--no-meshing", action="store_true", help="skip the meshing table")
     ap.add_argument("--ngsolve-python", default=NGSOLVE_PYTHON)
     ap.add_argument("--child", nargs=3, metavar=("H", "METHOD", "MESH_OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -296,7 +300,8 @@ def main(argv=None) -> None:
     with open("/proc/loadavg") as f:
         print(f"load average at start: {f.read().split()[0]} on {os.cpu_count()} cores")
     sizes = (100_000,) if args.quick else (100_000, 1_000_000)
-    meshing(sizes, args.rounds, args.gmsh_large)
+    if not args.no_meshing:
+        meshing(sizes, args.rounds, args.gmsh_large)
     linear(sizes, args.rounds, args.ngsolve_python)
     if args.more:
         more()

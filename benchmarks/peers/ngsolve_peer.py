@@ -2,7 +2,8 @@
 README.md here), never imported by the project. Prints one JSON line.
 
     python ngsolve_peer.py same MESH.npz    # assembly + solve on the project's mesh
-    python ngsolve_peer.py netgen SPEC.json # netgen mesh + assembly + solve
+    python ngsolve_peer.py netgen SPEC.json # netgen mesh (maxh = h 2^refine, refined
+                                            # `refine` times) + assembly + solve
 
 The problem: P1 (VectorH1, order 1) plane-stress linear elasticity, E = 1,
 nu = 0.3, every DOF in the left grip box held, every DOF in the right grip
@@ -61,7 +62,11 @@ def main():
                 # a rational quadratic spline through the tangent intersection: the exact arc
                 geo.Append(["spline3", pts[k], pts[k + 1], pts[(k + 2) % n]])
                 k += 2
-        mesh = ng.Mesh(geo.GenerateMesh(maxh=spec["h"]))
+        refine = int(spec.get("refine", 0))
+        ngmesh = geo.GenerateMesh(maxh=spec["h"] * 2**refine)
+        for _ in range(refine):  # uniform refinement, new boundary vertices on the true arcs
+            ngmesh.Refine()
+        mesh = ng.Mesh(ngmesh)
         out["mesh_s"] = time.perf_counter() - t0
     out["vertices"] = mesh.nv
     with ng.TaskManager():
@@ -102,7 +107,8 @@ def main():
         out["probe_u"] = [float(uv[mid]), float(uv[nvx + mid])]
         out["probe_xy"] = [float(xy[mid, 0]), float(xy[mid, 1])]
     out["ndof"] = fes.ndof
-    out["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    with open("/proc/self/status") as f:  # VmHWM: not inherited from the parent at fork, unlike ru_maxrss
+        out["peak_mb"] = next(int(line.split()[1]) for line in f if line.startswith("VmHWM")) / 1024
     out["base_mb"] = base
     print(json.dumps(out))
 
