@@ -18,12 +18,14 @@ from pbd_vs_fem.comparisons.baselines import BASELINE_CASES, KEYS
 
 CHILD = r"""
 import json, sys
+from dataclasses import replace
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons.compare import compare_case
 out = {}
 for name in sys.argv[2:]:
     c = get_case(name)
-    m = compare_case(c, h=float(sys.argv[1]) * c.fem.h, lag=False).metrics
+    c = replace(c, fem=replace(c.fem, h=float(sys.argv[1]) * c.fem.h))
+    m = compare_case(c, lag=False).metrics
     out[name] = {k: m.get(k) for k in %r}
 print(json.dumps(out))
 """ % (KEYS,)
