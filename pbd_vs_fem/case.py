@@ -151,6 +151,8 @@ class Rule:
             raise ValueError(f"rule.K must be a finite number, got {self.K!r}")
         for k, v in check(self).items():
             object.__setattr__(self, k, v)
+        if self.K < 0:
+            raise ValueError(f"rule.K must be >= 0 (the Poisson rule contracts the body), got {self.K!r}")
 
 
 @dataclass(frozen=True)
@@ -293,6 +295,16 @@ class FEMSettings:
             raise ValueError(f"fem.nu = {self.nu!r} needs plane stress; accepted for plane strain: fem.nu in (-1, 0.5)")
 
 
+def _path_safe_name(name) -> None:
+    """A case name becomes a directory name (out/NAME, cases/NAME): refuse
+    what would write elsewhere."""
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"case name must be a non-empty string, got {name!r}")
+    if any(c in name for c in "/\\\0") or name.startswith(".") or name != name.strip():
+        raise ValueError(f"case name {name!r} cannot be a directory name; accepted: letters, digits, '_', '-', "
+                         "'.', not starting with '.', no path separators")
+
+
 @dataclass(frozen=True)
 class Case:
     """One experiment, run by both engines.
@@ -322,6 +334,7 @@ class Case:
     frame: Frame = field(default_factory=Frame)
 
     def __post_init__(self):
+        _path_safe_name(self.name)
         if not isinstance(self.shape, (Rectangle, ASTMD638, Polygon)):
             raise ValueError(f"shape must be a Rectangle, ASTMD638 or Polygon, got {type(self.shape).__name__}")
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 0:

@@ -457,7 +457,12 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
         order=c.get(et, "fem", "order", lambda v: v if v in (1, 2) and not isinstance(v, bool) else _MISSING, "1 | 2", 2),
         h=c.get(et, "fem", "h", _positive, "a mesh size > 0", 1.0),
     )
-    kw["fem"] = FEMSettings(**ekw) if _MISSING not in ekw.values() else None
+    kw["fem"] = None
+    if _MISSING not in ekw.values():
+        try:
+            kw["fem"] = FEMSettings(**ekw)
+        except ValueError as e:  # a combination of keys (nu with plane strain)
+            c.errors.append(f"{source}: {e}")
 
     if c.errors:
         raise CaseFileError(c.errors)
@@ -473,9 +478,11 @@ def load_case(path) -> Case:
     """Read and validate a TOML case file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is not part of the TOML
     except OSError as e:
         raise CaseFileError([f"{path}: cannot read case file ({e.strerror or e})"]) from None
+    except UnicodeDecodeError as e:
+        raise CaseFileError([f"{path}: not UTF-8 text (byte {e.start}); accepted: a TOML file saved as UTF-8"]) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -564,7 +571,7 @@ def dumps(case: Case) -> str:
     return tomli_w.dumps(case_to_dict(case))
 
 
-def check_sites(case: Case, source: str) -> None:
+def check_sites(case: Case, source: str, max_memory: int | None = None) -> None:
     """Refuse a case whose lattice does not fit its shape or leader regions.
 
     These checks need the lattice sites, so they run after the schema
@@ -572,7 +579,12 @@ def check_sites(case: Case, source: str) -> None:
     neighbourhood larger than the lattice offers.
     """
     from .pbd import build_model
+    from .pbd.memory import check_run_memory
 
+    try:
+        check_run_memory(case, max_bytes=max_memory, n_saved=0)  # the model alone, before it is built
+    except ValueError as e:
+        raise CaseFileError([f"{source}: {e}"]) from None
     try:
         build_model(case)
     except ValueError as e:
@@ -590,13 +602,14 @@ def check_sites(case: Case, source: str) -> None:
         raise CaseFileError([f"{source}: {key}: {msg}"]) from None
 
 
-def resolve_case(spec: str) -> Case:
-    """A catalogue name or the path of a .toml case file (fully checked)."""
+def resolve_case(spec: str, max_memory: int | None = None) -> Case:
+    """A catalogue name or the path of a .toml case file (fully checked;
+    `max_memory` bounds the model built to check it, see `pbd.memory`)."""
     from .catalogue import get_case
 
     p = Path(spec)
     if spec.endswith(".toml") or p.is_file():
         case = load_case(p)
-        check_sites(case, str(p))
+        check_sites(case, str(p), max_memory)
         return case
     return get_case(spec)

@@ -75,10 +75,25 @@ def _positive_float(name):
     return conv
 
 
-def _load(spec: str):
+def _out_dir(s: str) -> Path:
+    if not s.strip():
+        raise argparse.ArgumentTypeError("--out must name a directory, got ''")
+    return Path(s)
+
+
+def _memory(s: str) -> int:
+    from .pbd.memory import parse_bytes
+
+    try:
+        return parse_bytes(s)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"--max-memory: {e}") from None
+
+
+def _load(spec: str, max_memory=None):
     from .casefile import resolve_case
 
-    return resolve_case(spec)
+    return resolve_case(spec, max_memory=max_memory)
 
 
 @contextlib.contextmanager
@@ -116,27 +131,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run the PBD model of a case")
     r.add_argument("case", help="a catalogue name or a .toml case file")
-    r.add_argument("--out", required=True, type=Path, help="output directory")
-    r.add_argument("--every", type=_positive_int("--every"), help="save every K-th step (default: the figure's steps)")
+    r.add_argument("--out", required=True, type=_out_dir, help="output directory")
+    r.add_argument("--every", type=_positive_int("--every"),
+                   help="save every K-th step, beside step 0, the figure's steps and the last "
+                        "(default: about 250 saved steps, K = ceil(steps / 250)); not with --equilibrium")
     r.add_argument("--steps", type=_nonneg_int("--steps"), help="number of steps (default: the case's)")
     r.add_argument("--equilibrium", action="store_true", help="solve the relaxed state directly instead of stepping")
     r.add_argument("--no-figures", action="store_true", help="write pbd.npz and the VTU series only")
+    r.add_argument("--max-memory", type=_memory, metavar="SIZE",
+                   help="refuse a run estimated to need more memory than SIZE, e.g. 8G (default: half the memory "
+                        "available, or $PBD_VS_FEM_MAX_MEMORY)")
     r.set_defaults(func=cmd_run)
 
     f = sub.add_parser("fem", help="solve a case with finite elements")
     f.add_argument("case", help="a catalogue name or a .toml case file")
-    f.add_argument("--out", required=True, type=Path, help="output directory")
+    f.add_argument("--out", required=True, type=_out_dir, help="output directory")
     _fem_options(f)
     f.set_defaults(func=cmd_fem)
 
     m = sub.add_parser("compare", help="compare the PBD model of a case with FEM")
     m.add_argument("case", help="a catalogue name or a .toml case file")
-    m.add_argument("--out", type=Path, help="output directory (default: out/CASE)")
+    m.add_argument("--out", type=_out_dir, help="output directory (default: out/CASE)")
     _fem_options(m)
     m.set_defaults(func=cmd_compare)
 
     k = sub.add_parser("calibrate", help="sweep lattice x neighbourhood x rule x load into a calibration table")
-    k.add_argument("--out", required=True, type=Path, help="output directory")
+    k.add_argument("--out", required=True, type=_out_dir, help="output directory")
     k.add_argument("--quick", action="store_true", help="a tiny sweep (for trying the command)")
     k.add_argument("--case", help="specimen to calibrate on: a catalogue name or .toml file (default: the standard specimen)")
     k.add_argument("--jobs", type=_positive_int("--jobs"), help="worker processes (default: all cores)")
@@ -144,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.set_defaults(func=cmd_calibrate)
 
     e = sub.add_parser("report", help="write the calibration report (HTML and Markdown)")
-    e.add_argument("--out", required=True, type=Path, help="output directory")
+    e.add_argument("--out", required=True, type=_out_dir, help="output directory")
     e.add_argument("--quick", action="store_true", help="a small report (tiny sweep, few cases)")
     e.add_argument("--calibration", type=Path, help="reuse the calibration.csv in this directory")
     e.add_argument("--case", action="append", metavar="CASE", dest="cases",
@@ -183,7 +203,7 @@ def cmd_cases(args) -> int:
 
 
 def cmd_run(args) -> int:
-    case = _load(args.case)
+    case = _load(args.case, args.max_memory)
     from .runner import run_case
 
     summary = run_case(
@@ -193,6 +213,7 @@ def cmd_run(args) -> int:
         every=args.every,
         equilibrium=args.equilibrium,
         figures=not args.no_figures,
+        max_memory=args.max_memory,
     )
     for line in summary:
         print(line)
@@ -225,7 +246,13 @@ def cmd_compare(args) -> int:
 
     out = args.out if args.out is not None else Path("out") / case.name
     with _fem_trouble(case):
-        print(compare_case_cli(case, out))
+        say = None
+        if case.fem.model != "linear":  # minutes of Newton solves: say what is happening
+            print(f"compare: {case.fem.model} FEM takes one to five minutes; progress on stderr", file=sys.stderr)
+
+            def say(line):
+                print(line, file=sys.stderr, flush=True)
+        print(compare_case_cli(case, out, say=say))
     return 0
 
 
@@ -253,9 +280,23 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: finished work kept, one line, no traceback."""
+
+
+def _terminate(signum, frame):
+    raise Terminated("terminated")
+
+
 def main(argv=None) -> int:
     """Run the command line; return the exit status."""
+    import signal
+    import threading
+
     parser = build_parser()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         args = parser.parse_args(argv)
         return args.func(args)
@@ -267,12 +308,19 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except (ValueError, OSError) as e:
+        if isinstance(e, OSError):
+            from .io import describe_os_error
+
+            e = describe_os_error(e, verb=None)
         for line in str(e).splitlines() or [type(e).__name__]:
             print(f"pbd-vs-fem: error: {line}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("pbd-vs-fem: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        print(f"pbd-vs-fem: {e or 'interrupted'}", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -45,9 +45,12 @@ def atomic_path(path, suffix: str | None = None) -> Iterator[Path]:
         yield tmp
         os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+        if isinstance(e, OSError) and e.filename is not None and str(tmp) in str(e.filename):
+            # name the file being written, not its hidden temporary
+            raise OSError(e.errno, e.strerror, str(path)) from None
         raise
 
 
@@ -71,3 +74,192 @@ def save_figure(fig, path, **kw) -> Path:
         fig.savefig(tmp, **kw)
     plt.close(fig)
     return Path(path)
+
+
+# ------------------------------------------------ whole output directories ---
+#: The file that marks a directory as written by this program: only such a
+#: directory (or an empty one) is ever replaced.
+MARKER = ".pbd-vs-fem"
+
+
+class OutputError(ValueError):
+    """An output directory that cannot be written; the message names the
+    path and what to do."""
+
+
+def describe_os_error(e: OSError, path=None, staging=None, target=None, verb: str | None = "write") -> str:
+    """An OSError as one line: the path (never a hidden temporary's name),
+    what went wrong in words, and what to do."""
+    import errno
+
+    name = e.filename if e.filename is not None else path
+    name = str(name) if name is not None else "?"
+    if staging is not None and target is not None:
+        name = name.replace(str(staging), str(target))
+    what = e.strerror or type(e).__name__
+    advice = {
+        errno.ENOSPC: "free space on that device or choose another --out",
+        errno.EDQUOT: "free space in your quota or choose another --out",
+        errno.EACCES: "choose a directory you may write to",
+        errno.EPERM: "choose a directory you may write to",
+        errno.EROFS: "choose a directory on a writable file system",
+        errno.EEXIST: "remove it or choose another --out",
+        errno.ENOTDIR: "a file stands where a directory is needed: remove it or choose another --out",
+        errno.EISDIR: "a directory stands where a file is needed: remove it or choose another --out",
+        errno.ENAMETOOLONG: "choose a shorter path",
+    }.get(e.errno, "check the path and try again")
+    return f"{'cannot ' + verb + ' ' if verb else ''}{name}: {what.lower()}; {advice}"
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories in one atomic step (Linux renameat2
+    RENAME_EXCHANGE); False where the system has no such call."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    import errno
+
+    if err in (errno.ENOSYS, errno.EINVAL, getattr(errno, "ENOTSUP", errno.EINVAL)):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def check_output_target(path) -> Path:
+    """Refuse, before any work, an output path that cannot become a whole
+    output directory: an empty path, a file, a directory this program did
+    not write (it would be replaced), or a parent that cannot be written."""
+    if path is None or str(path).strip() == "":
+        raise OutputError("the output directory is empty; accepted: a directory path such as out/run1")
+    path = Path(path)
+    if path.name in ("", ".", ".."):
+        raise OutputError(f"output directory {str(path)!r} names no directory of its own; accepted: a path "
+                          "ending in a new or earlier output directory's name, such as out/run1")
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"cannot write {path}: it is a file, not a directory; remove it or choose another --out")
+    if path.is_dir() and not (path / MARKER).exists() and any(path.iterdir()):
+        raise OutputError(
+            f"{path} is a directory this program did not write, and its contents would be replaced; "
+            "accepted: a new directory, an empty one or an earlier output directory"
+        )
+    parent = path.absolute().parent
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputError(f"cannot write {path}: {probe} is a file, not a directory; choose another --out")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write {path}: {probe} is not writable; choose a directory you may write to")
+    return path
+
+
+@contextlib.contextmanager
+def _lock(parent: Path, name: str, target: Path):
+    import fcntl
+
+    lock = parent / f".{name}.lock"
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, _MODE)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise OutputError(
+                f"{target} is being written by another run; wait for it to finish or choose another --out"
+            ) from None
+        try:  # the file may have been unlinked by the run that held it
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(lock)
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def lock_directory(path) -> Iterator[Path]:
+    """Hold the lock of output directory `path` (created if missing): a
+    second holder fails at once with an `OutputError`."""
+    path = Path(path)
+    if path.name in ("", ".", ".."):
+        raise OutputError(f"output directory {str(path)!r} names no directory of its own; accepted: a path such as out/calibration")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(describe_os_error(e, path)) from None
+    parent = path.absolute().parent
+    with _lock(parent, path.name, path):
+        yield path
+
+
+@contextlib.contextmanager
+def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
+    """Build an output directory whole, or leave the old one as it was.
+
+    Yields a hidden sibling directory to write into; on success it replaces
+    `path` whole (an existing `path` -- which must be empty or an earlier
+    output directory -- is discarded, so no file of an earlier run stays
+    behind). One run at a time may write a given `path`: a second one fails
+    at once with an `OutputError`. An exception, a kill or a full disk
+    leaves `path` as it was; an OSError becomes an `OutputError` that names
+    the file under its final name and says what to do. `keep` names files
+    of the old directory copied into the new one first (a resumable table).
+    """
+    import shutil
+
+    path = check_output_target(path)
+    parent = path.absolute().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(describe_os_error(e, parent)) from None
+    target = parent / path.name
+    with _lock(parent, path.name, path):
+        check_output_target(path)  # another run may have written it meanwhile
+        for stale in parent.glob(f".{path.name}.*.part"):  # left by a killed run
+            shutil.rmtree(stale, ignore_errors=True)
+        staging = None
+        try:
+            staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=parent))
+            os.chmod(staging, 0o777 & ~_UMASK)
+            for rel in keep:
+                src = target / rel
+                if src.is_file():
+                    (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy2(src, staging / rel)
+            yield staging
+            (staging / MARKER).write_text("written by pbd-vs-fem; the whole directory is replaced by the next run\n")
+            if target.exists():
+                if _exchange(staging, target):
+                    shutil.rmtree(staging, ignore_errors=True)
+                else:
+                    old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=parent))
+                    os.replace(target, old / "old")
+                    os.replace(staging, target)
+                    shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(staging, target)
+            staging = None
+        except OSError as e:
+            raise OutputError(describe_os_error(e, staging=staging, target=path)
+                              + f"; {path} was left as it was") from None
+        finally:
+            if staging is not None:
+                shutil.rmtree(staging, ignore_errors=True)

@@ -20,6 +20,35 @@ def default_every(steps: int) -> int:
     return max(1, math.ceil(steps / DEFAULT_SAVES))
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run; the message says which steps were kept."""
+
+
+def _finite_or_raise(case, model, traj, out):
+    """A state whose pseudo-energies overflow (finite positions, absurd
+    lengths) is a blow-up too: keep the steps before it, then raise."""
+    from dataclasses import replace
+
+    from . import pbd
+    from .io import output_directory
+
+    ok = np.isfinite(traj.pe1).all(axis=1) & np.isfinite(traj.pe2).all(axis=1)
+    if ok.all():
+        return traj
+    i = int(np.argmin(ok))
+    kept = ""
+    if i > 0:
+        partial = replace(traj, steps=traj.steps[:i], positions=traj.positions[:i], pe1=traj.pe1[:i],
+                          pe2=traj.pe2[:i], broken=traj.broken[:i])
+        with output_directory(out) as tmp:
+            pbd.write_run(model, partial, tmp, figures=False)
+        kept = f"; steps 0..{int(traj.steps[i - 1])} kept in {Path(out) / 'pbd.npz'}"
+    raise pbd.NumericalError(
+        f"case {case.name!r}: the pseudo-energies overflow by step {int(traj.steps[i])} (bond lengths beyond "
+        f"floating point); accepted: smaller leader displacements{kept}"
+    )
+
+
 def run_case(
     case: Case,
     out,
@@ -29,23 +58,46 @@ def run_case(
     equilibrium: bool = False,
     figures: bool = True,
     progress: bool | None = None,
+    max_memory: int | None = None,
 ) -> list[str]:
     """Run `case` and write `pbd.npz`, figures and a VTU series into `out`.
 
-    Everything that can be refused (the case, the options) is checked before
-    the directory is touched. If the state turns non-finite part-way, the
-    steps completed before are written, then the error is raised.
+    Everything that can be refused (the case, the options, the output path,
+    the memory the run would need) is checked before any work. The
+    directory is written whole (`io.output_directory`): it replaces an
+    earlier output directory at `out` entirely, and a failure leaves the old
+    one as it was. If the state blows up part-way, or the run is
+    interrupted (Ctrl-C), the steps completed before are written, then the
+    error (`NumericalError`, `Interrupted`) is raised.
 
     Returns the lines of a short summary.
     """
     from . import pbd
+    from .io import check_output_target, output_directory
+    from .pbd.memory import check_run_memory
 
-    model = pbd.build_model(case)
+    if equilibrium and every is not None:
+        raise ValueError("--every has no meaning with --equilibrium (it writes the reference and the fixed point "
+                         "only); accepted: one of the two")
+    check_output_target(out)
     n_steps = case.steps if steps is None else steps
+    every = None if equilibrium else (default_every(n_steps) if every is None else every)
+    check_run_memory(case, n_steps, every, max_bytes=max_memory, n_saved=2 if equilibrium else None)
+    model = pbd.build_model(case)
     if equilibrium:
+        from .pbd.engine import divergence_bound
+
         t0 = time.perf_counter()
-        x = pbd.equilibrium(model)
+        try:
+            x = pbd.equilibrium(model)
+        except (RuntimeError, np.linalg.LinAlgError, ArithmeticError) as e:
+            raise pbd.NumericalError(f"case {case.name!r}: the fixed-point system cannot be solved ({e}); "
+                                     "accepted: a smaller rule.K, or a run without --equilibrium") from None
         seconds = time.perf_counter() - t0
+        m = float(np.abs(x - model.reference).max(initial=0.0))
+        if not m <= divergence_bound(model):
+            raise pbd.NumericalError(f"case {case.name!r}: the fixed point is not a usable state (a displacement of "
+                                     f"{m:.3g}); accepted: a smaller rule.K")
         traj = pbd.Trajectory(
             steps=np.array([0, n_steps], dtype=np.int64),
             positions=np.stack([model.reference, x]),
@@ -58,22 +110,27 @@ def run_case(
         )
         how = f"exact equilibrium (fixed point) in {seconds:.3f} s"
     else:
-        every = default_every(n_steps) if every is None else every
         try:
             # overflow is caught as a NumericalError below, not warned about
             with np.errstate(over="ignore", invalid="ignore"):
                 traj = pbd.run(model, steps=n_steps, every=every, save_steps=True, progress=progress)
-        except pbd.NumericalError as err:
+        except (pbd.NumericalError, KeyboardInterrupt) as err:
+            partial = getattr(err, "partial", None)
             kept = ""
-            if err.partial is not None:
+            if partial is not None:
                 # the arrays only: values near overflow cannot be drawn
-                pbd.write_run(model, err.partial, out, figures=False)
-                kept = f"; steps 0..{int(err.partial.steps[-1])} kept in {Path(out) / 'pbd.npz'}"
-            raise pbd.NumericalError(f"case {case.name!r}: {err}{kept}", err.partial) from None
+                with output_directory(out) as tmp:
+                    pbd.write_run(model, partial, tmp, figures=False)
+                kept = f"steps 0..{int(partial.steps[-1])} kept in {Path(out) / 'pbd.npz'}"
+            if isinstance(err, KeyboardInterrupt):
+                raise Interrupted(f"case {case.name!r}: interrupted; " + (kept or "nothing written")) from None
+            raise pbd.NumericalError(f"case {case.name!r}: {err}" + (f"; {kept}" if kept else ""), partial) from None
+        traj = _finite_or_raise(case, model, traj, out)
         how = f"{int(traj.steps[-1])} steps in {traj.seconds:.3f} s" + (
             " (stopped on the PE2 tolerance)" if traj.converged else ""
         )
-    files = pbd.write_run(model, traj, out, figures=figures)
+    with output_directory(out) as tmp:
+        files = pbd.write_run(model, traj, tmp, figures=figures)
     n_lead = int(np.count_nonzero(model.kind == pbd.LEADER))
     n_fol = int(np.count_nonzero(model.kind == pbd.FOLLOWER))
     lines = [

@@ -33,8 +33,8 @@ def test_non_finite_state_stops_with_case_step_and_keeps_earlier_steps(tmp_path,
     assert main(["run", str(p), "--out", str(out), "--every", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
-    assert "'blowup'" in err[0] and "non-finite at step" in err[0] and "smaller rule.K" in err[0]
-    step = int(err[0].split("non-finite at step ")[1].split()[0])
+    assert "'blowup'" in err[0] and "diverged" in err[0] and "smaller rule.K" in err[0]
+    step = int(err[0].split(") at step ")[1].split()[0])
     with np.load(out / "pbd.npz") as z:
         assert z["steps"][0] == 0 and z["steps"][-1] == step - 1
         assert np.isfinite(z["positions"]).all()

@@ -432,12 +432,16 @@ def read_rows(path) -> list[dict]:
             raise ValueError(f"{path} is a calibration table of an older layout (no {', '.join(missing)} column); "
                              "accepted: a table written by this version, or an empty directory")
         rows = []
-        for r in reader:
+        for line, r in enumerate(reader, start=2):
             out = {}
             for c in COLUMNS:
                 v = r.get(c, "")
                 if c in _NUMERIC:
-                    out[c] = float(v) if v not in ("", None) else math.nan
+                    try:
+                        out[c] = float(v) if v not in ("", None) else math.nan
+                    except ValueError:
+                        raise ValueError(f"{path}, row {line}, column {c!r}: {v!r} is not a number; accepted: a "
+                                         "number or an empty cell (rewrite the table with `pbd-vs-fem calibrate`)") from None
                 elif c == "second_shell":
                     out[c] = v == "true"
                 else:
@@ -548,6 +552,14 @@ def _specimen_from(base: Optional[Case], quick: bool) -> Specimen:
     return Specimen(float(x1 - x0), float(y1 - y0), nu=base.fem.nu, order=base.fem.order, h=base.fem.h)
 
 
+def _worker_init():
+    """Workers leave Ctrl-C to the parent, which stops them (no traceback
+    from each worker, no orphan left computing)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _executor_results(tasks, jobs, scheduler):
     """Yield (config, rows) as tasks finish, on processes or a Dask cluster."""
     if scheduler:
@@ -574,15 +586,27 @@ def _executor_results(tasks, jobs, scheduler):
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+    try:
         futs = {ex.submit(run_config, c, s): c for c, s in tasks}
-        try:
-            for f in cf_completed(futs):
-                yield futs[f], f.result()
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
+        for f in cf_completed(futs):
+            yield futs[f], f.result()
+    except BaseException:
+        # interrupted (Ctrl-C, SIGTERM) or failed: stop the workers now
+        # rather than let them finish their configurations unseen
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+            if p.is_alive():  # pragma: no cover
+                p.kill()
+                p.join()
+        raise
+    else:
+        ex.shutdown(wait=True)
 
 
 @dataclass(frozen=True)
@@ -607,10 +631,17 @@ def calibrate(out, *, quick: bool = False, base_case: Optional[Case] = None, job
     scheduler : address of a Dask distributed scheduler to run the tasks on
     configs : the configurations (default `sweep(quick)`)
     """
+    from ..io import lock_directory
+
     out = Path(out)
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     specimen = _specimen_from(base_case, quick)
+    with lock_directory(out):  # two sweeps into one table would overwrite each other's rows
+        return _calibrate(out, specimen, quick, jobs, scheduler, configs, progress)
+
+
+def _calibrate(out, specimen, quick, jobs, scheduler, configs, progress) -> CalibrationResult:
     configs = tuple(sweep(quick) if configs is None else configs)
     csv_path, md_path = out / "calibration.csv", out / "calibration.md"
     rows = [r for r in read_rows(csv_path)]
@@ -638,6 +669,15 @@ def calibrate(out, *, quick: bool = False, base_case: Optional[Case] = None, job
             write_text(csv_path, rows_to_csv(rows))
             if bar is not None:
                 bar.update(1)
+    except KeyboardInterrupt as err:
+        # the finished rows are in the CSV already; the summary says what is there
+        if rows:
+            write_text(md_path, calibration_markdown(_order(rows, configs, specimen), specimen))
+        n_done = len({row_key(r) for r in rows})
+        raise type(err)(
+            f"calibration interrupted: {n_done} of {len(configs)} configurations kept in {csv_path}"
+            + (f" and {md_path}" if rows else "") + "; run the same command again to resume"
+        ) from None
     finally:
         if bar is not None:
             bar.close()

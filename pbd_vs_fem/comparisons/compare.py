@@ -95,7 +95,7 @@ def _lag_steps(case: Case, every: Optional[int]) -> tuple[int, set]:
     return every, {s for s in extra if 0 < s <= case.steps}
 
 
-def _fit_nonlinear(case, sites, field, d, scale, scan):
+def _fit_nonlinear(case, sites, field, d, scale, scan, note=None):
     """ν_fit for a nonlinear model, where each evaluation is a Newton solve.
 
     The cheap linear fit gives the starting point; a three-point scan
@@ -108,16 +108,26 @@ def _fit_nonlinear(case, sites, field, d, scale, scan):
         nu0 = float(case.fem.nu) if not np.isfinite(nu0) else nu0
         lo, hi = NU_BOUNDS
         scan = sorted({float(np.clip(nu0 + k * NEOHOOKEAN_SPAN, lo + 0.01, hi - 0.01)) for k in (-1, 0, 1)})
-    return fit_nu(field.error_function(sites.u, d, scale), scan=scan, xatol=NEOHOOKEAN_XATOL)
+    err = field.error_function(sites.u, d, scale)
+    count = [0]
+
+    def err_said(nu):
+        e = err(nu)
+        count[0] += 1
+        if note is not None:
+            note(f"  Newton solve {count[0]} of the ν fit: ν = {nu:.4f}, error {e:.4g}")
+        return e
+
+    return fit_nu(err_said, scan=scan, xatol=NEOHOOKEAN_XATOL)
 
 
-def _fit(case, sites, field, d, scale, fit_scan) -> tuple[NuFit, float]:
+def _fit(case, sites, field, d, scale, fit_scan, note=None) -> tuple[NuFit, float]:
     """ν_fit of the followers' field and the seconds it took."""
     t0 = time.perf_counter()
     if case.fem.model == "linear":
         fit = fit_nu(field.error_function(sites.u, d, scale), scan=fit_scan or NU_SCAN, xatol=LINEAR_XATOL)
     else:
-        fit = _fit_nonlinear(case, sites, field, d, scale, fit_scan)
+        fit = _fit_nonlinear(case, sites, field, d, scale, fit_scan, note)
     return fit, time.perf_counter() - t0
 
 
@@ -187,6 +197,7 @@ def compare_case(
     lag_every: Optional[int] = None,
     fit_scan=None,
     clamp: Optional[str] = None,
+    say=None,
 ) -> Comparison:
     """Compare the PBD model of `case` with FEM; see the module docstring.
 
@@ -206,10 +217,18 @@ def compare_case(
         leader region ends: "box" (the region as written), "sites" (the
         outermost leader sites) or "half" (half a spacing beyond them);
         default `CLAMP` (docs/model.md, "Where the FEM clamp line lies").
+    say : called with a line of progress at each stage (and each Newton
+        solve of a nonlinear fit), e.g. ``print``; None says nothing.
     """
     from .continuum import error_split
 
     fem = case.fem
+    t_start = time.perf_counter()
+
+    def note(text):
+        if say is not None:
+            say(f"[{time.perf_counter() - t_start:6.1f} s] {text}")
+
     clamp = CLAMP if clamp is None else clamp
     every, extra = _lag_steps(case, lag_every)
     solved = solve_both(case, run=lag, steps=case.steps, every=every, save_steps=sorted(extra), clamp=clamp)
@@ -223,8 +242,10 @@ def compare_case(
     pbd_seconds = solved.pbd_seconds
     state_name = "exact equilibrium" if exact else f"final step {int(traj.steps[-1])} of the relaxation"
 
+    note(f"PBD {state_name}: {len(kind)} sites; FEM {fem.model} P{fem.order} h = {fem.h:g} ...")
     u_fem = field.at(d_final)
     fem_sol = field.solution(d_final)
+    note(f"FEM solved ({fem_sol.n_dofs} DOFs); fitting ν ...")
     fem_seconds = field.seconds
     err = displacement_error(sites.u, u_fem, scale)
 
@@ -232,7 +253,8 @@ def compare_case(
     nu_pbd = nu_gauge(sites.points, sites.u, case.gauge, axis)
     nu_fem = nu_gauge(sites.points, u_fem, case.gauge, axis)
 
-    fit, fit_seconds = _fit(solved.fem_case, sites, field, d_final, scale, fit_scan)
+    fit, fit_seconds = _fit(solved.fem_case, sites, field, d_final, scale, fit_scan, note)
+    note(f"ν_fit = {fit.nu:.4g} after {fit.evaluations} FEM solves; load history ...")
     nu_best = fit.nu if fit.identifiable else float(fem.nu)  # a flat curve: every ν is as good
     # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
     # nonlinear model, where they reuse the lag curve's Newton solves
@@ -412,10 +434,15 @@ def write_comparison(comp: Comparison, out, figures: bool = True) -> list[Path]:
     return files
 
 
-def compare_case_cli(case: Case, out) -> str:
-    """`pbd-vs-fem compare`: compare, write the files, return the short table."""
+def compare_case_cli(case: Case, out, say=None) -> str:
+    """`pbd-vs-fem compare`: compare, write the files (a whole directory,
+    `io.output_directory`), return the short table."""
+    from ..io import check_output_target, output_directory
+
+    check_output_target(out)  # before minutes of work, not after
     t0 = time.perf_counter()
-    comp = compare_case(case)
-    files = write_comparison(comp, out)
+    comp = compare_case(case, say=say)
+    with output_directory(out) as tmp:
+        files = write_comparison(comp, tmp)
     text = table_text(comp.metrics)
     return text + f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"

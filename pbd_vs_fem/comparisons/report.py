@@ -442,6 +442,15 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
         (default: the whole catalogue, or `QUICK_CASES`)
     jobs : worker processes of the sweep
     """
+    from ..io import check_output_target, output_directory
+
+    final = check_output_target(out)
+    with output_directory(final, keep=("calibration/calibration.csv",)) as tmp:  # the sweep resumes
+        res = _report(tmp, quick=quick, calibration_dir=calibration_dir, cases=cases, jobs=jobs, progress=progress)
+    return ReportResult(final / res.html_path.name, final / res.md_path.name, res.n_cases, res.seconds)
+
+
+def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> ReportResult:
     t0 = time.perf_counter()
     out = Path(out)
     if calibration_dir is not None:

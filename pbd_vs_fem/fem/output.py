@@ -63,13 +63,16 @@ def cli_run(case, out_dir, *, model=None, nu=None, order=None, h=None, plane=Non
     (name -> [fx, fy]), seconds, load_steps, newton_iterations, files.
     Bad settings raise ValueError before anything is written.
     """
+    from ..io import check_output_target, output_directory
     from .problem import _resolve, solve_case
 
     model, nu, order, h, plane = _resolve(case, model, nu, order, h, plane)
-    out = Path(out_dir)
+    out = check_output_target(out_dir)
     sol = solve_case(case, model=model, nu=nu, order=order, h=h, plane=plane)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [str(write_vtu(sol, out / "fem.vtu")), str(write_figure(sol, out / "fem.png"))]
+    with output_directory(out) as tmp:
+        write_vtu(sol, tmp / "fem.vtu")
+        write_figure(sol, tmp / "fem.png")
+    files = [str(out / "fem.vtu"), str(out / "fem.png")]
     return {
         "case": case.name,
         "model": model,

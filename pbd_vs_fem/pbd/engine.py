@@ -454,11 +454,25 @@ class NumericalError(ValueError):
         self.partial = partial
 
 
-def _check_finite(model: PBDModel, u: np.ndarray, t: int) -> None:
-    if not np.isfinite(u).all():
+#: A displacement larger than this times (body size + largest leader
+#: displacement) is a blow-up: the rules average neighbours, so a sane run
+#: stays within the leaders' reach by orders of magnitude.
+DIVERGENCE_FACTOR = 1e3
+
+
+def divergence_bound(model: PBDModel) -> float:
+    """The displacement beyond which a run counts as blown up."""
+    size = float(np.ptp(model.reference, axis=0).max()) if model.n_sites else 1.0
+    return DIVERGENCE_FACTOR * (size + model.case.max_leader_displacement())
+
+
+def _check_finite(model: PBDModel, u: np.ndarray, t: int, bound: float = math.inf) -> None:
+    m = float(np.abs(u).max(initial=0.0))  # NaN propagates: one pass checks both
+    if not m <= bound:
         rule = model.case.rule
         hint = f"a smaller rule.K than {rule.K!r}" if rules.lookup(rule).lateral else "smaller leader displacements"
-        raise NumericalError(f"positions became non-finite at step {t} (rule {rule.name!r}); accepted: {hint}")
+        what = "became non-finite" if not math.isfinite(m) else f"diverged (a displacement of {m:.3g}, beyond {bound:.3g})"
+        raise NumericalError(f"positions {what} at step {t} (rule {rule.name!r}); accepted: {hint}")
 
 
 def run(
@@ -535,7 +549,8 @@ def run(
 
     try:
         t, u, converged = _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, record)
-    except NumericalError as err:
+    except (NumericalError, KeyboardInterrupt) as err:
+        # Ctrl-C, like a blow-up, keeps the steps saved so far on the exception
         last_saved = State(int(rec_steps[-1]), rec_pos[-1].copy(), eng.broken.copy())
         err.partial = trajectory(last_saved, time.perf_counter() - start)
         raise
@@ -553,12 +568,13 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
     check_every_step = rules.lookup(case.rule).lateral
     bar = None
     converged = False
+    bound = divergence_bound(model)
     start = time.perf_counter()
     while t < last:
         t += 1
         eng.advance(u, out, t)
         if check_every_step:
-            _check_finite(model, out, t)
+            _check_finite(model, out, t, bound)
         want = (every is not None and t % every == 0) or t in extra or t == last
         stop = False
         if tol is not None and t > loading and eng.kernel is not None:
@@ -568,7 +584,7 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
             np.square(diff, out=diff)
             stop = bool(np.sqrt((diff[0] + diff[1]).max(initial=0.0)) < tol)
         if want or stop:
-            _check_finite(model, out, t)
+            _check_finite(model, out, t, bound)
             record(t, out, _pe2(u.T, out.T) if eng.kernel is None else _kernels().displacement_pe2(u, out))
         u, out = out, u
         if stop:
@@ -584,7 +600,7 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
             bar.update(1)
     if bar is not None:
         bar.close()
-    _check_finite(model, u, t)
+    _check_finite(model, u, t, bound)
     return t, u, converged
 
 

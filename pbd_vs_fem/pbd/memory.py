@@ -45,3 +45,119 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int) -> int:
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz
     run = (MODEL_SITE + RUN_SITE + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + RUN_BOND) * nnz
     return int(max(build, run))
+
+
+# ------------------------------------------------------------- the guard ---
+# `check_run_memory` refuses a run whose estimate is above the limit: by
+# default `DEFAULT_FRACTION` of the memory available now, overridden by
+# ``max_bytes`` (the CLI's ``--max-memory``) or the environment variable `ENV`.
+import math  # noqa: E402
+import os  # noqa: E402
+import re  # noqa: E402
+
+
+from ..case import COORDINATION, Case  # noqa: E402
+
+#: Default limit: this fraction of the memory available when the run starts.
+DEFAULT_FRACTION = 0.5
+#: Environment variable with a limit such as "8G" (overridden by max_bytes).
+ENV = "PBD_VS_FEM_MAX_MEMORY"
+
+
+def _cell_area(case: Case) -> tuple[float, int]:
+    from .lattice import geometry
+
+    g = geometry(case.lattice)
+    return abs(float(g.a1[0] * g.a2[1] - g.a1[1] * g.a2[0])), len(g.basis)
+
+
+def estimate_sites(case: Case) -> int:
+    """Lattice sites the model considers: those of the shape's bounding box
+    grown by the frame's two shells (an upper bound of body plus frame)."""
+    x0, y0, x1, y1 = case.shape.bounds
+    area, nb = _cell_area(case)
+    pad = 4.0 * max(float(case.lattice.a), float(case.lattice.b or case.lattice.a))
+    return int(math.ceil((x1 - x0 + pad) * (y1 - y0 + pad) / area * nb))
+
+
+def saved_steps(case: Case, steps: int | None, every: int | None) -> int:
+    """How many steps a run keeps: step 0, every `every`-th, the figure's, the last."""
+    steps = case.steps if steps is None else int(steps)
+    n = 2 + len(case.saved_steps)
+    if every is not None:
+        n += steps // max(int(every), 1)
+    return n
+
+
+def estimate_case_bytes(case: Case, steps: int | None = None, every: int | None = None,
+                        n_saved: int | None = None) -> int:
+    """Peak bytes of a run of `case` (`estimate_run_bytes` on the sites of
+    `estimate_sites`, their bonds and the saved steps), before building it."""
+    n = estimate_sites(case)
+    k = case.neighbours.k or COORDINATION[case.lattice.kind]
+    if case.neighbours.second_shell:
+        k = 3 * k  # the second shell holds about twice the first (square: 4 + 8)
+    s = saved_steps(case, steps, every) if n_saved is None else int(n_saved)
+    return estimate_run_bytes(int(n), int(s), int(n * k))
+
+
+def available_bytes() -> int:
+    """Memory available now (MemAvailable), or the physical memory."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return 1 << 34
+
+
+_UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
+
+
+def parse_bytes(text: str) -> int:
+    """'512M', '8G', '1.5g', '100000' -> bytes."""
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:e[0-9]+)?)\s*([kmgt]?)i?b?\s*", str(text), re.IGNORECASE)
+    if not m or float(m.group(1)) <= 0:
+        raise ValueError(f"a memory size must be a positive number with an optional unit K, M, G or T, got {text!r}")
+    return int(float(m.group(1)) * _UNITS[m.group(2).lower()])
+
+
+def format_bytes(n: float) -> str:
+    for unit, f in (("TB", 1 << 40), ("GB", 1 << 30), ("MB", 1 << 20), ("kB", 1 << 10)):
+        if n >= f:
+            return f"{n / f:.3g} {unit}"
+    return f"{int(n)} B"
+
+
+def memory_limit(max_bytes: int | None = None) -> tuple[int, str]:
+    """The limit in bytes and where it comes from."""
+    if max_bytes is not None:
+        return int(max_bytes), "--max-memory"
+    env = os.environ.get(ENV)
+    if env:
+        try:
+            return parse_bytes(env), ENV
+        except ValueError as e:
+            raise ValueError(f"{ENV}: {e}") from None
+    return int(DEFAULT_FRACTION * available_bytes()), f"{DEFAULT_FRACTION:g} of the memory available"
+
+
+def check_run_memory(case: Case, steps: int | None = None, every: int | None = None,
+                     max_bytes: int | None = None, n_saved: int | None = None) -> int:
+    """Refuse (ValueError) a run whose estimate is above the limit; return the estimate."""
+    need = estimate_case_bytes(case, steps, every, n_saved)
+    limit, source = memory_limit(max_bytes)
+    if need > limit:
+        n = estimate_sites(case)
+        s = saved_steps(case, steps, every) if n_saved is None else n_saved
+        raise ValueError(
+            f"case {case.name!r}: about {n:.3g} sites x {s} saved steps need about {format_bytes(need)}, "
+            f"above the limit of {format_bytes(limit)} ({source}); accepted: a coarser lattice, a smaller shape, "
+            f"a larger --every, or a higher --max-memory (or {ENV})"
+        )
+    return need

@@ -300,6 +300,13 @@ def build_model(case: Case) -> PBDModel:
     tracked = np.array(
         [int(np.argmin(np.hypot(bref[:, 0] - t.x, bref[:, 1] - t.y))) for t in case.tracked], dtype=np.int64
     )
+    for t, i in zip(case.tracked, tracked):
+        dist = float(np.hypot(bref[i, 0] - t.x, bref[i, 1] - t.y))
+        if dist > g.spacing:  # a point off the body would be drawn under the user's label
+            raise ValueError(
+                f"tracked point {t.label!r} at ({t.x:g}, {t.y:g}) is {dist:.3g} from the nearest body site, more "
+                f"than the lattice spacing {g.spacing:.3g}; accepted: a point on the body"
+            )
 
     nbh = Neighbourhood(
         indptr=indptr,

@@ -107,7 +107,7 @@ def test_non_finite_state_names_the_step_and_suggests_a_smaller_K():
     with pytest.raises(ValueError) as err:
         run(build_model(c), every=None)
     msg = _one_line(err)
-    assert "non-finite at step" in msg and "smaller rule.K" in msg
+    assert "diverged" in msg and "at step 1 " in msg and "smaller rule.K" in msg
     from pbd_vs_fem.pbd import NumericalError
 
     assert isinstance(err.value, NumericalError)
