@@ -155,7 +155,13 @@ def build_parser() -> argparse.ArgumentParser:
     _fem_options(m)
     m.set_defaults(func=cmd_compare)
 
-    k = sub.add_parser("calibrate", help="sweep lattice x neighbourhood x rule x load into a calibration table")
+    k = sub.add_parser(
+        "calibrate", help="sweep lattice x neighbourhood x rule x load into a calibration table",
+        description="Sweep lattice x neighbourhood x rule x load into calibration.csv and calibration.md. "
+                    "Expected duration: the full sweep (108 configurations x 3 loads) took 22 minutes with --jobs 2 "
+                    "on a shared, loaded 2-core machine (about 12 s per configuration per core); --quick (4 "
+                    "configurations on a 12 x 12 specimen) takes seconds. Interrupted (Ctrl-C, SIGTERM), it keeps "
+                    "the finished rows; the same command resumes.")
     k.add_argument("--out", required=True, type=_out_dir, help="output directory")
     k.add_argument("--quick", action="store_true", help="a tiny sweep (for trying the command)")
     k.add_argument("--case", help="specimen to calibrate on: a catalogue name or .toml file (default: the standard specimen)")
@@ -163,7 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--scheduler", metavar="ADDRESS", help="run the sweep on a Dask distributed cluster at ADDRESS")
     k.set_defaults(func=cmd_calibrate)
 
-    e = sub.add_parser("report", help="write the calibration report (HTML and Markdown)")
+    e = sub.add_parser(
+        "report", help="write the calibration report (HTML and Markdown)",
+        description="Write report.html and report.md: the calibration sweep (see `calibrate --help` for its "
+                    "duration; --calibration reuses a table), every catalogue case against FEM, the neo-Hookean "
+                    "comparison (minutes) and a 100 000-step relaxation. Expect the sweep's time plus several "
+                    "minutes; --quick takes under a minute.")
     e.add_argument("--out", required=True, type=_out_dir, help="output directory")
     e.add_argument("--quick", action="store_true", help="a small report (tiny sweep, few cases)")
     e.add_argument("--calibration", type=Path, help="reuse the calibration.csv in this directory")

@@ -16,19 +16,36 @@ from ..io import atomic_path
 
 
 def write_vtu(solution, path) -> Path:
-    """Write the deformed mesh with point data displacement (Nv, 3),
-    strain_energy_density (Nv,) and stress (Nv, 3: xx, yy, xy)."""
+    """Write the mesh in ParaView's conventions: points are the reference
+    configuration and `displacement` (Nv, 3) is point data, so Warp By
+    Vector on it draws the deformed state. Point data also holds
+    `strain_energy_density` (Nv,), the named stress components
+    `stress_xx`, `stress_yy`, `stress_xy`, `stress_zz` (0 in plane stress;
+    ν(σxx + σyy) for linear plane strain; NaN where the model gives none)
+    and `stress`, the same as a 3 x 3 tensor (Nv, 9) that ParaView shows as
+    one tensor array."""
     path = Path(path)
     m = solution.mesh
     uv = solution.vertex_displacement()
-    pts = np.column_stack([m.p.T + uv, np.zeros(m.nvertices)])
+    n = m.nvertices
+    pts = np.column_stack([m.p.T, np.zeros(n)])
+    s = np.asarray(solution.stress_at_nodes(), dtype=float)
+    sxx, syy, sxy = s[:, 0], s[:, 1], s[:, 2]
+    if solution.plane == "stress":
+        szz = np.zeros(n)
+    elif solution.model == "linear":
+        szz = solution.nu * (sxx + syy)
+    else:
+        szz = np.full(n, np.nan)
+    z = np.zeros(n)
+    tensor = np.column_stack([sxx, sxy, z, sxy, syy, z, z, z, szz])
     mesh = meshio.Mesh(
         pts, [("triangle", m.t.T.astype(np.int64))],
         point_data={
-            "displacement": np.column_stack([uv, np.zeros(m.nvertices)]),
-            "reference": np.column_stack([m.p.T, np.zeros(m.nvertices)]),
+            "displacement": np.column_stack([uv, np.zeros(n)]),
             "strain_energy_density": solution.strain_energy_density(),
-            "stress": solution.stress_at_nodes(),
+            "stress_xx": sxx, "stress_yy": syy, "stress_xy": sxy, "stress_zz": szz,
+            "stress": tensor,
         },
     )
     with atomic_path(path) as tmp:

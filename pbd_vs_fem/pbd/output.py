@@ -36,8 +36,13 @@ def write_npz(model: PBDModel, traj: Trajectory, path) -> Path:
 
 
 def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pbd") -> list[Path]:
-    """One `.vtu` per saved step (vertex cells; point data kind, PE1, PE2,
-    displacement) and a `.pvd` collection that ParaView opens as a series."""
+    """One `.vtu` per saved step and a `.pvd` collection whose times are the
+    step numbers, in ParaView's conventions: points are the reference
+    positions and `displacement` (N, 3) is point data, so Warp By Vector on
+    it draws the deformed configuration. Vertex cells; point data also
+    `kind` (0 leader, 1 follower, 2 frame), `site_id` (the paper's 1-based
+    site number for body sites, frame sites numbered after them),
+    `leader_region` (-1 for non-leaders), `PE1`, `PE2`."""
     import meshio
 
     out_dir = Path(out_dir)
@@ -45,22 +50,17 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
     vdir.mkdir(parents=True, exist_ok=True)
     N = model.n_sites
     cells = [("vertex", np.arange(N, dtype=np.int64).reshape(-1, 1))]
+    pts = np.column_stack([model.reference, np.zeros(N)])
+    fixed = {
+        "kind": np.asarray(model.kind, dtype=np.int32),
+        "site_id": np.arange(1, N + 1, dtype=np.int64),
+        "leader_region": np.asarray(model.leader_region, dtype=np.int32),
+    }
     files = []
     entries = []
     for i, t in enumerate(traj.steps):
-        x = traj.positions[i]
-        pts = np.column_stack([x, np.zeros(N)])
-        u = np.column_stack([x - model.reference, np.zeros(N)])
-        mesh = meshio.Mesh(
-            pts,
-            cells,
-            point_data={
-                "kind": np.asarray(model.kind, dtype=np.int32),
-                "PE1": traj.pe1[i],
-                "PE2": traj.pe2[i],
-                "displacement": u,
-            },
-        )
+        u = np.column_stack([traj.positions[i] - model.reference, np.zeros(N)])
+        mesh = meshio.Mesh(pts, cells, point_data={**fixed, "displacement": u, "PE1": traj.pe1[i], "PE2": traj.pe2[i]})
         fname = vdir / f"{name}_{int(t):06d}.vtu"
         with atomic_path(fname) as tmp:
             meshio.write(tmp, mesh, file_format="vtu")

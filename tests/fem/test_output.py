@@ -21,11 +21,19 @@ def test_cli_run_writes_vtu_and_figure(tmp_path, model):
     assert set(summary["reactions"]) == {"left", "right"}
     assert (summary["load_steps"] > 0) == (model == "neo-hookean")
     m = meshio.read(out / "fem.vtu")
-    for key, width in (("displacement", 3), ("stress", 3)):
+    for key, width in (("displacement", 3), ("stress", 9)):
         assert m.point_data[key].shape == (len(m.points), width)
-    assert m.point_data["strain_energy_density"].shape == (len(m.points),)
-    # the points are the deformed configuration
-    assert np.allclose(m.points, m.point_data["reference"] + m.point_data["displacement"])
+    for key in ("strain_energy_density", "stress_xx", "stress_yy", "stress_xy", "stress_zz"):
+        assert m.point_data[key].shape == (len(m.points),)
+    # ParaView's convention: reference points, displacement as point data
+    sol = solve_case(case, model=model, nu=0.3, order=2, h=2.0, plane="stress")
+    assert np.allclose(m.points[:, :2], sol.mesh.p.T) and np.all(m.points[:, 2] == 0)
+    assert np.allclose(m.point_data["displacement"][:, :2], sol.vertex_displacement())
+    s = sol.stress_at_nodes()
+    assert np.allclose(np.column_stack([m.point_data[f"stress_{c}"] for c in ("xx", "yy", "xy")]), s)
+    T = m.point_data["stress"].reshape(-1, 3, 3)
+    assert np.allclose(T, T.transpose(0, 2, 1)) and np.allclose(T[:, 0, 1], s[:, 2])
+    assert np.all(m.point_data["stress_zz"] == 0)  # plane stress
     assert (out / "fem.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -52,3 +60,11 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         write_vtu(sol, tmp_path / "fem.vtu")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_plane_strain_vtu_carries_the_out_of_plane_stress(tmp_path):
+    sol = solve_case(rectangle_case(), h=2.5, order=1, nu=0.25, plane="strain")
+    m = meshio.read(write_vtu(sol, tmp_path / "fem.vtu"))
+    pd = m.point_data
+    assert np.allclose(pd["stress_zz"], 0.25 * (pd["stress_xx"] + pd["stress_yy"]))
+    assert np.allclose(pd["stress"][:, 8], pd["stress_zz"])

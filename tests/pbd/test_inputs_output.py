@@ -179,6 +179,16 @@ def test_write_run_writes_the_contract(tmp_path):
     import meshio
 
     mesh = meshio.read(vtus[5])
-    assert set(mesh.point_data) >= {"kind", "PE1", "PE2", "displacement"}
-    assert np.allclose(mesh.points[:, :2], tr.positions[5])
+    assert set(mesh.point_data) >= {"kind", "site_id", "leader_region", "PE1", "PE2", "displacement"}
+    # ParaView's convention: reference points; Warp By Vector (displacement) gives step 5
+    assert np.allclose(mesh.points[:, :2], m.reference) and np.all(mesh.points[:, 2] == 0)
+    assert np.allclose(mesh.points[:, :2] + mesh.point_data["displacement"][:, :2], tr.positions[5])
+    assert np.array_equal(mesh.point_data["kind"], m.kind)
+    assert mesh.point_data["site_id"][m.tracked_indices[0]] == m.site_number(int(m.tracked_indices[0]))
+    assert np.allclose(mesh.point_data["PE1"], tr.pe1[5]) and np.allclose(mesh.point_data["PE2"], tr.pe2[5])
+    import xml.etree.ElementTree as ET
+
+    sets = ET.parse(out / "pbd.pvd").getroot().findall("./Collection/DataSet")
+    assert [int(d.get("timestep")) for d in sets] == list(tr.steps)  # the real step numbers as times
+    assert all((out / d.get("file")).is_file() for d in sets)
     assert not [f for f in os.listdir(out) if f.startswith(".")]  # no temporaries left
