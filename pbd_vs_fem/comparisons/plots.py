@@ -4,27 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
 import matplotlib.pyplot as plt
 import matplotlib.tri as mtri
 import numpy as np
 
-from ..io import save_figure
+from ..figures import DPI, UNIT, colorbar, coordinate_labels, figure, is_wide, legend_outside
+from ..figures import save as save_figure
 from ..pbd.model import FOLLOWER, FRAME, LEADER
-
-DPI = 110
-
-
-def _headless() -> None:
-    """Draw off screen, unless the caller chose a backend already (importing
-    this module leaves the backend alone)."""
-    matplotlib.use("Agg", force=False)
 
 
 def _aspect_size(reference, width=9.0):
     ext = np.ptp(reference, axis=0)
     r = ext[1] / max(ext[0], 1e-12)
-    return (width, max(2.2, min(width * r + 1.2, 9.0)))
+    return (width, max(2.6, min(width * 0.8 * r + 1.4, 9.0)))
 
 
 def _overlay_axes(ax, comp, tri, x, window=None):
@@ -43,8 +35,8 @@ def _overlay_axes(ax, comp, tri, x, window=None):
 
 def overlay_figure(comp):
     """PBD sites (deformed) over the deformed FEM mesh at ν: the whole body,
-    and a close-up at the middle of the gauge section."""
-    _headless()
+    and a close-up at the middle of the gauge section (boxed in the first
+    panel). Panel heights follow the body's aspect; the legend sits beside."""
     sol = comp.fem
     p = np.asarray(sol.mesh.p, dtype=float)
     t = np.asarray(sol.mesh.t)
@@ -59,72 +51,80 @@ def overlay_figure(comp):
     cx, cy = x[near]
     hw = 0.5 * min(np.ptp(comp.reference[:, 1]) * 1.3, np.ptp(x[:, 0]))
     window = (cx - 2 * hw, cx + 2 * hw, cy - hw, cy + hw)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), gridspec_kw={"height_ratios": [1, 1.2]})
+    ext = np.ptp(x, axis=0)
+    r_top = ext[1] / max(ext[0], 1e-12)  # height / width of the whole body
+    width = 8.0
+    h_top = max(1.6, min(width * 0.78 * r_top, 6.0))
+    h_zoom = max(2.4, min(width * 0.78 * 0.5, 4.0))
+    fig, (a1, a2) = figure(2, 1, figsize=(width, h_top + h_zoom + 1.0),
+                           gridspec_kw={"height_ratios": [h_top, h_zoom]})
     _overlay_axes(a1, comp, tri, x)
     a1.add_patch(plt.Rectangle((window[0], window[2]), window[1] - window[0], window[3] - window[2],
-                               fill=False, ec="k", lw=0.8, zorder=3))
-    a1.legend(loc="best", fontsize=7, markerscale=3, framealpha=0.8)
+                               fill=False, ec="k", lw=0.8, zorder=3, label="close-up (below)"))
+    legend_outside(a1, markerscale=3)
     a1.set_title(f"{comp.case.name}: PBD ({comp.metrics['pbd_state']}) over the deformed FEM mesh "
-                 f"({comp.case.fem.model}, nu = {comp.case.fem.nu:g})", fontsize=9)
+                 f"({comp.case.fem.model}, ν = {comp.case.fem.nu:g})")
+    coordinate_labels(a1, "deformed", compact=is_wide(x))
     _overlay_axes(a2, comp, tri, x, window)
-    a2.set_title("close-up (boxed above)", fontsize=8)
-    fig.tight_layout()
+    a2.set_title("close-up at the middle of the gauge section (boxed above)")
+    coordinate_labels(a2, "deformed")
     return fig
 
 
 def error_map_figure(comp):
     """|u_pbd − u_fem| / d over the body (reference positions)."""
-    _headless()
     p = comp.sites.points
     e = np.hypot(*(comp.sites.u - comp.u_fem).T) / comp.metrics["displacement_scale"]
-    fig, ax = plt.subplots(figsize=_aspect_size(p))
-    sc = ax.scatter(p[:, 0], p[:, 1], c=e, s=6, cmap="viridis", lw=0)
-    fig.colorbar(sc, ax=ax, shrink=0.8, label="|u_pbd - u_fem| / d")
+    wide = is_wide(p)
+    w, h = _aspect_size(p, width=8.0)
+    fig, ax = figure(figsize=(w, h + (0.9 if wide else 0.4)))
+    sc = ax.scatter(p[:, 0], p[:, 1], c=e, s=max(1.0, min(8.0, 6000.0 / max(len(p), 1))), cmap="viridis", lw=0)
+    colorbar(fig, sc, ax, "|u_PBD − u_FEM| / d  (d: largest leader displacement)",
+             **({"location": "bottom", "shrink": 0.6} if wide else {}))
     ax.set_aspect("equal")
-    ax.set_title(f"{comp.case.name}: displacement error at the follower sites "
-                 f"(RMS {comp.metrics['error_rms']:.3g}, max {comp.metrics['error_max']:.3g})", fontsize=9)
+    coordinate_labels(ax, "reference", compact=wide)
+    ax.set_title(f"{comp.case.name}: displacement error at the follower sites, FEM at ν = {comp.case.fem.nu:g}\n"
+                 f"RMS {comp.metrics['error_rms']:.3g}, max {comp.metrics['error_max']:.3g}")
     return fig
 
 
 def nu_curve_figure(comp):
     """The RMS error against ν around ν_fit."""
-    _headless()
     f = comp.fit
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(f.curve_nu, f.curve_error, "o-", ms=3)
-    ax.axvline(f.nu, color="tab:red", lw=1, label=f"nu_fit = {f.nu:.4f} (error {f.error_rms:.3g})")
-    ax.axvline(comp.case.fem.nu, color="0.5", lw=1, ls="--", label=f"nu = {comp.case.fem.nu:g}")
-    ax.set_xlabel("FEM Poisson ratio nu")
-    ax.set_ylabel("RMS error / d")
-    ax.set_title(f"{comp.case.name}: error against nu", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig, ax = figure(figsize=(6.5, 3.6))
+    ax.plot(f.curve_nu, f.curve_error, "o-", ms=3, label="RMS error at ν")
+    ax.axvline(f.nu, color="tab:red", lw=1, label=f"ν_fit = {f.nu:.4f} (error {f.error_rms:.3g})")
+    ax.axvline(comp.case.fem.nu, color="0.5", lw=1, ls="--", label=f"case's ν = {comp.case.fem.nu:g}")
+    ax.set_xlabel("Poisson ratio ν of the FEM material")
+    ax.set_ylabel("RMS |u_PBD − u_FEM| / d")
+    ax.set_title(f"{comp.case.name}: error against ν")
+    legend_outside(ax, where="below")
     return fig
 
 
 def lag_figure(comp):
     """Error of each saved step against quasi-static FEM, and distance to the
     PBD equilibrium at the same load."""
-    _headless()
     lc = comp.lag
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = figure(figsize=(7, 4.2))
     keep = lc.steps > 0
     s = lc.steps[keep]
     floor = 1e-6
     ax.plot(s, np.maximum(lc.error_rms[keep], floor), "-", label="RMS error vs quasi-static FEM")
     if np.isfinite(lc.lag_rms).any():
         ax.plot(s, np.maximum(lc.lag_rms[keep], floor), "--", label="RMS distance to the PBD equilibrium")
-    ax.axhline(lc.end_error_rms, color="k", lw=0.8, ls="--", label=f"compared state vs FEM ({lc.end_error_rms:.3g})")
+    ax.axhline(lc.end_error_rms, color="k", lw=0.8, ls=":", label=f"compared state vs FEM ({lc.end_error_rms:.3g})")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("step")
-    ax.set_ylabel("/ d")
+    ax.set_ylabel("RMS displacement difference / d")
     ax2 = ax.twinx()
-    ax2.plot(s, lc.leader_displacement[keep], color="0.7", lw=0.8)
-    ax2.set_ylabel("largest leader displacement", color="0.5")
-    ax.set_title(f"{comp.case.name}: lag of the relaxation", fontsize=9)
-    ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
+    ax2.plot(s, lc.leader_displacement[keep], color="0.6", lw=0.8, label="largest leader displacement (right axis)")
+    ax2.set_ylabel(f"largest leader displacement ({UNIT})", color="0.4")
+    ax.set_title(f"{comp.case.name}: lag of the relaxation behind the quasi-static state")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     return fig
 
 
@@ -143,5 +143,5 @@ def comparison_figures(comp, out) -> list[Path]:
     for name, make in FIGURES:
         if make is lag_figure and comp.lag is None:
             continue
-        files.append(save_figure(make(comp), out / name, dpi=DPI))
+        files += [save_figure(make(comp), out / name, dpi=DPI), (out / name).with_suffix(".pdf")]
     return files

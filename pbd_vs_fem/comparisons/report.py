@@ -21,7 +21,9 @@ import numpy as np
 
 from ..case import Case
 from ..catalogue import CASES, get_case
-from ..io import save_figure, write_text
+from ..figures import coordinate_labels, figure, legend_outside
+from ..figures import save as save_figure
+from ..io import write_text
 from . import calibration as cal
 from . import refinement
 from .compare import compare_case, format_value, write_comparison
@@ -116,11 +118,10 @@ def paper_figures(case) -> str:
 
 # -------------------------------------------------------- calibration ---
 def calibration_figure(rows, path: Path) -> Path:
-    import matplotlib.pyplot as plt
 
     ok = [r for r in rows if r.get("status") == "ok" and r["load"] in ("tension_x", "tension_y")]
     labels = sorted({(r["rule"], r["K"]) for r in ok}, key=lambda t: (t[0] == "poisson", t[0], t[1]))
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (a1, a2) = figure(1, 2, figsize=(12, 4.2))
     lattices = sorted({r["lattice"] for r in ok})
     marks = dict(zip(lattices, "os^vDP*X"))
     for i, (rule, K) in enumerate(labels):
@@ -136,17 +137,16 @@ def calibration_figure(rows, path: Path) -> Path:
         a.set_xticks(range(len(labels)))
         a.set_xticklabels(names, fontsize=7)
     a1.axhline(0, color="k", lw=0.5)
-    a1.set_ylabel("nu_fit")
-    a2.set_ylabel("RMS error at nu_fit / d")
+    a1.set_ylabel("ν_fit (effective Poisson ratio)")
+    a2.set_ylabel("RMS |u_PBD − u_FEM| at ν_fit / d")
     for lat, mk in marks.items():
         a1.plot([], [], mk, color="0.4", label=lat)
     a1.plot([], [], "s", color="tab:blue", label="tension x")
     a1.plot([], [], "s", color="tab:orange", label="tension y")
-    a1.legend(fontsize=6, ncol=2)
-    a1.set_title("ν_fit under clamped grips (tension rows)", fontsize=9)
-    a2.set_title("error left at nu_fit", fontsize=9)
-    fig.tight_layout()
-    return save_figure(fig, path, dpi=90)
+    legend_outside(a2, fontsize=7, handles=a1.get_legend_handles_labels()[0])
+    a1.set_title("ν_fit under clamped grips (tension rows)")
+    a2.set_title("error left at ν_fit")
+    return save_figure(fig, path)
 
 
 def _models_section(doc: _Doc, lin, nh):
@@ -254,14 +254,13 @@ def _cases_section(doc: _Doc, comps):
 
 # --------------------------------------------------------- relaxation ---
 def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
-    import matplotlib.pyplot as plt
 
     ref, kind = np.asarray(model.reference), np.asarray(model.kind)
     x0, y0, x1, y1 = case.shape.bounds
     yc = 0.5 * (y0 + y1)
     line = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != 2)
     order = np.argsort(ref[line, 0])
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7.5), gridspec_kw={"height_ratios": [1.3, 1]})
+    fig, (a1, a2) = figure(2, 1, figsize=(9, 7.5), gridspec_kw={"height_ratios": [1.3, 1]})
     steps = list(tr.steps)
     for s in (2650, 10000):
         if s in steps:
@@ -270,9 +269,9 @@ def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
     a1.plot(ref[line, 0][order], (x_eq - ref)[line, 0][order], "k--", label="exact equilibrium")
     if fem_u_line is not None:
         a1.plot(ref[line, 0][order], fem_u_line[order], ":", color="tab:red", label="FEM, nu = 0.3")
-    a1.set_xlabel("reference x on the centre line")
-    a1.set_ylabel("u_x")
-    a1.legend(fontsize=8)
+    a1.set_xlabel("reference x on the centre line (lattice units)")
+    a1.set_ylabel("u_x (lattice units)")
+    legend_outside(a1)
     a1.set_title(f"{case.name}: u_x along the centre line y = {yc:g}", fontsize=9)
     for s, c in ((2650, "tab:blue"), (10000, "tab:orange")):
         if s in steps:
@@ -281,10 +280,10 @@ def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
             a2.scatter(x[m, 0], x[m, 1], s=0.5, c=c, label=f"step {s}")
     a2.scatter(x_eq[kind != 2, 0], x_eq[kind != 2, 1], s=0.5, c="k", label="exact equilibrium")
     a2.set_aspect(4.0)
-    a2.legend(fontsize=7, markerscale=8, loc="upper left")
-    a2.set_title("configurations (leaders and followers; y stretched 4x)", fontsize=9)
-    fig.tight_layout()
-    return save_figure(fig, path, dpi=90)
+    legend_outside(a2, markerscale=8)
+    coordinate_labels(a2, "deformed")
+    a2.set_title("configurations (leaders and followers; y stretched 4x)")
+    return save_figure(fig, path)
 
 
 def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
@@ -355,21 +354,19 @@ def _distances(case, model, tr, x_eq):
 
 # --------------------------------------------------------------- cost ---
 def cost_figure(relax_steps, relax_dist, sec_per_step, eq_seconds, fem, path: Path) -> Path:
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = figure(figsize=(8, 4.5))
     m = relax_steps > 0
     ax.loglog(relax_steps[m] * sec_per_step, np.maximum(relax_dist[m], 1e-16), "-", label="PBD relaxation (distance to its fixed point)")
     ax.axvline(eq_seconds, color="k", ls="--", lw=0.8, label=f"PBD exact equilibrium ({eq_seconds:.3g} s)")
     for o, mk in ((1, "o"), (2, "s")):
         s = fem.order == o
         ax.loglog(fem.seconds[s], np.maximum(fem.error_rms[s], 1e-16), mk + "-", label=f"FEM P{o} (error vs P2 h = {fem.reference_h:g})")
-    ax.set_xlabel("seconds")
+    ax.set_xlabel("wall time (s)")
     ax.set_ylabel("RMS error / d against the method's converged answer")
-    ax.legend(fontsize=7)
-    ax.set_title("cost at equal accuracy, astm_square", fontsize=9)
-    fig.tight_layout()
-    return save_figure(fig, path, dpi=90)
+    legend_outside(ax, where="below", ncol=2)
+    ax.set_title("cost at equal accuracy, astm_square")
+    return save_figure(fig, path)
 
 
 def _cost_section(doc: _Doc, comp, model, x_eq, tr, eq_seconds, quick: bool):

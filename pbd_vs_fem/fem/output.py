@@ -54,22 +54,12 @@ def write_vtu(solution, path) -> Path:
 
 
 def write_figure(solution, path) -> Path:
-    """Write a PNG of the deformed mesh coloured by |u|."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+    """Write a PNG (and a PDF beside it) of the deformed mesh coloured by |u|."""
+    from ..figures import save
     from .plots import plot_deformed
 
-    path = Path(path)
     ax = plot_deformed(solution)
-    try:
-        with atomic_path(path) as tmp:
-            ax.figure.savefig(tmp, dpi=150, format="png")
-    finally:
-        plt.close(ax.figure)
-    return path
+    return save(ax.figure, Path(path))
 
 
 def cli_run(case, out_dir, *, model=None, nu=None, order=None, h=None, plane=None) -> dict:
@@ -89,7 +79,7 @@ def cli_run(case, out_dir, *, model=None, nu=None, order=None, h=None, plane=Non
     with output_directory(out) as tmp:
         write_vtu(sol, tmp / "fem.vtu")
         write_figure(sol, tmp / "fem.png")
-    files = [str(out / "fem.vtu"), str(out / "fem.png")]
+    files = [str(out / "fem.vtu"), str(out / "fem.png"), str(out / "fem.pdf")]
     return {
         "case": case.name,
         "model": model,

@@ -13,11 +13,12 @@ def plot_deformed(solution, ax=None, scale: float = 1.0, cmap: str = "viridis"):
     import matplotlib
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from matplotlib.tri import Triangulation
 
+    from ..figures import colorbar, coordinate_labels, figure
+
     if ax is None:
-        _, ax = plt.subplots(figsize=(8, 4), layout="constrained")
+        _, ax = figure(figsize=(8, 4))
     m = solution.mesh
     uv = solution.vertex_displacement()
     x = m.p + scale * uv.T
@@ -26,6 +27,8 @@ def plot_deformed(solution, ax=None, scale: float = 1.0, cmap: str = "viridis"):
     pc = ax.tripcolor(tri, mag, shading="gouraud", cmap=cmap)
     ax.triplot(tri, color="k", lw=0.15, alpha=0.5)
     ax.set_aspect("equal")
-    ax.figure.colorbar(pc, ax=ax, label="|u|", shrink=0.8)
-    ax.set_title(f"{solution.model}, P{solution.order}, nu = {solution.nu:g}, plane {solution.plane}")
+    coordinate_labels(ax, "deformed")
+    colorbar(ax.figure, pc, ax, "|u| (lattice units)")
+    ax.set_title(f"{solution.model}, P{solution.order}, ν = {solution.nu:g}, plane {solution.plane}"
+                 + (f", displacement x {scale:g}" if scale != 1 else ""))
     return ax

@@ -14,12 +14,14 @@ from .model import FOLLOWER, FRAME, LEADER, PBDModel
 COLOURS = {LEADER: "red", FOLLOWER: "blue", FRAME: "gold"}
 
 
-def _save(fig, path: Path) -> Path:
-    from ..io import atomic_path
+#: Colour-bar labels of the pseudo-energies (lengths in lattice units).
+FIELD_LABELS = {"pe1": "PE1 (lattice units²)", "pe2": "PE2 (lattice units)"}
 
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format=path.suffix[1:])
-    return path
+
+def _save(fig, path: Path) -> list[Path]:
+    from ..figures import save, saved_files
+
+    return saved_files(save(fig, path))
 
 
 def _triangulation(model: PBDModel):
@@ -92,6 +94,9 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
         ax.scatter(positions[sel, 0], positions[sel, 1], s=size, c=colour, linewidths=0)
     ax.set_aspect("equal")
     ax.set_title(label, fontsize=9)
+    from ..figures import coordinate_labels, is_wide
+
+    coordinate_labels(ax, "deformed", compact=is_wide(model.reference[:nb]))
     return cs
 
 
@@ -114,7 +119,10 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     nrow = (n + ncol - 1) // ncol
     w = 12.0 if ncol == 1 else 4.5 * ncol
     h = (w / min(aspect, 12.0) + 1.0) * nrow if ncol == 1 else 3.6 * nrow
-    fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False)
+    from ..figures import RC
+
+    with plt.rc_context(RC):
+        fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False)
     values = getattr(traj, field_name)
     try:
         triangles = _triangulation(model)
@@ -126,7 +134,9 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
         cs = configuration_axes(ax, model, traj.positions[i], values[i], f"step {t}, {field_name.upper()}", triangles,
                                 broken)
         if cs is not None:
-            fig.colorbar(cs, ax=ax, shrink=0.8)
+            from ..figures import colorbar
+
+            colorbar(fig, cs, ax, FIELD_LABELS.get(field_name, field_name.upper()), shrink=0.8)
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     fig.suptitle(f"{model.case.name}: leaders red, followers blue, frame yellow", fontsize=10)
@@ -142,23 +152,23 @@ def tracked_figure(model: PBDModel, traj: Trajectory):
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    from ..figures import UNIT, figure, legend_outside
     from .rules import lookup
 
     comp = 1 if lookup(model.case.rule).lateral else 0
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    fig, ax = figure(figsize=(6.5, 3.4))
     for tr, idx in zip(model.case.tracked, model.tracked_indices):
         ax.plot(traj.steps, traj.positions[:, idx, comp], label=f"{tr.label} (site {model.site_number(int(idx))} here)")
     ax.set_xlabel("step")
-    ax.set_ylabel("xy"[comp])
-    ax.legend(fontsize=8)
+    ax.set_ylabel(f"deformed {'xy'[comp]} ({UNIT})")
+    legend_outside(ax)
     ax.set_title(f"{model.case.name}: {'xy'[comp]}(t) of tracked sites", fontsize=10)
-    fig.tight_layout()
     return fig, "xy"[comp]
 
 
 def write_figures(model: PBDModel, traj: Trajectory, out_dir) -> list[Path]:
     """Write `configuration.png` (the case's figure steps) and, if the case
-    tracks sites, `tracked_x.png` or `tracked_y.png`."""
+    tracks sites, `tracked_x.png` or `tracked_y.png`; each with a PDF beside it."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -168,10 +178,10 @@ def write_figures(model: PBDModel, traj: Trajectory, out_dir) -> list[Path]:
     files = []
     case = model.case
     fig = configuration_figure(model, traj, case.saved_steps, case.figure_field)
-    files.append(_save(fig, out_dir / "configuration.png"))
+    files += _save(fig, out_dir / "configuration.png")
     plt.close(fig)
     if case.tracked:
         fig, comp = tracked_figure(model, traj)
-        files.append(_save(fig, out_dir / f"tracked_{comp}.png"))
+        files += _save(fig, out_dir / f"tracked_{comp}.png")
         plt.close(fig)
     return files

@@ -1,0 +1,154 @@
+"""The house style of every figure: one place for sizes, labels and files.
+
+Every figure module (pbd/plots.py, fem/plots.py, comparisons/plots.py, the
+report's figures) uses these few functions:
+
+- `figure(...)`: `plt.subplots` under the house style (fonts, line widths);
+- `coordinate_labels(ax, "reference" | "deformed")`: axis labels with units,
+  saying which configuration the coordinates belong to;
+- `colorbar(fig, mappable, ax, label)`: a colour bar that always says what
+  it measures;
+- `legend_outside(ax)`: the legend beside the axes, never over the data;
+- `save(fig, path)`: PNG at `DPI` (>= 200) plus a vector PDF beside it,
+  each written atomically; the figure is closed.
+
+Lengths are in lattice units (the lattice spacing a = 1 unless a case says
+otherwise); displacements and errors are divided by d, the largest leader
+displacement, where the label says "/ d".
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+
+def headless() -> None:
+    """Draw off screen unless the caller chose a backend already (importing
+    the figure code leaves the backend alone; drawing picks Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+
+#: Resolution of every PNG.
+DPI = 200
+#: The formats written for each figure: the PNG (reports, screens) and a
+#: vector copy for a paper.
+VECTOR = "pdf"
+#: Length unit of every coordinate axis.
+UNIT = "lattice units"
+
+RC = {
+    "font.size": 9,
+    "axes.titlesize": 9,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "xtick.labelsize": 8,
+    "ytick.labelsize": 8,
+    "figure.titlesize": 10,
+    "lines.linewidth": 1.2,
+    "savefig.bbox": "tight",
+    "savefig.pad_inches": 0.05,
+    "pdf.fonttype": 42,  # TrueType in PDFs: editable text in a paper's figure
+}
+
+
+@contextlib.contextmanager
+def style():
+    """The house rcParams, for code that builds figures by hand."""
+    import matplotlib.pyplot as plt
+
+    with plt.rc_context(RC):
+        yield
+
+
+def figure(nrows: int = 1, ncols: int = 1, **kw):
+    """`plt.subplots` in the house style (constrained layout unless asked)."""
+    headless()
+    import matplotlib.pyplot as plt
+
+    kw.setdefault("layout", "constrained")
+    with plt.rc_context(RC):
+        return plt.subplots(nrows, ncols, **kw)
+
+
+#: A body wider than this times its height is drawn in flat panels, whose
+#: y axis gets the short label.
+WIDE = 3.0
+
+
+def is_wide(points) -> bool:
+    """Whether a body (its points, (N, 2)) is drawn in flat panels."""
+    import numpy as np
+
+    ext = np.ptp(np.asarray(points, dtype=float), axis=0)
+    return bool(ext[0] > WIDE * max(ext[1], 1e-12))
+
+
+def coordinate_labels(ax, configuration: str = "reference", unit: str = UNIT, compact: bool = False) -> None:
+    """Label x and y as coordinates of the reference or deformed configuration.
+
+    `compact` (flat panels of a long specimen, too low for a long y label)
+    puts both names and the unit under the x axis and leaves "y" beside.
+    """
+    if configuration not in ("reference", "deformed"):
+        raise ValueError(f"configuration must be 'reference' or 'deformed', got {configuration!r}")
+    if compact:
+        ax.set_xlabel(f"{configuration} x; y likewise ({unit})")
+        ax.set_ylabel("y")
+    else:
+        ax.set_xlabel(f"{configuration} x ({unit})")
+        ax.set_ylabel(f"{configuration} y ({unit})")
+
+
+def colorbar(fig, mappable, ax, label: str, **kw):
+    """A colour bar with its label (what the colour measures, with units)."""
+    kw.setdefault("shrink", 0.85)
+    if kw.get("location") in ("bottom", "top"):
+        kw.setdefault("aspect", 40)
+    cb = fig.colorbar(mappable, ax=ax, **kw)
+    cb.set_label(label)
+    return cb
+
+
+def legend_outside(ax, where: str = "right", **kw):
+    """The legend beside the axes (right) or below them, never over the data."""
+    if where == "right":
+        kw.setdefault("loc", "upper left")
+        kw.setdefault("bbox_to_anchor", (1.02, 1.0))
+    elif where == "below":
+        kw.setdefault("loc", "upper center")
+        kw.setdefault("bbox_to_anchor", (0.5, -0.18))
+        kw.setdefault("ncol", 3)
+    else:
+        raise ValueError(f"where must be 'right' or 'below', got {where!r}")
+    kw.setdefault("borderaxespad", 0.0)
+    kw.setdefault("frameon", False)
+    return ax.legend(**kw)
+
+
+def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
+    """Write `path` (PNG at `dpi`) and, if `vector`, the PDF beside it; close
+    the figure. Returns the PNG's path (the PDF is ``path.with_suffix('.pdf')``)."""
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
+    path = Path(path)
+    try:
+        with plt.rc_context(RC):
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp, dpi=dpi, format=path.suffix[1:] or "png")
+            if vector:
+                vpath = path.with_suffix("." + VECTOR)
+                with atomic_path(vpath) as tmp:
+                    fig.savefig(tmp, format=VECTOR)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def saved_files(png: Path, vector: bool = True) -> list[Path]:
+    """The files `save` wrote for the PNG `png`."""
+    png = Path(png)
+    return [png, png.with_suffix("." + VECTOR)] if vector else [png]
