@@ -170,7 +170,7 @@ def _lock(parent: Path, name: str, target: Path):
 
     lock = parent / f".{name}.lock"
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, _MODE)
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, _file_mode())
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -238,7 +238,7 @@ def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
         staging = None
         try:
             staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=parent))
-            os.chmod(staging, 0o777 & ~_UMASK)
+            os.chmod(staging, _file_mode() | ((_file_mode() & 0o444) >> 2))  # rwx where rw-
             for rel in keep:
                 src = target / rel
                 if src.is_file():

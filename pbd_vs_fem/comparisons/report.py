@@ -50,18 +50,64 @@ def _f(v, digits=3) -> str:
     return format_value(v, digits)
 
 
+#: Tables longer than this are collapsed (<details>), with the full CSV linked.
+LONG_TABLE = 20
+#: Width in pixels of the figures embedded in report.html (each links to its
+#: full-resolution PNG and PDF beside the report).
+EMBED_WIDTH = 900
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+
+
+def _embedded_png(path: Path, width: int = EMBED_WIDTH) -> bytes:
+    """The figure reduced to `width` pixels and a 256-colour palette: the
+    page stays light, the full figure is one click away."""
+    import io as _io
+
+    from PIL import Image
+
+    with Image.open(path) as im:
+        im = im.convert("RGB")
+        if im.width > width:
+            im = im.resize((width, max(1, round(im.height * width / im.width))), Image.LANCZOS)
+        im = im.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        buf = _io.BytesIO()
+        im.save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
 class _Doc:
-    """Builds the HTML and the Markdown side by side."""
+    """Builds the HTML and the Markdown side by side.
+
+    The page opens with the key conclusions (each linking to its section)
+    and a table of contents; long tables are collapsed with their full CSV
+    linked; figures are embedded small, linked to their full files.
+    """
 
     def __init__(self, out: Path):
         self.out = out
         self.h: list[str] = []
         self.m: list[str] = []
+        self.toc: list[tuple[int, str, str]] = []
+        self.conclusions: list[tuple[str, str]] = []
+        self.title = ""
+        self.intro: list[str] = []
 
-    def heading(self, text, level=2):
-        slug = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+    def heading(self, text, level=2) -> str:
+        slug = _slug(text)
+        if level == 1:
+            self.title = text
+            return slug
+        self.toc.append((level, text, slug))
         self.h.append(f'<h{level} id="{slug}">{html.escape(text)}</h{level}>')
-        self.m.append("#" * level + " " + text + "\n")
+        self.m.append(f'<a id="{slug}"></a>\n\n' + "#" * level + " " + text + "\n")
+        return slug
+
+    def conclude(self, text: str, slug: str):
+        """A key conclusion for the top of the page, linking to section `slug`."""
+        self.conclusions.append((text, slug))
 
     def para(self, text):
         self.h.append(f"<p>{html.escape(text)}</p>")
@@ -71,24 +117,70 @@ class _Doc:
         self.h.append("<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in items) + "</ul>")
         self.m.append("".join(f"- {s}\n" for s in items))
 
-    def table(self, head, rows):
+    def table(self, head, rows, name: str | None = None):
+        """A table; one longer than `LONG_TABLE` rows is collapsed and, with
+        `name`, written in full to ``tables/NAME.csv`` and linked."""
+        import csv
+        import io as _io
+
+        rows = [list(r) for r in rows]
         th = "".join(f"<th>{html.escape(str(c))}</th>" for c in head)
         tr = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
-        self.h.append(f"<table><thead><tr>{th}</tr></thead><tbody>{tr}</tbody></table>")
+        table = f"<table><thead><tr>{th}</tr></thead><tbody>{tr}</tbody></table>"
         md = ["| " + " | ".join(map(str, head)) + " |", "|" + "---|" * len(head)]
         md += ["| " + " | ".join(str(c).replace("|", "/") for c in r) + " |" for r in rows]
-        self.m.append("\n".join(md) + "\n")
+        md_table = "\n".join(md) + "\n"
+        if len(rows) <= LONG_TABLE:
+            self.h.append(table)
+            self.m.append(md_table)
+            return
+        link_h = link_m = ""
+        if name:
+            buf = _io.StringIO()
+            w = csv.writer(buf, lineterminator="\n")
+            w.writerow(head)
+            w.writerows(rows)
+            rel = f"tables/{name}.csv"
+            write_text(self.out / rel, buf.getvalue())
+            link_h = f' — <a href="{rel}">full table as CSV</a>'
+            link_m = f" — [full table as CSV]({rel})"
+        summary = f"{len(rows)} rows (click to show)"
+        self.h.append(f"<details><summary>{summary}</summary>{table}</details><p class='note'>"
+                      f"{len(rows)} rows{link_h}</p>")
+        self.m.append(f"<details><summary>{summary}</summary>\n\n{md_table}\n</details>\n\n{len(rows)} rows{link_m}\n")
 
     def figures(self, paths, caption=None):
         imgs = []
         for p in paths:
             p = Path(p)
-            data = base64.b64encode(p.read_bytes()).decode("ascii")
-            imgs.append(f'<img src="data:image/png;base64,{data}" alt="{html.escape(p.name)}">')
+            rel = p.relative_to(self.out).as_posix()
+            data = base64.b64encode(_embedded_png(p)).decode("ascii")
+            pdf = p.with_suffix(".pdf")
+            title = "full resolution" + (" (PDF beside it)" if pdf.exists() else "")
+            imgs.append(f'<a href="{html.escape(rel)}" title="{title}"><img src="data:image/png;base64,{data}" '
+                        f'alt="{html.escape(p.stem)}"></a>')
         cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""
         self.h.append(f'<figure class="row">{"".join(imgs)}{cap}</figure>')
         rel = [Path(p).relative_to(self.out).as_posix() for p in paths]
         self.m.append(" ".join(f"![{Path(r).stem}]({r})" for r in rel) + (f"\n\n*{caption}*" if caption else "") + "\n")
+
+    def _front(self) -> tuple[str, str]:
+        """The opening: title, intro, key conclusions, contents."""
+        h = [f"<h1>{html.escape(self.title)}</h1>"] + [f"<p>{html.escape(t)}</p>" for t in self.intro]
+        m = [f"# {self.title}\n"] + [t + "\n" for t in self.intro]
+        if self.conclusions:
+            h.append('<h2 id="key-conclusions">Key conclusions</h2><ul class="conclusions">' + "".join(
+                f'<li>{html.escape(t)} <a href="#{s}">→ section</a></li>' for t, s in self.conclusions) + "</ul>")
+            m.append("## Key conclusions\n\n" + "".join(f"- {t} ([section](#{s}))\n" for t, s in self.conclusions))
+        items_h, items_m = [], []
+        for level, text, slug in self.toc:
+            if level > 3:
+                continue
+            items_h.append(f'<li class="l{level}"><a href="#{slug}">{html.escape(text)}</a></li>')
+            items_m.append("  " * (level - 2) + f"- [{text}](#{slug})\n")
+        h.append('<nav><h2 id="contents">Contents</h2><ul class="toc">' + "".join(items_h) + "</ul></nav>")
+        m.append("## Contents\n\n" + "".join(items_m))
+        return "\n".join(h), "\n".join(m)
 
     def html(self, title) -> str:
         css = (
@@ -96,15 +188,20 @@ class _Doc:
             "table{border-collapse:collapse;font-size:12px;margin:0.5em 0}"
             "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}"
             "th{background:#eee}figure.row{display:flex;flex-wrap:wrap;gap:6px;margin:0.5em 0}"
-            "figure.row img{max-width:49%;height:auto;border:1px solid #ddd}"
-            "figure.row img:only-of-type{max-width:100%}"
+            "figure.row a{max-width:49%}figure.row a:only-of-type{max-width:100%}"
+            "figure.row img{width:100%;height:auto;border:1px solid #ddd}"
             "figcaption{width:100%;font-size:12px;color:#555}h2{border-bottom:1px solid #ccc}"
+            "ul.toc{columns:2;font-size:13px}ul.toc li.l3{margin-left:1.5em;font-size:12px}"
+            "ul.conclusions li{margin:0.3em 0}details{margin:0.5em 0}summary{cursor:pointer;color:#036}"
+            "p.note{font-size:12px;color:#555}"
         )
+        front, _ = self._front()
         return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-                f"<style>{css}</style></head><body>\n" + "\n".join(self.h) + "\n</body></html>\n")
+                f"<style>{css}</style></head><body>\n{front}\n" + "\n".join(self.h) + "\n</body></html>\n")
 
     def markdown(self) -> str:
-        return "\n".join(self.m)
+        _, front = self._front()
+        return front + "\n" + "\n".join(self.m)
 
 
 _FIG_RE = re.compile(r"\((Figs?\.[^()]*(?:\([^()]*\)[^()]*)*)\)")
@@ -183,11 +280,12 @@ def _calibration_section(doc: _Doc, rows, source: str):
              "(not the rule's operator); ν_roller: ν_gauge under roller grips (the pulled component only).")
     cfg = cal.config_rows(rows)
     doc.table([h for _, h in cal.CONFIG_TABLE],
-              [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in cal.CONFIG_TABLE] for r in cfg])
+              [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in cal.CONFIG_TABLE] for r in cfg],
+              name="calibration_configurations")
     doc.heading("Per load, clamped grips", 3)
     doc.para("Clamped grips prescribe u_y = 0: a ν_fit ≈ 0 here is the clamps' statement for every componentwise rule.")
     body = [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in cal.LOAD_TABLE] for r in rows]
-    doc.table([h for _, h in cal.LOAD_TABLE], body)
+    doc.table([h for _, h in cal.LOAD_TABLE], body, name="calibration")
 
 
 # -------------------------------------------------------------- cases ---
@@ -217,7 +315,7 @@ def paper_like_figures(case, out: Path) -> list[Path]:
 def _cases_section(doc: _Doc, comps):
     doc.heading("Every paper case against FEM")
     doc.para(
-        "Each case of the catalogue (the paper's figures, CASES.md) compared with linear FEM (P2, the case's mesh "
+        "Each case of the catalogue (the paper's figures) compared with linear FEM (P2, the case's mesh "
         "size, ν = 0.3, plane stress). Errors are RMS / max over the follower sites divided by the largest leader "
         "displacement; the PBD state is the exact equilibrium where the rule has one (barycentre, poisson without "
         "fracture), otherwise the last step of the paper's run. Fractured bodies are not continua: their rows "
@@ -225,7 +323,7 @@ def _cases_section(doc: _Doc, comps):
     )
     rows = [[_f(c.metrics.get(k)) for _, k in CASE_COLS[:1]] + [paper_figures(c.case)]
             + [_f(c.metrics.get(k)) for _, k in CASE_COLS[1:]] for c in comps]
-    doc.table([CASE_COLS[0][0], "paper"] + [h for h, _ in CASE_COLS[1:]], rows)
+    doc.table([CASE_COLS[0][0], "paper"] + [h for h, _ in CASE_COLS[1:]], rows, name="cases")
     for comp in comps:
         m, case = comp.metrics, comp.case
         doc.heading(case.name, 3)
@@ -250,6 +348,24 @@ def _cases_section(doc: _Doc, comps):
                                   "configurations at the figure's steps, tracked sites over time.")
         figs = [d / n for n in ("overlay.png", "error_map.png", "nu_fit_curve.png", "lag_curve.png") if (d / n).exists()]
         doc.figures(figs, "Against FEM: PBD over the deformed mesh, the error map, the ν_fit curve, the lag of the relaxation.")
+
+
+def _conclude_cases(doc: _Doc, comps):
+    """The spread of the error over the cases, as a key conclusion."""
+    ok = [c for c in comps if c.metrics.get("error_rms") is not None]
+    if not ok:
+        return
+    lo = min(ok, key=lambda c: c.metrics["error_rms"])
+    hi = max(ok, key=lambda c: c.metrics["error_rms"])
+    broken = sum(bool(c.metrics.get("fractured")) for c in comps)
+    nus = {c.metrics.get("nu") for c in ok}
+    at = f"at ν = {nus.pop():g}" if len(nus) == 1 else "at each case's ν"
+    doc.conclude(
+        f"Paper cases: over {len(comps)} cases the RMS error against FEM {at} runs from "
+        f"{_f(lo.metrics['error_rms'])} d ({lo.case.name}) to {_f(hi.metrics['error_rms'])} d ({hi.case.name})"
+        + (f"; {broken} of them are fractured, not continua." if broken else "."),
+        _slug("Every paper case against FEM"),
+    )
 
 
 # --------------------------------------------------------- relaxation ---
@@ -477,14 +593,20 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
     if astm is None:
         astm = compare_case(get_case(ASTM_CASE))
     am = astm.metrics
-    doc.para(
+    main = doc.heading(f"Main case: {ASTM_CASE}")
+    main_text = (
         f"Main case {ASTM_CASE}: exact PBD equilibrium against linear FEM (P{am['fem_order']}, h = {am['fem_h']:g}, "
         f"ν = {am['nu']:g}): error RMS {_f(am['error_rms'])} d, max {_f(am['error_max'])} d; ν_gauge PBD "
         f"{_f(am['nu_gauge_pbd'])} vs FEM {_f(am['nu_gauge_fem'])}; ν_fit {_f(am['nu_fit'])} leaves "
         f"{_f(am['error_rms_at_fit'])} d; PE1 / W = {_f(am['energy_ratio_mean'])}."
     )
+    doc.para(main_text)
+    doc.conclude(main_text, main)
     _calibration_section(doc, rows, source)
+    for sentence in patterns(rows)[:2]:
+        doc.conclude(f"Calibration: {sentence}", _slug("Calibration: lattice and rule as a continuum"))
     _cases_section(doc, comps)
+    _conclude_cases(doc, comps)
     from .reproduction import report_section as _reproduction_section
 
     _reproduction_section(doc, out, quick=quick, progress=progress)
@@ -497,12 +619,29 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
     extra = (2650, 10000)
     steps = 10000 if quick else 100_000
     model, x_eq, eq_seconds, tr = relaxation_run(case, steps=steps, every=50 if quick else 500, extra=extra)
-    _relaxation_section(doc, astm, model, x_eq, tr, quick)
-    _cost_section(doc, astm, model, x_eq, tr, eq_seconds, quick)
+    relax_rows, _ = _relaxation_section(doc, astm, model, x_eq, tr, quick)
+    late = [r for r in relax_rows if r.label.startswith("step ")]
+    if late:
+        r = late[-1]
+        doc.conclude(f"Relaxation: at {r.label} of the paper's run the followers are still {_f(r.distance_rms)} d "
+                     f"(RMS) from the exact fixed point, which the direct solve reaches in {eq_seconds:.3g} s.",
+                     _slug("The exact equilibrium against the paper's 2650- and 10 000-step relaxations"))
+    cost_rows, _ = _cost_section(doc, astm, model, x_eq, tr, eq_seconds, quick)
+    for r in cost_rows[:1]:
+        ps, fs = r["pbd_relaxation_seconds"], r["fem_seconds"]
+        doc.conclude(f"Cost: to {r['tolerance']:.2g} d, PBD relaxation "
+                     + (f"{ps:.3g} s" if math.isfinite(ps) else "does not get there")
+                     + f", FEM {fs:.3g} s ({r['fem_run']}), PBD exact equilibrium {r['pbd_equilibrium_seconds']:.3g} s.",
+                     _slug("Cost of PBD against FEM at equal accuracy"))
     refinement.report_section(doc, out, quick)
 
     seconds = time.perf_counter() - t0
-    doc.para(f"Report built in {seconds:.0f} s.")
+    doc.intro.append(
+        f"This report took {seconds:.0f} s to build ({len(comps)} cases{', quick settings' if quick else ''}"
+        f"{', calibration table reused' if calibration_dir is not None else ', calibration sweep included'}). "
+        "Figures link to their full-resolution PNG; a PDF of each lies beside it. Long tables are collapsed, "
+        "with their full CSV linked."
+    )
     html_path = write_text(out / "report.html", doc.html("PBD against FEM"))
     md_path = write_text(out / "report.md", doc.markdown())
     return ReportResult(html_path, md_path, len(comps), seconds)

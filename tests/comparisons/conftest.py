@@ -29,3 +29,14 @@ def strip_case(lattice="square", width=40.0, height=8.0, d=0.4, rule="barycentre
 def _strip_case_factory():
     """The `strip_case` factory."""
     return strip_case
+
+
+@pytest.fixture(scope="session")
+def quick_report(tmp_path_factory):
+    """`pbd-vs-fem report --quick`, built once per test process (the tests
+    that read it share an xdist group, so once per run)."""
+    from pbd_vs_fem.cli import main
+
+    out = tmp_path_factory.mktemp("report") / "rep"
+    assert main(["report", "--quick", "--out", str(out)]) == 0
+    return out

@@ -89,9 +89,9 @@ def test_calibrate_on_a_dask_cluster(tmp_path):
     assert np.isclose(res.rows[0]["nu_fit"], local[0]["nu_fit"], atol=1e-12)
 
 
-def test_report_quick(tmp_path):
-    out = tmp_path / "rep"
-    assert main(["report", "--quick", "--out", str(out)]) == 0
+@pytest.mark.xdist_group("quick_report")
+def test_report_quick(tmp_path, quick_report):
+    out = quick_report
     html = (out / "report.html").read_text()
     md = (out / "report.md").read_text()
     assert html.count("data:image/png;base64,") >= 10
@@ -105,10 +105,10 @@ def test_report_quick(tmp_path):
     example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "notched_strip.toml"
     out2 = tmp_path / "rep2"
     argv = ["report", "--quick", "--out", str(out2), "--calibration", str(out / "calibration"),
-            "--case", str(example), "--case", "shear_square"]
+            "--case", str(example), "--case", "astm_square"]
     assert main(argv) == 0
     md2 = (out2 / "report.md").read_text()
-    assert "notched_strip" in md2 and "shear_square" in md2
+    assert "notched_strip" in md2 and "astm_square" in md2 and "shear_square" not in md2
     assert (out2 / "cases" / "notched_strip" / "metrics.json").exists()
 
 

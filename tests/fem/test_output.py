@@ -15,7 +15,7 @@ def test_cli_run_writes_vtu_and_figure(tmp_path, model):
     case = rectangle_case()
     out = tmp_path / "out"
     summary = cli_run(case, out, model=model, nu=0.3, order=2, h=2.0, plane="stress")
-    assert sorted(p.name for p in out.iterdir()) == [".pbd-vs-fem", "fem.png", "fem.vtu"]  # no temporaries left
+    assert sorted(p.name for p in out.iterdir()) == [".pbd-vs-fem", "fem.pdf", "fem.png", "fem.vtu"]  # no temporaries left
     json.dumps(summary)  # plain numbers and strings
     assert summary["n_dofs"] > 0 and summary["strain_energy"] > 0
     assert set(summary["reactions"]) == {"left", "right"}
