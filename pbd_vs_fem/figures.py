@@ -108,6 +108,8 @@ def colorbar(fig, mappable, ax, label: str, **kw):
         kw.setdefault("aspect", 40)
     cb = fig.colorbar(mappable, ax=ax, **kw)
     cb.set_label(label)
+    if kw.get("location") in ("bottom", "top"):
+        cb.ax.locator_params(nbins=6)  # tick labels side by side must not run together
     return cb
 
 

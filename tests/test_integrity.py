@@ -421,3 +421,28 @@ def test_sigterm_of_calibrate_stops_its_workers_and_writes_the_summary(tmp_path)
     assert (out / "calibration.md").exists()
     gone, alive = psutil.wait_procs(workers, timeout=10)
     assert not alive, [w.pid for w in alive]
+
+
+# ------------------------------------------------ how long, and progress ---
+def test_help_states_defaults_and_durations(capsys):
+    from pbd_vs_fem.runner import DEFAULT_SAVES, default_every
+
+    assert main(["run", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"about {DEFAULT_SAVES} saved steps, K = ceil(steps / {DEFAULT_SAVES})" in text
+    assert default_every(2650) == 11 and default_every(100) == 1  # what the help says
+    assert main(["calibrate", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "Expected duration" in text and "minutes" in text and "resumes" in text
+    assert main(["report", "--help"]) == 0
+    assert "minutes" in capsys.readouterr().out
+
+
+def test_compare_says_what_it_is_doing_at_each_stage():
+    from pbd_vs_fem.catalogue import CASES
+    from pbd_vs_fem.comparisons import compare_case
+
+    lines = []
+    compare_case(CASES["shear_square"].with_fem(h=4.0, order=1), lag=False, say=lines.append)
+    assert [l.split("] ", 1)[1].split()[0] for l in lines] == ["PBD", "FEM", "ν_fit"]
+    assert all(l.startswith("[") and " s] " in l for l in lines)  # with the elapsed time
