@@ -380,7 +380,10 @@ def test_resume_with_another_specimen_is_refused_and_the_same_one_resumes(tmp_pa
     rows = [{"specimen": quick.label, "a": 1.0, "lattice": "square", "neighbourhood": "cn", "k": 4, "second_shell": False,
              "rule": "barycentre", "K": 0.0, "load": l, "nu_fit": 0.25, "status": "ok"} for l in LOADS]
     (tmp_path / "calibration.csv").write_text(rows_to_csv(rows))
-    with pytest.raises(ValueError, match=r"rows of another specimen \(12x12 nu0.3 P2 h1\); accepted: an empty directory or one calibrated on 24x24"):
+    import re
+
+    with pytest.raises(ValueError, match=re.escape(f"rows of another specimen ({quick.label}); accepted: an empty "
+                                                   f"directory or one calibrated on {Specimen().label}")):
         calibrate(tmp_path, configs=[config], jobs=1, progress=False)
     res = calibrate(tmp_path, quick=True, configs=[config], jobs=1, progress=False)
     assert res.computed == 0 and res.skipped == 1 and [r["nu_fit"] for r in res.rows] == [0.25] * 3

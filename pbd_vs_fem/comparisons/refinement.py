@@ -193,28 +193,21 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
 
 def residual_figure(rows: list[Residual], path: Path, title: str) -> Path:
     """Model-form residual against spacing, one curve per rule (log-log)."""
-    import matplotlib
+    from ..figures import figure, legend_outside
+    from ..figures import save as save_figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from ..io import save_figure
-
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig, ax = figure(figsize=(7.0, 3.8))
     for rule in dict.fromkeys(r.rule for r in rows):
         sel = [r for r in rows if r.rule == rule]
         a = [r.a for r in sel]
         e = [r.error_rms_at_fit for r in sel]
         ax.loglog(a, e, "o-", label=f"{rule} (order {fit_order(a, e):.2f})")
-    ax.set_xlabel("lattice spacing a")
-    ax.set_ylabel("RMS error at ν_fit / largest leader displacement")
-    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("lattice spacing a (specimen units)")
+    ax.set_ylabel("RMS error at ν_fit / d")
+    ax.set_title(title)
     ax.invert_xaxis()
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return path
+    legend_outside(ax)
+    return save_figure(fig, path)
 
 
 # ------------------------------------------------------------- report ---
