@@ -133,7 +133,7 @@ def test_two_concurrent_runs_into_one_directory_never_mix_their_files(tmp_path):
     b = _cli("run", "shear_square", "--out", out, "--every", "5", "--steps", "30")
     results = [(p.wait(timeout=300), p.stderr.read()) for p in (a, b)]
     for rc, err in results:
-        assert rc == 0 or (rc == 2 and "being written by another run" in err and len(err.strip().splitlines()) == 1)
+        assert rc == 0 or (rc == 2 and "being written by another run" in err and len(err.strip().splitlines()) == 1), (rc, err)
     assert any(rc == 0 for rc, _ in results)
     steps, times, files, on_disk = _series(out)
     assert steps in (list(range(31)), [0, 2, 5, 10, 15, 20, 25, 30])  # one run's, whole
