@@ -52,16 +52,19 @@ def _f(v, digits=3) -> str:
 
 #: Tables longer than this are collapsed (<details>), with the full CSV linked.
 LONG_TABLE = 20
-#: Width in pixels of the figures embedded in report.html (each links to its
-#: full-resolution PNG and PDF beside the report).
-EMBED_WIDTH = 900
+#: Width in pixels and palette of the figures embedded in report.html (each
+#: links to its full-resolution PNG and PDF beside the report): the default
+#: report's 127 figures come to about 2.8 MB at these settings (6.5 MB at
+#: 900 px and 256 colours), under the 3 MB the page may weigh.
+EMBED_WIDTH = 560
+EMBED_COLOURS = 32
 
 
 def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
 
 
-def _embedded_png(path: Path, width: int = EMBED_WIDTH) -> bytes:
+def _embedded_png(path: Path, width: int = EMBED_WIDTH, colours: int = EMBED_COLOURS) -> bytes:
     """The figure reduced to `width` pixels and a 256-colour palette: the
     page stays light, the full figure is one click away."""
     import io as _io
@@ -72,7 +75,7 @@ def _embedded_png(path: Path, width: int = EMBED_WIDTH) -> bytes:
         im = im.convert("RGB")
         if im.width > width:
             im = im.resize((width, max(1, round(im.height * width / im.width))), Image.LANCZOS)
-        im = im.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        im = im.quantize(colors=colours, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
         buf = _io.BytesIO()
         im.save(buf, format="PNG", optimize=True)
     return buf.getvalue()
@@ -188,7 +191,7 @@ class _Doc:
             "table{border-collapse:collapse;font-size:12px;margin:0.5em 0}"
             "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}"
             "th{background:#eee}figure.row{display:flex;flex-wrap:wrap;gap:6px;margin:0.5em 0}"
-            "figure.row a{max-width:49%}figure.row a:only-of-type{max-width:100%}"
+            "figure.row a{max-width:49%}figure.row a:only-of-type{max-width:70%}"
             "figure.row img{width:100%;height:auto;border:1px solid #ddd}"
             "figcaption{width:100%;font-size:12px;color:#555}h2{border-bottom:1px solid #ccc}"
             "ul.toc{columns:2;font-size:13px}ul.toc li.l3{margin-left:1.5em;font-size:12px}"
