@@ -1428,7 +1428,7 @@ def _scaled_pair(factor: float):
     for base, sh in ((dog0, shape), (rect0, Rectangle(L0, W0))):
         lead = (dataclasses.replace(base.leaders[0], region=Box(xmax=g)),
                 dataclasses.replace(base.leaders[1], region=Box(xmin=L0 - g)))
-        out.append(dataclasses.replace(base, shape=sh, leaders=lead, gauge=shape.gauge(),
+        out.append(dataclasses.replace(base, shape=sh, leaders=lead, gauge=shape.gauge(), tracked=(),
                                        saved_steps=tuple(s for s in base.saved_steps if s <= base.steps)))
     return tuple(out)
 
