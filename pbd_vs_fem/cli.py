@@ -158,9 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser(
         "calibrate", help="sweep lattice x neighbourhood x rule x load into a calibration table",
         description="Sweep lattice x neighbourhood x rule x load into calibration.csv and calibration.md. "
-                    "Expected duration: tens of minutes -- the full sweep (108 configurations x 3 loads) took 22 "
-                    "minutes with --jobs 2 on a shared, loaded 2-core machine before the roller-grip and stencil "
-                    "columns were added, which add work per configuration; --quick (4 "
+                    "Expected duration: about a minute -- the full sweep (108 configurations x 3 loads, "
+                    "roller-grip and stencil columns included) took 39 s with two worker processes on an idle "
+                    "2-core machine, and 7 to 12 minutes on a shared, loaded one; --quick (4 "
                     "configurations on a 12 x 12 specimen) takes seconds. Interrupted (Ctrl-C, SIGTERM), it keeps "
                     "the finished rows; the same command resumes.")
     k.add_argument("--out", required=True, type=_out_dir, help="output directory")

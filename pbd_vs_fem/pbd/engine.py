@@ -95,9 +95,17 @@ def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
     _sparsetools.csr_matvec(W.shape[0], W.shape[1], W.indptr, W.indices, W.data, x, out)
 
 
-#: Step backends: fused numba kernels (`kernels`), or the scipy sparse
-#: products (the reference, and the path of any case the kernels do not cover).
-BACKENDS = ("numba", "scipy")
+#: Step backends: 'auto' (the default: the fused kernels from
+#: `KERNEL_MIN_SITES` sites on, scipy below), 'numba' (fused kernels of
+#: `kernels` wherever they cover the case), or 'scipy' (the sparse products:
+#: the reference, and the path of any case the kernels do not cover).
+BACKENDS = ("auto", "numba", "scipy")
+#: Below this many sites 'auto' steps with scipy: a parallel numba kernel
+#: costs about 0.2 ms a call whatever the size, so on the paper's specimens
+#: (10^2 to 10^4 sites) the sparse products are 3-10x faster; measured
+#: crossover on a square barycentre lattice, 2 cores: 41 205 sites 0.39 ms
+#: (numba) against 0.35 ms (scipy), 104 325 sites 0.98 against 1.69 ms.
+KERNEL_MIN_SITES = 50_000
 
 
 class Engine:
@@ -107,12 +115,13 @@ class Engine:
     Displacements are held as (2, N) arrays (x row, y row), so that each
     coordinate is one contiguous vector for the sparse product.
 
-    `backend` 'numba' (default) steps with the fused kernels of
-    `pbd.kernels` where they cover the case (`kernel` is then set), else
-    with scipy; 'scipy' always uses the sparse products.
+    `backend` 'numba' steps with the fused kernels of `pbd.kernels` where
+    they cover the case (`kernel` is then set), else with scipy; 'scipy'
+    always uses the sparse products; 'auto' (default) is 'numba' from
+    `KERNEL_MIN_SITES` sites on and 'scipy' below.
     """
 
-    def __init__(self, model: PBDModel, broken: np.ndarray | None = None, backend: str = "numba"):
+    def __init__(self, model: PBDModel, broken: np.ndarray | None = None, backend: str = "auto"):
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; accepted: {', '.join(BACKENDS)}")
         case = model.case
@@ -138,6 +147,8 @@ class Engine:
         self.cmask = prescribed(case)
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
+        if backend == "auto":
+            backend = "numba" if model.n_sites >= KERNEL_MIN_SITES else "scipy"
         covered = backend == "numba" and self.stiff is None and self.cmask.all()
         self.kernel = None
         if covered:
@@ -435,7 +446,7 @@ def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((np.asarray(positions, dtype=np.float64) - model.reference).T)
 
 
-def step(model: PBDModel, state: State, backend: str = "numba") -> State:
+def step(model: PBDModel, state: State, backend: str = "auto") -> State:
     """The state after one Jacobi step from `state` (a new object; `state`
     is left untouched)."""
     eng = Engine(model, state.broken, backend)
@@ -483,7 +494,7 @@ def run(
     progress: bool | None = None,
     save_steps=False,
     state: State | None = None,
-    backend: str = "numba",
+    backend: str = "auto",
 ) -> Trajectory:
     """Run the case's Jacobi steps and keep a trajectory.
 
@@ -497,7 +508,8 @@ def run(
     progress : tqdm bar; None shows one if the run looks longer than ~3 s
     save_steps : True adds the case's ``saved_steps``; an iterable adds those
     state : start from this state (default the reference)
-    backend : 'numba' (fused kernels where they cover the case) or 'scipy'
+    backend : 'auto' (default: 'numba' from `KERNEL_MIN_SITES` sites on),
+        'numba' (fused kernels where they cover the case) or 'scipy'
     """
     case = model.case
     steps = case.steps if steps is None else steps

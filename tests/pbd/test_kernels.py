@@ -63,7 +63,7 @@ def test_catalogue_case_same_trajectory_on_both_backends(name):
         case = dataclasses.replace(case, fracture=dataclasses.replace(case.fracture, first_shell=LOWER_THRESHOLD[name]))
     m, a, b = _both(case, min(case.steps, STEPS))
     # a rule the kernels do not hold (the elastic rule) steps with scipy on both
-    assert (Engine(m).kernel is not None) == kernels.covers(case)
+    assert (Engine(m, backend="numba").kernel is not None) == kernels.covers(case)
     assert kernels.covers(case) or case.rule.name not in {r for r, _ in kernels.KERNELS}
     _assert_same(a, b)
     # the run moved, and fracture cases broke bonds on both paths
@@ -92,7 +92,7 @@ def test_rule_variants_same_trajectory(name):
     kw = VARIANTS[name]
     case = tensile(v=(0.3, 0.1), ramp=8, steps=20, **kw)
     m, a, b = _both(case, 20, every=1)
-    assert Engine(m).kernel is not None
+    assert Engine(m, backend="numba").kernel is not None
     _assert_same(a, b)
     if case.fracture is not None:
         assert a.broken[-1] > 0
@@ -128,19 +128,19 @@ def test_uncovered_cases_fall_back_to_scipy():
     mf = build_model(tensile(fracture=Fracture(3.0)))
     broken = np.zeros(mf.neighbours.nnz, bool)
     broken[np.flatnonzero(mf.neighbours.partner >= 0)[0]] = True
-    assert Engine(mf, broken).kernel is None
-    assert Engine(mf).kernel is not None
+    assert Engine(mf, broken, backend="numba").kernel is None
+    assert Engine(mf, backend="numba").kernel is not None
     with pytest.raises(ValueError, match="backend"):
         Engine(m, backend="cuda")
 
 
 def test_elastic_rule_and_roller_grips_are_left_to_scipy():
     elastic = build_model(tensile(rule=Rule("elastic")))
-    assert Engine(elastic).kernel is None
+    assert Engine(elastic, backend="numba").kernel is None
     c = tensile(steps=8)
     roller = dataclasses.replace(c, leaders=(dataclasses.replace(c.leaders[0], constrain="x"), c.leaders[1]))
     m, a, b = _both(roller, 8, every=1)
-    assert Engine(m).kernel is None
+    assert Engine(m, backend="numba").kernel is None
     _assert_same(a, b)
 
 
@@ -179,3 +179,14 @@ def test_numba_loads_on_first_use_not_on_import():
     code = "import sys, pbd_vs_fem.pbd, pbd_vs_fem.comparisons; print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env).stdout.strip()
     assert out == "False"
+
+
+def test_auto_backend_takes_the_kernels_from_the_size_where_they_win():
+    from pbd_vs_fem.pbd import engine
+
+    small = build_model(tensile(steps=4))
+    assert small.n_sites < engine.KERNEL_MIN_SITES
+    assert Engine(small).kernel is None and Engine(small, backend="numba").kernel is not None
+    big = build_model(tensile(lattice=Lattice("square", a=0.03), steps=4))
+    assert big.n_sites >= engine.KERNEL_MIN_SITES
+    assert Engine(big).kernel is not None
