@@ -721,6 +721,14 @@ def equilibrium(
             bx = Weff @ ub[:, 0] + c[:, 0]
             rhs = rhs + case.rule.K * model.da[fol] * bx[fol]
         ub[fol, comp] = solvers[key](rhs)
+    return _positions_from_body(model, ub)
+
+
+
+def _positions_from_body(model, ub):
+    """All sites' positions (N, 2) from the body displacements (n_body, 2):
+    the frame follows its assigned body sites."""
+    nb = model.n_body
     u = np.zeros((model.n_sites, 2))
     u[:nb] = ub
     if model.n_frame:
@@ -729,7 +737,6 @@ def equilibrium(
     if not np.isfinite(x).all():
         raise ValueError("equilibrium is not finite: some followers are not connected to any leader")
     return x
-
 
 def _leader_data(model, leader_displacements):
     case = model.case
@@ -778,14 +785,7 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
         st = ub.T.ravel()
         st[free] = solve(rhs)
         ub = st.reshape(2, nb).T.copy()
-    u = np.zeros((model.n_sites, 2))
-    u[:nb] = ub
-    if model.n_frame:
-        u[nb:] = model.frame_matrix @ ub
-    x = model.reference + u
-    if not np.isfinite(x).all():
-        raise ValueError("equilibrium is not finite: some followers are not connected to any leader")
-    return x
+    return _positions_from_body(model, ub)
 
 
 def _solver(method, A, rtol):
