@@ -70,6 +70,7 @@ def test_symmetry_table_of_the_clamped_strip(strip_case):
     rows = symmetry_table(case, model, tr, x_eq, fem_u, (50, 400, 123))
     assert [r.label for r in rows] == ["step 50", "step 400", "exact equilibrium"]
     eq = rows[-1]
+    assert eq.step == -1  # the fixed point belongs to no step
     assert eq.distance_rms == 0 and eq.distance_max == 0 and eq.error_fem_rms == 0
     assert eq.asymmetry_lr == pytest.approx(0.0, abs=1e-12) and eq.asymmetry_ud == pytest.approx(0.0, abs=1e-12)
     s50, s400 = rows[0], rows[1]
