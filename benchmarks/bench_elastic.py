@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -29,21 +31,15 @@ from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium, rules
 from pbd_vs_fem.pbd.engine import Engine, _disp
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_pbd  # noqa: E402  (the copy-bandwidth probe, one definition)
+
 BATCHES = 3
 
 
-def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 5) -> float:
-    """Bytes per second of np.copyto on a large array (read + write counted)."""
-    a = np.ones(nbytes // 8)
-    b = np.empty_like(a)
-    np.copyto(b, a)
-    best = math.inf
-    for _ in range(BATCHES):
-        t = time.perf_counter()
-        for _ in range(reps):
-            np.copyto(b, a)
-        best = min(best, (time.perf_counter() - t) / reps)
-    return 2 * a.nbytes / best
+def copy_bandwidth() -> float:
+    """The copy bandwidth, measured as bench_pbd measures it."""
+    return bench_pbd.copy_bandwidth()
 
 
 def case(n: int, rule: Rule) -> Case:

@@ -686,13 +686,7 @@ def equilibrium(
         return _elastic_equilibrium(model, leader_displacements, method, rtol)
     Weff, c = fixed_point_system(model)
     nb = model.n_body
-    last = case.steps
-    if leader_displacements is None:
-        leader_displacements = case.leader_displacements(last)
-    disp = np.asarray(leader_displacements, dtype=float)
-    if disp.shape != (model.n_regions, 2):
-        raise ValueError(f"leader_displacements must have shape ({model.n_regions}, 2), got {disp.shape}")
-    lead = model.leaders_at(last)
+    disp, lead = _leader_data(model, leader_displacements)
     lid = np.flatnonzero(lead)
     # fixed[j, c]: component c of site j is prescribed (a leader's, unless
     # its region is a roller grip free in c); the others are unknowns
