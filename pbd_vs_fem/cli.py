@@ -90,6 +90,10 @@ def _memory(s: str) -> int:
         raise argparse.ArgumentTypeError(f"--max-memory: {e}") from None
 
 
+_ALLOW_INVERSION = ("run a Poisson K at or beyond the case's inversion bound (the K at which its relaxed state turns "
+                    "a lattice triangle inside out; refused by default, docs/model.md)")
+
+
 def _load(spec: str, max_memory=None):
     from .casefile import resolve_case
 
@@ -141,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-memory", type=_memory, metavar="SIZE",
                    help="refuse a run estimated to need more memory than SIZE, e.g. 8G (default: half the memory "
                         "available, or $PBD_VS_FEM_MAX_MEMORY)")
+    r.add_argument("--allow-inversion", action="store_true", help=_ALLOW_INVERSION)
     r.set_defaults(func=cmd_run)
 
     f = sub.add_parser("fem", help="solve a case with finite elements")
@@ -153,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("case", help="a catalogue name or a .toml case file")
     m.add_argument("--out", type=_out_dir, help="output directory (default: out/CASE)")
     _fem_options(m)
+    m.add_argument("--allow-inversion", action="store_true", help=_ALLOW_INVERSION)
     m.set_defaults(func=cmd_compare)
 
     k = sub.add_parser(
@@ -226,6 +232,7 @@ def cmd_run(args) -> int:
         equilibrium=args.equilibrium,
         figures=not args.no_figures,
         max_memory=args.max_memory,
+        allow_inversion=args.allow_inversion,
     )
     for line in summary:
         print(line)
@@ -264,7 +271,7 @@ def cmd_compare(args) -> int:
 
             def say(line):
                 print(line, file=sys.stderr, flush=True)
-        print(compare_case_cli(case, out, say=say))
+        print(compare_case_cli(case, out, say=say, allow_inversion=args.allow_inversion))
     return 0
 
 

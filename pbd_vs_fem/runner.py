@@ -59,6 +59,7 @@ def run_case(
     figures: bool = True,
     progress: bool | None = None,
     max_memory: int | None = None,
+    allow_inversion: bool = False,
 ) -> list[str]:
     """Run `case` and write `pbd.npz`, figures and a VTU series into `out`.
 
@@ -66,7 +67,9 @@ def run_case(
     the memory the run would need) is checked before any work. The
     directory is written whole (`io.output_directory`): it replaces an
     earlier output directory at `out` entirely, and a failure leaves the old
-    one as it was. If the state blows up part-way, or the run is
+    one as it was. A Poisson K at or beyond the case's inversion bound
+    (`pbd.inversion.check_poisson_k`) is refused unless `allow_inversion`.
+    If the state blows up part-way, or the run is
     interrupted (Ctrl-C), the steps completed before are written, then the
     error (`NumericalError`, `Interrupted`) is raised.
 
@@ -84,6 +87,10 @@ def run_case(
     every = None if equilibrium else (default_every(n_steps) if every is None else every)
     check_run_memory(case, n_steps, every, max_bytes=max_memory, n_saved=2 if equilibrium else None)
     model = pbd.build_model(case)
+    if not allow_inversion:
+        from .pbd.inversion import check_poisson_k
+
+        check_poisson_k(model)
     if equilibrium:
         from .pbd.engine import divergence_bound
 

@@ -314,7 +314,8 @@ def test_every_blow_up_is_one_line_and_no_figure_code_runs(kw, tmp_path, capsys,
     monkeypatch.setattr(plots, "write_figures", lambda *a: pytest.fail("figures drawn from a blown-up state"))
     p = case_file(tmp_path, **kw)
     out = tmp_path / "o"
-    assert main(["run", str(p), "--out", str(out)]) == 2
+    # --allow-inversion: past the inversion bound, to the divergence guard
+    assert main(["run", str(p), "--out", str(out), "--allow-inversion"]) == 2
     line = _one_error(capsys)
     assert any(w in line for w in ("diverged", "non-finite", "overflow")) and "accepted" in line and "Singular" not in line
     if out.exists():  # the finished steps, whole, and finite
@@ -326,10 +327,31 @@ def test_every_blow_up_is_one_line_and_no_figure_code_runs(kw, tmp_path, capsys,
 def test_a_blown_up_fixed_point_is_one_line(tmp_path, capsys):
     p = case_file(tmp_path, rule="poisson", K=1e300)
     out = tmp_path / "o"
-    assert main(["run", str(p), "--out", str(out), "--equilibrium"]) == 2
+    assert main(["run", str(p), "--out", str(out), "--equilibrium", "--allow-inversion"]) == 2
     line = _one_error(capsys)
     assert "smaller rule.K" in line
     assert not out.exists()
+
+
+def test_a_poisson_K_beyond_the_inversion_bound_is_refused_before_work(tmp_path, capsys):
+    from pbd_vs_fem.casefile import load_case
+    from pbd_vs_fem.pbd import build_model
+    from pbd_vs_fem.pbd.inversion import poisson_k_bound
+
+    bound = poisson_k_bound(build_model(load_case(case_file(tmp_path, rule="poisson", K=1)))).K
+    out = tmp_path / "o"
+    for K in (1.01 * bound, 50):
+        p = case_file(tmp_path, rule="poisson", K=K)
+        for cmd in ("run", "compare"):
+            assert main([cmd, str(p), "--out", str(out)]) == 2
+            line = _one_error(capsys)
+            assert f"rule.K = {K:g} is beyond {bound:.4g}" in line and "inside out" in line, line
+            assert "--allow-inversion" in line
+            assert not out.exists()
+    p = case_file(tmp_path, rule="poisson", K=0.99 * bound)
+    assert main(["run", str(p), "--out", str(out), "--no-figures"]) == 0
+    p = case_file(tmp_path, rule="poisson", K=1.01 * bound)
+    assert main(["run", str(p), "--out", str(out), "--no-figures", "--allow-inversion"]) == 0
 
 
 def test_equilibrium_with_every_is_refused(tmp_path, capsys):

@@ -30,7 +30,7 @@ def test_non_finite_state_stops_with_case_step_and_keeps_earlier_steps(tmp_path,
     p = tmp_path / "blowup.toml"
     p.write_text(BLOWUP)
     out = tmp_path / "out"
-    assert main(["run", str(p), "--out", str(out), "--every", "1"]) == 2
+    assert main(["run", str(p), "--out", str(out), "--every", "1", "--allow-inversion"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
     assert "'blowup'" in err[0] and "diverged" in err[0] and "smaller rule.K" in err[0]

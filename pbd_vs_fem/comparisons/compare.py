@@ -434,12 +434,15 @@ def write_comparison(comp: Comparison, out, figures: bool = True) -> list[Path]:
     return files
 
 
-def compare_case_cli(case: Case, out, say=None) -> str:
+def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False) -> str:
     """`pbd-vs-fem compare`: compare, write the files (a whole directory,
-    `io.output_directory`), return the short table."""
+    `io.output_directory`), return the short table. A Poisson K at or beyond
+    the case's inversion bound is refused unless `allow_inversion`."""
     from ..io import check_output_target, output_directory
 
     check_output_target(out)  # before minutes of work, not after
+    if not allow_inversion:
+        engines.pbd_check_poisson_k(case)
     t0 = time.perf_counter()
     comp = compare_case(case, say=say)
     with output_directory(out) as tmp:

@@ -22,6 +22,16 @@ def pbd():
     return _pbd
 
 
+def pbd_check_poisson_k(case: Case) -> None:
+    """`pbd.inversion.check_poisson_k` on the case's model (ValueError where
+    its Poisson K folds the relaxed state); builds the model only for the
+    Poisson rule."""
+    from ..pbd import inversion, rules
+
+    if rules.lookup(case.rule).lateral:
+        inversion.check_poisson_k(pbd().build_model(case))
+
+
 def _fem_problem():
     try:
         from ..fem import problem as _p

@@ -256,7 +256,34 @@ def compute(calibration_dir=None, progress: bool = True) -> dict:
     from .reproduction import readme_numbers
 
     out.update(readme_numbers(progress=progress))
+    out.update(poisson_bound_numbers())
     return dict(sorted(out.items()))
+
+
+#: The catalogue's Poisson cases whose inversion bound the docs quote.
+POISSON_BOUND_CASES = ("shear_square_poisson", "shear_square_poisson_2g", "astm_square_poisson",
+                       "astm_square_poisson_2g", "astm_rect_centred_cn5_poisson")
+
+
+def poisson_bound_numbers() -> dict:
+    """`pbd.inversion.poisson_k_bound` of the catalogue's Poisson cases, and
+    the share of lattice triangles their own K flips at the relaxed state."""
+    from ..catalogue import get_case
+    from ..pbd import inversion
+    from .engines import pbd
+
+    P = pbd()
+    out = {}
+    for name in POISSON_BOUND_CASES:
+        case = get_case(name)
+        model = P.build_model(case)
+        b = inversion.poisson_k_bound(model)
+        c = f"{name}: smallest Poisson K whose exact relaxed state flips a lattice triangle (any load level)"
+        out[f"poisson.bound.{name}"] = _entry(b.K, "sig:3", c)
+        flipped = float(np.mean(inversion.area_ratios(model, P.equilibrium(model)) <= 0))
+        out[f"poisson.flipped.{name}"] = _entry(flipped, "pct:2", f"{name}: share of lattice triangles flipped "
+                                                f"at the exact relaxed state under the case's K = {case.rule.K:g}")
+    return out
 
 
 # ------------------------------------------------------------ README ---
