@@ -127,16 +127,57 @@ def test_an_output_directory_held_by_another_process_is_refused_in_one_line(tmp_
         pass
 
 
+HOLDER = """
+import sys, time
+from pathlib import Path
+sys.path.insert(0, {root!r})
+import pbd_vs_fem.pbd.output as o
+real = o.write_npz
+def write_at_the_barrier(*a, **k):
+    # the lock is held from here until the run's directory is swapped in
+    Path({held!r}).touch()
+    t0 = time.monotonic()
+    while not Path({go!r}).exists():
+        if time.monotonic() - t0 > 600:
+            raise SystemExit("no go")
+        time.sleep(0.01)
+    return real(*a, **k)
+o.write_npz = write_at_the_barrier
+from pbd_vs_fem.cli import main
+sys.exit(main(["run", "shear_square", "--out", {out!r}, "--every", "1", "--steps", "30"]))
+"""
+
+
 def test_two_concurrent_runs_into_one_directory_never_mix_their_files(tmp_path):
-    out = tmp_path / "both"
-    a = _cli("run", "shear_square", "--out", out, "--every", "1", "--steps", "30")
-    b = _cli("run", "shear_square", "--out", out, "--every", "5", "--steps", "30")
-    results = [(p.wait(timeout=300), p.stderr.read()) for p in (a, b)]
-    for rc, err in results:
-        assert rc == 0 or (rc == 2 and "being written by another run" in err and len(err.strip().splitlines()) == 1), (rc, err)
-    assert any(rc == 0 for rc, _ in results)
+    # Ordered by construction, not by timing: run a stops, holding the
+    # directory's lock, until run b has tried the same directory and exited.
+    out, held, go = tmp_path / "both", tmp_path / "held", tmp_path / "go"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    a = subprocess.Popen([sys.executable, "-c", HOLDER.format(root=str(ROOT), held=str(held), go=str(go), out=str(out))],
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.monotonic()
+        while not held.exists():
+            assert a.poll() is None, a.communicate()
+            assert time.monotonic() - t0 < 600, "run a never reached its writing"
+            time.sleep(0.01)
+        b = _cli("run", "shear_square", "--out", out, "--every", "5", "--steps", "30")
+        _, err_b = b.communicate(timeout=600)
+        assert b.returncode == 2, (b.returncode, err_b)
+        lines = err_b.strip().splitlines()
+        assert len(lines) == 1 and "being written by another run" in lines[0] and str(out) in lines[0], err_b
+        assert not out.exists()  # b wrote nothing, not even a start
+    finally:
+        go.touch()
+        _, err_a = a.communicate(timeout=600)
+    assert a.returncode == 0, err_a
     steps, times, files, on_disk = _series(out)
-    assert steps in (list(range(31)), [0, 2, 5, 10, 15, 20, 25, 30])  # one run's, whole
+    assert steps == list(range(31))  # run a's, whole
+    assert times == [float(s) for s in steps] and files == on_disk and len(files) == len(steps)
+    # once a is done, b's run replaces the directory whole
+    assert main(["run", "shear_square", "--out", str(out), "--every", "5", "--steps", "30", "--no-figures"]) == 0
+    steps, times, files, on_disk = _series(out)
+    assert steps == [0, 2, 5, 10, 15, 20, 25, 30]
     assert times == [float(s) for s in steps] and files == on_disk and len(files) == len(steps)
 
 
