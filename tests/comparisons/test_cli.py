@@ -47,6 +47,58 @@ def test_compare_astm_square_the_main_job(tmp_path, capsys):
     assert m["energy_ratio_mean"] == pytest.approx(4.06, abs=5e-3) and m["fem_clamp"] == "sites"
 
 
+NEO_TINY = """
+name = "neo_tiny"
+steps = 10
+[shape]
+kind = "rectangle"
+width = 6
+height = 3
+[[leaders]]
+region = {xmax = 0.5}
+[[leaders]]
+region = {xmin = 5.5}
+velocity = [0.02, 0]
+ramp_steps = 5
+[fem]
+model = "neo-hookean"
+order = 1
+h = 1.0
+"""
+
+
+def test_compare_neo_hookean_says_each_stage_and_newton_solve_on_stderr(tmp_path, capsys, monkeypatch):
+    import re
+    from functools import partial
+
+    from pbd_vs_fem.comparisons import compare
+
+    # the progress lines are the subject, not the figures (drawn by the other compare tests)
+    monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
+    p = tmp_path / "neo.toml"
+    p.write_text(NEO_TINY)
+    out = tmp_path / "neo"
+    assert main(["compare", str(p), "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    err = cap.err.strip().splitlines()
+    assert err[0] == "compare: neo-hookean FEM takes one to five minutes; progress on stderr"
+    stamped = [re.fullmatch(r"\[ *(\d+\.\d) s\] (.+)", line) for line in err[1:]]
+    assert all(stamped), err
+    times = [float(m.group(1)) for m in stamped]
+    assert times == sorted(times)
+    said = [m.group(2) for m in stamped]
+    m = json.loads((out / "metrics.json").read_text())
+    first = re.fullmatch(r"PBD exact equilibrium: (\d+) sites; FEM neo-hookean P1 h = 1 \.\.\.", said[0])
+    assert first and int(first.group(1)) > m["n_sites"]  # all sites; the metrics count the followers
+    assert said[1] == f"FEM solved ({m['fem_dofs']} DOFs); fitting ν ..."
+    newton = [line for line in said if line.startswith("  Newton solve ")]
+    assert newton, said
+    assert [int(line.split()[2]) for line in newton] == list(range(1, len(newton) + 1))
+    assert said[-1] == f"ν_fit = {m['nu_fit']:.4g} after {len(newton)} FEM solves; load history ..."
+    assert "neo_tiny" in cap.out and "neo-hookean" in cap.out  # the table still goes to stdout
+    assert not (out / "overlay.png").exists()
+
+
 def test_calibrate_quick_writes_and_resumes(tmp_path, capsys, monkeypatch):
     out = tmp_path / "cal"
     assert main(["calibrate", "--quick", "--out", str(out), "--jobs", "1"]) == 0
