@@ -90,8 +90,17 @@ def _memory(s: str) -> int:
         raise argparse.ArgumentTypeError(f"--max-memory: {e}") from None
 
 
-_ALLOW_INVERSION = ("run a Poisson K at or beyond the case's inversion bound (the K at which its relaxed state turns "
-                    "a lattice triangle inside out; refused by default, docs/model.md)")
+_ALLOW_INVERSION = ("run a case file's Poisson K at or beyond the case's inversion bound (the K at which its relaxed "
+                    "state turns a lattice triangle inside out; refused by default, docs/model.md); a catalogue "
+                    "case named runs as the paper ran it, with a note")
+
+
+def _is_catalogue_name(spec: str) -> bool:
+    """A catalogue case, named: run as the paper ran it (its Poisson K may
+    fold the body, which the summary notes); a case file is the user's."""
+    from .catalogue import CASES
+
+    return spec in CASES and not (spec.endswith(".toml") or Path(spec).is_file())
 
 
 def _load(spec: str, max_memory=None):
@@ -232,7 +241,7 @@ def cmd_run(args) -> int:
         equilibrium=args.equilibrium,
         figures=not args.no_figures,
         max_memory=args.max_memory,
-        allow_inversion=args.allow_inversion,
+        allow_inversion=args.allow_inversion or _is_catalogue_name(args.case),
     )
     for line in summary:
         print(line)
@@ -271,7 +280,7 @@ def cmd_compare(args) -> int:
 
             def say(line):
                 print(line, file=sys.stderr, flush=True)
-        print(compare_case_cli(case, out, say=say, allow_inversion=args.allow_inversion))
+        print(compare_case_cli(case, out, say=say, allow_inversion=args.allow_inversion or _is_catalogue_name(args.case)))
     return 0
 
 

@@ -68,7 +68,8 @@ def run_case(
     directory is written whole (`io.output_directory`): it replaces an
     earlier output directory at `out` entirely, and a failure leaves the old
     one as it was. A Poisson K at or beyond the case's inversion bound
-    (`pbd.inversion.check_poisson_k`) is refused unless `allow_inversion`.
+    (`pbd.inversion.check_poisson_k`) is refused unless `allow_inversion`
+    (then the summary says so).
     If the state blows up part-way, or the run is
     interrupted (Ctrl-C), the steps completed before are written, then the
     error (`NumericalError`, `Interrupted`) is raised.
@@ -87,9 +88,10 @@ def run_case(
     every = None if equilibrium else (default_every(n_steps) if every is None else every)
     check_run_memory(case, n_steps, every, max_bytes=max_memory, n_saved=2 if equilibrium else None)
     model = pbd.build_model(case)
-    if not allow_inversion:
-        from .pbd.inversion import check_poisson_k
+    from .pbd.inversion import beyond_bound, check_poisson_k
 
+    folds = beyond_bound(model)
+    if folds is not None and not allow_inversion:
         check_poisson_k(model)
     if equilibrium:
         from .pbd.engine import divergence_bound
@@ -146,4 +148,6 @@ def run_case(
         f"broken bonds {int(traj.broken[-1])}",
         f"  wrote {len(files)} files into {Path(out)}",
     ]
+    if folds is not None:
+        lines.append(f"  note: {folds}")
     return lines

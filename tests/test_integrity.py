@@ -391,8 +391,14 @@ def test_a_poisson_K_beyond_the_inversion_bound_is_refused_before_work(tmp_path,
             assert not out.exists()
     p = case_file(tmp_path, rule="poisson", K=0.99 * bound)
     assert main(["run", str(p), "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
     p = case_file(tmp_path, rule="poisson", K=1.01 * bound)
     assert main(["run", str(p), "--out", str(out), "--no-figures", "--allow-inversion"]) == 0
+    assert "note: rule.K = " in capsys.readouterr().out
+    # a catalogue case named runs as the paper ran it, beyond its bound, with the note
+    assert main(["run", "astm_square_poisson", "--out", str(out), "--no-figures", "--steps", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "note: rule.K = 0.0003 is beyond 0.000142" in printed and "inside out" in printed
 
 
 def test_equilibrium_with_every_is_refused(tmp_path, capsys):

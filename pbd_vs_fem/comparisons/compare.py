@@ -437,15 +437,16 @@ def write_comparison(comp: Comparison, out, figures: bool = True) -> list[Path]:
 def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False) -> str:
     """`pbd-vs-fem compare`: compare, write the files (a whole directory,
     `io.output_directory`), return the short table. A Poisson K at or beyond
-    the case's inversion bound is refused unless `allow_inversion`."""
+    the case's inversion bound is refused unless `allow_inversion` (then the
+    text ends with a note saying so)."""
     from ..io import check_output_target, output_directory
 
     check_output_target(out)  # before minutes of work, not after
-    if not allow_inversion:
-        engines.pbd_check_poisson_k(case)
+    folds = engines.pbd_poisson_k_beyond_bound(case, allow=allow_inversion)
     t0 = time.perf_counter()
     comp = compare_case(case, say=say)
     with output_directory(out) as tmp:
         files = write_comparison(comp, tmp)
     text = table_text(comp.metrics)
-    return text + f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"
+    text += f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"
+    return text + (f"\nnote: {folds}" if folds is not None else "")

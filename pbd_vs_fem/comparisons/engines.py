@@ -22,14 +22,20 @@ def pbd():
     return _pbd
 
 
-def pbd_check_poisson_k(case: Case) -> None:
-    """`pbd.inversion.check_poisson_k` on the case's model (ValueError where
-    its Poisson K folds the relaxed state); builds the model only for the
-    Poisson rule."""
+def pbd_poisson_k_beyond_bound(case: Case, allow: bool = False) -> Optional[str]:
+    """`pbd.inversion.check_poisson_k` on the case's model: ValueError where
+    its Poisson K folds the relaxed state, unless `allow` (then the sentence
+    saying so is returned; None where K is below the bound). Builds the
+    model only for the Poisson rule."""
     from ..pbd import inversion, rules
 
-    if rules.lookup(case.rule).lateral:
-        inversion.check_poisson_k(pbd().build_model(case))
+    if not rules.lookup(case.rule).lateral:
+        return None
+    model = pbd().build_model(case)
+    msg = inversion.beyond_bound(model)
+    if msg is not None and not allow:
+        inversion.check_poisson_k(model)
+    return msg
 
 
 def _fem_problem():

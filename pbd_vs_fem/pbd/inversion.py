@@ -129,17 +129,25 @@ def poisson_k_bound(model: PBDModel) -> KBound | None:
     return KBound(best[0], best[1], (float(c[0]), float(c[1])), len(T))
 
 
+def beyond_bound(model: PBDModel) -> str | None:
+    """Where the case's Poisson K is at or beyond `poisson_k_bound`, one
+    sentence naming K, the bound and why; else None."""
+    b = poisson_k_bound(model)
+    K = float(model.case.rule.K)
+    if b is None or K < b.K:
+        return None
+    at = "at full load" if b.load == 1.0 else f"at {b.load:.3g} of the load"
+    return (f"rule.K = {K:g} is beyond {b.K:.4g}, the K at which the relaxed state of case {model.case.name!r} turns "
+            f"a lattice triangle inside out (near ({b.where[0]:.1f}, {b.where[1]:.1f}) {at}: the lateral coupling "
+            "folds the body, it does not diverge)")
+
+
 def check_poisson_k(model: PBDModel) -> KBound | None:
     """ValueError (one line: the K, the bound and why) where the case's
     Poisson K reaches `poisson_k_bound`; returns the bound (None where not
     defined)."""
-    b = poisson_k_bound(model)
-    K = float(model.case.rule.K)
-    if b is not None and K >= b.K:
-        at = "at full load" if b.load == 1.0 else f"at {b.load:.3g} of the load"
-        raise ValueError(
-            f"rule.K = {K:g} is beyond {b.K:.4g}, the K at which case {model.case.name!r}'s relaxed state turns "
-            f"a lattice triangle inside out (near ({b.where[0]:.1f}, {b.where[1]:.1f}) {at}: the lateral "
-            f"coupling folds the body, it does not diverge); accepted: rule.K < {b.K:.4g}, or --allow-inversion"
-        )
-    return b
+    msg = beyond_bound(model)
+    if msg is not None:
+        b = poisson_k_bound(model)
+        raise ValueError(f"{msg}; accepted: rule.K < {b.K:.4g}, or --allow-inversion")
+    return poisson_k_bound(model)
