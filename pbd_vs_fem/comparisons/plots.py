@@ -36,7 +36,8 @@ def _overlay_axes(ax, comp, tri, x, window=None):
 def overlay_figure(comp):
     """PBD sites (deformed) over the deformed FEM mesh at ν: the whole body,
     and a close-up at the middle of the gauge section (boxed in the first
-    panel). Panel heights follow the body's aspect; the legend sits beside."""
+    panel) unless that window would hold the whole body. Panel heights
+    follow the body's aspect; the legend sits beside."""
     sol = comp.fem
     p = np.asarray(sol.mesh.p, dtype=float)
     t = np.asarray(sol.mesh.t)
@@ -53,17 +54,34 @@ def overlay_figure(comp):
     window = (cx - 2 * hw, cx + 2 * hw, cy - hw, cy + hw)
     ext = np.ptp(x, axis=0)
     r_top = ext[1] / max(ext[0], 1e-12)  # height / width of the whole body
-    width = 8.0
-    h_top = max(1.6, min(width * 0.78 * r_top, 6.0))
-    h_zoom = max(2.4, min(width * 0.78 * 0.5, 4.0))
-    fig, (a1, a2) = figure(2, 1, figsize=(width, h_top + h_zoom + 1.0),
+    r_zoom = (window[3] - window[2]) / (window[1] - window[0])
+    # no close-up where the window would hold the whole body anyway
+    zoom = not (window[0] <= x[:, 0].min() and x[:, 0].max() <= window[1]
+                and window[2] <= x[:, 1].min() and x[:, 1].max() <= window[3])
+    # Both panels keep equal aspect; the "compressed" layout packs
+    # fixed-aspect axes without the blank band a fixed panel height leaves
+    # above a flat body. The figure's height follows the panels' heights at
+    # its width (about 6 of the 8 inches go to the axes, the legend beside).
+    width, axes_w = 8.0, 6.0
+    h_top = max(axes_w * r_top, 0.25)
+    h_zoom = axes_w * r_zoom if zoom else 0.0
+    title = (f"{comp.case.name}: PBD ({comp.metrics['pbd_state']}) over the deformed FEM mesh "
+             f"({comp.case.fem.model}, ν = {comp.case.fem.nu:g})")
+    if not zoom:
+        fig, a1 = figure(figsize=(width, h_top + 1.2), layout="compressed")
+        _overlay_axes(a1, comp, tri, x)
+        legend_outside(a1, markerscale=3)
+        a1.set_title(title)
+        coordinate_labels(a1, "deformed", compact=is_wide(x))
+        return fig
+    fig, (a1, a2) = figure(2, 1, figsize=(width, h_top + h_zoom + 1.9), layout="compressed",
                            gridspec_kw={"height_ratios": [h_top, h_zoom]})
+    fig.get_layout_engine().set(h_pad=0.08)  # the top panel's x label clear of the close-up's title
     _overlay_axes(a1, comp, tri, x)
     a1.add_patch(plt.Rectangle((window[0], window[2]), window[1] - window[0], window[3] - window[2],
                                fill=False, ec="k", lw=0.8, zorder=3, label="close-up (below)"))
     legend_outside(a1, markerscale=3)
-    a1.set_title(f"{comp.case.name}: PBD ({comp.metrics['pbd_state']}) over the deformed FEM mesh "
-                 f"({comp.case.fem.model}, ν = {comp.case.fem.nu:g})")
+    a1.set_title(title)
     coordinate_labels(a1, "deformed", compact=is_wide(x))
     _overlay_axes(a2, comp, tri, x, window)
     a2.set_title("close-up at the middle of the gauge section (boxed above)")
