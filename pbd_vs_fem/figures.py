@@ -10,7 +10,8 @@ report's figures) uses these few functions:
   it measures;
 - `legend_outside(ax)`: the legend beside the axes, never over the data;
 - `save(fig, path)`: PNG at `DPI` (>= 200) plus a vector PDF beside it,
-  each written atomically; the figure is closed.
+  each written atomically; the figure is closed (`raster_only()`: the PNG
+  alone, for previews such as the quick report).
 
 Lengths are in lattice units (the lattice spacing a = 1 unless a case says
 otherwise); displacements and errors are divided by d, the largest leader
@@ -20,6 +21,7 @@ displacement, where the label says "/ d".
 from __future__ import annotations
 
 import contextlib
+import contextvars
 from pathlib import Path
 
 
@@ -129,14 +131,30 @@ def legend_outside(ax, where: str = "right", **kw):
     return ax.legend(**kw)
 
 
+_RASTER_ONLY = contextvars.ContextVar("raster_only", default=False)
+
+
+@contextlib.contextmanager
+def raster_only():
+    """Within this block `save` writes the PNG only (no PDF): a preview that
+    nobody will put in a paper need not pay for the vector copies."""
+    token = _RASTER_ONLY.set(True)
+    try:
+        yield
+    finally:
+        _RASTER_ONLY.reset(token)
+
+
 def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
-    """Write `path` (PNG at `dpi`) and, if `vector`, the PDF beside it; close
-    the figure. Returns the PNG's path (the PDF is ``path.with_suffix('.pdf')``)."""
+    """Write `path` (PNG at `dpi`) and, if `vector` (and not within
+    `raster_only`), the PDF beside it; close the figure. Returns the PNG's
+    path (the PDF is ``path.with_suffix('.pdf')``)."""
     import matplotlib.pyplot as plt
 
     from .io import atomic_path
 
     path = Path(path)
+    vector = vector and not _RASTER_ONLY.get()
     try:
         with plt.rc_context(RC):
             with atomic_path(path) as tmp:
@@ -153,4 +171,4 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
 def saved_files(png: Path, vector: bool = True) -> list[Path]:
     """The files `save` wrote for the PNG `png`."""
     png = Path(png)
-    return [png, png.with_suffix("." + VECTOR)] if vector else [png]
+    return [png, png.with_suffix("." + VECTOR)] if vector and not _RASTER_ONLY.get() else [png]

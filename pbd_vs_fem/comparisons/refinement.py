@@ -254,11 +254,14 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
 
         case = load_case(NOTCHED_STRIP)
         levels = (1, 2) if quick else LEVELS
-        res = model_form_residuals(case, [Rule("barycentre"), Rule("elastic")], levels=levels)
+        # quick: a coarser P2 reference (h 0.8, not 0.4): each ν of the fit is a new factorisation
+        fem_h = 0.8 if quick else 0.4
+        res = model_form_residuals(case, [Rule("barycentre"), Rule("elastic")], levels=levels, h=fem_h)
         path = residual_figure(res, out / "refinement" / "notched_strip_residual.png",
                                "notched strip (docs/guide.md): model-form residual")
         doc.figures([path], caption=(
-            "Notched strip of docs/guide.md (hexagonal lattice): the RMS error left at ν_fit, per rule and spacing. "
+            f"Notched strip of docs/guide.md (hexagonal lattice; FEM reference P2, h = {fem_h:g}): the RMS error "
+            "left at ν_fit, per rule and spacing. "
             + "; ".join(f"{r.rule} a = {r.a:g}: ν_fit {_fmt(r.nu_fit)}, residual {_fmt(r.error_rms_at_fit)}" for r in res)
         ))
 

@@ -9,6 +9,7 @@ number in it is computed from the results it describes.
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
 import math
 import re
@@ -53,11 +54,13 @@ def _f(v, digits=3) -> str:
 #: Tables longer than this are collapsed (<details>), with the full CSV linked.
 LONG_TABLE = 20
 #: Width in pixels and palette of the figures embedded in report.html (each
-#: links to its full-resolution PNG and PDF beside the report): the default
-#: report's 127 figures come to about 2.8 MB at these settings (6.5 MB at
-#: 900 px and 256 colours), under the 3 MB the page may weigh.
+#: links to its full-resolution PNG and PDF beside the report). The palette
+#: comes from an octree over the reduced image, which gives the few strongly
+#: coloured pixels (red leaders, gold frame) entries of their own; a median
+#: cut at 32 colours spent them on the white and grey majority and turned
+#: the red leaders brown, at a third more bytes.
 EMBED_WIDTH = 560
-EMBED_COLOURS = 32
+EMBED_COLOURS = 64
 
 
 def _slug(text: str) -> str:
@@ -65,8 +68,9 @@ def _slug(text: str) -> str:
 
 
 def _embedded_png(path: Path, width: int = EMBED_WIDTH, colours: int = EMBED_COLOURS) -> bytes:
-    """The figure reduced to `width` pixels and a 256-colour palette: the
-    page stays light, the full figure is one click away."""
+    """The figure reduced to `width` pixels and a `colours`-entry palette
+    (octree, no dithering): the page stays light, the full figure is one
+    click away."""
     import io as _io
 
     from PIL import Image
@@ -75,7 +79,7 @@ def _embedded_png(path: Path, width: int = EMBED_WIDTH, colours: int = EMBED_COL
         im = im.convert("RGB")
         if im.width > width:
             im = im.resize((width, max(1, round(im.height * width / im.width))), Image.LANCZOS)
-        im = im.quantize(colors=colours, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        im = im.quantize(colors=colours, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
         buf = _io.BytesIO()
         im.save(buf, format="PNG", optimize=True)
     return buf.getvalue()
@@ -550,8 +554,9 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
 
     Parameters
     ----------
-    quick : a small report (tiny sweep, three cases, shorter relaxation, no
-        neo-Hookean comparison)
+    quick : a small report (tiny sweep, three cases, shorter relaxation,
+        coarser refinement references, no neo-Hookean comparison, figures as
+        PNG without the PDF copies)
     calibration_dir : reuse the calibration.csv in this directory instead of
         running the sweep
     cases : the cases to compare: catalogue names or `Case` objects
@@ -560,9 +565,13 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
     """
     from ..io import check_output_target, output_directory
 
+    from ..figures import raster_only
+
     final = check_output_target(out)
     with output_directory(final, keep=("calibration/calibration.csv",)) as tmp:  # the sweep resumes
-        res = _report(tmp, quick=quick, calibration_dir=calibration_dir, cases=cases, jobs=jobs, progress=progress)
+        # the quick report is a preview: its figures come as PNG only
+        with raster_only() if quick else contextlib.nullcontext():
+            res = _report(tmp, quick=quick, calibration_dir=calibration_dir, cases=cases, jobs=jobs, progress=progress)
     return ReportResult(final / res.html_path.name, final / res.md_path.name, res.n_cases, res.seconds)
 
 
@@ -642,8 +651,8 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
     doc.intro.append(
         f"This report took {seconds:.0f} s to build ({len(comps)} cases{', quick settings' if quick else ''}"
         f"{', calibration table reused' if calibration_dir is not None else ', calibration sweep included'}). "
-        "Figures link to their full-resolution PNG; a PDF of each lies beside it. Long tables are collapsed, "
-        "with their full CSV linked."
+        "Figures link to their full-resolution PNG" + ("" if quick else "; a PDF of each lies beside it")
+        + ". Long tables are collapsed, with their full CSV linked."
     )
     html_path = write_text(out / "report.html", doc.html("PBD against FEM"))
     md_path = write_text(out / "report.md", doc.markdown())

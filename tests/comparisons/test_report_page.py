@@ -11,7 +11,12 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 #: The default report must stay under this (the quick one far under it).
-MAX_BYTES = 3 * 1024 * 1024
+MAX_BYTES = 3_000_000
+#: The embedded figures' mean and largest size (base64 bytes) on the quick
+#: report: the default report embeds about 130 figures of the same kinds,
+#: so at this mean its figures take about 2.3 MB of its MAX_BYTES.
+MEAN_FIGURE_BYTES = 18_000
+MAX_FIGURE_BYTES = 45_000
 
 
 @pytest.mark.xdist_group("quick_report")
@@ -52,6 +57,50 @@ def test_long_tables_are_collapsed_and_the_page_is_light(quick_report, monkeypat
         assert (quick_report / href).is_file(), href  # ... and links to its full file
     for name in ("CASES.md", "seeds", "shared/"):
         assert name not in html and name not in (quick_report / "report.md").read_text()
+
+
+def _embedded(html):
+    """(linked full PNG, embedded PNG bytes) of every embedded figure."""
+    import base64
+
+    pairs = re.findall(r'<a href="([^"]+)" title="[^"]*"><img src="data:image/png;base64,([A-Za-z0-9+/=]+)"', html)
+    assert pairs and len(pairs) == html.count("data:image/png;base64,")
+    return [(href, base64.b64decode(data)) for href, data in pairs]
+
+
+@pytest.mark.xdist_group("quick_report")
+def test_embedded_figures_are_small_and_keep_their_colours(quick_report):
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from pbd_vs_fem.comparisons.report import EMBED_WIDTH
+
+    html = (quick_report / "report.html").read_text()
+    figs = _embedded(html)
+    sizes = [4 * ((len(png) + 2) // 3) for _, png in figs]  # as base64 in the page
+    assert np.mean(sizes) < MEAN_FIGURE_BYTES and max(sizes) < MAX_FIGURE_BYTES, (np.mean(sizes), max(sizes))
+    red_seen = 0
+    for href, png in figs:
+        with Image.open(io.BytesIO(png)) as im:
+            assert im.mode == "P" and im.width <= EMBED_WIDTH
+            got = np.asarray(im.convert("RGB")).astype(int)
+        with Image.open(quick_report / href) as full:
+            full = full.convert("RGB")
+            if full.width > EMBED_WIDTH:
+                full = full.resize(im.size, Image.LANCZOS)
+            want = np.asarray(full).astype(int)
+        err = np.abs(got - want).max(axis=2)
+        assert err.mean() < 4, href  # the palette copy is the figure
+        strong = (want.max(axis=2) - want.min(axis=2)) > 100  # saturated colours: leaders, frame, data
+        if strong.any():
+            assert err[strong].max() <= 64, (href, int(err[strong].max()))
+        red = (want[..., 0] > 200) & (want[..., 1] < 60) & (want[..., 2] < 60)
+        if red.any():  # red stays red (a 32-colour median cut made it brown: errors over 100)
+            red_seen += 1
+            assert err[red].max() <= 50, (href, int(err[red].max()))
+    assert red_seen >= 3  # the leaders are drawn red in several figures
 
 
 def test_a_long_table_is_collapsed_with_its_csv(tmp_path):
