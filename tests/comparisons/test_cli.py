@@ -142,7 +142,7 @@ def test_calibrate_on_a_dask_cluster(tmp_path):
 
 
 @pytest.mark.xdist_group("quick_report")
-def test_report_quick(tmp_path, quick_report):
+def test_report_quick(tmp_path, quick_report, monkeypatch):
     out = quick_report
     html = (out / "report.html").read_text()
     md = (out / "report.md").read_text()
@@ -153,7 +153,22 @@ def test_report_quick(tmp_path, quick_report):
     # the calibration it wrote can be reused
     rows, source = load_calibration(out / "calibration")
     assert len(rows) == 3 * len(cal.sweep(quick=True)) and "read from" in source
-    # and a user's case file can be reported beside a catalogue case
+    # and a user's case file can be reported beside a catalogue case (the
+    # sections that do not depend on the cases, and the figures, built and
+    # checked above, are left out of this second report)
+    from functools import partial
+
+    from pbd_vs_fem.comparisons import refinement, report, reproduction
+
+    monkeypatch.setattr(report, "write_comparison", partial(report.write_comparison, figures=False))
+    monkeypatch.setattr(report, "paper_like_figures", lambda *a: [])
+
+    real_relaxation = report.relaxation_run
+    monkeypatch.setattr(report, "relaxation_run", lambda case, **kw: real_relaxation(case, steps=10, every=5, extra=()))
+    monkeypatch.setattr(report, "_relaxation_section", lambda *a: ([], None))
+    monkeypatch.setattr(report, "_cost_section", lambda *a: ([], None))
+    monkeypatch.setattr(refinement, "report_section", lambda *a: None)
+    monkeypatch.setattr(reproduction, "report_section", lambda *a, **k: None)
     example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "notched_strip.toml"
     out2 = tmp_path / "rep2"
     argv = ["report", "--quick", "--out", str(out2), "--calibration", str(out / "calibration"),
