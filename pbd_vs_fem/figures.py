@@ -145,6 +145,26 @@ def raster_only():
         _RASTER_ONLY.reset(token)
 
 
+#: An artist drawing more than this many markers, paths or vertices is
+#: embedded in the PDF as an image at `DPI` (axes, text, legends and colour
+#: bars stay vector): thousands of lattice sites as vector markers make a
+#: PDF slow to write and to open, and no reader edits them one by one.
+RASTER_ABOVE = 2000
+
+
+def _rasterize_dense(fig) -> None:
+    """Mark the figure's dense artists (scatter of many sites, a mesh's
+    lines, filled contours of many paths) to be rasterised in vector output."""
+    for ax in fig.axes:
+        for art in list(ax.collections) + list(ax.lines):
+            if hasattr(art, "get_offsets"):
+                n = max(len(art.get_offsets()), sum(len(p.vertices) for p in art.get_paths()))
+            else:
+                n = len(art.get_xydata())
+            if n > RASTER_ABOVE:
+                art.set_rasterized(True)
+
+
 def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     """Write `path` (PNG at `dpi`) and, if `vector` (and not within
     `raster_only`), the PDF beside it; close the figure. Returns the PNG's
@@ -160,9 +180,10 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
             with atomic_path(path) as tmp:
                 fig.savefig(tmp, dpi=dpi, format=path.suffix[1:] or "png")
             if vector:
+                _rasterize_dense(fig)
                 vpath = path.with_suffix("." + VECTOR)
                 with atomic_path(vpath) as tmp:
-                    fig.savefig(tmp, format=VECTOR)
+                    fig.savefig(tmp, format=VECTOR, dpi=dpi)
     finally:
         plt.close(fig)
     return path
