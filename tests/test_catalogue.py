@@ -5,7 +5,6 @@ import pytest
 
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.cli import main
-from pbd_vs_fem.figures import raster_only
 from pbd_vs_fem.pbd import build_model
 
 
@@ -14,8 +13,7 @@ def test_catalogue_case_runs_and_writes_the_contract(name, tmp_path):
     case = CASES[name]
     out = tmp_path / name
     steps = 6
-    with raster_only():  # the PNGs are checked here; the PDF copies by tests/test_figures.py
-        assert main(["run", name, "--out", str(out), "--steps", str(steps), "--every", "1"]) == 0
+    assert main(["run", name, "--out", str(out), "--steps", str(steps), "--every", "1"]) == 0
     with np.load(out / "pbd.npz") as z:
         N = len(z["reference"])
         assert z["reference"].shape == (N, 2)

@@ -5,9 +5,12 @@ quick previews' PNG-only mode."""
 import re
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from pbd_vs_fem import figures
+
+pytestmark = pytest.mark.vector_figures
 
 
 def _scatter(n):

@@ -17,6 +17,7 @@ def _csv_rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.vector_figures
 def test_compare_writes_metrics_tables_and_figures(tmp_path, capsys):
     out = tmp_path / "shear"
     assert main(["compare", "shear_square", "--out", str(out)]) == 0
@@ -28,7 +29,8 @@ def test_compare_writes_metrics_tables_and_figures(tmp_path, capsys):
               "nu_gauge_fem", "nu_fit", "error_rms_at_fit", "pbd_seconds", "fem_seconds"):
         assert k in m
     assert isinstance(m["error_rms"], float) and isinstance(m["fem_dofs"], int)
-    for f in ("comparison.csv", "comparison.md", "overlay.png", "error_map.png", "nu_fit_curve.png", "lag_curve.png"):
+    for f in ("comparison.csv", "comparison.md", "overlay.png", "error_map.png", "nu_fit_curve.png", "lag_curve.png",
+              "overlay.pdf", "error_map.pdf", "nu_fit_curve.pdf", "lag_curve.pdf"):
         assert (out / f).stat().st_size > 0, f
     rows = _csv_rows(out / "comparison.csv")
     assert {r["key"]: r["value"] for r in rows}["case"] == "shear_square"

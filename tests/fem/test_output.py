@@ -10,6 +10,7 @@ from pbd_vs_fem.fem.output import write_vtu
 from fem_cases import rectangle_case
 
 
+@pytest.mark.vector_figures
 @pytest.mark.parametrize("model", ["linear", "neo-hookean"])
 def test_cli_run_writes_vtu_and_figure(tmp_path, model):
     case = rectangle_case()

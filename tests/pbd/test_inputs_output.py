@@ -156,6 +156,7 @@ def test_tolerance_stops_relaxation_after_the_leaders_stop():
     assert tr.pe2[-1].max() < 1e-6
 
 
+@pytest.mark.vector_figures
 def test_write_run_writes_the_contract(tmp_path):
     c = tensile(steps=12, saved_steps=(1, 6, 12), tracked=(Tracked("centre", 5, 3),), figure_field="pe2")
     m = build_model(c)
@@ -172,7 +173,7 @@ def test_write_run_writes_the_contract(tmp_path):
         assert z["positions"].shape == (S, N, 2)
         assert z["pe1"].shape == (S, N) and z["pe2"].shape == (S, N)
         assert np.array_equal(z["positions"][0], z["reference"])
-    for name in ("configuration.png", "tracked_x.png", "pbd.pvd"):
+    for name in ("configuration.png", "tracked_x.png", "pbd.pvd", "configuration.pdf", "tracked_x.pdf"):
         assert (out / name).stat().st_size > 0
     vtus = sorted((out / "pbd_vtu").glob("*.vtu"))
     assert len(vtus) == S
