@@ -94,8 +94,9 @@ def load_levels(case) -> np.ndarray:
 def poisson_k_bound(model: PBDModel) -> KBound | None:
     """The smallest K at which the relaxed state of `model`'s case flips a
     lattice triangle (see the module docstring); None where the bound is not
-    defined: a rule without the lateral coupling, or a case with fracture
-    (no fixed relaxed state: bonds break along the path)."""
+    defined: a rule without the lateral coupling, a case with fracture (no
+    fixed relaxed state: bonds break along the path) or one whose relaxed
+    state does not exist (followers connected to no leader)."""
     from .engine import equilibrium
 
     case = model.case
@@ -103,8 +104,11 @@ def poisson_k_bound(model: PBDModel) -> KBound | None:
         return None
     nb = model.n_body
     P = model.reference[:nb]
-    u0 = equilibrium(_with_K(model, 0.0))[:nb] - P
-    v = equilibrium(_with_K(model, 1.0))[:nb] - P - u0
+    try:
+        u0 = equilibrium(_with_K(model, 0.0))[:nb] - P
+        v = equilibrium(_with_K(model, 1.0))[:nb] - P - u0
+    except ValueError:  # no relaxed state (followers cut off from every leader): nothing to bound
+        return None
     v[:, 0] = 0.0  # exactly zero already: the x solve never reads K
     T = elastic.triangulate(model).triangles
     if not len(T):
