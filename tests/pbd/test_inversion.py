@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pbd_vs_fem.case import Case, Fracture, LeaderRegion, Program, Rule
+from pbd_vs_fem.case import Fracture, LeaderRegion, Program, Rule
 from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.geometry import Box, Rectangle
+from pbd_vs_fem.geometry import Box
 from pbd_vs_fem.pbd import build_model, equilibrium, run
 from pbd_vs_fem.pbd.inversion import area_ratios, check_poisson_k, load_levels, poisson_k_bound
 
