@@ -192,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "comparison (minutes) and a 100 000-step relaxation. Expect the sweep's time plus several "
                     "minutes; --quick takes under a minute.")
     e.add_argument("--out", required=True, type=_out_dir, help="output directory")
-    e.add_argument("--quick", action="store_true", help="a small report (tiny sweep, few cases)")
+    e.add_argument("--quick", action="store_true", help="a small report (tiny sweep, few cases, figures as PNG only)")
     e.add_argument("--calibration", type=Path, help="reuse the calibration.csv in this directory")
     e.add_argument("--case", action="append", metavar="CASE", dest="cases",
                    help="compare this case (catalogue name or .toml file) in the report; repeat for more "
