@@ -312,7 +312,7 @@ def test_the_memory_limit_can_be_set_by_option_and_environment(tmp_path, capsys,
     assert main(["run", "shear_square", "--out", str(tmp_path / "o"), "--steps", "100", "--every", "1"]) == 2
     assert "PBD_VS_FEM_MAX_MEMORY" in _one_error(capsys)
     assert main(["run", "shear_square", "--out", str(tmp_path / "o"), "--steps", "100", "--every", "1",
-                 "--max-memory", "1G"]) == 0  # the option wins over the environment
+                 "--max-memory", "1G", "--no-figures"]) == 0  # the option wins over the environment
 
 
 def test_the_estimate_counts_saved_steps_and_sites():
