@@ -58,7 +58,10 @@ LONG_TABLE = 20
 #: comes from an octree over the reduced image, which gives the few strongly
 #: coloured pixels (red leaders, gold frame) entries of their own; a median
 #: cut at 32 colours spent them on the white and grey majority and turned
-#: the red leaders brown, at a third more bytes.
+#: the red leaders brown, at a third more bytes. Measured: the default
+#: report's 132 figures embed in 2.22 MB, the page 2 426 396 bytes (3 078 382
+#: with the median cut); tests/comparisons/test_report_page.py bounds the
+#: bytes per figure on the quick report.
 EMBED_WIDTH = 560
 EMBED_COLOURS = 64
 

@@ -33,10 +33,13 @@ def _strip_case_factory():
 
 @pytest.fixture(scope="session")
 def quick_report(tmp_path_factory):
-    """`pbd-vs-fem report --quick`, built once per test process (the tests
+    """The quick report (`pbd-vs-fem report --quick`), built once per test process (the tests
     that read it share an xdist group, so once per run)."""
-    from pbd_vs_fem.cli import main
+    from pbd_vs_fem.comparisons.report import report
 
+    # in-process sweep (jobs=1): a pool's start-up costs more than the quick
+    # sweep on a busy test worker (the pool has its own test; the command
+    # line runs in test_report_quick)
     out = tmp_path_factory.mktemp("report") / "rep"
-    assert main(["report", "--quick", "--out", str(out)]) == 0
+    report(out, quick=True, jobs=1, progress=False)
     return out
