@@ -90,8 +90,10 @@ def run_case(
     model = pbd.build_model(case)
     from .pbd.inversion import beyond_bound, check_poisson_k
 
-    folds = beyond_bound(model)
-    if folds is not None and not allow_inversion:
+    folds = None  # the note of a Poisson K beyond the bound, when allowed
+    if allow_inversion:
+        folds = beyond_bound(model)
+    else:
         check_poisson_k(model)
     if equilibrium:
         from .pbd.engine import divergence_bound

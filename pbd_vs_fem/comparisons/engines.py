@@ -32,10 +32,10 @@ def pbd_poisson_k_beyond_bound(case: Case, allow: bool = False) -> Optional[str]
     if not rules.lookup(case.rule).lateral:
         return None
     model = pbd().build_model(case)
-    msg = inversion.beyond_bound(model)
-    if msg is not None and not allow:
+    if not allow:
         inversion.check_poisson_k(model)
-    return msg
+        return None
+    return inversion.beyond_bound(model)
 
 
 def _fem_problem():

@@ -133,10 +133,7 @@ def poisson_k_bound(model: PBDModel) -> KBound | None:
     return KBound(best[0], best[1], (float(c[0]), float(c[1])), len(T))
 
 
-def beyond_bound(model: PBDModel) -> str | None:
-    """Where the case's Poisson K is at or beyond `poisson_k_bound`, one
-    sentence naming K, the bound and why; else None."""
-    b = poisson_k_bound(model)
+def _beyond(model: PBDModel, b: KBound | None) -> str | None:
     K = float(model.case.rule.K)
     if b is None or K < b.K:
         return None
@@ -146,12 +143,18 @@ def beyond_bound(model: PBDModel) -> str | None:
             "folds the body, it does not diverge)")
 
 
+def beyond_bound(model: PBDModel) -> str | None:
+    """Where the case's Poisson K is at or beyond `poisson_k_bound`, one
+    sentence naming K, the bound and why; else None."""
+    return _beyond(model, poisson_k_bound(model))
+
+
 def check_poisson_k(model: PBDModel) -> KBound | None:
     """ValueError (one line: the K, the bound and why) where the case's
     Poisson K reaches `poisson_k_bound`; returns the bound (None where not
     defined)."""
-    msg = beyond_bound(model)
+    b = poisson_k_bound(model)
+    msg = _beyond(model, b)
     if msg is not None:
-        b = poisson_k_bound(model)
         raise ValueError(f"{msg}; accepted: rule.K < {b.K:.4g}, or --allow-inversion")
-    return poisson_k_bound(model)
+    return b
