@@ -69,12 +69,16 @@ class Lattice:
     `b` is the second spacing of the rectangular, centred rectangular and
     oblique lattices; `angle` (degrees) the angle between the oblique
     lattice's two primitive vectors. For the honeycomb `a` is the bond length.
+    `rotation` (degrees, anticlockwise) turns the whole lattice (primitive
+    vectors and basis) about the origin before its sites are clipped to the
+    shape; 0 is the orientation of `pbd.lattice`'s docstring.
     """
 
     kind: str = "square"
     a: float = 1.0
     b: Optional[float] = None
     angle: Optional[float] = None
+    rotation: float = 0.0
 
     def __post_init__(self):
         _choice("lattice", "kind", self.kind, LATTICES)
@@ -83,6 +87,8 @@ class Lattice:
             _positive("lattice", "b", self.b)
         if self.angle is not None and not (0 < self.angle < 180):
             raise ValueError(f"lattice.angle must be in (0, 180) degrees, got {self.angle!r}")
+        if isinstance(self.rotation, bool) or not isinstance(self.rotation, (int, float)) or not math.isfinite(self.rotation):
+            raise ValueError(f"lattice.rotation must be a finite angle in degrees, got {self.rotation!r}")
         if self.kind in ("rectangular", "centred_rectangular", "oblique") and self.b is None:
             object.__setattr__(self, "b", {"rectangular": 1.5, "centred_rectangular": 1.5, "oblique": 1.2}[self.kind] * self.a)
         if self.kind == "oblique" and self.angle is None:

@@ -21,6 +21,7 @@ The schema (every key optional unless marked required)::
     a = 1.0
     b = 1.5           # rectangular, centred_rectangular, oblique
     angle = 75.0      # oblique, degrees
+    rotation = 0.0    # degrees, anticlockwise: the whole lattice turned before clipping
 
     [neighbours]
     k = 4             # default: the coordination number
@@ -355,12 +356,13 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
     kw["shape"] = shape
 
     # lattice
-    lt = c.table(top.get("lattice", {}), "lattice", ("kind", "a", "b", "angle"))
+    lt = c.table(top.get("lattice", {}), "lattice", ("kind", "a", "b", "angle", "rotation"))
     lkw = dict(
         kind=c.get(lt, "lattice", "kind", _choice(LATTICES), " | ".join(LATTICES), "square"),
         a=c.get(lt, "lattice", "a", _positive, "a spacing > 0", 1.0),
         b=c.get(lt, "lattice", "b", _positive, "a spacing > 0", None),
         angle=c.get(lt, "lattice", "angle", _open_interval(0, 180), "an angle in (0, 180) degrees", None),
+        rotation=c.get(lt, "lattice", "rotation", _finite, "an angle in degrees (anticlockwise)", 0.0),
     )
     kw["lattice"] = _make(c, "lattice", lt, Lattice, **lkw) if _MISSING not in lkw.values() else None
 
@@ -509,6 +511,8 @@ def case_to_dict(case: Case) -> dict:
         lat["b"] = float(case.lattice.b)
     if case.lattice.angle is not None:
         lat["angle"] = float(case.lattice.angle)
+    if case.lattice.rotation:
+        lat["rotation"] = float(case.lattice.rotation)
     neigh = {"second_shell": case.neighbours.second_shell, "tie": case.neighbours.tie}
     if case.neighbours.k is not None:
         neigh["k"] = case.neighbours.k

@@ -97,12 +97,18 @@ PSEUDO_COLUMNS = ("pseudo_energy_C11", "pseudo_energy_C22", "pseudo_energy_C12",
 #: the first-order extrapolation a -> 0; on the specimen twice as large; at a/2 with K/4 (K ∝ a²).
 ROLLER_COLUMNS = ("nu_roller", "nu_roller_90", "nu_roller_half", "nu_roller_extrapolated", "nu_roller_2L",
                   "nu_roller_half_K_a2")
+#: Roller-grip tension at 30 and 45 degrees to the lattice (the lattice turned, `ROLLER_ANGLES`), and every
+#: angle at a/2; why a roller or rotation column is empty ("ok" if none is); the strain a rigid rotation of
+#: the leaders leaves (`rotation_columns`); ν_fit of tension x at a/2 and its first-order extrapolation.
+ANGLE_COLUMNS = ("nu_roller_30", "nu_roller_45", "nu_roller_90_half", "nu_roller_30_half", "nu_roller_45_half",
+                 "roller_status", "rotation_strain_small", "rotation_strain_30", "rotation_strain_small_fem",
+                 "rotation_strain_30_fem", "nu_fit_half", "nu_fit_extrapolated", "nu_fit_half_status")
 COLUMNS = (
     "lattice", "neighbourhood", "k", "second_shell", "rule", "K", "load", "a", "specimen",
     "n_sites", "pbd_state", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "nu_fit_sigma", "fit_status",
     "error_rms_at_fit", "error_rms_lattice", "error_rms_model",
     "error_rms_nu0", "error_rms_nu03", "energy_scale", "anisotropy_nu", "anisotropy_energy",
-) + BULK_COLUMNS + PSEUDO_COLUMNS + ROLLER_COLUMNS + ("status", "seconds")
+) + BULK_COLUMNS + PSEUDO_COLUMNS + ROLLER_COLUMNS + ANGLE_COLUMNS + ("status", "seconds")
 KEY = ("lattice", "neighbourhood", "rule", "K", "a", "specimen")
 #: fit_status "no isotropic continuum fits" where the error left at ν_fit exceeds this fraction of the
 #: imposed displacement.
@@ -184,8 +190,11 @@ def sweep(quick: bool = False) -> tuple[Config, ...]:
     return tuple(out)
 
 
-def specimen_case(config: Config, load: str, specimen: Specimen) -> Case:
-    """The case of one configuration under one load on the specimen."""
+def specimen_case(config: Config, load: str, specimen: Specimen, a: Optional[float] = None) -> Case:
+    """The case of one configuration under one load on the specimen (at
+    lattice spacing `a`, default the sweep's; b scales with it)."""
+    import dataclasses
+
     if load not in LOADS:
         raise ValueError(f"unknown load {load!r}; accepted: {', '.join(LOADS)}")
     W, H = specimen.width, specimen.height
@@ -196,11 +205,14 @@ def specimen_case(config: Config, load: str, specimen: Specimen) -> Case:
     else:
         held, moved, d = Box(ymax=BAND), Box(ymin=H - BAND), (STRAIN * H, 0.0)
     relax = config.rule == "distance_weighted"
+    lat = LATTICE_PARAMS[config.lattice]
+    if a is not None and a != lat.a:
+        lat = dataclasses.replace(lat, a=a, b=None if lat.b is None else lat.b * a / lat.a)
     return Case(
         name=f"calibration_{config.lattice}_{config.neighbourhood}_{config.rule}_{config.K:g}_{load}",
         description=f"Calibration specimen {W:g} x {H:g}, {load}, strain {STRAIN:g}.",
         shape=Rectangle(W, H),
-        lattice=LATTICE_PARAMS[config.lattice],
+        lattice=lat,
         neighbours=config.neighbours,
         rule=Rule(config.rule, K=config.K),
         leaders=(
@@ -255,6 +267,21 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
     }
 
 
+def fit_at(config: Config, specimen: Specimen, a: float, load: str = "tension_x") -> tuple[float, str]:
+    """ν_fit and its `fit_status` of one load at lattice spacing `a` (the
+    refinement column: the same specimen, clamps and FEM settings)."""
+    from .compare import CLAMP
+
+    case = specimen_case(config, load, specimen, a=a)
+    solved = solve_both(case, every=None, clamp=CLAMP)
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    err = solved.field.error_function(solved.sites.u, d, scale)
+    fit = fit_nu(err)
+    state = "" if solved.exact or solved.trajectory.converged else f"; PBD not converged after {int(solved.trajectory.steps[-1])} steps"
+    return fit.nu, fit_status(fit, float(err(fit.nu)) if fit.identifiable else math.nan) + state
+
+
 def nu_sigma(err, fit, n_sites: int) -> float:
     """An uncertainty of ν_fit from the curvature of the error at it.
 
@@ -295,15 +322,32 @@ def fit_status(fit, error_at_fit: float) -> str:
     return "ok"
 
 
+#: Roller-grip tension directions, degrees from the lattice's first primitive vector: 0 and 90 pull along
+#: x and y of the lattice as built; 30 and 45 pull along x of the lattice turned by -30 and -45 degrees
+#: (`Lattice.rotation`), on the same specimen.
+ROLLER_ANGLES = (0, 30, 45, 90)
+#: Rigid rotations of the leaders (four corner sites turned about the specimen's centre): the
+#: linearised small one (the strain is linear in its angle, reported per radian) and a finite one.
+ROTATION_SMALL, ROTATION_FINITE = 1e-3, math.radians(30.0)
+#: An equilibrium is accepted where one Jacobi step moves no follower by more than this fraction of the
+#: largest leader displacement (and no site moves 1000 times that displacement).
+EQUILIBRIUM_TOL = 1e-8
+
+
 def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[float] = None,
-                K: Optional[float] = None, scale: float = 1.0) -> Case:
+                K: Optional[float] = None, scale: float = 1.0, angle: float = 0.0) -> Case:
     """Tension between roller grips along x (axis 0) or y (1): the bands
     prescribe only the pulled component, one corner row of the held band
-    is clamped (it fixes the free translation)."""
+    is clamped (it fixes the free translation). `angle` (degrees) turns the
+    lattice by -angle, so that the pull is at +angle to its first vector."""
+    import dataclasses
+
     W, H = specimen.width * scale, specimen.height * scale
     lat = LATTICE_PARAMS[config.lattice]
     if a is not None:
-        lat = Lattice(lat.kind, a=a, b=None if lat.b is None else lat.b * a / lat.a, angle=lat.angle)
+        lat = dataclasses.replace(lat, a=a, b=None if lat.b is None else lat.b * a / lat.a)
+    if angle:
+        lat = dataclasses.replace(lat, rotation=-float(angle))
     pin = 0.45 * lat.a
     if axis == 0:
         held, moved, corner, d, c = Box(xmax=BAND), Box(xmin=W - BAND), Box(xmax=BAND, ymax=pin), (STRAIN * W, 0.0), "x"
@@ -319,16 +363,145 @@ def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[f
     )
 
 
-def roller_nu(config: Config, specimen: Specimen, **kw) -> float:
-    """ν_gauge of the PBD equilibrium under roller-grip tension (NaN for a
-    rule without exact equilibrium)."""
-    case = roller_case(config, specimen, **kw)
-    if not engines.has_exact_equilibrium(case):
-        return math.nan
+def solved_equilibrium(model, leader_displacements=None) -> tuple[Optional[np.ndarray], str]:
+    """The PBD equilibrium of a linear rule and "ok", or None and why there
+    is none: the fixed-point system is singular (a part of the body reaches
+    no leader) or singular and inconsistent (the direct solve returns a
+    state that one Jacobi step moves: the steps drift without bound)."""
+    from .stencil import stacked_operator
+
     P = engines.pbd()
-    model = P.build_model(case)
-    sites = follower_field(np.asarray(model.reference), np.asarray(P.equilibrium(model)), np.asarray(model.kind))
-    return nu_gauge(sites.points, sites.u, case.gauge, kw.get("axis", 0))
+    if not engines.has_exact_equilibrium(model.case):
+        return None, "no exact equilibrium (the rule's weights depend on the configuration)"
+    try:
+        with np.errstate(all="ignore"):
+            x = np.asarray(P.equilibrium(model, leader_displacements), dtype=float)
+    except ValueError as e:
+        return None, "singular: " + " ".join(str(e).split()).split(";")[0][:120]
+    ref = np.asarray(model.reference, dtype=float)
+    disp = (np.asarray(model.case.leader_displacements(model.case.steps)) if leader_displacements is None
+            else np.asarray(leader_displacements, dtype=float))
+    scale = float(np.abs(disp).max()) or 1.0
+    u = x - ref
+    if not np.all(np.isfinite(u)) or np.abs(u).max() > 1e3 * scale:
+        return None, (f"no equilibrium: the fixed-point system is singular (k = {model.case.k} leaves a "
+                      "displacement component that reaches no prescribed site) and the direct solve diverges")
+    A, c = stacked_operator(model)
+    n = model.n_body
+    new = A @ np.concatenate([u[:, 0], u[:, 1]]) + c
+    fol = np.flatnonzero(np.asarray(model.kind)[:n] == 1)
+    r = max(np.abs(new[:n][fol] - u[fol, 0]).max(initial=0.0), np.abs(new[n:][fol] - u[fol, 1]).max(initial=0.0))
+    if not r <= EQUILIBRIUM_TOL * scale:
+        return None, (f"no equilibrium: the fixed-point system is singular and inconsistent (k = {model.case.k}); "
+                      f"one Jacobi step from the direct solve moves a follower by {r / scale:.1e} of the pull")
+    return x, "ok"
+
+
+def roller_result(config: Config, specimen: Specimen, **kw) -> tuple[float, str]:
+    """(ν_gauge, "ok") of the PBD equilibrium under roller-grip tension, or
+    (NaN, why there is no equilibrium)."""
+    case = roller_case(config, specimen, **kw)
+    model = engines.pbd().build_model(case)
+    x, status = solved_equilibrium(model)
+    if x is None:
+        return math.nan, status
+    sites = follower_field(np.asarray(model.reference), x, np.asarray(model.kind))
+    nu = nu_gauge(sites.points, sites.u, case.gauge, kw.get("axis", 0))
+    if not math.isfinite(nu):
+        return nu, ("the gauge section does not stretch along the pull (the rule carries it as a rigid "
+                    f"translation, k = {case.k}): ν_gauge undefined")
+    return nu, "ok"
+
+
+def roller_nu(config: Config, specimen: Specimen, **kw) -> float:
+    """ν_gauge of the PBD equilibrium under roller-grip tension (NaN where
+    there is none; `roller_result` says why)."""
+    return roller_result(config, specimen, **kw)[0]
+
+
+def rotation_case(config: Config, specimen: Specimen, fem: bool = False) -> Case:
+    """The specimen held at four corner points only, each its own leader
+    region, for a rigid rotation of the leaders about the centre. PBD: the
+    body's four extreme sites (least and largest x + y and x - y), each
+    alone in its box; FEM (`fem`): the rectangle's corner points (the FEM
+    answer does not depend on the lattice)."""
+    W, H = specimen.width, specimen.height
+    lat = LATTICE_PARAMS[config.lattice]
+    base = dict(description=f"Rigid rotation of the corners of {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
+                neighbours=config.neighbours, rule=Rule(config.rule, K=config.K), steps=1,
+                fem=FEMSettings(nu=specimen.nu, order=specimen.order, h=specimen.h))
+    name = f"calibration_rotation_{config.lattice}_{config.neighbourhood}_{config.rule}"
+    if fem:
+        inf = math.inf
+        boxes = (Box(xmax=0.0, ymax=0.0), Box(xmin=W, ymax=0.0), Box(xmax=0.0, ymin=H), Box(xmin=W, ymin=H))
+        return Case(name=name, leaders=tuple(LeaderRegion(f"corner{i}", b) for i, b in enumerate(boxes)), **base)
+    probe = engines.pbd().build_model(Case(name=name, leaders=(LeaderRegion("probe", Box(xmax=BAND)),), **base))
+    ref = np.asarray(probe.reference, dtype=float)[: probe.n_body]
+    s, d = ref[:, 0] + ref[:, 1], ref[:, 0] - ref[:, 1]
+    picks = (np.argmin(s), np.argmax(d), np.argmin(d), np.argmax(s))
+    t = 0.1 * lat.a
+    regs = tuple(LeaderRegion(f"corner{i}", Box(xmin=ref[j, 0] - t, xmax=ref[j, 0] + t, ymin=ref[j, 1] - t,
+                                                 ymax=ref[j, 1] + t)) for i, j in enumerate(picks))
+    return Case(name=name, leaders=regs, **base)
+
+
+def corner_rotation(points, angle: float, finite: bool) -> np.ndarray:
+    """Displacements (4, 2) of the corner points (4, 2) for a rotation by
+    `angle` (radians) about their centre: R(angle) - I if `finite`, else its
+    linearisation angle (-y, x)."""
+    p = np.asarray(points, dtype=float)
+    p = p - 0.5 * (p.min(axis=0) + p.max(axis=0))
+    if finite:
+        R = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        return p @ R.T - p
+    return angle * np.stack([-p[:, 1], p[:, 0]], axis=1)
+
+
+def bond_strain(model, x, linear: bool) -> float:
+    """Largest strain of a follower's bonds: e . (u_k - u_j) / |e|^2 (the
+    linearised strain, zero for an infinitesimal rotation) if `linear`,
+    else | |x_k - x_j| / |e| - 1 |."""
+    nbh = model.neighbours
+    ref = np.asarray(model.reference, dtype=float)
+    fol = np.asarray(model.kind)[nbh.rows] == 1
+    e = ref[nbh.indices] - ref[nbh.rows]
+    if linear:
+        du = (x - ref)[nbh.indices] - (x - ref)[nbh.rows]
+        s = np.sum(e * du, axis=1) / np.sum(e * e, axis=1)
+    else:
+        d = x[nbh.indices] - x[nbh.rows]
+        s = np.hypot(d[:, 0], d[:, 1]) / np.hypot(e[:, 0], e[:, 1]) - 1.0
+    return float(np.abs(s[fol]).max()) if fol.any() else math.nan
+
+
+def rotation_columns(config: Config, specimen: Specimen) -> dict:
+    """The strain a rigid rotation of the leaders (four corner points) leaves
+    in the body: PBD per radian at a small angle (linearised bond strain)
+    and at 30 degrees (bond stretch); FEM (linear, the specimen's settings)
+    the largest |strain| per radian at the small angle (zero up to rounding:
+    linear elasticity is objective to first order) and at 30 degrees (not
+    zero: it is objective only to first order)."""
+    case = rotation_case(config, specimen)
+    model = engines.pbd().build_model(case)
+    ref = np.asarray(model.reference, dtype=float)[: model.n_body]
+    reg = np.asarray(model.leader_region)[: model.n_body]
+    corners = np.array([ref[reg == k][0] for k in range(4)])
+    out = {}
+    xs, status = solved_equilibrium(model, corner_rotation(corners, ROTATION_SMALL, False))
+    xf = solved_equilibrium(model, corner_rotation(corners, ROTATION_FINITE, True))[0] if xs is not None else None
+    out["rotation_strain_small"] = bond_strain(model, xs, True) / ROTATION_SMALL if xs is not None else math.nan
+    out["rotation_strain_30"] = bond_strain(model, xf, False) if xf is not None else math.nan
+    if xs is None:
+        out["roller_status"] = status
+    fcase = rotation_case(config, specimen, fem=True)
+    W, H = specimen.width, specimen.height
+    pts = np.array([(0.0, 0.0), (W, 0.0), (0.0, H), (W, H)])
+    for key, ang, fin in (("rotation_strain_small_fem", ROTATION_SMALL, False),
+                          ("rotation_strain_30_fem", ROTATION_FINITE, True)):
+        sol = engines.fem_solve_case(fcase, leader_displacements=corner_rotation(pts, ang, fin))
+        s = engines.fem_largest_strain(sol)
+        out[key] = s if fin else s / ang
+    return out
 
 
 def config_columns(config: Config, specimen: Specimen) -> dict:
@@ -350,12 +523,32 @@ def config_columns(config: Config, specimen: Specimen) -> dict:
     pe = st.pseudo_energy_stiffness(probe)
     out.update({f"pseudo_energy_{k}": pe[k] for k in ("C11", "C22", "C12", "C66")})
     a = lat.a
-    n0 = roller_nu(config, specimen, axis=0)
-    n_half = roller_nu(config, specimen, axis=0, a=a / 2)
-    out.update(nu_roller=n0, nu_roller_90=roller_nu(config, specimen, axis=1), nu_roller_half=n_half,
-               nu_roller_extrapolated=2 * n_half - n0, nu_roller_2L=roller_nu(config, specimen, axis=0, scale=2.0))
+    status = {}  # why a column is empty -> the columns
+
+    def roller(key, **kw):
+        nu, why = roller_result(config, specimen, **kw)
+        out[key] = nu
+        if why != "ok":
+            status.setdefault(why, []).append(key)
+        return nu
+
+    n0 = roller("nu_roller", axis=0)
+    n_half = roller("nu_roller_half", axis=0, a=a / 2)
+    out["nu_roller_extrapolated"] = 2 * n_half - n0
+    roller("nu_roller_90", axis=1)
+    roller("nu_roller_90_half", axis=1, a=a / 2)
+    for ang in ROLLER_ANGLES[1:-1]:
+        roller(f"nu_roller_{ang}", axis=0, angle=ang)
+        roller(f"nu_roller_{ang}_half", axis=0, angle=ang, a=a / 2)
+    roller("nu_roller_2L", axis=0, scale=2.0)
     if config.rule == "poisson":
-        out["nu_roller_half_K_a2"] = roller_nu(config, specimen, axis=0, a=a / 2, K=config.K / 4)
+        roller("nu_roller_half_K_a2", axis=0, a=a / 2, K=config.K / 4)
+    rot = rotation_columns(config, specimen)
+    why = rot.pop("roller_status", None)
+    if why:
+        status.setdefault(why, []).extend(["rotation_strain_small", "rotation_strain_30"])
+    out.update(rot)
+    out["roller_status"] = "; ".join(f"{', '.join(keys)}: {why}" for why, keys in status.items()) or "ok"
     return out
 
 
@@ -387,6 +580,12 @@ def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
         common = config_columns(config, specimen)
     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as e:
         common = {"bulk_flags": "failed: " + " ".join(str(e).split())[:160]}
+    try:
+        half, common["nu_fit_half_status"] = fit_at(config, specimen, LATTICE_PARAMS[config.lattice].a / 2)
+        common["nu_fit_half"] = half
+        common["nu_fit_extrapolated"] = 2 * half - tx.get("nu_fit", math.nan)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as e:
+        common["nu_fit_half_status"] = "failed: " + " ".join(str(e).split())[:160]
     for r in rows:
         r["anisotropy_nu"] = a_nu
         r["anisotropy_energy"] = a_en
@@ -414,7 +613,8 @@ def rows_to_csv(rows: Iterable[dict]) -> str:
     return buf.getvalue()
 
 
-_TEXT = {"lattice", "neighbourhood", "rule", "load", "specimen", "pbd_state", "fit_status", "bulk_flags", "status"}
+_TEXT = {"lattice", "neighbourhood", "rule", "load", "specimen", "pbd_state", "fit_status", "bulk_flags", "status",
+         "roller_status", "nu_fit_half_status"}
 _NUMERIC = set(COLUMNS) - _TEXT - {"second_shell"}
 
 
@@ -480,9 +680,16 @@ CONFIG_TABLE = (("lattice", "lattice"), ("neighbourhood", "neighbours"), ("rule"
                 ("C11", "C11"), ("C22", "C22"), ("C12", "C12"), ("C66", "C66"), ("C16", "C16"), ("C26", "C26"),
                 ("nu_bulk", "ν_bulk"), ("elastic_distance", "elastic distance"), ("bulk_flags", "flags"),
                 ("pseudo_energy_C11", "PE1 C11"), ("pseudo_energy_C12", "PE1 C12"), ("pseudo_energy_C66", "PE1 C66"),
-                ("nu_roller", "ν_roller 0°"), ("nu_roller_90", "ν_roller 90°"), ("nu_roller_half", "ν_roller a/2"),
-                ("nu_roller_extrapolated", "ν_roller a→0"), ("nu_roller_2L", "ν_roller 2L"),
-                ("nu_roller_half_K_a2", "ν_roller a/2, K/4"))
+                ("nu_roller", "ν_roller 0°"), ("nu_roller_30", "ν_roller 30°"), ("nu_roller_45", "ν_roller 45°"),
+                ("nu_roller_90", "ν_roller 90°"), ("nu_roller_half", "ν_roller a/2"),
+                ("nu_roller_extrapolated", "ν_roller a→0"), ("nu_roller_30_half", "ν_roller 30° a/2"),
+                ("nu_roller_45_half", "ν_roller 45° a/2"), ("nu_roller_90_half", "ν_roller 90° a/2"),
+                ("nu_roller_2L", "ν_roller 2L"), ("nu_roller_half_K_a2", "ν_roller a/2, K/4"),
+                ("roller_status", "roller status"),
+                ("rotation_strain_small", "PBD strain / θ, small rotation"), ("rotation_strain_30", "PBD strain, 30° rotation"),
+                ("rotation_strain_small_fem", "FEM strain / θ, small rotation"), ("rotation_strain_30_fem", "FEM strain, 30° rotation"),
+                ("nu_fit", "ν_fit tension x"), ("nu_fit_half", "ν_fit a/2"), ("nu_fit_extrapolated", "ν_fit a→0"),
+                ("nu_fit_half_status", "fit a/2"))
 
 
 def config_rows(rows: list[dict]) -> list[dict]:

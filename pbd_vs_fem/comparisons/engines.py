@@ -51,6 +51,14 @@ def fem_solve_case(case: Case, **kw):
     return _fem_problem().solve_case(case, **kw)
 
 
+def fem_largest_strain(solution) -> float:
+    """The largest |component| of the linear strain of a FEM solution of
+    `fem_solve_case` over its DOF locations."""
+    from ..fem import linear
+
+    return float(np.abs(linear.strain(solution.space, solution.u)).max())
+
+
 def fem_linear_solver(case: Case, *, nu: float, order: int, h: float, plane: str):
     """`pbd_vs_fem.fem.LinearCaseSolver` (assembled and factorised once)."""
     return _fem_problem().LinearCaseSolver(case, nu=nu, order=order, h=h, plane=plane)

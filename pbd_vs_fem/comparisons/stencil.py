@@ -21,7 +21,11 @@ coefficient array `navier_coefficients(C)`: blocks
 (x, x) = [C11, C66, 2 C16], (x, y) = (y, x) = [C16, C26, C12 + C66],
 (y, y) = [C66, C22, 2 C26]. The nearest elastic operator is the least-squares
 fit of that linear map (6 unknowns) to D's 12 coefficients in the
-Frobenius norm of the 2 x 2 x 3 array; its relative residual is the
+Frobenius norm of the fourth-order tensor D_{ab gd} (symmetric in g, d),
+i.e. of the 2 x 2 x 3 array with the xy entry (the sum D_xy + D_yx)
+weighted by 1/sqrt(2): a norm that a rotation of the lattice leaves
+unchanged, so that the fitted C of a turned lattice is C turned and the
+distance does not depend on the orientation; its relative residual is the
 rule's `elastic_distance` (0: the rule is, in the bulk, an elastic
 operator up to a common scale). C is then normalised so that the largest
 of C11, C22 (the Voigt diagonal's normal entries) is 1.
@@ -201,10 +205,16 @@ class BulkTensor:
     D: np.ndarray
 
 
+#: Weights of the (xx, yy, xy) coefficients in the fit's norm (the tensor's Frobenius norm).
+NORM_WEIGHTS = np.array([1.0, 1.0, math.sqrt(0.5)])
+
+
 def fit_elastic(D) -> tuple[np.ndarray, float]:
-    """Least-squares Voigt C (unnormalised) and relative residual of D (2, 2, 3)."""
-    d = np.asarray(D, dtype=float).ravel()
-    N = navier_matrix()
+    """Least-squares Voigt C (unnormalised) and relative residual of D (2, 2, 3)
+    in the rotation-invariant norm (`NORM_WEIGHTS`)."""
+    w = np.tile(NORM_WEIGHTS, 4)
+    d = np.asarray(D, dtype=float).ravel() * w
+    N = navier_matrix() * w[:, None]
     C, *_ = np.linalg.lstsq(N, d, rcond=None)
     nd = np.linalg.norm(d)
     return C, (float(np.linalg.norm(N @ C - d) / nd) if nd > 0 else math.nan)

@@ -18,6 +18,10 @@ Orientation (lattice units, spacing ``a``):
   along x; site rows lie at y = 0, a, 1.5 a, 2.5 a, 3 a, ... and every bond
   of the first shell is vertical or at +-30 degrees to the horizontal.
 
+``Lattice.rotation`` turns the vectors and basis about the origin (the
+site (0, 0, 0) stays there); neighbour offsets are chosen in the lattice's
+own frame, so a rotated lattice keeps the same neighbours and tie order.
+
 Neighbour offsets are sorted by (distance, polar angle of the bond vector in
 [0, 2 pi) from +x): the k nearest are the first k, which makes k = 5
 deterministic.
@@ -45,6 +49,8 @@ class Geometry:
     a1: np.ndarray
     a2: np.ndarray
     basis: np.ndarray
+    #: the rotation (degrees) `geometry` applied; `unrotated` undoes it
+    rotation: float = 0.0
 
     @property
     def spacing(self) -> float:
@@ -54,7 +60,27 @@ class Geometry:
 
 
 def geometry(lattice: Lattice) -> Geometry:
-    """Primitive vectors and basis of `lattice` (see the module docstring)."""
+    """Primitive vectors and basis of `lattice` (see the module docstring),
+    turned by ``lattice.rotation`` degrees."""
+    g = _geometry(lattice)
+    t = float(lattice.rotation)
+    if not t:
+        return g
+    c, s = math.cos(math.radians(t)), math.sin(math.radians(t))
+    R = np.array([[c, -s], [s, c]])
+    return Geometry(R @ g.a1, R @ g.a2, g.basis @ R.T, t)
+
+
+def unrotated(g: Geometry) -> Geometry:
+    """`g` in its lattice's own frame (rotation 0)."""
+    if not g.rotation:
+        return g
+    c, s = math.cos(math.radians(g.rotation)), math.sin(math.radians(g.rotation))
+    R = np.array([[c, s], [-s, c]])
+    return Geometry(R @ g.a1, R @ g.a2, g.basis @ R.T)
+
+
+def _geometry(lattice: Lattice) -> Geometry:
     if lattice.kind not in LATTICES:
         raise ValueError(f"unknown lattice {lattice.kind!r}; accepted: {', '.join(LATTICES)}")
     a = float(lattice.a)
@@ -185,6 +211,7 @@ def neighbour_offsets(g: Geometry, k: int, second_shell: bool, tie: str = "+x") 
         raise ValueError(f"neighbours.k must be an integer >= 1, got {k!r}")
     if k > MAX_K:
         raise ValueError(f"neighbours.k = {k} is larger than available; accepted: 1..{MAX_K}")
+    g = unrotated(g)  # integer offsets do not turn with the lattice
     nb = len(g.basis)
     first = []
     for b in range(nb):
