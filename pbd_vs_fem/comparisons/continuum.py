@@ -37,6 +37,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import skfem
 
+from ..geometry import Polygon
 from . import stencil as st
 
 
@@ -205,19 +206,121 @@ def solve(case, op: ContinuumOperator, leader_displacements=None, h: float | Non
     return ContinuumSolution(basis, u.reshape(2, n), PointLocator(mesh), deviation)
 
 
+#: Where the continuum limit's free edges lie: "shape", the case's shape; "cells", the union of the
+#: body sites' lattice (Voronoi) cells -- the line half a spacing beyond the edge rows, where the
+#: frame's copy u_f = u_j is the centred difference of d_n u = 0 (`cells_domain`).
+DOMAINS = ("shape", "cells")
+#: The domain `error_split` (the comparison's and the calibration's lattice error) solves on.
+DOMAIN = "cells"
+
+
+@dataclass(frozen=True)
+class CellUnion(Polygon):
+    """The union of lattice cells as a polygon (`cells_domain`). It is
+    simple by construction, so the pairwise self-crossing check of
+    `Polygon` (quadratic in the vertex count) is not repeated."""
+
+    def __post_init__(self):
+        v = np.asarray(self.vertices, dtype=float)
+        area = 0.5 * np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
+        if area < 0:
+            v = v[::-1]
+        object.__setattr__(self, "vertices", tuple((float(a), float(b)) for a, b in v))
+
+
+def _cell_polygons(g) -> list[np.ndarray]:
+    """The Voronoi cell (m, 2), anticlockwise, of each basis site of the
+    infinite lattice, relative to the site."""
+    from scipy.spatial import Voronoi
+
+    from ..pbd import lattice as lat
+
+    r = 4.0 * max(np.hypot(*g.a1), np.hypot(*g.a2))
+    sites = lat.window(g, (-r, -r, r, r))
+    vor = Voronoi(lat.positions(g, sites))
+    out = []
+    for b in range(len(g.basis)):
+        i = int(np.flatnonzero((sites[:, 0] == 0) & (sites[:, 1] == 0) & (sites[:, 2] == b))[0])
+        v = vor.vertices[vor.regions[vor.point_region[i]]] - lat.positions(g, sites[i:i + 1])[0]
+        out.append(v[np.argsort(np.arctan2(v[:, 1], v[:, 0]))])
+    return out
+
+
+def cells_domain(model) -> CellUnion:
+    """The union of the body sites' lattice cells: the region each site
+    stands for, bounded half a spacing beyond the edge rows (along each
+    bond that leaves the body). Interior cell edges cancel in pairs; the
+    rest chain into the boundary. Refuses a union with holes or pinch
+    points (a boundary that is not one loop)."""
+    cells = _cell_polygons(model.geometry)
+    n = model.n_body
+    ref = np.asarray(model.reference, dtype=float)[:n]
+    basis = np.asarray(model.sites)[:n, 2]
+    starts, ends = [], []
+    for b, c in enumerate(cells):
+        p = ref[basis == b]
+        starts.append((p[:, None, :] + c[None, :, :]).reshape(-1, 2))
+        ends.append((p[:, None, :] + np.roll(c, -1, axis=0)[None, :, :]).reshape(-1, 2))
+    S, E = np.concatenate(starts), np.concatenate(ends)
+    q = 1e-7 * float(model.geometry.spacing)
+    allp = np.concatenate([S, E])
+    keys, first, inv = np.unique(np.round(allp / q).astype(np.int64), axis=0, return_index=True, return_inverse=True)
+    pts = allp[first]  # each vertex at one of its own (unrounded) positions
+    inv = inv.ravel()
+    s, e = inv[: len(S)], inv[len(S):]
+    # an edge shared by two cells appears once each way: it is interior
+    key = np.minimum(s, e) * len(pts) + np.maximum(s, e)
+    _, idx, cnt = np.unique(key, return_index=True, return_counts=True)
+    keep = idx[cnt == 1]
+    s, e = s[keep], e[keep]
+    if len(np.unique(s)) != len(s):
+        raise ValueError(f"case {model.case.name!r}: the body's cells touch at a corner (a pinch point); accepted: "
+                         "a body whose cells form one region without holes")
+    nxt = np.full(len(pts), -1)
+    nxt[s] = e
+    loop = [int(s[0])]
+    while True:
+        v = int(nxt[loop[-1]])
+        if v == loop[0]:
+            break
+        loop.append(v)
+    if len(loop) != len(s):
+        raise ValueError(f"case {model.case.name!r}: the body's cells have {len(s) - len(loop)} edges off the outer "
+                         "boundary (a hole or a separate part); accepted: a body whose cells form one region without holes")
+    V = pts[loop]
+    # drop vertices in the middle of a straight run
+    a, c = np.roll(V, 1, axis=0), np.roll(V, -1, axis=0)
+    cross = (V[:, 0] - a[:, 0]) * (c[:, 1] - V[:, 1]) - (V[:, 1] - a[:, 1]) * (c[:, 0] - V[:, 0])
+    V = V[np.abs(cross) > 1e-9 * float(model.geometry.spacing) ** 2]
+    return CellUnion(tuple(map(tuple, V)))
+
+
+def domain_case(model, clamp: str = "box", domain: str = "shape"):
+    """The case the continuum limit is solved on: the leaders' Dirichlet
+    data ending where `clamp` says (`clamp_case`), on the shape `domain`
+    says (`DOMAINS`)."""
+    import dataclasses
+
+    if domain not in DOMAINS:
+        raise ValueError(f"unknown continuum domain {domain!r}; accepted: {', '.join(DOMAINS)}")
+    case = clamp_case(model, clamp)
+    return case if domain == "shape" else dataclasses.replace(case, shape=cells_domain(model))
+
+
 def continuum_limit(model, leader_displacements=None, h: float | None = None,
-                    clamp: str = "box") -> ContinuumSolution:
-    """The continuum limit of `model`'s rule on its case's shape, the
-    leaders' Dirichlet data ending where `clamp` says (`clamp_case`)."""
-    return solve(clamp_case(model, clamp), continuum_operator(model), leader_displacements, h)
+                    clamp: str = "box", domain: str = "shape") -> ContinuumSolution:
+    """The continuum limit of `model`'s rule on its case's shape (or the
+    lattice's own, `domain`), the leaders' Dirichlet data ending where
+    `clamp` says (`clamp_case`)."""
+    return solve(domain_case(model, clamp, domain), continuum_operator(model), leader_displacements, h)
 
 
-def lattice_error(model, positions, h: float | None = None, clamp: str = "box") -> float:
+def lattice_error(model, positions, h: float | None = None, clamp: str = "box", domain: str = "shape") -> float:
     """RMS over the followers of |u_PBD - u_continuum| over the largest
     leader displacement: how far the lattice is from its own continuum."""
     from ..pbd.model import FOLLOWER
 
-    sol = continuum_limit(model, h=h, clamp=clamp)
+    sol = continuum_limit(model, h=h, clamp=clamp, domain=domain)
     kind = np.asarray(model.kind)
     ref = np.asarray(model.reference, dtype=float)
     fol = kind == FOLLOWER
@@ -266,11 +369,12 @@ def clamp_case(model, clamp: str = "half"):
     return dataclasses.replace(case, leaders=tuple(out))
 
 
-def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "box") -> dict:
+def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "box",
+                domain: str = DOMAIN) -> dict:
     """The comparison's error split in two, over the follower sites:
     ``error_rms_lattice`` (PBD equilibrium against the rule's continuum
-    limit) and ``error_rms_model`` (that limit against elasticity at
-    ν_fit); NaN with ``continuum_note`` saying why where the rule has no
+    limit, on the lattice's own domain by default: `DOMAIN`) and
+    ``error_rms_model`` (that limit against elasticity at ν_fit); NaN with ``continuum_note`` saying why where the rule has no
     continuum limit of `continuum_operator`'s form."""
     case = model.case
     nan = float("nan")
@@ -280,7 +384,7 @@ def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "b
         return {"error_rms_lattice": nan, "error_rms_model": nan,
                 "continuum_note": "no linear continuum limit (distance-weighted rule or fracture)"}
     try:
-        sol = continuum_limit(model, h=h, clamp=clamp)
+        sol = continuum_limit(model, h=h, clamp=clamp, domain=domain)
     except ValueError as e:
         return {"error_rms_lattice": nan, "error_rms_model": nan, "continuum_note": " ".join(str(e).split())}
     uc = sol.at(sites.points)

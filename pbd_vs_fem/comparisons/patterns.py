@@ -176,6 +176,40 @@ def material_patterns(rows) -> list[str]:
             f"configurations along x and {z90} of {len(r90)} along y; {both} of them have the bulk ν_bulk = −1: the "
             "frame's free edge (zero normal derivative per component) is not a traction-free edge"
         )
+    ang = [r for r in cfgs if r["rule"] == "barycentre"]
+    for key, deg in (("nu_roller_30", 30), ("nu_roller_45", 45)):
+        got = _finite(ang, key)
+        if got:
+            z = sum(1 for r in got if abs(r[key]) < 1e-9)
+            out.append(f"roller-grip tension at {deg}° to the lattice (the lattice turned): ν_roller = 0 in {z} of "
+                       f"{len(got)} barycentre configurations with an equilibrium (componentwise: u_x and u_y decouple "
+                       "at every orientation)")
+    flagged_roll = [r for r in cfgs if str(r.get("roller_status", "ok")) not in ("ok", "")]
+    if flagged_roll:
+        out.append(f"roller columns left empty, with the reason in roller_status: {len(flagged_roll)} of {len(cfgs)} "
+                   "configurations (rules without an exact equilibrium; k = CN − 1 neighbourhoods whose fixed-point "
+                   "system is singular or carries the gauge rigidly)")
+    rot = _finite(cfgs, "rotation_strain_small")
+    if rot:
+        v = np.array([r["rotation_strain_small"] for r in rot])
+        fem = np.array([r["rotation_strain_small_fem"] for r in _finite(rot, "rotation_strain_small_fem")])
+        f30 = np.array([r["rotation_strain_30"] for r in _finite(rot, "rotation_strain_30")])
+        s = (f"rigid rotation of four corner leaders: the PBD body's largest linearised bond strain is "
+             f"{v.min():.3g} to {v.max():.3g} per radian of a small rotation over {len(v)} configurations")
+        if len(fem):
+            s += f" (linear FEM: at most {fem.max():.1e} per radian)"
+        if len(f30):
+            s += f"; at 30° the bond stretch reaches {f30.min():.3g} to {f30.max():.3g}"
+            f30f = _finite(rot, "rotation_strain_30_fem")
+            if f30f:
+                s += f" (linear FEM {f30f[0]['rotation_strain_30_fem']:.3g}: objective to first order only)"
+        out.append(s + ": no componentwise rule is objective")
+    ref = [r for r in _finite(_finite(cfgs, "nu_fit_half"), "nu_fit") if r.get("nu_fit_half_status") == "ok"
+           and r.get("fit_status") == "ok"]
+    if ref:
+        dv = np.array([abs(r["nu_fit_half"] - r["nu_fit"]) for r in ref])
+        out.append(f"ν_fit of clamped tension x from a to a/2: moves by at most {dv.max():.3g} (median {np.median(dv):.2g}) "
+                   f"over the {len(ref)} configurations fitted 'ok' at both spacings")
     pr = _finite(pois, "nu_roller")
     if pr:
         def ratio(key):

@@ -150,3 +150,63 @@ def test_clamp_line_on_the_leader_sites_makes_the_clamped_rectangle_exact():
     assert box["error_rms_at_fit"] > 1e-2
     with pytest.raises(ValueError, match="clamp convention 'edge'"):
         ct.clamp_case(m, "edge")
+
+
+# ------------------------------------------- the lattice's own domain ---
+@pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb", "oblique"])
+def test_cells_domain_is_the_union_of_the_body_sites_cells(kind):
+    from pbd_vs_fem.comparisons.stencil import cell_area
+
+    lat = Lattice(kind)
+    case = dataclasses.replace(clamped_rectangle(1.0), shape=Rectangle(12.0, 7.0), lattice=lat,
+                               leaders=(LeaderRegion("l", Box(xmax=0.5)),))
+    m = build_model(case)
+    dom = ct.cells_domain(m)
+    # each body site stands for one cell of the infinite lattice
+    assert dom.area == pytest.approx(m.n_body * cell_area(lat), rel=1e-9)
+    ref = m.reference[: m.n_body]
+    assert dom.contains(ref, tol=0.0).all()
+    assert not dom.contains(m.reference[m.n_body:], tol=0.0).any()  # frame sites lie outside
+
+
+def test_cells_domain_of_a_square_lattice_rectangle_is_the_rectangle_grown_by_half_a_spacing():
+    m = build_model(clamped_rectangle(0.5))
+    v = np.array(ct.cells_domain(m).vertices)
+    assert len(v) == 4
+    assert sorted(map(tuple, np.round(v, 12))) == [(-0.25, -0.25), (-0.25, 10.25), (20.25, -0.25), (20.25, 10.25)]
+    with pytest.raises(ValueError, match="continuum domain 'edge'"):
+        ct.domain_case(m, "sites", "edge")
+
+
+def test_on_its_own_domain_the_poisson_lattice_error_shrinks_at_second_order():
+    # the frame's copy u_f = u_j is the centred difference of d_n u = 0 half
+    # a spacing beyond the edge row: on that line the O(a) domain error of
+    # the shape (test_poisson_lattice_error_shrinks_at_first_order) is gone
+    errs = []
+    for a in (1.0, 0.5):
+        m = build_model(clamped_rectangle(a, Rule("poisson", K=0.02 * a * a)))
+        errs.append(ct.lattice_error(m, equilibrium(m), h=0.5, clamp="sites", domain="cells"))
+    order = math.log2(errs[0] / errs[1])
+    assert 1.8 < order < 2.3, (errs, order)
+
+
+def test_astm_square_lattice_error_converges_on_the_cells_domain_and_stalls_on_the_shape():
+    # astm_square's shape at coarse spacings (a = 4, 2, 1 are the catalogue
+    # specimen seen at 1/4, 1/2, 1 of its resolution): measured order about
+    # 1 on the lattice's own domain (the fillets' staircase), while on the
+    # shape the error does not shrink from a = 4 to 2
+    from pbd_vs_fem.catalogue import get_case
+
+    case = get_case("astm_square")
+    cells, shape = [], []
+    for a in (4.0, 2.0, 1.0):
+        c = dataclasses.replace(case, lattice=dataclasses.replace(case.lattice, a=a))
+        m = build_model(c)
+        x = equilibrium(m)
+        cells.append(ct.lattice_error(m, x, h=2 * a, clamp="sites", domain="cells"))
+        if a > 1:
+            shape.append(ct.lattice_error(m, x, h=2 * a, clamp="sites", domain="shape"))
+    orders = np.log2(np.array(cells[:-1]) / cells[1:])
+    assert np.all(orders > 0.9) and np.all(orders < 1.5), (cells, orders)
+    assert shape[1] > 0.95 * shape[0], shape
+    assert ct.DOMAIN == "cells"
