@@ -1,5 +1,6 @@
 """Time the full calibration sweep (every lattice x neighbourhood x rule x
-load, roller-grip angles 0 and 90 degrees, spacings a and a/2).
+load, roller-grip angles 0, 30, 45 and 90 degrees to the lattice, spacings
+a and a/2 for the roller ν and for ν_fit, rigid-rotation columns).
 
     PYTHONPATH=. python benchmarks/bench_calibration.py OUT [--jobs 2]
 

@@ -11,9 +11,13 @@ forms, not a modulus) and an anisotropy measure (the tension-x row against
 the tension-y row of the same configuration). Per configuration, the same
 on every load row: the rule's bulk operator from its stencil
 (`stencil.bulk_tensor`: C, ν_bulk, elastic distance, flags), PE1's
-stiffness of affine strains (`stencil.pseudo_energy_stiffness`), and ν
-under roller grips along x and y, at a and a/2 (first-order extrapolation),
-on the specimen twice as large, and for the Poisson rule at a/2 with K/4.
+stiffness of affine strains (`stencil.pseudo_energy_stiffness`), ν
+under roller grips at 0, 30, 45 and 90 degrees to the lattice (the lattice
+turned, `Lattice.rotation`), each at a and a/2 (first-order extrapolation
+at 0 degrees), on the specimen twice as large, and for the Poisson rule at
+a/2 with K/4, with `roller_status` naming every empty roller column and
+why; the strain a rigid rotation of four corner leaders leaves (PBD and
+FEM); and ν_fit of clamped tension x at a/2 with its extrapolation.
 
 The standard specimen is a square of side 24 lattice units. A square makes
 the x and y loads geometrically identical, so any x/y difference is the
@@ -548,6 +552,11 @@ def config_columns(config: Config, specimen: Specimen) -> dict:
     if why:
         status.setdefault(why, []).extend(["rotation_strain_small", "rotation_strain_30"])
     out.update(rot)
+    if not math.isfinite(out["nu_roller_extrapolated"]):  # empty because an input is: the same reason
+        for keys in status.values():
+            if "nu_roller" in keys or "nu_roller_half" in keys:
+                keys.append("nu_roller_extrapolated")
+                break
     out["roller_status"] = "; ".join(f"{', '.join(keys)}: {why}" for why, keys in status.items()) or "ok"
     return out
 
@@ -734,7 +743,9 @@ def calibration_markdown(rows: list[dict], specimen: Specimen, seconds: Optional
         f"the followers divided by the imposed displacement; PE1 / W is total PE1 over the FEM strain energy "
         f"at E = 1 and ν_fit (a ratio of quadratic forms, not a modulus). ν_fit and ν_gauge are measured "
         f"under clamped grips, which prescribe u_y = 0; ν_roller under roller grips (the pulled component "
-        f"only, one corner row pinned). C is the stencil's nearest elastic operator (max(C11, C22) = 1), "
+        f"only, one corner row pinned) at 0, 30, 45 and 90 degrees to the lattice (the lattice turned), at a and "
+        f"a/2, with roller status naming each empty roller column and why; the rotation strains are the largest "
+        f"strain a rigid rotation of four corner leaders leaves (PBD bonds, FEM strain components). C is the stencil's nearest elastic operator (max(C11, C22) = 1), "
         f"PE1 C the pseudo-energy stiffness of affine strains; σ(ν_fit) the least-squares standard error "
         f"from the curvature of the error at ν_fit (a lower bound); fit 'no isotropic continuum fits' "
         f"where the error left exceeds {FIT_FRACTION:g} of the pull.\n\n"

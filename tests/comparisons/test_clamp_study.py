@@ -11,6 +11,7 @@ import pytest
 
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons import continuum as ct
+from pbd_vs_fem.comparisons import engines
 from pbd_vs_fem.comparisons.solve import solve_both
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "model.md").read_text(encoding="utf-8")
@@ -41,16 +42,17 @@ def test_the_table_holds_every_convention_at_both_spacings():
 def test_clamped_rectangle_rows_are_recomputed(a):
     base = get_case("astm_square_rectangle")
     case = dataclasses.replace(base, lattice=dataclasses.replace(base.lattice, a=a))
+    s = solve_both(case, every=None, clamp="sites")  # the PBD side does not depend on the clamp
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
     for ra, clamp, nu, err, lattice, model in ROWS:
         if ra != a:
             continue
-        s = solve_both(case, every=None, clamp=clamp)
-        d = case.leader_displacements(case.steps)
-        scale = case.max_leader_displacement()
-        f = s.field.error_function(s.sites.u, d, scale)
+        field = s.field if clamp == "sites" else engines.FEMField(ct.clamp_case(s.pbd_model, clamp), s.sites.points)
+        f = field.error_function(s.sites.u, d, scale)
         got = f(nu)
         if clamp == "sites":
-            split = ct.error_split(s.pbd_model, s.sites, s.field.at(d, nu), scale, case.fem.h, clamp)
+            split = ct.error_split(s.pbd_model, s.sites, field.at(d, nu), scale, case.fem.h, clamp)
             # the lattice holds its leader columns: FEM clamped there is exact
             assert got < 1e-12 and split["error_rms_lattice"] < 1e-12, (a, clamp, got)
             continue
@@ -62,7 +64,7 @@ def test_clamped_rectangle_rows_are_recomputed(a):
         # the minimum of e² through the three points (a parabola to high order so close to it)
         best = nu + h / 2 * (em - ep) / (em - 2 * got**2 + ep)
         assert best == pytest.approx(nu, abs=1e-4), (a, clamp, best)  # 4 decimals and the fit's tolerance
-        split = ct.error_split(s.pbd_model, s.sites, s.field.at(d, best), scale, case.fem.h, clamp)
+        split = ct.error_split(s.pbd_model, s.sites, field.at(d, best), scale, case.fem.h, clamp)
         assert split["error_rms_lattice"] == pytest.approx(lattice, rel=5e-3), (a, clamp)
         # the model-form part is tiny here (both fields are nearly linear in x) and
         # changes fast with ν near ν_fit: below 1e-5 of the pull, as the table's entries
