@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Iterable, Optional
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..case import COORDINATION, LATTICES, Case, FEMSettings, LeaderRegion, Lattice, Neighbours, Program, Rule
 from ..geometry import Box, Rectangle
@@ -334,7 +335,7 @@ ROLLER_ANGLES = (0, 30, 45, 90)
 #: linearised small one (the strain is linear in its angle, reported per radian) and a finite one.
 ROTATION_SMALL, ROTATION_FINITE = 1e-3, math.radians(30.0)
 #: An equilibrium is accepted where one Jacobi step moves no follower by more than this fraction of the
-#: largest leader displacement (and no site moves 1000 times that displacement).
+#: largest displacement (the leaders' or the state's).
 EQUILIBRIUM_TOL = 1e-8
 
 
@@ -367,11 +368,43 @@ def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[f
     )
 
 
+def unreached(model) -> np.ndarray:
+    """(n_body, 2) bool: the displacement components (of sites not
+    prescribed in them) from which the rule's votes reach no prescribed
+    site. Their set is closed under the row-stochastic votes, so the
+    fixed-point system is singular there: with no source they stay at rest
+    under the Jacobi steps; with one (the Poisson coupling) they drift."""
+    from scipy.sparse.csgraph import breadth_first_order
+
+    from ..pbd.engine import fixed_point_system, prescribed
+
+    W, _ = fixed_point_system(model)
+    nb = model.n_body
+    fixed = np.zeros((nb, 2), dtype=bool)
+    lid = np.flatnonzero(model.leaders_at(model.case.steps))
+    fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
+    # edges k -> j where j votes with k; a super-source (index nb) feeds the prescribed sites
+    G = W.T.tocoo()
+    out = np.zeros((nb, 2), dtype=bool)
+    for c in (0, 1):
+        src = np.flatnonzero(fixed[:, c])
+        rows = np.concatenate([G.row, np.full(len(src), nb)])
+        cols = np.concatenate([G.col, src])
+        A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(nb + 1, nb + 1))
+        reached = np.zeros(nb + 1, dtype=bool)
+        reached[breadth_first_order(A, nb, directed=True, return_predecessors=False)] = True
+        out[:, c] = ~reached[:nb] & ~fixed[:, c]
+    return out
+
+
 def solved_equilibrium(model, leader_displacements=None) -> tuple[Optional[np.ndarray], str]:
     """The PBD equilibrium of a linear rule and "ok", or None and why there
     is none: the fixed-point system is singular (a part of the body reaches
-    no leader) or singular and inconsistent (the direct solve returns a
-    state that one Jacobi step moves: the steps drift without bound)."""
+    no leader at all), singular and inconsistent (`unreached` components
+    with a source: the Jacobi steps drift without bound), or the direct
+    solve returns a state that one Jacobi step moves. Where unreached
+    components have no source the state is the Jacobi steps' limit from
+    rest (they stay at 0) and the reason says so after "ok: "."""
     from .stencil import stacked_operator
 
     P = engines.pbd()
@@ -386,24 +419,39 @@ def solved_equilibrium(model, leader_displacements=None) -> tuple[Optional[np.nd
     disp = (np.asarray(model.case.leader_displacements(model.case.steps)) if leader_displacements is None
             else np.asarray(leader_displacements, dtype=float))
     scale = float(np.abs(disp).max()) or 1.0
-    u = x - ref
-    if not np.all(np.isfinite(u)) or np.abs(u).max() > 1e3 * scale:
-        return None, (f"no equilibrium: the fixed-point system is singular (k = {model.case.k} leaves a "
-                      "displacement component that reaches no prescribed site) and the direct solve diverges")
     A, c = stacked_operator(model)
     n = model.n_body
+    gone = unreached(model)
+    note = "ok"
+    if gone.any():
+        comp = "xy"[int(np.flatnonzero(gone.any(axis=0))[0])]
+        from ..pbd import rules
+
+        lateral = rules.lookup(model.case.rule).lateral and gone[:, 1].any()
+        if np.abs(np.where(gone, np.stack([c[:n], c[n:]], axis=1), 0.0)).max() > 0 or lateral:
+            return None, (f"no equilibrium: u_{comp} of {int(gone.sum())} sites reaches no prescribed site "
+                          f"(k = {model.case.k}), so the fixed-point system is singular, and a source drives them: "
+                          "the Jacobi steps drift without bound")
+        x = x.copy()
+        x[:n][gone] = ref[:n][gone]  # their limit from rest
+        note = (f"ok: u_{comp} of {int(gone.sum())} sites reaches no prescribed site (k = {model.case.k}) and has no "
+                "source; it stays at rest under the Jacobi steps (the steps' limit, not a unique equilibrium)")
+    u = x - ref
+    if not np.all(np.isfinite(u)):
+        return None, "no equilibrium: the direct solve is not finite"
     new = A @ np.concatenate([u[:, 0], u[:, 1]]) + c
     fol = np.flatnonzero(np.asarray(model.kind)[:n] == 1)
     r = max(np.abs(new[:n][fol] - u[fol, 0]).max(initial=0.0), np.abs(new[n:][fol] - u[fol, 1]).max(initial=0.0))
-    if not r <= EQUILIBRIUM_TOL * scale:
-        return None, (f"no equilibrium: the fixed-point system is singular and inconsistent (k = {model.case.k}); "
-                      f"one Jacobi step from the direct solve moves a follower by {r / scale:.1e} of the pull")
-    return x, "ok"
+    if not r <= EQUILIBRIUM_TOL * max(scale, float(np.abs(u).max())):
+        return None, (f"no equilibrium: one Jacobi step from the direct solve moves a follower by {r / scale:.1e} "
+                      f"of the pull (k = {model.case.k}: an ill-conditioned or singular system)")
+    return x, note
 
 
 def roller_result(config: Config, specimen: Specimen, **kw) -> tuple[float, str]:
-    """(ν_gauge, "ok") of the PBD equilibrium under roller-grip tension, or
-    (NaN, why there is no equilibrium)."""
+    """(ν_gauge, "ok") of the PBD equilibrium under roller-grip tension,
+    (ν_gauge, "ok: ...") with a note where part of it is the Jacobi steps'
+    limit from rest (`solved_equilibrium`), or (NaN, why there is none)."""
     case = roller_case(config, specimen, **kw)
     model = engines.pbd().build_model(case)
     x, status = solved_equilibrium(model)
@@ -412,9 +460,10 @@ def roller_result(config: Config, specimen: Specimen, **kw) -> tuple[float, str]
     sites = follower_field(np.asarray(model.reference), x, np.asarray(model.kind))
     nu = nu_gauge(sites.points, sites.u, case.gauge, kw.get("axis", 0))
     if not math.isfinite(nu):
-        return nu, ("the gauge section does not stretch along the pull (the rule carries it as a rigid "
-                    f"translation, k = {case.k}): ν_gauge undefined")
-    return nu, "ok"
+        return nu, ("ν_gauge undefined: the gauge's strain along the pull is negligible against its largest "
+                    f"strain (k = {case.k}: the rule carries the gauge rigidly along the pull, or strains it far "
+                    "more across)")
+    return nu, status
 
 
 def roller_nu(config: Config, specimen: Specimen, **kw) -> float:
@@ -495,7 +544,7 @@ def rotation_columns(config: Config, specimen: Specimen) -> dict:
     xf = solved_equilibrium(model, corner_rotation(corners, ROTATION_FINITE, True))[0] if xs is not None else None
     out["rotation_strain_small"] = bond_strain(model, xs, True) / ROTATION_SMALL if xs is not None else math.nan
     out["rotation_strain_30"] = bond_strain(model, xf, False) if xf is not None else math.nan
-    if xs is None:
+    if xs is None or status != "ok":
         out["roller_status"] = status
     fcase = rotation_case(config, specimen, fem=True)
     W, H = specimen.width, specimen.height

@@ -186,9 +186,9 @@ def material_patterns(rows) -> list[str]:
                        "at every orientation)")
     flagged_roll = [r for r in cfgs if str(r.get("roller_status", "ok")) not in ("ok", "")]
     if flagged_roll:
-        out.append(f"roller columns left empty, with the reason in roller_status: {len(flagged_roll)} of {len(cfgs)} "
+        out.append(f"roller or rotation columns flagged in roller_status: {len(flagged_roll)} of {len(cfgs)} "
                    "configurations (rules without an exact equilibrium; k = CN − 1 neighbourhoods whose fixed-point "
-                   "system is singular or carries the gauge rigidly)")
+                   "system is singular, or whose gauge strain along the pull is negligible)")
     rot = _finite(cfgs, "rotation_strain_small")
     if rot:
         v = np.array([r["rotation_strain_small"] for r in rot])

@@ -116,10 +116,22 @@ def test_poisson_roller_nu_on_the_rectangular_lattice_follows_its_x_diffusivity(
     assert abs(sq[1] / sq[0] - 1) < 0.1
 
 
+def test_unreached_components_are_the_closed_sets_of_the_votes():
+    # square k = 3 keeps the votes from +x, +y and -x: u_y of a row reads only
+    # its own row and the row above, so only the pinned bottom row reaches the
+    # pin; u_x reaches the grips from everywhere
+    cfg = cal.Config("square", "cn-1", "barycentre")
+    m = build_model(cal.roller_case(cfg, SMALL, axis=0))
+    gone = cal.unreached(m)
+    row0 = np.isclose(m.reference[: m.n_body, 1], 0.0)
+    assert not gone[:, 0].any()
+    assert np.array_equal(gone[:, 1], ~row0 & (m.leader_region[: m.n_body] != 0))
+    assert not cal.unreached(build_model(cal.roller_case(cal.Config("hexagonal", "cn-1", "barycentre"), SMALL))).any()
+
+
 def test_roller_rows_without_an_equilibrium_say_why():
-    # k = CN - 1 on the square lattice: no site votes from below, so u_y
-    # reaches no pinned site; with the Poisson source the system is
-    # inconsistent and the Jacobi steps drift
+    # k = CN - 1 on the square lattice: u_y reaches no pinned site; with the
+    # Poisson source the system is inconsistent and the Jacobi steps drift
     cfg = cal.Config("square", "cn-1", "poisson", 0.01)
     nu, why = cal.roller_result(cfg, SMALL, axis=0)
     assert math.isnan(nu) and why.startswith("no equilibrium") and "k = 3" in why
@@ -127,9 +139,15 @@ def test_roller_rows_without_an_equilibrium_say_why():
     uy = [np.abs(run(m, steps=s, every=None, progress=False).positions[-1][:, 1] - m.reference[:, 1]).max()
           for s in (400, 800)]
     assert uy[1] > 1.5 * uy[0] > 0
+    # without a source the same sites stay at rest: a number, with the note
+    nu, why = cal.roller_result(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=0)
+    assert nu == 0.0 and why.startswith("ok: u_y of") and "stays at rest" in why
+    x = run(m := build_model(cal.roller_case(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=0)),
+            steps=300, every=None, progress=False).positions[-1]
+    assert np.abs(x[:, 1] - m.reference[:, 1]).max() == 0.0
     # pulled along y the same rule carries the gauge rigidly: ν undefined, said so
     nu, why = cal.roller_result(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=1)
-    assert math.isnan(nu) and "does not stretch" in why
+    assert math.isnan(nu) and why.startswith("ν_gauge undefined")
     # honeycomb k = 2: chains that touch no leader
     nu, why = cal.roller_result(cal.Config("honeycomb", "cn-1", "barycentre"), SMALL, axis=0)
     assert math.isnan(nu) and why.startswith("singular")
@@ -141,7 +159,8 @@ def test_config_columns_name_every_empty_roller_column():
     out = cal.config_columns(cal.Config("square", "cn-1", "barycentre"), SMALL)
     empty = sorted(k for k, v in out.items() if k.startswith("nu_roller") and isinstance(v, float) and math.isnan(v))
     assert empty == ["nu_roller_90", "nu_roller_90_half"]
-    assert out["roller_status"].startswith("nu_roller_90, nu_roller_90_half: the gauge section does not stretch")
+    assert "nu_roller_90, nu_roller_90_half: ν_gauge undefined" in out["roller_status"]
+    assert out["roller_status"].startswith("nu_roller: ok: u_y of")
     ok = cal.config_columns(cal.Config("square", "cn", "barycentre"), SMALL)
     assert ok["roller_status"] == "ok"
     assert all(abs(ok[k]) < 1e-9 for k in ("nu_roller_30", "nu_roller_45", "nu_roller_30_half", "nu_roller_45_half"))
