@@ -175,8 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Sweep lattice x neighbourhood x rule x load into calibration.csv and calibration.md. "
                     "Expected duration: a few minutes -- the full sweep (108 configurations x 3 loads, "
                     "stencil columns, roller grips at 0/30/45/90 degrees at a and a/2, rigid rotation and nu_fit "
-                    "at a/2 included) took 364 s with two worker processes on a 2-core machine shared with other "
-                    "work (load average 7-8); --quick (4 "
+                    "at a/2 included) took 326 s with two worker processes on a 2-core machine shared with other "
+                    "work (load average 5 to 8.5); --quick (4 "
                     "configurations on a 12 x 12 specimen) takes seconds. Interrupted (Ctrl-C, SIGTERM), it keeps "
                     "the finished rows; the same command resumes.")
     k.add_argument("--out", required=True, type=_out_dir, help="output directory")
