@@ -308,14 +308,14 @@ def domain_case(model, clamp: str = "box", domain: str = "shape"):
 
 
 def continuum_limit(model, leader_displacements=None, h: float | None = None,
-                    clamp: str = "box", domain: str = "shape") -> ContinuumSolution:
+                    clamp: str = "box", domain: str = DOMAIN) -> ContinuumSolution:
     """The continuum limit of `model`'s rule on its case's shape (or the
     lattice's own, `domain`), the leaders' Dirichlet data ending where
     `clamp` says (`clamp_case`)."""
     return solve(domain_case(model, clamp, domain), continuum_operator(model), leader_displacements, h)
 
 
-def lattice_error(model, positions, h: float | None = None, clamp: str = "box", domain: str = "shape") -> float:
+def lattice_error(model, positions, h: float | None = None, clamp: str = "box", domain: str = DOMAIN) -> float:
     """RMS over the followers of |u_PBD - u_continuum| over the largest
     leader displacement: how far the lattice is from its own continuum."""
     from ..pbd.model import FOLLOWER

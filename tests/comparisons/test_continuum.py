@@ -84,17 +84,18 @@ def test_barycentre_on_the_clamped_rectangle_is_its_continuum_limit_exactly():
     # clamped ends with constant displacements: the limit is linear in x per
     # component, and the lattice reproduces linear fields exactly
     m = build_model(clamped_rectangle(1.0))
-    assert ct.lattice_error(m, equilibrium(m), h=2.0) < 1e-12
+    for domain in ct.DOMAINS:
+        assert ct.lattice_error(m, equilibrium(m), h=2.0, domain=domain) < 1e-12
 
 
-def test_poisson_lattice_error_shrinks_at_first_order():
+def test_poisson_lattice_error_shrinks_at_first_order_on_the_shape():
     # K = kappa a^2 keeps the continuum limit fixed as a -> 0 (D ~ a^2 / 4);
     # the frame puts the free edges' zero-derivative line half a spacing
     # beyond the edge rows: an O(a) perturbation of the domain
     errs = []
     for a in (1.0, 0.5, 0.25):
         m = build_model(clamped_rectangle(a, Rule("poisson", K=0.02 * a * a)))
-        errs.append(ct.lattice_error(m, equilibrium(m), h=1.0))
+        errs.append(ct.lattice_error(m, equilibrium(m), h=1.0, domain="shape"))
     orders = np.log2(np.array(errs[:-1]) / errs[1:])
     assert np.all(orders > 0.9) and np.all(orders < 1.3), (errs, orders)
 
