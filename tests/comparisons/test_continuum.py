@@ -182,7 +182,7 @@ def test_cells_domain_of_a_square_lattice_rectangle_is_the_rectangle_grown_by_ha
 def test_on_its_own_domain_the_poisson_lattice_error_shrinks_at_second_order():
     # the frame's copy u_f = u_j is the centred difference of d_n u = 0 half
     # a spacing beyond the edge row: on that line the O(a) domain error of
-    # the shape (test_poisson_lattice_error_shrinks_at_first_order) is gone
+    # the shape (test_poisson_lattice_error_shrinks_at_first_order_on_the_shape) is gone
     errs = []
     for a in (1.0, 0.5):
         m = build_model(clamped_rectangle(a, Rule("poisson", K=0.02 * a * a)))
