@@ -73,16 +73,21 @@ The schema (every key optional unless marked required)::
     order = 2             # 1 | 2
     h = 1.0               # mesh size
 
+The keys of each table are the fields of the `pbd_vs_fem.case` dataclass
+it builds (`SECTIONS`, `SHAPES`), so a field added there is a key here.
 Every error in a file is collected and reported at once, each on one line
-naming the file, the key, the value and what is accepted.
+naming the file, the key, the value and what is accepted; the checks that
+need the lattice sites come keyed from `pbd.model.site_errors`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import tomllib
 from pathlib import Path
+import typing
 from typing import Any, Callable
 
 import tomli_w
@@ -264,15 +269,183 @@ def _vertices(v):
     return _MISSING if any(p is _MISSING for p in out) else tuple(out)
 
 
-_BOX_KEYS = ("xmin", "xmax", "ymin", "ymax")
+# --------------------------------------------------------------- schema ---
+# The keys of every table are the fields of the dataclass it builds
+# (`SECTIONS`, `SHAPES`): a field added to one of them is a case-file key,
+# read with the check its type annotation implies and then validated by the
+# dataclass itself. `_CHECKS` only sharpens the check and the wording of
+# "what is accepted" for some fields; it names fields, never adds keys.
+SECTIONS: dict[str, type] = {
+    "": Case,
+    "lattice": Lattice,
+    "neighbours": Neighbours,
+    "rule": Rule,
+    "leaders": LeaderRegion,
+    "program": Program,  # flattened into each [[leaders]] table
+    "fracture": Fracture,
+    "tracked": Tracked,
+    "fem": FEMSettings,
+    "frame": Frame,
+    "box": Box,  # leaders[i].region, gauge
+}
+#: shape.kind -> the shape class whose fields are the [shape] keys
+SHAPES: dict[str, type] = {"rectangle": Rectangle, "astm": ASTMD638, "polygon": Polygon}
+#: Case fields read from a table of their own (the rest are scalars of the top level)
+_TABLES = {"shape": "shape", "lattice": "lattice", "neighbours": "neighbours", "rule": "rule", "leaders": "leaders",
+           "fracture": "fracture", "tracked": "tracked", "gauge": "box", "fem": "fem", "frame": "frame"}
+#: keys a file must give although the dataclass has a default, and fields a
+#: file may leave out although the dataclass has none (filled in by the reader)
+_REQUIRED = {("", "leaders"), ("astm", "scale"), ("polygon", "vertices")}
+_FILLED = {("", "description"), ("leaders", "name"), ("leaders", "program"), ("tracked", "label")}
+
+
+def _choices(options) -> tuple[Callable, str]:
+    return _choice(options), " | ".join(options)
+
+
+def _rule_names(v):
+    return _choice(RULES)(v)
+
+
+def _order(v):
+    return v if v in (1, 2) and not isinstance(v, bool) else _MISSING
+
+
+_CHECKS: dict[tuple[str, str], tuple[Callable, str]] = {
+    ("", "steps"): (_int_min(0), "an integer >= 0"),
+    ("", "saved_steps"): (_steps_list, "a list of integers >= 0"),
+    ("", "figure_field"): _choices(FIGURE_FIELDS),
+    ("", "relax_tol"): (_positive, "a number > 0"),
+    ("rectangle", "width"): (_positive, "a number > 0"),
+    ("rectangle", "height"): (_positive, "a number > 0"),
+    ("astm", "type"): _choices(tuple(ASTM_D638)),
+    ("astm", "scale"): (_positive, "a number > 0 (lattice units per mm)"),
+    ("polygon", "vertices"): (_vertices, "a list of at least 3 [x, y] pairs"),
+    ("lattice", "kind"): _choices(LATTICES),
+    ("lattice", "a"): (_positive, "a spacing > 0"),
+    ("lattice", "b"): (_positive, "a spacing > 0"),
+    ("lattice", "angle"): (_open_interval(0, 180), "an angle in (0, 180) degrees"),
+    ("lattice", "rotation"): (_finite, "an angle in degrees (anticlockwise)"),
+    ("neighbours", "k"): (_int_min(1), "an integer >= 1"),
+    ("neighbours", "tie"): _choices(TIES),
+    ("frame", "rule"): _choices(FRAME_RULES),
+    ("rule", "name"): (_rule_names, None),  # the registry's names, read when used
+    ("rule", "plane"): _choices(PLANES),
+    ("leaders", "release_step"): (_int_min(1), "an integer >= 1"),
+    ("leaders", "constrain"): (_constraint, " | ".join(map(repr, CONSTRAINTS))),
+    ("program", "velocity"): (_pair, "[vx, vy] (units per step)"),
+    ("program", "ramp_steps"): (_int_min(0), "an integer >= 0"),
+    ("program", "table"): (_rows3, "rows of [step, ux, uy] with steps >= 0 increasing"),
+    ("fracture", "first_shell"): (_positive, "a threshold > 0"),
+    ("fracture", "second_shell"): (_positive, "a threshold > 0"),
+    ("fracture", "s"): (_nonneg, "a number >= 0"),
+    ("fracture", "fictitious"): _choices(FICTITIOUS),
+    ("fracture", "distance"): _choices(DISTANCES),
+    ("tracked", "x"): (_finite, "a number"),
+    ("tracked", "y"): (_finite, "a number"),
+    ("fem", "model"): _choices(FEM_MODELS),
+    ("fem", "nu"): (_open_interval(-1, 1), "a Poisson ratio in (-1, 1)"),
+    ("fem", "plane"): _choices(PLANES),
+    ("fem", "order"): (_order, "1 | 2"),
+    ("fem", "h"): (_positive, "a mesh size > 0"),
+    **{("box", k): (_number, "a number (inf allowed)") for k in ("xmin", "xmax", "ymin", "ymax")},
+}
+
+
+def _int_any(v):
+    return v if isinstance(v, int) and not isinstance(v, bool) else _MISSING
+
+
+def _numbers_tuple(v):
+    return tuple(v) if isinstance(v, list) and all(_finite(x) is not _MISSING for x in v) else _MISSING
+
+
+def _from_hint(hint) -> tuple[Callable, str]:
+    """The check a field's type annotation implies (Optional[X]: X's)."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if typing.get_origin(hint) is typing.Union and len(args) == 1:
+        hint = args[0]
+    if hint is bool:
+        return _boolean, "true | false"
+    if hint is int:
+        return _int_any, "an integer"
+    if hint is float:
+        return _finite, "a finite number"
+    if hint is str:
+        return _string, "a string"
+    if typing.get_origin(hint) is tuple:
+        return _numbers_tuple, "a list of numbers"
+    return (lambda v: v), "a value of the right type"
+
+
+def _section(name: str, cls: type) -> dict:
+    """field name -> (check, accepted, has a default) for one section."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        check, accepted = _CHECKS.get((name, f.name)) or _from_hint(hints[f.name])
+        has_default = f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+        out[f.name] = (check, accepted, has_default)
+    return out
+
+
+def _schema(name: str) -> dict:
+    cls = SHAPES[name] if name in SHAPES else SECTIONS[name]
+    return _section(name, cls)
+
+
+def _unknown_checks() -> list[tuple[str, str]]:
+    """`_CHECKS` entries that name no field (a renamed field left behind)."""
+    return [(s, k) for s, k in _CHECKS if k not in _schema(s)]
+
+
+def _keys(name: str) -> tuple[str, ...]:
+    """The keys of a table: its class's fields, flattened and filled as the reader does."""
+    if name == "leaders":
+        return tuple(k for k in _schema("leaders") if k != "program") + tuple(_schema("program"))
+    if name in SHAPES:
+        return ("kind", *_schema(name))
+    return tuple(_schema(name))
+
+
+def _required(name: str) -> tuple[str, ...]:
+    sch = _schema(name)
+    return tuple(k for k, (_, _, dflt) in sch.items() if (not dflt and (name, k) not in _FILLED)
+                 or (name, k) in _REQUIRED)
+
+
+def _accepted(name: str, key: str, text) -> str:
+    return " | ".join(RULES) if text is None and (name, key) == ("rule", "name") else text
+
+
+def _read_fields(c: _Checker, t: dict, key: str, name: str, skip=()) -> dict | None:
+    """The checked values of the keys present in table `t` (None if one is bad)."""
+    out, bad = {}, False
+    for k, (check, accepted, _) in _schema(name).items():
+        if k in skip or k not in t:
+            continue
+        v = c.get(t, key, k, check, _accepted(name, k, accepted))
+        if v is _MISSING:
+            bad = True
+        else:
+            out[k] = v
+    return None if bad else out
+
+
+def _read_table(c: _Checker, data, key: str, name: str, required=None):
+    """Read table `data` at `key` as section `name`; the dataclass, or None."""
+    t = c.table(data, key, _keys(name), required=_required(name) if required is None else required)
+    kw = _read_fields(c, t, key, name)
+    return None if kw is None else _make(c, key, data, SECTIONS[name], **kw)
 
 
 def _read_box(c: _Checker, data, key: str):
-    t = c.table(data, key, _BOX_KEYS)
-    vals = {k: c.get(t, key, k, _number, "a number (inf allowed)") for k in _BOX_KEYS if k in t}
-    vals = {k: v for k, v in vals.items() if v is not _MISSING}
+    t = c.table(data, key, _keys("box"))
+    kw = {k: v for k, v in (_read_fields(c, t, key, "box") or {}).items()}
     try:
-        return Box(**vals)
+        return Box(**kw)
     except ValueError as e:
         c.error(key, data, f"a non-empty box ({e})")
         return None
@@ -288,105 +461,39 @@ def _make(c: _Checker, key: str, value, factory, **kw):
 
 
 # -------------------------------------------------------------- reading ---
-_TOP = (
-    "name",
-    "description",
-    "steps",
-    "saved_steps",
-    "figure_field",
-    "relax_tol",
-    "shape",
-    "lattice",
-    "neighbours",
-    "rule",
-    "leaders",
-    "fracture",
-    "tracked",
-    "gauge",
-    "fem",
-    "frame",
-)
-
-
 def case_from_dict(data: dict, source: str = "<case>") -> Case:
     """Validate a case table (as read from TOML) and build the `Case`.
 
     Raises `CaseFileError` listing every problem found.
     """
     c = _Checker(source)
-    top = c.table(data, "", _TOP, required=("name", "shape", "leaders"))
-    kw: dict[str, Any] = {}
-
-    kw["name"] = c.get(top, "", "name", _string, "a string")
-    kw["description"] = c.get(top, "", "description", _string, "a string", "")
-    steps = c.get(top, "", "steps", _int_min(0), "an integer >= 0", 100)
-    kw["steps"] = steps
-    saved = c.get(top, "", "saved_steps", _steps_list, "a list of integers >= 0", ())
-    if isinstance(steps, int) and any(s > steps for s in saved):
-        c.error("saved_steps", list(saved), f"steps within 0..{steps} (the run's steps)")
-        saved = ()
-    kw["saved_steps"] = saved
-    kw["figure_field"] = c.get(top, "", "figure_field", _choice(FIGURE_FIELDS), " | ".join(FIGURE_FIELDS), "pe1")
-    kw["relax_tol"] = c.get(top, "", "relax_tol", _positive, "a number > 0", None)
+    top = c.table(data, "", _keys(""), required=_required(""))
+    scalars = _read_fields(c, top, "", "", skip=tuple(_TABLES)) or {}
+    kw: dict[str, Any] = {"description": "", **scalars}
+    steps = kw.get("steps", Case.__dataclass_fields__["steps"].default)
+    if "saved_steps" in kw and isinstance(steps, int) and any(s > steps for s in kw["saved_steps"]):
+        c.error("saved_steps", list(kw["saved_steps"]), f"steps within 0..{steps} (the run's steps)")
+        del kw["saved_steps"]
 
     # shape
     shape = None
     if "shape" in top:
         st = top["shape"]
         kind = st.get("kind", _MISSING) if isinstance(st, dict) else _MISSING
-        if kind == "rectangle":
-            t = c.table(st, "shape", ("kind", "width", "height"), required=("width", "height"))
-            w = c.get(t, "shape", "width", _positive, "a number > 0")
-            h = c.get(t, "shape", "height", _positive, "a number > 0")
-            if _MISSING not in (w, h):
-                shape = Rectangle(w, h)
-        elif kind == "astm":
-            t = c.table(st, "shape", ("kind", "type", "scale"), required=("scale",))
-            ty = c.get(t, "shape", "type", _choice(tuple(ASTM_D638)), " | ".join(ASTM_D638), "I")
-            sc = c.get(t, "shape", "scale", _positive, "a number > 0 (lattice units per mm)")
-            if _MISSING not in (ty, sc):
-                shape = ASTMD638(ty, sc)
-        elif kind == "polygon":
-            t = c.table(st, "shape", ("kind", "vertices"), required=("vertices",))
-            v = c.get(t, "shape", "vertices", _vertices, "a list of at least 3 [x, y] pairs")
-            if v is not _MISSING:
-                shape = _make(c, "shape.vertices", v, Polygon, vertices=v)
+        if kind in SHAPES:
+            t = c.table(st, "shape", _keys(kind), required=_required(kind))
+            skw = _read_fields(c, t, "shape", kind)
+            if skw is not None and all(k in skw for k in _required(kind)):
+                where = "shape.vertices" if kind == "polygon" else "shape"
+                shape = _make(c, where, st, SHAPES[kind], **skw)
         else:
-            c.error("shape.kind", kind, "rectangle | astm | polygon")
+            c.error("shape.kind", kind, " | ".join(SHAPES))
     kw["shape"] = shape
 
-    # lattice
-    lt = c.table(top.get("lattice", {}), "lattice", ("kind", "a", "b", "angle", "rotation"))
-    lkw = dict(
-        kind=c.get(lt, "lattice", "kind", _choice(LATTICES), " | ".join(LATTICES), "square"),
-        a=c.get(lt, "lattice", "a", _positive, "a spacing > 0", 1.0),
-        b=c.get(lt, "lattice", "b", _positive, "a spacing > 0", None),
-        angle=c.get(lt, "lattice", "angle", _open_interval(0, 180), "an angle in (0, 180) degrees", None),
-        rotation=c.get(lt, "lattice", "rotation", _finite, "an angle in degrees (anticlockwise)", 0.0),
-    )
-    kw["lattice"] = _make(c, "lattice", lt, Lattice, **lkw) if _MISSING not in lkw.values() else None
+    for name in ("lattice", "neighbours", "frame", "rule", "fem"):
+        kw[name] = _read_table(c, top.get(name, {}), name, name)
 
-    nt = c.table(top.get("neighbours", {}), "neighbours", ("k", "second_shell", "tie"))
-    kw["neighbours"] = Neighbours(
-        k=c.get(nt, "neighbours", "k", _int_min(1), "an integer >= 1", None),
-        second_shell=c.get(nt, "neighbours", "second_shell", _boolean, "true | false", False),
-        tie=c.get(nt, "neighbours", "tie", _choice(TIES), " | ".join(TIES), "+x"),
-    )
-    frt = c.table(top.get("frame", {}), "frame", ("rule",))
-    kw["frame"] = Frame(c.get(frt, "frame", "rule", _choice(FRAME_RULES), " | ".join(FRAME_RULES), "copy"))
-
-    rt = c.table(top.get("rule", {}), "rule", ("name", "K", "anchored", "nu", "plane", "damping"))
-    rkw = dict(
-        name=c.get(rt, "rule", "name", _choice(RULES), " | ".join(RULES), "barycentre"),
-        K=c.get(rt, "rule", "K", _finite, "a finite number", 0.0),
-        anchored=c.get(rt, "rule", "anchored", _boolean, "true | false", True),
-        nu=c.get(rt, "rule", "nu", _finite, "a finite number", None),
-        plane=c.get(rt, "rule", "plane", _choice(PLANES), " | ".join(PLANES), None),
-        damping=c.get(rt, "rule", "damping", _finite, "a finite number", None),
-    )
-    kw["rule"] = _make(c, "rule", rt, Rule, **rkw) if _MISSING not in rkw.values() else None
-
-    # leaders
+    # leaders: the LeaderRegion's keys and its Program's, in one table
     leaders = []
     lead = top.get("leaders", [])
     if not isinstance(lead, list) or not lead:
@@ -395,44 +502,36 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
     else:
         for i, ld in enumerate(lead):
             key = f"leaders[{i}]"
-            t = c.table(ld, key, ("name", "region", "velocity", "ramp_steps", "table", "release_step", "constrain"), required=("region",))
+            t = c.table(ld, key, _keys("leaders"), required=_required("leaders"))
             if not t:
                 continue
-            region = _read_box(c, t.get("region", {}), f"{key}.region") if "region" in t else None
-            vel = c.get(t, key, "velocity", _pair, "[vx, vy] (units per step)", (0.0, 0.0))
-            ramp = c.get(t, key, "ramp_steps", _int_min(0), "an integer >= 0", 0)
-            table = c.get(t, key, "table", _rows3, "rows of [step, ux, uy] with steps >= 0 increasing", None)
-            if table is not None and ("velocity" in t or "ramp_steps" in t):
+            region = _read_box(c, t["region"], f"{key}.region") if "region" in t else None
+            pkw = _read_fields(c, t, key, "program")
+            if pkw is not None and "table" in pkw and ("velocity" in t or "ramp_steps" in t):
                 c.errors.append(f"{source}: {key}: give either velocity/ramp_steps or table, not both")
-            rel = c.get(t, key, "release_step", _int_min(1), "an integer >= 1", None)
-            if isinstance(rel, int) and isinstance(steps, int) and rel > steps:
+                pkw = None
+            lkw = _read_fields(c, t, key, "leaders", skip=("region", "program"))
+            rel = (lkw or {}).get("release_step")
+            if rel is not None and isinstance(steps, int) and rel > steps:
                 c.error(f"{key}.release_step", rel, f"a step within 1..{steps}")
-            name = c.get(t, key, "name", _string, "a string", f"leaders {i}")
-            con = c.get(t, key, "constrain", _constraint, " | ".join(map(repr, CONSTRAINTS)), "xy")
-            if region is not None and _MISSING not in (vel, ramp, table, rel, name, con):
-                prog = _make(c, key, t, Program, velocity=vel, ramp_steps=ramp, table=table)
+                lkw = None
+            if region is not None and pkw is not None and lkw is not None:
+                prog = _make(c, key, t, Program, **pkw)
                 if prog is not None:
-                    leaders.append(LeaderRegion(name, region, prog, rel, con))
+                    lkw.setdefault("name", f"leaders {i}")
+                    ld_ = _make(c, key, t, LeaderRegion, region=region, program=prog, **lkw)
+                    if ld_ is not None:
+                        leaders.append(ld_)
     kw["leaders"] = tuple(leaders)
 
     kw["fracture"] = None
     if "fracture" in top:
-        ft = c.table(
-            top["fracture"], "fracture",
-            ("first_shell", "second_shell", "s", "fictitious", "distance", "leader_bonds"), required=("first_shell",),
-        )
-        fkw = dict(
-            first_shell=c.get(ft, "fracture", "first_shell", _positive, "a threshold > 0"),
-            second_shell=c.get(ft, "fracture", "second_shell", _positive, "a threshold > 0", None),
-            s=c.get(ft, "fracture", "s", _nonneg, "a number >= 0", 1.0),
-            fictitious=c.get(ft, "fracture", "fictitious", _choice(FICTITIOUS), " | ".join(FICTITIOUS), "neutral"),
-            distance=c.get(ft, "fracture", "distance", _choice(DISTANCES), " | ".join(DISTANCES), "euclidean"),
-            leader_bonds=c.get(ft, "fracture", "leader_bonds", _boolean, "true | false", True),
-        )
-        if fkw["second_shell"] is not None and not kw["neighbours"].second_shell:
+        ft = c.table(top["fracture"], "fracture", _keys("fracture"), required=_required("fracture"))
+        fkw = _read_fields(c, ft, "fracture", "fracture")
+        if fkw is not None and fkw.get("second_shell") is not None and not (kw["neighbours"] and kw["neighbours"].second_shell):
             c.error("fracture.second_shell", fkw["second_shell"], "no value unless neighbours.second_shell = true")
-        elif _MISSING not in fkw.values():
-            kw["fracture"] = Fracture(**fkw)
+        elif fkw is not None and all(k in fkw for k in _required("fracture")):
+            kw["fracture"] = _make(c, "fracture", ft, Fracture, **fkw)
 
     tracked = []
     tr = top.get("tracked", [])
@@ -441,34 +540,20 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
         tr = []
     for i, tt in enumerate(tr):
         key = f"tracked[{i}]"
-        t = c.table(tt, key, ("label", "x", "y"), required=("x", "y"))
-        x = c.get(t, key, "x", _finite, "a number")
-        y = c.get(t, key, "y", _finite, "a number")
-        label = c.get(t, key, "label", _string, "a string", f"site {i + 1}")
-        if _MISSING not in (x, y, label):
-            tracked.append(Tracked(label, x, y))
+        t = c.table(tt, key, _keys("tracked"), required=_required("tracked"))
+        tkw = _read_fields(c, t, key, "tracked")
+        if tkw is not None and all(k in tkw for k in _required("tracked")):
+            tkw.setdefault("label", f"site {i + 1}")
+            one = _make(c, key, t, Tracked, **tkw)
+            if one is not None:
+                tracked.append(one)
     kw["tracked"] = tuple(tracked)
 
     kw["gauge"] = _read_box(c, top["gauge"], "gauge") if "gauge" in top else None
 
-    et = c.table(top.get("fem", {}), "fem", ("model", "nu", "plane", "order", "h"))
-    ekw = dict(
-        model=c.get(et, "fem", "model", _choice(FEM_MODELS), " | ".join(FEM_MODELS), "linear"),
-        nu=c.get(et, "fem", "nu", _open_interval(-1, 1), "a Poisson ratio in (-1, 1)", 0.3),
-        plane=c.get(et, "fem", "plane", _choice(PLANES), " | ".join(PLANES), "stress"),
-        order=c.get(et, "fem", "order", lambda v: v if v in (1, 2) and not isinstance(v, bool) else _MISSING, "1 | 2", 2),
-        h=c.get(et, "fem", "h", _positive, "a mesh size > 0", 1.0),
-    )
-    kw["fem"] = None
-    if _MISSING not in ekw.values():
-        try:
-            kw["fem"] = FEMSettings(**ekw)
-        except ValueError as e:  # a combination of keys (nu with plane strain)
-            c.errors.append(f"{source}: {e}")
-
     if c.errors:
         raise CaseFileError(c.errors)
-    if any(v is None for k, v in kw.items() if k in ("shape", "lattice", "rule", "fem")) or kw["name"] is _MISSING:
+    if any(kw[k] is None for k in ("shape", "lattice", "neighbours", "frame", "rule", "fem")) or "name" not in kw:
         raise CaseFileError(c.errors or [f"{source}: incomplete case"])
     try:
         return Case(**kw)
@@ -493,81 +578,58 @@ def load_case(path) -> Case:
 
 
 # -------------------------------------------------------------- writing ---
+def _plain(v):
+    """A dataclass value as TOML: tuples as lists, numbers as they are."""
+    return [_plain(x) for x in v] if isinstance(v, (tuple, list)) else v
+
+
+def _fields_dict(obj, name: str, skip=()) -> dict:
+    """Every field of `obj` in `name`'s schema that is not None (floats written as floats)."""
+    hints = typing.get_type_hints(type(obj))
+    out = {}
+    for k in _schema(name):
+        v = getattr(obj, k)
+        if k in skip or v is None:
+            continue
+        if float in (hints[k], *typing.get_args(hints[k])) and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        out[k] = _plain(v)
+    return out
+
+
 def _box_dict(b: Box) -> dict:
-    return {k: getattr(b, k) for k in _BOX_KEYS if math.isfinite(getattr(b, k))}
+    return {k: getattr(b, k) for k in _keys("box") if math.isfinite(getattr(b, k))}
 
 
 def case_to_dict(case: Case) -> dict:
     """The case as a TOML-ready table (defaults written out, None omitted)."""
     s = case.shape
-    if isinstance(s, Rectangle):
-        shape = {"kind": "rectangle", "width": float(s.width), "height": float(s.height)}
-    elif isinstance(s, ASTMD638):
-        shape = {"kind": "astm", "type": s.type, "scale": float(s.scale)}
-    else:
-        shape = {"kind": "polygon", "vertices": [list(v) for v in s.vertices]}
-    lat = {"kind": case.lattice.kind, "a": float(case.lattice.a)}
-    if case.lattice.b is not None:
-        lat["b"] = float(case.lattice.b)
-    if case.lattice.angle is not None:
-        lat["angle"] = float(case.lattice.angle)
-    if case.lattice.rotation:
-        lat["rotation"] = float(case.lattice.rotation)
-    neigh = {"second_shell": case.neighbours.second_shell, "tie": case.neighbours.tie}
-    if case.neighbours.k is not None:
-        neigh["k"] = case.neighbours.k
+    kind = next(k for k, cls in SHAPES.items() if isinstance(s, cls))
+    shape = {"kind": kind, **_fields_dict(s, kind)}
     leaders = []
     for r in case.leaders:
-        d = {"name": r.name, "region": _box_dict(r.region)}
-        if r.program.table is not None:
-            d["table"] = [list(row) for row in r.program.table]
-        else:
-            d["velocity"] = list(r.program.velocity)
-            d["ramp_steps"] = r.program.ramp_steps
-        if r.release_step is not None:
-            d["release_step"] = r.release_step
-        if r.constrain != "xy":
-            d["constrain"] = r.constrain
+        d = {**_fields_dict(r, "leaders", skip=("region", "program")), "region": _box_dict(r.region)}
+        if r.constrain == "xy":  # the default grip is not written
+            del d["constrain"]
+        p = r.program
+        d.update(_fields_dict(p, "program", skip=("velocity", "ramp_steps") if p.table is not None else ("table",)))
         leaders.append(d)
-    out = {
-        "name": case.name,
-        "description": case.description,
-        "steps": case.steps,
-        "saved_steps": list(case.saved_steps),
-        "figure_field": case.figure_field,
-    }
-    if case.relax_tol is not None:
-        out["relax_tol"] = case.relax_tol
+    out = _fields_dict(case, "", skip=tuple(_TABLES))
     out.update(
         shape=shape,
-        lattice=lat,
-        neighbours=neigh,
-        rule=_rule_dict(case.rule),
+        lattice={k: v for k, v in _fields_dict(case.lattice, "lattice").items() if k != "rotation" or v},
+        neighbours=_fields_dict(case.neighbours, "neighbours"),
+        rule=_fields_dict(case.rule, "rule"),
         leaders=leaders,
     )
     if case.fracture is not None:
-        fr = case.fracture
-        f = {"first_shell": float(fr.first_shell), "s": float(fr.s), "fictitious": fr.fictitious,
-             "distance": fr.distance, "leader_bonds": fr.leader_bonds}
-        if case.fracture.second_shell is not None:
-            f["second_shell"] = float(case.fracture.second_shell)
-        out["fracture"] = f
+        out["fracture"] = _fields_dict(case.fracture, "fracture")
     if case.tracked:
-        out["tracked"] = [{"label": t.label, "x": float(t.x), "y": float(t.y)} for t in case.tracked]
+        out["tracked"] = [_fields_dict(t, "tracked") for t in case.tracked]
     out["gauge"] = _box_dict(case.gauge)
-    out["frame"] = {"rule": case.frame.rule}
-    fem = case.fem
-    out["fem"] = {"model": fem.model, "nu": float(fem.nu), "plane": fem.plane, "order": fem.order, "h": float(fem.h)}
+    out["frame"] = _fields_dict(case.frame, "frame")
+    out["fem"] = _fields_dict(case.fem, "fem")
     return out
-
-
-def _rule_dict(rule: Rule) -> dict:
-    d = {"name": rule.name, "K": float(rule.K), "anchored": rule.anchored}
-    for key in ("nu", "plane", "damping"):
-        v = getattr(rule, key)
-        if v is not None:
-            d[key] = v
-    return d
 
 
 def dumps(case: Case) -> str:
@@ -579,31 +641,21 @@ def check_sites(case: Case, source: str, max_memory: int | None = None) -> None:
     """Refuse a case whose lattice does not fit its shape or leader regions.
 
     These checks need the lattice sites, so they run after the schema
-    checks: a shape with no site, a leader region that selects no site, a
-    neighbourhood larger than the lattice offers.
+    checks: `pbd.model.site_errors` returns each problem under the key it
+    belongs to (a shape with no site, a leader region that selects no site,
+    a neighbourhood larger than the lattice offers, a tracked point off the
+    body). The memory guard comes first: the sites alone may not fit.
     """
-    from .pbd import build_model
     from .pbd.memory import check_run_memory
+    from .pbd.model import site_errors
 
     try:
         check_run_memory(case, max_bytes=max_memory, n_saved=0)  # the model alone, before it is built
     except ValueError as e:
         raise CaseFileError([f"{source}: {e}"]) from None
-    try:
-        build_model(case)
-    except ValueError as e:
-        msg = str(e)
-        key = "lattice"
-        if msg.startswith("shape"):
-            key = "shape"
-        elif "neighbours.k" in msg:
-            key = "neighbours.k"
-        else:
-            for i, r in enumerate(case.leaders):
-                if f"leader region {r.name!r}" in msg:
-                    key = f"leaders[{i}].region"
-                    break
-        raise CaseFileError([f"{source}: {key}: {msg}"]) from None
+    errors = site_errors(case)
+    if errors:
+        raise CaseFileError([f"{source}: {key}: {msg}" for key, msg in errors.items()])
 
 
 def resolve_case(spec: str, max_memory: int | None = None) -> Case:

@@ -110,3 +110,86 @@ def test_unreadable_and_malformed_files(tmp_path):
     p.write_text("name = \n")
     with pytest.raises(CaseFileError, match="not valid TOML"):
         load_case(p)
+
+
+def test_the_schema_names_only_dataclass_fields():
+    from pbd_vs_fem import casefile
+
+    assert casefile._unknown_checks() == []
+    # the keys of each table are its dataclass's fields
+    from dataclasses import fields
+
+    from pbd_vs_fem.case import FEMSettings, Fracture, Lattice, Rule
+
+    for name, cls in [("lattice", Lattice), ("rule", Rule), ("fracture", Fracture), ("fem", FEMSettings)]:
+        assert casefile._keys(name) == tuple(f.name for f in fields(cls))
+
+
+def test_a_field_added_to_a_dataclass_is_a_case_file_key(monkeypatch):
+    """A new field is read (with its type's check), validated by the
+    dataclass, written back, and listed among the accepted keys."""
+    from dataclasses import dataclass
+
+    from pbd_vs_fem import casefile
+    from pbd_vs_fem.case import Lattice
+
+    @dataclass(frozen=True)
+    class JitteredLattice(Lattice):
+        jitter: float = 0.0
+
+        def __post_init__(self):
+            super().__post_init__()
+            if not 0 <= self.jitter < 0.5:
+                raise ValueError(f"lattice.jitter must be in [0, 0.5), got {self.jitter!r}")
+
+    monkeypatch.setitem(casefile.SECTIONS, "lattice", JitteredLattice)
+    case = case_from_dict(_with(("lattice", "jitter"), 0.25))
+    assert case.lattice.jitter == 0.25 and case.lattice.kind == "square"
+    assert case_from_dict(tomllib.loads(dumps(case))) == case
+    assert case_from_dict(BASE).lattice.jitter == 0.0
+    assert _errors(_with(("lattice", "jitter"), "x")) == ["case.toml: lattice.jitter = 'x': expected a finite number"]
+    assert _errors(_with(("lattice", "jitter"), 0.7)) == ["case.toml: lattice: lattice.jitter must be in [0, 0.5), got 0.7"]
+    (err,) = _errors(_with(("lattice", "jiter"), 0.1))
+    assert "did you mean 'jitter'?" in err and err.endswith("accepted: kind, a, b, angle, rotation, jitter")
+
+
+def _site_case(**changes):
+    import copy
+
+    d = copy.deepcopy(BASE)
+    d.update(changes)
+    return case_from_dict(d, "case.toml")
+
+
+@pytest.mark.parametrize(
+    "changes, keys",
+    [
+        ({"neighbours": {"k": 500}}, ["neighbours.k"]),
+        ({"shape": {"kind": "polygon", "vertices": [[0.2, 0.2], [0.8, 0.2], [0.5, 0.8]]},
+          "leaders": [{"region": {"xmin": 0.5, "xmax": 0.6}}]}, ["shape"]),
+        ({"leaders": [{"name": "left", "region": {"xmax": 0.5}}, {"name": "far", "region": {"xmin": 50.0}},
+                      {"name": "twice", "region": {"xmax": 0.5}}]}, ["leaders[1].region", "leaders[2].region"]),
+        ({"tracked": [{"x": 5.0, "y": 2.0}, {"label": "off", "x": 40.0, "y": 2.0}]}, ["tracked[1]"]),
+        ({}, []),
+    ],
+)
+def test_site_errors_are_keyed_and_are_build_models_own(changes, keys):
+    """The geometry checks come keyed from `site_errors`, each message the
+    one `build_model` raises for it; the case reader reports them under those keys."""
+    from pbd_vs_fem.casefile import check_sites
+    from pbd_vs_fem.pbd import build_model
+    from pbd_vs_fem.pbd.model import site_errors
+
+    case = _site_case(**changes)
+    errors = site_errors(case)
+    assert list(errors) == keys
+    if not keys:
+        check_sites(case, "case.toml")
+        build_model(case)
+        return
+    with pytest.raises(ValueError) as e:
+        build_model(case)
+    assert str(e.value) == errors[keys[0]]
+    with pytest.raises(CaseFileError) as e:
+        check_sites(case, "case.toml")
+    assert e.value.errors == [f"case.toml: {k}: {m}" for k, m in errors.items()]

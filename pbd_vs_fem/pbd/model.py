@@ -143,6 +143,81 @@ def _keys(sites: np.ndarray, lo: np.ndarray, span: np.ndarray, nb: int) -> np.nd
     return ((s[:, 0] - lo[0]) * span[1] + (s[:, 1] - lo[1])) * nb + s[:, 2]
 
 
+def _body_sites(case: Case, g) -> tuple[np.ndarray, float]:
+    """The lattice sites inside the shape, boundary included (x-major order),
+    and the boundary tolerance used."""
+    spacing = g.spacing
+    cand = lat.window(g, case.shape.bounds)
+    p = lat.positions(g, cand)
+    tol = BOUNDARY_TOL * max(1.0, spacing)
+    inside = case.shape.contains(p, tol) if len(p) else np.zeros(0, bool)
+    body = cand[inside]
+    return (body[_xmajor(lat.positions(g, body), spacing)] if len(body) else body), tol
+
+
+def _no_site(case: Case) -> str:
+    return (f"shape {case.shape!r} contains no site of the {case.lattice.kind} lattice "
+            f"with a = {case.lattice.a}; accepted: a shape at least one spacing across")
+
+
+def _leader_regions(case: Case, bref: np.ndarray, tol: float) -> tuple[np.ndarray, dict[int, str]]:
+    """Each body site's leader region (-1: none; the first region in case
+    order that holds it wins) and, per region index, why it selects no site."""
+    region_of = np.full(len(bref), -1, dtype=np.int64)
+    problems = {}
+    for r, region in enumerate(case.leaders):
+        sel = region.region.contains(bref, tol) & (region_of < 0)
+        if not sel.any():
+            problems[r] = (
+                f"leader region {region.name!r} ({region.region}) selects no body site; "
+                f"accepted: a box that holds at least one site of the body "
+                f"(x in [{bref[:, 0].min():g}, {bref[:, 0].max():g}], y in [{bref[:, 1].min():g}, {bref[:, 1].max():g}])"
+            )
+        region_of[sel] = r
+    return region_of, problems
+
+
+def _tracked_sites(case: Case, bref: np.ndarray, spacing: float) -> tuple[np.ndarray, dict[int, str]]:
+    """The body site nearest each tracked point and, per point index, why it is off the body."""
+    idx = np.array(
+        [int(np.argmin(np.hypot(bref[:, 0] - t.x, bref[:, 1] - t.y))) for t in case.tracked], dtype=np.int64
+    )
+    problems = {}
+    for n, (t, i) in enumerate(zip(case.tracked, idx)):
+        dist = float(np.hypot(bref[i, 0] - t.x, bref[i, 1] - t.y))
+        if dist > spacing:  # a point off the body would be drawn under the user's label
+            problems[n] = (
+                f"tracked point {t.label!r} at ({t.x:g}, {t.y:g}) is {dist:.3g} from the nearest body site, more "
+                f"than the lattice spacing {spacing:.3g}; accepted: a point on the body"
+            )
+    return idx, problems
+
+
+def site_errors(case: Case) -> dict[str, str]:
+    """The problems of `case` that only its lattice sites reveal, keyed by
+    the case-file key each belongs to (empty: none).
+
+    ``neighbours.k`` (more neighbours than the lattice offers), ``shape``
+    (no site inside it), ``leaders[i].region`` (a region that selects no
+    body site) and ``tracked[i]`` (a point off the body). These are the
+    checks `build_model` makes, without building the model.
+    """
+    errors = {}
+    g = lat.geometry(case.lattice)
+    try:
+        lat.neighbour_offsets(g, case.k, case.neighbours.second_shell, case.neighbours.tie)
+    except ValueError as e:
+        errors["neighbours.k"] = str(e)
+    body, tol = _body_sites(case, g)
+    if len(body) == 0:
+        errors["shape"] = _no_site(case)
+        return errors
+    bref = lat.positions(g, body)
+    errors.update({f"leaders[{r}].region": m for r, m in _leader_regions(case, bref, tol)[1].items()})
+    errors.update({f"tracked[{n}]": m for n, m in _tracked_sites(case, bref, g.spacing)[1].items()})
+    return errors
+
+
 def build_model(case: Case) -> PBDModel:
     """Build the PBD model of `case` (sites, categories, neighbours, frame).
 
@@ -158,18 +233,9 @@ def build_model(case: Case) -> PBDModel:
     spacing = g.spacing
     offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell, case.neighbours.tie)
 
-    # Body: the lattice sites inside the shape, boundary included.
-    cand = lat.window(g, case.shape.bounds)
-    p = lat.positions(g, cand)
-    tol = BOUNDARY_TOL * max(1.0, spacing)
-    inside = case.shape.contains(p, tol) if len(p) else np.zeros(0, bool)
-    body = cand[inside]
+    body, tol = _body_sites(case, g)
     if len(body) == 0:
-        raise ValueError(
-            f"shape {case.shape!r} contains no site of the {case.lattice.kind} lattice "
-            f"with a = {case.lattice.a}; accepted: a shape at least one spacing across"
-        )
-    body = body[_xmajor(lat.positions(g, body), spacing)]
+        raise ValueError(_no_site(case))
     n_body = len(body)
     nbasis = len(g.basis)
 
@@ -241,15 +307,9 @@ def build_model(case: Case) -> PBDModel:
     # Leaders: the first region (in case order) that holds a body site wins.
     leader_region = np.full(N, -1, dtype=np.int64)
     bref = reference[:n_body]
-    for r, region in enumerate(case.leaders):
-        sel = region.region.contains(bref, tol) & (leader_region[:n_body] < 0)
-        if not sel.any():
-            raise ValueError(
-                f"leader region {region.name!r} ({region.region}) selects no body site; "
-                f"accepted: a box that holds at least one site of the body "
-                f"(x in [{bref[:, 0].min():g}, {bref[:, 0].max():g}], y in [{bref[:, 1].min():g}, {bref[:, 1].max():g}])"
-            )
-        leader_region[:n_body][sel] = r
+    leader_region[:n_body], problems = _leader_regions(case, bref, tol)
+    if problems:
+        raise ValueError(next(iter(problems.values())))
     kind[:n_body] = np.where(leader_region[:n_body] >= 0, LEADER, FOLLOWER)
 
     # Frame assignment: the body site(s) nearest in the reference configuration.
@@ -297,16 +357,9 @@ def build_model(case: Case) -> PBDModel:
     yc = 0.5 * (ymax + ymin)
     da = -(bref[:, 1] - yc) / h if h > 0 else np.zeros(n_body)
 
-    tracked = np.array(
-        [int(np.argmin(np.hypot(bref[:, 0] - t.x, bref[:, 1] - t.y))) for t in case.tracked], dtype=np.int64
-    )
-    for t, i in zip(case.tracked, tracked):
-        dist = float(np.hypot(bref[i, 0] - t.x, bref[i, 1] - t.y))
-        if dist > g.spacing:  # a point off the body would be drawn under the user's label
-            raise ValueError(
-                f"tracked point {t.label!r} at ({t.x:g}, {t.y:g}) is {dist:.3g} from the nearest body site, more "
-                f"than the lattice spacing {g.spacing:.3g}; accepted: a point on the body"
-            )
+    tracked, problems = _tracked_sites(case, bref, g.spacing)
+    if problems:
+        raise ValueError(next(iter(problems.values())))
 
     nbh = Neighbourhood(
         indptr=indptr,
