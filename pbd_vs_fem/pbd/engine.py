@@ -529,7 +529,6 @@ def run(
     t0 = state.t
     eng = Engine(model, state.broken, backend)
     u = _disp(model, state.positions)
-    out = np.empty_like(u)
     rec_steps, rec_pos, rec_pe1, rec_pe2, rec_broken = [], [], [], [], []
 
     def record(t, uu, pe2v):
@@ -542,9 +541,7 @@ def run(
 
     record(t0, u, np.zeros(model.n_sites))
     start = time.perf_counter()
-    last = t0 + steps
-    t = t0
-    diff = np.empty_like(u)
+    schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
 
     def trajectory(state: State, seconds: float, converged: bool = False) -> Trajectory:
         return Trajectory(
@@ -560,7 +557,7 @@ def run(
         )
 
     try:
-        t, u, converged = _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, record)
+        t, u, converged = _relax(model, eng, u, schedule, record)
     except (NumericalError, KeyboardInterrupt) as err:
         # Ctrl-C, like a blow-up, keeps the steps saved so far on the exception
         last_saved = State(int(rec_steps[-1]), rec_pos[-1].copy(), eng.broken.copy())
@@ -572,9 +569,35 @@ def run(
     return trajectory(State(t, model.reference + u.T, eng.broken.copy()), seconds, converged)
 
 
-def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, record):
-    """The stepping loop of `run`; returns (last step, its u, converged)."""
+@dataclass(frozen=True)
+class _Schedule:
+    """What `run` asks of its stepping loop: the steps it takes
+    (`first` + 1 .. `last`), the ones it saves (every `every`-th, those in
+    `extra`, and `last`), when it stops early (max PE2 < `tol` once the
+    leaders have stopped) and whether it shows a progress bar (None: if the
+    run looks longer than ~3 s)."""
+
+    first: int
+    last: int
+    every: int | None
+    extra: frozenset
+    tol: float | None
+    progress: bool | None
+
+    def saves(self, t: int) -> bool:
+        return (self.every is not None and t % self.every == 0) or t in self.extra or t == self.last
+
+
+def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record) -> tuple[int, np.ndarray, bool]:
+    """The stepping loop of `run`, from displacements `u` (2, N) at step
+    ``schedule.first``; `record(t, u, pe2)` keeps a saved step. Returns
+    (last step, its u, converged). The loop's state is t, u and the scratch
+    arrays made here; `u` may be overwritten."""
     case = model.case
+    t0, last, tol, progress = schedule.first, schedule.last, schedule.tol, schedule.progress
+    t = t0
+    out = np.empty_like(u)
+    diff = np.empty_like(u)
     steps = last - t0
     loading = case.loading_steps
     check_every_step = rules.lookup(case.rule).lateral
@@ -587,7 +610,7 @@ def _relax(model, eng, u, out, diff, t0, t, last, every, extra, tol, progress, r
         eng.advance(u, out, t)
         if check_every_step:
             _check_finite(model, out, t, bound)
-        want = (every is not None and t % every == 0) or t in extra or t == last
+        want = schedule.saves(t)
         stop = False
         if tol is not None and t > loading and eng.kernel is not None:
             stop = bool(_kernels().max_pe2(u, out) < tol)

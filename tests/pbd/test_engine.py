@@ -225,3 +225,15 @@ def test_barycentre_on_the_triangular_lattice_is_the_p1_laplacian():
     assert len(interior) > 0.5 * m.n_body
     for j in interior:
         assert np.abs(K[j] / K[j, j] - (np.eye(N)[j] - Wd[j])).max() < 1e-14
+
+
+def test_run_saves_every_kth_step_the_extra_steps_and_the_last_from_a_later_start():
+    """The stepping loop's schedule: from a state at step 3, 8 more steps,
+    every 3rd saved plus the asked-for 5 and the last; the start is kept."""
+    m = build_model(tensile(Lattice("square"), steps=20))
+    first = run(m, steps=3, every=None, progress=False)
+    tr = run(m, steps=8, every=3, save_steps=(5,), state=first.state, progress=False)
+    assert tr.steps.tolist() == [3, 5, 6, 9, 11]
+    whole = run(m, steps=11, every=1, progress=False)
+    assert np.allclose(tr.positions[-1], whole.positions[-1], atol=1e-12, rtol=0)
+    assert np.allclose(tr.positions[1], whole.positions[5], atol=1e-12, rtol=0)
