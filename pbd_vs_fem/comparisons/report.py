@@ -311,15 +311,14 @@ CASE_COLS = (
 def paper_like_figures(case, out: Path) -> list[Path]:
     """Run the case's PBD steps and draw the figures the paper shows for it
     (configurations at its saved steps, tracked sites' time series)."""
-    from ..pbd import build_model, run
     from ..pbd.plots import write_figures
     from ..runner import default_every
+    from .solve import solve_pbd
 
-    model = build_model(case)
     with np.errstate(over="ignore", invalid="ignore"):
-        traj = run(model, every=default_every(case.steps), save_steps=True, progress=False)
+        s = solve_pbd(case, run=True, every=default_every(case.steps), save_steps=True, fixed_point=False)
     out.mkdir(parents=True, exist_ok=True)
-    return write_figures(model, traj, out)
+    return write_figures(s.pbd_model, s.trajectory, out)
 
 
 def _cases_section(doc: _Doc, comps):

@@ -42,3 +42,23 @@ def test_a_case_without_followers_is_refused(strip_case):
     everything = replace(case, leaders=(LeaderRegion("all", Box(), case.leaders[1].program),))
     with pytest.raises(ValueError, match="no follower sites"):
         solve_both(everything)
+
+
+def test_the_pbd_half_alone_runs_the_paper_figures_steps(strip_case):
+    """`solve_pbd(fixed_point=False)` (the report's paper-like figures) is
+    the plain run of the case: the same saved steps and positions, no
+    fixed point solved, and a case without followers is not refused."""
+    from dataclasses import replace
+
+    from pbd_vs_fem.comparisons.solve import solve_pbd
+    from pbd_vs_fem.pbd import build_model, run
+
+    case = replace(strip_case(width=12.0, height=4.0, d=0.12), steps=12, saved_steps=(5, 7))
+    s = solve_pbd(case, run=True, every=4, save_steps=True, fixed_point=False)
+    direct = run(build_model(case), every=4, save_steps=True, progress=False)
+    assert not s.exact and s.x_eq is None and np.isnan(s.equilibrium_seconds)
+    assert s.trajectory.steps.tolist() == direct.steps.tolist() == [0, 4, 5, 7, 8, 12]
+    np.testing.assert_array_equal(s.trajectory.positions, direct.positions)
+    np.testing.assert_array_equal(s.positions, direct.positions[-1])
+    everything = replace(case, leaders=(LeaderRegion("all", Box(), case.leaders[1].program),))
+    assert solve_pbd(everything, fixed_point=False).trajectory is not None
