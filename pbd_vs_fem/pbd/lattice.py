@@ -54,7 +54,9 @@ class Geometry:
 
     @property
     def spacing(self) -> float:
-        """The shortest distance between two sites."""
+        """The nearest-neighbour distance: the shortest distance between two
+        sites (for the honeycomb the bond length a, shorter than its
+        primitive vectors)."""
         off = offsets(self, 0, 0)
         return float(np.hypot(*off[0][1]))
 
@@ -166,15 +168,17 @@ def offsets(g: Geometry, b: int, count: int, tie: str = "+x") -> list[tuple[np.n
     `vec` the bond vector. ``count = 0`` returns only the nearest one.
     """
     count = max(int(count), 1)
-    spacing = min(np.linalg.norm(g.a1), np.linalg.norm(g.a2))
-    r = spacing * (2.0 + math.sqrt(count))
+    # the length scale of the search and of the tie tolerance: the shortest
+    # primitive vector (not `Geometry.spacing`, which is found from this)
+    period = min(np.linalg.norm(g.a1), np.linalg.norm(g.a2))
+    r = period * (2.0 + math.sqrt(count))
     while True:
         sites = window(g, (-r, -r, r, r))
         vec = positions(g, sites) - g.basis[b]
         d = np.hypot(vec[:, 0], vec[:, 1])
-        keep = d > TIE_TOL * spacing
+        keep = d > TIE_TOL * period
         sites, vec, d = sites[keep], vec[keep], d[keep]
-        order = _sort_key(vec, spacing, tie)
+        order = _sort_key(vec, period, tie)
         sites, vec, d = sites[order], vec[order], d[order]
         # Every site within the returned radius must lie inside the window.
         if len(d) > count and d[count - 1] < 0.5 * r:
@@ -218,7 +222,7 @@ def neighbour_offsets(g: Geometry, k: int, second_shell: bool, tie: str = "+x") 
         dn = np.array([o[0] for o in offsets(g, b, k, tie)], dtype=np.int64)
         first.append(dn)
     second = []
-    spacing = min(np.linalg.norm(g.a1), np.linalg.norm(g.a2))
+    period = min(np.linalg.norm(g.a1), np.linalg.norm(g.a2))  # the shortest primitive vector, as in `offsets`
     for b in range(nb):
         if not second_shell:
             second.append(np.zeros((0, 3), dtype=np.int64))
@@ -233,5 +237,5 @@ def neighbour_offsets(g: Geometry, k: int, second_shell: bool, tie: str = "+x") 
         own = {tuple(o) for o in first[b]} | {(0, 0, b)}
         cand = np.array([c for c in cand if tuple(c) not in own], dtype=np.int64).reshape(-1, 3)
         vec = positions(g, cand) - g.basis[b]
-        second.append(cand[_sort_key(vec, spacing, tie)])
+        second.append(cand[_sort_key(vec, period, tie)])
     return Offsets(tuple(first), tuple(second))
