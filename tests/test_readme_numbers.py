@@ -1,8 +1,10 @@
 """The README's numbers are the published file's, and the file's are what
 the code computes (recomputed here at reduced cost where that is cheap: the
-main comparison and the first 10 000 relaxation steps of astm_square; the
-calibration sweep, the 100 000-step relaxation and the timings are checked
-against the file's own values and formats only)."""
+main comparison and the first 10 000 relaxation steps of astm_square, and
+a subset of the calibration sweep: the stencil distances, the Poisson rule's
+gauge ratio and the row of the largest k = CN - 1 error; the rest of the
+sweep, the 100 000-step relaxation and the timings are checked against the
+file's own values and formats only)."""
 
 import json
 import math
@@ -114,3 +116,44 @@ def test_cost_numbers_pick_the_cheapest_fem_run_within_the_tolerance():
     assert got["cost.fem_seconds"]["value"] == 0.02 and got["cost.fem_error"]["value"] == 2e-4
     assert "P2 h = 8" in got["cost.fem_error"]["condition"]
     assert got["cost.pbd_equilibrium_seconds"]["value"] == 0.02
+
+
+def test_a_subset_of_the_calibration_numbers_is_recomputed():
+    """Recomputed by the sweep's own code on its specimen (the 24-unit
+    square, P2 h = 1, nu = 0.3), in well under a second: the bulk stencils'
+    distance from elasticity (barycentre, k = CN); the Poisson rule's
+    ν_gauge / K (k = CN, tension x: the median over the lattices, mean over
+    the sweep's K, each PBD fixed point alone since ν_gauge needs no FEM);
+    and the largest error at ν_fit of the barycentre rule's k = CN - 1
+    tension rows, which is the square lattice's tension_y row (measured over
+    all twelve: 0.571, next the rectangular lattice's 0.568)."""
+    from pbd_vs_fem.case import LATTICES, Neighbours, Rule
+    from pbd_vs_fem.comparisons import calibration as cal
+    from pbd_vs_fem.comparisons import engines
+    from pbd_vs_fem.comparisons import stencil as st
+    from pbd_vs_fem.comparisons.fields import follower_field
+    from pbd_vs_fem.comparisons.metrics import nu_gauge
+    from pbd_vs_fem.comparisons.solve import solve_pbd
+
+    spec = cal.Specimen()
+    assert NUMBERS["cal.side"]["value"] == spec.width == spec.height
+    for lat in ("rectangular", "centred_rectangular", "oblique"):
+        probe = engines.pbd().build_model(st.probe_case(cal.LATTICE_PARAMS[lat], Neighbours(), Rule("barycentre"),
+                                                        side=max(spec.width, 12.0)))
+        got = st.bulk_tensor(probe).elastic_distance
+        assert got == pytest.approx(NUMBERS[f"cal.elastic_distance_{lat}"]["value"], rel=1e-9, abs=1e-12), lat
+
+    per_k = []
+    for K in cal.POISSON_K:
+        gauges = []
+        for lat in LATTICES:
+            case = cal.specimen_case(cal.Config(lat, "cn", "poisson", K), "tension_x", spec)
+            s = solve_pbd(case)
+            assert s.exact
+            f = follower_field(s.reference, s.positions, s.kind)
+            gauges.append(nu_gauge(f.points, f.u, case.gauge, 0))
+        per_k.append(np.median(gauges) / K)
+    assert float(np.mean(per_k)) == pytest.approx(NUMBERS["cal.poisson_gauge_per_K"]["value"], rel=1e-9)
+
+    row = cal._one_load(cal.Config("square", "cn-1", "barycentre"), "tension_y", spec)
+    assert row["error_rms_at_fit"] == pytest.approx(NUMBERS["cal.cut_error_max_pct"]["value"], rel=1e-6)
