@@ -7,31 +7,43 @@ arithmetic operator (+ -, * /, ** *), a comparison (< <=, > >=, == !=,
 boolean operator (and or), or a min/max-like call (min max, argmin argmax,
 any all). The mutated module is written into a scratch copy of the tree (a
 git revision's, so that the tests of another revision can be scored on the
-same footing), and the tests that exercise that module run with ``-x``; a
-mutant whose tests all pass *survives*. A test run longer than
-``--timeout`` counts as killed (a mutant that hangs a loop is noticed).
+same footing).
 
-Mutants are enumerated in a fixed order and sampled with a fixed seed, so
-two revisions with the same functions draw comparable samples::
+Which tests run for a mutant is measured, not listed: the whole suite runs
+once, unmutated, in the scratch tree with a call tracer (``--map-workers``
+pytest-xdist processes), which records for every test the functions of the
+package that its call and its fixtures execute, its duration and whether it
+passes. A mutant in function F then runs only the passing tests that
+executed F, fastest first and as many as fit in ``--budget`` seconds of
+their unmutated time (at least one; the end-to-end report and CLI tests,
+tens of seconds each, mostly fall outside it), with ``-x``, in a process forked from one that has already
+imported numpy, SciPy, scikit-fem, matplotlib and the engines (the mutated
+package itself is imported afresh in each fork); a mutant whose tests all
+pass *survives*, and one that no test executes survives as "not run". A
+run longer than ``--timeout-factor`` times the tests' unmutated duration
+plus ``--timeout-floor`` seconds counts as killed (a mutant that hangs a
+loop is noticed). Tests that start a subprocess are not seen by the tracer.
 
-    python benchmarks/mutants.py --sample 40 --seed 0            # the work tree
-    python benchmarks/mutants.py --sample 40 --seed 0 --rev main # another revision
+Mutants are enumerated in a fixed order; ``--sample N`` draws about N of
+them, stratified by module (each module in proportion to its mutant count,
+at least one), with a seeded generator per module, so that two revisions
+whose module is unchanged draw the same mutants of it::
 
-It prints one line per mutant (killed / SURVIVED, where, what) and a
-summary; ``--list`` only enumerates; ``--check`` first runs each sampled
-module's tests unmutated (they must pass, or every mutant would look
-killed: run the suite before scoring a tree). A mutant of a module with no
-test file in the tree survives. The run time is about the sample size
-times one pytest start plus the module's tests (seconds each on an idle
-machine, ten times that on a loaded one); bound it with ``--sample`` and
-``--timeout``.
+    # the package-wide count (run from the repository root)
+    python benchmarks/mutants.py --sample 60 --seed 0 --rev b1e1a11 --json before.json
+    python benchmarks/mutants.py --sample 60 --seed 0 --json after.json    # the work tree
+
+It prints one line per mutant (killed / SURVIVED, where, what), a table of
+survivors per module and the survivor count scaled to the whole package
+(the stratified estimate); ``--list`` only enumerates; ``--modules`` and
+``--functions`` narrow the population. The map run costs about twice one
+suite run; each mutant costs its selected tests' time plus about a second.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
-import copy
 import os
 import random
 import shutil
@@ -40,34 +52,16 @@ import subprocess
 import sys
 import tempfile
 import time
+import json
+import math
 from dataclasses import dataclass
+from typing import Optional
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "pbd_vs_fem/comparisons"
-#: Figures and the report layout are checked by the CLI tests only; their
-#: mutants say little about the numbers. Left out by default.
-SKIP = ("__init__.py", "plots.py", "report.py")
-#: The tests that exercise each module (test files under tests/comparisons
-#: unless a path is given; missing files are ignored).
-TESTS = {
-    "baselines.py": ["test_regression.py"],
-    "calibration.py": ["test_calibration_numbers.py", "test_compare.py", "test_patterns.py"],
-    "compare.py": ["test_compare.py", "test_energy_scale.py"],
-    "cost.py": ["test_cost.py"],
-    "energy.py": ["test_estimators.py", "test_energy_scale.py", "test_calibration_numbers.py"],
-    "engines.py": ["test_compare.py", "test_cost.py"],
-    "fields.py": ["test_estimators.py", "test_relaxation.py"],
-    "fit.py": ["test_estimators.py", "test_compare.py"],
-    "history.py": ["test_estimators.py", "test_compare.py"],
-    "metrics.py": ["test_estimators.py", "test_compare.py"],
-    "numbers.py": ["tests/test_readme_numbers.py"],
-    "patterns.py": ["test_patterns.py"],
-    "relaxation.py": ["test_relaxation.py"],
-    "solve.py": ["test_solve.py", "test_cost.py", "test_relaxation.py"],
-    "continuum.py": ["test_continuum.py"],
-    "stencil.py": ["test_stencil.py"],
-}
+#: Modules left out of the population (no behaviour of their own).
+SKIP = ("__init__.py",)
 
 _BIN = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult, ast.Pow: ast.Mult,
         ast.FloorDiv: ast.Mult}
@@ -205,45 +199,267 @@ def _tree(rev, dest: Path) -> None:
     subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
 
 
-def _tests_for(module: str, tree: Path) -> list[str]:
-    out = []
-    for t in TESTS.get(module, ["."]):
-        p = tree / (t if t.startswith("tests/") else f"tests/comparisons/{t}")
-        if p.exists():
-            out.append(str(p.relative_to(tree)))
-    return out
-
-
-def run_tests(tree: Path, tests: list[str], timeout: float) -> tuple[str, float]:
-    if not tests:  # no test file of this module exists in the tree
-        return "no tests", 0.0
-    env = dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1")
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", *tests]
-    t0 = time.perf_counter()
-    try:
-        r = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return "timeout", time.perf_counter() - t0
-    status = {0: "passed", 1: "failed", 5: "no tests"}.get(r.returncode, f"error {r.returncode}")
-    return status, time.perf_counter() - t0
-
-
 def _exit_on_term(signum, frame):  # pragma: no cover - a stopped run cleans its scratch tree
     raise SystemExit(128 + signum)
+
+
+# ------------------------------------------------------------ the map ---
+_PLUGIN = r'''
+"""Records, per test, the functions of the mutated package it executes."""
+import json, os, sys, threading, time
+import pytest
+
+_PKG = os.path.join(os.environ["MUTANTS_TREE"], "pbd_vs_fem", "comparisons") + os.sep
+_stack = [set()]
+_fixtures = {}   # fixture key -> [functions, seconds]
+_nodes = {}
+
+
+def _name(code):
+    parts = [p for p in code.co_qualname.split(".") if p != "<locals>"]
+    while parts and parts[-1].startswith("<"):   # comprehensions, lambdas: their function
+        parts.pop()
+    return ".".join(parts)
+
+
+def _tracer(frame, event, arg):
+    code = frame.f_code
+    if code.co_filename.startswith(_PKG):
+        _stack[-1].add(code.co_filename[len(_PKG):] + ":" + _name(code))
+    return None
+
+
+def _key(fd):
+    return f"{fd.baseid}::{fd.argname}"
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_fixture_setup(fixturedef, request):
+    entry = _fixtures.setdefault(_key(fixturedef), [set(), 0.0])
+    _stack.append(entry[0])
+    t0 = time.perf_counter()
+    try:
+        return (yield)
+    finally:
+        entry[1] += time.perf_counter() - t0
+        _stack.pop()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item):
+    s = set()
+    _stack.append(s)
+    t0 = time.perf_counter()
+    try:
+        return (yield)
+    finally:
+        _stack.pop()
+        rec = _nodes.setdefault(item.nodeid, {})
+        rec["functions"] = s
+        rec["seconds"] = time.perf_counter() - t0
+        defs = getattr(item, "_fixtureinfo", None)
+        rec["fixtures"] = sorted({_key(fd) for fds in (defs.name2fixturedefs.values() if defs else ())
+                                  for fd in fds})
+
+
+def pytest_runtest_logreport(report):
+    rec = _nodes.setdefault(report.nodeid, {})
+    rec["passed"] = rec.get("passed", True) and report.outcome == "passed"
+
+
+def pytest_sessionstart(session):
+    sys.settrace(_tracer)
+    threading.settrace(_tracer)
+
+
+def pytest_sessionfinish(session):
+    sys.settrace(None)
+    out = os.environ["MUTANTS_MAP"] + "." + os.environ.get("PYTEST_XDIST_WORKER", "main") + ".json"
+    fixtures = {k: {"functions": sorted(v[0]), "seconds": v[1]} for k, v in _fixtures.items()}
+    nodes = {k: dict(v, functions=sorted(v["functions"])) if "functions" in v else v for k, v in _nodes.items()}
+    with open(out, "w") as f:
+        json.dump({"fixtures": fixtures, "nodes": nodes}, f)
+'''
+
+
+@dataclass
+class TestMap:
+    """For every function of the package (``module.py:qualname``), the
+    passing tests that execute it and their unmutated seconds."""
+
+    tests: dict  # function -> list of node ids
+    seconds: dict  # node id -> seconds of its call
+    fixtures: dict  # node id -> fixture keys
+    fixture_seconds: dict  # fixture key -> seconds
+    n_nodes: int
+    n_failing: int
+
+    def select(self, mutant: Mutant, budget: float = math.inf) -> tuple[list[str], int]:
+        """The tests that execute the mutant's function, fastest first, as
+        many as fit in `budget` seconds of unmutated time (at least one);
+        and how many executing tests there are in all."""
+        nodes = self.tests.get(f"{mutant.module}:{mutant.function}", [])
+        out = []
+        for n in nodes:
+            if out and self.budget(out + [n]) > budget:
+                break
+            out.append(n)
+        return out, len(nodes)
+
+    def budget(self, nodes: list[str]) -> float:
+        """Unmutated seconds of these tests, their fixtures included."""
+        fx = {k for n in nodes for k in self.fixtures.get(n, ())}
+        return sum(self.seconds.get(n, 0.0) for n in nodes) + sum(self.fixture_seconds.get(k, 0.0) for k in fx)
+
+
+def build_map(tree: Path, workers: int, paths=("tests",), cache: Optional[Path] = None) -> TestMap:
+    """Run the whole suite once, unmutated, with the call tracer (or read
+    the record that `cache` holds; a new record is written there)."""
+    if cache is not None and cache.exists():
+        d = json.loads(cache.read_text())
+        print(f"map: read from {cache}", flush=True)
+        return _map_from(d["fixtures"], d["nodes"])
+    plug = tree / "_mutants_plugin"
+    plug.mkdir()
+    (plug / "mutants_map_plugin.py").write_text(_PLUGIN, encoding="utf-8")
+    stem = tree / "_mutants_map"
+    env = dict(os.environ, PYTHONPATH=f"{tree}{os.pathsep}{plug}", MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1",
+               MUTANTS_TREE=str(tree), MUTANTS_MAP=str(stem))
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "mutants_map_plugin", *paths]
+    if workers > 1:
+        cmd[3:3] = ["-n", str(workers)]
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+    tail = r.stdout.strip().splitlines()[-1:] if r.stdout.strip() else ["(no output)"]
+    print(f"map: suite run with the tracer in {time.perf_counter() - t0:.0f} s: {tail[0]}", flush=True)
+    fixtures, nodes = {}, {}
+    for f in sorted(tree.glob("_mutants_map.*.json")):
+        d = json.loads(f.read_text())
+        for k, v in d["fixtures"].items():  # a fixture set up in two workers: union, longer time
+            old = fixtures.setdefault(k, {"functions": [], "seconds": 0.0})
+            old["functions"] = sorted(set(old["functions"]) | set(v["functions"]))
+            old["seconds"] = max(old["seconds"], v["seconds"])
+        for k, v in d["nodes"].items():  # the xdist controller holds the outcomes only
+            nodes.setdefault(k, {}).update(v)
+    if not nodes:
+        raise SystemExit(f"the map run recorded no test (exit {r.returncode}):\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
+    if cache is not None:
+        cache.write_text(json.dumps({"fixtures": fixtures, "nodes": nodes}), encoding="utf-8")
+    return _map_from(fixtures, nodes)
+
+
+def _map_from(fixtures: dict, nodes: dict) -> TestMap:
+    tests: dict[str, list[str]] = {}
+    passing = {n: v for n, v in nodes.items() if v.get("passed") and "functions" in v and "fixtures" in v}
+    for n, v in passing.items():
+        funcs = set(v["functions"])
+        for k in v["fixtures"]:
+            funcs |= set(fixtures.get(k, {}).get("functions", ()))
+        for fn in funcs:
+            tests.setdefault(fn, []).append(n)
+    seconds = {n: v["seconds"] for n, v in passing.items()}
+    tmap = TestMap(tests, seconds, {n: v["fixtures"] for n, v in passing.items()},
+                   {k: v["seconds"] for k, v in fixtures.items()}, len(nodes), len(nodes) - len(passing))
+    for fn in tests:  # the quick tests first (fixtures included): with -x a killed mutant stops early
+        tests[fn].sort(key=lambda n: (tmap.budget([n]), n))
+    return tmap
+
+
+# ------------------------------------------------------------ running ---
+def _preload(tree: Path) -> None:
+    """Import what every mutant's tests need, except the mutated package."""
+    sys.dont_write_bytecode = True  # a same-size mutant in the same second must not hit a stale .pyc
+    os.environ.update(PYTHONPATH=str(tree), MPLBACKEND="Agg", PYTHONDONTWRITEBYTECODE="1", PBD_VS_FEM_CACHE="off")
+    sys.path.insert(0, str(tree))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+    import numpy  # noqa: F401
+    import pytest  # noqa: F401
+    import scipy.optimize  # noqa: F401
+    import scipy.sparse.linalg  # noqa: F401
+    import scipy.spatial  # noqa: F401
+    import skfem  # noqa: F401
+
+    for name in ("pbd_vs_fem.case", "pbd_vs_fem.geometry", "pbd_vs_fem.casefile", "pbd_vs_fem.catalogue",
+                 "pbd_vs_fem.pbd", "pbd_vs_fem.fem"):
+        __import__(name)
+    loaded = [m for m in sys.modules if m.startswith("pbd_vs_fem.comparisons")]
+    for m in loaded:  # imported by one of the above: each fork must read the mutated file
+        del sys.modules[m]
+    mod = sys.modules["pbd_vs_fem"]
+    if hasattr(mod, "comparisons"):
+        delattr(mod, "comparisons")
+
+
+def run_forked(tree: Path, nodes: list[str], timeout: float) -> tuple[str, float]:
+    """Run these tests in a fork of this (preloaded) process."""
+    if not nodes:
+        return "not run", 0.0
+    t0 = time.perf_counter()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        rc = 99
+        try:
+            os.setpgid(0, 0)
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            os.chdir(tree)
+            import pytest
+
+            rc = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", *nodes]))
+        finally:
+            os._exit(rc)
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.perf_counter() - t0 > timeout:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            os.waitpid(pid, 0)
+            return "timeout", time.perf_counter() - t0
+        time.sleep(0.05)
+    rc = os.waitstatus_to_exitcode(status)
+    return {0: "passed", 1: "failed", 5: "no tests"}.get(rc, f"error {rc}"), time.perf_counter() - t0
+
+
+def stratified(mutants: list[Mutant], size: int, seed: int) -> list[Mutant]:
+    """About `size` mutants, each module in proportion to its count (at least one)."""
+    by = {}
+    for m in mutants:
+        by.setdefault(m.module, []).append(m)
+    out = []
+    for mod, ms in sorted(by.items()):
+        n = min(len(ms), max(1, round(size * len(ms) / len(mutants))))
+        out += random.Random(f"{seed}:{mod}").sample(ms, n)
+    return sorted(out, key=lambda m: (m.module, m.index, m.kind))
 
 
 def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, _exit_on_term)
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rev", default=None, help="git revision to score (default: the work tree)")
-    p.add_argument("--sample", type=int, default=40, help="mutants to run (0: all)")
+    p.add_argument("--sample", type=int, default=60, help="about this many mutants, stratified by module (0: all)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--modules", nargs="*", default=None, help="module file names (default: all but SKIP)")
     p.add_argument("--functions", nargs="*", default=None,
                    help="only mutants inside these functions (qualified names, e.g. FEMCost.seconds_to)")
-    p.add_argument("--timeout", type=float, default=300.0, help="seconds per test run; longer counts as killed")
+    p.add_argument("--map-workers", type=int, default=2, help="pytest-xdist processes for the map run")
+    p.add_argument("--map-tests", nargs="*", default=["tests"], help="the tests the map run traces (default: all)")
+    p.add_argument("--map-file", type=Path, default=None,
+                   help="keep the map run's record here and reuse it when it exists (same revision only)")
+    p.add_argument("--budget", type=float, default=20.0,
+                   help="seconds of unmutated test time per mutant: its fastest executing tests up to this "
+                        "(inf: all of them)")
+    p.add_argument("--timeout-factor", type=float, default=4.0)
+    p.add_argument("--timeout-floor", type=float, default=30.0)
     p.add_argument("--list", action="store_true", help="only enumerate the mutants")
-    p.add_argument("--check", action="store_true", help="first run each module's tests unmutated (they must pass)")
+    p.add_argument("--json", default=None, help="write every mutant's outcome here")
     args = p.parse_args(argv)
 
     with tempfile.TemporaryDirectory(prefix="mutants-") as tmp:
@@ -256,40 +472,57 @@ def main(argv=None) -> int:
         if args.functions:
             mutants = [m for m in mutants if m.function in args.functions
                        or any(m.function.startswith(f + ".") for f in args.functions)]
-        population = len(mutants)
-        if args.sample and args.sample < population:
-            mutants = sorted(random.Random(args.seed).sample(mutants, args.sample),
-                             key=lambda m: (m.module, m.index, m.kind))
-        print(f"{population} mutants in {len(sources)} modules of {PACKAGE} "
-              f"({args.rev or 'work tree'}); running {len(mutants)} (seed {args.seed})", flush=True)
+        population = {}
+        for m in mutants:
+            population[m.module] = population.get(m.module, 0) + 1
+        if args.sample and args.sample < len(mutants):
+            mutants = stratified(mutants, args.sample, args.seed)
+        print(f"{sum(population.values())} mutants in {len(sources)} modules of {PACKAGE} "
+              f"({args.rev or 'work tree'}); running {len(mutants)} (stratified, seed {args.seed})", flush=True)
         if args.list:
             for m in mutants:
                 print("  " + m.label)
             return 0
-        # the unmutated tree must pass, or every mutant would look killed
-        for n in sorted({m.module for m in mutants}) if args.check else ():
-            status, sec = run_tests(tree, _tests_for(n, tree), args.timeout)
-            if status != "passed":
-                print(f"the unmutated tests of {n} do not pass ({status}); fix them first", file=sys.stderr)
-                return 2
-        survivors, t0 = [], time.perf_counter()
+        tmap = build_map(tree, args.map_workers, args.map_tests, args.map_file)
+        print(f"map: {tmap.n_nodes} tests, {tmap.n_failing} not passing unmutated (left out), "
+              f"{len(tmap.tests)} functions of the package executed", flush=True)
+        _preload(tree)
+        results, t0 = [], time.perf_counter()
         for i, m in enumerate(mutants, 1):
+            nodes, n_all = tmap.select(m, args.budget)
+            timeout = args.timeout_factor * tmap.budget(nodes) + args.timeout_floor
             path = pkg / m.module
             try:
                 path.write_text(apply(sources[m.module], m), encoding="utf-8")
-                status, sec = run_tests(tree, _tests_for(m.module, tree), args.timeout)
+                status, sec = run_forked(tree, nodes, timeout)
             finally:
                 path.write_text(sources[m.module], encoding="utf-8")
-            alive = status in ("passed", "no tests")
+            alive = status in ("passed", "no tests", "not run")
+            results.append((m, status, alive, len(nodes), sec))
+            print(f"[{i}/{len(mutants)}] {'SURVIVED' if alive else 'killed  '} {m.label} "
+                  f"({status}, {len(nodes)} of {n_all} tests, {sec:.1f} s)", flush=True)
+        print(f"\n{'module':<18} {'mutants':>7} {'sampled':>7} {'survived':>8} {'not run':>7}")
+        est = 0.0
+        for mod in sorted(population):
+            rs = [r for r in results if r[0].module == mod]
+            surv = sum(r[2] for r in rs)
+            est += surv / len(rs) * population[mod] if rs else 0.0
+            print(f"{mod:<18} {population[mod]:>7} {len(rs):>7} {surv:>8} {sum(r[1] == 'not run' for r in rs):>7}")
+        n, surv = len(results), sum(r[2] for r in results)
+        print(f"\n{surv} of {n} sampled mutants survived ({100 * surv / max(n, 1):.0f} %), "
+              f"{sum(r[1] == 'not run' for r in results)} of them executed by no test; scaled to the "
+              f"{sum(population.values())} mutants of the package: about {est:.0f} survivors; "
+              f"{time.perf_counter() - t0:.0f} s")
+        for m, status, alive, k, sec in results:
             if alive:
-                survivors.append(m)
-            print(f"[{i}/{len(mutants)}] {'SURVIVED' if alive else 'killed  '} {m.label} ({status}, {sec:.0f} s)",
-                  flush=True)
-        n = len(mutants)
-        print(f"\n{len(survivors)} of {n} sampled mutants survived ({100 * len(survivors) / max(n, 1):.0f} %), "
-              f"{n - len(survivors)} killed; {population} mutants in all; {time.perf_counter() - t0:.0f} s")
-        for m in survivors:
-            print("  survivor: " + m.label)
+                print(f"  survivor: {m.label} ({status})")
+        if args.json:
+            Path(args.json).write_text(json.dumps({
+                "rev": args.rev, "seed": args.seed, "sample": args.sample, "population": population,
+                "estimate": est, "results": [dict(module=m.module, function=m.function, line=m.line, kind=m.kind,
+                                                  what=m.what, index=m.index, status=s, survived=a, tests=k,
+                                                  seconds=round(sec, 2)) for m, s, a, k, sec in results]},
+                indent=1), encoding="utf-8")
     return 0
 
 
