@@ -108,3 +108,45 @@ def test_material_patterns_follow_the_numbers():
     assert "1 of 1 shear rows at the search bound" in text and "1 of 1 configurations flagged not reciprocal" in text
     rows[3]["nu_roller_half_K_a2"] = 3.0
     assert "removes" not in "\n".join(material_patterns(rows))
+
+
+def test_roller_case_scales_the_whole_specimen_and_its_gauge():
+    """nu_roller_2L's specimen: both sides doubled, the gauge the middle half of each."""
+    from pbd_vs_fem.geometry import Box, Rectangle
+
+    cfg = cal.Config("square", "cn", "poisson", 0.01)
+    for axis in (0, 1):
+        case = cal.roller_case(cfg, cal.Specimen(12.0, 8.0), axis=axis, scale=2.0)
+        assert case.shape == Rectangle(24.0, 16.0)
+        assert case.gauge == Box(6.0, 18.0, 4.0, 12.0)
+        pulled = case.leaders[2].program.displacement(1)
+        assert pulled.tolist() == ([cal.STRAIN * 24.0, 0.0] if axis == 0 else [0.0, cal.STRAIN * 16.0])
+
+
+def test_nu_sigma_takes_a_central_difference():
+    """With e^2 = e0^2 + c x^2 + d x^3 + q x^4 (x = nu - nu0, positive for
+    d^2 < 4 c q) the central difference of +-SIGMA_STEP at the minimum gives
+    the curvature 2 c + 2 q step^2, the cubic term cancelling; a one-sided
+    difference would add 2 d step (here 13 %)."""
+    e0, c, d, q, nu0, M = 0.02, 3.0, 40.0, 400.0, 0.2, 101
+
+    def err(nu):
+        x = nu - nu0
+        return math.sqrt(e0**2 + c * x**2 + d * x**3 + q * x**4)
+
+    fit = _fit_of(err)
+    assert fit.nu == pytest.approx(nu0, abs=1e-5)
+    curv = 2 * c + 2 * q * cal.SIGMA_STEP**2
+    assert cal.nu_sigma(err, fit, M) == pytest.approx(e0 * math.sqrt(2.0 / ((M - 1) * curv)), rel=2e-3)
+
+
+def test_the_configuration_table_shows_each_rows_values_and_K_only_for_poisson(square_rows):
+    rows = [dict(square_rows[0]), dict(square_rows[0], rule="poisson", K=0.01)]
+    lines = cal.config_table_markdown(rows).splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert head == [h for _, h in cal.CONFIG_TABLE] and len(lines) == 4
+    bary, pois = ([c.strip() for c in line.strip("|").split("|")] for line in lines[2:])
+    col = dict(zip(head, bary))
+    assert (col["lattice"], col["rule"], col["K"], col["C11"], col["C12"], col["ν_bulk"]) == (
+        "square", "barycentre", "", "1", "-1", "-1")
+    assert dict(zip(head, pois))["K"] == "0.01" and dict(zip(head, pois))["C11"] == "1"

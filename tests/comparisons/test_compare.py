@@ -153,3 +153,11 @@ def test_the_comparison_uses_the_cases_fem_settings(strip_case):
     assert m["fem_dofs"] == comp.fem.n_dofs
     # None keeps the case's value; no change is the case itself
     assert case.with_fem(nu=None) is case and case.with_fem(order=2).fem.nu == 0.2
+
+
+def test_a_case_compared_at_its_last_step_names_that_step(strip_case):
+    from dataclasses import replace
+
+    case = replace(strip_case(width=12.0, height=4.0, d=0.12, rule="distance_weighted"), steps=7)
+    m = compare_case(case, lag=False).metrics
+    assert m["pbd_state"] == "final step 7 of the relaxation"

@@ -181,3 +181,16 @@ def test_mirror_map_interpolates_linear_fields_exactly_off_the_sites():
     ok = mm.inside
     assert ok.sum() == len(p) - 11  # the column x = 0 mirrors to 20.5, outside
     assert np.allclose(got[ok], want[ok], atol=1e-12) and np.isnan(got[~ok]).all()
+
+
+def test_lag_curve_divides_rms_and_max_by_the_scale():
+    from pbd_vs_fem.comparisons.history import lag_curve
+
+    u_fem = np.zeros((2, 2, 2))
+    u_pbd = np.array([[[3.0, 4.0], [0.0, 0.0]], [[0.0, 1.0], [0.0, 1.0]]])  # |d| = (5, 0), (1, 1)
+    u_eq = u_pbd - np.array([[[0.0, 0.0], [6.0, 8.0]], [[0.0, 0.0], [0.0, 0.0]]])
+    lc = lag_curve([1, 2], [0.5, 1.0], u_pbd, u_fem, 2.0, u_equilibrium=u_eq)
+    np.testing.assert_allclose(lc.error_rms, [math.sqrt(12.5) / 2.0, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(lc.error_max, [2.5, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(lc.lag_rms, [math.sqrt(50.0) / 2.0, 0.0], rtol=1e-12)
+    np.testing.assert_allclose(lc.lag_max, [5.0, 0.0], rtol=1e-12)

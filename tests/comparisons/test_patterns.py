@@ -31,3 +31,11 @@ def test_patterns_follow_the_numbers():
     text2 = "\n".join(patterns(rows))
     assert "rules with ν_fit ≈ 0 in every tension row: none" in text2
     assert "positive ν_fit in some tension row: barycentre, poisson K = 0.01" in text2
+
+
+def test_each_rules_line_gives_its_range_and_median():
+    rows = [row("square", "barycentre", "tension_x", 0.05, 1e-3), row("hexagonal", "barycentre", "tension_x", -0.02, 4e-3),
+            row("oblique", "barycentre", "tension_y", 0.2, 2e-2), row("square", "barycentre", "shear", 0.9, 0.5)]
+    line = next(s for s in patterns(rows) if s.startswith("barycentre: "))
+    assert line == ("barycentre: ν_fit from -0.020 to 0.200 (median 0.050) over 3 tension rows; 1 within ±0.05 of 0, "
+                    "1 above +0.05; error left at ν_fit from 1.00e-03 to 2.00e-02 (median 4.00e-03)")
