@@ -275,3 +275,20 @@ def test_a_frame_at_rest_brings_the_detached_central_site_back():
         run = rp.simulate(rp.apply_reading(CASES["tensile_rect_centred_2g_fracture"], d), 150, {63})
         back[label] = rp.M("return", -1, (("label", "j=214"),)).of(run)
     assert back["copy"] == pytest.approx(0.0, abs=1e-9) and back["static"] == pytest.approx(0.992, abs=5e-3)
+
+
+@pytest.mark.parametrize("pull", [1.0, -1.0])
+def test_pe1_peak_place_is_the_most_strained_followers_place_along_the_pull(pull):
+    """One follower moved off the reference: its four bonds change, each
+    neighbour's one, so the PE1 peak is that site; its place is counted from
+    the end away from the moving leaders."""
+    case = Case(name="peak", description="t", shape=Rectangle(10.0, 4.0), steps=1,
+                leaders=(LeaderRegion("held", Box(xmax=0.0) if pull > 0 else Box(xmin=10.0)),
+                         LeaderRegion("pulled", Box(xmin=10.0) if pull > 0 else Box(xmax=0.0),
+                                      Program(velocity=(0.1 * pull, 0.0), ramp_steps=1))))
+    m = build_model(case)
+    x = np.array(m.reference, dtype=float)
+    j = int(np.argmin(np.hypot(x[: m.n_body, 0] - 7.0, x[: m.n_body, 1] - 2.0)))
+    x[j] += [0.05, 0.02]
+    place = rp.pe1_peak_place(m, x, np.zeros(m.neighbours.indices.size, bool))
+    assert place == pytest.approx(0.7 if pull > 0 else 0.3, abs=1e-12)

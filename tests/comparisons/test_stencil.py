@@ -111,3 +111,18 @@ def test_navier_solution_is_reproduced_at_second_order(lattice, sides, order):
     orders = np.log2(np.array(errs[:-1]) / errs[1:])
     assert orders[-1] == pytest.approx(order, abs=0.25), (errs, orders)
     assert orders[-1] > orders[0] - 0.05  # approaching the order from the pre-asymptotic side
+
+
+def test_pseudo_energy_stiffness_of_the_oblique_lattice_is_its_bond_sum():
+    """C^PE_ijlm = 2 / A sum over the six nearest bonds e of e_i e_j e_l e_m / |e|^2
+    (A the cell area): on the oblique lattice no component vanishes by symmetry."""
+    a, b, t = 1.0, 1.2, math.radians(75.0)
+    a1, a2 = np.array([a, 0.0]), b * np.array([math.cos(t), math.sin(t)])
+    bonds = np.array([a1, -a1, a2, -a2, a2 - a1, a1 - a2])
+    T = 2.0 / (a * b * math.sin(t)) * np.einsum("k,ki,kj,kl,km->ijlm", 1.0 / np.sum(bonds**2, axis=1),
+                                                bonds, bonds, bonds, bonds)
+    want = {"C11": T[0, 0, 0, 0], "C22": T[1, 1, 1, 1], "C12": T[0, 0, 1, 1], "C66": T[0, 1, 0, 1],
+            "C16": T[0, 0, 0, 1], "C26": T[1, 1, 0, 1]}
+    assert min(abs(v) for v in want.values()) > 0.05
+    got = st.pseudo_energy_stiffness(build_model(st.probe_case(Lattice("oblique", a=a, b=b, angle=75.0), side=12.0)))
+    assert got == pytest.approx(want, rel=1e-12)
