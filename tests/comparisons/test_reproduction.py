@@ -292,3 +292,21 @@ def test_pe1_peak_place_is_the_most_strained_followers_place_along_the_pull(pull
     x[j] += [0.05, 0.02]
     place = rp.pe1_peak_place(m, x, np.zeros(m.neighbours.indices.size, bool))
     assert place == pytest.approx(0.7 if pull > 0 else 0.3, abs=1e-12)
+
+
+def test_a_condition_against_another_case_compares_as_it_says(monkeypatch):
+    """ratio: v op value * o; relative: |v - o| / |o| op value; difference:
+    |v - o| op value; change_from: |v - v(step)| / |v(step)|."""
+    monkeypatch.setitem(rp.MEASURES, "last_step", lambda run, step: run.last if step == -1 else step)
+
+    def run(last):
+        return rp.Run(case=None, model=None, positions={}, break_step=np.zeros(0, int),
+                      tracked=np.zeros((1, 0, 2)), last=last, seconds=0.0)
+
+    this, runs = run(6), {"other": run(4)}
+    m = rp.M("last_step")
+    assert rp._evaluate(rp.Cond(m, ">", 2.0, versus="other"), this, runs) == (6.0, False)  # 6 > 2 * 4
+    assert rp._evaluate(rp.Cond(m, "<", 2.0, versus="other"), this, runs) == (6.0, True)
+    assert rp._evaluate(rp.Cond(m, "<", 0.6, versus="other", compare="relative"), this, runs) == (0.5, True)
+    assert rp._evaluate(rp.Cond(m, ">=", 2.0, versus="other", compare="difference"), this, runs) == (2.0, True)
+    assert rp._evaluate(rp.Cond(m, ">", 1.9, change_from=2), this, runs) == (2.0, True)  # |6 - 2| / 2
