@@ -157,3 +157,16 @@ def test_a_subset_of_the_calibration_numbers_is_recomputed():
 
     row = cal._one_load(cal.Config("square", "cn-1", "barycentre"), "tension_y", spec)
     assert row["error_rms_at_fit"] == pytest.approx(NUMBERS["cal.cut_error_max_pct"]["value"], rel=1e-6)
+
+
+def test_the_shear_rows_numbers_count_each_fit_status():
+    """README's shear sentence: how many shear rows end at the ν bound and how
+    many fit no isotropic continuum, counted from `fit_status`; rows of other
+    loads and failed rows are not counted."""
+    rows = ([{"load": "shear", "status": "ok", "fit_status": "at bound"}] * 3
+            + [{"load": "shear", "status": "ok", "fit_status": "no isotropic continuum fits"}]
+            + [{"load": "shear", "status": "ok", "fit_status": "ok"}]
+            + [{"load": "shear", "status": "failed", "fit_status": "at bound"}]
+            + [{"load": "tension_x", "status": "ok", "fit_status": "at bound"}] * 2)
+    got = nb._shear_numbers(rows, "c")
+    assert (got["cal.shear_rows"]["value"], got["cal.shear_at_bound"]["value"], got["cal.shear_no_fit"]["value"]) == (5, 3, 1)

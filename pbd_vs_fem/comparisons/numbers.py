@@ -133,6 +133,22 @@ def calibration_numbers(rows, side: float) -> dict:
         "cal.cut_error_max_pct": _entry(max(cut) if cut else math.nan, "pct:2",
                                         c + ": largest RMS error at ν_fit / pull over the barycentre rule's k = CN − 1 tension rows"),
         **_material_numbers(rows, c),
+        **_shear_numbers(rows, c),
+    }
+
+
+def _shear_numbers(rows, c: str) -> dict:
+    """How the shear rows' ν fits end: how many of them at the search bound
+    and how many with no isotropic continuum fitting (`fit_status`)."""
+    shear = [r for r in rows if r.get("load") == "shear" and r.get("status") == "ok"]
+    at_bound = sum(r.get("fit_status") == "at bound" for r in shear)
+    no_fit = sum(r.get("fit_status") == "no isotropic continuum fits" for r in shear)
+    return {
+        "cal.shear_rows": _entry(len(shear), "int", c + ": shear rows computed"),
+        "cal.shear_at_bound": _entry(at_bound, "int", c + ": shear rows whose ν_fit ends at the search bound"),
+        "cal.shear_no_fit": _entry(no_fit, "int",
+                                   c + ": shear rows flagged 'no isotropic continuum fits' (residual at the fit "
+                                   "beyond the stated fraction of the pull)"),
     }
 
 
