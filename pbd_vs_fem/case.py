@@ -50,6 +50,8 @@ FRAME_RULES = ("copy", "static", "follower")
 FICTITIOUS = ("neutral", "reference")
 DISTANCES = ("euclidean", "squared", "manhattan")
 TIES = ("+x", "-x")
+#: rule.K_scaling: K as given, or K a² (K the coefficient at spacing a = 1)
+K_SCALINGS = ("none", "a2")
 
 
 def _positive(owner: str, name: str, v) -> None:
@@ -134,7 +136,11 @@ class Frame:
 class Rule:
     """The follower rule: one of `RULES` (the registry in `pbd.rules`).
 
-    `K` is the Poisson rule's coefficient. `anchored` (default) makes
+    `K` is the Poisson rule's coefficient. `K_scaling = "a2"` reads it as
+    the coefficient at spacing a = 1 and makes the rule use K a² (lattice.a
+    in lattice units): the measured remedy for the Poisson rule's 1/a²
+    growth of its effective ν at fixed K (`Case.poisson_K`); "none"
+    (default) uses K as given. `anchored` (default) makes
     neighbour k vote for x_k + (x0_j - x0_k); `anchored=False` is the
     paper's literal vote x_k. `nu`, `plane` and `damping` are the elastic
     rule's Poisson ratio, plane stress/strain and relaxation factor (None:
@@ -148,11 +154,13 @@ class Rule:
     nu: Optional[float] = None
     plane: Optional[str] = None
     damping: Optional[float] = None
+    K_scaling: str = "none"
 
     def __post_init__(self):
         from .pbd.rules import check, names
 
         _choice("rule", "name", self.name, names())
+        _choice("rule", "K_scaling", self.K_scaling, K_SCALINGS)
         if isinstance(self.K, bool) or not isinstance(self.K, (int, float)) or not math.isfinite(self.K):
             raise ValueError(f"rule.K must be a finite number, got {self.K!r}")
         for k, v in check(self).items():
@@ -375,6 +383,15 @@ class Case:
     def leader_displacements(self, step) -> np.ndarray:
         """Displacement of each leader region at step(s): (..., n_regions, 2)."""
         return np.stack([r.program.displacement(step) for r in self.leaders], axis=-2)
+
+    @property
+    def poisson_K(self) -> float:
+        """The coefficient the Poisson rule uses: rule.K, times lattice.a²
+        under rule.K_scaling = "a2"; 0 for every other rule."""
+        if self.rule.name != "poisson":
+            return 0.0
+        K = float(self.rule.K)
+        return K * float(self.lattice.a) ** 2 if self.rule.K_scaling == "a2" else K
 
     @property
     def loading_steps(self) -> int:

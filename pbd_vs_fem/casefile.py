@@ -31,6 +31,7 @@ The schema (every key optional unless marked required)::
     [rule]
     name = "barycentre"   # barycentre | distance_weighted | poisson | elastic
     K = 0.0               # poisson only
+    K_scaling = "none"    # poisson only: none | a2 (the rule uses K a², K given at a = 1)
     anchored = true       # false: the paper's literal vote (not elastic)
     # nu = 0.3            # elastic only: -1 < nu <= 0.5 (stress), < 0.5 (strain)
     # plane = "stress"    # elastic only: stress | strain
@@ -101,6 +102,7 @@ from .case import (
     TIES,
     FIGURE_FIELDS,
     LATTICES,
+    K_SCALINGS,
     PLANES,
     RULES,
     Case,
@@ -331,6 +333,7 @@ _CHECKS: dict[tuple[str, str], tuple[Callable, str]] = {
     ("frame", "rule"): _choices(FRAME_RULES),
     ("rule", "name"): (_rule_names, None),  # the registry's names, read when used
     ("rule", "plane"): _choices(PLANES),
+    ("rule", "K_scaling"): _choices(K_SCALINGS),
     ("leaders", "release_step"): (_int_min(1), "an integer >= 1"),
     ("leaders", "constrain"): (_constraint, " | ".join(map(repr, CONSTRAINTS))),
     ("program", "velocity"): (_pair, "[vx, vy] (units per step)"),

@@ -340,11 +340,13 @@ EQUILIBRIUM_TOL = 1e-8
 
 
 def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[float] = None,
-                K: Optional[float] = None, scale: float = 1.0, angle: float = 0.0) -> Case:
+                K: Optional[float] = None, scale: float = 1.0, angle: float = 0.0,
+                K_scaling: str = "none") -> Case:
     """Tension between roller grips along x (axis 0) or y (1): the bands
     prescribe only the pulled component, one corner row of the held band
     is clamped (it fixes the free translation). `angle` (degrees) turns the
-    lattice by -angle, so that the pull is at +angle to its first vector."""
+    lattice by -angle, so that the pull is at +angle to its first vector.
+    `K_scaling` is the rule's (`Rule.K_scaling`: "a2" scales K with a²)."""
     import dataclasses
 
     W, H = specimen.width * scale, specimen.height * scale
@@ -361,7 +363,7 @@ def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[f
     return Case(
         name=f"calibration_roller_{config.lattice}_{config.neighbourhood}_{config.rule}_{axis}",
         description=f"Roller-grip tension on {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
-        neighbours=config.neighbours, rule=Rule(config.rule, K=config.K if K is None else K),
+        neighbours=config.neighbours, rule=Rule(config.rule, K=config.K if K is None else K, K_scaling=K_scaling),
         leaders=(LeaderRegion("corner", corner), LeaderRegion("held", held, constrain=c),
                  LeaderRegion("moved", moved, Program(velocity=d, ramp_steps=1), constrain=c)),
         steps=1, gauge=Box(0.25 * W, 0.75 * W, 0.25 * H, 0.75 * H),
@@ -595,7 +597,7 @@ def config_columns(config: Config, specimen: Specimen) -> dict:
         roller(f"nu_roller_{ang}_half", axis=0, angle=ang, a=a / 2)
     roller("nu_roller_2L", axis=0, scale=2.0)
     if config.rule == "poisson":
-        roller("nu_roller_half_K_a2", axis=0, a=a / 2, K=config.K / 4)
+        roller("nu_roller_half_K_a2", axis=0, a=a / 2, K=config.K / a**2, K_scaling="a2")
     rot = rotation_columns(config, specimen)
     why = rot.pop("roller_status", None)
     if why:

@@ -1490,7 +1490,7 @@ def simulate_gauss_seidel(case: Case, until: int, keep, reverse: bool = False) -
     positions = {0: ref.copy()}
     tracked = np.empty((until + 1, len(idx), 2))
     tracked[0] = ref[idx]
-    K = case.rule.K if case.rule.name == "poisson" else 0.0
+    K = case.poisson_K
     t0 = time.perf_counter()
     for t in range(1, until + 1):
         d = case.leader_displacements(t)

@@ -129,7 +129,7 @@ class Engine:
         self.rule = case.rule.name
         self.spec = rules.lookup(case.rule)
         self.anchored = bool(case.rule.anchored)
-        self.K = float(case.rule.K)
+        self.K = case.poisson_K
         self.fracture = case.fracture
         nbh = model.neighbours
         self.nbh = nbh
@@ -736,7 +736,7 @@ def equilibrium(
             # which equals u_x at every site whose x is not prescribed: a
             # known source once u_x is solved.
             bx = Weff @ ub[:, 0] + c[:, 0]
-            rhs = rhs + case.rule.K * model.da[fol] * bx[fol]
+            rhs = rhs + case.poisson_K * model.da[fol] * bx[fol]
         ub[fol, comp] = solvers[key](rhs)
     return _positions_from_body(model, ub)
 

@@ -386,7 +386,7 @@ class _Stepper:
         F = model.frame_matrix
         self.fptr, self.fidx, self.fdat = F.indptr, F.indices, F.data
         self.lam = 0.0 if case.rule.anchored else 1.0
-        self.K = float(case.rule.K) if case.rule.name == "poisson" else 0.0
+        self.K = case.poisson_K
         self.da = model.da
         self.broken = broken
         self.no_src = np.zeros((2, 0))

@@ -251,7 +251,7 @@ class RuleKind:
             )
             return A, np.zeros(2 * model.n_body) if c is None else c
         W, c = operator(model, self.name, rule.anchored)
-        return _stack_componentwise(model, W, c, float(rule.K) if self.lateral else 0.0)
+        return _stack_componentwise(model, W, c, model.case.poisson_K if self.lateral else 0.0)
 
     def row_scaling(self, model: PBDModel) -> sp.csr_matrix | None:
         """S (2 n_body, 2 n_body) such that S (A - I), A the stacked
@@ -291,7 +291,7 @@ REGISTRY: dict[str, RuleKind] = {
     for r in (
         RuleKind("barycentre", "the mean of the neighbours' votes", True, True, "uniform"),
         RuleKind("distance_weighted", "votes weighted by the current distance (Hooke-like)", False, True, "distance"),
-        RuleKind("poisson", "barycentre, then y += K u_x da (lateral coupling)", True, False, "uniform", True, ("K", "anchored")),
+        RuleKind("poisson", "barycentre, then y += K u_x da (lateral coupling)", True, False, "uniform", True, ("K", "K_scaling", "anchored")),
         RuleKind("elastic", "block-Jacobi step of the lattice's P1 elastic stiffness (nu chosen)", True, False,
                  "stiffness", False, ("nu", "plane", "damping")),
     )
@@ -325,7 +325,7 @@ def has_exact_equilibrium(case) -> bool:
     return lookup(case.rule).exact_equilibrium and case.fracture is None
 
 
-_UNUSED = {"K": 0.0, "anchored": True, "nu": None, "plane": None, "damping": None}
+_UNUSED = {"K": 0.0, "K_scaling": "none", "anchored": True, "nu": None, "plane": None, "damping": None}
 
 
 def nu_range(plane: str) -> str:
