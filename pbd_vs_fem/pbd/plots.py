@@ -118,11 +118,26 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     ncol = 1 if aspect > 3 else min(n, 3)
     nrow = (n + ncol - 1) // ncol
     w = 12.0 if ncol == 1 else 4.5 * ncol
-    h = (w / min(aspect, 12.0) + 1.0) * nrow if ncol == 1 else 3.6 * nrow
     from ..figures import RC
 
-    with plt.rc_context(RC):
-        fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False)
+    if ncol == 1:
+        # flat panels on one x scale: each panel's height from the widest
+        # drawn configuration's aspect (a stretched bar is longer, not
+        # thinner), the compressed layout closing the gaps between them
+        drawn = [traj.positions[have[t]] for t in steps]
+        lo = np.min([p.min(axis=0) for p in drawn], axis=0)
+        hi = np.max([p.max(axis=0) for p in drawn], axis=0)
+        span = np.maximum(hi - lo, 1e-12)
+        # at least tall enough for a labelled colour bar: the y range
+        # then widens about the body (equal aspect kept)
+        panel = max((w - 1.6) * span[1] / span[0], 1.3)
+        h = nrow * (panel + 0.55) + 0.8
+        with plt.rc_context(RC):
+            fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False, sharex=True, layout="compressed")
+    else:
+        h = 3.6 * nrow
+        with plt.rc_context(RC):
+            fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False)
     values = getattr(traj, field_name)
     try:
         triangles = _triangulation(model)
@@ -136,11 +151,20 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
         if cs is not None:
             from ..figures import colorbar
 
-            colorbar(fig, cs, ax, FIELD_LABELS.get(field_name, field_name.upper()), shrink=0.8)
+            cb = colorbar(fig, cs, ax, FIELD_LABELS.get(field_name, field_name.upper()),
+                          shrink=1.0 if ncol == 1 else 0.8)
+            if ncol == 1:
+                cb.ax.locator_params(nbins=3)
+    if ncol == 1:
+        for ax in axes.ravel():
+            ax.set_aspect("equal", adjustable="datalim")
+        for ax in axes.ravel()[:-1]:
+            ax.set_xlabel("")
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     fig.suptitle(f"{model.case.name}: leaders red, followers blue, frame yellow", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / h))  # room for the title
+    if ncol != 1:
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / h))  # room for the title
     return fig
 
 
