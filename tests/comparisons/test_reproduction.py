@@ -310,3 +310,22 @@ def test_a_condition_against_another_case_compares_as_it_says(monkeypatch):
     assert rp._evaluate(rp.Cond(m, "<", 0.6, versus="other", compare="relative"), this, runs) == (0.5, True)
     assert rp._evaluate(rp.Cond(m, ">=", 2.0, versus="other", compare="difference"), this, runs) == (2.0, True)
     assert rp._evaluate(rp.Cond(m, ">", 1.9, change_from=2), this, runs) == (2.0, True)  # |6 - 2| / 2
+
+
+def test_tracked_cross_is_whether_the_lower_site_rises_above_the_other_by_the_step():
+    """Figs 28-29's measure: 1 if tracked site a (below at rest) is above b
+    at any step up to the given one, 0 otherwise; unknown labels refused."""
+    from types import SimpleNamespace
+
+    y_a = np.array([0.0, 0.5, 1.5, 0.8])  # rises above b (y = 1) at step 2 only, then falls back
+    tracked = np.zeros((4, 2, 2))
+    tracked[:, 0, 1], tracked[:, 1, 1] = y_a, 1.0
+    case = SimpleNamespace(name="crossing", tracked=(SimpleNamespace(label="low"), SimpleNamespace(label="high")))
+    run = rp.Run(case=case, model=None, positions={}, break_step=np.zeros(0, int), tracked=tracked, last=3, seconds=0.0)
+    cross = rp.MEASURES["tracked_cross"]
+    assert [cross(run, s, a="low", b="high") for s in (1, 2, 3, -1)] == [0.0, 1.0, 1.0, 1.0]
+    assert cross(run, -1, a="high", b="low") == 1.0  # high is above low at steps 0, 1 and 3
+    tracked[:, 0, 1] = 0.2
+    assert cross(run, -1, a="low", b="high") == 0.0
+    with pytest.raises(ValueError, match="tracks no site 'mid'; accepted: low, high"):
+        cross(run, -1, a="mid", b="high")
