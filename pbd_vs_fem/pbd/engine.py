@@ -100,12 +100,15 @@ def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
 #: `kernels` wherever they cover the case), or 'scipy' (the sparse products:
 #: the reference, and the path of any case the kernels do not cover).
 BACKENDS = ("auto", "numba", "scipy")
-#: Below this many sites 'auto' steps with scipy: a parallel numba kernel
-#: costs about 0.2 ms a call whatever the size, so on the paper's specimens
-#: (10^2 to 10^4 sites) the sparse products are 3-10x faster; measured
-#: crossover on a square barycentre lattice, 2 cores: 41 205 sites 0.39 ms
-#: (numba) against 0.35 ms (scipy), 104 325 sites 0.98 against 1.69 ms.
-KERNEL_MIN_SITES = 50_000
+#: Below this many sites 'auto' steps with scipy. Per step the kernels are
+#: never slower (below `kernels.PARALLEL_MIN_SITES` they run serially: no
+#: thread-pool start, a few microseconds a call), but loading numba and the
+#: cached kernels costs a process about 0.4-0.6 s once, more than the paper's
+#: specimens (10^2 to 10^4 sites, a few hundred to 2650 steps) spend stepping
+#: with scipy. Measured at 20 732 sites, load 5 on 2 cores (ms/step serial
+#: numba against scipy): barycentre 0.26 / 0.25, distance-weighted 0.69 /
+#: 2.48, fracture 0.89 / 1.86 (benchmarks/bench_pbd.py ``--only small``).
+KERNEL_MIN_SITES = 20_000
 
 
 class Engine:
@@ -613,7 +616,7 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
         want = schedule.saves(t)
         stop = False
         if tol is not None and t > loading and eng.kernel is not None:
-            stop = bool(_kernels().max_pe2(u, out) < tol)
+            stop = _kernels().displacement_max_pe2(u, out) < tol
         elif tol is not None and t > loading:
             np.subtract(out, u, out=diff)
             np.square(diff, out=diff)

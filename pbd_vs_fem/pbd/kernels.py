@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import types
 
 import numba
 import numpy as np
@@ -156,106 +157,118 @@ def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
+#: Rows per call of `_fracture_rows` (threads take whole blocks).
+_BLOCK = 512
+
+
 @njit(cache=True, nogil=True)
-def _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da):
-    """Row j of `step_fracture`; returns the number of its bonds broken now."""
+def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da):
+    """Rows j0 <= j < j1 of `step_fracture`; returns the number of their
+    bonds broken now. One call per block of rows, not per row: a call
+    between jitted functions increments and decrements every array
+    argument's reference count, which per row cost the serial kernel
+    three times its work."""
     coupled = K != 0.0
-    a = indptr[j]
-    b = indptr[j + 1]
-    ujx = u[0, j]
-    ujy = u[1, j]
-    rs = 0.0
-    cnt = 0
-    intact = 0
-    # the plain mean of the intact votes, summed as the bonds are checked: the
-    # whole rule for an anchored row with no broken bond (the usual row)
-    w = 1.0 / (b - a)
-    ax = 0.0
-    ay = 0.0
-    for q in range(a, b):
-        k = indices[q]
-        ukx = u[0, k]
-        uky = u[1, k]
-        if not broken[q]:
-            ex = ref[k, 0] - ref[j, 0]
-            ey = ref[k, 1] - ref[j, 1]
-            d = _norm(ex + ukx - ujx, ey + uky - ujy)
-            thr = t1 if shell[q] == 1 else t2
-            hit = d > thr
-            p = partner[q]
-            if not hit and p >= 0:
-                thr_p = t1 if t1 == t2 else (t1 if shell[p] == 1 else t2)
-                # the reverse bond's length differs from d by rounding only:
-                # compute it where that could decide
-                slack = 1e-9 * (thr_p + abs(ex) + abs(ey) + abs(ukx) + abs(uky) + abs(ujx) + abs(ujy))
-                if d > thr_p - slack:
-                    hit = _norm(-ex + ujx - ukx, -ey + ujy - uky) > thr_p
-            if hit:
-                broken[q] = True
-                cnt += 1
-            else:
-                intact += 1
-                ax += w * ukx
-                ay += w * uky
-                if dist:
-                    rs += d
-        if broken[q] and dist:
-            rs += abs(s) * _norm(ref[k, 0] - ref[j, 0], ref[k, 1] - ref[j, 1])
-    if not lead[j] and not dist and lam == 0.0 and intact == b - a:
-        if coupled:
-            ay += (K * da[j]) * ax
-        out[0, j] = ax
-        out[1, j] = ay
-        return cnt
-    if lead[j]:
-        out[0, j] = ujx
-        out[1, j] = ujy
-    else:
-        deg = b - a
-        uniform = (not dist) or not (rs > 0.0)
-        if uniform:
-            rs = float(deg)
-        # the source (literal votes, fictitious points), then the votes
-        sx = 0.0
-        sy = 0.0
-        wdiag = 0.0
+    total = 0
+    for j in range(j0, j1):
+        a = indptr[j]
+        b = indptr[j + 1]
+        ujx = u[0, j]
+        ujy = u[1, j]
+        rs = 0.0
+        cnt = 0
+        intact = 0
+        # the plain mean of the intact votes, summed as the bonds are checked: the
+        # whole rule for an anchored row with no broken bond (the usual row)
+        w = 1.0 / (b - a)
+        ax = 0.0
+        ay = 0.0
         for q in range(a, b):
             k = indices[q]
-            ex = ref[k, 0] - ref[j, 0]
-            ey = ref[k, 1] - ref[j, 1]
-            if uniform:
-                raw = 1.0
-            elif broken[q]:
-                raw = abs(s) * _norm(ex, ey)
-            else:
-                raw = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
-            w = raw / rs
-            if broken[q]:
-                c = (s - 1.0 + lam) * w
-                wdiag += w
-            else:
-                c = lam * w
-            sx += c * ex
-            sy += c * ey
-        for q in range(a, b):
-            if broken[q]:
-                continue
-            k = indices[q]
-            if uniform:
-                w = 1.0 / rs
-            else:
+            ukx = u[0, k]
+            uky = u[1, k]
+            if not broken[q]:
                 ex = ref[k, 0] - ref[j, 0]
                 ey = ref[k, 1] - ref[j, 1]
-                w = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy) / rs
-            sx += w * u[0, k]
-            sy += w * u[1, k]
-        sx += wdiag * ujx
-        sy += wdiag * ujy
-        if coupled:
-            sy += (K * da[j]) * sx
-        out[0, j] = sx
-        out[1, j] = sy
-    return cnt
+                d = _norm(ex + ukx - ujx, ey + uky - ujy)
+                thr = t1 if shell[q] == 1 else t2
+                hit = d > thr
+                p = partner[q]
+                if not hit and p >= 0:
+                    thr_p = t1 if t1 == t2 else (t1 if shell[p] == 1 else t2)
+                    # the reverse bond's length differs from d by rounding only:
+                    # compute it where that could decide
+                    slack = 1e-9 * (thr_p + abs(ex) + abs(ey) + abs(ukx) + abs(uky) + abs(ujx) + abs(ujy))
+                    if d > thr_p - slack:
+                        hit = _norm(-ex + ujx - ukx, -ey + ujy - uky) > thr_p
+                if hit:
+                    broken[q] = True
+                    cnt += 1
+                else:
+                    intact += 1
+                    ax += w * ukx
+                    ay += w * uky
+                    if dist:
+                        rs += d
+            if broken[q] and dist:
+                rs += abs(s) * _norm(ref[k, 0] - ref[j, 0], ref[k, 1] - ref[j, 1])
+        if not lead[j] and not dist and lam == 0.0 and intact == b - a:
+            if coupled:
+                ay += (K * da[j]) * ax
+            out[0, j] = ax
+            out[1, j] = ay
+            total += cnt
+            continue
+        if lead[j]:
+            out[0, j] = ujx
+            out[1, j] = ujy
+        else:
+            deg = b - a
+            uniform = (not dist) or not (rs > 0.0)
+            if uniform:
+                rs = float(deg)
+            # the source (literal votes, fictitious points), then the votes
+            sx = 0.0
+            sy = 0.0
+            wdiag = 0.0
+            for q in range(a, b):
+                k = indices[q]
+                ex = ref[k, 0] - ref[j, 0]
+                ey = ref[k, 1] - ref[j, 1]
+                if uniform:
+                    raw = 1.0
+                elif broken[q]:
+                    raw = abs(s) * _norm(ex, ey)
+                else:
+                    raw = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+                w = raw / rs
+                if broken[q]:
+                    c = (s - 1.0 + lam) * w
+                    wdiag += w
+                else:
+                    c = lam * w
+                sx += c * ex
+                sy += c * ey
+            for q in range(a, b):
+                if broken[q]:
+                    continue
+                k = indices[q]
+                if uniform:
+                    w = 1.0 / rs
+                else:
+                    ex = ref[k, 0] - ref[j, 0]
+                    ey = ref[k, 1] - ref[j, 1]
+                    w = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy) / rs
+                sx += w * u[0, k]
+                sy += w * u[1, k]
+            sx += wdiag * ujx
+            sy += wdiag * ujy
+            if coupled:
+                sy += (K * da[j]) * sx
+            out[0, j] = sx
+            out[1, j] = sy
+        total += cnt
+    return total
 
 
 @njit(**_opts)
@@ -277,8 +290,12 @@ def step_fracture(
     """
     nb = indptr.shape[0] - 1
     newly = 0
-    for j in prange(nb):
-        newly += _fracture_row(j, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da)
+    nblk = (nb + _BLOCK - 1) // _BLOCK
+    for c in prange(nblk):
+        newly += _fracture_rows(
+            c * _BLOCK, min(nb, (c + 1) * _BLOCK), indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
+            broken, lam, s, dist, K, da,
+        )
     _frame_pass(nb, out, fptr, fidx, fdat)
     return newly
 
@@ -322,6 +339,51 @@ def max_pe2(u_prev, u):
         dy = u[1, j] - u_prev[1, j]
         m = max(m, dx * dx + dy * dy)
     return math.sqrt(m)
+
+
+# ---------------------------------------------------------------------------
+# Serial twins: the same kernels compiled without `parallel`. A parallel
+# call starts numba's thread pool (about 0.1-0.3 ms on the shared 2-core
+# machine, whatever the size), a serial call costs a few microseconds: the
+# steppers take the serial twin below `PARALLEL_MIN_SITES` sites
+# (benchmarks/bench_pbd.py ``--only small`` measures the crossover).
+
+#: From this many sites the steppers run the parallel kernels, below it the
+#: serial twins. Measured on the shared 2-core machine at load 5 (ms/step,
+#: parallel / serial, square lattice): 101 757 sites barycentre 0.64 / 0.60,
+#: distance-weighted 1.72 / 1.66, fracture 2.95 / 2.91; 1 006 005 sites
+#: 4.1 / 6.1, 24 / 18, 29 / 48 (two threads against three other loads; on
+#: an idle machine the parallel side gains).
+PARALLEL_MIN_SITES = 100_000
+
+
+def _twin(dispatcher, globs):
+    """`dispatcher`'s Python function compiled serially, its calls to other
+    kernels resolved in `globs` (their serial twins). The twin has its own
+    qualified name, so numba's on-disk cache keeps the two apart (its index
+    key holds the bytecode, not the compile flags)."""
+    py = dispatcher.py_func
+    fn = types.FunctionType(py.__code__, globs, py.__name__ + "_serial", py.__defaults__, py.__closure__)
+    fn.__qualname__ = py.__qualname__ + "_serial"
+    fn.__doc__ = py.__doc__
+    fn.__module__ = py.__module__
+    return njit(cache=True, nogil=True)(fn)
+
+
+_serial_globals = dict(globals())
+_frame_pass_serial = _twin(_frame_pass, _serial_globals)
+_serial_globals["_frame_pass"] = _frame_pass_serial
+#: name -> serial twin of every kernel above
+SERIAL = {
+    name: _twin(globals()[name], _serial_globals)
+    for name in ("step_uniform", "step_distance", "step_fracture", "pe1", "pe2", "max_pe2")
+}
+SERIAL["_frame_pass"] = _frame_pass_serial
+
+
+def variant(name: str, n_sites: int):
+    """Kernel `name`, parallel from `PARALLEL_MIN_SITES` sites on, else its serial twin."""
+    return globals()[name] if n_sites >= PARALLEL_MIN_SITES else SERIAL[name]
 
 
 # ---------------------------------------------------------------------------
@@ -406,19 +468,23 @@ class _Stepper:
             self.t1 = float(f.first_shell)
             self.t2 = float(f.second_shell) if f.second_shell is not None else self.t1
             self.s = float(f.s)
+        n = model.n_sites
+        self._uniform = variant("step_uniform", n)
+        self._distance = variant("step_distance", n)
+        self._fracture = variant("step_fracture", n)
         self.call = getattr(self, KERNELS[(case.rule.name, f is not None)])
 
     def uniform(self, u, out, lead):
-        step_uniform(self.indptr, self.indices, u, out, lead, self.src, self.K, self.da, self.fptr, self.fidx, self.fdat)
+        self._uniform(self.indptr, self.indices, u, out, lead, self.src, self.K, self.da, self.fptr, self.fidx, self.fdat)
         return 0
 
     def distance(self, u, out, lead):
-        step_distance(self.indptr, self.indices, self.ref, u, out, lead, self.lam, self.fptr, self.fidx, self.fdat)
+        self._distance(self.indptr, self.indices, self.ref, u, out, lead, self.lam, self.fptr, self.fidx, self.fdat)
         return 0
 
     def fracture(self, u, out, lead, dist=False):
         return int(
-            step_fracture(
+            self._fracture(
                 self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
                 self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat,
             )
@@ -468,7 +534,7 @@ def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None) -> np.ndarray
     nbh = model.neighbours
     out = np.empty(model.n_sites)
     b = broken if broken is not None and model.case.fracture is not None else np.zeros(0, dtype=bool)
-    pe1(np.ascontiguousarray(nbh.indptr, dtype=np.int64), nbh.indices, np.ascontiguousarray(x, dtype=np.float64),
+    variant("pe1", model.n_sites)(np.ascontiguousarray(nbh.indptr, dtype=np.int64), nbh.indices, np.ascontiguousarray(x, dtype=np.float64),
         nbh.length, b, out)
     return out
 
@@ -476,5 +542,10 @@ def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None) -> np.ndarray
 def displacement_pe2(u_prev: np.ndarray, u: np.ndarray) -> np.ndarray:
     """PE2 (N,) between two (2, N) displacement arrays, as `energy.pe2`."""
     out = np.empty(u.shape[1])
-    pe2(u_prev, u, out)
+    variant("pe2", u.shape[1])(u_prev, u, out)
     return out
+
+
+def displacement_max_pe2(u_prev: np.ndarray, u: np.ndarray) -> float:
+    """max PE2 between two (2, N) displacement arrays (the relaxation's stop)."""
+    return float(variant("max_pe2", u.shape[1])(u_prev, u))

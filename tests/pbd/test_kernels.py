@@ -40,9 +40,22 @@ LOWER_THRESHOLD = {
 
 
 def _both(case, steps, every=10, **kw):
+    """The numba run (serial kernels at these sizes), the scipy run; the
+    parallel kernels' run is held to the serial one bit for bit (the same
+    code, the same summation order per row)."""
     m = build_model(case)
+    assert m.n_sites < kernels.PARALLEL_MIN_SITES
     a = run(m, steps=steps, every=every, backend="numba", progress=False, **kw)
     b = run(m, steps=steps, every=every, backend="scipy", progress=False, **kw)
+    saved = kernels.PARALLEL_MIN_SITES
+    kernels.PARALLEL_MIN_SITES = 0
+    try:
+        p = run(m, steps=steps, every=every, backend="numba", progress=False, **kw)
+    finally:
+        kernels.PARALLEL_MIN_SITES = saved
+    for f in ("steps", "positions", "pe1", "pe2", "broken"):
+        assert np.array_equal(getattr(p, f), getattr(a, f)), f
+    assert np.array_equal(p.state.broken, a.state.broken)
     return m, a, b
 
 
@@ -187,6 +200,11 @@ def test_auto_backend_takes_the_kernels_from_the_size_where_they_win():
     small = build_model(tensile(steps=4))
     assert small.n_sites < engine.KERNEL_MIN_SITES
     assert Engine(small).kernel is None and Engine(small, backend="numba").kernel is not None
-    big = build_model(tensile(lattice=Lattice("square", a=0.03), steps=4))
-    assert big.n_sites >= engine.KERNEL_MIN_SITES
-    assert Engine(big).kernel is not None
+    big = build_model(tensile(lattice=Lattice("square", a=0.05), steps=4))
+    assert engine.KERNEL_MIN_SITES <= big.n_sites < kernels.PARALLEL_MIN_SITES
+    e = Engine(big)
+    assert e.kernel is not None
+    # the serial twins below PARALLEL_MIN_SITES, the parallel kernels above
+    assert e.kernel.__self__._uniform is kernels.SERIAL["step_uniform"]
+    assert kernels.variant("step_uniform", kernels.PARALLEL_MIN_SITES) is kernels.step_uniform
+    assert kernels.variant("pe1", kernels.PARALLEL_MIN_SITES - 1) is kernels.SERIAL["pe1"]
