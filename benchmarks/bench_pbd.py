@@ -387,10 +387,26 @@ def bench_threading(sizes):
 
 # --- memory
 
+def warm_kernels(kind="square", rules=("barycentre",)):
+    """Load (compile or read from the cache) the serial and the parallel
+    kernels outside any measurement."""
+    from pbd_vs_fem.pbd import kernels
+
+    saved = kernels.PARALLEL_MIN_SITES
+    try:
+        for thr in (saved, 0):
+            kernels.PARALLEL_MIN_SITES = thr
+            for rule in rules:
+                m = build_model(bench_case(100, kind, rule))
+                run(m, steps=2, every=1, tol=1e-30, progress=False, backend="numba")
+    finally:
+        kernels.PARALLEL_MIN_SITES = saved
+
+
 def bench_memory(n):
     print(f"memory (tracemalloc, numpy arrays), {n:.0e} sites: build peak, run peak (20 steps, 2 saved), estimate")
     for kind in LATTICE_KINDS:
-        run(build_model(bench_case(100, kind)), steps=2, progress=False)
+        warm_kernels(kind)
         tracemalloc.start()
         m = build_model(bench_case(n, kind))
         _, build_peak = tracemalloc.get_traced_memory()

@@ -400,6 +400,16 @@ class Case:
 
     def max_leader_displacement(self) -> float:
         """The largest leader displacement magnitude over the run."""
-        s = np.arange(self.steps + 1)
+        # Every program is piecewise linear in the step with breakpoints at
+        # its ramp end or table rows, and |u| is convex on each piece: its
+        # largest value over the integer steps is at the integers next to a
+        # breakpoint or at the ends (no array over all steps: a run of 10^6
+        # steps would allocate ~100 MB here).
+        cand = [0.0, float(self.steps)]
+        for r in self.leaders:
+            pr = r.program
+            cand += [float(pr.ramp_steps)] if pr.table is None else [row[0] for row in pr.table]
+        c = np.asarray(cand)
+        s = np.unique(np.clip(np.concatenate([np.floor(c), np.ceil(c)]), 0, self.steps))
         u = self.leader_displacements(s)
         return float(np.max(np.linalg.norm(u, axis=-1))) if u.size else 0.0

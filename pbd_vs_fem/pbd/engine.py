@@ -140,7 +140,7 @@ class Engine:
         self.s = float(self.fracture.s) if self.fracture is not None else 1.0
         self.broken = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
         #: the step each bond broke at (-1: intact; 0: broken before this engine)
-        self.break_step = np.where(self.broken, 0, -1).astype(np.int64)
+        self.break_step = np.where(self.broken, 0, -1).astype(np.int32)
         self.distance = self.fracture.distance if self.fracture is not None else "euclidean"
         self.fictitious = self.fracture.fictitious if self.fracture is not None else "neutral"
         self.dynamic = not self.spec.linear
@@ -532,27 +532,38 @@ def run(
     t0 = state.t
     eng = Engine(model, state.broken, backend)
     u = _disp(model, state.positions)
-    rec_steps, rec_pos, rec_pe1, rec_pe2, rec_broken = [], [], [], [], []
+    rec = _Saved(model.n_sites, _saved_bound(t0, t0 + steps, every, extra))
 
-    def record(t, uu, pe2v):
-        x = model.reference + uu.T
-        rec_steps.append(t)
-        rec_pos.append(x)
-        rec_pe1.append(_pe1(model, x, eng.broken) if eng.kernel is None else _kernels().positions_pe1(model, x, eng.broken))
-        rec_pe2.append(pe2v)
-        rec_broken.append(int(np.unique(model.neighbours.pair[eng.broken]).size))
+    def record(t, uu, prev=None):
+        """Save step t (displacements `uu`; `prev` those at t-1 for PE2, None: zero)."""
+        i = rec.row()
+        x = rec.positions[i]
+        np.add(model.reference, uu.T, out=x)
+        rec.steps[i] = t
+        if eng.kernel is None:
+            rec.pe1[i] = _pe1(model, x, eng.broken)
+        else:
+            _kernels().positions_pe1(model, x, eng.broken, out=rec.pe1[i])
+        if prev is None:
+            rec.pe2[i] = 0.0
+        elif eng.kernel is None:
+            rec.pe2[i] = _pe2(prev.T, uu.T)
+        else:
+            _kernels().displacement_pe2(prev, uu, out=rec.pe2[i])
+        rec.broken[i] = int(np.unique(model.neighbours.pair[eng.broken]).size)
 
-    record(t0, u, np.zeros(model.n_sites))
+    record(t0, u)
     start = time.perf_counter()
     schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
 
     def trajectory(state: State, seconds: float, converged: bool = False) -> Trajectory:
+        rec.trim()
         return Trajectory(
-            steps=np.asarray(rec_steps, dtype=np.int64),
-            positions=np.stack(rec_pos),
-            pe1=np.stack(rec_pe1),
-            pe2=np.stack(rec_pe2),
-            broken=np.asarray(rec_broken, dtype=np.int64),
+            steps=rec.steps,
+            positions=rec.positions,
+            pe1=rec.pe1,
+            pe2=rec.pe2,
+            broken=rec.broken,
             seconds=seconds,
             state=state,
             converged=converged,
@@ -563,12 +574,12 @@ def run(
         t, u, converged = _relax(model, eng, u, schedule, record)
     except (NumericalError, KeyboardInterrupt) as err:
         # Ctrl-C, like a blow-up, keeps the steps saved so far on the exception
-        last_saved = State(int(rec_steps[-1]), rec_pos[-1].copy(), eng.broken.copy())
+        last_saved = State(int(rec.steps[rec.n - 1]), rec.positions[rec.n - 1].copy(), eng.broken.copy())
         err.partial = trajectory(last_saved, time.perf_counter() - start)
         raise
     seconds = time.perf_counter() - start
-    if rec_steps[-1] != t:
-        record(t, u, np.zeros(model.n_sites))
+    if rec.steps[rec.n - 1] != t:
+        record(t, u)
     return trajectory(State(t, model.reference + u.T, eng.broken.copy()), seconds, converged)
 
 
@@ -591,16 +602,60 @@ class _Schedule:
         return (self.every is not None and t % self.every == 0) or t in self.extra or t == self.last
 
 
+def _saved_bound(t0: int, last: int, every: int | None, extra: set) -> int:
+    """How many steps a run from t0 to last can save: step t0, the
+    multiples of `every`, the `extra` steps, the last and a stop step."""
+    n = 3 + (last // every - t0 // every if every is not None else 0)
+    return n + sum(1 for s in extra if t0 < s <= last and (every is None or s % every))
+
+
+class _Saved:
+    """The saved steps of a run, written in place into arrays allocated for
+    `bound` steps at most (no list of per-step arrays stacked at the end,
+    which held every saved step twice). Capacity grows by a sixteenth (at
+    least a row) up to the bound and is trimmed at the end, with
+    ``ndarray.resize``: a realloc, which for large arrays remaps pages
+    rather than copying them."""
+
+    def __init__(self, n_sites: int, bound: int):
+        self.bound = bound
+        self.n = 0
+        cap = min(bound, 2)
+        self.steps = np.empty(cap, dtype=np.int64)
+        self.positions = np.empty((cap, n_sites, 2))
+        self.pe1 = np.empty((cap, n_sites))
+        self.pe2 = np.empty((cap, n_sites))
+        self.broken = np.empty(cap, dtype=np.int64)
+
+    def _resize(self, cap: int) -> None:
+        for name in ("steps", "positions", "pe1", "pe2", "broken"):
+            a = getattr(self, name)
+            a.resize((cap,) + a.shape[1:], refcheck=False)
+
+    def row(self) -> int:
+        """The index of the next saved step (capacity grown as needed)."""
+        if self.n == len(self.steps):
+            n = len(self.steps)
+            self._resize(min(self.bound, n + max(1, n // 16)))
+        self.n += 1
+        return self.n - 1
+
+    def trim(self) -> None:
+        if self.n != len(self.steps):
+            self._resize(self.n)
+
+
 def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record) -> tuple[int, np.ndarray, bool]:
     """The stepping loop of `run`, from displacements `u` (2, N) at step
-    ``schedule.first``; `record(t, u, pe2)` keeps a saved step. Returns
+    ``schedule.first``; `record(t, u, u_prev)` keeps a saved step. Returns
     (last step, its u, converged). The loop's state is t, u and the scratch
     arrays made here; `u` may be overwritten."""
     case = model.case
     t0, last, tol, progress = schedule.first, schedule.last, schedule.tol, schedule.progress
     t = t0
     out = np.empty_like(u)
-    diff = np.empty_like(u)
+    # the scipy path's stopping measure needs a work array; the kernels do not
+    diff = np.empty_like(u) if eng.kernel is None and tol is not None else None
     steps = last - t0
     loading = case.loading_steps
     check_every_step = rules.lookup(case.rule).lateral
@@ -623,7 +678,7 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
             stop = bool(np.sqrt((diff[0] + diff[1]).max(initial=0.0)) < tol)
         if want or stop:
             _check_finite(model, out, t, bound)
-            record(t, out, _pe2(u.T, out.T) if eng.kernel is None else _kernels().displacement_pe2(u, out))
+            record(t, out, u)
         u, out = out, u
         if stop:
             converged = True

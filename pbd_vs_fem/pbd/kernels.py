@@ -529,19 +529,19 @@ def stepper(model, broken: np.ndarray):
     return _Stepper(model, broken).call
 
 
-def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None) -> np.ndarray:
-    """PE1 (N,) of positions `x` (N, 2), as `energy.pe1`."""
+def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None, out: np.ndarray | None = None) -> np.ndarray:
+    """PE1 (N,) of positions `x` (N, 2), as `energy.pe1` (written into `out` if given)."""
     nbh = model.neighbours
-    out = np.empty(model.n_sites)
+    out = np.empty(model.n_sites) if out is None else out
     b = broken if broken is not None and model.case.fracture is not None else np.zeros(0, dtype=bool)
     variant("pe1", model.n_sites)(np.ascontiguousarray(nbh.indptr, dtype=np.int64), nbh.indices, np.ascontiguousarray(x, dtype=np.float64),
         nbh.length, b, out)
     return out
 
 
-def displacement_pe2(u_prev: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """PE2 (N,) between two (2, N) displacement arrays, as `energy.pe2`."""
-    out = np.empty(u.shape[1])
+def displacement_pe2(u_prev: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """PE2 (N,) between two (2, N) displacement arrays, as `energy.pe2` (into `out` if given)."""
+    out = np.empty(u.shape[1]) if out is None else out
     variant("pe2", u.shape[1])(u_prev, u, out)
     return out
 

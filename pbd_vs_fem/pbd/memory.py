@@ -8,26 +8,35 @@ the measured and the estimated peak side by side; tests/pbd/test_memory.py
 holds them within a factor):
 
 - the model (`build_model`): reference, lattice coordinates, kinds,
-  leader regions, Poisson da (~87 B/site) and the neighbour list: indices,
-  rows, shell, reference vector and length, reverse bond, pair id
-  (~49 B/bond);
-- its build peaks above that, at ~156 B/site + ~77 B/bond in all (the
-  lattice coordinates of every bond's target, the frame search);
-- a run adds its state (displacements, work buffers, broken flags:
-  ~80 B/site + 1 B/bond) and 32 B/site per saved step (positions, PE1,
-  PE2), held twice while the trajectory is stacked at the end.
+  leader regions, Poisson da (~88 B/site) and the neighbour list: indices
+  and rows (int32), shell, reference vector and length, reverse bond and
+  pair id (int32) (~41 B/bond);
+- its build peaks above that, at ~170 B/site + ~62 B/bond in all (int32
+  lattice coordinates of every bond's target, int64 search keys, the frame
+  search);
+- a run adds its state (displacements, work buffers, broken flags and
+  break steps; the scipy path its CSR operator: ~66 B/site + 46 B/bond,
+  the numba kernels ~66 B/site + 11 B/bond) and 32 B/site per saved step
+  (positions, PE1, PE2), written in place into arrays grown as the run
+  saves (not stacked at the end, which held them twice).
+
+The constants below sit a few per cent above those measured at 1e5 sites
+(benchmarks/bench_pbd.py ``--only memory``) so that the estimate is an
+upper bound; tests/pbd/test_memory.py checks it against tracemalloc.
 """
 
 from __future__ import annotations
 
 #: Bytes of the built model per site and per bond.
-MODEL_SITE, MODEL_BOND = 87, 49
+MODEL_SITE, MODEL_BOND = 90, 42
 #: Peak of `build_model` per site and per bond (model included).
-BUILD_SITE, BUILD_BOND = 156, 77
-#: A run's own arrays per site and per bond, beside the model.
-RUN_SITE, RUN_BOND = 80, 1
-#: Per saved step and site: positions (16), PE1 (8), PE2 (8), twice while stacking.
-SAVED_SITE = 2 * 32
+BUILD_SITE, BUILD_BOND = 180, 66
+#: A run's own arrays per site and per bond, beside the model (the scipy
+#: path's, the larger of the two).
+RUN_SITE, RUN_BOND = 70, 48
+#: Per saved step and site: positions (16), PE1 (8), PE2 (8), and the
+#: capacity grown by a sixteenth ahead of need.
+SAVED_SITE = 34
 
 
 def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int) -> int:

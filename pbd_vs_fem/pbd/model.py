@@ -139,8 +139,15 @@ def _xmajor(p: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _keys(sites: np.ndarray, lo: np.ndarray, span: np.ndarray, nb: int) -> np.ndarray:
-    s = sites.astype(np.int64)
-    return ((s[:, 0] - lo[0]) * span[1] + (s[:, 1] - lo[1])) * nb + s[:, 2]
+    # column by column: one int64 column at a time, not an int64 copy of all three
+    k = sites[:, 0].astype(np.int64)
+    k -= lo[0]
+    k *= span[1]
+    k += sites[:, 1]
+    k -= lo[1]
+    k *= nb
+    k += sites[:, 2]
+    return k
 
 
 def _body_sites(case: Case, g) -> tuple[np.ndarray, float]:
@@ -254,9 +261,10 @@ def build_model(case: Case) -> PBDModel:
     counts = np.array([len(o) for o in per_basis])[body[:, 2]]
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     nnz = int(indptr[-1])
-    targets = np.empty((nnz, 3), dtype=np.int64)
+    # int32 lattice coordinates and slots: the build's largest transients
+    targets = np.empty((nnz, 3), dtype=np.int32)
     shell = np.empty(nnz, dtype=np.int8)
-    revslot = np.empty(nnz, dtype=np.int64)
+    revslot = np.empty(nnz, dtype=np.int32)
     rows = np.repeat(np.arange(n_body, dtype=np.int32 if n_body + nnz < 2**31 - 1 else np.int64), counts)
     for b in range(nbasis):
         sel = np.flatnonzero(body[:, 2] == b)
@@ -295,7 +303,7 @@ def build_model(case: Case) -> PBDModel:
     n_frame = len(frame)
     N = n_body + n_frame
     idx_dtype = np.int32 if N < 2**31 - 1 else np.int64
-    indices = np.empty(nnz, dtype=np.int64)
+    indices = np.empty(nnz, dtype=idx_dtype)
     indices[in_body] = border[pos[in_body]]
     indices[~in_body] = n_body + rank[finv]
     del pos, in_body, finv, bkeys, border
@@ -340,11 +348,12 @@ def build_model(case: Case) -> PBDModel:
     length = np.hypot(vector[:, 0], vector[:, 1])
     # The reverse bond k -> j sits at k's slot for the opposite offset (body k only).
     to_body = (indices < n_body) & (revslot >= 0)
-    partner = np.full(nnz, -1, dtype=np.int64)
+    bond_dtype = np.int32 if nnz < 2**31 - 1 else np.int64
+    partner = np.full(nnz, -1, dtype=bond_dtype)
     partner[to_body] = indptr[indices[to_body]] + revslot[to_body]
     del to_body, revslot
     # pair id: numbered by the pair's first bond
-    bond = np.arange(nnz)
+    bond = np.arange(nnz, dtype=bond_dtype)
     canonical = np.where(partner >= 0, np.minimum(bond, partner), bond)
     ids = np.cumsum(canonical == bond) - 1
     pair = ids[canonical]
@@ -363,13 +372,13 @@ def build_model(case: Case) -> PBDModel:
 
     nbh = Neighbourhood(
         indptr=indptr,
-        indices=indices.astype(idx_dtype),
+        indices=indices,
         rows=rows.astype(idx_dtype, copy=False),
         shell=shell,
         vector=vector,
         length=length,
-        partner=partner.astype(np.int64),
-        pair=pair.astype(np.int64),
+        partner=partner,
+        pair=pair.astype(bond_dtype, copy=False),
         n_pairs=n_pairs,
     )
     leader = np.flatnonzero(kind == LEADER)

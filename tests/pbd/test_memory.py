@@ -21,18 +21,22 @@ def _case(kind, side):
 
 
 @pytest.mark.parametrize("kind, saved", [("square", 2), ("hexagonal", 6), ("honeycomb", 11)])
-def test_estimate_within_a_factor_of_the_measured_peak(kind, saved):
+def test_estimate_is_an_upper_bound_of_the_measured_peak(kind, saved):
     case = _case(kind, 100.0)
-    run(build_model(_case(kind, 8.0)), steps=2)  # compile / load the kernels outside the measure
-    tracemalloc.start()
-    try:
-        m = build_model(case)
-        run(m, steps=20, every=20 // (saved - 1) if saved > 2 else None, progress=False)
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    peaks = {}
+    for backend in ("scipy", "numba"):
+        # compile / load what the run uses outside the measure
+        run(build_model(_case(kind, 8.0)), steps=2, backend=backend)
+        tracemalloc.start()
+        try:
+            m = build_model(case)
+            run(m, steps=20, every=20 // (saved - 1) if saved > 2 else None, progress=False, backend=backend)
+            _, peaks[backend] = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
     est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz)
-    assert 1 / 1.5 < est / peak < 1.5, (est, peak)
+    # an upper bound of both paths, and not a loose one for the larger (scipy)
+    assert max(peaks.values()) <= est < 1.3 * peaks["scipy"], (est, peaks)
 
 
 def test_estimate_grows_with_every_argument_and_checks_them():
@@ -42,3 +46,19 @@ def test_estimate_grows_with_every_argument_and_checks_them():
     assert estimate_run_bytes(10_000, 2, 80_000) > base
     with pytest.raises(ValueError, match="n_sites"):
         estimate_run_bytes(-1, 2, 3)
+
+
+def test_max_leader_displacement_is_the_maximum_over_every_step():
+    """Computed at the programs' breakpoints only; the same as over all steps."""
+    from pbd_vs_fem.catalogue import CASES
+
+    table = Program(table=((3.5, 2.0, -1.0), (7.2, -4.0, 0.5), (11.0, 0.5, 0.5)))
+    cases = list(CASES.values()) + [
+        Case("t", "table", Rectangle(10.0, 4.0), Lattice("square"),
+             leaders=(LeaderRegion("l", Box(xmax=0.5), table),), steps=s)
+        for s in (0, 2, 5, 9, 30)
+    ]
+    for case in cases:
+        u = case.leader_displacements(np.arange(case.steps + 1))
+        brute = float(np.max(np.linalg.norm(u, axis=-1))) if u.size else 0.0
+        assert case.max_leader_displacement() == brute, case.name
