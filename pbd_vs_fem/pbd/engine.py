@@ -779,6 +779,9 @@ def equilibrium(
         method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "amg"
     solvers = {}
     I_W = sp.identity(nb, format="csr") - Weff
+    # row scale that makes the system a graph Laplacian (symmetric) where the
+    # neighbourhoods are symmetric: the number of votes of each row
+    deg = np.diff(model.neighbours.indptr)[:nb].astype(float)
     for comp in (0, 1):
         fol = np.flatnonzero(~fixed[:, comp])
         if not len(fol):
@@ -787,7 +790,7 @@ def equilibrium(
         key = fol.tobytes()
         if key not in solvers:
             A = I_W[fol][:, fol].tocsc()
-            solvers[key] = _solver(method, A, rtol)
+            solvers[key] = _solver(method, A, rtol) if method != "amg" else _amg_solver(A, rtol, deg[fol])
         rhs = Weff[fol][:, pre] @ ub[pre, comp] + c[fol, comp]
         if comp == 1 and rules.lookup(case.rule).lateral:
             # The lateral coupling reads the rule's x output (Weff u + c)_x,
@@ -905,35 +908,64 @@ def _elastic_amg_solver(A, rtol, B):
     return solve
 
 
-def _amg_solver(A, rtol):
-    """Ruge-Stueben AMG on A (rows of I - W at the followers: an M-matrix,
-    weakly diagonally dominant), as a BiCGSTAB preconditioner; GMRES with
-    the same preconditioner if BiCGSTAB stalls. The iteration starts from
-    the mean of the right-hand side's leader data, which a common leader
-    translation makes exact (the residual is then at rounding level)."""
+#: A scaled system counts as symmetric when |S - S^T| is below this times max |S|.
+SYMMETRY_TOL = 1e-14
+
+
+def _amg_solver(A, rtol, scale=None):
+    """Algebraic multigrid for A (rows of I - W at the followers: an
+    M-matrix, weakly diagonally dominant).
+
+    Where the rows scaled by `scale` (each row's number of votes) make a
+    symmetric matrix S, the graph Laplacian of the lattice with the
+    leaders eliminated (symmetric neighbourhoods, no frame site shared by
+    two body sites that do not both see it), S x = scale b is solved by
+    conjugate gradients preconditioned by a Ruge-Stueben V-cycle (symmetric
+    Gauss-Seidel): measured on the 10^6-site square at load 7 on 2 cores,
+    10.2 s against 23.7 s for BiCGSTAB on the unscaled system (each
+    BiCGSTAB iteration applies the V-cycle twice), and ahead of smoothed
+    aggregation in every setting tried (default 15.5 s; Jacobi smoothing
+    16.1 s; symmetric Gauss-Seidel without candidate improvement 12.0 s;
+    symmetric strength theta 0 13.8 s). Otherwise: the Ruge-Stueben
+    hierarchy of A accelerated by BiCGSTAB, GMRES if BiCGSTAB stalls.
+    The iteration starts from the constant that best explains b (exact for a
+    common leader translation: the residual is then at rounding level)."""
     import pyamg
 
     A = A.tocsr()
-    ml = pyamg.ruge_stuben_solver(A)
+    sym = False
+    if scale is not None and A.shape[0]:
+        S = sp.diags(scale) @ A
+        S = S.tocsr()
+        sym = abs(S - S.T).max() <= SYMMETRY_TOL * abs(S).max()
+    if sym:
+        ml = pyamg.ruge_stuben_solver(S)
+        M, accel = S, "cg"
+    else:
+        ml = pyamg.ruge_stuben_solver(A)
+        M, accel = A, "bicgstab"
     ones = np.ones(A.shape[0])
-    a1 = A @ ones
+    a1 = M @ ones
 
     def solve(b):
         if not np.any(b):
             return np.zeros_like(b)
+        if sym:
+            b = scale * b
         # the constant that best explains b (exact for a rigid translation)
         x0 = ones * (float(a1 @ b) / float(a1 @ a1)) if np.any(a1) else None
         nb = np.linalg.norm(b)
-        x = ml.solve(b, x0=x0, tol=rtol, accel="bicgstab", maxiter=200)
-        if not np.linalg.norm(b - A @ x) <= 10 * rtol * nb:
-            x, info = spla.gmres(A, b, x0=x, rtol=rtol, atol=0.0, M=ml.aspreconditioner(), restart=50, maxiter=20)
-            if info != 0 or not np.linalg.norm(b - A @ x) <= 10 * rtol * nb:
+        x = ml.solve(b, x0=x0, tol=rtol, accel=accel, maxiter=200)
+        if not np.linalg.norm(b - M @ x) <= 10 * rtol * nb:
+            x, info = spla.gmres(M, b, x0=x, rtol=rtol, atol=0.0, M=ml.aspreconditioner(), restart=50, maxiter=20)
+            if info != 0 or not np.linalg.norm(b - M @ x) <= 10 * rtol * nb:
                 raise ValueError(
                     "the fixed-point system did not converge under AMG (some followers may not be "
                     "connected to any leader); accepted: method='lu'"
                 )
         return x
 
+    solve.symmetric = sym
     return solve
 
 

@@ -32,7 +32,7 @@ def test_auto_uses_amg_above_the_limit(monkeypatch):
     m = build_model(CASES["astm_square"])
     calls = []
     real = engine._amg_solver
-    monkeypatch.setattr(engine, "_amg_solver", lambda A, rtol: calls.append(A.shape) or real(A, rtol))
+    monkeypatch.setattr(engine, "_amg_solver", lambda A, rtol, scale=None: calls.append(A.shape) or real(A, rtol, scale))
     monkeypatch.setattr(engine, "LU_LIMIT", 10)
     x = equilibrium(m)
     assert calls and np.abs(x - equilibrium(m, method="lu")).max() < AGREE * 375
@@ -73,3 +73,26 @@ def test_amg_poisson_held_at_one_end_matches_lu():
     m = build_model(dataclasses.replace(c, rule=Rule("poisson", K=0.1)))
     x = equilibrium(m, method="amg")
     assert np.abs(x - equilibrium(m, method="lu")).max() < AGREE
+
+
+def test_symmetric_systems_take_conjugate_gradients():
+    """First-shell square and honeycomb neighbourhoods scale to a graph
+    Laplacian (CG on it); a second shell's frame makes the system
+    unsymmetric (BiCGSTAB on the unscaled one); both match LU."""
+    seen = {}
+    real = engine._amg_solver
+
+    def spy(A, rtol, scale=None):
+        f = real(A, rtol, scale)
+        seen[name] = f.symmetric
+        return f
+
+    for name in ("shear_square", "shear_honeycomb", "shear_square_poisson_2g"):
+        m = build_model(CASES[name])
+        engine._amg_solver = spy
+        try:
+            x = equilibrium(m, method="amg")
+        finally:
+            engine._amg_solver = real
+        assert np.abs(x - equilibrium(m, method="lu")).max() < AGREE * CASES[name].max_leader_displacement()
+    assert seen == {"shear_square": True, "shear_honeycomb": True, "shear_square_poisson_2g": False}
