@@ -51,8 +51,8 @@ def case(n: int, rule: Rule) -> Case:
     )
 
 
-def time_steps(model, n_steps: int) -> float:
-    eng = Engine(model)
+def time_steps(model, n_steps: int, backend: str = "auto") -> float:
+    eng = Engine(model, backend=backend)
     u = _disp(model, model.reference)
     out = np.empty_like(u)
     eng.advance(u, out, 1)
@@ -94,19 +94,28 @@ def main(argv=None):
     st = rules.elastic_stiffness(me)
     t_stiff = time.perf_counter() - t0
     t0 = time.perf_counter()
-    eng = Engine(me)
+    eng = Engine(me, backend="numba")
     t_op = time.perf_counter() - t0
     print(f"\n{mb.n_sites} sites ({mb.n_body} body); model build {tb:.1f} s; elastic triangulation + stiffness "
           f"{t_stiff:.1f} s ({len(st.triangulation.triangles)} triangles), step operator {t_op:.1f} s")
-    sb = time_steps(mb, args.steps)
-    se = time_steps(me, args.steps)
-    W = Engine(mb).W
+    sb = time_steps(mb, args.steps, "numba")
+    se = time_steps(me, args.steps, "numba")
+    se_sp = time_steps(me, args.steps, "scipy")
+    sb_sp = time_steps(mb, args.steps, "scipy")
+    W = Engine(mb, backend="scipy").W
     bb = 2 * step_bytes(W, mb.n_body, mb.n_sites)  # one product per coordinate
     be = step_bytes(eng.A, 2 * me.n_body, 2 * me.n_sites)
-    print(f"barycentre step: {sb * 1e3:.1f} ms, {bb / 1e6:.0f} MB moved, roofline ratio {sb / (bb / bw):.2f}")
-    print(f"elastic step:    {se * 1e3:.1f} ms, {be / 1e6:.0f} MB moved ({eng.A.nnz / me.n_body:.1f} nonzeros per site), "
-          f"roofline ratio {se / (be / bw):.2f}")
-    print(f"elastic / barycentre: {se / sb:.2f} x the time, {be / bb:.2f} x the bytes")
+    k = eng.kernel
+    # the fused kernel moves its 2 x 2 blocks (32 B), their column (4 B), the
+    # row pointer, u in (16 B/site) and out (16 B/site), the leader mask
+    bk = k.blk.nbytes + k.bcol.nbytes + k.bptr.nbytes + 32 * me.n_sites + me.n_body
+    print(f"barycentre step: numba {sb * 1e3:.1f} ms, scipy {sb_sp * 1e3:.1f} ms; scipy moves {bb / 1e6:.0f} MB")
+    print(f"elastic step:    numba {se * 1e3:.1f} ms ({bk / 1e6:.0f} MB, roofline {bk / bw * 1e3:.1f} ms, "
+          f"ratio {se / (bk / bw):.2f}); scipy {se_sp * 1e3:.1f} ms ({be / 1e6:.0f} MB, "
+          f"{eng.A.nnz / me.n_body:.1f} nonzeros per site, ratio {se_sp / (be / bw):.2f} of its own bytes)")
+    print(f"elastic / barycentre (numba): {se / sb:.2f} x the time")
+    if args.eq_sites <= 0:
+        return
 
     m = int(args.eq_sites)
     model = build_model(case(m, Rule("elastic")))

@@ -161,6 +161,11 @@ class Engine:
         self._lead_masks: dict[tuple, np.ndarray] = {}
         if self.kernel is None:
             self._scipy_operator()
+            if backend == "numba" and self.stiff is not None and self.fracture is None and self.cmask.all():
+                # the elastic rule's fused step around its operator (pbd/kernels.py)
+                from . import kernels
+
+                self.kernel = kernels.ElasticStepper(model, self.A, self.source)
         self.F = model.frame_matrix.tocsr()
         # frame sites shared by several body sites leave a crack's gap
         self._frame_split = self.fracture is not None and fracture.has_shared_frame(model)

@@ -341,6 +341,68 @@ def max_pe2(u_prev, u):
     return math.sqrt(m)
 
 
+@njit(**_opts)
+def step_elastic(bptr, bcol, blk, src, u, out, lead, fptr, fidx, fdat):
+    """The elastic rule's damped block-Jacobi step (`elastic.step_operator`)
+    without fracture or roller grips: follower j's [u_x; u_y] =
+    src_j + sum over its blocks (the site itself and its triangulation
+    neighbours, columns ascending) of blk (2, 2) @ u_k. The x products are
+    summed before the y products, as scipy's CSR product of the stacked
+    operator sums them (bit for bit the same); `src` (2, n_body), (2, 0)
+    when zero."""
+    nb = bptr.shape[0] - 1
+    has_src = src.shape[1] == nb
+    for j in prange(nb):
+        if lead[j]:
+            out[0, j] = u[0, j]
+            out[1, j] = u[1, j]
+            continue
+        a = bptr[j]
+        b = bptr[j + 1]
+        if has_src:
+            sx = src[0, j]
+            sy = src[1, j]
+        else:
+            sx = 0.0
+            sy = 0.0
+        for q in range(a, b):
+            k = bcol[q]
+            sx += blk[q, 0, 0] * u[0, k]
+            sy += blk[q, 1, 0] * u[0, k]
+        for q in range(a, b):
+            k = bcol[q]
+            sx += blk[q, 0, 1] * u[1, k]
+            sy += blk[q, 1, 1] * u[1, k]
+        out[0, j] = sx
+        out[1, j] = sy
+    _frame_pass(nb, out, fptr, fidx, fdat)
+
+
+def elastic_blocks(A, n_body: int, n_sites: int):
+    """The stacked step operator A (2 n_body, 2 N) of `elastic.step_operator`
+    as per-row 2 x 2 blocks: (bptr (n_body + 1,), bcol (nnzb,), blk
+    (nnzb, 2, 2)), the columns of each row ascending. A structural zero of
+    one component is a zero entry of its block."""
+    A = A.tocsr()
+    fast = _blocks_of_canonical(A, n_body, n_sites)
+    return fast if fast is not None else _blocks_general(A, n_body, n_sites)
+
+
+def _blocks_general(A, n_body: int, n_sites: int):
+    """`elastic_blocks` of any layout (a sort of the block coordinates)."""
+    A = A.tocoo()
+    j, a = A.row % n_body, A.row // n_body
+    k, q = A.col % n_sites, A.col // n_sites
+    key = j.astype(np.int64) * n_sites + k
+    uk, inv = np.unique(key, return_inverse=True)
+    blk = np.zeros((len(uk), 2, 2))
+    np.add.at(blk, (inv, a, q), A.data)
+    rows = uk // n_sites
+    bptr = np.zeros(n_body + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n_body), out=bptr[1:])
+    return bptr, (uk % n_sites).astype(np.int32 if n_sites < 2**31 - 1 else np.int64), blk
+
+
 # ---------------------------------------------------------------------------
 # Serial twins: the same kernels compiled without `parallel`. A parallel
 # call starts numba's thread pool (about 0.1-0.3 ms on the shared 2-core
@@ -376,7 +438,7 @@ _serial_globals["_frame_pass"] = _frame_pass_serial
 #: name -> serial twin of every kernel above
 SERIAL = {
     name: _twin(globals()[name], _serial_globals)
-    for name in ("step_uniform", "step_distance", "step_fracture", "pe1", "pe2", "max_pe2")
+    for name in ("step_uniform", "step_distance", "step_fracture", "step_elastic", "pe1", "pe2", "max_pe2")
 }
 SERIAL["_frame_pass"] = _frame_pass_serial
 
@@ -427,6 +489,10 @@ def covers(case) -> bool:
     """Whether the kernels implement `case` (its rule, fracture and options)."""
     if not isinstance(case, _case.Case):
         return False
+    if case.rule.name == "elastic":
+        # `ElasticStepper`: any nu, plane, damping; no fracture, no roller grip
+        parts = [case, case.neighbours, *case.leaders]
+        return case.fracture is None and all(_at_defaults(p) for p in parts)
     parts = [case, case.rule, case.neighbours, *case.leaders]
     if case.fracture is not None:
         parts.append(case.fracture)
@@ -549,3 +615,52 @@ def displacement_pe2(u_prev: np.ndarray, u: np.ndarray, out: np.ndarray | None =
 def displacement_max_pe2(u_prev: np.ndarray, u: np.ndarray) -> float:
     """max PE2 between two (2, N) displacement arrays (the relaxation's stop)."""
     return float(variant("max_pe2", u.shape[1])(u_prev, u))
+
+
+def _blocks_of_canonical(A, n_body: int, n_sites: int):
+    """`elastic_blocks` without a sort, where A has the layout
+    `elastic.step_operator` builds: rows sorted, every block stored whole,
+    so that row j lists its x columns k then the same k + N, and row
+    n_body + j the same columns. None where A is not so."""
+    if not A.has_sorted_indices:
+        return None
+    ptr = A.indptr.astype(np.int64)
+    cnt = np.diff(ptr)
+    cx, cy = cnt[:n_body], cnt[n_body:]
+    if len(cy) != n_body or np.any(cx != cy) or np.any(cx % 2):
+        return None
+    m = cx // 2
+    bptr = np.zeros(n_body + 1, dtype=np.int64)
+    np.cumsum(m, out=bptr[1:])
+    rowid = np.repeat(np.arange(n_body), m)
+    local = np.arange(bptr[-1]) - bptr[rowid]
+    xr = ptr[rowid] + local  # row j, x columns
+    yr = ptr[n_body + rowid] + local  # row n_body + j, x columns
+    mr = m[rowid]
+    col = A.indices[xr]
+    if not (np.all(col < n_sites) and np.array_equal(A.indices[xr + mr], col + n_sites)
+            and np.array_equal(A.indices[yr], col) and np.array_equal(A.indices[yr + mr], col + n_sites)):
+        return None
+    blk = np.empty((len(col), 2, 2))
+    blk[:, 0, 0] = A.data[xr]
+    blk[:, 0, 1] = A.data[xr + mr]
+    blk[:, 1, 0] = A.data[yr]
+    blk[:, 1, 1] = A.data[yr + mr]
+    return bptr, col.astype(np.int32 if n_sites < 2**31 - 1 else np.int64), blk
+
+
+class ElasticStepper:
+    """The elastic rule's fused step around a step operator (no fracture,
+    no roller grips): ``f(u, out, lead) -> 0``."""
+
+    def __init__(self, model, A, src):
+        self.nb = model.n_body
+        self.bptr, self.bcol, self.blk = elastic_blocks(A, model.n_body, model.n_sites)
+        self.src = np.zeros((2, 0)) if src is None else np.ascontiguousarray(np.reshape(src, (2, self.nb)))
+        F = model.frame_matrix
+        self.fptr, self.fidx, self.fdat = F.indptr, F.indices, F.data
+        self.kernel = variant("step_elastic", model.n_sites)
+
+    def __call__(self, u, out, lead):
+        self.kernel(self.bptr, self.bcol, self.blk, self.src, u, out, lead, self.fptr, self.fidx, self.fdat)
+        return 0

@@ -75,9 +75,9 @@ def test_catalogue_case_same_trajectory_on_both_backends(name):
     if name in LOWER_THRESHOLD:
         case = dataclasses.replace(case, fracture=dataclasses.replace(case.fracture, first_shell=LOWER_THRESHOLD[name]))
     m, a, b = _both(case, min(case.steps, STEPS))
-    # a rule the kernels do not hold (the elastic rule) steps with scipy on both
-    assert (Engine(m, backend="numba").kernel is not None) == kernels.covers(case)
-    assert kernels.covers(case) or case.rule.name not in {r for r, _ in kernels.KERNELS}
+    # every catalogue case has its kernel (the elastic rule: `ElasticStepper`)
+    assert kernels.covers(case)
+    assert Engine(m, backend="numba").kernel is not None
     _assert_same(a, b)
     # the run moved, and fracture cases broke bonds on both paths
     assert np.abs(a.positions[-1] - m.reference).max() > 0.1
@@ -147,8 +147,21 @@ def test_uncovered_cases_fall_back_to_scipy():
         Engine(m, backend="cuda")
 
 
-def test_elastic_rule_and_roller_grips_are_left_to_scipy():
-    elastic = build_model(tensile(rule=Rule("elastic")))
+def test_elastic_kernel_same_trajectory_and_fracture_left_to_scipy():
+    for rule in (Rule("elastic"), Rule("elastic", nu=-0.4, plane="strain", damping=0.7)):
+        case = tensile(rule=rule, v=(0.3, 0.1), steps=25)
+        m, a, b = _both(case, 25, every=1)
+        assert isinstance(Engine(m, backend="numba").kernel, kernels.ElasticStepper)
+        _assert_same(a, b)
+        assert np.abs(a.positions[-1] - m.reference).max() > 0.1
+    # elastic with fracture (its operator is rebuilt as bonds break): scipy
+    broken = build_model(tensile(rule=Rule("elastic"), fracture=Fracture(1.2)))
+    assert Engine(broken, backend="numba").kernel is None
+
+
+def test_roller_grips_are_left_to_scipy():
+    elastic = build_model(dataclasses.replace(
+        tensile(rule=Rule("elastic")), leaders=(dataclasses.replace(tensile().leaders[0], constrain="x"), tensile().leaders[1])))
     assert Engine(elastic, backend="numba").kernel is None
     c = tensile(steps=8)
     roller = dataclasses.replace(c, leaders=(dataclasses.replace(c.leaders[0], constrain="x"), c.leaders[1]))
@@ -208,3 +221,21 @@ def test_auto_backend_takes_the_kernels_from_the_size_where_they_win():
     assert e.kernel.__self__._uniform is kernels.SERIAL["step_uniform"]
     assert kernels.variant("step_uniform", kernels.PARALLEL_MIN_SITES) is kernels.step_uniform
     assert kernels.variant("pe1", kernels.PARALLEL_MIN_SITES - 1) is kernels.SERIAL["pe1"]
+
+
+def test_elastic_blocks_fast_path_equals_the_general_one():
+    import scipy.sparse as sp
+
+    m = build_model(tensile(rule=Rule("elastic"), fracture=Fracture(1.2)))
+    e = Engine(m, backend="scipy")
+    fast = kernels._blocks_of_canonical(e.A.tocsr(), m.n_body, m.n_sites)
+    assert fast is not None
+    # the general path (a sort of the coordinates) on a shuffled copy
+    coo = e.A.tocoo()
+    perm = np.random.default_rng(1).permutation(coo.nnz)
+    shuffled = sp.csr_matrix((coo.data[perm], (coo.row[perm], coo.col[perm])), shape=e.A.shape)
+    shuffled.has_sorted_indices = False
+    assert kernels._blocks_of_canonical(shuffled, m.n_body, m.n_sites) is None
+    slow = kernels._blocks_general(shuffled, m.n_body, m.n_sites)
+    for a, b in zip(fast, slow):
+        assert np.array_equal(a, b)
