@@ -21,7 +21,9 @@ In one run:
 Timings are the minimum of several rounds: the machine is shared with other
 work, and the best round is the closest to what the hardware does unloaded.
 
-Run: python benchmarks/bench_pbd.py [--quick] [--no-peers] [--only SECTION ...]
+Run: python benchmarks/bench_pbd.py [--quick] [--full] [--no-peers] [--only SECTION ...]
+(default: the issue's table of PBD rows at 1e6 sites, and the small-body
+section; about three minutes).
 """
 
 from __future__ import annotations
@@ -119,19 +121,22 @@ def must_move(model, rule: str) -> int:
 CHECK_STEPS = 20
 
 
-def time_engine(eng, model, reps: int, t0: int = 1):
-    """Best ms/step of `eng` over ROUNDS rounds of `reps` steps, and the
-    displacements after CHECK_STEPS steps from rest, for the agreement check."""
+def time_engine(eng, model, reps: int, t0: int = 1, rounds: int | None = None, check: int | None = None):
+    """Best ms/step of `eng` over `rounds` (ROUNDS) rounds of `reps` steps, and
+    the displacements after `check` (CHECK_STEPS) steps from rest, for the
+    agreement check."""
+    rounds = ROUNDS if rounds is None else rounds
+    check = CHECK_STEPS if check is None else check
     u = np.zeros((2, model.n_sites))
     out = np.empty_like(u)
     t = t0
-    for _ in range(CHECK_STEPS):
+    for _ in range(check):
         eng.advance(u, out, t)
         u, out = out, u
         t += 1
     first = u.copy()
     best = math.inf
-    for r in range(ROUNDS):
+    for r in range(rounds):
         s = time.perf_counter()
         for _ in range(reps):
             eng.advance(u, out, t)
@@ -225,7 +230,7 @@ def peers_python() -> str | None:
     return p if Path(p).exists() else None
 
 
-def run_peers(model, rule, reps, u_ref, py):
+def run_peers(model, rule, reps, u_ref, py, rounds=None, check=None):
     """taichi and warp on the same step: (ms per peer, max |u - u_ref| per peer)."""
     eng = Engine(model, backend="scipy")
     lidx, lreg, _ = eng.leaders(1)
@@ -242,7 +247,7 @@ def run_peers(model, rule, reps, u_ref, py):
             fin, indptr=np.asarray(nbh.indptr, np.int64), indices=np.asarray(nbh.indices, np.int32),
             ref=np.ascontiguousarray(model.reference), lead=lead, fptr=F.indptr.astype(np.int32),
             fidx=F.indices.astype(np.int32), fdat=F.data, u0=u0, rule=int(rule == "distance_weighted"),
-            reps=reps, rounds=ROUNDS, check=CHECK_STEPS,
+            reps=reps, rounds=ROUNDS if rounds is None else rounds, check=CHECK_STEPS if check is None else check,
         )
         r = subprocess.run([py, str(HERE / "peers" / "peer_kernels.py"), str(fin), str(fout)],
                            capture_output=True, text=True, timeout=900)
@@ -256,41 +261,44 @@ def run_peers(model, rule, reps, u_ref, py):
 
     st = kernels.stepper(model, np.zeros(nbh.nnz, bool))
     u, out = u0.copy(), np.empty_like(u0)
-    for _ in range(CHECK_STEPS):
+    for _ in range(CHECK_STEPS if check is None else check):
         st(u, out, lead)
         u, out = out, u
     diffs = {k: float(np.abs(v - u).max()) for k, v in arrays.items()}
     return res, diffs, ""
 
 
-def bench_steps(bw, sizes, peers: bool):
+def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
+    """ms/step rows; `combos` the (lattice, rule) pairs (default all)."""
     py = peers_python() if peers else None
     kern = plain_numba()
     if peers and py is None:
         print("peers skipped: no benchmark environment (see benchmarks/peers/README.md)")
     hdr = (f"{'lattice':10s} {'rule':17s} {'sites':>8s} {'numba':>8s} {'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
            f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'best':>6s}  agree")
-    print("ms/step (min of %d rounds); roofline = bytes the step must move / copy bandwidth" % ROUNDS)
+    print("ms/step (min of %d rounds); roofline = bytes the step must move / copy bandwidth" % (rounds or ROUNDS))
     print(hdr)
     rows = []
+    combos = [(k, r) for k in LATTICE_KINDS for r in RULE_NAMES] if combos is None else combos
+    tk = dict(rounds=rounds, check=check)
     for n in sizes:
-        for kind in LATTICE_KINDS:
+        for kind in dict.fromkeys(k for k, _ in combos):
             base = build_model(bench_case(n, kind))
             reps = max(3, min(50, int(3e5 / base.n_sites)))
-            for rule in RULE_NAMES:
+            for rule in [r for k, r in combos if k == kind]:
                 m = with_rule(base, kind, rule)
                 e = Engine(m)
                 assert e.kernel is not None
-                t_nb, u_nb = time_engine(e, m, reps)
-                t_sp, u_sp = time_engine(Engine(m, backend="scipy"), m, reps)
+                t_nb, u_nb = time_engine(e, m, reps, **tk)
+                t_sp, u_sp = time_engine(Engine(m, backend="scipy"), m, reps, **tk)
                 agree = float(np.abs(u_nb - u_sp).max())
                 t_pl = t_ta = t_wa = math.nan
                 extra = ""
                 if rule in ("barycentre", "distance_weighted"):
-                    t_pl, u_pl = time_engine(PlainEngine(m, rule, kern), m, reps)
+                    t_pl, u_pl = time_engine(PlainEngine(m, rule, kern), m, reps, **tk)
                     agree = max(agree, float(np.abs(u_pl - u_nb).max()))
                     if py:
-                        res, diffs, err = run_peers(m, rule, reps, u_nb, py)
+                        res, diffs, err = run_peers(m, rule, reps, u_nb, py, **tk)
                         t_ta = res.get("taichi") if isinstance(res.get("taichi"), float) else math.nan
                         t_wa = res.get("warp") if isinstance(res.get("warp"), float) else math.nan
                         if diffs:
@@ -306,7 +314,8 @@ def bench_steps(bw, sizes, peers: bool):
                     f"{agree:.1e}{extra}",
                     flush=True,
                 )
-                rows.append((kind, rule, m.n_sites, t_nb, t_sp, roof))
+                rows.append(dict(kind=kind, rule=rule, n=m.n_sites, numba=t_nb, scipy=t_sp, roof=roof,
+                                 plain=t_pl, taichi=t_ta, warp=t_wa, agree=agree))
     print("best = numba / fastest of plain numba, taichi, warp (< 1: the project is ahead)")
     return rows
 
@@ -404,7 +413,9 @@ def warm_kernels(kind="square", rules=("barycentre",)):
 
 
 def bench_memory(n):
-    print(f"memory (tracemalloc, numpy arrays), {n:.0e} sites: build peak, run peak (20 steps, 2 saved), estimate")
+    print(f"memory (tracemalloc, numpy arrays), {n:.0e} sites: build peak, run peak (20 steps, 2 saved; model "
+          "included), estimate")
+    out = {}
     for kind in LATTICE_KINDS:
         warm_kernels(kind)
         tracemalloc.start()
@@ -417,24 +428,27 @@ def bench_memory(n):
         N, nnz = m.n_sites, m.neighbours.nnz
         peak = max(build_peak, run_peak)
         est = estimate_run_bytes(N, 2, nnz)
+        out[kind] = (build_peak / N, run_peak / N, est / N)
         print(
             f"  {kind:10s} {N:8d} sites, {nnz / N:.2f} bonds/site: build peak {build_peak / N:6.0f} B/site, "
             f"run peak {run_peak / N:6.0f} B/site; estimate {est / N:6.0f} B/site ({est / peak:.2f} of measured)",
             flush=True,
         )
         del m
+    return out
 
 
 # --- equilibrium
 
-def bench_equilibrium(sizes, lu_sizes):
+def bench_equilibrium(sizes, lu_sizes, rounds=ROUNDS):
     print("equilibrium, square barycentre, clamped left, right pulled (AMG: min of %d rounds at 1e5, 2 at 1e6, 1 above; LU one round):" % ROUNDS)
     ts = []
+    lu_times = {}
     for n in sizes:
         m = build_model(bench_case(n, "square"))
         disp = np.array([[0.0, 0.0], [10.0, 3.0]])
         best = math.inf
-        for _ in range(ROUNDS if n <= 100_000 else 2 if n <= 1_000_000 else 1):
+        for _ in range(rounds if n <= 100_000 else 2 if n <= 1_000_000 and rounds > 1 else 1):
             t = time.perf_counter()
             x = equilibrium(m, disp, method="amg")
             best = min(best, time.perf_counter() - t)
@@ -444,6 +458,7 @@ def bench_equilibrium(sizes, lu_sizes):
             t = time.perf_counter()
             xl = equilibrium(m, disp, method="lu")
             tl = time.perf_counter() - t
+            lu_times[n] = tl
             line += f", LU {tl:7.2f} s (they differ by {np.abs(x - xl).max() / 10:.1e} of the leader displacement)"
         # the fixed point: one step from it moves it by
         e = Engine(m)
@@ -453,9 +468,11 @@ def bench_equilibrium(sizes, lu_sizes):
         line += f"; one step from it moves it {np.abs(out - u).max():.1e}"
         print(line, flush=True)
         del m
+    k = math.nan
     if len(sizes) > 1:
         k = np.polyfit(np.log(sizes), np.log(ts), 1)[0]
         print(f"  fitted exponent (AMG time ~ n^k): k = {k:.2f}")
+    return dict(zip(sizes, ts)), lu_times, k
 
 
 # --- astm_square: the fixed point and relaxation (the paper's unexplained asymmetry)
@@ -535,20 +552,126 @@ def astm_square(max_steps: int) -> None:
     print(f"  fixed point x-mirror asymmetry about x = {xc:g}: {asymmetry(ueq):.3f} ({asymmetry(ueq) / d:.1e} of d)")
 
 
-SECTIONS = ("steps", "threading", "memory", "equilibrium", "astm")
+# --- small bodies: the per-call floor and the serial / parallel / scipy crossover
+
+def bench_small(sizes=(500, 5_000, 20_000, 100_000)):
+    """ms/step of the serial twins, the parallel kernels and scipy on small
+    square bodies (the sizes the catalogue runs), and the per-call floor:
+    a kernel call on a 1-site body, no engine around it."""
+    from pbd_vs_fem.pbd import kernels
+
+    warm_kernels("square", ("barycentre", "distance_weighted", "fracture"))
+    one = build_model(Case("one", "floor", Rectangle(0.4, 0.4), Lattice("square"),
+                           leaders=(LeaderRegion("all", Box(), Program((0.1, 0.0), 5)),), steps=5))
+    floor = {}
+    saved = kernels.PARALLEL_MIN_SITES
+    try:
+        for label, thr in (("serial", 10**12), ("parallel", 0)):
+            kernels.PARALLEL_MIN_SITES = thr
+            st = kernels.stepper(one, np.zeros(one.neighbours.nnz, bool))
+            u = np.zeros((2, one.n_sites))
+            out = np.empty_like(u)
+            lead = np.zeros(one.n_body, np.uint8)
+            best = math.inf
+            for _ in range(ROUNDS):
+                t = time.perf_counter()
+                for _ in range(2000):
+                    st(u, out, lead)
+                best = min(best, (time.perf_counter() - t) / 2000)
+            floor[label] = best * 1e6
+        print(f"per-call floor (a 1-site body, the kernel alone, best of {ROUNDS} x 2000 calls): serial "
+              f"{floor['serial']:.1f} us, parallel {floor['parallel']:.1f} us")
+        print(f"small bodies, square lattice, ms/step through Engine.advance (min of {ROUNDS} rounds); "
+              f"PARALLEL_MIN_SITES = {saved}, KERNEL_MIN_SITES (auto) = {_engine().KERNEL_MIN_SITES}")
+        print(f"  {'sites':>8s} {'rule':17s} {'serial':>8s} {'parallel':>8s} {'scipy':>8s}")
+        for n in sizes:
+            base = build_model(bench_case(n, "square"))
+            reps = max(5, min(500, int(1e6 / base.n_sites)))
+            for rule in ("barycentre", "distance_weighted", "fracture"):
+                m = with_rule(base, "square", rule)
+                res = {}
+                for label, thr in (("serial", 10**12), ("parallel", 0)):
+                    kernels.PARALLEL_MIN_SITES = thr
+                    res[label], _ = time_engine(Engine(m, backend="numba"), m, reps, check=3)
+                res["scipy"], _ = time_engine(Engine(m, backend="scipy"), m, reps, check=3)
+                print(f"  {m.n_sites:8d} {rule:17s} {res['serial']:8.4f} {res['parallel']:8.4f} {res['scipy']:8.4f}",
+                      flush=True)
+    finally:
+        kernels.PARALLEL_MIN_SITES = saved
+    return floor
+
+
+def _engine():
+    from pbd_vs_fem.pbd import engine
+
+    return engine
+
+
+# --- the issue's table (PBD rows), in one run
+
+TABLE_ROWS = (
+    ("square", "barycentre"), ("square", "distance_weighted"),
+    ("hexagonal", "barycentre"), ("hexagonal", "distance_weighted"),
+    ("honeycomb", "barycentre"), ("square", "fracture"),
+)
+
+
+def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
+    """The PBD rows of issue 13's table at `n` sites, measured side by side
+    in this run: steps (project, best peer, copy roofline), the exact
+    equilibrium (AMG, and its exponent over `eq_sizes`), peak bytes per site."""
+    rows = bench_steps(bw, (n,), peers, combos=list(TABLE_ROWS), rounds=5, check=5)
+    eq, lu, k = bench_equilibrium(eq_sizes, (eq_sizes[0],), rounds=3)
+    mem = bench_memory(mem_n)
+    print()
+    print(f"| work ({n:.0e} sites) | project | best peer here | copy roofline | project / roofline | project / best peer |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        peers_t = {"plain numba": r["plain"], "taichi CPU": r["taichi"], "warp CPU": r["warp"]}
+        peers_t = {k_: v for k_, v in peers_t.items() if v == v}
+        if peers_t:
+            best = min(peers_t, key=peers_t.get)
+            pt = f"{best} {peers_t[best]:.1f} ms"
+            ratio = f"{r['numba'] / peers_t[best]:.2f}"
+        else:
+            pt, ratio = "(no peer kernel for this rule)", "-"
+        print(f"| PBD step, {r['kind']}, {r['rule'].replace('_', '-')} | {r['numba']:.1f} ms (scipy {r['scipy']:.1f}) "
+              f"| {pt} | {r['roof']:.1f} ms | {r['numba'] / r['roof']:.2f} | {ratio} |")
+    big = max(eq)
+    print(f"| PBD exact equilibrium, {big:.0e} sites (square, barycentre) | AMG {eq[big]:.1f} s, n^{k:.2f} over "
+          f"{', '.join(f'{x:.0e}' for x in eq)} | LU {lu[eq_sizes[0]]:.1f} s at {eq_sizes[0]:.0e} | O(n) | - | - |")
+    worst = max(mem.values(), key=lambda v: max(v[0], v[1]))
+    print("| peak memory, PBD (build and run, model included) | "
+          + ", ".join(f"{k_} {max(v[0], v[1]):.0f}" for k_, v in mem.items())
+          + f" B/site | - | - | - | - |")
+    return rows, eq, mem
+
+
+SECTIONS = ("table", "small", "steps", "threading", "memory", "equilibrium", "astm")
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="sizes 1e4 and 1e5 only, shorter relaxation")
+    p.add_argument("--quick", action="store_true", help="smaller sizes (1e5 steps, 1e4-1e5 equilibrium)")
+    p.add_argument("--full", action="store_true",
+                   help="every section at full size (threading, 1e5 and 1e6 steps of every lattice x rule, "
+                        "equilibrium to 4e6 with LU to 1e6, astm relaxation; tens of minutes)")
     p.add_argument("--no-peers", action="store_true", help="skip taichi and warp")
     p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
     a = p.parse_args(argv)
-    only = set(a.only or SECTIONS)
+    only = set(a.only or (SECTIONS if a.full else ("table", "small")))
+    t_start = time.perf_counter()
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start (shared machine); "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     bw = copy_bandwidth()
     print(f"memory-copy bandwidth (np.copyto, 256 MiB, best of {ROUNDS}): {bw / 1e9:.1f} GB/s")
+    if "small" in only:
+        bench_small((500, 5_000, 20_000) if a.quick else (500, 5_000, 20_000, 100_000))
+    if "table" in only:
+        if a.quick:
+            bench_table(bw, 100_000, not a.no_peers, (25_000, 100_000), 100_000)
+        else:
+            bench_table(bw, 1_000_000, not a.no_peers, (100_000, 1_000_000), 200_000)
     if "threading" in only:
         bench_threading((10_000, 100_000) if a.quick else (10_000, 100_000, 1_000_000))
     if "steps" in only:
@@ -562,7 +685,7 @@ def main(argv=None):
             bench_equilibrium((100_000, 1_000_000, 4_000_000), (25_000, 100_000, 1_000_000))
     if "astm" in only:
         astm_square(20_000 if a.quick else 100_000)
-    print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end; {time.perf_counter() - t_start:.0f} s in all")
 
 
 if __name__ == "__main__":
