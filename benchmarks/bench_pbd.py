@@ -427,7 +427,7 @@ def bench_memory(n):
         tracemalloc.stop()
         N, nnz = m.n_sites, m.neighbours.nnz
         peak = max(build_peak, run_peak)
-        est = estimate_run_bytes(N, 2, nnz)
+        est = estimate_run_bytes(N, 2, nnz, kernels=True)
         out[kind] = (build_peak / N, run_peak / N, est / N)
         print(
             f"  {kind:10s} {N:8d} sites, {nnz / N:.2f} bonds/site: build peak {build_peak / N:6.0f} B/site, "

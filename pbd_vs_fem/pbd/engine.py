@@ -61,7 +61,7 @@ class Trajectory:
     pe1, pe2 : (S, N) pseudo-energies at those steps
     broken : (S,) int, number of broken bonds (unordered pairs) at each
     seconds : float, wall time of the stepping
-    state : the final `State`
+    state : the final `State` (its positions are a view of the last row of `positions`)
     converged : whether the run stopped on the PE2 tolerance
     break_step : (nnz,) int, the step each bond broke at (-1: intact), or None
     """
@@ -486,7 +486,9 @@ def divergence_bound(model: PBDModel) -> float:
 
 
 def _check_finite(model: PBDModel, u: np.ndarray, t: int, bound: float = math.inf) -> None:
-    m = float(np.abs(u).max(initial=0.0))  # NaN propagates: one pass checks both
+    # the largest |u| without a temporary |u| array; NaN propagates through both
+    hi, lo = float(u.max(initial=0.0)), float(u.min(initial=0.0))
+    m = max(hi, -lo) if hi == hi and lo == lo else math.nan
     if not m <= bound:
         rule = model.case.rule
         hint = f"a smaller rule.K than {rule.K!r}" if rules.lookup(rule).lateral else "smaller leader displacements"
@@ -533,10 +535,16 @@ def run(
         extra = set(case.saved_steps)
     elif save_steps:
         extra = {int(s) for s in save_steps}
-    state = initial_state(model) if state is None else state
-    t0 = state.t
-    eng = Engine(model, state.broken, backend)
-    u = _disp(model, state.positions)
+    if state is None:
+        # from the reference configuration (no copy of it held during the run)
+        t0 = 0
+        eng = Engine(model, None, backend)
+        u = np.zeros((2, model.n_sites))
+    else:
+        t0 = state.t
+        eng = Engine(model, state.broken, backend)
+        u = _disp(model, state.positions)
+    state = None
     rec = _Saved(model.n_sites, _saved_bound(t0, t0 + steps, every, extra))
 
     def record(t, uu, prev=None):
@@ -561,8 +569,12 @@ def run(
     start = time.perf_counter()
     schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
 
-    def trajectory(state: State, seconds: float, converged: bool = False) -> Trajectory:
+    def trajectory(state: State | None, seconds: float, converged: bool = False) -> Trajectory:
         rec.trim()
+        if state is None:
+            # the final state: the last saved step (its positions are the
+            # trajectory's last row, not a copy)
+            state = State(int(rec.steps[-1]), rec.positions[-1], eng.broken.copy())
         return Trajectory(
             steps=rec.steps,
             positions=rec.positions,
@@ -585,7 +597,7 @@ def run(
     seconds = time.perf_counter() - start
     if rec.steps[rec.n - 1] != t:
         record(t, u)
-    return trajectory(State(t, model.reference + u.T, eng.broken.copy()), seconds, converged)
+    return trajectory(None, seconds, converged)
 
 
 @dataclass(frozen=True)

@@ -122,16 +122,28 @@ def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
         ay = 0.0
         ex_s = 0.0
         ey_s = 0.0
-        for q in range(a, b):
-            k = indices[q]
-            ex = ref[k, 0] - ref[j, 0]
-            ey = ref[k, 1] - ref[j, 1]
-            d = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
-            rs += d
-            ax += d * u[0, k]
-            ay += d * u[1, k]
-            ex_s += d * ex
-            ey_s += d * ey
+        if lam == 0.0:
+            # anchored: the weighted bond vectors are not needed (two
+            # accumulators fewer; at 1e6 sites, load 8, this put the kernel
+            # level with bench_pbd's plain one: 30.7 / 29.6 ms square,
+            # 50.7 / 53.8 ms hexagonal)
+            for q in range(a, b):
+                k = indices[q]
+                d = _norm(ref[k, 0] - ref[j, 0] + u[0, k] - ujx, ref[k, 1] - ref[j, 1] + u[1, k] - ujy)
+                rs += d
+                ax += d * u[0, k]
+                ay += d * u[1, k]
+        else:
+            for q in range(a, b):
+                k = indices[q]
+                ex = ref[k, 0] - ref[j, 0]
+                ey = ref[k, 1] - ref[j, 1]
+                d = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+                rs += d
+                ax += d * u[0, k]
+                ay += d * u[1, k]
+                ex_s += d * ex
+                ey_s += d * ey
         if rs > 0.0:
             inv = 1.0 / rs
             ox = ax * inv
@@ -301,10 +313,11 @@ def step_fracture(
 
 
 @njit(**_opts)
-def pe1(indptr, indices, x, length, broken, out):
+def pe1(indptr, indices, x, ref, broken, out):
     """PE1 (written into `out` (N,)): per body site the sum over intact
-    bonds of (|x_k - x_j| - |x0_k - x0_j|)^2; `x` (N, 2) positions; frame
-    sites get 0. `broken` may be a (0,) array (no fracture)."""
+    bonds of (|x_k - x_j| - |x0_k - x0_j|)^2; `x` (N, 2) positions, `ref`
+    (N, 2) the reference ones; frame sites get 0. `broken` may be a (0,)
+    array (no fracture)."""
     nb = indptr.shape[0] - 1
     has_broken = broken.shape[0] > 0
     for j in prange(out.shape[0]):
@@ -317,7 +330,8 @@ def pe1(indptr, indices, x, length, broken, out):
                 r = 0.0
             else:
                 k = indices[q]
-                r = (math.hypot(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1]) - length[q]) ** 2
+                length = math.hypot(ref[k, 0] - ref[j, 0], ref[k, 1] - ref[j, 1])
+                r = (math.hypot(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1]) - length) ** 2
             acc += r
         out[j] = acc
 
@@ -601,7 +615,7 @@ def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None, out: np.ndarr
     out = np.empty(model.n_sites) if out is None else out
     b = broken if broken is not None and model.case.fracture is not None else np.zeros(0, dtype=bool)
     variant("pe1", model.n_sites)(np.ascontiguousarray(nbh.indptr, dtype=np.int64), nbh.indices, np.ascontiguousarray(x, dtype=np.float64),
-        nbh.length, b, out)
+        model.reference, b, out)
     return out
 
 

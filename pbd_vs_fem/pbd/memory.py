@@ -3,57 +3,66 @@ before building anything.
 
 The figures are bytes per site and per bond (directed neighbour-list
 entry, ``nnz``) of the numpy arrays, measured with tracemalloc on the
-square, hexagonal and honeycomb lattices (benchmarks/bench_pbd.py prints
-the measured and the estimated peak side by side; tests/pbd/test_memory.py
-holds them within a factor):
+square, hexagonal and honeycomb lattices at 1e4 and 1e5 sites
+(benchmarks/bench_pbd.py prints the measured and the estimated peak side
+by side; tests/pbd/test_memory.py holds the estimate above the measured
+peak on both step paths):
 
 - the model (`build_model`): reference, lattice coordinates, kinds,
-  leader regions, Poisson da (~88 B/site) and the neighbour list: indices
-  and rows (int32), shell, reference vector and length, reverse bond and
-  pair id (int32) (~41 B/bond);
-- its build peaks above that, at ~170 B/site + ~62 B/bond in all (int32
-  lattice coordinates of every bond's target, int64 search keys, the frame
-  search);
+  leader regions, Poisson da (~87 B/site) and the neighbour list: indices,
+  rows, reverse bonds and pair ids (int32), shells (~17 B/bond); the
+  reference bond vectors and lengths (24 B/bond) are computed on first use,
+  which the fused kernels never make;
+- its build peaks at ~100 B/site + ~36 B/bond in all, model included (the
+  neighbour lists matched against the body a block of rows at a time, the
+  reverse bonds and pair ids), plus about 1 MB whatever the size;
 - a run adds its state (displacements, work buffers, broken flags and
-  break steps; the scipy path its CSR operator: ~66 B/site + 46 B/bond,
-  the numba kernels ~66 B/site + 11 B/bond) and 32 B/site per saved step
-  (positions, PE1, PE2), written in place into arrays grown as the run
-  saves (not stacked at the end, which held them twice).
-
-The constants below sit a few per cent above those measured at 1e5 sites
-(benchmarks/bench_pbd.py ``--only memory``) so that the estimate is an
-upper bound; tests/pbd/test_memory.py checks it against tracemalloc.
+  break steps: ~35 B/site + 10 B/bond on the fused kernels; the scipy path
+  its CSR operator and the bond vectors as well: ~55 B/site + 70 B/bond)
+  and 32 B/site per saved step (positions, PE1, PE2), written in place into
+  arrays grown as the run saves (not stacked at the end, which held them
+  twice).
 """
 
 from __future__ import annotations
 
 #: Bytes of the built model per site and per bond.
-MODEL_SITE, MODEL_BOND = 90, 42
+MODEL_SITE, MODEL_BOND = 90, 18
 #: Peak of `build_model` per site and per bond (model included).
-BUILD_SITE, BUILD_BOND = 180, 66
-#: A run's own arrays per site and per bond, beside the model (the scipy
-#: path's, the larger of the two).
-RUN_SITE, RUN_BOND = 70, 48
+BUILD_SITE, BUILD_BOND = 110, 38
+#: A run's own arrays per site and per bond, beside the model: on the fused
+#: kernels, on the scipy path.
+RUN_SITE, RUN_BOND = 40, 10
+SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 71
 #: Per saved step and site: positions (16), PE1 (8), PE2 (8), and the
 #: capacity grown by a sixteenth ahead of need.
 SAVED_SITE = 34
+#: Bytes a build or a run holds whatever its size (index tables, caches).
+FIXED = 1 << 20
 
 
-def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int) -> int:
+def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool | None = None) -> int:
     """Peak bytes of ``run(build_model(case))`` with `n_saved_steps`
     saved steps (step 0 and the last included), `nnz` neighbour-list
     entries (about coordination x n_sites; twice that with a second shell).
 
-    ``max(build peak, model + run state + saved steps)``, the per-site and
-    per-bond constants of this module. Pass ``n_saved_steps = 0`` for the
-    build and the stepping alone.
+    ``FIXED + max(build peak, model + run state + saved steps)``, the
+    per-site and per-bond constants of this module; `kernels` whether the
+    run steps with the fused kernels (None: as the engine's 'auto' backend
+    chooses, from `engine.KERNEL_MIN_SITES` sites on). Pass
+    ``n_saved_steps = 0`` for the build and the stepping alone.
     """
     for name, v in (("n_sites", n_sites), ("n_saved_steps", n_saved_steps), ("nnz", nnz)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+    if kernels is None:
+        from .engine import KERNEL_MIN_SITES
+
+        kernels = n_sites >= KERNEL_MIN_SITES
+    rs, rb = (RUN_SITE, RUN_BOND) if kernels else (SCIPY_RUN_SITE, SCIPY_RUN_BOND)
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz
-    run = (MODEL_SITE + RUN_SITE + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + RUN_BOND) * nnz
-    return int(max(build, run))
+    run = (MODEL_SITE + rs + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + rb) * nnz
+    return int(FIXED + max(build, run))
 
 
 # ------------------------------------------------------------- the guard ---

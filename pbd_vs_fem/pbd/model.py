@@ -7,6 +7,8 @@ number j is index j - 1; the frame sites follow, in the same order.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,21 +41,39 @@ class Neighbourhood:
     indices : (nnz,) int32, the neighbour site of each bond (body or frame)
     rows : (nnz,) int32, the site owning each bond
     shell : (nnz,) int8, 1 or 2
-    vector : (nnz, 2) reference bond vector x0_k - x0_j
-    length : (nnz,) reference bond length
     partner : (nnz,) the reverse bond k -> j, or -1 where k has no such bond
     pair : (nnz,) id of the unordered pair {j, k}; `n_pairs` ids in all
+    reference : (N, 2) the sites' reference positions (the model's array)
+    vector : (nnz, 2) reference bond vector x0_k - x0_j
+    length : (nnz,) reference bond length
+
+    `vector` and `length` (24 B a bond, a third of the model) are computed
+    from `reference` on first use and kept: the fused kernels compute them
+    in their pass and never ask, so a large run on the kernels holds
+    neither.
     """
 
     indptr: np.ndarray
     indices: np.ndarray
     rows: np.ndarray
     shell: np.ndarray
-    vector: np.ndarray
-    length: np.ndarray
     partner: np.ndarray
     pair: np.ndarray
     n_pairs: int
+    reference: np.ndarray
+
+    @functools.cached_property
+    def vector(self) -> np.ndarray:
+        v = self.reference[self.indices] - self.reference[self.rows]
+        v.flags.writeable = False
+        return v
+
+    @functools.cached_property
+    def length(self) -> np.ndarray:
+        v = self.vector
+        n = np.hypot(v[:, 0], v[:, 1])
+        n.flags.writeable = False
+        return n
 
     @property
     def nnz(self) -> int:
@@ -136,6 +156,10 @@ class PBDModel:
 def _xmajor(p: np.ndarray, scale: float) -> np.ndarray:
     q = np.round(p / (scale * 1e-7)).astype(np.int64)
     return np.lexsort((q[:, 1], q[:, 0]))
+
+
+#: Body rows per block of the neighbour-list build.
+_BUILD_BLOCK = 8_192
 
 
 def _keys(sites: np.ndarray, lo: np.ndarray, span: np.ndarray, nb: int) -> np.ndarray:
@@ -261,41 +285,54 @@ def build_model(case: Case) -> PBDModel:
     counts = np.array([len(o) for o in per_basis])[body[:, 2]]
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     nnz = int(indptr[-1])
-    # int32 lattice coordinates and slots: the build's largest transients
-    targets = np.empty((nnz, 3), dtype=np.int32)
     shell = np.empty(nnz, dtype=np.int8)
     revslot = np.empty(nnz, dtype=np.int32)
-    rows = np.repeat(np.arange(n_body, dtype=np.int32 if n_body + nnz < 2**31 - 1 else np.int64), counts)
-    for b in range(nbasis):
-        sel = np.flatnonzero(body[:, 2] == b)
-        if len(sel) == 0:
-            continue
-        m = len(per_basis[b])
-        pos = indptr[sel][:, None] + np.arange(m)
-        t = body[sel][:, None, :].repeat(m, axis=1)
-        t[:, :, :2] += per_basis[b][None, :, :2]
-        t[:, :, 2] = per_basis[b][None, :, 2]
-        targets[pos.ravel()] = t.reshape(-1, 3)
-        shell[pos.ravel()] = np.tile(shells[b], len(sel))
-        revslot[pos.ravel()] = np.tile(reverse[b], len(sel))
-    # (the build's transient memory: drop what is no longer needed as it goes)
-    pos = t = sel = None
+    small = n_body + nnz < 2**31 - 1
+    rows = np.repeat(np.arange(n_body, dtype=np.int32 if small else np.int64), counts)
 
-    # Frame: the neighbour sites outside the body.
-    lo = np.minimum(body[:, :2].min(axis=0), targets[:, :2].min(axis=0))
-    span = np.maximum(body[:, :2].max(axis=0), targets[:, :2].max(axis=0)) - lo + 1
+    # The bonds' targets, matched against the body block by block of rows
+    # (the build's transient memory is then a block's, not every bond's
+    # lattice coordinates and search keys at once): a body target gets its
+    # index now, a frame target is kept (they are few) for the frame below.
+    allo = np.concatenate(per_basis)[:, :2] if nbasis else np.zeros((0, 2), np.int64)
+    lo = np.minimum(body[:, :2].min(axis=0), body[:, :2].min(axis=0) + allo.min(axis=0))
+    span = np.maximum(body[:, :2].max(axis=0), body[:, :2].max(axis=0) + allo.max(axis=0)) - lo + 1
     bkeys = _keys(body, lo, span, nbasis)
     border = np.argsort(bkeys)
-    tkeys = _keys(targets, lo, span, nbasis)
-    pos = np.searchsorted(bkeys[border], tkeys)
-    pos = np.minimum(pos, n_body - 1)
-    in_body = bkeys[border][pos] == tkeys
-    fkeys, finv = np.unique(tkeys[~in_body], return_inverse=True)
-    # one representative site per frame key
+    skeys = bkeys[border]
+    del bkeys
+    indices = np.empty(nnz, dtype=np.int32 if small else np.int64)
+    f_pos, f_key, f_target = [], [], []
+    for b in range(nbasis):
+        sel = np.flatnonzero(body[:, 2] == b)
+        m = len(per_basis[b])
+        for c0 in range(0, len(sel), _BUILD_BLOCK):
+            ss = sel[c0 : c0 + _BUILD_BLOCK]
+            pos = (indptr[ss][:, None] + np.arange(m)).ravel()
+            t = body[ss][:, None, :].repeat(m, axis=1)
+            t[:, :, :2] += per_basis[b][None, :, :2]
+            t[:, :, 2] = per_basis[b][None, :, 2]
+            t = t.reshape(-1, 3)
+            shell[pos] = np.tile(shells[b], len(ss))
+            revslot[pos] = np.tile(reverse[b], len(ss))
+            tk = _keys(t, lo, span, nbasis)
+            at = np.minimum(np.searchsorted(skeys, tk), n_body - 1)
+            inb = skeys[at] == tk
+            indices[pos[inb]] = border[at[inb]]
+            out = ~inb
+            f_pos.append(pos[out])
+            f_key.append(tk[out])
+            f_target.append(t[out])
+    del skeys, border
+    f_pos = np.concatenate(f_pos) if f_pos else np.zeros(0, np.int64)
+    f_key = np.concatenate(f_key) if f_key else np.zeros(0, np.int64)
+    f_target = np.concatenate(f_target) if f_target else np.zeros((0, 3), np.int64)
+
+    # Frame: the neighbour sites outside the body, one per distinct key.
+    fkeys, finv = np.unique(f_key, return_inverse=True)
     first_idx = np.zeros(len(fkeys), dtype=np.int64)
-    first_idx[finv[::-1]] = np.flatnonzero(~in_body)[::-1]
-    frame = targets[first_idx]
-    del targets, tkeys
+    first_idx[finv[::-1]] = np.arange(len(f_key))[::-1]
+    frame = f_target[first_idx]
     forder = _xmajor(lat.positions(g, frame), spacing) if len(frame) else np.zeros(0, np.int64)
     frame = frame[forder]
     rank = np.empty(len(forder), dtype=np.int64)
@@ -303,12 +340,12 @@ def build_model(case: Case) -> PBDModel:
     n_frame = len(frame)
     N = n_body + n_frame
     idx_dtype = np.int32 if N < 2**31 - 1 else np.int64
-    indices = np.empty(nnz, dtype=idx_dtype)
-    indices[in_body] = border[pos[in_body]]
-    indices[~in_body] = n_body + rank[finv]
-    del pos, in_body, finv, bkeys, border
+    indices[f_pos] = n_body + rank[finv]
+    indices = indices.astype(idx_dtype, copy=False)
+    del f_pos, f_key, f_target, finv, first_idx
 
     sites = np.concatenate([body, frame])
+    del body, frame
     reference = lat.positions(g, sites)
     kind = np.full(N, FRAME, dtype=np.int64)
 
@@ -344,8 +381,6 @@ def build_model(case: Case) -> PBDModel:
         frame_matrix = sp.csr_matrix(frame_matrix.shape)
 
     # Bonds: reference vectors, reverse bonds and unordered pair ids.
-    vector = reference[indices] - reference[rows]
-    length = np.hypot(vector[:, 0], vector[:, 1])
     # The reverse bond k -> j sits at k's slot for the opposite offset (body k only).
     to_body = (indices < n_body) & (revslot >= 0)
     bond_dtype = np.int32 if nnz < 2**31 - 1 else np.int64
@@ -355,7 +390,7 @@ def build_model(case: Case) -> PBDModel:
     # pair id: numbered by the pair's first bond
     bond = np.arange(nnz, dtype=bond_dtype)
     canonical = np.where(partner >= 0, np.minimum(bond, partner), bond)
-    ids = np.cumsum(canonical == bond) - 1
+    ids = np.cumsum(canonical == bond, dtype=bond_dtype) - 1
     pair = ids[canonical]
     n_pairs = int(ids[-1]) + 1 if nnz else 0
     del bond, canonical, ids
@@ -375,8 +410,7 @@ def build_model(case: Case) -> PBDModel:
         indices=indices,
         rows=rows.astype(idx_dtype, copy=False),
         shell=shell,
-        vector=vector,
-        length=length,
+        reference=reference,
         partner=partner,
         pair=pair.astype(bond_dtype, copy=False),
         n_pairs=n_pairs,
@@ -384,7 +418,7 @@ def build_model(case: Case) -> PBDModel:
     leader = np.flatnonzero(kind == LEADER)
     follower = np.flatnonzero(kind == FOLLOWER)
     arrays = [reference, sites, kind, leader, follower, leader_region, da, tracked]
-    arrays += [nbh.indptr, nbh.indices, nbh.rows, nbh.shell, nbh.vector, nbh.length, nbh.partner, nbh.pair]
+    arrays += [nbh.indptr, nbh.indices, nbh.rows, nbh.shell, nbh.partner, nbh.pair]
     _readonly(*arrays)
     return PBDModel(
         case=case,

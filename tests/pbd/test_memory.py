@@ -34,16 +34,23 @@ def test_estimate_is_an_upper_bound_of_the_measured_peak(kind, saved):
             _, peaks[backend] = tracemalloc.get_traced_memory()
         finally:
             tracemalloc.stop()
-    est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz)
-    # an upper bound of both paths, and not a loose one for the larger (scipy)
-    assert max(peaks.values()) <= est < 1.3 * peaks["scipy"], (est, peaks)
+    # an upper bound of each path's peak, and not a loose one
+    for backend, peak in peaks.items():
+        est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=backend == "numba")
+        assert peak <= est < 1.35 * peak, (backend, est, peak)
+    # 'auto' at this size: the scipy path's
+    assert estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz) == estimate_run_bytes(
+        m.n_sites, saved, m.neighbours.nnz, kernels=False)
 
 
 def test_estimate_grows_with_every_argument_and_checks_them():
-    base = estimate_run_bytes(10_000, 2, 40_000)
-    assert estimate_run_bytes(20_000, 2, 40_000) > base
-    assert estimate_run_bytes(10_000, 20, 40_000) > base
-    assert estimate_run_bytes(10_000, 2, 80_000) > base
+    for kernels in (False, True):
+        base = estimate_run_bytes(10_000, 2, 40_000, kernels)
+        assert estimate_run_bytes(20_000, 2, 40_000, kernels) > base
+        assert estimate_run_bytes(10_000, 20, 40_000, kernels) > base
+        assert estimate_run_bytes(10_000, 2, 80_000, kernels) > base
+    # the fused kernels hold no CSR operator: less per bond
+    assert estimate_run_bytes(10_000, 2, 40_000, True) < estimate_run_bytes(10_000, 2, 40_000, False)
     with pytest.raises(ValueError, match="n_sites"):
         estimate_run_bytes(-1, 2, 3)
 
@@ -62,3 +69,20 @@ def test_max_leader_displacement_is_the_maximum_over_every_step():
         u = case.leader_displacements(np.arange(case.steps + 1))
         brute = float(np.max(np.linalg.norm(u, axis=-1))) if u.size else 0.0
         assert case.max_leader_displacement() == brute, case.name
+
+
+@pytest.mark.parametrize("name", ["shear_honeycomb", "astm_square_2g", "tensile_rect_centred_cn5_fracture"])
+def test_block_build_of_the_neighbour_lists_is_the_same_model(name, monkeypatch):
+    """The neighbour lists built a few rows at a time equal the one-block build."""
+    from pbd_vs_fem.catalogue import CASES
+    from pbd_vs_fem.pbd import model as model_mod
+
+    whole = build_model(CASES[name])
+    monkeypatch.setattr(model_mod, "_BUILD_BLOCK", 7)
+    blocks = build_model(CASES[name])
+    assert whole.n_body > 7 * 10
+    for f in ("reference", "sites", "kind", "leader_region"):
+        assert np.array_equal(getattr(whole, f), getattr(blocks, f)), f
+    for f in ("indptr", "indices", "rows", "shell", "partner", "pair", "vector", "length"):
+        assert np.array_equal(getattr(whole.neighbours, f), getattr(blocks.neighbours, f)), f
+    assert (whole.frame_matrix != blocks.frame_matrix).nnz == 0
