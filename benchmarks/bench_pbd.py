@@ -329,10 +329,11 @@ t0 = time.perf_counter()
 from pbd_vs_fem.pbd import kernels
 from pbd_vs_fem.pbd.engine import Engine
 imp = time.perf_counter() - t0
+kernels.PARALLEL_MIN_SITES = int(sys.argv[3])  # 0: the parallel kernels at every size
 res = {"import_s": imp}
 models = pickle.load(open(sys.argv[1], "rb"))
 for name, m in models:
-    e = Engine(m)
+    e = Engine(m, backend="numba")
     u = np.zeros((2, m.n_sites)); out = np.empty_like(u)
     t = time.perf_counter(); e.advance(u, out, 1); res["first_" + name] = time.perf_counter() - t
     reps = max(5, min(2000, int(2e6 / m.n_sites)))
@@ -344,15 +345,18 @@ for name, m in models:
         best = min(best, (time.perf_counter() - t) / reps)
     res["ms_" + name] = best * 1e3
 import numba
-res["layer"] = numba.threading_layer()
+try:
+    res["layer"] = numba.threading_layer()
+except ValueError:  # no parallel kernel ran
+    res["layer"] = "none started"
 res["threads"] = numba.get_num_threads()
 print(json.dumps(res))
 """
 
 
-def _child(pkl, env_extra, rounds=ROUNDS):
+def _child(pkl, env_extra, rounds=ROUNDS, parallel_min=0):
     env = dict(os.environ, **env_extra)
-    r = subprocess.run([sys.executable, "-c", _CHILD, pkl, str(rounds)], capture_output=True, text=True, env=env, timeout=1800)
+    r = subprocess.run([sys.executable, "-c", _CHILD, pkl, str(rounds), str(parallel_min)], capture_output=True, text=True, env=env, timeout=1800)
     line = [s for s in r.stdout.splitlines() if s.startswith("{")]
     if not line:
         return {"error": r.stderr[-400:]}
@@ -365,7 +369,8 @@ def bench_threading(sizes):
         pkl = str(Path(d) / "m.pkl")
         with open(pkl, "wb") as f:
             pickle.dump(models, f)
-        print("numba threading layers, square barycentre, ms/step (min of %d rounds, fresh process each):" % ROUNDS)
+        print("numba threading layers, square barycentre, parallel kernels at every size, ms/step "
+              "(min of %d rounds, fresh process each):" % ROUNDS)
         for label, env in (
             ("workqueue", {"NUMBA_THREADING_LAYER": "workqueue"}),
             ("omp", {"NUMBA_THREADING_LAYER": "omp"}),
@@ -384,8 +389,10 @@ def bench_threading(sizes):
                  (("barycentre", "barycentre"), ("distance", "distance_weighted"), ("fracture", "fracture"))]
         with open(pkl, "wb") as f:
             pickle.dump(small, f)
-        cold = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1)
-        warm = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1)
+        from pbd_vs_fem.pbd import kernels
+
+        cold = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1, parallel_min=kernels.PARALLEL_MIN_SITES)
+        warm = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1, parallel_min=kernels.PARALLEL_MIN_SITES)
         for label, r in (("cold cache", cold), ("warm cache", warm)):
             if "error" in r:
                 print(f"  compile ({label}) failed: {r['error'][-200:]}")
