@@ -943,7 +943,10 @@ def _amg_solver(A, rtol, scale=None):
     BiCGSTAB iteration applies the V-cycle twice), and ahead of smoothed
     aggregation in every setting tried (default 15.5 s; Jacobi smoothing
     16.1 s; symmetric Gauss-Seidel without candidate improvement 12.0 s;
-    symmetric strength theta 0 13.8 s). Otherwise: the Ruge-Stueben
+    symmetric strength theta 0 13.8 s) and ahead of the other Ruge-Stueben
+    settings tried (a second run at load 4-8: default 7.4 s, one forward and
+    one backward Gauss-Seidel sweep 8.7 s, strength theta 0.5 12.6 s, Jacobi
+    smoothing 17.6 s, PMIS splitting 107 s). Otherwise: the Ruge-Stueben
     hierarchy of A accelerated by BiCGSTAB, GMRES if BiCGSTAB stalls.
     The iteration starts from the constant that best explains b (exact for a
     common leader translation: the residual is then at rounding level)."""
