@@ -360,10 +360,10 @@ def step_elastic(bptr, bcol, blk, src, u, out, lead, fptr, fidx, fdat):
     """The elastic rule's damped block-Jacobi step (`elastic.step_operator`)
     without fracture or roller grips: follower j's [u_x; u_y] =
     src_j + sum over its blocks (the site itself and its triangulation
-    neighbours, columns ascending) of blk (2, 2) @ u_k. The x products are
-    summed before the y products, as scipy's CSR product of the stacked
-    operator sums them (bit for bit the same); `src` (2, n_body), (2, 0)
-    when zero."""
+    neighbours, columns ascending) of blk (2, 2) @ u_k; the x products and
+    the y products are summed apart, then added to the source in the
+    order of scipy's CSR product of the stacked operator (the same to
+    rounding); `src` (2, n_body), (2, 0) when zero."""
     nb = bptr.shape[0] - 1
     has_src = src.shape[1] == nb
     for j in prange(nb):
@@ -379,16 +379,22 @@ def step_elastic(bptr, bcol, blk, src, u, out, lead, fptr, fidx, fdat):
         else:
             sx = 0.0
             sy = 0.0
+        # four independent sums (x and y products apart), one pass: the
+        # chains of dependent additions, not the bytes, bound this loop
+        xx = 0.0
+        xy = 0.0
+        yx = 0.0
+        yy = 0.0
         for q in range(a, b):
             k = bcol[q]
-            sx += blk[q, 0, 0] * u[0, k]
-            sy += blk[q, 1, 0] * u[0, k]
-        for q in range(a, b):
-            k = bcol[q]
-            sx += blk[q, 0, 1] * u[1, k]
-            sy += blk[q, 1, 1] * u[1, k]
-        out[0, j] = sx
-        out[1, j] = sy
+            ukx = u[0, k]
+            uky = u[1, k]
+            xx += blk[q, 0, 0] * ukx
+            yx += blk[q, 1, 0] * ukx
+            xy += blk[q, 0, 1] * uky
+            yy += blk[q, 1, 1] * uky
+        out[0, j] = (sx + xx) + xy
+        out[1, j] = (sy + yx) + yy
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
