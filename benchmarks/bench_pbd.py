@@ -589,7 +589,8 @@ def bench_small(sizes=(500, 5_000, 20_000, 100_000)):
         print(f"per-call floor (a 1-site body, the kernel alone, best of {ROUNDS} x 2000 calls): serial "
               f"{floor['serial']:.1f} us, parallel {floor['parallel']:.1f} us")
         print(f"small bodies, square lattice, ms/step through Engine.advance (min of {ROUNDS} rounds); "
-              f"PARALLEL_MIN_SITES = {saved}, KERNEL_MIN_SITES (auto) = {_engine().KERNEL_MIN_SITES}")
+              f"PARALLEL_MIN_SITES = {saved}; auto from {_engine().KERNEL_MIN_SITES} sites, uniform rules from "
+              f"{_engine().UNIFORM_KERNEL_MIN_SITES}")
         print(f"  {'sites':>8s} {'rule':17s} {'serial':>8s} {'parallel':>8s} {'scipy':>8s}")
         for n in sizes:
             base = build_model(bench_case(n, "square"))

@@ -96,19 +96,30 @@ def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
 
 
 #: Step backends: 'auto' (the default: the fused kernels from
-#: `KERNEL_MIN_SITES` sites on, scipy below), 'numba' (fused kernels of
+#: `auto_kernel_min_sites` sites on, scipy below), 'numba' (fused kernels of
 #: `kernels` wherever they cover the case), or 'scipy' (the sparse products:
 #: the reference, and the path of any case the kernels do not cover).
 BACKENDS = ("auto", "numba", "scipy")
-#: Below this many sites 'auto' steps with scipy. Per step the kernels are
-#: never slower (below `kernels.PARALLEL_MIN_SITES` they run serially: no
-#: thread-pool start, a few microseconds a call), but loading numba and the
+#: Below this many sites 'auto' steps with scipy. Loading numba and the
 #: cached kernels costs a process about 0.4-0.6 s once, more than the paper's
 #: specimens (10^2 to 10^4 sites, a few hundred to 2650 steps) spend stepping
-#: with scipy. Measured at 20 732 sites, load 5 on 2 cores (ms/step serial
-#: numba against scipy): barycentre 0.26 / 0.25, distance-weighted 0.69 /
-#: 2.48, fracture 0.89 / 1.86 (benchmarks/bench_pbd.py ``--only small``).
+#: with scipy. Measured at 20 732 sites, loads 5-9 on 2 cores (ms/step, the
+#: serial kernels against scipy; benchmarks/bench_pbd.py ``--only small``):
+#: distance-weighted 0.69 / 2.48, 0.79 / 3.18; fracture 0.89 / 1.86,
+#: 1.46 / 3.30; barycentre 0.26 / 0.25, 0.41 / 0.32: a uniform rule (CSR
+#: products need no weights) gains from `UNIFORM_KERNEL_MIN_SITES` on.
 KERNEL_MIN_SITES = 20_000
+#: 'auto' takes the kernels for the barycentre and Poisson rules without
+#: fracture from this many sites on: at 101 757 sites the serial kernel and
+#: scipy were level (1.04 / 1.11, 0.60 / 0.64 ms), at 10^6 the kernels ahead
+#: (14.9 / 31.7, 23.1 / 38.6 ms).
+UNIFORM_KERNEL_MIN_SITES = 100_000
+
+
+def auto_kernel_min_sites(case) -> int:
+    """The size from which backend 'auto' steps `case` with the kernels."""
+    uniform = case.fracture is None and case.rule.name in ("barycentre", "poisson")
+    return UNIFORM_KERNEL_MIN_SITES if uniform else KERNEL_MIN_SITES
 
 
 class Engine:
@@ -121,7 +132,7 @@ class Engine:
     `backend` 'numba' steps with the fused kernels of `pbd.kernels` where
     they cover the case (`kernel` is then set), else with scipy; 'scipy'
     always uses the sparse products; 'auto' (default) is 'numba' from
-    `KERNEL_MIN_SITES` sites on and 'scipy' below.
+    `auto_kernel_min_sites` sites on and 'scipy' below.
     """
 
     def __init__(self, model: PBDModel, broken: np.ndarray | None = None, backend: str = "auto"):
@@ -151,7 +162,7 @@ class Engine:
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
         if backend == "auto":
-            backend = "numba" if model.n_sites >= KERNEL_MIN_SITES else "scipy"
+            backend = "numba" if model.n_sites >= auto_kernel_min_sites(case) else "scipy"
         covered = backend == "numba" and self.stiff is None and self.cmask.all()
         self.kernel = None
         if covered:
@@ -518,7 +529,7 @@ def run(
     progress : tqdm bar; None shows one if the run looks longer than ~3 s
     save_steps : True adds the case's ``saved_steps``; an iterable adds those
     state : start from this state (default the reference)
-    backend : 'auto' (default: 'numba' from `KERNEL_MIN_SITES` sites on),
+    backend : 'auto' (default: 'numba' from `auto_kernel_min_sites` sites on),
         'numba' (fused kernels where they cover the case) or 'scipy'
     """
     case = model.case

@@ -48,17 +48,19 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
 
     ``FIXED + max(build peak, model + run state + saved steps)``, the
     per-site and per-bond constants of this module; `kernels` whether the
-    run steps with the fused kernels (None: as the engine's 'auto' backend
-    chooses, from `engine.KERNEL_MIN_SITES` sites on). Pass
+    run steps with the fused kernels (None: from the size where the
+    engine's 'auto' backend takes them for every rule,
+    `engine.UNIFORM_KERNEL_MIN_SITES`; below it the scipy path's larger
+    figures, an upper bound whatever the rule). Pass
     ``n_saved_steps = 0`` for the build and the stepping alone.
     """
     for name, v in (("n_sites", n_sites), ("n_saved_steps", n_saved_steps), ("nnz", nnz)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
     if kernels is None:
-        from .engine import KERNEL_MIN_SITES
+        from .engine import KERNEL_MIN_SITES, UNIFORM_KERNEL_MIN_SITES
 
-        kernels = n_sites >= KERNEL_MIN_SITES
+        kernels = n_sites >= max(KERNEL_MIN_SITES, UNIFORM_KERNEL_MIN_SITES)
     rs, rb = (RUN_SITE, RUN_BOND) if kernels else (SCIPY_RUN_SITE, SCIPY_RUN_BOND)
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz
     run = (MODEL_SITE + rs + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + rb) * nnz

@@ -213,12 +213,18 @@ def test_auto_backend_takes_the_kernels_from_the_size_where_they_win():
     small = build_model(tensile(steps=4))
     assert small.n_sites < engine.KERNEL_MIN_SITES
     assert Engine(small).kernel is None and Engine(small, backend="numba").kernel is not None
-    big = build_model(tensile(lattice=Lattice("square", a=0.05), steps=4))
-    assert engine.KERNEL_MIN_SITES <= big.n_sites < kernels.PARALLEL_MIN_SITES
-    e = Engine(big)
+    case = tensile(lattice=Lattice("square", a=0.05), steps=4)
+    big = build_model(case)
+    assert engine.KERNEL_MIN_SITES <= big.n_sites < min(kernels.PARALLEL_MIN_SITES, engine.UNIFORM_KERNEL_MIN_SITES)
+    # a uniform rule keeps scipy up to UNIFORM_KERNEL_MIN_SITES, distance weights take the kernels
+    assert Engine(big).kernel is None
+    dist = dataclasses.replace(big, case=dataclasses.replace(case, rule=Rule("distance_weighted")))
+    e = Engine(dist)
     assert e.kernel is not None
+    frac = dataclasses.replace(big, case=dataclasses.replace(case, fracture=Fracture(3.0)))
+    assert Engine(frac).kernel is not None
     # the serial twins below PARALLEL_MIN_SITES, the parallel kernels above
-    assert e.kernel.__self__._uniform is kernels.SERIAL["step_uniform"]
+    assert e.kernel.__self__._distance is kernels.SERIAL["step_distance"]
     assert kernels.variant("step_uniform", kernels.PARALLEL_MIN_SITES) is kernels.step_uniform
     assert kernels.variant("pe1", kernels.PARALLEL_MIN_SITES - 1) is kernels.SERIAL["pe1"]
 
