@@ -177,16 +177,45 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     vector = vector and not _RASTER_ONLY.get()
     try:
         with plt.rc_context(RC):
+            bbox = _settle(fig, dpi)
             with atomic_path(path) as tmp:
-                fig.savefig(tmp, dpi=dpi, format=path.suffix[1:] or "png")
+                fig.savefig(tmp, dpi=dpi, format=path.suffix[1:] or "png", bbox_inches=bbox)
             if vector:
                 _rasterize_dense(fig)
                 vpath = path.with_suffix("." + VECTOR)
                 with atomic_path(vpath) as tmp:
-                    fig.savefig(tmp, format=VECTOR, dpi=dpi)
+                    fig.savefig(tmp, format=VECTOR, dpi=dpi, bbox_inches=bbox)
     finally:
         plt.close(fig)
     return path
+
+
+def _settle(fig, dpi):
+    """Lay `fig` out once (at the PNG's resolution) and freeze that layout;
+    return the box `savefig.bbox` asks for (None: the whole figure).
+
+    What each `savefig` would otherwise do again for each file: a draw to
+    run the layout engine and find the tight box, then the real draw. The
+    layout and box are the same for the PNG and the PDF (lengths in
+    inches), so two files cost one layout pass and two real draws.
+    """
+    import matplotlib as mpl
+
+    tight = mpl.rcParams["savefig.bbox"] == "tight"
+    if fig.get_layout_engine() is None and not tight:
+        return None
+    old = fig.dpi
+    try:
+        fig.set_dpi(dpi)
+        fig.draw_without_rendering()  # runs the layout engine
+        bbox = fig.get_tightbbox().padded(mpl.rcParams["savefig.pad_inches"]) if tight else None
+    finally:
+        fig.set_dpi(old)
+    # the layout found above stays; with no engine at all (not even the
+    # 'none' placeholder) savefig skips its own layout draw
+    with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)
+    return bbox
 
 
 def saved_files(png: Path, vector: bool = True) -> list[Path]:

@@ -1,0 +1,47 @@
+"""figures.save lays a figure out once for both files: the PNG must be the
+one matplotlib's own tight-box savefig writes, pixel for pixel."""
+
+import io
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem import figures
+
+
+def _figure():
+    fig, ax = figures.figure(figsize=(4, 3))
+    sc = ax.scatter(np.arange(30.0), np.arange(30.0) ** 0.5, c=np.arange(30.0), s=4)
+    figures.colorbar(fig, sc, ax, "a value (units)")
+    figures.coordinate_labels(ax, "reference")
+    ax.set_title("a title long enough to need the layout")
+    figures.legend_outside(ax.plot([0, 29], [0, 5], label="a line")[0].axes)
+    return fig
+
+
+def test_save_writes_the_png_matplotlib_would_and_a_pdf(tmp_path):
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    ref = _figure()
+    buf = io.BytesIO()
+    with plt.rc_context(figures.RC):
+        ref.savefig(buf, dpi=figures.DPI, format="png")  # savefig.bbox "tight", its own layout passes
+    plt.close(ref)
+    png = figures.save(_figure(), tmp_path / "f.png")
+    a = np.asarray(Image.open(buf))
+    b = np.asarray(Image.open(png))
+    assert a.shape == b.shape and np.array_equal(a, b)
+    assert Image.open(png).info["dpi"] == pytest.approx((figures.DPI, figures.DPI), abs=0.01)
+    pdf = png.with_suffix(".pdf").read_bytes()
+    assert pdf.startswith(b"%PDF") and b"FontFile2" in pdf  # TrueType (pdf.fonttype 42) embedded
+    assert not plt.get_fignums()  # closed
+
+
+def test_save_of_a_figure_without_a_layout_engine(tmp_path):
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(2, 2))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    png = figures.save(fig, tmp_path / "g.png", vector=False)
+    assert png.exists() and not png.with_suffix(".pdf").exists()
