@@ -28,7 +28,7 @@ from .assembly import Space, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
 from .mesh import ShapeMesh, mesh_shape
-from .solvers import DIRECT_LIMIT, Factorised, check_method, rigid_body_modes
+from .solvers import DIRECT_LIMIT, Factorised, OrderedFamily, check_method, rigid_body_modes
 
 MODELS = ("linear", "neo-hookean")
 
@@ -286,7 +286,8 @@ class NuFamily:
     sides and the rigid-body modes are built once (`_Condensed`); a
     material is then a vector sum of matrix data. On the direct path each
     material is one SuperLU factorisation (SciPy's SuperLU cannot keep a
-    symbolic factorisation between matrices). On the AMG path the
+    symbolic factorisation between matrices), all in the fill-reducing
+    order the first one found (`OrderedFamily`: no ordering pass after it). On the AMG path the
     smoothed-aggregation hierarchy of the first material preconditions CG
     for the others, started from the last solution (rebuilt only if CG
     stalls), so a new material costs CG iterations, not a new hierarchy.
@@ -305,6 +306,7 @@ class NuFamily:
         n_free = len(self.c.free)
         self.method = ("direct" if n_free <= DIRECT_LIMIT else "amg") if method == "auto" else method
         self._amg: Factorised | None = None
+        self._ordered: OrderedFamily | None = None  # the direct path's shared ordering
         self._last: np.ndarray | None = None
         self.solves = 0
         self.hierarchies = 0
@@ -315,7 +317,9 @@ class NuFamily:
         b = self.c.rhs_of(lam, mu)
         self.solves += 1
         if self.method == "direct":
-            return Factorised(K, "direct").solve(b)
+            if self._ordered is None:
+                self._ordered = OrderedFamily(*self.c.ff)
+            return self._ordered.factorise(lam, mu).solve(b)
         if self._amg is not None:
             try:
                 X = self._amg.with_matrix(K).solve(b, x0=self._last)

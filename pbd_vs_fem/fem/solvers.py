@@ -111,6 +111,57 @@ class Factorised:
         return np.column_stack([self._solve1(b[:, k], None if x0 is None else x0[:, k]) for k in range(b.shape[1])])
 
 
+class OrderedFamily:
+    """Direct factorisations of ``lam A + mu C`` for many (lam, mu): the
+    matrices share one pattern, so they share one fill-reducing ordering.
+
+    The first factorisation finds it (SuperLU's minimum degree on A + A^T,
+    as `Factorised`); the two parts are then permuted once, and every later
+    material is a vector sum of their data factorised in that order, with no
+    ordering pass. `A` and `C` must have the same pattern (CSR or CSC).
+    """
+
+    def __init__(self, A: sp.spmatrix, C: sp.spmatrix):
+        self.A, self.C = A.tocsc(), C.tocsc()
+        if not (np.array_equal(self.A.indptr, self.C.indptr) and np.array_equal(self.A.indices, self.C.indices)):
+            raise ValueError("OrderedFamily needs two matrices of one sparsity pattern")
+        self._q = None  # the ordering: row and column i of the factorised matrix are q[i]
+        self.orderings = 0
+
+    def factorise(self, lam: float, mu: float):
+        """A solver (``solve(b)``, b of shape (n,) or (n, k)) for lam A + mu C."""
+        a, c = (self.A, self.C) if self._q is None else self._parts
+        K = sp.csc_matrix((lam * a.data + mu * c.data, a.indices, a.indptr), shape=a.shape)
+        if self._q is None:
+            lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
+            self.orderings += 1
+            if np.array_equal(lu.perm_r, lu.perm_c):  # no off-diagonal pivot: the order is symmetric
+                q = np.argsort(lu.perm_c)
+                self._q = q
+                self._parts = tuple(M[q][:, q].tocsc() for M in (self.A, self.C))
+                for M in self._parts:
+                    M.sort_indices()
+            return _Solver(lu, None)
+        lu = spla.splu(K, permc_spec="NATURAL", options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
+        return _Solver(lu, self._q)
+
+
+class _Solver:
+    """x = K^-1 b through an LU of K[q][:, q] (q None: of K itself)."""
+
+    def __init__(self, lu, q):
+        self._lu, self._q = lu, q
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, dtype=float)
+        if self._q is None:
+            return self._lu.solve(np.asfortranarray(b) if b.ndim == 2 else b)
+        y = self._lu.solve(np.asfortranarray(b[self._q]) if b.ndim == 2 else b[self._q])
+        x = np.empty_like(y)
+        x[self._q] = y
+        return x
+
+
 def solve_dirichlet(K: sp.csr_matrix, f: np.ndarray, fixed: np.ndarray, values: np.ndarray,
                     method: str = "auto", doflocs: np.ndarray | None = None) -> np.ndarray:
     """Solve ``K u = f`` with ``u[fixed] = values``; returns the full u.

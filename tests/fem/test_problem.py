@@ -203,3 +203,31 @@ def test_one_material_stiffness_equals_the_parts_combined(astm):
         b = stiffness_parts(space).combine(0.7, 0.3)
         assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
         assert np.allclose(a.data, b.data, rtol=1e-13, atol=1e-13 * np.abs(b.data).max())
+
+
+def test_direct_family_orders_once_and_solves_as_a_fresh_factorisation(astm):
+    """The direct path of a nu fit finds the fill-reducing order once; every
+    later material factorised in that order solves as SuperLU does afresh."""
+    from pbd_vs_fem.fem import problem as P
+    from pbd_vs_fem.fem.material import lame_parameters
+    from pbd_vs_fem.fem.solvers import Factorised
+
+    setup = P._setup(astm, 3.0, 2)
+    fam = P.NuFamily(setup, "direct")
+    c = fam.c
+    for nu in (0.3, -0.6, 0.0, 0.95):
+        lam, mu = lame_parameters(1.0, nu, "stress")
+        X = fam.unit_solutions(lam, mu)
+        ref = Factorised(c.Kff(lam, mu), "direct").solve(c.rhs_of(lam, mu))
+        assert np.abs(X - ref).max() <= 1e-11 * np.abs(ref).max()
+        assert np.abs(c.Kff(lam, mu) @ X - c.rhs_of(lam, mu)).max() <= 1e-10 * np.abs(c.rhs_of(lam, mu)).max()
+    assert fam._ordered.orderings == 1 and fam._ordered._q is not None
+
+
+def test_ordered_family_needs_one_pattern():
+    import scipy.sparse as sp
+
+    from pbd_vs_fem.fem.solvers import OrderedFamily
+
+    with pytest.raises(ValueError, match="one sparsity pattern"):
+        OrderedFamily(sp.identity(3, format="csr"), sp.csr_matrix(np.ones((3, 3))))
