@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import meshio
 import numpy as np
 
 from ..io import atomic_path
@@ -39,6 +38,7 @@ def write_vtu(solution, path) -> Path:
         szz = np.full(n, np.nan)
     z = np.zeros(n)
     tensor = np.column_stack([sxx, sxy, z, sxy, syy, z, z, z, szz])
+    import meshio  # here, not at import: only the VTU writers need it
     mesh = meshio.Mesh(
         pts, [("triangle", m.t.T.astype(np.int64))],
         point_data={

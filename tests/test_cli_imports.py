@@ -1,0 +1,23 @@
+"""What `pbd-vs-fem compare` imports before it computes: only what it uses.
+
+Heavy optional modules load where they are used (meshio by the VTU
+writers, pyamg by the AMG path above 1e5 unknowns, numba by the fused
+kernels from 50 000 sites, pandas and dask by the sweep's table and
+cluster): a small comparison must not pay for them.
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LAZY = ("meshio", "pyamg", "pandas", "numba", "gmsh", "dask", "distributed")
+
+
+def test_the_compare_path_imports_no_heavy_optional_module():
+    code = ("import sys, pbd_vs_fem.cli, pbd_vs_fem.casefile, pbd_vs_fem.comparisons, pbd_vs_fem.fem, "
+            "pbd_vs_fem.comparisons.plots; print(' '.join(m for m in %r if m in sys.modules))" % (LAZY,))
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == ""
