@@ -218,6 +218,59 @@ def _settle(fig, dpi):
     return bbox
 
 
+def _cores() -> int:
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def save_all(jobs, parallel=None, **kw) -> list[Path]:
+    """Draw and `save` each ``(make, path)`` job (``make()`` returns the
+    figure); returns the PNG paths in the jobs' order.
+
+    Drawing is pure Python and each figure is independent, so with
+    `parallel` (default: where the process may use two or more cores and
+    can fork) every other job is drawn by a forked copy of this process
+    while this one draws the rest: the files are the same, written as
+    `save` writes them. Should the copy fail, its jobs are drawn here, so
+    an error surfaces as it would without it.
+    """
+    import os
+
+    jobs = list(jobs)
+    if parallel is None:
+        parallel = hasattr(os, "fork") and _cores() >= 2
+    if not parallel or len(jobs) < 2:
+        return [save(make(), path, **kw) for make, path in jobs]
+    theirs, mine = jobs[0::2], jobs[1::2]
+    pid = os.fork()
+    if pid == 0:  # the copy: its jobs, then out without running the parent's exit handlers
+        code = 1
+        try:
+            for make, path in theirs:
+                save(make(), path, **kw)
+            code = 0
+        finally:
+            os._exit(code)
+    try:
+        done = {id(j): save(j[0](), j[1], **kw) for j in mine}
+    except BaseException:
+        import signal
+
+        os.kill(pid, signal.SIGTERM)
+        os.waitpid(pid, 0)
+        raise
+    _, status = os.waitpid(pid, 0)
+    if status != 0:
+        done.update({id(j): save(j[0](), j[1], **kw) for j in theirs})
+    else:
+        done.update({id(j): Path(j[1]) for j in theirs})
+    return [done[id(j)] for j in jobs]
+
+
 def saved_files(png: Path, vector: bool = True) -> list[Path]:
     """The files `save` wrote for the PNG `png`."""
     png = Path(png)

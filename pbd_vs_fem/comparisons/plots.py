@@ -9,7 +9,7 @@ import matplotlib.tri as mtri
 import numpy as np
 
 from ..figures import DPI, UNIT, colorbar, coordinate_labels, figure, is_wide, legend_outside
-from ..figures import save as save_figure
+from ..figures import save_all
 from ..pbd.model import FOLLOWER, FRAME, LEADER
 
 
@@ -157,9 +157,9 @@ FIGURES = (
 def comparison_figures(comp, out) -> list[Path]:
     """Write the comparison figures to `out`; returns their paths."""
     out = Path(out)
+    jobs = [((lambda make=make: make(comp)), out / name) for name, make in FIGURES
+            if not (make is lag_figure and comp.lag is None)]
     files = []
-    for name, make in FIGURES:
-        if make is lag_figure and comp.lag is None:
-            continue
-        files += [save_figure(make(comp), out / name, dpi=DPI), (out / name).with_suffix(".pdf")]
+    for png in save_all(jobs, dpi=DPI):  # independent figures, drawn two at a time where two cores allow
+        files += [png, png.with_suffix(".pdf")]
     return files
