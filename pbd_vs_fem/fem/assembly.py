@@ -85,7 +85,13 @@ def make_space(mesh: skfem.MeshTri, order: int, intorder: int | None = None) -> 
     if intorder is None:
         intorder = 2 * (order - 1)
     elem = ELEMENTS[order]()
-    scalar = skfem.Basis(mesh, elem, intorder=intorder)
+    if intorder <= 1:
+        # the centroid, exact to degree 1 (scikit-fem's lowest rule on
+        # triangles has 3 points: three times the gradients to store and sum
+        # for fields that are constant on a P1 element)
+        scalar = skfem.Basis(mesh, elem, quadrature=(np.full((2, 1), 1.0 / 3.0), np.array([0.5])))
+    else:
+        scalar = skfem.Basis(mesh, elem, intorder=intorder)
     dphi = np.stack([b[0].grad for b in scalar.basis])
     return Space(scalar=scalar, dphi=dphi, dx=scalar.dx, order=order)
 
@@ -105,9 +111,28 @@ class Assembler:
         N = space.scalar.N
         n = d.shape[0]
         keys = (d[:, None, :] * N + d[None, :, :]).ravel()  # (n, n, ne) row-major keys
-        keys, self._inv = np.unique(keys, return_inverse=True)
-        self._indices = (keys % N).astype(np.int32)
-        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // N, minlength=N))]).astype(np.int32)
+        del d
+        # np.unique(keys, return_inverse=True), holding fewer arrays of this
+        # size at once (it was the assembly's peak memory)
+        order = np.argsort(keys)
+        sk = keys[order]
+        del keys
+        new = np.empty(len(sk), dtype=bool)
+        new[:1] = True
+        np.not_equal(sk[1:], sk[:-1], out=new[1:])
+        ukeys = sk[new]
+        del sk
+        slot = np.cumsum(new, dtype=np.int64)
+        slot -= 1
+        del new
+        self._inv = np.empty_like(slot)
+        self._inv[order] = slot
+        del order, slot
+        rows = ukeys // N
+        self._indices = (ukeys - rows * N).astype(np.int32)
+        del ukeys
+        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=N))]).astype(np.int32)
+        del rows
         self._n, self._N = n, N
         self._dofs = space.element_dofs.ravel()
 
@@ -122,7 +147,9 @@ class Assembler:
 
     def matrix_from_blocks(self, block) -> sp.csr_matrix:
         """CSR (2N, 2N) whose (c, d) component block has element matrices
-        ``block(c, d)`` of shape (n, n, ne): rows test component c, columns trial d."""
+        ``block(c, d)`` of shape (n, n, ne): rows test component c, columns trial d.
+
+        """
         N = self._N
         nnz = len(self._indices)
         data = np.empty((nnz, 2, 2))
@@ -130,6 +157,7 @@ class Assembler:
             for d in range(2):
                 data[:, c, d] = np.bincount(self._inv, weights=np.ravel(block(c, d)), minlength=nnz)
         K = sp.bsr_matrix((data, self._indices, self._indptr), shape=(2 * N, 2 * N))
+        del data
         return K.tocsr()
 
     def vector(self, local: np.ndarray) -> np.ndarray:
@@ -167,11 +195,13 @@ def integrate(space: Space, f: np.ndarray) -> float:
 
 def body_force(space: Space, f) -> np.ndarray:
     """Load vector of a body force ``f(x) -> (2, ...)`` for x of shape (2, ...)."""
-    x = space.scalar.mapping.F(space.scalar.X)  # (2, ne, nq)
+    # a rule of its own: the space's may be the one point its gradients need
+    b = skfem.Basis(space.mesh, space.scalar.elem, intorder=2 * space.order + 1)
+    x = b.mapping.F(b.X)  # (2, ne, nq)
     fx = np.asarray(f(x), dtype=float)
     n = space.dphi.shape[0]
-    phi = np.stack([np.asarray(b[0]) for b in space.scalar.basis])  # (n, ne, nq)
-    fe = np.einsum("ceq,seq->sce", fx * space.dx, phi, optimize=True).reshape(2 * n, -1)
+    phi = np.stack([np.asarray(f_[0]) for f_ in b.basis])  # (n, ne, nq)
+    fe = np.einsum("ceq,seq->sce", fx * b.dx, phi, optimize=True).reshape(2 * n, -1)
     return np.bincount(space.element_dofs.ravel(), weights=fe.ravel(), minlength=space.n_dofs)
 
 

@@ -60,13 +60,22 @@ def stiffness(space: Space, lam: float, mu: float) -> sp.csr_matrix:
     def G(j, l):
         return np.einsum("seq,teq,eq->ste", dphi[:, j], dphi[:, l], dx, optimize=True)
 
-    trace = G(0, 0) + G(1, 1)
     asm = Assembler(space)
+    # one element array at a time beside the one being summed (each is
+    # 8 n^2 bytes per element): G(1, 0) is G(0, 1) with s and t swapped
+    trace = G(0, 0)
+    trace += G(1, 1)
+    trace *= mu
 
     def block(c, d):
-        b = (lam + mu) * G(c, d) if c == d else lam * G(c, d) + mu * G(d, c)
         if c == d:
-            b += mu * trace
+            b = G(c, c)
+            b *= lam + mu
+            b += trace
+            return b
+        g = G(0, 1)
+        b = lam * (g if c == 0 else g.transpose(1, 0, 2))
+        b += mu * (g.transpose(1, 0, 2) if c == 0 else g)
         return b
 
     return asm.matrix_from_blocks(block)

@@ -197,7 +197,8 @@ def project_to_vertices(space: Space, fq: np.ndarray) -> np.ndarray:
     """L2 projection onto P1 of quadrature fields fq (k, ne, nq); returns (Nv, k)."""
     b1 = skfem.Basis(space.mesh, skfem.ElementTriP1(), quadrature=space.scalar.quadrature)
     phi = np.stack([np.asarray(b[0]) for b in b1.basis])  # (3, ne, nq)
-    M = skfem.asm(skfem.BilinearForm(lambda u, v, w: u * v), b1)
+    # the mass matrix by a rule exact for it (the fields' rule may be one point)
+    M = skfem.asm(skfem.BilinearForm(lambda u, v, w: u * v), skfem.Basis(space.mesh, skfem.ElementTriP1(), intorder=2))
     rhs = np.einsum("keq,seq,eq->kse", fq, phi, space.dx, optimize=True)
     dofs = b1.element_dofs.ravel()
     out = np.empty((b1.N, fq.shape[0]))
