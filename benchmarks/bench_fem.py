@@ -152,6 +152,7 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
     from pbd_vs_fem.fem import mesh as M
 
     s, (gl, gr) = astm()
+    rows = {}
     print("== meshing the ASTM D638 Type I dog-bone, grips embedded (minimum of rounds) ==")
     print(f"  {'mesher':9s} {'target DOFs':>11s} {'h':>7s} {'vertices':>9s} {'P1 DOFs':>9s} {'seconds':>8s} "
           f"{'min angle':>9s}  rounds")
@@ -175,8 +176,10 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
                 sm = M._build(s, h, (("l", gl), ("r", gr)), mesher)
                 ts.append(time.perf_counter() - t0)
             m = sm.mesh
+            rows[(mesher, dofs)] = (min(ts), 2 * m.nvertices, sm.min_angle)
             print(f"  {mesher:9s} {dofs:11.0e} {h:7.4f} {m.nvertices:9d} {2 * m.nvertices:9d} {min(ts):8.2f} "
                   f"{sm.min_angle:9.2f}  {n}", flush=True)
+    return rows
 
 
 def linear(sizes, rounds: int, ngsolve_python: str) -> None:
@@ -186,6 +189,7 @@ def linear(sizes, rounds: int, ngsolve_python: str) -> None:
     hdr = (f"  {'who':30s} {'DOFs':>9s} {'mesh s':>7s} {'asm s':>7s} {'setup s':>8s} {'solve s':>8s} "
            f"{'asm+solve':>9s} {'total':>7s} {'B/DOF':>7s}  notes")
     print(hdr)
+    rows = {}
     for dofs in sizes:
         h = h_for(dofs)
         with tempfile.TemporaryDirectory() as tmp:
@@ -199,6 +203,7 @@ def linear(sizes, rounds: int, ngsolve_python: str) -> None:
                 sv = r["setup_s"] + r["solve_s"]
                 note = f"{r['iterations']} CG its" if method == "amg" else ""
                 name = "project pyamg SA + CG" if method == "amg" else "project SuperLU"
+                rows[(name, dofs)] = (r["ndof"], r["assembly_s"] + sv, r["mesh_s"] + r["assembly_s"] + sv, bdof(r))
                 print(f"  {name:30s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} {r['setup_s']:8.2f} "
                       f"{r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {r['mesh_s'] + r['assembly_s'] + sv:7.2f} "
                       f"{bdof(r):7.0f}  {note}; u at {np.round(r['probe_xy'], 2).tolist()}: "
@@ -210,6 +215,7 @@ def linear(sizes, rounds: int, ngsolve_python: str) -> None:
             try:
                 r = best_of(n, lambda: run_child([peer, "same", mesh_file], python=ngsolve_python, cwd=tmp))
                 sv = r["dirichlet_s"] + r["solve_s"]
+                rows[("NGSolve, same mesh, Cholesky", dofs)] = (r["ndof"], r["assembly_s"] + sv, float("nan"), bdof(r))
                 print(f"  {'NGSolve, same mesh, Cholesky':30s} {r['ndof']:9d} {'-':>7s} {r['assembly_s']:7.2f} "
                       f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {'-':>7s} {bdof(r):7.0f}  "
                       f"import {r['import_s']:.2f} s; u at {np.round(r['probe_xy'], 2).tolist()}: "
@@ -222,6 +228,8 @@ def linear(sizes, rounds: int, ngsolve_python: str) -> None:
                 Path(sp).write_text(json.dumps(spec))
                 r = best_of(n, lambda: run_child([peer, "netgen", sp], python=ngsolve_python, cwd=tmp))
                 sv = r["dirichlet_s"] + r["solve_s"]
+                rows[("NGSolve, netgen mesh, Cholesky", dofs)] = (r["ndof"], r["assembly_s"] + sv,
+                                                                  r["mesh_s"] + r["assembly_s"] + sv, bdof(r))
                 print(f"  {'NGSolve, netgen mesh, Cholesky':30s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} "
                       f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} "
                       f"{r['mesh_s'] + r['assembly_s'] + sv:7.2f} {bdof(r):7.0f}  netgen maxh = h 2^{refine}, refined {refine}x; "
@@ -230,6 +238,30 @@ def linear(sizes, rounds: int, ngsolve_python: str) -> None:
                 print(f"  NGSolve failed: {e}")
     print("  (setup: AMG hierarchy or factorisation, and for NGSolve the Dirichlet DOF marking; "
           "B/DOF: peak RSS less the RSS after imports, over the DOFs)")
+    return rows
+
+
+def summary(mesh_rows: dict, lin_rows: dict, dofs: int) -> None:
+    """The issue's FEM rows at `dofs`, project beside the best peer of this run."""
+    def f(x):
+        return "-" if x is None or not math.isfinite(x) else f"{x:.2f} s"
+
+    print(f"== the FEM rows at {dofs:.0e} P1 DOFs (this run) ==")
+    m = {k[0]: v for k, v in mesh_rows.items() if k[1] == dofs}
+    if "triangle" in m:
+        peer = f"gmsh {f(m['gmsh'][0])}, min angle {m['gmsh'][2]:.1f}" if "gmsh" in m else "gmsh not run"
+        print(f"  mesh (Triangle)          {f(m['triangle'][0]):>9s}, min angle {m['triangle'][2]:.1f}   | {peer}")
+    L = {k[0]: v for k, v in lin_rows.items() if k[1] == dofs}
+    mine = {k: v for k, v in L.items() if k.startswith("project")}
+    same, netgen = L.get("NGSolve, same mesh, Cholesky"), L.get("NGSolve, netgen mesh, Cholesky")
+    if mine:
+        name = min(mine, key=lambda k: mine[k][1])  # the faster of the project's solvers here
+        proj = mine[name]
+        print(f"  assembly + solve         {f(proj[1]):>9s}   | NGSolve same mesh {f(same[1]) if same else 'not run'}"
+              f"   ({name[len('project '):]})")
+        print(f"  mesh + assembly + solve  {f(proj[2]):>9s}   | NGSolve netgen {f(netgen[2]) if netgen else 'not run'}")
+        peers = " / ".join(f"{v[3]:.0f}" for v in (same, netgen) if v)
+        print(f"  peak B/DOF               {proj[3]:9.0f}   | NGSolve {peers or 'not run'} (same mesh / netgen)")
 
 
 def _segments_spec() -> list[dict]:
@@ -300,9 +332,9 @@ def main(argv=None) -> None:
     with open("/proc/loadavg") as f:
         print(f"load average at start: {f.read().split()[0]} on {os.cpu_count()} cores")
     sizes = (100_000,) if args.quick else (100_000, 1_000_000)
-    if not args.no_meshing:
-        meshing(sizes, args.rounds, args.gmsh_large)
-    linear(sizes, args.rounds, args.ngsolve_python)
+    mesh_rows = meshing(sizes, args.rounds, args.gmsh_large) if not args.no_meshing else {}
+    lin_rows = linear(sizes, args.rounds, args.ngsolve_python)
+    summary(mesh_rows, lin_rows, max(sizes))
     if args.more:
         more()
     with open("/proc/loadavg") as f:
