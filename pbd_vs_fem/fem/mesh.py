@@ -40,18 +40,23 @@ _GMSH_LOCK = threading.Lock()
 MESHERS = ("triangle", "gmsh")
 #: Triangle's quality bound: no angle below this (degrees) away from input
 #: angles smaller than it (the shape's corners are all 90 degrees or more).
-MIN_ANGLE = 30.0
+#: 34 is as high as Triangle goes reliably here: at 35 it over-refines (5x
+#: the vertices on shear_square), at 36 it did not finish in two minutes;
+#: gmsh's meshes of the same shapes reach 38-41 (26.6 at the square grips'
+#: corners). Measured: benchmarks/bench_fem.py, the catalogue in tests/fem.
+MIN_ANGLE = 34.0
 #: Triangle's maximum area, in units of the equilateral triangle of side h:
 #: chosen so that Triangle and gmsh (MeshSizeMax = h) give about the same
-#: number of vertices for the same h (measured: benchmarks/bench_fem.py).
-AREA_FACTOR = 1.5
+#: number of vertices for the same h (measured: benchmarks/bench_fem.py;
+#: at MIN_ANGLE 34, ASTM Type I at 1e5 DOFs 55 598 vertices against gmsh's 51 811).
+AREA_FACTOR = 1.8
 #: Environment variable choosing the mesher when none is given (default "triangle").
 MESHER_ENV = "PBD_VS_FEM_MESHER"
 #: Environment variable naming the on-disk mesh cache directory; "off"
 #: (or "0", "none", "") disables the cache.
 CACHE_ENV = "PBD_VS_FEM_CACHE"
 #: Part of every cache key: bump it when the meshes a version makes change.
-MESH_FORMAT = 1
+MESH_FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -266,11 +271,15 @@ def _triangle_triangles(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray]
 
     V, S, nb = shape_pslg(shape, lines, h)
     area = AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
-    # p: PSLG; q: quality; a: maximum area; Y: no Steiner points on the
-    # boundary (its vertices stay on the arcs); Q: quiet
-    opts = f"pq{MIN_ANGLE:g}a{area:.17g}YQ"
+    # p: PSLG; q: quality; a: maximum area; Q: quiet. Triangle may split
+    # segments, the boundary's included (beside a short boundary piece it
+    # must, to reach MIN_ANGLE; forbidding it, -Y, left 25-27 degree
+    # triangles at 33-34): segment k carries marker k + 2, so do the points
+    # Triangle adds on it, and those on an arc's chord go onto the arc.
+    opts = f"pq{MIN_ANGLE:g}a{area:.17g}Q"
+    markers = (np.arange(len(S)) + 2)[:, None]
     try:
-        out = triangle.triangulate({"vertices": V, "segments": S}, opts)
+        out = triangle.triangulate({"vertices": V, "segments": S, "segment_markers": markers}, opts)
     except Exception as e:  # Triangle reports failures as bare exceptions
         raise ValueError(
             f"Triangle could not mesh the shape with h = {h!r} ({e}); accepted: another mesh size h"
@@ -278,7 +287,33 @@ def _triangle_triangles(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray]
     t = out.get("triangles")
     if t is None or len(t) == 0:
         raise ValueError(f"Triangle produced no triangles for mesh size h = {h!r}")
-    return np.asarray(out["vertices"], dtype=float), np.asarray(t, dtype=np.int64)
+    p = np.asarray(out["vertices"], dtype=float)
+    _onto_arcs(shape, V, S[:nb], p, np.asarray(out["vertex_markers"]).ravel(), len(V))
+    return p, np.asarray(t, dtype=np.int64)
+
+
+def _onto_arcs(shape, V: np.ndarray, S: np.ndarray, p: np.ndarray, markers: np.ndarray, n_input: int) -> None:
+    """Move the vertices Triangle added on the boundary pieces of arcs (their
+    chords) radially onto the arcs, in place. `S` are the boundary segments
+    (marker k + 2 for segment k), the first `n_input` vertices the PSLG's."""
+    new = np.arange(n_input, len(p))
+    seg = markers[new] - 2
+    on_boundary = (seg >= 0) & (seg < len(S))
+    new, seg = new[on_boundary], seg[on_boundary]
+    if not len(new):
+        return
+    x0, y0, x1, y1 = shape.bounds
+    eps = 1e-9 * max(x1 - x0, y1 - y0)
+    a, b = V[S[:, 0]], V[S[:, 1]]
+    for s in shape.boundary():
+        if s.kind != "arc":
+            continue
+        c = np.asarray(s.centre, dtype=float)
+        r = math.hypot(s.start[0] - c[0], s.start[1] - c[1])
+        chord = (np.abs(np.hypot(*(a - c).T) - r) < eps) & (np.abs(np.hypot(*(b - c).T) - r) < eps)
+        k = new[chord[seg]]
+        d = p[k] - c
+        p[k] = c + r * d / np.hypot(*d.T)[:, None]
 
 
 def _gmsh_triangles(shape, lines, h: float):

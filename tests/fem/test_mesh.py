@@ -220,3 +220,43 @@ def test_space_numbering_is_scikit_fems_vector_numbering(order):
     assert v.N == space.n_dofs
     assert np.array_equal(v.element_dofs, elem)
     assert np.array_equal(v.doflocs.T, loc)
+
+
+def test_points_triangle_adds_on_arcs_lie_on_the_arcs():
+    """Triangle may split boundary pieces to reach MIN_ANGLE; the points it
+    adds on an arc's chord are moved onto the arc, so every boundary vertex
+    lies on the shape's boundary, not merely near it."""
+    import math
+
+    import pbd_vs_fem.fem.mesh as M
+
+    s = ASTMD638("IV", scale=2.0)
+    gl, gr = s.grips()
+    h = 1.5
+    V, S, nb = M.shape_pslg(s, M._cut_lines([gl, gr], s.bounds), h)
+    sm = mesh_shape(s, h, {"l": gl, "r": gr})
+    m = sm.mesh
+    bnd = m.p[:, m.boundary_nodes()].T
+    assert len(bnd) > nb  # Triangle did split boundary pieces here
+
+    def distance(q):
+        best = np.full(len(q), np.inf)
+        for seg in s.boundary():
+            a, b = np.asarray(seg.start, float), np.asarray(seg.end, float)
+            if seg.kind == "line":
+                t = np.clip(((q - a) @ (b - a)) / ((b - a) @ (b - a)), 0, 1)
+                d = np.hypot(*(q - a - t[:, None] * (b - a)).T)
+            else:
+                c = np.asarray(seg.centre, float)
+                r = math.hypot(*(a - c))
+                ang = np.arctan2(q[:, 1] - c[1], q[:, 0] - c[0])
+                a0, a1 = math.atan2(*(a - c)[::-1]), math.atan2(*(b - c)[::-1])
+                span = (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
+                f = ((ang - a0 + math.pi) % (2 * math.pi) - math.pi) / span
+                on = (f >= -1e-12) & (f <= 1 + 1e-12)
+                d = np.where(on, np.abs(np.hypot(*(q - c).T) - r), np.inf)
+            best = np.minimum(best, d)
+        return best
+
+    assert distance(bnd).max() <= 1e-9 * max(np.ptp(bnd, axis=0))
+    assert sm.min_angle >= M.MIN_ANGLE - 1e-6
