@@ -95,6 +95,42 @@ def _wall(cmd, env) -> float:
     return time.perf_counter() - t0
 
 
+def _cpu_wall(cmd, env, cwd) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system, children included) of a command."""
+    r0 = os.times()
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=cwd)
+    wall = time.perf_counter() - t0
+    r1 = os.times()
+    return wall, (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
+
+
+def side_by_side(rounds: int, other: str) -> None:
+    """This checkout's `compare astm_square` and another's (e.g. the main
+    branch's), alternated round by round so that both see the same load:
+    minimum wall and CPU seconds of each, and their ratio."""
+    root = Path(__file__).resolve().parents[1]
+    trees = {"this": str(root), "other": str(Path(other).resolve())}
+    res = {k: [] for k in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(rounds):
+            for k, tree in trees.items():
+                env = dict(os.environ, PYTHONPATH=tree, PBD_VS_FEM_CACHE=os.path.join(tmp, "cache-" + k))
+                cmd = [sys.executable, "-m", "pbd_vs_fem.cli", "compare", "astm_square", "--out", os.path.join(tmp, f"{k}{r}")]
+                if r == 0:
+                    _cpu_wall(cmd, env, tree)  # fill the mesh cache, warm the disk
+                res[k].append(_cpu_wall(cmd, env, tree))
+    with open("/proc/loadavg") as f:
+        load = f.read().split()[0]
+    w = {k: min(x[0] for x in v) for k, v in res.items()}
+    c = {k: min(x[1] for x in v) for k, v in res.items()}
+    print(f"== compare astm_square side by side, mesh cached (minimum of {rounds} alternated rounds; load average "
+          f"{load} at the end on {os.cpu_count()} cores)")
+    print(f"  this checkout  {w['this']:6.2f} s wall  {c['this']:6.2f} s CPU")
+    print(f"  {other}  {w['other']:6.2f} s wall  {c['other']:6.2f} s CPU")
+    print(f"  ratio this / other: wall {w['this'] / w['other']:.2f}, CPU {c['this'] / c['other']:.2f}")
+
+
 def user_wait(rounds: int) -> None:
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=str(root))
@@ -119,7 +155,11 @@ def main():
     p.add_argument("--relax-steps", type=int, default=100_000, help="relaxation steps for the equal-accuracy table")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--no-cost", action="store_true", help="skip the equal-accuracy table")
+    p.add_argument("--against", metavar="CHECKOUT", help="also time another checkout's CLI (e.g. the main branch's), "
+                   "alternated with this one's, and print the ratio")
     args = p.parse_args()
+    if args.against:
+        side_by_side(args.rounds, args.against)
     user_wait(args.rounds)
     case = get_case("astm_square")
     comp = breakdown(case)
