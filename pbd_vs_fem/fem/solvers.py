@@ -39,21 +39,6 @@ def rigid_body_modes(doflocs: np.ndarray) -> np.ndarray:
     return B
 
 
-def _node_blocks(A: sp.csr_matrix, B: np.ndarray):
-    """A as 2 x 2 blocks (BSR) when its unknowns come in (x, y) pairs of a
-    node -- B's translations alternate, as `rigid_body_modes` of
-    interleaved DOFs give them -- else A itself. Smoothed aggregation then
-    aggregates nodes, not single components: its strength-of-connection
-    graph is a quarter of A's (measured at 3.2e5 DOFs: set-up peak 328 ->
-    278 B/DOF, 31 -> 30 CG iterations)."""
-    n = A.shape[0]
-    if B.shape[1] < 2 or n % 2:
-        return A
-    if not (np.all(B[0::2, 0] == 1) and np.all(B[1::2, 1] == 1) and not np.any(B[0::2, 1]) and not np.any(B[1::2, 0])):
-        return A
-    return A.tobsr(blocksize=(2, 2))
-
-
 class Factorised:
     """A reusable solver for one SPD matrix A (free DOFs only).
 
@@ -82,7 +67,7 @@ class Factorised:
             # spares the Arnoldi spectral-radius estimates that dominate the
             # default setup; the coarsest level is factorised, not pseudo-inverted
             self._ml = pyamg.smoothed_aggregation_solver(
-                _node_blocks(self._A, B), B=B, symmetry="symmetric", smooth=("jacobi", {"weighting": "local"}),
+                self._A, B=B, symmetry="symmetric", smooth=("jacobi", {"weighting": "local"}),
                 coarse_solver="splu",
             )
             self._M = self._ml.aspreconditioner(cycle="V")

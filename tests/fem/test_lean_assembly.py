@@ -63,14 +63,3 @@ def test_projection_and_body_force_keep_their_exactness_on_the_one_point_rule():
     cx = x[m.t].mean(axis=0)
     assert np.isclose(f[0::2].sum(), np.sum(area * cx), rtol=1e-12)
     assert np.isclose(f[1::2].sum(), area.sum(), rtol=1e-12)
-
-
-def test_amg_aggregates_nodes_only_where_the_unknowns_pair_up():
-    from pbd_vs_fem.fem.solvers import _node_blocks, rigid_body_modes
-
-    loc = np.repeat(np.random.default_rng(0).uniform(size=(6, 2)), 2, axis=0)
-    B = rigid_body_modes(loc)
-    A = sp.identity(12, format="csr")
-    assert _node_blocks(A, B).blocksize == (2, 2)
-    keep = np.r_[0, 2:12]  # a roller leaves a lone y: no pairs
-    assert _node_blocks(A[keep][:, keep], B[keep]) is not None and not sp.isspmatrix_bsr(_node_blocks(A[keep][:, keep], B[keep]))
