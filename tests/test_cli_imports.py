@@ -1,7 +1,7 @@
 """What `pbd-vs-fem compare` imports before it computes: only what it uses.
 
 Heavy optional modules load where they are used (meshio by the VTU
-writers, pyamg by the AMG path above 1e5 unknowns, numba by the fused
+writers, pyamg by the AMG path above 2e5 unknowns, numba by the fused
 kernels from 50 000 sites, pandas and dask by the sweep's table and
 cluster): a small comparison must not pay for them.
 """

@@ -1,6 +1,6 @@
 """Linear solvers for the condensed (Dirichlet-eliminated) systems.
 
-`direct` is SuperLU (``scipy.sparse.linalg``): fine to about 1e5 DOFs.
+`direct` is SuperLU (``scipy.sparse.linalg``): fine to a few 1e5 DOFs.
 `amg` is pyamg smoothed aggregation with the three 2D rigid-body modes as
 near-nullspace, used as a preconditioner for conjugate gradients: it holds
 at 1e6 DOFs. `auto` picks direct up to `DIRECT_LIMIT` free DOFs.
@@ -13,7 +13,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 METHODS = ("auto", "direct", "amg")
-DIRECT_LIMIT = 100_000
+#: Measured (benchmarks/bench_fem.py, ASTM Type I, P1, one solve): SuperLU's
+#: factorisation and solve against the AMG set-up and CG take 0.45 vs 3.4 s
+#: at 1.1e5 DOFs (load 4) and 3.0 vs 7.8 s at 3.2e5 (load 6), at 1520 and 1760 B/DOF against
+#: 940 and 960; at 1e6 SuperLU's fill takes minutes and many GiB. Direct up
+#: to 2e5 free DOFs: several times faster where its memory is still small.
+DIRECT_LIMIT = 200_000
 
 
 def check_method(method: str) -> None:
