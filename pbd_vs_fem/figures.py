@@ -227,9 +227,10 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def save_all(jobs, parallel=None, **kw) -> list[Path]:
+def save_all(jobs, parallel=None, saver=None, **kw) -> list[Path]:
     """Draw and `save` each ``(make, path)`` job (``make()`` returns the
-    figure); returns the PNG paths in the jobs' order.
+    figure; `saver`, default `save`, writes it); returns the PNG paths in
+    the jobs' order.
 
     Drawing is pure Python and each figure is independent, so with
     `parallel` (default: where the process may use two or more cores and
@@ -240,23 +241,24 @@ def save_all(jobs, parallel=None, **kw) -> list[Path]:
     """
     import os
 
+    save_ = save if saver is None else saver
     jobs = list(jobs)
     if parallel is None:
         parallel = hasattr(os, "fork") and _cores() >= 2
     if not parallel or len(jobs) < 2:
-        return [save(make(), path, **kw) for make, path in jobs]
+        return [save_(make(), path, **kw) for make, path in jobs]
     theirs, mine = jobs[0::2], jobs[1::2]
     pid = os.fork()
     if pid == 0:  # the copy: its jobs, then out without running the parent's exit handlers
         code = 1
         try:
             for make, path in theirs:
-                save(make(), path, **kw)
+                save_(make(), path, **kw)
             code = 0
         finally:
             os._exit(code)
     try:
-        done = {id(j): save(j[0](), j[1], **kw) for j in mine}
+        done = {id(j): save_(j[0](), j[1], **kw) for j in mine}
     except BaseException:
         import signal
 
@@ -265,7 +267,7 @@ def save_all(jobs, parallel=None, **kw) -> list[Path]:
         raise
     _, status = os.waitpid(pid, 0)
     if status != 0:
-        done.update({id(j): save(j[0](), j[1], **kw) for j in theirs})
+        done.update({id(j): save_(j[0](), j[1], **kw) for j in theirs})
     else:
         done.update({id(j): Path(j[1]) for j in theirs})
     return [done[id(j)] for j in jobs]

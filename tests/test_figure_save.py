@@ -28,14 +28,15 @@ def test_save_writes_the_png_matplotlib_would_and_a_pdf(tmp_path):
     with plt.rc_context(figures.RC):
         ref.savefig(buf, dpi=figures.DPI, format="png")  # savefig.bbox "tight", its own layout passes
     plt.close(ref)
-    png = figures.save(_figure(), tmp_path / "f.png")
+    fig = _figure()
+    png = figures.save(fig, tmp_path / "f.png")
     a = np.asarray(Image.open(buf))
     b = np.asarray(Image.open(png))
     assert a.shape == b.shape and np.array_equal(a, b)
     assert Image.open(png).info["dpi"] == pytest.approx((figures.DPI, figures.DPI), abs=0.01)
     pdf = png.with_suffix(".pdf").read_bytes()
     assert pdf.startswith(b"%PDF") and b"FontFile2" in pdf  # TrueType (pdf.fonttype 42) embedded
-    assert not plt.get_fignums()  # closed
+    assert not plt.fignum_exists(fig.number)  # closed
 
 
 def test_save_of_a_figure_without_a_layout_engine(tmp_path):

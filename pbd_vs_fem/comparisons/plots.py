@@ -9,6 +9,7 @@ import matplotlib.tri as mtri
 import numpy as np
 
 from ..figures import DPI, UNIT, colorbar, coordinate_labels, figure, is_wide, legend_outside
+from ..figures import save as save_figure
 from ..figures import save_all
 from ..pbd.model import FOLLOWER, FRAME, LEADER
 
@@ -160,6 +161,8 @@ def comparison_figures(comp, out) -> list[Path]:
     jobs = [((lambda make=make: make(comp)), out / name) for name, make in FIGURES
             if not (make is lag_figure and comp.lag is None)]
     files = []
-    for png in save_all(jobs, dpi=DPI):  # independent figures, drawn two at a time where two cores allow
+    # independent figures, drawn two at a time where two cores allow; through
+    # this module's save_figure (a test replaces it)
+    for png in save_all(jobs, saver=lambda fig, path, **kw: save_figure(fig, path, **kw), dpi=DPI):
         files += [png, png.with_suffix(".pdf")]
     return files
