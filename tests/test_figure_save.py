@@ -19,6 +19,7 @@ def _figure():
     return fig
 
 
+@pytest.mark.vector_figures
 def test_save_writes_the_png_matplotlib_would_and_a_pdf(tmp_path):
     import matplotlib.pyplot as plt
     from PIL import Image
