@@ -62,9 +62,19 @@ def breakdown(case):
     print(f"  compare_case total         {t_all:8.3f} s")
     import tempfile
 
-    with tempfile.TemporaryDirectory() as tmp:
-        _, t_w = _t(write_comparison, comp, tmp)
-    print(f"  files and figures          {t_w:8.3f} s")
+    from pbd_vs_fem.comparisons import plots
+
+    real = plots.save_all
+    t_ws = {}
+    for how in (False, True):  # one process, then every other figure in a forked copy
+        plots.save_all = lambda jobs, parallel=None, how=how, **kw: real(jobs, parallel=how, **kw)
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                _, t_ws[how] = _t(write_comparison, comp, tmp)
+        finally:
+            plots.save_all = real
+    print(f"  files and figures          {t_ws[False]:8.3f} s in one process, {t_ws[True]:.3f} s with a forked copy "
+          f"(the default forks where two cores are idle)")
     m = comp.metrics
     print(f"  metrics: error_rms {m['error_rms']:.4g}, error_max {m['error_max']:.4g}, nu_gauge pbd {m['nu_gauge_pbd']:.3g} "
           f"fem {m['nu_gauge_fem']:.4g}, nu_fit {m['nu_fit']:.4g}, error at fit {m['error_rms_at_fit']:.4g}, "

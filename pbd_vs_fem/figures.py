@@ -233,18 +233,21 @@ def save_all(jobs, parallel=None, saver=None, **kw) -> list[Path]:
     the jobs' order.
 
     Drawing is pure Python and each figure is independent, so with
-    `parallel` (default: where the process may use two or more cores and
-    can fork) every other job is drawn by a forked copy of this process
+    `parallel` every other job is drawn by a forked copy of this process
     while this one draws the rest: the files are the same, written as
     `save` writes them. Should the copy fail, its jobs are drawn here, so
-    an error surfaces as it would without it.
+    an error surfaces as it would without it. By default only where two
+    cores are idle (the load average at most the usable cores less two):
+    on a busy machine the copy only competes (measured, 2 cores at load
+    4-5: the comparison's figures 2.5-4.2 s forked, 2.1-2.5 s in one
+    process; benchmarks/bench_compare.py times both).
     """
     import os
 
     save_ = save if saver is None else saver
     jobs = list(jobs)
     if parallel is None:
-        parallel = hasattr(os, "fork") and _cores() >= 2
+        parallel = hasattr(os, "fork") and _cores() - os.getloadavg()[0] >= 2
     if not parallel or len(jobs) < 2:
         return [save_(make(), path, **kw) for make, path in jobs]
     theirs, mine = jobs[0::2], jobs[1::2]
