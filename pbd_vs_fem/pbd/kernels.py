@@ -535,7 +535,9 @@ class _Stepper:
         self.fptr, self.fidx, self.fdat = F.indptr, F.indices, F.data
         self.lam = 0.0 if case.rule.anchored else 1.0
         self.K = case.poisson_K
-        self.da = model.da
+        # da is read only where K != 0 (the Poisson rule): elsewhere an empty
+        # array of its type, so the model never computes it
+        self.da = model.da if self.K != 0.0 else np.zeros(0)
         self.broken = broken
         self.no_src = np.zeros((2, 0))
         self.src = self.no_src

@@ -93,16 +93,18 @@ class PBDModel:
     case : the `Case`
     geometry : the lattice's primitive vectors and basis
     reference : (N, 2) reference positions, body first then frame
-    sites : (N, 3) integer lattice coordinates (n1, n2, basis)
-    kind : (N,) int, 0 leader / 1 follower / 2 frame at step 0
+    sites : (N, 3) integer lattice coordinates (n1, n2, basis), int32 (int64
+        where a coordinate does not fit)
+    kind : (N,) int8, 0 leader / 1 follower / 2 frame at step 0
     n_body, n_frame : counts; ``N = n_body + n_frame``
-    body, frame : index arrays
-    leader, follower : index arrays of the body's leaders and followers at step 0
-    leader_region : (N,) int, the leader region of each site, -1 for none
+    body, frame : index arrays (int32 below 2**31 sites)
+    leader, follower : index arrays of the body's leaders and followers at step 0 (as body)
+    leader_region : (N,) int8 (int16, int32 for more regions), the leader
+        region of each site, -1 for none
     neighbours : `Neighbourhood` of the body sites
     frame_matrix : (n_frame, n_body) CSR; frame displacement = this @ body displacement
         (all zero under the frame rule "static")
-    da : (n_body,) the Poisson rule's -(y0 - y_c) / h
+    da : (n_body,) the Poisson rule's -(y0 - y_c) / h (computed on first use)
     tracked_indices : (len(case.tracked),) body index of each tracked site
     """
 
@@ -120,8 +122,20 @@ class PBDModel:
     leader_region: np.ndarray
     neighbours: Neighbourhood
     frame_matrix: sp.csr_matrix
-    da: np.ndarray
     tracked_indices: np.ndarray
+
+    @functools.cached_property
+    def da(self) -> np.ndarray:
+        """(n_body,) the Poisson rule's -(y0 - y_c) / h about the body's
+        mid-height (h its half-height), computed on first use: only the
+        Poisson rule reads it."""
+        y = self.reference[: self.n_body, 1]
+        ymin, ymax = y.min(), y.max()
+        h = 0.5 * (ymax - ymin)
+        yc = 0.5 * (ymax + ymin)
+        da = -(y - yc) / h if h > 0 else np.zeros(self.n_body)
+        _readonly(da)
+        return da
 
     @property
     def n_sites(self) -> int:
@@ -347,10 +361,14 @@ def build_model(case: Case) -> PBDModel:
     sites = np.concatenate([body, frame])
     del body, frame
     reference = lat.positions(g, sites)
-    kind = np.full(N, FRAME, dtype=np.int64)
+    if len(sites) and -(2**31) < sites.min() and sites.max() < 2**31 - 1:
+        sites = sites.astype(np.int32)
+    kind = np.full(N, FRAME, dtype=np.int8)
 
     # Leaders: the first region (in case order) that holds a body site wins.
-    leader_region = np.full(N, -1, dtype=np.int64)
+    nreg = len(case.leaders)
+    reg_dtype = np.int8 if nreg < 2**7 - 1 else np.int16 if nreg < 2**15 - 1 else np.int32
+    leader_region = np.full(N, -1, dtype=reg_dtype)
     bref = reference[:n_body]
     leader_region[:n_body], problems = _leader_regions(case, bref, tol)
     if problems:
@@ -395,12 +413,6 @@ def build_model(case: Case) -> PBDModel:
     n_pairs = int(ids[-1]) + 1 if nnz else 0
     del bond, canonical, ids
 
-    # Poisson rule: da = -(y0 - y_c)/h about the body's mid-height.
-    ymin, ymax = bref[:, 1].min(), bref[:, 1].max()
-    h = 0.5 * (ymax - ymin)
-    yc = 0.5 * (ymax + ymin)
-    da = -(bref[:, 1] - yc) / h if h > 0 else np.zeros(n_body)
-
     tracked, problems = _tracked_sites(case, bref, g.spacing)
     if problems:
         raise ValueError(next(iter(problems.values())))
@@ -415,9 +427,11 @@ def build_model(case: Case) -> PBDModel:
         pair=pair.astype(bond_dtype, copy=False),
         n_pairs=n_pairs,
     )
-    leader = np.flatnonzero(kind == LEADER)
-    follower = np.flatnonzero(kind == FOLLOWER)
-    arrays = [reference, sites, kind, leader, follower, leader_region, da, tracked]
+    leader = np.flatnonzero(kind == LEADER).astype(idx_dtype, copy=False)
+    follower = np.flatnonzero(kind == FOLLOWER).astype(idx_dtype, copy=False)
+    body_idx = np.arange(n_body, dtype=idx_dtype)
+    frame_idx = np.arange(n_body, N, dtype=idx_dtype)
+    arrays = [reference, sites, kind, leader, follower, leader_region, tracked, body_idx, frame_idx]
     arrays += [nbh.indptr, nbh.indices, nbh.rows, nbh.shell, nbh.partner, nbh.pair]
     _readonly(*arrays)
     return PBDModel(
@@ -428,13 +442,12 @@ def build_model(case: Case) -> PBDModel:
         kind=kind,
         n_body=n_body,
         n_frame=n_frame,
-        body=np.arange(n_body),
-        frame=np.arange(n_body, N),
+        body=body_idx,
+        frame=frame_idx,
         leader=leader,
         follower=follower,
         leader_region=leader_region,
         neighbours=nbh,
         frame_matrix=frame_matrix,
-        da=da,
         tracked_indices=tracked,
     )
