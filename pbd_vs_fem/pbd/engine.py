@@ -574,7 +574,8 @@ def run(
             rec.pe2[i] = _pe2(prev.T, uu.T)
         else:
             _kernels().displacement_pe2(prev, uu, out=rec.pe2[i])
-        rec.broken[i] = int(np.unique(model.neighbours.pair[eng.broken]).size)
+        # (the pair ids are computed on first use: not where no bond breaks)
+        rec.broken[i] = int(np.unique(model.neighbours.pair[eng.broken]).size) if eng.broken.any() else 0
 
     record(t0, u)
     start = time.perf_counter()

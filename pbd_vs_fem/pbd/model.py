@@ -47,6 +47,7 @@ class Neighbourhood:
     vector : (nnz, 2) reference bond vector x0_k - x0_j
     length : (nnz,) reference bond length
 
+    `rows`, `pair` and `n_pairs` (derived from `indptr` and `partner`) and
     `vector` and `length` (24 B a bond, a third of the model) are computed
     from `reference` on first use and kept: the fused kernels compute them
     in their pass and never ask, so a large run on the kernels holds
@@ -55,12 +56,35 @@ class Neighbourhood:
 
     indptr: np.ndarray
     indices: np.ndarray
-    rows: np.ndarray
     shell: np.ndarray
     partner: np.ndarray
-    pair: np.ndarray
-    n_pairs: int
     reference: np.ndarray
+
+    @functools.cached_property
+    def rows(self) -> np.ndarray:
+        r = np.repeat(np.arange(len(self.indptr) - 1, dtype=self.indices.dtype), np.diff(self.indptr))
+        r.flags.writeable = False
+        return r
+
+    @functools.cached_property
+    def _pairs(self) -> tuple[np.ndarray, int]:
+        # pair id: numbered by the pair's first bond
+        partner = self.partner
+        bond = np.arange(len(partner), dtype=partner.dtype)
+        canonical = np.where(partner >= 0, np.minimum(bond, partner), bond)
+        ids = np.cumsum(canonical == bond, dtype=partner.dtype) - 1
+        del bond
+        pair = ids[canonical]
+        pair.flags.writeable = False
+        return pair, int(ids[-1]) + 1 if len(ids) else 0
+
+    @property
+    def pair(self) -> np.ndarray:
+        return self._pairs[0]
+
+    @property
+    def n_pairs(self) -> int:
+        return self._pairs[1]
 
     @functools.cached_property
     def vector(self) -> np.ndarray:
@@ -302,7 +326,6 @@ def build_model(case: Case) -> PBDModel:
     shell = np.empty(nnz, dtype=np.int8)
     revslot = np.empty(nnz, dtype=np.int32)
     small = n_body + nnz < 2**31 - 1
-    rows = np.repeat(np.arange(n_body, dtype=np.int32 if small else np.int64), counts)
 
     # The bonds' targets, matched against the body block by block of rows
     # (the build's transient memory is then a block's, not every bond's
@@ -405,13 +428,6 @@ def build_model(case: Case) -> PBDModel:
     partner = np.full(nnz, -1, dtype=bond_dtype)
     partner[to_body] = indptr[indices[to_body]] + revslot[to_body]
     del to_body, revslot
-    # pair id: numbered by the pair's first bond
-    bond = np.arange(nnz, dtype=bond_dtype)
-    canonical = np.where(partner >= 0, np.minimum(bond, partner), bond)
-    ids = np.cumsum(canonical == bond, dtype=bond_dtype) - 1
-    pair = ids[canonical]
-    n_pairs = int(ids[-1]) + 1 if nnz else 0
-    del bond, canonical, ids
 
     tracked, problems = _tracked_sites(case, bref, g.spacing)
     if problems:
@@ -420,19 +436,16 @@ def build_model(case: Case) -> PBDModel:
     nbh = Neighbourhood(
         indptr=indptr,
         indices=indices,
-        rows=rows.astype(idx_dtype, copy=False),
         shell=shell,
         reference=reference,
         partner=partner,
-        pair=pair.astype(bond_dtype, copy=False),
-        n_pairs=n_pairs,
     )
     leader = np.flatnonzero(kind == LEADER).astype(idx_dtype, copy=False)
     follower = np.flatnonzero(kind == FOLLOWER).astype(idx_dtype, copy=False)
     body_idx = np.arange(n_body, dtype=idx_dtype)
     frame_idx = np.arange(n_body, N, dtype=idx_dtype)
     arrays = [reference, sites, kind, leader, follower, leader_region, tracked, body_idx, frame_idx]
-    arrays += [nbh.indptr, nbh.indices, nbh.rows, nbh.shell, nbh.partner, nbh.pair]
+    arrays += [nbh.indptr, nbh.indices, nbh.shell, nbh.partner]
     _readonly(*arrays)
     return PBDModel(
         case=case,
