@@ -8,17 +8,20 @@ square, hexagonal and honeycomb lattices at 1e4 and 1e5 sites
 by side; tests/pbd/test_memory.py holds the estimate above the measured
 peak on both step paths):
 
-- the model (`build_model`): reference, lattice coordinates, kinds,
-  leader regions, Poisson da (~87 B/site) and the neighbour list: indices,
-  rows, reverse bonds and pair ids (int32), shells (~17 B/bond); the
-  reference bond vectors and lengths (24 B/bond) are computed on first use,
-  which the fused kernels never make;
-- its build peaks at ~100 B/site + ~36 B/bond in all, model included (the
-  neighbour lists matched against the body a block of rows at a time, the
-  reverse bonds and pair ids), plus about 1 MB whatever the size;
+- the model (`build_model`): reference (float64), lattice coordinates
+  (int32), kinds and leader regions (int8), index arrays (int32), row
+  pointers (~46 B/site) and the neighbour list: indices and reverse bonds
+  (int32), shells (int8) (~9 B/bond); the rows, the pair ids (4 B/bond
+  each), the Poisson rule's da (8 B/site) and the reference bond vectors
+  and lengths (24 B/bond) are computed on first use, which a fused-kernel
+  run without fracture (and, for da, without the Poisson rule) never makes;
+- its build peaks at ~66-80 B/site + ~33-38 B/bond in all, model included
+  (the neighbour lists matched against the body a block of rows at a time,
+  the reverse bonds), plus about 1 MB whatever the size;
 - a run adds its state (displacements, work buffers, broken flags and
-  break steps: ~35 B/site + 10 B/bond on the fused kernels; the scipy path
-  its CSR operator and the bond vectors as well: ~55 B/site + 70 B/bond)
+  break steps: ~20 B/site + 10 B/bond on the fused kernels; the scipy path
+  its CSR operator, the rows and the bond vectors as well: ~52 B/site +
+  73 B/bond)
   and 32 B/site per saved step (positions, PE1, PE2), written in place into
   arrays grown as the run saves (not stacked at the end, which held them
   twice).
@@ -27,13 +30,13 @@ peak on both step paths):
 from __future__ import annotations
 
 #: Bytes of the built model per site and per bond.
-MODEL_SITE, MODEL_BOND = 90, 18
+MODEL_SITE, MODEL_BOND = 48, 10
 #: Peak of `build_model` per site and per bond (model included).
-BUILD_SITE, BUILD_BOND = 110, 38
+BUILD_SITE, BUILD_BOND = 84, 38
 #: A run's own arrays per site and per bond, beside the model: on the fused
 #: kernels, on the scipy path.
-RUN_SITE, RUN_BOND = 40, 10
-SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 71
+RUN_SITE, RUN_BOND = 20, 11
+SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 74
 #: Per saved step and site: positions (16), PE1 (8), PE2 (8), and the
 #: capacity grown by a sixteenth ahead of need.
 SAVED_SITE = 34
