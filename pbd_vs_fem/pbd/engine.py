@@ -150,8 +150,12 @@ class Engine:
         self.nb = model.n_body
         self.s = float(self.fracture.s) if self.fracture is not None else 1.0
         self.broken = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
-        #: the step each bond broke at (-1: intact; 0: broken before this engine)
-        self.break_step = np.where(self.broken, 0, -1).astype(np.int32)
+        # the step each bond broke at (-1: intact; 0: broken before this
+        # engine); held only where a bond can break or is broken
+        self._break_step = None
+        if self.fracture is not None or self.broken.any():
+            self._break_step = np.full(nbh.nnz, -1, dtype=np.int32)
+            self._break_step[self.broken] = 0
         self.distance = self.fracture.distance if self.fracture is not None else "euclidean"
         self.fictitious = self.fracture.fictitious if self.fracture is not None else "neutral"
         self.dynamic = not self.spec.linear
@@ -272,6 +276,14 @@ class Engine:
             self.broken if self.fracture is not None else None, self.s, self.fictitious,
         )
         self.source = None if src is None else np.ascontiguousarray(src.T)
+
+    @property
+    def break_step(self) -> np.ndarray:
+        """(nnz,) int32, the step each bond broke at (-1: intact; 0: broken
+        before this engine); a new array of -1 where no bond can break."""
+        if self._break_step is None:
+            return np.full(self.nbh.nnz, -1, dtype=np.int32)
+        return self._break_step
 
     def leaders_key(self, t: int) -> tuple:
         """Which leader regions still lead at step t."""
@@ -586,7 +598,9 @@ def run(
         if state is None:
             # the final state: the last saved step (its positions are the
             # trajectory's last row, not a copy)
-            state = State(int(rec.steps[-1]), rec.positions[-1], eng.broken.copy())
+            # (and the engine's broken flags, as its break steps below, not
+            # copies: the engine ends with the run)
+            state = State(int(rec.steps[-1]), rec.positions[-1], eng.broken)
         return Trajectory(
             steps=rec.steps,
             positions=rec.positions,
@@ -596,7 +610,7 @@ def run(
             seconds=seconds,
             state=state,
             converged=converged,
-            break_step=eng.break_step.copy(),
+            break_step=eng.break_step,
         )
 
     try:
@@ -609,6 +623,7 @@ def run(
     seconds = time.perf_counter() - start
     if rec.steps[rec.n - 1] != t:
         record(t, u)
+    u = None  # the trajectory's arrays come without the displacements
     return trajectory(None, seconds, converged)
 
 

@@ -9,19 +9,21 @@ by side; tests/pbd/test_memory.py holds the estimate above the measured
 peak on both step paths):
 
 - the model (`build_model`): reference (float64), lattice coordinates
-  (int32), kinds and leader regions (int8), index arrays (int32), row
-  pointers (~46 B/site) and the neighbour list: indices and reverse bonds
-  (int32), shells (int8) (~9 B/bond); the rows, the pair ids (4 B/bond
-  each), the Poisson rule's da (8 B/site) and the reference bond vectors
-  and lengths (24 B/bond) are computed on first use, which a fused-kernel
-  run without fracture (and, for da, without the Poisson rule) never makes;
-- its build peaks at ~66-80 B/site + ~33-38 B/bond in all, model included
-  (the neighbour lists matched against the body a block of rows at a time,
-  the reverse bonds), plus about 1 MB whatever the size;
-- a run adds its state (displacements, work buffers, broken flags and
-  break steps: ~20 B/site + 10 B/bond on the fused kernels; the scipy path
-  its CSR operator, the rows and the bond vectors as well: ~52 B/site +
-  73 B/bond)
+  (int32), kinds and leader regions (int8), row pointers (~38 B/site) and
+  the neighbour list: indices and reverse bonds (int32), shells (int8)
+  (~9 B/bond); the index arrays body/frame/leader/follower (int32), the
+  rows and the pair ids (4 B/bond each), the Poisson rule's da (8 B/site)
+  and the reference bond vectors and lengths (24 B/bond) are computed on
+  first use, which a fused-kernel run without fracture (and, for da,
+  without the Poisson rule) never makes;
+- its build peaks at ~67 B/site + ~10 B/bond in all, model included, plus
+  the transients of one block of the neighbour-list match (`_BUILD_BLOCK`
+  rows of a basis: ~19-34 B a bond of the block), plus about 1 MB
+  whatever the size;
+- a run adds its state (displacements and the step's output, broken
+  flags: ~32 B/site + 1 B/bond on the fused kernels, where the break steps
+  are held only where bonds can break; the scipy path its CSR operator,
+  the rows and the bond vectors as well: ~52 B/site + 69 B/bond)
   and 32 B/site per saved step (positions, PE1, PE2), written in place into
   arrays grown as the run saves (not stacked at the end, which held them
   twice).
@@ -30,13 +32,16 @@ peak on both step paths):
 from __future__ import annotations
 
 #: Bytes of the built model per site and per bond.
-MODEL_SITE, MODEL_BOND = 48, 10
-#: Peak of `build_model` per site and per bond (model included).
-BUILD_SITE, BUILD_BOND = 84, 38
+MODEL_SITE, MODEL_BOND = 40, 9
+#: Peak of `build_model` per site and per bond (model included), and per
+#: bond of one block of its neighbour-list match (`model._BUILD_BLOCK` rows).
+BUILD_SITE, BUILD_BOND, BUILD_BLOCK_BOND = 70, 12, 34
+#: Body rows per block of the neighbour-list build.
+from .model import _BUILD_BLOCK as BUILD_BLOCK_ROWS  # noqa: E402
 #: A run's own arrays per site and per bond, beside the model: on the fused
 #: kernels, on the scipy path.
-RUN_SITE, RUN_BOND = 20, 11
-SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 74
+RUN_SITE, RUN_BOND = 34, 2
+SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 70
 #: Per saved step and site: positions (16), PE1 (8), PE2 (8), and the
 #: capacity grown by a sixteenth ahead of need.
 SAVED_SITE = 34
@@ -50,6 +55,8 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     entries (about coordination x n_sites; twice that with a second shell).
 
     ``FIXED + max(build peak, model + run state + saved steps)``, the
+    build peak with the transients of one block of its neighbour-list
+    match (bonds of `BUILD_BLOCK_ROWS` rows at most), the
     per-site and per-bond constants of this module; `kernels` whether the
     run steps with the fused kernels (None: from the size where the
     engine's 'auto' backend takes them for every rule,
@@ -65,7 +72,8 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
 
         kernels = n_sites >= max(KERNEL_MIN_SITES, UNIFORM_KERNEL_MIN_SITES)
     rs, rb = (RUN_SITE, RUN_BOND) if kernels else (SCIPY_RUN_SITE, SCIPY_RUN_BOND)
-    build = BUILD_SITE * n_sites + BUILD_BOND * nnz
+    block = nnz * min(1.0, BUILD_BLOCK_ROWS / max(n_sites, 1))
+    build = BUILD_SITE * n_sites + BUILD_BOND * nnz + BUILD_BLOCK_BOND * block
     run = (MODEL_SITE + rs + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + rb) * nnz
     return int(FIXED + max(build, run))
 

@@ -121,7 +121,7 @@ class PBDModel:
         where a coordinate does not fit)
     kind : (N,) int8, 0 leader / 1 follower / 2 frame at step 0
     n_body, n_frame : counts; ``N = n_body + n_frame``
-    body, frame : index arrays (int32 below 2**31 sites)
+    body, frame : index arrays (int32 below 2**31 sites; computed on first use)
     leader, follower : index arrays of the body's leaders and followers at step 0 (as body)
     leader_region : (N,) int8 (int16, int32 for more regions), the leader
         region of each site, -1 for none
@@ -139,14 +139,32 @@ class PBDModel:
     kind: np.ndarray
     n_body: int
     n_frame: int
-    body: np.ndarray
-    frame: np.ndarray
-    leader: np.ndarray
-    follower: np.ndarray
     leader_region: np.ndarray
     neighbours: Neighbourhood
     frame_matrix: sp.csr_matrix
     tracked_indices: np.ndarray
+
+    def _index(self, a: np.ndarray) -> np.ndarray:
+        a = a.astype(np.int32 if self.n_sites < 2**31 - 1 else np.int64, copy=False)
+        _readonly(a)
+        return a
+
+    # the index arrays are derived from n_body, n_frame and kind on first use
+    @functools.cached_property
+    def body(self) -> np.ndarray:
+        return self._index(np.arange(self.n_body))
+
+    @functools.cached_property
+    def frame(self) -> np.ndarray:
+        return self._index(np.arange(self.n_body, self.n_sites))
+
+    @functools.cached_property
+    def leader(self) -> np.ndarray:
+        return self._index(np.flatnonzero(self.kind == LEADER))
+
+    @functools.cached_property
+    def follower(self) -> np.ndarray:
+        return self._index(np.flatnonzero(self.kind == FOLLOWER))
 
     @functools.cached_property
     def da(self) -> np.ndarray:
@@ -317,14 +335,17 @@ def build_model(case: Case) -> PBDModel:
     # the reverse of offset i of basis b: its slot in the target basis's list, or -1
     slots = [{tuple(o): i for i, o in enumerate(pb.tolist())} for pb in per_basis]
     reverse = [
-        np.array([slots[o[2]].get((-o[0], -o[1], b), -1) for o in per_basis[b].tolist()], dtype=np.int64)
+        np.array([slots[o[2]].get((-o[0], -o[1], b), -1) for o in per_basis[b].tolist()], dtype=np.int32)
         for b in range(nbasis)
     ]
     counts = np.array([len(o) for o in per_basis])[body[:, 2]]
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     nnz = int(indptr[-1])
     shell = np.empty(nnz, dtype=np.int8)
-    revslot = np.empty(nnz, dtype=np.int32)
+    # The reverse bond k -> j sits at k's slot for the opposite offset (body
+    # k only), found with the targets below: -1 where k has no such bond.
+    bond_dtype = np.int32 if nnz < 2**31 - 1 else np.int64
+    partner = np.full(nnz, -1, dtype=bond_dtype)
     small = n_body + nnz < 2**31 - 1
 
     # The bonds' targets, matched against the body block by block of rows
@@ -351,15 +372,23 @@ def build_model(case: Case) -> PBDModel:
             t[:, :, 2] = per_basis[b][None, :, 2]
             t = t.reshape(-1, 3)
             shell[pos] = np.tile(shells[b], len(ss))
-            revslot[pos] = np.tile(reverse[b], len(ss))
             tk = _keys(t, lo, span, nbasis)
             at = np.minimum(np.searchsorted(skeys, tk), n_body - 1)
             inb = skeys[at] == tk
-            indices[pos[inb]] = border[at[inb]]
             out = ~inb
             f_pos.append(pos[out])
             f_key.append(tk[out])
             f_target.append(t[out])
+            del t, tk, out
+            target = border[at[inb]]
+            del at
+            pin = pos[inb]
+            del pos
+            indices[pin] = target
+            rev = np.tile(reverse[b], len(ss))[inb]
+            has = rev >= 0
+            partner[pin[has]] = indptr[target[has]] + rev[has]
+            del target, rev, has, pin
     del skeys, border
     f_pos = np.concatenate(f_pos) if f_pos else np.zeros(0, np.int64)
     f_key = np.concatenate(f_key) if f_key else np.zeros(0, np.int64)
@@ -421,13 +450,6 @@ def build_model(case: Case) -> PBDModel:
         # the frame held at its reference position: it follows no body site
         frame_matrix = sp.csr_matrix(frame_matrix.shape)
 
-    # Bonds: reference vectors, reverse bonds and unordered pair ids.
-    # The reverse bond k -> j sits at k's slot for the opposite offset (body k only).
-    to_body = (indices < n_body) & (revslot >= 0)
-    bond_dtype = np.int32 if nnz < 2**31 - 1 else np.int64
-    partner = np.full(nnz, -1, dtype=bond_dtype)
-    partner[to_body] = indptr[indices[to_body]] + revslot[to_body]
-    del to_body, revslot
 
     tracked, problems = _tracked_sites(case, bref, g.spacing)
     if problems:
@@ -440,11 +462,7 @@ def build_model(case: Case) -> PBDModel:
         reference=reference,
         partner=partner,
     )
-    leader = np.flatnonzero(kind == LEADER).astype(idx_dtype, copy=False)
-    follower = np.flatnonzero(kind == FOLLOWER).astype(idx_dtype, copy=False)
-    body_idx = np.arange(n_body, dtype=idx_dtype)
-    frame_idx = np.arange(n_body, N, dtype=idx_dtype)
-    arrays = [reference, sites, kind, leader, follower, leader_region, tracked, body_idx, frame_idx]
+    arrays = [reference, sites, kind, leader_region, tracked]
     arrays += [nbh.indptr, nbh.indices, nbh.shell, nbh.partner]
     _readonly(*arrays)
     return PBDModel(
@@ -455,10 +473,6 @@ def build_model(case: Case) -> PBDModel:
         kind=kind,
         n_body=n_body,
         n_frame=n_frame,
-        body=body_idx,
-        frame=frame_idx,
-        leader=leader,
-        follower=follower,
         leader_region=leader_region,
         neighbours=nbh,
         frame_matrix=frame_matrix,
