@@ -42,6 +42,11 @@ from .model import _BUILD_BLOCK as BUILD_BLOCK_ROWS  # noqa: E402
 #: kernels, on the scipy path.
 RUN_SITE, RUN_BOND = 34, 2
 SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 70
+#: What a run with fracture holds beside, per bond (break steps, pair ids,
+#: bond vectors and lengths, the frame operator's rebuilds, the broken
+#: bonds' work arrays): measured on square, hexagonal and honeycomb runs at
+#: 1e4 and 1e5 sites breaking 76-681 pairs, both step paths (up to 66 B/bond).
+FRACTURE_BOND = 70
 #: Per saved step and site: positions (16), PE1 (8), PE2 (8), and the
 #: capacity grown by a sixteenth ahead of need.
 SAVED_SITE = 34
@@ -49,7 +54,8 @@ SAVED_SITE = 34
 FIXED = 1 << 20
 
 
-def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool | None = None) -> int:
+def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool | None = None,
+                       fracture: bool = False) -> int:
     """Peak bytes of ``run(build_model(case))`` with `n_saved_steps`
     saved steps (step 0 and the last included), `nnz` neighbour-list
     entries (about coordination x n_sites; twice that with a second shell).
@@ -61,7 +67,8 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     run steps with the fused kernels (None: from the size where the
     engine's 'auto' backend takes them for every rule,
     `engine.UNIFORM_KERNEL_MIN_SITES`; below it the scipy path's larger
-    figures, an upper bound whatever the rule). Pass
+    figures, an upper bound whatever the rule); `fracture` whether bonds
+    can break (`FRACTURE_BOND` more per bond). Pass
     ``n_saved_steps = 0`` for the build and the stepping alone.
     """
     for name, v in (("n_sites", n_sites), ("n_saved_steps", n_saved_steps), ("nnz", nnz)):
@@ -74,6 +81,8 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     rs, rb = (RUN_SITE, RUN_BOND) if kernels else (SCIPY_RUN_SITE, SCIPY_RUN_BOND)
     block = nnz * min(1.0, BUILD_BLOCK_ROWS / max(n_sites, 1))
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz + BUILD_BLOCK_BOND * block
+    if fracture:
+        rb += FRACTURE_BOND
     run = (MODEL_SITE + rs + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + rb) * nnz
     return int(FIXED + max(build, run))
 
@@ -129,7 +138,7 @@ def estimate_case_bytes(case: Case, steps: int | None = None, every: int | None 
     if case.neighbours.second_shell:
         k = 3 * k  # the second shell holds about twice the first (square: 4 + 8)
     s = saved_steps(case, steps, every) if n_saved is None else int(n_saved)
-    return estimate_run_bytes(int(n), int(s), int(n * k))
+    return estimate_run_bytes(int(n), int(s), int(n * k), fracture=case.fracture is not None)
 
 
 def available_bytes() -> int:
