@@ -45,8 +45,8 @@ SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 70
 #: What a run with fracture holds beside, per bond (break steps, pair ids,
 #: bond vectors and lengths, the frame operator's rebuilds, the broken
 #: bonds' work arrays): measured on square, hexagonal and honeycomb runs at
-#: 1e4 and 1e5 sites breaking 76-681 pairs, both step paths (up to 66 B/bond).
-FRACTURE_BOND = 70
+#: 4e3 to 1e5 sites breaking 76-681 pairs, both step paths (up to ~95 B/bond).
+FRACTURE_BOND = 100
 #: Per saved step and site: positions (16), PE1 (8), PE2 (8), and the
 #: capacity grown by a sixteenth ahead of need.
 SAVED_SITE = 34

@@ -43,6 +43,29 @@ def test_estimate_is_an_upper_bound_of_the_measured_peak(kind, saved):
         m.n_sites, saved, m.neighbours.nnz, kernels=False)
 
 
+@pytest.mark.parametrize("backend", ["scipy", "numba"])
+def test_fracture_estimate_is_an_upper_bound_of_a_breaking_run(backend):
+    """A run whose bonds break holds break steps, pair ids and bond vectors
+    beside: the estimate with fracture=True stays above its peak."""
+    import dataclasses
+
+    from pbd_vs_fem.case import Fracture
+
+    case = dataclasses.replace(_case("hexagonal", 60.0), fracture=Fracture(1.02))
+    run(build_model(dataclasses.replace(_case("hexagonal", 8.0), fracture=Fracture(1.02))), steps=2, backend=backend)
+    tracemalloc.start()
+    try:
+        m = build_model(case)
+        tr = run(m, steps=20, progress=False, backend=backend)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert tr.broken[-1] > 0
+    est = estimate_run_bytes(m.n_sites, 2, m.neighbours.nnz, kernels=backend == "numba", fracture=True)
+    assert peak <= est < 2.0 * peak, (est, peak)
+    assert estimate_run_bytes(m.n_sites, 2, m.neighbours.nnz, fracture=False) < est
+
+
 def test_estimate_grows_with_every_argument_and_checks_them():
     for kernels in (False, True):
         base = estimate_run_bytes(10_000, 2, 40_000, kernels)
