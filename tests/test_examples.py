@@ -10,7 +10,14 @@ from pbd_vs_fem.cli import main
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "notched_strip.toml"
 
 
-def test_guide_example_compares_as_documented(tmp_path):
+def test_guide_example_compares_as_documented(tmp_path, monkeypatch):
+    from functools import partial
+
+    from pbd_vs_fem.comparisons import compare
+
+    # the guide's numbers, not its figures (`compare`'s figures have their
+    # own tests in tests/comparisons/test_cli.py)
+    monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
     out = tmp_path / "cmp"
     assert main(["compare", str(EXAMPLE), "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())

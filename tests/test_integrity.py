@@ -144,7 +144,7 @@ def write_at_the_barrier(*a, **k):
     return real(*a, **k)
 o.write_npz = write_at_the_barrier
 from pbd_vs_fem.cli import main
-sys.exit(main(["run", "shear_square", "--out", {out!r}, "--every", "1", "--steps", "30"]))
+sys.exit(main(["run", "shear_square", "--out", {out!r}, "--every", "1", "--steps", "30", "--no-figures"]))
 """
 
 
@@ -161,7 +161,7 @@ def test_two_concurrent_runs_into_one_directory_never_mix_their_files(tmp_path):
             assert a.poll() is None, a.communicate()
             assert time.monotonic() - t0 < 600, "run a never reached its writing"
             time.sleep(0.01)
-        b = _cli("run", "shear_square", "--out", out, "--every", "5", "--steps", "30")
+        b = _cli("run", "shear_square", "--out", out, "--every", "5", "--steps", "30", "--no-figures")
         _, err_b = b.communicate(timeout=600)
         assert b.returncode == 2, (b.returncode, err_b)
         lines = err_b.strip().splitlines()
@@ -191,13 +191,14 @@ def write_then_die(*a, **k):
     os.kill(os.getpid(), signal.SIGKILL)  # a kill after the new pbd.npz, before the rest
 o.write_npz = write_then_die
 from pbd_vs_fem.cli import main
-main(["run", "shear_square", "--out", {out!r}, "--every", "2", "--steps", "4"])
+main(["run", "shear_square", "--out", {out!r}, "--every", "2", "--steps", "4", "--no-figures"])
 """
 
 
 def test_a_kill_during_writing_leaves_the_old_directory_intact(tmp_path):
     out = tmp_path / "o"
-    assert main(["run", "shear_square", "--out", str(out), "--every", "1", "--steps", "3"]) == 0
+    # figures are not this test's subject (the subprocess would write them as PNG and PDF)
+    assert main(["run", "shear_square", "--out", str(out), "--every", "1", "--steps", "3", "--no-figures"]) == 0
     before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     p = subprocess.run([sys.executable, "-c", KILLER.format(root=str(ROOT), out=str(out))], timeout=300)
     assert p.returncode == -signal.SIGKILL

@@ -36,7 +36,13 @@ def test_compare_writes_metrics_tables_and_figures(tmp_path, capsys):
     assert {r["key"]: r["value"] for r in rows}["case"] == "shear_square"
 
 
-def test_compare_astm_square_the_main_job(tmp_path, capsys):
+def test_compare_astm_square_the_main_job(tmp_path, capsys, monkeypatch):
+    from functools import partial
+
+    from pbd_vs_fem.comparisons import compare
+
+    # its metrics; the figures `compare` writes are checked on shear_square above
+    monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
     out = tmp_path / "astm"
     assert main(["compare", "astm_square", "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())
