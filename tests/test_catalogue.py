@@ -8,12 +8,32 @@ from pbd_vs_fem.cli import main
 from pbd_vs_fem.pbd import build_model
 
 
+def _figure_kind(case):
+    """What the paper-like figures depend on: the lattice (its triangulation),
+    fracture (the crack drawing), tracked sites (the time-series figure), the
+    field drawn and the body's shape; not the neighbourhood or the rule."""
+    return (case.lattice.kind, case.fracture is not None, bool(case.tracked), case.figure_field, type(case.shape))
+
+
+#: One case of each figure kind draws its figures; the rest run with
+#: --no-figures (the figures cost three quarters of this test's time and draw
+#: the same way for cases of one kind).
+FIGURE_CASES = {next(n for n, c in CASES.items() if _figure_kind(c) == k) for k in map(_figure_kind, CASES.values())}
+
+
+def test_figure_cases_cover_every_figure_kind():
+    assert {_figure_kind(CASES[n]) for n in FIGURE_CASES} == {_figure_kind(c) for c in CASES.values()}
+    assert len(FIGURE_CASES) < len(CASES)
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_catalogue_case_runs_and_writes_the_contract(name, tmp_path):
     case = CASES[name]
     out = tmp_path / name
     steps = 6
-    assert main(["run", name, "--out", str(out), "--steps", str(steps), "--every", "1"]) == 0
+    figures = name in FIGURE_CASES
+    argv = ["run", name, "--out", str(out), "--steps", str(steps), "--every", "1"]
+    assert main(argv + ([] if figures else ["--no-figures"])) == 0
     with np.load(out / "pbd.npz") as z:
         N = len(z["reference"])
         assert z["reference"].shape == (N, 2)
@@ -29,8 +49,11 @@ def test_catalogue_case_runs_and_writes_the_contract(name, tmp_path):
         u = z["positions"][-1, lead] - z["reference"][lead]
         expect = case.leader_displacements(steps)[model.leader_region[lead]]
         assert np.allclose(u, expect, atol=1e-12)
-    assert (out / "configuration.png").stat().st_size > 0
     assert (out / "pbd.pvd").exists()
+    if not figures:
+        assert not list(out.glob("*.png"))  # --no-figures: pbd.npz and the VTU series only
+        return
+    assert (out / "configuration.png").stat().st_size > 0
     if case.tracked:
         assert list(out.glob("tracked_*.png"))
 
