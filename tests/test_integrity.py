@@ -219,7 +219,8 @@ def test_a_full_disk_leaves_nothing_that_looks_complete_and_says_what_to_do(tmp_
 
     out = tmp_path / "full"
     monkeypatch.setattr(meshio, "write", _no_space)  # the disk fills while the VTU series is written
-    assert main(["run", "shear_square", "--out", str(out), "--steps", "3"]) == 2
+    # (a full disk among the figures is the compare test's below)
+    assert main(["run", "shear_square", "--out", str(out), "--steps", "3", "--no-figures"]) == 2
     line = _one_error(capsys)
     assert "no space left on device" in line and "free space" in line and str(out) in line
     assert ".part" not in line  # the final name, not the hidden temporary's
@@ -340,7 +341,7 @@ def test_a_tracked_point_far_outside_the_body_is_refused(tmp_path, capsys):
     line = _one_error(capsys)
     assert "'off'" in line and "nearest body site" in line
     p = case_file(tmp_path, extra='[[tracked]]\nlabel = "on"\nx = 5.3\ny = 2.4\n')
-    assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 0
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
 
 
 def test_a_negative_poisson_K_is_refused(tmp_path, capsys):
