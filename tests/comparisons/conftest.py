@@ -35,11 +35,50 @@ def _strip_case_factory():
 def quick_report(tmp_path_factory):
     """The quick report (`pbd-vs-fem report --quick`), built once per test process (the tests
     that read it share an xdist group, so once per run)."""
+    from pbd_vs_fem.comparisons import report as report_module
     from pbd_vs_fem.comparisons.report import report
 
     # in-process sweep (jobs=1): a pool's start-up costs more than the quick
     # sweep on a busy test worker (the pool has its own test; the command
     # line runs in test_report_quick)
     out = tmp_path_factory.mktemp("report") / "rep"
-    report(out, quick=True, jobs=1, progress=False)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(report_module, "compare_case", _recording(report_module.compare_case))
+        report(out, quick=True, jobs=1, progress=False)
     return out
+
+
+#: The comparisons the quick report made (`compare_case(case)` with no
+#: options), by case name: a later report of the same case in the same
+#: test process may take them instead of computing them again.
+QUICK_REPORT_COMPARISONS = {}
+
+
+def _recording(compare_case):
+    def recording(case, *args, **kwargs):
+        comp = compare_case(case, *args, **kwargs)
+        if not args and not kwargs:
+            QUICK_REPORT_COMPARISONS[case.name] = comp
+        return comp
+
+    return recording
+
+
+@pytest.fixture(name="reusing_quick_report_comparisons")
+def _reusing_quick_report_comparisons():
+    """The `reusing_quick_report_comparisons` wrapper."""
+    return reusing_quick_report_comparisons
+
+
+def reusing_quick_report_comparisons(compare_case):
+    """`compare_case` that returns the quick report's comparison of an equal
+    case called without options (deterministic: the same result), and
+    computes anything else."""
+
+    def reusing(case, *args, **kwargs):
+        comp = QUICK_REPORT_COMPARISONS.get(case.name)
+        if comp is not None and not args and not kwargs and comp.case == case:
+            return comp
+        return compare_case(case, *args, **kwargs)
+
+    return reusing

@@ -150,7 +150,7 @@ def test_calibrate_on_a_dask_cluster(tmp_path):
 
 
 @pytest.mark.xdist_group("quick_report")
-def test_report_quick(tmp_path, quick_report, monkeypatch):
+def test_report_quick(tmp_path, quick_report, monkeypatch, reusing_quick_report_comparisons):
     out = quick_report
     html = (out / "report.html").read_text()
     md = (out / "report.md").read_text()
@@ -170,6 +170,8 @@ def test_report_quick(tmp_path, quick_report, monkeypatch):
 
     monkeypatch.setattr(report, "write_comparison", partial(report.write_comparison, figures=False))
     monkeypatch.setattr(report, "paper_like_figures", lambda *a: [])
+    # astm_square as the quick report above compared it (the same call, the same result)
+    monkeypatch.setattr(report, "compare_case", reusing_quick_report_comparisons(report.compare_case))
 
     real_relaxation = report.relaxation_run
     monkeypatch.setattr(report, "relaxation_run", lambda case, **kw: real_relaxation(case, steps=10, every=5, extra=()))
