@@ -43,7 +43,8 @@ def test_non_finite_state_stops_with_case_step_and_keeps_earlier_steps(tmp_path,
 
 def test_run_every_1_saves_every_step_from_the_reference(tmp_path):
     out = tmp_path / "o"
-    assert main(["run", "shear_square", "--out", str(out), "--every", "1", "--steps", "7"]) == 0
+    # the figures of this command are test_catalogue.py's (shear_square draws them there)
+    assert main(["run", "shear_square", "--out", str(out), "--every", "1", "--steps", "7", "--no-figures"]) == 0
     with np.load(out / "pbd.npz") as z:
         assert z["steps"].tolist() == list(range(8))
         N = len(z["reference"])
@@ -51,8 +52,7 @@ def test_run_every_1_saves_every_step_from_the_reference(tmp_path):
         assert z["positions"].shape == (8, N, 2)
         assert np.array_equal(z["positions"][0], z["reference"])
         assert z["pe1"].shape == z["pe2"].shape == (8, N)
-    assert (out / "configuration.png").stat().st_size > 0
-    assert (out / "pbd.pvd").exists()
+    assert (out / "pbd.pvd").exists() and len(list((out / "pbd_vtu").glob("*.vtu"))) == 8
 
 
 def test_run_equilibrium_writes_the_fixed_point(tmp_path):
