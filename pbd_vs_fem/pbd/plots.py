@@ -120,24 +120,26 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     w = 12.0 if ncol == 1 else 4.5 * ncol
     from ..figures import RC
 
+    # every panel on one scale (the deformation reads across them), sized
+    # from the union of the drawn configurations; the compressed layout
+    # closes the gaps between the equal-aspect panels and under the title
+    drawn = [traj.positions[have[t]] for t in steps]
+    lo = np.min([p.min(axis=0) for p in drawn], axis=0)
+    hi = np.max([p.max(axis=0) for p in drawn], axis=0)
+    span = np.maximum(hi - lo, 1e-12)
     if ncol == 1:
-        # flat panels on one x scale: each panel's height from the widest
-        # drawn configuration's aspect (a stretched bar is longer, not
-        # thinner), the compressed layout closing the gaps between them
-        drawn = [traj.positions[have[t]] for t in steps]
-        lo = np.min([p.min(axis=0) for p in drawn], axis=0)
-        hi = np.max([p.max(axis=0) for p in drawn], axis=0)
-        span = np.maximum(hi - lo, 1e-12)
-        # at least tall enough for a labelled colour bar: the y range
+        # flat panels: a stretched bar is longer, not thinner; at least tall enough for a labelled colour bar: the y range
         # then widens about the body (equal aspect kept)
         panel = max((w - 1.6) * span[1] / span[0], 1.3)
         h = nrow * (panel + 0.55) + 0.8
         with plt.rc_context(RC):
             fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False, sharex=True, layout="compressed")
     else:
-        h = 3.6 * nrow
+        panel = float(np.clip((w / ncol - 1.5) * span[1] / span[0], 1.5, 4.5))
+        h = nrow * (panel + 0.75) + 0.5
         with plt.rc_context(RC):
-            fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False)
+            fig, axes = plt.subplots(nrow, ncol, figsize=(w, h), squeeze=False, sharex=True, sharey=True,
+                                     layout="compressed")
     values = getattr(traj, field_name)
     try:
         triangles = _triangulation(model)
@@ -160,11 +162,17 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
             ax.set_aspect("equal", adjustable="datalim")
         for ax in axes.ravel()[:-1]:
             ax.set_xlabel("")
+    else:
+        for i, ax in enumerate(axes.ravel()[:n]):
+            if i + ncol < n:  # a drawn panel below carries the x label
+                ax.set_xlabel("")
+            else:  # the lowest panel of its column: its x ticks labelled
+                ax.xaxis.set_tick_params(labelbottom=True)
+            if i % ncol:
+                ax.set_ylabel("")
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     fig.suptitle(f"{model.case.name}: leaders red, followers blue, frame yellow", fontsize=10)
-    if ncol != 1:
-        fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / h))  # room for the title
     return fig
 
 

@@ -35,3 +35,25 @@ def test_flat_panels_share_x_and_sit_close_with_readable_colour_bars():
         assert np.isclose(fig.get_figheight(), sum(b.height for b in boxes) / fig.dpi, rtol=0.35)
     finally:
         plt.close(fig)
+
+
+def test_grid_panels_share_one_scale_with_no_band_under_the_title():
+    import matplotlib.pyplot as plt
+
+    model = build_model(tensile(w=10.0, h=10.0, v=(0.2, 0.0), ramp=20, steps=40))
+    traj = run(model, steps=40, every=10, progress=False)
+    fig = configuration_figure(model, traj, [10, 20, 30, 40], "pe1")
+    try:
+        fig.canvas.draw()
+        r = fig.canvas.get_renderer()
+        panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>" and ax.axison]
+        assert len(panels) == 4
+        assert len({(ax.get_xlim(), ax.get_ylim()) for ax in panels}) == 1
+        top = max(ax.get_tightbbox(r).y1 for ax in panels)
+        assert 0.0 <= (fig._suptitle.get_window_extent(r).y0 - top) / fig.dpi < 0.35
+        # panels with no drawn panel below them keep their x tick labels (3 columns, 4 panels)
+        for i, ax in enumerate(panels):
+            labelled = any(t.get_visible() and t.get_text() for t in ax.get_xticklabels())
+            assert labelled == (i + 3 >= 4), i
+    finally:
+        plt.close(fig)
