@@ -173,10 +173,10 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser(
         "calibrate", help="sweep lattice x neighbourhood x rule x load into a calibration table",
         description="Sweep lattice x neighbourhood x rule x load into calibration.csv and calibration.md. "
-                    "Expected duration: a few minutes -- the full sweep (108 configurations x 3 loads, "
+                    "Expected duration: one to a few minutes -- the full sweep (108 configurations x 3 loads, "
                     "stencil columns, roller grips at 0/30/45/90 degrees at a and a/2, rigid rotation and nu_fit "
-                    "at a/2 included) took 326 s with two worker processes on a 2-core machine shared with other "
-                    "work (load average 5 to 8.5); --quick (4 "
+                    "at a/2 included) took 80 s with two worker processes on an otherwise idle 2-core machine, "
+                    "326 s on one shared with other work (load average 5 to 8.5); --quick (4 "
                     "configurations on a 12 x 12 specimen) takes seconds. Interrupted (Ctrl-C, SIGTERM), it keeps "
                     "the finished rows; the same command resumes.")
     k.add_argument("--out", required=True, type=_out_dir, help="output directory")
