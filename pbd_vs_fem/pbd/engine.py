@@ -347,7 +347,7 @@ class Engine:
             # 2. and 3. in one fused pass (pbd/kernels.py)
             newly = self.kernel(u, out, self._lead_mask(t, lidx))
             if newly:
-                self.break_step[self.broken & (self.break_step < 0)] = t
+                self._break_step[self.broken & (self._break_step < 0)] = t
                 if self._frame_split:
                     # the frame of this step follows the sides still bonded
                     self._set_frame(fracture.frame_operator(self.model, self.broken))
@@ -370,7 +370,7 @@ class Engine:
             hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold, self.distance)
             if hit.any():
                 self.broken |= hit
-                self.break_step[hit] = t
+                self._break_step[hit] = t
                 newly = int(hit.sum())
                 if self.stiff is not None:
                     self._refill_elastic()
