@@ -71,7 +71,19 @@ def test_generated_valid_case_files_run(tmp_path_factory, data):
     tmp = tmp_path_factory.mktemp("valid")
     p = _write(tmp, data)
     out = tmp / "out"
-    assert main(["run", str(p), "--out", str(out), "--every", "1", "--no-figures"]) == 0
+    args = ["run", str(p), "--out", str(out), "--every", "1", "--no-figures"]
+    with pytest.MonkeyPatch.context() as mp:
+        refusals = []
+        mp.setattr("sys.stderr", _Tee(refusals))
+        code = main(args)
+    if code == 2:
+        # the one refusal a valid file may meet: a Poisson K past the case's
+        # inversion bound (physics, not syntax); the run goes through when allowed
+        text = "".join(refusals)
+        assert data["rule"]["name"] == "poisson" and "turns a lattice triangle inside out" in text, text
+        assert not out.exists()
+        code = main(args + ["--allow-inversion"])
+    assert code == 0
     with np.load(out / "pbd.npz") as z:
         S = data["steps"] + 1
         N = len(z["reference"])
@@ -79,6 +91,20 @@ def test_generated_valid_case_files_run(tmp_path_factory, data):
         assert z["pe1"].shape == z["pe2"].shape == (S, N)
         assert np.array_equal(z["positions"][0], z["reference"])
         assert np.isfinite(z["positions"]).all()
+
+
+class _Tee:
+    """A stderr stand-in that keeps what is written."""
+
+    def __init__(self, into):
+        self.into = into
+
+    def write(self, text):
+        self.into.append(text)
+        return len(text)
+
+    def flush(self):
+        pass
 
 
 def _set(d, path, value):

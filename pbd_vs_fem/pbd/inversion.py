@@ -21,8 +21,10 @@ over the load levels s in (0, 1] of a proportional leader program (the
 relaxed state at load s is s times the one at full load: J at load s is
 1 + s (tr G) + s^2 det G of each triangle's displacement gradient G, again
 affine in K); beyond it the relaxed state has a triangle turned inside out.
-Triangles already flipped at K = 0 (the barycentre's own relaxed state)
-are left out: K does not cause them.
+Triangles already flipped or collapsed at K = 0 (the barycentre's own
+relaxed state; area ratio at most `DEGENERATE`, e.g. the literal vote
+folding a honeycomb chain onto a line with no leader moving) are left out:
+K does not cause them.
 
 The bound belongs to the case (its specimen, lattice and pull), not to
 the rule (docs/model.md, "How large K may be").
@@ -56,6 +58,11 @@ class KBound:
 
 def _cross(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]
+
+
+#: Area ratio at or below which a triangle counts as already collapsed at
+#: K = 0 (round-off of an exactly degenerate one is ~1e-15).
+DEGENERATE = 1e-9
 
 
 def area_ratios(model: PBDModel, positions: np.ndarray, triangles: np.ndarray | None = None) -> np.ndarray:
@@ -124,7 +131,7 @@ def poisson_k_bound(model: PBDModel) -> KBound | None:
         j0 = _cross(e1 + s * a1, e2 + s * a2) / ref
         j1 = s * lin + s * s * quad
         k = np.full(len(T), np.inf)
-        flips = (j0 > 0) & (j1 < 0)
+        flips = (j0 > DEGENERATE) & (j1 < 0)
         k[flips] = j0[flips] / -j1[flips]
         i = int(np.argmin(k))
         if k[i] < best[0]:

@@ -101,3 +101,29 @@ def test_no_bound_where_the_relaxed_state_does_not_exist(small, monkeypatch):
     monkeypatch.setattr(engine, "equilibrium", unsolvable)
     assert poisson_k_bound(_with_K(model, 50.0)) is None
     assert check_poisson_k(_with_K(model, 50.0)) is None  # the run may still step it
+
+
+def test_triangles_collapsed_without_K_do_not_set_the_bound(tmp_path):
+    """The literal vote folds a honeycomb k = 2 chain onto a line with no
+    leader moving: those triangles have zero area at K = 0 and K does not
+    cause them; the bound comes from the triangles K turns, not from
+    round-off (it was 8.9e-16 before they were left out)."""
+    from pbd_vs_fem.case import Lattice, Neighbours
+
+    case = tensile(Lattice("honeycomb"), w=4.0, h=4.0, v=(0.0, 0.0), ramp=0, steps=0,
+                   neighbours=Neighbours(k=2), rule=Rule("poisson", K=0.03125, anchored=False))
+    case = replace(case, leaders=(replace(case.leaders[0], region=Box(xmax=0.25)),
+                                  replace(case.leaders[1], region=Box(xmin=2.0))))
+    model = build_model(case)
+    j_rest = area_ratios(model, equilibrium(_with_K_literal(model, 0.0)))
+    assert (np.abs(j_rest) < 1e-9).any()  # collapsed at K = 0
+    b = poisson_k_bound(model)
+    assert b.K > 0.1
+    live = j_rest > 1e-9
+    assert area_ratios(model, equilibrium(_with_K_literal(model, 0.99 * b.K)))[live].min() > 0
+    assert area_ratios(model, equilibrium(_with_K_literal(model, 1.01 * b.K)))[live].min() < 0
+    check_poisson_k(model)  # the case's own K is accepted
+
+
+def _with_K_literal(model, K):
+    return replace(model, case=replace(model.case, rule=replace(model.case.rule, K=float(K))))
