@@ -28,7 +28,7 @@ from .assembly import Space, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
 from .mesh import ShapeMesh, mesh_shape
-from .solvers import DIRECT_LIMIT, Factorised, OrderedFamily, check_method, rigid_body_modes
+from .solvers import Factorised, OrderedFamily, PardisoFamily, check_method, resolve_method, rigid_body_modes
 
 MODELS = ("linear", "neo-hookean")
 
@@ -285,7 +285,10 @@ class NuFamily:
 
     The free/constrained split of both stiffness parts, the right-hand
     sides and the rigid-body modes are built once (`_Condensed`); a
-    material is then a vector sum of matrix data. On the direct path each
+    material is then a vector sum of matrix data. On the pardiso path (the
+    default where MKL loads) the first material's analysis (METIS order,
+    symbolic factorisation) serves all: a material costs one numerical
+    Cholesky factorisation (`PardisoFamily`). On the direct path each
     material is one SuperLU factorisation (SciPy's SuperLU cannot keep a
     symbolic factorisation between matrices), all in the fill-reducing
     order the first one found (`OrderedFamily`: no ordering pass after it). On the AMG path the
@@ -305,9 +308,9 @@ class NuFamily:
         self.setup = setup
         self.c = _condensed(setup)
         n_free = len(self.c.free)
-        self.method = ("direct" if n_free <= DIRECT_LIMIT else "amg") if method == "auto" else method
+        self.method = resolve_method(method, n_free)
         self._amg: Factorised | None = None
-        self._ordered: OrderedFamily | None = None  # the direct path's shared ordering
+        self._ordered: OrderedFamily | PardisoFamily | None = None  # the direct paths' shared ordering
         self._last: np.ndarray | None = None
         self.solves = 0
         self.hierarchies = 0
@@ -317,9 +320,9 @@ class NuFamily:
         K = self.c.Kff(lam, mu)
         b = self.c.rhs_of(lam, mu)
         self.solves += 1
-        if self.method == "direct":
+        if self.method in ("direct", "pardiso"):
             if self._ordered is None:
-                self._ordered = OrderedFamily(*self.c.ff)
+                self._ordered = (OrderedFamily if self.method == "direct" else PardisoFamily)(*self.c.ff)
             return self._ordered.factorise(lam, mu).solve(b)
         if self._amg is not None:
             try:

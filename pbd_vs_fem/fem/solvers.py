@@ -1,9 +1,20 @@
 """Linear solvers for the condensed (Dirichlet-eliminated) systems.
 
+`pardiso` is the sparse Cholesky factorisation of Intel MKL PARDISO
+(``pypardiso`` brings the library; matrix type 2, SPD, upper triangle,
+METIS nested-dissection order): the fastest here at every size measured.
 `direct` is SuperLU (``scipy.sparse.linalg``): fine to a few 1e5 DOFs.
 `amg` is pyamg smoothed aggregation with the three 2D rigid-body modes as
 near-nullspace, used as a preconditioner for conjugate gradients: it holds
-at 1e6 DOFs. `auto` picks direct up to `DIRECT_LIMIT` free DOFs.
+at 1e6 DOFs. `auto` is pardiso where MKL loads (`pardiso_available`), else
+direct up to `DIRECT_LIMIT` free DOFs and amg above.
+
+Measured on the benchmark's 1e6-DOF ASTM matrix (benchmarks/bench_fem.py,
+691 750 free DOFs, 9.7e6 non-zeros, 2 cores, load 1-3): PARDISO analysis
+1.8-2.1 s, factorisation 0.9 (2 threads) - 1.6 s (1 thread), solve 0.13 s;
+AMG set-up and 29-35 CG iterations 17 s; SuperLU minutes. At 1.1e5 DOFs
+PARDISO 0.25 s against SuperLU 0.45 s, and a new material of the same
+pattern (the nu fit) 0.04 s against SuperLU's 0.37 s.
 """
 
 from __future__ import annotations
@@ -12,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-METHODS = ("auto", "direct", "amg")
+METHODS = ("auto", "direct", "amg", "pardiso")
 #: Measured (benchmarks/bench_fem.py, ASTM Type I, P1, one solve): SuperLU's
 #: factorisation and solve against the AMG set-up and CG take 0.45 vs 3.4 s
 #: at 1.1e5 DOFs (load 4) and 3.0 vs 7.8 s at 3.2e5 (load 6), at 1520 and 1760 B/DOF against
@@ -25,6 +36,129 @@ def check_method(method: str) -> None:
     """Raise ValueError unless `method` is one of `METHODS`."""
     if method not in METHODS:
         raise ValueError(f"unknown solver {method!r}; accepted: {', '.join(METHODS)}")
+
+
+_MKL = []  # [the pardiso entry point] once looked up, [None] where MKL does not load
+
+
+def _pardiso_function():
+    if not _MKL:
+        try:
+            import ctypes
+
+            import pypardiso  # finds MKL's runtime library in this environment
+
+            f = pypardiso.PyPardisoSolver().libmkl.pardiso
+            P, i32, vp = ctypes.POINTER, ctypes.c_int32, ctypes.c_void_p
+            f.argtypes = [vp, P(i32), P(i32), P(i32), P(i32), P(i32), vp, vp, vp, vp, P(i32), vp, P(i32), vp, vp,
+                          P(i32)]
+            f.restype = None
+            _MKL.append(f)
+        except (ImportError, OSError, AttributeError):
+            _MKL.append(None)
+    return _MKL[0]
+
+
+def pardiso_available() -> bool:
+    """Whether MKL PARDISO loads here (``pypardiso`` installed with its MKL)."""
+    return _pardiso_function() is not None
+
+
+def resolve_method(method: str, n: int) -> str:
+    """The solver `auto` stands for at `n` free DOFs (other names unchanged)."""
+    check_method(method)
+    if method != "auto":
+        return method
+    if pardiso_available():
+        return "pardiso"
+    return "direct" if n <= DIRECT_LIMIT else "amg"
+
+
+class NotPositiveDefinite(RuntimeError):
+    """PARDISO's Cholesky met a zero or negative pivot."""
+
+
+class Pardiso:
+    """MKL PARDISO Cholesky factorisation of an SPD matrix (matrix type 2).
+
+    `upper` is the matrix's upper triangle, diagonal included, as CSR with
+    sorted column indices (`upper_triangle` makes one). The analysis
+    (METIS ordering, symbolic factorisation) is done once; `refactorise`
+    takes new values on the same pattern (a new material) and skips it.
+    Raises `NotPositiveDefinite` if a pivot is not positive. Threads: MKL's
+    (MKL_NUM_THREADS where set).
+    """
+
+    def __init__(self, upper: sp.csr_matrix):
+        f = _pardiso_function()
+        if f is None:
+            raise ValueError("solver 'pardiso' needs MKL PARDISO: pip install pypardiso (x86-64 only)")
+        n = upper.shape[0]
+        self._f, self.n = f, n
+        self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's handle: its memory until phase -1
+        self._iparm = ip = np.zeros(64, dtype=np.int32)
+        ip[0] = 1  # these parameters, not the defaults
+        ip[1] = 2  # METIS nested dissection
+        ip[7] = 0  # iterative refinement only where pivots were perturbed (never for SPD)
+        ip[34] = 1  # zero-based indices: scipy's CSR as it is
+        self._perm = np.zeros(n, dtype=np.int32)
+        self._indptr = np.ascontiguousarray(upper.indptr, dtype=np.int32)
+        self._indices = np.ascontiguousarray(upper.indices, dtype=np.int32)
+        self._data = np.ascontiguousarray(upper.data, dtype=np.float64)
+        self._call(11)
+        self._call(22)
+
+    def _call(self, phase: int, b: np.ndarray | None = None) -> np.ndarray | None:
+        import ctypes
+
+        i32 = ctypes.c_int32
+        if b is None:
+            b = x = np.zeros(1)
+            nrhs = 1
+        else:
+            x = np.zeros_like(b)
+            nrhs = 1 if b.ndim == 1 else b.shape[1]
+        err = i32(0)
+        self._f(self._pt.ctypes.data, ctypes.byref(i32(1)), ctypes.byref(i32(1)), ctypes.byref(i32(2)),
+                ctypes.byref(i32(phase)), ctypes.byref(i32(self.n)), self._data.ctypes.data,
+                self._indptr.ctypes.data, self._indices.ctypes.data, self._perm.ctypes.data, ctypes.byref(i32(nrhs)),
+                self._iparm.ctypes.data, ctypes.byref(i32(0)), b.ctypes.data, x.ctypes.data, ctypes.byref(err))
+        if err.value == -4:
+            raise NotPositiveDefinite("PARDISO: zero or negative pivot, the matrix is not positive definite")
+        if err.value != 0:
+            raise RuntimeError(f"PARDISO phase {phase} failed with error {err.value}")
+        return x
+
+    def refactorise(self, data: np.ndarray) -> None:
+        """Factorise the matrix of the same pattern with values `data`."""
+        data = np.ascontiguousarray(data, dtype=np.float64)
+        if data.shape != self._data.shape:
+            raise ValueError(f"refactorise needs {self._data.shape[0]} values, got shape {data.shape}")
+        self._data = data
+        self._call(22)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """x with A x = b, b of shape (n,) or (n, k)."""
+        b = np.asarray(b, dtype=float)
+        if b.shape[0] != self.n:
+            raise ValueError(f"right-hand side has {b.shape[0]} rows, the matrix {self.n}")
+        if b.size == 0:
+            return np.zeros_like(b)
+        return np.ascontiguousarray(self._call(33, np.asfortranarray(b)))
+
+    def __del__(self):
+        try:
+            if self._pt.any():
+                self._call(-1)
+        except Exception:  # interpreter shutdown: the process's memory goes anyway
+            pass
+
+
+def upper_triangle(A: sp.spmatrix) -> sp.csr_matrix:
+    """The upper triangle of A, diagonal included, CSR with sorted indices."""
+    U = sp.triu(A, format="csr")
+    U.sort_indices()
+    return U
 
 
 def rigid_body_modes(doflocs: np.ndarray) -> np.ndarray:
@@ -53,14 +187,19 @@ class Factorised:
 
     def __init__(self, A: sp.spmatrix, method: str = "auto", near_nullspace: np.ndarray | None = None,
                  tol: float = 1e-8):
-        check_method(method)
         n = A.shape[0]
-        if method == "auto":
-            method = "direct" if n <= DIRECT_LIMIT else "amg"
-        self.method = method
+        method = resolve_method(method, n)
         self.tol = tol
         self.iterations: list[int] = []
-        if method == "direct":
+        if method == "pardiso":
+            try:
+                self._chol = Pardiso(upper_triangle(A))
+            except NotPositiveDefinite:  # an indefinite tangent: the pivoting LU below
+                method = "direct"
+        self.method = method
+        if method == "pardiso":
+            pass
+        elif method == "direct":
             self._lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
                                  options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
         else:
@@ -90,6 +229,8 @@ class Factorised:
         return other
 
     def _solve1(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        if self.method == "pardiso":
+            return self._chol.solve(b)
         if self.method == "direct":
             return self._lu.solve(b)
         if not np.any(b):
@@ -111,6 +252,8 @@ class Factorised:
         b = np.asarray(b, dtype=float)
         if b.ndim == 1:
             return self._solve1(b, x0)
+        if self.method == "pardiso":
+            return self._chol.solve(b)
         if self.method == "direct":
             return self._lu.solve(np.asfortranarray(b))
         return np.column_stack([self._solve1(b[:, k], None if x0 is None else x0[:, k]) for k in range(b.shape[1])])
@@ -149,6 +292,54 @@ class OrderedFamily:
             return _Solver(lu, None)
         lu = spla.splu(K, permc_spec="NATURAL", options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
         return _Solver(lu, self._q)
+
+
+class PardisoFamily:
+    """`OrderedFamily`'s interface on PARDISO: the analysis (ordering and
+    symbolic factorisation) of the first material serves every later one,
+    which costs a numerical factorisation only.
+
+    One factorisation is held at a time: a solver returned by `factorise`
+    serves until the next call (it raises RuntimeError after it). A matrix
+    that is not positive definite is factorised by SuperLU instead.
+    """
+
+    def __init__(self, A: sp.spmatrix, C: sp.spmatrix):
+        a, c = upper_triangle(A), upper_triangle(C)
+        if not (np.array_equal(a.indptr, c.indptr) and np.array_equal(a.indices, c.indices)):
+            raise ValueError("PardisoFamily needs two matrices of one sparsity pattern")
+        self._a, self._c = a, c
+        self._chol: Pardiso | None = None
+        self.orderings = 0
+        self.generation = 0
+
+    def factorise(self, lam: float, mu: float):
+        """A solver (``solve(b)``, b of shape (n,) or (n, k)) for lam A + mu C."""
+        data = lam * self._a.data + mu * self._c.data
+        self.generation += 1
+        try:
+            if self._chol is None:
+                self._chol = Pardiso(sp.csr_matrix((data, self._a.indices, self._a.indptr), shape=self._a.shape))
+                self.orderings += 1
+            else:
+                self._chol.refactorise(data)
+        except NotPositiveDefinite:
+            self._chol = None
+            U = sp.csr_matrix((data, self._a.indices, self._a.indptr), shape=self._a.shape)
+            full = (U + sp.triu(U, k=1).T).tocsc()
+            lu = spla.splu(full, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
+            return _Solver(lu, None)
+        return _FamilyMember(self, self.generation)
+
+
+class _FamilyMember:
+    def __init__(self, family: PardisoFamily, generation: int):
+        self._family, self._generation = family, generation
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._family.generation != self._generation:
+            raise RuntimeError("this factorisation was replaced by a later factorise() of its family")
+        return self._family._chol.solve(b)
 
 
 class _Solver:
