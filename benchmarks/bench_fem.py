@@ -83,6 +83,15 @@ def child_solve(h: float, method: str, mesh_out: str | None) -> dict:
     import pyamg  # noqa: F401  (imported before the baseline RSS, as NGSolve's modules are)
     import scipy.sparse.linalg  # noqa: F401
 
+    if method == "pardiso":
+        from pbd_vs_fem.fem import p1_kernels  # noqa: F401  (numba and the kernels load before the baseline RSS)
+        import scipy.sparse as sp
+
+        from pbd_vs_fem.fem.solvers import Pardiso
+        from pbd_vs_fem.fem.linear import condensed_p1
+        Pardiso(sp.identity(2, format="csr")).solve(np.ones(2))  # MKL's libraries mapped, as NGSolve's are
+        tiny = type("Mesh", (), {"p": np.array([[0.0, 1, 0, 1], [0, 0, 1, 1]]), "t": np.array([[0, 1], [1, 3], [2, 2]])})
+        condensed_p1(tiny, 1.0, 1.0, np.array([0, 1]), np.zeros(2))  # numba's cached kernels loaded, as an import
     base = rss_mb()
     s, (gl, gr) = astm()
     out = {}
@@ -90,6 +99,8 @@ def child_solve(h: float, method: str, mesh_out: str | None) -> dict:
     sm = mesh_shape(s, h, {"l": gl, "r": gr})
     out["mesh_s"] = time.perf_counter() - t0
     out["vertices"], out["min_angle"] = int(sm.mesh.nvertices), float(sm.min_angle)
+    if method == "pardiso":
+        return _child_fused(s, gl, gr, sm, out, base, mesh_out)
     t0 = time.perf_counter()
     space = make_space(sm.mesh, 1)
     lam, mu = lame_parameters(1.0, 0.3, "stress")
@@ -123,8 +134,52 @@ def child_solve(h: float, method: str, mesh_out: str | None) -> dict:
     return out
 
 
-def run_child(args: list[str], python: str = sys.executable, cwd=None) -> dict:
-    env = dict(os.environ, PBD_VS_FEM_CACHE="off", PYTHONPATH=str(ROOT))
+def _probe(s):
+    return np.array([0.5 * s.dim("L0"), 0.5 * s.dim("W0") + 0.25 * s.dim("W")])
+
+
+def _child_fused(s, gl, gr, sm, out, base, mesh_out) -> dict:
+    """The project's path at scale: the condensed P1 system assembled
+    directly (numba) and factorised by PARDISO."""
+    from pbd_vs_fem.fem.linear import condensed_p1
+    from pbd_vs_fem.fem.material import lame_parameters
+    from pbd_vs_fem.fem.problem import leader_dofs_at
+    from pbd_vs_fem.fem.solvers import Pardiso
+
+    mesh = sm.mesh
+    t0 = time.perf_counter()
+    lam, mu = lame_parameters(1.0, 0.3, "stress")
+    loc = np.repeat(mesh.p.T, 2, axis=0)
+    fixed, region = leader_dofs_at(loc, [("l", gl), ("r", gr)])
+    del loc
+    uD = np.where((region == 1) & (fixed % 2 == 0), D, 0.0)
+    c = condensed_p1(mesh, lam, mu, fixed, uD)
+    out["assembly_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    chol = Pardiso(c.upper)
+    out["setup_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    x = chol.solve(c.rhs)
+    out["solve_s"] = time.perf_counter() - t0
+    out["iterations"] = 0
+    n = 2 * mesh.nvertices
+    u = np.zeros(n)
+    u[fixed], u[c.free] = uD, x
+    loc = mesh.p.T
+    probe = _probe(s)
+    k = int(np.argmin(np.hypot(*(loc - probe).T)))
+    out["probe_u"], out["probe_xy"] = u[2 * k: 2 * k + 2].tolist(), loc[k].tolist()
+    out["ndof"] = int(n)
+    out["mkl_threads"] = os.environ.get("MKL_NUM_THREADS", "MKL default")
+    out["peak_mb"], out["base_mb"] = peak_mb(), base
+    if mesh_out:
+        np.savez(mesh_out, p=mesh.p, t=mesh.t,
+                 spec=json.dumps({"grip_left": gl.xmax, "grip_right": gr.xmin, "d": D, "probe": probe.tolist()}))
+    return out
+
+
+def run_child(args: list[str], python: str = sys.executable, cwd=None, env_extra=None) -> dict:
+    env = dict(os.environ, PBD_VS_FEM_CACHE="off", PYTHONPATH=str(ROOT), **(env_extra or {}))
     r = subprocess.run([python, *args], capture_output=True, text=True, env=env, cwd=cwd)
     if r.returncode != 0:
         raise RuntimeError(r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit {r.returncode}")
@@ -182,62 +237,94 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
     return rows
 
 
-def linear(sizes, rounds: int, ngsolve_python: str) -> None:
+def _fmt_project(name, r):
+    sv = r["setup_s"] + r["solve_s"]
+    note = f"{r['iterations']} CG its; " if r.get("iterations") else ""
+    return (f"  {name:34s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} {r['setup_s']:8.2f} "
+            f"{r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {r['mesh_s'] + r['assembly_s'] + sv:7.2f} "
+            f"{bdof(r):7.0f}  {note}u at {np.round(r['probe_xy'], 2).tolist()}: "
+            f"{np.round(r['probe_u'], 6).tolist()}; min angle {r['min_angle']:.1f}")
+
+
+def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> dict:
+    """Every contender's cold run, the rounds interleaved (project, NGSolve,
+    project, ...) so that a change of the machine's load falls on all."""
     print("== linear P1 plane stress, ASTM dog-bone, left grip held, right grip pulled: cold runs in child "
-          "processes (minimum of rounds) ==")
+          "processes (minimum of rounds, interleaved) ==")
     have_ng = Path(ngsolve_python).exists()
-    hdr = (f"  {'who':30s} {'DOFs':>9s} {'mesh s':>7s} {'asm s':>7s} {'setup s':>8s} {'solve s':>8s} "
-           f"{'asm+solve':>9s} {'total':>7s} {'B/DOF':>7s}  notes")
-    print(hdr)
+    print(f"  {'who':34s} {'DOFs':>9s} {'mesh s':>7s} {'asm s':>7s} {'setup s':>8s} {'solve s':>8s} "
+          f"{'asm+solve':>9s} {'total':>7s} {'B/DOF':>7s}  notes")
+    from pbd_vs_fem.fem.solvers import pardiso_available
+
     rows = {}
+    peer = str(ROOT / "benchmarks" / "peers" / "ngsolve_peer.py")
     for dofs in sizes:
         h = h_for(dofs)
+        n = rounds if dofs <= 200_000 else max(1, min(rounds, 2))
         with tempfile.TemporaryDirectory() as tmp:
             mesh_file = os.path.join(tmp, "mesh.npz")
-            n = rounds if dofs <= 200_000 else 1
-            for method in ("amg", "direct"):
-                if method == "direct" and dofs > 300_000:
-                    print(f"  {'project SuperLU':30s} {dofs:9.0e}  skipped (SuperLU fill: minutes, many GiB)")
-                    continue
-                r = best_of(n, lambda: run_child([__file__, "--child", str(h), method, mesh_file]))
-                sv = r["setup_s"] + r["solve_s"]
-                note = f"{r['iterations']} CG its" if method == "amg" else ""
-                name = "project pyamg SA + CG" if method == "amg" else "project SuperLU"
-                rows[(name, dofs)] = (r["ndof"], r["assembly_s"] + sv, r["mesh_s"] + r["assembly_s"] + sv, bdof(r))
-                print(f"  {name:30s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} {r['setup_s']:8.2f} "
-                      f"{r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {r['mesh_s'] + r['assembly_s'] + sv:7.2f} "
-                      f"{bdof(r):7.0f}  {note}; u at {np.round(r['probe_xy'], 2).tolist()}: "
-                      f"{np.round(r['probe_u'], 6).tolist()}; min angle {r['min_angle']:.1f}", flush=True)
-            if not have_ng:
+            spec_file = os.path.join(tmp, "spec.json")
+            refine = 2 if dofs > 200_000 else 0  # netgen's own mesher at 1e6 takes minutes here: 4 h, refined twice
+            who = []  # (name, kind, thunk)
+            if pardiso_available():
+                for th in ("2", "1"):
+                    who.append((f"project PARDISO, {th} thread{'s' if th != '1' else ''}", "project",
+                                lambda th=th: run_child([__file__, "--child", str(h), "pardiso", mesh_file],
+                                                        env_extra={"MKL_NUM_THREADS": th})))
+            else:
+                print("  project PARDISO: skipped, pypardiso (MKL) not installed")
+            if dofs <= 200_000 or amg_large:
+                who.append(("project pyamg SA + CG", "project",
+                            lambda: run_child([__file__, "--child", str(h), "amg", mesh_file])))
+            else:
+                print(f"  {'project pyamg SA + CG':34s} {dofs:9.0e}  skipped (about 25 s; --amg-large runs it)")
+            if dofs <= 300_000:
+                who.append(("project SuperLU", "project", lambda: run_child([__file__, "--child", str(h), "direct",
+                                                                            mesh_file])))
+            if have_ng:
+                who.append(("NGSolve, same mesh, Cholesky", "same",
+                            lambda: run_child([peer, "same", mesh_file], python=ngsolve_python, cwd=tmp)))
+                who.append(("NGSolve, netgen mesh, Cholesky", "netgen",
+                            lambda: run_child([peer, "netgen", spec_file], python=ngsolve_python, cwd=tmp)))
+            else:
                 print(f"  NGSolve: skipped, no {ngsolve_python} (benchmarks/peers/README.md creates it)")
-                continue
-            peer = str(ROOT / "benchmarks" / "peers" / "ngsolve_peer.py")
-            try:
-                r = best_of(n, lambda: run_child([peer, "same", mesh_file], python=ngsolve_python, cwd=tmp))
-                sv = r["dirichlet_s"] + r["solve_s"]
-                rows[("NGSolve, same mesh, Cholesky", dofs)] = (r["ndof"], r["assembly_s"] + sv, float("nan"), bdof(r))
-                print(f"  {'NGSolve, same mesh, Cholesky':30s} {r['ndof']:9d} {'-':>7s} {r['assembly_s']:7.2f} "
-                      f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {'-':>7s} {bdof(r):7.0f}  "
-                      f"import {r['import_s']:.2f} s; u at {np.round(r['probe_xy'], 2).tolist()}: "
-                      f"{np.round(r['probe_u'], 6).tolist()}", flush=True)
-                # netgen's own mesher at 1e6 takes minutes here: mesh at 4 h and refine twice
-                refine = 2 if dofs > 200_000 else 0
-                spec = {"segments": _segments_spec(), "h": h, "refine": refine}
-                spec.update(json.loads(str(np.load(mesh_file)["spec"])))
-                sp = os.path.join(tmp, "spec.json")
-                Path(sp).write_text(json.dumps(spec))
-                r = best_of(n, lambda: run_child([peer, "netgen", sp], python=ngsolve_python, cwd=tmp))
-                sv = r["dirichlet_s"] + r["solve_s"]
-                rows[("NGSolve, netgen mesh, Cholesky", dofs)] = (r["ndof"], r["assembly_s"] + sv,
-                                                                  r["mesh_s"] + r["assembly_s"] + sv, bdof(r))
-                print(f"  {'NGSolve, netgen mesh, Cholesky':30s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} "
-                      f"{r['dirichlet_s']:8.2f} {r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} "
-                      f"{r['mesh_s'] + r['assembly_s'] + sv:7.2f} {bdof(r):7.0f}  netgen maxh = h 2^{refine}, refined {refine}x; "
-                      f"u at {np.round(r['probe_xy'], 2).tolist()}: {np.round(r['probe_u'], 6).tolist()}", flush=True)
-            except RuntimeError as e:
-                print(f"  NGSolve failed: {e}")
-    print("  (setup: AMG hierarchy or factorisation, and for NGSolve the Dirichlet DOF marking; "
-          "B/DOF: peak RSS less the RSS after imports, over the DOFs)")
+            res = {name: [] for name, _, _ in who}
+            for rnd in range(n):
+                for name, kind, thunk in who:
+                    if kind == "netgen" and not Path(spec_file).exists():
+                        spec = {"segments": _segments_spec(), "h": h, "refine": refine}
+                        spec.update(json.loads(str(np.load(mesh_file)["spec"])))
+                        Path(spec_file).write_text(json.dumps(spec))
+                    try:
+                        res[name].append(thunk())
+                    except RuntimeError as e:
+                        print(f"  {name} failed: {e}")
+            for name, kind, _ in who:
+                if not res[name]:
+                    continue
+                r = dict(res[name][0])
+                for k in r:
+                    if k.endswith("_s"):
+                        r[k] = min(x[k] for x in res[name])
+                if kind == "project":
+                    sv = r["setup_s"] + r["solve_s"]
+                    rows[(name, dofs)] = (r["ndof"], r["assembly_s"] + sv, r["mesh_s"] + r["assembly_s"] + sv, bdof(r))
+                    print(_fmt_project(name, r) + f"; {len(res[name])} rounds", flush=True)
+                else:
+                    sv = r["dirichlet_s"] + r["solve_s"]
+                    mesh_s = r.get("mesh_s", float("nan"))
+                    rows[(name, dofs)] = (r["ndof"], r["assembly_s"] + sv, mesh_s + r["assembly_s"] + sv, bdof(r))
+                    extra = (f"import {r['import_s']:.2f} s" if kind == "same"
+                             else f"netgen maxh = h 2^{refine}, refined {refine}x")
+                    ms = "-" if kind == "same" else f"{mesh_s:.2f}"
+                    tot = "-" if kind == "same" else f"{mesh_s + r['assembly_s'] + sv:.2f}"
+                    print(f"  {name:34s} {r['ndof']:9d} {ms:>7s} {r['assembly_s']:7.2f} {r['dirichlet_s']:8.2f} "
+                          f"{r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {tot:>7s} {bdof(r):7.0f}  {extra}; "
+                          f"u at {np.round(r['probe_xy'], 2).tolist()}: {np.round(r['probe_u'], 6).tolist()}; "
+                          f"{len(res[name])} rounds", flush=True)
+    print("  (PARDISO rows: the condensed system assembled directly (numba) and MKL PARDISO's Cholesky; "
+          "setup: AMG hierarchy or factorisation (PARDISO: analysis + factorisation), and for NGSolve the "
+          "Dirichlet DOF marking; B/DOF: peak RSS less the RSS after imports, over the DOFs)")
     return rows
 
 
@@ -317,10 +404,12 @@ def more() -> None:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1e5 DOFs only")
+    ap.add_argument("--sizes", type=float, nargs="+", help="target P1 DOFs (default 1e5 1e6)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--gmsh-large", action="store_true", help="also mesh 1e6 DOFs with gmsh")
     ap.add_argument("--more", action="store_true", help="also P2 neo-Hookean and interpolation")
     ap.add_argument("--no-meshing", action="store_true", help="skip the meshing table")
+    ap.add_argument("--amg-large", action="store_true", help="also time the AMG path at 1e6 DOFs (about 25 s a round)")
     ap.add_argument("--ngsolve-python", default=NGSOLVE_PYTHON)
     ap.add_argument("--child", nargs=3, metavar=("H", "METHOD", "MESH_OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -332,8 +421,10 @@ def main(argv=None) -> None:
     with open("/proc/loadavg") as f:
         print(f"load average at start: {f.read().split()[0]} on {os.cpu_count()} cores")
     sizes = (100_000,) if args.quick else (100_000, 1_000_000)
+    if args.sizes:
+        sizes = tuple(int(x) for x in args.sizes)
     mesh_rows = meshing(sizes, args.rounds, args.gmsh_large) if not args.no_meshing else {}
-    lin_rows = linear(sizes, args.rounds, args.ngsolve_python)
+    lin_rows = linear(sizes, args.rounds, args.ngsolve_python, args.amg_large)
     summary(mesh_rows, lin_rows, max(sizes))
     if args.more:
         more()

@@ -97,3 +97,65 @@ def energy_density(eps: np.ndarray, lam: float, mu: float) -> np.ndarray:
     """Strain energy density ``lam/2 tr(eps)^2 + mu eps:eps``."""
     tr = eps[0, 0] + eps[1, 1]
     return 0.5 * lam * tr * tr + mu * np.einsum("ij...,ij...->...", eps, eps)
+
+
+#: From this many DOFs `solve_case`'s single linear P1 solve assembles the
+#: condensed system directly (`condensed_p1`): below it loading numba (about
+#: 0.5 s for a process) costs more than the vectorised assembly it spares.
+FUSED_MIN_DOFS = 200_000
+
+
+@dataclass(frozen=True)
+class CondensedP1:
+    """The free-DOF system of P1 elasticity with prescribed DOFs eliminated.
+
+    upper : CSR upper triangle (diagonal included, columns sorted) of
+        ``K[free][:, free]``.
+    rhs : (n_free,) ``-K[free][:, fixed] @ values``.
+    free : (n_free,) the free DOFs, ascending (scikit-fem's interleaved numbering).
+    """
+
+    upper: sp.csr_matrix
+    rhs: np.ndarray
+    free: np.ndarray
+
+
+def condensed_p1(mesh, lam: float, mu: float, fixed: np.ndarray, values: np.ndarray) -> CondensedP1:
+    """Assemble the P1 stiffness of material (lam, mu) on `mesh` straight into
+    its condensed system (numba, `p1_kernels`): the same matrix and
+    right-hand side as slicing `stiffness`, without the full matrix."""
+    from . import p1_kernels as k
+
+    p = np.ascontiguousarray(mesh.p, dtype=np.float64)
+    t = np.asarray(mesh.t)
+    # triangles in the order of their lowest vertex: the sums then walk the
+    # matrix rows nearly in order (Triangle numbers its vertices in insertion
+    # order; measured 0.31 against 0.55 s for the assembly at 1e6 DOFs)
+    t = np.ascontiguousarray(t[:, np.argsort(t.min(axis=0), kind="stable")], dtype=np.int32)
+    n = 2 * p.shape[1]
+    fixed = np.asarray(fixed, dtype=np.int64)
+    free_of = np.zeros(n, dtype=np.int32)
+    free_of[fixed] = -1
+    free = np.flatnonzero(free_of == 0)
+    free_of[free] = np.arange(len(free), dtype=np.int32)
+    vals = np.zeros(n)
+    vals[fixed] = values
+    gptr, gind = k.vertex_graph(t, p.shape[1])
+    indptr, indices, pos = k.upper_pattern(gptr, gind, free_of)
+    data = np.zeros(len(indices))
+    rhs = np.zeros(len(free))
+    k.assemble(p, t, float(lam), float(mu), gptr, gind, pos, free_of, vals, data, rhs)
+    del pos
+    upper = sp.csr_matrix((data, indices, indptr), shape=(len(free), len(free)))
+    upper.has_sorted_indices = True
+    return CondensedP1(upper, rhs, free)
+
+
+def internal_forces_p1(mesh, lam: float, mu: float, u: np.ndarray) -> np.ndarray:
+    """K u (n_dofs,) of P1 elasticity on `mesh`, element by element (numba)."""
+    from . import p1_kernels as k
+
+    out = np.zeros(2 * mesh.p.shape[1])
+    k.internal_forces(np.ascontiguousarray(mesh.p, dtype=np.float64), np.ascontiguousarray(mesh.t, dtype=np.int32),
+                      float(lam), float(mu), np.ascontiguousarray(u, dtype=np.float64), out)
+    return out

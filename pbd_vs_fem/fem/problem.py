@@ -53,8 +53,14 @@ def leader_dofs(space: Space, regions, constrain=None) -> tuple[np.ndarray, np.n
     "y" per region; default all "xy") keeps only the components a region
     prescribes: a roller grip leaves the other one free (traction-free).
     """
-    loc = space.doflocs
-    owner = np.full(space.n_dofs, -1)
+    return leader_dofs_at(space.doflocs, regions, constrain)
+
+
+def leader_dofs_at(loc: np.ndarray, regions, constrain=None) -> tuple[np.ndarray, np.ndarray]:
+    """`leader_dofs` for DOF locations `loc` (n_dofs, 2), interleaved (x, y)
+    per scalar DOF (for P1, ``np.repeat(mesh.p.T, 2, axis=0)``)."""
+    n_dofs = len(loc)
+    owner = np.full(n_dofs, -1)
     for k, (name, box) in enumerate(regions):
         inside = box.contains(loc) & (owner < 0)
         if not np.any(inside):
@@ -62,7 +68,7 @@ def leader_dofs(space: Space, regions, constrain=None) -> tuple[np.ndarray, np.n
         owner[inside] = k
     keep = owner >= 0
     if constrain is not None:
-        comp = np.arange(space.n_dofs) % 2
+        comp = np.arange(n_dofs) % 2
         allowed = np.array([[c in con for c in "xy"] for con in constrain], dtype=bool).reshape(-1, 2)
         keep &= allowed[np.maximum(owner, 0), comp]
     fixed = np.flatnonzero(keep)
@@ -416,9 +422,15 @@ def solve_case(case, *, model: str | None = None, nu: float | None = None, order
         lam, mu = lame_parameters(E, nu, plane)
         setup = _setup(case, h, order)
         t0 = time.perf_counter()
-        K = _stiffness_parts(setup).combine(lam, mu)
-        u = _dirichlet_solve(setup, lam, mu, d, method)
-        r_int = K @ u
+        if order == 1 and setup.space.n_dofs >= lin.FUSED_MIN_DOFS:
+            # one material, one load: the condensed system assembled directly,
+            # not the two stiffness parts a later nu would reuse
+            u = _fused_solve(setup, lam, mu, d, method)
+            r_int = lin.internal_forces_p1(setup.space.mesh, lam, mu, u)
+        else:
+            K = _stiffness_parts(setup).combine(lam, mu)
+            u = _dirichlet_solve(setup, lam, mu, d, method)
+            r_int = K @ u
         energy = 0.5 * float(u @ r_int)
         material, history, fractions = (lam, mu), [], []
     else:
@@ -454,4 +466,14 @@ def _dirichlet_solve(setup: _Setup, lam: float, mu: float, d, method) -> np.ndar
     u = np.zeros(setup.space.n_dofs)
     u[setup.fixed] = c.E_unit @ d.ravel()
     u[c.free] = Factorised(c.Kff(lam, mu), method, c.B).solve(c.rhs_of(lam, mu) @ d.ravel())
+    return u
+
+
+def _fused_solve(setup: _Setup, lam: float, mu: float, d, method) -> np.ndarray:
+    values = d[setup.region_of, setup.fixed % 2]
+    c = lin.condensed_p1(setup.space.mesh, lam, mu, setup.fixed, values)
+    u = np.zeros(setup.space.n_dofs)
+    u[setup.fixed] = values
+    B = rigid_body_modes(setup.space.doflocs)[c.free] if resolve_method(method, len(c.free)) == "amg" else None
+    u[c.free] = Factorised(c.upper, method, B, upper=True).solve(c.rhs)
     return u

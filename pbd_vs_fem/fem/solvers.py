@@ -182,20 +182,23 @@ class Factorised:
     """A reusable solver for one SPD matrix A (free DOFs only).
 
     ``solve(b)`` accepts b of shape (n,) or (n, k). The AMG path stops CG
-    at relative residual `tol`.
+    at relative residual `tol`. ``upper=True``: A is given by its upper
+    triangle (CSR, sorted columns), as PARDISO takes it.
     """
 
     def __init__(self, A: sp.spmatrix, method: str = "auto", near_nullspace: np.ndarray | None = None,
-                 tol: float = 1e-8):
+                 tol: float = 1e-8, upper: bool = False):
         n = A.shape[0]
         method = resolve_method(method, n)
         self.tol = tol
         self.iterations: list[int] = []
         if method == "pardiso":
             try:
-                self._chol = Pardiso(upper_triangle(A))
+                self._chol = Pardiso(A if upper else upper_triangle(A))
             except NotPositiveDefinite:  # an indefinite tangent: the pivoting LU below
                 method = "direct"
+        if upper and method != "pardiso":  # A is the upper triangle (`upper`): the others need all of it
+            A = (A + sp.triu(A, k=1).T).tocsr()
         self.method = method
         if method == "pardiso":
             pass
