@@ -210,7 +210,7 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
     rows = {}
     print("== meshing the ASTM D638 Type I dog-bone, grips embedded (minimum of rounds) ==")
     print(f"  {'mesher':9s} {'target DOFs':>11s} {'h':>7s} {'vertices':>9s} {'P1 DOFs':>9s} {'seconds':>8s} "
-          f"{'min angle':>9s}  rounds")
+          f"{'min angle':>9s} {'angle 1%':>8s} {'2r/R min':>8s}  rounds")
     try:
         import gmsh  # noqa: F401
         meshers = ("triangle", "gmsh")
@@ -231,9 +231,10 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
                 sm = M._build(s, h, (("l", gl), ("r", gr)), mesher)
                 ts.append(time.perf_counter() - t0)
             m = sm.mesh
-            rows[(mesher, dofs)] = (min(ts), 2 * m.nvertices, sm.min_angle)
+            q = M.angle_quality(m.p, m.t)
+            rows[(mesher, dofs)] = (min(ts), 2 * m.nvertices, sm.min_angle, q)
             print(f"  {mesher:9s} {dofs:11.0e} {h:7.4f} {m.nvertices:9d} {2 * m.nvertices:9d} {min(ts):8.2f} "
-                  f"{sm.min_angle:9.2f}  {n}", flush=True)
+                  f"{sm.min_angle:9.2f} {q['angle_p1']:8.2f} {q['radius_ratio']:8.3f}  {n}", flush=True)
     return rows
 
 
@@ -244,6 +245,38 @@ def _fmt_project(name, r):
             f"{r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {r['mesh_s'] + r['assembly_s'] + sv:7.2f} "
             f"{bdof(r):7.0f}  {note}u at {np.round(r['probe_xy'], 2).tolist()}: "
             f"{np.round(r['probe_u'], 6).tolist()}; min angle {r['min_angle']:.1f}")
+
+
+def catalogue_quality() -> None:
+    """Triangle against gmsh on every distinct mesh of the catalogue (shape,
+    leader regions and h): minimum angle, 1st percentile of the triangles'
+    smallest angles, worst radius ratio 2 r_in / R_circ."""
+    from pbd_vs_fem import catalogue as C
+    from pbd_vs_fem.fem import mesh as M
+
+    try:
+        import gmsh  # noqa: F401
+        meshers = ("triangle", "gmsh")
+    except ImportError:
+        meshers = ("triangle",)
+    print("== mesh quality on the catalogue's meshes (min angle / 1st percentile of the smallest angles / "
+          "worst 2r/R; vertices) ==")
+    seen = {}
+    for name in C.CASES:
+        c = C.get_case(name)
+        key = (repr(c.shape), tuple((r.name, repr(r.region)) for r in c.leaders), c.fem.h)
+        seen.setdefault(key, name)
+    for name in seen.values():
+        c = C.get_case(name)
+        boxes = tuple((r.name, r.region) for r in c.leaders)
+        cells = []
+        for mesher in meshers:
+            M._mesh_cached.cache_clear()
+            m = M._build(c.shape, c.fem.h, boxes, mesher).mesh
+            q = M.angle_quality(m.p, m.t)
+            cells.append(f"{mesher} {q['min_angle']:5.1f} / {q['angle_p1']:5.1f} / {q['radius_ratio']:.3f}; "
+                         f"{m.nvertices:5d} v")
+        print(f"  {name:26s} h {c.fem.h:<5g} " + "  |  ".join(cells), flush=True)
 
 
 def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> dict:
@@ -336,8 +369,10 @@ def summary(mesh_rows: dict, lin_rows: dict, dofs: int) -> None:
     print(f"== the FEM rows at {dofs:.0e} P1 DOFs (this run) ==")
     m = {k[0]: v for k, v in mesh_rows.items() if k[1] == dofs}
     if "triangle" in m:
-        peer = f"gmsh {f(m['gmsh'][0])}, min angle {m['gmsh'][2]:.1f}" if "gmsh" in m else "gmsh not run"
-        print(f"  mesh (Triangle)          {f(m['triangle'][0]):>9s}, min angle {m['triangle'][2]:.1f}   | {peer}")
+        def qual(r):
+            return f"min angle {r[2]:.1f}, 1% {r[3]['angle_p1']:.1f}, 2r/R {r[3]['radius_ratio']:.3f}"
+        peer = f"gmsh {f(m['gmsh'][0])}, {qual(m['gmsh'])}" if "gmsh" in m else "gmsh not run"
+        print(f"  mesh (Triangle)          {f(m['triangle'][0]):>9s}, {qual(m['triangle'])}   | {peer}")
     L = {k[0]: v for k, v in lin_rows.items() if k[1] == dofs}
     mine = {k: v for k, v in L.items() if k.startswith("project")}
     same, netgen = L.get("NGSolve, same mesh, Cholesky"), L.get("NGSolve, netgen mesh, Cholesky")
@@ -424,6 +459,8 @@ def main(argv=None) -> None:
     if args.sizes:
         sizes = tuple(int(x) for x in args.sizes)
     mesh_rows = meshing(sizes, args.rounds, args.gmsh_large) if not args.no_meshing else {}
+    if not args.no_meshing:
+        catalogue_quality()
     lin_rows = linear(sizes, args.rounds, args.ngsolve_python, args.amg_large)
     summary(mesh_rows, lin_rows, max(sizes))
     if args.more:

@@ -451,6 +451,25 @@ def min_angle(p: np.ndarray, t: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0).max())))
 
 
+def angle_quality(p: np.ndarray, t: np.ndarray) -> dict:
+    """Quality of triangles t (3, M) on vertices p (2, N).
+
+    min_angle : the smallest interior angle (degrees);
+    angle_p1 : the 1st percentile of the triangles' smallest angles;
+    radius_ratio : the worst 2 r_in / R_circ (1 for the equilateral triangle).
+    """
+    x, y = p[0][t], p[1][t]
+    L = np.stack([np.hypot(x[(k + 1) % 3] - x[(k + 2) % 3], y[(k + 1) % 3] - y[(k + 2) % 3]) for k in range(3)])
+    a = np.sort(L, axis=0)  # the smallest angle is opposite the shortest edge
+    smallest = np.degrees(np.arccos(np.clip((a[1] ** 2 + a[2] ** 2 - a[0] ** 2) / (2 * a[1] * a[2]), -1.0, 1.0)))
+    s = 0.5 * L.sum(axis=0)
+    area = np.sqrt(np.maximum(s * (s - L[0]) * (s - L[1]) * (s - L[2]), 0.0))
+    # r_in = area / s, R_circ = abc / (4 area)
+    ratio = 8.0 * area * area / (s * L[0] * L[1] * L[2])
+    return {"min_angle": float(smallest.min()), "angle_p1": float(np.percentile(smallest, 1)),
+            "radius_ratio": float(ratio.min())}
+
+
 def facet_arrays(t: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """scikit-fem's ``facets`` (2, F), ``t2f`` (3, M) and ``f2t`` (2, F) of triangles t (3, M).
 

@@ -260,3 +260,18 @@ def test_points_triangle_adds_on_arcs_lie_on_the_arcs():
 
     assert distance(bnd).max() <= 1e-9 * max(np.ptp(bnd, axis=0))
     assert sm.min_angle >= M.MIN_ANGLE - 1e-6
+
+
+def test_angle_quality_of_known_triangles_and_a_mesh():
+    from pbd_vs_fem.fem.mesh import angle_quality
+
+    eq = angle_quality(np.array([[0.0, 1.0, 0.5], [0.0, 0.0, np.sqrt(3) / 2]]), np.array([[0], [1], [2]]))
+    assert eq["min_angle"] == pytest.approx(60.0, abs=1e-9) and eq["radius_ratio"] == pytest.approx(1.0, abs=1e-12)
+    # right isosceles: 45 degrees, 2 r / R = 2 (sqrt 2 - 1); with the equilateral one the worst is taken
+    p = np.array([[0.0, 1.0, 0.0, 3.0, 4.0, 3.5], [0.0, 0.0, 1.0, 0.0, 0.0, np.sqrt(3) / 2]])
+    q = angle_quality(p, np.array([[0, 3], [1, 4], [2, 5]]))
+    assert q["min_angle"] == pytest.approx(45.0, abs=1e-9)
+    assert q["radius_ratio"] == pytest.approx(2 * (np.sqrt(2) - 1), abs=1e-12)
+    assert 45.0 < q["angle_p1"] < 60.0  # the 1st percentile lies between the two triangles' values
+    sm = mesh_shape(Rectangle(10.0, 4.0), 1.0)
+    assert angle_quality(sm.mesh.p, sm.mesh.t)["min_angle"] == pytest.approx(sm.min_angle, abs=1e-9)
