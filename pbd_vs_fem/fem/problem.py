@@ -409,7 +409,7 @@ def solve_case(case, *, model: str | None = None, nu: float | None = None, order
 
     leader_displacements : (n_regions, 2), default the displacement at the
         last step, ``case.leader_displacements(case.steps)``.
-    method : linear solver, "auto" | "direct" | "amg".
+    method : linear solver, "auto" | "direct" | "amg" | "pardiso" (`solvers.METHODS`; auto: PARDISO where MKL loads).
 
     Raises ValueError for a bad setting (naming it and what is accepted),
     and `neohookean.LoadError` if load stepping cannot reach the load.

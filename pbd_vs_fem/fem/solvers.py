@@ -19,6 +19,8 @@ pattern (the nu fit) 0.04 s against SuperLU's 0.37 s.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -48,15 +50,47 @@ def _pardiso_function():
 
             import pypardiso  # finds MKL's runtime library in this environment
 
-            f = pypardiso.PyPardisoSolver().libmkl.pardiso
+            lib = pypardiso.PyPardisoSolver().libmkl
+            f = lib.pardiso
             P, i32, vp = ctypes.POINTER, ctypes.c_int32, ctypes.c_void_p
             f.argtypes = [vp, P(i32), P(i32), P(i32), P(i32), P(i32), vp, vp, vp, vp, P(i32), vp, P(i32), vp, vp,
                           P(i32)]
             f.restype = None
-            _MKL.append(f)
+            threads = lib.MKL_Set_Num_Threads_Local
+            threads.argtypes, threads.restype = [ctypes.c_int], ctypes.c_int
+            _MKL.extend([f, threads])
         except (ImportError, OSError, AttributeError):
-            _MKL.append(None)
+            _MKL[:] = [None, None]
     return _MKL[0]
+
+
+#: Below this many unknowns PARDISO runs on one thread: measured at 1.1e5
+#: DOFs, 0.23 s for the analysis and factorisation on one thread and on two,
+#: and idle OpenMP threads spin for a while after each call, taking the core
+#: from other work (a second test worker, a sweep's other process).
+PARDISO_THREADS_MIN = 200_000
+
+
+def pardiso_threads(n: int) -> int | None:
+    """The thread count PARDISO gets for `n` unknowns; None: MKL's own
+    (MKL_NUM_THREADS is set, and respected).
+
+    One below `PARDISO_THREADS_MIN`; above it, the cores the load leaves
+    idle (``cpu_count + 1 - 1-minute load``, this process counted once),
+    at least one: at 1.09e6 DOFs on 2 cores, two threads factorised in
+    0.9 s against 1.6 s at load 1, but took 5.0 s against 2.9 s for the
+    analysis and factorisation at load 3-4 (benchmarks/bench_fem.py).
+    """
+    if "MKL_NUM_THREADS" in os.environ:
+        return None
+    cores = os.cpu_count() or 1
+    if n < PARDISO_THREADS_MIN or cores == 1:
+        return 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return cores
+    return int(min(cores, max(1, round(cores + 1 - load))))
 
 
 def pardiso_available() -> bool:
@@ -85,8 +119,9 @@ class Pardiso:
     sorted column indices (`upper_triangle` makes one). The analysis
     (METIS ordering, symbolic factorisation) is done once; `refactorise`
     takes new values on the same pattern (a new material) and skips it.
-    Raises `NotPositiveDefinite` if a pivot is not positive. Threads: MKL's
-    (MKL_NUM_THREADS where set).
+    Raises `NotPositiveDefinite` if a pivot is not positive. Threads:
+    `pardiso_threads`, chosen once per matrix (MKL_NUM_THREADS, where set,
+    is respected).
     """
 
     def __init__(self, upper: sp.csr_matrix):
@@ -105,6 +140,7 @@ class Pardiso:
         self._indptr = np.ascontiguousarray(upper.indptr, dtype=np.int32)
         self._indices = np.ascontiguousarray(upper.indices, dtype=np.int32)
         self._data = np.ascontiguousarray(upper.data, dtype=np.float64)
+        self.threads = pardiso_threads(n)
         self._call(11)
         self._call(22)
 
@@ -119,10 +155,18 @@ class Pardiso:
             x = np.zeros_like(b)
             nrhs = 1 if b.ndim == 1 else b.shape[1]
         err = i32(0)
-        self._f(self._pt.ctypes.data, ctypes.byref(i32(1)), ctypes.byref(i32(1)), ctypes.byref(i32(2)),
-                ctypes.byref(i32(phase)), ctypes.byref(i32(self.n)), self._data.ctypes.data,
-                self._indptr.ctypes.data, self._indices.ctypes.data, self._perm.ctypes.data, ctypes.byref(i32(nrhs)),
-                self._iparm.ctypes.data, ctypes.byref(i32(0)), b.ctypes.data, x.ctypes.data, ctypes.byref(err))
+        threads = self.threads
+        if threads is not None:
+            _MKL[1](threads)
+        try:
+            self._f(self._pt.ctypes.data, ctypes.byref(i32(1)), ctypes.byref(i32(1)), ctypes.byref(i32(2)),
+                    ctypes.byref(i32(phase)), ctypes.byref(i32(self.n)), self._data.ctypes.data,
+                    self._indptr.ctypes.data, self._indices.ctypes.data, self._perm.ctypes.data,
+                    ctypes.byref(i32(nrhs)), self._iparm.ctypes.data, ctypes.byref(i32(0)), b.ctypes.data,
+                    x.ctypes.data, ctypes.byref(err))
+        finally:
+            if threads is not None:
+                _MKL[1](0)  # back to the global setting
         if err.value == -4:
             raise NotPositiveDefinite("PARDISO: zero or negative pivot, the matrix is not positive definite")
         if err.value != 0:

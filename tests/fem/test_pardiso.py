@@ -107,7 +107,7 @@ def test_pardiso_family_needs_one_pattern_and_refactorise_the_pattern_size():
 
 
 def test_auto_without_mkl_is_superlu_then_amg(monkeypatch):
-    monkeypatch.setattr(S, "_MKL", [None])
+    monkeypatch.setattr(S, "_MKL", [None, None])
     assert not S.pardiso_available()
     assert S.resolve_method("auto", S.DIRECT_LIMIT) == "direct"
     assert S.resolve_method("auto", S.DIRECT_LIMIT + 1) == "amg"
@@ -116,3 +116,36 @@ def test_auto_without_mkl_is_superlu_then_amg(monkeypatch):
         S.Factorised(sp.identity(3, format="csr"), "pardiso")
     with pytest.raises(ValueError, match="unknown solver 'cholmod'; accepted: auto, direct, amg, pardiso"):
         S.resolve_method("cholmod", 3)
+
+
+def test_thread_count_one_when_small_idle_cores_when_large_and_mkl_num_threads_respected(monkeypatch):
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    monkeypatch.setattr(S.os, "cpu_count", lambda: 4)
+    monkeypatch.setattr(S.os, "getloadavg", lambda: (1.0, 1.0, 1.0))  # this process alone
+    assert S.pardiso_threads(S.PARDISO_THREADS_MIN - 1) == 1
+    assert S.pardiso_threads(S.PARDISO_THREADS_MIN) == 4
+    monkeypatch.setattr(S.os, "getloadavg", lambda: (3.2, 1.0, 1.0))
+    assert S.pardiso_threads(10**6) == 2
+    monkeypatch.setattr(S.os, "getloadavg", lambda: (9.0, 1.0, 1.0))
+    assert S.pardiso_threads(10**6) == 1
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")
+    assert S.pardiso_threads(10) is None and S.pardiso_threads(10**6) is None
+
+
+@needs_mkl
+def test_each_call_sets_the_thread_count_for_itself_and_restores_it(monkeypatch):
+    """Every PARDISO call asks MKL for its thread count for this thread only
+    and gives the global setting back (0) after it; none where
+    MKL_NUM_THREADS is set."""
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    real = S._MKL[1]
+    asked = []
+    monkeypatch.setattr(S, "_MKL", [S._MKL[0], lambda n: asked.append(n) or real(n)])
+    A = sp.csr_matrix(np.array([[4.0, 1.0], [1.0, 3.0]]))
+    x = S.Pardiso(S.upper_triangle(A)).solve(np.array([1.0, 2.0]))
+    assert np.allclose(A @ x, [1.0, 2.0], rtol=1e-14)
+    assert asked == [1, 0] * 4  # analysis, factorisation, solve, release (the object is gone)
+    monkeypatch.setenv("MKL_NUM_THREADS", "2")
+    asked.clear()
+    S.Pardiso(S.upper_triangle(A))
+    assert asked == []
