@@ -48,9 +48,7 @@ def _pardiso_function():
         try:
             import ctypes
 
-            import pypardiso  # finds MKL's runtime library in this environment
-
-            lib = pypardiso.PyPardisoSolver().libmkl
+            lib = _load_mkl_rt()
             f = lib.pardiso
             P, i32, vp = ctypes.POINTER, ctypes.c_int32, ctypes.c_void_p
             f.argtypes = [vp, P(i32), P(i32), P(i32), P(i32), P(i32), vp, vp, vp, vp, P(i32), vp, P(i32), vp, vp,
@@ -91,6 +89,26 @@ def pardiso_threads(n: int) -> int | None:
     except OSError:
         return cores
     return int(min(cores, max(1, round(cores + 1 - load))))
+
+
+def _load_mkl_rt():
+    """MKL's runtime library: where the mkl wheel puts it (``sys.prefix/lib``),
+    else where pypardiso finds it (its search runs ``find_library``, whose
+    subprocesses cost a process 0.3-0.6 s)."""
+    import ctypes
+    import glob
+    import sys
+
+    path = os.environ.get("PYPARDISO_MKL_RT")
+    for candidate in ([path] if path else []) + sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")),
+                                                       key=len):
+        try:
+            return ctypes.CDLL(candidate)
+        except OSError:
+            pass
+    import pypardiso
+
+    return pypardiso.PyPardisoSolver().libmkl
 
 
 def pardiso_available() -> bool:
