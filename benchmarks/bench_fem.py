@@ -1,26 +1,31 @@
 """FEM timings and memory (printed, no asserts):
 
-    python benchmarks/bench_fem.py [--quick] [--rounds R] [--gmsh-large] [--more]
+    python benchmarks/bench_fem.py [--quick] [--sizes N ...] [--rounds R] [--gmsh-large] [--amg-large] [--more]
 
 One run prints, for the catalogue's ASTM D638 Type I dog-bone (W0 = 30,
 grips embedded as mesh lines) at about 1e5 and 1e6 P1 DOFs:
 
 1. meshing: Triangle (the project's mesher) and gmsh (when installed; at
-   1e6 only with --gmsh-large, it takes about a minute), vertices and the
-   minimum angle;
+   1e6 only with --gmsh-large, it takes about a minute), vertices, the
+   minimum angle, the 1st percentile of the triangles' smallest angles and
+   the worst radius ratio 2 r_in / R_circ; then the same quality measures for
+   every distinct mesh of the catalogue, Triangle beside gmsh;
 2. linear P1 plane-stress elasticity (nu = 0.3, left grip held, right grip
-   pulled): assembly (space + stiffness) and solve (AMG-CG, and SuperLU
-   where it fits), and mesh + assembly + solve cold, with the peak memory
-   per DOF of that cold run (a child process: peak RSS less the RSS after
-   imports, over the DOFs);
+   pulled): the project's path at scale (the condensed system assembled
+   directly by the numba kernel, MKL PARDISO's Cholesky, with MKL_NUM_THREADS
+   1 and 2), AMG-CG (at 1e6 only with --amg-large) and SuperLU where it fits,
+   each as mesh, assembly, setup (factorisation or hierarchy), solve, and
+   mesh + assembly + solve cold, with the peak memory per DOF of that cold run
+   (a child process: peak RSS less the RSS after imports, over the DOFs);
 3. NGSolve beside it in the same run, when its environment exists
    (benchmarks/peers/README.md): assembly + sparse Cholesky on the
-   project's mesh, and netgen mesh + assembly + solve, with its B/DOF.
+   project's mesh, and netgen mesh + assembly + solve, with its B/DOF;
+4. the FEM rows at the largest size, the project's fastest beside NGSolve.
 
-Every time is the minimum over R rounds (default 3; 1 at 1e6 for the
-children): the machine may be loaded by other work, and the minimum is the
-least disturbed round. --more adds the P2, neo-Hookean and interpolation
-timings.
+Every time is the minimum over R rounds (default 3; at most 2 at 1e6 for
+the children), the contenders' rounds interleaved: the machine may be
+loaded by other work, and the minimum is the least disturbed round. --more
+adds the P2, neo-Hookean and interpolation timings.
 """
 
 from __future__ import annotations

@@ -40,10 +40,13 @@ _GMSH_LOCK = threading.Lock()
 MESHERS = ("triangle", "gmsh")
 #: Triangle's quality bound: no angle below this (degrees) away from input
 #: angles smaller than it (the shape's corners are all 90 degrees or more).
-#: 34 is as high as Triangle goes reliably here: at 35 it over-refines (5x
-#: the vertices on shear_square), at 36 it did not finish in two minutes;
-#: gmsh's meshes of the same shapes reach 38-41 (26.6 at the square grips'
-#: corners). Measured: benchmarks/bench_fem.py, the catalogue in tests/fem.
+#: 34 is as high as Triangle goes reliably here: at 35 it did not finish in
+#: 15 s on three of the catalogue's five distinct meshes (tensile_square_fracture,
+#: astm_square, astm_square_rectangle; the other two took milliseconds), at
+#: 36 on any of them; gmsh's meshes of the same shapes reach 40-41 (26.6 at
+#: the square grips' corners), with the 1st percentile of their smallest
+#: angles at 44-45 against Triangle's 34.5-34.8. Measured: benchmarks/bench_fem.py
+#: (its catalogue quality table), the catalogue in tests/fem.
 MIN_ANGLE = 34.0
 #: Triangle's maximum area, in units of the equilateral triangle of side h:
 #: chosen so that Triangle and gmsh (MeshSizeMax = h) give about the same
