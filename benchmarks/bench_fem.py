@@ -175,7 +175,7 @@ def _child_fused(s, gl, gr, sm, out, base, mesh_out) -> dict:
     k = int(np.argmin(np.hypot(*(loc - probe).T)))
     out["probe_u"], out["probe_xy"] = u[2 * k: 2 * k + 2].tolist(), loc[k].tolist()
     out["ndof"] = int(n)
-    out["mkl_threads"] = os.environ.get("MKL_NUM_THREADS", "MKL default")
+    out["mkl_threads"] = os.environ.get("MKL_NUM_THREADS") or f"{chol.threads} by load"
     out["peak_mb"], out["base_mb"] = peak_mb(), base
     if mesh_out:
         np.savez(mesh_out, p=mesh.p, t=mesh.t,
@@ -183,8 +183,10 @@ def _child_fused(s, gl, gr, sm, out, base, mesh_out) -> dict:
     return out
 
 
-def run_child(args: list[str], python: str = sys.executable, cwd=None, env_extra=None) -> dict:
+def run_child(args: list[str], python: str = sys.executable, cwd=None, env_extra=None, env_drop=()) -> dict:
     env = dict(os.environ, PBD_VS_FEM_CACHE="off", PYTHONPATH=str(ROOT), **(env_extra or {}))
+    for k in env_drop:
+        env.pop(k, None)
     r = subprocess.run([python, *args], capture_output=True, text=True, env=env, cwd=cwd)
     if r.returncode != 0:
         raise RuntimeError(r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit {r.returncode}")
@@ -246,6 +248,8 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
 def _fmt_project(name, r):
     sv = r["setup_s"] + r["solve_s"]
     note = f"{r['iterations']} CG its; " if r.get("iterations") else ""
+    if "by load" in str(r.get("mkl_threads", "")):
+        note += f"{r['mkl_threads']} (first round); "
     return (f"  {name:34s} {r['ndof']:9d} {r['mesh_s']:7.2f} {r['assembly_s']:7.2f} {r['setup_s']:8.2f} "
             f"{r['solve_s']:8.2f} {r['assembly_s'] + sv:9.2f} {r['mesh_s'] + r['assembly_s'] + sv:7.2f} "
             f"{bdof(r):7.0f}  {note}u at {np.round(r['probe_xy'], 2).tolist()}: "
@@ -305,6 +309,10 @@ def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> 
             refine = 2 if dofs > 200_000 else 0  # netgen's own mesher at 1e6 takes minutes here: 4 h, refined twice
             who = []  # (name, kind, thunk)
             if pardiso_available():
+                # the project's own choice (solvers.pardiso_threads: by the load), then 2 and 1 imposed
+                who.append(("project PARDISO, threads by load", "project",
+                            lambda: run_child([__file__, "--child", str(h), "pardiso", mesh_file],
+                                              env_drop=("MKL_NUM_THREADS",))))
                 for th in ("2", "1"):
                     who.append((f"project PARDISO, {th} thread{'s' if th != '1' else ''}", "project",
                                 lambda th=th: run_child([__file__, "--child", str(h), "pardiso", mesh_file],

@@ -40,7 +40,7 @@ def check_method(method: str) -> None:
         raise ValueError(f"unknown solver {method!r}; accepted: {', '.join(METHODS)}")
 
 
-_MKL = []  # [the pardiso entry point] once looked up, [None] where MKL does not load
+_MKL = []  # [pardiso, MKL_Set_Num_Threads_Local] once looked up, [None, None] where MKL does not load
 
 
 def _pardiso_function():
