@@ -91,6 +91,14 @@ def pardiso_threads(n: int) -> int | None:
     return int(min(cores, max(1, round(cores + 1 - load))))
 
 
+def _env_threads() -> int:
+    """MKL_NUM_THREADS as a count (0: not set or not a number)."""
+    try:
+        return max(0, int(os.environ.get("MKL_NUM_THREADS", "0").split(",")[0]))
+    except ValueError:
+        return 0
+
+
 def _load_mkl_rt():
     """MKL's runtime library: where the mkl wheel puts it (``sys.prefix/lib``),
     else where pypardiso finds it (its search runs ``find_library``, whose
@@ -159,6 +167,10 @@ class Pardiso:
         self._indices = np.ascontiguousarray(upper.indices, dtype=np.int32)
         self._data = np.ascontiguousarray(upper.data, dtype=np.float64)
         self.threads = pardiso_threads(n)
+        # conditional numerical reproducibility: on a given thread count the
+        # factors are the same bits from run to run (without it, 2 threads
+        # gave answers 2e-13 apart in 4 of 12 repeats on one matrix)
+        ip[33] = self.threads if self.threads is not None else _env_threads()
         self._call(11)
         self._call(22)
 

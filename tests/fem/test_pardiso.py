@@ -149,3 +149,20 @@ def test_each_call_sets_the_thread_count_for_itself_and_restores_it(monkeypatch)
     asked.clear()
     S.Pardiso(S.upper_triangle(A))
     assert asked == []
+
+
+@needs_mkl
+def test_two_threads_give_the_same_bits_from_repeat_to_repeat(monkeypatch):
+    """Conditional numerical reproducibility (iparm[33]): without it two MKL
+    threads gave solutions 2e-13 apart in 4 of 12 repeats on this matrix."""
+    monkeypatch.setattr(S, "pardiso_threads", lambda n: 2)
+    n = 400
+    L = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    A = (sp.kron(L, sp.eye(n)) + sp.kron(sp.eye(n), L) + 1e-3 * sp.eye(n * n)).tocsr()
+    U = S.upper_triangle(A)
+    b = np.random.default_rng(0).random(n * n)
+    first = S.Pardiso(U)
+    assert first._iparm[33] == 2
+    x0 = first.solve(b)
+    for _ in range(5):
+        assert np.array_equal(S.Pardiso(U).solve(b), x0)
