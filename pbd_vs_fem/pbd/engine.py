@@ -429,8 +429,7 @@ class Engine:
         """Use frame operator `F` from now on (on both paths)."""
         self.F = F
         if self.kernel is not None:
-            st = self.kernel.__self__  # the kernels' prepared arguments
-            st.fptr, st.fidx, st.fdat = F.indptr, F.indices, F.data
+            self.kernel.__self__.set_frame(F)  # the kernels' prepared arguments
 
     def _lead_mask(self, t: int, lidx: np.ndarray) -> np.ndarray:
         """(n_body,) uint8, 1 at the sites leading at step t (cached per set)."""

@@ -174,19 +174,39 @@ _BLOCK = 512
 
 
 @njit(cache=True, nogil=True)
-def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da):
+def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da, l1):
     """Rows j0 <= j < j1 of `step_fracture`; returns the number of their
     bonds broken now. One call per block of rows, not per row: a call
     between jitted functions increments and decrements every array
     argument's reference count, which per row cost the serial kernel
-    three times its work."""
+    three times its work.
+
+    `l1` bounds |ex| + |ey| over every bond (`bond_l1_bound`); an infinite
+    `l1` turns the short-bond test below off (every bond then takes the
+    full check: the tests hold the two to the same bonds and positions)."""
     coupled = K != 0.0
+    tmax = max(t1, t2)
+    tmin = min(t1, t2)
     total = 0
     for j in range(j0, j1):
         a = indptr[j]
         b = indptr[j + 1]
         ujx = u[0, j]
         ujy = u[1, j]
+        rjx = ref[j, 0]
+        rjy = ref[j, 1]
+        # A bond shorter than `c` is intact, its reverse bond too, whatever
+        # its shell: the full check below would break it only where
+        # d > thr - slack, and slack (the reverse bond's rounding margin)
+        # is at most 1e-9 (2.5 tmax + 2 l1 + 2 |u_j|_1) on a bond with
+        # d <= tmax (|u_k|_1 <= |u_j|_1 + |e|_1 + sqrt(2) d); 3e-9 leaves
+        # room for the rounding of these sums. Such a bond needs neither its
+        # square root (barycentre rules), its shell nor its reverse bond:
+        # the usual bond, read as 4 + 1 bytes and the positions.
+        c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+        # c^2, shrunk by far more than its rounding: s2 < c2 gives
+        # sqrt(s2) < c (the square root is monotone and correctly rounded)
+        c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
         rs = 0.0
         cnt = 0
         intact = 0
@@ -200,9 +220,19 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
             ukx = u[0, k]
             uky = u[1, k]
             if not broken[q]:
-                ex = ref[k, 0] - ref[j, 0]
-                ey = ref[k, 1] - ref[j, 1]
-                d = _norm(ex + ukx - ujx, ey + uky - ujy)
+                ex = ref[k, 0] - rjx
+                ey = ref[k, 1] - rjy
+                gx = ex + ukx - ujx
+                gy = ey + uky - ujy
+                s2 = gx * gx + gy * gy
+                if s2 < c2:
+                    intact += 1
+                    ax += w * ukx
+                    ay += w * uky
+                    if dist:
+                        rs += math.sqrt(s2)
+                    continue
+                d = math.sqrt(s2)  # = _norm(gx, gy)
                 thr = t1 if shell[q] == 1 else t2
                 hit = d > thr
                 p = partner[q]
@@ -224,7 +254,7 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
                         rs += d
             if broken[q] and dist:
                 rs += abs(s) * _norm(ref[k, 0] - ref[j, 0], ref[k, 1] - ref[j, 1])
-        if not lead[j] and not dist and lam == 0.0 and intact == b - a:
+        if not lead[j] and not dist and lam == 0.0 and intact == np.int64(b - a):
             if coupled:
                 ay += (K * da[j]) * ax
             out[0, j] = ax
@@ -286,7 +316,7 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
 @njit(**_opts)
 def step_fracture(
     indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
-    lam, s, dist, K, da, fptr, fidx, fdat,
+    lam, s, dist, K, da, fptr, fidx, fdat, l1,
 ):
     """Any linear or distance-weighted rule with fracture.
 
@@ -297,7 +327,8 @@ def step_fracture(
     writes another's bond); then the follower takes its rule's mean of the
     votes, a broken neighbour replaced by the fictitious point
     x_j(t-1) + s e_jk (weight |s| |e_jk| under distance weights).
-    `dist` selects distance weights; K couples y to x (Poisson).
+    `dist` selects distance weights; K couples y to x (Poisson); `l1`
+    bounds |x0_k - x0_j|_1 over every bond (`bond_l1_bound`).
     Returns the number of bonds (directed) broken at this step.
     """
     nb = indptr.shape[0] - 1
@@ -306,10 +337,21 @@ def step_fracture(
     for c in prange(nblk):
         newly += _fracture_rows(
             c * _BLOCK, min(nb, (c + 1) * _BLOCK), indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
-            broken, lam, s, dist, K, da,
+            broken, lam, s, dist, K, da, l1,
         )
     _frame_pass(nb, out, fptr, fidx, fdat)
     return newly
+
+
+@njit(**_opts)
+def bond_l1_bound(indptr, indices, ref):
+    """max over bonds of |x0_k - x0_j| + |y0_k - y0_j| (`ref` (N, 2))."""
+    m = 0.0
+    for j in prange(indptr.shape[0] - 1):
+        for q in range(indptr[j], indptr[j + 1]):
+            k = indices[q]
+            m = max(m, abs(ref[k, 0] - ref[j, 0]) + abs(ref[k, 1] - ref[j, 1]))
+    return m
 
 
 @njit(**_opts)
@@ -458,7 +500,7 @@ _serial_globals["_frame_pass"] = _frame_pass_serial
 #: name -> serial twin of every kernel above
 SERIAL = {
     name: _twin(globals()[name], _serial_globals)
-    for name in ("step_uniform", "step_distance", "step_fracture", "step_elastic", "pe1", "pe2", "max_pe2")
+    for name in ("step_uniform", "step_distance", "step_fracture", "step_elastic", "pe1", "pe2", "max_pe2", "bond_l1_bound")
 }
 SERIAL["_frame_pass"] = _frame_pass_serial
 
@@ -521,6 +563,15 @@ def covers(case) -> bool:
     return (case.rule.name, case.fracture is not None) in KERNELS
 
 
+def _unsigned(a: np.ndarray) -> np.ndarray:
+    """Index array `a` (int32 or int64, no negative entry) seen as unsigned
+    (a view, no copy). Indexing with an unsigned integer spares numba the
+    wraparound of negative indices: 5 instructions a bond instead of 13 in
+    the barycentre loop (and LLVM unrolls it), the kernels' main cost."""
+    a = np.ascontiguousarray(a)
+    return a.view(np.uint32 if a.dtype.itemsize == 4 else np.uint64)
+
+
 class _Stepper:
     """The kernel arguments of one engine, prepared once."""
 
@@ -528,11 +579,10 @@ class _Stepper:
         case = model.case
         nbh = model.neighbours
         self.nb = model.n_body
-        self.indptr = np.ascontiguousarray(nbh.indptr, dtype=np.int64)
-        self.indices = nbh.indices
+        self.indptr = _unsigned(np.asarray(nbh.indptr, dtype=np.int64))
+        self.indices = _unsigned(nbh.indices)
         self.ref = model.reference
-        F = model.frame_matrix
-        self.fptr, self.fidx, self.fdat = F.indptr, F.indices, F.data
+        self.set_frame(model.frame_matrix)
         self.lam = 0.0 if case.rule.anchored else 1.0
         self.K = case.poisson_K
         # da is read only where K != 0 (the Poisson rule): elsewhere an empty
@@ -556,11 +606,16 @@ class _Stepper:
             self.t1 = float(f.first_shell)
             self.t2 = float(f.second_shell) if f.second_shell is not None else self.t1
             self.s = float(f.s)
+            self.l1 = float(variant("bond_l1_bound", model.n_sites)(self.indptr, self.indices, self.ref))
         n = model.n_sites
         self._uniform = variant("step_uniform", n)
         self._distance = variant("step_distance", n)
         self._fracture = variant("step_fracture", n)
         self.call = getattr(self, KERNELS[(case.rule.name, f is not None)])
+
+    def set_frame(self, F) -> None:
+        """Step 3 from frame operator `F` (CSR) from now on."""
+        self.fptr, self.fidx, self.fdat = _unsigned(F.indptr), _unsigned(F.indices), F.data
 
     def uniform(self, u, out, lead):
         self._uniform(self.indptr, self.indices, u, out, lead, self.src, self.K, self.da, self.fptr, self.fidx, self.fdat)
@@ -574,7 +629,7 @@ class _Stepper:
         return int(
             self._fracture(
                 self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
-                self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat,
+                self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat, self.l1,
             )
         )
 
@@ -622,7 +677,7 @@ def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None, out: np.ndarr
     nbh = model.neighbours
     out = np.empty(model.n_sites) if out is None else out
     b = broken if broken is not None and model.case.fracture is not None else np.zeros(0, dtype=bool)
-    variant("pe1", model.n_sites)(np.ascontiguousarray(nbh.indptr, dtype=np.int64), nbh.indices, np.ascontiguousarray(x, dtype=np.float64),
+    variant("pe1", model.n_sites)(_unsigned(np.asarray(nbh.indptr, dtype=np.int64)), _unsigned(nbh.indices), np.ascontiguousarray(x, dtype=np.float64),
         model.reference, b, out)
     return out
 
@@ -677,10 +732,11 @@ class ElasticStepper:
 
     def __init__(self, model, A, src):
         self.nb = model.n_body
-        self.bptr, self.bcol, self.blk = elastic_blocks(A, model.n_body, model.n_sites)
+        bptr, bcol, self.blk = elastic_blocks(A, model.n_body, model.n_sites)
+        self.bptr, self.bcol = _unsigned(bptr), _unsigned(bcol)
         self.src = np.zeros((2, 0)) if src is None else np.ascontiguousarray(np.reshape(src, (2, self.nb)))
         F = model.frame_matrix
-        self.fptr, self.fidx, self.fdat = F.indptr, F.indices, F.data
+        self.fptr, self.fidx, self.fdat = _unsigned(F.indptr), _unsigned(F.indices), F.data
         self.kernel = variant("step_elastic", model.n_sites)
 
     def __call__(self, u, out, lead):

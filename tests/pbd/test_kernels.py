@@ -245,3 +245,35 @@ def test_elastic_blocks_fast_path_equals_the_general_one():
     slow = kernels._blocks_general(shuffled, m.n_body, m.n_sites)
     for a, b in zip(fast, slow):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("rule", ["barycentre", "distance_weighted"])
+def test_fracture_short_bond_test_decides_as_the_full_check(rule):
+    """The fracture kernel skips the full check (square root, shell, reverse
+    bond) of a bond provably shorter than its threshold; turned off (an
+    infinite bond bound), the kernel must give the same bonds and positions.
+    Bonds sit within rounding of the threshold (second shell 0.999 of the
+    first and thresholds at the diagonals' length), far from the origin
+    (rigid offsets of 1e4 and 1e6 widen every rounding margin: there a bond
+    and its reverse differ by rounding across the threshold) and shaken."""
+    case = tensile(w=14.0, h=9.0, neighbours=Neighbours(second_shell=True), rule=Rule(rule),
+                   fracture=Fracture(1.0, second_shell=np.sqrt(2.0)))
+    m = build_model(case)
+    rng = np.random.default_rng(3)
+    lead = np.zeros(m.n_body, np.uint8)
+    lead[: m.n_body // 7] = 1
+    for offset, noise in ((0.0, 1e-15), (1e4, 1e-11), (1e6, 1e-9), (0.0, 0.05)):
+        u = offset + rng.normal(scale=noise, size=(2, m.n_sites))
+        res = []
+        for l1 in (None, np.inf):
+            broken = np.zeros(m.neighbours.nnz, bool)
+            st = kernels.stepper(m, broken).__self__
+            assert st.l1 == pytest.approx(2.0)  # the second shell's diagonals
+            if l1 is not None:
+                st.l1 = l1
+            out = np.empty_like(u)
+            n = st.call(u, out, lead)
+            res.append((n, broken, out))
+        (n0, b0, o0), (n1, b1, o1) = res
+        assert n0 == n1 and np.array_equal(b0, b1) and np.array_equal(o0, o1)
+        assert 0 < b0.sum() < len(b0)  # the thresholds decide: some bonds break, not all
