@@ -12,8 +12,9 @@
   unknowns.
 
 Run: python benchmarks/bench_elastic.py [--sites N] [--eq-sites M]
-Timings are the best of a few batches; on a shared machine they are upper
-bounds of what the hardware does unloaded.
+Timings are the best of a few batches, the implementations' batches taken
+in turn; on a shared machine they are upper bounds of what the hardware
+does unloaded.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def copy_bandwidth() -> float:
 
 
 def case(n: int, rule: Rule) -> Case:
-    side = math.sqrt(n) - 1
+    side = float(round(math.sqrt(n)) - 1)  # whole: the right grip holds the last column
     return Case(
         "bench_elastic", "benchmark", Rectangle(side, side), Lattice("square"), rule=rule,
         leaders=(LeaderRegion("left", Box(xmax=0.4)), LeaderRegion("right", Box(xmin=side - 0.6), Program((0.1, 0), 10**6))),
@@ -51,18 +52,27 @@ def case(n: int, rule: Rule) -> Case:
     )
 
 
-def time_steps(model, n_steps: int, backend: str = "auto") -> float:
-    eng = Engine(model, backend=backend)
-    u = _disp(model, model.reference)
-    out = np.empty_like(u)
-    eng.advance(u, out, 1)
-    best = math.inf
-    for _ in range(BATCHES):
-        t0 = time.perf_counter()
-        for t in range(2, 2 + n_steps):
-            eng.advance(u, out, t)
-            u, out = out, u
-        best = min(best, (time.perf_counter() - t0) / n_steps)
+def time_interleaved(models, n_steps: int, rounds: int = 7) -> list[float]:
+    """Best seconds/step of each (model, backend) in `models`, their batches
+    taken in turn (the machine is shared: side by side, not one after the
+    other)."""
+    state = []
+    for model, backend in models:
+        eng = Engine(model, backend=backend)
+        u = _disp(model, model.reference)
+        out = np.empty_like(u)
+        eng.advance(u, out, 1)
+        state.append([eng, u, out])
+    best = [math.inf] * len(models)
+    for _ in range(rounds):
+        for i, st in enumerate(state):
+            eng, u, out = st
+            t0 = time.perf_counter()
+            for t in range(2, 2 + n_steps):
+                eng.advance(u, out, t)
+                u, out = out, u
+            best[i] = min(best[i], (time.perf_counter() - t0) / n_steps)
+            st[1], st[2] = u, out
     return best
 
 
@@ -98,22 +108,27 @@ def main(argv=None):
     t_op = time.perf_counter() - t0
     print(f"\n{mb.n_sites} sites ({mb.n_body} body); model build {tb:.1f} s; elastic triangulation + stiffness "
           f"{t_stiff:.1f} s ({len(st.triangulation.triangles)} triangles), step operator {t_op:.1f} s")
-    sb = time_steps(mb, args.steps, "numba")
-    se = time_steps(me, args.steps, "numba")
-    se_sp = time_steps(me, args.steps, "scipy")
-    sb_sp = time_steps(mb, args.steps, "scipy")
+    sb, se, se_sp, sb_sp = time_interleaved(
+        [(mb, "numba"), (me, "numba"), (me, "scipy"), (mb, "scipy")], args.steps)
     W = Engine(mb, backend="scipy").W
     bb = 2 * step_bytes(W, mb.n_body, mb.n_sites)  # one product per coordinate
     be = step_bytes(eng.A, 2 * me.n_body, 2 * me.n_sites)
     k = eng.kernel
-    # the fused kernel moves its 2 x 2 blocks (32 B), their column (4 B), the
-    # row pointer, u in (16 B/site) and out (16 B/site), the leader mask
-    bk = k.blk.nbytes + k.bcol.nbytes + k.bptr.nbytes + 32 * me.n_sites + me.n_body
+    # the fused kernel moves the blocks' columns (4 B), the row pointer, u in
+    # (16 B/site) and out (16 B/site), the leader mask, the source, and
+    # either each row's block class (4 B) or its 2 x 2 blocks (32 B a block)
+    bk = k.bcol.nbytes + k.bptr.nbytes + 32 * me.n_sites + me.n_body + k.src.nbytes
+    if k.classes is None:
+        bk += k.blk.nbytes
+        how = "blocks read per row"
+    else:
+        bk += k.classes[0].nbytes
+        how = f"{len(k.classes[1]) - 1} block classes"
     print(f"barycentre step: numba {sb * 1e3:.1f} ms, scipy {sb_sp * 1e3:.1f} ms; scipy moves {bb / 1e6:.0f} MB")
-    print(f"elastic step:    numba {se * 1e3:.1f} ms ({bk / 1e6:.0f} MB, roofline {bk / bw * 1e3:.1f} ms, "
+    print(f"elastic step:    numba {se * 1e3:.1f} ms ({how}; {bk / 1e6:.0f} MB, roofline {bk / bw * 1e3:.1f} ms, "
           f"ratio {se / (bk / bw):.2f}); scipy {se_sp * 1e3:.1f} ms ({be / 1e6:.0f} MB, "
           f"{eng.A.nnz / me.n_body:.1f} nonzeros per site, ratio {se_sp / (be / bw):.2f} of its own bytes)")
-    print(f"elastic / barycentre (numba): {se / sb:.2f} x the time")
+    print(f"elastic / barycentre (numba): {se / sb:.2f} x the time; elastic scipy / numba: {se_sp / se:.2f}")
     if args.eq_sites <= 0:
         return
 

@@ -440,6 +440,99 @@ def step_elastic(bptr, bcol, blk, src, u, out, lead, fptr, fidx, fdat):
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
+@njit(**_opts)
+def step_elastic_classes(bptr, bcol, cls, cptr, cblk, src, u, out, lead, fptr, fidx, fdat):
+    """`step_elastic` with the blocks of each row read from its class:
+    row j's blocks are cblk[cptr[cls[j]] + (q - bptr[j])] (`block_classes`),
+    the same values in the same order, so the same result bit for bit,
+    reading 4 bytes a row where `step_elastic` reads 32 a block."""
+    nb = bptr.shape[0] - 1
+    has_src = src.shape[1] == nb
+    for j in prange(nb):
+        if lead[j]:
+            out[0, j] = u[0, j]
+            out[1, j] = u[1, j]
+            continue
+        a = bptr[j]
+        b = bptr[j + 1]
+        base = cptr[cls[j]]
+        if has_src:
+            sx = src[0, j]
+            sy = src[1, j]
+        else:
+            sx = 0.0
+            sy = 0.0
+        xx = 0.0
+        xy = 0.0
+        yx = 0.0
+        yy = 0.0
+        for q in range(b - a):
+            k = bcol[a + q]
+            ukx = u[0, k]
+            uky = u[1, k]
+            c = base + q
+            xx += cblk[c, 0, 0] * ukx
+            yx += cblk[c, 1, 0] * ukx
+            xy += cblk[c, 0, 1] * uky
+            yy += cblk[c, 1, 1] * uky
+        out[0, j] = (sx + xx) + xy
+        out[1, j] = (sy + yx) + yy
+    _frame_pass(nb, out, fptr, fidx, fdat)
+
+
+#: `ElasticStepper` reads blocks by class where the rows hold at most this
+#: share of distinct block rows (a uniform lattice and material: a few
+#: dozen classes, the boundary's and the interior's, whatever the size).
+CLASS_SHARE = 0.25
+
+
+def block_classes(bptr, blk):
+    """Rows of identical blocks (the same count, the same values bit for
+    bit, in order): (cls (n_rows,) int32, cptr (n_classes + 1,), cblk
+    (cptr[-1], 2, 2)), row j's blocks equal to cblk[cptr[cls[j]]:
+    cptr[cls[j] + 1]]. Rows are grouped by a hash of their bytes, then every
+    row is compared with its class's first row word for word; a row that
+    differs (a hash collision) gets a class of its own. None where the
+    classes would be more than `CLASS_SHARE` of the rows."""
+    bptr = np.asarray(bptr, dtype=np.int64)
+    n = len(bptr) - 1
+    if n == 0:
+        return None
+    deg = np.diff(bptr)
+    words = np.ascontiguousarray(blk).reshape(len(blk), 4).view(np.uint64)
+    rows = np.repeat(np.arange(n), deg)
+    pos = np.arange(len(blk)) - bptr[rows]
+    # hash: sum over the row's words of word * an odd multiplier per
+    # position (arithmetic mod 2^64), the degree mixed in
+    mult = np.random.default_rng(12345).integers(1, 2**63, size=(max(int(deg.max()), 1), 4), dtype=np.uint64)
+    mult |= np.uint64(1)
+    h = np.zeros(n, dtype=np.uint64)
+    nz = deg > 0
+    if len(blk):
+        prod = (words * mult[pos]).sum(axis=1, dtype=np.uint64)
+        h[nz] = np.add.reduceat(prod, bptr[:-1][nz])
+    h = h * np.uint64(0x9E3779B97F4A7C15) + deg.astype(np.uint64)
+    _, first, cls = np.unique(h, return_index=True, return_inverse=True)
+    cls = cls.reshape(-1).astype(np.int64)
+    rep = first[cls]
+    # every row against its representative, word for word
+    rq = bptr[rep[rows]] + np.minimum(pos, deg[rep[rows]] - 1)
+    differs = ~(words == words[rq]).all(axis=1)
+    ok = (deg == deg[rep]) & (np.bincount(rows[differs], minlength=n) == 0)
+    bad = np.flatnonzero(~ok)
+    if len(bad):  # hash collisions: a class of their own each
+        cls[bad] = len(first) + np.arange(len(bad))
+        first = np.concatenate([first, bad])
+    nc = len(first)
+    if nc > CLASS_SHARE * n:
+        return None
+    cdeg = deg[first]
+    cptr = np.zeros(nc + 1, dtype=np.int64)
+    np.cumsum(cdeg, out=cptr[1:])
+    src_q = np.repeat(bptr[first], cdeg) + (np.arange(cptr[-1]) - np.repeat(cptr[:-1], cdeg))
+    return cls.astype(np.int32), cptr, np.ascontiguousarray(blk[src_q])
+
+
 def elastic_blocks(A, n_body: int, n_sites: int):
     """The stacked step operator A (2 n_body, 2 N) of `elastic.step_operator`
     as per-row 2 x 2 blocks: (bptr (n_body + 1,), bcol (nnzb,), blk
@@ -500,7 +593,8 @@ _serial_globals["_frame_pass"] = _frame_pass_serial
 #: name -> serial twin of every kernel above
 SERIAL = {
     name: _twin(globals()[name], _serial_globals)
-    for name in ("step_uniform", "step_distance", "step_fracture", "step_elastic", "pe1", "pe2", "max_pe2", "bond_l1_bound")
+    for name in ("step_uniform", "step_distance", "step_fracture", "step_elastic", "step_elastic_classes", "pe1", "pe2", "max_pe2",
+                 "bond_l1_bound")
 }
 SERIAL["_frame_pass"] = _frame_pass_serial
 
@@ -728,17 +822,29 @@ def _blocks_of_canonical(A, n_body: int, n_sites: int):
 
 class ElasticStepper:
     """The elastic rule's fused step around a step operator (no fracture,
-    no roller grips): ``f(u, out, lead) -> 0``."""
+    no roller grips): ``f(u, out, lead) -> 0``. Where the rows' blocks fall
+    into few classes (`block_classes`: a uniform lattice and material) the
+    step reads each row's class instead of its blocks."""
 
     def __init__(self, model, A, src):
         self.nb = model.n_body
-        bptr, bcol, self.blk = elastic_blocks(A, model.n_body, model.n_sites)
+        bptr, bcol, blk = elastic_blocks(A, model.n_body, model.n_sites)
         self.bptr, self.bcol = _unsigned(bptr), _unsigned(bcol)
         self.src = np.zeros((2, 0)) if src is None else np.ascontiguousarray(np.reshape(src, (2, self.nb)))
         F = model.frame_matrix
         self.fptr, self.fidx, self.fdat = _unsigned(F.indptr), _unsigned(F.indices), F.data
-        self.kernel = variant("step_elastic", model.n_sites)
+        classes = block_classes(bptr, blk)
+        if classes is None:
+            self.blk, self.classes = blk, None
+            self.kernel = variant("step_elastic", model.n_sites)
+        else:
+            cls, cptr, cblk = classes
+            self.blk, self.classes = None, (_unsigned(cls), _unsigned(cptr), cblk)
+            self.kernel = variant("step_elastic_classes", model.n_sites)
 
     def __call__(self, u, out, lead):
-        self.kernel(self.bptr, self.bcol, self.blk, self.src, u, out, lead, self.fptr, self.fidx, self.fdat)
+        if self.classes is None:
+            self.kernel(self.bptr, self.bcol, self.blk, self.src, u, out, lead, self.fptr, self.fidx, self.fdat)
+        else:
+            self.kernel(self.bptr, self.bcol, *self.classes, self.src, u, out, lead, self.fptr, self.fidx, self.fdat)
         return 0

@@ -277,3 +277,37 @@ def test_fracture_short_bond_test_decides_as_the_full_check(rule):
         (n0, b0, o0), (n1, b1, o1) = res
         assert n0 == n1 and np.array_equal(b0, b1) and np.array_equal(o0, o1)
         assert 0 < b0.sum() < len(b0)  # the thresholds decide: some bonds break, not all
+
+
+def test_elastic_block_classes_rebuild_every_row_and_step_bit_for_bit(monkeypatch):
+    m = build_model(tensile(w=12.0, h=7.0, rule=Rule("elastic", nu=0.2)))
+    e = Engine(m, backend="scipy")
+    bptr, bcol, blk = kernels.elastic_blocks(e.A, m.n_body, m.n_sites)
+    cls, cptr, cblk = kernels.block_classes(bptr, blk)
+    # a uniform lattice and material: few classes (corners, edges, interior)
+    assert len(cptr) - 1 <= 0.25 * m.n_body
+    deg = np.diff(bptr)
+    rows = np.repeat(np.arange(m.n_body), deg)
+    pos = np.arange(len(blk)) - bptr[rows]
+    assert np.array_equal(np.diff(cptr)[cls], deg)
+    assert np.array_equal(cblk[cptr[cls[rows]] + pos], blk)
+    # one changed word in one row: that row leaves its class, the others keep theirs
+    blk2 = blk.copy()
+    j = int(np.argmax(deg))
+    blk2[bptr[j] + 1, 1, 0] = np.nextafter(blk2[bptr[j] + 1, 1, 0], np.inf)
+    cls2, cptr2, cblk2 = kernels.block_classes(bptr, blk2)
+    assert np.array_equal(cblk2[cptr2[cls2[rows]] + pos], blk2)
+    assert np.sum(cls2 == cls2[j]) == 1
+    # the class kernel and the block kernel: the same step, bit for bit
+    u = np.random.default_rng(2).normal(size=(2, m.n_sites))
+    lead = np.zeros(m.n_body, np.uint8)
+    lead[:5] = 1
+    outs = []
+    for share in (0.25, 0.0):
+        monkeypatch.setattr(kernels, "CLASS_SHARE", share)
+        st = kernels.ElasticStepper(m, e.A, e.source)
+        assert (st.classes is None) == (share == 0.0)
+        out = np.empty_like(u)
+        st(u, out, lead)
+        outs.append(out)
+    assert np.array_equal(outs[0], outs[1])
