@@ -102,8 +102,10 @@ def must_move(model, rule: str) -> int:
     """Bytes a step cannot avoid: read u (2 x 8 B/site), write u (16), the
     neighbour list (8 B/row indptr, 4 B/bond indices), the leader mask
     (1 B/row); distance weights and fracture also read the reference
-    positions (16 B/site), Poisson da (8 B/row), fracture the reverse bonds,
-    shells and broken flags (8 + 1 + 1 B/bond)."""
+    positions (16 B/site), Poisson da (8 B/row), fracture the broken flags
+    (1 B/bond). A fracture step that breaks nothing needs no bond's shell or
+    reverse bond: the kernel reads them only for a bond within rounding of
+    its threshold (they were counted here before, 9 B/bond more)."""
     N, n = model.n_sites, model.n_body
     nnz = model.neighbours.nnz
     b = 32 * N + 9 * n + 4 * nnz
@@ -112,7 +114,7 @@ def must_move(model, rule: str) -> int:
     if rule == "poisson":
         b += 8 * n
     if rule == "fracture":
-        b += 10 * nnz
+        b += 1 * nnz
     return b
 
 
@@ -230,92 +232,146 @@ def peers_python() -> str | None:
     return p if Path(p).exists() else None
 
 
-def run_peers(model, rule, reps, u_ref, py, rounds=None, check=None):
-    """taichi and warp on the same step: (ms per peer, max |u - u_ref| per peer)."""
-    eng = Engine(model, backend="scipy")
-    lidx, lreg, _ = eng.leaders(1)
-    # peers step with fixed leaders; start them from the project's state after 3 steps
-    lead = np.zeros(model.n_body, np.uint8)
-    lead[lidx] = 1
+def peer_arrays(model, rule, u0, lead):
+    """The step's arrays as the peers take them (peers/peer_kernels.py)."""
     nbh = model.neighbours
     F = model.frame_matrix
-    u0 = np.zeros((2, model.n_sites))
-    u0[:, lidx] = np.array([0.3, 0.0])[:, None] * (lreg == 1)
-    with tempfile.TemporaryDirectory() as d:
-        fin, fout = Path(d) / "in.npz", Path(d) / "out.npz"
-        np.savez(
-            fin, indptr=np.asarray(nbh.indptr, np.int64), indices=np.asarray(nbh.indices, np.int32),
-            ref=np.ascontiguousarray(model.reference), lead=lead, fptr=F.indptr.astype(np.int32),
-            fidx=F.indices.astype(np.int32), fdat=F.data, u0=u0, rule=int(rule == "distance_weighted"),
-            reps=reps, rounds=ROUNDS if rounds is None else rounds, check=CHECK_STEPS if check is None else check,
-        )
-        r = subprocess.run([py, str(HERE / "peers" / "peer_kernels.py"), str(fin), str(fout)],
-                           capture_output=True, text=True, timeout=900)
-        line = [s for s in r.stdout.splitlines() if s.startswith("{")]
-        if not line:
-            return {"taichi": "failed", "warp": "failed"}, {}, r.stderr[-300:]
-        res = json.loads(line[-1])
-        arrays = dict(np.load(fout)) if fout.exists() else {}
-    # the project's kernels from the same start, the same number of steps
-    from pbd_vs_fem.pbd import kernels
+    return dict(
+        indptr=np.asarray(nbh.indptr, np.int64), indices=np.asarray(nbh.indices, np.int32),
+        ref=np.ascontiguousarray(model.reference), lead=lead, fptr=F.indptr.astype(np.int32),
+        fidx=F.indices.astype(np.int32), fdat=F.data, u0=u0, rule=int(rule == "distance_weighted"),
+        reps=1, rounds=1, check=1,
+    )
 
-    st = kernels.stepper(model, np.zeros(nbh.nnz, bool))
-    u, out = u0.copy(), np.empty_like(u0)
-    for _ in range(CHECK_STEPS if check is None else check):
-        st(u, out, lead)
-        u, out = out, u
-    diffs = {k: float(np.abs(v - u).max()) for k, v in arrays.items()}
-    return res, diffs, ""
+
+def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: int = CHECK_STEPS,
+                    peers: bool = False) -> dict:
+    """ms/step of every implementation of one lattice x rule at ~n sites,
+    measured round by round in this process (each round times `reps` steps
+    of each implementation in turn; the best round counts): the project's
+    kernels through `Engine.advance`, its scipy path, the plain numba
+    kernel, and with `peers` (in the peer environment) taichi and warp.
+    Under a shared machine's load, implementations timed one after the
+    other see different loads; taken in turn, they see the same.
+
+    Agreement: the project, scipy and plain numba after `check` steps from
+    rest; the peers (fixed leaders) against the project's kernel stepped
+    the same way from the same start."""
+    m = with_rule(build_model(bench_case(n, kind)), kind, rule)
+    reps = max(3, min(50, int(3e5 / m.n_sites)))
+    impls = {"numba": Engine(m), "scipy": Engine(m, backend="scipy")}
+    assert impls["numba"].kernel is not None
+    linear = rule in ("barycentre", "distance_weighted")
+    if linear:
+        impls["plain"] = PlainEngine(m, rule, plain_numba())
+    # from rest, `check` steps each: the agreement, then the timing state
+    state = {}
+    for name, eng in impls.items():
+        u = np.zeros((2, m.n_sites))
+        out = np.empty_like(u)
+        for t in range(1, check + 1):
+            eng.advance(u, out, t)
+            u, out = out, u
+        state[name] = [u, out, check + 1]
+    ref = state["numba"][0]
+    agree = max(float(np.abs(state[k][0] - ref).max()) for k in state)
+    steps = {name: (lambda e: lambda u, out, t: e.advance(u, out, t))(eng) for name, eng in impls.items()}
+    failed = {}
+    if peers and linear:
+        import importlib.util
+
+        from pbd_vs_fem.pbd import kernels
+
+        spec = importlib.util.spec_from_file_location("peer_kernels", HERE / "peers" / "peer_kernels.py")
+        pk = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(pk)
+        lidx, lreg, _ = impls["numba"].leaders(1)
+        lead = np.zeros(m.n_body, np.uint8)
+        lead[lidx] = 1
+        u0 = np.zeros((2, m.n_sites))
+        u0[:, lidx] = np.array([0.3, 0.0])[:, None] * (lreg == 1)
+        st = kernels.stepper(m, np.zeros(m.neighbours.nnz, bool))
+        u, out = u0.copy(), np.empty_like(u0)
+        for _ in range(check):
+            st(u, out, lead)
+            u, out = out, u
+        mine = u
+        for name, make in (("taichi", pk.taichi_step), ("warp", pk.warp_step)):
+            try:
+                step = make(peer_arrays(m, rule, u0, lead))
+                u, out = u0.copy(), np.empty_like(u0)
+                for _ in range(check):
+                    step(u, out)
+                    u, out = out, u
+            except Exception as err:  # a peer that fails to build is reported, not fatal
+                failed[name] = f"failed: {type(err).__name__}: {err}"[:200]
+                continue
+            agree = max(agree, float(np.abs(u - mine).max()))
+            steps[name] = (lambda f: lambda u, out, t: f(u, out))(step)
+            state[name] = [u, out, 1]
+    best = {name: math.inf for name in steps}
+    for _ in range(rounds):
+        for name, f in steps.items():
+            u, out, t = state[name]
+            s = time.perf_counter()
+            for _ in range(reps):
+                f(u, out, t)
+                u, out = out, u
+                t += 1
+            best[name] = min(best[name], (time.perf_counter() - s) / reps)
+            state[name] = [u, out, t]
+    res = {name: v * 1e3 for name, v in best.items()}
+    res.update(n_sites=m.n_sites, must_move=must_move(m, rule), agree=agree, failed=failed,
+               load=os.getloadavg()[0])
+    return res
+
+
+def measure_row(kind, rule, n, rounds, check, py):
+    """`interleaved_row`, in the peer environment `py` when there is one
+    (the peers then run in the same process as the project), else here."""
+    if py is None:
+        return interleaved_row(kind, rule, n, rounds, check, peers=False)
+    r = subprocess.run([py, str(Path(__file__).resolve()), "--row", kind, rule, str(n), str(rounds), str(check)],
+                       capture_output=True, text=True, timeout=1800)
+    line = [s for s in r.stdout.splitlines() if s.startswith("{")]
+    if not line:
+        res = interleaved_row(kind, rule, n, rounds, check, peers=False)
+        res["failed"] = {"taichi": "peer process failed", "warp": r.stderr[-300:]}
+        return res
+    return json.loads(line[-1])
 
 
 def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
     """ms/step rows; `combos` the (lattice, rule) pairs (default all)."""
     py = peers_python() if peers else None
-    kern = plain_numba()
     if peers and py is None:
         print("peers skipped: no benchmark environment (see benchmarks/peers/README.md)")
+    rounds = ROUNDS if rounds is None else rounds
+    check = CHECK_STEPS if check is None else check
     hdr = (f"{'lattice':10s} {'rule':17s} {'sites':>8s} {'numba':>8s} {'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
-           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'best':>6s}  agree")
-    print("ms/step (min of %d rounds); roofline = bytes the step must move / copy bandwidth" % (rounds or ROUNDS))
+           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'best':>6s}  agree  load")
+    print(f"ms/step (min of {rounds} rounds, the implementations' batches taken in turn in one process); "
+          "roofline = bytes the step must move / copy bandwidth")
     print(hdr)
     rows = []
     combos = [(k, r) for k in LATTICE_KINDS for r in RULE_NAMES] if combos is None else combos
-    tk = dict(rounds=rounds, check=check)
     for n in sizes:
-        for kind in dict.fromkeys(k for k, _ in combos):
-            base = build_model(bench_case(n, kind))
-            reps = max(3, min(50, int(3e5 / base.n_sites)))
-            for rule in [r for k, r in combos if k == kind]:
-                m = with_rule(base, kind, rule)
-                e = Engine(m)
-                assert e.kernel is not None
-                t_nb, u_nb = time_engine(e, m, reps, **tk)
-                t_sp, u_sp = time_engine(Engine(m, backend="scipy"), m, reps, **tk)
-                agree = float(np.abs(u_nb - u_sp).max())
-                t_pl = t_ta = t_wa = math.nan
-                extra = ""
-                if rule in ("barycentre", "distance_weighted"):
-                    t_pl, u_pl = time_engine(PlainEngine(m, rule, kern), m, reps, **tk)
-                    agree = max(agree, float(np.abs(u_pl - u_nb).max()))
-                    if py:
-                        res, diffs, err = run_peers(m, rule, reps, u_nb, py, **tk)
-                        t_ta = res.get("taichi") if isinstance(res.get("taichi"), float) else math.nan
-                        t_wa = res.get("warp") if isinstance(res.get("warp"), float) else math.nan
-                        if diffs:
-                            agree = max(agree, max(diffs.values()))
-                        bad = {k: v for k, v in res.items() if not isinstance(v, float)}
-                        if bad or err:
-                            extra = f" {bad} {err}"
-                roof = must_move(m, rule) / bw * 1e3
-                peer_best = np.nanmin([t_pl, t_ta, t_wa]) if rule in ("barycentre", "distance_weighted") else math.nan
-                print(
-                    f"{kind:10s} {rule:17s} {m.n_sites:8d} {t_nb:8.3f} {t_sp:8.3f} {t_pl:8.3f} {t_ta:8.3f} {t_wa:8.3f} "
-                    f"{roof:7.3f} {t_nb / roof:6.2f} {t_nb / peer_best if peer_best == peer_best else math.nan:6.2f}  "
-                    f"{agree:.1e}{extra}",
-                    flush=True,
-                )
-                rows.append(dict(kind=kind, rule=rule, n=m.n_sites, numba=t_nb, scipy=t_sp, roof=roof,
-                                 plain=t_pl, taichi=t_ta, warp=t_wa, agree=agree))
+        for kind, rule in combos:
+            r = measure_row(kind, rule, n, rounds, check, py)
+            get = lambda k: r.get(k, math.nan)  # noqa: E731
+            roof = r["must_move"] / bw * 1e3
+            peer = [get("plain"), get("taichi"), get("warp")]
+            peer_best = np.nanmin(peer) if not all(math.isnan(v) for v in peer) else math.nan
+            extra = f" {r['failed']}" if r.get("failed") else ""
+            print(
+                f"{kind:10s} {rule:17s} {r['n_sites']:8d} {r['numba']:8.3f} {r['scipy']:8.3f} {get('plain'):8.3f} "
+                f"{get('taichi'):8.3f} {get('warp'):8.3f} {roof:7.3f} {r['numba'] / roof:6.2f} "
+                f"{r['numba'] / peer_best if peer_best == peer_best else math.nan:6.2f}  {r['agree']:.1e} "
+                f"{r['load']:.1f}{extra}",
+                flush=True,
+            )
+            rows.append(dict(kind=kind, rule=rule, n=r["n_sites"], numba=r["numba"], scipy=r["scipy"], roof=roof,
+                             plain=get("plain"), taichi=get("taichi"), warp=get("warp"), agree=r["agree"]))
     print("best = numba / fastest of plain numba, taichi, warp (< 1: the project is ahead)")
     return rows
 
@@ -666,7 +722,13 @@ def main(argv=None):
                         "equilibrium to 4e6 with LU to 1e6, astm relaxation; tens of minutes)")
     p.add_argument("--no-peers", action="store_true", help="skip taichi and warp")
     p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
+    p.add_argument("--row", nargs=5, metavar=("LATTICE", "RULE", "SITES", "ROUNDS", "CHECK"),
+                   help="one row of the step table with the peers, as JSON (run in the peer environment)")
     a = p.parse_args(argv)
+    if a.row:
+        kind, rule, n, rounds, check = a.row
+        print(json.dumps(interleaved_row(kind, rule, int(n), int(rounds), int(check), peers=True)))
+        return
     only = set(a.only or (SECTIONS if a.full else ("table", "small")))
     t_start = time.perf_counter()
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start (shared machine); "

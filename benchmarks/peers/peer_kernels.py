@@ -7,6 +7,10 @@ IN holds the step's arrays (indptr, indices, ref, lead, fptr, fidx, fdat,
 u0 (2, N), rule 0 barycentre / 1 distance-weighted, reps, rounds, check); OUT gets,
 per peer, the displacements after `check` steps from u0 and the best
 ms/step over `rounds` rounds. Prints one JSON line.
+
+`taichi_step` and `warp_step` give the bare step functions: bench_pbd.py
+imports them in this environment to time the peers in the same process as
+the project's kernels, round by round (``bench_pbd.py --row``).
 """
 
 import json
@@ -36,6 +40,15 @@ def _run(step, u0, reps, rounds, check):
 
 
 def taichi_peer(d):
+    return _run(taichi_step(d), d["u0"], int(d["reps"]), int(d["rounds"]), int(d["check"]))
+
+
+def warp_peer(d):
+    return _run(warp_step(d), d["u0"], int(d["reps"]), int(d["rounds"]), int(d["check"]))
+
+
+def taichi_step(d):
+    """taichi's step(u, out) on the arrays of `d` (compiled on first call)."""
     import taichi as ti
 
     ti.init(arch=ti.cpu, default_fp=ti.f64, fast_math=False, log_level=ti.ERROR)
@@ -97,10 +110,11 @@ def taichi_peer(d):
         frame(*fargs, out)
         ti.sync()
 
-    return _run(step, d["u0"], int(d["reps"]), int(d["rounds"]), int(d["check"]))
+    return step
 
 
-def warp_peer(d):
+def warp_step(d):
+    """warp's step(u, out) on the arrays of `d` (compiled on first call)."""
     import warp as wp
 
     wp.config.quiet = True
@@ -168,7 +182,7 @@ def warp_peer(d):
             wp.launch(frame, dim=nf, inputs=[A["fptr"], A["fidx"], A["fdat"], oo, nb], device=dev)
         wp.synchronize_device(dev)
 
-    return _run(step, d["u0"], int(d["reps"]), int(d["rounds"]), int(d["check"]))
+    return step
 
 
 def main():

@@ -32,6 +32,9 @@ import types
 import numba
 import numpy as np
 from numba import njit, prange
+from numba import types as nbtypes
+from numba.core import cgutils
+from numba.core.extending import intrinsic
 
 from .. import case as _case
 
@@ -42,6 +45,60 @@ if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER ==
     numba.config.THREADING_LAYER = THREADING_LAYER
 
 _opts = dict(parallel=True, cache=True, nogil=True)
+
+#: Rows per block of the fracture kernel, which hands its blocks to its
+#: threads as they ask (`_WORKERS`), so that a thread that loses its core
+#: for a while holds up only the block it is in. Measured on the shared
+#: machine (1e6 sites, square, load 4.8, 300 steps timed in pairs against
+#: the kernel before, whose threads took halves of its blocks of 512 rows up
+#: front): paired median 0.65 of its time. The same scheme on the
+#: barycentre kernel measured the other way (paired medians 1.09-1.16, load
+#: 4.5-5; its rows in blocks, taken statically, 1.01-1.14), so the other
+#: kernels keep prange over their rows (half to each of two threads). Which
+#: thread takes which block changes no row's arithmetic: parallel and
+#: serial runs agree bit for bit. (`_fracture_rows` is called once per
+#: block: each call increments and decrements every array argument's
+#: reference count.)
+_ROWS = 4096
+
+
+@intrinsic
+def _fetch_add(typingctx, counter, index, value):
+    """counter[index] += value, atomically (a relaxed fetch-and-add);
+    returns the value before. `counter` int64, `index` and `value` int64."""
+    sig = nbtypes.int64(counter, nbtypes.int64, nbtypes.int64)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]])
+        return builder.atomic_rmw("add", ptr, args[2], "monotonic")
+
+    return sig, codegen
+
+
+#: Ranges of rows of the fracture kernel, one worker each. prange hands each
+#: thread a contiguous share of the workers (numba's workqueue layer: half
+#: of them to each of two threads); worker w takes the blocks of its own
+#: range in order, then those left in ranges w + 1, w + 2, ... (wrapping
+#: around), one block at a time from a counter per range. A thread thus
+#: runs through its own half of the rows in order, as a static split does
+#: (the same locality), then helps with what the other has left. (The
+#: thread count is not read inside the kernels: numba.get_num_threads there
+#: would keep them out of the on-disk cache.)
+_WORKERS = 64
+
+
+@njit(inline="always", cache=True)
+def _workers(nb):
+    """Ranges (workers) for `nb` rows: at most `_WORKERS`, at least one block each."""
+    return max(1, min(_WORKERS, (nb + _ROWS - 1) // _ROWS))
+
+
+@njit(inline="always", cache=True)
+def _one_worker(nb):
+    """`_workers` of the serial twins (which start no thread)."""
+    return 1
 
 
 @njit(inline="always", cache=True)
@@ -168,9 +225,6 @@ def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
         out[1, j] = oy
     _frame_pass(nb, out, fptr, fidx, fdat)
 
-
-#: Rows per call of `_fracture_rows` (threads take whole blocks).
-_BLOCK = 512
 
 
 @njit(cache=True, nogil=True)
@@ -332,15 +386,24 @@ def step_fracture(
     Returns the number of bonds (directed) broken at this step.
     """
     nb = indptr.shape[0] - 1
-    newly = 0
-    nblk = (nb + _BLOCK - 1) // _BLOCK
-    for c in prange(nblk):
-        newly += _fracture_rows(
-            c * _BLOCK, min(nb, (c + 1) * _BLOCK), indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
-            broken, lam, s, dist, K, da, l1,
-        )
+    nw = _workers(nb)
+    taken = np.zeros(nw, dtype=np.int64)
+    newly = np.zeros(nw, dtype=np.int64)
+    for w in prange(nw):
+        for i in range(nw):
+            r = (w + i) % nw
+            r0 = r * nb // nw
+            r1 = (r + 1) * nb // nw
+            while True:
+                c = r0 + _fetch_add(taken, r, _ROWS)
+                if c >= r1:
+                    break
+                newly[w] += _fracture_rows(
+                    c, min(r1, c + _ROWS), indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
+                    broken, lam, s, dist, K, da, l1,
+                )
     _frame_pass(nb, out, fptr, fidx, fdat)
-    return newly
+    return newly.sum()
 
 
 @njit(**_opts)
@@ -590,6 +653,7 @@ def _twin(dispatcher, globs):
 _serial_globals = dict(globals())
 _frame_pass_serial = _twin(_frame_pass, _serial_globals)
 _serial_globals["_frame_pass"] = _frame_pass_serial
+_serial_globals["_workers"] = _one_worker
 #: name -> serial twin of every kernel above
 SERIAL = {
     name: _twin(globals()[name], _serial_globals)
