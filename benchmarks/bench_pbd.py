@@ -9,8 +9,12 @@ In one run:
   honeycomb) x rule (barycentre, distance-weighted, Poisson, barycentre
   with fracture): the project's numba kernels and its scipy reference, a
   plain numba kernel, and taichi CPU and warp CPU in the benchmark-only
-  environment of benchmarks/peers/README.md; every implementation's
-  positions are checked against the project's to 1e-12;
+  environment of benchmarks/peers/README.md, all in one process (that
+  environment's), their batches taken in turn round by round, so that on a
+  shared machine each sees the same load; every implementation's
+  positions are checked against the project's to 1e-12; beside the copy
+  roofline, the compute bound (the serial kernel on a cache-resident body:
+  its ns per bond, scaled to the body and the threads);
 - numba's threading layers (workqueue, OpenMP, one thread) and the kernels'
   first-call compile time, cold and from the on-disk cache;
 - bytes per site: the model build's peak and a run's (tracemalloc), beside
@@ -321,9 +325,46 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
             best[name] = min(best[name], (time.perf_counter() - s) / reps)
             state[name] = [u, out, t]
     res = {name: v * 1e3 for name, v in best.items()}
-    res.update(n_sites=m.n_sites, must_move=must_move(m, rule), agree=agree, failed=failed,
-               load=os.getloadavg()[0])
+    res.update(n_sites=m.n_sites, n_bonds=m.neighbours.nnz, must_move=must_move(m, rule), agree=agree,
+               failed=failed, load=os.getloadavg()[0])
     return res
+
+
+#: Sites of the cache-resident body of `compute_bound` (u, out, the
+#: neighbour list and the reference positions: ~1.3 MB, inside a core's L2).
+CACHE_SITES = 20_000
+
+
+def compute_bound(kind: str, rule: str, n_bonds: int, rounds: int = 25) -> tuple[float, float]:
+    """The step's compute bound at `n_bonds` bonds: the project's serial
+    kernel on a cache-resident body (`CACHE_SITES` sites, no memory traffic
+    to speak of), its best ns per bond, times `n_bonds`, over numba's
+    thread count. Returns (ms, ns/bond). A step slower than its copy
+    roofline but near this bound is limited by its instructions, not by
+    memory."""
+    import numba
+
+    from pbd_vs_fem.pbd import kernels
+
+    m = with_rule(build_model(bench_case(CACHE_SITES, kind)), kind, rule)
+    saved = kernels.PARALLEL_MIN_SITES
+    kernels.PARALLEL_MIN_SITES = 10**12
+    try:
+        st = kernels.stepper(m, np.zeros(m.neighbours.nnz, bool))
+    finally:
+        kernels.PARALLEL_MIN_SITES = saved
+    lead = np.zeros(m.n_body, np.uint8)
+    u = np.random.default_rng(0).normal(scale=0.01, size=(2, m.n_sites))
+    out = np.empty_like(u)
+    st(u, out, lead)
+    best = math.inf
+    for _ in range(rounds):
+        t = time.perf_counter()
+        for _ in range(10):
+            st(u, out, lead)
+        best = min(best, (time.perf_counter() - t) / 10)
+    per_bond = best / m.neighbours.nnz
+    return per_bond * n_bonds / numba.get_num_threads() * 1e3, per_bond * 1e9
 
 
 def measure_row(kind, rule, n, rounds, check, py):
@@ -349,9 +390,10 @@ def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
     rounds = ROUNDS if rounds is None else rounds
     check = CHECK_STEPS if check is None else check
     hdr = (f"{'lattice':10s} {'rule':17s} {'sites':>8s} {'numba':>8s} {'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
-           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'best':>6s}  agree  load")
+           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'cpu':>7s} {'x cpu':>6s} {'best':>6s}  agree  load")
     print(f"ms/step (min of {rounds} rounds, the implementations' batches taken in turn in one process); "
-          "roofline = bytes the step must move / copy bandwidth")
+          "roofline = bytes the step must move / copy bandwidth; cpu = compute bound (the serial kernel's ns/bond "
+          f"on a cache-resident {CACHE_SITES}-site body x bonds / threads)")
     print(hdr)
     rows = []
     combos = [(k, r) for k in LATTICE_KINDS for r in RULE_NAMES] if combos is None else combos
@@ -360,19 +402,23 @@ def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
             r = measure_row(kind, rule, n, rounds, check, py)
             get = lambda k: r.get(k, math.nan)  # noqa: E731
             roof = r["must_move"] / bw * 1e3
+            cpu, ns_bond = compute_bound(kind, rule, r["n_bonds"])
             peer = [get("plain"), get("taichi"), get("warp")]
             peer_best = np.nanmin(peer) if not all(math.isnan(v) for v in peer) else math.nan
             extra = f" {r['failed']}" if r.get("failed") else ""
             print(
                 f"{kind:10s} {rule:17s} {r['n_sites']:8d} {r['numba']:8.3f} {r['scipy']:8.3f} {get('plain'):8.3f} "
-                f"{get('taichi'):8.3f} {get('warp'):8.3f} {roof:7.3f} {r['numba'] / roof:6.2f} "
+                f"{get('taichi'):8.3f} {get('warp'):8.3f} {roof:7.3f} {r['numba'] / roof:6.2f} {cpu:7.3f} "
+                f"{r['numba'] / cpu:6.2f} "
                 f"{r['numba'] / peer_best if peer_best == peer_best else math.nan:6.2f}  {r['agree']:.1e} "
                 f"{r['load']:.1f}{extra}",
                 flush=True,
             )
             rows.append(dict(kind=kind, rule=rule, n=r["n_sites"], numba=r["numba"], scipy=r["scipy"], roof=roof,
+                             cpu=cpu, ns_bond=ns_bond,
                              plain=get("plain"), taichi=get("taichi"), warp=get("warp"), agree=r["agree"]))
-    print("best = numba / fastest of plain numba, taichi, warp (< 1: the project is ahead)")
+    print("best = numba / fastest of plain numba, taichi, warp (< 1: the project is ahead); "
+          "x cpu near 1 with x roof above 1: the step is bound by its instructions, not by memory")
     return rows
 
 
@@ -688,8 +734,9 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
     eq, lu, k = bench_equilibrium(eq_sizes, (eq_sizes[0],), rounds=3)
     mem = bench_memory(mem_n)
     print()
-    print(f"| work ({n:.0e} sites) | project | best peer here | copy roofline | project / roofline | project / best peer |")
-    print("|---|---|---|---|---|---|")
+    print(f"| work ({n:.0e} sites) | project | best peer here | copy roofline | project / roofline | "
+          "compute bound (ns/bond) | project / best peer |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         peers_t = {"plain numba": r["plain"], "taichi CPU": r["taichi"], "warp CPU": r["warp"]}
         peers_t = {k_: v for k_, v in peers_t.items() if v == v}
@@ -700,14 +747,15 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
         else:
             pt, ratio = "(no peer kernel for this rule)", "-"
         print(f"| PBD step, {r['kind']}, {r['rule'].replace('_', '-')} | {r['numba']:.1f} ms (scipy {r['scipy']:.1f}) "
-              f"| {pt} | {r['roof']:.1f} ms | {r['numba'] / r['roof']:.2f} | {ratio} |")
+              f"| {pt} | {r['roof']:.1f} ms | {r['numba'] / r['roof']:.2f} | {r['cpu']:.1f} ms ({r['ns_bond']:.2f}) "
+              f"| {ratio} |")
     big = max(eq)
     print(f"| PBD exact equilibrium, {big:.0e} sites (square, barycentre) | AMG {eq[big]:.1f} s, n^{k:.2f} over "
-          f"{', '.join(f'{x:.0e}' for x in eq)} | LU {lu[eq_sizes[0]]:.1f} s at {eq_sizes[0]:.0e} | O(n) | - | - |")
+          f"{', '.join(f'{x:.0e}' for x in eq)} | LU {lu[eq_sizes[0]]:.1f} s at {eq_sizes[0]:.0e} | O(n) | - | - | - |")
     worst = max(mem.values(), key=lambda v: max(v[0], v[1]))
     print("| peak memory, PBD (build and run, model included) | "
           + ", ".join(f"{k_} {max(v[0], v[1]):.0f}" for k_, v in mem.items())
-          + f" B/site | - | - | - | - |")
+          + f" B/site | - | - | - | - | - |")
     return rows, eq, mem
 
 

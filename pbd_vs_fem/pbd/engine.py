@@ -172,7 +172,7 @@ class Engine:
         if covered:
             from . import kernels  # numba loads on first use, not on import
 
-            self.kernel = kernels.stepper(model, self.broken)
+            self.kernel = kernels.stepper(model, self.broken, self._break_step if self.fracture is not None else None)
         self._lead_masks: dict[tuple, np.ndarray] = {}
         if self.kernel is None:
             self._scipy_operator()
@@ -345,9 +345,9 @@ class Engine:
         self._set_leaders(u, runs, lidx, disp if runs is not None else disp[lreg].T)
         if self.kernel is not None:
             # 2. and 3. in one fused pass (pbd/kernels.py)
-            newly = self.kernel(u, out, self._lead_mask(t, lidx))
+            # (the kernel writes the break steps of the bonds it breaks)
+            newly = self.kernel(u, out, self._lead_mask(t, lidx), t)
             if newly:
-                self._break_step[self.broken & (self._break_step < 0)] = t
                 if self._frame_split:
                     # the frame of this step follows the sides still bonded
                     self._set_frame(fracture.frame_operator(self.model, self.broken))

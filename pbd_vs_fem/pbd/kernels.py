@@ -228,7 +228,8 @@ def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
 
 
 @njit(cache=True, nogil=True)
-def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da, l1):
+def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da, l1,
+                   bstep, t):
     """Rows j0 <= j < j1 of `step_fracture`; returns the number of their
     bonds broken now. One call per block of rows, not per row: a call
     between jitted functions increments and decrements every array
@@ -299,6 +300,7 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
                         hit = _norm(-ex + ujx - ukx, -ey + ujy - uky) > thr_p
                 if hit:
                     broken[q] = True
+                    bstep[q] = t
                     cnt += 1
                 else:
                     intact += 1
@@ -370,7 +372,7 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
 @njit(**_opts)
 def step_fracture(
     indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
-    lam, s, dist, K, da, fptr, fidx, fdat, l1,
+    lam, s, dist, K, da, fptr, fidx, fdat, l1, bstep, t,
 ):
     """Any linear or distance-weighted rule with fracture.
 
@@ -382,7 +384,9 @@ def step_fracture(
     votes, a broken neighbour replaced by the fictitious point
     x_j(t-1) + s e_jk (weight |s| |e_jk| under distance weights).
     `dist` selects distance weights; K couples y to x (Poisson); `l1`
-    bounds |x0_k - x0_j|_1 over every bond (`bond_l1_bound`).
+    bounds |x0_k - x0_j|_1 over every bond (`bond_l1_bound`); a bond
+    broken now gets step `t` in `bstep` (nnz,) int32 (the engine's break
+    steps: no pass over every bond afterwards).
     Returns the number of bonds (directed) broken at this step.
     """
     nb = indptr.shape[0] - 1
@@ -400,7 +404,7 @@ def step_fracture(
                     break
                 newly[w] += _fracture_rows(
                     c, min(r1, c + _ROWS), indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
-                    broken, lam, s, dist, K, da, l1,
+                    broken, lam, s, dist, K, da, l1, bstep, t,
                 )
     _frame_pass(nb, out, fptr, fidx, fdat)
     return newly.sum()
@@ -733,7 +737,7 @@ def _unsigned(a: np.ndarray) -> np.ndarray:
 class _Stepper:
     """The kernel arguments of one engine, prepared once."""
 
-    def __init__(self, model, broken: np.ndarray):
+    def __init__(self, model, broken: np.ndarray, break_step: np.ndarray | None = None):
         case = model.case
         nbh = model.neighbours
         self.nb = model.n_body
@@ -764,6 +768,9 @@ class _Stepper:
             self.t1 = float(f.first_shell)
             self.t2 = float(f.second_shell) if f.second_shell is not None else self.t1
             self.s = float(f.s)
+            if break_step is None:
+                break_step = np.full(nbh.nnz, -1, dtype=np.int32)
+            self.break_step = break_step
             self.l1 = float(variant("bond_l1_bound", model.n_sites)(self.indptr, self.indices, self.ref))
         n = model.n_sites
         self._uniform = variant("step_uniform", n)
@@ -775,24 +782,25 @@ class _Stepper:
         """Step 3 from frame operator `F` (CSR) from now on."""
         self.fptr, self.fidx, self.fdat = _unsigned(F.indptr), _unsigned(F.indices), F.data
 
-    def uniform(self, u, out, lead):
+    def uniform(self, u, out, lead, t=0):
         self._uniform(self.indptr, self.indices, u, out, lead, self.src, self.K, self.da, self.fptr, self.fidx, self.fdat)
         return 0
 
-    def distance(self, u, out, lead):
+    def distance(self, u, out, lead, t=0):
         self._distance(self.indptr, self.indices, self.ref, u, out, lead, self.lam, self.fptr, self.fidx, self.fdat)
         return 0
 
-    def fracture(self, u, out, lead, dist=False):
+    def fracture(self, u, out, lead, t=0, dist=False):
         return int(
             self._fracture(
                 self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
                 self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat, self.l1,
+                self.break_step, t,
             )
         )
 
-    def fracture_distance(self, u, out, lead):
-        return self.fracture(u, out, lead, True)
+    def fracture_distance(self, u, out, lead, t=0):
+        return self.fracture(u, out, lead, t, True)
 
 
 #: (rule name, fracture?) -> the `_Stepper` method that runs it.
@@ -806,10 +814,12 @@ KERNELS = {
 }
 
 
-def stepper(model, broken: np.ndarray):
-    """The fused step of `model` as ``f(u, out, lead) -> newly broken``, or
-    None where the kernels do not cover the case (the engine then keeps
-    its scipy path). `broken` (nnz,) bool is updated in place.
+def stepper(model, broken: np.ndarray, break_step: np.ndarray | None = None):
+    """The fused step of `model` as ``f(u, out, lead, t=0) -> newly
+    broken``, or None where the kernels do not cover the case (the engine
+    then keeps its scipy path). `broken` (nnz,) bool is updated in place,
+    and so is `break_step` (nnz,) int32, where given (fracture cases): t at
+    each bond broken by the step into t.
 
     Bonds must break in reverse pairs (as every run of the engine makes
     them); a state with a broken bond whose reverse is intact is left to
@@ -827,7 +837,9 @@ def stepper(model, broken: np.ndarray):
         return None
     if nbh.indices.dtype != np.int32 and nbh.indices.dtype != np.int64:
         return None
-    return _Stepper(model, broken).call
+    if break_step is not None and (break_step.dtype != np.int32 or break_step.shape != broken.shape):
+        raise ValueError(f"break_step must be an int32 array of shape {broken.shape}, got {break_step.dtype} {break_step.shape}")
+    return _Stepper(model, broken, break_step).call
 
 
 def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None, out: np.ndarray | None = None) -> np.ndarray:
@@ -886,7 +898,7 @@ def _blocks_of_canonical(A, n_body: int, n_sites: int):
 
 class ElasticStepper:
     """The elastic rule's fused step around a step operator (no fracture,
-    no roller grips): ``f(u, out, lead) -> 0``. Where the rows' blocks fall
+    no roller grips): ``f(u, out, lead, t=0) -> 0``. Where the rows' blocks fall
     into few classes (`block_classes`: a uniform lattice and material) the
     step reads each row's class instead of its blocks."""
 
@@ -906,7 +918,7 @@ class ElasticStepper:
             self.blk, self.classes = None, (_unsigned(cls), _unsigned(cptr), cblk)
             self.kernel = variant("step_elastic_classes", model.n_sites)
 
-    def __call__(self, u, out, lead):
+    def __call__(self, u, out, lead, t=0):
         if self.classes is None:
             self.kernel(self.bptr, self.bcol, self.blk, self.src, u, out, lead, self.fptr, self.fidx, self.fdat)
         else:

@@ -53,7 +53,7 @@ def _both(case, steps, every=10, **kw):
         p = run(m, steps=steps, every=every, backend="numba", progress=False, **kw)
     finally:
         kernels.PARALLEL_MIN_SITES = saved
-    for f in ("steps", "positions", "pe1", "pe2", "broken"):
+    for f in ("steps", "positions", "pe1", "pe2", "broken", "break_step"):
         assert np.array_equal(getattr(p, f), getattr(a, f)), f
     assert np.array_equal(p.state.broken, a.state.broken)
     return m, a, b
@@ -67,6 +67,8 @@ def _assert_same(a, b):
         assert d <= TOL * scale, (f, d)
     assert np.array_equal(a.broken, b.broken)
     assert np.array_equal(a.state.broken, b.state.broken)
+    # the step each bond broke at (the fracture kernel writes it as it breaks the bond)
+    assert np.array_equal(a.break_step, b.break_step)
 
 
 @pytest.mark.parametrize("name", list(CASES))
