@@ -26,8 +26,8 @@ Timings are the minimum of several rounds: the machine is shared with other
 work, and the best round is the closest to what the hardware does unloaded.
 
 Run: python benchmarks/bench_pbd.py [--quick] [--full] [--no-peers] [--only SECTION ...]
-(default: the issue's table of PBD rows at 1e6 sites, and the small-body
-section; about three minutes).
+(default: the issue's table of PBD rows at 1e6 sites, its steps the best of
+25 rounds of 2 steps, and the small-body section; about three minutes).
 """
 
 from __future__ import annotations
@@ -262,7 +262,7 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
     rest; the peers (fixed leaders) against the project's kernel stepped
     the same way from the same start."""
     m = with_rule(build_model(bench_case(n, kind)), kind, rule)
-    reps = max(3, min(50, int(3e5 / m.n_sites)))
+    reps = max(2, min(50, int(2e5 / m.n_sites)))  # short batches, many rounds: the best round is a quiet one
     impls = {"numba": Engine(m), "scipy": Engine(m, backend="scipy")}
     assert impls["numba"].kernel is not None
     linear = rule in ("barycentre", "distance_weighted")
@@ -730,7 +730,7 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
     """The PBD rows of issue 13's table at `n` sites, measured side by side
     in this run: steps (project, best peer, copy roofline), the exact
     equilibrium (AMG, and its exponent over `eq_sizes`), peak bytes per site."""
-    rows = bench_steps(bw, (n,), peers, combos=list(TABLE_ROWS), rounds=5, check=5)
+    rows = bench_steps(bw, (n,), peers, combos=list(TABLE_ROWS), rounds=25, check=5)
     eq, lu, k = bench_equilibrium(eq_sizes, (eq_sizes[0],), rounds=3)
     mem = bench_memory(mem_n)
     print()
