@@ -52,6 +52,12 @@ RC = {
     "savefig.bbox": "tight",
     "savefig.pad_inches": 0.05,
     "pdf.fonttype": 42,  # TrueType in PDFs: editable text in a paper's figure
+    # matplotlib's PDF backend sizes its font subsets by ps.fonttype: at the
+    # default (3) every character past U+00FF (ν, the minus sign) opens a
+    # second subset of the same font, and each subset costs one fontTools
+    # pass over the whole font file. At 42: one subset per font and PDF.
+    # (No PostScript is written.)
+    "ps.fonttype": 42,
 }
 
 
@@ -183,11 +189,58 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
             if vector:
                 _rasterize_dense(fig)
                 vpath = path.with_suffix("." + VECTOR)
-                with atomic_path(vpath) as tmp:
+                with atomic_path(vpath) as tmp, _subsets_without_layout_tables():
                     fig.savefig(tmp, format=VECTOR, dpi=dpi, bbox_inches=bbox)
     finally:
         plt.close(fig)
     return path
+
+
+#: OpenType layout tables: glyph substitution and positioning rules that a
+#: text shaper reads. A PDF's text is already shaped (glyphs placed one by
+#: one, through the CID-to-glyph map), so its embedded fonts never use them.
+LAYOUT_TABLES = ("GSUB", "GPOS", "GDEF", "BASE", "JSTF", "MATH")
+
+
+class _SubsetWithoutLayout:
+    """`fontTools.subset` as matplotlib's PDF backend calls it, except that
+    the fonts it loads for subsetting leave out `LAYOUT_TABLES`.
+
+    Subsetting DejaVu Sans spends three quarters of its time reading and
+    pruning its GSUB/GPOS tables (about 60 of 80 ms per font and PDF,
+    measured), for tables no PDF reader consults. The glyphs, their
+    metrics, cmap and names embedded are the same (tested)."""
+
+    def __init__(self, module):
+        self._module = module
+
+    def __getattr__(self, name):
+        return getattr(self._module, name)
+
+    def load_font(self, fontfile, options, *args, **kw):
+        options.drop_tables = list(options.drop_tables) + [t for t in LAYOUT_TABLES if t not in options.drop_tables]
+        options.layout_features = []
+        return self._module.load_font(fontfile, options, *args, **kw)
+
+
+@contextlib.contextmanager
+def _subsets_without_layout_tables():
+    """Within this block matplotlib's PDF backend subsets fonts through
+    `_SubsetWithoutLayout` (left as it is where its internals differ)."""
+    try:
+        from matplotlib.backends import _backend_pdf_ps as pdfps
+    except ImportError:  # pragma: no cover - another matplotlib
+        yield
+        return
+    real = getattr(pdfps, "subset", None)
+    if real is None or not hasattr(real, "load_font") or isinstance(real, _SubsetWithoutLayout):
+        yield
+        return
+    pdfps.subset = _SubsetWithoutLayout(real)
+    try:
+        yield
+    finally:
+        pdfps.subset = real
 
 
 def _settle(fig, dpi):

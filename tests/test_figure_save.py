@@ -86,3 +86,67 @@ def test_save_all_in_two_processes_writes_what_one_writes(tmp_path):
 
     with pytest.raises(RuntimeError, match="a broken figure"):
         figures.save_all([(always_fails, tmp_path / "e.png"), (_small(2), tmp_path / "f.png")], parallel=True)
+
+
+def _embedded_fonts(pdf: bytes):
+    """The TrueType fonts embedded in a PDF (its FontFile2 streams), parsed."""
+    import re
+    import zlib
+
+    from fontTools.ttLib import TTFont
+
+    fonts = []
+    for ref in re.findall(rb"/FontFile2 (\d+) 0 R", pdf):
+        m = re.search(rb"\n" + ref + rb" 0 obj\s*<<(.*?)>>\s*stream\r?\n", pdf, re.S)
+        n = int(re.search(rb"/Length (\d+)", m.group(1)).group(1))
+        data = pdf[m.end(): m.end() + n]
+        fonts.append(TTFont(io.BytesIO(zlib.decompress(data) if b"FlateDecode" in m.group(1) else data)))
+    return fonts
+
+
+@pytest.mark.vector_figures
+def test_pdf_embeds_one_subset_per_font_without_layout_tables(tmp_path):
+    """ν and the minus sign (past U+00FF) share the subset of the Latin
+    letters (ps.fonttype 42), and the embedded font carries no OpenType
+    layout tables, which no PDF reader uses."""
+    fig = _figure()
+    fig.axes[0].set_xlabel("ν − 1 (a Poisson ratio less one)")
+    png = figures.save(fig, tmp_path / "f.png")
+    fonts = _embedded_fonts(png.with_suffix(".pdf").read_bytes())
+    assert len(fonts) == 1
+    font = fonts[0]
+    assert not set(figures.LAYOUT_TABLES) & set(font.keys())
+    cmap = font.getBestCmap()
+    assert {ord("ν"), ord("−"), ord("a"), ord("(")} <= set(cmap)
+
+
+def test_subsets_without_layout_tables_embed_the_same_glyphs():
+    """The subset matplotlib's PDF backend embeds, with and without the
+    layout tables: the same glyphs (outlines and advance widths, by name)
+    and the same character map."""
+    import matplotlib.font_manager as fm
+    from matplotlib.backends import _backend_pdf_ps as pdfps
+    from matplotlib.ft2font import FT2Font
+
+    path = fm.findfont("DejaVu Sans")
+    ft = FT2Font(path)
+    gids = {ft.get_char_index(ord(c)) for c in "Poisson ratio ν − |u| / d (lattice units) 0123456789"}
+    fontpath = fm.FontPath(path, 0) if hasattr(fm, "FontPath") else path
+
+    def subset():
+        with pdfps.get_glyphs_subset(fontpath, gids) as s:
+            buf = pdfps.font_as_file(s.font)
+        from fontTools.ttLib import TTFont
+
+        return TTFont(buf)
+
+    full = subset()
+    with figures._subsets_without_layout_tables():
+        lean = subset()
+    assert "GPOS" in full and "GSUB" in full  # the test sees what it removes
+    assert not set(figures.LAYOUT_TABLES) & set(lean.keys())
+    assert full.getBestCmap() == lean.getBestCmap()
+    for name in set(full.getBestCmap().values()) | {".notdef"}:
+        assert full["hmtx"][name] == lean["hmtx"][name]
+        assert full["glyf"][name].compile(full["glyf"]) == lean["glyf"][name].compile(lean["glyf"])
+    assert pdfps.subset is not None and not isinstance(pdfps.subset, figures._SubsetWithoutLayout)  # restored
