@@ -250,18 +250,30 @@ def _settle(fig, dpi):
     What each `savefig` would otherwise do again for each file: a draw to
     run the layout engine and find the tight box, then the real draw. The
     layout and box are the same for the PNG and the PDF (lengths in
-    inches), so two files cost one layout pass and two real draws.
+    inches), so two files cost one layout pass and two real draws. The
+    layout engine runs on its own, not inside a draw with rendering off
+    (`Figure.draw_without_rendering`): that draw's walk over every artist
+    after the layout changes nothing the box or the files depend on (the
+    PNG is matplotlib's own, pixel for pixel: tested) and cost a quarter
+    of the layout time (measured on the comparison's figures).
     """
     import matplotlib as mpl
 
     tight = mpl.rcParams["savefig.bbox"] == "tight"
-    if fig.get_layout_engine() is None and not tight:
+    engine = fig.get_layout_engine()
+    if engine is None and not tight:
         return None
     old = fig.dpi
     try:
         fig.set_dpi(dpi)
-        fig.draw_without_rendering()  # runs the layout engine
-        bbox = fig.get_tightbbox().padded(mpl.rcParams["savefig.pad_inches"]) if tight else None
+        renderer = fig._get_renderer()
+        draw_disabled = getattr(renderer, "_draw_disabled", None)
+        if engine is not None and draw_disabled is not None:
+            with draw_disabled():
+                engine.execute(fig)
+        else:  # no engine (the draw sets what the tight box measures), or no such switch
+            fig.draw_without_rendering()
+        bbox = fig.get_tightbbox(renderer).padded(mpl.rcParams["savefig.pad_inches"]) if tight else None
     finally:
         fig.set_dpi(old)
     # the layout found above stays; with no engine at all (not even the

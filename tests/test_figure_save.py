@@ -19,6 +19,50 @@ def _figure():
     return fig
 
 
+def _twin_log_figure():
+    fig, ax = figures.figure(figsize=(5, 3))
+    s = np.arange(1.0, 3000.0, 50.0)
+    ax.plot(s, 1.0 / s, label="a decaying error")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax2 = ax.twinx()
+    ax2.plot(s, np.minimum(s, 1000.0), color="0.6", label="a load (right axis)")
+    ax2.set_ylabel("load (lattice units)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
+    ax.set_title("two y axes, log scales")
+    return fig
+
+
+def _shared_grid_figure():
+    import matplotlib.pyplot as plt
+
+    with plt.rc_context(figures.RC):
+        fig, axes = plt.subplots(2, 3, figsize=(6, 3.5), sharex=True, sharey=True, layout="compressed", squeeze=False)
+    rng = np.random.default_rng(0)
+    for k, ax in enumerate(axes.flat):
+        sc = ax.scatter(*rng.random((2, 200)), c=rng.random(200), s=3)
+        ax.set_aspect("equal")
+        ax.set_title(f"panel {k}")
+    figures.colorbar(fig, sc, list(axes.flat), "a value (units)")
+    fig.suptitle("a shared-axes grid")
+    return fig
+
+
+@pytest.mark.parametrize("make", [_figure, _twin_log_figure, _shared_grid_figure])
+def test_save_writes_the_png_matplotlib_would(tmp_path, make):
+    """Constrained and compressed layouts, twin and log axes, a shared grid."""
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    ref = make()
+    buf = io.BytesIO()
+    with plt.rc_context(figures.RC):
+        ref.savefig(buf, dpi=figures.DPI, format="png")
+    plt.close(ref)
+    png = figures.save(make(), tmp_path / "f.png", vector=False)
+    assert np.array_equal(np.asarray(Image.open(buf)), np.asarray(Image.open(png)))
+
+
 @pytest.mark.vector_figures
 def test_save_writes_the_png_matplotlib_would_and_a_pdf(tmp_path):
     import matplotlib.pyplot as plt
