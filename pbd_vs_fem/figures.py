@@ -292,6 +292,69 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
+def two_idle_cores() -> bool:
+    """Whether figures may be drawn by a forked copy of this process: it can
+    fork, and two cores are idle (the load average at most the usable
+    cores less two). On a busy machine the copy only competes (measured, 2
+    cores at load 4-5: the comparison's figures 2.5-4.2 s forked, 2.1-2.5 s
+    in one process; benchmarks/bench_compare.py times both)."""
+    import os
+
+    return hasattr(os, "fork") and _cores() - os.getloadavg()[0] >= 2
+
+
+class Background:
+    """Figure jobs, ``(make, path)`` pairs, drawn and saved by a forked copy
+    of this process while this one goes on (`saver`, default `save`, with
+    `kw`, writes each figure). `wait()` says whether the copy wrote them
+    all; where it did not, `redo()` draws them here, so an error surfaces
+    as it would without the copy. `cancel()` stops the copy (when the work
+    it illustrates fails)."""
+
+    def __init__(self, jobs, saver=None, **kw):
+        import os
+
+        self.jobs = list(jobs)
+        self._save = (save if saver is None else saver, kw)
+        self._pid = os.fork()
+        if self._pid == 0:  # the copy: its jobs, then out without running the parent's exit handlers
+            code = 1
+            try:
+                for make, path in self.jobs:
+                    self._save[0](make(), path, **kw)
+                code = 0
+            finally:
+                os._exit(code)
+
+    def wait(self) -> bool:
+        """Wait for the copy; True if it wrote every job."""
+        import os
+
+        if self._pid is None:
+            return False
+        _, status = os.waitpid(self._pid, 0)
+        self._pid = None
+        return status == 0
+
+    def redo(self) -> list[Path]:
+        """Draw and save the jobs here (after a failed `wait`)."""
+        fn, kw = self._save
+        return [fn(make(), path, **kw) for make, path in self.jobs]
+
+    def finish(self) -> list[Path]:
+        """`wait`, then `redo` if the copy failed; the PNG paths."""
+        return [Path(p) for _, p in self.jobs] if self.wait() else self.redo()
+
+    def cancel(self) -> None:
+        import os
+        import signal
+
+        if self._pid is not None:
+            os.kill(self._pid, signal.SIGTERM)
+            os.waitpid(self._pid, 0)
+            self._pid = None
+
+
 def save_all(jobs, parallel=None, saver=None, **kw) -> list[Path]:
     """Draw and `save` each ``(make, path)`` job (``make()`` returns the
     figure; `saver`, default `save`, writes it); returns the PNG paths in
@@ -299,45 +362,25 @@ def save_all(jobs, parallel=None, saver=None, **kw) -> list[Path]:
 
     Drawing is pure Python and each figure is independent, so with
     `parallel` every other job is drawn by a forked copy of this process
-    while this one draws the rest: the files are the same, written as
-    `save` writes them. Should the copy fail, its jobs are drawn here, so
-    an error surfaces as it would without it. By default only where two
-    cores are idle (the load average at most the usable cores less two):
-    on a busy machine the copy only competes (measured, 2 cores at load
-    4-5: the comparison's figures 2.5-4.2 s forked, 2.1-2.5 s in one
-    process; benchmarks/bench_compare.py times both).
+    (`Background`) while this one draws the rest: the files are the same,
+    written as `save` writes them. Should the copy fail, its jobs are drawn
+    here, so an error surfaces as it would without it. By default only
+    where `two_idle_cores`.
     """
-    import os
-
     save_ = save if saver is None else saver
     jobs = list(jobs)
     if parallel is None:
-        parallel = hasattr(os, "fork") and _cores() - os.getloadavg()[0] >= 2
+        parallel = two_idle_cores()
     if not parallel or len(jobs) < 2:
         return [save_(make(), path, **kw) for make, path in jobs]
     theirs, mine = jobs[0::2], jobs[1::2]
-    pid = os.fork()
-    if pid == 0:  # the copy: its jobs, then out without running the parent's exit handlers
-        code = 1
-        try:
-            for make, path in theirs:
-                save_(make(), path, **kw)
-            code = 0
-        finally:
-            os._exit(code)
+    copy = Background(theirs, saver=saver, **kw)
     try:
         done = {id(j): save_(j[0](), j[1], **kw) for j in mine}
     except BaseException:
-        import signal
-
-        os.kill(pid, signal.SIGTERM)
-        os.waitpid(pid, 0)
+        copy.cancel()
         raise
-    _, status = os.waitpid(pid, 0)
-    if status != 0:
-        done.update({id(j): save_(j[0](), j[1], **kw) for j in theirs})
-    else:
-        done.update({id(j): Path(j[1]) for j in theirs})
+    done.update(zip((id(j) for j in theirs), copy.finish()))
     return [done[id(j)] for j in jobs]
 
 

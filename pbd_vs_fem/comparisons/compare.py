@@ -198,6 +198,7 @@ def compare_case(
     fit_scan=None,
     clamp: Optional[str] = None,
     say=None,
+    at_nu=None,
 ) -> Comparison:
     """Compare the PBD model of `case` with FEM; see the module docstring.
 
@@ -219,6 +220,10 @@ def compare_case(
         default `CLAMP` (docs/model.md, "Where the FEM clamp line lies").
     say : called with a line of progress at each stage (and each Newton
         solve of a nonlinear fit), e.g. ``print``; None says nothing.
+    at_nu : called, before the ν fit, with a `Comparison` of the state at
+        the case's ν alone (`fit`, `energy`, `lag` and `u_fem_fit` None;
+        `metrics` only ``pbd_state``, ``displacement_scale``, ``error_rms``,
+        ``error_max``): what `plots.at_nu_figures` draws while the fit runs.
     """
     from .continuum import error_split
 
@@ -248,6 +253,14 @@ def compare_case(
     note(f"FEM solved ({fem_sol.n_dofs} DOFs); fitting ν ...")
     fem_seconds = field.seconds
     err = displacement_error(sites.u, u_fem, scale)
+
+    if at_nu is not None:
+        at_nu(Comparison(
+            case=case, sites=sites, u_fem=u_fem, u_fem_fit=None, reference=reference, kind=kind,
+            positions=positions, fem=fem_sol, fit=None, energy=None, lag=None,
+            metrics={"pbd_state": state_name, "displacement_scale": float(scale),
+                     "error_rms": err.rms, "error_max": err.max},
+        ))
 
     axis = loading_axis(case)
     nu_pbd = nu_gauge(sites.points, sites.u, case.gauge, axis)
@@ -419,8 +432,9 @@ def table_csv(metrics: dict) -> str:
     return buf.getvalue()
 
 
-def write_comparison(comp: Comparison, out, figures: bool = True) -> list[Path]:
-    """Write metrics.json, comparison.csv, comparison.md and the figures to `out`."""
+def write_comparison(comp: Comparison, out, figures: bool = True, background=None) -> list[Path]:
+    """Write metrics.json, comparison.csv, comparison.md and the figures to
+    `out` (`background`: figures already being drawn, `plots.at_nu_figures`)."""
     out = Path(out)
     files = [
         write_json(out / "metrics.json", comp.metrics),
@@ -430,23 +444,47 @@ def write_comparison(comp: Comparison, out, figures: bool = True) -> list[Path]:
     if figures:
         from .plots import comparison_figures
 
-        files += comparison_figures(comp, out)
+        files += comparison_figures(comp, out, background=background)
+    elif background is not None:
+        background.cancel()
     return files
 
 
-def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False) -> str:
+def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, parallel=None) -> str:
     """`pbd-vs-fem compare`: compare, write the files (a whole directory,
     `io.output_directory`), return the short table. A Poisson K at or beyond
     the case's inversion bound is refused unless `allow_inversion` (then the
-    text ends with a note saying so)."""
+    text ends with a note saying so).
+
+    With `parallel` (default: where `figures.two_idle_cores`) the figures
+    of the state at ν are drawn by a forked copy of this process while this
+    one fits ν and follows the load history (`plots.at_nu_figures`): the
+    same files, measured 0.5-0.6 s sooner on astm_square with two idle
+    cores (benchmarks/bench_compare.py)."""
     from ..io import check_output_target, output_directory
 
     check_output_target(out)  # before minutes of work, not after
     folds = engines.pbd_poisson_k_beyond_bound(case, allow=allow_inversion)
     t0 = time.perf_counter()
-    comp = compare_case(case, say=say)
+    if parallel is None:
+        from ..figures import two_idle_cores
+
+        parallel = two_idle_cores()
     with output_directory(out) as tmp:
-        files = write_comparison(comp, tmp)
+        started = []
+
+        def at_nu(state):
+            from .plots import at_nu_figures
+
+            started.append(at_nu_figures(state, tmp))
+
+        try:
+            comp = compare_case(case, say=say, at_nu=at_nu if parallel else None)
+            files = write_comparison(comp, tmp, background=started[0] if started else None)
+        except BaseException:
+            for bg in started:
+                bg.cancel()
+            raise
     text = table_text(comp.metrics)
     text += f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"
     return text + (f"\nnote: {folds}" if folds is not None else "")

@@ -155,14 +155,48 @@ FIGURES = (
 )
 
 
-def comparison_figures(comp, out) -> list[Path]:
-    """Write the comparison figures to `out`; returns their paths."""
+#: The figures of the state at the case's ν alone (no ν fit, no load
+#: history): they can be drawn while the fit runs (`at_nu_figures`).
+AT_NU = ("overlay.png", "error_map.png")
+
+
+def _saver(fig, path, **kw):
+    # through this module's save_figure (a test replaces it)
+    return save_figure(fig, path, **kw)
+
+
+def _jobs(comp, out, names):
+    return [((lambda make=make: make(comp)), out / name) for name, make in FIGURES
+            if name in names and not (make is lag_figure and comp.lag is None)]
+
+
+def at_nu_figures(state, out):
+    """Start drawing the `AT_NU` figures of `state` (a `Comparison` whose
+    fields the state at ν fills: sites, u_fem, reference, kind, positions,
+    fem, and metrics ``pbd_state``, ``displacement_scale``, ``error_rms``,
+    ``error_max``) into `out` in a forked copy of this process; returns
+    the `figures.Background` to hand to `comparison_figures`."""
+    from ..figures import Background
+
+    return Background(_jobs(state, Path(out), AT_NU), saver=_saver, dpi=DPI)
+
+
+def comparison_figures(comp, out, background=None) -> list[Path]:
+    """Write the comparison figures to `out`; returns their paths. With
+    `background` (from `at_nu_figures`) its figures are the copy's: waited
+    for, and drawn here only if it failed."""
     out = Path(out)
-    jobs = [((lambda make=make: make(comp)), out / name) for name, make in FIGURES
-            if not (make is lag_figure and comp.lag is None)]
+    names = [n for n, _ in FIGURES]
+    early = {}
+    if background is not None:
+        early = dict(zip((p.name for _, p in background.jobs), background.finish()))
+    rest = _jobs(comp, out, [n for n in names if n not in early])
+    # independent figures, drawn two at a time where two cores allow
+    drawn = dict(zip((p.name for _, p in rest), save_all(rest, saver=_saver, dpi=DPI)))
+    drawn.update(early)
     files = []
-    # independent figures, drawn two at a time where two cores allow; through
-    # this module's save_figure (a test replaces it)
-    for png in save_all(jobs, saver=lambda fig, path, **kw: save_figure(fig, path, **kw), dpi=DPI):
-        files += [png, png.with_suffix(".pdf")]
+    for name in names:
+        if name in drawn:
+            png = drawn[name]
+            files += [png, png.with_suffix(".pdf")]
     return files

@@ -233,3 +233,57 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path, monk
     monkeypatch.setattr(cal, "run_config", real)
     res = cal.calibrate(tmp_path, quick=True, jobs=1, progress=False)
     assert (res.computed, res.skipped, len(res.rows)) == (len(configs) - 2, 2, 3 * len(configs))
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
+def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tmp_path, strip_case, monkeypatch):
+    """The figures of the state at ν drawn by a forked copy while this
+    process fits ν: the same files. (The other two figures, drawn here
+    either way, are left out to keep the test short; a failing copy's jobs
+    redrawn here is `figures.Background`'s test in test_figure_save.py.)"""
+    import os
+
+    from pbd_vs_fem.comparisons import compare, engines, plots
+
+    case = strip_case(width=16.0, height=4.0, h=2.0)
+    monkeypatch.setattr(plots, "FIGURES", tuple(f for f in plots.FIGURES if f[0] in plots.AT_NU))
+    # every run cold (the FEM caches' reuse would change round-off, not the files' content)
+    monkeypatch.setattr(compare, "compare_case", lambda *a, _c=compare.compare_case, **k: (engines.fem_clear_caches(), _c(*a, **k))[1])
+    compare.compare_case_cli(case, tmp_path / "one", parallel=False)
+    parent = os.getpid()
+    real = plots.save_figure
+    drawn_here = []
+
+    def save(fig, path, **kw):
+        if os.getpid() == parent:
+            drawn_here.append(path.name)
+        return real(fig, path, **kw)
+
+    monkeypatch.setattr(plots, "save_figure", save)
+    compare.compare_case_cli(case, tmp_path / "two", parallel=True)
+    assert drawn_here == []  # the copy drew them
+    names = sorted(p.name for p in (tmp_path / "one").iterdir())
+    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == names
+    assert {"error_map.png", "overlay.png", "metrics.json"} <= set(names)
+    for name in names:
+        if name.endswith(".png"):
+            assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes(), name
+    m1, m2 = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("one", "two"))
+    assert {k: v for k, v in m1.items() if "seconds" not in k} == {k: v for k, v in m2.items() if "seconds" not in k}
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
+def test_compare_failing_after_the_fork_stops_the_copy_and_leaves_nothing(tmp_path, strip_case, monkeypatch):
+    import os
+
+    from pbd_vs_fem.comparisons import compare
+
+    def broken(*a, **k):
+        raise ValueError("the load history failed")
+
+    monkeypatch.setattr(compare, "_load_history", broken)
+    with pytest.raises(ValueError, match="load history"):
+        compare.compare_case_cli(strip_case(width=16.0, height=4.0, h=2.0), tmp_path / "o", parallel=True)
+    assert not list(tmp_path.iterdir())
+    with pytest.raises(ChildProcessError):  # the copy was waited for
+        os.waitpid(-1, os.WNOHANG)
