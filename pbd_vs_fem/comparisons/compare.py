@@ -131,54 +131,79 @@ def _fit(case, sites, field, d, scale, fit_scan, note=None) -> tuple[NuFit, floa
     return fit, time.perf_counter() - t0
 
 
-def _load_history(solved, scale: float, end_error_rms: float, nu_energy: float):
-    """The lag curve (None without a run) and the energy scale along the
-    load history: one level per saved step with a distinct leader
-    displacement (the PBD equilibrium at that load where the rule has one,
-    otherwise the saved state), or the compared state alone without a run."""
+@dataclass(frozen=True, eq=False)
+class _History:
+    """The saved steps of the run, their leader displacements (S, n_regions,
+    2) and the PBD equilibria at their loads (by rounded load, exact rules)."""
+
+    steps: np.ndarray
+    D: np.ndarray
+    eq_cache: dict
+
+
+def _load_key(d) -> tuple:
+    return tuple(np.round(np.asarray(d).ravel(), 12))
+
+
+def _lag_history(solved, scale: float, end_error_rms: float):
+    """The lag curve (None without a run) and the `_History` it walked (None
+    without a run): each saved step against the quasi-static FEM solution
+    at the case's ν, and against the PBD equilibrium at the same load. It
+    needs no ν fit, so the comparison draws it while the fit runs."""
+    if solved.trajectory is None:
+        return None, None
     P = engines.pbd()
-    case, pbd_model, kind, reference = solved.case, solved.pbd_model, solved.kind, solved.reference
-    exact, traj, field = solved.exact, solved.trajectory, solved.field
-    floor = ENERGY_FLOOR * scale**2
-    if traj is None:
-        p1 = P.pe1(pbd_model, solved.positions)
-        d_final = case.leader_displacements(case.steps)
-        return None, energy_scale(
-            np.array([case.steps]), np.array([float(total_pe1(p1, kind))]),
-            np.array([float(field.solution(d_final, nu_energy).strain_energy)]), floor=floor,
-        )
+    case, traj, field = solved.case, solved.trajectory, solved.field
     steps = np.asarray(traj.steps)
     D = case.leader_displacements(steps)  # (S, n_regions, 2)
-    u_hist = follower_history(reference, traj.positions, kind)
+    u_hist = follower_history(solved.reference, traj.positions, solved.kind)
     u_q = np.stack([field.at(D[i]) for i in range(len(steps))])
     u_eq = None
     eq_cache: dict[tuple, np.ndarray] = {}
-    if exact:
+    if solved.exact:
         u_eq = np.empty_like(u_hist)
         for i in range(len(steps)):
-            key = tuple(np.round(D[i].ravel(), 12))
+            key = _load_key(D[i])
             if key not in eq_cache:
-                eq_cache[key] = np.asarray(P.equilibrium(pbd_model, D[i]), dtype=float)
-            u_eq[i] = follower_field(reference, eq_cache[key], kind).u
+                eq_cache[key] = np.asarray(P.equilibrium(solved.pbd_model, D[i]), dtype=float)
+            u_eq[i] = follower_field(solved.reference, eq_cache[key], solved.kind).u
     lag_result = lag_curve(
         steps, np.abs(D).max(axis=(1, 2)), u_hist, u_q, scale,
         u_equilibrium=u_eq, end_error_rms=end_error_rms,
     )
+    return lag_result, _History(steps, D, eq_cache)
+
+
+def _energy_history(solved, hist, scale: float, nu_energy: float) -> EnergyScale:
+    """The energy scale, total PE1 against FEM strain energy (E = 1) at ν
+    `nu_energy`, at each distinct load of `hist` (from `_lag_history`), or
+    at the compared state alone without a run (`hist` None)."""
+    P = engines.pbd()
+    case, pbd_model, kind = solved.case, solved.pbd_model, solved.kind
+    traj, field = solved.trajectory, solved.field
+    floor = ENERGY_FLOOR * scale**2
+    if hist is None:
+        p1 = P.pe1(pbd_model, solved.positions)
+        d_final = case.leader_displacements(case.steps)
+        return energy_scale(
+            np.array([case.steps]), np.array([float(total_pe1(p1, kind))]),
+            np.array([float(field.solution(d_final, nu_energy).strain_energy)]), floor=floor,
+        )
     levels, pe, we = [], [], []
     seen = set()
-    for i in range(len(steps)):
-        key = tuple(np.round(D[i].ravel(), 12))
-        if exact:
+    for i in range(len(hist.steps)):
+        key = _load_key(hist.D[i])
+        if solved.exact:
             if key in seen:
                 continue
             seen.add(key)
-            p1 = P.pe1(pbd_model, eq_cache[key])
+            p1 = P.pe1(pbd_model, hist.eq_cache[key])
         else:
             p1 = traj.pe1[i]
-        levels.append(int(steps[i]))
+        levels.append(int(hist.steps[i]))
         pe.append(float(total_pe1(p1, kind)))
-        we.append(float(field.solution(D[i], nu_energy).strain_energy))
-    return lag_result, energy_scale(np.array(levels), np.array(pe), np.array(we), floor=floor)
+        we.append(float(field.solution(hist.D[i], nu_energy).strain_energy))
+    return energy_scale(np.array(levels), np.array(pe), np.array(we), floor=floor)
 
 
 def _nan_to_none(v):
@@ -221,9 +246,10 @@ def compare_case(
     say : called with a line of progress at each stage (and each Newton
         solve of a nonlinear fit), e.g. ``print``; None says nothing.
     at_nu : called, before the ν fit, with a `Comparison` of the state at
-        the case's ν alone (`fit`, `energy`, `lag` and `u_fem_fit` None;
-        `metrics` only ``pbd_state``, ``displacement_scale``, ``error_rms``,
-        ``error_max``): what `plots.at_nu_figures` draws while the fit runs.
+        the case's ν and the lag curve (`fit`, `energy` and `u_fem_fit`
+        None; `metrics` only ``pbd_state``, ``displacement_scale``,
+        ``error_rms``, ``error_max``): what `plots.at_nu_figures` draws
+        while the fit runs.
     """
     from .continuum import error_split
 
@@ -254,10 +280,16 @@ def compare_case(
     fem_seconds = field.seconds
     err = displacement_error(sites.u, u_fem, scale)
 
+    # the lag curve needs no ν fit: on the linear model (superpositions of
+    # unit solutions) it comes first, so its figure can be drawn with those
+    # of the state at ν while the fit runs; a nonlinear one (a Newton solve
+    # per load) follows the fit, as its progress lines say
+    early_lag = fem.model == "linear"
+    lag_result, history = _lag_history(solved, scale, err.rms) if early_lag else (None, None)
     if at_nu is not None:
         at_nu(Comparison(
             case=case, sites=sites, u_fem=u_fem, u_fem_fit=None, reference=reference, kind=kind,
-            positions=positions, fem=fem_sol, fit=None, energy=None, lag=None,
+            positions=positions, fem=fem_sol, fit=None, energy=None, lag=lag_result,
             metrics={"pbd_state": state_name, "displacement_scale": float(scale),
                      "error_rms": err.rms, "error_max": err.max},
         ))
@@ -276,7 +308,9 @@ def compare_case(
     err_fit = displacement_error(sites.u, u_fit, scale)
     nu_fit_gauge = nu_gauge(sites.points, u_fit, case.gauge, axis)
 
-    lag_result, energy = _load_history(solved, scale, err.rms, nu_energy)
+    if not early_lag:
+        lag_result, history = _lag_history(solved, scale, err.rms)
+    energy = _energy_history(solved, history, scale, nu_energy)
     energy_states = "equilibrium" if exact else "trajectory"
 
     broken = int(traj.broken[-1]) if (traj is not None and not exact) else 0

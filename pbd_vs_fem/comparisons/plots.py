@@ -155,9 +155,9 @@ FIGURES = (
 )
 
 
-#: The figures of the state at the case's ν alone (no ν fit, no load
-#: history): they can be drawn while the fit runs (`at_nu_figures`).
-AT_NU = ("overlay.png", "error_map.png")
+#: The figures of the state at the case's ν and of the lag curve, which
+#: need no ν fit: they can be drawn while the fit runs (`at_nu_figures`).
+AT_NU = ("overlay.png", "error_map.png", "lag_curve.png")
 
 
 def _saver(fig, path, **kw):
@@ -173,8 +173,8 @@ def _jobs(comp, out, names):
 def at_nu_figures(state, out):
     """Start drawing the `AT_NU` figures of `state` (a `Comparison` whose
     fields the state at ν fills: sites, u_fem, reference, kind, positions,
-    fem, and metrics ``pbd_state``, ``displacement_scale``, ``error_rms``,
-    ``error_max``) into `out` in a forked copy of this process; returns
+    fem, lag, and metrics ``pbd_state``, ``displacement_scale``,
+    ``error_rms``, ``error_max``) into `out` in a forked copy of this process; returns
     the `figures.Background` to hand to `comparison_figures`."""
     from ..figures import Background
 

@@ -237,10 +237,11 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path, monk
 
 @pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
 def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tmp_path, strip_case, monkeypatch):
-    """The figures of the state at ν drawn by a forked copy while this
-    process fits ν: the same files. (The other two figures, drawn here
-    either way, are left out to keep the test short; a failing copy's jobs
-    redrawn here is `figures.Background`'s test in test_figure_save.py.)"""
+    """The figures that need no ν fit (the state at ν, the lag curve) drawn
+    by a forked copy while this process fits ν: the same files. (The ν
+    curve, drawn here either way, is left out to keep the test short; a
+    failing copy's jobs redrawn here is `figures.Background`'s test in
+    test_figure_save.py.)"""
     import os
 
     from pbd_vs_fem.comparisons import compare, engines, plots
@@ -264,7 +265,7 @@ def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tm
     assert drawn_here == []  # the copy drew them
     names = sorted(p.name for p in (tmp_path / "one").iterdir())
     assert sorted(p.name for p in (tmp_path / "two").iterdir()) == names
-    assert {"error_map.png", "overlay.png", "metrics.json"} <= set(names)
+    assert {"error_map.png", "overlay.png", "lag_curve.png", "metrics.json"} <= set(names)
     for name in names:
         if name.endswith(".png"):
             assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes(), name
@@ -279,11 +280,22 @@ def test_compare_failing_after_the_fork_stops_the_copy_and_leaves_nothing(tmp_pa
     from pbd_vs_fem.comparisons import compare
 
     def broken(*a, **k):
-        raise ValueError("the load history failed")
+        raise ValueError("the energy scale failed")
 
-    monkeypatch.setattr(compare, "_load_history", broken)
-    with pytest.raises(ValueError, match="load history"):
+    monkeypatch.setattr(compare, "_energy_history", broken)  # after the fork, with the fit
+    from pbd_vs_fem.comparisons import plots
+
+    pids = []
+
+    def started(*a, _real=plots.at_nu_figures, **k):
+        bg = _real(*a, **k)
+        pids.append(bg._pid)
+        return bg
+
+    monkeypatch.setattr(plots, "at_nu_figures", started)
+    with pytest.raises(ValueError, match="energy scale"):
         compare.compare_case_cli(strip_case(width=16.0, height=4.0, h=2.0), tmp_path / "o", parallel=True)
     assert not list(tmp_path.iterdir())
-    with pytest.raises(ChildProcessError):  # the copy was waited for
-        os.waitpid(-1, os.WNOHANG)
+    assert len(pids) == 1
+    with pytest.raises(ChildProcessError):  # the copy was stopped and waited for
+        os.waitpid(pids[0], os.WNOHANG)
