@@ -1,12 +1,16 @@
 """Timings of `pbd-vs-fem compare astm_square`, broken down, and the cost of
 PBD against FEM at equal accuracy. Prints; asserts nothing.
 
-    python benchmarks/bench_compare.py [--relax-steps N] [--rounds R] [--no-cost]
+    python benchmarks/bench_compare.py [--relax-steps N] [--rounds R] [--no-cost] [--against CHECKOUT]
+                                       [--stages]
 
 First the user's wait: the whole CLI command in a fresh process (imports
 included), cold (mesh cache off) and warm (mesh cache on, second run), the
 minimum of R rounds (the machine may be loaded by other work), and the
-import time alone.
+import time alone. `--stages` prints the wall time of each stage of one
+fresh `compare astm_square` (imports, PBD, FEM, ν fit, load history,
+figures: layout, PNG and PDF writes), in one process and with the figures
+that need no ν fit drawn by a forked copy.
 """
 
 from __future__ import annotations
@@ -19,12 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.comparisons import engines
-from pbd_vs_fem.comparisons.compare import compare_case, write_comparison
-from pbd_vs_fem.comparisons.cost import cost_table, fem_cost, relaxation_cost
-from pbd_vs_fem.comparisons.fields import follower_field
-from pbd_vs_fem.comparisons.fit import fit_nu
+# the project's modules are imported where used: --stages times their imports
 
 
 def _t(f, *a, **k):
@@ -34,6 +33,11 @@ def _t(f, *a, **k):
 
 
 def breakdown(case):
+    from pbd_vs_fem.comparisons import engines
+    from pbd_vs_fem.comparisons.compare import compare_case
+    from pbd_vs_fem.comparisons.fields import follower_field
+    from pbd_vs_fem.comparisons.fit import fit_nu
+
     P = engines.pbd()
     print(f"== compare {case.name}: phases (each timed on its own, warm caches where noted)")
     model, t_build = _t(P.build_model, case)
@@ -60,21 +64,14 @@ def breakdown(case):
           f"{t_fit / f.evaluations * 1e3:.0f} ms each)")
     comp, t_all = _t(compare_case, case)
     print(f"  compare_case total         {t_all:8.3f} s")
-    import tempfile
+    from pbd_vs_fem.comparisons.compare import compare_case_cli
 
-    from pbd_vs_fem.comparisons import plots
-
-    real = plots.save_all
     t_ws = {}
-    for how in (False, True):  # one process, then every other figure in a forked copy
-        plots.save_all = lambda jobs, parallel=None, how=how, **kw: real(jobs, parallel=how, **kw)
-        try:
-            with tempfile.TemporaryDirectory() as tmp:
-                _, t_ws[how] = _t(write_comparison, comp, tmp)
-        finally:
-            plots.save_all = real
-    print(f"  files and figures          {t_ws[False]:8.3f} s in one process, {t_ws[True]:.3f} s with a forked copy "
-          f"(the default forks where two cores are idle)")
+    for how in (False, True):  # one process, then the figures that need no nu fit in a forked copy
+        with tempfile.TemporaryDirectory() as tmp:
+            _, t_ws[how] = _t(compare_case_cli, case, os.path.join(tmp, "o"), parallel=how)
+    print(f"  compare_case_cli (comparison, files, figures) {t_ws[False]:8.3f} s in one process, {t_ws[True]:.3f} s "
+          f"with a forked copy (the default forks where two cores are idle)")
     m = comp.metrics
     print(f"  metrics: error_rms {m['error_rms']:.4g}, error_max {m['error_max']:.4g}, nu_gauge pbd {m['nu_gauge_pbd']:.3g} "
           f"fem {m['nu_gauge_fem']:.4g}, nu_fit {m['nu_fit']:.4g}, error at fit {m['error_rms_at_fit']:.4g}, "
@@ -83,6 +80,8 @@ def breakdown(case):
 
 
 def equal_accuracy(case, comp, relax_steps):
+    from pbd_vs_fem.comparisons.cost import cost_table, fem_cost, relaxation_cost
+
     print(f"\n== cost at equal accuracy on {case.name} (each method against its own converged answer)")
     relax = relaxation_cost(case, max_steps=relax_steps, every=250)
     fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu,
@@ -160,6 +159,94 @@ def user_wait(rounds: int) -> None:
     print(f"  pbd-vs-fem compare astm_square: {cold:.2f} s cold (no mesh cache), {warm:.2f} s with the mesh cached")
 
 
+def _stages_child(out: str, parallel: bool) -> None:
+    """Run `compare astm_square` as the CLI does, in this fresh process,
+    and print the wall seconds of each stage (of this process: a forked
+    copy's figures are not in the figure lines)."""
+    t_start = time.perf_counter()
+    marks: dict[str, list[float]] = {}
+
+    def mark(name, t):
+        marks.setdefault(name, []).append(t)
+
+    t = time.perf_counter()
+    from pbd_vs_fem import cli
+
+    case = cli._load("astm_square")
+    mark("imports up to the case (cli, casefile and what it imports)", time.perf_counter() - t)
+    t = time.perf_counter()
+    from pbd_vs_fem import figures as F
+    from pbd_vs_fem.comparisons import compare as C
+    from pbd_vs_fem.comparisons import continuum as CT
+
+    mark("further imports of the comparison modules", time.perf_counter() - t)
+
+    def wrap(mod, name, label):
+        f = getattr(mod, name)
+
+        def g(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                mark(label, time.perf_counter() - t0)
+
+        setattr(mod, name, g)
+
+    wrap(C, "solve_both", "  PBD model, equilibrium, relaxation (lag curve run); FEM field set up")
+    wrap(C, "_lag_history", "  lag curve (FEM at each saved load, PBD equilibria)")
+    wrap(C, "_fit", "  nu fit")
+    wrap(C, "_energy_history", "  energy scale")
+    wrap(CT, "error_split", "  continuum error split")
+    wrap(C, "compare_case", "compare_case")
+    wrap(F, "_settle", "    layout (figures.save's one pass)")
+    t = time.perf_counter()
+    import matplotlib.figure as MF  # imported here to time savefig (the CLI imports it with pyplot)
+
+    mark("import matplotlib.figure", time.perf_counter() - t)
+    real_savefig = MF.Figure.savefig
+
+    def savefig(self, fname, *a, **k):
+        t0 = time.perf_counter()
+        try:
+            return real_savefig(self, fname, *a, **k)
+        finally:
+            mark("    savefig " + k.get("format", "?"), time.perf_counter() - t0)
+
+    MF.Figure.savefig = savefig
+    wrap(C, "write_comparison", "write_comparison (files, figures)")
+    t = time.perf_counter()
+    C.compare_case_cli(case, out, parallel=parallel)
+    mark("compare_case_cli", time.perf_counter() - t)
+    mark("total in this process", time.perf_counter() - t_start)
+    for name, v in marks.items():
+        print(f"  {sum(v):7.3f} s  {name}" + (f"  ({len(v)} calls)" if len(v) > 1 else ""))
+
+
+def stages(rounds: int) -> None:
+    """`_stages_child` in fresh processes, one process and forked, alternated;
+    the round with the smallest total of each is printed."""
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    best = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env["PBD_VS_FEM_CACHE"] = os.path.join(tmp, "cache")
+        for r in range(rounds + 1):  # the first round fills the mesh cache
+            for par in (False, True):
+                cmd = [sys.executable, __file__, "--stages-child", os.path.join(tmp, f"o{r}{par}"), str(int(par))]
+                text = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
+                total = float(text.strip().splitlines()[-1].split()[0])
+                if r and (par not in best or total < best[par][0]):
+                    best[par] = (total, text)
+    with open("/proc/loadavg") as f:
+        load = f.read().split()[0]
+    for par in (False, True):
+        how = "figures that need no nu fit drawn by a forked copy" if par else "one process"
+        print(f"== compare astm_square by stage, {how} (mesh cached; best of {rounds}; load average {load} "
+              f"on {os.cpu_count()} cores)")
+        print(best[par][1], end="")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--relax-steps", type=int, default=100_000, help="relaxation steps for the equal-accuracy table")
@@ -167,10 +254,20 @@ def main():
     p.add_argument("--no-cost", action="store_true", help="skip the equal-accuracy table")
     p.add_argument("--against", metavar="CHECKOUT", help="also time another checkout's CLI (e.g. the main branch's), "
                    "alternated with this one's, and print the ratio")
+    p.add_argument("--stages", action="store_true", help="print the wall time of each stage and stop")
+    p.add_argument("--stages-child", nargs=2, metavar=("OUT", "PARALLEL"), help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.stages_child:
+        _stages_child(args.stages_child[0], args.stages_child[1] == "1")
+        return
+    if args.stages:
+        stages(args.rounds)
+        return
     if args.against:
         side_by_side(args.rounds, args.against)
     user_wait(args.rounds)
+    from pbd_vs_fem.catalogue import get_case
+
     case = get_case("astm_square")
     comp = breakdown(case)
     if not args.no_cost:
