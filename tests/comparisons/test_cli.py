@@ -239,7 +239,7 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path, monk
 def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tmp_path, strip_case, monkeypatch):
     """The figures that need no ν fit (the state at ν, the lag curve) drawn
     by a forked copy while this process fits ν: the same files. (The ν
-    curve, drawn here either way, is left out to keep the test short; a
+    curve and the error map are left out to keep the test short; a
     failing copy's jobs redrawn here is `figures.Background`'s test in
     test_figure_save.py.)"""
     import os
@@ -247,7 +247,9 @@ def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tm
     from pbd_vs_fem.comparisons import compare, engines, plots
 
     case = strip_case(width=16.0, height=4.0, h=2.0)
-    monkeypatch.setattr(plots, "FIGURES", tuple(f for f in plots.FIGURES if f[0] in plots.AT_NU))
+    # one figure of the state at ν and the lag curve's (the error map is drawn as the first is)
+    monkeypatch.setattr(plots, "FIGURES", tuple(f for f in plots.FIGURES if f[0] in ("overlay.png", "lag_curve.png")))
+    monkeypatch.setattr(plots, "DPI", 50)  # both runs alike: the same files is the subject, not their resolution
     # every run cold (the FEM caches' reuse would change round-off, not the files' content)
     monkeypatch.setattr(compare, "compare_case", lambda *a, _c=compare.compare_case, **k: (engines.fem_clear_caches(), _c(*a, **k))[1])
     compare.compare_case_cli(case, tmp_path / "one", parallel=False)
@@ -265,7 +267,7 @@ def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tm
     assert drawn_here == []  # the copy drew them
     names = sorted(p.name for p in (tmp_path / "one").iterdir())
     assert sorted(p.name for p in (tmp_path / "two").iterdir()) == names
-    assert {"error_map.png", "overlay.png", "lag_curve.png", "metrics.json"} <= set(names)
+    assert {"overlay.png", "lag_curve.png", "metrics.json"} <= set(names)
     for name in names:
         if name.endswith(".png"):
             assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes(), name
