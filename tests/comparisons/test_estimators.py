@@ -194,3 +194,17 @@ def test_lag_curve_divides_rms_and_max_by_the_scale():
     np.testing.assert_allclose(lc.error_max, [2.5, 0.5], rtol=1e-12)
     np.testing.assert_allclose(lc.lag_rms, [math.sqrt(50.0) / 2.0, 0.0], rtol=1e-12)
     np.testing.assert_allclose(lc.lag_max, [5.0, 0.0], rtol=1e-12)
+
+
+def test_fit_refines_from_the_scans_own_points():
+    """The scan's best point and neighbours give the first parabola: on an
+    exact parabola the search lands on the minimum at once and spends only
+    the steps that certify the tolerance; on a smooth curve it stops within
+    xatol (the minimiser here is 0.271)."""
+    from pbd_vs_fem.comparisons.fit import NU_SCAN
+
+    f = fit_nu(lambda nu: (nu - 0.271) ** 2 + 1e-3)
+    assert abs(f.nu - 0.271) < 1e-9 and f.converged
+    assert f.evaluations - len(NU_SCAN) <= 3  # SciPy's bounded search from the bracket took 6 here
+    g = fit_nu(lambda nu: math.sqrt((nu - 0.271) ** 2 * (1 + nu) + 1e-4), xatol=1e-4)
+    assert abs(g.nu - 0.271) <= 1e-4 and g.converged
