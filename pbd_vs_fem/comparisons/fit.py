@@ -13,11 +13,15 @@ spent re-discovering the bracket (SciPy's ``minimize_scalar(method=
 "bounded")`` starts at a golden-section point of the bracket instead).
 It stops as SciPy's does: when the bracket around the best point is within
 2 (sqrt(eps) |ν| + xatol / 3) on each side, so the minimiser of a
-unimodal error lies within `xatol` of the returned ν. Measured on the
+unimodal error lies within `xatol` of the returned ν. Where the scan's best
+point is its end, the bound is evaluated, and a point that distance inside
+it: an error still falling there has its minimiser at the bound to the
+same precision, in two evaluations (Brent's golden-section steps took a
+dozen to close on a bound). Measured on the
 catalogue's comparisons: 5 instead of 7 refinement steps on astm_square
-(ν_fit moves by 1.3e-5), 6 instead of 7 on astm_square_poisson, 16 instead
-of 18 where the minimum is at the bound (shear_square); each step is one
-FEM factorisation.
+(ν_fit moves by 1.3e-5), 5 instead of 7 on astm_square_poisson, 2
+instead of 18 where the minimum is at the bound (shear_square); each step
+is one FEM factorisation.
 """
 
 from __future__ import annotations
@@ -93,9 +97,26 @@ def fit_nu(
     i = int(np.argmin(errs))
     a = lo if i == 0 else grid[i - 1]
     b = hi if i == len(grid) - 1 else grid[i + 1]
+    x, fx = float(grid[i]), float(errs[i])
     # the scan's neighbours of its best point seed the first parabola
-    known = sorted((errs[j], grid[j]) for j in (i - 1, i + 1) if 0 <= j < len(grid))
-    converged = brent_bounded(f, a, b, grid[i], errs[i], known, xatol=xatol)
+    known = [(errs[j], grid[j]) for j in (i - 1, i + 1) if 0 <= j < len(grid)]
+    converged = None
+    edge = hi if (i == len(grid) - 1 and x < hi) else lo if (i == 0 and x > lo) else None
+    if edge is not None:  # the scan's best is its end point: the bound itself may be the minimum
+        fe = f(edge)
+        known.append((fe, edge))
+        if fe <= fx:
+            inward = -1.0 if edge == hi else 1.0
+            probe = edge + inward * 2.0 * (_SQRT_EPS * abs(edge) + xatol / 3.0)
+            fp = f(probe)
+            if fp > fe:  # still falling at the bound: the minimiser lies between probe and bound
+                converged = True
+            else:  # a minimum just inside: bracketed by the scan's end and the bound
+                a, b = (x, edge) if edge == hi else (edge, x)
+                known = [(fe, edge), (fx, x)]
+                x, fx = probe, fp
+    if converged is None:
+        converged = brent_bounded(f, a, b, x, fx, known, xatol=xatol)
     best = min(cache, key=cache.get)
     nus = np.array(sorted(cache))
     curve = np.array([cache[v] for v in nus])

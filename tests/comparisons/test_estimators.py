@@ -208,3 +208,16 @@ def test_fit_refines_from_the_scans_own_points():
     assert f.evaluations - len(NU_SCAN) <= 3  # SciPy's bounded search from the bracket took 6 here
     g = fit_nu(lambda nu: math.sqrt((nu - 0.271) ** 2 * (1 + nu) + 1e-4), xatol=1e-4)
     assert abs(g.nu - 0.271) <= 1e-4 and g.converged
+
+
+@pytest.mark.parametrize("target, bound", [(1.2, 0.99), (-1.5, -0.99)])
+def test_fit_at_a_bound_takes_two_evaluations_past_the_scan(target, bound):
+    """An error still falling at the bound: the bound and one point
+    2 (sqrt(eps) + xatol / 3) inside it prove the minimiser lies within
+    xatol of the bound (Brent's golden steps took about 15 more here)."""
+    from pbd_vs_fem.comparisons.fit import NU_SCAN
+
+    f = fit_nu(lambda nu: (nu - target) ** 2)
+    assert f.nu == bound and f.converged
+    assert f.evaluations == len(NU_SCAN) + 2
+    assert abs(f.curve_nu[0 if bound < 0 else -1] - bound) == 0
