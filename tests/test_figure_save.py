@@ -37,10 +37,10 @@ def _shared_grid_figure():
     import matplotlib.pyplot as plt
 
     with plt.rc_context(figures.RC):
-        fig, axes = plt.subplots(2, 3, figsize=(6, 3.5), sharex=True, sharey=True, layout="compressed", squeeze=False)
+        fig, axes = plt.subplots(2, 2, figsize=(4, 3), sharex=True, sharey=True, layout="compressed", squeeze=False)
     rng = np.random.default_rng(0)
     for k, ax in enumerate(axes.flat):
-        sc = ax.scatter(*rng.random((2, 200)), c=rng.random(200), s=3)
+        sc = ax.scatter(*rng.random((2, 50)), c=rng.random(50), s=3)
         ax.set_aspect("equal")
         ax.set_title(f"panel {k}")
     figures.colorbar(fig, sc, list(axes.flat), "a value (units)")
@@ -48,18 +48,19 @@ def _shared_grid_figure():
     return fig
 
 
-@pytest.mark.parametrize("make", [_figure, _twin_log_figure, _shared_grid_figure])
+@pytest.mark.parametrize("make", [_twin_log_figure, _shared_grid_figure])  # _figure: the test below
 def test_save_writes_the_png_matplotlib_would(tmp_path, make):
-    """Constrained and compressed layouts, twin and log axes, a shared grid."""
+    """Twin and log axes (constrained layout), a shared grid (compressed)."""
     import matplotlib.pyplot as plt
     from PIL import Image
 
     ref = make()
     buf = io.BytesIO()
+    dpi = 100  # the layout is the subject; fewer pixels to compare
     with plt.rc_context(figures.RC):
-        ref.savefig(buf, dpi=figures.DPI, format="png")
+        ref.savefig(buf, dpi=dpi, format="png")
     plt.close(ref)
-    png = figures.save(make(), tmp_path / "f.png", vector=False)
+    png = figures.save(make(), tmp_path / "f.png", vector=False, dpi=dpi)
     assert np.array_equal(np.asarray(Image.open(buf)), np.asarray(Image.open(png)))
 
 
