@@ -292,15 +292,22 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def two_idle_cores() -> bool:
+def spare_core() -> bool:
     """Whether figures may be drawn by a forked copy of this process: it can
-    fork, and two cores are idle (the load average at most the usable
-    cores less two). On a busy machine the copy only competes (measured, 2
-    cores at load 4-5: the comparison's figures 2.5-4.2 s forked, 2.1-2.5 s
-    in one process; benchmarks/bench_compare.py times both)."""
+    fork, and the 1-minute load average leaves a core idle besides this
+    process's (usable cores - load >= 1).
+
+    Measured on 2 cores shared with other work (benchmarks/bench_compare.py
+    --stages, whole `compare astm_square` in this process): forked and one
+    process even at load 3.1-3.3 (3.31-3.81 s against 3.35-3.81 s), the
+    copy slower at load 5.8 (5.3 against 4.3 s) and, for the comparison's
+    figures alone, at load 4-5 (2.5-4.2 s against 2.1-2.5 s). Below a load
+    of one other busy process it has a core of its own; its gain there was
+    not measured (no idle machine).
+    """
     import os
 
-    return hasattr(os, "fork") and _cores() - os.getloadavg()[0] >= 2
+    return hasattr(os, "fork") and _cores() - os.getloadavg()[0] >= 1
 
 
 class Background:
@@ -365,12 +372,12 @@ def save_all(jobs, parallel=None, saver=None, **kw) -> list[Path]:
     (`Background`) while this one draws the rest: the files are the same,
     written as `save` writes them. Should the copy fail, its jobs are drawn
     here, so an error surfaces as it would without it. By default only
-    where `two_idle_cores`.
+    where `spare_core`.
     """
     save_ = save if saver is None else saver
     jobs = list(jobs)
     if parallel is None:
-        parallel = two_idle_cores()
+        parallel = spare_core()
     if not parallel or len(jobs) < 2:
         return [save_(make(), path, **kw) for make, path in jobs]
     theirs, mine = jobs[0::2], jobs[1::2]

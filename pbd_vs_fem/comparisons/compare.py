@@ -490,20 +490,20 @@ def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, p
     the case's inversion bound is refused unless `allow_inversion` (then the
     text ends with a note saying so).
 
-    With `parallel` (default: where `figures.two_idle_cores`) the figures
-    of the state at ν are drawn by a forked copy of this process while this
-    one fits ν and follows the load history (`plots.at_nu_figures`): the
-    same files, measured 0.5-0.6 s sooner on astm_square with two idle
-    cores (benchmarks/bench_compare.py)."""
+    With `parallel` (default: where `figures.spare_core`) the figures that
+    need no ν fit (the state at ν, the lag curve) are drawn by a forked copy
+    of this process while this one fits ν, computes the energy scale and the
+    continuum split (`plots.at_nu_figures`): the same files (tested).
+    benchmarks/bench_compare.py --stages times both ways."""
     from ..io import check_output_target, output_directory
 
     check_output_target(out)  # before minutes of work, not after
     folds = engines.pbd_poisson_k_beyond_bound(case, allow=allow_inversion)
     t0 = time.perf_counter()
     if parallel is None:
-        from ..figures import two_idle_cores
+        from ..figures import spare_core
 
-        parallel = two_idle_cores()
+        parallel = spare_core()
     with output_directory(out) as tmp:
         started = []
 
