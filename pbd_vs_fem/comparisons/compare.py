@@ -162,11 +162,13 @@ def _lag_history(solved, scale: float, end_error_rms: float):
     eq_cache: dict[tuple, np.ndarray] = {}
     if solved.exact:
         u_eq = np.empty_like(u_hist)
+        keys = [_load_key(D[i]) for i in range(len(steps))]
+        first = {k: i for i, k in reversed(list(enumerate(keys)))}
+        # every distinct load level in one call: one factorisation or hierarchy
+        xs = np.asarray(P.equilibrium(solved.pbd_model, D[list(first.values())]), dtype=float)
+        eq_cache.update(zip(first, xs))
         for i in range(len(steps)):
-            key = _load_key(D[i])
-            if key not in eq_cache:
-                eq_cache[key] = np.asarray(P.equilibrium(solved.pbd_model, D[i]), dtype=float)
-            u_eq[i] = follower_field(solved.reference, eq_cache[key], solved.kind).u
+            u_eq[i] = follower_field(solved.reference, eq_cache[keys[i]], solved.kind).u
     lag_result = lag_curve(
         steps, np.abs(D).max(axis=(1, 2)), u_hist, u_q, scale,
         u_equilibrium=u_eq, end_error_rms=end_error_rms,

@@ -794,7 +794,11 @@ def equilibrium(
     Parameters
     ----------
     leader_displacements : (n_regions, 2), default the case's displacement
-        at its last step; the leaders are the regions still leading then
+        at its last step; the leaders are the regions still leading then.
+        (L, n_regions, 2): L load levels of the same leaders, solved
+        together on one system (one factorisation or hierarchy; the
+        multigrid starts each from the levels already solved), returned
+        as (L, N, 2)
     method : 'lu' (sparse direct), 'amg' (classical algebraic multigrid
         accelerated by BiCGSTAB: the system is an M-matrix, not always
         symmetric), 'iterative' (ILU-preconditioned BiCGSTAB) or 'auto'
@@ -808,42 +812,75 @@ def equilibrium(
     if rules.lookup(case.rule).weights == "stiffness":
         _refuse_inexact(model)
         return _elastic_equilibrium(model, leader_displacements, method, rtol)
-    Weff, c = fixed_point_system(model)
-    nb = model.n_body
+    _refuse_inexact(model)
+    W, c = rules.operator(model, case.rule.name, case.rule.anchored)
     disp, lead = _leader_data(model, leader_displacements)
+    levels = disp.ndim == 3
+    D = disp if levels else disp[None]
+    nb, L = model.n_body, len(D)
     lid = np.flatnonzero(lead)
     # fixed[j, c]: component c of site j is prescribed (a leader's, unless
     # its region is a roller grip free in c); the others are unknowns
     fixed = np.zeros((nb, 2), dtype=bool)
     fixed[lid] = prescribed(case)[model.leader_region[lid]]
-    ub = np.zeros((nb, 2))
-    ub[fixed] = disp[model.leader_region[:nb]][fixed]
+    ub = np.zeros((L, nb, 2))
+    for i in range(L):
+        ub[i][fixed] = D[i][model.leader_region[:nb]][fixed]
     if method == "auto":
         method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "amg"
-    solvers = {}
-    I_W = sp.identity(nb, format="csr") - Weff
+    lateral = rules.lookup(case.rule).lateral
     # row scale that makes the system a graph Laplacian (symmetric) where the
     # neighbourhoods are symmetric: the number of votes of each row
     deg = np.diff(model.neighbours.indptr)[:nb].astype(float)
-    for comp in (0, 1):
-        fol = np.flatnonzero(~fixed[:, comp])
+    F = model.frame_matrix if model.n_frame else sp.csr_matrix((0, nb))
+
+    def votes(uc):
+        """W_eff uc for body displacements uc (nb, k) of one component (the
+        frame following its body sites)."""
+        return W @ np.concatenate([uc, F @ uc]) if model.n_frame else W @ uc
+
+    unknown = [np.flatnonzero(~fixed[:, comp]) for comp in (0, 1)]
+    same = len(unknown[0]) == len(unknown[1]) and np.array_equal(unknown[0], unknown[1])
+    solvers = {}
+    # one block per follower set: x and y together (and every level) where
+    # they share it and y does not read the solved x (the Poisson coupling)
+    groups = [(0, 1)] if same and not lateral else [(0,), (1,)]
+    for group in groups:
+        fol = unknown[group[0]]
         if not len(fol):
             continue
-        pre = np.flatnonzero(fixed[:, comp])
         key = fol.tobytes()
         if key not in solvers:
-            A = I_W[fol][:, fol].tocsc()
-            solvers[key] = _solver(method, A, rtol) if method != "amg" else _amg_solver(A, rtol, deg[fol])
-        rhs = Weff[fol][:, pre] @ ub[pre, comp] + c[fol, comp]
-        if comp == 1 and rules.lookup(case.rule).lateral:
-            # The lateral coupling reads the rule's x output (Weff u + c)_x,
-            # which equals u_x at every site whose x is not prescribed: a
-            # known source once u_x is solved.
-            bx = Weff @ ub[:, 0] + c[:, 0]
-            rhs = rhs + case.poisson_K * model.da[fol] * bx[fol]
-        ub[fol, comp] = solvers[key](rhs)
-    return _positions_from_body(model, ub)
+            solvers[key] = _fixed_point_solver(method, W, F, deg, fol, rtol)
+        cols = []
+        for comp in group:
+            b = votes(ub[:, :, comp].T) + c[:, comp : comp + 1]
+            if comp == 1 and lateral:
+                # The lateral coupling reads the rule's x output (W_eff u + c)_x,
+                # which equals u_x at every site whose x is not prescribed: a
+                # known source once u_x is solved.
+                bx = votes(ub[:, :, 0].T) + c[:, :1]
+                b = b + case.poisson_K * model.da[:, None] * bx
+            cols.append(deg[fol, None] * b[fol])
+        x = solvers[key](np.concatenate(cols, axis=1))
+        for g, comp in enumerate(group):
+            ub[:, fol, comp] = x[:, g * L : (g + 1) * L].T
+    x = np.stack([_positions_from_body(model, u) for u in ub])
+    return x if levels else x[0]
 
+
+def _fixed_point_solver(method, W, F, deg, fol, rtol):
+    """The solve function (B (n, k) -> X (n, k)) of the scaled fixed-point
+    system diag(deg) (I - W_eff) at the unknowns `fol` under `method`."""
+    if method == "amg":
+        from . import multigrid
+
+        S = multigrid.fixed_point_rows(W, F, deg, fol)
+        return _amg_solver(S, rtol, multigrid.is_symmetric(S, SYMMETRY_TOL))
+    nb = W.shape[0]
+    Weff = W[:, :nb] + W[:, nb:] @ F if F.shape[0] else W
+    S = (sp.diags(deg) @ (sp.identity(nb, format="csr") - Weff)).tocsr()[fol][:, fol].tocsc()
+    return _solver(method, S, rtol)
 
 
 def _positions_from_body(model, ub):
@@ -865,8 +902,10 @@ def _leader_data(model, leader_displacements):
     if leader_displacements is None:
         leader_displacements = case.leader_displacements(last)
     disp = np.asarray(leader_displacements, dtype=float)
-    if disp.shape != (model.n_regions, 2):
-        raise ValueError(f"leader_displacements must have shape ({model.n_regions}, 2), got {disp.shape}")
+    if disp.shape[-2:] != (model.n_regions, 2) or disp.ndim not in (2, 3) or not disp.size:
+        raise ValueError(
+            f"leader_displacements must have shape ({model.n_regions}, 2) or (L, {model.n_regions}, 2), got {disp.shape}"
+        )
     return disp, model.leaders_at(last)
 
 
@@ -875,6 +914,8 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
     components that are not prescribed (followers both, roller grips one),
     the P1 FEM solution on the rule's triangulation."""
     disp, lead = _leader_data(model, leader_displacements)
+    if disp.ndim == 3:
+        return np.stack([_elastic_equilibrium(model, d, method, rtol) for d in disp])
     nb = model.n_body
     K = rules.elastic_stiffness(model).matrix()
     lid = np.flatnonzero(lead)
@@ -910,10 +951,10 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
 
 
 def _solver(method, A, rtol):
-    """The solve function of `method` ('lu', 'amg' or 'iterative') for A."""
+    """The solve function of `method` ('lu' or 'iterative') for A."""
     if method == "lu":
         return _lu_solver(A)
-    return {"amg": _amg_solver, "iterative": _iterative_solver}[method](A, rtol)
+    return _iterative_solver(A, rtol)
 
 
 def _lu_solver(A, **kw):
@@ -955,63 +996,124 @@ def _elastic_amg_solver(A, rtol, B):
 SYMMETRY_TOL = 1e-14
 
 
-def _amg_solver(A, rtol, scale=None):
-    """Algebraic multigrid for A (rows of I - W at the followers: an
-    M-matrix, weakly diagonally dominant).
+def _amg_solver(S, rtol, symmetric):
+    """Multigrid for the scaled fixed-point system S (rows of I - W at the
+    followers times each row's number of votes: an M-matrix, weakly
+    diagonally dominant). Returns solve(B) for B (n,) or (n, k).
 
-    Where the rows scaled by `scale` (each row's number of votes) make a
-    symmetric matrix S, the graph Laplacian of the lattice with the
-    leaders eliminated (symmetric neighbourhoods, no frame site shared by
-    two body sites that do not both see it), S x = scale b is solved by
-    conjugate gradients preconditioned by a Ruge-Stueben V-cycle (symmetric
-    Gauss-Seidel): measured on the 10^6-site square at load 7 on 2 cores,
-    10.2 s against 23.7 s for BiCGSTAB on the unscaled system (each
-    BiCGSTAB iteration applies the V-cycle twice), and ahead of smoothed
-    aggregation in every setting tried (default 15.5 s; Jacobi smoothing
-    16.1 s; symmetric Gauss-Seidel without candidate improvement 12.0 s;
-    symmetric strength theta 0 13.8 s) and ahead of the other Ruge-Stueben
-    settings tried (a second run at load 4-8: default 7.4 s, one forward and
-    one backward Gauss-Seidel sweep 8.7 s, strength theta 0.5 12.6 s, Jacobi
-    smoothing 17.6 s, PMIS splitting 107 s). Otherwise: the Ruge-Stueben
-    hierarchy of A accelerated by BiCGSTAB, GMRES if BiCGSTAB stalls.
-    The iteration starts from the constant that best explains b (exact for a
-    common leader translation: the residual is then at rounding level)."""
+    `symmetric` S (the graph Laplacian of the lattice with the leaders
+    eliminated: symmetric neighbourhoods, no frame site shared by two body
+    sites that do not both see it) is solved by flexible conjugate
+    gradients preconditioned by `multigrid.AggregationAMG` (pairwise
+    aggregation, K-cycle), two right-hand sides per pass over the matrix.
+    Each right-hand side starts from the Galerkin projection on the
+    solutions already found with this solver and on the constant (exact
+    for a common leader translation, and for any load level that combines
+    levels already solved: a program's levels are multiples of one
+    another). benchmarks/bench_equilibrium.py measures it beside the
+    previous solver, CG preconditioned by pyamg's Ruge-Stueben V-cycle; on
+    the 10^6-site square (x and y, load about 3 on 2 cores, min of 3) 1.8 s
+    of hierarchy and solve against 4.7 s. Lost there: every level a
+    K-cycle (1.3x slower: its coarse visits double per level), none (a
+    V-cycle: 35 iterations, 2.3x), the hierarchy in float32 (no faster),
+    the matrix read four times per iteration (Gauss-Seidel sweeps, the
+    residual and CG's product apart: fused into two passes, the sweeps
+    carrying the residual and the product along), pyamg's own pairwise
+    aggregation (104 iterations) and smoothed aggregation without
+    prolongation smoothing (W-cycle, 53). Earlier, on Ruge-Stueben:
+    smoothed aggregation in four settings and other Ruge-Stueben settings
+    slower (default 7.4 s vs symmetric strength theta 0.5 12.6 s, Jacobi
+    17.6 s, PMIS 107 s at load 4-8).
+
+    Otherwise: pyamg's Ruge-Stueben hierarchy of S accelerated by BiCGSTAB,
+    GMRES if BiCGSTAB stalls, one column at a time."""
+    n = S.shape[0]
+    ones = np.ones(n)
+    if symmetric:
+        from . import multigrid
+
+        try:
+            ml = multigrid.AggregationAMG(S)
+        except RuntimeError as err:  # the coarsest level is singular
+            raise ValueError(
+                f"the fixed-point system is singular ({err}): some followers are not connected "
+                "to any leader; accepted: a body whose every part touches a leader region"
+            ) from None
+        # the constant and the solutions found so far (those that needed
+        # iterations: the others are in the span already), with their images
+        cap = 12
+        V, SV = np.empty((n, cap), order="F"), np.empty((n, cap), order="F")
+        G = np.zeros((cap, cap))
+        q = [0]
+
+        def keep(x):
+            j = q[0]
+            V[:, j] = x
+            SV[:, j] = S @ x
+            G[: j + 1, j] = V[:, : j + 1].T @ SV[:, j]
+            G[j, :j] = G[:j, j]
+            q[0] += 1
+
+        keep(ones)
+
+        def solve(b):
+            B = np.asarray(b, dtype=float).reshape(n, -1)
+            X = np.empty_like(B)
+            for c in range(0, B.shape[1], 2):
+                Bc = B[:, c : c + 2]
+                k = q[0]
+                coef = np.linalg.lstsq(G[:k, :k], V[:, :k].T @ Bc, rcond=1e-13)[0]
+                x, its, res = ml.solve(Bc, x0=V[:, :k] @ coef, rtol=rtol, maxiter=200)
+                if not (res <= rtol).all():
+                    raise ValueError(
+                        "the fixed-point system did not converge under AMG (some followers may not be "
+                        "connected to any leader); accepted: method='lu'"
+                    )
+                X[:, c : c + 2] = x
+                for j in range(x.shape[1] if its else 0):
+                    if q[0] < cap and np.any(x[:, j]):
+                        keep(x[:, j])
+            return X.reshape(np.shape(b))
+
+        solve.symmetric = True
+        solve.hierarchy = ml
+        return solve
+
     import pyamg
 
-    A = A.tocsr()
-    sym = False
-    if scale is not None and A.shape[0]:
-        S = sp.diags(scale) @ A
-        S = S.tocsr()
-        sym = abs(S - S.T).max() <= SYMMETRY_TOL * abs(S).max()
-    if sym:
-        ml = pyamg.ruge_stuben_solver(S)
-        M, accel = S, "cg"
-    else:
-        ml = pyamg.ruge_stuben_solver(A)
-        M, accel = A, "bicgstab"
-    ones = np.ones(A.shape[0])
-    a1 = M @ ones
+    ml = pyamg.ruge_stuben_solver(S.tocsr())
+    a1 = S @ ones
 
-    def solve(b):
+    def solve1(b):
         if not np.any(b):
             return np.zeros_like(b)
-        if sym:
-            b = scale * b
         # the constant that best explains b (exact for a rigid translation)
         x0 = ones * (float(a1 @ b) / float(a1 @ a1)) if np.any(a1) else None
         nb = np.linalg.norm(b)
-        x = ml.solve(b, x0=x0, tol=rtol, accel=accel, maxiter=200)
-        if not np.linalg.norm(b - M @ x) <= 10 * rtol * nb:
-            x, info = spla.gmres(M, b, x0=x, rtol=rtol, atol=0.0, M=ml.aspreconditioner(), restart=50, maxiter=20)
-            if info != 0 or not np.linalg.norm(b - M @ x) <= 10 * rtol * nb:
+        x = ml.solve(b, x0=x0, tol=rtol, accel="bicgstab", maxiter=200)
+        if not np.linalg.norm(b - S @ x) <= 10 * rtol * nb:
+            x, info = spla.gmres(S, b, x0=x, rtol=rtol, atol=0.0, M=ml.aspreconditioner(), restart=50, maxiter=20)
+            if info != 0 or not np.linalg.norm(b - S @ x) <= 10 * rtol * nb:
                 raise ValueError(
                     "the fixed-point system did not converge under AMG (some followers may not be "
                     "connected to any leader); accepted: method='lu'"
                 )
         return x
 
-    solve.symmetric = sym
+    solve = _columnwise(solve1)
+    solve.symmetric = False
+    return solve
+
+
+def _columnwise(solve1):
+    """solve(B) for B (n,) or (n, k) from a one-column solve."""
+
+    def solve(b):
+        b = np.asarray(b, dtype=float)
+        if b.ndim == 1:
+            return solve1(b)
+        return np.stack([solve1(np.ascontiguousarray(b[:, q])) for q in range(b.shape[1])], axis=1)
+
     return solve
 
 
@@ -1032,4 +1134,4 @@ def _iterative_solver(A, rtol):
             raise ValueError(f"iterative equilibrium solve did not converge (info {info})")
         return x
 
-    return solve
+    return _columnwise(solve)

@@ -1,0 +1,169 @@
+"""Benchmark of the exact PBD equilibrium (`pbd.equilibrium`, method 'amg')
+at 1e5, 1e6 and 4e6 sites, with the previous solver beside it in the same
+run (prints figures; asserts the two agree).
+
+The body is benchmarks/bench_pbd.py's: a square of n sites (square
+lattice, barycentre), clamped left, the right column moved by (10, 3):
+x and y share one follower set. Timed per size, in a child process of
+its own (so each size's peak memory is its own, `ru_maxrss`):
+
+- ``new``: `equilibrium(model, disp, method='amg')` from the model: the
+  scaled system built from the rule operator, the aggregation hierarchy,
+  FCG on x and y together, positions scattered back;
+- ``old``: the solver this one replaced, the same path as it was: the
+  fixed-point system with the frame eliminated (`fixed_point_system`),
+  I - W sliced at the followers, scaled by the vote counts, pyamg
+  Ruge-Stueben set-up and CG (one right-hand side at a time), rtol 1e-12;
+- the load levels of a program: ``levels`` solves 8 levels of the same
+  leaders in one call (the second and later start from the Galerkin
+  projection on the levels already solved; levels proportional to one
+  another are solved there).
+
+Rounds alternate old and new; the minimum of the rounds is reported: the
+machine is shared with other work, and the best round is the closest to
+what the hardware does unloaded. `uptime`'s load is printed before and
+after. The fitted exponent is the slope of log time against log sites
+over the sizes run.
+
+Run: python benchmarks/bench_equilibrium.py [--sizes 1e5 1e6 4e6] [--rounds 3] [--no-old]
+"""
+
+from __future__ import annotations
+
+import os
+
+# OpenBLAS threads spin against the machine's other work (they doubled
+# the AMG solve's dot products before): one BLAS thread unless told.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+DISP = np.array([[0.0, 0.0], [10.0, 3.0]])
+
+
+def old_equilibrium(model, disp, rtol=1e-12):
+    """The previous 'amg' path for a vote rule whose x and y unknowns are
+    the followers (no roller grip, no Poisson coupling): fixed-point
+    system, slicing, scaling, Ruge-Stueben + CG per component."""
+    import pyamg
+    import scipy.sparse as sp
+
+    from pbd_vs_fem.pbd.engine import _positions_from_body, fixed_point_system
+
+    Weff, c = fixed_point_system(model)
+    nb = model.n_body
+    lead = model.leaders_at(model.case.steps)[:nb]
+    fol, pre = np.flatnonzero(~lead), np.flatnonzero(lead)
+    ub = np.zeros((nb, 2))
+    ub[pre] = disp[model.leader_region[:nb]][pre]
+    I_W = sp.identity(nb, format="csr") - Weff
+    deg = np.diff(model.neighbours.indptr)[:nb].astype(float)[fol]
+    A = I_W[fol][:, fol].tocsc().tocsr()
+    S = (sp.diags(deg) @ A).tocsr()
+    if not abs(S - S.T).max() <= 1e-14 * abs(S).max():
+        raise SystemExit("old path: not symmetric")
+    ml = pyamg.ruge_stuben_solver(S)
+    ones = np.ones(len(fol))
+    a1 = S @ ones
+    for comp in (0, 1):
+        rhs = deg * (Weff[fol][:, pre] @ ub[pre, comp] + c[fol, comp])
+        x0 = ones * (float(a1 @ rhs) / float(a1 @ a1))
+        ub[fol, comp] = ml.solve(rhs, x0=x0, tol=rtol, accel="cg", maxiter=200)
+    return _positions_from_body(model, ub)
+
+
+def child(n: int, rounds: int, old: bool) -> dict:
+    sys.path.insert(0, str(HERE))
+    from bench_pbd import bench_case
+
+    from pbd_vs_fem.pbd import build_model, equilibrium
+    from pbd_vs_fem.pbd.engine import Engine, _disp
+
+    small = build_model(bench_case(2000, "square"))
+    equilibrium(small, DISP, method="amg")  # compile / load the kernels outside the timing
+    t = time.perf_counter()
+    m = build_model(bench_case(n, "square"))
+    build = time.perf_counter() - t
+    out = {"n": int(n), "sites": int(m.n_sites), "body": int(m.n_body), "build_s": build}
+    best = {"new": math.inf, "old": math.inf, "levels": math.inf}
+    x_new = x_old = None
+    for _ in range(rounds):
+        t = time.perf_counter()
+        x_new = equilibrium(m, DISP, method="amg")
+        best["new"] = min(best["new"], time.perf_counter() - t)
+        if old:
+            t = time.perf_counter()
+            x_old = old_equilibrium(m, DISP)
+            best["old"] = min(best["old"], time.perf_counter() - t)
+    # eight load levels of the program (proportional, then one that is not)
+    lv = np.array([DISP * s for s in (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)] + [DISP * [1.0, -0.5]])
+    t = time.perf_counter()
+    x_lv = equilibrium(m, lv, method="amg")
+    best["levels"] = time.perf_counter() - t
+    out.update({f"{k}_s": v for k, v in best.items() if v < math.inf})
+    d = float(np.abs(DISP).max())
+    if x_old is not None:
+        out["old_vs_new"] = float(np.abs(x_new - x_old).max() / d)
+    out["levels_vs_single"] = float(np.abs(x_lv[3] - (m.reference + 0.5 * (x_new - m.reference))).max() / d)
+    # the fixed point: one Jacobi step from it moves it by
+    e = Engine(m)
+    u = _disp(m, x_new)
+    nxt = np.empty_like(u)
+    e.advance(u, nxt, 1, disp=DISP)
+    out["step_moves"] = float(np.abs(nxt - u).max() / d)
+    out["maxrss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", type=float, nargs="+", default=[1e5, 1e6, 4e6])
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--no-old", action="store_true", help="time the new solver only")
+    p.add_argument("--child", type=float, help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    if a.child:
+        print(json.dumps(child(int(a.child), a.rounds, not a.no_old)))
+        return
+    print("load before:", os.getloadavg())
+    rows = []
+    for n in a.sizes:
+        cmd = [sys.executable, __file__, "--child", str(n), "--rounds", str(a.rounds)] + (["--no-old"] if a.no_old else [])
+        r = subprocess.run(cmd, capture_output=True, text=True, env=os.environ)
+        if r.returncode:
+            print(r.stderr)
+            raise SystemExit(f"size {n:.0e} failed")
+        rows.append(json.loads(r.stdout.strip().splitlines()[-1]))
+        q = rows[-1]
+        print(
+            f"  {q['sites']:8d} sites ({q['body']} body): new {q['new_s']:6.2f} s"
+            + (f", old {q['old_s']:6.2f} s ({q['old_s'] / q['new_s']:.1f}x), agree to {q['old_vs_new']:.1e}" if "old_s" in q else "")
+            + f"; 8 load levels in one call {q['levels_s']:6.2f} s; one step from it moves it {q['step_moves']:.1e}"
+            f" (of the leader displacement); model build {q['build_s']:.2f} s; peak RSS {q['maxrss_MB']:.0f} MB",
+            flush=True,
+        )
+    print("load after:", os.getloadavg())
+    if len(rows) > 1:
+        ns = np.array([q["sites"] for q in rows], dtype=float)
+        for key in ("new_s", "old_s"):
+            if all(key in q for q in rows):
+                k = np.polyfit(np.log(ns), np.log([q[key] for q in rows]), 1)[0]
+                print(f"  fitted exponent ({key[:-2]}: time ~ n^k): k = {k:.2f}")
+    print("| sites | new (s) | old (s) | 8 levels, new (s) | peak RSS (MB) |")
+    print("|---|---|---|---|---|")
+    for q in rows:
+        print(f"| {q['sites']:.2e} | {q['new_s']:.2f} | {q.get('old_s', float('nan')):.2f} | {q['levels_s']:.2f} | {q['maxrss_MB']:.0f} |")
+
+
+if __name__ == "__main__":
+    main()

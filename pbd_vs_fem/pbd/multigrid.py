@@ -1,0 +1,638 @@
+"""Aggregation multigrid for the fixed point of a linear vote rule.
+
+The vote-count-scaled fixed-point system of a first-shell neighbourhood
+is a graph Laplacian with the leaders eliminated: symmetric, an M-matrix
+(non-positive off-diagonals, weakly diagonally dominant rows, strictly
+where a row sees a leader). This module solves it, several right-hand
+sides at once, by conjugate gradients preconditioned with an aggregation
+multigrid in the manner of Notay's AGMG:
+
+- aggregates: two passes of pairwise matching (each site paired with its
+  strongest unmatched neighbour, natural order), so about four sites per
+  aggregate; on a square lattice the 2 x 2 blocks of sites;
+- prolongation piecewise constant: the coarse matrix is the sum of the
+  fine entries between two aggregates (no triple product), computed in one
+  pass over the fine matrix;
+- the K-cycle: the coarse problem of each level is solved by two
+  flexible-CG iterations preconditioned by the next level, which makes
+  the iteration count independent of the size where a plain V-cycle of
+  piecewise-constant aggregation is not; one forward Gauss-Seidel sweep
+  before the coarse correction, one backward after (a symmetric
+  preconditioner);
+- the coarsest level (at most `MAX_COARSE` unknowns) factorised by SuperLU.
+
+Every kernel works on (n, k) arrays (k right-hand sides: the matrix is read
+once for the x and y solves and for several load levels).
+
+Measured beside pyamg on the 10^6-site square (benchmarks/bench_equilibrium.py):
+see `solve_spd`'s callers in `engine` for the numbers and the settings
+that lost.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numba import njit
+
+_opts = dict(cache=True, nogil=True)
+
+#: The coarsest level has at most this many unknowns (SuperLU there).
+MAX_COARSE = 1500
+#: A neighbour is matched only if its connection is at least this fraction
+#: of the row's strongest (Notay's beta).
+STRONG = 0.25
+#: The levels whose coarse problem gets two flexible-CG iterations (the
+#: K-cycle); the others one, a V-cycle with the coarse correction scaled
+#: by its optimal step.
+KCYCLE = frozenset((1, 3, 5, 7, 9, 11, 13, 15))
+
+
+@njit(**_opts)
+def _pair_match(indptr, indices, data, agg):
+    """Pair each site with its strongest unmatched neighbour (natural order).
+    agg (n,) int32 is filled with the pair index; returns the pair count."""
+    n = indptr.shape[0] - 1
+    for i in range(n):
+        agg[i] = -1
+    nc = 0
+    for i in range(n):
+        if agg[i] >= 0:
+            continue
+        strongest = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j != i and -data[p] > strongest:
+                strongest = -data[p]
+        best = -1
+        bestv = 0.0
+        bv = STRONG * strongest
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j != i and agg[j] < 0 and -data[p] >= bv and -data[p] > 0.0:
+                if best < 0 or -data[p] > bestv:
+                    best = j
+                    bestv = -data[p]
+        agg[i] = nc
+        if best >= 0:
+            agg[best] = nc
+        nc += 1
+    return nc
+
+
+@njit(**_opts)
+def _galerkin(indptr, indices, data, agg, nc):
+    """P^T A P for the piecewise-constant P of `agg`: entry (I, J) is the
+    sum of a_ij over i in I, j in J. Returns CSR arrays (unsorted columns)."""
+    n = indptr.shape[0] - 1
+    # members of each aggregate (counting sort)
+    start = np.zeros(nc + 1, np.int64)
+    for i in range(n):
+        start[agg[i] + 1] += 1
+    for c in range(nc):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        members[fill[agg[i]]] = i
+        fill[agg[i]] += 1
+    cptr = np.zeros(nc + 1, np.int64)
+    cidx = np.empty(indptr[n], np.int32)
+    cval = np.empty(indptr[n], np.float64)
+    pos = np.full(nc, -1, np.int64)
+    q = 0
+    for c in range(nc):
+        row0 = q
+        for m in range(start[c], start[c + 1]):
+            i = members[m]
+            for p in range(indptr[i], indptr[i + 1]):
+                J = agg[indices[p]]
+                if pos[J] < row0:
+                    pos[J] = q
+                    cidx[q] = J
+                    cval[q] = data[p]
+                    q += 1
+                else:
+                    cval[pos[J]] += data[p]
+        cptr[c + 1] = q
+    return cptr, cidx[:q].copy(), cval[:q].copy()
+
+
+@njit(**_opts)
+def _diagonal(indptr, indices, data):
+    n = indptr.shape[0] - 1
+    d = np.zeros(n)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            if indices[p] == i:
+                d[i] += data[p]
+    return d
+
+
+# The cycle's kernels take (n, k) arrays with k = 1 or 2 (two scalar
+# accumulators: a loop over k with the sums in an array measured 2-4x
+# slower); `AggregationAMG.solve` feeds wider blocks two columns at a time.
+
+@njit(**_opts)
+def _gs_forward_zero(indptr, indices, data, diag, b, x):
+    """x = one forward Gauss-Seidel sweep from zero on A x = b."""
+    n, k = b.shape
+    x[:] = 0.0
+    if k == 1:
+        for i in range(n):
+            s = b[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                s -= data[p] * x[indices[p], 0]
+            x[i, 0] = s / diag[i]
+    else:
+        for i in range(n):
+            s0 = b[i, 0]
+            s1 = b[i, 1]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                s0 -= data[p] * x[j, 0]
+                s1 -= data[p] * x[j, 1]
+            x[i, 0] = s0 / diag[i]
+            x[i, 1] = s1 / diag[i]
+
+
+@njit(**_opts)
+def _gs_backward(indptr, indices, data, diag, b, x):
+    n, k = b.shape
+    if k == 1:
+        for i in range(n - 1, -1, -1):
+            s = b[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                s -= data[p] * x[indices[p], 0]
+            x[i, 0] += s / diag[i]
+    else:
+        for i in range(n - 1, -1, -1):
+            s0 = b[i, 0]
+            s1 = b[i, 1]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                s0 -= data[p] * x[j, 0]
+                s1 -= data[p] * x[j, 1]
+            x[i, 0] += s0 / diag[i]
+            x[i, 1] += s1 / diag[i]
+
+
+@njit(**_opts)
+def _residual_restrict(indptr, indices, data, agg, b, x, rc):
+    """rc = P^T (b - A x)."""
+    n, k = b.shape
+    rc[:] = 0.0
+    if k == 1:
+        for i in range(n):
+            s = b[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                s -= data[p] * x[indices[p], 0]
+            rc[agg[i], 0] += s
+    else:
+        for i in range(n):
+            s0 = b[i, 0]
+            s1 = b[i, 1]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                s0 -= data[p] * x[j, 0]
+                s1 -= data[p] * x[j, 1]
+            rc[agg[i], 0] += s0
+            rc[agg[i], 1] += s1
+
+
+@njit(**_opts)
+def _forward_restrict(indptr, indices, data, diag, agg, b, x, rc):
+    """x = one forward Gauss-Seidel sweep from zero on A x = b, and
+    rc = P^T (b - A x), in one pass (A symmetric). After the sweep row i's
+    residual is -sum_{j>i} a_ij x_j: each x_j, once set, is taken off the
+    residuals of the rows before it that it touches (a_ij = a_ji)."""
+    n, k = b.shape
+    rc[:] = 0.0
+    if k == 1:
+        for i in range(n):
+            s = b[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j < i:
+                    s -= data[p] * x[j, 0]
+            xi = s / diag[i]
+            x[i, 0] = xi
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j < i:
+                    rc[agg[j], 0] -= data[p] * xi
+    else:
+        for i in range(n):
+            s0 = b[i, 0]
+            s1 = b[i, 1]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j < i:
+                    s0 -= data[p] * x[j, 0]
+                    s1 -= data[p] * x[j, 1]
+            x0 = s0 / diag[i]
+            x1 = s1 / diag[i]
+            x[i, 0] = x0
+            x[i, 1] = x1
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j < i:
+                    I = agg[j]
+                    rc[I, 0] -= data[p] * x0
+                    rc[I, 1] -= data[p] * x1
+
+
+@njit(**_opts)
+def _backward_product(indptr, indices, data, diag, b, x, w):
+    """One backward Gauss-Seidel sweep on A x = b (x updated), and w = A x
+    after it, in one pass (A symmetric): row i's residual after the sweep
+    is -sum_{j<i} a_ij dx_j, dx_j the sweep's change of x_j, which is
+    handed to the rows after j as soon as it is known."""
+    n, k = b.shape
+    if k == 1:
+        for i in range(n - 1, -1, -1):
+            s = b[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                s -= data[p] * x[indices[p], 0]
+            dx = s / diag[i]
+            x[i, 0] += dx
+            w[i, 0] = b[i, 0]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j > i:
+                    w[j, 0] += data[p] * dx
+    else:
+        for i in range(n - 1, -1, -1):
+            s0 = b[i, 0]
+            s1 = b[i, 1]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                s0 -= data[p] * x[j, 0]
+                s1 -= data[p] * x[j, 1]
+            d0 = s0 / diag[i]
+            d1 = s1 / diag[i]
+            x[i, 0] += d0
+            x[i, 1] += d1
+            w[i, 0] = b[i, 0]
+            w[i, 1] = b[i, 1]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j > i:
+                    w[j, 0] += data[p] * d0
+                    w[j, 1] += data[p] * d1
+
+
+@njit(fastmath=True, **_opts)
+def _dots2(a, b, c, out1, out2):
+    """out1 = a.b, out2 = a.c per column."""
+    n, k = a.shape
+    for q in range(k):
+        d1 = 0.0
+        d2 = 0.0
+        for i in range(n):
+            d1 += a[i, q] * b[i, q]
+            d2 += a[i, q] * c[i, q]
+        out1[q] = d1
+        out2[q] = d2
+
+
+@njit(**_opts)
+def _prolong_add(agg, ec, x):
+    n, k = x.shape
+    for i in range(n):
+        I = agg[i]
+        for c in range(k):
+            x[i, c] += ec[I, c]
+
+
+@njit(fastmath=True, **_opts)
+def _matvec_dots(indptr, indices, data, x, y, out):
+    """y = A x; out = x.y per column."""
+    n, k = x.shape
+    if k == 1:
+        d0 = 0.0
+        for i in range(n):
+            s = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                s += data[p] * x[indices[p], 0]
+            y[i, 0] = s
+            d0 += x[i, 0] * s
+        out[0] = d0
+    else:
+        d0 = 0.0
+        d1 = 0.0
+        for i in range(n):
+            s0 = 0.0
+            s1 = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                s0 += data[p] * x[j, 0]
+                s1 += data[p] * x[j, 1]
+            y[i, 0] = s0
+            y[i, 1] = s1
+            d0 += x[i, 0] * s0
+            d1 += x[i, 1] * s1
+        out[0] = d0
+        out[1] = d1
+
+
+@njit(fastmath=True, **_opts)
+def _dot(a, b, out):
+    n, k = a.shape
+    d0 = 0.0
+    d1 = 0.0
+    if k == 1:
+        for i in range(n):
+            d0 += a[i, 0] * b[i, 0]
+        out[0] = d0
+    else:
+        for i in range(n):
+            d0 += a[i, 0] * b[i, 0]
+            d1 += a[i, 1] * b[i, 1]
+        out[0] = d0
+        out[1] = d1
+
+
+@njit(fastmath=True, **_opts)
+def _fcg_update(x, r, p, w, alpha, rr):
+    """x += alpha p, r -= alpha w; rr = |r|^2 per column."""
+    n, k = x.shape
+    for c in range(k):
+        a = alpha[c]
+        acc = 0.0
+        for i in range(n):
+            x[i, c] += a * p[i, c]
+            ri = r[i, c] - a * w[i, c]
+            r[i, c] = ri
+            acc += ri * ri
+        rr[c] = acc
+
+
+@njit(**_opts)
+def _direction(z, p, beta):
+    """p = z + beta p."""
+    n, k = z.shape
+    for i in range(n):
+        for c in range(k):
+            p[i, c] = z[i, c] + beta[c] * p[i, c]
+
+
+@njit(**_opts)
+def _axpy_into(r, c1, w, out):
+    """out = r - c1 w (per column)."""
+    n, k = r.shape
+    for i in range(n):
+        for c in range(k):
+            out[i, c] = r[i, c] - c1[c] * w[i, c]
+
+
+@njit(**_opts)
+def _combine(v, d, a, b, out):
+    """out = a v + b d (per column)."""
+    n, k = v.shape
+    for i in range(n):
+        for c in range(k):
+            out[i, c] = a[c] * v[i, c] + b[c] * d[i, c]
+
+
+# --- the system: rows of diag(scale) (I - W_eff) at the unknowns
+
+@njit(**_opts)
+def _system_kernel(wptr, widx, wval, nb, fptr, fidx, fval, scale, rows, colmap):
+    n = rows.shape[0]
+    bound = 0
+    for r in range(n):
+        i = rows[r]
+        bound += 1
+        for p in range(wptr[i], wptr[i + 1]):
+            j = widx[p]
+            bound += 1 if j < nb else fptr[j - nb + 1] - fptr[j - nb]
+    ptr = np.zeros(n + 1, np.int32)
+    idx = np.empty(bound, np.int32)
+    val = np.empty(bound, np.float64)
+    pos = np.full(n, -1, np.int64)
+    q = 0
+    for r in range(n):
+        i = rows[r]
+        s = scale[i]
+        start = q
+        pos[r] = q
+        idx[q] = r
+        val[q] = s
+        q += 1
+        for p in range(wptr[i], wptr[i + 1]):
+            j = widx[p]
+            if j < nb:
+                J = colmap[j]
+                if J >= 0:
+                    v = -s * wval[p]
+                    if pos[J] >= start:
+                        val[pos[J]] += v
+                    else:
+                        pos[J] = q
+                        idx[q] = J
+                        val[q] = v
+                        q += 1
+            else:
+                f = j - nb
+                for t in range(fptr[f], fptr[f + 1]):
+                    J = colmap[fidx[t]]
+                    if J >= 0:
+                        v = -s * wval[p] * fval[t]
+                        if pos[J] >= start:
+                            val[pos[J]] += v
+                        else:
+                            pos[J] = q
+                            idx[q] = J
+                            val[q] = v
+                            q += 1
+        ptr[r + 1] = q
+    return ptr, idx[:q].copy(), val[:q].copy()
+
+
+def fixed_point_rows(W: sp.csr_matrix, F: sp.csr_matrix, scale: np.ndarray, rows: np.ndarray) -> sp.csr_matrix:
+    """``diag(scale) (I - W_eff)`` at `rows` (rows and columns), W_eff =
+    W[:, :nb] + W[:, nb:] @ F the operator with the frame eliminated; one
+    pass over W, no intermediate matrix. W (nb, N) CSR, F (N - nb, nb) CSR."""
+    nb = W.shape[0]
+    colmap = np.full(nb, -1, np.int64)
+    colmap[rows] = np.arange(len(rows))
+    F = F.tocsr()
+    ptr, idx, val = _system_kernel(
+        W.indptr, W.indices, W.data, nb, F.indptr, F.indices, F.data.astype(float),
+        np.asarray(scale, dtype=float), rows.astype(np.int64), colmap,
+    )
+    return sp.csr_matrix((val, idx, ptr), shape=(len(rows), len(rows)))
+
+
+@njit(**_opts)
+def _symmetric_kernel(ptr, idx, val, tol):
+    n = ptr.shape[0] - 1
+    for i in range(n):
+        for p in range(ptr[i], ptr[i + 1]):
+            j = idx[p]
+            if j == i:
+                continue
+            other = 0.0
+            for q in range(ptr[j], ptr[j + 1]):
+                if idx[q] == i:
+                    other += val[q]
+            mine = 0.0
+            for q in range(ptr[i], ptr[i + 1]):
+                if idx[q] == j:
+                    mine += val[q]
+            if abs(mine - other) > tol:
+                return False
+    return True
+
+
+def is_symmetric(A: sp.csr_matrix, rtol: float) -> bool:
+    """|A - A^T| <= rtol max|A| entrywise (duplicates summed), without
+    forming the transpose."""
+    if not A.nnz:
+        return True
+    return bool(_symmetric_kernel(A.indptr, A.indices, A.data, rtol * np.abs(A.data).max()))
+
+
+class _Level:
+    __slots__ = ("A", "ptr", "idx", "val", "diag", "agg", "n")
+
+    def __init__(self, A: sp.csr_matrix):
+        self.A = A
+        self.ptr, self.idx, self.val = A.indptr, A.indices, A.data
+        self.diag = _diagonal(self.ptr, self.idx, self.val)
+        self.agg = None
+        self.n = A.shape[0]
+
+
+class AggregationAMG:
+    """The aggregation hierarchy of an SPD M-matrix A (CSR) and its
+    preconditioned CG solve; build once, solve any number of right-hand
+    sides (`solve`).
+
+    Attributes
+    ----------
+    levels : the matrices, finest first
+    operator_complexity : total nonzeros over the finest's
+    """
+
+    def __init__(self, A: sp.csr_matrix, max_coarse: int = MAX_COARSE, kcycle=KCYCLE):
+        self.kcycle = kcycle
+        A = sp.csr_matrix(A)
+        n = A.shape[0]
+        self.levels = [_Level(A)]
+        lev = self.levels[0]
+        while lev.n > max_coarse:
+            a1 = np.empty(lev.n, np.int32)
+            n1 = _pair_match(lev.ptr, lev.idx, lev.val, a1)
+            p1, i1, v1 = _galerkin(lev.ptr, lev.idx, lev.val, a1, n1)
+            a2 = np.empty(n1, np.int32)
+            n2 = _pair_match(p1, i1, v1, a2)
+            if n2 > 0.6 * lev.n:  # coarsening stalled (no strong connections left)
+                break
+            pc, ic, vc = _galerkin(p1, i1, v1, a2, n2)
+            lev.agg = a2[a1]
+            lev = _Level(sp.csr_matrix((vc, ic, pc), shape=(n2, n2)))
+            self.levels.append(lev)
+        self._coarse = spla.splu(lev.A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+        self.operator_complexity = sum(L.A.nnz for L in self.levels) / max(self.levels[0].A.nnz, 1)
+        self.n = n
+
+    # --- the preconditioner
+    def _cycle(self, l: int, r: np.ndarray):
+        """(x, A_l x): x an approximate A_l^{-1} r (r (n_l, k))."""
+        L = self.levels[l]
+        if l == len(self.levels) - 1:
+            x = self._coarse.solve(r).reshape(r.shape)
+            return x, r.copy()
+        x = np.empty_like(r)
+        rc = np.empty((self.levels[l + 1].n, r.shape[1]))
+        _forward_restrict(L.ptr, L.idx, L.val, L.diag, L.agg, r, x, rc)
+        _prolong_add(L.agg, self._coarse_solve(l + 1, rc), x)
+        w = np.empty_like(r)
+        _backward_product(L.ptr, L.idx, L.val, L.diag, r, x, w)
+        return x, w
+
+    def _coarse_solve(self, l: int, r: np.ndarray) -> np.ndarray:
+        """The K-cycle: two flexible-CG iterations on level l (one where l
+        is not in `kcycle`),
+        preconditioned by `_cycle(l)` (exact on the coarsest)."""
+        if l == len(self.levels) - 1:
+            return self._cycle(l, r)[0]
+        k = r.shape[1]
+        v, w = self._cycle(l, r)
+        rho1, a1 = np.empty(k), np.empty(k)
+        _dots2(v, w, r, rho1, a1)
+        rho1 = np.where(rho1 > 0, rho1, 1.0)
+        c1 = a1 / rho1
+        out = np.empty_like(v)
+        if l not in self.kcycle:
+            _combine(v, v, c1, np.zeros(k), out)
+            return out
+        r1 = np.empty_like(r)
+        _axpy_into(r, c1, w, r1)
+        d, wd = self._cycle(l, r1)
+        beta, gamma, a2 = np.empty(k), np.empty(k), np.empty(k)
+        _dots2(d, wd, w, beta, gamma)
+        _dot(d, r1, a2)
+        rho2 = beta - gamma * gamma / rho1
+        rho2 = np.where(rho2 > 0, rho2, 1.0)
+        _combine(v, d, c1 - gamma * a2 / (rho1 * rho2), a2 / rho2, out)
+        return out
+
+    # --- the solve
+    def solve(self, b: np.ndarray, x0: np.ndarray | None = None, rtol: float = 1e-12, maxiter: int = 100):
+        """Flexible CG on A x = b, b (n,) or (n, k), until every column's
+        residual is at most rtol times its right-hand side's norm.
+
+        Returns (x, iterations, relative residuals (k,))."""
+        one = b.ndim == 1
+        B = np.ascontiguousarray(b, dtype=float).reshape(self.n, -1)
+        X = np.zeros_like(B) if x0 is None else np.array(x0, dtype=float).reshape(B.shape)
+        its, res = 0, np.empty(B.shape[1])
+        for c in range(0, B.shape[1], 2):
+            sl = slice(c, c + 2)
+            Xc = np.ascontiguousarray(X[:, sl])
+            i, res[sl] = self._fcg(np.ascontiguousarray(B[:, sl]), Xc, rtol, maxiter)
+            X[:, sl] = Xc
+            its = max(its, i)
+        return (X[:, 0] if one else X), its, res
+
+    def _fcg(self, B, X, rtol, maxiter):
+        L = self.levels[0]
+        k = B.shape[1]
+        R = np.empty_like(B)
+        tmp = np.empty(k)
+        _matvec_dots(L.ptr, L.idx, L.val, X, R, tmp)
+        R = B - R
+        nb = np.sqrt((B * B).sum(axis=0))
+        nb = np.where(nb > 0, nb, 1.0)
+        rr = (R * R).sum(axis=0)
+        it = 0
+        P = W = None
+        pw, pr, zw = np.empty(k), np.empty(k), np.empty(k)
+        while it < maxiter:
+            if (np.sqrt(rr) <= rtol * nb).all():
+                # the recurrence's residual: confirm with the true one
+                _matvec_dots(L.ptr, L.idx, L.val, X, R, tmp)
+                R = B - R
+                rr = (R * R).sum(axis=0)
+                if (np.sqrt(rr) <= rtol * nb).all():
+                    break
+                P = None
+            Z, AZ = self._cycle(0, R)
+            if P is None:
+                P, W = Z, AZ
+            else:
+                _dot(Z, W, zw)
+                beta = -zw / pw
+                _direction(Z, P, beta)
+                _direction(AZ, W, beta)
+            _dots2(P, W, R, pw, pr)
+            done = np.sqrt(rr) <= rtol * nb
+            pw = np.where(pw > 0, pw, 1.0)
+            alpha = np.where(done, 0.0, pr / pw)
+            _fcg_update(X, R, P, W, alpha, rr)
+            it += 1
+        return it, np.sqrt(rr) / nb
