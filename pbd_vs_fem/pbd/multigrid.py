@@ -120,167 +120,168 @@ def _galerkin(indptr, indices, data, agg, nc):
 
 
 @njit(**_opts)
-def _diagonal(indptr, indices, data):
+def _split(indptr, indices, data):
+    """The strictly lower and strictly upper parts (CSR arrays, int32
+    pointers) and the diagonal of a CSR matrix (duplicates summed on the
+    diagonal)."""
     n = indptr.shape[0] - 1
-    d = np.zeros(n)
+    nl = 0
+    nu = 0
     for i in range(n):
         for p in range(indptr[i], indptr[i + 1]):
-            if indices[p] == i:
-                d[i] += data[p]
-    return d
+            if indices[p] < i:
+                nl += 1
+            elif indices[p] > i:
+                nu += 1
+    lptr = np.zeros(n + 1, np.int32)
+    uptr = np.zeros(n + 1, np.int32)
+    lidx = np.empty(nl, np.int32)
+    uidx = np.empty(nu, np.int32)
+    lval = np.empty(nl)
+    uval = np.empty(nu)
+    diag = np.zeros(n)
+    ql = 0
+    qu = 0
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j < i:
+                lidx[ql] = j
+                lval[ql] = data[p]
+                ql += 1
+            elif j > i:
+                uidx[qu] = j
+                uval[qu] = data[p]
+                qu += 1
+            else:
+                diag[i] += data[p]
+        lptr[i + 1] = ql
+        uptr[i + 1] = qu
+    return lptr, lidx, lval, uptr, uidx, uval, diag
 
 
 # The cycle's kernels take (n, k) arrays with k = 1 or 2 (two scalar
 # accumulators: a loop over k with the sums in an array measured 2-4x
 # slower); `AggregationAMG.solve` feeds wider blocks two columns at a time.
+# The matrix is held as its strictly lower part L, strictly upper part U and
+# diagonal d: the forward sweep reads L only.
 
 @njit(**_opts)
-def _gs_forward_zero(indptr, indices, data, diag, b, x):
-    """x = one forward Gauss-Seidel sweep from zero on A x = b."""
-    n, k = b.shape
-    x[:] = 0.0
-    if k == 1:
-        for i in range(n):
-            s = b[i, 0]
-            for p in range(indptr[i], indptr[i + 1]):
-                s -= data[p] * x[indices[p], 0]
-            x[i, 0] = s / diag[i]
-    else:
-        for i in range(n):
-            s0 = b[i, 0]
-            s1 = b[i, 1]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                s0 -= data[p] * x[j, 0]
-                s1 -= data[p] * x[j, 1]
-            x[i, 0] = s0 / diag[i]
-            x[i, 1] = s1 / diag[i]
-
-
-@njit(**_opts)
-def _gs_backward(indptr, indices, data, diag, b, x):
-    n, k = b.shape
-    if k == 1:
-        for i in range(n - 1, -1, -1):
-            s = b[i, 0]
-            for p in range(indptr[i], indptr[i + 1]):
-                s -= data[p] * x[indices[p], 0]
-            x[i, 0] += s / diag[i]
-    else:
-        for i in range(n - 1, -1, -1):
-            s0 = b[i, 0]
-            s1 = b[i, 1]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                s0 -= data[p] * x[j, 0]
-                s1 -= data[p] * x[j, 1]
-            x[i, 0] += s0 / diag[i]
-            x[i, 1] += s1 / diag[i]
-
-
-@njit(**_opts)
-def _residual_restrict(indptr, indices, data, agg, b, x, rc):
-    """rc = P^T (b - A x)."""
-    n, k = b.shape
-    rc[:] = 0.0
-    if k == 1:
-        for i in range(n):
-            s = b[i, 0]
-            for p in range(indptr[i], indptr[i + 1]):
-                s -= data[p] * x[indices[p], 0]
-            rc[agg[i], 0] += s
-    else:
-        for i in range(n):
-            s0 = b[i, 0]
-            s1 = b[i, 1]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                s0 -= data[p] * x[j, 0]
-                s1 -= data[p] * x[j, 1]
-            rc[agg[i], 0] += s0
-            rc[agg[i], 1] += s1
-
-
-@njit(**_opts)
-def _forward_restrict(indptr, indices, data, diag, agg, b, x, rc):
+def _forward_restrict(lptr, lidx, lval, diag, agg, b, x, rc):
     """x = one forward Gauss-Seidel sweep from zero on A x = b, and
-    rc = P^T (b - A x), in one pass (A symmetric). After the sweep row i's
-    residual is -sum_{j>i} a_ij x_j: each x_j, once set, is taken off the
-    residuals of the rows before it that it touches (a_ij = a_ji)."""
+    rc = P^T (b - A x), in one pass over L (A symmetric). After the sweep
+    row i's residual is -sum_{j>i} a_ij x_j: each x_i, once set, is taken
+    off the residuals of the rows before it that it touches (a_ji = a_ij)."""
     n, k = b.shape
     rc[:] = 0.0
     if k == 1:
         for i in range(n):
             s = b[i, 0]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                if j < i:
-                    s -= data[p] * x[j, 0]
+            for p in range(lptr[i], lptr[i + 1]):
+                s -= lval[p] * x[lidx[p], 0]
             xi = s / diag[i]
             x[i, 0] = xi
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                if j < i:
-                    rc[agg[j], 0] -= data[p] * xi
+            for p in range(lptr[i], lptr[i + 1]):
+                rc[agg[lidx[p]], 0] -= lval[p] * xi
     else:
         for i in range(n):
             s0 = b[i, 0]
             s1 = b[i, 1]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                if j < i:
-                    s0 -= data[p] * x[j, 0]
-                    s1 -= data[p] * x[j, 1]
+            for p in range(lptr[i], lptr[i + 1]):
+                j = lidx[p]
+                s0 -= lval[p] * x[j, 0]
+                s1 -= lval[p] * x[j, 1]
             x0 = s0 / diag[i]
             x1 = s1 / diag[i]
             x[i, 0] = x0
             x[i, 1] = x1
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                if j < i:
-                    I = agg[j]
-                    rc[I, 0] -= data[p] * x0
-                    rc[I, 1] -= data[p] * x1
+            for p in range(lptr[i], lptr[i + 1]):
+                I = agg[lidx[p]]
+                rc[I, 0] -= lval[p] * x0
+                rc[I, 1] -= lval[p] * x1
 
 
 @njit(**_opts)
-def _backward_product(indptr, indices, data, diag, b, x, w):
-    """One backward Gauss-Seidel sweep on A x = b (x updated), and w = A x
-    after it, in one pass (A symmetric): row i's residual after the sweep
-    is -sum_{j<i} a_ij dx_j, dx_j the sweep's change of x_j, which is
-    handed to the rows after j as soon as it is known."""
+def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, agg, ec, b, x, w):
+    """x += P ec (the coarse correction), then one backward Gauss-Seidel
+    sweep on A x = b, and w = A x after it, in one pass (A symmetric): the
+    correction is added to each x_j as it is read, and row i's residual
+    after the sweep is -sum_{j<i} a_ij dx_j, dx_j the sweep's change of
+    x_j, handed to the rows after j (U's row j) as soon as it is known."""
     n, k = b.shape
     if k == 1:
         for i in range(n - 1, -1, -1):
-            s = b[i, 0]
-            for p in range(indptr[i], indptr[i + 1]):
-                s -= data[p] * x[indices[p], 0]
+            xi = x[i, 0] + ec[agg[i], 0]
+            s = b[i, 0] - diag[i] * xi
+            for p in range(lptr[i], lptr[i + 1]):
+                j = lidx[p]
+                s -= lval[p] * (x[j, 0] + ec[agg[j], 0])
+            for p in range(uptr[i], uptr[i + 1]):
+                s -= uval[p] * x[uidx[p], 0]
             dx = s / diag[i]
-            x[i, 0] += dx
+            x[i, 0] = xi + dx
             w[i, 0] = b[i, 0]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                if j > i:
-                    w[j, 0] += data[p] * dx
+            for p in range(uptr[i], uptr[i + 1]):
+                w[uidx[p], 0] += uval[p] * dx
     else:
         for i in range(n - 1, -1, -1):
-            s0 = b[i, 0]
-            s1 = b[i, 1]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                s0 -= data[p] * x[j, 0]
-                s1 -= data[p] * x[j, 1]
+            I = agg[i]
+            x0 = x[i, 0] + ec[I, 0]
+            x1 = x[i, 1] + ec[I, 1]
+            s0 = b[i, 0] - diag[i] * x0
+            s1 = b[i, 1] - diag[i] * x1
+            for p in range(lptr[i], lptr[i + 1]):
+                j = lidx[p]
+                J = agg[j]
+                s0 -= lval[p] * (x[j, 0] + ec[J, 0])
+                s1 -= lval[p] * (x[j, 1] + ec[J, 1])
+            for p in range(uptr[i], uptr[i + 1]):
+                j = uidx[p]
+                s0 -= uval[p] * x[j, 0]
+                s1 -= uval[p] * x[j, 1]
             d0 = s0 / diag[i]
             d1 = s1 / diag[i]
-            x[i, 0] += d0
-            x[i, 1] += d1
+            x[i, 0] = x0 + d0
+            x[i, 1] = x1 + d1
             w[i, 0] = b[i, 0]
             w[i, 1] = b[i, 1]
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                if j > i:
-                    w[j, 0] += data[p] * d0
-                    w[j, 1] += data[p] * d1
+            for p in range(uptr[i], uptr[i + 1]):
+                j = uidx[p]
+                w[j, 0] += uval[p] * d0
+                w[j, 1] += uval[p] * d1
+
+
+@njit(fastmath=True, **_opts)
+def _fcg_direction(z, az, p, w, r, beta, pw, pr):
+    """p = z + beta p, w = az + beta w (= A p); pw = p.w, pr = p.r per column."""
+    n, k = z.shape
+    for c in range(k):
+        bc = beta[c]
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(n):
+            pi = z[i, c] + bc * p[i, c]
+            wi = az[i, c] + bc * w[i, c]
+            p[i, c] = pi
+            w[i, c] = wi
+            s1 += pi * wi
+            s2 += pi * r[i, c]
+        pw[c] = s1
+        pr[c] = s2
+
+
+@njit(fastmath=True, **_opts)
+def _residual(lptr, lidx, lval, uptr, uidx, uval, diag, b, x, r):
+    """r = b - A x; returns nothing (k = 1 or 2)."""
+    n, k = b.shape
+    for i in range(n):
+        for c in range(k):
+            s = b[i, c] - diag[i] * x[i, c]
+            for p in range(lptr[i], lptr[i + 1]):
+                s -= lval[p] * x[lidx[p], c]
+            for p in range(uptr[i], uptr[i + 1]):
+                s -= uval[p] * x[uidx[p], c]
+            r[i, c] = s
 
 
 @njit(fastmath=True, **_opts)
@@ -295,46 +296,6 @@ def _dots2(a, b, c, out1, out2):
             d2 += a[i, q] * c[i, q]
         out1[q] = d1
         out2[q] = d2
-
-
-@njit(**_opts)
-def _prolong_add(agg, ec, x):
-    n, k = x.shape
-    for i in range(n):
-        I = agg[i]
-        for c in range(k):
-            x[i, c] += ec[I, c]
-
-
-@njit(fastmath=True, **_opts)
-def _matvec_dots(indptr, indices, data, x, y, out):
-    """y = A x; out = x.y per column."""
-    n, k = x.shape
-    if k == 1:
-        d0 = 0.0
-        for i in range(n):
-            s = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                s += data[p] * x[indices[p], 0]
-            y[i, 0] = s
-            d0 += x[i, 0] * s
-        out[0] = d0
-    else:
-        d0 = 0.0
-        d1 = 0.0
-        for i in range(n):
-            s0 = 0.0
-            s1 = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                s0 += data[p] * x[j, 0]
-                s1 += data[p] * x[j, 1]
-            y[i, 0] = s0
-            y[i, 1] = s1
-            d0 += x[i, 0] * s0
-            d1 += x[i, 1] * s1
-        out[0] = d0
-        out[1] = d1
 
 
 @njit(fastmath=True, **_opts)
@@ -367,15 +328,6 @@ def _fcg_update(x, r, p, w, alpha, rr):
             r[i, c] = ri
             acc += ri * ri
         rr[c] = acc
-
-
-@njit(**_opts)
-def _direction(z, p, beta):
-    """p = z + beta p."""
-    n, k = z.shape
-    for i in range(n):
-        for c in range(k):
-            p[i, c] = z[i, c] + beta[c] * p[i, c]
 
 
 @njit(**_opts)
@@ -496,14 +448,16 @@ def is_symmetric(A: sp.csr_matrix, rtol: float) -> bool:
 
 
 class _Level:
-    __slots__ = ("A", "ptr", "idx", "val", "diag", "agg", "n")
+    """One level: L, U, d of its matrix (`_split`), its size, and the map
+    of its sites to the next level's aggregates."""
+
+    __slots__ = ("L", "n", "agg", "nnz")
 
     def __init__(self, A: sp.csr_matrix):
-        self.A = A
-        self.ptr, self.idx, self.val = A.indptr, A.indices, A.data
-        self.diag = _diagonal(self.ptr, self.idx, self.val)
-        self.agg = None
+        self.L = _split(A.indptr, A.indices, A.data)
         self.n = A.shape[0]
+        self.nnz = A.nnz
+        self.agg = None
 
 
 class AggregationAMG:
@@ -525,18 +479,19 @@ class AggregationAMG:
         lev = self.levels[0]
         while lev.n > max_coarse:
             a1 = np.empty(lev.n, np.int32)
-            n1 = _pair_match(lev.ptr, lev.idx, lev.val, a1)
-            p1, i1, v1 = _galerkin(lev.ptr, lev.idx, lev.val, a1, n1)
+            n1 = _pair_match(A.indptr, A.indices, A.data, a1)
+            p1, i1, v1 = _galerkin(A.indptr, A.indices, A.data, a1, n1)
             a2 = np.empty(n1, np.int32)
             n2 = _pair_match(p1, i1, v1, a2)
             if n2 > 0.6 * lev.n:  # coarsening stalled (no strong connections left)
                 break
             pc, ic, vc = _galerkin(p1, i1, v1, a2, n2)
             lev.agg = a2[a1]
-            lev = _Level(sp.csr_matrix((vc, ic, pc), shape=(n2, n2)))
+            A = sp.csr_matrix((vc, ic, pc), shape=(n2, n2))
+            lev = _Level(A)
             self.levels.append(lev)
-        self._coarse = spla.splu(lev.A.tocsc(), permc_spec="MMD_AT_PLUS_A")
-        self.operator_complexity = sum(L.A.nnz for L in self.levels) / max(self.levels[0].A.nnz, 1)
+        self._coarse = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+        self.operator_complexity = sum(L.nnz for L in self.levels) / max(self.levels[0].nnz, 1)
         self.n = n
 
     # --- the preconditioner
@@ -546,12 +501,13 @@ class AggregationAMG:
         if l == len(self.levels) - 1:
             x = self._coarse.solve(r).reshape(r.shape)
             return x, r.copy()
+        lptr, lidx, lval, uptr, uidx, uval, diag = L.L
         x = np.empty_like(r)
         rc = np.empty((self.levels[l + 1].n, r.shape[1]))
-        _forward_restrict(L.ptr, L.idx, L.val, L.diag, L.agg, r, x, rc)
-        _prolong_add(L.agg, self._coarse_solve(l + 1, rc), x)
+        _forward_restrict(lptr, lidx, lval, diag, L.agg, r, x, rc)
+        ec = self._coarse_solve(l + 1, rc)
         w = np.empty_like(r)
-        _backward_product(L.ptr, L.idx, L.val, L.diag, r, x, w)
+        _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, L.agg, ec, r, x, w)
         return x, w
 
     def _coarse_solve(self, l: int, r: np.ndarray) -> np.ndarray:
@@ -603,9 +559,7 @@ class AggregationAMG:
         L = self.levels[0]
         k = B.shape[1]
         R = np.empty_like(B)
-        tmp = np.empty(k)
-        _matvec_dots(L.ptr, L.idx, L.val, X, R, tmp)
-        R = B - R
+        _residual(*L.L, B, X, R)
         nb = np.sqrt((B * B).sum(axis=0))
         nb = np.where(nb > 0, nb, 1.0)
         rr = (R * R).sum(axis=0)
@@ -615,8 +569,7 @@ class AggregationAMG:
         while it < maxiter:
             if (np.sqrt(rr) <= rtol * nb).all():
                 # the recurrence's residual: confirm with the true one
-                _matvec_dots(L.ptr, L.idx, L.val, X, R, tmp)
-                R = B - R
+                _residual(*L.L, B, X, R)
                 rr = (R * R).sum(axis=0)
                 if (np.sqrt(rr) <= rtol * nb).all():
                     break
@@ -624,12 +577,11 @@ class AggregationAMG:
             Z, AZ = self._cycle(0, R)
             if P is None:
                 P, W = Z, AZ
+                beta = np.zeros(k)
             else:
                 _dot(Z, W, zw)
                 beta = -zw / pw
-                _direction(Z, P, beta)
-                _direction(AZ, W, beta)
-            _dots2(P, W, R, pw, pr)
+            _fcg_direction(Z, AZ, P, W, R, beta, pw, pr)
             done = np.sqrt(rr) <= rtol * nb
             pw = np.where(pw > 0, pw, 1.0)
             alpha = np.where(done, 0.0, pr / pw)
