@@ -32,7 +32,7 @@ def test_auto_uses_amg_above_the_limit(monkeypatch):
     m = build_model(CASES["astm_square"])
     calls = []
     real = engine._amg_solver
-    monkeypatch.setattr(engine, "_amg_solver", lambda A, rtol, scale=None: calls.append(A.shape) or real(A, rtol, scale))
+    monkeypatch.setattr(engine, "_amg_solver", lambda S, rtol, symmetric: calls.append(S.shape) or real(S, rtol, symmetric))
     monkeypatch.setattr(engine, "LU_LIMIT", 10)
     x = equilibrium(m)
     assert calls and np.abs(x - equilibrium(m, method="lu")).max() < AGREE * 375
@@ -77,13 +77,13 @@ def test_amg_poisson_held_at_one_end_matches_lu():
 
 def test_symmetric_systems_take_conjugate_gradients():
     """First-shell square and honeycomb neighbourhoods scale to a graph
-    Laplacian (CG on it); a second shell's frame makes the system
-    unsymmetric (BiCGSTAB on the unscaled one); both match LU."""
+    Laplacian (aggregation multigrid + CG on it); a second shell's frame
+    makes the system unsymmetric (Ruge-Stueben + BiCGSTAB); both match LU."""
     seen = {}
     real = engine._amg_solver
 
-    def spy(A, rtol, scale=None):
-        f = real(A, rtol, scale)
+    def spy(S, rtol, symmetric):
+        f = real(S, rtol, symmetric)
         seen[name] = f.symmetric
         return f
 

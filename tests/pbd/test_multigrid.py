@@ -1,0 +1,185 @@
+"""The aggregation multigrid of the exact equilibrium (pbd.multigrid) and
+the equilibrium's multigrid path: the system it builds, the hierarchy,
+the fixed point it reaches on every lattice, load levels in one call."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
+from pbd_vs_fem.geometry import Box, Rectangle
+from pbd_vs_fem.pbd import build_model, engine, equilibrium, multigrid, rules
+from pbd_vs_fem.pbd.engine import Engine, _disp
+
+
+def strip(kind="square", L=30.0, H=12.0, rule=Rule(), nbh=Neighbours(), d=(2.0, 0.7), constrain="xy"):
+    return Case(
+        "s", "d", Rectangle(L, H), Lattice(kind), rule=rule, neighbours=nbh,
+        leaders=(
+            LeaderRegion("left", Box(xmax=0.5)),
+            LeaderRegion("right", Box(xmin=L - 1.2), Program(d, 1), constrain=constrain),
+        ),
+        steps=1,
+    )
+
+
+def laplacian(nx, ny):
+    """5-point Dirichlet Laplacian (nx ny unknowns)."""
+    T = lambda m: sp.diags([-np.ones(m - 1), 2 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1])
+    return (sp.kron(sp.identity(ny), T(nx)) + sp.kron(T(ny), sp.identity(nx))).tocsr()
+
+
+@pytest.mark.parametrize("kind,nbh", [("square", Neighbours()), ("hexagonal", Neighbours()),
+                                      ("honeycomb", Neighbours()), ("square", Neighbours(second_shell=True))])
+def test_system_rows_match_the_sparse_construction(kind, nbh):
+    """fixed_point_rows (one pass, frame eliminated in the kernel) is
+    diag(scale) (I - W - W_frame F) at the unknowns, entry for entry."""
+    m = build_model(strip(kind, nbh=nbh))
+    W, _ = rules.operator(m, "barycentre", True)
+    nb = m.n_body
+    assert m.n_frame > 0
+    deg = np.diff(m.neighbours.indptr)[:nb].astype(float)
+    fol = np.flatnonzero(~m.leaders_at(1)[:nb])
+    S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, fol)
+    Weff = W[:, :nb] + W[:, nb:] @ m.frame_matrix
+    ref = (sp.diags(deg) @ (sp.identity(nb) - Weff)).tocsr()[fol][:, fol]
+    assert S.shape == ref.shape
+    assert abs(S - ref).max() < 1e-14
+
+
+def test_symmetry_is_detected():
+    A = laplacian(7, 5)
+    assert multigrid.is_symmetric(A, 1e-14)
+    B = A.tolil()
+    B[3, 4] = -1.0 + 1e-9
+    assert not multigrid.is_symmetric(B.tocsr(), 1e-14)
+    C = A.tolil()
+    C[0, 20] = -0.5  # an entry whose mirror is absent
+    assert not multigrid.is_symmetric(C.tocsr(), 1e-14)
+
+
+def test_coarse_matrices_are_the_aggregate_sums():
+    """Each coarse level is P^T A P for the piecewise-constant P of the
+    level's aggregates; aggregates have 1-4 sites, about 4 on a grid."""
+    A = laplacian(40, 30)
+    ml = multigrid.AggregationAMG(A, max_coarse=50)
+    assert len(ml.levels) >= 3
+    fine = A
+    for lev, nxt in zip(ml.levels, ml.levels[1:]):
+        P = sp.csr_matrix((np.ones(lev.n), (np.arange(lev.n), lev.agg)), shape=(lev.n, nxt.n))
+        coarse = (P.T @ fine @ P).tocsr()
+        lptr, lidx, lval, uptr, uidx, uval, diag = nxt.L
+        got = (sp.csr_matrix((lval, lidx, lptr), shape=coarse.shape) + sp.csr_matrix((uval, uidx, uptr), shape=coarse.shape)
+               + sp.diags(diag))
+        assert abs(got - coarse).max() < 1e-12
+        sizes = np.bincount(lev.agg)
+        assert sizes.min() >= 1 and sizes.max() <= 4
+        assert lev.n / nxt.n > 3.0
+        fine = coarse
+
+
+def test_iterations_do_not_grow_with_the_size():
+    """The K-cycle's iteration count is independent of the size (a plain
+    V-cycle of piecewise-constant aggregation grows with it)."""
+    counts = []
+    for m in (48, 192):
+        A = laplacian(m, m)
+        b = np.random.default_rng(1).standard_normal((m * m, 2))
+        ml = multigrid.AggregationAMG(A, max_coarse=40)
+        assert len(ml.levels) >= 4
+        x, it, res = ml.solve(b, rtol=1e-10)
+        assert (res <= 1e-10).all()
+        assert np.linalg.norm(b - A @ x, axis=0).max() <= 1e-10 * np.linalg.norm(b, axis=0).max() * 1.01
+        counts.append(it)
+    assert counts[1] <= counts[0] + 2 and counts[1] <= 20, counts
+
+
+def test_blocks_wider_than_two_columns_and_one_column():
+    A = laplacian(20, 20)
+    b = np.random.default_rng(2).standard_normal((400, 5))
+    ml = multigrid.AggregationAMG(A, max_coarse=30)
+    x, _, res = ml.solve(b, rtol=1e-11)
+    assert x.shape == (400, 5) and (res <= 1e-11).all()
+    x1, _, _ = ml.solve(b[:, 3], rtol=1e-11)
+    assert x1.shape == (400,)
+    assert np.abs(x1 - x[:, 3]).max() < 1e-8
+
+
+@pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
+@pytest.mark.parametrize("rule", [Rule(), Rule("poisson", K=0.3)])
+def test_multigrid_reaches_the_fixed_point(kind, rule):
+    """One Jacobi step from the multigrid's solution moves no site by more
+    than the solve's tolerance allows, and it matches the direct solve."""
+    c = strip(kind, rule=rule)
+    m = build_model(c)
+    d = c.max_leader_displacement()
+    x = equilibrium(m, method="amg")
+    e = Engine(m)
+    u = _disp(m, x)
+    out = np.empty_like(u)
+    e.advance(u, out, 1, disp=np.array(c.leader_displacements(1)))
+    assert np.abs(out - u).max() < 1e-11 * d
+    assert np.abs(x - equilibrium(m, method="lu")).max() < 1e-10 * d
+    assert np.abs(x - m.reference).max() > 0.1 * d  # it moved
+
+
+def test_a_roller_grip_solves_x_and_y_on_their_own_sets():
+    """A roller grip frees y at the right end: y has more unknowns than x,
+    each set its own hierarchy; same answer as LU."""
+    c = strip(constrain="x", d=(2.0, 0.0))
+    m = build_model(c)
+    x = equilibrium(m, method="amg")
+    assert np.abs(x - equilibrium(m, method="lu")).max() < 1e-10 * 2.0
+
+
+@pytest.mark.parametrize("method", ["amg", "lu"])
+def test_load_levels_in_one_call(method, monkeypatch):
+    """(L, n_regions, 2) displacements give each level's equilibrium; the
+    multigrid solves a level in the span of those already solved from
+    its starting guess, with no iteration."""
+    c = strip(rule=Rule("poisson", K=0.2))
+    m = build_model(c)
+    base = np.array(c.leader_displacements(1))
+    D = np.array([0.25 * base, 0.5 * base, base, base * [1.0, -2.0]])
+    its = []
+    real = multigrid.AggregationAMG.solve
+
+    def spy(self, *a, **k):
+        r = real(self, *a, **k)
+        its.append(r[1])
+        return r
+
+    monkeypatch.setattr(multigrid.AggregationAMG, "solve", spy)
+    X = equilibrium(m, D, method=method)
+    assert X.shape == (4, m.n_sites, 2)
+    for i in range(4):
+        assert np.abs(X[i] - equilibrium(m, D[i], method="lu")).max() < 1e-10 * 2.0
+    if method == "amg":
+        # Poisson: the x levels first (pairs), then the y levels (pairs)
+        assert its[0] > 0 and its[1] == 0, its
+
+
+def test_translation_and_bad_levels():
+    c = strip(d=(0.3, -0.2))
+    m = build_model(c)
+    D = np.array([[0.3, -0.2], [0.3, -0.2]])
+    # a common translation of every leader: the constant start is exact
+    assert np.abs(equilibrium(m, D, method="amg") - (m.reference + D[0])).max() < 1e-12
+    with pytest.raises(ValueError, match=r"\(L, 2, 2\)"):
+        equilibrium(m, np.zeros((2, 3, 2)), method="amg")
+
+
+def test_disconnected_followers_are_refused():
+    """A follower island with no leader makes the system singular: refused
+    with the same message as the direct solve's."""
+    c = dataclasses.replace(strip(), shape=Rectangle(30.0, 12.0))
+    m = build_model(c)
+    W, _ = rules.operator(m, "barycentre", True)
+    nb = m.n_body
+    deg = np.diff(m.neighbours.indptr)[:nb].astype(float)
+    # every site a follower: the scaled Laplacian of the whole body (singular)
+    S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, np.arange(nb))
+    with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
+        engine._amg_solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
