@@ -14,6 +14,8 @@ its own (so each size's peak memory is its own, `ru_maxrss`):
   fixed-point system with the frame eliminated (`fixed_point_system`),
   I - W sliced at the followers, scaled by the vote counts, pyamg
   Ruge-Stueben set-up and CG (one right-hand side at a time), rtol 1e-12;
+- ``loose``: the new path at rtol 1e-10 (how far it lands from the
+  default's solution is printed);
 - the load levels of a program: ``levels`` solves 8 levels of the same
   leaders in one call (the second and later start from the Galerkin
   projection on the levels already solved; levels proportional to one
@@ -49,6 +51,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 DISP = np.array([[0.0, 0.0], [10.0, 3.0]])
+#: the looser tolerance timed beside the default (1e-12)
+LOOSE = 1e-10
 
 
 def old_equilibrium(model, disp, rtol=1e-12):
@@ -95,23 +99,31 @@ def child(n: int, rounds: int, old: bool) -> dict:
     m = build_model(bench_case(n, "square"))
     build = time.perf_counter() - t
     out = {"n": int(n), "sites": int(m.n_sites), "body": int(m.n_body), "build_s": build}
-    best = {"new": math.inf, "old": math.inf, "levels": math.inf}
-    x_new = x_old = None
+    best = {"new": math.inf, "old": math.inf, "loose": math.inf}
+    cpu = {"new": math.inf, "old": math.inf}
+    x_new = x_old = x_loose = None
     for _ in range(rounds):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         x_new = equilibrium(m, DISP, method="amg")
         best["new"] = min(best["new"], time.perf_counter() - t)
+        cpu["new"] = min(cpu["new"], time.process_time() - c)
         if old:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             x_old = old_equilibrium(m, DISP)
             best["old"] = min(best["old"], time.perf_counter() - t)
+            cpu["old"] = min(cpu["old"], time.process_time() - c)
+        t = time.perf_counter()
+        x_loose = equilibrium(m, DISP, method="amg", rtol=LOOSE)
+        best["loose"] = min(best["loose"], time.perf_counter() - t)
     # eight load levels of the program (proportional, then one that is not)
     lv = np.array([DISP * s for s in (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)] + [DISP * [1.0, -0.5]])
     t = time.perf_counter()
     x_lv = equilibrium(m, lv, method="amg")
     best["levels"] = time.perf_counter() - t
     out.update({f"{k}_s": v for k, v in best.items() if v < math.inf})
+    out.update({f"{k}_cpu_s": v for k, v in cpu.items() if v < math.inf})
     d = float(np.abs(DISP).max())
+    out["loose_vs_new"] = float(np.abs(x_loose - x_new).max() / d)
     if x_old is not None:
         out["old_vs_new"] = float(np.abs(x_new - x_old).max() / d)
     out["levels_vs_single"] = float(np.abs(x_lv[3] - (m.reference + 0.5 * (x_new - m.reference))).max() / d)
@@ -146,24 +158,27 @@ def main(argv=None):
         rows.append(json.loads(r.stdout.strip().splitlines()[-1]))
         q = rows[-1]
         print(
-            f"  {q['sites']:8d} sites ({q['body']} body): new {q['new_s']:6.2f} s"
-            + (f", old {q['old_s']:6.2f} s ({q['old_s'] / q['new_s']:.1f}x), agree to {q['old_vs_new']:.1e}" if "old_s" in q else "")
-            + f"; 8 load levels in one call {q['levels_s']:6.2f} s; one step from it moves it {q['step_moves']:.1e}"
-            f" (of the leader displacement); model build {q['build_s']:.2f} s; peak RSS {q['maxrss_MB']:.0f} MB",
+            f"  {q['sites']:8d} sites ({q['body']} body): new {q['new_s']:6.2f} s (CPU {q['new_cpu_s']:.2f} s)"
+            + (f", old {q['old_s']:6.2f} s (CPU {q['old_cpu_s']:.2f} s; {q['old_s'] / q['new_s']:.1f}x), "
+               f"agree to {q['old_vs_new']:.1e}" if "old_s" in q else "")
+            + f"; rtol {LOOSE:.0e} {q['loose_s']:.2f} s (off by {q['loose_vs_new']:.1e}); "
+            f"8 load levels in one call {q['levels_s']:6.2f} s; one step from it moves it {q['step_moves']:.1e}"
+            f" (all relative to the leader displacement); model build {q['build_s']:.2f} s; peak RSS {q['maxrss_MB']:.0f} MB",
             flush=True,
         )
     print("load after:", os.getloadavg())
     if len(rows) > 1:
         ns = np.array([q["sites"] for q in rows], dtype=float)
-        for key in ("new_s", "old_s"):
+        for key in ("new_s", "new_cpu_s", "old_s", "old_cpu_s", "loose_s"):
             if all(key in q for q in rows):
                 k = np.polyfit(np.log(ns), np.log([q[key] for q in rows]), 1)[0]
-                print(f"  fitted exponent ({key[:-2]}: time ~ n^k): k = {k:.2f}")
-    print("| sites | new (s) | old (s) | 8 levels, new (s) | peak RSS (MB) |")
-    print("|---|---|---|---|---|")
+                print(f"  fitted exponent ({key}: time ~ n^k): k = {k:.2f}")
+    print(f"| sites | new (s) | new CPU (s) | old (s) | old CPU (s) | new at rtol {LOOSE:.0e} (s) | 8 levels, new (s) | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|")
+    nan = float("nan")
     for q in rows:
-        print(f"| {q['sites']:.2e} | {q['new_s']:.2f} | {q.get('old_s', float('nan')):.2f} | {q['levels_s']:.2f} | {q['maxrss_MB']:.0f} |")
-
+        print(f"| {q['sites']:.2e} | {q['new_s']:.2f} | {q['new_cpu_s']:.2f} | {q.get('old_s', nan):.2f} | "
+              f"{q.get('old_cpu_s', nan):.2f} | {q['loose_s']:.2f} | {q['levels_s']:.2f} | {q['maxrss_MB']:.0f} |")
 
 if __name__ == "__main__":
     main()

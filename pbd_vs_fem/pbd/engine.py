@@ -742,7 +742,10 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
 
 #: Above this many followers `equilibrium` ('auto') switches from SuperLU
 #: to algebraic multigrid: LU's fill grows faster than n (measured n^1.4),
-#: classical AMG's work as n (benchmarks/bench_pbd.py measures both).
+#: the multigrid's work as n. The multigrid solve is ahead from ~5 000
+#: followers (square body, x and y: 0.019 vs 0.031 s; 20 000: 0.066 vs
+#: 0.144 s; 60 000: 0.24 vs 0.58 s; load 4), but it loads numba (0.4-0.6 s
+#: once per process), which the bodies below this limit do not repay.
 LU_LIMIT = 60_000
 
 
@@ -799,10 +802,11 @@ def equilibrium(
         together on one system (one factorisation or hierarchy; the
         multigrid starts each from the levels already solved), returned
         as (L, N, 2)
-    method : 'lu' (sparse direct), 'amg' (classical algebraic multigrid
-        accelerated by BiCGSTAB: the system is an M-matrix, not always
-        symmetric), 'iterative' (ILU-preconditioned BiCGSTAB) or 'auto'
-        (LU up to `LU_LIMIT` followers, AMG above)
+    method : 'lu' (sparse direct), 'amg' (multigrid: aggregation AMG and
+        CG where the vote-scaled system is symmetric, Ruge-Stueben and
+        BiCGSTAB where it is not; see `_amg_solver`), 'iterative'
+        (ILU-preconditioned BiCGSTAB) or 'auto' (LU up to `LU_LIMIT`
+        followers, AMG above)
     rtol : relative residual of the iterative solves
     """
     methods = ("auto", "lu", "amg", "iterative")
@@ -1039,19 +1043,24 @@ def _amg_solver(S, rtol, symmetric):
                 f"the fixed-point system is singular ({err}): some followers are not connected "
                 "to any leader; accepted: a body whose every part touches a leader region"
             ) from None
-        # the constant and the solutions found so far (those that needed
-        # iterations: the others are in the span already), with their images
+        # an S-orthonormal basis of the constant and of the solutions found
+        # so far (V, and SV = S V): the start of each right-hand side is its
+        # Galerkin projection V V^T b (orthonormal: two solutions of nearly
+        # one direction made the Gram matrix singular to rounding)
         cap = 12
         V, SV = np.empty((n, cap), order="F"), np.empty((n, cap), order="F")
-        G = np.zeros((cap, cap))
         q = [0]
 
         def keep(x):
             j = q[0]
-            V[:, j] = x
-            SV[:, j] = S @ x
-            G[: j + 1, j] = V[:, : j + 1].T @ SV[:, j]
-            G[j, :j] = G[:j, j]
+            size = float(x @ (S @ x))
+            for _ in range(2):  # classical Gram-Schmidt, twice
+                x = x - V[:, :j] @ (SV[:, :j].T @ x)
+            Sx = S @ x
+            e = float(x @ Sx)
+            if not e > 1e-16 * size:  # in the span already
+                return
+            V[:, j], SV[:, j] = x / np.sqrt(e), Sx / np.sqrt(e)
             q[0] += 1
 
         keep(ones)
@@ -1062,8 +1071,7 @@ def _amg_solver(S, rtol, symmetric):
             for c in range(0, B.shape[1], 2):
                 Bc = B[:, c : c + 2]
                 k = q[0]
-                coef = np.linalg.lstsq(G[:k, :k], V[:, :k].T @ Bc, rcond=1e-13)[0]
-                x, its, res = ml.solve(Bc, x0=V[:, :k] @ coef, rtol=rtol, maxiter=200)
+                x, its, res = ml.solve(Bc, x0=V[:, :k] @ (V[:, :k].T @ Bc), rtol=rtol, maxiter=200)
                 if not (res <= rtol).all():
                     raise ValueError(
                         "the fixed-point system did not converge under AMG (some followers may not be "

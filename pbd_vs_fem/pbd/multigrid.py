@@ -560,17 +560,22 @@ class AggregationAMG:
         k = B.shape[1]
         R = np.empty_like(B)
         _residual(*L.L, B, X, R)
-        nb = np.sqrt((B * B).sum(axis=0))
+        nb, rr = np.empty(k), np.empty(k)
+        _dot(B, B, nb)
+        _dot(R, R, rr)
+        nb = np.sqrt(nb)
         nb = np.where(nb > 0, nb, 1.0)
-        rr = (R * R).sum(axis=0)
         it = 0
         P = W = None
+        fresh = True  # R is the true residual (not the recurrence's)
         pw, pr, zw = np.empty(k), np.empty(k), np.empty(k)
         while it < maxiter:
             if (np.sqrt(rr) <= rtol * nb).all():
+                if fresh:
+                    break
                 # the recurrence's residual: confirm with the true one
                 _residual(*L.L, B, X, R)
-                rr = (R * R).sum(axis=0)
+                _dot(R, R, rr)
                 if (np.sqrt(rr) <= rtol * nb).all():
                     break
                 P = None
@@ -586,5 +591,6 @@ class AggregationAMG:
             pw = np.where(pw > 0, pw, 1.0)
             alpha = np.where(done, 0.0, pr / pw)
             _fcg_update(X, R, P, W, alpha, rr)
+            fresh = False
             it += 1
         return it, np.sqrt(rr) / nb
