@@ -869,8 +869,12 @@ def equilibrium(
         x = solvers[key](np.concatenate(cols, axis=1))
         for g, comp in enumerate(group):
             ub[:, fol, comp] = x[:, g * L : (g + 1) * L].T
-    x = np.stack([_positions_from_body(model, u) for u in ub])
-    return x if levels else x[0]
+    if not levels:
+        return _positions_from_body(model, ub[0])
+    x = np.empty((L, model.n_sites, 2))
+    for i in range(L):
+        x[i] = _positions_from_body(model, ub[i])
+    return x
 
 
 def _fixed_point_solver(method, W, F, deg, fol, rtol):
@@ -1068,8 +1072,12 @@ def _amg_solver(S, rtol, symmetric):
         def solve(b):
             B = np.asarray(b, dtype=float).reshape(n, -1)
             X = np.empty_like(B)
-            for c in range(0, B.shape[1], 2):
-                Bc = B[:, c : c + 2]
+            # x and y of one level together (one pass over the matrix for
+            # both); more columns (load levels) one at a time, each from the
+            # span of those before it, where a program's levels mostly lie
+            width = 2 if B.shape[1] == 2 else 1
+            for c in range(0, B.shape[1], width):
+                Bc = B[:, c : c + width]
                 k = q[0]
                 x, its, res = ml.solve(Bc, x0=V[:, :k] @ (V[:, :k].T @ Bc), rtol=rtol, maxiter=200)
                 if not (res <= rtol).all():
@@ -1077,7 +1085,7 @@ def _amg_solver(S, rtol, symmetric):
                         "the fixed-point system did not converge under AMG (some followers may not be "
                         "connected to any leader); accepted: method='lu'"
                     )
-                X[:, c : c + 2] = x
+                X[:, c : c + width] = x
                 for j in range(x.shape[1] if its else 0):
                     if q[0] < cap and np.any(x[:, j]):
                         keep(x[:, j])

@@ -251,23 +251,38 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, agg, ec, b, x, w
                 w[j, 1] += uval[p] * d1
 
 
+# The vector kernels run over rows, the columns inside (one pass over each
+# array; column by column read every array twice for k = 2).
+
 @njit(fastmath=True, **_opts)
 def _fcg_direction(z, az, p, w, r, beta, pw, pr):
     """p = z + beta p, w = az + beta w (= A p); pw = p.w, pr = p.r per column."""
     n, k = z.shape
-    for c in range(k):
-        bc = beta[c]
-        s1 = 0.0
-        s2 = 0.0
-        for i in range(n):
-            pi = z[i, c] + bc * p[i, c]
-            wi = az[i, c] + bc * w[i, c]
-            p[i, c] = pi
-            w[i, c] = wi
-            s1 += pi * wi
-            s2 += pi * r[i, c]
-        pw[c] = s1
-        pr[c] = s2
+    b0 = beta[0]
+    b1 = beta[k - 1]
+    s0 = 0.0
+    s1 = 0.0
+    t0 = 0.0
+    t1 = 0.0
+    for i in range(n):
+        p0 = z[i, 0] + b0 * p[i, 0]
+        w0 = az[i, 0] + b0 * w[i, 0]
+        p[i, 0] = p0
+        w[i, 0] = w0
+        s0 += p0 * w0
+        t0 += p0 * r[i, 0]
+        if k == 2:
+            p1 = z[i, 1] + b1 * p[i, 1]
+            w1 = az[i, 1] + b1 * w[i, 1]
+            p[i, 1] = p1
+            w[i, 1] = w1
+            s1 += p1 * w1
+            t1 += p1 * r[i, 1]
+    pw[0] = s0
+    pr[0] = t0
+    if k == 2:
+        pw[1] = s1
+        pr[1] = t1
 
 
 @njit(fastmath=True, **_opts)
@@ -288,14 +303,21 @@ def _residual(lptr, lidx, lval, uptr, uidx, uval, diag, b, x, r):
 def _dots2(a, b, c, out1, out2):
     """out1 = a.b, out2 = a.c per column."""
     n, k = a.shape
-    for q in range(k):
-        d1 = 0.0
-        d2 = 0.0
-        for i in range(n):
-            d1 += a[i, q] * b[i, q]
-            d2 += a[i, q] * c[i, q]
-        out1[q] = d1
-        out2[q] = d2
+    s0 = 0.0
+    s1 = 0.0
+    t0 = 0.0
+    t1 = 0.0
+    for i in range(n):
+        s0 += a[i, 0] * b[i, 0]
+        t0 += a[i, 0] * c[i, 0]
+        if k == 2:
+            s1 += a[i, 1] * b[i, 1]
+            t1 += a[i, 1] * c[i, 1]
+    out1[0] = s0
+    out2[0] = t0
+    if k == 2:
+        out1[1] = s1
+        out2[1] = t1
 
 
 @njit(fastmath=True, **_opts)
@@ -319,15 +341,23 @@ def _dot(a, b, out):
 def _fcg_update(x, r, p, w, alpha, rr):
     """x += alpha p, r -= alpha w; rr = |r|^2 per column."""
     n, k = x.shape
-    for c in range(k):
-        a = alpha[c]
-        acc = 0.0
-        for i in range(n):
-            x[i, c] += a * p[i, c]
-            ri = r[i, c] - a * w[i, c]
-            r[i, c] = ri
-            acc += ri * ri
-        rr[c] = acc
+    a0 = alpha[0]
+    a1 = alpha[k - 1]
+    s0 = 0.0
+    s1 = 0.0
+    for i in range(n):
+        x[i, 0] += a0 * p[i, 0]
+        r0 = r[i, 0] - a0 * w[i, 0]
+        r[i, 0] = r0
+        s0 += r0 * r0
+        if k == 2:
+            x[i, 1] += a1 * p[i, 1]
+            r1 = r[i, 1] - a1 * w[i, 1]
+            r[i, 1] = r1
+            s1 += r1 * r1
+    rr[0] = s0
+    if k == 2:
+        rr[1] = s1
 
 
 @njit(**_opts)
