@@ -1072,23 +1072,35 @@ def _amg_solver(S, rtol, symmetric):
         def solve(b):
             B = np.asarray(b, dtype=float).reshape(n, -1)
             X = np.empty_like(B)
-            # x and y of one level together (one pass over the matrix for
-            # both); more columns (load levels) one at a time, each from the
-            # span of those before it, where a program's levels mostly lie
-            width = 2 if B.shape[1] == 2 else 1
-            for c in range(0, B.shape[1], width):
-                Bc = B[:, c : c + width]
+            m = B.shape[1]
+            todo = list(range(m))
+            while todo:
+                # the next two columns start from their projections on the
+                # basis; those it solves are done (a program's levels are
+                # multiples of one another: after the first, most are)
+                cols = todo[:2]
+                Bc = B[:, cols]
                 k = q[0]
-                x, its, res = ml.solve(Bc, x0=V[:, :k] @ (V[:, :k].T @ Bc), rtol=rtol, maxiter=200)
-                if not (res <= rtol).all():
-                    raise ValueError(
-                        "the fixed-point system did not converge under AMG (some followers may not be "
-                        "connected to any leader); accepted: method='lu'"
-                    )
-                X[:, c : c + width] = x
-                for j in range(x.shape[1] if its else 0):
-                    if q[0] < cap and np.any(x[:, j]):
-                        keep(x[:, j])
+                X0 = V[:, :k] @ (V[:, :k].T @ Bc)
+                ok = np.linalg.norm(Bc - S @ X0, axis=0) <= rtol * np.linalg.norm(Bc, axis=0)
+                X[:, [c for c, o in zip(cols, ok) if o]] = X0[:, ok]
+                left = [j for j, o in enumerate(ok) if not o]
+                # x and y of one level together (one pass over the matrix for
+                # both); of more columns one, then the others from the basis
+                left = left if m == 2 else left[:1]
+                if left:
+                    x, its, res = ml.solve(Bc[:, left], x0=X0[:, left], rtol=rtol, maxiter=200)
+                    if not (res <= rtol).all():
+                        raise ValueError(
+                            "the fixed-point system did not converge under AMG (some followers may not be "
+                            "connected to any leader); accepted: method='lu'"
+                        )
+                    X[:, [cols[j] for j in left]] = x
+                    for j in range(len(left)):
+                        if q[0] < cap and np.any(x[:, j]):
+                            keep(x[:, j])
+                done = {cols[j] for j, o in enumerate(ok) if o} | {cols[j] for j in left}
+                todo = [c for c in todo if c not in done]
             return X.reshape(np.shape(b))
 
         solve.symmetric = True

@@ -13,20 +13,23 @@ multigrid in the manner of Notay's AGMG:
 - prolongation piecewise constant: the coarse matrix is the sum of the
   fine entries between two aggregates (no triple product), computed in one
   pass over the fine matrix;
-- the K-cycle: the coarse problem of each level is solved by two
-  flexible-CG iterations preconditioned by the next level, which makes
-  the iteration count independent of the size where a plain V-cycle of
+- the K-cycle on every other level (`KCYCLE`): the coarse problem there is
+  solved by two flexible-CG iterations preconditioned by the next level,
+  on the others by one with its optimal step, which makes the iteration
+  count independent of the size where a plain V-cycle of
   piecewise-constant aggregation is not; one forward Gauss-Seidel sweep
   before the coarse correction, one backward after (a symmetric
   preconditioner);
 - the coarsest level (at most `MAX_COARSE` unknowns) factorised by SuperLU.
 
-Every kernel works on (n, k) arrays (k right-hand sides: the matrix is read
-once for the x and y solves and for several load levels).
+Every kernel works on (n, k) arrays, k = 1 or 2 (x and y of one load level
+read the matrix once). The sweeps carry the rest of the cycle along (the
+residual's restriction in the forward sweep, the coarse correction and
+the product A x in the backward one), so the matrix is read twice per
+visit of a level, and CG needs no product of its own.
 
-Measured beside pyamg on the 10^6-site square (benchmarks/bench_equilibrium.py):
-see `solve_spd`'s callers in `engine` for the numbers and the settings
-that lost.
+The numbers and the settings that lost are in `engine._amg_solver`'s
+docstring; benchmarks/bench_equilibrium.py measures it.
 """
 
 from __future__ import annotations

@@ -157,12 +157,10 @@ def test_load_levels_in_one_call(method, monkeypatch):
     for i in range(4):
         assert np.abs(X[i] - equilibrium(m, D[i], method="lu")).max() < 1e-10 * 2.0
     if method == "amg":
-        # Poisson: the four x levels (multiples of one another: the first
-        # iterates, the others start exact), then the y levels: the first
-        # two directions iterate (the pull's and the coupling's), the
-        # others lie in their span
-        assert len(its) == 8 and its[0] > 0 and its[1:4] == [0, 0, 0], its
-        assert sum(i > 0 for i in its[4:]) <= 2, its
+        # Poisson: the four x levels are multiples of one another: one solve,
+        # the others start exact (no call); the y levels span two directions
+        # (the pull's and the coupling's): at most two solves
+        assert 2 <= len(its) <= 3 and all(i > 0 for i in its), its
 
 
 def test_translation_and_bad_levels():
