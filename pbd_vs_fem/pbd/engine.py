@@ -1018,20 +1018,28 @@ def _amg_solver(S, rtol, symmetric):
     solutions already found with this solver and on the constant (exact
     for a common leader translation, and for any load level that combines
     levels already solved: a program's levels are multiples of one
-    another). benchmarks/bench_equilibrium.py measures it beside the
-    previous solver, CG preconditioned by pyamg's Ruge-Stueben V-cycle; on
-    the 10^6-site square (x and y, load about 3 on 2 cores, min of 3) 1.8 s
-    of hierarchy and solve against 4.7 s. Lost there: every level a
-    K-cycle (1.3x slower: its coarse visits double per level), none (a
-    V-cycle: 35 iterations, 2.3x), the hierarchy in float32 (no faster),
-    the matrix read four times per iteration (Gauss-Seidel sweeps, the
-    residual and CG's product apart: fused into two passes, the sweeps
-    carrying the residual and the product along), pyamg's own pairwise
-    aggregation (104 iterations) and smoothed aggregation without
-    prolongation smoothing (W-cycle, 53). Earlier, on Ruge-Stueben:
-    smoothed aggregation in four settings and other Ruge-Stueben settings
-    slower (default 7.4 s vs symmetric strength theta 0.5 12.6 s, Jacobi
-    17.6 s, PMIS 107 s at load 4-8).
+    another); a column whose start meets the tolerance is not iterated.
+    benchmarks/bench_equilibrium.py measures it beside the previous solver
+    (CG preconditioned by pyamg's Ruge-Stueben V-cycle, one right-hand side
+    at a time, the system sliced and scaled through scipy): on the square
+    body, x and y, min of 3 rounds at load 3-5 on 2 cores, 1e5 / 1e6 / 4e6
+    sites 0.21 / 2.04 / 17.0 s (CPU 0.20 / 2.02 / 10.8 s) against 0.43 /
+    4.81 / 35.5 s, 19-20 iterations at every size. Lost, on the 1e6-site
+    square: a K-cycle on every level (1.3x slower: its coarse visits
+    double per level), on none (a V-cycle with the optimal coarse step: 35
+    iterations, 2.3x), a K-cycle on the even levels (20 iterations at
+    rtol 1e-10 against 15), the hierarchy in float32 (no faster), Notay's
+    skip of the second inner iteration (no faster), the matrix read four
+    times per iteration (the sweeps, the residual and CG's product apart:
+    the fused kernels are 1.44x faster), pyamg's own pairwise aggregation
+    (104 iterations), smoothed aggregation without prolongation smoothing
+    (W-cycle, 53) and Ruge-Stueben with direct interpolation (setup 1.0 s,
+    solve 2x); earlier, on Ruge-Stueben: smoothed aggregation in four
+    settings and other Ruge-Stueben settings (symmetric strength theta 0.5,
+    Jacobi, PMIS) slower. The tolerance: the positions land within
+    ~5 rtol of the largest leader displacement (1e6 sites: 6.5e-12 at rtol
+    1e-12, 4.7e-10 at 1e-10; catalogue cases at most 8.4e-12 and 9.9e-10);
+    rtol 1e-10 saves 4 of 19 iterations.
 
     Otherwise: pyamg's Ruge-Stueben hierarchy of S accelerated by BiCGSTAB,
     GMRES if BiCGSTAB stalls, one column at a time."""
