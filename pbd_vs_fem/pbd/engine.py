@@ -1033,8 +1033,10 @@ def _amg_solver(S, rtol, symmetric):
     times per iteration (the sweeps, the residual and CG's product apart:
     the fused kernels are 1.44x faster), pyamg's own pairwise aggregation
     (104 iterations), smoothed aggregation without prolongation smoothing
-    (W-cycle, 53) and Ruge-Stueben with direct interpolation (setup 1.0 s,
-    solve 2x); earlier, on Ruge-Stueben: smoothed aggregation in four
+    (W-cycle, 53), Ruge-Stueben with direct interpolation (setup 1.0 s,
+    solve 2x) and MKL PARDISO's sparse Cholesky (one thread, factorisation
+    and both solves: 0.65 / 4.85 s at 1e5 / 1e6 sites against the
+    multigrid's hierarchy and solve, 0.14 / 1.60 s, same run); earlier, on Ruge-Stueben: smoothed aggregation in four
     settings and other Ruge-Stueben settings (symmetric strength theta 0.5,
     Jacobi, PMIS) slower. The tolerance: the positions land within
     ~5 rtol of the largest leader displacement (1e6 sites: 6.5e-12 at rtol
