@@ -1015,33 +1015,35 @@ def _amg_solver(S, rtol, symmetric):
     gradients preconditioned by `multigrid.AggregationAMG` (pairwise
     aggregation, K-cycle), two right-hand sides per pass over the matrix.
     Each right-hand side starts from the Galerkin projection on the
-    solutions already found with this solver and on the constant (exact
-    for a common leader translation, and for any load level that combines
-    levels already solved: a program's levels are multiples of one
-    another); a column whose start meets the tolerance is not iterated.
+    solutions already found with this solver and on the constant (exact for
+    a common leader translation, and for any load level that combines levels
+    already solved: a program's levels are multiples of one another); a
+    column whose start meets the tolerance is not iterated.
     benchmarks/bench_equilibrium.py measures it beside the previous solver
     (CG preconditioned by pyamg's Ruge-Stueben V-cycle, one right-hand side
     at a time, the system sliced and scaled through scipy): on the square
     body, x and y, min of 3 rounds at load 2.8-3.6 on 2 cores, 1e5 / 1e6 /
     4e6 sites 0.20 / 2.04 / 11.9 s (CPU 0.19 / 2.01 / 11.6 s; n^1.10)
-    against 0.39 / 5.16 / 28.3 s (n^1.16), 19-20 iterations at every size. Lost, on the 1e6-site
-    square: a K-cycle on every level (1.3x slower: its coarse visits
-    double per level), on none (a V-cycle with the optimal coarse step: 35
-    iterations, 2.3x), a K-cycle on the even levels (20 iterations at
-    rtol 1e-10 against 15), the hierarchy in float32 (no faster), Notay's
-    skip of the second inner iteration (no faster), the matrix read four
-    times per iteration (the sweeps, the residual and CG's product apart:
-    the fused kernels are 1.44x faster), pyamg's own pairwise aggregation
-    (104 iterations), smoothed aggregation without prolongation smoothing
-    (W-cycle, 53), Ruge-Stueben with direct interpolation (setup 1.0 s,
-    solve 2x) and MKL PARDISO's sparse Cholesky (one thread, factorisation
-    and both solves: 0.65 / 4.85 s at 1e5 / 1e6 sites against the
-    multigrid's hierarchy and solve, 0.14 / 1.60 s, same run); earlier, on Ruge-Stueben: smoothed aggregation in four
-    settings and other Ruge-Stueben settings (symmetric strength theta 0.5,
-    Jacobi, PMIS) slower. The tolerance: the positions land within
-    ~5 rtol of the largest leader displacement (1e6 sites: 6.5e-12 at rtol
-    1e-12, 4.7e-10 at 1e-10; catalogue cases at most 8.4e-12 and 9.9e-10);
-    rtol 1e-10 saves 4 of 19 iterations.
+    against 0.39 / 5.16 / 28.3 s (n^1.16), 19-20 iterations at every size.
+    Lost, on the 1e6-site square: a K-cycle on every level (1.3x slower: its
+    coarse visits double per level), on none (a V-cycle with the optimal
+    coarse step: 35 iterations, 2.3x), a K-cycle on the even levels (20
+    iterations at rtol 1e-10 against 15), the hierarchy in float32 (no
+    faster), Notay's skip of the second inner iteration (no faster), the
+    finest level's values left unread where every off-diagonal is -1 (2.5
+    %), the matrix read four times per iteration (the sweeps, the residual
+    and CG's product apart: the fused kernels are 1.44x faster), pyamg's own
+    pairwise aggregation (104 iterations), smoothed aggregation without
+    prolongation smoothing (W-cycle, 53), Ruge-Stueben with direct
+    interpolation (setup 1.0 s, solve 2x) and MKL PARDISO's sparse Cholesky
+    (one thread, factorisation and both solves: 0.65 / 4.85 s at 1e5 / 1e6
+    sites against the multigrid's hierarchy and solve, 0.14 / 1.60 s, same
+    run); earlier, on Ruge-Stueben: smoothed aggregation in four settings
+    and other Ruge-Stueben settings (symmetric strength theta 0.5, Jacobi,
+    PMIS) slower. The tolerance: the positions land within ~5 rtol of the
+    largest leader displacement (1e6 sites: 6.5e-12 at rtol 1e-12, 4.7e-10
+    at 1e-10; catalogue cases at most 8.4e-12 and 9.9e-10); rtol 1e-10 saves
+    4 of 19 iterations.
 
     Otherwise: pyamg's Ruge-Stueben hierarchy of S accelerated by BiCGSTAB,
     GMRES if BiCGSTAB stalls, one column at a time."""
