@@ -1022,9 +1022,9 @@ def _amg_solver(S, rtol, symmetric):
     benchmarks/bench_equilibrium.py measures it beside the previous solver
     (CG preconditioned by pyamg's Ruge-Stueben V-cycle, one right-hand side
     at a time, the system sliced and scaled through scipy): on the square
-    body, x and y, min of 3 rounds at load 2.8-3.6 on 2 cores, 1e5 / 1e6 /
-    4e6 sites 0.20 / 2.04 / 11.9 s (CPU 0.19 / 2.01 / 11.6 s; n^1.10)
-    against 0.39 / 5.16 / 28.3 s (n^1.16), 19-20 iterations at every size.
+    body, x and y, min of 3 rounds at load 1.2-1.7 on 2 cores, 1e5 / 1e6 /
+    4e6 sites 0.18 / 2.03 / 10.0 s (n^1.09; rtol 1e-10: 0.16 / 1.76 / 8.1 s)
+    against 0.39 / 4.96 / 27.6 s (n^1.15), 19-20 iterations at every size.
     Lost, on the 1e6-site square: a K-cycle on every level (1.3x slower: its
     coarse visits double per level), on none (a V-cycle with the optimal
     coarse step: 35 iterations, 2.3x), a K-cycle on the even levels (20
