@@ -71,7 +71,7 @@ def breakdown(case):
         with tempfile.TemporaryDirectory() as tmp:
             _, t_ws[how] = _t(compare_case_cli, case, os.path.join(tmp, "o"), parallel=how)
     print(f"  compare_case_cli (comparison, files, figures) {t_ws[False]:8.3f} s in one process, {t_ws[True]:.3f} s "
-          f"with a forked copy (the default forks where the load leaves a core idle)")
+          f"with a forked copy (off by default: slower on an idle 2-core machine)")
     m = comp.metrics
     print(f"  metrics: error_rms {m['error_rms']:.4g}, error_max {m['error_max']:.4g}, nu_gauge pbd {m['nu_gauge_pbd']:.3g} "
           f"fem {m['nu_gauge_fem']:.4g}, nu_fit {m['nu_fit']:.4g}, error at fit {m['error_rms_at_fit']:.4g}, "

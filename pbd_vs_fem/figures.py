@@ -283,33 +283,6 @@ def _settle(fig, dpi):
     return bbox
 
 
-def _cores() -> int:
-    import os
-
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
-
-
-def spare_core() -> bool:
-    """Whether figures may be drawn by a forked copy of this process: it can
-    fork, and the 1-minute load average leaves a core idle besides this
-    process's (usable cores - load >= 1).
-
-    Measured on 2 cores shared with other work (benchmarks/bench_compare.py
-    --stages, whole `compare astm_square` in this process): forked and one
-    process even at load 3.1-3.3 (3.31-3.81 s against 3.35-3.81 s), the
-    copy slower at load 5.8 (5.3 against 4.3 s) and, for the comparison's
-    figures alone, at load 4-5 (2.5-4.2 s against 2.1-2.5 s). Below a load
-    of one other busy process it has a core of its own; its gain there was
-    not measured (no idle machine).
-    """
-    import os
-
-    return hasattr(os, "fork") and _cores() - os.getloadavg()[0] >= 1
-
-
 class Background:
     """Figure jobs, ``(make, path)`` pairs, drawn and saved by a forked copy
     of this process while this one goes on (`saver`, default `save`, with
@@ -362,7 +335,7 @@ class Background:
             self._pid = None
 
 
-def save_all(jobs, parallel=None, saver=None, **kw) -> list[Path]:
+def save_all(jobs, parallel=False, saver=None, **kw) -> list[Path]:
     """Draw and `save` each ``(make, path)`` job (``make()`` returns the
     figure; `saver`, default `save`, writes it); returns the PNG paths in
     the jobs' order.
@@ -371,13 +344,11 @@ def save_all(jobs, parallel=None, saver=None, **kw) -> list[Path]:
     `parallel` every other job is drawn by a forked copy of this process
     (`Background`) while this one draws the rest: the files are the same,
     written as `save` writes them. Should the copy fail, its jobs are drawn
-    here, so an error surfaces as it would without it. By default only
-    where `spare_core`.
+    here, so an error surfaces as it would without it. Off by default:
+    see `compare.compare_case_cli` for the measurement.
     """
     save_ = save if saver is None else saver
     jobs = list(jobs)
-    if parallel is None:
-        parallel = spare_core()
     if not parallel or len(jobs) < 2:
         return [save_(make(), path, **kw) for make, path in jobs]
     theirs, mine = jobs[0::2], jobs[1::2]

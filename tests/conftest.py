@@ -20,14 +20,3 @@ def _figures_as_png_only(request):
 
     with raster_only():
         yield
-
-
-@pytest.fixture(autouse=True)
-def _figures_in_this_process(monkeypatch):
-    """Figures are drawn in the test's own process whatever the load
-    (`figures.spare_core` would fork a copy on an idle machine and not on a
-    busy one): the same code path on every machine; the tests of the forked
-    copy ask for it (``parallel=True``)."""
-    from pbd_vs_fem import figures
-
-    monkeypatch.setattr(figures, "spare_core", lambda: False)

@@ -486,26 +486,26 @@ def write_comparison(comp: Comparison, out, figures: bool = True, background=Non
     return files
 
 
-def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, parallel=None) -> str:
+def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, parallel: bool = False) -> str:
     """`pbd-vs-fem compare`: compare, write the files (a whole directory,
     `io.output_directory`), return the short table. A Poisson K at or beyond
     the case's inversion bound is refused unless `allow_inversion` (then the
     text ends with a note saying so).
 
-    With `parallel` (default: where `figures.spare_core`) the figures that
-    need no ν fit (the state at ν, the lag curve) are drawn by a forked copy
-    of this process while this one fits ν, computes the energy scale and the
-    continuum split (`plots.at_nu_figures`): the same files (tested).
-    benchmarks/bench_compare.py --stages times both ways."""
+    With `parallel` the figures that need no ν fit (the state at ν, the lag
+    curve) are drawn by a forked copy of this process while this one fits
+    ν, computes the energy scale and the continuum split
+    (`plots.at_nu_figures`): the same files (tested). Off by default: on 2
+    idle cores (load 0.8-1.0, benchmarks/bench_compare.py --stages, mesh
+    cached, best of 3) `compare astm_square` took 2.86 s in all with the
+    copy against 2.38 s without; at load 3.1-3.3 the two were even and at
+    5.8 the copy was slower (5.3 against 4.3 s). The work it can overlap
+    (the ν fit, energy, split, ~0.4 s) is less than what the fork costs."""
     from ..io import check_output_target, output_directory
 
     check_output_target(out)  # before minutes of work, not after
     folds = engines.pbd_poisson_k_beyond_bound(case, allow=allow_inversion)
     t0 = time.perf_counter()
-    if parallel is None:
-        from ..figures import spare_core
-
-        parallel = spare_core()
     with output_directory(out) as tmp:
         started = []
 
