@@ -1,0 +1,271 @@
+"""What limits Triangle's minimum angle on the catalogue's meshes (issue 13).
+
+A study, not part of the mesher. For every distinct mesh of the catalogue
+(shape, leader regions, h) it prints:
+
+1. the PSLG `fem.mesh.shape_pslg` hands Triangle: its smallest input angle,
+   its shortest segment (in units of h) and the smallest distance from a
+   vertex to a segment it does not end (the features that can stall
+   Delaunay refinement);
+2. whether Triangle's quality refinement finishes within `--timeout` s at
+   minimum angles 35 and 36, with the region box sides, without them, and
+   without the area bound (a stall without boxes or area bound is not an
+   artefact of the embedded box sides);
+3. Triangle's mesh (fem.mesh's settings) beside gmsh's: minimum angle, where
+   the worst triangle lies (touching the boundary or inside), the share of
+   triangles below 36 and 40 degrees and the share of interior vertices of
+   valence 6 (5 and 7 beside it);
+4. a point-placement prototype: the PSLG's vertices, one point at the apex of
+   the equilateral triangle on each segment (inside the shape), an
+   equilateral lattice of side h further than 1.5 h from the PSLG, then
+   `--rounds` rounds of {each interior vertex to the area-weighted mean of
+   its triangles' circumcentres (ODT); constrained Delaunay of the same
+   points (Triangle `p`, no `q`)}, the best round kept; its minimum angle,
+   1st percentile and worst triangles' places, and a Triangle `pq34`
+   clean-up pass over it (minimum angle 34 and 36 tried).
+
+Run: python benchmarks/mesh_quality_study.py [--timeout 4] [--rounds 8] [--astm-dofs 1e5,1e6]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing as mp
+import time
+from collections import defaultdict
+
+import numpy as np
+
+
+def smallest_angles(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Each triangle's smallest angle (degrees); p (N, 2), t (M, 3)."""
+    x = p[t]
+    L = np.stack([np.linalg.norm(x[:, (k + 1) % 3] - x[:, (k + 2) % 3], axis=1) for k in range(3)], 1)
+    a = np.sort(L, 1)
+    return np.degrees(np.arccos(np.clip((a[:, 1] ** 2 + a[:, 2] ** 2 - a[:, 0] ** 2) / (2 * a[:, 1] * a[:, 2]), -1, 1)))
+
+
+def distinct_meshes():
+    from pbd_vs_fem import catalogue as C
+
+    seen = {}
+    for name in C.CASES:
+        c = C.get_case(name)
+        key = (repr(c.shape), tuple((r.name, repr(r.region)) for r in c.leaders), c.fem.h)
+        seen.setdefault(key, name)
+    for name in seen.values():
+        c = C.get_case(name)
+        yield name, c.shape, tuple((r.name, r.region) for r in c.leaders), c.fem.h
+
+
+def pslg(shape, boxes, h):
+    from pbd_vs_fem.fem import mesh as M
+
+    lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+    return M.shape_pslg(shape, lines, h)
+
+
+def pslg_report(name, shape, boxes, h) -> None:
+    V, S, nb = pslg(shape, boxes, h)
+    L = np.hypot(*(V[S[:, 0]] - V[S[:, 1]]).T)
+    inc = defaultdict(list)
+    for a, b in S:
+        inc[a].append(b)
+        inc[b].append(a)
+    smallest = 360.0
+    for v, nbrs in inc.items():
+        d = V[nbrs] - V[v]
+        th = np.sort(np.arctan2(d[:, 1], d[:, 0]))
+        gaps = np.diff(np.concatenate([th, [th[0] + 2 * np.pi]]))
+        g = gaps[gaps < np.pi - 1e-9]
+        if len(g):
+            smallest = min(smallest, float(np.degrees(g.min())))
+    A, B = V[S[:, 0]], V[S[:, 1]]
+    d = B - A
+    clear = np.inf
+    for v in range(len(V)):  # a few hundred vertices: a study, not a hot path
+        f = np.clip(((V[v] - A) * d).sum(1) / (d * d).sum(1), 0, 1)
+        dist = np.hypot(*(V[v] - A - f[:, None] * d).T)
+        clear = min(clear, dist[(S[:, 0] != v) & (S[:, 1] != v)].min())
+    print(f"  {name:26s} h {h:<4g} {len(V):4d} vertices {len(S):4d} segments; smallest input angle {smallest:5.1f}; "
+          f"shortest segment {L.min() / h:.3f} h; vertex-segment clearance {clear / h:.3f} h", flush=True)
+
+
+def _triangle_run(args):
+    import triangle
+
+    from pbd_vs_fem.fem import mesh as M
+
+    shape, boxes, h, q, with_area = args
+    V, S, _ = pslg(shape, boxes, h)
+    area = M.AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
+    opts = f"pq{q:g}" + (f"a{area:.17g}" if with_area else "") + "Q"
+    t0 = time.perf_counter()
+    out = triangle.triangulate({"vertices": V, "segments": S}, opts)
+    s = smallest_angles(np.asarray(out["vertices"]), np.asarray(out["triangles"]))
+    return f"{s.min():5.2f} in {time.perf_counter() - t0:.2f} s"
+
+
+def with_timeout(fn, args, timeout):
+    pool = mp.Pool(1)
+    try:
+        return pool.apply_async(fn, (args,)).get(timeout=timeout)
+    except mp.TimeoutError:
+        return f"no end in {timeout:g} s"
+    finally:
+        pool.terminate()
+
+
+def stall_report(name, shape, boxes, h, timeout) -> None:
+    cells = []
+    for q in (35, 36):
+        for label, b, area in (("boxes+area", boxes, True), ("no boxes", (), True), ("no area", boxes, False)):
+            cells.append(f"q{q} {label}: {with_timeout(_triangle_run, (shape, b, h, q, area), timeout)}")
+    print(f"  {name:26s} " + "; ".join(cells), flush=True)
+
+
+def topology_report(name, shape, boxes, h, meshers) -> None:
+    from pbd_vs_fem.fem import mesh as M
+
+    for mesher in meshers:
+        M._mesh_cached.cache_clear()
+        m = M._build(shape, h, boxes, mesher).mesh
+        p, t = m.p.T, m.t.T
+        s = smallest_angles(p, t)
+        bv = np.zeros(len(p), bool)
+        bv[m.boundary_nodes()] = True
+        bt = bv[t].any(1)
+        val = np.bincount(t.ravel(), minlength=len(p))[~bv]
+        print(f"  {name:26s} {mesher:8s} {len(t):5d} triangles, min {s.min():5.2f} (touching the boundary "
+              f"{s[bt].min():5.2f}, inside {s[~bt].min():5.2f}); below 36: {100 * (s < 36).mean():4.1f} %, "
+              f"below 40: {100 * (s < 40).mean():4.1f} %; interior valence 6 / 5 / 7: {100 * (val == 6).mean():.0f} / "
+              f"{100 * (val == 5).mean():.0f} / {100 * (val == 7).mean():.0f} %", flush=True)
+
+
+def odt_cdt(p, segs, fixed, rounds):
+    """`rounds` rounds of ODT moves of the free vertices and constrained
+    Delaunay of the same points; the round with the largest minimum angle."""
+    import triangle
+
+    out = triangle.triangulate({"vertices": p, "segments": segs}, "pQ")
+    p, t = np.asarray(out["vertices"]), np.asarray(out["triangles"])
+    best = None
+    free = ~fixed
+    for r in range(rounds + 1):
+        m = smallest_angles(p, t).min()
+        if best is None or m > best[0]:
+            best = (m, p, t, r)
+        if r == rounds:
+            break
+        x = p[t]
+        ax, ay, bx, by, cx, cy = x[:, 0, 0], x[:, 0, 1], x[:, 1, 0], x[:, 1, 1], x[:, 2, 0], x[:, 2, 1]
+        A = 0.5 * np.abs((bx - ax) * (cy - ay) - (cx - ax) * (by - ay))
+        d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+        a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+        ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+        uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+        w, idx = np.repeat(A, 3), t.ravel()
+        W = np.bincount(idx, w, len(p))
+        q = p.copy()
+        q[free, 0] = (np.bincount(idx, w * np.repeat(ux, 3), len(p)) / W)[free]
+        q[free, 1] = (np.bincount(idx, w * np.repeat(uy, 3), len(p)) / W)[free]
+        out = triangle.triangulate({"vertices": q, "segments": segs}, "pQ")
+        p, t = np.asarray(out["vertices"]), np.asarray(out["triangles"])
+    return best
+
+
+def placed_points(shape, boxes, h, gap=1.5, thin=0.75):
+    from scipy.spatial import cKDTree
+
+    V, S, _ = pslg(shape, boxes, h)
+    A, B = V[S[:, 0]], V[S[:, 1]]
+    mid, d = 0.5 * (A + B), B - A
+    nrm = np.column_stack([-d[:, 1], d[:, 0]]) * (math.sqrt(3) / 2)
+    apex = np.concatenate([mid + nrm, mid - nrm])
+    apex = apex[shape.contains(apex, tol=0.0)]
+    f = np.linspace(0, 1, 9)[1:-1]
+    tree = cKDTree(np.concatenate([V] + [A + ff * d for ff in f]))
+    apex = apex[tree.query(apex)[0] > 0.6 * h]
+    keep = np.ones(len(apex), bool)
+    pairs = cKDTree(apex).query_pairs(thin * h, output_type="ndarray")
+    for _ in range(5):
+        both = keep[pairs[:, 0]] & keep[pairs[:, 1]]
+        if not both.any():
+            break
+        keep[np.unique(pairs[both, 1])] = False
+    apex = apex[keep]
+    x0, y0, x1, y1 = shape.bounds
+    dy = h * math.sqrt(3) / 2
+    J, I = np.mgrid[0:int((y1 - y0) / dy) + 2, 0:int((x1 - x0) / h) + 2]
+    L = np.column_stack([(x0 + (I + 0.5 * (J % 2)) * h).ravel(), (y0 + J * dy).ravel()])
+    L = L[shape.contains(L, tol=0.0)]
+    L = L[tree.query(L)[0] > gap * h]
+    if len(apex):
+        L = L[cKDTree(apex).query(L)[0] > thin * h]
+    P = np.concatenate([V, apex, L])
+    fixed = np.zeros(len(P), bool)
+    fixed[: len(V)] = True
+    return P, S, fixed
+
+
+def _cleanup(args):
+    import triangle
+
+    p, S, q = args
+    out = triangle.triangulate({"vertices": p, "segments": S}, f"pq{q:g}Q")
+    s = smallest_angles(np.asarray(out["vertices"]), np.asarray(out["triangles"]))
+    return f"{s.min():5.2f} / {np.percentile(s, 1):5.2f} ({len(out['vertices'])} v)"
+
+
+def prototype_report(name, shape, boxes, h, rounds, timeout, cleanup=True) -> None:
+    t0 = time.perf_counter()
+    P, S, fixed = placed_points(shape, boxes, h)
+    m, p, t, r = odt_cdt(P, S, fixed, rounds)
+    dt = time.perf_counter() - t0
+    s = smallest_angles(p, t)
+    worst = np.argsort(s)[:3]
+    places = ", ".join(f"({p[t[k]].mean(0)[0]:.1f}, {p[t[k]].mean(0)[1]:.1f}) {s[k]:.1f}"
+                       f"{' on the boundary' if fixed[t[k]].any() else ''}" for k in worst)
+    line = (f"  {name:26s} {len(p):7d} v, min {m:5.2f} / 1% {np.percentile(s, 1):5.2f} (best round {r}); "
+            f"{dt:.2f} s; worst: {places}")
+    if cleanup:
+        line += "; + Triangle " + ", ".join(f"q{q}: {with_timeout(_cleanup, (p, S, q), timeout)}" for q in (34, 36))
+    print(line, flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--timeout", type=float, default=4.0)
+    ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--astm-dofs", default="1e5,1e6")
+    a = ap.parse_args()
+    try:
+        import gmsh  # noqa: F401
+        meshers = ("triangle", "gmsh")
+    except ImportError:
+        meshers = ("triangle",)
+    meshes = list(distinct_meshes())
+    print("== 1. the PSLG Triangle meshes ==")
+    for m in meshes:
+        pslg_report(*m)
+    print(f"== 2. Triangle's refinement at q35 / q36 (minimum angle reached, or no end within {a.timeout:g} s) ==")
+    for m in meshes:
+        stall_report(*m, a.timeout)
+    print("== 3. where the small angles are: Triangle (fem.mesh's settings) against gmsh ==")
+    for m in meshes:
+        topology_report(*m, meshers)
+    print(f"== 4. point placement (apexes + lattice) with {a.rounds} rounds of ODT + constrained Delaunay ==")
+    for m in meshes:
+        prototype_report(*m, a.rounds, a.timeout)
+    import sys
+    sys.path.insert(0, __file__.rsplit("/", 1)[0])
+    from bench_fem import astm, h_for
+
+    s, (gl, gr) = astm()
+    for dofs in [float(x) for x in a.astm_dofs.split(",") if x]:
+        prototype_report(f"ASTM I {dofs:.0e} DOFs", s, (("l", gl), ("r", gr)), h_for(int(dofs)), a.rounds, a.timeout,
+                         cleanup=dofs <= 2e5)
+
+
+if __name__ == "__main__":
+    main()
