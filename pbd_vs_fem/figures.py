@@ -220,7 +220,19 @@ class _SubsetWithoutLayout:
     def load_font(self, fontfile, options, *args, **kw):
         options.drop_tables = list(options.drop_tables) + [t for t in LAYOUT_TABLES if t not in options.drop_tables]
         options.layout_features = []
-        return self._module.load_font(fontfile, options, *args, **kw)
+        font = self._module.load_font(fontfile, options, *args, **kw)
+        # gone before subsetting starts: fontTools (4.69) reads and walks
+        # GSUB/GPOS for its 64k-glyph layout check before it prunes the
+        # dropped tables (about 20 ms per font and PDF, measured). The
+        # legacy 'kern' table goes too where GPOS was there, as the
+        # subsetter drops it then (unless told to keep it): the same font.
+        drop = list(LAYOUT_TABLES)
+        if "GPOS" in font and not getattr(options, "legacy_kern", False):
+            drop.append("kern")
+        for tag in drop:
+            if tag in font:
+                del font[tag]
+        return font
 
 
 @contextlib.contextmanager

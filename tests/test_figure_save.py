@@ -195,3 +195,35 @@ def test_subsets_without_layout_tables_embed_the_same_glyphs():
         assert full["hmtx"][name] == lean["hmtx"][name]
         assert full["glyf"][name].compile(full["glyf"]) == lean["glyf"][name].compile(lean["glyf"])
     assert pdfps.subset is not None and not isinstance(pdfps.subset, figures._SubsetWithoutLayout)  # restored
+
+
+def test_layout_tables_removed_at_load_give_the_font_the_subsetter_prunes_itself():
+    """`_SubsetWithoutLayout.load_font` deletes the layout tables (and the
+    legacy 'kern' the subsetter drops beside GPOS) before subsetting starts:
+    the saved subset is byte for byte the one fontTools makes when it drops
+    them itself."""
+    import io
+
+    import matplotlib.font_manager as fm
+    from fontTools import subset
+
+    path = fm.findfont("DejaVu Sans")
+
+    def subset_bytes(module):
+        options = subset.Options(glyph_names=True, recommended_glyphs=True)
+        options.drop_tables += list(figures.LAYOUT_TABLES)
+        options.layout_features = []
+        font = module.load_font(path, options)
+        loaded = set(font.keys())
+        s = subset.Subsetter(options)
+        s.populate(text="Poisson ratio ν − |u| / d 0123456789")
+        s.subset(font)
+        buf = io.BytesIO()
+        font.save(buf)
+        return buf.getvalue(), loaded
+
+    own, own_loaded = subset_bytes(subset)
+    lean, lean_loaded = subset_bytes(figures._SubsetWithoutLayout(subset))
+    assert {"GPOS", "GSUB", "kern"} <= own_loaded  # the test sees what is removed
+    assert not {"GPOS", "GSUB", "kern"} & lean_loaded
+    assert lean == own
