@@ -171,6 +171,13 @@ def _rasterize_dense(fig) -> None:
                 art.set_rasterized(True)
 
 
+#: zlib level of the PNGs (Pillow's default is 6). The pixels are the same
+#: at every level; at 3 the comparison's four PNGs encode in 45 ms less
+#: (of ~110 ms each, draw included) and are 1-13 % larger (measured:
+#: 175 -> 186, 266 -> 268, 80 -> 91, 121 -> 131 kB); 1 was no faster.
+PNG_COMPRESS_LEVEL = 3
+
+
 def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     """Write `path` (PNG at `dpi`) and, if `vector` (and not within
     `raster_only`), the PDF beside it; close the figure. Returns the PNG's
@@ -184,8 +191,10 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     try:
         with plt.rc_context(RC):
             bbox = _settle(fig, dpi)
+            fmt = path.suffix[1:] or "png"
+            png = {"pil_kwargs": {"compress_level": PNG_COMPRESS_LEVEL}} if fmt == "png" else {}
             with atomic_path(path) as tmp:
-                fig.savefig(tmp, dpi=dpi, format=path.suffix[1:] or "png", bbox_inches=bbox)
+                fig.savefig(tmp, dpi=dpi, format=fmt, bbox_inches=bbox, **png)
             if vector:
                 _rasterize_dense(fig)
                 vpath = path.with_suffix("." + VECTOR)

@@ -227,3 +227,27 @@ def test_layout_tables_removed_at_load_give_the_font_the_subsetter_prunes_itself
     assert {"GPOS", "GSUB", "kern"} <= own_loaded  # the test sees what is removed
     assert not {"GPOS", "GSUB", "kern"} & lean_loaded
     assert lean == own
+
+
+def test_save_writes_png_at_the_house_compression_level_with_matplotlib_s_pixels(tmp_path):
+    """`save` encodes at `PNG_COMPRESS_LEVEL` (zlib): other bytes than
+    Pillow's default level, the same pixels."""
+    import io
+
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    def make():
+        fig, ax = plt.subplots(figsize=(2, 1.5))
+        ax.plot(np.linspace(0, 1, 50), np.linspace(0, 1, 50) ** 2)
+        return fig
+
+    png = figures.save(make(), tmp_path / "f.png", vector=False)
+    fig = make()
+    with plt.rc_context(figures.RC):
+        bbox = figures._settle(fig, figures.DPI)
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=figures.DPI, format="png", bbox_inches=bbox)
+    plt.close(fig)
+    assert figures.PNG_COMPRESS_LEVEL != 6 and png.read_bytes() != buf.getvalue()
+    assert np.array_equal(np.asarray(Image.open(png)), np.asarray(Image.open(io.BytesIO(buf.getvalue()))))
