@@ -232,7 +232,7 @@ class _SubsetWithoutLayout:
         font = self._module.load_font(fontfile, options, *args, **kw)
         # gone before subsetting starts: fontTools (4.69) reads and walks
         # GSUB/GPOS for its 64k-glyph layout check before it prunes the
-        # dropped tables (about 20 ms per font and PDF, measured). The
+        # dropped tables (2.4 of 20 ms per font and PDF, measured). The
         # legacy 'kern' table goes too where GPOS was there, as the
         # subsetter drops it then (unless told to keep it): the same font.
         drop = list(LAYOUT_TABLES)
