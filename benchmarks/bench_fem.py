@@ -260,7 +260,6 @@ def catalogue_quality() -> None:
     """Triangle against gmsh on every distinct mesh of the catalogue (shape,
     leader regions and h): minimum angle, 1st percentile of the triangles'
     smallest angles, worst radius ratio 2 r_in / R_circ."""
-    from pbd_vs_fem import catalogue as C
     from pbd_vs_fem.fem import mesh as M
 
     try:
@@ -270,22 +269,17 @@ def catalogue_quality() -> None:
         meshers = ("triangle",)
     print("== mesh quality on the catalogue's meshes (min angle / 1st percentile of the smallest angles / "
           "worst 2r/R; vertices) ==")
-    seen = {}
-    for name in C.CASES:
-        c = C.get_case(name)
-        key = (repr(c.shape), tuple((r.name, repr(r.region)) for r in c.leaders), c.fem.h)
-        seen.setdefault(key, name)
-    for name in seen.values():
-        c = C.get_case(name)
-        boxes = tuple((r.name, r.region) for r in c.leaders)
+    from mesh_quality_study import distinct_meshes  # benchmarks/, beside this script
+
+    for name, shape, boxes, h in distinct_meshes():
         cells = []
         for mesher in meshers:
             M._mesh_cached.cache_clear()
-            m = M._build(c.shape, c.fem.h, boxes, mesher).mesh
+            m = M._build(shape, h, boxes, mesher).mesh
             q = M.angle_quality(m.p, m.t)
             cells.append(f"{mesher} {q['min_angle']:5.1f} / {q['angle_p1']:5.1f} / {q['radius_ratio']:.3f}; "
                          f"{m.nvertices:5d} v")
-        print(f"  {name:26s} h {c.fem.h:<5g} " + "  |  ".join(cells), flush=True)
+        print(f"  {name:26s} h {h:<5g} " + "  |  ".join(cells), flush=True)
 
 
 def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> dict:
