@@ -3,8 +3,7 @@
 Heavy optional modules load where they are used (meshio by the VTU
 writers, pyamg by the AMG path above 2e5 unknowns, numba by the fused
 kernels from 50 000 sites, pandas and dask by the sweep's table and
-cluster; scipy.optimize not at all: the ν fit's Brent search is fit.py's
-own, 0.06-0.1 s of imports less): a small comparison must not pay for them.
+cluster): a small comparison must not pay for them.
 """
 
 import os
@@ -13,7 +12,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAZY = ("meshio", "pyamg", "pandas", "numba", "gmsh", "dask", "distributed", "scipy.optimize")
+LAZY = ("meshio", "pyamg", "pandas", "numba", "gmsh", "dask", "distributed")
 
 
 def test_the_compare_path_imports_no_heavy_optional_module():
