@@ -156,6 +156,11 @@ class Triangulation:
     weights: np.ndarray
 
 
+#: `_cells` looks sites up in a table over their bounding box (in cells)
+#: when the box holds at most 8 n_body + this many cells, else by sorted keys.
+_DENSE_BOX = 2**20
+
+
 def _cells(model) -> Triangulation | None:
     """The same triangulation built from a Bravais lattice's cells, without
     Qhull: each primitive cell (n1, n2)..(n1 + 1, n2 + 1) whose corners are
@@ -170,16 +175,30 @@ def _cells(model) -> Triangulation | None:
     lo = s.min(axis=0) - 1
     span = s.max(axis=0) - lo + 2
     keys = (s[:, 0] - lo[0]) * span[1] + (s[:, 1] - lo[1])
-    order = np.argsort(keys)
-    sk = keys[order]
+    shifts = ((0, 0), (1, 0), (0, 1), (1, 1))
+    box = int(span[0]) * int(span[1])
+    if box <= 8 * nb + _DENSE_BOX:
+        # keys index a table over the bounding box (O(n), no sort): every
+        # key and every cell corner key + d1 span + d2 lies in [0, box)
+        site = np.full(box, -1, dtype=np.int64)
+        site[keys] = np.arange(nb)
+        corner = np.zeros(box, dtype=bool)
+        for d1, d2 in shifts:
+            corner[keys - d1 * span[1] - d2] = True
+        cells = np.flatnonzero(corner)
 
-    # every cell with a corner in the body, named by its (n1, n2) corner
-    cells = np.unique(np.concatenate([keys - d1 * span[1] - d2 for d1, d2 in ((0, 0), (1, 0), (0, 1), (1, 1))]))
+        def find(d1, d2):
+            return site[cells + d1 * span[1] + d2]
+    else:  # a sparse body in its box: sorted keys
+        order = np.argsort(keys)
+        sk = keys[order]
+        # every cell with a corner in the body, named by its (n1, n2) corner
+        cells = np.unique(np.concatenate([keys - d1 * span[1] - d2 for d1, d2 in shifts]))
 
-    def find(d1, d2):
-        k = cells + d1 * span[1] + d2
-        pos = np.minimum(np.searchsorted(sk, k), nb - 1)
-        return np.where(sk[pos] == k, order[pos], -1)
+        def find(d1, d2):
+            k = cells + d1 * span[1] + d2
+            pos = np.minimum(np.searchsorted(sk, k), nb - 1)
+            return np.where(sk[pos] == k, order[pos], -1)
 
     c00, c10, c01, c11 = find(0, 0), find(1, 0), find(0, 1), find(1, 1)
     d_main = np.hypot(*(g.a1 + g.a2))  # c00 - c11
@@ -278,13 +297,31 @@ class Stiffness:
         return sp.csr_matrix((V, (R, C)), shape=(2 * nb, 2 * nb))
 
 
-def stiffness(model, nu: float, plane: str) -> Stiffness:
-    """Assemble the rule's stiffness on `model`'s body (vectorised)."""
+#: Body sites from which `stiffness` assembles with the compiled passes of
+#: `elastic_assembly` (numba) instead of numpy. Measured (square lattice,
+#: one process, load 3-4): 2e5 sites numpy 3.7 s, compiled 0.1 s; at 1e6
+#: 24 s against 0.5 s. Below this size numpy takes well under a second and
+#: a process that steps with scipy need not import numba for it.
+ASSEMBLY_MIN_SITES = 20_000
+
+
+def stiffness(model, nu: float, plane: str, compiled: bool | None = None) -> Stiffness:
+    """Assemble the rule's stiffness on `model`'s body: vectorised numpy,
+    or (`compiled`; by default from `ASSEMBLY_MIN_SITES` body sites on)
+    the compiled passes of `elastic_assembly`, which give the same pairs,
+    edges and blocks to rounding."""
     nb = model.n_body
     tr = triangulate(model)
     t, w = tr.triangles, tr.weights
     p = np.asarray(model.reference[:nb], dtype=float)
     lam, mu = lame(nu, plane)
+    if compiled is None:
+        compiled = nb >= ASSEMBLY_MIN_SITES
+    if compiled:
+        from . import elastic_assembly
+
+        diag, rows, cols, blocks, edge, n_edges = elastic_assembly.assemble(t, w, p, lam, mu, nb)
+        return Stiffness(nb, diag, rows, cols, blocks, edge, n_edges, tr)
     x, y = p[t, 0], p[t, 1]  # (T, 3)
     a2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
     gx = np.column_stack([y[:, 1] - y[:, 2], y[:, 2] - y[:, 0], y[:, 0] - y[:, 1]]) / a2[:, None]
@@ -373,6 +410,7 @@ def step_operator(
     edge_broken: np.ndarray | None = None,
     s: float = 1.0,
     prescribed: np.ndarray | None = None,
+    compiled: bool | None = None,
 ) -> tuple[sp.csr_matrix, np.ndarray | None]:
     """The step as ``(A, c)``: A CSR (2 n_body, 2 N) on stacked
     [u_x of all N sites; u_y of all N sites] gives the body sites' new
@@ -390,6 +428,10 @@ def step_operator(
     prescribed one held: the step's fixed point is then K u = 0 in every
     free component. In general the step is u <- u - omega P^-1 K u with
     P_j = D_j (both components free) or the free component's diagonal entry.
+
+    `compiled` (by default from `ASSEMBLY_MIN_SITES` body sites on): the
+    CSR arrays written directly by `elastic_assembly` (the same matrix,
+    entry for entry, to rounding) instead of through COO.
     """
     nb = stiff.n_body
     Dinv, ok = _safe_inverse(stiff.diag)
@@ -399,8 +441,21 @@ def step_operator(
             sel = one & ~prescribed[:, c]
             Dinv[sel] = 0.0
             Dinv[sel, c, c] = 1.0 / stiff.diag[sel, c, c]
-    M = np.einsum("pab,pbc->pac", Dinv[stiff.rows], stiff.blocks)  # P_j^-1 K_jk
     brk = np.zeros(len(stiff.rows), bool) if edge_broken is None else edge_broken[stiff.edge]
+    if brk.any() and s != 1.0 and vector is None:
+        raise ValueError("internal: broken pairs with s != 1 need the pair vectors")
+    if compiled is None:
+        compiled = nb >= ASSEMBLY_MIN_SITES
+    if compiled:
+        from . import elastic_assembly
+
+        with_src = bool(brk.any()) and s != 1.0
+        indptr, indices, data, c = elastic_assembly.step_arrays(
+            stiff, n_sites, Dinv, ok, brk, omega, vector if with_src else None, s)
+        A = sp.csr_matrix((data, indices, indptr), shape=(2 * nb, 2 * n_sites))
+        A.has_sorted_indices = True
+        return A, (c if with_src else None)
+    M = np.einsum("pab,pbc->pac", Dinv[stiff.rows], stiff.blocks)  # P_j^-1 K_jk
     intact = ~brk
     diag = np.eye(2)[None] - omega * np.einsum("nab,nbc->nac", Dinv, stiff.diag)
     diag[~ok] = np.eye(2)
@@ -410,8 +465,6 @@ def step_operator(
             for q in (0, 1):
                 diag[:, a, q] -= omega * np.bincount(stiff.rows[brk], M[brk, a, q], minlength=nb)
         if s != 1.0:
-            if vector is None:
-                raise ValueError("internal: broken pairs with s != 1 need the pair vectors")
             f = (s - 1.0) * np.einsum("pab,pb->pa", M[brk], vector[brk])
             src = np.concatenate([-omega * np.bincount(stiff.rows[brk], f[:, a], minlength=nb) for a in (0, 1)])
     r = np.concatenate([stiff.rows[intact], np.arange(nb)])

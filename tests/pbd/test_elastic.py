@@ -461,3 +461,87 @@ def test_calibration_bulk_tensor_of_the_elastic_rule_is_isotropic_elasticity_at_
     F = (S @ (I - A)).tocsr()
     assert abs(F[:, body][f] - K[f]).max() < 1e-12
     assert F[:, np.setdiff1d(np.arange(2 * N), body)].nnz == 0
+
+
+# ---------------------------------------------------- compiled assembly ---
+ASSEMBLY_LATTICES = [Lattice("square"), Lattice("hexagonal"), Lattice("oblique"), Lattice("honeycomb")]
+
+
+def _astm_model(lattice):
+    from pbd_vs_fem.geometry import ASTMD638
+
+    return build_model(Case("t", "t", ASTMD638("I", scale=6 / 19), lattice, rule=Rule("elastic"),
+                            leaders=(LeaderRegion("l", Box(xmax=3.0)),)))
+
+
+@pytest.mark.parametrize("lattice", ASSEMBLY_LATTICES, ids=[lat.kind for lat in ASSEMBLY_LATTICES])
+def test_compiled_assembly_gives_the_same_pairs_edges_blocks_and_step_operator(lattice):
+    m = _astm_model(lattice)
+    a = el.stiffness(m, 0.3, "stress", compiled=False)
+    b = el.stiffness(m, 0.3, "stress", compiled=True)
+    assert len(a.rows) > 1000
+    for f in ("rows", "cols", "edge"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+    assert a.n_edges == b.n_edges
+    scale = np.abs(a.diag).max()
+    assert np.abs(a.diag - b.diag).max() < 1e-14 * scale and np.abs(a.blocks - b.blocks).max() < 1e-14 * scale
+    rng = np.random.default_rng(1)
+    broken = rng.random(a.n_edges) < 0.1
+    vec = rng.normal(size=(len(a.rows), 2))
+    roller = np.zeros((a.n_body, 2), bool)
+    roller[:40, 0] = True
+    roller[40:60] = True  # both components prescribed: the block stays whole
+    for kw in (dict(), dict(omega=0.7), dict(edge_broken=broken), dict(edge_broken=broken, vector=vec, s=1.3),
+               dict(prescribed=roller, edge_broken=broken, vector=vec, s=0.5)):
+        A, ca = el.step_operator(a, m.n_sites, compiled=False, **kw)
+        B, cb = el.step_operator(a, m.n_sites, compiled=True, **kw)
+        A.sort_indices()
+        assert np.array_equal(A.indptr, B.indptr) and np.array_equal(A.indices, B.indices), kw
+        assert np.abs(A.data - B.data).max() < 1e-14 * np.abs(A.data).max(), kw
+        assert (ca is None) == (cb is None), kw
+        if ca is not None:
+            assert np.abs(ca - cb).max() < 1e-14 * np.abs(ca).max(), kw
+    with pytest.raises(ValueError, match="need the pair vectors"):
+        el.step_operator(a, m.n_sites, compiled=True, edge_broken=broken, s=1.3)
+
+
+def test_compiled_assembly_has_the_energy_of_an_affine_field_and_the_step_fixes_it():
+    # an affine field u = G x + b has the strain energy of its constant strain
+    # over the body: u^T K u = A (lam tr(eps)^2 + 2 mu eps:eps), A the
+    # triangles' weighted area (the material law, exactly); K u = 0 at sites
+    # inside the body, so the compiled step leaves them in place
+    m = _astm_model(Lattice("hexagonal"))
+    st = el.stiffness(m, 0.25, "strain", compiled=True)
+    ref = m.reference[: m.n_body]
+    G = np.array([[0.02, -0.01], [0.015, -0.03]])
+    u = ref @ G.T + [0.1, -0.2]
+    K = st.matrix()
+    U = np.concatenate([u[:, 0], u[:, 1]])
+    f = K @ U
+    lam, mu = el.lame(0.25, "strain")
+    eps = 0.5 * (G + G.T)
+    tri = st.triangulation
+    x = ref[tri.triangles]
+    d1, d2 = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]
+    area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) @ tri.weights
+    energy = area * (lam * np.trace(eps) ** 2 + 2 * mu * (eps * eps).sum())
+    assert abs(U @ f - energy) < 1e-12 * energy
+    t = st.triangulation.triangles
+    interior = np.bincount(t.ravel(), minlength=m.n_body) == 6  # a full hexagon of triangles
+    assert interior.sum() > 100
+    assert np.abs(np.concatenate([f[: m.n_body][interior], f[m.n_body:][interior]])).max() < 1e-13
+    A, _ = el.step_operator(st, m.n_sites, compiled=True)
+    W = np.zeros((m.n_sites, 2))
+    W[: m.n_body] = u
+    new = A @ np.concatenate([W[:, 0], W[:, 1]])
+    assert np.abs(new[: m.n_body][interior] - u[interior, 0]).max() < 1e-13
+    assert np.abs(new[m.n_body:][interior] - u[interior, 1]).max() < 1e-13
+
+
+def test_cell_lookup_by_sorted_keys_equals_the_table_over_the_box(monkeypatch):
+    m = _astm_model(Lattice("square"))
+    table = el._cells(m)
+    monkeypatch.setattr(el, "_DENSE_BOX", -10**12)  # every box too large for the table
+    keys = el._cells(m)
+    assert len(table.triangles) > 100
+    assert np.array_equal(table.triangles, keys.triangles) and np.array_equal(table.weights, keys.weights)
