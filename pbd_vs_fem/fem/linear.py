@@ -105,6 +105,47 @@ def energy_density(eps: np.ndarray, lam: float, mu: float) -> np.ndarray:
 FUSED_MIN_DOFS = 200_000
 
 
+#: The unit materials (lam, mu) whose stiffness matrices are K_lam and K_mu.
+UNIT_PARTS = ((1.0, 0.0), (0.0, 1.0))
+
+
+def symmetric_from_upper(uppers) -> list[sp.csr_matrix]:
+    """The full symmetric CSR matrices (columns sorted, explicit zeros kept)
+    of upper triangles (diagonal included, columns sorted) that share one
+    pattern; the results share one pattern too (scipy's sums would drop
+    entries that happen to be zero in one part and not the other)."""
+    U0 = uppers[0]
+    n = U0.shape[0]
+    rows = np.repeat(np.arange(n), np.diff(U0.indptr))
+    cols = U0.indices
+    strict = cols > rows
+    # row i of the full matrix: the strict upper entries of column i
+    # (transposed, their columns ascending), then row i of the upper triangle
+    t_rows, t_cols = cols[strict], rows[strict]
+    order = np.lexsort((t_cols, t_rows))
+    t_rows, t_cols = t_rows[order], t_cols[order]
+    n_t = np.bincount(t_rows, minlength=n)
+    n_u = np.diff(U0.indptr)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(n_t + n_u, out=indptr[1:])
+    start_t = np.repeat(indptr[:-1], n_t) + (np.arange(len(t_rows)) - np.repeat(np.cumsum(n_t) - n_t, n_t))
+    start_u = np.repeat(indptr[:-1] + n_t, n_u) + (np.arange(len(cols)) - np.repeat(U0.indptr[:-1], n_u))
+    indices = np.empty(indptr[-1], dtype=U0.indices.dtype)
+    indices[start_t] = t_cols
+    indices[start_u] = cols
+    out = []
+    for U in uppers:
+        if not (np.array_equal(U.indptr, U0.indptr) and np.array_equal(U.indices, U0.indices)):
+            raise ValueError("symmetric_from_upper needs upper triangles of one pattern")
+        data = np.empty(indptr[-1])
+        data[start_t] = U.data[strict][order]
+        data[start_u] = U.data
+        A = sp.csr_matrix((data, indices, indptr), shape=U.shape)
+        A.has_sorted_indices = True
+        out.append(A)
+    return out
+
+
 @dataclass(frozen=True)
 class CondensedP1:
     """The free-DOF system of P1 elasticity with prescribed DOFs eliminated.

@@ -254,23 +254,64 @@ def _reactions(setup: _Setup, r_fixed: np.ndarray) -> dict:
 
 class _Condensed:
     """The stiffness parts of one setup split into free and constrained
-    DOFs once: a material then costs vector sums of their data."""
+    DOFs once: a material then costs vector sums of their data.
+
+    P1 from `linear.FUSED_MIN_DOFS` DOFs on: the free-DOF parts assembled
+    straight into their upper triangles (`linear.condensed_p1` at
+    (lam, mu) = (1, 0) and (0, 1)), the right-hand sides and the reactions
+    as element-by-element products (`linear.internal_forces_p1`) instead
+    of slices of the two full matrices (measured at 1.09e6 DOFs, load 2-3:
+    13.9 -> 7.5 s for a `LinearCaseSolver`, PARDISO's factorisation
+    included). The full free-DOF matrices (SuperLU, AMG) are built from the
+    triangles when asked for."""
 
     def __init__(self, setup: _Setup):
-        parts = _stiffness_parts(setup)
         n = setup.space.n_dofs
         fixed = setup.fixed
-        self.free = free = np.setdiff1d(np.arange(n), fixed)
+        is_free = np.ones(n, dtype=bool)
+        is_free[fixed] = False
+        self.free = free = np.flatnonzero(is_free)
         nreg = len(setup.names)
         # E_unit[:, 2k + c]: the constrained values of unit displacement c of region k
         self.E_unit = np.zeros((len(fixed), 2 * nreg))
         self.E_unit[np.arange(len(fixed)), 2 * setup.region_of + fixed % 2] = 1.0
+        self.B = rigid_body_modes(setup.space.doflocs)[free]
+        self._fixed = fixed
+        self._mesh = setup.space.mesh
+        self.fused = setup.space.order == 1 and n >= lin.FUSED_MIN_DOFS
+        self._full = None
+        if self.fused:
+            zero = np.zeros(len(fixed))
+            self.ff_upper = [lin.condensed_p1(self._mesh, a, b, fixed, zero).upper for a, b in lin.UNIT_PARTS]
+            self.rhs = [-self._forces(a, b, self._unit_fields(n))[free] for a, b in lin.UNIT_PARTS]
+            return
+        parts = _stiffness_parts(setup)
         Kl, Km = parts.K_lam, parts.K_mu
         # one pattern for both parts, so one slicing serves both
-        self.ff = [K[free][:, free] for K in (Kl, Km)]
+        self._full = [K[free][:, free] for K in (Kl, Km)]
         self.rhs = [-(K[free][:, fixed] @ self.E_unit) for K in (Kl, Km)]  # (n_free, 2 nreg)
         self.Kc = [K[fixed] for K in (Kl, Km)]  # rows of the constrained DOFs, for reactions
-        self.B = rigid_body_modes(setup.space.doflocs)[free]
+
+    def _unit_fields(self, n: int) -> np.ndarray:
+        U = np.zeros((n, self.E_unit.shape[1]))
+        U[self._fixed] = self.E_unit
+        return U
+
+    def _forces(self, lam: float, mu: float, U: np.ndarray) -> np.ndarray:
+        """K(lam, mu) U, column by column, element by element."""
+        return np.column_stack([lin.internal_forces_p1(self._mesh, lam, mu, U[:, j]) for j in range(U.shape[1])])
+
+    @property
+    def ff(self) -> list[sp.csr_matrix]:
+        """K_lam and K_mu on the free DOFs (full, one pattern)."""
+        if self._full is None:
+            self._full = lin.symmetric_from_upper(self.ff_upper)
+        return self._full
+
+    @property
+    def upper(self) -> list[sp.csr_matrix] | None:
+        """Their upper triangles where assembled so (the fused path), else None."""
+        return self.ff_upper if self.fused else None
 
     def Kff(self, lam: float, mu: float) -> sp.csr_matrix:
         a, b = self.ff
@@ -278,6 +319,12 @@ class _Condensed:
 
     def rhs_of(self, lam: float, mu: float) -> np.ndarray:
         return lam * self.rhs[0] + mu * self.rhs[1]
+
+    def constrained_forces(self, lam: float, mu: float, U: np.ndarray) -> np.ndarray:
+        """Internal forces (K U)[fixed] of material (lam, mu) for fields U (n_dofs, k)."""
+        if self.fused:
+            return self._forces(lam, mu, U)[self._fixed]
+        return lam * (self.Kc[0] @ U) + mu * (self.Kc[1] @ U)
 
 
 @lru_cache(maxsize=4)
@@ -323,13 +370,16 @@ class NuFamily:
 
     def unit_solutions(self, lam: float, mu: float) -> np.ndarray:
         """Free-DOF unit solutions (n_free, 2 n_regions) at (lam, mu)."""
-        K = self.c.Kff(lam, mu)
         b = self.c.rhs_of(lam, mu)
         self.solves += 1
         if self.method in ("direct", "pardiso"):
             if self._ordered is None:
-                self._ordered = (OrderedFamily if self.method == "direct" else PardisoFamily)(*self.c.ff)
+                if self.method == "pardiso":
+                    self._ordered = PardisoFamily(*(self.c.upper or self.c.ff))
+                else:
+                    self._ordered = OrderedFamily(*self.c.ff)
             return self._ordered.factorise(lam, mu).solve(b)
+        K = self.c.Kff(lam, mu)
         if self._amg is not None:
             try:
                 X = self._amg.with_matrix(K).solve(b, x0=self._last)
@@ -375,7 +425,7 @@ class LinearCaseSolver:
         U = np.zeros((n, 2 * nreg))
         U[fixed] = c.E_unit
         U[c.free] = family.unit_solutions(lam, mu)
-        Rf = lam * (c.Kc[0] @ U) + mu * (c.Kc[1] @ U)  # internal forces at constrained DOFs
+        Rf = c.constrained_forces(lam, mu, U)  # internal forces at constrained DOFs
         G = np.stack([np.array(list(_reactions(setup, Rf[:, j]).values())).ravel() for j in range(2 * nreg)], axis=1)
         self._U, self._G = U, G
         self._material = (lam, mu)

@@ -229,7 +229,12 @@ class Pardiso:
 
 
 def upper_triangle(A: sp.spmatrix) -> sp.csr_matrix:
-    """The upper triangle of A, diagonal included, CSR with sorted indices."""
+    """The upper triangle of A, diagonal included, CSR with sorted indices
+    (A itself where it is one already: the fused P1 assembly's parts)."""
+    if sp.isspmatrix_csr(A) and A.has_sorted_indices:
+        rows = np.repeat(np.arange(A.shape[0], dtype=A.indices.dtype), np.diff(A.indptr))
+        if (A.indices >= rows).all():
+            return A
     U = sp.triu(A, format="csr")
     U.sort_indices()
     return U

@@ -67,3 +67,48 @@ def test_solve_case_on_the_fused_path_is_the_assembled_solution(astm, method, mo
         assert got.strain_energy == pytest.approx(ref.strain_energy, rel=tol)
         for name, r in ref.reactions.items():
             assert np.abs(got.reactions[name] - r).max() <= tol * np.abs(r).max()
+
+
+def test_symmetric_from_upper_is_the_full_matrix_and_keeps_one_pattern(space):
+    n = space.n_dofs
+    fixed = np.arange(0, n, 7)
+    ups = [lin.condensed_p1(space.mesh, a, b, fixed, np.zeros(len(fixed))).upper for a, b in lin.UNIT_PARTS]
+    full = lin.symmetric_from_upper(ups)
+    free = np.setdiff1d(np.arange(n), fixed)
+    for (a, b), F in zip(lin.UNIT_PARTS, full):
+        K = lin.stiffness(space, a, b)[free][:, free]
+        assert F.has_sorted_indices and abs(F - K).max() <= 1e-13 * abs(K).max()
+        assert abs(F - F.T).max() == 0.0
+    assert np.array_equal(full[0].indptr, full[1].indptr) and np.array_equal(full[0].indices, full[1].indices)
+    assert S.upper_triangle(ups[0]) is ups[0]  # already an upper triangle: not copied
+    with pytest.raises(ValueError, match="one pattern"):
+        lin.symmetric_from_upper([ups[0], sp.triu(sp.identity(ups[0].shape[0], format="csr"), format="csr")])
+
+
+@pytest.mark.parametrize("method", ["direct", "amg", "pardiso"])
+def test_linear_case_solver_on_the_fused_path_is_the_assembled_one(astm, method, monkeypatch):
+    # the unit solutions, reactions and energies of the nu fit's solver, with
+    # the condensed parts assembled by the fused kernels, against slicing
+    if method == "pardiso" and not S.pardiso_available():
+        pytest.skip("MKL PARDISO (pypardiso) not installed")
+    roller = dataclasses.replace(astm, leaders=(astm.leaders[0], dataclasses.replace(astm.leaders[1], constrain="x")))
+    d = np.array([[0.0, 0.0], [1.5, 0.0]])
+    for case in (astm, roller):
+        P._condensed.cache_clear()
+        P._family.cache_clear()
+        ref = [P.LinearCaseSolver(case, h=3.0, order=1, nu=nu, method="direct").solve(d) for nu in (0.3, -0.4)]
+        monkeypatch.setattr(lin, "FUSED_MIN_DOFS", 0)
+        P._condensed.cache_clear()
+        P._family.cache_clear()
+        solvers = [P.LinearCaseSolver(case, h=3.0, order=1, nu=nu, method=method) for nu in (0.3, -0.4)]
+        assert P._condensed(solvers[0]._setup).fused
+        got = [s.solve(d) for s in solvers]
+        monkeypatch.setattr(lin, "FUSED_MIN_DOFS", 10**12)
+        P._condensed.cache_clear()
+        P._family.cache_clear()
+        tol = 1e-10 if method != "amg" else 1e-6
+        for g, r in zip(got, ref):
+            assert np.abs(g.u - r.u).max() <= tol * np.abs(r.u).max()
+            assert g.strain_energy == pytest.approx(r.strain_energy, rel=tol)
+            for name, x in r.reactions.items():
+                assert np.abs(g.reactions[name] - x).max() <= tol * np.abs(x).max()
