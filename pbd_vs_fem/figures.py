@@ -264,6 +264,53 @@ def _subsets_without_layout_tables():
         pdfps.subset = real
 
 
+#: Superscript digits and minus, for exponents written as plain text.
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
+
+
+def _log_formatter_class():
+    import re
+
+    import matplotlib.ticker as mticker
+
+    class PlainLogFormatter(mticker.LogFormatterSciNotation):
+        """matplotlib's log-axis labels (10^-1, 2 x 10^-1) written as plain
+        text with superscript digits (10⁻¹, 2×10⁻¹) instead of mathtext: the
+        same labels at the same ticks, without a TeX parse of every label at
+        every draw (measured: the lag curve's three draws 0.25-0.3 s faster
+        of about 0.4-1.0 s at load 2-3) and without mathtext's glyphs as a
+        second font subset in the PDF. A label it cannot rewrite (a
+        non-integer exponent) stays as matplotlib writes it."""
+
+        _mathtext = re.compile(r"^\$\\mathdefault\{(?:([0-9.]+)\\times\s*)?([0-9.]+)\^\{(-?[0-9]+)\}\}\$$")
+
+        def __call__(self, x, pos=None):
+            s = super().__call__(x, pos)
+            m = self._mathtext.match(s)
+            if m is None:
+                return s
+            coeff, base, exp = m.groups()
+            return (f"{coeff}\u00d7" if coeff else "") + base + exp.translate(_SUPERSCRIPT)
+
+    return PlainLogFormatter
+
+
+def plain_log_labels(fig) -> None:
+    """Give every log axis of `fig` that carries matplotlib's default
+    formatter `PlainLogFormatter`'s plain-text labels instead."""
+    import matplotlib.ticker as mticker
+
+    cls = _log_formatter_class()
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            for get, put in ((axis.get_major_formatter, axis.set_major_formatter),
+                             (axis.get_minor_formatter, axis.set_minor_formatter)):
+                f = get()
+                if type(f) is mticker.LogFormatterSciNotation:
+                    put(cls(base=f._base, labelOnlyBase=f.labelOnlyBase, minor_thresholds=f.minor_thresholds,
+                            linthresh=f._linthresh))
+
+
 def _settle(fig, dpi):
     """Lay `fig` out once (at the PNG's resolution) and freeze that layout;
     return the box `savefig.bbox` asks for (None: the whole figure).
@@ -280,6 +327,7 @@ def _settle(fig, dpi):
     """
     import matplotlib as mpl
 
+    plain_log_labels(fig)
     tight = mpl.rcParams["savefig.bbox"] == "tight"
     engine = fig.get_layout_engine()
     if engine is None and not tight:

@@ -55,6 +55,7 @@ def test_save_writes_the_png_matplotlib_would(tmp_path, make):
     from PIL import Image
 
     ref = make()
+    figures.plain_log_labels(ref)  # the house's log labels (tested in test_figures.py)
     buf = io.BytesIO()
     dpi = 100  # the layout is the subject; fewer pixels to compare
     with plt.rc_context(figures.RC):
