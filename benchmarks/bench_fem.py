@@ -303,7 +303,7 @@ def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> 
             refine = 2 if dofs > 200_000 else 0  # netgen's own mesher at 1e6 takes minutes here: 4 h, refined twice
             who = []  # (name, kind, thunk)
             if pardiso_available():
-                # the project's own choice (solvers.pardiso_threads: by the load), then 2 and 1 imposed
+                # the project's own choice (pardiso.pardiso_threads: by the load), then 2 and 1 imposed
                 who.append(("project PARDISO, threads by load", "project",
                             lambda: run_child([__file__, "--child", str(h), "pardiso", mesh_file],
                                               env_drop=("MKL_NUM_THREADS",))))

@@ -937,8 +937,10 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
         A = K[free][:, free].tocsc()
         rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
         if method == "auto":
-            method = "lu" if len(free) <= ELASTIC_LU_LIMIT else "amg"
-        if method == "lu":
+            method = "pardiso" if _pardiso().pardiso_available() else "lu" if len(free) <= ELASTIC_LU_LIMIT else "amg"
+        if method == "pardiso":
+            solve = _elastic_cholesky(A)
+        elif method == "lu":
             # K_ff is SPD: a symmetric ordering fills about a third less than COLAMD
             solve = _lu_solver(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True))
         elif method == "amg":
@@ -956,6 +958,34 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
         st[free] = solve(rhs)
         ub = st.reshape(2, nb).T.copy()
     return _positions_from_body(model, ub)
+
+
+def _pardiso():
+    from .. import pardiso
+
+    return pardiso
+
+
+def _elastic_cholesky(A):
+    """MKL PARDISO's Cholesky of the SPD elastic system (`pardiso`; the
+    default where MKL loads). Measured, square lattice, one process, load
+    3-4: 2e5 sites (4e5 unknowns) 28 s with SuperLU, 2.8-3.5 s with PARDISO. A
+    system whose Cholesky meets a non-positive pivot, or whose solution
+    leaves a residual (a follower connected to no leader), goes to SuperLU,
+    which solves it or says it is singular."""
+    pd = _pardiso()
+    try:
+        chol = pd.Pardiso(pd.upper_triangle(A.tocsr()))
+    except pd.NotPositiveDefinite:
+        return _lu_solver(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True))
+
+    def solve(b):
+        x = chol.solve(b)
+        if np.all(np.isfinite(x)) and np.linalg.norm(A @ x - b) <= 1e-8 * np.linalg.norm(b):
+            return x
+        return _lu_solver(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True))(b)
+
+    return solve
 
 
 def _solver(method, A, rtol):

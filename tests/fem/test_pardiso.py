@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from pbd_vs_fem import pardiso as PD
 from pbd_vs_fem.fem import solvers as S
 from pbd_vs_fem.fem.problem import LinearCaseSolver, solve_case
 
@@ -107,7 +108,7 @@ def test_pardiso_family_needs_one_pattern_and_refactorise_the_pattern_size():
 
 
 def test_auto_without_mkl_is_superlu_then_amg(monkeypatch):
-    monkeypatch.setattr(S, "_MKL", [None, None])
+    monkeypatch.setattr(PD, "_MKL", [None, None])
     assert not S.pardiso_available()
     assert S.resolve_method("auto", S.DIRECT_LIMIT) == "direct"
     assert S.resolve_method("auto", S.DIRECT_LIMIT + 1) == "amg"
@@ -120,13 +121,13 @@ def test_auto_without_mkl_is_superlu_then_amg(monkeypatch):
 
 def test_thread_count_one_when_small_idle_cores_when_large_and_mkl_num_threads_respected(monkeypatch):
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
-    monkeypatch.setattr(S.os, "cpu_count", lambda: 4)
-    monkeypatch.setattr(S.os, "getloadavg", lambda: (1.0, 1.0, 1.0))  # this process alone
+    monkeypatch.setattr(PD.os, "cpu_count", lambda: 4)
+    monkeypatch.setattr(PD.os, "getloadavg", lambda: (1.0, 1.0, 1.0))  # this process alone
     assert S.pardiso_threads(S.PARDISO_THREADS_MIN - 1) == 1
     assert S.pardiso_threads(S.PARDISO_THREADS_MIN) == 4
-    monkeypatch.setattr(S.os, "getloadavg", lambda: (3.2, 1.0, 1.0))
+    monkeypatch.setattr(PD.os, "getloadavg", lambda: (3.2, 1.0, 1.0))
     assert S.pardiso_threads(10**6) == 2
-    monkeypatch.setattr(S.os, "getloadavg", lambda: (9.0, 1.0, 1.0))
+    monkeypatch.setattr(PD.os, "getloadavg", lambda: (9.0, 1.0, 1.0))
     assert S.pardiso_threads(10**6) == 1
     monkeypatch.setenv("MKL_NUM_THREADS", "3")
     assert S.pardiso_threads(10) is None and S.pardiso_threads(10**6) is None
@@ -138,9 +139,9 @@ def test_each_call_sets_the_thread_count_for_itself_and_restores_it(monkeypatch)
     and gives the global setting back (0) after it; none where
     MKL_NUM_THREADS is set."""
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
-    real = S._MKL[1]
+    real = PD._MKL[1]
     asked = []
-    monkeypatch.setattr(S, "_MKL", [S._MKL[0], lambda n: asked.append(n) or real(n)])
+    monkeypatch.setattr(PD, "_MKL", [PD._MKL[0], lambda n: asked.append(n) or real(n)])
     A = sp.csr_matrix(np.array([[4.0, 1.0], [1.0, 3.0]]))
     x = S.Pardiso(S.upper_triangle(A)).solve(np.array([1.0, 2.0]))
     assert np.allclose(A @ x, [1.0, 2.0], rtol=1e-14)
@@ -155,7 +156,7 @@ def test_each_call_sets_the_thread_count_for_itself_and_restores_it(monkeypatch)
 def test_two_threads_give_the_same_bits_from_repeat_to_repeat(monkeypatch):
     """Conditional numerical reproducibility (iparm[33]): without it two MKL
     threads gave solutions 2e-13 apart in 4 of 12 repeats on this matrix."""
-    monkeypatch.setattr(S, "pardiso_threads", lambda n: 2)
+    monkeypatch.setattr(PD, "pardiso_threads", lambda n: 2)
     n = 400
     L = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
     A = (sp.kron(L, sp.eye(n)) + sp.kron(sp.eye(n), L) + 1e-3 * sp.eye(n * n)).tocsr()

@@ -438,6 +438,26 @@ def test_elastic_equilibrium_methods_agree():
     x = equilibrium(m, method="lu")
     assert np.abs(equilibrium(m, method="amg", rtol=1e-12) - x).max() < 1e-9
     assert np.abs(equilibrium(m, method="iterative", rtol=1e-12) - x).max() < 1e-9
+    assert np.abs(equilibrium(m) - x).max() < 1e-12  # auto: PARDISO's Cholesky where MKL loads
+
+
+def test_elastic_cholesky_is_superlu_where_mkl_has_no_positive_pivot(monkeypatch):
+    from pbd_vs_fem import pardiso
+    from pbd_vs_fem.pbd import engine as E
+
+    if not pardiso.pardiso_available():
+        pytest.skip("MKL PARDISO (pypardiso) not installed")
+    m = build_model(tensile(Lattice("square"), rule=Rule("elastic", nu=0.3), L=10, H=5))
+    x = equilibrium(m, method="lu")
+
+    def refuse(*a, **k):
+        raise pardiso.NotPositiveDefinite("a pivot")
+
+    monkeypatch.setattr(pardiso, "Pardiso", refuse)
+    calls = []
+    real = E._lu_solver
+    monkeypatch.setattr(E, "_lu_solver", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert np.abs(equilibrium(m) - x).max() < 1e-12 and calls == [1]
 
 
 @pytest.mark.parametrize("lattice", LATTICES, ids=IDS)
