@@ -140,6 +140,11 @@ def side_by_side(rounds: int, other: str) -> None:
     print(f"  ratio this / other: wall {w['this'] / w['other']:.2f}, CPU {c['this'] / c['other']:.2f}")
 
 
+#: What `compare` needs from its dependencies (the PDF backend brings fontTools' subsetter).
+LIBRARIES = ("import numpy, scipy.sparse, scipy.sparse.linalg, scipy.spatial, skfem, matplotlib.pyplot, "
+             "matplotlib.backends.backend_pdf")
+
+
 def user_wait(rounds: int) -> None:
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=str(root))
@@ -150,6 +155,10 @@ def user_wait(rounds: int) -> None:
     full = min(_wall([sys.executable, "-c", "import pbd_vs_fem.comparisons.compare, pbd_vs_fem.comparisons.plots"], env)
                for _ in range(rounds))
     print(f"  import pbd_vs_fem.cli {imp:.2f} s; with the comparison and plotting modules {full:.2f} s")
+    # the floor of any compare on this stack: the libraries it needs, imported by a bare interpreter
+    bare = min(_wall([sys.executable, "-c", "pass"], env) for _ in range(rounds))
+    libs = min(_wall([sys.executable, "-c", LIBRARIES], env) for _ in range(rounds))
+    print(f"  the interpreter alone {bare:.2f} s; importing the libraries compare uses ({LIBRARIES[7:]}) {libs:.2f} s")
     with tempfile.TemporaryDirectory() as tmp:
         cli = [sys.executable, "-m", "pbd_vs_fem.cli", "compare", "astm_square", "--out", os.path.join(tmp, "o")]
         cold = min(_wall(cli, dict(env, PBD_VS_FEM_CACHE="off")) for _ in range(rounds))
