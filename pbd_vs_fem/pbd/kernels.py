@@ -567,25 +567,16 @@ def block_classes(bptr, blk):
         return None
     deg = np.diff(bptr)
     words = np.ascontiguousarray(blk).reshape(len(blk), 4).view(np.uint64)
-    rows = np.repeat(np.arange(n), deg)
-    pos = np.arange(len(blk)) - bptr[rows]
     # hash: sum over the row's words of word * an odd multiplier per
     # position (arithmetic mod 2^64), the degree mixed in
     mult = np.random.default_rng(12345).integers(1, 2**63, size=(max(int(deg.max()), 1), 4), dtype=np.uint64)
     mult |= np.uint64(1)
-    h = np.zeros(n, dtype=np.uint64)
-    nz = deg > 0
-    if len(blk):
-        prod = (words * mult[pos]).sum(axis=1, dtype=np.uint64)
-        h[nz] = np.add.reduceat(prod, bptr[:-1][nz])
-    h = h * np.uint64(0x9E3779B97F4A7C15) + deg.astype(np.uint64)
+    h = _row_hashes(bptr, words, mult)
     _, first, cls = np.unique(h, return_index=True, return_inverse=True)
     cls = cls.reshape(-1).astype(np.int64)
     rep = first[cls]
     # every row against its representative, word for word
-    rq = bptr[rep[rows]] + np.minimum(pos, deg[rep[rows]] - 1)
-    differs = ~(words == words[rq]).all(axis=1)
-    ok = (deg == deg[rep]) & (np.bincount(rows[differs], minlength=n) == 0)
+    ok = _same_rows(bptr, words, rep)
     bad = np.flatnonzero(~ok)
     if len(bad):  # hash collisions: a class of their own each
         cls[bad] = len(first) + np.arange(len(bad))
@@ -598,6 +589,41 @@ def block_classes(bptr, blk):
     np.cumsum(cdeg, out=cptr[1:])
     src_q = np.repeat(bptr[first], cdeg) + (np.arange(cptr[-1]) - np.repeat(cptr[:-1], cdeg))
     return cls.astype(np.int32), cptr, np.ascontiguousarray(blk[src_q])
+
+
+@njit(cache=True, nogil=True)
+def _row_hashes(bptr, words, mult):
+    """`block_classes`' hash of each row: the sum (mod 2^64) of its words
+    times the multipliers of their positions, times a constant, plus the
+    row's degree."""
+    n = bptr.shape[0] - 1
+    h = np.empty(n, np.uint64)
+    for j in range(n):
+        acc = np.uint64(0)
+        for q in range(bptr[j], bptr[j + 1]):
+            p = q - bptr[j]
+            for w in range(4):
+                acc += words[q, w] * mult[p, w]
+        h[j] = acc * np.uint64(0x9E3779B97F4A7C15) + np.uint64(bptr[j + 1] - bptr[j])
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _same_rows(bptr, words, rep):
+    """Whether each row j holds the same blocks as row rep[j], word for word."""
+    n = bptr.shape[0] - 1
+    ok = np.ones(n, np.bool_)
+    for j in range(n):
+        r = rep[j]
+        d = bptr[j + 1] - bptr[j]
+        if bptr[r + 1] - bptr[r] != d:
+            ok[j] = False
+            continue
+        for p in range(d):
+            for w in range(4):
+                if words[bptr[j] + p, w] != words[bptr[r] + p, w]:
+                    ok[j] = False
+    return ok
 
 
 def elastic_blocks(A, n_body: int, n_sites: int):
@@ -869,31 +895,42 @@ def _blocks_of_canonical(A, n_body: int, n_sites: int):
     `elastic.step_operator` builds: rows sorted, every block stored whole,
     so that row j lists its x columns k then the same k + N, and row
     n_body + j the same columns. None where A is not so."""
-    if not A.has_sorted_indices:
+    if not A.has_sorted_indices or A.shape[0] != 2 * n_body:
         return None
-    ptr = A.indptr.astype(np.int64)
-    cnt = np.diff(ptr)
-    cx, cy = cnt[:n_body], cnt[n_body:]
-    if len(cy) != n_body or np.any(cx != cy) or np.any(cx % 2):
+    ok, bptr, col, blk = _canonical_blocks(A.indptr, A.indices, A.data, n_body, n_sites)
+    if not ok:
         return None
-    m = cx // 2
-    bptr = np.zeros(n_body + 1, dtype=np.int64)
-    np.cumsum(m, out=bptr[1:])
-    rowid = np.repeat(np.arange(n_body), m)
-    local = np.arange(bptr[-1]) - bptr[rowid]
-    xr = ptr[rowid] + local  # row j, x columns
-    yr = ptr[n_body + rowid] + local  # row n_body + j, x columns
-    mr = m[rowid]
-    col = A.indices[xr]
-    if not (np.all(col < n_sites) and np.array_equal(A.indices[xr + mr], col + n_sites)
-            and np.array_equal(A.indices[yr], col) and np.array_equal(A.indices[yr + mr], col + n_sites)):
-        return None
-    blk = np.empty((len(col), 2, 2))
-    blk[:, 0, 0] = A.data[xr]
-    blk[:, 0, 1] = A.data[xr + mr]
-    blk[:, 1, 0] = A.data[yr]
-    blk[:, 1, 1] = A.data[yr + mr]
     return bptr, col.astype(np.int32 if n_sites < 2**31 - 1 else np.int64), blk
+
+
+@njit(cache=True, nogil=True)
+def _canonical_blocks(indptr, indices, data, nb, N):
+    """(ok, bptr, bcol, blk) of `_blocks_of_canonical`, one pass; ok False
+    (and empty arrays) where a row is not laid out so."""
+    bptr = np.zeros(nb + 1, np.int64)
+    none = (False, bptr, np.empty(0, np.int64), np.empty((0, 2, 2)))
+    for j in range(nb):
+        cx = indptr[j + 1] - indptr[j]
+        if cx != indptr[nb + j + 1] - indptr[nb + j] or cx % 2:
+            return none
+        bptr[j + 1] = bptr[j] + cx // 2
+    bcol = np.empty(bptr[nb], np.int64)
+    blk = np.empty((bptr[nb], 2, 2))
+    for j in range(nb):
+        m = bptr[j + 1] - bptr[j]
+        px = indptr[j]
+        py = indptr[nb + j]
+        for ell in range(m):
+            c = indices[px + ell]
+            if c >= N or indices[px + m + ell] != c + N or indices[py + ell] != c or indices[py + m + ell] != c + N:
+                return none
+            q = bptr[j] + ell
+            bcol[q] = c
+            blk[q, 0, 0] = data[px + ell]
+            blk[q, 0, 1] = data[px + m + ell]
+            blk[q, 1, 0] = data[py + ell]
+            blk[q, 1, 1] = data[py + m + ell]
+    return True, bptr, bcol, blk
 
 
 class ElasticStepper:
