@@ -250,3 +250,102 @@ def step_arrays(stiff, n_sites: int, Dinv, ok, brk, omega: float, vector, s: flo
     sm1 = float(s) - 1.0 if vector is not None else 0.0
     return _step_csr(stiff.n_body, int(n_sites), stiff.diag, np.ascontiguousarray(Dinv), ok, stiff.rows, stiff.cols,
                      stiff.blocks, brk, float(omega), v, sm1)
+
+
+@njit(cache=True, nogil=True)
+def _condensed_upper(nb, diag, rows, cols, blocks, free_of, values):
+    """The upper triangle (CSR: indptr, indices, data; diagonal included,
+    columns ascending) of K_ff and the right-hand side -K_fp u_p of the
+    stiffness on stacked [u_x; u_y] DOFs (DOF a * nb + j), free DOFs
+    numbered by `free_of` (-1: prescribed, value `values`), ascending with
+    the stacked numbering."""
+    P = rows.shape[0]
+    start = np.zeros(nb + 1, np.int64)
+    for q in range(P):
+        start[rows[q] + 1] += 1
+    for j in range(nb):
+        start[j + 1] += start[j]
+    nf = 0
+    for d in range(2 * nb):
+        if free_of[d] >= 0:
+            nf += 1
+    # pass 1: entries per free row (the site's own block sits between its
+    # neighbours below and above j: columns ascend in the stacked numbering)
+    cnt = np.zeros(nf + 1, np.int64)
+    for a in range(2):
+        for j in range(nb):
+            r = free_of[a * nb + j]
+            if r < 0:
+                continue
+            c = 0
+            for b in range(2):
+                for q in range(start[j], start[j + 1]):
+                    k = cols[q]
+                    f = free_of[b * nb + k]
+                    if f >= r:
+                        c += 1
+                f = free_of[b * nb + j]
+                if f >= r:
+                    c += 1
+            cnt[r + 1] = c
+    for r in range(nf):
+        cnt[r + 1] += cnt[r]
+    indices = np.empty(cnt[nf], np.int64)
+    data = np.empty(cnt[nf])
+    rhs = np.zeros(nf)
+    for a in range(2):
+        for j in range(nb):
+            r = free_of[a * nb + j]
+            if r < 0:
+                continue
+            w = cnt[r]
+            for b in range(2):
+                placed = False
+                for q in range(start[j], start[j + 1]):
+                    k = cols[q]
+                    if not placed and k > j:
+                        placed = True
+                        f = free_of[b * nb + j]
+                        v = diag[j, a, b]
+                        if f < 0:
+                            rhs[r] -= v * values[b * nb + j]
+                        elif f >= r:
+                            indices[w] = f
+                            data[w] = v
+                            w += 1
+                    f = free_of[b * nb + k]
+                    v = blocks[q, a, b]
+                    if f < 0:
+                        rhs[r] -= v * values[b * nb + k]
+                    elif f >= r:
+                        indices[w] = f
+                        data[w] = v
+                        w += 1
+                if not placed:
+                    f = free_of[b * nb + j]
+                    v = diag[j, a, b]
+                    if f < 0:
+                        rhs[r] -= v * values[b * nb + j]
+                    elif f >= r:
+                        indices[w] = f
+                        data[w] = v
+                        w += 1
+    return cnt, indices, data, rhs
+
+
+def condensed_upper(stiff, fixed_stacked: np.ndarray, values_stacked: np.ndarray):
+    """(upper, rhs, free): K_ff's upper triangle (CSR, scipy), -K_fp u_p and
+    the free stacked DOFs, for `elastic.Stiffness` `stiff` with the stacked
+    DOFs `fixed_stacked` (bool, 2 n_body) prescribed to `values_stacked`."""
+    import scipy.sparse as sp
+
+    nb = stiff.n_body
+    fixed = np.asarray(fixed_stacked, dtype=bool)
+    free = np.flatnonzero(~fixed)
+    free_of = np.full(2 * nb, -1, dtype=np.int64)
+    free_of[free] = np.arange(len(free))
+    indptr, indices, data, rhs = _condensed_upper(nb, stiff.diag, stiff.rows, stiff.cols, stiff.blocks, free_of,
+                                                  np.ascontiguousarray(values_stacked, dtype=float))
+    U = sp.csr_matrix((data, indices, indptr), shape=(len(free), len(free)))
+    U.has_sorted_indices = True
+    return U, rhs, free

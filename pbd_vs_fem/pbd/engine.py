@@ -925,7 +925,7 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
     if disp.ndim == 3:
         return np.stack([_elastic_equilibrium(model, d, method, rtol) for d in disp])
     nb = model.n_body
-    K = rules.elastic_stiffness(model).matrix()
+    stiff = rules.elastic_stiffness(model)
     lid = np.flatnonzero(lead)
     fixed = np.zeros((nb, 2), dtype=bool)
     fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
@@ -934,12 +934,22 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
     fs = fixed.T.ravel()  # stacked [x; y] layout
     free, pre = np.flatnonzero(~fs), np.flatnonzero(fs)
     if len(free):
-        A = K[free][:, free].tocsc()
-        rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
         if method == "auto":
             method = "pardiso" if _pardiso().pardiso_available() else "lu" if len(free) <= ELASTIC_LU_LIMIT else "amg"
+        from . import elastic
+
+        if method == "pardiso" and nb >= elastic.ASSEMBLY_MIN_SITES:
+            # K_ff's upper triangle and -K_fp u_p straight from the blocks
+            from . import elastic_assembly
+
+            U, rhs, _ = elastic_assembly.condensed_upper(stiff, fs, ub.T.ravel())
+        else:
+            K = stiff.matrix()
+            A = K[free][:, free].tocsc()
+            rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
+            U = _pardiso().upper_triangle(A.tocsr()) if method == "pardiso" else None
         if method == "pardiso":
-            solve = _elastic_cholesky(A)
+            solve = _elastic_cholesky(U)
         elif method == "lu":
             # K_ff is SPD: a symmetric ordering fills about a third less than COLAMD
             solve = _lu_solver(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True))
@@ -966,24 +976,31 @@ def _pardiso():
     return pardiso
 
 
-def _elastic_cholesky(A):
+def _elastic_cholesky(U):
     """MKL PARDISO's Cholesky of the SPD elastic system (`pardiso`; the
     default where MKL loads). Measured, square lattice, one process, load
     3-4: 2e5 sites (4e5 unknowns) 28 s with SuperLU, 2.8-3.5 s with PARDISO. A
     system whose Cholesky meets a non-positive pivot, or whose solution
     leaves a residual (a follower connected to no leader), goes to SuperLU,
-    which solves it or says it is singular."""
+    which solves it or says it is singular. `U`: the system's upper
+    triangle (CSR, columns sorted)."""
     pd = _pardiso()
-    try:
-        chol = pd.Pardiso(pd.upper_triangle(A.tocsr()))
-    except pd.NotPositiveDefinite:
+
+    def lu():
+        A = (U + sp.triu(U, k=1).T).tocsc()
         return _lu_solver(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True))
+
+    try:
+        chol = pd.Pardiso(pd.upper_triangle(U))
+    except pd.NotPositiveDefinite:
+        return lu()
 
     def solve(b):
         x = chol.solve(b)
-        if np.all(np.isfinite(x)) and np.linalg.norm(A @ x - b) <= 1e-8 * np.linalg.norm(b):
+        r = U @ x + U.T @ x - U.diagonal() * x - b
+        if np.all(np.isfinite(x)) and np.linalg.norm(r) <= 1e-8 * np.linalg.norm(b):
             return x
-        return _lu_solver(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True))(b)
+        return lu()(b)
 
     return solve
 

@@ -565,3 +565,41 @@ def test_cell_lookup_by_sorted_keys_equals_the_table_over_the_box(monkeypatch):
     keys = el._cells(m)
     assert len(table.triangles) > 100
     assert np.array_equal(table.triangles, keys.triangles) and np.array_equal(table.weights, keys.weights)
+
+
+def test_condensed_upper_triangle_is_the_sliced_stiffness_and_its_right_hand_side():
+    from pbd_vs_fem.pbd import elastic_assembly
+
+    m = _astm_model(Lattice("hexagonal"))
+    st = el.stiffness(m, 0.3, "stress")
+    nb = st.n_body
+    rng = np.random.default_rng(5)
+    fixed = rng.random(2 * nb) < 0.2  # x alone, y alone and both held somewhere
+    values = rng.normal(size=2 * nb)
+    U, rhs, free = elastic_assembly.condensed_upper(st, fixed, values)
+    K = st.matrix()
+    pre = np.flatnonzero(fixed)
+    ref = sp.triu(K[free][:, free], format="csr")
+    ref.sort_indices()
+    assert np.array_equal(free, np.flatnonzero(~fixed))
+    assert np.array_equal(U.indptr, ref.indptr) and np.array_equal(U.indices, ref.indices)
+    assert np.abs(U.data - ref.data).max() <= 1e-14 * np.abs(ref.data).max()
+    b = -(K[free][:, pre] @ values[pre])
+    assert np.abs(rhs - b).max() <= 1e-13 * np.abs(b).max()
+
+
+def test_elastic_equilibrium_on_the_compiled_system_is_the_sliced_one(monkeypatch):
+    from pbd_vs_fem import pardiso
+
+    if not pardiso.pardiso_available():
+        pytest.skip("MKL PARDISO (pypardiso) not installed")
+    for case in (tensile(Lattice("hexagonal"), rule=Rule("elastic", nu=0.45), L=12, H=6),
+                 Case("roller", "r", Rectangle(10, 4), Lattice("square"), rule=Rule("elastic", nu=0.3), steps=1,
+                      leaders=(LeaderRegion("pin", Box(xmax=0, ymax=0)), LeaderRegion("left", Box(xmax=0), constrain="x"),
+                               LeaderRegion("right", Box(xmin=10), Program((0.5, 0.0), 1), constrain="x")))):
+        m = build_model(case)
+        ref = equilibrium(m, method="lu")
+        monkeypatch.setattr(el, "ASSEMBLY_MIN_SITES", 0)
+        got = equilibrium(m)
+        monkeypatch.setattr(el, "ASSEMBLY_MIN_SITES", 10**9)
+        assert np.abs(got - ref).max() < 1e-12 and np.abs(equilibrium(m) - ref).max() < 1e-12
