@@ -1,10 +1,12 @@
 """Do the regression baselines move with the mesher by more than the
 discretisation error? Prints, per baseline case and number, the value on
-the Triangle and the gmsh mesh at the case's h and at h/2, and the
-difference Triangle - gmsh at h beside the discretisation error estimate
-|value(h) - value(h/2)| of each mesher. Needs gmsh (pip install .[gmsh]).
+mesher A's and mesher B's mesh at the case's h and at h/2, and the
+difference A - B at h beside the discretisation error estimate
+|value(h) - value(h/2)| of each mesher. Default A = triangle (the placed
+points), B = triangle-refine (Triangle's quality refinement, the default
+before); --b gmsh needs gmsh (pip install .[gmsh]).
 
-    python benchmarks/mesher_check.py
+    python benchmarks/mesher_check.py [--a triangle] [--b triangle-refine]
 """
 
 from __future__ import annotations
@@ -39,18 +41,26 @@ def run(mesher: str, factor: float) -> dict:
 
 
 def main() -> None:
-    res = {(m, f): run(m, f) for m in ("triangle", "gmsh") for f in (1.0, 0.5)}
-    print(f"{'case.key':44s} {'triangle h':>12s} {'gmsh h':>12s} {'T-G at h':>10s} "
-          f"{'|T(h)-T(h/2)|':>13s} {'|G(h)-G(h/2)|':>13s} {'T(h/2)-G(h/2)':>13s}  within")
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--a", default="triangle")
+    ap.add_argument("--b", default="triangle-refine")
+    a = ap.parse_args()
+    A, B = a.a, a.b
+    res = {(m, f): run(m, f) for m in (A, B) for f in (1.0, 0.5)}
+    print(f"A = {A}, B = {B}")
+    print(f"{'case.key':44s} {'A at h':>12s} {'B at h':>12s} {'A-B at h':>10s} "
+          f"{'|A(h)-A(h/2)|':>13s} {'|B(h)-B(h/2)|':>13s} {'A(h/2)-B(h/2)':>13s}  within")
     for case in BASELINE_CASES:
         for k in KEYS:
             v = {mf: r[case][k] for mf, r in res.items()}
             if any(x is None for x in v.values()):
                 continue
-            t, g = v[("triangle", 1.0)], v[("gmsh", 1.0)]
-            et = abs(t - v[("triangle", 0.5)])
-            eg = abs(g - v[("gmsh", 0.5)])
-            dh2 = v[("triangle", 0.5)] - v[("gmsh", 0.5)]
+            t, g = v[(A, 1.0)], v[(B, 1.0)]
+            et = abs(t - v[(A, 0.5)])
+            eg = abs(g - v[(B, 0.5)])
+            dh2 = v[(A, 0.5)] - v[(B, 0.5)]
             ok = abs(t - g) <= et + eg + 1e-12
             print(f"{case + '.' + k:44s} {t:12.8f} {g:12.8f} {t - g:10.2e} {et:13.2e} {eg:13.2e} {dh2:13.2e}  {'yes' if ok else 'NO'}")
 

@@ -36,8 +36,10 @@ from ..geometry import Box, Segment
 
 _GMSH_LOCK = threading.Lock()
 
-#: Meshers `triangulate` knows.
-MESHERS = ("triangle", "gmsh")
+#: Meshers `triangulate` knows: "triangle" (points placed, Triangle's
+#: constrained Delaunay triangulation, the refinement where that is worse),
+#: "triangle-refine" (Triangle's quality refinement alone), "gmsh".
+MESHERS = ("triangle", "triangle-refine", "gmsh")
 #: Triangle's quality bound: no angle below this (degrees) away from input
 #: angles smaller than it (the shape's corners are all 90 degrees or more).
 #: 34 is as high as Triangle goes reliably here: at 35 it did not finish in
@@ -59,7 +61,14 @@ MESHER_ENV = "PBD_VS_FEM_MESHER"
 #: (or "0", "none", "") disables the cache.
 CACHE_ENV = "PBD_VS_FEM_CACHE"
 #: Part of every cache key: bump it when the meshes a version makes change.
-MESH_FORMAT = 2
+MESH_FORMAT = 3
+#: The placed mesh replaces the refinement's only with its smallest angle at
+#: least PLACED_MIN_ANGLE (degrees) and its worst 2 r_in / R_circ at least
+#: PLACED_RADIUS_RATIO: above the refinement's bounds (34; 0.567, the worst
+#: radius ratio a triangle with no angle below 34 can have) and above every
+#: refinement mesh measured on the catalogue (34.0-34.3; 0.567-0.601).
+PLACED_MIN_ANGLE = 36.0
+PLACED_RADIUS_RATIO = 0.65
 
 
 @dataclass(frozen=True)
@@ -72,12 +81,14 @@ class ShapeMesh:
     deviation : an upper bound of the distance between the mesh boundary
         and the true boundary (sagitta of the boundary chords on arcs).
     min_angle : the smallest interior angle of any triangle (degrees).
+    method : how it was made: "placed" or "refined" (mesher "triangle"), "gmsh".
     """
 
     mesh: skfem.MeshTri
     h: float
     deviation: float
     min_angle: float = float("nan")
+    method: str = ""
 
 
 def _check_h(h) -> float:
@@ -269,10 +280,10 @@ def shape_pslg(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray, int]:
 
 # ---------------------------------------------------------------- meshers
 
-def _triangle_triangles(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray]:
+def _refined_triangles(shape, V: np.ndarray, S: np.ndarray, nb: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle's quality refinement of the PSLG (V, S) (`MIN_ANGLE`, area bound)."""
     import triangle
 
-    V, S, nb = shape_pslg(shape, lines, h)
     area = AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
     # p: PSLG; q: quality; a: maximum area; Q: quiet. Triangle may split
     # segments, the boundary's included (beside a short boundary piece it
@@ -293,6 +304,46 @@ def _triangle_triangles(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray]
     p = np.asarray(out["vertices"], dtype=float)
     _onto_arcs(shape, V, S[:nb], p, np.asarray(out["vertex_markers"]).ravel(), len(V))
     return p, np.asarray(t, dtype=np.int64)
+
+
+def _placed_quality_ok(p: np.ndarray, t: np.ndarray, n_pslg: int) -> bool:
+    """The placed mesh is kept when it is a valid mesh of its points (every
+    point a vertex, no two points at one place, counter-clockwise) and beats
+    the refinement's bounds: smallest angle at least `PLACED_MIN_ANGLE`,
+    worst 2 r / R at least `PLACED_RADIUS_RATIO`."""
+    if len(t) == 0 or np.bincount(t.ravel(), minlength=len(p)).min() == 0:
+        return False
+    q = angle_quality(p.T, t.T)
+    if not (q["min_angle"] >= PLACED_MIN_ANGLE and q["radius_ratio"] >= PLACED_RADIUS_RATIO):
+        return False
+    a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    return bool(np.all(det > 0))
+
+
+def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict | None = None):
+    """Triangle's mesh of the shape: `method` "placed" (points placed by
+    `fem.placement`, Triangle's constrained Delaunay triangulation of them),
+    "refined" (Triangle's quality refinement) or "auto" (placed where it
+    passes `_placed_quality_ok`, refined otherwise)."""
+    V, S, nb = shape_pslg(shape, lines, h)
+    if method in ("auto", "placed"):
+        from . import placement
+
+        try:
+            p, t = placement.placed_triangles(shape, V, S, nb, h)
+        except Exception:  # Triangle's bare exceptions, a point lost: the refinement is the fallback
+            p = t = None
+        if p is not None and (method == "placed" or _placed_quality_ok(p, t, len(V))):
+            if info is not None:
+                info["method"] = "placed"
+            return p, t
+        if method == "placed":
+            raise ValueError(f"the point placement could not mesh the shape with h = {h!r}; "
+                             "accepted: another mesh size h, or mesher 'triangle-refine'")
+    if info is not None:
+        info["method"] = "refined"
+    return _refined_triangles(shape, V, S, nb, h)
 
 
 def _onto_arcs(shape, V: np.ndarray, S: np.ndarray, p: np.ndarray, markers: np.ndarray, n_input: int) -> None:
@@ -393,15 +444,20 @@ def _gmsh_triangles(shape, lines, h: float):
     return p[used], t.reshape(-1, 3)
 
 
-def triangulate(shape, lines, h: float, mesher: str = "triangle") -> tuple[np.ndarray, np.ndarray]:
+def triangulate(shape, lines, h: float, mesher: str = "triangle", info: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (N, 2) and triangles (M, 3) of `shape` at size `h`, with the
     axis-aligned `lines` ((x0, y0), (x1, y1)) embedded where inside it.
 
-    The one place a mesher is called: `mesher` is one of `MESHERS`.
+    The one place a mesher is called: `mesher` is one of `MESHERS`. A dict
+    `info` gets the method used under "method" ("placed", "refined", "gmsh").
     """
     if mesher == "triangle":
-        return _triangle_triangles(shape, lines, h)
+        return _triangle_triangles(shape, lines, h, "auto", info)
+    if mesher == "triangle-refine":
+        return _triangle_triangles(shape, lines, h, "refined", info)
     if mesher == "gmsh":
+        if info is not None:
+            info["method"] = "gmsh"
         return _gmsh_triangles(shape, lines, h)
     raise ValueError(f"unknown mesher {mesher!r}; accepted: {', '.join(MESHERS)}")
 
@@ -574,8 +630,10 @@ def cache_key(shape, h: float, boxes, mesher: str) -> str:
     """The file name a mesh is cached under: a hash of everything it depends on."""
     import triangle
 
+    from . import placement
+
     text = repr((MESH_FORMAT, mesher, MIN_ANGLE, AREA_FACTOR, getattr(triangle, "__version__", ""),
-                 shape, float(h), tuple(boxes)))
+                 PLACED_MIN_ANGLE, PLACED_RADIUS_RATIO, placement.ALGORITHM, shape, float(h), tuple(boxes)))
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
@@ -586,12 +644,12 @@ def _cache_load(path: Path, regions: dict[str, Box]):
             if names != list(regions):
                 return None
             return (z["p"], z["t"], (z["facets"], z["t2f"], z["f2t"]), float(z["deviation"]),
-                    float(z["min_angle"]))
+                    float(z["min_angle"]), str(z["method"]))
     except Exception:  # missing, truncated or foreign file: mesh again
         return None
 
 
-def _cache_store(path: Path, mesh: skfem.MeshTri, regions, deviation: float, angle: float) -> None:
+def _cache_store(path: Path, mesh: skfem.MeshTri, regions, deviation: float, angle: float, method: str) -> None:
     """Write atomically: a temporary in the same directory, then rename over."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -599,7 +657,8 @@ def _cache_store(path: Path, mesh: skfem.MeshTri, regions, deviation: float, ang
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez(f, p=mesh.p, t=mesh.t, facets=mesh.facets, t2f=mesh.t2f, f2t=mesh.f2t,
-                         names=np.array(list(regions), dtype=str), deviation=deviation, min_angle=angle)
+                         names=np.array(list(regions), dtype=str), deviation=deviation, min_angle=angle,
+                         method=np.array(method))
             os.replace(tmp, path)
         except BaseException:
             os.unlink(tmp)
@@ -617,18 +676,19 @@ def _build(shape, h: float, boxes: tuple[tuple[str, Box], ...], mesher: str) -> 
     if path is not None:
         hit = _cache_load(path, regions)
         if hit is not None:
-            p, t, facets, dev, angle = hit
-            return ShapeMesh(_tagged_mesh(p, t, regions, facets), h, dev, angle)
-    p, t = triangulate(shape, _cut_lines([b for _, b in boxes], shape.bounds), h, mesher)
-    if mesher != "triangle":  # Triangle's triangles are counter-clockwise already
+            p, t, facets, dev, angle, method = hit
+            return ShapeMesh(_tagged_mesh(p, t, regions, facets), h, dev, angle, method)
+    info: dict = {}
+    p, t = triangulate(shape, _cut_lines([b for _, b in boxes], shape.bounds), h, mesher, info)
+    if mesher == "gmsh":  # Triangle's triangles are counter-clockwise already
         t = _oriented(p, t)
     p, t = _bandwidth_order(p, t, h)
     p, t = np.ascontiguousarray(p.T), np.ascontiguousarray(t.T.astype(np.int32))
     mesh = _tagged_mesh(p, t, regions)
     dev, angle = _deviation(shape, mesh), min_angle(p, t)
     if path is not None:
-        _cache_store(path, mesh, regions, dev, angle)
-    return ShapeMesh(mesh=mesh, h=h, deviation=dev, min_angle=angle)
+        _cache_store(path, mesh, regions, dev, angle, info["method"])
+    return ShapeMesh(mesh=mesh, h=h, deviation=dev, min_angle=angle, method=info["method"])
 
 
 @lru_cache(maxsize=32)

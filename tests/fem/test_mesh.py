@@ -126,7 +126,7 @@ def test_arc_vertices_lie_on_the_arcs_and_fillets_are_divided_at_h():
 
 
 def test_a_mesher_name_is_checked():
-    with pytest.raises(ValueError, match="mesher 'tri'.*accepted: triangle, gmsh"):
+    with pytest.raises(ValueError, match="mesher 'tri'.*accepted: triangle, triangle-refine, gmsh"):
         mesh_shape(Rectangle(10, 5), 1.0, mesher="tri")
 
 
@@ -234,7 +234,8 @@ def test_points_triangle_adds_on_arcs_lie_on_the_arcs():
     gl, gr = s.grips()
     h = 1.5
     V, S, nb = M.shape_pslg(s, M._cut_lines([gl, gr], s.bounds), h)
-    sm = mesh_shape(s, h, {"l": gl, "r": gr})
+    sm = mesh_shape(s, h, {"l": gl, "r": gr}, mesher="triangle-refine")
+    assert sm.method == "refined"
     m = sm.mesh
     bnd = m.p[:, m.boundary_nodes()].T
     assert len(bnd) > nb  # Triangle did split boundary pieces here
