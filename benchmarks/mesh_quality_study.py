@@ -45,17 +45,36 @@ def smallest_angles(p: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip((a[:, 1] ** 2 + a[:, 2] ** 2 - a[:, 0] ** 2) / (2 * a[:, 1] * a[:, 2]), -1, 1)))
 
 
-def distinct_meshes():
+def distinct_meshes(kinds=("box",)):
+    """(label, shape, boxes, h) of every distinct mesh of the catalogue.
+
+    kinds: "box" the cases' leader boxes as written (`fem` on a case);
+    "compare" the meshes `compare_case` builds: the boxes clamped on the
+    outermost leader sites (`compare.CLAMP`) on the shape, and on the union
+    of lattice cells (the continuum limit's domain)."""
     from pbd_vs_fem import catalogue as C
 
     seen = {}
+
+    def add(label, shape, boxes, h):
+        key = (repr(shape), tuple((n, repr(b)) for n, b in boxes), h)
+        seen.setdefault(key, (label, shape, boxes, h))
+
     for name in C.CASES:
         c = C.get_case(name)
-        key = (repr(c.shape), tuple((r.name, repr(r.region)) for r in c.leaders), c.fem.h)
-        seen.setdefault(key, name)
-    for name in seen.values():
-        c = C.get_case(name)
-        yield name, c.shape, tuple((r.name, r.region) for r in c.leaders), c.fem.h
+        if "box" in kinds:
+            add(name, c.shape, tuple((r.name, r.region) for r in c.leaders), c.fem.h)
+        if "compare" in kinds:
+            from pbd_vs_fem.comparisons import engines
+            from pbd_vs_fem.comparisons.compare import CLAMP
+            from pbd_vs_fem.comparisons.continuum import cells_domain, clamp_case
+
+            model = engines.pbd().build_model(c)
+            fc = clamp_case(model, CLAMP)
+            boxes = tuple((r.name, r.region) for r in fc.leaders)
+            add(f"{name} (clamped)", fc.shape, boxes, c.fem.h)
+            add(f"{name} (cells)", cells_domain(model), boxes, c.fem.h)
+    yield from seen.values()
 
 
 def pslg(shape, boxes, h):

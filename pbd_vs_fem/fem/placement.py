@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 #: Lattice points nearer than GAP h to the PSLG are dropped (the boundary
 #: row, at about 0.87 h, takes their place).
@@ -131,18 +130,21 @@ def placed_points(shape, V, S, nb, h):
     cu, cw = corners @ u, corners @ w
     i0, i1 = int(math.floor(cu.min() / hs)) - 1, int(math.ceil(cu.max() / hs)) + 1
     j0, j1 = int(math.floor(cw.min() / s)) - 1, int(math.ceil(cw.max() / s)) + 1
+    from ._placement_kernels import _inside_rows, _lattice_distance
+
     # distance of every lattice point to the PSLG, up to (BAND + COLLAR + 1) h
     frame = np.array([o[0], o[1], u[0], u[1], w[0], w[1], hs, s])
     dl = _lattice_distance(frame, i0, j0, i1 - i0 + 1, j1 - j0 + 1, A, B, (BAND + COLLAR + 1) * h)
-    J, I = np.nonzero(dl > GAP * h)
+    # inside the boundary's polygon (arcs as chords: the points between a
+    # chord and its arc are nearer to the PSLG than GAP h anyway)
+    inside = _inside_rows(frame, i0, j0, i1 - i0 + 1, j1 - j0 + 1, A[:nb], B[:nb])
+    J, I = np.nonzero(inside & (dl > GAP * h))
     dl = dl[J, I]
     J += j0
     I += i0
     uu = (I + 0.5 * (J % 2)) * hs
     ww = J * s
     L = o + uu[:, None] * u + ww[:, None] * w
-    inside = shape.contains(L, tol=0.0)
-    L, dl = L[inside], dl[inside]
     if len(apex):
         near = np.flatnonzero(dl < GAP * h + 2 * THIN * h + h)
         da = cKDTree(apex).query(L[near], distance_upper_bound=THIN * h)[0]
@@ -152,173 +154,6 @@ def placed_points(shape, V, S, nb, h):
     P = np.concatenate([V, apex, L])
     dist = np.concatenate([np.zeros(len(V)), tree.query(apex)[0] if len(apex) else np.zeros(0), dl])
     return P, dist
-
-
-@njit(cache=True)
-def _lattice_distance(frame, i0, j0, ni, nj, A, B, R):
-    """(nj, ni) distances of the lattice points (i0 + i, j0 + j) to the
-    segments A-B, where below R (inf elsewhere)."""
-    ox, oy, ux, uy, wx, wy, hs, s = frame
-    d = np.full((nj, ni), np.inf)
-    for k in range(A.shape[0]):
-        ax, ay, bx, by = A[k, 0], A[k, 1], B[k, 0], B[k, 1]
-        # the segment's ends in lattice coordinates
-        au, aw = (ax - ox) * ux + (ay - oy) * uy, (ax - ox) * wx + (ay - oy) * wy
-        bu, bw = (bx - ox) * ux + (by - oy) * uy, (bx - ox) * wx + (by - oy) * wy
-        jlo = max(int(math.floor((min(aw, bw) - R) / s)) - j0, 0)
-        jhi = min(int(math.ceil((max(aw, bw) + R) / s)) - j0, nj - 1)
-        ilo = max(int(math.floor((min(au, bu) - R) / hs)) - 1 - i0, 0)
-        ihi = min(int(math.ceil((max(au, bu) + R) / hs)) + 1 - i0, ni - 1)
-        ex, ey = bx - ax, by - ay
-        ee = ex * ex + ey * ey
-        for j in range(jlo, jhi + 1):
-            jj = j + j0
-            pw = jj * s
-            for i in range(ilo, ihi + 1):
-                pu = (i + i0 + 0.5 * (jj % 2)) * hs
-                px = ox + pu * ux + pw * wx
-                py = oy + pu * uy + pw * wy
-                f = ((px - ax) * ex + (py - ay) * ey) / ee
-                f = min(max(f, 0.0), 1.0)
-                dx, dy = px - ax - f * ex, py - ay - f * ey
-                r = math.sqrt(dx * dx + dy * dy)
-                if r < d[j, i] and r < R:
-                    d[j, i] = r
-    return d
-
-
-# ---------------------------------------------------------------- smoothing kernels
-
-@njit(cache=True)
-def _star(t, n):
-    """CSR of the triangles around each vertex: for vertex v, entries
-    ptr[v]:ptr[v+1] of (b, c), the other two vertices counter-clockwise."""
-    m = t.shape[0]
-    cnt = np.zeros(n + 1, np.int64)
-    for e in range(m):
-        for k in range(3):
-            cnt[t[e, k] + 1] += 1
-    for v in range(n):
-        cnt[v + 1] += cnt[v]
-    fill = cnt[:-1].copy()
-    bc = np.empty((cnt[n], 2), np.int64)
-    for e in range(m):
-        for k in range(3):
-            v = t[e, k]
-            bc[fill[v], 0] = t[e, (k + 1) % 3]
-            bc[fill[v], 1] = t[e, (k + 2) % 3]
-            fill[v] += 1
-    return cnt, bc
-
-
-@njit(cache=True, inline="always")
-def _tri_quality(ax, ay, bx, by, cx, cy):
-    """Sine of the smallest angle of the triangle (negative when clockwise)."""
-    ux, uy, vx, vy = bx - ax, by - ay, cx - ax, cy - ay
-    cr = ux * vy - uy * vx
-    la = (cx - bx) ** 2 + (cy - by) ** 2
-    lb = vx * vx + vy * vy
-    lc = ux * ux + uy * uy
-    # sin(angle at A) = cr / (|b||c|), etc.: the smallest angle's sine is cr / (product of the two longer edges)
-    big = max(la * lb, max(lb * lc, la * lc))
-    if cr <= 0.0:
-        return -1.0
-    return cr / math.sqrt(big)
-
-
-@njit(cache=True)
-def _star_quality(p, bc, lo, hi, x, y):
-    q = 2.0
-    for k in range(lo, hi):
-        b, c = bc[k, 0], bc[k, 1]
-        r = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1])
-        if r < q:
-            q = r
-    return q
-
-
-@njit(cache=True)
-def _odt(p, t, free):
-    """One Jacobi ODT move of the free vertices (area-weighted circumcentres)."""
-    n = p.shape[0]
-    sx = np.zeros(n)
-    sy = np.zeros(n)
-    sw = np.zeros(n)
-    for e in range(t.shape[0]):
-        a, b, c = t[e, 0], t[e, 1], t[e, 2]
-        ax, ay, bx, by, cx, cy = p[a, 0], p[a, 1], p[b, 0], p[b, 1], p[c, 0], p[c, 1]
-        d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
-        if d == 0.0:
-            continue
-        a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
-        ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
-        uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
-        w = 0.25 * abs(d)
-        for v in (a, b, c):
-            sx[v] += w * ux
-            sy[v] += w * uy
-            sw[v] += w
-    q = p.copy()
-    for v in range(n):
-        if free[v] and sw[v] > 0.0:
-            q[v, 0] = sx[v] / sw[v]
-            q[v, 1] = sy[v] / sw[v]
-    return q
-
-
-@njit(cache=True)
-def _maxmin_sweeps(p, t, free, sweeps, steps):
-    """Move each free vertex, one at a time, to where the smallest angle of
-    its triangles is largest: the neighbours' centroid and a pattern search
-    (8 directions, step halved on failure) from the better of it and the
-    current place. No triangle inverts; no star's quality decreases."""
-    n = p.shape[0]
-    ptr, bc = _star(t, n)
-    p = p.copy()
-    dirs = np.array([[1.0, 0.0], [0.7071067811865476, 0.7071067811865476], [0.0, 1.0],
-                     [-0.7071067811865476, 0.7071067811865476], [-1.0, 0.0],
-                     [-0.7071067811865476, -0.7071067811865476], [0.0, -1.0],
-                     [0.7071067811865476, -0.7071067811865476]])
-    for _ in range(sweeps):
-        for v in range(n):
-            if not free[v]:
-                continue
-            lo, hi = ptr[v], ptr[v + 1]
-            if hi == lo:
-                continue
-            x, y = p[v, 0], p[v, 1]
-            q = _star_quality(p, bc, lo, hi, x, y)
-            # neighbours' centroid and the mean edge length
-            mx = 0.0
-            my = 0.0
-            le = 0.0
-            for k in range(lo, hi):
-                b = bc[k, 0]
-                mx += p[b, 0]
-                my += p[b, 1]
-                le += math.sqrt((p[b, 0] - x) ** 2 + (p[b, 1] - y) ** 2)
-            cnt = hi - lo
-            mx /= cnt
-            my /= cnt
-            le /= cnt
-            qc = _star_quality(p, bc, lo, hi, mx, my)
-            if qc > q:
-                x, y, q = mx, my, qc
-            step = 0.1 * le
-            for _s in range(steps):
-                bx, by, bq = x, y, q
-                for d in range(8):
-                    cx, cy = x + step * dirs[d, 0], y + step * dirs[d, 1]
-                    r = _star_quality(p, bc, lo, hi, cx, cy)
-                    if r > bq:
-                        bx, by, bq = cx, cy, r
-                if bq > q:
-                    x, y, q = bx, by, bq
-                else:
-                    step *= 0.5
-            p[v, 0] = x
-            p[v, 1] = y
-    return p
 
 
 # ---------------------------------------------------------------- the mesher
@@ -336,6 +171,8 @@ def smallest_sines(p, t):
 def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=2, steps=6,
                      report=None):
     """Vertices (N, 2) and counter-clockwise triangles (M, 3) of the PSLG (V, S)."""
+    from ._placement_kernels import _maxmin_sweeps, _odt
+
     P, dist = placed_points(shape, V, S, nb, h)
     nv = len(V)
     band = np.flatnonzero((dist < (BAND + COLLAR) * h))

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import pbd_vs_fem.fem.mesh as M
+from pbd_vs_fem.fem import _placement_kernels as PK
 from pbd_vs_fem.fem import placement as PL
 from pbd_vs_fem.geometry import ASTMD638, Rectangle
 
@@ -89,7 +90,7 @@ def test_lattice_distance_is_the_distance_to_the_segments():
     w, s = np.array([-u[1], u[0]]), hs * math.sqrt(3) / 2
     frame = np.array([*o, *u, *w, hs, s])
     i0, j0, ni, nj, R = -3, -4, 25, 30, 2.5
-    d = PL._lattice_distance(frame, i0, j0, ni, nj, A, B, R)
+    d = PK._lattice_distance(frame, i0, j0, ni, nj, A, B, R)
     J, I = np.mgrid[j0:j0 + nj, i0:i0 + ni]
     X = o + ((I + 0.5 * (J % 2)) * hs).ravel()[:, None] * u + (J * s).ravel()[:, None] * w
     f = np.clip(np.einsum("pkc,kc->pk", X[:, None] - A, B - A) / ((B - A) ** 2).sum(1), 0, 1)
@@ -111,7 +112,7 @@ def test_maxmin_search_never_lowers_a_star_and_never_inverts():
     S = np.zeros((0, 2), np.int64)
     t = PL._triangulate(g, S)
     before = PL.smallest_sines(g, t)
-    q = PL._maxmin_sweeps(g, t, inner, 2, 6)
+    q = PK._maxmin_sweeps(g, t, inner, 2, 6)
     after = PL.smallest_sines(q, t)
     assert after.min() > 0 and after.min() >= before.min() - 1e-15
     np.testing.assert_array_equal(q[~inner], g[~inner])  # the fixed points stay
@@ -120,7 +121,7 @@ def test_maxmin_search_never_lowers_a_star_and_never_inverts():
     for v in np.flatnonzero(inner)[:20]:
         only = np.zeros(len(g), bool)
         only[v] = True
-        q1 = PL._maxmin_sweeps(g, t, only, 1, 6)
+        q1 = PK._maxmin_sweeps(g, t, only, 1, 6)
         a1 = PL.smallest_sines(q1, t)
         star = (t == v).any(1)
         assert a1[star].min() >= before[star].min() - 1e-15
