@@ -16,7 +16,7 @@ import os
 import subprocess
 import sys
 
-from pbd_vs_fem.comparisons.baselines import BASELINE_CASES, KEYS
+from pbd_vs_fem.comparisons.baselines import BASELINE_CASES, KEYS, TOLERANCES
 
 CHILD = r"""
 import json, sys
@@ -49,20 +49,25 @@ def main() -> None:
     a = ap.parse_args()
     A, B = a.a, a.b
     res = {(m, f): run(m, f) for m in (A, B) for f in (1.0, 0.5)}
-    print(f"A = {A}, B = {B}")
-    print(f"{'case.key':44s} {'A at h':>12s} {'B at h':>12s} {'A-B at h':>10s} "
-          f"{'|A(h)-A(h/2)|':>13s} {'|B(h)-B(h/2)|':>13s} {'A(h/2)-B(h/2)':>13s}  within")
+    print(f"A = {A}, B = {B}. A mesh change moves a number by discretisation error when the difference")
+    print("shrinks under refinement at least like h (|A-B| at h/2 <= |A-B| at h / 2), or is within the")
+    print("baseline's own tolerance (round-off; for nu_fit the search's precision)")
+    print(f"{'case.key':44s} {'A at h':>12s} {'B at h':>12s} {'A-B at h':>10s} {'A-B at h/2':>10s} "
+          f"{'|A(h)-A(h/2)|':>13s} {'|B(h)-B(h/2)|':>13s}  discretisation")
+    bad = 0
     for case in BASELINE_CASES:
         for k in KEYS:
             v = {mf: r[case][k] for mf, r in res.items()}
             if any(x is None for x in v.values()):
                 continue
             t, g = v[(A, 1.0)], v[(B, 1.0)]
-            et = abs(t - v[(A, 0.5)])
-            eg = abs(g - v[(B, 0.5)])
-            dh2 = v[(A, 0.5)] - v[(B, 0.5)]
-            ok = abs(t - g) <= et + eg + 1e-12
-            print(f"{case + '.' + k:44s} {t:12.8f} {g:12.8f} {t - g:10.2e} {et:13.2e} {eg:13.2e} {dh2:13.2e}  {'yes' if ok else 'NO'}")
+            d1, d2 = t - g, v[(A, 0.5)] - v[(B, 0.5)]
+            rel, ab = TOLERANCES[k]
+            ok = abs(d2) <= 0.5 * abs(d1) or abs(d1) <= max(rel * abs(g), ab)
+            bad += not ok
+            print(f"{case + '.' + k:44s} {t:12.8f} {g:12.8f} {d1:10.2e} {d2:10.2e} {abs(t - v[(A, 0.5)]):13.2e} "
+                  f"{abs(g - v[(B, 0.5)]):13.2e}  {'yes' if ok else 'NO'}")
+    print(f"{bad} number(s) not explained by the discretisation")
 
 
 if __name__ == "__main__":

@@ -109,26 +109,36 @@ def _star(t, n):
 
 
 @njit(cache=True, inline="always")
-def _tri_quality(ax, ay, bx, by, cx, cy):
-    """Sine of the smallest angle of the triangle (negative when clockwise)."""
+def _tri_quality(ax, ay, bx, by, cx, cy, mode):
+    """The triangle's quality, negative when clockwise: mode 0 the sine of
+    its smallest angle over sin 60 degrees, 1 its radius ratio 2 r_in / R_circ,
+    2 the smaller of the two (1 for the equilateral triangle)."""
     ux, uy, vx, vy = bx - ax, by - ay, cx - ax, cy - ay
     cr = ux * vy - uy * vx
+    if cr <= 0.0:
+        return -1.0
     la = (cx - bx) ** 2 + (cy - by) ** 2
     lb = vx * vx + vy * vy
     lc = ux * ux + uy * uy
     # sin(angle at A) = cr / (|b||c|), etc.: the smallest angle's sine is cr / (product of the two longer edges)
-    big = max(la * lb, max(lb * lc, la * lc))
-    if cr <= 0.0:
-        return -1.0
-    return cr / math.sqrt(big)
+    q = 2.0
+    if mode != 1:
+        big = max(la * lb, max(lb * lc, la * lc))
+        q = cr / math.sqrt(big) / 0.8660254037844386
+    if mode != 0:
+        a, b, c = math.sqrt(la), math.sqrt(lb), math.sqrt(lc)
+        # 2 r / R = 8 area^2 / (s a b c), area = cr / 2, s = (a + b + c) / 2
+        r = 4.0 * cr * cr / ((a + b + c) * a * b * c)
+        q = min(q, r)
+    return q
 
 
 @njit(cache=True)
-def _star_quality(p, bc, lo, hi, x, y):
+def _star_quality(p, bc, lo, hi, x, y, mode):
     q = 2.0
     for k in range(lo, hi):
         b, c = bc[k, 0], bc[k, 1]
-        r = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1])
+        r = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], mode)
         if r < q:
             q = r
     return q
@@ -164,7 +174,7 @@ def _odt(p, t, free):
 
 
 @njit(cache=True)
-def _maxmin_sweeps(p, t, free, sweeps, steps):
+def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0):
     """Move each free vertex, one at a time, to where the smallest angle of
     its triangles is largest: the neighbours' centroid and a pattern search
     (8 directions, step halved on failure) from the better of it and the
@@ -184,7 +194,7 @@ def _maxmin_sweeps(p, t, free, sweeps, steps):
             if hi == lo:
                 continue
             x, y = p[v, 0], p[v, 1]
-            q = _star_quality(p, bc, lo, hi, x, y)
+            q = _star_quality(p, bc, lo, hi, x, y, mode)
             # neighbours' centroid and the mean edge length
             mx = 0.0
             my = 0.0
@@ -198,7 +208,7 @@ def _maxmin_sweeps(p, t, free, sweeps, steps):
             mx /= cnt
             my /= cnt
             le /= cnt
-            qc = _star_quality(p, bc, lo, hi, mx, my)
+            qc = _star_quality(p, bc, lo, hi, mx, my, mode)
             if qc > q:
                 x, y, q = mx, my, qc
             step = 0.1 * le
@@ -206,7 +216,7 @@ def _maxmin_sweeps(p, t, free, sweeps, steps):
                 bx, by, bq = x, y, q
                 for d in range(8):
                     cx, cy = x + step * dirs[d, 0], y + step * dirs[d, 1]
-                    r = _star_quality(p, bc, lo, hi, cx, cy)
+                    r = _star_quality(p, bc, lo, hi, cx, cy, mode)
                     if r > bq:
                         bx, by, bq = cx, cy, r
                 if bq > q:

@@ -5,21 +5,23 @@ explicit boundary rows, smoothed near the boundary, triangulated by Triangle.
 (V, S) of `fem.mesh.shape_pslg` (vertices on the boundary, on its arcs and
 on the embedded box sides; segments between them):
 
-1. points: the PSLG's vertices (kept where they are); one point at the apex
-   of the equilateral triangle on each segment, on each side inside the
-   shape (the boundary row); an equilateral lattice aligned with the
-   longest straight piece of the boundary (a lattice row through it, the
-   lattice's spacing that piece's division), its points farther than
-   `GAP` h from the PSLG and `THIN` h from the apexes;
+1. points: the PSLG's vertices (kept where they are); one point on the
+   bisector of each corner narrower than 150 degrees between PSLG segments;
+   one point at the apex of the equilateral triangle on each segment, on
+   each side inside the shape (the boundary row; apexes nearer than `THIN` h
+   merged in pairs); an equilateral lattice aligned with the longest
+   straight piece of the boundary (a lattice row through it, the lattice's
+   spacing that piece's division), its points farther than `GAP` h from
+   the PSLG and `THIN` h from the apexes;
 2. the band: the points nearer than `BAND` h to the PSLG move, a collar of
-   lattice points beyond it holds them; rounds of {each band point to the
-   area-weighted mean of its triangles' circumcentres (optimal Delaunay
-   triangulation, ODT); constrained Delaunay of the band and collar
-   (Triangle ``p``: no point added)}, then rounds of a local search moving
-   each band point to where the smallest angle of its triangles is largest
-   (numba, one point at a time), each followed by the constrained Delaunay
-   triangulation again (it maximises the smallest angle over all
-   triangulations of the points, so no round loses angle);
+   lattice points beyond it holds them; rounds of {each band point but the
+   corners' to the area-weighted mean of its triangles' circumcentres
+   (optimal Delaunay triangulation, ODT); constrained Delaunay of the band
+   and collar (Triangle ``p``: no point added)}, then rounds of a local
+   search moving each band point to where the smallest angle of its
+   triangles is largest (numba, one point at a time), each followed by the
+   constrained Delaunay triangulation again (it maximises the smallest
+   angle over all triangulations of the points, so no round loses angle);
 3. the whole: Triangle ``p`` on every point, the segments constrained.
 
 The interior lattice is not touched: its triangles are equilateral. The
@@ -39,6 +41,19 @@ import numpy as np
 GAP = 1.3
 #: Apex and lattice points nearer than THIN h to an apex are dropped.
 THIN = 0.65
+#: Sectors between PSLG segments narrower than this (radians; 150 degrees)
+#: get a point on their bisector, CORNER_R times the mean length of the
+#: two segments from the vertex; apexes nearer than CORNER_THIN h to it go.
+#: (Measured on the catalogue: 0.85 and 0.6 lift tensile_oblique_fracture
+#: from 39.0 to 44.8 degrees, 1.0 and 0.65 leave the corner's ear.)
+CORNER = 5 * math.pi / 6
+CORNER_R = 0.85
+CORNER_THIN = 0.6
+#: The max-min search's quality per round (cycled): 0 the smallest angle,
+#: 1 the radius ratio, 2 the smaller of the two normalised. The radius
+#: ratio first raised 2r/R on the dog-bone to 0.87 but lowered the smallest
+#: angle elsewhere (tensile_oblique_fracture 38.5-39.0): the angle it is.
+QUALITY = (0,)
 #: Points nearer than BAND h to the PSLG are smoothed; COLLAR h more of
 #: lattice holds them in the band's triangulation.
 BAND = 4.0
@@ -46,8 +61,12 @@ COLLAR = 2.5
 #: Rounds of ODT + constrained Delaunay, then of max-min-angle search + constrained Delaunay.
 ODT_ROUNDS = 4
 SEARCH_ROUNDS = 4
+#: Sweeps over the band per search round; pattern-search steps per point.
+SWEEPS = 2
+STEPS = 6
 #: Part of the mesh cache key: every parameter the placed meshes depend on.
-ALGORITHM = ("lattice-odt-maxmin", 1, GAP, THIN, BAND, COLLAR, ODT_ROUNDS, SEARCH_ROUNDS)
+ALGORITHM = ("lattice-odt-maxmin", 2, GAP, THIN, CORNER, CORNER_R, CORNER_THIN, QUALITY, BAND, COLLAR, ODT_ROUNDS,
+             SEARCH_ROUNDS, SWEEPS, STEPS)
 
 
 def _triangulate(p: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -110,6 +129,38 @@ def _merge_close(x, r, rounds=6):
     return x[keep]
 
 
+def _corner_points(shape, V, S, widest=CORNER):
+    """One point on the bisector of every sector narrower than `widest`
+    (radians) between consecutive PSLG segments at a vertex, inside the
+    shape, at the mean length of the two segments from the vertex: the
+    sector's two triangles then have the vertex's half-angle and two equal
+    angles (45, 67.5, 67.5 at a right-angled corner) instead of one ear
+    triangle of the corner and its two neighbours."""
+    a = np.concatenate([S[:, 0], S[:, 1]])
+    b = np.concatenate([S[:, 1], S[:, 0]])
+    d = V[b] - V[a]
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    length = np.hypot(d[:, 0], d[:, 1])
+    order = np.lexsort((ang, a))
+    a, ang, length = a[order], ang[order], length[order]
+    start = np.flatnonzero(np.r_[True, a[1:] != a[:-1]])
+    count = np.diff(np.r_[start, len(a)])
+    # the next segment counter-clockwise around the same vertex (cyclic)
+    nxt = np.arange(len(a)) + 1
+    last = start + count - 1
+    nxt[last] = start
+    sector = (ang[nxt] - ang) % (2 * np.pi)
+    sector[count[np.repeat(np.arange(len(start)), count)] == 1] = 2 * np.pi
+    pick = np.flatnonzero((sector < widest) & (sector > 1e-9))
+    if not len(pick):
+        return np.zeros((0, 2))
+    bis = ang[pick] + 0.5 * sector[pick]
+    r = CORNER_R * 0.5 * (length[pick] + length[nxt[pick]])
+    pts = V[a[pick]] + r[:, None] * np.column_stack([np.cos(bis), np.sin(bis)])
+    probe = V[a[pick]] + 1e-3 * r[:, None] * np.column_stack([np.cos(bis), np.sin(bis)])
+    return pts[shape.contains(probe, tol=0.0) & shape.contains(pts, tol=0.0)]
+
+
 def placed_points(shape, V, S, nb, h):
     """The points of step 1 and, per point, its distance to the PSLG (0 for its vertices)."""
     from scipy.spatial import cKDTree
@@ -122,6 +173,15 @@ def placed_points(shape, V, S, nb, h):
     tree = cKDTree(_segment_samples(V, S))
     apex = _merge_close(apex, THIN * h)
     apex = apex[tree.query(apex)[0] > 0.6 * h]
+    corner = _corner_points(shape, V, S)
+    n_corner = 0
+    if len(corner):
+        # a corner's point replaces the apexes near it
+        corner = _merge_close(corner, THIN * h)
+        if len(apex):
+            apex = apex[cKDTree(corner).query(apex)[0] > CORNER_THIN * h]
+        apex = np.concatenate([corner, apex])
+        n_corner = len(corner)
     o, u, hs = _aligned_frame(V, S, nb)
     w = np.array([-u[1], u[0]])
     s = hs * math.sqrt(3) / 2
@@ -153,7 +213,7 @@ def placed_points(shape, V, S, nb, h):
         L, dl = L[keep], dl[keep]
     P = np.concatenate([V, apex, L])
     dist = np.concatenate([np.zeros(len(V)), tree.query(apex)[0] if len(apex) else np.zeros(0), dl])
-    return P, dist
+    return P, dist, n_corner
 
 
 # ---------------------------------------------------------------- the mesher
@@ -168,12 +228,12 @@ def smallest_sines(p, t):
     return cr / np.sqrt(np.maximum(np.maximum(la * lb, lb * lc), la * lc))
 
 
-def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=2, steps=6,
-                     report=None):
+def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=SWEEPS,
+                     steps=STEPS, report=None):
     """Vertices (N, 2) and counter-clockwise triangles (M, 3) of the PSLG (V, S)."""
     from ._placement_kernels import _maxmin_sweeps, _odt
 
-    P, dist = placed_points(shape, V, S, nb, h)
+    P, dist, n_corner = placed_points(shape, V, S, nb, h)
     nv = len(V)
     band = np.flatnonzero((dist < (BAND + COLLAR) * h))
     band = band[band >= nv]
@@ -181,14 +241,18 @@ def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SE
     q = P[sub]
     free = np.zeros(len(sub), bool)
     free[nv:] = dist[band] < BAND * h
+    # the corners' points stay where they are for the ODT moves (which would
+    # pull them off the bisectors), and move in the max-min search
+    free_odt = free.copy()
+    free_odt[nv:nv + n_corner] = False
     t = _triangulate(q, S)
     for r in range(odt_rounds):
-        q = _odt(q, t, free)
+        q = _odt(q, t, free_odt)
         t = _triangulate(q, S)
         if report is not None:
             report(f"odt {r}", q, t)
     for r in range(search_rounds):
-        q = _maxmin_sweeps(q, t, free, sweeps, steps)
+        q = _maxmin_sweeps(q, t, free, sweeps, steps, QUALITY[r % len(QUALITY)])
         t = _triangulate(q, S)
         if report is not None:
             report(f"search {r}", q, t)

@@ -27,8 +27,8 @@ def _distinct_meshes():
 #: boundary: the placed strip's triangles have 26.6 degrees) are refined.
 PLACED = {"astm_square", "astm_square_rectangle", "tensile_oblique_fracture"}
 #: The smallest angle the placed meshes of the catalogue reach (measured
-#: 38.7-45.0; benchmarks/mesh_quality_study.py section 5).
-PLACED_BOUND = 38.5
+#: 44.8-44.9: the right-angled corners' 45; benchmarks/mesh_quality_study.py section 5).
+PLACED_BOUND = 44.5
 
 
 @pytest.fixture(scope="module", params=_distinct_meshes())
@@ -199,3 +199,32 @@ def test_linear_patch_test_is_exact_on_a_placed_mesh():
         assert np.max(np.abs(u - exact)) < 1e-11
         eps = strain(space, u)
         assert np.max(np.abs(eps - (0.5 * (G + G.T))[:, :, None, None])) < 1e-12
+
+
+def test_corner_points_on_the_bisectors():
+    """A rectangle's four corners (legs 1 and 0.8 after the PSLG's division)
+    get one point each, on the bisector at CORNER_R times the mean leg; a
+    T-junction of a box side with the boundary gets one per 90-degree sector."""
+    s = Rectangle(4.0, 1.6)
+    V, S, nb = M.shape_pslg(s, [], 1.0)
+    c = PL._corner_points(s, V, S)
+    r = PL.CORNER_R * 0.5 * (1.0 + 0.8) / math.sqrt(2)
+    want = np.array([[r, r], [4 - r, r], [4 - r, 1.6 - r], [r, 1.6 - r]])
+    assert len(c) == 4
+    assert all(np.hypot(*(c - w).T).min() < 1e-12 for w in want)
+    V, S, nb = M.shape_pslg(s, [((2.0, -1.0), (2.0, 3.0))], 1.0)
+    c = PL._corner_points(s, V, S)
+    assert len(c) == 8 and np.count_nonzero(np.abs(np.abs(c[:, 0] - 2.0) - c[:, 0].min()) < 1e-9) == 4
+
+
+def test_triangle_quality_modes():
+    eq = (0.0, 0.0, 1.0, 0.0, 0.5, math.sqrt(3) / 2)
+    right = (0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+    for mode in (0, 1, 2):
+        assert PK._tri_quality(*eq, mode) == pytest.approx(1.0, abs=1e-12)
+        assert PK._tri_quality(*right[:2], *right[4:], *right[2:4], mode) == -1.0  # clockwise
+    s45 = math.sin(math.radians(45)) / math.sin(math.radians(60))
+    rr = 2 * (math.sqrt(2) - 1)
+    assert PK._tri_quality(*right, 0) == pytest.approx(s45, abs=1e-12)
+    assert PK._tri_quality(*right, 1) == pytest.approx(rr, abs=1e-12)
+    assert PK._tri_quality(*right, 2) == pytest.approx(min(s45, rr), abs=1e-12)
