@@ -5,11 +5,15 @@
 One run prints, for the catalogue's ASTM D638 Type I dog-bone (W0 = 30,
 grips embedded as mesh lines) at about 1e5 and 1e6 P1 DOFs:
 
-1. meshing: Triangle (the project's mesher) and gmsh (when installed; at
-   1e6 only with --gmsh-large, it takes about a minute), vertices, the
-   minimum angle, the 1st percentile of the triangles' smallest angles and
-   the worst radius ratio 2 r_in / R_circ; then the same quality measures for
-   every distinct mesh of the catalogue, Triangle beside gmsh;
+1. meshing: the default mesher ("triangle": points placed by
+   fem.placement, Triangle's constrained Delaunay triangulation), Triangle's
+   quality refinement alone ("triangle-refine", the default before) and gmsh
+   (when installed; at 1e6 only with --gmsh-large, it takes about a minute),
+   the rounds alternated: vertices, seconds, the minimum angle, the 1st
+   percentile of the triangles' smallest angles and the worst radius ratio
+   2 r_in / R_circ; then the same quality measures for every distinct mesh
+   of the catalogue (the boxes as written and as compare_case clamps them,
+   on the shape and on the union of lattice cells), the three side by side;
 2. linear P1 plane-stress elasticity (nu = 0.3, left grip held, right grip
    pulled): the project's path at scale (the condensed system assembled
    directly by the numba kernel, MKL PARDISO's Cholesky, with MKL_NUM_THREADS
@@ -211,37 +215,49 @@ def bdof(r: dict) -> float:
 # ------------------------------------------------------------- sections
 
 def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
+    """The dog-bone meshed by the default mesher ("triangle": points placed,
+    Triangle's constrained Delaunay triangulation), by Triangle's quality
+    refinement alone ("triangle-refine", the default before) and by gmsh;
+    the rounds alternate the meshers (paired ratios new / old)."""
     from pbd_vs_fem.fem import mesh as M
 
     s, (gl, gr) = astm()
     rows = {}
-    print("== meshing the ASTM D638 Type I dog-bone, grips embedded (minimum of rounds) ==")
-    print(f"  {'mesher':9s} {'target DOFs':>11s} {'h':>7s} {'vertices':>9s} {'P1 DOFs':>9s} {'seconds':>8s} "
-          f"{'min angle':>9s} {'angle 1%':>8s} {'2r/R min':>8s}  rounds")
+    print("== meshing the ASTM D638 Type I dog-bone, grips embedded (mesh_shape's whole work; minimum of rounds, "
+          "the meshers alternated) ==")
+    print(f"  {'mesher':15s} {'method':7s} {'target DOFs':>11s} {'h':>7s} {'vertices':>9s} {'P1 DOFs':>9s} "
+          f"{'seconds':>8s} {'min angle':>9s} {'angle 1%':>8s} {'2r/R min':>8s}  rounds")
     try:
         import gmsh  # noqa: F401
-        meshers = ("triangle", "gmsh")
+        meshers = ("triangle", "triangle-refine", "gmsh")
     except ImportError:
-        meshers = ("triangle",)
+        meshers = ("triangle", "triangle-refine")
         print("  (gmsh not installed: pip install .[gmsh] to set it beside Triangle)")
     for dofs in sizes:
         h = h_for(dofs)
-        for mesher in meshers:
-            if mesher == "gmsh" and dofs > 200_000 and not gmsh_large:
-                print(f"  {'gmsh':9s} {dofs:11.0e} {h:7.4f}  skipped (about a minute; --gmsh-large runs it)")
-                continue
-            n = rounds if (mesher == "triangle" or dofs <= 200_000) else 1
-            ts = []
-            for _ in range(n):
+        run = [m for m in meshers if not (m == "gmsh" and dofs > 200_000 and not gmsh_large)]
+        times = {m: [] for m in run}
+        out = {}
+        for r in range(rounds):
+            for mesher in run:
+                if mesher == "gmsh" and dofs > 200_000 and r > 0:
+                    continue  # about a minute a round
                 M._mesh_cached.cache_clear()
                 t0 = time.perf_counter()
-                sm = M._build(s, h, (("l", gl), ("r", gr)), mesher)
-                ts.append(time.perf_counter() - t0)
+                out[mesher] = M._build(s, h, (("l", gl), ("r", gr)), mesher)
+                times[mesher].append(time.perf_counter() - t0)
+        for mesher in run:
+            sm = out[mesher]
             m = sm.mesh
             q = M.angle_quality(m.p, m.t)
-            rows[(mesher, dofs)] = (min(ts), 2 * m.nvertices, sm.min_angle, q)
-            print(f"  {mesher:9s} {dofs:11.0e} {h:7.4f} {m.nvertices:9d} {2 * m.nvertices:9d} {min(ts):8.2f} "
-                  f"{sm.min_angle:9.2f} {q['angle_p1']:8.2f} {q['radius_ratio']:8.3f}  {n}", flush=True)
+            rows[(mesher, dofs)] = (min(times[mesher]), 2 * m.nvertices, sm.min_angle, q)
+            print(f"  {mesher:15s} {sm.method:7s} {dofs:11.0e} {h:7.4f} {m.nvertices:9d} {2 * m.nvertices:9d} "
+                  f"{min(times[mesher]):8.2f} {sm.min_angle:9.2f} {q['angle_p1']:8.2f} {q['radius_ratio']:8.3f}  "
+                  f"{len(times[mesher])}", flush=True)
+        if "gmsh" not in run:
+            print(f"  {'gmsh':15s} {'':7s} {dofs:11.0e} {h:7.4f}  skipped (about a minute; --gmsh-large runs it)")
+        ratio = np.median(np.array(times["triangle"]) / np.array(times["triangle-refine"]))
+        print(f"  triangle / triangle-refine time, median of the {rounds} paired rounds: {ratio:.2f}", flush=True)
     return rows
 
 
@@ -257,29 +273,49 @@ def _fmt_project(name, r):
 
 
 def catalogue_quality() -> None:
-    """Triangle against gmsh on every distinct mesh of the catalogue (shape,
-    leader regions and h): minimum angle, 1st percentile of the triangles'
-    smallest angles, worst radius ratio 2 r_in / R_circ."""
+    """Every distinct mesh of the catalogue (shape, leader regions and h:
+    the boxes as written, and the meshes compare_case builds: the clamped
+    boxes and the union of lattice cells), meshed by the default mesher, by
+    Triangle's refinement alone and by gmsh: minimum angle, 1st percentile
+    of the triangles' smallest angles, worst radius ratio 2 r_in / R_circ,
+    and whether the default is at least the other on all three."""
     from pbd_vs_fem.fem import mesh as M
 
     try:
         import gmsh  # noqa: F401
-        meshers = ("triangle", "gmsh")
+        meshers = ("triangle", "triangle-refine", "gmsh")
     except ImportError:
-        meshers = ("triangle",)
+        meshers = ("triangle", "triangle-refine")
     print("== mesh quality on the catalogue's meshes (min angle / 1st percentile of the smallest angles / "
-          "worst 2r/R; vertices) ==")
+          "worst 2r/R; vertices; seconds) ==")
     from mesh_quality_study import distinct_meshes  # benchmarks/, beside this script
 
-    for name, shape, boxes, h in distinct_meshes():
-        cells = []
+    def at_least(a, b):
+        return all(a[k] >= b[k] - 1e-9 for k in ("min_angle", "angle_p1", "radius_ratio"))
+
+    tally = {m: 0 for m in meshers[1:]}
+    n = 0
+    for name, shape, boxes, h in distinct_meshes(("box", "compare")):
+        cells, q = [], {}
         for mesher in meshers:
             M._mesh_cached.cache_clear()
-            m = M._build(shape, h, boxes, mesher).mesh
-            q = M.angle_quality(m.p, m.t)
-            cells.append(f"{mesher} {q['min_angle']:5.1f} / {q['angle_p1']:5.1f} / {q['radius_ratio']:.3f}; "
-                         f"{m.nvertices:5d} v")
-        print(f"  {name:26s} h {h:<5g} " + "  |  ".join(cells), flush=True)
+            t0 = time.perf_counter()
+            sm = M._build(shape, h, boxes, mesher)
+            dt = time.perf_counter() - t0
+            m = sm.mesh
+            q[mesher] = M.angle_quality(m.p, m.t)
+            label = f"{mesher} ({sm.method})" if mesher == "triangle" else mesher
+            cells.append(f"{label} {q[mesher]['min_angle']:5.1f} / {q[mesher]['angle_p1']:5.1f} / "
+                         f"{q[mesher]['radius_ratio']:.3f}; {m.nvertices:5d} v {dt:5.2f} s")
+        n += 1
+        verdict = []
+        for other in meshers[1:]:
+            ok = at_least(q["triangle"], q[other])
+            tally[other] += ok
+            verdict.append(f">= {other}: {'yes' if ok else 'no'}")
+        print(f"  {name:40s} h {h:<4g} " + "  |  ".join(cells) + "  |  " + ", ".join(verdict), flush=True)
+    print("  the default at least the other on all three measures: "
+          + ", ".join(f"{other} {k} of {n}" for other, k in tally.items()))
 
 
 def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> dict:
@@ -380,6 +416,8 @@ def summary(mesh_rows: dict, lin_rows: dict, dofs: int) -> None:
             return f"min angle {r[2]:.1f}, 1% {r[3]['angle_p1']:.1f}, 2r/R {r[3]['radius_ratio']:.3f}"
         peer = f"gmsh {f(m['gmsh'][0])}, {qual(m['gmsh'])}" if "gmsh" in m else "gmsh not run"
         print(f"  mesh (Triangle)          {f(m['triangle'][0]):>9s}, {qual(m['triangle'])}   | {peer}")
+        if "triangle-refine" in m:
+            print(f"  mesh (Triangle, refined) {f(m['triangle-refine'][0]):>9s}, {qual(m['triangle-refine'])}")
     L = {k[0]: v for k, v in lin_rows.items() if k[1] == dofs}
     mine = {k: v for k, v in L.items() if k.startswith("project")}
     same, netgen = L.get("NGSolve, same mesh, Cholesky"), L.get("NGSolve, netgen mesh, Cholesky")

@@ -22,9 +22,16 @@ A study, not part of the mesher. For every distinct mesh of the catalogue
    its triangles' circumcentres (ODT); constrained Delaunay of the same
    points (Triangle `p`, no `q`)}, the best round kept; its minimum angle,
    1st percentile and worst triangles' places, and a Triangle `pq34`
-   clean-up pass over it (minimum angle 34 and 36 tried).
+   clean-up pass over it (minimum angle 34 and 36 tried);
+5. the point placement the default mesher uses (`fem.placement`: corner
+   points on the bisectors, boundary rows, an aligned lattice, smoothing in
+   a band near the boundary only), forced on every distinct mesh of the
+   catalogue (the boxes as written and as compare_case clamps them, on the
+   shape and on the union of lattice cells) whether or not `fem.mesh`
+   keeps it: its quality, the worst triangles' places, and the method the
+   default mesher takes.
 
-Run: python benchmarks/mesh_quality_study.py [--timeout 4] [--rounds 8] [--astm-dofs 1e5,1e6]
+Run: python benchmarks/mesh_quality_study.py [--timeout 4] [--rounds 8] [--astm-dofs 1e5,1e6] [--sections 1,2,3,4,5]
 """
 from __future__ import annotations
 
@@ -252,38 +259,69 @@ def prototype_report(name, shape, boxes, h, rounds, timeout, cleanup=True) -> No
     print(line, flush=True)
 
 
+def placement_report(name, shape, boxes, h) -> None:
+    from pbd_vs_fem.fem import mesh as M
+    from pbd_vs_fem.fem import placement as PL
+
+    lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+    V, S, nb = M.shape_pslg(shape, lines, h)
+    t0 = time.perf_counter()
+    p, t = PL.placed_triangles(shape, V, S, nb, h)
+    dt = time.perf_counter() - t0
+    q = M.angle_quality(p.T, t.T)
+    s = smallest_angles(p, t)
+    worst = np.argsort(s)[:2]
+    places = ", ".join(f"({p[t[k]].mean(0)[0]:.1f}, {p[t[k]].mean(0)[1]:.1f}) {s[k]:.1f}"
+                       f"{' on the PSLG' if (t[k] < len(V)).all() else ''}" for k in worst)
+    kept = "placed" if M._placed_quality_ok(p, t, len(V)) else "refined"
+    print(f"  {name:40s} {len(p):6d} v {q['min_angle']:5.2f} / {q['angle_p1']:5.2f} / {q['radius_ratio']:.3f} "
+          f"in {dt:.2f} s; worst {places}; the default mesher takes: {kept}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--timeout", type=float, default=4.0)
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--astm-dofs", default="1e5,1e6")
+    ap.add_argument("--sections", default="1,2,3,4,5")
     a = ap.parse_args()
+    sections = {int(x) for x in a.sections.split(",") if x}
     try:
         import gmsh  # noqa: F401
         meshers = ("triangle", "gmsh")
     except ImportError:
         meshers = ("triangle",)
     meshes = list(distinct_meshes())
-    print("== 1. the PSLG Triangle meshes ==")
-    for m in meshes:
-        pslg_report(*m)
-    print(f"== 2. Triangle's refinement at q35 / q36 (minimum angle reached, or no end within {a.timeout:g} s) ==")
-    for m in meshes:
-        stall_report(*m, a.timeout)
-    print("== 3. where the small angles are: Triangle (fem.mesh's settings) against gmsh ==")
-    for m in meshes:
-        topology_report(*m, meshers)
-    print(f"== 4. point placement (apexes + lattice) with {a.rounds} rounds of ODT + constrained Delaunay ==")
-    for m in meshes:
-        prototype_report(*m, a.rounds, a.timeout)
+    if 1 in sections:
+        print("== 1. the PSLG Triangle meshes ==")
+        for m in meshes:
+            pslg_report(*m)
+    if 2 in sections:
+        print(f"== 2. Triangle's refinement at q35 / q36 (minimum angle reached, or no end within {a.timeout:g} s) ==")
+        for m in meshes:
+            stall_report(*m, a.timeout)
+    if 3 in sections:
+        print("== 3. where the small angles are: Triangle's refinement against gmsh ==")
+        for m in meshes:
+            topology_report(*m, tuple("triangle-refine" if x == "triangle" else x for x in meshers))
     import sys
     sys.path.insert(0, __file__.rsplit("/", 1)[0])
     from bench_fem import astm, h_for
 
     s, (gl, gr) = astm()
-    for dofs in [float(x) for x in a.astm_dofs.split(",") if x]:
-        prototype_report(f"ASTM I {dofs:.0e} DOFs", s, (("l", gl), ("r", gr)), h_for(int(dofs)), a.rounds, a.timeout,
-                         cleanup=dofs <= 2e5)
+    if 4 in sections:
+        print(f"== 4. point placement (apexes + lattice) with {a.rounds} rounds of ODT + constrained Delaunay ==")
+        for m in meshes:
+            prototype_report(*m, a.rounds, a.timeout)
+        for dofs in [float(x) for x in a.astm_dofs.split(",") if x]:
+            prototype_report(f"ASTM I {dofs:.0e} DOFs", s, (("l", gl), ("r", gr)), h_for(int(dofs)), a.rounds,
+                             a.timeout, cleanup=dofs <= 2e5)
+    if 5 in sections:
+        print("== 5. the default mesher's point placement (fem.placement), forced: min angle / 1% / worst 2r/R ==")
+        for m in distinct_meshes(("box", "compare")):
+            placement_report(*m)
+        for dofs in [float(x) for x in a.astm_dofs.split(",") if x]:
+            placement_report(f"ASTM I {dofs:.0e} DOFs", s, (("l", gl), ("r", gr)), h_for(int(dofs)))
 
 
 if __name__ == "__main__":

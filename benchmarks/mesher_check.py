@@ -49,9 +49,10 @@ def main() -> None:
     a = ap.parse_args()
     A, B = a.a, a.b
     res = {(m, f): run(m, f) for m in (A, B) for f in (1.0, 0.5)}
-    print(f"A = {A}, B = {B}. A mesh change moves a number by discretisation error when the difference")
-    print("shrinks under refinement at least like h (|A-B| at h/2 <= |A-B| at h / 2), or is within the")
-    print("baseline's own tolerance (round-off; for nu_fit the search's precision)")
+    print(f"A = {A}, B = {B}. The change of mesher moves a number by no more than the discretisation error")
+    print("when the difference A-B at h is at most what halving h moves either mesher's value")
+    print("(max |X(h)-X(h/2)|), or shrinks under refinement at least like h (|A-B| at h/2 <= |A-B| at h / 2),")
+    print("or is within the baseline's own tolerance (round-off; for nu_fit the search's precision)")
     print(f"{'case.key':44s} {'A at h':>12s} {'B at h':>12s} {'A-B at h':>10s} {'A-B at h/2':>10s} "
           f"{'|A(h)-A(h/2)|':>13s} {'|B(h)-B(h/2)|':>13s}  discretisation")
     bad = 0
@@ -63,7 +64,8 @@ def main() -> None:
             t, g = v[(A, 1.0)], v[(B, 1.0)]
             d1, d2 = t - g, v[(A, 0.5)] - v[(B, 0.5)]
             rel, ab = TOLERANCES[k]
-            ok = abs(d2) <= 0.5 * abs(d1) or abs(d1) <= max(rel * abs(g), ab)
+            move = max(abs(t - v[(A, 0.5)]), abs(g - v[(B, 0.5)]))
+            ok = abs(d1) <= move or abs(d2) <= 0.5 * abs(d1) or abs(d1) <= max(rel * abs(g), ab)
             bad += not ok
             print(f"{case + '.' + k:44s} {t:12.8f} {g:12.8f} {d1:10.2e} {d2:10.2e} {abs(t - v[(A, 0.5)]):13.2e} "
                   f"{abs(g - v[(B, 0.5)]):13.2e}  {'yes' if ok else 'NO'}")
