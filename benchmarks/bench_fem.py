@@ -1,6 +1,7 @@
 """FEM timings and memory (printed, no asserts):
 
     python benchmarks/bench_fem.py [--quick] [--sizes N ...] [--rounds R] [--gmsh-large] [--amg-large] [--more]
+                                  [--meshing-only]
 
 One run prints, for the catalogue's ASTM D638 Type I dog-bone (W0 = 30,
 grips embedded as mesh lines) at about 1e5 and 1e6 P1 DOFs:
@@ -489,6 +490,7 @@ def main(argv=None) -> None:
     ap.add_argument("--gmsh-large", action="store_true", help="also mesh 1e6 DOFs with gmsh")
     ap.add_argument("--more", action="store_true", help="also P2 neo-Hookean and interpolation")
     ap.add_argument("--no-meshing", action="store_true", help="skip the meshing table")
+    ap.add_argument("--meshing-only", action="store_true", help="only the meshing and mesh quality tables")
     ap.add_argument("--amg-large", action="store_true", help="also time the AMG path at 1e6 DOFs (about 25 s a round)")
     ap.add_argument("--ngsolve-python", default=NGSOLVE_PYTHON)
     ap.add_argument("--child", nargs=3, metavar=("H", "METHOD", "MESH_OUT"), help=argparse.SUPPRESS)
@@ -506,6 +508,10 @@ def main(argv=None) -> None:
     mesh_rows = meshing(sizes, args.rounds, args.gmsh_large) if not args.no_meshing else {}
     if not args.no_meshing:
         catalogue_quality()
+    if args.meshing_only:
+        with open("/proc/loadavg") as f:
+            print(f"load average at end: {f.read().split()[0]}")
+        return
     lin_rows = linear(sizes, args.rounds, args.ngsolve_python, args.amg_large)
     summary(mesh_rows, lin_rows, max(sizes))
     if args.more:

@@ -174,7 +174,7 @@ def _odt(p, t, free):
 
 
 @njit(cache=True)
-def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0):
+def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0):
     """Move each free vertex, one at a time, to where the smallest angle of
     its triangles is largest: the neighbours' centroid and a pattern search
     (8 directions, step halved on failure) from the better of it and the
@@ -195,6 +195,8 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0):
                 continue
             x, y = p[v, 0], p[v, 1]
             q = _star_quality(p, bc, lo, hi, x, y, mode)
+            if q >= good:  # a star this good limits nothing
+                continue
             # neighbours' centroid and the mean edge length
             mx = 0.0
             my = 0.0
@@ -226,3 +228,31 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0):
             p[v, 0] = x
             p[v, 1] = y
     return p
+
+
+@njit(cache=True)
+def _worst(p, t):
+    """The smallest of the triangles' smallest-angle sines, of their radius
+    ratios 2 r_in / R_circ and of their doubled signed areas (p (N, 2), t (M, 3))."""
+    smin = 2.0
+    rmin = 2.0
+    cmin = np.inf
+    for e in range(t.shape[0]):
+        a, b, c = t[e, 0], t[e, 1], t[e, 2]
+        ux, uy = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1]
+        vx, vy = p[c, 0] - p[a, 0], p[c, 1] - p[a, 1]
+        cr = ux * vy - uy * vx
+        cmin = min(cmin, cr)
+        la = (p[c, 0] - p[b, 0]) ** 2 + (p[c, 1] - p[b, 1]) ** 2
+        lb = vx * vx + vy * vy
+        lc = ux * ux + uy * uy
+        big = max(la * lb, max(lb * lc, la * lc))
+        if big > 0.0:
+            smin = min(smin, abs(cr) / math.sqrt(big))
+        la, lb, lc = math.sqrt(la), math.sqrt(lb), math.sqrt(lc)
+        den = (la + lb + lc) * la * lb * lc
+        if den > 0.0:
+            rmin = min(rmin, 4.0 * cr * cr / den)
+        else:
+            rmin = 0.0
+    return smin, rmin, cmin

@@ -306,19 +306,18 @@ def _refined_triangles(shape, V: np.ndarray, S: np.ndarray, nb: int, h: float) -
     return p, np.asarray(t, dtype=np.int64)
 
 
-def _placed_quality_ok(p: np.ndarray, t: np.ndarray, n_pslg: int) -> bool:
+def _placed_quality_ok(p: np.ndarray, t: np.ndarray) -> bool:
     """The placed mesh is kept when it is a valid mesh of its points (every
     point a vertex, no two points at one place, counter-clockwise) and beats
     the refinement's bounds: smallest angle at least `PLACED_MIN_ANGLE`,
     worst 2 r / R at least `PLACED_RADIUS_RATIO`."""
+    from ._placement_kernels import _worst
+
     if len(t) == 0 or np.bincount(t.ravel(), minlength=len(p)).min() == 0:
         return False
-    q = angle_quality(p.T, t.T)
-    if not (q["min_angle"] >= PLACED_MIN_ANGLE and q["radius_ratio"] >= PLACED_RADIUS_RATIO):
-        return False
-    a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
-    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-    return bool(np.all(det > 0))
+    sine, ratio, cross = _worst(np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(t, dtype=np.int64))
+    return bool(cross > 0 and math.degrees(math.asin(min(sine, 1.0))) >= PLACED_MIN_ANGLE
+                and ratio >= PLACED_RADIUS_RATIO)
 
 
 def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict | None = None):
@@ -334,7 +333,7 @@ def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict
             p, t = placement.placed_triangles(shape, V, S, nb, h)
         except Exception:  # Triangle's bare exceptions, a point lost: the refinement is the fallback
             p = t = None
-        if p is not None and (method == "placed" or _placed_quality_ok(p, t, len(V))):
+        if p is not None and (method == "placed" or _placed_quality_ok(p, t)):
             if info is not None:
                 info["method"] = "placed"
             return p, t

@@ -61,12 +61,17 @@ COLLAR = 2.5
 #: Rounds of ODT + constrained Delaunay, then of max-min-angle search + constrained Delaunay.
 ODT_ROUNDS = 4
 SEARCH_ROUNDS = 4
+#: The search leaves a point alone whose triangles' quality is at least GOOD
+#: (mode 0: sine of the smallest angle over sin 60, 0.94: 54.5 degrees; 2.0
+#: searches every point). Measured: the catalogue's and the 1e6 dog-bone's
+#: smallest angles unchanged, 1 % quantiles within 0.2 degree, 0.27 s less at 1e6.
+GOOD = 0.94
 #: Sweeps over the band per search round; pattern-search steps per point.
 SWEEPS = 2
 STEPS = 6
 #: Part of the mesh cache key: every parameter the placed meshes depend on.
 ALGORITHM = ("lattice-odt-maxmin", 2, GAP, THIN, CORNER, CORNER_R, CORNER_THIN, QUALITY, BAND, COLLAR, ODT_ROUNDS,
-             SEARCH_ROUNDS, SWEEPS, STEPS)
+             SEARCH_ROUNDS, SWEEPS, STEPS, GOOD)
 
 
 def _triangulate(p: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -252,7 +257,7 @@ def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SE
         if report is not None:
             report(f"odt {r}", q, t)
     for r in range(search_rounds):
-        q = _maxmin_sweeps(q, t, free, sweeps, steps, QUALITY[r % len(QUALITY)])
+        q = _maxmin_sweeps(q, t, free, sweeps, steps, QUALITY[r % len(QUALITY)], GOOD)
         t = _triangulate(q, S)
         if report is not None:
             report(f"search {r}", q, t)

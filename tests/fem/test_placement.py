@@ -158,13 +158,13 @@ def test_fallback_to_the_refinement(monkeypatch):
     monkeypatch.undo()
     # a placed mesh below the bounds is refused: a sliver added to a good mesh
     p, t = M.triangulate(s, [], 1.0, "triangle", info)
-    assert M._placed_quality_ok(p, t, 0)
+    assert M._placed_quality_ok(p, t)
     sliver = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.1]])
     p2 = np.concatenate([p, sliver + [20.0, 0.0]])
     t2 = np.concatenate([t, len(p) + np.array([[0, 1, 2]])])
-    assert not M._placed_quality_ok(p2, t2, 0)
-    assert not M._placed_quality_ok(np.concatenate([p, [[30.0, 0.0]]]), t, 0)  # an unused point
-    assert not M._placed_quality_ok(p, t[:, [0, 2, 1]], 0)  # clockwise
+    assert not M._placed_quality_ok(p2, t2)
+    assert not M._placed_quality_ok(np.concatenate([p, [[30.0, 0.0]]]), t)  # an unused point
+    assert not M._placed_quality_ok(p, t[:, [0, 2, 1]])  # clockwise
 
 
 def test_the_cache_key_follows_the_algorithm(monkeypatch):
@@ -228,3 +228,15 @@ def test_triangle_quality_modes():
     assert PK._tri_quality(*right, 0) == pytest.approx(s45, abs=1e-12)
     assert PK._tri_quality(*right, 1) == pytest.approx(rr, abs=1e-12)
     assert PK._tri_quality(*right, 2) == pytest.approx(min(s45, rr), abs=1e-12)
+
+
+def test_worst_is_angle_quality():
+    sm = M.mesh_shape(ASTMD638("IV", scale=2.0), 1.5, mesher="triangle-refine")
+    p, t = sm.mesh.p.T.copy(), sm.mesh.t.T.astype(np.int64)
+    sine, ratio, cross = PK._worst(p, t)
+    q = M.angle_quality(sm.mesh.p, sm.mesh.t)
+    assert math.degrees(math.asin(sine)) == pytest.approx(q["min_angle"], abs=1e-9)
+    assert ratio == pytest.approx(q["radius_ratio"], abs=1e-12)
+    x = p[t]
+    det = (x[:, 1, 0] - x[:, 0, 0]) * (x[:, 2, 1] - x[:, 0, 1]) - (x[:, 1, 1] - x[:, 0, 1]) * (x[:, 2, 0] - x[:, 0, 0])
+    assert cross == pytest.approx(det.min(), rel=1e-12)
