@@ -1,14 +1,23 @@
 """Body-fitted triangular meshes of the case shapes.
 
-The default mesher is Triangle (J. R. Shewchuk's, through the `triangle`
-package): the shape's boundary is discretised at the target size (straight
-edges exactly, arcs by vertices on the arc), the finite sides of the given
-boxes (leader regions) are embedded as mesh lines where they cut the shape,
-and Triangle fills the region with a constrained, quality Delaunay mesh
-(minimum angle `MIN_ANGLE`, maximum area that of the equilateral triangle of
-side h). So every element lies wholly inside or wholly outside each box and
-a box's DOF set is exactly its region. gmsh (the optional extra
-``pip install .[gmsh]``) is the other mesher behind `triangulate`.
+The default mesher, "triangle", places the points itself and has Triangle
+(J. R. Shewchuk's, through the `triangle` package) triangulate them: the
+shape's boundary is discretised at the target size (straight edges
+exactly, arcs by vertices on the arc), the finite sides of the given boxes
+(leader regions) are embedded as mesh lines where they cut the shape
+(`shape_pslg`); `fem.placement` adds corner points, a boundary row and an
+equilateral lattice, smooths a band near the boundary, and Triangle's
+constrained Delaunay triangulation (no point added) joins them. Where that
+mesh is not better than Triangle's own refinement can guarantee (smallest
+angle `PLACED_MIN_ANGLE`, radius ratio `PLACED_RADIUS_RATIO`), Triangle's
+quality refinement of the same boundary is used instead (minimum angle
+`MIN_ANGLE`, maximum area `AREA_FACTOR` equilateral triangles of side h;
+mesher "triangle-refine" takes it always). So every element lies wholly
+inside or wholly outside each box and a box's DOF set is exactly its
+region. gmsh (the optional extra ``pip install .[gmsh]``) is the other
+mesher behind `triangulate`. Measured (benchmarks/bench_fem.py): the placed
+meshes of the catalogue's dog-bones reach 44.9 degrees where the refinement
+has 34.0 and gmsh 38.6-41.2.
 Meshes are first order: P2 elements are built on them by scikit-fem.
 
 Region tags: ``mesh.subdomains[name]`` are the elements inside box `name`,
