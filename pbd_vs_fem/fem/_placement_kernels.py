@@ -1,5 +1,8 @@
-"""numba kernels of `fem.placement` (a module of their own so that the
-mesh cache key, which reads placement's parameters, does not load numba)."""
+"""numba kernels of `fem.placement`: the one-point-at-a-time max-min
+search, which does not vectorise (a module of its own so that the mesh
+cache key, which reads placement's parameters, does not load numba; the
+rest of the placement is numpy, which costs no compilation: these kernels
+compile in about 2 s on first use, cached on disk after)."""
 
 from __future__ import annotations
 
@@ -8,83 +11,6 @@ import math
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True)
-def _inside_rows(frame, i0, j0, ni, nj, A, B):
-    """(nj, ni) mask of the lattice points (i0 + i, j0 + j) inside the
-    closed polygon of the segments A-B (even-odd rule along each lattice row)."""
-    ox, oy, ux, uy, wx, wy, hs, s = frame
-    m = A.shape[0]
-    au = (A[:, 0] - ox) * ux + (A[:, 1] - oy) * uy
-    aw = (A[:, 0] - ox) * wx + (A[:, 1] - oy) * wy
-    bu = (B[:, 0] - ox) * ux + (B[:, 1] - oy) * uy
-    bw = (B[:, 0] - ox) * wx + (B[:, 1] - oy) * wy
-    count = np.zeros(nj + 1, np.int64)
-    for k in range(m):
-        lo = max(int(math.floor(min(aw[k], bw[k]) / s)) - j0, 0)
-        hi = min(int(math.ceil(max(aw[k], bw[k]) / s)) - j0, nj - 1)
-        for j in range(lo, hi + 1):
-            wj = (j + j0) * s
-            if (aw[k] > wj) != (bw[k] > wj):
-                count[j + 1] += 1
-    for j in range(nj):
-        count[j + 1] += count[j]
-    cross = np.empty(count[nj])
-    fill = count[:-1].copy()
-    for k in range(m):
-        lo = max(int(math.floor(min(aw[k], bw[k]) / s)) - j0, 0)
-        hi = min(int(math.ceil(max(aw[k], bw[k]) / s)) - j0, nj - 1)
-        for j in range(lo, hi + 1):
-            wj = (j + j0) * s
-            if (aw[k] > wj) != (bw[k] > wj):
-                cross[fill[j]] = au[k] + (wj - aw[k]) * (bu[k] - au[k]) / (bw[k] - aw[k])
-                fill[j] += 1
-    inside = np.zeros((nj, ni), np.bool_)
-    for j in range(nj):
-        c = np.sort(cross[count[j]:count[j + 1]])
-        shift = 0.5 * ((j + j0) % 2)
-        for q in range(0, len(c) - 1, 2):
-            ilo = max(int(math.ceil(c[q] / hs - shift)) - i0, 0)
-            ihi = min(int(math.floor(c[q + 1] / hs - shift)) - i0, ni - 1)
-            for i in range(ilo, ihi + 1):
-                inside[j, i] = True
-    return inside
-
-
-@njit(cache=True)
-def _lattice_distance(frame, i0, j0, ni, nj, A, B, R):
-    """(nj, ni) distances of the lattice points (i0 + i, j0 + j) to the
-    segments A-B, where below R (inf elsewhere)."""
-    ox, oy, ux, uy, wx, wy, hs, s = frame
-    d = np.full((nj, ni), np.inf)
-    for k in range(A.shape[0]):
-        ax, ay, bx, by = A[k, 0], A[k, 1], B[k, 0], B[k, 1]
-        # the segment's ends in lattice coordinates
-        au, aw = (ax - ox) * ux + (ay - oy) * uy, (ax - ox) * wx + (ay - oy) * wy
-        bu, bw = (bx - ox) * ux + (by - oy) * uy, (bx - ox) * wx + (by - oy) * wy
-        jlo = max(int(math.floor((min(aw, bw) - R) / s)) - j0, 0)
-        jhi = min(int(math.ceil((max(aw, bw) + R) / s)) - j0, nj - 1)
-        ilo = max(int(math.floor((min(au, bu) - R) / hs)) - 1 - i0, 0)
-        ihi = min(int(math.ceil((max(au, bu) + R) / hs)) + 1 - i0, ni - 1)
-        ex, ey = bx - ax, by - ay
-        ee = ex * ex + ey * ey
-        for j in range(jlo, jhi + 1):
-            jj = j + j0
-            pw = jj * s
-            for i in range(ilo, ihi + 1):
-                pu = (i + i0 + 0.5 * (jj % 2)) * hs
-                px = ox + pu * ux + pw * wx
-                py = oy + pu * uy + pw * wy
-                f = ((px - ax) * ex + (py - ay) * ey) / ee
-                f = min(max(f, 0.0), 1.0)
-                dx, dy = px - ax - f * ex, py - ay - f * ey
-                r = math.sqrt(dx * dx + dy * dy)
-                if r < d[j, i] and r < R:
-                    d[j, i] = r
-    return d
-
-
-# ---------------------------------------------------------------- smoothing kernels
 
 @njit(cache=True)
 def _star(t, n):
@@ -145,35 +71,6 @@ def _star_quality(p, bc, lo, hi, x, y, mode):
 
 
 @njit(cache=True)
-def _odt(p, t, free):
-    """One Jacobi ODT move of the free vertices (area-weighted circumcentres)."""
-    n = p.shape[0]
-    sx = np.zeros(n)
-    sy = np.zeros(n)
-    sw = np.zeros(n)
-    for e in range(t.shape[0]):
-        a, b, c = t[e, 0], t[e, 1], t[e, 2]
-        ax, ay, bx, by, cx, cy = p[a, 0], p[a, 1], p[b, 0], p[b, 1], p[c, 0], p[c, 1]
-        d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
-        if d == 0.0:
-            continue
-        a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
-        ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
-        uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
-        w = 0.25 * abs(d)
-        for v in (a, b, c):
-            sx[v] += w * ux
-            sy[v] += w * uy
-            sw[v] += w
-    q = p.copy()
-    for v in range(n):
-        if free[v] and sw[v] > 0.0:
-            q[v, 0] = sx[v] / sw[v]
-            q[v, 1] = sy[v] / sw[v]
-    return q
-
-
-@njit(cache=True)
 def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0):
     """Move each free vertex, one at a time, to where the smallest angle of
     its triangles is largest: the neighbours' centroid and a pattern search
@@ -228,31 +125,3 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0):
             p[v, 0] = x
             p[v, 1] = y
     return p
-
-
-@njit(cache=True)
-def _worst(p, t):
-    """The smallest of the triangles' smallest-angle sines, of their radius
-    ratios 2 r_in / R_circ and of their doubled signed areas (p (N, 2), t (M, 3))."""
-    smin = 2.0
-    rmin = 2.0
-    cmin = np.inf
-    for e in range(t.shape[0]):
-        a, b, c = t[e, 0], t[e, 1], t[e, 2]
-        ux, uy = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1]
-        vx, vy = p[c, 0] - p[a, 0], p[c, 1] - p[a, 1]
-        cr = ux * vy - uy * vx
-        cmin = min(cmin, cr)
-        la = (p[c, 0] - p[b, 0]) ** 2 + (p[c, 1] - p[b, 1]) ** 2
-        lb = vx * vx + vy * vy
-        lc = ux * ux + uy * uy
-        big = max(la * lb, max(lb * lc, la * lc))
-        if big > 0.0:
-            smin = min(smin, abs(cr) / math.sqrt(big))
-        la, lb, lc = math.sqrt(la), math.sqrt(lb), math.sqrt(lc)
-        den = (la + lb + lc) * la * lb * lc
-        if den > 0.0:
-            rmin = min(rmin, 4.0 * cr * cr / den)
-        else:
-            rmin = 0.0
-    return smin, rmin, cmin

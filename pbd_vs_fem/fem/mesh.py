@@ -320,11 +320,11 @@ def _placed_quality_ok(p: np.ndarray, t: np.ndarray) -> bool:
     point a vertex, no two points at one place, counter-clockwise) and beats
     the refinement's bounds: smallest angle at least `PLACED_MIN_ANGLE`,
     worst 2 r / R at least `PLACED_RADIUS_RATIO`."""
-    from ._placement_kernels import _worst
+    from .placement import worst
 
     if len(t) == 0 or np.bincount(t.ravel(), minlength=len(p)).min() == 0:
         return False
-    sine, ratio, cross = _worst(np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(t, dtype=np.int64))
+    sine, ratio, cross = worst(p, t)
     return bool(cross > 0 and math.degrees(math.asin(min(sine, 1.0))) >= PLACED_MIN_ANGLE
                 and ratio >= PLACED_RADIUS_RATIO)
 

@@ -195,14 +195,12 @@ def placed_points(shape, V, S, nb, h):
     cu, cw = corners @ u, corners @ w
     i0, i1 = int(math.floor(cu.min() / hs)) - 1, int(math.ceil(cu.max() / hs)) + 1
     j0, j1 = int(math.floor(cw.min() / s)) - 1, int(math.ceil(cw.max() / s)) + 1
-    from ._placement_kernels import _inside_rows, _lattice_distance
-
     # distance of every lattice point to the PSLG, up to (BAND + COLLAR + 1) h
     frame = np.array([o[0], o[1], u[0], u[1], w[0], w[1], hs, s])
-    dl = _lattice_distance(frame, i0, j0, i1 - i0 + 1, j1 - j0 + 1, A, B, (BAND + COLLAR + 1) * h)
+    dl = lattice_distance(frame, i0, j0, i1 - i0 + 1, j1 - j0 + 1, A, B, (BAND + COLLAR + 1) * h)
     # inside the boundary's polygon (arcs as chords: the points between a
     # chord and its arc are nearer to the PSLG than GAP h anyway)
-    inside = _inside_rows(frame, i0, j0, i1 - i0 + 1, j1 - j0 + 1, A[:nb], B[:nb])
+    inside = inside_rows(frame, i0, j0, i1 - i0 + 1, j1 - j0 + 1, A[:nb], B[:nb])
     J, I = np.nonzero(inside & (dl > GAP * h))
     dl = dl[J, I]
     J += j0
@@ -221,6 +219,119 @@ def placed_points(shape, V, S, nb, h):
     return P, dist, n_corner
 
 
+# ---------------------------------------------------------------- lattice and mesh operations (numpy)
+
+def _lattice_point(frame, I, J):
+    ox, oy, ux, uy, wx, wy, hs, s = frame
+    pu = (I + 0.5 * (J % 2)) * hs
+    pw = J * s
+    return ox + pu * ux + pw * wx, oy + pu * uy + pw * wy
+
+
+def lattice_distance(frame, i0, j0, ni, nj, A, B, R):
+    """(nj, ni) distances of the lattice points (i0 + i, j0 + j) to the
+    segments A-B (K, 2), where below R (inf elsewhere): each segment visits
+    the lattice points of its bounding box grown by R."""
+    ox, oy, ux, uy, wx, wy, hs, s = frame
+    au, aw = (A[:, 0] - ox) * ux + (A[:, 1] - oy) * uy, (A[:, 0] - ox) * wx + (A[:, 1] - oy) * wy
+    bu, bw = (B[:, 0] - ox) * ux + (B[:, 1] - oy) * uy, (B[:, 0] - ox) * wx + (B[:, 1] - oy) * wy
+    jlo = np.maximum(np.floor((np.minimum(aw, bw) - R) / s).astype(np.int64) - j0, 0)
+    jhi = np.minimum(np.ceil((np.maximum(aw, bw) + R) / s).astype(np.int64) - j0, nj - 1)
+    ilo = np.maximum(np.floor((np.minimum(au, bu) - R) / hs).astype(np.int64) - 1 - i0, 0)
+    ihi = np.minimum(np.ceil((np.maximum(au, bu) + R) / hs).astype(np.int64) + 1 - i0, ni - 1)
+    nI, nJ = np.maximum(ihi - ilo + 1, 0), np.maximum(jhi - jlo + 1, 0)
+    count = nI * nJ
+    seg = np.repeat(np.arange(len(A)), count)
+    local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    j = jlo[seg] + local // nI[seg]
+    i = ilo[seg] + local % nI[seg]
+    px, py = _lattice_point(frame, i + i0, j + j0)
+    ax, ay = A[seg, 0], A[seg, 1]
+    ex, ey = B[seg, 0] - ax, B[seg, 1] - ay
+    f = np.clip(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+    r = np.hypot(px - ax - f * ex, py - ay - f * ey)
+    near = r < R
+    d = np.full(nj * ni, np.inf)
+    np.minimum.at(d, (j * ni + i)[near], r[near])
+    return d.reshape(nj, ni)
+
+
+def inside_rows(frame, i0, j0, ni, nj, A, B):
+    """(nj, ni) mask of the lattice points (i0 + i, j0 + j) inside the
+    closed polygon of the segments A-B (even-odd rule along each lattice
+    row: the row's crossings with the segments, sorted, pair up)."""
+    ox, oy, ux, uy, wx, wy, hs, s = frame
+    au, aw = (A[:, 0] - ox) * ux + (A[:, 1] - oy) * uy, (A[:, 0] - ox) * wx + (A[:, 1] - oy) * wy
+    bu, bw = (B[:, 0] - ox) * ux + (B[:, 1] - oy) * uy, (B[:, 0] - ox) * wx + (B[:, 1] - oy) * wy
+    lo = np.floor(np.minimum(aw, bw) / s).astype(np.int64)
+    hi = np.ceil(np.maximum(aw, bw) / s).astype(np.int64)
+    count = hi - lo + 1
+    seg = np.repeat(np.arange(len(A)), count)
+    row = lo[seg] + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    wr = row * s
+    cross = (aw[seg] > wr) != (bw[seg] > wr)  # the half-open rule: a vertex on a row counts once
+    seg, row, wr = seg[cross], row[cross], wr[cross]
+    keep = (row >= j0) & (row < j0 + nj)
+    seg, row, wr = seg[keep], row[keep], wr[keep]
+    u = au[seg] + (wr - aw[seg]) * (bu[seg] - au[seg]) / (bw[seg] - aw[seg])
+    order = np.lexsort((u, row))
+    row, u = row[order], u[order]
+    # consecutive crossings of a row bound the inside: (0, 1), (2, 3), ...
+    start = np.flatnonzero(np.r_[True, row[1:] != row[:-1]])
+    rank = np.arange(len(row)) - np.repeat(start, np.diff(np.r_[start, len(row)]))
+    first = np.flatnonzero(rank % 2 == 0)
+    first = first[first + 1 < len(row)]
+    first = first[row[first + 1] == row[first]]
+    r, c0, c1 = row[first], u[first], u[first + 1]
+    shift = 0.5 * (r % 2)
+    ilo = np.maximum(np.ceil(c0 / hs - shift).astype(np.int64) - i0, 0)
+    ihi = np.minimum(np.floor(c1 / hs - shift).astype(np.int64) - i0, ni - 1)
+    n = np.maximum(ihi - ilo + 1, 0)
+    k = np.repeat(np.arange(len(n)), n)
+    i = ilo[k] + np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    inside = np.zeros((nj, ni), bool)
+    inside[r[k] - j0, i] = True
+    return inside
+
+
+def odt(p, t, free):
+    """One Jacobi ODT move of the free points: each to the area-weighted
+    mean of its triangles' circumcentres."""
+    x = p[t]
+    ax, ay, bx, by, cx, cy = x[:, 0, 0], x[:, 0, 1], x[:, 1, 0], x[:, 1, 1], x[:, 2, 0], x[:, 2, 1]
+    d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    ok = d != 0
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+        uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    w = np.where(ok, 0.25 * np.abs(d), 0.0)
+    ux, uy = np.where(ok, ux, 0.0), np.where(ok, uy, 0.0)
+    idx, w3 = t.ravel(), np.repeat(w, 3)
+    W = np.bincount(idx, w3, len(p))
+    q = p.copy()
+    move = free & (W > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q[move, 0] = (np.bincount(idx, w3 * np.repeat(ux, 3), len(p)) / W)[move]
+        q[move, 1] = (np.bincount(idx, w3 * np.repeat(uy, 3), len(p)) / W)[move]
+    return q
+
+
+def worst(p, t):
+    """The smallest of the triangles' smallest-angle sines, of their radius
+    ratios 2 r_in / R_circ and of their doubled signed areas (p (N, 2), t (M, 3))."""
+    x = p[t]
+    ux, uy = x[:, 1, 0] - x[:, 0, 0], x[:, 1, 1] - x[:, 0, 1]
+    vx, vy = x[:, 2, 0] - x[:, 0, 0], x[:, 2, 1] - x[:, 0, 1]
+    cr = ux * vy - uy * vx
+    la = (x[:, 2, 0] - x[:, 1, 0]) ** 2 + (x[:, 2, 1] - x[:, 1, 1]) ** 2
+    lb, lc = vx * vx + vy * vy, ux * ux + uy * uy
+    sine = np.abs(cr) / np.sqrt(np.maximum(np.maximum(la * lb, lb * lc), la * lc))
+    la, lb, lc = np.sqrt(la), np.sqrt(lb), np.sqrt(lc)
+    ratio = 4 * cr * cr / ((la + lb + lc) * la * lb * lc)
+    return float(sine.min()), float(ratio.min()), float(cr.min())
+
+
 # ---------------------------------------------------------------- the mesher
 
 def smallest_sines(p, t):
@@ -236,7 +347,7 @@ def smallest_sines(p, t):
 def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=SWEEPS,
                      steps=STEPS, report=None):
     """Vertices (N, 2) and counter-clockwise triangles (M, 3) of the PSLG (V, S)."""
-    from ._placement_kernels import _maxmin_sweeps, _odt
+    from ._placement_kernels import _maxmin_sweeps
 
     P, dist, n_corner = placed_points(shape, V, S, nb, h)
     nv = len(V)
@@ -252,7 +363,7 @@ def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SE
     free_odt[nv:nv + n_corner] = False
     t = _triangulate(q, S)
     for r in range(odt_rounds):
-        q = _odt(q, t, free_odt)
+        q = odt(q, t, free_odt)
         t = _triangulate(q, S)
         if report is not None:
             report(f"odt {r}", q, t)

@@ -90,7 +90,7 @@ def test_lattice_distance_is_the_distance_to_the_segments():
     w, s = np.array([-u[1], u[0]]), hs * math.sqrt(3) / 2
     frame = np.array([*o, *u, *w, hs, s])
     i0, j0, ni, nj, R = -3, -4, 25, 30, 2.5
-    d = PK._lattice_distance(frame, i0, j0, ni, nj, A, B, R)
+    d = PL.lattice_distance(frame, i0, j0, ni, nj, A, B, R)
     J, I = np.mgrid[j0:j0 + nj, i0:i0 + ni]
     X = o + ((I + 0.5 * (J % 2)) * hs).ravel()[:, None] * u + (J * s).ravel()[:, None] * w
     f = np.clip(np.einsum("pkc,kc->pk", X[:, None] - A, B - A) / ((B - A) ** 2).sum(1), 0, 1)
@@ -233,10 +233,30 @@ def test_triangle_quality_modes():
 def test_worst_is_angle_quality():
     sm = M.mesh_shape(ASTMD638("IV", scale=2.0), 1.5, mesher="triangle-refine")
     p, t = sm.mesh.p.T.copy(), sm.mesh.t.T.astype(np.int64)
-    sine, ratio, cross = PK._worst(p, t)
+    sine, ratio, cross = PL.worst(p, t)
     q = M.angle_quality(sm.mesh.p, sm.mesh.t)
     assert math.degrees(math.asin(sine)) == pytest.approx(q["min_angle"], abs=1e-9)
     assert ratio == pytest.approx(q["radius_ratio"], abs=1e-12)
     x = p[t]
     det = (x[:, 1, 0] - x[:, 0, 0]) * (x[:, 2, 1] - x[:, 0, 1]) - (x[:, 1, 1] - x[:, 0, 1]) * (x[:, 2, 0] - x[:, 0, 0])
     assert cross == pytest.approx(det.min(), rel=1e-12)
+
+
+def test_inside_rows_is_the_polygon_test():
+    """The lattice rows' even-odd test agrees with the shape's own test on
+    every lattice point farther than 0.01 from the boundary's chords (a
+    rotated lattice over the dog-bone; the arcs' sagittas are below 0.005)."""
+    s = ASTMD638("IV", scale=2.0)
+    V, S, nb = M.shape_pslg(s, [], 1.0)
+    o, u, hs = np.array([0.1, 0.2]), np.array([math.cos(0.4), math.sin(0.4)]), 1.3
+    w, sp = np.array([-u[1], u[0]]), hs * math.sqrt(3) / 2
+    frame = np.array([*o, *u, *w, hs, sp])
+    i0, j0, ni, nj = -10, -90, 200, 130  # the dog-bone spans u in [0, 227], w in [-90, 35]
+    got = PL.inside_rows(frame, i0, j0, ni, nj, V[S[:nb, 0]], V[S[:nb, 1]])
+    J, I = np.mgrid[j0:j0 + nj, i0:i0 + ni]
+    X = np.column_stack(PL._lattice_point(frame, I.ravel(), J.ravel()))
+    d = PL.lattice_distance(frame, i0, j0, ni, nj, V[S[:nb, 0]], V[S[:nb, 1]], 0.01).ravel()
+    clear = np.isinf(d)
+    want = s.contains(X[clear], tol=0.0)
+    assert got.sum() > 1000 and not got[0].any() and not got[-1].any() and not got[:, 0].any()
+    np.testing.assert_array_equal(got.ravel()[clear], want)
