@@ -41,6 +41,10 @@ import numpy as np
 GAP = 1.3
 #: Apex and lattice points nearer than THIN h to an apex are dropped.
 THIN = 0.65
+#: The lattice follows the longest straight run of boundary segments at
+#: least MIN_SPACING h long (measured: 0.97-1.0 h on the catalogue's placed
+#: meshes; the cell unions' staircases have runs of 0.3-0.6 h).
+MIN_SPACING = 0.75
 #: Sectors between PSLG segments narrower than this (radians; 150 degrees)
 #: get a point on their bisector, CORNER_R times the mean length of the
 #: two segments from the vertex; apexes nearer than CORNER_THIN h to it go.
@@ -70,7 +74,7 @@ GOOD = 0.94
 SWEEPS = 2
 STEPS = 6
 #: Part of the mesh cache key: every parameter the placed meshes depend on.
-ALGORITHM = ("lattice-odt-maxmin", 2, GAP, THIN, CORNER, CORNER_R, CORNER_THIN, QUALITY, BAND, COLLAR, ODT_ROUNDS,
+ALGORITHM = ("lattice-odt-maxmin", 3, GAP, THIN, MIN_SPACING, CORNER, CORNER_R, CORNER_THIN, QUALITY, BAND, COLLAR, ODT_ROUNDS,
              SEARCH_ROUNDS, SWEEPS, STEPS, GOOD)
 
 
@@ -90,9 +94,11 @@ def _segment_samples(V, S, k=8):
     return np.concatenate([V] + [A + ff * (B - A) for ff in f])
 
 
-def _aligned_frame(V, S, nb):
+def _aligned_frame(V, S, nb, h):
     """Origin, unit direction and spacing of the longest run of equal,
-    collinear, consecutive boundary segments."""
+    collinear, consecutive boundary segments of at least `MIN_SPACING` h
+    (a staircase's short steps would make the lattice too fine); with none,
+    the x axis through the lowest-left vertex at spacing h."""
     A, B = V[S[:nb, 0]], V[S[:nb, 1]]
     d = B - A
     L = np.hypot(d[:, 0], d[:, 1])
@@ -102,8 +108,10 @@ def _aligned_frame(V, S, nb):
         (np.abs(A[1:] - B[:-1]).max(axis=1) <= 1e-9 * L.max())
     same[0] = False
     run_id = np.cumsum(~same)
-    total = np.bincount(run_id, L)
+    total = np.bincount(run_id, np.where(L >= MIN_SPACING * h, L, 0.0))
     best = int(np.argmax(total))
+    if total[best] == 0:
+        return V[np.lexsort((V[:, 0], V[:, 1]))[0]], np.array([1.0, 0.0]), float(h)
     first = int(np.flatnonzero(run_id == best)[0])
     return A[first], u[first], float(L[first])
 
@@ -187,7 +195,7 @@ def placed_points(shape, V, S, nb, h):
             apex = apex[cKDTree(corner).query(apex)[0] > CORNER_THIN * h]
         apex = np.concatenate([corner, apex])
         n_corner = len(corner)
-    o, u, hs = _aligned_frame(V, S, nb)
+    o, u, hs = _aligned_frame(V, S, nb, h)
     w = np.array([-u[1], u[0]])
     s = hs * math.sqrt(3) / 2
     x0, y0, x1, y1 = shape.bounds
