@@ -166,11 +166,20 @@ def _split(indptr, indices, data):
 # The cycle's kernels take (n, k) arrays with k = 1 or 2 (two scalar
 # accumulators: a loop over k with the sums in an array measured 2-4x
 # slower); `AggregationAMG.solve` feeds wider blocks two columns at a time.
-# The matrix is held as its strictly lower part L, strictly upper part U and
-# diagonal d: the forward sweep reads L only.
+# The matrix is held as its strictly lower part L, strictly upper part U,
+# its diagonal d and 1 / d: the forward sweep reads L only. Index arrays
+# are read as unsigned views (`_unsigned`), which spares numba the
+# negative-index wraparound on every gather: with that and the stored
+# inverse diagonal the finest level's sweeps on the 1e6-site square took
+# 6.7 + 12.8 ms against 10.9 + 18.3 ms.
+
+def _unsigned(a: np.ndarray) -> np.ndarray:
+    """Index array `a` (int32, no negative entry) seen as uint32 (a view)."""
+    return np.ascontiguousarray(a, dtype=np.int32).view(np.uint32)
+
 
 @njit(**_opts)
-def _forward_restrict(lptr, lidx, lval, diag, agg, b, x, rc):
+def _forward_restrict(lptr, lidx, lval, dinv, agg, b, x, rc):
     """x = one forward Gauss-Seidel sweep from zero on A x = b, and
     rc = P^T (b - A x), in one pass over L (A symmetric). After the sweep
     row i's residual is -sum_{j>i} a_ij x_j: each x_i, once set, is taken
@@ -182,7 +191,7 @@ def _forward_restrict(lptr, lidx, lval, diag, agg, b, x, rc):
             s = b[i, 0]
             for p in range(lptr[i], lptr[i + 1]):
                 s -= lval[p] * x[lidx[p], 0]
-            xi = s / diag[i]
+            xi = s * dinv[i]
             x[i, 0] = xi
             for p in range(lptr[i], lptr[i + 1]):
                 rc[agg[lidx[p]], 0] -= lval[p] * xi
@@ -194,8 +203,8 @@ def _forward_restrict(lptr, lidx, lval, diag, agg, b, x, rc):
                 j = lidx[p]
                 s0 -= lval[p] * x[j, 0]
                 s1 -= lval[p] * x[j, 1]
-            x0 = s0 / diag[i]
-            x1 = s1 / diag[i]
+            x0 = s0 * dinv[i]
+            x1 = s1 * dinv[i]
             x[i, 0] = x0
             x[i, 1] = x1
             for p in range(lptr[i], lptr[i + 1]):
@@ -205,53 +214,98 @@ def _forward_restrict(lptr, lidx, lval, diag, agg, b, x, rc):
 
 
 @njit(**_opts)
-def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, agg, ec, b, x, w):
-    """x += P ec (the coarse correction), then one backward Gauss-Seidel
-    sweep on A x = b, and w = A x after it, in one pass (A symmetric): the
-    correction is added to each x_j as it is read, and row i's residual
-    after the sweep is -sum_{j<i} a_ij dx_j, dx_j the sweep's change of
-    x_j, handed to the rows after j (U's row j) as soon as it is known."""
+def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, agg, ec, es, b, x, w, e, dots):
+    """x += P (es ec) (the coarse correction ec scaled per column by es),
+    then one backward Gauss-Seidel sweep on A x = b, and w = A x after it,
+    in one pass (A symmetric): the correction is added to each x_j as it is
+    read, and row i's residual after the sweep is -sum_{j<i} a_ij dx_j,
+    dx_j the sweep's change of x_j, handed to the rows after j (U's row j)
+    as soon as it is known.
+
+    dots[0] = x.b, dots[1] = x.w and, where e has n rows, dots[2] = x.e
+    (rows: the three dots; columns: k), with x the final x: x_i is final
+    when row i is swept, and x.w = x.b + sum_j dx_j u_j, u_j = sum_{i>j}
+    a_ji x_i the U part row j reads (all final by then)."""
     n, k = b.shape
+    has_e = e.shape[0] == n
     if k == 1:
+        g0 = es[0]
+        xb0 = 0.0
+        du0 = 0.0
+        xe0 = 0.0
         for i in range(n - 1, -1, -1):
-            xi = x[i, 0] + ec[agg[i], 0]
+            xi = x[i, 0] + g0 * ec[agg[i], 0]
             s = b[i, 0] - diag[i] * xi
             for p in range(lptr[i], lptr[i + 1]):
                 j = lidx[p]
-                s -= lval[p] * (x[j, 0] + ec[agg[j], 0])
+                s -= lval[p] * (x[j, 0] + g0 * ec[agg[j], 0])
+            u = 0.0
             for p in range(uptr[i], uptr[i + 1]):
-                s -= uval[p] * x[uidx[p], 0]
-            dx = s / diag[i]
-            x[i, 0] = xi + dx
+                u += uval[p] * x[uidx[p], 0]
+            dx = (s - u) * dinv[i]
+            xi += dx
+            x[i, 0] = xi
             w[i, 0] = b[i, 0]
             for p in range(uptr[i], uptr[i + 1]):
                 w[uidx[p], 0] += uval[p] * dx
+            xb0 += xi * b[i, 0]
+            du0 += dx * u
+            if has_e:
+                xe0 += xi * e[i, 0]
+        dots[0, 0] = xb0
+        dots[1, 0] = xb0 + du0
+        dots[2, 0] = xe0
     else:
+        g0 = es[0]
+        g1 = es[1]
+        xb0 = 0.0
+        xb1 = 0.0
+        du0 = 0.0
+        du1 = 0.0
+        xe0 = 0.0
+        xe1 = 0.0
         for i in range(n - 1, -1, -1):
             I = agg[i]
-            x0 = x[i, 0] + ec[I, 0]
-            x1 = x[i, 1] + ec[I, 1]
+            x0 = x[i, 0] + g0 * ec[I, 0]
+            x1 = x[i, 1] + g1 * ec[I, 1]
             s0 = b[i, 0] - diag[i] * x0
             s1 = b[i, 1] - diag[i] * x1
             for p in range(lptr[i], lptr[i + 1]):
                 j = lidx[p]
                 J = agg[j]
-                s0 -= lval[p] * (x[j, 0] + ec[J, 0])
-                s1 -= lval[p] * (x[j, 1] + ec[J, 1])
+                s0 -= lval[p] * (x[j, 0] + g0 * ec[J, 0])
+                s1 -= lval[p] * (x[j, 1] + g1 * ec[J, 1])
+            u0 = 0.0
+            u1 = 0.0
             for p in range(uptr[i], uptr[i + 1]):
                 j = uidx[p]
-                s0 -= uval[p] * x[j, 0]
-                s1 -= uval[p] * x[j, 1]
-            d0 = s0 / diag[i]
-            d1 = s1 / diag[i]
-            x[i, 0] = x0 + d0
-            x[i, 1] = x1 + d1
+                u0 += uval[p] * x[j, 0]
+                u1 += uval[p] * x[j, 1]
+            d0 = (s0 - u0) * dinv[i]
+            d1 = (s1 - u1) * dinv[i]
+            x0 += d0
+            x1 += d1
+            x[i, 0] = x0
+            x[i, 1] = x1
             w[i, 0] = b[i, 0]
             w[i, 1] = b[i, 1]
             for p in range(uptr[i], uptr[i + 1]):
                 j = uidx[p]
                 w[j, 0] += uval[p] * d0
                 w[j, 1] += uval[p] * d1
+            xb0 += x0 * b[i, 0]
+            xb1 += x1 * b[i, 1]
+            du0 += d0 * u0
+            du1 += d1 * u1
+            if has_e:
+                xe0 += x0 * e[i, 0]
+                xe1 += x1 * e[i, 1]
+        dots[0, 0] = xb0
+        dots[0, 1] = xb1
+        dots[1, 0] = xb0 + du0
+        dots[1, 1] = xb1 + du1
+        dots[2, 0] = xe0
+        dots[2, 1] = xe1
 
 
 # The vector kernels run over rows, the columns inside (one pass over each
@@ -300,27 +354,6 @@ def _residual(lptr, lidx, lval, uptr, uidx, uval, diag, b, x, r):
             for p in range(uptr[i], uptr[i + 1]):
                 s -= uval[p] * x[uidx[p], c]
             r[i, c] = s
-
-
-@njit(fastmath=True, **_opts)
-def _dots2(a, b, c, out1, out2):
-    """out1 = a.b, out2 = a.c per column."""
-    n, k = a.shape
-    s0 = 0.0
-    s1 = 0.0
-    t0 = 0.0
-    t1 = 0.0
-    for i in range(n):
-        s0 += a[i, 0] * b[i, 0]
-        t0 += a[i, 0] * c[i, 0]
-        if k == 2:
-            s1 += a[i, 1] * b[i, 1]
-            t1 += a[i, 1] * c[i, 1]
-    out1[0] = s0
-    out2[0] = t0
-    if k == 2:
-        out1[1] = s1
-        out2[1] = t1
 
 
 @njit(fastmath=True, **_opts)
@@ -482,15 +515,35 @@ def is_symmetric(A: sp.csr_matrix, rtol: float) -> bool:
 
 class _Level:
     """One level: L, U, d of its matrix (`_split`), its size, and the map
-    of its sites to the next level's aggregates."""
+    of its sites to the next level's aggregates; `K` the same arrays as
+    the kernels read them (unsigned indices, 1 / d appended), `work` the
+    cycle's buffers per column count (allocated once)."""
 
-    __slots__ = ("L", "n", "agg", "nnz")
+    __slots__ = ("L", "K", "n", "agg", "uagg", "nnz", "work")
 
     def __init__(self, A: sp.csr_matrix):
         self.L = _split(A.indptr, A.indices, A.data)
+        lptr, lidx, lval, uptr, uidx, uval, diag = self.L
+        self.K = (_unsigned(lptr), _unsigned(lidx), lval, _unsigned(uptr), _unsigned(uidx), uval, diag, 1.0 / diag)
         self.n = A.shape[0]
         self.nnz = A.nnz
-        self.agg = None
+        self.agg = self.uagg = None
+        self.work = {}
+
+    def buffers(self, k: int, nc: int, inner: bool = False):
+        """The level's buffers for k columns (allocated once): the
+        restricted residual (nc rows) and the sweep's dots; with `inner`,
+        those of the K-cycle on this level: two (x, A x) pairs (its two
+        inner iterations), its second right-hand side and its combined
+        correction."""
+        key = (k, inner)
+        if key not in self.work:
+            e = lambda m: np.empty((m, k))
+            self.work[key] = tuple(e(self.n) for _ in range(6)) if inner else (e(nc), np.empty((3, k)))
+        return self.work[key]
+
+
+_NONE = np.empty((0, 2))
 
 
 class AggregationAMG:
@@ -520,6 +573,7 @@ class AggregationAMG:
                 break
             pc, ic, vc = _galerkin(p1, i1, v1, a2, n2)
             lev.agg = a2[a1]
+            lev.uagg = _unsigned(lev.agg)
             A = sp.csr_matrix((vc, ic, pc), shape=(n2, n2))
             lev = _Level(A)
             self.levels.append(lev)
@@ -528,47 +582,45 @@ class AggregationAMG:
         self.n = n
 
     # --- the preconditioner
-    def _cycle(self, l: int, r: np.ndarray):
-        """(x, A_l x): x an approximate A_l^{-1} r (r (n_l, k))."""
+    def _cycle(self, l: int, r: np.ndarray, x: np.ndarray, w: np.ndarray, e: np.ndarray = _NONE) -> np.ndarray:
+        """x = an approximate A_l^{-1} r, w = A_l x (r, x, w (n_l, k)).
+        Returns the dots (3, k): x.r, x.w and x.e (e (n_l, k) or empty)."""
         L = self.levels[l]
-        if l == len(self.levels) - 1:
-            x = self._coarse.solve(r).reshape(r.shape)
-            return x, r.copy()
-        lptr, lidx, lval, uptr, uidx, uval, diag = L.L
-        x = np.empty_like(r)
-        rc = np.empty((self.levels[l + 1].n, r.shape[1]))
-        _forward_restrict(lptr, lidx, lval, diag, L.agg, r, x, rc)
-        ec = self._coarse_solve(l + 1, rc)
-        w = np.empty_like(r)
-        _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, L.agg, ec, r, x, w)
-        return x, w
-
-    def _coarse_solve(self, l: int, r: np.ndarray) -> np.ndarray:
-        """The K-cycle: two flexible-CG iterations on level l (one where l
-        is not in `kcycle`),
-        preconditioned by `_cycle(l)` (exact on the coarsest)."""
-        if l == len(self.levels) - 1:
-            return self._cycle(l, r)[0]
         k = r.shape[1]
-        v, w = self._cycle(l, r)
-        rho1, a1 = np.empty(k), np.empty(k)
-        _dots2(v, w, r, rho1, a1)
-        rho1 = np.where(rho1 > 0, rho1, 1.0)
-        c1 = a1 / rho1
-        out = np.empty_like(v)
+        if l == len(self.levels) - 1:  # a one-level hierarchy: exact
+            x[:] = self._coarse.solve(r).reshape(r.shape)
+            w[:] = r
+            xr = (x * r).sum(axis=0)
+            return np.array([xr, xr, (x * e).sum(axis=0) if len(e) else np.zeros(k)])
+        rc, dots = L.buffers(k, self.levels[l + 1].n)
+        lptr, lidx, lval, uptr, uidx, uval, diag, dinv = L.K
+        _forward_restrict(lptr, lidx, lval, dinv, L.uagg, r, x, rc)
+        ec, es = self._coarse_solve(l + 1, rc)
+        _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, L.uagg, ec, es, r, x, w, e, dots)
+        return dots
+
+    def _coarse_solve(self, l: int, r: np.ndarray):
+        """The K-cycle on level l: (c, s), the correction s c (s (k,) per
+        column): two flexible-CG iterations (one where l is not in `kcycle`,
+        its step then the scale s), preconditioned by `_cycle(l)`; exact on
+        the coarsest."""
+        k = r.shape[1]
+        if l == len(self.levels) - 1:
+            return self._coarse.solve(r).reshape(r.shape), np.ones(k)
+        L = self.levels[l]
+        v, w, d, wd, r1, out = L.buffers(k, 0, inner=True)
+        vr, vw, _ = self._cycle(l, r, v, w)
+        rho1 = np.where(vw > 0, vw, 1.0)
+        c1 = vr / rho1
         if l not in self.kcycle:
-            _combine(v, v, c1, np.zeros(k), out)
-            return out
-        r1 = np.empty_like(r)
+            return v, c1
         _axpy_into(r, c1, w, r1)
-        d, wd = self._cycle(l, r1)
-        beta, gamma, a2 = np.empty(k), np.empty(k), np.empty(k)
-        _dots2(d, wd, w, beta, gamma)
-        _dot(d, r1, a2)
-        rho2 = beta - gamma * gamma / rho1
+        dr1, dwd, gamma = self._cycle(l, r1, d, wd, w)
+        rho2 = dwd - gamma * gamma / rho1
         rho2 = np.where(rho2 > 0, rho2, 1.0)
-        _combine(v, d, c1 - gamma * a2 / (rho1 * rho2), a2 / rho2, out)
-        return out
+        a2 = dr1 / rho2
+        _combine(v, d, c1 - gamma * a2 / rho1, a2, out)
+        return out, np.ones(k)
 
     # --- the solve
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None, rtol: float = 1e-12, maxiter: int = 100):
@@ -589,41 +641,41 @@ class AggregationAMG:
         return (X[:, 0] if one else X), its, res
 
     def _fcg(self, B, X, rtol, maxiter):
+        """Flexible CG (one direction kept) preconditioned by `_cycle(0)`;
+        the cycle's backward sweep hands back z.w_old, the dot that makes
+        the new direction A-orthogonal to the old."""
         L = self.levels[0]
         k = B.shape[1]
         R = np.empty_like(B)
-        _residual(*L.L, B, X, R)
+        _residual(*L.K[:7], B, X, R)
         nb, rr = np.empty(k), np.empty(k)
         _dot(B, B, nb)
         _dot(R, R, rr)
         nb = np.sqrt(nb)
         nb = np.where(nb > 0, nb, 1.0)
         it = 0
-        P = W = None
+        Z, AZ = np.empty_like(B), np.empty_like(B)
+        P, W = np.zeros_like(B), np.zeros_like(B)
         fresh = True  # R is the true residual (not the recurrence's)
-        pw, pr, zw = np.empty(k), np.empty(k), np.empty(k)
+        first = True
+        pw, pr = np.ones(k), np.empty(k)
         while it < maxiter:
             if (np.sqrt(rr) <= rtol * nb).all():
                 if fresh:
                     break
                 # the recurrence's residual: confirm with the true one
-                _residual(*L.L, B, X, R)
+                _residual(*L.K[:7], B, X, R)
                 _dot(R, R, rr)
                 if (np.sqrt(rr) <= rtol * nb).all():
                     break
-                P = None
-            Z, AZ = self._cycle(0, R)
-            if P is None:
-                P, W = Z, AZ
-                beta = np.zeros(k)
-            else:
-                _dot(Z, W, zw)
-                beta = -zw / pw
+                first = True
+            zw = self._cycle(0, R, Z, AZ, _NONE if first else W)[2]
+            beta = np.zeros(k) if first else -zw / pw
             _fcg_direction(Z, AZ, P, W, R, beta, pw, pr)
             done = np.sqrt(rr) <= rtol * nb
             pw = np.where(pw > 0, pw, 1.0)
             alpha = np.where(done, 0.0, pr / pw)
             _fcg_update(X, R, P, W, alpha, rr)
-            fresh = False
+            fresh = first = False
             it += 1
         return it, np.sqrt(rr) / nb
