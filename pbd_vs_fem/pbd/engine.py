@@ -1110,12 +1110,23 @@ def _amg_solver(S, rtol, symmetric):
         # so far (V, and SV = S V): the start of each right-hand side is its
         # Galerkin projection V V^T b (orthonormal: two solutions of nearly
         # one direction made the Gram matrix singular to rounding)
+        # A solution joins the basis when the next start needs it (a call
+        # of one level never pays for it: at 1e6 sites two S products and
+        # the Gram-Schmidt passes, ~0.1 s).
         cap = 12
         V, SV = np.empty((n, cap), order="F"), np.empty((n, cap), order="F")
         q = [0]
+        pending = []
+
+        def basis():
+            while pending:
+                keep(pending.pop(0))
+            return q[0]
 
         def keep(x):
             j = q[0]
+            if j >= cap:
+                return
             size = float(x @ (S @ x))
             for _ in range(2):  # classical Gram-Schmidt, twice
                 x = x - V[:, :j] @ (SV[:, :j].T @ x)
@@ -1139,7 +1150,7 @@ def _amg_solver(S, rtol, symmetric):
                 # multiples of one another: after the first, most are)
                 cols = todo[:2]
                 Bc = B[:, cols]
-                k = q[0]
+                k = basis()
                 X0 = V[:, :k] @ (V[:, :k].T @ Bc)
                 ok = np.linalg.norm(Bc - S @ X0, axis=0) <= rtol * np.linalg.norm(Bc, axis=0)
                 X[:, [c for c, o in zip(cols, ok) if o]] = X0[:, ok]
@@ -1155,9 +1166,7 @@ def _amg_solver(S, rtol, symmetric):
                             "connected to any leader); accepted: method='lu'"
                         )
                     X[:, [cols[j] for j in left]] = x
-                    for j in range(len(left)):
-                        if q[0] < cap and np.any(x[:, j]):
-                            keep(x[:, j])
+                    pending.extend(x[:, j].copy() for j in range(len(left)) if np.any(x[:, j]))
                 done = {cols[j] for j, o in enumerate(ok) if o} | {cols[j] for j in left}
                 todo = [c for c in todo if c not in done]
             return X.reshape(np.shape(b))

@@ -181,9 +181,9 @@ def _unsigned(a: np.ndarray) -> np.ndarray:
 @njit(**_opts)
 def _forward_restrict(lptr, lidx, lval, dinv, agg, b, x, rc):
     """x = one forward Gauss-Seidel sweep from zero on A x = b, and
-    rc = P^T (b - A x), in one pass over L (A symmetric). After the sweep
-    row i's residual is -sum_{j>i} a_ij x_j: each x_i, once set, is taken
-    off the residuals of the rows before it that it touches (a_ji = a_ij)."""
+    rc = P^T (b - A x), in one pass over L (A symmetric). After the sweep row i's residual is
+    -sum_{j>i} a_ij x_j: each x_i, once set, is taken off the residuals of
+    the rows before it that it touches (a_ji = a_ij)."""
     n, k = b.shape
     rc[:] = 0.0
     if k == 1:
@@ -214,18 +214,18 @@ def _forward_restrict(lptr, lidx, lval, dinv, agg, b, x, rc):
 
 
 @njit(**_opts)
-def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, agg, ec, es, b, x, w, e, dots):
-    """x += P (es ec) (the coarse correction ec scaled per column by es),
-    then one backward Gauss-Seidel sweep on A x = b, and w = A x after it,
-    in one pass (A symmetric): the correction is added to each x_j as it is
-    read, and row i's residual after the sweep is -sum_{j<i} a_ij dx_j,
-    dx_j the sweep's change of x_j, handed to the rows after j (U's row j)
-    as soon as it is known.
+def _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, agg, ec, es, b, x, w, e, dots):
+    """x += P (es ec) (the coarse correction ec scaled per column by es
+    (k,): the step of a level without the K-cycle is not applied apart),
+    then one backward Gauss-Seidel sweep on A x = b, and w = A x after it, in one pass (A symmetric): the correction is
+    added to each x_j as it is read, and row i's residual after the sweep
+    is -sum_{j<i} a_ij dx_j, dx_j the sweep's change of x_j, handed to the
+    rows after j (U's row j) as soon as it is known.
 
-    dots[0] = x.b, dots[1] = x.w and, where e has n rows, dots[2] = x.e
-    (rows: the three dots; columns: k), with x the final x: x_i is final
-    when row i is swept, and x.w = x.b + sum_j dx_j u_j, u_j = sum_{i>j}
-    a_ji x_i the U part row j reads (all final by then)."""
+    dots[0] = x.b, dots[1] = x.w and, where e has n rows,
+    dots[2] = x.e (rows: the three dots; columns: k), with x the final x:
+    x_i is final when row i is swept, and x.w = x.b + sum_j dx_j u_j,
+    u_j = sum_{i>j} a_ji x_i the U part row j reads (all final by then)."""
     n, k = b.shape
     has_e = e.shape[0] == n
     if k == 1:
@@ -234,21 +234,23 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, agg, ec, e
         du0 = 0.0
         xe0 = 0.0
         for i in range(n - 1, -1, -1):
-            xi = x[i, 0] + g0 * ec[agg[i], 0]
-            s = b[i, 0] - diag[i] * xi
+            I = agg[i]
+            bi = b[i, 0]
+            s = bi
             for p in range(lptr[i], lptr[i + 1]):
                 j = lidx[p]
-                s -= lval[p] * (x[j, 0] + g0 * ec[agg[j], 0])
+                J = agg[j]
+                s -= lval[p] * (x[j, 0] + g0 * ec[J, 0])
             u = 0.0
             for p in range(uptr[i], uptr[i + 1]):
                 u += uval[p] * x[uidx[p], 0]
-            dx = (s - u) * dinv[i]
-            xi += dx
+            xi = (s - u) * dinv[i]
+            dx = xi - (x[i, 0] + g0 * ec[I, 0])
             x[i, 0] = xi
-            w[i, 0] = b[i, 0]
+            w[i, 0] = bi
             for p in range(uptr[i], uptr[i + 1]):
                 w[uidx[p], 0] += uval[p] * dx
-            xb0 += xi * b[i, 0]
+            xb0 += xi * bi
             du0 += dx * u
             if has_e:
                 xe0 += xi * e[i, 0]
@@ -266,10 +268,10 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, agg, ec, e
         xe1 = 0.0
         for i in range(n - 1, -1, -1):
             I = agg[i]
-            x0 = x[i, 0] + g0 * ec[I, 0]
-            x1 = x[i, 1] + g1 * ec[I, 1]
-            s0 = b[i, 0] - diag[i] * x0
-            s1 = b[i, 1] - diag[i] * x1
+            b0 = b[i, 0]
+            b1 = b[i, 1]
+            s0 = b0
+            s1 = b1
             for p in range(lptr[i], lptr[i + 1]):
                 j = lidx[p]
                 J = agg[j]
@@ -281,20 +283,20 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, agg, ec, e
                 j = uidx[p]
                 u0 += uval[p] * x[j, 0]
                 u1 += uval[p] * x[j, 1]
-            d0 = (s0 - u0) * dinv[i]
-            d1 = (s1 - u1) * dinv[i]
-            x0 += d0
-            x1 += d1
+            x0 = (s0 - u0) * dinv[i]
+            x1 = (s1 - u1) * dinv[i]
+            d0 = x0 - (x[i, 0] + g0 * ec[I, 0])
+            d1 = x1 - (x[i, 1] + g1 * ec[I, 1])
             x[i, 0] = x0
             x[i, 1] = x1
-            w[i, 0] = b[i, 0]
-            w[i, 1] = b[i, 1]
+            w[i, 0] = b0
+            w[i, 1] = b1
             for p in range(uptr[i], uptr[i + 1]):
                 j = uidx[p]
                 w[j, 0] += uval[p] * d0
                 w[j, 1] += uval[p] * d1
-            xb0 += x0 * b[i, 0]
-            xb1 += x1 * b[i, 1]
+            xb0 += x0 * b0
+            xb1 += x1 * b1
             du0 += d0 * u0
             du1 += d1 * u1
             if has_e:
@@ -312,48 +314,65 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, agg, ec, e
 # array; column by column read every array twice for k = 2).
 
 @njit(fastmath=True, **_opts)
-def _fcg_direction(z, az, p, w, r, beta, pw, pr):
-    """p = z + beta p, w = az + beta w (= A p); pw = p.w, pr = p.r per column."""
+def _fcg_step(z, az, p, w, x, r, beta, alpha, rr):
+    """p = z + beta p, w = az + beta w (= A p), x += alpha p, r -= alpha w;
+    rr = |r|^2 per column: one pass (alpha from dots known before it)."""
     n, k = z.shape
     b0 = beta[0]
     b1 = beta[k - 1]
+    a0 = alpha[0]
+    a1 = alpha[k - 1]
     s0 = 0.0
     s1 = 0.0
-    t0 = 0.0
-    t1 = 0.0
     for i in range(n):
         p0 = z[i, 0] + b0 * p[i, 0]
         w0 = az[i, 0] + b0 * w[i, 0]
         p[i, 0] = p0
         w[i, 0] = w0
-        s0 += p0 * w0
-        t0 += p0 * r[i, 0]
+        x[i, 0] += a0 * p0
+        r0 = r[i, 0] - a0 * w0
+        r[i, 0] = r0
+        s0 += r0 * r0
         if k == 2:
             p1 = z[i, 1] + b1 * p[i, 1]
             w1 = az[i, 1] + b1 * w[i, 1]
             p[i, 1] = p1
             w[i, 1] = w1
-            s1 += p1 * w1
-            t1 += p1 * r[i, 1]
-    pw[0] = s0
-    pr[0] = t0
+            x[i, 1] += a1 * p1
+            r1 = r[i, 1] - a1 * w1
+            r[i, 1] = r1
+            s1 += r1 * r1
+    rr[0] = s0
     if k == 2:
-        pw[1] = s1
-        pr[1] = t1
+        rr[1] = s1
 
 
 @njit(fastmath=True, **_opts)
 def _residual(lptr, lidx, lval, uptr, uidx, uval, diag, b, x, r):
-    """r = b - A x; returns nothing (k = 1 or 2)."""
+    """r = b - A x (k = 1 or 2; x and y in one pass over the matrix)."""
     n, k = b.shape
-    for i in range(n):
-        for c in range(k):
-            s = b[i, c] - diag[i] * x[i, c]
+    if k == 1:
+        for i in range(n):
+            s = b[i, 0] - diag[i] * x[i, 0]
             for p in range(lptr[i], lptr[i + 1]):
-                s -= lval[p] * x[lidx[p], c]
+                s -= lval[p] * x[lidx[p], 0]
             for p in range(uptr[i], uptr[i + 1]):
-                s -= uval[p] * x[uidx[p], c]
-            r[i, c] = s
+                s -= uval[p] * x[uidx[p], 0]
+            r[i, 0] = s
+    else:
+        for i in range(n):
+            s0 = b[i, 0] - diag[i] * x[i, 0]
+            s1 = b[i, 1] - diag[i] * x[i, 1]
+            for p in range(lptr[i], lptr[i + 1]):
+                j = lidx[p]
+                s0 -= lval[p] * x[j, 0]
+                s1 -= lval[p] * x[j, 1]
+            for p in range(uptr[i], uptr[i + 1]):
+                j = uidx[p]
+                s0 -= uval[p] * x[j, 0]
+                s1 -= uval[p] * x[j, 1]
+            r[i, 0] = s0
+            r[i, 1] = s1
 
 
 @njit(fastmath=True, **_opts)
@@ -371,29 +390,6 @@ def _dot(a, b, out):
             d1 += a[i, 1] * b[i, 1]
         out[0] = d0
         out[1] = d1
-
-
-@njit(fastmath=True, **_opts)
-def _fcg_update(x, r, p, w, alpha, rr):
-    """x += alpha p, r -= alpha w; rr = |r|^2 per column."""
-    n, k = x.shape
-    a0 = alpha[0]
-    a1 = alpha[k - 1]
-    s0 = 0.0
-    s1 = 0.0
-    for i in range(n):
-        x[i, 0] += a0 * p[i, 0]
-        r0 = r[i, 0] - a0 * w[i, 0]
-        r[i, 0] = r0
-        s0 += r0 * r0
-        if k == 2:
-            x[i, 1] += a1 * p[i, 1]
-            r1 = r[i, 1] - a1 * w[i, 1]
-            r[i, 1] = r1
-            s1 += r1 * r1
-    rr[0] = s0
-    if k == 2:
-        rr[1] = s1
 
 
 @njit(**_opts)
@@ -582,9 +578,10 @@ class AggregationAMG:
         self.n = n
 
     # --- the preconditioner
-    def _cycle(self, l: int, r: np.ndarray, x: np.ndarray, w: np.ndarray, e: np.ndarray = _NONE) -> np.ndarray:
+    def _cycle(self, l, r, x, w, e=_NONE) -> np.ndarray:
         """x = an approximate A_l^{-1} r, w = A_l x (r, x, w (n_l, k)).
-        Returns the dots (3, k): x.r, x.w and x.e (e (n_l, k) or empty)."""
+        Returns the dots (3, k): x.r, x.w and x.e (e (n_l, k), or empty:
+        zeros)."""
         L = self.levels[l]
         k = r.shape[1]
         if l == len(self.levels) - 1:  # a one-level hierarchy: exact
@@ -596,7 +593,7 @@ class AggregationAMG:
         lptr, lidx, lval, uptr, uidx, uval, diag, dinv = L.K
         _forward_restrict(lptr, lidx, lval, dinv, L.uagg, r, x, rc)
         ec, es = self._coarse_solve(l + 1, rc)
-        _backward_product(lptr, lidx, lval, uptr, uidx, uval, diag, dinv, L.uagg, ec, es, r, x, w, e, dots)
+        _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, L.uagg, ec, es, r, x, w, e, dots)
         return dots
 
     def _coarse_solve(self, l: int, r: np.ndarray):
@@ -641,9 +638,12 @@ class AggregationAMG:
         return (X[:, 0] if one else X), its, res
 
     def _fcg(self, B, X, rtol, maxiter):
-        """Flexible CG (one direction kept) preconditioned by `_cycle(0)`;
-        the cycle's backward sweep hands back z.w_old, the dot that makes
-        the new direction A-orthogonal to the old."""
+        """Flexible CG (one direction kept) preconditioned by `_cycle(0)`.
+        The cycle's backward sweep hands back z.r, z.Az and z.w_old, from
+        which the new direction's dots follow without a pass of their own:
+        p.Ap = z.Az + 2 beta z.w_old + beta^2 p_old.Ap_old (A symmetric:
+        p_old.Az = z.w_old) and p.r = z.r (the last step left r orthogonal
+        to p_old); then one pass moves p, w, x and r."""
         L = self.levels[0]
         k = B.shape[1]
         R = np.empty_like(B)
@@ -658,24 +658,31 @@ class AggregationAMG:
         P, W = np.zeros_like(B), np.zeros_like(B)
         fresh = True  # R is the true residual (not the recurrence's)
         first = True
-        pw, pr = np.ones(k), np.empty(k)
-        while it < maxiter:
-            if (np.sqrt(rr) <= rtol * nb).all():
-                if fresh:
-                    break
-                # the recurrence's residual: confirm with the true one
-                _residual(*L.K[:7], B, X, R)
-                _dot(R, R, rr)
+        pw = np.ones(k)
+        # a singular system diverges: the caller sees its residual
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            while it < maxiter:
                 if (np.sqrt(rr) <= rtol * nb).all():
+                    if fresh:
+                        break
+                    # the recurrence's residual: confirm with the true one
+                    _residual(*L.K[:7], B, X, R)
+                    _dot(R, R, rr)
+                    if (np.sqrt(rr) <= rtol * nb).all():
+                        break
+                    first = True
+                zr, zaz, zw = self._cycle(0, R, Z, AZ, _NONE if first else W)
+                if first:
+                    beta, pw = np.zeros(k), zaz
+                else:
+                    beta = -zw / pw
+                    pw = zaz + beta * (2.0 * zw + beta * pw)
+                pw = np.where(pw > 0, pw, 1.0)
+                done = np.sqrt(rr) <= rtol * nb
+                alpha = np.where(done, 0.0, zr / pw)
+                if not (np.isfinite(alpha).all() and np.isfinite(beta).all()):
                     break
-                first = True
-            zw = self._cycle(0, R, Z, AZ, _NONE if first else W)[2]
-            beta = np.zeros(k) if first else -zw / pw
-            _fcg_direction(Z, AZ, P, W, R, beta, pw, pr)
-            done = np.sqrt(rr) <= rtol * nb
-            pw = np.where(pw > 0, pw, 1.0)
-            alpha = np.where(done, 0.0, pr / pw)
-            _fcg_update(X, R, P, W, alpha, rr)
-            fresh = first = False
-            it += 1
+                _fcg_step(Z, AZ, P, W, X, R, beta, alpha, rr)
+                fresh = first = False
+                it += 1
         return it, np.sqrt(rr) / nb

@@ -185,3 +185,32 @@ def test_disconnected_followers_are_refused():
     S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, np.arange(nb))
     with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
         engine._amg_solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_the_cycle_hands_back_its_dots(k):
+    """The backward sweep's by-products: w = A x exactly, and the dots the
+    K-cycle and FCG read (x.r, x.Ax, x.e) equal the direct ones, on every
+    level visited (a graph Laplacian with a random SPD diagonal shift and
+    random weights, so no entry is special)."""
+    rng = np.random.default_rng(3)
+    up = -sp.triu(laplacian(37, 23), 1).tocoo()  # the grid's edges, weight 1
+    up.data = rng.uniform(0.5, 2.0, up.nnz)
+    off = (up + up.T).tocsr()
+    A = (sp.diags(np.asarray(off.sum(axis=1)).ravel() + rng.uniform(0.0, 0.1, off.shape[0])) - off).tocsr()
+    ml = multigrid.AggregationAMG(A, max_coarse=30)
+    assert len(ml.levels) >= 3
+    for l in range(len(ml.levels) - 1):
+        lev = ml.levels[l]
+        lptr, lidx, lval, uptr, uidx, uval, diag = lev.L
+        Al = (sp.csr_matrix((lval, lidx, lptr), shape=(lev.n, lev.n)) + sp.csr_matrix((uval, uidx, uptr), shape=(lev.n, lev.n))
+              + sp.diags(diag)).tocsr()
+        r = rng.standard_normal((lev.n, k))
+        e = rng.standard_normal((lev.n, k))
+        x, w = np.empty_like(r), np.empty_like(r)
+        dots = ml._cycle(l, r, x, w, e)
+        assert np.abs(w - Al @ x).max() < 1e-12 * np.abs(w).max()
+        for got, want in zip(dots, [(x * r).sum(0), (x * (Al @ x)).sum(0), (x * e).sum(0)]):
+            assert np.allclose(got, want, rtol=1e-11, atol=0), (l, got, want)
+        # without e the third dot is not computed
+        assert (ml._cycle(l, r, x, w)[2] == 0).all()
