@@ -1114,7 +1114,9 @@ def _amg_solver(S, rtol, symmetric):
         # of one level never pays for it: at 1e6 sites two S products and
         # the Gram-Schmidt passes, ~0.1 s).
         cap = 12
-        V, SV = np.empty((n, cap), order="F"), np.empty((n, cap), order="F")
+        # stored as rows (VT = V^T): numpy's products with slices of an
+        # F-ordered (n, cap) array took 10x longer at 1e6 sites
+        VT, SVT = np.empty((cap, n)), np.empty((cap, n))
         q = [0]
         pending = []
 
@@ -1127,48 +1129,57 @@ def _amg_solver(S, rtol, symmetric):
             j = q[0]
             if j >= cap:
                 return
-            size = float(x @ (S @ x))
-            for _ in range(2):  # classical Gram-Schmidt, twice
-                x = x - V[:, :j] @ (SV[:, :j].T @ x)
             Sx = S @ x
+            size = float(x @ Sx)
+            if j:
+                for _ in range(2):  # classical Gram-Schmidt, twice
+                    x = x - VT[:j].T @ (SVT[:j] @ x)
+                Sx = S @ x
             e = float(x @ Sx)
             if not e > 1e-16 * size:  # in the span already
                 return
-            V[:, j], SV[:, j] = x / np.sqrt(e), Sx / np.sqrt(e)
+            VT[j], SVT[j] = x / np.sqrt(e), Sx / np.sqrt(e)
             q[0] += 1
 
         keep(ones)
 
+        def converged(res):
+            if not (res <= rtol).all():
+                raise ValueError(
+                    "the fixed-point system did not converge under AMG (some followers may not be "
+                    "connected to any leader); accepted: method='lu'"
+                )
+
         def solve(b):
             B = np.asarray(b, dtype=float).reshape(n, -1)
-            X = np.empty_like(B)
             m = B.shape[1]
-            todo = list(range(m))
-            while todo:
-                # the next two columns start from their projections on the
-                # basis; those it solves are done (a program's levels are
-                # multiples of one another: after the first, most are)
-                cols = todo[:2]
-                Bc = B[:, cols]
-                k = basis()
-                X0 = V[:, :k] @ (V[:, :k].T @ Bc)
-                ok = np.linalg.norm(Bc - S @ X0, axis=0) <= rtol * np.linalg.norm(Bc, axis=0)
-                X[:, [c for c, o in zip(cols, ok) if o]] = X0[:, ok]
-                left = [j for j, o in enumerate(ok) if not o]
+            if m <= 2:
                 # x and y of one level together (one pass over the matrix for
-                # both); of more columns one, then the others from the basis
-                left = left if m == 2 else left[:1]
-                if left:
-                    x, its, res = ml.solve(Bc[:, left], x0=X0[:, left], rtol=rtol, maxiter=200)
-                    if not (res <= rtol).all():
-                        raise ValueError(
-                            "the fixed-point system did not converge under AMG (some followers may not be "
-                            "connected to any leader); accepted: method='lu'"
-                        )
-                    X[:, [cols[j] for j in left]] = x
-                    pending.extend(x[:, j].copy() for j in range(len(left)) if np.any(x[:, j]))
-                done = {cols[j] for j, o in enumerate(ok) if o} | {cols[j] for j in left}
-                todo = [c for c in todo if c not in done]
+                # both); FCG leaves a column whose start meets rtol as it is
+                k = basis()
+                x, its, res = ml.solve(B, x0=VT[:k].T @ (VT[:k] @ B), rtol=rtol, maxiter=200)
+                converged(res)
+                pending.extend(x[:, j].copy() for j in range(m) if np.any(x[:, j]))
+                return x.reshape(np.shape(b))
+            # more columns (load levels): every column left starts from its
+            # projection on the basis (the residual from S V, no product with
+            # S; `multigrid._project`); those it solves are done, and of the
+            # others one is solved and joins the basis (a program's levels are
+            # multiples of one another: after the first, most are)
+            X = np.empty_like(B)
+            todo = np.arange(m)
+            while len(todo):
+                k = basis()
+                ok, coef = multigrid._project(B, todo, VT, SVT, k, rtol, X)
+                if ok.all():
+                    break
+                j = int(np.flatnonzero(~ok)[0])
+                x, its, res = ml.solve(B[:, todo[j]], x0=coef[j] @ VT[:k], rtol=rtol, maxiter=200)
+                converged(res)
+                X[:, todo[j]] = x
+                if np.any(x):
+                    pending.append(x)
+                todo = np.delete(todo[~ok], 0)
             return X.reshape(np.shape(b))
 
         solve.symmetric = True

@@ -410,6 +410,41 @@ def _combine(v, d, a, b, out):
             out[i, c] = a[c] * v[i, c] + b[c] * d[i, c]
 
 
+@njit(fastmath=True, **_opts)
+def _project(B, cols, VT, SVT, k, rtol, X):
+    """The Galerkin starts of the columns `cols` of B (n, m) on the basis
+    VT[:k] (rows S-orthonormal, SVT = (S V)^T): coef (len(cols), k); a
+    column whose residual b - S V coef is at most rtol |b| is written to X
+    (its start is its solution) and marked in the returned mask. Three
+    passes over B's rows, no (n, m) temporary."""
+    n = B.shape[0]
+    q = cols.shape[0]
+    coef = np.zeros((q, k))
+    nb = np.zeros(q)
+    for i in range(n):
+        for a in range(q):
+            v = B[i, cols[a]]
+            nb[a] += v * v
+            for j in range(k):
+                coef[a, j] += VT[j, i] * v
+    rr = np.zeros(q)
+    for i in range(n):
+        for a in range(q):
+            s = B[i, cols[a]]
+            for j in range(k):
+                s -= coef[a, j] * SVT[j, i]
+            rr[a] += s * s
+    ok = np.sqrt(rr) <= rtol * np.sqrt(nb)
+    for i in range(n):
+        for a in range(q):
+            if ok[a]:
+                s = 0.0
+                for j in range(k):
+                    s += coef[a, j] * VT[j, i]
+                X[i, cols[a]] = s
+    return ok, coef
+
+
 # --- the system: rows of diag(scale) (I - W_eff) at the unknowns
 
 @njit(**_opts)
@@ -627,7 +662,10 @@ class AggregationAMG:
         Returns (x, iterations, relative residuals (k,))."""
         one = b.ndim == 1
         B = np.ascontiguousarray(b, dtype=float).reshape(self.n, -1)
-        X = np.zeros_like(B) if x0 is None else np.array(x0, dtype=float).reshape(B.shape)
+        X = np.zeros(B.shape) if x0 is None else np.array(x0, dtype=float).reshape(B.shape)
+        if B.shape[1] <= 2:  # no column copies
+            its, res = self._fcg(B, X, rtol, maxiter)
+            return (X[:, 0] if one else X), its, res
         its, res = 0, np.empty(B.shape[1])
         for c in range(0, B.shape[1], 2):
             sl = slice(c, c + 2)
@@ -655,7 +693,7 @@ class AggregationAMG:
         nb = np.where(nb > 0, nb, 1.0)
         it = 0
         Z, AZ = np.empty_like(B), np.empty_like(B)
-        P, W = np.zeros_like(B), np.zeros_like(B)
+        P, W = np.zeros(B.shape), np.zeros(B.shape)
         fresh = True  # R is the true residual (not the recurrence's)
         first = True
         pw = np.ones(k)

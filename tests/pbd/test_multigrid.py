@@ -214,3 +214,25 @@ def test_the_cycle_hands_back_its_dots(k):
             assert np.allclose(got, want, rtol=1e-11, atol=0), (l, got, want)
         # without e the third dot is not computed
         assert (ml._cycle(l, r, x, w)[2] == 0).all()
+
+
+def test_projected_starts():
+    """multigrid._project: the Galerkin start of each listed column on an
+    S-orthonormal basis; a column in the basis's span is exact (written to
+    X, marked), one outside it is not (X left as it was)."""
+    rng = np.random.default_rng(5)
+    S = laplacian(9, 7)
+    n = S.shape[0]
+    V = np.linalg.qr(rng.standard_normal((n, 2)))[0]
+    G = np.linalg.cholesky(V.T @ (S @ V))
+    V = V @ np.linalg.inv(G).T  # S-orthonormal: V^T S V = I
+    assert np.allclose(V.T @ (S @ V), np.eye(2))
+    sol = np.column_stack([V @ [1.0, -2.0], rng.standard_normal(n), V @ [0.0, 3.0]])
+    B = S @ sol
+    X = np.full_like(B, 7.0)
+    ok, coef = multigrid._project(B, np.array([0, 1, 2]), np.ascontiguousarray(V.T), np.ascontiguousarray((S @ V).T), 2, 1e-12, X)
+    assert ok.tolist() == [True, False, True]
+    assert np.abs(X[:, [0, 2]] - sol[:, [0, 2]]).max() < 1e-12 and (X[:, 1] == 7.0).all()
+    assert np.allclose(coef, (V.T @ B).T)
+    ok, _ = multigrid._project(B, np.array([2]), np.ascontiguousarray(V.T), np.ascontiguousarray((S @ V).T), 1, 1e-12, X)
+    assert not ok[0]  # the first basis vector alone does not span it
