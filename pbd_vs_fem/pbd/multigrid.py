@@ -100,7 +100,7 @@ def _galerkin(indptr, indices, data, agg, nc):
     for i in range(n):
         members[fill[agg[i]]] = i
         fill[agg[i]] += 1
-    cptr = np.zeros(nc + 1, np.int64)
+    cptr = np.zeros(nc + 1, np.int32)
     cidx = np.empty(indptr[n], np.int32)
     cval = np.empty(indptr[n], np.float64)
     pos = np.full(nc, -1, np.int64)
@@ -456,7 +456,10 @@ def _system_kernel(wptr, widx, wval, nb, fptr, fidx, fval, scale, rows, colmap):
         bound += 1
         for p in range(wptr[i], wptr[i + 1]):
             j = widx[p]
-            bound += 1 if j < nb else fptr[j - nb + 1] - fptr[j - nb]
+            if j < nb:
+                bound += 1
+            else:
+                bound += np.int64(fptr[j - nb + 1]) - np.int64(fptr[j - nb])
     ptr = np.zeros(n + 1, np.int32)
     idx = np.empty(bound, np.int32)
     val = np.empty(bound, np.float64)
@@ -497,7 +500,7 @@ def _system_kernel(wptr, widx, wval, nb, fptr, fidx, fval, scale, rows, colmap):
                             val[q] = v
                             q += 1
         ptr[r + 1] = q
-    return ptr, idx[:q].copy(), val[:q].copy()
+    return ptr, idx[:q], val[:q]
 
 
 def fixed_point_rows(W: sp.csr_matrix, F: sp.csr_matrix, scale: np.ndarray, rows: np.ndarray) -> sp.csr_matrix:
@@ -509,8 +512,8 @@ def fixed_point_rows(W: sp.csr_matrix, F: sp.csr_matrix, scale: np.ndarray, rows
     colmap[rows] = np.arange(len(rows))
     F = F.tocsr()
     ptr, idx, val = _system_kernel(
-        W.indptr, W.indices, W.data, nb, F.indptr, F.indices, F.data.astype(float),
-        np.asarray(scale, dtype=float), rows.astype(np.int64), colmap,
+        _unsigned(W.indptr), _unsigned(W.indices), W.data, nb, _unsigned(F.indptr), _unsigned(F.indices),
+        F.data.astype(float), np.asarray(scale, dtype=float), _unsigned(rows), colmap,
     )
     return sp.csr_matrix((val, idx, ptr), shape=(len(rows), len(rows)))
 
@@ -541,7 +544,7 @@ def is_symmetric(A: sp.csr_matrix, rtol: float) -> bool:
     forming the transpose."""
     if not A.nnz:
         return True
-    return bool(_symmetric_kernel(A.indptr, A.indices, A.data, rtol * np.abs(A.data).max()))
+    return bool(_symmetric_kernel(_unsigned(A.indptr), _unsigned(A.indices), A.data, rtol * np.abs(A.data).max()))
 
 
 class _Level:
@@ -553,7 +556,7 @@ class _Level:
     __slots__ = ("L", "K", "n", "agg", "uagg", "nnz", "work")
 
     def __init__(self, A: sp.csr_matrix):
-        self.L = _split(A.indptr, A.indices, A.data)
+        self.L = _split(_unsigned(A.indptr), _unsigned(A.indices), A.data)
         lptr, lidx, lval, uptr, uidx, uval, diag = self.L
         self.K = (_unsigned(lptr), _unsigned(lidx), lval, _unsigned(uptr), _unsigned(uidx), uval, diag, 1.0 / diag)
         self.n = A.shape[0]
@@ -596,13 +599,15 @@ class AggregationAMG:
         lev = self.levels[0]
         while lev.n > max_coarse:
             a1 = np.empty(lev.n, np.int32)
-            n1 = _pair_match(A.indptr, A.indices, A.data, a1)
-            p1, i1, v1 = _galerkin(A.indptr, A.indices, A.data, a1, n1)
+            ap, ai = _unsigned(A.indptr), _unsigned(A.indices)
+            n1 = _pair_match(ap, ai, A.data, a1)
+            p1, i1, v1 = _galerkin(ap, ai, A.data, _unsigned(a1), n1)
+            p1, i1 = _unsigned(p1), _unsigned(i1)
             a2 = np.empty(n1, np.int32)
             n2 = _pair_match(p1, i1, v1, a2)
             if n2 > 0.6 * lev.n:  # coarsening stalled (no strong connections left)
                 break
-            pc, ic, vc = _galerkin(p1, i1, v1, a2, n2)
+            pc, ic, vc = _galerkin(p1, i1, v1, _unsigned(a2), n2)
             lev.agg = a2[a1]
             lev.uagg = _unsigned(lev.agg)
             A = sp.csr_matrix((vc, ic, pc), shape=(n2, n2))
