@@ -171,7 +171,9 @@ def _split(indptr, indices, data):
 # are read as unsigned views (`_unsigned`), which spares numba the
 # negative-index wraparound on every gather: with that and the stored
 # inverse diagonal the finest level's sweeps on the 1e6-site square took
-# 6.7 + 12.8 ms against 10.9 + 18.3 ms.
+# 6.7 + 12.8 ms against 10.9 + 18.3 ms. A level whose off-diagonals are all
+# one value (`_Level.unit`: the finest of a vote-scaled lattice, -1) is swept
+# without reading them: the same x to the bit, the 4e6-site solve 0.94x.
 
 def _unsigned(a: np.ndarray) -> np.ndarray:
     """Index array `a` (int32, no negative entry) seen as uint32 (a view)."""
@@ -179,9 +181,10 @@ def _unsigned(a: np.ndarray) -> np.ndarray:
 
 
 @njit(**_opts)
-def _forward_restrict(lptr, lidx, lval, dinv, agg, b, x, rc):
+def _forward_restrict(lptr, lidx, lval, dinv, agg, b, x, rc, unit, cval):
     """x = one forward Gauss-Seidel sweep from zero on A x = b, and
-    rc = P^T (b - A x), in one pass over L (A symmetric). After the sweep row i's residual is
+    rc = P^T (b - A x), in one pass over L (A symmetric; `unit`: every
+    off-diagonal is cval, and the values are not read). After the sweep row i's residual is
     -sum_{j>i} a_ij x_j: each x_i, once set, is taken off the residuals of
     the rows before it that it touches (a_ji = a_ij)."""
     n, k = b.shape
@@ -190,31 +193,33 @@ def _forward_restrict(lptr, lidx, lval, dinv, agg, b, x, rc):
         for i in range(n):
             s = b[i, 0]
             for p in range(lptr[i], lptr[i + 1]):
-                s -= lval[p] * x[lidx[p], 0]
+                s -= (cval if unit else lval[p]) * x[lidx[p], 0]
             xi = s * dinv[i]
             x[i, 0] = xi
             for p in range(lptr[i], lptr[i + 1]):
-                rc[agg[lidx[p]], 0] -= lval[p] * xi
+                rc[agg[lidx[p]], 0] -= (cval if unit else lval[p]) * xi
     else:
         for i in range(n):
             s0 = b[i, 0]
             s1 = b[i, 1]
             for p in range(lptr[i], lptr[i + 1]):
                 j = lidx[p]
-                s0 -= lval[p] * x[j, 0]
-                s1 -= lval[p] * x[j, 1]
+                a = cval if unit else lval[p]
+                s0 -= a * x[j, 0]
+                s1 -= a * x[j, 1]
             x0 = s0 * dinv[i]
             x1 = s1 * dinv[i]
             x[i, 0] = x0
             x[i, 1] = x1
             for p in range(lptr[i], lptr[i + 1]):
                 I = agg[lidx[p]]
-                rc[I, 0] -= lval[p] * x0
-                rc[I, 1] -= lval[p] * x1
+                a = cval if unit else lval[p]
+                rc[I, 0] -= a * x0
+                rc[I, 1] -= a * x1
 
 
 @njit(**_opts)
-def _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, agg, ec, es, b, x, w, e, dots):
+def _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, agg, ec, es, b, x, w, e, dots, unit, cval):
     """x += P (es ec) (the coarse correction ec scaled per column by es
     (k,): the step of a level without the K-cycle is not applied apart),
     then one backward Gauss-Seidel sweep on A x = b, and w = A x after it, in one pass (A symmetric): the correction is
@@ -240,16 +245,16 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, agg, ec, es, b, 
             for p in range(lptr[i], lptr[i + 1]):
                 j = lidx[p]
                 J = agg[j]
-                s -= lval[p] * (x[j, 0] + g0 * ec[J, 0])
+                s -= (cval if unit else lval[p]) * (x[j, 0] + g0 * ec[J, 0])
             u = 0.0
             for p in range(uptr[i], uptr[i + 1]):
-                u += uval[p] * x[uidx[p], 0]
+                u += (cval if unit else uval[p]) * x[uidx[p], 0]
             xi = (s - u) * dinv[i]
             dx = xi - (x[i, 0] + g0 * ec[I, 0])
             x[i, 0] = xi
             w[i, 0] = bi
             for p in range(uptr[i], uptr[i + 1]):
-                w[uidx[p], 0] += uval[p] * dx
+                w[uidx[p], 0] += (cval if unit else uval[p]) * dx
             xb0 += xi * bi
             du0 += dx * u
             if has_e:
@@ -275,14 +280,16 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, agg, ec, es, b, 
             for p in range(lptr[i], lptr[i + 1]):
                 j = lidx[p]
                 J = agg[j]
-                s0 -= lval[p] * (x[j, 0] + g0 * ec[J, 0])
-                s1 -= lval[p] * (x[j, 1] + g1 * ec[J, 1])
+                a = cval if unit else lval[p]
+                s0 -= a * (x[j, 0] + g0 * ec[J, 0])
+                s1 -= a * (x[j, 1] + g1 * ec[J, 1])
             u0 = 0.0
             u1 = 0.0
             for p in range(uptr[i], uptr[i + 1]):
                 j = uidx[p]
-                u0 += uval[p] * x[j, 0]
-                u1 += uval[p] * x[j, 1]
+                a = cval if unit else uval[p]
+                u0 += a * x[j, 0]
+                u1 += a * x[j, 1]
             x0 = (s0 - u0) * dinv[i]
             x1 = (s1 - u1) * dinv[i]
             d0 = x0 - (x[i, 0] + g0 * ec[I, 0])
@@ -293,8 +300,9 @@ def _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, agg, ec, es, b, 
             w[i, 1] = b1
             for p in range(uptr[i], uptr[i + 1]):
                 j = uidx[p]
-                w[j, 0] += uval[p] * d0
-                w[j, 1] += uval[p] * d1
+                a = cval if unit else uval[p]
+                w[j, 0] += a * d0
+                w[j, 1] += a * d1
             xb0 += x0 * b0
             xb1 += x1 * b1
             du0 += d0 * u0
@@ -550,10 +558,11 @@ def is_symmetric(A: sp.csr_matrix, rtol: float) -> bool:
 class _Level:
     """One level: L, U, d of its matrix (`_split`), its size, and the map
     of its sites to the next level's aggregates; `K` the same arrays as
-    the kernels read them (unsigned indices, 1 / d appended), `work` the
-    cycle's buffers per column count (allocated once)."""
+    the kernels read them (unsigned indices, 1 / d appended), `unit`
+    whether every off-diagonal equals `cval`, `work` the cycle's buffers
+    per column count (allocated once)."""
 
-    __slots__ = ("L", "K", "n", "agg", "uagg", "nnz", "work")
+    __slots__ = ("L", "K", "n", "agg", "uagg", "nnz", "work", "unit", "cval")
 
     def __init__(self, A: sp.csr_matrix):
         self.L = _split(_unsigned(A.indptr), _unsigned(A.indices), A.data)
@@ -561,6 +570,9 @@ class _Level:
         self.K = (_unsigned(lptr), _unsigned(lidx), lval, _unsigned(uptr), _unsigned(uidx), uval, diag, 1.0 / diag)
         self.n = A.shape[0]
         self.nnz = A.nnz
+        off = np.concatenate([lval[:1], uval[:1]])
+        self.cval = float(off[0]) if len(off) else 0.0
+        self.unit = bool(len(off)) and bool((lval == self.cval).all() and (uval == self.cval).all())
         self.agg = self.uagg = None
         self.work = {}
 
@@ -631,9 +643,9 @@ class AggregationAMG:
             return np.array([xr, xr, (x * e).sum(axis=0) if len(e) else np.zeros(k)])
         rc, dots = L.buffers(k, self.levels[l + 1].n)
         lptr, lidx, lval, uptr, uidx, uval, diag, dinv = L.K
-        _forward_restrict(lptr, lidx, lval, dinv, L.uagg, r, x, rc)
+        _forward_restrict(lptr, lidx, lval, dinv, L.uagg, r, x, rc, L.unit, L.cval)
         ec, es = self._coarse_solve(l + 1, rc)
-        _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, L.uagg, ec, es, r, x, w, e, dots)
+        _backward_product(lptr, lidx, lval, uptr, uidx, uval, dinv, L.uagg, ec, es, r, x, w, e, dots, L.unit, L.cval)
         return dots
 
     def _coarse_solve(self, l: int, r: np.ndarray):

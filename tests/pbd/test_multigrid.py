@@ -236,3 +236,26 @@ def test_projected_starts():
     assert np.allclose(coef, (V.T @ B).T)
     ok, _ = multigrid._project(B, np.array([2]), np.ascontiguousarray(V.T), np.ascontiguousarray((S @ V).T), 1, 1e-12, X)
     assert not ok[0]  # the first basis vector alone does not span it
+
+
+def test_a_level_of_one_off_diagonal_value_is_swept_without_reading_it():
+    """The 5-point Laplacian's finest level has every off-diagonal -1: it is
+    swept with the value known (`unit`), to the same bits as reading it;
+    a weighted graph's levels are not."""
+    A = laplacian(30, 20)
+    ml = multigrid.AggregationAMG(A, max_coarse=40)
+    lev = ml.levels[0]
+    assert lev.unit and lev.cval == -1.0
+    r = np.random.default_rng(4).standard_normal((A.shape[0], 2))
+    for k in (1, 2):
+        x1, w1 = np.empty((A.shape[0], k)), np.empty((A.shape[0], k))
+        x2, w2 = np.empty_like(x1), np.empty_like(w1)
+        lev.unit = True
+        ml._cycle(0, r[:, :k].copy(), x1, w1)
+        lev.unit = False
+        ml._cycle(0, r[:, :k].copy(), x2, w2)
+        assert np.array_equal(x1, x2) and np.array_equal(w1, w2)
+    B = A.tolil()
+    B[0, 1] = B[1, 0] = -0.5
+    B[0, 0] = B[1, 1] = 3.5
+    assert not multigrid.AggregationAMG(B.tocsr(), max_coarse=40).levels[0].unit
