@@ -23,10 +23,12 @@ its own (so each size's peak memory is its own, `ru_maxrss`):
 - ``loose``: the new path at rtol 1e-10 (how far it lands from the
   default's solution is printed);
 - ``stages``: where the new call's time goes, each piece timed on its
-  own after the rounds (the minimum of two): the rule operator, the scaled system (one
+  own in every round (the minimum over the rounds): the rule operator, the scaled system (one
   numba pass), the symmetry check, the hierarchy, the FCG solve
   (iterations and ms per iteration), and the rest of the call (right-hand
-  sides, start, positions) as the round's minimum less those;
+  sides, start, positions) as the call's minimum less those (under load
+  the pieces' minima and the call's come from different moments: the rest
+  is then only roughly what it says);
 - the load levels of a program: ``levels`` solves 8 levels of the same
   leaders in one call (the second and later start from the Galerkin
   projection on the levels already solved; levels proportional to one
@@ -203,6 +205,7 @@ def child(n: int, rounds: int, old: bool, baseline: str) -> dict:
     cpu = {"new": math.inf, "old": math.inf, "base": math.inf}
     ratio, ratio_cpu = [], []
     x_new = x_old = x_loose = x_base = None
+    st = {}
     for _ in range(rounds):
         t, c = time.perf_counter(), time.process_time()
         x_new = equilibrium(m, DISP, method="amg")
@@ -223,11 +226,17 @@ def child(n: int, rounds: int, old: bool, baseline: str) -> dict:
         t = time.perf_counter()
         x_loose = equilibrium(m, DISP, method="amg", rtol=LOOSE)
         best["loose"] = min(best["loose"], time.perf_counter() - t)
+        for k, v in stages(m, DISP).items():
+            st[k] = min(st.get(k, math.inf), v)
     # eight load levels of the program (proportional, then one that is not)
     lv = np.array([DISP * s for s in (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)] + [DISP * [1.0, -0.5]])
     t = time.perf_counter()
     x_lv = equilibrium(m, lv, method="amg")
     best["levels"] = time.perf_counter() - t
+    if base is not None:
+        t = time.perf_counter()
+        base.equilibrium(mb, lv, method="amg")
+        best["base_levels"] = time.perf_counter() - t
     out.update({f"{k}_s": v for k, v in best.items() if v < math.inf})
     out.update({f"{k}_cpu_s": v for k, v in cpu.items() if v < math.inf})
     d = float(np.abs(DISP).max())
@@ -245,9 +254,6 @@ def child(n: int, rounds: int, old: bool, baseline: str) -> dict:
     nxt = np.empty_like(u)
     e.advance(u, nxt, 1, disp=DISP)
     out["step_moves"] = float(np.abs(nxt - u).max() / d)
-    st = stages(m, DISP)
-    for k, v in stages(m, DISP).items():  # the minimum of two
-        st[k] = min(st[k], v)
     st["rest"] = best["new"] - sum(st[k] for k in ("operator", "system", "symmetry", "hierarchy", "solve"))
     out["stages"] = st
     out["maxrss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -283,7 +289,9 @@ def main(argv=None):
             + (f", old {q['old_s']:6.2f} s (CPU {q['old_cpu_s']:.2f} s; {q['old_s'] / q['new_s']:.1f}x), "
                f"agree to {q['old_vs_new']:.1e}" if "old_s" in q else "")
             + f"; rtol {LOOSE:.0e} {q['loose_s']:.2f} s (off by {q['loose_vs_new']:.1e}); "
-            f"8 load levels in one call {q['levels_s']:6.2f} s; one step from it moves it {q['step_moves']:.1e}"
+            f"8 load levels in one call {q['levels_s']:6.2f} s"
+            + (f" (base {q['base_levels_s']:.2f} s, one round)" if "base_levels_s" in q else "")
+            + f"; one step from it moves it {q['step_moves']:.1e}"
             f" (all relative to the leader displacement); model build {q['build_s']:.2f} s; peak RSS {q['maxrss_MB']:.0f} MB",
             flush=True,
         )

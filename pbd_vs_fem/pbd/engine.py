@@ -1066,31 +1066,57 @@ def _amg_solver(S, rtol, symmetric):
     a common leader translation, and for any load level that combines levels
     already solved: a program's levels are multiples of one another); a
     column whose start meets the tolerance is not iterated.
-    benchmarks/bench_equilibrium.py measures it beside the previous solver
-    (CG preconditioned by pyamg's Ruge-Stueben V-cycle, one right-hand side
-    at a time, the system sliced and scaled through scipy): on the square
-    body, x and y, min of 3 rounds at load 1.2-1.7 on 2 cores, 1e5 / 1e6 /
-    4e6 sites 0.18 / 2.03 / 10.0 s (n^1.09; rtol 1e-10: 0.16 / 1.76 / 8.1 s)
-    against 0.39 / 4.96 / 27.6 s (n^1.15), 19-20 iterations at every size.
-    Lost, on the 1e6-site square: a K-cycle on every level (1.3x slower: its
+    benchmarks/bench_equilibrium.py measures it beside the same call on
+    the package at commit 5302562 (this multigrid before its unsigned
+    indices, fused dots and buffers) and beside the solver before that (CG
+    preconditioned by pyamg's Ruge-Stueben V-cycle, one right-hand side at
+    a time, the system sliced and scaled through scipy), alternated in one
+    process: on the square body, x and y, min of 3 rounds at load 3.8-3.9
+    on 2 cores, 1e5 / 1e6 / 4e6 sites 0.11 / 1.53 / 6.00 s (n^1.11, CPU
+    time n^1.09; rtol 1e-10: 0.10 / 1.26 / 5.00 s) against 0.18 / 2.84 /
+    15.09 s at 5302562 (paired medians new / 5302562 0.60 / 0.53 / 0.40)
+    and 0.36 / 5.42 / 27.1 s for Ruge-Stueben; at load 1.2-1.5, 1e6 sites
+    1.37 s against 2.22 s (0.62); 20 iterations at every size. What made
+    the difference (paired, alternated, at 1e6 unless said): index arrays
+    read as unsigned views in every kernel (numba then drops the
+    negative-index wraparound: the finest level's forward and backward
+    sweeps 6.7 + 12.8 ms against 10.9 + 18.3 ms; the system build 42 against
+    70 ms, the hierarchy 0.13-0.15 against 0.19 s), the K-cycle's and FCG's
+    dots accumulated in the backward sweep and the cycle's buffers
+    allocated once (set-up and solve 0.68-0.70x), FCG's direction and update
+    in one pass (0.94x), a level of one off-diagonal value swept without
+    reading it (0.94x at 4e6; 2.5 % on the code before), the start checked
+    by FCG itself and the basis grown only when used (~0.1 s at 1e6).
+    Lost: the matrix values in float32 where that is exact (cycle 0.96x but
+    the solve 1.01x at 1e6, 1.03x at 4e6: the conversions cost what the
+    bytes saved), the K-cycle's combination and second right-hand side
+    folded into the sweeps (cycle 1.18x slower), red-black ordering (sweeps
+    no faster, 60 iterations with the aggregates of the permuted matrix), a
+    symmetry check scanning one row per entry instead of two (no faster);
+    a coarse-grid start was not built: the residual falls 0.71 -> 0.10 ->
+    0.014 in the first two iterations, then by 0.25-0.27 per iteration, so
+    a start that costs about one iteration saves at most two. Earlier, on
+    the 1e6-site square: a K-cycle on every level (1.3x slower: its
     coarse visits double per level), on none (a V-cycle with the optimal
     coarse step: 35 iterations, 2.3x), a K-cycle on the even levels (20
     iterations at rtol 1e-10 against 15), the hierarchy in float32 (no
     faster), Notay's skip of the second inner iteration (no faster), the
-    finest level's values left unread where every off-diagonal is -1 (2.5
-    %), the matrix read four times per iteration (the sweeps, the residual
+    matrix read four times per iteration (the sweeps, the residual
     and CG's product apart: the fused kernels are 1.44x faster), pyamg's own
     pairwise aggregation (104 iterations), smoothed aggregation without
     prolongation smoothing (W-cycle, 53), Ruge-Stueben with direct
     interpolation (setup 1.0 s, solve 2x) and MKL PARDISO's sparse Cholesky
     (one thread, factorisation and both solves: 0.65 / 4.85 s at 1e5 / 1e6
     sites against the multigrid's hierarchy and solve, 0.14 / 1.60 s, same
-    run); earlier, on Ruge-Stueben: smoothed aggregation in four settings
-    and other Ruge-Stueben settings (symmetric strength theta 0.5, Jacobi,
-    PMIS) slower. The tolerance: the positions land within ~5 rtol of the
-    largest leader displacement (1e6 sites: 6.5e-12 at rtol 1e-12, 4.7e-10
-    at 1e-10; catalogue cases at most 8.4e-12 and 9.9e-10); rtol 1e-10 saves
-    4 of 19 iterations.
+    run); two threads on the finest level's CG vector kernels (within the
+    noise); earlier still, on Ruge-Stueben: smoothed aggregation in four
+    settings and other Ruge-Stueben settings (symmetric strength theta 0.5,
+    Jacobi, PMIS) slower. The tolerance: the positions land within ~5 rtol
+    of the largest leader displacement (1e6 sites: 2.3e-14 from the
+    5302562 solution, 3.4e-11 from Ruge-Stueben's; rtol 1e-10 lands 8.8e-10
+    away; catalogue cases at most 8.4e-12 and 9.9e-10 from LU); rtol 1e-10
+    saves 4 of 20 iterations, but sits on the catalogue test's 1e-9 bound,
+    so the default stays 1e-12.
 
     Otherwise: pyamg's Ruge-Stueben hierarchy of S accelerated by BiCGSTAB,
     GMRES if BiCGSTAB stalls, one column at a time."""

@@ -24,9 +24,11 @@ multigrid in the manner of Notay's AGMG:
 
 Every kernel works on (n, k) arrays, k = 1 or 2 (x and y of one load level
 read the matrix once). The sweeps carry the rest of the cycle along (the
-residual's restriction in the forward sweep, the coarse correction and
-the product A x in the backward one), so the matrix is read twice per
-visit of a level, and CG needs no product of its own.
+residual's restriction in the forward sweep; in the backward one the
+coarse correction, scaled there by the coarse level's step, the product
+A x and the dots x.r, x.Ax and x.e that the K-cycle and FCG need), so the
+matrix is read twice per visit of a level, and CG needs no product and
+no dot pass of its own: its update of p, A p, x and r is one pass.
 
 The numbers and the settings that lost are in `engine._amg_solver`'s
 docstring; benchmarks/bench_equilibrium.py measures it.
