@@ -263,7 +263,7 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
     the same way from the same start."""
     m = with_rule(build_model(bench_case(n, kind)), kind, rule)
     reps = max(2, min(50, int(2e5 / m.n_sites)))  # short batches, many rounds: the best round is a quiet one
-    impls = {"numba": Engine(m), "scipy": Engine(m, backend="scipy")}
+    impls = {"numba": Engine(m), "csr": csr_engine(m), "scipy": Engine(m, backend="scipy")}
     assert impls["numba"].kernel is not None
     linear = rule in ("barycentre", "distance_weighted")
     if linear:
@@ -279,6 +279,7 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
         state[name] = [u, out, check + 1]
     ref = state["numba"][0]
     agree = max(float(np.abs(state[k][0] - ref).max()) for k in state)
+    bitwise = bool(np.array_equal(state["csr"][0], ref))  # runs on / off: the same bits
     steps = {name: (lambda e: lambda u, out, t: e.advance(u, out, t))(eng) for name, eng in impls.items()}
     failed = {}
     if peers and linear:
@@ -314,7 +315,9 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
             steps[name] = (lambda f: lambda u, out, t: f(u, out))(step)
             state[name] = [u, out, 1]
     best = {name: math.inf for name in steps}
+    paired = []
     for _ in range(rounds):
+        this = {}
         for name, f in steps.items():
             u, out, t = state[name]
             s = time.perf_counter()
@@ -322,12 +325,58 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
                 f(u, out, t)
                 u, out = out, u
                 t += 1
-            best[name] = min(best[name], (time.perf_counter() - s) / reps)
+            this[name] = (time.perf_counter() - s) / reps
+            best[name] = min(best[name], this[name])
             state[name] = [u, out, t]
+        paired.append(this["numba"] / this["csr"])
     res = {name: v * 1e3 for name, v in best.items()}
+    bits = impls["numba"].kernel.__self__
     res.update(n_sites=m.n_sites, n_bonds=m.neighbours.nnz, must_move=must_move(m, rule), agree=agree,
-               failed=failed, load=os.getloadavg()[0])
+               failed=failed, load=os.getloadavg()[0], moves=moves(m, rule, bits),
+               run_share=run_share(bits), paired=float(np.median(paired)), bitwise=bitwise)
     return res
+
+
+def csr_engine(model):
+    """The project's engine with the kernels' run paths off (every row on
+    the CSR path, the kernels before the runs): the "before" of the
+    paired ratio."""
+    from pbd_vs_fem.pbd import kernels
+
+    eng = Engine(model)
+    eng.kernel = kernels.stepper(model, eng.broken, eng._break_step if eng.fracture is not None else None, runs=False)
+    return eng
+
+
+def run_share(st) -> float:
+    """The share of body rows the stepper `st` takes through its run kernels."""
+    seg, spat = st.seg, st.spat
+    return float(np.diff(seg)[spat >= 0].sum() / max(st.nb, 1))
+
+
+def moves(model, rule: str, st) -> int:
+    """Bytes the run kernels' step moves (an estimate, from the stepper's
+    segments): u read and written (32 B/site; the rows' own and their
+    neighbours' in the same streams), the leader mask (1 B/row); on the CSR
+    rows the row pointers and the indices (8 B/row + 4 B/bond), none on a
+    run's rows; distance weights and fracture the reference positions (16
+    B/site, by coordinate on the runs, the same bytes), Poisson da (8
+    B/row), fracture the broken flags (1 B/bond); the frame pass as in
+    `must_move` (its rows are counted there among the sites)."""
+    N, n = model.n_sites, model.n_body
+    nbh = model.neighbours
+    deg = np.diff(np.asarray(nbh.indptr, np.int64))
+    in_run = np.repeat(st.spat >= 0, np.diff(st.seg))
+    csr_rows = int((~in_run).sum())
+    csr_bonds = int(deg[~in_run].sum())
+    b = 32 * N + 1 * n + 8 * csr_rows + 4 * csr_bonds
+    if rule in ("distance_weighted", "fracture"):
+        b += 16 * N
+    if rule == "poisson":
+        b += 8 * n
+    if rule == "fracture":
+        b += 1 * nbh.nnz
+    return b
 
 
 #: Sites of the cache-resident body of `compute_bound` (u, out, the
@@ -389,11 +438,15 @@ def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
         print("peers skipped: no benchmark environment (see benchmarks/peers/README.md)")
     rounds = ROUNDS if rounds is None else rounds
     check = CHECK_STEPS if check is None else check
-    hdr = (f"{'lattice':10s} {'rule':17s} {'sites':>8s} {'numba':>8s} {'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
-           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'cpu':>7s} {'x cpu':>6s} {'best':>6s}  agree  load")
+    hdr = (f"{'lattice':10s} {'rule':17s} {'sites':>8s} {'numba':>8s} {'csr':>8s} {'n/csr':>6s} {'runs':>5s} "
+           f"{'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
+           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'moved':>7s} {'cpu':>7s} {'x cpu':>6s} {'best':>6s}  agree  bits load")
     print(f"ms/step (min of {rounds} rounds, the implementations' batches taken in turn in one process); "
-          "roofline = bytes the step must move / copy bandwidth; cpu = compute bound (the serial kernel's ns/bond "
-          f"on a cache-resident {CACHE_SITES}-site body x bonds / threads)")
+          "numba = the project's kernels, csr = the same with the run kernels off (every row on the CSR path), "
+          "n/csr = median over rounds of the paired ratio numba / csr, runs = share of rows in runs; "
+          "roofline = bytes the step must move (must_move) / copy bandwidth, moved = bytes the kernels move "
+          "(`moves`) / copy bandwidth; cpu = compute bound (the serial kernel's ns/bond "
+          f"on a cache-resident {CACHE_SITES}-site body x bonds / threads); bits = numba and csr bit for bit equal")
     print(hdr)
     rows = []
     combos = [(k, r) for k in LATTICE_KINDS for r in RULE_NAMES] if combos is None else combos
@@ -406,15 +459,18 @@ def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
             peer = [get("plain"), get("taichi"), get("warp")]
             peer_best = np.nanmin(peer) if not all(math.isnan(v) for v in peer) else math.nan
             extra = f" {r['failed']}" if r.get("failed") else ""
+            moved = r["moves"] / bw * 1e3
             print(
-                f"{kind:10s} {rule:17s} {r['n_sites']:8d} {r['numba']:8.3f} {r['scipy']:8.3f} {get('plain'):8.3f} "
-                f"{get('taichi'):8.3f} {get('warp'):8.3f} {roof:7.3f} {r['numba'] / roof:6.2f} {cpu:7.3f} "
+                f"{kind:10s} {rule:17s} {r['n_sites']:8d} {r['numba']:8.3f} {r['csr']:8.3f} {r['paired']:6.2f} "
+                f"{r['run_share']:5.3f} {r['scipy']:8.3f} {get('plain'):8.3f} "
+                f"{get('taichi'):8.3f} {get('warp'):8.3f} {roof:7.3f} {r['numba'] / roof:6.2f} {moved:7.3f} {cpu:7.3f} "
                 f"{r['numba'] / cpu:6.2f} "
                 f"{r['numba'] / peer_best if peer_best == peer_best else math.nan:6.2f}  {r['agree']:.1e} "
-                f"{r['load']:.1f}{extra}",
+                f"{'yes' if r['bitwise'] else 'NO':>4s} {r['load']:.1f}{extra}",
                 flush=True,
             )
-            rows.append(dict(kind=kind, rule=rule, n=r["n_sites"], numba=r["numba"], scipy=r["scipy"], roof=roof,
+            rows.append(dict(kind=kind, rule=rule, n=r["n_sites"], numba=r["numba"], csr=r["csr"], paired=r["paired"],
+                             moved=moved, scipy=r["scipy"], roof=roof,
                              cpu=cpu, ns_bond=ns_bond,
                              plain=get("plain"), taichi=get("taichi"), warp=get("warp"), agree=r["agree"]))
     print("best = numba / fastest of plain numba, taichi, warp (< 1: the project is ahead); "

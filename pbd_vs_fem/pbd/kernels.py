@@ -35,6 +35,7 @@ from numba import njit, prange
 from numba import types as nbtypes
 from numba.core import cgutils
 from numba.core.extending import intrinsic
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from .. import case as _case
 
@@ -45,6 +46,11 @@ if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER ==
     numba.config.THREADING_LAYER = THREADING_LAYER
 
 _opts = dict(parallel=True, cache=True, nogil=True)
+#: The kernels holding run kernels: numpy's error model (a division by zero
+#: gives inf, no test and exception branch per row, which would keep LLVM
+#: from vectorising the runs' loops; no row of theirs divides by zero where
+#: its result is used)
+_run_opts = dict(_opts, error_model="numpy")
 
 #: Rows per block of the fracture kernel, which hands its blocks to its
 #: threads as they ask (`_WORKERS`), so that a thread that loses its core
@@ -90,13 +96,13 @@ _WORKERS = 64
 
 
 @njit(inline="always", cache=True)
-def _workers(nb):
-    """Ranges (workers) for `nb` rows: at most `_WORKERS`, at least one block each."""
-    return max(1, min(_WORKERS, (nb + _ROWS - 1) // _ROWS))
+def _workers(nu):
+    """Ranges (workers) for `nu` units: at most `_WORKERS`, at least one unit each."""
+    return max(1, min(_WORKERS, nu))
 
 
 @njit(inline="always", cache=True)
-def _one_worker(nb):
+def _one_worker(nu):
     """`_workers` of the serial twins (which start no thread)."""
     return 1
 
@@ -125,15 +131,296 @@ def _frame_pass(nb, out, fptr, fidx, fdat):
         out[1, nb + i] = sy
 
 
-@njit(**_opts)
-def step_uniform(indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
-    """Barycentre and Poisson rules without fracture: the mean of the votes,
-    plus the source term `src` (2, n_body) of literal votes (a (2, 0) array
-    when anchored), then y += K da x (K = 0: barycentre)."""
-    nb = indptr.shape[0] - 1
-    has_src = src.shape[1] == nb
-    coupled = K != 0.0
-    for j in prange(nb):
+# ---------------------------------------------------------------------------
+# Runs: rows whose neighbours sit at the same index offsets
+#
+# Body sites are numbered x-major (model.py), so inside a lattice column
+# every row's neighbours k sit at the same offsets k - j as the row before
+# it (square: +-1 in the column, +-column length beside it). A run is a
+# range of consecutive rows of one degree and one offset pattern
+# (`find_runs`, once per stepper); its kernel (`_make_run`, one per degree
+# in `RUN_DEGREES`) reads no neighbour list: u[c, j + o] over j is a
+# unit-stride stream for each offset o, and LLVM vectorises the loop over
+# the run's rows (the loop over the bonds, of constant length, unrolled
+# inside it; 4 rows per AVX2 instruction, vector square roots). Each row
+# keeps the scalar kernels' arithmetic in their order (no fastmath), so a
+# run's rows are bit for bit the CSR path's. Rows outside runs (a column's
+# ends, irregular neighbourhoods, degrees without a run kernel) take the
+# CSR path.
+
+#: Fewest consecutive rows of one pattern that make a run.
+RUN_MIN_ROWS = 8
+#: Degrees with a run kernel (square and rectangular 4, hexagonal and
+#: centred rectangular 6, honeycomb 3).
+RUN_DEGREES = (3, 4, 6)
+
+
+@njit(cache=True, nogil=True)
+def find_runs(indptr, indices, nb, degrees, min_rows, max_rows):
+    """The body rows cut into segments: (seg (n_seg + 1,) int64, the
+    segments' first rows and nb; spat (n_seg,) int64, where segment s is a
+    run the position in `roff` of its offsets (roff[spat[s]:spat[s] + d],
+    uint64, k - j mod 2^64 for the run's degree d), -1 where its rows take
+    the CSR path). A run is at least `min_rows` consecutive rows of one
+    degree in `degrees` whose bonds q = indptr[j] + i point to j + the same
+    offset i for every row; no segment holds more than `max_rows` rows.
+    `degrees` empty: CSR segments only."""
+    seg = np.empty(nb + 2, np.int64)
+    spat = np.empty(nb + 1, np.int64)
+    roff = np.empty(np.int64(indptr[nb]) if nb > 0 else 0, np.uint64)
+    ns = 0
+    npo = 0
+    csr_open = False
+    j = 0
+    while j < nb:
+        a = np.int64(indptr[j])
+        d = np.int64(indptr[j + 1]) - a
+        ok_deg = False
+        for x in degrees:
+            if x == d:
+                ok_deg = True
+        e = j + 1
+        if ok_deg:
+            while e < nb and e - j < max_rows:
+                a2 = np.int64(indptr[e])
+                if np.int64(indptr[e + 1]) - a2 != d:
+                    break
+                same = True
+                for q in range(d):
+                    if np.int64(indices[a2 + q]) - e != np.int64(indices[a + q]) - j:
+                        same = False
+                        break
+                if not same:
+                    break
+                e += 1
+        if ok_deg and e - j >= min_rows:
+            seg[ns] = j
+            spat[ns] = npo
+            for q in range(d):
+                roff[npo + q] = np.uint64(indices[a + q]) - np.uint64(j)
+            npo += d
+            ns += 1
+            csr_open = False
+            j = e
+            continue
+        # rows j .. e - 1 take the CSR path (e = j + 1 unless a short run)
+        for r in range(j, e):
+            if not csr_open or r - seg[ns - 1] >= max_rows:
+                seg[ns] = r
+                spat[ns] = -1
+                ns += 1
+                csr_open = True
+        j = e
+    seg[ns] = nb
+    return seg[: ns + 1].copy(), spat[:ns].copy(), roff[:npo].copy()
+
+
+@njit(cache=True, nogil=True)
+def segment_units(seg, rows):
+    """Segments grouped into units of about `rows` rows each (whole
+    segments): (n_units + 1,) int64, unit i the segments
+    units[i] <= s < units[i + 1]. The fracture kernel hands its threads
+    units."""
+    ns = seg.shape[0] - 1
+    units = np.empty(ns + 1, np.int64)
+    nu = 0
+    units[0] = 0
+    start = seg[0] if ns > 0 else 0
+    for s in range(ns):
+        if seg[s + 1] - start >= rows or s == ns - 1:
+            nu += 1
+            units[nu] = s + 1
+            start = seg[s + 1]
+    return units[: nu + 1].copy()
+
+
+def _make_run(D):
+    """The run kernels of degree `D` (a closure constant: LLVM unrolls the
+    loops over a row's bonds and vectorises the loop over the rows)."""
+
+    @njit(cache=True, nogil=True, inline="always")
+    def uniform_run(j0, j1, off, u, out, lead, src, has_src, K, da, coupled):
+        # step_uniform's rows j0 <= j < j1, neighbours at j + off
+        ot = to_fixed_tuple(off, D)
+        w = 1.0 / D
+        u0 = u[0]
+        u1 = u[1]
+        o0 = out[0]
+        o1 = out[1]
+        s0 = src[0]
+        s1 = src[1]
+        b0 = np.uint64(j0)
+        for i in range(j1 - j0):
+            j = b0 + np.uint64(i)
+            if has_src:
+                sx = s0[j]
+                sy = s1[j]
+            else:
+                sx = 0.0
+                sy = 0.0
+            for q in range(D):
+                k = j + ot[q]
+                sx += w * u0[k]
+                sy += w * u1[k]
+            if coupled:
+                sy += (K * da[j]) * sx
+            ld = lead[j] != 0
+            o0[j] = u0[j] if ld else sx
+            o1[j] = u1[j] if ld else sy
+
+    @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+    def distance_run(j0, j1, off, rt, u, out, lead, lam):
+        # step_distance's rows j0 <= j < j1; False where a follower's
+        # neighbours all sit on it (the caller then redoes the rows on the
+        # CSR path, which votes uniformly there)
+        ot = to_fixed_tuple(off, D)
+        u0 = u[0]
+        u1 = u[1]
+        o0 = out[0]
+        o1 = out[1]
+        r0 = rt[0]
+        r1 = rt[1]
+        b0 = np.uint64(j0)
+        ok = True
+        if lam == 0.0:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                ujx = u0[j]
+                ujy = u1[j]
+                rjx = r0[j]
+                rjy = r1[j]
+                rs = 0.0
+                ax = 0.0
+                ay = 0.0
+                for q in range(D):
+                    k = j + ot[q]
+                    ukx = u0[k]
+                    uky = u1[k]
+                    d = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy)
+                    rs += d
+                    ax += d * ukx
+                    ay += d * uky
+                ld = lead[j] != 0
+                ok &= ld or rs > 0.0
+                inv = 1.0 / rs
+                o0[j] = ujx if ld else ax * inv
+                o1[j] = ujy if ld else ay * inv
+        else:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                ujx = u0[j]
+                ujy = u1[j]
+                rjx = r0[j]
+                rjy = r1[j]
+                rs = 0.0
+                ax = 0.0
+                ay = 0.0
+                ex_s = 0.0
+                ey_s = 0.0
+                for q in range(D):
+                    k = j + ot[q]
+                    ukx = u0[k]
+                    uky = u1[k]
+                    ex = r0[k] - rjx
+                    ey = r1[k] - rjy
+                    d = _norm(ex + ukx - ujx, ey + uky - ujy)
+                    rs += d
+                    ax += d * ukx
+                    ay += d * uky
+                    ex_s += d * ex
+                    ey_s += d * ey
+                ld = lead[j] != 0
+                ok &= ld or rs > 0.0
+                inv = 1.0 / rs
+                o0[j] = ujx if ld else ax * inv + ex_s * inv
+                o1[j] = ujy if ld else ay * inv + ey_s * inv
+        return ok
+
+    @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+    def fracture_run(j0, j1, off, q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da, coupled):
+        # `_fracture_rows` of an anchored rule on rows j0 <= j < j1, bonds
+        # q0 <= q < q0 + (j1 - j0) D, where none of these bonds is broken
+        # and the short-bond test proves every one intact (so none breaks
+        # now, and the usual row's arithmetic is the whole rule); False
+        # (`out` partly written) otherwise: the caller then runs
+        # `_fracture_rows` on these rows
+        anyb = False
+        for i in range((j1 - j0) * D):
+            anyb |= broken[q0 + i]
+        if anyb:
+            return False
+        ot = to_fixed_tuple(off, D)
+        u0 = u[0]
+        u1 = u[1]
+        o0 = out[0]
+        o1 = out[1]
+        r0 = rt[0]
+        r1 = rt[1]
+        tmax = max(t1, t2)
+        tmin = min(t1, t2)
+        w = 1.0 / D
+        b0 = np.uint64(j0)
+        ok = True
+        for i in range(j1 - j0):
+            j = b0 + np.uint64(i)
+            ujx = u0[j]
+            ujy = u1[j]
+            rjx = r0[j]
+            rjy = r1[j]
+            c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+            c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
+            ax = 0.0
+            ay = 0.0
+            rs = 0.0
+            for q in range(D):
+                k = j + ot[q]
+                ukx = u0[k]
+                uky = u1[k]
+                gx = r0[k] - rjx + ukx - ujx
+                gy = r1[k] - rjy + uky - ujy
+                s2 = gx * gx + gy * gy
+                ok &= s2 < c2
+                ax += w * ukx
+                ay += w * uky
+                if dist:
+                    rs += math.sqrt(s2)
+            ld = lead[j] != 0
+            if dist:
+                # the general path of `_fracture_rows` with no bond broken
+                # and anchored votes: weights d / rs, the source terms all 0
+                ok &= ld or rs > 0.0
+                sx = 0.0
+                sy = 0.0
+                for q in range(D):
+                    k = j + ot[q]
+                    ukx = u0[k]
+                    uky = u1[k]
+                    wq = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy) / rs
+                    sx += wq * ukx
+                    sy += wq * uky
+                sx += 0.0 * ujx
+                sy += 0.0 * ujy
+            else:
+                sx = ax
+                sy = ay
+            if coupled:
+                sy += (K * da[j]) * sx
+            o0[j] = ujx if ld else sx
+            o1[j] = ujy if ld else sy
+        return ok
+
+    return uniform_run, distance_run, fracture_run
+
+
+_uniform_run3, _distance_run3, _fracture_run3 = _make_run(3)
+_uniform_run4, _distance_run4, _fracture_run4 = _make_run(4)
+_uniform_run6, _distance_run6, _fracture_run6 = _make_run(6)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _uniform_rows(j0, j1, indptr, indices, u, out, lead, src, has_src, K, da, coupled):
+    """step_uniform's rows j0 <= j < j1 on the CSR path."""
+    for j in range(j0, j1):
         if lead[j]:
             out[0, j] = u[0, j]
             out[1, j] = u[1, j]
@@ -155,17 +442,38 @@ def step_uniform(indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
             sy += (K * da[j]) * sx
         out[0, j] = sx
         out[1, j] = sy
+
+
+@njit(**_run_opts)
+def step_uniform(seg, spat, roff, indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
+    """Barycentre and Poisson rules without fracture: the mean of the votes,
+    plus the source term `src` (2, n_body) of literal votes (a (2, 0) array
+    when anchored), then y += K da x (K = 0: barycentre). Segments
+    (`find_runs`) in parallel: runs on their degree's run kernel, the
+    other rows on the CSR path."""
+    nb = indptr.shape[0] - 1
+    has_src = src.shape[1] == nb
+    coupled = K != 0.0
+    for s in prange(seg.shape[0] - 1):
+        j0 = seg[s]
+        j1 = seg[s + 1]
+        p = spat[s]
+        d = np.int64(indptr[j0 + 1] - indptr[j0])
+        if p >= 0 and d == 4:
+            _uniform_run4(j0, j1, roff[p:p + 4], u, out, lead, src, has_src, K, da, coupled)
+        elif p >= 0 and d == 6:
+            _uniform_run6(j0, j1, roff[p:p + 6], u, out, lead, src, has_src, K, da, coupled)
+        elif p >= 0 and d == 3:
+            _uniform_run3(j0, j1, roff[p:p + 3], u, out, lead, src, has_src, K, da, coupled)
+        else:
+            _uniform_rows(j0, j1, indptr, indices, u, out, lead, src, has_src, K, da, coupled)
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
-@njit(**_opts)
-def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
-    """Distance-weighted rule without fracture: votes weighted by the
-    current bond length |x_k - x_j| of the intermediate configuration;
-    `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
-    votes uniformly."""
-    nb = indptr.shape[0] - 1
-    for j in prange(nb):
+@njit(cache=True, nogil=True, inline="always")
+def _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam):
+    """step_distance's rows j0 <= j < j1 on the CSR path."""
+    for j in range(j0, j1):
         if lead[j]:
             out[0, j] = u[0, j]
             out[1, j] = u[1, j]
@@ -223,11 +531,35 @@ def step_distance(indptr, indices, ref, u, out, lead, lam, fptr, fidx, fdat):
                 oy += w * u[1, k]
         out[0, j] = ox
         out[1, j] = oy
+
+
+@njit(**_run_opts)
+def step_distance(seg, spat, roff, indptr, indices, ref, rt, u, out, lead, lam, fptr, fidx, fdat):
+    """Distance-weighted rule without fracture: votes weighted by the
+    current bond length |x_k - x_j| of the intermediate configuration;
+    `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
+    votes uniformly. `rt` (2, N) the reference positions by coordinate
+    (the run kernels' unit-stride stream; `ref` (N, 2) the same values);
+    segments as in `step_uniform`."""
+    nb = indptr.shape[0] - 1
+    for s in prange(seg.shape[0] - 1):
+        j0 = seg[s]
+        j1 = seg[s + 1]
+        p = spat[s]
+        d = np.int64(indptr[j0 + 1] - indptr[j0])
+        ok = False
+        if p >= 0 and d == 4:
+            ok = _distance_run4(j0, j1, roff[p:p + 4], rt, u, out, lead, lam)
+        elif p >= 0 and d == 6:
+            ok = _distance_run6(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
+        elif p >= 0 and d == 3:
+            ok = _distance_run3(j0, j1, roff[p:p + 3], rt, u, out, lead, lam)
+        if not ok:
+            _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam)
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
-
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam, s, dist, K, da, l1,
                    bstep, t):
     """Rows j0 <= j < j1 of `step_fracture`; returns the number of their
@@ -369,9 +701,49 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
     return total
 
 
+#: Rows per chunk of a run in `step_fracture`: a chunk with a bond broken
+#: or near its threshold goes whole to `_fracture_rows`.
+_CHUNK = 256
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _fracture_unit(s0, s1, seg, spat, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+                   lam, s, dist, K, da, l1, bstep, t):
+    """Segments s0 <= i < s1 of `step_fracture`; returns the number of
+    their bonds broken now."""
+    coupled = K != 0.0
+    total = 0
+    for sg in range(s0, s1):
+        j0 = seg[sg]
+        j1 = seg[sg + 1]
+        p = spat[sg]
+        run = p >= 0 and lam == 0.0
+        d = np.int64(indptr[j0 + 1] - indptr[j0])
+        c0 = j0
+        while c0 < j1:
+            c1 = min(j1, c0 + _CHUNK) if run else j1
+            ok = False
+            if run:
+                q0 = np.int64(indptr[c0])
+                if d == 4:
+                    ok = _fracture_run4(c0, c1, roff[p:p + 4], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
+                                        coupled)
+                elif d == 6:
+                    ok = _fracture_run6(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
+                                        coupled)
+                elif d == 3:
+                    ok = _fracture_run3(c0, c1, roff[p:p + 3], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
+                                        coupled)
+            if not ok:
+                total += _fracture_rows(c0, c1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam,
+                                        s, dist, K, da, l1, bstep, t)
+            c0 = c1
+    return total
+
+
 @njit(**_opts)
 def step_fracture(
-    indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+    seg, spat, roff, units, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
     lam, s, dist, K, da, fptr, fidx, fdat, l1, bstep, t,
 ):
     """Any linear or distance-weighted rule with fracture.
@@ -387,24 +759,29 @@ def step_fracture(
     bounds |x0_k - x0_j|_1 over every bond (`bond_l1_bound`); a bond
     broken now gets step `t` in `bstep` (nnz,) int32 (the engine's break
     steps: no pass over every bond afterwards).
+    Segments (`find_runs`) grouped into units (`segment_units`): a run's
+    rows take its run kernel in chunks of `_CHUNK` rows wherever none of
+    their bonds is broken or near its threshold (anchored rules), every
+    other row `_fracture_rows`, so the same bonds break at the same step.
     Returns the number of bonds (directed) broken at this step.
     """
     nb = indptr.shape[0] - 1
-    nw = _workers(nb)
+    nu = units.shape[0] - 1
+    nw = _workers(nu)
     taken = np.zeros(nw, dtype=np.int64)
     newly = np.zeros(nw, dtype=np.int64)
     for w in prange(nw):
         for i in range(nw):
             r = (w + i) % nw
-            r0 = r * nb // nw
-            r1 = (r + 1) * nb // nw
+            r0 = r * nu // nw
+            r1 = (r + 1) * nu // nw
             while True:
-                c = r0 + _fetch_add(taken, r, _ROWS)
+                c = r0 + _fetch_add(taken, r, 1)
                 if c >= r1:
                     break
-                newly[w] += _fracture_rows(
-                    c, min(r1, c + _ROWS), indptr, indices, partner, shell, t1, t2, ref, u, out, lead,
-                    broken, lam, s, dist, K, da, l1, bstep, t,
+                newly[w] += _fracture_unit(
+                    units[c], units[c + 1], seg, spat, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out,
+                    lead, broken, lam, s, dist, K, da, l1, bstep, t,
                 )
     _frame_pass(nb, out, fptr, fidx, fdat)
     return newly.sum()
@@ -677,7 +1054,8 @@ def _twin(dispatcher, globs):
     fn.__qualname__ = py.__qualname__ + "_serial"
     fn.__doc__ = py.__doc__
     fn.__module__ = py.__module__
-    return njit(cache=True, nogil=True)(fn)
+    extra = {k: v for k, v in dispatcher.targetoptions.items() if k == "error_model"}
+    return njit(cache=True, nogil=True, **extra)(fn)
 
 
 _serial_globals = dict(globals())
@@ -763,13 +1141,22 @@ def _unsigned(a: np.ndarray) -> np.ndarray:
 class _Stepper:
     """The kernel arguments of one engine, prepared once."""
 
-    def __init__(self, model, broken: np.ndarray, break_step: np.ndarray | None = None):
+    def __init__(self, model, broken: np.ndarray, break_step: np.ndarray | None = None, runs: bool = True):
         case = model.case
         nbh = model.neighbours
         self.nb = model.n_body
         self.indptr = _unsigned(np.asarray(nbh.indptr, dtype=np.int64))
         self.indices = _unsigned(nbh.indices)
         self.ref = model.reference
+        # segments of rows: runs (`find_runs`; none where `runs` is False:
+        # every row then takes the CSR path) and the rows between them
+        degrees = np.array(RUN_DEGREES if runs else (), dtype=np.int64)
+        self.seg, self.spat, self.roff = find_runs(self.indptr, self.indices, self.nb, degrees, RUN_MIN_ROWS, _ROWS)
+        self.units = segment_units(self.seg, _ROWS)
+        # the reference positions by coordinate, for the runs' unit-stride
+        # loads (16 B/site; the rules that read them only)
+        dist = case.rule.name == "distance_weighted" or case.fracture is not None
+        self.rt = np.ascontiguousarray(self.ref.T) if dist and len(self.roff) else np.zeros((2, 0))
         self.set_frame(model.frame_matrix)
         self.lam = 0.0 if case.rule.anchored else 1.0
         self.K = case.poisson_K
@@ -809,17 +1196,19 @@ class _Stepper:
         self.fptr, self.fidx, self.fdat = _unsigned(F.indptr), _unsigned(F.indices), F.data
 
     def uniform(self, u, out, lead, t=0):
-        self._uniform(self.indptr, self.indices, u, out, lead, self.src, self.K, self.da, self.fptr, self.fidx, self.fdat)
+        self._uniform(self.seg, self.spat, self.roff, self.indptr, self.indices, u, out, lead, self.src, self.K, self.da,
+                      self.fptr, self.fidx, self.fdat)
         return 0
 
     def distance(self, u, out, lead, t=0):
-        self._distance(self.indptr, self.indices, self.ref, u, out, lead, self.lam, self.fptr, self.fidx, self.fdat)
+        self._distance(self.seg, self.spat, self.roff, self.indptr, self.indices, self.ref, self.rt, u, out, lead,
+                       self.lam, self.fptr, self.fidx, self.fdat)
         return 0
 
     def fracture(self, u, out, lead, t=0, dist=False):
         return int(
             self._fracture(
-                self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
+                self.seg, self.spat, self.roff, self.units, self.rt, self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
                 self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat, self.l1,
                 self.break_step, t,
             )
@@ -840,7 +1229,7 @@ KERNELS = {
 }
 
 
-def stepper(model, broken: np.ndarray, break_step: np.ndarray | None = None):
+def stepper(model, broken: np.ndarray, break_step: np.ndarray | None = None, runs: bool = True):
     """The fused step of `model` as ``f(u, out, lead, t=0) -> newly
     broken``, or None where the kernels do not cover the case (the engine
     then keeps its scipy path). `broken` (nnz,) bool is updated in place,
@@ -849,7 +1238,8 @@ def stepper(model, broken: np.ndarray, break_step: np.ndarray | None = None):
 
     Bonds must break in reverse pairs (as every run of the engine makes
     them); a state with a broken bond whose reverse is intact is left to
-    the scipy path.
+    the scipy path. `runs` False: no run kernels (every row on the CSR
+    path; the benchmark's "before").
     """
     if not covers(model.case):
         return None
@@ -865,7 +1255,7 @@ def stepper(model, broken: np.ndarray, break_step: np.ndarray | None = None):
         return None
     if break_step is not None and (break_step.dtype != np.int32 or break_step.shape != broken.shape):
         raise ValueError(f"break_step must be an int32 array of shape {broken.shape}, got {break_step.dtype} {break_step.shape}")
-    return _Stepper(model, broken, break_step).call
+    return _Stepper(model, broken, break_step, runs).call
 
 
 def positions_pe1(model, x: np.ndarray, broken: np.ndarray | None, out: np.ndarray | None = None) -> np.ndarray:

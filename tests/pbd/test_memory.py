@@ -66,6 +66,30 @@ def test_fracture_estimate_is_an_upper_bound_of_a_breaking_run(backend):
     assert estimate_run_bytes(m.n_sites, 2, m.neighbours.nnz, fracture=False) < est
 
 
+def test_distance_weighted_estimate_is_an_upper_bound_on_the_kernels():
+    """The fused distance-weighted step holds the reference positions by
+    coordinate beside (its run kernels' streams, 16 B/site): the estimate
+    with distance=True stays above a run's peak (every step saved, so that
+    the run, not the build, makes the peak) and counts them."""
+    import dataclasses
+
+    from pbd_vs_fem.case import Rule
+
+    case = dataclasses.replace(_case("square", 100.0), rule=Rule("distance_weighted"))
+    run(build_model(dataclasses.replace(_case("square", 8.0), rule=Rule("distance_weighted"))), steps=2, backend="numba")
+    tracemalloc.start()
+    try:
+        m = build_model(case)
+        tr = run(m, steps=20, every=1, progress=False, backend="numba")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    saved = len(tr.steps)
+    est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=True, distance=True)
+    assert peak <= est < 1.35 * peak, (est, peak)
+    assert estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=True) == est - 16 * m.n_sites
+
+
 def test_estimate_grows_with_every_argument_and_checks_them():
     for kernels in (False, True):
         base = estimate_run_bytes(10_000, 2, 40_000, kernels)

@@ -1,0 +1,215 @@
+"""The kernels' runs (`kernels.find_runs`): rows whose neighbours sit at the
+same index offsets, stepped without the neighbour list. A run must hold
+exactly the rows it claims, an irregular row must fall out of it, and the
+run kernels must give the CSR path's step bit for bit (the same arithmetic
+in the same order per row), fracture included (the same bonds break at the
+same steps where they break inside a run)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pbd_vs_fem.case import Fracture, Lattice, Rule
+from pbd_vs_fem.pbd import build_model, kernels, run
+
+from pbd_helpers import tensile
+
+DEGREES = np.array(kernels.RUN_DEGREES, dtype=np.int64)
+
+
+def _runs(indptr, indices, nb, max_rows=4096):
+    return kernels.find_runs(kernels._unsigned(np.asarray(indptr, np.int64)), kernels._unsigned(indices), nb, DEGREES,
+                             kernels.RUN_MIN_ROWS, max_rows)
+
+
+def _check_segments(indptr, indices, nb, seg, spat, roff, max_rows):
+    """The segments partition the rows; every run row's bond i points to
+    j + the run's offset i; no segment is longer than max_rows. Returns
+    the rows in runs."""
+    indptr = np.asarray(indptr, np.int64)
+    assert seg[0] == 0 and seg[-1] == nb and np.all(np.diff(seg) > 0)
+    assert np.all(np.diff(seg) <= max_rows)
+    in_run = np.zeros(nb, bool)
+    for s, p in enumerate(spat):
+        j0, j1 = seg[s], seg[s + 1]
+        if p < 0:
+            continue
+        assert j1 - j0 >= kernels.RUN_MIN_ROWS
+        d = indptr[j0 + 1] - indptr[j0]
+        assert d in kernels.RUN_DEGREES
+        off = roff[p:p + d].view(np.int64)
+        for j in range(j0, j1):
+            assert indptr[j + 1] - indptr[j] == d
+            assert np.array_equal(indices[indptr[j]:indptr[j + 1]].astype(np.int64), j + off)
+        in_run[j0:j1] = True
+    return in_run
+
+
+@pytest.mark.parametrize("kind, share", [("square", 0.9), ("hexagonal", 0.9), ("honeycomb", 0.0)])
+def test_runs_cover_exactly_the_rows_they_claim(kind, share):
+    """x-major numbering: a column's inner rows share their offsets (square
+    and hexagonal: most rows in runs). Honeycomb rows alternate two patterns
+    along a column, so none repeats the row before it: no runs (CSR path)."""
+    m = build_model(tensile(Lattice(kind), w=30.0, h=24.0))
+    nbh = m.neighbours
+    for max_rows in (4096, 13):
+        seg, spat, roff = _runs(nbh.indptr, nbh.indices, m.n_body, max_rows)
+        in_run = _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, roff, max_rows)
+        if share:
+            assert in_run.mean() > share
+            # a run is as long as it can be: its next row (if any) breaks the pattern or the length cap
+            for s in np.flatnonzero(spat >= 0):
+                j1 = seg[s + 1]
+                if j1 < m.n_body and j1 - seg[s] < max_rows and s + 1 < len(spat) and spat[s + 1] < 0:
+                    d = nbh.indptr[j1] - nbh.indptr[j1 - 1]
+                    same = (nbh.indptr[j1 + 1] - nbh.indptr[j1] == d and np.array_equal(
+                        nbh.indices[nbh.indptr[j1]:nbh.indptr[j1 + 1]].astype(np.int64) - j1,
+                        nbh.indices[nbh.indptr[j1 - 1]:nbh.indptr[j1]].astype(np.int64) - (j1 - 1)))
+                    assert not same
+        else:
+            assert not in_run.any()
+    # no run degrees: CSR segments only, still a partition
+    seg, spat, roff = kernels.find_runs(kernels._unsigned(np.asarray(nbh.indptr, np.int64)),
+                                        kernels._unsigned(nbh.indices), m.n_body, np.zeros(0, np.int64), 8, 64)
+    assert np.all(spat < 0) and len(roff) == 0
+    _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, roff, 64)
+
+
+def test_an_irregular_row_falls_out_of_its_run():
+    """A synthetic list: 40 rows of offsets (-1, +1, -10, +10), then row 20's
+    neighbours permuted and row 30 given a fifth neighbour. Rows 20 and 30
+    take the CSR path, the runs stop before them and start after them; a
+    stretch shorter than RUN_MIN_ROWS between two irregular rows is no run."""
+    n = 40
+    deg = np.full(n, 4)
+    rows = [np.array([-1, 1, -10, 10]) + j + 100 for j in range(n)]
+    rows[20] = rows[20][[1, 0, 2, 3]]
+    rows[30] = np.append(rows[30], 7)
+    rows[25] = rows[25] + np.array([0, 0, 0, 1])  # 25: another irregular row (21..24 too short for a run)
+    deg = np.array([len(r) for r in rows])
+    indptr = np.concatenate([[0], np.cumsum(deg)])
+    indices = np.concatenate(rows).astype(np.int32)
+    seg, spat, roff = _runs(indptr, indices, n)
+    in_run = _check_segments(indptr, indices, n, seg, spat, roff, 4096)
+    # 21..24 and 26..29: 4 rows each, too short for a run
+    assert np.array_equal(np.flatnonzero(~in_run), np.arange(20, 31))
+    runs = [(seg[s], seg[s + 1]) for s in np.flatnonzero(spat >= 0)]
+    assert runs == [(0, 20), (31, 40)]
+    assert np.array_equal(roff[:4].view(np.int64), [99, 101, 90, 110])
+
+
+def _steppers(m, broken=None):
+    """The run and the CSR steppers of model `m` (own broken flags each)."""
+    nnz = m.neighbours.nnz
+    b1 = np.zeros(nnz, bool) if broken is None else broken.copy()
+    b2 = b1.copy()
+    s1 = kernels.stepper(m, b1, np.full(nnz, -1, np.int32) if m.case.fracture else None)
+    s2 = kernels.stepper(m, b2, np.full(nnz, -1, np.int32) if m.case.fracture else None, runs=False)
+    assert kernels.RUN_DEGREES and (s1.__self__.spat >= 0).any() == (m.case.lattice.kind != "honeycomb")
+    assert not (s2.__self__.spat >= 0).any()
+    return s1, s2, b1, b2
+
+
+RULES = [Rule("barycentre"), Rule("barycentre", anchored=False), Rule("poisson", K=0.3), Rule("distance_weighted"),
+         Rule("distance_weighted", anchored=False)]
+
+
+@pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
+@pytest.mark.parametrize("parallel", [False, True])
+def test_run_kernels_equal_the_csr_path_bit_for_bit(kind, parallel, monkeypatch):
+    """Random displacements, leaders scattered through the runs (the lead
+    mask is read per row inside a run): every rule's step with runs equals
+    the CSR path's bit for bit, serial and parallel kernels."""
+    monkeypatch.setattr(kernels, "PARALLEL_MIN_SITES", 0 if parallel else 10**12)
+    base = build_model(tensile(Lattice(kind), w=26.0, h=22.0))
+    rng = np.random.default_rng(7)
+    u = rng.normal(scale=0.2, size=(2, base.n_sites))
+    lead = (rng.random(base.n_body) < 0.1).astype(np.uint8)
+    for rule in RULES:
+        m = dataclasses.replace(base, case=dataclasses.replace(base.case, rule=rule))
+        s1, s2, _, _ = _steppers(m)
+        o1, o2 = np.full_like(u, np.nan), np.full_like(u, np.nan)
+        s1(u, o1, lead)
+        s2(u, o2, lead)
+        assert np.array_equal(o1, o2), rule
+        assert np.array_equal(o1[:, :m.n_body][:, lead == 1], u[:, :m.n_body][:, lead == 1])
+
+
+def test_distance_run_with_a_collapsed_neighbourhood_votes_uniformly_as_the_csr_path():
+    """Where every neighbour of a follower sits on it (zero weights), the
+    run hands its rows to the CSR path, which votes uniformly."""
+    m = build_model(tensile(w=26.0, h=22.0, rule=Rule("distance_weighted")))
+    s1, s2, _, _ = _steppers(m)
+    st = s1.__self__
+    s = int(np.flatnonzero(st.spat >= 0)[3])
+    j = int(st.seg[s] + 2)
+    nbh = m.neighbours
+    u = np.random.default_rng(1).normal(scale=0.05, size=(2, m.n_sites))
+    ks = nbh.indices[nbh.indptr[j]:nbh.indptr[j + 1]]
+    # x_k = x_j for every neighbour k of j, exactly (integer reference positions)
+    u[:, j] = 0.0
+    u[:, ks] = (m.reference[j] - m.reference[ks]).T
+    lead = np.zeros(m.n_body, np.uint8)
+    o1, o2 = np.empty_like(u), np.empty_like(u)
+    s1(u, o1, lead)
+    s2(u, o2, lead)
+    assert np.isfinite(o1).all() and np.array_equal(o1, o2)
+    assert np.allclose(o1[:, j], u[:, ks].mean(axis=1), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("kind", ["square", "hexagonal"])
+@pytest.mark.parametrize("rule", ["barycentre", "distance_weighted"])
+def test_fracture_inside_runs_breaks_the_same_bonds_at_the_same_steps(kind, rule, monkeypatch):
+    """A body pulled until bonds break in the middle of its columns (inside
+    runs): stepped with runs and without, the same bonds break at the same
+    steps and the positions agree bit for bit at every step, serial and
+    parallel kernels; and the run kernels took most rows at the last step."""
+    case = tensile(Lattice(kind), w=26.0, h=22.0, v=(0.6, 0.0), ramp=14, rule=Rule(rule),
+                   fracture=Fracture(1.03))
+    m = build_model(case)
+    u0 = np.zeros((2, m.n_sites))
+    lead = m.leaders_at(1)[: m.n_body].astype(np.uint8)
+    lidx = np.flatnonzero(lead)
+    x0 = m.reference[: m.n_body]
+    right = x0[:, 0] > x0[:, 0].max() - 1.0
+    for parallel in (False, True):
+        monkeypatch.setattr(kernels, "PARALLEL_MIN_SITES", 0 if parallel else 10**12)
+        s1, s2, b1, b2 = _steppers(m)
+        st1 = s1.__self__
+        in_run = np.repeat(st1.spat >= 0, np.diff(st1.seg))
+        rows = np.repeat(np.arange(m.n_body), np.diff(np.asarray(m.neighbours.indptr, np.int64)))
+        ua, ub = u0.copy(), u0.copy()
+        oa, ob = np.empty_like(u0), np.empty_like(u0)
+        broke_in_run = 0
+        for t in range(1, 15):
+            for uu in (ua, ub):
+                uu[:, lidx] = 0.0
+                uu[0, lidx[right[lidx]]] = 0.6 * t
+            na = s1(ua, oa, lead, t)
+            nb_ = s2(ub, ob, lead, t)
+            assert na == nb_
+            assert np.array_equal(b1, b2) and np.array_equal(oa, ob), t
+            assert np.array_equal(st1.break_step, s2.__self__.break_step)
+            broke_in_run += int((b1 & in_run[rows] & (st1.break_step == t)).sum())
+            ua, oa = oa, ua
+            ub, ob = ob, ub
+        assert broke_in_run > 0  # bonds broke in run rows
+        assert 0 < b1.sum() < 0.5 * len(b1)
+
+
+def test_catalogue_fracture_run_takes_the_run_kernels():
+    """A fracture run through the engine with the runs on and off: the same
+    trajectory bit for bit (the trajectory test holds both to scipy)."""
+    case = tensile(w=30.0, h=20.0, v=(0.5, 0.0), ramp=12, steps=20, fracture=Fracture(1.02))
+    m = build_model(case)
+    a = run(m, steps=20, every=2, backend="numba", progress=False)
+    saved = kernels.RUN_DEGREES
+    try:
+        kernels.RUN_DEGREES = ()
+        b = run(m, steps=20, every=2, backend="numba", progress=False)
+    finally:
+        kernels.RUN_DEGREES = saved
+    assert a.broken[-1] > 0
+    for f in ("positions", "pe1", "pe2", "broken", "break_step"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
