@@ -136,10 +136,12 @@ def _frame_pass(nb, out, fptr, fidx, fdat):
 #
 # Body sites are numbered x-major (model.py), so inside a lattice column
 # every row's neighbours k sit at the same offsets k - j as the row before
-# it (square: +-1 in the column, +-column length beside it). A run is a
-# range of consecutive rows of one degree and one offset pattern
-# (`find_runs`, once per stepper); its kernel (`_make_run`, one per degree
-# in `RUN_DEGREES`) reads no neighbour list: u[c, j + o] over j is a
+# it (square: +-1 in the column, +-column length beside it; honeycomb: as
+# the row two before it, a column alternating between its basis' two
+# sites). A run is a range of consecutive rows of one degree whose offset
+# pattern repeats with a period of 1 (or 2) rows (`find_runs`, once per
+# stepper); its kernel (`_make_run`, one per (degree, period) in
+# `RUN_KINDS`) reads no neighbour list: u[c, j + o] over j is a
 # unit-stride stream for each offset o, and LLVM vectorises the loop over
 # the run's rows (the loop over the bonds, of constant length, unrolled
 # inside it; 4 rows per AVX2 instruction, vector square roots). Each row
@@ -150,23 +152,43 @@ def _frame_pass(nb, out, fptr, fidx, fdat):
 
 #: Fewest consecutive rows of one pattern that make a run.
 RUN_MIN_ROWS = 8
-#: Degrees with a run kernel (square and rectangular 4, hexagonal and
-#: centred rectangular 6, honeycomb 3).
-RUN_DEGREES = (3, 4, 6)
+#: (degree, period) of the run kernels: square and rectangular 4,
+#: hexagonal and centred rectangular 6, honeycomb 3 with a period of 2 (a
+#: column's rows alternate between the two sites of its basis).
+RUN_KINDS = ((4, 1), (6, 1), (3, 1), (3, 2))
+
+
+@njit(inline="always", cache=True)
+def _same_offsets(indptr, indices, j, e, d):
+    """Whether rows j and e both have degree d and the same offsets k - row."""
+    a = np.int64(indptr[j])
+    a2 = np.int64(indptr[e])
+    if np.int64(indptr[e + 1]) - a2 != d:
+        return False
+    for q in range(d):
+        if np.int64(indices[a2 + q]) - e != np.int64(indices[a + q]) - j:
+            return False
+    return True
 
 
 @njit(cache=True, nogil=True)
-def find_runs(indptr, indices, nb, degrees, min_rows, max_rows):
+def find_runs(indptr, indices, nb, kinds, min_rows, max_rows):
     """The body rows cut into segments: (seg (n_seg + 1,) int64, the
     segments' first rows and nb; spat (n_seg,) int64, where segment s is a
-    run the position in `roff` of its offsets (roff[spat[s]:spat[s] + d],
-    uint64, k - j mod 2^64 for the run's degree d), -1 where its rows take
-    the CSR path). A run is at least `min_rows` consecutive rows of one
-    degree in `degrees` whose bonds q = indptr[j] + i point to j + the same
-    offset i for every row; no segment holds more than `max_rows` rows.
-    `degrees` empty: CSR segments only."""
+    run the position in `roff` of its offsets, -1 where its rows take the
+    CSR path; sper (n_seg,) int64, the run's period P (0 for CSR rows);
+    roff uint64, a run of degree d holds roff[spat[s]:spat[s] + P d], k - j
+    mod 2^64 for rows j = seg[s] + r (mod P), r = 0 .. P - 1, in bond
+    order).
+
+    A run is at least `min_rows` consecutive rows of a (degree, period) in
+    `kinds` (m, 2) int64 whose row j + P has row j's degree and offsets;
+    period 1 is tried first; a run of period P holds a multiple of P rows.
+    No segment holds more than `max_rows` rows (a multiple of every
+    period). `kinds` empty: CSR segments only."""
     seg = np.empty(nb + 2, np.int64)
     spat = np.empty(nb + 1, np.int64)
+    sper = np.empty(nb + 1, np.int64)
     roff = np.empty(np.int64(indptr[nb]) if nb > 0 else 0, np.uint64)
     ns = 0
     npo = 0
@@ -175,44 +197,49 @@ def find_runs(indptr, indices, nb, degrees, min_rows, max_rows):
     while j < nb:
         a = np.int64(indptr[j])
         d = np.int64(indptr[j + 1]) - a
-        ok_deg = False
-        for x in degrees:
-            if x == d:
-                ok_deg = True
         e = j + 1
-        if ok_deg:
-            while e < nb and e - j < max_rows:
-                a2 = np.int64(indptr[e])
-                if np.int64(indptr[e + 1]) - a2 != d:
-                    break
-                same = True
-                for q in range(d):
-                    if np.int64(indices[a2 + q]) - e != np.int64(indices[a + q]) - j:
-                        same = False
-                        break
-                if not same:
-                    break
-                e += 1
-        if ok_deg and e - j >= min_rows:
+        period = 0
+        for x in range(kinds.shape[0]):
+            P = kinds[x, 1]
+            if kinds[x, 0] != d or period != 0 or j + P > nb:
+                continue
+            # the first P rows set the pattern (each of degree d), then row e repeats row e - P
+            ok = True
+            for r in range(1, P):
+                if np.int64(indptr[j + r + 1]) - np.int64(indptr[j + r]) != d:
+                    ok = False
+            if not ok:
+                continue
+            f = j + P
+            while f < nb and f - j < max_rows and _same_offsets(indptr, indices, f - P, f, d):
+                f += 1
+            f = j + (f - j) // P * P
+            if f - j >= min_rows:
+                period = P
+                e = f
+        if period > 0:
             seg[ns] = j
             spat[ns] = npo
-            for q in range(d):
-                roff[npo + q] = np.uint64(indices[a + q]) - np.uint64(j)
-            npo += d
+            sper[ns] = period
+            for r in range(period):
+                ar = np.int64(indptr[j + r])
+                for q in range(d):
+                    roff[npo] = np.uint64(indices[ar + q]) - np.uint64(j + r)
+                    npo += 1
             ns += 1
             csr_open = False
             j = e
             continue
-        # rows j .. e - 1 take the CSR path (e = j + 1 unless a short run)
-        for r in range(j, e):
-            if not csr_open or r - seg[ns - 1] >= max_rows:
-                seg[ns] = r
-                spat[ns] = -1
-                ns += 1
-                csr_open = True
-        j = e
+        # row j takes the CSR path
+        if not csr_open or j - seg[ns - 1] >= max_rows:
+            seg[ns] = j
+            spat[ns] = -1
+            sper[ns] = 0
+            ns += 1
+            csr_open = True
+        j += 1
     seg[ns] = nb
-    return seg[: ns + 1].copy(), spat[:ns].copy(), roff[:npo].copy()
+    return seg[: ns + 1].copy(), spat[:ns].copy(), sper[:ns].copy(), roff[:npo].copy()
 
 
 @njit(cache=True, nogil=True)
@@ -234,14 +261,17 @@ def segment_units(seg, rows):
     return units[: nu + 1].copy()
 
 
-def _make_run(D):
-    """The run kernels of degree `D` (a closure constant: LLVM unrolls the
-    loops over a row's bonds and vectorises the loop over the rows)."""
+def _make_run(D, P=1):
+    """The run kernels of degree `D` and period `P` (closure constants:
+    LLVM unrolls the loops over a row's bonds and over the period and
+    vectorises the loop over the rows). Period P: row j0 + P i + r has the
+    offsets off[r D:(r + 1) D]; (j1 - j0) a multiple of P."""
+    PD = P * D
 
     @njit(cache=True, nogil=True, inline="always")
     def uniform_run(j0, j1, off, u, out, lead, src, has_src, K, da, coupled):
         # step_uniform's rows j0 <= j < j1, neighbours at j + off
-        ot = to_fixed_tuple(off, D)
+        ot = to_fixed_tuple(off, PD)
         w = 1.0 / D
         u0 = u[0]
         u1 = u[1]
@@ -250,30 +280,31 @@ def _make_run(D):
         s0 = src[0]
         s1 = src[1]
         b0 = np.uint64(j0)
-        for i in range(j1 - j0):
-            j = b0 + np.uint64(i)
-            if has_src:
-                sx = s0[j]
-                sy = s1[j]
-            else:
-                sx = 0.0
-                sy = 0.0
-            for q in range(D):
-                k = j + ot[q]
-                sx += w * u0[k]
-                sy += w * u1[k]
-            if coupled:
-                sy += (K * da[j]) * sx
-            ld = lead[j] != 0
-            o0[j] = u0[j] if ld else sx
-            o1[j] = u1[j] if ld else sy
+        for i in range((j1 - j0) // P):
+            for r in range(P):
+                j = b0 + np.uint64(P * i + r)
+                if has_src:
+                    sx = s0[j]
+                    sy = s1[j]
+                else:
+                    sx = 0.0
+                    sy = 0.0
+                for q in range(D):
+                    k = j + ot[r * D + q]
+                    sx += w * u0[k]
+                    sy += w * u1[k]
+                if coupled:
+                    sy += (K * da[j]) * sx
+                ld = lead[j] != 0
+                o0[j] = u0[j] if ld else sx
+                o1[j] = u1[j] if ld else sy
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
     def distance_run(j0, j1, off, rt, u, out, lead, lam):
         # step_distance's rows j0 <= j < j1; False where a follower's
         # neighbours all sit on it (the caller then redoes the rows on the
         # CSR path, which votes uniformly there)
-        ot = to_fixed_tuple(off, D)
+        ot = to_fixed_tuple(off, PD)
         u0 = u[0]
         u1 = u[1]
         o0 = out[0]
@@ -283,57 +314,59 @@ def _make_run(D):
         b0 = np.uint64(j0)
         ok = True
         if lam == 0.0:
-            for i in range(j1 - j0):
-                j = b0 + np.uint64(i)
-                ujx = u0[j]
-                ujy = u1[j]
-                rjx = r0[j]
-                rjy = r1[j]
-                rs = 0.0
-                ax = 0.0
-                ay = 0.0
-                for q in range(D):
-                    k = j + ot[q]
-                    ukx = u0[k]
-                    uky = u1[k]
-                    d = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy)
-                    rs += d
-                    ax += d * ukx
-                    ay += d * uky
-                ld = lead[j] != 0
-                ok &= ld or rs > 0.0
-                inv = 1.0 / rs
-                o0[j] = ujx if ld else ax * inv
-                o1[j] = ujy if ld else ay * inv
+            for i in range((j1 - j0) // P):
+                for r in range(P):
+                    j = b0 + np.uint64(P * i + r)
+                    ujx = u0[j]
+                    ujy = u1[j]
+                    rjx = r0[j]
+                    rjy = r1[j]
+                    rs = 0.0
+                    ax = 0.0
+                    ay = 0.0
+                    for q in range(D):
+                        k = j + ot[r * D + q]
+                        ukx = u0[k]
+                        uky = u1[k]
+                        d = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy)
+                        rs += d
+                        ax += d * ukx
+                        ay += d * uky
+                    ld = lead[j] != 0
+                    ok &= ld or rs > 0.0
+                    inv = 1.0 / rs
+                    o0[j] = ujx if ld else ax * inv
+                    o1[j] = ujy if ld else ay * inv
         else:
-            for i in range(j1 - j0):
-                j = b0 + np.uint64(i)
-                ujx = u0[j]
-                ujy = u1[j]
-                rjx = r0[j]
-                rjy = r1[j]
-                rs = 0.0
-                ax = 0.0
-                ay = 0.0
-                ex_s = 0.0
-                ey_s = 0.0
-                for q in range(D):
-                    k = j + ot[q]
-                    ukx = u0[k]
-                    uky = u1[k]
-                    ex = r0[k] - rjx
-                    ey = r1[k] - rjy
-                    d = _norm(ex + ukx - ujx, ey + uky - ujy)
-                    rs += d
-                    ax += d * ukx
-                    ay += d * uky
-                    ex_s += d * ex
-                    ey_s += d * ey
-                ld = lead[j] != 0
-                ok &= ld or rs > 0.0
-                inv = 1.0 / rs
-                o0[j] = ujx if ld else ax * inv + ex_s * inv
-                o1[j] = ujy if ld else ay * inv + ey_s * inv
+            for i in range((j1 - j0) // P):
+                for r in range(P):
+                    j = b0 + np.uint64(P * i + r)
+                    ujx = u0[j]
+                    ujy = u1[j]
+                    rjx = r0[j]
+                    rjy = r1[j]
+                    rs = 0.0
+                    ax = 0.0
+                    ay = 0.0
+                    ex_s = 0.0
+                    ey_s = 0.0
+                    for q in range(D):
+                        k = j + ot[r * D + q]
+                        ukx = u0[k]
+                        uky = u1[k]
+                        ex = r0[k] - rjx
+                        ey = r1[k] - rjy
+                        d = _norm(ex + ukx - ujx, ey + uky - ujy)
+                        rs += d
+                        ax += d * ukx
+                        ay += d * uky
+                        ex_s += d * ex
+                        ey_s += d * ey
+                    ld = lead[j] != 0
+                    ok &= ld or rs > 0.0
+                    inv = 1.0 / rs
+                    o0[j] = ujx if ld else ax * inv + ex_s * inv
+                    o1[j] = ujy if ld else ay * inv + ey_s * inv
         return ok
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -349,7 +382,7 @@ def _make_run(D):
             anyb |= broken[q0 + i]
         if anyb:
             return False
-        ot = to_fixed_tuple(off, D)
+        ot = to_fixed_tuple(off, PD)
         u0 = u[0]
         u1 = u[1]
         o0 = out[0]
@@ -361,52 +394,53 @@ def _make_run(D):
         w = 1.0 / D
         b0 = np.uint64(j0)
         ok = True
-        for i in range(j1 - j0):
-            j = b0 + np.uint64(i)
-            ujx = u0[j]
-            ujy = u1[j]
-            rjx = r0[j]
-            rjy = r1[j]
-            c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
-            c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
-            ax = 0.0
-            ay = 0.0
-            rs = 0.0
-            for q in range(D):
-                k = j + ot[q]
-                ukx = u0[k]
-                uky = u1[k]
-                gx = r0[k] - rjx + ukx - ujx
-                gy = r1[k] - rjy + uky - ujy
-                s2 = gx * gx + gy * gy
-                ok &= s2 < c2
-                ax += w * ukx
-                ay += w * uky
-                if dist:
-                    rs += math.sqrt(s2)
-            ld = lead[j] != 0
-            if dist:
-                # the general path of `_fracture_rows` with no bond broken
-                # and anchored votes: weights d / rs, the source terms all 0
-                ok &= ld or rs > 0.0
-                sx = 0.0
-                sy = 0.0
+        for i in range((j1 - j0) // P):
+            for r in range(P):
+                j = b0 + np.uint64(P * i + r)
+                ujx = u0[j]
+                ujy = u1[j]
+                rjx = r0[j]
+                rjy = r1[j]
+                c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+                c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
+                ax = 0.0
+                ay = 0.0
+                rs = 0.0
                 for q in range(D):
-                    k = j + ot[q]
+                    k = j + ot[r * D + q]
                     ukx = u0[k]
                     uky = u1[k]
-                    wq = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy) / rs
-                    sx += wq * ukx
-                    sy += wq * uky
-                sx += 0.0 * ujx
-                sy += 0.0 * ujy
-            else:
-                sx = ax
-                sy = ay
-            if coupled:
-                sy += (K * da[j]) * sx
-            o0[j] = ujx if ld else sx
-            o1[j] = ujy if ld else sy
+                    gx = r0[k] - rjx + ukx - ujx
+                    gy = r1[k] - rjy + uky - ujy
+                    s2 = gx * gx + gy * gy
+                    ok &= s2 < c2
+                    ax += w * ukx
+                    ay += w * uky
+                    if dist:
+                        rs += math.sqrt(s2)
+                ld = lead[j] != 0
+                if dist:
+                    # the general path of `_fracture_rows` with no bond broken
+                    # and anchored votes: weights d / rs, the source terms all 0
+                    ok &= ld or rs > 0.0
+                    sx = 0.0
+                    sy = 0.0
+                    for q in range(D):
+                        k = j + ot[r * D + q]
+                        ukx = u0[k]
+                        uky = u1[k]
+                        wq = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy) / rs
+                        sx += wq * ukx
+                        sy += wq * uky
+                    sx += 0.0 * ujx
+                    sy += 0.0 * ujy
+                else:
+                    sx = ax
+                    sy = ay
+                if coupled:
+                    sy += (K * da[j]) * sx
+                o0[j] = ujx if ld else sx
+                o1[j] = ujy if ld else sy
         return ok
 
     return uniform_run, distance_run, fracture_run
@@ -415,6 +449,8 @@ def _make_run(D):
 _uniform_run3, _distance_run3, _fracture_run3 = _make_run(3)
 _uniform_run4, _distance_run4, _fracture_run4 = _make_run(4)
 _uniform_run6, _distance_run6, _fracture_run6 = _make_run(6)
+# honeycomb: a column's rows alternate between two patterns
+_uniform_run3p2, _distance_run3p2, _fracture_run3p2 = _make_run(3, 2)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -445,7 +481,7 @@ def _uniform_rows(j0, j1, indptr, indices, u, out, lead, src, has_src, K, da, co
 
 
 @njit(**_run_opts)
-def step_uniform(seg, spat, roff, indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
+def step_uniform(seg, spat, sper, roff, indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
     """Barycentre and Poisson rules without fracture: the mean of the votes,
     plus the source term `src` (2, n_body) of literal votes (a (2, 0) array
     when anchored), then y += K da x (K = 0: barycentre). Segments
@@ -458,13 +494,16 @@ def step_uniform(seg, spat, roff, indptr, indices, u, out, lead, src, K, da, fpt
         j0 = seg[s]
         j1 = seg[s + 1]
         p = spat[s]
+        per = sper[s]
         d = np.int64(indptr[j0 + 1] - indptr[j0])
-        if p >= 0 and d == 4:
+        if p >= 0 and d == 4 and per == 1:
             _uniform_run4(j0, j1, roff[p:p + 4], u, out, lead, src, has_src, K, da, coupled)
-        elif p >= 0 and d == 6:
+        elif p >= 0 and d == 6 and per == 1:
             _uniform_run6(j0, j1, roff[p:p + 6], u, out, lead, src, has_src, K, da, coupled)
-        elif p >= 0 and d == 3:
+        elif p >= 0 and d == 3 and per == 1:
             _uniform_run3(j0, j1, roff[p:p + 3], u, out, lead, src, has_src, K, da, coupled)
+        elif p >= 0 and d == 3 and per == 2:
+            _uniform_run3p2(j0, j1, roff[p:p + 6], u, out, lead, src, has_src, K, da, coupled)
         else:
             _uniform_rows(j0, j1, indptr, indices, u, out, lead, src, has_src, K, da, coupled)
     _frame_pass(nb, out, fptr, fidx, fdat)
@@ -534,7 +573,7 @@ def _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam):
 
 
 @njit(**_run_opts)
-def step_distance(seg, spat, roff, indptr, indices, ref, rt, u, out, lead, lam, fptr, fidx, fdat):
+def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead, lam, fptr, fidx, fdat):
     """Distance-weighted rule without fracture: votes weighted by the
     current bond length |x_k - x_j| of the intermediate configuration;
     `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
@@ -546,14 +585,17 @@ def step_distance(seg, spat, roff, indptr, indices, ref, rt, u, out, lead, lam, 
         j0 = seg[s]
         j1 = seg[s + 1]
         p = spat[s]
+        per = sper[s]
         d = np.int64(indptr[j0 + 1] - indptr[j0])
         ok = False
-        if p >= 0 and d == 4:
+        if p >= 0 and d == 4 and per == 1:
             ok = _distance_run4(j0, j1, roff[p:p + 4], rt, u, out, lead, lam)
-        elif p >= 0 and d == 6:
+        elif p >= 0 and d == 6 and per == 1:
             ok = _distance_run6(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
-        elif p >= 0 and d == 3:
+        elif p >= 0 and d == 3 and per == 1:
             ok = _distance_run3(j0, j1, roff[p:p + 3], rt, u, out, lead, lam)
+        elif p >= 0 and d == 3 and per == 2:
+            ok = _distance_run3p2(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
         if not ok:
             _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam)
     _frame_pass(nb, out, fptr, fidx, fdat)
@@ -707,7 +749,7 @@ _CHUNK = 256
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _fracture_unit(s0, s1, seg, spat, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
                    lam, s, dist, K, da, l1, bstep, t):
     """Segments s0 <= i < s1 of `step_fracture`; returns the number of
     their bonds broken now."""
@@ -725,15 +767,19 @@ def _fracture_unit(s0, s1, seg, spat, roff, rt, indptr, indices, partner, shell,
             ok = False
             if run:
                 q0 = np.int64(indptr[c0])
-                if d == 4:
+                per = sper[sg]
+                if d == 4 and per == 1:
                     ok = _fracture_run4(c0, c1, roff[p:p + 4], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
                                         coupled)
-                elif d == 6:
+                elif d == 6 and per == 1:
                     ok = _fracture_run6(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
                                         coupled)
-                elif d == 3:
+                elif d == 3 and per == 1:
                     ok = _fracture_run3(c0, c1, roff[p:p + 3], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
                                         coupled)
+                elif d == 3 and per == 2:
+                    ok = _fracture_run3p2(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K,
+                                          da, coupled)
             if not ok:
                 total += _fracture_rows(c0, c1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam,
                                         s, dist, K, da, l1, bstep, t)
@@ -743,7 +789,7 @@ def _fracture_unit(s0, s1, seg, spat, roff, rt, indptr, indices, partner, shell,
 
 @njit(**_opts)
 def step_fracture(
-    seg, spat, roff, units, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+    seg, spat, sper, roff, units, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
     lam, s, dist, K, da, fptr, fidx, fdat, l1, bstep, t,
 ):
     """Any linear or distance-weighted rule with fracture.
@@ -780,7 +826,7 @@ def step_fracture(
                 if c >= r1:
                     break
                 newly[w] += _fracture_unit(
-                    units[c], units[c + 1], seg, spat, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out,
+                    units[c], units[c + 1], seg, spat, sper, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out,
                     lead, broken, lam, s, dist, K, da, l1, bstep, t,
                 )
     _frame_pass(nb, out, fptr, fidx, fdat)
@@ -1150,8 +1196,9 @@ class _Stepper:
         self.ref = model.reference
         # segments of rows: runs (`find_runs`; none where `runs` is False:
         # every row then takes the CSR path) and the rows between them
-        degrees = np.array(RUN_DEGREES if runs else (), dtype=np.int64)
-        self.seg, self.spat, self.roff = find_runs(self.indptr, self.indices, self.nb, degrees, RUN_MIN_ROWS, _ROWS)
+        kinds = np.array(RUN_KINDS if runs else (), dtype=np.int64).reshape(-1, 2)
+        self.seg, self.spat, self.sper, self.roff = find_runs(self.indptr, self.indices, self.nb, kinds, RUN_MIN_ROWS,
+                                                              _ROWS)
         self.units = segment_units(self.seg, _ROWS)
         # the reference positions by coordinate, for the runs' unit-stride
         # loads (16 B/site; the rules that read them only)
@@ -1196,19 +1243,19 @@ class _Stepper:
         self.fptr, self.fidx, self.fdat = _unsigned(F.indptr), _unsigned(F.indices), F.data
 
     def uniform(self, u, out, lead, t=0):
-        self._uniform(self.seg, self.spat, self.roff, self.indptr, self.indices, u, out, lead, self.src, self.K, self.da,
+        self._uniform(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices, u, out, lead, self.src, self.K, self.da,
                       self.fptr, self.fidx, self.fdat)
         return 0
 
     def distance(self, u, out, lead, t=0):
-        self._distance(self.seg, self.spat, self.roff, self.indptr, self.indices, self.ref, self.rt, u, out, lead,
+        self._distance(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices, self.ref, self.rt, u, out, lead,
                        self.lam, self.fptr, self.fidx, self.fdat)
         return 0
 
     def fracture(self, u, out, lead, t=0, dist=False):
         return int(
             self._fracture(
-                self.seg, self.spat, self.roff, self.units, self.rt, self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
+                self.seg, self.spat, self.sper, self.roff, self.units, self.rt, self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
                 self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat, self.l1,
                 self.break_step, t,
             )

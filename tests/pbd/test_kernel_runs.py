@@ -15,65 +15,77 @@ from pbd_vs_fem.pbd import build_model, kernels, run
 
 from pbd_helpers import tensile
 
-DEGREES = np.array(kernels.RUN_DEGREES, dtype=np.int64)
+KINDS = np.array(kernels.RUN_KINDS, dtype=np.int64)
 
 
-def _runs(indptr, indices, nb, max_rows=4096):
-    return kernels.find_runs(kernels._unsigned(np.asarray(indptr, np.int64)), kernels._unsigned(indices), nb, DEGREES,
+def _runs(indptr, indices, nb, max_rows=4096, kinds=KINDS):
+    return kernels.find_runs(kernels._unsigned(np.asarray(indptr, np.int64)), kernels._unsigned(indices), nb, kinds,
                              kernels.RUN_MIN_ROWS, max_rows)
 
 
-def _check_segments(indptr, indices, nb, seg, spat, roff, max_rows):
-    """The segments partition the rows; every run row's bond i points to
-    j + the run's offset i; no segment is longer than max_rows. Returns
-    the rows in runs."""
+def _check_segments(indptr, indices, nb, seg, spat, sper, roff, max_rows):
+    """The segments partition the rows; in a run of period P, row
+    j0 + P i + r's bond q points to j + the run's offset r d + q; no
+    segment is longer than max_rows. Returns the rows in runs, and their
+    periods."""
     indptr = np.asarray(indptr, np.int64)
     assert seg[0] == 0 and seg[-1] == nb and np.all(np.diff(seg) > 0)
     assert np.all(np.diff(seg) <= max_rows)
     in_run = np.zeros(nb, bool)
+    period = np.zeros(nb, np.int64)
     for s, p in enumerate(spat):
         j0, j1 = seg[s], seg[s + 1]
         if p < 0:
+            assert sper[s] == 0
             continue
-        assert j1 - j0 >= kernels.RUN_MIN_ROWS
+        P = sper[s]
+        assert j1 - j0 >= kernels.RUN_MIN_ROWS and (j1 - j0) % P == 0
         d = indptr[j0 + 1] - indptr[j0]
-        assert d in kernels.RUN_DEGREES
-        off = roff[p:p + d].view(np.int64)
+        assert (d, P) in kernels.RUN_KINDS
+        off = roff[p:p + P * d].view(np.int64).reshape(P, d)
         for j in range(j0, j1):
             assert indptr[j + 1] - indptr[j] == d
-            assert np.array_equal(indices[indptr[j]:indptr[j + 1]].astype(np.int64), j + off)
+            assert np.array_equal(indices[indptr[j]:indptr[j + 1]].astype(np.int64), j + off[(j - j0) % P])
         in_run[j0:j1] = True
-    return in_run
+        period[j0:j1] = P
+    return in_run, period
 
 
-@pytest.mark.parametrize("kind, share", [("square", 0.9), ("hexagonal", 0.9), ("honeycomb", 0.0)])
-def test_runs_cover_exactly_the_rows_they_claim(kind, share):
-    """x-major numbering: a column's inner rows share their offsets (square
-    and hexagonal: most rows in runs). Honeycomb rows alternate two patterns
-    along a column, so none repeats the row before it: no runs (CSR path)."""
+def _same(nbh, j, e):
+    """Rows j and e: the same degree and offsets k - row."""
+    ip = np.asarray(nbh.indptr, np.int64)
+    return ip[j + 1] - ip[j] == ip[e + 1] - ip[e] and np.array_equal(
+        nbh.indices[ip[j]:ip[j + 1]].astype(np.int64) - j, nbh.indices[ip[e]:ip[e + 1]].astype(np.int64) - e)
+
+
+@pytest.mark.parametrize("kind, period, share", [("square", 1, 0.85), ("hexagonal", 1, 0.85), ("honeycomb", 2, 0.6)])
+def test_runs_cover_exactly_the_rows_they_claim(kind, period, share):
+    """x-major numbering: a column's inner rows share their offsets with the
+    row before them (square and hexagonal), or with the row two before
+    (honeycomb: a column alternates between the basis' two sites): most
+    rows are in runs of that period."""
     m = build_model(tensile(Lattice(kind), w=30.0, h=24.0))
     nbh = m.neighbours
     for max_rows in (4096, 13):
-        seg, spat, roff = _runs(nbh.indptr, nbh.indices, m.n_body, max_rows)
-        in_run = _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, roff, max_rows)
-        if share:
-            assert in_run.mean() > share
-            # a run is as long as it can be: its next row (if any) breaks the pattern or the length cap
-            for s in np.flatnonzero(spat >= 0):
-                j1 = seg[s + 1]
-                if j1 < m.n_body and j1 - seg[s] < max_rows and s + 1 < len(spat) and spat[s + 1] < 0:
-                    d = nbh.indptr[j1] - nbh.indptr[j1 - 1]
-                    same = (nbh.indptr[j1 + 1] - nbh.indptr[j1] == d and np.array_equal(
-                        nbh.indices[nbh.indptr[j1]:nbh.indptr[j1 + 1]].astype(np.int64) - j1,
-                        nbh.indices[nbh.indptr[j1 - 1]:nbh.indptr[j1]].astype(np.int64) - (j1 - 1)))
-                    assert not same
-        else:
-            assert not in_run.any()
-    # no run degrees: CSR segments only, still a partition
-    seg, spat, roff = kernels.find_runs(kernels._unsigned(np.asarray(nbh.indptr, np.int64)),
-                                        kernels._unsigned(nbh.indices), m.n_body, np.zeros(0, np.int64), 8, 64)
+        seg, spat, sper, roff = _runs(nbh.indptr, nbh.indices, m.n_body, max_rows)
+        in_run, per = _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, sper, roff, max_rows)
+        assert in_run.mean() > share
+        assert set(per[in_run]) == {period}
+        # no row repeats the one before it where a run of period 2 runs
+        if period == 2:
+            assert not any(_same(nbh, j - 1, j) for j in range(seg[1], seg[2]) if in_run[j])
+        # a run is as long as it can be: the row after it breaks its pattern (or the length cap stops it)
+        for s in np.flatnonzero(spat >= 0):
+            j1 = seg[s + 1]
+            if j1 + 1 < m.n_body and j1 - seg[s] + sper[s] <= max_rows and spat[s + 1] < 0:
+                assert not (_same(nbh, j1 - sper[s], j1) and _same(nbh, j1 + 1 - sper[s], j1 + 1))
+    # no run kinds: CSR segments only, still a partition
+    seg, spat, sper, roff = _runs(nbh.indptr, nbh.indices, m.n_body, 64, np.zeros((0, 2), np.int64))
     assert np.all(spat < 0) and len(roff) == 0
-    _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, roff, 64)
+    _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, sper, roff, 64)
+    # period 1 only: the honeycomb has no run
+    seg, spat, sper, roff = _runs(nbh.indptr, nbh.indices, m.n_body, 4096, KINDS[KINDS[:, 1] == 1])
+    assert (spat >= 0).any() == (period == 1)
 
 
 def test_an_irregular_row_falls_out_of_its_run():
@@ -90,8 +102,9 @@ def test_an_irregular_row_falls_out_of_its_run():
     deg = np.array([len(r) for r in rows])
     indptr = np.concatenate([[0], np.cumsum(deg)])
     indices = np.concatenate(rows).astype(np.int32)
-    seg, spat, roff = _runs(indptr, indices, n)
-    in_run = _check_segments(indptr, indices, n, seg, spat, roff, 4096)
+    seg, spat, sper, roff = _runs(indptr, indices, n)
+    in_run, per = _check_segments(indptr, indices, n, seg, spat, sper, roff, 4096)
+    assert set(per[in_run]) == {1}
     # 21..24 and 26..29: 4 rows each, too short for a run
     assert np.array_equal(np.flatnonzero(~in_run), np.arange(20, 31))
     runs = [(seg[s], seg[s + 1]) for s in np.flatnonzero(spat >= 0)]
@@ -106,7 +119,7 @@ def _steppers(m, broken=None):
     b2 = b1.copy()
     s1 = kernels.stepper(m, b1, np.full(nnz, -1, np.int32) if m.case.fracture else None)
     s2 = kernels.stepper(m, b2, np.full(nnz, -1, np.int32) if m.case.fracture else None, runs=False)
-    assert kernels.RUN_DEGREES and (s1.__self__.spat >= 0).any() == (m.case.lattice.kind != "honeycomb")
+    assert (s1.__self__.spat >= 0).mean() > 0.3
     assert not (s2.__self__.spat >= 0).any()
     return s1, s2, b1, b2
 
@@ -158,7 +171,7 @@ def test_distance_run_with_a_collapsed_neighbourhood_votes_uniformly_as_the_csr_
     assert np.allclose(o1[:, j], u[:, ks].mean(axis=1), rtol=0, atol=1e-15)
 
 
-@pytest.mark.parametrize("kind", ["square", "hexagonal"])
+@pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
 @pytest.mark.parametrize("rule", ["barycentre", "distance_weighted"])
 def test_fracture_inside_runs_breaks_the_same_bonds_at_the_same_steps(kind, rule, monkeypatch):
     """A body pulled until bonds break in the middle of its columns (inside
@@ -204,12 +217,12 @@ def test_catalogue_fracture_run_takes_the_run_kernels():
     case = tensile(w=30.0, h=20.0, v=(0.5, 0.0), ramp=12, steps=20, fracture=Fracture(1.02))
     m = build_model(case)
     a = run(m, steps=20, every=2, backend="numba", progress=False)
-    saved = kernels.RUN_DEGREES
+    saved = kernels.RUN_KINDS
     try:
-        kernels.RUN_DEGREES = ()
+        kernels.RUN_KINDS = ()
         b = run(m, steps=20, every=2, backend="numba", progress=False)
     finally:
-        kernels.RUN_DEGREES = saved
+        kernels.RUN_KINDS = saved
     assert a.broken[-1] > 0
     for f in ("positions", "pe1", "pe2", "broken", "break_step"):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
