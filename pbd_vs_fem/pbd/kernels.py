@@ -261,17 +261,28 @@ def segment_units(seg, rows):
     return units[: nu + 1].copy()
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _lead_rows(j0, j1, u, out, lead):
+    """Leaders among rows j0 <= j < j1 keep their position."""
+    b0 = np.uint64(j0)
+    for i in range(j1 - j0):
+        j = b0 + np.uint64(i)
+        if lead[j]:
+            out[0, j] = u[0, j]
+            out[1, j] = u[1, j]
+
+
 def _make_run(D, P=1):
     """The run kernels of degree `D` and period `P` (closure constants:
-    LLVM unrolls the loops over a row's bonds and over the period and
-    vectorises the loop over the rows). Period P: row j0 + P i + r has the
-    offsets off[r D:(r + 1) D]; (j1 - j0) a multiple of P."""
-    PD = P * D
+    LLVM unrolls the loops over a row's bonds and vectorises the loop over
+    the rows of each phase). Period P: row j0 + P i + r has the offsets
+    off[r D:(r + 1) D]; (j1 - j0) a multiple of P. Leaders are computed as
+    followers, then overwritten by `_lead_rows` (a select per row inside
+    the vector loop measured 1.6-2x its time)."""
 
     @njit(cache=True, nogil=True, inline="always")
     def uniform_run(j0, j1, off, u, out, lead, src, has_src, K, da, coupled):
-        # step_uniform's rows j0 <= j < j1, neighbours at j + off
-        ot = to_fixed_tuple(off, PD)
+        # step_uniform's rows j0 <= j < j1
         w = 1.0 / D
         u0 = u[0]
         u1 = u[1]
@@ -280,31 +291,44 @@ def _make_run(D, P=1):
         s0 = src[0]
         s1 = src[1]
         b0 = np.uint64(j0)
-        for i in range((j1 - j0) // P):
-            for r in range(P):
-                j = b0 + np.uint64(P * i + r)
-                if has_src:
-                    sx = s0[j]
-                    sy = s1[j]
-                else:
+        n = (j1 - j0) // P
+        for r in range(P):
+            ot = to_fixed_tuple(off[r * D:(r + 1) * D], D)
+            if has_src or coupled:
+                for i in range(n):
+                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
+                    if has_src:
+                        sx = s0[j]
+                        sy = s1[j]
+                    else:
+                        sx = 0.0
+                        sy = 0.0
+                    for q in range(D):
+                        k = j + ot[q]
+                        sx += w * u0[k]
+                        sy += w * u1[k]
+                    if coupled:
+                        sy += (K * da[j]) * sx
+                    o0[j] = sx
+                    o1[j] = sy
+            else:
+                for i in range(n):
+                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
                     sx = 0.0
                     sy = 0.0
-                for q in range(D):
-                    k = j + ot[r * D + q]
-                    sx += w * u0[k]
-                    sy += w * u1[k]
-                if coupled:
-                    sy += (K * da[j]) * sx
-                ld = lead[j] != 0
-                o0[j] = u0[j] if ld else sx
-                o1[j] = u1[j] if ld else sy
+                    for q in range(D):
+                        k = j + ot[q]
+                        sx += w * u0[k]
+                        sy += w * u1[k]
+                    o0[j] = sx
+                    o1[j] = sy
+        _lead_rows(j0, j1, u, out, lead)
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
     def distance_run(j0, j1, off, rt, u, out, lead, lam):
-        # step_distance's rows j0 <= j < j1; False where a follower's
-        # neighbours all sit on it (the caller then redoes the rows on the
-        # CSR path, which votes uniformly there)
-        ot = to_fixed_tuple(off, PD)
+        # step_distance's rows j0 <= j < j1; False where a row's neighbours
+        # all sit on it (the caller then redoes the rows on the CSR path,
+        # which votes uniformly there)
         u0 = u[0]
         u1 = u[1]
         o0 = out[0]
@@ -312,11 +336,13 @@ def _make_run(D, P=1):
         r0 = rt[0]
         r1 = rt[1]
         b0 = np.uint64(j0)
+        n = (j1 - j0) // P
         ok = True
-        if lam == 0.0:
-            for i in range((j1 - j0) // P):
-                for r in range(P):
-                    j = b0 + np.uint64(P * i + r)
+        for r in range(P):
+            ot = to_fixed_tuple(off[r * D:(r + 1) * D], D)
+            if lam == 0.0:
+                for i in range(n):
+                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
                     ujx = u0[j]
                     ujy = u1[j]
                     rjx = r0[j]
@@ -325,22 +351,20 @@ def _make_run(D, P=1):
                     ax = 0.0
                     ay = 0.0
                     for q in range(D):
-                        k = j + ot[r * D + q]
+                        k = j + ot[q]
                         ukx = u0[k]
                         uky = u1[k]
                         d = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy)
                         rs += d
                         ax += d * ukx
                         ay += d * uky
-                    ld = lead[j] != 0
-                    ok &= ld or rs > 0.0
+                    ok &= rs > 0.0
                     inv = 1.0 / rs
-                    o0[j] = ujx if ld else ax * inv
-                    o1[j] = ujy if ld else ay * inv
-        else:
-            for i in range((j1 - j0) // P):
-                for r in range(P):
-                    j = b0 + np.uint64(P * i + r)
+                    o0[j] = ax * inv
+                    o1[j] = ay * inv
+            else:
+                for i in range(n):
+                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
                     ujx = u0[j]
                     ujy = u1[j]
                     rjx = r0[j]
@@ -351,7 +375,7 @@ def _make_run(D, P=1):
                     ex_s = 0.0
                     ey_s = 0.0
                     for q in range(D):
-                        k = j + ot[r * D + q]
+                        k = j + ot[q]
                         ukx = u0[k]
                         uky = u1[k]
                         ex = r0[k] - rjx
@@ -362,11 +386,11 @@ def _make_run(D, P=1):
                         ay += d * uky
                         ex_s += d * ex
                         ey_s += d * ey
-                    ld = lead[j] != 0
-                    ok &= ld or rs > 0.0
+                    ok &= rs > 0.0
                     inv = 1.0 / rs
-                    o0[j] = ujx if ld else ax * inv + ex_s * inv
-                    o1[j] = ujy if ld else ay * inv + ey_s * inv
+                    o0[j] = ax * inv + ex_s * inv
+                    o1[j] = ay * inv + ey_s * inv
+        _lead_rows(j0, j1, u, out, lead)
         return ok
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -378,11 +402,11 @@ def _make_run(D, P=1):
         # (`out` partly written) otherwise: the caller then runs
         # `_fracture_rows` on these rows
         anyb = False
+        bq = np.uint64(q0)  # unsigned: no wraparound test, a vector OR (0.79 -> 0.02 ns a flag)
         for i in range((j1 - j0) * D):
-            anyb |= broken[q0 + i]
+            anyb |= broken[bq + np.uint64(i)]
         if anyb:
             return False
-        ot = to_fixed_tuple(off, PD)
         u0 = u[0]
         u1 = u[1]
         o0 = out[0]
@@ -393,40 +417,59 @@ def _make_run(D, P=1):
         tmin = min(t1, t2)
         w = 1.0 / D
         b0 = np.uint64(j0)
+        n = (j1 - j0) // P
         ok = True
-        for i in range((j1 - j0) // P):
-            for r in range(P):
-                j = b0 + np.uint64(P * i + r)
-                ujx = u0[j]
-                ujy = u1[j]
-                rjx = r0[j]
-                rjy = r1[j]
-                c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
-                c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
-                ax = 0.0
-                ay = 0.0
-                rs = 0.0
-                for q in range(D):
-                    k = j + ot[r * D + q]
-                    ukx = u0[k]
-                    uky = u1[k]
-                    gx = r0[k] - rjx + ukx - ujx
-                    gy = r1[k] - rjy + uky - ujy
-                    s2 = gx * gx + gy * gy
-                    ok &= s2 < c2
-                    ax += w * ukx
-                    ay += w * uky
-                    if dist:
+        for r in range(P):
+            ot = to_fixed_tuple(off[r * D:(r + 1) * D], D)
+            if not dist:
+                for i in range(n):
+                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
+                    ujx = u0[j]
+                    ujy = u1[j]
+                    rjx = r0[j]
+                    rjy = r1[j]
+                    c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+                    c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
+                    ax = 0.0
+                    ay = 0.0
+                    for q in range(D):
+                        k = j + ot[q]
+                        ukx = u0[k]
+                        uky = u1[k]
+                        gx = r0[k] - rjx + ukx - ujx
+                        gy = r1[k] - rjy + uky - ujy
+                        ok &= gx * gx + gy * gy < c2
+                        ax += w * ukx
+                        ay += w * uky
+                    if coupled:
+                        ay += (K * da[j]) * ax
+                    o0[j] = ax
+                    o1[j] = ay
+            else:
+                for i in range(n):
+                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
+                    ujx = u0[j]
+                    ujy = u1[j]
+                    rjx = r0[j]
+                    rjy = r1[j]
+                    c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+                    c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
+                    rs = 0.0
+                    for q in range(D):
+                        k = j + ot[q]
+                        gx = r0[k] - rjx + u0[k] - ujx
+                        gy = r1[k] - rjy + u1[k] - ujy
+                        s2 = gx * gx + gy * gy
+                        ok &= s2 < c2
                         rs += math.sqrt(s2)
-                ld = lead[j] != 0
-                if dist:
-                    # the general path of `_fracture_rows` with no bond broken
-                    # and anchored votes: weights d / rs, the source terms all 0
-                    ok &= ld or rs > 0.0
+                    # the general path of `_fracture_rows` with no bond
+                    # broken and anchored votes: weights d / rs, the source
+                    # terms all 0
+                    ok &= rs > 0.0
                     sx = 0.0
                     sy = 0.0
                     for q in range(D):
-                        k = j + ot[r * D + q]
+                        k = j + ot[q]
                         ukx = u0[k]
                         uky = u1[k]
                         wq = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy) / rs
@@ -434,13 +477,11 @@ def _make_run(D, P=1):
                         sy += wq * uky
                     sx += 0.0 * ujx
                     sy += 0.0 * ujy
-                else:
-                    sx = ax
-                    sy = ay
-                if coupled:
-                    sy += (K * da[j]) * sx
-                o0[j] = ujx if ld else sx
-                o1[j] = ujy if ld else sy
+                    if coupled:
+                        sy += (K * da[j]) * sx
+                    o0[j] = sx
+                    o1[j] = sy
+        _lead_rows(j0, j1, u, out, lead)
         return ok
 
     return uniform_run, distance_run, fracture_run
