@@ -779,6 +779,8 @@ TABLE_ROWS = (
     ("square", "barycentre"), ("square", "distance_weighted"),
     ("hexagonal", "barycentre"), ("hexagonal", "distance_weighted"),
     ("honeycomb", "barycentre"), ("square", "fracture"),
+    # beyond the issue's table: the rows its aim covers too
+    ("honeycomb", "distance_weighted"), ("square", "poisson"), ("hexagonal", "fracture"),
 )
 
 
@@ -791,8 +793,8 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
     mem = bench_memory(mem_n)
     print()
     print(f"| work ({n:.0e} sites) | project | best peer here | copy roofline | project / roofline | "
-          "compute bound (ns/bond) | project / best peer |")
-    print("|---|---|---|---|---|---|---|")
+          "compute bound (ns/bond) | project / best peer | runs off (CSR path) | paired ratio | bytes moved / bw |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         peers_t = {"plain numba": r["plain"], "taichi CPU": r["taichi"], "warp CPU": r["warp"]}
         peers_t = {k_: v for k_, v in peers_t.items() if v == v}
@@ -804,14 +806,14 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
             pt, ratio = "(no peer kernel for this rule)", "-"
         print(f"| PBD step, {r['kind']}, {r['rule'].replace('_', '-')} | {r['numba']:.1f} ms (scipy {r['scipy']:.1f}) "
               f"| {pt} | {r['roof']:.1f} ms | {r['numba'] / r['roof']:.2f} | {r['cpu']:.1f} ms ({r['ns_bond']:.2f}) "
-              f"| {ratio} |")
+              f"| {ratio} | {r['csr']:.1f} ms | {r['paired']:.2f} | {r['moved']:.1f} ms |")
     big = max(eq)
     print(f"| PBD exact equilibrium, {big:.0e} sites (square, barycentre) | AMG {eq[big]:.1f} s, n^{k:.2f} over "
-          f"{', '.join(f'{x:.0e}' for x in eq)} | LU {lu[eq_sizes[0]]:.1f} s at {eq_sizes[0]:.0e} | O(n) | - | - | - |")
+          f"{', '.join(f'{x:.0e}' for x in eq)} | LU {lu[eq_sizes[0]]:.1f} s at {eq_sizes[0]:.0e} | O(n) | - | - | - | - | - | - |")
     worst = max(mem.values(), key=lambda v: max(v[0], v[1]))
     print("| peak memory, PBD (build and run, model included) | "
           + ", ".join(f"{k_} {max(v[0], v[1]):.0f}" for k_, v in mem.items())
-          + f" B/site | - | - | - | - | - |")
+          + f" B/site | - | - | - | - | - | - | - | - |")
     return rows, eq, mem
 
 

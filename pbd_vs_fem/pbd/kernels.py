@@ -1,9 +1,12 @@
 """Fused step kernels (numba) of the Jacobi step.
 
-Each kernel is one parallel pass over the CSR neighbour list that does
-steps 2 and 3 of `engine.Engine.advance` (followers, then frame) for one
-rule, reading the intermediate configuration `u` (2, N) (leaders already
-moved) and writing `out` (2, N); no array is allocated per step. The
+Each kernel is one parallel pass over the body's rows that does steps 2
+and 3 of `engine.Engine.advance` (followers, then frame) for one rule,
+reading the intermediate configuration `u` (2, N) (leaders already moved)
+and writing `out` (2, N); no array is allocated per step. Rows whose
+neighbours sit at the same index offsets as the row before them (a
+lattice column's, `find_runs`) take run kernels that read no neighbour
+list and whose loops LLVM vectorises; the others take the CSR path. The
 weights are computed in the pass (no operator data is read), the
 reference bond vectors come from the reference positions
 (``x0_k - x0_j``, bit for bit what `model.Neighbourhood.vector` stores),
@@ -52,9 +55,11 @@ _opts = dict(parallel=True, cache=True, nogil=True)
 #: its result is used)
 _run_opts = dict(_opts, error_model="numpy")
 
-#: Rows per block of the fracture kernel, which hands its blocks to its
+#: Rows per block (unit, `segment_units`: whole segments of about this many
+#: rows) of the fracture kernel, which hands its blocks to its
 #: threads as they ask (`_WORKERS`), so that a thread that loses its core
-#: for a while holds up only the block it is in. Measured on the shared
+#: for a while holds up only the block it is in; no segment of rows
+#: (`find_runs`) is longer. Measured on the shared
 #: machine (1e6 sites, square, load 4.8, 300 steps timed in pairs against
 #: the kernel before, whose threads took halves of its blocks of 512 rows up
 #: front): paired median 0.65 of its time. The same scheme on the
@@ -62,9 +67,9 @@ _run_opts = dict(_opts, error_model="numpy")
 #: 4.5-5; its rows in blocks, taken statically, 1.01-1.14), so the other
 #: kernels keep prange over their rows (half to each of two threads). Which
 #: thread takes which block changes no row's arithmetic: parallel and
-#: serial runs agree bit for bit. (`_fracture_rows` is called once per
+#: serial runs agree bit for bit. (`_fracture_unit` is called once per
 #: block: each call increments and decrements every array argument's
-#: reference count.)
+#: reference count; what it calls is inlined.)
 _ROWS = 4096
 
 
@@ -83,7 +88,7 @@ def _fetch_add(typingctx, counter, index, value):
     return sig, codegen
 
 
-#: Ranges of rows of the fracture kernel, one worker each. prange hands each
+#: Ranges of units of the fracture kernel, one worker each. prange hands each
 #: thread a contiguous share of the workers (numba's workqueue layer: half
 #: of them to each of two threads); worker w takes the blocks of its own
 #: range in order, then those left in ranges w + 1, w + 2, ... (wrapping
@@ -154,8 +159,10 @@ def _frame_pass(nb, out, fptr, fidx, fdat):
 RUN_MIN_ROWS = 8
 #: (degree, period) of the run kernels: square and rectangular 4,
 #: hexagonal and centred rectangular 6, honeycomb 3 with a period of 2 (a
-#: column's rows alternate between the two sites of its basis).
-RUN_KINDS = ((4, 1), (6, 1), (3, 1), (3, 2))
+#: column's rows alternate between the two sites of its basis). Each kind
+#: adds about a second to the kernels' first compilation (cached on disk
+#: after it).
+RUN_KINDS = ((4, 1), (6, 1), (3, 2))
 
 
 @njit(inline="always", cache=True)
@@ -487,7 +494,6 @@ def _make_run(D, P=1):
     return uniform_run, distance_run, fracture_run
 
 
-_uniform_run3, _distance_run3, _fracture_run3 = _make_run(3)
 _uniform_run4, _distance_run4, _fracture_run4 = _make_run(4)
 _uniform_run6, _distance_run6, _fracture_run6 = _make_run(6)
 # honeycomb: a column's rows alternate between two patterns
@@ -541,8 +547,6 @@ def step_uniform(seg, spat, sper, roff, indptr, indices, u, out, lead, src, K, d
             _uniform_run4(j0, j1, roff[p:p + 4], u, out, lead, src, has_src, K, da, coupled)
         elif p >= 0 and d == 6 and per == 1:
             _uniform_run6(j0, j1, roff[p:p + 6], u, out, lead, src, has_src, K, da, coupled)
-        elif p >= 0 and d == 3 and per == 1:
-            _uniform_run3(j0, j1, roff[p:p + 3], u, out, lead, src, has_src, K, da, coupled)
         elif p >= 0 and d == 3 and per == 2:
             _uniform_run3p2(j0, j1, roff[p:p + 6], u, out, lead, src, has_src, K, da, coupled)
         else:
@@ -633,8 +637,6 @@ def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead,
             ok = _distance_run4(j0, j1, roff[p:p + 4], rt, u, out, lead, lam)
         elif p >= 0 and d == 6 and per == 1:
             ok = _distance_run6(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
-        elif p >= 0 and d == 3 and per == 1:
-            ok = _distance_run3(j0, j1, roff[p:p + 3], rt, u, out, lead, lam)
         elif p >= 0 and d == 3 and per == 2:
             ok = _distance_run3p2(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
         if not ok:
@@ -814,9 +816,6 @@ def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, indptr, indices, partner, 
                                         coupled)
                 elif d == 6 and per == 1:
                     ok = _fracture_run6(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
-                                        coupled)
-                elif d == 3 and per == 1:
-                    ok = _fracture_run3(c0, c1, roff[p:p + 3], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
                                         coupled)
                 elif d == 3 and per == 2:
                     ok = _fracture_run3p2(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K,
