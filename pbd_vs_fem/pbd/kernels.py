@@ -285,7 +285,10 @@ def _make_run(D, P=1):
     the rows of each phase). Period P: row j0 + P i + r has the offsets
     off[r D:(r + 1) D]; (j1 - j0) a multiple of P. Leaders are computed as
     followers, then overwritten by `_lead_rows` (a select per row inside
-    the vector loop measured 1.6-2x its time)."""
+    the vector loop measured 1.6-2x its time). `rf` (2 N,) is the
+    reference positions (N, 2) flat: x0_k = rf[2 k], y0_k = rf[2 k + 1]
+    (unsigned indices: LLVM loads them as interleaved pairs, as fast here as
+    a (2, N) copy, which would hold 16 B/site more)."""
 
     @njit(cache=True, nogil=True, inline="always")
     def uniform_run(j0, j1, off, u, out, lead, src, has_src, K, da, coupled):
@@ -332,7 +335,7 @@ def _make_run(D, P=1):
         _lead_rows(j0, j1, u, out, lead)
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-    def distance_run(j0, j1, off, rt, u, out, lead, lam):
+    def distance_run(j0, j1, off, rf, u, out, lead, lam):
         # step_distance's rows j0 <= j < j1; False where a row's neighbours
         # all sit on it (the caller then redoes the rows on the CSR path,
         # which votes uniformly there)
@@ -340,8 +343,8 @@ def _make_run(D, P=1):
         u1 = u[1]
         o0 = out[0]
         o1 = out[1]
-        r0 = rt[0]
-        r1 = rt[1]
+        two = np.uint64(2)
+        one = np.uint64(1)
         b0 = np.uint64(j0)
         n = (j1 - j0) // P
         ok = True
@@ -352,8 +355,8 @@ def _make_run(D, P=1):
                     j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
                     ujx = u0[j]
                     ujy = u1[j]
-                    rjx = r0[j]
-                    rjy = r1[j]
+                    rjx = rf[two * j]
+                    rjy = rf[two * j + one]
                     rs = 0.0
                     ax = 0.0
                     ay = 0.0
@@ -361,7 +364,7 @@ def _make_run(D, P=1):
                         k = j + ot[q]
                         ukx = u0[k]
                         uky = u1[k]
-                        d = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy)
+                        d = _norm(rf[two * k] - rjx + ukx - ujx, rf[two * k + one] - rjy + uky - ujy)
                         rs += d
                         ax += d * ukx
                         ay += d * uky
@@ -374,8 +377,8 @@ def _make_run(D, P=1):
                     j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
                     ujx = u0[j]
                     ujy = u1[j]
-                    rjx = r0[j]
-                    rjy = r1[j]
+                    rjx = rf[two * j]
+                    rjy = rf[two * j + one]
                     rs = 0.0
                     ax = 0.0
                     ay = 0.0
@@ -385,8 +388,8 @@ def _make_run(D, P=1):
                         k = j + ot[q]
                         ukx = u0[k]
                         uky = u1[k]
-                        ex = r0[k] - rjx
-                        ey = r1[k] - rjy
+                        ex = rf[two * k] - rjx
+                        ey = rf[two * k + one] - rjy
                         d = _norm(ex + ukx - ujx, ey + uky - ujy)
                         rs += d
                         ax += d * ukx
@@ -401,7 +404,7 @@ def _make_run(D, P=1):
         return ok
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-    def fracture_run(j0, j1, off, q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da, coupled):
+    def fracture_run(j0, j1, off, q0, broken, t1, t2, l1, rf, u, out, lead, dist, K, da, coupled):
         # `_fracture_rows` of an anchored rule on rows j0 <= j < j1, bonds
         # q0 <= q < q0 + (j1 - j0) D, where none of these bonds is broken
         # and the short-bond test proves every one intact (so none breaks
@@ -418,8 +421,8 @@ def _make_run(D, P=1):
         u1 = u[1]
         o0 = out[0]
         o1 = out[1]
-        r0 = rt[0]
-        r1 = rt[1]
+        two = np.uint64(2)
+        one = np.uint64(1)
         tmax = max(t1, t2)
         tmin = min(t1, t2)
         w = 1.0 / D
@@ -433,8 +436,8 @@ def _make_run(D, P=1):
                     j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
                     ujx = u0[j]
                     ujy = u1[j]
-                    rjx = r0[j]
-                    rjy = r1[j]
+                    rjx = rf[two * j]
+                    rjy = rf[two * j + one]
                     c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
                     c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
                     ax = 0.0
@@ -443,8 +446,8 @@ def _make_run(D, P=1):
                         k = j + ot[q]
                         ukx = u0[k]
                         uky = u1[k]
-                        gx = r0[k] - rjx + ukx - ujx
-                        gy = r1[k] - rjy + uky - ujy
+                        gx = rf[two * k] - rjx + ukx - ujx
+                        gy = rf[two * k + one] - rjy + uky - ujy
                         ok &= gx * gx + gy * gy < c2
                         ax += w * ukx
                         ay += w * uky
@@ -457,15 +460,15 @@ def _make_run(D, P=1):
                     j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
                     ujx = u0[j]
                     ujy = u1[j]
-                    rjx = r0[j]
-                    rjy = r1[j]
+                    rjx = rf[two * j]
+                    rjy = rf[two * j + one]
                     c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
                     c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
                     rs = 0.0
                     for q in range(D):
                         k = j + ot[q]
-                        gx = r0[k] - rjx + u0[k] - ujx
-                        gy = r1[k] - rjy + u1[k] - ujy
+                        gx = rf[two * k] - rjx + u0[k] - ujx
+                        gy = rf[two * k + one] - rjy + u1[k] - ujy
                         s2 = gx * gx + gy * gy
                         ok &= s2 < c2
                         rs += math.sqrt(s2)
@@ -479,7 +482,7 @@ def _make_run(D, P=1):
                         k = j + ot[q]
                         ukx = u0[k]
                         uky = u1[k]
-                        wq = _norm(r0[k] - rjx + ukx - ujx, r1[k] - rjy + uky - ujy) / rs
+                        wq = _norm(rf[two * k] - rjx + ukx - ujx, rf[two * k + one] - rjy + uky - ujy) / rs
                         sx += wq * ukx
                         sy += wq * uky
                     sx += 0.0 * ujx
@@ -622,9 +625,8 @@ def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead,
     """Distance-weighted rule without fracture: votes weighted by the
     current bond length |x_k - x_j| of the intermediate configuration;
     `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
-    votes uniformly. `rt` (2, N) the reference positions by coordinate
-    (the run kernels' unit-stride stream; `ref` (N, 2) the same values);
-    segments as in `step_uniform`."""
+    votes uniformly. `rt` the reference positions `ref` (N, 2) seen flat
+    (2 N,) (the run kernels'); segments as in `step_uniform`."""
     nb = indptr.shape[0] - 1
     for s in prange(seg.shape[0] - 1):
         j0 = seg[s]
@@ -1240,10 +1242,9 @@ class _Stepper:
         self.seg, self.spat, self.sper, self.roff = find_runs(self.indptr, self.indices, self.nb, kinds, RUN_MIN_ROWS,
                                                               _ROWS)
         self.units = segment_units(self.seg, _ROWS)
-        # the reference positions by coordinate, for the runs' unit-stride
-        # loads (16 B/site; the rules that read them only)
-        dist = case.rule.name == "distance_weighted" or case.fracture is not None
-        self.rt = np.ascontiguousarray(self.ref.T) if dist and len(self.roff) else np.zeros((2, 0))
+        # the reference positions seen flat, (2 N,) (a view: no copy)
+        self.ref = np.ascontiguousarray(self.ref)
+        self.rt = self.ref.reshape(-1)
         self.set_frame(model.frame_matrix)
         self.lam = 0.0 if case.rule.anchored else 1.0
         self.K = case.poisson_K

@@ -23,9 +23,7 @@ peak on both step paths):
 - a run adds its state (displacements and the step's output, broken
   flags: ~32 B/site + 1 B/bond on the fused kernels, where the break steps
   are held only where bonds can break; the scipy path its CSR operator,
-  the rows and the bond vectors as well: ~52 B/site + 69 B/bond; the
-  fused distance-weighted and fracture steps the reference positions by
-  coordinate for their run kernels, 16 B/site more)
+  the rows and the bond vectors as well: ~52 B/site + 69 B/bond)
   and 32 B/site per saved step (positions, PE1, PE2), written in place into
   arrays grown as the run saves (not stacked at the end, which held them
   twice).
@@ -43,10 +41,6 @@ from .model import _BUILD_BLOCK as BUILD_BLOCK_ROWS  # noqa: E402
 #: A run's own arrays per site and per bond, beside the model: on the fused
 #: kernels, on the scipy path.
 RUN_SITE, RUN_BOND = 34, 2
-#: What the fused kernels of the rules that read the reference positions
-#: (distance weights, fracture) hold beside, per site: those positions by
-#: coordinate, (2, N), for their run kernels (`kernels.find_runs`).
-RUN_REF_SITE = 16
 SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 70
 #: What a run with fracture holds beside, per bond (break steps, pair ids,
 #: bond vectors and lengths, the frame operator's rebuilds, the broken
@@ -61,7 +55,7 @@ FIXED = 1 << 20
 
 
 def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool | None = None,
-                       fracture: bool = False, distance: bool = False) -> int:
+                       fracture: bool = False) -> int:
     """Peak bytes of ``run(build_model(case))`` with `n_saved_steps`
     saved steps (step 0 and the last included), `nnz` neighbour-list
     entries (about coordination x n_sites; twice that with a second shell).
@@ -74,9 +68,7 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     engine's 'auto' backend takes them for every rule,
     `engine.UNIFORM_KERNEL_MIN_SITES`; below it the scipy path's larger
     figures, an upper bound whatever the rule); `fracture` whether bonds
-    can break (`FRACTURE_BOND` more per bond); `distance` whether the rule
-    weighs by distance (with `fracture`: `RUN_REF_SITE` more per site on
-    the fused kernels). Pass
+    can break (`FRACTURE_BOND` more per bond). Pass
     ``n_saved_steps = 0`` for the build and the stepping alone.
     """
     for name, v in (("n_sites", n_sites), ("n_saved_steps", n_saved_steps), ("nnz", nnz)):
@@ -91,8 +83,6 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz + BUILD_BLOCK_BOND * block
     if fracture:
         rb += FRACTURE_BOND
-    if kernels and (fracture or distance):
-        rs += RUN_REF_SITE
     run = (MODEL_SITE + rs + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + rb) * nnz
     return int(FIXED + max(build, run))
 
@@ -148,8 +138,7 @@ def estimate_case_bytes(case: Case, steps: int | None = None, every: int | None 
     if case.neighbours.second_shell:
         k = 3 * k  # the second shell holds about twice the first (square: 4 + 8)
     s = saved_steps(case, steps, every) if n_saved is None else int(n_saved)
-    return estimate_run_bytes(int(n), int(s), int(n * k), fracture=case.fracture is not None,
-                              distance=case.rule.name == "distance_weighted")
+    return estimate_run_bytes(int(n), int(s), int(n * k), fracture=case.fracture is not None)
 
 
 def available_bytes() -> int:

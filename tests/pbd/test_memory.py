@@ -67,10 +67,9 @@ def test_fracture_estimate_is_an_upper_bound_of_a_breaking_run(backend):
 
 
 def test_distance_weighted_estimate_is_an_upper_bound_on_the_kernels():
-    """The fused distance-weighted step holds the reference positions by
-    coordinate beside (its run kernels' streams, 16 B/site): the estimate
-    with distance=True stays above a run's peak (every step saved, so that
-    the run, not the build, makes the peak) and counts them."""
+    """The fused distance-weighted step (its run kernels read the reference
+    positions in place, flat: no copy of them) stays under the estimate
+    (every step saved, so that the run, not the build, makes the peak)."""
     import dataclasses
 
     from pbd_vs_fem.case import Rule
@@ -84,10 +83,8 @@ def test_distance_weighted_estimate_is_an_upper_bound_on_the_kernels():
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    saved = len(tr.steps)
-    est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=True, distance=True)
+    est = estimate_run_bytes(m.n_sites, len(tr.steps), m.neighbours.nnz, kernels=True)
     assert peak <= est < 1.35 * peak, (est, peak)
-    assert estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=True) == est - 16 * m.n_sites
 
 
 def test_estimate_grows_with_every_argument_and_checks_them():
