@@ -360,7 +360,7 @@ def moves(model, rule: str, st) -> int:
     neighbours' in the same streams), the leader mask (1 B/row); on the CSR
     rows the row pointers and the indices (8 B/row + 4 B/bond), none on a
     run's rows; distance weights and fracture the reference positions (16
-    B/site, by coordinate on the runs, the same bytes), Poisson da (8
+    B/site), Poisson da (8
     B/row), fracture the broken flags (1 B/bond); the frame pass as in
     `must_move` (its rows are counted there among the sites)."""
     N, n = model.n_sites, model.n_body
