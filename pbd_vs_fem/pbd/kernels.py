@@ -49,11 +49,12 @@ if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER ==
     numba.config.THREADING_LAYER = THREADING_LAYER
 
 _opts = dict(parallel=True, cache=True, nogil=True)
-#: The kernels holding run kernels: numpy's error model (a division by zero
-#: gives inf, no test and exception branch per row, which would keep LLVM
-#: from vectorising the runs' loops; no row of theirs divides by zero where
-#: its result is used)
-_run_opts = dict(_opts, error_model="numpy")
+# The functions holding run kernels (`_uniform_segments`,
+# `_distance_segments`, `_fracture_unit`) take numpy's error model: a
+# division by zero gives inf, with no test and exception branch per row,
+# which would keep LLVM from vectorising the runs' loops (an inlined
+# function takes its caller's model); no row of theirs divides by zero
+# where its result is used.
 
 #: Rows per block (unit, `segment_units`: whole segments of about this many
 #: rows) of the fracture kernel, which hands its blocks to its
@@ -530,17 +531,15 @@ def _uniform_rows(j0, j1, indptr, indices, u, out, lead, src, has_src, K, da, co
         out[1, j] = sy
 
 
-@njit(**_run_opts)
-def step_uniform(seg, spat, sper, roff, indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
-    """Barycentre and Poisson rules without fracture: the mean of the votes,
-    plus the source term `src` (2, n_body) of literal votes (a (2, 0) array
-    when anchored), then y += K da x (K = 0: barycentre). Segments
-    (`find_runs`) in parallel: runs on their degree's run kernel, the
-    other rows on the CSR path."""
+@njit(cache=True, nogil=True, error_model="numpy")
+def _uniform_segments(s0, s1, seg, spat, sper, roff, indptr, indices, u, out, lead, src, K, da):
+    """Segments s0 <= s < s1 of `step_uniform` (compiled once, called by the
+    parallel kernel and its serial twin alike: the run kernels inlined into
+    a parallel loop cost its first compilation seconds more)."""
     nb = indptr.shape[0] - 1
     has_src = src.shape[1] == nb
     coupled = K != 0.0
-    for s in prange(seg.shape[0] - 1):
+    for s in range(s0, s1):
         j0 = seg[s]
         j1 = seg[s + 1]
         p = spat[s]
@@ -554,6 +553,33 @@ def step_uniform(seg, spat, sper, roff, indptr, indices, u, out, lead, src, K, d
             _uniform_run3p2(j0, j1, roff[p:p + 6], u, out, lead, src, has_src, K, da, coupled)
         else:
             _uniform_rows(j0, j1, indptr, indices, u, out, lead, src, has_src, K, da, coupled)
+
+
+#: Ranges of segments the step kernels hand out (prange: a contiguous share
+#: of them to each thread, as a prange over the segments would); one call
+#: of the segment function each.
+_SPANS = 64
+
+
+@njit(inline="always", cache=True)
+def _spans(ns):
+    """Ranges of segments for `ns` segments: at most `_SPANS`."""
+    return max(1, min(_SPANS, ns))
+
+
+@njit(**_opts)
+def step_uniform(seg, spat, sper, roff, indptr, indices, u, out, lead, src, K, da, fptr, fidx, fdat):
+    """Barycentre and Poisson rules without fracture: the mean of the votes,
+    plus the source term `src` (2, n_body) of literal votes (a (2, 0) array
+    when anchored), then y += K da x (K = 0: barycentre). Segments
+    (`find_runs`) in parallel: runs on their degree's run kernel, the
+    other rows on the CSR path."""
+    nb = indptr.shape[0] - 1
+    ns = seg.shape[0] - 1
+    nw = _spans(ns)
+    for w in prange(nw):
+        _uniform_segments(w * ns // nw, (w + 1) * ns // nw, seg, spat, sper, roff, indptr, indices, u, out, lead, src, K,
+                          da)
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
@@ -620,15 +646,10 @@ def _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam):
         out[1, j] = oy
 
 
-@njit(**_run_opts)
-def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead, lam, fptr, fidx, fdat):
-    """Distance-weighted rule without fracture: votes weighted by the
-    current bond length |x_k - x_j| of the intermediate configuration;
-    `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
-    votes uniformly. `rt` the reference positions `ref` (N, 2) seen flat
-    (2 N,) (the run kernels'); segments as in `step_uniform`."""
-    nb = indptr.shape[0] - 1
-    for s in prange(seg.shape[0] - 1):
+@njit(cache=True, nogil=True, error_model="numpy")
+def _distance_segments(s0, s1, seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead, lam):
+    """Segments s0 <= s < s1 of `step_distance` (as `_uniform_segments`)."""
+    for s in range(s0, s1):
         j0 = seg[s]
         j1 = seg[s + 1]
         p = spat[s]
@@ -643,6 +664,21 @@ def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead,
             ok = _distance_run3p2(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
         if not ok:
             _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam)
+
+
+@njit(**_opts)
+def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead, lam, fptr, fidx, fdat):
+    """Distance-weighted rule without fracture: votes weighted by the
+    current bond length |x_k - x_j| of the intermediate configuration;
+    `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
+    votes uniformly. `rt` the reference positions `ref` (N, 2) seen flat
+    (2 N,) (the run kernels'); segments as in `step_uniform`."""
+    nb = indptr.shape[0] - 1
+    ns = seg.shape[0] - 1
+    nw = _spans(ns)
+    for w in prange(nw):
+        _distance_segments(w * ns // nw, (w + 1) * ns // nw, seg, spat, sper, roff, indptr, indices, ref, rt, u, out,
+                           lead, lam)
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
@@ -1150,6 +1186,7 @@ _serial_globals = dict(globals())
 _frame_pass_serial = _twin(_frame_pass, _serial_globals)
 _serial_globals["_frame_pass"] = _frame_pass_serial
 _serial_globals["_workers"] = _one_worker
+_serial_globals["_spans"] = _one_worker
 #: name -> serial twin of every kernel above
 SERIAL = {
     name: _twin(globals()[name], _serial_globals)
