@@ -7,13 +7,16 @@ In one run:
   bytes a step must move / that bandwidth);
 - ms/step at 1e5 and 1e6 sites for every lattice (square, hexagonal,
   honeycomb) x rule (barycentre, distance-weighted, Poisson, barycentre
-  with fracture): the project's numba kernels and its scipy reference, a
+  with fracture): the project's numba kernels, the same kernels with their
+  run paths off (every row on the CSR path: the paired ratio new / old per
+  round), its scipy reference, a
   plain numba kernel, and taichi CPU and warp CPU in the benchmark-only
   environment of benchmarks/peers/README.md, all in one process (that
   environment's), their batches taken in turn round by round, so that on a
   shared machine each sees the same load; every implementation's
   positions are checked against the project's to 1e-12; beside the copy
-  roofline, the compute bound (the serial kernel on a cache-resident body:
+  roofline, the bytes the kernels move (`moves`) over the same bandwidth
+  and the compute bound (the serial kernel on a cache-resident body:
   its ns per bond, scaled to the body and the threads);
 - numba's threading layers (workqueue, OpenMP, one thread) and the kernels'
   first-call compile time, cold and from the on-disk cache;
