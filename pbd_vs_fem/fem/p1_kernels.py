@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..meshgraph import vertex_graph as _vertex_graph
+
 _opts = dict(cache=True, nogil=True)
 
 
@@ -39,43 +41,9 @@ def _gradients(p, t, e, g):
     return 0.5 * abs(det)
 
 
-@njit(**_opts)
 def vertex_graph(t, nv):
     """CSR (indptr, indices) of the vertex graph with self-loops, columns sorted."""
-    ne = t.shape[1]
-    cnt = np.zeros(nv + 1, np.int64)
-    for e in range(ne):
-        for a in range(3):
-            cnt[t[a, e] + 1] += 3
-    for v in range(nv):
-        cnt[v + 1] += cnt[v]
-    raw = np.empty(cnt[nv], np.int32)
-    fill = cnt[:-1].copy()
-    for e in range(ne):
-        for a in range(3):
-            v = t[a, e]
-            for b in range(3):
-                raw[fill[v]] = t[b, e]
-                fill[v] += 1
-    indptr = np.zeros(nv + 1, np.int64)
-    out = 0
-    for v in range(nv):  # sort each row (a few dozen entries) and drop repeats, in place
-        lo, hi = cnt[v], cnt[v + 1]
-        for i in range(lo + 1, hi):
-            x = raw[i]
-            j = i - 1
-            while j >= lo and raw[j] > x:
-                raw[j + 1] = raw[j]
-                j -= 1
-            raw[j + 1] = x
-        last = -1
-        for i in range(lo, hi):
-            if raw[i] != last:
-                last = raw[i]
-                raw[out] = last
-                out += 1
-        indptr[v + 1] = out
-    return indptr, raw[:out].copy()
+    return _vertex_graph(t, nv, True)
 
 
 @njit(**_opts)

@@ -17,46 +17,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..meshgraph import vertex_graph
 
-@njit(cache=True, nogil=True)
+
 def _pairs(t, nb):
     """Stencil pairs of triangles t (T, 3): CSR (ptr (nb + 1,), cols) of
     every row's distinct neighbours, columns ascending."""
-    T = t.shape[0]
-    ptr = np.zeros(nb + 1, np.int64)
-    for e in range(T):
-        for a in range(3):
-            ptr[t[e, a] + 1] += 2
-    for i in range(nb):
-        ptr[i + 1] += ptr[i]
-    cand = np.empty(ptr[nb], np.int64)
-    fill = ptr[:nb].copy()
-    for e in range(T):
-        for a in range(3):
-            i = t[e, a]
-            for b in range(3):
-                if b != a:
-                    cand[fill[i]] = t[e, b]
-                    fill[i] += 1
-    # each row's candidates sorted (insertion sort: a handful each) and made distinct
-    uptr = np.zeros(nb + 1, np.int64)
-    n = 0
-    for i in range(nb):
-        lo = ptr[i]
-        hi = ptr[i + 1]
-        for q in range(lo + 1, hi):
-            v = cand[q]
-            r = q - 1
-            while r >= lo and cand[r] > v:
-                cand[r + 1] = cand[r]
-                r -= 1
-            cand[r + 1] = v
-        for q in range(lo, hi):
-            if q == lo or cand[q] != cand[q - 1]:
-                cand[n] = cand[q]
-                n += 1
-        uptr[i + 1] = n
-    return uptr, cand[:n].copy()
+    ptr, cols = vertex_graph(t.T, nb, False)
+    return ptr, cols.astype(np.int64)
 
 
 @njit(inline="always")
@@ -252,13 +220,29 @@ def step_arrays(stiff, n_sites: int, Dinv, ok, brk, omega: float, vector, s: flo
                      stiff.blocks, brk, float(omega), v, sm1)
 
 
+@njit(inline="always")
+def _put(f, r, v, value, rhs, indices, data, w):
+    """Entry v of free row r in column DOF f: into the right-hand side where
+    the column is prescribed (value), into the upper triangle where f >= r;
+    returns the next free slot."""
+    if f < 0:
+        rhs[r] -= v * value
+    elif f >= r:
+        indices[w] = f
+        data[w] = v
+        w += 1
+    return w
+
+
 @njit(cache=True, nogil=True)
 def _condensed_upper(nb, diag, rows, cols, blocks, free_of, values):
     """The upper triangle (CSR: indptr, indices, data; diagonal included,
     columns ascending) of K_ff and the right-hand side -K_fp u_p of the
     stiffness on stacked [u_x; u_y] DOFs (DOF a * nb + j), free DOFs
     numbered by `free_of` (-1: prescribed, value `values`), ascending with
-    the stacked numbering."""
+    the stacked numbering. Row (a, j) visits, for each component b, its
+    columns (b, k) in ascending k, the site's own block between the
+    neighbours below and above j."""
     P = rows.shape[0]
     start = np.zeros(nb + 1, np.int64)
     for q in range(P):
@@ -269,8 +253,6 @@ def _condensed_upper(nb, diag, rows, cols, blocks, free_of, values):
     for d in range(2 * nb):
         if free_of[d] >= 0:
             nf += 1
-    # pass 1: entries per free row (the site's own block sits between its
-    # neighbours below and above j: columns ascend in the stacked numbering)
     cnt = np.zeros(nf + 1, np.int64)
     for a in range(2):
         for j in range(nb):
@@ -279,14 +261,9 @@ def _condensed_upper(nb, diag, rows, cols, blocks, free_of, values):
                 continue
             c = 0
             for b in range(2):
+                c += free_of[b * nb + j] >= r
                 for q in range(start[j], start[j + 1]):
-                    k = cols[q]
-                    f = free_of[b * nb + k]
-                    if f >= r:
-                        c += 1
-                f = free_of[b * nb + j]
-                if f >= r:
-                    c += 1
+                    c += free_of[b * nb + cols[q]] >= r
             cnt[r + 1] = c
     for r in range(nf):
         cnt[r + 1] += cnt[r]
@@ -300,36 +277,16 @@ def _condensed_upper(nb, diag, rows, cols, blocks, free_of, values):
                 continue
             w = cnt[r]
             for b in range(2):
+                own = free_of[b * nb + j]
                 placed = False
                 for q in range(start[j], start[j + 1]):
                     k = cols[q]
                     if not placed and k > j:
                         placed = True
-                        f = free_of[b * nb + j]
-                        v = diag[j, a, b]
-                        if f < 0:
-                            rhs[r] -= v * values[b * nb + j]
-                        elif f >= r:
-                            indices[w] = f
-                            data[w] = v
-                            w += 1
-                    f = free_of[b * nb + k]
-                    v = blocks[q, a, b]
-                    if f < 0:
-                        rhs[r] -= v * values[b * nb + k]
-                    elif f >= r:
-                        indices[w] = f
-                        data[w] = v
-                        w += 1
+                        w = _put(own, r, diag[j, a, b], values[b * nb + j], rhs, indices, data, w)
+                    w = _put(free_of[b * nb + k], r, blocks[q, a, b], values[b * nb + k], rhs, indices, data, w)
                 if not placed:
-                    f = free_of[b * nb + j]
-                    v = diag[j, a, b]
-                    if f < 0:
-                        rhs[r] -= v * values[b * nb + j]
-                    elif f >= r:
-                        indices[w] = f
-                        data[w] = v
-                        w += 1
+                    w = _put(own, r, diag[j, a, b], values[b * nb + j], rhs, indices, data, w)
     return cnt, indices, data, rhs
 
 
