@@ -7,7 +7,8 @@
 - the set-up: triangulation + P1 stiffness + step operator;
 - `--spectrum`: the block-Jacobi spectrum per lattice, nu and plane (the
   convergence condition lambda_max(D^-1 K_ff) < 2 / omega);
-- the exact equilibrium (sparse LU on the 2 n_followers unknowns) against
+- the exact equilibrium (MKL PARDISO's Cholesky where MKL loads, else sparse
+  LU, on the 2 n_followers unknowns) against
   FEM's linear solve (P1, `LinearCaseSolver`) on about the same number of
   unknowns.
 
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
+from pbd_vs_fem.pardiso import pardiso_available
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium, rules
 from pbd_vs_fem.pbd.engine import Engine, _disp
@@ -139,7 +141,8 @@ def main(argv=None):
     equilibrium(model)
     t_eq = time.perf_counter() - t0
     unknowns = 2 * len(model.follower)
-    print(f"\nelastic equilibrium: {unknowns} unknowns, {t_eq:.1f} s (stiffness cached; sparse LU)")
+    how = "PARDISO's Cholesky" if pardiso_available() else "sparse LU"
+    print(f"\nelastic equilibrium: {unknowns} unknowns, {t_eq:.1f} s (stiffness cached; {how})")
     from pbd_vs_fem.fem.problem import LinearCaseSolver
 
     c = model.case
