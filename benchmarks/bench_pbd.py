@@ -70,6 +70,17 @@ RULE_NAMES = ("barycentre", "distance_weighted", "poisson", "fracture")
 DENSITY = {"square": 1.0, "hexagonal": 2 / math.sqrt(3), "honeycomb": 4 / (3 * math.sqrt(3))}
 
 
+def best_per_call(call, reps: int, rounds: int) -> float:
+    """Seconds per call of `call()`: the best of `rounds` batches of `reps` calls."""
+    best = math.inf
+    for _ in range(rounds):
+        t = time.perf_counter()
+        for _ in range(reps):
+            call()
+        best = min(best, (time.perf_counter() - t) / reps)
+    return best
+
+
 def copy_bandwidth(nbytes: int = 256 * 2**20, reps: int = 5) -> float:
     """Bytes per second of np.copyto on a large array (read + write counted)."""
     a = np.ones(nbytes // 8)
@@ -409,12 +420,7 @@ def compute_bound(kind: str, rule: str, n_bonds: int, rounds: int = 25) -> tuple
     u = np.random.default_rng(0).normal(scale=0.01, size=(2, m.n_sites))
     out = np.empty_like(u)
     st(u, out, lead)
-    best = math.inf
-    for _ in range(rounds):
-        t = time.perf_counter()
-        for _ in range(10):
-            st(u, out, lead)
-        best = min(best, (time.perf_counter() - t) / 10)
+    best = best_per_call(lambda: st(u, out, lead), 10, rounds)
     per_bond = best / m.neighbours.nnz
     return per_bond * n_bonds / numba.get_num_threads() * 1e3, per_bond * 1e9
 
@@ -740,13 +746,7 @@ def bench_small(sizes=(500, 5_000, 20_000, 100_000)):
             u = np.zeros((2, one.n_sites))
             out = np.empty_like(u)
             lead = np.zeros(one.n_body, np.uint8)
-            best = math.inf
-            for _ in range(ROUNDS):
-                t = time.perf_counter()
-                for _ in range(2000):
-                    st(u, out, lead)
-                best = min(best, (time.perf_counter() - t) / 2000)
-            floor[label] = best * 1e6
+            floor[label] = best_per_call(lambda: st(u, out, lead), 2000, ROUNDS) * 1e6
         print(f"per-call floor (a 1-site body, the kernel alone, best of {ROUNDS} x 2000 calls): serial "
               f"{floor['serial']:.1f} us, parallel {floor['parallel']:.1f} us")
         print(f"small bodies, square lattice, ms/step through Engine.advance (min of {ROUNDS} rounds); "

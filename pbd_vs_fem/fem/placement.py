@@ -325,16 +325,26 @@ def odt(p, t, free):
     return q
 
 
-def worst(p, t):
-    """The smallest of the triangles' smallest-angle sines, of their radius
-    ratios 2 r_in / R_circ and of their doubled signed areas (p (N, 2), t (M, 3))."""
+def _cross_and_sides(p, t):
+    """Each triangle's doubled signed area and squared side lengths (p (N, 2), t (M, 3))."""
     x = p[t]
     ux, uy = x[:, 1, 0] - x[:, 0, 0], x[:, 1, 1] - x[:, 0, 1]
     vx, vy = x[:, 2, 0] - x[:, 0, 0], x[:, 2, 1] - x[:, 0, 1]
     cr = ux * vy - uy * vx
     la = (x[:, 2, 0] - x[:, 1, 0]) ** 2 + (x[:, 2, 1] - x[:, 1, 1]) ** 2
-    lb, lc = vx * vx + vy * vy, ux * ux + uy * uy
-    sine = np.abs(cr) / np.sqrt(np.maximum(np.maximum(la * lb, lb * lc), la * lc))
+    return cr, la, vx * vx + vy * vy, ux * ux + uy * uy
+
+
+def _sines(cr, la, lb, lc):
+    # the smallest angle's sine: |cross| over the product of its two longest sides
+    return cr / np.sqrt(np.maximum(np.maximum(la * lb, lb * lc), la * lc))
+
+
+def worst(p, t):
+    """The smallest of the triangles' smallest-angle sines, of their radius
+    ratios 2 r_in / R_circ and of their doubled signed areas (p (N, 2), t (M, 3))."""
+    cr, la, lb, lc = _cross_and_sides(p, t)
+    sine = np.abs(_sines(cr, la, lb, lc))
     la, lb, lc = np.sqrt(la), np.sqrt(lb), np.sqrt(lc)
     ratio = 4 * cr * cr / ((la + lb + lc) * la * lb * lc)
     return float(sine.min()), float(ratio.min()), float(cr.min())
@@ -343,13 +353,8 @@ def worst(p, t):
 # ---------------------------------------------------------------- the mesher
 
 def smallest_sines(p, t):
-    x = p[t]
-    ux, uy = x[:, 1, 0] - x[:, 0, 0], x[:, 1, 1] - x[:, 0, 1]
-    vx, vy = x[:, 2, 0] - x[:, 0, 0], x[:, 2, 1] - x[:, 0, 1]
-    cr = ux * vy - uy * vx
-    la = (x[:, 2, 0] - x[:, 1, 0]) ** 2 + (x[:, 2, 1] - x[:, 1, 1]) ** 2
-    lb, lc = vx * vx + vy * vy, ux * ux + uy * uy
-    return cr / np.sqrt(np.maximum(np.maximum(la * lb, lb * lc), la * lc))
+    """Each triangle's smallest-angle sine, signed by its orientation."""
+    return _sines(*_cross_and_sides(p, t))
 
 
 def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=SWEEPS,
