@@ -6,16 +6,20 @@ PBD against FEM at equal accuracy. Prints; asserts nothing.
 
 First the user's wait: the whole CLI command in a fresh process (imports
 included), cold (mesh cache off) and warm (mesh cache on, second run), the
-minimum of R rounds (the machine may be loaded by other work), and the
-import time alone. `--stages` prints the wall time of each stage of one
-fresh `compare astm_square` (imports, PBD, FEM, ν fit, load history,
-figures: layout, PNG and PDF writes), in one process and with the figures
-that need no ν fit drawn by a forked copy.
+minimum of R rounds (the machine may be loaded by other work), with the
+figures drawn by painters (the default, pbd_vs_fem/painters.py) and in
+the command's process (PBD_VS_FEM_PAINTERS=0), alternated, and the
+import time alone. `--stages` prints the timeline of one fresh
+`compare astm_square`: when each stage of the command's process ends and
+when each figure job of the painter starts and ends, with painters and
+without.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -64,14 +68,18 @@ def breakdown(case):
           f"{t_fit / f.evaluations * 1e3:.0f} ms each)")
     comp, t_all = _t(compare_case, case)
     print(f"  compare_case total         {t_all:8.3f} s")
+    from pbd_vs_fem import painters
     from pbd_vs_fem.comparisons.compare import compare_case_cli
 
     t_ws = {}
-    for how in (False, True):  # one process, then the figures that need no nu fit in a forked copy
+    for how in (False, True):  # figures drawn here, then by painters (started first, as the CLI does)
         with tempfile.TemporaryDirectory() as tmp:
-            _, t_ws[how] = _t(compare_case_cli, case, os.path.join(tmp, "o"), parallel=how)
-    print(f"  compare_case_cli (comparison, files, figures) {t_ws[False]:8.3f} s in one process, {t_ws[True]:.3f} s "
-          f"with a forked copy (off by default: slower on an idle 2-core machine)")
+            t0 = time.perf_counter()
+            p = painters.start(warm=("pbd_vs_fem.comparisons.plots",)) if how else None
+            compare_case_cli(case, os.path.join(tmp, "o"), painters=p)
+            t_ws[how] = time.perf_counter() - t0
+    print(f"  compare_case_cli (comparison, files, figures) {t_ws[False]:8.3f} s drawing here, {t_ws[True]:.3f} s "
+          f"with painters (pbd_vs_fem/painters.py)")
     m = comp.metrics
     print(f"  metrics: error_rms {m['error_rms']:.4g}, error_max {m['error_max']:.4g}, nu_gauge pbd {m['nu_gauge_pbd']:.3g} "
           f"fem {m['nu_gauge_fem']:.4g}, nu_fit {m['nu_fit']:.4g}, error at fit {m['error_rms_at_fit']:.4g}, "
@@ -164,77 +172,106 @@ def user_wait(rounds: int) -> None:
         cold = min(_wall(cli, dict(env, PBD_VS_FEM_CACHE="off")) for _ in range(rounds))
         cache = dict(env, PBD_VS_FEM_CACHE=os.path.join(tmp, "cache"))
         _wall(cli, cache)
-        warm = min(_wall(cli, cache) for _ in range(rounds))
-    print(f"  pbd-vs-fem compare astm_square: {cold:.2f} s cold (no mesh cache), {warm:.2f} s with the mesh cached")
+        warm, here = [], []
+        for _ in range(rounds):  # alternated: the same load for both
+            warm.append(_wall(cli, cache))
+            here.append(_wall(cli, dict(cache, PBD_VS_FEM_PAINTERS="0")))
+    print(f"  pbd-vs-fem compare astm_square: {cold:.2f} s cold (no mesh cache), {min(warm):.2f} s with the mesh "
+          f"cached; drawing in the command's process (PBD_VS_FEM_PAINTERS=0) {min(here):.2f} s")
 
 
-def _stages_child(out: str, parallel: bool) -> None:
-    """Run `compare astm_square` as the CLI does, in this fresh process,
-    and print the wall seconds of each stage (of this process: a forked
-    copy's figures are not in the figure lines)."""
+def _stages_child(out: str, use_painters: bool) -> None:
+    """Run `pbd-vs-fem compare astm_square` in this fresh process as the
+    command line does, and print a timeline: seconds since the process
+    started at which each stage of this process ends and each figure job
+    of the painter starts and ends (wall seconds on both sides)."""
     t_start = time.perf_counter()
-    marks: dict[str, list[float]] = {}
+    events: list[tuple[float, str, str]] = []
 
-    def mark(name, t):
-        marks.setdefault(name, []).append(t)
+    def at(who, what):
+        events.append((time.perf_counter() - t_start, who, what))
 
-    t = time.perf_counter()
-    from pbd_vs_fem import cli
+    from pbd_vs_fem import cli, painters
 
-    case = cli._load("astm_square")
-    mark("imports up to the case (cli, casefile and what it imports)", time.perf_counter() - t)
-    t = time.perf_counter()
-    from pbd_vs_fem import figures as F
-    from pbd_vs_fem.comparisons import compare as C
-    from pbd_vs_fem.comparisons import continuum as CT
+    at("command", "imports of the command line")
+    if not use_painters:
+        os.environ[painters.ENV] = "0"
+    real_warm, real_draw, real_submit, real_finish = (painters._warm_up, painters._draw_job,
+                                                      painters.Painters.submit, painters.Painters.finish)
 
-    mark("further imports of the comparison modules", time.perf_counter() - t)
+    def report(who, what):  # from the painter's processes: through a pipe (stdout is this process's)
+        os.write(pipe_w, f"{time.perf_counter() - t_start:.4f}|{who}|{what}\n".encode())
 
-    def wrap(mod, name, label):
+    def warm(modules):
+        report("painter", "warm-up starts")
+        real_warm(modules)
+        report("painter", "warm-up done (matplotlib, fonts)")
+
+    def draw(job, fd):
+        report("painter", f"  {job[3].name} starts")
+        real_draw(job, fd)
+        report("painter", f"  {job[3].name} written")
+
+    def submit(self, draw_, data, path, **kw):
+        at("command", f"  sends {Path(path).name}")
+        return real_submit(self, draw_, data, path, **kw)
+
+    def finish(self):
+        at("command", "waits for the figures")
+        r = real_finish(self)
+        at("command", "figures done")
+        return r
+
+    pipe_r, pipe_w = os.pipe()
+    painters._warm_up, painters._draw_job = warm, draw
+    painters.Painters.submit, painters.Painters.finish = submit, finish
+    from pbd_vs_fem.comparisons import compare as C  # noqa: F401 (imported by cli._load's chain anyway)
+
+    def wrap(mod_name, name, label):
+        import importlib
+
+        mod = importlib.import_module(mod_name)
         f = getattr(mod, name)
 
         def g(*a, **k):
-            t0 = time.perf_counter()
             try:
                 return f(*a, **k)
             finally:
-                mark(label, time.perf_counter() - t0)
+                at("command", label)
 
         setattr(mod, name, g)
 
-    wrap(C, "solve_both", "  PBD model, equilibrium, relaxation (lag curve run); FEM field set up")
-    wrap(C, "_lag_history", "  lag curve (FEM at each saved load, PBD equilibria)")
-    wrap(C, "_fit", "  nu fit")
-    wrap(C, "_energy_history", "  energy scale")
-    wrap(CT, "error_split", "  continuum error split")
-    wrap(C, "compare_case", "compare_case")
-    wrap(F, "_settle", "    layout (figures.save's one pass)")
-    t = time.perf_counter()
-    import matplotlib.figure as MF  # imported here to time savefig (the CLI imports it with pyplot)
+    real_load = cli._load
 
-    mark("import matplotlib.figure", time.perf_counter() - t)
-    real_savefig = MF.Figure.savefig
+    def load(*a, **k):
+        r = real_load(*a, **k)
+        at("command", "case loaded (casefile, engines and their imports)")
+        return r
 
-    def savefig(self, fname, *a, **k):
-        t0 = time.perf_counter()
-        try:
-            return real_savefig(self, fname, *a, **k)
-        finally:
-            mark("    savefig " + k.get("format", "?"), time.perf_counter() - t0)
-
-    MF.Figure.savefig = savefig
-    wrap(C, "write_comparison", "write_comparison (files, figures)")
-    t = time.perf_counter()
-    C.compare_case_cli(case, out, parallel=parallel)
-    mark("compare_case_cli", time.perf_counter() - t)
-    mark("total in this process", time.perf_counter() - t_start)
-    for name, v in marks.items():
-        print(f"  {sum(v):7.3f} s  {name}" + (f"  ({len(v)} calls)" if len(v) > 1 else ""))
+    cli._load = load
+    wrap("pbd_vs_fem.comparisons.compare", "solve_both", "  PBD model, equilibrium, relaxation; FEM field")
+    wrap("pbd_vs_fem.comparisons.compare", "_lag_history", "  lag curve")
+    wrap("pbd_vs_fem.comparisons.compare", "_fit", "  nu fit")
+    wrap("pbd_vs_fem.comparisons.compare", "_energy_history", "  energy scale")
+    wrap("pbd_vs_fem.comparisons.continuum", "error_split", "  continuum error split")
+    wrap("pbd_vs_fem.comparisons.compare", "compare_case", "compare_case done")
+    with contextlib.redirect_stdout(io.StringIO()):
+        cli.main(["compare", "astm_square", "--out", out])
+    at("command", "end")
+    os.close(pipe_w)
+    text = b""
+    while chunk := os.read(pipe_r, 1 << 16):
+        text += chunk
+    for line in text.decode().splitlines():
+        t, who, what = line.split("|")
+        events.append((float(t), who, what))
+    for t, who, what in sorted(events):
+        print(f"  {t:6.3f} s  {who:8s} {what}")
 
 
 def stages(rounds: int) -> None:
-    """`_stages_child` in fresh processes, one process and forked, alternated;
-    the round with the smallest total of each is printed."""
+    """`_stages_child` in fresh processes, with painters and without,
+    alternated; the round that ends first of each is printed."""
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=str(root))
     best = {}
@@ -244,14 +281,14 @@ def stages(rounds: int) -> None:
             for par in (False, True):
                 cmd = [sys.executable, __file__, "--stages-child", os.path.join(tmp, f"o{r}{par}"), str(int(par))]
                 text = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
-                total = float(text.strip().splitlines()[-1].split()[0])
+                total = float([ln for ln in text.splitlines() if ln.rstrip().endswith("end")][-1].split()[0])
                 if r and (par not in best or total < best[par][0]):
                     best[par] = (total, text)
     with open("/proc/loadavg") as f:
         load = f.read().split()[0]
     for par in (False, True):
-        how = "figures that need no nu fit drawn by a forked copy" if par else "one process"
-        print(f"== compare astm_square by stage, {how} (mesh cached; best of {rounds}; load average {load} "
+        how = "figures drawn by painters (the default)" if par else "figures drawn in the command's process"
+        print(f"== compare astm_square timeline, {how} (mesh cached; the fastest of {rounds}; load average {load} "
               f"on {os.cpu_count()} cores)")
         print(best[par][1], end="")
 

@@ -270,18 +270,29 @@ def cmd_fem(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    case = _with_fem_options(_load(args.case), args)
-    from .comparisons import compare_case_cli
+    from . import painters as _painters
 
-    out = args.out if args.out is not None else Path("out") / case.name
-    with _fem_trouble(case):
-        say = None
-        if case.fem.model != "linear":  # minutes of Newton solves: say what is happening
-            print(f"compare: {case.fem.model} FEM takes one to five minutes; progress on stderr", file=sys.stderr)
+    # first: the painter imports matplotlib and warms up while this process
+    # loads the case and compares (pbd_vs_fem/painters.py)
+    painters = _painters.start(warm=("pbd_vs_fem.comparisons.plots",))
+    try:
+        case = _with_fem_options(_load(args.case), args)
+        from .comparisons import compare_case_cli
 
-            def say(line):
-                print(line, file=sys.stderr, flush=True)
-        print(compare_case_cli(case, out, say=say, allow_inversion=args.allow_inversion or _is_catalogue_name(args.case)))
+        out = args.out if args.out is not None else Path("out") / case.name
+        with _fem_trouble(case):
+            say = None
+            if case.fem.model != "linear":  # minutes of Newton solves: say what is happening
+                print(f"compare: {case.fem.model} FEM takes one to five minutes; progress on stderr", file=sys.stderr)
+
+                def say(line):
+                    print(line, file=sys.stderr, flush=True)
+            print(compare_case_cli(case, out, say=say, painters=painters,
+                                   allow_inversion=args.allow_inversion or _is_catalogue_name(args.case)))
+    except BaseException:
+        if painters is not None:
+            painters.cancel()
+        raise
     return 0
 
 

@@ -21,3 +21,17 @@ def test_the_compare_path_imports_no_heavy_optional_module():
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     assert out.stdout.strip() == ""
+
+
+def test_a_comparison_computed_without_figures_imports_no_plotting_library():
+    """The comparison itself (PBD, FEM, fields at the sites, ν fit, lag
+    curve, energy, continuum split) loads no matplotlib: the figures are
+    drawn by the painter's processes, which import it meanwhile
+    (pbd_vs_fem/painters.py)."""
+    code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons import compare_case, "
+            "figure_data; c = compare_case(get_case('astm_square')); "
+            "[f(c) for _, f, _ in figure_data.FIGURES]; "
+            "print(' '.join(m for m in ('matplotlib', 'PIL', 'fontTools') if m in sys.modules))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == ""

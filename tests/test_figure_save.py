@@ -95,45 +95,6 @@ def test_save_of_a_figure_without_a_layout_engine(tmp_path):
     assert png.exists() and not png.with_suffix(".pdf").exists()
 
 
-def _small(k):
-    import matplotlib.pyplot as plt
-
-    def make():
-        fig = plt.figure(figsize=(1.5, 1.5))
-        fig.add_subplot().plot([0, 1], [k, 0])
-        return fig
-
-    return make
-
-
-@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
-def test_save_all_in_two_processes_writes_what_one_writes(tmp_path):
-    import os
-
-    jobs = [(_small(k), tmp_path / "a" / f"f{k}.png") for k in range(3)]
-    got = figures.save_all(jobs, parallel=True, vector=False)
-    assert got == [p for _, p in jobs]
-    ref = figures.save_all([(m, tmp_path / "b" / p.name) for m, p in jobs], parallel=False, vector=False)
-    for a, b in zip(got, ref):
-        assert a.read_bytes() == b.read_bytes()
-    parent = os.getpid()
-
-    def fails_in_the_copy():
-        if os.getpid() != parent:
-            raise RuntimeError("only in the forked copy")
-        return _small(9)()
-
-    out = figures.save_all([(fails_in_the_copy, tmp_path / "c.png"), (_small(1), tmp_path / "d.png")],
-                           parallel=True, vector=False)
-    assert all(p.exists() for p in out)  # the copy's job redone here
-
-    def always_fails():
-        raise RuntimeError("a broken figure")
-
-    with pytest.raises(RuntimeError, match="a broken figure"):
-        figures.save_all([(always_fails, tmp_path / "e.png"), (_small(2), tmp_path / "f.png")], parallel=True)
-
-
 def _embedded_fonts(pdf: bytes):
     """The TrueType fonts embedded in a PDF (its FontFile2 streams), parsed."""
     import re

@@ -228,15 +228,15 @@ def test_a_full_disk_leaves_nothing_that_looks_complete_and_says_what_to_do(tmp_
 
 
 def test_a_full_disk_during_compare_leaves_no_metrics(tmp_path, capsys, monkeypatch):
-    from pbd_vs_fem.comparisons import plots
+    from pbd_vs_fem import figures
 
     out = tmp_path / "cmp"
-    real = plots.save_figure
+    real = figures.save
 
-    def save(fig, path, **kw):  # the disk fills at the last figure
+    def save(fig, path, **kw):  # the disk fills at the lag curve, in the painter's job and then here
         return _no_space(path) if Path(path).name == "lag_curve.png" else real(fig, path, **kw)
 
-    monkeypatch.setattr(plots, "save_figure", save)
+    monkeypatch.setattr(figures, "save", save)
     assert main(["compare", "shear_square", "--out", str(out), "--h", "4", "--order", "1"]) == 2
     line = _one_error(capsys)
     assert "no space left" in line and "lag_curve.png" in line

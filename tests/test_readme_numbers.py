@@ -170,3 +170,22 @@ def test_the_shear_rows_numbers_count_each_fit_status():
             + [{"load": "tension_x", "status": "ok", "fit_status": "at bound"}] * 2)
     got = nb._shear_numbers(rows, "c")
     assert (got["cal.shear_rows"]["value"], got["cal.shear_at_bound"]["value"], got["cal.shear_no_fit"]["value"]) == (5, 3, 1)
+
+
+def test_the_published_wall_time_is_the_least_run_after_the_one_that_fills_the_cache(monkeypatch):
+    import subprocess
+    import time
+
+    from pbd_vs_fem.comparisons import numbers
+
+    waits = iter([0.30, 0.12, 0.05, 0.09])
+    calls = []
+
+    def run(cmd, **kw):
+        calls.append(cmd)
+        time.sleep(next(waits))
+
+    monkeypatch.setattr(subprocess, "run", run)
+    got = numbers.command_wall("astm_square", rounds=3)
+    assert 0.05 <= got < 0.09  # the 0.05 s run, not the first (0.30 s, it meshes)
+    assert len(calls) == 4 and all(c[1:5] == ["-m", "pbd_vs_fem.cli", "compare", "astm_square"] for c in calls)

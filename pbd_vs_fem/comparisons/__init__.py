@@ -6,7 +6,17 @@ of effective constitutive parameters; `report` writes the HTML and Markdown
 report. The `*_cli` functions are what `pbd-vs-fem` calls.
 """
 
-from .compare import Comparison, compare_case, compare_case_cli, write_comparison
+_COMPARE = ("Comparison", "compare_case", "compare_case_cli", "write_comparison")
+
+
+def __getattr__(name):
+    # the comparison's modules load on first use: a figure-drawing process
+    # imports `comparisons.plots` without the engines they bring
+    if name in _COMPARE:
+        from . import compare
+
+        return getattr(compare, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def calibrate_cli(out, *, quick=False, base_case=None, jobs=None, scheduler=None) -> str:

@@ -468,59 +468,66 @@ def table_csv(metrics: dict) -> str:
     return buf.getvalue()
 
 
-def write_comparison(comp: Comparison, out, figures: bool = True, background=None) -> list[Path]:
+def write_comparison(comp: Comparison, out, figures: bool = True, painters=None, sent=()) -> list[Path]:
     """Write metrics.json, comparison.csv, comparison.md and the figures to
-    `out` (`background`: figures already being drawn, `plots.at_nu_figures`)."""
+    `out`. With `painters` (`pbd_vs_fem.painters.Painters`) the figures are
+    theirs: those in `sent` were submitted already, the rest are submitted
+    here, and all are waited for before this returns."""
+    from . import figure_data
+
     out = Path(out)
+    if figures and painters is not None:
+        figure_data.submit(painters, comp, out, [n for n, *_ in figure_data.FIGURES if n not in sent])
+    elif painters is not None:
+        painters.cancel()
     files = [
         write_json(out / "metrics.json", comp.metrics),
         write_text(out / "comparison.csv", table_csv(comp.metrics)),
         write_text(out / "comparison.md", f"# {comp.case.name}: PBD against FEM\n\n" + table_markdown(comp.metrics)),
     ]
     if figures:
-        from .plots import comparison_figures
+        if painters is not None:
+            painters.finish()
+        else:
+            figure_data.draw_here(comp, out)
+        from ..figures import saved_files
 
-        files += comparison_figures(comp, out, background=background)
-    elif background is not None:
-        background.cancel()
+        for name, *_ in figure_data.FIGURES:
+            if figure_data.has_figure(comp, name):
+                files += saved_files(out / name)
     return files
 
 
-def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, parallel: bool = False) -> str:
+def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, painters=None) -> str:
     """`pbd-vs-fem compare`: compare, write the files (a whole directory,
     `io.output_directory`), return the short table. A Poisson K at or beyond
     the case's inversion bound is refused unless `allow_inversion` (then the
     text ends with a note saying so).
 
-    With `parallel` the figures that need no ν fit (the state at ν, the lag
-    curve) are drawn by a forked copy of this process while this one fits
-    ν, computes the energy scale and the continuum split
-    (`plots.at_nu_figures`): the same files (tested). Off by default: on 2
-    idle cores (load 0.8-1.0, benchmarks/bench_compare.py --stages, mesh
-    cached, best of 3) `compare astm_square` took 2.86 s in all with the
-    copy against 2.38 s without; at load 3.1-3.3 the two were even and at
-    5.8 the copy was slower (5.3 against 4.3 s). The work it can overlap
-    (the ν fit, energy, split, ~0.4 s) is less than what the fork costs."""
+    With `painters` (`pbd_vs_fem.painters.start()`, which the command line
+    calls before it loads the case) the figures are drawn by the painter's
+    processes, those of the state at ν and the lag curve while this one
+    fits ν: the same files (tested). Without, they are drawn here after
+    the comparison."""
     from ..io import check_output_target, output_directory
+    from . import figure_data
 
-    check_output_target(out)  # before minutes of work, not after
-    folds = engines.pbd_poisson_k_beyond_bound(case, allow=allow_inversion)
-    t0 = time.perf_counter()
-    with output_directory(out) as tmp:
-        started = []
+    try:
+        check_output_target(out)  # before minutes of work, not after
+        folds = engines.pbd_poisson_k_beyond_bound(case, allow=allow_inversion)
+        t0 = time.perf_counter()
+        with output_directory(out) as tmp:
+            sent: list[str] = []
 
-        def at_nu(state):
-            from .plots import at_nu_figures
+            def at_nu(state):
+                sent.extend(figure_data.submit(painters, state, tmp, figure_data.AT_NU))
 
-            started.append(at_nu_figures(state, tmp))
-
-        try:
-            comp = compare_case(case, say=say, at_nu=at_nu if parallel else None)
-            files = write_comparison(comp, tmp, background=started[0] if started else None)
-        except BaseException:
-            for bg in started:
-                bg.cancel()
-            raise
+            comp = compare_case(case, say=say, at_nu=at_nu if painters is not None else None)
+            files = write_comparison(comp, tmp, painters=painters, sent=sent)
+    except BaseException:
+        if painters is not None:
+            painters.cancel()
+        raise
     text = table_text(comp.metrics)
     text += f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"
     return text + (f"\nnote: {folds}" if folds is not None else "")

@@ -109,9 +109,10 @@ def astm_numbers(comp, wall_seconds=None) -> dict:
                                            c + ": RMS of the continuum limit − FEM at ν_fit / pull"),
     }
     if wall_seconds is not None:
-        out["astm.wall_seconds"] = _entry(wall_seconds, "int",
-                                          "wall time of `pbd-vs-fem compare astm_square` (figures included), "
-                                          "2-core machine shared with other work")
+        out["astm.wall_seconds"] = _entry(wall_seconds, "sig:2",
+                                          "wall time of the whole command `pbd-vs-fem compare astm_square` in a fresh "
+                                          "process (imports and the 11 files included; mesh cached; the least of "
+                                          f"{WALL_ROUNDS} runs), 2-core machine shared with other work")
     return out
 
 
@@ -239,20 +240,40 @@ def cost_numbers(relax, fem) -> dict:
     }
 
 
+#: Runs of the whole command timed for ``astm.wall_seconds`` (the least is published).
+WALL_ROUNDS = 3
+
+
+def command_wall(case_name: str, rounds: int = WALL_ROUNDS) -> float:
+    """The least wall time of `rounds` runs of ``pbd-vs-fem compare
+    case_name`` in fresh processes, after one that fills the mesh cache."""
+    import os
+    import subprocess
+    import sys
+
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "pbd_vs_fem.cli", "compare", case_name, "--out", os.path.join(tmp, "o")]
+        for _ in range(rounds + 1):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, env=env)
+            times.append(time.perf_counter() - t0)
+    return min(times[1:])
+
+
 def compute(calibration_dir=None, progress: bool = True) -> dict:
     """Every entry, computed as the report computes it."""
     from ..catalogue import get_case
     from . import calibration as cal
-    from .compare import compare_case_cli, compare_case
+    from .compare import compare_case
     from .cost import RelaxationCost, fem_cost
     from .relaxation import relaxation_run
     from .report import _distances
 
     case = get_case(ASTM_CASE)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        compare_case_cli(case, tmp)
-        wall = time.perf_counter() - t0
+    wall = command_wall(ASTM_CASE)
     comp = compare_case(case)
     out = astm_numbers(comp, wall)
     if calibration_dir is None:

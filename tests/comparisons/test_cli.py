@@ -235,26 +235,23 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path, monk
     assert (res.computed, res.skipped, len(res.rows)) == (len(configs) - 2, 2, 3 * len(configs))
 
 
-@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
-def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tmp_path, strip_case, monkeypatch):
-    """The figures that need no ν fit (the state at ν, the lag curve) drawn
-    by a forked copy while this process fits ν: the same files. (The ν
-    curve and the error map are left out to keep the test short; a
-    failing copy's jobs redrawn here is `figures.Background`'s test in
-    test_figure_save.py.)"""
+@pytest.mark.skipif(not __import__("pbd_vs_fem.painters").painters.available(), reason="needs painters (Linux)")
+def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_case, monkeypatch):
+    """Every figure drawn by the painter's processes (those of the state at
+    ν and the lag curve while this process fits ν): the same files as
+    drawn here, and none of them drawn here."""
     import os
 
-    from pbd_vs_fem.comparisons import compare, engines, plots
+    from pbd_vs_fem import figures, painters
+    from pbd_vs_fem.comparisons import compare, engines
 
     case = strip_case(width=16.0, height=4.0, h=2.0)
-    # one figure of the state at ν and the lag curve's (the error map is drawn as the first is)
-    monkeypatch.setattr(plots, "FIGURES", tuple(f for f in plots.FIGURES if f[0] in ("overlay.png", "lag_curve.png")))
-    monkeypatch.setattr(plots, "DPI", 50)  # both runs alike: the same files is the subject, not their resolution
+    monkeypatch.setattr(figures, "DPI", 50)  # both runs alike: the same files is the subject, not their resolution
     # every run cold (the FEM caches' reuse would change round-off, not the files' content)
     monkeypatch.setattr(compare, "compare_case", lambda *a, _c=compare.compare_case, **k: (engines.fem_clear_caches(), _c(*a, **k))[1])
-    compare.compare_case_cli(case, tmp_path / "one", parallel=False)
+    compare.compare_case_cli(case, tmp_path / "one")
     parent = os.getpid()
-    real = plots.save_figure
+    real = figures.save
     drawn_here = []
 
     def save(fig, path, **kw):
@@ -262,42 +259,46 @@ def test_compare_with_the_figures_at_nu_forked_writes_what_one_process_writes(tm
             drawn_here.append(path.name)
         return real(fig, path, **kw)
 
-    monkeypatch.setattr(plots, "save_figure", save)
-    compare.compare_case_cli(case, tmp_path / "two", parallel=True)
-    assert drawn_here == []  # the copy drew them
-    names = sorted(p.name for p in (tmp_path / "one").iterdir())
-    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == names
-    assert {"overlay.png", "lag_curve.png", "metrics.json"} <= set(names)
+    monkeypatch.setattr(figures, "save", save)
+    submitted = []
+
+    class Recording(painters.Painters):
+        def submit(self, draw, data, path, **kw):
+            submitted.append(path.name)
+            return super().submit(draw, data, path, **kw)
+
+    p = Recording(warm=("pbd_vs_fem.comparisons.plots",))
+    compare.compare_case_cli(case, tmp_path / "two", painters=p)
+    assert drawn_here == []  # the painter drew them
+    assert submitted == ["overlay.png", "error_map.png", "lag_curve.png", "nu_fit_curve.png"]  # the fit's last
+    names = sorted(q.name for q in (tmp_path / "one").iterdir())
+    assert sorted(q.name for q in (tmp_path / "two").iterdir()) == names
+    assert {"overlay.png", "nu_fit_curve.png", "lag_curve.png", "metrics.json"} <= set(names)
     for name in names:
         if name.endswith(".png"):
             assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes(), name
     m1, m2 = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("one", "two"))
     assert {k: v for k, v in m1.items() if "seconds" not in k} == {k: v for k, v in m2.items() if "seconds" not in k}
+    assert not p._dir.exists()  # the jobs' data removed
 
 
-@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
-def test_compare_failing_after_the_fork_stops_the_copy_and_leaves_nothing(tmp_path, strip_case, monkeypatch):
+@pytest.mark.skipif(not __import__("pbd_vs_fem.painters").painters.available(), reason="needs painters (Linux)")
+def test_compare_failing_after_the_first_figures_stops_the_painter_and_leaves_nothing(tmp_path, strip_case, monkeypatch):
     import os
 
+    from pbd_vs_fem import painters
     from pbd_vs_fem.comparisons import compare
 
     def broken(*a, **k):
         raise ValueError("the energy scale failed")
 
-    monkeypatch.setattr(compare, "_energy_history", broken)  # after the fork, with the fit
-    from pbd_vs_fem.comparisons import plots
-
-    pids = []
-
-    def started(*a, _real=plots.at_nu_figures, **k):
-        bg = _real(*a, **k)
-        pids.append(bg._pid)
-        return bg
-
-    monkeypatch.setattr(plots, "at_nu_figures", started)
+    monkeypatch.setattr(compare, "_energy_history", broken)  # after the figures at ν were sent
+    p = painters.Painters(warm=("pbd_vs_fem.comparisons.plots",))
+    pid = p._pid
     with pytest.raises(ValueError, match="energy scale"):
-        compare.compare_case_cli(strip_case(width=16.0, height=4.0, h=2.0), tmp_path / "o", parallel=True)
+        compare.compare_case_cli(strip_case(width=16.0, height=4.0, h=2.0), tmp_path / "o", painters=p)
+    assert len(p.jobs) == 3  # the state at ν and the lag curve were being drawn
     assert not list(tmp_path.iterdir())
-    assert len(pids) == 1
-    with pytest.raises(ChildProcessError):  # the copy was stopped and waited for
-        os.waitpid(pids[0], os.WNOHANG)
+    with pytest.raises(ChildProcessError):  # the painter was stopped and waited for
+        os.waitpid(pid, os.WNOHANG)
+    assert not p._dir.exists()
