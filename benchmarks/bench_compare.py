@@ -194,8 +194,7 @@ def _stages_child(out: str, use_painters: bool) -> None:
     from pbd_vs_fem import cli, painters
 
     at("command", "imports of the command line")
-    if not use_painters:
-        os.environ[painters.ENV] = "0"
+    os.environ[painters.ENV] = "1" if use_painters else "0"  # painters whatever the load, or none
     real_warm, real_draw, real_submit, real_finish = (painters._warm_up, painters._draw_job,
                                                       painters.Painters.submit, painters.Painters.finish)
 
@@ -225,8 +224,6 @@ def _stages_child(out: str, use_painters: bool) -> None:
     pipe_r, pipe_w = os.pipe()
     painters._warm_up, painters._draw_job = warm, draw
     painters.Painters.submit, painters.Painters.finish = submit, finish
-    from pbd_vs_fem.comparisons import compare as C  # noqa: F401 (imported by cli._load's chain anyway)
-
     def wrap(mod_name, name, label):
         import importlib
 
@@ -246,15 +243,17 @@ def _stages_child(out: str, use_painters: bool) -> None:
     def load(*a, **k):
         r = real_load(*a, **k)
         at("command", "case loaded (casefile, engines and their imports)")
+        # the stages wrapped once their modules are loaded, as the command loads them
+        wrap("pbd_vs_fem.comparisons.compare", "solve_both", "  PBD model, equilibrium, relaxation; FEM field")
+        wrap("pbd_vs_fem.comparisons.compare", "_lag_history", "  lag curve")
+        wrap("pbd_vs_fem.comparisons.compare", "_fit", "  nu fit")
+        wrap("pbd_vs_fem.comparisons.compare", "_energy_history", "  energy scale")
+        wrap("pbd_vs_fem.comparisons.continuum", "error_split", "  continuum error split")
+        wrap("pbd_vs_fem.comparisons.compare", "compare_case", "compare_case done")
+        at("command", "comparison modules imported")
         return r
 
     cli._load = load
-    wrap("pbd_vs_fem.comparisons.compare", "solve_both", "  PBD model, equilibrium, relaxation; FEM field")
-    wrap("pbd_vs_fem.comparisons.compare", "_lag_history", "  lag curve")
-    wrap("pbd_vs_fem.comparisons.compare", "_fit", "  nu fit")
-    wrap("pbd_vs_fem.comparisons.compare", "_energy_history", "  energy scale")
-    wrap("pbd_vs_fem.comparisons.continuum", "error_split", "  continuum error split")
-    wrap("pbd_vs_fem.comparisons.compare", "compare_case", "compare_case done")
     with contextlib.redirect_stdout(io.StringIO()):
         cli.main(["compare", "astm_square", "--out", out])
     at("command", "end")

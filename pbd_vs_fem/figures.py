@@ -20,6 +20,7 @@ displacement, where the label says "/ d".
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import contextvars
 from pathlib import Path
@@ -229,6 +230,15 @@ class _SubsetWithoutLayout:
     def load_font(self, fontfile, options, *args, **kw):
         options.drop_tables = list(options.drop_tables) + [t for t in LAYOUT_TABLES if t not in options.drop_tables]
         options.layout_features = []
+        key = _font_key(fontfile, options, args, kw)
+        if key is not None and _READY_FONTS.get(key):
+            return _READY_FONTS[key].pop()
+        font = self.load_lean(fontfile, options, *args, **kw)
+        _LOADED.append((key, fontfile, options, font))
+        return font
+
+    def load_lean(self, fontfile, options, *args, **kw):
+        """The font as fontTools loads it, less `LAYOUT_TABLES`."""
         font = self._module.load_font(fontfile, options, *args, **kw)
         # gone before subsetting starts: fontTools (4.69) reads and walks
         # GSUB/GPOS for its 64k-glyph layout check before it prunes the
@@ -242,6 +252,53 @@ class _SubsetWithoutLayout:
             if tag in font:
                 del font[tag]
         return font
+
+
+#: Fonts loaded for subsetting ahead of use (`prepare_fonts`), by
+#: `_font_key`; each is used once (the subsetter changes it).
+_READY_FONTS: dict[tuple, list] = {}
+#: (key, file, options, font) of the last fonts loaded for subsetting
+#: (what `prepare_fonts` prepares copies of; a few, not every PDF's).
+_LOADED: collections.deque = collections.deque(maxlen=4)
+
+
+def _font_key(fontfile, options, args, kw):
+    """What a font loaded for subsetting depends on: the file, the face and
+    the loading options (None: a call `prepare_fonts` does not cover)."""
+    if args or kw:
+        return None
+    return (str(fontfile), getattr(fontfile, "face_index", 0), options.font_number, options.recalc_bounds,
+            options.recalc_timestamp, tuple(options.drop_tables))
+
+
+def prepare_fonts(copies: int = 2) -> int:
+    """Load, for each font subset since the last call (e.g. by a warm-up
+    PDF), `copies` fonts ready for the next subsets, with the tables that
+    subsetting read already decompiled; `_SubsetWithoutLayout.load_font`
+    hands them out, one per subset. The subsets are byte for byte the same
+    (tested); what moves is when the font file is read and parsed: into a
+    painter's idle time (`pbd_vs_fem.painters`), about 12 ms a subset for
+    DejaVu Sans (measured). Returns the number of fonts prepared."""
+    from fontTools import subset
+
+    seen, done = set(), 0
+    loaded = list(_LOADED)
+    _LOADED.clear()
+    for key, fontfile, options, used in loaded:
+        if key is None or key in seen:
+            continue
+        seen.add(key)
+        tags = [t for t in used.tables if t != "GlyphOrder"]
+        ready = _READY_FONTS.setdefault(key, [])
+        while len(ready) < copies:
+            font = _SubsetWithoutLayout(subset).load_lean(fontfile, options)
+            font.getGlyphOrder()
+            for tag in tags:
+                if tag in font:
+                    font[tag]
+            ready.append(font)
+            done += 1
+    return done
 
 
 @contextlib.contextmanager

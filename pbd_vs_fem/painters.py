@@ -21,8 +21,8 @@ Where processes cannot be forked (not Linux), with
 ``PBD_VS_FEM_PAINTERS=0``, or where the machine's load leaves less than
 `IDLE_CORES_MIN` of a core idle (a second process then only competes for
 the same cores, and the painter's own imports and warm-up are extra
-work), `start` returns None and callers draw in process; the files are
-the same either way (tested).
+work) unless ``PBD_VS_FEM_PAINTERS=1``, `start` returns None and callers
+draw in process; the files are the same either way (tested).
 """
 
 from __future__ import annotations
@@ -45,7 +45,8 @@ MAX_JOBS = 2
 #: painters against 2.9-3.1 s without at load 0.5, and 3.4 against 2.9 s
 #: at load 2.1.
 IDLE_CORES_MIN = 0.5
-#: Environment variable: 0 draws every figure in the command's process.
+#: Environment variable: 0 draws every figure in the command's process, 1
+#: starts painters whatever the load; unset, the load decides.
 ENV = "PBD_VS_FEM_PAINTERS"
 #: The longest error text a job reports (one atomic pipe write).
 _MAX_REPORT = 3000
@@ -75,7 +76,7 @@ def start(warm=(), max_jobs: int | None = None) -> "Painters | None":
     """A started `Painters` (its painter importing the modules named in
     `warm`), or None where `available()` says no or the load leaves less
     than `IDLE_CORES_MIN` idle."""
-    if not available() or idle_cores() < IDLE_CORES_MIN:
+    if not available() or (os.environ.get(ENV) != "1" and idle_cores() < IDLE_CORES_MIN):
         return None
     return Painters(warm=warm, max_jobs=max_jobs)
 
@@ -130,6 +131,7 @@ def _warm_up(modules) -> None:
             with figures._subsets_without_layout_tables():
                 fig.savefig(io.BytesIO(), format=fmt, dpi=20)
     plt.close(fig)
+    figures.prepare_fonts(copies=2)  # each job's PDF subsets its fonts from these
 
 
 def resolve(draw):

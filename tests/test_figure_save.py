@@ -213,3 +213,34 @@ def test_save_writes_png_at_the_house_compression_level_with_matplotlib_s_pixels
     plt.close(fig)
     assert figures.PNG_COMPRESS_LEVEL != 6 and png.read_bytes() != buf.getvalue()
     assert np.array_equal(np.asarray(Image.open(png)), np.asarray(Image.open(io.BytesIO(buf.getvalue()))))
+
+
+def test_fonts_prepared_ahead_give_the_same_subsets():
+    """`prepare_fonts`: the fonts loaded for the next subsets (tables
+    decompiled ahead) give byte for byte the subset a font loaded when
+    needed gives, and each is handed out once."""
+    import matplotlib.font_manager as fm
+    from matplotlib.backends import _backend_pdf_ps as pdfps
+    from matplotlib.ft2font import FT2Font
+
+    path = fm.findfont("DejaVu Sans")
+    ft = FT2Font(path)
+    fontpath = fm.FontPath(path, 0) if hasattr(fm, "FontPath") else path
+
+    def subset(text):
+        gids = {ft.get_char_index(ord(c)) for c in text}
+        with figures._subsets_without_layout_tables(), pdfps.get_glyphs_subset(fontpath, gids) as s:
+            return pdfps.font_as_file(s.font).getvalue()
+
+    figures._READY_FONTS.clear()
+    figures._LOADED.clear()  # (earlier tests' PDFs)
+    first = subset("warm-up ν")  # what a painter's warm-up subsets
+    assert figures.prepare_fonts(copies=2) == 2
+    (key,) = figures._READY_FONTS
+    texts = ["Poisson ratio ν − |u| / d 0123456789", "lattice units ×⁻¹"]
+    ready = [subset(t) for t in texts]  # from the prepared fonts
+    assert figures._READY_FONTS[key] == []
+    fresh = [subset(t) for t in texts]  # loaded when needed
+    assert ready == fresh and first == subset("warm-up ν")
+    assert figures.prepare_fonts(copies=1) == 1  # from the last subsets
+    figures._READY_FONTS.clear()

@@ -107,9 +107,13 @@ def test_switched_off_by_the_environment_or_the_load(monkeypatch):
     p.finish()
     monkeypatch.setenv(painters.ENV, "0")
     assert painters.start() is None
-    monkeypatch.setenv(painters.ENV, "1")
+    monkeypatch.delenv(painters.ENV)
     monkeypatch.setattr(painters, "idle_cores", lambda: painters.IDLE_CORES_MIN - 0.01)
     assert painters.start() is None
+    monkeypatch.setenv(painters.ENV, "1")  # whatever the load
+    p = painters.start()
+    assert p is not None
+    p.finish()
 
 
 def test_the_painter_imports_no_engine():

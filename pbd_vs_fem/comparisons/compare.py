@@ -23,6 +23,7 @@ not a continuum; its comparison is reported, and flagged, not hidden.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -225,7 +226,7 @@ def compare_case(
     fit_scan=None,
     clamp: Optional[str] = None,
     say=None,
-    at_nu=None,
+    ready=None,
 ) -> Comparison:
     """Compare the PBD model of `case` with FEM; see the module docstring.
 
@@ -247,11 +248,13 @@ def compare_case(
         default `CLAMP` (docs/model.md, "Where the FEM clamp line lies").
     say : called with a line of progress at each stage (and each Newton
         solve of a nonlinear fit), e.g. ``print``; None says nothing.
-    at_nu : called, before the ν fit, with a `Comparison` of the state at
-        the case's ν and the lag curve (`fit`, `energy` and `u_fem_fit`
-        None; `metrics` only ``pbd_state``, ``displacement_scale``,
-        ``error_rms``, ``error_max``): what `plots.at_nu_figures` draws
-        while the fit runs.
+    ready : called as ``ready(state, names)`` as soon as `state` (a
+        partial `Comparison`: what is not yet computed is None or missing
+        from its `metrics`) holds what the figures `names` of
+        `figure_data.FIGURES` show, so that they can be drawn while the
+        comparison goes on: the state at the case's ν first (its PBD
+        relaxation run then follows, where the compared state needs none),
+        then the lag curve, then the ν fit.
     """
     from .continuum import error_split
 
@@ -264,7 +267,10 @@ def compare_case(
 
     clamp = CLAMP if clamp is None else clamp
     every, extra = _lag_steps(case, lag_every)
-    solved = solve_both(case, run=lag, steps=case.steps, every=every, save_steps=sorted(extra), clamp=clamp)
+    # with `ready`, the run that only the lag curve needs follows the state at ν
+    run_later = ready is not None and lag and engines.has_exact_equilibrium(case)
+    solved = solve_both(case, run=lag and not run_later, steps=case.steps, every=every, save_steps=sorted(extra),
+                        clamp=clamp)
     pbd_model = solved.pbd_model
     kind, reference, positions, sites = solved.kind, solved.reference, solved.positions, solved.sites
     exact, traj, field = solved.exact, solved.trajectory, solved.field
@@ -272,7 +278,6 @@ def compare_case(
     scale = case.max_leader_displacement()
     if not scale > 0:
         raise ValueError(f"case {case.name!r}: the leaders never move, so there is nothing to compare")
-    pbd_seconds = solved.pbd_seconds
     state_name = "exact equilibrium" if exact else f"final step {int(traj.steps[-1])} of the relaxation"
 
     note(f"PBD {state_name}: {len(kind)} sites; FEM {fem.model} P{fem.order} h = {fem.h:g} ...")
@@ -282,25 +287,35 @@ def compare_case(
     fem_seconds = field.seconds
     err = displacement_error(sites.u, u_fem, scale)
 
+    def state(**kw):
+        base = dict(case=case, sites=sites, u_fem=u_fem, u_fem_fit=None, reference=reference, kind=kind,
+                    positions=positions, fem=fem_sol, fit=None, energy=None, lag=None,
+                    metrics={"pbd_state": state_name, "displacement_scale": float(scale),
+                             "error_rms": err.rms, "error_max": err.max})
+        return Comparison(**{**base, **kw})
+
+    if run_later:
+        ready(state(), ("overlay.png", "error_map.png"))
+        traj = engines.pbd().run(pbd_model, steps=case.steps, every=every, progress=False, save_steps=sorted(extra))
+        solved = dataclasses.replace(solved, trajectory=traj)
+    pbd_seconds = solved.pbd_seconds
+
     # the lag curve needs no ν fit: on the linear model (superpositions of
-    # unit solutions) it comes first, so its figure can be drawn with those
-    # of the state at ν while the fit runs; a nonlinear one (a Newton solve
-    # per load) follows the fit, as its progress lines say
+    # unit solutions) it comes first, so its figure can be drawn while the
+    # fit runs; a nonlinear one (a Newton solve per load) follows the fit,
+    # as its progress lines say
     early_lag = fem.model == "linear"
     lag_result, history = _lag_history(solved, scale, err.rms) if early_lag else (None, None)
-    if at_nu is not None:
-        at_nu(Comparison(
-            case=case, sites=sites, u_fem=u_fem, u_fem_fit=None, reference=reference, kind=kind,
-            positions=positions, fem=fem_sol, fit=None, energy=None, lag=lag_result,
-            metrics={"pbd_state": state_name, "displacement_scale": float(scale),
-                     "error_rms": err.rms, "error_max": err.max},
-        ))
+    if ready is not None:
+        ready(state(lag=lag_result), ("lag_curve.png",) if run_later else ("overlay.png", "error_map.png", "lag_curve.png"))
 
     axis = loading_axis(case)
     nu_pbd = nu_gauge(sites.points, sites.u, case.gauge, axis)
     nu_fem = nu_gauge(sites.points, u_fem, case.gauge, axis)
 
     fit, fit_seconds = _fit(solved.fem_case, sites, field, d_final, scale, fit_scan, note)
+    if ready is not None:
+        ready(state(fit=fit), ("nu_fit_curve.png",))
     note(f"ν_fit = {fit.nu:.4g} after {fit.evaluations} FEM solves; load history ...")
     nu_best = fit.nu if fit.identifiable else float(fem.nu)  # a flat curve: every ν is as good
     # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
@@ -506,9 +521,9 @@ def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, p
 
     With `painters` (`pbd_vs_fem.painters.start()`, which the command line
     calls before it loads the case) the figures are drawn by the painter's
-    processes, those of the state at ν and the lag curve while this one
-    fits ν: the same files (tested). Without, they are drawn here after
-    the comparison."""
+    processes, each as soon as `compare_case` has what it shows (its
+    ``ready``): the same files (tested). Without, they are drawn here
+    after the comparison."""
     from ..io import check_output_target, output_directory
     from . import figure_data
 
@@ -519,10 +534,10 @@ def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, p
         with output_directory(out) as tmp:
             sent: list[str] = []
 
-            def at_nu(state):
-                sent.extend(figure_data.submit(painters, state, tmp, figure_data.AT_NU))
+            def ready(state, names):
+                sent.extend(figure_data.submit(painters, state, tmp, names))
 
-            comp = compare_case(case, say=say, at_nu=at_nu if painters is not None else None)
+            comp = compare_case(case, say=say, ready=ready if painters is not None else None)
             files = write_comparison(comp, tmp, painters=painters, sent=sent)
     except BaseException:
         if painters is not None:

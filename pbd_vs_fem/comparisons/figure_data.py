@@ -97,9 +97,6 @@ FIGURES = (
     ("lag_curve.png", lag_data, _DRAW + "draw_lag"),
 )
 
-#: The figures of the state at the case's ν and of the lag curve: they
-#: need no ν fit, so they can be drawn while the fit runs.
-AT_NU = ("overlay.png", "error_map.png", "lag_curve.png")
 
 
 def has_figure(comp, name: str) -> bool:

@@ -270,7 +270,7 @@ def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_ca
     p = Recording(warm=("pbd_vs_fem.comparisons.plots",))
     compare.compare_case_cli(case, tmp_path / "two", painters=p)
     assert drawn_here == []  # the painter drew them
-    assert submitted == ["overlay.png", "error_map.png", "lag_curve.png", "nu_fit_curve.png"]  # the fit's last
+    assert submitted == ["overlay.png", "error_map.png", "lag_curve.png", "nu_fit_curve.png"]  # the ν curve right after the fit
     names = sorted(q.name for q in (tmp_path / "one").iterdir())
     assert sorted(q.name for q in (tmp_path / "two").iterdir()) == names
     assert {"overlay.png", "nu_fit_curve.png", "lag_curve.png", "metrics.json"} <= set(names)
@@ -297,7 +297,8 @@ def test_compare_failing_after_the_first_figures_stops_the_painter_and_leaves_no
     pid = p._pid
     with pytest.raises(ValueError, match="energy scale"):
         compare.compare_case_cli(strip_case(width=16.0, height=4.0, h=2.0), tmp_path / "o", painters=p)
-    assert len(p.jobs) == 3  # the state at ν and the lag curve were being drawn
+    # the state at ν, the lag curve and the ν curve were sent before the energy scale
+    assert [j[3].name for j in p.jobs.values()] == ["overlay.png", "error_map.png", "lag_curve.png", "nu_fit_curve.png"]
     assert not list(tmp_path.iterdir())
     with pytest.raises(ChildProcessError):  # the painter was stopped and waited for
         os.waitpid(pid, os.WNOHANG)
