@@ -18,10 +18,11 @@ every job; a job the painter did not report done (it failed, or the
 painter died) is drawn again in this process, so its error surfaces here
 as it would without painters. `cancel()` stops the painter and its jobs.
 Where processes cannot be forked (not Linux), with
-``PBD_VS_FEM_PAINTERS=0``, or where the machine's load leaves less than
-`IDLE_CORES_MIN` of a core idle (a second process then only competes for
-the same cores, and the painter's own imports and warm-up are extra
-work) unless ``PBD_VS_FEM_PAINTERS=1``, `start` returns None and callers
+``PBD_VS_FEM_PAINTERS=0``, or where other work already fills every core
+(the 1-minute load leaves less than `IDLE_CORES_MIN` idle: a second
+process then only competes for the same cores, and the painter's own
+imports and warm-up are extra work) unless ``PBD_VS_FEM_PAINTERS=1``,
+`start` returns None and callers
 draw in process; the files are the same either way (tested).
 """
 
@@ -40,11 +41,12 @@ from pathlib import Path
 #: Jobs the painter draws at once (the machine's cores, at most this).
 MAX_JOBS = 2
 #: `start` forks a painter only where the 1-minute load average leaves at
-#: least this much of a core idle (``cores - load``). Measured on 2 cores
-#: (benchmarks/bench_compare.py): `compare astm_square` took 2.4-2.6 s with
-#: painters against 2.9-3.1 s without at load 0.5, and 3.4 against 2.9 s
-#: at load 2.1.
-IDLE_CORES_MIN = 0.5
+#: least this much of a core idle (``cores - load``): not where other work
+#: already fills every core. Measured on 2 cores, `compare astm_square`
+#: (the whole command, least of 4 alternated runs, mesh cached) took 1.96 s
+#: with painters against 3.17 s without when nothing else ran, 2.14
+#: against 3.04 s at load 2.2, and 4.66 against 3.58 s at load 3.1.
+IDLE_CORES_MIN = 0.0
 #: Environment variable: 0 draws every figure in the command's process, 1
 #: starts painters whatever the load; unset, the load decides.
 ENV = "PBD_VS_FEM_PAINTERS"
