@@ -237,6 +237,7 @@ def test_a_full_disk_during_compare_leaves_no_metrics(tmp_path, capsys, monkeypa
         return _no_space(path) if Path(path).name == "lag_curve.png" else real(fig, path, **kw)
 
     monkeypatch.setattr(figures, "save", save)
+    monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "1")  # the painter's job fails first, then the redraw here
     assert main(["compare", "shear_square", "--out", str(out), "--h", "4", "--order", "1"]) == 2
     line = _one_error(capsys)
     assert "no space left" in line and "lag_curve.png" in line
@@ -494,6 +495,38 @@ def test_sigterm_of_calibrate_stops_its_workers_and_writes_the_summary(tmp_path)
     assert not [l for l in lines if "Traceback" in l]
     assert (out / "calibration.md").exists()
     gone, alive = psutil.wait_procs(workers, timeout=10)
+    assert not alive, [w.pid for w in alive]
+
+
+def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
+    """SIGTERM while the painter's figures are being drawn: status 143, one
+    line, no output directory, and the painter and its jobs gone."""
+    import psutil
+
+    out = tmp_path / "cmp"
+    env_painters = dict(os.environ, PYTHONPATH=str(ROOT), PBD_VS_FEM_PAINTERS="1")
+    p = subprocess.Popen([sys.executable, "-m", "pbd_vs_fem.cli", "compare", "astm_square", "--out", str(out)],
+                         env=env_painters, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        painters, drawing = [], False
+        while time.monotonic() < deadline and p.poll() is None:  # until a job of the painter's is drawing
+            painters = _children(p.pid) or painters
+            drawing = len(painters) >= 2  # the painter and a job it forked
+            if drawing:
+                break
+            time.sleep(0.005)
+        assert drawing, "no figure job seen"
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 143
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "terminated" in lines[0]
+    assert not out.exists() and not list(tmp_path.iterdir())
+    gone, alive = psutil.wait_procs(painters, timeout=10)
     assert not alive, [w.pid for w in alive]
 
 
