@@ -59,11 +59,21 @@ def _tri_quality(ax, ay, bx, by, cx, cy, mode):
     return q
 
 
+@njit(cache=True, inline="always")
+def _too_big(ax, ay, bx, by, cx, cy, amax):
+    """Whether the triangle's doubled area exceeds `amax`."""
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) > amax
+
+
 @njit(cache=True)
-def _star_quality(p, bc, lo, hi, x, y, mode):
+def _star_quality(p, bc, lo, hi, x, y, mode, amax=np.inf):
+    """The smallest quality (`_tri_quality`) of a star's triangles with its
+    centre at (x, y); -1 where one's doubled area exceeds `amax`."""
     q = 2.0
     for k in range(lo, hi):
         b, c = bc[k, 0], bc[k, 1]
+        if _too_big(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], amax):
+            return -1.0
         r = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], mode)
         if r < q:
             q = r
@@ -71,11 +81,12 @@ def _star_quality(p, bc, lo, hi, x, y, mode):
 
 
 @njit(cache=True)
-def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0):
+def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0, amax=np.inf):
     """Move each free vertex, one at a time, to where the smallest angle of
     its triangles is largest: the neighbours' centroid and a pattern search
     (8 directions, step halved on failure) from the better of it and the
-    current place. No triangle inverts; no star's quality decreases."""
+    current place. No triangle inverts or grows past the doubled area
+    `amax`; no star's quality decreases."""
     n = p.shape[0]
     ptr, bc = _star(t, n)
     p = p.copy()
@@ -91,7 +102,7 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0):
             if hi == lo:
                 continue
             x, y = p[v, 0], p[v, 1]
-            q = _star_quality(p, bc, lo, hi, x, y, mode)
+            q = _star_quality(p, bc, lo, hi, x, y, mode, amax)
             if q >= good:  # a star this good limits nothing
                 continue
             # neighbours' centroid and the mean edge length
@@ -107,7 +118,7 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0):
             mx /= cnt
             my /= cnt
             le /= cnt
-            qc = _star_quality(p, bc, lo, hi, mx, my, mode)
+            qc = _star_quality(p, bc, lo, hi, mx, my, mode, amax)
             if qc > q:
                 x, y, q = mx, my, qc
             step = 0.1 * le
@@ -115,9 +126,93 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0):
                 bx, by, bq = x, y, q
                 for d in range(8):
                     cx, cy = x + step * dirs[d, 0], y + step * dirs[d, 1]
-                    r = _star_quality(p, bc, lo, hi, cx, cy, mode)
+                    r = _star_quality(p, bc, lo, hi, cx, cy, mode, amax)
                     if r > bq:
                         bx, by, bq = cx, cy, r
+                if bq > q:
+                    x, y, q = bx, by, bq
+                else:
+                    step *= 0.5
+            p[v, 0] = x
+            p[v, 1] = y
+    return p
+
+
+@njit(cache=True)
+def _star_sine_ratio(p, bc, lo, hi, x, y, amax):
+    """The smallest angle's sine over sin 60 degrees and the smallest radius
+    ratio 2 r_in / R_circ of the triangles of a star with its centre at
+    (x, y); both -1 when one of them is not counter-clockwise or its
+    doubled area exceeds `amax`."""
+    s = 2.0
+    r = 2.0
+    for k in range(lo, hi):
+        b, c = bc[k, 0], bc[k, 1]
+        if _too_big(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], amax):
+            return -1.0, -1.0
+        qs = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], 0)
+        if qs < 0.0:
+            return -1.0, -1.0
+        qr = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], 1)
+        if qs < s:
+            s = qs
+        if qr < r:
+            r = qr
+    return s, r
+
+
+@njit(cache=True)
+def _ratio_sweeps(p, t, free, sweeps, steps, floor, good=2.0, amax=np.inf):
+    """Move each free vertex, one at a time, to where the smallest radius
+    ratio 2 r_in / R_circ of its triangles is largest, among the places
+    where the smallest angle of its triangles stays at least the smaller of
+    its own and `floor` (a sine over sin 60 degrees: the mesh's smallest
+    angle passed as `floor` does not fall). The neighbours' centroid and a
+    pattern search (8 directions, step halved on failure); a star whose
+    ratio is at least `good` is left alone. No triangle inverts or grows
+    past the doubled area `amax`; no star's ratio decreases."""
+    n = p.shape[0]
+    ptr, bc = _star(t, n)
+    p = p.copy()
+    dirs = np.array([[1.0, 0.0], [0.7071067811865476, 0.7071067811865476], [0.0, 1.0],
+                     [-0.7071067811865476, 0.7071067811865476], [-1.0, 0.0],
+                     [-0.7071067811865476, -0.7071067811865476], [0.0, -1.0],
+                     [0.7071067811865476, -0.7071067811865476]])
+    for _ in range(sweeps):
+        for v in range(n):
+            if not free[v]:
+                continue
+            lo, hi = ptr[v], ptr[v + 1]
+            if hi == lo:
+                continue
+            x, y = p[v, 0], p[v, 1]
+            s, q = _star_sine_ratio(p, bc, lo, hi, x, y, amax)
+            if q >= good or s <= 0.0:
+                continue
+            fl = min(s, floor)
+            mx = 0.0
+            my = 0.0
+            le = 0.0
+            for k in range(lo, hi):
+                b = bc[k, 0]
+                mx += p[b, 0]
+                my += p[b, 1]
+                le += math.sqrt((p[b, 0] - x) ** 2 + (p[b, 1] - y) ** 2)
+            cnt = hi - lo
+            mx /= cnt
+            my /= cnt
+            le /= cnt
+            sc, qc = _star_sine_ratio(p, bc, lo, hi, mx, my, amax)
+            if sc >= fl and qc > q:
+                x, y, q = mx, my, qc
+            step = 0.1 * le
+            for _s in range(steps):
+                bx, by, bq = x, y, q
+                for d in range(8):
+                    cx, cy = x + step * dirs[d, 0], y + step * dirs[d, 1]
+                    sc, qc = _star_sine_ratio(p, bc, lo, hi, cx, cy, amax)
+                    if sc >= fl and qc > bq:
+                        bx, by, bq = cx, cy, qc
                 if bq > q:
                     x, y, q = bx, by, bq
                 else:

@@ -70,7 +70,7 @@ MESHER_ENV = "PBD_VS_FEM_MESHER"
 #: (or "0", "none", "") disables the cache.
 CACHE_ENV = "PBD_VS_FEM_CACHE"
 #: Part of every cache key: bump it when the meshes a version makes change.
-MESH_FORMAT = 3
+MESH_FORMAT = 4
 #: The placed mesh replaces the refinement's only with its smallest angle at
 #: least PLACED_MIN_ANGLE (degrees) and its worst 2 r_in / R_circ at least
 #: PLACED_RADIUS_RATIO: above the refinement's bounds (34; 0.567, the worst
@@ -78,6 +78,15 @@ MESH_FORMAT = 3
 #: refinement mesh measured on the catalogue (34.0-34.3; 0.567-0.601).
 PLACED_MIN_ANGLE = 36.0
 PLACED_RADIUS_RATIO = 0.65
+#: Rounds of the quality pass over the refinement's mesh (the default
+#: mesher's fallback, `_quality_pass`): ODT, max-min-angle search,
+#: radius-ratio search. Measured on the catalogue's 12 refined meshes
+#: (benchmarks/mesh_quality_study.py section 6): (3, 6, 1) is at least gmsh
+#: on all three measures on all 12 (the 1 % quantile on the ASTM cell union
+#: 42.9 against gmsh's 42.4); (4, 4, 2) loses that quantile (42.2), more ODT
+#: rounds (8, 8, 0) pull a vertex out of place there (22.6 degrees), fewer
+#: (2, 6, 1) leave the honeycomb's ratio below gmsh's (0.659 against 0.684).
+QUALITY_ROUNDS = (3, 6, 1)
 
 
 @dataclass(frozen=True)
@@ -289,8 +298,10 @@ def shape_pslg(shape, lines, h: float) -> tuple[np.ndarray, np.ndarray, int]:
 
 # ---------------------------------------------------------------- meshers
 
-def _refined_triangles(shape, V: np.ndarray, S: np.ndarray, nb: int, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Triangle's quality refinement of the PSLG (V, S) (`MIN_ANGLE`, area bound)."""
+def _refined_triangles(shape, V: np.ndarray, S: np.ndarray, nb: int, h: float,
+                       smoothed: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle's quality refinement of the PSLG (V, S) (`MIN_ANGLE`, area
+    bound); `smoothed`: then its quality pass (`_quality_pass`)."""
     import triangle
 
     area = AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
@@ -312,7 +323,39 @@ def _refined_triangles(shape, V: np.ndarray, S: np.ndarray, nb: int, h: float) -
         raise ValueError(f"Triangle produced no triangles for mesh size h = {h!r}")
     p = np.asarray(out["vertices"], dtype=float)
     _onto_arcs(shape, V, S[:nb], p, np.asarray(out["vertex_markers"]).ravel(), len(V))
-    return p, np.asarray(t, dtype=np.int64)
+    t = np.asarray(t, dtype=np.int64)
+    if smoothed:
+        return _quality_pass(p, t, np.asarray(out["segments"], dtype=np.int64), area)
+    return p, t
+
+
+def _quality_pass(p: np.ndarray, t: np.ndarray, segments: np.ndarray, area: float) -> tuple[np.ndarray, np.ndarray]:
+    """The refinement's mesh (p, t) smoothed: every vertex that is on no
+    (sub)segment moves (`placement.smooth`: ODT, the max-min-angle search,
+    the radius-ratio search, each round followed by Triangle's constrained
+    Delaunay triangulation of the same points with the subsegments kept, no
+    point added, no triangle larger than the refinement's bound `area`);
+    the vertices on the boundary and on the embedded box sides stay where
+    Triangle put them. Kept where it is a valid mesh of all the points whose
+    smallest angle and worst radius ratio are at least the refinement's
+    (the refinement's mesh otherwise)."""
+    from . import placement
+
+    free = np.ones(len(p), bool)
+    free[segments.ravel()] = False
+    try:
+        odt_rounds, search_rounds, ratio_rounds = QUALITY_ROUNDS
+        q, u = placement.smooth(p, t, segments, free, odt_rounds=odt_rounds, search_rounds=search_rounds,
+                                ratio_rounds=ratio_rounds, amax=2.0 * area)
+    except Exception:  # Triangle's bare exceptions: the refinement's mesh stands
+        return p, t
+    if len(u) == 0 or np.bincount(u.ravel(), minlength=len(q)).min() == 0:
+        return p, t
+    s0, r0, _ = placement.worst(p, t)
+    s1, r1, c1 = placement.worst(q, u)
+    if c1 > 0 and s1 >= s0 and r1 >= r0:
+        return q, u
+    return p, t
 
 
 def _placed_quality_ok(p: np.ndarray, t: np.ndarray) -> bool:
@@ -350,8 +393,8 @@ def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict
             raise ValueError(f"the point placement could not mesh the shape with h = {h!r}; "
                              "accepted: another mesh size h, or mesher 'triangle-refine'")
     if info is not None:
-        info["method"] = "refined"
-    return _refined_triangles(shape, V, S, nb, h)
+        info["method"] = "refined" if method == "refined" else "smoothed"
+    return _refined_triangles(shape, V, S, nb, h, smoothed=method != "refined")
 
 
 def _onto_arcs(shape, V: np.ndarray, S: np.ndarray, p: np.ndarray, markers: np.ndarray, n_input: int) -> None:
@@ -641,7 +684,7 @@ def cache_key(shape, h: float, boxes, mesher: str) -> str:
     from . import placement
 
     text = repr((MESH_FORMAT, mesher, MIN_ANGLE, AREA_FACTOR, getattr(triangle, "__version__", ""),
-                 PLACED_MIN_ANGLE, PLACED_RADIUS_RATIO, placement.ALGORITHM, shape, float(h), tuple(boxes)))
+                 PLACED_MIN_ANGLE, PLACED_RADIUS_RATIO, QUALITY_ROUNDS, placement.ALGORITHM, shape, float(h), tuple(boxes)))
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 

@@ -70,12 +70,22 @@ SEARCH_ROUNDS = 4
 #: searches every point). Measured: the catalogue's and the 1e6 dog-bone's
 #: smallest angles unchanged, 1 % quantiles within 0.2 degree, 0.27 s less at 1e6.
 GOOD = 0.94
+#: Rounds of the radius-ratio search (each point to where its triangles'
+#: smallest 2 r_in / R_circ is largest, their smallest angle kept at least
+#: the mesh's), after the max-min rounds; a star with ratio at least
+#: GOOD_RATIO is left alone.
+RATIO_ROUNDS = 2
+GOOD_RATIO = 0.9
+#: The ratio search keeps a star's smallest angle at least the smaller of
+#: its own and this (a sine over sin 60 degrees; 1: its own, so no star's
+#: smallest angle falls).
+RATIO_FLOOR = 1.0
 #: Sweeps over the band per search round; pattern-search steps per point.
 SWEEPS = 2
 STEPS = 6
 #: Part of the mesh cache key: every parameter the placed meshes depend on.
-ALGORITHM = ("lattice-odt-maxmin", 3, GAP, THIN, MIN_SPACING, CORNER, CORNER_R, CORNER_THIN, QUALITY, BAND, COLLAR, ODT_ROUNDS,
-             SEARCH_ROUNDS, SWEEPS, STEPS, GOOD)
+ALGORITHM = ("lattice-odt-maxmin-ratio", 4, GAP, THIN, MIN_SPACING, CORNER, CORNER_R, CORNER_THIN, QUALITY, BAND, COLLAR, ODT_ROUNDS,
+             SEARCH_ROUNDS, SWEEPS, STEPS, GOOD, RATIO_ROUNDS, GOOD_RATIO, RATIO_FLOOR)
 
 
 def _triangulate(p: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -357,11 +367,66 @@ def smallest_sines(p, t):
     return _sines(*_cross_and_sides(p, t))
 
 
-def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=SWEEPS,
-                     steps=STEPS, report=None):
-    """Vertices (N, 2) and counter-clockwise triangles (M, 3) of the PSLG (V, S)."""
-    from ._placement_kernels import _maxmin_sweeps
+def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS,
+           ratio_rounds=RATIO_ROUNDS, sweeps=SWEEPS, steps=STEPS, amax=math.inf, report=None):
+    """The points q (N, 2) of the constrained Delaunay triangulation t of
+    (q, S), their `free` ones moved: `odt_rounds` rounds of {ODT of the
+    `free_odt` points (default `free`); constrained Delaunay}, then
+    `search_rounds` rounds of {the max-min-angle search; constrained
+    Delaunay}, then `ratio_rounds` rounds of {the radius-ratio search (no
+    star's smallest angle falls); constrained Delaunay}. With a finite
+    `amax` no triangle's doubled area exceeds it (t's do not): the searches
+    refuse such moves, an ODT round takes back the moves of the points of
+    a triangle that grows past it (three tries), and a round whose
+    triangulation still has one is dropped with the rounds after it.
+    Returns the moved points and their triangles (the constrained Delaunay
+    triangulation: no point added, every segment an edge)."""
+    from ._placement_kernels import _maxmin_sweeps, _ratio_sweeps
 
+    if free_odt is None:
+        free_odt = free
+    capped = math.isfinite(amax)
+    if capped:  # the triangles given are within it
+        amax = max(amax, float(_cross_and_sides(q, t)[0].max()))
+
+    def over(x, u):
+        return _cross_and_sides(x, u)[0] > amax
+
+    for r in range(odt_rounds):
+        q1 = odt(q, t, free_odt)
+        t1 = _triangulate(q1, S)
+        for _ in range(3 if capped else 0):
+            big = over(q1, t1)
+            if not big.any():
+                break
+            back = np.zeros(len(q), bool)
+            back[t1[big].ravel()] = True
+            back &= free_odt
+            q1[back] = q[back]
+            t1 = _triangulate(q1, S)
+        if capped and over(q1, t1).any():
+            break
+        q, t = q1, t1
+        if report is not None:
+            report(f"odt {r}", q, t)
+    rounds = [(f"search {r}", lambda x, u, r=r: _maxmin_sweeps(x, u, free, sweeps, steps, QUALITY[r % len(QUALITY)],
+                                                                 GOOD, amax)) for r in range(search_rounds)]
+    rounds += [(f"ratio {r}", lambda x, u: _ratio_sweeps(x, u, free, sweeps, steps, RATIO_FLOOR, GOOD_RATIO, amax))
+               for r in range(ratio_rounds)]
+    for label, move in rounds:
+        q1 = move(q, t)
+        t1 = _triangulate(q1, S)
+        if capped and over(q1, t1).any():
+            break
+        q, t = q1, t1
+        if report is not None:
+            report(label, q, t)
+    return q, t
+
+
+def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=SWEEPS,
+                     steps=STEPS, report=None, ratio_rounds=None):
+    """Vertices (N, 2) and counter-clockwise triangles (M, 3) of the PSLG (V, S)."""
     P, dist, n_corner = placed_points(shape, V, S, nb, h)
     nv = len(V)
     band = np.flatnonzero((dist < (BAND + COLLAR) * h))
@@ -374,17 +439,8 @@ def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SE
     # pull them off the bisectors), and move in the max-min search
     free_odt = free.copy()
     free_odt[nv:nv + n_corner] = False
-    t = _triangulate(q, S)
-    for r in range(odt_rounds):
-        q = odt(q, t, free_odt)
-        t = _triangulate(q, S)
-        if report is not None:
-            report(f"odt {r}", q, t)
-    for r in range(search_rounds):
-        q = _maxmin_sweeps(q, t, free, sweeps, steps, QUALITY[r % len(QUALITY)], GOOD)
-        t = _triangulate(q, S)
-        if report is not None:
-            report(f"search {r}", q, t)
+    q, _ = smooth(q, _triangulate(q, S), S, free, free_odt, odt_rounds, search_rounds,
+                  RATIO_ROUNDS if ratio_rounds is None else ratio_rounds, sweeps, steps, report=report)
     P = P.copy()
     P[sub] = q
     return P, _triangulate(P, S)

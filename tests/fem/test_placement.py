@@ -24,7 +24,8 @@ def _distinct_meshes():
 
 
 #: On these the placed mesh wins; the other two (a box side h/2 from the
-#: boundary: the placed strip's triangles have 26.6 degrees) are refined.
+#: boundary: the placed strip's triangles have 26.6 degrees) are the
+#: refinement's, smoothed.
 PLACED = {"astm_square", "astm_square_rectangle", "tensile_oblique_fracture"}
 #: The smallest angle the placed meshes of the catalogue reach (measured
 #: 44.8-44.9: the right-angled corners' 45; benchmarks/mesh_quality_study.py section 5).
@@ -46,7 +47,7 @@ def catalogue_mesh(request):
 
 def test_catalogue_meshes_keep_the_pslg_and_are_valid(catalogue_mesh):
     name, c, (V, S, nb), p, t, method = catalogue_mesh
-    assert method == ("placed" if name in PLACED else "refined")
+    assert method == ("placed" if name in PLACED else "smoothed")
     # no two vertices at one place, every vertex used, counter-clockwise
     assert len(np.unique(np.round(p / (1e-9 * c.fem.h)), axis=0)) == len(p)
     assert np.bincount(t.ravel(), minlength=len(p)).min() > 0
@@ -61,8 +62,8 @@ def test_catalogue_meshes_keep_the_pslg_and_are_valid(catalogue_mesh):
         assert all(tuple(sorted(s)) in edges for s in S.tolist())
         assert M.angle_quality(p.T, t.T)["min_angle"] >= PLACED_BOUND
     else:
-        # the refinement keeps the PSLG's vertices (it may split segments)
-        assert len(np.unique(np.round(np.concatenate([p, V]) / (1e-9 * c.fem.h)), axis=0)) == len(p)
+        # the smoothed refinement keeps the PSLG's vertices first, where they were (it may split segments)
+        np.testing.assert_array_equal(p[: len(V)], V)
         assert M.angle_quality(p.T, t.T)["min_angle"] >= M.MIN_ANGLE - 1e-6
 
 
@@ -151,7 +152,7 @@ def test_fallback_to_the_refinement(monkeypatch):
 
     monkeypatch.setattr(PL, "placed_triangles", broken)
     p, t = M.triangulate(s, [], 1.0, "triangle", info)
-    assert info["method"] == "refined"
+    assert info["method"] == "smoothed"
     assert M.angle_quality(p.T, t.T)["min_angle"] >= M.MIN_ANGLE - 1e-6
     with pytest.raises(ValueError, match="placement could not mesh"):
         M._triangle_triangles(s, [], 1.0, "placed")
@@ -260,3 +261,89 @@ def test_inside_rows_is_the_polygon_test():
     want = s.contains(X[clear], tol=0.0)
     assert got.sum() > 1000 and not got[0].any() and not got[-1].any() and not got[:, 0].any()
     np.testing.assert_array_equal(got.ravel()[clear], want)
+
+
+def test_ratio_search_never_lowers_a_star_and_never_inverts():
+    """The radius-ratio search, one point at a time: no triangle inverts, no
+    star's smallest radius ratio falls and (floor 1: its own) no star's
+    smallest angle falls; the mesh's worst of both therefore does not fall.
+    With a floor below the stars' angles a star's angle may fall to the
+    floor, not below."""
+    rng = np.random.default_rng(3)
+    n = 12
+    g = np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2).astype(float)
+    inner = (g.min(1) > 0) & (g.max(1) < n - 1)
+    g[inner] += rng.uniform(-0.3, 0.3, (inner.sum(), 2))
+    t = PL._triangulate(g, np.zeros((0, 2), np.int64))
+    _, r0, _ = PL.worst(g, t)
+    s_before = PL.smallest_sines(g, t)
+    q = PK._ratio_sweeps(g, t, inner, 2, 6, 1.0)
+    sine, r1, cross = PL.worst(q, t)
+    assert cross > 0 and r1 > r0 and sine >= s_before.min() - 1e-15
+    np.testing.assert_array_equal(q[~inner], g[~inner])
+    for v in np.flatnonzero(inner)[:20]:
+        only = np.zeros(len(g), bool)
+        only[v] = True
+        star = (t == v).any(1)
+        for floor in (1.0, 0.5):
+            q1 = PK._ratio_sweeps(g, t, only, 1, 6, floor)
+            x = q1[t[star]]
+            cr = (x[:, 1, 0] - x[:, 0, 0]) * (x[:, 2, 1] - x[:, 0, 1]) - (x[:, 1, 1] - x[:, 0, 1]) * (x[:, 2, 0] - x[:, 0, 0])
+            assert cr.min() > 0
+            assert PL.worst(q1, t[star])[1] >= PL.worst(g, t[star])[1] - 1e-15
+            s1 = PL.smallest_sines(q1, t[star]).min() / (math.sqrt(3) / 2)
+            s0 = s_before[star].min() / (math.sqrt(3) / 2)
+            assert s1 >= min(s0, floor) - 1e-12
+            np.testing.assert_array_equal(PL.smallest_sines(q1, t[~star]), s_before[~star])
+
+
+def test_quality_pass_keeps_the_subsegments_and_moves_only_free_points():
+    """The fallback's quality pass over Triangle's refinement: the vertices
+    on the (sub)segments stay where Triangle put them, every subsegment
+    stays an edge, and the smallest angle and worst radius ratio do not
+    fall (here both rise)."""
+    import triangle
+
+    s = Rectangle(10.0, 6.0)
+    lines = [((4.5, -1.0), (4.5, 7.0))]
+    V, S, nb = M.shape_pslg(s, lines, 1.0)
+    area = M.AREA_FACTOR * math.sqrt(3.0) / 4.0
+    out = triangle.triangulate({"vertices": V, "segments": S}, f"pq{M.MIN_ANGLE:g}a{area:.17g}Q")
+    p0, t0 = np.asarray(out["vertices"]), np.asarray(out["triangles"], np.int64)
+    seg = np.asarray(out["segments"], np.int64)
+    p, t = M._refined_triangles(s, V, S, nb, 1.0, smoothed=True)
+    assert len(p) == len(p0)
+    on = np.zeros(len(p), bool)
+    on[seg.ravel()] = True
+    np.testing.assert_array_equal(p[on], p0[on])
+    assert np.abs(p[~on] - p0[~on]).max() > 1e-2
+    edges = {tuple(sorted(e)) for k in range(3) for e in t[:, [k, (k + 1) % 3]].tolist()}
+    assert all(tuple(sorted(e)) in edges for e in seg.tolist())
+    a0, r0, _ = PL.worst(p0, t0)
+    a1, r1, c1 = PL.worst(p, t)
+    assert c1 > 0 and a1 > a0 and r1 > r0
+
+
+def test_linear_patch_test_is_exact_on_a_smoothed_mesh():
+    """The patch test on the fallback's smoothed refinement (a box side h/2
+    from the boundary makes the placement refuse): affine boundary values
+    give the affine field exactly, P1 and P2."""
+    from pbd_vs_fem.fem.assembly import make_space
+    from pbd_vs_fem.fem.linear import stiffness_parts
+    from pbd_vs_fem.fem.material import lame_parameters
+    from pbd_vs_fem.fem.solvers import solve_dirichlet
+    from pbd_vs_fem.geometry import Box
+
+    M._mesh_cached.cache_clear()
+    sm = M.mesh_shape(Rectangle(8.0, 5.0), 1.0, {"g": Box(xmax=0.5)}, mesher="triangle")
+    assert sm.method == "smoothed"
+    G = np.array([[0.02, -0.01], [0.03, 0.005]])
+    for order in (1, 2):
+        space = make_space(sm.mesh, order)
+        lam, mu = lame_parameters(1.0, 0.3, "stress")
+        K = stiffness_parts(space).combine(lam, mu)
+        x = space.doflocs
+        exact = (np.array([-0.1, 0.2]) + x @ G.T)[np.arange(len(x)), np.arange(len(x)) % 2]
+        fixed = space.vector.get_dofs().all()
+        u = solve_dirichlet(K, np.zeros(space.n_dofs), fixed, exact[fixed])
+        assert np.max(np.abs(u - exact)) < 1e-11
