@@ -215,18 +215,50 @@ def bdof(r: dict) -> float:
 
 # ------------------------------------------------------------- sections
 
-def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
+def base_mesh_module(rev: str):
+    """`pbd_vs_fem` as committed at `rev`, extracted once into the temporary
+    directory as the package `pbd_vs_fem_base` (its imports are relative):
+    its `fem.mesh` and `geometry` modules."""
+    import importlib
+    import io
+    import tarfile
+
+    root = Path(tempfile.gettempdir()) / f"pbd_vs_fem_bench_{rev}"
+    pkg = root / "pbd_vs_fem_base"
+    if not pkg.exists():
+        blob = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "pbd_vs_fem"], capture_output=True,
+                              check=True).stdout
+        part = root.with_name(root.name + f".part{os.getpid()}")
+        with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
+            tar.extractall(part, filter="data")
+        root.mkdir(exist_ok=True)
+        try:
+            (part / "pbd_vs_fem").rename(pkg)
+        except OSError:  # another run extracted it meanwhile
+            pass
+    sys.path.insert(0, str(root))
+    return importlib.import_module("pbd_vs_fem_base.fem.mesh"), importlib.import_module("pbd_vs_fem_base.geometry")
+
+
+def meshing(sizes, rounds: int, gmsh_large: bool, baseline: str | None = None) -> None:
     """The dog-bone meshed by the default mesher ("triangle": points placed,
     Triangle's constrained Delaunay triangulation), by Triangle's quality
-    refinement alone ("triangle-refine", the default before) and by gmsh;
-    the rounds alternate the meshers (paired ratios new / old)."""
+    refinement alone ("triangle-refine", the default before), by gmsh and,
+    with `baseline`, by the default mesher as committed there
+    ("triangle@REV"); the rounds alternate the meshers (paired ratios)."""
     from pbd_vs_fem.fem import mesh as M
 
     s, (gl, gr) = astm()
+    builders = {}
+    if baseline:
+        BM, BG = base_mesh_module(baseline)
+        bs = BG.ASTMD638("I", scale=30 / 19)
+        bgl, bgr = bs.grips()
+        builders[f"triangle@{baseline}"] = (BM, lambda h: BM._build(bs, h, (("l", bgl), ("r", bgr)), "triangle"))
     rows = {}
     print("== meshing the ASTM D638 Type I dog-bone, grips embedded (mesh_shape's whole work; minimum of rounds, "
           "the meshers alternated) ==")
-    print(f"  {'mesher':15s} {'method':7s} {'target DOFs':>11s} {'h':>7s} {'vertices':>9s} {'P1 DOFs':>9s} "
+    print(f"  {'mesher':17s} {'method':8s} {'target DOFs':>11s} {'h':>7s} {'vertices':>9s} {'P1 DOFs':>9s} "
           f"{'seconds':>8s} {'min angle':>9s} {'angle 1%':>8s} {'2r/R min':>8s}  rounds")
     try:
         import gmsh  # noqa: F401
@@ -234,6 +266,10 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
     except ImportError:
         meshers = ("triangle", "triangle-refine")
         print("  (gmsh not installed: pip install .[gmsh] to set it beside Triangle)")
+    meshers = meshers + tuple(builders)
+    if builders:  # the baseline's numba kernels compile (or load) before the timed rounds
+        for BM, build in builders.values():
+            build(h_for(1000))
     for dofs in sizes:
         h = h_for(dofs)
         run = [m for m in meshers if not (m == "gmsh" and dofs > 200_000 and not gmsh_large)]
@@ -245,20 +281,24 @@ def meshing(sizes, rounds: int, gmsh_large: bool) -> None:
                     continue  # about a minute a round
                 M._mesh_cached.cache_clear()
                 t0 = time.perf_counter()
-                out[mesher] = M._build(s, h, (("l", gl), ("r", gr)), mesher)
+                if mesher in builders:
+                    out[mesher] = builders[mesher][1](h)
+                else:
+                    out[mesher] = M._build(s, h, (("l", gl), ("r", gr)), mesher)
                 times[mesher].append(time.perf_counter() - t0)
         for mesher in run:
             sm = out[mesher]
             m = sm.mesh
             q = M.angle_quality(m.p, m.t)
             rows[(mesher, dofs)] = (min(times[mesher]), 2 * m.nvertices, sm.min_angle, q)
-            print(f"  {mesher:15s} {sm.method:7s} {dofs:11.0e} {h:7.4f} {m.nvertices:9d} {2 * m.nvertices:9d} "
+            print(f"  {mesher:17s} {sm.method:8s} {dofs:11.0e} {h:7.4f} {m.nvertices:9d} {2 * m.nvertices:9d} "
                   f"{min(times[mesher]):8.2f} {sm.min_angle:9.2f} {q['angle_p1']:8.2f} {q['radius_ratio']:8.3f}  "
                   f"{len(times[mesher])}", flush=True)
         if "gmsh" not in run:
-            print(f"  {'gmsh':15s} {'':7s} {dofs:11.0e} {h:7.4f}  skipped (about a minute; --gmsh-large runs it)")
-        ratio = np.median(np.array(times["triangle"]) / np.array(times["triangle-refine"]))
-        print(f"  triangle / triangle-refine time, median of the {rounds} paired rounds: {ratio:.2f}", flush=True)
+            print(f"  {'gmsh':17s} {'':8s} {dofs:11.0e} {h:7.4f}  skipped (about a minute; --gmsh-large runs it)")
+        for other in ("triangle-refine", *builders):
+            ratio = np.median(np.array(times["triangle"]) / np.array(times[other]))
+            print(f"  triangle / {other} time, median of the {rounds} paired rounds: {ratio:.2f}", flush=True)
     return rows
 
 
@@ -306,8 +346,8 @@ def catalogue_quality() -> None:
             m = sm.mesh
             q[mesher] = M.angle_quality(m.p, m.t)
             label = f"{mesher} ({sm.method})" if mesher == "triangle" else mesher
-            cells.append(f"{label} {q[mesher]['min_angle']:5.1f} / {q[mesher]['angle_p1']:5.1f} / "
-                         f"{q[mesher]['radius_ratio']:.3f}; {m.nvertices:5d} v {dt:5.2f} s")
+            cells.append(f"{label} {q[mesher]['min_angle']:6.2f} / {q[mesher]['angle_p1']:6.2f} / "
+                         f"{q[mesher]['radius_ratio']:.4f}; {m.nvertices:5d} v {dt:5.2f} s")
         n += 1
         verdict = []
         for other in meshers[1:]:
@@ -491,6 +531,8 @@ def main(argv=None) -> None:
     ap.add_argument("--more", action="store_true", help="also P2 neo-Hookean and interpolation")
     ap.add_argument("--no-meshing", action="store_true", help="skip the meshing table")
     ap.add_argument("--meshing-only", action="store_true", help="only the meshing and mesh quality tables")
+    ap.add_argument("--mesh-baseline", default=None, metavar="REV",
+                    help="also time the default mesher as committed at REV, rounds alternated")
     ap.add_argument("--amg-large", action="store_true", help="also time the AMG path at 1e6 DOFs (about 25 s a round)")
     ap.add_argument("--ngsolve-python", default=NGSOLVE_PYTHON)
     ap.add_argument("--child", nargs=3, metavar=("H", "METHOD", "MESH_OUT"), help=argparse.SUPPRESS)
@@ -505,7 +547,7 @@ def main(argv=None) -> None:
     sizes = (100_000,) if args.quick else (100_000, 1_000_000)
     if args.sizes:
         sizes = tuple(int(x) for x in args.sizes)
-    mesh_rows = meshing(sizes, args.rounds, args.gmsh_large) if not args.no_meshing else {}
+    mesh_rows = meshing(sizes, args.rounds, args.gmsh_large, args.mesh_baseline) if not args.no_meshing else {}
     if not args.no_meshing:
         catalogue_quality()
     if args.meshing_only:

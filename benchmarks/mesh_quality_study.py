@@ -29,9 +29,16 @@ A study, not part of the mesher. For every distinct mesh of the catalogue
    catalogue (the boxes as written and as compare_case clamps them, on the
    shape and on the union of lattice cells) whether or not `fem.mesh`
    keeps it: its quality, the worst triangles' places, and the method the
-   default mesher takes.
+   default mesher takes;
+6. the fallback's quality pass (`fem.mesh._quality_pass`: Triangle's
+   refinement, then rounds of ODT, max-min-angle search and radius-ratio
+   search over every vertex on no subsegment) on every distinct mesh the
+   placement is refused on, for several (ODT, max-min, ratio) round counts
+   beside gmsh's mesh: min angle / 1 % / worst 2r/R, and on how many of
+   them all three are at least gmsh's (`--rounds-grid`).
 
-Run: python benchmarks/mesh_quality_study.py [--timeout 4] [--rounds 8] [--astm-dofs 1e5,1e6] [--sections 1,2,3,4,5]
+Run: python benchmarks/mesh_quality_study.py [--timeout 4] [--rounds 8] [--astm-dofs 1e5,1e6] [--sections 1,2,3,4,5,6]
+     [--rounds-grid "3,6,1 4,4,2 4,8,0 2,6,1 8,8,0"]
 """
 from __future__ import annotations
 
@@ -278,12 +285,61 @@ def placement_report(name, shape, boxes, h) -> None:
           f"in {dt:.2f} s; worst {places}; the default mesher takes: {kept}", flush=True)
 
 
+def quality_pass_report(grid) -> None:
+    """Section 6: the quality pass's round counts on the refused meshes."""
+    import triangle
+
+    from pbd_vs_fem.fem import mesh as M
+    from pbd_vs_fem.fem import placement as PL
+
+    def fmt(q):
+        return f"{q['min_angle']:5.2f} / {q['angle_p1']:5.2f} / {q['radius_ratio']:.3f}"
+
+    rows = []
+    for name, shape, boxes, h in distinct_meshes(("box", "compare")):
+        lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+        V, S, nb = M.shape_pslg(shape, lines, h)
+        try:
+            ok = M._placed_quality_ok(*PL.placed_triangles(shape, V, S, nb, h))
+        except Exception:
+            ok = False
+        if ok:
+            continue
+        area = M.AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
+        markers = (np.arange(len(S)) + 2)[:, None]
+        out = triangle.triangulate({"vertices": V, "segments": S, "segment_markers": markers},
+                                   f"pq{M.MIN_ANGLE:g}a{area:.17g}Q")
+        p = np.asarray(out["vertices"], float)
+        t = np.asarray(out["triangles"], np.int64)
+        M._onto_arcs(shape, V, S[:nb], p, np.asarray(out["vertex_markers"]).ravel(), len(V))
+        gp, gt = M.triangulate(shape, lines, h, "gmsh")
+        rows.append((name, p, t, np.asarray(out["segments"], np.int64), area, M.angle_quality(gp.T, gt.T)))
+    for odt_rounds, search_rounds, ratio_rounds in grid:
+        print(f"  rounds (ODT, max-min, ratio) = ({odt_rounds}, {search_rounds}, {ratio_rounds}):")
+        n_ok, dt = 0, 0.0
+        for name, p, t, seg, area, g in rows:
+            free = np.ones(len(p), bool)
+            free[seg.ravel()] = False
+            t0 = time.perf_counter()
+            q, u = PL.smooth(p, t, seg, free, odt_rounds=odt_rounds, search_rounds=search_rounds,
+                             ratio_rounds=ratio_rounds, amax=2.0 * area)
+            dt += time.perf_counter() - t0
+            a = M.angle_quality(q.T, u.T)
+            ok = all(a[k] >= g[k] - 1e-9 for k in g)
+            n_ok += ok
+            print(f"    {name:40s} smoothed {fmt(a)}  {'>=' if ok else '< '} gmsh {fmt(g)}  "
+                  f"(refinement {fmt(M.angle_quality(p.T, t.T))})", flush=True)
+        print(f"    at least gmsh on all three: {n_ok} of {len(rows)}; {dt:.2f} s in all", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--timeout", type=float, default=4.0)
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--astm-dofs", default="1e5,1e6")
-    ap.add_argument("--sections", default="1,2,3,4,5")
+    ap.add_argument("--sections", default="1,2,3,4,5,6")
+    ap.add_argument("--rounds-grid", default="3,6,1 4,4,2 4,8,0 2,6,1 8,8,0",
+                    help="section 6's (ODT, max-min, ratio) round counts")
     a = ap.parse_args()
     sections = {int(x) for x in a.sections.split(",") if x}
     try:
@@ -322,6 +378,10 @@ def main() -> None:
             placement_report(*m)
         for dofs in [float(x) for x in a.astm_dofs.split(",") if x]:
             placement_report(f"ASTM I {dofs:.0e} DOFs", s, (("l", gl), ("r", gr)), h_for(int(dofs)))
+    if 6 in sections and "gmsh" in meshers:
+        print("== 6. the fallback's quality pass over Triangle's refinement, on the meshes the placement is refused on: "
+              "min angle / 1% / worst 2r/R ==")
+        quality_pass_report([tuple(int(x) for x in g.split(",")) for g in a.rounds_grid.split()])
 
 
 if __name__ == "__main__":

@@ -12,12 +12,17 @@ mesh is not better than Triangle's own refinement can guarantee (smallest
 angle `PLACED_MIN_ANGLE`, radius ratio `PLACED_RADIUS_RATIO`), Triangle's
 quality refinement of the same boundary is used instead (minimum angle
 `MIN_ANGLE`, maximum area `AREA_FACTOR` equilateral triangles of side h;
-mesher "triangle-refine" takes it always). So every element lies wholly
+mesher "triangle-refine" takes it always), followed by a quality pass
+(`_quality_pass`: the placement's smoothing over every vertex on no
+segment, Triangle joining the points again, its subsegments and area bound
+kept; method "smoothed"). So every element lies wholly
 inside or wholly outside each box and a box's DOF set is exactly its
 region. gmsh (the optional extra ``pip install .[gmsh]``) is the other
 mesher behind `triangulate`. Measured (benchmarks/bench_fem.py): the placed
 meshes of the catalogue's dog-bones reach 44.9 degrees where the refinement
-has 34.0 and gmsh 38.6-41.2.
+has 34.0 and gmsh 38.6-41.2; on all 24 distinct meshes of the catalogue the
+default mesher's smallest angle, 1 % quantile of the smallest angles and
+worst radius ratio are each at least gmsh's.
 Meshes are first order: P2 elements are built on them by scikit-fem.
 
 Region tags: ``mesh.subdomains[name]`` are the elements inside box `name`,
@@ -46,7 +51,7 @@ from ..geometry import Box, Segment
 _GMSH_LOCK = threading.Lock()
 
 #: Meshers `triangulate` knows: "triangle" (points placed, Triangle's
-#: constrained Delaunay triangulation, the refinement where that is worse),
+#: constrained Delaunay triangulation; the refinement, smoothed, where that is worse),
 #: "triangle-refine" (Triangle's quality refinement alone), "gmsh".
 MESHERS = ("triangle", "triangle-refine", "gmsh")
 #: Triangle's quality bound: no angle below this (degrees) away from input
@@ -99,7 +104,8 @@ class ShapeMesh:
     deviation : an upper bound of the distance between the mesh boundary
         and the true boundary (sagitta of the boundary chords on arcs).
     min_angle : the smallest interior angle of any triangle (degrees).
-    method : how it was made: "placed" or "refined" (mesher "triangle"), "gmsh".
+    method : how it was made: "placed" or "smoothed" (mesher "triangle"),
+        "refined" (mesher "triangle-refine"), "gmsh".
     """
 
     mesh: skfem.MeshTri
@@ -376,7 +382,8 @@ def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict
     """Triangle's mesh of the shape: `method` "placed" (points placed by
     `fem.placement`, Triangle's constrained Delaunay triangulation of them),
     "refined" (Triangle's quality refinement) or "auto" (placed where it
-    passes `_placed_quality_ok`, refined otherwise)."""
+    passes `_placed_quality_ok`, otherwise the refinement with its quality
+    pass: "smoothed")."""
     V, S, nb = shape_pslg(shape, lines, h)
     if method in ("auto", "placed"):
         from . import placement
@@ -500,7 +507,8 @@ def triangulate(shape, lines, h: float, mesher: str = "triangle", info: dict | N
     axis-aligned `lines` ((x0, y0), (x1, y1)) embedded where inside it.
 
     The one place a mesher is called: `mesher` is one of `MESHERS`. A dict
-    `info` gets the method used under "method" ("placed", "refined", "gmsh").
+    `info` gets the method used under "method" ("placed", "smoothed",
+    "refined", "gmsh").
     """
     if mesher == "triangle":
         return _triangle_triangles(shape, lines, h, "auto", info)

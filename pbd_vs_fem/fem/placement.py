@@ -21,7 +21,11 @@ on the embedded box sides; segments between them):
    search moving each band point to where the smallest angle of its
    triangles is largest (numba, one point at a time), each followed by the
    constrained Delaunay triangulation again (it maximises the smallest
-   angle over all triangulations of the points, so no round loses angle);
+   angle over all triangulations of the points, so no round loses angle),
+   then rounds of the same search for the largest smallest radius ratio
+   2 r_in / R_circ of its triangles, no star's smallest angle falling
+   (`smooth`, which the fallback's quality pass over Triangle's
+   refinement, `fem.mesh._quality_pass`, uses as well);
 3. the whole: Triangle ``p`` on every point, the segments constrained.
 
 The interior lattice is not touched: its triangles are equilateral. The
