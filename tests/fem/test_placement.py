@@ -268,12 +268,13 @@ def test_ratio_search_never_lowers_a_star_and_never_inverts():
     star's smallest radius ratio falls and (floor 1: its own) no star's
     smallest angle falls; the mesh's worst of both therefore does not fall.
     With a floor below the stars' angles a star's angle may fall to the
-    floor, not below."""
-    rng = np.random.default_rng(3)
-    n = 12
-    g = np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2).astype(float)
-    inner = (g.min(1) > 0) & (g.max(1) < n - 1)
-    g[inner] += rng.uniform(-0.3, 0.3, (inner.sum(), 2))
+    floor, not below. (Random points: there the ratio alone would lower the
+    smallest angle of about one star in fifteen.)"""
+    rng = np.random.default_rng(1)
+    frame = np.array([[x, y] for x in np.linspace(-1, 11, 13) for y in (-1, 11)]
+                     + [[x, y] for y in np.linspace(0, 10, 11) for x in (-1, 11)])
+    g = np.concatenate([frame, rng.uniform(0, 10, (150, 2))])
+    inner = np.arange(len(g)) >= len(frame)
     t = PL._triangulate(g, np.zeros((0, 2), np.int64))
     _, r0, _ = PL.worst(g, t)
     s_before = PL.smallest_sines(g, t)
@@ -281,10 +282,12 @@ def test_ratio_search_never_lowers_a_star_and_never_inverts():
     sine, r1, cross = PL.worst(q, t)
     assert cross > 0 and r1 > r0 and sine >= s_before.min() - 1e-15
     np.testing.assert_array_equal(q[~inner], g[~inner])
-    for v in np.flatnonzero(inner)[:20]:
+    fell = 0
+    for v in np.flatnonzero(inner):
         only = np.zeros(len(g), bool)
         only[v] = True
         star = (t == v).any(1)
+        s0 = s_before[star].min() / (math.sqrt(3) / 2)
         for floor in (1.0, 0.5):
             q1 = PK._ratio_sweeps(g, t, only, 1, 6, floor)
             x = q1[t[star]]
@@ -292,9 +295,10 @@ def test_ratio_search_never_lowers_a_star_and_never_inverts():
             assert cr.min() > 0
             assert PL.worst(q1, t[star])[1] >= PL.worst(g, t[star])[1] - 1e-15
             s1 = PL.smallest_sines(q1, t[star]).min() / (math.sqrt(3) / 2)
-            s0 = s_before[star].min() / (math.sqrt(3) / 2)
             assert s1 >= min(s0, floor) - 1e-12
+            fell += s1 < s0 - 1e-12
             np.testing.assert_array_equal(PL.smallest_sines(q1, t[~star]), s_before[~star])
+    assert fell > 0  # the floor 0.5 lets some stars' angles fall: the floor is what holds them at 1
 
 
 def test_quality_pass_keeps_the_subsegments_and_moves_only_free_points():
