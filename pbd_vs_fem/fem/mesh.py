@@ -83,6 +83,14 @@ MESH_FORMAT = 4
 #: refinement mesh measured on the catalogue (34.0-34.3; 0.567-0.601).
 PLACED_MIN_ANGLE = 36.0
 PLACED_RADIUS_RATIO = 0.65
+#: A placed mesh below PLACED_GOOD_ANGLE (degrees) or PLACED_GOOD_RATIO, but
+#: within the bounds above, is set against the smoothed refinement, and the
+#: one with the larger smallest angle is taken (measured: the ASTM square
+#: lattice's cell union, placed 37.4 / 40.2 / 0.658, smoothed 39.4 / 41.3 /
+#: 0.735 in min angle / 1 % quantile / 2r/R; every other placed mesh of the
+#: catalogue is above both, the dog-bones at 44.9 and 0.84 or more).
+PLACED_GOOD_ANGLE = 40.0
+PLACED_GOOD_RATIO = 0.75
 #: Rounds of the quality pass over the refinement's mesh (the default
 #: mesher's fallback, `_quality_pass`): ODT, max-min-angle search,
 #: radius-ratio search. Measured on the catalogue's 12 refined meshes
@@ -364,18 +372,19 @@ def _quality_pass(p: np.ndarray, t: np.ndarray, segments: np.ndarray, area: floa
     return p, t
 
 
-def _placed_quality_ok(p: np.ndarray, t: np.ndarray) -> bool:
+def _placed_quality_ok(p: np.ndarray, t: np.ndarray, min_angle: float = PLACED_MIN_ANGLE,
+                       radius_ratio: float = PLACED_RADIUS_RATIO) -> bool:
     """The placed mesh is kept when it is a valid mesh of its points (every
     point a vertex, no two points at one place, counter-clockwise) and beats
-    the refinement's bounds: smallest angle at least `PLACED_MIN_ANGLE`,
-    worst 2 r / R at least `PLACED_RADIUS_RATIO`."""
+    the refinement's bounds: smallest angle at least `min_angle` (degrees;
+    default `PLACED_MIN_ANGLE`), worst 2 r / R at least `radius_ratio`
+    (default `PLACED_RADIUS_RATIO`)."""
     from .placement import worst
 
     if len(t) == 0 or np.bincount(t.ravel(), minlength=len(p)).min() == 0:
         return False
     sine, ratio, cross = worst(p, t)
-    return bool(cross > 0 and math.degrees(math.asin(min(sine, 1.0))) >= PLACED_MIN_ANGLE
-                and ratio >= PLACED_RADIUS_RATIO)
+    return bool(cross > 0 and math.degrees(math.asin(min(sine, 1.0))) >= min_angle and ratio >= radius_ratio)
 
 
 def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict | None = None):
@@ -392,7 +401,17 @@ def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict
             p, t = placement.placed_triangles(shape, V, S, nb, h)
         except Exception:  # Triangle's bare exceptions, a point lost: the refinement is the fallback
             p = t = None
-        if p is not None and (method == "placed" or _placed_quality_ok(p, t)):
+        ok = p is not None and (method == "placed" or _placed_quality_ok(p, t))
+        if ok and method == "auto" and not _placed_quality_ok(p, t, PLACED_GOOD_ANGLE, PLACED_GOOD_RATIO):
+            # a placed mesh between the bounds: the smoothed refinement where its smallest angle is larger
+            from .placement import worst
+
+            q, u = _refined_triangles(shape, V, S, nb, h, smoothed=True)
+            if worst(q, u)[0] > worst(p, t)[0]:
+                if info is not None:
+                    info["method"] = "smoothed"
+                return q, u
+        if ok:
             if info is not None:
                 info["method"] = "placed"
             return p, t
@@ -692,7 +711,8 @@ def cache_key(shape, h: float, boxes, mesher: str) -> str:
     from . import placement
 
     text = repr((MESH_FORMAT, mesher, MIN_ANGLE, AREA_FACTOR, getattr(triangle, "__version__", ""),
-                 PLACED_MIN_ANGLE, PLACED_RADIUS_RATIO, QUALITY_ROUNDS, placement.ALGORITHM, shape, float(h), tuple(boxes)))
+                 PLACED_MIN_ANGLE, PLACED_RADIUS_RATIO, PLACED_GOOD_ANGLE, PLACED_GOOD_RATIO, QUALITY_ROUNDS,
+                 placement.ALGORITHM, shape, float(h), tuple(boxes)))
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 

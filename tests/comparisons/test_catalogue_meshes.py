@@ -21,13 +21,14 @@ _STUDY = Path(__file__).resolve().parents[2] / "benchmarks" / "mesh_quality_stud
 pytestmark = pytest.mark.xdist_group("catalogue_meshes")
 
 #: Quality bounds (min angle, 1 % quantile of the smallest angles, worst
-#: 2 r_in / R_circ) per method, below the worst measured. Placed: 37.40 /
-#: 40.16 / 0.658 (all three on the ASTM square lattice's cell union; 44.8 or
-#: more on the 10 other placed meshes but the oblique case's clamped boxes,
-#: 41.7). Smoothed: the smallest angle at least Triangle's bound, or the
-#: PSLG's smallest input angle where that is smaller (30 degrees on two
-#: honeycomb cell unions); 30.0 / 30.0 / 0.608 at worst.
-BOUNDS = {"placed": (37.0, 40.0, 0.65), "smoothed": (M.MIN_ANGLE, 30.0, 0.6)}
+#: 2 r_in / R_circ) per method, below the worst measured. Placed: 41.69 /
+#: 41.69 / 0.757 (the oblique case's clamped boxes; a placed mesh below
+#: `PLACED_GOOD_ANGLE`, the ASTM square lattice's cell union at 37.4, gives
+#: way to the smoothed refinement). Smoothed: the smallest angle at least
+#: Triangle's bound, or the PSLG's smallest input angle where that is
+#: smaller (30 degrees on two honeycomb cell unions); 30.0 / 30.0 / 0.608
+#: at worst.
+BOUNDS = {"placed": (41.5, 41.5, 0.75), "smoothed": (M.MIN_ANGLE, 30.0, 0.6)}
 
 
 def _input_angle(V, S):
