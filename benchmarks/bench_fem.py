@@ -336,6 +336,7 @@ def catalogue_quality() -> None:
 
     tally = {m: 0 for m in meshers[1:]}
     n = 0
+    table = []
     for name, shape, boxes, h in distinct_meshes(("box", "compare")):
         cells, q = [], {}
         for mesher in meshers:
@@ -346,6 +347,8 @@ def catalogue_quality() -> None:
             m = sm.mesh
             q[mesher] = M.angle_quality(m.p, m.t)
             label = f"{mesher} ({sm.method})" if mesher == "triangle" else mesher
+            if mesher == "triangle":
+                method = sm.method
             cells.append(f"{label} {q[mesher]['min_angle']:6.2f} / {q[mesher]['angle_p1']:6.2f} / "
                          f"{q[mesher]['radius_ratio']:.4f}; {m.nvertices:5d} v {dt:5.2f} s")
         n += 1
@@ -355,8 +358,17 @@ def catalogue_quality() -> None:
             tally[other] += ok
             verdict.append(f">= {other}: {'yes' if ok else 'no'}")
         print(f"  {name:40s} h {h:<4g} " + "  |  ".join(cells) + "  |  " + ", ".join(verdict), flush=True)
+        table.append((name, h, method, q))
     print("  the default at least the other on all three measures: "
           + ", ".join(f"{other} {k} of {n}" for other, k in tally.items()))
+    if "gmsh" in meshers:
+        print("\n| mesh | h | method | min angle (ours / gmsh) | 1 % quantile (ours / gmsh) | worst 2r/R (ours / gmsh) | all >= |")
+        print("|---|---|---|---|---|---|---|")
+        for name, h, method, q in table:
+            a, g = q["triangle"], q["gmsh"]
+            print(f"| {name} | {h:g} | {method} | {a['min_angle']:.2f} / {g['min_angle']:.2f} | "
+                  f"{a['angle_p1']:.2f} / {g['angle_p1']:.2f} | {a['radius_ratio']:.4f} / {g['radius_ratio']:.4f} | "
+                  f"{'yes' if at_least(a, g) else 'no'} |")
 
 
 def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> dict:
