@@ -70,9 +70,10 @@ def _star_quality(p, bc, lo, hi, x, y, mode, amax=np.inf):
     """The smallest quality (`_tri_quality`) of a star's triangles with its
     centre at (x, y); -1 where one's doubled area exceeds `amax`."""
     q = 2.0
+    capped = amax < np.inf
     for k in range(lo, hi):
         b, c = bc[k, 0], bc[k, 1]
-        if _too_big(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], amax):
+        if capped and _too_big(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], amax):
             return -1.0
         r = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], mode)
         if r < q:
@@ -146,9 +147,10 @@ def _star_sine_ratio(p, bc, lo, hi, x, y, amax):
     doubled area exceeds `amax`."""
     s = 2.0
     r = 2.0
+    capped = amax < np.inf
     for k in range(lo, hi):
         b, c = bc[k, 0], bc[k, 1]
-        if _too_big(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], amax):
+        if capped and _too_big(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], amax):
             return -1.0, -1.0
         qs = _tri_quality(x, y, p[b, 0], p[b, 1], p[c, 0], p[c, 1], 0)
         if qs < 0.0:
