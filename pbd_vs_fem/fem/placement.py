@@ -75,9 +75,12 @@ SEARCH_ROUNDS = 4
 #: smallest angles unchanged, 1 % quantiles within 0.2 degree, 0.27 s less at 1e6.
 GOOD = 0.94
 #: Rounds of the radius-ratio search (each point to where its triangles'
-#: smallest 2 r_in / R_circ is largest, their smallest angle kept at least
-#: the mesh's), after the max-min rounds; a star with ratio at least
-#: GOOD_RATIO is left alone.
+#: smallest 2 r_in / R_circ is largest, their smallest angle kept), after
+#: the max-min rounds; a star with ratio at least GOOD_RATIO is left alone.
+#: Measured: one round lifts the worst 2r/R of the catalogue's placed
+#: rectangles from 0.843 to 0.862-0.864 (gmsh 0.848-0.853) and of the 1e6
+#: dog-bone from 0.835 to 0.855, smallest angles and 1 % quantiles not
+#: lower; the second adds up to 0.0013; about 0.04 s a round at 1e6.
 RATIO_ROUNDS = 2
 GOOD_RATIO = 0.9
 #: The ratio search keeps a star's smallest angle at least the smaller of
