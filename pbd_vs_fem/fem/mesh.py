@@ -372,19 +372,30 @@ def _quality_pass(p: np.ndarray, t: np.ndarray, segments: np.ndarray, area: floa
     return p, t
 
 
+def _placed_quality(p: np.ndarray, t: np.ndarray) -> tuple[float, float] | None:
+    """The smallest angle (degrees) and worst 2 r / R of a valid mesh of its
+    points (every point a vertex, no two points at one place,
+    counter-clockwise); None for an invalid one."""
+    from .placement import worst
+
+    if len(t) == 0 or np.bincount(t.ravel(), minlength=len(p)).min() == 0:
+        return None
+    sine, ratio, cross = worst(p, t)
+    if not cross > 0:
+        return None
+    return math.degrees(math.asin(min(sine, 1.0))), ratio
+
+
 def _placed_quality_ok(p: np.ndarray, t: np.ndarray, min_angle: float = PLACED_MIN_ANGLE,
-                       radius_ratio: float = PLACED_RADIUS_RATIO) -> bool:
+                       radius_ratio: float = PLACED_RADIUS_RATIO, quality=None) -> bool:
     """The placed mesh is kept when it is a valid mesh of its points (every
     point a vertex, no two points at one place, counter-clockwise) and beats
     the refinement's bounds: smallest angle at least `min_angle` (degrees;
     default `PLACED_MIN_ANGLE`), worst 2 r / R at least `radius_ratio`
-    (default `PLACED_RADIUS_RATIO`)."""
-    from .placement import worst
-
-    if len(t) == 0 or np.bincount(t.ravel(), minlength=len(p)).min() == 0:
-        return False
-    sine, ratio, cross = worst(p, t)
-    return bool(cross > 0 and math.degrees(math.asin(min(sine, 1.0))) >= min_angle and ratio >= radius_ratio)
+    (default `PLACED_RADIUS_RATIO`). `quality`: `_placed_quality`'s answer,
+    where known."""
+    q = _placed_quality(p, t) if quality is None else quality
+    return q is not None and q[0] >= min_angle and q[1] >= radius_ratio
 
 
 def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict | None = None):
@@ -401,8 +412,9 @@ def _triangle_triangles(shape, lines, h: float, method: str = "auto", info: dict
             p, t = placement.placed_triangles(shape, V, S, nb, h)
         except Exception:  # Triangle's bare exceptions, a point lost: the refinement is the fallback
             p = t = None
-        ok = p is not None and (method == "placed" or _placed_quality_ok(p, t))
-        if ok and method == "auto" and not _placed_quality_ok(p, t, PLACED_GOOD_ANGLE, PLACED_GOOD_RATIO):
+        grade = _placed_quality(p, t) if p is not None and method == "auto" else None
+        ok = p is not None and (method == "placed" or _placed_quality_ok(p, t, quality=grade))
+        if ok and method == "auto" and not _placed_quality_ok(p, t, PLACED_GOOD_ANGLE, PLACED_GOOD_RATIO, grade):
             # a placed mesh between the bounds: the smoothed refinement where its smallest angle is larger
             from .placement import worst
 
