@@ -280,7 +280,9 @@ def placement_report(name, shape, boxes, h) -> None:
     worst = np.argsort(s)[:2]
     places = ", ".join(f"({p[t[k]].mean(0)[0]:.1f}, {p[t[k]].mean(0)[1]:.1f}) {s[k]:.1f}"
                        f"{' on the PSLG' if (t[k] < len(V)).all() else ''}" for k in worst)
-    kept = "placed" if M._placed_quality_ok(p, t) else "refined"
+    info = {}
+    M.triangulate(shape, lines, h, "triangle", info)
+    kept = info["method"]
     print(f"  {name:40s} {len(p):6d} v {q['min_angle']:5.2f} / {q['angle_p1']:5.2f} / {q['radius_ratio']:.3f} "
           f"in {dt:.2f} s; worst {places}; the default mesher takes: {kept}", flush=True)
 
