@@ -17,9 +17,18 @@ In one run:
   positions are checked against the project's to 1e-12; beside the copy
   roofline, the bytes the kernels move (`moves`) over the same bandwidth
   and the compute bound (the serial kernel on a cache-resident body:
-  its ns per bond, scaled to the body and the threads);
+  its ns per bond, scaled to the body and the threads); with
+  ``--baseline REV`` (default `BASELINE`, the run kernels before their
+  period-2 rows were vectorised), the package as it was at commit REV too,
+  extracted by ``git archive`` and imported under another name
+  (bench_equilibrium.py's `baseline_package`), in the same rounds: the
+  paired ratio new / REV per round (its median) and whether the two give
+  the same bits;
 - numba's threading layers (workqueue, OpenMP, one thread) and the kernels'
   first-call compile time, cold and from the on-disk cache;
+- ``compile``: the six step kernels' first steps (three rules, serial twin
+  and parallel kernel) with numba's cache cold, the working tree and
+  ``--baseline`` in turn, fresh processes;
 - bytes per site: the model build's peak and a run's (tracemalloc), beside
   `pbd.memory.estimate_run_bytes`;
 - `equilibrium` (AMG and LU) at 1e5, 1e6, 4e6 sites and the fitted exponent;
@@ -29,8 +38,10 @@ Timings are the minimum of several rounds: the machine is shared with other
 work, and the best round is the closest to what the hardware does unloaded.
 
 Run: python benchmarks/bench_pbd.py [--quick] [--full] [--no-peers] [--only SECTION ...]
+[--rows LATTICE:RULE ...] [--baseline REV|none]
 (default: the issue's table of PBD rows at 1e6 sites, its steps the best of
-25 rounds of 2 steps, and the small-body section; about three minutes).
+25 rounds of 2 steps, and the small-body section; about three minutes;
+``--rows`` keeps only those rows of the table, e.g. ``honeycomb:distance_weighted``).
 """
 
 from __future__ import annotations
@@ -66,6 +77,10 @@ HERE = Path(__file__).resolve().parent
 ROUNDS = 7
 LATTICE_KINDS = ("square", "hexagonal", "honeycomb")
 RULE_NAMES = ("barycentre", "distance_weighted", "poisson", "fracture")
+#: the commit timed beside the working tree (`--baseline`): main with the
+#: run kernels whose period-2 (honeycomb) rows looped over each phase with
+#: a stride of 2, which LLVM left scalar
+BASELINE = "e8c3534"
 #: sites per unit area at spacing 1 (honeycomb: bond length 1)
 DENSITY = {"square": 1.0, "hexagonal": 2 / math.sqrt(3), "honeycomb": 4 / (3 * math.sqrt(3))}
 
@@ -262,13 +277,29 @@ def peer_arrays(model, rule, u0, lead):
     )
 
 
+def base_engine(rev: str, n: int, kind: str, rule: str):
+    """The engine of the package at commit `rev` (`BASELINE`) on the
+    benchmark body of `n` sites, `kind`, `rule`."""
+    sys.path.insert(0, str(HERE))
+    import importlib
+
+    from bench_equilibrium import as_baseline, baseline_package
+
+    base = baseline_package(rev)
+    mb = base.build_model(as_baseline(bench_case(n, kind)))
+    c = as_baseline(bench_case(10, kind, rule))
+    mb = dataclasses.replace(mb, case=dataclasses.replace(mb.case, rule=c.rule, fracture=c.fracture))
+    return importlib.import_module(base.__name__ + ".engine").Engine(mb)
+
+
 def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: int = CHECK_STEPS,
-                    peers: bool = False) -> dict:
+                    peers: bool = False, baseline: str = "none") -> dict:
     """ms/step of every implementation of one lattice x rule at ~n sites,
     measured round by round in this process (each round times `reps` steps
     of each implementation in turn; the best round counts): the project's
     kernels through `Engine.advance`, its scipy path, the plain numba
-    kernel, and with `peers` (in the peer environment) taichi and warp.
+    kernel, with `baseline` a commit's (`base_engine`), and with `peers`
+    (in the peer environment) taichi and warp.
     Under a shared machine's load, implementations timed one after the
     other see different loads; taken in turn, they see the same.
 
@@ -282,6 +313,9 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
     linear = rule in ("barycentre", "distance_weighted")
     if linear:
         impls["plain"] = PlainEngine(m, rule, plain_numba())
+    if baseline != "none":
+        impls["base"] = base_engine(baseline, n, kind, rule)
+        assert impls["base"].kernel is not None
     # from rest, `check` steps each: the agreement, then the timing state
     state = {}
     for name, eng in impls.items():
@@ -294,6 +328,7 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
     ref = state["numba"][0]
     agree = max(float(np.abs(state[k][0] - ref).max()) for k in state)
     bitwise = bool(np.array_equal(state["csr"][0], ref))  # runs on / off: the same bits
+    base_bits = bool(np.array_equal(state["base"][0], ref)) if "base" in state else None
     steps = {name: (lambda e: lambda u, out, t: e.advance(u, out, t))(eng) for name, eng in impls.items()}
     failed = {}
     if peers and linear:
@@ -329,7 +364,7 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
             steps[name] = (lambda f: lambda u, out, t: f(u, out))(step)
             state[name] = [u, out, 1]
     best = {name: math.inf for name in steps}
-    paired = []
+    paired, paired_base = [], []
     for _ in range(rounds):
         this = {}
         for name, f in steps.items():
@@ -343,11 +378,14 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
             best[name] = min(best[name], this[name])
             state[name] = [u, out, t]
         paired.append(this["numba"] / this["csr"])
+        if "base" in this:
+            paired_base.append(this["numba"] / this["base"])
     res = {name: v * 1e3 for name, v in best.items()}
     bits = impls["numba"].kernel.__self__
     res.update(n_sites=m.n_sites, n_bonds=m.neighbours.nnz, must_move=must_move(m, rule), agree=agree,
                failed=failed, load=os.getloadavg()[0], moves=moves(m, rule, bits),
-               run_share=run_share(bits), paired=float(np.median(paired)), bitwise=bitwise)
+               run_share=run_share(bits), paired=float(np.median(paired)), bitwise=bitwise,
+               paired_base=float(np.median(paired_base)) if paired_base else math.nan, base_bits=base_bits)
     return res
 
 
@@ -425,22 +463,22 @@ def compute_bound(kind: str, rule: str, n_bonds: int, rounds: int = 25) -> tuple
     return per_bond * n_bonds / numba.get_num_threads() * 1e3, per_bond * 1e9
 
 
-def measure_row(kind, rule, n, rounds, check, py):
+def measure_row(kind, rule, n, rounds, check, py, baseline="none"):
     """`interleaved_row`, in the peer environment `py` when there is one
     (the peers then run in the same process as the project), else here."""
     if py is None:
-        return interleaved_row(kind, rule, n, rounds, check, peers=False)
-    r = subprocess.run([py, str(Path(__file__).resolve()), "--row", kind, rule, str(n), str(rounds), str(check)],
-                       capture_output=True, text=True, timeout=1800)
+        return interleaved_row(kind, rule, n, rounds, check, peers=False, baseline=baseline)
+    r = subprocess.run([py, str(Path(__file__).resolve()), "--row", kind, rule, str(n), str(rounds), str(check),
+                        "--baseline", baseline], capture_output=True, text=True, timeout=1800)
     line = [s for s in r.stdout.splitlines() if s.startswith("{")]
     if not line:
-        res = interleaved_row(kind, rule, n, rounds, check, peers=False)
+        res = interleaved_row(kind, rule, n, rounds, check, peers=False, baseline=baseline)
         res["failed"] = {"taichi": "peer process failed", "warp": r.stderr[-300:]}
         return res
     return json.loads(line[-1])
 
 
-def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
+def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None, baseline="none"):
     """ms/step rows; `combos` the (lattice, rule) pairs (default all)."""
     py = peers_python() if peers else None
     if peers and py is None:
@@ -449,19 +487,22 @@ def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
     check = CHECK_STEPS if check is None else check
     hdr = (f"{'lattice':10s} {'rule':17s} {'sites':>8s} {'numba':>8s} {'csr':>8s} {'n/csr':>6s} {'runs':>5s} "
            f"{'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
-           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'moved':>7s} {'cpu':>7s} {'x cpu':>6s} {'best':>6s}  agree  bits load")
+           f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'moved':>7s} {'cpu':>7s} {'x cpu':>6s} {'best':>6s}  agree  bits "
+           f"{'base':>8s} {'n/base':>6s} bbits load")
     print(f"ms/step (min of {rounds} rounds, the implementations' batches taken in turn in one process); "
           "numba = the project's kernels, csr = the same with the run kernels off (every row on the CSR path), "
           "n/csr = median over rounds of the paired ratio numba / csr, runs = share of rows in runs; "
           "roofline = bytes the step must move (must_move) / copy bandwidth, moved = bytes the kernels move "
           "(`moves`) / copy bandwidth; cpu = compute bound (the serial kernel's ns/bond "
-          f"on a cache-resident {CACHE_SITES}-site body x bonds / threads); bits = numba and csr bit for bit equal")
+          f"on a cache-resident {CACHE_SITES}-site body x bonds / threads); bits = numba and csr bit for bit equal; "
+          f"base = the package at commit {baseline} (none: not timed), n/base = median paired ratio numba / base, "
+          "bbits = numba and base bit for bit equal")
     print(hdr)
     rows = []
     combos = [(k, r) for k in LATTICE_KINDS for r in RULE_NAMES] if combos is None else combos
     for n in sizes:
         for kind, rule in combos:
-            r = measure_row(kind, rule, n, rounds, check, py)
+            r = measure_row(kind, rule, n, rounds, check, py, baseline)
             get = lambda k: r.get(k, math.nan)  # noqa: E731
             roof = r["must_move"] / bw * 1e3
             cpu, ns_bond = compute_bound(kind, rule, r["n_bonds"])
@@ -475,13 +516,15 @@ def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None):
                 f"{get('taichi'):8.3f} {get('warp'):8.3f} {roof:7.3f} {r['numba'] / roof:6.2f} {moved:7.3f} {cpu:7.3f} "
                 f"{r['numba'] / cpu:6.2f} "
                 f"{r['numba'] / peer_best if peer_best == peer_best else math.nan:6.2f}  {r['agree']:.1e} "
-                f"{'yes' if r['bitwise'] else 'NO':>4s} {r['load']:.1f}{extra}",
+                f"{'yes' if r['bitwise'] else 'NO':>4s} {get('base'):8.3f} {r['paired_base']:6.2f} "
+                f"{'-' if r['base_bits'] is None else 'yes' if r['base_bits'] else 'NO':>5s} {r['load']:.1f}{extra}",
                 flush=True,
             )
             rows.append(dict(kind=kind, rule=rule, n=r["n_sites"], numba=r["numba"], csr=r["csr"], paired=r["paired"],
                              moved=moved, scipy=r["scipy"], roof=roof,
                              cpu=cpu, ns_bond=ns_bond,
-                             plain=get("plain"), taichi=get("taichi"), warp=get("warp"), agree=r["agree"]))
+                             plain=get("plain"), taichi=get("taichi"), warp=get("warp"), agree=r["agree"],
+                             base=get("base"), paired_base=r["paired_base"]))
     print("best = numba / fastest of plain numba, taichi, warp (< 1: the project is ahead); "
           "x cpu near 1 with x roof above 1: the step is bound by its instructions, not by memory")
     return rows
@@ -566,6 +609,65 @@ def bench_threading(sizes):
                 continue
             firsts = "  ".join(f"{k[6:]} {v:.2f} s" for k, v in r.items() if k.startswith("first_"))
             print(f"  first step, {label}: {firsts} (import {r['import_s']:.2f} s)")
+
+
+_COMPILE_CHILD = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+import bench_pbd as B
+t0 = time.perf_counter()
+if sys.argv[2] == "work":
+    import importlib
+    pkg = importlib.import_module("pbd_vs_fem.pbd")
+    conv = lambda c: c
+else:
+    from bench_equilibrium import as_baseline, baseline_package
+    pkg = baseline_package(sys.argv[2])
+    conv = as_baseline
+import importlib
+kernels = importlib.import_module(pkg.__name__ + ".kernels")
+Engine = importlib.import_module(pkg.__name__ + ".engine").Engine
+res = {"import_s": time.perf_counter() - t0}
+kernels.PARALLEL_MIN_SITES = 1000
+import numpy as np
+for rule in ("barycentre", "distance_weighted", "fracture"):
+    for label, n in (("serial", 400), ("parallel", 2000)):
+        m = pkg.build_model(conv(B.bench_case(n, "square", rule)))
+        e = Engine(m, backend="numba")
+        u = np.zeros((2, m.n_sites)); out = np.empty_like(u)
+        t = time.perf_counter(); e.advance(u, out, 1); res[rule + " " + label] = time.perf_counter() - t
+print(json.dumps(res))
+"""
+
+
+def bench_compile(baseline: str, rounds: int = 2):
+    """The six step kernels' first steps (barycentre, distance-weighted,
+    fracture; serial twin and parallel kernel) with numba's cache cold: a
+    fresh process and an empty cache directory each time, the working tree
+    and commit `baseline` in turn, `rounds` times; the minimum of each."""
+    print(f"first step of each step kernel, numba cache cold (fresh process, empty NUMBA_CACHE_DIR; min of {rounds}, "
+          "the working tree and the baseline in turn):")
+    who = ["work"] + ([baseline] if baseline != "none" else [])
+    best = {w: {} for w in who}
+    for _ in range(rounds):
+        for w in who:
+            with tempfile.TemporaryDirectory() as d:
+                env = dict(os.environ, NUMBA_CACHE_DIR=d)
+                r = subprocess.run([sys.executable, "-c", _COMPILE_CHILD, str(HERE), w], capture_output=True, text=True,
+                                   env=env, timeout=1800)
+            line = [x for x in r.stdout.splitlines() if x.startswith("{")]
+            if not line:
+                print(f"  {w}: failed: {r.stderr[-300:]}")
+                continue
+            for k, v in json.loads(line[-1]).items():
+                best[w][k] = min(best[w].get(k, math.inf), v)
+    for w in who:
+        if not best[w]:
+            continue
+        steps = {k: v for k, v in best[w].items() if k != "import_s"}
+        label = "working tree" if w == "work" else f"commit {w}"
+        print(f"  {label:16s} " + "  ".join(f"{k} {v:5.2f}" for k, v in steps.items())
+              + f"  | six kernels {sum(steps.values()):5.1f} s (import {best[w]['import_s']:.2f} s)", flush=True)
 
 
 # --- memory
@@ -787,17 +889,19 @@ TABLE_ROWS = (
 )
 
 
-def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
+def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int, combos=TABLE_ROWS, baseline="none"):
     """The PBD rows of issue 13's table at `n` sites, measured side by side
-    in this run: steps (project, best peer, copy roofline), the exact
-    equilibrium (AMG, and its exponent over `eq_sizes`), peak bytes per site."""
-    rows = bench_steps(bw, (n,), peers, combos=list(TABLE_ROWS), rounds=25, check=5)
+    in this run: steps (project, best peer, copy roofline, the package at
+    commit `baseline`), the exact equilibrium (AMG, and its exponent over
+    `eq_sizes`), peak bytes per site."""
+    rows = bench_steps(bw, (n,), peers, combos=list(combos), rounds=25, check=5, baseline=baseline)
     eq, lu, k = bench_equilibrium(eq_sizes, (eq_sizes[0],), rounds=3)
     mem = bench_memory(mem_n)
     print()
     print(f"| work ({n:.0e} sites) | project | best peer here | copy roofline | project / roofline | "
-          "compute bound (ns/bond) | project / best peer | runs off (CSR path) | paired ratio | bytes moved / bw |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          f"compute bound (ns/bond) | project / best peer | runs off (CSR path) | paired ratio | bytes moved / bw | "
+          f"commit {baseline} | paired ratio to it |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         peers_t = {"plain numba": r["plain"], "taichi CPU": r["taichi"], "warp CPU": r["warp"]}
         peers_t = {k_: v for k_, v in peers_t.items() if v == v}
@@ -809,18 +913,19 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int):
             pt, ratio = "(no peer kernel for this rule)", "-"
         print(f"| PBD step, {r['kind']}, {r['rule'].replace('_', '-')} | {r['numba']:.1f} ms (scipy {r['scipy']:.1f}) "
               f"| {pt} | {r['roof']:.1f} ms | {r['numba'] / r['roof']:.2f} | {r['cpu']:.1f} ms ({r['ns_bond']:.2f}) "
-              f"| {ratio} | {r['csr']:.1f} ms | {r['paired']:.2f} | {r['moved']:.1f} ms |")
+              f"| {ratio} | {r['csr']:.1f} ms | {r['paired']:.2f} | {r['moved']:.1f} ms | {r['base']:.1f} ms "
+              f"| {r['paired_base']:.2f} |")
     big = max(eq)
     print(f"| PBD exact equilibrium, {big:.0e} sites (square, barycentre) | AMG {eq[big]:.1f} s, n^{k:.2f} over "
-          f"{', '.join(f'{x:.0e}' for x in eq)} | LU {lu[eq_sizes[0]]:.1f} s at {eq_sizes[0]:.0e} | O(n) | - | - | - | - | - | - |")
+          f"{', '.join(f'{x:.0e}' for x in eq)} | LU {lu[eq_sizes[0]]:.1f} s at {eq_sizes[0]:.0e} | O(n) | - | - | - | - | - | - | - | - |")
     worst = max(mem.values(), key=lambda v: max(v[0], v[1]))
     print("| peak memory, PBD (build and run, model included) | "
           + ", ".join(f"{k_} {max(v[0], v[1]):.0f}" for k_, v in mem.items())
-          + f" B/site | - | - | - | - | - | - | - | - |")
+          + f" B/site | - | - | - | - | - | - | - | - | - | - |")
     return rows, eq, mem
 
 
-SECTIONS = ("table", "small", "steps", "threading", "memory", "equilibrium", "astm")
+SECTIONS = ("table", "small", "steps", "threading", "compile", "memory", "equilibrium", "astm")
 
 
 def main(argv=None):
@@ -831,13 +936,23 @@ def main(argv=None):
                         "equilibrium to 4e6 with LU to 1e6, astm relaxation; tens of minutes)")
     p.add_argument("--no-peers", action="store_true", help="skip taichi and warp")
     p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
+    p.add_argument("--rows", nargs="+", metavar="LATTICE:RULE",
+                   help="only these rows of the table (e.g. honeycomb:distance_weighted)")
+    p.add_argument("--baseline", default=BASELINE,
+                   help=f"commit timed beside the working tree in the step rows (default {BASELINE}; 'none': not timed)")
     p.add_argument("--row", nargs=5, metavar=("LATTICE", "RULE", "SITES", "ROUNDS", "CHECK"),
                    help="one row of the step table with the peers, as JSON (run in the peer environment)")
     a = p.parse_args(argv)
     if a.row:
         kind, rule, n, rounds, check = a.row
-        print(json.dumps(interleaved_row(kind, rule, int(n), int(rounds), int(check), peers=True)))
+        print(json.dumps(interleaved_row(kind, rule, int(n), int(rounds), int(check), peers=True, baseline=a.baseline)))
         return
+    combos = TABLE_ROWS
+    if a.rows:
+        combos = tuple(tuple(r.split(":", 1)) for r in a.rows)
+        bad = [r for r in combos if len(r) != 2 or r[0] not in LATTICE_KINDS or r[1] not in RULE_NAMES]
+        if bad:
+            p.error(f"--rows takes LATTICE:RULE with LATTICE in {LATTICE_KINDS} and RULE in {RULE_NAMES}, got {bad}")
     only = set(a.only or (SECTIONS if a.full else ("table", "small")))
     t_start = time.perf_counter()
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start (shared machine); "
@@ -848,13 +963,16 @@ def main(argv=None):
         bench_small((500, 5_000, 20_000) if a.quick else (500, 5_000, 20_000, 100_000))
     if "table" in only:
         if a.quick:
-            bench_table(bw, 100_000, not a.no_peers, (25_000, 100_000), 100_000)
+            bench_table(bw, 100_000, not a.no_peers, (25_000, 100_000), 100_000, combos, a.baseline)
         else:
-            bench_table(bw, 1_000_000, not a.no_peers, (100_000, 1_000_000), 200_000)
+            bench_table(bw, 1_000_000, not a.no_peers, (100_000, 1_000_000), 200_000, combos, a.baseline)
     if "threading" in only:
         bench_threading((10_000, 100_000) if a.quick else (10_000, 100_000, 1_000_000))
+    if "compile" in only:
+        bench_compile(a.baseline)
     if "steps" in only:
-        bench_steps(bw, (10_000, 100_000) if a.quick else (100_000, 1_000_000), not a.no_peers)
+        bench_steps(bw, (10_000, 100_000) if a.quick else (100_000, 1_000_000), not a.no_peers,
+                    combos=list(combos) if a.rows else None, baseline=a.baseline)
     if "memory" in only:
         bench_memory(100_000 if a.quick else 1_000_000)
     if "equilibrium" in only:

@@ -35,6 +35,7 @@ import types
 import numba
 import numpy as np
 from numba import njit, prange
+from llvmlite import ir as llvmir
 from numba import types as nbtypes
 from numba.core import cgutils
 from numba.core.extending import intrinsic
@@ -180,7 +181,7 @@ def _same_offsets(indptr, indices, j, e, d):
 
 
 @njit(cache=True, nogil=True)
-def find_runs(indptr, indices, nb, kinds, min_rows, max_rows):
+def find_runs(indptr, indices, nb, n_sites, kinds, min_rows, max_rows):
     """The body rows cut into segments: (seg (n_seg + 1,) int64, the
     segments' first rows and nb; spat (n_seg,) int64, where segment s is a
     run the position in `roff` of its offsets, -1 where its rows take the
@@ -193,7 +194,11 @@ def find_runs(indptr, indices, nb, kinds, min_rows, max_rows):
     `kinds` (m, 2) int64 whose row j + P has row j's degree and offsets;
     period 1 is tried first; a run of period P holds a multiple of P rows.
     No segment holds more than `max_rows` rows (a multiple of every
-    period). `kinds` empty: CSR segments only."""
+    period). A run of period 2 reads, in each row, its bonds' candidates of
+    the other phase too (`_make_run`): it starts only where they are sites
+    (j + the odd rows' offsets >= 0 in its first row) and ends where they
+    still are (< `n_sites` in its last row). `kinds` empty: CSR segments
+    only."""
     seg = np.empty(nb + 2, np.int64)
     spat = np.empty(nb + 1, np.int64)
     sper = np.empty(nb + 1, np.int64)
@@ -222,6 +227,15 @@ def find_runs(indptr, indices, nb, kinds, min_rows, max_rows):
             while f < nb and f - j < max_rows and _same_offsets(indptr, indices, f - P, f, d):
                 f += 1
             f = j + (f - j) // P * P
+            if P == 2:
+                a1 = np.int64(indptr[j + 1])
+                for q in range(d):
+                    # row j's candidate of its bond q in phase 1: k - 1, k row j + 1's neighbour
+                    if np.int64(indices[a1 + q]) < 1:
+                        f = j
+                    # the last row's in phase 0: its own offset from row j
+                    while f - j >= min_rows and np.int64(indices[a + q]) - j + f - 1 >= n_sites:
+                        f -= P
             if f - j >= min_rows:
                 period = P
                 e = f
@@ -280,16 +294,65 @@ def _lead_rows(j0, j1, u, out, lead):
             out[1, j] = u[1, j]
 
 
+@intrinsic
+def _pick(typingctx, mask, a, b):
+    """Float64 `a` where uint64 `mask` is 0, `b` where it is all ones, by
+    bit operations on the two values: the two candidates of a bond of a
+    period-2 run (`_make_run`). Not a select: LLVM turns a select between
+    two loads into one load from a selected address, whose index is then
+    no longer affine in the row, and that loop stays scalar (it can bound
+    neither that load nor its alias check); the bits are the chosen value's
+    either way."""
+    sig = nbtypes.float64(nbtypes.uint64, nbtypes.float64, nbtypes.float64)
+
+    def codegen(context, builder, signature, args):
+        m, x, y = args
+        i64 = llvmir.IntType(64)
+        xi = builder.bitcast(x, i64)
+        yi = builder.bitcast(y, i64)
+        r = builder.xor(xi, builder.and_(builder.xor(xi, yi), m))
+        return builder.bitcast(r, llvmir.DoubleType())
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _at(a, ka, kb, m):
+    """a[ka] where `m` is 0, a[kb] where it is all ones (both read)."""
+    return _pick(m, a[ka], a[kb])
+
+
 def _make_run(D, P=1):
     """The run kernels of degree `D` and period `P` (closure constants:
     LLVM unrolls the loops over a row's bonds and vectorises the loop over
-    the rows of each phase). Period P: row j0 + P i + r has the offsets
-    off[r D:(r + 1) D]; (j1 - j0) a multiple of P. Leaders are computed as
-    followers, then overwritten by `_lead_rows` (a select per row inside
+    the run's rows). Row j0 + i has the offsets off[r D:(r + 1) D], r =
+    i mod P; (j1 - j0) a multiple of P. One unit-stride loop over the rows
+    for either period: with P = 2 each bond q reads both candidates,
+    u[c, j + off[q]] and u[c, j + off[D + q]] (two unit-stride streams), and
+    keeps the row's own by its parity (`_pick`, bit for bit the value the
+    row reads on the CSR path; `find_runs` keeps the other candidate inside
+    the arrays); with P = 1 the two are one and `_pick` folds away.
+    Measured (1e6 rows, honeycomb, serial, the distance-weighted kernel):
+    the same kernel looping over each parity's rows with a stride of 2,
+    which LLVM left scalar, 7.2 ms; this one 4.2 ms. Leaders are computed
+    as followers, then overwritten by `_lead_rows` (a select per row inside
     the vector loop measured 1.6-2x its time). `rf` (2 N,) is the
     reference positions (N, 2) flat: x0_k = rf[2 k], y0_k = rf[2 k + 1]
     (unsigned indices: LLVM loads them as interleaved pairs, as fast here as
     a (2, N) copy, which would hold 16 B/site more)."""
+    zero = np.uint64(0)
+    unit = np.uint64(1)
+
+    @njit(cache=True, nogil=True, inline="always")
+    def offsets(off):
+        # the two phases' offsets (period 1: the same twice)
+        ta = to_fixed_tuple(off[0:D], D)
+        return (ta, to_fixed_tuple(off[D:2 * D], D)) if P == 2 else (ta, ta)
+
+    @njit(cache=True, nogil=True, inline="always")
+    def phase(i):
+        # row i of the run: 0 in phase 0, all ones in phase 1
+        return zero - (np.uint64(i) & unit) if P == 2 else zero
 
     @njit(cache=True, nogil=True, inline="always")
     def uniform_run(j0, j1, off, u, out, lead, src, has_src, K, da, coupled):
@@ -302,37 +365,39 @@ def _make_run(D, P=1):
         s0 = src[0]
         s1 = src[1]
         b0 = np.uint64(j0)
-        n = (j1 - j0) // P
-        for r in range(P):
-            ot = to_fixed_tuple(off[r * D:(r + 1) * D], D)
-            if has_src or coupled:
-                for i in range(n):
-                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
-                    if has_src:
-                        sx = s0[j]
-                        sy = s1[j]
-                    else:
-                        sx = 0.0
-                        sy = 0.0
-                    for q in range(D):
-                        k = j + ot[q]
-                        sx += w * u0[k]
-                        sy += w * u1[k]
-                    if coupled:
-                        sy += (K * da[j]) * sx
-                    o0[j] = sx
-                    o1[j] = sy
-            else:
-                for i in range(n):
-                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
+        ta, tb = offsets(off)
+        if has_src or coupled:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                m = phase(i)
+                if has_src:
+                    sx = s0[j]
+                    sy = s1[j]
+                else:
                     sx = 0.0
                     sy = 0.0
-                    for q in range(D):
-                        k = j + ot[q]
-                        sx += w * u0[k]
-                        sy += w * u1[k]
-                    o0[j] = sx
-                    o1[j] = sy
+                for q in range(D):
+                    ka = j + ta[q]
+                    kb = j + tb[q]
+                    sx += w * _at(u0, ka, kb, m)
+                    sy += w * _at(u1, ka, kb, m)
+                if coupled:
+                    sy += (K * da[j]) * sx
+                o0[j] = sx
+                o1[j] = sy
+        else:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                m = phase(i)
+                sx = 0.0
+                sy = 0.0
+                for q in range(D):
+                    ka = j + ta[q]
+                    kb = j + tb[q]
+                    sx += w * _at(u0, ka, kb, m)
+                    sy += w * _at(u1, ka, kb, m)
+                o0[j] = sx
+                o1[j] = sy
         _lead_rows(j0, j1, u, out, lead)
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -347,60 +412,63 @@ def _make_run(D, P=1):
         two = np.uint64(2)
         one = np.uint64(1)
         b0 = np.uint64(j0)
-        n = (j1 - j0) // P
+        ta, tb = offsets(off)
         ok = True
-        for r in range(P):
-            ot = to_fixed_tuple(off[r * D:(r + 1) * D], D)
-            if lam == 0.0:
-                for i in range(n):
-                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
-                    ujx = u0[j]
-                    ujy = u1[j]
-                    rjx = rf[two * j]
-                    rjy = rf[two * j + one]
-                    rs = 0.0
-                    ax = 0.0
-                    ay = 0.0
-                    for q in range(D):
-                        k = j + ot[q]
-                        ukx = u0[k]
-                        uky = u1[k]
-                        d = _norm(rf[two * k] - rjx + ukx - ujx, rf[two * k + one] - rjy + uky - ujy)
-                        rs += d
-                        ax += d * ukx
-                        ay += d * uky
-                    ok &= rs > 0.0
-                    inv = 1.0 / rs
-                    o0[j] = ax * inv
-                    o1[j] = ay * inv
-            else:
-                for i in range(n):
-                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
-                    ujx = u0[j]
-                    ujy = u1[j]
-                    rjx = rf[two * j]
-                    rjy = rf[two * j + one]
-                    rs = 0.0
-                    ax = 0.0
-                    ay = 0.0
-                    ex_s = 0.0
-                    ey_s = 0.0
-                    for q in range(D):
-                        k = j + ot[q]
-                        ukx = u0[k]
-                        uky = u1[k]
-                        ex = rf[two * k] - rjx
-                        ey = rf[two * k + one] - rjy
-                        d = _norm(ex + ukx - ujx, ey + uky - ujy)
-                        rs += d
-                        ax += d * ukx
-                        ay += d * uky
-                        ex_s += d * ex
-                        ey_s += d * ey
-                    ok &= rs > 0.0
-                    inv = 1.0 / rs
-                    o0[j] = ax * inv + ex_s * inv
-                    o1[j] = ay * inv + ey_s * inv
+        if lam == 0.0:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                m = phase(i)
+                ujx = u0[j]
+                ujy = u1[j]
+                rjx = rf[two * j]
+                rjy = rf[two * j + one]
+                rs = 0.0
+                ax = 0.0
+                ay = 0.0
+                for q in range(D):
+                    ka = j + ta[q]
+                    kb = j + tb[q]
+                    ukx = _at(u0, ka, kb, m)
+                    uky = _at(u1, ka, kb, m)
+                    d = _norm(_at(rf, two * ka, two * kb, m) - rjx + ukx - ujx,
+                              _at(rf, two * ka + one, two * kb + one, m) - rjy + uky - ujy)
+                    rs += d
+                    ax += d * ukx
+                    ay += d * uky
+                ok &= rs > 0.0
+                inv = 1.0 / rs
+                o0[j] = ax * inv
+                o1[j] = ay * inv
+        else:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                m = phase(i)
+                ujx = u0[j]
+                ujy = u1[j]
+                rjx = rf[two * j]
+                rjy = rf[two * j + one]
+                rs = 0.0
+                ax = 0.0
+                ay = 0.0
+                ex_s = 0.0
+                ey_s = 0.0
+                for q in range(D):
+                    ka = j + ta[q]
+                    kb = j + tb[q]
+                    ukx = _at(u0, ka, kb, m)
+                    uky = _at(u1, ka, kb, m)
+                    ex = _at(rf, two * ka, two * kb, m) - rjx
+                    ey = _at(rf, two * ka + one, two * kb + one, m) - rjy
+                    d = _norm(ex + ukx - ujx, ey + uky - ujy)
+                    rs += d
+                    ax += d * ukx
+                    ay += d * uky
+                    ex_s += d * ex
+                    ey_s += d * ey
+                ok &= rs > 0.0
+                inv = 1.0 / rs
+                o0[j] = ax * inv + ex_s * inv
+                o1[j] = ay * inv + ey_s * inv
         _lead_rows(j0, j1, u, out, lead)
         return ok
 
@@ -428,70 +496,74 @@ def _make_run(D, P=1):
         tmin = min(t1, t2)
         w = 1.0 / D
         b0 = np.uint64(j0)
-        n = (j1 - j0) // P
+        ta, tb = offsets(off)
         ok = True
-        for r in range(P):
-            ot = to_fixed_tuple(off[r * D:(r + 1) * D], D)
-            if not dist:
-                for i in range(n):
-                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
-                    ujx = u0[j]
-                    ujy = u1[j]
-                    rjx = rf[two * j]
-                    rjy = rf[two * j + one]
-                    c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
-                    c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
-                    ax = 0.0
-                    ay = 0.0
-                    for q in range(D):
-                        k = j + ot[q]
-                        ukx = u0[k]
-                        uky = u1[k]
-                        gx = rf[two * k] - rjx + ukx - ujx
-                        gy = rf[two * k + one] - rjy + uky - ujy
-                        ok &= gx * gx + gy * gy < c2
-                        ax += w * ukx
-                        ay += w * uky
-                    if coupled:
-                        ay += (K * da[j]) * ax
-                    o0[j] = ax
-                    o1[j] = ay
-            else:
-                for i in range(n):
-                    j = b0 + np.uint64(r) + np.uint64(P) * np.uint64(i)
-                    ujx = u0[j]
-                    ujy = u1[j]
-                    rjx = rf[two * j]
-                    rjy = rf[two * j + one]
-                    c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
-                    c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
-                    rs = 0.0
-                    for q in range(D):
-                        k = j + ot[q]
-                        gx = rf[two * k] - rjx + u0[k] - ujx
-                        gy = rf[two * k + one] - rjy + u1[k] - ujy
-                        s2 = gx * gx + gy * gy
-                        ok &= s2 < c2
-                        rs += math.sqrt(s2)
-                    # the general path of `_fracture_rows` with no bond
-                    # broken and anchored votes: weights d / rs, the source
-                    # terms all 0
-                    ok &= rs > 0.0
-                    sx = 0.0
-                    sy = 0.0
-                    for q in range(D):
-                        k = j + ot[q]
-                        ukx = u0[k]
-                        uky = u1[k]
-                        wq = _norm(rf[two * k] - rjx + ukx - ujx, rf[two * k + one] - rjy + uky - ujy) / rs
-                        sx += wq * ukx
-                        sy += wq * uky
-                    sx += 0.0 * ujx
-                    sy += 0.0 * ujy
-                    if coupled:
-                        sy += (K * da[j]) * sx
-                    o0[j] = sx
-                    o1[j] = sy
+        if not dist:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                m = phase(i)
+                ujx = u0[j]
+                ujy = u1[j]
+                rjx = rf[two * j]
+                rjy = rf[two * j + one]
+                c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+                c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
+                ax = 0.0
+                ay = 0.0
+                for q in range(D):
+                    ka = j + ta[q]
+                    kb = j + tb[q]
+                    ukx = _at(u0, ka, kb, m)
+                    uky = _at(u1, ka, kb, m)
+                    gx = _at(rf, two * ka, two * kb, m) - rjx + ukx - ujx
+                    gy = _at(rf, two * ka + one, two * kb + one, m) - rjy + uky - ujy
+                    ok &= gx * gx + gy * gy < c2
+                    ax += w * ukx
+                    ay += w * uky
+                if coupled:
+                    ay += (K * da[j]) * ax
+                o0[j] = ax
+                o1[j] = ay
+        else:
+            for i in range(j1 - j0):
+                j = b0 + np.uint64(i)
+                m = phase(i)
+                ujx = u0[j]
+                ujy = u1[j]
+                rjx = rf[two * j]
+                rjy = rf[two * j + one]
+                c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+                c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
+                rs = 0.0
+                for q in range(D):
+                    ka = j + ta[q]
+                    kb = j + tb[q]
+                    gx = _at(rf, two * ka, two * kb, m) - rjx + _at(u0, ka, kb, m) - ujx
+                    gy = _at(rf, two * ka + one, two * kb + one, m) - rjy + _at(u1, ka, kb, m) - ujy
+                    s2 = gx * gx + gy * gy
+                    ok &= s2 < c2
+                    rs += math.sqrt(s2)
+                # the general path of `_fracture_rows` with no bond
+                # broken and anchored votes: weights d / rs, the source
+                # terms all 0
+                ok &= rs > 0.0
+                sx = 0.0
+                sy = 0.0
+                for q in range(D):
+                    ka = j + ta[q]
+                    kb = j + tb[q]
+                    ukx = _at(u0, ka, kb, m)
+                    uky = _at(u1, ka, kb, m)
+                    wq = _norm(_at(rf, two * ka, two * kb, m) - rjx + ukx - ujx,
+                               _at(rf, two * ka + one, two * kb + one, m) - rjy + uky - ujy) / rs
+                    sx += wq * ukx
+                    sy += wq * uky
+                sx += 0.0 * ujx
+                sy += 0.0 * ujy
+                if coupled:
+                    sy += (K * da[j]) * sx
+                o0[j] = sx
+                o1[j] = sy
         _lead_rows(j0, j1, u, out, lead)
         return ok
 
@@ -1276,8 +1348,8 @@ class _Stepper:
         # segments of rows: runs (`find_runs`; none where `runs` is False:
         # every row then takes the CSR path) and the rows between them
         kinds = np.array(RUN_KINDS if runs else (), dtype=np.int64).reshape(-1, 2)
-        self.seg, self.spat, self.sper, self.roff = find_runs(self.indptr, self.indices, self.nb, kinds, RUN_MIN_ROWS,
-                                                              _ROWS)
+        self.seg, self.spat, self.sper, self.roff = find_runs(self.indptr, self.indices, self.nb, model.n_sites, kinds,
+                                                              RUN_MIN_ROWS, _ROWS)
         self.units = segment_units(self.seg, _ROWS)
         # the reference positions seen flat, (2 N,) (a view: no copy)
         self.ref = np.ascontiguousarray(self.ref)

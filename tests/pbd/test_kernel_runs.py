@@ -18,16 +18,20 @@ from pbd_helpers import tensile
 KINDS = np.array(kernels.RUN_KINDS, dtype=np.int64)
 
 
-def _runs(indptr, indices, nb, max_rows=4096, kinds=KINDS):
-    return kernels.find_runs(kernels._unsigned(np.asarray(indptr, np.int64)), kernels._unsigned(indices), nb, kinds,
-                             kernels.RUN_MIN_ROWS, max_rows)
+def _runs(indptr, indices, nb, max_rows=4096, kinds=KINDS, n_sites=None):
+    n_sites = int(np.max(indices)) + 1 if n_sites is None else n_sites
+    return kernels.find_runs(kernels._unsigned(np.asarray(indptr, np.int64)), kernels._unsigned(indices), nb, n_sites,
+                             kinds, kernels.RUN_MIN_ROWS, max_rows)
 
 
-def _check_segments(indptr, indices, nb, seg, spat, sper, roff, max_rows):
+def _check_segments(indptr, indices, nb, seg, spat, sper, roff, max_rows, n_sites=None):
     """The segments partition the rows; in a run of period P, row
     j0 + P i + r's bond q points to j + the run's offset r d + q; no
-    segment is longer than max_rows. Returns the rows in runs, and their
-    periods."""
+    segment is longer than max_rows; in a run of period 2 every row's
+    candidates of the other phase (j + the other phase's offsets, which
+    its kernel reads too) are sites, 0 <= k < n_sites. Returns the rows in
+    runs, and their periods."""
+    n_sites = int(np.max(indices)) + 1 if n_sites is None else n_sites
     indptr = np.asarray(indptr, np.int64)
     assert seg[0] == 0 and seg[-1] == nb and np.all(np.diff(seg) > 0)
     assert np.all(np.diff(seg) <= max_rows)
@@ -46,6 +50,8 @@ def _check_segments(indptr, indices, nb, seg, spat, sper, roff, max_rows):
         for j in range(j0, j1):
             assert indptr[j + 1] - indptr[j] == d
             assert np.array_equal(indices[indptr[j]:indptr[j + 1]].astype(np.int64), j + off[(j - j0) % P])
+            other = j + off[(j - j0 + 1) % P]
+            assert other.min() >= 0 and other.max() < n_sites
         in_run[j0:j1] = True
         period[j0:j1] = P
     return in_run, period
@@ -67,8 +73,8 @@ def test_runs_cover_exactly_the_rows_they_claim(kind, period, share):
     m = build_model(tensile(Lattice(kind), w=30.0, h=24.0))
     nbh = m.neighbours
     for max_rows in (4096, 13):
-        seg, spat, sper, roff = _runs(nbh.indptr, nbh.indices, m.n_body, max_rows)
-        in_run, per = _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, sper, roff, max_rows)
+        seg, spat, sper, roff = _runs(nbh.indptr, nbh.indices, m.n_body, max_rows, n_sites=m.n_sites)
+        in_run, per = _check_segments(nbh.indptr, nbh.indices, m.n_body, seg, spat, sper, roff, max_rows, m.n_sites)
         assert in_run.mean() > share
         assert set(per[in_run]) == {period}
         # no row repeats the one before it where a run of period 2 runs
@@ -110,6 +116,34 @@ def test_an_irregular_row_falls_out_of_its_run():
     runs = [(seg[s], seg[s + 1]) for s in np.flatnonzero(spat >= 0)]
     assert runs == [(0, 20), (31, 40)]
     assert np.array_equal(roff[:4].view(np.int64), [99, 101, 90, 110])
+
+
+def _alternating(n, a, b):
+    """n rows of 3 bonds whose offsets alternate between a (even rows) and b."""
+    rows = [np.array(a if j % 2 == 0 else b) + j for j in range(n)]
+    return np.arange(0, 3 * n + 1, 3), np.concatenate(rows).astype(np.int32)
+
+
+def test_a_period_2_run_reads_no_candidate_outside_the_arrays():
+    """A row of a period-2 run also reads its bonds' candidates of the other
+    phase (rows 2 i and 2 i + 1 of a run interleaved in one loop): a run
+    ends one period early where its last row's would be n_sites or more,
+    and does not start where its first row's would be negative."""
+    a, b = (1, 50, 100), (50, 90, 2)
+    indptr, indices = _alternating(40, a, b)
+    top = int(indices.max())  # 38 + 100: row 39 reads 39 + 100 too
+    for n_sites, runs in ((top + 1, [(0, 38)]), (top + 2, [(0, 40)])):
+        seg, spat, sper, roff = _runs(indptr, indices, 40, n_sites=n_sites)
+        _check_segments(indptr, indices, 40, seg, spat, sper, roff, 4096, n_sites)
+        assert [(seg[s], seg[s + 1]) for s in np.flatnonzero(spat >= 0)] == runs
+        assert set(sper[spat >= 0]) == {2}
+    # row 1's bond to site 0 (offset -1): row 0 would read 0 - 1; the run starts at row 1, phases swapped
+    indptr, indices = _alternating(40, a, (50, 90, -1))
+    assert indices.min() == 0
+    seg, spat, sper, roff = _runs(indptr, indices, 40, n_sites=200)
+    _check_segments(indptr, indices, 40, seg, spat, sper, roff, 4096, 200)
+    assert [(seg[s], seg[s + 1]) for s in np.flatnonzero(spat >= 0)] == [(1, 39)]
+    assert np.array_equal(roff[:6].view(np.int64), [50, 90, -1, 1, 50, 100])
 
 
 def _steppers(m, broken=None):
@@ -172,14 +206,14 @@ def test_distance_run_with_a_collapsed_neighbourhood_votes_uniformly_as_the_csr_
 
 
 @pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
-@pytest.mark.parametrize("rule", ["barycentre", "distance_weighted"])
+@pytest.mark.parametrize("rule", [Rule("barycentre"), Rule("distance_weighted"), Rule("poisson", K=0.3)],
+                         ids=["barycentre", "distance_weighted", "poisson"])
 def test_fracture_inside_runs_breaks_the_same_bonds_at_the_same_steps(kind, rule, monkeypatch):
     """A body pulled until bonds break in the middle of its columns (inside
     runs): stepped with runs and without, the same bonds break at the same
     steps and the positions agree bit for bit at every step, serial and
     parallel kernels; and the run kernels took most rows at the last step."""
-    case = tensile(Lattice(kind), w=26.0, h=22.0, v=(0.6, 0.0), ramp=14, rule=Rule(rule),
-                   fracture=Fracture(1.03))
+    case = tensile(Lattice(kind), w=26.0, h=22.0, v=(0.6, 0.0), ramp=14, rule=rule, fracture=Fracture(1.03))
     m = build_model(case)
     u0 = np.zeros((2, m.n_sites))
     lead = m.leaders_at(1)[: m.n_body].astype(np.uint8)
