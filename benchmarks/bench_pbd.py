@@ -690,27 +690,30 @@ def warm_kernels(kind="square", rules=("barycentre",)):
 
 def bench_memory(n):
     print(f"memory (tracemalloc, numpy arrays), {n:.0e} sites: build peak, run peak (20 steps, 2 saved; model "
-          "included), estimate")
+          "included), estimate; the barycentre rule, and the distance-weighted one (whose steppers of a body with "
+          "runs of period 2, the honeycomb's, hold the reference positions by coordinate)")
     out = {}
     for kind in LATTICE_KINDS:
-        warm_kernels(kind)
-        tracemalloc.start()
-        m = build_model(bench_case(n, kind))
-        _, build_peak = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        run(m, steps=20, every=None, progress=False)
-        _, run_peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        N, nnz = m.n_sites, m.neighbours.nnz
-        peak = max(build_peak, run_peak)
-        est = estimate_run_bytes(N, 2, nnz, kernels=True)
-        out[kind] = (build_peak / N, run_peak / N, est / N)
-        print(
-            f"  {kind:10s} {N:8d} sites, {nnz / N:.2f} bonds/site: build peak {build_peak / N:6.0f} B/site, "
-            f"run peak {run_peak / N:6.0f} B/site; estimate {est / N:6.0f} B/site ({est / peak:.2f} of measured)",
-            flush=True,
-        )
-        del m
+        for rule in ("barycentre", "distance_weighted"):
+            warm_kernels(kind, (rule,))
+            tracemalloc.start()
+            m = build_model(bench_case(n, kind, rule))
+            _, build_peak = tracemalloc.get_traced_memory()
+            tracemalloc.reset_peak()
+            run(m, steps=20, every=None, progress=False)
+            _, run_peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            N, nnz = m.n_sites, m.neighbours.nnz
+            peak = max(build_peak, run_peak)
+            est = estimate_run_bytes(N, 2, nnz, kernels=True, distance=rule == "distance_weighted")
+            out[f"{kind} {rule.replace('_', '-')}"] = (build_peak / N, run_peak / N, est / N)
+            print(
+                f"  {kind:10s} {rule:17s} {N:8d} sites, {nnz / N:.2f} bonds/site: build peak {build_peak / N:6.0f} "
+                f"B/site, run peak {run_peak / N:6.0f} B/site; estimate {est / N:6.0f} B/site ({est / peak:.2f} of "
+                "measured)",
+                flush=True,
+            )
+            del m
     return out
 
 
@@ -886,6 +889,7 @@ TABLE_ROWS = (
     ("honeycomb", "barycentre"), ("square", "fracture"),
     # beyond the table: the rows its aim covers too
     ("honeycomb", "distance_weighted"), ("square", "poisson"), ("hexagonal", "fracture"),
+    ("honeycomb", "poisson"), ("honeycomb", "fracture"),
 )
 
 

@@ -331,17 +331,40 @@ def _make_run(D, P=1):
     u[c, j + off[q]] and u[c, j + off[D + q]] (two unit-stride streams), and
     keeps the row's own by its parity (`_pick`, bit for bit the value the
     row reads on the CSR path; `find_runs` keeps the other candidate inside
-    the arrays); with P = 1 the two are one and `_pick` folds away.
-    Measured (1e6 rows, honeycomb, serial, the distance-weighted kernel):
-    the same kernel looping over each parity's rows with a stride of 2,
-    which LLVM left scalar, 7.2 ms; this one 4.2 ms. Leaders are computed
-    as followers, then overwritten by `_lead_rows` (a select per row inside
-    the vector loop measured 1.6-2x its time). `rf` (2 N,) is the
-    reference positions (N, 2) flat: x0_k = rf[2 k], y0_k = rf[2 k + 1]
-    (unsigned indices: LLVM loads them as interleaved pairs, as fast here as
-    a (2, N) copy, which would hold 16 B/site more)."""
+    the arrays); with P = 1 the two are one and `_pick` folds away (the
+    same vector loop as before). The loop over each phase's rows with a
+    stride of 2 that this replaces stayed scalar (benchmarks/bench_pbd.py
+    times it, commit e8c3534, beside this one). Leaders are computed as
+    followers, then overwritten by `_lead_rows` (a select per row inside
+    the vector loop measured 1.6-2x its time). `rf` holds the reference
+    positions: with P = 1 the model's (N, 2) seen flat (2 N,), x0_k =
+    rf[2 k], y0_k = rf[2 k + 1] (unsigned indices: LLVM loads them as
+    interleaved pairs, as fast as a (2, N) copy, which would hold 16 B/site
+    more); with P = 2 such a copy, (2, N) (`_Stepper.r2`): the two
+    candidates' interleaved pairs took 512-bit loads and two permutes each,
+    and the copy's rows are plain unit-stride loads (the distance-weighted
+    and fracture steps' compute bound on the honeycomb, bench_pbd's "cpu"
+    column: 1.74 -> 1.57 and 2.03 -> 1.57 ns/bond, load 3-4)."""
     zero = np.uint64(0)
     unit = np.uint64(1)
+    two = np.uint64(2)
+
+    if P == 1:
+        @njit(cache=True, nogil=True, inline="always")
+        def rx(rf, k):
+            return rf[two * k]
+
+        @njit(cache=True, nogil=True, inline="always")
+        def ry(rf, k):
+            return rf[two * k + unit]
+    else:
+        @njit(cache=True, nogil=True, inline="always")
+        def rx(rf, k):
+            return rf[0, k]
+
+        @njit(cache=True, nogil=True, inline="always")
+        def ry(rf, k):
+            return rf[1, k]
 
     @njit(cache=True, nogil=True, inline="always")
     def offsets(off):
@@ -409,8 +432,6 @@ def _make_run(D, P=1):
         u1 = u[1]
         o0 = out[0]
         o1 = out[1]
-        two = np.uint64(2)
-        one = np.uint64(1)
         b0 = np.uint64(j0)
         ta, tb = offsets(off)
         ok = True
@@ -420,8 +441,8 @@ def _make_run(D, P=1):
                 m = phase(i)
                 ujx = u0[j]
                 ujy = u1[j]
-                rjx = rf[two * j]
-                rjy = rf[two * j + one]
+                rjx = rx(rf, j)
+                rjy = ry(rf, j)
                 rs = 0.0
                 ax = 0.0
                 ay = 0.0
@@ -430,8 +451,8 @@ def _make_run(D, P=1):
                     kb = j + tb[q]
                     ukx = _at(u0, ka, kb, m)
                     uky = _at(u1, ka, kb, m)
-                    d = _norm(_at(rf, two * ka, two * kb, m) - rjx + ukx - ujx,
-                              _at(rf, two * ka + one, two * kb + one, m) - rjy + uky - ujy)
+                    d = _norm(_pick(m, rx(rf, ka), rx(rf, kb)) - rjx + ukx - ujx,
+                              _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + uky - ujy)
                     rs += d
                     ax += d * ukx
                     ay += d * uky
@@ -445,8 +466,8 @@ def _make_run(D, P=1):
                 m = phase(i)
                 ujx = u0[j]
                 ujy = u1[j]
-                rjx = rf[two * j]
-                rjy = rf[two * j + one]
+                rjx = rx(rf, j)
+                rjy = ry(rf, j)
                 rs = 0.0
                 ax = 0.0
                 ay = 0.0
@@ -457,8 +478,8 @@ def _make_run(D, P=1):
                     kb = j + tb[q]
                     ukx = _at(u0, ka, kb, m)
                     uky = _at(u1, ka, kb, m)
-                    ex = _at(rf, two * ka, two * kb, m) - rjx
-                    ey = _at(rf, two * ka + one, two * kb + one, m) - rjy
+                    ex = _pick(m, rx(rf, ka), rx(rf, kb)) - rjx
+                    ey = _pick(m, ry(rf, ka), ry(rf, kb)) - rjy
                     d = _norm(ex + ukx - ujx, ey + uky - ujy)
                     rs += d
                     ax += d * ukx
@@ -490,8 +511,6 @@ def _make_run(D, P=1):
         u1 = u[1]
         o0 = out[0]
         o1 = out[1]
-        two = np.uint64(2)
-        one = np.uint64(1)
         tmax = max(t1, t2)
         tmin = min(t1, t2)
         w = 1.0 / D
@@ -504,8 +523,8 @@ def _make_run(D, P=1):
                 m = phase(i)
                 ujx = u0[j]
                 ujy = u1[j]
-                rjx = rf[two * j]
-                rjy = rf[two * j + one]
+                rjx = rx(rf, j)
+                rjy = ry(rf, j)
                 c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
                 c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
                 ax = 0.0
@@ -515,8 +534,8 @@ def _make_run(D, P=1):
                     kb = j + tb[q]
                     ukx = _at(u0, ka, kb, m)
                     uky = _at(u1, ka, kb, m)
-                    gx = _at(rf, two * ka, two * kb, m) - rjx + ukx - ujx
-                    gy = _at(rf, two * ka + one, two * kb + one, m) - rjy + uky - ujy
+                    gx = _pick(m, rx(rf, ka), rx(rf, kb)) - rjx + ukx - ujx
+                    gy = _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + uky - ujy
                     ok &= gx * gx + gy * gy < c2
                     ax += w * ukx
                     ay += w * uky
@@ -530,16 +549,16 @@ def _make_run(D, P=1):
                 m = phase(i)
                 ujx = u0[j]
                 ujy = u1[j]
-                rjx = rf[two * j]
-                rjy = rf[two * j + one]
+                rjx = rx(rf, j)
+                rjy = ry(rf, j)
                 c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
                 c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
                 rs = 0.0
                 for q in range(D):
                     ka = j + ta[q]
                     kb = j + tb[q]
-                    gx = _at(rf, two * ka, two * kb, m) - rjx + _at(u0, ka, kb, m) - ujx
-                    gy = _at(rf, two * ka + one, two * kb + one, m) - rjy + _at(u1, ka, kb, m) - ujy
+                    gx = _pick(m, rx(rf, ka), rx(rf, kb)) - rjx + _at(u0, ka, kb, m) - ujx
+                    gy = _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + _at(u1, ka, kb, m) - ujy
                     s2 = gx * gx + gy * gy
                     ok &= s2 < c2
                     rs += math.sqrt(s2)
@@ -554,8 +573,8 @@ def _make_run(D, P=1):
                     kb = j + tb[q]
                     ukx = _at(u0, ka, kb, m)
                     uky = _at(u1, ka, kb, m)
-                    wq = _norm(_at(rf, two * ka, two * kb, m) - rjx + ukx - ujx,
-                               _at(rf, two * ka + one, two * kb + one, m) - rjy + uky - ujy) / rs
+                    wq = _norm(_pick(m, rx(rf, ka), rx(rf, kb)) - rjx + ukx - ujx,
+                               _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + uky - ujy) / rs
                     sx += wq * ukx
                     sy += wq * uky
                 sx += 0.0 * ujx
@@ -719,7 +738,7 @@ def _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _distance_segments(s0, s1, seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead, lam):
+def _distance_segments(s0, s1, seg, spat, sper, roff, indptr, indices, ref, rt, r2, u, out, lead, lam):
     """Segments s0 <= s < s1 of `step_distance` (as `_uniform_segments`)."""
     for s in range(s0, s1):
         j0 = seg[s]
@@ -733,24 +752,25 @@ def _distance_segments(s0, s1, seg, spat, sper, roff, indptr, indices, ref, rt, 
         elif p >= 0 and d == 6 and per == 1:
             ok = _distance_run6(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
         elif p >= 0 and d == 3 and per == 2:
-            ok = _distance_run3p2(j0, j1, roff[p:p + 6], rt, u, out, lead, lam)
+            ok = _distance_run3p2(j0, j1, roff[p:p + 6], r2, u, out, lead, lam)
         if not ok:
             _distance_rows(j0, j1, indptr, indices, ref, u, out, lead, lam)
 
 
 @njit(**_opts)
-def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, u, out, lead, lam, fptr, fidx, fdat):
+def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, r2, u, out, lead, lam, fptr, fidx, fdat):
     """Distance-weighted rule without fracture: votes weighted by the
     current bond length |x_k - x_j| of the intermediate configuration;
     `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
     votes uniformly. `rt` the reference positions `ref` (N, 2) seen flat
-    (2 N,) (the run kernels'); segments as in `step_uniform`."""
+    (2 N,) (the run kernels of period 1), `r2` the same (2, N) (those of
+    period 2; (2, 0) where there are none); segments as in `step_uniform`."""
     nb = indptr.shape[0] - 1
     ns = seg.shape[0] - 1
     nw = _spans(ns)
     for w in prange(nw):
-        _distance_segments(w * ns // nw, (w + 1) * ns // nw, seg, spat, sper, roff, indptr, indices, ref, rt, u, out,
-                           lead, lam)
+        _distance_segments(w * ns // nw, (w + 1) * ns // nw, seg, spat, sper, roff, indptr, indices, ref, rt, r2, u,
+                           out, lead, lam)
     _frame_pass(nb, out, fptr, fidx, fdat)
 
 
@@ -902,7 +922,7 @@ _CHUNK = 256
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
                    lam, s, dist, K, da, l1, bstep, t):
     """Segments s0 <= i < s1 of `step_fracture`; returns the number of
     their bonds broken now."""
@@ -928,7 +948,7 @@ def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, indptr, indices, partner, 
                     ok = _fracture_run6(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
                                         coupled)
                 elif d == 3 and per == 2:
-                    ok = _fracture_run3p2(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K,
+                    ok = _fracture_run3p2(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, r2, u, out, lead, dist, K,
                                           da, coupled)
             if not ok:
                 total += _fracture_rows(c0, c1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam,
@@ -939,7 +959,7 @@ def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, indptr, indices, partner, 
 
 @njit(**_opts)
 def step_fracture(
-    seg, spat, sper, roff, units, rt, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+    seg, spat, sper, roff, units, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
     lam, s, dist, K, da, fptr, fidx, fdat, l1, bstep, t,
 ):
     """Any linear or distance-weighted rule with fracture.
@@ -976,8 +996,8 @@ def step_fracture(
                 if c >= r1:
                     break
                 newly[w] += _fracture_unit(
-                    units[c], units[c + 1], seg, spat, sper, roff, rt, indptr, indices, partner, shell, t1, t2, ref, u, out,
-                    lead, broken, lam, s, dist, K, da, l1, bstep, t,
+                    units[c], units[c + 1], seg, spat, sper, roff, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u,
+                    out, lead, broken, lam, s, dist, K, da, l1, bstep, t,
                 )
     _frame_pass(nb, out, fptr, fidx, fdat)
     return newly.sum()
@@ -1354,6 +1374,10 @@ class _Stepper:
         # the reference positions seen flat, (2 N,) (a view: no copy)
         self.ref = np.ascontiguousarray(self.ref)
         self.rt = self.ref.reshape(-1)
+        # and as (2, N), for the runs of period 2 of a rule that reads them
+        # (`_make_run`), else (2, 0)
+        reads = case.rule.name == "distance_weighted" or case.fracture is not None
+        self.r2 = np.ascontiguousarray(self.ref.T) if reads and (self.sper == 2).any() else np.zeros((2, 0))
         self.set_frame(model.frame_matrix)
         self.lam = 0.0 if case.rule.anchored else 1.0
         self.K = case.poisson_K
@@ -1398,14 +1422,14 @@ class _Stepper:
         return 0
 
     def distance(self, u, out, lead, t=0):
-        self._distance(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices, self.ref, self.rt, u, out, lead,
-                       self.lam, self.fptr, self.fidx, self.fdat)
+        self._distance(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices, self.ref, self.rt, self.r2, u,
+                       out, lead, self.lam, self.fptr, self.fidx, self.fdat)
         return 0
 
     def fracture(self, u, out, lead, t=0, dist=False):
         return int(
             self._fracture(
-                self.seg, self.spat, self.sper, self.roff, self.units, self.rt, self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
+                self.seg, self.spat, self.sper, self.roff, self.units, self.rt, self.r2, self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
                 self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat, self.l1,
                 self.break_step, t,
             )

@@ -23,7 +23,10 @@ peak on both step paths):
 - a run adds its state (displacements and the step's output, broken
   flags: ~32 B/site + 1 B/bond on the fused kernels, where the break steps
   are held only where bonds can break; the scipy path its CSR operator,
-  the rows and the bond vectors as well: ~52 B/site + 69 B/bond)
+  the rows and the bond vectors as well: ~52 B/site + 69 B/bond; the
+  fused distance-weighted and fracture steps of a body with runs of period
+  2, the honeycomb's, the reference positions by coordinate for those
+  runs, 16 B/site more: counted for every lattice, an upper bound)
   and 32 B/site per saved step (positions, PE1, PE2), written in place into
   arrays grown as the run saves (not stacked at the end, which held them
   twice).
@@ -41,6 +44,11 @@ from .model import _BUILD_BLOCK as BUILD_BLOCK_ROWS  # noqa: E402
 #: A run's own arrays per site and per bond, beside the model: on the fused
 #: kernels, on the scipy path.
 RUN_SITE, RUN_BOND = 34, 2
+#: What the fused kernels of the rules that read the reference positions
+#: (distance weights, fracture) hold beside, per site, where the body has
+#: runs of period 2 (honeycomb): those positions by coordinate, (2, N), for
+#: those runs (`kernels._make_run`).
+RUN_REF_SITE = 16
 SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 70
 #: What a run with fracture holds beside, per bond (break steps, pair ids,
 #: bond vectors and lengths, the frame operator's rebuilds, the broken
@@ -55,7 +63,7 @@ FIXED = 1 << 20
 
 
 def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool | None = None,
-                       fracture: bool = False) -> int:
+                       fracture: bool = False, distance: bool = False) -> int:
     """Peak bytes of ``run(build_model(case))`` with `n_saved_steps`
     saved steps (step 0 and the last included), `nnz` neighbour-list
     entries (about coordination x n_sites; twice that with a second shell).
@@ -68,7 +76,9 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     engine's 'auto' backend takes them for every rule,
     `engine.UNIFORM_KERNEL_MIN_SITES`; below it the scipy path's larger
     figures, an upper bound whatever the rule); `fracture` whether bonds
-    can break (`FRACTURE_BOND` more per bond). Pass
+    can break (`FRACTURE_BOND` more per bond); `distance` whether the rule
+    weighs by distance (with `fracture`: `RUN_REF_SITE` more per site on
+    the fused kernels). Pass
     ``n_saved_steps = 0`` for the build and the stepping alone.
     """
     for name, v in (("n_sites", n_sites), ("n_saved_steps", n_saved_steps), ("nnz", nnz)):
@@ -83,6 +93,8 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz + BUILD_BLOCK_BOND * block
     if fracture:
         rb += FRACTURE_BOND
+    if kernels and (fracture or distance):
+        rs += RUN_REF_SITE
     run = (MODEL_SITE + rs + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + rb) * nnz
     return int(FIXED + max(build, run))
 
@@ -138,7 +150,8 @@ def estimate_case_bytes(case: Case, steps: int | None = None, every: int | None 
     if case.neighbours.second_shell:
         k = 3 * k  # the second shell holds about twice the first (square: 4 + 8)
     s = saved_steps(case, steps, every) if n_saved is None else int(n_saved)
-    return estimate_run_bytes(int(n), int(s), int(n * k), fracture=case.fracture is not None)
+    return estimate_run_bytes(int(n), int(s), int(n * k), fracture=case.fracture is not None,
+                              distance=case.rule.name == "distance_weighted")
 
 
 def available_bytes() -> int:

@@ -66,16 +66,19 @@ def test_fracture_estimate_is_an_upper_bound_of_a_breaking_run(backend):
     assert estimate_run_bytes(m.n_sites, 2, m.neighbours.nnz, fracture=False) < est
 
 
-def test_distance_weighted_estimate_is_an_upper_bound_on_the_kernels():
-    """The fused distance-weighted step (its run kernels read the reference
-    positions in place, flat: no copy of them) stays under the estimate
-    (every step saved, so that the run, not the build, makes the peak)."""
+@pytest.mark.parametrize("kind", ["square", "honeycomb"])
+def test_distance_weighted_estimate_is_an_upper_bound_on_the_kernels(kind):
+    """The fused distance-weighted step (its run kernels of period 1 read
+    the reference positions in place, flat; those of period 2, the
+    honeycomb's, a (2, N) copy) stays under the estimate (every step saved,
+    so that the run, not the build, makes the peak), and the estimate
+    counts the copy."""
     import dataclasses
 
     from pbd_vs_fem.case import Rule
 
-    case = dataclasses.replace(_case("square", 100.0), rule=Rule("distance_weighted"))
-    run(build_model(dataclasses.replace(_case("square", 8.0), rule=Rule("distance_weighted"))), steps=2, backend="numba")
+    case = dataclasses.replace(_case(kind, 100.0), rule=Rule("distance_weighted"))
+    run(build_model(dataclasses.replace(_case(kind, 8.0), rule=Rule("distance_weighted"))), steps=2, backend="numba")
     tracemalloc.start()
     try:
         m = build_model(case)
@@ -83,8 +86,9 @@ def test_distance_weighted_estimate_is_an_upper_bound_on_the_kernels():
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    est = estimate_run_bytes(m.n_sites, len(tr.steps), m.neighbours.nnz, kernels=True)
+    est = estimate_run_bytes(m.n_sites, len(tr.steps), m.neighbours.nnz, kernels=True, distance=True)
     assert peak <= est < 1.35 * peak, (est, peak)
+    assert est == estimate_run_bytes(m.n_sites, len(tr.steps), m.neighbours.nnz, kernels=True) + 16 * m.n_sites
 
 
 def test_estimate_grows_with_every_argument_and_checks_them():
