@@ -29,6 +29,9 @@ In one run:
 - ``compile``: the six step kernels' first steps (three rules, serial twin
   and parallel kernel) with numba's cache cold, the working tree and
   ``--baseline`` in turn, fresh processes;
+- ``vector``: whether LLVM vectorised each run kernel (its packed and
+  scalar arithmetic instructions in the assembly), the working tree and
+  ``--baseline``;
 - bytes per site: the model build's peak and a run's (tracemalloc), beside
   `pbd.memory.estimate_run_bytes`;
 - `equilibrium` (AMG and LU) at 1e5, 1e6, 4e6 sites and the fitted exponent;
@@ -670,6 +673,74 @@ def bench_compile(baseline: str, rounds: int = 2):
               + f"  | six kernels {sum(steps.values()):5.1f} s (import {best[w]['import_s']:.2f} s)", flush=True)
 
 
+_VECTOR_CHILD = r"""
+import importlib, json, re, sys
+import numpy as np
+from numba import njit
+from numba.core.errors import TypingError
+sys.path.insert(0, sys.argv[1])
+if sys.argv[2] == "work":
+    K = importlib.import_module("pbd_vs_fem.pbd.kernels")
+else:
+    from bench_equilibrium import baseline_package
+    K = importlib.import_module(baseline_package(sys.argv[2]).__name__ + ".kernels")
+res = {}
+for D, P in K.RUN_KINDS:
+    tag = f"{D}" if P == 1 else f"{D}p{P}"
+    uni, dist, frac = (getattr(K, f"_{k}_run{tag}") for k in ("uniform", "distance", "fracture"))
+
+    @njit(error_model="numpy")
+    def d_uniform(off, rf, u, out, lead, src, da, broken):
+        uni(0, 64, off, u, out, lead, src, False, 0.0, da, False)
+        return True
+
+    @njit(error_model="numpy")
+    def d_distance(off, rf, u, out, lead, src, da, broken):
+        return dist(0, 64, off, rf, u, out, lead, 0.0)
+
+    @njit(error_model="numpy")
+    def d_fracture(off, rf, u, out, lead, src, da, broken):
+        return frac(0, 64, off, 0, broken, 1.5, 1.5, 3.0, rf, u, out, lead, False, 0.0, da, False)
+
+    off = np.arange(P * D, dtype=np.uint64)
+    for name, f in (("uniform", d_uniform), ("distance", d_distance), ("fracture", d_fracture)):
+        rest = (np.zeros((2, 200)), np.zeros((2, 200)), np.zeros(200, np.uint8), np.zeros((2, 0)), np.zeros(0),
+                np.zeros(1000, np.bool_))
+        try:  # the reference positions flat (2 N,), or by coordinate (2, N) (the working tree's period 2)
+            f(off, np.zeros(400), *rest)
+        except TypingError:
+            f(off, np.zeros((2, 200)), *rest)
+        asm = list(f.inspect_asm().values())[0]
+        packed = len(re.findall(r"\tv(?:add|sub|mul|div|sqrt)pd\s[^\n]*%[yz]mm", asm))
+        scalar = len(re.findall(r"\tv(?:add|sub|mul|div|sqrt)sd\s", asm))
+        sqrt = len(re.findall(r"\tvsqrtpd\s[^\n]*%[yz]mm", asm))
+        res[f"{name} {D}/{P}"] = [packed, scalar, sqrt]
+print(json.dumps(res))
+"""
+
+
+def bench_vector(baseline: str):
+    """Whether LLVM vectorised each run kernel (degree / period): its
+    arithmetic instructions on 256/512-bit vectors (packed), on scalars,
+    and its packed square roots, in the kernel compiled alone (a fresh
+    process, no cache: numba gives the assembly of what it compiled), the
+    working tree and commit `baseline`."""
+    print("run kernels' assembly (compiled alone, fresh process): packed / scalar arithmetic instructions "
+          "(add, sub, mul, div, sqrt), packed square roots; the distance-weighted and fracture kernels' "
+          "anchored rows, the barycentre's without source term")
+    for w in ["work"] + ([baseline] if baseline != "none" else []):
+        with tempfile.TemporaryDirectory() as d:
+            r = subprocess.run([sys.executable, "-c", _VECTOR_CHILD, str(HERE), w], capture_output=True, text=True,
+                               env=dict(os.environ, NUMBA_CACHE_DIR=d), timeout=1800)
+        line = [x for x in r.stdout.splitlines() if x.startswith("{")]
+        label = "working tree" if w == "work" else f"commit {w}"
+        if not line:
+            print(f"  {label}: failed: {r.stderr[-300:]}")
+            continue
+        res = json.loads(line[-1])
+        print(f"  {label:16s} " + "  ".join(f"{k} {v[0]}/{v[1]}/{v[2]}" for k, v in res.items()), flush=True)
+
+
 # --- memory
 
 def warm_kernels(kind="square", rules=("barycentre",)):
@@ -929,7 +1000,7 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int, combos=TABLE_ROWS
     return rows, eq, mem
 
 
-SECTIONS = ("table", "small", "steps", "threading", "compile", "memory", "equilibrium", "astm")
+SECTIONS = ("table", "small", "steps", "threading", "compile", "vector", "memory", "equilibrium", "astm")
 
 
 def main(argv=None):
@@ -974,6 +1045,8 @@ def main(argv=None):
         bench_threading((10_000, 100_000) if a.quick else (10_000, 100_000, 1_000_000))
     if "compile" in only:
         bench_compile(a.baseline)
+    if "vector" in only:
+        bench_vector(a.baseline)
     if "steps" in only:
         bench_steps(bw, (10_000, 100_000) if a.quick else (100_000, 1_000_000), not a.no_peers,
                     combos=list(combos) if a.rows else None, baseline=a.baseline)

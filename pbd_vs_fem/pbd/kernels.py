@@ -342,9 +342,11 @@ def _make_run(D, P=1):
     interleaved pairs, as fast as a (2, N) copy, which would hold 16 B/site
     more); with P = 2 such a copy, (2, N) (`_Stepper.r2`): the two
     candidates' interleaved pairs took 512-bit loads and two permutes each,
-    and the copy's rows are plain unit-stride loads (the distance-weighted
-    and fracture steps' compute bound on the honeycomb, bench_pbd's "cpu"
-    column: 1.74 -> 1.57 and 2.03 -> 1.57 ns/bond, load 3-4)."""
+    and the copy's rows are plain unit-stride loads (the honeycomb's
+    distance-weighted and fracture steps' compute bound, bench_pbd's "cpu"
+    column, two runs each at load 2-4: 1.74-1.87 ns/bond with the flat
+    pairs (commit d0d4524), 1.57-1.59 with the copy; fracture 2.03-2.07,
+    1.57-1.63)."""
     zero = np.uint64(0)
     unit = np.uint64(1)
     two = np.uint64(2)
