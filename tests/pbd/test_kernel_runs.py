@@ -176,6 +176,8 @@ def test_run_kernels_equal_the_csr_path_bit_for_bit(kind, parallel, monkeypatch)
     for rule in RULES:
         m = dataclasses.replace(base, case=dataclasses.replace(base.case, rule=rule))
         s1, s2, _, _ = _steppers(m)
+        # the period-2 runs of a rule that reads the reference positions take them by coordinate
+        assert s1.__self__.r2.shape == (2, m.n_sites if kind == "honeycomb" and rule.name == "distance_weighted" else 0)
         o1, o2 = np.full_like(u, np.nan), np.full_like(u, np.nan)
         s1(u, o1, lead)
         s2(u, o2, lead)
@@ -224,6 +226,7 @@ def test_fracture_inside_runs_breaks_the_same_bonds_at_the_same_steps(kind, rule
         monkeypatch.setattr(kernels, "PARALLEL_MIN_SITES", 0 if parallel else 10**12)
         s1, s2, b1, b2 = _steppers(m)
         st1 = s1.__self__
+        assert st1.r2.shape == (2, m.n_sites if kind == "honeycomb" else 0)
         in_run = np.repeat(st1.spat >= 0, np.diff(st1.seg))
         rows = np.repeat(np.arange(m.n_body), np.diff(np.asarray(m.neighbours.indptr, np.int64)))
         ua, ub = u0.copy(), u0.copy()
