@@ -344,9 +344,8 @@ def _make_run(D, P=1):
     candidates' interleaved pairs took 512-bit loads and two permutes each,
     and the copy's rows are plain unit-stride loads (the honeycomb's
     distance-weighted and fracture steps' compute bound, bench_pbd's "cpu"
-    column, two runs each at load 2-4: 1.74-1.87 ns/bond with the flat
-    pairs (commit d0d4524), 1.57-1.59 with the copy; fracture 2.03-2.07,
-    1.57-1.63)."""
+    column, two runs each at load 2-4: 1.74-1.87 ns/bond reading the flat
+    pairs, 1.57-1.59 with the copy; fracture 2.03-2.07, 1.57-1.63)."""
     zero = np.uint64(0)
     unit = np.uint64(1)
     two = np.uint64(2)
