@@ -76,10 +76,10 @@ LOOSE = 1e-10
 BASELINE = "5302562"
 
 
-def baseline_package(rev: str):
+def baseline_package(rev: str, module: str = "pbd"):
     """`pbd_vs_fem` at commit `rev`, extracted once into the temporary
     directory as the package `pbd_vs_fem_base` (its imports are relative)
-    and imported; returns its `pbd` subpackage."""
+    and imported; returns its `module` (default the `pbd` subpackage)."""
     root = Path(tempfile.gettempdir()) / f"pbd_vs_fem_bench_{rev}"
     pkg = root / "pbd_vs_fem_base"
     if not pkg.exists():
@@ -93,8 +93,9 @@ def baseline_package(rev: str):
             (part / "pbd_vs_fem").rename(pkg)
         except OSError:  # another run extracted it meanwhile
             pass
-    sys.path.insert(0, str(root))
-    return importlib.import_module("pbd_vs_fem_base.pbd")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return importlib.import_module(f"pbd_vs_fem_base.{module}")
 
 
 class _AsBaseline(pickle.Unpickler):

@@ -216,28 +216,12 @@ def bdof(r: dict) -> float:
 # ------------------------------------------------------------- sections
 
 def base_mesh_module(rev: str):
-    """`pbd_vs_fem` as committed at `rev`, extracted once into the temporary
-    directory as the package `pbd_vs_fem_base` (its imports are relative):
+    """`pbd_vs_fem` as committed at `rev` (`bench_equilibrium.baseline_package`):
     its `fem.mesh` and `geometry` modules."""
-    import importlib
-    import io
-    import tarfile
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_equilibrium import baseline_package
 
-    root = Path(tempfile.gettempdir()) / f"pbd_vs_fem_bench_{rev}"
-    pkg = root / "pbd_vs_fem_base"
-    if not pkg.exists():
-        blob = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "pbd_vs_fem"], capture_output=True,
-                              check=True).stdout
-        part = root.with_name(root.name + f".part{os.getpid()}")
-        with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
-            tar.extractall(part, filter="data")
-        root.mkdir(exist_ok=True)
-        try:
-            (part / "pbd_vs_fem").rename(pkg)
-        except OSError:  # another run extracted it meanwhile
-            pass
-    sys.path.insert(0, str(root))
-    return importlib.import_module("pbd_vs_fem_base.fem.mesh"), importlib.import_module("pbd_vs_fem_base.geometry")
+    return baseline_package(rev, "fem.mesh"), baseline_package(rev, "geometry")
 
 
 def meshing(sizes, rounds: int, gmsh_large: bool, baseline: str | None = None) -> None:

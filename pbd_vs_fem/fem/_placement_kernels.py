@@ -12,6 +12,13 @@ import numpy as np
 from numba import njit
 
 
+#: The pattern search's 8 directions (unit vectors, 45 degrees apart).
+_DIRECTIONS = np.array([[1.0, 0.0], [0.7071067811865476, 0.7071067811865476], [0.0, 1.0],
+                        [-0.7071067811865476, 0.7071067811865476], [-1.0, 0.0],
+                        [-0.7071067811865476, -0.7071067811865476], [0.0, -1.0],
+                        [0.7071067811865476, -0.7071067811865476]])
+
+
 @njit(cache=True)
 def _star(t, n):
     """CSR of the triangles around each vertex: for vertex v, entries
@@ -91,10 +98,7 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0, amax=np.inf):
     n = p.shape[0]
     ptr, bc = _star(t, n)
     p = p.copy()
-    dirs = np.array([[1.0, 0.0], [0.7071067811865476, 0.7071067811865476], [0.0, 1.0],
-                     [-0.7071067811865476, 0.7071067811865476], [-1.0, 0.0],
-                     [-0.7071067811865476, -0.7071067811865476], [0.0, -1.0],
-                     [0.7071067811865476, -0.7071067811865476]])
+    dirs = _DIRECTIONS
     for _ in range(sweeps):
         for v in range(n):
             if not free[v]:
@@ -176,10 +180,7 @@ def _ratio_sweeps(p, t, free, sweeps, steps, floor, good=2.0, amax=np.inf):
     n = p.shape[0]
     ptr, bc = _star(t, n)
     p = p.copy()
-    dirs = np.array([[1.0, 0.0], [0.7071067811865476, 0.7071067811865476], [0.0, 1.0],
-                     [-0.7071067811865476, 0.7071067811865476], [-1.0, 0.0],
-                     [-0.7071067811865476, -0.7071067811865476], [0.0, -1.0],
-                     [0.7071067811865476, -0.7071067811865476]])
+    dirs = _DIRECTIONS
     for _ in range(sweeps):
         for v in range(n):
             if not free[v]:
