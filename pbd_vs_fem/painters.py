@@ -1,7 +1,8 @@
 """Figures drawn by forked processes while the work they show goes on.
 
-A command that ends with figures (`pbd-vs-fem compare`) spends a third of
-its time importing matplotlib and drawing. `Painters` moves both off the
+A command that ends with figures spends much of its time importing
+matplotlib and drawing: `pbd-vs-fem compare astm_square`, drawing in its
+own process, about half (1.55 of 3.1 s, measured). `Painters` moves both off the
 command's own path: started first, before the command imports anything
 heavy, it forks one process, the painter, which imports matplotlib and
 the drawing modules and draws a throwaway figure (fonts, image and PDF
@@ -22,15 +23,14 @@ Where processes cannot be forked (not Linux), with
 (the 1-minute load leaves less than `IDLE_CORES_MIN` idle: a second
 process then only competes for the same cores, and the painter's own
 imports and warm-up are extra work) unless ``PBD_VS_FEM_PAINTERS=1``,
-`start` returns None and callers
-draw in process; the files are the same either way (tested).
+`start` returns None and callers draw in process; the files are the
+same either way (tested).
 """
 
 from __future__ import annotations
 
 import os
 import pickle
-import select
 import signal
 import struct
 import sys
