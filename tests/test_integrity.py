@@ -58,8 +58,8 @@ def _one_error(capsys):
     return err[0]
 
 
-def _cli(*args, **kw):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def _cli(*args, env=None, **kw):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **(env or {}))
     return subprocess.Popen([sys.executable, "-m", "pbd_vs_fem.cli", *map(str, args)], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
@@ -470,25 +470,33 @@ def _children(pid):
         return []
 
 
-def test_sigterm_of_calibrate_stops_its_workers_and_writes_the_summary(tmp_path):
-    import psutil
-
-    out = tmp_path / "cal"
-    p = _cli("calibrate", "--quick", "--jobs", "2", "--out", out)
+def _sigterm_when(p, ready, timeout=240):
+    """SIGTERM to `p` once `ready()` returns its processes of interest (or
+    the timeout passes); returns them and `p`'s stderr (`p` killed if it
+    does not end)."""
     try:
-        deadline = time.monotonic() + 240
-        workers = []
-        while time.monotonic() < deadline and not (out / "calibration.csv").exists():
-            workers = _children(p.pid) or workers
-            time.sleep(0.2)
-        assert (out / "calibration.csv").exists(), "no configuration finished in time"
-        workers = _children(p.pid) or workers
-        assert workers
+        deadline = time.monotonic() + timeout
+        procs = []
+        while time.monotonic() < deadline and p.poll() is None and not procs:
+            procs = ready()
+            time.sleep(0.005)
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
             p.kill()
+    return procs, err
+
+
+def test_sigterm_of_calibrate_stops_its_workers_and_writes_the_summary(tmp_path):
+    import psutil
+
+    out = tmp_path / "cal"
+    p = _cli("calibrate", "--quick", "--jobs", "2", "--out", out)
+    # once a configuration is written, with the pool's workers running
+    workers, err = _sigterm_when(p, lambda: _children(p.pid) if (out / "calibration.csv").exists() else [])
+    assert (out / "calibration.csv").exists(), "no configuration finished in time"
+    assert workers
     assert p.returncode == 143
     lines = err.strip().splitlines()
     assert "calibration interrupted" in lines[-1] and "resume" in lines[-1]
@@ -504,24 +512,10 @@ def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
     import psutil
 
     out = tmp_path / "cmp"
-    env_painters = dict(os.environ, PYTHONPATH=str(ROOT), PBD_VS_FEM_PAINTERS="1")
-    p = subprocess.Popen([sys.executable, "-m", "pbd_vs_fem.cli", "compare", "astm_square", "--out", str(out)],
-                         env=env_painters, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 60
-        painters, drawing = [], False
-        while time.monotonic() < deadline and p.poll() is None:  # until a job of the painter's is drawing
-            painters = _children(p.pid) or painters
-            drawing = len(painters) >= 2  # the painter and a job it forked
-            if drawing:
-                break
-            time.sleep(0.005)
-        assert drawing, "no figure job seen"
-        p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
+    p = _cli("compare", "astm_square", "--out", out, env={"PBD_VS_FEM_PAINTERS": "1"})
+    # while a figure is drawn: the painter and a job it forked
+    painters, err = _sigterm_when(p, lambda: c if len(c := _children(p.pid)) >= 2 else [], timeout=60)
+    assert len(painters) >= 2, "no figure job seen"
     assert p.returncode == 143
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "terminated" in lines[0]

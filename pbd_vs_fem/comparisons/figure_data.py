@@ -33,8 +33,7 @@ def overlay_data(comp) -> dict:
     cx, cy = x[near]
     hw = 0.5 * min(np.ptp(ref[:, 1]) * 1.3, np.ptp(x[:, 0]))
     window = (float(cx - 2 * hw), float(cx + 2 * hw), float(cy - hw), float(cy + hw))
-    kinds = [(k, c, lab) for k, c, lab in ((FRAME, "gold", "frame"), (LEADER, "red", "leaders"),
-                                           (FOLLOWER, "tab:blue", "followers"))]
+    kinds = ((FRAME, "gold", "frame"), (LEADER, "red", "leaders"), (FOLLOWER, "tab:blue", "followers"))
     return {
         "mesh_x": p[0] + uv[:, 0],
         "mesh_y": p[1] + uv[:, 1],

@@ -88,6 +88,22 @@ def _star_quality(p, bc, lo, hi, x, y, mode, amax=np.inf):
     return q
 
 
+@njit(cache=True, inline="always")
+def _star_centre(p, bc, lo, hi, x, y):
+    """The centroid of the star's outer vertices and their mean distance
+    from (x, y): where the sweeps try first, and their first step."""
+    mx = 0.0
+    my = 0.0
+    le = 0.0
+    for k in range(lo, hi):
+        b = bc[k, 0]
+        mx += p[b, 0]
+        my += p[b, 1]
+        le += math.sqrt((p[b, 0] - x) ** 2 + (p[b, 1] - y) ** 2)
+    cnt = hi - lo
+    return mx / cnt, my / cnt, le / cnt
+
+
 @njit(cache=True)
 def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0, amax=np.inf):
     """Move each free vertex, one at a time, to where the smallest angle of
@@ -110,19 +126,7 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0, amax=np.inf):
             q = _star_quality(p, bc, lo, hi, x, y, mode, amax)
             if q >= good:  # a star this good limits nothing
                 continue
-            # neighbours' centroid and the mean edge length
-            mx = 0.0
-            my = 0.0
-            le = 0.0
-            for k in range(lo, hi):
-                b = bc[k, 0]
-                mx += p[b, 0]
-                my += p[b, 1]
-                le += math.sqrt((p[b, 0] - x) ** 2 + (p[b, 1] - y) ** 2)
-            cnt = hi - lo
-            mx /= cnt
-            my /= cnt
-            le /= cnt
+            mx, my, le = _star_centre(p, bc, lo, hi, x, y)
             qc = _star_quality(p, bc, lo, hi, mx, my, mode, amax)
             if qc > q:
                 x, y, q = mx, my, qc
@@ -193,18 +197,7 @@ def _ratio_sweeps(p, t, free, sweeps, steps, floor, good=2.0, amax=np.inf):
             if q >= good or s <= 0.0:
                 continue
             fl = min(s, floor)
-            mx = 0.0
-            my = 0.0
-            le = 0.0
-            for k in range(lo, hi):
-                b = bc[k, 0]
-                mx += p[b, 0]
-                my += p[b, 1]
-                le += math.sqrt((p[b, 0] - x) ** 2 + (p[b, 1] - y) ** 2)
-            cnt = hi - lo
-            mx /= cnt
-            my /= cnt
-            le /= cnt
+            mx, my, le = _star_centre(p, bc, lo, hi, x, y)
             sc, qc = _star_sine_ratio(p, bc, lo, hi, mx, my, amax)
             if sc >= fl and qc > q:
                 x, y, q = mx, my, qc
