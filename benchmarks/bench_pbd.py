@@ -141,7 +141,9 @@ def must_move(model, rule: str) -> int:
     positions (16 B/site), Poisson da (8 B/row), fracture the broken flags
     (1 B/bond). A fracture step that breaks nothing needs no bond's shell or
     reverse bond: the kernel reads them only for a bond within rounding of
-    its threshold (they were counted here before, 9 B/bond more)."""
+    its threshold (they were counted here before, 9 B/bond more). The run
+    kernels move less than this: they read no neighbour list, and the
+    fracture runs without distance weights no reference position (`moves`)."""
     N, n = model.n_sites, model.n_body
     nnz = model.neighbours.nnz
     b = 32 * N + 9 * n + 4 * nnz
@@ -368,6 +370,28 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
             state[name] = [u, out, 1]
     best = {name: math.inf for name in steps}
     paired, paired_base = [], []
+    # The scipy reference path is timed in rounds of its own, after the
+    # others: its steps (40-190 ms at 1e6 sites) allocate and free hundreds
+    # of MB, and a kernel batch timed right after one ran slower for it
+    # (hexagonal fracture, 1e6 sites, best of 25 rounds: 2.6 ms in turn
+    # with the CSR path alone, 4.0 ms with the scipy path in the rotation).
+    alone = {"scipy": steps.pop("scipy")}
+    for group in (steps, alone):
+        _rounds(group, state, best, reps, rounds, paired, paired_base)
+    res = {name: v * 1e3 for name, v in best.items()}
+    bits = impls["numba"].kernel.__self__
+    res.update(n_sites=m.n_sites, n_bonds=m.neighbours.nnz, must_move=must_move(m, rule), agree=agree,
+               failed=failed, load=os.getloadavg()[0], moves=moves(m, rule, bits),
+               run_share=run_share(bits), paired=float(np.median(paired)), bitwise=bitwise,
+               paired_base=float(np.median(paired_base)) if paired_base else math.nan, base_bits=base_bits)
+    return res
+
+
+def _rounds(steps, state, best, reps, rounds, paired, paired_base):
+    """`rounds` rounds of `reps` steps of each of `steps` in turn (`state`
+    name -> [u, out, t], updated); the best seconds per step into `best`;
+    the round's numba / csr (and numba / base) ratios into `paired`
+    (`paired_base`) where the round has both."""
     for _ in range(rounds):
         this = {}
         for name, f in steps.items():
@@ -380,16 +404,10 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
             this[name] = (time.perf_counter() - s) / reps
             best[name] = min(best[name], this[name])
             state[name] = [u, out, t]
-        paired.append(this["numba"] / this["csr"])
-        if "base" in this:
+        if "numba" in this and "csr" in this:
+            paired.append(this["numba"] / this["csr"])
+        if "numba" in this and "base" in this:
             paired_base.append(this["numba"] / this["base"])
-    res = {name: v * 1e3 for name, v in best.items()}
-    bits = impls["numba"].kernel.__self__
-    res.update(n_sites=m.n_sites, n_bonds=m.neighbours.nnz, must_move=must_move(m, rule), agree=agree,
-               failed=failed, load=os.getloadavg()[0], moves=moves(m, rule, bits),
-               run_share=run_share(bits), paired=float(np.median(paired)), bitwise=bitwise,
-               paired_base=float(np.median(paired_base)) if paired_base else math.nan, base_bits=base_bits)
-    return res
 
 
 def csr_engine(model):
@@ -414,8 +432,9 @@ def moves(model, rule: str, st) -> int:
     segments): u read and written (32 B/site; the rows' own and their
     neighbours' in the same streams), the leader mask (1 B/row); on the CSR
     rows the row pointers and the indices (8 B/row + 4 B/bond), none on a
-    run's rows; distance weights and fracture the reference positions (16
-    B/site), Poisson da (8
+    run's rows; distance weights the reference positions (16 B/site),
+    fracture those of its CSR rows and their neighbours (a run's rows test
+    their bonds against the run's bond vectors), Poisson da (8
     B/row), fracture the broken flags (1 B/bond); the frame pass as in
     `must_move` (its rows are counted there among the sites)."""
     N, n = model.n_sites, model.n_body
@@ -425,8 +444,13 @@ def moves(model, rule: str, st) -> int:
     csr_rows = int((~in_run).sum())
     csr_bonds = int(deg[~in_run].sum())
     b = 32 * N + 1 * n + 8 * csr_rows + 4 * csr_bonds
-    if rule in ("distance_weighted", "fracture"):
+    if rule == "distance_weighted":
         b += 16 * N
+    if rule == "fracture":
+        # the run rows' bond test takes the run's bond vectors
+        # (`kernels.run_vectors`): the CSR rows read x0 of the row and of
+        # each neighbour
+        b += 16 * (csr_rows + csr_bonds)
     if rule == "poisson":
         b += 8 * n
     if rule == "fracture":
@@ -698,9 +722,16 @@ for D, P in K.RUN_KINDS:
     def d_distance(off, rf, u, out, lead, src, da, broken):
         return dist(0, 64, off, rf, u, out, lead, 0.0)
 
-    @njit(error_model="numpy")
-    def d_fracture(off, rf, u, out, lead, src, da, broken):
-        return frac(0, 64, off, 0, broken, 1.5, 1.5, 3.0, rf, u, out, lead, False, 0.0, da, False)
+    if "ev" in frac.py_func.__code__.co_varnames[:frac.py_func.__code__.co_argcount]:
+        # the run's reference bond vectors and their spread (`run_vectors`)
+        @njit(error_model="numpy")
+        def d_fracture(off, rf, u, out, lead, src, da, broken):
+            return frac(0, 64, off, np.zeros(2 * off.shape[0]), 0.0, 0, broken, 1.5, 1.5, 3.0, rf, u, out, lead, False,
+                        0.0, da, False)
+    else:
+        @njit(error_model="numpy")
+        def d_fracture(off, rf, u, out, lead, src, da, broken):
+            return frac(0, 64, off, 0, broken, 1.5, 1.5, 3.0, rf, u, out, lead, False, 0.0, da, False)
 
     off = np.arange(P * D, dtype=np.uint64)
     for name, f in (("uniform", d_uniform), ("distance", d_distance), ("fracture", d_fracture)):

@@ -495,13 +495,17 @@ def _make_run(D, P=1):
         return ok
 
     @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-    def fracture_run(j0, j1, off, q0, broken, t1, t2, l1, rf, u, out, lead, dist, K, da, coupled):
+    def fracture_run(j0, j1, off, ev, dev, q0, broken, t1, t2, l1, rf, u, out, lead, dist, K, da, coupled):
         # `_fracture_rows` of an anchored rule on rows j0 <= j < j1, bonds
         # q0 <= q < q0 + (j1 - j0) D, where none of these bonds is broken
         # and the short-bond test proves every one intact (so none breaks
         # now, and the usual row's arithmetic is the whole rule); False
         # (`out` partly written) otherwise: the caller then runs
-        # `_fracture_rows` on these rows
+        # `_fracture_rows` on these rows. Without distance weights the
+        # test takes the run's reference bond vectors `ev` (`run_vectors`:
+        # x's then y's, in `off`'s order), which no row's bond vector
+        # x0_k - x0_j leaves by more than `dev` (a margin of 2 dev), so
+        # it reads no reference position
         anyb = False
         bq = np.uint64(q0)  # unsigned: no wraparound test, a vector OR (0.79 -> 0.02 ns a flag)
         for i in range((j1 - j0) * D):
@@ -519,14 +523,15 @@ def _make_run(D, P=1):
         ta, tb = offsets(off)
         ok = True
         if not dist:
+            ea, eb = offsets(ev[0:P * D])
+            fa, fb = offsets(ev[P * D:2 * P * D])
+            tdev = tmin - 2.0 * dev
             for i in range(j1 - j0):
                 j = b0 + np.uint64(i)
                 m = phase(i)
                 ujx = u0[j]
                 ujy = u1[j]
-                rjx = rx(rf, j)
-                rjy = ry(rf, j)
-                c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+                c = tdev - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
                 c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
                 ax = 0.0
                 ay = 0.0
@@ -535,8 +540,8 @@ def _make_run(D, P=1):
                     kb = j + tb[q]
                     ukx = _at(u0, ka, kb, m)
                     uky = _at(u1, ka, kb, m)
-                    gx = _pick(m, rx(rf, ka), rx(rf, kb)) - rjx + ukx - ujx
-                    gy = _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + uky - ujy
+                    gx = _pick(m, ea[q], eb[q]) + ukx - ujx
+                    gy = _pick(m, fa[q], fb[q]) + uky - ujy
                     ok &= gx * gx + gy * gy < c2
                     ax += w * ukx
                     ay += w * uky
@@ -918,17 +923,63 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
 
 
 #: Rows per chunk of a run in `step_fracture`: a chunk with a bond broken
-#: or near its threshold goes whole to `_fracture_rows`.
+#: or near its threshold is taken again in sub-chunks of `_SUB_CHUNK` rows,
+#: and a sub-chunk with one goes whole to `_fracture_rows` (a crack across
+#: every lattice row, as where a clamp pulls a body apart, then leaves
+#: `_SUB_CHUNK` rows of each such chunk on that path, not all of it).
 _CHUNK = 256
+_SUB_CHUNK = 32
+
+
+@njit(cache=True, nogil=True)
+def run_vectors(seg, spat, sper, roff, indptr, indices, ref):
+    """The reference bond vectors of each run (`find_runs`) and how far its
+    rows' own stray from them: (rvec (2 len(roff),) float64, for the run
+    whose offsets sit at roff[p:p + P d], period P, degree d: rvec[2 p +
+    r d + q] = x0_k - x0_j of bond q of its row j = seg + r (r < P), and
+    rvec[2 p + P d + r d + q] its y0_k - y0_j; sdev (n_seg,) float64, the
+    largest |x0_k - x0_j - rvec[...]| or |y0_k - y0_j - rvec[...]| over the
+    run's rows and bonds (on a lattice, whose rows repeat their bond
+    vectors to a few ulps of the coordinates; 0 for CSR segments)). The
+    fracture run kernel tests bond lengths with these (`_make_run`)."""
+    ns = spat.shape[0]
+    rvec = np.zeros(2 * roff.shape[0])
+    sdev = np.zeros(ns)
+    for sg in range(ns):
+        p = spat[sg]
+        if p < 0:
+            continue
+        P = sper[sg]
+        j0 = seg[sg]
+        j1 = seg[sg + 1]
+        d = np.int64(indptr[j0 + 1]) - np.int64(indptr[j0])
+        for r in range(P):
+            j = j0 + r
+            a = np.int64(indptr[j])
+            for q in range(d):
+                k = np.int64(indices[a + q])
+                rvec[2 * p + r * d + q] = ref[k, 0] - ref[j, 0]
+                rvec[2 * p + P * d + r * d + q] = ref[k, 1] - ref[j, 1]
+        m = 0.0
+        for j in range(j0, j1):
+            r = (j - j0) % P
+            a = np.int64(indptr[j])
+            for q in range(d):
+                k = np.int64(indices[a + q])
+                m = max(m, abs(ref[k, 0] - ref[j, 0] - rvec[2 * p + r * d + q]),
+                        abs(ref[k, 1] - ref[j, 1] - rvec[2 * p + P * d + r * d + q]))
+        sdev[sg] = m
+    return rvec, sdev
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
-                   lam, s, dist, K, da, l1, bstep, t):
+def _fracture_unit(s0, s1, seg, spat, sper, roff, rvec, sdev, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u, out,
+                   lead, broken, lam, s, dist, K, da, l1, bstep, t):
     """Segments s0 <= i < s1 of `step_fracture`; returns the number of
-    their bonds broken now."""
+    their bonds broken now, and of their rows `_fracture_rows` took."""
     coupled = K != 0.0
     total = 0
+    exact = 0
     for sg in range(s0, s1):
         j0 = seg[sg]
         j1 = seg[sg + 1]
@@ -936,32 +987,44 @@ def _fracture_unit(s0, s1, seg, spat, sper, roff, rt, r2, indptr, indices, partn
         run = p >= 0 and lam == 0.0
         d = np.int64(indptr[j0 + 1] - indptr[j0])
         c0 = j0
+        fine = j0  # rows c0 < fine: a chunk that failed, retried in sub-chunks
         while c0 < j1:
-            c1 = min(j1, c0 + _CHUNK) if run else j1
+            if not run:
+                c1 = j1
+            elif c0 < fine:
+                c1 = min(fine, c0 + _SUB_CHUNK)
+            else:
+                c1 = min(j1, c0 + _CHUNK)
             ok = False
             if run:
                 q0 = np.int64(indptr[c0])
                 per = sper[sg]
+                ev = rvec[2 * p:2 * p + 2 * per * d]
+                dev = sdev[sg]
                 if d == 4 and per == 1:
-                    ok = _fracture_run4(c0, c1, roff[p:p + 4], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
+                    ok = _fracture_run4(c0, c1, roff[p:p + 4], ev, dev, q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
                                         coupled)
                 elif d == 6 and per == 1:
-                    ok = _fracture_run6(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
+                    ok = _fracture_run6(c0, c1, roff[p:p + 6], ev, dev, q0, broken, t1, t2, l1, rt, u, out, lead, dist, K, da,
                                         coupled)
                 elif d == 3 and per == 2:
-                    ok = _fracture_run3p2(c0, c1, roff[p:p + 6], q0, broken, t1, t2, l1, r2, u, out, lead, dist, K,
+                    ok = _fracture_run3p2(c0, c1, roff[p:p + 6], ev, dev, q0, broken, t1, t2, l1, r2, u, out, lead, dist, K,
                                           da, coupled)
             if not ok:
+                if run and c0 >= fine and c1 - c0 > _SUB_CHUNK:
+                    fine = c1
+                    continue
                 total += _fracture_rows(c0, c1, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken, lam,
                                         s, dist, K, da, l1, bstep, t)
+                exact += c1 - c0
             c0 = c1
-    return total
+    return total, exact
 
 
 @njit(**_opts)
 def step_fracture(
-    seg, spat, sper, roff, units, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
-    lam, s, dist, K, da, fptr, fidx, fdat, l1, bstep, t,
+    seg, spat, sper, roff, rvec, sdev, units, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u, out, lead, broken,
+    lam, s, dist, K, da, fptr, fidx, fdat, l1, bstep, t, exact_rows,
 ):
     """Any linear or distance-weighted rule with fracture.
 
@@ -977,16 +1040,20 @@ def step_fracture(
     broken now gets step `t` in `bstep` (nnz,) int32 (the engine's break
     steps: no pass over every bond afterwards).
     Segments (`find_runs`) grouped into units (`segment_units`): a run's
-    rows take its run kernel in chunks of `_CHUNK` rows wherever none of
-    their bonds is broken or near its threshold (anchored rules), every
-    other row `_fracture_rows`, so the same bonds break at the same step.
-    Returns the number of bonds (directed) broken at this step.
+    rows take its run kernel in chunks of `_CHUNK` rows (a chunk that
+    fails, again in sub-chunks of `_SUB_CHUNK`) wherever none of their
+    bonds is broken or near its threshold (anchored rules), every other row
+    `_fracture_rows`, so the same bonds break at the same step.
+    Returns the number of bonds (directed) broken at this step;
+    exact_rows[0] (int64) is set to the number of rows `_fracture_rows`
+    took (the CSR rows and the run chunks that failed).
     """
     nb = indptr.shape[0] - 1
     nu = units.shape[0] - 1
     nw = _workers(nu)
     taken = np.zeros(nw, dtype=np.int64)
     newly = np.zeros(nw, dtype=np.int64)
+    exact = np.zeros(nw, dtype=np.int64)
     for w in prange(nw):
         for i in range(nw):
             r = (w + i) % nw
@@ -996,11 +1063,14 @@ def step_fracture(
                 c = r0 + _fetch_add(taken, r, 1)
                 if c >= r1:
                     break
-                newly[w] += _fracture_unit(
-                    units[c], units[c + 1], seg, spat, sper, roff, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u,
+                nw_, ne_ = _fracture_unit(
+                    units[c], units[c + 1], seg, spat, sper, roff, rvec, sdev, rt, r2, indptr, indices, partner, shell, t1, t2, ref, u,
                     out, lead, broken, lam, s, dist, K, da, l1, bstep, t,
                 )
+                newly[w] += nw_
+                exact[w] += ne_
     _frame_pass(nb, out, fptr, fidx, fdat)
+    exact_rows[0] = exact.sum()
     return newly.sum()
 
 
@@ -1407,6 +1477,10 @@ class _Stepper:
                 break_step = np.full(nbh.nnz, -1, dtype=np.int32)
             self.break_step = break_step
             self.l1 = float(variant("bond_l1_bound", model.n_sites)(self.indptr, self.indices, self.ref))
+            # rows the last step took through `_fracture_rows`
+            self.exact_rows = np.zeros(1, np.int64)
+            self.rvec, self.sdev = run_vectors(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices,
+                                               self.ref)
         n = model.n_sites
         self._uniform = variant("step_uniform", n)
         self._distance = variant("step_distance", n)
@@ -1430,9 +1504,9 @@ class _Stepper:
     def fracture(self, u, out, lead, t=0, dist=False):
         return int(
             self._fracture(
-                self.seg, self.spat, self.sper, self.roff, self.units, self.rt, self.r2, self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
+                self.seg, self.spat, self.sper, self.roff, self.rvec, self.sdev, self.units, self.rt, self.r2, self.indptr, self.indices, self.partner, self.shell, self.t1, self.t2, self.ref, u, out, lead,
                 self.broken, self.lam, self.s, dist, self.K, self.da, self.fptr, self.fidx, self.fdat, self.l1,
-                self.break_step, t,
+                self.break_step, t, self.exact_rows,
             )
         )
 

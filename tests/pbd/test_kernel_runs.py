@@ -263,3 +263,102 @@ def test_catalogue_fracture_run_takes_the_run_kernels():
     assert a.broken[-1] > 0
     for f in ("positions", "pe1", "pe2", "broken", "break_step"):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
+def _tall(kind, fracture, jitter=0.0):
+    """A narrow tall body, whose runs (columns) are longer than a fracture
+    chunk (`kernels._CHUNK`), the reference positions moved by up to
+    `jitter` (the lattice's bond vectors then no longer repeat)."""
+    m = build_model(tensile(Lattice(kind), w=12.0, h=700.0, fracture=fracture))
+    if jitter:
+        r = m.reference + np.random.default_rng(3).uniform(-jitter, jitter, m.reference.shape)
+        m = dataclasses.replace(m, reference=r, neighbours=dataclasses.replace(m.neighbours, reference=r))
+    return m
+
+
+@pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
+@pytest.mark.parametrize("jitter", [0.0, 1e-3])
+def test_run_vectors_bound_every_rows_bond_vectors(kind, jitter):
+    """`run_vectors`: each run's vectors are its first rows' x0_k - x0_j,
+    and every row's bond vector lies within the run's spread of them: a
+    few ulps on the lattice, between the jitter's size and four times it
+    where the reference positions are jittered."""
+    m = _tall(kind, Fracture(1.5), jitter)
+    st = kernels.stepper(m, np.zeros(m.neighbours.nnz, bool), np.full(m.neighbours.nnz, -1, np.int32)).__self__
+    indptr = np.asarray(m.neighbours.indptr, np.int64)
+    ref = m.reference
+    assert np.diff(st.seg)[st.spat >= 0].max() > kernels._CHUNK
+    for s_, p in enumerate(st.spat):
+        if p < 0:
+            assert st.sdev[s_] == 0.0
+            continue
+        P, j0, j1 = st.sper[s_], st.seg[s_], st.seg[s_ + 1]
+        d = indptr[j0 + 1] - indptr[j0]
+        ev = st.rvec[2 * p:2 * p + 2 * P * d].reshape(2, P, d)
+        rows = np.arange(j0, j1)
+        ks = m.neighbours.indices[indptr[rows][:, None] + np.arange(d)]
+        vec = ref[ks] - ref[rows][:, None, :]  # (rows, d, 2)
+        ph = (rows - j0) % P
+        assert np.array_equal(vec[:P, :, 0], ev[0]) and np.array_equal(vec[:P, :, 1], ev[1])
+        dev = max(np.abs(vec[:, :, 0] - ev[0][ph]).max(), np.abs(vec[:, :, 1] - ev[1][ph]).max())
+        assert dev == st.sdev[s_]
+    # a jittered bond vector moves by up to 2 jitter a coordinate, so from the first row's by up to 4
+    assert st.sdev.max() < (1e-12 if jitter == 0.0 else 4 * jitter)
+    if jitter:
+        assert st.sdev.max() > jitter
+
+
+@pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
+@pytest.mark.parametrize("rule", [Rule("barycentre"), Rule("poisson", K=0.3), Rule("distance_weighted")],
+                         ids=["barycentre", "poisson", "distance_weighted"])
+@pytest.mark.parametrize("jitter", [0.0, 0.02])
+def test_a_chunk_with_a_broken_or_breaking_bond_redoes_only_its_sub_chunk(kind, rule, jitter, monkeypatch):
+    """Long runs with a few bonds broken beforehand and a few breaking now
+    (random displacements past a threshold), on the lattice and on jittered
+    reference positions, then the body stretched to the threshold along a bond:
+    the run and CSR steppers give the same positions and break the same
+    bonds, bit for bit, serial and parallel; and the
+    rows taken on the exact path (`exact_rows`) are the CSR rows and at
+    most a sub-chunk per row near such a bond, not their chunks."""
+    m = _tall(kind, Fracture(1.6), jitter)
+    m = dataclasses.replace(m, case=dataclasses.replace(m.case, rule=rule))
+    nbh = m.neighbours
+    rng = np.random.default_rng(11)
+    broken = np.zeros(nbh.nnz, bool)
+    pre = rng.choice(np.flatnonzero(nbh.partner >= 0), 6, replace=False)
+    broken[pre] = True
+    broken[nbh.partner[pre]] = True
+    u = np.zeros((2, m.n_sites))
+    # a few random sites far out: their bonds pass the threshold now
+    far = rng.choice(m.n_body, 8, replace=False)
+    u[:, far] = rng.normal(scale=0.9, size=(2, 8))
+    u += rng.normal(scale=0.01, size=u.shape)
+    lead = np.zeros(m.n_body, np.uint8)
+    for parallel in (False, True):
+        monkeypatch.setattr(kernels, "PARALLEL_MIN_SITES", 0 if parallel else 10**12)
+        s1, s2, b1, b2 = _steppers(m, broken)
+        st = s1.__self__
+        o1, o2 = np.full_like(u, np.nan), np.full_like(u, np.nan)
+        n1 = s1(u, o1, lead, 1)
+        n2 = s2(u, o2, lead, 1)
+        assert n1 == n2 > 0
+        assert np.array_equal(b1, b2) and np.array_equal(o1, o2)
+        assert np.array_equal(st.break_step, s2.__self__.break_step)
+        csr_rows = int(np.diff(st.seg)[st.spat < 0].sum())
+        assert s2.__self__.exact_rows[0] == m.n_body
+        # the rows that can fail a sub-chunk: those holding a broken bond, the far sites and their
+        # neighbours (bonds near the threshold); each fails at most its own sub-chunk
+        rows = np.repeat(np.arange(m.n_body), np.diff(np.asarray(nbh.indptr, np.int64)))
+        hot = np.union1d(rows[b1], far)
+        hot = np.union1d(hot, rows[np.isin(nbh.indices, far)])
+        assert csr_rows <= st.exact_rows[0] <= csr_rows + len(hot) * kernels._SUB_CHUNK
+        assert st.exact_rows[0] < 0.2 * m.n_body
+        # stretched along a bond direction to the threshold: the bonds along it sit on it, within the
+        # jitter's spread (which the run's bond test must allow for); about half of them break
+        s1, s2, b1, b2 = _steppers(m, broken)
+        e = nbh.vector[0] / np.hypot(*nbh.vector[0])
+        v = 0.6 * np.outer(e, m.reference @ e) + rng.normal(scale=1e-3, size=u.shape)
+        o1, o2 = np.full_like(u, np.nan), np.full_like(u, np.nan)
+        n1 = s1(v, o1, lead, 2)
+        assert n1 == s2(v, o2, lead, 2) > 0.05 * m.n_body
+        assert np.array_equal(b1, b2) and np.array_equal(o1, o2)
