@@ -273,7 +273,10 @@ def cmd_compare(args) -> int:
     from . import painters as _painters
 
     # first: the painter imports matplotlib and warms up while this process
-    # loads the case and compares (pbd_vs_fem/painters.py)
+    # loads the case and compares (pbd_vs_fem/painters.py); numpy, which
+    # both need, is imported once, before the fork
+    import numpy  # noqa: F401
+
     painters = _painters.start(warm=("pbd_vs_fem.comparisons.plots",))
     try:
         case = _with_fem_options(_load(args.case), args)
@@ -363,5 +366,39 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def console(argv=None):
+    """The `pbd-vs-fem` command: `main`, then the process ends (`end`)."""
+    end(main(argv))
+
+
+def end(status: int):
+    """End the process with exit status `status` once the output is
+    flushed and the exit handlers (`atexit`) have run, without tearing the
+    interpreter down module by module: that teardown writes nothing, and
+    took 0.07 s after `compare astm_square` (of 1.6 s) with numpy, scipy
+    and scikit-fem loaded (measured). Where that cannot be done safely
+    (output that will not flush, a thread still running, another Python)
+    the usual `sys.exit`."""
+    import atexit
+    import os
+    import threading
+
+    run_handlers = getattr(atexit, "_run_exitfuncs", None)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        sys.exit(status)
+    if run_handlers is None or threading.active_count() != 1:
+        sys.exit(status)
+    run_handlers()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(status)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -124,14 +124,15 @@ def _warm_up(modules) -> None:
 
     for name in modules:
         importlib.import_module(name)
-    fig, ax = figures.figure(figsize=(2, 1.5))
+    # no layout engine and no tight box: the draws alone load what the jobs need
+    fig, ax = figures.figure(figsize=(2, 1.5), layout="none")
     ax.plot([0, 1], [0, 1], label="ν − 1")
     ax.set_title("warm-up 0123456789 ×⁻¹")
     ax.legend()
     with plt.rc_context(figures.RC):
         for fmt in ("png", figures.VECTOR):
             with figures._subsets_without_layout_tables():
-                fig.savefig(io.BytesIO(), format=fmt, dpi=20)
+                fig.savefig(io.BytesIO(), format=fmt, dpi=20, bbox_inches=fig.bbox_inches)
     plt.close(fig)
     figures.prepare_fonts(copies=2)  # each job's PDF subsets its fonts from these
 

@@ -109,3 +109,37 @@ def test_a_mesh_that_fails_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(triangle, "triangulate", fail)
     with pytest.raises(ValueError, match=r"Triangle could not mesh the shape with h = 0.777"):
         mesh_shape(Rectangle(3.0, 2.0), 0.777)
+
+
+def test_the_command_ends_after_its_output_and_exit_handlers_with_its_status(tmp_path):
+    """`cli.end` (how the `pbd-vs-fem` command ends: no module teardown):
+    the status is the command's, buffered output reaches the pipe whole,
+    and the exit handlers run; the installed command and ``python -m``
+    both end through it."""
+    import subprocess
+    import sys
+
+    mark = tmp_path / "handler-ran"
+    code = ("import atexit, sys\n"
+            f"atexit.register(lambda: open({str(mark)!r}, 'w').write('ok'))\n"
+            "from pbd_vs_fem.cli import end\n"
+            "sys.stdout.write('x' * 100000)\n"
+            "print('last line', file=sys.stderr)\n"
+            "end(3)\n"
+            "raise SystemExit('not reached')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3
+    assert r.stdout == "x" * 100000 and r.stderr == "last line\n"
+    assert mark.read_text() == "ok"
+    # the command: its listing whole, status 0; a bad case name: status 2
+    r = subprocess.run([sys.executable, "-m", "pbd_vs_fem.cli", "cases"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.splitlines()[0].startswith("shear_square")
+    assert len(r.stdout.splitlines()) == len(CASES)
+    r = subprocess.run([sys.executable, "-m", "pbd_vs_fem.cli", "run", "no_such_case", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "no_such_case" in r.stderr
+    import tomllib as _t
+    from pathlib import Path
+
+    scripts = _t.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts["pbd-vs-fem"] == "pbd_vs_fem.cli:console"

@@ -296,7 +296,10 @@ def compare_case(
 
     if run_later:
         ready(state(), ("overlay.png", "error_map.png"))
-        traj = engines.pbd().run(pbd_model, steps=case.steps, every=every, progress=False, save_steps=sorted(extra))
+        # only positions are read from this run (the energy scale of an
+        # exact case takes PE1 at the equilibria of its loads)
+        traj = engines.pbd().run(pbd_model, steps=case.steps, every=every, progress=False, save_steps=sorted(extra),
+                                 pe1=False)
         solved = dataclasses.replace(solved, trajectory=traj)
     pbd_seconds = solved.pbd_seconds
 

@@ -25,8 +25,17 @@ def _aspect_size(reference, width=9.0):
     return (width, max(2.6, min(width * 0.8 * r + 1.4, 9.0)))
 
 
-def _overlay_axes(ax, d, tri, window=None):
-    ax.triplot(tri, color="0.55", lw=0.35, zorder=1)
+def _overlay_axes(ax, d, tri, window=None, whole_mesh=False):
+    if window is not None and not whole_mesh:
+        # the close-up draws the triangles whose bounding boxes meet the
+        # window (every edge it shows is one of theirs), not the whole mesh
+        # clipped to it
+        tx, ty = tri.x[tri.triangles], tri.y[tri.triangles]
+        near = ((tx.max(axis=1) >= window[0]) & (tx.min(axis=1) <= window[1])
+                & (ty.max(axis=1) >= window[2]) & (ty.min(axis=1) <= window[3]))
+        tri = mtri.Triangulation(tri.x, tri.y, tri.triangles[near]) if near.any() else None
+    if tri is not None:
+        ax.triplot(tri, color="0.55", lw=0.35, zorder=1)
     for xk, c, lab in d["groups"]:
         m = np.ones(len(xk), dtype=bool)
         if window is not None:

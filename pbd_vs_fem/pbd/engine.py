@@ -527,6 +527,7 @@ def run(
     save_steps=False,
     state: State | None = None,
     backend: str = "auto",
+    pe1: bool = True,
 ) -> Trajectory:
     """Run the case's Jacobi steps and keep a trajectory.
 
@@ -542,6 +543,9 @@ def run(
     state : start from this state (default the reference)
     backend : 'auto' (default: 'numba' from `auto_kernel_min_sites` sites on),
         'numba' (fused kernels where they cover the case) or 'scipy'
+    pe1 : False leaves the trajectory's PE1 NaN (not computed at the saved
+        steps, for a caller that reads only positions); PE2 and the
+        stopping test are the same
     """
     case = model.case
     steps = case.steps if steps is None else steps
@@ -575,7 +579,9 @@ def run(
         x = rec.positions[i]
         np.add(model.reference, uu.T, out=x)
         rec.steps[i] = t
-        if eng.kernel is None:
+        if not pe1:
+            rec.pe1[i] = np.nan
+        elif eng.kernel is None:
             rec.pe1[i] = _pe1(model, x, eng.broken)
         else:
             _kernels().positions_pe1(model, x, eng.broken, out=rec.pe1[i])

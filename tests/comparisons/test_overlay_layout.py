@@ -37,3 +37,39 @@ def test_overlay_panels_sit_close_and_a_compact_body_gets_one_panel(strip_case, 
         assert fig.get_figheight() < heights + 0.35 * len(fig.axes) + 0.4
     finally:
         plt.close(fig)
+
+
+def test_the_close_up_draws_the_triangles_it_shows_and_looks_as_with_the_whole_mesh(strip_case):
+    """The close-up panel draws the mesh's triangles that meet its window,
+    not all of them clipped: the pixels are the same as with the whole
+    mesh, and a window the deformed mesh misses draws no mesh at all."""
+    import io
+
+    import matplotlib.pyplot as plt
+    import matplotlib.tri as mtri
+    import numpy as np
+
+    from pbd_vs_fem.comparisons import figure_data, plots
+
+    comp = compare_case(strip_case(width=120.0, height=6.0, d=0.5, h=2.0), lag=False)
+    d = figure_data.overlay_data(comp)
+    tri = mtri.Triangulation(d["mesh_x"], d["mesh_y"], d["triangles"])
+    w = d["window"]
+    away = (w[0] + 1e4, w[1] + 1e4, w[2], w[3])
+
+    def pixels(window, whole):
+        fig, ax = plt.subplots(figsize=(4, 2), dpi=100)
+        plots._overlay_axes(ax, d, tri, window, whole_mesh=whole)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="rgba", dpi=100)
+        plt.close(fig)
+        n_lines = len(ax.lines)
+        return buf.getvalue(), n_lines, ax
+
+    sub, n_sub, ax_sub = pixels(w, False)
+    whole, n_whole, _ = pixels(w, True)
+    assert sub == whole and n_sub == n_whole
+    drawn = ax_sub.lines[0].get_xydata()
+    assert 0 < np.isfinite(drawn[:, 0]).sum() < 0.5 * 3 * 2 * len(d["triangles"])  # a part of the mesh's edges
+    _, n_away, _ = pixels(away, False)
+    assert n_away == 0

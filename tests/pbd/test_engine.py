@@ -237,3 +237,18 @@ def test_run_saves_every_kth_step_the_extra_steps_and_the_last_from_a_later_star
     whole = run(m, steps=11, every=1, progress=False)
     assert np.allclose(tr.positions[-1], whole.positions[-1], atol=1e-12, rtol=0)
     assert np.allclose(tr.positions[1], whole.positions[5], atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("backend", ["scipy", "numba"])
+def test_a_run_without_pe1_saves_the_same_steps_positions_and_pe2(backend):
+    """`run(pe1=False)`: PE1 left NaN at every saved step; the saved steps,
+    positions, PE2, the stopping test's outcome and the final state as
+    with PE1 recorded."""
+    m = build_model(tensile(w=12.0, h=8.0, steps=40))
+    a = run(m, steps=40, every=3, tol=1e-3, progress=False, backend=backend)
+    b = run(m, steps=40, every=3, tol=1e-3, progress=False, backend=backend, pe1=False)
+    assert np.isfinite(a.pe1).all() and np.isnan(b.pe1).all()
+    for f in ("steps", "positions", "pe2", "broken"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+    assert a.converged == b.converged
+    assert np.array_equal(a.state.positions, b.state.positions)
