@@ -9,9 +9,11 @@ lattice column's, `find_runs`) take run kernels that read no neighbour
 list and whose loops LLVM vectorises; the others take the CSR path. The
 weights are computed in the pass (no operator data is read), the
 reference bond vectors come from the reference positions
-(``x0_k - x0_j``, bit for bit what `model.Neighbourhood.vector` stores),
-and the summation order is the scipy path's, so the two backends agree to
-rounding (the tests hold them to 1e-12).
+(``x0_k - x0_j``, bit for bit what `model.Neighbourhood.vector` stores;
+a fracture run's bond test, which decides only which path a chunk of
+rows takes, uses the run's own vectors, `run_vectors`, with their spread
+as a margin), and the summation order is the scipy path's, so the two
+backends agree to rounding (the tests hold them to 1e-12).
 
 Adding a rule: write its kernel (same arguments as its neighbours here),
 an `_Stepper` method that calls it, and one entry in `KERNELS`. A case
