@@ -117,14 +117,21 @@ def frame_operator(model: PBDModel, broken: np.ndarray) -> sp.csr_matrix:
     cnt = np.diff(F.indptr)
     f_of = np.repeat(np.arange(F.shape[0]), cnt)
     j_of = F.indices.astype(np.int64)
-    rows, idx = nbh.rows.astype(np.int64), nbh.indices.astype(np.int64)
+    indptr = np.asarray(nbh.indptr, dtype=np.int64)
+    idx = nbh.indices
+    # the pieces: the intact body-body bonds, taken in the neighbour list's
+    # own CSR order (no COO, no bond-long index arrays)
     body_bond = (idx < nb) & ~broken
-    G = sp.csr_matrix((np.ones(int(body_bond.sum())), (rows[body_bond], idx[body_bond])), shape=(nb, nb))
+    before = np.zeros(len(idx) + 1, dtype=np.int64)
+    np.cumsum(body_bond, out=before[1:])
+    G = sp.csr_matrix((np.ones(int(before[-1])), idx[body_bond], before[indptr]), shape=(nb, nb))
     _, label = connected_components(G, directed=False)
-    # intact bonds from each piece to each frame site
-    to_frame = (idx >= nb) & ~broken
+    # intact bonds from each piece to each frame site (the few bonds into the frame)
+    tf = np.flatnonzero(idx >= nb)
+    tf = tf[~broken[tf]]
+    tf_row = np.searchsorted(indptr, tf, side="right") - 1
     nl = int(label.max()) + 1
-    key = (idx[to_frame] - nb) * nl + label[rows[to_frame]]
+    key = (idx[tf].astype(np.int64) - nb) * nl + label[tf_row]
     ukey, ucount = np.unique(key, return_counts=True)
     ek = f_of * nl + label[j_of]
     if len(ukey):
@@ -139,14 +146,14 @@ def frame_operator(model: PBDModel, broken: np.ndarray) -> sp.csr_matrix:
     anchor = np.empty(F.shape[0], np.int64)
     anchor[f_of[order][first]] = j_of[order][first]
     a = anchor[f_of]
-    # is the bond a-j there, and intact?
-    N = model.n_sites
-    bkey = rows * N + idx
-    border = np.argsort(bkey)
-    q = a * N + j_of
-    p = np.minimum(np.searchsorted(bkey[border], q), len(bkey) - 1)
-    bonded = bkey[border][p] == q
-    intact = bonded & ~broken[border[p]]
+    # is the bond a-j there (in a's row of the neighbour list), and intact?
+    deg = indptr[a + 1] - indptr[a]
+    slot = indptr[a][:, None] + np.arange(max(int(deg.max()), 1))[None, :]
+    inside = np.arange(slot.shape[1])[None, :] < deg[:, None]
+    slot = np.where(inside, slot, 0)
+    hit = inside & (idx[slot] == j_of[:, None])
+    bonded = hit.any(axis=1)
+    intact = bonded & ~broken[slot[np.arange(len(a)), hit.argmax(axis=1)]]
     keep = (j_of == a) | intact | (~bonded & (label[j_of] == label[a]))
     kc = np.bincount(f_of[keep], minlength=F.shape[0])
     return sp.csr_matrix((1.0 / kc[f_of[keep]], (f_of[keep], j_of[keep])), shape=F.shape)
