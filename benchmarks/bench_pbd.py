@@ -13,7 +13,9 @@ In one run:
   plain numba kernel, and taichi CPU and warp CPU in the benchmark-only
   environment of benchmarks/peers/README.md, all in one process (that
   environment's), their batches taken in turn round by round, so that on a
-  shared machine each sees the same load; every implementation's
+  shared machine each sees the same load (the scipy path's after them, in
+  rounds of its own: its allocations slowed the kernels timed beside it);
+  every implementation's
   positions are checked against the project's to 1e-12; beside the copy
   roofline, the bytes the kernels move (`moves`) over the same bandwidth
   and the compute bound (the serial kernel on a cache-resident body:
@@ -302,9 +304,9 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
     """ms/step of every implementation of one lattice x rule at ~n sites,
     measured round by round in this process (each round times `reps` steps
     of each implementation in turn; the best round counts): the project's
-    kernels through `Engine.advance`, its scipy path, the plain numba
-    kernel, with `baseline` a commit's (`base_engine`), and with `peers`
-    (in the peer environment) taichi and warp.
+    kernels through `Engine.advance`, the plain numba kernel, with
+    `baseline` a commit's (`base_engine`), and with `peers` (in the peer
+    environment) taichi and warp; then the scipy path, in rounds of its own.
     Under a shared machine's load, implementations timed one after the
     other see different loads; taken in turn, they see the same.
 
@@ -516,7 +518,8 @@ def bench_steps(bw, sizes, peers: bool, combos=None, rounds=None, check=None, ba
            f"{'scipy':>8s} {'plain':>8s} {'taichi':>8s} "
            f"{'warp':>8s} {'roofl.':>7s} {'x roof':>6s} {'moved':>7s} {'cpu':>7s} {'x cpu':>6s} {'best':>6s}  agree  bits "
            f"{'base':>8s} {'n/base':>6s} bbits load")
-    print(f"ms/step (min of {rounds} rounds, the implementations' batches taken in turn in one process); "
+    print(f"ms/step (min of {rounds} rounds, the implementations' batches taken in turn in one process, the scipy "
+          "path's in rounds of its own after them); "
           "numba = the project's kernels, csr = the same with the run kernels off (every row on the CSR path), "
           "n/csr = median over rounds of the paired ratio numba / csr, runs = share of rows in runs; "
           "roofline = bytes the step must move (must_move) / copy bandwidth, moved = bytes the kernels move "
