@@ -18,6 +18,7 @@ def test_guide_example_compares_as_documented(tmp_path, monkeypatch):
     # the guide's numbers, not its figures (`compare`'s figures have their
     # own tests in tests/comparisons/test_cli.py)
     monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
+    monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "0")  # no figures at all: none drawn by painters either
     out = tmp_path / "cmp"
     assert main(["compare", str(EXAMPLE), "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())

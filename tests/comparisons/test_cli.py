@@ -43,6 +43,7 @@ def test_compare_astm_square_the_main_job(tmp_path, capsys, monkeypatch):
 
     # its metrics; the figures `compare` writes are checked on shear_square above
     monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
+    monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "0")  # no figures at all: none drawn by painters either
     out = tmp_path / "astm"
     assert main(["compare", "astm_square", "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())
@@ -83,6 +84,7 @@ def test_compare_neo_hookean_says_each_stage_and_newton_solve_on_stderr(tmp_path
 
     # the progress lines are the subject, not the figures (drawn by the other compare tests)
     monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
+    monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "0")  # no figures at all: none drawn by painters either
     p = tmp_path / "neo.toml"
     p.write_text(NEO_TINY)
     out = tmp_path / "neo"
