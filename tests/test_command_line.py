@@ -138,8 +138,7 @@ def test_the_command_ends_after_its_output_and_exit_handlers_with_its_status(tmp
     r = subprocess.run([sys.executable, "-m", "pbd_vs_fem.cli", "run", "no_such_case", "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no_such_case" in r.stderr
-    import tomllib as _t
     from pathlib import Path
 
-    scripts = _t.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    scripts = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
     assert scripts["pbd-vs-fem"] == "pbd_vs_fem.cli:console"

@@ -63,8 +63,7 @@ def test_the_close_up_draws_the_triangles_it_shows_and_looks_as_with_the_whole_m
         buf = io.BytesIO()
         fig.savefig(buf, format="rgba", dpi=100)
         plt.close(fig)
-        n_lines = len(ax.lines)
-        return buf.getvalue(), n_lines, ax
+        return buf.getvalue(), len(ax.lines), ax
 
     sub, n_sub, ax_sub = pixels(w, False)
     whole, n_whole, _ = pixels(w, True)

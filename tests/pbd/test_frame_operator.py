@@ -68,5 +68,4 @@ def test_frame_operator_follows_the_rule_site_by_site(kind, share):
         # some frame site dropped one of its body sites
         assert (np.diff(got.indptr) < np.diff(m.frame_matrix.tocsr().indptr)).any()
     # no bond broken: the model's own frame operator
-    assert fracture.frame_operator(m, np.zeros(nbh.nnz, bool)) is not None
     assert np.array_equal(fracture.frame_operator(m, np.zeros(nbh.nnz, bool)).toarray(), m.frame_matrix.toarray())
