@@ -366,8 +366,33 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+#: How long (2**n CPU cycles) an idle OpenBLAS worker thread spins before
+#: it sleeps, for the command's process and the processes it starts, unless
+#: OPENBLAS_THREAD_TIMEOUT is set. OpenBLAS's default, 28 (about 0.1 s),
+#: applies to every pool: numpy's and SciPy's each start one at import,
+#: whose worker then spins on the core the figure painter needs (0.20 CPU
+#: seconds of `compare astm_square`'s 2.9, measured per thread). At 16
+#: (tens of microseconds) the workers sleep at once; the BLAS calls and
+#: their threads are the same.
+BLAS_SPIN = 16
+
+
+def quiet_blas_threads(environ=None) -> bool:
+    """Set OPENBLAS_THREAD_TIMEOUT to `BLAS_SPIN` in `environ` (default
+    ``os.environ``) unless it is set; OpenBLAS reads it when it loads, so
+    this acts only before numpy is imported. Returns whether it was set."""
+    import os
+
+    environ = os.environ if environ is None else environ
+    if "OPENBLAS_THREAD_TIMEOUT" in environ:
+        return False
+    environ["OPENBLAS_THREAD_TIMEOUT"] = str(BLAS_SPIN)
+    return True
+
+
 def console(argv=None):
     """The `pbd-vs-fem` command: `main`, then the process ends (`end`)."""
+    quiet_blas_threads()
     end(main(argv))
 
 
