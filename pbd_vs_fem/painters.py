@@ -29,6 +29,7 @@ same either way (tested).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import signal
@@ -110,6 +111,35 @@ def _message(obj) -> bytes:
     return _HEADER.pack(len(body)) + body
 
 
+@contextlib.contextmanager
+def _artist_docs_left_out():
+    """Within this block, an Artist class that matplotlib defines gets no
+    generated list of properties in the docstring of its `set` method.
+
+    matplotlib builds that list for each of its hundred-odd Artist classes
+    as it imports them (`matplotlib.artist.kwdoc`, which parses the
+    docstring of every setter): 0.07-0.08 of the 0.33 s that importing
+    pyplot takes (measured). A painter draws and never shows help, so it
+    imports without them. The classes, their `set` signatures and what
+    they draw are the same. `kwdoc` itself is restored at the end of the
+    block. Nothing changes where matplotlib.artist is already imported.
+    """
+    if "matplotlib.artist" in sys.modules:
+        yield
+        return
+    import matplotlib.artist as artist
+
+    real = getattr(artist, "kwdoc", None)
+    if real is None:  # pragma: no cover - another matplotlib
+        yield
+        return
+    artist.kwdoc = lambda _: "Properties: see matplotlib.artist.kwdoc."
+    try:
+        yield
+    finally:
+        artist.kwdoc = real
+
+
 def _warm_up(modules) -> None:
     """Import matplotlib's drawing stack and `modules`, and draw one small
     figure with text to memory as PNG and PDF (fonts, Pillow, the PDF
@@ -119,11 +149,12 @@ def _warm_up(modules) -> None:
 
     from . import figures
 
-    figures.headless()
-    import matplotlib.pyplot as plt
+    with _artist_docs_left_out():
+        figures.headless()
+        import matplotlib.pyplot as plt
 
-    for name in modules:
-        importlib.import_module(name)
+        for name in modules:
+            importlib.import_module(name)
     # no layout engine and no tight box: the draws alone load what the jobs need
     fig, ax = figures.figure(figsize=(2, 1.5), layout="none")
     ax.plot([0, 1], [0, 1], label="ν − 1")
