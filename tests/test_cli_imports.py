@@ -35,3 +35,15 @@ def test_a_comparison_computed_without_figures_imports_no_plotting_library():
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     assert out.stdout.strip() == ""
+
+
+def test_the_first_figures_are_sent_before_the_fit_loads_scipy_optimize():
+    """The comparison's work before its first figures are sent to the
+    painter is the state at ν alone: scipy.optimize (the ν fit's bounded
+    search, with scipy.fft 0.06 s to load) comes after."""
+    code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons import compare_case; "
+            "seen = []; compare_case(get_case('astm_square'), ready=lambda s, n: seen.append((n[0], "
+            "'scipy.optimize' in sys.modules))); print(seen)")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == str([("overlay.png", False), ("lag_curve.png", False), ("nu_fit_curve.png", True)])
