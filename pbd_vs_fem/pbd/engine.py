@@ -187,6 +187,7 @@ class Engine:
         if self._frame_split and self.broken.any():
             self._set_frame(fracture.frame_operator(model, self.broken))
         self._leaders_cache: dict[tuple, tuple] = {}
+        self._follower_ops: dict[tuple, tuple] = {}  # `_follower_rows`, per leader set
         self._diff = None  # bond difference operator of the distance weights
         self._rownorm = None  # 1 / row sums when the data holds raw weights
 
@@ -393,11 +394,13 @@ class Engine:
             _matvec(self.A, u.reshape(-1), buf)
             out[0, :nb] = buf[:nb]
             out[1, :nb] = buf[nb:]
+        if self.stiff is None:
+            W = self.W if self.dynamic or self.fracture is not None else self._follower_rows(lidx, lreg)
         for c in (0, 1) if self.stiff is None else ():
             ob = out[c, :nb]
             if self._rownorm is not None:
                 ob.fill(0.0)
-                _matvec(self.W, u[c], ob)
+                _matvec(W, u[c], ob)
                 ob *= self._rownorm
                 if self.source is not None:
                     ob += self.source[c]
@@ -406,7 +409,7 @@ class Engine:
                 ob.fill(0.0)
             else:
                 ob[:] = self.source[c]
-            _matvec(self.W, u[c], ob)
+            _matvec(W, u[c], ob)
         if self.spec.lateral:
             # overflow is reported as a ValueError by the caller's finiteness check
             with np.errstate(over="ignore", invalid="ignore"):
@@ -424,6 +427,28 @@ class Engine:
         else:
             u[:, lidx] = saved
         return newly
+
+    def _follower_rows(self, lidx: np.ndarray, lreg: np.ndarray) -> sp.csr_matrix:
+        """`W` without the rows of the sites leading now in both components
+        (cached per set of leaders; for an operator that does not change):
+        the step overwrites those rows with the leaders' programs, so their
+        products were thrown away (2 449 of astm_square's 6 701 rows). The
+        other rows are W's own, so the step's result is the same, bit for
+        bit."""
+        key = (id(lidx), len(lidx))
+        hit = self._follower_ops.get(key)
+        if hit is not None and hit[0] is lidx:
+            return hit[1]
+        W = self.W
+        keep = np.ones(W.shape[0], dtype=bool)
+        keep[lidx[self.cmask[lreg].all(axis=1)]] = False
+        counts = np.diff(W.indptr)
+        indptr = np.zeros(W.shape[0] + 1, dtype=W.indptr.dtype)
+        np.cumsum(counts * keep, out=indptr[1:])
+        entries = np.repeat(keep, counts)
+        Wf = sp.csr_matrix((W.data[entries], W.indices[entries], indptr), shape=W.shape)
+        self._follower_ops[key] = (lidx, Wf)
+        return Wf
 
     def _set_frame(self, F: sp.csr_matrix) -> None:
         """Use frame operator `F` from now on (on both paths)."""

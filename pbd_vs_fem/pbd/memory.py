@@ -23,7 +23,8 @@ peak on both step paths):
 - a run adds its state (displacements and the step's output, broken
   flags: ~32 B/site + 1 B/bond on the fused kernels, where the break steps
   are held only where bonds can break; the scipy path its CSR operator,
-  the rows and the bond vectors as well: ~52 B/site + 69 B/bond; the
+  a copy without the leaders' rows (`Engine._follower_rows`, 12 B/bond),
+  the rows and the bond vectors as well: ~52 B/site + 81 B/bond; the
   fused distance-weighted and fracture steps of a body with runs of period
   2, the honeycomb's, the reference positions by coordinate for those
   runs, 16 B/site more: counted for every lattice, an upper bound)
@@ -49,7 +50,7 @@ RUN_SITE, RUN_BOND = 34, 2
 #: runs of period 2 (honeycomb): those positions by coordinate, (2, N), for
 #: those runs (`kernels._make_run`).
 RUN_REF_SITE = 16
-SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 70
+SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 82
 #: What a run with fracture holds beside, per bond (break steps, pair ids,
 #: bond vectors and lengths, the frame operator's rebuilds, the broken
 #: bonds' work arrays): measured on square, hexagonal and honeycomb runs at
