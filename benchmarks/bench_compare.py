@@ -61,9 +61,14 @@ def breakdown(case):
     print(f"  FEM at {len(sites)} sites     {t_int:8.4f} s")
     _, t_nu = _t(engines.fem_linear_solver, case, nu=0.2, order=s.order, h=s.h, plane=s.plane)
     print(f"  FEM new nu (recombine, factorise) {t_nu:8.3f} s")
-    field = engines.FEMField(case, sites.points)
+    # the fit compare runs: the FEM clamped where its comparison clamps it
+    from pbd_vs_fem.comparisons.compare import CLAMP, LINEAR_XATOL
+    from pbd_vs_fem.comparisons.continuum import clamp_case
+
+    field = engines.FEMField(clamp_case(model, CLAMP), sites.points)
     scale = case.max_leader_displacement()
-    f, t_fit = _t(fit_nu, field.error_function(sites.u, d, scale))
+    field.at(d)  # its mesh and assembly, which compare's first FEM solve builds
+    f, t_fit = _t(fit_nu, field.error_function(sites.u, d, scale), xatol=LINEAR_XATOL)
     print(f"  nu fit                     {t_fit:8.3f} s   ({f.evaluations} evaluations, nu_fit = {f.nu:.5f}; "
           f"{t_fit / f.evaluations * 1e3:.0f} ms each)")
     comp, t_all = _t(compare_case, case)
