@@ -187,7 +187,7 @@ class Engine:
         if self._frame_split and self.broken.any():
             self._set_frame(fracture.frame_operator(model, self.broken))
         self._leaders_cache: dict[tuple, tuple] = {}
-        self._follower_ops: dict[tuple, tuple] = {}  # `_follower_rows`, per leader set
+        self._follower_ops: dict[int, tuple] = {}  # `_follower_rows`, per leader set
         self._diff = None  # bond difference operator of the distance weights
         self._rownorm = None  # 1 / row sums when the data holds raw weights
 
@@ -435,8 +435,8 @@ class Engine:
         products were thrown away (2 449 of astm_square's 6 701 rows). The
         other rows are W's own, so the step's result is the same, bit for
         bit."""
-        key = (id(lidx), len(lidx))
-        hit = self._follower_ops.get(key)
+        # `leaders` hands out one array per set of leaders: held here, its id is the set's
+        hit = self._follower_ops.get(id(lidx))
         if hit is not None and hit[0] is lidx:
             return hit[1]
         W = self.W
@@ -447,7 +447,7 @@ class Engine:
         np.cumsum(counts * keep, out=indptr[1:])
         entries = np.repeat(keep, counts)
         Wf = sp.csr_matrix((W.data[entries], W.indices[entries], indptr), shape=W.shape)
-        self._follower_ops[key] = (lidx, Wf)
+        self._follower_ops[id(lidx)] = (lidx, Wf)
         return Wf
 
     def _set_frame(self, F: sp.csr_matrix) -> None:
