@@ -26,8 +26,42 @@ NUMBERS = json.loads((ROOT / "docs" / "numbers.json").read_text(encoding="utf-8"
 
 
 def test_readme_numbers_are_the_files():
-    assert len(nb.marked(README)) >= 15 and len(nb.marked(DOCUMENTS["model.md"])) >= 5
+    assert len(nb.marked(README)) >= 5 and len(nb.marked(DOCUMENTS["results.md"])) >= 40
+    assert len(nb.marked(DOCUMENTS["model.md"])) >= 5
     assert nb.mismatches(DOCUMENTS, NUMBERS) == []
+
+
+def test_every_document_with_markers_is_synced_and_checked():
+    """`--sync` and the check above cover every page that marks a number:
+    the README and each page of docs/ that holds a marker is a document."""
+    marking = {p.name for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+               if nb.marked(p.read_text(encoding="utf-8"))}
+    assert {"README.md", "results.md", "model.md"} <= marking <= set(DOCUMENTS)
+
+
+def test_sync_rewrites_every_document(tmp_path):
+    """`--sync` over documents given on the command line rewrites each
+    marked text from the numbers file and leaves the rest of the text."""
+    path = tmp_path / "numbers.json"
+    path.write_text(json.dumps({"a.b": {"text": "1.5"}}), encoding="utf-8")
+    docs = [tmp_path / "README.md", tmp_path / "results.md"]
+    docs[0].write_text("x <!--#a.b-->1.6<!--/--> y", encoding="utf-8")
+    docs[1].write_text("z <!--#a.b-->0<!--/-->", encoding="utf-8")
+    assert nb.main(["--sync", "--path", str(path), "--documents", *map(str, docs)]) == 0
+    assert [p.read_text(encoding="utf-8") for p in docs] == ["x <!--#a.b-->1.5<!--/--> y", "z <!--#a.b-->1.5<!--/-->"]
+    assert nb.main(["--path", str(path), "--documents", *map(str, docs)]) == 0
+
+
+def test_the_readmes_quoted_table_is_what_compare_prints(astm):
+    """The lines of `compare astm_square`'s table that the README quotes
+    are the table's lines for the case (labels and values)."""
+    from pbd_vs_fem.comparisons.compare import table_rows
+
+    block = README.split("## What the main job prints", 1)[1].split("```", 2)[1]
+    quoted = [" ".join(line.split()) for line in block.strip().splitlines()]
+    printed = {" ".join(f"{label} {value}".split()) for label, value in table_rows(astm.metrics)}
+    assert len(quoted) >= 8
+    assert [q for q in quoted if q not in printed] == []
 
 
 def test_each_text_is_its_value_formatted_and_has_a_condition():

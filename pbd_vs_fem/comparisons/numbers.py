@@ -1,8 +1,8 @@
-"""The README's (and docs/model.md's) numbers, computed, and the file they
-are published from.
+"""The README's and the docs' numbers, computed, and the file they are
+published from.
 
-Every number in README.md's results and docs/model.md's is written between
-two markers::
+Every published number in README.md and docs/*.md is written between two
+markers::
 
     by <!--#astm.error_rms_pct-->1.1<!--/--> % of the pull
 
@@ -16,7 +16,8 @@ holds the ``value`` (unrounded), the ``text`` (the value formatted by its
 
 (``DIR/calibration.csv`` from ``pbd-vs-fem calibrate --out DIR``; without
 it the full sweep runs, minutes on two cores), then copy the new texts into
-the README: ``--sync`` rewrites the marked texts of README.md from the file.
+the documents: ``--sync`` rewrites the marked texts of README.md and
+docs/*.md from the file.
 Without ``--write`` the command prints the entries whose text would change.
 
 Sources, all as `pbd-vs-fem report` computes them: `compare_case` on
@@ -43,8 +44,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 PATH = ROOT / "docs" / "numbers.json"
 README = ROOT / "README.md"
-#: The documents whose marked numbers come from the file.
-DOCUMENTS = (README, ROOT / "docs" / "model.md")
+#: The documents whose marked numbers come from the file: the README and
+#: every page of docs/.
+DOCUMENTS = (README, *sorted((ROOT / "docs").glob("*.md")))
 #: A marked number: <!--#key-->text<!--/-->.
 MARK = re.compile(r"<!--#([A-Za-z0-9_.\-]+)-->(.*?)<!--/-->", re.S)
 #: The cases and runs the numbers come from.
@@ -365,7 +367,7 @@ def main(argv=None) -> int:
                         "astm.wall_seconds cost.pbd_seconds cost.fem_seconds cost.pbd_equilibrium_seconds, "
                         "measured once on a quieter machine)")
     p.add_argument("--documents", type=Path, nargs="*", default=list(DOCUMENTS),
-                   help="the documents with marked numbers (default: README.md, docs/model.md)")
+                   help="the documents with marked numbers (default: README.md and docs/*.md)")
     args = p.parse_args(argv)
     from ..io import write_text
 
