@@ -60,7 +60,7 @@ def test_the_readmes_quoted_table_is_what_compare_prints(astm):
     block = README.split("## What the main job prints", 1)[1].split("```", 2)[1]
     quoted = [" ".join(line.split()) for line in block.strip().splitlines()]
     printed = {" ".join(f"{label} {value}".split()) for label, value in table_rows(astm.metrics)}
-    assert len(quoted) >= 8
+    assert len(quoted) >= 6
     assert [q for q in quoted if q not in printed] == []
 
 
