@@ -223,3 +223,37 @@ def test_the_published_wall_time_is_the_least_run_after_the_one_that_fills_the_c
     got = numbers.command_wall("astm_square", rounds=3)
     assert 0.05 <= got < 0.09  # the 0.05 s run, not the first (0.30 s, it meshes)
     assert len(calls) == 4 and all(c[1:5] == ["-m", "pbd_vs_fem.cli", "compare", "astm_square"] for c in calls)
+
+
+def _gauge_width_at_mid_span(solved, u):
+    """Width of the deformed gauge at mid-span: between the top and the
+    bottom follower of the column nearest the middle, displaced by `u`."""
+    p = solved.sites.points
+    column = np.isclose(p[:, 0], p[np.argmin(np.abs(p[:, 0] - 0.5 * (p[:, 0].min() + p[:, 0].max()))), 0])
+    y = np.where(column, p[:, 1], np.nan)
+    lo, hi = np.nanargmin(y), np.nanargmax(y)
+    return (p[hi, 1] + u[hi, 1]) - (p[lo, 1] + u[lo, 1])
+
+
+def test_the_quoted_gauge_widths_at_the_papers_pull_are_the_fems():
+    """README, results.md and model.md: at astm_square's pull, at mid-span,
+    linear FEM narrows the 20-unit gauge to about 6.5, neo-Hookean FEM to
+    about 13.3, and the barycentre lattice keeps 20 (the case's FEM
+    settings, clamped on the leader columns as `compare` clamps it)."""
+    from pbd_vs_fem.comparisons.compare import CLAMP
+    from pbd_vs_fem.comparisons.solve import solve_both
+
+    case = get_case(nb.ASTM_CASE)
+    d = case.leader_displacements(case.steps)
+    widths = {}
+    for model in ("linear", "neo-hookean"):
+        solved = solve_both(case.with_fem(model=model), clamp=CLAMP)
+        widths[model] = _gauge_width_at_mid_span(solved, solved.field.at(d))
+        widths["pbd"] = _gauge_width_at_mid_span(solved, solved.sites.u)
+    widths["reference"] = _gauge_width_at_mid_span(solved, 0 * solved.sites.u)
+    assert widths["reference"] == pytest.approx(20.0) and widths["pbd"] == pytest.approx(20.0, abs=1e-9)
+    assert round(widths["linear"], 1) == 6.5 and round(widths["neo-hookean"], 1) == 13.3, widths
+    for name, text in DOCUMENTS.items():
+        if name in ("README.md", "results.md", "model.md"):
+            flat = " ".join(text.split())
+            assert "to about 6.5" in flat and "to about 13.3" in flat and "all 20" in flat, name
