@@ -73,3 +73,13 @@ def test_the_readme_points_to_each_page_and_its_figure():
     image = ROOT / "docs" / "images" / "astm_square_overlay.png"
     assert "docs/images/astm_square_overlay.png" in readme
     assert image.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and image.stat().st_size < 200_000
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_no_line_starts_with_a_numbers_marker(page):
+    """A line that starts with an HTML comment opens a raw HTML block in
+    Markdown: the rest of that line (its links, its emphasis) is shown as
+    written, and inside a list it ends the item's paragraph. A marked
+    number therefore never starts a line."""
+    text = FENCE.sub("", page.read_text(encoding="utf-8"))
+    assert [n for n, line in enumerate(text.splitlines(), 1) if line.lstrip().startswith("<!--#")] == []
