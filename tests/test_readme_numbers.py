@@ -26,8 +26,42 @@ NUMBERS = json.loads((ROOT / "docs" / "numbers.json").read_text(encoding="utf-8"
 
 
 def test_readme_numbers_are_the_files():
-    assert len(nb.marked(README)) >= 15 and len(nb.marked(DOCUMENTS["model.md"])) >= 5
+    assert len(nb.marked(README)) >= 5 and len(nb.marked(DOCUMENTS["results.md"])) >= 40
+    assert len(nb.marked(DOCUMENTS["model.md"])) >= 5
     assert nb.mismatches(DOCUMENTS, NUMBERS) == []
+
+
+def test_every_document_with_markers_is_synced_and_checked():
+    """`--sync` and the check above cover every page that marks a number:
+    the README and each page of docs/ that holds a marker is a document."""
+    marking = {p.name for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+               if nb.marked(p.read_text(encoding="utf-8"))}
+    assert {"README.md", "results.md", "model.md"} <= marking <= set(DOCUMENTS)
+
+
+def test_sync_rewrites_every_document(tmp_path):
+    """`--sync` over documents given on the command line rewrites each
+    marked text from the numbers file and leaves the rest of the text."""
+    path = tmp_path / "numbers.json"
+    path.write_text(json.dumps({"a.b": {"text": "1.5"}}), encoding="utf-8")
+    docs = [tmp_path / "README.md", tmp_path / "results.md"]
+    docs[0].write_text("x <!--#a.b-->1.6<!--/--> y", encoding="utf-8")
+    docs[1].write_text("z <!--#a.b-->0<!--/-->", encoding="utf-8")
+    assert nb.main(["--sync", "--path", str(path), "--documents", *map(str, docs)]) == 0
+    assert [p.read_text(encoding="utf-8") for p in docs] == ["x <!--#a.b-->1.5<!--/--> y", "z <!--#a.b-->1.5<!--/-->"]
+    assert nb.main(["--path", str(path), "--documents", *map(str, docs)]) == 0
+
+
+def test_the_readmes_quoted_table_is_what_compare_prints(astm):
+    """The lines of `compare astm_square`'s table that the README quotes
+    are the table's lines for the case (labels and values)."""
+    from pbd_vs_fem.comparisons.compare import table_rows
+
+    block = README.split("## What the main job prints", 1)[1].split("```", 2)[1]
+    quoted = [" ".join(line.split()) for line in block.strip().splitlines()]
+    printed = {" ".join(f"{label} {value}".split()) for label, value in table_rows(astm.metrics)}
+    assert len(quoted) >= 6
+    assert [q for q in quoted if q not in printed] == []
 
 
 def test_each_text_is_its_value_formatted_and_has_a_condition():
@@ -189,3 +223,37 @@ def test_the_published_wall_time_is_the_least_run_after_the_one_that_fills_the_c
     got = numbers.command_wall("astm_square", rounds=3)
     assert 0.05 <= got < 0.09  # the 0.05 s run, not the first (0.30 s, it meshes)
     assert len(calls) == 4 and all(c[1:5] == ["-m", "pbd_vs_fem.cli", "compare", "astm_square"] for c in calls)
+
+
+def _gauge_width_at_mid_span(solved, u):
+    """Width of the deformed gauge at mid-span: between the top and the
+    bottom follower of the column nearest the middle, displaced by `u`."""
+    p = solved.sites.points
+    column = np.isclose(p[:, 0], p[np.argmin(np.abs(p[:, 0] - 0.5 * (p[:, 0].min() + p[:, 0].max()))), 0])
+    y = np.where(column, p[:, 1], np.nan)
+    lo, hi = np.nanargmin(y), np.nanargmax(y)
+    return (p[hi, 1] + u[hi, 1]) - (p[lo, 1] + u[lo, 1])
+
+
+def test_the_quoted_gauge_widths_at_the_papers_pull_are_the_fems():
+    """README, results.md and model.md: at astm_square's pull, at mid-span,
+    linear FEM narrows the 20-unit gauge to about 6.5, neo-Hookean FEM to
+    about 13.3, and the barycentre lattice keeps 20 (the case's FEM
+    settings, clamped on the leader columns as `compare` clamps it)."""
+    from pbd_vs_fem.comparisons.compare import CLAMP
+    from pbd_vs_fem.comparisons.solve import solve_both
+
+    case = get_case(nb.ASTM_CASE)
+    d = case.leader_displacements(case.steps)
+    widths = {}
+    for model in ("linear", "neo-hookean"):
+        solved = solve_both(case.with_fem(model=model), clamp=CLAMP)
+        widths[model] = _gauge_width_at_mid_span(solved, solved.field.at(d))
+        widths["pbd"] = _gauge_width_at_mid_span(solved, solved.sites.u)
+    widths["reference"] = _gauge_width_at_mid_span(solved, 0 * solved.sites.u)
+    assert widths["reference"] == pytest.approx(20.0) and widths["pbd"] == pytest.approx(20.0, abs=1e-9)
+    assert round(widths["linear"], 1) == 6.5 and round(widths["neo-hookean"], 1) == 13.3, widths
+    for name, text in DOCUMENTS.items():
+        if name in ("README.md", "results.md", "model.md"):
+            flat = " ".join(text.split())
+            assert "to about 6.5" in flat and "to about 13.3" in flat and "all 20" in flat, name
