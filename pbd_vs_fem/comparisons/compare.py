@@ -39,6 +39,7 @@ from .energy import EnergyScale, energy_scale, total_pe1
 from .fields import SiteField, follower_field, follower_history
 from .fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
 from .history import LagCurve, lag_curve
+from .lateral import lateral_metrics
 from .solve import solve_both
 from .metrics import displacement_error, nu_gauge
 
@@ -386,6 +387,8 @@ def compare_case(
         "fem_seconds": float(fem_seconds),
         "fit_seconds": float(fit_seconds),
     }
+    metrics.update(lateral_metrics(case, reference, positions, kind, pbd_model.leader_region, sites.u, u_fem,
+                                   fem_sol.displacement_at, d_final, axis))
     rigid = float(fem_sol.strain_energy) <= ENERGY_FLOOR * scale**2
     metrics["fem_rigid_motion"] = bool(rigid)
     notes = []
@@ -442,6 +445,12 @@ TABLE_ROWS = (
     ("nu (FEM)", "nu"),
     ("error RMS / d", "error_rms"),
     ("error max / d", "error_max"),
+    ("axial error RMS / RMS of FEM u_axial", "error_rms_axial"),
+    ("lateral error RMS / RMS of FEM u_lateral", "error_rms_lateral"),
+    ("neck ratio PBD (mid-span width / reference)", "neck_ratio_pbd"),
+    ("neck ratio FEM (mid-span width / reference)", "neck_ratio_fem"),
+    ("nominal strain (pull / leader gap)", "nominal_strain"),
+    ("FEM regime", "fem_regime_note"),
     ("nu_gauge PBD", "nu_gauge_pbd"),
     ("nu_gauge FEM", "nu_gauge_fem"),
     ("nu_fit", "nu_fit"),
