@@ -39,6 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .compare import CLAMP, loading_axis
+from .lateral import lateral_metrics
+from .solve import solve_both
+
 #: The published file and the README of a source checkout.
 ROOT = Path(__file__).resolve().parents[2]
 PATH = ROOT / "docs" / "numbers.json"
@@ -107,6 +111,7 @@ def astm_numbers(comp, wall_seconds=None) -> dict:
                                              c + ": RMS of PBD equilibrium − the rule's continuum limit / pull"),
         "astm.error_rms_model_pct": _entry(m["error_rms_model"], "pct:2",
                                            c + ": RMS of the continuum limit − FEM at ν_fit / pull"),
+        **_lateral_entries(m, c),
     }
     if wall_seconds is not None:
         out["astm.wall_seconds"] = _entry(wall_seconds, "sig:2",
@@ -114,6 +119,36 @@ def astm_numbers(comp, wall_seconds=None) -> dict:
                                           "process (imports and the 11 files included; mesh cached; the least of "
                                           f"{WALL_ROUNDS} runs), 2-core machine shared with other work")
     return out
+
+
+def _lateral_entries(m: dict, c: str, prefix: str = "astm.") -> dict:
+    """The lateral measures of a comparison's metrics (`lateral`), as entries."""
+    return {
+        prefix + "error_rms_axial_pct": _entry(m["error_rms_axial"], "pct:2",
+                                              c + ": RMS of u_x,PBD − u_x,FEM over the followers / RMS of the FEM's u_x"),
+        prefix + "error_rms_lateral_pct": _entry(m["error_rms_lateral"], "pct:3",
+                                                c + ": RMS of u_y,PBD − u_y,FEM over the followers / RMS of the FEM's u_y"),
+        prefix + "neck_ratio_pbd": _entry(m["neck_ratio_pbd"], "fixed:2",
+                                         c + ": PBD gauge width at mid-span (column nearest the gauge centre), deformed / reference"),
+        prefix + "neck_ratio_fem": _entry(m["neck_ratio_fem"], "fixed:2",
+                                         c + ": FEM gauge width at mid-span (the outline's points there), deformed / reference"),
+        prefix + "nominal_strain": _entry(m["nominal_strain"], "fixed:2",
+                                         c + ": pull / reference gap between the grips' leader sites"),
+    }
+
+
+def astm_finite_strain_numbers(case) -> dict:
+    """The lateral measures of astm_square's PBD equilibrium against
+    neo-Hookean FEM at the case's ν (one Newton solve; `compare --model
+    neo-hookean` gives the same entries, beside its ν fit)."""
+    nh = case.with_fem(model="neo-hookean")
+    s = solve_both(nh, clamp=CLAMP)
+    d = nh.leader_displacements(nh.steps)
+    m = lateral_metrics(nh, s.reference, s.positions, s.kind, s.pbd_model.leader_region, s.sites.u, s.field.at(d),
+                        s.field.solution(d).displacement_at, d, loading_axis(nh))
+    f = nh.fem
+    c = f"{ASTM_CASE}, exact PBD equilibrium against neo-Hookean FEM P{f.order} h = {f.h:g}, plane {f.plane}, ν = {f.nu:g}"
+    return {k: v for k, v in _lateral_entries(m, c, "astm_neo_hookean.").items() if "nominal_strain" not in k}
 
 
 def calibration_numbers(rows, side: float) -> dict:
@@ -276,6 +311,7 @@ def compute(calibration_dir=None, progress: bool = True) -> dict:
     wall = command_wall(ASTM_CASE)
     comp = compare_case(case)
     out = astm_numbers(comp, wall)
+    out.update(astm_finite_strain_numbers(case))
     if calibration_dir is None:
         with tempfile.TemporaryDirectory() as tmp:
             rows = list(cal.calibrate(tmp, progress=progress).rows)

@@ -157,3 +157,18 @@ def test_compare_says_linear_fem_is_a_linearisation_of_the_shear_case():
     # the Poisson rule moves the sites across: a lateral error that is neither 0 nor the whole field
     assert 0.0 < m["error_rms_lateral"] < 10.0 and m["error_rms_lateral"] != pytest.approx(1.0, abs=1e-6)
     assert 0.0 < m["neck_ratio_fem"] < 2.0 and 0.0 < m["neck_ratio_pbd"] < 2.0
+
+
+def test_the_published_neo_hookean_lateral_numbers_are_recomputed():
+    import json
+    from pathlib import Path
+
+    from pbd_vs_fem.comparisons import numbers as nb
+
+    published = json.loads((Path(__file__).resolve().parents[2] / "docs" / "numbers.json").read_text(encoding="utf-8"))
+    got = nb.astm_finite_strain_numbers(get_case(nb.ASTM_CASE))
+    assert set(got) == {k for k in published if k.startswith("astm_neo_hookean.")}
+    for k, e in got.items():
+        assert e["value"] == pytest.approx(published[k]["value"], rel=1e-4, abs=1e-9), k
+    # neo-Hookean FEM narrows the gauge, but by less than linear FEM does at the same pull
+    assert published["astm.neck_ratio_fem"]["value"] < got["astm_neo_hookean.neck_ratio_fem"]["value"] < 1.0
