@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem import pbd
-from pbd_vs_fem.catalogue import get_case
+from pbd_vs_fem.catalogue import CASES, get_case
 from pbd_vs_fem.comparisons import engines
 from pbd_vs_fem.comparisons import lateral as lt
 from pbd_vs_fem.comparisons.compare import compare_case, table_text
@@ -172,3 +172,20 @@ def test_the_published_neo_hookean_lateral_numbers_are_recomputed():
         assert e["value"] == pytest.approx(published[k]["value"], rel=1e-4, abs=1e-9), k
     # neo-Hookean FEM narrows the gauge, but by less than linear FEM does at the same pull
     assert published["astm.neck_ratio_fem"]["value"] < got["astm_neo_hookean.neck_ratio_fem"]["value"] < 1.0
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_every_catalogue_case_has_a_neck_section_and_says_its_nominal_strain(name):
+    """Every lattice of the catalogue (staggered columns included) finds two
+    ends of its mid-span section, and the reference state necks by nothing;
+    a nominal strain is given, or why there is none (one leader region)."""
+    case = get_case(name)
+    zero = lambda p: np.zeros((len(p), 2))  # noqa: E731
+    got = _metrics(case, zero, zero)
+    assert got["neck_ratio_pbd"] == 1.0 and got["neck_ratio_fem"] == 1.0
+    if len(case.leaders) == 1:
+        assert got["nominal_strain"] is None and "one leader region" in got["nominal_strain_note"]
+        assert got["fem_regime"] == "unknown"
+    else:
+        assert got["nominal_strain"] == pytest.approx(case.max_leader_displacement() / got["nominal_gap"])
+        assert got["fem_regime"] == ("linearisation" if got["nominal_strain"] > lt.SMALL_STRAIN_LIMIT else "small strain")
