@@ -5,6 +5,9 @@
 - the displacement error against FEM at the given ν (RMS, max, per
   component), normalised by the largest leader displacement;
 - ν_gauge of both fields (the same least-squares estimator);
+- the axial and the lateral error each on its own scale, the neck at
+  mid-span of both, the nominal strain and whether linear FEM is a
+  linearisation there (`lateral`);
 - ν_fit, the ν whose FEM field is closest, the error left there, and the
   error curve around it;
 - that error split in two through the rule's continuum limit
