@@ -5,6 +5,9 @@
 - the displacement error against FEM at the given ν (RMS, max, per
   component), normalised by the largest leader displacement;
 - ν_gauge of both fields (the same least-squares estimator);
+- the axial and the lateral error each on its own scale, the neck at
+  mid-span of both, the nominal strain and whether linear FEM is a
+  linearisation there (`lateral`);
 - ν_fit, the ν whose FEM field is closest, the error left there, and the
   error curve around it;
 - that error split in two through the rule's continuum limit
@@ -39,6 +42,7 @@ from .energy import EnergyScale, energy_scale, total_pe1
 from .fields import SiteField, follower_field, follower_history
 from .fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
 from .history import LagCurve, lag_curve
+from .lateral import lateral_metrics
 from .solve import solve_both
 from .metrics import displacement_error, nu_gauge
 
@@ -386,6 +390,8 @@ def compare_case(
         "fem_seconds": float(fem_seconds),
         "fit_seconds": float(fit_seconds),
     }
+    metrics.update(lateral_metrics(case, reference, positions, kind, pbd_model.leader_region, sites.u, u_fem,
+                                   fem_sol.displacement_at, d_final, axis))
     rigid = float(fem_sol.strain_energy) <= ENERGY_FLOOR * scale**2
     metrics["fem_rigid_motion"] = bool(rigid)
     notes = []
@@ -442,6 +448,12 @@ TABLE_ROWS = (
     ("nu (FEM)", "nu"),
     ("error RMS / d", "error_rms"),
     ("error max / d", "error_max"),
+    ("axial error RMS / RMS of FEM u_axial", "error_rms_axial"),
+    ("lateral error RMS / RMS of FEM u_lateral", "error_rms_lateral"),
+    ("neck ratio PBD (mid-span width / reference)", "neck_ratio_pbd"),
+    ("neck ratio FEM (mid-span width / reference)", "neck_ratio_fem"),
+    ("nominal strain (pull / leader gap)", "nominal_strain"),
+    ("FEM regime", "fem_regime_note"),
     ("nu_gauge PBD", "nu_gauge_pbd"),
     ("nu_gauge FEM", "nu_gauge_fem"),
     ("nu_fit", "nu_fit"),
