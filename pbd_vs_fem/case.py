@@ -52,6 +52,8 @@ DISTANCES = ("euclidean", "squared", "manhattan")
 TIES = ("+x", "-x")
 #: rule.K_scaling: K as given, or K a² (K the coefficient at spacing a = 1)
 K_SCALINGS = ("none", "a2")
+#: relaxation.method: the paper's Jacobi steps, or their Chebyshev semi-iteration
+RELAXATION_METHODS = ("jacobi", "chebyshev")
 
 
 def _positive(owner: str, name: str, v) -> None:
@@ -130,6 +132,31 @@ class Frame:
 
     def __post_init__(self):
         _choice("frame", "rule", self.rule, FRAME_RULES)
+
+
+@dataclass(frozen=True)
+class Relaxation:
+    """How the followers relax once the leaders have stopped.
+
+    `method` "jacobi" (default, as the paper ran) repeats the step;
+    "chebyshev" combines each step with the positions two steps back under
+    a global schedule (`pbd.chebyshev`), from `delay` steps after the
+    leaders' last move. `tol`, if set, stops the run once the distance to
+    the fixed point (RMS over the followers, over the pull) is below it:
+    the distance itself where the fixed point is computed, else its bound
+    from the step's increment and the spectral gap.
+    """
+
+    method: str = "jacobi"
+    delay: int = 0
+    tol: Optional[float] = None
+
+    def __post_init__(self):
+        _choice("relaxation", "method", self.method, RELAXATION_METHODS)
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
+            raise ValueError(f"relaxation.delay must be an integer >= 0, got {self.delay!r}")
+        if self.tol is not None:
+            _positive("relaxation", "tol", self.tol)
 
 
 @dataclass(frozen=True)
@@ -327,7 +354,9 @@ class Case:
     figure shows; `figure_field` the pseudo-energy it contours; `gauge` the
     section over which the effective Poisson ratio is measured (default:
     the shape's own gauge section); `relax_tol`, if set, stops the run once
-    max PE2 falls below it after the leaders have stopped.
+    max PE2 falls below it after the leaders have stopped (a residual: it
+    does not bound the distance to the fixed point, `relaxation.tol` does);
+    `relaxation` how the followers relax.
     """
 
     name: str
@@ -346,6 +375,7 @@ class Case:
     relax_tol: Optional[float] = None
     fem: FEMSettings = field(default_factory=FEMSettings)
     frame: Frame = field(default_factory=Frame)
+    relaxation: Relaxation = field(default_factory=Relaxation)
 
     def __post_init__(self):
         _path_safe_name(self.name)

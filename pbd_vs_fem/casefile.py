@@ -58,6 +58,11 @@ The schema (every key optional unless marked required)::
     rule = "copy"         # copy: move with the nearest body site(s) | static: stay at rest
                           # | follower: move with the nearest follower(s), never a leader
 
+    [relaxation]
+    method = "jacobi"     # jacobi (the paper's steps) | chebyshev (semi-iteration once the leaders stop)
+    delay = 0             # chebyshev: plain steps after the leaders' last move before it starts
+    # tol = 1e-3          # stop once the distance to the fixed point (RMS / pull) is below it
+
     [[tracked]]
     label = "j=109"
     x = 10.0
@@ -104,6 +109,7 @@ from .case import (
     LATTICES,
     K_SCALINGS,
     PLANES,
+    RELAXATION_METHODS,
     RULES,
     Case,
     FEMSettings,
@@ -113,6 +119,7 @@ from .case import (
     Lattice,
     Neighbours,
     Program,
+    Relaxation,
     Rule,
     Tracked,
 )
@@ -288,13 +295,15 @@ SECTIONS: dict[str, type] = {
     "tracked": Tracked,
     "fem": FEMSettings,
     "frame": Frame,
+    "relaxation": Relaxation,
     "box": Box,  # leaders[i].region, gauge
 }
 #: shape.kind -> the shape class whose fields are the [shape] keys
 SHAPES: dict[str, type] = {"rectangle": Rectangle, "astm": ASTMD638, "polygon": Polygon}
 #: Case fields read from a table of their own (the rest are scalars of the top level)
 _TABLES = {"shape": "shape", "lattice": "lattice", "neighbours": "neighbours", "rule": "rule", "leaders": "leaders",
-           "fracture": "fracture", "tracked": "tracked", "gauge": "box", "fem": "fem", "frame": "frame"}
+           "fracture": "fracture", "tracked": "tracked", "gauge": "box", "fem": "fem", "frame": "frame",
+           "relaxation": "relaxation"}
 #: keys a file must give although the dataclass has a default, and fields a
 #: file may leave out although the dataclass has none (filled in by the reader)
 _REQUIRED = {("", "leaders"), ("astm", "scale"), ("polygon", "vertices")}
@@ -331,6 +340,9 @@ _CHECKS: dict[tuple[str, str], tuple[Callable, str]] = {
     ("neighbours", "k"): (_int_min(1), "an integer >= 1"),
     ("neighbours", "tie"): _choices(TIES),
     ("frame", "rule"): _choices(FRAME_RULES),
+    ("relaxation", "method"): _choices(RELAXATION_METHODS),
+    ("relaxation", "delay"): (_int_min(0), "an integer >= 0"),
+    ("relaxation", "tol"): (_positive, "a number > 0 (RMS distance over the pull)"),
     ("rule", "name"): (_rule_names, None),  # the registry's names, read when used
     ("rule", "plane"): _choices(PLANES),
     ("rule", "K_scaling"): _choices(K_SCALINGS),
@@ -493,7 +505,7 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
             c.error("shape.kind", kind, " | ".join(SHAPES))
     kw["shape"] = shape
 
-    for name in ("lattice", "neighbours", "frame", "rule", "fem"):
+    for name in ("lattice", "neighbours", "frame", "rule", "fem", "relaxation"):
         kw[name] = _read_table(c, top.get(name, {}), name, name)
 
     # leaders: the LeaderRegion's keys and its Program's, in one table
@@ -556,7 +568,7 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
 
     if c.errors:
         raise CaseFileError(c.errors)
-    if any(kw[k] is None for k in ("shape", "lattice", "neighbours", "frame", "rule", "fem")) or "name" not in kw:
+    if any(kw[k] is None for k in ("shape", "lattice", "neighbours", "frame", "rule", "fem", "relaxation")) or "name" not in kw:
         raise CaseFileError(c.errors or [f"{source}: incomplete case"])
     try:
         return Case(**kw)
@@ -632,6 +644,7 @@ def case_to_dict(case: Case) -> dict:
     out["gauge"] = _box_dict(case.gauge)
     out["frame"] = _fields_dict(case.frame, "frame")
     out["fem"] = _fields_dict(case.fem, "fem")
+    out["relaxation"] = _fields_dict(case.relaxation, "relaxation")
     return out
 
 

@@ -23,7 +23,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse import _sparsetools
 
-from . import fracture, rules
+from . import chebyshev, fracture, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
 from .model import PBDModel
@@ -62,8 +62,11 @@ class Trajectory:
     broken : (S,) int, number of broken bonds (unordered pairs) at each
     seconds : float, wall time of the stepping
     state : the final `State` (its positions are a view of the last row of `positions`)
-    converged : whether the run stopped on the PE2 tolerance
+    converged : whether the run stopped on a tolerance (max PE2 or the
+        distance to the fixed point, `relaxation`)
     break_step : (nnz,) int, the step each bond broke at (-1: intact), or None
+    relaxation : how the run relaxed and what its stop measured
+        (`chebyshev.Relaxer.report`), or None
     """
 
     steps: np.ndarray
@@ -75,6 +78,7 @@ class Trajectory:
     state: State
     converged: bool = False
     break_step: np.ndarray | None = None
+    relaxation: dict | None = None
 
     def broken_at(self, step: int) -> np.ndarray:
         """Bonds (nnz,) broken by the end of `step` (bonds break for good)."""
@@ -622,8 +626,10 @@ def run(
     record(t0, u)
     start = time.perf_counter()
     schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
+    exact = rules.has_exact_equilibrium(case) and not eng.broken.any()
+    relaxer = chebyshev.Relaxer(model, t0, t0 + steps, (lambda: equilibrium(model)) if exact else None)
 
-    def trajectory(state: State | None, seconds: float, converged: bool = False) -> Trajectory:
+    def trajectory(state: State | None, seconds: float, converged: bool = False, relaxed=None) -> Trajectory:
         rec.trim()
         if state is None:
             # the final state: the last saved step (its positions are the
@@ -641,10 +647,11 @@ def run(
             state=state,
             converged=converged,
             break_step=eng.break_step,
+            relaxation=relaxed,
         )
 
     try:
-        t, u, converged = _relax(model, eng, u, schedule, record)
+        t, u, converged, prev = _relax(model, eng, u, schedule, record, relaxer)
     except (NumericalError, KeyboardInterrupt) as err:
         # Ctrl-C, like a blow-up, keeps the steps saved so far on the exception
         last_saved = State(int(rec.steps[rec.n - 1]), rec.positions[rec.n - 1].copy(), eng.broken.copy())
@@ -653,8 +660,9 @@ def run(
     seconds = time.perf_counter() - start
     if rec.steps[rec.n - 1] != t:
         record(t, u)
-    u = None  # the trajectory's arrays come without the displacements
-    return trajectory(None, seconds, converged)
+    relaxed = relaxer.report(t, u, prev)
+    u = prev = None  # the trajectory's arrays come without the displacements
+    return trajectory(None, seconds, converged, relaxed)
 
 
 @dataclass(frozen=True)
@@ -719,11 +727,13 @@ class _Saved:
             self._resize(self.n)
 
 
-def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record) -> tuple[int, np.ndarray, bool]:
+def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record, relaxer) -> tuple:
     """The stepping loop of `run`, from displacements `u` (2, N) at step
-    ``schedule.first``; `record(t, u, u_prev)` keeps a saved step. Returns
-    (last step, its u, converged). The loop's state is t, u and the scratch
-    arrays made here; `u` may be overwritten."""
+    ``schedule.first``; `record(t, u, u_prev)` keeps a saved step;
+    `relaxer` (`chebyshev.Relaxer`) turns each step after the leaders stop
+    into its method's and may stop the run. Returns (last step, its u,
+    converged, the u of the step before). The loop's state is t, u and the
+    scratch arrays made here; `u` may be overwritten."""
     case = model.case
     t0, last, tol, progress = schedule.first, schedule.last, schedule.tol, schedule.progress
     t = t0
@@ -740,11 +750,13 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
     while t < last:
         t += 1
         eng.advance(u, out, t)
+        stop = relaxer.after_step(t, u, out)
         if check_every_step:
             _check_finite(model, out, t, bound)
         want = schedule.saves(t)
-        stop = False
-        if tol is not None and t > loading and eng.kernel is not None:
+        if stop:
+            pass
+        elif tol is not None and t > loading and eng.kernel is not None:
             stop = _kernels().displacement_max_pe2(u, out) < tol
         elif tol is not None and t > loading:
             np.subtract(out, u, out=diff)
@@ -768,7 +780,7 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
     if bar is not None:
         bar.close()
     _check_finite(model, u, t, bound)
-    return t, u, converged
+    return t, u, converged, (out if t > t0 else None)
 
 
 #: Above this many followers `equilibrium` ('auto') switches from SuperLU

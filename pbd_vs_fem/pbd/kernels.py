@@ -1376,6 +1376,7 @@ _KNOWN = {
     "Case": {
         "name", "description", "shape", "lattice", "neighbours", "rule", "leaders", "fracture", "steps",
         "saved_steps", "tracked", "figure_field", "gauge", "relax_tol", "fem",
+        "relaxation",  # applied around the step (pbd/chebyshev.py), not in it
     },
     "Rule": {"name", "K", "anchored"},
     "Fracture": {"first_shell", "second_shell", "s"},
