@@ -137,8 +137,10 @@ def run_case(
                 raise Interrupted(f"case {case.name!r}: interrupted; " + (kept or "nothing written")) from None
             raise pbd.NumericalError(f"case {case.name!r}: {err}" + (f"; {kept}" if kept else ""), partial) from None
         traj = _finite_or_raise(case, model, traj, out)
+        measured = traj.relaxation is not None and traj.relaxation["measure"] != "none"
         how = f"{int(traj.steps[-1])} steps in {traj.seconds:.3f} s" + (
-            " (stopped on the PE2 tolerance)" if traj.converged else ""
+            "" if not traj.converged else " (stopped on the distance to the fixed point)"
+            if measured and traj.relaxation["stopped"] else " (stopped on the PE2 tolerance)"
         )
     with output_directory(out) as tmp:
         files = pbd.write_run(model, traj, tmp, figures=figures)
@@ -150,6 +152,8 @@ def run_case(
         f"broken bonds {int(traj.broken[-1])}",
         f"  wrote {len(files)} files into {Path(out)}",
     ]
+    if traj.relaxation is not None:
+        lines.insert(2, "  " + pbd.chebyshev.describe(traj.relaxation))
     if folds is not None:
         lines.append(f"  note: {folds}")
     return lines

@@ -136,6 +136,14 @@ def follower_operator(model: PBDModel, step: int) -> sp.csr_matrix:
     return A[free][:, free].tocsr()
 
 
+def _start(n: int) -> np.ndarray:
+    """Arnoldi's start vector: random (seeded), since a symmetric one (all
+    ones) stays in the subspace of the specimen's symmetric modes and misses
+    the others (on a strip the lowest eigenvalue is a mode alternating
+    across the rows)."""
+    return np.random.default_rng(0).standard_normal(n)
+
+
 def _top(M: sp.csr_matrix, tol: float) -> complex:
     """The eigenvalue of M nearest 1: shift-invert Arnoldi about 1, whose
     eigenvalue 1 / (lambda - 1) is well separated where lambda clusters
@@ -143,7 +151,7 @@ def _top(M: sp.csr_matrix, tol: float) -> complex:
     n = M.shape[0]
     lu = spla.splu((M - sp.identity(n, format="csc")).tocsc())
     op = spla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
-    mu = spla.eigs(op, k=1, which="LM", tol=tol, v0=np.ones(n), maxiter=5000, return_eigenvectors=False)
+    mu = spla.eigs(op, k=1, which="LM", tol=tol, v0=_start(n), maxiter=5000, return_eigenvectors=False)
     return complex(1.0 + 1.0 / mu[0])
 
 
@@ -151,7 +159,7 @@ def _bottom(M: sp.csr_matrix, tol: float) -> complex:
     """The eigenvalue of M of smallest real part (plain Arnoldi: the low
     end is spread out; its error only moves the centring by as much)."""
     n = M.shape[0]
-    ev = spla.eigs(M, k=1, which="SR", tol=tol, v0=np.ones(n), maxiter=5000, return_eigenvectors=False)
+    ev = spla.eigs(M, k=1, which="SR", tol=tol, v0=_start(n), maxiter=5000, return_eigenvectors=False)
     return complex(ev[0])
 
 
@@ -298,6 +306,7 @@ METHODS = {
 MEASURES = {
     "distance": "RMS distance to the computed fixed point over the followers, over the pull",
     "bound": "bound on that distance from the step's increment and the spectral gap, rho |dx| / (1 - lambda_max)",
+    "max_pe2": "max PE2 below relax_tol: a residual, which does not bound the distance to the fixed point",
     "none": "no stopping measure: the run takes its step count",
 }
 
@@ -310,10 +319,11 @@ class Relaxer:
     `fixed_point` () -> (N, 2) positions: the computed fixed point where the
     case has one (None: the bound is the measure). The measure is taken
     where the case asks for a method other than Jacobi or a tolerance;
-    otherwise the run is the paper's and nothing is added to it.
+    otherwise the run is the paper's and nothing is added to it (its stop,
+    if any, is the engine's max-PE2 test at `pe2_tol`).
     """
 
-    def __init__(self, model: PBDModel, first: int, last: int, fixed_point=None):
+    def __init__(self, model: PBDModel, first: int, last: int, fixed_point=None, pe2_tol: float | None = None):
         case = model.case
         rel = case.relaxation
         self.model = model
@@ -323,14 +333,16 @@ class Relaxer:
         self.settle = last_change(case)
         self.start = max(self.settle + 1 + rel.delay, first + 1)
         wanted = self.method.accelerated or self.tol is not None
-        self.measure = "none" if not wanted else "distance" if fixed_point is not None else "bound"
+        self.measure = "distance" if wanted and fixed_point is not None else "bound" if wanted else (
+            "none" if pe2_tol is None else "max_pe2")
+        self.pe2_tol = pe2_tol
         self.spec = None
         self.semi = None
         self._fixed_point = fixed_point
         self._u_star = None
         self.value = math.nan
         self.stopped = False
-        if self.measure == "none":
+        if self.measure in ("none", "max_pe2"):
             return
         self.fol = followers(model)
         self.pull = float(case.max_leader_displacement()) or 1.0
@@ -338,6 +350,10 @@ class Relaxer:
             self.spec = relaxation_spectrum(model, self.settle + 1)
             self.free = free_components(model, self.settle + 1)
         if self.method.accelerated:
+            if not (abs(self.spec.lo) < 1 and self.spec.hi < 1):
+                raise ValueError(
+                    f"relaxation.method = 'chebyshev' needs a step that contracts; case {case.name!r} has "
+                    f"eigenvalues in [{self.spec.lo:.6g}, {self.spec.hi:.6g}]; accepted: method = 'jacobi'")
             self.semi = Semi(self.spec, self.start)
 
     @property
@@ -356,7 +372,7 @@ class Relaxer:
         """After the plain step `out` from `u` (both (2, N)) into step `t`:
         True where the measure meets the tolerance (`out` is then the final
         state, the plain step); else `out` becomes the method's iterate."""
-        if self.measure == "none" or t <= self.settle:
+        if self.measure in ("none", "max_pe2") or t <= self.settle:
             return False
         if self.tol is not None:
             self.value = self._measure(u, out)
@@ -367,14 +383,18 @@ class Relaxer:
             self.semi.combine(t, u, out)
         return False
 
-    def report(self, t: int, u: np.ndarray, u_prev: np.ndarray | None = None) -> dict:
+    def report(self, t: int, u: np.ndarray, u_prev: np.ndarray | None = None, converged: bool = False) -> dict:
         """The run's relaxation as plain values (pbd.npz, the summary): the
         method, the spectrum where estimated, the measure, its tolerance and
         its value at the last step `t` (displacements `u`, `u_prev` the step
         before, for the bound: there the value is that of the last plain
-        step, an estimate after an accelerated one)."""
+        step, an estimate after an accelerated one; `converged` whether the
+        run stopped on a tolerance)."""
+        if self.measure == "max_pe2":
+            self.stopped = converged
         out = {"method": self.method.name, "delay": self.delay, "start": self.start, "measure": self.measure,
-               "measure_means": MEASURES[self.measure], "tol": self.tol, "stopped": self.stopped, "step": int(t)}
+               "measure_means": MEASURES[self.measure],
+               "tol": self.pe2_tol if self.measure == "max_pe2" else self.tol, "stopped": self.stopped, "step": int(t)}
         if self.spec is not None:
             out.update(rho=self.spec.rho, lambda_min=self.spec.lo, lambda_max=self.spec.hi,
                        gamma=self.spec.gamma, rho_centred=self.spec.rho_centred, n_free=self.spec.n_free,
@@ -388,15 +408,19 @@ class Relaxer:
         out["value"] = None if not math.isfinite(self.value) else float(self.value)
         return out
 
-    def describe(self, report: dict) -> str:
-        """One line for the run's summary."""
-        line = f"relaxation {report['method']}"
-        if "rho" in report:
-            line += f" (rho = 1 - {1.0 - report['rho']:.3g}, centred {report['rho_centred']:.8f}, from step {report['start']})"
-        if report["measure"] == "none":
-            return line + "; stopping: none, fixed step count"
-        val = report["value"]
-        line += f"; {report['measure']} to the fixed point {'n/a' if val is None else f'{val:.3g}'} of the pull"
-        if report["tol"] is not None:
-            line += f" ({'met' if report['stopped'] else 'not met'}: tol {report['tol']:g})"
-        return line
+
+def describe(report: dict) -> str:
+    """One line for a run's summary from its `Relaxer.report`."""
+    line = f"relaxation {report['method']}"
+    if "rho" in report:
+        line += f" (rho = 1 - {1.0 - report['rho']:.3g}, centred {report['rho_centred']:.8f}, from step {report['start']})"
+    if report["measure"] == "none":
+        return line + "; stopping: none, fixed step count"
+    if report["measure"] == "max_pe2":
+        return line + (f"; stopping: max PE2 < {report['tol']:g} ({'met' if report['stopped'] else 'not met'}; "
+                       "a residual, no bound on the distance to the fixed point)")
+    val = report["value"]
+    line += f"; {report['measure']} to the fixed point {'n/a' if val is None else f'{val:.3g}'} of the pull"
+    if report["tol"] is not None:
+        line += f" ({'met' if report['stopped'] else 'not met'}: tol {report['tol']:g})"
+    return line

@@ -627,7 +627,7 @@ def run(
     start = time.perf_counter()
     schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
     exact = rules.has_exact_equilibrium(case) and not eng.broken.any()
-    relaxer = chebyshev.Relaxer(model, t0, t0 + steps, (lambda: equilibrium(model)) if exact else None)
+    relaxer = chebyshev.Relaxer(model, t0, t0 + steps, (lambda: equilibrium(model)) if exact else None, tol)
 
     def trajectory(state: State | None, seconds: float, converged: bool = False, relaxed=None) -> Trajectory:
         rec.trim()
@@ -660,7 +660,7 @@ def run(
     seconds = time.perf_counter() - start
     if rec.steps[rec.n - 1] != t:
         record(t, u)
-    relaxed = relaxer.report(t, u, prev)
+    relaxed = relaxer.report(t, u, prev, converged)
     u = prev = None  # the trajectory's arrays come without the displacements
     return trajectory(None, seconds, converged, relaxed)
 

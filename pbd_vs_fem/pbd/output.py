@@ -6,6 +6,7 @@ moved into place with `os.replace`, so a reader never sees half a file.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,12 @@ from .model import PBDModel
 def write_npz(model: PBDModel, traj: Trajectory, path) -> Path:
     """Write the contract arrays: `reference` (N, 2), `kind` (N,) int
     (0 leader, 1 follower, 2 frame), `steps` (S,), `positions` (S, N, 2),
-    `pe1`, `pe2` (S, N); plus `broken` (S,) and `leader_region` (N,)."""
+    `pe1`, `pe2` (S, N); plus `broken` (S,), `leader_region` (N,) and,
+    where the run measured its relaxation, `relaxation`: a JSON string
+    (`chebyshev.Relaxer.report`: the method, the spectrum, the stopping
+    measure and its value)."""
     path = Path(path)
+    extra = {} if traj.relaxation is None else {"relaxation": np.array(json.dumps(traj.relaxation))}
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(
             f,
@@ -31,6 +36,7 @@ def write_npz(model: PBDModel, traj: Trajectory, path) -> Path:
             pe2=np.asarray(traj.pe2, dtype=np.float64),
             broken=np.asarray(traj.broken, dtype=np.int64),
             leader_region=np.asarray(model.leader_region, dtype=np.int64),
+            **extra,
         )
     return path
 
