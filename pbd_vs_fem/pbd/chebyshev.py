@@ -155,12 +155,34 @@ def _top(M: sp.csr_matrix, tol: float) -> complex:
     return complex(1.0 + 1.0 / mu[0])
 
 
+#: Arnoldi restarts allowed for the low end before `spectrum` takes -1.
+BOTTOM_MAXITER = 300
+
+
 def _bottom(M: sp.csr_matrix, tol: float) -> complex:
     """The eigenvalue of M of smallest real part (plain Arnoldi: the low
-    end is spread out; its error only moves the centring by as much)."""
+    end is spread out; its error only moves the centring by as much).
+    Where it does not converge, -1: the bound of a convergent step, which
+    costs the centring and nothing else."""
     n = M.shape[0]
-    ev = spla.eigs(M, k=1, which="SR", tol=tol, v0=_start(n), maxiter=5000, return_eigenvectors=False)
+    try:
+        ev = spla.eigs(M, k=1, which="SR", tol=tol, v0=_start(n), maxiter=BOTTOM_MAXITER, return_eigenvectors=False)
+    except spla.ArpackNoConvergence:
+        log.info("the low end of the spectrum did not converge; taking -1")
+        return complex(-1.0)
     return complex(ev[0])
+
+
+def mutual_bonds(model: PBDModel) -> bool:
+    """Whether every bond between body sites is held by both ends (the
+    lattice's own symmetric neighbourhoods; not k = 5). Then the vote
+    rules' steps are symmetric in the degree-weighted norm and their
+    spectra real, as the semi-iteration needs."""
+    nbh, nb = model.neighbours, model.n_body
+    rows, cols = np.asarray(nbh.rows), np.asarray(nbh.indices)
+    body = (rows < nb) & (cols < nb)
+    A = sp.csr_matrix((np.ones(int(body.sum())), (rows[body], cols[body])), shape=(nb, nb))
+    return (A != A.T).nnz == 0
 
 
 def spectrum(M: sp.spmatrix, tol: float = 1e-12) -> Spectrum:
@@ -346,6 +368,11 @@ class Relaxer:
             return
         self.fol = followers(model)
         self.pull = float(case.max_leader_displacement()) or 1.0
+        if self.method.accelerated and not mutual_bonds(model):
+            raise ValueError(
+                f"relaxation.method = 'chebyshev' needs a real spectrum, so bonds held by both ends; case "
+                f"{case.name!r} (k = {case.k}) has one-sided bonds; accepted: method = 'jacobi', or a "
+                "neighbourhood of the lattice's own shells")
         if self.method.accelerated or self.measure == "bound":
             self.spec = relaxation_spectrum(model, self.settle + 1)
             self.free = free_components(model, self.settle + 1)

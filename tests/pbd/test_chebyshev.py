@@ -190,3 +190,17 @@ def test_the_npz_says_how_the_run_relaxed(tmp_path):
         meta = json.loads(str(z["relaxation"]))
     assert meta["method"] == "chebyshev" and meta["measure"] == "distance" and meta["stopped"]
     assert meta["rho"] == pytest.approx((1 + math.cos(math.pi / 11)) / 2, abs=1e-12)
+
+
+def test_one_sided_bonds_are_refused():
+    # k = 5 on the square lattice: the fifth neighbour does not hold the bond
+    # back, the step is not symmetric in any weighted norm and its spectrum
+    # may leave the real axis, where the semi-iteration diverges
+    from pbd_vs_fem.case import Neighbours
+
+    case = strip(10, steps=30, relaxation=Relaxation("chebyshev"), neighbours=Neighbours(k=5))
+    model = pbd.build_model(case)
+    assert not chebyshev.mutual_bonds(model)
+    assert chebyshev.mutual_bonds(pbd.build_model(strip(10)))
+    with pytest.raises(ValueError, match="accepted: method = 'jacobi'"):
+        pbd.run(model, progress=False)
