@@ -92,3 +92,39 @@ def test_an_interrupted_write_leaves_the_old_file(tmp_path):
             raise KeyboardInterrupt
     assert p.read_text() == "old"
     assert [f.name for f in tmp_path.iterdir()] == ["metrics.json"]
+
+
+STRIP = """
+name = "strip"
+steps = 600
+[shape]
+kind = "rectangle"
+width = 31
+height = 4
+[[leaders]]
+region = {xmax = 0.5}
+[[leaders]]
+region = {xmin = 30.5}
+velocity = [0.1, 0]
+ramp_steps = 10
+[relaxation]
+method = "%s"
+tol = 1e-6
+"""
+
+
+@pytest.mark.parametrize("method", ["jacobi", "chebyshev"])
+def test_run_says_how_it_relaxed_and_what_its_stop_measured(tmp_path, capsys, method):
+    import json
+
+    p = tmp_path / "strip.toml"
+    p.write_text(STRIP % method)
+    out = tmp_path / "out"
+    assert main(["run", str(p), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert f"relaxation {method}" in text and "distance to the fixed point" in text
+    with np.load(out / "pbd.npz") as z:
+        meta = json.loads(str(z["relaxation"]))
+    assert meta["method"] == method and meta["measure"] == "distance" and meta["tol"] == 1e-6
+    # Jacobi needs ~2 700 steps on this strip, Chebyshev ~200
+    assert meta["stopped"] == (method == "chebyshev") and (meta["value"] < 1e-6) == meta["stopped"]
