@@ -20,6 +20,12 @@ instead of 1/(1 - rho). The step is first centred on its spectrum
 (M x + c) + (1 - gamma) x has the same fixed point and its spectrum is
 [-rho_c, rho_c], rho_c = (hi - lo) / (2 - lo - hi) <= rho.
 
+It runs only once the leaders have stopped (and every leader region that
+is released has been): before, the map changes every step, and the loading
+transient, its propagation delay of one layer a step and the lag the
+comparison measures at each saved step, is the paper's Jacobi run, kept
+bit for bit. `Relaxation.delay` holds it back further.
+
 The spectrum is that of the followers' step operator the rules build as a
 sparse matrix (`rules.RuleKind.stacked_operator`, frame columns folded onto
 the body sites they follow), its extreme eigenvalues by shift-invert
