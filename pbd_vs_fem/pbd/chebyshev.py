@@ -129,8 +129,9 @@ def follower_operator(model: PBDModel, step: int) -> sp.csr_matrix:
     if kind.linear:
         A, _ = kind.stacked_operator(model)
     else:
-        W, c = rules.operator(model, case.rule.name, case.rule.anchored)
-        A, _ = rules._stack_componentwise(model, W, c, case.poisson_K if kind.lateral else 0.0)
+        # the weights at the reference configuration (u = 0), one W per component
+        W, _ = rules.operator(model, case.rule.name, case.rule.anchored, u=np.zeros((model.n_sites, 2)))
+        A = sp.block_diag([W, W], format="csr")
     nb, N = model.n_body, model.n_sites
     if model.n_frame:
         # stacked body displacements -> stacked displacements of all sites

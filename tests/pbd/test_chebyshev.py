@@ -204,3 +204,19 @@ def test_one_sided_bonds_are_refused():
     assert chebyshev.mutual_bonds(pbd.build_model(strip(10)))
     with pytest.raises(ValueError, match="accepted: method = 'jacobi'"):
         pbd.run(model, progress=False)
+
+
+def test_a_rule_without_a_fixed_operator_relaxes_on_its_reference_spectrum():
+    # distance weights: no computed fixed point, so both runs stop on the
+    # bound (from the reference weights' spectrum) and land together
+    tol = 1e-6
+    case = strip(30, rule=Rule("distance_weighted"), relaxation=Relaxation(tol=tol))
+    jac = pbd.run(pbd.build_model(case), every=None, progress=False)
+    che = pbd.run(pbd.build_model(dataclasses.replace(case, relaxation=Relaxation("chebyshev", tol=tol))),
+                  every=None, progress=False)
+    assert jac.relaxation["measure"] == che.relaxation["measure"] == "bound"
+    assert jac.converged and che.converged and int(che.steps[-1]) < int(jac.steps[-1]) / 5
+    assert "an estimate" in che.relaxation["spectrum_of"]
+    fol = chebyshev.followers(pbd.build_model(case))
+    d = jac.positions[-1][fol] - che.positions[-1][fol]
+    assert math.sqrt((d**2).sum() / len(fol)) < 2 * tol
