@@ -150,7 +150,7 @@ def main(argv=None):
     h = side / math.sqrt(m / 1.15)  # Triangle's quality meshes hold ~1.15 h^-2 nodes per unit area
     for _ in range(2):
         t0 = time.perf_counter()
-        solver = LinearCaseSolver(c, nu=0.3, order=1, h=h, plane="stress")
+        solver = LinearCaseSolver(c.with_fem(nu=0.3, order=1, h=h, plane="stress"))
         sol = solver.solve(c.leader_displacements(c.steps))
         t_fem = time.perf_counter() - t0
         dofs = solver.n_dofs

@@ -500,12 +500,12 @@ def more() -> None:
     print("== neo-Hookean ASTM D638 Type I (W0 = 30), right grip pulled 375 units ==")
     for order, h in ((1, 1.0), (2, 2.0), (2, 1.0)):
         t0 = time.perf_counter()
-        sol = solve_case(case, model="neo-hookean", order=order, h=h)
+        sol = solve_case(case.with_fem(model="neo-hookean", order=order, h=h))
         wall = time.perf_counter() - t0
         its = sum(len(r) for r in sol.newton_history)
         print(f"  P{order} h={h:g}: {sol.n_dofs} DOFs, {len(sol.newton_history)} load steps, {its} Newton iterations, "
               f"assembly+solve {sol.seconds:.2f} s (with meshing {wall:.2f} s)", flush=True)
-    sol = solve_case(case, model="linear", order=2, h=1.0)
+    sol = solve_case(case.with_fem(model="linear", order=2, h=1.0))
     rng = np.random.default_rng(0)
     x0, y0, x1, y1 = s.bounds
     p = np.column_stack([rng.uniform(x0, x1, 300_000), rng.uniform(y0, y1, 300_000)])

@@ -29,8 +29,14 @@ COORDINATION = {
     "hexagonal": 6,
     "honeycomb": 3,
 }
+#: The FEM side's choices (`FEMSettings`): its material models, planes and element orders.
 FEM_MODELS = ("linear", "neo-hookean")
 PLANES = ("stress", "strain")
+FEM_ORDERS = (1, 2)
+#: The Poisson ratios a 2D isotropic material accepts, open intervals by
+#: plane: plane stress any nu in (-1, 1) (nu >= 0.5 is a plane-strain
+#: material of nu / (1 + nu)), plane strain a 3D material's (-1, 0.5).
+NU_INTERVALS = {"stress": (-1.0, 1.0), "strain": (-1.0, 0.5)}
 FIGURE_FIELDS = ("pe1", "pe2")
 #: What a leader region prescribes: both components (a clamp) or one (a roller grip).
 CONSTRAINTS = ("xy", "x", "y")
@@ -300,13 +306,15 @@ class FEMSettings:
     def __post_init__(self):
         _choice("fem", "model", self.model, FEM_MODELS)
         _choice("fem", "plane", self.plane, PLANES)
+        lo, hi = NU_INTERVALS[self.plane]
         if isinstance(self.nu, bool) or not isinstance(self.nu, (int, float)) or not (-1 < self.nu < 1):
             raise ValueError(f"fem.nu must be in (-1, 1), got {self.nu!r}")
-        if self.order not in (1, 2) or isinstance(self.order, bool):
-            raise ValueError(f"fem.order must be 1 or 2, got {self.order!r}")
+        if not lo < self.nu < hi:
+            raise ValueError(f"fem.nu = {self.nu!r} needs plane stress; accepted for plane {self.plane}: "
+                             f"fem.nu in ({lo:g}, {hi:g})")
+        if isinstance(self.order, bool) or self.order not in FEM_ORDERS:
+            raise ValueError(f"fem.order must be {' or '.join(map(str, FEM_ORDERS))}, got {self.order!r}")
         _positive("fem", "h", self.h)
-        if self.plane == "strain" and not self.nu < 0.5:
-            raise ValueError(f"fem.nu = {self.nu!r} needs plane stress; accepted for plane strain: fem.nu in (-1, 0.5)")
 
 
 def _path_safe_name(name) -> None:

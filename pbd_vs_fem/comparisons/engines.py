@@ -47,8 +47,11 @@ def _fem_problem():
 
 
 def fem_solve_case(case: Case, **kw):
-    """`pbd_vs_fem.fem.solve_case`."""
-    return _fem_problem().solve_case(case, **kw)
+    """`pbd_vs_fem.fem.solve_case` of the case with the FEM settings among
+    `kw` (model, nu, order, h, plane: ``case.with_fem``); the rest are
+    solve_case's own (leader_displacements, E, method)."""
+    settings = {k: kw.pop(k) for k in ("model", "nu", "order", "h", "plane") if k in kw}
+    return _fem_problem().solve_case(case.with_fem(**settings), **kw)
 
 
 def fem_largest_strain(solution) -> float:
@@ -61,7 +64,7 @@ def fem_largest_strain(solution) -> float:
 
 def fem_linear_solver(case: Case, *, nu: float, order: int, h: float, plane: str):
     """`pbd_vs_fem.fem.LinearCaseSolver` (assembled and factorised once)."""
-    return _fem_problem().LinearCaseSolver(case, nu=nu, order=order, h=h, plane=plane)
+    return _fem_problem().LinearCaseSolver(case.with_fem(nu=nu, order=order, h=h, plane=plane))
 
 
 def fem_clear_caches() -> int:

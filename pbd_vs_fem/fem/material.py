@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-PLANES = ("stress", "strain")
+from ..case import NU_INTERVALS, PLANES
 
 
 def _check(E, nu, plane) -> None:
@@ -25,9 +25,9 @@ def _check(E, nu, plane) -> None:
         raise ValueError(f"Young's modulus E must be a positive number, got {E!r}")
     if isinstance(nu, bool) or not isinstance(nu, (int, float)) or not math.isfinite(nu):
         raise ValueError(f"Poisson ratio nu must be a number, got {nu!r}")
-    hi = 1.0 if plane == "stress" else 0.5
-    if not (-1.0 < nu < hi):
-        raise ValueError(f"Poisson ratio nu = {nu!r} is outside (-1, {hi:g}) accepted for plane {plane}")
+    lo, hi = NU_INTERVALS[plane]
+    if not (lo < nu < hi):
+        raise ValueError(f"Poisson ratio nu = {nu!r} is outside ({lo:g}, {hi:g}) accepted for plane {plane}")
 
 
 def lame_parameters(E: float, nu: float, plane: str = "stress") -> tuple[float, float]:

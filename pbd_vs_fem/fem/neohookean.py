@@ -30,6 +30,14 @@ class NeoHookean:
     mu: float
     condense: bool
 
+    def stress(self, space: Space, u: np.ndarray) -> np.ndarray:
+        """Cauchy stress (2, 2, ne, nq) at the quadrature points."""
+        return cauchy_stress(self, space, u)
+
+    def energy_density(self, space: Space, u: np.ndarray) -> np.ndarray:
+        """Strain energy density W (ne, nq) per reference area."""
+        return energy_density(self, space, u)
+
 
 def out_of_plane_stretch(lnJ2: np.ndarray, lam: float, mu: float) -> np.ndarray:
     """ln l3 of the plane-stress stretch l3: ``mu (l3^2 - 1) + lam ln(J2 l3) = 0``.

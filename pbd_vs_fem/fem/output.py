@@ -9,9 +9,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import meshio
 import numpy as np
 
-from ..io import atomic_path
+from ..figures import save
+from ..io import atomic_path, check_output_target, output_directory
+from .plots import plot_deformed
+from .problem import solve_case
 
 
 def write_vtu(solution, path) -> Path:
@@ -38,7 +42,6 @@ def write_vtu(solution, path) -> Path:
         szz = np.full(n, np.nan)
     z = np.zeros(n)
     tensor = np.column_stack([sxx, sxy, z, sxy, syy, z, z, z, szz])
-    import meshio  # here, not at import: only the VTU writers need it
     mesh = meshio.Mesh(
         pts, [("triangle", m.t.T.astype(np.int64))],
         point_data={
@@ -55,38 +58,33 @@ def write_vtu(solution, path) -> Path:
 
 def write_figure(solution, path) -> Path:
     """Write a PNG (and a PDF beside it) of the deformed mesh coloured by |u|."""
-    from ..figures import save
-    from .plots import plot_deformed
-
     ax = plot_deformed(solution)
     return save(ax.figure, Path(path))
 
 
-def cli_run(case, out_dir, *, model=None, nu=None, order=None, h=None, plane=None) -> dict:
-    """Solve `case` and write ``fem.vtu`` and ``fem.png`` into `out_dir`.
+def cli_run(case, out_dir) -> dict:
+    """Solve `case` at its settings (`case.fem`) and write ``fem.vtu`` and
+    ``fem.png`` into `out_dir`.
 
-    None settings come from ``case.fem``. Returns a JSON-ready summary:
-    case, model, nu, plane, order, h, n_dofs, strain_energy, reactions
-    (name -> [fx, fy]), seconds, load_steps, newton_iterations, files.
-    Bad settings raise ValueError before anything is written.
+    Returns a JSON-ready summary: case, model, nu, plane, order, h, n_dofs,
+    strain_energy, reactions (name -> [fx, fy]), seconds, load_steps,
+    newton_iterations, files. A bad output target raises ValueError before
+    anything is solved or written.
     """
-    from ..io import check_output_target, output_directory
-    from .problem import _resolve, solve_case
-
-    model, nu, order, h, plane = _resolve(case, model, nu, order, h, plane)
+    fem = case.fem
     out = check_output_target(out_dir)
-    sol = solve_case(case, model=model, nu=nu, order=order, h=h, plane=plane)
+    sol = solve_case(case)
     with output_directory(out) as tmp:
         write_vtu(sol, tmp / "fem.vtu")
         write_figure(sol, tmp / "fem.png")
     files = [str(out / "fem.vtu"), str(out / "fem.png"), str(out / "fem.pdf")]
     return {
         "case": case.name,
-        "model": model,
-        "nu": float(nu),
-        "plane": plane,
-        "order": int(order),
-        "h": float(h),
+        "model": fem.model,
+        "nu": float(fem.nu),
+        "plane": fem.plane,
+        "order": int(fem.order),
+        "h": float(fem.h),
         "n_dofs": int(sol.n_dofs),
         "strain_energy": float(sol.strain_energy),
         "reactions": {k: [float(v[0]), float(v[1])] for k, v in sol.reactions.items()},

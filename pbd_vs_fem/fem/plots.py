@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..figures import colorbar, coordinate_labels, figure
+
 
 def plot_deformed(solution, ax=None, scale: float = 1.0, cmap: str = "viridis"):
     """Draw the deformed mesh coloured by |u| (P1 shading on the vertices).
 
     Returns the matplotlib Axes. `scale` magnifies the displacement.
     """
-    import matplotlib
+    import matplotlib  # lazy: matplotlib's start-up (about 0.3 s) only where a figure is drawn
 
     matplotlib.use("Agg", force=False)
-    from matplotlib.tri import Triangulation
-
-    from ..figures import colorbar, coordinate_labels, figure
+    from matplotlib.tri import Triangulation  # lazy: as above
 
     if ax is None:
         _, ax = figure(figsize=(8, 4))

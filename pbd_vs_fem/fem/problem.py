@@ -11,7 +11,6 @@ the field does not depend on E (energy and reactions scale with it).
 from __future__ import annotations
 
 import hashlib
-import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -24,13 +23,11 @@ import skfem
 
 from . import linear as lin
 from . import neohookean as nh
-from .assembly import Space, make_space
+from .assembly import Space, internal_local, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
 from .mesh import ShapeMesh, mesh_shape
 from .solvers import Factorised, OrderedFamily, PardisoFamily, check_method, resolve_method, rigid_body_modes
-
-MODELS = ("linear", "neo-hookean")
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,13 +80,14 @@ def _setup_cached(shape, h, regions, order: int, intorder, constrain=None) -> _S
     return _Setup(sm, space, fixed, region_of, tuple(n for n, _ in regions), PointLocator(sm.mesh))
 
 
-def _setup(case, h, order, intorder=None) -> _Setup:
+def _setup(case, intorder=None) -> _Setup:
+    """The mesh, space and leader DOFs of `case` at its FEM settings' h and order."""
     regions = tuple((r.name, r.region) for r in case.leaders)
     names = [n for n, _ in regions]
     if len(set(names)) != len(names):
         raise ValueError(f"leader region names must be distinct, got {names}")
     constrain = tuple(getattr(r, "constrain", "xy") for r in case.leaders)
-    return _setup_cached(case.shape, float(h), regions, order, intorder, constrain)
+    return _setup_cached(case.shape, float(case.fem.h), regions, case.fem.order, intorder, constrain)
 
 
 @lru_cache(maxsize=4)
@@ -173,16 +171,10 @@ class FEMSolution:
         return cache[key]
 
     def _stress_q(self) -> np.ndarray:
-        if self.model == "linear":
-            lam, mu = self.material
-            return lin.stress(lin.strain(self.space, self.u), lam, mu)
-        return nh.cauchy_stress(self.material, self.space, self.u)
+        return self.material.stress(self.space, self.u)
 
     def _energy_q(self) -> np.ndarray:
-        if self.model == "linear":
-            lam, mu = self.material
-            return lin.energy_density(lin.strain(self.space, self.u), lam, mu)
-        return nh.energy_density(self.material, self.space, self.u)
+        return self.material.energy_density(self.space, self.u)
 
     def stress_at_nodes(self) -> np.ndarray:
         """(Nv, 3) stress [s_xx, s_yy, s_xy] at the mesh vertices, L2-projected
@@ -215,22 +207,6 @@ def project_to_vertices(space: Space, fq: np.ndarray) -> np.ndarray:
         x, info = spla.cg(M, b, rtol=1e-12, atol=0.0, M=sp.diags(1.0 / d), maxiter=500)
         out[:, k] = x
     return out
-
-
-def _resolve(case, model, nu, order, h, plane):
-    fem = case.fem
-    model = fem.model if model is None else model
-    if model not in MODELS:
-        raise ValueError(f"unknown FEM model {model!r}; accepted: {', '.join(MODELS)}")
-    nu = fem.nu if nu is None else nu
-    order = fem.order if order is None else order
-    if order not in (1, 2) or isinstance(order, bool):
-        raise ValueError(f"element order must be 1 or 2, got {order!r}")
-    h = fem.h if h is None else h
-    if isinstance(h, bool) or not isinstance(h, (int, float)) or not (h > 0) or not math.isfinite(h):
-        raise ValueError(f"mesh size h must be a positive number, got {h!r}")
-    plane = fem.plane if plane is None else plane
-    return model, nu, order, float(h), plane
 
 
 def _check_leader_displacements(case, d) -> np.ndarray:
@@ -401,22 +377,23 @@ def _family(setup: _Setup, method: str) -> NuFamily:
 class LinearCaseSolver:
     """Linear elasticity on a case's mesh, set up once for many leader loads.
 
-    Construction meshes (cached per shape, regions and h), assembles
-    (cached per mesh and order; a new nu only recombines two matrices),
-    and finds the unit displacement of every leader region and component
-    (`NuFamily`, which keeps what does not change between Poisson ratios).
-    `solve` is then a superposition: a dense product with
-    (n_dofs, 2 n_regions) unit solutions.
+    The settings are the case's (`case.fem`: nu, order, h, plane; its model
+    is not asked, this is the linear model); another setting is another
+    case, ``case.with_fem(nu=...)``. Construction meshes (cached per shape,
+    regions and h), assembles (cached per mesh and order; a new nu only
+    recombines two matrices), and finds the unit displacement of every
+    leader region and component (`NuFamily`, which keeps what does not
+    change between Poisson ratios). `solve` is then a superposition: a
+    dense product with (n_dofs, 2 n_regions) unit solutions.
     """
 
-    def __init__(self, case, *, nu: float | None = None, order: int | None = None, h: float | None = None,
-                 plane: str | None = None, E: float = 1.0, method: str = "auto"):
-        model, nu, order, h, plane = _resolve(case, "linear", nu, order, h, plane)
+    def __init__(self, case, *, E: float = 1.0, method: str = "auto"):
         check_method(method)
-        lam, mu = lame_parameters(E, nu, plane)
+        fem = case.fem
+        material = LinearMaterial(*lame_parameters(E, fem.nu, fem.plane))
         t0 = time.perf_counter()
-        self.case, self.nu, self.order, self.h, self.plane, self.E = case, nu, order, h, plane, E
-        self._setup = setup = _setup(case, h, order)
+        self.case, self.nu, self.order, self.h, self.plane, self.E = case, fem.nu, fem.order, float(fem.h), fem.plane, E
+        self._setup = setup = _setup(case)
         family = _family(setup, method)
         c = family.c
         fixed = setup.fixed
@@ -424,11 +401,11 @@ class LinearCaseSolver:
         nreg = len(setup.names)
         U = np.zeros((n, 2 * nreg))
         U[fixed] = c.E_unit
-        U[c.free] = family.unit_solutions(lam, mu)
-        Rf = c.constrained_forces(lam, mu, U)  # internal forces at constrained DOFs
+        U[c.free] = family.unit_solutions(material.lam, material.mu)
+        Rf = c.constrained_forces(material.lam, material.mu, U)  # internal forces at constrained DOFs
         G = np.stack([np.array(list(_reactions(setup, Rf[:, j]).values())).ravel() for j in range(2 * nreg)], axis=1)
         self._U, self._G = U, G
-        self._material = (lam, mu)
+        self._material = material
         self.method = family.method
         self.setup_seconds = time.perf_counter() - t0
 
@@ -452,61 +429,99 @@ class LinearCaseSolver:
         )
 
 
-def solve_case(case, *, model: str | None = None, nu: float | None = None, order: int | None = None,
-               h: float | None = None, plane: str | None = None, leader_displacements=None,
-               E: float = 1.0, method: str = "auto") -> FEMSolution:
-    """Solve `case` by FEM; None settings come from ``case.fem``.
+def solve_case(case, *, leader_displacements=None, E: float = 1.0, method: str = "auto") -> FEMSolution:
+    """Solve `case` by FEM at its settings (`case.fem`: model, nu, plane,
+    order, h; another setting is another case, ``case.with_fem(...)``).
 
     leader_displacements : (n_regions, 2), default the displacement at the
         last step, ``case.leader_displacements(case.steps)``.
-    method : linear solver, "auto" | "direct" | "amg" | "pardiso" (`solvers.METHODS`; auto: PARDISO where MKL loads).
+    method : linear solver, "auto" | "direct" | "amg" | "pardiso" (`solvers.METHODS`; auto: PARDISO where it loads).
 
     Raises ValueError for a bad setting (naming it and what is accepted),
     and `neohookean.LoadError` if load stepping cannot reach the load.
     """
-    model, nu, order, h, plane = _resolve(case, model, nu, order, h, plane)
     check_method(method)
     d = case.leader_displacements(case.steps) if leader_displacements is None else leader_displacements
     d = _check_leader_displacements(case, d)
-    if model == "linear":
-        lam, mu = lame_parameters(E, nu, plane)
-        setup = _setup(case, h, order)
-        t0 = time.perf_counter()
-        if order == 1 and setup.space.n_dofs >= lin.FUSED_MIN_DOFS:
-            # one material, one load: the condensed system assembled directly,
-            # not the two stiffness parts a later nu would reuse
-            u = _fused_solve(setup, lam, mu, d, method)
-            r_int = lin.internal_forces_p1(setup.space.mesh, lam, mu, u)
-        else:
-            K = _stiffness_parts(setup).combine(lam, mu)
-            u = _dirichlet_solve(setup, lam, mu, d, method)
-            r_int = K @ u
-        energy = 0.5 * float(u @ r_int)
-        material, history, fractions = (lam, mu), [], []
-    else:
-        lam, mu, condense = neo_hookean_constants(E, nu, plane)
-        material = nh.NeoHookean(lam, mu, condense)
-        # P1: F is constant per element (1 point is exact); P2: 6 points
-        setup = _setup(case, h, order, intorder=0 if order == 1 else 4)
-        t0 = time.perf_counter()
-        values = d[setup.region_of, setup.fixed % 2]
-        res = nh.solve(setup.space, material, setup.fixed, values, method=method)
-        u, history, fractions = res.u, res.history, res.fractions
-        _, P, _, _ = nh.response(material, setup.space.gradient(u), tangent=False)
-        r_int = _internal(setup.space, P)
-        energy = float(np.sum(nh.energy_density(material, setup.space, u) * setup.space.dx))
-    seconds = time.perf_counter() - t0
+    solved = _MODEL_SOLVES[case.fem.model](case, d, E, method)
+    setup = solved.setup
+    fem = case.fem
     return FEMSolution(
-        mesh=setup.space.mesh, u=u, model=model, nu=nu, plane=plane, order=order,
-        n_dofs=setup.space.n_dofs, strain_energy=energy, reactions=_reactions(setup, r_int[setup.fixed]),
-        newton_history=history, seconds=seconds, E=E, h=h, load_fractions=fractions, fixed_dofs=setup.fixed,
-        space=setup.space, material=material, locator=setup.locator, deviation=setup.shape_mesh.deviation,
+        mesh=setup.space.mesh, u=solved.u, model=fem.model, nu=fem.nu, plane=fem.plane, order=fem.order,
+        n_dofs=setup.space.n_dofs, strain_energy=solved.energy, reactions=_reactions(setup, solved.r_int[setup.fixed]),
+        newton_history=solved.history, seconds=solved.seconds, E=E, h=float(fem.h), load_fractions=solved.fractions,
+        fixed_dofs=setup.fixed, space=setup.space, material=solved.material, locator=setup.locator,
+        deviation=setup.shape_mesh.deviation,
     )
 
 
-def _internal(space: Space, P: np.ndarray) -> np.ndarray:
-    from .assembly import internal_local
+@dataclass(frozen=True)
+class LinearMaterial:
+    """Linear isotropic 2D material by its effective Lame constants."""
 
+    lam: float
+    mu: float
+
+    def stress(self, space: Space, u: np.ndarray) -> np.ndarray:
+        """Small-strain stress (2, 2, ne, nq) at the quadrature points."""
+        return lin.stress(lin.strain(space, u), self.lam, self.mu)
+
+    def energy_density(self, space: Space, u: np.ndarray) -> np.ndarray:
+        """Strain energy density (ne, nq) at the quadrature points."""
+        return lin.energy_density(lin.strain(space, u), self.lam, self.mu)
+
+
+@dataclass(frozen=True, eq=False)
+class _Solved:
+    """What one model's solve gives `solve_case`."""
+
+    setup: _Setup
+    u: np.ndarray
+    material: Any
+    r_int: np.ndarray  # (n_dofs,) internal forces
+    energy: float
+    seconds: float
+    history: list = field(default_factory=list)
+    fractions: list = field(default_factory=list)
+
+
+def _solve_linear(case, d: np.ndarray, E: float, method: str) -> _Solved:
+    fem = case.fem
+    material = LinearMaterial(*lame_parameters(E, fem.nu, fem.plane))
+    lam, mu = material.lam, material.mu
+    setup = _setup(case)
+    t0 = time.perf_counter()
+    if fem.order == 1 and setup.space.n_dofs >= lin.FUSED_MIN_DOFS:
+        # one material, one load: the condensed system assembled directly,
+        # not the two stiffness parts a later nu would reuse
+        u = _fused_solve(setup, lam, mu, d, method)
+        r_int = lin.internal_forces_p1(setup.space.mesh, lam, mu, u)
+    else:
+        K = _stiffness_parts(setup).combine(lam, mu)
+        u = _dirichlet_solve(setup, lam, mu, d, method)
+        r_int = K @ u
+    return _Solved(setup, u, material, r_int, 0.5 * float(u @ r_int), time.perf_counter() - t0)
+
+
+def _solve_neo_hookean(case, d: np.ndarray, E: float, method: str) -> _Solved:
+    fem = case.fem
+    material = nh.NeoHookean(*neo_hookean_constants(E, fem.nu, fem.plane))
+    # P1: F is constant per element (1 point is exact); P2: 6 points
+    setup = _setup(case, intorder=0 if fem.order == 1 else 4)
+    t0 = time.perf_counter()
+    values = d[setup.region_of, setup.fixed % 2]
+    res = nh.solve(setup.space, material, setup.fixed, values, method=method)
+    _, P, _, _ = nh.response(material, setup.space.gradient(res.u), tangent=False)
+    r_int = _internal(setup.space, P)
+    energy = float(np.sum(material.energy_density(setup.space, res.u) * setup.space.dx))
+    return _Solved(setup, res.u, material, r_int, energy, time.perf_counter() - t0, res.history, res.fractions)
+
+
+#: The solve of each FEM model (`case.FEM_MODELS` names them).
+_MODEL_SOLVES = {"linear": _solve_linear, "neo-hookean": _solve_neo_hookean}
+
+
+def _internal(space: Space, P: np.ndarray) -> np.ndarray:
     return np.bincount(space.element_dofs.ravel(), weights=internal_local(space, P).ravel(),
                        minlength=space.n_dofs)
 

@@ -52,7 +52,7 @@ def test_constrain_is_validated_and_round_trips():
 @pytest.mark.parametrize("order", [1, 2])
 def test_fem_roller_patch_test_is_uniaxial_stress_exactly(order):
     case = uniaxial(nu=0.3)
-    sol = solve_case(case, order=order)
+    sol = solve_case(case.with_fem(order=order))
     loc = sol.basis.doflocs
     eps = D / L
     exact = np.empty(sol.n_dofs)

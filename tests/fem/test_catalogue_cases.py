@@ -10,7 +10,7 @@ from pbd_vs_fem.fem import solve_case
 @pytest.mark.parametrize("name", sorted(catalogue.CASES))
 def test_catalogue_case_solves(name):
     case = catalogue.get_case(name)
-    sol = solve_case(case, order=1, h=max(case.fem.h, 3.0))
+    sol = solve_case(case.with_fem(order=1, h=max(case.fem.h, 3.0)))
     d = case.leader_displacements(case.steps)
     loc = sol.basis.doflocs.T
     owner = np.full(sol.n_dofs, -1)

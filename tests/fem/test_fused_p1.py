@@ -57,9 +57,9 @@ def test_solve_case_on_the_fused_path_is_the_assembled_solution(astm, method, mo
     monkeypatch.setattr(lin, "condensed_p1", lambda *a: calls.append(1) or real(*a))
     roller = dataclasses.replace(astm, leaders=(astm.leaders[0], dataclasses.replace(astm.leaders[1], constrain="x")))
     for case in (astm, roller):
-        ref = P.solve_case(case, h=3.0, order=1, method="direct")
+        ref = P.solve_case(case.with_fem(h=3.0, order=1), method="direct")
         monkeypatch.setattr(lin, "FUSED_MIN_DOFS", 0)
-        got = P.solve_case(case, h=3.0, order=1, method=method)
+        got = P.solve_case(case.with_fem(h=3.0, order=1), method=method)
         monkeypatch.setattr(lin, "FUSED_MIN_DOFS", 10**12)
         assert len(calls) == (1 if case is astm else 2)  # the fused path ran
         tol = 1e-10 if method != "amg" else 1e-6
@@ -96,11 +96,11 @@ def test_linear_case_solver_on_the_fused_path_is_the_assembled_one(astm, method,
     for case in (astm, roller):
         P._condensed.cache_clear()
         P._family.cache_clear()
-        ref = [P.LinearCaseSolver(case, h=3.0, order=1, nu=nu, method="direct").solve(d) for nu in (0.3, -0.4)]
+        ref = [P.LinearCaseSolver(case.with_fem(h=3.0, order=1, nu=nu), method="direct").solve(d) for nu in (0.3, -0.4)]
         monkeypatch.setattr(lin, "FUSED_MIN_DOFS", 0)
         P._condensed.cache_clear()
         P._family.cache_clear()
-        solvers = [P.LinearCaseSolver(case, h=3.0, order=1, nu=nu, method=method) for nu in (0.3, -0.4)]
+        solvers = [P.LinearCaseSolver(case.with_fem(h=3.0, order=1, nu=nu), method=method) for nu in (0.3, -0.4)]
         assert P._condensed(solvers[0]._setup).fused
         got = [s.solve(d) for s in solvers]
         monkeypatch.setattr(lin, "FUSED_MIN_DOFS", 10**12)

@@ -164,8 +164,8 @@ def test_rigid_rotation_has_zero_energy():
 def test_small_strain_limit_is_linear(plane):
     case = rectangle_case()
     d = 1e-7 * np.array([[0.0, 0.0], [2.0, 1.0]])
-    a = solve_case(case, model="linear", plane=plane, nu=0.3, h=2.0, order=2, leader_displacements=d)
-    b = solve_case(case, model="neo-hookean", plane=plane, nu=0.3, h=2.0, order=2, leader_displacements=d)
+    a = solve_case(case.with_fem(model="linear", plane=plane, nu=0.3, h=2.0, order=2), leader_displacements=d)
+    b = solve_case(case.with_fem(model="neo-hookean", plane=plane, nu=0.3, h=2.0, order=2), leader_displacements=d)
     assert np.linalg.norm(a.u - b.u) <= 1e-6 * np.linalg.norm(a.u)
     assert b.strain_energy == pytest.approx(a.strain_energy, rel=1e-6)
     for name in a.reactions:
@@ -177,16 +177,16 @@ def test_unreachable_load_raises_with_fraction():
     # pushing the right grip through the held one must invert elements
     d = np.array([[0.0, 0.0], [-25.0, 0.0]])
     with pytest.raises(nh.LoadError, match=r"reached load fraction 0\.\d+"):
-        solve_case(case, model="neo-hookean", h=2.5, order=1, leader_displacements=d)
+        solve_case(case.with_fem(model="neo-hookean", h=2.5, order=1), leader_displacements=d)
 
 
 def test_astm_reaches_paper_stretch(astm):
-    sol = solve_case(astm, model="neo-hookean", order=1, h=3.0)
+    sol = solve_case(astm.with_fem(model="neo-hookean", order=1, h=3.0))
     assert sol.load_fractions[-1] == 1.0
     assert np.allclose(sol.u[sol.fixed_dofs[sol.fixed_dofs % 2 == 0]].max(), 375.0)
     Fr = sol.reactions["right"][0]
     assert Fr > 0 and sol.reactions["left"][0] == pytest.approx(-Fr, rel=1e-8)
     assert sol.strain_energy > 0
     # the neo-Hookean bar is softer than the linear one at a stretch of ~3
-    lin = solve_case(astm, model="linear", order=1, h=3.0)
+    lin = solve_case(astm.with_fem(model="linear", order=1, h=3.0))
     assert Fr < lin.reactions["right"][0]

@@ -15,7 +15,7 @@ from fem_cases import rectangle_case
 def test_cli_run_writes_vtu_and_figure(tmp_path, model):
     case = rectangle_case()
     out = tmp_path / "out"
-    summary = cli_run(case, out, model=model, nu=0.3, order=2, h=2.0, plane="stress")
+    summary = cli_run(case.with_fem(model=model, nu=0.3, order=2, h=2.0, plane="stress"), out)
     assert sorted(p.name for p in out.iterdir()) == [".pbd-vs-fem", "fem.pdf", "fem.png", "fem.vtu"]  # no temporaries left
     json.dumps(summary)  # plain numbers and strings
     assert summary["n_dofs"] > 0 and summary["strain_energy"] > 0
@@ -27,7 +27,7 @@ def test_cli_run_writes_vtu_and_figure(tmp_path, model):
     for key in ("strain_energy_density", "stress_xx", "stress_yy", "stress_xy", "stress_zz"):
         assert m.point_data[key].shape == (len(m.points),)
     # ParaView's convention: reference points, displacement as point data
-    sol = solve_case(case, model=model, nu=0.3, order=2, h=2.0, plane="stress")
+    sol = solve_case(case.with_fem(model=model, nu=0.3, order=2, h=2.0, plane="stress"))
     assert np.allclose(m.points[:, :2], sol.mesh.p.T) and np.all(m.points[:, 2] == 0)
     assert np.allclose(m.point_data["displacement"][:, :2], sol.vertex_displacement())
     s = sol.stress_at_nodes()
@@ -47,12 +47,12 @@ def test_cli_run_settings_default_to_the_case(tmp_path):
 def test_cli_run_bad_input_writes_nothing(tmp_path):
     out = tmp_path / "out"
     with pytest.raises(ValueError, match="accepted: 1 or 2|order must be 1 or 2"):
-        cli_run(rectangle_case(), out, model="linear", nu=0.3, order=5, h=2.0, plane="stress")
+        cli_run(rectangle_case().with_fem(model="linear", nu=0.3, order=5, h=2.0, plane="stress"), out)
     assert not out.exists()
 
 
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
-    sol = solve_case(rectangle_case(), h=2.5, order=1)
+    sol = solve_case(rectangle_case().with_fem(h=2.5, order=1))
 
     def boom(*a, **k):
         raise OSError("disk full")
@@ -64,7 +64,7 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
 
 
 def test_plane_strain_vtu_carries_the_out_of_plane_stress(tmp_path):
-    sol = solve_case(rectangle_case(), h=2.5, order=1, nu=0.25, plane="strain")
+    sol = solve_case(rectangle_case().with_fem(h=2.5, order=1, nu=0.25, plane="strain"))
     m = meshio.read(write_vtu(sol, tmp_path / "fem.vtu"))
     pd = m.point_data
     assert np.allclose(pd["stress_zz"], 0.25 * (pd["stress_xx"] + pd["stress_yy"]))

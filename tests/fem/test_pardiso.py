@@ -14,7 +14,7 @@ needs_mkl = pytest.mark.skipif(not S.pardiso_available(), reason="MKL PARDISO (p
 def _condensed(astm, h=3.0, order=1):
     from pbd_vs_fem.fem import problem as P
 
-    return P._condensed(P._setup(astm, h, order))
+    return P._condensed(P._setup(astm.with_fem(h=h, order=order)))
 
 
 @needs_mkl
@@ -60,14 +60,14 @@ def test_pardiso_takes_the_upper_triangle_only():
 
 @needs_mkl
 def test_pardiso_holds_the_prescribed_dofs_and_agrees_with_direct(astm):
-    a = solve_case(astm, h=3.0, method="direct")
-    b = solve_case(astm, h=3.0, method="pardiso")
+    a = solve_case(astm.with_fem(h=3.0), method="direct")
+    b = solve_case(astm.with_fem(h=3.0), method="pardiso")
     d = astm.leader_displacements(astm.steps)
-    s = LinearCaseSolver(astm, nu=0.3, h=3.0, method="auto")
+    s = LinearCaseSolver(astm.with_fem(nu=0.3, h=3.0), method="auto")
     assert s.method == "pardiso"
     from pbd_vs_fem.fem import problem as P
 
-    setup = P._setup(astm, 3.0, 1)
+    setup = P._setup(astm.with_fem(h=3.0, order=1))
     want = d[setup.region_of, setup.fixed % 2]
     for sol in (b, s.solve(d)):
         assert np.array_equal(sol.u[setup.fixed], want)  # exactly, not to a tolerance
@@ -83,7 +83,7 @@ def test_pardiso_family_analyses_once_and_solves_as_a_fresh_superlu(astm):
     from pbd_vs_fem.fem import problem as P
     from pbd_vs_fem.fem.material import lame_parameters
 
-    fam = P.NuFamily(P._setup(astm, 3.0, 2), "auto")
+    fam = P.NuFamily(P._setup(astm.with_fem(h=3.0, order=2)), "auto")
     assert fam.method == "pardiso"
     c = fam.c
     for nu in (0.3, -0.6, 0.0, 0.95):
