@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
-from pbd_vs_fem.pardiso import pardiso_available
+from pbd_vs_fem.fast.pardiso import pardiso_available
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium, rules
 from pbd_vs_fem.pbd.engine import Engine, _disp

@@ -94,7 +94,7 @@ def child_solve(h: float, method: str, mesh_out: str | None) -> dict:
     import scipy.sparse.linalg  # noqa: F401
 
     if method == "pardiso":
-        from pbd_vs_fem.fem import p1_kernels  # noqa: F401  (numba and the kernels load before the baseline RSS)
+        from pbd_vs_fem.fem.fast import p1_assembly  # noqa: F401  (numba and the kernels load before the baseline RSS)
         import scipy.sparse as sp
 
         from pbd_vs_fem.fem.solvers import Pardiso

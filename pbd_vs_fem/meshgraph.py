@@ -1,55 +1,29 @@
-"""The vertex graph of a triangulation, as compiled CSR (numba).
+"""The vertex graph of a triangulation, as CSR (numpy and scipy.sparse).
 
-Shared by the FEM's fused P1 assembly (`fem.p1_kernels`, the mesh's
+Shared by the FEM's fused P1 assembly (`fem.fast.p1_assembly`, the mesh's
 triangles) and the elastic rule's stiffness (`pbd.elastic_assembly`, the
 lattice's weighted triangles): a module of its own so that neither side
-imports the other.
+imports the other. (A numba twin of it was measured at 1.3-1.9x on this
+step alone at 1e6 vertices, 0.35 s against 0.53-0.67 s, too little of any
+command's time to keep.)
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+import scipy.sparse as sp
 
 
-@njit(cache=True, nogil=True)
-def vertex_graph(t, nv, self_loops):
-    """CSR (indptr (nv + 1,), indices) of the graph of triangles t (3, ne)
-    on nv vertices: each vertex's neighbours (and itself where
-    `self_loops`), columns ascending, each once."""
-    ne = t.shape[1]
-    own = 1 if self_loops else 0
-    cnt = np.zeros(nv + 1, np.int64)
-    for e in range(ne):
-        for a in range(3):
-            cnt[t[a, e] + 1] += 2 + own
-    for v in range(nv):
-        cnt[v + 1] += cnt[v]
-    raw = np.empty(cnt[nv], np.int32)
-    fill = cnt[:-1].copy()
-    for e in range(ne):
-        for a in range(3):
-            v = t[a, e]
-            for b in range(3):
-                if b != a or self_loops:
-                    raw[fill[v]] = t[b, e]
-                    fill[v] += 1
-    indptr = np.zeros(nv + 1, np.int64)
-    out = 0
-    for v in range(nv):  # sort each row (a few dozen entries) and drop repeats, in place
-        lo, hi = cnt[v], cnt[v + 1]
-        for i in range(lo + 1, hi):
-            x = raw[i]
-            j = i - 1
-            while j >= lo and raw[j] > x:
-                raw[j + 1] = raw[j]
-                j -= 1
-            raw[j + 1] = x
-        last = -1
-        for i in range(lo, hi):
-            if raw[i] != last:
-                last = raw[i]
-                raw[out] = last
-                out += 1
-        indptr[v + 1] = out
-    return indptr, raw[:out].copy()
+def vertex_graph(t, nv: int, self_loops: bool) -> tuple[np.ndarray, np.ndarray]:
+    """CSR (indptr (nv + 1,) int64, indices int32) of the graph of
+    triangles t (3, ne) on nv vertices: each vertex's neighbours (and
+    itself where `self_loops`), columns ascending, each once."""
+    t = np.asarray(t)
+    rows = np.repeat(t, 3, axis=0).ravel()  # every ordered pair (t[a, e], t[b, e])
+    cols = np.tile(t, (3, 1)).ravel()
+    if not self_loops:
+        keep = rows != cols
+        rows, cols = rows[keep], cols[keep]
+    G = sp.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(nv, nv))
+    G.sum_duplicates()  # sorts each row's columns and merges repeats
+    return G.indptr.astype(np.int64), G.indices.astype(np.int32)

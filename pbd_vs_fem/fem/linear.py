@@ -99,10 +99,27 @@ def energy_density(eps: np.ndarray, lam: float, mu: float) -> np.ndarray:
     return 0.5 * lam * tr * tr + mu * np.einsum("ij...,ij...->...", eps, eps)
 
 
-#: From this many DOFs `solve_case`'s single linear P1 solve assembles the
-#: condensed system directly (`condensed_p1`): below it loading numba (about
-#: 0.5 s for a process) costs more than the vectorised assembly it spares.
+#: From this many DOFs a linear P1 system is assembled straight into its
+#: condensed form (`condensed_p1`, numba) where numba is installed: below
+#: it loading numba (about 0.5 s for a process) costs more than the
+#: vectorised assembly it spares.
 FUSED_MIN_DOFS = 200_000
+
+
+def _fast_p1():
+    """`fem.fast.p1_assembly`, or None where numba is not installed."""
+    try:
+        from .fast import p1_assembly  # lazy: optional (numba), 0.5 s of start-up only large P1 systems need
+    except ImportError:
+        return None
+    return p1_assembly
+
+
+def fused_p1(space: Space) -> bool:
+    """Whether `space`'s system is assembled by the fused P1 kernels: P1,
+    at least `FUSED_MIN_DOFS` DOFs, numba installed (else the plain
+    assembly, `stiffness_parts` / `stiffness`, serves)."""
+    return space.order == 1 and space.n_dofs >= FUSED_MIN_DOFS and _fast_p1() is not None
 
 
 #: The unit materials (lam, mu) whose stiffness matrices are K_lam and K_mu.
@@ -164,9 +181,11 @@ class CondensedP1:
 def condensed_p1(mesh, lam: float, mu: float, fixed: np.ndarray, values: np.ndarray) -> CondensedP1:
     """Assemble the P1 stiffness of material (lam, mu) on `mesh` straight into
     its condensed system (numba, `p1_kernels`): the same matrix and
-    right-hand side as slicing `stiffness`, without the full matrix."""
-    from . import p1_kernels as k
-
+    right-hand side as slicing `stiffness`, without the full matrix.
+    ImportError where numba is not installed (`fused_p1` says)."""
+    k = _fast_p1()
+    if k is None:
+        raise ImportError("the fused P1 assembly needs numba: pip install \".[fast]\"")
     p = np.ascontiguousarray(mesh.p, dtype=np.float64)
     t = np.asarray(mesh.t)
     # triangles in the order of their lowest vertex: the sums then walk the
@@ -193,9 +212,11 @@ def condensed_p1(mesh, lam: float, mu: float, fixed: np.ndarray, values: np.ndar
 
 
 def internal_forces_p1(mesh, lam: float, mu: float, u: np.ndarray) -> np.ndarray:
-    """K u (n_dofs,) of P1 elasticity on `mesh`, element by element (numba)."""
-    from . import p1_kernels as k
-
+    """K u (n_dofs,) of P1 elasticity on `mesh`, element by element (numba;
+    ImportError where it is not installed)."""
+    k = _fast_p1()
+    if k is None:
+        raise ImportError("the fused P1 kernels need numba: pip install \".[fast]\"")
     out = np.zeros(2 * mesh.p.shape[1])
     k.internal_forces(np.ascontiguousarray(mesh.p, dtype=np.float64), np.ascontiguousarray(mesh.t, dtype=np.int32),
                       float(lam), float(mu), np.ascontiguousarray(u, dtype=np.float64), out)

@@ -39,6 +39,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import triangle
+from scipy.spatial import cKDTree
+
+from . import star_search
 
 #: Lattice points nearer than GAP h to the PSLG are dropped (the boundary
 #: row, at about 0.87 h, takes their place).
@@ -96,8 +100,6 @@ ALGORITHM = ("lattice-odt-maxmin-ratio", 4, GAP, THIN, MIN_SPACING, CORNER, CORN
 
 
 def _triangulate(p: np.ndarray, S: np.ndarray) -> np.ndarray:
-    import triangle
-
     out = triangle.triangulate({"vertices": p, "segments": S}, "pQ") if len(S) else \
         triangle.triangulate({"vertices": p}, "Q")
     if len(out["vertices"]) != len(p):
@@ -138,8 +140,6 @@ def _merge_close(x, r, rounds=6):
     points are in no other close pair becomes its midpoint (two boundary
     rows meeting at a corner give one point on the bisector), the later
     point of any other close pair is dropped."""
-    from scipy.spatial import cKDTree
-
     x = x.copy()
     keep = np.ones(len(x), bool)
     for _ in range(rounds):
@@ -193,8 +193,6 @@ def _corner_points(shape, V, S, widest=CORNER):
 
 def placed_points(shape, V, S, nb, h):
     """The points of step 1 and, per point, its distance to the PSLG (0 for its vertices)."""
-    from scipy.spatial import cKDTree
-
     A, B = V[S[:, 0]], V[S[:, 1]]
     mid, d = 0.5 * (A + B), B - A
     nrm = np.column_stack([-d[:, 1], d[:, 0]]) * (math.sqrt(3) / 2)
@@ -374,6 +372,16 @@ def smallest_sines(p, t):
     return _sines(*_cross_and_sides(p, t))
 
 
+def _searches():
+    """The star searches: compiled (`fem.fast.star_search`) where numba is
+    installed, else their plain twin (`fem.star_search`), the same code."""
+    try:
+        from .fast import star_search as k  # lazy: optional (numba), 0.35 s of start-up only a new mesh needs
+    except ImportError:
+        k = star_search
+    return k._maxmin_sweeps, k._ratio_sweeps
+
+
 def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS,
            ratio_rounds=RATIO_ROUNDS, sweeps=SWEEPS, steps=STEPS, amax=math.inf, report=None):
     """The points q (N, 2) of the constrained Delaunay triangulation t of
@@ -388,8 +396,7 @@ def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SE
     triangulation still has one is dropped with the rounds after it.
     Returns the moved points and their triangles (the constrained Delaunay
     triangulation: no point added, every segment an edge)."""
-    from ._placement_kernels import _maxmin_sweeps, _ratio_sweeps
-
+    _maxmin_sweeps, _ratio_sweeps = _searches()
     if free_odt is None:
         free_odt = free
     capped = math.isfinite(amax)

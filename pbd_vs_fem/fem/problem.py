@@ -254,7 +254,7 @@ class _Condensed:
         self.B = rigid_body_modes(setup.space.doflocs)[free]
         self._fixed = fixed
         self._mesh = setup.space.mesh
-        self.fused = setup.space.order == 1 and n >= lin.FUSED_MIN_DOFS
+        self.fused = lin.fused_p1(setup.space)
         self._full = None
         if self.fused:
             zero = np.zeros(len(fixed))
@@ -491,7 +491,7 @@ def _solve_linear(case, d: np.ndarray, E: float, method: str) -> _Solved:
     lam, mu = material.lam, material.mu
     setup = _setup(case)
     t0 = time.perf_counter()
-    if fem.order == 1 and setup.space.n_dofs >= lin.FUSED_MIN_DOFS:
+    if lin.fused_p1(setup.space):
         # one material, one load: the condensed system assembled directly,
         # not the two stiffness parts a later nu would reuse
         u = _fused_solve(setup, lam, mu, d, method)

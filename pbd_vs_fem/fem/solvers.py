@@ -1,13 +1,21 @@
 """Linear solvers for the condensed (Dirichlet-eliminated) systems.
 
 `pardiso` is the sparse Cholesky factorisation of Intel MKL PARDISO
-(``pypardiso`` brings the library; matrix type 2, SPD, upper triangle,
-METIS nested-dissection order): the fastest here at every size measured.
-`direct` is SuperLU (``scipy.sparse.linalg``): fine to a few 1e5 DOFs.
-`amg` is pyamg smoothed aggregation with the three 2D rigid-body modes as
-near-nullspace, used as a preconditioner for conjugate gradients: it holds
-at 1e6 DOFs. `auto` is pardiso where MKL loads (`pardiso_available`), else
-direct up to `DIRECT_LIMIT` free DOFs and amg above.
+(`pbd_vs_fem.fast.pardiso`, optional: ``pypardiso``, the ``[fast]``
+extra, brings the library; matrix type 2, SPD, upper triangle, METIS
+nested-dissection order). `direct` is SuperLU (``scipy.sparse.linalg``):
+fine to a few 1e5 DOFs. `amg` is pyamg smoothed aggregation with the
+three 2D rigid-body modes as near-nullspace, used as a preconditioner for
+conjugate gradients: it holds at 1e6 DOFs. `auto` is pardiso where it
+loads (`pardiso_available`), else direct up to `DIRECT_LIMIT` free DOFs
+and amg above: direct and amg are the plain twins.
+
+What PARDISO gains on the commands (paired, alternated, 2 cores at load
+5-8): the main job, ``compare astm_square`` (16 000 unknowns, 20 ν), 12.3 /
+12.4 / 15.9 s against 14.1 / 13.4 / 13.6 s without pypardiso (median ratio
+1.08, its FEM time 0.4 s either way: within 1.5x, the same numbers to 1e-9,
+tests/fem/test_default_install.py); one P1 solve at 1.0e6 DOFs, 12-14 s
+for the factorisation and solve against 30 s for AMG-CG (2.5x: kept).
 
 Measured on the benchmark's 1e6-DOF ASTM matrix (benchmarks/bench_fem.py,
 691 750 free DOFs, 9.7e6 non-zeros, 2 cores, load 1-3): PARDISO analysis
@@ -23,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..pardiso import (  # noqa: F401  (re-exported: the solvers' interface)
+from ..fast.pardiso import (  # noqa: F401  (re-exported: the solvers' interface)
     PARDISO_THREADS_MIN,
     NotPositiveDefinite,
     Pardiso,
@@ -102,7 +110,7 @@ class Factorised:
             self._lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
                                  options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
         else:
-            import pyamg
+            import pyamg  # lazy: 0.15 s of start-up, only the AMG path (systems above DIRECT_LIMIT without PARDISO) needs it
 
             B = near_nullspace if near_nullspace is not None else np.ones((n, 1))
             self._A = A.tocsr()

@@ -1002,7 +1002,7 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
 
 
 def _pardiso():
-    from .. import pardiso
+    from ..fast import pardiso
 
     return pardiso
 

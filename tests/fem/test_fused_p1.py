@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+pytest.importorskip("numba", reason="the fused P1 kernels are the [fast] extra's (numba)")
+
 from pbd_vs_fem.fem import linear as lin
 from pbd_vs_fem.fem import problem as P
 from pbd_vs_fem.fem import solvers as S

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from pbd_vs_fem import pardiso as PD
+from pbd_vs_fem.fast import pardiso as PD
 from pbd_vs_fem.fem import solvers as S
 from pbd_vs_fem.fem.problem import LinearCaseSolver, solve_case
 
@@ -113,7 +113,7 @@ def test_auto_without_mkl_is_superlu_then_amg(monkeypatch):
     assert S.resolve_method("auto", S.DIRECT_LIMIT) == "direct"
     assert S.resolve_method("auto", S.DIRECT_LIMIT + 1) == "amg"
     assert S.resolve_method("amg", 10) == "amg"
-    with pytest.raises(ValueError, match="pip install pypardiso"):
+    with pytest.raises(ValueError, match=r"pip install \"\.\[fast\]\" \(pypardiso"):
         S.Factorised(sp.identity(3, format="csr"), "pardiso")
     with pytest.raises(ValueError, match="unknown solver 'cholmod'; accepted: auto, direct, amg, pardiso"):
         S.resolve_method("cholmod", 3)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pbd_vs_fem.fem.mesh as M
-from pbd_vs_fem.fem import _placement_kernels as PK
+from pbd_vs_fem.fem import star_search as PK
 from pbd_vs_fem.fem import placement as PL
 from pbd_vs_fem.geometry import ASTMD638, Rectangle
 
@@ -351,3 +351,22 @@ def test_linear_patch_test_is_exact_on_a_smoothed_mesh():
         fixed = space.vector.get_dofs().all()
         u = solve_dirichlet(K, np.zeros(space.n_dofs), fixed, exact[fixed])
         assert np.max(np.abs(u - exact)) < 1e-11
+
+
+@pytest.mark.parametrize("search", ["maxmin", "ratio"])
+def test_compiled_star_search_moves_every_point_as_its_plain_twin(search):
+    """`fem.fast.star_search` (numba) is `fem.star_search` compiled: on a
+    perturbed grid both move every point to the same place."""
+    fast = pytest.importorskip("pbd_vs_fem.fem.fast.star_search", reason="numba is the [fast] extra's")
+    rng = np.random.default_rng(3)
+    n = 9
+    g = np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2).astype(float)
+    inner = (g.min(1) > 0) & (g.max(1) < n - 1)
+    g[inner] += rng.uniform(-0.3, 0.3, (inner.sum(), 2))
+    t = PL._triangulate(g, np.zeros((0, 2), np.int64))
+    if search == "maxmin":
+        a, b = fast._maxmin_sweeps(g, t, inner, 2, 6, 0, 0.94), PK._maxmin_sweeps(g, t, inner, 2, 6, 0, 0.94)
+    else:
+        a, b = fast._ratio_sweeps(g, t, inner, 2, 6, 1.0, 0.9), PK._ratio_sweeps(g, t, inner, 2, 6, 1.0, 0.9)
+    assert np.abs(a - g).max() > 1e-3
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)

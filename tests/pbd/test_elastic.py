@@ -442,7 +442,7 @@ def test_elastic_equilibrium_methods_agree():
 
 
 def test_elastic_cholesky_is_superlu_where_mkl_has_no_positive_pivot(monkeypatch):
-    from pbd_vs_fem import pardiso
+    from pbd_vs_fem.fast import pardiso
     from pbd_vs_fem.pbd import engine as E
 
     if not pardiso.pardiso_available():
@@ -589,7 +589,7 @@ def test_condensed_upper_triangle_is_the_sliced_stiffness_and_its_right_hand_sid
 
 
 def test_elastic_equilibrium_on_the_compiled_system_is_the_sliced_one(monkeypatch):
-    from pbd_vs_fem import pardiso
+    from pbd_vs_fem.fast import pardiso
 
     if not pardiso.pardiso_available():
         pytest.skip("MKL PARDISO (pypardiso) not installed")

@@ -1,15 +1,15 @@
-"""numba kernels of `fem.placement`: the one-point-at-a-time max-min
-search, which does not vectorise (a module of its own so that the mesh
-cache key, which reads placement's parameters, does not load numba; the
-rest of the placement is numpy, which costs no compilation: these kernels
-compile in about 2 s on first use, cached on disk after)."""
+"""The star searches of `fem.placement`, in plain Python: each vertex
+moved in turn, one at a time, to where the worst triangle of its star is
+best. The search does not vectorise (every move changes its neighbours'
+stars); `fem.fast.star_search` is the same code compiled by numba, which
+the placement takes where numba is installed, and the tests compare the
+two."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit
 
 
 #: The pattern search's 8 directions (unit vectors, 45 degrees apart).
@@ -19,7 +19,6 @@ _DIRECTIONS = np.array([[1.0, 0.0], [0.7071067811865476, 0.7071067811865476], [0
                         [0.7071067811865476, -0.7071067811865476]])
 
 
-@njit(cache=True)
 def _star(t, n):
     """CSR of the triangles around each vertex: for vertex v, entries
     ptr[v]:ptr[v+1] of (b, c), the other two vertices counter-clockwise."""
@@ -41,7 +40,6 @@ def _star(t, n):
     return cnt, bc
 
 
-@njit(cache=True, inline="always")
 def _tri_quality(ax, ay, bx, by, cx, cy, mode):
     """The triangle's quality, negative when clockwise: mode 0 the sine of
     its smallest angle over sin 60 degrees, 1 its radius ratio 2 r_in / R_circ,
@@ -66,13 +64,11 @@ def _tri_quality(ax, ay, bx, by, cx, cy, mode):
     return q
 
 
-@njit(cache=True, inline="always")
 def _too_big(ax, ay, bx, by, cx, cy, amax):
     """Whether the triangle's doubled area exceeds `amax`."""
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) > amax
 
 
-@njit(cache=True)
 def _star_quality(p, bc, lo, hi, x, y, mode, amax=np.inf):
     """The smallest quality (`_tri_quality`) of a star's triangles with its
     centre at (x, y); -1 where one's doubled area exceeds `amax`."""
@@ -88,7 +84,6 @@ def _star_quality(p, bc, lo, hi, x, y, mode, amax=np.inf):
     return q
 
 
-@njit(cache=True, inline="always")
 def _star_centre(p, bc, lo, hi, x, y):
     """The centroid of the star's outer vertices and their mean distance
     from (x, y): where the sweeps try first, and their first step."""
@@ -104,7 +99,6 @@ def _star_centre(p, bc, lo, hi, x, y):
     return mx / cnt, my / cnt, le / cnt
 
 
-@njit(cache=True)
 def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0, amax=np.inf):
     """Move each free vertex, one at a time, to where the smallest angle of
     its triangles is largest: the neighbours' centroid and a pattern search
@@ -147,7 +141,6 @@ def _maxmin_sweeps(p, t, free, sweeps, steps, mode=0, good=2.0, amax=np.inf):
     return p
 
 
-@njit(cache=True)
 def _star_sine_ratio(p, bc, lo, hi, x, y, amax):
     """The smallest angle's sine over sin 60 degrees and the smallest radius
     ratio 2 r_in / R_circ of the triangles of a star with its centre at
@@ -171,7 +164,6 @@ def _star_sine_ratio(p, bc, lo, hi, x, y, amax):
     return s, r
 
 
-@njit(cache=True)
 def _ratio_sweeps(p, t, free, sweeps, steps, floor, good=2.0, amax=np.inf):
     """Move each free vertex, one at a time, to where the smallest radius
     ratio 2 r_in / R_circ of its triangles is largest, among the places

@@ -1,4 +1,5 @@
-"""P1 plane elasticity assembled straight into the condensed system (numba).
+"""P1 plane elasticity assembled straight into the condensed system (numba,
+the ``[fast]`` extra).
 
 One pass over the triangles computes each element matrix from the vertex
 coordinates and sums it into the upper triangle of the free-DOF stiffness
@@ -12,8 +13,12 @@ vertex k), so the matrix equals ``triu(K[free][:, free])`` of
 Element matrix (area A, barycentric gradients g_s):
 ``K[(s, c), (t, d)] = A (lam g_sc g_td + mu g_sd g_tc + mu delta_cd g_s . g_t)``.
 
-Imported only where used (numba costs a process about half a second to
-load): `linear.condensed_p1` for systems of `FUSED_MIN_DOFS` and more.
+Its plain twin is `linear.stiffness` sliced to the free DOFs, which the
+tests compare it with. Imported only where used (numba costs a process
+about half a second to load): `linear.condensed_p1` for systems of
+`linear.FUSED_MIN_DOFS` and more. Measured at 1.0e6 DOFs (ASTM Type I,
+one solve with PARDISO, load 5-7): assembly 0.6-1.2 s against 11.9-14.2 s,
+assembly and solve 12.4-15.4 s against 24.0-26.2 s.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..meshgraph import vertex_graph as _vertex_graph
+from ...meshgraph import vertex_graph as _vertex_graph
 
 _opts = dict(cache=True, nogil=True)
 

@@ -2,16 +2,22 @@
 (`fem.solvers`) and the PBD equilibria (`pbd.engine`): a module of its own
 so that neither imports the other.
 
-``pypardiso`` brings the library (MKL's runtime, loaded here directly);
-the matrix is handed over as its upper triangle (matrix type 2: real
+Optional: ``pypardiso`` (the ``[fast]`` extra) brings the library, MKL's
+runtime, which is loaded here directly where pypardiso is installed; the
+matrix is handed over as its upper triangle (matrix type 2: real
 symmetric positive definite), METIS nested-dissection order, zero-based
-CSR. Where MKL does not load, `pardiso_available` is False and the callers
-use SuperLU or AMG.
+CSR. Where pypardiso is not installed (or MKL does not load),
+`pardiso_available` is False and the callers use their plain twins,
+SuperLU or pyamg.
 """
 
 from __future__ import annotations
 
+import ctypes
+import glob
+import importlib.util
 import os
+import sys
 
 import numpy as np
 import scipy.sparse as sp
@@ -22,8 +28,6 @@ _MKL = []  # [pardiso, MKL_Set_Num_Threads_Local] once looked up, [None, None] w
 def _pardiso_function():
     if not _MKL:
         try:
-            import ctypes
-
             lib = _load_mkl_rt()
             f = lib.pardiso
             P, i32, vp = ctypes.POINTER, ctypes.c_int32, ctypes.c_void_p
@@ -75,14 +79,21 @@ def _env_threads() -> int:
         return 0
 
 
-def _load_mkl_rt():
-    """MKL's runtime library: where the mkl wheel puts it (``sys.prefix/lib``),
-    else where pypardiso finds it (its search runs ``find_library``, whose
-    subprocesses cost a process 0.3-0.6 s)."""
-    import ctypes
-    import glob
-    import sys
+def _pypardiso_installed() -> bool:
+    """Whether pypardiso can be imported (without importing it: 0.3 s)."""
+    try:
+        return importlib.util.find_spec("pypardiso") is not None
+    except (ImportError, ValueError):  # ValueError: sys.modules["pypardiso"] is None (hidden)
+        return False
 
+
+def _load_mkl_rt():
+    """MKL's runtime library where pypardiso is installed: where the mkl
+    wheel puts it (``sys.prefix/lib``), else where pypardiso finds it (its
+    search runs ``find_library``, whose subprocesses cost a process 0.3-0.6
+    s). ImportError without pypardiso."""
+    if not _pypardiso_installed():
+        raise ImportError("pypardiso is not installed")
     path = os.environ.get("PYPARDISO_MKL_RT")
     for candidate in ([path] if path else []) + sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")),
                                                        key=len):
@@ -90,7 +101,7 @@ def _load_mkl_rt():
             return ctypes.CDLL(candidate)
         except OSError:
             pass
-    import pypardiso
+    import pypardiso  # lazy: optional (the [fast] extra), and 0.34 s of start-up
 
     return pypardiso.PyPardisoSolver().libmkl
 
@@ -119,7 +130,7 @@ class Pardiso:
     def __init__(self, upper: sp.csr_matrix):
         f = _pardiso_function()
         if f is None:
-            raise ValueError("solver 'pardiso' needs MKL PARDISO: pip install pypardiso (x86-64 only)")
+            raise ValueError("solver 'pardiso' needs MKL PARDISO: pip install \".[fast]\" (pypardiso, x86-64 only)")
         n = upper.shape[0]
         self._f, self.n = f, n
         self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's handle: its memory until phase -1
@@ -141,8 +152,6 @@ class Pardiso:
         self._call(22)
 
     def _call(self, phase: int, b: np.ndarray | None = None) -> np.ndarray | None:
-        import ctypes
-
         i32 = ctypes.c_int32
         if b is None:
             b = x = np.zeros(1)
