@@ -3,7 +3,7 @@
 A study, not part of the mesher. For every distinct mesh of the catalogue
 (shape, leader regions, h) it prints:
 
-1. the PSLG `fem.mesh.shape_pslg` hands Triangle: its smallest input angle,
+1. the PSLG `fem.pslg.shape_pslg` hands Triangle: its smallest input angle,
    its shortest segment (in units of h) and the smallest distance from a
    vertex to a segment it does not end (the features that can stall
    Delaunay refinement);
@@ -30,7 +30,7 @@ A study, not part of the mesher. For every distinct mesh of the catalogue
    shape and on the union of lattice cells) whether or not `fem.mesh`
    keeps it: its quality, the worst triangles' places, and the method the
    default mesher takes;
-6. the fallback's quality pass (`fem.mesh._quality_pass`: Triangle's
+6. the fallback's quality pass (`fem.meshers._quality_pass`: Triangle's
    refinement, then rounds of ODT, max-min-angle search and radius-ratio
    search over every vertex on no subsegment) on every distinct mesh the
    placement is refused on, for several (ODT, max-min, ratio) round counts
@@ -93,9 +93,11 @@ def distinct_meshes(kinds=("box",)):
 
 def pslg(shape, boxes, h):
     from pbd_vs_fem.fem import mesh as M
+    from pbd_vs_fem.fem import meshers as MS
+    from pbd_vs_fem.fem import pslg as PS
 
-    lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
-    return M.shape_pslg(shape, lines, h)
+    lines = PS.cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+    return PS.shape_pslg(shape, lines, h)
 
 
 def pslg_report(name, shape, boxes, h) -> None:
@@ -128,10 +130,12 @@ def _triangle_run(args):
     import triangle
 
     from pbd_vs_fem.fem import mesh as M
+    from pbd_vs_fem.fem import meshers as MS
+    from pbd_vs_fem.fem import pslg as PS
 
     shape, boxes, h, q, with_area = args
     V, S, _ = pslg(shape, boxes, h)
-    area = M.AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
+    area = MS.AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
     opts = f"pq{q:g}" + (f"a{area:.17g}" if with_area else "") + "Q"
     t0 = time.perf_counter()
     out = triangle.triangulate({"vertices": V, "segments": S}, opts)
@@ -159,6 +163,8 @@ def stall_report(name, shape, boxes, h, timeout) -> None:
 
 def topology_report(name, shape, boxes, h, meshers) -> None:
     from pbd_vs_fem.fem import mesh as M
+    from pbd_vs_fem.fem import meshers as MS
+    from pbd_vs_fem.fem import pslg as PS
 
     for mesher in meshers:
         M._mesh_cached.cache_clear()
@@ -268,10 +274,12 @@ def prototype_report(name, shape, boxes, h, rounds, timeout, cleanup=True) -> No
 
 def placement_report(name, shape, boxes, h) -> None:
     from pbd_vs_fem.fem import mesh as M
+    from pbd_vs_fem.fem import meshers as MS
+    from pbd_vs_fem.fem import pslg as PS
     from pbd_vs_fem.fem import placement as PL
 
-    lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
-    V, S, nb = M.shape_pslg(shape, lines, h)
+    lines = PS.cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+    V, S, nb = PS.shape_pslg(shape, lines, h)
     t0 = time.perf_counter()
     p, t = PL.placed_triangles(shape, V, S, nb, h)
     dt = time.perf_counter() - t0
@@ -292,6 +300,8 @@ def quality_pass_report(grid) -> None:
     import triangle
 
     from pbd_vs_fem.fem import mesh as M
+    from pbd_vs_fem.fem import meshers as MS
+    from pbd_vs_fem.fem import pslg as PS
     from pbd_vs_fem.fem import placement as PL
 
     def fmt(q):
@@ -299,21 +309,21 @@ def quality_pass_report(grid) -> None:
 
     rows = []
     for name, shape, boxes, h in distinct_meshes(("box", "compare")):
-        lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
-        V, S, nb = M.shape_pslg(shape, lines, h)
+        lines = PS.cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+        V, S, nb = PS.shape_pslg(shape, lines, h)
         try:
-            ok = M._placed_quality_ok(*PL.placed_triangles(shape, V, S, nb, h))
+            ok = MS._placed_quality_ok(*PL.placed_triangles(shape, V, S, nb, h))
         except Exception:
             ok = False
         if ok:
             continue
-        area = M.AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
+        area = MS.AREA_FACTOR * math.sqrt(3.0) / 4.0 * h * h
         markers = (np.arange(len(S)) + 2)[:, None]
         out = triangle.triangulate({"vertices": V, "segments": S, "segment_markers": markers},
-                                   f"pq{M.MIN_ANGLE:g}a{area:.17g}Q")
+                                   f"pq{MS.MIN_ANGLE:g}a{area:.17g}Q")
         p = np.asarray(out["vertices"], float)
         t = np.asarray(out["triangles"], np.int64)
-        M._onto_arcs(shape, V, S[:nb], p, np.asarray(out["vertex_markers"]).ravel(), len(V))
+        MS._onto_arcs(shape, V, S[:nb], p, np.asarray(out["vertex_markers"]).ravel(), len(V))
         gp, gt = M.triangulate(shape, lines, h, "gmsh")
         rows.append((name, p, t, np.asarray(out["segments"], np.int64), area, M.angle_quality(gp.T, gt.T)))
     for odt_rounds, search_rounds, ratio_rounds in grid:

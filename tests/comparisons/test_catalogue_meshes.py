@@ -15,6 +15,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 import pbd_vs_fem.fem.mesh as M
+from pbd_vs_fem.fem import meshers as MS
+from pbd_vs_fem.fem import pslg as PS
 
 _STUDY = Path(__file__).resolve().parents[2] / "benchmarks" / "mesh_quality_study.py"
 
@@ -28,7 +30,7 @@ pytestmark = pytest.mark.xdist_group("catalogue_meshes")
 #: Triangle's bound, or the PSLG's smallest input angle where that is
 #: smaller (30 degrees on two honeycomb cell unions); 30.0 / 30.0 / 0.608
 #: at worst.
-BOUNDS = {"placed": (41.5, 41.5, 0.75), "smoothed": (M.MIN_ANGLE, 30.0, 0.6)}
+BOUNDS = {"placed": (41.5, 41.5, 0.75), "smoothed": (MS.MIN_ANGLE, 30.0, 0.6)}
 
 
 def _input_angle(V, S):
@@ -54,8 +56,8 @@ def meshes():
     spec.loader.exec_module(study)
     out = []
     for label, shape, boxes, h in study.distinct_meshes(("box", "compare")):
-        lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
-        V, S, nb = M.shape_pslg(shape, lines, h)
+        lines = PS.cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+        V, S, nb = PS.shape_pslg(shape, lines, h)
         info = {}
         p, t = M.triangulate(shape, lines, h, "triangle", info)
         out.append((label, shape, boxes, h, V, S, p, t, info["method"]))
@@ -108,7 +110,7 @@ def test_every_catalogue_mesh_meets_the_quality_bounds(meshes):
             x = p[t]
             area = 0.5 * ((x[:, 1, 0] - x[:, 0, 0]) * (x[:, 2, 1] - x[:, 0, 1])
                           - (x[:, 1, 1] - x[:, 0, 1]) * (x[:, 2, 0] - x[:, 0, 0]))
-            assert area.max() <= M.AREA_FACTOR * math.sqrt(3) / 4 * h * h * (1 + 1e-9), label
+            assert area.max() <= MS.AREA_FACTOR * math.sqrt(3) / 4 * h * h * (1 + 1e-9), label
 
 
 def test_input_angle_of_known_pslgs():
@@ -127,7 +129,7 @@ def test_every_catalogue_mesh_at_least_gmsh(meshes):
     pytest.importorskip("gmsh")
     worse = []
     for label, shape, boxes, h, V, S, p, t, method in meshes:
-        lines = M._cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
+        lines = PS.cut_lines([b for _, b in boxes], shape.bounds) if boxes else []
         gp, gt = M.triangulate(shape, lines, h, "gmsh")
         ours, theirs = M.angle_quality(p.T, t.T), M.angle_quality(gp.T, gt.T)
         worse += [(label, k, ours[k], theirs[k]) for k in ours if ours[k] < theirs[k] - 1e-9]

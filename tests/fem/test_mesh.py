@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from pbd_vs_fem.fem.mesh import AREA_FACTOR, MIN_ANGLE, distorted_square, mesh_shape
+from pbd_vs_fem.fem.mesh import distorted_square, mesh_shape
+from pbd_vs_fem.fem.meshers import AREA_FACTOR, MIN_ANGLE
 from pbd_vs_fem.geometry import ASTMD638, Box, Polygon, Rectangle
 
 
@@ -144,67 +145,6 @@ def test_gmsh_and_triangle_mesh_the_same_region():
     assert tri.nvertices == pytest.approx(gm.nvertices, rel=0.15)
 
 
-def test_disk_cache_returns_the_same_mesh_and_survives_a_bad_file(tmp_path, monkeypatch):
-    import pbd_vs_fem.fem.mesh as M
-
-    monkeypatch.setenv(M.CACHE_ENV, str(tmp_path))
-    s, box = Rectangle(10, 6), {"inner": Box(xmin=3.0, xmax=7.0, ymin=2.0, ymax=4.0)}
-    M._mesh_cached.cache_clear()
-    a = mesh_shape(s, 1.0, box)
-    files = list(tmp_path.glob("*.npz"))
-    assert len(files) == 1 and not list(tmp_path.glob("*.tmp"))
-    calls = []
-    monkeypatch.setattr(M, "triangulate", lambda *a, **k: calls.append(1) or (_ for _ in ()).throw(AssertionError))
-    M._mesh_cached.cache_clear()
-    b = mesh_shape(s, 1.0, box)  # read back, not meshed
-    assert not calls
-    for name in ("p", "t", "facets", "t2f", "f2t"):
-        assert np.array_equal(getattr(a.mesh, name), getattr(b.mesh, name))
-    assert np.array_equal(a.mesh.subdomains["inner"], b.mesh.subdomains["inner"])
-    assert b.min_angle == a.min_angle and b.deviation == a.deviation
-    # another h, or other regions, is another key
-    assert M.cache_key(s, 1.0, tuple(box.items()), "triangle") != M.cache_key(s, 0.9, tuple(box.items()), "triangle")
-    assert M.cache_key(s, 1.0, tuple(box.items()), "triangle") != M.cache_key(s, 1.0, (), "triangle")
-    # a truncated file is meshed again and replaced
-    files[0].write_bytes(files[0].read_bytes()[:100])
-    monkeypatch.undo()
-    monkeypatch.setenv(M.CACHE_ENV, str(tmp_path))
-    M._mesh_cached.cache_clear()
-    c = mesh_shape(s, 1.0, box)
-    assert np.array_equal(a.mesh.t, c.mesh.t)
-    assert M._cache_load(files[0], box) is not None
-    M._mesh_cached.cache_clear()
-
-
-def test_disk_cache_concurrent_writers_leave_one_whole_file(tmp_path, monkeypatch):
-    import threading
-
-    import pbd_vs_fem.fem.mesh as M
-
-    monkeypatch.setenv(M.CACHE_ENV, str(tmp_path))
-    s = Rectangle(30, 10)
-    out = []
-    threads = [threading.Thread(target=lambda: out.append(M._build(s, 0.5, (), "triangle"))) for _ in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    files = list(tmp_path.glob("*.npz"))
-    assert len(files) == 1 and not list(tmp_path.glob("*.tmp"))
-    back = M._cache_load(files[0], {})
-    assert back is not None and all(np.array_equal(back[1], o.mesh.t) for o in out)
-
-
-def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
-    import pbd_vs_fem.fem.mesh as M
-
-    monkeypatch.setenv(M.CACHE_ENV, "off")
-    assert M.cache_dir() is None
-    monkeypatch.delenv(M.CACHE_ENV)
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    assert M.cache_dir() == tmp_path / "pbd-vs-fem" / "meshes"
-
-
 @pytest.mark.parametrize("order", [1, 2])
 def test_space_numbering_is_scikit_fems_vector_numbering(order):
     """The space derives its vector DOFs from the scalar basis (2 k + c):
@@ -229,11 +169,13 @@ def test_points_triangle_adds_on_arcs_lie_on_the_arcs():
     import math
 
     import pbd_vs_fem.fem.mesh as M
+    from pbd_vs_fem.fem import meshers as MS
+    from pbd_vs_fem.fem import pslg as PS
 
     s = ASTMD638("IV", scale=2.0)
     gl, gr = s.grips()
     h = 1.5
-    V, S, nb = M.shape_pslg(s, M._cut_lines([gl, gr], s.bounds), h)
+    V, S, nb = PS.shape_pslg(s, PS.cut_lines([gl, gr], s.bounds), h)
     sm = mesh_shape(s, h, {"l": gl, "r": gr}, mesher="triangle-refine")
     assert sm.method == "refined"
     m = sm.mesh
@@ -260,7 +202,7 @@ def test_points_triangle_adds_on_arcs_lie_on_the_arcs():
         return best
 
     assert distance(bnd).max() <= 1e-9 * max(np.ptp(bnd, axis=0))
-    assert sm.min_angle >= M.MIN_ANGLE - 1e-6
+    assert sm.min_angle >= MS.MIN_ANGLE - 1e-6
 
 
 def test_angle_quality_of_known_triangles_and_a_mesh():

@@ -7,6 +7,9 @@ import numpy as np
 import pytest
 
 import pbd_vs_fem.fem.mesh as M
+from pbd_vs_fem.fem import mesh_cache as MC
+from pbd_vs_fem.fem import meshers as MS
+from pbd_vs_fem.fem import pslg as PS
 from pbd_vs_fem.fem import star_search as PK
 from pbd_vs_fem.fem import placement as PL
 from pbd_vs_fem.geometry import ASTMD638, Rectangle
@@ -38,8 +41,8 @@ def catalogue_mesh(request):
 
     c = get_case(request.param)
     boxes = tuple((r.name, r.region) for r in c.leaders)
-    lines = M._cut_lines([b for _, b in boxes], c.shape.bounds)
-    V, S, nb = M.shape_pslg(c.shape, lines, c.fem.h)
+    lines = PS.cut_lines([b for _, b in boxes], c.shape.bounds)
+    V, S, nb = PS.shape_pslg(c.shape, lines, c.fem.h)
     info = {}
     p, t = M.triangulate(c.shape, lines, c.fem.h, "triangle", info)
     return request.param, c, (V, S, nb), p, t, info["method"]
@@ -64,7 +67,7 @@ def test_catalogue_meshes_keep_the_pslg_and_are_valid(catalogue_mesh):
     else:
         # the smoothed refinement keeps the PSLG's vertices first, where they were (it may split segments)
         np.testing.assert_array_equal(p[: len(V)], V)
-        assert M.angle_quality(p.T, t.T)["min_angle"] >= M.MIN_ANGLE - 1e-6
+        assert M.angle_quality(p.T, t.T)["min_angle"] >= MS.MIN_ANGLE - 1e-6
 
 
 def test_placed_boundary_is_the_pslg_boundary():
@@ -72,8 +75,8 @@ def test_placed_boundary_is_the_pslg_boundary():
     exactly: on the dog-bone every boundary vertex is a PSLG vertex, on the arcs."""
     s = ASTMD638("I", scale=30 / 19)
     gl, gr = s.grips()
-    lines = M._cut_lines([gl, gr], s.bounds)
-    V, S, nb = M.shape_pslg(s, lines, 2.0)
+    lines = PS.cut_lines([gl, gr], s.bounds)
+    V, S, nb = PS.shape_pslg(s, lines, 2.0)
     info = {}
     p, t = M.triangulate(s, lines, 2.0, "triangle", info)
     assert info["method"] == "placed"
@@ -153,27 +156,27 @@ def test_fallback_to_the_refinement(monkeypatch):
     monkeypatch.setattr(PL, "placed_triangles", broken)
     p, t = M.triangulate(s, [], 1.0, "triangle", info)
     assert info["method"] == "smoothed"
-    assert M.angle_quality(p.T, t.T)["min_angle"] >= M.MIN_ANGLE - 1e-6
+    assert M.angle_quality(p.T, t.T)["min_angle"] >= MS.MIN_ANGLE - 1e-6
     with pytest.raises(ValueError, match="placement could not mesh"):
-        M._triangle_triangles(s, [], 1.0, "placed")
+        MS._triangle_triangles(s, [], 1.0, "placed")
     monkeypatch.undo()
     # a placed mesh below the bounds is refused: a sliver added to a good mesh
     p, t = M.triangulate(s, [], 1.0, "triangle", info)
-    assert M._placed_quality_ok(p, t)
+    assert MS._placed_quality_ok(p, t)
     sliver = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.1]])
     p2 = np.concatenate([p, sliver + [20.0, 0.0]])
     t2 = np.concatenate([t, len(p) + np.array([[0, 1, 2]])])
-    assert not M._placed_quality_ok(p2, t2)
-    assert not M._placed_quality_ok(np.concatenate([p, [[30.0, 0.0]]]), t)  # an unused point
-    assert not M._placed_quality_ok(p, t[:, [0, 2, 1]])  # clockwise
+    assert not MS._placed_quality_ok(p2, t2)
+    assert not MS._placed_quality_ok(np.concatenate([p, [[30.0, 0.0]]]), t)  # an unused point
+    assert not MS._placed_quality_ok(p, t[:, [0, 2, 1]])  # clockwise
 
 
 def test_the_cache_key_follows_the_algorithm(monkeypatch):
     s, box = Rectangle(10, 6), ()
-    a = M.cache_key(s, 1.0, box, "triangle")
-    assert a != M.cache_key(s, 1.0, box, "triangle-refine")
+    a = MC.cache_key(s, 1.0, box, "triangle")
+    assert a != MC.cache_key(s, 1.0, box, "triangle-refine")
     monkeypatch.setattr(PL, "ALGORITHM", PL.ALGORITHM + ("changed",))
-    assert M.cache_key(s, 1.0, box, "triangle") != a
+    assert MC.cache_key(s, 1.0, box, "triangle") != a
 
 
 def test_linear_patch_test_is_exact_on_a_placed_mesh():
@@ -207,13 +210,13 @@ def test_corner_points_on_the_bisectors():
     get one point each, on the bisector at CORNER_R times the mean leg; a
     T-junction of a box side with the boundary gets one per 90-degree sector."""
     s = Rectangle(4.0, 1.6)
-    V, S, nb = M.shape_pslg(s, [], 1.0)
+    V, S, nb = PS.shape_pslg(s, [], 1.0)
     c = PL._corner_points(s, V, S)
     r = PL.CORNER_R * 0.5 * (1.0 + 0.8) / math.sqrt(2)
     want = np.array([[r, r], [4 - r, r], [4 - r, 1.6 - r], [r, 1.6 - r]])
     assert len(c) == 4
     assert all(np.hypot(*(c - w).T).min() < 1e-12 for w in want)
-    V, S, nb = M.shape_pslg(s, [((2.0, -1.0), (2.0, 3.0))], 1.0)
+    V, S, nb = PS.shape_pslg(s, [((2.0, -1.0), (2.0, 3.0))], 1.0)
     c = PL._corner_points(s, V, S)
     assert len(c) == 8 and np.count_nonzero(np.abs(np.abs(c[:, 0] - 2.0) - c[:, 0].min()) < 1e-9) == 4
 
@@ -248,7 +251,7 @@ def test_inside_rows_is_the_polygon_test():
     every lattice point farther than 0.01 from the boundary's chords (a
     rotated lattice over the dog-bone; the arcs' sagittas are below 0.005)."""
     s = ASTMD638("IV", scale=2.0)
-    V, S, nb = M.shape_pslg(s, [], 1.0)
+    V, S, nb = PS.shape_pslg(s, [], 1.0)
     o, u, hs = np.array([0.1, 0.2]), np.array([math.cos(0.4), math.sin(0.4)]), 1.3
     w, sp = np.array([-u[1], u[0]]), hs * math.sqrt(3) / 2
     frame = np.array([*o, *u, *w, hs, sp])
@@ -310,12 +313,12 @@ def test_quality_pass_keeps_the_subsegments_and_moves_only_free_points():
 
     s = Rectangle(10.0, 6.0)
     lines = [((4.5, -1.0), (4.5, 7.0))]
-    V, S, nb = M.shape_pslg(s, lines, 1.0)
-    area = M.AREA_FACTOR * math.sqrt(3.0) / 4.0
-    out = triangle.triangulate({"vertices": V, "segments": S}, f"pq{M.MIN_ANGLE:g}a{area:.17g}Q")
+    V, S, nb = PS.shape_pslg(s, lines, 1.0)
+    area = MS.AREA_FACTOR * math.sqrt(3.0) / 4.0
+    out = triangle.triangulate({"vertices": V, "segments": S}, f"pq{MS.MIN_ANGLE:g}a{area:.17g}Q")
     p0, t0 = np.asarray(out["vertices"]), np.asarray(out["triangles"], np.int64)
     seg = np.asarray(out["segments"], np.int64)
-    p, t = M._refined_triangles(s, V, S, nb, 1.0, smoothed=True)
+    p, t = MS._refined_triangles(s, V, S, nb, 1.0, smoothed=True)
     assert len(p) == len(p0)
     on = np.zeros(len(p), bool)
     on[seg.ravel()] = True
