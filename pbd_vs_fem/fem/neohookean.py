@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .assembly import Assembler, Space, internal_local, tangent_local
-from .solvers import Factorised, rigid_body_modes
+from .solvers import Factorised, NotPositiveDefinite, Pardiso, resolve_method, rigid_body_modes, upper_triangle
 
 
 @dataclass(frozen=True)
@@ -108,14 +108,59 @@ class NewtonResult:
     fractions: list = field(default_factory=list)
 
 
+class TangentSolver:
+    """Solves the free-DOF tangent systems of the Newton iterations on one
+    mesh, keeping what does not change between them: the tangents share
+    one sparsity pattern, so on the pardiso path the analysis (METIS
+    ordering, symbolic factorisation) of the first serves every later one,
+    which costs a numerical factorisation only. A tangent that is not
+    positive definite, and the other methods, are factorised afresh
+    (`Factorised`)."""
+
+    def __init__(self, method: str = "auto"):
+        self.method = method
+        self._chol: Pardiso | None = None
+        self._pattern: tuple[np.ndarray, np.ndarray] | None = None
+        self.analyses = 0
+
+    def _same_pattern(self, U) -> bool:
+        return (self._pattern is not None and np.array_equal(self._pattern[0], U.indptr)
+                and np.array_equal(self._pattern[1], U.indices))
+
+    def solve(self, K, rhs: np.ndarray, near_nullspace: np.ndarray | None = None) -> np.ndarray:
+        """x with K x = rhs."""
+        method = resolve_method(self.method, K.shape[0])
+        if method == "pardiso":
+            U = upper_triangle(K)
+            try:
+                if self._chol is not None and self._same_pattern(U):
+                    self._chol.refactorise(U.data)
+                else:
+                    self._chol = None
+                    self._chol = Pardiso(U)
+                    self._pattern = (U.indptr.copy(), U.indices.copy())
+                    self.analyses += 1
+                return self._chol.solve(rhs)
+            except NotPositiveDefinite:  # an indefinite tangent: the pivoting LU
+                self._chol = None
+                method = "direct"
+        return Factorised(K, method, near_nullspace).solve(rhs)
+
+
 def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
           f_ext: np.ndarray | None = None, *, first_increment: float = 0.1, max_increment: float = 0.25,
           min_increment: float = 1e-4, max_iter: int = 20, rtol: float = 1e-9, method: str = "auto",
-          assembler: Assembler | None = None) -> NewtonResult:
+          assembler: Assembler | None = None, start: np.ndarray | None = None,
+          solver: TangentSolver | None = None) -> NewtonResult:
     """Newton with load stepping to ``u[fixed] = values`` and external load `f_ext`.
 
     Both are scaled by the load fraction t; `f_ext` (n_dofs,) is a dead
-    load (nominal tractions, e.g. from `assembly.traction`). A step fails
+    load (nominal tractions, e.g. from `assembly.traction`). `start`
+    (n_dofs,): a state to start from instead of the reference (a solution
+    at a nearby material or load, a warm start); the prescribed values
+    then move from its own to `values` along the load steps (no `f_ext`
+    with it). `solver`: the tangent solver to use (one kept per mesh
+    spares PARDISO's analysis of every tangent after the first). A step fails
     when det F <= 0 at a quadrature point, the residual grows on two
     successive iterations, the tangent system cannot be solved, or
     `max_iter` iterations pass; a failed step is retried with half the
@@ -133,8 +178,11 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
     n = space.n_dofs
     fixed = np.asarray(fixed)
     free = np.setdiff1d(np.arange(n), fixed)
+    if start is not None and f_ext is not None:
+        raise ValueError("a warm start (start) takes no external load f_ext")
     f_ext = np.zeros(n) if f_ext is None else np.asarray(f_ext, dtype=float)
     assembler = assembler or Assembler(space)
+    solver = solver or TangentSolver(method)
     B = rigid_body_modes(space.doflocs)[free]
 
     def state(u, tangent=True):
@@ -146,7 +194,11 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
         K = assembler.matrix(tangent_local(space, A)) if tangent else None
         return r, K
 
-    u = np.zeros(n)
+    u = np.zeros(n) if start is None else np.array(start, dtype=float)
+    if u.shape != (n,):
+        raise ValueError(f"start must have shape ({n},), got {u.shape}")
+    v0 = u[fixed].copy()
+    path = values - v0  # the prescribed values at load fraction t: v0 + t path
     t, dt = 0.0, min(first_increment, 1.0)
     history, fractions = [], []
     last_reason = ""
@@ -156,7 +208,7 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
         trial = u.copy()
         # first iteration: the tangent at the converged state carries the
         # Dirichlet increment into the body (a consistent predictor)
-        du_fixed = t_new * values - trial[fixed]
+        du_fixed = v0 + t_new * path - trial[fixed]
         res, ok, reason = [], False, ""
         st = state(trial)
         for it in range(max_iter):
@@ -180,12 +232,12 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
                     reason = "residual growing"
                     break
             try:
-                du = Factorised(K[free][:, free], method, B).solve(rhs)
+                du = solver.solve(K[free][:, free], rhs, B)
             except RuntimeError as err:  # singular tangent (direct) or CG breakdown (AMG)
                 reason = f"linear solve failed ({err})"
                 break
             if it == 0:
-                trial[fixed] = t_new * values
+                trial[fixed] = v0 + t_new * path
             trial[free] += du
             st = state(trial)
             if st is None:

@@ -23,7 +23,7 @@ import skfem
 
 from . import linear as lin
 from . import neohookean as nh
-from .assembly import Space, internal_local, make_space
+from .assembly import Assembler, Space, internal_local, make_space
 from .interpolate import PointLocator, vector_matrix
 from .material import lame_parameters, neo_hookean_constants
 from .mesh import ShapeMesh, mesh_shape
@@ -429,13 +429,20 @@ class LinearCaseSolver:
         )
 
 
-def solve_case(case, *, leader_displacements=None, E: float = 1.0, method: str = "auto") -> FEMSolution:
+def solve_case(case, *, leader_displacements=None, E: float = 1.0, method: str = "auto",
+               start: FEMSolution | None = None) -> FEMSolution:
     """Solve `case` by FEM at its settings (`case.fem`: model, nu, plane,
     order, h; another setting is another case, ``case.with_fem(...)``).
 
     leader_displacements : (n_regions, 2), default the displacement at the
         last step, ``case.leader_displacements(case.steps)``.
     method : linear solver, "auto" | "direct" | "amg" | "pardiso" (`solvers.METHODS`; auto: PARDISO where it loads).
+    start : a solution of the same mesh (the same shape, regions, h and
+        order: another ν or load) that the neo-Hookean Newton starts from
+        (a warm start: the prescribed values move from its own to the new
+        ones in one step where that converges, halved steps where not;
+        from the reference state if that fails). The solution is the
+        same to the Newton tolerance; the linear model needs no start.
 
     Raises ValueError for a bad setting (naming it and what is accepted),
     and `neohookean.LoadError` if load stepping cannot reach the load.
@@ -443,7 +450,7 @@ def solve_case(case, *, leader_displacements=None, E: float = 1.0, method: str =
     check_method(method)
     d = case.leader_displacements(case.steps) if leader_displacements is None else leader_displacements
     d = _check_leader_displacements(case, d)
-    solved = _MODEL_SOLVES[case.fem.model](case, d, E, method)
+    solved = _MODEL_SOLVES[case.fem.model](case, d, E, method, start)
     setup = solved.setup
     fem = case.fem
     return FEMSolution(
@@ -485,7 +492,7 @@ class _Solved:
     fractions: list = field(default_factory=list)
 
 
-def _solve_linear(case, d: np.ndarray, E: float, method: str) -> _Solved:
+def _solve_linear(case, d: np.ndarray, E: float, method: str, start=None) -> _Solved:
     fem = case.fem
     material = LinearMaterial(*lame_parameters(E, fem.nu, fem.plane))
     lam, mu = material.lam, material.mu
@@ -503,18 +510,41 @@ def _solve_linear(case, d: np.ndarray, E: float, method: str) -> _Solved:
     return _Solved(setup, u, material, r_int, 0.5 * float(u @ r_int), time.perf_counter() - t0)
 
 
-def _solve_neo_hookean(case, d: np.ndarray, E: float, method: str) -> _Solved:
+def _solve_neo_hookean(case, d: np.ndarray, E: float, method: str, start: FEMSolution | None = None) -> _Solved:
     fem = case.fem
     material = nh.NeoHookean(*neo_hookean_constants(E, fem.nu, fem.plane))
     # P1: F is constant per element (1 point is exact); P2: 6 points
     setup = _setup(case, intorder=0 if fem.order == 1 else 4)
+    if start is not None and start.mesh is not setup.space.mesh:
+        raise ValueError("start must be a solution on this case's mesh (the same shape, regions, h and order)")
     t0 = time.perf_counter()
     values = d[setup.region_of, setup.fixed % 2]
-    res = nh.solve(setup.space, material, setup.fixed, values, method=method)
+    kit = _newton_kit(setup, method)
+    res = None
+    if start is not None:
+        try:
+            res = nh.solve(setup.space, material, setup.fixed, values, method=method, start=start.u,
+                           first_increment=1.0, **kit)
+        except nh.LoadError:  # too far from the start: from the reference state
+            res = None
+    if res is None:
+        res = nh.solve(setup.space, material, setup.fixed, values, method=method, **kit)
     _, P, _, _ = nh.response(material, setup.space.gradient(res.u), tangent=False)
     r_int = _internal(setup.space, P)
     energy = float(np.sum(material.energy_density(setup.space, res.u) * setup.space.dx))
     return _Solved(setup, res.u, material, r_int, energy, time.perf_counter() - t0, res.history, res.fractions)
+
+
+@lru_cache(maxsize=4)
+def _newton_kit_cached(setup: _Setup, method: str) -> tuple:
+    return Assembler(setup.space), nh.TangentSolver(method)
+
+
+def _newton_kit(setup: _Setup, method: str) -> dict:
+    """The assembler and tangent solver the Newton solves on one mesh share
+    (the assembly's pattern and PARDISO's analysis found once)."""
+    assembler, solver = _newton_kit_cached(setup, method)
+    return {"assembler": assembler, "solver": solver}
 
 
 #: The solve of each FEM model (`case.FEM_MODELS` names them).

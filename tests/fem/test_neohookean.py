@@ -190,3 +190,44 @@ def test_astm_reaches_paper_stretch(astm):
     # the neo-Hookean bar is softer than the linear one at a stretch of ~3
     lin = solve_case(astm.with_fem(model="linear", order=1, h=3.0))
     assert Fr < lin.reactions["right"][0]
+
+
+def test_a_warm_start_from_another_nu_gives_the_cold_solution_in_fewer_iterations():
+    case = rectangle_case().with_fem(model="neo-hookean", h=2.5, order=1)
+    d = case.leader_displacements(case.steps)
+    first = solve_case(case.with_fem(nu=0.3), leader_displacements=d)
+    cold = solve_case(case.with_fem(nu=0.1), leader_displacements=d)
+    warm = solve_case(case.with_fem(nu=0.1), leader_displacements=d, start=first)
+    np.testing.assert_allclose(warm.u, cold.u, rtol=0, atol=1e-8 * np.abs(cold.u).max())
+    assert warm.strain_energy == pytest.approx(cold.strain_energy, rel=1e-8)
+    assert sum(map(len, warm.newton_history)) < sum(map(len, cold.newton_history))
+    # and from a smaller load of the same nu
+    half = solve_case(case, leader_displacements=0.5 * d)
+    again = solve_case(case, leader_displacements=d, start=half)
+    ref = solve_case(case, leader_displacements=d)
+    np.testing.assert_allclose(again.u, ref.u, rtol=0, atol=1e-8 * np.abs(ref.u).max())
+
+
+def test_a_start_on_another_mesh_is_refused():
+    case = rectangle_case().with_fem(model="neo-hookean", h=2.5, order=1)
+    other = solve_case(case.with_fem(h=3.0))
+    with pytest.raises(ValueError, match="start must be a solution on this case's mesh"):
+        solve_case(case, start=other)
+
+
+def test_the_tangent_solver_analyses_one_pattern_once():
+    from pbd_vs_fem.fem.solvers import pardiso_available
+
+    if not pardiso_available():
+        pytest.skip("PARDISO (the [fast] extra) is not installed: every tangent is factorised afresh")
+    space = make_space(distorted_square(6), 1)
+    K = lin.stiffness(space, *lame_parameters(1.0, 0.3))
+    free = np.arange(6, space.n_dofs)
+    A = K[free][:, free].tocsr()
+    ts = nh.TangentSolver("pardiso")
+    b = np.ones(len(free))
+    x1 = ts.solve(A, b)
+    x2 = ts.solve((2.0 * A).tocsr(), b)
+    assert ts.analyses == 1
+    np.testing.assert_allclose(x2, 0.5 * x1, rtol=1e-10)
+    np.testing.assert_allclose(A @ x1, b, atol=1e-10)
