@@ -1,7 +1,7 @@
 """FEM timings and memory (printed, no asserts):
 
     python benchmarks/bench_fem.py [--quick] [--sizes N ...] [--rounds R] [--gmsh-large] [--amg-large] [--more]
-                                  [--meshing-only]
+                                  [--meshing-only] [--twins]
 
 One run prints, for the catalogue's ASTM D638 Type I dog-bone (W0 = 30,
 grips embedded as mesh lines) at about 1e5 and 1e6 P1 DOFs:
@@ -30,7 +30,8 @@ grips embedded as mesh lines) at about 1e5 and 1e6 P1 DOFs:
 Every time is the minimum over R rounds (default 3; at most 2 at 1e6 for
 the children), the contenders' rounds interleaved: the machine may be
 loaded by other work, and the minimum is the least disturbed round. --more
-adds the P2, neo-Hookean and interpolation timings.
+adds the P2, neo-Hookean and interpolation timings. --twins prints only
+the fast paths against their plain twins (`twins`), at 1e6 by default.
 """
 
 from __future__ import annotations
@@ -518,6 +519,83 @@ def more() -> None:
           f"again {time.perf_counter() - t1:.4f} s")
 
 
+def twins(sizes, rounds: int) -> None:
+    """Each fast path against its plain twin, paired and alternated in one
+    process (the least of `rounds`): the fused P1 assembly (numba) against
+    `linear.stiffness` sliced, each followed by the same solve; PARDISO
+    against the plain solver `auto` takes without it (SuperLU up to
+    DIRECT_LIMIT free DOFs, AMG-CG above); the star searches of a cold
+    astm_square mesh, compiled against plain Python (children, the numba
+    one hidden in the other)."""
+    import scipy.sparse as sp  # noqa: F401
+
+    from pbd_vs_fem.fem import linear as lin
+    from pbd_vs_fem.fem.assembly import make_space
+    from pbd_vs_fem.fem.material import lame_parameters
+    from pbd_vs_fem.fem.mesh import mesh_shape
+    from pbd_vs_fem.fem.problem import leader_dofs
+    from pbd_vs_fem.fem.solvers import DIRECT_LIMIT, Factorised, pardiso_available, rigid_body_modes
+
+    lam, mu = lame_parameters(1.0, 0.3, "stress")
+    s, (gl, gr) = astm()
+    for dofs in sizes:
+        sm = mesh_shape(s, h_for(dofs), {"l": gl, "r": gr})
+        space = make_space(sm.mesh, 1)
+        fixed, region = leader_dofs(space, [("l", gl), ("r", gr)])
+        vals = np.where((region == 1) & (fixed % 2 == 0), D, 0.0)
+        n = space.n_dofs
+        free = np.setdiff1d(np.arange(n), fixed)
+        plain_method = "direct" if len(free) <= DIRECT_LIMIT else "amg"
+
+        def fused(method="pardiso"):
+            t0 = time.perf_counter()
+            c = lin.condensed_p1(sm.mesh, lam, mu, fixed, vals)
+            t1 = time.perf_counter()
+            x = Factorised(c.upper, method, None if method != "amg" else rigid_body_modes(space.doflocs)[c.free],
+                           upper=True).solve(c.rhs)
+            return t1 - t0, time.perf_counter() - t1, x
+
+        def plain(method="pardiso"):
+            t0 = time.perf_counter()
+            K = lin.stiffness(make_space(sm.mesh, 1), lam, mu)
+            Kff, b = K[free][:, free], -(K[free][:, fixed] @ vals)
+            del K
+            t1 = time.perf_counter()
+            x = Factorised(Kff, method, rigid_body_modes(space.doflocs)[free] if method == "amg" else None).solve(b)
+            return t1 - t0, time.perf_counter() - t1, x
+
+        fused()  # numba's kernels loaded
+        rows = {}
+        contenders = [("fused + pardiso", fused), ("plain + pardiso", plain)] if pardiso_available() else []
+        contenders += [(f"plain + {plain_method}", lambda: plain(plain_method))]
+        for _ in range(rounds):
+            for name, f in contenders:
+                a, b, x = f()
+                best = rows.get(name, (math.inf, math.inf, math.inf, x))
+                rows[name] = (min(best[0], a), min(best[1], b), min(best[2], a + b), x)
+        ref = rows[contenders[0][0]][3]
+        print(f"\nfast paths and their plain twins, P1 at {n} DOFs (least of {rounds}, alternated)")
+        print(f"{'path':<22}{'assembly s':>12}{'solve s':>10}{'total s':>10}{'|x - first| / |x|':>20}")
+        for name, (a, b, t, x) in rows.items():
+            print(f"{name:<22}{a:>12.2f}{b:>10.2f}{t:>10.2f}{np.abs(x - ref).max() / np.abs(ref).max():>20.1e}")
+    child = ("import os, sys, time; os.environ['PBD_VS_FEM_CACHE'] = 'off'\n"
+             "if sys.argv[1] == 'plain': sys.modules['numba'] = None\n"
+             "from pbd_vs_fem.catalogue import get_case\nfrom pbd_vs_fem.fem.mesh import mesh_shape\n"
+             "c = get_case('astm_square'); t = time.perf_counter()\n"
+             "m = mesh_shape(c.shape, c.fem.h, {r.name: r.region for r in c.leaders})\n"
+             "print(time.perf_counter() - t, m.mesh.nvertices, m.min_angle)")
+    best = {}
+    for _ in range(rounds):
+        for variant in ("compiled", "plain"):
+            out = subprocess.run([sys.executable, "-c", child, variant], capture_output=True, text=True,
+                                 cwd=ROOT, check=True).stdout.split()
+            best[variant] = min(best.get(variant, math.inf), float(out[0]))
+            print(f"  cold astm_square mesh, star searches {variant}: {float(out[0]):.2f} s, "
+                  f"{out[1]} vertices, smallest angle {float(out[2]):.4f}")
+    print(f"cold astm_square mesh: compiled {best['compiled']:.2f} s, plain {best['plain']:.2f} s "
+          f"(least of {rounds})")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1e5 DOFs only")
@@ -530,6 +608,8 @@ def main(argv=None) -> None:
     ap.add_argument("--mesh-baseline", default=None, metavar="REV",
                     help="also time the default mesher as committed at REV, rounds alternated")
     ap.add_argument("--amg-large", action="store_true", help="also time the AMG path at 1e6 DOFs (about 25 s a round)")
+    ap.add_argument("--twins", action="store_true",
+                    help="only the fast paths against their plain twins (at --sizes, default 1e6)")
     ap.add_argument("--ngsolve-python", default=NGSOLVE_PYTHON)
     ap.add_argument("--child", nargs=3, metavar=("H", "METHOD", "MESH_OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -543,6 +623,9 @@ def main(argv=None) -> None:
     sizes = (100_000,) if args.quick else (100_000, 1_000_000)
     if args.sizes:
         sizes = tuple(int(x) for x in args.sizes)
+    if args.twins:
+        twins(tuple(int(x) for x in args.sizes) if args.sizes else (1_000_000,), min(args.rounds, 2))
+        return
     mesh_rows = meshing(sizes, args.rounds, args.gmsh_large, args.mesh_baseline) if not args.no_meshing else {}
     if not args.no_meshing:
         catalogue_quality()
