@@ -180,7 +180,7 @@ class CondensedP1:
 
 def condensed_p1(mesh, lam: float, mu: float, fixed: np.ndarray, values: np.ndarray) -> CondensedP1:
     """Assemble the P1 stiffness of material (lam, mu) on `mesh` straight into
-    its condensed system (numba, `p1_kernels`): the same matrix and
+    its condensed system (numba, `fem.fast.p1_assembly`): the same matrix and
     right-hand side as slicing `stiffness`, without the full matrix.
     ImportError where numba is not installed (`fused_p1` says)."""
     k = _fast_p1()

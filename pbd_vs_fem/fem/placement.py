@@ -2,7 +2,7 @@
 explicit boundary rows, smoothed near the boundary, triangulated by Triangle.
 
 `placed_triangles(shape, V, S, h)` meshes the planar straight-line graph
-(V, S) of `fem.mesh.shape_pslg` (vertices on the boundary, on its arcs and
+(V, S) of `fem.pslg.shape_pslg` (vertices on the boundary, on its arcs and
 on the embedded box sides; segments between them):
 
 1. points: the PSLG's vertices (kept where they are); one point on the
@@ -19,13 +19,14 @@ on the embedded box sides; segments between them):
    (optimal Delaunay triangulation, ODT); constrained Delaunay of the band
    and collar (Triangle ``p``: no point added)}, then rounds of a local
    search moving each band point to where the smallest angle of its
-   triangles is largest (numba, one point at a time), each followed by the
+   triangles is largest (`fem.star_search`, one point at a time; compiled
+   by numba where installed, `fem.fast.star_search`), each followed by the
    constrained Delaunay triangulation again (it maximises the smallest
    angle over all triangulations of the points, so no round loses angle),
    then rounds of the same search for the largest smallest radius ratio
    2 r_in / R_circ of its triangles, no star's smallest angle falling
    (`smooth`, which the fallback's quality pass over Triangle's
-   refinement, `fem.mesh._quality_pass`, uses as well);
+   refinement, `fem.meshers._quality_pass`, uses as well);
 3. the whole: Triangle ``p`` on every point, the segments constrained.
 
 The interior lattice is not touched: its triangles are equilateral. The
@@ -374,7 +375,9 @@ def smallest_sines(p, t):
 
 def _searches():
     """The star searches: compiled (`fem.fast.star_search`) where numba is
-    installed, else their plain twin (`fem.star_search`), the same code."""
+    installed, else their plain twin (`fem.star_search`), the same code.
+    Measured on a cold astm_square mesh (benchmarks/bench_fem.py --twins,
+    load 8): 1.7 s compiled against 9.8 s plain, the same mesh."""
     try:
         from .fast import star_search as k  # lazy: optional (numba), 0.35 s of start-up only a new mesh needs
     except ImportError:
