@@ -377,8 +377,8 @@ def linear(sizes, rounds: int, ngsolve_python: str, amg_large: bool = False) -> 
             refine = 2 if dofs > 200_000 else 0  # netgen's own mesher at 1e6 takes minutes here: 4 h, refined twice
             who = []  # (name, kind, thunk)
             if pardiso_available():
-                # the project's own choice (pardiso.pardiso_threads: by the load), then 2 and 1 imposed
-                who.append(("project PARDISO, threads by load", "project",
+                # the project's own choice (fast.pardiso.pardiso_threads: every core), then 2 and 1 imposed
+                who.append(("project PARDISO, every core", "project",
                             lambda: run_child([__file__, "--child", str(h), "pardiso", mesh_file],
                                               env_drop=("MKL_NUM_THREADS",))))
                 for th in ("2", "1"):

@@ -53,22 +53,18 @@ def pardiso_threads(n: int) -> int | None:
     """The thread count PARDISO gets for `n` unknowns; None: MKL's own
     (MKL_NUM_THREADS is set, and respected).
 
-    One below `PARDISO_THREADS_MIN`; above it, the cores the load leaves
-    idle (``cpu_count + 1 - 1-minute load``, this process counted once),
-    at least one: at 1.09e6 DOFs on 2 cores, two threads factorised in
-    0.9 s against 1.6 s at load 1, but took 5.0 s against 2.9 s for the
-    analysis and factorisation at load 3-4 (benchmarks/bench_fem.py).
+    One below `PARDISO_THREADS_MIN`, every core above it: a count fixed by
+    the size and the machine, never by its load, so that a result is the
+    same bits whatever else runs (reproducibility, iparm[33], holds on one
+    thread count; another count moves the last digits). At 1.09e6 DOFs on
+    2 cores two threads factorised in 0.9 s against 1.6 s at load 1, and
+    took 5.0 s against 2.9 s at load 3-4 (benchmarks/bench_fem.py): set
+    MKL_NUM_THREADS=1 on a loaded machine.
     """
     if "MKL_NUM_THREADS" in os.environ:
         return None
     cores = os.cpu_count() or 1
-    if n < PARDISO_THREADS_MIN or cores == 1:
-        return 1
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        return cores
-    return int(min(cores, max(1, round(cores + 1 - load))))
+    return 1 if n < PARDISO_THREADS_MIN else cores
 
 
 def _env_threads() -> int:

@@ -119,16 +119,14 @@ def test_auto_without_mkl_is_superlu_then_amg(monkeypatch):
         S.resolve_method("cholmod", 3)
 
 
-def test_thread_count_one_when_small_idle_cores_when_large_and_mkl_num_threads_respected(monkeypatch):
+def test_thread_count_one_when_small_every_core_when_large_never_the_load(monkeypatch):
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
     monkeypatch.setattr(PD.os, "cpu_count", lambda: 4)
-    monkeypatch.setattr(PD.os, "getloadavg", lambda: (1.0, 1.0, 1.0))  # this process alone
-    assert S.pardiso_threads(S.PARDISO_THREADS_MIN - 1) == 1
-    assert S.pardiso_threads(S.PARDISO_THREADS_MIN) == 4
-    monkeypatch.setattr(PD.os, "getloadavg", lambda: (3.2, 1.0, 1.0))
-    assert S.pardiso_threads(10**6) == 2
-    monkeypatch.setattr(PD.os, "getloadavg", lambda: (9.0, 1.0, 1.0))
-    assert S.pardiso_threads(10**6) == 1
+    for load in (0.0, 3.2, 9.0):  # the load never changes the count (nor, so, the bits)
+        monkeypatch.setattr(PD.os, "getloadavg", lambda load=load: (load, load, load), raising=False)
+        assert S.pardiso_threads(S.PARDISO_THREADS_MIN - 1) == 1
+        assert S.pardiso_threads(S.PARDISO_THREADS_MIN) == 4
+        assert S.pardiso_threads(10**6) == 4
     monkeypatch.setenv("MKL_NUM_THREADS", "3")
     assert S.pardiso_threads(10) is None and S.pardiso_threads(10**6) is None
 
