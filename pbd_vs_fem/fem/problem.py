@@ -515,7 +515,7 @@ def _solve_neo_hookean(case, d: np.ndarray, E: float, method: str, start: FEMSol
     material = nh.NeoHookean(*neo_hookean_constants(E, fem.nu, fem.plane))
     # P1: F is constant per element (1 point is exact); P2: 6 points
     setup = _setup(case, intorder=0 if fem.order == 1 else 4)
-    if start is not None and start.mesh is not setup.space.mesh:
+    if start is not None and not _same_space(start, setup.space):
         raise ValueError("start must be a solution on this case's mesh (the same shape, regions, h and order)")
     t0 = time.perf_counter()
     values = d[setup.region_of, setup.fixed % 2]
@@ -533,6 +533,15 @@ def _solve_neo_hookean(case, d: np.ndarray, E: float, method: str, start: FEMSol
     r_int = _internal(setup.space, P)
     energy = float(np.sum(material.energy_density(setup.space, res.u) * setup.space.dx))
     return _Solved(setup, res.u, material, r_int, energy, time.perf_counter() - t0, res.history, res.fractions)
+
+
+def _same_space(solution: FEMSolution, space: Space) -> bool:
+    """Whether `solution` lives on `space`'s mesh and element order (the
+    same objects, or a mesh of the same vertices and triangles)."""
+    m, other = space.mesh, solution.mesh
+    same_mesh = other is m or (other.p.shape == m.p.shape and other.t.shape == m.t.shape
+                               and np.array_equal(other.t, m.t) and np.array_equal(other.p, m.p))
+    return same_mesh and solution.n_dofs == space.n_dofs
 
 
 @lru_cache(maxsize=4)

@@ -231,3 +231,17 @@ def test_the_tangent_solver_analyses_one_pattern_once():
     assert ts.analyses == 1
     np.testing.assert_allclose(x2, 0.5 * x1, rtol=1e-10)
     np.testing.assert_allclose(A @ x1, b, atol=1e-10)
+
+
+def test_a_start_on_the_same_mesh_rebuilt_is_accepted():
+    from pbd_vs_fem.fem import problem as P
+    from pbd_vs_fem.fem.mesh import _mesh_cached
+
+    case = rectangle_case().with_fem(model="neo-hookean", h=2.5, order=1)
+    first = solve_case(case)
+    P._setup_cached.cache_clear()
+    _mesh_cached.cache_clear()
+    again = solve_case(case.with_fem(nu=0.2), start=first)  # a new mesh object of the same mesh
+    assert again.mesh is not first.mesh and again.load_fractions[-1] == 1.0
+    with pytest.raises(ValueError, match="start must be a solution on this case's mesh"):
+        solve_case(case.with_fem(order=2), start=first)  # the same mesh, another order
