@@ -131,6 +131,18 @@ def test_a_fifo_in_the_files_place_is_never_opened_nor_waited_on(cache, monkeypa
     assert path.is_file()  # the FIFO was replaced by the mesh
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/zero"), reason="no /dev/zero here")
+def test_a_link_to_a_device_in_the_files_place_is_never_read(cache, monkeypatch):
+    """/dev/zero would read forever: the link's target is not a regular file."""
+    s = Rectangle(10, 6)
+    path = _path(s, 1.0, BOX)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.symlink_to("/dev/zero")
+    assert MC.load(path, MC.cache_key(s, 1.0, tuple(BOX.items()), "triangle"), s, BOX) is None
+    calls = _meshed_again(monkeypatch)
+    assert mesh_shape(s, 1.0, BOX).mesh.nvertices > 0 and calls
+
+
 def test_concurrent_writers_leave_one_whole_file(cache):
     s = Rectangle(30, 10)
     out = []
