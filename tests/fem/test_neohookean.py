@@ -164,8 +164,8 @@ def test_rigid_rotation_has_zero_energy():
 def test_small_strain_limit_is_linear(plane):
     case = rectangle_case()
     d = 1e-7 * np.array([[0.0, 0.0], [2.0, 1.0]])
-    a = solve_case(case, model="linear", plane=plane, nu=0.3, h=2.0, order=2, leader_displacements=d)
-    b = solve_case(case, model="neo-hookean", plane=plane, nu=0.3, h=2.0, order=2, leader_displacements=d)
+    a = solve_case(case.with_fem(model="linear", plane=plane, nu=0.3, h=2.0, order=2), leader_displacements=d)
+    b = solve_case(case.with_fem(model="neo-hookean", plane=plane, nu=0.3, h=2.0, order=2), leader_displacements=d)
     assert np.linalg.norm(a.u - b.u) <= 1e-6 * np.linalg.norm(a.u)
     assert b.strain_energy == pytest.approx(a.strain_energy, rel=1e-6)
     for name in a.reactions:
@@ -177,16 +177,71 @@ def test_unreachable_load_raises_with_fraction():
     # pushing the right grip through the held one must invert elements
     d = np.array([[0.0, 0.0], [-25.0, 0.0]])
     with pytest.raises(nh.LoadError, match=r"reached load fraction 0\.\d+"):
-        solve_case(case, model="neo-hookean", h=2.5, order=1, leader_displacements=d)
+        solve_case(case.with_fem(model="neo-hookean", h=2.5, order=1), leader_displacements=d)
 
 
 def test_astm_reaches_paper_stretch(astm):
-    sol = solve_case(astm, model="neo-hookean", order=1, h=3.0)
+    sol = solve_case(astm.with_fem(model="neo-hookean", order=1, h=3.0))
     assert sol.load_fractions[-1] == 1.0
     assert np.allclose(sol.u[sol.fixed_dofs[sol.fixed_dofs % 2 == 0]].max(), 375.0)
     Fr = sol.reactions["right"][0]
     assert Fr > 0 and sol.reactions["left"][0] == pytest.approx(-Fr, rel=1e-8)
     assert sol.strain_energy > 0
     # the neo-Hookean bar is softer than the linear one at a stretch of ~3
-    lin = solve_case(astm, model="linear", order=1, h=3.0)
+    lin = solve_case(astm.with_fem(model="linear", order=1, h=3.0))
     assert Fr < lin.reactions["right"][0]
+
+
+def test_a_warm_start_from_another_nu_gives_the_cold_solution_in_fewer_iterations():
+    case = rectangle_case().with_fem(model="neo-hookean", h=2.5, order=1)
+    d = case.leader_displacements(case.steps)
+    first = solve_case(case.with_fem(nu=0.3), leader_displacements=d)
+    cold = solve_case(case.with_fem(nu=0.1), leader_displacements=d)
+    warm = solve_case(case.with_fem(nu=0.1), leader_displacements=d, start=first)
+    np.testing.assert_allclose(warm.u, cold.u, rtol=0, atol=1e-8 * np.abs(cold.u).max())
+    assert warm.strain_energy == pytest.approx(cold.strain_energy, rel=1e-8)
+    assert sum(map(len, warm.newton_history)) < sum(map(len, cold.newton_history))
+    # and from a smaller load of the same nu
+    half = solve_case(case, leader_displacements=0.5 * d)
+    again = solve_case(case, leader_displacements=d, start=half)
+    ref = solve_case(case, leader_displacements=d)
+    np.testing.assert_allclose(again.u, ref.u, rtol=0, atol=1e-8 * np.abs(ref.u).max())
+
+
+def test_a_start_on_another_mesh_is_refused():
+    case = rectangle_case().with_fem(model="neo-hookean", h=2.5, order=1)
+    other = solve_case(case.with_fem(h=3.0))
+    with pytest.raises(ValueError, match="start must be a solution on this case's mesh"):
+        solve_case(case, start=other)
+
+
+def test_the_tangent_solver_analyses_one_pattern_once():
+    from pbd_vs_fem.fem.solvers import pardiso_available
+
+    if not pardiso_available():
+        pytest.skip("PARDISO (the [fast] extra) is not installed: every tangent is factorised afresh")
+    space = make_space(distorted_square(6), 1)
+    K = lin.stiffness(space, *lame_parameters(1.0, 0.3))
+    free = np.arange(6, space.n_dofs)
+    A = K[free][:, free].tocsr()
+    ts = nh.TangentSolver("pardiso")
+    b = np.ones(len(free))
+    x1 = ts.solve(A, b)
+    x2 = ts.solve((2.0 * A).tocsr(), b)
+    assert ts.analyses == 1
+    np.testing.assert_allclose(x2, 0.5 * x1, rtol=1e-10)
+    np.testing.assert_allclose(A @ x1, b, atol=1e-10)
+
+
+def test_a_start_on_the_same_mesh_rebuilt_is_accepted():
+    from pbd_vs_fem.fem import problem as P
+    from pbd_vs_fem.fem.mesh import _mesh_cached
+
+    case = rectangle_case().with_fem(model="neo-hookean", h=2.5, order=1)
+    first = solve_case(case)
+    P._setup_cached.cache_clear()
+    _mesh_cached.cache_clear()
+    again = solve_case(case.with_fem(nu=0.2), start=first)  # a new mesh object of the same mesh
+    assert again.mesh is not first.mesh and again.load_fractions[-1] == 1.0
+    with pytest.raises(ValueError, match="start must be a solution on this case's mesh"):
+        solve_case(case.with_fem(order=2), start=first)  # the same mesh, another order
