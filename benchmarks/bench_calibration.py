@@ -11,7 +11,7 @@ are computed. Prints the wall time and the row count.
 import argparse
 import time
 
-from pbd_vs_fem.comparisons.calibration import calibrate
+from pbd_vs_fem.comparisons.studies.calibration import calibrate
 
 
 def main(argv=None):

@@ -37,10 +37,10 @@ def _t(f, *a, **k):
 
 
 def breakdown(case):
-    from pbd_vs_fem.comparisons import engines
-    from pbd_vs_fem.comparisons.compare import compare_case
-    from pbd_vs_fem.comparisons.fields import follower_field
-    from pbd_vs_fem.comparisons.fit import fit_nu
+    from pbd_vs_fem.comparisons.measures import engines
+    from pbd_vs_fem.comparisons.studies.compare import compare_case
+    from pbd_vs_fem.comparisons.measures.fields import follower_field
+    from pbd_vs_fem.comparisons.measures.fit import fit_nu
 
     P = engines.pbd()
     print(f"== compare {case.name}: phases (each timed on its own, warm caches where noted)")
@@ -62,8 +62,8 @@ def breakdown(case):
     _, t_nu = _t(engines.fem_linear_solver, case, nu=0.2, order=s.order, h=s.h, plane=s.plane)
     print(f"  FEM new nu (recombine, factorise) {t_nu:8.3f} s")
     # the fit compare runs: the FEM clamped where its comparison clamps it
-    from pbd_vs_fem.comparisons.compare import CLAMP, LINEAR_XATOL
-    from pbd_vs_fem.comparisons.continuum import clamp_case
+    from pbd_vs_fem.comparisons.studies.compare import CLAMP, LINEAR_XATOL
+    from pbd_vs_fem.comparisons.measures.continuum import clamp_case
 
     field = engines.FEMField(clamp_case(model, CLAMP), sites.points)
     scale = case.max_leader_displacement()
@@ -74,13 +74,13 @@ def breakdown(case):
     comp, t_all = _t(compare_case, case)
     print(f"  compare_case total         {t_all:8.3f} s")
     from pbd_vs_fem import painters
-    from pbd_vs_fem.comparisons.compare import compare_case_cli
+    from pbd_vs_fem.comparisons.outputs.comparison import compare_case_cli
 
     t_ws = {}
     for how in (False, True):  # figures drawn here, then by painters (started first, as the CLI does)
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            p = painters.start(warm=("pbd_vs_fem.comparisons.plots",)) if how else None
+            p = painters.start(warm=("pbd_vs_fem.comparisons.outputs.plots",)) if how else None
             compare_case_cli(case, os.path.join(tmp, "o"), painters=p)
             t_ws[how] = time.perf_counter() - t0
     print(f"  compare_case_cli (comparison, files, figures) {t_ws[False]:8.3f} s drawing here, {t_ws[True]:.3f} s "
@@ -93,7 +93,7 @@ def breakdown(case):
 
 
 def equal_accuracy(case, comp, relax_steps):
-    from pbd_vs_fem.comparisons.cost import cost_table, fem_cost, relaxation_cost
+    from pbd_vs_fem.comparisons.studies.cost import cost_table, fem_cost, relaxation_cost
 
     print(f"\n== cost at equal accuracy on {case.name} (each method against its own converged answer)")
     relax = relaxation_cost(case, max_steps=relax_steps, every=250)
@@ -165,7 +165,7 @@ def user_wait(rounds: int) -> None:
         load = f.read().split()[0]
     print(f"== the user's wait (minimum of {rounds} rounds; load average {load} on {os.cpu_count()} cores)")
     imp = min(_wall([sys.executable, "-c", "import pbd_vs_fem.cli"], env) for _ in range(rounds))
-    full = min(_wall([sys.executable, "-c", "import pbd_vs_fem.comparisons.compare, pbd_vs_fem.comparisons.plots"], env)
+    full = min(_wall([sys.executable, "-c", "import pbd_vs_fem.comparisons.studies.compare, pbd_vs_fem.comparisons.outputs.plots"], env)
                for _ in range(rounds))
     print(f"  import pbd_vs_fem.cli {imp:.2f} s; with the comparison and plotting modules {full:.2f} s")
     # the floor of any compare on this stack: the libraries it needs, imported by a bare interpreter
@@ -249,12 +249,12 @@ def _stages_child(out: str, use_painters: bool) -> None:
         r = real_load(*a, **k)
         at("command", "case loaded (casefile, engines and their imports)")
         # the stages wrapped once their modules are loaded, as the command loads them
-        wrap("pbd_vs_fem.comparisons.compare", "solve_both", "  PBD model, equilibrium, relaxation; FEM field")
-        wrap("pbd_vs_fem.comparisons.compare", "_lag_history", "  lag curve")
-        wrap("pbd_vs_fem.comparisons.compare", "_fit", "  nu fit")
-        wrap("pbd_vs_fem.comparisons.compare", "_energy_history", "  energy scale")
-        wrap("pbd_vs_fem.comparisons.continuum", "error_split", "  continuum error split")
-        wrap("pbd_vs_fem.comparisons.compare", "compare_case", "compare_case done")
+        wrap("pbd_vs_fem.comparisons.studies.compare", "solve_both", "  PBD model, equilibrium, relaxation; FEM field")
+        wrap("pbd_vs_fem.comparisons.studies.compare", "_lag_history", "  lag curve")
+        wrap("pbd_vs_fem.comparisons.studies.compare", "_fit", "  nu fit")
+        wrap("pbd_vs_fem.comparisons.studies.compare", "_energy_history", "  energy scale")
+        wrap("pbd_vs_fem.comparisons.studies.compare", "error_split", "  continuum error split")
+        wrap("pbd_vs_fem.comparisons.outputs.comparison", "compare_case", "compare_case done")
         at("command", "comparison modules imported")
         return r
 

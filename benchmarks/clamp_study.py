@@ -11,7 +11,8 @@ leader column; "half": half a spacing beyond it) and lattice spacing:
 import argparse
 
 from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.comparisons.continuum import CLAMPS, clamp_study
+from pbd_vs_fem.comparisons.measures.continuum import CLAMPS
+from pbd_vs_fem.comparisons.studies.clamp import clamp_study
 
 
 def main(argv=None):

@@ -79,9 +79,9 @@ def distinct_meshes(kinds=("box",)):
         if "box" in kinds:
             add(name, c.shape, tuple((r.name, r.region) for r in c.leaders), c.fem.h)
         if "compare" in kinds:
-            from pbd_vs_fem.comparisons import engines
-            from pbd_vs_fem.comparisons.compare import CLAMP
-            from pbd_vs_fem.comparisons.continuum import cells_domain, clamp_case
+            from pbd_vs_fem.comparisons.measures import engines
+            from pbd_vs_fem.comparisons.studies.compare import CLAMP
+            from pbd_vs_fem.comparisons.measures.continuum import cells_domain, clamp_case
 
             model = engines.pbd().build_model(c)
             fc = clamp_case(model, CLAMP)

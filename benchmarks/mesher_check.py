@@ -18,14 +18,14 @@ import os
 import subprocess
 import sys
 
-from pbd_vs_fem.comparisons.baselines import BASELINE_CASES, KEYS, TOLERANCES
+from pbd_vs_fem.comparisons.outputs.baselines import BASELINE_CASES, KEYS, TOLERANCES
 
 CHILD = r"""
 import json, sys
 import pbd_vs_fem
 from dataclasses import replace
 from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.comparisons.compare import compare_case
+from pbd_vs_fem.comparisons.studies.compare import compare_case
 out = {}
 for name in sys.argv[2:]:
     c = get_case(name)

@@ -277,10 +277,10 @@ def cmd_compare(args) -> int:
     # both need, is imported once, before the fork
     import numpy  # noqa: F401
 
-    painters = _painters.start(warm=("pbd_vs_fem.comparisons.plots",))
+    painters = _painters.start(warm=("pbd_vs_fem.comparisons.outputs.plots",))
     try:
         case = _with_fem_options(_load(args.case), args)
-        from .comparisons import compare_case_cli
+        from .comparisons.outputs.comparison import compare_case_cli
 
         out = args.out if args.out is not None else Path("out") / case.name
         with _fem_trouble(case):
@@ -300,7 +300,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from .comparisons import calibrate_cli
+    from .comparisons.studies.calibration import calibrate_cli
 
     base = _load(args.case) if args.case else None
     print(calibrate_cli(args.out, quick=args.quick, base_case=base, jobs=args.jobs, scheduler=args.scheduler))
@@ -309,7 +309,7 @@ def cmd_calibrate(args) -> int:
 
 def cmd_report(args) -> int:
     cases = [_load(c) for c in args.cases] if args.cases else None
-    from .comparisons import report_cli
+    from .comparisons.outputs.report import report_cli
 
     print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases))
     return 0

@@ -17,7 +17,7 @@ LAZY = ("meshio", "pyamg", "pandas", "numba", "gmsh", "dask", "distributed")
 
 def test_the_compare_path_imports_no_heavy_optional_module():
     code = ("import sys, pbd_vs_fem.cli, pbd_vs_fem.casefile, pbd_vs_fem.comparisons, pbd_vs_fem.fem, "
-            "pbd_vs_fem.comparisons.plots; print(' '.join(m for m in %r if m in sys.modules))" % (LAZY,))
+            "pbd_vs_fem.comparisons.outputs.plots; print(' '.join(m for m in %r if m in sys.modules))" % (LAZY,))
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     assert out.stdout.strip() == ""
@@ -28,8 +28,8 @@ def test_a_comparison_computed_without_figures_imports_no_plotting_library():
     curve, energy, continuum split) loads no matplotlib: the figures are
     drawn by the painter's processes, which import it meanwhile
     (pbd_vs_fem/painters.py)."""
-    code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons import compare_case, "
-            "figure_data; c = compare_case(get_case('astm_square')); "
+    code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons.studies.compare import compare_case; "
+            "from pbd_vs_fem.comparisons.outputs import figure_data; c = compare_case(get_case('astm_square')); "
             "[f(c) for _, f, _ in figure_data.FIGURES]; "
             "print(' '.join(m for m in ('matplotlib', 'PIL', 'fontTools') if m in sys.modules))")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -41,7 +41,7 @@ def test_the_first_figures_are_sent_before_the_fit_loads_scipy_optimize():
     """The comparison's work before its first figures are sent to the
     painter is the state at ν alone: scipy.optimize (the ν fit's bounded
     search, with scipy.fft 0.06 s to load) comes after."""
-    code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons import compare_case; "
+    code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons.studies.compare import compare_case; "
             "seen = []; compare_case(get_case('astm_square'), ready=lambda s, n: seen.append((n[0], "
             "'scipy.optimize' in sys.modules))); print(seen)")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -13,11 +13,11 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "notched_s
 def test_guide_example_compares_as_documented(tmp_path, monkeypatch):
     from functools import partial
 
-    from pbd_vs_fem.comparisons import compare
+    from pbd_vs_fem.comparisons.outputs import comparison
 
     # the guide's numbers, not its figures (`compare`'s figures have their
     # own tests in tests/comparisons/test_cli.py)
-    monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
+    monkeypatch.setattr(comparison, "write_comparison", partial(comparison.write_comparison, figures=False))
     monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "0")  # no figures at all: none drawn by painters either
     out = tmp_path / "cmp"
     assert main(["compare", str(EXAMPLE), "--out", str(out)]) == 0

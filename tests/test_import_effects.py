@@ -15,7 +15,7 @@ def _run(code: str) -> str:
 
 
 def test_importing_the_figure_code_leaves_the_backend_alone():
-    code = ("import matplotlib; matplotlib.use('svg'); import pbd_vs_fem.comparisons.plots, pbd_vs_fem.pbd.plots, "
+    code = ("import matplotlib; matplotlib.use('svg'); import pbd_vs_fem.comparisons.outputs.plots, pbd_vs_fem.pbd.plots, "
             "pbd_vs_fem.fem.plots; print(matplotlib.get_backend())")
     assert _run(code) == "svg"
 

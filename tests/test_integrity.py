@@ -281,11 +281,11 @@ def test_an_empty_out_is_refused(tmp_path, capsys, monkeypatch):
 
 
 def test_compare_refuses_an_out_that_is_a_file_before_computing(tmp_path, capsys, monkeypatch):
-    from pbd_vs_fem.comparisons import compare
+    from pbd_vs_fem.comparisons.outputs import comparison
 
     f = tmp_path / "file"
     f.write_text("x")
-    monkeypatch.setattr(compare, "compare_case", lambda *a, **k: pytest.fail("computed before checking --out"))
+    monkeypatch.setattr(comparison, "compare_case", lambda *a, **k: pytest.fail("computed before checking --out"))
     assert main(["compare", "shear_square", "--out", str(f)]) == 2
     line = _one_error(capsys)
     assert str(f) in line and "is a file" in line
@@ -432,7 +432,7 @@ def test_nu_one_half_in_plane_strain_is_refused_at_load_naming_file_and_key(comm
 
 
 def test_a_bad_number_in_the_calibration_table_names_file_row_and_column(tmp_path):
-    from pbd_vs_fem.comparisons.calibration import read_rows, rows_to_csv
+    from pbd_vs_fem.comparisons.studies.calibration import read_rows, rows_to_csv
 
     p = tmp_path / "calibration.csv"
     rows = [{"lattice": "square", "neighbourhood": "cn", "k": 4, "rule": "barycentre", "K": 0.0, "load": l,
@@ -445,7 +445,7 @@ def test_a_bad_number_in_the_calibration_table_names_file_row_and_column(tmp_pat
 
 
 def test_resume_with_another_specimen_is_refused_and_the_same_one_resumes(tmp_path):
-    from pbd_vs_fem.comparisons.calibration import LOADS, Config, Specimen, calibrate, rows_to_csv
+    from pbd_vs_fem.comparisons.studies.calibration import LOADS, Config, Specimen, calibrate, rows_to_csv
 
     config = Config("square", "cn", "barycentre")
     quick = Specimen(12.0, 12.0)
@@ -541,7 +541,7 @@ def test_help_states_defaults_and_durations(capsys):
 
 def test_compare_says_what_it_is_doing_at_each_stage():
     from pbd_vs_fem.catalogue import CASES
-    from pbd_vs_fem.comparisons import compare_case
+    from pbd_vs_fem.comparisons.studies.compare import compare_case
 
     lines = []
     compare_case(CASES["shear_square"].with_fem(h=4.0, order=1), lag=False, say=lines.append)

@@ -120,8 +120,8 @@ def test_the_painter_imports_no_engine():
     """What the painter imports to draw a comparison's figures: matplotlib,
     not the engines, scipy or scikit-fem (the command's process loads those
     meanwhile)."""
-    code = ("import sys, pbd_vs_fem.comparisons.plots; "
-            "print(' '.join(m for m in ('pbd_vs_fem.pbd', 'pbd_vs_fem.fem', 'pbd_vs_fem.comparisons.compare', "
+    code = ("import sys, pbd_vs_fem.comparisons.outputs.plots; "
+            "print(' '.join(m for m in ('pbd_vs_fem.pbd', 'pbd_vs_fem.fem', 'pbd_vs_fem.comparisons.studies.compare', "
             "'scipy', 'skfem') if m in sys.modules))")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)

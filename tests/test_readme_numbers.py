@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.comparisons import numbers as nb
-from pbd_vs_fem.comparisons.compare import compare_case
-from pbd_vs_fem.comparisons.cost import FEMCost, RelaxationCost
-from pbd_vs_fem.comparisons.relaxation import relaxation_run
+from pbd_vs_fem.comparisons.outputs import numbers as nb
+from pbd_vs_fem.comparisons.studies.compare import compare_case
+from pbd_vs_fem.comparisons.studies.cost import FEMCost, RelaxationCost
+from pbd_vs_fem.comparisons.studies.relaxation import relaxation_run
+from pbd_vs_fem.comparisons.studies import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
@@ -77,7 +78,7 @@ def test_the_main_comparisons_numbers_are_recomputed(astm):
 
 def test_the_relaxation_numbers_are_recomputed(astm):
     case = astm.case
-    model, x_eq, _, tr = relaxation_run(case, steps=max(nb.RELAX_EXTRA), every=nb.RELAX_EVERY, extra=nb.RELAX_EXTRA)
+    model, x_eq, _, tr = relaxation_run(case, steps=max(nb.PAPER_STEPS), every=nb.RELAX_EVERY, extra=nb.PAPER_STEPS)
     got = nb.relaxation_numbers(case, model, tr, x_eq, astm.u_fem)
     assert set(got) == {k for k in NUMBERS if k.startswith("dogbone.")}
     for k, e in got.items():
@@ -128,12 +129,12 @@ def test_a_subset_of_the_calibration_numbers_is_recomputed():
     tension rows, which is the square lattice's tension_y row (measured over
     all twelve: 0.571, next the rectangular lattice's 0.568)."""
     from pbd_vs_fem.case import LATTICES, Neighbours, Rule
-    from pbd_vs_fem.comparisons import calibration as cal
-    from pbd_vs_fem.comparisons import engines
-    from pbd_vs_fem.comparisons import stencil as st
-    from pbd_vs_fem.comparisons.fields import follower_field
-    from pbd_vs_fem.comparisons.metrics import nu_gauge
-    from pbd_vs_fem.comparisons.solve import solve_pbd
+    from pbd_vs_fem.comparisons.studies import calibration as cal
+    from pbd_vs_fem.comparisons.measures import engines
+    from pbd_vs_fem.comparisons.measures import stencil as st
+    from pbd_vs_fem.comparisons.measures.fields import follower_field
+    from pbd_vs_fem.comparisons.measures.metrics import nu_gauge
+    from pbd_vs_fem.comparisons.studies.solve import solve_pbd
 
     spec = cal.Specimen()
     assert NUMBERS["cal.side"]["value"] == spec.width == spec.height
@@ -144,7 +145,7 @@ def test_a_subset_of_the_calibration_numbers_is_recomputed():
         assert got == pytest.approx(NUMBERS[f"cal.elastic_distance_{lat}"]["value"], rel=1e-9, abs=1e-12), lat
 
     per_k = []
-    for K in cal.POISSON_K:
+    for K in sweep.POISSON_K:
         gauges = []
         for lat in LATTICES:
             case = cal.specimen_case(cal.Config(lat, "cn", "poisson", K), "tension_x", spec)
@@ -176,7 +177,7 @@ def test_the_published_wall_time_is_the_least_run_after_the_one_that_fills_the_c
     import subprocess
     import time
 
-    from pbd_vs_fem.comparisons import numbers
+    from pbd_vs_fem.comparisons.outputs import numbers
 
     waits = iter([0.30, 0.12, 0.05, 0.09])
     calls = []

@@ -35,8 +35,8 @@ def _strip_case_factory():
 def quick_report(tmp_path_factory):
     """The quick report (`pbd-vs-fem report --quick`), built once per test process (the tests
     that read it share an xdist group, so once per run)."""
-    from pbd_vs_fem.comparisons import report as report_module
-    from pbd_vs_fem.comparisons.report import report
+    from pbd_vs_fem.comparisons.outputs import report as report_module
+    from pbd_vs_fem.comparisons.outputs.report import report
 
     # in-process sweep (jobs=1): a pool's start-up costs more than the quick
     # sweep on a busy test worker (the pool has its own test; the command

@@ -27,11 +27,12 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem import pbd
-from pbd_vs_fem.comparisons import calibration as cal
-from pbd_vs_fem.comparisons import engines
-from pbd_vs_fem.comparisons.compare import CLAMP
-from pbd_vs_fem.comparisons.fields import follower_field
-from pbd_vs_fem.comparisons.solve import solve_both
+from pbd_vs_fem.comparisons.studies import calibration as cal
+from pbd_vs_fem.comparisons.measures import engines
+from pbd_vs_fem.comparisons.studies.compare import CLAMP
+from pbd_vs_fem.comparisons.measures.fields import follower_field
+from pbd_vs_fem.comparisons.studies.solve import solve_both
+from pbd_vs_fem.comparisons.studies import sweep
 
 S = 12.0
 
@@ -102,7 +103,7 @@ def test_errors_at_fixed_nu_are_at_that_nu(square_rows):
     scale = case.max_leader_displacement()
 
     def fem(nu):
-        return engines.fem_solve_case(case, nu=nu, order=cal.FEM_ORDER, h=cal.FEM_H).displacement_at(sites.points)
+        return engines.fem_solve_case(case, nu=nu, order=sweep.FEM_ORDER, h=sweep.FEM_H).displacement_at(sites.points)
 
     def rms(u):
         return float(np.sqrt(np.mean(np.sum(u * u, axis=1)))) / scale

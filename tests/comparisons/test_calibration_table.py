@@ -6,8 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons import calibration as cal
-from pbd_vs_fem.comparisons.fit import NU_BOUNDS, NuFit, fit_nu
+from pbd_vs_fem.comparisons.studies import calibration as cal
+from pbd_vs_fem.comparisons.measures.fit import NU_BOUNDS, NuFit, fit_nu
+from pbd_vs_fem.comparisons.studies import roller
+from pbd_vs_fem.comparisons.studies import sweep
+from pbd_vs_fem.comparisons.studies import calibration_table
 
 SMALL = cal.Specimen(12.0, 12.0)
 
@@ -39,13 +42,13 @@ def test_componentwise_rule_gives_zero_roller_nu_at_both_angles(square_rows):
 
 def test_poisson_roller_nu_grows_as_one_over_a_squared_and_K_a2_removes_it():
     cfg = cal.Config("square", "cn", "poisson", 0.01)
-    n1 = cal.roller_nu(cfg, SMALL, axis=0)
-    nh = cal.roller_nu(cfg, SMALL, axis=0, a=0.5)
-    nk = cal.roller_nu(cfg, SMALL, axis=0, a=0.5, K=0.01 / 4)
+    n1 = roller.roller_nu(cfg, SMALL, axis=0)
+    nh = roller.roller_nu(cfg, SMALL, axis=0, a=0.5)
+    nk = roller.roller_nu(cfg, SMALL, axis=0, a=0.5, K=0.01 / 4)
     assert nh / n1 == pytest.approx(4.0, rel=0.15)
     assert nk / n1 == pytest.approx(1.0, rel=0.1)
     # and with the specimen: twice the side, about four times the ratio (da is relative to the half-height)
-    assert cal.roller_nu(cfg, SMALL, axis=0, scale=2.0) / n1 == pytest.approx(4.0, rel=0.15)
+    assert roller.roller_nu(cfg, SMALL, axis=0, scale=2.0) / n1 == pytest.approx(4.0, rel=0.15)
 
 
 def _fit_of(f):
@@ -86,7 +89,7 @@ def test_resume_key_holds_the_specimen_and_refuses_another(tmp_path, square_rows
 
 
 def test_material_patterns_follow_the_numbers():
-    from pbd_vs_fem.comparisons.patterns import material_patterns
+    from pbd_vs_fem.comparisons.measures.patterns import material_patterns
 
     def r(lattice, rule, load, **kw):
         base = {"lattice": lattice, "neighbourhood": "cn", "rule": rule, "K": kw.pop("K", 0.0), "load": load,
@@ -116,11 +119,11 @@ def test_roller_case_scales_the_whole_specimen_and_its_gauge():
 
     cfg = cal.Config("square", "cn", "poisson", 0.01)
     for axis in (0, 1):
-        case = cal.roller_case(cfg, cal.Specimen(12.0, 8.0), axis=axis, scale=2.0)
+        case = roller.roller_case(cfg, cal.Specimen(12.0, 8.0), axis=axis, scale=2.0)
         assert case.shape == Rectangle(24.0, 16.0)
         assert case.gauge == Box(6.0, 18.0, 4.0, 12.0)
         pulled = case.leaders[2].program.displacement(1)
-        assert pulled.tolist() == ([cal.STRAIN * 24.0, 0.0] if axis == 0 else [0.0, cal.STRAIN * 16.0])
+        assert pulled.tolist() == ([sweep.STRAIN * 24.0, 0.0] if axis == 0 else [0.0, sweep.STRAIN * 16.0])
 
 
 def test_nu_sigma_takes_a_central_difference():
@@ -142,9 +145,9 @@ def test_nu_sigma_takes_a_central_difference():
 
 def test_the_configuration_table_shows_each_rows_values_and_K_only_for_poisson(square_rows):
     rows = [dict(square_rows[0]), dict(square_rows[0], rule="poisson", K=0.01)]
-    lines = cal.config_table_markdown(rows).splitlines()
+    lines = calibration_table.config_table_markdown(rows).splitlines()
     head = [c.strip() for c in lines[0].strip("|").split("|")]
-    assert head == [h for _, h in cal.CONFIG_TABLE] and len(lines) == 4
+    assert head == [h for _, h in calibration_table.CONFIG_TABLE] and len(lines) == 4
     bary, pois = ([c.strip() for c in line.strip("|").split("|")] for line in lines[2:])
     col = dict(zip(head, bary))
     assert (col["lattice"], col["rule"], col["K"], col["C11"], col["C12"], col["ν_bulk"]) == (

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.comparisons import continuum as ct
-from pbd_vs_fem.comparisons import engines
-from pbd_vs_fem.comparisons.solve import solve_both
+from pbd_vs_fem.comparisons.measures import continuum as ct
+from pbd_vs_fem.comparisons.measures import engines
+from pbd_vs_fem.comparisons.studies.solve import solve_both
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "model.md").read_text(encoding="utf-8")
 

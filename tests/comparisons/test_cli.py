@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.cli import main
-from pbd_vs_fem.comparisons import calibration as cal
-from pbd_vs_fem.comparisons.report import load_calibration
+from pbd_vs_fem.comparisons.studies import calibration as cal
+from pbd_vs_fem.comparisons.outputs.report import load_calibration
 
 
 def _csv_rows(path):
@@ -39,10 +39,10 @@ def test_compare_writes_metrics_tables_and_figures(tmp_path, capsys):
 def test_compare_astm_square_the_main_job(tmp_path, capsys, monkeypatch):
     from functools import partial
 
-    from pbd_vs_fem.comparisons import compare
+    from pbd_vs_fem.comparisons.outputs import comparison
 
     # its metrics; the figures `compare` writes are checked on shear_square above
-    monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
+    monkeypatch.setattr(comparison, "write_comparison", partial(comparison.write_comparison, figures=False))
     monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "0")  # no figures at all: none drawn by painters either
     out = tmp_path / "astm"
     assert main(["compare", "astm_square", "--out", str(out)]) == 0
@@ -80,10 +80,10 @@ def test_compare_neo_hookean_says_each_stage_and_newton_solve_on_stderr(tmp_path
     import re
     from functools import partial
 
-    from pbd_vs_fem.comparisons import compare
+    from pbd_vs_fem.comparisons.outputs import comparison
 
     # the progress lines are the subject, not the figures (drawn by the other compare tests)
-    monkeypatch.setattr(compare, "write_comparison", partial(compare.write_comparison, figures=False))
+    monkeypatch.setattr(comparison, "write_comparison", partial(comparison.write_comparison, figures=False))
     monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "0")  # no figures at all: none drawn by painters either
     p = tmp_path / "neo.toml"
     p.write_text(NEO_TINY)
@@ -168,7 +168,11 @@ def test_report_quick(tmp_path, quick_report, monkeypatch, reusing_quick_report_
     # checked above, are left out of this second report)
     from functools import partial
 
-    from pbd_vs_fem.comparisons import refinement, report, reproduction
+    from pbd_vs_fem.comparisons.studies import refinement
+
+    from pbd_vs_fem.comparisons.outputs import report
+
+    from pbd_vs_fem.comparisons import reproduction
 
     monkeypatch.setattr(report, "write_comparison", partial(report.write_comparison, figures=False))
     monkeypatch.setattr(report, "paper_like_figures", lambda *a: [])
@@ -245,13 +249,14 @@ def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_ca
     import os
 
     from pbd_vs_fem import figures, painters
-    from pbd_vs_fem.comparisons import compare, engines
+    from pbd_vs_fem.comparisons.outputs import comparison
+    from pbd_vs_fem.comparisons.measures import engines
 
     case = strip_case(width=16.0, height=4.0, h=2.0)
     monkeypatch.setattr(figures, "DPI", 50)  # both runs alike: the same files is the subject, not their resolution
     # every run cold (the FEM caches' reuse would change round-off, not the files' content)
-    monkeypatch.setattr(compare, "compare_case", lambda *a, _c=compare.compare_case, **k: (engines.fem_clear_caches(), _c(*a, **k))[1])
-    compare.compare_case_cli(case, tmp_path / "one")
+    monkeypatch.setattr(comparison, "compare_case", lambda *a, _c=comparison.compare_case, **k: (engines.fem_clear_caches(), _c(*a, **k))[1])
+    comparison.compare_case_cli(case, tmp_path / "one")
     parent = os.getpid()
     real = figures.save
     drawn_here = []
@@ -269,8 +274,8 @@ def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_ca
             submitted.append(path.name)
             return super().submit(draw, data, path, **kw)
 
-    p = Recording(warm=("pbd_vs_fem.comparisons.plots",))
-    compare.compare_case_cli(case, tmp_path / "two", painters=p)
+    p = Recording(warm=("pbd_vs_fem.comparisons.outputs.plots",))
+    comparison.compare_case_cli(case, tmp_path / "two", painters=p)
     assert drawn_here == []  # the painter drew them
     assert submitted == ["overlay.png", "error_map.png", "lag_curve.png", "nu_fit_curve.png"]  # the ν curve right after the fit
     names = sorted(q.name for q in (tmp_path / "one").iterdir())
@@ -289,16 +294,17 @@ def test_compare_failing_after_the_first_figures_stops_the_painter_and_leaves_no
     import os
 
     from pbd_vs_fem import painters
-    from pbd_vs_fem.comparisons import compare
+    from pbd_vs_fem.comparisons.outputs import comparison
+    from pbd_vs_fem.comparisons.studies import compare
 
     def broken(*a, **k):
         raise ValueError("the energy scale failed")
 
     monkeypatch.setattr(compare, "_energy_history", broken)  # after the figures at ν were sent
-    p = painters.Painters(warm=("pbd_vs_fem.comparisons.plots",))
+    p = painters.Painters(warm=("pbd_vs_fem.comparisons.outputs.plots",))
     pid = p._pid
     with pytest.raises(ValueError, match="energy scale"):
-        compare.compare_case_cli(strip_case(width=16.0, height=4.0, h=2.0), tmp_path / "o", painters=p)
+        comparison.compare_case_cli(strip_case(width=16.0, height=4.0, h=2.0), tmp_path / "o", painters=p)
     # the state at ν, the lag curve and the ν curve were sent before the energy scale
     assert [j[3].name for j in p.jobs.values()] == ["overlay.png", "error_map.png", "lag_curve.png", "nu_fit_curve.png"]
     assert not list(tmp_path.iterdir())

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import skfem
 
-from pbd_vs_fem.comparisons import continuum as ct
+from pbd_vs_fem.comparisons.measures import continuum as ct
 
 # an anisotropic operator with an off-diagonal part, and a coupling m_yx linear in y
 OP = ct.ContinuumOperator(
@@ -118,7 +118,8 @@ def test_asymmetric_neighbourhood_has_no_continuum_limit_of_this_form():
 
 
 def test_compare_splits_its_error_through_the_continuum_limit():
-    from pbd_vs_fem.comparisons.compare import compare_case, table_text
+    from pbd_vs_fem.comparisons.outputs.comparison import table_text
+    from pbd_vs_fem.comparisons.studies.compare import compare_case
 
     case = dataclasses.replace(clamped_rectangle(1.0), fem=dataclasses.replace(clamped_rectangle(1.0).fem, h=2.0))
     m = compare_case(case, lag=False).metrics
@@ -134,7 +135,7 @@ def test_clamp_line_on_the_leader_sites_makes_the_clamped_rectangle_exact():
     # grips ending between lattice columns (as astm_square's do): the lattice
     # holds its outermost leader columns, so only the FEM clamped there
     # sees the same problem; under clamps and barycentre both are linear in x
-    from pbd_vs_fem.comparisons.compare import CLAMP, compare_case
+    from pbd_vs_fem.comparisons.studies.compare import CLAMP, compare_case
 
     case = Case(name="grips", description="grips between columns", shape=Rectangle(30.0, 6.0), steps=1,
                 leaders=(LeaderRegion("l", Box(xmax=4.4)),
@@ -156,7 +157,7 @@ def test_clamp_line_on_the_leader_sites_makes_the_clamped_rectangle_exact():
 # ------------------------------------------- the lattice's own domain ---
 @pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb", "oblique"])
 def test_cells_domain_is_the_union_of_the_body_sites_cells(kind):
-    from pbd_vs_fem.comparisons.stencil import cell_area
+    from pbd_vs_fem.comparisons.measures.stencil import cell_area
 
     lat = Lattice(kind)
     case = dataclasses.replace(clamped_rectangle(1.0), shape=Rectangle(12.0, 7.0), lattice=lat,

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons.cost import FEMCost, RelaxationCost, cost_table, fem_cost, relaxation_cost
+from pbd_vs_fem.comparisons.studies.cost import FEMCost, RelaxationCost, cost_table, fem_cost, relaxation_cost
 
 
 def _fem():

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons.energy import energy_scale, total_pe1
-from pbd_vs_fem.comparisons.fields import follower_field, mirror_defect
-from pbd_vs_fem.comparisons.fit import fit_nu
-from pbd_vs_fem.comparisons.history import lag_curve
-from pbd_vs_fem.comparisons.metrics import displacement_error, gauge_gradient, nu_gauge
+from pbd_vs_fem.comparisons.measures.energy import energy_scale, total_pe1
+from pbd_vs_fem.comparisons.measures.fields import follower_field, mirror_defect
+from pbd_vs_fem.comparisons.measures.fit import fit_nu
+from pbd_vs_fem.comparisons.measures.history import lag_curve
+from pbd_vs_fem.comparisons.measures.metrics import displacement_error, gauge_gradient, nu_gauge
 from pbd_vs_fem.geometry import Box
 
 
@@ -171,7 +171,7 @@ def test_fit_of_a_flat_curve_is_not_identifiable():
 
 
 def test_mirror_map_interpolates_linear_fields_exactly_off_the_sites():
-    from pbd_vs_fem.comparisons.fields import mirror_map
+    from pbd_vs_fem.comparisons.measures.fields import mirror_map
 
     p = grid()
     mm = mirror_map(p, axis=0, centre=10.25)  # mirror points fall between sites
@@ -184,7 +184,7 @@ def test_mirror_map_interpolates_linear_fields_exactly_off_the_sites():
 
 
 def test_lag_curve_divides_rms_and_max_by_the_scale():
-    from pbd_vs_fem.comparisons.history import lag_curve
+    from pbd_vs_fem.comparisons.measures.history import lag_curve
 
     u_fem = np.zeros((2, 2, 2))
     u_pbd = np.array([[[3.0, 4.0], [0.0, 0.0]], [[0.0, 1.0], [0.0, 1.0]]])  # |d| = (5, 0), (1, 1)
@@ -219,7 +219,7 @@ def test_fit_at_a_bound_takes_two_evaluations_past_the_scan(target, bound):
     """An error still falling at the bound: the bound and one point
     2 (sqrt(eps) + xatol / 3) inside it prove the minimiser lies within
     xatol of the bound (Brent's golden steps took about 15 more here)."""
-    from pbd_vs_fem.comparisons.fit import NU_SCAN
+    from pbd_vs_fem.comparisons.measures.fit import NU_SCAN
 
     f = fit_nu(lambda nu: (nu - target) ** 2)
     assert f.nu == bound and f.converged

@@ -10,10 +10,11 @@ import pytest
 
 from pbd_vs_fem.case import Lattice, Neighbours, Rule
 from pbd_vs_fem.casefile import case_from_dict, case_to_dict
-from pbd_vs_fem.comparisons import calibration as cal
-from pbd_vs_fem.comparisons import stencil as st
+from pbd_vs_fem.comparisons.studies import calibration as cal
+from pbd_vs_fem.comparisons.measures import stencil as st
 from pbd_vs_fem.pbd import build_model, equilibrium, run
 from pbd_vs_fem.pbd import lattice as lat
+from pbd_vs_fem.comparisons.studies import roller
 
 SMALL = cal.Specimen(12.0, 12.0)
 
@@ -56,11 +57,11 @@ def test_rotation_turns_vectors_and_basis_and_keeps_the_neighbour_offsets(kind):
 
 
 def test_rotation_is_a_case_file_key_and_bad_values_are_refused():
-    case = cal.roller_case(cal.Config("square", "cn", "barycentre"), SMALL, angle=30.0)
+    case = roller.roller_case(cal.Config("square", "cn", "barycentre"), SMALL, angle=30.0)
     d = case_to_dict(case)
     assert d["lattice"]["rotation"] == -30.0
     assert case_from_dict(d).lattice == case.lattice
-    assert "rotation" not in case_to_dict(cal.roller_case(cal.Config("square", "cn", "barycentre"), SMALL))["lattice"]
+    assert "rotation" not in case_to_dict(roller.roller_case(cal.Config("square", "cn", "barycentre"), SMALL))["lattice"]
     with pytest.raises(ValueError, match="lattice.rotation"):
         Lattice("square", rotation=math.inf)
     d["lattice"]["rotation"] = "thirty"
@@ -101,7 +102,7 @@ def test_rectangular_distance_is_the_closed_form_at_every_angle():
 def test_componentwise_roller_nu_is_zero_at_every_angle(kind):
     cfg = cal.Config(kind, "cn", "barycentre")
     for ang in cal.ROLLER_ANGLES[1:-1]:
-        nu, why = cal.roller_result(cfg, SMALL, axis=0, angle=ang)
+        nu, why = roller.roller_result(cfg, SMALL, axis=0, angle=ang)
         assert why == "ok" and abs(nu) < 1e-9, (ang, nu, why)
 
 
@@ -110,8 +111,8 @@ def test_poisson_roller_nu_on_the_rectangular_lattice_follows_its_x_diffusivity(
     # rectangular lattice changes D_yy of the y equation, which is what
     # spreads the coupling's source: ν_roller changes with the angle, the
     # square lattice's (isotropic D) much less
-    rect = [cal.roller_nu(cal.Config("rectangular", "cn", "poisson", 0.01), SMALL, axis=0, angle=t) for t in (0, 45)]
-    sq = [cal.roller_nu(cal.Config("square", "cn", "poisson", 0.01), SMALL, axis=0, angle=t) for t in (0, 45)]
+    rect = [roller.roller_nu(cal.Config("rectangular", "cn", "poisson", 0.01), SMALL, axis=0, angle=t) for t in (0, 45)]
+    sq = [roller.roller_nu(cal.Config("square", "cn", "poisson", 0.01), SMALL, axis=0, angle=t) for t in (0, 45)]
     assert abs(rect[1] / rect[0] - 1) > 0.3
     assert abs(sq[1] / sq[0] - 1) < 0.1
 
@@ -121,37 +122,37 @@ def test_unreached_components_are_the_closed_sets_of_the_votes():
     # its own row and the row above, so only the pinned bottom row reaches the
     # pin; u_x reaches the grips from everywhere
     cfg = cal.Config("square", "cn-1", "barycentre")
-    m = build_model(cal.roller_case(cfg, SMALL, axis=0))
-    gone = cal.unreached(m)
+    m = build_model(roller.roller_case(cfg, SMALL, axis=0))
+    gone = roller.unreached(m)
     row0 = np.isclose(m.reference[: m.n_body, 1], 0.0)
     assert not gone[:, 0].any()
     assert np.array_equal(gone[:, 1], ~row0 & (m.leader_region[: m.n_body] != 0))
-    assert not cal.unreached(build_model(cal.roller_case(cal.Config("hexagonal", "cn-1", "barycentre"), SMALL))).any()
+    assert not roller.unreached(build_model(roller.roller_case(cal.Config("hexagonal", "cn-1", "barycentre"), SMALL))).any()
 
 
 def test_roller_rows_without_an_equilibrium_say_why():
     # k = CN - 1 on the square lattice: u_y reaches no pinned site; with the
     # Poisson source the system is inconsistent and the Jacobi steps drift
     cfg = cal.Config("square", "cn-1", "poisson", 0.01)
-    nu, why = cal.roller_result(cfg, SMALL, axis=0)
+    nu, why = roller.roller_result(cfg, SMALL, axis=0)
     assert math.isnan(nu) and why.startswith("no equilibrium") and "k = 3" in why
-    m = build_model(cal.roller_case(cfg, SMALL, axis=0))
+    m = build_model(roller.roller_case(cfg, SMALL, axis=0))
     uy = [np.abs(run(m, steps=s, every=None, progress=False).positions[-1][:, 1] - m.reference[:, 1]).max()
           for s in (400, 800)]
     assert uy[1] > 1.5 * uy[0] > 0
     # without a source the same sites stay at rest: a number, with the note
-    nu, why = cal.roller_result(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=0)
+    nu, why = roller.roller_result(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=0)
     assert nu == 0.0 and why.startswith("ok: u_y of") and "stays at rest" in why
-    x = run(m := build_model(cal.roller_case(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=0)),
+    x = run(m := build_model(roller.roller_case(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=0)),
             steps=300, every=None, progress=False).positions[-1]
     assert np.abs(x[:, 1] - m.reference[:, 1]).max() == 0.0
     # pulled along y the same rule carries the gauge rigidly: ν undefined, said so
-    nu, why = cal.roller_result(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=1)
+    nu, why = roller.roller_result(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=1)
     assert math.isnan(nu) and why.startswith("ν_gauge undefined")
     # honeycomb k = 2: chains that touch no leader
-    nu, why = cal.roller_result(cal.Config("honeycomb", "cn-1", "barycentre"), SMALL, axis=0)
+    nu, why = roller.roller_result(cal.Config("honeycomb", "cn-1", "barycentre"), SMALL, axis=0)
     assert math.isnan(nu) and why.startswith("singular")
-    nu, why = cal.roller_result(cal.Config("square", "cn", "distance_weighted"), SMALL, axis=0)
+    nu, why = roller.roller_result(cal.Config("square", "cn", "distance_weighted"), SMALL, axis=0)
     assert math.isnan(nu) and why.startswith("no exact equilibrium")
 
 
@@ -175,12 +176,12 @@ def test_rigid_rotation_strains_pbd_not_fem():
     assert out["rotation_strain_30_fem"] > 1e-2
     # the barycentre lattice is not: strain of the order of the angle itself
     assert out["rotation_strain_small"] > 0.5
-    m = build_model(cal.rotation_case(cfg, SMALL))
+    m = build_model(roller.rotation_case(cfg, SMALL))
     ref = m.reference[: m.n_body]
     corners = np.array([ref[m.leader_region[: m.n_body] == k][0] for k in range(4)])
-    s = [cal.bond_strain(m, equilibrium(m, cal.corner_rotation(corners, t, False)), True) for t in (1e-4, 2e-4)]
+    s = [roller.bond_strain(m, equilibrium(m, roller.corner_rotation(corners, t, False)), True) for t in (1e-4, 2e-4)]
     assert s[1] / s[0] == pytest.approx(2.0, rel=1e-9) and s[0] / 1e-4 == pytest.approx(out["rotation_strain_small"])
     # the corner leaders move rigidly: their linearised strain is exactly 0
-    x = equilibrium(m, cal.corner_rotation(corners, 1e-3, False))
+    x = equilibrium(m, roller.corner_rotation(corners, 1e-3, False))
     d = np.array([(x - m.reference)[m.leader_region == k][0] for k in range(4)])
-    assert np.allclose(d, cal.corner_rotation(corners, 1e-3, False), atol=1e-15)
+    assert np.allclose(d, roller.corner_rotation(corners, 1e-3, False), atol=1e-15)

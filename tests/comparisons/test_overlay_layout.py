@@ -3,8 +3,9 @@ flat body (ASTM-like), one panel where a close-up would show the whole body."""
 
 import pytest
 
-from pbd_vs_fem.comparisons.compare import compare_case
-from pbd_vs_fem.comparisons.plots import overlay_figure
+from pbd_vs_fem.comparisons.studies.compare import compare_case
+from pbd_vs_fem.comparisons.outputs.figure_data import overlay_data
+from pbd_vs_fem.comparisons.outputs.plots import draw_overlay
 
 
 def _gaps(fig):
@@ -20,7 +21,7 @@ def test_overlay_panels_sit_close_and_a_compact_body_gets_one_panel(strip_case, 
     import matplotlib.pyplot as plt
 
     comp = compare_case(strip_case(width=width, height=height, d=0.5, h=2.0), lag=False)
-    fig = overlay_figure(comp)
+    fig = draw_overlay(overlay_data(comp))
     try:
         assert len(fig.axes) == panels
         for gap in _gaps(fig):
@@ -49,7 +50,7 @@ def test_the_close_up_draws_the_triangles_it_shows_and_looks_as_with_the_whole_m
     import matplotlib.tri as mtri
     import numpy as np
 
-    from pbd_vs_fem.comparisons import figure_data, plots
+    from pbd_vs_fem.comparisons.outputs import figure_data, plots
 
     comp = compare_case(strip_case(width=120.0, height=6.0, d=0.5, h=2.0), lag=False)
     d = figure_data.overlay_data(comp)

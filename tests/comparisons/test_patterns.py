@@ -2,7 +2,7 @@
 
 import math
 
-from pbd_vs_fem.comparisons.patterns import patterns
+from pbd_vs_fem.comparisons.measures.patterns import patterns
 
 
 def row(lattice, rule, load, nu, err, K=0.0, nb="cn", energy=4.0, aniso=0.0, status="ok"):

@@ -1,8 +1,8 @@
 """Regression of displacement agreement on catalogue cases.
 
 The numbers live in tests/baselines/comparisons.json; the tolerances, and
-why they are what they are, in `pbd_vs_fem.comparisons.baselines`.
-Regenerate on purpose with ``python -m pbd_vs_fem.comparisons.baselines --write``.
+why they are what they are, in `pbd_vs_fem.comparisons.outputs.baselines`.
+Regenerate on purpose with ``python -m pbd_vs_fem.comparisons.outputs.baselines --write``.
 """
 
 import json
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pbd_vs_fem.comparisons import baselines
+from pbd_vs_fem.comparisons.outputs import baselines
 
 # the baselines beside the tests, wherever the package itself is installed
 BASE = json.loads((Path(__file__).resolve().parents[1] / "baselines" / "comparisons.json").read_text())

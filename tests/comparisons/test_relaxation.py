@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons.relaxation import decay_rate, mirror_offset, relaxation_run, symmetry_table
+from pbd_vs_fem.comparisons.studies.relaxation import decay_rate, mirror_offset, relaxation_run, symmetry_table
 
 
 def test_decay_rate_of_an_exponential():

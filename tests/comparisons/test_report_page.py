@@ -42,12 +42,12 @@ def test_the_report_opens_with_linked_conclusions_and_contents(quick_report):
 
 @pytest.mark.xdist_group("quick_report")
 def test_long_tables_are_collapsed_and_the_page_is_light(quick_report, monkeypatch):
-    from pbd_vs_fem.comparisons import report
+    from pbd_vs_fem.comparisons.outputs import page
 
     html = (quick_report / "report.html").read_text()
     for table in re.findall(r"<table>.*?</table>", html, flags=re.S):
         rows = table.count("<tr>") - 1
-        if rows > report.LONG_TABLE:
+        if rows > page.LONG_TABLE:
             pytest.fail(f"a {rows}-row table is shown open")
     size = (quick_report / "report.html").stat().st_size
     assert size < MAX_BYTES / 2, size
@@ -75,7 +75,7 @@ def test_embedded_figures_are_small_and_keep_their_colours(quick_report):
     import numpy as np
     from PIL import Image
 
-    from pbd_vs_fem.comparisons.report import EMBED_WIDTH
+    from pbd_vs_fem.comparisons.outputs.page import EMBED_WIDTH
 
     html = (quick_report / "report.html").read_text()
     figs = _embedded(html)
@@ -104,9 +104,9 @@ def test_embedded_figures_are_small_and_keep_their_colours(quick_report):
 
 
 def test_a_long_table_is_collapsed_with_its_csv(tmp_path):
-    from pbd_vs_fem.comparisons.report import LONG_TABLE, _Doc
+    from pbd_vs_fem.comparisons.outputs.page import LONG_TABLE, Page
 
-    doc = _Doc(tmp_path)
+    doc = Page(tmp_path)
     doc.table(("a", "b"), [[i, i * i] for i in range(LONG_TABLE + 1)], name="squares")
     doc.table(("a",), [[1]], name="short")
     html = doc.html("t")

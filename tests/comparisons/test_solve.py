@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.case import LeaderRegion
-from pbd_vs_fem.comparisons.solve import solve_both
+from pbd_vs_fem.comparisons.studies.solve import solve_both
 from pbd_vs_fem.geometry import Box
 
 
@@ -50,7 +50,7 @@ def test_the_pbd_half_alone_runs_the_paper_figures_steps(strip_case):
     fixed point solved, and a case without followers is not refused."""
     from dataclasses import replace
 
-    from pbd_vs_fem.comparisons.solve import solve_pbd
+    from pbd_vs_fem.comparisons.studies.solve import solve_pbd
     from pbd_vs_fem.pbd import build_model, run
 
     case = replace(strip_case(width=12.0, height=4.0, d=0.12), steps=12, saved_steps=(5, 7))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
-from pbd_vs_fem.comparisons import stencil as st
-from pbd_vs_fem.comparisons.energy import total_pe1
+from pbd_vs_fem.comparisons.measures import stencil as st
+from pbd_vs_fem.comparisons.measures.energy import total_pe1
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium, pe1
 

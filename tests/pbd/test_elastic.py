@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 from pbd_vs_fem.case import Case, Fracture, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.casefile import case_from_dict, case_to_dict
-from pbd_vs_fem.comparisons.metrics import nu_gauge
+from pbd_vs_fem.comparisons.measures.metrics import nu_gauge
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import FOLLOWER, build_model, equilibrium, run, step
 from pbd_vs_fem.pbd import elastic as el
@@ -463,7 +463,7 @@ def test_elastic_cholesky_is_superlu_where_mkl_has_no_positive_pivot(monkeypatch
 @pytest.mark.parametrize("lattice", LATTICES, ids=IDS)
 @pytest.mark.parametrize("nu, plane", [(0.3, "stress"), (-0.5, "stress"), (0.45, "strain")])
 def test_calibration_bulk_tensor_of_the_elastic_rule_is_isotropic_elasticity_at_nu(lattice, nu, plane):
-    from pbd_vs_fem.comparisons import stencil
+    from pbd_vs_fem.comparisons.measures import stencil
 
     m = build_model(stencil.probe_case(lattice, rule=Rule("elastic", nu=nu, plane=plane), side=10.0))
     bt = stencil.bulk_tensor(m)  # the calibration's analysis, through the registry's row scaling

@@ -66,7 +66,7 @@ def test_a2_keeps_the_roller_poisson_ratio_as_the_spacing_halves():
     """The remedy measured: under roller grips the Poisson rule's ν_gauge at
     fixed K grows about 4x at a/2 (ν ∝ K/a²); with K_scaling = "a2" it stays
     within 10 % of its value at a (the quick specimen, square lattice)."""
-    from pbd_vs_fem.comparisons.calibration import QUICK_SIDE, Config, Specimen, roller_result
+    from pbd_vs_fem.comparisons.studies.calibration import QUICK_SIDE, Config, Specimen, roller_result
 
     cfg, sp = Config("square", "cn", "poisson", 0.01), Specimen(QUICK_SIDE, QUICK_SIDE)
     at_a, _ = roller_result(cfg, sp, axis=0)

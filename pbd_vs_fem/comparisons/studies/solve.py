@@ -19,9 +19,10 @@ from typing import Optional
 
 import numpy as np
 
-from ..case import Case
-from . import engines
-from .fields import SiteField, follower_field, follower_mask
+from ...case import Case
+from ..measures import engines
+from ..measures.continuum import clamp_case
+from ..measures.fields import SiteField, follower_field, follower_mask
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,8 +118,6 @@ def solve_both(case: Case, *, run: bool = False, steps: Optional[int] = None, ev
     if clamp is None:
         fem_case = case
     else:
-        from .continuum import clamp_case
-
         fem_case = clamp_case(p.pbd_model, clamp)
     half = {f.name: getattr(p, f.name) for f in fields(SolvedPBD)}
     return Solved(**half, sites=sites, fem_case=fem_case, field=engines.FEMField(fem_case, sites.points))

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import as_points
-from ..pbd.model import FOLLOWER
+from ...geometry import as_points
+from ...pbd.model import FOLLOWER
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,7 @@ def mirror_map(points, *, axis: int, centre: float) -> MirrorMap:
     force search for points outside a degenerate (lattice) triangulation,
     which takes seconds here.
     """
-    import matplotlib.tri as mtri
+    import matplotlib.tri as mtri  # lazy: matplotlib's start-up, which a comparison without figures never pays
 
     p = as_points(points, "points")
     if axis not in (0, 1):

@@ -12,7 +12,7 @@ be rewritten freely as long as its numbers keep their markers. Each entry
 holds the ``value`` (unrounded), the ``text`` (the value formatted by its
 ``format``) and the ``condition`` it holds under. Regenerate with::
 
-    python -m pbd_vs_fem.comparisons.numbers --write [--calibration DIR]
+    python -m pbd_vs_fem.comparisons.outputs.numbers --write [--calibration DIR]
 
 (``DIR/calibration.csv`` from ``pbd-vs-fem calibrate --out DIR``; without
 it the full sweep runs, minutes on two cores), then copy the new texts into
@@ -31,7 +31,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
+import subprocess
 import sys
 import tempfile
 import time
@@ -39,8 +41,27 @@ from pathlib import Path
 
 import numpy as np
 
+from ...catalogue import get_case
+from ...io import write_text
+from ...pbd import inversion
+from ..measures.engines import pbd
+from ..measures.fields import follower_field, mirror_map
+from ..reproduction import readme_numbers
+from ..studies import calibration as cal
+from ..studies.calibration_table import config_rows
+from ..studies.compare import compare_case
+from ..studies.cost import RelaxationCost, fem_cost
+from ..studies.relaxation import (
+    PAPER_STEPS,
+    RELAX_STEPS,
+    distance_to_fixed_point,
+    mirror_offset,
+    relaxation_run,
+    symmetry_table,
+)
+
 #: The published file and the README of a source checkout.
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PATH = ROOT / "docs" / "numbers.json"
 README = ROOT / "README.md"
 #: The documents whose marked numbers come from the file.
@@ -49,7 +70,7 @@ DOCUMENTS = (README, ROOT / "docs" / "model.md")
 MARK = re.compile(r"<!--#([A-Za-z0-9_.\-]+)-->(.*?)<!--/-->", re.S)
 #: The cases and runs the numbers come from.
 ASTM_CASE = "astm_square"
-RELAX_STEPS, RELAX_EVERY, RELAX_EXTRA = 100_000, 500, (2650, 10000)
+RELAX_EVERY = 500
 COST_RUNS = ((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0))
 COST_REFERENCE_H = 0.5
 #: The PBD relaxation tolerance the cost sentence quotes (/ d).
@@ -157,8 +178,6 @@ def _material_numbers(rows, c: str) -> dict:
     """The rebuilt columns' numbers: the bulk operator's distance from an
     elastic one per lattice (barycentre, k = CN), and the Poisson rule's
     roller-grip ν at a/2 and on twice the side against the value at a."""
-    from .calibration import config_rows
-
     keyed = [r for r in rows if all(k in r for k in ("a", "specimen", "nu_roller", "elastic_distance"))]
     cfg = config_rows(keyed)
     out = {}
@@ -187,10 +206,7 @@ def _material_numbers(rows, c: str) -> dict:
 def relaxation_numbers(case, model, tr, x_eq, u_fem) -> dict:
     """The dog-bone sentence's numbers: distance of steps 2650 and 10 000
     from the fixed point, and the fixed point's left-right asymmetry."""
-    from .fields import follower_field, mirror_map
-    from .relaxation import mirror_offset, symmetry_table
-
-    rows = {r.label: r for r in symmetry_table(case, model, tr, x_eq, u_fem, RELAX_EXTRA)}
+    rows = {r.label: r for r in symmetry_table(case, model, tr, x_eq, u_fem, PAPER_STEPS)}
     eq = follower_field(np.asarray(model.reference), x_eq, np.asarray(model.kind))
     x0, _, x1, _ = case.shape.bounds
     lr = mirror_map(eq.points, axis=0, centre=0.5 * (x0 + x1)).defect(eq.u, mirror_offset(case))
@@ -247,11 +263,7 @@ WALL_ROUNDS = 3
 def command_wall(case_name: str, rounds: int = WALL_ROUNDS) -> float:
     """The least wall time of `rounds` runs of ``pbd-vs-fem compare
     case_name`` in fresh processes, after one that fills the mesh cache."""
-    import os
-    import subprocess
-    import sys
-
-    root = str(Path(__file__).resolve().parents[2])
+    root = str(Path(__file__).resolve().parents[3])
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     times = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -265,13 +277,6 @@ def command_wall(case_name: str, rounds: int = WALL_ROUNDS) -> float:
 
 def compute(calibration_dir=None, progress: bool = True) -> dict:
     """Every entry, computed as the report computes it."""
-    from ..catalogue import get_case
-    from . import calibration as cal
-    from .compare import compare_case
-    from .cost import RelaxationCost, fem_cost
-    from .relaxation import relaxation_run
-    from .report import _distances
-
     case = get_case(ASTM_CASE)
     wall = command_wall(ASTM_CASE)
     comp = compare_case(case)
@@ -284,14 +289,12 @@ def compute(calibration_dir=None, progress: bool = True) -> dict:
         if not rows:
             raise ValueError(f"no calibration rows in {calibration_dir}; accepted: a directory written by `pbd-vs-fem calibrate`")
     out.update(calibration_numbers(rows, cal.SPECIMEN_SIDE))
-    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=RELAX_STEPS, every=RELAX_EVERY, extra=RELAX_EXTRA)
+    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=RELAX_STEPS, every=RELAX_EVERY, extra=PAPER_STEPS)
     out.update(relaxation_numbers(case, model, tr, x_eq, comp.u_fem))
     steps = np.asarray(tr.steps)
-    relax = RelaxationCost(steps, _distances(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
+    relax = RelaxationCost(steps, distance_to_fixed_point(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
     fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=COST_RUNS, reference_h=COST_REFERENCE_H)
     out.update(cost_numbers(relax, fem))
-    from .reproduction import readme_numbers
-
     out.update(readme_numbers(progress=progress))
     out.update(poisson_bound_numbers())
     return dict(sorted(out.items()))
@@ -305,10 +308,6 @@ POISSON_BOUND_CASES = ("shear_square_poisson", "shear_square_poisson_2g", "astm_
 def poisson_bound_numbers() -> dict:
     """`pbd.inversion.poisson_k_bound` of the catalogue's Poisson cases, and
     the share of lattice triangles their own K flips at the relaxed state."""
-    from ..catalogue import get_case
-    from ..pbd import inversion
-    from .engines import pbd
-
     P = pbd()
     out = {}
     for name in POISSON_BOUND_CASES:
@@ -355,7 +354,7 @@ def sync(readme: str, numbers: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.numbers", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.outputs.numbers", description=__doc__.splitlines()[0])
     p.add_argument("--write", action="store_true", help="compute and write the numbers file")
     p.add_argument("--sync", action="store_true", help="rewrite the documents' marked numbers from the numbers file")
     p.add_argument("--calibration", type=Path, default=None, help="reuse DIR/calibration.csv instead of running the sweep")
@@ -367,8 +366,6 @@ def main(argv=None) -> int:
     p.add_argument("--documents", type=Path, nargs="*", default=list(DOCUMENTS),
                    help="the documents with marked numbers (default: README.md, docs/model.md)")
     args = p.parse_args(argv)
-    from ..io import write_text
-
     if args.write:
         got = compute(args.calibration)
         if args.keep:

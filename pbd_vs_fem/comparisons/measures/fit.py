@@ -103,9 +103,7 @@ def fit_nu(
             else:  # a minimum just inside: bracketed by the scan's end and the bound
                 a, b = (x, edge) if edge == hi else (edge, x)
     if converged is None:
-        # imported here: scipy.optimize (with scipy.fft) takes 0.06 s to load,
-        # which `compare` spends after its first figures are sent, not before
-        from scipy.optimize import minimize_scalar
+        from scipy.optimize import minimize_scalar  # lazy: 0.06 s to load (with scipy.fft), spent after compare's first figures
 
         res = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": xatol})
         converged = bool(res.success)

@@ -51,9 +51,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
-from ..case import Case, LeaderRegion, Lattice, Neighbours, Rule
-from ..geometry import Box, Rectangle
+from ...case import Case, Lattice, LeaderRegion, Neighbours, Rule
+from ...geometry import Box, Rectangle
+from ...pbd import rules
+from ...pbd.model import FOLLOWER
 
 #: Moments below this fraction of D's scale (times the spacing's power) count as zero.
 TOL = 1e-10
@@ -68,8 +71,6 @@ def stacked_operator(model) -> tuple[sp.csr_matrix, np.ndarray]:
     overwrite theirs). Linear rules only; the operator is the rule
     registry's (`pbd.rules.RuleKind.stacked_operator`).
     """
-    from ..pbd import rules
-
     return rules.lookup(model.case.rule).stacked_operator(model)
 
 
@@ -90,8 +91,6 @@ class Moments:
 def _force_form(model, A, c):
     """I + S (A - I) and S c, S the registry's row scaling (the elastic
     rule's per-site blocks; the identity for the vote rules)."""
-    from ..pbd import rules
-
     S = rules.lookup(model.case.rule).row_scaling(model)
     if S is None:
         return A, c
@@ -223,8 +222,6 @@ def fit_elastic(D) -> tuple[np.ndarray, float]:
 def interior_sites(model) -> np.ndarray:
     """Body sites whose stencil reaches no frame site and no leader, and
     whose neighbours' stencils do not either (two rings in)."""
-    from ..pbd.model import FOLLOWER
-
     nbh = model.neighbours
     n = model.n_body
     bad = np.asarray(model.kind) != FOLLOWER
@@ -360,52 +357,5 @@ def reproduction_error(model, field) -> float:
     Aff = Ar[rows][:, unk]
     rhs = Ar[rows][:, known] @ u[known] + c[rows]
     I = sp.identity(len(unk), format="csc")
-    import scipy.sparse.linalg as spla
-
     sol = spla.spsolve((I - Aff).tocsc(), rhs)
     return float(np.abs(sol - u[unk]).max() / np.abs(exact).max())
-
-
-#: The configurations of the bulk table in docs/model.md (the calibration's lattices).
-BULK_RULES = (("barycentre", Rule()), ("barycentre literal", Rule(anchored=False)), ("poisson K = 0.01", Rule("poisson", K=0.01)))
-
-
-def bulk_table(lattices=None) -> list[dict]:
-    """The bulk constants of every lattice x neighbourhood (k = CN, CN - 1,
-    second shell) x linear rule, on a 16-unit probe square."""
-    from ..case import COORDINATION
-    from ..pbd import build_model
-    from .calibration import LATTICE_PARAMS
-
-    rows = []
-    for name, lat in (lattices or LATTICE_PARAMS).items():
-        cn = COORDINATION[name]
-        for nb_label, nb in (("cn", Neighbours()), ("cn-1", Neighbours(k=cn - 1)), ("2nd-shell", Neighbours(second_shell=True))):
-            for rule_label, rule in BULK_RULES:
-                b = bulk_tensor(build_model(probe_case(lat, nb, rule)))
-                rows.append({"lattice": name, "neighbourhood": nb_label, "k": nb.k or cn, "rule": rule_label,
-                             **b.C, "nu_bulk": b.nu_bulk, "elastic_distance": b.elastic_distance,
-                             "anisotropy": b.anisotropy, "reciprocity": b.reciprocity, "flags": b.flags or "elastic"})
-    return rows
-
-
-def bulk_table_markdown(rows) -> str:
-    """The bulk table as Markdown (3 decimals)."""
-    head = ("lattice", "neighbours", "k", "rule", *VOIGT, "ν_bulk", "elastic distance", "anisotropy", "flags")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    short = {"zeroth-order term: a rigid translation is not an equilibrium": "translation",
-             "first-order term: the stencil is not centrosymmetric": "first order",
-             "constant source: the undeformed lattice is not at rest": "drifts",
-             "not reciprocal: D_xy != D_yx, no symmetric C": "not reciprocal",
-             "site-dependent: the operator changes across the body": "site-dependent",
-             "not elastic: D is no Navier operator": "not elastic"}
-
-    def f(v):
-        return "–" if not math.isfinite(v) else f"{round(v, 3) + 0.0:.3f}"
-
-    for r in rows:
-        flags = ", ".join(short.get(x, x) for x in r["flags"].split("; "))
-        lines.append("| " + " | ".join([r["lattice"], r["neighbourhood"], str(r["k"]), r["rule"],
-                                        *(f(r[c]) for c in VOIGT), f(r["nu_bulk"]), f(r["elastic_distance"]),
-                                        f(r["anisotropy"]), flags]) + " |")
-    return "\n".join(lines) + "\n"

@@ -11,15 +11,19 @@ function (by name: this module imports no matplotlib).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+
+from ... import figures
+from ...painters import resolve
+from ...pbd.model import FOLLOWER, FRAME, LEADER
 
 
 def overlay_data(comp) -> dict:
     """The PBD configuration compared (sites by kind) and the FEM mesh
     deformed at the case's ν, with the close-up window at the middle of the
     gauge section."""
-    from ..pbd.model import FOLLOWER, FRAME, LEADER
-
     sol = comp.fem
     p = np.asarray(sol.mesh.p, dtype=float)
     t = np.asarray(sol.mesh.t)
@@ -85,7 +89,7 @@ def lag_data(comp) -> dict:
     }
 
 
-_DRAW = "pbd_vs_fem.comparisons.plots:"
+_DRAW = "pbd_vs_fem.comparisons.outputs.plots:"
 
 #: (file, data function, drawing function's "module:function" name), in
 #: the order the files are listed.
@@ -111,8 +115,6 @@ def has_figure(comp, name: str) -> bool:
 def figure_jobs(comp, out, names=None):
     """``(name, draw, data, path)`` for each figure of `FIGURES` in `names`
     (default all) that `comp` has, `path` in directory `out`."""
-    from pathlib import Path
-
     out = Path(out)
     return [(name, draw, make(comp), out / name) for name, make, draw in FIGURES
             if (names is None or name in names) and has_figure(comp, name)]
@@ -121,8 +123,6 @@ def figure_jobs(comp, out, names=None):
 def submit(painters, comp, out, names=None) -> list[str]:
     """Send the figures of `comp` in `names` to `painters`
     (`pbd_vs_fem.painters.Painters`); returns the names sent."""
-    from .. import figures
-
     jobs = figure_jobs(comp, out, names)
     for _, draw, data, path in jobs:
         painters.submit(draw, data, path, dpi=figures.DPI)
@@ -132,10 +132,7 @@ def submit(painters, comp, out, names=None) -> list[str]:
 def draw_here(comp, out, names=None) -> list[str]:
     """Draw and save the figures of `comp` in `names` in this process;
     returns the names drawn."""
-    from ..painters import resolve
-    from . import plots
-
     jobs = figure_jobs(comp, out, names)
     for _, draw, data, path in jobs:
-        plots.save_drawn(resolve(draw), data, path)
+        figures.save(resolve(draw)(data), path, dpi=figures.DPI)
     return [name for name, *_ in jobs]

@@ -8,9 +8,7 @@ number in it is computed from the results it describes.
 
 from __future__ import annotations
 
-import base64
 import contextlib
-import html
 import math
 import re
 import time
@@ -19,23 +17,46 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from ..case import Case
-from ..catalogue import CASES, get_case
-from ..figures import coordinate_labels, figure, legend_outside
-from ..figures import save as save_figure
-from ..io import write_text
-from . import calibration as cal
-from . import refinement
-from .compare import compare_case, format_value, write_comparison
-from .cost import cost_table, fem_cost
-from .patterns import patterns
-from .relaxation import decay_rate, relaxation_run, symmetry_table
+from ...case import Case
+from ...catalogue import CASES, get_case
+from ...figures import coordinate_labels, figure, legend_outside, raster_only, save as save_figure
+from ...io import check_output_target, output_directory, write_text
+from ...pbd.model import FOLLOWER, FRAME
+from ...pbd.plots import write_figures
+from .. import reproduction
+from ..measures.patterns import patterns
+from ..studies import calibration as cal, calibration_table, refinement
+from ..studies.compare import compare_case
+from ..studies.cost import RelaxationCost, cost_table, fem_cost
+from ..studies.relaxation import (
+    PAPER_STEPS,
+    QUICK_RELAX_STEPS,
+    RELAX_STEPS,
+    decay_rate,
+    distance_to_fixed_point,
+    relaxation_run,
+    symmetry_table,
+)
+from ..studies.solve import solve_pbd
+from .comparison import format_value, write_comparison
+from .page import Page, slug
 
 #: Cases of the quick report.
 QUICK_CASES = ("shear_square", "tensile_square_fracture", "astm_square")
 #: The case of the relaxation and cost sections.
 ASTM_CASE = "astm_square"
+#: Saved steps of a case's run behind its paper-like figures (about as many as `pbd-vs-fem run` keeps).
+FIGURE_SAVES = 250
+
+
+def _spaced(n: int) -> str:
+    """An integer with thin groups of three: 10000 -> "10 000"."""
+    return f"{n:,}".replace(",", " ")
+
+
+RELAXATION_HEADING = f"The exact equilibrium against the paper's {PAPER_STEPS[0]}- and {_spaced(PAPER_STEPS[1])}-step relaxations"
 
 
 @dataclass(frozen=True)
@@ -49,169 +70,6 @@ class ReportResult:
 # ------------------------------------------------------------ helpers ---
 def _f(v, digits=3) -> str:
     return format_value(v, digits)
-
-
-#: Tables longer than this are collapsed (<details>), with the full CSV linked.
-LONG_TABLE = 20
-#: Width in pixels and palette of the figures embedded in report.html (each
-#: links to its full-resolution PNG and PDF beside the report). The palette
-#: comes from an octree over the reduced image, which gives the few strongly
-#: coloured pixels (red leaders, gold frame) entries of their own; a median
-#: cut at 32 colours spent them on the white and grey majority and turned
-#: the red leaders brown, at a third more bytes. Measured: the default
-#: report's 132 figures embed in 2.22 MB, the page 2 426 396 bytes (3 078 382
-#: with the median cut); tests/comparisons/test_report_page.py bounds the
-#: bytes per figure on the quick report.
-EMBED_WIDTH = 560
-EMBED_COLOURS = 64
-
-
-def _slug(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
-
-
-def _embedded_png(path: Path, width: int = EMBED_WIDTH, colours: int = EMBED_COLOURS) -> bytes:
-    """The figure reduced to `width` pixels and a `colours`-entry palette
-    (octree, no dithering): the page stays light, the full figure is one
-    click away."""
-    import io as _io
-
-    from PIL import Image
-
-    with Image.open(path) as im:
-        im = im.convert("RGB")
-        if im.width > width:
-            im = im.resize((width, max(1, round(im.height * width / im.width))), Image.LANCZOS)
-        im = im.quantize(colors=colours, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
-        buf = _io.BytesIO()
-        im.save(buf, format="PNG", optimize=True)
-    return buf.getvalue()
-
-
-class _Doc:
-    """Builds the HTML and the Markdown side by side.
-
-    The page opens with the key conclusions (each linking to its section)
-    and a table of contents; long tables are collapsed with their full CSV
-    linked; figures are embedded small, linked to their full files.
-    """
-
-    def __init__(self, out: Path):
-        self.out = out
-        self.h: list[str] = []
-        self.m: list[str] = []
-        self.toc: list[tuple[int, str, str]] = []
-        self.conclusions: list[tuple[str, str]] = []
-        self.title = ""
-        self.intro: list[str] = []
-
-    def heading(self, text, level=2) -> str:
-        slug = _slug(text)
-        if level == 1:
-            self.title = text
-            return slug
-        self.toc.append((level, text, slug))
-        self.h.append(f'<h{level} id="{slug}">{html.escape(text)}</h{level}>')
-        self.m.append(f'<a id="{slug}"></a>\n\n' + "#" * level + " " + text + "\n")
-        return slug
-
-    def conclude(self, text: str, slug: str):
-        """A key conclusion for the top of the page, linking to section `slug`."""
-        self.conclusions.append((text, slug))
-
-    def para(self, text):
-        self.h.append(f"<p>{html.escape(text)}</p>")
-        self.m.append(text + "\n")
-
-    def bullets(self, items):
-        self.h.append("<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in items) + "</ul>")
-        self.m.append("".join(f"- {s}\n" for s in items))
-
-    def table(self, head, rows, name: str | None = None):
-        """A table; one longer than `LONG_TABLE` rows is collapsed and, with
-        `name`, written in full to ``tables/NAME.csv`` and linked."""
-        import csv
-        import io as _io
-
-        rows = [list(r) for r in rows]
-        th = "".join(f"<th>{html.escape(str(c))}</th>" for c in head)
-        tr = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
-        table = f"<table><thead><tr>{th}</tr></thead><tbody>{tr}</tbody></table>"
-        md = ["| " + " | ".join(map(str, head)) + " |", "|" + "---|" * len(head)]
-        md += ["| " + " | ".join(str(c).replace("|", "/") for c in r) + " |" for r in rows]
-        md_table = "\n".join(md) + "\n"
-        if len(rows) <= LONG_TABLE:
-            self.h.append(table)
-            self.m.append(md_table)
-            return
-        link_h = link_m = ""
-        if name:
-            buf = _io.StringIO()
-            w = csv.writer(buf, lineterminator="\n")
-            w.writerow(head)
-            w.writerows(rows)
-            rel = f"tables/{name}.csv"
-            write_text(self.out / rel, buf.getvalue())
-            link_h = f' — <a href="{rel}">full table as CSV</a>'
-            link_m = f" — [full table as CSV]({rel})"
-        summary = f"{len(rows)} rows (click to show)"
-        self.h.append(f"<details><summary>{summary}</summary>{table}</details><p class='note'>"
-                      f"{len(rows)} rows{link_h}</p>")
-        self.m.append(f"<details><summary>{summary}</summary>\n\n{md_table}\n</details>\n\n{len(rows)} rows{link_m}\n")
-
-    def figures(self, paths, caption=None):
-        imgs = []
-        for p in paths:
-            p = Path(p)
-            rel = p.relative_to(self.out).as_posix()
-            data = base64.b64encode(_embedded_png(p)).decode("ascii")
-            pdf = p.with_suffix(".pdf")
-            title = "full resolution" + (" (PDF beside it)" if pdf.exists() else "")
-            imgs.append(f'<a href="{html.escape(rel)}" title="{title}"><img src="data:image/png;base64,{data}" '
-                        f'alt="{html.escape(p.stem)}"></a>')
-        cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""
-        self.h.append(f'<figure class="row">{"".join(imgs)}{cap}</figure>')
-        rel = [Path(p).relative_to(self.out).as_posix() for p in paths]
-        self.m.append(" ".join(f"![{Path(r).stem}]({r})" for r in rel) + (f"\n\n*{caption}*" if caption else "") + "\n")
-
-    def _front(self) -> tuple[str, str]:
-        """The opening: title, intro, key conclusions, contents."""
-        h = [f"<h1>{html.escape(self.title)}</h1>"] + [f"<p>{html.escape(t)}</p>" for t in self.intro]
-        m = [f"# {self.title}\n"] + [t + "\n" for t in self.intro]
-        if self.conclusions:
-            h.append('<h2 id="key-conclusions">Key conclusions</h2><ul class="conclusions">' + "".join(
-                f'<li>{html.escape(t)} <a href="#{s}">→ section</a></li>' for t, s in self.conclusions) + "</ul>")
-            m.append("## Key conclusions\n\n" + "".join(f"- {t} ([section](#{s}))\n" for t, s in self.conclusions))
-        items_h, items_m = [], []
-        for level, text, slug in self.toc:
-            if level > 3:
-                continue
-            items_h.append(f'<li class="l{level}"><a href="#{slug}">{html.escape(text)}</a></li>')
-            items_m.append("  " * (level - 2) + f"- [{text}](#{slug})\n")
-        h.append('<nav><h2 id="contents">Contents</h2><ul class="toc">' + "".join(items_h) + "</ul></nav>")
-        m.append("## Contents\n\n" + "".join(items_m))
-        return "\n".join(h), "\n".join(m)
-
-    def html(self, title) -> str:
-        css = (
-            "body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
-            "table{border-collapse:collapse;font-size:12px;margin:0.5em 0}"
-            "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}"
-            "th{background:#eee}figure.row{display:flex;flex-wrap:wrap;gap:6px;margin:0.5em 0}"
-            "figure.row a{max-width:49%}figure.row a:only-of-type{max-width:70%}"
-            "figure.row img{width:100%;height:auto;border:1px solid #ddd}"
-            "figcaption{width:100%;font-size:12px;color:#555}h2{border-bottom:1px solid #ccc}"
-            "ul.toc{columns:2;font-size:13px}ul.toc li.l3{margin-left:1.5em;font-size:12px}"
-            "ul.conclusions li{margin:0.3em 0}details{margin:0.5em 0}summary{cursor:pointer;color:#036}"
-            "p.note{font-size:12px;color:#555}"
-        )
-        front, _ = self._front()
-        return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-                f"<style>{css}</style></head><body>\n{front}\n" + "\n".join(self.h) + "\n</body></html>\n")
-
-    def markdown(self) -> str:
-        _, front = self._front()
-        return front + "\n" + "\n".join(self.m)
 
 
 _FIG_RE = re.compile(r"\((Figs?\.[^()]*(?:\([^()]*\)[^()]*)*)\)")
@@ -256,7 +114,7 @@ def calibration_figure(rows, path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def _models_section(doc: _Doc, lin, nh):
+def _models_section(doc: Page, lin, nh):
     doc.heading(f"{lin.case.name}: linear against neo-Hookean FEM at the paper's stretch")
     d = lin.metrics["displacement_scale"]
     shape = lin.case.shape
@@ -277,7 +135,7 @@ def _models_section(doc: _Doc, lin, nh):
                 "Neo-Hookean: PBD over the deformed mesh, and the error against ν.")
 
 
-def _calibration_section(doc: _Doc, rows, source: str):
+def _calibration_section(doc: Page, rows, source: str):
     doc.heading("Calibration: lattice and rule as a continuum")
     doc.para(source)
     doc.heading("What the table shows", 3)
@@ -288,14 +146,14 @@ def _calibration_section(doc: _Doc, rows, source: str):
     doc.para("One row per configuration. C: the stencil's nearest elastic operator (max(C11, C22) = 1); "
              "ν_bulk: its isotropic part's 2D ratio; PE1 C: the pseudo-energy stiffness of affine strains "
              "(not the rule's operator); ν_roller: ν_gauge under roller grips (the pulled component only).")
-    cfg = cal.config_rows(rows)
-    doc.table([h for _, h in cal.CONFIG_TABLE],
-              [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in cal.CONFIG_TABLE] for r in cfg],
+    cfg = calibration_table.config_rows(rows)
+    doc.table([h for _, h in calibration_table.CONFIG_TABLE],
+              [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in calibration_table.CONFIG_TABLE] for r in cfg],
               name="calibration_configurations")
     doc.heading("Per load, clamped grips", 3)
     doc.para("Clamped grips prescribe u_y = 0: a ν_fit ≈ 0 here is the clamps' statement for every componentwise rule.")
-    body = [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in cal.LOAD_TABLE] for r in rows]
-    doc.table([h for _, h in cal.LOAD_TABLE], body, name="calibration")
+    body = [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in calibration_table.LOAD_TABLE] for r in rows]
+    doc.table([h for _, h in calibration_table.LOAD_TABLE], body, name="calibration")
 
 
 # -------------------------------------------------------------- cases ---
@@ -311,17 +169,13 @@ CASE_COLS = (
 def paper_like_figures(case, out: Path) -> list[Path]:
     """Run the case's PBD steps and draw the figures the paper shows for it
     (configurations at its saved steps, tracked sites' time series)."""
-    from ..pbd.plots import write_figures
-    from ..runner import default_every
-    from .solve import solve_pbd
-
     with np.errstate(over="ignore", invalid="ignore"):
-        s = solve_pbd(case, run=True, every=default_every(case.steps), save_steps=True, fixed_point=False)
+        s = solve_pbd(case, run=True, every=max(1, math.ceil(case.steps / FIGURE_SAVES)), save_steps=True, fixed_point=False)
     out.mkdir(parents=True, exist_ok=True)
     return write_figures(s.pbd_model, s.trajectory, out)
 
 
-def _cases_section(doc: _Doc, comps):
+def _cases_section(doc: Page, comps):
     doc.heading("Every paper case against FEM")
     doc.para(
         "Each case of the catalogue (the paper's figures) compared with linear FEM (P2, the case's mesh "
@@ -359,7 +213,7 @@ def _cases_section(doc: _Doc, comps):
         doc.figures(figs, "Against FEM: PBD over the deformed mesh, the error map, the ν_fit curve, the lag of the relaxation.")
 
 
-def _conclude_cases(doc: _Doc, comps):
+def _conclude_cases(doc: Page, comps):
     """The spread of the error over the cases, as a key conclusion."""
     ok = [c for c in comps if c.metrics.get("error_rms") is not None]
     if not ok:
@@ -373,7 +227,7 @@ def _conclude_cases(doc: _Doc, comps):
         f"Paper cases: over {len(comps)} cases the RMS error against FEM {at} runs from "
         f"{_f(lo.metrics['error_rms'])} d ({lo.case.name}) to {_f(hi.metrics['error_rms'])} d ({hi.case.name})"
         + (f"; {broken} of them are fractured, not continua." if broken else "."),
-        _slug("Every paper case against FEM"),
+        slug("Every paper case against FEM"),
     )
 
 
@@ -383,11 +237,11 @@ def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
     ref, kind = np.asarray(model.reference), np.asarray(model.kind)
     x0, y0, x1, y1 = case.shape.bounds
     yc = 0.5 * (y0 + y1)
-    line = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != 2)
+    line = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != FRAME)
     order = np.argsort(ref[line, 0])
     fig, (a1, a2) = figure(2, 1, figsize=(9, 7.5), gridspec_kw={"height_ratios": [1.3, 1]})
     steps = list(tr.steps)
-    for s in (2650, 10000):
+    for s in PAPER_STEPS:
         if s in steps:
             x = tr.positions[steps.index(s)]
             a1.plot(ref[line, 0][order], (x - ref)[line, 0][order], label=f"step {s}")
@@ -398,12 +252,12 @@ def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
     a1.set_ylabel("u_x (lattice units)")
     legend_outside(a1)
     a1.set_title(f"{case.name}: u_x along the centre line y = {yc:g}", fontsize=9)
-    for s, c in ((2650, "tab:blue"), (10000, "tab:orange")):
+    for s, c in zip(PAPER_STEPS, ("tab:blue", "tab:orange")):
         if s in steps:
             x = tr.positions[steps.index(s)]
-            m = kind != 2
+            m = kind != FRAME
             a2.scatter(x[m, 0], x[m, 1], s=0.5, c=c, label=f"step {s}")
-    a2.scatter(x_eq[kind != 2, 0], x_eq[kind != 2, 1], s=0.5, c="k", label="exact equilibrium")
+    a2.scatter(x_eq[kind != FRAME, 0], x_eq[kind != FRAME, 1], s=0.5, c="k", label="exact equilibrium")
     a2.set_aspect(4.0)
     legend_outside(a2, markerscale=8)
     coordinate_labels(a2, "deformed")
@@ -411,13 +265,13 @@ def relaxation_figure(case, model, tr, x_eq, fem_u_line, path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
+def _relaxation_section(doc: Page, comp, model, x_eq, tr, quick: bool):
     case = comp.case
-    doc.heading("The exact equilibrium against the paper's 2650- and 10 000-step relaxations")
+    doc.heading(RELAXATION_HEADING)
     ref, kind = np.asarray(model.reference), np.asarray(model.kind)
     fem_u = comp.u_fem
-    rows = symmetry_table(case, model, tr, x_eq, fem_u, (2650, 10000))
-    rate = decay_rate(tr.steps[tr.steps > case.loading_steps], _distances(case, model, tr, x_eq)[tr.steps > case.loading_steps])
+    rows = symmetry_table(case, model, tr, x_eq, fem_u, PAPER_STEPS)
+    rate = decay_rate(tr.steps[tr.steps > case.loading_steps], distance_to_fixed_point(case, model, tr, x_eq)[tr.steps > case.loading_steps])
     doc.table(
         ("state", "RMS distance from the fixed point / d", "max distance / d", "left-right asymmetry / d",
          "up-down asymmetry / d", "RMS error vs FEM (ν = 0.3) / d"),
@@ -427,7 +281,7 @@ def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
     by = {r.label: r for r in rows}
     eq = by["exact equilibrium"]
     text = []
-    for s in ("step 2650", "step 10000"):
+    for s in (f"step {p}" for p in PAPER_STEPS):
         if s in by:
             r = by[s]
             text.append(
@@ -436,14 +290,14 @@ def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
                 f"fixed point."
             )
     if math.isfinite(rate) and rate > 0:
-        d10 = by.get("step 10000")
+        d10 = by.get(f"step {PAPER_STEPS[-1]}")
         more = (math.log(d10.distance_rms / 1e-3) / rate) if d10 and d10.distance_rms > 1e-3 else float("nan")
         text.append(
             f"The distance decays as exp(−t/τ) with τ ≈ {1 / rate:.3g} steps (fit over the late relaxation), so "
-            + (f"reaching 1e-3 d from step 10 000 would take about {more:.3g} more steps." if math.isfinite(more) else
+            + (f"reaching 1e-3 d from step {_spaced(PAPER_STEPS[-1])} would take about {more:.3g} more steps." if math.isfinite(more) else
                "the run has reached 1e-3 d.")
         )
-    late = [by[s] for s in ("step 2650", "step 10000") if s in by]
+    late = [by[s] for s in (f"step {p}" for p in PAPER_STEPS) if s in by]
     if late and all(r.asymmetry_lr > 10 * max(eq.asymmetry_lr, 1e-12) for r in late):
         text.append(
             f"So the asymmetric final shape is the unfinished relaxation: the saved steps are "
@@ -458,23 +312,18 @@ def _relaxation_section(doc: _Doc, comp, model, x_eq, tr, quick: bool):
             f"{_f(eq.asymmetry_lr)} d): the asymmetry is not the unfinished relaxation alone."
         )
     doc.para(" ".join(text))
-    fol = kind == 1
+    fol = kind == FOLLOWER
     fem_line = None
     yc = 0.5 * (case.shape.bounds[1] + case.shape.bounds[3])
-    sel = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != 2)
+    sel = (np.abs(ref[:, 1] - yc) < 0.26) & (kind != FRAME)
     if fol.any():
         full = np.full(len(ref), np.nan)
         full[fol] = fem_u[:, 0]
         fem_line = full[sel]
     doc.figures([relaxation_figure(case, model, tr, x_eq, fem_line, doc.out / "figures" / "relaxation.png")],
-                "Centre-line u_x and configurations: steps 2650 and 10000 of the relaxation against the exact fixed point.")
+                f"Centre-line u_x and configurations: steps {' and '.join(map(str, PAPER_STEPS))} of the relaxation against the "
+                "exact fixed point.")
     return rows, rate
-
-
-def _distances(case, model, tr, x_eq):
-    f = np.asarray(model.kind) == 1
-    u = tr.positions[:, f] - x_eq[f]
-    return np.sqrt(np.mean(np.sum(u * u, axis=2), axis=1)) / case.max_leader_displacement()
 
 
 # --------------------------------------------------------------- cost ---
@@ -494,16 +343,15 @@ def cost_figure(relax_steps, relax_dist, sec_per_step, eq_seconds, fem, path: Pa
     return save_figure(fig, path)
 
 
-def _cost_section(doc: _Doc, comp, model, x_eq, tr, eq_seconds, quick: bool):
+def _cost_section(doc: Page, comp, model, x_eq, tr, eq_seconds, quick: bool):
     case = comp.case
     doc.heading("Cost of PBD against FEM at equal accuracy")
-    dist = _distances(case, model, tr, x_eq)
+    dist = distance_to_fixed_point(case, model, tr, x_eq)
     steps = np.asarray(tr.steps)
     sec_per_step = float(tr.seconds) / max(int(steps[-1]), 1)
     runs = ((1, 4.0), (2, 4.0), (2, 2.0)) if quick else ((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0))
     fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=runs, reference_h=1.0 if quick else 0.5)
 
-    from .cost import RelaxationCost
 
     relax = RelaxationCost(steps, dist, sec_per_step, eq_seconds)
     tols = sorted({1e-1, 1e-2, 1e-3, float(f"{comp.metrics['error_rms_at_fit']:.2g}")}, reverse=True)
@@ -544,7 +392,7 @@ def load_calibration(calibration_dir) -> tuple[list[dict], str]:
     p = Path(calibration_dir) / "calibration.csv"
     if not p.is_file():
         raise ValueError(f"no calibration table at {p}; accepted: a directory written by `pbd-vs-fem calibrate`")
-    rows = cal.read_rows(p)
+    rows = calibration_table.read_rows(p)
     if not rows:
         raise ValueError(f"the calibration table {p} has no rows; accepted: a table written by `pbd-vs-fem calibrate`")
     return rows, f"Calibration table read from {p} ({len(rows)} rows)."
@@ -565,10 +413,6 @@ def report(out, *, quick: bool = False, calibration_dir=None, cases=None, jobs: 
         (default: the whole catalogue, or `QUICK_CASES`)
     jobs : worker processes of the sweep
     """
-    from ..io import check_output_target, output_directory
-
-    from ..figures import raster_only
-
     final = check_output_target(out)
     with output_directory(final, keep=("calibration/calibration.csv",)) as tmp:  # the sweep resumes
         # the quick report is a preview: its figures come as PNG only
@@ -592,8 +436,6 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
     comps = []
     it = case_objs
     if progress:
-        from tqdm.auto import tqdm
-
         it = tqdm(case_objs, desc="cases", unit="case")
     for case in it:
         comp = compare_case(case)
@@ -601,7 +443,7 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
         paper_like_figures(case, out / "cases" / case.name / "pbd")
         comps.append(comp)
 
-    doc = _Doc(out)
+    doc = Page(out)
     doc.heading("PBD against FEM: report" + (" (quick)" if quick else ""), 1)
     astm = next((c for c in comps if c.case.name == ASTM_CASE), None)
     if astm is None:
@@ -618,35 +460,32 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
     doc.conclude(main_text, main)
     _calibration_section(doc, rows, source)
     for sentence in patterns(rows)[:2]:
-        doc.conclude(f"Calibration: {sentence}", _slug("Calibration: lattice and rule as a continuum"))
+        doc.conclude(f"Calibration: {sentence}", slug("Calibration: lattice and rule as a continuum"))
     _cases_section(doc, comps)
     _conclude_cases(doc, comps)
-    from .reproduction import report_section as _reproduction_section
-
-    _reproduction_section(doc, out, quick=quick, progress=progress)
+    reproduction.report_section(doc, out, quick=quick, progress=progress)
     if not quick:
         nh = compare_case(astm.case.with_fem(model="neo-hookean"))
         write_comparison(nh, out / "cases" / f"{astm.case.name}_neo-hookean")
         _models_section(doc, astm, nh)
 
     case = astm.case
-    extra = (2650, 10000)
-    steps = 10000 if quick else 100_000
-    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=steps, every=50 if quick else 500, extra=extra)
+    steps = QUICK_RELAX_STEPS if quick else RELAX_STEPS
+    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=steps, every=50 if quick else 500, extra=PAPER_STEPS)
     relax_rows, _ = _relaxation_section(doc, astm, model, x_eq, tr, quick)
     late = [r for r in relax_rows if r.label.startswith("step ")]
     if late:
         r = late[-1]
         doc.conclude(f"Relaxation: at {r.label} of the paper's run the followers are still {_f(r.distance_rms)} d "
                      f"(RMS) from the exact fixed point, which the direct solve reaches in {eq_seconds:.3g} s.",
-                     _slug("The exact equilibrium against the paper's 2650- and 10 000-step relaxations"))
+                     slug(RELAXATION_HEADING))
     cost_rows, _ = _cost_section(doc, astm, model, x_eq, tr, eq_seconds, quick)
     for r in cost_rows[:1]:
         ps, fs = r["pbd_relaxation_seconds"], r["fem_seconds"]
         doc.conclude(f"Cost: to {r['tolerance']:.2g} d, PBD relaxation "
                      + (f"{ps:.3g} s" if math.isfinite(ps) else "does not get there")
                      + f", FEM {fs:.3g} s ({r['fem_run']}), PBD exact equilibrium {r['pbd_equilibrium_seconds']:.3g} s.",
-                     _slug("Cost of PBD against FEM at equal accuracy"))
+                     slug("Cost of PBD against FEM at equal accuracy"))
     refinement.report_section(doc, out, quick)
 
     seconds = time.perf_counter() - t0

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..case import Case
-from . import engines
-from .fields import follower_history
+from ...case import Case
+from ..measures import engines
+from ..measures.fields import follower_history
 from .solve import solve_both
 
 

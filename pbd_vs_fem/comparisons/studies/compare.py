@@ -24,27 +24,22 @@ not a continuum; its comparison is reported, and flagged, not hidden.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
-from ..case import Case
-from ..io import write_json, write_text
-from . import engines
-from .energy import EnergyScale, energy_scale, total_pe1
-from .fields import SiteField, follower_field, follower_history
-from .fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
-from .history import LagCurve, lag_curve
+from ...case import Case
+from ..measures import engines
+from ..measures.continuum import CLAMP, error_split
+from ..measures.energy import EnergyScale, energy_scale, total_pe1
+from ..measures.fields import SiteField, follower_field, follower_history
+from ..measures.fit import NU_BOUNDS, NU_SCAN, NuFit, fit_nu
+from ..measures.history import LagCurve, lag_curve
+from ..measures.metrics import displacement_error, nu_gauge
 from .solve import solve_both
-from .metrics import displacement_error, nu_gauge
 
-#: Where the FEM clamp line of a leader region lies by default (see
-#: `continuum.clamp_case` and docs/model.md).
-CLAMP = "sites"
 #: Target number of saved steps along the run for the lag curve.
 LAG_POINTS = 50
 #: FEM strain energies (E = 1) below this times d^2 count as none (a rigid
@@ -256,89 +251,124 @@ def compare_case(
         relaxation run then follows, where the compared state needs none),
         then the lag curve, then the ν fit.
     """
-    from .continuum import error_split
-
-    fem = case.fem
-    t_start = time.perf_counter()
-
-    def note(text):
-        if say is not None:
-            say(f"[{time.perf_counter() - t_start:6.1f} s] {text}")
-
+    note = _progress(say)
     clamp = CLAMP if clamp is None else clamp
     every, extra = _lag_steps(case, lag_every)
     # with `ready`, the run that only the lag curve needs follows the state at ν
     run_later = ready is not None and lag and engines.has_exact_equilibrium(case)
     solved = solve_both(case, run=lag and not run_later, steps=case.steps, every=every, save_steps=sorted(extra),
                         clamp=clamp)
-    pbd_model = solved.pbd_model
-    kind, reference, positions, sites = solved.kind, solved.reference, solved.positions, solved.sites
-    exact, traj, field = solved.exact, solved.trajectory, solved.field
-    d_final = case.leader_displacements(case.steps)
-    scale = case.max_leader_displacement()
-    if not scale > 0:
-        raise ValueError(f"case {case.name!r}: the leaders never move, so there is nothing to compare")
-    state_name = "exact equilibrium" if exact else f"final step {int(traj.steps[-1])} of the relaxation"
-
-    note(f"PBD {state_name}: {len(kind)} sites; FEM {fem.model} P{fem.order} h = {fem.h:g} ...")
-    u_fem = field.at(d_final)
-    fem_sol = field.solution(d_final)
-    note(f"FEM solved ({fem_sol.n_dofs} DOFs); fitting ν ...")
-    fem_seconds = field.seconds
-    err = displacement_error(sites.u, u_fem, scale)
-
-    def state(**kw):
-        base = dict(case=case, sites=sites, u_fem=u_fem, u_fem_fit=None, reference=reference, kind=kind,
-                    positions=positions, fem=fem_sol, fit=None, energy=None, lag=None,
-                    metrics={"pbd_state": state_name, "displacement_scale": float(scale),
-                             "error_rms": err.rms, "error_max": err.max})
-        return Comparison(**{**base, **kw})
-
+    at_nu = _state_at_nu(solved, note)
     if run_later:
-        ready(state(), ("overlay.png", "error_map.png"))
-        # only positions are read from this run (the energy scale of an
-        # exact case takes PE1 at the equilibria of its loads)
-        traj = engines.pbd().run(pbd_model, steps=case.steps, every=every, progress=False, save_steps=sorted(extra),
-                                 pe1=False)
-        solved = dataclasses.replace(solved, trajectory=traj)
-    pbd_seconds = solved.pbd_seconds
+        ready(at_nu.state(), ("overlay.png", "error_map.png"))
+        solved = _with_run(solved, every, extra)
 
     # the lag curve needs no ν fit: on the linear model (superpositions of
     # unit solutions) it comes first, so its figure can be drawn while the
     # fit runs; a nonlinear one (a Newton solve per load) follows the fit,
     # as its progress lines say
-    early_lag = fem.model == "linear"
-    lag_result, history = _lag_history(solved, scale, err.rms) if early_lag else (None, None)
+    early_lag = case.fem.model == "linear"
+    lag_result, history = _lag_history(solved, at_nu.scale, at_nu.error.rms) if early_lag else (None, None)
     if ready is not None:
-        ready(state(lag=lag_result), ("lag_curve.png",) if run_later else ("overlay.png", "error_map.png", "lag_curve.png"))
+        ready(at_nu.state(lag=lag_result),
+              ("lag_curve.png",) if run_later else ("overlay.png", "error_map.png", "lag_curve.png"))
 
-    axis = loading_axis(case)
-    nu_pbd = nu_gauge(sites.points, sites.u, case.gauge, axis)
-    nu_fem = nu_gauge(sites.points, u_fem, case.gauge, axis)
-
-    fit, fit_seconds = _fit(solved.fem_case, sites, field, d_final, scale, fit_scan, note)
+    fit, fit_seconds = _fit(solved.fem_case, solved.sites, solved.field, at_nu.d_final, at_nu.scale, fit_scan, note)
     if ready is not None:
-        ready(state(fit=fit), ("nu_fit_curve.png",))
+        ready(at_nu.state(fit=fit), ("nu_fit_curve.png",))
     note(f"ν_fit = {fit.nu:.4g} after {fit.evaluations} FEM solves; load history ...")
-    nu_best = fit.nu if fit.identifiable else float(fem.nu)  # a flat curve: every ν is as good
+    nu_best = fit.nu if fit.identifiable else float(case.fem.nu)  # a flat curve: every ν is as good
     # the energy levels: at ν_fit (linear: cheap re-solves); at ν for a
     # nonlinear model, where they reuse the lag curve's Newton solves
-    nu_energy = nu_best if fem.model == "linear" else float(fem.nu)
-    u_fit = field.at(d_final, nu_best)
-    err_fit = displacement_error(sites.u, u_fit, scale)
-    nu_fit_gauge = nu_gauge(sites.points, u_fit, case.gauge, axis)
+    nu_energy = nu_best if case.fem.model == "linear" else float(case.fem.nu)
+    u_fit = solved.field.at(at_nu.d_final, nu_best)
 
     if not early_lag:
-        lag_result, history = _lag_history(solved, scale, err.rms)
-    energy = _energy_history(solved, history, scale, nu_energy)
-    energy_states = "equilibrium" if exact else "trajectory"
+        lag_result, history = _lag_history(solved, at_nu.scale, at_nu.error.rms)
+    energy = _energy_history(solved, history, at_nu.scale, nu_energy)
+    split = error_split(solved.pbd_model, solved.sites, u_fit, at_nu.scale, case.fem.h, clamp)
+    metrics = _metrics(solved, at_nu, fit, u_fit, energy, split, lag_result, clamp=clamp, nu_energy=nu_energy,
+                       fit_seconds=fit_seconds)
+    return at_nu.state(u_fem_fit=u_fit, fit=fit, energy=energy, lag=lag_result, metrics=metrics)
 
-    broken = int(traj.broken[-1]) if (traj is not None and not exact) else 0
-    split = error_split(pbd_model, sites, u_fit, scale, fem.h, clamp)
+
+def _progress(say):
+    """A `note(text)` that passes each stage to `say` with the seconds since
+    the comparison began (nothing without `say`)."""
+    t_start = time.perf_counter()
+
+    def note(text):
+        if say is not None:
+            say(f"[{time.perf_counter() - t_start:6.1f} s] {text}")
+
+    return note
+
+
+@dataclass(frozen=True, eq=False)
+class _AtNu:
+    """The compared state at the case's ν: the PBD state, the FEM solution
+    at the final load, and the error between them."""
+
+    solved: object
+    d_final: np.ndarray
+    scale: float
+    state_name: str
+    u_fem: np.ndarray
+    fem: object
+    fem_seconds: float
+    error: object
+
+    def state(self, **kw) -> Comparison:
+        """A `Comparison` of what is known so far (the rest None), updated by `kw`."""
+        s = self.solved
+        base = dict(case=s.case, sites=s.sites, u_fem=self.u_fem, u_fem_fit=None, reference=s.reference,
+                    kind=s.kind, positions=s.positions, fem=self.fem, fit=None, energy=None, lag=None,
+                    metrics={"pbd_state": self.state_name, "displacement_scale": float(self.scale),
+                             "error_rms": self.error.rms, "error_max": self.error.max})
+        return Comparison(**{**base, **kw})
+
+
+def _state_at_nu(solved, note) -> _AtNu:
+    """The FEM field at the case's ν and the final load, and the PBD state's
+    error against it (ValueError where the leaders never move)."""
+    case = solved.case
+    d_final = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    if not scale > 0:
+        raise ValueError(f"case {case.name!r}: the leaders never move, so there is nothing to compare")
+    traj = solved.trajectory
+    state_name = "exact equilibrium" if solved.exact else f"final step {int(traj.steps[-1])} of the relaxation"
+    fem = case.fem
+    note(f"PBD {state_name}: {len(solved.kind)} sites; FEM {fem.model} P{fem.order} h = {fem.h:g} ...")
+    u_fem = solved.field.at(d_final)
+    fem_sol = solved.field.solution(d_final)
+    note(f"FEM solved ({fem_sol.n_dofs} DOFs); fitting ν ...")
+    return _AtNu(solved, d_final, scale, state_name, u_fem, fem_sol, solved.field.seconds,
+                 displacement_error(solved.sites.u, u_fem, scale))
+
+
+def _with_run(solved, every, extra):
+    """`solved` with the PBD run the lag curve reads (positions only: the
+    energy scale of an exact case takes PE1 at the equilibria of its loads)."""
+    case = solved.case
+    traj = engines.pbd().run(solved.pbd_model, steps=case.steps, every=every, progress=False,
+                             save_steps=sorted(extra), pe1=False)
+    return dataclasses.replace(solved, trajectory=traj)
+
+
+def _metrics(solved, at_nu: _AtNu, fit: NuFit, u_fit, energy: EnergyScale, split: dict, lag_result, *,
+             clamp: str, nu_energy: float, fit_seconds: float) -> dict:
+    """The flat dict of metrics.json (undefined numbers as None)."""
+    case, sites = solved.case, solved.sites
+    fem = case.fem
+    traj, scale, err, fem_sol = solved.trajectory, at_nu.scale, at_nu.error, at_nu.fem
+    axis = loading_axis(case)
+    err_fit = displacement_error(sites.u, u_fit, scale)
+    broken = int(traj.broken[-1]) if (traj is not None and not solved.exact) else 0
     metrics = {
         "case": case.name,
         "n_sites": int(len(sites)),
-        "n_sites_total": int(len(kind)),
+        "n_sites_total": int(len(solved.kind)),
         "fem_model": fem.model,
         "fem_dofs": int(fem_sol.n_dofs),
         "fem_order": int(fem.order),
@@ -346,7 +376,7 @@ def compare_case(
         "fem_plane": fem.plane,
         "fem_clamp": clamp,
         "nu": float(fem.nu),
-        "pbd_state": state_name,
+        "pbd_state": at_nu.state_name,
         "pbd_step": int(case.steps),
         "error_rms": err.rms,
         "error_max": err.max,
@@ -356,9 +386,9 @@ def compare_case(
         "error_max_y": err.max_y,
         "displacement_scale": float(scale),
         "loading_axis": "xy"[axis],
-        "nu_gauge_pbd": nu_pbd,
-        "nu_gauge_fem": nu_fem,
-        "nu_gauge_fem_at_fit": nu_fit_gauge,
+        "nu_gauge_pbd": nu_gauge(sites.points, sites.u, case.gauge, axis),
+        "nu_gauge_fem": nu_gauge(sites.points, at_nu.u_fem, case.gauge, axis),
+        "nu_gauge_fem_at_fit": nu_gauge(sites.points, u_fit, case.gauge, axis),
         "nu_fit": fit.nu,
         "error_rms_at_fit": err_fit.rms,
         "error_max_at_fit": err_fit.max,
@@ -377,13 +407,13 @@ def compare_case(
         "energy_ratio_final": float(energy.ratio[-1]) if len(energy.ratio) else float("nan"),
         "energy_ratio_steps": [int(s) for s in energy.steps],
         "energy_ratio": [float(v) for v in energy.ratio],
-        "energy_states": energy_states,
+        "energy_states": "equilibrium" if solved.exact else "trajectory",
         "energy_nu": nu_energy,
         "fractured": bool(broken > 0),
         "broken_bonds": broken,
-        "pbd_seconds": float(pbd_seconds),
+        "pbd_seconds": float(solved.pbd_seconds),
         "pbd_run_seconds": float(traj.seconds) if traj is not None else None,
-        "fem_seconds": float(fem_seconds),
+        "fem_seconds": float(at_nu.fem_seconds),
         "fit_seconds": float(fit_seconds),
     }
     rigid = float(fem_sol.strain_energy) <= ENERGY_FLOOR * scale**2
@@ -402,150 +432,4 @@ def compare_case(
         metrics["note"] = "; ".join(notes)
     if lag_result is not None:
         metrics.update(lag_result.summary())
-    metrics = {k: _nan_to_none(v) for k, v in metrics.items()}
-    return Comparison(
-        case=case, sites=sites, u_fem=u_fem, u_fem_fit=u_fit,
-        reference=reference, kind=kind, positions=positions, fem=fem_sol, fit=fit,
-        energy=energy, lag=lag_result, metrics=metrics,
-    )
-
-
-# ------------------------------------------------------------- tables ---
-def format_value(v, digits: int = 4) -> str:
-    """A metric as table text: n/a for missing or non-finite numbers,
-    `digits` significant figures (e-notation below 1e-3), no "-0"."""
-    if v is None:
-        return "n/a"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if not math.isfinite(v):
-            return "n/a"
-        v += 0.0
-        return f"{v:.{digits}g}" if (abs(v) >= 1e-3 or v == 0) else f"{v:.{max(digits - 1, 1)}e}"
-    return str(v)
-
-
-_fmt = format_value
-
-
-#: The rows of the short table: (label, metrics key).
-TABLE_ROWS = (
-    ("case", "case"),
-    ("PBD state", "pbd_state"),
-    ("follower sites", "n_sites"),
-    ("FEM model", "fem_model"),
-    ("FEM DOFs", "fem_dofs"),
-    ("nu (FEM)", "nu"),
-    ("error RMS / d", "error_rms"),
-    ("error max / d", "error_max"),
-    ("nu_gauge PBD", "nu_gauge_pbd"),
-    ("nu_gauge FEM", "nu_gauge_fem"),
-    ("nu_fit", "nu_fit"),
-    ("error RMS at nu_fit / d", "error_rms_at_fit"),
-    ("lattice error RMS / d (PBD vs its continuum limit)", "error_rms_lattice"),
-    ("model-form error RMS / d (continuum limit vs FEM at nu_fit)", "error_rms_model"),
-    ("energy ratio PE1 / W (E = 1)", "energy_ratio_mean"),
-    ("energy ratio spread", "energy_ratio_spread"),
-    ("fractured", "fractured"),
-    ("PBD seconds", "pbd_seconds"),
-    ("FEM seconds", "fem_seconds"),
-)
-
-
-def table_rows(metrics: dict) -> list[tuple[str, str]]:
-    """(label, formatted value) pairs of the short table."""
-    return [(label, _fmt(metrics.get(key))) for label, key in TABLE_ROWS]
-
-
-def table_text(metrics: dict) -> str:
-    rows = table_rows(metrics)
-    w = max(len(r[0]) for r in rows)
-    return "\n".join(f"{a:<{w}}  {b}" for a, b in rows)
-
-
-def table_markdown(metrics: dict) -> str:
-    lines = ["| quantity | value |", "|---|---|"]
-    lines += [f"| {a} | {b} |" for a, b in table_rows(metrics)]
-    return "\n".join(lines) + "\n"
-
-
-def table_csv(metrics: dict) -> str:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["quantity", "key", "value"])
-    for label, key in TABLE_ROWS:
-        v = metrics.get(key)
-        w.writerow([label, key, "" if v is None else v])
-    return buf.getvalue()
-
-
-def write_comparison(comp: Comparison, out, figures: bool = True, painters=None, sent=()) -> list[Path]:
-    """Write metrics.json, comparison.csv, comparison.md and the figures to
-    `out`. With `painters` (`pbd_vs_fem.painters.Painters`) the figures are
-    theirs: those in `sent` were submitted already, the rest are submitted
-    here, and all are waited for before this returns."""
-    from . import figure_data
-
-    out = Path(out)
-    if figures and painters is not None:
-        figure_data.submit(painters, comp, out, [n for n, *_ in figure_data.FIGURES if n not in sent])
-    elif painters is not None:
-        painters.cancel()
-    files = [
-        write_json(out / "metrics.json", comp.metrics),
-        write_text(out / "comparison.csv", table_csv(comp.metrics)),
-        write_text(out / "comparison.md", f"# {comp.case.name}: PBD against FEM\n\n" + table_markdown(comp.metrics)),
-    ]
-    if figures:
-        if painters is not None:
-            painters.finish()
-        else:
-            figure_data.draw_here(comp, out)
-        from ..figures import saved_files
-
-        for name, *_ in figure_data.FIGURES:
-            if figure_data.has_figure(comp, name):
-                files += saved_files(out / name)
-    return files
-
-
-def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, painters=None) -> str:
-    """`pbd-vs-fem compare`: compare, write the files (a whole directory,
-    `io.output_directory`), return the short table. A Poisson K at or beyond
-    the case's inversion bound is refused unless `allow_inversion` (then the
-    text ends with a note saying so).
-
-    With `painters` (`pbd_vs_fem.painters.start()`, which the command line
-    calls before it loads the case) the figures are drawn by the painter's
-    processes, each as soon as `compare_case` has what it shows (its
-    ``ready``): the same files (tested). Without, they are drawn here
-    after the comparison."""
-    from ..io import check_output_target, output_directory
-    from . import figure_data
-
-    try:
-        check_output_target(out)  # before minutes of work, not after
-        folds = engines.pbd_poisson_k_beyond_bound(case, allow=allow_inversion)
-        t0 = time.perf_counter()
-        with output_directory(out) as tmp:
-            sent: list[str] = []
-
-            def ready(state, names):
-                sent.extend(figure_data.submit(painters, state, tmp, names))
-
-            comp = compare_case(case, say=say, ready=ready if painters is not None else None)
-            files = write_comparison(comp, tmp, painters=painters, sent=sent)
-    except BaseException:
-        if painters is not None:
-            painters.cancel()
-        raise
-    text = table_text(comp.metrics)
-    text += f"\nwall time {time.perf_counter() - t0:.1f} s; wrote {len(files)} files to {out}"
-    return text + (f"\nnote: {folds}" if folds is not None else "")
+    return {k: _nan_to_none(v) for k, v in metrics.items()}

@@ -29,6 +29,7 @@ through m).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -36,8 +37,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import skfem
+from scipy.spatial import Voronoi
 
-from ..geometry import Polygon
+from ...fem.interpolate import PointLocator, scalar_matrix
+from ...fem.mesh import mesh_shape
+from ...geometry import Box, Polygon
+from ...pbd import lattice as lat, rules
+from ...pbd.model import FOLLOWER
 from . import stencil as st
 
 
@@ -102,8 +108,6 @@ class ContinuumSolution:
     deviation: float
 
     def at(self, points) -> np.ndarray:
-        from ..fem.interpolate import scalar_matrix
-
         p = np.ascontiguousarray(points, dtype=float)
         size = float(np.ptp(self.basis.mesh.p, axis=1).max())
         S = scalar_matrix(self.basis, self.locator, p, "raise", self.deviation + 1e-9 * size)
@@ -137,9 +141,6 @@ def solve(case, op: ContinuumOperator, leader_displacements=None, h: float | Non
     -> mask (n,), value(x) -> (2, n). `conormal` drops the tangential edge
     term (the natural condition n . D grad u = 0 instead of the frame's).
     """
-    from ..fem.interpolate import PointLocator
-    from ..fem.mesh import mesh_shape
-
     deviation = 0.0
     if mesh is None:
         h = case.fem.h if h is None else h
@@ -231,10 +232,6 @@ class CellUnion(Polygon):
 def _cell_polygons(g) -> list[np.ndarray]:
     """The Voronoi cell (m, 2), anticlockwise, of each basis site of the
     infinite lattice, relative to the site."""
-    from scipy.spatial import Voronoi
-
-    from ..pbd import lattice as lat
-
     r = 4.0 * max(np.hypot(*g.a1), np.hypot(*g.a2))
     sites = lat.window(g, (-r, -r, r, r))
     vor = Voronoi(lat.positions(g, sites))
@@ -299,8 +296,6 @@ def domain_case(model, clamp: str = "box", domain: str = "shape"):
     """The case the continuum limit is solved on: the leaders' Dirichlet
     data ending where `clamp` says (`clamp_case`), on the shape `domain`
     says (`DOMAINS`)."""
-    import dataclasses
-
     if domain not in DOMAINS:
         raise ValueError(f"unknown continuum domain {domain!r}; accepted: {', '.join(DOMAINS)}")
     case = clamp_case(model, clamp)
@@ -318,8 +313,6 @@ def continuum_limit(model, leader_displacements=None, h: float | None = None,
 def lattice_error(model, positions, h: float | None = None, clamp: str = "box", domain: str = DOMAIN) -> float:
     """RMS over the followers of |u_PBD - u_continuum| over the largest
     leader displacement: how far the lattice is from its own continuum."""
-    from ..pbd.model import FOLLOWER
-
     sol = continuum_limit(model, h=h, clamp=clamp, domain=domain)
     kind = np.asarray(model.kind)
     ref = np.asarray(model.reference, dtype=float)
@@ -332,6 +325,9 @@ def lattice_error(model, positions, h: float | None = None, clamp: str = "box", 
 
 #: Clamp-line conventions: where a leader region's Dirichlet data ends.
 CLAMPS = ("box", "sites", "half")
+#: Where the FEM clamp line of a leader region lies by default in the
+#: comparison and the calibration (docs/model.md, "Where the FEM clamp line lies").
+CLAMP = "sites"
 
 
 def clamp_case(model, clamp: str = "half"):
@@ -339,10 +335,6 @@ def clamp_case(model, clamp: str = "half"):
     leader sites end: "sites" on the outermost leader sites, "half" half a
     lattice spacing beyond them (the line midway to the first followers);
     "box" keeps the boxes as written."""
-    import dataclasses
-
-    from ..geometry import Box
-
     if clamp not in CLAMPS:
         raise ValueError(f"unknown clamp convention {clamp!r}; accepted: {', '.join(CLAMPS)}")
     case = model.case
@@ -378,8 +370,6 @@ def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "b
     continuum limit of `continuum_operator`'s form."""
     case = model.case
     nan = float("nan")
-    from ..pbd import rules
-
     if rules.lookup(case.rule).weights != "uniform" or case.fracture is not None:
         return {"error_rms_lattice": nan, "error_rms_model": nan,
                 "continuum_note": "no linear continuum limit (distance-weighted rule or fracture)"}
@@ -393,26 +383,3 @@ def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "b
         return float(math.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) / scale)
 
     return {"error_rms_lattice": rms(sites.u, uc), "error_rms_model": rms(uc, u_fem_fit)}
-
-
-def clamp_study(cases, clamps=CLAMPS, spacings=(1.0,), progress=None) -> list[dict]:
-    """Where the FEM clamp line should lie: for each case, lattice spacing
-    and convention, the comparison's ν_fit, the error left at it, and its
-    split into lattice and model-form error (linear FEM, the case's mesh)."""
-    import dataclasses
-
-    from .compare import compare_case
-
-    rows = []
-    for case in cases:
-        for a in spacings:
-            c = case if a == case.lattice.a else dataclasses.replace(case, lattice=dataclasses.replace(case.lattice, a=a))
-            for cl in clamps:
-                m = compare_case(c, clamp=cl, lag=False).metrics
-                row = {"case": case.name, "a": a, "clamp": cl, "nu_fit": m["nu_fit"],
-                       "error_rms_at_fit": m["error_rms_at_fit"], "error_rms_lattice": m["error_rms_lattice"],
-                       "error_rms_model": m["error_rms_model"], "nu_gauge_pbd": m["nu_gauge_pbd"]}
-                rows.append(row)
-                if progress:
-                    progress(row)
-    return rows

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..geometry import Box
+from ...geometry import Box
 
 #: Below this fraction of the largest strain component, the loaded strain
 #: counts as zero and the gauge ratio is undefined (NaN): e.g. under shear.

@@ -15,10 +15,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..case import Case
-from .fields import follower_field, follower_history, mirror_map
-from .metrics import displacement_error
+from ...case import Case
+from ...pbd.model import FOLLOWER
+from ..measures.fields import follower_field, follower_history, mirror_map
+from ..measures.metrics import displacement_error
 from .solve import solve_both
+
+#: The relaxation steps of the paper's dog-bone figures (150 loading and 2500 relaxation steps, then
+#: 10 000), set beside the exact fixed point.
+PAPER_STEPS = (2650, 10_000)
+#: Jacobi steps of the relaxation study, and of its quick version (which ends at the last paper step).
+RELAX_STEPS, QUICK_RELAX_STEPS = 100_000, PAPER_STEPS[-1]
 
 
 @dataclass(frozen=True)
@@ -109,3 +116,11 @@ def relaxation_run(case: Case, *, steps: int, every: int, extra=()):
     s = solve_both(case, run=True, steps=steps, every=every, require_exact=True,
                    save_steps=sorted(set(int(s) for s in extra if 0 < s <= steps)))
     return s.pbd_model, s.x_eq, s.equilibrium_seconds, s.trajectory
+
+
+def distance_to_fixed_point(case: Case, model, trajectory, x_eq) -> np.ndarray:
+    """(S,) RMS distance of the followers from the fixed point `x_eq` at each
+    saved step of `trajectory`, over the largest leader displacement."""
+    f = np.asarray(model.kind) == FOLLOWER
+    u = trajectory.positions[:, f] - x_eq[f]
+    return np.sqrt(np.mean(np.sum(u * u, axis=2), axis=1)) / case.max_leader_displacement()

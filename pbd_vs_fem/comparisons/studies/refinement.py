@@ -19,10 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..case import Case, FEMSettings, LeaderRegion, Lattice, Program, Rule
-from ..geometry import Box, Rectangle
-from . import engines
-from .fields import follower_field
+from ...case import Case, FEMSettings, Lattice, LeaderRegion, Program, Rule
+from ...casefile import load_case
+from ...catalogue import _POISSON_K_ASTM
+from ...figures import figure, legend_outside, save as save_figure
+from ...geometry import ASTMD638, Box, Rectangle
+from ..measures import engines
+from ..measures.fields import follower_field
+from ..measures.fit import fit_nu
 
 #: Refinement factors of the lattice spacing.
 LEVELS = (1, 2, 4)
@@ -129,8 +133,6 @@ def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = 
     """astm_square's specimen and grips at a smaller `scale` (lattice units
     per mm), the right grip pulled by `pull` in x: the refinement study's
     dog-bone (astm_square itself has scale 30/19)."""
-    from ..geometry import ASTMD638
-
     shape = ASTMD638("I", scale=scale)
     g = 0.5 * (shape.dim("L0") - shape.dim("D"))
     L0 = shape.dim("L0")
@@ -146,7 +148,7 @@ def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = 
 
 
 # ------------------------------------------------- model-form residual ---
-NOTCHED_STRIP = Path(__file__).resolve().parents[2] / "docs" / "examples" / "notched_strip.toml"
+NOTCHED_STRIP = Path(__file__).resolve().parents[3] / "docs" / "examples" / "notched_strip.toml"
 
 
 @dataclass(frozen=True)
@@ -165,8 +167,6 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
                          xatol: float = 1e-4, scan=None) -> list[Residual]:
     """ν_fit and the error left there for each rule and refinement level of
     `case` (exact equilibria; linear FEM solvers shared across levels)."""
-    from .fit import fit_nu
-
     solvers: dict[float, object] = {}
     d = case.leader_displacements(case.steps)
     scale = case.max_leader_displacement()
@@ -193,9 +193,6 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
 
 def residual_figure(rows: list[Residual], path: Path, title: str) -> Path:
     """Model-form residual against spacing, one curve per rule (log-log)."""
-    from ..figures import figure, legend_outside
-    from ..figures import save as save_figure
-
     fig, ax = figure(figsize=(7.0, 3.8))
     for rule in dict.fromkeys(r.rule for r in rows):
         sel = [r for r in rows if r.rule == rule]
@@ -219,8 +216,6 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
     """The refinement study's report section: the error tables of the
     elastic, barycentre and Poisson rules on the clamped rectangle and a
     dog-bone, and the notched strip's model-form residual figure."""
-    from ..catalogue import _POISSON_K_ASTM
-
     doc.heading("Refinement: the elastic rule against the paper's rules")
     doc.para(
         "Each shape is filled by lattices of spacing a, a/2, a/4; each level's exact PBD equilibrium is compared "
@@ -250,8 +245,6 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
         doc.para(f"{title}; FEM reference P2, h = {h:g}.")
         doc.table(head, rows)
     if NOTCHED_STRIP.is_file():
-        from ..casefile import load_case
-
         case = load_case(NOTCHED_STRIP)
         levels = (1, 2) if quick else LEVELS
         # quick: a coarser P2 reference (h 0.8, not 0.4): each ν of the fit is a new factorisation

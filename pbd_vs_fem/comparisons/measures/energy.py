@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..pbd.model import FOLLOWER, LEADER
+from ...pbd.model import FOLLOWER, LEADER
 
 
 def total_pe1(pe1, kind) -> np.ndarray:

@@ -9,7 +9,7 @@ recomputes them and checks them against the tolerances below.
 
 Regenerate on purpose, after a change that is meant to move the numbers::
 
-    python -m pbd_vs_fem.comparisons.baselines --write
+    python -m pbd_vs_fem.comparisons.outputs.baselines --write
 
 and commit the new JSON with the reason in the message. Without
 ``--write`` the command prints the differences and writes nothing.
@@ -23,8 +23,9 @@ import math
 import sys
 from pathlib import Path
 
-from ..catalogue import get_case
-from .compare import compare_case
+from ...catalogue import get_case
+from ...io import write_text
+from ..studies.compare import compare_case
 
 #: Shear, tensile and ASTM cases over several lattices and rules.
 BASELINE_CASES = (
@@ -42,7 +43,7 @@ BASELINE_CASES = (
 KEYS = ("error_rms", "nu_fit", "nu_gauge_pbd", "error_rms_at_fit", "energy_ratio_mean", "error_rms_lattice",
         "error_rms_model")
 #: The baseline file of a source checkout (pass --path for another).
-PATH = Path(__file__).resolve().parents[2] / "tests" / "baselines" / "comparisons.json"
+PATH = Path(__file__).resolve().parents[3] / "tests" / "baselines" / "comparisons.json"
 
 #: Tolerances, and why.
 #: - error_rms, nu_gauge_pbd: the PBD state is a sparse-LU solve (residual
@@ -111,14 +112,12 @@ def differences(got: dict, want: dict) -> list[str]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.baselines", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.outputs.baselines", description=__doc__.splitlines()[0])
     p.add_argument("--write", action="store_true", help="write the baselines to --path")
     p.add_argument("--path", type=Path, default=PATH, help=f"the baseline file (default: {PATH})")
     args = p.parse_args(argv)
     got = compute()
     if args.write:
-        from ..io import write_text
-
         write_text(args.path, json.dumps(got, indent=2) + "\n")
         print(f"wrote {args.path}")
         return 0

@@ -2,21 +2,17 @@
 
 Each ``draw_*`` turns its `figure_data` dict into a figure and imports
 neither engine, so a painter process (`pbd_vs_fem.painters`) draws it
-with nothing but numpy and matplotlib loaded; ``*_figure(comp)`` is the
-same figure drawn from a `compare.Comparison` in this process.
+with nothing but numpy and matplotlib loaded; `figure_data.draw_here`
+draws the same figures from a `Comparison` in this process.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import matplotlib.tri as mtri
 import numpy as np
 
-from .. import figures
-from ..figures import UNIT, colorbar, coordinate_labels, figure, is_wide, legend_outside
-from . import figure_data
+from ...figures import UNIT, colorbar, coordinate_labels, figure, is_wide, legend_outside
 
 
 def _aspect_size(reference, width=9.0):
@@ -142,28 +138,3 @@ def draw_lag(d):
     h2, l2 = ax2.get_legend_handles_labels()
     ax.legend(h1 + h2, l1 + l2, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     return fig
-
-
-def overlay_figure(comp):
-    """`draw_overlay` of `comp` (a `compare.Comparison`)."""
-    return draw_overlay(figure_data.overlay_data(comp))
-
-
-def error_map_figure(comp):
-    """`draw_error_map` of `comp`."""
-    return draw_error_map(figure_data.error_map_data(comp))
-
-
-def nu_curve_figure(comp):
-    """`draw_nu_curve` of `comp`."""
-    return draw_nu_curve(figure_data.nu_curve_data(comp))
-
-
-def lag_figure(comp):
-    """`draw_lag` of `comp`."""
-    return draw_lag(figure_data.lag_data(comp))
-
-
-def save_drawn(draw, data, path) -> Path:
-    """`draw(data)` saved to `path` by `figures.save` at `figures.DPI`."""
-    return figures.save(draw(data), path, dpi=figures.DPI)

@@ -1,0 +1,2 @@
+"""Outputs: the comparison's files and figures, the report, the published
+numbers and the regression baselines."""

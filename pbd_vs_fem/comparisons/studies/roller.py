@@ -1,0 +1,246 @@
+"""Roller grips and rigid rotations of the calibration: ν under roller-grip
+tension at several angles and spacings, why a roller column is empty, and
+the strain a rigid rotation of four corner leaders leaves (see
+`calibration`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Optional
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order
+
+from ...case import Case, FEMSettings, LeaderRegion, Program, Rule
+from ...geometry import Box, Rectangle
+from ...pbd import rules
+from ...pbd.engine import fixed_point_system, prescribed
+from ...pbd.model import FOLLOWER
+from ..measures import engines
+from ..measures.fields import follower_field
+from ..measures.metrics import nu_gauge
+from ..measures.stencil import stacked_operator
+from .sweep import BAND, LATTICE_PARAMS, STRAIN, Config, Specimen
+
+#: Roller-grip tension directions, degrees from the lattice's first primitive vector: 0 and 90 pull along
+#: x and y of the lattice as built; 30 and 45 pull along x of the lattice turned by -30 and -45 degrees
+#: (`Lattice.rotation`), on the same specimen.
+ROLLER_ANGLES = (0, 30, 45, 90)
+#: Rigid rotations of the leaders (four corner sites turned about the specimen's centre): the
+#: linearised small one (the strain is linear in its angle, reported per radian) and a finite one.
+ROTATION_SMALL, ROTATION_FINITE = 1e-3, math.radians(30.0)
+#: An equilibrium is accepted where one Jacobi step moves no follower by more than this fraction of the
+#: largest displacement (the leaders' or the state's).
+EQUILIBRIUM_TOL = 1e-8
+
+
+def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[float] = None,
+                K: Optional[float] = None, scale: float = 1.0, angle: float = 0.0,
+                K_scaling: str = "none") -> Case:
+    """Tension between roller grips along x (axis 0) or y (1): the bands
+    prescribe only the pulled component, one corner row of the held band
+    is clamped (it fixes the free translation). `angle` (degrees) turns the
+    lattice by -angle, so that the pull is at +angle to its first vector.
+    `K_scaling` is the rule's (`Rule.K_scaling`: "a2" scales K with a²)."""
+    W, H = specimen.width * scale, specimen.height * scale
+    lat = LATTICE_PARAMS[config.lattice]
+    if a is not None:
+        lat = dataclasses.replace(lat, a=a, b=None if lat.b is None else lat.b * a / lat.a)
+    if angle:
+        lat = dataclasses.replace(lat, rotation=-float(angle))
+    pin = 0.45 * lat.a
+    if axis == 0:
+        held, moved, corner, d, c = Box(xmax=BAND), Box(xmin=W - BAND), Box(xmax=BAND, ymax=pin), (STRAIN * W, 0.0), "x"
+    else:
+        held, moved, corner, d, c = Box(ymax=BAND), Box(ymin=H - BAND), Box(ymax=BAND, xmax=pin), (0.0, STRAIN * H), "y"
+    return Case(
+        name=f"calibration_roller_{config.lattice}_{config.neighbourhood}_{config.rule}_{axis}",
+        description=f"Roller-grip tension on {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
+        neighbours=config.neighbours, rule=Rule(config.rule, K=config.K if K is None else K, K_scaling=K_scaling),
+        leaders=(LeaderRegion("corner", corner), LeaderRegion("held", held, constrain=c),
+                 LeaderRegion("moved", moved, Program(velocity=d, ramp_steps=1), constrain=c)),
+        steps=1, gauge=Box(0.25 * W, 0.75 * W, 0.25 * H, 0.75 * H),
+    )
+
+
+def unreached(model) -> np.ndarray:
+    """(n_body, 2) bool: the displacement components (of sites not
+    prescribed in them) from which the rule's votes reach no prescribed
+    site. Their set is closed under the row-stochastic votes, so the
+    fixed-point system is singular there: with no source they stay at rest
+    under the Jacobi steps; with one (the Poisson coupling) they drift."""
+    W, _ = fixed_point_system(model)
+    nb = model.n_body
+    fixed = np.zeros((nb, 2), dtype=bool)
+    lid = np.flatnonzero(model.leaders_at(model.case.steps))
+    fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
+    # edges k -> j where j votes with k; a super-source (index nb) feeds the prescribed sites
+    G = W.T.tocoo()
+    out = np.zeros((nb, 2), dtype=bool)
+    for c in (0, 1):
+        src = np.flatnonzero(fixed[:, c])
+        rows = np.concatenate([G.row, np.full(len(src), nb)])
+        cols = np.concatenate([G.col, src])
+        A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(nb + 1, nb + 1))
+        reached = np.zeros(nb + 1, dtype=bool)
+        reached[breadth_first_order(A, nb, directed=True, return_predecessors=False)] = True
+        out[:, c] = ~reached[:nb] & ~fixed[:, c]
+    return out
+
+
+def solved_equilibrium(model, leader_displacements=None) -> tuple[Optional[np.ndarray], str]:
+    """The PBD equilibrium of a linear rule and "ok", or None and why there
+    is none: the fixed-point system is singular (a part of the body reaches
+    no leader at all), singular and inconsistent (`unreached` components
+    with a source: the Jacobi steps drift without bound), or the direct
+    solve returns a state that one Jacobi step moves. Where unreached
+    components have no source the state is the Jacobi steps' limit from
+    rest (they stay at 0) and the reason says so after "ok: "."""
+    P = engines.pbd()
+    if not engines.has_exact_equilibrium(model.case):
+        return None, "no exact equilibrium (the rule's weights depend on the configuration)"
+    try:
+        with np.errstate(all="ignore"):
+            x = np.asarray(P.equilibrium(model, leader_displacements), dtype=float)
+    except ValueError as e:
+        return None, "singular: " + " ".join(str(e).split()).split(";")[0][:120]
+    ref = np.asarray(model.reference, dtype=float)
+    disp = (np.asarray(model.case.leader_displacements(model.case.steps)) if leader_displacements is None
+            else np.asarray(leader_displacements, dtype=float))
+    scale = float(np.abs(disp).max()) or 1.0
+    A, c = stacked_operator(model)
+    n = model.n_body
+    gone = unreached(model)
+    note = "ok"
+    if gone.any():
+        comp = "xy"[int(np.flatnonzero(gone.any(axis=0))[0])]
+        lateral = rules.lookup(model.case.rule).lateral and gone[:, 1].any()
+        if np.abs(np.where(gone, np.stack([c[:n], c[n:]], axis=1), 0.0)).max() > 0 or lateral:
+            return None, (f"no equilibrium: u_{comp} of {int(gone.sum())} sites reaches no prescribed site "
+                          f"(k = {model.case.k}), so the fixed-point system is singular, and a source drives them: "
+                          "the Jacobi steps drift without bound")
+        x = x.copy()
+        x[:n][gone] = ref[:n][gone]  # their limit from rest
+        note = (f"ok: u_{comp} of {int(gone.sum())} sites reaches no prescribed site (k = {model.case.k}) and has no "
+                "source; it stays at rest under the Jacobi steps (the steps' limit, not a unique equilibrium)")
+    u = x - ref
+    if not np.all(np.isfinite(u)):
+        return None, "no equilibrium: the direct solve is not finite"
+    new = A @ np.concatenate([u[:, 0], u[:, 1]]) + c
+    fol = np.flatnonzero(np.asarray(model.kind)[:n] == FOLLOWER)
+    r = max(np.abs(new[:n][fol] - u[fol, 0]).max(initial=0.0), np.abs(new[n:][fol] - u[fol, 1]).max(initial=0.0))
+    if not r <= EQUILIBRIUM_TOL * max(scale, float(np.abs(u).max())):
+        return None, (f"no equilibrium: one Jacobi step from the direct solve moves a follower by {r / scale:.1e} "
+                      f"of the pull (k = {model.case.k}: an ill-conditioned or singular system)")
+    return x, note
+
+
+def roller_result(config: Config, specimen: Specimen, **kw) -> tuple[float, str]:
+    """(ν_gauge, "ok") of the PBD equilibrium under roller-grip tension,
+    (ν_gauge, "ok: ...") with a note where part of it is the Jacobi steps'
+    limit from rest (`solved_equilibrium`), or (NaN, why there is none)."""
+    case = roller_case(config, specimen, **kw)
+    model = engines.pbd().build_model(case)
+    x, status = solved_equilibrium(model)
+    if x is None:
+        return math.nan, status
+    sites = follower_field(np.asarray(model.reference), x, np.asarray(model.kind))
+    nu = nu_gauge(sites.points, sites.u, case.gauge, kw.get("axis", 0))
+    if not math.isfinite(nu):
+        return nu, ("ν_gauge undefined: the gauge's strain along the pull is negligible against its largest "
+                    f"strain (k = {case.k}: the rule carries the gauge rigidly along the pull, or strains it far "
+                    "more across)")
+    return nu, status
+
+
+def roller_nu(config: Config, specimen: Specimen, **kw) -> float:
+    """ν_gauge of the PBD equilibrium under roller-grip tension (NaN where
+    there is none; `roller_result` says why)."""
+    return roller_result(config, specimen, **kw)[0]
+
+
+def rotation_case(config: Config, specimen: Specimen, fem: bool = False) -> Case:
+    """The specimen held at four corner points only, each its own leader
+    region, for a rigid rotation of the leaders about the centre. PBD: the
+    body's four extreme sites (least and largest x + y and x - y), each
+    alone in its box; FEM (`fem`): the rectangle's corner points (the FEM
+    answer does not depend on the lattice)."""
+    W, H = specimen.width, specimen.height
+    lat = LATTICE_PARAMS[config.lattice]
+    base = dict(description=f"Rigid rotation of the corners of {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
+                neighbours=config.neighbours, rule=Rule(config.rule, K=config.K), steps=1,
+                fem=FEMSettings(nu=specimen.nu, order=specimen.order, h=specimen.h))
+    name = f"calibration_rotation_{config.lattice}_{config.neighbourhood}_{config.rule}"
+    if fem:
+        inf = math.inf
+        boxes = (Box(xmax=0.0, ymax=0.0), Box(xmin=W, ymax=0.0), Box(xmax=0.0, ymin=H), Box(xmin=W, ymin=H))
+        return Case(name=name, leaders=tuple(LeaderRegion(f"corner{i}", b) for i, b in enumerate(boxes)), **base)
+    probe = engines.pbd().build_model(Case(name=name, leaders=(LeaderRegion("probe", Box(xmax=BAND)),), **base))
+    ref = np.asarray(probe.reference, dtype=float)[: probe.n_body]
+    s, d = ref[:, 0] + ref[:, 1], ref[:, 0] - ref[:, 1]
+    picks = (np.argmin(s), np.argmax(d), np.argmin(d), np.argmax(s))
+    t = 0.1 * lat.a
+    regs = tuple(LeaderRegion(f"corner{i}", Box(xmin=ref[j, 0] - t, xmax=ref[j, 0] + t, ymin=ref[j, 1] - t,
+                                                 ymax=ref[j, 1] + t)) for i, j in enumerate(picks))
+    return Case(name=name, leaders=regs, **base)
+
+
+def corner_rotation(points, angle: float, finite: bool) -> np.ndarray:
+    """Displacements (4, 2) of the corner points (4, 2) for a rotation by
+    `angle` (radians) about their centre: R(angle) - I if `finite`, else its
+    linearisation angle (-y, x)."""
+    p = np.asarray(points, dtype=float)
+    p = p - 0.5 * (p.min(axis=0) + p.max(axis=0))
+    if finite:
+        R = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        return p @ R.T - p
+    return angle * np.stack([-p[:, 1], p[:, 0]], axis=1)
+
+
+def bond_strain(model, x, linear: bool) -> float:
+    """Largest strain of a follower's bonds: e . (u_k - u_j) / |e|^2 (the
+    linearised strain, zero for an infinitesimal rotation) if `linear`,
+    else | |x_k - x_j| / |e| - 1 |."""
+    nbh = model.neighbours
+    ref = np.asarray(model.reference, dtype=float)
+    fol = np.asarray(model.kind)[nbh.rows] == FOLLOWER
+    e = ref[nbh.indices] - ref[nbh.rows]
+    if linear:
+        du = (x - ref)[nbh.indices] - (x - ref)[nbh.rows]
+        s = np.sum(e * du, axis=1) / np.sum(e * e, axis=1)
+    else:
+        d = x[nbh.indices] - x[nbh.rows]
+        s = np.hypot(d[:, 0], d[:, 1]) / np.hypot(e[:, 0], e[:, 1]) - 1.0
+    return float(np.abs(s[fol]).max()) if fol.any() else math.nan
+
+
+def rotation_columns(config: Config, specimen: Specimen) -> dict:
+    """The strain a rigid rotation of the leaders (four corner points) leaves
+    in the body: PBD per radian at a small angle (linearised bond strain)
+    and at 30 degrees (bond stretch); FEM (linear, the specimen's settings)
+    the largest |strain| per radian at the small angle (zero up to rounding:
+    linear elasticity is objective to first order) and at 30 degrees (not
+    zero: it is objective only to first order)."""
+    case = rotation_case(config, specimen)
+    model = engines.pbd().build_model(case)
+    ref = np.asarray(model.reference, dtype=float)[: model.n_body]
+    reg = np.asarray(model.leader_region)[: model.n_body]
+    corners = np.array([ref[reg == k][0] for k in range(4)])
+    out = {}
+    xs, status = solved_equilibrium(model, corner_rotation(corners, ROTATION_SMALL, False))
+    xf = solved_equilibrium(model, corner_rotation(corners, ROTATION_FINITE, True))[0] if xs is not None else None
+    out["rotation_strain_small"] = bond_strain(model, xs, True) / ROTATION_SMALL if xs is not None else math.nan
+    out["rotation_strain_30"] = bond_strain(model, xf, False) if xf is not None else math.nan
+    if xs is None or status != "ok":
+        out["roller_status"] = status
+    fcase = rotation_case(config, specimen, fem=True)
+    W, H = specimen.width, specimen.height
+    pts = np.array([(0.0, 0.0), (W, 0.0), (0.0, H), (W, H)])
+    for key, ang, fin in (("rotation_strain_small_fem", ROTATION_SMALL, False),
+                          ("rotation_strain_30_fem", ROTATION_FINITE, True)):
+        sol = engines.fem_solve_case(fcase, leader_displacements=corner_rotation(pts, ang, fin))
+        s = engines.fem_largest_strain(sol)
+        out[key] = s if fin else s / ang
+    return out
