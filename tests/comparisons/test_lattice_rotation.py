@@ -149,11 +149,50 @@ def test_roller_rows_without_an_equilibrium_say_why():
     # pulled along y the same rule carries the gauge rigidly: ν undefined, said so
     nu, why = roller.roller_result(cal.Config("square", "cn-1", "barycentre"), SMALL, axis=1)
     assert math.isnan(nu) and why.startswith("ν_gauge undefined")
-    # honeycomb k = 2: chains that touch no leader
+    # honeycomb k = 2 along x: the square k = 3 case again (u_y reaches only the pin, no source), at rest
     nu, why = roller.roller_result(cal.Config("honeycomb", "cn-1", "barycentre"), SMALL, axis=0)
-    assert math.isnan(nu) and why.startswith("singular")
+    assert nu == 0.0 and why.startswith("ok: u_y of")
+    # turned by 30 degrees its chains cut off sites that reach no leader in either component
+    nu, why = roller.roller_result(cal.Config("honeycomb", "cn-1", "barycentre"), SMALL, axis=0, angle=30)
+    assert math.isnan(nu) and why.startswith("singular: ") and "connected to no leader" in why
     nu, why = roller.roller_result(cal.Config("square", "cn", "distance_weighted"), SMALL, axis=0)
     assert math.isnan(nu) and why.startswith("no exact equilibrium")
+
+
+#: Roller rows of every kind of reason: a unique equilibrium, unreached components at rest (and
+#: ν_gauge undefined), unreached components a source drives, parts cut off from every leader.
+ROLLER_ROWS = (("square", "cn", "barycentre", 0.0, {}), ("square", "cn-1", "barycentre", 0.0, {"axis": 0}),
+               ("square", "cn-1", "barycentre", 0.0, {"axis": 1}), ("square", "cn-1", "poisson", 0.01, {"axis": 0}),
+               ("honeycomb", "cn-1", "barycentre", 0.0, {"axis": 0}),
+               ("honeycomb", "cn-1", "barycentre", 0.0, {"axis": 0, "angle": 30}),
+               ("hexagonal", "cn", "poisson", 0.01, {"axis": 1}))
+
+
+@pytest.mark.parametrize("lattice, nb, rule, K, kw", ROLLER_ROWS)
+def test_a_roller_row_says_the_same_under_every_solver(lattice, nb, rule, K, kw):
+    """Why a row is empty is read from the votes' graph before any solve:
+    the engine's sparse LU, its multigrid and its preconditioned iteration
+    give the same status and, where there is one, the same ν."""
+    model = build_model(roller.roller_case(cal.Config(lattice, nb, rule, K), SMALL, **kw))
+    out = {}
+    for method in ("lu", "amg", "iterative"):
+        x, why = roller.solved_equilibrium(model, method=method)
+        out[method] = (why, None if x is None else x)
+    whys = {why for why, _ in out.values()}
+    assert len(whys) == 1, out
+    xs = [x for _, x in out.values() if x is not None]
+    for x in xs[1:]:
+        assert np.abs(x - xs[0]).max() <= 1e-8 * max(np.abs(xs[0] - model.reference).max(), 1.0)
+
+
+def test_unreached_components_rest_where_the_jacobi_steps_leave_them():
+    # the state solved with the unreached components at rest is the Jacobi steps' limit from rest
+    for lattice, nb in (("square", "cn-1"), ("honeycomb", "cn-1")):
+        m = build_model(roller.roller_case(cal.Config(lattice, nb, "barycentre"), SMALL, axis=1))
+        x, why = roller.solved_equilibrium(m)
+        assert why.startswith("ok: u_x of")
+        steps = [np.abs(run(m, steps=s, every=None, progress=False).positions[-1] - x).max() for s in (1000, 4000)]
+        assert steps[1] < 0.1 * steps[0] or steps[1] < 1e-9 * np.abs(x - m.reference).max()
 
 
 def test_config_columns_name_every_empty_roller_column():

@@ -11,6 +11,7 @@ from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import breadth_first_order
 
 from ...case import Case, FEMSettings, LeaderRegion, Program, Rule
@@ -65,6 +66,15 @@ def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[f
     )
 
 
+def prescribed_components(model) -> np.ndarray:
+    """(n_body, 2) bool: the displacement components the leaders prescribe
+    at the case's last step (both for a clamped region, one for a roller)."""
+    fixed = np.zeros((model.n_body, 2), dtype=bool)
+    lid = np.flatnonzero(model.leaders_at(model.case.steps))
+    fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
+    return fixed
+
+
 def unreached(model) -> np.ndarray:
     """(n_body, 2) bool: the displacement components (of sites not
     prescribed in them) from which the rule's votes reach no prescribed
@@ -73,9 +83,7 @@ def unreached(model) -> np.ndarray:
     under the Jacobi steps; with one (the Poisson coupling) they drift."""
     W, _ = fixed_point_system(model)
     nb = model.n_body
-    fixed = np.zeros((nb, 2), dtype=bool)
-    lid = np.flatnonzero(model.leaders_at(model.case.steps))
-    fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
+    fixed = prescribed_components(model)
     # edges k -> j where j votes with k; a super-source (index nb) feeds the prescribed sites
     G = W.T.tocoo()
     out = np.zeros((nb, 2), dtype=bool)
@@ -90,44 +98,100 @@ def unreached(model) -> np.ndarray:
     return out
 
 
-def solved_equilibrium(model, leader_displacements=None) -> tuple[Optional[np.ndarray], str]:
+def equilibrium_structure(model) -> tuple[np.ndarray, Optional[str]]:
+    """The `unreached` components of `model` and why there is no
+    equilibrium (None where there is one), decided from the votes' graph
+    alone, before any solve, so the same under every solver and thread
+    count: a part of the body reaches no leader in either component (the
+    fixed-point system is singular there), or unreached components that a
+    source drives (a constant term, or the Poisson coupling, which feeds
+    u_y from u_x: the Jacobi steps drift without bound)."""
+    gone = unreached(model)
+    k = model.case.k
+    adrift = gone.all(axis=1) & ~prescribed_components(model).any(axis=1)
+    if adrift.any():
+        return gone, (f"singular: {int(adrift.sum())} sites are connected to no leader in either component "
+                      f"(k = {k}), so the fixed-point system is singular there")
+    if not gone.any():
+        return gone, None
+    n = model.n_body
+    _, c = stacked_operator(model)
+    source = np.abs(np.where(gone, np.stack([c[:n], c[n:]], axis=1), 0.0)).max() > 0
+    if source or (rules.lookup(model.case.rule).lateral and gone[:, 1].any()):
+        comp = "xy"[int(np.flatnonzero(gone.any(axis=0))[0])]
+        return gone, (f"no equilibrium: u_{comp} of {int(gone.sum())} sites reaches no prescribed site "
+                      f"(k = {k}), so the fixed-point system is singular, and a source drives them: "
+                      "the Jacobi steps drift without bound")
+    return gone, None
+
+
+def _body_operator(model) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The rule on stacked body displacements [u_x; u_y] (2 n_body), the
+    frame following its assigned body sites: ``A_body``, ``c``."""
+    A, c = stacked_operator(model)
+    n = model.n_body
+    follow = sp.vstack([sp.identity(n, format="csr"), model.frame_matrix]) if model.n_frame else sp.identity(n)
+    P = sp.block_diag([follow, follow], format="csr")  # (2 N, 2 n)
+    return (A @ P).tocsr(), c
+
+
+def _equilibrium_at_rest(model, disp, gone) -> np.ndarray:
+    """Positions (N, 2) of the fixed point where the `unreached` components
+    `gone` (which no source drives) stay at rest, their limit from rest
+    under the Jacobi steps: the prescribed components take the leaders'
+    displacements, the others solve the fixed-point system (a sparse LU:
+    every one of them reaches a prescribed site, so it is regular)."""
+    n = model.n_body
+    fixed = prescribed_components(model)
+    u = np.zeros((n, 2))
+    u[fixed] = disp[model.leader_region[:n]][fixed]
+    A, c = _body_operator(model)
+    known = np.concatenate([fixed[:, 0] | gone[:, 0], fixed[:, 1] | gone[:, 1]])
+    free, held = np.flatnonzero(~known), np.flatnonzero(known)
+    us = np.concatenate([u[:, 0], u[:, 1]])
+    if len(free):
+        S = (sp.identity(len(free), format="csc") - A[free][:, free]).tocsc()
+        us[free] = spla.splu(S).solve(A[free][:, held] @ us[held] + c[free])
+    ub = np.stack([us[:n], us[n:]], axis=1)
+    full = np.zeros((model.n_sites, 2))
+    full[:n] = ub
+    if model.n_frame:
+        full[n:] = model.frame_matrix @ ub
+    return np.asarray(model.reference, dtype=float) + full
+
+
+def solved_equilibrium(model, leader_displacements=None, method: str = "auto") -> tuple[Optional[np.ndarray], str]:
     """The PBD equilibrium of a linear rule and "ok", or None and why there
-    is none: the fixed-point system is singular (a part of the body reaches
-    no leader at all), singular and inconsistent (`unreached` components
-    with a source: the Jacobi steps drift without bound), or the direct
-    solve returns a state that one Jacobi step moves. Where unreached
+    is none (`equilibrium_structure`: decided before any solve), or the
+    solve returns a state that one Jacobi step moves. Where `unreached`
     components have no source the state is the Jacobi steps' limit from
-    rest (they stay at 0) and the reason says so after "ok: "."""
-    P = engines.pbd()
+    rest (they stay at 0, the rest solved directly) and the reason says so
+    after "ok: ". `method` is the engine's (`pbd.equilibrium`) for a body
+    whose every component reaches a prescribed site."""
     if not engines.has_exact_equilibrium(model.case):
         return None, "no exact equilibrium (the rule's weights depend on the configuration)"
-    try:
-        with np.errstate(all="ignore"):
-            x = np.asarray(P.equilibrium(model, leader_displacements), dtype=float)
-    except ValueError as e:
-        return None, "singular: " + " ".join(str(e).split()).split(";")[0][:120]
+    gone, why = equilibrium_structure(model)
+    if why is not None:
+        return None, why
     ref = np.asarray(model.reference, dtype=float)
     disp = (np.asarray(model.case.leader_displacements(model.case.steps)) if leader_displacements is None
             else np.asarray(leader_displacements, dtype=float))
     scale = float(np.abs(disp).max()) or 1.0
-    A, c = stacked_operator(model)
-    n = model.n_body
-    gone = unreached(model)
+    with np.errstate(all="ignore"):
+        if gone.any():
+            x = _equilibrium_at_rest(model, disp, gone)
+        else:
+            x = np.asarray(engines.pbd().equilibrium(model, disp, method=method), dtype=float)
     note = "ok"
     if gone.any():
         comp = "xy"[int(np.flatnonzero(gone.any(axis=0))[0])]
-        lateral = rules.lookup(model.case.rule).lateral and gone[:, 1].any()
-        if np.abs(np.where(gone, np.stack([c[:n], c[n:]], axis=1), 0.0)).max() > 0 or lateral:
-            return None, (f"no equilibrium: u_{comp} of {int(gone.sum())} sites reaches no prescribed site "
-                          f"(k = {model.case.k}), so the fixed-point system is singular, and a source drives them: "
-                          "the Jacobi steps drift without bound")
-        x = x.copy()
-        x[:n][gone] = ref[:n][gone]  # their limit from rest
         note = (f"ok: u_{comp} of {int(gone.sum())} sites reaches no prescribed site (k = {model.case.k}) and has no "
                 "source; it stays at rest under the Jacobi steps (the steps' limit, not a unique equilibrium)")
     u = x - ref
     if not np.all(np.isfinite(u)):
         return None, "no equilibrium: the direct solve is not finite"
+    A, c = stacked_operator(model)
+    n = model.n_body
     new = A @ np.concatenate([u[:, 0], u[:, 1]]) + c
     fol = np.flatnonzero(np.asarray(model.kind)[:n] == FOLLOWER)
     r = max(np.abs(new[:n][fol] - u[fol, 0]).max(initial=0.0), np.abs(new[n:][fol] - u[fol, 1]).max(initial=0.0))
