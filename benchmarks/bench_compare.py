@@ -62,7 +62,8 @@ def breakdown(case):
     _, t_nu = _t(engines.fem_linear_solver, case, nu=0.2, order=s.order, h=s.h, plane=s.plane)
     print(f"  FEM new nu (recombine, factorise) {t_nu:8.3f} s")
     # the fit compare runs: the FEM clamped where its comparison clamps it
-    from pbd_vs_fem.comparisons.studies.compare import CLAMP, LINEAR_XATOL
+    from pbd_vs_fem.comparisons.measures.continuum import CLAMP
+    from pbd_vs_fem.comparisons.studies.compare import LINEAR_XATOL
     from pbd_vs_fem.comparisons.measures.continuum import clamp_case
 
     field = engines.FEMField(clamp_case(model, CLAMP), sites.points)

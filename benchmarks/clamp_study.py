@@ -1,4 +1,4 @@
-"""Where the FEM clamp line lies: the study behind `compare.CLAMP`.
+"""Where the FEM clamp line lies: the study behind `continuum.CLAMP`.
 
     PYTHONPATH=. python benchmarks/clamp_study.py [--spacings 1 0.5]
 

@@ -64,7 +64,7 @@ def distinct_meshes(kinds=("box",)):
 
     kinds: "box" the cases' leader boxes as written (`fem` on a case);
     "compare" the meshes `compare_case` builds: the boxes clamped on the
-    outermost leader sites (`compare.CLAMP`) on the shape, and on the union
+    outermost leader sites (`continuum.CLAMP`) on the shape, and on the union
     of lattice cells (the continuum limit's domain)."""
     from pbd_vs_fem import catalogue as C
 
@@ -80,7 +80,7 @@ def distinct_meshes(kinds=("box",)):
             add(name, c.shape, tuple((r.name, r.region) for r in c.leaders), c.fem.h)
         if "compare" in kinds:
             from pbd_vs_fem.comparisons.measures import engines
-            from pbd_vs_fem.comparisons.studies.compare import CLAMP
+            from pbd_vs_fem.comparisons.measures.continuum import CLAMP
             from pbd_vs_fem.comparisons.measures.continuum import cells_domain, clamp_case
 
             model = engines.pbd().build_model(c)

@@ -17,7 +17,7 @@ anisotropy is exactly 0. Rectangular lattice (a = 1, b = 1.5): along x the
 bands hold two columns each and PE1 / W = 4 a (S / b + 1) / S; along y each
 band of depth 1 holds one row only (the rows are 1.5 apart), so the
 lattice strains its whole height, and PE1 / W = 4 b (S / a + 1) L_fem / S^2:
-with the FEM clamped where the leader rows end (compare.CLAMP = "sites")
+with the FEM clamped where the leader rows end (continuum.CLAMP = "sites")
 L_fem = S; clamped on the band boxes it would be S - 2 BAND. The x/y stiffness anisotropy E_x / E_y - 1 is their ratio minus one.
 """
 
@@ -29,7 +29,7 @@ import pytest
 from pbd_vs_fem import pbd
 from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.measures import engines
-from pbd_vs_fem.comparisons.studies.compare import CLAMP
+from pbd_vs_fem.comparisons.measures.continuum import CLAMP
 from pbd_vs_fem.comparisons.measures.fields import follower_field
 from pbd_vs_fem.comparisons.studies.solve import solve_both
 from pbd_vs_fem.comparisons.studies import sweep
@@ -65,7 +65,7 @@ def _clamped_lengths(case, axis):
     lead = ref[kind == 0, axis]
     mid = 0.5 * S
     l_pbd = lead[lead > mid].min() - lead[lead < mid].max()
-    # the FEM side of the calibration: Dirichlet data where compare.CLAMP puts them
+    # the FEM side of the calibration: Dirichlet data where continuum.CLAMP puts them
     fem_case = solve_both(case, clamp=CLAMP).fem_case
     sol = engines.fem_solve_case(fem_case, order=1, h=2.0)
     loc = sol.basis.doflocs.T[sol.fixed_dofs, axis]

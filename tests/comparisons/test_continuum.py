@@ -135,7 +135,8 @@ def test_clamp_line_on_the_leader_sites_makes_the_clamped_rectangle_exact():
     # grips ending between lattice columns (as astm_square's do): the lattice
     # holds its outermost leader columns, so only the FEM clamped there
     # sees the same problem; under clamps and barycentre both are linear in x
-    from pbd_vs_fem.comparisons.studies.compare import CLAMP, compare_case
+    from pbd_vs_fem.comparisons.measures.continuum import CLAMP
+    from pbd_vs_fem.comparisons.studies.compare import compare_case
 
     case = Case(name="grips", description="grips between columns", shape=Rectangle(30.0, 6.0), steps=1,
                 leaders=(LeaderRegion("l", Box(xmax=4.4)),
