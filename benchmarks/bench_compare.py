@@ -38,9 +38,9 @@ def _t(f, *a, **k):
 
 def breakdown(case):
     from pbd_vs_fem.comparisons.measures import engines
-    from pbd_vs_fem.comparisons.studies.compare import compare_case
     from pbd_vs_fem.comparisons.measures.fields import follower_field
     from pbd_vs_fem.comparisons.measures.fit import fit_nu
+    from pbd_vs_fem.comparisons.studies.compare import compare_case
 
     P = engines.pbd()
     print(f"== compare {case.name}: phases (each timed on its own, warm caches where noted)")
@@ -63,8 +63,8 @@ def breakdown(case):
     print(f"  FEM new nu (recombine, factorise) {t_nu:8.3f} s")
     # the fit compare runs: the FEM clamped where its comparison clamps it
     from pbd_vs_fem.comparisons.measures.continuum import CLAMP
-    from pbd_vs_fem.comparisons.studies.compare import LINEAR_XATOL
     from pbd_vs_fem.comparisons.measures.continuum import clamp_case
+    from pbd_vs_fem.comparisons.studies.compare import LINEAR_XATOL
 
     field = engines.FEMField(clamp_case(model, CLAMP), sites.points)
     scale = case.max_leader_displacement()

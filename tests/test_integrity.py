@@ -303,8 +303,8 @@ def test_the_memory_guard_refuses_before_building_the_model(tmp_path, capsys, mo
 
 
 def test_the_memory_limit_can_be_set_by_option_and_environment(tmp_path, capsys, monkeypatch):
-    from pbd_vs_fem.pbd.memory import estimate_case_bytes, format_bytes
     from pbd_vs_fem.catalogue import CASES
+    from pbd_vs_fem.pbd.memory import estimate_case_bytes, format_bytes
 
     need = estimate_case_bytes(CASES["shear_square"], 100, 1)
     assert main(["run", "shear_square", "--out", str(tmp_path / "o"), "--steps", "100", "--every", "1",

@@ -15,10 +15,10 @@ import pytest
 
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons.outputs import numbers as nb
+from pbd_vs_fem.comparisons.studies import sweep
 from pbd_vs_fem.comparisons.studies.compare import compare_case
 from pbd_vs_fem.comparisons.studies.cost import FEMCost, RelaxationCost
 from pbd_vs_fem.comparisons.studies.relaxation import relaxation_run
-from pbd_vs_fem.comparisons.studies import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
@@ -129,11 +129,11 @@ def test_a_subset_of_the_calibration_numbers_is_recomputed():
     tension rows, which is the square lattice's tension_y row (measured over
     all twelve: 0.571, next the rectangular lattice's 0.568)."""
     from pbd_vs_fem.case import LATTICES, Neighbours, Rule
-    from pbd_vs_fem.comparisons.studies import calibration as cal
     from pbd_vs_fem.comparisons.measures import engines
     from pbd_vs_fem.comparisons.measures import stencil as st
     from pbd_vs_fem.comparisons.measures.fields import follower_field
     from pbd_vs_fem.comparisons.measures.metrics import nu_gauge
+    from pbd_vs_fem.comparisons.studies import calibration as cal
     from pbd_vs_fem.comparisons.studies.solve import solve_pbd
 
     spec = cal.Specimen()

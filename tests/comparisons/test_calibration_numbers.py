@@ -27,12 +27,12 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem import pbd
-from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.measures import engines
 from pbd_vs_fem.comparisons.measures.continuum import CLAMP
 from pbd_vs_fem.comparisons.measures.fields import follower_field
-from pbd_vs_fem.comparisons.studies.solve import solve_both
+from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.studies import sweep
+from pbd_vs_fem.comparisons.studies.solve import solve_both
 
 S = 12.0
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.measures.fit import NU_BOUNDS, NuFit, fit_nu
+from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.studies import roller
 from pbd_vs_fem.comparisons.studies import sweep
 from pbd_vs_fem.comparisons.studies import calibration_table

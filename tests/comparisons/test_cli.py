@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.cli import main
-from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.outputs.report import load_calibration
+from pbd_vs_fem.comparisons.studies import calibration as cal
 
 
 def _csv_rows(path):
@@ -249,8 +249,8 @@ def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_ca
     import os
 
     from pbd_vs_fem import figures, painters
-    from pbd_vs_fem.comparisons.outputs import comparison
     from pbd_vs_fem.comparisons.measures import engines
+    from pbd_vs_fem.comparisons.outputs import comparison
 
     case = strip_case(width=16.0, height=4.0, h=2.0)
     monkeypatch.setattr(figures, "DPI", 50)  # both runs alike: the same files is the subject, not their resolution

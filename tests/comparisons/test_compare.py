@@ -8,11 +8,11 @@ import pytest
 from pbd_vs_fem import pbd
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons.measures import engines
-from pbd_vs_fem.comparisons.studies.calibration import Config, Specimen, specimen_case
-from pbd_vs_fem.comparisons.studies.compare import compare_case
 from pbd_vs_fem.comparisons.measures.fields import follower_field
 from pbd_vs_fem.comparisons.measures.fit import fit_nu
 from pbd_vs_fem.comparisons.measures.metrics import displacement_error
+from pbd_vs_fem.comparisons.studies.calibration import Config, Specimen, specimen_case
+from pbd_vs_fem.comparisons.studies.compare import compare_case
 
 
 def _lattice_sites(case):

@@ -8,8 +8,8 @@ import pytest
 
 from pbd_vs_fem.case import FEMSettings, Lattice, Rule
 from pbd_vs_fem.comparisons.measures import engines
-from pbd_vs_fem.comparisons.studies import refinement as R
 from pbd_vs_fem.comparisons.measures.fit import fit_nu
+from pbd_vs_fem.comparisons.studies import refinement as R
 
 LATTICES = [Lattice("square"), Lattice("hexagonal"), Lattice("centred_rectangular", b=1.5)]
 

@@ -19,8 +19,8 @@ so an energy computed at the case's nu instead of nu_fit is visibly off.
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons.studies.compare import compare_case
 from pbd_vs_fem.comparisons.measures.energy import energy_scale
+from pbd_vs_fem.comparisons.studies.compare import compare_case
 
 
 def test_spread_is_range_over_mean():

@@ -10,11 +10,11 @@ import pytest
 
 from pbd_vs_fem.case import Lattice, Neighbours, Rule
 from pbd_vs_fem.casefile import case_from_dict, case_to_dict
-from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.measures import stencil as st
+from pbd_vs_fem.comparisons.studies import calibration as cal
+from pbd_vs_fem.comparisons.studies import roller
 from pbd_vs_fem.pbd import build_model, equilibrium, run
 from pbd_vs_fem.pbd import lattice as lat
-from pbd_vs_fem.comparisons.studies import roller
 
 SMALL = cal.Specimen(12.0, 12.0)
 

@@ -3,9 +3,9 @@ flat body (ASTM-like), one panel where a close-up would show the whole body."""
 
 import pytest
 
-from pbd_vs_fem.comparisons.studies.compare import compare_case
 from pbd_vs_fem.comparisons.outputs.figure_data import overlay_data
 from pbd_vs_fem.comparisons.outputs.plots import draw_overlay
+from pbd_vs_fem.comparisons.studies.compare import compare_case
 
 
 def _gaps(fig):

@@ -21,7 +21,7 @@ import numpy as np
 
 from ...case import Case, FEMSettings, Lattice, LeaderRegion, Program, Rule
 from ...casefile import load_case
-from ...catalogue import _POISSON_K_ASTM
+from ...catalogue import get_case
 from ...figures import figure, legend_outside, save as save_figure
 from ...geometry import ASTMD638, Box, Rectangle
 from ..measures import engines
@@ -231,7 +231,7 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
          [Rule("elastic"), Rule("barycentre"), Rule("poisson", K=0.05)]),
         ("ASTM D638 Type I at scale 6/19" if quick else "ASTM D638 Type I at scale 8/19",
          small_astm(scale=6 / 19 if quick else 8 / 19), 0.5 if quick else 0.25,
-         [Rule("elastic"), Rule("barycentre"), Rule("poisson", K=_POISSON_K_ASTM)]),
+         [Rule("elastic"), Rule("barycentre"), get_case("astm_square_poisson").rule]),  # the catalogue's K
     ]
     for title, case, h, rules in specs:
         lv = study(case, lattices, rules, h=h)
