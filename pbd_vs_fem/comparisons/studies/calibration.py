@@ -36,6 +36,11 @@ Each configuration is one task (its three loads share the model building
 and give the anisotropy). Tasks run over a process pool (or a Dask
 cluster); after each finished task the CSV is rewritten atomically, so an
 interrupted sweep resumes by skipping the configurations already written.
+
+The configurations and their cases are in `sweep`, the roller grips and
+rigid rotations in `roller`, the table's columns, files and Markdown in
+`calibration_table`; this module measures a configuration and runs the
+sweep.
 """
 
 
@@ -81,7 +86,6 @@ from .sweep import (
 
 #: Half-width of the ν stencil of the curvature behind nu_fit_sigma.
 SIGMA_STEP = 0.01
-
 
 
 def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
