@@ -6,10 +6,11 @@ import pytest
 
 from pbd_vs_fem import pbd
 from pbd_vs_fem.catalogue import CASES, get_case
-from pbd_vs_fem.comparisons import engines
-from pbd_vs_fem.comparisons import lateral as lt
-from pbd_vs_fem.comparisons.compare import compare_case, table_text
-from pbd_vs_fem.comparisons.fields import follower_field, follower_mask
+from pbd_vs_fem.comparisons.measures import engines
+from pbd_vs_fem.comparisons.measures import lateral as lt
+from pbd_vs_fem.comparisons.studies.compare import compare_case
+from pbd_vs_fem.comparisons.outputs.comparison import table_text
+from pbd_vs_fem.comparisons.measures.fields import follower_field, follower_mask
 
 
 def _uniform(e, nu):
@@ -163,7 +164,7 @@ def test_the_published_neo_hookean_lateral_numbers_are_recomputed():
     import json
     from pathlib import Path
 
-    from pbd_vs_fem.comparisons import numbers as nb
+    from pbd_vs_fem.comparisons.outputs import numbers as nb
 
     published = json.loads((Path(__file__).resolve().parents[2] / "docs" / "numbers.json").read_text(encoding="utf-8"))
     got = nb.astm_finite_strain_numbers(get_case(nb.ASTM_CASE))

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..pbd.model import FRAME, LEADER
+from ...pbd.model import FRAME, LEADER
 
 #: Nominal strain beyond which linear FEM is called a linearisation of the
 #: case. The mid-span contraction of a clamped strip pulled by ε differs
