@@ -167,18 +167,28 @@ class Run:
     seconds: float
     finite: bool = True
 
-    def broken_at(self, step: int) -> np.ndarray:
-        return (self.break_step >= 0) & (self.break_step <= int(step))
+    def step(self, step) -> int:
+        """`step` as a step of this run: a negative one counts from the end
+        (-1: the last step run), as a Python index does; None is the last."""
+        if step is None:
+            return self.last
+        s = int(step)
+        return self.last + 1 + s if s < 0 else s
 
-    def at(self, step: int) -> np.ndarray:
-        s = self.last if step in (-1, None) else int(step)
+    def broken_at(self, step) -> np.ndarray:
+        """(nnz,) bool: the bonds broken by `step` (negative: from the end)."""
+        return (self.break_step >= 0) & (self.break_step <= self.step(step))
+
+    def at(self, step) -> np.ndarray:
+        """(N, 2) positions at `step` (negative: from the end)."""
+        s = self.step(step)
         if s not in self.positions:
             raise ValueError(f"step {s} of case {self.case.name!r} was not kept; kept: {sorted(self.positions)}")
         return self.positions[s]
 
-    def pull(self, step: int) -> float:
-        """The largest leader displacement magnitude at `step`."""
-        d = self.case.leader_displacements(self.last if step in (-1, None) else step)
+    def pull(self, step) -> float:
+        """The largest leader displacement magnitude at `step` (negative: from the end)."""
+        d = self.case.leader_displacements(self.step(step))
         return float(np.max(np.hypot(d[:, 0], d[:, 1])))
 
 
@@ -605,7 +615,7 @@ def _comp(run):
 def _m_return(run, step, label):
     i = _tracked_index(run, label)
     c = _comp(run)
-    s = run.last if step in (-1, None) else step
+    s = run.step(step)
     series = run.tracked[: s + 1, i, c]
     return peak_and_return(series, series[0])[2]
 
@@ -613,7 +623,7 @@ def _m_return(run, step, label):
 def _m_reversals(run, step, label):
     i = _tracked_index(run, label)
     c = _comp(run)
-    s = run.last if step in (-1, None) else step
+    s = run.step(step)
     series = run.tracked[: s + 1, i, c]
     _, k, _ = peak_and_return(series, series[0])
     return float(reversals(series, k, tol=1e-3 * run.model.geometry.spacing))
@@ -621,13 +631,13 @@ def _m_reversals(run, step, label):
 
 def _m_dy(run, step, label):
     i = _tracked_index(run, label)
-    s = run.last if step in (-1, None) else step
+    s = run.step(step)
     return float(run.tracked[s, i, 1] - run.tracked[0, i, 1])
 
 
 def _m_excursion(run, step, label):
     i = _tracked_index(run, label)
-    s = run.last if step in (-1, None) else step
+    s = run.step(step)
     return float(np.abs(run.tracked[: s + 1, i, 1] - run.tracked[0, i, 1]).max())
 
 
@@ -641,7 +651,7 @@ def _m_first_move(run, step, label):
 def _m_tracked_cross(run, step, a, b):
     """1 if tracked site `a` (below) ends up above `b` at some step."""
     i, j = _tracked_index(run, a), _tracked_index(run, b)
-    s = run.last if step in (-1, None) else step
+    s = run.step(step)
     return float((run.tracked[: s + 1, i, 1] > run.tracked[: s + 1, j, 1]).any())
 
 

@@ -329,3 +329,27 @@ def test_tracked_cross_is_whether_the_lower_site_rises_above_the_other_by_the_st
     assert cross(run, -1, a="low", b="high") == 0.0
     with pytest.raises(ValueError, match="tracks no site 'mid'; accepted: low, high"):
         cross(run, -1, a="mid", b="high")
+
+
+def test_a_negative_step_counts_from_the_end_for_breaks_as_for_positions():
+    """broken_at(-1) is the last step's set, as at(-1) is its positions: a
+    condition read 'at the end' of a run that broke sees its broken bonds."""
+    x = np.zeros((1, 2))
+    run = rp.Run(case=None, model=None, positions={6: x, 10: x + 1}, break_step=np.array([-1, 3, 7]),
+                 tracked=np.zeros((11, 0, 2)), last=10, seconds=0.0)
+    assert run.broken_at(-1).tolist() == run.broken_at(10).tolist() == [False, True, True]
+    assert run.broken_at(-4).tolist() == [False, True, True]  # step 7
+    assert run.broken_at(-5).tolist() == [False, True, False]  # step 6
+    assert run.step(None) == run.step(-1) == 10 and run.at(-1)[0, 0] == 1.0 and run.at(-5)[0, 0] == 0.0
+
+
+@pytest.mark.parametrize("name, until, first", [("tensile_oblique_fracture", 200, 54), ("astm_rect_centred_cn5_fracture", 900, 880)])
+def test_bonds_broken_at_the_end_of_a_run_that_breaks(name, until, first):
+    """The catalogue's oblique tensile case breaks at step 54 and the centred
+    ASTM case with k = 5 at step 880: read at the end (-1), both runs count
+    the bonds broken by their last step, not none."""
+    run = rp.simulate(CASES[name], until, ())
+    assert rp.M("first_break_step").of(run) == first
+    end = rp.M("broken", -1).of(run)
+    assert end == rp.M("broken", until).of(run) > 0
+    assert rp.M("broken", first - 1).of(run) == 0
