@@ -44,10 +44,12 @@ from scipy.sparse.csgraph import connected_components
 from ..case import Case
 from . import engines
 
-#: Verdicts, best first.
-VERDICTS = ("reproduced", "partly", "not")
-#: Columns of reproduction.csv, in order.
-CSV_COLUMNS = ("case", "reading", "figure", "claim", "measure", "value", "verdict")
+#: Verdicts, best first ("premise failed": the setup the claim speaks of,
+#: such as a crack, never happened).
+VERDICTS = ("reproduced", "partly", "not", "premise failed")
+#: Columns of reproduction.csv, in order: one row per condition of a claim
+#: under a reading, the claim's verdict beside it.
+CSV_COLUMNS = ("case", "reading", "figure", "claim", "measure", "value", "verdict", "condition", "holds", "premise")
 
 
 # ------------------------------------------------------------ readings ---
@@ -764,7 +766,8 @@ _OPS = {
 @dataclass(frozen=True)
 class Claim:
     """What the paper says a figure shows: the quoted sentence, the figure
-    and the conditions that reproduce it (all: reproduced, some: partly)."""
+    and the conditions that reproduce it (`Verdict.verdict` says how they
+    combine); a condition with `premise` only sets the claim up."""
 
     figure: str
     quote: str
@@ -947,12 +950,21 @@ class Verdict:
 
     @property
     def verdict(self) -> str:
-        """All conditions hold: reproduced; a premise fails ("some bond
-        broke" for a claim about a crack) or none holds: not; else partly."""
-        n = sum(self.holds)
-        if any(c.premise and not h for c, h in zip(self.claim.conditions, self.holds)):
-            return "not"
-        return "reproduced" if n == len(self.holds) else ("partly" if n else "not")
+        """"premise failed" where a premise fails (the claim's setup, such as
+        "some bond broke", never happened); "reproduced" where every
+        condition holds; "partly" where some condition about the figure
+        holds; "not" where none does."""
+        return verdict_of(self.claim.conditions, self.holds)
+
+
+def verdict_of(conditions, holds) -> str:
+    """The verdict of a claim whose `conditions` hold as `holds` says (see
+    `Verdict.verdict`): a premise holding never makes a claim partly."""
+    if any(c.premise and not h for c, h in zip(conditions, holds)):
+        return "premise failed"
+    if all(holds):
+        return "reproduced"
+    return "partly" if any(h for c, h in zip(conditions, holds) if not c.premise) else "not"
 
 
 def _evaluate(cond: Cond, run: Run, runs_same_reading: dict) -> tuple[float, bool]:
@@ -1021,14 +1033,15 @@ class Reproduction:
         return c
 
     def cell(self, case: str, reading: str) -> str:
-        vs = [v.verdict for v in self.verdicts if v.case == case and v.reading == reading]
+        """The case's verdict under `reading`: its claims' one verdict where
+        they agree, "partly" where some claim is reproduced or partly, else
+        "not"."""
+        vs = {v.verdict for v in self.verdicts if v.case == case and v.reading == reading}
         if not vs:
             return "–"
-        if all(v == "reproduced" for v in vs):
-            return "reproduced"
-        if all(v == "not" for v in vs):
-            return "not"
-        return "partly"
+        if len(vs) == 1:
+            return vs.pop()
+        return "partly" if vs & {"reproduced", "partly"} else "not"
 
     def best_reading(self) -> str:
         return max((r for r, _ in self.readings),
@@ -1045,8 +1058,13 @@ class Reproduction:
         return out
 
 
+def _mark(cond: Cond, holds: bool) -> str:
+    """✓ or ✗, with "premise" for a condition that only sets the claim up."""
+    return ("✓" if holds else "✗") + (" (premise)" if cond.premise else "")
+
+
 def _cells_of(v: Verdict) -> str:
-    return "; ".join(f"{c.text()}: {_num(x)}" for c, x in zip(v.claim.conditions, v.values))
+    return "; ".join(f"{c.text()}: {_num(x)} {_mark(c, h)}" for c, x, h in zip(v.claim.conditions, v.values, v.holds))
 
 
 def _num(x) -> str:
@@ -1232,15 +1250,13 @@ def reproduce(out=None, *, quick: bool = False, readings=None, cases=None, progr
 
 
 def csv_rows(res: Reproduction) -> list[tuple]:
-    """Rows of reproduction.csv (`CSV_COLUMNS`), one per claim and reading."""
+    """Rows of reproduction.csv (`CSV_COLUMNS`), one per condition of each
+    claim and reading."""
     rows = []
     for v in res.verdicts:
-        rows.append((
-            v.case, v.reading, v.claim.figure, v.claim.quote,
-            "; ".join(c.text() for c in v.claim.conditions),
-            "; ".join(_num(x) for x in v.values),
-            v.verdict,
-        ))
+        for c, x, h in zip(v.claim.conditions, v.values, v.holds):
+            rows.append((v.case, v.reading, v.claim.figure, v.claim.quote, c.measure.label(), _num(x), v.verdict,
+                         c.text(), "true" if h else "false", "true" if c.premise else "false"))
     return rows
 
 
@@ -1249,7 +1265,8 @@ def _summary_lines(res: Reproduction) -> list[str]:
     lines = []
     for r, _ in res.readings:
         c = res.counts(r)
-        lines.append(f"{r}: {c['reproduced']} reproduced, {c['partly']} partly, {c['not']} not (of {n} claims)")
+        lines.append(f"{r}: {c['reproduced']} reproduced, {c['partly']} partly, {c['not']} not, "
+                     f"{c['premise failed']} premise failed (of {n} claims)")
     return lines
 
 
@@ -1276,11 +1293,19 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
         cells = []
         for r in rnames:
             vs = [v for v in res.verdicts if v.case == n and v.reading == r]
-            nums = " / ".join(" ".join(_num(x) for x in v.values) for v in vs)
+            nums = " / ".join(" ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
             img = res.thumbnails.get((r, n))
             pic = f" ![]({Path(img).relative_to(base).as_posix()})" if (img and base) else ""
             cells.append(f"{res.cell(n, r)} ({nums}){pic}")
         m.append(f"| {n} | " + " | ".join(cells) + " |")
+    first = rnames[0]
+    m.append(f"\nEach number is a condition's value, ✓ where it holds. Under *{first}*, condition by condition "
+             "(a premise only sets the claim up: \"premise failed\" where it fails; \"partly\" needs a condition "
+             "about the figure to hold):\n")
+    m.append("| case | figure | condition | value | holds | premise | verdict |")
+    m.append("|---|---|---|---|---|---|---|")
+    for row in condition_rows(res, first):
+        m.append("| " + " | ".join(row) + " |")
     m.append("\n## Claims\n")
     for n in res.cases:
         for cl in CLAIMS.get(n, ()):
@@ -1303,7 +1328,15 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     return "\n".join(m) + "\n"
 
 
-_COLOUR = {"reproduced": "#c8f0c8", "partly": "#fff2b0", "not": "#f6c8c8", "–": "#eee"}
+_COLOUR = {"reproduced": "#c8f0c8", "partly": "#fff2b0", "not": "#f6c8c8", "premise failed": "#e0d0f0", "–": "#eee"}
+CONDITION_HEAD = ("case", "figure", "condition", "value", "holds", "premise", "verdict")
+
+
+def condition_rows(res: Reproduction, reading: str) -> list[tuple[str, ...]]:
+    """One row per condition of each claim under `reading` (`CONDITION_HEAD`)."""
+    return [(v.case, v.claim.figure, c.text(), _num(x), "yes" if h else "no", "yes" if c.premise else "", v.verdict)
+            for v in res.verdicts if v.reading == reading
+            for c, x, h in zip(v.claim.conditions, v.values, v.holds)]
 
 
 def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool = True) -> str:
@@ -1337,6 +1370,11 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
             row.append(f"<td style='background:{_COLOUR[cell]}'><b>{cell}</b><br>{pic}{txt}</td>")
         h.append("<tr>" + "".join(row) + "</tr>")
     h.append("</tbody></table>")
+    h.append(f"<h3>Conditions under <i>{e(rnames[0])}</i></h3><p>A premise only sets the claim up: "
+             "“premise failed” where it fails; “partly” needs a condition about the figure to hold.</p>")
+    h.append("<table><thead><tr>" + "".join(f"<th>{c}</th>" for c in CONDITION_HEAD) + "</tr></thead><tbody>"
+             + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in condition_rows(res, rnames[0]))
+             + "</tbody></table>")
     h.append("<h3>Claims no reading reproduces</h3><ul>")
     nev = res.never_reproduced()
     h += [f"<li>{e(n)} ({e(cl.figure)}): “{e(cl.quote)}” ({e('; '.join(c.text() for c in cl.conditions))})</li>"
@@ -1631,6 +1669,8 @@ def readme_numbers(res: Optional[Reproduction] = None, wall_seconds: Optional[fl
         "repro.default_reproduced": _entry(d["reproduced"], "int", c + ": claims reproduced under the default reading"),
         "repro.default_partly": _entry(d["partly"], "int", c + ": claims partly reproduced under the default reading"),
         "repro.default_not": _entry(d["not"], "int", c + ": claims not reproduced under the default reading"),
+        "repro.default_premise_failed": _entry(d["premise failed"], "int", c + ": claims whose premise (a crack) "
+                                               "never happened under the default reading"),
         "repro.best_reproduced": _entry(b["reproduced"], "int", c + f": claims reproduced under the best reading ({best})"),
         "repro.never": _entry(len(res.never_reproduced()), "int", c + ": claims no reading tried reproduces"),
     }

@@ -2,6 +2,7 @@
 claim machinery, and the reproduce command on a reduced catalogue."""
 
 import csv
+import html
 
 import numpy as np
 import pytest
@@ -143,12 +144,20 @@ def test_claims_name_real_measures_cases_and_tracked_sites():
 
 
 def test_verdicts_from_conditions():
-    cl = rp.Claim("Fig. 0", "q", (rp._c("broken", ">", 0), rp._c("attached", "==", 0)))
-    v = lambda holds: rp.Verdict("c", "r", cl, (0.0, 0.0), holds).verdict
-    assert v((True, True)) == "reproduced" and v((True, False)) == "partly"
-    assert v((False, True)) == "not"  # the premise failed: nothing broke
+    """reproduced: every condition holds; partly: the premise holds and some
+    condition about the figure does; not: none about the figure holds;
+    premise failed: the setup (a crack) never happened."""
+    cl = rp.Claim("Fig. 0", "q", (rp._c("broken", ">", 0), rp._c("attached", "==", 0), rp._c("bulge", ">", 0.1)))
+    assert [c.premise for c in cl.conditions] == [True, False, False]
+    v = lambda holds: rp.Verdict("c", "r", cl, (0.0,) * 3, holds).verdict
+    assert v((True, True, True)) == "reproduced"
+    assert v((True, True, False)) == v((True, False, True)) == "partly"
+    assert v((True, False, False)) == "not"  # the premise alone is no part of the figure
+    assert v((False, True, True)) == v((False, False, False)) == "premise failed"
     cl2 = rp.Claim("Fig. 0", "q", (rp._c("r", "<", 0.5), rp._c("r", "<", 0.05, change_from=10)))
-    assert rp.Verdict("c", "r", cl2, (0, 0), (False, True)).verdict == "partly"
+    v2 = lambda holds: rp.Verdict("c", "r", cl2, (0, 0), holds).verdict
+    assert v2((False, True)) == "partly" and v2((False, False)) == "not" and v2((True, True)) == "reproduced"
+    assert set(rp.VERDICTS) == {"reproduced", "partly", "not", "premise failed"}
 
 
 def test_readings_parse_apply_and_drop_where_they_change_nothing():
@@ -167,22 +176,34 @@ def test_readings_parse_apply_and_drop_where_they_change_nothing():
 
 
 def test_reproduce_on_a_reduced_catalogue(tmp_path):
-    res = rp.reproduce(tmp_path, cases=["shear_square_poisson_2g", "tensile_square_fracture"],
+    res = rp.reproduce(tmp_path, cases=["shear_square_poisson_2g", "tensile_square_fracture", "shear_square_fracture"],
                        readings=["default", "frame static"], progress=False)
     # the case a claim compares with is run too
-    assert set(res.cases) == {"shear_square_poisson", "shear_square_poisson_2g", "tensile_square_fracture"}
+    assert set(res.cases) == {"shear_square_poisson", "shear_square_poisson_2g", "shear_square_fracture",
+                              "tensile_square_fracture"}
     with open(tmp_path / "reproduction.csv", newline="") as f:
-        rows = list(csv.reader(f))
+        rows = list(csv.DictReader(f))
     assert tuple(rows[0]) == rp.CSV_COLUMNS
-    n_claims = sum(len(rp.CLAIMS[n]) for n in res.cases)
-    assert len(rows) - 1 == 2 * n_claims
-    assert {r[6] for r in rows[1:]} <= set(rp.VERDICTS)
+    n_conds = sum(len(cl.conditions) for n in res.cases for cl in rp.CLAIMS[n])
+    assert len(rows) == 2 * n_conds
+    assert {r["verdict"] for r in rows} <= set(rp.VERDICTS)
+    assert {r["holds"] for r in rows} | {r["premise"] for r in rows} == {"true", "false"}
     for r in ("default", "frame static"):
         c = res.counts(r)
-        assert sum(c.values()) == n_claims
+        assert sum(c.values()) == sum(len(rp.CLAIMS[n]) for n in res.cases)
+    # square-lattice crack convexity: a crack with a flat edge under the default (the premise alone: not),
+    # a bulge of 1.72 with the frame at rest (reproduced); the shear crack never opens by default
+    conv = {r["reading"]: r for r in rows if "convexity" in r["claim"] and r["premise"] == "false"}
+    assert conv["default"]["holds"] == "false" and conv["default"]["verdict"] == "not"
+    assert conv["frame static"]["holds"] == "true" and conv["frame static"]["verdict"] == "reproduced"
+    shear = {(r["reading"], r["condition"]): r for r in rows if r["case"] == "shear_square_fracture"}
+    assert {r["verdict"] for (rd, _), r in shear.items() if rd == "default"} == {"premise failed"}
+    assert shear[("default", "broken@114 > 0")]["value"] == "0"
     md = (tmp_path / "reproduction.md").read_text()
-    page = (tmp_path / "reproduction.html").read_text()
+    page = html.unescape((tmp_path / "reproduction.html").read_text())
     assert "Claims no reading reproduces" in md and res.best_reading() in page
+    for text in (md, page):  # both show the conditions one by one, the premise marked
+        assert "premise failed" in text and "broken@114 > 0" in text and "✓" in text and "✗" in text
     thumbs = sorted((tmp_path / "thumbs").glob("*.png"))
     assert thumbs and all(p.stat().st_size < 40_000 for p in thumbs)
     # a frame held at rest bends the crack edge: the measured bulge differs
