@@ -206,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--readings", nargs="+", metavar="READING",
                    help="reading names (default: all) or key=value,... sets, e.g. frame.rule=static")
     q.add_argument("--jobs", type=_positive_int("--jobs"), help="worker processes (default: all cores)")
+    q.add_argument("--scheduler", metavar="ADDRESS", help="run the matrix on a Dask distributed cluster at ADDRESS")
     q.set_defaults(func=cmd_reproduce)
     return p
 
@@ -316,10 +317,10 @@ def cmd_report(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .comparisons.reproduction import parse_reading, reproduce_cli
+    from .comparisons.outputs.reproduction_command import parse_reading, reproduce_cli
 
     readings = [parse_reading(r) for r in args.readings] if args.readings else None
-    print(reproduce_cli(args.out, quick=args.quick, readings=readings, jobs=args.jobs))
+    print(reproduce_cli(args.out, quick=args.quick, readings=readings, jobs=args.jobs, scheduler=args.scheduler))
     return 0
 
 

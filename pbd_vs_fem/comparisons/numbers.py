@@ -290,9 +290,9 @@ def compute(calibration_dir=None, progress: bool = True) -> dict:
     relax = RelaxationCost(steps, _distances(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
     fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=COST_RUNS, reference_h=COST_REFERENCE_H)
     out.update(cost_numbers(relax, fem))
-    from .reproduction import readme_numbers
+    from .outputs.reproduction_command import readme_number_specs
 
-    out.update(readme_numbers(progress=progress))
+    out.update({k: _entry(*v) for k, v in readme_number_specs(progress=progress).items()})
     out.update(poisson_bound_numbers())
     return dict(sorted(out.items()))
 

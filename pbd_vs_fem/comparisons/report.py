@@ -621,7 +621,7 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
         doc.conclude(f"Calibration: {sentence}", _slug("Calibration: lattice and rule as a continuum"))
     _cases_section(doc, comps)
     _conclude_cases(doc, comps)
-    from .reproduction import report_section as _reproduction_section
+    from .outputs.reproduction_command import report_section as _reproduction_section
 
     _reproduction_section(doc, out, quick=quick, progress=progress)
     if not quick:

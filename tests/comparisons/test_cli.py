@@ -168,7 +168,8 @@ def test_report_quick(tmp_path, quick_report, monkeypatch, reusing_quick_report_
     # checked above, are left out of this second report)
     from functools import partial
 
-    from pbd_vs_fem.comparisons import refinement, report, reproduction
+    from pbd_vs_fem.comparisons import refinement, report
+    from pbd_vs_fem.comparisons.outputs import reproduction_command
 
     monkeypatch.setattr(report, "write_comparison", partial(report.write_comparison, figures=False))
     monkeypatch.setattr(report, "paper_like_figures", lambda *a: [])
@@ -180,7 +181,7 @@ def test_report_quick(tmp_path, quick_report, monkeypatch, reusing_quick_report_
     monkeypatch.setattr(report, "_relaxation_section", lambda *a: ([], None))
     monkeypatch.setattr(report, "_cost_section", lambda *a: ([], None))
     monkeypatch.setattr(refinement, "report_section", lambda *a: None)
-    monkeypatch.setattr(reproduction, "report_section", lambda *a, **k: None)
+    monkeypatch.setattr(reproduction_command, "report_section", lambda *a, **k: None)
     example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "notched_strip.toml"
     out2 = tmp_path / "rep2"
     argv = ["report", "--quick", "--out", str(out2), "--calibration", str(out / "calibration"),

@@ -9,7 +9,9 @@ import pytest
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program
 from pbd_vs_fem.catalogue import CASES
-from pbd_vs_fem.comparisons import reproduction as rp
+from pbd_vs_fem.comparisons.outputs import reproduction_command, reproduction_page
+from pbd_vs_fem.comparisons.studies import reproduction as rp
+from pbd_vs_fem.comparisons.studies.reproduction import claims, pair
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model
 
@@ -134,7 +136,7 @@ def test_claims_name_real_measures_cases_and_tracked_sites():
         for cl in claims:
             assert cl.quote and cl.figure.startswith("Fig")
             for c in cl.conditions:
-                assert c.measure.name in rp.MEASURES and c.op in rp._OPS
+                assert c.measure.name in rp.MEASURES and c.op in rp.OPS
                 assert c.versus is None or c.versus in CASES
                 for k, v in c.measure.args:
                     assert v in [t.label for t in CASES[name].tracked]
@@ -147,14 +149,14 @@ def test_verdicts_from_conditions():
     """reproduced: every condition holds; partly: the premise holds and some
     condition about the figure does; not: none about the figure holds;
     premise failed: the setup (a crack) never happened."""
-    cl = rp.Claim("Fig. 0", "q", (rp._c("broken", ">", 0), rp._c("attached", "==", 0), rp._c("bulge", ">", 0.1)))
+    cl = rp.Claim("Fig. 0", "q", (claims._c("broken", ">", 0), claims._c("attached", "==", 0), claims._c("bulge", ">", 0.1)))
     assert [c.premise for c in cl.conditions] == [True, False, False]
     v = lambda holds: rp.Verdict("c", "r", cl, (0.0,) * 3, holds).verdict
     assert v((True, True, True)) == "reproduced"
     assert v((True, True, False)) == v((True, False, True)) == "partly"
     assert v((True, False, False)) == "not"  # the premise alone is no part of the figure
     assert v((False, True, True)) == v((False, False, False)) == "premise failed"
-    cl2 = rp.Claim("Fig. 0", "q", (rp._c("r", "<", 0.5), rp._c("r", "<", 0.05, change_from=10)))
+    cl2 = rp.Claim("Fig. 0", "q", (claims._c("r", "<", 0.5), claims._c("r", "<", 0.05, change_from=10)))
     v2 = lambda holds: rp.Verdict("c", "r", cl2, (0, 0), holds).verdict
     assert v2((False, True)) == "partly" and v2((False, False)) == "not" and v2((True, True)) == "reproduced"
     assert set(rp.VERDICTS) == {"reproduced", "partly", "not", "premise failed"}
@@ -176,14 +178,14 @@ def test_readings_parse_apply_and_drop_where_they_change_nothing():
 
 
 def test_reproduce_on_a_reduced_catalogue(tmp_path):
-    res = rp.reproduce(tmp_path, cases=["shear_square_poisson_2g", "tensile_square_fracture", "shear_square_fracture"],
-                       readings=["default", "frame static"], progress=False)
+    res = reproduction_command.reproduce_to(tmp_path, cases=["shear_square_poisson_2g", "tensile_square_fracture", "shear_square_fracture"],
+                                           readings=["default", "frame static"], progress=False)
     # the case a claim compares with is run too
     assert set(res.cases) == {"shear_square_poisson", "shear_square_poisson_2g", "shear_square_fracture",
                               "tensile_square_fracture"}
     with open(tmp_path / "reproduction.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert tuple(rows[0]) == rp.CSV_COLUMNS
+    assert tuple(rows[0]) == reproduction_page.CSV_COLUMNS
     n_conds = sum(len(cl.conditions) for n in res.cases for cl in rp.CLAIMS[n])
     assert len(rows) == 2 * n_conds
     assert {r["verdict"] for r in rows} <= set(rp.VERDICTS)
@@ -226,17 +228,17 @@ def test_astm_pair_rows_and_the_gauss_seidel_step(monkeypatch):
     """The pair search on a small specimen (grip width 6): each variant gives
     the dog-bone's r and the rectangle's; Gauss-Seidel relaxes faster than
     Jacobi (nearer the fixed point, r = 1 for the symmetric rectangle)."""
-    monkeypatch.setattr(rp, "PAIR_STEPS", (300, 600))
-    monkeypatch.setattr(rp, "PAIR_VARIANTS", {
-        "jacobi": ({}, "jacobi", lambda: rp._scaled_pair(0.2)),
-        "gs": ({}, "gs+", lambda: rp._scaled_pair(0.2)),
+    monkeypatch.setattr(pair, "PAIR_STEPS", (300, 600))
+    monkeypatch.setattr(pair, "PAIR_VARIANTS", {
+        "jacobi": ({}, "jacobi", lambda: pair._scaled_pair(0.2)),
+        "gs": ({}, "gs+", lambda: pair._scaled_pair(0.2)),
     })
     rows = {r.variant: r for r in rp.astm_pair(jobs=1, progress=False)}
     assert set(rows) == {"jacobi", "gs"}
     j, g = rows["jacobi"], rows["gs"]
     assert 0 < j.r_rect < g.r_rect <= 1.0 + 1e-9
     assert j.r_dog < g.r_dog and j.r_dog < j.r_dog_late and g.r_dog < g.r_dog_late
-    head, body = rp.pair_table(rows.values())
+    head, body = reproduction_page.pair_table(rows.values())
     assert len(body) == 2 and len(body[0]) == len(head)
 
 
@@ -326,11 +328,11 @@ def test_a_condition_against_another_case_compares_as_it_says(monkeypatch):
 
     this, runs = run(6), {"other": run(4)}
     m = rp.M("last_step")
-    assert rp._evaluate(rp.Cond(m, ">", 2.0, versus="other"), this, runs) == (6.0, False)  # 6 > 2 * 4
-    assert rp._evaluate(rp.Cond(m, "<", 2.0, versus="other"), this, runs) == (6.0, True)
-    assert rp._evaluate(rp.Cond(m, "<", 0.6, versus="other", compare="relative"), this, runs) == (0.5, True)
-    assert rp._evaluate(rp.Cond(m, ">=", 2.0, versus="other", compare="difference"), this, runs) == (2.0, True)
-    assert rp._evaluate(rp.Cond(m, ">", 1.9, change_from=2), this, runs) == (2.0, True)  # |6 - 2| / 2
+    assert rp.evaluate(rp.Cond(m, ">", 2.0, versus="other"), this, runs) == (6.0, False)  # 6 > 2 * 4
+    assert rp.evaluate(rp.Cond(m, "<", 2.0, versus="other"), this, runs) == (6.0, True)
+    assert rp.evaluate(rp.Cond(m, "<", 0.6, versus="other", compare="relative"), this, runs) == (0.5, True)
+    assert rp.evaluate(rp.Cond(m, ">=", 2.0, versus="other", compare="difference"), this, runs) == (2.0, True)
+    assert rp.evaluate(rp.Cond(m, ">", 1.9, change_from=2), this, runs) == (2.0, True)  # |6 - 2| / 2
 
 
 def test_tracked_cross_is_whether_the_lower_site_rises_above_the_other_by_the_step():

@@ -1,0 +1,1 @@
+"""Outputs: figures, tables, the report, the published numbers and VTU files."""

@@ -1,0 +1,214 @@
+"""What `reproduce` found, written: reproduction.csv (one row per
+condition of each claim and reading), reproduction.md and
+reproduction.html (counts, the verdict matrix, the conditions one by one,
+the claims no reading reproduces, the ASTM pair)."""
+
+from __future__ import annotations
+
+import csv
+import html
+import math
+from io import StringIO
+from pathlib import Path
+from typing import Optional
+
+from ...io import write_text
+from ..studies.reproduction import CLAIMS, NOT_ENCODED, Cond, Reproduction, Verdict
+
+#: Columns of reproduction.csv, in order: one row per condition of a claim
+#: under a reading, the claim's verdict beside it.
+CSV_COLUMNS = ("case", "reading", "figure", "claim", "measure", "value", "verdict", "condition", "holds", "premise")
+
+
+def _mark(cond: Cond, holds: bool) -> str:
+    """✓ or ✗, with "premise" for a condition that only sets the claim up."""
+    return ("✓" if holds else "✗") + (" (premise)" if cond.premise else "")
+
+
+def _cells_of(v: Verdict) -> str:
+    return "; ".join(f"{c.text()}: {_num(x)} {_mark(c, h)}" for c, x, h in zip(v.claim.conditions, v.values, v.holds))
+
+
+def _num(x) -> str:
+    """A value as the tables show it: n/a where not finite, integers plainly, else 3 significant figures."""
+    if not math.isfinite(x):
+        return "n/a"
+    if x == int(x) and abs(x) < 1e6:
+        return str(int(x))
+    return f"{x:.3g}"
+
+
+
+def csv_rows(res: Reproduction) -> list[tuple]:
+    """Rows of reproduction.csv (`CSV_COLUMNS`), one per condition of each
+    claim and reading."""
+    rows = []
+    for v in res.verdicts:
+        for c, x, h in zip(v.claim.conditions, v.values, v.holds):
+            rows.append((v.case, v.reading, v.claim.figure, v.claim.quote, c.measure.label(), _num(x), v.verdict,
+                         c.text(), "true" if h else "false", "true" if c.premise else "false"))
+    return rows
+
+
+def clock(res: Reproduction) -> str:
+    """The wall and CPU time of the reproduction (CPU: this process and its
+    worker processes; not a Dask cluster's)."""
+    return f"{res.seconds:.1f} s wall, {res.cpu_seconds:.1f} s CPU"
+
+
+def summary_lines(res: Reproduction) -> list[str]:
+    """One line per reading: its verdict counts."""
+    n = len({(v.case, v.claim) for v in res.verdicts})
+    lines = []
+    for r, _ in res.readings:
+        c = res.counts(r)
+        lines.append(f"{r}: {c['reproduced']} reproduced, {c['partly']} partly, {c['not']} not, "
+                     f"{c['premise failed']} premise failed (of {n} claims)")
+    return lines
+
+
+def _reading_text(rdict: dict) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in rdict.items()) or "the defaults"
+
+
+def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
+    """reproduction.md: counts, the matrix, and the claims no reading reproduces."""
+    rnames = [r for r, _ in res.readings]
+    n_claims = len({(v.case, v.claim) for v in res.verdicts})
+    m = ["# Reproducing the paper's figures\n",
+         f"{n_claims} claims of the paper over {len(res.cases)} cases, under {len(rnames)} readings "
+         f"({res.n_runs} distinct runs, {clock(res)}).\n", "## Verdicts per reading\n"]
+    m += [f"- {line}" for line in summary_lines(res)]
+    m.append(f"\nThe reading that reproduces most: **{res.best_reading()}**.\n")
+    m.append("Readings: " + "; ".join(f"*{r}*: {_reading_text(d)}" for r, d in res.readings) + ".\n")
+    m.append("## Cases × readings\n")
+    m.append("| case | " + " | ".join(rnames) + " |")
+    m.append("|---|" + "---|" * len(rnames))
+    for n in res.cases:
+        if n not in CLAIMS:
+            continue
+        cells = []
+        for r in rnames:
+            vs = [v for v in res.verdicts if v.case == n and v.reading == r]
+            nums = " / ".join(" ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
+            img = res.thumbnails.get((r, n))
+            pic = f" ![]({Path(img).relative_to(base).as_posix()})" if (img and base) else ""
+            cells.append(f"{res.cell(n, r)} ({nums}){pic}")
+        m.append(f"| {n} | " + " | ".join(cells) + " |")
+    first = rnames[0]
+    m.append(f"\nEach number is a condition's value, ✓ where it holds. Under *{first}*, condition by condition "
+             "(a premise only sets the claim up: \"premise failed\" where it fails; \"partly\" needs a condition "
+             "about the figure to hold):\n")
+    m.append("| case | figure | condition | value | holds | premise | verdict |")
+    m.append("|---|---|---|---|---|---|---|")
+    for row in condition_rows(res, first):
+        m.append("| " + " | ".join(row) + " |")
+    m.append("\n## Claims\n")
+    for n in res.cases:
+        for cl in CLAIMS.get(n, ()):
+            m.append(f"- **{n}** ({cl.figure}) “{cl.quote}”: " + "; ".join(c.text() for c in cl.conditions))
+    m.append("\n## Claims no reading reproduces\n")
+    nev = res.never_reproduced()
+    m += [f"- {n} ({cl.figure}): “{cl.quote}” — tried: {', '.join(rnames)}" for n, cl in nev] or ["- none"]
+    m.append("\n## Claims of the text not encoded as measures\n")
+    m += [f"- {s}" for s in NOT_ENCODED]
+    if res.pair:
+        head, body = pair_table(res.pair)
+        m.append("\n## The ASTM pair (Figs. 20-21)\n")
+        m.append("A stationary asymmetric dog-bone (r < 0.5 at step 2500, change < 5 % to step 10 150) together "
+                 "with a symmetric, equally spaced rectangle (|r - 1| < 0.05, thirds within 10 %), searched over:\n")
+        m.append("| " + " | ".join(head) + " |")
+        m.append("|" + "---|" * len(head))
+        m += ["| " + " | ".join(r) + " |" for r in body]
+        both = [r.variant for r in res.pair if r.dog_reproduced and r.rect_reproduced]
+        m.append("\nBoth figures at once: " + (", ".join(both) if both else "no variant tried") + ".")
+    return "\n".join(m) + "\n"
+
+
+_COLOUR = {"reproduced": "#c8f0c8", "partly": "#fff2b0", "not": "#f6c8c8", "premise failed": "#e0d0f0", "–": "#eee"}
+CONDITION_HEAD = ("case", "figure", "condition", "value", "holds", "premise", "verdict")
+
+
+def condition_rows(res: Reproduction, reading: str) -> list[tuple[str, ...]]:
+    """One row per condition of each claim under `reading` (`CONDITION_HEAD`)."""
+    return [(v.case, v.claim.figure, c.text(), _num(x), "yes" if h else "no", "yes" if c.premise else "", v.verdict)
+            for v in res.verdicts if v.reading == reading
+            for c, x, h in zip(v.claim.conditions, v.values, v.holds)]
+
+
+def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool = True) -> str:
+    """reproduction.html (or, `standalone` False, the section the report embeds)."""
+    rnames = [r for r, _ in res.readings]
+    e = html.escape
+    h = []
+    if standalone:
+        h.append("<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>Reproducing the paper's figures</title>"
+                 "<style>body{font-family:sans-serif;margin:1em;color:#222}table{border-collapse:collapse;font-size:11px}"
+                 "td,th{border:1px solid #bbb;padding:2px 4px;vertical-align:top}th{background:#eee}"
+                 "td img{display:block;max-width:160px}</style></head><body>")
+        h.append("<h1>Reproducing the paper's figures</h1>")
+    n_claims = len({(v.case, v.claim) for v in res.verdicts})
+    h.append(f"<p>{n_claims} claims of the paper over {len(res.cases)} cases, under {len(rnames)} readings "
+             f"({res.n_runs} distinct runs, {e(clock(res))}). The reading that reproduces most: "
+             f"<b>{e(res.best_reading())}</b>.</p>")
+    h.append("<ul>" + "".join(f"<li>{e(s)}</li>" for s in summary_lines(res)) + "</ul>")
+    h.append("<p>Readings: " + "; ".join(f"<i>{e(r)}</i>: {e(_reading_text(d))}" for r, d in res.readings) + ".</p>")
+    h.append("<table><thead><tr><th>case</th>" + "".join(f"<th>{e(r)}</th>" for r in rnames) + "</tr></thead><tbody>")
+    for n in res.cases:
+        if n not in CLAIMS:
+            continue
+        row = [f"<th>{e(n)}</th>"]
+        for r in rnames:
+            cell = res.cell(n, r)
+            vs = [v for v in res.verdicts if v.case == n and v.reading == r]
+            txt = "<br>".join(f"{e(v.claim.figure)} {e(v.verdict)}: {e(_cells_of(v))}" for v in vs)
+            img = res.thumbnails.get((r, n))
+            pic = f"<img src='{e(Path(img).relative_to(base).as_posix())}' alt='{e(n)}'>" if (img and base) else ""
+            row.append(f"<td style='background:{_COLOUR[cell]}'><b>{cell}</b><br>{pic}{txt}</td>")
+        h.append("<tr>" + "".join(row) + "</tr>")
+    h.append("</tbody></table>")
+    h.append(f"<h3>Conditions under <i>{e(rnames[0])}</i></h3><p>A premise only sets the claim up: "
+             "“premise failed” where it fails; “partly” needs a condition about the figure to hold.</p>")
+    h.append("<table><thead><tr>" + "".join(f"<th>{c}</th>" for c in CONDITION_HEAD) + "</tr></thead><tbody>"
+             + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in condition_rows(res, rnames[0]))
+             + "</tbody></table>")
+    h.append("<h3>Claims no reading reproduces</h3><ul>")
+    nev = res.never_reproduced()
+    h += [f"<li>{e(n)} ({e(cl.figure)}): “{e(cl.quote)}” ({e('; '.join(c.text() for c in cl.conditions))})</li>"
+          for n, cl in nev] or ["<li>none</li>"]
+    h.append("</ul><h3>Claims of the text not encoded as measures</h3><ul>")
+    h += [f"<li>{e(s)}</li>" for s in NOT_ENCODED]
+    h.append("</ul>")
+    if res.pair:
+        head, body = pair_table(res.pair)
+        h.append("<h3>The ASTM pair (Figs. 20-21)</h3><table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in head)
+                 + "</tr></thead><tbody>" + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in body)
+                 + "</tbody></table>")
+    if standalone:
+        h.append("</body></html>")
+    return "\n".join(h) + "\n"
+
+
+def write_reproduction(res: Reproduction, out) -> list[Path]:
+    """Write reproduction.csv, reproduction.md and reproduction.html (atomically)."""
+    out = Path(out)
+    buf = StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    w.writerows(csv_rows(res))
+    return [
+        write_text(out / "reproduction.csv", buf.getvalue()),
+        write_text(out / "reproduction.md", markdown(res, out)),
+        write_text(out / "reproduction.html", html_page(res, out)),
+    ]
+
+
+
+def pair_table(rows) -> tuple[list[str], list[list[str]]]:
+    """Head and body of the ASTM pair's table, one row per `PairRow`."""
+    head = ["variant", "dog-bone r@2500", "r@10150", "change", "rectangle r@2500", "rectangle thirds spread",
+            "Fig. 20", "Fig. 21"]
+    body = [[r.variant, f"{r.r_dog:.3g}", f"{r.r_dog_late:.3g}", f"{100 * r.change:.3g} %", f"{r.r_rect:.3g}",
+             f"{r.thirds_rect:.3g}", "yes" if r.dog_reproduced else "no", "yes" if r.rect_reproduced else "no"]
+            for r in rows]
+    return head, body

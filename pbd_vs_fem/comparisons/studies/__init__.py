@@ -1,0 +1,1 @@
+"""Studies: compare, calibration, refinement, reproduction."""

@@ -1,0 +1,246 @@
+"""The paper's claims as data: for every catalogue case that stands for a
+figure, the quoted sentence, the figure, and the conditions on measures
+that would reproduce it (`CLAIMS`); what the text says that no measure
+encodes (`NOT_ENCODED`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from ....case import Case
+from ....catalogue import CASES
+from .measures import M
+
+@dataclass(frozen=True)
+class Cond:
+    """`measure` `op` `value`.
+
+    With `change_from` (a step), the measure's relative change from that
+    step is compared instead. With `versus` (a case name) the other case's
+    same measure under the same reading, o, enters as `compare` says:
+    "ratio" compares v with value * o, "relative" |v - o| / |o| with value,
+    "difference" |v - o| with value.
+    """
+
+    measure: M
+    op: str
+    value: float = 0.0
+    versus: Optional[str] = None
+    change_from: Optional[int] = None
+    compare: str = "ratio"
+    premise: bool = False
+
+    def text(self) -> str:
+        lhs = self.measure.label()
+        if self.change_from is not None:
+            lhs = f"|change of {lhs} from step {self.change_from}| / |value|"
+        if self.versus is None:
+            return f"{lhs} {self.op} {self.value:g}"
+        if self.compare == "ratio":
+            rhs = self.versus if self.value == 1 else f"{self.value:g} × {self.versus}"
+            return f"{lhs} {self.op} {rhs}"
+        if self.compare == "profile":
+            return f"RMS(axial u_x profile − {self.versus}'s)@{self.measure.step} / pull {self.op} {self.value:g}"
+        if self.compare == "relative":
+            return f"|{lhs} − {self.versus}'s| / |{self.versus}'s| {self.op} {self.value:g}"
+        return f"|{lhs} − {self.versus}'s| {self.op} {self.value:g}"
+
+
+OPS = {
+    "<": lambda a, b: a < b,
+    ">": lambda a, b: a > b,
+    ">=": lambda a, b: a >= b,
+    "<=": lambda a, b: a <= b,
+    "==": lambda a, b: a == b,
+    "!=": lambda a, b: a != b,
+    "|d|<": lambda a, b: abs(a) < b,
+}
+
+
+@dataclass(frozen=True)
+class Claim:
+    """What the paper says a figure shows: the quoted sentence, the figure
+    and the conditions that reproduce it (`Verdict.verdict` says how they
+    combine); a condition with `premise` only sets the claim up."""
+
+    figure: str
+    quote: str
+    conditions: tuple[Cond, ...]
+
+
+def _c(name, op, value=0.0, step=-1, versus=None, change_from=None, compare="ratio", **args):
+    # "some bond broke" is the premise of a claim about a crack
+    premise = name == "broken"
+    return Cond(M(name, step, tuple(sorted(args.items()))), op, value, versus, change_from, compare, premise)
+
+
+#: The paper's claims, by catalogue case. Conditions read the words once
+#: (e.g. "non linear": more than 2 % of the pull off straight; "small
+#: convexity": a bulge over 0.1 length unit, a tenth of the lattice
+#: constant; "pronounced": over 1).
+CLAIMS: dict[str, tuple[Claim, ...]] = {
+    "shear_square": (
+        Claim("Fig. 2", "Lateral deformation are non linear",
+              (_c("edge_departure", ">", 0.02, step=100),)),
+        Claim("Fig. 2", "differences are larger close to the leaders",
+              (_c("pe2_near_leaders", ">", 1.0, step=45),)),
+    ),
+    "shear_honeycomb": (
+        Claim("Fig. 3", "A more marked lateral deformation curve can be seen if we use a honey comb lattice",
+              (_c("edge_departure", ">", 1.0, step=100, versus="shear_square"),)),
+        Claim("Fig. 3", "PE2 contour plot shows that differences between contiguous configurations are larger close to the leaders",
+              (_c("pe2_near_leaders", ">", 1.0, step=45),)),
+    ),
+    "shear_square_poisson": (
+        Claim("Figs. 4-6", "the y coordinate of points above this axis decrease, with shear, while below they are increased",
+              (_c("dy", "<", 0.0, step=100, label="j=133"), _c("dy", ">", 0.0, step=100, label="j=4"))),
+        Claim("Fig. 6", "Note the delay reaction time",
+              (_c("first_move", ">", 1.0, label="j=133"),)),
+    ),
+    "shear_square_poisson_2g": (
+        Claim("Fig. 8", "a smaller excursion of the Y coordinate can be evaluated than before",
+              (_c("excursion", "<", 1.0, step=100, label="j=133", versus="shear_square_poisson"),)),
+    ),
+    "shear_square_fracture": (
+        Claim("Fig. 9", "the leaders bring with them some of the followers",
+              (_c("broken", ">", 0, step=114), _c("attached", ">=", 1, step=114),
+               _c("attached_fraction", "<", 0.5, step=114))),
+        Claim("Fig. 9", "After the fracture the particles return back to their equilibrium position",
+              (_c("broken", ">", 0, step=114), _c("detached_u", "<", 0.1, step=114))),
+    ),
+    "tensile_square_fracture": (
+        Claim("Figs. 10-11", "if no followers remain attached to the leaders they return to their initial position",
+              (_c("broken", ">", 0, step=100), _c("attached", "==", 0, step=100),
+               _c("return", ">", 0.9, label="j=109"))),
+        Claim("Figs. 10, 18", "the small convexity of the fracture line (of the square lattice)",
+              (_c("broken", ">", 0, step=100), _c("bulge", ">", 0.1, step=100))),
+        Claim("Fig. 10", "before fracture ... Higher stress areas are close to the leaders",
+              (_c("pe1_peak_place", ">", 0.75, step=36),)),
+    ),
+    "tensile_rect_centred_2g_fracture": (
+        Claim("Fig. 12", "Only the central point remains attached to the leaders",
+              (_c("broken", ">", 0, step=63), _c("attached", "==", 1, step=63),
+               _c("attached_offset", "<=", 0.5, step=63))),
+        Claim("Fig. 13", "after the fracture they return to the original position but there is a transient period",
+              (_c("return", ">", 0.9, label="j=214"), _c("reversals", ">=", 1, label="j=214"))),
+    ),
+    "tensile_rect_centred_cn5_fracture": (
+        Claim("Fig. 14", "much more fluid, allowing detachment of a larger number of particles, as we can see on the right side",
+              (_c("broken", ">", 0, step=63),
+               _c("attached", ">", 1.0, step=63, versus="tensile_rect_centred_2g_fracture"))),
+    ),
+    "tensile_hexagonal_fracture": (
+        Claim("Fig. 15", "a different number of detached followers that remain close to the leaders",
+              (_c("broken", ">", 0, step=80), _c("attached", ">=", 1, step=80),
+               _c("attached", "!=", 1.0, step=80, versus="tensile_rect_centred_cn5_fracture"))),
+    ),
+    "tensile_oblique_fracture": (
+        Claim("Fig. 17", "a fracture starting from the bottom where the attraction of the leaders is lower",
+              (_c("broken", ">", 0, step=200), _c("first_break_height", "<", 0.0))),
+        Claim("Fig. 17", "It seems to rip a piece of paper",
+              (_c("broken", ">", 0), _c("crack_duration", ">=", 10))),
+    ),
+    "tensile_honeycomb_fracture": (
+        Claim("Fig. 18", "a very brittle fracture, quite similar to the square lattice but without the small convexity",
+              (_c("broken", ">", 0, step=54), _c("bulge", "|d|<", 0.1, step=54))),
+    ),
+    "tensile_honeycomb_2g_fracture": (
+        Claim("Fig. 19", "the second gradient shows a very pronounced convexity",
+              (_c("broken", ">", 0, step=54), _c("bulge", ">", 1.0, step=54),
+               _c("bulge", ">", 1.0, step=54, versus="tensile_honeycomb_fracture"))),
+    ),
+    "astm_square": (
+        Claim("Fig. 20", "the sample does not reach a symmetric final configuration ... 10000 time relaxation steps without modification",
+              (_c("r", "<", 0.5, step=2500), _c("r", "<", 0.05, step=10150, change_from=2500))),
+    ),
+    "astm_square_rectangle": (
+        Claim("Fig. 21", "if we use a rectangular shape sample it does (the points are equally spaced)",
+              (_c("asym", "<", 0.05, step=2500), _c("thirds_spread", "<", 0.1, step=2500))),
+    ),
+    "astm_square_2g": (
+        Claim("Fig. 22", "final configuration is more similar to a symmetric one, in second gradient case",
+              (_c("asym", "<", 1.0, step=2500, versus="astm_square"),)),
+    ),
+    "astm_rect_centred": (
+        Claim("Fig. 23", "little quantitative differences in point distribution ... during the classical elongation",
+              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
+        Claim("Fig. 23", "differences ... in the convexity of the propagation front of the deformation (Figure20 and Figure23)",
+              (_c("front_bulge", ">", 0.5, step=40, versus="astm_square", compare="difference"),)),
+    ),
+    "astm_rect_centred_cn5": (
+        Claim("Fig. 24", "little quantitative differences in point distribution ... during the classical elongation",
+              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
+    ),
+    "astm_honeycomb": (
+        Claim("Fig. 25", "little quantitative differences in point distribution ... during the classical elongation",
+              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
+    ),
+    "astm_square_poisson": (
+        Claim("Fig. 26", "it is possible to see lateral contraction",
+              (_c("neck", "<", 0.98, step=2500),)),
+    ),
+    "astm_square_poisson_2g": (
+        Claim("Fig. 27", "(lateral contraction, second gradient)",
+              (_c("neck", "<", 0.98, step=2500),)),
+    ),
+    "astm_rect_centred_cn5_poisson": (
+        Claim("Figs. 28-29", "the collapse of the points occurs crossing the central line ... The cross each other",
+              (_c("crossed_columns", ">=", 1, step=160), _c("tracked_cross", "==", 1, step=2500, a="j=344", b="j=354"))),
+    ),
+    "astm_rect_centred_cn5_fracture": (
+        Claim("Fig. 30", "the fracture occurs at the top of the profile and not in the central area",
+              (_c("broken", ">", 0), _c("first_break_height", ">", 0.5))),
+    ),
+}
+#: Claims of the text that no measure here encodes (said in the report).
+NOT_ENCODED = (
+    "Fig. 9: 'Pseudoenergy has symmetric behavior'",
+    "Fig. 11: 'the hesitation area close to the peak of the curve'",
+    "Fig. 26-27: 'the points cluster to create islands' (and its absence in second gradient)",
+    "Fig. 28: 'We can obtain also auxetic behavior ... but not interpenetration'",
+)
+
+
+def claim_steps(name: str) -> set:
+    """Every step the claims of case `name` read (-1: the last)."""
+    out = set()
+    for cl in CLAIMS.get(name, ()):
+        for c in cl.conditions:
+            out.add(c.measure.step)
+            if c.change_from is not None:
+                out.add(c.change_from)
+    return out
+
+
+def run_length(case: Case) -> int:
+    """Steps a run of `case` takes: its own, or the latest step a claim reads."""
+    steps = [s for s in claim_steps(case.name) if s >= 0]
+    return max([case.steps] + steps)
+
+
+def references(names) -> list[str]:
+    """`names` and every case their claims compare with, in catalogue order."""
+    want = set(names)
+    grow = True
+    while grow:
+        grow = False
+        for n in list(want):
+            for cl in CLAIMS.get(n, ()):
+                for c in cl.conditions:
+                    if c.versus and c.versus not in want:
+                        want.add(c.versus)
+                        grow = True
+    return [n for n in CASES if n in want] + [n for n in names if n not in CASES]
+
+#: Cases of ``reproduce --quick``: the shear and tensile families (the
+#: ASTM relaxations are the long runs).
+QUICK_CASES = (
+    "shear_square", "shear_square_poisson", "shear_square_fracture",
+    "tensile_square_fracture", "tensile_rect_centred_2g_fracture", "tensile_rect_centred_cn5_fracture",
+    "tensile_oblique_fracture", "tensile_honeycomb_fracture", "tensile_honeycomb_2g_fracture",
+)
+
+
+#: Cases of the quick report's reproduction section.
+QUICK_REPORT_CASES = ("tensile_square_fracture",)

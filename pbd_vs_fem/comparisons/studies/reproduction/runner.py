@@ -1,0 +1,165 @@
+"""`reproduce`: the catalogue run under each reading, every claim evaluated.
+
+A run is keyed by the case and the part of the reading that changes its
+model (`effective_reading`), so a reading that changes nothing for a case
+reuses its run. Options that act only once a bond breaks (the fictitious
+placement, unbreakable leader bonds) wait for the run without them and
+reuse it where it broke nothing.
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+from ....catalogue import get_case
+from .claims import CLAIMS, QUICK_CASES, claim_steps, references, run_length
+from .pair import PAIR_VARIANTS, pair_jobs, pair_rows
+from .readings import READINGS, apply_reading, effective_reading, parse_reading
+from .runs import simulate
+from .verdicts import Reproduction, verdicts_for
+from .workers import run_jobs
+
+#: Options that change nothing until a bond breaks.
+INERT_UNBROKEN = {("fracture.fictitious", "reference"), ("fracture.leader_bonds", False)}
+#: The pair's runs that are the catalogue's own: (pair variant, its reading's effective key).
+PAIR_FROM_CATALOGUE = (("paper (default reading)", ()), ("frame static", (("frame.rule", "static"),)))
+PAIR_CASES = (("dog", "astm_square"), ("rect", "astm_square_rectangle"))
+
+
+def cpu_seconds() -> float:
+    """User and system CPU time of this process and its finished children."""
+    return sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+               for f in ("ru_utime", "ru_stime"))
+
+
+def _without_inert(key):
+    """A run key less the options that change nothing until a bond breaks."""
+    n, eff = key
+    return (n, tuple(kv for kv in eff if kv not in INERT_UNBROKEN))
+
+
+def _task(job):
+    """One run of `reproduce` (a top-level function: it runs in a worker),
+    and its figure where `figure` draws one."""
+    key, case0, rdict, figure, path = job
+    case = apply_reading(case0, rdict)
+    keep = set(case.saved_steps) | {s for s in claim_steps(case0.name) if s >= 0}
+    run = simulate(case, run_length(case0), keep)
+    return key, (run, figure(run, path) if figure is not None and path is not None else None)
+
+
+@dataclass
+class Plan:
+    """The distinct runs of a reproduction: `cell` maps (reading, case) to
+    a run key (case, effective reading), `jobs` each key to (case, reading
+    dict), `waiting` a key with inert options to the run it may reuse."""
+
+    cell: dict = field(default_factory=dict)
+    jobs: dict = field(default_factory=dict)
+    waiting: dict = field(default_factory=dict)
+
+
+def parse_readings(readings) -> tuple[tuple[str, dict], ...]:
+    """(name, dict) of each reading spec (`parse_reading`) or pair; default every reading of `READINGS`."""
+    rd = tuple(parse_reading(r) if isinstance(r, str) else (r[0], dict(r[1])) for r in (readings or list(READINGS)))
+    if len({n for n, _ in rd}) != len(rd):
+        raise ValueError(f"readings named twice: {[n for n, _ in rd]}; accepted: each reading once")
+    return rd
+
+
+def plan_runs(rd, objs: dict) -> Plan:
+    """The distinct runs that the cells (reading, case) need."""
+    plan = Plan()
+    for rname, rdict in rd:
+        for n, case in objs.items():
+            k = (n, effective_reading(case, rdict))
+            plan.cell[(rname, n)] = k
+            plan.jobs.setdefault(k, (n, rdict))
+    for k in list(plan.jobs):
+        base = _without_inert(k)
+        if base != k:
+            plan.waiting[k] = base
+            plan.jobs.setdefault(base, (base[0], dict(base[1])))
+    return plan
+
+
+def _longest_first(keys, objs):
+    # a fracture run costs about four times an elastic one of the same length
+    return sorted(keys, key=lambda k: -run_length(objs[k[0]]) * (4 if objs[k[0]].fracture is not None else 1))
+
+
+def _run_jobs_of(plan: Plan, keys, objs, figure, figure_dir):
+    ids = {k: i for i, k in enumerate(plan.jobs)}
+
+    def job(k):
+        n, rdict = plan.jobs[k]
+        path = None if figure_dir is None else Path(figure_dir) / f"{n}_{ids[k]:03d}.png"
+        return _task, (k, objs[n], rdict, figure, path)
+
+    return [job(k) for k in _longest_first(keys, objs)]
+
+
+def run_catalogue(plan: Plan, objs, pair_study: bool, *, jobs, scheduler, progress, figure, figure_dir):
+    """The runs of `plan` ({key: (Run, figure path)}) and of the ASTM pair
+    ({(variant, "dog" | "rect"): Run}, the catalogue's own runs reused)."""
+    reuse = {}
+    if pair_study:
+        for variant, eff in PAIR_FROM_CATALOGUE:
+            for which, n in PAIR_CASES:
+                if (n, eff) in plan.jobs:
+                    reuse[(variant, which)] = (n, eff)
+    extra = [j for j in pair_jobs(None) if j[1][0] not in reuse] if pair_study else []
+    first = [k for k in plan.jobs if k not in plan.waiting]
+    done = run_jobs(_run_jobs_of(plan, first, objs, figure, figure_dir) + extra, jobs,
+                    scheduler=scheduler, progress=progress)
+    pair = {k: done.pop(k) for k in list(done) if k[0] in PAIR_VARIANTS and k[1] in ("dog", "rect")}
+    pair.update({pk: done[rk][0] for pk, rk in reuse.items()})
+    rest = []
+    for k, base in plan.waiting.items():
+        if done[base][0].break_step.max(initial=-1) >= 0:
+            rest.append(k)
+        else:
+            done[k] = done[base]
+    done.update(run_jobs(_run_jobs_of(plan, rest, objs, figure, figure_dir), jobs, scheduler=scheduler,
+                         progress=progress, desc="reproduce (fracture readings)"))
+    return done, pair
+
+
+def reproduce(*, quick: bool = False, readings=None, cases=None, progress: bool = True, jobs: Optional[int] = None,
+              scheduler: Optional[str] = None, pair_study: Optional[bool] = None,
+              figure: Optional[Callable] = None, figure_dir=None) -> Reproduction:
+    """Run the catalogue under each reading and evaluate every claim.
+
+    Parameters
+    ----------
+    readings : reading specs (`parse_reading`) or (name, dict) pairs;
+        default every reading of `READINGS`
+    cases : catalogue names (default: all, or `QUICK_CASES`); the cases
+        their claims compare with are added
+    jobs : worker processes (default: all cores; 1 runs here)
+    scheduler : address of a Dask distributed scheduler to run on instead
+    pair_study : run the ASTM pair search too (default: for the whole catalogue)
+    figure, figure_dir : ``figure(run, path) -> path`` draws each run's
+        figure into `figure_dir` (in the worker that ran it)
+    """
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    rd = parse_readings(readings)
+    names = references(list(cases) if cases is not None else list(QUICK_CASES if quick else CLAIMS))
+    objs = {n: get_case(n) for n in names}
+    plan = plan_runs(rd, objs)
+    pair_study = (not quick and cases is None) if pair_study is None else pair_study
+    done, pair_runs = run_catalogue(plan, objs, pair_study, jobs=jobs, scheduler=scheduler, progress=progress,
+                                    figure=figure, figure_dir=figure_dir)
+    verdicts = []
+    for rname, _ in rd:
+        same = {n: done[plan.cell[(rname, n)]][0] for n in names}
+        for n in names:
+            verdicts.extend(verdicts_for(n, rname, same))
+    figures = {cell: done[k][1] for cell, k in plan.cell.items()}
+    pair = tuple(pair_rows(pair_runs, list(PAIR_VARIANTS))) if pair_study else ()
+    return Reproduction(tuple(verdicts), rd, tuple(names), figures, time.perf_counter() - t0,
+                        len({id(r) for r in done.values()}), pair, cpu_seconds() - c0)

@@ -1,0 +1,129 @@
+"""Verdicts: each claim's conditions evaluated on the runs of one reading,
+and the outcome of `reproduce` (`Reproduction`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from .claims import CLAIMS, OPS, Claim, Cond
+from .runs import Run
+from .shapes import profile_distance
+
+#: Verdicts, best first ("premise failed": the setup the claim speaks of,
+#: such as a crack, never happened).
+VERDICTS = ("reproduced", "partly", "not", "premise failed")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A claim of case `case` under `reading`: each condition's value and
+    whether it holds."""
+
+    case: str
+    reading: str
+    claim: Claim
+    values: tuple[float, ...]
+    holds: tuple[bool, ...]
+
+    @property
+    def verdict(self) -> str:
+        """"premise failed" where a premise fails (the claim's setup, such as
+        "some bond broke", never happened); "reproduced" where every
+        condition holds; "partly" where some condition about the figure
+        holds; "not" where none does."""
+        return verdict_of(self.claim.conditions, self.holds)
+
+
+def verdict_of(conditions, holds) -> str:
+    """The verdict of a claim whose `conditions` hold as `holds` says (see
+    `Verdict.verdict`): a premise holding never makes a claim partly."""
+    if any(c.premise and not h for c, h in zip(conditions, holds)):
+        return "premise failed"
+    if all(holds):
+        return "reproduced"
+    return "partly" if any(h for c, h in zip(conditions, holds) if not c.premise) else "not"
+
+
+def evaluate(cond: Cond, run: Run, runs_same_reading: dict) -> tuple[float, bool]:
+    """The value of `cond` on `run` (`runs_same_reading`: the other cases'
+    runs under the same reading, for `versus`) and whether it holds; a
+    value that is not finite never holds."""
+    v = cond.measure.of(run)
+    ref = cond.value
+    if cond.change_from is not None:
+        v0 = dataclasses.replace(cond.measure, step=cond.change_from).of(run)
+        v = abs(v - v0) / abs(v0) if v0 else float("nan")
+    if cond.versus is not None:
+        other = runs_same_reading.get(cond.versus)
+        o = cond.measure.of(other) if other is not None else float("nan")
+        if cond.compare == "profile":
+            v = profile_distance(run, other, cond.measure.step) if other is not None else float("nan")
+        elif cond.compare == "relative":
+            v = abs(v - o) / abs(o) if o else float("nan")
+        elif cond.compare == "difference":
+            v = abs(v - o)
+        else:
+            ref = cond.value * o
+    if not (math.isfinite(v) and math.isfinite(ref)):
+        return v, False
+    return v, bool(OPS[cond.op](v, ref))
+
+
+def verdicts_for(name: str, reading: str, runs_same_reading: dict) -> list[Verdict]:
+    """The verdict of each claim of case `name` under `reading`."""
+    run = runs_same_reading[name]
+    out = []
+    for cl in CLAIMS.get(name, ()):
+        vals, holds = zip(*(evaluate(c, run, runs_same_reading) for c in cl.conditions))
+        out.append(Verdict(name, reading, cl, tuple(vals), tuple(holds)))
+    return out
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """The outcome of `reproduce`: one `Verdict` per claim and reading."""
+
+    verdicts: tuple[Verdict, ...]
+    readings: tuple[tuple[str, dict], ...]
+    cases: tuple[str, ...]
+    thumbnails: dict
+    seconds: float
+    n_runs: int
+    pair: tuple = ()
+    cpu_seconds: float = float("nan")
+
+    def counts(self, reading: str) -> dict:
+        """{verdict: number of claims} under `reading`."""
+        c = {v: 0 for v in VERDICTS}
+        for v in self.verdicts:
+            if v.reading == reading:
+                c[v.verdict] += 1
+        return c
+
+    def cell(self, case: str, reading: str) -> str:
+        """The case's verdict under `reading`: its claims' one verdict where
+        they agree, "partly" where some claim is reproduced or partly, else
+        "not"."""
+        vs = {v.verdict for v in self.verdicts if v.case == case and v.reading == reading}
+        if not vs:
+            return "–"
+        if len(vs) == 1:
+            return vs.pop()
+        return "partly" if vs & {"reproduced", "partly"} else "not"
+
+    def best_reading(self) -> str:
+        """The reading with the most claims reproduced (then partly; the default wins a tie)."""
+        return max((r for r, _ in self.readings),
+                   key=lambda r: (self.counts(r)["reproduced"], self.counts(r)["partly"], r == "default"))
+
+    def never_reproduced(self) -> list[tuple[str, Claim]]:
+        """Claims that no reading reproduces, in case order."""
+        seen, out = {}, []
+        for v in self.verdicts:
+            seen.setdefault((v.case, v.claim), []).append(v.verdict)
+        for (case, claim), vs in seen.items():
+            if "reproduced" not in vs:
+                out.append((case, claim))
+        return out

@@ -1,0 +1,67 @@
+"""Where the runs of `reproduce` execute: here, on worker processes, or on
+a Dask cluster. A job is a top-level function and its argument, returning
+(key, result), so that it can travel to a worker."""
+
+from __future__ import annotations
+
+import os
+import signal
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Callable, Iterable, Optional
+
+from tqdm.auto import tqdm
+
+
+def _worker_init():
+    """Workers leave Ctrl-C to the parent, which stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _on_dask(jobs_in, scheduler: str):
+    try:
+        from distributed import Client, as_completed as dask_completed  # lazy: optional dependency (the dask extra)
+    except ImportError:  # pragma: no cover
+        raise ValueError("--scheduler needs dask.distributed; accepted: pip install 'pbd-vs-fem[dask]'") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as e:
+        raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r} ({e}); accepted: a running scheduler's address") from None
+    try:
+        futures = [client.submit(fn, arg, pure=False) for fn, arg in jobs_in]
+        for f in dask_completed(futures):
+            yield f.result()
+    finally:
+        client.close()
+
+
+def _on_processes(jobs_in, n: int):
+    pool = ProcessPoolExecutor(n, initializer=_worker_init)
+    try:
+        futures = [pool.submit(fn, arg) for fn, arg in jobs_in]
+        for f in as_completed(futures):
+            yield f.result()
+    finally:
+        pool.shutdown(cancel_futures=True)
+
+
+def run_jobs(jobs_in: Iterable[tuple[Callable, object]], jobs: Optional[int] = None, *, scheduler: Optional[str] = None,
+             progress: bool = True, desc: str = "reproduce") -> dict:
+    """{key: result} of every job, on `scheduler` (a Dask scheduler's
+    address) or on `jobs` processes (default: all cores; 1: here)."""
+    jobs_in = list(jobs_in)
+    if not jobs_in:
+        return {}
+    n = min(jobs or os.cpu_count() or 1, len(jobs_in))
+    if scheduler:
+        done = _on_dask(jobs_in, scheduler)
+    elif n == 1:
+        done = (fn(arg) for fn, arg in jobs_in)
+    else:
+        done = _on_processes(jobs_in, n)
+    results = {}
+    with tqdm(total=len(jobs_in), desc=desc, unit="run", disable=not progress) as bar:
+        for key, result in done:
+            results[key] = result
+            bar.update(1)
+            bar.set_postfix_str(str(key[0]))
+    return results
