@@ -376,3 +376,24 @@ def test_bonds_broken_at_the_end_of_a_run_that_breaks(name, until, first):
     end = rp.M("broken", -1).of(run)
     assert end == rp.M("broken", until).of(run) > 0
     assert rp.M("broken", first - 1).of(run) == 0
+
+
+def test_reproduce_on_a_dask_cluster_gives_the_local_verdicts():
+    """--scheduler: the runs travel to a Dask worker and come back with the
+    values a local run gives."""
+    import distributed  # a test dependency: the matrix must run on Dask
+
+    kw = dict(cases=["tensile_square_fracture"], readings=["default", "frame static"], progress=False)
+    local = rp.reproduce(jobs=1, **kw)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
+        remote = rp.reproduce(scheduler=cl.scheduler_address, **kw)
+    assert [(v.case, v.reading, v.values, v.verdict) for v in remote.verdicts] == \
+        [(v.case, v.reading, v.values, v.verdict) for v in local.verdicts]
+
+
+def test_the_command_says_its_wall_and_cpu_time(tmp_path):
+    text = reproduction_command.reproduce_cli(tmp_path, readings=["default"], jobs=1, quick=True)
+    first = text.splitlines()[0]
+    wall, cpu = (float(first.split(" s wall")[0].rsplit(" ", 1)[1]), float(first.split(" s CPU")[0].rsplit(" ", 1)[1]))
+    assert wall > 0 and cpu > 0
+    assert "s wall" in (tmp_path / "reproduction.md").read_text()

@@ -122,14 +122,13 @@ def simulate_gauss_seidel(case: Case, until: int, keep, reverse: bool = False) -
     tracked = np.empty((until + 1, len(idx), 2))
     tracked[0] = ref[idx]
     K = case.poisson_K
+    c_fol, lateral, region = c[fol], K * model.da[fol], model.leader_region[lid]
     t0 = time.perf_counter()
     for t in range(1, until + 1):
-        d = case.leader_displacements(t)
-        ul = d[model.leader_region[lid]]
-        rhs = Up @ uf + B @ ul + c[fol]
-        uf = np.column_stack([lu.solve(rhs[:, 0]), lu.solve(rhs[:, 1])])
+        ul = case.leader_displacements(t)[region]
+        uf = lu.solve(np.asfortranarray(Up @ uf + B @ ul + c_fol))  # both components in one solve
         if K:
-            uf[:, 1] += K * model.da[fol] * uf[:, 0]
+            uf[:, 1] += lateral * uf[:, 0]
         ub[fol], ub[lid] = uf, ul
         tracked[t] = ref[idx] + ub[idx]
         if t in keepset:
