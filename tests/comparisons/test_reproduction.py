@@ -190,6 +190,10 @@ def test_reproduce_on_a_reduced_catalogue(tmp_path):
     assert len(rows) == 2 * n_conds
     assert {r["verdict"] for r in rows} <= set(rp.VERDICTS)
     assert {r["holds"] for r in rows} | {r["premise"] for r in rows} == {"true", "false"}
+    # the threshold chosen here is named with the verdict at ±50 %; a stated one is not
+    chosen = [r for r in rows if r["condition"] == "bulge@100 > 0.1"]
+    assert chosen and all(r["unstated"].startswith("threshold 0.1 (chosen here): at 0.05 ") for r in chosen)
+    assert all(r["unstated"] == "" for r in rows if r["premise"] == "true")
     for r in ("default", "frame static"):
         c = res.counts(r)
         assert sum(c.values()) == sum(len(rp.CLAIMS[n]) for n in res.cases)
@@ -206,6 +210,7 @@ def test_reproduce_on_a_reduced_catalogue(tmp_path):
     assert "Claims no reading reproduces" in md and res.best_reading() in page
     for text in (md, page):  # both show the conditions one by one, the premise marked
         assert "premise failed" in text and "broken@114 > 0" in text and "✓" in text and "✗" in text
+        assert "What the paper left open: thresholds" in text and "threshold +50 %" in text
     thumbs = sorted((tmp_path / "thumbs").glob("*.png"))
     assert thumbs and all(p.stat().st_size < 40_000 for p in thumbs)
     # a frame held at rest bends the crack edge: the measured bulge differs
@@ -328,11 +333,11 @@ def test_a_condition_against_another_case_compares_as_it_says(monkeypatch):
 
     this, runs = run(6), {"other": run(4)}
     m = rp.M("last_step")
-    assert rp.evaluate(rp.Cond(m, ">", 2.0, versus="other"), this, runs) == (6.0, False)  # 6 > 2 * 4
-    assert rp.evaluate(rp.Cond(m, "<", 2.0, versus="other"), this, runs) == (6.0, True)
-    assert rp.evaluate(rp.Cond(m, "<", 0.6, versus="other", compare="relative"), this, runs) == (0.5, True)
-    assert rp.evaluate(rp.Cond(m, ">=", 2.0, versus="other", compare="difference"), this, runs) == (2.0, True)
-    assert rp.evaluate(rp.Cond(m, ">", 1.9, change_from=2), this, runs) == (2.0, True)  # |6 - 2| / 2
+    assert rp.evaluate(rp.Cond(m, ">", 2.0, versus="other"), this, runs) == (6.0, False, 8.0)  # 6 > 2 * 4
+    assert rp.evaluate(rp.Cond(m, "<", 2.0, versus="other"), this, runs) == (6.0, True, 8.0)
+    assert rp.evaluate(rp.Cond(m, "<", 0.6, versus="other", compare="relative"), this, runs) == (0.5, True, 0.6)
+    assert rp.evaluate(rp.Cond(m, ">=", 2.0, versus="other", compare="difference"), this, runs) == (2.0, True, 2.0)
+    assert rp.evaluate(rp.Cond(m, ">", 1.9, change_from=2), this, runs) == (2.0, True, 1.9)  # |6 - 2| / 2
 
 
 def test_tracked_cross_is_whether_the_lower_site_rises_above_the_other_by_the_step():
@@ -397,3 +402,25 @@ def test_the_command_says_its_wall_and_cpu_time(tmp_path):
     wall, cpu = (float(first.split(" s wall")[0].rsplit(" ", 1)[1]), float(first.split(" s CPU")[0].rsplit(" ", 1)[1]))
     assert wall > 0 and cpu > 0
     assert "s wall" in (tmp_path / "reproduction.md").read_text()
+
+
+def test_a_chosen_threshold_moved_by_half_its_departure_shows_whether_the_verdict_rests_on_it():
+    """A threshold the sentence does not state (a bulge over 0.1, a neck
+    under 0.98) is marked chosen; the verdict is recomputed with it moved by
+    ±50 % of its departure from the undeformed value (0 for a bulge, 1 for a
+    width ratio); stated ones (some bond broke, at least one attached) are not."""
+    cl = rp.Claim("Fig. 0", "q", (claims._c("broken", ">", 0), claims._c("attached", ">=", 1),
+                                  claims._c("bulge", ">", 0.1), claims._c("neck", "<", 0.98)))
+    assert [c.chosen for c in cl.conditions] == [False, False, True, True]
+    assert [rp.threshold_at(cl.conditions[2], f) for f in rp.SENSITIVITY] == pytest.approx([0.05, 0.15])
+    assert [rp.threshold_at(cl.conditions[3], f) for f in rp.SENSITIVITY] == pytest.approx([0.99, 0.97])
+    v = rp.Verdict("c", "r", cl, (3.0, 2.0, 0.12, 0.975), (True, True, True, True), (0.0, 1.0, 0.1, 0.98))
+    assert v.verdict == "reproduced"
+    sens = dict(v.sensitivity())
+    assert [w for _, w in sens[2]] == ["reproduced", "partly"]  # a bulge of 0.12 is not over 0.15
+    assert [w for _, w in sens[3]] == ["reproduced", "partly"]  # a neck of 0.975 is not under 0.97
+    assert not v.robust
+    firm = rp.Verdict("c", "r", cl, (3.0, 2.0, 0.5, 0.5), (True,) * 4, (0.0, 1.0, 0.1, 0.98))
+    assert firm.robust and reproduction_page.unstated_text(cl.conditions[2], dict(firm.sensitivity())[2]) == \
+        "threshold 0.1 (chosen here): at 0.05 reproduced, at 0.15 reproduced"
+    assert reproduction_page.unstated_text(cl.conditions[0], ()) == ""

@@ -13,11 +13,14 @@ from pathlib import Path
 from typing import Optional
 
 from ...io import write_text
-from ..studies.reproduction import CLAIMS, NOT_ENCODED, Cond, Reproduction, Verdict
+from ..studies.reproduction import CLAIMS, NOT_ENCODED, SENSITIVITY, Cond, Reproduction, Verdict
 
 #: Columns of reproduction.csv, in order: one row per condition of a claim
 #: under a reading, the claim's verdict beside it.
-CSV_COLUMNS = ("case", "reading", "figure", "claim", "measure", "value", "verdict", "condition", "holds", "premise")
+CSV_COLUMNS = ("case", "reading", "figure", "claim", "measure", "value", "verdict", "condition", "holds", "premise",
+               "unstated")
+SENSITIVITY_HEAD = ("case", "figure", "condition", "value", "verdict") + tuple(
+    f"threshold {100 * (f - 1):+.0f} %" for f in SENSITIVITY) + ("robust",)
 
 
 def _mark(cond: Cond, holds: bool) -> str:
@@ -44,10 +47,41 @@ def csv_rows(res: Reproduction) -> list[tuple]:
     claim and reading."""
     rows = []
     for v in res.verdicts:
-        for c, x, h in zip(v.claim.conditions, v.values, v.holds):
+        alts = dict(v.sensitivity())
+        for i, (c, x, h) in enumerate(zip(v.claim.conditions, v.values, v.holds)):
             rows.append((v.case, v.reading, v.claim.figure, v.claim.quote, c.measure.label(), _num(x), v.verdict,
-                         c.text(), "true" if h else "false", "true" if c.premise else "false"))
+                         c.text(), "true" if h else "false", "true" if c.premise else "false",
+                         unstated_text(c, alts.get(i, ()))))
     return rows
+
+
+def unstated_text(cond: Cond, alternatives) -> str:
+    """What the paper left open in `cond`: its threshold, chosen here, and
+    the verdict at each alternative threshold ("" where the sentence states it)."""
+    if not cond.chosen:
+        return ""
+    return f"threshold {cond.value:g} (chosen here): " + ", ".join(f"at {t:.3g} {v}" for t, v in alternatives)
+
+
+def sensitivity_rows(res: Reproduction, reading: str) -> list[tuple[str, ...]]:
+    """One row per chosen threshold of each claim under `reading` (`SENSITIVITY_HEAD`)."""
+    rows = []
+    for v in res.verdicts:
+        if v.reading != reading:
+            continue
+        for i, alts in v.sensitivity():
+            c = v.claim.conditions[i]
+            rows.append((v.case, v.claim.figure, c.text(), _num(v.values[i]), v.verdict)
+                        + tuple(f"{t:.3g}: {w}" for t, w in alts)
+                        + ("yes" if all(w == v.verdict for _, w in alts) else "no",))
+    return rows
+
+
+def _sensitivity_summary(res: Reproduction, reading: str) -> str:
+    vs = [v for v in res.verdicts if v.reading == reading and v.sensitivity()]
+    fragile = [v for v in vs if not v.robust]
+    return (f"{len(vs)} claims under *{reading}* rest on a threshold chosen here; moved by ±50 % "
+            f"(its departure from the undeformed value), {len(fragile)} of them change verdict.")
 
 
 def clock(res: Reproduction) -> str:
@@ -107,6 +141,14 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     for n in res.cases:
         for cl in CLAIMS.get(n, ()):
             m.append(f"- **{n}** ({cl.figure}) “{cl.quote}”: " + "; ".join(c.text() for c in cl.conditions))
+    m.append("\n## What the paper left open: thresholds\n")
+    m.append(_sensitivity_summary(res, first) + " Each threshold below is this project's reading of the "
+             "sentence's words; the other choices the paper leaves open (specimen sizes, the Poisson K and the "
+             "form of da, the leader layout, the k = 5 tie-break, the frame rule) are the readings above where "
+             "they are one, and are not yet varied otherwise.\n")
+    m.append("| " + " | ".join(SENSITIVITY_HEAD) + " |")
+    m.append("|" + "---|" * len(SENSITIVITY_HEAD))
+    m += ["| " + " | ".join(r) + " |" for r in sensitivity_rows(res, first)]
     m.append("\n## Claims no reading reproduces\n")
     nev = res.never_reproduced()
     m += [f"- {n} ({cl.figure}): “{cl.quote}” — tried: {', '.join(rnames)}" for n, cl in nev] or ["- none"]
@@ -171,6 +213,10 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
              "“premise failed” where it fails; “partly” needs a condition about the figure to hold.</p>")
     h.append("<table><thead><tr>" + "".join(f"<th>{c}</th>" for c in CONDITION_HEAD) + "</tr></thead><tbody>"
              + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in condition_rows(res, rnames[0]))
+             + "</tbody></table>")
+    h.append("<h3>What the paper left open: thresholds</h3><p>" + e(_sensitivity_summary(res, rnames[0]).replace("*", ""))
+             + "</p><table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in SENSITIVITY_HEAD) + "</tr></thead><tbody>"
+             + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in sensitivity_rows(res, rnames[0]))
              + "</tbody></table>")
     h.append("<h3>Claims no reading reproduces</h3><ul>")
     nev = res.never_reproduced()

@@ -22,4 +22,4 @@ from .shapes import (astm_asymmetry, attached_followers, attached_sites, axial_p
                      crossed_columns, detached_sites, edge_departure, first_break, front_bulge, moving_regions,
                      neck_ratio, pe1_peak_place, pe2_near_leaders, peak_and_return, pieces, profile_distance,
                      reversals, thirds_spread, thirds_strain)
-from .verdicts import VERDICTS, Reproduction, Verdict, evaluate, verdict_of, verdicts_for
+from .verdicts import SENSITIVITY, VERDICTS, Reproduction, Verdict, evaluate, threshold_at, verdict_of, verdicts_for

@@ -20,7 +20,12 @@ class Cond:
     step is compared instead. With `versus` (a case name) the other case's
     same measure under the same reading, o, enters as `compare` says:
     "ratio" compares v with value * o, "relative" |v - o| / |o| with value,
-    "difference" |v - o| with value.
+    "difference" |v - o| with value. `premise`: the condition only sets
+    the claim up ("some bond broke"); `chosen`: its threshold is this
+    project's reading of the sentence, not the paper's (its verdict's
+    sensitivity to it is shown, the threshold moved away from or towards
+    `scale_from`, the value it departs from: 1 for a ratio to the
+    undeformed state, 0 otherwise).
     """
 
     measure: M
@@ -30,6 +35,8 @@ class Cond:
     change_from: Optional[int] = None
     compare: str = "ratio"
     premise: bool = False
+    chosen: bool = False
+    scale_from: float = 0.0
 
     def text(self) -> str:
         lhs = self.measure.label()
@@ -69,10 +76,22 @@ class Claim:
     conditions: tuple[Cond, ...]
 
 
+#: Measures whose threshold 1 the sentence states ("some", "larger than
+#: the mean", "a delay", "they cross"); a threshold 1 of any other measure,
+#: like every threshold other than 0 and 1, is chosen here.
+_STATED_AT_ONE = {"attached", "reversals", "crossed_columns", "first_move", "pe2_near_leaders", "tracked_cross"}
+#: Measures that are 1 at the state the claim departs from (the reference
+#: width, a complete return, the moving leaders' end).
+_FROM_ONE = {"neck", "return", "pe1_peak_place"}
+
+
 def _c(name, op, value=0.0, step=-1, versus=None, change_from=None, compare="ratio", **args):
     # "some bond broke" is the premise of a claim about a crack
     premise = name == "broken"
-    return Cond(M(name, step, tuple(sorted(args.items()))), op, value, versus, change_from, compare, premise)
+    stated = (premise or op in ("==", "!=") or value == 0
+              or (value == 1 and (versus is not None and compare == "ratio" or name in _STATED_AT_ONE)))
+    return Cond(M(name, step, tuple(sorted(args.items()))), op, value, versus, change_from, compare, premise,
+                not stated, 1.0 if name in _FROM_ONE else 0.0)
 
 
 #: The paper's claims, by catalogue case. Conditions read the words once

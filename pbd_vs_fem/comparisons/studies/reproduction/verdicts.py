@@ -14,6 +14,14 @@ from .shapes import profile_distance
 #: Verdicts, best first ("premise failed": the setup the claim speaks of,
 #: such as a crack, never happened).
 VERDICTS = ("reproduced", "partly", "not", "premise failed")
+#: The factors a chosen threshold's departure (`Cond.scale_from`) is
+#: scaled by to show a verdict's sensitivity to it: -50 % and +50 %.
+SENSITIVITY = (0.5, 1.5)
+
+
+def threshold_at(cond: Cond, factor: float) -> float:
+    """`cond`'s threshold with its departure from `cond.scale_from` scaled by `factor`."""
+    return cond.scale_from + (cond.value - cond.scale_from) * factor
 
 
 @dataclass(frozen=True)
@@ -26,6 +34,7 @@ class Verdict:
     claim: Claim
     values: tuple[float, ...]
     holds: tuple[bool, ...]
+    rhs: tuple[float, ...] = ()
 
     @property
     def verdict(self) -> str:
@@ -34,6 +43,26 @@ class Verdict:
         condition holds; "partly" where some condition about the figure
         holds; "not" where none does."""
         return verdict_of(self.claim.conditions, self.holds)
+
+    def at_threshold(self, i: int, factor: float) -> str:
+        """The verdict with condition `i`'s threshold at `threshold_at(cond, factor)`."""
+        c = self.claim.conditions[i]
+        t = threshold_at(c, factor)
+        rhs = self.rhs[i] / c.value * t if (c.versus is not None and c.compare == "ratio") else t
+        v = self.values[i]
+        h = bool(math.isfinite(v) and math.isfinite(rhs) and OPS[c.op](v, rhs))
+        return verdict_of(self.claim.conditions, self.holds[:i] + (h,) + self.holds[i + 1:])
+
+    def sensitivity(self) -> list[tuple[int, tuple[tuple[float, str], ...]]]:
+        """For each chosen threshold (`Cond.chosen`): its index and the
+        (threshold, verdict) at each factor of `SENSITIVITY`."""
+        return [(i, tuple((threshold_at(c, f), self.at_threshold(i, f)) for f in SENSITIVITY))
+                for i, c in enumerate(self.claim.conditions) if c.chosen]
+
+    @property
+    def robust(self) -> bool:
+        """Whether the verdict stays at every chosen threshold's alternatives."""
+        return all(v == self.verdict for _, alts in self.sensitivity() for _, v in alts)
 
 
 def verdict_of(conditions, holds) -> str:
@@ -46,10 +75,10 @@ def verdict_of(conditions, holds) -> str:
     return "partly" if any(h for c, h in zip(conditions, holds) if not c.premise) else "not"
 
 
-def evaluate(cond: Cond, run: Run, runs_same_reading: dict) -> tuple[float, bool]:
+def evaluate(cond: Cond, run: Run, runs_same_reading: dict) -> tuple[float, bool, float]:
     """The value of `cond` on `run` (`runs_same_reading`: the other cases'
-    runs under the same reading, for `versus`) and whether it holds; a
-    value that is not finite never holds."""
+    runs under the same reading, for `versus`), whether it holds (a value
+    that is not finite never holds) and what it was compared with."""
     v = cond.measure.of(run)
     ref = cond.value
     if cond.change_from is not None:
@@ -67,8 +96,8 @@ def evaluate(cond: Cond, run: Run, runs_same_reading: dict) -> tuple[float, bool
         else:
             ref = cond.value * o
     if not (math.isfinite(v) and math.isfinite(ref)):
-        return v, False
-    return v, bool(OPS[cond.op](v, ref))
+        return v, False, ref
+    return v, bool(OPS[cond.op](v, ref)), ref
 
 
 def verdicts_for(name: str, reading: str, runs_same_reading: dict) -> list[Verdict]:
@@ -76,8 +105,8 @@ def verdicts_for(name: str, reading: str, runs_same_reading: dict) -> list[Verdi
     run = runs_same_reading[name]
     out = []
     for cl in CLAIMS.get(name, ()):
-        vals, holds = zip(*(evaluate(c, run, runs_same_reading) for c in cl.conditions))
-        out.append(Verdict(name, reading, cl, tuple(vals), tuple(holds)))
+        vals, holds, rhs = zip(*(evaluate(c, run, runs_same_reading) for c in cl.conditions))
+        out.append(Verdict(name, reading, cl, tuple(vals), tuple(holds), tuple(rhs)))
     return out
 
 
