@@ -424,3 +424,24 @@ def test_a_chosen_threshold_moved_by_half_its_departure_shows_whether_the_verdic
     assert firm.robust and reproduction_page.unstated_text(cl.conditions[2], dict(firm.sensitivity())[2]) == \
         "threshold 0.1 (chosen here): at 0.05 reproduced, at 0.15 reproduced"
     assert reproduction_page.unstated_text(cl.conditions[0], ()) == ""
+
+
+def test_every_measure_reads_the_same_at_minus_one_as_at_the_last_step_of_a_run_that_breaks():
+    """tensile_square_fracture breaks: each measure, those of its tracked
+    site included, gives at step -1 what it gives at the run's last step,
+    and at -2 what it gives at the step before."""
+    case = CASES["tensile_square_fracture"]
+    last = rp.run_length(case)
+    run = rp.simulate(case, last, {last - 1})
+    site = (("label", case.tracked[0].label),)
+    tracked = {"return", "reversals", "dy", "excursion", "first_move"}
+    read = 0
+    for name in set(rp.MEASURES) - {"tracked_cross"}:  # two tracked sites: its own test
+        a = site if name in tracked else ()
+        for neg, pos in ((-1, last), (-2, last - 1)):
+            if name == "pe2_near_leaders" and neg == -2:
+                continue  # reads the step before too, which was not kept
+            x, y = rp.M(name, neg, a).of(run), rp.M(name, pos, a).of(run)
+            assert x == y or (np.isnan(x) and np.isnan(y)), (name, neg, x, y)
+            read += bool(np.isfinite(x))
+    assert read >= 20 and rp.M("broken", -1).of(run) > 0 and rp.M("attached", -1).of(run) == 0
