@@ -65,7 +65,8 @@ class Plan:
 
 def parse_readings(readings) -> tuple[tuple[str, dict], ...]:
     """(name, dict) of each reading spec (`parse_reading`) or pair; default every reading of `READINGS`."""
-    rd = tuple(parse_reading(r) if isinstance(r, str) else (r[0], dict(r[1])) for r in (readings or list(READINGS)))
+    specs = list(READINGS) if readings is None else list(readings)
+    rd = tuple(parse_reading(r) if isinstance(r, str) else (r[0], dict(r[1])) for r in specs)
     if len({n for n, _ in rd}) != len(rd):
         raise ValueError(f"readings named twice: {[n for n, _ in rd]}; accepted: each reading once")
     return rd
