@@ -2,6 +2,7 @@
 claim machinery, and the reproduce command on a reduced catalogue."""
 
 import csv
+import dataclasses
 import html
 
 import numpy as np
@@ -135,7 +136,7 @@ def test_claims_name_real_measures_cases_and_tracked_sites():
         assert name in CASES
         for cl in claims:
             assert cl.quote and cl.figure.startswith("Fig")
-            for c in cl.conditions:
+            for c in cl.every_condition():
                 assert c.measure.name in rp.MEASURES and c.op in rp.OPS
                 assert c.versus is None or c.versus in CASES
                 for k, v in c.measure.args:
@@ -445,3 +446,36 @@ def test_every_measure_reads_the_same_at_minus_one_as_at_the_last_step_of_a_run_
             assert x == y or (np.isnan(x) and np.isnan(y)), (name, neg, x, y)
             read += bool(np.isfinite(x))
     assert read >= 20 and rp.M("broken", -1).of(run) > 0 and rp.M("attached", -1).of(run) == 0
+
+
+def test_first_break_in_gauge_is_the_share_of_the_first_bonds_in_the_central_area(strip):
+    """The strip's gauge section is its middle (x in [2.5, 7.5]): a first
+    break at x = 1.5 lies outside it (0), one at x = 5.5 inside (1); later
+    breaks do not count."""
+    m = dataclasses.replace(strip, case=dataclasses.replace(strip.case, gauge=Box(xmin=2.5, xmax=7.5)))
+    nbh = m.neighbours
+    mid = 0.5 * (m.reference[nbh.rows] + m.reference[nbh.indices])
+    bs = np.full(nbh.nnz, -1)
+    assert np.isnan(rp.first_break_in_gauge(m, bs))
+    bs[np.flatnonzero((np.abs(mid[:, 0] - 1.5) < 1e-9) & (mid[:, 1] == 3.0))] = 4
+    bs[np.flatnonzero((np.abs(mid[:, 0] - 5.5) < 1e-9) & (mid[:, 1] == 3.0))] = 9
+    assert rp.first_break_in_gauge(m, bs) == 0.0
+    bs[bs == 9] = 2
+    assert rp.first_break_in_gauge(m, bs) == 1.0
+
+
+def test_another_reading_of_a_claims_words_is_shown_beside_its_verdict_and_not_counted(monkeypatch):
+    """Fig. 30's 'top' read as the upper edge (the claim) and as the grip
+    end (an alternative): each gets its verdict; the counts are the claim's."""
+    monkeypatch.setitem(rp.MEASURES, "const", lambda run, step, c: float(c))
+    cl = rp.Claim("Fig. 0", "q", (rp.Cond(rp.M("const", -1, (("c", 1),)), ">", 0, premise=True),
+                                  rp.Cond(rp.M("const", -1, (("c", 0),)), ">", 0.5)),
+                  (("another meaning", (rp.Cond(rp.M("const", -1, (("c", 0),)), "==", 0),)),))
+    monkeypatch.setitem(rp.CLAIMS, "c", (cl,))
+    run = rp.Run(case=None, model=None, positions={}, break_step=np.zeros(0, int), tracked=np.zeros((1, 0, 2)),
+                 last=1, seconds=0.0)
+    (v,) = rp.verdicts_for("c", "r", {"c": run})
+    assert v.verdict == "not" and v.alternatives == (("another meaning", "reproduced", (0.0,)),)
+    assert reproduction_page.words_text(v) == "reading another meaning: reproduced"
+    fig30 = rp.CLAIMS["astm_rect_centred_cn5_fracture"][0]
+    assert [c.measure.name for _, conds in fig30.alternatives for c in conds] == ["broken", "first_break_in_gauge"]

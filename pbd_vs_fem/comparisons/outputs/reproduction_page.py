@@ -48,11 +48,29 @@ def csv_rows(res: Reproduction) -> list[tuple]:
     rows = []
     for v in res.verdicts:
         alts = dict(v.sensitivity())
+        words = words_text(v)
         for i, (c, x, h) in enumerate(zip(v.claim.conditions, v.values, v.holds)):
             rows.append((v.case, v.reading, v.claim.figure, v.claim.quote, c.measure.label(), _num(x), v.verdict,
                          c.text(), "true" if h else "false", "true" if c.premise else "false",
-                         unstated_text(c, alts.get(i, ()))))
+                         "; ".join(t for t in (unstated_text(c, alts.get(i, ())), words) if t)))
     return rows
+
+
+def words_text(v: Verdict) -> str:
+    """The claim's other readings of its words, each with its verdict ("" where none)."""
+    return "; ".join(f"reading {meaning}: {verdict}" for meaning, verdict, _ in v.alternatives)
+
+
+WORDS_HEAD = ("case", "figure", "claim", "verdict", "other reading of the words", "its conditions", "values",
+              "its verdict")
+
+
+def words_rows(res: Reproduction, reading: str) -> list[tuple[str, ...]]:
+    """One row per other reading of a claim's words under `reading` (`WORDS_HEAD`)."""
+    return [(v.case, v.claim.figure, v.claim.quote, v.verdict, meaning, "; ".join(c.text() for c in conds),
+             " ".join(_num(x) for x in vals), verdict)
+            for v in res.verdicts if v.reading == reading
+            for (meaning, conds), (_, verdict, vals) in zip(v.claim.alternatives, v.alternatives)]
 
 
 def unstated_text(cond: Cond, alternatives) -> str:
@@ -149,6 +167,13 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     m.append("| " + " | ".join(SENSITIVITY_HEAD) + " |")
     m.append("|" + "---|" * len(SENSITIVITY_HEAD))
     m += ["| " + " | ".join(r) + " |" for r in sensitivity_rows(res, first)]
+    words = words_rows(res, first)
+    if words:
+        m.append("\n## What the paper left open: the meaning of its words\n")
+        m.append(f"Under *{first}*, each claim read another way the sentence allows (shown, not counted):\n")
+        m.append("| " + " | ".join(WORDS_HEAD) + " |")
+        m.append("|" + "---|" * len(WORDS_HEAD))
+        m += ["| " + " | ".join(r) + " |" for r in words]
     m.append("\n## Claims no reading reproduces\n")
     nev = res.never_reproduced()
     m += [f"- {n} ({cl.figure}): “{cl.quote}” — tried: {', '.join(rnames)}" for n, cl in nev] or ["- none"]
@@ -218,6 +243,13 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
              + "</p><table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in SENSITIVITY_HEAD) + "</tr></thead><tbody>"
              + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in sensitivity_rows(res, rnames[0]))
              + "</tbody></table>")
+    words = words_rows(res, rnames[0])
+    if words:
+        h.append(f"<h3>What the paper left open: the meaning of its words</h3><p>Under <i>{e(rnames[0])}</i>, each "
+                 "claim read another way the sentence allows (shown, not counted):</p><table><thead><tr>"
+                 + "".join(f"<th>{e(c)}</th>" for c in WORDS_HEAD) + "</tr></thead><tbody>"
+                 + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in words)
+                 + "</tbody></table>")
     h.append("<h3>Claims no reading reproduces</h3><ul>")
     nev = res.never_reproduced()
     h += [f"<li>{e(n)} ({e(cl.figure)}): “{e(cl.quote)}” ({e('; '.join(c.text() for c in cl.conditions))})</li>"

@@ -19,7 +19,8 @@ from .readings import READINGS, apply_reading, effective_reading, parse_reading
 from .runner import cpu_seconds, reproduce
 from .runs import Run, simulate, simulate_gauss_seidel
 from .shapes import (astm_asymmetry, attached_followers, attached_sites, axial_profile, crack_duration, crack_front,
-                     crossed_columns, detached_sites, edge_departure, first_break, front_bulge, moving_regions,
+                     crossed_columns, detached_sites, edge_departure, first_break, first_break_in_gauge, front_bulge,
+                     moving_regions,
                      neck_ratio, pe1_peak_place, pe2_near_leaders, peak_and_return, pieces, profile_distance,
                      reversals, thirds_spread, thirds_strain)
 from .verdicts import SENSITIVITY, VERDICTS, Reproduction, Verdict, evaluate, threshold_at, verdict_of, verdicts_for

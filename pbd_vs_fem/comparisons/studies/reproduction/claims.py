@@ -69,11 +69,19 @@ OPS = {
 class Claim:
     """What the paper says a figure shows: the quoted sentence, the figure
     and the conditions that reproduce it (`Verdict.verdict` says how they
-    combine); a condition with `premise` only sets the claim up."""
+    combine); a condition with `premise` only sets the claim up.
+    `alternatives`: other readings of the sentence's words, (what the
+    reading takes a word to mean, its conditions), whose verdicts are shown
+    beside the claim's and not counted."""
 
     figure: str
     quote: str
     conditions: tuple[Cond, ...]
+    alternatives: tuple[tuple[str, tuple[Cond, ...]], ...] = ()
+
+    def every_condition(self) -> tuple[Cond, ...]:
+        """The claim's conditions and those of its alternative readings."""
+        return self.conditions + tuple(c for _, conds in self.alternatives for c in conds)
 
 
 #: Measures whose threshold 1 the sentence states ("some", "larger than
@@ -209,7 +217,9 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     ),
     "astm_rect_centred_cn5_fracture": (
         Claim("Fig. 30", "the fracture occurs at the top of the profile and not in the central area",
-              (_c("broken", ">", 0), _c("first_break_height", ">", 0.5))),
+              (_c("broken", ">", 0), _c("first_break_height", ">", 0.5)),
+              (("'top' as the grip end of the profile (the first break outside the gauge section)",
+                (_c("broken", ">", 0), _c("first_break_in_gauge", "==", 0))),)),
     ),
 }
 #: Claims of the text that no measure here encodes (said in the report).
@@ -225,7 +235,7 @@ def claim_steps(name: str) -> set:
     """Every step the claims of case `name` read (-1: the last)."""
     out = set()
     for cl in CLAIMS.get(name, ()):
-        for c in cl.conditions:
+        for c in cl.every_condition():
             out.add(c.measure.step)
             if c.change_from is not None:
                 out.add(c.change_from)
@@ -246,11 +256,12 @@ def references(names) -> list[str]:
         grow = False
         for n in list(want):
             for cl in CLAIMS.get(n, ()):
-                for c in cl.conditions:
+                for c in cl.every_condition():
                     if c.versus and c.versus not in want:
                         want.add(c.versus)
                         grow = True
     return [n for n in CASES if n in want] + [n for n in names if n not in CASES]
+
 
 #: Cases of ``reproduce --quick``: the shear and tensile families (the
 #: ASTM relaxations are the long runs).

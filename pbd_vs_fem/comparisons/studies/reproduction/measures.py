@@ -11,7 +11,7 @@ import numpy as np
 from ....pbd import FOLLOWER, rules
 from .runs import Run
 from .shapes import (astm_asymmetry, attached_followers, attached_sites, axial_profile, crack_duration, crack_front,
-                     crossed_columns, detached_sites, edge_departure, first_break, front_bulge, neck_ratio,
+                     crossed_columns, detached_sites, edge_departure, first_break, first_break_in_gauge, front_bulge, neck_ratio,
                      pe1_peak_place, pe2_near_leaders, peak_and_return, reversals, thirds_spread)
 
 def _tracked_index(run: Run, label: str) -> int:
@@ -140,6 +140,7 @@ MEASURES: dict[str, Callable] = {
     "front_bulge": lambda run, step: front_bulge(run.model, run.at(step), run.pull(step)),
     "first_break_step": lambda run, step: first_break(run.model, run.break_step)[0],
     "first_break_height": lambda run, step: first_break(run.model, run.break_step)[1],
+    "first_break_in_gauge": lambda run, step: first_break_in_gauge(run.model, run.break_step),
     "crack_duration": lambda run, step: crack_duration(run.break_step, run.model),
 }
 

@@ -12,7 +12,8 @@ series) whose answers the tests fix by construction.
 - `neck_ratio` and `crossed_columns`: width at mid-length against the
   initial width, and columns whose sites changed order in y;
 - `edge_departure`: the shear edge's largest distance from its chord;
-- `first_break`: the step and place of the first broken bond.
+- `first_break`: the step and place of the first broken bond, and
+  `first_break_in_gauge`, whether it lies in the central (gauge) area.
 """
 
 from __future__ import annotations
@@ -274,6 +275,19 @@ def first_break(model, break_step) -> tuple[float, float]:
         lo, hi = body[col, 1].min(), body[col, 1].max()
         rel.append((m[1] - 0.5 * (lo + hi)) / max(0.5 * (hi - lo), 1e-12))
     return float(t), float(np.mean(rel))
+
+
+def first_break_in_gauge(model, break_step) -> float:
+    """The share of the first broken bonds (those of the first step any
+    bond broke) whose mid-points lie in the case's gauge section (nan: no
+    bond broke): 0 where the specimen first breaks outside its central area."""
+    bs = np.asarray(break_step)
+    if not (bs >= 0).any():
+        return float("nan")
+    b = np.flatnonzero(bs == bs[bs >= 0].min())
+    nbh, ref = model.neighbours, np.asarray(model.reference)
+    mid = 0.5 * (ref[np.asarray(nbh.rows)[b]] + ref[np.asarray(nbh.indices)[b]])
+    return float(np.mean(model.case.gauge.contains(mid)))
 
 
 def crack_duration(break_step, model) -> float:

@@ -26,8 +26,9 @@ def threshold_at(cond: Cond, factor: float) -> float:
 
 @dataclass(frozen=True)
 class Verdict:
-    """A claim of case `case` under `reading`: each condition's value and
-    whether it holds."""
+    """A claim of case `case` under `reading`: each condition's value,
+    whether it holds and what it was compared with; `alternatives`: the
+    (meaning, verdict, values) of each other reading of the claim's words."""
 
     case: str
     reading: str
@@ -35,6 +36,7 @@ class Verdict:
     values: tuple[float, ...]
     holds: tuple[bool, ...]
     rhs: tuple[float, ...] = ()
+    alternatives: tuple[tuple[str, str, tuple[float, ...]], ...] = ()
 
     @property
     def verdict(self) -> str:
@@ -106,7 +108,11 @@ def verdicts_for(name: str, reading: str, runs_same_reading: dict) -> list[Verdi
     out = []
     for cl in CLAIMS.get(name, ()):
         vals, holds, rhs = zip(*(evaluate(c, run, runs_same_reading) for c in cl.conditions))
-        out.append(Verdict(name, reading, cl, tuple(vals), tuple(holds), tuple(rhs)))
+        alts = []
+        for meaning, conds in cl.alternatives:
+            a_vals, a_holds, _ = zip(*(evaluate(c, run, runs_same_reading) for c in conds))
+            alts.append((meaning, verdict_of(conds, a_holds), tuple(a_vals)))
+        out.append(Verdict(name, reading, cl, tuple(vals), tuple(holds), tuple(rhs), tuple(alts)))
     return out
 
 
