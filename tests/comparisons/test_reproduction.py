@@ -194,7 +194,7 @@ def test_reproduce_on_a_reduced_catalogue(tmp_path):
     # the threshold chosen here is named with the verdict at ±50 %; a stated one is not
     chosen = [r for r in rows if r["condition"] == "bulge@100 > 0.1"]
     assert chosen and all(r["unstated"].startswith("threshold 0.1 (chosen here): at 0.05 ") for r in chosen)
-    assert all(r["unstated"] == "" for r in rows if r["premise"] == "true")
+    assert not any(r["unstated"].startswith("threshold") for r in rows if r["premise"] == "true")
     for r in ("default", "frame static"):
         c = res.counts(r)
         assert sum(c.values()) == sum(len(rp.CLAIMS[n]) for n in res.cases)
@@ -479,3 +479,21 @@ def test_another_reading_of_a_claims_words_is_shown_beside_its_verdict_and_not_c
     assert reproduction_page.words_text(v) == "reading another meaning: reproduced"
     fig30 = rp.CLAIMS["astm_rect_centred_cn5_fracture"][0]
     assert [c.measure.name for _, conds in fig30.alternatives for c in conds] == ["broken", "first_break_in_gauge"]
+
+
+def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_choices_not_varied():
+    """Under the default, tensile_rect_centred_cn5_fracture never breaks
+    (premise failed); the frame at rest reproduces it and the -x tie-break
+    breaks it without reproducing it: both are named. Figs. 4-6 rest on
+    choices no reading varies yet (da's form, the leader rows)."""
+    from pbd_vs_fem.comparisons.studies.reproduction import Reproduction
+
+    res = rp.reproduce(cases=["tensile_rect_centred_cn5_fracture", "shear_square_poisson"],
+                       readings=["default", "frame static", "tie -x"], progress=False, jobs=1)
+    rows = [dict(zip(reproduction_page.CSV_COLUMNS, r)) for r in reproduction_page.csv_rows(res)]
+    fig14 = [r for r in rows if r["figure"] == "Fig. 14" and r["reading"] == "default"]
+    assert fig14 and all(r["verdict"] == "premise failed" for r in fig14)
+    assert all("other readings: frame static reproduced, tie -x not" in r["unstated"] for r in fig14)
+    fig4 = [r for r in rows if r["figure"] == "Figs. 4-6"]
+    assert fig4 and all("not varied yet: the form of da, which rows lead" in r["unstated"] for r in fig4)
+    assert isinstance(res, Reproduction) and "the form of da" in reproduction_page.markdown(res)

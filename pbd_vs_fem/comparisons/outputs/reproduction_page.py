@@ -46,14 +46,36 @@ def csv_rows(res: Reproduction) -> list[tuple]:
     """Rows of reproduction.csv (`CSV_COLUMNS`), one per condition of each
     claim and reading."""
     rows = []
+    by_reading = _verdicts_by_reading(res)
     for v in res.verdicts:
         alts = dict(v.sensitivity())
-        words = words_text(v)
+        claim_level = [words_text(v), readings_text(v, by_reading[(v.case, v.claim)])]
+        if v.claim.left_open:
+            claim_level.append("not varied yet: " + ", ".join(v.claim.left_open))
         for i, (c, x, h) in enumerate(zip(v.claim.conditions, v.values, v.holds)):
             rows.append((v.case, v.reading, v.claim.figure, v.claim.quote, c.measure.label(), _num(x), v.verdict,
                          c.text(), "true" if h else "false", "true" if c.premise else "false",
-                         "; ".join(t for t in (unstated_text(c, alts.get(i, ())), words) if t)))
+                         "; ".join(t for t in [unstated_text(c, alts.get(i, ()))] + claim_level if t)))
     return rows
+
+
+def _left_open(res: Reproduction) -> list:
+    return [(n, cl) for n in res.cases for cl in CLAIMS.get(n, ()) if cl.left_open]
+
+
+def _verdicts_by_reading(res: Reproduction) -> dict:
+    out: dict = {}
+    for v in res.verdicts:
+        out.setdefault((v.case, v.claim), {})[v.reading] = v.verdict
+    return out
+
+
+def readings_text(v: Verdict, verdicts: dict) -> str:
+    """The readings of the paper's tool (frame rule, fictitious points,
+    fracture distance, tie-break, leader bonds) under which the claim's
+    verdict differs from `v`'s, each with its verdict ("" where none does)."""
+    other = [f"{r} {w}" for r, w in verdicts.items() if r != v.reading and w != v.verdict]
+    return "other readings: " + ", ".join(other) if other else ""
 
 
 def words_text(v: Verdict) -> str:
@@ -174,6 +196,8 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
         m.append("| " + " | ".join(WORDS_HEAD) + " |")
         m.append("|" + "---|" * len(WORDS_HEAD))
         m += ["| " + " | ".join(r) + " |" for r in words]
+    m.append("\n## What the paper left open and no reading varies yet\n")
+    m += [f"- {n} ({cl.figure}) “{cl.quote}”: {', '.join(cl.left_open)}" for n, cl in _left_open(res)] or ["- none"]
     m.append("\n## Claims no reading reproduces\n")
     nev = res.never_reproduced()
     m += [f"- {n} ({cl.figure}): “{cl.quote}” — tried: {', '.join(rnames)}" for n, cl in nev] or ["- none"]
@@ -250,6 +274,10 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
                  + "".join(f"<th>{e(c)}</th>" for c in WORDS_HEAD) + "</tr></thead><tbody>"
                  + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in words)
                  + "</tbody></table>")
+    h.append("<h3>What the paper left open and no reading varies yet</h3><ul>")
+    h += [f"<li>{e(n)} ({e(cl.figure)}) “{e(cl.quote)}”: {e(', '.join(cl.left_open))}</li>" for n, cl in _left_open(res)] \
+        or ["<li>none</li>"]
+    h.append("</ul>")
     h.append("<h3>Claims no reading reproduces</h3><ul>")
     nev = res.never_reproduced()
     h += [f"<li>{e(n)} ({e(cl.figure)}): “{e(cl.quote)}” ({e('; '.join(c.text() for c in cl.conditions))})</li>"

@@ -72,12 +72,15 @@ class Claim:
     combine); a condition with `premise` only sets the claim up.
     `alternatives`: other readings of the sentence's words, (what the
     reading takes a word to mean, its conditions), whose verdicts are shown
-    beside the claim's and not counted."""
+    beside the claim's and not counted. `left_open`: the choices the paper
+    leaves open that the verdict rests on and that no reading varies yet.
+    """
 
     figure: str
     quote: str
     conditions: tuple[Cond, ...]
     alternatives: tuple[tuple[str, tuple[Cond, ...]], ...] = ()
+    left_open: tuple[str, ...] = ()
 
     def every_condition(self) -> tuple[Cond, ...]:
         """The claim's conditions and those of its alternative readings."""
@@ -115,13 +118,15 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     ),
     "shear_honeycomb": (
         Claim("Fig. 3", "A more marked lateral deformation curve can be seen if we use a honey comb lattice",
-              (_c("edge_departure", ">", 1.0, step=100, versus="shear_square"),)),
+              (_c("edge_departure", ">", 1.0, step=100, versus="shear_square"),),
+              left_open=("the two specimens' sizes (the paper gives neither)",)),
         Claim("Fig. 3", "PE2 contour plot shows that differences between contiguous configurations are larger close to the leaders",
               (_c("pe2_near_leaders", ">", 1.0, step=45),)),
     ),
     "shear_square_poisson": (
         Claim("Figs. 4-6", "the y coordinate of points above this axis decrease, with shear, while below they are increased",
-              (_c("dy", "<", 0.0, step=100, label="j=133"), _c("dy", ">", 0.0, step=100, label="j=4"))),
+              (_c("dy", "<", 0.0, step=100, label="j=133"), _c("dy", ">", 0.0, step=100, label="j=4")),
+              left_open=("the form of da", "which rows lead")),
         Claim("Fig. 6", "Note the delay reaction time",
               (_c("first_move", ">", 1.0, label="j=133"),)),
     ),
@@ -213,7 +218,8 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     ),
     "astm_rect_centred_cn5_poisson": (
         Claim("Figs. 28-29", "the collapse of the points occurs crossing the central line ... The cross each other",
-              (_c("crossed_columns", ">=", 1, step=160), _c("tracked_cross", "==", 1, step=2500, a="j=344", b="j=354"))),
+              (_c("crossed_columns", ">=", 1, step=160), _c("tracked_cross", "==", 1, step=2500, a="j=344", b="j=354")),
+              left_open=("the Poisson K (the paper gives none)",)),
     ),
     "astm_rect_centred_cn5_fracture": (
         Claim("Fig. 30", "the fracture occurs at the top of the profile and not in the central area",
