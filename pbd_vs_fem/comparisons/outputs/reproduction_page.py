@@ -117,6 +117,13 @@ def sensitivity_rows(res: Reproduction, reading: str) -> list[tuple[str, ...]]:
     return rows
 
 
+#: What the thresholds' section says of the other choices the paper leaves open.
+_OPEN_NOTE = ("Each threshold below is this project's reading of the sentence's words. The other choices the paper "
+              "leaves open are readings where they are one (the frame rule, the fictitious points, the fracture "
+              "distance, the k = 5 tie-break, the leader bonds: the unstated column names those that change a "
+              "verdict), other meanings of a word (below), or listed as not varied yet.")
+
+
 def _sensitivity_summary(res: Reproduction, reading: str) -> str:
     vs = [v for v in res.verdicts if v.reading == reading and v.sensitivity()]
     fragile = [v for v in vs if not v.robust]
@@ -145,6 +152,50 @@ def _reading_text(rdict: dict) -> str:
     return ", ".join(f"{k} = {v}" for k, v in rdict.items()) or "the defaults"
 
 
+def _md_table(head, rows) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def _html_table(head, rows) -> str:
+    e = html.escape
+    return ("<table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in head) + "</tr></thead><tbody>"
+            + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows) + "</tbody></table>")
+
+
+def _md_matrix(res: Reproduction, base: Optional[Path]) -> list[str]:
+    """The cases × readings table: each cell's verdict, its conditions' values (✓ where one holds), its thumbnail."""
+    rnames = [r for r, _ in res.readings]
+    rows = []
+    for n in (n for n in res.cases if n in CLAIMS):
+        cells = [n]
+        for r in rnames:
+            vs = [v for v in res.verdicts if v.case == n and v.reading == r]
+            nums = " / ".join(" ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
+            img = res.thumbnails.get((r, n))
+            pic = f" ![]({Path(img).relative_to(base).as_posix()})" if (img and base) else ""
+            cells.append(f"{res.cell(n, r)} ({nums}){pic}")
+        rows.append(cells)
+    return _md_table(["case"] + rnames, rows)
+
+
+def _html_matrix(res: Reproduction, base: Optional[Path]) -> str:
+    """The cases × readings table, coloured by verdict."""
+    e = html.escape
+    rnames = [r for r, _ in res.readings]
+    h = ["<table><thead><tr><th>case</th>" + "".join(f"<th>{e(r)}</th>" for r in rnames) + "</tr></thead><tbody>"]
+    for n in (n for n in res.cases if n in CLAIMS):
+        row = [f"<th>{e(n)}</th>"]
+        for r in rnames:
+            cell = res.cell(n, r)
+            vs = [v for v in res.verdicts if v.case == n and v.reading == r]
+            txt = "<br>".join(f"{e(v.claim.figure)} {e(v.verdict)}: {e(_cells_of(v))}" for v in vs)
+            img = res.thumbnails.get((r, n))
+            pic = f"<img src='{e(Path(img).relative_to(base).as_posix())}' alt='{e(n)}'>" if (img and base) else ""
+            row.append(f"<td style='background:{_COLOUR[cell]}'><b>{cell}</b><br>{pic}{txt}</td>")
+        h.append("<tr>" + "".join(row) + "</tr>")
+    return "\n".join(h) + "\n</tbody></table>"
+
+
 def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     """reproduction.md: counts, the matrix, and the claims no reading reproduces."""
     rnames = [r for r, _ in res.readings]
@@ -156,46 +207,24 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     m.append(f"\nThe reading that reproduces most: **{res.best_reading()}**.\n")
     m.append("Readings: " + "; ".join(f"*{r}*: {_reading_text(d)}" for r, d in res.readings) + ".\n")
     m.append("## Cases × readings\n")
-    m.append("| case | " + " | ".join(rnames) + " |")
-    m.append("|---|" + "---|" * len(rnames))
-    for n in res.cases:
-        if n not in CLAIMS:
-            continue
-        cells = []
-        for r in rnames:
-            vs = [v for v in res.verdicts if v.case == n and v.reading == r]
-            nums = " / ".join(" ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
-            img = res.thumbnails.get((r, n))
-            pic = f" ![]({Path(img).relative_to(base).as_posix()})" if (img and base) else ""
-            cells.append(f"{res.cell(n, r)} ({nums}){pic}")
-        m.append(f"| {n} | " + " | ".join(cells) + " |")
+    m += _md_matrix(res, base)
     first = rnames[0]
     m.append(f"\nEach number is a condition's value, ✓ where it holds. Under *{first}*, condition by condition "
              "(a premise only sets the claim up: \"premise failed\" where it fails; \"partly\" needs a condition "
              "about the figure to hold):\n")
-    m.append("| case | figure | condition | value | holds | premise | verdict |")
-    m.append("|---|---|---|---|---|---|---|")
-    for row in condition_rows(res, first):
-        m.append("| " + " | ".join(row) + " |")
+    m += _md_table(CONDITION_HEAD, condition_rows(res, first))
     m.append("\n## Claims\n")
     for n in res.cases:
         for cl in CLAIMS.get(n, ()):
             m.append(f"- **{n}** ({cl.figure}) “{cl.quote}”: " + "; ".join(c.text() for c in cl.conditions))
     m.append("\n## What the paper left open: thresholds\n")
-    m.append(_sensitivity_summary(res, first) + " Each threshold below is this project's reading of the "
-             "sentence's words; the other choices the paper leaves open (specimen sizes, the Poisson K and the "
-             "form of da, the leader layout, the k = 5 tie-break, the frame rule) are the readings above where "
-             "they are one, and are not yet varied otherwise.\n")
-    m.append("| " + " | ".join(SENSITIVITY_HEAD) + " |")
-    m.append("|" + "---|" * len(SENSITIVITY_HEAD))
-    m += ["| " + " | ".join(r) + " |" for r in sensitivity_rows(res, first)]
+    m.append(_sensitivity_summary(res, first) + " " + _OPEN_NOTE + "\n")
+    m += _md_table(SENSITIVITY_HEAD, sensitivity_rows(res, first))
     words = words_rows(res, first)
     if words:
         m.append("\n## What the paper left open: the meaning of its words\n")
         m.append(f"Under *{first}*, each claim read another way the sentence allows (shown, not counted):\n")
-        m.append("| " + " | ".join(WORDS_HEAD) + " |")
-        m.append("|" + "---|" * len(WORDS_HEAD))
-        m += ["| " + " | ".join(r) + " |" for r in words]
+        m += _md_table(WORDS_HEAD, words)
     m.append("\n## What the paper left open and no reading varies yet\n")
     m += [f"- {n} ({cl.figure}) “{cl.quote}”: {', '.join(cl.left_open)}" for n, cl in _left_open(res)] or ["- none"]
     m.append("\n## Claims no reading reproduces\n")
@@ -208,9 +237,7 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
         m.append("\n## The ASTM pair (Figs. 20-21)\n")
         m.append("A stationary asymmetric dog-bone (r < 0.5 at step 2500, change < 5 % to step 10 150) together "
                  "with a symmetric, equally spaced rectangle (|r - 1| < 0.05, thirds within 10 %), searched over:\n")
-        m.append("| " + " | ".join(head) + " |")
-        m.append("|" + "---|" * len(head))
-        m += ["| " + " | ".join(r) + " |" for r in body]
+        m += _md_table(head, body)
         both = [r.variant for r in res.pair if r.dog_reproduced and r.rect_reproduced]
         m.append("\nBoth figures at once: " + (", ".join(both) if both else "no variant tried") + ".")
     return "\n".join(m) + "\n"
@@ -244,36 +271,17 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
              f"<b>{e(res.best_reading())}</b>.</p>")
     h.append("<ul>" + "".join(f"<li>{e(s)}</li>" for s in summary_lines(res)) + "</ul>")
     h.append("<p>Readings: " + "; ".join(f"<i>{e(r)}</i>: {e(_reading_text(d))}" for r, d in res.readings) + ".</p>")
-    h.append("<table><thead><tr><th>case</th>" + "".join(f"<th>{e(r)}</th>" for r in rnames) + "</tr></thead><tbody>")
-    for n in res.cases:
-        if n not in CLAIMS:
-            continue
-        row = [f"<th>{e(n)}</th>"]
-        for r in rnames:
-            cell = res.cell(n, r)
-            vs = [v for v in res.verdicts if v.case == n and v.reading == r]
-            txt = "<br>".join(f"{e(v.claim.figure)} {e(v.verdict)}: {e(_cells_of(v))}" for v in vs)
-            img = res.thumbnails.get((r, n))
-            pic = f"<img src='{e(Path(img).relative_to(base).as_posix())}' alt='{e(n)}'>" if (img and base) else ""
-            row.append(f"<td style='background:{_COLOUR[cell]}'><b>{cell}</b><br>{pic}{txt}</td>")
-        h.append("<tr>" + "".join(row) + "</tr>")
-    h.append("</tbody></table>")
+    h.append(_html_matrix(res, base))
     h.append(f"<h3>Conditions under <i>{e(rnames[0])}</i></h3><p>A premise only sets the claim up: "
              "“premise failed” where it fails; “partly” needs a condition about the figure to hold.</p>")
-    h.append("<table><thead><tr>" + "".join(f"<th>{c}</th>" for c in CONDITION_HEAD) + "</tr></thead><tbody>"
-             + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in condition_rows(res, rnames[0]))
-             + "</tbody></table>")
-    h.append("<h3>What the paper left open: thresholds</h3><p>" + e(_sensitivity_summary(res, rnames[0]).replace("*", ""))
-             + "</p><table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in SENSITIVITY_HEAD) + "</tr></thead><tbody>"
-             + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in sensitivity_rows(res, rnames[0]))
-             + "</tbody></table>")
+    h.append(_html_table(CONDITION_HEAD, condition_rows(res, rnames[0])))
+    h.append("<h3>What the paper left open: thresholds</h3><p>"
+             + e(_sensitivity_summary(res, rnames[0]).replace("*", "") + " " + _OPEN_NOTE) + "</p>"
+             + _html_table(SENSITIVITY_HEAD, sensitivity_rows(res, rnames[0])))
     words = words_rows(res, rnames[0])
     if words:
         h.append(f"<h3>What the paper left open: the meaning of its words</h3><p>Under <i>{e(rnames[0])}</i>, each "
-                 "claim read another way the sentence allows (shown, not counted):</p><table><thead><tr>"
-                 + "".join(f"<th>{e(c)}</th>" for c in WORDS_HEAD) + "</tr></thead><tbody>"
-                 + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in words)
-                 + "</tbody></table>")
+                 "claim read another way the sentence allows (shown, not counted):</p>" + _html_table(WORDS_HEAD, words))
     h.append("<h3>What the paper left open and no reading varies yet</h3><ul>")
     h += [f"<li>{e(n)} ({e(cl.figure)}) “{e(cl.quote)}”: {e(', '.join(cl.left_open))}</li>" for n, cl in _left_open(res)] \
         or ["<li>none</li>"]
@@ -287,9 +295,7 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
     h.append("</ul>")
     if res.pair:
         head, body = pair_table(res.pair)
-        h.append("<h3>The ASTM pair (Figs. 20-21)</h3><table><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in head)
-                 + "</tr></thead><tbody>" + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in body)
-                 + "</tbody></table>")
+        h.append("<h3>The ASTM pair (Figs. 20-21)</h3>" + _html_table(head, body))
     if standalone:
         h.append("</body></html>")
     return "\n".join(h) + "\n"
