@@ -134,7 +134,7 @@ def _sensitivity_summary(res: Reproduction, reading: str) -> str:
 def clock(res: Reproduction) -> str:
     """The wall and CPU time of the reproduction (CPU: this process and its
     worker processes; not a Dask cluster's)."""
-    return f"{res.seconds:.1f} s wall, {res.cpu_seconds:.1f} s CPU"
+    return f"{res.seconds:.1f} s wall, {res.cpu_seconds:.1f} s CPU" + (f" on {res.where}" if res.where else "")
 
 
 def summary_lines(res: Reproduction) -> list[str]:

@@ -9,6 +9,7 @@ reuse it where it broke nothing.
 
 from __future__ import annotations
 
+import os
 import resource
 import time
 from dataclasses import dataclass, field
@@ -162,5 +163,8 @@ def reproduce(*, quick: bool = False, readings=None, cases=None, progress: bool 
             verdicts.extend(verdicts_for(n, rname, same))
     figures = {cell: done[k][1] for cell, k in plan.cell.items()}
     pair = tuple(pair_rows(pair_runs, list(PAIR_VARIANTS))) if pair_study else ()
+    n = min(jobs or os.cpu_count() or 1, len(plan.jobs))
+    where = (f"the Dask cluster at {scheduler}, whose CPU time is not counted" if scheduler
+             else f"{n} worker processes" if n > 1 else "this process")
     return Reproduction(tuple(verdicts), rd, tuple(names), figures, time.perf_counter() - t0,
-                        len({id(r) for r in done.values()}), pair, cpu_seconds() - c0)
+                        len({id(r) for r in done.values()}), pair, cpu_seconds() - c0, where)

@@ -128,6 +128,7 @@ class Reproduction:
     n_runs: int
     pair: tuple = ()
     cpu_seconds: float = float("nan")
+    where: str = ""
 
     def counts(self, reading: str) -> dict:
         """{verdict: number of claims} under `reading`."""
