@@ -49,12 +49,12 @@ from ..measures.engines import pbd
 from ..measures.continuum import CLAMP
 from ..measures.fields import follower_field, mirror_map
 from ..measures.lateral import lateral_metrics
-from ..reproduction import readme_numbers
 from ..studies import calibration as cal
 from ..studies.calibration_table import config_rows
 from ..studies.compare import compare_case, loading_axis
 from ..studies.cost import RelaxationCost, fem_cost
 from ..studies.solve import solve_both
+from .reproduction_command import readme_number_specs
 from ..studies.relaxation import (
     PAPER_STEPS,
     RELAX_STEPS,
@@ -332,7 +332,7 @@ def compute(calibration_dir=None, progress: bool = True) -> dict:
     relax = RelaxationCost(steps, distance_to_fixed_point(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
     fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=COST_RUNS, reference_h=COST_REFERENCE_H)
     out.update(cost_numbers(relax, fem))
-    out.update(readme_numbers(progress=progress))
+    out.update({k: _entry(*v) for k, v in readme_number_specs(progress=progress).items()})
     out.update(poisson_bound_numbers())
     return dict(sorted(out.items()))
 

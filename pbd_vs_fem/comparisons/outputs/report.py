@@ -25,7 +25,7 @@ from ...figures import coordinate_labels, figure, legend_outside, raster_only, s
 from ...io import check_output_target, output_directory, write_text
 from ...pbd.model import FOLLOWER, FRAME
 from ...pbd.plots import write_figures
-from .. import reproduction
+from . import reproduction_command
 from ..measures.patterns import patterns
 from ..studies import calibration as cal, calibration_table, refinement
 from ..studies.compare import compare_case
@@ -463,7 +463,7 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
         doc.conclude(f"Calibration: {sentence}", slug("Calibration: lattice and rule as a continuum"))
     _cases_section(doc, comps)
     _conclude_cases(doc, comps)
-    reproduction.report_section(doc, out, quick=quick, progress=progress)
+    reproduction_command.report_section(doc, out, quick=quick, progress=progress)
     if not quick:
         nh = compare_case(astm.case.with_fem(model="neo-hookean"))
         write_comparison(nh, out / "cases" / f"{astm.case.name}_neo-hookean")
