@@ -73,7 +73,7 @@ def breakdown(case):
           f"{t_fit / f.evaluations * 1e3:.0f} ms each)")
     comp, t_all = _t(compare_case, case)
     print(f"  compare_case total         {t_all:8.3f} s")
-    from pbd_vs_fem import painters
+    from pbd_vs_fem.fast import painters
     from pbd_vs_fem.comparisons.compare import compare_case_cli
 
     t_ws = {}
@@ -196,7 +196,8 @@ def _stages_child(out: str, use_painters: bool) -> None:
     def at(who, what):
         events.append((time.perf_counter() - t_start, who, what))
 
-    from pbd_vs_fem import cli, painters
+    from pbd_vs_fem import cli
+    from pbd_vs_fem.fast import painters
 
     at("command", "imports of the command line")
     os.environ[painters.ENV] = "1" if use_painters else "0"  # painters whatever the load, or none

@@ -270,7 +270,7 @@ def cmd_fem(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from . import painters as _painters
+    from .fast import painters as _painters
 
     # first: the painter imports matplotlib and warms up while this process
     # loads the case and compares (pbd_vs_fem/painters.py); numpy, which
@@ -366,63 +366,9 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
-#: How long (2**n CPU cycles) an idle OpenBLAS worker thread spins before
-#: it sleeps, for the command's process and the processes it starts, unless
-#: OPENBLAS_THREAD_TIMEOUT is set. OpenBLAS's default, 28 (about 0.1 s),
-#: applies to every pool: numpy's and SciPy's each start one at import,
-#: whose worker then spins on the core the figure painter needs (0.20 CPU
-#: seconds of `compare astm_square`'s 2.9, measured per thread). At 16
-#: (tens of microseconds) the workers sleep at once; the BLAS calls and
-#: their threads are the same.
-BLAS_SPIN = 16
-
-
-def quiet_blas_threads(environ=None) -> bool:
-    """Set OPENBLAS_THREAD_TIMEOUT to `BLAS_SPIN` in `environ` (default
-    ``os.environ``) unless it is set; OpenBLAS reads it when it loads, so
-    this acts only before numpy is imported. Returns whether it was set."""
-    import os
-
-    environ = os.environ if environ is None else environ
-    if "OPENBLAS_THREAD_TIMEOUT" in environ:
-        return False
-    environ["OPENBLAS_THREAD_TIMEOUT"] = str(BLAS_SPIN)
-    return True
-
-
 def console(argv=None):
-    """The `pbd-vs-fem` command: `main`, then the process ends (`end`)."""
-    quiet_blas_threads()
-    end(main(argv))
-
-
-def end(status: int):
-    """End the process with exit status `status` once the output is
-    flushed and the exit handlers (`atexit`) have run, without tearing the
-    interpreter down module by module: that teardown writes nothing, and
-    took 0.07 s after `compare astm_square` (of 1.6 s) with numpy, scipy
-    and scikit-fem loaded (measured). Where that cannot be done safely
-    (output that will not flush, a thread still running, another Python)
-    the usual `sys.exit`."""
-    import atexit
-    import os
-    import threading
-
-    run_handlers = getattr(atexit, "_run_exitfuncs", None)
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except (OSError, ValueError):
-        sys.exit(status)
-    if run_handlers is None or threading.active_count() != 1:
-        sys.exit(status)
-    run_handlers()
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except (OSError, ValueError):
-        pass
-    os._exit(status)
+    """The `pbd-vs-fem` command: `main`'s status is the process's."""
+    sys.exit(main(argv))
 
 
 if __name__ == "__main__":  # pragma: no cover

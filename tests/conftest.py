@@ -3,10 +3,6 @@ import os
 # Tests mesh afresh: a mesh read back from the user's on-disk cache could
 # hide a change of the mesher (the cache's own tests point it at tmp_path).
 os.environ["PBD_VS_FEM_CACHE"] = "off"
-# As the command does (`cli.quiet_blas_threads`), before numpy loads here:
-# idle OpenBLAS workers sleep instead of spinning on the core the other
-# test process needs.
-os.environ.setdefault("OPENBLAS_THREAD_TIMEOUT", "16")
 
 import pytest
 

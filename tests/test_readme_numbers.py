@@ -174,18 +174,19 @@ def test_the_shear_rows_numbers_count_each_fit_status():
 
 def test_the_published_wall_time_is_the_least_run_after_the_one_that_fills_the_cache(monkeypatch):
     import subprocess
-    import time
 
     from pbd_vs_fem.comparisons import numbers
 
+    # a clock of its own: each run advances it by its wait, whatever the machine's load
     waits = iter([0.30, 0.12, 0.05, 0.09])
-    calls = []
+    calls, now = [], [0.0]
 
     def run(cmd, **kw):
         calls.append(cmd)
-        time.sleep(next(waits))
+        now[0] += next(waits)
 
     monkeypatch.setattr(subprocess, "run", run)
+    monkeypatch.setattr(numbers.time, "perf_counter", lambda: now[0])
     got = numbers.command_wall("astm_square", rounds=3)
-    assert 0.05 <= got < 0.09  # the 0.05 s run, not the first (0.30 s, it meshes)
+    assert got == pytest.approx(0.05)  # the 0.05 s run, not the first (0.30 s, it meshes)
     assert len(calls) == 4 and all(c[1:5] == ["-m", "pbd_vs_fem.cli", "compare", "astm_square"] for c in calls)

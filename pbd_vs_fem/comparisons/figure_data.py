@@ -132,7 +132,7 @@ def submit(painters, comp, out, names=None) -> list[str]:
 def draw_here(comp, out, names=None) -> list[str]:
     """Draw and save the figures of `comp` in `names` in this process;
     returns the names drawn."""
-    from ..painters import resolve
+    from ..fast.painters import resolve
     from . import plots
 
     jobs = figure_jobs(comp, out, names)

@@ -237,14 +237,15 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path, monk
     assert (res.computed, res.skipped, len(res.rows)) == (len(configs) - 2, 2, 3 * len(configs))
 
 
-@pytest.mark.skipif(not __import__("pbd_vs_fem.painters").painters.available(), reason="needs painters (Linux)")
+@pytest.mark.skipif(not __import__("pbd_vs_fem.fast.painters").fast.painters.available(), reason="needs painters (Linux)")
 def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_case, monkeypatch):
     """Every figure drawn by the painter's processes (those of the state at
     ν and the lag curve while this process fits ν): the same files as
     drawn here, and none of them drawn here."""
     import os
 
-    from pbd_vs_fem import figures, painters
+    from pbd_vs_fem import figures
+    from pbd_vs_fem.fast import painters
     from pbd_vs_fem.comparisons import compare, engines
 
     case = strip_case(width=16.0, height=4.0, h=2.0)
@@ -284,11 +285,11 @@ def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_ca
     assert not p._dir.exists()  # the jobs' data removed
 
 
-@pytest.mark.skipif(not __import__("pbd_vs_fem.painters").painters.available(), reason="needs painters (Linux)")
+@pytest.mark.skipif(not __import__("pbd_vs_fem.fast.painters").fast.painters.available(), reason="needs painters (Linux)")
 def test_compare_failing_after_the_first_figures_stops_the_painter_and_leaves_nothing(tmp_path, strip_case, monkeypatch):
     import os
 
-    from pbd_vs_fem import painters
+    from pbd_vs_fem.fast import painters
     from pbd_vs_fem.comparisons import compare
 
     def broken(*a, **k):

@@ -25,19 +25,29 @@ process then only competes for the same cores, and the painter's own
 imports and warm-up are extra work) unless ``PBD_VS_FEM_PAINTERS=1``,
 `start` returns None and callers draw in process; the files are the
 same either way (tested).
+
+The gain, measured (`pbd-vs-fem compare astm_square`, mesh cached, 7
+alternated rounds on 2 cores at load 0.9-1.6): 1.83 s least, 2.56 s
+median with painters against 3.62 s and 4.86 s drawing in process
+(``PBD_VS_FEM_PAINTERS=0``), 1.98x and 1.90x. Drawing in process is the
+reference twin: the tests compare its files with the painters'.
 """
 
 from __future__ import annotations
 
-import contextlib
+import importlib
+import io
 import os
 import pickle
+import shutil
 import signal
 import struct
 import sys
 import tempfile
 import traceback
 from pathlib import Path
+
+from .. import figures
 
 #: Jobs the painter draws at once (the machine's cores, at most this).
 MAX_JOBS = 2
@@ -111,50 +121,15 @@ def _message(obj) -> bytes:
     return _HEADER.pack(len(body)) + body
 
 
-@contextlib.contextmanager
-def _artist_docs_left_out():
-    """Within this block, an Artist class that matplotlib defines gets no
-    generated list of properties in the docstring of its `set` method.
-
-    matplotlib builds that list for each of its hundred-odd Artist classes
-    as it imports them (`matplotlib.artist.kwdoc`, which parses the
-    docstring of every setter): 0.07-0.08 of the 0.33 s that importing
-    pyplot takes (measured). A painter draws and never shows help, so it
-    imports without them. The classes, their `set` signatures and what
-    they draw are the same. `kwdoc` itself is restored at the end of the
-    block. Nothing changes where matplotlib.artist is already imported.
-    """
-    if "matplotlib.artist" in sys.modules:
-        yield
-        return
-    import matplotlib.artist as artist
-
-    real = getattr(artist, "kwdoc", None)
-    if real is None:  # pragma: no cover - another matplotlib
-        yield
-        return
-    artist.kwdoc = lambda _: "Properties: see matplotlib.artist.kwdoc."
-    try:
-        yield
-    finally:
-        artist.kwdoc = real
-
-
 def _warm_up(modules) -> None:
     """Import matplotlib's drawing stack and `modules`, and draw one small
     figure with text to memory as PNG and PDF (fonts, Pillow, the PDF
     writer and its font subsetting loaded before the first real job)."""
-    import importlib
-    import io
+    figures.headless()
+    import matplotlib.pyplot as plt  # lazy: the painter, not the command, pays matplotlib's import (0.3 s)
 
-    from . import figures
-
-    with _artist_docs_left_out():
-        figures.headless()
-        import matplotlib.pyplot as plt
-
-        for name in modules:
-            importlib.import_module(name)
+    for name in modules:
+        importlib.import_module(name)
     # no layout engine and no tight box: the draws alone load what the jobs need
     fig, ax = figures.figure(figsize=(2, 1.5), layout="none")
     ax.plot([0, 1], [0, 1], label="ν − 1")
@@ -172,16 +147,12 @@ def resolve(draw):
     """`draw` itself, or the function a ``"module:function"`` string names."""
     if callable(draw):
         return draw
-    import importlib
-
     module, _, name = str(draw).partition(":")
     return getattr(importlib.import_module(module), name)
 
 
 def _draw_job(job, report_fd: int) -> None:
     """In a forked copy of the painter: draw and save one job, report it."""
-    from . import figures
-
     job_id, draw, data_file, path, kw = job
     figures._RASTER_ONLY.set(False)  # the job's `vector` decides
     try:
@@ -272,9 +243,7 @@ class Painters:
         only the painter uses); `data` is pickled."""
         if self._pid is None:
             raise RuntimeError("these painters are finished")
-        from . import figures
-
-        # within `figures.raster_only` here, the job's PNG alone (the painter
+            # within `figures.raster_only` here, the job's PNG alone (the painter
         # goes by the job's `vector`, not by its own state at the fork)
         kw.setdefault("vector", not figures._RASTER_ONLY.get())
         job_id = len(self.jobs)
@@ -304,8 +273,6 @@ class Painters:
         """Wait for every job; draw here the ones not reported done (an
         error raises here as it would without painters). Returns the PNG
         paths in the order the jobs were submitted."""
-        from . import figures
-
         try:
             if self._pid is not None:
                 self._collect()
@@ -337,8 +304,6 @@ class Painters:
             self._cleanup()
 
     def _cleanup(self) -> None:
-        import shutil
-
         shutil.rmtree(self._dir, ignore_errors=True)
 
     def __enter__(self):
