@@ -78,7 +78,9 @@ The keys of each table are the fields of the `pbd_vs_fem.case` dataclass
 it builds (`SECTIONS`, `SHAPES`), so a field added there is a key here.
 Every error in a file is collected and reported at once, each on one line
 naming the file, the key, the value and what is accepted; the checks that
-need the lattice sites come keyed from `pbd.model.site_errors`.
+need the lattice sites (`pbd.model.site_errors`, which the command line
+runs on the case read here) are made even when the schema checks fail, on
+a stand-in case (`CaseFileError.stand_in`).
 """
 
 from __future__ import annotations
@@ -116,14 +118,23 @@ from .case import (
     Rule,
     Tracked,
 )
+from .catalogue import get_case
 from .geometry import ASTM_D638, ASTMD638, Box, Polygon, Rectangle
 
 
 class CaseFileError(ValueError):
-    """Every problem found in a case file, one line each."""
+    """Every problem found in a case file, one line each.
 
-    def __init__(self, errors: list[str]):
+    `stand_in` is the case as read with each table in error replaced by its
+    defaults, where the shape and every leader region were read (the keys
+    the site checks examine); None otherwise. `keys` are the case-file keys
+    of the errors, so a site check under one of them is not said twice.
+    """
+
+    def __init__(self, errors: list[str], stand_in: Case | None = None, keys: frozenset = frozenset()):
         self.errors = list(errors)
+        self.stand_in = stand_in
+        self.keys = keys
         super().__init__("\n".join(self.errors))
 
 
@@ -555,13 +566,39 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
     kw["gauge"] = _read_box(c, top["gauge"], "gauge") if "gauge" in top else None
 
     if c.errors:
-        raise CaseFileError(c.errors)
+        n_leaders = len(lead) if isinstance(lead, list) else -1
+        raise CaseFileError(c.errors, _stand_in(kw, n_leaders, len(tr)), _error_keys(c.errors, source))
     if any(kw[k] is None for k in ("shape", "lattice", "neighbours", "frame", "rule", "fem")) or "name" not in kw:
         raise CaseFileError(c.errors or [f"{source}: incomplete case"])
     try:
         return Case(**kw)
     except ValueError as e:
         raise CaseFileError([f"{source}: {e}"]) from None
+
+
+def _stand_in(kw: dict, n_leaders: int, n_tracked: int) -> Case | None:
+    """The case read, each table in error at its defaults, for the site
+    checks: None unless the shape, every leader region and every tracked
+    point were read."""
+    if kw.get("shape") is None or len(kw["leaders"]) != n_leaders or len(kw["tracked"]) != n_tracked:
+        return None
+    kw = {"name": "stand-in", **kw}
+    for name in ("lattice", "neighbours", "frame", "rule", "fem"):
+        if kw[name] is None:
+            kw[name] = SECTIONS[name]()
+    try:
+        return Case(**kw)
+    except (TypeError, ValueError):
+        return None
+
+
+def _error_keys(errors: list[str], source: str) -> frozenset:
+    """The case-file keys (``lattice.kind``, ``leaders[1]``) the errors name."""
+    keys = set()
+    for line in errors:
+        key = line[len(source) + 2:].split(" = ", 1)[0].split(": ", 1)[0]
+        keys.update({key, key.split(".", 1)[0]})
+    return frozenset(keys)
 
 
 def load_case(path) -> Case:
@@ -640,35 +677,13 @@ def dumps(case: Case) -> str:
     return tomli_w.dumps(case_to_dict(case))
 
 
-def check_sites(case: Case, source: str, max_memory: int | None = None) -> None:
-    """Refuse a case whose lattice does not fit its shape or leader regions.
-
-    These checks need the lattice sites, so they run after the schema
-    checks: `pbd.model.site_errors` returns each problem under the key it
-    belongs to (a shape with no site, a leader region that selects no site,
-    a neighbourhood larger than the lattice offers, a tracked point off the
-    body). The memory guard comes first: the sites alone may not fit.
-    """
-    from .pbd.memory import check_run_memory
-    from .pbd.model import site_errors
-
-    try:
-        check_run_memory(case, max_bytes=max_memory, n_saved=0)  # the model alone, before it is built
-    except ValueError as e:
-        raise CaseFileError([f"{source}: {e}"]) from None
-    errors = site_errors(case)
-    if errors:
-        raise CaseFileError([f"{source}: {key}: {msg}" for key, msg in errors.items()])
+def is_case_file(spec: str) -> bool:
+    """Whether `spec` names a case file (a .toml name or an existing
+    file) rather than a catalogue case."""
+    return spec.endswith(".toml") or Path(spec).is_file()
 
 
-def resolve_case(spec: str, max_memory: int | None = None) -> Case:
-    """A catalogue name or the path of a .toml case file (fully checked;
-    `max_memory` bounds the model built to check it, see `pbd.memory`)."""
-    from .catalogue import get_case
-
-    p = Path(spec)
-    if spec.endswith(".toml") or p.is_file():
-        case = load_case(p)
-        check_sites(case, str(p), max_memory)
-        return case
-    return get_case(spec)
+def resolve_case(spec: str) -> Case:
+    """A catalogue name or the path of a .toml case file (its schema
+    checked; the site checks are the caller's, `pbd.model.site_errors`)."""
+    return load_case(Path(spec)) if is_case_file(spec) else get_case(spec)

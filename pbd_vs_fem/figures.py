@@ -23,15 +23,23 @@ from __future__ import annotations
 import collections
 import contextlib
 import contextvars
+import re
 from pathlib import Path
 
+import numpy as np
 
-def headless() -> None:
-    """Draw off screen unless the caller chose a backend already (importing
+from .io import atomic_path
+
+
+def headless():
+    """matplotlib, with pyplot and the PDF backend's font subsetting loaded,
+    drawing off screen unless the caller chose a backend already (importing
     the figure code leaves the backend alone; drawing picks Agg)."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib's import (0.3 s) only where a figure is drawn
 
     matplotlib.use("Agg", force=False)
+    import matplotlib.backends._backend_pdf_ps, matplotlib.pyplot  # noqa: E401 # lazy: as matplotlib's, above
+    return matplotlib
 
 #: Resolution of every PNG.
 DPI = 200
@@ -65,17 +73,13 @@ RC = {
 @contextlib.contextmanager
 def style():
     """The house rcParams, for code that builds figures by hand."""
-    import matplotlib.pyplot as plt
-
-    with plt.rc_context(RC):
+    with headless().pyplot.rc_context(RC):
         yield
 
 
 def figure(nrows: int = 1, ncols: int = 1, **kw):
     """`plt.subplots` in the house style (constrained layout unless asked)."""
-    headless()
-    import matplotlib.pyplot as plt
-
+    plt = headless().pyplot
     kw.setdefault("layout", "constrained")
     with plt.rc_context(RC):
         return plt.subplots(nrows, ncols, **kw)
@@ -88,8 +92,6 @@ WIDE = 3.0
 
 def is_wide(points) -> bool:
     """Whether a body (its points, (N, 2)) is drawn in flat panels."""
-    import numpy as np
-
     ext = np.ptp(np.asarray(points, dtype=float), axis=0)
     return bool(ext[0] > WIDE * max(ext[1], 1e-12))
 
@@ -183,10 +185,7 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     """Write `path` (PNG at `dpi`) and, if `vector` (and not within
     `raster_only`), the PDF beside it; close the figure. Returns the PNG's
     path (the PDF is ``path.with_suffix('.pdf')``)."""
-    import matplotlib.pyplot as plt
-
-    from .io import atomic_path
-
+    plt = headless().pyplot
     path = Path(path)
     vector = vector and not _RASTER_ONLY.get()
     try:
@@ -279,8 +278,7 @@ def prepare_fonts(copies: int = 2) -> int:
     (tested); what moves is when the font file is read and parsed: into a
     painter's idle time (`pbd_vs_fem.painters`), about 12 ms a subset for
     DejaVu Sans (measured). Returns the number of fonts prepared."""
-    from fontTools import subset
-
+    subset = headless().backends._backend_pdf_ps.subset  # fontTools.subset, as the PDF backend calls it
     seen, done = set(), 0
     loaded = list(_LOADED)
     _LOADED.clear()
@@ -305,11 +303,7 @@ def prepare_fonts(copies: int = 2) -> int:
 def _subsets_without_layout_tables():
     """Within this block matplotlib's PDF backend subsets fonts through
     `_SubsetWithoutLayout` (left as it is where its internals differ)."""
-    try:
-        from matplotlib.backends import _backend_pdf_ps as pdfps
-    except ImportError:  # pragma: no cover - another matplotlib
-        yield
-        return
+    pdfps = headless().backends._backend_pdf_ps
     real = getattr(pdfps, "subset", None)
     if real is None or not hasattr(real, "load_font") or isinstance(real, _SubsetWithoutLayout):
         yield
@@ -326,9 +320,7 @@ _SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u207
 
 
 def _log_formatter_class():
-    import re
-
-    import matplotlib.ticker as mticker
+    mticker = headless().ticker
 
     class PlainLogFormatter(mticker.LogFormatterSciNotation):
         """matplotlib's log-axis labels (10^-1, 2 x 10^-1) written as plain
@@ -355,8 +347,7 @@ def _log_formatter_class():
 def plain_log_labels(fig) -> None:
     """Give every log axis of `fig` that carries matplotlib's default
     formatter `PlainLogFormatter`'s plain-text labels instead."""
-    import matplotlib.ticker as mticker
-
+    mticker = headless().ticker
     cls = _log_formatter_class()
     for ax in fig.axes:
         for axis in (ax.xaxis, ax.yaxis):
@@ -382,8 +373,7 @@ def _settle(fig, dpi):
     PNG is matplotlib's own, pixel for pixel: tested) and cost a quarter
     of the layout time (measured on the comparison's figures).
     """
-    import matplotlib as mpl
-
+    mpl = headless()
     plain_log_labels(fig)
     tight = mpl.rcParams["savefig.bbox"] == "tight"
     engine = fig.get_layout_engine()

@@ -8,13 +8,27 @@ leaves either the old file or the new one, never a torn one.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import fcntl
 import functools
 import json
+import math
 import os
+import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Iterator
 
+#: Default number of saved steps of a run (beside the figure's own steps):
+#: enough for smooth time series of the tracked sites, small on disk.
+DEFAULT_SAVES = 250
+
+
+def default_every(steps: int) -> int:
+    """Save every K-th step of a run so that about `DEFAULT_SAVES` steps are kept."""
+    return max(1, math.ceil(steps / DEFAULT_SAVES))
 
 
 @functools.lru_cache(maxsize=1)
@@ -68,7 +82,7 @@ def write_json(path, data) -> Path:
 
 def save_figure(fig, path, **kw) -> Path:
     """Save a matplotlib figure to `path` atomically and close it."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib's import (0.3 s) only where a figure is saved
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, **kw)
@@ -90,11 +104,9 @@ class OutputError(ValueError):
 def describe_os_error(e: OSError, path=None, staging=None, target=None, verb: str | None = "write") -> str:
     """An OSError as one line: the path (never a hidden temporary's name),
     what went wrong in words, and what to do."""
-    import errno
-
     name = e.filename if e.filename is not None else path
-    name = str(name) if name is not None else "?"
-    if staging is not None and target is not None:
+    name = str(name) if name is not None else None
+    if name is not None and staging is not None and target is not None:
         name = name.replace(str(staging), str(target))
     what = e.strerror or type(e).__name__
     advice = {
@@ -108,15 +120,13 @@ def describe_os_error(e: OSError, path=None, staging=None, target=None, verb: st
         errno.EISDIR: "a directory stands where a file is needed: remove it or choose another --out",
         errno.ENAMETOOLONG: "choose a shorter path",
     }.get(e.errno, "check the path and try again")
-    return f"{'cannot ' + verb + ' ' if verb else ''}{name}: {what.lower()}; {advice}"
+    head = " ".join(w for w in (f"cannot {verb}" if verb else None, name) if w)
+    return f"{head}: {what.lower()}; {advice}" if head else f"{what.lower()}; {advice}"
 
 
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two directories in one atomic step (Linux renameat2
     RENAME_EXCHANGE); False where the system has no such call."""
-    import ctypes
-    import sys
-
     if not sys.platform.startswith("linux"):
         return False
     try:
@@ -129,23 +139,37 @@ def _exchange(a: Path, b: Path) -> bool:
     if fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
         return True
     err = ctypes.get_errno()
-    import errno
-
     if err in (errno.ENOSYS, errno.EINVAL, getattr(errno, "ENOTSUP", errno.EINVAL)):
         return False
     raise OSError(err, os.strerror(err), str(b))
 
 
+def _followed(path: Path) -> Path:
+    """`path`, or the directory its symbolic link points to: the output
+    lands in the link's target and the link stays. A link to nothing is
+    refused, named as such."""
+    if not path.is_symlink():
+        return path
+    target = Path(os.path.realpath(path))
+    if not target.exists() and not target.is_symlink():
+        raise OutputError(f"cannot write {path}: it is a symbolic link to {target}, which does not exist; "
+                          "create the target, remove the link or choose another --out")
+    return target
+
+
 def check_output_target(path) -> Path:
     """Refuse, before any work, an output path that cannot become a whole
     output directory: an empty path, a file, a directory this program did
-    not write (it would be replaced), or a parent that cannot be written."""
+    not write (it would be replaced), a symbolic link to nothing, or a
+    parent that cannot be written. Returns the directory to write: `path`,
+    or the target of its symbolic link."""
     if path is None or str(path).strip() == "":
         raise OutputError("the output directory is empty; accepted: a directory path such as out/run1")
     path = Path(path)
     if path.name in ("", ".", ".."):
         raise OutputError(f"output directory {str(path)!r} names no directory of its own; accepted: a path "
                           "ending in a new or earlier output directory's name, such as out/run1")
+    path = _followed(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"cannot write {path}: it is a file, not a directory; remove it or choose another --out")
     if path.is_dir() and not (path / MARKER).exists() and any(path.iterdir()):
@@ -164,13 +188,24 @@ def check_output_target(path) -> Path:
     return path
 
 
+#: The locks this process holds, by the output directory's absolute path:
+#: a command that took its directory's lock before its work writes the
+#: directory under that same lock.
+_HELD: set[Path] = set()
+
+
 @contextlib.contextmanager
 def _lock(parent: Path, name: str, target: Path):
-    import fcntl
-
+    key = parent / name
+    if key in _HELD:
+        yield
+        return
     lock = parent / f".{name}.lock"
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, _file_mode())
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, _file_mode())
+        except OSError as e:  # the directory's own name, not its hidden lock file's
+            raise OutputError(describe_os_error(OSError(e.errno, e.strerror, str(target)))) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -185,12 +220,35 @@ def _lock(parent: Path, name: str, target: Path):
         if same:
             break
         os.close(fd)
+    _HELD.add(key)
     try:
         yield
     finally:
+        _HELD.discard(key)
         with contextlib.suppress(FileNotFoundError):
             os.unlink(lock)
         os.close(fd)
+
+
+def _parent_of(path: Path) -> Path:
+    parent = path.absolute().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(describe_os_error(e, parent)) from None
+    return parent
+
+
+@contextlib.contextmanager
+def claim_output(path) -> Iterator[Path]:
+    """Check output directory `path` and hold its lock, before any work:
+    a second command into the same directory is refused at once, not
+    after the first has computed everything. `output_directory` inside
+    the block writes under the same lock. Yields the directory to write
+    (`check_output_target`)."""
+    path = check_output_target(path)
+    with _lock(_parent_of(path), path.name, path):
+        yield check_output_target(path)  # another run may have written it meanwhile
 
 
 @contextlib.contextmanager
@@ -200,6 +258,7 @@ def lock_directory(path) -> Iterator[Path]:
     path = Path(path)
     if path.name in ("", ".", ".."):
         raise OutputError(f"output directory {str(path)!r} names no directory of its own; accepted: a path such as out/calibration")
+    path = _followed(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -216,23 +275,17 @@ def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
     Yields a hidden sibling directory to write into; on success it replaces
     `path` whole (an existing `path` -- which must be empty or an earlier
     output directory -- is discarded, so no file of an earlier run stays
-    behind). One run at a time may write a given `path`: a second one fails
-    at once with an `OutputError`. An exception, a kill or a full disk
-    leaves `path` as it was; an OSError becomes an `OutputError` that names
-    the file under its final name and says what to do. `keep` names files
-    of the old directory copied into the new one first (a resumable table).
+    behind; a symbolic link at `path` stays, and its target is replaced).
+    One run at a time may write a given `path`: a second one fails at once
+    with an `OutputError` (`claim_output` takes that lock before the work).
+    An exception, a kill or a full disk leaves `path` as it was; an OSError
+    becomes an `OutputError` that names the file under its final name and
+    says what to do. `keep` names files of the old directory copied into
+    the new one first (a resumable table).
     """
-    import shutil
-
-    path = check_output_target(path)
-    parent = path.absolute().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(describe_os_error(e, parent)) from None
-    target = parent / path.name
-    with _lock(parent, path.name, path):
-        check_output_target(path)  # another run may have written it meanwhile
+    with claim_output(path) as path:
+        parent = path.absolute().parent
+        target = parent / path.name
         for stale in parent.glob(f".{path.name}.*.part"):  # left by a killed run
             shutil.rmtree(stale, ignore_errors=True)
         staging = None
@@ -258,7 +311,7 @@ def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
                 os.replace(staging, target)
             staging = None
         except OSError as e:
-            raise OutputError(describe_os_error(e, staging=staging, target=path)
+            raise OutputError(describe_os_error(e, path, staging=staging, target=path)
                               + f"; {path} was left as it was") from None
         finally:
             if staging is not None:

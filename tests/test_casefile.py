@@ -176,7 +176,7 @@ def _site_case(**changes):
 def test_site_errors_are_keyed_and_are_build_models_own(changes, keys):
     """The geometry checks come keyed from `site_errors`, each message the
     one `build_model` raises for it; the case reader reports them under those keys."""
-    from pbd_vs_fem.casefile import check_sites
+    from pbd_vs_fem.cli.common import check_sites
     from pbd_vs_fem.pbd import build_model
     from pbd_vs_fem.pbd.model import site_errors
 

@@ -526,7 +526,7 @@ def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
 
 # ------------------------------------------------ how long, and progress ---
 def test_help_states_defaults_and_durations(capsys):
-    from pbd_vs_fem.runner import DEFAULT_SAVES, default_every
+    from pbd_vs_fem.io import DEFAULT_SAVES, default_every
 
     assert main(["run", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())

@@ -312,7 +312,7 @@ def paper_like_figures(case, out: Path) -> list[Path]:
     """Run the case's PBD steps and draw the figures the paper shows for it
     (configurations at its saved steps, tracked sites' time series)."""
     from ..pbd.plots import write_figures
-    from ..runner import default_every
+    from ..io import default_every
     from .solve import solve_pbd
 
     with np.errstate(over="ignore", invalid="ignore"):

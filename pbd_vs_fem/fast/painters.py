@@ -125,9 +125,7 @@ def _warm_up(modules) -> None:
     """Import matplotlib's drawing stack and `modules`, and draw one small
     figure with text to memory as PNG and PDF (fonts, Pillow, the PDF
     writer and its font subsetting loaded before the first real job)."""
-    figures.headless()
-    import matplotlib.pyplot as plt  # lazy: the painter, not the command, pays matplotlib's import (0.3 s)
-
+    plt = figures.headless().pyplot  # matplotlib's import: the painter's, not the command's
     for name in modules:
         importlib.import_module(name)
     # no layout engine and no tight box: the draws alone load what the jobs need

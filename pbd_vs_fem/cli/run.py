@@ -2,22 +2,23 @@
 
 from __future__ import annotations
 
-import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from .case import Case
+from .. import pbd
+from ..case import Case
+from ..io import claim_output, default_every, output_directory
+from ..pbd.engine import divergence_bound
+from ..pbd.inversion import beyond_bound, check_poisson_k
+from ..pbd.memory import check_run_memory
+from .common import describe, is_catalogue_name, load_case, memory, nonneg_int, out_dir, positive_int
 
-#: Default number of saved steps of a run (beside the figure's own steps):
-#: enough for smooth time series of the tracked sites, small on disk.
-DEFAULT_SAVES = 250
-
-
-def default_every(steps: int) -> int:
-    """Save every K-th step so that about `DEFAULT_SAVES` steps are kept."""
-    return max(1, math.ceil(steps / DEFAULT_SAVES))
+ALLOW_INVERSION = ("run a case file's Poisson K at or beyond the case's inversion bound (the K at which its relaxed "
+                   "state turns a lattice triangle inside out; refused by default, docs/model.md); a catalogue "
+                   "case named runs as the paper ran it, with a note")
 
 
 class Interrupted(KeyboardInterrupt):
@@ -27,11 +28,6 @@ class Interrupted(KeyboardInterrupt):
 def _finite_or_raise(case, model, traj, out):
     """A state whose pseudo-energies overflow (finite positions, absurd
     lengths) is a blow-up too: keep the steps before it, then raise."""
-    from dataclasses import replace
-
-    from . import pbd
-    from .io import output_directory
-
     ok = np.isfinite(traj.pe1).all(axis=1) & np.isfinite(traj.pe2).all(axis=1)
     if ok.all():
         return traj
@@ -64,7 +60,8 @@ def run_case(
     """Run `case` and write `pbd.npz`, figures and a VTU series into `out`.
 
     Everything that can be refused (the case, the options, the output path,
-    the memory the run would need) is checked before any work. The
+    the memory the run would need) is checked, and the output directory's
+    lock taken (`io.claim_output`), before any work. The
     directory is written whole (`io.output_directory`): it replaces an
     earlier output directory at `out` entirely, and a failure leaves the old
     one as it was. A Poisson K at or beyond the case's inversion bound
@@ -76,28 +73,26 @@ def run_case(
 
     Returns the lines of a short summary.
     """
-    from . import pbd
-    from .io import check_output_target, output_directory
-    from .pbd.memory import check_run_memory
-
     if equilibrium and every is not None:
         raise ValueError("--every has no meaning with --equilibrium (it writes the reference and the fixed point "
                          "only); accepted: one of the two")
-    check_output_target(out)
+    with claim_output(out):
+        return _run_claimed(case, out, steps=steps, every=every, equilibrium=equilibrium, figures=figures,
+                            progress=progress, max_memory=max_memory, allow_inversion=allow_inversion)
+
+
+def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max_memory, allow_inversion):
+    """`run_case` once the output directory is claimed."""
     n_steps = case.steps if steps is None else steps
     every = None if equilibrium else (default_every(n_steps) if every is None else every)
     check_run_memory(case, n_steps, every, max_bytes=max_memory, n_saved=2 if equilibrium else None)
     model = pbd.build_model(case)
-    from .pbd.inversion import beyond_bound, check_poisson_k
-
     folds = None  # the note of a Poisson K beyond the bound, when allowed
     if allow_inversion:
         folds = beyond_bound(model)
     else:
         check_poisson_k(model)
     if equilibrium:
-        from .pbd.engine import divergence_bound
-
         t0 = time.perf_counter()
         try:
             x = pbd.equilibrium(model)
@@ -153,3 +148,45 @@ def run_case(
     if folds is not None:
         lines.append(f"  note: {folds}")
     return lines
+
+
+# ------------------------------------------------------------ the command ---
+def add_parser(sub) -> None:
+    r = sub.add_parser("run", help="run the PBD model of a case", **describe(
+        "Run the lattice PBD model of a case (a catalogue name or a .toml case file) step by step, or solve its "
+        "relaxed state directly with --equilibrium, and write the trajectory, its figures and a VTU series.",
+        "pbd-vs-fem run astm_square --out out/run --every 10",
+        "DIR/pbd.npz             reference, kind (0 leader, 1 follower, 2 frame), steps, positions, pe1, pe2\n"
+        "DIR/configuration.png   the saved steps over a PE1 contour (and .pdf)\n"
+        "DIR/tracked_x.png       x(t) of the tracked sites, where the case has some\n"
+        "DIR/pbd.pvd, pbd_vtu/   the series for ParaView"))
+    r.add_argument("case", help="a catalogue name (pbd-vs-fem cases) or a .toml case file")
+    r.add_argument("--out", required=True, type=out_dir, metavar="DIR", help="output directory")
+    r.add_argument("--every", type=positive_int("--every"),
+                   help="save every K-th step, beside step 0, the figure's steps and the last "
+                        "(default: about 250 saved steps, K = ceil(steps / 250)); not with --equilibrium")
+    r.add_argument("--steps", type=nonneg_int("--steps"), help="number of steps (default: the case's)")
+    r.add_argument("--equilibrium", action="store_true", help="solve the relaxed state directly instead of stepping")
+    r.add_argument("--no-figures", action="store_true", help="write pbd.npz and the VTU series only")
+    r.add_argument("--max-memory", type=memory, metavar="SIZE",
+                   help="refuse a run estimated to need more memory than SIZE, e.g. 8G (default: half the memory "
+                        "available, or $PBD_VS_FEM_MAX_MEMORY)")
+    r.add_argument("--allow-inversion", action="store_true", help=ALLOW_INVERSION)
+    r.set_defaults(func=command)
+
+
+def command(args) -> int:
+    case = load_case(args.case, args.max_memory)
+    summary = run_case(
+        case,
+        args.out,
+        steps=args.steps,
+        every=args.every,
+        equilibrium=args.equilibrium,
+        figures=not args.no_figures,
+        max_memory=args.max_memory,
+        allow_inversion=args.allow_inversion or is_catalogue_name(args.case),
+    )
+    for line in summary:
+        print(line)
+    return 0

@@ -1,0 +1,123 @@
+"""The `pbd-vs-fem` command: the parser of every subcommand, and `main`,
+where every error becomes one line and an exit status (0 success, 2 bad
+input or a failure it names, 130 Ctrl-C, 143 SIGTERM)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+
+from .. import __version__
+from ..io import describe_os_error
+from ..pbd.memory import format_bytes, memory_limit
+from . import calibrate, cases, compare, fem, report, reproduce, run
+from .common import Parser
+
+SUBCOMMANDS = (cases, run, fem, compare, calibrate, report, reproduce)
+
+DESCRIPTION = """\
+A testbed that sets a lattice position-based-dynamics (PBD) model of 2D
+solids, as the paper describes it, beside finite-element elasticity
+(scikit-fem) on the same shapes under the same imposed displacements, and
+measures how far apart they are and which continuum the lattice behaves
+like."""
+
+EXAMPLES = """\
+examples:
+  pbd-vs-fem cases                                  list the catalogue
+  pbd-vs-fem compare astm_square --out out/astm     the main job: PBD against FEM
+  pbd-vs-fem run shear_square --out out/shear       the PBD model alone
+  pbd-vs-fem cases --show astm_square > mine.toml   a case file to edit
+
+`pbd-vs-fem COMMAND --help` says what each command writes."""
+
+
+def build_parser() -> Parser:
+    p = Parser(prog="pbd-vs-fem", description=DESCRIPTION, epilog=EXAMPLES)
+    p.add_argument("--version", action="version", version=f"pbd-vs-fem {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    sub.required = True
+    for module in SUBCOMMANDS:
+        module.add_parser(sub)
+    return p
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: finished work kept, one line, no traceback."""
+
+
+def _terminate(signum, frame):
+    raise Terminated("terminated")
+
+
+def _error(lines) -> int:
+    if sys.stderr is not None:
+        for line in lines:
+            print(f"pbd-vs-fem: error: {line}", file=sys.stderr)
+    return 2
+
+
+def _silence_stdout() -> None:
+    """Send what is left of standard output to nowhere (a reader that has
+    gone, a full device): the exit must not fail on it again."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
+def _out_of_memory(args) -> str:
+    limit, source = memory_limit(getattr(args, "max_memory", None))
+    return (f"out of memory: the run needed more than the machine could give (the guard's limit was "
+            f"{format_bytes(limit)}, from {source}); accepted: a smaller case, fewer saved steps (--every) "
+            "or a --max-memory within the memory this machine has")
+
+
+def main(argv=None) -> int:
+    """Run the command line; return the exit status."""
+    if sys.stdout is None:  # started with standard output closed
+        return _error(["standard output is closed; accepted: a terminal, a file or a pipe (e.g. > listing.txt)"])
+    parser = build_parser()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    args = None
+    try:
+        args = parser.parse_args(argv)
+        status = args.func(args)
+        sys.stdout.flush()  # a full device is said here, not after the exit
+        return status
+    except SystemExit as e:  # --help, --version
+        return int(e.code or 0)
+    except BrokenPipeError:  # output piped into e.g. `head`, which has closed
+        _silence_stdout()
+        return 0
+    except MemoryError:
+        return _error([_out_of_memory(args)])
+    except (ValueError, OSError) as e:
+        if isinstance(e, OSError):
+            if e.filename is None and sys.stdout is not None and _stdout_failed():
+                _silence_stdout()
+                return _error([describe_os_error(e, "standard output")])
+            e = describe_os_error(e, verb=None)
+        return _error(str(e).splitlines() or [type(e).__name__])
+    except KeyboardInterrupt as e:
+        if sys.stderr is not None:
+            print(f"pbd-vs-fem: {str(e) or 'interrupted'}", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _stdout_failed() -> bool:
+    """Whether standard output can no longer be written (its flush fails)."""
+    try:
+        sys.stdout.flush()
+    except OSError:
+        return True
+    return False
+
+
+def console(argv=None):
+    """The `pbd-vs-fem` command: `main`'s status is the process's."""
+    sys.exit(main(argv))

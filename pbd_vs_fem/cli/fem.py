@@ -1,0 +1,50 @@
+"""`pbd-vs-fem fem`: a case solved with finite elements alone."""
+
+from __future__ import annotations
+
+import contextlib
+
+from .common import add_fem_options, describe, load_case, out_dir, with_fem_options
+
+
+@contextlib.contextmanager
+def fem_trouble(case):
+    """An FEM solve that cannot reach the load is an error naming the case,
+    how far it got and what to change -- not a traceback."""
+    from ..fem import LoadError  # lazy: scikit-fem and the FEM package (0.4 s) only for the commands that solve
+
+    try:
+        yield
+    except LoadError as e:
+        raise ValueError(
+            f"case {case.name!r}: {e}; accepted: a smaller leader displacement, a finer mesh (--h) "
+            "or --model linear"
+        ) from None
+
+
+def add_parser(sub) -> None:
+    f = sub.add_parser("fem", help="solve a case with finite elements", **describe(
+        "Solve a case's shape under its leaders' final displacement with scikit-fem (linear or neo-Hookean, "
+        "plane stress or strain, P1 or P2 on a body-fitted mesh) and print the DOFs, the strain energy at E = 1 "
+        "and the reaction on each leader region.",
+        "pbd-vs-fem fem astm_square --out out/fem --model neo-hookean --order 2",
+        "DIR/fem.vtu            the displacement field for ParaView\n"
+        "DIR/fem.png, fem.pdf   the deformed mesh"))
+    f.add_argument("case", help="a catalogue name (pbd-vs-fem cases) or a .toml case file")
+    f.add_argument("--out", required=True, type=out_dir, metavar="DIR", help="output directory")
+    add_fem_options(f)
+    f.set_defaults(func=command)
+
+
+def command(args) -> int:
+    from ..fem import cli_run  # lazy: scikit-fem and the FEM package (0.4 s) only for the commands that solve
+
+    case = with_fem_options(load_case(args.case), args)
+    with fem_trouble(case):
+        summary = cli_run(case, args.out)
+    print(f"{case.name}: {case.fem.model} FEM, {summary['n_dofs']} DOFs, strain energy {summary['strain_energy']:.6g} "
+          f"(E = 1), {summary['seconds']:.2f} s")
+    for name, force in summary["reactions"].items():
+        print(f"  reaction on {name}: ({force[0]:.6g}, {force[1]:.6g})")
+    print(f"  wrote {', '.join(str(f) for f in summary['files'])}")
+    return 0
