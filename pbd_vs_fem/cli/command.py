@@ -65,6 +65,33 @@ def _silence_stdout() -> None:
     os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
+#: How an error of standard output is named (`_NamedStdout`).
+STDOUT = "standard output"
+
+
+class _NamedStdout:
+    """Standard output whose write errors name it: a full device says
+    'cannot write standard output', not a bare errno."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def _named(self, call, *a):
+        try:
+            return call(*a)
+        except OSError as e:
+            raise OSError(e.errno, e.strerror, STDOUT) from None  # OSError(EPIPE) stays a BrokenPipeError
+
+    def write(self, s):
+        return self._named(self._stream.write, s)
+
+    def flush(self):
+        return self._named(self._stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def _out_of_memory(args) -> str:
     limit, source = memory_limit(getattr(args, "max_memory", None))
     return (f"out of memory: the run needed more than the machine could give (the guard's limit was "
@@ -81,6 +108,7 @@ def main(argv=None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)
     args = None
+    stdout, sys.stdout = sys.stdout, _NamedStdout(sys.stdout)
     try:
         args = parser.parse_args(argv)
         status = args.func(args)
@@ -94,10 +122,10 @@ def main(argv=None) -> int:
     except MemoryError:
         return _error([_out_of_memory(args)])
     except (ValueError, OSError) as e:
-        if isinstance(e, OSError):
-            if e.filename is None and sys.stdout is not None and _stdout_failed():
-                _silence_stdout()
-                return _error([describe_os_error(e, "standard output")])
+        if isinstance(e, OSError) and e.filename == STDOUT:
+            _silence_stdout()
+            e = describe_os_error(e).replace("choose another --out", "send the output elsewhere")
+        elif isinstance(e, OSError):
             e = describe_os_error(e, verb=None)
         return _error(str(e).splitlines() or [type(e).__name__])
     except KeyboardInterrupt as e:
@@ -105,17 +133,9 @@ def main(argv=None) -> int:
             print(f"pbd-vs-fem: {str(e) or 'interrupted'}", file=sys.stderr)
         return 143 if isinstance(e, Terminated) else 130
     finally:
+        sys.stdout = stdout
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-
-
-def _stdout_failed() -> bool:
-    """Whether standard output can no longer be written (its flush fails)."""
-    try:
-        sys.stdout.flush()
-    except OSError:
-        return True
-    return False
 
 
 def console(argv=None):
