@@ -276,7 +276,7 @@ def prepare_fonts(copies: int = 2) -> int:
     subsetting read already decompiled; `_SubsetWithoutLayout.load_font`
     hands them out, one per subset. The subsets are byte for byte the same
     (tested); what moves is when the font file is read and parsed: into a
-    painter's idle time (`pbd_vs_fem.painters`), about 12 ms a subset for
+    painter's idle time (`pbd_vs_fem.fast.painters`), about 12 ms a subset for
     DejaVu Sans (measured). Returns the number of fonts prepared."""
     subset = headless().backends._backend_pdf_ps.subset  # fontTools.subset, as the PDF backend calls it
     seen, done = set(), 0

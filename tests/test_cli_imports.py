@@ -27,7 +27,7 @@ def test_a_comparison_computed_without_figures_imports_no_plotting_library():
     """The comparison itself (PBD, FEM, fields at the sites, ν fit, lag
     curve, energy, continuum split) loads no matplotlib: the figures are
     drawn by the painter's processes, which import it meanwhile
-    (pbd_vs_fem/painters.py)."""
+    (pbd_vs_fem/fast/painters.py)."""
     code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons import compare_case, "
             "figure_data; c = compare_case(get_case('astm_square')); "
             "[f(c) for _, f, _ in figure_data.FIGURES]; "
