@@ -113,6 +113,27 @@ def test_nus_range_is_the_planes(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_a_mesh_size_beyond_half_the_body_is_refused_naming_the_bound(tmp_path, capsys):
+    from pbd_vs_fem.catalogue import get_case
+
+    x0, y0, x1, y1 = get_case("shear_square").shape.bounds
+    most = 0.5 * min(x1 - x0, y1 - y0)
+    assert main(["fem", "shear_square", "--out", str(tmp_path / "o"), "--h", str(1.01 * most)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "--h" in line and f"up to {most:g}" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_equilibrium_of_a_case_without_a_fixed_point_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    from pbd_vs_fem import pbd
+
+    monkeypatch.setattr(pbd, "build_model", lambda *a, **k: pytest.fail("the model was built"))
+    assert main(["run", "tensile_square_fracture", "--equilibrium", "--out", str(tmp_path / "o")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "--equilibrium" in line and "fracture" in line and "without --equilibrium" in line
+    assert "run(" not in line  # no Python call suggested to a command-line user
+
+
 # -------------------------------------------------- one line, no traceback ---
 def test_a_closed_standard_output_is_one_line():
     r = subprocess.run([sys.executable, "-m", "pbd_vs_fem.cli", "cases"], env=_env(), stdout=subprocess.DEVNULL,

@@ -170,7 +170,8 @@ def add_fem_options(p) -> None:
     p.add_argument("--nu", type=nu, help="Poisson ratio of the FEM material (default: the case's): in (-1, 1) "
                                          "with plane stress, in (-1, 0.5) with plane strain")
     p.add_argument("--order", type=int, choices=(1, 2), help="FEM element order (default: the case's)")
-    p.add_argument("--h", type=positive_float("--h"), help="FEM mesh size in lattice units (default: the case's)")
+    p.add_argument("--h", type=positive_float("--h"), help="FEM mesh size in lattice units, at most half the body's "
+                                                           "smaller extent (default: the case's)")
     p.add_argument("--plane", choices=("stress", "strain"), help="plane stress or plane strain (default: the case's)")
 
 
@@ -186,4 +187,10 @@ def with_fem_options(case, args):
         how = "--plane strain" if args.plane is not None else "the case's plane strain"
         raise UsageError(f"{came} = {nu_:g} is outside ({lo:g}, {hi:g}), the range with {how}; "
                          "accepted: a smaller --nu, or --plane stress")
+    if args.h is not None:
+        x0, y0, x1, y1 = case.shape.bounds
+        most = 0.5 * min(x1 - x0, y1 - y0)
+        if args.h > most:
+            raise UsageError(f"--h = {args.h:g} is more than half the body's smaller extent ({2 * most:g}): a mesh of "
+                             f"a few elements across, which resolves no field; accepted: --h up to {most:g}")
     return case.with_fem(**{k: getattr(args, k) for k in ("model", "nu", "order", "h", "plane")})

@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import pbd
 from ..case import Case
+from ..pbd import rules
 from ..io import claim_output, default_every, output_directory
 from ..pbd.engine import divergence_bound
 from ..pbd.inversion import beyond_bound, check_poisson_k
@@ -175,8 +176,25 @@ def add_parser(sub) -> None:
     r.set_defaults(func=command)
 
 
+def check_equilibrium(case) -> None:
+    """Refuse --equilibrium, before any work, for a case whose relaxed
+    state is no fixed point of a linear system (the rule's registry says)."""
+    why = None
+    if not rules.lookup(case.rule).linear:
+        linear = ", ".join(n for n in rules.names() if rules.lookup(n).linear)
+        why = f"the rule {case.rule.name!r} is not linear (linear: {linear})"
+    elif case.fracture is not None:
+        why = "the case has fracture (bonds break along the path, so the relaxed state depends on it)"
+    if why is not None:
+        raise ValueError(f"case {case.name!r}: --equilibrium needs a relaxed state that is the fixed point of a "
+                         f"linear system, and {why}; accepted: the run without --equilibrium (it steps, and stops "
+                         "on the PE2 tolerance)")
+
+
 def command(args) -> int:
     case = load_case(args.case, args.max_memory)
+    if args.equilibrium:
+        check_equilibrium(case)
     summary = run_case(
         case,
         args.out,
