@@ -17,6 +17,25 @@ pytestmark = pytest.mark.skipif(not painters.available(), reason="painters need 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(autouse=True)
+def scratch(tmp_path, monkeypatch):
+    """The temporary directory the painters' job data go to: empty again
+    once they are finished or cancelled."""
+    import tempfile
+
+    d = tmp_path / "scratch"
+    d.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(d))
+    return d
+
+
+def _painter_processes():
+    """This process's children: the painter and the copies drawing its jobs."""
+    import psutil
+
+    return psutil.Process().children(recursive=True)
+
+
 def draw_line(d):
     fig, ax = figures.figure(figsize=(2.0, 1.5))
     ax.plot(d["x"], d["y"], label=d["label"])
@@ -43,7 +62,7 @@ def _data(k, **extra):
     return {"x": [0.0, 1.0, 2.0], "y": [0.0, k, 1.0], "label": f"line {k} ν", **extra}
 
 
-def test_painted_files_are_the_ones_drawn_here(tmp_path):
+def test_painted_files_are_the_ones_drawn_here(tmp_path, scratch):
     p = painters.Painters()
     for k in range(3):
         p.submit(draw_line, _data(k), tmp_path / "a" / f"f{k}.png", dpi=60)
@@ -51,7 +70,7 @@ def test_painted_files_are_the_ones_drawn_here(tmp_path):
              _data(3), tmp_path / "a" / "f3.png", dpi=60)  # by name
     got = p.finish()
     assert got == [tmp_path / "a" / f"f{k}.png" for k in range(4)]
-    assert not p._dir.exists()
+    assert list(scratch.iterdir()) == []
     for k in range(4):
         ref = figures.save(draw_line(_data(k)), tmp_path / "b" / f"f{k}.png", dpi=60)
         assert got[k].read_bytes() == ref.read_bytes()
@@ -67,7 +86,7 @@ def test_vector_copies_come_from_the_painter_unless_raster_only(tmp_path):
     assert (tmp_path / "r.png").exists() and not (tmp_path / "r.pdf").exists()
 
 
-def test_a_job_failing_in_the_painter_is_drawn_here_and_a_broken_one_raises_here(tmp_path):
+def test_a_job_failing_in_the_painter_is_drawn_here_and_a_broken_one_raises_here(tmp_path, scratch):
     p = painters.Painters()
     p.submit(draw_fails_in_painter, _data(1, parent=os.getpid()), tmp_path / "c.png", dpi=40)
     p.submit(draw_line, _data(2), tmp_path / "d.png", dpi=40)
@@ -77,26 +96,31 @@ def test_a_job_failing_in_the_painter_is_drawn_here_and_a_broken_one_raises_here
     p.submit(draw_always_fails, _data(1), tmp_path / "e.png", dpi=40)
     with pytest.raises(RuntimeError, match="a broken figure"):
         p.finish()
-    assert not p._dir.exists()
+    assert list(scratch.iterdir()) == []
 
 
 def test_a_dead_painter_loses_no_figure(tmp_path):
     p = painters.Painters()
-    os.kill(p._pid, 9)
+    for proc in _painter_processes():
+        proc.kill()
     p.submit(draw_line, _data(1), tmp_path / "g.png", dpi=40)
     assert p.finish()[0].exists()
 
 
-def test_cancel_stops_the_painter_and_its_jobs(tmp_path):
+def test_cancel_stops_the_painter_and_its_jobs(tmp_path, scratch):
+    import psutil
+
     p = painters.Painters()
     p.submit(draw_slowly, _data(1, seconds=30.0), tmp_path / "h.png", dpi=40)
-    group = p._pid  # the painter's process group: the painter and its jobs
-    time.sleep(1.0)  # the job is running
-    p.cancel()  # the job, 30 s of sleep, is gone at once (below): no process of the group is left
-    assert not (tmp_path / "h.png").exists() and not p._dir.exists()
-    time.sleep(0.2)
-    out = subprocess.run(["ps", "-eo", "pgid=,stat="], capture_output=True, text=True).stdout
-    assert [line for line in out.splitlines() if line.split()[0] == str(group) and not line.split()[1].startswith("Z")] == []
+    for _ in range(60_000):  # the painter and the copy drawing the job (a guard against a hang, not a timing)
+        if len(procs := _painter_processes()) >= 2:
+            break
+        time.sleep(0.01)
+    assert len(procs) >= 2, procs
+    p.cancel()  # the job, 30 s of sleep, is gone with the painter
+    gone, alive = psutil.wait_procs(procs, timeout=30)
+    assert alive == [] and _painter_processes() == []
+    assert not (tmp_path / "h.png").exists() and list(scratch.iterdir()) == []
 
 
 def test_switched_off_by_the_environment_or_the_load(monkeypatch):
