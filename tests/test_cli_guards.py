@@ -258,13 +258,20 @@ def held(tmp_path):
         p.wait(timeout=60)
 
 
-@pytest.mark.parametrize("command", [["run", "shear_square"], ["reproduce", "--quick"]])
+@pytest.mark.parametrize("command", [["run", "shear_square"], ["fem", "shear_square"], ["compare", "shear_square"],
+                                     ["report", "--quick"], ["reproduce", "--quick"]])
 def test_a_held_directory_is_refused_before_any_work(command, held, capsys, monkeypatch):
-    from pbd_vs_fem import pbd
+    from pbd_vs_fem import comparisons, fem, pbd
     from pbd_vs_fem.comparisons import reproduction
 
-    monkeypatch.setattr(pbd, "build_model", lambda *a, **k: pytest.fail("the model was built"))
-    monkeypatch.setattr(reproduction, "reproduce_cli", lambda *a, **k: pytest.fail("the study started"))
+    def started(*a, **k):
+        pytest.fail("the work started")
+
+    monkeypatch.setattr(pbd, "build_model", started)
+    monkeypatch.setattr(fem, "cli_run", started)
+    monkeypatch.setattr(comparisons, "compare_case_cli", started)
+    monkeypatch.setattr(comparisons, "report_cli", started)
+    monkeypatch.setattr(reproduction, "reproduce_cli", started)
     assert main([*command, "--out", str(held)]) == 2
     assert "being written by another run" in _one_line(capsys.readouterr().err)
 

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from ..fast import painters as fast_painters
+from ..io import claim_output
 from .common import add_fem_options, describe, is_catalogue_name, load_case, out_dir, with_fem_options
 from .fem import fem_trouble
 from .run import ALLOW_INVERSION
@@ -49,7 +50,7 @@ def command(args) -> int:
         if case.fem.model != "linear":  # minutes of Newton solves: say what is happening
             print(f"compare: {case.fem.model} FEM takes one to five minutes; progress on stderr", file=sys.stderr)
             say = _say
-        with fem_trouble(case):
+        with claim_output(out), fem_trouble(case):  # the lock before the work
             print(compare_case_cli(case, out, say=say, painters=painters,
                                    allow_inversion=args.allow_inversion or is_catalogue_name(args.case)))
     except BaseException:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 
+from ..io import claim_output
 from .common import add_fem_options, describe, load_case, out_dir, with_fem_options
 
 
@@ -40,7 +41,7 @@ def command(args) -> int:
     from ..fem import cli_run  # lazy: scikit-fem and the FEM package (0.4 s) only for the commands that solve
 
     case = with_fem_options(load_case(args.case), args)
-    with fem_trouble(case):
+    with claim_output(args.out), fem_trouble(case):  # the lock before the solve
         summary = cli_run(case, args.out)
     print(f"{case.name}: {case.fem.model} FEM, {summary['n_dofs']} DOFs, strain energy {summary['strain_energy']:.6g} "
           f"(E = 1), {summary['seconds']:.2f} s")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..io import claim_output
 from .common import describe, load_case, out_dir
 
 def check_calibration(directory: Path) -> None:
@@ -54,5 +55,6 @@ def command(args) -> int:
     if args.calibration is not None:
         check_calibration(args.calibration)
     cases = [load_case(c) for c in args.cases] if args.cases else None
-    print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases))
+    with claim_output(args.out):  # the lock before the work
+        print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases))
     return 0
