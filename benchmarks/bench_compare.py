@@ -197,6 +197,7 @@ def _stages_child(out: str, use_painters: bool) -> None:
         events.append((time.perf_counter() - t_start, who, what))
 
     from pbd_vs_fem import cli
+    from pbd_vs_fem.cli import compare as cli_compare
     from pbd_vs_fem.fast import painters
 
     at("command", "imports of the command line")
@@ -244,7 +245,7 @@ def _stages_child(out: str, use_painters: bool) -> None:
 
         setattr(mod, name, g)
 
-    real_load = cli._load
+    real_load = cli_compare.load_case
 
     def load(*a, **k):
         r = real_load(*a, **k)
@@ -259,7 +260,7 @@ def _stages_child(out: str, use_painters: bool) -> None:
         at("command", "comparison modules imported")
         return r
 
-    cli._load = load
+    cli_compare.load_case = load
     with contextlib.redirect_stdout(io.StringIO()):
         cli.main(["compare", "astm_square", "--out", out])
     at("command", "end")

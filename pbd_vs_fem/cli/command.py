@@ -62,7 +62,10 @@ def _error(lines) -> int:
 def _silence_stdout() -> None:
     """Send what is left of standard output to nowhere (a reader that has
     gone, a full device): the exit must not fail on it again."""
-    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):  # no file descriptor of its own (captured)
+        pass
 
 
 #: How an error of standard output is named (`_NamedStdout`).
@@ -94,7 +97,7 @@ class _NamedStdout:
 
 def _out_of_memory(args) -> str:
     limit, source = memory_limit(getattr(args, "max_memory", None))
-    return (f"out of memory: the run needed more than the machine could give (the guard's limit was "
+    return (f"out of memory: the command needed more than the machine could give (the guard's limit was "
             f"{format_bytes(limit)}, from {source}); accepted: a smaller case, fewer saved steps (--every) "
             "or a --max-memory within the memory this machine has")
 
