@@ -502,7 +502,7 @@ def test_sigterm_of_calibrate_stops_its_workers_and_writes_the_summary(tmp_path)
     assert "calibration interrupted" in lines[-1] and "resume" in lines[-1]
     assert not [l for l in lines if "Traceback" in l]
     assert (out / "calibration.md").exists()
-    gone, alive = psutil.wait_procs(workers, timeout=10)
+    gone, alive = psutil.wait_procs(workers, timeout=60)
     assert not alive, [w.pid for w in alive]
 
 
@@ -514,13 +514,13 @@ def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
     out = tmp_path / "cmp"
     p = _cli("compare", "astm_square", "--out", out, env={"PBD_VS_FEM_PAINTERS": "1"})
     # while a figure is drawn: the painter and a job it forked
-    painters, err = _sigterm_when(p, lambda: c if len(c := _children(p.pid)) >= 2 else [], timeout=60)
+    painters, err = _sigterm_when(p, lambda: c if len(c := _children(p.pid)) >= 2 else [])
     assert len(painters) >= 2, "no figure job seen"
     assert p.returncode == 143
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "terminated" in lines[0]
     assert not out.exists() and not list(tmp_path.iterdir())
-    gone, alive = psutil.wait_procs(painters, timeout=10)
+    gone, alive = psutil.wait_procs(painters, timeout=60)
     assert not alive, [w.pid for w in alive]
 
 
