@@ -11,7 +11,7 @@ import numpy as np
 from .. import pbd
 from ..case import Case
 from ..pbd import rules
-from ..io import claim_output, default_every, output_directory
+from ..io import MARKER, claim_output, default_every, output_directory
 from ..pbd.engine import divergence_bound
 from ..pbd.inversion import beyond_bound, check_poisson_k
 from ..pbd.memory import check_run_memory
@@ -26,6 +26,31 @@ class Interrupted(KeyboardInterrupt):
     """Ctrl-C during a run; the message says which steps were kept."""
 
 
+#: The file that marks a run's directory as partial (interrupted, or
+#: stopped by a blow-up): its steps are those before the stop.
+PARTIAL = "PARTIAL.txt"
+
+
+def partial_directory(out) -> Path:
+    """Where the partial steps of a run into `out` go: `out` itself unless
+    it holds a finished run, which is kept; then beside it, ``OUT.partial``."""
+    out = Path(out)
+    finished = (out / MARKER).is_file() and not (out / PARTIAL).exists()
+    return out.with_name(out.name + ".partial") if finished else out
+
+
+def write_partial(model, partial, out, why: str) -> str:
+    """Write the steps of `partial` (arrays only: values near overflow
+    cannot be drawn) where `partial_directory` says, marked partial;
+    returns the words that say where they are."""
+    where = partial_directory(out)
+    with output_directory(where) as tmp:
+        pbd.write_run(model, partial, tmp, figures=False)
+        (tmp / PARTIAL).write_text(f"a partial run: {why}; steps 0..{int(partial.steps[-1])} saved\n")
+    kept = f"steps 0..{int(partial.steps[-1])} kept in {where / 'pbd.npz'}"
+    return kept + (f" (the finished run in {Path(out)} is kept)" if where != Path(out) else "")
+
+
 def _finite_or_raise(case, model, traj, out):
     """A state whose pseudo-energies overflow (finite positions, absurd
     lengths) is a blow-up too: keep the steps before it, then raise."""
@@ -37,9 +62,7 @@ def _finite_or_raise(case, model, traj, out):
     if i > 0:
         partial = replace(traj, steps=traj.steps[:i], positions=traj.positions[:i], pe1=traj.pe1[:i],
                           pe2=traj.pe2[:i], broken=traj.broken[:i])
-        with output_directory(out) as tmp:
-            pbd.write_run(model, partial, tmp, figures=False)
-        kept = f"; steps 0..{int(traj.steps[i - 1])} kept in {Path(out) / 'pbd.npz'}"
+        kept = "; " + write_partial(model, partial, out, f"the pseudo-energies overflow by step {int(traj.steps[i])}")
     raise pbd.NumericalError(
         f"case {case.name!r}: the pseudo-energies overflow by step {int(traj.steps[i])} (bond lengths beyond "
         f"floating point); accepted: smaller leader displacements{kept}"
@@ -125,10 +148,7 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
             partial = getattr(err, "partial", None)
             kept = ""
             if partial is not None:
-                # the arrays only: values near overflow cannot be drawn
-                with output_directory(out) as tmp:
-                    pbd.write_run(model, partial, tmp, figures=False)
-                kept = f"steps 0..{int(partial.steps[-1])} kept in {Path(out) / 'pbd.npz'}"
+                kept = write_partial(model, partial, out, "interrupted" if isinstance(err, KeyboardInterrupt) else str(err))
             if isinstance(err, KeyboardInterrupt):
                 raise Interrupted(f"case {case.name!r}: interrupted; " + (kept or "nothing written")) from None
             raise pbd.NumericalError(f"case {case.name!r}: {err}" + (f"; {kept}" if kept else ""), partial) from None
