@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..comparisons import calibrate_cli  # lazy: the studies' import (0.5 s) only for this command
+    from ..comparisons import calibrate_cli  # lazy: the studies and scikit-fem, 0.2 s of CPU at start-up (of 0.8), only for this command
 
     base = load_case(args.case) if args.case else None
     print(calibrate_cli(args.out, quick=args.quick, base_case=base, jobs=args.jobs, scheduler=args.scheduler))

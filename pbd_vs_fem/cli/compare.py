@@ -42,7 +42,7 @@ def command(args) -> int:
     # (pbd_vs_fem/fast/painters.py)
     painters = fast_painters.start(warm=("pbd_vs_fem.comparisons.plots",))
     try:
-        from ..comparisons import compare_case_cli  # lazy: the studies' import (0.5 s) overlaps the painter's start
+        from ..comparisons import compare_case_cli  # lazy: the studies and scikit-fem (0.2 s of CPU) load while the painter starts
 
         case = with_fem_options(load_case(args.case), args)
         out = args.out if args.out is not None else Path("out") / case.name

@@ -12,7 +12,7 @@ from .common import add_fem_options, describe, load_case, out_dir, with_fem_opti
 def fem_trouble(case):
     """An FEM solve that cannot reach the load is an error naming the case,
     how far it got and what to change -- not a traceback."""
-    from ..fem import LoadError  # lazy: scikit-fem and the FEM package (0.4 s) only for the commands that solve
+    from ..fem import LoadError  # lazy: scikit-fem and the FEM package, 0.1 s of CPU at start-up, only where a case is solved
 
     try:
         yield
@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..fem import cli_run  # lazy: scikit-fem and the FEM package (0.4 s) only for the commands that solve
+    from ..fem import cli_run  # lazy: scikit-fem and the FEM package, 0.1 s of CPU at start-up, only where a case is solved
 
     case = with_fem_options(load_case(args.case), args)
     with claim_output(args.out), fem_trouble(case):  # the lock before the solve

@@ -50,7 +50,7 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..comparisons import report_cli  # lazy: the studies' import (0.5 s) only for this command
+    from ..comparisons import report_cli  # lazy: the studies and scikit-fem, 0.2 s of CPU at start-up (of 0.8), only for this command
 
     if args.calibration is not None:
         check_calibration(args.calibration)

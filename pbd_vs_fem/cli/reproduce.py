@@ -11,7 +11,7 @@ _QUOTING = ("A reading is a name or a key=value,... set; names with spaces are q
 
 def reading_names() -> str:
     """The help's list of readings (the reproduction study's `READINGS`)."""
-    from ..comparisons.reproduction import READINGS  # lazy: the study's import (0.5 s) only when this help is shown
+    from ..comparisons.reproduction import READINGS  # lazy: the studies and scikit-fem (0.2 s of CPU) only when this help is shown
 
     return "readings:\n" + "\n".join(f"  {name!r:<40} {', '.join(f'{k}={v}' for k, v in d.items()) or '(the spec)'}"
                                      for name, d in READINGS.items()) + "\n\n" + _QUOTING
@@ -42,7 +42,7 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..comparisons.reproduction import parse_reading, reproduce_cli  # lazy: the study's import (0.5 s)
+    from ..comparisons.reproduction import parse_reading, reproduce_cli  # lazy: the studies and scikit-fem (0.2 s of CPU)
 
     readings = [parse_reading(r) for r in args.readings] if args.readings else None  # before any work
     with output_directory(args.out) as tmp:  # locked, staged and marked as run, compare and report are
