@@ -333,3 +333,17 @@ def test_an_interrupted_rerun_keeps_the_finished_run_and_writes_its_steps_beside
     assert main(["run", "shear_square", "--out", str(beside), "--steps", "500", "--every", "10"]) == 130
     assert f"kept in {beside / 'pbd.npz'}" in capsys.readouterr().err
     assert not (tmp_path / "K.partial.partial").exists()
+
+
+@pytest.mark.parametrize("plane", ["stress", "strain"])
+def test_the_nu_range_the_help_states_is_the_one_the_fem_settings_accept(plane):
+    from pbd_vs_fem.case import PLANES, FEMSettings
+    from pbd_vs_fem.cli.common import NU_RANGE
+
+    assert set(NU_RANGE) == set(PLANES)
+    lo, hi = NU_RANGE[plane]
+    for nu in (lo + 1e-9, 0.5 * (lo + hi), hi - 1e-9):
+        FEMSettings(nu=nu, plane=plane)
+    for nu in (lo, hi):
+        with pytest.raises(ValueError):
+            FEMSettings(nu=nu, plane=plane)

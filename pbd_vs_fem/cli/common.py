@@ -9,6 +9,7 @@ import math
 import textwrap
 from pathlib import Path
 
+from ..case import FEM_MODELS, PLANES
 from ..casefile import CaseFileError, is_case_file, resolve_case
 from ..catalogue import CASES
 from ..pbd.memory import check_run_memory, parse_bytes
@@ -88,8 +89,9 @@ def positive_float(name):
     return conv
 
 
-#: The Poisson ratios a 2D isotropic material accepts, by plane: plane
-#: stress in (-1, 1), plane strain in (-1, 0.5) (docs/model.md).
+#: The Poisson ratios a 2D isotropic material accepts, by plane (`PLANES`):
+#: plane stress in (-1, 1), plane strain in (-1, 0.5) (docs/model.md), as
+#: `FEMSettings` checks them.
 NU_RANGE = {"stress": (-1.0, 1.0), "strain": (-1.0, 0.5)}
 
 
@@ -166,13 +168,13 @@ def load_case(spec: str, max_memory=None):
 
 # ------------------------------------------------------------ FEM options ---
 def add_fem_options(p) -> None:
-    p.add_argument("--model", choices=("linear", "neo-hookean"), help="FEM material model (default: the case's)")
+    p.add_argument("--model", choices=FEM_MODELS, help="FEM material model (default: the case's)")
     p.add_argument("--nu", type=nu, help="Poisson ratio of the FEM material (default: the case's): in (-1, 1) "
                                          "with plane stress, in (-1, 0.5) with plane strain")
     p.add_argument("--order", type=int, choices=(1, 2), help="FEM element order (default: the case's)")
     p.add_argument("--h", type=positive_float("--h"), help="FEM mesh size in lattice units, at most half the body's "
                                                            "smaller extent (default: the case's)")
-    p.add_argument("--plane", choices=("stress", "strain"), help="plane stress or plane strain (default: the case's)")
+    p.add_argument("--plane", choices=PLANES, help="plane stress or plane strain (default: the case's)")
 
 
 def with_fem_options(case, args):
