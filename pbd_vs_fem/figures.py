@@ -20,7 +20,6 @@ displacement, where the label says "/ d".
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import contextvars
 import re
@@ -32,13 +31,12 @@ from .io import atomic_path
 
 
 def headless():
-    """matplotlib, with pyplot and the PDF backend's font subsetting loaded,
-    drawing off screen unless the caller chose a backend already (importing
+    """matplotlib, with pyplot loaded, drawing off screen unless the caller chose a backend already (importing
     the figure code leaves the backend alone; drawing picks Agg)."""
     import matplotlib  # lazy: matplotlib's import (0.3 s) only where a figure is drawn
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.backends._backend_pdf_ps, matplotlib.pyplot  # noqa: E401 # lazy: as matplotlib's, above
+    import matplotlib.pyplot  # lazy: as matplotlib's, above
     return matplotlib
 
 #: Resolution of every PNG.
@@ -198,121 +196,11 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
             if vector:
                 _rasterize_dense(fig)
                 vpath = path.with_suffix("." + VECTOR)
-                with atomic_path(vpath) as tmp, _subsets_without_layout_tables():
+                with atomic_path(vpath) as tmp:
                     fig.savefig(tmp, format=VECTOR, dpi=dpi, bbox_inches=bbox)
     finally:
         plt.close(fig)
     return path
-
-
-#: OpenType layout tables: glyph substitution and positioning rules that a
-#: text shaper reads. A PDF's text is already shaped (glyphs placed one by
-#: one, through the CID-to-glyph map), so its embedded fonts never use them.
-LAYOUT_TABLES = ("GSUB", "GPOS", "GDEF", "BASE", "JSTF", "MATH")
-
-
-class _SubsetWithoutLayout:
-    """`fontTools.subset` as matplotlib's PDF backend calls it, except that
-    the fonts it loads for subsetting leave out `LAYOUT_TABLES`.
-
-    Subsetting DejaVu Sans spends three quarters of its time reading and
-    pruning its GSUB/GPOS tables (about 60 of 80 ms per font and PDF,
-    measured), for tables no PDF reader consults. The glyphs, their
-    metrics, cmap and names embedded are the same (tested)."""
-
-    def __init__(self, module):
-        self._module = module
-
-    def __getattr__(self, name):
-        return getattr(self._module, name)
-
-    def load_font(self, fontfile, options, *args, **kw):
-        options.drop_tables = list(options.drop_tables) + [t for t in LAYOUT_TABLES if t not in options.drop_tables]
-        options.layout_features = []
-        key = _font_key(fontfile, options, args, kw)
-        if key is not None and _READY_FONTS.get(key):
-            return _READY_FONTS[key].pop()
-        font = self.load_lean(fontfile, options, *args, **kw)
-        _LOADED.append((key, fontfile, options, font))
-        return font
-
-    def load_lean(self, fontfile, options, *args, **kw):
-        """The font as fontTools loads it, less `LAYOUT_TABLES`."""
-        font = self._module.load_font(fontfile, options, *args, **kw)
-        # gone before subsetting starts: fontTools (4.69) reads and walks
-        # GSUB/GPOS for its 64k-glyph layout check before it prunes the
-        # dropped tables (2.4 of 20 ms per font and PDF, measured). The
-        # legacy 'kern' table goes too where GPOS was there, as the
-        # subsetter drops it then (unless told to keep it): the same font.
-        drop = list(LAYOUT_TABLES)
-        if "GPOS" in font and not getattr(options, "legacy_kern", False):
-            drop.append("kern")
-        for tag in drop:
-            if tag in font:
-                del font[tag]
-        return font
-
-
-#: Fonts loaded for subsetting ahead of use (`prepare_fonts`), by
-#: `_font_key`; each is used once (the subsetter changes it).
-_READY_FONTS: dict[tuple, list] = {}
-#: (key, file, options, font) of the last fonts loaded for subsetting
-#: (what `prepare_fonts` prepares copies of; a few, not every PDF's).
-_LOADED: collections.deque = collections.deque(maxlen=4)
-
-
-def _font_key(fontfile, options, args, kw):
-    """What a font loaded for subsetting depends on: the file, the face and
-    the loading options (None: a call `prepare_fonts` does not cover)."""
-    if args or kw:
-        return None
-    return (str(fontfile), getattr(fontfile, "face_index", 0), options.font_number, options.recalc_bounds,
-            options.recalc_timestamp, tuple(options.drop_tables))
-
-
-def prepare_fonts(copies: int = 2) -> int:
-    """Load, for each font subset since the last call (e.g. by a warm-up
-    PDF), `copies` fonts ready for the next subsets, with the tables that
-    subsetting read already decompiled; `_SubsetWithoutLayout.load_font`
-    hands them out, one per subset. The subsets are byte for byte the same
-    (tested); what moves is when the font file is read and parsed: into a
-    painter's idle time (`pbd_vs_fem.fast.painters`), about 12 ms a subset for
-    DejaVu Sans (measured). Returns the number of fonts prepared."""
-    subset = headless().backends._backend_pdf_ps.subset  # fontTools.subset, as the PDF backend calls it
-    seen, done = set(), 0
-    loaded = list(_LOADED)
-    _LOADED.clear()
-    for key, fontfile, options, used in loaded:
-        if key is None or key in seen:
-            continue
-        seen.add(key)
-        tags = [t for t in used.tables if t != "GlyphOrder"]
-        ready = _READY_FONTS.setdefault(key, [])
-        while len(ready) < copies:
-            font = _SubsetWithoutLayout(subset).load_lean(fontfile, options)
-            font.getGlyphOrder()
-            for tag in tags:
-                if tag in font:
-                    font[tag]
-            ready.append(font)
-            done += 1
-    return done
-
-
-@contextlib.contextmanager
-def _subsets_without_layout_tables():
-    """Within this block matplotlib's PDF backend subsets fonts through
-    `_SubsetWithoutLayout` (left as it is where its internals differ)."""
-    pdfps = headless().backends._backend_pdf_ps
-    real = getattr(pdfps, "subset", None)
-    if real is None or not hasattr(real, "load_font") or isinstance(real, _SubsetWithoutLayout):
-        yield
-        return
-    pdfps.subset = _SubsetWithoutLayout(real)
-    try:
-        yield
-    finally:
-        pdfps.subset = real
 
 
 #: Superscript digits and minus, for exponents written as plain text.

@@ -112,83 +112,17 @@ def _embedded_fonts(pdf: bytes):
 
 
 @pytest.mark.vector_figures
-def test_pdf_embeds_one_subset_per_font_without_layout_tables(tmp_path):
+def test_pdf_embeds_one_subset_per_font(tmp_path):
     """ν and the minus sign (past U+00FF) share the subset of the Latin
-    letters (ps.fonttype 42), and the embedded font carries no OpenType
-    layout tables, which no PDF reader uses."""
+    letters (ps.fonttype 42)."""
     fig = _figure()
     fig.axes[0].set_xlabel("ν − 1 (a Poisson ratio less one)")
     png = figures.save(fig, tmp_path / "f.png")
     fonts = _embedded_fonts(png.with_suffix(".pdf").read_bytes())
     assert len(fonts) == 1
     font = fonts[0]
-    assert not set(figures.LAYOUT_TABLES) & set(font.keys())
     cmap = font.getBestCmap()
     assert {ord("ν"), ord("−"), ord("a"), ord("(")} <= set(cmap)
-
-
-def test_subsets_without_layout_tables_embed_the_same_glyphs():
-    """The subset matplotlib's PDF backend embeds, with and without the
-    layout tables: the same glyphs (outlines and advance widths, by name)
-    and the same character map."""
-    import matplotlib.font_manager as fm
-    from matplotlib.backends import _backend_pdf_ps as pdfps
-    from matplotlib.ft2font import FT2Font
-
-    path = fm.findfont("DejaVu Sans")
-    ft = FT2Font(path)
-    gids = {ft.get_char_index(ord(c)) for c in "Poisson ratio ν − |u| / d (lattice units) 0123456789"}
-    fontpath = fm.FontPath(path, 0) if hasattr(fm, "FontPath") else path
-
-    def subset():
-        with pdfps.get_glyphs_subset(fontpath, gids) as s:
-            buf = pdfps.font_as_file(s.font)
-        from fontTools.ttLib import TTFont
-
-        return TTFont(buf)
-
-    full = subset()
-    with figures._subsets_without_layout_tables():
-        lean = subset()
-    assert "GPOS" in full and "GSUB" in full  # the test sees what it removes
-    assert not set(figures.LAYOUT_TABLES) & set(lean.keys())
-    assert full.getBestCmap() == lean.getBestCmap()
-    for name in set(full.getBestCmap().values()) | {".notdef"}:
-        assert full["hmtx"][name] == lean["hmtx"][name]
-        assert full["glyf"][name].compile(full["glyf"]) == lean["glyf"][name].compile(lean["glyf"])
-    assert pdfps.subset is not None and not isinstance(pdfps.subset, figures._SubsetWithoutLayout)  # restored
-
-
-def test_layout_tables_removed_at_load_give_the_font_the_subsetter_prunes_itself():
-    """`_SubsetWithoutLayout.load_font` deletes the layout tables (and the
-    legacy 'kern' the subsetter drops beside GPOS) before subsetting starts:
-    the saved subset is byte for byte the one fontTools makes when it drops
-    them itself."""
-    import io
-
-    import matplotlib.font_manager as fm
-    from fontTools import subset
-
-    path = fm.findfont("DejaVu Sans")
-
-    def subset_bytes(module):
-        options = subset.Options(glyph_names=True, recommended_glyphs=True)
-        options.drop_tables += list(figures.LAYOUT_TABLES)
-        options.layout_features = []
-        font = module.load_font(path, options)
-        loaded = set(font.keys())
-        s = subset.Subsetter(options)
-        s.populate(text="Poisson ratio ν − |u| / d 0123456789")
-        s.subset(font)
-        buf = io.BytesIO()
-        font.save(buf)
-        return buf.getvalue(), loaded
-
-    own, own_loaded = subset_bytes(subset)
-    lean, lean_loaded = subset_bytes(figures._SubsetWithoutLayout(subset))
-    assert {"GPOS", "GSUB", "kern"} <= own_loaded  # the test sees what is removed
-    assert not {"GPOS", "GSUB", "kern"} & lean_loaded
-    assert lean == own
 
 
 def test_save_writes_png_at_the_house_compression_level_with_matplotlib_s_pixels(tmp_path):
@@ -213,34 +147,3 @@ def test_save_writes_png_at_the_house_compression_level_with_matplotlib_s_pixels
     plt.close(fig)
     assert figures.PNG_COMPRESS_LEVEL != 6 and png.read_bytes() != buf.getvalue()
     assert np.array_equal(np.asarray(Image.open(png)), np.asarray(Image.open(io.BytesIO(buf.getvalue()))))
-
-
-def test_fonts_prepared_ahead_give_the_same_subsets():
-    """`prepare_fonts`: the fonts loaded for the next subsets (tables
-    decompiled ahead) give byte for byte the subset a font loaded when
-    needed gives, and each is handed out once."""
-    import matplotlib.font_manager as fm
-    from matplotlib.backends import _backend_pdf_ps as pdfps
-    from matplotlib.ft2font import FT2Font
-
-    path = fm.findfont("DejaVu Sans")
-    ft = FT2Font(path)
-    fontpath = fm.FontPath(path, 0) if hasattr(fm, "FontPath") else path
-
-    def subset(text):
-        gids = {ft.get_char_index(ord(c)) for c in text}
-        with figures._subsets_without_layout_tables(), pdfps.get_glyphs_subset(fontpath, gids) as s:
-            return pdfps.font_as_file(s.font).getvalue()
-
-    figures._READY_FONTS.clear()
-    figures._LOADED.clear()  # (earlier tests' PDFs)
-    first = subset("warm-up ν")  # what a painter's warm-up subsets
-    assert figures.prepare_fonts(copies=2) == 2
-    (key,) = figures._READY_FONTS
-    texts = ["Poisson ratio ν − |u| / d 0123456789", "lattice units ×⁻¹"]
-    ready = [subset(t) for t in texts]  # from the prepared fonts
-    assert figures._READY_FONTS[key] == []
-    fresh = [subset(t) for t in texts]  # loaded when needed
-    assert ready == fresh and first == subset("warm-up ν")
-    assert figures.prepare_fonts(copies=1) == 1  # from the last subsets
-    figures._READY_FONTS.clear()

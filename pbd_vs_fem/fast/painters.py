@@ -135,10 +135,8 @@ def _warm_up(modules) -> None:
     ax.legend()
     with plt.rc_context(figures.RC):
         for fmt in ("png", figures.VECTOR):
-            with figures._subsets_without_layout_tables():
-                fig.savefig(io.BytesIO(), format=fmt, dpi=20, bbox_inches=fig.bbox_inches)
+            fig.savefig(io.BytesIO(), format=fmt, dpi=20, bbox_inches=fig.bbox_inches)
     plt.close(fig)
-    figures.prepare_fonts(copies=2)  # each job's PDF subsets its fonts from these
 
 
 def resolve(draw):
