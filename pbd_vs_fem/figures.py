@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import re
 from pathlib import Path
 
 import numpy as np
@@ -172,13 +171,6 @@ def _rasterize_dense(fig) -> None:
                 art.set_rasterized(True)
 
 
-#: zlib level of the PNGs (Pillow's default is 6). The pixels are the same
-#: at every level; at 3 the comparison's four PNGs encode in 45 ms less
-#: (of ~110 ms each, draw included) and are 1-13 % larger (measured:
-#: 175 -> 186, 266 -> 268, 80 -> 91, 121 -> 131 kB); 1 was no faster.
-PNG_COMPRESS_LEVEL = 3
-
-
 def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     """Write `path` (PNG at `dpi`) and, if `vector` (and not within
     `raster_only`), the PDF beside it; close the figure. Returns the PNG's
@@ -188,103 +180,15 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     vector = vector and not _RASTER_ONLY.get()
     try:
         with plt.rc_context(RC):
-            bbox = _settle(fig, dpi)
-            fmt = path.suffix[1:] or "png"
-            png = {"pil_kwargs": {"compress_level": PNG_COMPRESS_LEVEL}} if fmt == "png" else {}
             with atomic_path(path) as tmp:
-                fig.savefig(tmp, dpi=dpi, format=fmt, bbox_inches=bbox, **png)
+                fig.savefig(tmp, dpi=dpi, format=path.suffix[1:] or "png")
             if vector:
                 _rasterize_dense(fig)
-                vpath = path.with_suffix("." + VECTOR)
-                with atomic_path(vpath) as tmp:
-                    fig.savefig(tmp, format=VECTOR, dpi=dpi, bbox_inches=bbox)
+                with atomic_path(path.with_suffix("." + VECTOR)) as tmp:
+                    fig.savefig(tmp, format=VECTOR, dpi=dpi)
     finally:
         plt.close(fig)
     return path
-
-
-#: Superscript digits and minus, for exponents written as plain text.
-_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
-
-
-def _log_formatter_class():
-    mticker = headless().ticker
-
-    class PlainLogFormatter(mticker.LogFormatterSciNotation):
-        """matplotlib's log-axis labels (10^-1, 2 x 10^-1) written as plain
-        text with superscript digits (10⁻¹, 2×10⁻¹) instead of mathtext: the
-        same labels at the same ticks, without a TeX parse of every label at
-        every draw (measured: the lag curve's three draws 0.25-0.3 s faster
-        of about 0.4-1.0 s at load 2-3) and without mathtext's glyphs as a
-        second font subset in the PDF. A label it cannot rewrite (a
-        non-integer exponent) stays as matplotlib writes it."""
-
-        _mathtext = re.compile(r"^\$\\mathdefault\{(?:([0-9.]+)\\times\s*)?([0-9.]+)\^\{(-?[0-9]+)\}\}\$$")
-
-        def __call__(self, x, pos=None):
-            s = super().__call__(x, pos)
-            m = self._mathtext.match(s)
-            if m is None:
-                return s
-            coeff, base, exp = m.groups()
-            return (f"{coeff}\u00d7" if coeff else "") + base + exp.translate(_SUPERSCRIPT)
-
-    return PlainLogFormatter
-
-
-def plain_log_labels(fig) -> None:
-    """Give every log axis of `fig` that carries matplotlib's default
-    formatter `PlainLogFormatter`'s plain-text labels instead."""
-    mticker = headless().ticker
-    cls = _log_formatter_class()
-    for ax in fig.axes:
-        for axis in (ax.xaxis, ax.yaxis):
-            for get, put in ((axis.get_major_formatter, axis.set_major_formatter),
-                             (axis.get_minor_formatter, axis.set_minor_formatter)):
-                f = get()
-                if type(f) is mticker.LogFormatterSciNotation:
-                    put(cls(base=f._base, labelOnlyBase=f.labelOnlyBase, minor_thresholds=f.minor_thresholds,
-                            linthresh=f._linthresh))
-
-
-def _settle(fig, dpi):
-    """Lay `fig` out once (at the PNG's resolution) and freeze that layout;
-    return the box `savefig.bbox` asks for (None: the whole figure).
-
-    What each `savefig` would otherwise do again for each file: a draw to
-    run the layout engine and find the tight box, then the real draw. The
-    layout and box are the same for the PNG and the PDF (lengths in
-    inches), so two files cost one layout pass and two real draws. The
-    layout engine runs on its own, not inside a draw with rendering off
-    (`Figure.draw_without_rendering`): that draw's walk over every artist
-    after the layout changes nothing the box or the files depend on (the
-    PNG is matplotlib's own, pixel for pixel: tested) and cost a quarter
-    of the layout time (measured on the comparison's figures).
-    """
-    mpl = headless()
-    plain_log_labels(fig)
-    tight = mpl.rcParams["savefig.bbox"] == "tight"
-    engine = fig.get_layout_engine()
-    if engine is None and not tight:
-        return None
-    old = fig.dpi
-    try:
-        fig.set_dpi(dpi)
-        renderer = fig._get_renderer()
-        draw_disabled = getattr(renderer, "_draw_disabled", None)
-        if engine is not None and draw_disabled is not None:
-            with draw_disabled():
-                engine.execute(fig)
-        else:  # no engine (the draw sets what the tight box measures), or no such switch
-            fig.draw_without_rendering()
-        bbox = fig.get_tightbbox(renderer).padded(mpl.rcParams["savefig.pad_inches"]) if tight else None
-    finally:
-        fig.set_dpi(old)
-    # the layout found above stays; with no engine at all (not even the
-    # 'none' placeholder) savefig skips its own layout draw
-    with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
-        fig.set_layout_engine(None)
-    return bbox
 
 
 def saved_files(png: Path, vector: bool = True) -> list[Path]:

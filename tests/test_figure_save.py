@@ -55,7 +55,6 @@ def test_save_writes_the_png_matplotlib_would(tmp_path, make):
     from PIL import Image
 
     ref = make()
-    figures.plain_log_labels(ref)  # the house's log labels (tested in test_figures.py)
     buf = io.BytesIO()
     dpi = 100  # the layout is the subject; fewer pixels to compare
     with plt.rc_context(figures.RC):
@@ -123,27 +122,3 @@ def test_pdf_embeds_one_subset_per_font(tmp_path):
     font = fonts[0]
     cmap = font.getBestCmap()
     assert {ord("ν"), ord("−"), ord("a"), ord("(")} <= set(cmap)
-
-
-def test_save_writes_png_at_the_house_compression_level_with_matplotlib_s_pixels(tmp_path):
-    """`save` encodes at `PNG_COMPRESS_LEVEL` (zlib): other bytes than
-    Pillow's default level, the same pixels."""
-    import io
-
-    import matplotlib.pyplot as plt
-    from PIL import Image
-
-    def make():
-        fig, ax = plt.subplots(figsize=(2, 1.5))
-        ax.plot(np.linspace(0, 1, 50), np.linspace(0, 1, 50) ** 2)
-        return fig
-
-    png = figures.save(make(), tmp_path / "f.png", vector=False)
-    fig = make()
-    with plt.rc_context(figures.RC):
-        bbox = figures._settle(fig, figures.DPI)
-        buf = io.BytesIO()
-        fig.savefig(buf, dpi=figures.DPI, format="png", bbox_inches=bbox)
-    plt.close(fig)
-    assert figures.PNG_COMPRESS_LEVEL != 6 and png.read_bytes() != buf.getvalue()
-    assert np.array_equal(np.asarray(Image.open(png)), np.asarray(Image.open(io.BytesIO(buf.getvalue()))))
