@@ -180,7 +180,9 @@ def add_parser(sub) -> None:
         "DIR/pbd.npz             reference, kind (0 leader, 1 follower, 2 frame), steps, positions, pe1, pe2\n"
         "DIR/configuration.png   the saved steps over a PE1 contour (and .pdf)\n"
         "DIR/tracked_x.png       x(t) of the tracked sites, where the case has some\n"
-        "DIR/pbd.pvd, pbd_vtu/   the series for ParaView"))
+        "DIR/pbd.pvd, pbd_vtu/   the series for ParaView\n"
+        "Interrupted (Ctrl-C, SIGTERM) or blown up, it keeps the steps done: in DIR, or beside it in DIR.partial\n"
+        "where DIR holds a finished run, which stays as it was (each marked PARTIAL.txt)."))
     r.add_argument("case", help="a catalogue name (pbd-vs-fem cases) or a .toml case file")
     r.add_argument("--out", required=True, type=out_dir, metavar="DIR", help="output directory")
     r.add_argument("--every", type=positive_int("--every"),
