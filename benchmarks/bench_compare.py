@@ -74,7 +74,7 @@ def breakdown(case):
           f"{t_fit / f.evaluations * 1e3:.0f} ms each)")
     comp, t_all = _t(compare_case, case)
     print(f"  compare_case total         {t_all:8.3f} s")
-    from pbd_vs_fem import painters
+    from pbd_vs_fem.fast import painters
     from pbd_vs_fem.comparisons.outputs.comparison import compare_case_cli
 
     t_ws = {}
@@ -197,7 +197,9 @@ def _stages_child(out: str, use_painters: bool) -> None:
     def at(who, what):
         events.append((time.perf_counter() - t_start, who, what))
 
-    from pbd_vs_fem import cli, painters
+    from pbd_vs_fem import cli
+    from pbd_vs_fem.cli import compare as cli_compare
+    from pbd_vs_fem.fast import painters
 
     at("command", "imports of the command line")
     os.environ[painters.ENV] = "1" if use_painters else "0"  # painters whatever the load, or none
@@ -244,7 +246,7 @@ def _stages_child(out: str, use_painters: bool) -> None:
 
         setattr(mod, name, g)
 
-    real_load = cli._load
+    real_load = cli_compare.load_case
 
     def load(*a, **k):
         r = real_load(*a, **k)
@@ -259,7 +261,7 @@ def _stages_child(out: str, use_painters: bool) -> None:
         at("command", "comparison modules imported")
         return r
 
-    cli._load = load
+    cli_compare.load_case = load
     with contextlib.redirect_stdout(io.StringIO()):
         cli.main(["compare", "astm_square", "--out", out])
     at("command", "end")

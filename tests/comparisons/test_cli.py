@@ -238,14 +238,15 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path, monk
     assert (res.computed, res.skipped, len(res.rows)) == (len(configs) - 2, 2, 3 * len(configs))
 
 
-@pytest.mark.skipif(not __import__("pbd_vs_fem.painters").painters.available(), reason="needs painters (Linux)")
+@pytest.mark.skipif(not __import__("pbd_vs_fem.fast.painters").fast.painters.available(), reason="needs painters (Linux)")
 def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_case, monkeypatch):
     """Every figure drawn by the painter's processes (those of the state at
     ν and the lag curve while this process fits ν): the same files as
     drawn here, and none of them drawn here."""
     import os
 
-    from pbd_vs_fem import figures, painters
+    from pbd_vs_fem import figures
+    from pbd_vs_fem.fast import painters
     from pbd_vs_fem.comparisons.measures import engines
     from pbd_vs_fem.comparisons.outputs import comparison
 
@@ -286,11 +287,11 @@ def test_compare_with_painters_writes_what_one_process_writes(tmp_path, strip_ca
     assert not p._dir.exists()  # the jobs' data removed
 
 
-@pytest.mark.skipif(not __import__("pbd_vs_fem.painters").painters.available(), reason="needs painters (Linux)")
+@pytest.mark.skipif(not __import__("pbd_vs_fem.fast.painters").fast.painters.available(), reason="needs painters (Linux)")
 def test_compare_failing_after_the_first_figures_stops_the_painter_and_leaves_nothing(tmp_path, strip_case, monkeypatch):
     import os
 
-    from pbd_vs_fem import painters
+    from pbd_vs_fem.fast import painters
     from pbd_vs_fem.comparisons.outputs import comparison
     from pbd_vs_fem.comparisons.studies import compare
 

@@ -98,7 +98,7 @@ def table_csv(metrics: dict) -> str:
 
 def write_comparison(comp: Comparison, out, figures: bool = True, painters=None, sent=()) -> list[Path]:
     """Write metrics.json, comparison.csv, comparison.md and the figures to
-    `out`. With `painters` (`pbd_vs_fem.painters.Painters`) the figures are
+    `out`. With `painters` (`pbd_vs_fem.fast.painters.Painters`) the figures are
     theirs: those in `sent` were submitted already, the rest are submitted
     here, and all are waited for before this returns."""
     out = Path(out)
@@ -128,7 +128,7 @@ def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, p
     the case's inversion bound is refused unless `allow_inversion` (then the
     text ends with a note saying so).
 
-    With `painters` (`pbd_vs_fem.painters.start()`, which the command line
+    With `painters` (`pbd_vs_fem.fast.painters.start()`, which the command line
     calls before it loads the case) the figures are drawn by the painter's
     processes, each as soon as `compare_case` has what it shows (its
     ``ready``): the same files (tested). Without, they are drawn here

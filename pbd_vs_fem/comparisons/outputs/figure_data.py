@@ -2,7 +2,7 @@
 
 `plots` draws a figure from this data and nothing else, so a figure can be
 drawn by a process that has imported matplotlib but neither engine
-(`pbd_vs_fem.painters`), and the numbers a figure shows can be tested
+(`pbd_vs_fem.fast.painters`), and the numbers a figure shows can be tested
 without drawing it. Each ``*_data(comp)`` takes a `compare.Comparison`
 (or the state at ν that `compare_case` hands to its `at_nu` hook) and
 returns a dict; `FIGURES` pairs each file with its data and its drawing
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ... import figures
-from ...painters import resolve
+from ...fast.painters import resolve
 from ...pbd.model import FOLLOWER, FRAME, LEADER
 
 
@@ -122,7 +122,7 @@ def figure_jobs(comp, out, names=None):
 
 def submit(painters, comp, out, names=None) -> list[str]:
     """Send the figures of `comp` in `names` to `painters`
-    (`pbd_vs_fem.painters.Painters`); returns the names sent."""
+    (`pbd_vs_fem.fast.painters.Painters`); returns the names sent."""
     jobs = figure_jobs(comp, out, names)
     for _, draw, data, path in jobs:
         painters.submit(draw, data, path, dpi=figures.DPI)

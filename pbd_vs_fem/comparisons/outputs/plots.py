@@ -1,7 +1,7 @@
 """Figures of a comparison: overlay, error map, ν_fit curve, lag curve.
 
 Each ``draw_*`` turns its `figure_data` dict into a figure and imports
-neither engine, so a painter process (`pbd_vs_fem.painters`) draws it
+neither engine, so a painter process (`pbd_vs_fem.fast.painters`) draws it
 with nothing but numpy and matplotlib loaded; `figure_data.draw_here`
 draws the same figures from a `Comparison` in this process.
 """

@@ -22,7 +22,7 @@ from tqdm.auto import tqdm
 from ...case import Case
 from ...catalogue import CASES, get_case
 from ...figures import coordinate_labels, figure, legend_outside, raster_only, save as save_figure
-from ...io import check_output_target, output_directory, write_text
+from ...io import check_output_target, default_every, output_directory, write_text
 from ...pbd.model import FOLLOWER, FRAME
 from ...pbd.plots import write_figures
 from . import reproduction_command
@@ -47,8 +47,6 @@ from .page import Page, slug
 QUICK_CASES = ("shear_square", "tensile_square_fracture", "astm_square")
 #: The case of the relaxation and cost sections.
 ASTM_CASE = "astm_square"
-#: Saved steps of a case's run behind its paper-like figures (about as many as `pbd-vs-fem run` keeps).
-FIGURE_SAVES = 250
 
 
 def _spaced(n: int) -> str:
@@ -170,7 +168,7 @@ def paper_like_figures(case, out: Path) -> list[Path]:
     """Run the case's PBD steps and draw the figures the paper shows for it
     (configurations at its saved steps, tracked sites' time series)."""
     with np.errstate(over="ignore", invalid="ignore"):
-        s = solve_pbd(case, run=True, every=max(1, math.ceil(case.steps / FIGURE_SAVES)), save_steps=True, fixed_point=False)
+        s = solve_pbd(case, run=True, every=default_every(case.steps), save_steps=True, fixed_point=False)
     out.mkdir(parents=True, exist_ok=True)
     return write_figures(s.pbd_model, s.trajectory, out)
 
