@@ -94,6 +94,124 @@ def is_wide(points) -> bool:
     return bool(ext[0] > WIDE * max(ext[1], 1e-12))
 
 
+#: Width (inches) of a paper's text block: a figure of panels fills it.
+PAGE_WIDTH = 7.0
+#: Height (inches) of a paper's text block: a figure taller than this does
+#: not fit a page.
+PAGE_HEIGHT = 9.0
+#: The lowest (inches) a panel of a grid should be: below it tick labels
+#: crowd the axis, so fewer panels share a row ...
+MIN_PANEL_HEIGHT = 1.0
+#: ... unless stacking them runs past `PAGE_HEIGHT`; then panels down to
+#: this height are accepted.
+LOW_PANEL_HEIGHT = 0.45
+#: The most panels side by side.
+MAX_COLUMNS = 4
+#: What a row of panels needs beside its axes (inches): y tick labels and
+#: label on the left, the colour bar and its label on the right; and what
+#: it needs above and below (the panel's title, the gap to the next row).
+_ROW_MARGIN = 1.6
+_ROW_GAP = 0.35
+
+
+def _panel_height(n_cols: int, aspect: float, width: float) -> float:
+    return (width - _ROW_MARGIN) / n_cols / max(aspect, 1e-12)
+
+
+def panel_columns(n: int, aspect: float, width: float = PAGE_WIDTH) -> int:
+    """How many of `n` panels, each `aspect` (width / height) wide, share a
+    row of a figure `width` inches wide: of the counts whose panels are at
+    least `MIN_PANEL_HEIGHT` high and whose figure fits `PAGE_HEIGHT`, the
+    one leaving the fewest empty cells, then the most columns; failing that
+    the fewest columns that fit the page with panels at least
+    `LOW_PANEL_HEIGHT` high; 1 where none does (long bars stack)."""
+    counts = range(1, min(n, MAX_COLUMNS) + 1)
+
+    def height(c):
+        return -(-n // c) * (_panel_height(c, aspect, width) + _ROW_GAP) + 0.6
+
+    fits = [c for c in counts if _panel_height(c, aspect, width) >= MIN_PANEL_HEIGHT and height(c) <= PAGE_HEIGHT]
+    if fits:
+        return min(fits, key=lambda c: (-(-n // c) * c - n, -c))
+    low = [c for c in counts if _panel_height(c, aspect, width) >= LOW_PANEL_HEIGHT and height(c) <= PAGE_HEIGHT]
+    return min(low) if low else 1
+
+
+def panel_grid(n: int, span, colour_bar: bool = True, width: float = PAGE_WIDTH):
+    """A figure `width` inches wide with a grid of `n` panels that share one
+    x and one y scale, each showing `span` (dx, dy) at equal aspect; its
+    height follows from the panels' aspect (`fit_panels` makes it exact
+    once the panels are drawn). Returns (fig, axes of shape (rows, cols))."""
+    dx, dy = (max(float(v), 1e-12) for v in span)
+    ncol = panel_columns(n, dx / dy, width)
+    nrow = -(-n // ncol)
+    panel = _panel_height(ncol, dx / dy, width + (0.0 if colour_bar else 0.6))
+    fig, axes = figure(nrow, ncol, figsize=(width, nrow * (panel + _ROW_GAP) + 0.6), squeeze=False, sharex=True,
+                       sharey=True)
+    return fig, axes
+
+
+def panel_labels_outer(axes, n: int) -> None:
+    """Label only the outer sides of a grid of `n` drawn panels (the rest of
+    `axes` switched off): x tick labels under the lowest drawn panel of each
+    column, y tick labels beside the first column, and the panels' axis
+    labels once for the figure (they share their scales, so inner labels
+    would only repeat them, and a long y label beside a low panel would
+    run into the panels above and below)."""
+    nrow, ncol = axes.shape
+    first = axes.ravel()[0]
+    xlabel, ylabel = first.get_xlabel(), first.get_ylabel()
+    for i, ax in enumerate(axes.ravel()):
+        if i >= n:
+            ax.axis("off")
+            continue
+        ax.xaxis.set_tick_params(labelbottom=i + ncol >= n)
+        ax.yaxis.set_tick_params(labelleft=i % ncol == 0)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+    size = first.xaxis.label.get_fontsize()
+    fig = first.figure
+    if xlabel:
+        fig.supxlabel(xlabel, fontsize=size)
+    if ylabel:
+        fig.supylabel(ylabel, fontsize=size)
+
+
+def fit_panels(fig, panels, rounds: int = 4, tol: float = 0.01) -> None:
+    """Set the height of `fig` (its width kept) so that its equal-aspect
+    `panels` fill their layout cells: no band above or below a panel that
+    its aspect leaves empty. The layout engine is run again after each
+    change, as the margins it leaves depend on the height a little."""
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    for _ in range(rounds):
+        engine.execute(fig)
+        w, h = fig.get_size_inches()
+        slack = {}
+        for ax in panels:
+            cell = ax.get_position(original=True)
+            spare = cell.height * h - cell.width * w * ax.get_data_ratio()
+            row = ax.get_subplotspec().rowspan.start
+            slack[row] = min(slack.get(row, spare), spare)
+        total = sum(slack.values())
+        if abs(total) < tol:
+            break
+        fig.set_figheight(max(h - total, 0.5))
+    engine.execute(fig)
+
+
+#: The least width (pixels) of a thumbnail (the reproduction matrix's
+#: images): enough to tell a crack or a neck from the lattice around it.
+THUMBNAIL_WIDTH = 400
+
+
+def thumbnail_dpi(fig, width: int = THUMBNAIL_WIDTH) -> int:
+    """The resolution (72 at least) at which `fig`, saved whole (no tight
+    box), is at least `width` pixels wide."""
+    return max(72, int(-(-(width + 0.5) // fig.get_figwidth())))
+
+
 def coordinate_labels(ax, configuration: str = "reference", unit: str = UNIT, compact: bool = False) -> None:
     """Label x and y as coordinates of the reference or deformed configuration.
 

@@ -42,6 +42,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..case import Case
+from ..figures import thumbnail_dpi
 from . import engines
 
 #: Verdicts, best first.
@@ -1074,7 +1075,7 @@ def thumbnail(run: Run, path: Path) -> Path:
         ax.set_axis_off()
         ax.set_title(str(s), fontsize=5, pad=1)
     fig.subplots_adjust(0.01, 0.01, 0.99, 0.9, 0.05, 0.25)
-    return save_figure(fig, path, dpi=72)
+    return save_figure(fig, path, dpi=thumbnail_dpi(fig))
 
 
 _INERT_UNBROKEN = {("fracture.fictitious", "reference"), ("fracture.leader_bonds", False)}
