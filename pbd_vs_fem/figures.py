@@ -138,17 +138,18 @@ def panel_columns(n: int, aspect: float, width: float = PAGE_WIDTH) -> int:
 
 
 def panel_grid(n: int, span, colour_bar: bool = True, width: float = PAGE_WIDTH):
-    """A figure `width` inches wide with a grid of `n` panels that share one
-    x and one y scale, each showing `span` (dx, dy) at equal aspect; its
-    height follows from the panels' aspect (`fit_panels` makes it exact
-    once the panels are drawn). Returns (fig, axes of shape (rows, cols))."""
+    """A figure `width` inches wide with a grid of `n` panels, each to show
+    `span` (dx, dy) at equal aspect; its height follows from the panels'
+    aspect (`fit_panels` makes it exact once the panels are drawn). The
+    caller gives every panel the same limits: one x and one y scale. (The
+    axes are not shared: matplotlib then measures each axis's tick labels
+    against every sibling's at each layout, an eight-panel figure's layout
+    cost three times over, measured.) Returns (fig, axes (rows, cols))."""
     dx, dy = (max(float(v), 1e-12) for v in span)
     ncol = panel_columns(n, dx / dy, width)
     nrow = -(-n // ncol)
     panel = _panel_height(ncol, dx / dy, width + (0.0 if colour_bar else 0.6))
-    fig, axes = figure(nrow, ncol, figsize=(width, nrow * (panel + _ROW_GAP) + 0.6), squeeze=False, sharex=True,
-                       sharey=True)
-    return fig, axes
+    return figure(nrow, ncol, figsize=(width, nrow * (panel + _ROW_GAP) + 0.6), squeeze=False)
 
 
 def panel_labels_outer(axes, n: int) -> None:
@@ -177,14 +178,20 @@ def panel_labels_outer(axes, n: int) -> None:
         fig.supylabel(ylabel, fontsize=size)
 
 
-def fit_panels(fig, panels, rounds: int = 4, tol: float = 0.01) -> None:
+def fit_panels(fig, panels, rounds: int = 2) -> None:
     """Set the height of `fig` (its width kept) so that its equal-aspect
     `panels` fill their layout cells: no band above or below a panel that
-    its aspect leaves empty. The layout engine is run again after each
-    change, as the margins it leaves depend on the height a little."""
+    its aspect leaves empty.
+
+    The layout engine's result depends a little on the layout it starts
+    from (the colour bar's and the tick labels' boxes of the last pass), so
+    it runs once before the first measurement and once after the last
+    change; in between, each round takes up the slack the last one left
+    (two rounds: within 0.05 in, measured on the catalogue's figures)."""
     engine = fig.get_layout_engine()
     if engine is None:
         return
+    engine.execute(fig)
     for _ in range(rounds):
         engine.execute(fig)
         w, h = fig.get_size_inches()
@@ -194,10 +201,7 @@ def fit_panels(fig, panels, rounds: int = 4, tol: float = 0.01) -> None:
             spare = cell.height * h - cell.width * w * ax.get_data_ratio()
             row = ax.get_subplotspec().rowspan.start
             slack[row] = min(slack.get(row, spare), spare)
-        total = sum(slack.values())
-        if abs(total) < tol:
-            break
-        fig.set_figheight(max(h - total, 0.5))
+        fig.set_figheight(max(h - sum(slack.values()), 0.5))
     engine.execute(fig)
 
 

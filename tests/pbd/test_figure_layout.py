@@ -34,7 +34,7 @@ def _drawn_boxes(fig):
     for k, ax in enumerate(fig.axes):
         if not ax.axison:
             continue
-        owner = "colour bar" if _is_bar(ax) else f"panel {k}"
+        owner = f"colour bar {k}" if _is_bar(ax) else f"panel {k}"
         out.append((owner, "axes", ax.get_window_extent(r)))
         for axis, (lo, hi) in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
             for t in _ticks_in_view(axis, lo, hi):
@@ -156,7 +156,7 @@ def test_flat_panels_are_filled_by_the_body():
             assert (hi - lo) - np.ptp(y) <= 1.2 * bond + 0.05 * np.ptp(y)  # no empty band in the panel
             box, cell = ax.get_position(), ax.get_position(original=True)
             assert np.isclose(box.height * h / (box.width * w), ax.get_data_ratio(), rtol=0.01)  # equal aspect
-            assert np.isclose(box.height, cell.height, rtol=0.03)  # the panel fills its row
+            assert (cell.height - box.height) * h <= 0.05  # the panel fills its row (inches)
         _assert_nothing_overlaps(fig)
     finally:
         plt.close(fig)
