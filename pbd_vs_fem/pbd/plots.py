@@ -141,7 +141,7 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
                 cs = ax.tricontourf(tri, field[:nb], levels=levels, cmap="viridis", alpha=0.8)
             except (ValueError, RuntimeError):
                 cs = None
-    size = max(1.0, min(12.0, 4000.0 / max(model.n_sites, 1)))
+    size = _largest_marker(model)
     for k, colour in COLOURS.items():
         sel = model.kind == k
         ax.scatter(positions[sel, 0], positions[sel, 1], s=size, c=colour, linewidths=0, gid=SITES)
@@ -149,6 +149,19 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
     ax.set_title(label if levels is not None else f"{label}: uniform (round-off)", fontsize=9)
     coordinate_labels(ax, "deformed", compact=is_wide(model.reference[:nb]))
     return cs
+
+
+def _largest_marker(model: PBDModel) -> float:
+    """The sites' marker area (pt²) on a panel of its own: smaller as the
+    sites are more."""
+    return max(1.0, min(12.0, 4000.0 / max(model.n_sites, 1)))
+
+
+def _bond(model: PBDModel) -> float:
+    """The typical bond length: the median of the first shell's."""
+    nbh = model.neighbours
+    length = np.asarray(nbh.length)[np.asarray(nbh.shell) == 1]
+    return float(np.median(length)) if len(length) else 1.0
 
 
 def _body_triangles(model: PBDModel) -> np.ndarray:
@@ -165,8 +178,7 @@ def drawn_box(model: PBDModel, configurations) -> tuple[np.ndarray, np.ndarray]:
     the frame."""
     x = np.asarray(configurations, dtype=float).reshape(-1, 2)
     lo, hi = x.min(axis=0), x.max(axis=0)
-    bond = float(np.median(model.neighbours.length)) if len(model.neighbours.length) else 1.0
-    pad = 0.5 * bond + 0.02 * (hi - lo)
+    pad = 0.5 * _bond(model) + 0.02 * (hi - lo)
     return lo - pad, hi + pad
 
 
@@ -175,13 +187,15 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     ('pe1' or 'pe2') as contour: every panel on one x and y scale fitted to
     the sites drawn (equal aspect) and one colour scale, with one colour bar
     for the figure (none for a field uniform up to round-off)."""
+    if field_name not in FIELD_LENGTH_POWER:
+        raise ValueError(f"field_name must be one of {sorted(FIELD_LENGTH_POWER)}, got {field_name!r}")
     have = {int(t): i for i, t in enumerate(traj.steps)}
     steps = [t for t in steps if t in have] or [int(traj.steps[-1])]
     rows = [have[t] for t in steps]
     lo, hi = drawn_box(model, traj.positions[rows])
     values = getattr(traj, field_name)
     levels = colour_levels(values[rows, : model.n_body], model.case.max_leader_displacement(),
-                           FIELD_LENGTH_POWER.get(field_name, 2))
+                           FIELD_LENGTH_POWER[field_name])
     fig, axes = panel_grid(len(steps), hi - lo, colour_bar=levels is not None)
     panels = list(axes.ravel()[: len(steps)])
     triangles = _body_triangles(model)
@@ -194,9 +208,8 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
             cs = cs if cs is not None else drawn
             ax.set_xlim(lo[0], hi[0])
             ax.set_ylim(lo[1], hi[1])
-        if cs is not None:
-            colorbar(fig, cs, panels, FIELD_LABELS.get(field_name, field_name.upper()), shrink=1.0,
-                     aspect=max(10, 12 * axes.shape[0]))
+        if cs is not None:  # one bar beside the whole grid, about a twelfth of a row wide
+            colorbar(fig, cs, panels, FIELD_LABELS[field_name], shrink=1.0, aspect=max(10, 12 * axes.shape[0]))
         panel_labels_outer(axes, len(steps))
         fig.suptitle(f"{model.case.name}: leaders red, followers blue, frame yellow", fontsize=10)
         fit_panels(fig, panels)
@@ -214,8 +227,7 @@ def site_markers(fig, panels, model: PBDModel) -> None:
     of a bond (`MARKER_FRACTION` of it across), so that a small panel is not
     covered by its own markers; at least 0.1 pt² (a speck at print
     resolution), at most what `configuration_axes` draws alone."""
-    bond = float(np.median(model.neighbours.length)) if len(model.neighbours.length) else 1.0
-    most = max(1.0, min(12.0, 4000.0 / max(model.n_sites, 1)))
+    bond, most = _bond(model), _largest_marker(model)
     for ax in panels:
         x0, x1 = ax.get_xlim()
         points_per_unit = ax.get_position().width * fig.get_figwidth() * 72.0 / max(x1 - x0, 1e-12)

@@ -148,7 +148,7 @@ def test_flat_panels_are_filled_by_the_body():
         assert len(panels) == len(steps)
         rows = [int(np.flatnonzero(traj.steps == t)[0]) for t in steps]
         y = traj.positions[rows][..., 1]
-        bond = float(np.median(model.neighbours.length))
+        bond = float(np.median(model.neighbours.length[model.neighbours.shell == 1]))
         w, h = fig.get_size_inches()
         for ax in panels:
             lo, hi = ax.get_ylim()
