@@ -74,6 +74,9 @@ SITES = "sites"
 #: The colour of a body whose field is uniform up to round-off.
 NEUTRAL = "0.85"
 
+#: What a panel's title adds where its field is uniform up to round-off.
+ROUNDOFF_NOTE = ": uniform (round-off)"
+
 #: How many colour bands a field is contoured in (at most; the levels are
 #: rounded to readable values).
 BANDS = 12
@@ -146,7 +149,7 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
         sel = model.kind == k
         ax.scatter(positions[sel, 0], positions[sel, 1], s=size, c=colour, linewidths=0, gid=SITES)
     ax.set_aspect("equal")
-    ax.set_title(label if levels is not None else f"{label}: uniform (round-off)", fontsize=9)
+    ax.set_title(label if levels is not None else label + ROUNDOFF_NOTE, fontsize=9)
     coordinate_labels(ax, "deformed", compact=is_wide(model.reference[:nb]))
     return cs
 
@@ -194,8 +197,8 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     rows = [have[t] for t in steps]
     lo, hi = drawn_box(model, traj.positions[rows])
     values = getattr(traj, field_name)
-    levels = colour_levels(values[rows, : model.n_body], model.case.max_leader_displacement(),
-                           FIELD_LENGTH_POWER[field_name])
+    pull, power = model.case.max_leader_displacement(), FIELD_LENGTH_POWER[field_name]
+    levels = colour_levels(values[rows, : model.n_body], pull, power)
     fig, axes = panel_grid(len(steps), hi - lo, colour_bar=levels is not None)
     panels = list(axes.ravel()[: len(steps)])
     triangles = _body_triangles(model)
@@ -203,8 +206,11 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     with style():
         for ax, t, i in zip(panels, steps, rows):
             broken = traj.broken_at(t) if getattr(traj, "break_step", None) is not None else None
-            drawn = configuration_axes(ax, model, traj.positions[i], values[i], f"step {t}, {field_name.upper()}",
-                                       triangles, broken, levels=levels)
+            label = f"step {t}, {field_name.upper()}"
+            if levels is not None and colour_levels(values[i, : model.n_body], pull, power) is None:
+                label += ROUNDOFF_NOTE  # one colour of the figure's scale: say that it is no pattern
+            drawn = configuration_axes(ax, model, traj.positions[i], values[i], label, triangles, broken,
+                                       levels=levels)
             cs = cs if cs is not None else drawn
             ax.set_xlim(lo[0], hi[0])
             ax.set_ylim(lo[1], hi[1])

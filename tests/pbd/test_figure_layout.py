@@ -185,10 +185,15 @@ def test_a_round_off_field_gets_no_colours():
             assert np.allclose(fills[0].get_facecolor()[:, :3], 0.85)
     finally:
         plt.close(fig)
-    # the same run's real field is contoured
-    fig = configuration_figure(model, traj, [10, 20], "pe1")
+    # the same run's real field is contoured; a panel at rest among loaded ones keeps the figure's scale and
+    # says that its one colour is round-off
+    rest = traj.pe1.copy()
+    rest[-1] = noise[-1]
+    fig = configuration_figure(model, dataclasses.replace(traj, pe1=rest), [10, 20], "pe1")
     try:
         assert len([ax for ax in fig.axes if _is_bar(ax)]) == 1
+        titles = [ax.get_title() for ax in fig.axes if ax.axison and not _is_bar(ax)]
+        assert ["uniform (round-off)" in s for s in titles] == [False, True]
     finally:
         plt.close(fig)
 
