@@ -214,6 +214,12 @@ def test_reproduce_on_a_reduced_catalogue(tmp_path):
         assert "What the paper left open: thresholds" in text and "threshold +50 %" in text
     thumbs = sorted((tmp_path / "thumbs").glob("*.png"))
     assert thumbs and all(p.stat().st_size < 40_000 for p in thumbs)
+    # the matrix's thumbnails are at least THUMBNAIL_WIDTH (400) pixels wide
+    from matplotlib.image import imread
+
+    from pbd_vs_fem.figures import THUMBNAIL_WIDTH
+
+    assert all(imread(p).shape[1] >= THUMBNAIL_WIDTH >= 400 for p in thumbs)
     # a frame held at rest bends the crack edge: the measured bulge differs
     b = {v.reading: v.values for v in res.verdicts
          if v.case == "tensile_square_fracture" and "convexity" in v.claim.quote}

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...figures import thumbnail_dpi
 from ...io import save_figure
 from ...pbd.plots import COLOURS
 
@@ -35,4 +36,4 @@ def thumbnail(run, path: Path) -> Path:
         ax.set_axis_off()
         ax.set_title(str(s), fontsize=5, pad=1)
     fig.subplots_adjust(0.01, 0.01, 0.99, 0.9, 0.05, 0.25)
-    return save_figure(fig, path, dpi=72)
+    return save_figure(fig, path, dpi=thumbnail_dpi(fig))
