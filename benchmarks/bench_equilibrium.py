@@ -148,7 +148,8 @@ def stages(m, disp, rtol=1e-12) -> dict:
     symmetry check, hierarchy, solve; FCG iterations and levels."""
     import scipy.sparse as sp
 
-    from pbd_vs_fem.pbd import multigrid, rules
+    from pbd_vs_fem.pbd import rules
+    from pbd_vs_fem.pbd.fast import multigrid
     from pbd_vs_fem.pbd.engine import SYMMETRY_TOL
 
     out = {}

@@ -341,7 +341,7 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
     if peers and linear:
         import importlib.util
 
-        from pbd_vs_fem.pbd import kernels
+        from pbd_vs_fem.pbd.fast import kernels
 
         spec = importlib.util.spec_from_file_location("peer_kernels", HERE / "peers" / "peer_kernels.py")
         pk = importlib.util.module_from_spec(spec)
@@ -416,7 +416,7 @@ def csr_engine(model):
     """The project's engine with the kernels' run paths off (every row on
     the CSR path, the kernels before the runs): the "before" of the
     paired ratio."""
-    from pbd_vs_fem.pbd import kernels
+    from pbd_vs_fem.pbd.fast import kernels
 
     eng = Engine(model)
     eng.kernel = kernels.stepper(model, eng.broken, eng._break_step if eng.fracture is not None else None, runs=False)
@@ -474,7 +474,7 @@ def compute_bound(kind: str, rule: str, n_bonds: int, rounds: int = 25) -> tuple
     memory."""
     import numba
 
-    from pbd_vs_fem.pbd import kernels
+    from pbd_vs_fem.pbd.fast import kernels
 
     m = with_rule(build_model(bench_case(CACHE_SITES, kind)), kind, rule)
     saved = kernels.PARALLEL_MIN_SITES
@@ -566,7 +566,7 @@ _CHILD = r"""
 import json, os, pickle, sys, time
 import numpy as np
 t0 = time.perf_counter()
-from pbd_vs_fem.pbd import kernels
+from pbd_vs_fem.pbd.fast import kernels
 from pbd_vs_fem.pbd.engine import Engine
 imp = time.perf_counter() - t0
 kernels.PARALLEL_MIN_SITES = int(sys.argv[3])  # 0: the parallel kernels at every size
@@ -629,7 +629,7 @@ def bench_threading(sizes):
                  (("barycentre", "barycentre"), ("distance", "distance_weighted"), ("fracture", "fracture"))]
         with open(pkl, "wb") as f:
             pickle.dump(small, f)
-        from pbd_vs_fem.pbd import kernels
+        from pbd_vs_fem.pbd.fast import kernels
 
         cold = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1, parallel_min=kernels.PARALLEL_MIN_SITES)
         warm = _child(pkl, {"NUMBA_CACHE_DIR": cache}, rounds=1, parallel_min=kernels.PARALLEL_MIN_SITES)
@@ -707,7 +707,7 @@ from numba import njit
 from numba.core.errors import TypingError
 sys.path.insert(0, sys.argv[1])
 if sys.argv[2] == "work":
-    K = importlib.import_module("pbd_vs_fem.pbd.kernels")
+    K = importlib.import_module("pbd_vs_fem.pbd.fast.kernels")
 else:
     from bench_equilibrium import baseline_package
     K = importlib.import_module(baseline_package(sys.argv[2]).__name__ + ".kernels")
@@ -780,7 +780,7 @@ def bench_vector(baseline: str):
 def warm_kernels(kind="square", rules=("barycentre",)):
     """Load (compile or read from the cache) the serial and the parallel
     kernels outside any measurement."""
-    from pbd_vs_fem.pbd import kernels
+    from pbd_vs_fem.pbd.fast import kernels
 
     saved = kernels.PARALLEL_MIN_SITES
     try:
@@ -942,7 +942,7 @@ def bench_small(sizes=(500, 5_000, 20_000, 100_000)):
     """ms/step of the serial twins, the parallel kernels and scipy on small
     square bodies (the sizes the catalogue runs), and the per-call floor:
     a kernel call on a 1-site body, no engine around it."""
-    from pbd_vs_fem.pbd import kernels
+    from pbd_vs_fem.pbd.fast import kernels
 
     warm_kernels("square", ("barycentre", "distance_weighted", "fracture"))
     one = build_model(Case("one", "floor", Rectangle(0.4, 0.4), Lattice("square"),

@@ -18,6 +18,9 @@ from typing import Optional
 import numpy as np
 
 from .geometry import ASTMD638, Box, Polygon, Rectangle, Shape
+from .rule_kinds import check as _check_rule
+from .rule_kinds import lookup as _rule_kind
+from .rule_kinds import names as _rule_names
 
 LATTICES = ("square", "rectangular", "centred_rectangular", "oblique", "hexagonal", "honeycomb")
 #: Default coordination numbers (DESIGN.md).
@@ -34,16 +37,8 @@ PLANES = ("stress", "strain")
 FIGURE_FIELDS = ("pe1", "pe2")
 #: What a leader region prescribes: both components (a clamp) or one (a roller grip).
 CONSTRAINTS = ("xy", "x", "y")
-
-
-def __getattr__(name):
-    # The rule names come from the registry in pbd/rules.py, read lazily
-    # (that package imports this module).
-    if name == "RULES":
-        from .pbd.rules import names
-
-        return names()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: The follower rules' names (the registry in `rule_kinds`).
+RULES = _rule_names()
 #: Readings of the paper (docs/model.md, "Readings of the paper"): each a
 #: hypothesis about the paper's tool, applied to every case at once.
 FRAME_RULES = ("copy", "static", "follower")
@@ -134,7 +129,7 @@ class Frame:
 
 @dataclass(frozen=True)
 class Rule:
-    """The follower rule: one of `RULES` (the registry in `pbd.rules`).
+    """The follower rule: one of `RULES` (the registry in `rule_kinds`).
 
     `K` is the Poisson rule's coefficient. `K_scaling = "a2"` reads it as
     the coefficient at spacing a = 1 and makes the rule use K a² (lattice.a
@@ -157,13 +152,11 @@ class Rule:
     K_scaling: str = "none"
 
     def __post_init__(self):
-        from .pbd.rules import check, names
-
-        _choice("rule", "name", self.name, names())
+        _choice("rule", "name", self.name, RULES)
         _choice("rule", "K_scaling", self.K_scaling, K_SCALINGS)
         if isinstance(self.K, bool) or not isinstance(self.K, (int, float)) or not math.isfinite(self.K):
             raise ValueError(f"rule.K must be a finite number, got {self.K!r}")
-        for k, v in check(self).items():
+        for k, v in _check_rule(self).items():
             object.__setattr__(self, k, v)
         if self.K < 0:
             raise ValueError(f"rule.K must be >= 0 (the Poisson rule contracts the body), got {self.K!r}")
@@ -388,7 +381,7 @@ class Case:
     def poisson_K(self) -> float:
         """The coefficient the Poisson rule uses: rule.K, times lattice.a²
         under rule.K_scaling = "a2"; 0 for every other rule."""
-        if self.rule.name != "poisson":
+        if not _rule_kind(self.rule).lateral:
             return 0.0
         K = float(self.rule.K)
         return K * float(self.lattice.a) ** 2 if self.rule.K_scaling == "a2" else K

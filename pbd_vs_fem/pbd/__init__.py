@@ -18,6 +18,7 @@ at the origin and rows along x (see `lattice` for each lattice's vectors).
 from .energy import pe1, pe2
 from .engine import Engine, NumericalError, State, Trajectory, equilibrium, initial_state, run, step
 from .model import FOLLOWER, FRAME, LEADER, Neighbourhood, PBDModel, build_model
+from .output import write_run
 
 __all__ = [
     "build_model", "PBDModel", "Neighbourhood", "LEADER", "FOLLOWER", "FRAME",
@@ -25,9 +26,3 @@ __all__ = [
     "pe1", "pe2", "write_run",
 ]
 
-
-def write_run(model, trajectory, out_dir, **kwargs):
-    """Write `pbd.npz`, figures and a VTU series; see `output.write_run`."""
-    from .output import write_run as _w
-
-    return _w(model, trajectory, out_dir, **kwargs)

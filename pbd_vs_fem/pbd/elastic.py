@@ -52,9 +52,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.spatial import Delaunay
 
+from . import fast
 from . import lattice as lat
 
 #: Relative tolerance (of the spacing) for equal circumcentres and edge lengths.
@@ -298,7 +301,7 @@ class Stiffness:
 
 
 #: Body sites from which `stiffness` assembles with the compiled passes of
-#: `elastic_assembly` (numba) instead of numpy. Measured (square lattice,
+#: `fast.elastic_assembly` (numba) instead of numpy. Measured (square lattice,
 #: one process, load 3-4): 2e5 sites numpy 3.7 s, compiled 0.1 s; at 1e6
 #: 24 s against 0.5 s. Below this size numpy takes well under a second and
 #: a process that steps with scipy need not import numba for it.
@@ -308,7 +311,7 @@ ASSEMBLY_MIN_SITES = 20_000
 def stiffness(model, nu: float, plane: str, compiled: bool | None = None) -> Stiffness:
     """Assemble the rule's stiffness on `model`'s body: vectorised numpy,
     or (`compiled`; by default from `ASSEMBLY_MIN_SITES` body sites on)
-    the compiled passes of `elastic_assembly`, which give the same pairs,
+    the compiled passes of `fast.elastic_assembly`, which give the same pairs,
     edges and blocks to rounding."""
     nb = model.n_body
     tr = triangulate(model)
@@ -316,11 +319,9 @@ def stiffness(model, nu: float, plane: str, compiled: bool | None = None) -> Sti
     p = np.asarray(model.reference[:nb], dtype=float)
     lam, mu = lame(nu, plane)
     if compiled is None:
-        compiled = nb >= ASSEMBLY_MIN_SITES
+        compiled = nb >= ASSEMBLY_MIN_SITES and fast.available()
     if compiled:
-        from . import elastic_assembly
-
-        diag, rows, cols, blocks, edge, n_edges = elastic_assembly.assemble(t, w, p, lam, mu, nb)
+        diag, rows, cols, blocks, edge, n_edges = fast.load_elastic_assembly().assemble(t, w, p, lam, mu, nb)
         return Stiffness(nb, diag, rows, cols, blocks, edge, n_edges, tr)
     x, y = p[t, 0], p[t, 1]  # (T, 3)
     a2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
@@ -430,7 +431,7 @@ def step_operator(
     P_j = D_j (both components free) or the free component's diagonal entry.
 
     `compiled` (by default from `ASSEMBLY_MIN_SITES` body sites on): the
-    CSR arrays written directly by `elastic_assembly` (the same matrix,
+    CSR arrays written directly by `fast.elastic_assembly` (the same matrix,
     entry for entry, to rounding) instead of through COO.
     """
     nb = stiff.n_body
@@ -445,12 +446,10 @@ def step_operator(
     if brk.any() and s != 1.0 and vector is None:
         raise ValueError("internal: broken pairs with s != 1 need the pair vectors")
     if compiled is None:
-        compiled = nb >= ASSEMBLY_MIN_SITES
+        compiled = nb >= ASSEMBLY_MIN_SITES and fast.available()
     if compiled:
-        from . import elastic_assembly
-
         with_src = bool(brk.any()) and s != 1.0
-        indptr, indices, data, c = elastic_assembly.step_arrays(
+        indptr, indices, data, c = fast.load_elastic_assembly().step_arrays(
             stiff, n_sites, Dinv, ok, brk, omega, vector if with_src else None, s)
         A = sp.csr_matrix((data, indices, indptr), shape=(2 * nb, 2 * n_sites))
         A.has_sorted_indices = True
@@ -485,9 +484,6 @@ def jacobi_spectrum(stiff: Stiffness, followers: np.ndarray) -> tuple[float, flo
     max(|1 - omega lambda_min|, |1 - omega lambda_max|). Computed as the
     generalised eigenproblem K_ff v = lambda D_ff v (dense below 3000
     unknowns, else Lanczos)."""
-    import scipy.linalg as sla
-    import scipy.sparse.linalg as spla
-
     nb = stiff.n_body
     f = np.asarray(followers, dtype=np.int64)
     dof = np.concatenate([f, f + nb])

@@ -23,10 +23,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse import _sparsetools
 
-from . import fracture, rules
+from tqdm.auto import tqdm
+
+from .. import pardiso
+from . import elastic, fast, fracture, rules
+from .fast import KERNEL_MIN_SITES, UNIFORM_KERNEL_MIN_SITES, auto_kernel_min_sites  # noqa: F401  (read from here)
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
-from .model import PBDModel
+from .model import PBDModel, prescribed  # noqa: F401  (prescribed: read from here by the comparisons)
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,28 +104,6 @@ def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
 #: `kernels` wherever they cover the case), or 'scipy' (the sparse products:
 #: the reference, and the path of any case the kernels do not cover).
 BACKENDS = ("auto", "numba", "scipy")
-#: Below this many sites 'auto' steps with scipy. Loading numba and the
-#: cached kernels costs a process about 0.4-0.6 s once, more than the paper's
-#: specimens (10^2 to 10^4 sites, a few hundred to 2650 steps) spend stepping
-#: with scipy. Measured at 20 732 sites, loads 5-9 on 2 cores (ms/step, the
-#: serial kernels against scipy; benchmarks/bench_pbd.py ``--only small``):
-#: distance-weighted 0.69 / 2.48, 0.79 / 3.18; fracture 0.89 / 1.86,
-#: 1.46 / 3.30; barycentre 0.26 / 0.25, 0.41 / 0.32: a uniform rule (CSR
-#: products need no weights) gains from `UNIFORM_KERNEL_MIN_SITES` on.
-KERNEL_MIN_SITES = 20_000
-#: 'auto' takes the kernels for the barycentre and Poisson rules without
-#: fracture from this many sites on: at 101 757 sites the serial kernel and
-#: scipy were level (1.04 / 1.11, 0.60 / 0.64 ms), at 10^6 the kernels ahead
-#: (14.9 / 31.7, 23.1 / 38.6 ms).
-UNIFORM_KERNEL_MIN_SITES = 100_000
-
-
-def auto_kernel_min_sites(case) -> int:
-    """The size from which backend 'auto' steps `case` with the kernels."""
-    uniform = case.fracture is None and case.rule.name in ("barycentre", "poisson")
-    return UNIFORM_KERNEL_MIN_SITES if uniform else KERNEL_MIN_SITES
-
-
 class Engine:
     """Stepping machinery of one model: the operator, built once, and
     work buffers. `advance` is the whole step; `step` and `run` use it.
@@ -129,7 +111,7 @@ class Engine:
     Displacements are held as (2, N) arrays (x row, y row), so that each
     coordinate is one contiguous vector for the sparse product.
 
-    `backend` 'numba' steps with the fused kernels of `pbd.kernels` where
+    `backend` 'numba' steps with the fused kernels of `pbd.fast.kernels` where
     they cover the case (`kernel` is then set), else with scipy; 'scipy'
     always uses the sparse products; 'auto' (default) is 'numba' from
     `auto_kernel_min_sites` sites on and 'scipy' below.
@@ -165,22 +147,20 @@ class Engine:
         self.cmask = prescribed(case)
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
-        if backend == "auto":
+        if not fast.available():
+            backend = "scipy"
+        elif backend == "auto":
             backend = "numba" if model.n_sites >= auto_kernel_min_sites(case) else "scipy"
         covered = backend == "numba" and self.stiff is None and self.cmask.all()
         self.kernel = None
         if covered:
-            from . import kernels  # numba loads on first use, not on import
-
-            self.kernel = kernels.stepper(model, self.broken, self._break_step if self.fracture is not None else None)
+            self.kernel = fast.load_kernels().stepper(model, self.broken, self._break_step if self.fracture is not None else None)
         self._lead_masks: dict[tuple, np.ndarray] = {}
         if self.kernel is None:
             self._scipy_operator()
             if backend == "numba" and self.stiff is not None and self.fracture is None and self.cmask.all():
-                # the elastic rule's fused step around its operator (pbd/kernels.py)
-                from . import kernels
-
-                self.kernel = kernels.ElasticStepper(model, self.A, self.source)
+                # the elastic rule's fused step around its operator (pbd/fast/kernels.py)
+                self.kernel = fast.load_kernels().ElasticStepper(model, self.A, self.source)
         self.F = model.frame_matrix.tocsr()
         # frame sites shared by several body sites leave a crack's gap
         self._frame_split = self.fracture is not None and fracture.has_shared_frame(model)
@@ -247,8 +227,6 @@ class Engine:
             self.source = None
 
     def _refill_elastic(self):
-        from . import elastic
-
         st = self.stiff
         eb = elastic.broken_edges(st, self.nbh, self.broken) if self.broken.any() else None
         ref = self.model.reference
@@ -484,18 +462,6 @@ class Engine:
         return self._disp_val
 
 
-def prescribed(case) -> np.ndarray:
-    """(n_regions, 2) bool: which components each leader region prescribes
-    ("xy" both; a roller grip "x" or "y" one)."""
-    return np.array([r.components for r in case.leaders], dtype=bool).reshape(-1, 2)
-
-
-def _kernels():
-    from . import kernels
-
-    return kernels
-
-
 def _disp(model: PBDModel, positions: np.ndarray) -> np.ndarray:
     """Displacements as a (2, N) array."""
     return np.ascontiguousarray((np.asarray(positions, dtype=np.float64) - model.reference).T)
@@ -609,13 +575,13 @@ def run(
         elif eng.kernel is None:
             rec.pe1[i] = _pe1(model, x, eng.broken)
         else:
-            _kernels().positions_pe1(model, x, eng.broken, out=rec.pe1[i])
+            fast.load_kernels().positions_pe1(model, x, eng.broken, out=rec.pe1[i])
         if prev is None:
             rec.pe2[i] = 0.0
         elif eng.kernel is None:
             rec.pe2[i] = _pe2(prev.T, uu.T)
         else:
-            _kernels().displacement_pe2(prev, uu, out=rec.pe2[i])
+            fast.load_kernels().displacement_pe2(prev, uu, out=rec.pe2[i])
         # (the pair ids are computed on first use: not where no bond breaks)
         rec.broken[i] = int(np.unique(model.neighbours.pair[eng.broken]).size) if eng.broken.any() else 0
 
@@ -745,7 +711,7 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
         want = schedule.saves(t)
         stop = False
         if tol is not None and t > loading and eng.kernel is not None:
-            stop = _kernels().displacement_max_pe2(u, out) < tol
+            stop = fast.load_kernels().displacement_max_pe2(u, out) < tol
         elif tol is not None and t > loading:
             np.subtract(out, u, out=diff)
             np.square(diff, out=diff)
@@ -760,8 +726,6 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
         if bar is None and progress is not False:
             el = time.perf_counter() - start
             if progress or ((t - t0 >= 50 or el > 1.0) and el / (t - t0) * steps > 3.0):
-                from tqdm.auto import tqdm
-
                 bar = tqdm(total=steps, initial=t - t0, desc=case.name, unit="step", leave=False)
         elif bar is not None:
             bar.update(1)
@@ -912,8 +876,7 @@ def _fixed_point_solver(method, W, F, deg, fol, rtol):
     """The solve function (B (n, k) -> X (n, k)) of the scaled fixed-point
     system diag(deg) (I - W_eff) at the unknowns `fol` under `method`."""
     if method == "amg":
-        from . import multigrid
-
+        multigrid = fast.load_multigrid()
         S = multigrid.fixed_point_rows(W, F, deg, fol)
         return _amg_solver(S, rtol, multigrid.is_symmetric(S, SYMMETRY_TOL))
     nb = W.shape[0]
@@ -966,19 +929,15 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
     free, pre = np.flatnonzero(~fs), np.flatnonzero(fs)
     if len(free):
         if method == "auto":
-            method = "pardiso" if _pardiso().pardiso_available() else "lu" if len(free) <= ELASTIC_LU_LIMIT else "amg"
-        from . import elastic
-
+            method = "pardiso" if pardiso.pardiso_available() else "lu" if len(free) <= ELASTIC_LU_LIMIT else "amg"
         if method == "pardiso" and nb >= elastic.ASSEMBLY_MIN_SITES:
             # K_ff's upper triangle and -K_fp u_p straight from the blocks
-            from . import elastic_assembly
-
-            U, rhs, _ = elastic_assembly.condensed_upper(stiff, fs, ub.T.ravel())
+            U, rhs, _ = fast.load_elastic_assembly().condensed_upper(stiff, fs, ub.T.ravel())
         else:
             K = stiff.matrix()
             A = K[free][:, free].tocsc()
             rhs = -(K[free][:, pre] @ ub.T.ravel()[pre])
-            U = _pardiso().upper_triangle(A.tocsr()) if method == "pardiso" else None
+            U = pardiso.upper_triangle(A.tocsr()) if method == "pardiso" else None
         if method == "pardiso":
             solve = _elastic_cholesky(U)
         elif method == "lu":
@@ -1001,12 +960,6 @@ def _elastic_equilibrium(model, leader_displacements, method, rtol):
     return _positions_from_body(model, ub)
 
 
-def _pardiso():
-    from .. import pardiso
-
-    return pardiso
-
-
 def _elastic_cholesky(U):
     """MKL PARDISO's Cholesky of the SPD elastic system (`pardiso`; the
     default where MKL loads). Measured, square lattice, one process, load
@@ -1015,7 +968,7 @@ def _elastic_cholesky(U):
     leaves a residual (a follower connected to no leader), goes to SuperLU,
     which solves it or says it is singular. `U`: the system's upper
     triangle (CSR, columns sorted)."""
-    pd = _pardiso()
+    pd = pardiso
 
     def lu():
         A = (U + sp.triu(U, k=1).T).tocsc()
@@ -1060,12 +1013,16 @@ def _lu_solver(A, **kw):
 ELASTIC_LU_LIMIT = 2_000_000
 
 
+def _pyamg():
+    import pyamg  # lazy: pyamg's start-up (~60 ms), paid only by a system too large for LU
+
+    return pyamg
+
+
 def _elastic_amg_solver(A, rtol, B):
     """Smoothed-aggregation AMG (near-nullspace B: the rigid-body modes) as
     a CG preconditioner, for the SPD elastic system."""
-    import pyamg
-
-    ml = pyamg.smoothed_aggregation_solver(A.tocsr(), B=B, symmetry="symmetric")
+    ml = _pyamg().smoothed_aggregation_solver(A.tocsr(), B=B, symmetry="symmetric")
 
     def solve(b):
         if not np.any(b):
@@ -1154,8 +1111,7 @@ def _amg_solver(S, rtol, symmetric):
     n = S.shape[0]
     ones = np.ones(n)
     if symmetric:
-        from . import multigrid
-
+        multigrid = fast.load_multigrid()
         try:
             ml = multigrid.AggregationAMG(S)
         except RuntimeError as err:  # the coarsest level is singular
@@ -1243,9 +1199,7 @@ def _amg_solver(S, rtol, symmetric):
         solve.hierarchy = ml
         return solve
 
-    import pyamg
-
-    ml = pyamg.ruge_stuben_solver(S.tocsr())
+    ml = _pyamg().ruge_stuben_solver(S.tocsr())
     a1 = S @ ones
 
     def solve1(b):

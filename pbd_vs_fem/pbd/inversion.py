@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import elastic, rules
+from . import elastic, engine, rules
 from .model import PBDModel
 
 
@@ -104,16 +104,14 @@ def poisson_k_bound(model: PBDModel) -> KBound | None:
     defined: a rule without the lateral coupling, a case with fracture (no
     fixed relaxed state: bonds break along the path) or one whose relaxed
     state does not exist (followers connected to no leader)."""
-    from .engine import equilibrium
-
     case = model.case
     if not rules.lookup(case.rule).lateral or not rules.has_exact_equilibrium(case):
         return None
     nb = model.n_body
     P = model.reference[:nb]
     try:
-        u0 = equilibrium(_with_K(model, 0.0))[:nb] - P
-        v = equilibrium(_with_K(model, 1.0))[:nb] - P - u0
+        u0 = engine.equilibrium(_with_K(model, 0.0))[:nb] - P
+        v = engine.equilibrium(_with_K(model, 1.0))[:nb] - P - u0
     except ValueError:  # no relaxed state (followers cut off from every leader): nothing to bound
         return None
     v[:, 0] = 0.0  # exactly zero already: the x solve never reads K

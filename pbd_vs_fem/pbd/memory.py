@@ -35,13 +35,22 @@ peak on both step paths):
 
 from __future__ import annotations
 
+import math
+import os
+import re
+
+from .. import rule_kinds
+from ..case import COORDINATION, Case
+from . import fast
+from .lattice import geometry
+from .model import _BUILD_BLOCK as BUILD_BLOCK_ROWS
+
 #: Bytes of the built model per site and per bond.
 MODEL_SITE, MODEL_BOND = 40, 9
 #: Peak of `build_model` per site and per bond (model included), and per
 #: bond of one block of its neighbour-list match (`model._BUILD_BLOCK` rows).
 BUILD_SITE, BUILD_BOND, BUILD_BLOCK_BOND = 70, 12, 34
-#: Body rows per block of the neighbour-list build.
-from .model import _BUILD_BLOCK as BUILD_BLOCK_ROWS  # noqa: E402
+#: Body rows per block of the neighbour-list build: `BUILD_BLOCK_ROWS`.
 #: A run's own arrays per site and per bond, beside the model: on the fused
 #: kernels, on the scipy path.
 RUN_SITE, RUN_BOND = 34, 2
@@ -86,9 +95,7 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
     if kernels is None:
-        from .engine import KERNEL_MIN_SITES, UNIFORM_KERNEL_MIN_SITES
-
-        kernels = n_sites >= max(KERNEL_MIN_SITES, UNIFORM_KERNEL_MIN_SITES)
+        kernels = fast.available() and n_sites >= max(fast.KERNEL_MIN_SITES, fast.UNIFORM_KERNEL_MIN_SITES)
     rs, rb = (RUN_SITE, RUN_BOND) if kernels else (SCIPY_RUN_SITE, SCIPY_RUN_BOND)
     block = nnz * min(1.0, BUILD_BLOCK_ROWS / max(n_sites, 1))
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz + BUILD_BLOCK_BOND * block
@@ -104,13 +111,6 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
 # `check_run_memory` refuses a run whose estimate is above the limit: by
 # default `DEFAULT_FRACTION` of the memory available now, overridden by
 # ``max_bytes`` (the CLI's ``--max-memory``) or the environment variable `ENV`.
-import math  # noqa: E402
-import os  # noqa: E402
-import re  # noqa: E402
-
-
-from ..case import COORDINATION, Case  # noqa: E402
-
 #: Default limit: this fraction of the memory available when the run starts.
 DEFAULT_FRACTION = 0.5
 #: Environment variable with a limit such as "8G" (overridden by max_bytes).
@@ -118,8 +118,6 @@ ENV = "PBD_VS_FEM_MAX_MEMORY"
 
 
 def _cell_area(case: Case) -> tuple[float, int]:
-    from .lattice import geometry
-
     g = geometry(case.lattice)
     return abs(float(g.a1[0] * g.a2[1] - g.a1[1] * g.a2[0])), len(g.basis)
 
@@ -152,7 +150,7 @@ def estimate_case_bytes(case: Case, steps: int | None = None, every: int | None 
         k = 3 * k  # the second shell holds about twice the first (square: 4 + 8)
     s = saved_steps(case, steps, every) if n_saved is None else int(n_saved)
     return estimate_run_bytes(int(n), int(s), int(n * k), fracture=case.fracture is not None,
-                              distance=case.rule.name == "distance_weighted")
+                              distance=rule_kinds.lookup(case.rule).reads_configuration)
 
 
 def available_bytes() -> int:

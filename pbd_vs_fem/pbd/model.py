@@ -478,3 +478,9 @@ def build_model(case: Case) -> PBDModel:
         frame_matrix=frame_matrix,
         tracked_indices=tracked,
     )
+
+
+def prescribed(case) -> np.ndarray:
+    """(n_regions, 2) bool: which components each leader region prescribes
+    ("xy" both; a roller grip "x" or "y" one)."""
+    return np.array([r.components for r in case.leaders], dtype=bool).reshape(-1, 2)

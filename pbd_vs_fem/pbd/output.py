@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import atomic_path, write_text
+from . import plots
 from .engine import Trajectory
 from .model import PBDModel
 
@@ -43,7 +44,7 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
     `kind` (0 leader, 1 follower, 2 frame), `site_id` (the paper's 1-based
     site number for body sites, frame sites numbered after them),
     `leader_region` (-1 for non-leaders), `PE1`, `PE2`."""
-    import meshio
+    import meshio  # lazy: meshio's start-up (~60 ms), paid only by a run that writes VTU
 
     out_dir = Path(out_dir)
     vdir = out_dir / f"{name}_vtu"
@@ -84,8 +85,6 @@ def write_run(model: PBDModel, trajectory: Trajectory, out_dir, figures: bool = 
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [write_npz(model, trajectory, out_dir / "pbd.npz")]
     if figures:
-        from . import plots
-
         files += plots.write_figures(model, trajectory, out_dir)
     if vtu:
         files += write_vtu_series(model, trajectory, out_dir)

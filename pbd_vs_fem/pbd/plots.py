@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..figures import RC, UNIT, colorbar, coordinate_labels, figure, is_wide, legend_outside, save, saved_files
 from .engine import Trajectory
 from .model import FOLLOWER, FRAME, LEADER, PBDModel
+from .rules import lookup
 
 #: The paper's colours: leaders red, followers blue, frame yellow.
 COLOURS = {LEADER: "red", FOLLOWER: "blue", FRAME: "gold"}
@@ -19,16 +21,29 @@ FIELD_LABELS = {"pe1": "PE1 (lattice units²)", "pe2": "PE2 (lattice units)"}
 
 
 def _save(fig, path: Path) -> list[Path]:
-    from ..figures import save, saved_files
-
     return saved_files(save(fig, path))
+
+
+def _pyplot():
+    """matplotlib.pyplot, drawing off screen unless a backend was chosen."""
+    import matplotlib  # lazy: matplotlib's start-up (~0.3 s), paid only by a command that draws
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt  # lazy: as above
+
+    return plt
+
+
+def _tri():
+    import matplotlib.tri as mtri  # lazy: matplotlib's start-up (~0.3 s), paid only by a command that draws
+
+    return mtri
 
 
 def _triangulation(model: PBDModel):
     """Delaunay triangles of the body in the reference configuration (the
     lattice's own triangles), without those spanning a concave notch."""
-    import matplotlib.tri as mtri
-
+    mtri = _tri()
     xb = model.reference[: model.n_body]
     tri = mtri.Triangulation(xb[:, 0], xb[:, 1])
     longest = _longest_edge(xb[tri.triangles])
@@ -68,8 +83,7 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
     reference triangles carried to the current positions (triangles with a
     broken bond, `broken` (nnz,), left out, so cracks stay open), then the
     sites coloured by category."""
-    import matplotlib.tri as mtri
-
+    mtri = _tri()
     nb = model.n_body
     xb = positions[:nb]
     cs = None
@@ -94,8 +108,6 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
         ax.scatter(positions[sel, 0], positions[sel, 1], s=size, c=colour, linewidths=0)
     ax.set_aspect("equal")
     ax.set_title(label, fontsize=9)
-    from ..figures import coordinate_labels, is_wide
-
     coordinate_labels(ax, "deformed", compact=is_wide(model.reference[:nb]))
     return cs
 
@@ -103,11 +115,7 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
 def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: str):
     """One panel per requested step present in `traj`, with `field_name`
     ('pe1' or 'pe2') as contour."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     have = {int(t): i for i, t in enumerate(traj.steps)}
     steps = [t for t in steps if t in have] or [int(traj.steps[-1])]
     n = len(steps)
@@ -118,8 +126,6 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
     ncol = 1 if aspect > 3 else min(n, 3)
     nrow = (n + ncol - 1) // ncol
     w = 12.0 if ncol == 1 else 4.5 * ncol
-    from ..figures import RC
-
     # every panel on one scale (the deformation reads across them), sized
     # from the union of the drawn configurations; the compressed layout
     # closes the gaps between the equal-aspect panels and under the title
@@ -151,8 +157,6 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
         cs = configuration_axes(ax, model, traj.positions[i], values[i], f"step {t}, {field_name.upper()}", triangles,
                                 broken)
         if cs is not None:
-            from ..figures import colorbar
-
             cb = colorbar(fig, cs, ax, FIELD_LABELS.get(field_name, field_name.upper()),
                           shrink=1.0 if ncol == 1 else 0.8)
             if ncol == 1:
@@ -179,14 +183,6 @@ def configuration_figure(model: PBDModel, traj: Trajectory, steps, field_name: s
 def tracked_figure(model: PBDModel, traj: Trajectory):
     """x(t) or y(t) of the case's tracked sites: y for the Poisson rule
     (lateral contraction, as the paper plots it), x otherwise."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from ..figures import UNIT, figure, legend_outside
-    from .rules import lookup
-
     comp = 1 if lookup(model.case.rule).lateral else 0
     fig, ax = figure(figsize=(6.5, 3.4))
     for tr, idx in zip(model.case.tracked, model.tracked_indices):
@@ -201,11 +197,7 @@ def tracked_figure(model: PBDModel, traj: Trajectory):
 def write_figures(model: PBDModel, traj: Trajectory, out_dir) -> list[Path]:
     """Write `configuration.png` (the case's figure steps) and, if the case
     tracks sites, `tracked_x.png` or `tracked_y.png`; each with a PDF beside it."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     out_dir = Path(out_dir)
     files = []
     case = model.case

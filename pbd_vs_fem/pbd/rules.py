@@ -23,8 +23,9 @@ barycentre (`RuleKind.lateral`). The `elastic` rule has no votes: it is the
 block-Jacobi step of a P1 stiffness (`pbd_vs_fem.pbd.elastic`) and couples
 the two components.
 
-The registry (`REGISTRY`, `lookup`, `names`) holds one `RuleKind` per rule:
-everything else asks it what a rule is instead of comparing names.
+The registry (`REGISTRY`, `lookup`, `names`) holds one `RuleKind` per rule,
+the plain data of `pbd_vs_fem.rule_kinds` with its operators: everything
+else asks it what a rule is instead of comparing names.
 
 Stacked layout (the one every coupled computation uses, written down once):
 a displacement field of the N sites is the vector [u_x of sites 0..N-1;
@@ -43,12 +44,24 @@ relaxed state `equilibrium` solves.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
-from .model import Neighbourhood, PBDModel
+from .. import rule_kinds
+from ..rule_kinds import (  # noqa: F401  (the registry's plain data, read here by its engine side)
+    ELASTIC_DAMPING,
+    ELASTIC_NU,
+    ELASTIC_PLANE,
+    check,
+    has_exact_equilibrium,
+    names,
+    nu_range,
+)
+from . import elastic
+from .model import Neighbourhood, PBDModel, prescribed
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,42 +203,9 @@ def _stack_componentwise(model: PBDModel, W: sp.csr_matrix, c: np.ndarray, K: fl
 
 
 @dataclass(frozen=True)
-class RuleKind:
-    """What a follower rule is.
-
-    Attributes
-    ----------
-    name : the rule's name in a case (`Rule.name`)
-    summary : one line for listings
-    linear : the step is affine in the intermediate configuration with an
-        operator that does not depend on it (fracture aside)
-    componentwise : the step is one operator W applied to u_x and to u_y
-        (the engine's per-coordinate product); False for `poisson`
-        (lateral coupling after W) and `elastic` (2x2 blocks)
-    weights : how a neighbour's vote is weighted: 'uniform', 'distance'
-        (current length), or 'stiffness' (2x2 blocks of a P1 stiffness)
-    lateral : the Poisson coupling y_j += K u_x,j da_j follows the votes
-    params : the `Rule` fields the rule reads beside `name`
-    """
-
-    name: str
-    summary: str
-    linear: bool
-    componentwise: bool
-    weights: str
-    lateral: bool = False
-    params: tuple[str, ...] = ("anchored",)
-
-    @property
-    def coupled(self) -> bool:
-        """x and y interact in the step."""
-        return not self.componentwise
-
-    @property
-    def exact_equilibrium(self) -> bool:
-        """`equilibrium` can solve the relaxed state directly (linear rules,
-        cases without fracture; see `has_exact_equilibrium`)."""
-        return self.linear
+class RuleKind(rule_kinds.RuleKind):
+    """A rule's kind (`rule_kinds.RuleKind`, its plain data) with its
+    operators on a model."""
 
     def stacked_operator(self, model: PBDModel) -> tuple[sp.csr_matrix, np.ndarray]:
         """The rule's step on `model` (no fracture) in the stacked layout:
@@ -238,10 +218,6 @@ class RuleKind:
             )
         rule = model.case.rule
         if self.weights == "stiffness":
-            from . import elastic
-
-            from .engine import prescribed
-
             nb = model.n_body
             fixed = np.zeros((nb, 2), dtype=bool)
             lid = np.flatnonzero(model.leaders_at(0))
@@ -263,8 +239,6 @@ class RuleKind:
         not the operator's moments."""
         if self.weights != "stiffness":
             return None
-        from .engine import prescribed
-
         st = elastic_stiffness(model)
         nb = model.n_body
         fixed = np.zeros((nb, 2), dtype=bool)
@@ -285,91 +259,17 @@ class RuleKind:
         return sp.csr_matrix((V, (R, C)), shape=(2 * nb, 2 * nb))
 
 
-#: The rules, in listing order.
-REGISTRY: dict[str, RuleKind] = {
-    r.name: r
-    for r in (
-        RuleKind("barycentre", "the mean of the neighbours' votes", True, True, "uniform"),
-        RuleKind("distance_weighted", "votes weighted by the current distance (Hooke-like)", False, True, "distance"),
-        RuleKind("poisson", "barycentre, then y += K u_x da (lateral coupling)", True, False, "uniform", True, ("K", "K_scaling", "anchored")),
-        RuleKind("elastic", "block-Jacobi step of the lattice's P1 elastic stiffness (nu chosen)", True, False,
-                 "stiffness", False, ("nu", "plane", "damping")),
-    )
-}
-
-#: The elastic rule's defaults; `ELASTIC_DAMPING` makes the relaxation
-#: converge on every lattice and nu: lambda_max(D^-1 K) <= 3 for any P1
-#: stiffness (three nodes per triangle), so omega * lambda_max <= 1.8 < 2.
-ELASTIC_NU = 0.3
-ELASTIC_PLANE = "stress"
-ELASTIC_DAMPING = 0.6
-
-
-def names() -> tuple[str, ...]:
-    """The accepted rule names."""
-    return tuple(REGISTRY)
+#: The rules, in listing order: the plain registry's kinds with their operators.
+REGISTRY: dict[str, RuleKind] = {n: RuleKind(**dataclasses.asdict(k)) for n, k in rule_kinds.REGISTRY.items()}
 
 
 def lookup(rule) -> RuleKind:
-    """The `RuleKind` of a rule name or a `Rule`."""
-    name = getattr(rule, "name", rule)
-    try:
-        return REGISTRY[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown rule {name!r}; accepted: {', '.join(REGISTRY)}") from None
-
-
-def has_exact_equilibrium(case) -> bool:
-    """Whether `equilibrium` solves the relaxed state of `case` directly:
-    a linear rule and no fracture (bonds break along the path)."""
-    return lookup(case.rule).exact_equilibrium and case.fracture is None
-
-
-_UNUSED = {"K": 0.0, "K_scaling": "none", "anchored": True, "nu": None, "plane": None, "damping": None}
-
-
-def nu_range(plane: str) -> str:
-    """The accepted nu of the elastic rule, as text."""
-    return "-1 < nu <= 0.5" if plane == "stress" else "-1 < nu < 0.5"
-
-
-def check(rule) -> dict:
-    """Validate a `Rule` against its kind; return the defaults to fill in
-    (field -> value). Raises ValueError naming the key and what is accepted.
-
-    Plane stress admits nu up to 0.5 inclusive (the sheet thickens freely;
-    lambda* = nu / (1 - nu^2) stays finite); plane strain needs nu < 0.5
-    (lambda = nu / ((1 + nu)(1 - 2 nu)) diverges). Both need nu > -1.
-    """
-    spec = lookup(rule)
-    for key, unused in _UNUSED.items():
-        if key in spec.params:
-            continue
-        v = getattr(rule, key)
-        if v != unused or (unused is True and v is not True):
-            users = ", ".join(repr(n) for n, r in REGISTRY.items() if key in r.params)
-            raise ValueError(f"rule.{key} = {v!r} is used only by rule {users}; got rule {spec.name!r}")
-    fill = {}
-    if spec.weights == "stiffness":
-        plane = ELASTIC_PLANE if rule.plane is None else rule.plane
-        if plane not in ("stress", "strain"):
-            raise ValueError(f"unknown rule.plane {plane!r}; accepted: stress, strain")
-        nu = ELASTIC_NU if rule.nu is None else rule.nu
-        if isinstance(nu, bool) or not isinstance(nu, (int, float)) or not (
-            -1 < nu < 0.5 or (plane == "stress" and nu == 0.5)
-        ):
-            raise ValueError(f"rule.nu = {nu!r} is outside the accepted range {nu_range(plane)} (plane {plane})")
-        om = ELASTIC_DAMPING if rule.damping is None else rule.damping
-        if isinstance(om, bool) or not isinstance(om, (int, float)) or not (0 < om < 2):
-            raise ValueError(f"rule.damping = {om!r} is outside the accepted range 0 < damping < 2")
-        fill = {"nu": float(nu), "plane": plane, "damping": float(om)}
-    return fill
+    """The `RuleKind` (with its operators) of a rule name or a `Rule`."""
+    return REGISTRY[rule_kinds.lookup(rule).name]
 
 
 def elastic_stiffness(model: PBDModel):
     """The elastic rule's `elastic.Stiffness` on `model` (cached on the model)."""
-    from . import elastic
-
     rule = model.case.rule
     key = (float(rule.nu), rule.plane)
     cache = _STIFFNESS.get(id(model))

@@ -568,7 +568,7 @@ def test_cell_lookup_by_sorted_keys_equals_the_table_over_the_box(monkeypatch):
 
 
 def test_condensed_upper_triangle_is_the_sliced_stiffness_and_its_right_hand_side():
-    from pbd_vs_fem.pbd import elastic_assembly
+    from pbd_vs_fem.pbd.fast import elastic_assembly
 
     m = _astm_model(Lattice("hexagonal"))
     st = el.stiffness(m, 0.3, "stress")

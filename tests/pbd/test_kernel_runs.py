@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.case import Fracture, Lattice, Rule
-from pbd_vs_fem.pbd import build_model, kernels, run
+from pbd_vs_fem.pbd import build_model, run
+from pbd_vs_fem.pbd.fast import kernels
 
 from pbd_helpers import tensile
 

@@ -17,7 +17,8 @@ import pytest
 from pbd_vs_fem.case import Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import Engine, build_model, kernels, run
+from pbd_vs_fem.pbd import Engine, build_model, run
+from pbd_vs_fem.pbd.fast import kernels
 
 from pbd_helpers import tensile
 

@@ -10,7 +10,8 @@ import scipy.sparse as sp
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import build_model, engine, equilibrium, multigrid, rules
+from pbd_vs_fem.pbd import build_model, engine, equilibrium, rules
+from pbd_vs_fem.pbd.fast import multigrid
 from pbd_vs_fem.pbd.engine import Engine, _disp
 
 

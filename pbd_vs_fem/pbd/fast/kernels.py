@@ -43,7 +43,8 @@ from numba.core import cgutils
 from numba.core.extending import intrinsic
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from .. import case as _case
+from ... import case as _case
+from ...rule_kinds import lookup
 
 #: The threading layer used unless NUMBA_THREADING_LAYER says otherwise.
 THREADING_LAYER = "workqueue"
@@ -1407,7 +1408,8 @@ def covers(case) -> bool:
     """Whether the kernels implement `case` (its rule, fracture and options)."""
     if not isinstance(case, _case.Case):
         return False
-    if case.rule.name == "elastic":
+    kind = lookup(case.rule)
+    if kind.weights == "stiffness":
         # `ElasticStepper`: any nu, plane, damping; no fracture, no roller grip
         parts = [case, case.neighbours, *case.leaders]
         return case.fracture is None and all(_at_defaults(p) for p in parts)
@@ -1416,7 +1418,7 @@ def covers(case) -> bool:
         parts.append(case.fracture)
     if not all(_at_defaults(p) for p in parts):
         return False
-    return (case.rule.name, case.fracture is not None) in KERNELS
+    return (kind.weights, case.fracture is not None) in KERNELS
 
 
 def _unsigned(a: np.ndarray) -> np.ndarray:
@@ -1449,7 +1451,8 @@ class _Stepper:
         self.rt = self.ref.reshape(-1)
         # and as (2, N), for the runs of period 2 of a rule that reads them
         # (`_make_run`), else (2, 0)
-        reads = case.rule.name == "distance_weighted" or case.fracture is not None
+        kind = lookup(case.rule)
+        reads = kind.reads_configuration or case.fracture is not None
         self.r2 = np.ascontiguousarray(self.ref.T) if reads and (self.sper == 2).any() else np.zeros((2, 0))
         self.set_frame(model.frame_matrix)
         self.lam = 0.0 if case.rule.anchored else 1.0
@@ -1460,7 +1463,7 @@ class _Stepper:
         self.broken = broken
         self.no_src = np.zeros((2, 0))
         self.src = self.no_src
-        if self.lam != 0.0 and case.rule.name != "distance_weighted" and case.fracture is None:
+        if self.lam != 0.0 and not kind.reads_configuration and case.fracture is None:
             # literal votes' constant source, summed in bond order as rules.fill does
             deg = np.diff(nbh.indptr).astype(float)
             w = (self.lam / deg)[nbh.rows]
@@ -1487,7 +1490,7 @@ class _Stepper:
         self._uniform = variant("step_uniform", n)
         self._distance = variant("step_distance", n)
         self._fracture = variant("step_fracture", n)
-        self.call = getattr(self, KERNELS[(case.rule.name, f is not None)])
+        self.call = getattr(self, KERNELS[(kind.weights, f is not None)])
 
     def set_frame(self, F) -> None:
         """Step 3 from frame operator `F` (CSR) from now on."""
@@ -1516,14 +1519,14 @@ class _Stepper:
         return self.fracture(u, out, lead, t, True)
 
 
-#: (rule name, fracture?) -> the `_Stepper` method that runs it.
+#: (the rule kind's weights, fracture?) -> the `_Stepper` method that runs
+#: it: uniform votes (barycentre, and the Poisson rule's coupling after
+#: them), distance weights; with fracture, the one kernel of both.
 KERNELS = {
-    ("barycentre", False): "uniform",
-    ("poisson", False): "uniform",
-    ("distance_weighted", False): "distance",
-    ("barycentre", True): "fracture",
-    ("poisson", True): "fracture",
-    ("distance_weighted", True): "fracture_distance",
+    ("uniform", False): "uniform",
+    ("distance", False): "distance",
+    ("uniform", True): "fracture",
+    ("distance", True): "fracture_distance",
 }
 
 

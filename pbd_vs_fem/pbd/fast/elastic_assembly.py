@@ -15,9 +15,10 @@ the import (see there).
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from numba import njit
 
-from ..meshgraph import vertex_graph
+from ...meshgraph import vertex_graph
 
 
 def _pairs(t, nb):
@@ -294,8 +295,6 @@ def condensed_upper(stiff, fixed_stacked: np.ndarray, values_stacked: np.ndarray
     """(upper, rhs, free): K_ff's upper triangle (CSR, scipy), -K_fp u_p and
     the free stacked DOFs, for `elastic.Stiffness` `stiff` with the stacked
     DOFs `fixed_stacked` (bool, 2 n_body) prescribed to `values_stacked`."""
-    import scipy.sparse as sp
-
     nb = stiff.n_body
     fixed = np.asarray(fixed_stacked, dtype=bool)
     free = np.flatnonzero(~fixed)
