@@ -875,14 +875,53 @@ def equilibrium(
 def _fixed_point_solver(method, W, F, deg, fol, rtol):
     """The solve function (B (n, k) -> X (n, k)) of the scaled fixed-point
     system diag(deg) (I - W_eff) at the unknowns `fol` under `method`."""
-    if method == "amg":
+    if method == "amg" and fast.available():
         multigrid = fast.load_multigrid()
         S = multigrid.fixed_point_rows(W, F, deg, fol)
         return _amg_solver(S, rtol, multigrid.is_symmetric(S, SYMMETRY_TOL))
     nb = W.shape[0]
     Weff = W[:, :nb] + W[:, nb:] @ F if F.shape[0] else W
-    S = (sp.diags(deg) @ (sp.identity(nb, format="csr") - Weff)).tocsr()[fol][:, fol].tocsc()
-    return _solver(method, S, rtol)
+    S = (sp.diags(deg) @ (sp.identity(nb, format="csr") - Weff)).tocsr()[fol][:, fol]
+    if method == "amg":
+        return _plain_amg_solver(S, rtol, _is_symmetric(S, SYMMETRY_TOL))
+    return _solver(method, S.tocsc(), rtol)
+
+
+def _is_symmetric(S: sp.csr_matrix, tol: float) -> bool:
+    """|S - S^T| <= tol max |S| entry by entry (the plain twin of
+    `fast.multigrid.is_symmetric`)."""
+    scale = abs(S).max() if S.nnz else 0.0
+    return not S.nnz or abs(S - S.T).max() <= tol * scale
+
+
+def _plain_amg_solver(S, rtol, symmetric):
+    """pyamg for the scaled fixed-point system (the plain twin of
+    `_amg_solver`'s aggregation multigrid): smoothed aggregation as a CG
+    preconditioner where S is symmetric (the constant its near-nullspace),
+    Ruge-Stueben and BiCGSTAB where it is not. Each column starts from the
+    constant that best explains it (exact for a common leader translation)."""
+    if not symmetric:
+        return _amg_solver(S, rtol, False)
+    ml = _pyamg().smoothed_aggregation_solver(S.tocsr(), symmetry="symmetric")
+    ones = np.ones(S.shape[0])
+    a1 = S @ ones
+
+    def solve1(b):
+        if not np.any(b):
+            return np.zeros_like(b)
+        x0 = ones * (float(a1 @ b) / float(a1 @ a1)) if np.any(a1) else None
+        res = []
+        x = ml.solve(b, x0=x0, tol=rtol, accel="cg", maxiter=500, residuals=res)
+        if not np.linalg.norm(b - S @ x) <= 10 * rtol * np.linalg.norm(b):
+            raise ValueError(
+                "the fixed-point system did not converge under AMG (some followers may not be "
+                "connected to any leader); accepted: method='lu'"
+            )
+        return x
+
+    solve = _columnwise(solve1)
+    solve.symmetric = True
+    return solve
 
 
 def _positions_from_body(model, ub):

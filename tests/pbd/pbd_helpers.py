@@ -5,9 +5,15 @@ per-site transcription of DESIGN.md's step to check the engine against
 import math
 
 import numpy as np
+import pytest
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program
 from pbd_vs_fem.geometry import Box, Rectangle
+from pbd_vs_fem.pbd import fast
+
+#: Marks a test of a compiled path itself (numba): skipped on an install
+#: without it, or with numba hidden (tests/pbd/conftest.py).
+needs_numba = pytest.mark.skipif(not fast.available(), reason="numba is not installed (the [fast] extra)")
 
 
 def tensile(lattice=None, w=10.0, h=6.0, v=(0.5, 0.0), ramp=10, steps=30, **kw):

@@ -18,6 +18,8 @@ from pbd_vs_fem.pbd import elastic as el
 from pbd_vs_fem.pbd import rules
 from pbd_vs_fem.pbd.engine import Engine, State, _disp
 
+from pbd_helpers import needs_numba
+
 LATTICES = [Lattice("square"), Lattice("hexagonal"), Lattice("centred_rectangular", b=1.5)]
 IDS = [lat.kind for lat in LATTICES]
 
@@ -494,6 +496,7 @@ def _astm_model(lattice):
                             leaders=(LeaderRegion("l", Box(xmax=3.0)),)))
 
 
+@needs_numba
 @pytest.mark.parametrize("lattice", ASSEMBLY_LATTICES, ids=[lat.kind for lat in ASSEMBLY_LATTICES])
 def test_compiled_assembly_gives_the_same_pairs_edges_blocks_and_step_operator(lattice):
     m = _astm_model(lattice)
@@ -525,6 +528,7 @@ def test_compiled_assembly_gives_the_same_pairs_edges_blocks_and_step_operator(l
         el.step_operator(a, m.n_sites, compiled=True, edge_broken=broken, s=1.3)
 
 
+@needs_numba
 def test_compiled_assembly_has_the_energy_of_an_affine_field_and_the_step_fixes_it():
     # an affine field u = G x + b has the strain energy of its constant strain
     # over the body: u^T K u = A (lam tr(eps)^2 + 2 mu eps:eps), A the
@@ -567,6 +571,7 @@ def test_cell_lookup_by_sorted_keys_equals_the_table_over_the_box(monkeypatch):
     assert np.array_equal(table.triangles, keys.triangles) and np.array_equal(table.weights, keys.weights)
 
 
+@needs_numba
 def test_condensed_upper_triangle_is_the_sliced_stiffness_and_its_right_hand_side():
     from pbd_vs_fem.pbd.fast import elastic_assembly
 
@@ -588,6 +593,7 @@ def test_condensed_upper_triangle_is_the_sliced_stiffness_and_its_right_hand_sid
     assert np.abs(rhs - b).max() <= 1e-13 * np.abs(b).max()
 
 
+@needs_numba
 def test_elastic_equilibrium_on_the_compiled_system_is_the_sliced_one(monkeypatch):
     from pbd_vs_fem import pardiso
 

@@ -10,8 +10,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+pytest.importorskip("numba", reason="numba is not installed (the [fast] extra)")
+
 from pbd_vs_fem.case import Fracture, Lattice, Rule
 from pbd_vs_fem.pbd import build_model, run
+from pbd_vs_fem.pbd.fast import fracture as fracture_kernels
 from pbd_vs_fem.pbd.fast import kernels
 
 from pbd_helpers import tensile
@@ -268,7 +271,7 @@ def test_catalogue_fracture_run_takes_the_run_kernels():
 
 def _tall(kind, fracture, jitter=0.0):
     """A narrow tall body, whose runs (columns) are longer than a fracture
-    chunk (`kernels._CHUNK`), the reference positions moved by up to
+    chunk (`fracture_kernels._CHUNK`), the reference positions moved by up to
     `jitter` (the lattice's bond vectors then no longer repeat)."""
     m = build_model(tensile(Lattice(kind), w=12.0, h=700.0, fracture=fracture))
     if jitter:
@@ -288,7 +291,7 @@ def test_run_vectors_bound_every_rows_bond_vectors(kind, jitter):
     st = kernels.stepper(m, np.zeros(m.neighbours.nnz, bool), np.full(m.neighbours.nnz, -1, np.int32)).__self__
     indptr = np.asarray(m.neighbours.indptr, np.int64)
     ref = m.reference
-    assert np.diff(st.seg)[st.spat >= 0].max() > kernels._CHUNK
+    assert np.diff(st.seg)[st.spat >= 0].max() > fracture_kernels._CHUNK
     for s_, p in enumerate(st.spat):
         if p < 0:
             assert st.sdev[s_] == 0.0
@@ -352,7 +355,7 @@ def test_a_chunk_with_a_broken_or_breaking_bond_redoes_only_its_sub_chunk(kind, 
         rows = np.repeat(np.arange(m.n_body), np.diff(np.asarray(nbh.indptr, np.int64)))
         hot = np.union1d(rows[b1], far)
         hot = np.union1d(hot, rows[np.isin(nbh.indices, far)])
-        assert csr_rows <= st.exact_rows[0] <= csr_rows + len(hot) * kernels._SUB_CHUNK
+        assert csr_rows <= st.exact_rows[0] <= csr_rows + len(hot) * fracture_kernels._SUB_CHUNK
         assert st.exact_rows[0] < 0.2 * m.n_body
         # stretched along a bond direction to the threshold: the bonds along it sit on it, within the
         # jitter's spread (which the run's bond test must allow for); about half of them break

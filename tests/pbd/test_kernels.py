@@ -14,11 +14,13 @@ import dataclasses
 import numpy as np
 import pytest
 
+pytest.importorskip("numba", reason="numba is not installed (the [fast] extra)")
+
 from pbd_vs_fem.case import Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import Engine, build_model, run
-from pbd_vs_fem.pbd.fast import kernels
+from pbd_vs_fem.pbd.fast import elastic_step, kernels
 
 from pbd_helpers import tensile
 
@@ -307,7 +309,7 @@ def test_elastic_block_classes_rebuild_every_row_and_step_bit_for_bit(monkeypatc
     lead[:5] = 1
     outs = []
     for share in (0.25, 0.0):
-        monkeypatch.setattr(kernels, "CLASS_SHARE", share)
+        monkeypatch.setattr(elastic_step, "CLASS_SHARE", share)
         st = kernels.ElasticStepper(m, e.A, e.source)
         assert (st.classes is None) == (share == 0.0)
         out = np.empty_like(u)

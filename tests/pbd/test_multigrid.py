@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+
+pytest.importorskip("numba", reason="numba is not installed (the [fast] extra)")
 import scipy.sparse as sp
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
