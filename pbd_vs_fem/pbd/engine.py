@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 
 from .. import pardiso
 from . import elastic, fast, fracture, rules
-from .fast import KERNEL_MIN_SITES, UNIFORM_KERNEL_MIN_SITES, auto_kernel_min_sites  # noqa: F401  (read from here)
+from .fast import KERNEL_MIN_SITES, auto_kernel_min_sites  # noqa: F401  (read from here)
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
 from .model import PBDModel, prescribed  # noqa: F401  (prescribed: read from here by the comparisons)

@@ -82,10 +82,10 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
     build peak with the transients of one block of its neighbour-list
     match (bonds of `BUILD_BLOCK_ROWS` rows at most), the
     per-site and per-bond constants of this module; `kernels` whether the
-    run steps with the fused kernels (None: from the size where the
-    engine's 'auto' backend takes them for every rule,
-    `engine.UNIFORM_KERNEL_MIN_SITES`; below it the scipy path's larger
-    figures, an upper bound whatever the rule); `fracture` whether bonds
+    run steps with the fused kernels (None: where the engine's 'auto'
+    backend takes them, numba present, distance weights or fracture, from
+    `fast.KERNEL_MIN_SITES` sites; elsewhere the scipy path's larger
+    figures); `fracture` whether bonds
     can break (`FRACTURE_BOND` more per bond); `distance` whether the rule
     weighs by distance (with `fracture`: `RUN_REF_SITE` more per site on
     the fused kernels). Pass
@@ -95,7 +95,7 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
     if kernels is None:
-        kernels = fast.available() and n_sites >= max(fast.KERNEL_MIN_SITES, fast.UNIFORM_KERNEL_MIN_SITES)
+        kernels = fast.available() and (fracture or distance) and n_sites >= fast.KERNEL_MIN_SITES
     rs, rb = (RUN_SITE, RUN_BOND) if kernels else (SCIPY_RUN_SITE, SCIPY_RUN_BOND)
     block = nnz * min(1.0, BUILD_BLOCK_ROWS / max(n_sites, 1))
     build = BUILD_SITE * n_sites + BUILD_BOND * nnz + BUILD_BLOCK_BOND * block

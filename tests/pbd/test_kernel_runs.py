@@ -162,8 +162,8 @@ def _steppers(m, broken=None):
     return s1, s2, b1, b2
 
 
-RULES = [Rule("barycentre"), Rule("barycentre", anchored=False), Rule("poisson", K=0.3), Rule("distance_weighted"),
-         Rule("distance_weighted", anchored=False)]
+#: The rules with a kernel without fracture (the uniform rules step on scipy's CSR product).
+RULES = [Rule("distance_weighted"), Rule("distance_weighted", anchored=False)]
 
 
 @pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])

@@ -3,8 +3,9 @@ catalogue case and the rule variants the catalogue does not hold, same
 positions and PE2 to 1e-12, PE1 to 1e-12 of its largest value (a sum of
 squared stretches: its rounding scales with it), same broken bonds.
 
-The barycentre and Poisson kernels sum in the scipy path's order and agree
-bit for bit. Distance weights take sqrt(x^2 + y^2) where scipy takes
+The fracture kernel's barycentre and Poisson rows sum in the scipy path's
+order and agree bit for bit (the uniform rules without fracture have no
+kernel: scipy's product steps them as fast). Distance weights take sqrt(x^2 + y^2) where scipy takes
 hypot (an ulp apart), and numpy's `add.reduceat` groups their row sums
 differently (first term, then the rest): the drifting literal k = 5
 variants amplify such differences step after step."""
@@ -19,7 +20,7 @@ pytest.importorskip("numba", reason="numba is not installed (the [fast] extra)")
 from pbd_vs_fem.case import Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import Engine, build_model, run
+from pbd_vs_fem.pbd import Engine, build_model, rules, run
 from pbd_vs_fem.pbd.fast import elastic_step, kernels
 
 from pbd_helpers import tensile
@@ -80,9 +81,11 @@ def test_catalogue_case_same_trajectory_on_both_backends(name):
     if name in LOWER_THRESHOLD:
         case = dataclasses.replace(case, fracture=dataclasses.replace(case.fracture, first_shell=LOWER_THRESHOLD[name]))
     m, a, b = _both(case, min(case.steps, STEPS))
-    # every catalogue case has its kernel (the elastic rule: `ElasticStepper`)
-    assert kernels.covers(case)
-    assert Engine(m, backend="numba").kernel is not None
+    # every catalogue case but the uniform rules' without fracture (scipy
+    # steps those as fast) has its kernel (the elastic rule: `ElasticStepper`)
+    uniform = rules.lookup(case.rule).weights == "uniform" and case.fracture is None
+    assert kernels.covers(case) != uniform
+    assert (Engine(m, backend="numba").kernel is None) == uniform
     _assert_same(a, b)
     # the run moved, and fracture cases broke bonds on both paths
     assert np.abs(a.positions[-1] - m.reference).max() > 0.1
@@ -110,7 +113,8 @@ def test_rule_variants_same_trajectory(name):
     kw = VARIANTS[name]
     case = tensile(v=(0.3, 0.1), ramp=8, steps=20, **kw)
     m, a, b = _both(case, 20, every=1)
-    assert Engine(m, backend="numba").kernel is not None
+    uniform = rules.lookup(case.rule).weights == "uniform" and case.fracture is None
+    assert (Engine(m, backend="numba").kernel is None) == uniform
     _assert_same(a, b)
     if case.fracture is not None:
         assert a.broken[-1] > 0
@@ -215,23 +219,18 @@ def test_numba_loads_on_first_use_not_on_import():
 def test_auto_backend_takes_the_kernels_from_the_size_where_they_win():
     from pbd_vs_fem.pbd import engine
 
-    small = build_model(tensile(steps=4))
+    dist = Rule("distance_weighted")
+    small = build_model(tensile(steps=4, rule=dist))
     assert small.n_sites < engine.KERNEL_MIN_SITES
     assert Engine(small).kernel is None and Engine(small, backend="numba").kernel is not None
     case = tensile(lattice=Lattice("square", a=0.05), steps=4)
     big = build_model(case)
-    assert engine.KERNEL_MIN_SITES <= big.n_sites < min(kernels.PARALLEL_MIN_SITES, engine.UNIFORM_KERNEL_MIN_SITES)
-    # a uniform rule keeps scipy up to UNIFORM_KERNEL_MIN_SITES, distance weights take the kernels
-    assert Engine(big).kernel is None
-    dist = dataclasses.replace(big, case=dataclasses.replace(case, rule=Rule("distance_weighted")))
-    e = Engine(dist)
-    assert e.kernel is not None
+    assert engine.KERNEL_MIN_SITES <= big.n_sites
+    # the uniform rules have no kernel without fracture; distance weights and fracture take theirs
+    assert Engine(big).kernel is None and Engine(big, backend="numba").kernel is None
+    assert Engine(dataclasses.replace(big, case=dataclasses.replace(case, rule=dist))).kernel is not None
     frac = dataclasses.replace(big, case=dataclasses.replace(case, fracture=Fracture(3.0)))
     assert Engine(frac).kernel is not None
-    # the serial twins below PARALLEL_MIN_SITES, the parallel kernels above
-    assert e.kernel.__self__._distance is kernels.SERIAL["step_distance"]
-    assert kernels.variant("step_uniform", kernels.PARALLEL_MIN_SITES) is kernels.step_uniform
-    assert kernels.variant("pe1", kernels.PARALLEL_MIN_SITES - 1) is kernels.SERIAL["pe1"]
 
 
 def test_elastic_blocks_fast_path_equals_the_general_one():

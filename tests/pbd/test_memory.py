@@ -6,15 +6,15 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program
+from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, run
 from pbd_vs_fem.pbd.memory import estimate_run_bytes
 
 
-def _case(kind, side):
+def _case(kind, side, rule=None):
     return Case(
-        "mem", "memory", Rectangle(side, side), Lattice(kind),
+        "mem", "memory", Rectangle(side, side), Lattice(kind), rule=rule or Rule(),
         leaders=(LeaderRegion("left", Box(xmax=0.5)), LeaderRegion("right", Box(xmin=side - 1.0), Program((0.1, 0), 100))),
         steps=20,
     )
@@ -22,21 +22,24 @@ def _case(kind, side):
 
 @pytest.mark.parametrize("kind, saved", [("square", 2), ("hexagonal", 6), ("honeycomb", 11)])
 def test_estimate_is_an_upper_bound_of_the_measured_peak(kind, saved):
-    case = _case(kind, 100.0)
+    # the uniform rules step on scipy whatever the backend: the kernels' bytes
+    # are measured on the distance-weighted rule's
+    rules = {"scipy": Rule(), "numba": Rule("distance_weighted")}
     peaks = {}
     for backend in ("scipy", "numba"):
         # compile / load what the run uses outside the measure
-        run(build_model(_case(kind, 8.0)), steps=2, backend=backend)
+        run(build_model(_case(kind, 8.0, rules[backend])), steps=2, backend=backend)
         tracemalloc.start()
         try:
-            m = build_model(case)
+            m = build_model(_case(kind, 100.0, rules[backend]))
             run(m, steps=20, every=20 // (saved - 1) if saved > 2 else None, progress=False, backend=backend)
             _, peaks[backend] = tracemalloc.get_traced_memory()
         finally:
             tracemalloc.stop()
     # an upper bound of each path's peak, and not a loose one
     for backend, peak in peaks.items():
-        est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=backend == "numba")
+        est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=backend == "numba",
+                                 distance=backend == "numba")
         assert peak <= est < 1.35 * peak, (backend, est, peak)
     # 'auto' at this size: the scipy path's
     assert estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz) == estimate_run_bytes(

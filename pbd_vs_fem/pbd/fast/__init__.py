@@ -21,7 +21,6 @@ import importlib.util
 import os
 import sys
 
-from ...rule_kinds import lookup
 
 #: Environment variable: "0" forces the plain (scipy) path everywhere.
 ENV = "PBD_VS_FEM_FAST"
@@ -43,23 +42,17 @@ def available() -> bool:
 #: Below this many sites 'auto' steps with scipy. Loading numba and the
 #: cached kernels costs a process about 0.4-0.6 s once, more than the paper's
 #: specimens (10^2 to 10^4 sites, a few hundred to 2650 steps) spend stepping
-#: with scipy. Measured at 20 732 sites, loads 5-9 on 2 cores (ms/step, the
-#: serial kernels against scipy; benchmarks/bench_pbd.py ``--only small``):
-#: distance-weighted 0.69 / 2.48, 0.79 / 3.18; fracture 0.89 / 1.86,
-#: 1.46 / 3.30; barycentre 0.26 / 0.25, 0.41 / 0.32: a uniform rule (CSR
-#: products need no weights) gains from `UNIFORM_KERNEL_MIN_SITES` on.
+#: with scipy. The kernels (distance weights, fracture) measured against
+#: scipy, paired, ms/step medians of the scipy / kernel ratio (astm_square
+#: refined, loads 2.5-8.5 on 2 shared cores): 7 285 sites distance-weighted
+#: 1.79, fracture 1.51; 107 829 sites 2.57, 1.94; 950 953 sites 2.54, 3.88.
 KERNEL_MIN_SITES = 20_000
-#: 'auto' takes the kernels for the uniform rules (barycentre, Poisson)
-#: without fracture from this many sites on: at 101 757 sites the serial
-#: kernel and scipy were level (1.04 / 1.11, 0.60 / 0.64 ms), at 10^6 the
-#: kernels ahead (14.9 / 31.7, 23.1 / 38.6 ms).
-UNIFORM_KERNEL_MIN_SITES = 100_000
 
 
 def auto_kernel_min_sites(case) -> int:
-    """The size from which backend 'auto' steps `case` with the kernels."""
-    uniform = case.fracture is None and lookup(case.rule).weights == "uniform"
-    return UNIFORM_KERNEL_MIN_SITES if uniform else KERNEL_MIN_SITES
+    """The size from which backend 'auto' steps `case` with the kernels
+    (where they cover it: `fast.kernels.covers`)."""
+    return KERNEL_MIN_SITES
 
 
 def load_kernels():

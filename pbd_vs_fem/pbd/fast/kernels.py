@@ -28,8 +28,7 @@ and yield badly under load; TBB is not installed); an explicit
 ``NUMBA_THREADING_LAYER`` wins.
 
 Modules: `rows` (what the kernels share: threading, the frame pass, the
-runs, the serial twins), `uniform`, `distance`, `fracture` (one step
-kernel each), `energies` (PE1, PE2), `elastic_step` (the elastic rule).
+runs, the serial twins), `distance`, `fracture` (one step kernel each), `energies` (PE1, PE2), `elastic_step` (the elastic rule).
 """
 
 from __future__ import annotations
@@ -59,12 +58,11 @@ from .rows import (  # noqa: F401
 )
 from .rows import unsigned as _unsigned
 from .distance import step_distance
-from .uniform import step_uniform
 from .elastic_step import step_elastic, step_elastic_classes
 
 #: name -> the parallel kernel
 PARALLEL = {
-    "step_uniform": step_uniform, "step_distance": step_distance, "step_fracture": step_fracture,
+    "step_distance": step_distance, "step_fracture": step_fracture,
     "step_elastic": step_elastic, "step_elastic_classes": step_elastic_classes,
     "pe1": pe1, "pe2": pe2, "max_pe2": max_pe2, "bond_l1_bound": bond_l1_bound,
 }
@@ -165,16 +163,6 @@ class _Stepper:
         # array of its type, so the model never computes it
         self.da = model.da if self.K != 0.0 else np.zeros(0)
         self.broken = broken
-        self.no_src = np.zeros((2, 0))
-        self.src = self.no_src
-        if self.lam != 0.0 and not kind.reads_configuration and case.fracture is None:
-            # literal votes' constant source, summed in bond order as rules.fill does
-            deg = np.diff(nbh.indptr).astype(float)
-            w = (self.lam / deg)[nbh.rows]
-            src = np.empty((2, self.nb))
-            src[0] = np.bincount(nbh.rows, w * nbh.vector[:, 0], minlength=self.nb)
-            src[1] = np.bincount(nbh.rows, w * nbh.vector[:, 1], minlength=self.nb)
-            self.src = src
         f = case.fracture
         if f is not None:
             self.partner = nbh.partner
@@ -191,7 +179,6 @@ class _Stepper:
             self.rvec, self.sdev = run_vectors(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices,
                                                self.ref)
         n = model.n_sites
-        self._uniform = variant("step_uniform", n)
         self._distance = variant("step_distance", n)
         self._fracture = variant("step_fracture", n)
         self.call = getattr(self, KERNELS[(kind.weights, f is not None)])
@@ -199,11 +186,6 @@ class _Stepper:
     def set_frame(self, F) -> None:
         """Step 3 from frame operator `F` (CSR) from now on."""
         self.fptr, self.fidx, self.fdat = _unsigned(F.indptr), _unsigned(F.indices), F.data
-
-    def uniform(self, u, out, lead, t=0):
-        self._uniform(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices, u, out, lead, self.src, self.K, self.da,
-                      self.fptr, self.fidx, self.fdat)
-        return 0
 
     def distance(self, u, out, lead, t=0):
         self._distance(self.seg, self.spat, self.sper, self.roff, self.indptr, self.indices, self.ref, self.rt, self.r2, u,
@@ -224,10 +206,12 @@ class _Stepper:
 
 
 #: (the rule kind's weights, fracture?) -> the `_Stepper` method that runs
-#: it: uniform votes (barycentre, and the Poisson rule's coupling after
-#: them), distance weights; with fracture, the one kernel of both.
+#: it: distance weights without fracture; any vote rule with fracture. The
+#: uniform rules without fracture (barycentre, Poisson) have no kernel:
+#: scipy's CSR product steps them as fast (paired, astm_square at a, a/4,
+#: a/12: 7 285, 107 829, 950 953 sites, scipy / kernel medians 0.79, 0.63,
+#: 1.01, loads 2.5-5.4 on 2 cores).
 KERNELS = {
-    ("uniform", False): "uniform",
     ("distance", False): "distance",
     ("uniform", True): "fracture",
     ("distance", True): "fracture_distance",
