@@ -119,7 +119,7 @@ def old_equilibrium(model, disp, rtol=1e-12):
     import pyamg
     import scipy.sparse as sp
 
-    from pbd_vs_fem.pbd.engine import _positions_from_body, fixed_point_system
+    from pbd_vs_fem.pbd.fixed_point import _positions_from_body, fixed_point_system
 
     Weff, c = fixed_point_system(model)
     nb = model.n_body
@@ -150,7 +150,7 @@ def stages(m, disp, rtol=1e-12) -> dict:
 
     from pbd_vs_fem.pbd import rules
     from pbd_vs_fem.pbd.fast import multigrid
-    from pbd_vs_fem.pbd.engine import SYMMETRY_TOL
+    from pbd_vs_fem.pbd.fixed_point import SYMMETRY_TOL
 
     out = {}
     t = time.perf_counter()

@@ -1,4 +1,4 @@
-"""The lattice position-based-dynamics engine (numpy + scipy.sparse, numba kernels).
+"""The lattice position-based-dynamics engine (numpy + scipy.sparse; numba optional).
 
 `build_model` turns a `Case` into sites and operators, `run` performs the
 paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
@@ -6,9 +6,10 @@ paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
 
 Modules: `lattice` (the six lattices, neighbour offsets, tie rule), `model`
 (body, frame, leaders, Lagrangian neighbours), `rules` (the follower rules
-as CSR operators), `fracture`, `energy` (PE1, PE2), `engine` (step, run,
-equilibrium), `kernels` (the fused numba step; the scipy operators stay the
-reference), `memory` (bytes a run needs), `output` and `plots`.
+as CSR operators), `fracture`, `energy` (PE1, PE2), `engine` (the operator and
+the step), `relaxation` (run), `fixed_point` (equilibrium), `fast` (the
+optional compiled paths, numba; the scipy operators stay the reference),
+`memory` (bytes a run needs), `output` and `plots`.
 
 Conventions: body sites come first in x-major order (the paper's site
 number j is index j - 1), frame sites after them; every lattice has a site
@@ -16,9 +17,11 @@ at the origin and rows along x (see `lattice` for each lattice's vectors).
 """
 
 from .energy import pe1, pe2
-from .engine import Engine, NumericalError, State, Trajectory, equilibrium, initial_state, run, step
+from .engine import Engine, NumericalError, State, Trajectory, initial_state, step
+from .fixed_point import equilibrium
 from .model import FOLLOWER, FRAME, LEADER, Neighbourhood, PBDModel, build_model
 from .output import write_run
+from .relaxation import run
 
 __all__ = [
     "build_model", "PBDModel", "Neighbourhood", "LEADER", "FOLLOWER", "FRAME",

@@ -4,7 +4,7 @@ The rule's step is x-barycentre, then y_j += K u_x,j da_j. The x
 components never read y, so the follower iteration converges for every K
 (its spectral radius is the barycentre's, whatever K is) and a large K does
 not diverge: it folds the body. At the relaxed state (the exact
-equilibrium, `engine.equilibrium`) u_x does not depend on K and u_y is
+equilibrium, `fixed_point.equilibrium`) u_x does not depend on K and u_y is
 affine in it,
 
     u(K) = u(0) + K v,    v = (0, v_y),
@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import elastic, engine, rules
+from . import elastic, fixed_point, rules
 from .model import PBDModel
 
 
@@ -110,8 +110,8 @@ def poisson_k_bound(model: PBDModel) -> KBound | None:
     nb = model.n_body
     P = model.reference[:nb]
     try:
-        u0 = engine.equilibrium(_with_K(model, 0.0))[:nb] - P
-        v = engine.equilibrium(_with_K(model, 1.0))[:nb] - P - u0
+        u0 = fixed_point.equilibrium(_with_K(model, 0.0))[:nb] - P
+        v = fixed_point.equilibrium(_with_K(model, 1.0))[:nb] - P - u0
     except ValueError:  # no relaxed state (followers cut off from every leader): nothing to bound
         return None
     v[:, 0] = 0.0  # exactly zero already: the x solve never reads K

@@ -60,6 +60,10 @@ RUN_SITE, RUN_BOND = 34, 2
 #: those runs (`kernels._make_run`).
 RUN_REF_SITE = 16
 SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 82
+#: What the distance weights hold beside on the scipy path, per bond (the
+#: bond difference operator, the components and lengths of the bonds):
+#: measured on square and hexagonal runs of 1e4 sites, 22-31 B/bond.
+SCIPY_DISTANCE_BOND = 40
 #: What a run with fracture holds beside, per bond (break steps, pair ids,
 #: bond vectors and lengths, the frame operator's rebuilds, the broken
 #: bonds' work arrays): measured on square, hexagonal and honeycomb runs at
@@ -103,6 +107,8 @@ def estimate_run_bytes(n_sites: int, n_saved_steps: int, nnz: int, kernels: bool
         rb += FRACTURE_BOND
     if kernels and (fracture or distance):
         rs += RUN_REF_SITE
+    if distance and not kernels:
+        rb += SCIPY_DISTANCE_BOND
     run = (MODEL_SITE + rs + SAVED_SITE * n_saved_steps) * n_sites + (MODEL_BOND + rb) * nnz
     return int(FIXED + max(build, run))
 

@@ -445,7 +445,7 @@ def test_elastic_equilibrium_methods_agree():
 
 def test_elastic_cholesky_is_superlu_where_mkl_has_no_positive_pivot(monkeypatch):
     from pbd_vs_fem import pardiso
-    from pbd_vs_fem.pbd import engine as E
+    from pbd_vs_fem.pbd import fixed_point as E
 
     if not pardiso.pardiso_available():
         pytest.skip("MKL PARDISO (pypardiso) not installed")

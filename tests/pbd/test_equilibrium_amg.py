@@ -9,7 +9,7 @@ from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Ru
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium
-from pbd_vs_fem.pbd import engine
+from pbd_vs_fem.pbd import fixed_point
 
 #: AMG stops at a relative residual of 1e-12 (the default rtol); on these
 #: systems that leaves the positions within 1e-9 of the largest leader
@@ -31,11 +31,11 @@ def test_amg_matches_lu(name):
 def test_auto_uses_amg_above_the_limit(monkeypatch):
     m = build_model(CASES["astm_square"])
     calls = []
-    real = engine._amg_solver
-    monkeypatch.setattr(engine, "_amg_solver", lambda S, rtol, symmetric: calls.append(S.shape) or real(S, rtol, symmetric))
-    monkeypatch.setattr(engine, "LU_LIMIT", 10)
+    real = fixed_point._fixed_point_solver
+    monkeypatch.setattr(fixed_point, "_fixed_point_solver", lambda method, *a: calls.append(method) or real(method, *a))
+    monkeypatch.setattr(fixed_point, "LU_LIMIT", 10)
     x = equilibrium(m)
-    assert calls and np.abs(x - equilibrium(m, method="lu")).max() < AGREE * 375
+    assert calls == ["amg"] and np.abs(x - equilibrium(m, method="lu")).max() < AGREE * 375
 
 
 @pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
@@ -77,22 +77,23 @@ def test_amg_poisson_held_at_one_end_matches_lu():
 
 def test_symmetric_systems_take_conjugate_gradients():
     """First-shell square and honeycomb neighbourhoods scale to a graph
-    Laplacian (aggregation multigrid + CG on it); a second shell's frame
-    makes the system unsymmetric (Ruge-Stueben + BiCGSTAB); both match LU."""
+    Laplacian (aggregation multigrid, or pyamg's smoothed aggregation, and
+    CG on it); a second shell's frame makes the system unsymmetric
+    (Ruge-Stueben + BiCGSTAB); both match LU."""
     seen = {}
-    real = engine._amg_solver
+    real = fixed_point._fixed_point_solver
 
-    def spy(S, rtol, symmetric):
-        f = real(S, rtol, symmetric)
+    def spy(*a):
+        f = real(*a)
         seen[name] = f.symmetric
         return f
 
     for name in ("shear_square", "shear_honeycomb", "shear_square_poisson_2g"):
         m = build_model(CASES[name])
-        engine._amg_solver = spy
+        fixed_point._fixed_point_solver = spy
         try:
             x = equilibrium(m, method="amg")
         finally:
-            engine._amg_solver = real
+            fixed_point._fixed_point_solver = real
         assert np.abs(x - equilibrium(m, method="lu")).max() < AGREE * CASES[name].max_leader_displacement()
     assert seen == {"shear_square": True, "shear_honeycomb": True, "shear_square_poisson_2g": False}

@@ -91,14 +91,14 @@ def test_the_docs_bounds_are_computed(name):
 
 
 def test_no_bound_where_the_relaxed_state_does_not_exist(small, monkeypatch):
-    from pbd_vs_fem.pbd import engine
+    from pbd_vs_fem.pbd import fixed_point
 
     model, _ = small
 
     def unsolvable(*a, **k):
         raise ValueError("equilibrium is not finite: some followers are not connected to any leader")
 
-    monkeypatch.setattr(engine, "equilibrium", unsolvable)
+    monkeypatch.setattr(fixed_point, "equilibrium", unsolvable)
     assert poisson_k_bound(_with_K(model, 50.0)) is None
     assert check_poisson_k(_with_K(model, 50.0)) is None  # the run may still step it
 

@@ -9,7 +9,10 @@ import pytest
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, run
+from pbd_vs_fem.pbd import fast
 from pbd_vs_fem.pbd.memory import estimate_run_bytes
+
+from pbd_helpers import needs_numba
 
 
 def _case(kind, side, rule=None):
@@ -38,8 +41,8 @@ def test_estimate_is_an_upper_bound_of_the_measured_peak(kind, saved):
             tracemalloc.stop()
     # an upper bound of each path's peak, and not a loose one
     for backend, peak in peaks.items():
-        est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=backend == "numba",
-                                 distance=backend == "numba")
+        on_kernels = backend == "numba" and fast.available()
+        est = estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz, kernels=on_kernels, distance=backend == "numba")
         assert peak <= est < 1.35 * peak, (backend, est, peak)
     # 'auto' at this size: the scipy path's
     assert estimate_run_bytes(m.n_sites, saved, m.neighbours.nnz) == estimate_run_bytes(
@@ -64,11 +67,13 @@ def test_fracture_estimate_is_an_upper_bound_of_a_breaking_run(backend):
     finally:
         tracemalloc.stop()
     assert tr.broken[-1] > 0
-    est = estimate_run_bytes(m.n_sites, 2, m.neighbours.nnz, kernels=backend == "numba", fracture=True)
+    est = estimate_run_bytes(m.n_sites, 2, m.neighbours.nnz, kernels=backend == "numba" and fast.available(),
+                             fracture=True)
     assert peak <= est < 2.0 * peak, (est, peak)
     assert estimate_run_bytes(m.n_sites, 2, m.neighbours.nnz, fracture=False) < est
 
 
+@needs_numba
 @pytest.mark.parametrize("kind", ["square", "honeycomb"])
 def test_distance_weighted_estimate_is_an_upper_bound_on_the_kernels(kind):
     """The fused distance-weighted step (its run kernels of period 1 read
