@@ -37,7 +37,10 @@ In one run:
 - bytes per site: the model build's peak and a run's (tracemalloc), beside
   `pbd.memory.estimate_run_bytes`;
 - `equilibrium` (AMG and LU) at 1e5, 1e6, 4e6 sites and the fitted exponent;
-- astm_square: how far steps 2650 and 10000 are from the exact fixed point.
+- astm_square: how far steps 2650 and 10000 are from the exact fixed point;
+- ``gain``: each fast path's paired gain on the user's sizes (astm_square
+  at a, a/4, a/12: the step kernels against scipy, the multigrid against
+  pyamg), the numbers the project keeps or removes a fast path by.
 
 Timings are the minimum of several rounds: the machine is shared with other
 work, and the best round is the closest to what the hardware does unloaded.
@@ -707,14 +710,20 @@ from numba import njit
 from numba.core.errors import TypingError
 sys.path.insert(0, sys.argv[1])
 if sys.argv[2] == "work":
+    # the run kernels live beside the step kernel they serve (pbd/fast/);
+    # the uniform rules have none
     K = importlib.import_module("pbd_vs_fem.pbd.fast.kernels")
+    for sub in ("distance", "fracture"):
+        for k, v in vars(importlib.import_module("pbd_vs_fem.pbd.fast." + sub)).items():
+            if k.startswith("_" + sub + "_run"):
+                setattr(K, k, v)
 else:
     from bench_equilibrium import baseline_package
     K = importlib.import_module(baseline_package(sys.argv[2]).__name__ + ".kernels")
 res = {}
 for D, P in K.RUN_KINDS:
     tag = f"{D}" if P == 1 else f"{D}p{P}"
-    uni, dist, frac = (getattr(K, f"_{k}_run{tag}") for k in ("uniform", "distance", "fracture"))
+    uni, dist, frac = (getattr(K, f"_{k}_run{tag}", None) for k in ("uniform", "distance", "fracture"))
 
     @njit(error_model="numpy")
     def d_uniform(off, rf, u, out, lead, src, da, broken):
@@ -738,6 +747,8 @@ for D, P in K.RUN_KINDS:
 
     off = np.arange(P * D, dtype=np.uint64)
     for name, f in (("uniform", d_uniform), ("distance", d_distance), ("fracture", d_fracture)):
+        if name == "uniform" and uni is None:
+            continue
         rest = (np.zeros((2, 200)), np.zeros((2, 200)), np.zeros(200, np.uint8), np.zeros((2, 0)), np.zeros(0),
                 np.zeros(1000, np.bool_))
         try:  # the reference positions flat (2 N,), or by coordinate (2, N) (the working tree's period 2)
@@ -960,8 +971,8 @@ def bench_small(sizes=(500, 5_000, 20_000, 100_000)):
         print(f"per-call floor (a 1-site body, the kernel alone, best of {ROUNDS} x 2000 calls): serial "
               f"{floor['serial']:.1f} us, parallel {floor['parallel']:.1f} us")
         print(f"small bodies, square lattice, ms/step through Engine.advance (min of {ROUNDS} rounds); "
-              f"PARALLEL_MIN_SITES = {saved}; auto from {_engine().KERNEL_MIN_SITES} sites, uniform rules from "
-              f"{_engine().UNIFORM_KERNEL_MIN_SITES}")
+              f"PARALLEL_MIN_SITES = {saved}; auto from {_engine().KERNEL_MIN_SITES} sites (distance weights, "
+              "fracture; the uniform rules step on scipy)")
         print(f"  {'sites':>8s} {'rule':17s} {'serial':>8s} {'parallel':>8s} {'scipy':>8s}")
         for n in sizes:
             base = build_model(bench_case(n, "square"))
@@ -1034,7 +1045,62 @@ def bench_table(bw, n: int, peers: bool, eq_sizes, mem_n: int, combos=TABLE_ROWS
     return rows, eq, mem
 
 
-SECTIONS = ("table", "small", "steps", "threading", "compile", "vector", "memory", "equilibrium", "astm")
+def bench_gain(refinements=(1, 4, 12), rounds=5):
+    """The fast paths' gain on the user's sizes, paired: astm_square at a,
+    a/4, a/12 (7 285, 107 829, 950 953 sites), each rule with a kernel (and
+    the barycentre rule, which has none) stepped on backend 'numba' and
+    'scipy' in alternated rounds; the scipy / kernel ratio of each round,
+    its median (the rule the project keeps a fast path by: >= 1.3); then
+    `equilibrium` 'amg' with the aggregation multigrid against pyamg's
+    smoothed aggregation (PBD_VS_FEM_FAST=1 / 0) at a/4 and a/12."""
+    from pbd_vs_fem.catalogue import get_case
+    from pbd_vs_fem.pbd import fast
+
+    base = get_case("astm_square")
+    rules = (("barycentre", {}), ("distance_weighted", {"rule": Rule("distance_weighted")}),
+             ("barycentre+fracture", {"fracture": Fracture(1.5)}))
+    for d in refinements:
+        for label, kw in rules:
+            case = dataclasses.replace(base, lattice=dataclasses.replace(base.lattice, a=1.0 / d), **kw)
+            m = build_model(case)
+            steps = max(10, min(300, int(3e7 / m.n_sites)))
+            res = {"numba": [], "scipy": []}
+            last = {b: run(m, steps=20, tol=None, backend=b, pe1=False, progress=False) for b in res}  # compile, load
+            for r in range(rounds):
+                for b in (("numba", "scipy") if r % 2 == 0 else ("scipy", "numba")):
+                    t = time.perf_counter()
+                    run(m, steps=steps, tol=None, backend=b, pe1=False, progress=False)
+                    res[b].append((time.perf_counter() - t) / steps * 1e3)
+            ratios = sorted(q / k for q, k in zip(res["scipy"], res["numba"]))
+            dev = np.abs(last["numba"].positions[-1] - last["scipy"].positions[-1]).max()
+            print(f"{m.n_sites:>8} sites {label:<20} ms/step min kernel {min(res['numba']):.3f} scipy "
+                  f"{min(res['scipy']):.3f}; scipy/kernel paired median {np.median(ratios):.2f} (min {ratios[0]:.2f}, "
+                  f"max {ratios[-1]:.2f}); max|dx| {dev:.1e}; load {os.getloadavg()[0]:.1f}", flush=True)
+    saved = os.environ.get(fast.ENV)
+    try:
+        for d in refinements[1:]:
+            m = build_model(dataclasses.replace(base, lattice=dataclasses.replace(base.lattice, a=1.0 / d)))
+            os.environ[fast.ENV] = "1"
+            equilibrium(m, method="amg")  # compile, load
+            res = {"1": [], "0": []}
+            for r in range(3):
+                for v in (("1", "0") if r % 2 == 0 else ("0", "1")):
+                    os.environ[fast.ENV] = v
+                    t = time.perf_counter()
+                    equilibrium(m, method="amg")
+                    res[v].append(time.perf_counter() - t)
+            ratios = sorted(b / a for a, b in zip(res["1"], res["0"]))
+            print(f"{m.n_body:>8} body sites equilibrium: multigrid min {min(res['1']):.2f} s, pyamg SA + CG min "
+                  f"{min(res['0']):.2f} s; pyamg / multigrid paired median {np.median(ratios):.2f}; "
+                  f"load {os.getloadavg()[0]:.1f}", flush=True)
+    finally:
+        if saved is None:
+            os.environ.pop(fast.ENV, None)
+        else:
+            os.environ[fast.ENV] = saved
+
+
+SECTIONS = ("table", "small", "steps", "threading", "compile", "vector", "memory", "equilibrium", "astm", "gain")
 
 
 def main(argv=None):
@@ -1093,6 +1159,8 @@ def main(argv=None):
             bench_equilibrium((100_000, 1_000_000, 4_000_000), (25_000, 100_000, 1_000_000))
     if "astm" in only:
         astm_square(20_000 if a.quick else 100_000)
+    if "gain" in only:
+        bench_gain((1, 4) if a.quick else (1, 4, 12))
     print(f"load average {os.getloadavg()[0]:.1f} at the end; {time.perf_counter() - t_start:.0f} s in all")
 
 
