@@ -313,57 +313,82 @@ class Engine:
         return; `disp` (n_regions, 2) overrides the leaders' displacement.
         Returns the number of bonds broken at this step.
         """
-        nb = self.nb
         lidx, lreg, runs = self.leaders(t)
         if disp is None:
             disp = self._displacement(t)
-        if runs is not None:
-            saved = [(u[0, a:b].copy(), u[1, a:b].copy()) for a, b, _ in runs]
-        else:
-            saved = u[:, lidx].copy()
+        values = disp if runs is not None else disp[lreg].T
+        saved = [(u[0, a:b].copy(), u[1, a:b].copy()) for a, b, _ in runs] if runs is not None else u[:, lidx].copy()
         # 1. the intermediate configuration
-        self._set_leaders(u, runs, lidx, disp if runs is not None else disp[lreg].T)
+        self._set_leaders(u, runs, lidx, values)
         if self.kernel is not None:
-            # 2. and 3. in one fused pass (pbd/kernels.py)
-            # (the kernel writes the break steps of the bonds it breaks)
-            newly = self.kernel(u, out, self._lead_mask(t, lidx), t)
-            if newly:
-                if self._frame_split:
-                    # the frame of this step follows the sides still bonded
-                    self._set_frame(fracture.frame_operator(self.model, self.broken))
-                    for c in (0, 1):
-                        of = out[c, self.nb:]
-                        of.fill(0.0)
-                        _matvec(self.F, out[c, : self.nb], of)
-            self._restore(u, runs, lidx, saved)
-            return newly
-        newly = 0
-        if self.stiff is not None and not self.cmask.all():
-            key = self.leaders_key(t)
-            if key not in self._roller_t:
-                self._roller_t[key] = self._roller_sites(t)
-            r = self._roller_t[key]
-            if (r is None) != (self._rollers is None) or (r is not None and not np.array_equal(r, self._rollers)):
-                self._rollers = r
-                self._refill_elastic()
-        if self.fracture is not None:
-            hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold, self.distance)
-            if hit.any():
-                self.broken |= hit
-                self._break_step[hit] = t
-                newly = int(hit.sum())
-                if self.stiff is not None:
-                    self._refill_elastic()
-                elif not self.dynamic:
-                    self._refill(None)
-                if self._frame_split:
-                    self._set_frame(fracture.frame_operator(self.model, self.broken))
-        if self.dynamic:
-            if self.fracture is None:
-                self._distance_weights(u)
-            else:
-                self._refill(u)
-        # 2. all followers at once: out = W u_int + c
+            newly = self._fused_step(u, out, t, lidx)
+        else:
+            self._follow_rollers(t)
+            newly = self._break_bonds(u, t)
+            self._refresh_weights(u)
+            # 2. all followers at once: out = W u_int + c
+            self._followers(u, out, lidx, lreg)
+            self._set_leaders(out, runs, lidx, values)
+            # 3. the frame follows its assigned body sites
+            self._frame(out)
+        self._restore(u, runs, lidx, saved)
+        return newly
+
+    def _fused_step(self, u, out, t, lidx) -> int:
+        """Steps 2 and 3 in one pass of the compiled kernel (pbd/fast/),
+        which writes the break steps of the bonds it breaks."""
+        newly = self.kernel(u, out, self._lead_mask(t, lidx), t)
+        if newly and self._frame_split:
+            # the frame of this step follows the sides still bonded
+            self._set_frame(fracture.frame_operator(self.model, self.broken))
+            self._frame(out)
+        return newly
+
+    def _follow_rollers(self, t: int) -> None:
+        """The elastic rule with roller grips: the operator of the
+        components prescribed at step t (rebuilt when they change)."""
+        if self.stiff is None or self.cmask.all():
+            return
+        key = self.leaders_key(t)
+        if key not in self._roller_t:
+            self._roller_t[key] = self._roller_sites(t)
+        r = self._roller_t[key]
+        if (r is None) != (self._rollers is None) or (r is not None and not np.array_equal(r, self._rollers)):
+            self._rollers = r
+            self._refill_elastic()
+
+    def _break_bonds(self, u: np.ndarray, t: int) -> int:
+        """Fracture: the bonds of the intermediate configuration `u` past
+        their shell's threshold break (for good, both ends) and the operator
+        follows; returns how many broke."""
+        if self.fracture is None:
+            return 0
+        hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold, self.distance)
+        if not hit.any():
+            return 0
+        self.broken |= hit
+        self._break_step[hit] = t
+        if self.stiff is not None:
+            self._refill_elastic()
+        elif not self.dynamic:
+            self._refill(None)
+        if self._frame_split:
+            self._set_frame(fracture.frame_operator(self.model, self.broken))
+        return int(hit.sum())
+
+    def _refresh_weights(self, u: np.ndarray) -> None:
+        """Distance weights read the intermediate configuration."""
+        if not self.dynamic:
+            return
+        if self.fracture is None:
+            self._distance_weights(u)
+        else:
+            self._refill(u)
+
+    def _followers(self, u: np.ndarray, out: np.ndarray, lidx: np.ndarray, lreg: np.ndarray) -> None:
+        """Step 2: the body's new displacements out[:, :n_body] = W u + c
+        (then the Poisson rule's lateral coupling)."""
+        nb = self.nb
         if self.stiff is not None:
             buf = self._sbuf
             if self.source is None:
@@ -373,39 +398,36 @@ class Engine:
             _matvec(self.A, u.reshape(-1), buf)
             out[0, :nb] = buf[:nb]
             out[1, :nb] = buf[nb:]
-        if self.stiff is None:
+        else:
             W = self.W if self.dynamic or self.fracture is not None else self._follower_rows(lidx, lreg)
-        for c in (0, 1) if self.stiff is None else ():
-            ob = out[c, :nb]
-            if self._rownorm is not None:
-                ob.fill(0.0)
+            for c in (0, 1):
+                ob = out[c, :nb]
+                if self._rownorm is not None:
+                    ob.fill(0.0)
+                    _matvec(W, u[c], ob)
+                    ob *= self._rownorm
+                    if self.source is not None:
+                        ob += self.source[c]
+                    continue
+                if self.source is None:
+                    ob.fill(0.0)
+                else:
+                    ob[:] = self.source[c]
                 _matvec(W, u[c], ob)
-                ob *= self._rownorm
-                if self.source is not None:
-                    ob += self.source[c]
-                continue
-            if self.source is None:
-                ob.fill(0.0)
-            else:
-                ob[:] = self.source[c]
-            _matvec(W, u[c], ob)
         if self.spec.lateral:
             # overflow is reported as a ValueError by the caller's finiteness check
             with np.errstate(over="ignore", invalid="ignore"):
                 out[1, :nb] += self.K * self.model.da * out[0, :nb]
-        self._set_leaders(out, runs, lidx, disp if runs is not None else disp[lreg].T)
-        # 3. the frame follows its assigned body sites
-        if self.F.shape[0]:
-            for c in (0, 1):
-                of = out[c, nb:]
-                of.fill(0.0)
-                _matvec(self.F, out[c, :nb], of)
-        if runs is not None:
-            for (a, b, _), (sx, sy) in zip(runs, saved):
-                u[0, a:b], u[1, a:b] = sx, sy
-        else:
-            u[:, lidx] = saved
-        return newly
+
+    def _frame(self, out: np.ndarray) -> None:
+        """Step 3: every frame site takes the mean displacement of its
+        assigned body sites."""
+        if not self.F.shape[0]:
+            return
+        for c in (0, 1):
+            of = out[c, self.nb:]
+            of.fill(0.0)
+            _matvec(self.F, out[c, : self.nb], of)
 
     def _follower_rows(self, lidx: np.ndarray, lreg: np.ndarray) -> sp.csr_matrix:
         """`W` without the rows of the sites leading now in both components
