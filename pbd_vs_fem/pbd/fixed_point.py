@@ -361,9 +361,18 @@ SYMMETRY_TOL = 1e-14
 def _amg_solver(S, rtol, symmetric):
     """Multigrid for the scaled fixed-point system S (rows of I - W at the
     followers times each row's number of votes: an M-matrix, weakly
+    diagonally dominant). Returns solve(B) for B (n,) or (n, k):
+    `_multigrid_solver` where S is symmetric, else
+    `_ruge_stueben_solver`."""
+    return _multigrid_solver(S, rtol) if symmetric else _ruge_stueben_solver(S, rtol)
+
+
+def _multigrid_solver(S, rtol):
+    """Multigrid for the scaled fixed-point system S (rows of I - W at the
+    followers times each row's number of votes: an M-matrix, weakly
     diagonally dominant). Returns solve(B) for B (n,) or (n, k).
 
-    `symmetric` S (the graph Laplacian of the lattice with the leaders
+    A symmetric S (the graph Laplacian of the lattice with the leaders
     eliminated: symmetric neighbourhoods, no frame site shared by two body
     sites that do not both see it) is solved by flexible conjugate
     gradients preconditioned by `multigrid.AggregationAMG` (pairwise
@@ -424,100 +433,103 @@ def _amg_solver(S, rtol, symmetric):
     away; catalogue cases at most 8.4e-12 and 9.9e-10 from LU); rtol 1e-10
     saves 4 of 20 iterations, but sits on the catalogue test's 1e-9 bound,
     so the default stays 1e-12.
-
-    Otherwise: pyamg's Ruge-Stueben hierarchy of S accelerated by BiCGSTAB,
-    GMRES if BiCGSTAB stalls, one column at a time."""
+    """
     n = S.shape[0]
     ones = np.ones(n)
-    if symmetric:
-        multigrid = fast.load_multigrid()
-        try:
-            ml = multigrid.AggregationAMG(S)
-        except RuntimeError as err:  # the coarsest level is singular
-            raise ValueError(
-                f"the fixed-point system is singular ({err}): some followers are not connected "
-                "to any leader; accepted: a body whose every part touches a leader region"
-            ) from None
-        # an S-orthonormal basis of the constant and of the solutions found
-        # so far (V, and SV = S V): the start of each right-hand side is its
-        # Galerkin projection V V^T b (orthonormal: two solutions of nearly
-        # one direction made the Gram matrix singular to rounding)
-        # A solution joins the basis when the next start needs it (a call
-        # of one level never pays for it: at 1e6 sites two S products and
-        # the Gram-Schmidt passes, ~0.1 s).
-        cap = 12
-        # stored as rows (VT = V^T): numpy's products with slices of an
-        # F-ordered (n, cap) array took 10x longer at 1e6 sites
-        VT, SVT = np.empty((cap, n)), np.empty((cap, n))
-        q = [0]
-        pending = []
+    multigrid = fast.load_multigrid()
+    try:
+        ml = multigrid.AggregationAMG(S)
+    except RuntimeError as err:  # the coarsest level is singular
+        raise ValueError(
+            f"the fixed-point system is singular ({err}): some followers are not connected "
+            "to any leader; accepted: a body whose every part touches a leader region"
+        ) from None
+    # an S-orthonormal basis of the constant and of the solutions found
+    # so far (V, and SV = S V): the start of each right-hand side is its
+    # Galerkin projection V V^T b (orthonormal: two solutions of nearly
+    # one direction made the Gram matrix singular to rounding)
+    # A solution joins the basis when the next start needs it (a call
+    # of one level never pays for it: at 1e6 sites two S products and
+    # the Gram-Schmidt passes, ~0.1 s).
+    cap = 12
+    # stored as rows (VT = V^T): numpy's products with slices of an
+    # F-ordered (n, cap) array took 10x longer at 1e6 sites
+    VT, SVT = np.empty((cap, n)), np.empty((cap, n))
+    q = [0]
+    pending = []
 
-        def basis():
-            while pending:
-                keep(pending.pop(0))
-            return q[0]
+    def basis():
+        while pending:
+            keep(pending.pop(0))
+        return q[0]
 
-        def keep(x):
-            j = q[0]
-            if j >= cap:
-                return
+    def keep(x):
+        j = q[0]
+        if j >= cap:
+            return
+        Sx = S @ x
+        size = float(x @ Sx)
+        if j:
+            for _ in range(2):  # classical Gram-Schmidt, twice
+                x = x - VT[:j].T @ (SVT[:j] @ x)
             Sx = S @ x
-            size = float(x @ Sx)
-            if j:
-                for _ in range(2):  # classical Gram-Schmidt, twice
-                    x = x - VT[:j].T @ (SVT[:j] @ x)
-                Sx = S @ x
-            e = float(x @ Sx)
-            if not e > 1e-16 * size:  # in the span already
-                return
-            VT[j], SVT[j] = x / np.sqrt(e), Sx / np.sqrt(e)
-            q[0] += 1
+        e = float(x @ Sx)
+        if not e > 1e-16 * size:  # in the span already
+            return
+        VT[j], SVT[j] = x / np.sqrt(e), Sx / np.sqrt(e)
+        q[0] += 1
 
-        keep(ones)
+    keep(ones)
 
-        def converged(res):
-            if not (res <= rtol).all():
-                raise ValueError(
-                    "the fixed-point system did not converge under AMG (some followers may not be "
-                    "connected to any leader); accepted: method='lu'"
-                )
+    def converged(res):
+        if not (res <= rtol).all():
+            raise ValueError(
+                "the fixed-point system did not converge under AMG (some followers may not be "
+                "connected to any leader); accepted: method='lu'"
+            )
 
-        def solve(b):
-            B = np.asarray(b, dtype=float).reshape(n, -1)
-            m = B.shape[1]
-            if m <= 2:
-                # x and y of one level together (one pass over the matrix for
-                # both); FCG leaves a column whose start meets rtol as it is
-                k = basis()
-                x, its, res = ml.solve(B, x0=VT[:k].T @ (VT[:k] @ B), rtol=rtol, maxiter=200)
-                converged(res)
-                pending.extend(x[:, j].copy() for j in range(m) if np.any(x[:, j]))
-                return x.reshape(np.shape(b))
-            # more columns (load levels): every column left starts from its
-            # projection on the basis (the residual from S V, no product with
-            # S; `multigrid._project`); those it solves are done, and of the
-            # others one is solved and joins the basis (a program's levels are
-            # multiples of one another: after the first, most are)
-            X = np.empty_like(B)
-            todo = np.arange(m)
-            while len(todo):
-                k = basis()
-                ok, coef = multigrid._project(B, todo, VT, SVT, k, rtol, X)
-                if ok.all():
-                    break
-                j = int(np.flatnonzero(~ok)[0])
-                x, its, res = ml.solve(B[:, todo[j]], x0=coef[j] @ VT[:k], rtol=rtol, maxiter=200)
-                converged(res)
-                X[:, todo[j]] = x
-                if np.any(x):
-                    pending.append(x)
-                todo = np.delete(todo[~ok], 0)
-            return X.reshape(np.shape(b))
+    def solve(b):
+        B = np.asarray(b, dtype=float).reshape(n, -1)
+        m = B.shape[1]
+        if m <= 2:
+            # x and y of one level together (one pass over the matrix for
+            # both); FCG leaves a column whose start meets rtol as it is
+            k = basis()
+            x, its, res = ml.solve(B, x0=VT[:k].T @ (VT[:k] @ B), rtol=rtol, maxiter=200)
+            converged(res)
+            pending.extend(x[:, j].copy() for j in range(m) if np.any(x[:, j]))
+            return x.reshape(np.shape(b))
+        # more columns (load levels): every column left starts from its
+        # projection on the basis (the residual from S V, no product with
+        # S; `multigrid._project`); those it solves are done, and of the
+        # others one is solved and joins the basis (a program's levels are
+        # multiples of one another: after the first, most are)
+        X = np.empty_like(B)
+        todo = np.arange(m)
+        while len(todo):
+            k = basis()
+            ok, coef = multigrid._project(B, todo, VT, SVT, k, rtol, X)
+            if ok.all():
+                break
+            j = int(np.flatnonzero(~ok)[0])
+            x, its, res = ml.solve(B[:, todo[j]], x0=coef[j] @ VT[:k], rtol=rtol, maxiter=200)
+            converged(res)
+            X[:, todo[j]] = x
+            if np.any(x):
+                pending.append(x)
+            todo = np.delete(todo[~ok], 0)
+        return X.reshape(np.shape(b))
 
-        solve.symmetric = True
-        solve.hierarchy = ml
-        return solve
+    solve.symmetric = True
+    solve.hierarchy = ml
+    return solve
 
+
+def _ruge_stueben_solver(S, rtol):
+    """pyamg's Ruge-Stueben hierarchy of S accelerated by BiCGSTAB, GMRES if
+    BiCGSTAB stalls, one column at a time (the unsymmetric systems)."""
+    n = S.shape[0]
+    ones = np.ones(n)
     ml = _pyamg().ruge_stuben_solver(S.tocsr())
     a1 = S @ ones
 
