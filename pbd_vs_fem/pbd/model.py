@@ -305,6 +305,46 @@ def site_errors(case: Case) -> dict[str, str]:
     return errors
 
 
+def _basis_offsets(offs, nbasis: int):
+    """Per basis site: the neighbour offsets (first shell then second), their
+    shells (1, 2), and the slot of each offset's reverse in the target
+    basis's list (-1 where it has none)."""
+    per_basis = [np.concatenate([offs.first[b], offs.second[b]]) for b in range(nbasis)]
+    shells = [
+        np.concatenate([np.ones(len(offs.first[b]), np.int8), np.full(len(offs.second[b]), 2, np.int8)])
+        for b in range(nbasis)
+    ]
+    slots = [{tuple(o): i for i, o in enumerate(pb.tolist())} for pb in per_basis]
+    reverse = [
+        np.array([slots[o[2]].get((-o[0], -o[1], b), -1) for o in per_basis[b].tolist()], dtype=np.int32)
+        for b in range(nbasis)
+    ]
+    return per_basis, shells, reverse
+
+
+def _frame_assignment(case: Case, body_kind: np.ndarray, bref: np.ndarray, fref: np.ndarray, spacing: float):
+    """The frame operator (n_frame, n_body) CSR: each frame site follows the
+    body site(s) nearest in the reference configuration (the mean of their
+    displacements where several are equally near); under the frame rule
+    "follower" the nearest followers (the paper's "assigned follower of its
+    competence", never a leader), under "static" none (the frame is held)."""
+    n_body, n_frame = len(bref), len(fref)
+    if not n_frame:
+        return sp.csr_matrix((0, n_body))
+    if case.frame.rule == "static":
+        return sp.csr_matrix((n_frame, n_body))
+    pool = np.flatnonzero(body_kind == FOLLOWER) if case.frame.rule == "follower" else np.arange(n_body)
+    if len(pool) == 0:
+        pool = np.arange(n_body)
+    tree = cKDTree(bref[pool])
+    dmin, _ = tree.query(fref)
+    near = tree.query_ball_point(fref, dmin * (1 + 1e-7) + 1e-9 * spacing)
+    fr_cnt = np.array([len(n) for n in near])
+    fr_cols = pool[np.concatenate([np.sort(np.asarray(n, dtype=np.int64)) for n in near])]
+    fr_rows = np.repeat(np.arange(n_frame), fr_cnt)
+    return sp.csr_matrix((1.0 / fr_cnt[fr_rows], (fr_rows, fr_cols)), shape=(n_frame, n_body))
+
+
 def build_model(case: Case) -> PBDModel:
     """Build the PBD model of `case` (sites, categories, neighbours, frame).
 
@@ -326,18 +366,7 @@ def build_model(case: Case) -> PBDModel:
     n_body = len(body)
     nbasis = len(g.basis)
 
-    # Neighbour sites of every body site: first shell then second shell.
-    per_basis = [np.concatenate([offs.first[b], offs.second[b]]) for b in range(nbasis)]
-    shells = [
-        np.concatenate([np.ones(len(offs.first[b]), np.int8), np.full(len(offs.second[b]), 2, np.int8)])
-        for b in range(nbasis)
-    ]
-    # the reverse of offset i of basis b: its slot in the target basis's list, or -1
-    slots = [{tuple(o): i for i, o in enumerate(pb.tolist())} for pb in per_basis]
-    reverse = [
-        np.array([slots[o[2]].get((-o[0], -o[1], b), -1) for o in per_basis[b].tolist()], dtype=np.int32)
-        for b in range(nbasis)
-    ]
+    per_basis, shells, reverse = _basis_offsets(offs, nbasis)
     counts = np.array([len(o) for o in per_basis])[body[:, 2]]
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     nnz = int(indptr[-1])
@@ -427,29 +456,7 @@ def build_model(case: Case) -> PBDModel:
         raise ValueError(next(iter(problems.values())))
     kind[:n_body] = np.where(leader_region[:n_body] >= 0, LEADER, FOLLOWER)
 
-    # Frame assignment: the body site(s) nearest in the reference configuration.
-    if n_frame:
-        # frame rule "follower": the paper's "assigned follower of its
-        # competence" -- the nearest followers, never a leader
-        pool = np.flatnonzero(kind[:n_body] == FOLLOWER) if case.frame.rule == "follower" else np.arange(n_body)
-        if len(pool) == 0:
-            pool = np.arange(n_body)
-        tree = cKDTree(bref[pool])
-        fref = reference[n_body:]
-        dmin, _ = tree.query(fref)
-        near = tree.query_ball_point(fref, dmin * (1 + 1e-7) + 1e-9 * spacing)
-        fr_cnt = np.array([len(n) for n in near])
-        fr_cols = pool[np.concatenate([np.sort(np.asarray(n, dtype=np.int64)) for n in near])]
-        fr_rows = np.repeat(np.arange(n_frame), fr_cnt)
-        frame_matrix = sp.csr_matrix(
-            (1.0 / fr_cnt[fr_rows], (fr_rows, fr_cols)), shape=(n_frame, n_body)
-        )
-    else:
-        frame_matrix = sp.csr_matrix((0, n_body))
-    if case.frame.rule == "static":
-        # the frame held at its reference position: it follows no body site
-        frame_matrix = sp.csr_matrix(frame_matrix.shape)
-
+    frame_matrix = _frame_assignment(case, kind[:n_body], bref, reference[n_body:], spacing)
 
     tracked, problems = _tracked_sites(case, bref, g.spacing)
     if problems:
