@@ -92,9 +92,11 @@ def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
 
 
 #: Step backends: 'auto' (the default: the fused kernels from
-#: `auto_kernel_min_sites` sites on, scipy below), 'numba' (fused kernels of
-#: `kernels` wherever they cover the case), or 'scipy' (the sparse products:
-#: the reference, and the path of any case the kernels do not cover).
+#: `auto_kernel_min_sites` sites on, scipy below), 'numba' (the fused kernels
+#: of `fast.kernels` wherever they cover the case), or 'scipy' (the sparse
+#: products: the reference, and the path of any case the kernels do not
+#: cover). Without numba, or with PBD_VS_FEM_FAST=0, every backend is
+#: 'scipy' (`fast.available`).
 BACKENDS = ("auto", "numba", "scipy")
 class Engine:
     """Stepping machinery of one model: the operator, built once, and

@@ -57,7 +57,7 @@ RUN_SITE, RUN_BOND = 34, 2
 #: What the fused kernels of the rules that read the reference positions
 #: (distance weights, fracture) hold beside, per site, where the body has
 #: runs of period 2 (honeycomb): those positions by coordinate, (2, N), for
-#: those runs (`kernels._make_run`).
+#: those runs (`fast.rows.run_helpers`).
 RUN_REF_SITE = 16
 SCIPY_RUN_SITE, SCIPY_RUN_BOND = 55, 82
 #: What the distance weights hold beside on the scipy path, per bond (the

@@ -1,4 +1,4 @@
-"""The aggregation multigrid of the exact equilibrium (pbd.multigrid) and
+"""The aggregation multigrid of the exact equilibrium (pbd.fast.multigrid) and
 the equilibrium's multigrid path: the system it builds, the hierarchy,
 the fixed point it reaches on every lattice, load levels in one call."""
 

@@ -183,7 +183,8 @@ def step_distance(seg, spat, sper, roff, indptr, indices, ref, rt, r2, u, out, l
     `lam` 0 anchored, 1 literal. A site whose neighbours all sit on it
     votes uniformly. `rt` the reference positions `ref` (N, 2) seen flat
     (2 N,) (the run kernels of period 1), `r2` the same (2, N) (those of
-    period 2; (2, 0) where there are none); segments as in `step_uniform`."""
+    period 2; (2, 0) where there are none). Segments (`find_runs`) in
+    parallel: runs on their run kernel, the other rows on the CSR path."""
     nb = indptr.shape[0] - 1
     ns = seg.shape[0] - 1
     nw = _spans(ns)

@@ -286,7 +286,7 @@ def run_vectors(seg, spat, sper, roff, indptr, indices, ref):
     largest |x0_k - x0_j - rvec[...]| or |y0_k - y0_j - rvec[...]| over the
     run's rows and bonds (on a lattice, whose rows repeat their bond
     vectors to a few ulps of the coordinates; 0 for CSR segments)). The
-    fracture run kernel tests bond lengths with these (`_make_run`)."""
+    fracture run kernel tests bond lengths with these (`fracture_run`)."""
     ns = spat.shape[0]
     rvec = np.zeros(2 * roff.shape[0])
     sdev = np.zeros(ns)

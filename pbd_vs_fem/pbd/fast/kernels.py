@@ -152,7 +152,7 @@ class _Stepper:
         self.ref = np.ascontiguousarray(self.ref)
         self.rt = self.ref.reshape(-1)
         # and as (2, N), for the runs of period 2 of a rule that reads them
-        # (`_make_run`), else (2, 0)
+        # (`rows.run_helpers`), else (2, 0)
         kind = lookup(case.rule)
         reads = kind.reads_configuration or case.fracture is not None
         self.r2 = np.ascontiguousarray(self.ref.T) if reads and (self.sper == 2).any() else np.zeros((2, 0))

@@ -150,7 +150,7 @@ def _frame_pass(nb, out, fptr, fidx, fdat):
 # the row two before it, a column alternating between its basis' two
 # sites). A run is a range of consecutive rows of one degree whose offset
 # pattern repeats with a period of 1 (or 2) rows (`find_runs`, once per
-# stepper); its kernel (`_make_run`, one per (degree, period) in
+# stepper); its kernel (`run_helpers` and the factories beside each step kernel, one per (degree, period) in
 # `RUN_KINDS`) reads no neighbour list: u[c, j + o] over j is a
 # unit-stride stream for each offset o, and LLVM vectorises the loop over
 # the run's rows (the loop over the bonds, of constant length, unrolled
@@ -198,7 +198,7 @@ def find_runs(indptr, indices, nb, n_sites, kinds, min_rows, max_rows):
     period 1 is tried first; a run of period P holds a multiple of P rows.
     No segment holds more than `max_rows` rows (a multiple of every
     period). A run of period 2 reads, in each row, its bonds' candidates of
-    the other phase too (`_make_run`): it starts only where they are sites
+    the other phase too (`run_helpers`): it starts only where they are sites
     (j + the odd rows' offsets >= 0 in its first row) and ends where they
     still are (< `n_sites` in its last row). `kinds` empty: CSR segments
     only."""
@@ -301,7 +301,7 @@ def _lead_rows(j0, j1, u, out, lead):
 def _pick(typingctx, mask, a, b):
     """Float64 `a` where uint64 `mask` is 0, `b` where it is all ones, by
     bit operations on the two values: the two candidates of a bond of a
-    period-2 run (`_make_run`). Not a select: LLVM turns a select between
+    period-2 run (`run_helpers`). Not a select: LLVM turns a select between
     two loads into one load from a selected address, whose index is then
     no longer affine in the row, and that loop stays scalar (it can bound
     neither that load nor its alias check); the bits are the chosen value's
