@@ -140,7 +140,8 @@ def test_claims_name_real_measures_cases_and_tracked_sites():
                 assert c.measure.name in rp.MEASURES and c.op in rp.OPS
                 assert c.versus is None or c.versus in CASES
                 for k, v in c.measure.args:
-                    assert v in [t.label for t in CASES[name].tracked]
+                    if k in ("label", "a", "b"):
+                        assert v in [t.label for t in CASES[name].tracked]
     # every catalogue case that stands for a paper figure states its claims
     paper = {n for n, c in CASES.items() if "beyond the paper" not in c.description}
     assert set(rp.CLAIMS) == paper
@@ -160,7 +161,7 @@ def test_verdicts_from_conditions():
     cl2 = rp.Claim("Fig. 0", "q", (claims._c("r", "<", 0.5), claims._c("r", "<", 0.05, change_from=10)))
     v2 = lambda holds: rp.Verdict("c", "r", cl2, (0, 0), holds).verdict
     assert v2((False, True)) == "partly" and v2((False, False)) == "not" and v2((True, True)) == "reproduced"
-    assert set(rp.VERDICTS) == {"reproduced", "partly", "not", "premise failed"}
+    assert set(rp.VERDICTS) == {"reproduced", "partly", "not", "premise failed", "by construction"}
 
 
 def test_readings_parse_apply_and_drop_where_they_change_nothing():
@@ -204,7 +205,8 @@ def test_reproduce_on_a_reduced_catalogue(tmp_path):
     assert conv["default"]["holds"] == "false" and conv["default"]["verdict"] == "not"
     assert conv["frame static"]["holds"] == "true" and conv["frame static"]["verdict"] == "reproduced"
     shear = {(r["reading"], r["condition"]): r for r in rows if r["case"] == "shear_square_fracture"}
-    assert {r["verdict"] for (rd, _), r in shear.items() if rd == "default"} == {"premise failed"}
+    assert {r["verdict"] for (rd, _), r in shear.items() if rd == "default" and "Pseudoenergy" not in r["claim"]} == \
+        {"premise failed"}
     assert shear[("default", "broken@114 > 0")]["value"] == "0"
     md = (tmp_path / "reproduction.md").read_text()
     page = html.unescape((tmp_path / "reproduction.html").read_text())
@@ -393,8 +395,8 @@ def test_reproduce_on_a_dask_cluster_gives_the_local_verdicts():
     local = rp.reproduce(jobs=1, **kw)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
         remote = rp.reproduce(scheduler=cl.scheduler_address, **kw)
-    assert [(v.case, v.reading, v.values, v.verdict) for v in remote.verdicts] == \
-        [(v.case, v.reading, v.values, v.verdict) for v in local.verdicts]
+    same = lambda vs: [(v.case, v.reading, tuple(np.nan_to_num(v.values, nan=-999.0)), v.verdict) for v in vs]
+    assert same(remote.verdicts) == same(local.verdicts)
 
 
 def test_the_command_says_its_wall_and_cpu_time(tmp_path):
@@ -435,10 +437,10 @@ def test_every_measure_reads_the_same_at_minus_one_as_at_the_last_step_of_a_run_
     last = rp.run_length(case)
     run = rp.simulate(case, last, {last - 1})
     site = (("label", case.tracked[0].label),)
-    tracked = {"return", "reversals", "dy", "excursion", "first_move"}
+    tracked = {"return", "reversals", "dy", "excursion", "first_move", "hesitation"}
     read = 0
     for name in set(rp.MEASURES) - {"tracked_cross"}:  # two tracked sites: its own test
-        a = site if name in tracked else ()
+        a = site if name in tracked else (("about", "centre"),) if name == "pe1_asymmetry" else ()
         for neg, pos in ((-1, last), (-2, last - 1)):
             if name == "pe2_near_leaders" and neg == -2:
                 continue  # reads the step before too, which was not kept
@@ -497,3 +499,120 @@ def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_ch
     fig4 = [r for r in rows if r["figure"] == "Figs. 4-6"]
     assert fig4 and all("not varied yet: the form of da, which rows lead" in r["unstated"] for r in fig4)
     assert isinstance(res, Reproduction) and "the form of da" in reproduction_page.markdown(res)
+
+
+def test_follower_islands_are_the_pieces_of_the_followers_intact_bonds(strip):
+    """Uncut, the strip's followers are one island; cut between x = 4 and 5,
+    two; leaders do not join islands: a cut next to the pulled column
+    leaves the followers one island. Read as gaps, a piece moved 3 units off
+    opens a gap that intact bonds do not see."""
+    m = strip
+    none = np.zeros(m.neighbours.nnz, bool)
+    assert rp.follower_islands(m, none) == 1
+    assert rp.follower_islands(m, _cut(m, 4.5)) == 2
+    assert rp.follower_islands(m, _cut(m, 4.5) | _cut(m, 6.5)) == 3
+    assert rp.follower_islands(m, _cut(m, 9.5)) == 1
+    x = m.reference.copy()
+    x[m.reference[:, 0] > 4.5, 0] += 3.0
+    assert rp.follower_islands(m, none, x) == 1
+    assert rp.follower_islands(m, none, x, stretch=2.0) == 2
+    x = m.reference * [1.5, 1.0]  # a uniform stretch opens no gap
+    assert rp.follower_islands(m, none, x, stretch=2.0) == 1
+
+
+def test_pe1_asymmetry_under_a_reflection_and_a_half_turn(strip):
+    """u_x = 0.05 y^2 makes PE1 a function of y alone: symmetric about the
+    vertical axis (0), not under a half-turn (which maps y to 6 - y). No
+    strain: no PE1 to compare (nan)."""
+    m = strip
+    none = np.zeros(m.neighbours.nnz, bool)
+    x = m.reference.copy()
+    x[:, 0] += 0.05 * m.reference[:, 1] ** 2
+    assert rp.pe1_asymmetry(m, x, none, "vertical axis") == pytest.approx(0.0, abs=1e-12)
+    assert rp.pe1_asymmetry(m, x, none, "centre") > 0.3
+    y = m.reference.copy()
+    y[:, 0] += np.where(m.reference[:, 0] < 5, 0.05 * m.reference[:, 1] ** 2, 0.0)  # strained on the left only
+    assert rp.pe1_asymmetry(m, y, none, "vertical axis") > 0.5
+    assert np.isnan(rp.pe1_asymmetry(m, m.reference, none, "centre"))
+    with pytest.raises(ValueError, match="accepted: vertical axis"):
+        rp.pe1_asymmetry(m, x, none, "diagonal")
+
+
+def test_hesitation_is_the_dwell_at_the_peak():
+    assert rp.hesitation([0, 1, 2, 3, 4, 5, 4, 3, 2, 1], 0) == 1  # a sharp peak
+    assert rp.hesitation([0, 1, 2, 3, 4, 5, 5, 5, 5, 5, 4, 3, 2], 0) == 5  # five steps at the peak
+    assert rp.hesitation([10, 9, 8, 7.9, 7.95, 9], 10) == 3  # a dip dwells too: 8, 7.9, 7.95 within 0.35
+    assert np.isnan(rp.hesitation([0, 1, 2, 3], 0))  # still rising at the end: no peak in the run
+    assert np.isnan(rp.hesitation([1, 1, 1], 1))
+
+
+def test_closest_pair_is_zero_where_two_particles_share_a_spot(strip):
+    m = strip
+    assert rp.closest_pair(m, m.reference) == pytest.approx(1.0)
+    x = m.reference.copy()
+    x[3] = x[4] + [0.05, 0.0]
+    assert rp.closest_pair(m, x) == pytest.approx(0.05)
+
+
+def test_the_stress_pattern_before_fracture_is_read_at_the_step_before_the_runs_first_break():
+    """tensile_square_fracture first breaks at step 28: a run keeps step 27
+    unasked, and a measure read 'before break' reads it; a run that never
+    breaks has no such step (nan)."""
+    case = CASES["tensile_square_fracture"]
+    run = rp.simulate(case, 60, ())
+    first = int(rp.M("first_break_step").of(run))
+    assert first == 28 and run.step(rp.BEFORE_BREAK) == first - 1 and first - 1 in run.positions
+    asked = rp.simulate(case, 60, (first - 1,))
+    np.testing.assert_array_equal(run.at(rp.BEFORE_BREAK), asked.at(first - 1))
+    assert rp.M("pe1_peak_place", rp.BEFORE_BREAK).of(run) == rp.M("pe1_peak_place", first - 1).of(asked)
+    assert rp.M("broken", rp.BEFORE_BREAK).of(run) == 0 < rp.M("broken", first).of(run)
+    whole = rp.simulate(CASES["shear_square_fracture"], 20, ())
+    assert np.isnan(rp.M("pe1_peak_place", rp.BEFORE_BREAK).of(whole))
+    assert rp.M("pe1_peak_place", rp.BEFORE_BREAK).label() == "pe1_peak_place@before break"
+
+
+def test_a_claim_true_by_construction_is_counted_apart_and_is_no_evidence():
+    """Fig. 6's delay holds for any Jacobi step: where it holds its verdict
+    is 'by construction', counted apart, not among the claims never
+    reproduced, and it does not decide its case's cell."""
+    from pbd_vs_fem.comparisons.studies.reproduction import Reproduction
+
+    prop = rp.Claim("Fig. 0", "p", (claims._c("first_move", ">", 1.0),), by_construction="any Jacobi step")
+    plain = rp.Claim("Fig. 0", "q", (claims._c("bulge", ">", 0.1),))
+    vs = (rp.Verdict("c", "r", prop, (3.0,), (True,)), rp.Verdict("c", "r", plain, (0.0,), (False,)),
+          rp.Verdict("d", "r", prop, (3.0,), (True,)))
+    assert [v.verdict for v in vs] == ["by construction", "not", "by construction"]
+    assert rp.Verdict("c", "r", prop, (1.0,), (False,)).verdict == "not"  # failing it would be news
+    res = Reproduction(vs, (("r", {}),), ("c", "d"), {}, 0.0, 1)
+    assert res.counts("r") == {"reproduced": 0, "partly": 0, "not": 1, "premise failed": 0, "by construction": 2}
+    assert res.never_reproduced() == [("c", plain)]
+    assert res.cell("c", "r") == "not" and res.cell("d", "r") == "by construction"
+    fig6 = [cl for cl in rp.CLAIMS["shear_square_poisson"] if cl.figure == "Fig. 6"]
+    assert fig6 and fig6[0].by_construction
+
+
+def test_each_claim_says_why_it_may_not_be_reproduced_in_a_known_kind():
+    with pytest.raises(ValueError, match="accepted: underspecified, does not hold, not tried"):
+        rp.Claim("Fig. 0", "q", (), why_not=("odd", "x"))
+    kinds = {cl.why_not[0] for cls in rp.CLAIMS.values() for cl in cls if cl.why_not}
+    assert kinds <= set(rp.WHY_NOT) and len(kinds) == 3
+    assert not any(cl.why_not and cl.by_construction for cls in rp.CLAIMS.values() for cl in cls)
+
+
+def test_fig15_compares_its_attached_followers_with_the_square_and_second_gradient_cases(monkeypatch):
+    """'a different number of detached followers': the hexagonal case's
+    attached count against each earlier tensile case's; equal to one of
+    them, the claim is only partly reproduced."""
+    (fig15,) = rp.CLAIMS["tensile_hexagonal_fracture"]
+    assert {c.versus for c in fig15.conditions} == {None, "tensile_square_fracture", "tensile_rect_centred_2g_fracture"}
+    counts = {"hex": 7.0, "tensile_square_fracture": 0.0, "tensile_rect_centred_2g_fracture": 7.0}
+    monkeypatch.setitem(rp.MEASURES, "attached", lambda run, step: counts[run.case])
+    monkeypatch.setitem(rp.MEASURES, "broken", lambda run, step: 5.0)
+    fake = lambda n: rp.Run(case=n, model=None, positions={}, break_step=np.zeros(0, int), tracked=np.zeros((1, 0, 2)),
+                            last=80, seconds=0.0)
+    runs = {"tensile_hexagonal_fracture": fake("hex")} | {n: fake(n) for n in counts if n != "hex"}
+    (v,) = rp.verdicts_for("tensile_hexagonal_fracture", "r", runs)
+    assert v.holds == (True, True, True, False) and v.verdict == "partly"
+    counts["tensile_rect_centred_2g_fracture"] = 14.0
+    (v,) = rp.verdicts_for("tensile_hexagonal_fracture", "r", runs)
+    assert v.verdict == "reproduced"

@@ -81,6 +81,8 @@ def readme_number_specs(res: Optional[Reproduction] = None, progress: bool = Tru
         "repro.default_not": (d["not"], "int", c + ": claims not reproduced under the default reading"),
         "repro.default_premise_failed": (d["premise failed"], "int", c + ": claims whose premise (a crack) never "
                                          "happened under the default reading"),
+        "repro.default_by_construction": (d["by construction"], "int", c + ": claims true by construction of the "
+                                          "model (not evidence), counted apart, under the default reading"),
         "repro.best_reproduced": (b["reproduced"], "int", c + f": claims reproduced under the best reading ({best})"),
         "repro.never": (len(res.never_reproduced()), "int", c + ": claims no reading tried reproduces"),
     }

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Optional
 
 from ...io import write_text
-from ..studies.reproduction import CLAIMS, NOT_ENCODED, SENSITIVITY, Cond, Reproduction, Verdict
+from ..studies.reproduction import CLAIMS, NOT_ENCODED, SENSITIVITY, WHY_NOT, Cond, Reproduction, Verdict
 
 #: Columns of reproduction.csv, in order: one row per condition of a claim
 #: under a reading, the claim's verdict beside it.
@@ -144,7 +144,8 @@ def summary_lines(res: Reproduction) -> list[str]:
     for r, _ in res.readings:
         c = res.counts(r)
         lines.append(f"{r}: {c['reproduced']} reproduced, {c['partly']} partly, {c['not']} not, "
-                     f"{c['premise failed']} premise failed (of {n} claims)")
+                     f"{c['premise failed']} premise failed, {c['by construction']} true by construction "
+                     f"(of {n} claims)")
     return lines
 
 
@@ -227,9 +228,12 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
         m += _md_table(WORDS_HEAD, words)
     m.append("\n## What the paper left open and no reading varies yet\n")
     m += [f"- {n} ({cl.figure}) “{cl.quote}”: {', '.join(cl.left_open)}" for n, cl in _left_open(res)] or ["- none"]
+    m.append("\n## Claims true by construction\n")
+    m.append("A property of the model, not evidence: shown in the matrix as *by construction* and counted apart.\n")
+    m += [f"- {line}" for line in _by_construction_lines(res)] or ["- none"]
     m.append("\n## Claims no reading reproduces\n")
-    nev = res.never_reproduced()
-    m += [f"- {n} ({cl.figure}): “{cl.quote}” — tried: {', '.join(rnames)}" for n, cl in nev] or ["- none"]
+    m.append(f"Tried under every reading: {', '.join(rnames)}. " + _why_not_note() + "\n")
+    m += _md_table(WHY_NOT_HEAD, why_not_rows(res)) if res.never_reproduced() else ["- none"]
     m.append("\n## Claims of the text not encoded as measures\n")
     m += [f"- {s}" for s in NOT_ENCODED]
     if res.pair:
@@ -243,7 +247,25 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     return "\n".join(m) + "\n"
 
 
-_COLOUR = {"reproduced": "#c8f0c8", "partly": "#fff2b0", "not": "#f6c8c8", "premise failed": "#e0d0f0", "–": "#eee"}
+_COLOUR = {"reproduced": "#c8f0c8", "partly": "#fff2b0", "not": "#f6c8c8", "premise failed": "#e0d0f0",
+           "by construction": "#d8e4f0", "–": "#eee"}
+WHY_NOT_HEAD = ("case", "figure", "claim", "why not reproduced", "what is missing, or the evidence")
+
+
+def why_not_rows(res: Reproduction) -> list[tuple[str, ...]]:
+    """One row per claim no reading reproduces (`WHY_NOT_HEAD`): the kind of
+    reason (`WHY_NOT`; "unclassified" where the claim names none) and what
+    it rests on."""
+    return [(n, cl.figure, cl.quote, cl.why_not[0] if cl.why_not else "unclassified",
+             cl.why_not[1] if cl.why_not else "") for n, cl in res.never_reproduced()]
+
+
+def _why_not_note() -> str:
+    return "Kinds: " + "; ".join(f"*{k}*: {v}" for k, v in WHY_NOT.items()) + "."
+
+
+def _by_construction_lines(res: Reproduction) -> list[str]:
+    return [f"{n} ({cl.figure}) “{cl.quote}”: {cl.by_construction}" for n, cl in res.by_construction()]
 CONDITION_HEAD = ("case", "figure", "condition", "value", "holds", "premise", "verdict")
 
 
@@ -286,11 +308,12 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
     h += [f"<li>{e(n)} ({e(cl.figure)}) “{e(cl.quote)}”: {e(', '.join(cl.left_open))}</li>" for n, cl in _left_open(res)] \
         or ["<li>none</li>"]
     h.append("</ul>")
-    h.append("<h3>Claims no reading reproduces</h3><ul>")
-    nev = res.never_reproduced()
-    h += [f"<li>{e(n)} ({e(cl.figure)}): “{e(cl.quote)}” ({e('; '.join(c.text() for c in cl.conditions))})</li>"
-          for n, cl in nev] or ["<li>none</li>"]
-    h.append("</ul><h3>Claims of the text not encoded as measures</h3><ul>")
+    h.append("<h3>Claims true by construction</h3><p>A property of the model, not evidence: shown in the matrix "
+             "as <i>by construction</i> and counted apart.</p><ul>")
+    h += [f"<li>{e(line)}</li>" for line in _by_construction_lines(res)] or ["<li>none</li>"]
+    h.append("</ul><h3>Claims no reading reproduces</h3>")
+    h.append("<p>" + e(_why_not_note().replace("*", "")) + "</p>" + _html_table(WHY_NOT_HEAD, why_not_rows(res)))
+    h.append("<h3>Claims of the text not encoded as measures</h3><ul>")
     h += [f"<li>{e(s)}</li>" for s in NOT_ENCODED]
     h.append("</ul>")
     if res.pair:

@@ -12,15 +12,15 @@ reading and evaluates every claim; `comparisons.outputs.reproduction_page`
 writes what it found.
 """
 
-from .claims import CLAIMS, NOT_ENCODED, OPS, QUICK_CASES, QUICK_REPORT_CASES, Claim, Cond, claim_steps, references, run_length
+from .claims import CLAIMS, NOT_ENCODED, OPS, WHY_NOT, QUICK_CASES, QUICK_REPORT_CASES, Claim, Cond, claim_steps, references, run_length
 from .measures import MEASURES, M
 from .pair import PAIR_STEPS, PAIR_VARIANTS, PairRow, astm_pair, pair_rows
 from .readings import READINGS, apply_reading, effective_reading, parse_reading
 from .runner import cpu_seconds, reproduce
-from .runs import Run, simulate, simulate_gauss_seidel
-from .shapes import (astm_asymmetry, attached_followers, attached_sites, axial_profile, crack_duration, crack_front,
-                     crossed_columns, detached_sites, edge_departure, first_break, first_break_in_gauge, front_bulge,
-                     moving_regions,
-                     neck_ratio, pe1_peak_place, pe2_near_leaders, peak_and_return, pieces, profile_distance,
+from .runs import BEFORE_BREAK, Run, simulate, simulate_gauss_seidel
+from .shapes import (SYMMETRIES, astm_asymmetry, attached_followers, attached_sites, axial_profile, closest_pair,
+                     crack_duration, crack_front, crossed_columns, detached_sites, edge_departure, first_break,
+                     first_break_in_gauge, follower_islands, front_bulge, hesitation, moving_regions, neck_ratio,
+                     pe1_asymmetry, pe1_peak_place, pe2_near_leaders, peak_and_return, pieces, profile_distance,
                      reversals, thirds_spread, thirds_strain)
 from .verdicts import SENSITIVITY, VERDICTS, Reproduction, Verdict, evaluate, threshold_at, verdict_of, verdicts_for

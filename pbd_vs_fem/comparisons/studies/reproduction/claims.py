@@ -11,6 +11,7 @@ from typing import Optional
 from ....case import Case
 from ....catalogue import CASES
 from .measures import M
+from .runs import BEFORE_BREAK
 
 @dataclass(frozen=True)
 class Cond:
@@ -65,6 +66,13 @@ OPS = {
 }
 
 
+#: Why a claim no reading reproduces is not reproduced, by kind.
+WHY_NOT = {
+    "underspecified": "the paper leaves open a choice the verdict rests on (what is missing)",
+    "does not hold": "a finding: the claim does not hold for the model the paper states (the evidence)",
+    "not tried": "a reading of the paper that could reproduce it is not tried yet",
+}
+
 @dataclass(frozen=True)
 class Claim:
     """What the paper says a figure shows: the quoted sentence, the figure
@@ -74,6 +82,10 @@ class Claim:
     reading takes a word to mean, its conditions), whose verdicts are shown
     beside the claim's and not counted. `left_open`: the choices the paper
     leaves open that the verdict rests on and that no reading varies yet.
+    `by_construction`: why the claim holds for any model of this kind (a
+    property of the model, not evidence; its verdict is counted apart).
+    `why_not`: where no reading reproduces the claim, (a kind of
+    `WHY_NOT`, what is missing or the evidence).
     """
 
     figure: str
@@ -81,6 +93,12 @@ class Claim:
     conditions: tuple[Cond, ...]
     alternatives: tuple[tuple[str, tuple[Cond, ...]], ...] = ()
     left_open: tuple[str, ...] = ()
+    by_construction: str = ""
+    why_not: tuple[str, str] = ()
+
+    def __post_init__(self):
+        if self.why_not and self.why_not[0] not in WHY_NOT:
+            raise ValueError(f"{self.figure}: why_not kind {self.why_not[0]!r}; accepted: {', '.join(WHY_NOT)}")
 
     def every_condition(self) -> tuple[Cond, ...]:
         """The claim's conditions and those of its alternative readings."""
@@ -93,17 +111,29 @@ class Claim:
 _STATED_AT_ONE = {"attached", "reversals", "crossed_columns", "first_move", "pe2_near_leaders", "tracked_cross"}
 #: Measures that are 1 at the state the claim departs from (the reference
 #: width, a complete return, the moving leaders' end).
-_FROM_ONE = {"neck", "return", "pe1_peak_place"}
+_FROM_ONE = {"neck", "return", "pe1_peak_place", "hesitation"}
+#: Measures whose every threshold the sentence states ("islands": more than one piece).
+_STATED = {"islands"}
 
 
 def _c(name, op, value=0.0, step=-1, versus=None, change_from=None, compare="ratio", **args):
     # "some bond broke" is the premise of a claim about a crack
     premise = name == "broken"
-    stated = (premise or op in ("==", "!=") or value == 0
+    stated = (premise or name in _STATED or op in ("==", "!=") or value == 0
               or (value == 1 and (versus is not None and compare == "ratio" or name in _STATED_AT_ONE)))
     return Cond(M(name, step, tuple(sorted(args.items()))), op, value, versus, change_from, compare, premise,
                 not stated, 1.0 if name in _FROM_ONE else 0.0)
 
+
+#: Why Fig. 9's fracture claims fail: the paper's own threshold.
+_FIG9_WHY = ("does not hold", "at the paper's fracture distance 2.5 and shear speed 0.1 no bond breaks: under the "
+             "Jacobi step the longest bond peaks at 2.30 (2.30 on a specimen twice the size too)")
+#: Why the claims of a detached piece's return fail: nothing holds the sample.
+_UNHELD_WHY = ("underspecified", "what holds the sample away from the pulled leaders (the paper shows leaders on "
+               "the right only): with no site held a detached piece has no position to return to (any translation "
+               "is at rest under the anchored rule), so the tracked site never comes back within the run")
+#: Islands read in the current configuration (Figs. 26-27).
+_ISLANDS_AS_GAPS = "'islands' as clusters in the current configuration: apart where a bond's stretch exceeds twice the followers' median"
 
 #: The paper's claims, by catalogue case. Conditions read the words once
 #: (e.g. "non linear": more than 2 % of the pull off straight; "small
@@ -126,9 +156,13 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "shear_square_poisson": (
         Claim("Figs. 4-6", "the y coordinate of points above this axis decrease, with shear, while below they are increased",
               (_c("dy", "<", 0.0, step=100, label="j=133"), _c("dy", ">", 0.0, step=100, label="j=4")),
-              left_open=("the form of da", "which rows lead")),
+              left_open=("the form of da", "which rows lead"),
+              why_not=("underspecified", "the form of da and which rows lead: u_y is exactly linear in K, so no K "
+                       "flips the sign of j=4's dy (-0.014 at step 100); the leader layout and da's form can")),
         Claim("Fig. 6", "Note the delay reaction time",
-              (_c("first_move", ">", 1.0, label="j=133"),)),
+              (_c("first_move", ">", 1.0, label="j=133"),),
+              by_construction="a Jacobi step moves a follower k layers from the leaders first at step k, under "
+                              "any rule and reading (docs/model.md, 'One time step')"),
     ),
     "shear_square_poisson_2g": (
         Claim("Fig. 8", "a smaller excursion of the Y coordinate can be evaluated than before",
@@ -137,25 +171,34 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "shear_square_fracture": (
         Claim("Fig. 9", "the leaders bring with them some of the followers",
               (_c("broken", ">", 0, step=114), _c("attached", ">=", 1, step=114),
-               _c("attached_fraction", "<", 0.5, step=114))),
+               _c("attached_fraction", "<", 0.5, step=114)), why_not=_FIG9_WHY),
         Claim("Fig. 9", "After the fracture the particles return back to their equilibrium position",
-              (_c("broken", ">", 0, step=114), _c("detached_u", "<", 0.1, step=114))),
+              (_c("broken", ">", 0, step=114), _c("detached_u", "<", 0.1, step=114)), why_not=_FIG9_WHY),
+        Claim("Fig. 9", "Pseudoenergy has symmetric behavior, as expected",
+              (_c("pe1_asymmetry", "<", 0.1, step=114, about="vertical axis"),),
+              (("'symmetric' as the shear's own symmetry, a half-turn about the centre",
+                (_c("pe1_asymmetry", "<", 0.1, step=114, about="centre"),)),)),
     ),
     "tensile_square_fracture": (
         Claim("Figs. 10-11", "if no followers remain attached to the leaders they return to their initial position",
               (_c("broken", ">", 0, step=100), _c("attached", "==", 0, step=100),
-               _c("return", ">", 0.9, label="j=109"))),
+               _c("return", ">", 0.9, label="j=109")), why_not=_UNHELD_WHY),
         Claim("Figs. 10, 18", "the small convexity of the fracture line (of the square lattice)",
               (_c("broken", ">", 0, step=100), _c("bulge", ">", 0.1, step=100))),
         Claim("Fig. 10", "before fracture ... Higher stress areas are close to the leaders",
-              (_c("pe1_peak_place", ">", 0.75, step=36),)),
+              (_c("broken", ">", 0), _c("pe1_peak_place", ">", 0.75, step=BEFORE_BREAK))),
+        Claim("Fig. 11", "Note the \"hesitation area\" close to the peak of the curve",
+              (_c("broken", ">", 0, step=100), _c("hesitation", ">=", 3, label="j=109")), why_not=_UNHELD_WHY),
     ),
     "tensile_rect_centred_2g_fracture": (
         Claim("Fig. 12", "Only the central point remains attached to the leaders",
               (_c("broken", ">", 0, step=63), _c("attached", "==", 1, step=63),
-               _c("attached_offset", "<=", 0.5, step=63))),
+               _c("attached_offset", "<=", 0.5, step=63)),
+              why_not=("underspecified", "the sample's size and the centred cell's second spacing (b = 1.5 here): "
+                       "14 followers stay attached, the farthest 10.8 spacings off the centre line, under every "
+                       "reading tried")),
         Claim("Fig. 13", "after the fracture they return to the original position but there is a transient period",
-              (_c("return", ">", 0.9, label="j=214"), _c("reversals", ">=", 1, label="j=214"))),
+              (_c("return", ">", 0.9, label="j=214"), _c("reversals", ">=", 1, label="j=214")), why_not=_UNHELD_WHY),
     ),
     "tensile_rect_centred_cn5_fracture": (
         Claim("Fig. 14", "much more fluid, allowing detachment of a larger number of particles, as we can see on the right side",
@@ -165,7 +208,8 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "tensile_hexagonal_fracture": (
         Claim("Fig. 15", "a different number of detached followers that remain close to the leaders",
               (_c("broken", ">", 0, step=80), _c("attached", ">=", 1, step=80),
-               _c("attached", "!=", 1.0, step=80, versus="tensile_rect_centred_cn5_fracture"))),
+               _c("attached", "!=", 1.0, step=80, versus="tensile_square_fracture"),
+               _c("attached", "!=", 1.0, step=80, versus="tensile_rect_centred_2g_fracture"))),
     ),
     "tensile_oblique_fracture": (
         Claim("Fig. 17", "a fracture starting from the bottom where the attraction of the leaders is lower",
@@ -180,7 +224,10 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "tensile_honeycomb_2g_fracture": (
         Claim("Fig. 19", "the second gradient shows a very pronounced convexity",
               (_c("broken", ">", 0, step=54), _c("bulge", ">", 1.0, step=54),
-               _c("bulge", ">", 1.0, step=54, versus="tensile_honeycomb_fracture"))),
+               _c("bulge", ">", 1.0, step=54, versus="tensile_honeycomb_fracture")),
+              why_not=("not tried", "fictitious points that contract or loosen the lattice (s != 1; the paper's "
+                       "'neutral position' is read as s = 1) and other honeycomb sample sizes: the crack edge bulges "
+                       "-0.09 under every reading tried")),
     ),
     "astm_square": (
         Claim("Fig. 20", "the sample does not reach a symmetric final configuration ... 10000 time relaxation steps without modification",
@@ -188,7 +235,10 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     ),
     "astm_square_rectangle": (
         Claim("Fig. 21", "if we use a rectangular shape sample it does (the points are equally spaced)",
-              (_c("asym", "<", 0.05, step=2500), _c("thirds_spread", "<", 0.1, step=2500))),
+              (_c("asym", "<", 0.05, step=2500), _c("thirds_spread", "<", 0.1, step=2500)),
+              why_not=("does not hold", "a Jacobi relaxation spreads the pull by diffusion, in about (L/a)^2 steps: "
+                       "on the paper's 180 units between grips the centre has not moved at step 2500 "
+                       "(r = 0.017), under every reading, frame at rest included (the ASTM pair below)")),
     ),
     "astm_square_2g": (
         Claim("Fig. 22", "final configuration is more similar to a symmetric one, in second gradient case",
@@ -198,11 +248,16 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
         Claim("Fig. 23", "little quantitative differences in point distribution ... during the classical elongation",
               (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
         Claim("Fig. 23", "differences ... in the convexity of the propagation front of the deformation (Figure20 and Figure23)",
-              (_c("front_bulge", ">", 0.5, step=40, versus="astm_square", compare="difference"),)),
+              (_c("front_bulge", ">", 0.5, step=40, versus="astm_square", compare="difference"),),
+              why_not=("underspecified", "how large a 'difference in the convexity' is: the fronts differ by 0.28 "
+                       "units, which the threshold at -50 % (0.25) counts")),
     ),
     "astm_rect_centred_cn5": (
         Claim("Fig. 24", "little quantitative differences in point distribution ... during the classical elongation",
-              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),)),
+              (_c("axial_profile", "<", 0.05, step=160, versus="astm_square", compare="profile"),),
+              why_not=("underspecified", "which five neighbours k = 5 keeps (both tie-breaks tried) and the centred "
+                       "cell's second spacing: the asymmetric neighbourhood drags the profile 0.15 of the pull off "
+                       "the square lattice's")),
     ),
     "astm_honeycomb": (
         Claim("Fig. 25", "little quantitative differences in point distribution ... during the classical elongation",
@@ -211,38 +266,63 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "astm_square_poisson": (
         Claim("Fig. 26", "it is possible to see lateral contraction",
               (_c("neck", "<", 0.98, step=2500),)),
+        Claim("Fig. 26", "It seems the points cluster to create islands",
+              (_c("islands", ">=", 2, step=2500),),
+              ((_ISLANDS_AS_GAPS, (_c("islands", ">=", 2, step=2500, stretch=2.0),)),),
+              why_not=("does not hold", "the case has no fracture, so no bond parts and the followers stay one "
+                       "piece under any rule; read as gaps wider than twice the body's own elongation, both this "
+                       "case and Fig. 27's show islands")),
     ),
     "astm_square_poisson_2g": (
         Claim("Fig. 27", "(lateral contraction, second gradient)",
               (_c("neck", "<", 0.98, step=2500),)),
+        Claim("Fig. 27", "In case of second gradient interaction this [islands] does not occur",
+              (_c("islands", "==", 1, step=2500),),
+              ((_ISLANDS_AS_GAPS, (_c("islands", "==", 1, step=2500, stretch=2.0),)),),
+              by_construction="the case has no fracture: no bond parts, so the followers' intact-bond graph stays "
+                              "one piece under any rule and reading"),
     ),
     "astm_rect_centred_cn5_poisson": (
         Claim("Figs. 28-29", "the collapse of the points occurs crossing the central line ... The cross each other",
               (_c("crossed_columns", ">=", 1, step=160), _c("tracked_cross", "==", 1, step=2500, a="j=344", b="j=354")),
-              left_open=("the Poisson K (the paper gives none)",)),
+              left_open=("the Poisson K (the paper gives none)",),
+              why_not=("underspecified", "the Poisson K: with K = 3e-4 the points cross the centre line after the "
+                       "figure's last step (no column crossed at step 160), the tracked pair by step 2500")),
+        Claim("Fig. 28", "We can obtain also auxetic behavior ... but not interpenetration of the particles",
+              (_c("crossed_columns", ">=", 1, step=2500), _c("closest_pair", ">", 0.1, step=2500)),
+              left_open=("the Poisson K (the paper gives none)",),
+              why_not=("does not hold", "once the points cross the centre line two particles come to one spot "
+                       "(closest pair 0 at step 2500): the crossing the paper reports is an interpenetration here")),
     ),
     "astm_rect_centred_cn5_fracture": (
         Claim("Fig. 30", "the fracture occurs at the top of the profile and not in the central area",
               (_c("broken", ">", 0), _c("first_break_height", ">", 0.5)),
               (("'top' as the grip end of the profile (the first break outside the gauge section)",
-                (_c("broken", ">", 0), _c("first_break_in_gauge", "==", 0))),)),
+                (_c("broken", ">", 0), _c("first_break_in_gauge", "==", 0))),),
+              why_not=("underspecified", "what 'the top of the profile' means (both readings shown) and the speed's "
+                       "unit ('0.6 step/unit time'): the first bonds break on the centre line")),
     ),
 }
-#: Claims of the text that no measure here encodes (said in the report).
+#: Claims of the text that no measure here encodes, each with the reason
+#: it cannot be measured (said in the report).
 NOT_ENCODED = (
-    "Fig. 9: 'Pseudoenergy has symmetric behavior'",
-    "Fig. 11: 'the hesitation area close to the peak of the curve'",
-    "Fig. 26-27: 'the points cluster to create islands' (and its absence in second gradient)",
-    "Fig. 28: 'We can obtain also auxetic behavior ... but not interpenetration'",
+    "Fig. 28: 'We can obtain also auxetic behavior (negative Poisson coefficient)': the paper names no case, K or "
+    "figure that shows it, and the catalogue's case contracts (its narrowest column at 7 % of its width); the "
+    "crossing without interpenetration of the same sentence is encoded",
+    "Fig. 15: 'The PE1 plot shows a simple behaviour': 'simple' names no property of the field a measure could test",
+    "Fig. 30: 'in second gradient the same sample has a more brittle behavior; ... a speed of 2.5 ... no followers "
+    "on the right side': cases the paper ran but shows no figure of; no catalogue case stands for them",
 )
 
 
 def claim_steps(name: str) -> set:
-    """Every step the claims of case `name` read (-1: the last)."""
+    """Every step the claims of case `name` read (-1: the last; not
+    `BEFORE_BREAK`, which a run finds as it goes)."""
     out = set()
     for cl in CLAIMS.get(name, ()):
         for c in cl.every_condition():
-            out.add(c.measure.step)
+            if c.measure.step != BEFORE_BREAK:  # each fracture run keeps the step before its first break
+                out.add(c.measure.step)
             if c.change_from is not None:
                 out.add(c.change_from)
     return out

@@ -10,9 +10,10 @@ import numpy as np
 
 from ....pbd import FOLLOWER, rules
 from .runs import Run
-from .shapes import (astm_asymmetry, attached_followers, attached_sites, axial_profile, crack_duration, crack_front,
-                     crossed_columns, detached_sites, edge_departure, first_break, first_break_in_gauge, front_bulge, neck_ratio,
-                     pe1_peak_place, pe2_near_leaders, peak_and_return, reversals, thirds_spread)
+from .shapes import (astm_asymmetry, attached_followers, attached_sites, axial_profile, closest_pair, crack_duration,
+                     crack_front, crossed_columns, detached_sites, edge_departure, first_break, first_break_in_gauge,
+                     follower_islands, front_bulge, hesitation, neck_ratio, pe1_asymmetry, pe1_peak_place,
+                     pe2_near_leaders, peak_and_return, reversals, thirds_spread)
 
 def _tracked_index(run: Run, label: str) -> int:
     labels = [t.label for t in run.case.tracked]
@@ -88,6 +89,26 @@ def _m_reversals(run, step, label):
     return float(reversals(series, k, tol=1e-3 * run.model.geometry.spacing))
 
 
+def _m_hesitation(run, step, label):
+    i = _tracked_index(run, label)
+    c = _comp(run)
+    series = run.tracked[: run.step(step) + 1, i, c]
+    return hesitation(series, series[0])
+
+
+def _m_islands(run, step, stretch=None):
+    """Islands of followers (`follower_islands`): by intact bonds, or with
+    `stretch` also parted where a bond is that much longer than at rest."""
+    return float(follower_islands(run.model, run.broken_at(step), run.at(step) if stretch else None, stretch))
+
+
+def _m_closest_pair(run, step):
+    """The smallest distance between two body sites over the kept steps up
+    to `step`, in spacings: whether particles interpenetrate."""
+    s = run.step(step)
+    return min(closest_pair(run.model, x) for t, x in run.positions.items() if t <= s)
+
+
 def _m_dy(run, step, label):
     i = _tracked_index(run, label)
     s = run.step(step)
@@ -128,6 +149,10 @@ MEASURES: dict[str, Callable] = {
     "excursion": _m_excursion,
     "first_move": _m_first_move,
     "tracked_cross": _m_tracked_cross,
+    "hesitation": _m_hesitation,
+    "islands": _m_islands,
+    "closest_pair": _m_closest_pair,
+    "pe1_asymmetry": lambda run, step, about: pe1_asymmetry(run.model, run.at(step), run.broken_at(step), about),
     "edge_departure": lambda run, step: edge_departure(run.model, run.at(step)) / run.pull(step),
     "pe2_near_leaders": lambda run, step: pe2_near_leaders(run.model, run.at(step - 1), run.at(step)),
     "pe1_peak_place": lambda run, step: pe1_peak_place(run.model, run.at(step), run.broken_at(step)),

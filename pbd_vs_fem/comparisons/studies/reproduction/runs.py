@@ -14,6 +14,11 @@ from ....case import Case
 from ....pbd import Engine, build_model
 from ....pbd.engine import fixed_point_system
 
+#: The step a claim reads "before fracture": the step just before the
+#: run's own first break (each fracture run keeps it).
+BEFORE_BREAK = "before break"
+
+
 @dataclass(frozen=True, eq=False)
 class Run:
     """What the measures read of one case run under one reading.
@@ -41,9 +46,16 @@ class Run:
 
     def step(self, step) -> int:
         """`step` as a step of this run: a negative one counts from the end
-        (-1: the last step run), as a Python index does; None is the last."""
+        (-1: the last step run), as a Python index does; None is the last;
+        `BEFORE_BREAK` the step before the first bond broke (ValueError
+        where none did)."""
         if step is None:
             return self.last
+        if step == BEFORE_BREAK:
+            broke = self.break_step[self.break_step >= 0]
+            if not len(broke):
+                raise ValueError(f"no bond of case {self.case.name!r} broke: it has no step before its first break")
+            return int(broke.min()) - 1
         s = int(step)
         return self.last + 1 + s if s < 0 else s
 
@@ -67,7 +79,8 @@ class Run:
 def simulate(case: Case, until: int, keep=()) -> Run:
     """Run `case` for `until` steps keeping the positions at `keep` (and
     the step before each, for PE2), the tracked sites at every step and
-    each bond's break step."""
+    each bond's break step; and the positions at the step before the first
+    break (`BEFORE_BREAK`), whenever it comes."""
     model = build_model(case)
     eng = Engine(model)
     ref = model.reference
@@ -80,10 +93,14 @@ def simulate(case: Case, until: int, keep=()) -> Run:
     tracked[0] = ref[idx]
     positions = {0: ref.copy()}
     finite = True
+    unbroken = True
     t0 = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore"):
         for t in range(1, until + 1):
-            eng.advance(u, out, t)
+            newly = eng.advance(u, out, t)
+            if newly and unbroken:
+                unbroken = False
+                positions.setdefault(t - 1, ref + u.T)  # u still holds step t - 1
             tracked[t] = ref[idx] + out[:, idx].T
             if t in keepset:
                 x = ref + out.T

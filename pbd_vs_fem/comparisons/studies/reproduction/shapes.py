@@ -358,3 +358,80 @@ def thirds_spread(model, positions) -> float:
     e = np.asarray(thirds_strain(model, positions))
     m = np.abs(e).mean()
     return float(np.ptp(e) / m) if m > 0 else float("nan")
+
+
+def follower_islands(model, broken, positions=None, stretch=None) -> int:
+    """Islands of followers: connected components of the graph of the
+    followers joined by their intact bonds (leaders and frame left out),
+    Figs. 26-27's "the points cluster to create islands". With `stretch`,
+    a bond also parts where its stretch (current over reference length, in
+    `positions`) exceeds `stretch` times the followers' median stretch:
+    islands seen in the current configuration, apart by gaps wider than
+    the body's own elongation.""" 
+    nb, nbh = model.n_body, model.neighbours
+    rows, idx = np.asarray(nbh.rows, np.int64), np.asarray(nbh.indices, np.int64)
+    kind = np.asarray(model.kind)
+    ok = (idx < nb) & ~np.asarray(broken, bool)
+    ok &= (kind[rows] == FOLLOWER) & (kind[np.minimum(idx, len(kind) - 1)] == FOLLOWER)
+    if stretch is not None:
+        ref, x = np.asarray(model.reference), np.asarray(positions)
+        ratio = np.hypot(*(x[idx] - x[rows]).T) / np.hypot(*(ref[idx] - ref[rows]).T)
+        ok &= ratio <= stretch * np.median(ratio[ok])
+    fol = np.flatnonzero(kind[:nb] == FOLLOWER)
+    pos = np.full(nb, -1, np.int64)
+    pos[fol] = np.arange(len(fol))
+    G = sp.csr_matrix((np.ones(int(ok.sum())), (pos[rows[ok]], pos[idx[ok]])), shape=(len(fol), len(fol)))
+    return int(connected_components(G, directed=False)[0]) if len(fol) else 0
+
+
+#: The symmetries `pe1_asymmetry` compares PE1 under, as maps of the
+#: reference positions about the body's centre c.
+SYMMETRIES = {
+    "vertical axis": lambda r, c: np.c_[2 * c[0] - r[:, 0], r[:, 1]],
+    "horizontal axis": lambda r, c: np.c_[r[:, 0], 2 * c[1] - r[:, 1]],
+    "centre": lambda r, c: 2 * c - r,
+}
+
+
+def pe1_asymmetry(model, positions, broken, about: str = "vertical axis") -> float:
+    """How far the followers' PE1 is from symmetric under the reflection
+    (or half-turn) `about` the body's centre: sum |p - p'| / sum (p + p')
+    over the followers whose image is a follower (0: symmetric; 1: the
+    pseudo-energy all on one side). nan where no PE1 or no image."""
+    if about not in SYMMETRIES:
+        raise ValueError(f"symmetry {about!r}; accepted: {', '.join(SYMMETRIES)}")
+    nb = model.n_body
+    ref = np.asarray(model.reference)[:nb]
+    fol = np.flatnonzero(np.asarray(model.kind[:nb]) == FOLLOWER)
+    c = 0.5 * (ref.min(axis=0) + ref.max(axis=0))
+    d, j = cKDTree(ref[fol]).query(SYMMETRIES[about](ref[fol], c))
+    has = d <= 0.25 * model.geometry.spacing
+    p = pe1(model, np.asarray(positions), np.asarray(broken, bool))[fol]
+    a, b = p[has], p[j[has]]
+    tot = float((a + b).sum())
+    return float(np.abs(a - b).sum() / tot) if tot > 0 else float("nan")
+
+
+def hesitation(series, initial) -> float:
+    """Steps a time series dwells at its peak: the longest run of
+    consecutive steps around the peak (from `initial`) that stay within
+    half a mean rising step (peak / steps to the peak) of it, Fig. 11's
+    "hesitation area close to the peak of the curve". A sharp peak gives
+    1. nan where the series peaks at its last step (no peak within
+    the run) or never moves."""
+    u = np.asarray(series, float) - float(initial)
+    k = int(np.argmax(np.abs(u)))
+    if k == 0 or k == len(u) - 1 or u[k] == 0:
+        return float("nan")
+    near = np.abs(u - u[k]) < 0.5 * abs(u[k]) / k
+    lo = k - int(np.argmin(near[k::-1])) if not near[: k + 1].all() else -1
+    hi = k + int(np.argmin(near[k:])) if not near[k:].all() else len(u)
+    return float(hi - lo - 1)
+
+
+def closest_pair(model, positions) -> float:
+    """The smallest distance between two body sites, in lattice spacings
+    (0: two particles interpenetrate, on one spot)."""
+    x = np.asarray(positions)[: model.n_body]
+    d, _ = cKDTree(x).query(x, k=2)
+    return float(d[:, 1].min() / model.geometry.spacing)

@@ -12,8 +12,10 @@ from .runs import Run
 from .shapes import profile_distance
 
 #: Verdicts, best first ("premise failed": the setup the claim speaks of,
-#: such as a crack, never happened).
-VERDICTS = ("reproduced", "partly", "not", "premise failed")
+#: such as a crack, never happened; "by construction": a claim that holds
+#: for any model of this kind, a property of the model and not evidence,
+#: counted apart).
+VERDICTS = ("reproduced", "partly", "not", "premise failed", "by construction")
 #: The factors a chosen threshold's departure (`Cond.scale_from`) is
 #: scaled by to show a verdict's sensitivity to it: -50 % and +50 %.
 SENSITIVITY = (0.5, 1.5)
@@ -43,8 +45,9 @@ class Verdict:
         """"premise failed" where a premise fails (the claim's setup, such as
         "some bond broke", never happened); "reproduced" where every
         condition holds; "partly" where some condition about the figure
-        holds; "not" where none does."""
-        return verdict_of(self.claim.conditions, self.holds)
+        holds; "not" where none does; "by construction" where a claim
+        true by construction (`Claim.by_construction`) holds."""
+        return _as_evidence(self.claim, verdict_of(self.claim.conditions, self.holds))
 
     def at_threshold(self, i: int, factor: float) -> str:
         """The verdict with condition `i`'s threshold at `threshold_at(cond, factor)`."""
@@ -53,7 +56,7 @@ class Verdict:
         rhs = self.rhs[i] / c.value * t if (c.versus is not None and c.compare == "ratio") else t
         v = self.values[i]
         h = bool(math.isfinite(v) and math.isfinite(rhs) and OPS[c.op](v, rhs))
-        return verdict_of(self.claim.conditions, self.holds[:i] + (h,) + self.holds[i + 1:])
+        return _as_evidence(self.claim, verdict_of(self.claim.conditions, self.holds[:i] + (h,) + self.holds[i + 1:]))
 
     def sensitivity(self) -> list[tuple[int, tuple[tuple[float, str], ...]]]:
         """For each chosen threshold (`Cond.chosen`): its index and the
@@ -65,6 +68,11 @@ class Verdict:
     def robust(self) -> bool:
         """Whether the verdict stays at every chosen threshold's alternatives."""
         return all(v == self.verdict for _, alts in self.sensitivity() for _, v in alts)
+
+
+def _as_evidence(claim: Claim, verdict: str) -> str:
+    """"by construction" for a claim true by construction that holds; else `verdict`."""
+    return "by construction" if claim.by_construction and verdict == "reproduced" else verdict
 
 
 def verdict_of(conditions, holds) -> str:
@@ -141,13 +149,20 @@ class Reproduction:
     def cell(self, case: str, reading: str) -> str:
         """The case's verdict under `reading`: its claims' one verdict where
         they agree, "partly" where some claim is reproduced or partly, else
-        "not"."""
+        "not"; a claim true by construction counts only where it is the
+        case's only kind of verdict."""
         vs = {v.verdict for v in self.verdicts if v.case == case and v.reading == reading}
         if not vs:
             return "–"
+        if len(vs) > 1:
+            vs.discard("by construction")
         if len(vs) == 1:
             return vs.pop()
         return "partly" if vs & {"reproduced", "partly"} else "not"
+
+    def by_construction(self) -> list[tuple[str, Claim]]:
+        """Claims true by construction (`Claim.by_construction`), in case order."""
+        return [(n, cl) for n in self.cases for cl in CLAIMS.get(n, ()) if cl.by_construction]
 
     def best_reading(self) -> str:
         """The reading with the most claims reproduced (then partly; the default wins a tie)."""
@@ -155,11 +170,12 @@ class Reproduction:
                    key=lambda r: (self.counts(r)["reproduced"], self.counts(r)["partly"], r == "default"))
 
     def never_reproduced(self) -> list[tuple[str, Claim]]:
-        """Claims that no reading reproduces, in case order."""
+        """Claims that no reading reproduces, in case order (not those true
+        by construction: they are no evidence either way)."""
         seen, out = {}, []
         for v in self.verdicts:
             seen.setdefault((v.case, v.claim), []).append(v.verdict)
         for (case, claim), vs in seen.items():
-            if "reproduced" not in vs:
+            if not {"reproduced", "by construction"} & set(vs):
                 out.append((case, claim))
         return out
