@@ -616,3 +616,37 @@ def test_fig15_compares_its_attached_followers_with_the_square_and_second_gradie
     counts["tensile_rect_centred_2g_fracture"] = 14.0
     (v,) = rp.verdicts_for("tensile_hexagonal_fracture", "r", runs)
     assert v.verdict == "reproduced"
+
+
+def test_a_square_specimen_resized_keeps_its_top_edge_leading():
+    """The shear specimens at 25 x 25: the top band of leaders moves up with
+    the edge (one row, on both lattices), the bottom band stays."""
+    for name, n_top in (("shear_square", 26), ("shear_honeycomb", 15)):
+        m = build_model(rp.resized_square(CASES[name], 25.0))
+        ref, reg = m.reference[: m.n_body], np.asarray(m.leader_region[: m.n_body])
+        assert ref[:, 1].max() == pytest.approx(25.0)
+        assert np.allclose(ref[reg == 1, 1], 25.0) and (reg == 1).sum() == n_top
+        assert np.allclose(ref[reg == 0, 1], 0.0)
+    with pytest.raises(ValueError, match="accepted: a square Rectangle"):
+        rp.resized_square(CASES["astm_square"], 25.0)
+
+
+def test_a_variant_recomputes_the_claims_that_read_a_case_it_changes(tmp_path):
+    """The Poisson K doubled changes shear_square_poisson and its
+    second-gradient twin: Fig. 8's claim (which reads both) and Figs. 4-6's
+    are recomputed; j=133's dy is linear in K (twice the default's); the
+    CSV names the variant's verdict and the markdown tabulates it."""
+    res = reproduction_command.reproduce_to(tmp_path, cases=["shear_square_poisson_2g"], readings=["default"],
+                                           progress=False, thumbnails=False, variants=["Poisson K x 2"])
+    got = {(v.case, v.claim.figure): v for name, v in res.variants}
+    assert set(got) == {("shear_square_poisson", "Figs. 4-6"), ("shear_square_poisson", "Fig. 6"),
+                        ("shear_square_poisson_2g", "Fig. 8")}
+    base = {(v.case, v.claim.figure): v for v in res.verdicts}
+    assert got[("shear_square_poisson", "Figs. 4-6")].values[0] == pytest.approx(
+        2 * base[("shear_square_poisson", "Figs. 4-6")].values[0], rel=1e-6)
+    rows = [dict(zip(reproduction_page.CSV_COLUMNS, r)) for r in reproduction_page.csv_rows(res)]
+    fig8 = [r for r in rows if r["figure"] == "Fig. 8"]
+    assert fig8 and all("varied, the Poisson K" in r["unstated"] for r in fig8)
+    assert "What the paper left open: choices varied" in (tmp_path / "reproduction.md").read_text()
+    with pytest.raises(ValueError, match="unknown variants"):
+        rp.reproduce(cases=["shear_square"], readings=["default"], variants=["odd"], progress=False, jobs=1)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Optional
 
 from ...io import write_text
-from ..studies.reproduction import CLAIMS, NOT_ENCODED, SENSITIVITY, WHY_NOT, Cond, Reproduction, Verdict
+from ..studies.reproduction import CLAIMS, NOT_ENCODED, SENSITIVITY, VARIANTS, WHY_NOT, Cond, Reproduction, Verdict
 
 #: Columns of reproduction.csv, in order: one row per condition of a claim
 #: under a reading, the claim's verdict beside it.
@@ -47,9 +47,12 @@ def csv_rows(res: Reproduction) -> list[tuple]:
     claim and reading."""
     rows = []
     by_reading = _verdicts_by_reading(res)
+    varied = _variants_by_claim(res)
     for v in res.verdicts:
         alts = dict(v.sensitivity())
         claim_level = [words_text(v), readings_text(v, by_reading[(v.case, v.claim)])]
+        if v.reading == "default":
+            claim_level.append(variants_text(varied.get((v.case, v.claim), ())))
         if v.claim.left_open:
             claim_level.append("not varied yet: " + ", ".join(v.claim.left_open))
         for i, (c, x, h) in enumerate(zip(v.claim.conditions, v.values, v.holds)):
@@ -68,6 +71,40 @@ def _verdicts_by_reading(res: Reproduction) -> dict:
     for v in res.verdicts:
         out.setdefault((v.case, v.claim), {})[v.reading] = v.verdict
     return out
+
+
+def _variants_by_claim(res: Reproduction) -> dict:
+    out: dict = {}
+    for name, v in res.variants:
+        out.setdefault((v.case, v.claim), []).append((name, v))
+    return out
+
+
+def variants_text(varied) -> str:
+    """The verdict of a claim under each variant that changes a case it
+    reads (`varied`: (variant name, Verdict) pairs; "" where none)."""
+    return "; ".join(f"varied, {VARIANTS[n].choice} at {VARIANTS[n].alternative}: {v.verdict}" for n, v in varied)
+
+
+VARIANT_HEAD = ("choice left open", "tried", "case", "figure", "claim", "default verdict", "values", "verdict varied",
+                "values varied")
+
+
+def variant_rows(res: Reproduction) -> list[tuple[str, ...]]:
+    """One row per claim and variant that changes a case the claim reads (`VARIANT_HEAD`)."""
+    base = {(v.case, v.claim): v for v in res.verdicts if v.reading == "default"}
+    rows = []
+    for name, v in res.variants:
+        b = base[(v.case, v.claim)]
+        rows.append((VARIANTS[name].choice, VARIANTS[name].alternative, v.case, v.claim.figure, v.claim.quote,
+                     b.verdict, " ".join(_num(x) for x in b.values), v.verdict, " ".join(_num(x) for x in v.values)))
+    return rows
+
+
+def _variant_summary(res: Reproduction) -> str:
+    changed = [r for r in variant_rows(res) if r[5] != r[7]]
+    return (f"Under the default reading, each choice tried at one alternative: {len(variant_rows(res))} verdicts "
+            f"recomputed, {len(changed)} of them change.")
 
 
 def readings_text(v: Verdict, verdicts: dict) -> str:
@@ -226,6 +263,10 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
         m.append("\n## What the paper left open: the meaning of its words\n")
         m.append(f"Under *{first}*, each claim read another way the sentence allows (shown, not counted):\n")
         m += _md_table(WORDS_HEAD, words)
+    if res.variants:
+        m.append("\n## What the paper left open: choices varied\n")
+        m.append(_variant_summary(res) + "\n")
+        m += _md_table(VARIANT_HEAD, variant_rows(res))
     m.append("\n## What the paper left open and no reading varies yet\n")
     m += [f"- {n} ({cl.figure}) “{cl.quote}”: {', '.join(cl.left_open)}" for n, cl in _left_open(res)] or ["- none"]
     m.append("\n## Claims true by construction\n")
@@ -304,6 +345,9 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
     if words:
         h.append(f"<h3>What the paper left open: the meaning of its words</h3><p>Under <i>{e(rnames[0])}</i>, each "
                  "claim read another way the sentence allows (shown, not counted):</p>" + _html_table(WORDS_HEAD, words))
+    if res.variants:
+        h.append("<h3>What the paper left open: choices varied</h3><p>" + e(_variant_summary(res)) + "</p>"
+                 + _html_table(VARIANT_HEAD, variant_rows(res)))
     h.append("<h3>What the paper left open and no reading varies yet</h3><ul>")
     h += [f"<li>{e(n)} ({e(cl.figure)}) “{e(cl.quote)}”: {e(', '.join(cl.left_open))}</li>" for n, cl in _left_open(res)] \
         or ["<li>none</li>"]

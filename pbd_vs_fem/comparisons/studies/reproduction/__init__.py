@@ -1,6 +1,7 @@
 """Reproducing the paper's figures: its claims as data (`claims`), the
 shape measures (`shapes`, `measures`), the readings of the paper
-(`readings`), the runs (`runs`, `workers`), the verdicts (`verdicts`), the
+(`readings`), the runs (`runs`, `workers`), the verdicts (`verdicts`), the open
+choices no reading varies, tried at one alternative (`variants`), the
 ASTM pair search (`pair`) and `reproduce` (`runner`).
 
 Every catalogue case states what the paper says its figure shows, as
@@ -23,4 +24,5 @@ from .shapes import (SYMMETRIES, astm_asymmetry, attached_followers, attached_si
                      first_break_in_gauge, follower_islands, front_bulge, hesitation, moving_regions, neck_ratio,
                      pe1_asymmetry, pe1_peak_place, pe2_near_leaders, peak_and_return, pieces, profile_distance,
                      reversals, thirds_spread, thirds_strain)
+from .variants import VARIANTS, Variant, resized_square, variant_cases
 from .verdicts import SENSITIVITY, VERDICTS, Reproduction, Verdict, evaluate, threshold_at, verdict_of, verdicts_for

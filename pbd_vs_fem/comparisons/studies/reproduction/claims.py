@@ -81,7 +81,8 @@ class Claim:
     `alternatives`: other readings of the sentence's words, (what the
     reading takes a word to mean, its conditions), whose verdicts are shown
     beside the claim's and not counted. `left_open`: the choices the paper
-    leaves open that the verdict rests on and that no reading varies yet.
+    leaves open that the verdict rests on and that no reading or variant
+    (`variants`) varies yet.
     `by_construction`: why the claim holds for any model of this kind (a
     property of the model, not evidence; its verdict is counted apart).
     `why_not`: where no reading reproduces the claim, (a kind of
@@ -148,8 +149,7 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     ),
     "shear_honeycomb": (
         Claim("Fig. 3", "A more marked lateral deformation curve can be seen if we use a honey comb lattice",
-              (_c("edge_departure", ">", 1.0, step=100, versus="shear_square"),),
-              left_open=("the two specimens' sizes (the paper gives neither)",)),
+              (_c("edge_departure", ">", 1.0, step=100, versus="shear_square"),)),
         Claim("Fig. 3", "PE2 contour plot shows that differences between contiguous configurations are larger close to the leaders",
               (_c("pe2_near_leaders", ">", 1.0, step=45),)),
     ),
@@ -285,12 +285,10 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "astm_rect_centred_cn5_poisson": (
         Claim("Figs. 28-29", "the collapse of the points occurs crossing the central line ... The cross each other",
               (_c("crossed_columns", ">=", 1, step=160), _c("tracked_cross", "==", 1, step=2500, a="j=344", b="j=354")),
-              left_open=("the Poisson K (the paper gives none)",),
               why_not=("underspecified", "the Poisson K: with K = 3e-4 the points cross the centre line after the "
                        "figure's last step (no column crossed at step 160), the tracked pair by step 2500")),
         Claim("Fig. 28", "We can obtain also auxetic behavior ... but not interpenetration of the particles",
               (_c("crossed_columns", ">=", 1, step=2500), _c("closest_pair", ">", 0.1, step=2500)),
-              left_open=("the Poisson K (the paper gives none)",),
               why_not=("does not hold", "once the points cross the centre line two particles come to one spot "
                        "(closest pair 0 at step 2500): the crossing the paper reports is an interpenetration here")),
     ),

@@ -21,6 +21,7 @@ from .claims import CLAIMS, QUICK_CASES, claim_steps, references, run_length
 from .pair import PAIR_VARIANTS, pair_jobs, pair_rows
 from .readings import READINGS, apply_reading, effective_reading, parse_reading
 from .runs import simulate
+from .variants import VARIANTS, variant_cases
 from .verdicts import Reproduction, verdicts_for
 from .workers import run_jobs
 
@@ -105,8 +106,36 @@ def _run_jobs_of(plan: Plan, keys, objs, figure, figure_dir):
     return [job(k) for k in _longest_first(keys, objs)]
 
 
-def run_catalogue(plan: Plan, objs, pair_study: bool, *, jobs, scheduler, progress, figure, figure_dir):
-    """The runs of `plan` ({key: (Run, figure path)}) and of the ASTM pair
+def _variant_jobs(objs, variants):
+    """The runs of each variant (`VARIANTS`) under the default reading: its
+    key (case, (("variant", name),)) and the job, for every case it changes."""
+    out = []
+    for name in variants:
+        for n, case in variant_cases(VARIANTS[name], objs).items():
+            out.append((_task, ((n, (("variant", name),)), case, {}, None, None)))
+    return out
+
+
+def variant_verdicts(done: dict, plan: Plan, names, variants) -> tuple:
+    """(variant name, Verdict) of each claim under the default reading that
+    reads a case the variant changes (its own or one it compares with)."""
+    default = {n: done[plan.cell[("default", n)]][0] for n in names}
+    out = []
+    for vname in variants:
+        changed = {n: done[(n, (("variant", vname),))][0] for n in names if (n, (("variant", vname),)) in done}
+        if not changed:
+            continue
+        same = default | changed
+        for n in names:
+            reads = {n} | {c.versus for cl in CLAIMS.get(n, ()) for c in cl.every_condition() if c.versus}
+            if reads & set(changed):
+                out.extend((vname, v) for v in verdicts_for(n, "default", same))
+    return tuple(out)
+
+
+def run_catalogue(plan: Plan, objs, pair_study: bool, *, jobs, scheduler, progress, figure, figure_dir, variants=()):
+    """The runs of `plan` ({key: (Run, figure path)}), of each variant in
+    `variants` (keyed (case, (("variant", name),))) and of the ASTM pair
     ({(variant, "dog" | "rect"): Run}, the catalogue's own runs reused)."""
     reuse = {}
     if pair_study:
@@ -116,8 +145,8 @@ def run_catalogue(plan: Plan, objs, pair_study: bool, *, jobs, scheduler, progre
                     reuse[(variant, which)] = (n, eff)
     extra = [j for j in pair_jobs(None) if j[1][0] not in reuse] if pair_study else []
     first = [k for k in plan.jobs if k not in plan.waiting]
-    done = run_jobs(_run_jobs_of(plan, first, objs, figure, figure_dir) + extra, jobs,
-                    scheduler=scheduler, progress=progress)
+    done = run_jobs(_run_jobs_of(plan, first, objs, figure, figure_dir) + _variant_jobs(objs, variants) + extra,
+                    jobs, scheduler=scheduler, progress=progress)
     pair = {k: done.pop(k) for k in list(done) if k[0] in PAIR_VARIANTS and k[1] in ("dog", "rect")}
     pair.update({pk: done[rk][0] for pk, rk in reuse.items()})
     rest = []
@@ -133,7 +162,7 @@ def run_catalogue(plan: Plan, objs, pair_study: bool, *, jobs, scheduler, progre
 
 def reproduce(*, quick: bool = False, readings=None, cases=None, progress: bool = True, jobs: Optional[int] = None,
               scheduler: Optional[str] = None, pair_study: Optional[bool] = None,
-              figure: Optional[Callable] = None, figure_dir=None) -> Reproduction:
+              figure: Optional[Callable] = None, figure_dir=None, variants=None) -> Reproduction:
     """Run the catalogue under each reading and evaluate every claim.
 
     Parameters
@@ -147,6 +176,8 @@ def reproduce(*, quick: bool = False, readings=None, cases=None, progress: bool 
     pair_study : run the ASTM pair search too (default: for the whole catalogue)
     figure, figure_dir : ``figure(run, path) -> path`` draws each run's
         figure into `figure_dir` (in the worker that ran it)
+    variants : names of `VARIANTS` tried under the default reading
+        (default: all, where the default reading is among `readings`)
     """
     t0, c0 = time.perf_counter(), cpu_seconds()
     rd = parse_readings(readings)
@@ -154,17 +185,22 @@ def reproduce(*, quick: bool = False, readings=None, cases=None, progress: bool 
     objs = {n: get_case(n) for n in names}
     plan = plan_runs(rd, objs)
     pair_study = (not quick and cases is None) if pair_study is None else pair_study
+    variants = tuple(VARIANTS if variants is None else variants) if ("default", {}) in rd else ()
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        raise ValueError(f"unknown variants {unknown}; accepted: {', '.join(VARIANTS)}")
     done, pair_runs = run_catalogue(plan, objs, pair_study, jobs=jobs, scheduler=scheduler, progress=progress,
-                                    figure=figure, figure_dir=figure_dir)
+                                    figure=figure, figure_dir=figure_dir, variants=variants)
     verdicts = []
     for rname, _ in rd:
         same = {n: done[plan.cell[(rname, n)]][0] for n in names}
         for n in names:
             verdicts.extend(verdicts_for(n, rname, same))
     figures = {cell: done[k][1] for cell, k in plan.cell.items()}
+    varied = variant_verdicts(done, plan, names, variants)
     pair = tuple(pair_rows(pair_runs, list(PAIR_VARIANTS))) if pair_study else ()
     n = min(jobs or os.cpu_count() or 1, len(plan.jobs))
     where = (f"the Dask cluster at {scheduler}, whose CPU time is not counted" if scheduler
              else f"{n} worker processes" if n > 1 else "this process")
     return Reproduction(tuple(verdicts), rd, tuple(names), figures, time.perf_counter() - t0,
-                        len({id(r) for r in done.values()}), pair, cpu_seconds() - c0, where)
+                        len({id(r) for r in done.values()}), pair, cpu_seconds() - c0, where, varied)

@@ -126,7 +126,9 @@ def verdicts_for(name: str, reading: str, runs_same_reading: dict) -> list[Verdi
 
 @dataclass(frozen=True)
 class Reproduction:
-    """The outcome of `reproduce`: one `Verdict` per claim and reading."""
+    """The outcome of `reproduce`: one `Verdict` per claim and reading;
+    `variants`: (variant name, Verdict under the default reading) of each
+    claim that reads a case a variant changes (shown, not counted)."""
 
     verdicts: tuple[Verdict, ...]
     readings: tuple[tuple[str, dict], ...]
@@ -137,6 +139,7 @@ class Reproduction:
     pair: tuple = ()
     cpu_seconds: float = float("nan")
     where: str = ""
+    variants: tuple = ()
 
     def counts(self, reading: str) -> dict:
         """{verdict: number of claims} under `reading`."""
