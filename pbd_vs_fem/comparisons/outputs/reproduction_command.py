@@ -55,7 +55,9 @@ def report_section(doc, out: Path, *, quick: bool = False, progress: bool = True
     rnames = [r for r, _ in res.readings]
     doc.table(["case"] + rnames, [[n] + [res.cell(n, r) for r in rnames] for n in res.cases if n in CLAIMS])
     nev = res.never_reproduced()
-    doc.para("Claims no reading reproduces: " + ("; ".join(f"{n} ({cl.figure}) “{cl.quote}”" for n, cl in nev) or "none") + ".")
+    doc.para("Claims no reading reproduces, each with why (underspecified, does not hold, not tried): "
+             + ("; ".join(f"{n} ({cl.figure}) “{cl.quote}” ({cl.why_not[0] if cl.why_not else 'unclassified'})"
+                          for n, cl in nev) or "none") + ".")
     return res
 
 

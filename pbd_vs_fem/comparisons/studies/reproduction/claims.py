@@ -195,8 +195,9 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
               (_c("broken", ">", 0, step=63), _c("attached", "==", 1, step=63),
                _c("attached_offset", "<=", 0.5, step=63)),
               why_not=("underspecified", "the sample's size and the centred cell's second spacing (b = 1.5 here): "
-                       "14 followers stay attached, the farthest 10.8 spacings off the centre line, under every "
-                       "reading tried")),
+                       "14 followers stay attached by default (the farthest 10.8 spacings off the centre line), "
+                       "none with the frame's or the fracture's readings, all with the leader bonds kept: no reading "
+                       "leaves one")),
         Claim("Fig. 13", "after the fracture they return to the original position but there is a transient period",
               (_c("return", ">", 0.9, label="j=214"), _c("reversals", ">=", 1, label="j=214")), why_not=_UNHELD_WHY),
     ),
@@ -227,7 +228,7 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
                _c("bulge", ">", 1.0, step=54, versus="tensile_honeycomb_fracture")),
               why_not=("not tried", "fictitious points that contract or loosen the lattice (s != 1; the paper's "
                        "'neutral position' is read as s = 1) and other honeycomb sample sizes: the crack edge bulges "
-                       "-0.09 under every reading tried")),
+                       "between -0.19 and 0.51 under the readings tried, where over 1 is asked")),
     ),
     "astm_square": (
         Claim("Fig. 20", "the sample does not reach a symmetric final configuration ... 10000 time relaxation steps without modification",
@@ -237,8 +238,8 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
         Claim("Fig. 21", "if we use a rectangular shape sample it does (the points are equally spaced)",
               (_c("asym", "<", 0.05, step=2500), _c("thirds_spread", "<", 0.1, step=2500)),
               why_not=("does not hold", "a Jacobi relaxation spreads the pull by diffusion, in about (L/a)^2 steps: "
-                       "on the paper's 180 units between grips the centre has not moved at step 2500 "
-                       "(r = 0.017), under every reading, frame at rest included (the ASTM pair below)")),
+                       "on the paper's 180 units between grips the centre has hardly moved at step 2500 "
+                       "(r <= 0.017 under every reading, frame at rest included; the ASTM pair below)")),
     ),
     "astm_square_2g": (
         Claim("Fig. 22", "final configuration is more similar to a symmetric one, in second gradient case",
@@ -271,7 +272,7 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
               ((_ISLANDS_AS_GAPS, (_c("islands", ">=", 2, step=2500, stretch=2.0),)),),
               why_not=("does not hold", "the case has no fracture, so no bond parts and the followers stay one "
                        "piece under any rule; read as gaps wider than twice the body's own elongation, both this "
-                       "case and Fig. 27's show islands")),
+                       "case (77 islands at step 2500) and Fig. 27's (78) show islands")),
     ),
     "astm_square_poisson_2g": (
         Claim("Fig. 27", "(lateral contraction, second gradient)",
@@ -285,12 +286,14 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "astm_rect_centred_cn5_poisson": (
         Claim("Figs. 28-29", "the collapse of the points occurs crossing the central line ... The cross each other",
               (_c("crossed_columns", ">=", 1, step=160), _c("tracked_cross", "==", 1, step=2500, a="j=344", b="j=354")),
-              why_not=("underspecified", "the Poisson K: with K = 3e-4 the points cross the centre line after the "
-                       "figure's last step (no column crossed at step 160), the tracked pair by step 2500")),
+              why_not=("underspecified", "the Poisson K: at K = 3e-4 and at twice it the points cross the centre "
+                       "line only after the figure's last step (no column crossed at step 160), the tracked pair by "
+                       "step 2500")),
         Claim("Fig. 28", "We can obtain also auxetic behavior ... but not interpenetration of the particles",
               (_c("crossed_columns", ">=", 1, step=2500), _c("closest_pair", ">", 0.1, step=2500)),
-              why_not=("does not hold", "once the points cross the centre line two particles come to one spot "
-                       "(closest pair 0 at step 2500): the crossing the paper reports is an interpenetration here")),
+              why_not=("does not hold", "wherever the points cross the centre line (307 columns at step 2500 by "
+                       "default), two particles come within 3e-4 spacings of each other; where they do not cross "
+                       "(frame at rest, -x tie-break), none come that close: the crossing is an interpenetration")),
     ),
     "astm_rect_centred_cn5_fracture": (
         Claim("Fig. 30", "the fracture occurs at the top of the profile and not in the central area",
