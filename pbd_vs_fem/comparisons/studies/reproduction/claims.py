@@ -126,13 +126,15 @@ def _c(name, op, value=0.0, step=-1, versus=None, change_from=None, compare="rat
                 not stated, 1.0 if name in _FROM_ONE else 0.0)
 
 
-#: Why Fig. 9's fracture claims fail: the paper's own threshold.
-_FIG9_WHY = ("does not hold", "at the paper's fracture distance 2.5 and shear speed 0.1 no bond breaks: under the "
-             "Jacobi step the longest bond peaks at 2.30 (2.30 on a specimen twice the size too)")
+#: Why Fig. 9's attached followers are not reproduced.
+_FIG9_WHY = ("does not hold", "at the paper's fracture distance 2.5 and shear speed 0.1 no bond breaks by default: "
+             "under the Jacobi step the longest bond peaks at 2.30 (2.30 on a specimen twice the size too); where "
+             "bonds break (the frame at rest: 17), no follower stays with the leaders")
 #: Why the claims of a detached piece's return fail: nothing holds the sample.
 _UNHELD_WHY = ("underspecified", "what holds the sample away from the pulled leaders (the paper shows leaders on "
                "the right only): with no site held a detached piece has no position to return to (any translation "
-               "is at rest under the anchored rule), so the tracked site never comes back within the run")
+               "is at rest under the anchored rule), so the tracked site does not come back within the run (at most "
+               "a quarter of its excursion under any reading)")
 #: Islands read in the current configuration (Figs. 26-27).
 _ISLANDS_AS_GAPS = "'islands' as clusters in the current configuration: apart where a bond's stretch exceeds twice the followers' median"
 
@@ -173,7 +175,10 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
               (_c("broken", ">", 0, step=114), _c("attached", ">=", 1, step=114),
                _c("attached_fraction", "<", 0.5, step=114)), why_not=_FIG9_WHY),
         Claim("Fig. 9", "After the fracture the particles return back to their equilibrium position",
-              (_c("broken", ">", 0, step=114), _c("detached_u", "<", 0.1, step=114)), why_not=_FIG9_WHY),
+              (_c("broken", ">", 0, step=114), _c("detached_u", "<", 0.1, step=114)),
+              why_not=("underspecified", "how close to its place a returned particle is: by default no bond breaks "
+                       "(the longest peaks at 2.30 of the paper's 2.5); with the frame at rest 17 break and the "
+                       "detached followers stay 0.11 of the pull off, which the threshold at +50 % (0.15) counts")),
         Claim("Fig. 9", "Pseudoenergy has symmetric behavior, as expected",
               (_c("pe1_asymmetry", "<", 0.1, step=114, about="vertical axis"),),
               (("'symmetric' as the shear's own symmetry, a half-turn about the centre",
@@ -188,7 +193,7 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
         Claim("Fig. 10", "before fracture ... Higher stress areas are close to the leaders",
               (_c("broken", ">", 0), _c("pe1_peak_place", ">", 0.75, step=BEFORE_BREAK))),
         Claim("Fig. 11", "Note the \"hesitation area\" close to the peak of the curve",
-              (_c("broken", ">", 0, step=100), _c("hesitation", ">=", 3, label="j=109")), why_not=_UNHELD_WHY),
+              (_c("broken", ">", 0, step=100), _c("hesitation", ">=", 3, label="j=109"))),
     ),
     "tensile_rect_centred_2g_fracture": (
         Claim("Fig. 12", "Only the central point remains attached to the leaders",
@@ -199,7 +204,11 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
                        "none with the frame's or the fracture's readings, all with the leader bonds kept: no reading "
                        "leaves one")),
         Claim("Fig. 13", "after the fracture they return to the original position but there is a transient period",
-              (_c("return", ">", 0.9, label="j=214"), _c("reversals", ">=", 1, label="j=214")), why_not=_UNHELD_WHY),
+              (_c("return", ">", 0.9, label="j=214"), _c("reversals", ">=", 1, label="j=214")),
+              why_not=("underspecified", "what holds the sample away from the pulled leaders, as for Fig. 10: by "
+                       "default j=214 does not come back; held by a frame at rest (or fictitious points at the "
+                       "reference) it comes back (return 0.99) but straight, never reversing, so without the "
+                       "transient the paper shows")),
     ),
     "tensile_rect_centred_cn5_fracture": (
         Claim("Fig. 14", "much more fluid, allowing detachment of a larger number of particles, as we can see on the right side",
