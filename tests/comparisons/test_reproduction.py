@@ -650,3 +650,17 @@ def test_a_variant_recomputes_the_claims_that_read_a_case_it_changes(tmp_path):
     assert "What the paper left open: choices varied" in (tmp_path / "reproduction.md").read_text()
     with pytest.raises(ValueError, match="unknown variants"):
         rp.reproduce(cases=["shear_square"], readings=["default"], variants=["odd"], progress=False, jobs=1)
+
+
+def test_the_matrix_marks_a_claim_true_by_construction():
+    from pbd_vs_fem.comparisons.studies.reproduction import Reproduction
+
+    prop = rp.Claim("Fig. 0", "p", (claims._c("first_move", ">", 1.0),), by_construction="any Jacobi step")
+    plain = rp.Claim("Fig. 0", "q", (claims._c("bulge", ">", 0.1),))
+    res = Reproduction((rp.Verdict("shear_square", "default", prop, (3.0,), (True,)),
+                        rp.Verdict("shear_square", "default", plain, (0.5,), (True,))),
+                       (("default", {}),), ("shear_square",), {}, 0.0, 1)
+    md = reproduction_page.markdown(res)
+    assert "| shear_square | reproduced (by construction: 3✓ / 0.5✓) |" in md
+    assert "## Claims true by construction" in md and "any Jacobi step" in md
+    assert "by construction" in reproduction_page.html_page(res)

@@ -201,14 +201,16 @@ def _html_table(head, rows) -> str:
 
 
 def _md_matrix(res: Reproduction, base: Optional[Path]) -> list[str]:
-    """The cases × readings table: each cell's verdict, its conditions' values (✓ where one holds), its thumbnail."""
+    """The cases × readings table: each cell's verdict, its conditions' values (✓ where one holds; a claim
+    true by construction marked so), its thumbnail."""
     rnames = [r for r, _ in res.readings]
     rows = []
     for n in (n for n in res.cases if n in CLAIMS):
         cells = [n]
         for r in rnames:
             vs = [v for v in res.verdicts if v.case == n and v.reading == r]
-            nums = " / ".join(" ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
+            nums = " / ".join(("by construction: " if v.verdict == "by construction" else "")
+                              + " ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
             img = res.thumbnails.get((r, n))
             pic = f" ![]({Path(img).relative_to(base).as_posix()})" if (img and base) else ""
             cells.append(f"{res.cell(n, r)} ({nums}){pic}")

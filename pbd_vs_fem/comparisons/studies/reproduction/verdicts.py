@@ -164,8 +164,8 @@ class Reproduction:
         return "partly" if vs & {"reproduced", "partly"} else "not"
 
     def by_construction(self) -> list[tuple[str, Claim]]:
-        """Claims true by construction (`Claim.by_construction`), in case order."""
-        return [(n, cl) for n in self.cases for cl in CLAIMS.get(n, ()) if cl.by_construction]
+        """Claims true by construction (`Claim.by_construction`), in the verdicts' order."""
+        return list(dict.fromkeys((v.case, v.claim) for v in self.verdicts if v.claim.by_construction))
 
     def best_reading(self) -> str:
         """The reading with the most claims reproduced (then partly; the default wins a tie)."""
