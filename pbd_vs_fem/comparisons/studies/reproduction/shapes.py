@@ -13,7 +13,11 @@ series) whose answers the tests fix by construction.
   initial width, and columns whose sites changed order in y;
 - `edge_departure`: the shear edge's largest distance from its chord;
 - `first_break`: the step and place of the first broken bond, and
-  `first_break_in_gauge`, whether it lies in the central (gauge) area.
+  `first_break_in_gauge`, whether it lies in the central (gauge) area;
+- `follower_islands`: the followers' pieces (by intact bonds, or also
+  parted by gaps), `pe1_asymmetry`: PE1 against its mirror image,
+  `hesitation`: a time series' dwell at its peak, `closest_pair`: whether
+  two particles share a spot.
 """
 
 from __future__ import annotations
