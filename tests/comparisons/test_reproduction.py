@@ -140,7 +140,8 @@ def test_claims_name_real_measures_cases_and_tracked_sites():
                 assert c.measure.name in rp.MEASURES and c.op in rp.OPS
                 assert c.versus is None or c.versus in CASES
                 for k, v in c.measure.args:
-                    assert v in [t.label for t in CASES[name].tracked]
+                    if k in ("label", "a", "b"):
+                        assert v in [t.label for t in CASES[name].tracked]
     # every catalogue case that stands for a paper figure states its claims
     paper = {n for n, c in CASES.items() if "beyond the paper" not in c.description}
     assert set(rp.CLAIMS) == paper
@@ -160,7 +161,7 @@ def test_verdicts_from_conditions():
     cl2 = rp.Claim("Fig. 0", "q", (claims._c("r", "<", 0.5), claims._c("r", "<", 0.05, change_from=10)))
     v2 = lambda holds: rp.Verdict("c", "r", cl2, (0, 0), holds).verdict
     assert v2((False, True)) == "partly" and v2((False, False)) == "not" and v2((True, True)) == "reproduced"
-    assert set(rp.VERDICTS) == {"reproduced", "partly", "not", "premise failed"}
+    assert set(rp.VERDICTS) == {"reproduced", "partly", "not", "premise failed", "by construction"}
 
 
 def test_readings_parse_apply_and_drop_where_they_change_nothing():
@@ -204,7 +205,8 @@ def test_reproduce_on_a_reduced_catalogue(tmp_path):
     assert conv["default"]["holds"] == "false" and conv["default"]["verdict"] == "not"
     assert conv["frame static"]["holds"] == "true" and conv["frame static"]["verdict"] == "reproduced"
     shear = {(r["reading"], r["condition"]): r for r in rows if r["case"] == "shear_square_fracture"}
-    assert {r["verdict"] for (rd, _), r in shear.items() if rd == "default"} == {"premise failed"}
+    assert {r["verdict"] for (rd, _), r in shear.items() if rd == "default" and "Pseudoenergy" not in r["claim"]} == \
+        {"premise failed"}
     assert shear[("default", "broken@114 > 0")]["value"] == "0"
     md = (tmp_path / "reproduction.md").read_text()
     page = html.unescape((tmp_path / "reproduction.html").read_text())
@@ -399,8 +401,8 @@ def test_reproduce_on_a_dask_cluster_gives_the_local_verdicts():
     local = rp.reproduce(jobs=1, **kw)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
         remote = rp.reproduce(scheduler=cl.scheduler_address, **kw)
-    assert [(v.case, v.reading, v.values, v.verdict) for v in remote.verdicts] == \
-        [(v.case, v.reading, v.values, v.verdict) for v in local.verdicts]
+    same = lambda vs: [(v.case, v.reading, tuple(np.nan_to_num(v.values, nan=-999.0)), v.verdict) for v in vs]
+    assert same(remote.verdicts) == same(local.verdicts)
 
 
 def test_the_command_says_its_wall_and_cpu_time(tmp_path):
@@ -441,10 +443,10 @@ def test_every_measure_reads_the_same_at_minus_one_as_at_the_last_step_of_a_run_
     last = rp.run_length(case)
     run = rp.simulate(case, last, {last - 1})
     site = (("label", case.tracked[0].label),)
-    tracked = {"return", "reversals", "dy", "excursion", "first_move"}
+    tracked = {"return", "reversals", "dy", "excursion", "first_move", "hesitation"}
     read = 0
     for name in set(rp.MEASURES) - {"tracked_cross"}:  # two tracked sites: its own test
-        a = site if name in tracked else ()
+        a = site if name in tracked else (("about", "centre"),) if name == "pe1_asymmetry" else ()
         for neg, pos in ((-1, last), (-2, last - 1)):
             if name == "pe2_near_leaders" and neg == -2:
                 continue  # reads the step before too, which was not kept
@@ -503,3 +505,4 @@ def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_ch
     fig4 = [r for r in rows if r["figure"] == "Figs. 4-6"]
     assert fig4 and all("not varied yet: the form of da, which rows lead" in r["unstated"] for r in fig4)
     assert isinstance(res, Reproduction) and "the form of da" in reproduction_page.markdown(res)
+

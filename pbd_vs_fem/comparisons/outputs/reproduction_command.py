@@ -55,7 +55,9 @@ def report_section(doc, out: Path, *, quick: bool = False, progress: bool = True
     rnames = [r for r, _ in res.readings]
     doc.table(["case"] + rnames, [[n] + [res.cell(n, r) for r in rnames] for n in res.cases if n in CLAIMS])
     nev = res.never_reproduced()
-    doc.para("Claims no reading reproduces: " + ("; ".join(f"{n} ({cl.figure}) “{cl.quote}”" for n, cl in nev) or "none") + ".")
+    doc.para("Claims no reading reproduces, each with why (underspecified, does not hold, not tried): "
+             + ("; ".join(f"{n} ({cl.figure}) “{cl.quote}” ({cl.why_not[0] if cl.why_not else 'unclassified'})"
+                          for n, cl in nev) or "none") + ".")
     return res
 
 
@@ -81,6 +83,8 @@ def readme_number_specs(res: Optional[Reproduction] = None, progress: bool = Tru
         "repro.default_not": (d["not"], "int", c + ": claims not reproduced under the default reading"),
         "repro.default_premise_failed": (d["premise failed"], "int", c + ": claims whose premise (a crack) never "
                                          "happened under the default reading"),
+        "repro.default_by_construction": (d["by construction"], "int", c + ": claims true by construction of the "
+                                          "model (not evidence), counted apart, under the default reading"),
         "repro.best_reproduced": (b["reproduced"], "int", c + f": claims reproduced under the best reading ({best})"),
         "repro.never": (len(res.never_reproduced()), "int", c + ": claims no reading tried reproduces"),
     }

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Optional
 
 from ...io import write_text
-from ..studies.reproduction import CLAIMS, NOT_ENCODED, SENSITIVITY, Cond, Reproduction, Verdict
+from ..studies.reproduction import CLAIMS, NOT_ENCODED, SENSITIVITY, VARIANTS, WHY_NOT, Cond, Reproduction, Verdict
 
 #: Columns of reproduction.csv, in order: one row per condition of a claim
 #: under a reading, the claim's verdict beside it.
@@ -47,9 +47,12 @@ def csv_rows(res: Reproduction) -> list[tuple]:
     claim and reading."""
     rows = []
     by_reading = _verdicts_by_reading(res)
+    varied = _variants_by_claim(res)
     for v in res.verdicts:
         alts = dict(v.sensitivity())
         claim_level = [words_text(v), readings_text(v, by_reading[(v.case, v.claim)])]
+        if v.reading == "default":
+            claim_level.append(variants_text(varied.get((v.case, v.claim), ())))
         if v.claim.left_open:
             claim_level.append("not varied yet: " + ", ".join(v.claim.left_open))
         for i, (c, x, h) in enumerate(zip(v.claim.conditions, v.values, v.holds)):
@@ -68,6 +71,40 @@ def _verdicts_by_reading(res: Reproduction) -> dict:
     for v in res.verdicts:
         out.setdefault((v.case, v.claim), {})[v.reading] = v.verdict
     return out
+
+
+def _variants_by_claim(res: Reproduction) -> dict:
+    out: dict = {}
+    for name, v in res.variants:
+        out.setdefault((v.case, v.claim), []).append((name, v))
+    return out
+
+
+def variants_text(varied) -> str:
+    """The verdict of a claim under each variant that changes a case it
+    reads (`varied`: (variant name, Verdict) pairs; "" where none)."""
+    return "; ".join(f"varied, {VARIANTS[n].choice} at {VARIANTS[n].alternative}: {v.verdict}" for n, v in varied)
+
+
+VARIANT_HEAD = ("choice left open", "tried", "case", "figure", "claim", "default verdict", "values", "verdict varied",
+                "values varied")
+
+
+def variant_rows(res: Reproduction) -> list[tuple[str, ...]]:
+    """One row per claim and variant that changes a case the claim reads (`VARIANT_HEAD`)."""
+    base = {(v.case, v.claim): v for v in res.verdicts if v.reading == "default"}
+    rows = []
+    for name, v in res.variants:
+        b = base[(v.case, v.claim)]
+        rows.append((VARIANTS[name].choice, VARIANTS[name].alternative, v.case, v.claim.figure, v.claim.quote,
+                     b.verdict, " ".join(_num(x) for x in b.values), v.verdict, " ".join(_num(x) for x in v.values)))
+    return rows
+
+
+def _variant_summary(res: Reproduction) -> str:
+    changed = [r for r in variant_rows(res) if r[5] != r[7]]
+    return (f"Under the default reading, each choice tried at one alternative: {len(variant_rows(res))} verdicts "
+            f"recomputed, {len(changed)} of them change.")
 
 
 def readings_text(v: Verdict, verdicts: dict) -> str:
@@ -144,7 +181,8 @@ def summary_lines(res: Reproduction) -> list[str]:
     for r, _ in res.readings:
         c = res.counts(r)
         lines.append(f"{r}: {c['reproduced']} reproduced, {c['partly']} partly, {c['not']} not, "
-                     f"{c['premise failed']} premise failed (of {n} claims)")
+                     f"{c['premise failed']} premise failed, {c['by construction']} true by construction "
+                     f"(of {n} claims)")
     return lines
 
 
@@ -163,14 +201,16 @@ def _html_table(head, rows) -> str:
 
 
 def _md_matrix(res: Reproduction, base: Optional[Path]) -> list[str]:
-    """The cases × readings table: each cell's verdict, its conditions' values (✓ where one holds), its thumbnail."""
+    """The cases × readings table: each cell's verdict, its conditions' values (✓ where one holds; a claim
+    true by construction marked so), its thumbnail."""
     rnames = [r for r, _ in res.readings]
     rows = []
     for n in (n for n in res.cases if n in CLAIMS):
         cells = [n]
         for r in rnames:
             vs = [v for v in res.verdicts if v.case == n and v.reading == r]
-            nums = " / ".join(" ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
+            nums = " / ".join(("by construction: " if v.verdict == "by construction" else "")
+                              + " ".join(f"{_num(x)}{'✓' if h else '✗'}" for x, h in zip(v.values, v.holds)) for v in vs)
             img = res.thumbnails.get((r, n))
             pic = f" ![]({Path(img).relative_to(base).as_posix()})" if (img and base) else ""
             cells.append(f"{res.cell(n, r)} ({nums}){pic}")
@@ -225,11 +265,18 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
         m.append("\n## What the paper left open: the meaning of its words\n")
         m.append(f"Under *{first}*, each claim read another way the sentence allows (shown, not counted):\n")
         m += _md_table(WORDS_HEAD, words)
+    if res.variants:
+        m.append("\n## What the paper left open: choices varied\n")
+        m.append(_variant_summary(res) + "\n")
+        m += _md_table(VARIANT_HEAD, variant_rows(res))
     m.append("\n## What the paper left open and no reading varies yet\n")
     m += [f"- {n} ({cl.figure}) “{cl.quote}”: {', '.join(cl.left_open)}" for n, cl in _left_open(res)] or ["- none"]
+    m.append("\n## Claims true by construction\n")
+    m.append("A property of the model, not evidence: shown in the matrix as *by construction* and counted apart.\n")
+    m += [f"- {line}" for line in _by_construction_lines(res)] or ["- none"]
     m.append("\n## Claims no reading reproduces\n")
-    nev = res.never_reproduced()
-    m += [f"- {n} ({cl.figure}): “{cl.quote}” — tried: {', '.join(rnames)}" for n, cl in nev] or ["- none"]
+    m.append(f"Tried under every reading: {', '.join(rnames)}. " + _why_not_note() + "\n")
+    m += _md_table(WHY_NOT_HEAD, why_not_rows(res)) if res.never_reproduced() else ["- none"]
     m.append("\n## Claims of the text not encoded as measures\n")
     m += [f"- {s}" for s in NOT_ENCODED]
     if res.pair:
@@ -243,7 +290,25 @@ def markdown(res: Reproduction, base: Optional[Path] = None) -> str:
     return "\n".join(m) + "\n"
 
 
-_COLOUR = {"reproduced": "#c8f0c8", "partly": "#fff2b0", "not": "#f6c8c8", "premise failed": "#e0d0f0", "–": "#eee"}
+_COLOUR = {"reproduced": "#c8f0c8", "partly": "#fff2b0", "not": "#f6c8c8", "premise failed": "#e0d0f0",
+           "by construction": "#d8e4f0", "–": "#eee"}
+WHY_NOT_HEAD = ("case", "figure", "claim", "why not reproduced", "what is missing, or the evidence")
+
+
+def why_not_rows(res: Reproduction) -> list[tuple[str, ...]]:
+    """One row per claim no reading reproduces (`WHY_NOT_HEAD`): the kind of
+    reason (`WHY_NOT`; "unclassified" where the claim names none) and what
+    it rests on."""
+    return [(n, cl.figure, cl.quote, cl.why_not[0] if cl.why_not else "unclassified",
+             cl.why_not[1] if cl.why_not else "") for n, cl in res.never_reproduced()]
+
+
+def _why_not_note() -> str:
+    return "Kinds: " + "; ".join(f"*{k}*: {v}" for k, v in WHY_NOT.items()) + "."
+
+
+def _by_construction_lines(res: Reproduction) -> list[str]:
+    return [f"{n} ({cl.figure}) “{cl.quote}”: {cl.by_construction}" for n, cl in res.by_construction()]
 CONDITION_HEAD = ("case", "figure", "condition", "value", "holds", "premise", "verdict")
 
 
@@ -282,15 +347,19 @@ def html_page(res: Reproduction, base: Optional[Path] = None, standalone: bool =
     if words:
         h.append(f"<h3>What the paper left open: the meaning of its words</h3><p>Under <i>{e(rnames[0])}</i>, each "
                  "claim read another way the sentence allows (shown, not counted):</p>" + _html_table(WORDS_HEAD, words))
+    if res.variants:
+        h.append("<h3>What the paper left open: choices varied</h3><p>" + e(_variant_summary(res)) + "</p>"
+                 + _html_table(VARIANT_HEAD, variant_rows(res)))
     h.append("<h3>What the paper left open and no reading varies yet</h3><ul>")
     h += [f"<li>{e(n)} ({e(cl.figure)}) “{e(cl.quote)}”: {e(', '.join(cl.left_open))}</li>" for n, cl in _left_open(res)] \
         or ["<li>none</li>"]
     h.append("</ul>")
-    h.append("<h3>Claims no reading reproduces</h3><ul>")
-    nev = res.never_reproduced()
-    h += [f"<li>{e(n)} ({e(cl.figure)}): “{e(cl.quote)}” ({e('; '.join(c.text() for c in cl.conditions))})</li>"
-          for n, cl in nev] or ["<li>none</li>"]
-    h.append("</ul><h3>Claims of the text not encoded as measures</h3><ul>")
+    h.append("<h3>Claims true by construction</h3><p>A property of the model, not evidence: shown in the matrix "
+             "as <i>by construction</i> and counted apart.</p><ul>")
+    h += [f"<li>{e(line)}</li>" for line in _by_construction_lines(res)] or ["<li>none</li>"]
+    h.append("</ul><h3>Claims no reading reproduces</h3>")
+    h.append("<p>" + e(_why_not_note().replace("*", "")) + "</p>" + _html_table(WHY_NOT_HEAD, why_not_rows(res)))
+    h.append("<h3>Claims of the text not encoded as measures</h3><ul>")
     h += [f"<li>{e(s)}</li>" for s in NOT_ENCODED]
     h.append("</ul>")
     if res.pair:
