@@ -16,6 +16,8 @@ by position and labelled with the paper's number.
 
 from __future__ import annotations
 
+import difflib
+
 from .case import Case, Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule, Tracked, FEMSettings
 from .geometry import ASTMD638, Box, Rectangle
 
@@ -271,8 +273,6 @@ def get_case(name: str) -> Case:
     try:
         return CASES[name]
     except KeyError:
-        import difflib
-
         near = difflib.get_close_matches(name, CASES, n=1)
         hint = f" (did you mean {near[0]!r}?)" if near else ""
         raise ValueError(
