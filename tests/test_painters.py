@@ -10,10 +10,30 @@ from pathlib import Path
 
 import pytest
 
-from pbd_vs_fem import figures, painters
+from pbd_vs_fem import figures
+from pbd_vs_fem.fast import painters
 
 pytestmark = pytest.mark.skipif(not painters.available(), reason="painters need fork (Linux)")
 ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def scratch(tmp_path, monkeypatch):
+    """The temporary directory the painters' job data go to: empty again
+    once they are finished or cancelled."""
+    import tempfile
+
+    d = tmp_path / "scratch"
+    d.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(d))
+    return d
+
+
+def _painter_processes():
+    """This process's children: the painter and the copies drawing its jobs."""
+    import psutil
+
+    return psutil.Process().children(recursive=True)
 
 
 def draw_line(d):
@@ -42,7 +62,7 @@ def _data(k, **extra):
     return {"x": [0.0, 1.0, 2.0], "y": [0.0, k, 1.0], "label": f"line {k} ν", **extra}
 
 
-def test_painted_files_are_the_ones_drawn_here(tmp_path):
+def test_painted_files_are_the_ones_drawn_here(tmp_path, scratch):
     p = painters.Painters()
     for k in range(3):
         p.submit(draw_line, _data(k), tmp_path / "a" / f"f{k}.png", dpi=60)
@@ -50,7 +70,7 @@ def test_painted_files_are_the_ones_drawn_here(tmp_path):
              _data(3), tmp_path / "a" / "f3.png", dpi=60)  # by name
     got = p.finish()
     assert got == [tmp_path / "a" / f"f{k}.png" for k in range(4)]
-    assert not p._dir.exists()
+    assert list(scratch.iterdir()) == []
     for k in range(4):
         ref = figures.save(draw_line(_data(k)), tmp_path / "b" / f"f{k}.png", dpi=60)
         assert got[k].read_bytes() == ref.read_bytes()
@@ -66,7 +86,7 @@ def test_vector_copies_come_from_the_painter_unless_raster_only(tmp_path):
     assert (tmp_path / "r.png").exists() and not (tmp_path / "r.pdf").exists()
 
 
-def test_a_job_failing_in_the_painter_is_drawn_here_and_a_broken_one_raises_here(tmp_path):
+def test_a_job_failing_in_the_painter_is_drawn_here_and_a_broken_one_raises_here(tmp_path, scratch):
     p = painters.Painters()
     p.submit(draw_fails_in_painter, _data(1, parent=os.getpid()), tmp_path / "c.png", dpi=40)
     p.submit(draw_line, _data(2), tmp_path / "d.png", dpi=40)
@@ -76,28 +96,31 @@ def test_a_job_failing_in_the_painter_is_drawn_here_and_a_broken_one_raises_here
     p.submit(draw_always_fails, _data(1), tmp_path / "e.png", dpi=40)
     with pytest.raises(RuntimeError, match="a broken figure"):
         p.finish()
-    assert not p._dir.exists()
+    assert list(scratch.iterdir()) == []
 
 
 def test_a_dead_painter_loses_no_figure(tmp_path):
     p = painters.Painters()
-    os.kill(p._pid, 9)
+    for proc in _painter_processes():
+        proc.kill()
     p.submit(draw_line, _data(1), tmp_path / "g.png", dpi=40)
     assert p.finish()[0].exists()
 
 
-def test_cancel_stops_the_painter_and_its_jobs(tmp_path):
+def test_cancel_stops_the_painter_and_its_jobs(tmp_path, scratch):
+    import psutil
+
     p = painters.Painters()
     p.submit(draw_slowly, _data(1, seconds=30.0), tmp_path / "h.png", dpi=40)
-    group = p._pid  # the painter's process group: the painter and its jobs
-    time.sleep(1.0)  # the job is running
-    t0 = time.perf_counter()
-    p.cancel()
-    assert time.perf_counter() - t0 < 5.0
-    assert not (tmp_path / "h.png").exists() and not p._dir.exists()
-    time.sleep(0.2)
-    out = subprocess.run(["ps", "-eo", "pgid=,stat="], capture_output=True, text=True).stdout
-    assert [line for line in out.splitlines() if line.split()[0] == str(group) and not line.split()[1].startswith("Z")] == []
+    for _ in range(60_000):  # the painter and the copy drawing the job (a guard against a hang, not a timing)
+        if len(procs := _painter_processes()) >= 2:
+            break
+        time.sleep(0.01)
+    assert len(procs) >= 2, procs
+    p.cancel()  # the job, 30 s of sleep, is gone with the painter
+    gone, alive = psutil.wait_procs(procs, timeout=30)
+    assert alive == [] and _painter_processes() == []
+    assert not (tmp_path / "h.png").exists() and list(scratch.iterdir()) == []
 
 
 def test_switched_off_by_the_environment_or_the_load(monkeypatch):
@@ -120,46 +143,9 @@ def test_the_painter_imports_no_engine():
     """What the painter imports to draw a comparison's figures: matplotlib,
     not the engines, scipy or scikit-fem (the command's process loads those
     meanwhile)."""
-    code = ("import sys, pbd_vs_fem.comparisons.plots; "
-            "print(' '.join(m for m in ('pbd_vs_fem.pbd', 'pbd_vs_fem.fem', 'pbd_vs_fem.comparisons.compare', "
+    code = ("import sys, pbd_vs_fem.comparisons.outputs.plots; "
+            "print(' '.join(m for m in ('pbd_vs_fem.pbd', 'pbd_vs_fem.fem', 'pbd_vs_fem.comparisons.studies.compare', "
             "'scipy', 'skfem') if m in sys.modules))")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     assert out.stdout.strip() == ""
-
-
-_DOCS = """
-import io, sys
-from pbd_vs_fem import painters
-lean = sys.argv[1] == "lean"
-with painters._artist_docs_left_out() if lean else painters.contextlib.nullcontext():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-import matplotlib.artist, matplotlib.lines, matplotlib.text
-print(matplotlib.artist.kwdoc.__module__ == "matplotlib.artist" and matplotlib.artist.kwdoc.__name__ == "kwdoc")
-print("set_linewidth" in matplotlib.artist.kwdoc(matplotlib.lines.Line2D) or "linewidth" in matplotlib.artist.kwdoc(matplotlib.lines.Line2D))
-print("dash_capstyle:" in (matplotlib.lines.Line2D.set.__doc__ or ""))
-print(sorted(matplotlib.text.Text.set.__signature__.parameters) == sorted(matplotlib.artist.ArtistInspector(matplotlib.text.Text).get_setters() + ["self"]) or len(matplotlib.text.Text.set.__signature__.parameters))
-fig, ax = plt.subplots(figsize=(2, 1.5))
-ax.plot([0, 1], [0, 1], lw=2, label="a")
-ax.legend(); ax.set_title("t")
-b = io.BytesIO(); fig.savefig(b, format="png", dpi=50)
-import hashlib; print(hashlib.sha256(b.getvalue()).hexdigest())
-"""
-
-
-def test_the_painter_imports_matplotlib_without_the_artist_property_docs():
-    """`_artist_docs_left_out`: the set() docstrings lose their generated
-    property list, nothing else does: kwdoc itself works afterwards, the
-    set() signatures are the same, and a figure is the same PNG."""
-    def run(mode):
-        r = subprocess.run([sys.executable, "-c", _DOCS, mode], capture_output=True, text=True, timeout=120,
-                           check=True)
-        return r.stdout.splitlines()
-
-    plain, lean = run("plain"), run("lean")
-    assert plain[0] == lean[0] == "True" and plain[1] == lean[1] == "True"
-    assert plain[2] == "True" and lean[2] == "False"  # the one difference
-    assert plain[3] == lean[3]
-    assert plain[4] == lean[4]

@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.comparisons import numbers as nb
-from pbd_vs_fem.comparisons.compare import compare_case
-from pbd_vs_fem.comparisons.cost import FEMCost, RelaxationCost
-from pbd_vs_fem.comparisons.relaxation import relaxation_run
+from pbd_vs_fem.comparisons.outputs import numbers as nb
+from pbd_vs_fem.comparisons.studies import sweep
+from pbd_vs_fem.comparisons.studies.compare import compare_case
+from pbd_vs_fem.comparisons.studies.cost import FEMCost, RelaxationCost
+from pbd_vs_fem.comparisons.studies.relaxation import relaxation_run
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
@@ -55,7 +56,7 @@ def test_sync_rewrites_every_document(tmp_path):
 def test_the_readmes_quoted_table_is_what_compare_prints(astm):
     """The lines of `compare astm_square`'s table that the README quotes
     are the table's lines for the case (labels and values)."""
-    from pbd_vs_fem.comparisons.compare import table_rows
+    from pbd_vs_fem.comparisons.outputs.comparison import table_rows
 
     block = README.split("## What the main job prints", 1)[1].split("```", 2)[1]
     quoted = [" ".join(line.split()) for line in block.strip().splitlines()]
@@ -111,7 +112,7 @@ def test_the_main_comparisons_numbers_are_recomputed(astm):
 
 def test_the_relaxation_numbers_are_recomputed(astm):
     case = astm.case
-    model, x_eq, _, tr = relaxation_run(case, steps=max(nb.RELAX_EXTRA), every=nb.RELAX_EVERY, extra=nb.RELAX_EXTRA)
+    model, x_eq, _, tr = relaxation_run(case, steps=max(nb.PAPER_STEPS), every=nb.RELAX_EVERY, extra=nb.PAPER_STEPS)
     got = nb.relaxation_numbers(case, model, tr, x_eq, astm.u_fem)
     assert set(got) == {k for k in NUMBERS if k.startswith("dogbone.")}
     for k, e in got.items():
@@ -162,12 +163,12 @@ def test_a_subset_of_the_calibration_numbers_is_recomputed():
     tension rows, which is the square lattice's tension_y row (measured over
     all twelve: 0.571, next the rectangular lattice's 0.568)."""
     from pbd_vs_fem.case import LATTICES, Neighbours, Rule
-    from pbd_vs_fem.comparisons import calibration as cal
-    from pbd_vs_fem.comparisons import engines
-    from pbd_vs_fem.comparisons import stencil as st
-    from pbd_vs_fem.comparisons.fields import follower_field
-    from pbd_vs_fem.comparisons.metrics import nu_gauge
-    from pbd_vs_fem.comparisons.solve import solve_pbd
+    from pbd_vs_fem.comparisons.measures import engines
+    from pbd_vs_fem.comparisons.measures import stencil as st
+    from pbd_vs_fem.comparisons.measures.fields import follower_field
+    from pbd_vs_fem.comparisons.measures.metrics import nu_gauge
+    from pbd_vs_fem.comparisons.studies import calibration as cal
+    from pbd_vs_fem.comparisons.studies.solve import solve_pbd
 
     spec = cal.Specimen()
     assert NUMBERS["cal.side"]["value"] == spec.width == spec.height
@@ -178,7 +179,7 @@ def test_a_subset_of_the_calibration_numbers_is_recomputed():
         assert got == pytest.approx(NUMBERS[f"cal.elastic_distance_{lat}"]["value"], rel=1e-9, abs=1e-12), lat
 
     per_k = []
-    for K in cal.POISSON_K:
+    for K in sweep.POISSON_K:
         gauges = []
         for lat in LATTICES:
             case = cal.specimen_case(cal.Config(lat, "cn", "poisson", K), "tension_x", spec)
@@ -208,20 +209,21 @@ def test_the_shear_rows_numbers_count_each_fit_status():
 
 def test_the_published_wall_time_is_the_least_run_after_the_one_that_fills_the_cache(monkeypatch):
     import subprocess
-    import time
 
-    from pbd_vs_fem.comparisons import numbers
+    from pbd_vs_fem.comparisons.outputs import numbers
 
+    # a clock of its own: each run advances it by its wait, whatever the machine's load
     waits = iter([0.30, 0.12, 0.05, 0.09])
-    calls = []
+    calls, now = [], [0.0]
 
     def run(cmd, **kw):
         calls.append(cmd)
-        time.sleep(next(waits))
+        now[0] += next(waits)
 
     monkeypatch.setattr(subprocess, "run", run)
+    monkeypatch.setattr(numbers.time, "perf_counter", lambda: now[0])
     got = numbers.command_wall("astm_square", rounds=3)
-    assert 0.05 <= got < 0.09  # the 0.05 s run, not the first (0.30 s, it meshes)
+    assert got == pytest.approx(0.05)  # the 0.05 s run, not the first (0.30 s, it meshes)
     assert len(calls) == 4 and all(c[1:5] == ["-m", "pbd_vs_fem.cli", "compare", "astm_square"] for c in calls)
 
 
@@ -240,8 +242,8 @@ def test_the_quoted_gauge_widths_at_the_papers_pull_are_the_fems():
     linear FEM narrows the 20-unit gauge to about 6.5, neo-Hookean FEM to
     about 13.3, and the barycentre lattice keeps 20 (the case's FEM
     settings, clamped on the leader columns as `compare` clamps it)."""
-    from pbd_vs_fem.comparisons.compare import CLAMP
-    from pbd_vs_fem.comparisons.solve import solve_both
+    from pbd_vs_fem.comparisons.measures.continuum import CLAMP
+    from pbd_vs_fem.comparisons.studies.solve import solve_both
 
     case = get_case(nb.ASTM_CASE)
     d = case.leader_displacements(case.steps)

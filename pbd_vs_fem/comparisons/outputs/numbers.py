@@ -1,0 +1,426 @@
+"""The README's and the docs' numbers, computed, and the file they are
+published from.
+
+Every published number in README.md and docs/*.md is written between two
+markers::
+
+    by <!--#astm.error_rms_pct-->1.1<!--/--> % of the pull
+
+The key names an entry of ``docs/numbers.json``; the text between the
+markers must be that entry's ``text`` (a test checks it), so a sentence can
+be rewritten freely as long as its numbers keep their markers. Each entry
+holds the ``value`` (unrounded), the ``text`` (the value formatted by its
+``format``) and the ``condition`` it holds under. Regenerate with::
+
+    python -m pbd_vs_fem.comparisons.outputs.numbers --write [--calibration DIR]
+
+(``DIR/calibration.csv`` from ``pbd-vs-fem calibrate --out DIR``; without
+it the full sweep runs, minutes on two cores), then copy the new texts into
+the documents: ``--sync`` rewrites the marked texts of README.md and
+docs/*.md from the file.
+Without ``--write`` the command prints the entries whose text would change.
+
+Sources, all as `pbd-vs-fem report` computes them: `compare_case` on
+astm_square (lag curve on); the calibration sweep's rows; the report's
+relaxation of astm_square (100 000 Jacobi steps saved every 500, plus steps
+2650 and 10 000) and its cost study (cold FEM runs against P2 on h = 0.5).
+Times are wall times of the machine that wrote the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ...catalogue import get_case
+from ...io import write_text
+from ...pbd import inversion
+from ..measures.engines import pbd
+from ..measures.continuum import CLAMP
+from ..measures.fields import follower_field, mirror_map
+from ..measures.lateral import lateral_metrics
+from ..studies import calibration as cal
+from ..studies.calibration_table import config_rows
+from ..studies.compare import compare_case, loading_axis
+from ..studies.cost import RelaxationCost, fem_cost
+from ..studies.solve import solve_both
+from .reproduction_command import readme_number_specs
+from ..studies.relaxation import (
+    PAPER_STEPS,
+    RELAX_STEPS,
+    distance_to_fixed_point,
+    mirror_offset,
+    relaxation_run,
+    symmetry_table,
+)
+
+#: The published file and the README of a source checkout.
+ROOT = Path(__file__).resolve().parents[3]
+PATH = ROOT / "docs" / "numbers.json"
+README = ROOT / "README.md"
+#: The documents whose marked numbers come from the file: the README and
+#: every page of docs/.
+DOCUMENTS = (README, *sorted((ROOT / "docs").glob("*.md")))
+#: A marked number: <!--#key-->text<!--/-->.
+MARK = re.compile(r"<!--#([A-Za-z0-9_.\-]+)-->(.*?)<!--/-->", re.S)
+#: The cases and runs the numbers come from.
+ASTM_CASE = "astm_square"
+RELAX_EVERY = 500
+COST_RUNS = ((1, 4.0), (1, 2.0), (1, 1.0), (2, 8.0), (2, 4.0), (2, 2.0), (2, 1.0))
+COST_REFERENCE_H = 0.5
+#: The PBD relaxation tolerance the cost sentence quotes (/ d).
+COST_TOL = 1e-3
+
+_SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def fmt(value, spec: str) -> str:
+    """`value` as README text. Specs: ``sig:N`` (N significant figures),
+    ``fixed:N`` (N decimals), ``pct:N`` (100 x value, N significant),
+    ``thousands`` (rounded to the nearest thousand, thin-spaced groups),
+    ``int``, ``sci:N`` (N significant, as a·10ⁿ)."""
+    kind, _, n = spec.partition(":")
+    v = float(value)
+    if not math.isfinite(v):
+        return "n/a"
+    if kind == "sig":
+        return f"{v:.{int(n)}g}"
+    if kind == "fixed":
+        return f"{v + 0.0:.{int(n)}f}"
+    if kind == "pct":
+        return f"{100 * v:.{int(n)}g}"
+    if kind == "int":
+        return str(int(round(v)))
+    if kind == "thousands":
+        return f"{int(round(v / 1000.0)) * 1000:,}".replace(",", " ")
+    if kind == "sci":
+        m, e = f"{v:.{int(n) - 1}e}".split("e")
+        return f"{m}·10{str(int(e)).translate(_SUP)}"
+    raise ValueError(f"unknown number format {spec!r}; accepted: sig:N, fixed:N, pct:N, int, thousands, sci:N")
+
+
+def _entry(value, spec: str, condition: str) -> dict:
+    value = None if value is None or not math.isfinite(float(value)) else float(value)
+    return {"value": value, "format": spec, "text": fmt(math.nan if value is None else value, spec),
+            "condition": condition}
+
+
+# ------------------------------------------------------------ sources ---
+def astm_numbers(comp, wall_seconds=None) -> dict:
+    """The main job's numbers from its `Comparison` (lag curve on)."""
+    m = comp.metrics
+    c = f"{ASTM_CASE}, exact PBD equilibrium against linear FEM P{m['fem_order']} h = {m['fem_h']:g}, plane {m['fem_plane']}"
+    out = {
+        "astm.nu": _entry(m["nu"], "sig:3", c + ": the case's ν"),
+        "astm.error_rms_pct": _entry(m["error_rms"], "pct:2", c + ": RMS error over the followers / pull, at the case's ν"),
+        "astm.nu_fit": _entry(m["nu_fit"], "fixed:3", c + ": ν minimising the RMS error"),
+        "astm.error_rms_at_fit_pct": _entry(m["error_rms_at_fit"], "pct:2", c + ": RMS error at ν_fit / pull"),
+        "astm.energy_ratio_mean": _entry(m["energy_ratio_mean"], "sig:3",
+                                         c + ": total PE1 / FEM strain energy (E = 1, ν_fit), mean over the load levels"),
+        "astm.energy_ratio_spread": _entry(m["energy_ratio_spread"], "sci:1",
+                                           c + ": (max − min) / mean of that ratio over the load levels"),
+        "astm.error_rms_lattice_pct": _entry(m["error_rms_lattice"], "pct:2",
+                                             c + ": RMS of PBD equilibrium − the rule's continuum limit / pull"),
+        "astm.error_rms_model_pct": _entry(m["error_rms_model"], "pct:2",
+                                           c + ": RMS of the continuum limit − FEM at ν_fit / pull"),
+        **_lateral_entries(m, c),
+    }
+    if wall_seconds is not None:
+        out["astm.wall_seconds"] = _entry(wall_seconds, "sig:2",
+                                          "wall time of the whole command `pbd-vs-fem compare astm_square` in a fresh "
+                                          "process (imports and the 11 files included; mesh cached; the least of "
+                                          f"{WALL_ROUNDS} runs), 2-core machine shared with other work")
+    return out
+
+
+def _lateral_entries(m: dict, c: str, prefix: str = "astm.") -> dict:
+    """The lateral measures of a comparison's metrics (`lateral`), as entries."""
+    return {
+        prefix + "error_rms_axial_pct": _entry(m["error_rms_axial"], "pct:2",
+                                              c + ": RMS of u_x,PBD − u_x,FEM over the followers / RMS of the FEM's u_x"),
+        prefix + "error_rms_lateral_pct": _entry(m["error_rms_lateral"], "pct:3",
+                                                c + ": RMS of u_y,PBD − u_y,FEM over the followers / RMS of the FEM's u_y"),
+        prefix + "neck_ratio_pbd": _entry(m["neck_ratio_pbd"], "fixed:2",
+                                         c + ": PBD gauge width at mid-span (column nearest the gauge centre), deformed / reference"),
+        prefix + "neck_ratio_fem": _entry(m["neck_ratio_fem"], "fixed:2",
+                                         c + ": FEM gauge width at mid-span (the outline's points there), deformed / reference"),
+        prefix + "nominal_strain": _entry(m["nominal_strain"], "fixed:2",
+                                         c + ": pull / reference gap between the grips' leader sites"),
+    }
+
+
+def astm_finite_strain_numbers(case) -> dict:
+    """The lateral measures of astm_square's PBD equilibrium against
+    neo-Hookean FEM at the case's ν (one Newton solve; `compare --model
+    neo-hookean` gives the same entries, beside its ν fit)."""
+    nh = case.with_fem(model="neo-hookean")
+    s = solve_both(nh, clamp=CLAMP)
+    d = nh.leader_displacements(nh.steps)
+    m = lateral_metrics(nh, s.reference, s.positions, s.kind, s.pbd_model.leader_region, s.sites.u, s.field.at(d),
+                        s.field.solution(d).displacement_at, d, loading_axis(nh))
+    f = nh.fem
+    c = f"{ASTM_CASE}, exact PBD equilibrium against neo-Hookean FEM P{f.order} h = {f.h:g}, plane {f.plane}, ν = {f.nu:g}"
+    return {k: v for k, v in _lateral_entries(m, c, "astm_neo_hookean.").items() if "nominal_strain" not in k}
+
+
+def calibration_numbers(rows, side: float) -> dict:
+    """The calibration sentences' numbers from the sweep's rows."""
+    ok = [r for r in rows if r.get("status") == "ok" and math.isfinite(r.get("nu_fit", math.nan))]
+    tension = [r for r in ok if r["load"] in ("tension_x", "tension_y")]
+    cut = [r["error_rms_at_fit"] for r in tension if r["neighbourhood"] == "cn-1" and r["rule"] == "barycentre"]
+    pois = [r for r in tension if r["rule"] == "poisson" and r["load"] == "tension_x" and r["neighbourhood"] == "cn"
+            and math.isfinite(r["nu_gauge_pbd"])]
+    ks = sorted({r["K"] for r in pois})
+    per_k = [np.median([r["nu_gauge_pbd"] for r in pois if r["K"] == k]) / k for k in ks]
+    c = f"calibration sweep on the {side:g}-unit square"
+    return {
+        "cal.side": _entry(side, "sig:3", "side of the calibration specimen (lattice units)"),
+        "cal.poisson_gauge_per_K": _entry(float(np.mean(per_k)) if per_k else math.nan, "sig:3",
+                                          c + ": poisson rule, k = CN, tension x: median ν_gauge over the lattices / K, "
+                                          f"mean over K = {', '.join(f'{k:g}' for k in ks)}"),
+        "cal.cut_error_max_pct": _entry(max(cut) if cut else math.nan, "pct:2",
+                                        c + ": largest RMS error at ν_fit / pull over the barycentre rule's k = CN − 1 tension rows"),
+        **_material_numbers(rows, c),
+        **_shear_numbers(rows, c),
+    }
+
+
+def _shear_numbers(rows, c: str) -> dict:
+    """How the shear rows' ν fits end: how many of them at the search bound
+    and how many with no isotropic continuum fitting (`fit_status`)."""
+    shear = [r for r in rows if r.get("load") == "shear" and r.get("status") == "ok"]
+    at_bound = sum(r.get("fit_status") == "at bound" for r in shear)
+    no_fit = sum(r.get("fit_status") == "no isotropic continuum fits" for r in shear)
+    return {
+        "cal.shear_rows": _entry(len(shear), "int", c + ": shear rows computed"),
+        "cal.shear_at_bound": _entry(at_bound, "int", c + ": shear rows whose ν_fit ends at the search bound"),
+        "cal.shear_no_fit": _entry(no_fit, "int",
+                                   c + ": shear rows flagged 'no isotropic continuum fits' (residual at the fit "
+                                   "beyond the stated fraction of the pull)"),
+    }
+
+
+def _material_numbers(rows, c: str) -> dict:
+    """The rebuilt columns' numbers: the bulk operator's distance from an
+    elastic one per lattice (barycentre, k = CN), and the Poisson rule's
+    roller-grip ν at a/2 and on twice the side against the value at a."""
+    keyed = [r for r in rows if all(k in r for k in ("a", "specimen", "nu_roller", "elastic_distance"))]
+    cfg = config_rows(keyed)
+    out = {}
+    for lat in ("rectangular", "centred_rectangular", "oblique"):
+        d = [r["elastic_distance"] for r in cfg if r["lattice"] == lat and r["neighbourhood"] == "cn"
+             and r["rule"] == "barycentre" and math.isfinite(r["elastic_distance"])]
+        out[f"cal.elastic_distance_{lat}"] = _entry(d[0] if d else math.nan, "fixed:3",
+                                                    f"stencil of the barycentre rule, k = CN, {lat} lattice of the "
+                                                    "sweep: relative distance of D from the nearest Navier operator")
+    pois = [r for r in cfg if r["rule"] == "poisson" and isinstance(r["nu_roller"], float)
+            and math.isfinite(r["nu_roller"]) and abs(r["nu_roller"]) > 1e-9]
+
+    def med(key):
+        v = [r[key] / r["nu_roller"] for r in pois if math.isfinite(r.get(key, math.nan))]
+        return float(np.median(v)) if v else math.nan
+
+    out["cal.poisson_roller_half"] = _entry(med("nu_roller_half"), "sig:2",
+                                            c + ": poisson rule, roller-grip ν_gauge at a/2 over that at a, same K, median")
+    out["cal.poisson_roller_size"] = _entry(med("nu_roller_2L"), "sig:2",
+                                            c + ": poisson rule, roller-grip ν_gauge on twice the side over that on the side, median")
+    out["cal.poisson_roller_K_a2"] = _entry(med("nu_roller_half_K_a2"), "sig:2",
+                                            c + ": poisson rule, roller-grip ν_gauge at a/2 with K/4 over that at a, median")
+    return out
+
+
+def relaxation_numbers(case, model, tr, x_eq, u_fem) -> dict:
+    """The dog-bone sentence's numbers: distance of steps 2650 and 10 000
+    from the fixed point, and the fixed point's left-right asymmetry."""
+    rows = {r.label: r for r in symmetry_table(case, model, tr, x_eq, u_fem, PAPER_STEPS)}
+    eq = follower_field(np.asarray(model.reference), x_eq, np.asarray(model.kind))
+    x0, _, x1, _ = case.shape.bounds
+    lr = mirror_map(eq.points, axis=0, centre=0.5 * (x0 + x1)).defect(eq.u, mirror_offset(case))
+    c = f"{case.name}, Jacobi relaxation from the reference state (150 loading steps, then rest)"
+    d = case.max_leader_displacement()
+    r2650, r10000 = rows["step 2650"], rows["step 10000"]
+    return {
+        "dogbone.pull": _entry(d, "sig:3", f"{case.name}: the largest leader displacement (lattice units)"),
+        "dogbone.distance_max_2650": _entry(r2650.distance_max, "sig:2",
+                                            c + ": largest distance of a follower at step 2650 from the fixed point / pull"),
+        "dogbone.distance_max_2650_units": _entry(r2650.distance_max * d, "sig:3", c + ": the same in lattice units"),
+        "dogbone.distance_max_10000": _entry(r10000.distance_max, "sig:2", c + ": the same at step 10 000 / pull"),
+        "dogbone.distance_max_10000_units": _entry(r10000.distance_max * d, "sig:3",
+                                                   c + ": the same at step 10 000 in lattice units"),
+        "dogbone.asymmetry_lr_max_pct": _entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))) / d, "pct:1",
+                                               f"{case.name}, exact fixed point: largest left-right mirror defect / pull"),
+        "dogbone.distance_2650": _entry(rows["step 2650"].distance_rms, "sig:2",
+                                        c + ": RMS distance of the followers at step 2650 from the exact fixed point / pull"),
+        "dogbone.distance_10000": _entry(rows["step 10000"].distance_rms, "sig:2",
+                                         c + ": the same at step 10 000"),
+        "dogbone.asymmetry_lr_pct": _entry(rows["exact equilibrium"].asymmetry_lr, "pct:2",
+                                           f"{case.name}, exact fixed point: RMS left-right mirror defect / pull"),
+        "dogbone.asymmetry_lr_max": _entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))), "sig:2",
+                                           f"{case.name}, exact fixed point: largest left-right mirror defect (lattice units)"),
+    }
+
+
+def cost_numbers(relax, fem) -> dict:
+    """The cost sentence's numbers: PBD relaxation to `COST_TOL`, and the
+    cheapest FEM run that gets there, its error and time."""
+    ok = np.flatnonzero(fem.error_rms <= COST_TOL)
+    i = ok[np.argmin(fem.seconds[ok])] if len(ok) else None
+    c = f"{ASTM_CASE}, each method against its own converged answer (RMS / pull at the followers)"
+    run = f"P{int(fem.order[i])} h = {fem.h[i]:g}" if i is not None else "none"
+    return {
+        "cost.tol": _entry(COST_TOL, "sci:1", c + ": the tolerance"),
+        "cost.pbd_steps": _entry(relax.steps_to(COST_TOL), "thousands",
+                                 c + f": Jacobi steps to get within the tolerance (saved every {RELAX_EVERY})"),
+        "cost.pbd_seconds": _entry(relax.seconds_to(COST_TOL), "sig:2", c + ": their wall time"),
+        "cost.fem_error": _entry(fem.error_rms[i] if i is not None else math.nan, "sci:1",
+                                 c + f": error of the cheapest FEM run within the tolerance ({run}) against P2 on "
+                                 f"h = {fem.reference_h:g}"),
+        "cost.fem_seconds": _entry(fem.seconds[i] if i is not None else math.nan, "sig:1",
+                                   c + f": wall time of that cold FEM run ({run}: mesh, assembly, solve, evaluation)"),
+        "cost.pbd_equilibrium_seconds": _entry(relax.equilibrium_seconds, "sig:1",
+                                               c + ": wall time of the exact PBD fixed point (model build and direct solve)"),
+    }
+
+
+#: Runs of the whole command timed for ``astm.wall_seconds`` (the least is published).
+WALL_ROUNDS = 3
+
+
+def command_wall(case_name: str, rounds: int = WALL_ROUNDS) -> float:
+    """The least wall time of `rounds` runs of ``pbd-vs-fem compare
+    case_name`` in fresh processes, after one that fills the mesh cache."""
+    root = str(Path(__file__).resolve().parents[3])
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "pbd_vs_fem.cli", "compare", case_name, "--out", os.path.join(tmp, "o")]
+        for _ in range(rounds + 1):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, env=env)
+            times.append(time.perf_counter() - t0)
+    return min(times[1:])
+
+
+def compute(calibration_dir=None, progress: bool = True) -> dict:
+    """Every entry, computed as the report computes it."""
+    case = get_case(ASTM_CASE)
+    wall = command_wall(ASTM_CASE)
+    comp = compare_case(case)
+    out = astm_numbers(comp, wall)
+    out.update(astm_finite_strain_numbers(case))
+    if calibration_dir is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = list(cal.calibrate(tmp, progress=progress).rows)
+    else:
+        rows = cal.read_rows(Path(calibration_dir) / "calibration.csv")
+        if not rows:
+            raise ValueError(f"no calibration rows in {calibration_dir}; accepted: a directory written by `pbd-vs-fem calibrate`")
+    out.update(calibration_numbers(rows, cal.SPECIMEN_SIDE))
+    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=RELAX_STEPS, every=RELAX_EVERY, extra=PAPER_STEPS)
+    out.update(relaxation_numbers(case, model, tr, x_eq, comp.u_fem))
+    steps = np.asarray(tr.steps)
+    relax = RelaxationCost(steps, distance_to_fixed_point(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
+    fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=COST_RUNS, reference_h=COST_REFERENCE_H)
+    out.update(cost_numbers(relax, fem))
+    out.update({k: _entry(*v) for k, v in readme_number_specs(progress=progress).items()})
+    out.update(poisson_bound_numbers())
+    return dict(sorted(out.items()))
+
+
+#: The catalogue's Poisson cases whose inversion bound the docs quote.
+POISSON_BOUND_CASES = ("shear_square_poisson", "shear_square_poisson_2g", "astm_square_poisson",
+                       "astm_square_poisson_2g", "astm_rect_centred_cn5_poisson")
+
+
+def poisson_bound_numbers() -> dict:
+    """`pbd.inversion.poisson_k_bound` of the catalogue's Poisson cases, and
+    the share of lattice triangles their own K flips at the relaxed state."""
+    P = pbd()
+    out = {}
+    for name in POISSON_BOUND_CASES:
+        case = get_case(name)
+        model = P.build_model(case)
+        b = inversion.poisson_k_bound(model)
+        c = f"{name}: smallest Poisson K whose exact relaxed state flips a lattice triangle (any load level)"
+        out[f"poisson.bound.{name}"] = _entry(b.K, "sig:3", c)
+        flipped = float(np.mean(inversion.area_ratios(model, P.equilibrium(model)) <= 0))
+        out[f"poisson.flipped.{name}"] = _entry(flipped, "pct:2", f"{name}: share of lattice triangles flipped "
+                                                f"at the exact relaxed state under the case's K = {case.rule.K:g}")
+    return out
+
+
+# ------------------------------------------------------------ README ---
+def marked(text: str) -> list[tuple[str, str]]:
+    """The (key, text) pairs marked in `text`, in order."""
+    return [(m.group(1), m.group(2)) for m in MARK.finditer(text)]
+
+
+def mismatches(readme, numbers: dict) -> list[str]:
+    """Lines naming each marked number whose text is not the file's, each
+    marker with no entry, and each entry no document uses. `readme` is one
+    document's text or a dict name -> text of several."""
+    docs = {"README": readme} if isinstance(readme, str) else dict(readme)
+    out = []
+    used = set()
+    for name, text_of_doc in docs.items():
+        for key, text in marked(text_of_doc):
+            used.add(key)
+            if key not in numbers:
+                out.append(f"{name} marks {key!r}, which the numbers file does not hold")
+            elif text != numbers[key]["text"]:
+                out.append(f"{name} {key}: {text!r}, numbers file {numbers[key]['text']!r}")
+    where = "the README" if len(docs) == 1 else "any document"
+    out += [f"numbers file entry {k!r} is not used in {where}" for k in numbers if k not in used]
+    return out
+
+
+def sync(readme: str, numbers: dict) -> str:
+    """`readme` with every marked text replaced by the file's."""
+    return MARK.sub(lambda m: f"<!--#{m.group(1)}-->{numbers[m.group(1)]['text'] if m.group(1) in numbers else m.group(2)}<!--/-->",
+                    readme)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pbd_vs_fem.comparisons.outputs.numbers", description=__doc__.splitlines()[0])
+    p.add_argument("--write", action="store_true", help="compute and write the numbers file")
+    p.add_argument("--sync", action="store_true", help="rewrite the documents' marked numbers from the numbers file")
+    p.add_argument("--calibration", type=Path, default=None, help="reuse DIR/calibration.csv instead of running the sweep")
+    p.add_argument("--path", type=Path, default=PATH, help=f"the numbers file (default: {PATH})")
+    p.add_argument("--keep", nargs="*", default=(), metavar="KEY",
+                   help="with --write, keep these entries as the file has them (e.g. the wall times "
+                        "astm.wall_seconds cost.pbd_seconds cost.fem_seconds cost.pbd_equilibrium_seconds, "
+                        "measured once on a quieter machine)")
+    p.add_argument("--documents", type=Path, nargs="*", default=list(DOCUMENTS),
+                   help="the documents with marked numbers (default: README.md and docs/*.md)")
+    args = p.parse_args(argv)
+    if args.write:
+        got = compute(args.calibration)
+        if args.keep:
+            old = json.loads(args.path.read_text(encoding="utf-8"))
+            got.update({k: old[k] for k in args.keep if k in old})
+        write_text(args.path, json.dumps(got, indent=2, ensure_ascii=False) + "\n")
+        print(f"wrote {args.path}")
+    numbers = json.loads(args.path.read_text(encoding="utf-8"))
+    docs = {str(p): p.read_text(encoding="utf-8") for p in args.documents}
+    if args.sync:
+        for p in args.documents:
+            write_text(p, sync(docs[str(p)], numbers))
+            print(f"wrote {p}")
+        return 0
+    diff = mismatches(docs, numbers)
+    print("\n".join(diff) if diff else "the documents match the numbers file")
+    return 1 if diff else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
