@@ -181,10 +181,12 @@ def test_case_file_reads_and_writes_the_relaxation():
         Relaxation("sor")
 
 
-def test_the_npz_says_how_the_run_relaxed(tmp_path):
+def test_the_npz_and_the_log_say_how_the_run_relaxed(tmp_path, caplog):
     case = strip(10, steps=200, relaxation=Relaxation("chebyshev", tol=1e-6))
     model = pbd.build_model(case)
-    tr = pbd.run(model, progress=False)
+    with caplog.at_level("INFO", logger="pbd_vs_fem.pbd.chebyshev"):
+        tr = pbd.run(model, progress=False)
+    assert "relaxation spectrum rho 0.979746" in caplog.text  # (1 + cos(pi / 11)) / 2
     path = pbd.write_run(model, tr, tmp_path, figures=False, vtu=False)[0]
     with np.load(path) as z:
         meta = json.loads(str(z["relaxation"]))
