@@ -45,13 +45,15 @@ def main(argv=None):
             wall = time.perf_counter() - t
             r = tr.relaxation
             n = int(tr.steps[-1])
-            if r["stopped"]:
+            if r["value"] is None:
+                how = f"{n} steps, none of them after the leaders stopped"
+            elif r["stopped"]:
                 how = f"{n} steps"
             else:
                 rho = spec.rho if method == "jacobi" else spec.rho_centred
                 how = f"not within {a.tol:g} after {n} steps (distance {r['value']:.3g}); " \
                       f"~{n + math.log(a.tol / r['value']) / math.log(rho):.0f} steps on the slowest mode"
-            print(f"  {method:9s} {how}; distance {r['value']:.4g}; {wall:.1f} s")
+            print(f"  {method:9s} {how}; {wall:.1f} s")
 
 
 if __name__ == "__main__":

@@ -68,7 +68,8 @@ class Spectrum:
 
     Attributes
     ----------
-    lo, hi : the smallest and largest real part among M's eigenvalues
+    lo, hi : the smallest real part among M's eigenvalues (to
+        `BOTTOM_TOL`) and the largest
     imag : the largest imaginary part found at those ends (0 for the
         symmetric-like operators; the semi-iteration assumes a real spectrum)
     n_free : the number of free components (the operator's size)
@@ -85,14 +86,20 @@ class Spectrum:
         return max(abs(self.lo), abs(self.hi))
 
     @property
+    def lo_bound(self) -> float:
+        """`lo` less `BOTTOM_MARGIN`: the low end the centring takes (an
+        estimate above the true one would let the modes below it grow)."""
+        return self.lo - BOTTOM_MARGIN * (1.0 + abs(self.lo))
+
+    @property
     def gamma(self) -> float:
-        """The relaxation factor that centres [lo, hi] on 0."""
-        return 2.0 / (2.0 - self.lo - self.hi)
+        """The relaxation factor that centres [lo_bound, hi] on 0."""
+        return 2.0 / (2.0 - self.lo_bound - self.hi)
 
     @property
     def rho_centred(self) -> float:
         """The spectral radius of the centred step gamma M + (1 - gamma) I."""
-        return (self.hi - self.lo) / (2.0 - self.lo - self.hi)
+        return (self.hi - self.lo_bound) / (2.0 - self.lo_bound - self.hi)
 
     def steps_to(self, reduction: float, method: str) -> float:
         """Steps that reduce the slowest mode's bound by `reduction` (e.g. 1e-3)."""
@@ -155,29 +162,43 @@ def _top(M: sp.csr_matrix, tol: float) -> complex:
     """The eigenvalue of M nearest 1: shift-invert Arnoldi about 1, whose
     eigenvalue 1 / (lambda - 1) is well separated where lambda clusters
     at 1 (plain Arnoldi would need ~1 / sqrt(1 - rho) iterations)."""
+    return _nearest(M, 1.0, tol)
+
+
+#: Arnoldi's tolerance and restarts for the low end, and the margin taken
+#: below it (in units of 1 + |estimate|): the low end only centres the
+#: step, and an estimate above the true one is what must not happen (the
+#: modes below it would grow), so it is taken a little low. Where Arnoldi
+#: does not converge the low end is -1 less the margin (a convergent
+#: step's eigenvalues lie in the unit disc).
+BOTTOM_TOL = 1e-3
+BOTTOM_MAXITER = 100
+BOTTOM_MARGIN = 2e-3
+
+
+def _nearest(M: sp.csr_matrix, sigma: float, tol: float) -> complex:
+    """The eigenvalue of M nearest `sigma` (shift-invert Arnoldi)."""
     n = M.shape[0]
-    lu = spla.splu((M - sp.identity(n, format="csc")).tocsc())
+    lu = spla.splu((M - sigma * sp.identity(n, format="csc")).tocsc())
     op = spla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
     mu = spla.eigs(op, k=1, which="LM", tol=tol, v0=_start(n), maxiter=5000, return_eigenvectors=False)
-    return complex(1.0 + 1.0 / mu[0])
+    return complex(sigma + 1.0 / mu[0])
 
 
-#: Arnoldi restarts allowed for the low end before `spectrum` takes -1.
-BOTTOM_MAXITER = 300
-
-
-def _bottom(M: sp.csr_matrix, tol: float) -> complex:
-    """The eigenvalue of M of smallest real part (plain Arnoldi: the low
-    end is spread out; its error only moves the centring by as much).
-    Where it does not converge, -1: the bound of a convergent step, which
-    costs the centring and nothing else."""
+def _bottom(M: sp.csr_matrix) -> complex:
+    """M's smallest real eigenvalue by plain Arnoldi to `BOTTOM_TOL` (its
+    Ritz value lies within that, relatively, of an eigenvalue; `Spectrum`
+    centres on it less `BOTTOM_MARGIN`). (Shift-invert below the low
+    end converges slowly where it clusters, as at -1 on the square
+    lattice: 13 s against 0.7 s at 27 576 sites.)"""
     n = M.shape[0]
     try:
-        ev = spla.eigs(M, k=1, which="SR", tol=tol, v0=_start(n), maxiter=BOTTOM_MAXITER, return_eigenvectors=False)
+        low = spla.eigs(M, k=1, which="SR", tol=BOTTOM_TOL, v0=_start(n), maxiter=BOTTOM_MAXITER,
+                        return_eigenvectors=False)[0]
     except spla.ArpackNoConvergence:
         log.info("the low end of the spectrum did not converge; taking -1")
-        return complex(-1.0)
-    return complex(ev[0])
+        low = complex(-1.0)
+    return low
 
 
 def mutual_bonds(model: PBDModel) -> bool:
@@ -194,8 +215,8 @@ def mutual_bonds(model: PBDModel) -> bool:
 
 def spectrum(M: sp.spmatrix, tol: float = 1e-12) -> Spectrum:
     """The extreme eigenvalues of the step operator `M` (for a convergent
-    step they lie in the unit disc): its largest real part to `tol`, its
-    smallest to 1e-6."""
+    step they lie in the unit disc): its largest real part to `tol`
+    (shift-invert Arnoldi), a lower bound of its smallest (`_bottom`)."""
     n = M.shape[0]
     if n == 0:
         return Spectrum(0.0, 0.0, 0.0, 0)
@@ -203,7 +224,7 @@ def spectrum(M: sp.spmatrix, tol: float = 1e-12) -> Spectrum:
         ev = np.linalg.eigvals(M.toarray())
         hi, lo = ev[np.argmax(ev.real)], ev[np.argmin(ev.real)]
     else:
-        hi, lo = _top(M.tocsr(), tol), _bottom(M.tocsr(), max(tol, 1e-6))
+        hi, lo = _top(M.tocsr(), tol), _bottom(M.tocsr())
     return Spectrum(float(lo.real), float(hi.real), float(max(abs(lo.imag), abs(hi.imag))), n)
 
 
@@ -384,7 +405,7 @@ class Relaxer:
             self.spec = relaxation_spectrum(model, self.settle + 1)
             self.free = free_components(model, self.settle + 1)
         if self.method.accelerated:
-            if not (abs(self.spec.lo) < 1 and self.spec.hi < 1):
+            if not (self.spec.lo > -1.0 - 2 * BOTTOM_TOL and self.spec.hi < 1):
                 raise ValueError(
                     f"relaxation.method = 'chebyshev' needs a step that contracts; case {case.name!r} has "
                     f"eigenvalues in [{self.spec.lo:.6g}, {self.spec.hi:.6g}]; accepted: method = 'jacobi'")

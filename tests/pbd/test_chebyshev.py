@@ -38,7 +38,9 @@ def test_strip_spectrum_is_the_closed_form():
     c = math.cos(math.pi / (n + 1))
     assert spec.n_free == 2 * n * rows
     assert spec.hi == pytest.approx((1 + c) / 2, abs=1e-12)
-    assert spec.lo == pytest.approx(-(c + math.cos(math.pi / rows)) / 2, abs=1e-6)
+    lo = -(c + math.cos(math.pi / rows)) / 2
+    assert spec.lo == pytest.approx(lo, abs=1e-3)
+    assert lo - 5e-3 < spec.lo_bound <= lo  # the centring's low end: a little below
     assert spec.imag == pytest.approx(0.0, abs=1e-9)
     assert spec.rho == pytest.approx((1 + c) / 2, abs=1e-12)
 
