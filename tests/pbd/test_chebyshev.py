@@ -224,3 +224,36 @@ def test_a_rule_without_a_fixed_operator_relaxes_on_its_reference_spectrum():
     fol = chebyshev.followers(pbd.build_model(case))
     d = jac.positions[-1][fol] - che.positions[-1][fol]
     assert math.sqrt((d**2).sum() / len(fol)) < 2 * tol
+
+
+@pytest.mark.parametrize("rule", [Rule(), Rule("poisson", K=0.01), Rule("elastic", nu=0.3, plane="stress")],
+                         ids=["barycentre", "poisson", "elastic"])
+@pytest.mark.parametrize("grip", ["xy", "x"])
+def test_every_linear_rule_and_grip_lands_on_its_fixed_point(rule, grip):
+    # the free components include a roller grip's free one; the Poisson
+    # rule's y reads x (a block-triangular step, real spectrum); the
+    # elastic rule's 2x2 blocks couple the two
+    tol = 1e-8
+    case = strip(16, h=6.0, rule=rule, relaxation=Relaxation("chebyshev", tol=tol))
+    right = dataclasses.replace(case.leaders[1], constrain=grip)
+    case = dataclasses.replace(case, leaders=(case.leaders[0], right))
+    model = pbd.build_model(case)
+    tr = pbd.run(model, every=None, progress=False)
+    assert tr.converged and tr.relaxation["measure"] == "distance"
+    spec = chebyshev.Spectrum(tr.relaxation["lambda_min"], tr.relaxation["lambda_max"])
+    assert int(tr.steps[-1]) - 10 <= spec.steps_to(tol, "chebyshev")
+    fol = chebyshev.followers(model)
+    d = tr.positions[-1][fol] - pbd.equilibrium(model)[fol]
+    assert math.sqrt((d**2).sum() / len(fol)) < tol
+
+
+def test_a_released_grip_holds_the_semi_iteration_back_until_it_is_a_follower():
+    case = strip(12, steps=1000, relaxation=Relaxation("chebyshev", tol=1e-6))
+    held = dataclasses.replace(case.leaders[1], release_step=25)
+    case = dataclasses.replace(case, leaders=(case.leaders[0], held))
+    model = pbd.build_model(case)
+    tr = pbd.run(model, every=None, progress=False)
+    assert chebyshev.last_change(case) == 25 and tr.relaxation["start"] == 26
+    # the spectrum is that of the step with the released grip free
+    assert tr.relaxation["n_free"] == 2 * int(np.count_nonzero(~model.leaders_at(25)[: model.n_body]))
+    assert tr.converged
