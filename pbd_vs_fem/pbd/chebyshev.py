@@ -28,9 +28,11 @@ bit for bit. `Relaxation.delay` holds it back further.
 
 The spectrum is that of the followers' step operator the rules build as a
 sparse matrix (`rules.RuleKind.stacked_operator`, frame columns folded onto
-the body sites they follow), its extreme eigenvalues by shift-invert
-Arnoldi about +1 and -1 (two sparse LU factorisations, like the one
-`equilibrium` makes). A rule whose weights depend on the configuration
+the body sites they follow): the top of it by shift-invert Arnoldi about
++1 (one sparse LU factorisation, like the one `equilibrium` makes), the
+bottom by plain Arnoldi, taken a margin low (`Spectrum.lo_bound`). It is
+computed once, when the run starts, logged, and reported with the run
+(`Relaxer.report`). A rule whose weights depend on the configuration
 (`distance_weighted`) is estimated on its reference weights, and a case
 with fracture on its unbroken operator: there rho is an estimate, not a
 bound.
@@ -59,7 +61,6 @@ from . import rules
 from .model import FOLLOWER, PBDModel
 
 log = logging.getLogger(__name__)
-
 
 
 @dataclass(frozen=True)
@@ -101,9 +102,10 @@ class Spectrum:
         """The spectral radius of the centred step gamma M + (1 - gamma) I."""
         return (self.hi - self.lo_bound) / (2.0 - self.lo_bound - self.hi)
 
-    def steps_to(self, reduction: float, method: str) -> float:
-        """Steps that reduce the slowest mode's bound by `reduction` (e.g. 1e-3)."""
-        if method == "jacobi":
+    def steps_to(self, reduction: float, accelerated: bool) -> float:
+        """Steps that reduce the slowest mode's bound by `reduction` (e.g.
+        1e-3): of the plain step, or of the semi-iteration (`accelerated`)."""
+        if not accelerated:
             return math.log(reduction) / math.log(self.rho)
         rc = self.rho_centred
         r = rc / (1.0 + math.sqrt(1.0 - rc * rc))

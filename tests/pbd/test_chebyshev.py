@@ -91,8 +91,8 @@ def test_chebyshev_arrives_at_jacobis_fixed_point_in_fewer_steps():
     spec = chebyshev.Spectrum(che.relaxation["lambda_min"], che.relaxation["lambda_max"])
     n_jac = int(jac.steps[-1]) - 10
     n_che = int(che.steps[-1]) - 10
-    assert n_jac == pytest.approx(spec.steps_to(tol, "jacobi"), rel=0.25)
-    assert n_che <= spec.steps_to(tol, "chebyshev")
+    assert n_jac == pytest.approx(spec.steps_to(tol, accelerated=False), rel=0.25)
+    assert n_che <= spec.steps_to(tol, accelerated=True)
     assert n_che < n_jac / 5
 
 
@@ -241,7 +241,7 @@ def test_every_linear_rule_and_grip_lands_on_its_fixed_point(rule, grip):
     tr = pbd.run(model, every=None, progress=False)
     assert tr.converged and tr.relaxation["measure"] == "distance"
     spec = chebyshev.Spectrum(tr.relaxation["lambda_min"], tr.relaxation["lambda_max"])
-    assert int(tr.steps[-1]) - 10 <= spec.steps_to(tol, "chebyshev")
+    assert int(tr.steps[-1]) - 10 <= spec.steps_to(tol, accelerated=True)
     fol = chebyshev.followers(model)
     d = tr.positions[-1][fol] - pbd.equilibrium(model)[fol]
     assert math.sqrt((d**2).sum() / len(fol)) < tol
