@@ -261,7 +261,7 @@ def omega_closed_form(rho: float, k: np.ndarray) -> np.ndarray:
     return np.where(k == 1, 1.0, w)
 
 
-class Semi:
+class SemiIteration:
     """The semi-iteration's state: the positions two steps back and the
     step count. `combine` turns a plain step into the accelerated one, in
     place; it starts at step `start` (the first step of relaxation plus
@@ -411,7 +411,7 @@ class Relaxer:
                 raise ValueError(
                     f"relaxation.method = 'chebyshev' needs a step that contracts; case {case.name!r} has "
                     f"eigenvalues in [{self.spec.lo:.6g}, {self.spec.hi:.6g}]; accepted: method = 'jacobi'")
-            self.semi = Semi(self.spec, self.start)
+            self.semi = SemiIteration(self.spec, self.start)
 
     @property
     def u_star(self) -> np.ndarray:

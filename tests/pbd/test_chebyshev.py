@@ -59,7 +59,7 @@ def test_schedule_matches_its_closed_form():
 
 def test_semi_iteration_runs_the_schedule():
     spec = chebyshev.Spectrum(-0.5, 0.9)
-    semi = chebyshev.Semi(spec, start=3)
+    semi = chebyshev.SemiIteration(spec, start=3)
     u, out = np.zeros((2, 4)), np.ones((2, 4))
     seen = []
     for t in range(1, 12):
