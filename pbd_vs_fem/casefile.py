@@ -7,7 +7,8 @@ The schema (every key optional unless marked required)::
     steps = 150                      # PBD steps, >= 0
     saved_steps = [1, 40, 150]       # each in 0..steps
     figure_field = "pe1"             # pe1 | pe2
-    relax_tol = 1e-6                 # stop once max PE2 < tol after loading
+    relax_tol = 1e-6                 # stop once max PE2 < tol after loading (a residual:
+                                     # [relaxation] tol bounds the distance to the fixed point)
 
     [shape]                          # required
     kind = "rectangle"               # rectangle | astm | polygon
