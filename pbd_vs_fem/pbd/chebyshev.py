@@ -403,6 +403,8 @@ class Relaxer:
                 f"relaxation.method = 'chebyshev' needs a real spectrum, so bonds held by both ends; case "
                 f"{case.name!r} (k = {case.k}) has one-sided bonds; accepted: method = 'jacobi', or a "
                 "neighbourhood of the lattice's own shells")
+        if last <= self.settle:
+            return  # no step of this run comes after the leaders stop
         if self.method.accelerated or self.measure == "bound":
             self.spec = relaxation_spectrum(model, self.settle + 1)
             self.free = free_components(model, self.settle + 1)
