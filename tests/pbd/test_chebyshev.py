@@ -257,3 +257,14 @@ def test_a_released_grip_holds_the_semi_iteration_back_until_it_is_a_follower():
     # the spectrum is that of the step with the released grip free
     assert tr.relaxation["n_free"] == 2 * int(np.count_nonzero(~model.leaders_at(25)[: model.n_body]))
     assert tr.converged
+
+
+@pytest.mark.parametrize("rule", [Rule(), Rule("elastic", nu=0.3, plane="stress")], ids=["barycentre", "elastic"])
+def test_the_fused_kernels_relax_as_the_sparse_products_do(rule):
+    pytest.importorskip("numba")
+    case = strip(16, h=6.0, steps=120, rule=rule, relaxation=Relaxation("chebyshev"))
+    model = pbd.build_model(case)
+    ref = pbd.run(model, every=None, progress=False, backend="scipy")
+    fused = pbd.run(model, every=None, progress=False, backend="numba")
+    assert np.allclose(fused.positions[-1], ref.positions[-1], rtol=0, atol=1e-10)
+    assert fused.relaxation["value"] == pytest.approx(ref.relaxation["value"], rel=1e-6, abs=1e-12)
