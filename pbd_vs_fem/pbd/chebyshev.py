@@ -392,6 +392,7 @@ class Relaxer:
         self.semi = None
         self._fixed_point = fixed_point
         self._u_star = None
+        self._buf = None
         self.value = math.nan
         self.stopped = False
         if self.measure in ("none", "max_pe2"):
@@ -424,8 +425,25 @@ class Relaxer:
 
     def _measure(self, u: np.ndarray, x_hat: np.ndarray) -> float:
         if self.measure == "distance":
-            return distance(x_hat, self.u_star, self.fol, self.pull)
+            return self._distance(x_hat)
         return residual_bound(u, x_hat, self.free, self.spec, len(self.fol), self.pull)
+
+    def _distance(self, u: np.ndarray) -> float:
+        """`distance` of `u` on contiguous body slices into a buffer (the
+        followers are body sites; a weight of 1 at each): every step, at the
+        cost of about one PE2 (fancy indexing cost twice a step)."""
+        if self._buf is None:
+            nb = self.model.n_body
+            self._buf = np.empty((2, nb))
+            self._weight = np.zeros(nb)
+            self._weight[self.fol] = 1.0
+        nb = len(self._weight)
+        buf = self._buf
+        np.subtract(u[:, :nb], self.u_star[:, :nb], out=buf)
+        np.multiply(buf, buf, out=buf)
+        if not len(self.fol):
+            return 0.0
+        return math.sqrt(float(buf[0] @ self._weight + buf[1] @ self._weight) / len(self.fol)) / self.pull
 
     def after_step(self, t: int, u: np.ndarray, out: np.ndarray) -> bool:
         """After the plain step `out` from `u` (both (2, N)) into step `t`:

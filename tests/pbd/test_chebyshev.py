@@ -268,3 +268,11 @@ def test_the_fused_kernels_relax_as_the_sparse_products_do(rule):
     fused = pbd.run(model, every=None, progress=False, backend="numba")
     assert np.allclose(fused.positions[-1], ref.positions[-1], rtol=0, atol=1e-10)
     assert fused.relaxation["value"] == pytest.approx(ref.relaxation["value"], rel=1e-6, abs=1e-12)
+
+
+def test_the_runs_distance_is_the_plain_one():
+    model = pbd.build_model(strip(8, relaxation=Relaxation("chebyshev", tol=1e-3)))
+    relaxer = chebyshev.Relaxer(model, 0, model.case.steps, lambda: pbd.equilibrium(model))
+    u = np.random.default_rng(1).standard_normal((2, model.n_sites))
+    fol = chebyshev.followers(model)
+    assert relaxer._distance(u) == pytest.approx(chebyshev.distance(u, relaxer.u_star, fol, relaxer.pull), rel=1e-13)
