@@ -480,7 +480,7 @@ class Relaxer:
                                     "the step operator at the reference configuration, unbroken (an estimate)"))
         if self.measure == "distance" and t > self.settle:
             self.value = distance(u, self.u_star, self.fol, self.pull)
-        elif self.measure == "bound" and not self.stopped and u_prev is not None:
+        elif self.measure == "bound" and self.spec is not None and not self.stopped and u_prev is not None:
             self.value = residual_bound(u_prev, u, self.free, self.spec, len(self.fol), self.pull)
         out["value"] = None if not math.isfinite(self.value) else float(self.value)
         return out

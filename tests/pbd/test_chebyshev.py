@@ -276,3 +276,11 @@ def test_the_runs_distance_is_the_plain_one():
     u = np.random.default_rng(1).standard_normal((2, model.n_sites))
     fol = chebyshev.followers(model)
     assert relaxer._distance(u) == pytest.approx(chebyshev.distance(u, relaxer.u_star, fol, relaxer.pull), rel=1e-13)
+
+
+@pytest.mark.parametrize("fracture", [None, Fracture(first_shell=100.0)], ids=["distance", "bound"])
+def test_a_run_that_ends_while_the_leaders_move_has_nothing_to_measure(fracture):
+    case = strip(8, steps=10, fracture=fracture, relaxation=Relaxation("chebyshev", tol=1e-3))
+    tr = pbd.run(pbd.build_model(case), every=None, progress=False)
+    assert tr.relaxation["value"] is None and "rho" not in tr.relaxation and not tr.converged
+    assert "n/a" in chebyshev.describe(tr.relaxation)
