@@ -161,3 +161,22 @@ def test_a_case_compared_at_its_last_step_names_that_step(strip_case):
     case = replace(strip_case(width=12.0, height=4.0, d=0.12, rule="distance_weighted"), steps=7)
     m = compare_case(case, lag=False).metrics
     assert m["pbd_state"] == "final step 7 of the relaxation"
+
+
+def test_neo_hookean_nu_fit_warm_started_is_the_cold_one():
+    # each Newton solve of the fit starts from the nearest solved (ν, load):
+    # the same fields to the Newton tolerance, so the same ν_fit and curve
+    case = specimen_case(Config("square", "cn", "barycentre"), "tension_x", Specimen(12.0, 12.0))
+    case = case.with_fem(model="neo-hookean")
+    m = pbd.build_model(case)
+    sites = follower_field(m.reference, pbd.equilibrium(m), m.kind)
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    warm = engines.FEMField(case, sites.points)
+    cold = engines.FEMField(case, sites.points)
+    cold._nearest = lambda nu, d: None
+    fits = [fit_nu(f.error_function(sites.u, d, scale), scan=np.linspace(-0.6, 0.6, 5)) for f in (warm, cold)]
+    assert fits[0].nu == pytest.approx(fits[1].nu, abs=1e-6)
+    assert fits[0].error_rms == pytest.approx(fits[1].error_rms, abs=1e-8 * fits[1].curve_error.max())
+    np.testing.assert_allclose(fits[0].curve_error, fits[1].curve_error, rtol=0, atol=1e-8 * fits[1].curve_error.max())
+    assert warm._nearest(0.1, d) is not None  # it had solutions to start from

@@ -81,7 +81,9 @@ class FEMField:
 
     Linear: one `LinearCaseSolver` per ν (its solve is a superposition of
     unit solutions, so every load of a history is cheap). Neo-Hookean: one
-    Newton solve per distinct (ν, load).
+    Newton solve per distinct (ν, load), warm-started from the solved state
+    nearest to it (`_nearest`: the previous ν of a fit, the previous load of
+    a history), the same field to the Newton tolerance as a cold solve.
     """
 
     def __init__(self, case: Case, points: np.ndarray):
@@ -110,13 +112,25 @@ class FEMField:
         else:
             sol = fem_solve_case(
                 self.case, model=s.model, nu=nu, order=s.order, h=s.h, plane=s.plane,
-                leader_displacements=np.asarray(d, dtype=float),
+                leader_displacements=np.asarray(d, dtype=float), start=self._nearest(nu, d),
             )
         self.seconds += time.perf_counter() - t0
         if len(self._solutions) > 64:
             self._solutions.clear()
         self._solutions[key] = sol
         return sol
+
+    def _nearest(self, nu: float, d):
+        """The cached solution nearest to (ν, loads `d`): the smallest
+        |Δν| + |Δd| / |d| (None before the first solve)."""
+        d = np.asarray(d, dtype=float).ravel()
+        size = max(float(np.linalg.norm(d)), 1e-300)
+        best, dist = None, np.inf
+        for key, sol in self._solutions.items():
+            gap = abs(key[0] - nu) + float(np.linalg.norm(np.asarray(key[1:]) - d)) / size
+            if gap < dist:
+                best, dist = sol, gap
+        return best
 
     def at(self, d, nu: Optional[float] = None) -> np.ndarray:
         """FEM displacement (M, 2) at the points, for loads `d` and ν."""
