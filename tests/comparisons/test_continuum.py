@@ -197,7 +197,8 @@ def test_astm_square_lattice_error_converges_on_the_cells_domain_and_stalls_on_t
     # astm_square's shape at coarse spacings (a = 4, 2, 1 are the catalogue
     # specimen seen at 1/4, 1/2, 1 of its resolution): measured order about
     # 1 on the lattice's own domain (the fillets' staircase), while on the
-    # shape the error does not shrink from a = 4 to 2
+    # shape the error does not shrink from a = 4 to 2: there it holds the
+    # domain's offset, which is lattice error, not model form
     from pbd_vs_fem.catalogue import get_case
 
     case = get_case("astm_square")
@@ -212,4 +213,25 @@ def test_astm_square_lattice_error_converges_on_the_cells_domain_and_stalls_on_t
     orders = np.log2(np.array(cells[:-1]) / cells[1:])
     assert np.all(orders > 0.9) and np.all(orders < 1.5), (cells, orders)
     assert shape[1] > 0.95 * shape[0], shape
-    assert ct.DOMAIN == "cells"
+
+
+def test_the_model_form_part_is_the_same_at_every_spacing_on_the_shape():
+    # posed on the shape (which does not move with a), the continuum limit
+    # is one field, and so is elasticity at ν_fit -> a: the model-form part
+    # is a site-sampled RMS of one difference field, the same at a and a/2
+    # to the sampling (0.24 % measured between a = 2 and 1; on the cells
+    # domain, which moves with a, it moved by 8 % from a = 1 to 1/2); the
+    # lattice part is what refinement changes
+    from pbd_vs_fem.catalogue import get_case
+    from pbd_vs_fem.comparisons.studies.refinement import error_split_by_spacing
+
+    assert ct.DOMAIN == "shape"
+    case = get_case("astm_square")
+    case = dataclasses.replace(case, lattice=dataclasses.replace(case.lattice, a=2.0)).with_fem(h=4.0)
+    coarse, fine = error_split_by_spacing(case, levels=(1, 2))
+    assert (coarse.a, fine.a) == (2.0, 1.0)
+    assert fine.error_rms_model == pytest.approx(coarse.error_rms_model, rel=1e-2), (coarse, fine)
+    assert coarse.error_rms_lattice > 2 * fine.error_rms_lattice, (coarse, fine)
+    # and the split adds up: the residual lies between the parts' difference and sum
+    for r in (coarse, fine):
+        assert abs(r.error_rms_lattice - r.error_rms_model) <= r.error_rms_at_fit <= r.error_rms_lattice + r.error_rms_model

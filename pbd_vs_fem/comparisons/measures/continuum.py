@@ -211,8 +211,13 @@ def solve(case, op: ContinuumOperator, leader_displacements=None, h: float | Non
 #: body sites' lattice (Voronoi) cells -- the line half a spacing beyond the edge rows, where the
 #: frame's copy u_f = u_j is the centred difference of d_n u = 0 (`cells_domain`).
 DOMAINS = ("shape", "cells")
-#: The domain `error_split` (the comparison's and the calibration's lattice error) solves on.
-DOMAIN = "cells"
+#: The domain `error_split` (the comparison's and the calibration's lattice error) solves on: the
+#: case's shape, which does not move with the spacing, so that the model-form part is the a -> 0
+#: limit of the residual (the same at every spacing) and the lattice's domain offset (its cells
+#: reach half a spacing beyond the edge rows, its fillets are a staircase) is lattice error. The
+#: "cells" domain answers another question: whether the lattice converges to its own domain's
+#: continuum at second order, the offset being the only first-order term (tests/comparisons).
+DOMAIN = "shape"
 
 
 @dataclass(frozen=True)
@@ -365,14 +370,18 @@ def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "b
                 domain: str = DOMAIN) -> dict:
     """The comparison's error split in two, over the follower sites:
     ``error_rms_lattice`` (PBD equilibrium against the rule's continuum
-    limit, on the lattice's own domain by default: `DOMAIN`) and
-    ``error_rms_model`` (that limit against elasticity at ν_fit); NaN with ``continuum_note`` saying why where the rule has no
-    continuum limit of `continuum_operator`'s form."""
+    limit, on the case's shape with the same clamp line as the FEM by
+    default: `DOMAIN`) and ``error_rms_model`` (that limit against
+    elasticity at ν_fit: the a -> 0 limit of the residual); NaN with
+    ``continuum_note`` saying why where the rule has no continuum limit of
+    `continuum_operator`'s form."""
     case = model.case
     nan = float("nan")
-    if rules.lookup(case.rule).weights != "uniform" or case.fracture is not None:
+    weights = rules.lookup(case.rule).weights
+    if weights != "uniform" or case.fracture is not None:
+        why = "fracture" if case.fracture is not None else f"the rule's votes are not uniform: {weights!r} weights"
         return {"error_rms_lattice": nan, "error_rms_model": nan,
-                "continuum_note": "no linear continuum limit (distance-weighted rule or fracture)"}
+                "continuum_note": f"no linear continuum limit of the votes' form ({why})"}
     try:
         sol = continuum_limit(model, h=h, clamp=clamp, domain=domain)
     except ValueError as e:

@@ -2,7 +2,7 @@
 
 The sweep runs lattice (all six) x neighbourhood (k = CN, k = CN - 1, the
 second shell) x rule (barycentre, distance-weighted, poisson over a range of
-K) x load (tension along x, tension along y, shear) on one standard
+K; and the elastic rule, a material, at k = CN) x load (tension along x, tension along y, shear) on one standard
 specimen, and writes per row ν_gauge, ν_fit (measured under clamped grips,
 which prescribe u_y = 0), its uncertainty and status, the error left at
 ν_fit and its split into lattice and model-form error, the energy scale
@@ -15,8 +15,9 @@ stiffness of affine strains (`stencil.pseudo_energy_stiffness`), ν
 under roller grips at 0, 30, 45 and 90 degrees to the lattice (the lattice
 turned, `Lattice.rotation`), each at a and a/2 (first-order extrapolation
 at 0 degrees), on the specimen twice as large, and for the Poisson rule at
-a/2 with K/4, with `roller_status` naming every empty roller column and
-why; the strain a rigid rotation of four corner leaders leaves (PBD and
+a/2 with K/4; ν under roller grips on single-column ends at a and a/2 (the
+grips under which a material, the elastic rule, reads its own ν), with
+`roller_status` naming every empty roller column and why; the strain a rigid rotation of four corner leaders leaves (PBD and
 FEM); and ν_fit of clamped tension x at a/2 with its extrapolation.
 
 The standard specimen is a square of side 24 lattice units. A square makes
@@ -211,6 +212,8 @@ def config_columns(config: Config, specimen: Specimen) -> dict:
         roller(f"nu_roller_{ang}", axis=0, angle=ang)
         roller(f"nu_roller_{ang}_half", axis=0, angle=ang, a=a / 2)
     roller("nu_roller_2L", axis=0, scale=2.0)
+    roller("nu_roller_column", axis=0, column=True)
+    roller("nu_roller_column_half", axis=0, a=a / 2, column=True)
     if "K" in kind.params:  # the lateral coupling's K scales with a² (K_scaling "a2")
         roller("nu_roller_half_K_a2", axis=0, a=a / 2, K=config.K / a**2, K_scaling="a2")
     rot = rotation_columns(config, specimen)

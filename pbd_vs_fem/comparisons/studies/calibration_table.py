@@ -19,9 +19,10 @@ BULK_COLUMNS = ("C11", "C22", "C12", "C66", "C16", "C26", "nu_bulk", "elastic_di
 #: PE1's stiffness under affine strain (stencil.pseudo_energy_stiffness): not the rule's operator.
 PSEUDO_COLUMNS = ("pseudo_energy_C11", "pseudo_energy_C22", "pseudo_energy_C12", "pseudo_energy_C66")
 #: Roller-grip tension (PBD equilibrium, ν_gauge): along x (0°) and y (90°) at spacing a; at a/2 and
-#: the first-order extrapolation a -> 0; on the specimen twice as large; at a/2 with K/4 (K ∝ a²).
+#: the first-order extrapolation a -> 0; on the specimen twice as large; at a/2 with K/4 (K ∝ a²); on
+#: single-column ends at a and a/2 (`roller.column_ends`: where the elastic rule reads its ν).
 ROLLER_COLUMNS = ("nu_roller", "nu_roller_90", "nu_roller_half", "nu_roller_extrapolated", "nu_roller_2L",
-                  "nu_roller_half_K_a2")
+                  "nu_roller_half_K_a2", "nu_roller_column", "nu_roller_column_half")
 #: Roller-grip tension at 30 and 45 degrees to the lattice (the lattice turned, `ROLLER_ANGLES`), and every
 #: angle at a/2; why a roller or rotation column is empty ("ok" if none is); the strain a rigid rotation of
 #: the leaders leaves (`rotation_columns`); ν_fit of tension x at a/2 and its first-order extrapolation.
@@ -132,6 +133,7 @@ CONFIG_TABLE = (("lattice", "lattice"), ("neighbourhood", "neighbours"), ("rule"
                 ("nu_roller_extrapolated", "ν_roller a→0"), ("nu_roller_30_half", "ν_roller 30° a/2"),
                 ("nu_roller_45_half", "ν_roller 45° a/2"), ("nu_roller_90_half", "ν_roller 90° a/2"),
                 ("nu_roller_2L", "ν_roller 2L"), ("nu_roller_half_K_a2", "ν_roller a/2, K/4"),
+                ("nu_roller_column", "ν_roller column ends"), ("nu_roller_column_half", "ν_roller column ends a/2"),
                 ("roller_status", "roller status"),
                 ("rotation_strain_small", "PBD strain / θ, small rotation"), ("rotation_strain_30", "PBD strain, 30° rotation"),
                 ("rotation_strain_small_fem", "FEM strain / θ, small rotation"), ("rotation_strain_30_fem", "FEM strain, 30° rotation"),
@@ -180,7 +182,9 @@ def calibration_markdown(rows: list[dict], specimen: Specimen, seconds: Optional
         f"at E = 1 and ν_fit (a ratio of quadratic forms, not a modulus). ν_fit and ν_gauge are measured "
         f"under clamped grips, which prescribe u_y = 0; ν_roller under roller grips (the pulled component "
         f"only, one corner row pinned) at 0, 30, 45 and 90 degrees to the lattice (the lattice turned), at a and "
-        f"a/2, with roller status naming each empty roller column and why; the rotation strains are the largest "
+        f"a/2, and on single-column ends (the pulled component prescribed on the end column only: a band of "
+        f"several columns is a strain-free block, under which even the elastic rule, a material, reads less "
+        f"than its ν), with roller status naming each empty roller column and why; the rotation strains are the largest "
         f"strain a rigid rotation of four corner leaders leaves (PBD bonds, FEM strain components). C is the stencil's nearest elastic operator (max(C11, C22) = 1), "
         f"PE1 C the pseudo-energy stiffness of affine strains; σ(ν_fit) the least-squares standard error "
         f"from the curvature of the error at ν_fit (a lower bound); fit 'no isotropic continuum fits' "

@@ -27,6 +27,7 @@ from ...geometry import ASTMD638, Box, Rectangle
 from ..measures import engines
 from ..measures.fields import follower_field
 from ..measures.fit import fit_nu
+from .compare import compare_case
 
 #: Refinement factors of the lattice spacing.
 LEVELS = (1, 2, 4)
@@ -188,6 +189,36 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
 
             res = fit_nu(err, xatol=xatol) if scan is None else fit_nu(err, xatol=xatol, scan=scan)
             out.append(Residual(rule.name, c.lattice.a, model.n_body, res.nu, res.error_rms))
+    return out
+
+
+@dataclass(frozen=True)
+class Split:
+    """The comparison's error split at one spacing (`error_split_by_spacing`):
+    the residual at ν_fit, its lattice part (PBD equilibrium against the
+    rule's continuum limit on the case's shape) and its model-form part
+    (that limit against elasticity at ν_fit), each RMS over the followers
+    / pull."""
+
+    a: float
+    n_sites: int
+    nu_fit: float
+    error_rms_at_fit: float
+    error_rms_lattice: float
+    error_rms_model: float
+
+
+def error_split_by_spacing(case: Case, levels=LEVELS) -> list[Split]:
+    """`compare`'s error split of `case` at spacings a / f, f in `levels`
+    (exact equilibria, the FEM and the continuum limit on the case's shape
+    with compare's clamp line): the model-form part, the a -> 0 limit of
+    the residual, should not move with a; the lattice part should shrink."""
+    out = []
+    for f in levels:
+        m = compare_case(refined(case, f), lag=False).metrics
+        out.append(Split(case.lattice.a / f, int(m["n_sites"]),
+                         float(m["nu_fit"]), float(m["error_rms_at_fit"]), float(m["error_rms_lattice"]),
+                         float(m["error_rms_model"])))
     return out
 
 

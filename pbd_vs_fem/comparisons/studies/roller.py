@@ -39,12 +39,19 @@ EQUILIBRIUM_TOL = 1e-8
 
 def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[float] = None,
                 K: Optional[float] = None, scale: float = 1.0, angle: float = 0.0,
-                K_scaling: str = "none") -> Case:
+                K_scaling: str = "none", column: bool = False) -> Case:
     """Tension between roller grips along x (axis 0) or y (1): the bands
     prescribe only the pulled component, one corner row of the held band
     is clamped (it fixes the free translation). `angle` (degrees) turns the
     lattice by -angle, so that the pull is at +angle to its first vector.
-    `K_scaling` is the rule's (`Rule.K_scaling`: "a2" scales K with a²)."""
+    `K_scaling` is the rule's (`Rule.K_scaling`: "a2" scales K with a²).
+
+    `column`: each end is the single column of body sites within
+    `COLUMN` a of the body's extreme along the pull (and the pinned corner
+    that column's lowest site), not a band `BAND` deep. A band of two or
+    more columns holds them at one displacement: a strain-free block whose
+    lateral contraction is not the gauge's, so that even a material reads
+    a ν_roller below its ν there (`column_ends`)."""
     W, H = specimen.width * scale, specimen.height * scale
     lat = LATTICE_PARAMS[config.lattice]
     if a is not None:
@@ -56,7 +63,7 @@ def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[f
         held, moved, corner, d, c = Box(xmax=BAND), Box(xmin=W - BAND), Box(xmax=BAND, ymax=pin), (STRAIN * W, 0.0), "x"
     else:
         held, moved, corner, d, c = Box(ymax=BAND), Box(ymin=H - BAND), Box(ymax=BAND, xmax=pin), (0.0, STRAIN * H), "y"
-    return Case(
+    case = Case(
         name=f"calibration_roller_{config.lattice}_{config.neighbourhood}_{config.rule}_{axis}",
         description=f"Roller-grip tension on {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
         neighbours=config.neighbours, rule=Rule(config.rule, K=config.K if K is None else K, K_scaling=K_scaling),
@@ -64,6 +71,36 @@ def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[f
                  LeaderRegion("moved", moved, Program(velocity=d, ramp_steps=1), constrain=c)),
         steps=1, gauge=Box(0.25 * W, 0.75 * W, 0.25 * H, 0.75 * H),
     )
+    return column_ends(case, axis) if column else case
+
+
+#: The single-column roller ends (`roller_case(column=True)`): the sites within this fraction of the
+#: spacing of the body's extreme along the pull (less than half a spacing: one column on every lattice
+#: whose end column is straight).
+COLUMN = 0.45
+
+
+def column_ends(case: Case, axis: int) -> Case:
+    """`case` (a `roller_case`) with its held and moved regions cut to the
+    single column of body sites at each end along `axis` and its corner to
+    the held column's least site across it."""
+    model = engines.pbd().build_model(case)
+    ref = np.asarray(model.reference, dtype=float)[: model.n_body]
+    t = COLUMN * float(case.lattice.a)
+    lo, hi = float(ref[:, axis].min()), float(ref[:, axis].max())
+    ends = (ref[:, axis] <= lo + t, ref[:, axis] >= hi - t)
+    if min(int(e.sum()) for e in ends) < 2:
+        raise ValueError(f"no end column: {min(int(e.sum()) for e in ends)} body site within {COLUMN:g} a of an end "
+                         f"along the pull (the {case.lattice.kind} lattice's end is a staircase there)")
+    low = float(ref[ends[0], 1 - axis].min())
+    ax, cr = "xy"[axis], "xy"[1 - axis]
+    held = Box(**{f"{ax}max": lo + t})
+    moved = Box(**{f"{ax}min": hi - t})
+    corner = Box(**{f"{ax}max": lo + t, f"{cr}max": low + t})
+    corner_r, held_r, moved_r = case.leaders
+    return dataclasses.replace(case, leaders=(dataclasses.replace(corner_r, region=corner),
+                                              dataclasses.replace(held_r, region=held),
+                                              dataclasses.replace(moved_r, region=moved)))
 
 
 def prescribed_components(model) -> np.ndarray:
@@ -106,6 +143,10 @@ def equilibrium_structure(model) -> tuple[np.ndarray, Optional[str]]:
     fixed-point system is singular there), or unreached components that a
     source drives (a constant term, or the Poisson coupling, which feeds
     u_y from u_x: the Jacobi steps drift without bound)."""
+    if rules.lookup(model.case.rule).weights == "stiffness":
+        # no votes to follow: the fixed point is the stiffness system, regular where the leaders hold its
+        # rigid motions (the direct solve and `solved_equilibrium`'s one-step check decide)
+        return np.zeros((model.n_body, 2), dtype=bool), None
     gone = unreached(model)
     k = model.case.k
     adrift = gone.all(axis=1) & ~prescribed_components(model).any(axis=1)
@@ -205,7 +246,12 @@ def roller_result(config: Config, specimen: Specimen, **kw) -> tuple[float, str]
     """(ν_gauge, "ok") of the PBD equilibrium under roller-grip tension,
     (ν_gauge, "ok: ...") with a note where part of it is the Jacobi steps'
     limit from rest (`solved_equilibrium`), or (NaN, why there is none)."""
-    case = roller_case(config, specimen, **kw)
+    try:
+        case = roller_case(config, specimen, **kw)
+    except ValueError as e:
+        if not kw.get("column"):
+            raise
+        return math.nan, str(e)
     model = engines.pbd().build_model(case)
     x, status = solved_equilibrium(model)
     if x is None:

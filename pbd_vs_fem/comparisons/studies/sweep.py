@@ -22,6 +22,9 @@ BAND = 1.0
 #: Poisson coefficients of the sweep.
 POISSON_K = (0.001, 0.003, 0.01, 0.03)
 NEIGHBOURHOODS = ("cn", "cn-1", "2nd-shell")
+#: The elastic rule (a material: P1 elasticity on the lattice's triangles at its ν) is swept at one
+#: neighbourhood: its balance reads the triangles, not the neighbour lists.
+ELASTIC_NEIGHBOURHOOD = "cn"
 LOADS = ("tension_x", "tension_y", "shear")
 #: Relaxation of the rules without exact equilibrium (distance-weighted):
 #: stop once the largest step of a site is below RELAX_TOL x displacement.
@@ -107,6 +110,7 @@ def sweep(quick: bool = False) -> tuple[Config, ...]:
             Config("square", "cn", "poisson", 0.01),
             Config("hexagonal", "cn", "barycentre"),
             Config("hexagonal", "cn", "distance_weighted"),
+            Config("hexagonal", "cn", "elastic"),
         )
     out = []
     for lat in LATTICES:
@@ -114,6 +118,8 @@ def sweep(quick: bool = False) -> tuple[Config, ...]:
             out.append(Config(lat, nb, "barycentre"))
             out.append(Config(lat, nb, "distance_weighted"))
             out += [Config(lat, nb, "poisson", K) for K in POISSON_K]
+            if nb == ELASTIC_NEIGHBOURHOOD:
+                out.append(Config(lat, nb, "elastic"))
     return tuple(out)
 
 
