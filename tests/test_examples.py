@@ -33,5 +33,5 @@ def test_guide_example_compares_as_documented(tmp_path, monkeypatch):
     assert m["nu_fit"] == pytest.approx(-0.30, abs=0.01)
     assert m["error_rms_at_fit"] == pytest.approx(0.167, rel=1e-2)
     # the guide's split: almost all of it is model form, not lattice
-    assert m["error_rms_lattice"] == pytest.approx(0.00489, rel=1e-2)
-    assert m["error_rms_model"] == pytest.approx(0.165, rel=1e-2)
+    assert m["error_rms_lattice"] == pytest.approx(0.0149, rel=1e-2)
+    assert m["error_rms_model"] == pytest.approx(0.162, rel=1e-2)

@@ -76,3 +76,36 @@ def test_the_sweep_holds_the_elastic_rule_beside_the_paper_rules():
     assert r["nu_gauge_pbd"] < ELASTIC_NU - 0.02
     md = calibration_markdown(rows, SPECIMEN)
     assert "ν_roller column ends" in md and "| square | cn | elastic |" in md
+
+
+def test_the_published_elastic_roller_numbers_are_recomputed():
+    # docs/numbers.json's cal.elastic_* from the roller readings of the
+    # sweep's elastic configurations on its 24-unit specimen
+    import json
+    from pathlib import Path
+
+    from pbd_vs_fem.comparisons.outputs import numbers as nb
+    from pbd_vs_fem.comparisons.studies.sweep import SPECIMEN_SIDE
+
+    spec = Specimen(SPECIMEN_SIDE, SPECIMEN_SIDE)
+    rows = []
+    for c in (c for c in sweep() if c.rule == "elastic"):
+        rows.append({"lattice": c.lattice, "neighbourhood": c.neighbourhood, "rule": c.rule, "K": c.K,
+                     "a": LATTICE_PARAMS[c.lattice].a, "specimen": spec.label,
+                     "nu_roller_column": roller.roller_nu(c, spec, axis=0, column=True),
+                     "nu_roller": roller.roller_nu(c, spec, axis=0)})
+    got = nb._elastic_numbers(rows, "")
+    published = json.loads((Path(__file__).resolve().parents[2] / "docs" / "numbers.json").read_text(encoding="utf-8"))
+    for key, e in got.items():
+        assert e["value"] == pytest.approx(published[key]["value"], rel=1e-6, abs=1e-9), key
+    assert got["cal.elastic_roller_column_dev"]["value"] <= 0.25 * 1.0 / SPECIMEN_SIDE
+
+
+@pytest.mark.parametrize("lattice", ["square", "hexagonal"])
+def test_a_rigid_rotation_of_the_leaders_leaves_the_elastic_body_unstrained(lattice):
+    # linear elasticity holds infinitesimal rotations in its kernel: the
+    # body turns rigidly (its frame, a copy of translations, is no body)
+    cols = roller.rotation_columns(Config(lattice, "cn", "elastic"), SPECIMEN)
+    assert cols["rotation_strain_small"] < 1e-8, cols
+    bary = roller.rotation_columns(Config(lattice, "cn", "barycentre"), SPECIMEN)
+    assert bary["rotation_strain_small"] > 1.0

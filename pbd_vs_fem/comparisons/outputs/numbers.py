@@ -45,6 +45,7 @@ import numpy as np
 from ...catalogue import get_case
 from ...io import write_text
 from ...pbd import inversion
+from ...pbd.rules import ELASTIC_NU
 from ..measures.engines import pbd
 from ..measures.continuum import CLAMP
 from ..measures.fields import follower_field, mirror_map
@@ -130,9 +131,11 @@ def astm_numbers(comp, wall_seconds=None) -> dict:
         "astm.energy_ratio_spread": _entry(m["energy_ratio_spread"], "sci:1",
                                            c + ": (max − min) / mean of that ratio over the load levels"),
         "astm.error_rms_lattice_pct": _entry(m["error_rms_lattice"], "pct:2",
-                                             c + ": RMS of PBD equilibrium − the rule's continuum limit / pull"),
+                                             c + ": RMS of PBD equilibrium − the rule's continuum limit (on the "
+                                             "specimen's shape) / pull"),
         "astm.error_rms_model_pct": _entry(m["error_rms_model"], "pct:2",
-                                           c + ": RMS of the continuum limit − FEM at ν_fit / pull"),
+                                           c + ": RMS of the continuum limit (on the specimen's shape) − FEM at "
+                                           "ν_fit / pull"),
         **_lateral_entries(m, c),
     }
     if wall_seconds is not None:
@@ -191,7 +194,27 @@ def calibration_numbers(rows, side: float) -> dict:
         "cal.cut_error_max_pct": _entry(max(cut) if cut else math.nan, "pct:2",
                                         c + ": largest RMS error at ν_fit / pull over the barycentre rule's k = CN − 1 tension rows"),
         **_material_numbers(rows, c),
+        **_elastic_numbers(rows, c),
         **_shear_numbers(rows, c),
+    }
+
+
+def _elastic_numbers(rows, c: str) -> dict:
+    """The elastic rule (a material) under roller grips: the largest
+    distance of its roller ν on single-column ends from its own ν over the
+    lattices, and its roller ν on the square lattice under the sweep's
+    BAND-deep bands."""
+    keyed = [r for r in rows if all(k in r for k in ("a", "specimen", "nu_roller", "nu_roller_column"))]
+    cfg = [r for r in config_rows(keyed) if r["rule"] == "elastic"]
+    dev = [abs(r["nu_roller_column"] - ELASTIC_NU) for r in cfg if math.isfinite(r["nu_roller_column"])]
+    band = [r["nu_roller"] for r in cfg if r["lattice"] == "square" and math.isfinite(r["nu_roller"])]
+    return {
+        "cal.elastic_roller_column_dev": _entry(max(dev) if dev else math.nan, "fixed:3",
+                                                c + f": elastic rule (ν = {ELASTIC_NU:g}), k = CN, roller grips on single-"
+                                                "column ends at a: largest |ν_roller − ν| over the lattices"),
+        "cal.elastic_roller_band": _entry(band[0] if band else math.nan, "fixed:3",
+                                          c + f": elastic rule (ν = {ELASTIC_NU:g}), square lattice, roller grips on the "
+                                          "sweep's leader bands: ν_roller"),
     }
 
 

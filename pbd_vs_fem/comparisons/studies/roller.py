@@ -310,12 +310,16 @@ def corner_rotation(points, angle: float, finite: bool) -> np.ndarray:
 
 
 def bond_strain(model, x, linear: bool) -> float:
-    """Largest strain of a follower's bonds: e . (u_k - u_j) / |e|^2 (the
-    linearised strain, zero for an infinitesimal rotation) if `linear`,
-    else | |x_k - x_j| / |e| - 1 |."""
+    """Largest strain of a follower's bonds to body sites: e . (u_k - u_j)
+    / |e|^2 (the linearised strain, zero for an infinitesimal rotation) if
+    `linear`, else | |x_k - x_j| / |e| - 1 |. Bonds to frame sites are left
+    out: a frame site copies its body site's displacement, a translation,
+    so under a rotation its bond is strained whether or not the body is
+    (the elastic rule's body turns rigidly, its hexagonal frame bonds read
+    0.577 θ; the vote rules' largest strain is on a body bond anyway)."""
     nbh = model.neighbours
     ref = np.asarray(model.reference, dtype=float)
-    fol = np.asarray(model.kind)[nbh.rows] == FOLLOWER
+    fol = (np.asarray(model.kind)[nbh.rows] == FOLLOWER) & (np.asarray(nbh.indices) < model.n_body)
     e = ref[nbh.indices] - ref[nbh.rows]
     if linear:
         du = (x - ref)[nbh.indices] - (x - ref)[nbh.rows]
