@@ -200,7 +200,7 @@ def test_config_columns_name_every_empty_roller_column():
     empty = sorted(k for k, v in out.items() if k.startswith("nu_roller") and isinstance(v, float) and math.isnan(v))
     assert empty == ["nu_roller_90", "nu_roller_90_half"]
     assert "nu_roller_90, nu_roller_90_half: ν_gauge undefined" in out["roller_status"]
-    assert out["roller_status"].startswith("nu_roller: ok: u_y of")
+    assert out["roller_status"].startswith("nu_roller, nu_roller_column: ok: u_y of")
     ok = cal.config_columns(cal.Config("square", "cn", "barycentre"), SMALL)
     assert ok["roller_status"] == "ok"
     assert all(abs(ok[k]) < 1e-9 for k in ("nu_roller_30", "nu_roller_45", "nu_roller_30_half", "nu_roller_45_half"))
