@@ -235,3 +235,24 @@ def test_the_model_form_part_is_the_same_at_every_spacing_on_the_shape():
     # and the split adds up: the residual lies between the parts' difference and sum
     for r in (coarse, fine):
         assert abs(r.error_rms_lattice - r.error_rms_model) <= r.error_rms_at_fit <= r.error_rms_lattice + r.error_rms_model
+
+
+def test_the_reports_split_table_shows_one_model_form_error_at_every_spacing():
+    from pbd_vs_fem.comparisons.studies.refinement import split_section
+
+    class Doc:
+        def __init__(self):
+            self.tables = []
+
+        def para(self, text):
+            pass
+
+        def table(self, head, rows):
+            self.tables.append((head, rows))
+
+    doc = Doc()
+    split_section(doc, quick=True)
+    (head, rows), = doc.tables
+    assert head[-1] == "model-form error" and [r[0] for r in rows] == ["1", "0.5"]
+    model = [float(r[-1]) for r in rows]
+    assert model[1] == pytest.approx(model[0], rel=1e-2) and model[0] == pytest.approx(1.38e-3, rel=1e-2)

@@ -275,6 +275,7 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
                 rows.append([lat.kind, rule.name] + [_fmt(v.error_rms) for v in sel] + [f"{od[(lat.kind, rule.name)]:.2f}"])
         doc.para(f"{title}; FEM reference P2, h = {h:g}.")
         doc.table(head, rows)
+    split_section(doc, quick)
     if NOTCHED_STRIP.is_file():
         case = load_case(NOTCHED_STRIP)
         levels = (1, 2) if quick else LEVELS
@@ -288,6 +289,22 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
             "left at ν_fit, per rule and spacing. "
             + "; ".join(f"{r.rule} a = {r.a:g}: ν_fit {_fmt(r.nu_fit)}, residual {_fmt(r.error_rms_at_fit)}" for r in res)
         ))
+
+
+def split_section(doc, quick: bool = False) -> None:
+    """astm_square's error split at a, a/2 (and a/4 unless `quick`): the
+    model-form part, posed on the specimen's shape, is the same at every
+    spacing; the lattice part is what refinement changes."""
+    rows = error_split_by_spacing(get_case("astm_square"), levels=(1, 2) if quick else LEVELS)
+    doc.para(
+        "astm_square's residual at ν_fit split through the barycentre rule's continuum limit, posed on the "
+        "specimen's shape with compare's clamp line (exact equilibria; linear FEM and continuum P2 on the case's "
+        "h): the model-form part is the a → 0 limit of the residual, the same at every spacing; the lattice part "
+        "holds the lattice's sampling of the shape. Each column RMS over the followers / pull."
+    )
+    doc.table(["a", "follower sites", "ν_fit", "error at ν_fit", "lattice error", "model-form error"],
+              [[f"{r.a:g}", str(r.n_sites), f"{r.nu_fit:.4f}", _fmt(r.error_rms_at_fit), _fmt(r.error_rms_lattice),
+                _fmt(r.error_rms_model)] for r in rows])
 
 
 #: The lattices of the refinement study.
