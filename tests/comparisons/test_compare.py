@@ -180,3 +180,6 @@ def test_neo_hookean_nu_fit_warm_started_is_the_cold_one():
     assert fits[0].error_rms == pytest.approx(fits[1].error_rms, abs=1e-8 * fits[1].curve_error.max())
     np.testing.assert_allclose(fits[0].curve_error, fits[1].curve_error, rtol=0, atol=1e-8 * fits[1].curve_error.max())
     assert warm._nearest(0.1, d) is not None  # it had solutions to start from
+    # a load history's zero load starts at the reference state, its solution
+    assert np.abs(warm.solution(np.zeros_like(d)).u).max() == 0.0
+    np.testing.assert_allclose(warm.at(0.5 * d), cold.at(0.5 * d), rtol=0, atol=1e-8 * scale)

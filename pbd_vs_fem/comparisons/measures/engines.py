@@ -7,6 +7,7 @@ change of either engine's API is absorbed in one place.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable, Optional
 
@@ -121,16 +122,31 @@ class FEMField:
         return sol
 
     def _nearest(self, nu: float, d):
-        """The cached solution nearest to (ν, loads `d`): the smallest
-        |Δν| + |Δd| / |d| (None before the first solve)."""
+        """The start of the Newton solve at (ν, loads `d`), None before the
+        first solve: at zero load the reference state (the solution: one
+        Newton check instead of a load-stepped solve); else the cached
+        solution nearest to it (the smallest |Δν| + |Δd| / |d|), or, where
+        the two nearest at the same load differ in ν and ν lies within their
+        distance of the nearer (a ν fit's next point), the secant through
+        them (about a Newton iteration fewer per solve)."""
         d = np.asarray(d, dtype=float).ravel()
-        size = max(float(np.linalg.norm(d)), 1e-300)
-        best, dist = None, np.inf
-        for key, sol in self._solutions.items():
-            gap = abs(key[0] - nu) + float(np.linalg.norm(np.asarray(key[1:]) - d)) / size
-            if gap < dist:
-                best, dist = sol, gap
-        return best
+        size = float(np.linalg.norm(d))
+        if not self._solutions:
+            return None
+        if size == 0.0:
+            any_solution = next(iter(self._solutions.values()))
+            return dataclasses.replace(any_solution, u=np.zeros_like(any_solution.u))
+        near = sorted(((abs(key[0] - nu) + float(np.linalg.norm(np.asarray(key[1:]) - d)) / size, key, sol)
+                       for key, sol in self._solutions.items()), key=lambda t: t[0])
+        (_, k1, s1), load = near[0], self._key(nu, d)[1:]
+        same = [(k, s) for _, k, s in near[1:] if k[1:] == load and k[0] != k1[0]]
+        if k1[1:] != load or not same:
+            return s1
+        k2, s2 = same[0]
+        if abs(nu - k1[0]) > abs(k2[0] - k1[0]):
+            return s1
+        w = (nu - k1[0]) / (k2[0] - k1[0])
+        return dataclasses.replace(s1, u=s1.u + w * (s2.u - s1.u))
 
     def at(self, d, nu: Optional[float] = None) -> np.ndarray:
         """FEM displacement (M, 2) at the points, for loads `d` and ν."""
