@@ -12,6 +12,8 @@ from collections import defaultdict
 
 import numpy as np
 
+from ...pbd import rules
+
 #: |ν_fit| below this counts as "ν_fit ≈ 0".
 NU_ZERO = 0.05
 #: |Δν| above this counts as anisotropic.
@@ -189,7 +191,14 @@ def material_patterns(rows) -> list[str]:
         out.append(f"roller or rotation columns flagged in roller_status: {len(flagged_roll)} of {len(cfgs)} "
                    "configurations (rules without an exact equilibrium; k = CN − 1 neighbourhoods whose fixed-point "
                    "system is singular, or whose gauge strain along the pull is negligible)")
-    rot = _finite(cfgs, "rotation_strain_small")
+    rot_all = _finite(cfgs, "rotation_strain_small")
+    # a stiffness rule (elastic) balances forces, not votes: stated apart
+    stiff = [r for r in rot_all if rules.lookup(r["rule"]).weights == "stiffness"]
+    rot = [r for r in rot_all if rules.lookup(r["rule"]).weights != "stiffness"]
+    if stiff:
+        out.append(f"rigid rotation of four corner leaders under the elastic rule (linear elasticity on the lattice's "
+                   f"triangles): its body turns rigidly, largest linearised bond strain "
+                   f"{max(r['rotation_strain_small'] for r in stiff):.1e} per radian over {len(stiff)} configurations")
     if rot:
         v = np.array([r["rotation_strain_small"] for r in rot])
         fem = np.array([r["rotation_strain_small_fem"] for r in _finite(rot, "rotation_strain_small_fem")])
