@@ -27,6 +27,7 @@ from ...geometry import ASTMD638, Box, Rectangle
 from ..measures import engines
 from ..measures.fields import follower_field
 from ..measures.fit import fit_nu
+from .compare import compare_case
 
 #: Refinement factors of the lattice spacing.
 LEVELS = (1, 2, 4)
@@ -191,6 +192,36 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
     return out
 
 
+@dataclass(frozen=True)
+class Split:
+    """The comparison's error split at one spacing (`error_split_by_spacing`):
+    the residual at ν_fit, its lattice part (PBD equilibrium against the
+    rule's continuum limit on the case's shape) and its model-form part
+    (that limit against elasticity at ν_fit), each RMS over the followers
+    / pull."""
+
+    a: float
+    n_sites: int
+    nu_fit: float
+    error_rms_at_fit: float
+    error_rms_lattice: float
+    error_rms_model: float
+
+
+def error_split_by_spacing(case: Case, levels=LEVELS) -> list[Split]:
+    """`compare`'s error split of `case` at spacings a / f, f in `levels`
+    (exact equilibria, the FEM and the continuum limit on the case's shape
+    with compare's clamp line): the model-form part, the a -> 0 limit of
+    the residual, should not move with a; the lattice part should shrink."""
+    out = []
+    for f in levels:
+        m = compare_case(refined(case, f), lag=False).metrics
+        out.append(Split(case.lattice.a / f, int(m["n_sites"]),
+                         float(m["nu_fit"]), float(m["error_rms_at_fit"]), float(m["error_rms_lattice"]),
+                         float(m["error_rms_model"])))
+    return out
+
+
 def residual_figure(rows: list[Residual], path: Path, title: str) -> Path:
     """Model-form residual against spacing, one curve per rule (log-log)."""
     fig, ax = figure(figsize=(7.0, 3.8))
@@ -244,6 +275,7 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
                 rows.append([lat.kind, rule.name] + [_fmt(v.error_rms) for v in sel] + [f"{od[(lat.kind, rule.name)]:.2f}"])
         doc.para(f"{title}; FEM reference P2, h = {h:g}.")
         doc.table(head, rows)
+    split_section(doc, quick)
     if NOTCHED_STRIP.is_file():
         case = load_case(NOTCHED_STRIP)
         levels = (1, 2) if quick else LEVELS
@@ -257,6 +289,22 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
             "left at ν_fit, per rule and spacing. "
             + "; ".join(f"{r.rule} a = {r.a:g}: ν_fit {_fmt(r.nu_fit)}, residual {_fmt(r.error_rms_at_fit)}" for r in res)
         ))
+
+
+def split_section(doc, quick: bool = False) -> None:
+    """astm_square's error split at a, a/2 (and a/4 unless `quick`): the
+    model-form part, posed on the specimen's shape, is the same at every
+    spacing; the lattice part is what refinement changes."""
+    rows = error_split_by_spacing(get_case("astm_square"), levels=(1, 2) if quick else LEVELS)
+    doc.para(
+        "astm_square's residual at ν_fit split through the barycentre rule's continuum limit, posed on the "
+        "specimen's shape with compare's clamp line (exact equilibria; linear FEM and continuum P2 on the case's "
+        "h): the model-form part is the a → 0 limit of the residual, the same at every spacing; the lattice part "
+        "holds the lattice's sampling of the shape. Each column RMS over the followers / pull."
+    )
+    doc.table(["a", "follower sites", "ν_fit", "error at ν_fit", "lattice error", "model-form error"],
+              [[f"{r.a:g}", str(r.n_sites), f"{r.nu_fit:.4f}", _fmt(r.error_rms_at_fit), _fmt(r.error_rms_lattice),
+                _fmt(r.error_rms_model)] for r in rows])
 
 
 #: The lattices of the refinement study.
