@@ -47,8 +47,8 @@ def command(args) -> int:
         case = with_fem_options(load_case(args.case), args)
         out = args.out if args.out is not None else Path("out") / case.name
         say = None
-        if case.fem.model != "linear":  # minutes of Newton solves: say what is happening
-            print(f"compare: {case.fem.model} FEM takes one to five minutes; progress on stderr", file=sys.stderr)
+        if case.fem.model != "linear":  # Newton solves with load steps: say what is happening
+            print(f"compare: {case.fem.model} FEM solves by Newton with load steps (about twice the linear compare's time); progress on stderr", file=sys.stderr)
             say = _say
         with claim_output(out), fem_trouble(case):  # the lock before the work
             print(compare_case_cli(case, out, say=say, painters=painters,
