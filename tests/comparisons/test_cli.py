@@ -91,7 +91,7 @@ def test_compare_neo_hookean_says_each_stage_and_newton_solve_on_stderr(tmp_path
     assert main(["compare", str(p), "--out", str(out)]) == 0
     cap = capsys.readouterr()
     err = cap.err.strip().splitlines()
-    assert err[0] == "compare: neo-hookean FEM takes one to five minutes; progress on stderr"
+    assert err[0] == "compare: neo-hookean FEM solves by Newton with load steps (about twice the linear compare's time); progress on stderr"
     stamped = [re.fullmatch(r"\[ *(\d+\.\d) s\] (.+)", line) for line in err[1:]]
     assert all(stamped), err
     times = [float(m.group(1)) for m in stamped]
