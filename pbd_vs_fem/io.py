@@ -13,11 +13,13 @@ import errno
 import fcntl
 import functools
 import json
+import logging
 import math
 import os
 import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Iterator
 
@@ -290,29 +292,210 @@ def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
             shutil.rmtree(stale, ignore_errors=True)
         staging = None
         try:
-            staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=parent))
-            os.chmod(staging, _file_mode() | ((_file_mode() & 0o444) >> 2))  # rwx where rw-
+            staging = _staging(parent, path.name)
             for rel in keep:
-                src = target / rel
-                if src.is_file():
+                src = _newest(rel, target, partial_directory(target))
+                if src is not None:
                     (staging / rel).parent.mkdir(parents=True, exist_ok=True)
                     shutil.copy2(src, staging / rel)
             yield staging
-            (staging / MARKER).write_text("written by pbd-vs-fem; the whole directory is replaced by the next run\n")
-            if target.exists():
-                if _exchange(staging, target):
-                    shutil.rmtree(staging, ignore_errors=True)
-                else:
-                    old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=parent))
-                    os.replace(target, old / "old")
-                    os.replace(staging, target)
-                    shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(staging, target)
+            _publish(staging, target)
             staging = None
+        except KeyboardInterrupt as err:
+            if staging is not None and any(staging.iterdir()):
+                _keep_interrupted(err, staging, target)
+                staging = None
+            raise
         except OSError as e:
             raise OutputError(describe_os_error(e, path, staging=staging, target=path)
                               + f"; {path} was left as it was") from None
         finally:
             if staging is not None:
                 shutil.rmtree(staging, ignore_errors=True)
+
+
+def _staging(parent: Path, name: str) -> Path:
+    """A new hidden directory beside the output directory `name`, to write into."""
+    staging = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".part", dir=parent))
+    os.chmod(staging, _file_mode() | ((_file_mode() & 0o444) >> 2))  # rwx where rw-
+    return staging
+
+
+def _newest(rel: str, *dirs: Path) -> Path | None:
+    """The most recently written file `rel` of `dirs` (a resumable table
+    may have grown in an interrupted run's partial directory), or None."""
+    found = [d / rel for d in dirs if (d / rel).is_file()]
+    return max(found, key=lambda f: f.stat().st_mtime_ns) if found else None
+
+
+def _publish(staging: Path, target: Path) -> None:
+    """Mark `staging` as this program's and put it in `target`'s place in
+    one step (the old `target`, if any, discarded)."""
+    (staging / MARKER).write_text("written by pbd-vs-fem; the whole directory is replaced by the next run\n")
+    if target.exists():
+        if _exchange(staging, target):
+            shutil.rmtree(staging, ignore_errors=True)
+        else:
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent))
+            os.replace(target, old / "old")
+            os.replace(staging, target)
+            shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(staging, target)
+
+
+# ------------------------------------------------ what an interrupt keeps ---
+#: The file that marks an output directory as partial: the command was
+#: interrupted (Ctrl-C, SIGTERM) or stopped, and the directory holds what
+#: it had finished. A later run replaces a partial directory.
+PARTIAL = "PARTIAL.txt"
+
+#: The suffix of the directory beside a finished output where an
+#: interrupted rerun keeps what it had done (`partial_directory`).
+PARTIAL_SUFFIX = ".partial"
+
+
+def partial_directory(path) -> Path:
+    """Where the partial result of a command writing `path` goes: `path`
+    itself, unless it holds a finished output (marked, not partial), which
+    is kept; then beside it, ``PATH.partial``."""
+    path = Path(path)
+    finished = (path / MARKER).is_file() and not (path / PARTIAL).exists()
+    return path.with_name(path.name + PARTIAL_SUFFIX) if finished else path
+
+
+def mark_partial(directory, why: str) -> None:
+    """Mark `directory` partial: `PARTIAL` says why, and a `metrics.json`
+    in it gets ``"partial": true`` and the reason (its numbers are those of
+    an unfinished command)."""
+    directory = Path(directory)
+    (directory / PARTIAL).write_text(f"a partial result: {why}\n", encoding="utf-8")
+    metrics = directory / "metrics.json"
+    if metrics.is_file():
+        with contextlib.suppress(ValueError, OSError):
+            data = json.loads(metrics.read_text(encoding="utf-8"))
+            if isinstance(data, dict):
+                write_json(metrics, {**data, "partial": True, "partial_reason": why})
+
+
+def kept_words(where: Path, path: Path) -> str:
+    """The words that say where a partial result of a command into `path` is."""
+    where, path = Path(where), Path(path)
+    return f"what was done is kept in {where}, marked partial ({PARTIAL})" + (
+        f"; the finished output in {path} is kept as it was" if where != path else "")
+
+
+@contextlib.contextmanager
+def partial_output(path, why: str) -> Iterator[Path]:
+    """Write the partial result of an interrupted or stopped command into
+    `path`, or beside it where `path` holds a finished output
+    (`partial_directory`): a whole directory, as `output_directory` writes
+    one, marked partial (`mark_partial`). Yields (the directory to write
+    into, the directory it becomes)."""
+    where = partial_directory(path)
+    with output_directory(where) as tmp:
+        yield tmp, where
+        mark_partial(tmp, why)
+
+
+@contextlib.contextmanager
+def resumable_directory(path) -> Iterator[Path]:
+    """Hold the lock of `path`, a directory a command fills in place and a
+    rerun resumes (the calibration table: its finished rows are written as
+    they come): an interrupt marks it partial (`mark_partial`), a run that
+    finishes removes the mark. Yields the directory (`lock_directory`)."""
+    with lock_directory(path) as path:
+        try:
+            yield path
+        except KeyboardInterrupt as err:
+            with contextlib.suppress(OSError):
+                mark_partial(path, str(err) or "interrupted")
+                err.kept = f"{path} marked partial ({PARTIAL}) until a run finishes it"
+            raise
+        with contextlib.suppress(FileNotFoundError):
+            (path / PARTIAL).unlink()
+
+
+def _keep_interrupted(err: BaseException, staging: Path, target: Path) -> None:
+    """An interrupt inside `output_directory`: what the command had written
+    into `staging` becomes the partial result (`partial_directory`), marked
+    as such; the exception's text names it in place of the hidden staging
+    directory, and its ``kept`` attribute says where it is. A lock held by
+    another run on the partial directory, or a failure to write it,
+    discards the staging directory as before."""
+    where = partial_directory(target)
+    why = str(err) or "interrupted"
+    try:
+        with _lock(where.parent, where.name, where):
+            mark_partial(staging, why.replace(str(staging), str(where)))
+            _publish(staging, where)
+    except (OutputError, OSError):
+        shutil.rmtree(staging, ignore_errors=True)
+        return
+    err.args = tuple(a.replace(str(staging), str(where)) if isinstance(a, str) else a for a in err.args)
+    err.kept = kept_words(where, target)
+
+
+# ------------------------------------------------------------- progress ---
+#: The logger of the progress lines (`stage`): one line as each stage of
+#: more than about 2 s begins (the model build, the equilibrium solve, the
+#: FEM solve and fit, writing a VTU series), shown by the command line on
+#: a terminal (`progress_to_stderr`).
+PROGRESS = logging.getLogger("pbd_vs_fem.progress")
+
+#: Set to 1 to show the progress lines where standard error is no terminal,
+#: 0 to hide them on one.
+PROGRESS_ENV = "PBD_VS_FEM_PROGRESS"
+
+
+def stage(text: str) -> None:
+    """Say that a stage of work begins, in words (``"building the model of
+    astm_square"``): one progress line where they are shown."""
+    PROGRESS.info(text)
+
+
+def progress_wanted(stream=None) -> bool:
+    """Whether progress lines go to `stream` (default standard error): on
+    a terminal, unless `PROGRESS_ENV` says otherwise."""
+    forced = os.environ.get(PROGRESS_ENV, "").strip()
+    if forced in ("0", "1"):
+        return forced == "1"
+    stream = sys.stderr if stream is None else stream
+    try:
+        return stream is not None and stream.isatty()
+    except (AttributeError, ValueError):  # no such method, or closed
+        return False
+
+
+class _Elapsed(logging.Formatter):
+    """``[  12.3 s] text``, the seconds since the command began (the form
+    of `compare`'s stage lines)."""
+
+    def __init__(self):
+        super().__init__()
+        self.t0 = time.time()
+
+    def format(self, record):
+        return f"[{record.created - self.t0:6.1f} s] {record.getMessage()}"
+
+
+@contextlib.contextmanager
+def progress_to_stderr() -> Iterator[bool]:
+    """Inside the block, `stage` lines go to standard error where
+    `progress_wanted`; yields whether they do (a command passes it on, e.g.
+    to the run's step bar)."""
+    if not progress_wanted():
+        yield False
+        return
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Elapsed())
+    level, propagate = PROGRESS.level, PROGRESS.propagate
+    PROGRESS.addHandler(handler)
+    PROGRESS.setLevel(logging.INFO)
+    PROGRESS.propagate = False
+    try:
+        yield True
+    finally:
+        PROGRESS.removeHandler(handler)
+        PROGRESS.setLevel(level)
+        PROGRESS.propagate = propagate

@@ -294,45 +294,12 @@ def test_reproduce_writes_its_directory_whole_or_leaves_the_old_one(tmp_path, ca
     first = (out / "reproduction.csv").read_text()
     assert main(["reproduce", "--out", str(out), "--readings", "frame static"]) == 130
     assert (out / "reproduction.csv").read_text() == first  # the finished output, as it was
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r", "r.partial"]  # tests/test_interrupts.py
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("not ours")
     assert main(["reproduce", "--out", str(tmp_path / "mine"), "--readings", "default"]) == 2
     assert "did not write" in capsys.readouterr().err
     assert main(["reproduce", "--out", "", "--readings", "default"]) == 2
-
-
-def test_an_interrupted_rerun_keeps_the_finished_run_and_writes_its_steps_beside(tmp_path, capsys, monkeypatch):
-    import numpy as np
-
-    from pbd_vs_fem.cli.run import PARTIAL
-    from pbd_vs_fem.pbd import engine
-
-    out = tmp_path / "K"
-    assert main(["run", "shear_square", "--out", str(out), "--steps", "20", "--every", "5", "--no-figures"]) == 0
-    finished = (out / "pbd.npz").read_bytes()
-    real = engine.Engine.advance
-
-    def advance(self, u, o, t, disp=None):
-        if t == 37:
-            raise KeyboardInterrupt
-        return real(self, u, o, t, disp)
-
-    monkeypatch.setattr(engine.Engine, "advance", advance)
-    capsys.readouterr()
-    for _ in range(2):  # a second interrupt replaces the partial, never the finished run
-        assert main(["run", "shear_square", "--out", str(out), "--steps", "500", "--every", "10"]) == 130
-        line = _one_line(capsys.readouterr().err)
-        beside = tmp_path / "K.partial"
-        assert f"steps 0..30 kept in {beside / 'pbd.npz'}" in line and f"finished run in {out} is kept" in line
-        assert (out / "pbd.npz").read_bytes() == finished and not (out / PARTIAL).exists()
-        assert "interrupted" in (beside / PARTIAL).read_text()
-        with np.load(beside / "pbd.npz") as z:
-            assert z["steps"].tolist() == [0, 2, 10, 20, 30]
-    # into a new directory, or over a partial one, the partial goes where asked
-    assert main(["run", "shear_square", "--out", str(beside), "--steps", "500", "--every", "10"]) == 130
-    assert f"kept in {beside / 'pbd.npz'}" in capsys.readouterr().err
-    assert not (tmp_path / "K.partial.partial").exists()
 
 
 @pytest.mark.parametrize("plane", ["stress", "strain"])

@@ -258,9 +258,9 @@ def test_ctrl_c_keeps_the_finished_steps_and_says_so(tmp_path, capsys, monkeypat
     out = tmp_path / "o"
     assert main(["run", "shear_square", "--out", str(out), "--every", "10", "--steps", "500"]) == 130
     line = capsys.readouterr().err.strip()
-    assert line.count("\n") == 0 and "interrupted" in line and "steps 0..30 kept" in line and str(out) in line
+    assert line.count("\n") == 0 and "interrupted" in line and "steps 0..36 kept" in line and str(out) in line
     with np.load(out / "pbd.npz") as z:
-        assert z["steps"].tolist() == [0, 2, 10, 20, 30]  # step 2 is the figure's
+        assert z["steps"].tolist() == [0, 2, 10, 20, 30, 36]  # step 2 is the figure's, 36 the state reached
         assert np.isfinite(z["positions"]).all()
 
 

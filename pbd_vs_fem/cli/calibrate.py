@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..io import progress_wanted, resumable_directory
 from .common import describe, load_case, out_dir, positive_int
 
 
@@ -14,8 +15,8 @@ def add_parser(sub) -> None:
         "(108 configurations x 3 loads, stencil columns, roller grips at 0/30/45/90 degrees at a and a/2, rigid "
         "rotation and nu_fit at a/2 included) took 80 s with two worker processes on an otherwise idle 2-core "
         "machine, 326 s on one shared with other work (load average 5 to 8.5); --quick (4 configurations on a "
-        "12 x 12 specimen) takes seconds. Interrupted (Ctrl-C, SIGTERM), it keeps the finished rows; the same "
-        "command resumes.",
+        "12 x 12 specimen) takes seconds. Interrupted (Ctrl-C, SIGTERM), it keeps the finished rows, marks the "
+        "directory partial (PARTIAL.txt) and the same command resumes.",
         "pbd-vs-fem calibrate --out out/calibration --quick",
         "DIR/calibration.csv   one row per configuration and load\n"
         "DIR/calibration.md    the same table for reading"))
@@ -31,5 +32,7 @@ def command(args) -> int:
     from ..comparisons.studies.calibration import calibrate_cli  # lazy: the studies and scikit-fem, 0.2 s of CPU at start-up (of 0.8), only for this command
 
     base = load_case(args.case) if args.case else None
-    print(calibrate_cli(args.out, quick=args.quick, base_case=base, jobs=args.jobs, scheduler=args.scheduler))
+    with resumable_directory(args.out):  # the lock before the work; an interrupt marks the table partial
+        print(calibrate_cli(args.out, quick=args.quick, base_case=base, jobs=args.jobs, scheduler=args.scheduler,
+                            progress=progress_wanted()))
     return 0

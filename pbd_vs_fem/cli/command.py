@@ -10,7 +10,7 @@ import sys
 import threading
 
 from .. import __version__
-from ..io import describe_os_error
+from ..io import describe_os_error, progress_to_stderr
 from ..pbd.memory import format_bytes, memory_limit
 from . import calibrate, cases, compare, fem, report, reproduce, run
 from .common import Parser
@@ -114,7 +114,8 @@ def main(argv=None) -> int:
     stdout, sys.stdout = sys.stdout, _NamedStdout(sys.stdout)
     try:
         args = parser.parse_args(argv)
-        status = args.func(args)
+        with progress_to_stderr():
+            status = args.func(args)
         sys.stdout.flush()  # a full device is said here, not after the exit
         return status
     except SystemExit as e:  # --help, --version
@@ -132,8 +133,9 @@ def main(argv=None) -> int:
             e = describe_os_error(e, verb=None)
         return _error(str(e).splitlines() or [type(e).__name__])
     except KeyboardInterrupt as e:
-        if sys.stderr is not None:
-            print(f"pbd-vs-fem: {str(e) or 'interrupted'}", file=sys.stderr)
+        if sys.stderr is not None:  # and where what was done is kept (`io.output_directory`)
+            kept = getattr(e, "kept", None)
+            print(f"pbd-vs-fem: {str(e) or 'interrupted'}" + (f"; {kept}" if kept else ""), file=sys.stderr)
         return 143 if isinstance(e, Terminated) else 130
     finally:
         sys.stdout = stdout

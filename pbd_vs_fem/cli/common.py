@@ -40,6 +40,12 @@ class Parser(argparse.ArgumentParser):
         return super().format_help()
 
 
+#: What the help of a command writing a whole directory says of an interrupt
+#: (`io.output_directory`).
+KEPT_ON_INTERRUPT = ("Interrupted (Ctrl-C, SIGTERM), it keeps what it had written: in DIR, or beside it in\n"
+                     "DIR.partial where DIR holds a finished output, which stays as it was (marked PARTIAL.txt).")
+
+
 def describe(what: str, example: str, writes: str | None = None) -> dict:
     """The `description` and `epilog` of a subcommand: what it does, the
     files it writes, an example."""

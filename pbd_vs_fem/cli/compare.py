@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 from ..fast import painters as fast_painters
-from ..io import claim_output
-from .common import add_fem_options, describe, is_catalogue_name, load_case, out_dir, with_fem_options
+from ..io import claim_output, progress_wanted
+from .common import KEPT_ON_INTERRUPT, add_fem_options, describe, is_catalogue_name, load_case, out_dir, with_fem_options
 from .fem import fem_trouble
 from .run import ALLOW_INVERSION
 
@@ -24,7 +24,8 @@ def add_parser(sub) -> None:
         "DIR/overlay.png         the PBD sites over the FEM field\n"
         "DIR/error_map.png       |u_pbd - u_fem| at each site\n"
         "DIR/nu_fit_curve.png    the RMS error against the FEM's nu\n"
-        "DIR/lag_curve.png       the error along the load history, where the PBD is stepped"))
+        "DIR/lag_curve.png       the error along the load history, where the PBD is stepped\n"
+        + KEPT_ON_INTERRUPT))
     m.add_argument("case", help="a catalogue name (pbd-vs-fem cases) or a .toml case file")
     m.add_argument("--out", type=out_dir, metavar="DIR", help="output directory (default: out/CASE)")
     add_fem_options(m)
@@ -46,7 +47,7 @@ def command(args) -> int:
 
         case = with_fem_options(load_case(args.case), args)
         out = args.out if args.out is not None else Path("out") / case.name
-        say = None
+        say = _say if progress_wanted() else None  # each stage, on a terminal
         if case.fem.model != "linear":  # minutes of Newton solves: say what is happening
             print(f"compare: {case.fem.model} FEM takes one to five minutes; progress on stderr", file=sys.stderr)
             say = _say

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import contextlib
 
-from ..io import claim_output
-from .common import add_fem_options, describe, load_case, out_dir, with_fem_options
+from ..io import claim_output, stage
+from .common import KEPT_ON_INTERRUPT, add_fem_options, describe, load_case, out_dir, with_fem_options
 
 
 @contextlib.contextmanager
@@ -30,7 +30,7 @@ def add_parser(sub) -> None:
         "and the reaction on each leader region.",
         "pbd-vs-fem fem astm_square --out out/fem --model neo-hookean --order 2",
         "DIR/fem.vtu            the displacement field for ParaView\n"
-        "DIR/fem.png, fem.pdf   the deformed mesh"))
+        "DIR/fem.png, fem.pdf   the deformed mesh\n" + KEPT_ON_INTERRUPT))
     f.add_argument("case", help="a catalogue name (pbd-vs-fem cases) or a .toml case file")
     f.add_argument("--out", required=True, type=out_dir, metavar="DIR", help="output directory")
     add_fem_options(f)
@@ -42,6 +42,7 @@ def command(args) -> int:
 
     case = with_fem_options(load_case(args.case), args)
     with claim_output(args.out), fem_trouble(case):  # the lock before the solve
+        stage(f"meshing and solving {case.name}: {case.fem.model} FEM, P{case.fem.order}, h = {case.fem.h:g}")
         summary = cli_run(case, args.out)
     print(f"{case.name}: {case.fem.model} FEM, {summary['n_dofs']} DOFs, strain energy {summary['strain_energy']:.6g} "
           f"(E = 1), {summary['seconds']:.2f} s")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..io import claim_output
-from .common import describe, load_case, out_dir
+from ..io import claim_output, progress_wanted
+from .common import KEPT_ON_INTERRUPT, describe, load_case, out_dir
 
 def check_calibration(directory: Path) -> None:
     """Refuse, before any work, a --calibration directory whose
@@ -39,7 +39,7 @@ def add_parser(sub) -> None:
         "DIR/report.html, report.md   the report, its figures under DIR/figures\n"
         "DIR/calibration/             the sweep's table (unless --calibration)\n"
         "DIR/cases/CASE/              each case's comparison, as `compare` writes it\n"
-        "DIR/reproduction/            the paper's claims under each reading"))
+        "DIR/reproduction/            the paper's claims under each reading\n" + KEPT_ON_INTERRUPT))
     e.add_argument("--out", required=True, type=out_dir, metavar="DIR", help="output directory")
     e.add_argument("--quick", action="store_true", help="a small report (tiny sweep, few cases, figures as PNG only)")
     e.add_argument("--calibration", type=Path, metavar="DIR", help="reuse the calibration.csv in this directory")
@@ -56,5 +56,6 @@ def command(args) -> int:
         check_calibration(args.calibration)
     cases = [load_case(c) for c in args.cases] if args.cases else None
     with claim_output(args.out):  # the lock before the work
-        print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases))
+        print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases,
+                         progress=progress_wanted()))
     return 0

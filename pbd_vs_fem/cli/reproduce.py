@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from .common import describe, out_dir, positive_int
-from ..io import output_directory
+from .common import KEPT_ON_INTERRUPT, describe, out_dir, positive_int
+from ..io import output_directory, progress_wanted
 
 _QUOTING = ("A reading is a name or a key=value,... set; names with spaces are quoted:\n"
             "  pbd-vs-fem reproduce --out out/r --readings default 'frame static' frame.rule=static")
@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
         "DIR/reproduction.csv    one row per claim and reading (case, reading, figure, claim, measure, value, "
         "verdict),\n                        one per condition (condition, holds, premise, unstated)\n"
         "DIR/reproduction.md, reproduction.html   the verdict matrix\n"
-        "DIR/thumbs/             a thumbnail per case and reading")
+        "DIR/thumbs/             a thumbnail per case and reading\n" + KEPT_ON_INTERRUPT)
     epilog = kw.pop("epilog")
     q = sub.add_parser("reproduce", help="run the catalogue under each reading of the paper and tabulate its claims",
                        **kw)
@@ -47,6 +47,7 @@ def command(args) -> int:
 
     readings = [parse_reading(r) for r in args.readings] if args.readings else None  # before any work
     with output_directory(args.out) as tmp:  # locked, staged and marked as run, compare and report are
-        text = reproduce_cli(tmp, quick=args.quick, readings=readings, jobs=args.jobs, scheduler=args.scheduler)
+        text = reproduce_cli(tmp, quick=args.quick, readings=readings, jobs=args.jobs, scheduler=args.scheduler,
+                             progress=progress_wanted())
     print(text.replace(str(tmp), str(args.out)))
     return 0

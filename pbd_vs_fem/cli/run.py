@@ -11,10 +11,10 @@ import numpy as np
 from .. import pbd
 from ..case import Case
 from ..pbd import rules
-from ..io import MARKER, claim_output, default_every, output_directory
+from ..io import claim_output, default_every, output_directory, partial_output, progress_wanted, stage
 from ..pbd.engine import divergence_bound
 from ..pbd.inversion import beyond_bound, check_poisson_k
-from ..pbd.memory import check_run_memory
+from ..pbd.memory import check_run_memory, estimate_sites
 from .common import describe, is_catalogue_name, load_case, memory, nonneg_int, out_dir, positive_int
 
 ALLOW_INVERSION = ("run a case file's Poisson K at or beyond the case's inversion bound (the K at which its relaxed "
@@ -22,32 +22,23 @@ ALLOW_INVERSION = ("run a case file's Poisson K at or beyond the case's inversio
                    "case named runs as the paper ran it, with a note")
 
 
-class Interrupted(KeyboardInterrupt):
-    """Ctrl-C during a run; the message says which steps were kept."""
-
-
-#: The file that marks a run's directory as partial (interrupted, or
-#: stopped by a blow-up): its steps are those before the stop.
-PARTIAL = "PARTIAL.txt"
-
-
-def partial_directory(out) -> Path:
-    """Where the partial steps of a run into `out` go: `out` itself unless
-    it holds a finished run, which is kept; then beside it, ``OUT.partial``."""
-    out = Path(out)
-    finished = (out / MARKER).is_file() and not (out / PARTIAL).exists()
-    return out.with_name(out.name + ".partial") if finished else out
+#: From this many sites (estimated before the build) the model build and the
+#: equilibrium solve are announced (`io.stage`): about 2 s each there
+#: (astm_square scaled to 2 x 10^5 sites: build 1.9 s, load 6).
+STAGE_SITES = 200_000
 
 
 def write_partial(model, partial, out, why: str) -> str:
     """Write the steps of `partial` (arrays only: values near overflow
-    cannot be drawn) where `partial_directory` says, marked partial;
-    returns the words that say where they are."""
-    where = partial_directory(out)
-    with output_directory(where) as tmp:
-        pbd.write_run(model, partial, tmp, figures=False)
-        (tmp / PARTIAL).write_text(f"a partial run: {why}; steps 0..{int(partial.steps[-1])} saved\n")
-    kept = f"steps 0..{int(partial.steps[-1])} kept in {where / 'pbd.npz'}"
+    cannot be drawn) as a partial result of a run into `out`
+    (`io.partial_output`: in `out`, or beside a finished run there),
+    marked partial in PARTIAL.txt, pbd.npz and the .pvd; returns the words
+    that say where they are."""
+    last = int(partial.steps[-1])
+    why = f"{why}; steps 0..{last} kept"
+    with partial_output(out, why) as (tmp, where):
+        pbd.write_run(model, partial, tmp, figures=False, partial=why)
+    kept = f"steps 0..{last} kept in {where / 'pbd.npz'}, marked partial"
     return kept + (f" (the finished run in {Path(out)} is kept)" if where != Path(out) else "")
 
 
@@ -93,7 +84,7 @@ def run_case(
     (then the summary says so).
     If the state blows up part-way, or the run is
     interrupted (Ctrl-C), the steps completed before are written, then the
-    error (`NumericalError`, `Interrupted`) is raised.
+    error (`NumericalError`, or the interrupt, saying what was kept) is raised.
 
     Returns the lines of a short summary.
     """
@@ -110,6 +101,9 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
     n_steps = case.steps if steps is None else steps
     every = None if equilibrium else (default_every(n_steps) if every is None else every)
     check_run_memory(case, n_steps, every, max_bytes=max_memory, n_saved=2 if equilibrium else None)
+    large = estimate_sites(case) >= STAGE_SITES
+    if large:
+        stage(f"building the PBD model of {case.name} (about {estimate_sites(case):,} sites)")
     model = pbd.build_model(case)
     folds = None  # the note of a Poisson K beyond the bound, when allowed
     if allow_inversion:
@@ -118,6 +112,8 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
         check_poisson_k(model)
     if equilibrium:
         t0 = time.perf_counter()
+        if large:
+            stage(f"solving the fixed point of {model.n_sites:,} sites")
         try:
             x = pbd.equilibrium(model)
         except (RuntimeError, np.linalg.LinAlgError, ArithmeticError) as e:
@@ -143,19 +139,28 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
         try:
             # overflow is caught as a NumericalError below, not warned about
             with np.errstate(over="ignore", invalid="ignore"):
-                traj = pbd.run(model, steps=n_steps, every=every, save_steps=True, progress=progress)
+                if large:
+                    stage(f"stepping {model.n_sites:,} sites, {n_steps:,} steps")
+                traj = pbd.run(model, steps=n_steps, every=every, save_steps=True,
+                               progress=progress if progress is not None else (None if progress_wanted() else False))
         except (pbd.NumericalError, KeyboardInterrupt) as err:
             partial = getattr(err, "partial", None)
             kept = ""
             if partial is not None:
-                kept = write_partial(model, partial, out, "interrupted" if isinstance(err, KeyboardInterrupt) else str(err))
+                why = (str(err) or "interrupted") if isinstance(err, KeyboardInterrupt) else str(err)
+                if isinstance(err, KeyboardInterrupt):
+                    why += f" at step {int(partial.steps[-1])}, the last step kept"
+                kept = write_partial(model, partial, out, why)
             if isinstance(err, KeyboardInterrupt):
-                raise Interrupted(f"case {case.name!r}: interrupted; " + (kept or "nothing written")) from None
+                # the same kind (Ctrl-C or SIGTERM: the exit status says which), saying what was kept
+                raise type(err)(f"case {case.name!r}: {str(err) or 'interrupted'}; " + (kept or "nothing written")) from None
             raise pbd.NumericalError(f"case {case.name!r}: {err}" + (f"; {kept}" if kept else ""), partial) from None
         traj = _finite_or_raise(case, model, traj, out)
         how = f"{int(traj.steps[-1])} steps in {traj.seconds:.3f} s" + (
             " (stopped on the PE2 tolerance)" if traj.converged else ""
         )
+    if large:
+        stage(f"writing {len(traj.steps)} saved steps into {out}")
     with output_directory(out) as tmp:
         files = pbd.write_run(model, traj, tmp, figures=figures)
     n_lead = int(np.count_nonzero(model.kind == pbd.LEADER))

@@ -14,6 +14,7 @@ then need no source term, and the undeformed lattice is exactly at rest).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass
@@ -334,14 +335,22 @@ class Engine:
         return; `disp` (n_regions, 2) overrides the leaders' displacement.
         Returns the number of bonds broken at this step.
         """
-        nb = self.nb
         lidx, lreg, runs = self.leaders(t)
-        if disp is None:
-            disp = self._displacement(t)
         if runs is not None:
             saved = [(u[0, a:b].copy(), u[1, a:b].copy()) for a, b, _ in runs]
         else:
             saved = u[:, lidx].copy()
+        try:
+            return self._advance(u, out, t, disp, lidx, lreg, runs, saved)
+        except BaseException:  # Ctrl-C inside the step: `u` is still the state at t-1
+            self._restore(u, runs, lidx, saved)
+            raise
+
+    def _advance(self, u, out, t, disp, lidx, lreg, runs, saved) -> int:
+        """`advance` once the leaders' entries of `u` are saved."""
+        nb = self.nb
+        if disp is None:
+            disp = self._displacement(t)
         # 1. the intermediate configuration
         self._set_leaders(u, runs, lidx, disp if runs is not None else disp[lreg].T)
         if self.kernel is not None:
@@ -601,6 +610,13 @@ def run(
     def record(t, uu, prev=None):
         """Save step t (displacements `uu`; `prev` those at t-1 for PE2, None: zero)."""
         i = rec.row()
+        try:
+            _record(i, t, uu, prev)
+        except BaseException:  # Ctrl-C while saving: the row is not kept
+            rec.n -= 1
+            raise
+
+    def _record(i, t, uu, prev):
         x = rec.positions[i]
         np.add(model.reference, uu.T, out=x)
         rec.steps[i] = t
@@ -643,10 +659,21 @@ def run(
             break_step=eng.break_step,
         )
 
+    reached: dict = {}  # the state the stepping loop has reached, for an interrupt
     try:
-        t, u, converged = _relax(model, eng, u, schedule, record)
+        t, u, converged = _relax(model, eng, u, schedule, record, reached)
     except (NumericalError, KeyboardInterrupt) as err:
-        # Ctrl-C, like a blow-up, keeps the steps saved so far on the exception
+        # Ctrl-C, like a blow-up, keeps the steps saved so far on the
+        # exception; Ctrl-C also the state the loop had reached (its PE2
+        # NaN: the step before it is not kept)
+        current = reached.get("tu") if isinstance(err, KeyboardInterrupt) else None
+        if current is not None and eng.fracture is not None:  # bonds a step in hand broke stay intact
+            later = eng.break_step > current[0]
+            eng.broken[later], eng.break_step[later] = False, -1
+        if current is not None and current[0] > rec.steps[rec.n - 1]:
+            with contextlib.suppress(KeyboardInterrupt):
+                record(*current)
+                rec.pe2[rec.n - 1] = np.nan
         last_saved = State(int(rec.steps[rec.n - 1]), rec.positions[rec.n - 1].copy(), eng.broken.copy())
         err.partial = trajectory(last_saved, time.perf_counter() - start)
         raise
@@ -719,11 +746,15 @@ class _Saved:
             self._resize(self.n)
 
 
-def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record) -> tuple[int, np.ndarray, bool]:
+def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record,
+           reached: dict | None = None) -> tuple[int, np.ndarray, bool]:
     """The stepping loop of `run`, from displacements `u` (2, N) at step
     ``schedule.first``; `record(t, u, u_prev)` keeps a saved step. Returns
     (last step, its u, converged). The loop's state is t, u and the scratch
-    arrays made here; `u` may be overwritten."""
+    arrays made here; `u` may be overwritten. `reached["tu"]`, where given,
+    is the last step done and its u (not a copy), whenever the loop can be
+    interrupted."""
+    reached = {} if reached is None else reached
     case = model.case
     t0, last, tol, progress = schedule.first, schedule.last, schedule.tol, schedule.progress
     t = t0
@@ -737,6 +768,7 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
     converged = False
     bound = divergence_bound(model)
     start = time.perf_counter()
+    reached["tu"] = (t, u)
     while t < last:
         t += 1
         eng.advance(u, out, t)
@@ -754,6 +786,7 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
             _check_finite(model, out, t, bound)
             record(t, out, u)
         u, out = out, u
+        reached["tu"] = (t, u)  # (no interrupt is taken between these two lines: no call, no jump)
         if stop:
             converged = True
             break

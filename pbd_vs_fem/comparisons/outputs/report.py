@@ -498,7 +498,7 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
     return ReportResult(html_path, md_path, len(comps), seconds)
 
 
-def report_cli(out, *, quick=False, calibration_dir=None, cases=None) -> str:
-    """`pbd-vs-fem report`: write the report, return a one-line summary."""
-    res = report(out, quick=quick, calibration_dir=calibration_dir, cases=cases)
+def report_cli(out, *, quick=False, calibration_dir=None, cases=None, progress: bool = True) -> str:
+    """`pbd-vs-fem report`: write the report (progress bars where `progress`), return a one-line summary."""
+    res = report(out, quick=quick, calibration_dir=calibration_dir, cases=cases, progress=progress)
     return f"report: {res.n_cases} cases in {res.seconds:.1f} s; wrote {res.html_path} and {res.md_path}"

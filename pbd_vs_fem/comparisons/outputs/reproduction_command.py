@@ -26,9 +26,9 @@ def reproduce_to(out, *, thumbnails: bool = True, **kw) -> Reproduction:
 
 
 def reproduce_cli(out, *, quick: bool = False, readings=None, jobs: Optional[int] = None,
-                  scheduler: Optional[str] = None) -> str:
-    """`pbd-vs-fem reproduce`: run, write, and return a summary."""
-    res = reproduce_to(out, quick=quick, readings=readings, jobs=jobs, scheduler=scheduler)
+                  scheduler: Optional[str] = None, progress: bool = True) -> str:
+    """`pbd-vs-fem reproduce`: run, write (progress bars where `progress`), and return a summary."""
+    res = reproduce_to(out, quick=quick, readings=readings, jobs=jobs, scheduler=scheduler, progress=progress)
     lines = [f"reproduce: {len(res.cases)} cases × {len(res.readings)} readings, {res.n_runs} runs, "
              f"{clock(res)}; best reading: {res.best_reading()}"]
     lines += ["  " + s for s in summary_lines(res)]

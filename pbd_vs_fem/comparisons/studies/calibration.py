@@ -408,9 +408,9 @@ def _calibrate(out, specimen, quick, jobs, scheduler, configs, progress) -> Cali
     return CalibrationResult(tuple(rows), csv_path, md_path, len(todo), len(configs) - len(todo), seconds)
 
 
-def calibrate_cli(out, *, quick=False, base_case=None, jobs=None, scheduler=None) -> str:
-    """`pbd-vs-fem calibrate`: run the sweep, return a short summary."""
-    res = calibrate(out, quick=quick, base_case=base_case, jobs=jobs, scheduler=scheduler)
+def calibrate_cli(out, *, quick=False, base_case=None, jobs=None, scheduler=None, progress: bool = True) -> str:
+    """`pbd-vs-fem calibrate`: run the sweep (a progress bar where `progress`), return a short summary."""
+    res = calibrate(out, quick=quick, base_case=base_case, jobs=jobs, scheduler=scheduler, progress=progress)
     return (
         f"calibration: {len(res.rows)} rows ({res.computed} configurations computed, {res.skipped} already written) "
         f"in {res.seconds:.1f} s\n" + patterns_text(res.rows) + f"\nwrote {res.csv_path} and {res.md_path}"
