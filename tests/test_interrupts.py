@@ -246,7 +246,10 @@ def test_an_interrupted_calibration_keeps_its_rows_marked_partial_and_resumes(tm
     assert "1 configurations computed, 1 already written" in capsys.readouterr().out
     assert not (out / PARTIAL).exists()  # finished: no longer partial
     again = (out / "calibration.csv").read_text().splitlines()
-    assert set(rows) < set(again) and len(again) == 1 + 2 * len(cal.LOADS)  # the kept rows, and the rest
+    def keys(lines):
+        return {",".join(line.split(",")[:8]) for line in lines[1:]}  # lattice .. load, the rows' identity
+
+    assert keys(rows) < keys(again) and len(again) == 1 + 2 * len(cal.LOADS)  # the kept rows, and the rest
 
 
 # --------------------------------------------------------------- report ---
