@@ -22,10 +22,12 @@ ALLOW_INVERSION = ("run a case file's Poisson K at or beyond the case's inversio
                    "case named runs as the paper ran it, with a note")
 
 
-#: From this many sites (estimated before the build) the model build and the
-#: equilibrium solve are announced (`io.stage`): about 2 s each there
-#: (astm_square scaled to 2 x 10^5 sites: build 1.9 s, load 6).
-STAGE_SITES = 200_000
+#: From this many sites (estimated before the build) the model build, the
+#: equilibrium solve, the stepping and the writing are announced
+#: (`io.stage`): the equilibrium solve passes 2 s there (a square body,
+#: benchmarks/bench_pbd.py's, at load 7-8: 5 x 10^4 sites 0.56 s, 2 x 10^5
+#: 17.8 s; the build 0.13 and 0.48 s).
+STAGE_SITES = 100_000
 
 
 def write_partial(model, partial, out, why: str) -> str:

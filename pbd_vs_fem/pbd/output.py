@@ -15,8 +15,9 @@ from .engine import Trajectory
 from .model import PBDModel
 
 #: A VTU series of at least this many points in all (steps x sites) is
-#: announced (`io.stage`): about 2 s of writing (10^6 points: 1.2 s, load 6).
-PROGRESS_POINTS = 2_000_000
+#: announced (`io.stage`): about 2 s of writing (0.17-0.27 million points
+#: a second, 4 files of 5 x 10^4 and 2 x 10^5 sites, load 7-8).
+PROGRESS_POINTS = 500_000
 
 
 def write_npz(model: PBDModel, traj: Trajectory, path, partial: str | None = None) -> Path:
@@ -73,7 +74,7 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
     files = []
     entries = []
     if len(traj.steps) * N >= PROGRESS_POINTS:
-        stage(f"writing {len(traj.steps)} VTU files of {N} points into {vdir}")
+        stage(f"writing {len(traj.steps)} VTU files of {N:,} points")  # (`out_dir` may be a hidden staging directory)
     for i, t in enumerate(traj.steps):
         u = np.column_stack([traj.positions[i] - model.reference, np.zeros(N)])
         mesh = meshio.Mesh(pts, cells, point_data={**fixed, "displacement": u, "PE1": traj.pe1[i], "PE2": traj.pe2[i]})
