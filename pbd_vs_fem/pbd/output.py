@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import atomic_path, stage, write_text
+from . import plots
 from .engine import Trajectory
 from .model import PBDModel
 
@@ -58,7 +59,7 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
     `leader_region` (-1 for non-leaders), `PE1`, `PE2`. A partial run
     (`partial`: why it stopped) says so in a comment of the `.pvd`.
     A series of `PROGRESS_POINTS` points or more is announced (`io.stage`)."""
-    import meshio
+    import meshio  # lazy: meshio's import (0.4 s at load 7), paid only by a run that writes VTU
 
     out_dir = Path(out_dir)
     vdir = out_dir / f"{name}_vtu"
@@ -111,8 +112,6 @@ def write_run(model: PBDModel, trajectory: Trajectory, out_dir, figures: bool = 
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [write_npz(model, trajectory, out_dir / "pbd.npz", partial)]
     if figures:
-        from . import plots
-
         files += plots.write_figures(model, trajectory, out_dir)
     if vtu:
         files += write_vtu_series(model, trajectory, out_dir, partial=partial)
