@@ -12,10 +12,12 @@ import ctypes
 import errno
 import fcntl
 import functools
+import glob
 import json
 import logging
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -288,7 +290,7 @@ def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
     with claim_output(path) as path:
         parent = path.absolute().parent
         target = parent / path.name
-        for stale in parent.glob(f".{path.name}.*.part"):  # left by a killed run
+        for stale in _stale_staging(parent, path.name):  # left by a killed run
             shutil.rmtree(stale, ignore_errors=True)
         staging = None
         try:
@@ -312,6 +314,15 @@ def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
         finally:
             if staging is not None:
                 shutil.rmtree(staging, ignore_errors=True)
+
+
+def _stale_staging(parent: Path, name: str) -> list[Path]:
+    """The staging directories of output directory `name` (`_staging`'s
+    names, ``.NAME.<8 random characters>.part``) -- not those of
+    ``NAME.partial``, which ``.NAME.*.part`` would also match and another
+    run may be writing."""
+    pattern = re.compile(re.escape(f".{name}.") + r"[a-z0-9_]{8}\.part")
+    return [p for p in parent.glob(f".{glob.escape(name)}.*.part") if pattern.fullmatch(p.name) and p.is_dir()]
 
 
 def _staging(parent: Path, name: str) -> Path:

@@ -325,3 +325,14 @@ def test_an_interrupt_message_names_the_kept_directory_not_the_hidden_staging(tm
     line = _line(capsys)
     assert f"stopped with rows in {out / 'reproduction.csv'}" in line and ".part" not in line
     assert f"stopped with rows in {out / 'reproduction.csv'}" in (out / PARTIAL).read_text()
+
+
+def test_a_run_clears_its_own_stale_staging_not_that_of_its_partial_beside(tmp_path, capsys):
+    """A killed run leaves ``.K.<random>.part``; the next run into K removes
+    it, but not ``.K.partial.<random>.part``, which a run writing K.partial
+    (whose lock it does not hold) may be filling."""
+    own, theirs = tmp_path / ".K.abcd_123.part", tmp_path / ".K.partial.abcd_123.part"
+    own.mkdir()
+    theirs.mkdir()
+    assert main(["run", "shear_square", "--out", str(tmp_path / "K"), "--steps", "3", "--no-figures"]) == 0
+    assert not own.exists() and theirs.is_dir()
