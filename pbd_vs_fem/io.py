@@ -414,14 +414,20 @@ def resumable_directory(path) -> Iterator[Path]:
     """Hold the lock of `path`, a directory a command fills in place and a
     rerun resumes (the calibration table: its finished rows are written as
     they come): an interrupt marks it partial (`mark_partial`), a run that
-    finishes removes the mark. Yields the directory (`lock_directory`)."""
+    finishes removes the mark; a failure or an interrupt before anything
+    was written leaves no directory it created. Yields the directory
+    (`lock_directory`)."""
+    existed = os.path.lexists(path)
     with lock_directory(path) as path:
         try:
             yield path
-        except KeyboardInterrupt as err:
+        except BaseException as err:
             with contextlib.suppress(OSError):
-                mark_partial(path, str(err) or "interrupted")
-                err.kept = f"{path} marked partial ({PARTIAL}) until a run finishes it"
+                if not existed and not any(path.iterdir()):
+                    path.rmdir()
+                elif isinstance(err, KeyboardInterrupt):
+                    mark_partial(path, str(err) or "interrupted")
+                    err.kept = f"{path} marked partial ({PARTIAL}) until a run finishes it"
             raise
         with contextlib.suppress(FileNotFoundError):
             (path / PARTIAL).unlink()
