@@ -336,3 +336,26 @@ def test_a_run_clears_its_own_stale_staging_not_that_of_its_partial_beside(tmp_p
     theirs.mkdir()
     assert main(["run", "shear_square", "--out", str(tmp_path / "K"), "--steps", "3", "--no-figures"]) == 0
     assert not own.exists() and theirs.is_dir()
+
+
+# ------------------------------------------------------------------ fem ---
+def test_an_interrupted_fem_keeps_the_finished_one_and_its_field_beside(tmp_path, capsys, monkeypatch):
+    from pbd_vs_fem.fem import output
+
+    out = tmp_path / "F"
+    args = ["fem", "shear_square", "--h", "4", "--order", "1", "--out", str(out)]
+    assert main(args) == 0
+    capsys.readouterr()
+    finished = (out / "fem.vtu").read_bytes()
+
+    def drawing_interrupted(sol, path):
+        raise KeyboardInterrupt  # the field written, the figure not
+
+    monkeypatch.setattr(output, "write_figure", drawing_interrupted)
+    assert main([*args[:-2], "--nu", "0.1", "--out", str(out)]) == 130
+    line = _line(capsys)
+    beside = tmp_path / "F.partial"
+    assert f"kept in {beside}" in line and f"finished output in {out} is kept" in line
+    assert (out / "fem.vtu").read_bytes() == finished and (out / "fem.png").is_file()
+    assert (beside / "fem.vtu").read_bytes() != finished and not (beside / "fem.png").exists()
+    assert (beside / PARTIAL).is_file()
