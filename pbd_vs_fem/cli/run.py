@@ -84,9 +84,12 @@ def run_case(
     one as it was. A Poisson K at or beyond the case's inversion bound
     (`pbd.inversion.check_poisson_k`) is refused unless `allow_inversion`
     (then the summary says so).
-    If the state blows up part-way, or the run is
-    interrupted (Ctrl-C), the steps completed before are written, then the
-    error (`NumericalError`, or the interrupt, saying what was kept) is raised.
+    If the state blows up part-way, or the run is interrupted (Ctrl-C,
+    SIGTERM), the steps saved before, and for an interrupt the state the
+    run had reached, are written as a partial run (`write_partial`: beside
+    a finished run at `out`, which is kept), then the error
+    (`NumericalError`, or the interrupt, saying what was kept) is raised.
+    `progress` (the step bar): None shows it on a terminal only.
 
     Returns the lines of a short summary.
     """
@@ -143,15 +146,15 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
             with np.errstate(over="ignore", invalid="ignore"):
                 if large:
                     stage(f"stepping {model.n_sites:,} sites, {n_steps:,} steps")
-                traj = pbd.run(model, steps=n_steps, every=every, save_steps=True,
-                               progress=progress if progress is not None else (None if progress_wanted() else False))
+                bar = progress if progress is not None else (None if progress_wanted() else False)  # a terminal's
+                traj = pbd.run(model, steps=n_steps, every=every, save_steps=True, progress=bar)
         except (pbd.NumericalError, KeyboardInterrupt) as err:
             partial = getattr(err, "partial", None)
             kept = ""
             if partial is not None:
                 why = (str(err) or "interrupted") if isinstance(err, KeyboardInterrupt) else str(err)
                 if isinstance(err, KeyboardInterrupt):
-                    why += f" at step {int(partial.steps[-1])}, the last step kept"
+                    why += f" at step {int(partial.steps[-1])}"
                 kept = write_partial(model, partial, out, why)
             if isinstance(err, KeyboardInterrupt):
                 # the same kind (Ctrl-C or SIGTERM: the exit status says which), saying what was kept
