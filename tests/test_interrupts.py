@@ -129,6 +129,29 @@ def test_a_fracture_run_interrupted_keeps_the_bonds_broken_by_the_step_it_reache
         assert int(z["broken"][-1]) == int(full.broken[stop])
 
 
+def test_a_run_interrupted_while_writing_keeps_its_whole_trajectory_beside_the_finished_one(tmp_path, capsys,
+                                                                                            monkeypatch):
+    from pbd_vs_fem.pbd import output
+
+    out = tmp_path / "K"
+    assert main(["run", "shear_square", "--out", str(out), "--steps", "20", "--no-figures"]) == 0
+    finished = (out / "pbd.npz").read_bytes()
+    capsys.readouterr()
+
+    def vtu_interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(output, "write_vtu_series", vtu_interrupted)
+    assert main(["run", "shear_square", "--out", str(out), "--steps", "40", "--no-figures"]) == 130
+    line = _line(capsys)
+    beside = tmp_path / "K.partial"
+    assert line.startswith("pbd-vs-fem: interrupted; what was done is kept in ") and str(beside) in line
+    assert (out / "pbd.npz").read_bytes() == finished
+    with np.load(beside / "pbd.npz") as z:  # every step was computed: the trajectory is whole, the directory not
+        assert z["steps"][-1] == 40 and not z["partial"]
+    assert (beside / PARTIAL).is_file() and not (beside / "pbd.pvd").exists()
+
+
 RUN = [sys.executable, "-m", "pbd_vs_fem.cli", "run", "shear_square", "--steps", "1000000000", "--every", "100000000",
        "--no-figures"]
 
