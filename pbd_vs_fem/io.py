@@ -1,8 +1,14 @@
-"""Writing output files so that none is ever left half-written.
+"""Writing output files so that none is ever left half-written, and
+saying what the work is doing.
 
 Each file is written to a temporary name in its own directory and renamed
 into place (`os.replace` is atomic on one file system): an interrupted run
-leaves either the old file or the new one, never a torn one.
+leaves either the old file or the new one, never a torn one. A whole
+output directory is built beside its place and swapped in
+(`output_directory`); an interrupt keeps what was written as a partial
+result, beside a finished output it does not replace (`partial_directory`,
+`mark_partial`). Progress lines go through `logging` (`stage`), shown on a
+terminal (`progress_to_stderr`).
 """
 
 from __future__ import annotations
@@ -397,7 +403,7 @@ def kept_words(where: Path, path: Path) -> str:
 
 
 @contextlib.contextmanager
-def partial_output(path, why: str) -> Iterator[Path]:
+def partial_output(path, why: str) -> Iterator[tuple[Path, Path]]:
     """Write the partial result of an interrupted or stopped command into
     `path`, or beside it where `path` holds a finished output
     (`partial_directory`): a whole directory, as `output_directory` writes
