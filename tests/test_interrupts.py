@@ -275,6 +275,20 @@ def test_an_interrupted_calibration_keeps_its_rows_marked_partial_and_resumes(tm
     assert keys(rows) < keys(again) and len(again) == 1 + 2 * len(cal.LOADS)  # the kept rows, and the rest
 
 
+def test_a_calibration_interrupted_before_its_first_row_leaves_nothing_and_says_so(tmp_path, capsys, monkeypatch):
+    from pbd_vs_fem.comparisons.studies import calibration as cal
+
+    def interrupted(tasks, jobs, scheduler):
+        raise KeyboardInterrupt
+        yield
+
+    monkeypatch.setattr(cal, "_executor_results", interrupted)
+    assert main(["calibrate", "--quick", "--jobs", "1", "--out", str(tmp_path / "cal")]) == 130
+    assert _line(capsys) == ("pbd-vs-fem: calibration interrupted before its first configuration finished (0 of 4): "
+                             "nothing kept")
+    assert list(tmp_path.iterdir()) == []
+
+
 # --------------------------------------------------------------- report ---
 def test_an_interrupted_report_keeps_the_finished_one_and_the_next_resumes_its_sweep(tmp_path, capsys, monkeypatch):
     from pbd_vs_fem.comparisons.outputs import report

@@ -394,6 +394,9 @@ def _calibrate(out, specimen, quick, jobs, scheduler, configs, progress) -> Cali
         if rows:
             write_text(md_path, calibration_markdown(ordered_rows(rows, configs, specimen), specimen))
         n_done = len({row_key(r) for r in rows})
+        if not n_done:
+            raise type(err)(f"calibration interrupted before its first configuration finished (0 of {len(configs)}): "
+                            "nothing kept") from None
         raise type(err)(
             f"calibration interrupted: {n_done} of {len(configs)} configurations kept in {csv_path}"
             + (f" and {md_path}" if rows else "") + "; run the same command again to resume"
