@@ -108,10 +108,12 @@ def test_an_interrupt_inside_a_step_keeps_the_step_before_it_whole(tmp_path, cap
 def test_a_fracture_run_interrupted_keeps_the_bonds_broken_by_the_step_it_reached(tmp_path, capsys, monkeypatch):
     from pbd_vs_fem.pbd import engine
 
-    case = CASES["tensile_square_fracture"]
+    case = CASES["tensile_hexagonal_fracture"]
     model = pbd.build_model(case)
     full = pbd.run(model, steps=60, every=1)
-    stop = int(np.argmax(full.broken > 0)) + 3  # a few steps into the fracture
+    # a step into the fracture after which more bonds break: those the interrupted step broke are undone
+    stop = int(np.flatnonzero(np.diff(full.broken) > 0)[1])
+    assert 0 < full.broken[stop] < full.broken[stop + 1]
     real = engine.Engine.advance
 
     def advance(self, u, o, t, disp=None):
@@ -396,3 +398,36 @@ def test_an_interrupted_fem_keeps_the_finished_one_and_its_field_beside(tmp_path
     assert (out / "fem.vtu").read_bytes() == finished and (out / "fem.png").is_file()
     assert (beside / "fem.vtu").read_bytes() != finished and not (beside / "fem.png").exists()
     assert (beside / PARTIAL).is_file()
+
+
+@pytest.mark.parametrize("backend, hook", [("scipy", "_follower_rows"), ("numba", "_lead_mask")])
+def test_the_engine_hands_back_the_state_it_reached_on_either_path(backend, hook, monkeypatch):
+    """`pbd.run` interrupted inside a step (the leaders of the intermediate
+    configuration set, the followers not yet moved: `hook` is asked then)
+    keeps the saved steps and the step before, bit for bit, on the scipy
+    path and the fused kernels' alike."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    from pbd_vs_fem.pbd import engine
+
+    model = pbd.build_model(CASES["shear_square"])
+    assert (engine.Engine(model, None, backend).kernel is not None) == (backend == "numba")
+    whole = pbd.run(model, steps=36, every=None, backend=backend).positions[-1]
+    real_advance, real_hook, step = engine.Engine._advance, getattr(engine.Engine, hook), [0]
+
+    def advance(self, u, out, t, *a):
+        step[0] = t
+        return real_advance(self, u, out, t, *a)
+
+    def interrupted(self, *a):
+        if step[0] == 37:
+            raise KeyboardInterrupt
+        return real_hook(self, *a)
+
+    monkeypatch.setattr(engine.Engine, "_advance", advance)
+    monkeypatch.setattr(engine.Engine, hook, interrupted)
+    with pytest.raises(KeyboardInterrupt) as info:
+        pbd.run(model, steps=100, every=10, backend=backend)
+    partial = info.value.partial
+    assert partial.steps.tolist() == [0, 10, 20, 30, 36] and partial.state.t == 36
+    np.testing.assert_array_equal(partial.positions[-1], whole)
