@@ -124,6 +124,20 @@ def test_a_mesh_size_beyond_half_the_body_is_refused_naming_the_bound(tmp_path, 
     assert not (tmp_path / "o").exists()
 
 
+def test_a_coarse_mesh_is_accepted_with_a_note_and_a_fine_one_without(tmp_path, capsys):
+    """astm_square is 30 across: --h 10 puts 3 elements there, --h 7.5 four."""
+    assert main(["fem", "astm_square", "--out", str(tmp_path / "o"), "--h", "10", "--order", "1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1] == ("  note: h = 10 puts about 3.0 elements across the body's 30: a coarse mesh, whose numbers are "
+                       "far from converged; h <= 7.5 gives 4 or more")
+    assert main(["fem", "astm_square", "--out", str(tmp_path / "o"), "--h", "7.5", "--order", "1"]) == 0
+    assert "note" not in capsys.readouterr().out
+    from pbd_vs_fem.catalogue import CASES
+    from pbd_vs_fem.cli.common import coarse_mesh_note
+
+    assert [n for n, c in CASES.items() if coarse_mesh_note(c)] == []  # the catalogue's own meshes are fine
+
+
 def test_equilibrium_of_a_case_without_a_fixed_point_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
     from pbd_vs_fem import pbd
 

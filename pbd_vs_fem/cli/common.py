@@ -183,6 +183,24 @@ def add_fem_options(p) -> None:
     p.add_argument("--plane", choices=PLANES, help="plane stress or plane strain (default: the case's)")
 
 
+#: Fewer elements than this across the body's smaller extent make the
+#: summary of `fem` and `compare` say the mesh is coarse.
+COARSE_ELEMENTS = 4
+
+
+def coarse_mesh_note(case) -> str | None:
+    """A note where the case's FEM mesh size puts fewer than
+    `COARSE_ELEMENTS` elements across the body (accepted, since the field
+    is still defined, but not silently), else None."""
+    x0, y0, x1, y1 = case.shape.bounds
+    across = min(x1 - x0, y1 - y0)
+    if case.fem.h * COARSE_ELEMENTS <= across:
+        return None
+    return (f"note: h = {case.fem.h:g} puts about {across / case.fem.h:.1f} elements across the body's {across:g}: "
+            f"a coarse mesh, whose numbers are far from converged; h <= {across / COARSE_ELEMENTS:g} gives "
+            f"{COARSE_ELEMENTS} or more")
+
+
 def with_fem_options(case, args):
     """The case with the command line's FEM settings (the only place they
     are applied; `FEMSettings` checks them); a ν that the plane refuses is

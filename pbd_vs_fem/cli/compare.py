@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..fast import painters as fast_painters
 from ..io import claim_output, progress_wanted
-from .common import KEPT_ON_INTERRUPT, add_fem_options, describe, is_catalogue_name, load_case, out_dir, with_fem_options
+from .common import KEPT_ON_INTERRUPT, add_fem_options, coarse_mesh_note, describe, is_catalogue_name, load_case, out_dir, with_fem_options
 from .fem import fem_trouble
 from .run import ALLOW_INVERSION
 
@@ -54,6 +54,9 @@ def command(args) -> int:
         with claim_output(out), fem_trouble(case):  # the lock before the work
             print(compare_case_cli(case, out, say=say, painters=painters,
                                    allow_inversion=args.allow_inversion or is_catalogue_name(args.case)))
+        note = coarse_mesh_note(case)
+        if note is not None:
+            print(note)
     except BaseException:
         if painters is not None:
             painters.cancel()

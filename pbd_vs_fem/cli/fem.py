@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 
 from ..io import claim_output, stage
-from .common import KEPT_ON_INTERRUPT, add_fem_options, describe, load_case, out_dir, with_fem_options
+from .common import KEPT_ON_INTERRUPT, add_fem_options, coarse_mesh_note, describe, load_case, out_dir, with_fem_options
 
 
 @contextlib.contextmanager
@@ -49,4 +49,7 @@ def command(args) -> int:
     for name, force in summary["reactions"].items():
         print(f"  reaction on {name}: ({force[0]:.6g}, {force[1]:.6g})")
     print(f"  wrote {', '.join(str(f) for f in summary['files'])}")
+    note = coarse_mesh_note(case)
+    if note is not None:
+        print(f"  {note}")
     return 0
