@@ -314,6 +314,10 @@ def output_directory(path, keep: tuple[str, ...] = ()) -> Iterator[Path]:
                 _keep_interrupted(err, staging, target)
                 staging = None
             raise
+        except ValueError as err:  # a message names the file by its final path, not the hidden staging one
+            if staging is not None:
+                err.args = _renamed(err.args, staging, target)
+            raise
         except OSError as e:
             raise OutputError(describe_os_error(e, path, staging=staging, target=path)
                               + f"; {path} was left as it was") from None
@@ -455,8 +459,13 @@ def _keep_interrupted(err: BaseException, staging: Path, target: Path) -> None:
     except (OutputError, OSError):
         shutil.rmtree(staging, ignore_errors=True)
         return
-    err.args = tuple(a.replace(str(staging), str(where)) if isinstance(a, str) else a for a in err.args)
+    err.args = _renamed(err.args, staging, where)
     err.kept = kept_words(where, target)
+
+
+def _renamed(args: tuple, staging: Path, where: Path) -> tuple:
+    """An exception's `args` with the staging directory's name replaced by `where`."""
+    return tuple(a.replace(str(staging), str(where)) if isinstance(a, str) else a for a in args)
 
 
 # ------------------------------------------------------------- progress ---

@@ -431,3 +431,13 @@ def test_the_engine_hands_back_the_state_it_reached_on_either_path(backend, hook
     partial = info.value.partial
     assert partial.steps.tolist() == [0, 10, 20, 30, 36] and partial.state.t == 36
     np.testing.assert_array_equal(partial.positions[-1], whole)
+
+
+def test_an_error_inside_an_output_directory_names_the_final_path_not_the_staging_one(tmp_path):
+    from pbd_vs_fem.io import output_directory
+
+    with pytest.raises(ValueError) as info:
+        with output_directory(tmp_path / "R") as tmp:
+            raise ValueError(f"{tmp / 'calibration' / 'calibration.csv'} holds rows of another specimen")
+    assert str(info.value) == f"{tmp_path / 'R' / 'calibration' / 'calibration.csv'} holds rows of another specimen"
+    assert list(tmp_path.iterdir()) == []
