@@ -191,8 +191,9 @@ def add_parser(sub) -> None:
         "DIR/configuration.png   the saved steps over a PE1 contour (and .pdf)\n"
         "DIR/tracked_x.png       x(t) of the tracked sites, where the case has some\n"
         "DIR/pbd.pvd, pbd_vtu/   the series for ParaView\n"
-        "Interrupted (Ctrl-C, SIGTERM) or blown up, it keeps the steps done: in DIR, or beside it in DIR.partial\n"
-        "where DIR holds a finished run, which stays as it was (each marked PARTIAL.txt)."))
+        "Interrupted (Ctrl-C, SIGTERM) or blown up, it keeps the steps done (interrupted, also the state it had\n"
+        "reached): in DIR, or beside it in DIR.partial where DIR holds a finished run, which stays as it was;\n"
+        "marked partial by PARTIAL.txt, in pbd.npz (partial, partial_reason, stopped_at) and in pbd.pvd."))
     r.add_argument("case", help="a catalogue name (pbd-vs-fem cases) or a .toml case file")
     r.add_argument("--out", required=True, type=out_dir, metavar="DIR", help="output directory")
     r.add_argument("--every", type=positive_int("--every"),
