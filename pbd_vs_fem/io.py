@@ -406,6 +406,16 @@ def kept_words(where: Path, path: Path) -> str:
         f"; the finished output in {path} is kept as it was" if where != path else "")
 
 
+def earlier_partial_note(path) -> str | None:
+    """A note where the finished output `path` has beside it the partial
+    result of an earlier interrupted command (`PATH.partial`, which a
+    finished run leaves alone), else None."""
+    beside = Path(path).with_name(Path(path).name + PARTIAL_SUFFIX)
+    if not (beside / PARTIAL).is_file():
+        return None
+    return f"note: {beside} holds the partial result of an earlier interrupted run; remove it when done with it"
+
+
 @contextlib.contextmanager
 def partial_output(path, why: str) -> Iterator[tuple[Path, Path]]:
     """Write the partial result of an interrupted or stopped command into

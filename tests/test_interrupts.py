@@ -74,6 +74,13 @@ def test_an_interrupted_rerun_keeps_the_finished_run_and_the_state_it_had_reache
             assert np.isnan(z["pe2"][-1]).all() and np.isfinite(z["pe1"][-1]).all()  # no step 35 to measure PE2
         pvd = (beside / "pbd.pvd").read_text()
         assert "<!-- partial: interrupted at step 36" in pvd and 'timestep="36"' in pvd
+    # a finished run leaves the partial beside it alone, and says it is there
+    monkeypatch.setattr(engine.Engine, "advance", real)
+    assert main(["run", "shear_square", "--out", str(out), "--steps", "20", "--no-figures"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (f"  note: {beside} holds the partial result of an earlier "
+                                                        "interrupted run; remove it when done with it")
+    assert (beside / PARTIAL).is_file()
+    monkeypatch.setattr(engine.Engine, "advance", advance)
     # into a new directory, or over a partial one, the partial goes where asked
     assert main(["run", "shear_square", "--out", str(beside), "--steps", "500", "--every", "10"]) == 130
     assert f"kept in {beside / 'pbd.npz'}" in _line(capsys)

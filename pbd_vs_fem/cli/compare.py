@@ -7,7 +7,8 @@ from pathlib import Path
 
 from ..fast import painters as fast_painters
 from ..io import claim_output, progress_wanted
-from .common import KEPT_ON_INTERRUPT, add_fem_options, coarse_mesh_note, describe, is_catalogue_name, load_case, out_dir, with_fem_options
+from .common import (KEPT_ON_INTERRUPT, add_fem_options, coarse_mesh_note, describe, is_catalogue_name, load_case,
+                     out_dir, with_fem_options)
 from .fem import fem_trouble
 from .run import ALLOW_INVERSION
 

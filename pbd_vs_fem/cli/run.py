@@ -11,7 +11,8 @@ import numpy as np
 from .. import pbd
 from ..case import Case
 from ..pbd import rules
-from ..io import claim_output, default_every, output_directory, partial_output, progress_wanted, stage
+from ..io import (claim_output, default_every, earlier_partial_note, output_directory, partial_output, progress_wanted,
+                  stage)
 from ..pbd.engine import divergence_bound
 from ..pbd.inversion import beyond_bound, check_poisson_k
 from ..pbd.memory import check_run_memory, estimate_sites
@@ -158,7 +159,8 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
                 kept = write_partial(model, partial, out, why)
             if isinstance(err, KeyboardInterrupt):
                 # the same kind (Ctrl-C or SIGTERM: the exit status says which), saying what was kept
-                raise type(err)(f"case {case.name!r}: {str(err) or 'interrupted'}; " + (kept or "nothing written")) from None
+                said = f"case {case.name!r}: {str(err) or 'interrupted'}; " + (kept or "nothing written")
+                raise type(err)(said) from None
             raise pbd.NumericalError(f"case {case.name!r}: {err}" + (f"; {kept}" if kept else ""), partial) from None
         traj = _finite_or_raise(case, model, traj, out)
         how = f"{int(traj.steps[-1])} steps in {traj.seconds:.3f} s" + (
@@ -178,6 +180,8 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
     ]
     if folds is not None:
         lines.append(f"  note: {folds}")
+    if earlier_partial_note(out) is not None:
+        lines.append(f"  {earlier_partial_note(out)}")
     return lines
 
 

@@ -85,7 +85,7 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
         files.append(fname)
         entries.append(f'    <DataSet timestep="{int(t)}" part="0" file="{vdir.name}/{fname.name}"/>')
     pvd = out_dir / f"{name}.pvd"
-    note = "" if partial is None else f"<!-- partial: {_comment(partial)}; the last step kept is {int(traj.steps[-1])} -->\n"
+    note = "" if partial is None else f"<!-- partial: {_comment(partial)}; last step kept {int(traj.steps[-1])} -->\n"
     text = (
         '<?xml version="1.0"?>\n' + note +
         '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
