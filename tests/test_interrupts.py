@@ -238,6 +238,29 @@ def test_an_interrupted_compare_keeps_the_finished_one_and_its_metrics_beside_ma
     assert sorted(p.name for p in tmp_path.iterdir()) == ["C", "C.partial"]
 
 
+def test_a_compare_interrupted_in_its_fit_keeps_the_error_measured_at_the_cases_nu(tmp_path, capsys, monkeypatch):
+    """With the painters (the command line's default), the state at the
+    case's ν is handed out before the fit: an interrupt of the fit keeps
+    its metrics, marked partial, beside the figures drawn of it."""
+    from pbd_vs_fem.comparisons.studies import compare
+
+    monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "1")
+    out = tmp_path / "C"
+    assert main([*COMPARE, "--out", str(out)]) == 0
+    capsys.readouterr()
+    finished = json.loads((out / "metrics.json").read_text())
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(compare, "_fit", interrupted)
+    assert main([*COMPARE, "--out", str(out)]) == 130
+    assert f"kept in {tmp_path / 'C.partial'}" in _line(capsys)
+    m = json.loads((tmp_path / "C.partial" / "metrics.json").read_text())
+    assert m["partial"] is True and m["error_rms"] == finished["error_rms"] and "nu_fit" not in m
+    assert json.loads((out / "metrics.json").read_text()) == finished
+
+
 def test_a_compare_interrupted_before_it_wrote_anything_keeps_nothing(tmp_path, capsys, monkeypatch):
     from pbd_vs_fem.comparisons.studies import compare
 

@@ -139,11 +139,18 @@ def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, p
         t0 = time.perf_counter()
         with output_directory(out) as tmp:
             sent: list[str] = []
+            latest = []  # the last partial state handed out: an interrupt keeps its metrics
 
             def ready(state, names):
+                latest[:] = [state]
                 sent.extend(figure_data.submit(painters, state, tmp, names))
 
-            comp = compare_case(case, say=say, ready=ready if painters is not None else None)
+            try:
+                comp = compare_case(case, say=say, ready=ready if painters is not None else None)
+            except KeyboardInterrupt:
+                if latest:  # the numbers measured so far, marked partial by `io.output_directory`
+                    write_json(tmp / "metrics.json", latest[0].metrics)
+                raise
             files = write_comparison(comp, tmp, painters=painters, sent=sent)
     except BaseException:
         if painters is not None:
