@@ -508,7 +508,8 @@ def test_sigterm_of_calibrate_stops_its_workers_and_writes_the_summary(tmp_path)
 
 def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
     """SIGTERM while the painter's figures are being drawn: status 143, one
-    line, no output directory, and the painter and its jobs gone."""
+    line, what was written kept in the (new) output directory marked partial
+    (tests/test_interrupts.py), and the painter and its jobs gone."""
     import psutil
 
     out = tmp_path / "cmp"
@@ -519,7 +520,9 @@ def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
     assert p.returncode == 143
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "terminated" in lines[0]
-    assert not out.exists() and not list(tmp_path.iterdir())
+    if out.exists():  # the figures drawn before the signal
+        assert f"kept in {out}, marked partial" in lines[0] and (out / "PARTIAL.txt").is_file()
+    assert [p.name for p in tmp_path.iterdir()] in ([], ["cmp"])  # no staging directory or lock left
     gone, alive = psutil.wait_procs(painters, timeout=60)
     assert not alive, [w.pid for w in alive]
 
