@@ -258,9 +258,9 @@ def test_ctrl_c_keeps_the_finished_steps_and_says_so(tmp_path, capsys, monkeypat
     out = tmp_path / "o"
     assert main(["run", "shear_square", "--out", str(out), "--every", "10", "--steps", "500"]) == 130
     line = capsys.readouterr().err.strip()
-    assert line.count("\n") == 0 and "interrupted" in line and "steps 0..30 kept" in line and str(out) in line
+    assert line.count("\n") == 0 and "interrupted" in line and "steps 0..36 kept" in line and str(out) in line
     with np.load(out / "pbd.npz") as z:
-        assert z["steps"].tolist() == [0, 2, 10, 20, 30]  # step 2 is the figure's
+        assert z["steps"].tolist() == [0, 2, 10, 20, 30, 36]  # step 2 is the figure's, 36 the state reached
         assert np.isfinite(z["positions"]).all()
 
 
@@ -508,7 +508,8 @@ def test_sigterm_of_calibrate_stops_its_workers_and_writes_the_summary(tmp_path)
 
 def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
     """SIGTERM while the painter's figures are being drawn: status 143, one
-    line, no output directory, and the painter and its jobs gone."""
+    line, what was written kept in the (new) output directory marked partial
+    (tests/test_interrupts.py), and the painter and its jobs gone."""
     import psutil
 
     out = tmp_path / "cmp"
@@ -519,7 +520,9 @@ def test_sigterm_of_compare_stops_its_painter_and_leaves_nothing(tmp_path):
     assert p.returncode == 143
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "terminated" in lines[0]
-    assert not out.exists() and not list(tmp_path.iterdir())
+    if out.exists():  # the figures drawn before the signal
+        assert f"kept in {out}, marked partial" in lines[0] and (out / "PARTIAL.txt").is_file()
+    assert [p.name for p in tmp_path.iterdir()] in ([], ["cmp"])  # no staging directory or lock left
     gone, alive = psutil.wait_procs(painters, timeout=60)
     assert not alive, [w.pid for w in alive]
 

@@ -320,20 +320,22 @@ class Engine:
             disp = self._displacement(t)
         values = disp if runs is not None else disp[lreg].T
         saved = [(u[0, a:b].copy(), u[1, a:b].copy()) for a, b, _ in runs] if runs is not None else u[:, lidx].copy()
-        # 1. the intermediate configuration
-        self._set_leaders(u, runs, lidx, values)
-        if self.kernel is not None:
-            newly = self._fused_step(u, out, t, lidx)
-        else:
-            self._follow_rollers(t)
-            newly = self._break_bonds(u, t)
-            self._refresh_weights(u)
-            # 2. all followers at once: out = W u_int + c
-            self._followers(u, out, lidx, lreg)
-            self._set_leaders(out, runs, lidx, values)
-            # 3. the frame follows its assigned body sites
-            self._frame(out)
-        self._restore(u, runs, lidx, saved)
+        try:
+            # 1. the intermediate configuration
+            self._set_leaders(u, runs, lidx, values)
+            if self.kernel is not None:
+                newly = self._fused_step(u, out, t, lidx)
+            else:
+                self._follow_rollers(t)
+                newly = self._break_bonds(u, t)
+                self._refresh_weights(u)
+                # 2. all followers at once: out = W u_int + c
+                self._followers(u, out, lidx, lreg)
+                self._set_leaders(out, runs, lidx, values)
+                # 3. the frame follows its assigned body sites
+                self._frame(out)
+        finally:  # also on Ctrl-C inside the step: `u` is then still the state at t-1
+            self._restore(u, runs, lidx, saved)
         return newly
 
     def _fused_step(self, u, out, t, lidx) -> int:
