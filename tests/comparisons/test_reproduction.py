@@ -506,3 +506,42 @@ def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_ch
     assert fig4 and all("not varied yet: the form of da, which rows lead" in r["unstated"] for r in fig4)
     assert isinstance(res, Reproduction) and "the form of da" in reproduction_page.markdown(res)
 
+
+
+def test_an_interrupted_reproduce_hands_on_the_readings_whose_runs_all_finished(monkeypatch, tmp_path):
+    """Ctrl-C during the matrix: the readings whose runs had all finished
+    come with the interrupt, their verdicts those of an uninterrupted run;
+    the reading left unfinished is not among them."""
+    from pbd_vs_fem.comparisons.studies.reproduction import runner
+
+    readings = [rp.parse_reading("default"), rp.parse_reading("frame static")]
+    kw = dict(cases=["shear_square"], readings=readings, jobs=1, progress=False, pair_study=False, variants=())
+    whole = rp.reproduce(**kw)
+    real = runner.run_jobs
+
+    def last_job_interrupted(jobs_in, *a, **k):
+        jobs_in = list(jobs_in)
+
+        def interrupted(arg):
+            raise KeyboardInterrupt
+
+        return real(jobs_in[:-1] + [(interrupted, None)] if jobs_in else jobs_in, *a, **k)
+
+    monkeypatch.setattr(runner, "run_jobs", last_job_interrupted)
+    with pytest.raises(KeyboardInterrupt) as info:
+        rp.reproduce(**kw)
+    part = info.value.partial
+    assert part is not None and 0 < len(part.readings) < len(readings)
+    kept = {r for r, _ in part.readings}
+    assert part.verdicts == tuple(v for v in whole.verdicts if v.reading in kept)
+    # and the command's writer writes them (the CLI then marks the directory partial)
+    def interrupted_study(**kw):
+        err = KeyboardInterrupt()
+        err.partial = part
+        raise err
+
+    monkeypatch.setattr(reproduction_command, "reproduce", interrupted_study)
+    with pytest.raises(KeyboardInterrupt):
+        reproduction_command.reproduce_to(tmp_path, thumbnails=False)
+    rows = list(csv.DictReader((tmp_path / "reproduction.csv").open()))
+    assert rows and {r["reading"] for r in rows} == kept

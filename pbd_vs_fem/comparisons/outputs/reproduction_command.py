@@ -19,8 +19,13 @@ def reproduce_to(out, *, thumbnails: bool = True, **kw) -> Reproduction:
     """`reproduce` (keywords as it takes them) with its files written to
     `out`: reproduction.csv, .md, .html and, with `thumbnails`, the
     matrix's images under out/thumbs."""
-    res = reproduce(figure=thumbnail if thumbnails else None,
-                    figure_dir=Path(out) / "thumbs" if thumbnails else None, **kw)
+    try:
+        res = reproduce(figure=thumbnail if thumbnails else None,
+                        figure_dir=Path(out) / "thumbs" if thumbnails else None, **kw)
+    except KeyboardInterrupt as err:  # the readings that finished are written (the directory is marked partial)
+        if getattr(err, "partial", None) is not None:
+            write_reproduction(err.partial, out)
+        raise
     write_reproduction(res, out)
     return res
 

@@ -145,10 +145,24 @@ def run_catalogue(plan: Plan, objs, pair_study: bool, *, jobs, scheduler, progre
                     reuse[(variant, which)] = (n, eff)
     extra = [j for j in pair_jobs(None) if j[1][0] not in reuse] if pair_study else []
     first = [k for k in plan.jobs if k not in plan.waiting]
-    done = run_jobs(_run_jobs_of(plan, first, objs, figure, figure_dir) + _variant_jobs(objs, variants) + extra,
-                    jobs, scheduler=scheduler, progress=progress)
+    done = {}
+    try:
+        done.update(run_jobs(_run_jobs_of(plan, first, objs, figure, figure_dir) + _variant_jobs(objs, variants)
+                             + extra, jobs, scheduler=scheduler, progress=progress))
+        _fracture_readings(plan, objs, done, jobs=jobs, scheduler=scheduler, progress=progress, figure=figure,
+                           figure_dir=figure_dir)
+    except KeyboardInterrupt as err:  # hand on every run finished so far
+        done.update(getattr(err, "partial", None) or {})
+        err.partial = done
+        raise
     pair = {k: done.pop(k) for k in list(done) if k[0] in PAIR_VARIANTS and k[1] in ("dog", "rect")}
     pair.update({pk: done[rk][0] for pk, rk in reuse.items()})
+    return done, pair
+
+
+def _fracture_readings(plan: Plan, objs, done: dict, *, jobs, scheduler, progress, figure, figure_dir) -> None:
+    """The runs that wait on a reading about fracture: the same run as the
+    default where that broke nothing, run anew where it did (into `done`)."""
     rest = []
     for k, base in plan.waiting.items():
         if done[base][0].break_step.max(initial=-1) >= 0:
@@ -157,7 +171,16 @@ def run_catalogue(plan: Plan, objs, pair_study: bool, *, jobs, scheduler, progre
             done[k] = done[base]
     done.update(run_jobs(_run_jobs_of(plan, rest, objs, figure, figure_dir), jobs, scheduler=scheduler,
                          progress=progress, desc="reproduce (fracture readings)"))
-    return done, pair
+
+
+def _verdicts(readings, names, plan: Plan, done: dict) -> tuple:
+    """Every claim's verdict under each of `readings`, from the runs `done`."""
+    out = []
+    for rname, _ in readings:
+        same = {n: done[plan.cell[(rname, n)]][0] for n in names}
+        for n in names:
+            out.extend(verdicts_for(n, rname, same))
+    return tuple(out)
 
 
 def reproduce(*, quick: bool = False, readings=None, cases=None, progress: bool = True, jobs: Optional[int] = None,
@@ -189,18 +212,23 @@ def reproduce(*, quick: bool = False, readings=None, cases=None, progress: bool 
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
         raise ValueError(f"unknown variants {unknown}; accepted: {', '.join(VARIANTS)}")
-    done, pair_runs = run_catalogue(plan, objs, pair_study, jobs=jobs, scheduler=scheduler, progress=progress,
-                                    figure=figure, figure_dir=figure_dir, variants=variants)
-    verdicts = []
-    for rname, _ in rd:
-        same = {n: done[plan.cell[(rname, n)]][0] for n in names}
-        for n in names:
-            verdicts.extend(verdicts_for(n, rname, same))
+    try:
+        done, pair_runs = run_catalogue(plan, objs, pair_study, jobs=jobs, scheduler=scheduler, progress=progress,
+                                        figure=figure, figure_dir=figure_dir, variants=variants)
+    except KeyboardInterrupt as err:  # the readings whose runs all finished, evaluated, go with the interrupt
+        done = getattr(err, "partial", None) or {}
+        finished = tuple((r, d) for r, d in rd if all(plan.cell[(r, n)] in done for n in names))
+        err.partial = Reproduction(_verdicts(finished, names, plan, done), finished, tuple(names),
+                                   {c: done[k][1] for c, k in plan.cell.items() if k in done and c[0] in dict(finished)},
+                                   time.perf_counter() - t0, len({id(r) for r in done.values()}),
+                                   cpu_seconds=cpu_seconds() - c0) if finished else None
+        raise
+    verdicts = _verdicts(rd, names, plan, done)
     figures = {cell: done[k][1] for cell, k in plan.cell.items()}
     varied = variant_verdicts(done, plan, names, variants)
     pair = tuple(pair_rows(pair_runs, list(PAIR_VARIANTS))) if pair_study else ()
     n = min(jobs or os.cpu_count() or 1, len(plan.jobs))
     where = (f"the Dask cluster at {scheduler}, whose CPU time is not counted" if scheduler
              else f"{n} worker processes" if n > 1 else "this process")
-    return Reproduction(tuple(verdicts), rd, tuple(names), figures, time.perf_counter() - t0,
+    return Reproduction(verdicts, rd, tuple(names), figures, time.perf_counter() - t0,
                         len({id(r) for r in done.values()}), pair, cpu_seconds() - c0, where, varied)

@@ -59,9 +59,13 @@ def run_jobs(jobs_in: Iterable[tuple[Callable, object]], jobs: Optional[int] = N
     else:
         done = _on_processes(jobs_in, n)
     results = {}
-    with tqdm(total=len(jobs_in), desc=desc, unit="run", disable=not progress) as bar:
-        for key, result in done:
-            results[key] = result
-            bar.update(1)
-            bar.set_postfix_str(str(key[0]))
+    try:
+        with tqdm(total=len(jobs_in), desc=desc, unit="run", disable=not progress) as bar:
+            for key, result in done:
+                results[key] = result
+                bar.update(1)
+                bar.set_postfix_str(str(key[0]))
+    except KeyboardInterrupt as err:  # the runs finished so far go with the interrupt
+        err.partial = results
+        raise
     return results
