@@ -328,3 +328,19 @@ def test_the_nu_range_the_help_states_is_the_one_the_fem_settings_accept(plane):
     for nu in (lo, hi):
         with pytest.raises(ValueError):
             FEMSettings(nu=nu, plane=plane)
+
+
+@pytest.mark.parametrize("gauge, says", [("xmin = 500.0\nxmax = 600.0", "holds 0 follower sites"),
+                                         ("xmin = 8.0\nxmax = 8.0", "on one line")])
+def test_a_gauge_section_the_fit_cannot_use_is_refused_before_any_work(gauge, says, tmp_path, capsys, monkeypatch):
+    from pbd_vs_fem import pbd
+
+    text = EXAMPLE.read_text()
+    assert "[gauge]\nxmin = 8.0\nxmax = 16.0" in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("[gauge]\nxmin = 8.0\nxmax = 16.0", "[gauge]\n" + gauge))
+    monkeypatch.setattr(pbd, "build_model", lambda *a, **k: pytest.fail("the work started"))
+    assert main(["compare", str(bad), "--out", str(tmp_path / "c")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert f"{bad}: gauge: the gauge section" in line and says in line and "accepted:" in line
+    assert not (tmp_path / "c").exists()

@@ -286,7 +286,9 @@ def site_errors(case: Case) -> dict[str, str]:
 
     ``neighbours.k`` (more neighbours than the lattice offers), ``shape``
     (no site inside it), ``leaders[i].region`` (a region that selects no
-    body site) and ``tracked[i]`` (a point off the body). These are the
+    body site), ``tracked[i]`` (a point off the body) and ``gauge`` (a
+    gauge section without three follower sites off one line, which the
+    gauge Poisson ratio's fit needs). These are the
     checks `build_model` makes, without building the model.
     """
     errors = {}
@@ -300,9 +302,26 @@ def site_errors(case: Case) -> dict[str, str]:
         errors["shape"] = _no_site(case)
         return errors
     bref = lat.positions(g, body)
-    errors.update({f"leaders[{r}].region": m for r, m in _leader_regions(case, bref, tol)[1].items()})
+    region_of, leader_problems = _leader_regions(case, bref, tol)
+    errors.update({f"leaders[{r}].region": m for r, m in leader_problems.items()})
     errors.update({f"tracked[{n}]": m for n, m in _tracked_sites(case, bref, g.spacing)[1].items()})
+    gauge = _gauge_problem(case, bref[region_of < 0])
+    if gauge:
+        errors["gauge"] = gauge
     return errors
+
+
+def _gauge_problem(case: Case, followers: np.ndarray) -> str | None:
+    """Why the gauge section cannot carry the gauge Poisson ratio's fit
+    (it needs three follower sites there, not on one line), or None."""
+    inside = followers[case.gauge.contains(followers)]
+    spread = np.linalg.matrix_rank(inside - inside.mean(axis=0), tol=1e-9) if len(inside) else 0
+    if len(inside) >= 3 and spread == 2:
+        return None
+    return (f"the gauge section {case.gauge} holds {len(inside)} follower sites"
+            f"{' on one line' if len(inside) >= 3 else ''}; accepted: a box that holds at least 3 follower "
+            f"sites not on one line (the body's followers lie in x in [{followers[:, 0].min():g}, "
+            f"{followers[:, 0].max():g}], y in [{followers[:, 1].min():g}, {followers[:, 1].max():g}])")
 
 
 def _basis_offsets(offs, nbasis: int):
