@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
 def command(args) -> int:
     from ..comparisons.studies.calibration import calibrate_cli  # lazy: the studies and scikit-fem, 0.2 s of CPU at start-up (of 0.8), only for this command
 
-    base = load_case(args.case) if args.case else None
+    base = load_case(args.case, compares=True) if args.case else None
     with resumable_directory(args.out):  # the lock before the work; an interrupt marks the table partial
         print(calibrate_cli(args.out, quick=args.quick, base_case=base, jobs=args.jobs, scheduler=args.scheduler,
                             progress=progress_wanted()))

@@ -135,29 +135,32 @@ def is_catalogue_name(spec: str) -> bool:
     return spec in CASES and not is_case_file(spec)
 
 
-def _site_lines(case, source: str, max_memory=None) -> list[tuple[str, str]]:
-    """(key, line) of each problem only the lattice sites reveal. The
-    memory guard comes first: the sites alone may not fit."""
+def _site_lines(case, source: str, max_memory=None, gauge: bool = False) -> list[tuple[str, str]]:
+    """(key, line) of each problem only the lattice sites reveal (the gauge
+    section's too with `gauge`, for a command that compares). The memory
+    guard comes first: the sites alone may not fit."""
     try:
         check_run_memory(case, max_bytes=max_memory, n_saved=0)  # the model alone, before it is built
     except ValueError as e:
         return [("", f"{source}: {e}")]
-    return [(key, f"{source}: {key}: {msg}") for key, msg in site_errors(case).items()]
+    return [(key, f"{source}: {key}: {msg}") for key, msg in site_errors(case, gauge).items()]
 
 
-def check_sites(case, source: str, max_memory=None) -> None:
+def check_sites(case, source: str, max_memory=None, gauge: bool = False) -> None:
     """Refuse a case whose lattice does not fit its shape or leader
-    regions (`pbd.model.site_errors`), with `CaseFileError`."""
-    lines = _site_lines(case, source, max_memory)
+    regions (`pbd.model.site_errors`; with `gauge` its gauge section too),
+    with `CaseFileError`."""
+    lines = _site_lines(case, source, max_memory, gauge)
     if lines:
         raise CaseFileError([line for _, line in lines])
 
 
-def load_case(spec: str, max_memory=None):
+def load_case(spec: str, max_memory=None, compares: bool = False):
     """A catalogue case by name, or a case file read with every mistake
     reported at once: the schema's, and the site checks' on the case as
     read (each table in error at its defaults, `CaseFileError.stand_in`),
-    except those under a key already in error."""
+    except those under a key already in error; `compares`: the gauge
+    section's check too (a command that compares PBD with FEM)."""
     if not is_case_file(spec):
         return resolve_case(spec)
     try:
@@ -165,10 +168,10 @@ def load_case(spec: str, max_memory=None):
     except CaseFileError as e:
         if e.stand_in is None:
             raise
-        more = [line for key, line in _site_lines(e.stand_in, spec, max_memory)
+        more = [line for key, line in _site_lines(e.stand_in, spec, max_memory, compares)
                 if key and key not in e.keys and key.split(".", 1)[0] not in e.keys]
         raise CaseFileError(e.errors + more) from None
-    check_sites(case, spec, max_memory)
+    check_sites(case, spec, max_memory, compares)
     return case
 
 

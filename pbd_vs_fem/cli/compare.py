@@ -46,7 +46,7 @@ def command(args) -> int:
     try:
         from ..comparisons.outputs.comparison import compare_case_cli  # lazy: the studies and scikit-fem (0.2 s of CPU) load while the painter starts
 
-        case = with_fem_options(load_case(args.case), args)
+        case = with_fem_options(load_case(args.case, compares=True), args)
         out = args.out if args.out is not None else Path("out") / case.name
         say = _say if progress_wanted() else None  # each stage, on a terminal
         if case.fem.model != "linear":  # Newton solves with load steps: say what is happening

@@ -54,7 +54,7 @@ def command(args) -> int:
 
     if args.calibration is not None:
         check_calibration(args.calibration)
-    cases = [load_case(c) for c in args.cases] if args.cases else None
+    cases = [load_case(c, compares=True) for c in args.cases] if args.cases else None
     with claim_output(args.out):  # the lock before the work
         print(report_cli(args.out, quick=args.quick, calibration_dir=args.calibration, cases=cases,
                          progress=progress_wanted()))

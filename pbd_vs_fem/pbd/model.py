@@ -280,15 +280,15 @@ def _tracked_sites(case: Case, bref: np.ndarray, spacing: float) -> tuple[np.nda
     return idx, problems
 
 
-def site_errors(case: Case) -> dict[str, str]:
+def site_errors(case: Case, gauge: bool = False) -> dict[str, str]:
     """The problems of `case` that only its lattice sites reveal, keyed by
     the case-file key each belongs to (empty: none).
 
     ``neighbours.k`` (more neighbours than the lattice offers), ``shape``
     (no site inside it), ``leaders[i].region`` (a region that selects no
-    body site), ``tracked[i]`` (a point off the body) and ``gauge`` (a
-    gauge section without three follower sites off one line, which the
-    gauge Poisson ratio's fit needs). These are the
+    body site), ``tracked[i]`` (a point off the body) and, with `gauge`
+    (for a command that compares), ``gauge`` (a gauge section without three
+    follower sites off one line, which the gauge Poisson ratio's fit needs). These are the
     checks `build_model` makes, without building the model.
     """
     errors = {}
@@ -305,9 +305,9 @@ def site_errors(case: Case) -> dict[str, str]:
     region_of, leader_problems = _leader_regions(case, bref, tol)
     errors.update({f"leaders[{r}].region": m for r, m in leader_problems.items()})
     errors.update({f"tracked[{n}]": m for n, m in _tracked_sites(case, bref, g.spacing)[1].items()})
-    gauge = _gauge_problem(case, bref[region_of < 0])
-    if gauge:
-        errors["gauge"] = gauge
+    problem = _gauge_problem(case, bref[region_of < 0]) if gauge else None
+    if problem:
+        errors["gauge"] = problem
     return errors
 
 
