@@ -49,6 +49,10 @@ def test_the_guides_bad_case_file_prints_both_its_mistakes(tmp_path, capsys):
     assert err[1].startswith(f"pbd-vs-fem: error: {bad}: leaders[1].region: leader region 'right clamp' (")
     assert "selects no body site" in err[1]
     assert not (tmp_path / "out").exists()
+    # exactly the two lines docs/guide.md shows (there the file is bad.toml)
+    guide = (ROOT / "docs" / "guide.md").read_text().splitlines()
+    shown = [line for line in guide if line.startswith("pbd-vs-fem: error: bad.toml: ")]
+    assert shown == [line.replace(str(bad), "bad.toml") for line in err]
 
 
 def test_a_site_check_under_a_key_in_error_is_not_said_twice(tmp_path, capsys):

@@ -35,3 +35,15 @@ def test_guide_example_compares_as_documented(tmp_path, monkeypatch):
     # the guide's split: almost all of it is model form, not lattice
     assert m["error_rms_lattice"] == pytest.approx(0.0149, rel=1e-2)
     assert m["error_rms_model"] == pytest.approx(0.162, rel=1e-2)
+    # and the guide's table quotes what the command prints, digit for digit
+    guide = (EXAMPLE.parents[1] / "guide.md").read_text()
+    quoted = {
+        "error_rms": "error RMS / d (FEM at ν = 0.3)", "nu_gauge_fem": "ν_gauge FEM", "nu_fit": "ν_fit",
+        "error_rms_at_fit": "error RMS at ν_fit / d",
+        "error_rms_lattice": "lattice error RMS / d (PBD vs its continuum limit)",
+        "error_rms_model": "model-form error RMS / d (continuum limit vs FEM at ν_fit)",
+    }
+    for key, label in quoted.items():
+        row = next(line for line in guide.splitlines() if line.startswith(f"| {label} |"))
+        shown = row.split("|")[2].split()[0].replace("−", "-")
+        assert shown == comparison.format_value(m[key]), (key, shown)
