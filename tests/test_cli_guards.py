@@ -49,6 +49,10 @@ def test_the_guides_bad_case_file_prints_both_its_mistakes(tmp_path, capsys):
     assert err[1].startswith(f"pbd-vs-fem: error: {bad}: leaders[1].region: leader region 'right clamp' (")
     assert "selects no body site" in err[1]
     assert not (tmp_path / "out").exists()
+    # exactly the two lines docs/guide.md shows (there the file is bad.toml)
+    guide = (ROOT / "docs" / "guide.md").read_text().splitlines()
+    shown = [line for line in guide if line.startswith("pbd-vs-fem: error: bad.toml: ")]
+    assert shown == [line.replace(str(bad), "bad.toml") for line in err]
 
 
 def test_a_site_check_under_a_key_in_error_is_not_said_twice(tmp_path, capsys):
@@ -122,6 +126,20 @@ def test_a_mesh_size_beyond_half_the_body_is_refused_naming_the_bound(tmp_path, 
     line = _one_line(capsys.readouterr().err)
     assert "--h" in line and f"up to {most:g}" in line
     assert not (tmp_path / "o").exists()
+
+
+def test_a_coarse_mesh_is_accepted_with_a_note_and_a_fine_one_without(tmp_path, capsys):
+    """astm_square is 30 across: --h 10 puts 3 elements there, --h 7.5 four."""
+    assert main(["fem", "astm_square", "--out", str(tmp_path / "o"), "--h", "10", "--order", "1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1] == ("  note: h = 10 puts about 3.0 elements across the body's 30: a coarse mesh, whose numbers are "
+                       "far from converged; h <= 7.5 gives 4 or more")
+    assert main(["fem", "astm_square", "--out", str(tmp_path / "o"), "--h", "7.5", "--order", "1"]) == 0
+    assert "note" not in capsys.readouterr().out
+    from pbd_vs_fem.catalogue import CASES
+    from pbd_vs_fem.cli.common import coarse_mesh_note
+
+    assert [n for n, c in CASES.items() if coarse_mesh_note(c)] == []  # the catalogue's own meshes are fine
 
 
 def test_equilibrium_of_a_case_without_a_fixed_point_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
@@ -294,45 +312,12 @@ def test_reproduce_writes_its_directory_whole_or_leaves_the_old_one(tmp_path, ca
     first = (out / "reproduction.csv").read_text()
     assert main(["reproduce", "--out", str(out), "--readings", "frame static"]) == 130
     assert (out / "reproduction.csv").read_text() == first  # the finished output, as it was
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r", "r.partial"]  # tests/test_interrupts.py
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("not ours")
     assert main(["reproduce", "--out", str(tmp_path / "mine"), "--readings", "default"]) == 2
     assert "did not write" in capsys.readouterr().err
     assert main(["reproduce", "--out", "", "--readings", "default"]) == 2
-
-
-def test_an_interrupted_rerun_keeps_the_finished_run_and_writes_its_steps_beside(tmp_path, capsys, monkeypatch):
-    import numpy as np
-
-    from pbd_vs_fem.cli.run import PARTIAL
-    from pbd_vs_fem.pbd import engine
-
-    out = tmp_path / "K"
-    assert main(["run", "shear_square", "--out", str(out), "--steps", "20", "--every", "5", "--no-figures"]) == 0
-    finished = (out / "pbd.npz").read_bytes()
-    real = engine.Engine.advance
-
-    def advance(self, u, o, t, disp=None):
-        if t == 37:
-            raise KeyboardInterrupt
-        return real(self, u, o, t, disp)
-
-    monkeypatch.setattr(engine.Engine, "advance", advance)
-    capsys.readouterr()
-    for _ in range(2):  # a second interrupt replaces the partial, never the finished run
-        assert main(["run", "shear_square", "--out", str(out), "--steps", "500", "--every", "10"]) == 130
-        line = _one_line(capsys.readouterr().err)
-        beside = tmp_path / "K.partial"
-        assert f"steps 0..30 kept in {beside / 'pbd.npz'}" in line and f"finished run in {out} is kept" in line
-        assert (out / "pbd.npz").read_bytes() == finished and not (out / PARTIAL).exists()
-        assert "interrupted" in (beside / PARTIAL).read_text()
-        with np.load(beside / "pbd.npz") as z:
-            assert z["steps"].tolist() == [0, 2, 10, 20, 30]
-    # into a new directory, or over a partial one, the partial goes where asked
-    assert main(["run", "shear_square", "--out", str(beside), "--steps", "500", "--every", "10"]) == 130
-    assert f"kept in {beside / 'pbd.npz'}" in capsys.readouterr().err
-    assert not (tmp_path / "K.partial.partial").exists()
 
 
 @pytest.mark.parametrize("plane", ["stress", "strain"])
@@ -347,3 +332,19 @@ def test_the_nu_range_the_help_states_is_the_one_the_fem_settings_accept(plane):
     for nu in (lo, hi):
         with pytest.raises(ValueError):
             FEMSettings(nu=nu, plane=plane)
+
+
+@pytest.mark.parametrize("gauge, says", [("xmin = 500.0\nxmax = 600.0", "holds 0 follower sites"),
+                                         ("xmin = 8.0\nxmax = 8.0", "on one line")])
+def test_a_gauge_section_the_fit_cannot_use_is_refused_before_any_work(gauge, says, tmp_path, capsys, monkeypatch):
+    from pbd_vs_fem import pbd
+
+    text = EXAMPLE.read_text()
+    assert "[gauge]\nxmin = 8.0\nxmax = 16.0" in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("[gauge]\nxmin = 8.0\nxmax = 16.0", "[gauge]\n" + gauge))
+    monkeypatch.setattr(pbd, "build_model", lambda *a, **k: pytest.fail("the work started"))
+    assert main(["compare", str(bad), "--out", str(tmp_path / "c")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert f"{bad}: gauge: the gauge section" in line and says in line and "accepted:" in line
+    assert not (tmp_path / "c").exists()

@@ -40,6 +40,12 @@ class Parser(argparse.ArgumentParser):
         return super().format_help()
 
 
+#: What the help of a command writing a whole directory says of an interrupt
+#: (`io.output_directory`).
+KEPT_ON_INTERRUPT = ("Interrupted (Ctrl-C, SIGTERM), it keeps what it had written: in DIR, or beside it in\n"
+                     "DIR.partial where DIR holds a finished output, which stays as it was (marked PARTIAL.txt).")
+
+
 def describe(what: str, example: str, writes: str | None = None) -> dict:
     """The `description` and `epilog` of a subcommand: what it does, the
     files it writes, an example."""
@@ -129,29 +135,32 @@ def is_catalogue_name(spec: str) -> bool:
     return spec in CASES and not is_case_file(spec)
 
 
-def _site_lines(case, source: str, max_memory=None) -> list[tuple[str, str]]:
-    """(key, line) of each problem only the lattice sites reveal. The
-    memory guard comes first: the sites alone may not fit."""
+def _site_lines(case, source: str, max_memory=None, gauge: bool = False) -> list[tuple[str, str]]:
+    """(key, line) of each problem only the lattice sites reveal (the gauge
+    section's too with `gauge`, for a command that compares). The memory
+    guard comes first: the sites alone may not fit."""
     try:
         check_run_memory(case, max_bytes=max_memory, n_saved=0)  # the model alone, before it is built
     except ValueError as e:
         return [("", f"{source}: {e}")]
-    return [(key, f"{source}: {key}: {msg}") for key, msg in site_errors(case).items()]
+    return [(key, f"{source}: {key}: {msg}") for key, msg in site_errors(case, gauge).items()]
 
 
-def check_sites(case, source: str, max_memory=None) -> None:
+def check_sites(case, source: str, max_memory=None, gauge: bool = False) -> None:
     """Refuse a case whose lattice does not fit its shape or leader
-    regions (`pbd.model.site_errors`), with `CaseFileError`."""
-    lines = _site_lines(case, source, max_memory)
+    regions (`pbd.model.site_errors`; with `gauge` its gauge section too),
+    with `CaseFileError`."""
+    lines = _site_lines(case, source, max_memory, gauge)
     if lines:
         raise CaseFileError([line for _, line in lines])
 
 
-def load_case(spec: str, max_memory=None):
+def load_case(spec: str, max_memory=None, compares: bool = False):
     """A catalogue case by name, or a case file read with every mistake
     reported at once: the schema's, and the site checks' on the case as
     read (each table in error at its defaults, `CaseFileError.stand_in`),
-    except those under a key already in error."""
+    except those under a key already in error; `compares`: the gauge
+    section's check too (a command that compares PBD with FEM)."""
     if not is_case_file(spec):
         return resolve_case(spec)
     try:
@@ -159,10 +168,10 @@ def load_case(spec: str, max_memory=None):
     except CaseFileError as e:
         if e.stand_in is None:
             raise
-        more = [line for key, line in _site_lines(e.stand_in, spec, max_memory)
+        more = [line for key, line in _site_lines(e.stand_in, spec, max_memory, compares)
                 if key and key not in e.keys and key.split(".", 1)[0] not in e.keys]
         raise CaseFileError(e.errors + more) from None
-    check_sites(case, spec, max_memory)
+    check_sites(case, spec, max_memory, compares)
     return case
 
 
@@ -175,6 +184,24 @@ def add_fem_options(p) -> None:
     p.add_argument("--h", type=positive_float("--h"), help="FEM mesh size in lattice units, at most half the body's "
                                                            "smaller extent (default: the case's)")
     p.add_argument("--plane", choices=PLANES, help="plane stress or plane strain (default: the case's)")
+
+
+#: Fewer elements than this across the body's smaller extent make the
+#: summary of `fem` and `compare` say the mesh is coarse.
+COARSE_ELEMENTS = 4
+
+
+def coarse_mesh_note(case) -> str | None:
+    """A note where the case's FEM mesh size puts fewer than
+    `COARSE_ELEMENTS` elements across the body (accepted, since the field
+    is still defined, but not silently), else None."""
+    x0, y0, x1, y1 = case.shape.bounds
+    across = min(x1 - x0, y1 - y0)
+    if case.fem.h * COARSE_ELEMENTS <= across:
+        return None
+    return (f"note: h = {case.fem.h:g} puts about {across / case.fem.h:.1f} elements across the body's {across:g}: "
+            f"a coarse mesh, whose numbers are far from converged; h <= {across / COARSE_ELEMENTS:g} gives "
+            f"{COARSE_ELEMENTS} or more")
 
 
 def with_fem_options(case, args):

@@ -19,16 +19,21 @@ def reproduce_to(out, *, thumbnails: bool = True, **kw) -> Reproduction:
     """`reproduce` (keywords as it takes them) with its files written to
     `out`: reproduction.csv, .md, .html and, with `thumbnails`, the
     matrix's images under out/thumbs."""
-    res = reproduce(figure=thumbnail if thumbnails else None,
-                    figure_dir=Path(out) / "thumbs" if thumbnails else None, **kw)
+    try:
+        res = reproduce(figure=thumbnail if thumbnails else None,
+                        figure_dir=Path(out) / "thumbs" if thumbnails else None, **kw)
+    except KeyboardInterrupt as err:  # the readings that finished are written (the directory is marked partial)
+        if getattr(err, "partial", None) is not None:
+            write_reproduction(err.partial, out)
+        raise
     write_reproduction(res, out)
     return res
 
 
 def reproduce_cli(out, *, quick: bool = False, readings=None, jobs: Optional[int] = None,
-                  scheduler: Optional[str] = None) -> str:
-    """`pbd-vs-fem reproduce`: run, write, and return a summary."""
-    res = reproduce_to(out, quick=quick, readings=readings, jobs=jobs, scheduler=scheduler)
+                  scheduler: Optional[str] = None, progress: bool = True) -> str:
+    """`pbd-vs-fem reproduce`: run, write (progress bars where `progress`), and return a summary."""
+    res = reproduce_to(out, quick=quick, readings=readings, jobs=jobs, scheduler=scheduler, progress=progress)
     lines = [f"reproduce: {len(res.cases)} cases × {len(res.readings)} readings, {res.n_runs} runs, "
              f"{clock(res)}; best reading: {res.best_reading()}"]
     lines += ["  " + s for s in summary_lines(res)]
