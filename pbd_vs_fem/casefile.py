@@ -7,7 +7,8 @@ The schema (every key optional unless marked required)::
     steps = 150                      # PBD steps, >= 0
     saved_steps = [1, 40, 150]       # each in 0..steps
     figure_field = "pe1"             # pe1 | pe2
-    relax_tol = 1e-6                 # stop once max PE2 < tol after loading
+    relax_tol = 1e-6                 # stop once max PE2 < tol after loading (a residual:
+                                     # [relaxation] tol bounds the distance to the fixed point)
 
     [shape]                          # required
     kind = "rectangle"               # rectangle | astm | polygon
@@ -58,6 +59,11 @@ The schema (every key optional unless marked required)::
     rule = "copy"         # copy: move with the nearest body site(s) | static: stay at rest
                           # | follower: move with the nearest follower(s), never a leader
 
+    [relaxation]
+    method = "jacobi"     # jacobi (the paper's steps) | chebyshev (semi-iteration once the leaders stop)
+    delay = 0             # chebyshev: plain steps after the leaders' last move before it starts
+    # tol = 1e-3          # stop once the distance to the fixed point (RMS / pull) is below it
+
     [[tracked]]
     label = "j=109"
     x = 10.0
@@ -106,6 +112,7 @@ from .case import (
     LATTICES,
     K_SCALINGS,
     PLANES,
+    RELAXATION_METHODS,
     RULES,
     Case,
     FEMSettings,
@@ -115,6 +122,7 @@ from .case import (
     Lattice,
     Neighbours,
     Program,
+    Relaxation,
     Rule,
     Tracked,
 )
@@ -299,13 +307,15 @@ SECTIONS: dict[str, type] = {
     "tracked": Tracked,
     "fem": FEMSettings,
     "frame": Frame,
+    "relaxation": Relaxation,
     "box": Box,  # leaders[i].region, gauge
 }
 #: shape.kind -> the shape class whose fields are the [shape] keys
 SHAPES: dict[str, type] = {"rectangle": Rectangle, "astm": ASTMD638, "polygon": Polygon}
 #: Case fields read from a table of their own (the rest are scalars of the top level)
 _TABLES = {"shape": "shape", "lattice": "lattice", "neighbours": "neighbours", "rule": "rule", "leaders": "leaders",
-           "fracture": "fracture", "tracked": "tracked", "gauge": "box", "fem": "fem", "frame": "frame"}
+           "fracture": "fracture", "tracked": "tracked", "gauge": "box", "fem": "fem", "frame": "frame",
+           "relaxation": "relaxation"}
 #: keys a file must give although the dataclass has a default, and fields a
 #: file may leave out although the dataclass has none (filled in by the reader)
 _REQUIRED = {("", "leaders"), ("astm", "scale"), ("polygon", "vertices")}
@@ -342,6 +352,9 @@ _CHECKS: dict[tuple[str, str], tuple[Callable, str]] = {
     ("neighbours", "k"): (_int_min(1), "an integer >= 1"),
     ("neighbours", "tie"): _choices(TIES),
     ("frame", "rule"): _choices(FRAME_RULES),
+    ("relaxation", "method"): _choices(RELAXATION_METHODS),
+    ("relaxation", "delay"): (_int_min(0), "an integer >= 0"),
+    ("relaxation", "tol"): (_positive, "a number > 0 (RMS distance over the pull)"),
     ("rule", "name"): (_rule_names, None),  # the registry's names, read when used
     ("rule", "plane"): _choices(PLANES),
     ("rule", "K_scaling"): _choices(K_SCALINGS),
@@ -504,7 +517,7 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
             c.error("shape.kind", kind, " | ".join(SHAPES))
     kw["shape"] = shape
 
-    for name in ("lattice", "neighbours", "frame", "rule", "fem"):
+    for name in ("lattice", "neighbours", "frame", "rule", "fem", "relaxation"):
         kw[name] = _read_table(c, top.get(name, {}), name, name)
 
     # leaders: the LeaderRegion's keys and its Program's, in one table
@@ -568,7 +581,7 @@ def case_from_dict(data: dict, source: str = "<case>") -> Case:
     if c.errors:
         n_leaders = len(lead) if isinstance(lead, list) else -1
         raise CaseFileError(c.errors, _stand_in(kw, n_leaders, len(tr)), _error_keys(c.errors, source))
-    if any(kw[k] is None for k in ("shape", "lattice", "neighbours", "frame", "rule", "fem")) or "name" not in kw:
+    if any(kw[k] is None for k in ("shape", "lattice", "neighbours", "frame", "rule", "fem", "relaxation")) or "name" not in kw:
         raise CaseFileError(c.errors or [f"{source}: incomplete case"])
     try:
         return Case(**kw)
@@ -583,7 +596,7 @@ def _stand_in(kw: dict, n_leaders: int, n_tracked: int) -> Case | None:
     if kw.get("shape") is None or len(kw["leaders"]) != n_leaders or len(kw["tracked"]) != n_tracked:
         return None
     kw = {"name": "stand-in", **kw}
-    for name in ("lattice", "neighbours", "frame", "rule", "fem"):
+    for name in ("lattice", "neighbours", "frame", "rule", "fem", "relaxation"):
         if kw[name] is None:
             kw[name] = SECTIONS[name]()
     try:
@@ -669,6 +682,7 @@ def case_to_dict(case: Case) -> dict:
     out["gauge"] = _box_dict(case.gauge)
     out["frame"] = _fields_dict(case.frame, "frame")
     out["fem"] = _fields_dict(case.fem, "fem")
+    out["relaxation"] = _fields_dict(case.relaxation, "relaxation")
     return out
 
 

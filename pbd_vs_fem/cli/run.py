@@ -11,6 +11,7 @@ import numpy as np
 from .. import pbd
 from ..case import Case
 from ..pbd import rules
+from ..pbd.chebyshev import describe as describe_relaxation
 from ..io import (claim_output, default_every, earlier_partial_note, output_directory, partial_output, progress_wanted,
                   stage)
 from ..pbd.engine import divergence_bound
@@ -163,8 +164,10 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
                 raise type(err)(said) from None
             raise pbd.NumericalError(f"case {case.name!r}: {err}" + (f"; {kept}" if kept else ""), partial) from None
         traj = _finite_or_raise(case, model, traj, out)
+        measured = traj.relaxation is not None and traj.relaxation["measure"] != "max_pe2"
         how = f"{int(traj.steps[-1])} steps in {traj.seconds:.3f} s" + (
-            " (stopped on the PE2 tolerance)" if traj.converged else ""
+            "" if not traj.converged else " (stopped on the distance to the fixed point)"
+            if measured else " (stopped on the PE2 tolerance)"
         )
     if large:
         stage(f"writing {len(traj.steps)} saved steps into {out}")
@@ -178,6 +181,8 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
         f"broken bonds {int(traj.broken[-1])}",
         f"  wrote {len(files)} files into {Path(out)}",
     ]
+    if traj.relaxation is not None:
+        lines.insert(2, "  " + describe_relaxation(traj.relaxation))
     if folds is not None:
         lines.append(f"  note: {folds}")
     if earlier_partial_note(out) is not None:

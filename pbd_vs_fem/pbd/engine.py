@@ -62,8 +62,11 @@ class Trajectory:
     broken : (S,) int, number of broken bonds (unordered pairs) at each
     seconds : float, wall time of the stepping
     state : the final `State` (its positions are a view of the last row of `positions`)
-    converged : whether the run stopped on the PE2 tolerance
+    converged : whether the run stopped on a tolerance (max PE2 or the
+        distance to the fixed point, `relaxation`)
     break_step : (nnz,) int, the step each bond broke at (-1: intact), or None
+    relaxation : how the run relaxed and what its stop measured
+        (`chebyshev.Relaxer.report`), or None
     """
 
     steps: np.ndarray
@@ -75,6 +78,7 @@ class Trajectory:
     state: State
     converged: bool = False
     break_step: np.ndarray | None = None
+    relaxation: dict | None = None
 
     def broken_at(self, step: int) -> np.ndarray:
         """Bonds (nnz,) broken by the end of `step` (bonds break for good)."""

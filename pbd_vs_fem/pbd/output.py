@@ -6,6 +6,7 @@ moved into place with `os.replace`, so a reader never sees half a file.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +25,18 @@ PROGRESS_POINTS = 500_000
 def write_npz(model: PBDModel, traj: Trajectory, path, partial: str | None = None) -> Path:
     """Write the contract arrays: `reference` (N, 2), `kind` (N,) int
     (0 leader, 1 follower, 2 frame), `steps` (S,), `positions` (S, N, 2),
-    `pe1`, `pe2` (S, N); plus `broken` (S,), `leader_region` (N,) and
+    `pe1`, `pe2` (S, N); plus `broken` (S,), `leader_region` (N,),
     `partial` (a bool: whether the run stopped before its end; with
     `partial` given, its words, also `partial_reason` and `stopped_at`,
-    the last step kept)."""
+    the last step kept) and, where the run reports its relaxation,
+    `relaxation`: a JSON string (`chebyshev.Relaxer.report`: the method,
+    the spectrum, the stopping measure and its value)."""
     path = Path(path)
     mark = {"partial": np.array(partial is not None)}
     if partial is not None:
         mark.update(partial_reason=np.array(partial), stopped_at=np.array(int(traj.steps[-1]), dtype=np.int64))
+    if traj.relaxation is not None:
+        mark["relaxation"] = np.array(json.dumps(traj.relaxation))
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(
             f,

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import fast, rules
+from . import chebyshev, fast, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
 from .engine import Engine, NumericalError, State, Trajectory, _check_finite, _disp, divergence_bound
+from .fixed_point import equilibrium
 from .model import PBDModel
 
 
@@ -105,8 +106,10 @@ def run(
     record(t0, u)
     start = time.perf_counter()
     schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
+    exact = rules.has_exact_equilibrium(case) and not eng.broken.any()
+    relaxer = chebyshev.Relaxer(model, t0, t0 + steps, (lambda: equilibrium(model)) if exact else None, tol)
 
-    def trajectory(state: State | None, seconds: float, converged: bool = False) -> Trajectory:
+    def trajectory(state: State | None, seconds: float, converged: bool = False, relaxed=None) -> Trajectory:
         rec.trim()
         if state is None:
             # the final state: the last saved step (its positions are the
@@ -124,11 +127,12 @@ def run(
             state=state,
             converged=converged,
             break_step=eng.break_step,
+            relaxation=relaxed,
         )
 
     reached: dict = {}  # the state the stepping loop has reached, for an interrupt
     try:
-        t, u, converged = _relax(model, eng, u, schedule, record, reached)
+        t, u, converged, prev = _relax(model, eng, u, schedule, record, relaxer, reached)
     except (NumericalError, KeyboardInterrupt) as err:
         # Ctrl-C, like a blow-up, keeps the steps saved so far on the
         # exception; Ctrl-C also the state the loop had reached (its PE2
@@ -147,8 +151,9 @@ def run(
     seconds = time.perf_counter() - start
     if rec.steps[rec.n - 1] != t:
         record(t, u)
-    u = None  # the trajectory's arrays come without the displacements
-    return trajectory(None, seconds, converged)
+    relaxed = relaxer.report(t, u, prev, converged)
+    u = prev = None  # the trajectory's arrays come without the displacements
+    return trajectory(None, seconds, converged, relaxed)
 
 
 @dataclass(frozen=True)
@@ -213,14 +218,16 @@ class _Saved:
             self._resize(self.n)
 
 
-def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record,
-           reached: dict | None = None) -> tuple[int, np.ndarray, bool]:
+def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record, relaxer,
+           reached: dict | None = None) -> tuple:
     """The stepping loop of `run`, from displacements `u` (2, N) at step
-    ``schedule.first``; `record(t, u, u_prev)` keeps a saved step. Returns
-    (last step, its u, converged). The loop's state is t, u and the scratch
-    arrays made here; `u` may be overwritten. `reached["tu"]`, where given,
-    is the last step done and its u (not a copy), whenever the loop can be
-    interrupted."""
+    ``schedule.first``; `record(t, u, u_prev)` keeps a saved step;
+    `relaxer` (`chebyshev.Relaxer`) turns each step after the leaders stop
+    into its method's and may stop the run. Returns (last step, its u,
+    converged, the u of the step before or None). The loop's state is t, u
+    and the scratch arrays made here; `u` may be overwritten.
+    `reached["tu"]`, where given, is the last step done and its u (not a
+    copy), whenever the loop can be interrupted."""
     reached = {} if reached is None else reached
     case = model.case
     t0, last, tol, progress = schedule.first, schedule.last, schedule.tol, schedule.progress
@@ -239,11 +246,13 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
     while t < last:
         t += 1
         eng.advance(u, out, t)
+        stop = relaxer.after_step(t, u, out)
         if check_every_step:
             _check_finite(model, out, t, bound)
         want = schedule.saves(t)
-        stop = False
-        if tol is not None and t > loading and eng.kernel is not None:
+        if stop:
+            pass
+        elif tol is not None and t > loading and eng.kernel is not None:
             stop = fast.load_kernels().displacement_max_pe2(u, out) < tol
         elif tol is not None and t > loading:
             np.subtract(out, u, out=diff)
@@ -266,4 +275,4 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
     if bar is not None:
         bar.close()
     _check_finite(model, u, t, bound)
-    return t, u, converged
+    return t, u, converged, (out if t > t0 else None)
