@@ -143,8 +143,8 @@ class Rule:
     (default) uses K as given. `anchored` (default) makes
     neighbour k vote for x_k + (x0_j - x0_k); `anchored=False` is the
     paper's literal vote x_k. `nu`, `plane` and `damping` are the elastic
-    rule's Poisson ratio, plane stress/strain and relaxation factor (None:
-    its defaults, filled in). A parameter that the rule does not read must
+    rule's Poisson ratio, plane stress/strain and relaxation factor, `model`
+    its energy ("linear" or "neo-hookean"; None: its defaults, filled in). A parameter that the rule does not read must
     keep its default.
     """
 
@@ -155,6 +155,7 @@ class Rule:
     plane: Optional[str] = None
     damping: Optional[float] = None
     K_scaling: str = "none"
+    model: Optional[str] = None
 
     def __post_init__(self):
         from .pbd.rules import check, names

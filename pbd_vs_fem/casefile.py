@@ -36,6 +36,7 @@ The schema (every key optional unless marked required)::
     # nu = 0.3            # elastic only: -1 < nu <= 0.5 (stress), < 0.5 (strain)
     # plane = "stress"    # elastic only: stress | strain
     # damping = 0.6       # elastic only: relaxation factor in (0, 2)
+    # model = "linear"    # elastic only: linear | neo-hookean (finite strain)
 
     [[leaders]]           # at least one
     name = "right"

@@ -23,7 +23,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse import _sparsetools
 
-from . import fracture, rules
+from . import elastic_neohookean, fracture, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
 from .model import PBDModel
@@ -165,6 +165,11 @@ class Engine:
         self.cmask = prescribed(case)
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
+        # the elastic rule on a finite-strain energy: its own nonlinear follower step
+        finite = self.stiff is not None and rules.elastic_model(case.rule).finite_strain
+        self.finite = elastic_neohookean.Stepper(model) if finite else None
+        if finite:
+            backend = "scipy"
         if backend == "auto":
             backend = "numba" if model.n_sites >= auto_kernel_min_sites(case) else "scipy"
         covered = backend == "numba" and self.stiff is None and self.cmask.all()
@@ -385,7 +390,9 @@ class Engine:
             else:
                 self._refill(u)
         # 2. all followers at once: out = W u_int + c
-        if self.stiff is not None:
+        if self.finite is not None:
+            self.finite(u, out, t)
+        elif self.stiff is not None:
             buf = self._sbuf
             if self.source is None:
                 buf.fill(0.0)
@@ -844,6 +851,8 @@ def equilibrium(
     if method not in methods:
         raise ValueError(f"unknown method {method!r}; accepted: {', '.join(methods)}")
     case = model.case
+    if rules.lookup(case.rule).weights == "stiffness" and rules.elastic_model(case.rule).finite_strain:
+        return elastic_neohookean.equilibrium(model, leader_displacements)
     if rules.lookup(case.rule).weights == "stiffness":
         _refuse_inexact(model)
         return _elastic_equilibrium(model, leader_displacements, method, rtol)

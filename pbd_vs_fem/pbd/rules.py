@@ -237,6 +237,9 @@ class RuleKind:
                 f"accepted: {', '.join(n for n in names() if lookup(n).linear)}"
             )
         rule = model.case.rule
+        if self.weights == "stiffness" and elastic_model(rule).finite_strain:
+            raise ValueError(f"rule {self.name!r} with model {rule.model!r} has no fixed operator (its step is "
+                             "nonlinear); accepted: model 'linear'")
         if self.weights == "stiffness":
             from . import elastic
 
@@ -293,7 +296,7 @@ REGISTRY: dict[str, RuleKind] = {
         RuleKind("distance_weighted", "votes weighted by the current distance (Hooke-like)", False, True, "distance"),
         RuleKind("poisson", "barycentre, then y += K u_x da (lateral coupling)", True, False, "uniform", True, ("K", "K_scaling", "anchored")),
         RuleKind("elastic", "block-Jacobi step of the lattice's P1 elastic stiffness (nu chosen)", True, False,
-                 "stiffness", False, ("nu", "plane", "damping")),
+                 "stiffness", False, ("nu", "plane", "damping", "model")),
     )
 }
 
@@ -303,6 +306,34 @@ REGISTRY: dict[str, RuleKind] = {
 ELASTIC_NU = 0.3
 ELASTIC_PLANE = "stress"
 ELASTIC_DAMPING = 0.6
+
+
+@dataclass(frozen=True)
+class ElasticModel:
+    """An energy of the elastic rule (`Rule.model`): `finite_strain` says
+    its step and equilibrium are nonlinear (`pbd.elastic_neohookean`)
+    rather than the linear P1 operator."""
+
+    name: str
+    summary: str
+    finite_strain: bool
+
+
+#: The elastic rule's energies; the first is the default.
+ELASTIC_MODELS: dict[str, ElasticModel] = {
+    m.name: m
+    for m in (
+        ElasticModel("linear", "P1 linear elasticity on the lattice triangles (small strain)", False),
+        ElasticModel("neo-hookean", "the FEM's compressible neo-Hookean energy on the lattice triangles", True),
+    )
+}
+
+
+def elastic_model(rule) -> ElasticModel | None:
+    """The `ElasticModel` of an elastic `Rule`; None for the other rules."""
+    if lookup(rule).weights != "stiffness":
+        return None
+    return ELASTIC_MODELS[rule.model]
 
 
 def names() -> tuple[str, ...]:
@@ -325,7 +356,7 @@ def has_exact_equilibrium(case) -> bool:
     return lookup(case.rule).exact_equilibrium and case.fracture is None
 
 
-_UNUSED = {"K": 0.0, "K_scaling": "none", "anchored": True, "nu": None, "plane": None, "damping": None}
+_UNUSED = {"K": 0.0, "K_scaling": "none", "anchored": True, "nu": None, "plane": None, "damping": None, "model": None}
 
 
 def nu_range(plane: str) -> str:
@@ -362,7 +393,10 @@ def check(rule) -> dict:
         om = ELASTIC_DAMPING if rule.damping is None else rule.damping
         if isinstance(om, bool) or not isinstance(om, (int, float)) or not (0 < om < 2):
             raise ValueError(f"rule.damping = {om!r} is outside the accepted range 0 < damping < 2")
-        fill = {"nu": float(nu), "plane": plane, "damping": float(om)}
+        model = next(iter(ELASTIC_MODELS)) if rule.model is None else rule.model
+        if model not in ELASTIC_MODELS:
+            raise ValueError(f"unknown rule.model {model!r}; accepted: {', '.join(ELASTIC_MODELS)}")
+        fill = {"nu": float(nu), "plane": plane, "damping": float(om), "model": model}
     return fill
 
 
