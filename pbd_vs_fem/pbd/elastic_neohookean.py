@@ -186,13 +186,6 @@ class Stepper:
         out[:, :nb] = u[:, :nb] + self.omega * dx.T
 
 
-def _site_sums(site, v, nb):
-    """Per-site sums of per-incidence values v (M, ...) -> (nb, ...)."""
-    flat = v.reshape(len(site), -1)
-    s = np.column_stack([np.bincount(site, flat[:, k], minlength=nb) for k in range(flat.shape[1])])
-    return s.reshape((nb,) + v.shape[1:])
-
-
 def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndarray:
     """Each free site's move (n_body, 2) towards the balance of its own
     triangles, others held: `newton_steps` damped-Newton iterations of
@@ -204,25 +197,26 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
     nb = len(free)
     dx = np.zeros((nb, 2))
     eye = np.eye(2)
+    both = free[:, :, None] & free[:, None, :]
+    GT = np.ascontiguousarray(G.T)  # (2, M)
+    Gv = GT * vol
+    GG = GT[:, None, :] * Gv[None, :, :]  # (2, 2, M): G_J G_L vol
 
-    def at(d):
-        return H0 + np.einsum("mi,mJ->iJm", d[site], G)
+    def sums(v):  # per-site sums (nb, ...) of per-incidence values (..., M)
+        flat = v.reshape(-1, v.shape[-1])
+        return np.stack([np.bincount(site, f, minlength=nb) for f in flat], axis=-1).reshape((nb,) + v.shape[:-1])
 
-    def site_energy(Wm):
-        return np.bincount(site, Wm * vol, minlength=nb)
-
+    W, P, A, _ = response(mat, H0)
     for _ in range(newton_steps):
-        W, P, A, _ = response(mat, at(dx))
-        g = _site_sums(site, np.einsum("iJm,mJ,m->mi", P, G, vol), nb)
-        K = _site_sums(site, np.einsum("iJkLm,mJ,mL,m->mik", A, G, G, vol), nb)
+        g = sums((P * Gv[None]).sum(axis=1))
+        K = sums((A * GG[None, :, None, :, :]).sum(axis=(1, 3)))
         g = np.where(free, g, 0.0)
         # a prescribed component: its row and column become the identity
-        both = free[:, :, None] & free[:, None, :]
         K = np.where(both, K, eye)
         det = K[:, 0, 0] * K[:, 1, 1] - K[:, 0, 1] * K[:, 1, 0]
         spd = (det > 0) & (K[:, 0, 0] > 0)
-        d = np.empty((nb, 2))
         dd = np.where(spd, det, 1.0)
+        d = np.empty((nb, 2))
         d[:, 0] = -(K[:, 1, 1] * g[:, 0] - K[:, 0, 1] * g[:, 1]) / dd
         d[:, 1] = -(K[:, 0, 0] * g[:, 1] - K[:, 1, 0] * g[:, 0]) / dd
         # an indefinite 2x2 tangent (far from balance): steepest descent
@@ -230,21 +224,28 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
         scale = np.maximum(np.abs(K).max(axis=(1, 2)), 1e-300)
         d[~spd] = -g[~spd] / scale[~spd, None]
         d = np.where(free, d, 0.0)
-        if not np.abs(d).max(initial=0.0) > 0:
+        todo = np.abs(d).max(axis=1) > 0
+        if not todo.any():
             break
-        E0 = site_energy(W)
+        E0 = np.bincount(site, W * vol, minlength=nb)
         slope = (g * d).sum(axis=1)
         alpha = np.ones(nb)
-        todo = np.abs(d).max(axis=1) > 0
         for _ in range(LINE_SEARCH_HALVINGS):
-            trial = dx + alpha[:, None] * d
-            Ht = at(trial)
+            # only the incidences of the sites still searching
+            m = np.flatnonzero(todo[site])
+            sm = site[m]
+            trial = dx[sm] + alpha[sm, None] * d[sm]
+            Ht = H0[:, :, m] + trial.T[:, None, :] * GT[None, :, m]
             Jt = jacobian(Ht)
-            inverted = np.bincount(site, Jt <= 0, minlength=nb) > 0
-            Wt = np.where(Jt > 0, response(mat, np.where(Jt > 0, Ht, 0.0), tangent=False)[0], 0.0)
-            ok = ~inverted & (site_energy(Wt) <= E0 + 1e-4 * alpha * slope + 1e-15 * np.abs(E0))
-            accept = todo & ok
-            dx[accept] = trial[accept]
+            good = Jt > 0
+            inverted = np.bincount(sm, ~good, minlength=nb) > 0
+            Wt, Pt, At, _ = response(mat, np.where(good, Ht, 0.0))
+            Et = np.bincount(sm, np.where(good, Wt, 0.0) * vol[m], minlength=nb)
+            ok = todo & ~inverted & (Et <= E0 + 1e-4 * alpha * slope + 1e-15 * np.abs(E0))
+            dx[ok] += alpha[ok, None] * d[ok]
+            take = ok[sm]
+            mt = m[take]
+            W[mt], P[..., mt], A[..., mt] = Wt[take], Pt[..., take], At[..., take]
             todo &= ~ok
             if not todo.any():
                 break
