@@ -16,6 +16,8 @@ by position and labelled with the paper's number.
 
 from __future__ import annotations
 
+import dataclasses
+
 from .case import Case, Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule, Tracked, FEMSettings
 from .geometry import ASTMD638, Box, Rectangle
 
@@ -255,6 +257,14 @@ _ALL = [
         "lattice.",
         tracked=_ASTM_TRACKED,
     ),
+    dataclasses.replace(_astm(
+        "astm_square_neo_hookean", SQ, CN, Rule("elastic", nu=0.3, plane="stress", model="neo-hookean"),
+        "ASTM D638, square lattice, the elastic rule on the neo-Hookean energy (beyond the paper): each follower "
+        "balances the compressible neo-Hookean forces of its lattice triangles (the FEM's energy, nu = 0.3, plane "
+        "stress, damping 0.6); its equilibrium is the lattice's finite-strain solution, compared with "
+        "neo-Hookean FEM.",
+        tracked=_ASTM_TRACKED,
+    ), fem=FEMSettings(h=2.0, model="neo-hookean")),
     _astm(
         "astm_rect_centred_cn5_fracture", CRECT, CN5, Rule(),
         f"ASTM D638 with fracture at 11, speed 0.6, centred rectangular lattice, k = 5 (Fig. 30). {_CRECT_NOTE}",

@@ -206,6 +206,8 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
         flat = v.reshape(-1, v.shape[-1])
         return np.stack([np.bincount(site, f, minlength=nb) for f in flat], axis=-1).reshape((nb,) + v.shape[:-1])
 
+    # energy rounding allowance of a site: its triangles' energy at unit strain
+    slack = 1e-14 * mat.mu * np.bincount(site, vol, minlength=nb)
     W, P, A, _ = response(mat, H0)
     for _ in range(newton_steps):
         g = sums((P * Gv[None]).sum(axis=1))
@@ -241,7 +243,7 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
             inverted = np.bincount(sm, ~good, minlength=nb) > 0
             Wt, Pt, At, _ = response(mat, np.where(good, Ht, 0.0))
             Et = np.bincount(sm, np.where(good, Wt, 0.0) * vol[m], minlength=nb)
-            ok = todo & ~inverted & (Et <= E0 + 1e-4 * alpha * slope + 1e-15 * np.abs(E0))
+            ok = todo & ~inverted & (Et <= E0 + 1e-4 * alpha * slope + slack)
             dx[ok] += alpha[ok, None] * d[ok]
             take = ok[sm]
             mt = m[take]

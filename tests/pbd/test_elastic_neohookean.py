@@ -76,7 +76,7 @@ def test_fracture_is_refused():
 
 
 # -------------------------------------------------------------- rigid ---
-def corner_case(lattice, L=6.0, H=3.0) -> tuple[Case, np.ndarray]:
+def corner_case(lattice, L=4.0, H=2.0) -> tuple[Case, np.ndarray]:
     """Four single-site leaders at the body's extreme corners."""
     probe = build_model(Case("p", "p", Rectangle(L, H), lattice, leaders=(LeaderRegion("a", Box()),)))
     p = probe.reference[: probe.n_body]
@@ -103,7 +103,7 @@ def max_green_strain(model, positions) -> float:
 def test_a_rigid_rotation_of_the_leaders_leaves_no_strain(lattice, degrees):
     case, corners = corner_case(lattice)
     m = build_model(case)
-    c = np.array([3.0, 1.5])
+    c = np.array([2.0, 1.0])
     th = math.radians(degrees)
     # the exact equilibrium, by load stepping through the strained
     # intermediate loads (a fraction of R - I is no rotation)
@@ -141,7 +141,7 @@ def test_at_small_pulls_it_is_the_linear_rule_to_second_order(lattice):
 
 # -------------------------------------------------- step, equilibrium ---
 def test_the_steps_fixed_point_is_the_equilibrium_and_a_relaxation_reaches_it():
-    m = build_model(tensile(d=(2.0, 0.6)))  # a 25 % pull, sheared
+    m = build_model(tensile(L=5.0, H=2.0, d=(1.25, 0.4)))  # a 25 % pull, sheared
     x = equilibrium(m)
     # the exact equilibrium is a fixed point of the step
     s = step(m, State(m.case.steps, x, np.zeros(m.neighbours.nnz, bool)))
@@ -155,7 +155,7 @@ def test_the_steps_fixed_point_is_the_equilibrium_and_a_relaxation_reaches_it():
     # and the paper-style relaxation arrives there
     tr = run(m, steps=5000, every=None, tol=1e-13, progress=False)
     assert tr.converged and np.abs(tr.positions[-1] - x).max() < 1e-9
-    lin = equilibrium(build_model(tensile(Rule("elastic"), d=(2.0, 0.6))))
+    lin = equilibrium(build_model(tensile(Rule("elastic"), L=5.0, H=2.0, d=(1.25, 0.4))))
     assert np.abs(lin - x).max() > 1e-2  # the neo-Hookean state is another one
 
 
