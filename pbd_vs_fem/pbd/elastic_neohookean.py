@@ -98,7 +98,9 @@ def rule_material(rule) -> Material:
 
 def gradients(tri: Triangles, ub: np.ndarray) -> np.ndarray:
     """Displacement gradients H (2, 2, T) of body displacements ub (n_body, 2)."""
-    return np.einsum("tai,taJ->iJt", ub[tri.nodes], tri.grad)
+    U = ub[tri.nodes].transpose(1, 2, 0)  # (3, 2, T)
+    G = tri.grad.transpose(1, 2, 0)  # (3, 2, T)
+    return (U[:, :, None, :] * G[:, None, :, :]).sum(axis=0)
 
 
 def energy(tri: Triangles, mat: Material, ub: np.ndarray) -> float:
@@ -109,7 +111,15 @@ def energy(tri: Triangles, mat: Material, ub: np.ndarray) -> float:
 def forces(tri: Triangles, mat: Material, ub: np.ndarray) -> np.ndarray:
     """Internal forces dE/du (n_body, 2) at body displacements ub."""
     P = response(mat, gradients(tri, ub), tangent=False)[1]
-    return _scatter(tri, np.einsum("iJt,taJ,t->tai", P, tri.grad, tri.volume))
+    return _corner_forces(tri, P)
+
+
+def _corner_forces(tri: Triangles, P: np.ndarray) -> np.ndarray:
+    """Nodal forces (n_body, 2) of first Piola stresses P (2, 2, T):
+    f_a,i = sum_T vol_T P_iJ G_aJ."""
+    G = tri.grad.transpose(1, 2, 0) * tri.volume  # (3, 2, T)
+    f = (P[None, :, :, :] * G[:, None, :, :]).sum(axis=2)  # (3, 2, T)
+    return _scatter(tri, f.transpose(2, 0, 1))
 
 
 def _scatter(tri: Triangles, f: np.ndarray) -> np.ndarray:
@@ -271,7 +281,9 @@ class _Tangent:
         rows = t[:, :, None, None, None] + nb * np.arange(2)[None, None, :, None, None]
         cols = t[:, None, None, :, None] + nb * np.arange(2)[None, None, None, None, :]
         rows, cols = np.broadcast_arrays(rows, cols)
-        r, c = number[rows.ravel()], number[cols.ravel()]
+        # in (a, i, b, k, T) order, the order `matrix` computes the entries in
+        r = number[rows.transpose(1, 2, 3, 4, 0).ravel()]
+        c = number[cols.transpose(1, 2, 3, 4, 0).ravel()]
         self.keep = np.flatnonzero((r >= 0) & (c >= 0))
         n = len(self.free)
         key = r[self.keep] * n + c[self.keep]
@@ -285,7 +297,11 @@ class _Tangent:
 
     def matrix(self, tri: Triangles, A: np.ndarray) -> sp.csr_matrix:
         """K_ff from the tangents A (2, 2, 2, 2, T) of the triangles."""
-        v = np.einsum("taJ,iJkLt,tbL,t->taibk", tri.grad, A, tri.grad, tri.volume).ravel()
+        G = tri.grad.transpose(1, 2, 0)  # (3 a, 2 J, T)
+        # B[a, i, k, L] = G_aJ A_iJkL, then K[a, i, b, k] = B[a, i, k, L] G_bL vol
+        B = (G[:, None, :, None, None, :] * A[None]).sum(axis=2)  # (3, 2, 2, 2, T)
+        Gv = G * tri.volume
+        v = (B[:, :, None, :, :, :] * Gv[None, None, :, None, :, :]).sum(axis=4).ravel()
         data = np.bincount(self.slot, v[self.keep], minlength=len(self.indices))
         K = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
         K.has_sorted_indices = True
@@ -315,8 +331,8 @@ class LoadError(RuntimeError):
 def _action(tri: Triangles, A: np.ndarray, du: np.ndarray) -> np.ndarray:
     """The tangent's action K du (n_body, 2) for body displacements du."""
     dH = gradients(tri, du)
-    dP = np.einsum("iJkLt,kLt->iJt", A, dH)
-    return _scatter(tri, np.einsum("iJt,taJ,t->tai", dP, tri.grad, tri.volume))
+    dP = (A * dH[None, None]).sum(axis=(2, 3))
+    return _corner_forces(tri, dP)
 
 
 def solve(tri: Triangles, mat: Material, free: np.ndarray, u_start: np.ndarray, u_target: np.ndarray,
@@ -344,7 +360,7 @@ def solve(tri: Triangles, mat: Material, free: np.ndarray, u_start: np.ndarray, 
         W, P, A, _ = response(mat, H)
         # the predictor: the tangent at the converged state carries the
         # prescribed increment into the body
-        r = _scatter(tri, np.einsum("iJt,taJ,t->tai", P, tri.grad, tri.volume)) + _action(tri, A, delta)
+        r = _corner_forces(tri, P) + _action(tri, A, delta)
         trial[fixed] += delta[fixed]
         predictor = float(np.linalg.norm(r.T.ravel()[fs]))
         for it in range(MAX_ITER):
@@ -379,7 +395,7 @@ def solve(tri: Triangles, mat: Material, free: np.ndarray, u_start: np.ndarray, 
                 ok = True  # converged to rounding
                 break
             W, P, A, _ = response(mat, gradients(tri, trial))
-            r = _scatter(tri, np.einsum("iJt,taJ,t->tai", P, tri.grad, tri.volume))
+            r = _corner_forces(tri, P)
         else:
             reason = f"no convergence in {MAX_ITER} iterations"
         if ok:

@@ -188,4 +188,6 @@ def test_every_catalogue_case_has_a_neck_section_and_says_its_nominal_strain(nam
         assert got["fem_regime"] == "unknown"
     else:
         assert got["nominal_strain"] == pytest.approx(case.max_leader_displacement() / got["nominal_gap"])
-        assert got["fem_regime"] == ("linearisation" if got["nominal_strain"] > lt.SMALL_STRAIN_LIMIT else "small strain")
+        small = got["nominal_strain"] <= lt.SMALL_STRAIN_LIMIT
+        expected = "finite strain" if case.fem.model != "linear" else "small strain" if small else "linearisation"
+        assert got["fem_regime"] == expected
