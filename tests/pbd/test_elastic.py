@@ -63,7 +63,7 @@ def test_elastic_defaults_are_filled_and_other_rules_refuse_its_parameters():
 def test_case_file_round_trips_the_elastic_rule_and_names_a_bad_nu_in_one_line():
     c = tensile(rule=Rule("elastic", nu=0.45, plane="strain", damping=0.5))
     d = case_to_dict(c)
-    assert d["rule"] == {"name": "elastic", "K": 0.0, "anchored": True, "nu": 0.45, "plane": "strain", "damping": 0.5, "K_scaling": "none"}
+    assert d["rule"] == {"name": "elastic", "K": 0.0, "anchored": True, "nu": 0.45, "plane": "strain", "damping": 0.5, "K_scaling": "none", "model": "linear"}
     assert case_from_dict(d).rule == c.rule
     d["rule"]["nu"] = 0.7
     with pytest.raises(ValueError) as err:
