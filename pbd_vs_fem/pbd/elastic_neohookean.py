@@ -47,7 +47,10 @@ from . import elastic
 
 #: Newton iterations of a follower's 2x2 balance per step.
 NEWTON_STEPS = 3
-#: Halvings of a Newton step's length before a follower stays where it is.
+#: Halvings of a follower's Newton step before it keeps its iterate (it
+#: moves on at the next iteration or step; the fixed point is unchanged).
+STEP_HALVINGS = 8
+#: Halvings of an equilibrium Newton step that keep J > 0.
 LINE_SEARCH_HALVINGS = 30
 #: Load stepping of `equilibrium`: first and largest increment, smallest
 #: before giving up, Newton iterations per load step.
@@ -242,7 +245,7 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
         E0 = np.bincount(site, W * vol, minlength=nb)
         slope = (g * d).sum(axis=1)
         alpha = np.ones(nb)
-        for _ in range(LINE_SEARCH_HALVINGS):
+        for _ in range(STEP_HALVINGS):
             # only the incidences of the sites still searching
             m = np.flatnonzero(todo[site])
             sm = site[m]
