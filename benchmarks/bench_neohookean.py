@@ -77,7 +77,7 @@ def main() -> None:
 
             side = float(round(math.sqrt(n)) - 1)
             t0 = time.perf_counter()
-            sol = solve_case(case(n, "linear"), model="neo-hookean", order=1, h=1.0)
+            sol = solve_case(case(n, "linear").with_fem(model="neo-hookean", order=1, h=1.0))
             print(f"{sol.n_dofs:>9} dofs   neo-Hookean FEM P1 h = 1 (side {side:g}) {time.perf_counter() - t0:7.2f} s")
 
 

@@ -2,7 +2,7 @@
 explicit boundary rows, smoothed near the boundary, triangulated by Triangle.
 
 `placed_triangles(shape, V, S, h)` meshes the planar straight-line graph
-(V, S) of `fem.mesh.shape_pslg` (vertices on the boundary, on its arcs and
+(V, S) of `fem.pslg.shape_pslg` (vertices on the boundary, on its arcs and
 on the embedded box sides; segments between them):
 
 1. points: the PSLG's vertices (kept where they are); one point on the
@@ -19,13 +19,14 @@ on the embedded box sides; segments between them):
    (optimal Delaunay triangulation, ODT); constrained Delaunay of the band
    and collar (Triangle ``p``: no point added)}, then rounds of a local
    search moving each band point to where the smallest angle of its
-   triangles is largest (numba, one point at a time), each followed by the
+   triangles is largest (`fem.star_search`, one point at a time; compiled
+   by numba where installed, `fem.fast.star_search`), each followed by the
    constrained Delaunay triangulation again (it maximises the smallest
    angle over all triangulations of the points, so no round loses angle),
    then rounds of the same search for the largest smallest radius ratio
    2 r_in / R_circ of its triangles, no star's smallest angle falling
    (`smooth`, which the fallback's quality pass over Triangle's
-   refinement, `fem.mesh._quality_pass`, uses as well);
+   refinement, `fem.meshers._quality_pass`, uses as well);
 3. the whole: Triangle ``p`` on every point, the segments constrained.
 
 The interior lattice is not touched: its triangles are equilateral. The
@@ -39,6 +40,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import triangle
+from scipy.spatial import cKDTree
+
+from . import star_search
 
 #: Lattice points nearer than GAP h to the PSLG are dropped (the boundary
 #: row, at about 0.87 h, takes their place).
@@ -96,8 +101,6 @@ ALGORITHM = ("lattice-odt-maxmin-ratio", 4, GAP, THIN, MIN_SPACING, CORNER, CORN
 
 
 def _triangulate(p: np.ndarray, S: np.ndarray) -> np.ndarray:
-    import triangle
-
     out = triangle.triangulate({"vertices": p, "segments": S}, "pQ") if len(S) else \
         triangle.triangulate({"vertices": p}, "Q")
     if len(out["vertices"]) != len(p):
@@ -138,8 +141,6 @@ def _merge_close(x, r, rounds=6):
     points are in no other close pair becomes its midpoint (two boundary
     rows meeting at a corner give one point on the bisector), the later
     point of any other close pair is dropped."""
-    from scipy.spatial import cKDTree
-
     x = x.copy()
     keep = np.ones(len(x), bool)
     for _ in range(rounds):
@@ -193,8 +194,6 @@ def _corner_points(shape, V, S, widest=CORNER):
 
 def placed_points(shape, V, S, nb, h):
     """The points of step 1 and, per point, its distance to the PSLG (0 for its vertices)."""
-    from scipy.spatial import cKDTree
-
     A, B = V[S[:, 0]], V[S[:, 1]]
     mid, d = 0.5 * (A + B), B - A
     nrm = np.column_stack([-d[:, 1], d[:, 0]]) * (math.sqrt(3) / 2)
@@ -374,6 +373,18 @@ def smallest_sines(p, t):
     return _sines(*_cross_and_sides(p, t))
 
 
+def _searches():
+    """The star searches: compiled (`fem.fast.star_search`) where numba is
+    installed, else their plain twin (`fem.star_search`), the same code.
+    Measured on a cold astm_square mesh (benchmarks/bench_fem.py --twins,
+    load 8): 1.7 s compiled against 9.8 s plain, the same mesh."""
+    try:
+        from .fast import star_search as k  # lazy: optional (numba), 0.35 s of start-up only a new mesh needs
+    except ImportError:
+        k = star_search
+    return k._maxmin_sweeps, k._ratio_sweeps
+
+
 def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS,
            ratio_rounds=RATIO_ROUNDS, sweeps=SWEEPS, steps=STEPS, amax=math.inf, report=None):
     """The points q (N, 2) of the constrained Delaunay triangulation t of
@@ -388,8 +399,7 @@ def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SE
     triangulation still has one is dropped with the rounds after it.
     Returns the moved points and their triangles (the constrained Delaunay
     triangulation: no point added, every segment an edge)."""
-    from ._placement_kernels import _maxmin_sweeps, _ratio_sweeps
-
+    _maxmin_sweeps, _ratio_sweeps = _searches()
     if free_odt is None:
         free_odt = free
     capped = math.isfinite(amax)

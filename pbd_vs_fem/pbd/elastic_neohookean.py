@@ -41,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .. import pardiso
+from ..fast import pardiso
 from ..neohookean_energy import Material, jacobian, material, response
 from . import elastic
 

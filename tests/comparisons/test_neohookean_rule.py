@@ -25,7 +25,7 @@ def strip(a: float) -> Case:
 def test_refinement_against_neo_hookean_fem_at_a_finite_pull():
     coarse = build_model(strip(0.5))
     p0 = coarse.reference[: coarse.n_body]
-    fem = solve_case(strip(0.5), model="neo-hookean", order=2, h=0.125)
+    fem = solve_case(strip(0.5).with_fem(model="neo-hookean", order=2, h=0.125))
     u_fem = fem.displacement_at(p0)
     errors = []
     for a in (0.5, 0.25, 0.125):

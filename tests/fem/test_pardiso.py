@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from pbd_vs_fem import pardiso as PD
+from pbd_vs_fem.fast import pardiso as PD
 from pbd_vs_fem.fem import solvers as S
 from pbd_vs_fem.fem.problem import LinearCaseSolver, solve_case
 
@@ -14,7 +14,7 @@ needs_mkl = pytest.mark.skipif(not S.pardiso_available(), reason="MKL PARDISO (p
 def _condensed(astm, h=3.0, order=1):
     from pbd_vs_fem.fem import problem as P
 
-    return P._condensed(P._setup(astm, h, order))
+    return P._condensed(P._setup(astm.with_fem(h=h, order=order)))
 
 
 @needs_mkl
@@ -60,14 +60,14 @@ def test_pardiso_takes_the_upper_triangle_only():
 
 @needs_mkl
 def test_pardiso_holds_the_prescribed_dofs_and_agrees_with_direct(astm):
-    a = solve_case(astm, h=3.0, method="direct")
-    b = solve_case(astm, h=3.0, method="pardiso")
+    a = solve_case(astm.with_fem(h=3.0), method="direct")
+    b = solve_case(astm.with_fem(h=3.0), method="pardiso")
     d = astm.leader_displacements(astm.steps)
-    s = LinearCaseSolver(astm, nu=0.3, h=3.0, method="auto")
+    s = LinearCaseSolver(astm.with_fem(nu=0.3, h=3.0), method="auto")
     assert s.method == "pardiso"
     from pbd_vs_fem.fem import problem as P
 
-    setup = P._setup(astm, 3.0, 1)
+    setup = P._setup(astm.with_fem(h=3.0, order=1))
     want = d[setup.region_of, setup.fixed % 2]
     for sol in (b, s.solve(d)):
         assert np.array_equal(sol.u[setup.fixed], want)  # exactly, not to a tolerance
@@ -83,7 +83,7 @@ def test_pardiso_family_analyses_once_and_solves_as_a_fresh_superlu(astm):
     from pbd_vs_fem.fem import problem as P
     from pbd_vs_fem.fem.material import lame_parameters
 
-    fam = P.NuFamily(P._setup(astm, 3.0, 2), "auto")
+    fam = P.NuFamily(P._setup(astm.with_fem(h=3.0, order=2)), "auto")
     assert fam.method == "pardiso"
     c = fam.c
     for nu in (0.3, -0.6, 0.0, 0.95):
@@ -113,22 +113,20 @@ def test_auto_without_mkl_is_superlu_then_amg(monkeypatch):
     assert S.resolve_method("auto", S.DIRECT_LIMIT) == "direct"
     assert S.resolve_method("auto", S.DIRECT_LIMIT + 1) == "amg"
     assert S.resolve_method("amg", 10) == "amg"
-    with pytest.raises(ValueError, match="pip install pypardiso"):
+    with pytest.raises(ValueError, match=r"pip install \"\.\[fast\]\" \(pypardiso"):
         S.Factorised(sp.identity(3, format="csr"), "pardiso")
     with pytest.raises(ValueError, match="unknown solver 'cholmod'; accepted: auto, direct, amg, pardiso"):
         S.resolve_method("cholmod", 3)
 
 
-def test_thread_count_one_when_small_idle_cores_when_large_and_mkl_num_threads_respected(monkeypatch):
+def test_thread_count_one_when_small_every_core_when_large_never_the_load(monkeypatch):
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
     monkeypatch.setattr(PD.os, "cpu_count", lambda: 4)
-    monkeypatch.setattr(PD.os, "getloadavg", lambda: (1.0, 1.0, 1.0))  # this process alone
-    assert S.pardiso_threads(S.PARDISO_THREADS_MIN - 1) == 1
-    assert S.pardiso_threads(S.PARDISO_THREADS_MIN) == 4
-    monkeypatch.setattr(PD.os, "getloadavg", lambda: (3.2, 1.0, 1.0))
-    assert S.pardiso_threads(10**6) == 2
-    monkeypatch.setattr(PD.os, "getloadavg", lambda: (9.0, 1.0, 1.0))
-    assert S.pardiso_threads(10**6) == 1
+    for load in (0.0, 3.2, 9.0):  # the load never changes the count (nor, so, the bits)
+        monkeypatch.setattr(PD.os, "getloadavg", lambda load=load: (load, load, load), raising=False)
+        assert S.pardiso_threads(S.PARDISO_THREADS_MIN - 1) == 1
+        assert S.pardiso_threads(S.PARDISO_THREADS_MIN) == 4
+        assert S.pardiso_threads(10**6) == 4
     monkeypatch.setenv("MKL_NUM_THREADS", "3")
     assert S.pardiso_threads(10) is None and S.pardiso_threads(10**6) is None
 

@@ -11,12 +11,14 @@ import scipy.sparse as sp
 
 from pbd_vs_fem.case import Case, Fracture, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.casefile import case_from_dict, case_to_dict
-from pbd_vs_fem.comparisons.metrics import nu_gauge
+from pbd_vs_fem.comparisons.measures.metrics import nu_gauge
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import FOLLOWER, build_model, equilibrium, run, step
 from pbd_vs_fem.pbd import elastic as el
 from pbd_vs_fem.pbd import rules
 from pbd_vs_fem.pbd.engine import Engine, State, _disp
+
+from pbd_helpers import needs_numba
 
 LATTICES = [Lattice("square"), Lattice("hexagonal"), Lattice("centred_rectangular", b=1.5)]
 IDS = [lat.kind for lat in LATTICES]
@@ -442,8 +444,8 @@ def test_elastic_equilibrium_methods_agree():
 
 
 def test_elastic_cholesky_is_superlu_where_mkl_has_no_positive_pivot(monkeypatch):
-    from pbd_vs_fem import pardiso
-    from pbd_vs_fem.pbd import engine as E
+    from pbd_vs_fem.fast import pardiso
+    from pbd_vs_fem.pbd import fixed_point as E
 
     if not pardiso.pardiso_available():
         pytest.skip("MKL PARDISO (pypardiso) not installed")
@@ -463,7 +465,7 @@ def test_elastic_cholesky_is_superlu_where_mkl_has_no_positive_pivot(monkeypatch
 @pytest.mark.parametrize("lattice", LATTICES, ids=IDS)
 @pytest.mark.parametrize("nu, plane", [(0.3, "stress"), (-0.5, "stress"), (0.45, "strain")])
 def test_calibration_bulk_tensor_of_the_elastic_rule_is_isotropic_elasticity_at_nu(lattice, nu, plane):
-    from pbd_vs_fem.comparisons import stencil
+    from pbd_vs_fem.comparisons.measures import stencil
 
     m = build_model(stencil.probe_case(lattice, rule=Rule("elastic", nu=nu, plane=plane), side=10.0))
     bt = stencil.bulk_tensor(m)  # the calibration's analysis, through the registry's row scaling
@@ -494,6 +496,7 @@ def _astm_model(lattice):
                             leaders=(LeaderRegion("l", Box(xmax=3.0)),)))
 
 
+@needs_numba
 @pytest.mark.parametrize("lattice", ASSEMBLY_LATTICES, ids=[lat.kind for lat in ASSEMBLY_LATTICES])
 def test_compiled_assembly_gives_the_same_pairs_edges_blocks_and_step_operator(lattice):
     m = _astm_model(lattice)
@@ -525,6 +528,7 @@ def test_compiled_assembly_gives_the_same_pairs_edges_blocks_and_step_operator(l
         el.step_operator(a, m.n_sites, compiled=True, edge_broken=broken, s=1.3)
 
 
+@needs_numba
 def test_compiled_assembly_has_the_energy_of_an_affine_field_and_the_step_fixes_it():
     # an affine field u = G x + b has the strain energy of its constant strain
     # over the body: u^T K u = A (lam tr(eps)^2 + 2 mu eps:eps), A the
@@ -567,8 +571,9 @@ def test_cell_lookup_by_sorted_keys_equals_the_table_over_the_box(monkeypatch):
     assert np.array_equal(table.triangles, keys.triangles) and np.array_equal(table.weights, keys.weights)
 
 
+@needs_numba
 def test_condensed_upper_triangle_is_the_sliced_stiffness_and_its_right_hand_side():
-    from pbd_vs_fem.pbd import elastic_assembly
+    from pbd_vs_fem.pbd.fast import elastic_assembly
 
     m = _astm_model(Lattice("hexagonal"))
     st = el.stiffness(m, 0.3, "stress")
@@ -588,8 +593,9 @@ def test_condensed_upper_triangle_is_the_sliced_stiffness_and_its_right_hand_sid
     assert np.abs(rhs - b).max() <= 1e-13 * np.abs(b).max()
 
 
+@needs_numba
 def test_elastic_equilibrium_on_the_compiled_system_is_the_sliced_one(monkeypatch):
-    from pbd_vs_fem import pardiso
+    from pbd_vs_fem.fast import pardiso
 
     if not pardiso.pardiso_available():
         pytest.skip("MKL PARDISO (pypardiso) not installed")

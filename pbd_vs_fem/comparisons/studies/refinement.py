@@ -1,0 +1,263 @@
+"""Lattice refinement: does a rule's equilibrium converge to elasticity?
+
+The same shape and leader regions are meshed by finer and finer lattices
+(spacing a / f for f = 1, 2, 4); each level's exact PBD equilibrium is
+compared with one FEM reference (linear, the rule's ν, a fine P2 mesh,
+solved once per shape: the FEM problem does not see the lattice). The
+error is the RMS of |u_pbd - u_fem| over the followers, normalised by the
+largest leader displacement; the order is the slope of log error against
+log a (least squares). The `elastic` rule is the P1 finite element on the
+lattice's triangulation, so its error falls with a; the paper's rules
+converge to a different continuum and level off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ...case import Case, FEMSettings, Lattice, LeaderRegion, Program, Rule
+from ...casefile import load_case
+from ...catalogue import get_case
+from ...figures import figure, legend_outside, save as save_figure
+from ...geometry import ASTMD638, Box, Rectangle
+from ..measures import engines
+from ..measures.fields import follower_field
+from ..measures.fit import fit_nu
+
+#: Refinement factors of the lattice spacing.
+LEVELS = (1, 2, 4)
+#: The FEM reference: P2 on a mesh this fine (in units of the coarsest spacing).
+REFERENCE_ORDER = 2
+
+
+def refined(case: Case, factor: float) -> Case:
+    """`case` on its lattice with every spacing divided by `factor`."""
+    lat = case.lattice
+    new = Lattice(lat.kind, lat.a / factor, None if lat.b is None else lat.b / factor, lat.angle)
+    return dataclasses.replace(case, lattice=new, name=f"{case.name}_a{lat.a / factor:g}")
+
+
+def clamped_rectangle(width: float = 8.0, height: float = 4.0, band: float = 0.5, pull: float = 0.4,
+                      lattice: Lattice = Lattice("square"), rule: Rule = Rule("elastic"),
+                      nu: float = 0.3) -> Case:
+    """A rectangle clamped over a band of width `band` at each end, the
+    right band pulled by `pull` in x. The band is wider than half the
+    coarsest row offset, so every lattice level clamps the same area as FEM."""
+    return Case(
+        name="clamped_rectangle", description=f"Clamped rectangle {width:g} x {height:g}, pulled {pull:g}.",
+        shape=Rectangle(width, height), lattice=lattice, rule=rule, steps=1,
+        leaders=(
+            LeaderRegion("left", Box(xmax=band)),
+            LeaderRegion("right", Box(xmin=width - band), Program(velocity=(pull, 0.0), ramp_steps=1)),
+        ),
+        fem=FEMSettings(nu=nu),
+    )
+
+
+@dataclass(frozen=True)
+class Level:
+    """One refinement level: lattice, rule, spacing a, sites, error."""
+
+    lattice: str
+    rule: str
+    a: float
+    n_sites: int
+    error_rms: float
+
+
+def fit_order(a, err) -> float:
+    """Slope of log(err) against log(a) (least squares)."""
+    a, err = np.asarray(a, float), np.asarray(err, float)
+    return float(np.polyfit(np.log(a), np.log(err), 1)[0])
+
+
+class Reference:
+    """The FEM reference of one shape and leader set at one ν: assembled
+    and factorised once, evaluated at any lattice's followers."""
+
+    def __init__(self, case: Case, nu: float, h: float, order: int = REFERENCE_ORDER, plane: str = "stress"):
+        self.case = case
+        self.solver = engines.fem_linear_solver(case, nu=nu, order=order, h=h, plane=plane)
+        self.d = case.leader_displacements(case.steps)
+        self.solution = self.solver.solve(self.d)
+        self.scale = case.max_leader_displacement()
+
+    def error(self, points, u) -> float:
+        diff = np.asarray(u) - self.solution.displacement_at(points)
+        return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / self.scale)
+
+
+def pbd_field(case: Case):
+    """The followers' field at the exact equilibrium of `case`."""
+    P = engines.pbd()
+    model = P.build_model(case)
+    x = np.asarray(P.equilibrium(model), dtype=float)
+    return model, follower_field(np.asarray(model.reference), x, np.asarray(model.kind))
+
+
+def study(case: Case, lattices, rules, *, levels=LEVELS, h: float | None = None, nu: float | None = None,
+          plane: str = "stress") -> list[Level]:
+    """Refine `case` over `lattices` x `rules` x `levels` against one FEM
+    reference (ν defaults to the case's FEM ν, h to a quarter of the
+    finest spacing's... see `Reference`)."""
+    nu = case.fem.nu if nu is None else nu
+    a0 = min(lat.a for lat in lattices)
+    h = 0.5 * a0 / max(levels) if h is None else h
+    ref = Reference(case, nu, h, plane=plane)
+    out = []
+    for lat in lattices:
+        for rule in rules:
+            for f in levels:
+                c = refined(dataclasses.replace(case, lattice=lat, rule=rule), f)
+                model, sites = pbd_field(c)
+                out.append(Level(lat.kind, rule.name, c.lattice.a, model.n_body, ref.error(sites.points, sites.u)))
+    return out
+
+
+def orders(levels: list[Level]) -> dict[tuple[str, str], float]:
+    """The fitted order of each (lattice, rule)."""
+    keys = sorted({(lv.lattice, lv.rule) for lv in levels})
+    res = {}
+    for k in keys:
+        sel = [lv for lv in levels if (lv.lattice, lv.rule) == k]
+        res[k] = fit_order([lv.a for lv in sel], [lv.error_rms for lv in sel])
+    return res
+
+
+def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = Lattice("square"),
+               rule: Rule = Rule("elastic"), nu: float = 0.3) -> Case:
+    """astm_square's specimen and grips at a smaller `scale` (lattice units
+    per mm), the right grip pulled by `pull` in x: the refinement study's
+    dog-bone (astm_square itself has scale 30/19)."""
+    shape = ASTMD638("I", scale=scale)
+    g = 0.5 * (shape.dim("L0") - shape.dim("D"))
+    L0 = shape.dim("L0")
+    return Case(
+        name="astm_refinement", description=f"ASTM D638 Type I at scale {scale:g}, pulled {pull:g}.",
+        shape=shape, lattice=lattice, rule=rule, steps=1,
+        leaders=(
+            LeaderRegion("left grip", Box(xmax=g)),
+            LeaderRegion("right grip", Box(xmin=L0 - g), Program(velocity=(pull, 0.0), ramp_steps=1)),
+        ),
+        fem=FEMSettings(nu=nu),
+    )
+
+
+# ------------------------------------------------- model-form residual ---
+NOTCHED_STRIP = Path(__file__).resolve().parents[3] / "docs" / "examples" / "notched_strip.toml"
+
+
+@dataclass(frozen=True)
+class Residual:
+    """The model-form residual of one rule at one spacing: the RMS error
+    left at ν_fit (how well the best isotropic continuum explains the field)."""
+
+    rule: str
+    a: float
+    n_sites: int
+    nu_fit: float
+    error_rms_at_fit: float
+
+
+def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, order: int = 2,
+                         xatol: float = 1e-4, scan=None) -> list[Residual]:
+    """ν_fit and the error left there for each rule and refinement level of
+    `case` (exact equilibria; linear FEM solvers shared across levels)."""
+    solvers: dict[float, object] = {}
+    d = case.leader_displacements(case.steps)
+    scale = case.max_leader_displacement()
+    out = []
+    for rule in rules:
+        for f in levels:
+            c = refined(dataclasses.replace(case, rule=rule), f)
+            model, sites = pbd_field(c)
+            fields: dict[float, np.ndarray] = {}
+
+            def err(nu, sites=sites, fields=fields):
+                nu = float(nu)
+                if nu not in fields:
+                    if nu not in solvers:
+                        solvers[nu] = engines.fem_linear_solver(case, nu=nu, order=order, h=h, plane=case.fem.plane)
+                    fields[nu] = solvers[nu].solve(d).displacement_at(sites.points)
+                diff = sites.u - fields[nu]
+                return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
+
+            res = fit_nu(err, xatol=xatol) if scan is None else fit_nu(err, xatol=xatol, scan=scan)
+            out.append(Residual(rule.name, c.lattice.a, model.n_body, res.nu, res.error_rms))
+    return out
+
+
+def residual_figure(rows: list[Residual], path: Path, title: str) -> Path:
+    """Model-form residual against spacing, one curve per rule (log-log)."""
+    fig, ax = figure(figsize=(7.0, 3.8))
+    for rule in dict.fromkeys(r.rule for r in rows):
+        sel = [r for r in rows if r.rule == rule]
+        a = [r.a for r in sel]
+        e = [r.error_rms_at_fit for r in sel]
+        ax.loglog(a, e, "o-", label=f"{rule} (order {fit_order(a, e):.2f})")
+    ax.set_xlabel("lattice spacing a (specimen units)")
+    ax.set_ylabel("RMS error at ν_fit / d")
+    ax.set_title(title)
+    ax.invert_xaxis()
+    legend_outside(ax)
+    return save_figure(fig, path)
+
+
+# ------------------------------------------------------------- report ---
+def _fmt(v) -> str:
+    return f"{v:.3g}" if np.isfinite(v) else "n/a"
+
+
+def report_section(doc, out: Path, quick: bool = False) -> None:
+    """The refinement study's report section: the error tables of the
+    elastic, barycentre and Poisson rules on the clamped rectangle and a
+    dog-bone, and the notched strip's model-form residual figure."""
+    doc.heading("Refinement: the elastic rule against the paper's rules")
+    doc.para(
+        "Each shape is filled by lattices of spacing a, a/2, a/4; each level's exact PBD equilibrium is compared "
+        "with one linear FEM reference (P2, fine mesh, plane stress, the elastic rule's ν = 0.3). Error: RMS of "
+        "|u_pbd - u_fem| over the followers / largest leader displacement; order: least-squares slope of log error "
+        "against log a. The elastic rule's equilibrium is the P1 finite element on the lattice's triangulation; "
+        "the barycentre and Poisson rules are not elasticity at ν = 0.3 in the bulk, so their error against it "
+        "levels off (or grows) where the bulk dominates."
+    )
+    lattices = LATTICES_STUDIED
+    specs = [
+        ("clamped rectangle 8 x 4 (clamp bands 1)", clamped_rectangle(band=1.0), 0.2,
+         [Rule("elastic"), Rule("barycentre"), Rule("poisson", K=0.05)]),
+        ("ASTM D638 Type I at scale 6/19" if quick else "ASTM D638 Type I at scale 8/19",
+         small_astm(scale=6 / 19 if quick else 8 / 19), 0.5 if quick else 0.25,
+         [Rule("elastic"), Rule("barycentre"), get_case("astm_square_poisson").rule]),  # the catalogue's K
+    ]
+    for title, case, h, rules in specs:
+        lv = study(case, lattices, rules, h=h)
+        od = orders(lv)
+        head = ["lattice", "rule"] + [f"error a = {a:g}" for a in sorted({v.a for v in lv if v.lattice == 'square'}, reverse=True)] + ["order"]
+        rows = []
+        for lat in lattices:
+            for rule in rules:
+                sel = [v for v in lv if v.lattice == lat.kind and v.rule == rule.name]
+                rows.append([lat.kind, rule.name] + [_fmt(v.error_rms) for v in sel] + [f"{od[(lat.kind, rule.name)]:.2f}"])
+        doc.para(f"{title}; FEM reference P2, h = {h:g}.")
+        doc.table(head, rows)
+    if NOTCHED_STRIP.is_file():
+        case = load_case(NOTCHED_STRIP)
+        levels = (1, 2) if quick else LEVELS
+        # quick: a coarser P2 reference (h 0.8, not 0.4): each ν of the fit is a new factorisation
+        fem_h = 0.8 if quick else 0.4
+        res = model_form_residuals(case, [Rule("barycentre"), Rule("elastic")], levels=levels, h=fem_h)
+        path = residual_figure(res, out / "refinement" / "notched_strip_residual.png",
+                               "notched strip (docs/guide.md): model-form residual")
+        doc.figures([path], caption=(
+            f"Notched strip of docs/guide.md (hexagonal lattice; FEM reference P2, h = {fem_h:g}): the RMS error "
+            "left at ν_fit, per rule and spacing. "
+            + "; ".join(f"{r.rule} a = {r.a:g}: ν_fit {_fmt(r.nu_fit)}, residual {_fmt(r.error_rms_at_fit)}" for r in res)
+        ))
+
+
+#: The lattices of the refinement study.
+LATTICES_STUDIED = (Lattice("square"), Lattice("hexagonal"), Lattice("centred_rectangular", b=1.5))
