@@ -222,7 +222,8 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
     # energy rounding allowance of a site: its triangles' energy at unit strain
     slack = 1e-14 * mat.mu * np.bincount(site, vol, minlength=nb)
     W, P, A, _ = response(mat, H0)
-    for _ in range(newton_steps):
+    for it in range(newton_steps):
+        last = it == newton_steps - 1  # its trial's tangent is not needed
         g = sums((P * Gv[None]).sum(axis=1))
         K = sums((A * GG[None, :, None, :, :]).sum(axis=(1, 3)))
         g = np.where(free, g, 0.0)
@@ -254,13 +255,15 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
             Jt = jacobian(Ht)
             good = Jt > 0
             inverted = np.bincount(sm, ~good, minlength=nb) > 0
-            Wt, Pt, At, _ = response(mat, np.where(good, Ht, 0.0))
+            Wt, Pt, At, _ = response(mat, np.where(good, Ht, 0.0), tangent=not last)
             Et = np.bincount(sm, np.where(good, Wt, 0.0) * vol[m], minlength=nb)
             ok = todo & ~inverted & (Et <= E0 + 1e-4 * alpha * slope + slack)
             dx[ok] += alpha[ok, None] * d[ok]
             take = ok[sm]
             mt = m[take]
-            W[mt], P[..., mt], A[..., mt] = Wt[take], Pt[..., take], At[..., take]
+            W[mt], P[..., mt] = Wt[take], Pt[..., take]
+            if not last:
+                A[..., mt] = At[..., take]
             todo &= ~ok
             if not todo.any():
                 break
