@@ -1,14 +1,21 @@
 """The elastic rule on the neo-Hookean energy converges to neo-Hookean FEM
 under refinement of the lattice: a strip on lattice rows, clamped at both
 edge columns and pulled by half its length (nominal strain 0.5), at
-a, a/2, a/4 against a fine P2 solution at the coarse lattice's sites."""
+a, a/2, a/4 against a fine P2 solution at the coarse lattice's sites. On
+the paper's dog-bone at the paper's pull it necks as neo-Hookean FEM does."""
+
+import json
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
+from pbd_vs_fem.catalogue import get_case
+from pbd_vs_fem.comparisons.measures import lateral as lt
 from pbd_vs_fem.fem import solve_case
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import build_model, equilibrium
+from pbd_vs_fem.pbd import FRAME, build_model, equilibrium
 
 L, H, PULL = 8.0, 2.0, 4.0
 
@@ -43,3 +50,26 @@ def test_refinement_against_neo_hookean_fem_at_a_finite_pull():
     # are singular points of the field, which slows the approach)
     assert errors[0] < 2e-3 and errors[-1] < 1e-4
     assert order[1] > order[0] > 1.5
+
+
+def _neck_ratio(name: str) -> float:
+    """The exact equilibrium's gauge width at mid-span, deformed over
+    reference (the column nearest the gauge centre, as `compare` takes it)."""
+    case = get_case(name)
+    m = build_model(case)
+    x = equilibrium(m)
+    ref = m.reference
+    centre = 0.5 * (case.gauge.xmin + case.gauge.xmax)
+    body = np.flatnonzero(m.kind != FRAME)
+    col = body[lt.mid_span_column(ref[body], centre, 0, float(case.lattice.a))]
+    lo, hi = col[0], col[-1]
+    return lt.neck_ratio(ref[lo], ref[hi], x[lo] - ref[lo], x[hi] - ref[hi])
+
+
+def test_astm_square_neo_hookean_necks_as_neo_hookean_fem_and_the_linear_rule_as_linear_fem():
+    published = json.loads((Path(__file__).parents[2] / "docs" / "numbers.json").read_text())
+    neo_fem = published["astm_neo_hookean.neck_ratio_fem"]["value"]  # 0.663
+    lin_fem = published["astm.neck_ratio_fem"]["value"]  # 0.326
+    # measured: 0.664 and 0.329 (the lattice's inset width 20 against the outline's 20.53)
+    assert _neck_ratio("astm_square_neo_hookean") == pytest.approx(neo_fem, abs=0.01)
+    assert _neck_ratio("astm_square_elastic") == pytest.approx(lin_fem, abs=0.01)
