@@ -178,3 +178,14 @@ def test_energy_forces_and_tangent_are_consistent_derivatives():
     A = energy.response(mat, enh.gradients(tri, u))[2]
     df = enh.forces(tri, mat, u + du) - enh.forces(tri, mat, u - du)
     assert np.abs(df - 2 * enh._action(tri, A, du)).max() < 1e-9 * np.abs(df).max() + 1e-16
+
+
+def test_every_parameter_of_the_rule_changes_what_it_reads():
+    base = Rule("elastic", model="neo-hookean", nu=0.3, plane="stress", damping=0.6)
+    x = equilibrium(build_model(tensile(base, d=(1.0, 0.0))))
+    for other in (dataclasses.replace(base, nu=0.1), dataclasses.replace(base, plane="strain")):
+        assert np.abs(equilibrium(build_model(tensile(other, d=(1.0, 0.0)))) - x).max() > 1e-3
+    # the damping changes the step, not its fixed point
+    runs = [run(build_model(tensile(dataclasses.replace(base, damping=om), d=(1.0, 0.0))), steps=12, every=None,
+                progress=False).positions[-1] for om in (0.6, 0.3)]
+    assert np.abs(runs[0] - runs[1]).max() > 1e-3
