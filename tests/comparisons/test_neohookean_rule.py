@@ -46,8 +46,9 @@ def test_refinement_against_neo_hookean_fem_at_a_finite_pull():
         errors.append(np.sqrt(((u - u_fem) ** 2).sum(axis=1).mean()) / PULL)
     order = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     # measured (FEM at h = 0.0625 the same to 3e-6): RMS / pull 7.6e-4,
-    # 2.4e-4, 7.3e-5: orders 1.63, 1.75, towards 2 (the clamps' corners
-    # are singular points of the field, which slows the approach)
+    # 2.4e-4, 7.3e-5 (and 2.1e-5 at a/8): orders 1.63, 1.75 (1.78), rising
+    # towards 2 (the clamps' corners are singular points of the field,
+    # which slows the approach)
     assert errors[0] < 2e-3 and errors[-1] < 1e-4
     assert order[1] > order[0] > 1.5
 
