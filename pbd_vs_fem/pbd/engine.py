@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from . import elastic, fast, fracture, rules
+from . import elastic, elastic_neohookean, fast, fracture, rules
 from .fast import KERNEL_MIN_SITES, auto_kernel_min_sites  # noqa: F401  (read from here)
 from .fixed_point import fixed_point_system  # noqa: F401  (read from here by the comparisons)
 from .model import PBDModel, prescribed  # noqa: F401  (prescribed: read from here by the comparisons)
@@ -145,7 +145,10 @@ class Engine:
         self.cmask = prescribed(case)
         # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
-        if not fast.available():
+        # the elastic rule on a finite-strain energy: its own nonlinear follower step
+        finite = self.stiff is not None and rules.elastic_model(case.rule).finite_strain
+        self.finite = elastic_neohookean.Stepper(model) if finite else None
+        if not fast.available() or finite:
             backend = "scipy"
         elif backend == "auto":
             backend = "numba" if model.n_sites >= auto_kernel_min_sites(case) else "scipy"
@@ -333,8 +336,11 @@ class Engine:
                 self._follow_rollers(t)
                 newly = self._break_bonds(u, t)
                 self._refresh_weights(u)
-                # 2. all followers at once: out = W u_int + c
-                self._followers(u, out, lidx, lreg)
+                # 2. all followers at once: out = W u_int + c (or the finite-strain balance)
+                if self.finite is not None:
+                    self.finite(u, out, t)
+                else:
+                    self._followers(u, out, lidx, lreg)
                 self._set_leaders(out, runs, lidx, values)
                 # 3. the frame follows its assigned body sites
                 self._frame(out)

@@ -11,7 +11,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..fast import pardiso
-from . import elastic, fast, rules
+from . import elastic, elastic_neohookean, fast, rules
 from .model import PBDModel, prescribed
 
 
@@ -88,6 +88,8 @@ def equilibrium(
     if method not in methods:
         raise ValueError(f"unknown method {method!r}; accepted: {', '.join(methods)}")
     case = model.case
+    if rules.lookup(case.rule).weights == "stiffness" and rules.elastic_model(case.rule).finite_strain:
+        return elastic_neohookean.equilibrium(model, leader_displacements)
     if rules.lookup(case.rule).weights == "stiffness":
         _refuse_inexact(model)
         return _elastic_equilibrium(model, leader_displacements, method, rtol)

@@ -56,6 +56,7 @@ from ..rule_kinds import (  # noqa: F401  (the registry's plain data, read here 
     ELASTIC_NU,
     ELASTIC_PLANE,
     check,
+    elastic_model,
     has_exact_equilibrium,
     names,
     nu_range,
@@ -217,6 +218,9 @@ class RuleKind(rule_kinds.RuleKind):
                 f"accepted: {', '.join(n for n in names() if lookup(n).linear)}"
             )
         rule = model.case.rule
+        if self.weights == "stiffness" and elastic_model(rule).finite_strain:
+            raise ValueError(f"rule {self.name!r} with model {rule.model!r} has no fixed operator (its step is "
+                             "nonlinear); accepted: model 'linear'")
         if self.weights == "stiffness":
             nb = model.n_body
             fixed = np.zeros((nb, 2), dtype=bool)

@@ -75,7 +75,14 @@ def _assert_same(a, b):
     assert np.array_equal(a.break_step, b.break_step)
 
 
-@pytest.mark.parametrize("name", list(CASES))
+def _finite_strain(case) -> bool:
+    """The elastic rule on a finite-strain energy: no kernel, both backends
+    are its numpy step."""
+    energy = rules.elastic_model(case.rule)
+    return energy is not None and energy.finite_strain
+
+
+@pytest.mark.parametrize("name", [n for n in CASES if not _finite_strain(CASES[n])])
 def test_catalogue_case_same_trajectory_on_both_backends(name):
     case = CASES[name]
     if name in LOWER_THRESHOLD:

@@ -38,7 +38,7 @@ import dataclasses
 import numpy as np
 
 from ... import case as _case
-from ...rule_kinds import lookup
+from ...rule_kinds import elastic_model, lookup
 from .elastic_step import (  # noqa: F401  (read from here by the tests and benchmarks)
     _blocks_general,
     _blocks_of_canonical,
@@ -122,9 +122,11 @@ def covers(case) -> bool:
         return False
     kind = lookup(case.rule)
     if kind.weights == "stiffness":
-        # `ElasticStepper`: any nu, plane, damping; no fracture, no roller grip
+        # `ElasticStepper`: any nu, plane, damping; no fracture, no roller grip;
+        # the linear energy only (the neo-Hookean step is numpy's)
         parts = [case, case.neighbours, *case.leaders]
-        return case.fracture is None and all(_at_defaults(p) for p in parts)
+        linear = not elastic_model(case.rule).finite_strain
+        return linear and case.fracture is None and all(_at_defaults(p) for p in parts)
     parts = [case, case.rule, case.neighbours, *case.leaders]
     if case.fracture is not None:
         parts.append(case.fracture)
