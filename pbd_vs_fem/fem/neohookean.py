@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..neohookean_energy import out_of_plane_stretch, response  # the energy both engines use, written once
 from .assembly import Assembler, Space, internal_local, tangent_local
 from .solvers import Factorised, NotPositiveDefinite, Pardiso, resolve_method, rigid_body_modes, upper_triangle
 
@@ -37,61 +38,6 @@ class NeoHookean:
     def energy_density(self, space: Space, u: np.ndarray) -> np.ndarray:
         """Strain energy density W (ne, nq) per reference area."""
         return energy_density(self, space, u)
-
-
-def out_of_plane_stretch(lnJ2: np.ndarray, lam: float, mu: float) -> np.ndarray:
-    """ln l3 of the plane-stress stretch l3: ``mu (l3^2 - 1) + lam ln(J2 l3) = 0``.
-
-    Newton on s = ln l3 from the linearised root: g(s) = mu (e^{2s} - 1) +
-    lam (ln J2 + s) is convex and, for lam >= 0, increasing, so Newton
-    converges monotonically after its first step.
-    """
-    s = -lam * lnJ2 / (2 * mu + lam)
-    for _ in range(60):
-        g = mu * np.expm1(2 * s) + lam * (lnJ2 + s)
-        ds = -g / (2 * mu * np.exp(2 * s) + lam)
-        s = s + np.clip(ds, -1.0, 1.0)
-        if np.max(np.abs(ds), initial=0.0) < 1e-15 * (1 + np.max(np.abs(s), initial=0.0)):
-            break
-    return s
-
-
-def response(mat: NeoHookean, H: np.ndarray, tangent: bool = True):
-    """Energy density W, first Piola-Kirchhoff stress P and tangent A.
-
-    H : (2, 2, ...) in-plane displacement gradients, F = I + H, det F > 0.
-    Taking H rather than F keeps small strains free of cancellation
-    (W, P are computed from terms of the order of H, not as 1 - 1).
-    Returns W (...), P (2, 2, ...), A (2, 2, 2, 2, ...) = dP_iJ/dF_kL
-    (None unless `tangent`), and l3 (...).
-    """
-    lam, mu = mat.lam, mat.mu
-    eye = np.eye(2).reshape((2, 2) + (1,) * (H.ndim - 2))
-    detH = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
-    j = H[0, 0] + H[1, 1] + detH  # J2 - 1
-    J2 = 1.0 + j
-    cof0 = np.stack([np.stack([H[1, 1], -H[1, 0]]), np.stack([-H[0, 1], H[0, 0]])])
-    Fit = (eye + cof0) / J2  # F^-T
-    lnJ2 = np.log1p(j)
-    s = out_of_plane_stretch(lnJ2, lam, mu) if mat.condense else np.zeros_like(j)
-    lnJ = lnJ2 + s
-    # tr C - 3 = (|F|^2 - 2) + (l3^2 - 1)
-    trC3 = 2 * (H[0, 0] + H[1, 1]) + np.einsum("ij...,ij...->...", H, H) + np.expm1(2 * s)
-    W = 0.5 * mu * trC3 - mu * lnJ + 0.5 * lam * lnJ * lnJ
-    # F - F^-T = (J2 F - cof F) / J2 = (j I + J2 H - cof0) / J2
-    P = mu * (j * eye + J2 * H - cof0) / J2 + lam * lnJ * Fit
-    l3 = np.exp(s)
-    if not tangent:
-        return W, P, None, l3
-    I = np.eye(2)
-    IkJL = np.einsum("ik,JL->iJkL", I, I).reshape((2, 2, 2, 2) + (1,) * (H.ndim - 2))
-    A = (mu * IkJL
-         + lam * np.einsum("iJ...,kL...->iJkL...", Fit, Fit)
-         - (lam * lnJ - mu) * np.einsum("iL...,kJ...->iJkL...", Fit, Fit))  # dF^-T_iJ/dF_kL = -F^-T_iL F^-T_kJ
-    if mat.condense:
-        c = (lam / l3) ** 2 / (2 * mu + lam / l3 ** 2)
-        A = A - c * np.einsum("iJ...,kL...->iJkL...", Fit, Fit)
-    return W, P, A, l3
 
 
 class LoadError(RuntimeError):
