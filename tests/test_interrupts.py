@@ -238,13 +238,15 @@ def test_an_interrupted_compare_keeps_the_finished_one_and_its_metrics_beside_ma
     assert sorted(p.name for p in tmp_path.iterdir()) == ["C", "C.partial"]
 
 
-def test_a_compare_interrupted_in_its_fit_keeps_the_error_measured_at_the_cases_nu(tmp_path, capsys, monkeypatch):
-    """With the painters (the command line's default), the state at the
-    case's ν is handed out before the fit: an interrupt of the fit keeps
-    its metrics, marked partial, beside the figures drawn of it."""
+@pytest.mark.parametrize("painters", ["1", "0"])
+def test_a_compare_interrupted_in_its_fit_keeps_the_error_measured_at_the_cases_nu(painters, tmp_path, capsys,
+                                                                                   monkeypatch):
+    """The state at the case's ν is handed out before the fit: an interrupt
+    of the fit keeps its metrics, marked partial, with the figure painters
+    (beside the figures drawn of it) or without them."""
     from pbd_vs_fem.comparisons.studies import compare
 
-    monkeypatch.setenv("PBD_VS_FEM_PAINTERS", "1")
+    monkeypatch.setenv("PBD_VS_FEM_PAINTERS", painters)
     out = tmp_path / "C"
     assert main([*COMPARE, "--out", str(out)]) == 0
     capsys.readouterr()
@@ -269,7 +271,7 @@ def test_a_compare_interrupted_before_it_wrote_anything_keeps_nothing(tmp_path, 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(compare, "_fit", interrupted)
+    monkeypatch.setattr(compare, "_state_at_nu", interrupted)  # before the first state is measured
     assert main([*COMPARE, "--out", str(tmp_path / "C")]) == 130
     assert _line(capsys) == "pbd-vs-fem: interrupted"
     assert list(tmp_path.iterdir()) == []

@@ -143,10 +143,11 @@ def compare_case_cli(case: Case, out, say=None, allow_inversion: bool = False, p
 
             def ready(state, names):
                 latest[:] = [state]
-                sent.extend(figure_data.submit(painters, state, tmp, names))
+                if painters is not None:
+                    sent.extend(figure_data.submit(painters, state, tmp, names))
 
             try:
-                comp = compare_case(case, say=say, ready=ready if painters is not None else None)
+                comp = compare_case(case, say=say, ready=ready)
             except KeyboardInterrupt:
                 if latest:  # the numbers measured so far, marked partial by `io.output_directory`
                     write_json(tmp / "metrics.json", latest[0].metrics)
