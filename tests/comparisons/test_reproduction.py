@@ -493,7 +493,7 @@ def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_ch
     """Under the default, tensile_rect_centred_cn5_fracture never breaks
     (premise failed); the frame at rest reproduces it and the -x tie-break
     breaks it without reproducing it: both are named. Figs. 4-6 rest on
-    choices no reading varies yet (da's form, the leader rows)."""
+    choices no reading varies (da's form, the leader rows: a variant)."""
     from pbd_vs_fem.comparisons.studies.reproduction import Reproduction
 
     res = rp.reproduce(cases=["tensile_rect_centred_cn5_fracture", "shear_square_poisson"],
@@ -503,7 +503,9 @@ def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_ch
     assert fig14 and all(r["verdict"] == "premise failed" for r in fig14)
     assert all("other readings: frame static reproduced, tie -x not" in r["unstated"] for r in fig14)
     fig4 = [r for r in rows if r["figure"] == "Figs. 4-6"]
-    assert fig4 and all("not varied yet: the form of da, which rows lead" in r["unstated"] for r in fig4)
+    assert fig4 and all("not varied yet: the form of da" in r["unstated"] for r in fig4)
+    # the leader rows are a variant now, tried under the default reading
+    assert all("varied, which rows lead" in r["unstated"] for r in fig4 if r["reading"] == "default")
     assert isinstance(res, Reproduction) and "the form of da" in reproduction_page.markdown(res)
 
 

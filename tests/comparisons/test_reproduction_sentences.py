@@ -196,3 +196,23 @@ def test_the_matrix_marks_a_claim_true_by_construction():
     assert "| shear_square | reproduced (by construction: 3✓ / 0.5✓) |" in md
     assert "## Claims true by construction" in md and "any Jacobi step" in md
     assert "by construction" in reproduction_page.html_page(res)
+
+
+def test_which_row_of_the_poisson_shear_moves_is_varied_and_mirrors_the_tracked_pair():
+    """The bottom row moving instead of the top: the layout mirrored about
+    the mid-line (where da changes sign), so the tracked pair's dy swap with
+    their signs flipped (j=133 reads what j=4 read, negated) and the
+    verdict of Figs. 4-6 stays "partly" either way."""
+    case = CASES["shear_square_poisson"]
+    alt = rp.swapped_shear_rows(case)
+    assert [r.program for r in alt.leaders] == [r.program for r in reversed(case.leaders)]
+    assert [r.region for r in alt.leaders] == [r.region for r in case.leaders]
+    with pytest.raises(ValueError, match="accepted: \\('bottom', 'top'\\)"):
+        rp.swapped_shear_rows(CASES["astm_square"])
+    res = rp.reproduce(cases=["shear_square_poisson"], readings=["default"], progress=False, jobs=1,
+                       variants=["bottom row moves"])
+    base = {(v.case, v.claim.figure): v for v in res.verdicts}
+    got = {(v.case, v.claim.figure): v for name, v in res.variants}
+    b, v = base[("shear_square_poisson", "Figs. 4-6")], got[("shear_square_poisson", "Figs. 4-6")]
+    assert v.values == pytest.approx((-b.values[1], -b.values[0]), rel=1e-9)
+    assert b.verdict == v.verdict == "partly"

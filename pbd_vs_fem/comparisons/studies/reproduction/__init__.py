@@ -24,5 +24,5 @@ from .shapes import (SYMMETRIES, astm_asymmetry, attached_followers, attached_si
                      first_break_in_gauge, follower_islands, front_bulge, hesitation, moving_regions, neck_ratio,
                      pe1_asymmetry, pe1_peak_place, pe2_near_leaders, peak_and_return, pieces, profile_distance,
                      reversals, thirds_spread, thirds_strain)
-from .variants import VARIANTS, Variant, resized_square, variant_cases
+from .variants import VARIANTS, Variant, resized_square, swapped_shear_rows, variant_cases
 from .verdicts import SENSITIVITY, VERDICTS, Reproduction, Verdict, evaluate, threshold_at, verdict_of, verdicts_for

@@ -158,9 +158,10 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "shear_square_poisson": (
         Claim("Figs. 4-6", "the y coordinate of points above this axis decrease, with shear, while below they are increased",
               (_c("dy", "<", 0.0, step=100, label="j=133"), _c("dy", ">", 0.0, step=100, label="j=4")),
-              left_open=("the form of da", "which rows lead"),
-              why_not=("underspecified", "the form of da and which rows lead: u_y is exactly linear in K, so no K "
-                       "flips the sign of j=4's dy (-0.014 at step 100); the leader layout and da's form can")),
+              left_open=("the form of da",),
+              why_not=("underspecified", "the form of da: u_y is exactly linear in K, so no K flips the sign of "
+                       "j=4's dy (-0.014 at step 100), and the bottom row moving instead of the top only mirrors "
+                       "the pair (still partly); da's form is what is left")),
         Claim("Fig. 6", "Note the delay reaction time",
               (_c("first_move", ">", 1.0, label="j=133"),),
               by_construction="a Jacobi step moves a follower k layers from the leaders first at step k, under "

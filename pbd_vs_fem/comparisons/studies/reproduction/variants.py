@@ -1,5 +1,6 @@
 """Variants: choices the paper leaves open that no reading varies (the
-shear specimens' size, the Poisson K), each tried at one alternative under
+shear specimens' size, the Poisson K, which row of the Poisson shear
+moves), each tried at one alternative under
 the default reading. A variant changes the cases it names or whose rule it
 concerns, every such case at once (as a reading does); the verdicts of the
 claims that read a changed case are shown beside the default's and not
@@ -66,12 +67,34 @@ def _poisson_k(case: Case) -> Optional[Case]:
     return dataclasses.replace(case, rule=dataclasses.replace(case.rule, K=case.rule.K * K_FACTOR))
 
 
+#: The Poisson shear cases whose leader layout Figs. 4-8 rest on.
+POISSON_SHEAR = ("shear_square_poisson", "shear_square_poisson_2g")
+
+
+def swapped_shear_rows(case: Case) -> Case:
+    """`case` (a shear case: a held bottom row and a top row moving in x)
+    with the rows' programs swapped: the bottom row moves, the top is held."""
+    names = tuple(r.name for r in case.leaders)
+    if names != ("bottom", "top"):
+        raise ValueError(f"case {case.name!r} has leader regions {names}; accepted: ('bottom', 'top')")
+    bottom, top = case.leaders
+    return dataclasses.replace(case, leaders=(dataclasses.replace(bottom, program=top.program),
+                                              dataclasses.replace(top, program=bottom.program)))
+
+
+def _shear_rows(case: Case) -> Optional[Case]:
+    return swapped_shear_rows(case) if case.name in POISSON_SHEAR else None
+
+
 #: The variants tried, by name.
 VARIANTS: dict[str, Variant] = {
     "shear side 25": Variant("shear side 25", "the shear specimens' size (the paper gives none; 16 x 16 here)",
                              f"{SHEAR_SIDE:g} x {SHEAR_SIDE:g}, both lattices", _shear_side),
     "Poisson K x 2": Variant("Poisson K x 2", "the Poisson K (the paper gives none; chosen per specimen here)",
                              f"K x {K_FACTOR:g} in every Poisson case", _poisson_k),
+    "bottom row moves": Variant("bottom row moves", "which rows lead in the Poisson shear (the paper draws no "
+                                "layout; the top row moves here)", "the bottom row moves, the top is held",
+                                _shear_rows),
 }
 
 
