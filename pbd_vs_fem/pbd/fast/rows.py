@@ -1,33 +1,8 @@
 """What the fused step kernels share (numba): the threading layer, the
 frame pass, the runs of rows with one offset pattern and their helpers,
-and the serial twins.
-
-Each kernel is one parallel pass over the body's rows that does steps 2
-and 3 of `engine.Engine.advance` (followers, then frame) for one rule,
-reading the intermediate configuration `u` (2, N) (leaders already moved)
-and writing `out` (2, N); no array is allocated per step. Rows whose
-neighbours sit at the same index offsets as the row before them (a
-lattice column's, `find_runs`) take run kernels that read no neighbour
-list and whose loops LLVM vectorises; the others take the CSR path. The
-weights are computed in the pass (no operator data is read), the
-reference bond vectors come from the reference positions
-(``x0_k - x0_j``, bit for bit what `model.Neighbourhood.vector` stores;
-a fracture run's bond test, which decides only which path a chunk of
-rows takes, uses the run's own vectors, `run_vectors`, with their spread
-as a margin), and the summation order is the scipy path's, so the two
-backends agree to rounding (the tests hold them to 1e-12).
-
-Adding a rule: write its kernel (same arguments as its neighbours here),
-an `_Stepper` method that calls it, and one entry in `KERNELS`. A case
-the table does not cover (a rule, a case option or an input this module
-does not know) gets no stepper, and the engine keeps its scipy path.
-
-The threading layer is chosen by measurement (benchmarks/bench_pbd.py
-``--only threading``): on the shared, loaded 2-core machine numba's
-``workqueue`` layer stepped 2-4x faster than OpenMP (whose threads spin
-and yield badly under load; TBB is not installed); an explicit
-``NUMBA_THREADING_LAYER`` wins.
-"""
+and the serial twins. How a kernel works, how a rule is added and why
+the threading layer set here is numba's ``workqueue`` (measured; an
+explicit ``NUMBA_THREADING_LAYER`` wins) is said once, in `kernels`."""
 
 from __future__ import annotations
 
