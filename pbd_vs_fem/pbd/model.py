@@ -364,42 +364,34 @@ def _frame_assignment(case: Case, body_kind: np.ndarray, bref: np.ndarray, fref:
     return sp.csr_matrix((1.0 / fr_cnt[fr_rows], (fr_rows, fr_cols)), shape=(n_frame, n_body))
 
 
-def build_model(case: Case) -> PBDModel:
-    """Build the PBD model of `case` (sites, categories, neighbours, frame).
-
-    Raises
-    ------
-    ValueError
-        for an unknown lattice, a spacing <= 0, k < 1 or k too large, a shape
-        containing no lattice site, or a leader region selecting no site.
-    """
-    if not isinstance(case, Case):
-        raise ValueError(f"build_model needs a Case, got {type(case).__name__}")
-    g = lat.geometry(case.lattice)
-    spacing = g.spacing
-    offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell, case.neighbours.tie)
-
-    body, tol = _body_sites(case, g)
-    if len(body) == 0:
-        raise ValueError(_no_site(case))
-    n_body = len(body)
-    nbasis = len(g.basis)
-
-    per_basis, shells, reverse = _basis_offsets(offs, nbasis)
+def _bond_layout(per_basis, body: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The neighbour list's row pointers (n_body + 1,) and its arrays to be
+    filled: the shell of each bond, its target site and its reverse bond."""
     counts = np.array([len(o) for o in per_basis])[body[:, 2]]
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     nnz = int(indptr[-1])
     shell = np.empty(nnz, dtype=np.int8)
     # The reverse bond k -> j sits at k's slot for the opposite offset (body
-    # k only), found with the targets below: -1 where k has no such bond.
+    # k only), found with the targets: -1 where k has no such bond.
     bond_dtype = np.int32 if nnz < 2**31 - 1 else np.int64
     partner = np.full(nnz, -1, dtype=bond_dtype)
-    small = n_body + nnz < 2**31 - 1
+    small = len(body) + nnz < 2**31 - 1
+    indices = np.empty(nnz, dtype=np.int32 if small else np.int64)
+    return indptr, shell, indices, partner
 
-    # The bonds' targets, matched against the body block by block of rows
-    # (the build's transient memory is then a block's, not every bond's
-    # lattice coordinates and search keys at once): a body target gets its
-    # index now, a frame target is kept (they are few) for the frame below.
+
+def _body_bonds(body: np.ndarray, per_basis, shells, reverse):
+    """Every bond's target, matched against the body block by block of
+    rows (the build's transient memory is then a block's, not every bond's
+    lattice coordinates and search keys at once): a body target gets its
+    index and its reverse bond now; a frame target is kept (they are few)
+    as its bond position, search key and lattice coordinates, for
+    `_frame_sites`.
+
+    Returns indptr, indices, shell, partner and the frame bonds (pos, key,
+    target)."""
+    n_body, nbasis = len(body), len(per_basis)
+    indptr, shell, indices, partner = _bond_layout(per_basis, body)
     allo = np.concatenate(per_basis)[:, :2] if nbasis else np.zeros((0, 2), np.int64)
     lo = np.minimum(body[:, :2].min(axis=0), body[:, :2].min(axis=0) + allo.min(axis=0))
     span = np.maximum(body[:, :2].max(axis=0), body[:, :2].max(axis=0) + allo.max(axis=0)) - lo + 1
@@ -407,7 +399,6 @@ def build_model(case: Case) -> PBDModel:
     border = np.argsort(bkeys)
     skeys = bkeys[border]
     del bkeys
-    indices = np.empty(nnz, dtype=np.int32 if small else np.int64)
     f_pos, f_key, f_target = [], [], []
     for b in range(nbasis):
         sel = np.flatnonzero(body[:, 2] == b)
@@ -441,56 +432,85 @@ def build_model(case: Case) -> PBDModel:
     f_pos = np.concatenate(f_pos) if f_pos else np.zeros(0, np.int64)
     f_key = np.concatenate(f_key) if f_key else np.zeros(0, np.int64)
     f_target = np.concatenate(f_target) if f_target else np.zeros((0, 3), np.int64)
+    return indptr, indices, shell, partner, (f_pos, f_key, f_target)
 
-    # Frame: the neighbour sites outside the body, one per distinct key.
+
+def _frame_sites(g, n_body: int, indices: np.ndarray, frame_bonds) -> tuple[np.ndarray, np.ndarray]:
+    """The frame: the neighbour sites outside the body, one per distinct
+    key, in x-major order after the body. Returns their lattice coordinates
+    and the neighbour list with the frame bonds' targets filled in (its
+    dtype the model's index dtype)."""
+    f_pos, f_key, f_target = frame_bonds
     fkeys, finv = np.unique(f_key, return_inverse=True)
     first_idx = np.zeros(len(fkeys), dtype=np.int64)
     first_idx[finv[::-1]] = np.arange(len(f_key))[::-1]
     frame = f_target[first_idx]
-    forder = _xmajor(lat.positions(g, frame), spacing) if len(frame) else np.zeros(0, np.int64)
+    forder = _xmajor(lat.positions(g, frame), g.spacing) if len(frame) else np.zeros(0, np.int64)
     frame = frame[forder]
     rank = np.empty(len(forder), dtype=np.int64)
     rank[forder] = np.arange(len(forder))
-    n_frame = len(frame)
-    N = n_body + n_frame
-    idx_dtype = np.int32 if N < 2**31 - 1 else np.int64
+    idx_dtype = np.int32 if n_body + len(frame) < 2**31 - 1 else np.int64
     indices[f_pos] = n_body + rank[finv]
-    indices = indices.astype(idx_dtype, copy=False)
-    del f_pos, f_key, f_target, finv, first_idx
+    return frame, indices.astype(idx_dtype, copy=False)
 
-    sites = np.concatenate([body, frame])
-    del body, frame
-    reference = lat.positions(g, sites)
+
+def _compact_sites(sites: np.ndarray) -> np.ndarray:
+    """The lattice coordinates as int32 where every one fits."""
     if len(sites) and -(2**31) < sites.min() and sites.max() < 2**31 - 1:
-        sites = sites.astype(np.int32)
-    kind = np.full(N, FRAME, dtype=np.int8)
+        return sites.astype(np.int32)
+    return sites
 
-    # Leaders: the first region (in case order) that holds a body site wins.
+
+def _categories(case: Case, bref: np.ndarray, n_sites: int, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each site's category at step 0 (leader, follower, frame) and leader
+    region (-1: none; the first region in case order that holds a body
+    site wins). Raises for a region that selects no body site."""
+    n_body = len(bref)
     nreg = len(case.leaders)
     reg_dtype = np.int8 if nreg < 2**7 - 1 else np.int16 if nreg < 2**15 - 1 else np.int32
-    leader_region = np.full(N, -1, dtype=reg_dtype)
-    bref = reference[:n_body]
+    leader_region = np.full(n_sites, -1, dtype=reg_dtype)
     leader_region[:n_body], problems = _leader_regions(case, bref, tol)
     if problems:
         raise ValueError(next(iter(problems.values())))
+    kind = np.full(n_sites, FRAME, dtype=np.int8)
     kind[:n_body] = np.where(leader_region[:n_body] >= 0, LEADER, FOLLOWER)
+    return kind, leader_region
 
-    frame_matrix = _frame_assignment(case, kind[:n_body], bref, reference[n_body:], spacing)
 
+def build_model(case: Case) -> PBDModel:
+    """Build the PBD model of `case` (sites, categories, neighbours, frame).
+
+    Raises
+    ------
+    ValueError
+        for an unknown lattice, a spacing <= 0, k < 1 or k too large, a shape
+        containing no lattice site, or a leader region selecting no site.
+    """
+    if not isinstance(case, Case):
+        raise ValueError(f"build_model needs a Case, got {type(case).__name__}")
+    g = lat.geometry(case.lattice)
+    offs = lat.neighbour_offsets(g, case.k, case.neighbours.second_shell, case.neighbours.tie)
+    body, tol = _body_sites(case, g)
+    if len(body) == 0:
+        raise ValueError(_no_site(case))
+    n_body = len(body)
+    per_basis, shells, reverse = _basis_offsets(offs, len(g.basis))
+    indptr, indices, shell, partner, frame_bonds = _body_bonds(body, per_basis, shells, reverse)
+    frame, indices = _frame_sites(g, n_body, indices, frame_bonds)
+    del frame_bonds
+    n_frame = len(frame)
+    sites = np.concatenate([body, frame])
+    del body, frame
+    reference = lat.positions(g, sites)
+    sites = _compact_sites(sites)
+    bref = reference[:n_body]
+    kind, leader_region = _categories(case, bref, n_body + n_frame, tol)
+    frame_matrix = _frame_assignment(case, kind[:n_body], bref, reference[n_body:], g.spacing)
     tracked, problems = _tracked_sites(case, bref, g.spacing)
     if problems:
         raise ValueError(next(iter(problems.values())))
-
-    nbh = Neighbourhood(
-        indptr=indptr,
-        indices=indices,
-        shell=shell,
-        reference=reference,
-        partner=partner,
-    )
-    arrays = [reference, sites, kind, leader_region, tracked]
-    arrays += [nbh.indptr, nbh.indices, nbh.shell, nbh.partner]
-    _readonly(*arrays)
+    nbh = Neighbourhood(indptr=indptr, indices=indices, shell=shell, reference=reference, partner=partner)
+    _readonly(reference, sites, kind, leader_region, tracked, indptr, indices, shell, partner)
     return PBDModel(
         case=case,
         geometry=g,
