@@ -93,6 +93,87 @@ class TangentSolver:
         return Factorised(K, method, near_nullspace).solve(rhs)
 
 
+@dataclass(frozen=True, eq=False)
+class _Balance:
+    """What every Newton iteration of one `solve` reads: the space, the
+    material, the prescribed and free DOFs, the dead load at full load,
+    the assembler and tangent solver kept across iterations, and the
+    rigid-body modes at the free DOFs (the near-nullspace of an iterative
+    tangent solve)."""
+
+    space: Space
+    mat: NeoHookean
+    fixed: np.ndarray
+    free: np.ndarray
+    f_ext: np.ndarray
+    assembler: Assembler
+    solver: TangentSolver
+    modes: np.ndarray
+
+    def forces(self, u: np.ndarray, tangent: bool = True):
+        """Internal forces (n_dofs,) and tangent at `u`, or None where det F
+        <= 0 at a quadrature point."""
+        H = self.space.gradient(u)
+        if not np.all((1 + H[0, 0]) * (1 + H[1, 1]) - H[0, 1] * H[1, 0] > 0):
+            return None
+        _, P, A, _ = response(self.mat, H, tangent)
+        r = self.assembler.vector(internal_local(self.space, P))
+        K = self.assembler.matrix(tangent_local(self.space, A)) if tangent else None
+        return r, K
+
+
+def _load_step(b: _Balance, u: np.ndarray, target: np.ndarray, t_new: float, max_iter: int,
+               rtol: float) -> tuple[np.ndarray, list, str | None]:
+    """Newton iterations from the converged state `u` to the prescribed
+    values `target` and the dead load at load fraction `t_new`. Returns
+    the last iterate, the free residual norms of the iterations after the
+    first, and why the step failed (None: it converged)."""
+    fixed, free = b.fixed, b.free
+    trial = u.copy()
+    # first iteration: the tangent at the converged state carries the
+    # Dirichlet increment into the body (a consistent predictor)
+    du_fixed = target - trial[fixed]
+    res = []
+    st = b.forces(trial)
+    for it in range(max_iter):
+        r, K = st
+        rhs = t_new * b.f_ext[free] - r[free]
+        if it == 0:
+            rhs = rhs - K[free][:, fixed] @ du_fixed
+            predictor = float(np.linalg.norm(rhs))
+        else:
+            norm = float(np.linalg.norm(rhs))
+            res.append(norm)
+            # internal-force scale: the reactions, the applied load, or (for
+            # a stress-free state such as a rigid rotation) the force the
+            # step's Dirichlet increment exerts in the linearised predictor
+            scale = max(float(np.linalg.norm(r[fixed])), float(np.linalg.norm(t_new * b.f_ext)),
+                        predictor, 1e-300)
+            if norm <= rtol * scale:
+                return trial, res, None
+            if not np.isfinite(norm) or (len(res) >= 3 and res[-1] > res[-2] > res[-3]):
+                return trial, res, "residual growing"
+        try:
+            du = b.solver.solve(K[free][:, free], rhs, b.modes)
+        except RuntimeError as err:  # singular tangent (direct) or CG breakdown (AMG)
+            return trial, res, f"linear solve failed ({err})"
+        if it == 0:
+            trial[fixed] = target
+        trial[free] += du
+        st = b.forces(trial)
+        if st is None:
+            return trial, res, "det F <= 0"
+    return trial, res, f"no convergence in {max_iter} iterations"
+
+
+def _start_state(n: int, start: np.ndarray | None) -> np.ndarray:
+    """The state load stepping starts from: the reference, or `start`."""
+    u = np.zeros(n) if start is None else np.array(start, dtype=float)
+    if u.shape != (n,):
+        raise ValueError(f"start must have shape ({n},), got {u.shape}")
+    return u
+
+
 def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
           f_ext: np.ndarray | None = None, *, first_increment: float = 0.1, max_increment: float = 0.25,
           min_increment: float = 1e-4, max_iter: int = 20, rtol: float = 1e-9, method: str = "auto",
@@ -127,84 +208,30 @@ def solve(space: Space, mat: NeoHookean, fixed: np.ndarray, values: np.ndarray,
     if start is not None and f_ext is not None:
         raise ValueError("a warm start (start) takes no external load f_ext")
     f_ext = np.zeros(n) if f_ext is None else np.asarray(f_ext, dtype=float)
-    assembler = assembler or Assembler(space)
-    solver = solver or TangentSolver(method)
-    B = rigid_body_modes(space.doflocs)[free]
-
-    def state(u, tangent=True):
-        H = space.gradient(u)
-        if not np.all((1 + H[0, 0]) * (1 + H[1, 1]) - H[0, 1] * H[1, 0] > 0):
-            return None
-        _, P, A, _ = response(mat, H, tangent)
-        r = assembler.vector(internal_local(space, P))
-        K = assembler.matrix(tangent_local(space, A)) if tangent else None
-        return r, K
-
-    u = np.zeros(n) if start is None else np.array(start, dtype=float)
-    if u.shape != (n,):
-        raise ValueError(f"start must have shape ({n},), got {u.shape}")
+    b = _Balance(space, mat, fixed, free, f_ext, assembler or Assembler(space), solver or TangentSolver(method),
+                 rigid_body_modes(space.doflocs)[free])
+    u = _start_state(n, start)
     v0 = u[fixed].copy()
     path = values - v0  # the prescribed values at load fraction t: v0 + t path
     t, dt = 0.0, min(first_increment, 1.0)
     history, fractions = [], []
-    last_reason = ""
     while t < 1.0 - 1e-14:
         dt = min(dt, 1.0 - t)
         t_new = t + dt
-        trial = u.copy()
-        # first iteration: the tangent at the converged state carries the
-        # Dirichlet increment into the body (a consistent predictor)
-        du_fixed = v0 + t_new * path - trial[fixed]
-        res, ok, reason = [], False, ""
-        st = state(trial)
-        for it in range(max_iter):
-            r, K = st
-            rhs = t_new * f_ext[free] - r[free]
-            if it == 0:
-                rhs = rhs - K[free][:, fixed] @ du_fixed
-                predictor = float(np.linalg.norm(rhs))
-            else:
-                norm = float(np.linalg.norm(rhs))
-                res.append(norm)
-                # internal-force scale: the reactions, the applied load, or (for
-                # a stress-free state such as a rigid rotation) the force the
-                # step's Dirichlet increment exerts in the linearised predictor
-                scale = max(float(np.linalg.norm(r[fixed])), float(np.linalg.norm(t_new * f_ext)),
-                            predictor, 1e-300)
-                if norm <= rtol * scale:
-                    ok = True
-                    break
-                if not np.isfinite(norm) or (len(res) >= 3 and res[-1] > res[-2] > res[-3]):
-                    reason = "residual growing"
-                    break
-            try:
-                du = solver.solve(K[free][:, free], rhs, B)
-            except RuntimeError as err:  # singular tangent (direct) or CG breakdown (AMG)
-                reason = f"linear solve failed ({err})"
-                break
-            if it == 0:
-                trial[fixed] = v0 + t_new * path
-            trial[free] += du
-            st = state(trial)
-            if st is None:
-                reason = "det F <= 0"
-                break
-        else:
-            reason = f"no convergence in {max_iter} iterations"
-        if ok:
+        trial, res, failure = _load_step(b, u, v0 + t_new * path, t_new, max_iter, rtol)
+        if failure is None:
             u, t = trial, t_new
             history.append(res)
             fractions.append(t)
             if len(res) <= 6:
                 dt = min(1.5 * dt, max_increment)
-        else:
-            last_reason = reason
-            dt *= 0.5
-            if dt < min_increment:
-                raise LoadError(
-                    f"neo-Hookean load stepping reached load fraction {t:.4g} of 1; "
-                    f"the increment fell below {min_increment:g} (last failure: {last_reason})"
-                )
+            continue
+        dt *= 0.5
+        if dt < min_increment:
+            raise LoadError(
+                f"neo-Hookean load stepping reached load fraction {t:.4g} of 1; "
+                f"the increment fell below {min_increment:g} (last failure: {failure})"
+            )
     return NewtonResult(u=u, history=history, fractions=fractions)
 
 
