@@ -9,6 +9,13 @@ largest leader displacement; the order is the slope of log error against
 log a (least squares). The `elastic` rule is the P1 finite element on the
 lattice's triangulation, so its error falls with a; the paper's rules
 converge to a different continuum and level off.
+
+The held square (`held_refinement`) is the manufactured case: every
+boundary site a leader of its own, placed by one smooth finite-strain map
+(`bent_and_sheared`), against FEM with the same map on the whole boundary
+of the same square. No free edge, no clamp corner: the field is as smooth
+as the map, and the elastic rule (linear or neo-Hookean) converges at
+O(a²), where the clamped strip's corners hold it below.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ import numpy as np
 from ...case import Case, FEMSettings, Lattice, LeaderRegion, Program, Rule
 from ...casefile import load_case
 from ...catalogue import get_case
+from ...fem.held_boundary import solve_held
 from ...figures import figure, legend_outside, save as save_figure
 from ...geometry import ASTMD638, Box, Rectangle
 from ..measures import engines
@@ -146,6 +154,106 @@ def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = 
         ),
         fem=FEMSettings(nu=nu),
     )
+
+
+def relative_rms(diff, scale: float) -> float:
+    """RMS of the vectors `diff` (M, 2) over `scale`."""
+    diff = np.asarray(diff, dtype=float)
+    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
+
+
+def local_orders(levels: list[Level]) -> list[float]:
+    """The order between each pair of successive levels (coarse first)."""
+    a = np.array([lv.a for lv in levels])
+    e = np.array([lv.error_rms for lv in levels])
+    return [float(v) for v in np.log(e[:-1] / e[1:]) / np.log(a[:-1] / a[1:])]
+
+
+# ------------------------------------------- manufactured: held square ---
+#: The held square's side and spacings, and its FEM reference's mesh size.
+HELD_SIDE = 1.0
+HELD_SPACINGS = (1 / 4, 1 / 8, 1 / 16, 1 / 32)
+HELD_H = 1 / 48
+
+
+def bent_and_sheared(points, side: float = HELD_SIDE) -> np.ndarray:
+    """A smooth finite-strain map of the square [0, side]², displacements
+    (M, 2) at reference points (M, 2): a stretch and shear of x growing
+    with y, a bend of y growing with x (displacement gradient components
+    up to 0.61, the Green strain's largest principal value 0.79 at the
+    corner (side, side); J from 1 to 1.4)."""
+    X, Y = np.asarray(points, dtype=float).T / side
+    ux = 0.2 * np.sin(0.5 * np.pi * Y) * X + 0.1 * X**2
+    uy = -0.15 * X**2 + 0.1 * np.sin(np.pi * X) * Y
+    return side * np.column_stack([ux, uy])
+
+
+def _edges_held(a: float, rule: Rule, side: float) -> Case:
+    """The square with its four edges as leader regions (at rest)."""
+    edges = (("left", Box(xmax=0.0)), ("right", Box(xmin=side)), ("bottom", Box(ymax=0.0)), ("top", Box(ymin=side)))
+    return Case(
+        name="held_square", description=f"Square {side:g} x {side:g}, every boundary site held by a smooth map.",
+        shape=Rectangle(side, side), lattice=Lattice("square", a=a), rule=rule, steps=1,
+        leaders=tuple(LeaderRegion(name, box) for name, box in edges),
+        fem=FEMSettings(model=rule.model, nu=rule.nu, plane=rule.plane, order=REFERENCE_ORDER, h=HELD_H * side),
+    )
+
+
+def held_square(a: float, rule: Rule, side: float = HELD_SIDE, displacement=bent_and_sheared) -> Case:
+    """The held square at spacing `a` under `rule`: every boundary site a
+    leader region of its own, moved in one step to ``displacement`` of its
+    reference position; the FEM settings carry the rule's energy, ν and
+    plane (P2, h = `HELD_H` · side)."""
+    edges = _edges_held(a, rule, side)
+    model = engines.pbd().build_model(edges)
+    p = np.asarray(model.reference)[model.leader]
+    d = displacement(p, side)
+    leaders = tuple(LeaderRegion(f"boundary site {i}", Box(x, x, y, y), Program((dx, dy), 1))
+                    for i, ((x, y), (dx, dy)) in enumerate(zip(p.tolist(), d.tolist())))
+    return dataclasses.replace(edges, leaders=leaders)
+
+
+def held_refinement(rule: Rule, spacings=HELD_SPACINGS, *, h: float = HELD_H, side: float = HELD_SIDE,
+                    reference_model: str | None = None, displacement=bent_and_sheared) -> list[Level]:
+    """The elastic `rule`'s exact equilibrium on the held square at each
+    spacing against one FEM reference (P2 at mesh size h · side, the same
+    map on the whole boundary; its model the rule's energy unless
+    `reference_model` names another): error RMS over the followers / the
+    largest boundary displacement."""
+    case = _edges_held(spacings[0], rule, side)
+    settings = dataclasses.replace(case.fem, h=h * side, model=reference_model or case.fem.model)
+    reference = solve_held(case.shape, lambda q: displacement(q, side), settings)
+    label = f"{rule.name} ({rule.model})"
+    out = []
+    for a in spacings:
+        c = held_square(a, rule, side, displacement)
+        model, sites = pbd_field(c)
+        err = relative_rms(sites.u - reference.displacement_at(sites.points), c.max_leader_displacement())
+        out.append(Level("square", label, float(a), model.n_body, err))
+    return out
+
+
+def held_section(doc, quick: bool = False) -> None:
+    """The held square's table: the linear and the neo-Hookean elastic rule
+    against FEM of their own energy, error and order at each spacing."""
+    spacings = HELD_SPACINGS[:3] if quick else HELD_SPACINGS
+    h = 2 * HELD_H if quick else HELD_H
+    runs = [held_refinement(Rule("elastic", model=m), spacings, h=h) for m in ("linear", "neo-hookean")]
+    doc.para(
+        "Manufactured case: the unit square on the square lattice, every boundary site a leader held by one smooth "
+        "finite-strain map (`bent_and_sheared`: Green strain up to 0.79), against FEM (P2, "
+        f"h = {h:.3g}, the same map on the whole boundary) of the rule's own energy (ν = 0.3, plane stress). No "
+        "free edge and no clamp corner: the elastic rule converges at O(a²). Error: RMS over the followers / "
+        "largest boundary displacement; order: between successive spacings."
+    )
+    rows = []
+    for i, a in enumerate(spacings):
+        row = [f"{a:g}", str(runs[0][i].n_sites)]
+        for lv in runs:
+            order = local_orders(lv)[i - 1] if i else float("nan")
+            row += [_fmt(lv[i].error_rms), f"{order:.2f}" if i else ""]
+        rows.append(row)
+    doc.table(["a", "sites", "linear rule / linear FEM", "order", "neo-Hookean rule / neo-Hookean FEM", "order"], rows)
 
 
 # ------------------------------------------------- model-form residual ---
@@ -275,6 +383,7 @@ def report_section(doc, out: Path, quick: bool = False) -> None:
                 rows.append([lat.kind, rule.name] + [_fmt(v.error_rms) for v in sel] + [f"{od[(lat.kind, rule.name)]:.2f}"])
         doc.para(f"{title}; FEM reference P2, h = {h:g}.")
         doc.table(head, rows)
+    held_section(doc, quick)
     split_section(doc, quick)
     if NOTCHED_STRIP.is_file():
         case = load_case(NOTCHED_STRIP)
