@@ -84,6 +84,12 @@ def fit_order(a, err) -> float:
     return float(np.polyfit(np.log(a), np.log(err), 1)[0])
 
 
+def relative_rms(diff, scale: float) -> float:
+    """RMS of the vectors `diff` (M, 2) over `scale`."""
+    diff = np.asarray(diff, dtype=float)
+    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
+
+
 class Reference:
     """The FEM reference of one shape and leader set at one ν: assembled
     and factorised once, evaluated at any lattice's followers."""
@@ -96,8 +102,7 @@ class Reference:
         self.scale = case.max_leader_displacement()
 
     def error(self, points, u) -> float:
-        diff = np.asarray(u) - self.solution.displacement_at(points)
-        return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / self.scale)
+        return relative_rms(np.asarray(u) - self.solution.displacement_at(points), self.scale)
 
 
 def pbd_field(case: Case):
@@ -154,12 +159,6 @@ def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = 
         ),
         fem=FEMSettings(nu=nu),
     )
-
-
-def relative_rms(diff, scale: float) -> float:
-    """RMS of the vectors `diff` (M, 2) over `scale`."""
-    diff = np.asarray(diff, dtype=float)
-    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
 
 
 def local_orders(levels: list[Level]) -> list[float]:
@@ -253,7 +252,7 @@ def held_section(doc, quick: bool = False) -> None:
             order = local_orders(lv)[i - 1] if i else float("nan")
             row += [_fmt(lv[i].error_rms), f"{order:.2f}" if i else ""]
         rows.append(row)
-    doc.table(["a", "sites", "linear rule / linear FEM", "order", "neo-Hookean rule / neo-Hookean FEM", "order"], rows)
+    doc.table(["a", "body sites", "linear rule / linear FEM", "order", "neo-Hookean rule / neo-Hookean FEM", "order"], rows)
 
 
 # ------------------------------------------------- model-form residual ---
@@ -292,8 +291,7 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
                     if nu not in solvers:
                         solvers[nu] = engines.fem_linear_solver(case, nu=nu, order=order, h=h, plane=case.fem.plane)
                     fields[nu] = solvers[nu].solve(d).displacement_at(sites.points)
-                diff = sites.u - fields[nu]
-                return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
+                return relative_rms(sites.u - fields[nu], scale)
 
             res = fit_nu(err, xatol=xatol) if scan is None else fit_nu(err, xatol=xatol, scan=scan)
             out.append(Residual(rule.name, c.lattice.a, model.n_body, res.nu, res.error_rms))
