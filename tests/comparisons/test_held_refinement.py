@@ -8,8 +8,10 @@ strip's corners give 1.63-1.78)."""
 import numpy as np
 import pytest
 
-from pbd_vs_fem.case import Rule
+from pbd_vs_fem.case import FEMSettings, Rule
 from pbd_vs_fem.comparisons.studies import refinement as R
+from pbd_vs_fem.fem.held_boundary import solve_held
+from pbd_vs_fem.geometry import Rectangle
 
 SPACINGS = (1 / 8, 1 / 16, 1 / 32)
 #: The FEM reference's mesh size in the test (the study takes 1/48; at
@@ -57,3 +59,19 @@ def test_the_map_is_finite_strain_the_linear_rule_misses_neo_hookean_fem(neo_hoo
     # two energies apart
     lin = R.held_refinement(Rule("elastic", model="linear"), SPACINGS[-1:], h=H, reference_model="neo-hookean")
     assert lin[0].error_rms > 100 * neo_hookean[-1].error_rms
+
+
+@pytest.mark.parametrize("model", ["linear", "neo-hookean"])
+def test_the_fem_reference_holds_an_affine_map_exactly_both_engines_too(model):
+    # a homogeneous deformation is in equilibrium with no body force in any
+    # hyperelastic material: FEM and the rule must both return it
+    G = np.array([[0.3, 0.2], [-0.1, 0.15]])
+
+    def affine(q, side=1.0):
+        return np.asarray(q) @ G.T
+
+    ref = solve_held(Rectangle(1.0, 1.0), affine, FEMSettings(model=model, order=2, h=0.25))
+    q = np.random.default_rng(0).uniform(0.05, 0.95, (20, 2))
+    np.testing.assert_allclose(ref.displacement_at(q), affine(q), atol=1e-10)
+    lv = R.held_refinement(Rule("elastic", model=model), (1 / 4,), h=0.25, displacement=affine)
+    assert lv[0].error_rms < 1e-10
