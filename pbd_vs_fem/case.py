@@ -172,8 +172,10 @@ class Rule:
     neighbour k vote for x_k + (x0_j - x0_k); `anchored=False` is the
     paper's literal vote x_k. `nu`, `plane` and `damping` are the elastic
     rule's Poisson ratio, plane stress/strain and relaxation factor, `model`
-    its energy ("linear" or "neo-hookean"; None: its defaults, filled in). A parameter that the rule does not read must
-    keep its default.
+    its energy ("linear" or "neo-hookean"; None: its defaults, filled in).
+    `da` is the form of the Poisson rule's da, one of `rule_kinds.DA_FORMS`
+    ("linear", the default: -(y0 - y_c)/h). A parameter that the rule does
+    not read must keep its default.
     """
 
     name: str = "barycentre"
@@ -184,6 +186,7 @@ class Rule:
     damping: Optional[float] = None
     K_scaling: str = "none"
     model: Optional[str] = None
+    da: str = "linear"
 
     def __post_init__(self):
         _choice("rule", "name", self.name, RULES)

@@ -34,6 +34,7 @@ The schema (every key optional unless marked required)::
     K = 0.0               # poisson only
     K_scaling = "none"    # poisson only: none | a2 (the rule uses K a², K given at a = 1)
     anchored = true       # false: the paper's literal vote (not elastic)
+    da = "linear"         # poisson only, da's form: linear -(y0 - y_c)/h | sign -sign(y0 - y_c)
     # nu = 0.3            # elastic only: -1 < nu <= 0.5 (stress), < 0.5 (strain)
     # plane = "stress"    # elastic only: stress | strain
     # damping = 0.6       # elastic only: relaxation factor in (0, 2)
@@ -421,6 +422,14 @@ def _fields_dict(obj, name: str, skip=()) -> dict:
     return out
 
 
+def _without_default(d: dict, obj, key: str) -> dict:
+    """`d` less `key` where `obj` holds its dataclass default: a key left
+    out at its default reads a case written out as it read before the key
+    existed."""
+    default = type(obj).__dataclass_fields__[key].default
+    return {k: v for k, v in d.items() if k != key or v != default}
+
+
 def _box_dict(b: Box) -> dict:
     return {k: getattr(b, k) for k in keys("box") if math.isfinite(getattr(b, k))}
 
@@ -443,7 +452,7 @@ def case_to_dict(case: Case) -> dict:
         shape={"kind": kind, **_fields_dict(s, kind)},
         lattice={k: v for k, v in _fields_dict(case.lattice, "lattice").items() if k != "rotation" or v},
         neighbours=_fields_dict(case.neighbours, "neighbours"),
-        rule=_fields_dict(case.rule, "rule"),
+        rule=_without_default(_fields_dict(case.rule, "rule"), case.rule, "da"),
         leaders=[_leader_dict(r) for r in case.leaders],
     )
     if case.fracture is not None:

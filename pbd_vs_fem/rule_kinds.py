@@ -10,6 +10,9 @@ name.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -28,6 +31,7 @@ class RuleKind:
     weights : how a neighbour's vote is weighted: 'uniform', 'distance'
         (current length), or 'stiffness' (2x2 blocks of a P1 stiffness)
     lateral : the Poisson coupling y_j += K u_x,j da_j follows the votes
+        (da's form: `DA_FORMS`)
     params : the `Rule` fields the rule reads beside `name`
     """
 
@@ -63,7 +67,8 @@ REGISTRY: dict[str, RuleKind] = {
     for r in (
         RuleKind("barycentre", "the mean of the neighbours' votes", True, True, "uniform"),
         RuleKind("distance_weighted", "votes weighted by the current distance (Hooke-like)", False, True, "distance"),
-        RuleKind("poisson", "barycentre, then y += K u_x da (lateral coupling)", True, False, "uniform", True, ("K", "K_scaling", "anchored")),
+        RuleKind("poisson", "barycentre, then y += K u_x da (lateral coupling)", True, False, "uniform", True,
+                 ("K", "K_scaling", "anchored", "da")),
         RuleKind("elastic", "block-Jacobi step of the lattice's P1 elastic stiffness (nu chosen)", True, False,
                  "stiffness", False, ("nu", "plane", "damping", "model")),
     )
@@ -125,7 +130,52 @@ def has_exact_equilibrium(case) -> bool:
     return lookup(case.rule).exact_equilibrium and case.fracture is None
 
 
-_UNUSED = {"K": 0.0, "K_scaling": "none", "anchored": True, "nu": None, "plane": None, "damping": None, "model": None}
+@dataclass(frozen=True)
+class DaForm:
+    """A form of the Poisson rule's da (`Rule.da`), which the paper gives
+    only as "a function of the distance from the central axis".
+
+    `profile(d, h)` is da at sites of signed distance d = y0 - y_c from the
+    body's central axis (y_c its mid-height, h > 0 its half-height),
+    `formula` the same in words; `reading` says how the form reads the
+    paper's words. Every form is odd in d with da <= 0 above the axis: "the y
+    coordinate of points above this axis decrease ... while below they are
+    increased" (Figs. 4-6).
+    """
+
+    name: str
+    formula: str
+    reading: str
+    profile: Callable[[np.ndarray, float], np.ndarray]
+
+
+def _da_sign(d: np.ndarray, h: float) -> np.ndarray:
+    # a site on the axis (to round-off of the mid-height) is on neither side
+    return np.where(np.abs(d) <= 1e-9 * h, 0.0, -np.sign(d))
+
+
+#: The forms of da, the default first. (The unscaled distance, da = -(y0 - y_c),
+#: is no form of its own: it is the linear form at K h, a choice of K.)
+DA_FORMS: dict[str, DaForm] = {
+    f.name: f
+    for f in (
+        DaForm("linear", "da = -(y0 - y_c)/h",
+               "proportional to the signed distance, -1 to 1 from edge to edge, as a uniform lateral strain",
+               lambda d, h: -d / h),
+        DaForm("sign", "da = -sign(y0 - y_c)",
+               "the same at every distance, only the side given (as the sentence of Figs. 4-6 gives it)",
+               _da_sign),
+    )
+}
+
+
+def da_form(rule) -> DaForm:
+    """The `DaForm` of a `Rule` (its `da`)."""
+    return DA_FORMS[rule.da]
+
+
+_UNUSED = {"K": 0.0, "K_scaling": "none", "anchored": True, "nu": None, "plane": None, "damping": None, "model": None,
+           "da": next(iter(DA_FORMS))}
 
 
 def nu_range(plane: str) -> str:
@@ -142,6 +192,8 @@ def check(rule) -> dict:
     (lambda = nu / ((1 + nu)(1 - 2 nu)) diverges). Both need nu > -1.
     """
     spec = lookup(rule)
+    if not isinstance(rule.da, str) or rule.da not in DA_FORMS:
+        raise ValueError(f"unknown rule.da {rule.da!r}; accepted: {', '.join(DA_FORMS)}")
     for key, unused in _UNUSED.items():
         if key in spec.params:
             continue

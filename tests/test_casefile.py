@@ -193,3 +193,22 @@ def test_site_errors_are_keyed_and_are_build_models_own(changes, keys):
     with pytest.raises(CaseFileError) as e:
         check_sites(case, "case.toml")
     assert e.value.errors == [f"case.toml: {k}: {m}" for k, m in errors.items()]
+
+
+def test_the_poisson_rules_da_form_is_read_checked_and_written_only_where_not_the_default():
+    """rule.da: "sign" reads and round-trips; the default "linear" is left
+    out of the file (a case written before the key existed reads the
+    same); an unknown form and a form on a rule without the lateral
+    coupling are one keyed line each, naming what is accepted."""
+    poisson = _with(("rule",), {"name": "poisson", "K": 0.01, "da": "sign"})
+    case = case_from_dict(poisson)
+    assert case.rule.da == "sign"
+    assert 'da = "sign"' in dumps(case) and case_from_dict(tomllib.loads(dumps(case))) == case
+    default = case_from_dict(_with(("rule",), {"name": "poisson", "K": 0.01}))
+    assert default.rule.da == "linear" and "da =" not in dumps(default)
+    assert _errors(_with(("rule",), {"name": "poisson", "K": 0.01, "da": "cubic"})) == [
+        "case.toml: rule: unknown rule.da 'cubic'; accepted: linear, sign"]
+    assert _errors(_with(("rule",), {"name": "poisson", "K": 0.01, "da": 1})) == [
+        "case.toml: rule.da = 1: expected a string"]
+    assert _errors(_with(("rule", "da"), "sign")) == [
+        "case.toml: rule: rule.da = 'sign' is used only by rule 'poisson'; got rule 'barycentre'"]

@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 
 from ..case import Case
 from ..geometry import BOUNDARY_TOL
+from ..rule_kinds import da_form
 from . import lattice as lat
 
 #: Categories of the paper (fictitious points are never sites).
@@ -128,7 +129,7 @@ class PBDModel:
     neighbours : `Neighbourhood` of the body sites
     frame_matrix : (n_frame, n_body) CSR; frame displacement = this @ body displacement
         (all zero under the frame rule "static")
-    da : (n_body,) the Poisson rule's -(y0 - y_c) / h (computed on first use)
+    da : (n_body,) the Poisson rule's da, by default -(y0 - y_c) / h (computed on first use)
     tracked_indices : (len(case.tracked),) body index of each tracked site
     """
 
@@ -168,14 +169,15 @@ class PBDModel:
 
     @functools.cached_property
     def da(self) -> np.ndarray:
-        """(n_body,) the Poisson rule's -(y0 - y_c) / h about the body's
-        mid-height (h its half-height), computed on first use: only the
-        Poisson rule reads it."""
+        """(n_body,) the Poisson rule's da about the body's mid-height y_c
+        (h its half-height) in the rule's form (`rule_kinds.DA_FORMS`; by
+        default -(y0 - y_c) / h), computed on first use: only the Poisson
+        rule reads it."""
         y = self.reference[: self.n_body, 1]
         ymin, ymax = y.min(), y.max()
         h = 0.5 * (ymax - ymin)
         yc = 0.5 * (ymax + ymin)
-        da = -(y - yc) / h if h > 0 else np.zeros(self.n_body)
+        da = da_form(self.case.rule).profile(y - yc, h) if h > 0 else np.zeros(self.n_body)
         _readonly(da)
         return da
 
