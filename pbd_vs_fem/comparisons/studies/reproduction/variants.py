@@ -1,6 +1,6 @@
 """Variants: choices the paper leaves open that no reading varies (the
 shear specimens' size, the Poisson K, which row of the Poisson shear
-moves), each tried at one alternative under
+moves, da's form in the Poisson rule), each tried at one alternative under
 the default reading. A variant changes the cases it names or whose rule it
 concerns, every such case at once (as a reading does); the verdicts of the
 claims that read a changed case are shown beside the default's and not
@@ -15,6 +15,7 @@ from typing import Callable, Optional
 from ....case import Case
 from ....geometry import Box, Rectangle
 from ....pbd import rules
+from ....rule_kinds import DA_FORMS
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,22 @@ def _shear_rows(case: Case) -> Optional[Case]:
     return swapped_shear_rows(case) if case.name in POISSON_SHEAR else None
 
 
+def with_da(case: Case, form: str) -> Optional[Case]:
+    """`case` with its Poisson rule's da in `form` (`rule_kinds.DA_FORMS`);
+    None for a case whose rule has no lateral coupling."""
+    if not rules.lookup(case.rule).lateral:
+        return None
+    return dataclasses.replace(case, rule=dataclasses.replace(case.rule, da=form))
+
+
+def _da_variant(form: str) -> Variant:
+    default = DA_FORMS[next(iter(DA_FORMS))]
+    return Variant(f"da {form}", f"da's form in the Poisson rule (the paper: \"a function of the distance from the "
+                   f"central axis\"; {default.formula} here)",
+                   f"{DA_FORMS[form].formula}, {DA_FORMS[form].reading}; every Poisson case",
+                   lambda case: with_da(case, form))
+
+
 #: The variants tried, by name.
 VARIANTS: dict[str, Variant] = {
     "shear side 25": Variant("shear side 25", "the shear specimens' size (the paper gives none; 16 x 16 here)",
@@ -95,6 +112,7 @@ VARIANTS: dict[str, Variant] = {
     "bottom row moves": Variant("bottom row moves", "which rows lead in the Poisson shear (the paper draws no "
                                 "layout; the top row moves here)", "the bottom row moves, the top is held",
                                 _shear_rows),
+    **{f"da {form}": _da_variant(form) for form in list(DA_FORMS)[1:]},
 }
 
 
