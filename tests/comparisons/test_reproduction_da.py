@@ -2,7 +2,6 @@
 function of the distance from the central axis"), tried as a variant: the
 default -(y0 - y_c)/h against -sign(y0 - y_c) (`rule_kinds.DA_FORMS`)."""
 
-import pytest
 
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.comparisons.outputs import reproduction_page
