@@ -62,7 +62,7 @@ def test_a_staircase_end_has_no_column_and_says_so():
 
 def test_the_sweep_holds_the_elastic_rule_beside_the_paper_rules():
     full = sweep()
-    elastic = [c for c in full if c.rule == "elastic"]
+    elastic = [c for c in full if c.rule == "elastic" and not c.finite_strain]
     assert sorted(c.lattice for c in elastic) == sorted(LATTICE_PARAMS) and {c.neighbourhood for c in elastic} == {"cn"}
     assert any(c.rule == "elastic" for c in sweep(quick=True))
     rows = cal.run_config(Config("square", "cn", "elastic"), SPECIMEN)
@@ -91,7 +91,7 @@ def test_the_published_elastic_roller_numbers_are_recomputed():
     rows = []
     for c in (c for c in sweep() if c.rule == "elastic"):
         rows.append({"lattice": c.lattice, "neighbourhood": c.neighbourhood, "rule": c.rule, "K": c.K,
-                     "a": LATTICE_PARAMS[c.lattice].a, "specimen": spec.label,
+                     "model": c.model, "a": LATTICE_PARAMS[c.lattice].a, "specimen": spec.label,
                      "nu_roller_column": roller.roller_nu(c, spec, axis=0, column=True),
                      "nu_roller": roller.roller_nu(c, spec, axis=0)})
     got = nb._elastic_numbers(rows, "")

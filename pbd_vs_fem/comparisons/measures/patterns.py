@@ -12,6 +12,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from ... import rule_kinds
 from ...pbd import rules
 
 #: |ν_fit| below this counts as "ν_fit ≈ 0".
@@ -24,7 +25,15 @@ def _ok(rows):
     return [r for r in rows if r.get("status") == "ok" and math.isfinite(r.get("nu_fit", math.nan))]
 
 
+def _finite_strain(r) -> bool:
+    """The row's rule is the elastic rule on a finite-strain energy (its `model` column)."""
+    energy = rule_kinds.ELASTIC_MODELS.get(r.get("model") or "")
+    return energy is not None and energy.finite_strain
+
+
 def _rule_label(r) -> str:
+    if _finite_strain(r):
+        return f"{r['rule']} ({r['model']})"
     return f"poisson K = {r['K']:g}" if r["rule"] == "poisson" else r["rule"]
 
 
@@ -193,8 +202,13 @@ def material_patterns(rows) -> list[str]:
                    "system is singular, or whose gauge strain along the pull is negligible)")
     rot_all = _finite(cfgs, "rotation_strain_small")
     # a stiffness rule (elastic) balances forces, not votes: stated apart
-    stiff = [r for r in rot_all if rules.lookup(r["rule"]).weights == "stiffness"]
+    finite = [r for r in _finite(cfgs, "rotation_strain_30") if _finite_strain(r)]
+    stiff = [r for r in rot_all if rules.lookup(r["rule"]).weights == "stiffness" and not _finite_strain(r)]
     rot = [r for r in rot_all if rules.lookup(r["rule"]).weights != "stiffness"]
+    if finite:
+        out.append(f"rigid rotation of four corner leaders by 30° under the elastic rule on the neo-Hookean energy "
+                   f"(frame-indifferent): largest bond stretch {max(r['rotation_strain_30'] for r in finite):.1e} over "
+                   f"{len(finite)} configurations")
     if stiff:
         out.append(f"rigid rotation of four corner leaders under the elastic rule (linear elasticity on the lattice's "
                    f"triangles): its body turns rigidly, largest linearised bond strain "

@@ -51,7 +51,7 @@ from ..measures.continuum import CLAMP
 from ..measures.fields import follower_field, mirror_map
 from ..measures.lateral import lateral_metrics
 from ..studies import calibration as cal
-from ..studies.calibration_table import config_rows
+from ..studies.calibration_table import config_rows, finite_strain_row
 from ..studies.compare import compare_case, loading_axis
 from ..studies.cost import RelaxationCost, fem_cost
 from ..studies.solve import solve_both
@@ -205,7 +205,7 @@ def _elastic_numbers(rows, c: str) -> dict:
     lattices, and its roller ν on the square lattice under the sweep's
     BAND-deep bands."""
     keyed = [r for r in rows if all(k in r for k in ("a", "specimen", "nu_roller", "nu_roller_column"))]
-    cfg = [r for r in config_rows(keyed) if r["rule"] == "elastic"]
+    cfg = [r for r in config_rows(keyed) if r["rule"] == "elastic" and not finite_strain_row(r)]
     dev = [abs(r["nu_roller_column"] - ELASTIC_NU) for r in cfg if math.isfinite(r["nu_roller_column"])]
     band = [r["nu_roller"] for r in cfg if r["lattice"] == "square" and math.isfinite(r["nu_roller"])]
     return {

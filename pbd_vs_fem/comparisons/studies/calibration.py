@@ -60,10 +60,10 @@ from typing import Optional
 import numpy as np
 from tqdm.auto import tqdm
 
-from ...case import COORDINATION, Case, Rule
+from ...case import COORDINATION, Case
 from ...geometry import Rectangle
 from ...io import lock_directory, write_text
-from ...pbd import rules
+from ...pbd import chebyshev, rules
 from ..measures import engines, stencil as st
 from ..measures.continuum import CLAMP, error_split
 from ..measures.energy import total_pe1
@@ -117,6 +117,7 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
         "error_rms_model": split["error_rms_model"],
         "n_sites": int(len(sites)),
         "pbd_state": state,
+        "stopping": stopping(solved),
         "nu_gauge_pbd": nu_gauge(sites.points, sites.u, case.gauge, axis) if gauge_ok else float("nan"),
         "nu_gauge_fem_at_fit": nu_gauge(sites.points, u_fit, case.gauge, axis) if gauge_ok else float("nan"),
         "nu_fit": fit.nu,
@@ -125,6 +126,15 @@ def _one_load(config: Config, load: str, specimen: Specimen) -> dict:
         "error_rms_nu03": err(0.3),
         "energy_scale": energy,
     }
+
+
+def stopping(solved) -> str:
+    """How the compared PBD state was reached, as the `stopping` column
+    says it: the exact fixed point (no steps, so no stopping test), or the
+    run's relaxation and its stopping measure (`chebyshev.describe`)."""
+    if solved.exact:
+        return "exact fixed point, solved directly (no relaxation steps, no stopping test)"
+    return chebyshev.describe(solved.trajectory.relaxation) + f"; {int(solved.trajectory.steps[-1])} steps"
 
 
 def fit_at(config: Config, specimen: Specimen, a: float, load: str = "tension_x") -> tuple[float, str]:
@@ -181,7 +191,8 @@ def config_columns(config: Config, specimen: Specimen) -> dict:
     the pseudo-energy stiffness and the roller-grip ν."""
     out = {}
     lat = LATTICE_PARAMS[config.lattice]
-    probe = engines.pbd().build_model(st.probe_case(lat, config.neighbours, Rule(config.rule, K=config.K),
+    # a finite-strain rule's stencil is that of its tangent at F = I (its small-strain limit)
+    probe = engines.pbd().build_model(st.probe_case(lat, config.neighbours, config.small_strain().rule_of(),
                                                     side=max(specimen.width, 12.0)))
     kind = rules.lookup(config.rule)
     if kind.linear:  # a linear rule has a stencil
@@ -189,6 +200,8 @@ def config_columns(config: Config, specimen: Specimen) -> dict:
         out.update({k: b.C[k] for k in st.VOIGT})
         out.update(nu_bulk=b.nu_bulk, elastic_distance=b.elastic_distance, anisotropy_bulk=b.anisotropy,
                    bulk_flags=b.flags or "elastic")
+        if config.finite_strain:
+            out["bulk_flags"] += " (the small-strain tangent at F = I: the linear rule's stencil)"
     else:
         out["bulk_flags"] = "nonlinear rule: no stencil"
     pe = st.pseudo_energy_stiffness(probe)
@@ -240,7 +253,7 @@ def run_config(config: Config, specimen: Specimen = Specimen()) -> list[dict]:
         row = {"lattice": config.lattice, "neighbourhood": config.neighbourhood,
                "k": int(config.neighbours.k or COORDINATION[config.lattice]),
                "second_shell": bool(config.neighbours.second_shell), "rule": config.rule,
-               "K": float(config.K), "load": load, "a": float(LATTICE_PARAMS[config.lattice].a),
+               "K": float(config.K), "model": config.model or "", "load": load, "a": float(LATTICE_PARAMS[config.lattice].a),
                "specimen": specimen.label}
         try:
             row.update(_one_load(config, load, specimen))

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 from typing import Iterable, Optional
 
+from ... import rule_kinds
 from ...pbd import rules
 from ..measures.patterns import patterns_markdown
 from .sweep import BAND, FIT_FRACTION, LOADS, STRAIN, Specimen
@@ -30,12 +31,12 @@ ANGLE_COLUMNS = ("nu_roller_30", "nu_roller_45", "nu_roller_90_half", "nu_roller
                  "roller_status", "rotation_strain_small", "rotation_strain_30", "rotation_strain_small_fem",
                  "rotation_strain_30_fem", "nu_fit_half", "nu_fit_extrapolated", "nu_fit_half_status")
 COLUMNS = (
-    "lattice", "neighbourhood", "k", "second_shell", "rule", "K", "load", "a", "specimen",
-    "n_sites", "pbd_state", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "nu_fit_sigma", "fit_status",
+    "lattice", "neighbourhood", "k", "second_shell", "rule", "K", "model", "load", "a", "specimen",
+    "n_sites", "pbd_state", "stopping", "nu_gauge_pbd", "nu_gauge_fem_at_fit", "nu_fit", "nu_fit_sigma", "fit_status",
     "error_rms_at_fit", "error_rms_lattice", "error_rms_model",
     "error_rms_nu0", "error_rms_nu03", "energy_scale", "anisotropy_nu", "anisotropy_energy",
 ) + BULK_COLUMNS + PSEUDO_COLUMNS + ROLLER_COLUMNS + ANGLE_COLUMNS + ("status", "seconds")
-KEY = ("lattice", "neighbourhood", "rule", "K", "a", "specimen")
+KEY = ("lattice", "neighbourhood", "rule", "K", "model", "a", "specimen")
 def _cell(v) -> str:
     if v is None:
         return ""
@@ -55,8 +56,8 @@ def rows_to_csv(rows: Iterable[dict]) -> str:
     return buf.getvalue()
 
 
-_TEXT = {"lattice", "neighbourhood", "rule", "load", "specimen", "pbd_state", "fit_status", "bulk_flags", "status",
-         "roller_status", "nu_fit_half_status"}
+_TEXT = {"lattice", "neighbourhood", "rule", "model", "load", "specimen", "pbd_state", "stopping", "fit_status",
+         "bulk_flags", "status", "roller_status", "nu_fit_half_status"}
 _NUMERIC = set(COLUMNS) - _TEXT - {"second_shell"}
 
 
@@ -95,13 +96,22 @@ def read_rows(path) -> list[dict]:
 
 def row_key(r: dict) -> tuple:
     """Everything that defines a row's configuration (`Config.key`)."""
-    return (r["lattice"], r["neighbourhood"], r["rule"], f"{float(r['K']):g}", f"{float(r['a']):g}", r["specimen"])
+    return (r["lattice"], r["neighbourhood"], r["rule"], f"{float(r['K']):g}", r.get("model") or "", f"{float(r['a']):g}",
+            r["specimen"])
 
 
 def ordered_rows(rows: list[dict], configs, specimen) -> list[dict]:
     """`rows` in the order of `configs`, each configuration's loads in `LOADS` order."""
     rank = {c.key(specimen): i for i, c in enumerate(configs)}
     return sorted(rows, key=lambda r: (rank.get(row_key(r), len(rank)), LOADS.index(r["load"]) if r["load"] in LOADS else 9))
+
+
+def finite_strain_row(row: dict) -> bool:
+    """Whether the row's rule is the elastic rule on a finite-strain energy
+    (its `model` column, asked of the registry; blank: not an elastic row,
+    or a table written before the column)."""
+    energy = rule_kinds.ELASTIC_MODELS.get(row.get("model") or "")
+    return energy is not None and energy.finite_strain
 
 
 def _reads_K(row: dict) -> bool:
@@ -120,12 +130,13 @@ def _fmt(v, digits=3) -> str:
 
 #: The per-load table (clamped grips): (column, heading).
 LOAD_TABLE = (("lattice", "lattice"), ("neighbourhood", "neighbours"), ("k", "k"), ("rule", "rule"), ("K", "K"),
-              ("load", "load (clamped)"), ("nu_gauge_pbd", "ν_gauge"), ("nu_fit", "ν_fit"), ("nu_fit_sigma", "σ(ν_fit)"),
+              ("model", "energy"), ("load", "load (clamped)"), ("nu_gauge_pbd", "ν_gauge"), ("nu_fit", "ν_fit"), ("nu_fit_sigma", "σ(ν_fit)"),
               ("fit_status", "fit"), ("error_rms_at_fit", "error at ν_fit"), ("error_rms_lattice", "lattice error"),
-              ("error_rms_model", "model-form error"), ("energy_scale", "PE1 / W"), ("status", "status"))
+              ("error_rms_model", "model-form error"), ("energy_scale", "PE1 / W"), ("stopping", "PBD state and stopping"),
+              ("status", "status"))
 #: The per-configuration table: the rule's bulk operator, PE1's stiffness, roller-grip ν.
 CONFIG_TABLE = (("lattice", "lattice"), ("neighbourhood", "neighbours"), ("rule", "rule"), ("K", "K"),
-                ("C11", "C11"), ("C22", "C22"), ("C12", "C12"), ("C66", "C66"), ("C16", "C16"), ("C26", "C26"),
+                ("model", "energy"), ("C11", "C11"), ("C22", "C22"), ("C12", "C12"), ("C66", "C66"), ("C16", "C16"), ("C26", "C26"),
                 ("nu_bulk", "ν_bulk"), ("elastic_distance", "elastic distance"), ("bulk_flags", "flags"),
                 ("pseudo_energy_C11", "PE1 C11"), ("pseudo_energy_C12", "PE1 C12"), ("pseudo_energy_C66", "PE1 C66"),
                 ("nu_roller", "ν_roller 0°"), ("nu_roller_30", "ν_roller 30°"), ("nu_roller_45", "ν_roller 45°"),

@@ -14,9 +14,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import breadth_first_order
 
-from ...case import Case, FEMSettings, LeaderRegion, Program, Rule
+from ...case import Case, FEMSettings, LeaderRegion, Program
 from ...geometry import Box, Rectangle
-from ...pbd import rules
+from ...pbd import elastic_neohookean, rules
 from ...pbd.engine import fixed_point_system, prescribed
 from ...pbd.model import FOLLOWER
 from ..measures import engines
@@ -64,9 +64,9 @@ def roller_case(config: Config, specimen: Specimen, axis: int = 0, a: Optional[f
     else:
         held, moved, corner, d, c = Box(ymax=BAND), Box(ymin=H - BAND), Box(ymax=BAND, xmax=pin), (0.0, STRAIN * H), "y"
     case = Case(
-        name=f"calibration_roller_{config.lattice}_{config.neighbourhood}_{config.rule}_{axis}",
+        name=f"calibration_roller_{config.lattice}_{config.neighbourhood}_{config.label}_{axis}",
         description=f"Roller-grip tension on {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
-        neighbours=config.neighbours, rule=Rule(config.rule, K=config.K if K is None else K, K_scaling=K_scaling),
+        neighbours=config.neighbours, rule=config.rule_of(K, K_scaling),
         leaders=(LeaderRegion("corner", corner), LeaderRegion("held", held, constrain=c),
                  LeaderRegion("moved", moved, Program(velocity=d, ramp_steps=1), constrain=c)),
         steps=1, gauge=Box(0.25 * W, 0.75 * W, 0.25 * H, 0.75 * H),
@@ -201,6 +201,22 @@ def _equilibrium_at_rest(model, disp, gone) -> np.ndarray:
     return np.asarray(model.reference, dtype=float) + full
 
 
+def one_step(model, u: np.ndarray) -> np.ndarray:
+    """The body sites' displacements (n_body, 2) after one step of the rule
+    from displacements `u` (N, 2) held at the leaders: the linear rules'
+    affine step, or the finite-strain elastic rule's own (nonlinear) step."""
+    n = model.n_body
+    energy = rules.elastic_model(model.case.rule)
+    if energy is not None and energy.finite_strain:
+        uT = np.ascontiguousarray(u.T)
+        out = uT.copy()
+        elastic_neohookean.Stepper(model)(uT, out, model.case.steps)
+        return out[:, :n].T
+    A, c = stacked_operator(model)
+    new = A @ np.concatenate([u[:, 0], u[:, 1]]) + c
+    return np.stack([new[:n], new[n:]], axis=1)
+
+
 def solved_equilibrium(model, leader_displacements=None, method: str = "auto") -> tuple[Optional[np.ndarray], str]:
     """The PBD equilibrium of a linear rule and "ok", or None and why there
     is none (`equilibrium_structure`: decided before any solve), or the
@@ -231,11 +247,10 @@ def solved_equilibrium(model, leader_displacements=None, method: str = "auto") -
     u = x - ref
     if not np.all(np.isfinite(u)):
         return None, "no equilibrium: the direct solve is not finite"
-    A, c = stacked_operator(model)
     n = model.n_body
-    new = A @ np.concatenate([u[:, 0], u[:, 1]]) + c
+    new = one_step(model, u)
     fol = np.flatnonzero(np.asarray(model.kind)[:n] == FOLLOWER)
-    r = max(np.abs(new[:n][fol] - u[fol, 0]).max(initial=0.0), np.abs(new[n:][fol] - u[fol, 1]).max(initial=0.0))
+    r = float(np.abs(new[fol] - u[fol]).max(initial=0.0))
     if not r <= EQUILIBRIUM_TOL * max(scale, float(np.abs(u).max())):
         return None, (f"no equilibrium: one Jacobi step from the direct solve moves a follower by {r / scale:.1e} "
                       f"of the pull (k = {model.case.k}: an ill-conditioned or singular system)")
@@ -280,9 +295,9 @@ def rotation_case(config: Config, specimen: Specimen, fem: bool = False) -> Case
     W, H = specimen.width, specimen.height
     lat = LATTICE_PARAMS[config.lattice]
     base = dict(description=f"Rigid rotation of the corners of {W:g} x {H:g}.", shape=Rectangle(W, H), lattice=lat,
-                neighbours=config.neighbours, rule=Rule(config.rule, K=config.K), steps=1,
+                neighbours=config.neighbours, rule=config.rule_of(), steps=1,
                 fem=FEMSettings(nu=specimen.nu, order=specimen.order, h=specimen.h))
-    name = f"calibration_rotation_{config.lattice}_{config.neighbourhood}_{config.rule}"
+    name = f"calibration_rotation_{config.lattice}_{config.neighbourhood}_{config.label}"
     if fem:
         inf = math.inf
         boxes = (Box(xmax=0.0, ymax=0.0), Box(xmin=W, ymax=0.0), Box(xmax=0.0, ymin=H), Box(xmin=W, ymin=H))

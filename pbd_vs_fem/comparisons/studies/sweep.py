@@ -8,7 +8,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
-from ...case import COORDINATION, LATTICES, Case, FEMSettings, Lattice, LeaderRegion, Neighbours, Program, Rule
+from ...case import (COORDINATION, LATTICES, Case, FEMSettings, Lattice, LeaderRegion, Neighbours, Program, Relaxation,
+                     Rule)
+from ... import rule_kinds
 from ...geometry import Box, Rectangle
 from ...pbd import rules
 
@@ -25,10 +27,17 @@ NEIGHBOURHOODS = ("cn", "cn-1", "2nd-shell")
 #: The elastic rule (a material: P1 elasticity on the lattice's triangles at its ν) is swept at one
 #: neighbourhood: its balance reads the triangles, not the neighbour lists.
 ELASTIC_NEIGHBOURHOOD = "cn"
+#: The elastic rule's energies swept (`Rule.model`): the linear one and the neo-Hookean one, whose
+#: small-strain limit it is; at the sweep's `STRAIN` their readings differ by O(STRAIN).
+ELASTIC_MODELS = ("linear", "neo-hookean")
 LOADS = ("tension_x", "tension_y", "shear")
 #: Relaxation of the rules without exact equilibrium (distance-weighted):
-#: stop once the largest step of a site is below RELAX_TOL x displacement.
-RELAX_TOL = 1e-10
+#: the paper's Jacobi steps, stopped once the bound on the RMS distance to
+#: the fixed point over the followers (`pbd.chebyshev.residual_bound`:
+#: rho |dx| / (1 - lambda_max) from the step's increment, the spectrum of
+#: the step at the reference weights) is below RELAX_TOL of the pull
+#: (`Relaxation.tol`), or after RELAX_STEPS steps.
+RELAX_TOL = 1e-8
 RELAX_STEPS = 20_000
 #: FEM settings of the calibration (P2 on h = 2: against h = 1 on the 24-unit
 #: specimen ν_fit moves by < 1e-3 and the error left at it by < 2 % (square
@@ -52,23 +61,53 @@ FIT_FRACTION = 0.05
 
 @dataclass(frozen=True)
 class Config:
-    """One configuration of the sweep: lattice, neighbourhood, rule (and K)."""
+    """One configuration of the sweep: lattice, neighbourhood, rule (and K,
+    and the elastic rule's energy `model`: None for the other rules, filled
+    in with the rule's default)."""
 
     lattice: str
     neighbourhood: str
     rule: str
     K: float = 0.0
+    model: Optional[str] = None
 
     def __post_init__(self):
         if self.lattice not in LATTICES:
             raise ValueError(f"unknown lattice {self.lattice!r}; accepted: {', '.join(LATTICES)}")
         if self.neighbourhood not in NEIGHBOURHOODS:
             raise ValueError(f"unknown neighbourhood {self.neighbourhood!r}; accepted: {', '.join(NEIGHBOURHOODS)}")
-        rules.lookup(self.rule)  # ValueError naming the accepted rules
+        # ValueError naming the accepted rules, or the energies where the rule reads none or another
+        object.__setattr__(self, "model", self.rule_of().model)
+
+    def rule_of(self, K: Optional[float] = None, K_scaling: str = "none") -> Rule:
+        """The configuration's `Rule` (at coefficient `K` and `K_scaling`
+        where given: the roller grips' K/4 at a/2)."""
+        return Rule(self.rule, K=self.K if K is None else K, K_scaling=K_scaling, model=self.model)
+
+    @property
+    def finite_strain(self) -> bool:
+        """The rule is the elastic rule on a finite-strain energy (asked of the registry)."""
+        energy = rules.elastic_model(self.rule_of())
+        return energy is not None and energy.finite_strain
+
+    def small_strain(self) -> "Config":
+        """The configuration of this one's small-strain limit: the elastic
+        rule's first energy that is not finite-strain (its tangent at F = I:
+        the neo-Hookean rule's is the linear P1 stiffness exactly); the
+        configuration itself for every other rule."""
+        if not self.finite_strain:
+            return self
+        linear = next(m for m in rule_kinds.ELASTIC_MODELS.values() if not m.finite_strain)
+        return dataclasses.replace(self, model=linear.name)
+
+    @property
+    def label(self) -> str:
+        """The rule and its energy, for case names: "poisson", "elastic_neo-hookean"."""
+        return self.rule if self.model is None else f"{self.rule}_{self.model}"
 
     def key(self, specimen: "Specimen") -> tuple:
         """Everything that defines this configuration's rows."""
-        return (self.lattice, self.neighbourhood, self.rule, f"{float(self.K):g}",
+        return (self.lattice, self.neighbourhood, self.rule, f"{float(self.K):g}", self.model or "",
                 f"{LATTICE_PARAMS[self.lattice].a:g}", specimen.label)
 
     @property
@@ -92,6 +131,22 @@ class Specimen:
     h: float = FEM_H
 
     @property
+    def finite_strain(self) -> bool:
+        """The rule is the elastic rule on a finite-strain energy (asked of the registry)."""
+        energy = rules.elastic_model(self.rule_of())
+        return energy is not None and energy.finite_strain
+
+    def small_strain(self) -> "Config":
+        """The configuration of this one's small-strain limit: the elastic
+        rule's first energy that is not finite-strain (its tangent at F = I:
+        the neo-Hookean rule's is the linear P1 stiffness exactly); the
+        configuration itself for every other rule."""
+        if not self.finite_strain:
+            return self
+        linear = next(m for m in rule_kinds.ELASTIC_MODELS.values() if not m.finite_strain)
+        return dataclasses.replace(self, model=linear.name)
+
+    @property
     def label(self) -> str:
         """The specimen as one string (a resume key)."""
         return f"{self.width:g}x{self.height:g} nu{self.nu:g} P{self.order} h{self.h:g}"
@@ -111,6 +166,7 @@ def sweep(quick: bool = False) -> tuple[Config, ...]:
             Config("hexagonal", "cn", "barycentre"),
             Config("hexagonal", "cn", "distance_weighted"),
             Config("hexagonal", "cn", "elastic"),
+            Config("hexagonal", "cn", "elastic", model="neo-hookean"),
         )
     out = []
     for lat in LATTICES:
@@ -119,7 +175,7 @@ def sweep(quick: bool = False) -> tuple[Config, ...]:
             out.append(Config(lat, nb, "distance_weighted"))
             out += [Config(lat, nb, "poisson", K) for K in POISSON_K]
             if nb == ELASTIC_NEIGHBOURHOOD:
-                out.append(Config(lat, nb, "elastic"))
+                out += [Config(lat, nb, "elastic", model=m) for m in ELASTIC_MODELS]
     return tuple(out)
 
 
@@ -140,19 +196,19 @@ def specimen_case(config: Config, load: str, specimen: Specimen, a: Optional[flo
     if a is not None and a != lat.a:
         lat = dataclasses.replace(lat, a=a, b=None if lat.b is None else lat.b * a / lat.a)
     return Case(
-        name=f"calibration_{config.lattice}_{config.neighbourhood}_{config.rule}_{config.K:g}_{load}",
+        name=f"calibration_{config.lattice}_{config.neighbourhood}_{config.label}_{config.K:g}_{load}",
         description=f"Calibration specimen {W:g} x {H:g}, {load}, strain {STRAIN:g}.",
         shape=Rectangle(W, H),
         lattice=lat,
         neighbours=config.neighbours,
-        rule=Rule(config.rule, K=config.K),
+        rule=config.rule_of(),
         leaders=(
             LeaderRegion("held", held),
             LeaderRegion("moved", moved, Program(velocity=d, ramp_steps=1)),
         ),
         steps=RELAX_STEPS if relax else 1,
         gauge=specimen.gauge,
-        relax_tol=RELAX_TOL * STRAIN * max(W, H) if relax else None,
+        relaxation=Relaxation(tol=RELAX_TOL) if relax else Relaxation(),
         fem=FEMSettings(nu=specimen.nu, order=specimen.order, h=specimen.h),
     )
 
