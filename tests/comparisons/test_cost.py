@@ -6,7 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons.studies.cost import FEMCost, RelaxationCost, cost_table, fem_cost, relaxation_cost
+from pbd_vs_fem.comparisons.studies.cost import (
+    FEMCost,
+    RelaxationCost,
+    cost_table,
+    fem_cost,
+    relaxation_cost,
+    relaxation_steps,
+)
 
 
 def _fem():
@@ -67,3 +74,27 @@ def test_fem_cost_errors_against_the_reference(strip_case):
     assert fem.error_rms[1] == pytest.approx(0.0, abs=1e-12)  # the reference run itself
     assert fem.error_rms[0] > 1e-4
     assert np.all(fem.seconds > 0) and fem.dofs[1] > fem.dofs[0]
+
+
+def test_relaxation_steps_count_the_first_step_within_the_tolerance(strip_case):
+    # the same count as the distance to the exact fixed point, taken at every step
+    case = strip_case(width=12.0, height=4.0, d=0.12)
+    tol = 1e-4
+    walk = relaxation_cost(case, max_steps=3000, every=1)
+    want = walk.steps_to(tol)
+    assert 10 < want < 3000
+    got = relaxation_steps(case, "jacobi", tol, max_steps=3000)
+    assert got.measured and got.steps == want and got.distance < tol and "measured" in got.describe()
+    fast = relaxation_steps(case, "chebyshev", tol, max_steps=3000)
+    assert fast.measured and fast.steps < 0.5 * want
+
+
+def test_a_run_that_does_not_arrive_is_extrapolated_on_the_slowest_mode(strip_case):
+    # an upper estimate: the modes faster than the slowest one decay faster than rho
+    case = strip_case(width=12.0, height=4.0, d=0.12)
+    tol = 1e-4
+    want = relaxation_cost(case, max_steps=3000, every=1).steps_to(tol)
+    short = relaxation_steps(case, "jacobi", tol, max_steps=int(want) // 2)
+    assert not short.measured and short.run_steps == int(want) // 2 and short.distance > tol
+    assert want - 1 <= short.steps < 1.5 * want and 0 < short.rho < 1  # (the count is the next whole step)
+    assert "extrapolated" in short.describe()

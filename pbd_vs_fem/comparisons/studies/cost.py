@@ -15,16 +15,30 @@ Both errors are divided by the largest leader displacement. For each
 tolerance the table gives the cheapest time each method needs to get
 within it; the smallest tolerances are those the two models' own
 disagreement makes relevant (the error left at ν_fit).
+
+The relaxation itself has two methods (`[relaxation] method`): the
+paper's Jacobi steps and their Chebyshev semi-iteration once the leaders
+stop (`pbd.chebyshev`). `relaxation_steps` counts the steps each needs,
+from the reference state (the loading steps included), to come within a
+tolerance of the fixed point (RMS distance over the followers / pull,
+measured every step against the computed fixed point); where a run does
+not arrive within its step budget the count is extrapolated on the
+slowest mode from the distance it left, n + log(tol / d_n) / log(rho),
+and says so (an upper estimate: the faster modes left in d_n decay
+faster than rho).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ...case import Case
+from ...case import Case, Relaxation
+from ...pbd import chebyshev
 from ..measures import engines
 from ..measures.fields import follower_history
 from .solve import solve_both
@@ -121,3 +135,52 @@ def cost_table(relax: RelaxationCost, fem: FEMCost, tolerances) -> list[dict]:
             "fem_seconds": fs,
         })
     return out
+
+
+@dataclass(frozen=True)
+class RelaxationSteps:
+    """Steps of one relaxation method to within `tol` of the fixed point.
+
+    `steps` the count (from the reference state, loading included): the
+    step the run stopped at where `measured`, else the slowest-mode
+    extrapolation from `distance` after `run_steps`; `rho` the spectral
+    radius that extrapolation uses (the method's: the plain step's, or the
+    centred step's for Chebyshev; NaN where the run arrived and no
+    spectrum was needed); `seconds` the run's wall time.
+    """
+
+    case: str
+    method: str
+    tol: float
+    steps: float
+    measured: bool
+    run_steps: int
+    distance: float
+    rho: float
+    seconds: float
+
+    def describe(self) -> str:
+        if self.measured:
+            return f"{self.method}: {int(self.steps)} steps (measured)"
+        return (f"{self.method}: about {self.steps:.3g} steps (extrapolated on the slowest mode, rho = 1 - "
+                f"{1.0 - self.rho:.3g}, from the distance {self.distance:.3g} left after {self.run_steps} steps)")
+
+
+def relaxation_steps(case: Case, method: str, tol: float, max_steps: int) -> RelaxationSteps:
+    """Run `case` under relaxation `method` with `Relaxation.tol` = `tol`
+    for at most `max_steps` steps and count the steps to within `tol` of
+    the fixed point (see the module docstring)."""
+    relaxed = dataclasses.replace(case, relaxation=Relaxation(method, tol=tol))
+    model = engines.pbd().build_model(relaxed)
+    t0 = time.perf_counter()
+    tr = engines.pbd().run(model, steps=max_steps, every=None, progress=False)
+    seconds = time.perf_counter() - t0
+    rep = tr.relaxation
+    n = int(tr.steps[-1])
+    d = math.nan if rep["value"] is None else float(rep["value"])
+    if rep["stopped"]:
+        return RelaxationSteps(case.name, method, tol, float(n), True, n, d, float(rep.get("rho", math.nan)), seconds)
+    spec = chebyshev.relaxation_spectrum(model, chebyshev.last_change(case) + 1)
+    rho = spec.rho_centred if chebyshev.METHODS[method].accelerated else spec.rho
+    steps = n + math.log(tol / d) / math.log(rho) if d > tol and 0 < rho < 1 else math.nan
+    return RelaxationSteps(case.name, method, tol, steps, False, n, d, rho, seconds)
