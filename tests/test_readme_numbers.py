@@ -15,9 +15,10 @@ import pytest
 
 from pbd_vs_fem.catalogue import get_case
 from pbd_vs_fem.comparisons.outputs import numbers as nb
-from pbd_vs_fem.comparisons.studies import sweep
+from pbd_vs_fem.comparisons.measures import engines
+from pbd_vs_fem.comparisons.studies import roller, sweep
 from pbd_vs_fem.comparisons.studies.compare import compare_case
-from pbd_vs_fem.comparisons.studies.cost import FEMCost, RelaxationCost
+from pbd_vs_fem.comparisons.studies.cost import STEP_CASES, STEP_TOL, FEMCost, RelaxationCost, relaxation_steps
 from pbd_vs_fem.comparisons.studies.relaxation import relaxation_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -259,3 +260,58 @@ def test_the_quoted_gauge_widths_at_the_papers_pull_are_the_fems():
         if name in ("README.md", "results.md", "model.md"):
             flat = " ".join(text.split())
             assert "to about 6.5" in flat and "to about 13.3" in flat and "all 20" in flat, name
+
+
+def test_the_relaxation_step_counts_are_recomputed():
+    """relax.*: the Chebyshev counts recomputed exactly (a few seconds); the
+    Jacobi counts (70 000 and more steps) checked at reduced cost: a run of
+    10 000 steps has not arrived, and the published count lies below the
+    slowest-mode extrapolation from where that run stopped (an upper
+    estimate, the faster modes decaying faster)."""
+    assert NUMBERS["relax.tol"]["value"] == STEP_TOL
+    for name in STEP_CASES:
+        case = get_case(name)
+        fast = relaxation_steps(case, "chebyshev", STEP_TOL, case.steps)
+        assert fast.measured and fast.steps == NUMBERS[f"relax.chebyshev.{name}"]["value"], name
+        assert fast.steps <= 2650  # within the paper's step budget
+        short = relaxation_steps(case, "jacobi", STEP_TOL, 10_000)
+        published = NUMBERS[f"relax.jacobi.{name}"]["value"]
+        assert not short.measured and 10_000 < published <= short.steps, (name, published, short)
+        assert "measured" in NUMBERS[f"relax.jacobi.{name}"]["condition"]
+
+
+def test_the_neo_hookean_rules_numbers_are_recomputed():
+    got = nb.neo_rule_numbers(get_case(nb.NEO_RULE_CASE))
+    assert set(got) == {k for k in NUMBERS if k.startswith("neo_rule.")}
+    for k, e in got.items():
+        assert _close(k, e["value"], NUMBERS[k]["value"]), (k, e["value"], NUMBERS[k]["value"])
+    # it necks as neo-Hookean FEM does, not as linear FEM
+    assert abs(got["neo_rule.neck_ratio_pbd"]["value"] - got["neo_rule.neck_ratio_fem"]["value"]) < 0.01
+    assert got["neo_rule.neck_ratio_pbd"]["value"] > NUMBERS["astm.neck_ratio_fem"]["value"] + 0.2
+
+
+def test_the_neo_hookean_calibration_numbers_are_recomputed():
+    """cal.neo_* and cal.linear_rotation_strain_30 from the readings they
+    are taken over (roller grips on bands and on single-column ends, a 30°
+    rotation of the corner leaders; PBD equilibria only) of the sweep's
+    elastic configurations on its 24-unit specimen."""
+    spec = sweep.Specimen(sweep.SPECIMEN_SIDE, sweep.SPECIMEN_SIDE)
+    rows = []
+    for c in (c for c in sweep.sweep() if c.rule == "elastic"):
+        model = engines.pbd().build_model(roller.rotation_case(c, spec))
+        ref = np.asarray(model.reference)[: model.n_body]
+        reg = np.asarray(model.leader_region)[: model.n_body]
+        corners = np.array([ref[reg == k][0] for k in range(4)])
+        x, _ = roller.solved_equilibrium(model, roller.corner_rotation(corners, roller.ROTATION_FINITE, True))
+        rows.append({"lattice": c.lattice, "neighbourhood": c.neighbourhood, "rule": c.rule, "K": c.K,
+                     "model": c.model, "a": sweep.LATTICE_PARAMS[c.lattice].a, "specimen": spec.label,
+                     "nu_roller": roller.roller_nu(c, spec, axis=0),
+                     "nu_roller_column": roller.roller_nu(c, spec, axis=0, column=True),
+                     "rotation_strain_30": roller.bond_strain(model, x, False)})
+    got = nb.neo_calibration_numbers(rows, "c")
+    assert set(got) == {k for k in NUMBERS if k.startswith("cal.neo_")} | {"cal.linear_rotation_strain_30"}
+    for k, e in got.items():
+        if k == "cal.neo_rotation_strain_30":  # rounding: zero to 1e-13
+            assert e["value"] < 1e-12 and NUMBERS[k]["value"] < 1e-12
+        else:
+            assert _close(k, e["value"], NUMBERS[k]["value"]), (k, e["value"], NUMBERS[k]["value"])

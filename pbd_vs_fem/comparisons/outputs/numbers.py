@@ -12,7 +12,7 @@ be rewritten freely as long as its numbers keep their markers. Each entry
 holds the ``value`` (unrounded), the ``text`` (the value formatted by its
 ``format``) and the ``condition`` it holds under. Regenerate with::
 
-    python -m pbd_vs_fem.comparisons.outputs.numbers --write [--calibration DIR]
+    python -m pbd_vs_fem.comparisons.outputs.numbers --write [--calibration DIR] [--only GROUP ...]
 
 (``DIR/calibration.csv`` from ``pbd-vs-fem calibrate --out DIR``; without
 it the full sweep runs, minutes on two cores), then copy the new texts into
@@ -23,7 +23,10 @@ Without ``--write`` the command prints the entries whose text would change.
 Sources, all as `pbd-vs-fem report` computes them: `compare_case` on
 astm_square (lag curve on); the calibration sweep's rows; the report's
 relaxation of astm_square (100 000 Jacobi steps saved every 500, plus steps
-2650 and 10 000) and its cost study (cold FEM runs against P2 on h = 0.5).
+2650 and 10 000) and its cost study (cold FEM runs against P2 on h = 0.5);
+the relaxation step counts, Jacobi against Chebyshev, on astm_square and
+astm_square_elastic (`cost.relaxation_step_table`); the neo-Hookean elastic
+rule on astm_square_neo_hookean against neo-Hookean FEM.
 Times are wall times of the machine that wrote the file.
 """
 
@@ -50,10 +53,10 @@ from ..measures.engines import pbd
 from ..measures.continuum import CLAMP
 from ..measures.fields import follower_field, mirror_map
 from ..measures.lateral import lateral_metrics
-from ..studies import calibration as cal
+from ..studies import calibration as cal, sweep
 from ..studies.calibration_table import config_rows, finite_strain_row
 from ..studies.compare import compare_case, loading_axis
-from ..studies.cost import RelaxationCost, fem_cost
+from ..studies.cost import STEP_CASES, RelaxationCost, fem_cost, relaxation_step_table
 from ..studies.solve import solve_both
 from .reproduction_command import readme_number_specs
 from ..studies.relaxation import (
@@ -176,6 +179,24 @@ def astm_finite_strain_numbers(case) -> dict:
     return {k: v for k, v in _lateral_entries(m, c, "astm_neo_hookean.").items() if "nominal_strain" not in k}
 
 
+#: The neo-Hookean elastic rule's case (its FEM the case's own: neo-Hookean).
+NEO_RULE_CASE = "astm_square_neo_hookean"
+
+
+def neo_rule_numbers(case) -> dict:
+    """The lateral measures of the neo-Hookean elastic rule's equilibrium
+    (`case`: astm_square_neo_hookean, Newton on the whole lattice) against
+    the case's neo-Hookean FEM at the case's ν."""
+    s = solve_both(case, clamp=CLAMP)
+    d = case.leader_displacements(case.steps)
+    m = lateral_metrics(case, s.reference, s.positions, s.kind, s.pbd_model.leader_region, s.sites.u, s.field.at(d),
+                        s.field.solution(d).displacement_at, d, loading_axis(case))
+    f = case.fem
+    c = (f"{case.name}, exact equilibrium of the elastic rule on the neo-Hookean energy (ν = {case.rule.nu:g}, plane "
+         f"{case.rule.plane}) against {f.model} FEM P{f.order} h = {f.h:g}, plane {f.plane}, ν = {f.nu:g}")
+    return {k: v for k, v in _lateral_entries(m, c, "neo_rule.").items() if "nominal_strain" not in k}
+
+
 def calibration_numbers(rows, side: float) -> dict:
     """The calibration sentences' numbers from the sweep's rows."""
     ok = [r for r in rows if r.get("status") == "ok" and math.isfinite(r.get("nu_fit", math.nan))]
@@ -195,6 +216,7 @@ def calibration_numbers(rows, side: float) -> dict:
                                         c + ": largest RMS error at ν_fit / pull over the barycentre rule's k = CN − 1 tension rows"),
         **_material_numbers(rows, c),
         **_elastic_numbers(rows, c),
+        **neo_calibration_numbers(rows, c),
         **_shear_numbers(rows, c),
     }
 
@@ -215,6 +237,45 @@ def _elastic_numbers(rows, c: str) -> dict:
         "cal.elastic_roller_band": _entry(band[0] if band else math.nan, "fixed:3",
                                           c + f": elastic rule (ν = {ELASTIC_NU:g}), square lattice, roller grips on the "
                                           "sweep's leader bands: ν_roller"),
+    }
+
+
+#: The roller readings the neo-Hookean rule's shift from the linear rule is taken over.
+NEO_SHIFT_READINGS = ("nu_roller", "nu_roller_column")
+
+
+def neo_calibration_numbers(rows, c: str) -> dict:
+    """The neo-Hookean elastic rule's rows against the linear rule's, lattice
+    by lattice: the least and largest |ν_roller(neo) − ν_roller(linear)| /
+    STRAIN over `NEO_SHIFT_READINGS` (first order in the strain: the
+    small-strain limit of the one is the other), its largest distance from
+    ν on single-column ends, and the largest bond stretch a 30° rigid
+    rotation of its corner leaders leaves, beside the linear rule's least."""
+    keyed = [r for r in rows if all(k in r for k in ("a", "specimen", "rotation_strain_30", *NEO_SHIFT_READINGS))]
+    cfg = [r for r in config_rows(keyed) if r["rule"] == "elastic"]
+    neo = {r["lattice"]: r for r in cfg if finite_strain_row(r)}
+    lin = {r["lattice"]: r for r in cfg if not finite_strain_row(r)}
+    shifts = [abs(neo[lat][k] - lin[lat][k]) / sweep.STRAIN for lat in neo if lat in lin for k in NEO_SHIFT_READINGS
+              if math.isfinite(neo[lat][k]) and math.isfinite(lin[lat][k])]
+    dev = [abs(r["nu_roller_column"] - ELASTIC_NU) for r in neo.values() if math.isfinite(r["nu_roller_column"])]
+    rot = [r["rotation_strain_30"] for r in neo.values() if math.isfinite(r["rotation_strain_30"])]
+    rot_lin = [r["rotation_strain_30"] for r in lin.values() if math.isfinite(r["rotation_strain_30"])]
+    e = f"{c}: elastic rule (ν = {ELASTIC_NU:g}), k = CN, neo-Hookean energy against the linear one, at strain {sweep.STRAIN:g}"
+    return {
+        "cal.neo_roller_shift_min": _entry(min(shifts) if shifts else math.nan, "fixed:2",
+                                           e + ": least |ν_roller(neo-Hookean) − ν_roller(linear)| / strain over the "
+                                           "lattices, band and single-column roller ends"),
+        "cal.neo_roller_shift_max": _entry(max(shifts) if shifts else math.nan, "fixed:2",
+                                           e + ": the same, largest"),
+        "cal.neo_roller_column_dev": _entry(max(dev) if dev else math.nan, "fixed:3",
+                                            e + ": largest |ν_roller − ν| on single-column ends over the lattices "
+                                            "(neo-Hookean)"),
+        "cal.neo_rotation_strain_30": _entry(max(rot) if rot else math.nan, "sci:1",
+                                             e + ": largest bond stretch a 30° rigid rotation of four corner leaders "
+                                             "leaves (neo-Hookean), over the lattices"),
+        "cal.linear_rotation_strain_30": _entry(min(rot_lin) if rot_lin else math.nan, "fixed:2",
+                                                e + ": least bond stretch the same rotation leaves under the linear "
+                                                "energy, over the lattices"),
     }
 
 
@@ -315,6 +376,26 @@ def cost_numbers(relax, fem) -> dict:
     }
 
 
+def relaxation_steps_numbers(results) -> dict:
+    """The step counts of `cost.relaxation_steps` results (one per case and
+    method): measured counts as integers, extrapolated ones to two figures."""
+    out = {}
+    for r in results:
+        if r.measured:
+            how = "measured: the first step within it"
+        else:
+            how = (f"extrapolated on the slowest mode (rho = 1 − {1.0 - r.rho:.3g}) from the distance "
+                   f"{r.distance:.3g} left after {r.run_steps} steps: an upper estimate")
+        out[f"relax.{r.method}.{r.case}"] = _entry(
+            r.steps, "int" if r.measured else "sci:2",
+            f"{r.case}, {r.method} relaxation: steps from the reference state (loading included) to an RMS distance "
+            f"over the followers of {r.tol:g} of the pull from the exact fixed point ({how})")
+    if results:
+        out["relax.tol"] = _entry(results[0].tol, "sci:1", "the tolerance of the relaxation step counts: RMS distance "
+                                  "over the followers to the exact fixed point / pull")
+    return out
+
+
 #: Runs of the whole command timed for ``astm.wall_seconds`` (the least is published).
 WALL_ROUNDS = 3
 
@@ -334,29 +415,49 @@ def command_wall(case_name: str, rounds: int = WALL_ROUNDS) -> float:
     return min(times[1:])
 
 
-def compute(calibration_dir=None, progress: bool = True) -> dict:
-    """Every entry, computed as the report computes it."""
+#: The groups of entries `compute` can recompute alone (`--only`): each
+#: is a source above; "astm" the main comparison (and its wall time),
+#: "relaxation" the 100 000-step relaxation and the cost study.
+GROUPS = ("astm", "cal", "relaxation", "steps", "neo_rule", "reproduction", "poisson")
+
+
+def compute(calibration_dir=None, progress: bool = True, only=None) -> dict:
+    """Every entry, computed as the report computes it (the entries of the
+    `GROUPS` named in `only`, where given)."""
+    only = GROUPS if only is None else tuple(only)
+    unknown = [g for g in only if g not in GROUPS]
+    if unknown:
+        raise ValueError(f"unknown number group {unknown[0]!r}; accepted: {', '.join(GROUPS)}")
     case = get_case(ASTM_CASE)
-    wall = command_wall(ASTM_CASE)
-    comp = compare_case(case)
-    out = astm_numbers(comp, wall)
-    out.update(astm_finite_strain_numbers(case))
-    if calibration_dir is None:
-        with tempfile.TemporaryDirectory() as tmp:
-            rows = list(cal.calibrate(tmp, progress=progress).rows)
-    else:
-        rows = cal.read_rows(Path(calibration_dir) / "calibration.csv")
-        if not rows:
-            raise ValueError(f"no calibration rows in {calibration_dir}; accepted: a directory written by `pbd-vs-fem calibrate`")
-    out.update(calibration_numbers(rows, cal.SPECIMEN_SIDE))
-    model, x_eq, eq_seconds, tr = relaxation_run(case, steps=RELAX_STEPS, every=RELAX_EVERY, extra=PAPER_STEPS)
-    out.update(relaxation_numbers(case, model, tr, x_eq, comp.u_fem))
-    steps = np.asarray(tr.steps)
-    relax = RelaxationCost(steps, distance_to_fixed_point(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
-    fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=COST_RUNS, reference_h=COST_REFERENCE_H)
-    out.update(cost_numbers(relax, fem))
-    out.update({k: _entry(*v) for k, v in readme_number_specs(progress=progress).items()})
-    out.update(poisson_bound_numbers())
+    out = {}
+    comp = compare_case(case) if {"astm", "relaxation"} & set(only) else None
+    if "astm" in only:
+        out.update(astm_numbers(comp, command_wall(ASTM_CASE)))
+        out.update(astm_finite_strain_numbers(case))
+    if "cal" in only:
+        if calibration_dir is None:
+            with tempfile.TemporaryDirectory() as tmp:
+                rows = list(cal.calibrate(tmp, progress=progress).rows)
+        else:
+            rows = cal.read_rows(Path(calibration_dir) / "calibration.csv")
+            if not rows:
+                raise ValueError(f"no calibration rows in {calibration_dir}; accepted: a directory written by `pbd-vs-fem calibrate`")
+        out.update(calibration_numbers(rows, cal.SPECIMEN_SIDE))
+    if "relaxation" in only:
+        model, x_eq, eq_seconds, tr = relaxation_run(case, steps=RELAX_STEPS, every=RELAX_EVERY, extra=PAPER_STEPS)
+        out.update(relaxation_numbers(case, model, tr, x_eq, comp.u_fem))
+        steps = np.asarray(tr.steps)
+        relax = RelaxationCost(steps, distance_to_fixed_point(case, model, tr, x_eq), float(tr.seconds) / max(int(steps[-1]), 1), eq_seconds)
+        fem = fem_cost(case, comp.sites.points, nu=comp.case.fem.nu, runs=COST_RUNS, reference_h=COST_REFERENCE_H)
+        out.update(cost_numbers(relax, fem))
+    if "steps" in only:
+        out.update(relaxation_steps_numbers(relaxation_step_table([get_case(n) for n in STEP_CASES])))
+    if "neo_rule" in only:
+        out.update(neo_rule_numbers(get_case(NEO_RULE_CASE)))
+    if "reproduction" in only:
+        out.update({k: _entry(*v) for k, v in readme_number_specs(progress=progress).items()})
+    if "poisson" in only:
+        out.update(poisson_bound_numbers())
     return dict(sorted(out.items()))
 
 
@@ -423,11 +524,16 @@ def main(argv=None) -> int:
                    help="with --write, keep these entries as the file has them (e.g. the wall times "
                         "astm.wall_seconds cost.pbd_seconds cost.fem_seconds cost.pbd_equilibrium_seconds, "
                         "measured once on a quieter machine)")
+    p.add_argument("--only", nargs="+", default=None, choices=GROUPS, metavar="GROUP",
+                   help=f"with --write, recompute only these groups of entries ({', '.join(GROUPS)}) and keep the "
+                        "others as the file has them")
     p.add_argument("--documents", type=Path, nargs="*", default=list(DOCUMENTS),
                    help="the documents with marked numbers (default: README.md and docs/*.md)")
     args = p.parse_args(argv)
     if args.write:
-        got = compute(args.calibration)
+        got = compute(args.calibration, only=args.only)
+        if args.only:  # the other entries stay as the file has them
+            got = dict(sorted({**json.loads(args.path.read_text(encoding="utf-8")), **got}.items()))
         if args.keep:
             old = json.loads(args.path.read_text(encoding="utf-8"))
             got.update({k: old[k] for k in args.keep if k in old})

@@ -29,7 +29,7 @@ from . import reproduction_command
 from ..measures.patterns import patterns
 from ..studies import calibration as cal, calibration_table, refinement
 from ..studies.compare import compare_case
-from ..studies.cost import RelaxationCost, cost_table, fem_cost
+from ..studies.cost import STEP_BUDGETS, STEP_CASES, STEP_TOL, RelaxationCost, cost_table, fem_cost, relaxation_step_table
 from ..studies.relaxation import (
     PAPER_STEPS,
     QUICK_RELAX_STEPS,
@@ -152,6 +152,69 @@ def _calibration_section(doc: Page, rows, source: str):
     doc.para("Clamped grips prescribe u_y = 0: a ν_fit ≈ 0 here is the clamps' statement for every componentwise rule.")
     body = [[(_f(r.get(c)) if c != "K" or r["rule"] == "poisson" else "") for c, _ in calibration_table.LOAD_TABLE] for r in rows]
     doc.table([h for _, h in calibration_table.LOAD_TABLE], body, name="calibration")
+
+
+# -------------------------------------------------- neo-Hookean rule ---
+#: The neo-Hookean elastic rule's catalogue case (its FEM: neo-Hookean).
+NEO_RULE_CASE = "astm_square_neo_hookean"
+#: The per-lattice readings of the elastic rule's two energies: (column, heading).
+NEO_READINGS = (("nu_roller", "ν_roller (bands)"), ("nu_roller_column", "ν_roller (column ends)"),
+                ("nu_roller_half", "ν_roller a/2"), ("nu_fit", "ν_fit tension x (clamped)"),
+                ("rotation_strain_30", "bond stretch, 30° rotation"))
+
+
+def neo_rule_rows(rows) -> list[dict]:
+    """Per lattice, the elastic rule's readings under both energies (the
+    tension-x row of each configuration), and their differences over the
+    sweep's strain."""
+    cfg = [r for r in calibration_table.config_rows(rows) if r["rule"] == "elastic"]
+    neo = {r["lattice"]: r for r in cfg if calibration_table.finite_strain_row(r)}
+    lin = {r["lattice"]: r for r in cfg if not calibration_table.finite_strain_row(r)}
+    out = []
+    for lat in (lat for lat in lin if lat in neo):
+        row = {"lattice": lat}
+        for key, _ in NEO_READINGS:
+            a, b = float(lin[lat].get(key, math.nan)), float(neo[lat].get(key, math.nan))
+            row[key] = (a, b, (b - a) / cal.STRAIN)
+        out.append(row)
+    return out
+
+
+def _neo_rule_section(doc: Page, rows, neo_comp):
+    doc.heading("The elastic rule on the neo-Hookean energy")
+    doc.para(
+        "The elastic rule with `model = \"neo-hookean\"`: each follower balances the compressible neo-Hookean "
+        "forces of its lattice triangles (the FEM's energy, E = 1), and its fixed point, solved by Newton with load "
+        "stepping, is the lattice's finite-strain equilibrium. Its tangent at F = I is the linear rule's P1 "
+        "stiffness, so at small strain the two read the same material to first order in the strain."
+    )
+    if neo_comp is not None:
+        m = neo_comp.metrics
+        doc.para(
+            f"On {neo_comp.case.name} (the paper's pull, nominal strain {_f(m.get('nominal_strain'))}) against "
+            f"{m['fem_model']} FEM (P{m['fem_order']}, h = {m['fem_h']:g}): neck ratio (gauge width at mid-span, "
+            f"deformed over reference) {_f(m.get('neck_ratio_pbd'))} for the rule against {_f(m.get('neck_ratio_fem'))} "
+            f"for the FEM; lateral error {_f(m.get('error_rms_lateral'))} of the FEM's lateral displacement (RMS), "
+            f"axial {_f(m.get('error_rms_axial'))} of its axial one."
+        )
+    else:
+        doc.para(f"(The full report compares {NEO_RULE_CASE} with neo-Hookean FEM.)")
+    table = neo_rule_rows(rows)
+    if not table:
+        doc.para("The calibration table holds no pair of elastic rows under both energies.")
+        return
+    shifts = [abs(r[k][2]) for r in table for k in ("nu_roller", "nu_roller_column") if math.isfinite(r[k][2])]
+    doc.para(
+        f"In the calibration sweep (strain {cal.STRAIN:g}), lattice by lattice, linear → neo-Hookean and their "
+        "difference over the strain: "
+        + (f"the roller readings move by {min(shifts):.2f} to {max(shifts):.2f} times the strain (first order: "
+           "halving the pull halves it), " if shifts else "")
+        + "and a 30° rigid rotation of the corner leaders leaves no strain under the neo-Hookean energy "
+        "(frame-indifferent), where the linear one leaves tens of percent."
+    )
+    doc.table(["lattice"] + [h for _, h in NEO_READINGS],
+              [[r["lattice"]] + [f"{_f(r[k][0])} → {_f(r[k][1])} ({_f(r[k][2])})" for k, _ in NEO_READINGS]
+               for r in table], name="neo_hookean_rule")
 
 
 # -------------------------------------------------------------- cases ---
@@ -381,7 +444,25 @@ def _cost_section(doc: Page, comp, model, x_eq, tr, eq_seconds, quick: bool):
     doc.bullets(sent)
     doc.figures([cost_figure(steps, dist, sec_per_step, eq_seconds, fem, doc.out / "figures" / "cost.png")],
                 "Error against the method's own converged answer, against wall time.")
+    _steps_section(doc, quick)
     return table, fem
+
+
+def _steps_section(doc: Page, quick: bool):
+    """Steps to within `STEP_TOL` of the fixed point, Jacobi against Chebyshev."""
+    budgets = {"jacobi": QUICK_RELAX_STEPS if quick else STEP_BUDGETS["jacobi"], "chebyshev": None}
+    res = relaxation_step_table([get_case(n) for n in STEP_CASES], STEP_TOL, budgets)
+    doc.heading("Steps to the fixed point: Jacobi against Chebyshev", 3)
+    doc.para(
+        f"Steps from the reference state (loading included) until the followers are within {STEP_TOL:g} of the pull "
+        "(RMS) of the exact fixed point, measured at every step, under the paper's Jacobi steps (up to "
+        f"{_spaced(budgets['jacobi'])} steps) and under their Chebyshev semi-iteration once the leaders stop (up to "
+        "the case's own steps, the paper's budget). A run that does not arrive is extrapolated on the slowest mode "
+        "from the distance it left: an upper estimate."
+    )
+    doc.table(("case", "method", "steps to the tolerance", "how", "steps run", "wall s"),
+              [[r.case, r.method, _f(r.steps), "measured" if r.measured else "extrapolated", r.run_steps, _f(r.seconds)]
+               for r in res], name="relaxation_steps")
 
 
 # ------------------------------------------------------------- report ---
@@ -461,6 +542,7 @@ def _report(out: Path, *, quick, calibration_dir, cases, jobs, progress) -> Repo
         doc.conclude(f"Calibration: {sentence}", slug("Calibration: lattice and rule as a continuum"))
     _cases_section(doc, comps)
     _conclude_cases(doc, comps)
+    _neo_rule_section(doc, rows, next((c for c in comps if c.case.name == NEO_RULE_CASE), None))
     reproduction_command.report_section(doc, out, quick=quick, progress=progress)
     if not quick:
         nh = compare_case(astm.case.with_fem(model="neo-hookean"))

@@ -184,3 +184,19 @@ def relaxation_steps(case: Case, method: str, tol: float, max_steps: int) -> Rel
     rho = spec.rho_centred if chebyshev.METHODS[method].accelerated else spec.rho
     steps = n + math.log(tol / d) / math.log(rho) if d > tol and 0 < rho < 1 else math.nan
     return RelaxationSteps(case.name, method, tol, steps, False, n, d, rho, seconds)
+
+
+#: The cases, tolerance and step budgets of the relaxation step counts (the
+#: report's, docs/numbers.json's): Jacobi gets 100 000 steps (the report's
+#: relaxation), Chebyshev the case's own steps (the paper's 2650).
+STEP_CASES = ("astm_square", "astm_square_elastic")
+STEP_TOL = 1e-3
+STEP_BUDGETS = {"jacobi": 100_000, "chebyshev": None}
+
+
+def relaxation_step_table(cases, tol: float = STEP_TOL, budgets=None) -> list[RelaxationSteps]:
+    """`relaxation_steps` of every case (`Case` objects) under every method
+    of `budgets` (method -> step budget; None: the case's own steps)."""
+    budgets = STEP_BUDGETS if budgets is None else budgets
+    return [relaxation_steps(case, method, tol, case.steps if n is None else n)
+            for case in cases for method, n in budgets.items()]
