@@ -27,7 +27,7 @@ from ...pbd.model import FOLLOWER, FRAME
 from ...pbd.plots import write_figures
 from . import reproduction_command
 from ..measures.patterns import patterns
-from ..studies import calibration as cal, calibration_table, refinement
+from ..studies import calibration as cal, calibration_table, refinement, sweep
 from ..studies.compare import compare_case
 from ..studies.cost import STEP_BUDGETS, STEP_CASES, STEP_TOL, RelaxationCost, cost_table, fem_cost, relaxation_step_table
 from ..studies.relaxation import (
@@ -175,7 +175,7 @@ def neo_rule_rows(rows) -> list[dict]:
         row = {"lattice": lat}
         for key, _ in NEO_READINGS:
             a, b = float(lin[lat].get(key, math.nan)), float(neo[lat].get(key, math.nan))
-            row[key] = (a, b, (b - a) / cal.STRAIN)
+            row[key] = (a, b, (b - a) / sweep.STRAIN)
         out.append(row)
     return out
 
@@ -205,16 +205,19 @@ def _neo_rule_section(doc: Page, rows, neo_comp):
         return
     shifts = [abs(r[k][2]) for r in table for k in ("nu_roller", "nu_roller_column") if math.isfinite(r[k][2])]
     doc.para(
-        f"In the calibration sweep (strain {cal.STRAIN:g}), lattice by lattice, linear → neo-Hookean and their "
-        "difference over the strain: "
-        + (f"the roller readings move by {min(shifts):.2f} to {max(shifts):.2f} times the strain (first order: "
+        f"In the calibration sweep (strain {sweep.STRAIN:g}), lattice by lattice, linear → neo-Hookean (and, for "
+        "the ν readings, their difference over the strain): "
+        + (f"the roller readings differ by {min(shifts):.2f} to {max(shifts):.2f} times the strain (first order: "
            "halving the pull halves it), " if shifts else "")
         + "and a 30° rigid rotation of the corner leaders leaves no strain under the neo-Hookean energy "
         "(frame-indifferent), where the linear one leaves tens of percent."
     )
+    def cell(key, v):
+        a, b, d = v
+        return f"{_f(a)} → {_f(b)}" + ("" if key == "rotation_strain_30" else f" ({_f(d)})")
+
     doc.table(["lattice"] + [h for _, h in NEO_READINGS],
-              [[r["lattice"]] + [f"{_f(r[k][0])} → {_f(r[k][1])} ({_f(r[k][2])})" for k, _ in NEO_READINGS]
-               for r in table], name="neo_hookean_rule")
+              [[r["lattice"]] + [cell(k, r[k]) for k, _ in NEO_READINGS] for r in table], name="neo_hookean_rule")
 
 
 # -------------------------------------------------------------- cases ---
@@ -461,7 +464,8 @@ def _steps_section(doc: Page, quick: bool):
         "from the distance it left: an upper estimate."
     )
     doc.table(("case", "method", "steps to the tolerance", "how", "steps run", "wall s"),
-              [[r.case, r.method, _f(r.steps), "measured" if r.measured else "extrapolated", r.run_steps, _f(r.seconds)]
+              [[r.case, r.method, str(int(r.steps)) if r.measured else f"{r.steps:.3g}",
+                "measured" if r.measured else "extrapolated", r.run_steps, _f(r.seconds)]
                for r in res], name="relaxation_steps")
 
 

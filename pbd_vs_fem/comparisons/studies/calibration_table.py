@@ -199,7 +199,10 @@ def calibration_markdown(rows: list[dict], specimen: Specimen, seconds: Optional
         f"strain a rigid rotation of four corner leaders leaves (PBD bonds, FEM strain components). C is the stencil's nearest elastic operator (max(C11, C22) = 1), "
         f"PE1 C the pseudo-energy stiffness of affine strains; σ(ν_fit) the least-squares standard error "
         f"from the curvature of the error at ν_fit (a lower bound); fit 'no isotropic continuum fits' "
-        f"where the error left exceeds {FIT_FRACTION:g} of the pull.\n\n"
+        f"where the error left exceeds {FIT_FRACTION:g} of the pull. The elastic rule runs on two energies (column "
+        f"energy: linear, and neo-Hookean, whose stencil columns are its small-strain tangent's); the stopping "
+        f"column says how the compared PBD state was reached (the exact fixed point, or the relaxation and the "
+        f"stopping measure it met or not).\n\n"
     )
     if seconds is not None:
         head += f"{len(rows)} rows, {seconds:.0f} s.\n\n"
