@@ -2,8 +2,11 @@
 
 The sweep runs lattice (all six) x neighbourhood (k = CN, k = CN - 1, the
 second shell) x rule (barycentre, distance-weighted, poisson over a range of
-K; and the elastic rule, a material, at k = CN) x load (tension along x, tension along y, shear) on one standard
-specimen, and writes per row ν_gauge, ν_fit (measured under clamped grips,
+K; and the elastic rule, a material, at k = CN, on its linear and its
+neo-Hookean energy: the `model` column) x load (tension along x, tension
+along y, shear) on one standard specimen, and writes per row how its PBD
+state was reached (`stopping`: the exact fixed point, or the relaxation and
+its stopping measure), ν_gauge, ν_fit (measured under clamped grips,
 which prescribe u_y = 0), its uncertainty and status, the error left at
 ν_fit and its split into lattice and model-form error, the energy scale
 (total PE1 over FEM strain energy at E = 1 and ν_fit: a ratio of quadratic

@@ -8,9 +8,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
+from ... import rule_kinds
 from ...case import (COORDINATION, LATTICES, Case, FEMSettings, Lattice, LeaderRegion, Neighbours, Program, Relaxation,
                      Rule)
-from ... import rule_kinds
 from ...geometry import Box, Rectangle
 from ...pbd import rules
 
@@ -129,22 +129,6 @@ class Specimen:
     nu: float = 0.3
     order: int = FEM_ORDER
     h: float = FEM_H
-
-    @property
-    def finite_strain(self) -> bool:
-        """The rule is the elastic rule on a finite-strain energy (asked of the registry)."""
-        energy = rules.elastic_model(self.rule_of())
-        return energy is not None and energy.finite_strain
-
-    def small_strain(self) -> "Config":
-        """The configuration of this one's small-strain limit: the elastic
-        rule's first energy that is not finite-strain (its tangent at F = I:
-        the neo-Hookean rule's is the linear P1 stiffness exactly); the
-        configuration itself for every other rule."""
-        if not self.finite_strain:
-            return self
-        linear = next(m for m in rule_kinds.ELASTIC_MODELS.values() if not m.finite_strain)
-        return dataclasses.replace(self, model=linear.name)
 
     @property
     def label(self) -> str:
