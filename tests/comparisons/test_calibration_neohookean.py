@@ -21,6 +21,7 @@ from pbd_vs_fem.comparisons.measures import engines
 from pbd_vs_fem.comparisons.measures.continuum import CLAMP
 from pbd_vs_fem.comparisons.measures.fields import follower_field
 from pbd_vs_fem.comparisons.measures.metrics import nu_gauge
+from pbd_vs_fem.comparisons.measures.patterns import patterns
 from pbd_vs_fem.comparisons.studies import calibration as cal
 from pbd_vs_fem.comparisons.studies import roller, sweep
 from pbd_vs_fem.comparisons.studies.calibration_table import (
@@ -130,3 +131,11 @@ def test_a_relaxed_row_stops_on_the_bound_to_the_fixed_point():
                       clamp=CLAMP)
     d = math.sqrt(np.mean(np.sum((s.sites.u - more.sites.u) ** 2, axis=1))) / case.max_leader_displacement()
     assert d < sweep.RELAX_TOL
+
+
+def test_the_tables_patterns_keep_the_two_energies_apart(pair):
+    text = patterns(list(pair.values()))
+    assert any(s.startswith("elastic (neo-hookean): ν_fit") for s in text)
+    assert any(s.startswith("elastic: ν_fit") and "over 1 tension rows" in s for s in text)
+    rot = [s for s in text if "rigid rotation of four corner leaders by 30°" in s]
+    assert len(rot) == 1 and "over 1 configurations" in rot[0]
