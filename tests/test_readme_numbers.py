@@ -315,3 +315,21 @@ def test_the_neo_hookean_calibration_numbers_are_recomputed():
             assert e["value"] < 1e-12 and NUMBERS[k]["value"] < 1e-12
         else:
             assert _close(k, e["value"], NUMBERS[k]["value"]), (k, e["value"], NUMBERS[k]["value"])
+
+
+def test_write_only_recomputes_its_groups_and_keeps_the_rest(tmp_path):
+    """`--write --only poisson` recomputes the poisson.* entries (here: one
+    spoiled, restored) and keeps every other entry as the file has it (here:
+    one spoiled, kept); an unknown group is refused by name."""
+    spoiled = dict(NUMBERS)
+    key = next(k for k in NUMBERS if k.startswith("poisson.bound."))
+    spoiled[key] = {**NUMBERS[key], "value": 0.0, "text": "0"}
+    spoiled["cal.side"] = {**NUMBERS["cal.side"], "text": "25"}
+    path = tmp_path / "numbers.json"
+    path.write_text(json.dumps(spoiled), encoding="utf-8")
+    nb.main(["--write", "--only", "poisson", "--path", str(path), "--documents"])
+    got = json.loads(path.read_text(encoding="utf-8"))
+    assert got[key]["text"] == NUMBERS[key]["text"] and got["cal.side"]["text"] == "25"
+    assert set(got) == set(NUMBERS)
+    with pytest.raises(ValueError, match="accepted: astm, cal"):
+        nb.compute(only=("costs",))
