@@ -136,7 +136,7 @@ def stopping(solved) -> str:
     says it: the exact fixed point (no steps, so no stopping test), or the
     run's relaxation and its stopping measure (`chebyshev.describe`)."""
     if solved.exact:
-        return "exact fixed point, solved directly (no relaxation steps, no stopping test)"
+        return "exact fixed point, solved directly: no steps, no stopping test"
     return chebyshev.describe(solved.trajectory.relaxation) + f"; {int(solved.trajectory.steps[-1])} steps"
 
 
