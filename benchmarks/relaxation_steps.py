@@ -3,8 +3,8 @@
 For each case (default astm_square and astm_square_elastic) and each
 relaxation method, the run with ``relaxation.tol`` (default 1e-3: RMS
 distance over the followers, over the pull) and as many steps as Jacobi is
-given (``--jacobi-steps``, default 150 000: astm_square's Jacobi needs
-~71 000); where the run does not arrive, the count extrapolated on the
+given (``--jacobi-steps``, default 150 000: Jacobi needs
+~71 000 steps on astm_square, ~87 000 on astm_square_elastic); where the run does not arrive, the count extrapolated on the
 slowest mode from the distance it left, log(tol / d) / log(rho). Prints the
 spectrum, the steps, the distance and the wall time (with the machine load:
 the wall time is a by-product, not the measure).
