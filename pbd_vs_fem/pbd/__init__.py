@@ -17,7 +17,7 @@ at the origin and rows along x (see `lattice` for each lattice's vectors).
 """
 
 from .energy import pe1, pe2
-from .engine import Engine, NumericalError, State, Trajectory, initial_state, step
+from .engine import Bonds, Engine, NumericalError, State, Trajectory, initial_state, step
 from .fixed_point import equilibrium
 from .model import FOLLOWER, FRAME, LEADER, Neighbourhood, PBDModel, build_model
 from .output import write_run
@@ -25,7 +25,7 @@ from .relaxation import run
 
 __all__ = [
     "build_model", "PBDModel", "Neighbourhood", "LEADER", "FOLLOWER", "FRAME",
-    "State", "Trajectory", "NumericalError", "Engine", "initial_state", "step", "run", "equilibrium",
+    "State", "Bonds", "Trajectory", "NumericalError", "Engine", "initial_state", "step", "run", "equilibrium",
     "pe1", "pe2", "write_run",
 ]
 

@@ -38,16 +38,63 @@ class State:
     t : int, the step number (0: the reference configuration)
     positions : (N, 2) site positions
     broken : (nnz,) bool, the broken bonds (all False without fracture)
+    break_step : (nnz,) int32, the step each bond broke at (-1: intact), or
+        None where not known (a run from this state then counts its broken
+        bonds as broken at step 0)
     """
 
     t: int
     positions: np.ndarray
     broken: np.ndarray
+    break_step: np.ndarray | None = None
 
 
 def initial_state(model: PBDModel) -> State:
     """The reference configuration at step 0."""
     return State(0, model.reference.copy(), np.zeros(model.neighbours.nnz, dtype=bool))
+
+
+@dataclass(frozen=True, eq=False)
+class Bonds:
+    """The bonds of a run as it goes, held by its caller: what
+    `Engine.advance` reads and writes besides the displacements (the bonds
+    a step breaks are set in place, for good).
+
+    Attributes
+    ----------
+    broken : (nnz,) bool, the broken bonds
+    break_step : (nnz,) int32, the step each bond broke at (-1: intact; 0:
+        broken before the first step known), or None where no bond can
+        break (a case without fracture)
+    """
+
+    broken: np.ndarray
+    break_step: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, model: PBDModel, state: State | None = None) -> "Bonds":
+        """The bonds of `state` (default: all intact), as new arrays (a run
+        writes into them, never into the state's)."""
+        nnz = model.neighbours.nnz
+        broken = np.zeros(nnz, dtype=bool) if state is None else np.array(state.broken, dtype=bool)
+        if broken.shape != (nnz,):
+            raise ValueError(f"broken must have shape ({nnz},) (one flag per bond), got {broken.shape}")
+        if model.case.fracture is None:
+            return cls(broken)
+        if state is not None and state.break_step is not None:
+            steps = np.array(state.break_step, dtype=np.int32)
+            if steps.shape != (nnz,):
+                raise ValueError(f"break_step must have shape ({nnz},) (one step per bond), got {steps.shape}")
+        else:
+            steps = np.where(broken, 0, -1).astype(np.int32)
+        return cls(broken, steps)
+
+    def steps(self) -> np.ndarray:
+        """(nnz,) int32, the step each bond broke at; where none is held (no
+        bond can break), a new array: 0 at the broken bonds, -1 elsewhere."""
+        if self.break_step is not None:
+            return self.break_step
+        return np.where(self.broken, 0, -1).astype(np.int32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,9 +149,14 @@ def _matvec(W: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> None:
 #: cover). Without numba, or with PBD_VS_FEM_FAST=0, every backend is
 #: 'scipy' (`fast.available`).
 BACKENDS = ("auto", "numba", "scipy")
+
+
 class Engine:
-    """Stepping machinery of one model: the operator, built once, and
-    work buffers. `advance` is the whole step; `step` and `run` use it.
+    """Stepping machinery of one model: the operator's layout and the
+    fracture thresholds, fixed for the model, the operator's values for the
+    broken set last stepped, and work buffers. `advance` is the whole step;
+    `step` and `run` use it. The evolving state (displacements, `Bonds`)
+    is the caller's, passed to each step.
 
     Displacements are held as (2, N) arrays (x row, y row), so that each
     coordinate is one contiguous vector for the sparse product.
@@ -112,7 +164,10 @@ class Engine:
     `backend` 'numba' steps with the fused kernels of `pbd.fast.kernels` where
     they cover the case (`kernel` is then set), else with scipy; 'scipy'
     always uses the sparse products; 'auto' (default) is 'numba' from
-    `auto_kernel_min_sites` sites on and 'scipy' below.
+    `auto_kernel_min_sites` sites on and 'scipy' below. `broken` (nnz,)
+    bool: the bonds broken where the engine's runs start (default none); it
+    chooses the path (the kernels take bonds broken in reverse pairs only)
+    and the operator is first filled for it.
     """
 
     def __init__(self, model: PBDModel, broken: np.ndarray | None = None, backend: str = "auto"):
@@ -129,13 +184,7 @@ class Engine:
         self.nbh = nbh
         self.nb = model.n_body
         self.s = float(self.fracture.s) if self.fracture is not None else 1.0
-        self.broken = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
-        # the step each bond broke at (-1: intact; 0: broken before this
-        # engine); held only where a bond can break or is broken
-        self._break_step = None
-        if self.fracture is not None or self.broken.any():
-            self._break_step = np.full(nbh.nnz, -1, dtype=np.int32)
-            self._break_step[self.broken] = 0
+        start = np.zeros(nbh.nnz, bool) if broken is None else np.array(broken, dtype=bool)
         self.distance = self.fracture.distance if self.fracture is not None else "euclidean"
         self.fictitious = self.fracture.fictitious if self.fracture is not None else "neutral"
         self.dynamic = not self.spec.linear
@@ -143,7 +192,7 @@ class Engine:
         # (n_regions, 2): the components each leader region prescribes; a
         # roller grip's other component is the rule's, as at a follower
         self.cmask = prescribed(case)
-        # the elastic rule: one stacked (2 n_body, 2 N) operator, rebuilt when bonds break
+        # the elastic rule: one stacked (2 n_body, 2 N) operator, refilled for each broken set
         self.stiff = rules.elastic_stiffness(model) if self.spec.weights == "stiffness" else None
         # the elastic rule on a finite-strain energy: its own nonlinear follower step
         finite = self.stiff is not None and rules.elastic_model(case.rule).finite_strain
@@ -152,32 +201,41 @@ class Engine:
             backend = "scipy"
         elif backend == "auto":
             backend = "numba" if model.n_sites >= auto_kernel_min_sites(case) else "scipy"
-        covered = backend == "numba" and self.stiff is None and self.cmask.all()
         self.kernel = None
-        if covered:
-            self.kernel = fast.load_kernels().stepper(model, self.broken, self._break_step if self.fracture is not None else None)
-        self._lead_masks: dict[tuple, np.ndarray] = {}
+        if backend == "numba" and self.stiff is None and self.cmask.all():
+            steps = np.where(start, 0, -1).astype(np.int32) if self.fracture is not None else None
+            self.kernel = fast.load_kernels().stepper(model, start, steps)
+        # the elastic rule's fused step around its operator (pbd/fast/kernels.py),
+        # rebuilt with the operator
+        self._elastic_kernel = (self.kernel is None and backend == "numba" and self.stiff is not None
+                                and self.fracture is None and self.cmask.all())
+        self._follower_ops: dict[int, tuple] = {}  # `_follower_rows`, per leader set
         if self.kernel is None:
             self._scipy_operator()
-            if backend == "numba" and self.stiff is not None and self.fracture is None and self.cmask.all():
-                # the elastic rule's fused step around its operator (pbd/fast/kernels.py)
-                self.kernel = fast.load_kernels().ElasticStepper(model, self.A, self.source)
         self.F = model.frame_matrix.tocsr()
         # frame sites shared by several body sites leave a crack's gap
         self._frame_split = self.fracture is not None and fracture.has_shared_frame(model)
-        if self._frame_split and self.broken.any():
-            self._set_frame(fracture.frame_operator(model, self.broken))
+        # pure caches, each a function of its key: the leaders' indices per
+        # set of leading regions, their masks, the elastic rule's roller
+        # components (`_follow_rollers`), the leaders' displacement of the
+        # last step asked (`_displacement`)
         self._leaders_cache: dict[tuple, tuple] = {}
-        self._follower_ops: dict[int, tuple] = {}  # `_follower_rows`, per leader set
-        self._rownorm = None  # 1 / row sums when the data holds raw weights
+        self._lead_masks: dict[tuple, np.ndarray] = {}
+        self._roller_t: dict[tuple, np.ndarray | None] = {}
+        self._disp_t, self._disp_val = None, None
+        self._rownorm = None  # 1 / row sums when the data holds raw weights (this step's)
         # the distance weights' bond difference operator and work arrays
         # (the unbroken distance-weighted rule on the scipy path)
         self._diff = self._difference_operator() if self.kernel is None and self.dynamic and self.fracture is None else None
-        # the leaders' displacement of the last step asked (`_displacement`)
-        self._disp_t, self._disp_val = None, None
+        # the operator's values are those of one broken set: `start`'s now
+        # (`_adopt` refills them for the bonds a step is given)
+        self._bonds, self._held, self._held_count = None, start, int(np.count_nonzero(start))
+        self._fill(start)
 
+    # ------------------------------------------------------ the operator ---
     def _scipy_operator(self):
-        """The scipy path's operator (the kernels need none of it)."""
+        """The scipy path's operator layout and buffers (the kernels need
+        none of it); `_fill` writes its values."""
         model = self.model
         self.lay = rules.layout(model, self.fracture is not None)
         if self.fracture is not None:
@@ -188,13 +246,67 @@ class Engine:
         self.data = self.W.data
         if self.stiff is not None:
             self._sbuf = np.empty(2 * self.nb)
+            # the roller components the elastic operator is filled for
             self._rollers = self._roller_sites(0)
-            self._roller_t = {}
-            self._refill_elastic()
-        elif not self.dynamic:
-            self._refill(None)
 
-    def _distance_weights(self, u):
+    def _fill(self, broken: np.ndarray) -> None:
+        """The operator's values that depend on which bonds are broken, for
+        the broken set `broken` (the distance weights are the step's own,
+        `_refresh_weights`)."""
+        if self.kernel is None or self._elastic_kernel:
+            if self.stiff is not None:
+                self._refill_elastic(broken)
+            elif not self.dynamic:
+                self._refill(None, broken)
+                self._follower_ops.clear()  # they hold rows of the values replaced
+        if self._elastic_kernel:
+            self.kernel = fast.load_kernels().ElasticStepper(self.model, self.A, self.source)
+        if self._frame_split:
+            self._set_frame(fracture.frame_operator(self.model, broken) if broken.any() else self.model.frame_matrix.tocsr())
+
+    def _adopt(self, bonds: Bonds) -> None:
+        """Make the operator that of `bonds`' broken set. Cached: the values
+        are a function of the broken set, which is named here by the bonds
+        object and its number of broken bonds (bonds break for good, so
+        along a run the count names the set); a new object is compared with
+        the set the values were filled for, and refilled only where it
+        differs."""
+        broken = bonds.broken
+        n = int(np.count_nonzero(broken))
+        if bonds is self._bonds and n == self._held_count:
+            return
+        if self.kernel is not None and not self._elastic_kernel:
+            self._bind_kernel(bonds)
+        if n != self._held_count or not np.array_equal(broken, self._held):
+            self._fill(broken)
+        self._bonds, self._held, self._held_count = bonds, broken, n
+
+    def _broke(self, bonds: Bonds) -> None:
+        """After a step broke bonds: the operator follows the new broken set."""
+        self._fill(bonds.broken)
+        self._held_count = int(np.count_nonzero(bonds.broken))
+
+    def _bind_kernel(self, bonds: Bonds) -> None:
+        """Point the fused kernels at `bonds` (their stepper holds its own
+        handles on the arrays it reads and writes, `fast.kernels.stepper`)."""
+        broken = bonds.broken
+        if self.fracture is None:
+            takes = not broken.any()
+        else:
+            p = self.nbh.partner
+            has = p >= 0
+            takes = bonds.break_step is not None and np.array_equal(broken[has], broken[p[has]])
+        if not takes:
+            raise ValueError(
+                "the fused kernels step bonds broken in reverse pairs only (none without fracture), with "
+                "their break steps; accepted: Engine(model, broken) for these bonds, or backend='scipy'"
+            )
+        st = self.kernel.__self__
+        st.broken = broken
+        if self.fracture is not None:
+            st.break_step = bonds.break_step
+
+    def _distance_weights(self, u, broken):
         """Distance weights for the unbroken distance-weighted rule, written
         unnormalised straight into the operator's data; the row sums are
         divided out of the product instead (an n-vector, not an nnz one).
@@ -209,7 +321,7 @@ class Engine:
         rs = np.add.reduceat(self.data, nbh.indptr[:-1])
         if not (rs > 0).all():
             self._rownorm = None
-            self._refill(u)
+            self._refill(u, broken)
             return
         self._rownorm = 1.0 / rs
         if not self.anchored:
@@ -236,9 +348,9 @@ class Engine:
         self._ey = np.ascontiguousarray(nbh.vector[:, 1])
         return sp.csr_matrix((data, cols, ptr), shape=(nnz, self.model.n_sites))
 
-    def _refill_elastic(self):
+    def _refill_elastic(self, broken):
         st = self.stiff
-        eb = elastic.broken_edges(st, self.nbh, self.broken) if self.broken.any() else None
+        eb = elastic.broken_edges(st, self.nbh, broken) if broken.any() else None
         ref = self.model.reference
         vec = ref[st.cols] - ref[st.rows] if eb is not None and self.s != 1.0 else None
         self.A, src = elastic.step_operator(
@@ -258,22 +370,15 @@ class Engine:
         out[lid] = cm[self.model.leader_region[lid]]
         return out if (out.sum(axis=1) == 1).any() else None
 
-    def _refill(self, u_int):
-        raw = rules.raw_weights(self.rule, self.nbh, None if u_int is None else u_int.T, self.broken, self.s)
+    def _refill(self, u_int, broken):
+        raw = rules.raw_weights(self.rule, self.nbh, None if u_int is None else u_int.T, broken, self.s)
         src = rules.fill(
             self.nbh, self.lay, raw, self.anchored, self.data,
-            self.broken if self.fracture is not None else None, self.s, self.fictitious,
+            broken if self.fracture is not None else None, self.s, self.fictitious,
         )
         self.source = None if src is None else np.ascontiguousarray(src.T)
 
-    @property
-    def break_step(self) -> np.ndarray:
-        """(nnz,) int32, the step each bond broke at (-1: intact; 0: broken
-        before this engine); a new array of -1 where no bond can break."""
-        if self._break_step is None:
-            return np.full(self.nbh.nnz, -1, dtype=np.int32)
-        return self._break_step
-
+    # -------------------------------------------------------- the leaders ---
     def leaders_key(self, t: int) -> tuple:
         """Which leader regions still lead at step t."""
         return tuple(r.release_step is None or t < r.release_step for r in self.model.case.leaders)
@@ -314,14 +419,17 @@ class Engine:
                 m = cm[lreg, c]
                 u[c, lidx[m]] = values[c, m]
 
-    def advance(self, u: np.ndarray, out: np.ndarray, t: int, disp: np.ndarray | None = None) -> int:
-        """One step into step `t`: read displacements `u` (2, N) at t-1,
-        write `out` (2, N) at t.
+    # ------------------------------------------------------------ the step ---
+    def advance(self, u: np.ndarray, out: np.ndarray, t: int, bonds: Bonds, disp: np.ndarray | None = None) -> int:
+        """One step into step `t`: read displacements `u` (2, N) and the
+        bonds `bonds` at t-1, write `out` (2, N) at t and the bonds the
+        step breaks into `bonds` (in place: broken, break step t).
 
         `u` serves as the intermediate configuration and is restored before
         return; `disp` (n_regions, 2) overrides the leaders' displacement.
         Returns the number of bonds broken at this step.
         """
+        self._adopt(bonds)
         lidx, lreg, runs = self.leaders(t)
         if disp is None:
             disp = self._displacement(t)
@@ -331,11 +439,11 @@ class Engine:
             # 1. the intermediate configuration
             self._set_leaders(u, runs, lidx, values)
             if self.kernel is not None:
-                newly = self._fused_step(u, out, t, lidx)
+                newly = self._fused_step(u, out, t, lidx, bonds)
             else:
-                self._follow_rollers(t)
-                newly = self._break_bonds(u, t)
-                self._refresh_weights(u)
+                self._follow_rollers(t, bonds.broken)
+                newly = self._break_bonds(u, t, bonds)
+                self._refresh_weights(u, bonds.broken)
                 # 2. all followers at once: out = W u_int + c (or the finite-strain balance)
                 if self.finite is not None:
                     self.finite(u, out, t)
@@ -348,19 +456,20 @@ class Engine:
             self._restore(u, runs, lidx, saved)
         return newly
 
-    def _fused_step(self, u, out, t, lidx) -> int:
+    def _fused_step(self, u, out, t, lidx, bonds) -> int:
         """Steps 2 and 3 in one pass of the compiled kernel (pbd/fast/),
-        which writes the break steps of the bonds it breaks."""
+        which breaks bonds in `bonds` and writes their break steps."""
         newly = self.kernel(u, out, self._lead_mask(t, lidx), t)
-        if newly and self._frame_split:
-            # the frame of this step follows the sides still bonded
-            self._set_frame(fracture.frame_operator(self.model, self.broken))
-            self._frame(out)
+        if newly:
+            self._broke(bonds)
+            if self._frame_split:
+                # the frame of this step follows the sides still bonded
+                self._frame(out)
         return newly
 
-    def _follow_rollers(self, t: int) -> None:
+    def _follow_rollers(self, t: int, broken: np.ndarray) -> None:
         """The elastic rule with roller grips: the operator of the
-        components prescribed at step t (rebuilt when they change)."""
+        components prescribed at step t (refilled when they change)."""
         if self.stiff is None or self.cmask.all():
             return
         key = self.leaders_key(t)
@@ -369,35 +478,30 @@ class Engine:
         r = self._roller_t[key]
         if (r is None) != (self._rollers is None) or (r is not None and not np.array_equal(r, self._rollers)):
             self._rollers = r
-            self._refill_elastic()
+            self._refill_elastic(broken)
 
-    def _break_bonds(self, u: np.ndarray, t: int) -> int:
+    def _break_bonds(self, u: np.ndarray, t: int, bonds: Bonds) -> int:
         """Fracture: the bonds of the intermediate configuration `u` past
-        their shell's threshold break (for good, both ends) and the operator
-        follows; returns how many broke."""
+        their shell's threshold break (for good, both ends, in `bonds`) and
+        the operator follows; returns how many broke."""
         if self.fracture is None:
             return 0
-        hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold, self.distance)
+        hit = fracture.newly_broken(self.nbh, u.T, bonds.broken, self.threshold, self.distance)
         if not hit.any():
             return 0
-        self.broken |= hit
-        self._break_step[hit] = t
-        if self.stiff is not None:
-            self._refill_elastic()
-        elif not self.dynamic:
-            self._refill(None)
-        if self._frame_split:
-            self._set_frame(fracture.frame_operator(self.model, self.broken))
+        bonds.broken[hit] = True
+        bonds.break_step[hit] = t
+        self._broke(bonds)
         return int(hit.sum())
 
-    def _refresh_weights(self, u: np.ndarray) -> None:
+    def _refresh_weights(self, u: np.ndarray, broken: np.ndarray) -> None:
         """Distance weights read the intermediate configuration."""
         if not self.dynamic:
             return
         if self.fracture is None:
-            self._distance_weights(u)
+            self._distance_weights(u, broken)
         else:
-            self._refill(u)
+            self._refill(u, broken)
 
     def _followers(self, u: np.ndarray, out: np.ndarray, lidx: np.ndarray, lreg: np.ndarray) -> None:
         """Step 2: the body's new displacements out[:, :n_body] = W u + c
@@ -445,11 +549,11 @@ class Engine:
 
     def _follower_rows(self, lidx: np.ndarray, lreg: np.ndarray) -> sp.csr_matrix:
         """`W` without the rows of the sites leading now in both components
-        (cached per set of leaders; for an operator that does not change):
-        the step overwrites those rows with the leaders' programs, so their
-        products were thrown away (2 449 of astm_square's 6 701 rows). The
-        other rows are W's own, so the step's result is the same, bit for
-        bit."""
+        (cached per set of leaders, emptied when W's values are refilled;
+        for an operator that does not change along a run): the step
+        overwrites those rows with the leaders' programs, so their products
+        were thrown away (2 449 of astm_square's 6 701 rows). The other rows
+        are W's own, so the step's result is the same, bit for bit."""
         # `leaders` hands out one array per set of leaders: held here, its id is the set's
         hit = self._follower_ops.get(id(lidx))
         if hit is not None and hit[0] is lidx:
@@ -473,7 +577,7 @@ class Engine:
 
     def _lead_mask(self, t: int, lidx: np.ndarray) -> np.ndarray:
         """(n_body,) uint8, 1 at the sites leading at step t (cached per set)."""
-        key = tuple(r.release_step is None or t < r.release_step for r in self.model.case.leaders)
+        key = self.leaders_key(t)
         m = self._lead_masks.get(key)
         if m is None:
             m = np.zeros(self.nb, dtype=np.uint8)
@@ -490,7 +594,8 @@ class Engine:
             u[:, lidx] = saved
 
     def _displacement(self, t: int) -> np.ndarray:
-        """The leaders' programs at step t; after the last move it is constant."""
+        """The leaders' programs at step t; after the last move it is
+        constant (one entry cached: a function of the step it is keyed on)."""
         case = self.model.case
         tt = min(t, case.loading_steps + 1) if all(r.program.table is None for r in case.leaders) else t
         if self._disp_t != tt:
@@ -508,10 +613,11 @@ def step(model: PBDModel, state: State, backend: str = "auto") -> State:
     """The state after one Jacobi step from `state` (a new object; `state`
     is left untouched)."""
     eng = Engine(model, state.broken, backend)
+    bonds = Bonds.of(model, state)
     u = _disp(model, state.positions)
     out = np.empty_like(u)
-    eng.advance(u, out, state.t + 1)
-    return State(state.t + 1, model.reference + out.T, eng.broken.copy())
+    eng.advance(u, out, state.t + 1, bonds)
+    return State(state.t + 1, model.reference + out.T, bonds.broken, bonds.break_step)
 
 
 class NumericalError(ValueError):

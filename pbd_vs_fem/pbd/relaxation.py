@@ -15,7 +15,7 @@ from tqdm.auto import tqdm
 from . import chebyshev, fast, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
-from .engine import Engine, NumericalError, State, Trajectory, _check_finite, _disp, divergence_bound
+from .engine import Bonds, Engine, NumericalError, State, Trajectory, _check_finite, _disp, divergence_bound
 from .fixed_point import equilibrium
 from .model import PBDModel
 
@@ -42,7 +42,8 @@ def run(
         ``case.relax_tol``; None runs all steps)
     progress : tqdm bar; None shows one if the run looks longer than ~3 s
     save_steps : True adds the case's ``saved_steps``; an iterable adds those
-    state : start from this state (default the reference)
+    state : start from this state (default the reference; its bonds are
+        copied, never written)
     backend : 'auto' (default: 'numba' from `auto_kernel_min_sites` sites on),
         'numba' (fused kernels where they cover the case) or 'scipy'
     pe1 : False leaves the trajectory's PE1 NaN (not computed at the saved
@@ -50,6 +51,40 @@ def run(
         stopping test are the same
     """
     case = model.case
+    steps, tol, extra = _options(case, steps, every, tol, save_steps)
+    t0 = 0 if state is None else state.t
+    eng = Engine(model, None if state is None else state.broken, backend)
+    bonds = Bonds.of(model, state)
+    # from the reference configuration: no copy of it held during the run
+    u = np.zeros((2, model.n_sites)) if state is None else _disp(model, state.positions)
+    state = None
+    rec = _Saved(model.n_sites, _saved_bound(t0, t0 + steps, every, extra))
+    record = _Recorder(model, rec, bonds, kernels=eng.kernel is not None, pe1=pe1)
+    record(t0, u)
+    start = time.perf_counter()
+    schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
+    exact = rules.has_exact_equilibrium(case) and not bonds.broken.any()
+    relaxer = chebyshev.Relaxer(model, t0, t0 + steps, (lambda: equilibrium(model)) if exact else None, tol)
+    reached: dict = {}  # the state the stepping loop has reached, for an interrupt
+    try:
+        t, u, converged, prev = _relax(model, eng, bonds, u, schedule, record, relaxer, reached)
+    except (NumericalError, KeyboardInterrupt) as err:
+        # Ctrl-C, like a blow-up, keeps the steps saved so far on the
+        # exception; Ctrl-C also the state the loop had reached
+        current = reached.get("tu") if isinstance(err, KeyboardInterrupt) else None
+        err.partial = _partial(rec, record, bonds, current, time.perf_counter() - start)
+        raise
+    seconds = time.perf_counter() - start
+    if rec.steps[rec.n - 1] != t:
+        record(t, u)
+    relaxed = relaxer.report(t, u, prev, converged)
+    u = prev = None  # the trajectory's arrays come without the displacements
+    return _trajectory(rec, bonds, None, seconds, converged, relaxed)
+
+
+def _options(case, steps, every, tol, save_steps) -> tuple:
+    """`run`'s options checked, with the case's defaults: (steps, tol, the
+    extra steps saved)."""
     steps = case.steps if steps is None else steps
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
         raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
@@ -63,97 +98,87 @@ def run(
         extra = set(case.saved_steps)
     elif save_steps:
         extra = {int(s) for s in save_steps}
-    if state is None:
-        # from the reference configuration (no copy of it held during the run)
-        t0 = 0
-        eng = Engine(model, None, backend)
-        u = np.zeros((2, model.n_sites))
-    else:
-        t0 = state.t
-        eng = Engine(model, state.broken, backend)
-        u = _disp(model, state.positions)
-    state = None
-    rec = _Saved(model.n_sites, _saved_bound(t0, t0 + steps, every, extra))
+    return steps, tol, extra
 
-    def record(t, uu, prev=None):
-        """Save step t (displacements `uu`; `prev` those at t-1 for PE2, None: zero)."""
+
+class _Recorder:
+    """Saves a step of a run into its `_Saved` rows: the positions, PE1
+    and PE2 (by the fused kernels where the run steps with them) and the
+    number of broken pairs of `bonds`."""
+
+    def __init__(self, model: PBDModel, rec: "_Saved", bonds: Bonds, kernels: bool, pe1: bool):
+        self.model, self.rec, self.bonds = model, rec, bonds
+        self.kernels, self.pe1 = kernels, pe1
+
+    def __call__(self, t: int, u: np.ndarray, prev: np.ndarray | None = None) -> None:
+        """Save step t (displacements `u`; `prev` those at t-1 for PE2, None: zero)."""
+        rec = self.rec
         i = rec.row()
         try:
-            _record(i, t, uu, prev)
+            self._write(i, t, u, prev)
         except BaseException:  # Ctrl-C while saving: the row is not kept
             rec.n -= 1
             raise
 
-    def _record(i, t, uu, prev):
+    def _write(self, i, t, u, prev):
+        model, rec, broken = self.model, self.rec, self.bonds.broken
         x = rec.positions[i]
-        np.add(model.reference, uu.T, out=x)
+        np.add(model.reference, u.T, out=x)
         rec.steps[i] = t
-        if not pe1:
+        if not self.pe1:
             rec.pe1[i] = np.nan
-        elif eng.kernel is None:
-            rec.pe1[i] = _pe1(model, x, eng.broken)
+        elif not self.kernels:
+            rec.pe1[i] = _pe1(model, x, broken)
         else:
-            fast.load_kernels().positions_pe1(model, x, eng.broken, out=rec.pe1[i])
+            fast.load_kernels().positions_pe1(model, x, broken, out=rec.pe1[i])
         if prev is None:
             rec.pe2[i] = 0.0
-        elif eng.kernel is None:
-            rec.pe2[i] = _pe2(prev.T, uu.T)
+        elif not self.kernels:
+            rec.pe2[i] = _pe2(prev.T, u.T)
         else:
-            fast.load_kernels().displacement_pe2(prev, uu, out=rec.pe2[i])
+            fast.load_kernels().displacement_pe2(prev, u, out=rec.pe2[i])
         # (the pair ids are computed on first use: not where no bond breaks)
-        rec.broken[i] = int(np.unique(model.neighbours.pair[eng.broken]).size) if eng.broken.any() else 0
+        rec.broken[i] = int(np.unique(model.neighbours.pair[broken]).size) if broken.any() else 0
 
-    record(t0, u)
-    start = time.perf_counter()
-    schedule = _Schedule(first=t0, last=t0 + steps, every=every, extra=frozenset(extra), tol=tol, progress=progress)
-    exact = rules.has_exact_equilibrium(case) and not eng.broken.any()
-    relaxer = chebyshev.Relaxer(model, t0, t0 + steps, (lambda: equilibrium(model)) if exact else None, tol)
 
-    def trajectory(state: State | None, seconds: float, converged: bool = False, relaxed=None) -> Trajectory:
-        rec.trim()
-        if state is None:
-            # the final state: the last saved step (its positions are the
-            # trajectory's last row, not a copy)
-            # (and the engine's broken flags, as its break steps below, not
-            # copies: the engine ends with the run)
-            state = State(int(rec.steps[-1]), rec.positions[-1], eng.broken)
-        return Trajectory(
-            steps=rec.steps,
-            positions=rec.positions,
-            pe1=rec.pe1,
-            pe2=rec.pe2,
-            broken=rec.broken,
-            seconds=seconds,
-            state=state,
-            converged=converged,
-            break_step=eng.break_step,
-            relaxation=relaxed,
-        )
+def _trajectory(rec: "_Saved", bonds: Bonds, state: State | None, seconds: float, converged: bool = False,
+                relaxed=None) -> Trajectory:
+    """The run's `Trajectory` from its saved rows; `state` None: the final
+    state is the last saved step (its positions the trajectory's last row,
+    its bonds the run's: not copies, the run ends here)."""
+    rec.trim()
+    break_step = bonds.steps()
+    if state is None:
+        state = State(int(rec.steps[-1]), rec.positions[-1], bonds.broken, break_step)
+    return Trajectory(
+        steps=rec.steps,
+        positions=rec.positions,
+        pe1=rec.pe1,
+        pe2=rec.pe2,
+        broken=rec.broken,
+        seconds=seconds,
+        state=state,
+        converged=converged,
+        break_step=break_step,
+        relaxation=relaxed,
+    )
 
-    reached: dict = {}  # the state the stepping loop has reached, for an interrupt
-    try:
-        t, u, converged, prev = _relax(model, eng, u, schedule, record, relaxer, reached)
-    except (NumericalError, KeyboardInterrupt) as err:
-        # Ctrl-C, like a blow-up, keeps the steps saved so far on the
-        # exception; Ctrl-C also the state the loop had reached (its PE2
-        # NaN: the step before it is not kept)
-        current = reached.get("tu") if isinstance(err, KeyboardInterrupt) else None
-        if current is not None and eng.fracture is not None:  # bonds a step in hand broke stay intact
-            later = eng.break_step > current[0]
-            eng.broken[later], eng.break_step[later] = False, -1
-        if current is not None and current[0] > rec.steps[rec.n - 1]:
-            with contextlib.suppress(KeyboardInterrupt):
-                record(*current)
-                rec.pe2[rec.n - 1] = np.nan
-        last_saved = State(int(rec.steps[rec.n - 1]), rec.positions[rec.n - 1].copy(), eng.broken.copy())
-        err.partial = trajectory(last_saved, time.perf_counter() - start)
-        raise
-    seconds = time.perf_counter() - start
-    if rec.steps[rec.n - 1] != t:
-        record(t, u)
-    relaxed = relaxer.report(t, u, prev, converged)
-    u = prev = None  # the trajectory's arrays come without the displacements
-    return trajectory(None, seconds, converged, relaxed)
+
+def _partial(rec: "_Saved", record: _Recorder, bonds: Bonds, current: tuple | None, seconds: float) -> Trajectory:
+    """The trajectory an interrupted or blown-up run hands out: the steps
+    saved so far and, on Ctrl-C, `current`, the step the loop had reached
+    and its u (its PE2 NaN: the step before it is not kept). Bonds that a
+    step in hand broke after it stay intact."""
+    if current is not None and bonds.break_step is not None:
+        later = bonds.break_step > current[0]
+        bonds.broken[later], bonds.break_step[later] = False, -1
+    if current is not None and current[0] > rec.steps[rec.n - 1]:
+        with contextlib.suppress(KeyboardInterrupt):
+            record(*current)
+            rec.pe2[rec.n - 1] = np.nan
+    steps = bonds.steps()
+    last_saved = State(int(rec.steps[rec.n - 1]), rec.positions[rec.n - 1].copy(), bonds.broken.copy(), steps.copy())
+    return _trajectory(rec, bonds, last_saved, seconds)
 
 
 @dataclass(frozen=True)
@@ -218,10 +243,11 @@ class _Saved:
             self._resize(self.n)
 
 
-def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, record, relaxer,
+def _relax(model: PBDModel, eng: Engine, bonds: Bonds, u: np.ndarray, schedule: _Schedule, record, relaxer,
            reached: dict | None = None) -> tuple:
-    """The stepping loop of `run`, from displacements `u` (2, N) at step
-    ``schedule.first``; `record(t, u, u_prev)` keeps a saved step;
+    """The stepping loop of `run`, from displacements `u` (2, N) and
+    `bonds` at step ``schedule.first`` (the bonds a step breaks are written
+    into `bonds`); `record(t, u, u_prev)` keeps a saved step;
     `relaxer` (`chebyshev.Relaxer`) turns each step after the leaders stop
     into its method's and may stop the run. Returns (last step, its u,
     converged, the u of the step before or None). The loop's state is t, u
@@ -245,7 +271,7 @@ def _relax(model: PBDModel, eng: Engine, u: np.ndarray, schedule: _Schedule, rec
     reached["tu"] = (t, u)
     while t < last:
         t += 1
-        eng.advance(u, out, t)
+        eng.advance(u, out, t, bonds)
         stop = relaxer.after_step(t, u, out)
         if check_every_step:
             _check_finite(model, out, t, bound)

@@ -136,7 +136,7 @@ def test_residual_and_pe2_say_converged_when_the_state_is_not():
     assert tr.pe2[-1].max() < 1e-2 * dist
     u = np.ascontiguousarray((tr.positions[-1] - model.reference).T)
     out = np.empty_like(u)
-    pbd.Engine(model).advance(u.copy(), out, case.steps + 1)
+    pbd.Engine(model).advance(u.copy(), out, case.steps + 1, pbd.Bonds.of(model))
     spec = chebyshev.relaxation_spectrum(model, case.steps)
     free = chebyshev.free_components(model, case.steps)
     fol = chebyshev.followers(model)

@@ -16,7 +16,7 @@ from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import FOLLOWER, build_model, equilibrium, run, step
 from pbd_vs_fem.pbd import elastic as el
 from pbd_vs_fem.pbd import rules
-from pbd_vs_fem.pbd.engine import Engine, State, _disp
+from pbd_vs_fem.pbd.engine import Bonds, Engine, State, _disp
 
 from pbd_helpers import needs_numba
 
@@ -349,14 +349,14 @@ def test_fracture_replaces_a_broken_neighbour_by_its_fictitious_point_in_the_bal
     nbh = m.neighbours
     j = int(np.argmin(np.hypot(m.reference[: m.n_body, 0] - 4, m.reference[: m.n_body, 1] - 2)))
     bonds = np.arange(nbh.indptr[j], nbh.indptr[j + 1])[:n_broken]
-    eng.broken[bonds] = True
-    eng.broken[nbh.partner[bonds]] = True
-    eng._refill_elastic()
+    state = Bonds.of(m)
+    state.broken[bonds] = True
+    state.broken[nbh.partner[bonds]] = True
     rng = np.random.default_rng(2)
     u = np.ascontiguousarray(rng.normal(size=(2, m.n_sites)) * 0.01)
     out = np.empty_like(u)
     u[:, m.leader] = m.case.leader_displacements(4)[m.leader_region[m.leader]].T
-    eng.advance(u.copy(), out, 4)
+    eng.advance(u.copy(), out, 4, state)
     # by hand: u_j <- u_j - omega D_j^-1 (D_j u_j + sum_k K_jk v_k), v_k the
     # fictitious point's displacement u_j + (s - 1) e_jk for a broken k
     st = rules.elastic_stiffness(m)
@@ -395,11 +395,12 @@ def test_a_site_with_every_neighbour_fictitious_feels_no_force(lattice):
     # s = 1 puts every fictitious point at its lattice place around j's
     # previous position: the balance keeps j where it was
     m = build_model(tensile(lattice, fracture=Fracture(50.0)))
-    eng = Engine(m, np.ones(m.neighbours.nnz, bool))
+    broken = np.ones(m.neighbours.nnz, bool)
+    eng = Engine(m, broken)
     rng = np.random.default_rng(3)
     u = np.ascontiguousarray(rng.normal(size=(2, m.n_sites)) * 0.05)
     out = np.empty_like(u)
-    eng.advance(u.copy(), out, 4)
+    eng.advance(u.copy(), out, 4, Bonds.of(m, State(3, m.reference, broken)))
     f = m.follower
     assert np.abs(out[:, f] - u[:, f]).max() < 1e-14
 

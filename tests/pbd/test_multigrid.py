@@ -14,7 +14,7 @@ from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Ru
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium, fixed_point, rules
 from pbd_vs_fem.pbd.fast import multigrid
-from pbd_vs_fem.pbd.engine import Engine, _disp
+from pbd_vs_fem.pbd.engine import Bonds, Engine, _disp
 
 
 def strip(kind="square", L=30.0, H=12.0, rule=Rule(), nbh=Neighbours(), d=(2.0, 0.7), constrain="xy"):
@@ -122,7 +122,7 @@ def test_multigrid_reaches_the_fixed_point(kind, rule):
     e = Engine(m)
     u = _disp(m, x)
     out = np.empty_like(u)
-    e.advance(u, out, 1, disp=np.array(c.leader_displacements(1)))
+    e.advance(u, out, 1, Bonds.of(m), disp=np.array(c.leader_displacements(1)))
     assert np.abs(out - u).max() < 1e-11 * d
     assert np.abs(x - equilibrium(m, method="lu")).max() < 1e-10 * d
     assert np.abs(x - m.reference).max() > 0.1 * d  # it moved

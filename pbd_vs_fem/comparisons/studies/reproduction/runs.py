@@ -11,7 +11,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ....case import Case
-from ....pbd import Engine, build_model
+from ....pbd import Bonds, Engine, build_model
 from ....pbd.engine import fixed_point_system
 
 #: The step a claim reads "before fracture": the step just before the
@@ -83,6 +83,7 @@ def simulate(case: Case, until: int, keep=()) -> Run:
     break (`BEFORE_BREAK`), whenever it comes."""
     model = build_model(case)
     eng = Engine(model)
+    bonds = Bonds.of(model)
     ref = model.reference
     keepset = {int(s) for s in keep if 0 <= s <= until} | {until}
     keepset |= {s - 1 for s in keepset if s > 0}
@@ -97,7 +98,7 @@ def simulate(case: Case, until: int, keep=()) -> Run:
     t0 = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore"):
         for t in range(1, until + 1):
-            newly = eng.advance(u, out, t)
+            newly = eng.advance(u, out, t, bonds)
             if newly and unbroken:
                 unbroken = False
                 positions.setdefault(t - 1, ref + u.T)  # u still holds step t - 1
@@ -107,7 +108,7 @@ def simulate(case: Case, until: int, keep=()) -> Run:
                 finite &= bool(np.isfinite(x).all())
                 positions[t] = x
             u, out = out, u
-    return Run(case, model, positions, eng.break_step.copy(), tracked, until, time.perf_counter() - t0, finite)
+    return Run(case, model, positions, bonds.steps(), tracked, until, time.perf_counter() - t0, finite)
 
 
 
