@@ -32,7 +32,7 @@ from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.fast.pardiso import pardiso_available
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium, rules
-from pbd_vs_fem.pbd.engine import Engine, _disp
+from pbd_vs_fem.pbd.engine import Bonds, Engine, _disp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_pbd  # noqa: E402  (the copy-bandwidth probe, one definition)
@@ -61,17 +61,18 @@ def time_interleaved(models, n_steps: int, rounds: int = 7) -> list[float]:
     state = []
     for model, backend in models:
         eng = Engine(model, backend=backend)
+        bonds = Bonds.of(model)
         u = _disp(model, model.reference)
         out = np.empty_like(u)
-        eng.advance(u, out, 1)
-        state.append([eng, u, out])
+        eng.advance(u, out, 1, bonds)
+        state.append([eng, u, out, bonds])
     best = [math.inf] * len(models)
     for _ in range(rounds):
         for i, st in enumerate(state):
-            eng, u, out = st
+            eng, u, out, bonds = st
             t0 = time.perf_counter()
             for t in range(2, 2 + n_steps):
-                eng.advance(u, out, t)
+                eng.advance(u, out, t, bonds)
                 u, out = out, u
             best[i] = min(best[i], (time.perf_counter() - t0) / n_steps)
             st[1], st[2] = u, out

@@ -190,7 +190,7 @@ def child(n: int, rounds: int, old: bool, baseline: str) -> dict:
     from bench_pbd import bench_case
 
     from pbd_vs_fem.pbd import build_model, equilibrium
-    from pbd_vs_fem.pbd.engine import Engine, _disp
+    from pbd_vs_fem.pbd.engine import Bonds, Engine, _disp
 
     small = build_model(bench_case(2000, "square"))
     equilibrium(small, DISP, method="amg")  # compile / load the kernels outside the timing
@@ -254,7 +254,7 @@ def child(n: int, rounds: int, old: bool, baseline: str) -> dict:
     e = Engine(m)
     u = _disp(m, x_new)
     nxt = np.empty_like(u)
-    e.advance(u, nxt, 1, disp=DISP)
+    e.advance(u, nxt, 1, Bonds.of(m), disp=DISP)
     out["step_moves"] = float(np.abs(nxt - u).max() / d)
     st["rest"] = best["new"] - sum(st[k] for k in ("operator", "system", "symmetry", "hierarchy", "solve"))
     out["stages"] = st

@@ -26,7 +26,7 @@ import numpy as np
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Program, Rule
 from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import build_model, equilibrium
-from pbd_vs_fem.pbd.engine import Engine
+from pbd_vs_fem.pbd.engine import Bonds, Engine
 
 STEPS_PULL = 20
 STEPS_TIMED = 3
@@ -44,12 +44,13 @@ def case(n: int, model: str) -> Case:
 
 def time_steps(model) -> float:
     eng = Engine(model, backend="scipy")
+    bonds = Bonds.of(model)
     u = np.zeros((2, model.n_sites))
     out = np.empty_like(u)
     best = math.inf
     for t in range(1, STEPS_TIMED + 1):
         t0 = time.perf_counter()
-        eng.advance(u, out, t)
+        eng.advance(u, out, t, bonds)
         best = min(best, time.perf_counter() - t0)
         u, out = out, u
     return best

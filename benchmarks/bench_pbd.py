@@ -166,6 +166,17 @@ def must_move(model, rule: str) -> int:
 CHECK_STEPS = 20
 
 
+def stepping(eng, model):
+    """`eng.advance` as f(u, out, t, disp=None): the project's engine steps
+    the bonds of a run from rest (`Bonds`, the step's input and output); an
+    engine of an earlier commit (`base_engine`) or `PlainEngine` holds its own."""
+    mod = sys.modules[type(eng).__module__]
+    if not hasattr(mod, "Bonds"):
+        return eng.advance
+    bonds = mod.Bonds.of(model)
+    return lambda u, out, t, disp=None: eng.advance(u, out, t, bonds, disp)
+
+
 def time_engine(eng, model, reps: int, t0: int = 1, rounds: int | None = None, check: int | None = None):
     """Best ms/step of `eng` over `rounds` (ROUNDS) rounds of `reps` steps, and
     the displacements after `check` (CHECK_STEPS) steps from rest, for the
@@ -175,8 +186,9 @@ def time_engine(eng, model, reps: int, t0: int = 1, rounds: int | None = None, c
     u = np.zeros((2, model.n_sites))
     out = np.empty_like(u)
     t = t0
+    advance = stepping(eng, model)
     for _ in range(check):
-        eng.advance(u, out, t)
+        advance(u, out, t)
         u, out = out, u
         t += 1
     first = u.copy()
@@ -184,7 +196,7 @@ def time_engine(eng, model, reps: int, t0: int = 1, rounds: int | None = None, c
     for r in range(rounds):
         s = time.perf_counter()
         for _ in range(reps):
-            eng.advance(u, out, t)
+            advance(u, out, t)
             u, out = out, u
             t += 1
         best = min(best, (time.perf_counter() - s) / reps)
@@ -328,18 +340,18 @@ def interleaved_row(kind: str, rule: str, n: int, rounds: int = ROUNDS, check: i
         assert impls["base"].kernel is not None
     # from rest, `check` steps each: the agreement, then the timing state
     state = {}
+    steps = {name: stepping(eng, m) for name, eng in impls.items()}
     for name, eng in impls.items():
         u = np.zeros((2, m.n_sites))
         out = np.empty_like(u)
         for t in range(1, check + 1):
-            eng.advance(u, out, t)
+            steps[name](u, out, t)
             u, out = out, u
         state[name] = [u, out, check + 1]
     ref = state["numba"][0]
     agree = max(float(np.abs(state[k][0] - ref).max()) for k in state)
     bitwise = bool(np.array_equal(state["csr"][0], ref))  # runs on / off: the same bits
     base_bits = bool(np.array_equal(state["base"][0], ref)) if "base" in state else None
-    steps = {name: (lambda e: lambda u, out, t: e.advance(u, out, t))(eng) for name, eng in impls.items()}
     failed = {}
     if peers and linear:
         import importlib.util
@@ -422,7 +434,9 @@ def csr_engine(model):
     from pbd_vs_fem.pbd.fast import kernels
 
     eng = Engine(model)
-    eng.kernel = kernels.stepper(model, eng.broken, eng._break_step if eng.fracture is not None else None, runs=False)
+    nnz = model.neighbours.nnz
+    steps = np.full(nnz, -1, dtype=np.int32) if eng.fracture is not None else None
+    eng.kernel = kernels.stepper(model, np.zeros(nnz, dtype=bool), steps, runs=False)
     return eng
 
 
@@ -570,21 +584,22 @@ import json, os, pickle, sys, time
 import numpy as np
 t0 = time.perf_counter()
 from pbd_vs_fem.pbd.fast import kernels
-from pbd_vs_fem.pbd.engine import Engine
+from pbd_vs_fem.pbd.engine import Bonds, Engine
 imp = time.perf_counter() - t0
 kernels.PARALLEL_MIN_SITES = int(sys.argv[3])  # 0: the parallel kernels at every size
 res = {"import_s": imp}
 models = pickle.load(open(sys.argv[1], "rb"))
 for name, m in models:
     e = Engine(m, backend="numba")
+    b = Bonds.of(m)
     u = np.zeros((2, m.n_sites)); out = np.empty_like(u)
-    t = time.perf_counter(); e.advance(u, out, 1); res["first_" + name] = time.perf_counter() - t
+    t = time.perf_counter(); e.advance(u, out, 1, b); res["first_" + name] = time.perf_counter() - t
     reps = max(5, min(2000, int(2e6 / m.n_sites)))
     best = 1e9
     for r in range(int(sys.argv[2])):
         t = time.perf_counter()
         for s in range(reps):
-            e.advance(u, out, 2 + s); u, out = out, u
+            e.advance(u, out, 2 + s, b); u, out = out, u
         best = min(best, (time.perf_counter() - t) / reps)
     res["ms_" + name] = best * 1e3
 import numba
@@ -668,7 +683,7 @@ for rule in ("barycentre", "distance_weighted", "fracture"):
         m = pkg.build_model(conv(B.bench_case(n, "square", rule)))
         e = Engine(m, backend="numba")
         u = np.zeros((2, m.n_sites)); out = np.empty_like(u)
-        t = time.perf_counter(); e.advance(u, out, 1); res[rule + " " + label] = time.perf_counter() - t
+        t = time.perf_counter(); B.stepping(e, m)(u, out, 1); res[rule + " " + label] = time.perf_counter() - t
 print(json.dumps(res))
 """
 
@@ -859,7 +874,7 @@ def bench_equilibrium(sizes, lu_sizes, rounds=ROUNDS):
         e = Engine(m)
         u = _disp(m, x)
         out = np.empty_like(u)
-        e.advance(u, out, 1, disp=disp)
+        stepping(e, m)(u, out, 1, disp=disp)
         line += f"; one step from it moves it {np.abs(out - u).max():.1e}"
         print(line, flush=True)
         del m
@@ -893,9 +908,10 @@ def astm_square(max_steps: int) -> None:
     print(f"astm_square: {m.n_body} body + {m.n_frame} frame sites")
     print(f"  equilibrium: LU {t_eq * 1e3:.1f} ms, AMG {t_it * 1e3:.1f} ms (they differ by {np.abs(x_eq - x_it).max():.1e})")
     eng = Engine(m)
+    advance = stepping(eng, m)
     u = _disp(m, x_eq)
     out = np.empty_like(u)
-    eng.advance(u, out, case.steps)
+    advance(u, out, case.steps)
     err_eq = np.abs(out - u).max()
     print(f"  one Jacobi step from the LU fixed point moves it by {err_eq:.1e} (of d = {d})")
 
@@ -919,7 +935,7 @@ def astm_square(max_steps: int) -> None:
     reached = None
     report = {}
     for t in range(1, max_steps + 1):
-        eng.advance(u, out, t)
+        advance(u, out, t)
         u, out = out, u
         if t in (150, 2650, 10000, 100000):
             report[t] = (np.abs(u - ueq).max(), asymmetry(u))
