@@ -6,9 +6,10 @@ paper's Jacobi steps, `equilibrium` solves the relaxed state directly, and
 
 Modules: `lattice` (the six lattices, neighbour offsets, tie rule), `model`
 (body, frame, leaders, Lagrangian neighbours), `rules` (the follower rules
-as CSR operators), `fracture`, `energy` (PE1, PE2), `engine` (the operator and
-the step), `relaxation` (run), `fixed_point` (equilibrium), `fast` (the
-optional compiled paths, numba; the scipy operators stay the reference),
+as CSR operators), `fracture`, `energy` (PE1, PE2), `state` (the state a
+step maps, the trajectory of a run), `engine` (the operator and the step),
+`relaxation` (run), `fixed_point` (equilibrium), `fast` (the optional
+compiled paths, numba; the scipy operators stay the reference),
 `memory` (bytes a run needs), `output` and `plots`.
 
 Conventions: body sites come first in x-major order (the paper's site
@@ -17,11 +18,12 @@ at the origin and rows along x (see `lattice` for each lattice's vectors).
 """
 
 from .energy import pe1, pe2
-from .engine import Bonds, Engine, NumericalError, State, Trajectory, initial_state, step
+from .engine import Engine, NumericalError, step
 from .fixed_point import equilibrium
 from .model import FOLLOWER, FRAME, LEADER, Neighbourhood, PBDModel, build_model
 from .output import write_run
 from .relaxation import run
+from .state import Bonds, State, Trajectory, initial_state
 
 __all__ = [
     "build_model", "PBDModel", "Neighbourhood", "LEADER", "FOLLOWER", "FRAME",

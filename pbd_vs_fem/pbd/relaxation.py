@@ -15,9 +15,10 @@ from tqdm.auto import tqdm
 from . import chebyshev, fast, rules
 from .energy import pe1 as _pe1
 from .energy import pe2 as _pe2
-from .engine import Bonds, Engine, NumericalError, State, Trajectory, _check_finite, _disp, divergence_bound
+from .engine import Engine, NumericalError, _check_finite, _disp, divergence_bound
 from .fixed_point import equilibrium
 from .model import PBDModel
+from .state import Bonds, State, Trajectory
 
 
 def run(
