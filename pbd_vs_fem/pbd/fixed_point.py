@@ -11,7 +11,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..fast import pardiso
-from . import elastic, elastic_neohookean, fast, rules
+from . import amg, elastic, elastic_neohookean, fast, rules
+from .amg import SYMMETRY_TOL
 from .model import PBDModel, prescribed
 
 
@@ -79,7 +80,7 @@ def equilibrium(
         as (L, N, 2)
     method : 'lu' (sparse direct), 'amg' (multigrid: aggregation AMG and
         CG where the vote-scaled system is symmetric, Ruge-Stueben and
-        BiCGSTAB where it is not; see `_amg_solver`), 'iterative'
+        BiCGSTAB where it is not; see `amg.solver`), 'iterative'
         (ILU-preconditioned BiCGSTAB) or 'auto' (LU up to `LU_LIMIT`
         followers, AMG above)
     rtol : relative residual of the iterative solves
@@ -97,34 +98,49 @@ def equilibrium(
     W, c = rules.operator(model, case.rule.name, case.rule.anchored)
     disp, lead = _leader_data(model, leader_displacements)
     levels = disp.ndim == 3
-    D = disp if levels else disp[None]
+    fixed, ub = _prescribed_values(model, lead, disp if levels else disp[None])
+    if method == "auto":
+        method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "amg"
+    _solve_followers(model, W, c, fixed, ub, method, rtol)
+    if not levels:
+        return _positions_from_body(model, ub[0])
+    x = np.empty((len(ub), model.n_sites, 2))
+    for i in range(len(ub)):
+        x[i] = _positions_from_body(model, ub[i])
+    return x
+
+
+def _prescribed_values(model: PBDModel, lead: np.ndarray, D: np.ndarray) -> tuple:
+    """Which body components are prescribed and their values: ``fixed``
+    (n_body, 2), True where component c of site j is a leader's (unless
+    its region is a roller grip free in c; the others are unknowns), and
+    ``ub`` (L, n_body, 2), the body displacements of the L load levels `D`
+    (L, n_regions, 2) there, zero elsewhere."""
     nb, L = model.n_body, len(D)
     lid = np.flatnonzero(lead)
-    # fixed[j, c]: component c of site j is prescribed (a leader's, unless
-    # its region is a roller grip free in c); the others are unknowns
     fixed = np.zeros((nb, 2), dtype=bool)
-    fixed[lid] = prescribed(case)[model.leader_region[lid]]
+    fixed[lid] = prescribed(model.case)[model.leader_region[lid]]
     ub = np.zeros((L, nb, 2))
     for i in range(L):
         ub[i][fixed] = D[i][model.leader_region[:nb]][fixed]
-    if method == "auto":
-        method = "lu" if int((~fixed).any(axis=1).sum()) <= LU_LIMIT else "amg"
+    return fixed, ub
+
+
+def _solve_followers(model: PBDModel, W, c, fixed: np.ndarray, ub: np.ndarray, method: str, rtol: float) -> None:
+    """Write into `ub` (L, n_body, 2) the fixed point at its components not
+    `fixed`: one solve per follower set, x and y together (and every
+    level) where they share it and y does not read the solved x (the
+    Poisson coupling)."""
+    case = model.case
+    nb, L = model.n_body, len(ub)
     lateral = rules.lookup(case.rule).lateral
     # row scale that makes the system a graph Laplacian (symmetric) where the
     # neighbourhoods are symmetric: the number of votes of each row
     deg = np.diff(model.neighbours.indptr)[:nb].astype(float)
     F = model.frame_matrix if model.n_frame else sp.csr_matrix((0, nb))
-
-    def votes(uc):
-        """W_eff uc for body displacements uc (nb, k) of one component (the
-        frame following its body sites)."""
-        return W @ np.concatenate([uc, F @ uc]) if model.n_frame else W @ uc
-
     unknown = [np.flatnonzero(~fixed[:, comp]) for comp in (0, 1)]
     same = len(unknown[0]) == len(unknown[1]) and np.array_equal(unknown[0], unknown[1])
     solvers = {}
-    # one block per follower set: x and y together (and every level) where
-    # they share it and y does not read the solved x (the Poisson coupling)
     groups = [(0, 1)] if same and not lateral else [(0,), (1,)]
     for group in groups:
         fol = unknown[group[0]]
@@ -133,25 +149,33 @@ def equilibrium(
         key = fol.tobytes()
         if key not in solvers:
             solvers[key] = _fixed_point_solver(method, W, F, deg, fol, rtol)
-        cols = []
-        for comp in group:
-            b = votes(ub[:, :, comp].T) + c[:, comp : comp + 1]
-            if comp == 1 and lateral:
-                # The lateral coupling reads the rule's x output (W_eff u + c)_x,
-                # which equals u_x at every site whose x is not prescribed: a
-                # known source once u_x is solved.
-                bx = votes(ub[:, :, 0].T) + c[:, :1]
-                b = b + case.poisson_K * model.da[:, None] * bx
-            cols.append(deg[fol, None] * b[fol])
-        x = solvers[key](np.concatenate(cols, axis=1))
+        x = solvers[key](_right_hand_sides(model, W, F, c, ub, group, fol, deg))
         for g, comp in enumerate(group):
             ub[:, fol, comp] = x[:, g * L : (g + 1) * L].T
-    if not levels:
-        return _positions_from_body(model, ub[0])
-    x = np.empty((L, model.n_sites, 2))
-    for i in range(L):
-        x[i] = _positions_from_body(model, ub[i])
-    return x
+
+
+def _votes(model: PBDModel, W, F, uc: np.ndarray) -> np.ndarray:
+    """W_eff uc for body displacements uc (nb, k) of one component (the
+    frame following its body sites)."""
+    return W @ np.concatenate([uc, F @ uc]) if model.n_frame else W @ uc
+
+
+def _right_hand_sides(model: PBDModel, W, F, c, ub: np.ndarray, group: tuple, fol: np.ndarray,
+                      deg: np.ndarray) -> np.ndarray:
+    """The scaled right-hand sides (len(fol), len(group) L) of the
+    followers `fol` for the components in `group`: the votes of the
+    prescribed values and the source, times each row's number of votes."""
+    cols = []
+    for comp in group:
+        b = _votes(model, W, F, ub[:, :, comp].T) + c[:, comp : comp + 1]
+        if comp == 1 and rules.lookup(model.case.rule).lateral:
+            # The lateral coupling reads the rule's x output (W_eff u + c)_x,
+            # which equals u_x at every site whose x is not prescribed: a
+            # known source once u_x is solved.
+            bx = _votes(model, W, F, ub[:, :, 0].T) + c[:, :1]
+            b = b + model.case.poisson_K * model.da[:, None] * bx
+        cols.append(deg[fol, None] * b[fol])
+    return np.concatenate(cols, axis=1)
 
 
 def _fixed_point_solver(method, W, F, deg, fol, rtol):
@@ -160,50 +184,13 @@ def _fixed_point_solver(method, W, F, deg, fol, rtol):
     if method == "amg" and fast.available():
         multigrid = fast.load_multigrid()
         S = multigrid.fixed_point_rows(W, F, deg, fol)
-        return _amg_solver(S, rtol, multigrid.is_symmetric(S, SYMMETRY_TOL))
+        return amg.solver(S, rtol, multigrid.is_symmetric(S, SYMMETRY_TOL))
     nb = W.shape[0]
     Weff = W[:, :nb] + W[:, nb:] @ F if F.shape[0] else W
     S = (sp.diags(deg) @ (sp.identity(nb, format="csr") - Weff)).tocsr()[fol][:, fol]
     if method == "amg":
-        return _plain_amg_solver(S, rtol, _is_symmetric(S, SYMMETRY_TOL))
+        return amg.plain_solver(S, rtol, amg.is_symmetric(S, SYMMETRY_TOL))
     return _solver(method, S.tocsc(), rtol)
-
-
-def _is_symmetric(S: sp.csr_matrix, tol: float) -> bool:
-    """|S - S^T| <= tol max |S| entry by entry (the plain twin of
-    `fast.multigrid.is_symmetric`)."""
-    scale = abs(S).max() if S.nnz else 0.0
-    return not S.nnz or abs(S - S.T).max() <= tol * scale
-
-
-def _plain_amg_solver(S, rtol, symmetric):
-    """pyamg for the scaled fixed-point system (the plain twin of
-    `_amg_solver`'s aggregation multigrid): smoothed aggregation as a CG
-    preconditioner where S is symmetric (the constant its near-nullspace),
-    Ruge-Stueben and BiCGSTAB where it is not. Each column starts from the
-    constant that best explains it (exact for a common leader translation)."""
-    if not symmetric:
-        return _amg_solver(S, rtol, False)
-    ml = _pyamg().smoothed_aggregation_solver(S.tocsr(), symmetry="symmetric")
-    ones = np.ones(S.shape[0])
-    a1 = S @ ones
-
-    def solve1(b):
-        if not np.any(b):
-            return np.zeros_like(b)
-        x0 = ones * (float(a1 @ b) / float(a1 @ a1)) if np.any(a1) else None
-        res = []
-        x = ml.solve(b, x0=x0, tol=rtol, accel="cg", maxiter=500, residuals=res)
-        if not np.linalg.norm(b - S @ x) <= 10 * rtol * np.linalg.norm(b):
-            raise ValueError(
-                "the fixed-point system did not converge under AMG (some followers may not be "
-                "connected to any leader); accepted: method='lu'"
-            )
-        return x
-
-    solve = _columnwise(solve1)
-    solve.symmetric = True
-    return solve
 
 
 def _positions_from_body(model, ub):
@@ -334,16 +321,10 @@ def _lu_solver(A, **kw):
 ELASTIC_LU_LIMIT = 2_000_000
 
 
-def _pyamg():
-    import pyamg  # lazy: pyamg's start-up (~60 ms), paid only by a system too large for LU
-
-    return pyamg
-
-
 def _elastic_amg_solver(A, rtol, B):
     """Smoothed-aggregation AMG (near-nullspace B: the rigid-body modes) as
     a CG preconditioner, for the SPD elastic system."""
-    ml = _pyamg().smoothed_aggregation_solver(A.tocsr(), B=B, symmetry="symmetric")
+    ml = amg.load_pyamg().smoothed_aggregation_solver(A.tocsr(), B=B, symmetry="symmetric")
 
     def solve(b):
         if not np.any(b):
@@ -352,218 +333,6 @@ def _elastic_amg_solver(A, rtol, B):
         if not np.linalg.norm(b - A @ x) <= 10 * rtol * np.linalg.norm(b):
             raise ValueError("the elastic equilibrium did not converge under AMG; accepted: method='lu'")
         return x
-
-    return solve
-
-
-#: A scaled system counts as symmetric when |S - S^T| is below this times max |S|.
-SYMMETRY_TOL = 1e-14
-
-
-def _amg_solver(S, rtol, symmetric):
-    """Multigrid for the scaled fixed-point system S (rows of I - W at the
-    followers times each row's number of votes: an M-matrix, weakly
-    diagonally dominant). Returns solve(B) for B (n,) or (n, k):
-    `_multigrid_solver` where S is symmetric, else
-    `_ruge_stueben_solver`."""
-    return _multigrid_solver(S, rtol) if symmetric else _ruge_stueben_solver(S, rtol)
-
-
-def _multigrid_solver(S, rtol):
-    """Multigrid for the scaled fixed-point system S (rows of I - W at the
-    followers times each row's number of votes: an M-matrix, weakly
-    diagonally dominant). Returns solve(B) for B (n,) or (n, k).
-
-    A symmetric S (the graph Laplacian of the lattice with the leaders
-    eliminated: symmetric neighbourhoods, no frame site shared by two body
-    sites that do not both see it) is solved by flexible conjugate
-    gradients preconditioned by `multigrid.AggregationAMG` (pairwise
-    aggregation, K-cycle), two right-hand sides per pass over the matrix.
-    Each right-hand side starts from the Galerkin projection on the
-    solutions already found with this solver and on the constant (exact for
-    a common leader translation, and for any load level that combines levels
-    already solved: a program's levels are multiples of one another); a
-    column whose start meets the tolerance is not iterated.
-    benchmarks/bench_equilibrium.py measures it beside the same call on
-    the package at commit 5302562 (this multigrid before its unsigned
-    indices, fused dots and buffers) and beside the solver before that (CG
-    preconditioned by pyamg's Ruge-Stueben V-cycle, one right-hand side at
-    a time, the system sliced and scaled through scipy), alternated in one
-    process: on the square body, x and y, min of 3 rounds at load 3.8-3.9
-    on 2 cores, 1e5 / 1e6 / 4e6 sites 0.11 / 1.53 / 6.00 s (n^1.11, CPU
-    time n^1.09; rtol 1e-10: 0.10 / 1.26 / 5.00 s) against 0.18 / 2.84 /
-    15.09 s at 5302562 (paired medians new / 5302562 0.60 / 0.53 / 0.40)
-    and 0.36 / 5.42 / 27.1 s for Ruge-Stueben; at load 1.2-1.5, 1e6 sites
-    1.37 s against 2.22 s (0.62); 20 iterations at every size. What made
-    the difference (paired, alternated, at 1e6 unless said): index arrays
-    read as unsigned views in every kernel (numba then drops the
-    negative-index wraparound: the finest level's forward and backward
-    sweeps 6.7 + 12.8 ms against 10.9 + 18.3 ms; the system build 42 against
-    70 ms, the hierarchy 0.13-0.15 against 0.19 s), the K-cycle's and FCG's
-    dots accumulated in the backward sweep and the cycle's buffers
-    allocated once (set-up and solve 0.68-0.70x), FCG's direction and update
-    in one pass (0.94x), a level of one off-diagonal value swept without
-    reading it (0.94x at 4e6; 2.5 % on the code before), the start checked
-    by FCG itself and the basis grown only when used (~0.1 s at 1e6).
-    Lost: the matrix values in float32 where that is exact (cycle 0.96x but
-    the solve 1.01x at 1e6, 1.03x at 4e6: the conversions cost what the
-    bytes saved), the K-cycle's combination and second right-hand side
-    folded into the sweeps (cycle 1.18x slower), red-black ordering (sweeps
-    no faster, 60 iterations with the aggregates of the permuted matrix), a
-    symmetry check scanning one row per entry instead of two (no faster);
-    a coarse-grid start was not built: the residual falls 0.71 -> 0.10 ->
-    0.014 in the first two iterations, then by 0.25-0.27 per iteration, so
-    a start that costs about one iteration saves at most two. Earlier, on
-    the 1e6-site square: a K-cycle on every level (1.3x slower: its
-    coarse visits double per level), on none (a V-cycle with the optimal
-    coarse step: 35 iterations, 2.3x), a K-cycle on the even levels (20
-    iterations at rtol 1e-10 against 15), the hierarchy in float32 (no
-    faster), Notay's skip of the second inner iteration (no faster), the
-    matrix read four times per iteration (the sweeps, the residual
-    and CG's product apart: the fused kernels are 1.44x faster), pyamg's own
-    pairwise aggregation (104 iterations), smoothed aggregation without
-    prolongation smoothing (W-cycle, 53), Ruge-Stueben with direct
-    interpolation (setup 1.0 s, solve 2x) and MKL PARDISO's sparse Cholesky
-    (one thread, factorisation and both solves: 0.65 / 4.85 s at 1e5 / 1e6
-    sites against the multigrid's hierarchy and solve, 0.14 / 1.60 s, same
-    run); two threads on the finest level's CG vector kernels (within the
-    noise); earlier still, on Ruge-Stueben: smoothed aggregation in four
-    settings and other Ruge-Stueben settings (symmetric strength theta 0.5,
-    Jacobi, PMIS) slower. The tolerance: the positions land within ~5 rtol
-    of the largest leader displacement (1e6 sites: 2.3e-14 from the
-    5302562 solution, 3.4e-11 from Ruge-Stueben's; rtol 1e-10 lands 8.8e-10
-    away; catalogue cases at most 8.4e-12 and 9.9e-10 from LU); rtol 1e-10
-    saves 4 of 20 iterations, but sits on the catalogue test's 1e-9 bound,
-    so the default stays 1e-12.
-    """
-    n = S.shape[0]
-    ones = np.ones(n)
-    multigrid = fast.load_multigrid()
-    try:
-        ml = multigrid.AggregationAMG(S)
-    except RuntimeError as err:  # the coarsest level is singular
-        raise ValueError(
-            f"the fixed-point system is singular ({err}): some followers are not connected "
-            "to any leader; accepted: a body whose every part touches a leader region"
-        ) from None
-    # an S-orthonormal basis of the constant and of the solutions found
-    # so far (V, and SV = S V): the start of each right-hand side is its
-    # Galerkin projection V V^T b (orthonormal: two solutions of nearly
-    # one direction made the Gram matrix singular to rounding)
-    # A solution joins the basis when the next start needs it (a call
-    # of one level never pays for it: at 1e6 sites two S products and
-    # the Gram-Schmidt passes, ~0.1 s).
-    cap = 12
-    # stored as rows (VT = V^T): numpy's products with slices of an
-    # F-ordered (n, cap) array took 10x longer at 1e6 sites
-    VT, SVT = np.empty((cap, n)), np.empty((cap, n))
-    q = [0]
-    pending = []
-
-    def basis():
-        while pending:
-            keep(pending.pop(0))
-        return q[0]
-
-    def keep(x):
-        j = q[0]
-        if j >= cap:
-            return
-        Sx = S @ x
-        size = float(x @ Sx)
-        if j:
-            for _ in range(2):  # classical Gram-Schmidt, twice
-                x = x - VT[:j].T @ (SVT[:j] @ x)
-            Sx = S @ x
-        e = float(x @ Sx)
-        if not e > 1e-16 * size:  # in the span already
-            return
-        VT[j], SVT[j] = x / np.sqrt(e), Sx / np.sqrt(e)
-        q[0] += 1
-
-    keep(ones)
-
-    def converged(res):
-        if not (res <= rtol).all():
-            raise ValueError(
-                "the fixed-point system did not converge under AMG (some followers may not be "
-                "connected to any leader); accepted: method='lu'"
-            )
-
-    def solve(b):
-        B = np.asarray(b, dtype=float).reshape(n, -1)
-        m = B.shape[1]
-        if m <= 2:
-            # x and y of one level together (one pass over the matrix for
-            # both); FCG leaves a column whose start meets rtol as it is
-            k = basis()
-            x, its, res = ml.solve(B, x0=VT[:k].T @ (VT[:k] @ B), rtol=rtol, maxiter=200)
-            converged(res)
-            pending.extend(x[:, j].copy() for j in range(m) if np.any(x[:, j]))
-            return x.reshape(np.shape(b))
-        # more columns (load levels): every column left starts from its
-        # projection on the basis (the residual from S V, no product with
-        # S; `multigrid._project`); those it solves are done, and of the
-        # others one is solved and joins the basis (a program's levels are
-        # multiples of one another: after the first, most are)
-        X = np.empty_like(B)
-        todo = np.arange(m)
-        while len(todo):
-            k = basis()
-            ok, coef = multigrid._project(B, todo, VT, SVT, k, rtol, X)
-            if ok.all():
-                break
-            j = int(np.flatnonzero(~ok)[0])
-            x, its, res = ml.solve(B[:, todo[j]], x0=coef[j] @ VT[:k], rtol=rtol, maxiter=200)
-            converged(res)
-            X[:, todo[j]] = x
-            if np.any(x):
-                pending.append(x)
-            todo = np.delete(todo[~ok], 0)
-        return X.reshape(np.shape(b))
-
-    solve.symmetric = True
-    solve.hierarchy = ml
-    return solve
-
-
-def _ruge_stueben_solver(S, rtol):
-    """pyamg's Ruge-Stueben hierarchy of S accelerated by BiCGSTAB, GMRES if
-    BiCGSTAB stalls, one column at a time (the unsymmetric systems)."""
-    n = S.shape[0]
-    ones = np.ones(n)
-    ml = _pyamg().ruge_stuben_solver(S.tocsr())
-    a1 = S @ ones
-
-    def solve1(b):
-        if not np.any(b):
-            return np.zeros_like(b)
-        # the constant that best explains b (exact for a rigid translation)
-        x0 = ones * (float(a1 @ b) / float(a1 @ a1)) if np.any(a1) else None
-        nb = np.linalg.norm(b)
-        x = ml.solve(b, x0=x0, tol=rtol, accel="bicgstab", maxiter=200)
-        if not np.linalg.norm(b - S @ x) <= 10 * rtol * nb:
-            x, info = spla.gmres(S, b, x0=x, rtol=rtol, atol=0.0, M=ml.aspreconditioner(), restart=50, maxiter=20)
-            if info != 0 or not np.linalg.norm(b - S @ x) <= 10 * rtol * nb:
-                raise ValueError(
-                    "the fixed-point system did not converge under AMG (some followers may not be "
-                    "connected to any leader); accepted: method='lu'"
-                )
-        return x
-
-    solve = _columnwise(solve1)
-    solve.symmetric = False
-    return solve
-
-
-def _columnwise(solve1):
-    """solve(B) for B (n,) or (n, k) from a one-column solve."""
-
-    def solve(b):
-        b = np.asarray(b, dtype=float)
-        if b.ndim == 1:
-            return solve1(b)
-        return np.stack([solve1(np.ascontiguousarray(b[:, q])) for q in range(b.shape[1])], axis=1)
 
     return solve
 
@@ -585,4 +354,4 @@ def _iterative_solver(A, rtol):
             raise ValueError(f"iterative equilibrium solve did not converge (info {info})")
         return x
 
-    return _columnwise(solve)
+    return amg.columnwise(solve)

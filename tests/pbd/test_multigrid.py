@@ -12,7 +12,7 @@ import scipy.sparse as sp
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import build_model, equilibrium, fixed_point, rules
+from pbd_vs_fem.pbd import amg, build_model, equilibrium, rules
 from pbd_vs_fem.pbd.fast import multigrid
 from pbd_vs_fem.pbd.engine import Bonds, Engine, _disp
 
@@ -187,7 +187,7 @@ def test_disconnected_followers_are_refused():
     # every site a follower: the scaled Laplacian of the whole body (singular)
     S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, np.arange(nb))
     with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
-        fixed_point._amg_solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
+        amg.solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
 
 
 @pytest.mark.parametrize("k", [1, 2])
