@@ -252,3 +252,94 @@ def test_a_run_without_pe1_saves_the_same_steps_positions_and_pe2(backend):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
     assert a.converged == b.converged
     assert np.array_equal(a.state.positions, b.state.positions)
+
+
+# --------------------------------------------------- the state a step maps ---
+def _fracture_run(backend):
+    """tensile_hexagonal_fracture's 60 steps, every step saved (bonds
+    break at steps 24-42)."""
+    from pbd_vs_fem.catalogue import CASES
+
+    m = build_model(CASES["tensile_hexagonal_fracture"])
+    return m, run(m, steps=60, every=1, backend=backend, progress=False)
+
+
+@pytest.mark.parametrize("backend", ["scipy", "numba"])
+def test_a_step_maps_its_state_to_the_next_and_leaves_it_untouched(backend):
+    """`step` from a state in the middle of the fracture, twice: the same
+    new state both times, the old one untouched, and the bonds it breaks
+    those the run broke at that step, with that break step."""
+    m, full = _fracture_run(backend)
+    t = int(np.flatnonzero(np.diff(full.broken) > 0)[1])  # the step before bonds break
+    broken_t = full.broken_at(t)
+    s = State(t, full.positions[t].copy(), broken_t.copy(), np.where(broken_t, full.break_step, -1).astype(np.int32))
+    before = (s.positions.copy(), s.broken.copy(), s.break_step.copy())
+    a, b = step(m, s, backend), step(m, s, backend)
+    for x, y in zip(before, (s.positions, s.broken, s.break_step)):
+        assert np.array_equal(x, y)
+    assert a.t == t + 1 and np.array_equal(a.positions, b.positions) and np.array_equal(a.broken, b.broken)
+    # (from positions, not the run's displacements: the same to rounding)
+    assert np.allclose(a.positions, full.positions[t + 1], atol=1e-12, rtol=0)
+    assert np.array_equal(a.broken, full.broken_at(t + 1)) and a.broken.sum() > s.broken.sum()
+    assert np.array_equal(a.break_step, np.where(a.broken, full.break_step, -1))
+    assert (a.break_step[a.broken & ~s.broken] == t + 1).all()
+
+
+@pytest.mark.parametrize("backend", ["scipy", "numba"])
+def test_one_engine_steps_two_runs_in_turn_as_their_own_engines_do(backend):
+    """The engine keeps no run's bonds: two runs of the fracture case, one
+    some steps ahead of the other, stepped in turn by one engine (its
+    operator follows the bonds each step is given) land where each lands
+    with an engine of its own, bit for bit."""
+    from pbd_vs_fem.pbd import Bonds, Engine
+    from pbd_vs_fem.pbd.engine import _disp
+
+    m, full = _fracture_run(backend)
+
+    def start(t0):
+        return [t0, _disp(m, full.positions[t0]), Bonds.of(m, State(t0, full.positions[t0], full.broken_at(t0)))]
+
+    def advance(eng, r):
+        t, u, bonds = r
+        out = np.empty_like(u)
+        eng.advance(u, out, t + 1, bonds)
+        r[0], r[1] = t + 1, out
+
+    together, alone = [start(20), start(30)], [start(20), start(30)]
+    eng = Engine(m, backend=backend)
+    for _ in range(10):
+        for r in together:
+            advance(eng, r)
+    for r in alone:
+        own = Engine(m, backend=backend)
+        for _ in range(10):
+            advance(own, r)
+    for (t, u, bonds), (t1, u1, bonds1) in zip(together, alone):
+        assert t == t1 and np.array_equal(u, u1)
+        assert np.array_equal(bonds.broken, bonds1.broken) and np.array_equal(bonds.break_step, bonds1.break_step)
+        assert np.array_equal(bonds.broken, full.broken_at(t))
+    assert together[0][2].broken.sum() < together[1][2].broken.sum()  # the two broken sets differ
+
+
+def test_a_run_continued_from_its_state_keeps_the_steps_its_bonds_broke_at():
+    m, full = _fracture_run("scipy")
+    first = run(m, steps=30, every=10, progress=False)
+    assert first.state.broken.any() and np.array_equal(first.state.break_step, first.break_step)
+    rest = run(m, steps=30, every=10, state=first.state, progress=False)
+    assert np.allclose(rest.positions[-1], full.positions[-1], atol=1e-12, rtol=0)
+    assert np.array_equal(rest.break_step, full.break_step)
+    assert (first.break_step >= 0).sum() < (rest.break_step >= 0).sum()
+
+
+def test_the_fused_kernels_refuse_bonds_broken_on_one_side():
+    pytest.importorskip("numba")
+    from pbd_vs_fem.pbd import Bonds, Engine
+
+    m = build_model(tensile(Lattice("square"), fracture=Fracture(1.5)))
+    eng = Engine(m, backend="numba")
+    assert eng.kernel is not None
+    bonds = Bonds.of(m)
+    bonds.broken[0] = True  # its reverse intact
+    u = np.zeros((2, m.n_sites))
+    with pytest.raises(ValueError, match="reverse pairs"):
+        eng.advance(u, np.empty_like(u), 1, bonds)
