@@ -125,7 +125,7 @@ class Engine:
         self._diff = self._difference_operator() if self.kernel is None and self.dynamic and self.fracture is None else None
         # the operator's values are those of one broken set: `start`'s now
         # (`_adopt` refills them for the bonds a step is given)
-        self._bonds, self._held, self._held_count = None, start, int(np.count_nonzero(start))
+        self._bonds, self._held = None, start
         self._fill(start)
 
     # ------------------------------------------------------ the operator ---
@@ -162,25 +162,17 @@ class Engine:
 
     def _adopt(self, bonds: Bonds) -> None:
         """Make the operator that of `bonds`' broken set. Cached: the values
-        are a function of the broken set, which is named here by the bonds
-        object and its number of broken bonds (bonds break for good, so
-        along a run the count names the set); a new object is compared with
-        the set the values were filled for, and refilled only where it
-        differs."""
-        broken = bonds.broken
-        n = int(np.count_nonzero(broken))
-        if bonds is self._bonds and n == self._held_count:
+        are a function of the broken set, named here by the `Bonds` object
+        (only the steps it is given to write it, and they refill the values
+        as they break bonds); a new object is compared with the set the
+        values were filled for, and refilled only where it differs."""
+        if bonds is self._bonds:
             return
         if self.kernel is not None and not self._elastic_kernel:
             self._bind_kernel(bonds)
-        if n != self._held_count or not np.array_equal(broken, self._held):
-            self._fill(broken)
-        self._bonds, self._held, self._held_count = bonds, broken, n
-
-    def _broke(self, bonds: Bonds) -> None:
-        """After a step broke bonds: the operator follows the new broken set."""
-        self._fill(bonds.broken)
-        self._held_count = int(np.count_nonzero(bonds.broken))
+        if not np.array_equal(bonds.broken, self._held):
+            self._fill(bonds.broken)
+        self._bonds, self._held = bonds, bonds.broken
 
     def _bind_kernel(self, bonds: Bonds) -> None:
         """Point the fused kernels at `bonds` (their stepper holds its own
@@ -357,7 +349,7 @@ class Engine:
         which breaks bonds in `bonds` and writes their break steps."""
         newly = self.kernel(u, out, self._lead_mask(t, lidx), t)
         if newly:
-            self._broke(bonds)
+            self._fill(bonds.broken)  # the operator follows the new broken set
             if self._frame_split:
                 # the frame of this step follows the sides still bonded
                 self._frame(out)
@@ -387,7 +379,7 @@ class Engine:
             return 0
         bonds.broken[hit] = True
         bonds.break_step[hit] = t
-        self._broke(bonds)
+        self._fill(bonds.broken)
         return int(hit.sum())
 
     def _refresh_weights(self, u: np.ndarray, broken: np.ndarray) -> None:

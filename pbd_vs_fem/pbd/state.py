@@ -41,7 +41,9 @@ def initial_state(model: PBDModel) -> State:
 class Bonds:
     """The bonds of a run as it goes, held by its caller: what
     `Engine.advance` reads and writes besides the displacements (the bonds
-    a step breaks are set in place, for good).
+    a step breaks are set in place, for good). Only the steps write it: an
+    engine knows the broken set by the object (a set changed by hand is a
+    new `Bonds`, e.g. `Bonds.of` a `State`).
 
     Attributes
     ----------
