@@ -12,9 +12,9 @@ import scipy.sparse as sp
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import build_model, equilibrium, fixed_point, rules
+from pbd_vs_fem.pbd import amg, build_model, equilibrium, rules
 from pbd_vs_fem.pbd.fast import multigrid
-from pbd_vs_fem.pbd.engine import Engine, _disp
+from pbd_vs_fem.pbd.engine import Bonds, Engine, _disp
 
 
 def strip(kind="square", L=30.0, H=12.0, rule=Rule(), nbh=Neighbours(), d=(2.0, 0.7), constrain="xy"):
@@ -122,7 +122,7 @@ def test_multigrid_reaches_the_fixed_point(kind, rule):
     e = Engine(m)
     u = _disp(m, x)
     out = np.empty_like(u)
-    e.advance(u, out, 1, disp=np.array(c.leader_displacements(1)))
+    e.advance(u, out, 1, Bonds.of(m), disp=np.array(c.leader_displacements(1)))
     assert np.abs(out - u).max() < 1e-11 * d
     assert np.abs(x - equilibrium(m, method="lu")).max() < 1e-10 * d
     assert np.abs(x - m.reference).max() > 0.1 * d  # it moved
@@ -187,7 +187,7 @@ def test_disconnected_followers_are_refused():
     # every site a follower: the scaled Laplacian of the whole body (singular)
     S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, np.arange(nb))
     with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
-        fixed_point._amg_solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
+        amg.solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
 
 
 @pytest.mark.parametrize("k", [1, 2])
