@@ -30,8 +30,8 @@ A x and the dots x.r, x.Ax and x.e that the K-cycle and FCG need), so the
 matrix is read twice per visit of a level, and CG needs no product and
 no dot pass of its own: its update of p, A p, x and r is one pass.
 
-The numbers and the settings that lost are in `fixed_point._amg_solver`'s
-docstring; benchmarks/bench_equilibrium.py measures it.
+The numbers and the settings that lost are in the comment beside
+`amg.solver`; benchmarks/bench_equilibrium.py measures it.
 """
 
 from __future__ import annotations

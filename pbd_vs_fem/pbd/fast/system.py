@@ -1,7 +1,7 @@
 """The fixed-point system the multigrid solves, built in one compiled pass
 (numba): the rows of diag(scale) (I - W_eff) at the unknowns, W_eff the
 rule's operator with the frame folded in; and its symmetry test. Their
-plain twins are the scipy products and `fixed_point._is_symmetric`."""
+plain twins are the scipy products and `amg.is_symmetric`."""
 
 from __future__ import annotations
 
