@@ -26,7 +26,8 @@ relaxation of astm_square (100 000 Jacobi steps saved every 500, plus steps
 2650 and 10 000) and its cost study (cold FEM runs against P2 on h = 0.5);
 the relaxation step counts, Jacobi against Chebyshev, on astm_square and
 astm_square_elastic (`cost.relaxation_step_table`); the neo-Hookean elastic
-rule on astm_square_neo_hookean against neo-Hookean FEM.
+rule on astm_square_neo_hookean against neo-Hookean FEM; the held square's
+refinement (`refinement.held_refinement`, both elastic rules).
 Times are wall times of the machine that wrote the file.
 """
 
@@ -45,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...case import Rule
 from ...catalogue import get_case
 from ...io import write_text
 from ...pbd import inversion
@@ -57,6 +59,7 @@ from ..studies import calibration as cal, sweep
 from ..studies.calibration_table import config_rows, finite_strain_row
 from ..studies.compare import compare_case, loading_axis
 from ..studies.cost import STEP_CASES, RelaxationCost, fem_cost, relaxation_step_table
+from ..studies.refinement import HELD_H, HELD_SPACINGS, bent_and_sheared, held_refinement, local_orders
 from ..studies.solve import solve_both
 from .reproduction_command import readme_number_specs
 from ..studies.relaxation import (
@@ -396,6 +399,66 @@ def relaxation_steps_numbers(results) -> dict:
     return out
 
 
+#: The held square's refinements: name -> (the rule's energy, the FEM's energy).
+HELD_RUNS = {
+    "linear": ("linear", "linear"),
+    "neo_hookean": ("neo-hookean", "neo-hookean"),
+    "linear_vs_neo_hookean": ("linear", "neo-hookean"),
+}
+#: The grid (points a side) the map's strain is read on.
+HELD_MAP_GRID = 401
+
+
+def held_runs(spacings=HELD_SPACINGS, h: float = HELD_H) -> dict:
+    """The `Level`s of each of `HELD_RUNS` on the held square at `spacings`
+    (FEM P2 at mesh size h)."""
+    return {name: held_refinement(Rule("elastic", model=rule), spacings, h=h, reference_model=fem)
+            for name, (rule, fem) in HELD_RUNS.items()}
+
+
+def map_strain(displacement=bent_and_sheared, n: int = HELD_MAP_GRID, step: float = 1e-6):
+    """The largest displacement-gradient component and the largest principal
+    Green strain of `displacement` over an n x n grid of the unit square
+    (central differences)."""
+    g = np.linspace(0.0, 1.0, n)
+    p = np.column_stack([c.ravel() for c in np.meshgrid(g, g)])
+    e = np.eye(2) * step
+    grad = np.stack([(displacement(p + e[j]) - displacement(p - e[j])) / (2 * step) for j in range(2)], axis=2)
+    F = grad + np.eye(2)
+    green = 0.5 * (np.einsum("mki,mkj->mij", F, F) - np.eye(2))
+    return float(np.abs(grad).max()), float(np.linalg.eigvalsh(green).max())
+
+
+def held_numbers(runs: dict, h: float = HELD_H) -> dict:
+    """The held square's table from `held_runs`: per spacing the body
+    sites, each run's error and (from the coarser spacing) the order of
+    each rule against FEM of its own energy; and the map's strain."""
+    c = ("held square (the unit square on the square lattice, every boundary site a leader moved to "
+         "`bent_and_sheared` of its reference position), exact equilibrium of the elastic rule on the {rule} energy "
+         f"(ν = {ELASTIC_NU:g}, plane stress) against {{fem}} FEM P2 h = 1/{1 / h:g} with the same map on every "
+         "boundary DOF")
+    err = ": RMS of u_PBD − u_FEM over the followers / largest boundary displacement, a = 1/{n}"
+    order = ": order log(e(a_coarse) / e(a)) / log(a_coarse / a) from a = 1/{m} to a = 1/{n}"
+    out = {}
+    for name, levels in runs.items():
+        rule, fem = HELD_RUNS[name]
+        cn = c.format(rule=rule.replace("hookean", "Hookean"), fem=fem.replace("hookean", "Hookean"))
+        n = [round(1 / lv.a) for lv in levels]
+        for k, lv in zip(n, levels):
+            out[f"held.{name}.error_{k}"] = _entry(lv.error_rms, "sci:3", cn + err.format(n=k))
+        if rule == fem:
+            for m, k, o in zip(n, n[1:], local_orders(levels)):
+                out[f"held.{name}.order_{k}"] = _entry(o, "fixed:2", cn + order.format(m=m, n=k))
+    for lv in runs["linear"]:
+        k = round(1 / lv.a)
+        out[f"held.sites_{k}"] = _entry(lv.n_sites, "int", f"held square at a = 1/{k}: body sites, boundary included")
+    gradient, green = map_strain()
+    m = f"`bent_and_sheared` on the unit square (central differences on a {HELD_MAP_GRID}² grid)"
+    out["held.map.gradient_max"] = _entry(gradient, "fixed:2", m + ": largest displacement-gradient component")
+    out["held.map.green_strain_max"] = _entry(green, "fixed:2", m + ": largest principal Green strain")
+    return out
+
+
 #: Runs of the whole command timed for ``astm.wall_seconds`` (the least is published).
 WALL_ROUNDS = 3
 
@@ -418,7 +481,7 @@ def command_wall(case_name: str, rounds: int = WALL_ROUNDS) -> float:
 #: The groups of entries `compute` can recompute alone (`--only`): each
 #: is a source above; "astm" the main comparison (and its wall time),
 #: "relaxation" the 100 000-step relaxation and the cost study.
-GROUPS = ("astm", "cal", "relaxation", "steps", "neo_rule", "reproduction", "poisson")
+GROUPS = ("astm", "cal", "relaxation", "steps", "neo_rule", "reproduction", "poisson", "held")
 
 
 def compute(calibration_dir=None, progress: bool = True, only=None) -> dict:
@@ -458,6 +521,8 @@ def compute(calibration_dir=None, progress: bool = True, only=None) -> dict:
         out.update({k: _entry(*v) for k, v in readme_number_specs(progress=progress).items()})
     if "poisson" in only:
         out.update(poisson_bound_numbers())
+    if "held" in only:
+        out.update(held_numbers(held_runs()))
     return dict(sorted(out.items()))
 
 
