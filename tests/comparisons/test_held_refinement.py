@@ -3,7 +3,9 @@ the unit square on the square lattice with every boundary site held by one
 smooth finite-strain map (`refinement.bent_and_sheared`, Green strain up to
 0.79), against P2 FEM with the same map on the whole boundary. No free edge
 and no clamp corner, so nothing holds the order below 2 (the clamped
-strip's corners give 1.63-1.78)."""
+strip's corners give 1.63-1.78). The orders themselves are recomputed at
+the published spacings by test_held_numbers.py; here the case's set-up and
+an affine map, which both engines and the FEM must return exactly."""
 
 import numpy as np
 import pytest
@@ -13,18 +15,6 @@ from pbd_vs_fem.comparisons.studies import refinement as R
 from pbd_vs_fem.fem.held_boundary import solve_held
 from pbd_vs_fem.geometry import Rectangle
 
-SPACINGS = (1 / 8, 1 / 16, 1 / 32)
-#: The FEM reference's mesh size in the test (the study takes 1/48; at
-#: a = 1/32 the two references give errors 0.6 % apart, h = 1/48 and 1/96
-#: 0.05 %).
-H = 1 / 32
-
-
-@pytest.fixture(scope="module")
-def neo_hookean():
-    return R.held_refinement(Rule("elastic", model="neo-hookean"), SPACINGS, h=H)
-
-
 def test_every_boundary_site_is_held_at_the_map_and_only_those():
     case = R.held_square(1 / 4, Rule("elastic"))
     model = R.engines.pbd().build_model(case)
@@ -33,32 +23,6 @@ def test_every_boundary_site_is_held_at_the_map_and_only_those():
     assert len(lead) == 16 and on_edge.any(axis=1).all()
     d = case.leader_displacements(case.steps)[model.leader_region[model.leader]]
     np.testing.assert_array_equal(d, R.bent_and_sheared(lead))
-
-
-def test_the_neo_hookean_rule_converges_to_neo_hookean_fem_at_second_order(neo_hookean):
-    order = R.local_orders(neo_hookean)
-    # measured: RMS / largest boundary displacement 1.05e-3, 2.67e-4,
-    # 6.78e-5; orders 1.968, 1.980 (against h = 1/96 from a = 1/4 to 1/64:
-    # 1.958, 1.967, 1.973, 1.980, rising to 2)
-    assert 1.9 < order[-1] < 2.1
-    assert order[-1] > order[0] > 1.9
-    assert neo_hookean[-1].error_rms < 1e-4
-
-
-def test_the_linear_rule_converges_to_linear_fem_at_second_order():
-    lv = R.held_refinement(Rule("elastic", model="linear"), SPACINGS, h=H)
-    order = R.local_orders(lv)
-    # measured: 1.01e-3, 2.75e-4, 7.14e-5; orders 1.883, 1.943 (1.96 at 1/64)
-    assert 1.9 < order[-1] < 2.1
-    assert order[-1] > order[0]
-
-
-def test_the_map_is_finite_strain_the_linear_rule_misses_neo_hookean_fem(neo_hookean):
-    # the linear rule at the finest spacing stands 2.0e-2 from neo-Hookean
-    # FEM, 300 times the neo-Hookean rule's error there: the case tells the
-    # two energies apart
-    lin = R.held_refinement(Rule("elastic", model="linear"), SPACINGS[-1:], h=H, reference_model="neo-hookean")
-    assert lin[0].error_rms > 100 * neo_hookean[-1].error_rms
 
 
 @pytest.mark.parametrize("model", ["linear", "neo-hookean"])
