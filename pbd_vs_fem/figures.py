@@ -11,7 +11,11 @@ report's figures) uses these few functions:
 - `legend_outside(ax)`: the legend beside the axes, never over the data;
 - `save(fig, path)`: PNG at `DPI` (>= 200) plus a vector PDF beside it,
   each written atomically; the figure is closed (`raster_only()`: the PNG
-  alone, for previews such as the quick report).
+  alone, for previews such as the quick report); `save_whole(fig, path)`:
+  one file as drawn (thumbnails);
+- `headless()`: matplotlib itself, for the few calls the functions above
+  do not cover (a triangulation, a tick locator): the one place the
+  package imports it.
 
 Lengths are in lattice units (the lattice spacing a = 1 unless a case says
 otherwise); displacements and errors are divided by d, the largest leader
@@ -30,12 +34,16 @@ from .io import atomic_path
 
 
 def headless():
-    """matplotlib, with pyplot loaded, drawing off screen unless the caller chose a backend already (importing
-    the figure code leaves the backend alone; drawing picks Agg)."""
-    import matplotlib  # lazy: matplotlib's import (0.3 s) only where a figure is drawn
+    """matplotlib, with the parts the package draws with loaded (`pyplot`,
+    `tri`, `ticker`, `collections`), drawing off screen unless the caller
+    chose a backend already (importing the figure code leaves the backend
+    alone; drawing picks Agg). Every module of the package asks here for
+    matplotlib rather than importing it: a process that draws nothing
+    never loads it."""
+    import matplotlib  # lazy: matplotlib's import (0.3 s of CPU with pyplot) only where a figure is drawn
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot  # lazy: as matplotlib's, above
+    import matplotlib.collections, matplotlib.pyplot, matplotlib.ticker, matplotlib.tri  # lazy: as matplotlib's, above
     return matplotlib
 
 #: Resolution of every PNG.
@@ -311,6 +319,19 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     finally:
         plt.close(fig)
     return path
+
+
+def save_whole(fig, path, **kw) -> Path:
+    """Write `fig` to `path` as drawn (no house style, no tight box: the
+    figure's own size, e.g. a thumbnail's; `kw` goes to ``savefig``),
+    atomically; close the figure."""
+    plt = headless().pyplot
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, **kw)
+    finally:
+        plt.close(fig)
+    return Path(path)
 
 
 def saved_files(png: Path, vector: bool = True) -> list[Path]:

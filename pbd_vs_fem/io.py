@@ -90,16 +90,6 @@ def write_json(path, data) -> Path:
     return write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
-def save_figure(fig, path, **kw) -> Path:
-    """Save a matplotlib figure to `path` atomically and close it."""
-    import matplotlib.pyplot as plt  # lazy: matplotlib's import (0.3 s) only where a figure is saved
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, **kw)
-    plt.close(fig)
-    return Path(path)
-
-
 # ------------------------------------------------ whole output directories ---
 #: The file that marks a directory as written by this program: only such a
 #: directory (or an empty one) is ever replaced.

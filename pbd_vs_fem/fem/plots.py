@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..figures import colorbar, coordinate_labels, figure
+from ..figures import colorbar, coordinate_labels, figure, headless
 
 
 def plot_deformed(solution, ax=None, scale: float = 1.0, cmap: str = "viridis"):
@@ -12,17 +12,12 @@ def plot_deformed(solution, ax=None, scale: float = 1.0, cmap: str = "viridis"):
 
     Returns the matplotlib Axes. `scale` magnifies the displacement.
     """
-    import matplotlib  # lazy: matplotlib's start-up (about 0.3 s) only where a figure is drawn
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.tri import Triangulation  # lazy: as above
-
     if ax is None:
         _, ax = figure(figsize=(8, 4))
     m = solution.mesh
     uv = solution.vertex_displacement()
     x = m.p + scale * uv.T
-    tri = Triangulation(x[0], x[1], m.t.T)
+    tri = headless().tri.Triangulation(x[0], x[1], m.t.T)
     mag = np.linalg.norm(uv, axis=1)
     pc = ax.tripcolor(tri, mag, shading="gouraud", cmap=cmap)
     ax.triplot(tri, color="k", lw=0.15, alpha=0.5)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..figures import (UNIT, colorbar, coordinate_labels, figure, fit_panels, is_wide, legend_outside, panel_grid,
-                       panel_labels_outer, save, saved_files, style)
+from ..figures import (UNIT, colorbar, coordinate_labels, figure, fit_panels, headless, is_wide, legend_outside,
+                       panel_grid, panel_labels_outer, save, saved_files, style)
 from .engine import Trajectory
 from .model import FOLLOWER, FRAME, LEADER, PBDModel
 from .rules import lookup
@@ -28,10 +28,8 @@ def _save(fig, path: Path) -> list[Path]:
 def _triangulation(model: PBDModel):
     """Delaunay triangles of the body in the reference configuration (the
     lattice's own triangles), without those spanning a concave notch."""
-    from matplotlib import tri as mtri  # lazy: matplotlib start-up
-
     xb = model.reference[: model.n_body]
-    tri = mtri.Triangulation(xb[:, 0], xb[:, 1])
+    tri = headless().tri.Triangulation(xb[:, 0], xb[:, 1])
     longest = _longest_edge(xb[tri.triangles])
     # The lattice's own triangles are the vast majority; the few longer ones
     # bridge notches of the shape (fillets, concave polygons).
@@ -102,14 +100,12 @@ def roundoff_bound(values: np.ndarray, pull: float, power: int = 2) -> float:
 def colour_levels(values: np.ndarray, pull: float, power: int = 2):
     """The contour levels (one colour scale) of the field `values` (any
     shape), or None where its range is round-off (`roundoff_bound`)."""
-    import matplotlib.ticker as mticker  # lazy: matplotlib start-up
-
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if not v.size or np.ptp(v) <= roundoff_bound(v, pull, power):
         return None
     lo, hi = float(v.min()), float(v.max())
-    levels = mticker.MaxNLocator(BANDS).tick_values(lo, hi)
+    levels = headless().ticker.MaxNLocator(BANDS).tick_values(lo, hi)
     # the rounded levels may miss the extremes by an ulp; a value beyond the
     # last level would be left uncoloured
     levels[0], levels[-1] = min(levels[0], lo), max(levels[-1], hi)
@@ -125,20 +121,19 @@ def configuration_axes(ax, model: PBDModel, positions: np.ndarray, field: np.nda
     `levels` None: the field is uniform up to round-off; the body is drawn
     in one neutral colour and the title says so. Returns the contour set
     (None where nothing was contoured)."""
-    from matplotlib import collections, tri as mtri  # lazy: matplotlib start-up
-
+    mpl = headless()
     nb = model.n_body
     xb = positions[:nb]
     cs = None
     if triangles is None:
         triangles = _body_triangles(model)
     if len(triangles):
-        tri = mtri.Triangulation(xb[:, 0], xb[:, 1], triangles)
+        tri = mpl.tri.Triangulation(xb[:, 0], xb[:, 1], triangles)
         mask = crack_mask(model, triangles, broken)
         if mask.any():
             tri.set_mask(mask)
         if levels is None:
-            ax.add_collection(collections.PolyCollection(xb[triangles[~mask]], facecolors=NEUTRAL, edgecolors="none"))
+            ax.add_collection(mpl.collections.PolyCollection(xb[triangles[~mask]], facecolors=NEUTRAL, edgecolors="none"))
         else:
             try:
                 cs = ax.tricontourf(tri, field[:nb], levels=levels, cmap="viridis", alpha=0.8)

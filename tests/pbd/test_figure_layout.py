@@ -228,11 +228,9 @@ def test_thumbnails_are_at_least_400_pixels_wide(tmp_path, width):
     import matplotlib.pyplot as plt
     from PIL import Image
 
-    from pbd_vs_fem.io import save_figure
-
     fig, ax = plt.subplots(figsize=(width, 0.95))
     ax.scatter([0, 1], [0, 1])
-    path = save_figure(fig, tmp_path / "t.png", dpi=figures.thumbnail_dpi(fig))
+    path = figures.save_whole(fig, tmp_path / "t.png", dpi=figures.thumbnail_dpi(fig))
     with Image.open(path) as im:
         assert im.size[0] >= figures.THUMBNAIL_WIDTH
         assert im.size[0] <= max(figures.THUMBNAIL_WIDTH + width + 1, 72 * width + 1)  # within one dpi step

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...figures import headless
 from ...geometry import as_points
 from ...pbd.model import FOLLOWER
 
@@ -108,14 +109,12 @@ def mirror_map(points, *, axis: int, centre: float) -> MirrorMap:
     force search for points outside a degenerate (lattice) triangulation,
     which takes seconds here.
     """
-    import matplotlib.tri as mtri  # lazy: matplotlib's start-up, which a comparison without figures never pays
-
     p = as_points(points, "points")
     if axis not in (0, 1):
         raise ValueError(f"axis must be 0 (mirror x) or 1 (mirror y), got {axis!r}")
     m = p.copy()
     m[:, axis] = 2.0 * float(centre) - m[:, axis]
-    tri = mtri.Triangulation(p[:, 0], p[:, 1])
+    tri = headless().tri.Triangulation(p[:, 0], p[:, 1])
     cell = np.asarray(tri.get_trifinder()(m[:, 0], m[:, 1]))
     inside = cell >= 0
     v = tri.triangles[np.where(inside, cell, 0)]  # (M, 3)

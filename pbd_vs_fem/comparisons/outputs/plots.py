@@ -8,11 +8,9 @@ draws the same figures from a `Comparison` in this process.
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
-import matplotlib.tri as mtri
 import numpy as np
 
-from ...figures import UNIT, colorbar, coordinate_labels, figure, is_wide, legend_outside
+from ...figures import UNIT, colorbar, coordinate_labels, figure, headless, is_wide, legend_outside
 
 
 def _aspect_size(reference, width=9.0):
@@ -29,7 +27,7 @@ def _overlay_axes(ax, d, tri, window=None, whole_mesh=False):
         tx, ty = tri.x[tri.triangles], tri.y[tri.triangles]
         near = ((tx.max(axis=1) >= window[0]) & (tx.min(axis=1) <= window[1])
                 & (ty.max(axis=1) >= window[2]) & (ty.min(axis=1) <= window[3]))
-        tri = mtri.Triangulation(tri.x, tri.y, tri.triangles[near]) if near.any() else None
+        tri = headless().tri.Triangulation(tri.x, tri.y, tri.triangles[near]) if near.any() else None
     if tri is not None:
         ax.triplot(tri, color="0.55", lw=0.35, zorder=1)
     for xk, c, lab in d["groups"]:
@@ -50,7 +48,7 @@ def draw_overlay(d):
     panel) unless that window would hold the whole body. Panel heights
     follow the body's aspect; the legend sits beside."""
     x = d["positions"]
-    tri = mtri.Triangulation(d["mesh_x"], d["mesh_y"], d["triangles"])
+    tri = headless().tri.Triangulation(d["mesh_x"], d["mesh_y"], d["triangles"])
     window = d["window"]
     ext = np.ptp(x, axis=0)
     r_top = ext[1] / max(ext[0], 1e-12)  # height / width of the whole body
@@ -77,7 +75,7 @@ def draw_overlay(d):
                            gridspec_kw={"height_ratios": [h_top, h_zoom]})
     fig.get_layout_engine().set(h_pad=0.08)  # the top panel's x label clear of the close-up's title
     _overlay_axes(a1, d, tri)
-    a1.add_patch(plt.Rectangle((window[0], window[2]), window[1] - window[0], window[3] - window[2],
+    a1.add_patch(headless().pyplot.Rectangle((window[0], window[2]), window[1] - window[0], window[3] - window[2],
                                fill=False, ec="k", lw=0.8, zorder=3, label="close-up (below)"))
     legend_outside(a1, markerscale=3)
     a1.set_title(title)

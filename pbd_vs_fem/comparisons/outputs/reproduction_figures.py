@@ -7,18 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ...figures import thumbnail_dpi
-from ...io import save_figure
+from ...figures import headless, save_whole, thumbnail_dpi
 from ...pbd.plots import COLOURS
 
 
 def thumbnail(run, path: Path) -> Path:
     """A small PNG of `run` (a reproduction `Run`) at the paper's figure steps."""
-    import matplotlib  # lazy: matplotlib's start-up cost, paid only where a figure is drawn
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt  # lazy: as above
-
+    plt = headless().pyplot
     steps = [s for s in run.case.saved_steps if s in run.positions] or [run.last]
     ref = np.asarray(run.model.reference)
     aspect = np.ptp(ref[:, 0]) / max(np.ptp(ref[:, 1]), 1e-12)
@@ -36,4 +31,4 @@ def thumbnail(run, path: Path) -> Path:
         ax.set_axis_off()
         ax.set_title(str(s), fontsize=5, pad=1)
     fig.subplots_adjust(0.01, 0.01, 0.99, 0.9, 0.05, 0.25)
-    return save_figure(fig, path, dpi=thumbnail_dpi(fig))
+    return save_whole(fig, path, dpi=thumbnail_dpi(fig))
