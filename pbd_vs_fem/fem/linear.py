@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import fast
 from .assembly import Assembler, Space
 
 
@@ -108,11 +109,8 @@ FUSED_MIN_DOFS = 200_000
 
 def _fast_p1():
     """`fem.fast.p1_assembly`, or None where numba is not installed."""
-    try:
-        from .fast import p1_assembly  # lazy: optional (numba), 0.5 s of start-up only large P1 systems need
-    except ImportError:
-        return None
-    return p1_assembly
+    found = fast.compiled()
+    return None if found is None else found.p1_assembly
 
 
 def fused_p1(space: Space) -> bool:

@@ -43,7 +43,7 @@ import numpy as np
 import triangle
 from scipy.spatial import cKDTree
 
-from . import star_search
+from . import fast, star_search
 
 #: Lattice points nearer than GAP h to the PSLG are dropped (the boundary
 #: row, at about 0.87 h, takes their place).
@@ -378,10 +378,8 @@ def _searches():
     installed, else their plain twin (`fem.star_search`), the same code.
     Measured on a cold astm_square mesh (benchmarks/bench_fem.py --twins,
     load 8): 1.7 s compiled against 9.8 s plain, the same mesh."""
-    try:
-        from .fast import star_search as k  # lazy: optional (numba), 0.35 s of start-up only a new mesh needs
-    except ImportError:
-        k = star_search
+    found = fast.compiled()
+    k = star_search if found is None else found.star_search
     return k._maxmin_sweeps, k._ratio_sweeps
 
 
