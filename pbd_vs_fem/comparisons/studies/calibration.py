@@ -61,6 +61,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ...case import COORDINATION, Case, Rule
+from ...cluster import on_cluster
 from ...geometry import Rectangle
 from ...io import lock_directory, write_text
 from ...pbd import rules
@@ -293,20 +294,8 @@ def _worker_init():
 def _executor_results(tasks, jobs, scheduler):
     """Yield (config, rows) as tasks finish, on processes or a Dask cluster."""
     if scheduler:
-        try:
-            from distributed import Client, as_completed  # lazy: optional dependency (the [dask] extra)
-        except ImportError:  # pragma: no cover
-            raise ValueError("--scheduler needs dask.distributed; accepted: pip install 'pbd-vs-fem[dask]'") from None
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as e:
-            raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r} ({e}); accepted: a running scheduler's address") from None
-        try:
-            futs = {client.submit(run_config, c, s, pure=False): c for c, s in tasks}
-            for f in as_completed(futs):
-                yield futs[f], f.result()
-        finally:
-            client.close()
+        for (_, c, _s), rows in on_cluster(scheduler, [(run_config, c, s) for c, s in tasks]):
+            yield c, rows
         return
     if jobs == 1:
         for c, s in tasks:

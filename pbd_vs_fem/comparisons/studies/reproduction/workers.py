@@ -11,6 +11,8 @@ from typing import Callable, Iterable, Optional
 
 from tqdm.auto import tqdm
 
+from ....cluster import on_cluster
+
 
 def _worker_init():
     """Workers leave Ctrl-C to the parent, which stops them."""
@@ -18,20 +20,8 @@ def _worker_init():
 
 
 def _on_dask(jobs_in, scheduler: str):
-    try:
-        from distributed import Client, as_completed as dask_completed  # lazy: optional dependency (the dask extra)
-    except ImportError:  # pragma: no cover
-        raise ValueError("--scheduler needs dask.distributed; accepted: pip install 'pbd-vs-fem[dask]'") from None
-    try:
-        client = Client(scheduler, timeout="10s")
-    except (OSError, TimeoutError) as e:
-        raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r} ({e}); accepted: a running scheduler's address") from None
-    try:
-        futures = [client.submit(fn, arg, pure=False) for fn, arg in jobs_in]
-        for f in dask_completed(futures):
-            yield f.result()
-    finally:
-        client.close()
+    for _job, result in on_cluster(scheduler, jobs_in):
+        yield result
 
 
 def _on_processes(jobs_in, n: int):
