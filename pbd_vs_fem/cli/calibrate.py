@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..io import progress_wanted, resumable_directory
-from .common import describe, load_case, out_dir, positive_int
+from .common import describe, load_case, out_dir, positive_int, work
 
 
 def add_parser(sub) -> None:
@@ -29,8 +29,7 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..comparisons.studies.calibration import calibrate_cli  # lazy: the studies and scikit-fem, 0.2 s of CPU at start-up (of 0.8), only for this command
-
+    calibrate_cli = work().calibration.calibrate_cli
     base = load_case(args.case, compares=True) if args.case else None
     with resumable_directory(args.out):  # the lock before the work; an interrupt marks the table partial
         print(calibrate_cli(args.out, quick=args.quick, base_case=base, jobs=args.jobs, scheduler=args.scheduler,

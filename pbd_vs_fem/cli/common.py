@@ -20,6 +20,16 @@ class UsageError(ValueError):
     """Bad command-line input."""
 
 
+def work():
+    """The module of what the computing subcommands call (`cli/work.py`:
+    the FEM package, the studies, their outputs), imported on a command's
+    first call: `cases`, `run` and every --help start without it (0.19 s of
+    CPU of 0.74, measured)."""
+    from . import work  # lazy: scikit-fem and the studies, 0.19 s of CPU at start-up, only for the commands that use them
+
+    return work
+
+
 class Parser(argparse.ArgumentParser):
     """One line and status 2 on bad input, no usage dump; descriptions and
     examples kept as written. `epilog_source`, where set, makes the epilog

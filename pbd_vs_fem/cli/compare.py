@@ -8,7 +8,7 @@ from pathlib import Path
 from ..fast import painters as fast_painters
 from ..io import claim_output, progress_wanted
 from .common import (KEPT_ON_INTERRUPT, add_fem_options, coarse_mesh_note, describe, is_catalogue_name, load_case,
-                     out_dir, with_fem_options)
+                     out_dir, with_fem_options, work)
 from .fem import fem_trouble
 from .run import ALLOW_INVERSION
 
@@ -40,12 +40,11 @@ def _say(line: str) -> None:
 
 def command(args) -> int:
     # first: the painter imports matplotlib and warms up while this process
-    # loads the case and the comparison modules and compares
-    # (pbd_vs_fem/fast/painters.py)
+    # loads the case and the comparison modules (`work`: the studies and
+    # scikit-fem, 0.19 s of CPU) and compares (pbd_vs_fem/fast/painters.py)
     painters = fast_painters.start(warm=("pbd_vs_fem.comparisons.outputs.plots",))
     try:
-        from ..comparisons.outputs.comparison import compare_case_cli  # lazy: the studies and scikit-fem (0.2 s of CPU) load while the painter starts
-
+        compare_case_cli = work().comparison.compare_case_cli
         case = with_fem_options(load_case(args.case, compares=True), args)
         out = args.out if args.out is not None else Path("out") / case.name
         say = _say if progress_wanted() else None  # each stage, on a terminal

@@ -5,18 +5,18 @@ from __future__ import annotations
 import contextlib
 
 from ..io import claim_output, stage
-from .common import KEPT_ON_INTERRUPT, add_fem_options, coarse_mesh_note, describe, load_case, out_dir, with_fem_options
+from .common import (KEPT_ON_INTERRUPT, add_fem_options, coarse_mesh_note, describe, load_case, out_dir, with_fem_options,
+                     work)
 
 
 @contextlib.contextmanager
 def fem_trouble(case):
     """An FEM solve that cannot reach the load is an error naming the case,
     how far it got and what to change -- not a traceback."""
-    from ..fem import LoadError  # lazy: scikit-fem and the FEM package, 0.1 s of CPU at start-up, only where a case is solved
-
+    load_error = work().fem.LoadError
     try:
         yield
-    except LoadError as e:
+    except load_error as e:
         raise ValueError(
             f"case {case.name!r}: {e}; accepted: a smaller leader displacement, a finer mesh (--h) "
             "or --model linear"
@@ -38,8 +38,7 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..fem import cli_run  # lazy: scikit-fem and the FEM package, 0.1 s of CPU at start-up, only where a case is solved
-
+    cli_run = work().fem.cli_run
     case = with_fem_options(load_case(args.case), args)
     with claim_output(args.out), fem_trouble(case):  # the lock before the solve
         stage(f"meshing and solving {case.name}: {case.fem.model} FEM, P{case.fem.order}, h = {case.fem.h:g}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..io import claim_output, progress_wanted
-from .common import KEPT_ON_INTERRUPT, describe, load_case, out_dir
+from .common import KEPT_ON_INTERRUPT, describe, load_case, out_dir, work
 
 def check_calibration(directory: Path) -> None:
     """Refuse, before any work, a --calibration directory whose
@@ -50,8 +50,7 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..comparisons.outputs.report import report_cli  # lazy: the studies and scikit-fem, 0.2 s of CPU at start-up (of 0.8), only for this command
-
+    report_cli = work().report.report_cli
     if args.calibration is not None:
         check_calibration(args.calibration)
     cases = [load_case(c, compares=True) for c in args.cases] if args.cases else None

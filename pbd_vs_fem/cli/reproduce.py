@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import KEPT_ON_INTERRUPT, describe, out_dir, positive_int
+from .common import KEPT_ON_INTERRUPT, describe, out_dir, positive_int, work
 from ..io import output_directory, progress_wanted
 
 _QUOTING = ("A reading is a name or a key=value,... set; names with spaces are quoted:\n"
@@ -11,10 +11,8 @@ _QUOTING = ("A reading is a name or a key=value,... set; names with spaces are q
 
 def reading_names() -> str:
     """The help's list of readings (the reproduction study's `READINGS`)."""
-    from ..comparisons.studies.reproduction import READINGS  # lazy: the studies and scikit-fem (0.2 s of CPU) only when this help is shown
-
     return "readings:\n" + "\n".join(f"  {name!r:<40} {', '.join(f'{k}={v}' for k, v in d.items()) or '(the spec)'}"
-                                     for name, d in READINGS.items()) + "\n\n" + _QUOTING
+                                     for name, d in work().reproduction.READINGS.items()) + "\n\n" + _QUOTING
 
 
 def add_parser(sub) -> None:
@@ -43,11 +41,10 @@ def add_parser(sub) -> None:
 
 
 def command(args) -> int:
-    from ..comparisons.outputs.reproduction_command import parse_reading, reproduce_cli  # lazy: the studies and scikit-fem (0.2 s of CPU)
-
-    readings = [parse_reading(r) for r in args.readings] if args.readings else None  # before any work
+    study = work().reproduction_command
+    readings = [study.parse_reading(r) for r in args.readings] if args.readings else None  # before any work
     with output_directory(args.out) as tmp:  # locked, staged and marked as run, compare and report are
-        text = reproduce_cli(tmp, quick=args.quick, readings=readings, jobs=args.jobs, scheduler=args.scheduler,
-                             progress=progress_wanted())
+        text = study.reproduce_cli(tmp, quick=args.quick, readings=readings, jobs=args.jobs,
+                                   scheduler=args.scheduler, progress=progress_wanted())
     print(text.replace(str(tmp), str(args.out)))
     return 0
