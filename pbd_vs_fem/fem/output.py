@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import meshio
 import numpy as np
 
 from ..figures import save
@@ -41,7 +42,6 @@ def write_vtu(solution, path) -> Path:
         szz = np.full(n, np.nan)
     z = np.zeros(n)
     tensor = np.column_stack([sxx, sxy, z, sxy, syy, z, z, z, szz])
-    import meshio  # lazy: 0.04 s of start-up (and its plug-ins) that only the VTU writer needs
     mesh = meshio.Mesh(
         pts, [("triangle", m.t.T.astype(np.int64))],
         point_data={

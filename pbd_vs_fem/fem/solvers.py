@@ -28,6 +28,7 @@ pattern (the nu fit) 0.04 s against SuperLU's 0.37 s.
 from __future__ import annotations
 
 import numpy as np
+import pyamg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -110,8 +111,6 @@ class Factorised:
             self._lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
                                  options=dict(SymmetricMode=True, DiagPivotThresh=0.01))
         else:
-            import pyamg  # lazy: 0.15 s of start-up, only the AMG path (systems above DIRECT_LIMIT without PARDISO) needs it
-
             B = near_nullspace if near_nullspace is not None else np.ones((n, 1))
             self._A = A.tocsr()
             # local (Gershgorin-type) weighting of the prolongation smoother

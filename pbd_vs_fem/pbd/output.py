@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import meshio
 import numpy as np
 
 from ..io import atomic_path, stage, write_text
@@ -64,8 +65,6 @@ def write_vtu_series(model: PBDModel, traj: Trajectory, out_dir, name: str = "pb
     `leader_region` (-1 for non-leaders), `PE1`, `PE2`. A partial run
     (`partial`: why it stopped) says so in a comment of the `.pvd`.
     A series of `PROGRESS_POINTS` points or more is announced (`io.stage`)."""
-    import meshio  # lazy: meshio's import (0.4 s at load 7), paid only by a run that writes VTU
-
     out_dir = Path(out_dir)
     vdir = out_dir / f"{name}_vtu"
     vdir.mkdir(parents=True, exist_ok=True)
