@@ -38,13 +38,15 @@ def test_a_comparison_computed_without_figures_imports_no_plotting_library():
     assert out.stdout.strip() == ""
 
 
-def test_the_first_figures_are_sent_before_the_fit_loads_scipy_optimize():
+def test_the_first_figures_are_sent_before_the_fit():
     """The comparison's work before its first figures are sent to the
-    painter is the state at ν alone: scipy.optimize (the ν fit's bounded
-    search, with scipy.fft 0.06 s to load) comes after."""
-    code = ("import sys; from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons.studies.compare import compare_case; "
-            "seen = []; compare_case(get_case('astm_square'), ready=lambda s, n: seen.append((n[0], "
-            "'scipy.optimize' in sys.modules))); print(seen)")
+    painter is the state at ν alone: the ν fit, and the figure of its
+    curve, come after. (The fit's scipy.optimize is imported with its
+    module: 0.05 s of CPU, no difference in `compare`'s wall time in a
+    paired measurement.)"""
+    code = ("from pbd_vs_fem.catalogue import get_case; from pbd_vs_fem.comparisons.studies import compare; "
+            "seen = []; real = compare.fit_nu; compare.fit_nu = lambda *a, **k: (seen.append('fit'), real(*a, **k))[1]; "
+            "compare.compare_case(get_case('astm_square'), ready=lambda s, n: seen.append(n[0])); print(seen)")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
-    assert out.stdout.strip() == str([("overlay.png", False), ("lag_curve.png", False), ("nu_fit_curve.png", True)])
+    assert out.stdout.strip() == str(["overlay.png", "lag_curve.png", "fit", "nu_fit_curve.png"])

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 #: The search interval: inside (−1, 1), away from the degenerate ends where
 #: the shear (ν → −1) or the bulk (ν → 1) modulus of the 2D material
@@ -103,8 +104,6 @@ def fit_nu(
             else:  # a minimum just inside: bracketed by the scan's end and the bound
                 a, b = (x, edge) if edge == hi else (edge, x)
     if converged is None:
-        from scipy.optimize import minimize_scalar  # lazy: 0.06 s to load (with scipy.fft), spent after compare's first figures
-
         res = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": xatol})
         converged = bool(res.success)
     best = min(cache, key=cache.get)
