@@ -167,7 +167,9 @@ def test_imports_inside_functions_are_few_and_say_why(graph):
     inner = {(mod, line): src.strip() for mod, imps in graph.items() for _t, line, fn, src in imps if fn}
     unmarked = [f"{mod}:{line}: {src}" for (mod, line), src in sorted(inner.items()) if "# lazy:" not in src]
     assert not unmarked, "\n".join(unmarked)
-    # 32 today: matplotlib where a figure is drawn, the optional dependencies
-    # (numba, pypardiso, gmsh, dask), the CLI's studies and a few measured
-    # start-up costs (pyamg, meshio, scipy.optimize); the cap keeps new ones honest
-    assert len(inner) <= 32, sorted(inner)
+    # 9 today, each in one place: matplotlib (figures.headless, two lines:
+    # the backend is chosen between them), the optional dependencies (numba:
+    # pbd/fast.compiled and fem/fast.compiled; pypardiso, gmsh, dask), the
+    # CLI's studies (cli/common.work) and pyamg for the PBD fixed point;
+    # the cap keeps new ones honest
+    assert len(inner) <= 9, sorted(inner)
