@@ -172,4 +172,4 @@ def test_imports_inside_functions_are_few_and_say_why(graph):
     # pbd/fast.compiled and fem/fast.compiled; pypardiso, gmsh, dask), the
     # CLI's studies (cli/common.work) and pyamg for the PBD fixed point;
     # the cap keeps new ones honest
-    assert len(inner) <= 9, sorted(inner)
+    assert len(inner) <= 8, sorted(inner)

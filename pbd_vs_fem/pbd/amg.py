@@ -8,6 +8,7 @@ returns solve(B) for B (n,) or (n, k)."""
 from __future__ import annotations
 
 import numpy as np
+import pyamg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -228,7 +229,7 @@ def _ruge_stueben_solver(S, rtol):
     BiCGSTAB stalls, one column at a time (the unsymmetric systems)."""
     n = S.shape[0]
     ones = np.ones(n)
-    ml = load_pyamg().ruge_stuben_solver(S.tocsr())
+    ml = pyamg.ruge_stuben_solver(S.tocsr())
     a1 = S @ ones
 
     def solve1(b):
@@ -260,7 +261,7 @@ def plain_solver(S, rtol, symmetric):
     constant that best explains it (exact for a common leader translation)."""
     if not symmetric:
         return solver(S, rtol, False)
-    ml = load_pyamg().smoothed_aggregation_solver(S.tocsr(), symmetry="symmetric")
+    ml = pyamg.smoothed_aggregation_solver(S.tocsr(), symmetry="symmetric")
     ones = np.ones(S.shape[0])
     a1 = S @ ones
 
@@ -293,9 +294,3 @@ def columnwise(solve1):
 
     return solve
 
-
-def load_pyamg():
-    """pyamg, imported on first use."""
-    import pyamg  # lazy: pyamg's start-up (~60 ms), paid only by a system too large for LU
-
-    return pyamg

@@ -7,6 +7,7 @@ pyamg, its plain twin), instead of thousands of relaxation steps."""
 from __future__ import annotations
 
 import numpy as np
+import pyamg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -324,7 +325,7 @@ ELASTIC_LU_LIMIT = 2_000_000
 def _elastic_amg_solver(A, rtol, B):
     """Smoothed-aggregation AMG (near-nullspace B: the rigid-body modes) as
     a CG preconditioner, for the SPD elastic system."""
-    ml = amg.load_pyamg().smoothed_aggregation_solver(A.tocsr(), B=B, symmetry="symmetric")
+    ml = pyamg.smoothed_aggregation_solver(A.tocsr(), B=B, symmetry="symmetric")
 
     def solve(b):
         if not np.any(b):
