@@ -71,7 +71,7 @@ _TENSILE_NOTE = (
 )
 
 
-def _tensile(name, lattice, neighbours, description, threshold=6.0, speed=0.5, steps=150, saved=(1, 36, 37, 38, 40, 100), tracked=(), second=None, leaders=None, shape=None, fem_h=1.0):
+def _tensile(name, lattice, neighbours, description, threshold=6.0, speed=0.5, steps=150, saved=(1, 36, 37, 38, 40, 100), tracked=(), second=None, leaders=None, shape=None):
     L = _TENSILE_SIZE
     shape = shape or Rectangle(L, L)
     who = "the sites within half a spacing of the right edge"
@@ -100,7 +100,6 @@ def _tensile(name, lattice, neighbours, description, threshold=6.0, speed=0.5, s
         saved_steps=saved,
         tracked=tracked,
         figure_field="pe1",
-        fem=FEMSettings(h=fem_h),
     )
 
 
@@ -120,8 +119,7 @@ _ASTM_TRACKED = (Tracked("j=344", 130.0, 10.0), Tracked("j=354", 130.0, 20.0))
 
 
 def _astm(name, lattice, neighbours, rule, description, shape=ASTM_SHAPE, fracture=None, speed=_ASTM_SPEED, saved=(1, 40, 160, 2500), tracked=()):
-    g = 0.5 * (ASTM_SHAPE.dim("L0") - ASTM_SHAPE.dim("D"))
-    L0 = shape.bounds[2]
+    left, right = ASTM_SHAPE.grips()  # a rectangular sample of the same length has the same grips
     return Case(
         name=name,
         description=description + " " + _ASTM_NOTE.format(v=speed),
@@ -130,8 +128,8 @@ def _astm(name, lattice, neighbours, rule, description, shape=ASTM_SHAPE, fractu
         neighbours=neighbours,
         rule=rule,
         leaders=(
-            LeaderRegion("left grip", Box(xmax=g)),
-            LeaderRegion("right grip", Box(xmin=L0 - g), Program(velocity=(speed, 0.0), ramp_steps=_ASTM_PULL_STEPS)),
+            LeaderRegion("left grip", left),
+            LeaderRegion("right grip", right, Program(velocity=(speed, 0.0), ramp_steps=_ASTM_PULL_STEPS)),
         ),
         fracture=fracture,
         steps=_ASTM_PULL_STEPS + _ASTM_RELAX_STEPS,

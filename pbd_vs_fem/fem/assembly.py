@@ -165,11 +165,6 @@ class Assembler:
         return np.bincount(self._dofs, weights=local.ravel(), minlength=2 * self._N)
 
 
-def to_csr(space: Space, local: np.ndarray) -> sp.csr_matrix:
-    """Sum element matrices `local` (m, m, n_elements) into a CSR matrix."""
-    return Assembler(space).matrix(local)
-
-
 def tangent_local(space: Space, A: np.ndarray) -> np.ndarray:
     """Element matrices (m, m, ne) of ``int A_cjdl dv_c/dx_j du_d/dx_l``.
 
@@ -186,11 +181,6 @@ def internal_local(space: Space, P: np.ndarray) -> np.ndarray:
     n = space.dphi.shape[0]
     fe = np.einsum("cjeq,sjeq->sce", P * space.dx, space.dphi, optimize=True)
     return fe.reshape(2 * n, -1)
-
-
-def integrate(space: Space, f: np.ndarray) -> float:
-    """Integral of a quadrature-point field f (ne, nq)."""
-    return float(np.sum(f * space.dx))
 
 
 def body_force(space: Space, f) -> np.ndarray:

@@ -67,9 +67,3 @@ def neo_hookean_constants(E: float, nu: float, plane: str = "stress") -> tuple[f
         return lam, mu, True
     lam, mu = lame_parameters(E, nu, "stress")
     return lam, mu, False
-
-
-def lateral_ratio(nu: float, plane: str = "stress") -> float:
-    """-eps_yy / eps_xx under uniaxial stress in x: nu (stress), nu/(1-nu) (strain)."""
-    _check(1.0, nu, plane)
-    return nu if plane == "stress" else nu / (1.0 - nu)

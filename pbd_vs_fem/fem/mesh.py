@@ -190,15 +190,6 @@ def _tagged_mesh(p: np.ndarray, t: np.ndarray, regions: dict[str, Box], facets=N
     return mesh
 
 
-def tag_regions(mesh: skfem.MeshTri, regions: dict[str, Box]) -> skfem.MeshTri:
-    """The mesh with subdomains and boundaries named after `regions`.
-
-    An element belongs to a region when its centroid does; a boundary facet
-    when its midpoint does (exact on a mesh conforming to the boxes).
-    """
-    return _tagged_mesh(mesh.p, mesh.t, regions)
-
-
 def _deviation(shape, mesh: skfem.MeshTri) -> float:
     bf = mesh.boundaries["boundary"]
     ends = mesh.p[:, mesh.facets[:, bf]]
@@ -271,11 +262,6 @@ def mesh_shape(shape, h: float, regions: dict[str, Box] | None = None, mesher: s
     if n_est > 2e7:
         raise ValueError(f"mesh size h = {h!r} would give about {n_est:.1e} triangles; accepted: at most 2e7")
     return _mesh_cached(shape, h, boxes, mesher)
-
-
-def case_mesh(case, h: float) -> ShapeMesh:
-    """Mesh of a case's shape conforming to, and tagged with, its leader regions."""
-    return mesh_shape(case.shape, h, {r.name: r.region for r in case.leaders})
 
 
 def distorted_square(n: int, amplitude: float = 0.25, seed: int = 0, L: float = 1.0) -> skfem.MeshTri:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.comparisons.measures.energy import energy_scale, total_pe1
-from pbd_vs_fem.comparisons.measures.fields import follower_field, mirror_defect
+from pbd_vs_fem.comparisons.measures.fields import follower_field, mirror_map
 from pbd_vs_fem.comparisons.measures.fit import fit_nu
 from pbd_vs_fem.comparisons.measures.history import lag_curve
 from pbd_vs_fem.comparisons.measures.metrics import displacement_error, gauge_gradient, nu_gauge
@@ -135,12 +135,12 @@ def test_mirror_defect_of_the_held_pulled_strip():
     p = grid()  # x in [0, 20], mid-line x = 10
     d = 0.4
     u = np.column_stack([d * p[:, 0] / 20, 0.01 * np.cos(np.pi * (p[:, 0] - 10) / 20) * (p[:, 1] - 5)])
-    lr = mirror_defect(p, u, axis=0, centre=10.0, offset=(d, 0.0))
-    assert np.nanmax(np.abs(lr)) < 1e-12
-    ud = mirror_defect(p, u, axis=1, centre=5.0)
+    lr = mirror_map(p, axis=0, centre=10.0)
+    assert np.nanmax(np.abs(lr.defect(u, (d, 0.0)))) < 1e-12
+    ud = mirror_map(p, axis=1, centre=5.0).defect(u)
     assert np.nanmax(np.abs(ud)) < 1e-12
     u2 = u + np.column_stack([0.05 * p[:, 0] * (20 - p[:, 0]) / 100 * (p[:, 0] > 10), 0 * p[:, 0]])
-    assert np.nanmax(np.abs(mirror_defect(p, u2, axis=0, centre=10.0, offset=(d, 0.0)))) > 1e-3
+    assert np.nanmax(np.abs(lr.defect(u2, (d, 0.0)))) > 1e-3
 
 
 def test_lag_curve_distances():
@@ -171,8 +171,6 @@ def test_fit_of_a_flat_curve_is_not_identifiable():
 
 
 def test_mirror_map_interpolates_linear_fields_exactly_off_the_sites():
-    from pbd_vs_fem.comparisons.measures.fields import mirror_map
-
     p = grid()
     mm = mirror_map(p, axis=0, centre=10.25)  # mirror points fall between sites
     u = np.column_stack([2 * p[:, 0] + p[:, 1], -p[:, 1]])

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.comparisons.measures import stencil as st
@@ -40,7 +42,7 @@ def test_rectangular_lattice_distance_is_exact():
 
 
 def test_navier_map_by_hand():
-    D = st.navier_coefficients([1, 2, 3, 4, 5, 6])
+    D = (st.navier_matrix() @ np.arange(1.0, 7.0)).reshape(2, 2, 3)
     assert np.array_equal(D[0, 0], [1, 4, 10]) and np.array_equal(D[1, 1], [4, 2, 12])
     assert np.array_equal(D[0, 1], [5, 6, 7]) and np.array_equal(D[1, 0], D[0, 1])
     C, dist = st.fit_elastic(D)
@@ -93,6 +95,36 @@ def test_pseudo_energy_stiffness_and_its_finite_row_bias():
     assert hx["C66"] == pytest.approx(hx["C11"] / 3)
 
 
+def reproduction_error(model, field) -> float:
+    """How well the rule's equilibrium reproduces a given field.
+
+    The field (a function of reference points (M, 2) -> (M, 2)) is imposed
+    on every body site whose stencil reaches beyond the followers (the
+    leaders, and the sites next to the frame or a leader); the rule's
+    equilibrium is solved for the rest. Returns the largest error there
+    over the field's largest value. For a field that solves the nearest
+    Navier problem of a rule at elastic distance 0 this is the lattice's
+    truncation error: O((a / L)^2) for a centrosymmetric stencil.
+    """
+    A, c = st.stacked_operator(model)
+    n, N = model.n_body, model.n_sites
+    ref = np.asarray(model.reference, dtype=float)
+    inner = np.zeros(n, dtype=bool)
+    inner[st.interior_sites(model)] = True
+    exact = np.asarray(field(ref), dtype=float)
+    u = np.concatenate([exact[:, 0], exact[:, 1]])
+    body_rows = np.concatenate([np.arange(n), N + np.arange(n)])
+    free = np.concatenate([inner, inner])
+    unk = body_rows[free]
+    known = np.setdiff1d(np.arange(2 * N), unk)
+    Ar = A.tocsr()
+    rows = np.flatnonzero(free)  # rows of A of the free unknowns
+    Aff = Ar[rows][:, unk]
+    rhs = Ar[rows][:, known] @ u[known] + c[rows]
+    sol = spla.spsolve((sp.identity(len(unk), format="csc") - Aff).tocsc(), rhs)
+    return float(np.abs(sol - u[unk]).max() / np.abs(exact).max())
+
+
 def _harmonic(L):
     def f(p):
         X, Y = p[:, 0] / L, p[:, 1] / L
@@ -107,7 +139,7 @@ def test_navier_solution_is_reproduced_at_second_order(lattice, sides, order):
     # stencil's truncation, a^2/12 (u_xxxx + u_yyyy), is O(a^2); the
     # hexagonal one's, a^2/16 Laplacian^2 u + O(a^4), vanishes on harmonic
     # fields, so there the order is 4.
-    errs = [st.reproduction_error(build_model(st.probe_case(Lattice(lattice), side=L)), _harmonic(L)) for L in sides]
+    errs = [reproduction_error(build_model(st.probe_case(Lattice(lattice), side=L)), _harmonic(L)) for L in sides]
     orders = np.log2(np.array(errs[:-1]) / errs[1:])
     assert orders[-1] == pytest.approx(order, abs=0.25), (errs, orders)
     assert orders[-1] > orders[0] - 0.05  # approaching the order from the pre-asymptotic side

@@ -3,9 +3,9 @@ import pytest
 import scipy.sparse as sp
 import skfem
 
-from pbd_vs_fem.fem.assembly import Assembler, make_space, tangent_local, to_csr
+from pbd_vs_fem.fem.assembly import Assembler, make_space, tangent_local
 from pbd_vs_fem.fem.linear import stiffness_parts
-from pbd_vs_fem.fem.material import lame_3d, lame_parameters, lateral_ratio, neo_hookean_constants
+from pbd_vs_fem.fem.material import lame_3d, lame_parameters, neo_hookean_constants
 from pbd_vs_fem.fem.mesh import distorted_square
 from pbd_vs_fem.fem.solvers import rigid_body_modes
 
@@ -14,7 +14,6 @@ def test_lame_parameters_known_values():
     assert lame_parameters(1.0, 1 / 3, "stress") == pytest.approx((0.375, 0.375))
     assert lame_parameters(1.0, 1 / 3, "strain") == pytest.approx((0.75, 0.375))
     assert lame_3d(2.0, 0.25) == pytest.approx((0.8, 0.8))
-    assert lateral_ratio(0.3, "strain") == pytest.approx(0.3 / 0.7)
     # a 2D material may be auxetic or have nu above 1/2 in plane stress
     lam, mu = lame_parameters(1.0, -0.5, "stress")
     assert lam < 0 < lam + mu
@@ -87,7 +86,7 @@ def test_isotropic_tangent_assembles_to_the_linear_stiffness():
     d = np.eye(2)
     C = (lam * np.einsum("ij,kl->ijkl", d, d) + mu * (np.einsum("ik,jl->ijkl", d, d) + np.einsum("il,jk->ijkl", d, d)))
     A = np.broadcast_to(C[..., None, None], (2, 2, 2, 2, m.nelements, space.dx.shape[1])).copy()
-    K = to_csr(space, tangent_local(space, A))
+    K = Assembler(space).matrix(tangent_local(space, A))
     ref = stiffness_parts(space).combine(lam, mu)
     assert abs(K - ref).max() < 1e-12 * abs(ref).max()
     assert abs(K - 2 * ref).max() > 0.1 * abs(ref).max()  # and the comparison can fail

@@ -5,7 +5,7 @@ import pytest
 
 from pbd_vs_fem.fem.assembly import make_space, traction
 from pbd_vs_fem.fem.linear import energy_density, stiffness_parts, strain
-from pbd_vs_fem.fem.material import lame_parameters, lateral_ratio
+from pbd_vs_fem.fem.material import lame_parameters
 from pbd_vs_fem.fem.mesh import distorted_square
 from pbd_vs_fem.fem.solvers import solve_dirichlet
 
@@ -60,7 +60,7 @@ def test_traction_patch_uniaxial(mesh, order, plane):
     eps = strain(space, u)
     Eeff = E if plane == "stress" else E / (1 - nu * nu)
     exx = s0 / Eeff
-    eyy = -lateral_ratio(nu, plane) * exx
+    eyy = -(nu if plane == "stress" else nu / (1 - nu)) * exx  # -eps_yy / eps_xx under uniaxial stress
     assert np.max(np.abs(eps[0, 0] - exx)) < 1e-13
     assert np.max(np.abs(eps[1, 1] - eyy)) < 1e-13
     assert np.max(np.abs(eps[0, 1])) < 1e-13

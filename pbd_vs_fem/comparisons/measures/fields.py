@@ -94,7 +94,13 @@ class MirrorMap:
         return out
 
     def defect(self, u, offset=(0.0, 0.0)) -> np.ndarray:
-        """``u(p) - R u(m(p)) - offset`` (M, 2); see `mirror_defect`."""
+        """How far a site field u (M, 2) is from mirror symmetry:
+        ``u(p) - R u(m(p)) - offset``, R the reflection of vectors matching
+        the mirror m. A field symmetric under the problem's symmetry has
+        defect 0; `offset` is the rigid motion the mirror adds (for a strip
+        held at one end and pulled by d at the other, mirrored about its
+        middle, ``offset = (d, 0)``). NaN rows where the mirror point falls
+        outside the sites' hull."""
         r = np.ones(2)
         r[self.axis] = -1.0
         return np.asarray(u, dtype=float) - self.mirrored(u) * r - np.asarray(offset, dtype=float)
@@ -125,21 +131,3 @@ def mirror_map(points, *, axis: int, centre: float) -> MirrorMap:
     l2 = ((b[:, 0] - a[:, 0]) * (m[:, 1] - a[:, 1]) - (m[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / det
     w = np.column_stack([1.0 - l1 - l2, l1, l2])
     return MirrorMap(int(axis), float(centre), v, w, inside)
-
-
-def mirror_defect(points, u, *, axis: int, centre: float, offset=(0.0, 0.0)) -> np.ndarray:
-    """How far a site field is from mirror symmetry about a line.
-
-    For the mirror ``x_axis -> 2 centre - x_axis`` (R the matching
-    reflection of vectors), a field symmetric under the problem's symmetry
-    satisfies ``u(p) = R u(m(p)) + offset``; `offset` is the rigid motion the
-    mirror adds (for a strip held at one end and pulled by d at the other,
-    mirrored about its middle, ``offset = (d, 0)``). The field at the mirror
-    points is linearly interpolated over a Delaunay triangulation of the
-    sites, so the sites need not map onto sites.
-
-    Returns the defect (M, 2); rows whose mirror point falls outside the
-    sites' hull are NaN. For many fields on the same sites, build a
-    `mirror_map` once.
-    """
-    return mirror_map(points, axis=axis, centre=centre).defect(u, offset)

@@ -9,7 +9,7 @@ the same estimator on the PBD field and on the FEM field.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,9 +34,6 @@ class ErrorStats:
     rms_y: float
     max_x: float
     max_y: float
-
-    def as_dict(self, prefix: str = "error_") -> dict:
-        return {prefix + k: v for k, v in asdict(self).items()}
 
 
 def displacement_error(u_a, u_b, scale: float) -> ErrorStats:

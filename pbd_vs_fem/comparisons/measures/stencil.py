@@ -17,7 +17,7 @@ grad u with e = x0_k - x0_j, gives, per block (alpha, beta) of A
 
 Where M0 and M1 vanish the rule's continuum equilibrium is D : grad grad u
 = 0. An elastic operator (Navier, C with major and minor symmetry) has the
-coefficient array `navier_coefficients(C)`: blocks
+coefficient array ``navier_matrix() @ C``: blocks
 (x, x) = [C11, C66, 2 C16], (x, y) = (y, x) = [C16, C26, C12 + C66],
 (y, y) = [C66, C22, 2 C26]. The nearest elastic operator is the least-squares
 fit of that linear map (6 unknowns) to D's 12 coefficients in the
@@ -51,7 +51,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ...case import Case, Lattice, LeaderRegion, Neighbours, Rule
 from ...geometry import Box, Rectangle
@@ -148,11 +147,6 @@ def navier_matrix() -> np.ndarray:
         N[a, b, 0, C16] = 1; N[a, b, 1, C26] = 1; N[a, b, 2, C12] = 1; N[a, b, 2, C66] = 1
     N[1, 1, 0, C66] = 1; N[1, 1, 1, C22] = 1; N[1, 1, 2, C26] = 2
     return N.reshape(12, 6)
-
-
-def navier_coefficients(C) -> np.ndarray:
-    """The (2, 2, 3) coefficient array of the Navier operator of Voigt C."""
-    return (navier_matrix() @ np.asarray(C, dtype=float)).reshape(2, 2, 3)
 
 
 def mandel(C) -> np.ndarray:
@@ -328,34 +322,3 @@ def probe_case(lattice: Lattice, neighbours: Neighbours = Neighbours(), rule: Ru
         name="stencil_probe", description="stencil probe", shape=Rectangle(side, side), lattice=lattice,
         neighbours=neighbours, rule=rule, steps=1, leaders=(LeaderRegion("held", Box(xmax=0.5 * lattice.a)),),
     )
-
-
-def reproduction_error(model, field) -> float:
-    """How well the rule's equilibrium reproduces a given field.
-
-    The field (a function of reference points (M, 2) -> (M, 2)) is imposed
-    on every body site whose stencil reaches beyond the followers (the
-    leaders, and the sites next to the frame or a leader); the rule's
-    equilibrium is solved for the rest. Returns the largest error there
-    over the field's largest value. For a field that solves the nearest
-    Navier problem of a rule at elastic distance 0 this is the lattice's
-    truncation error: O((a / L)^2) for a centrosymmetric stencil.
-    """
-    A, c = stacked_operator(model)
-    n, N = model.n_body, model.n_sites
-    ref = np.asarray(model.reference, dtype=float)
-    inner = np.zeros(n, dtype=bool)
-    inner[interior_sites(model)] = True
-    exact = np.asarray(field(ref), dtype=float)
-    u = np.concatenate([exact[:, 0], exact[:, 1]])
-    body_rows = np.concatenate([np.arange(n), N + np.arange(n)])
-    free = np.concatenate([inner, inner])
-    unk = body_rows[free]
-    known = np.setdiff1d(np.arange(2 * N), unk)
-    Ar = A.tocsr()
-    rows = np.flatnonzero(free)  # rows of A of the free unknowns
-    Aff = Ar[rows][:, unk]
-    rhs = Ar[rows][:, known] @ u[known] + c[rows]
-    I = sp.identity(len(unk), format="csc")
-    sol = spla.spsolve((I - Aff).tocsc(), rhs)
-    return float(np.abs(sol - u[unk]).max() / np.abs(exact).max())
