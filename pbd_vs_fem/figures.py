@@ -117,9 +117,9 @@ def _panel_height(n_cols: int, aspect: float, width: float) -> float:
     return (width - _ROW_MARGIN) / n_cols / max(aspect, 1e-12)
 
 
-def panel_columns(n: int, aspect: float, width: float = PAGE_WIDTH) -> int:
+def panel_columns(n: int, aspect: float) -> int:
     """How many of `n` panels, each `aspect` (width / height) wide, share a
-    row of a figure `width` inches wide: of the counts whose panels are at
+    row of a figure `PAGE_WIDTH` inches wide: of the counts whose panels are at
     least `MIN_PANEL_HEIGHT` high and whose figure fits `PAGE_HEIGHT`, the
     one leaving the fewest empty cells, then the most columns; failing that
     the fewest columns that fit the page with panels at least
@@ -127,17 +127,17 @@ def panel_columns(n: int, aspect: float, width: float = PAGE_WIDTH) -> int:
     counts = range(1, min(n, MAX_COLUMNS) + 1)
 
     def height(c):
-        return -(-n // c) * (_panel_height(c, aspect, width) + _ROW_GAP) + 0.6
+        return -(-n // c) * (_panel_height(c, aspect, PAGE_WIDTH) + _ROW_GAP) + 0.6
 
-    fits = [c for c in counts if _panel_height(c, aspect, width) >= MIN_PANEL_HEIGHT and height(c) <= PAGE_HEIGHT]
+    fits = [c for c in counts if _panel_height(c, aspect, PAGE_WIDTH) >= MIN_PANEL_HEIGHT and height(c) <= PAGE_HEIGHT]
     if fits:
         return min(fits, key=lambda c: (-(-n // c) * c - n, -c))
-    low = [c for c in counts if _panel_height(c, aspect, width) >= LOW_PANEL_HEIGHT and height(c) <= PAGE_HEIGHT]
+    low = [c for c in counts if _panel_height(c, aspect, PAGE_WIDTH) >= LOW_PANEL_HEIGHT and height(c) <= PAGE_HEIGHT]
     return min(low) if low else 1
 
 
-def panel_grid(n: int, span, colour_bar: bool = True, width: float = PAGE_WIDTH):
-    """A figure `width` inches wide with a grid of `n` panels, each to show
+def panel_grid(n: int, span, colour_bar: bool = True):
+    """A figure `PAGE_WIDTH` inches wide with a grid of `n` panels, each to show
     `span` (dx, dy) at equal aspect; its height follows from the panels'
     aspect (`fit_panels` makes it exact once the panels are drawn). The
     caller gives every panel the same limits: one x and one y scale. (The
@@ -145,10 +145,10 @@ def panel_grid(n: int, span, colour_bar: bool = True, width: float = PAGE_WIDTH)
     against every sibling's at each layout, an eight-panel figure's layout
     cost three times over, measured.) Returns (fig, axes (rows, cols))."""
     dx, dy = (max(float(v), 1e-12) for v in span)
-    ncol = panel_columns(n, dx / dy, width)
+    ncol = panel_columns(n, dx / dy)
     nrow = -(-n // ncol)
-    panel = _panel_height(ncol, dx / dy, width + (0.0 if colour_bar else 0.6))
-    return figure(nrow, ncol, figsize=(width, nrow * (panel + _ROW_GAP) + 0.6), squeeze=False)
+    panel = _panel_height(ncol, dx / dy, PAGE_WIDTH + (0.0 if colour_bar else 0.6))
+    return figure(nrow, ncol, figsize=(PAGE_WIDTH, nrow * (panel + _ROW_GAP) + 0.6), squeeze=False)
 
 
 def panel_labels_outer(axes, n: int) -> None:
@@ -177,7 +177,7 @@ def panel_labels_outer(axes, n: int) -> None:
         fig.supylabel(ylabel, fontsize=size)
 
 
-def fit_panels(fig, panels, rounds: int = 2) -> None:
+def fit_panels(fig, panels) -> None:
     """Set the height of `fig` (its width kept) so that its equal-aspect
     `panels` fill their layout cells: no band above or below a panel that
     its aspect leaves empty.
@@ -191,7 +191,7 @@ def fit_panels(fig, panels, rounds: int = 2) -> None:
     if engine is None:
         return
     engine.execute(fig)
-    for _ in range(rounds):
+    for _ in range(2):
         engine.execute(fig)
         w, h = fig.get_size_inches()
         slack = {}
@@ -209,13 +209,13 @@ def fit_panels(fig, panels, rounds: int = 2) -> None:
 THUMBNAIL_WIDTH = 400
 
 
-def thumbnail_dpi(fig, width: int = THUMBNAIL_WIDTH) -> int:
+def thumbnail_dpi(fig) -> int:
     """The resolution (72 at least) at which `fig`, saved whole (no tight
-    box), is at least `width` pixels wide."""
-    return max(72, int(-(-(width + 0.5) // fig.get_figwidth())))
+    box), is at least `THUMBNAIL_WIDTH` pixels wide."""
+    return max(72, int(-(-(THUMBNAIL_WIDTH + 0.5) // fig.get_figwidth())))
 
 
-def coordinate_labels(ax, configuration: str = "reference", unit: str = UNIT, compact: bool = False) -> None:
+def coordinate_labels(ax, configuration: str = "reference", compact: bool = False) -> None:
     """Label x and y as coordinates of the reference or deformed configuration.
 
     `compact` (flat panels of a long specimen, too low for a long y label)
@@ -224,11 +224,11 @@ def coordinate_labels(ax, configuration: str = "reference", unit: str = UNIT, co
     if configuration not in ("reference", "deformed"):
         raise ValueError(f"configuration must be 'reference' or 'deformed', got {configuration!r}")
     if compact:
-        ax.set_xlabel(f"{configuration} x; y likewise ({unit})")
+        ax.set_xlabel(f"{configuration} x; y likewise ({UNIT})")
         ax.set_ylabel("y")
     else:
-        ax.set_xlabel(f"{configuration} x ({unit})")
-        ax.set_ylabel(f"{configuration} y ({unit})")
+        ax.set_xlabel(f"{configuration} x ({UNIT})")
+        ax.set_ylabel(f"{configuration} y ({UNIT})")
 
 
 def colorbar(fig, mappable, ax, label: str, **kw):
@@ -313,7 +313,7 @@ def save(fig, path, vector: bool = True, dpi: int = DPI) -> Path:
     return path
 
 
-def saved_files(png: Path, vector: bool = True) -> list[Path]:
-    """The files `save` wrote for the PNG `png`."""
+def saved_files(png: Path) -> list[Path]:
+    """The files `save` (with its vector default) wrote for the PNG `png`."""
     png = Path(png)
-    return [png, png.with_suffix("." + VECTOR)] if vector and not _RASTER_ONLY.get() else [png]
+    return [png] if _RASTER_ONLY.get() else [png, png.with_suffix("." + VECTOR)]

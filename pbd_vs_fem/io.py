@@ -52,7 +52,7 @@ def _file_mode() -> int:
 
 
 @contextlib.contextmanager
-def atomic_path(path, suffix: str | None = None) -> Iterator[Path]:
+def atomic_path(path) -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it to `path` on success.
 
     The temporary name keeps the file's suffix (some writers pick the format
@@ -61,8 +61,7 @@ def atomic_path(path, suffix: str | None = None) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    suffix = path.suffix if suffix is None else suffix
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".part" + suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".part" + path.suffix, dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)
     try:
@@ -496,15 +495,14 @@ def stage(text: str) -> None:
     PROGRESS.info(text)
 
 
-def progress_wanted(stream=None) -> bool:
-    """Whether progress lines go to `stream` (default standard error): on
-    a terminal, unless `PROGRESS_ENV` says otherwise."""
+def progress_wanted() -> bool:
+    """Whether progress lines go to standard error: on a terminal, unless
+    `PROGRESS_ENV` says otherwise."""
     forced = os.environ.get(PROGRESS_ENV, "").strip()
     if forced in ("0", "1"):
         return forced == "1"
-    stream = sys.stderr if stream is None else stream
     try:
-        return stream is not None and stream.isatty()
+        return sys.stderr is not None and sys.stderr.isatty()
     except (AttributeError, ValueError):  # no such method, or closed
         return False
 

@@ -391,7 +391,6 @@ class LinearCaseSolver:
         check_method(method)
         fem = case.fem
         material = LinearMaterial(*lame_parameters(E, fem.nu, fem.plane))
-        t0 = time.perf_counter()
         self.case, self.nu, self.order, self.h, self.plane, self.E = case, fem.nu, fem.order, float(fem.h), fem.plane, E
         self._setup = setup = _setup(case)
         family = _family(setup, method)
@@ -407,7 +406,6 @@ class LinearCaseSolver:
         self._U, self._G = U, G
         self._material = material
         self.method = family.method
-        self.setup_seconds = time.perf_counter() - t0
 
     @property
     def n_dofs(self) -> int:

@@ -1,9 +1,9 @@
 """The star searches of `fem.placement`, in plain Python: each vertex
 moved in turn, one at a time, to where the worst triangle of its star is
 best. The search does not vectorise (every move changes its neighbours'
-stars); `fem.fast.star_search` is the same code compiled by numba, which
-the placement takes where numba is installed, and the tests compare the
-two."""
+stars); `fem.fast.star_search` compiles these very functions with numba,
+which the placement takes where numba is installed, and the tests compare
+the two."""
 
 from __future__ import annotations
 
