@@ -56,43 +56,31 @@ def describe(what: str, example: str, writes: str | None = None) -> dict:
 
 
 # ---------------------------------------------------------- argument types ---
-def positive_int(name):
+def _checked(name, convert, ok, accepted: str):
+    """An argparse type: `convert` the text, then refuse a value not `ok`,
+    saying `name` must be `accepted`."""
     def conv(s):
         try:
-            v = int(s)
+            v = convert(s)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {s!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {v}")
+            raise argparse.ArgumentTypeError(f"{name} must be {accepted}, got {s!r}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"{name} must be {accepted}, got {v}")
         return v
 
     return conv
+
+
+def positive_int(name):
+    return _checked(name, int, lambda v: v >= 1, "an integer >= 1")
 
 
 def nonneg_int(name):
-    def conv(s):
-        try:
-            v = int(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {s!r}") from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {v}")
-        return v
-
-    return conv
+    return _checked(name, int, lambda v: v >= 0, "an integer >= 0")
 
 
 def positive_float(name):
-    def conv(s):
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number > 0, got {s!r}") from None
-        if not (v > 0 and math.isfinite(v)):
-            raise argparse.ArgumentTypeError(f"{name} must be a number > 0, got {v}")
-        return v
-
-    return conv
+    return _checked(name, float, lambda v: v > 0 and math.isfinite(v), "a number > 0")
 
 
 #: The Poisson ratios a 2D isotropic material accepts, by plane (`PLANES`):

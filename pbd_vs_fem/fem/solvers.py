@@ -31,14 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..fast.pardiso import (  # noqa: F401  (re-exported: the solvers' interface)
-    PARDISO_THREADS_MIN,
-    NotPositiveDefinite,
-    Pardiso,
-    pardiso_available,
-    pardiso_threads,
-    upper_triangle,
-)
+from ..fast.pardiso import NotPositiveDefinite, Pardiso, pardiso_available, upper_triangle
 
 METHODS = ("auto", "direct", "amg", "pardiso")
 #: Measured (benchmarks/bench_fem.py, ASTM Type I, P1, one solve): SuperLU's

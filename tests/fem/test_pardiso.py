@@ -124,11 +124,11 @@ def test_thread_count_one_when_small_every_core_when_large_never_the_load(monkey
     monkeypatch.setattr(PD.os, "cpu_count", lambda: 4)
     for load in (0.0, 3.2, 9.0):  # the load never changes the count (nor, so, the bits)
         monkeypatch.setattr(PD.os, "getloadavg", lambda load=load: (load, load, load), raising=False)
-        assert S.pardiso_threads(S.PARDISO_THREADS_MIN - 1) == 1
-        assert S.pardiso_threads(S.PARDISO_THREADS_MIN) == 4
-        assert S.pardiso_threads(10**6) == 4
+        assert PD.pardiso_threads(PD.PARDISO_THREADS_MIN - 1) == 1
+        assert PD.pardiso_threads(PD.PARDISO_THREADS_MIN) == 4
+        assert PD.pardiso_threads(10**6) == 4
     monkeypatch.setenv("MKL_NUM_THREADS", "3")
-    assert S.pardiso_threads(10) is None and S.pardiso_threads(10**6) is None
+    assert PD.pardiso_threads(10) is None and PD.pardiso_threads(10**6) is None
 
 
 @needs_mkl
