@@ -72,7 +72,6 @@ def run_case(
     every: int | None = None,
     equilibrium: bool = False,
     figures: bool = True,
-    progress: bool | None = None,
     max_memory: int | None = None,
     allow_inversion: bool = False,
 ) -> list[str]:
@@ -91,7 +90,7 @@ def run_case(
     run had reached, are written as a partial run (`write_partial`: beside
     a finished run at `out`, which is kept), then the error
     (`NumericalError`, or the interrupt, saying what was kept) is raised.
-    `progress` (the step bar): None shows it on a terminal only.
+    The step bar shows on a terminal only (`io.progress_wanted`).
 
     Returns the lines of a short summary.
     """
@@ -100,10 +99,10 @@ def run_case(
                          "only); accepted: one of the two")
     with claim_output(out):
         return _run_claimed(case, out, steps=steps, every=every, equilibrium=equilibrium, figures=figures,
-                            progress=progress, max_memory=max_memory, allow_inversion=allow_inversion)
+                            max_memory=max_memory, allow_inversion=allow_inversion)
 
 
-def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max_memory, allow_inversion):
+def _run_claimed(case, out, *, steps, every, equilibrium, figures, max_memory, allow_inversion):
     """`run_case` once the output directory is claimed."""
     n_steps = case.steps if steps is None else steps
     every = None if equilibrium else (default_every(n_steps) if every is None else every)
@@ -148,7 +147,7 @@ def _run_claimed(case, out, *, steps, every, equilibrium, figures, progress, max
             with np.errstate(over="ignore", invalid="ignore"):
                 if large:
                     stage(f"stepping {model.n_sites:,} sites, {n_steps:,} steps")
-                bar = progress if progress is not None else (None if progress_wanted() else False)  # a terminal's
+                bar = None if progress_wanted() else False  # a terminal's
                 traj = pbd.run(model, steps=n_steps, every=every, save_steps=True, progress=bar)
         except (pbd.NumericalError, KeyboardInterrupt) as err:
             partial = getattr(err, "partial", None)

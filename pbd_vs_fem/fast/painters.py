@@ -85,13 +85,13 @@ def idle_cores() -> float:
         return float(_cores())
 
 
-def start(warm=(), max_jobs: int | None = None) -> "Painters | None":
+def start(warm=()) -> "Painters | None":
     """A started `Painters` (its painter importing the modules named in
     `warm`), or None where `available()` says no or the load leaves less
     than `IDLE_CORES_MIN` idle."""
     if not available() or (os.environ.get(ENV) != "1" and idle_cores() < IDLE_CORES_MIN):
         return None
-    return Painters(warm=warm, max_jobs=max_jobs)
+    return Painters(warm=warm)
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -204,8 +204,8 @@ class Painters:
     """The painter process and the jobs sent to it; see the module
     docstring. Use `start()` (None where painters are not available)."""
 
-    def __init__(self, warm=(), max_jobs: int | None = None):
-        self.max_jobs = int(max_jobs or max(1, min(MAX_JOBS, _cores())))
+    def __init__(self, warm=()):
+        self.max_jobs = max(1, min(MAX_JOBS, _cores()))
         self._dir = Path(tempfile.mkdtemp(prefix="pbd-vs-fem-figures-"))
         self.jobs: dict[int, tuple] = {}
         self.failed: dict[int, str] = {}

@@ -307,12 +307,11 @@ def domain_case(model, clamp: str = "box", domain: str = "shape"):
     return case if domain == "shape" else dataclasses.replace(case, shape=cells_domain(model))
 
 
-def continuum_limit(model, leader_displacements=None, h: float | None = None,
-                    clamp: str = "box", domain: str = DOMAIN) -> ContinuumSolution:
+def continuum_limit(model, h: float | None = None, clamp: str = "box", domain: str = DOMAIN) -> ContinuumSolution:
     """The continuum limit of `model`'s rule on its case's shape (or the
     lattice's own, `domain`), the leaders' Dirichlet data ending where
     `clamp` says (`clamp_case`)."""
-    return solve(domain_case(model, clamp, domain), continuum_operator(model), leader_displacements, h)
+    return solve(domain_case(model, clamp, domain), continuum_operator(model), h=h)
 
 
 def lattice_error(model, positions, h: float | None = None, clamp: str = "box", domain: str = DOMAIN) -> float:
@@ -366,8 +365,7 @@ def clamp_case(model, clamp: str = "half"):
     return dataclasses.replace(case, leaders=tuple(out))
 
 
-def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "box",
-                domain: str = DOMAIN) -> dict:
+def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "box") -> dict:
     """The comparison's error split in two, over the follower sites:
     ``error_rms_lattice`` (PBD equilibrium against the rule's continuum
     limit, on the case's shape with the same clamp line as the FEM by
@@ -383,7 +381,7 @@ def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "b
         return {"error_rms_lattice": nan, "error_rms_model": nan,
                 "continuum_note": f"no linear continuum limit of the votes' form ({why})"}
     try:
-        sol = continuum_limit(model, h=h, clamp=clamp, domain=domain)
+        sol = continuum_limit(model, h=h, clamp=clamp)
     except ValueError as e:
         return {"error_rms_lattice": nan, "error_rms_model": nan, "continuum_note": " ".join(str(e).split())}
     uc = sol.at(sites.points)

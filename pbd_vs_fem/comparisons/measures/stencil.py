@@ -101,12 +101,10 @@ def _force_form(model, A, c):
     return (I + S @ (A - I)).tocsr(), S @ c
 
 
-def moments(model, A=None, c=None) -> Moments:
+def moments(model) -> Moments:
     """Moments of the stacked operator about each body site (vectorised:
     A applied to the coordinate monomials)."""
-    if A is None:
-        A, c = stacked_operator(model)
-        A, c = _force_form(model, A, c)
+    A, c = _force_form(model, *stacked_operator(model))
     n, N = model.n_body, model.n_sites
     x0 = np.asarray(model.reference, dtype=float)
     xj = x0[:n]

@@ -129,10 +129,10 @@ def submit(painters, comp, out, names=None) -> list[str]:
     return [name for name, *_ in jobs]
 
 
-def draw_here(comp, out, names=None) -> list[str]:
-    """Draw and save the figures of `comp` in `names` in this process;
-    returns the names drawn."""
-    jobs = figure_jobs(comp, out, names)
+def draw_here(comp, out) -> list[str]:
+    """Draw and save the figures of `comp` in this process; returns the
+    names drawn."""
+    jobs = figure_jobs(comp, out)
     for _, draw, data, path in jobs:
         figures.save(resolve(draw)(data), path, dpi=figures.DPI)
     return [name for name, *_ in jobs]

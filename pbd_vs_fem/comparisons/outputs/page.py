@@ -34,15 +34,16 @@ def slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
 
 
-def embedded_png(path: Path, width: int = EMBED_WIDTH, colours: int = EMBED_COLOURS) -> bytes:
-    """The figure reduced to `width` pixels and a `colours`-entry palette
-    (octree, no dithering): the page stays light, the full figure is one
-    click away."""
+def embedded_png(path: Path) -> bytes:
+    """The figure reduced to `EMBED_WIDTH` pixels and an `EMBED_COLOURS`-entry
+    palette (octree, no dithering): the page stays light, the full figure is
+    one click away."""
+    width = EMBED_WIDTH
     with Image.open(path) as im:
         im = im.convert("RGB")
         if im.width > width:
             im = im.resize((width, max(1, round(im.height * width / im.width))), Image.LANCZOS)
-        im = im.quantize(colors=colours, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+        im = im.quantize(colors=EMBED_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
         buf = _io.BytesIO()
         im.save(buf, format="PNG", optimize=True)
     return buf.getvalue()
