@@ -45,6 +45,7 @@ from ...geometry import Box, Polygon
 from ...pbd import lattice as lat, rules
 from ...pbd.model import FOLLOWER
 from . import stencil as st
+from .metrics import rms_distance
 
 
 @dataclass(frozen=True)
@@ -322,9 +323,7 @@ def lattice_error(model, positions, h: float | None = None, clamp: str = "box", 
     ref = np.asarray(model.reference, dtype=float)
     fol = kind == FOLLOWER
     u = np.asarray(positions, dtype=float)[fol] - ref[fol]
-    uc = sol.at(ref[fol])
-    scale = model.case.max_leader_displacement()
-    return float(math.sqrt(np.mean(np.sum((u - uc) ** 2, axis=1))) / scale)
+    return rms_distance(u, sol.at(ref[fol]), model.case.max_leader_displacement())
 
 
 #: Clamp-line conventions: where a leader region's Dirichlet data ends.
@@ -385,8 +384,4 @@ def error_split(model, sites, u_fem_fit, scale: float, h: float, clamp: str = "b
     except ValueError as e:
         return {"error_rms_lattice": nan, "error_rms_model": nan, "continuum_note": " ".join(str(e).split())}
     uc = sol.at(sites.points)
-
-    def rms(a, b):
-        return float(math.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) / scale)
-
-    return {"error_rms_lattice": rms(sites.u, uc), "error_rms_model": rms(uc, u_fem_fit)}
+    return {"error_rms_lattice": rms_distance(sites.u, uc, scale), "error_rms_model": rms_distance(uc, u_fem_fit, scale)}

@@ -17,6 +17,7 @@ from ... import pbd as _pbd
 from ...case import Case
 from ...fem import interpolate, linear, mesh, problem
 from ...pbd import inversion, rules
+from .metrics import rms_distance
 
 
 def pbd():
@@ -168,7 +169,6 @@ class FEMField:
                 u = self.at(d, nu)
             except RuntimeError:  # a Newton solve that cannot reach the load at this ν
                 return float("inf")
-            diff = u_pbd - u
-            return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
+            return rms_distance(u_pbd, u, scale)
 
         return err

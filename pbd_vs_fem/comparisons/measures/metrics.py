@@ -36,6 +36,12 @@ class ErrorStats:
     max_y: float
 
 
+def rms_distance(u_a, u_b, scale: float) -> float:
+    """``sqrt(mean |u_a - u_b|^2) / scale`` of two fields (M, 2) on the same sites."""
+    d = np.asarray(u_a, dtype=float) - np.asarray(u_b, dtype=float)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))) / scale)
+
+
 def displacement_error(u_a, u_b, scale: float) -> ErrorStats:
     """Normalised disagreement of two displacement fields (M, 2) on the same sites.
 
