@@ -441,8 +441,7 @@ def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SE
     return q, t
 
 
-def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=SWEEPS,
-                     steps=STEPS, report=None, ratio_rounds=None):
+def placed_triangles(shape, V, S, nb, h):
     """Vertices (N, 2) and counter-clockwise triangles (M, 3) of the PSLG (V, S)."""
     P, dist, n_corner = placed_points(shape, V, S, nb, h)
     nv = len(V)
@@ -456,8 +455,7 @@ def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SE
     # pull them off the bisectors), and move in the max-min search
     free_odt = free.copy()
     free_odt[nv:nv + n_corner] = False
-    q, _ = smooth(q, _triangulate(q, S), S, free, free_odt, odt_rounds, search_rounds,
-                  RATIO_ROUNDS if ratio_rounds is None else ratio_rounds, sweeps, steps, report=report)
+    q, _ = smooth(q, _triangulate(q, S), S, free, free_odt)
     P = P.copy()
     P[sub] = q
     return P, _triangulate(P, S)
