@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Program, Rule
+from pbd_vs_fem.case import Case, LeaderRegion, Lattice, Neighbours, Rule
 from pbd_vs_fem.comparisons.measures import stencil as st
 from pbd_vs_fem.comparisons.measures.energy import total_pe1
 from pbd_vs_fem.geometry import Box, Rectangle
