@@ -141,26 +141,24 @@ class FEMSolution:
         """The vector CellBasis (P1 or P2) that `u` lives in (built on first use)."""
         return self.space.vector
 
-    def displacement_at(self, points, outside: str = "raise", tol: float | None = None) -> np.ndarray:
+    def displacement_at(self, points, outside: str = "raise") -> np.ndarray:
         """Displacement (M, 2) at reference points (M, 2).
 
-        Points within `tol` of the mesh (default: the mesh's boundary
-        deviation from the true arcs plus 1e-9 of the body's size) are
+        Points within the mesh's boundary deviation from the true arcs
+        (plus 1e-9 of the body's size) of the mesh are
         evaluated at the nearest mesh boundary point. Farther points raise
         ValueError naming how many and the largest distance, unless
         ``outside="nearest"`` evaluates all of them that way.
         """
-        return (self.interpolation_matrix(points, outside, tol) @ self.u).reshape(-1, 2)
+        return (self.interpolation_matrix(points, outside) @ self.u).reshape(-1, 2)
 
-    def interpolation_matrix(self, points, outside: str = "raise", tol: float | None = None) -> sp.csr_matrix:
+    def interpolation_matrix(self, points, outside: str = "raise") -> sp.csr_matrix:
         """(2M, n_dofs) CSR mapping `u` to the interleaved displacement at the points.
 
         Cached per mesh for the last few point sets, so evaluating many
         solutions (a load history) at the same sites locates them once.
         """
-        if tol is None:
-            p = self.mesh.p
-            tol = self.deviation + 1e-9 * float(np.ptp(p, axis=1).max())
+        tol = self.deviation + 1e-9 * float(np.ptp(self.mesh.p, axis=1).max())
         pts = np.ascontiguousarray(points, dtype=float)
         key = (hashlib.sha1(pts.tobytes()).hexdigest(), pts.shape, outside, float(tol), id(self.space))
         cache = self.locator.cache
