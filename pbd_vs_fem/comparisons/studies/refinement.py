@@ -35,6 +35,7 @@ from ...geometry import ASTMD638, Box, Rectangle
 from ..measures import engines
 from ..measures.fields import follower_field
 from ..measures.fit import fit_nu
+from ..measures.metrics import rms_distance
 from .compare import compare_case
 
 #: Refinement factors of the lattice spacing.
@@ -50,20 +51,19 @@ def refined(case: Case, factor: float) -> Case:
     return dataclasses.replace(case, lattice=new, name=f"{case.name}_a{lat.a / factor:g}")
 
 
-def clamped_rectangle(width: float = 8.0, height: float = 4.0, band: float = 0.5, pull: float = 0.4,
-                      lattice: Lattice = Lattice("square"), rule: Rule = Rule("elastic"),
-                      nu: float = 0.3) -> Case:
+def clamped_rectangle(width: float = 8.0, height: float = 4.0, band: float = 0.5,
+                      lattice: Lattice = Lattice("square"), rule: Rule = Rule("elastic")) -> Case:
     """A rectangle clamped over a band of width `band` at each end, the
-    right band pulled by `pull` in x. The band is wider than half the
+    right band pulled by 0.4 in x (FEM at ν = 0.3). The band is wider than half the
     coarsest row offset, so every lattice level clamps the same area as FEM."""
     return Case(
-        name="clamped_rectangle", description=f"Clamped rectangle {width:g} x {height:g}, pulled {pull:g}.",
+        name="clamped_rectangle", description=f"Clamped rectangle {width:g} x {height:g}, pulled 0.4.",
         shape=Rectangle(width, height), lattice=lattice, rule=rule, steps=1,
         leaders=(
             LeaderRegion("left", Box(xmax=band)),
-            LeaderRegion("right", Box(xmin=width - band), Program(velocity=(pull, 0.0), ramp_steps=1)),
+            LeaderRegion("right", Box(xmin=width - band), Program(velocity=(0.4, 0.0), ramp_steps=1)),
         ),
-        fem=FEMSettings(nu=nu),
+        fem=FEMSettings(nu=0.3),
     )
 
 
@@ -84,25 +84,19 @@ def fit_order(a, err) -> float:
     return float(np.polyfit(np.log(a), np.log(err), 1)[0])
 
 
-def relative_rms(diff, scale: float) -> float:
-    """RMS of the vectors `diff` (M, 2) over `scale`."""
-    diff = np.asarray(diff, dtype=float)
-    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))) / scale)
-
-
 class Reference:
     """The FEM reference of one shape and leader set at one ν: assembled
     and factorised once, evaluated at any lattice's followers."""
 
-    def __init__(self, case: Case, nu: float, h: float, order: int = REFERENCE_ORDER, plane: str = "stress"):
+    def __init__(self, case: Case, h: float):
         self.case = case
-        self.solver = engines.fem_linear_solver(case, nu=nu, order=order, h=h, plane=plane)
+        self.solver = engines.fem_linear_solver(case, nu=case.fem.nu, order=REFERENCE_ORDER, h=h, plane="stress")
         self.d = case.leader_displacements(case.steps)
         self.solution = self.solver.solve(self.d)
         self.scale = case.max_leader_displacement()
 
     def error(self, points, u) -> float:
-        return relative_rms(np.asarray(u) - self.solution.displacement_at(points), self.scale)
+        return rms_distance(u, self.solution.displacement_at(points), self.scale)
 
 
 def pbd_field(case: Case):
@@ -113,19 +107,17 @@ def pbd_field(case: Case):
     return model, follower_field(np.asarray(model.reference), x, np.asarray(model.kind))
 
 
-def study(case: Case, lattices, rules, *, levels=LEVELS, h: float | None = None, nu: float | None = None,
-          plane: str = "stress") -> list[Level]:
-    """Refine `case` over `lattices` x `rules` x `levels` against one FEM
-    reference (ν defaults to the case's FEM ν, h to a quarter of the
-    finest spacing's... see `Reference`)."""
-    nu = case.fem.nu if nu is None else nu
+def study(case: Case, lattices, rules, *, h: float | None = None) -> list[Level]:
+    """Refine `case` over `lattices` x `rules` x `LEVELS` against one FEM
+    reference (`Reference`, at the case's FEM ν; h defaults to half the
+    finest level's spacing)."""
     a0 = min(lat.a for lat in lattices)
-    h = 0.5 * a0 / max(levels) if h is None else h
-    ref = Reference(case, nu, h, plane=plane)
+    h = 0.5 * a0 / max(LEVELS) if h is None else h
+    ref = Reference(case, h)
     out = []
     for lat in lattices:
         for rule in rules:
-            for f in levels:
+            for f in LEVELS:
                 c = refined(dataclasses.replace(case, lattice=lat, rule=rule), f)
                 model, sites = pbd_field(c)
                 out.append(Level(lat.kind, rule.name, c.lattice.a, model.n_body, ref.error(sites.points, sites.u)))
@@ -142,22 +134,21 @@ def orders(levels: list[Level]) -> dict[tuple[str, str], float]:
     return res
 
 
-def small_astm(scale: float = 8.0 / 19.0, pull: float = 1.0, lattice: Lattice = Lattice("square"),
-               rule: Rule = Rule("elastic"), nu: float = 0.3) -> Case:
+def small_astm(scale: float = 8.0 / 19.0) -> Case:
     """astm_square's specimen and grips at a smaller `scale` (lattice units
-    per mm), the right grip pulled by `pull` in x: the refinement study's
-    dog-bone (astm_square itself has scale 30/19)."""
+    per mm), the right grip pulled by 1 in x (the elastic rule on the square
+    lattice, FEM at ν = 0.3): the refinement study's dog-bone (astm_square
+    itself has scale 30/19)."""
     shape = ASTMD638("I", scale=scale)
-    g = 0.5 * (shape.dim("L0") - shape.dim("D"))
-    L0 = shape.dim("L0")
+    left, right = shape.grips()
     return Case(
-        name="astm_refinement", description=f"ASTM D638 Type I at scale {scale:g}, pulled {pull:g}.",
-        shape=shape, lattice=lattice, rule=rule, steps=1,
+        name="astm_refinement", description=f"ASTM D638 Type I at scale {scale:g}, pulled 1.",
+        shape=shape, lattice=Lattice("square"), rule=Rule("elastic"), steps=1,
         leaders=(
-            LeaderRegion("left grip", Box(xmax=g)),
-            LeaderRegion("right grip", Box(xmin=L0 - g), Program(velocity=(pull, 0.0), ramp_steps=1)),
+            LeaderRegion("left grip", left),
+            LeaderRegion("right grip", right, Program(velocity=(1.0, 0.0), ramp_steps=1)),
         ),
-        fem=FEMSettings(nu=nu),
+        fem=FEMSettings(nu=0.3),
     )
 
 
@@ -227,7 +218,7 @@ def held_refinement(rule: Rule, spacings=HELD_SPACINGS, *, h: float = HELD_H, si
     for a in spacings:
         c = held_square(a, rule, side, displacement)
         model, sites = pbd_field(c)
-        err = relative_rms(sites.u - reference.displacement_at(sites.points), c.max_leader_displacement())
+        err = rms_distance(sites.u, reference.displacement_at(sites.points), c.max_leader_displacement())
         out.append(Level("square", label, float(a), model.n_body, err))
     return out
 
@@ -291,7 +282,7 @@ def model_form_residuals(case: Case, rules, *, levels=LEVELS, h: float = 0.4, or
                     if nu not in solvers:
                         solvers[nu] = engines.fem_linear_solver(case, nu=nu, order=order, h=h, plane=case.fem.plane)
                     fields[nu] = solvers[nu].solve(d).displacement_at(sites.points)
-                return relative_rms(sites.u - fields[nu], scale)
+                return rms_distance(sites.u, fields[nu], scale)
 
             res = fit_nu(err, xatol=xatol) if scan is None else fit_nu(err, xatol=xatol, scan=scan)
             out.append(Residual(rule.name, c.lattice.a, model.n_body, res.nu, res.error_rms))
