@@ -386,7 +386,7 @@ def _searches():
 
 
 def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS,
-           ratio_rounds=RATIO_ROUNDS, sweeps=SWEEPS, steps=STEPS, amax=math.inf, report=None):
+           ratio_rounds=RATIO_ROUNDS, amax=math.inf):
     """The points q (N, 2) of the constrained Delaunay triangulation t of
     (q, S), their `free` ones moved: `odt_rounds` rounds of {ODT of the
     `free_odt` points (default `free`); constrained Delaunay}, then
@@ -409,7 +409,7 @@ def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SE
     def over(x, u):
         return _cross_and_sides(x, u)[0] > amax
 
-    for r in range(odt_rounds):
+    for _round in range(odt_rounds):
         q1 = odt(q, t, free_odt)
         t1 = _triangulate(q1, S)
         for _ in range(3 if capped else 0):
@@ -424,20 +424,16 @@ def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SE
         if capped and over(q1, t1).any():
             break
         q, t = q1, t1
-        if report is not None:
-            report(f"odt {r}", q, t)
-    rounds = [(f"search {r}", lambda x, u, r=r: _maxmin_sweeps(x, u, free, sweeps, steps, QUALITY[r % len(QUALITY)],
-                                                                 GOOD, amax)) for r in range(search_rounds)]
-    rounds += [(f"ratio {r}", lambda x, u: _ratio_sweeps(x, u, free, sweeps, steps, RATIO_FLOOR, GOOD_RATIO, amax))
-               for r in range(ratio_rounds)]
-    for label, move in rounds:
+    rounds = [lambda x, u, r=r: _maxmin_sweeps(x, u, free, SWEEPS, STEPS, QUALITY[r % len(QUALITY)], GOOD, amax)
+              for r in range(search_rounds)]
+    rounds += [lambda x, u: _ratio_sweeps(x, u, free, SWEEPS, STEPS, RATIO_FLOOR, GOOD_RATIO, amax)
+               for _ in range(ratio_rounds)]
+    for move in rounds:
         q1 = move(q, t)
         t1 = _triangulate(q1, S)
         if capped and over(q1, t1).any():
             break
         q, t = q1, t1
-        if report is not None:
-            report(label, q, t)
     return q, t
 
 
