@@ -262,17 +262,3 @@ def mesh_shape(shape, h: float, regions: dict[str, Box] | None = None, mesher: s
     if n_est > 2e7:
         raise ValueError(f"mesh size h = {h!r} would give about {n_est:.1e} triangles; accepted: at most 2e7")
     return _mesh_cached(shape, h, boxes, mesher)
-
-
-def distorted_square(n: int, amplitude: float = 0.25, seed: int = 0, L: float = 1.0) -> skfem.MeshTri:
-    """An n x n tensor mesh of [0, L]^2 with its interior vertices moved at random.
-
-    Each interior vertex moves by up to `amplitude` * L / n in each direction
-    (amplitude < 0.5 keeps every triangle valid); used by the patch test.
-    """
-    m = skfem.MeshTri.init_tensor(np.linspace(0, L, n + 1), np.linspace(0, L, n + 1))
-    rng = np.random.default_rng(seed)
-    p = m.p.copy()
-    interior = m.interior_nodes()
-    p[:, interior] += amplitude * (L / n) * rng.uniform(-1, 1, size=(2, len(interior)))
-    return skfem.MeshTri(p, m.t)

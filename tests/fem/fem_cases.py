@@ -1,6 +1,9 @@
 """Small cases shared by the FEM tests (a module, not conftest, so that its
 name cannot clash with other test folders' conftest)."""
 
+import numpy as np
+import skfem
+
 from pbd_vs_fem.case import Case, FEMSettings, LeaderRegion, Program
 from pbd_vs_fem.geometry import ASTMD638, Box, Rectangle
 
@@ -27,3 +30,17 @@ def rectangle_case(**fem) -> Case:
                  LeaderRegion("right", Box(xmin=18.5, ymin=2.5, ymax=7.5), Program(velocity=(0.2, 0.1), ramp_steps=10))),
         fem=FEMSettings(**fem),
     )
+
+
+def distorted_square(n: int, amplitude: float = 0.25, seed: int = 0, L: float = 1.0) -> skfem.MeshTri:
+    """An n x n tensor mesh of [0, L]^2 with its interior vertices moved at random.
+
+    Each interior vertex moves by up to `amplitude` * L / n in each direction
+    (amplitude < 0.5 keeps every triangle valid): the patch tests' mesh.
+    """
+    m = skfem.MeshTri.init_tensor(np.linspace(0, L, n + 1), np.linspace(0, L, n + 1))
+    rng = np.random.default_rng(seed)
+    p = m.p.copy()
+    interior = m.interior_nodes()
+    p[:, interior] += amplitude * (L / n) * rng.uniform(-1, 1, size=(2, len(interior)))
+    return skfem.MeshTri(p, m.t)

@@ -6,8 +6,9 @@ import skfem
 from pbd_vs_fem.fem.assembly import Assembler, make_space, tangent_local
 from pbd_vs_fem.fem.linear import stiffness_parts
 from pbd_vs_fem.fem.material import lame_3d, lame_parameters, neo_hookean_constants
-from pbd_vs_fem.fem.mesh import distorted_square
 from pbd_vs_fem.fem.solvers import rigid_body_modes
+
+from fem_cases import distorted_square
 
 
 def test_lame_parameters_known_values():

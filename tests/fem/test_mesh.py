@@ -1,9 +1,11 @@
 import numpy as np
 import pytest
 
-from pbd_vs_fem.fem.mesh import distorted_square, mesh_shape
+from pbd_vs_fem.fem.mesh import mesh_shape
 from pbd_vs_fem.fem.meshers import AREA_FACTOR, MIN_ANGLE
 from pbd_vs_fem.geometry import ASTMD638, Box, Polygon, Rectangle
+
+from fem_cases import distorted_square
 
 
 def min_angle_brute(m):

@@ -9,9 +9,8 @@ from pbd_vs_fem.fem import neohookean as nh
 from pbd_vs_fem.fem import solve_case
 from pbd_vs_fem.fem.assembly import make_space
 from pbd_vs_fem.fem.material import lame_parameters, neo_hookean_constants
-from pbd_vs_fem.fem.mesh import distorted_square
 
-from fem_cases import rectangle_case
+from fem_cases import distorted_square, rectangle_case
 
 
 @pytest.mark.parametrize("condense", [False, True])

@@ -6,8 +6,9 @@ import pytest
 from pbd_vs_fem.fem.assembly import make_space, traction
 from pbd_vs_fem.fem.linear import energy_density, stiffness_parts, strain
 from pbd_vs_fem.fem.material import lame_parameters
-from pbd_vs_fem.fem.mesh import distorted_square
 from pbd_vs_fem.fem.solvers import solve_dirichlet
+
+from fem_cases import distorted_square
 
 
 def field_dofs(space, u):
