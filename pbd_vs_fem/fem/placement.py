@@ -384,7 +384,7 @@ def _searches():
 
 
 def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS,
-           ratio_rounds=RATIO_ROUNDS, sweeps=SWEEPS, steps=STEPS, amax=math.inf, report=None):
+           ratio_rounds=RATIO_ROUNDS, amax=math.inf):
     """The points q (N, 2) of the constrained Delaunay triangulation t of
     (q, S), their `free` ones moved: `odt_rounds` rounds of {ODT of the
     `free_odt` points (default `free`); constrained Delaunay}, then
@@ -407,7 +407,7 @@ def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SE
     def over(x, u):
         return _cross_and_sides(x, u)[0] > amax
 
-    for r in range(odt_rounds):
+    for _round in range(odt_rounds):
         q1 = odt(q, t, free_odt)
         t1 = _triangulate(q1, S)
         for _ in range(3 if capped else 0):
@@ -422,25 +422,20 @@ def smooth(q, t, S, free, free_odt=None, odt_rounds=ODT_ROUNDS, search_rounds=SE
         if capped and over(q1, t1).any():
             break
         q, t = q1, t1
-        if report is not None:
-            report(f"odt {r}", q, t)
-    rounds = [(f"search {r}", lambda x, u, r=r: _maxmin_sweeps(x, u, free, sweeps, steps, QUALITY[r % len(QUALITY)],
-                                                                 GOOD, amax)) for r in range(search_rounds)]
-    rounds += [(f"ratio {r}", lambda x, u: _ratio_sweeps(x, u, free, sweeps, steps, RATIO_FLOOR, GOOD_RATIO, amax))
-               for r in range(ratio_rounds)]
-    for label, move in rounds:
+    rounds = [lambda x, u, r=r: _maxmin_sweeps(x, u, free, SWEEPS, STEPS, QUALITY[r % len(QUALITY)], GOOD, amax)
+              for r in range(search_rounds)]
+    rounds += [lambda x, u: _ratio_sweeps(x, u, free, SWEEPS, STEPS, RATIO_FLOOR, GOOD_RATIO, amax)
+               for _ in range(ratio_rounds)]
+    for move in rounds:
         q1 = move(q, t)
         t1 = _triangulate(q1, S)
         if capped and over(q1, t1).any():
             break
         q, t = q1, t1
-        if report is not None:
-            report(label, q, t)
     return q, t
 
 
-def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SEARCH_ROUNDS, sweeps=SWEEPS,
-                     steps=STEPS, report=None, ratio_rounds=None):
+def placed_triangles(shape, V, S, nb, h):
     """Vertices (N, 2) and counter-clockwise triangles (M, 3) of the PSLG (V, S)."""
     P, dist, n_corner = placed_points(shape, V, S, nb, h)
     nv = len(V)
@@ -454,8 +449,7 @@ def placed_triangles(shape, V, S, nb, h, odt_rounds=ODT_ROUNDS, search_rounds=SE
     # pull them off the bisectors), and move in the max-min search
     free_odt = free.copy()
     free_odt[nv:nv + n_corner] = False
-    q, _ = smooth(q, _triangulate(q, S), S, free, free_odt, odt_rounds, search_rounds,
-                  RATIO_ROUNDS if ratio_rounds is None else ratio_rounds, sweeps, steps, report=report)
+    q, _ = smooth(q, _triangulate(q, S), S, free, free_odt)
     P = P.copy()
     P[sub] = q
     return P, _triangulate(P, S)

@@ -9,7 +9,7 @@ the same estimator on the PBD field and on the FEM field.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -35,8 +35,11 @@ class ErrorStats:
     max_x: float
     max_y: float
 
-    def as_dict(self, prefix: str = "error_") -> dict:
-        return {prefix + k: v for k, v in asdict(self).items()}
+
+def rms_distance(u_a, u_b, scale: float) -> float:
+    """``sqrt(mean |u_a - u_b|^2) / scale`` of two fields (M, 2) on the same sites."""
+    d = np.asarray(u_a, dtype=float) - np.asarray(u_b, dtype=float)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))) / scale)
 
 
 def displacement_error(u_a, u_b, scale: float) -> ErrorStats:
