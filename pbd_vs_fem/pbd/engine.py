@@ -182,6 +182,7 @@ class Engine:
         self.lay = rules.layout(model, self.fracture is not None)
         if self.fracture is not None:
             self.threshold = fracture.thresholds(model)
+            self.bond_test = fracture.BondTest(model.neighbours, self.threshold, self.distance)
         data = np.empty(len(self.lay.indices))
         self.W = sp.csr_matrix((data, self.lay.indices, self.lay.indptr), shape=self.lay.shape, copy=False)
         # scipy may copy on construction; keep a handle on the live data array
@@ -377,7 +378,7 @@ class Engine:
         follows; returns how many broke."""
         if self.fracture is None:
             return 0
-        hit = fracture.newly_broken(self.nbh, u.T, self.broken, self.threshold, self.distance)
+        hit = self.bond_test(u.T, self.broken)
         if not hit.any():
             return 0
         self.broken |= hit
