@@ -84,8 +84,7 @@ def simulate(case: Case, until: int, keep=()) -> Run:
     model = build_model(case)
     eng = Engine(model)
     ref = model.reference
-    keepset = {int(s) for s in keep if 0 <= s <= until} | {until}
-    keepset |= {s - 1 for s in keepset if s > 0}
+    keepset = _kept_steps(keep, until)
     u = np.zeros((2, model.n_sites))
     out = np.empty_like(u)
     idx = np.asarray(model.tracked_indices, dtype=np.int64)
@@ -111,6 +110,87 @@ def simulate(case: Case, until: int, keep=()) -> Run:
 
 
 
+def _kept_steps(keep, until: int) -> set:
+    """`keep` within 0..until, the last step, and the step before each (for PE2)."""
+    keepset = {int(s) for s in keep if 0 <= s <= until} | {until}
+    return keepset | {s - 1 for s in keepset if s > 0}
+
+
+@dataclass(frozen=True)
+class SweepSystem:
+    """The Gauss-Seidel sweep of one case: the followers `fol` in sweep
+    order, the leaders `lid`, the solve of (I - L) for the strictly lower
+    part L of the followers' block, its upper part `Up`, the block `B` that
+    reads the leaders and the follower source `c`."""
+
+    fol: np.ndarray
+    lid: np.ndarray
+    lower: object
+    Up: sp.csr_matrix
+    B: sp.csr_matrix
+    c: np.ndarray
+
+
+def sweep_system(model, until: int, reverse: bool) -> SweepSystem:
+    """The sweep of `model` with the leaders of step `until`, in site order
+    (`reverse`: from the right), on the frame-eliminated fixed-point system."""
+    Weff, c = fixed_point_system(model)
+    lead = model.leaders_at(until)
+    fol, lid = np.flatnonzero(~lead), np.flatnonzero(lead)
+    if reverse:
+        fol = fol[::-1]
+    A = Weff[fol][:, fol].tocsr()
+    Lo = sp.tril(A, -1, format="csc")
+    lower = spla.splu((sp.identity(len(fol), format="csc") - Lo).tocsc(), permc_spec="NATURAL")
+    return SweepSystem(fol, lid, lower, sp.triu(A, 0, format="csr"), Weff[fol][:, lid].tocsr(), c[fol])
+
+
+def _leader_votes(case: Case, model, lid, B, until: int):
+    """(ul, B ul) of each step 1..until, the product taken anew only where
+    the leaders moved since the step before (the same array otherwise)."""
+    disp = case.leader_displacements(np.arange(until + 1))  # the same numbers as step by step
+    region = model.leader_region[lid]
+    ul = bl = None
+    for t in range(1, until + 1):
+        if bl is None or not np.array_equal(disp[t], disp[t - 1]):
+            ul = disp[t][region]
+            bl = B @ ul
+        yield ul, bl
+
+
+def _body_displacements(model, sw: SweepSystem, uf, ul) -> np.ndarray:
+    """(n_body, 2) displacements of the followers `uf` and the leaders `ul`."""
+    ub = np.zeros((model.n_body, 2))
+    ub[sw.fol], ub[sw.lid] = uf, ul
+    return ub
+
+
+def _tracked_reader(model, sw: SweepSystem, idx: np.ndarray):
+    """``read(uf, ul, into)``: the tracked sites' positions `into` (n_tracked, 2)
+    from the followers' and the leaders' displacements (no body array assembled)."""
+    ref = model.reference[idx]
+    where = np.full(model.n_body, -1, dtype=np.int64)
+    where[sw.fol], where[sw.lid] = np.arange(len(sw.fol)), np.arange(len(sw.lid))
+    is_f = np.isin(idx, sw.fol)
+    tf, tl = np.flatnonzero(is_f), np.flatnonzero(~is_f)
+    pf, pl = where[idx[tf]], where[idx[tl]]
+
+    def read(uf, ul, into):
+        into[tf] = ref[tf] + uf[pf]
+        into[tl] = ref[tl] + ul[pl]
+
+    return read
+
+
+def _sites_at(model, ub: np.ndarray) -> np.ndarray:
+    """(N, 2) positions: the body's displacements `ub`, the frame following them."""
+    u = np.zeros((model.n_sites, 2))
+    u[: model.n_body] = ub
+    if model.n_frame:
+        u[model.n_body:] = model.frame_matrix @ ub
+    return model.reference + u
+
+
 def simulate_gauss_seidel(case: Case, until: int, keep, reverse: bool = False) -> Run:
     """The relaxation with a Gauss-Seidel sweep instead of the Jacobi step:
     followers updated one after the other in site order (x-major, from the
@@ -118,40 +198,23 @@ def simulate_gauss_seidel(case: Case, until: int, keep, reverse: bool = False) -
     positions. Linear rules without fracture only: one triangular solve per
     step on the frame-eliminated fixed-point system."""
     model = build_model(case)
-    Weff, c = fixed_point_system(model)
-    nb = model.n_body
-    lead = model.leaders_at(until)
-    fol, lid = np.flatnonzero(~lead), np.flatnonzero(lead)
-    if reverse:
-        fol = fol[::-1]
-    A = Weff[fol][:, fol].tocsr()
-    Lo = sp.tril(A, -1, format="csc")
-    Up = sp.triu(A, 0, format="csr")
-    B = Weff[fol][:, lid].tocsr()
-    lu = spla.splu((sp.identity(len(fol), format="csc") - Lo).tocsc(), permc_spec="NATURAL")
+    sw = sweep_system(model, until, reverse)
     ref = model.reference
     idx = np.asarray(model.tracked_indices, dtype=np.int64)
-    keepset = {int(s) for s in keep if 0 <= s <= until} | {until}
-    keepset |= {s - 1 for s in keepset if s > 0}
-    uf = np.zeros((len(fol), 2))
-    ub = np.zeros((nb, 2))
+    keepset = _kept_steps(keep, until)
+    uf = np.zeros((len(sw.fol), 2))
     positions = {0: ref.copy()}
     tracked = np.empty((until + 1, len(idx), 2))
     tracked[0] = ref[idx]
     K = case.poisson_K
-    c_fol, lateral, region = c[fol], K * model.da[fol], model.leader_region[lid]
+    lateral = K * model.da[sw.fol]
+    read_tracked = _tracked_reader(model, sw, idx)
     t0 = time.perf_counter()
-    for t in range(1, until + 1):
-        ul = case.leader_displacements(t)[region]
-        uf = lu.solve(np.asfortranarray(Up @ uf + B @ ul + c_fol))  # both components in one solve
+    for t, (ul, bl) in enumerate(_leader_votes(case, model, sw.lid, sw.B, until), start=1):
+        uf = sw.lower.solve(np.asfortranarray(sw.Up @ uf + bl + sw.c))  # both components in one solve
         if K:
             uf[:, 1] += lateral * uf[:, 0]
-        ub[fol], ub[lid] = uf, ul
-        tracked[t] = ref[idx] + ub[idx]
+        read_tracked(uf, ul, tracked[t])
         if t in keepset:
-            u = np.zeros((model.n_sites, 2))
-            u[:nb] = ub
-            if model.n_frame:
-                u[nb:] = model.frame_matrix @ ub
-            positions[t] = ref + u
+            positions[t] = _sites_at(model, _body_displacements(model, sw, uf, ul))
     return Run(case, model, positions, np.full(model.neighbours.nnz, -1), tracked, until, time.perf_counter() - t0)
