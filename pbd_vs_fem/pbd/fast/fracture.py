@@ -12,117 +12,276 @@ from numba import njit, prange
 from .rows import _at, _fetch_add, _frame_pass, _lead_rows, _norm, _opts, _pick, _workers, run_helpers
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _short_bond_sq(tlo, tmax, l1, ujx, ujy):
+    """The square c^2 under which a bond of row j (displacement ujx, ujy)
+    is intact, its reverse bond too, whatever its shell (-1: none is).
+
+    A bond shorter than c = tlo - 3e-9 (tmax + l1 + |u_j|_1), tlo the
+    smaller threshold (less the run's stray, 2 dev, on a run), is intact:
+    the full check would break it only where d > thr - slack, and slack
+    (the reverse bond's rounding margin) is at most 1e-9 (2.5 tmax + 2 l1
+    + 2 |u_j|_1) on a bond with d <= tmax (|u_k|_1 <= |u_j|_1 + |e|_1 +
+    sqrt(2) d); 3e-9 leaves room for the rounding of these sums. Such a
+    bond needs neither its square root (barycentre rules), its shell nor
+    its reverse bond. c^2 is shrunk by far more than its rounding: s2 <
+    c^2 gives sqrt(s2) < c (the square root is monotone and correctly
+    rounded)."""
+    c = tlo - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
+    return c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
+
+
 def fracture_run(D, P=1):
     """The fracture run kernel of degree `D` and period `P` (`rows.run_helpers`:
     closure constants, so that LLVM unrolls the loop over a row's bonds and
-    vectorises the loop over the run's rows)."""
+    vectorises the loop over the run's rows).
+
+    ``run(j0, j1, ...)`` is `_fracture_rows` of an anchored rule on rows
+    j0 <= j < j1, bonds q0 <= q < q0 + (j1 - j0) D, where none of these
+    bonds is broken and the short-bond test (`_short_bond_sq`) proves every
+    one intact (so none breaks now, and the usual row's arithmetic is the
+    whole rule); False (`out` partly written) otherwise: the caller then
+    runs `_fracture_rows` on these rows. Without distance weights the test
+    takes the run's reference bond vectors `ev` (`run_vectors`: x's then
+    y's, in `off`'s order), which no row's bond vector x0_k - x0_j leaves
+    by more than `dev` (a margin of 2 dev), so it reads no reference
+    position."""
     zero, unit, two, rx, ry, offsets, phase = run_helpers(D, P)
 
-    @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-    def run(j0, j1, off, ev, dev, q0, broken, t1, t2, l1, rf, u, out, lead, dist, K, da, coupled):
-        # `_fracture_rows` of an anchored rule on rows j0 <= j < j1, bonds
-        # q0 <= q < q0 + (j1 - j0) D, where none of these bonds is broken
-        # and the short-bond test proves every one intact (so none breaks
-        # now, and the usual row's arithmetic is the whole rule); False
-        # (`out` partly written) otherwise: the caller then runs
-        # `_fracture_rows` on these rows. Without distance weights the
-        # test takes the run's reference bond vectors `ev` (`run_vectors`:
-        # x's then y's, in `off`'s order), which no row's bond vector
-        # x0_k - x0_j leaves by more than `dev` (a margin of 2 dev), so
-        # it reads no reference position
+    @njit(cache=True, nogil=True, inline="always")
+    def any_broken(broken, q0, n):
+        # unsigned: no wraparound test, a vector OR (0.79 -> 0.02 ns a flag)
         anyb = False
-        bq = np.uint64(q0)  # unsigned: no wraparound test, a vector OR (0.79 -> 0.02 ns a flag)
-        for i in range((j1 - j0) * D):
+        bq = np.uint64(q0)
+        for i in range(n):
             anyb |= broken[bq + np.uint64(i)]
-        if anyb:
-            return False
+        return anyb
+
+    @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+    def mean_rows(j0, j1, off, ev, dev, t1, t2, l1, u, out, K, da, coupled):
+        # the plain mean of the votes, each bond tested on the run's reference vectors
+        u0 = u[0]
+        u1 = u[1]
+        o0 = out[0]
+        o1 = out[1]
+        tmax = max(t1, t2)
+        tdev = min(t1, t2) - 2.0 * dev
+        w = 1.0 / D
+        b0 = np.uint64(j0)
+        ta, tb = offsets(off)
+        ea, eb = offsets(ev[0:P * D])
+        fa, fb = offsets(ev[P * D:2 * P * D])
+        ok = True
+        for i in range(j1 - j0):
+            j = b0 + np.uint64(i)
+            m = phase(i)
+            ujx = u0[j]
+            ujy = u1[j]
+            c2 = _short_bond_sq(tdev, tmax, l1, ujx, ujy)
+            ax = 0.0
+            ay = 0.0
+            for q in range(D):
+                ka = j + ta[q]
+                kb = j + tb[q]
+                ukx = _at(u0, ka, kb, m)
+                uky = _at(u1, ka, kb, m)
+                gx = _pick(m, ea[q], eb[q]) + ukx - ujx
+                gy = _pick(m, fa[q], fb[q]) + uky - ujy
+                ok &= gx * gx + gy * gy < c2
+                ax += w * ukx
+                ay += w * uky
+            if coupled:
+                ay += (K * da[j]) * ax
+            o0[j] = ax
+            o1[j] = ay
+        return ok
+
+    @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+    def distance_rows(j0, j1, off, t1, t2, l1, rf, u, out, K, da, coupled):
+        # the general path of `_fracture_rows` with no bond broken and
+        # anchored votes: weights d / rs, the source terms all 0
         u0 = u[0]
         u1 = u[1]
         o0 = out[0]
         o1 = out[1]
         tmax = max(t1, t2)
         tmin = min(t1, t2)
-        w = 1.0 / D
         b0 = np.uint64(j0)
         ta, tb = offsets(off)
         ok = True
-        if not dist:
-            ea, eb = offsets(ev[0:P * D])
-            fa, fb = offsets(ev[P * D:2 * P * D])
-            tdev = tmin - 2.0 * dev
-            for i in range(j1 - j0):
-                j = b0 + np.uint64(i)
-                m = phase(i)
-                ujx = u0[j]
-                ujy = u1[j]
-                c = tdev - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
-                c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
-                ax = 0.0
-                ay = 0.0
-                for q in range(D):
-                    ka = j + ta[q]
-                    kb = j + tb[q]
-                    ukx = _at(u0, ka, kb, m)
-                    uky = _at(u1, ka, kb, m)
-                    gx = _pick(m, ea[q], eb[q]) + ukx - ujx
-                    gy = _pick(m, fa[q], fb[q]) + uky - ujy
-                    ok &= gx * gx + gy * gy < c2
-                    ax += w * ukx
-                    ay += w * uky
-                if coupled:
-                    ay += (K * da[j]) * ax
-                o0[j] = ax
-                o1[j] = ay
+        for i in range(j1 - j0):
+            j = b0 + np.uint64(i)
+            m = phase(i)
+            ujx = u0[j]
+            ujy = u1[j]
+            rjx = rx(rf, j)
+            rjy = ry(rf, j)
+            c2 = _short_bond_sq(tmin, tmax, l1, ujx, ujy)
+            rs = 0.0
+            for q in range(D):
+                ka = j + ta[q]
+                kb = j + tb[q]
+                gx = _pick(m, rx(rf, ka), rx(rf, kb)) - rjx + _at(u0, ka, kb, m) - ujx
+                gy = _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + _at(u1, ka, kb, m) - ujy
+                s2 = gx * gx + gy * gy
+                ok &= s2 < c2
+                rs += math.sqrt(s2)
+            ok &= rs > 0.0
+            sx = 0.0
+            sy = 0.0
+            for q in range(D):
+                ka = j + ta[q]
+                kb = j + tb[q]
+                ukx = _at(u0, ka, kb, m)
+                uky = _at(u1, ka, kb, m)
+                wq = _norm(_pick(m, rx(rf, ka), rx(rf, kb)) - rjx + ukx - ujx,
+                           _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + uky - ujy) / rs
+                sx += wq * ukx
+                sy += wq * uky
+            sx += 0.0 * ujx
+            sy += 0.0 * ujy
+            if coupled:
+                sy += (K * da[j]) * sx
+            o0[j] = sx
+            o1[j] = sy
+        return ok
+
+    @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+    def run(j0, j1, off, ev, dev, q0, broken, t1, t2, l1, rf, u, out, lead, dist, K, da, coupled):
+        if any_broken(broken, q0, (j1 - j0) * D):
+            return False
+        if dist:
+            ok = distance_rows(j0, j1, off, t1, t2, l1, rf, u, out, K, da, coupled)
         else:
-            for i in range(j1 - j0):
-                j = b0 + np.uint64(i)
-                m = phase(i)
-                ujx = u0[j]
-                ujy = u1[j]
-                rjx = rx(rf, j)
-                rjy = ry(rf, j)
-                c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
-                c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
-                rs = 0.0
-                for q in range(D):
-                    ka = j + ta[q]
-                    kb = j + tb[q]
-                    gx = _pick(m, rx(rf, ka), rx(rf, kb)) - rjx + _at(u0, ka, kb, m) - ujx
-                    gy = _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + _at(u1, ka, kb, m) - ujy
-                    s2 = gx * gx + gy * gy
-                    ok &= s2 < c2
-                    rs += math.sqrt(s2)
-                # the general path of `_fracture_rows` with no bond
-                # broken and anchored votes: weights d / rs, the source
-                # terms all 0
-                ok &= rs > 0.0
-                sx = 0.0
-                sy = 0.0
-                for q in range(D):
-                    ka = j + ta[q]
-                    kb = j + tb[q]
-                    ukx = _at(u0, ka, kb, m)
-                    uky = _at(u1, ka, kb, m)
-                    wq = _norm(_pick(m, rx(rf, ka), rx(rf, kb)) - rjx + ukx - ujx,
-                               _pick(m, ry(rf, ka), ry(rf, kb)) - rjy + uky - ujy) / rs
-                    sx += wq * ukx
-                    sy += wq * uky
-                sx += 0.0 * ujx
-                sy += 0.0 * ujy
-                if coupled:
-                    sy += (K * da[j]) * sx
-                o0[j] = sx
-                o1[j] = sy
+            ok = mean_rows(j0, j1, off, ev, dev, t1, t2, l1, u, out, K, da, coupled)
         _lead_rows(j0, j1, u, out, lead)
         return ok
 
-
     return run
+
 
 _fracture_run4 = fracture_run(4)
 _fracture_run6 = fracture_run(6)
 _fracture_run3p2 = fracture_run(3, 2)
 
+
+@njit(cache=True, nogil=True, inline="always")
+def _bond_breaks(q, d, ex, ey, ukx, uky, ujx, ujy, t1, t2, shell, partner):
+    """Whether intact bond q (length d, reference vector ex, ey) breaks
+    now: past its shell's threshold, or its reverse bond past that one's;
+    the reverse bond's length differs from d by rounding only, and is
+    computed only where that could decide."""
+    thr = t1 if shell[q] == 1 else t2
+    if d > thr:
+        return True
+    p = partner[q]
+    if p < 0:
+        return False
+    thr_p = t1 if t1 == t2 else (t1 if shell[p] == 1 else t2)
+    slack = 1e-9 * (thr_p + abs(ex) + abs(ey) + abs(ukx) + abs(uky) + abs(ujx) + abs(ujy))
+    return d > thr_p - slack and _norm(-ex + ujx - ukx, -ey + ujy - uky) > thr_p
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _break_row(j, a, b, indices, partner, shell, t1, t2, ref, u, broken, s, dist, l1, bstep, t):
+    """Row j's bonds a <= q < b tested, those past their threshold broken
+    (`broken`, `bstep` at step `t`); returns (bonds broken now, bonds
+    intact, the plain mean of the intact votes (x, y): the whole rule of an
+    anchored row with no broken bond, the usual row, and under distance
+    weights the sum rs of the row's weights)."""
+    tmax = max(t1, t2)
+    ujx = u[0, j]
+    ujy = u[1, j]
+    rjx = ref[j, 0]
+    rjy = ref[j, 1]
+    c2 = _short_bond_sq(min(t1, t2), tmax, l1, ujx, ujy)
+    rs = 0.0
+    cnt = 0
+    intact = 0
+    w = 1.0 / (b - a)
+    ax = 0.0
+    ay = 0.0
+    for q in range(a, b):
+        k = indices[q]
+        ukx = u[0, k]
+        uky = u[1, k]
+        if not broken[q]:
+            ex = ref[k, 0] - rjx
+            ey = ref[k, 1] - rjy
+            gx = ex + ukx - ujx
+            gy = ey + uky - ujy
+            s2 = gx * gx + gy * gy
+            if s2 < c2:  # a short bond: read as 4 + 1 bytes and the positions
+                intact += 1
+                ax += w * ukx
+                ay += w * uky
+                if dist:
+                    rs += math.sqrt(s2)
+                continue
+            d = math.sqrt(s2)  # = _norm(gx, gy)
+            if _bond_breaks(q, d, ex, ey, ukx, uky, ujx, ujy, t1, t2, shell, partner):
+                broken[q] = True
+                bstep[q] = t
+                cnt += 1
+            else:
+                intact += 1
+                ax += w * ukx
+                ay += w * uky
+                if dist:
+                    rs += d
+        if broken[q] and dist:
+            rs += abs(s) * _norm(ref[k, 0] - ref[j, 0], ref[k, 1] - ref[j, 1])
+    return cnt, intact, ax, ay, rs
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _general_row(j, a, b, indices, ref, u, broken, lam, s, dist, rs):
+    """Follower j's new displacement (x, y) under its rule with broken
+    neighbours: the source (literal votes, fictitious points x_j(t-1) +
+    s e_jk), then the intact votes; `rs` the row's weight sum under
+    distance weights (`_break_row`)."""
+    ujx = u[0, j]
+    ujy = u[1, j]
+    deg = b - a
+    uniform = (not dist) or not (rs > 0.0)
+    if uniform:
+        rs = float(deg)
+    sx = 0.0
+    sy = 0.0
+    wdiag = 0.0
+    for q in range(a, b):
+        k = indices[q]
+        ex = ref[k, 0] - ref[j, 0]
+        ey = ref[k, 1] - ref[j, 1]
+        if uniform:
+            raw = 1.0
+        elif broken[q]:
+            raw = abs(s) * _norm(ex, ey)
+        else:
+            raw = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
+        w = raw / rs
+        if broken[q]:
+            c = (s - 1.0 + lam) * w
+            wdiag += w
+        else:
+            c = lam * w
+        sx += c * ex
+        sy += c * ey
+    for q in range(a, b):
+        if broken[q]:
+            continue
+        k = indices[q]
+        if uniform:
+            w = 1.0 / rs
+        else:
+            ex = ref[k, 0] - ref[j, 0]
+            ey = ref[k, 1] - ref[j, 1]
+            w = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy) / rs
+        sx += w * u[0, k]
+        sy += w * u[1, k]
+    sx += wdiag * ujx
+    sy += wdiag * ujy
+    return sx, sy
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -135,135 +294,26 @@ def _fracture_rows(j0, j1, indptr, indices, partner, shell, t1, t2, ref, u, out,
     three times its work.
 
     `l1` bounds |ex| + |ey| over every bond (`bond_l1_bound`); an infinite
-    `l1` turns the short-bond test below off (every bond then takes the
-    full check: the tests hold the two to the same bonds and positions)."""
+    `l1` turns the short-bond test off (every bond then takes the full
+    check: the tests hold the two to the same bonds and positions)."""
     coupled = K != 0.0
-    tmax = max(t1, t2)
-    tmin = min(t1, t2)
     total = 0
     for j in range(j0, j1):
         a = indptr[j]
         b = indptr[j + 1]
-        ujx = u[0, j]
-        ujy = u[1, j]
-        rjx = ref[j, 0]
-        rjy = ref[j, 1]
-        # A bond shorter than `c` is intact, its reverse bond too, whatever
-        # its shell: the full check below would break it only where
-        # d > thr - slack, and slack (the reverse bond's rounding margin)
-        # is at most 1e-9 (2.5 tmax + 2 l1 + 2 |u_j|_1) on a bond with
-        # d <= tmax (|u_k|_1 <= |u_j|_1 + |e|_1 + sqrt(2) d); 3e-9 leaves
-        # room for the rounding of these sums. Such a bond needs neither its
-        # square root (barycentre rules), its shell nor its reverse bond:
-        # the usual bond, read as 4 + 1 bytes and the positions.
-        c = tmin - 3e-9 * (tmax + l1 + abs(ujx) + abs(ujy))
-        # c^2, shrunk by far more than its rounding: s2 < c2 gives
-        # sqrt(s2) < c (the square root is monotone and correctly rounded)
-        c2 = c * c * (1.0 - 1e-12) if c > 0.0 else -1.0
-        rs = 0.0
-        cnt = 0
-        intact = 0
-        # the plain mean of the intact votes, summed as the bonds are checked: the
-        # whole rule for an anchored row with no broken bond (the usual row)
-        w = 1.0 / (b - a)
-        ax = 0.0
-        ay = 0.0
-        for q in range(a, b):
-            k = indices[q]
-            ukx = u[0, k]
-            uky = u[1, k]
-            if not broken[q]:
-                ex = ref[k, 0] - rjx
-                ey = ref[k, 1] - rjy
-                gx = ex + ukx - ujx
-                gy = ey + uky - ujy
-                s2 = gx * gx + gy * gy
-                if s2 < c2:
-                    intact += 1
-                    ax += w * ukx
-                    ay += w * uky
-                    if dist:
-                        rs += math.sqrt(s2)
-                    continue
-                d = math.sqrt(s2)  # = _norm(gx, gy)
-                thr = t1 if shell[q] == 1 else t2
-                hit = d > thr
-                p = partner[q]
-                if not hit and p >= 0:
-                    thr_p = t1 if t1 == t2 else (t1 if shell[p] == 1 else t2)
-                    # the reverse bond's length differs from d by rounding only:
-                    # compute it where that could decide
-                    slack = 1e-9 * (thr_p + abs(ex) + abs(ey) + abs(ukx) + abs(uky) + abs(ujx) + abs(ujy))
-                    if d > thr_p - slack:
-                        hit = _norm(-ex + ujx - ukx, -ey + ujy - uky) > thr_p
-                if hit:
-                    broken[q] = True
-                    bstep[q] = t
-                    cnt += 1
-                else:
-                    intact += 1
-                    ax += w * ukx
-                    ay += w * uky
-                    if dist:
-                        rs += d
-            if broken[q] and dist:
-                rs += abs(s) * _norm(ref[k, 0] - ref[j, 0], ref[k, 1] - ref[j, 1])
-        if not lead[j] and not dist and lam == 0.0 and intact == np.int64(b - a):
-            if coupled:
-                ay += (K * da[j]) * ax
-            out[0, j] = ax
-            out[1, j] = ay
-            total += cnt
-            continue
-        if lead[j]:
-            out[0, j] = ujx
-            out[1, j] = ujy
-        else:
-            deg = b - a
-            uniform = (not dist) or not (rs > 0.0)
-            if uniform:
-                rs = float(deg)
-            # the source (literal votes, fictitious points), then the votes
-            sx = 0.0
-            sy = 0.0
-            wdiag = 0.0
-            for q in range(a, b):
-                k = indices[q]
-                ex = ref[k, 0] - ref[j, 0]
-                ey = ref[k, 1] - ref[j, 1]
-                if uniform:
-                    raw = 1.0
-                elif broken[q]:
-                    raw = abs(s) * _norm(ex, ey)
-                else:
-                    raw = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy)
-                w = raw / rs
-                if broken[q]:
-                    c = (s - 1.0 + lam) * w
-                    wdiag += w
-                else:
-                    c = lam * w
-                sx += c * ex
-                sy += c * ey
-            for q in range(a, b):
-                if broken[q]:
-                    continue
-                k = indices[q]
-                if uniform:
-                    w = 1.0 / rs
-                else:
-                    ex = ref[k, 0] - ref[j, 0]
-                    ey = ref[k, 1] - ref[j, 1]
-                    w = _norm(ex + u[0, k] - ujx, ey + u[1, k] - ujy) / rs
-                sx += w * u[0, k]
-                sy += w * u[1, k]
-            sx += wdiag * ujx
-            sy += wdiag * ujy
-            if coupled:
-                sy += (K * da[j]) * sx
-            out[0, j] = sx
-            out[1, j] = sy
+        cnt, intact, ax, ay, rs = _break_row(j, a, b, indices, partner, shell, t1, t2, ref, u, broken, s, dist, l1,
+                                             bstep, t)
         total += cnt
+        if lead[j]:
+            out[0, j] = u[0, j]
+            out[1, j] = u[1, j]
+            continue
+        if not (not dist and lam == 0.0 and intact == np.int64(b - a)):
+            ax, ay = _general_row(j, a, b, indices, ref, u, broken, lam, s, dist, rs)
+        if coupled:
+            ay += (K * da[j]) * ax
+        out[0, j] = ax
+        out[1, j] = ay
     return total
 
 
