@@ -155,7 +155,7 @@ class BondTest:
         (x1, x0), (y1, y0) = spread
         rx, ry = x1 - x0, y1 - y0
         motion = rx + ry if self.distance == "manhattan" else float(np.hypot(rx, ry))
-        # rounding of the measures at both steps (the squared distance's root: its square root of the rounding)
+        # far above the rounding of the measures at both steps (for the squared distance, above its square root)
         slack = 1e-6 * (1.0 + self._scale + 2.0 * (self._umax + max(x1, -x0, y1, -y0)))
         return motion + slack < self.margin  # False also for a spread that is not finite
 
