@@ -148,15 +148,12 @@ class BondTest:
         """Whether no bond outside the noted ones can have reached its threshold."""
         if self._u0 is None:
             return False
-        spread = []
-        for c in (0, 1):
-            d = u_int[:, c] - self._u0[c]
-            spread.append((float(d.max(initial=0.0)), float(d.min(initial=0.0))))
-        (x1, x0), (y1, y0) = spread
-        rx, ry = x1 - x0, y1 - y0
+        d = u_int.T - self._u0  # (2, N): each component's motion, one contiguous row
+        hi, lo = d.max(axis=1, initial=0.0), d.min(axis=1, initial=0.0)
+        rx, ry = hi - lo
         motion = rx + ry if self.distance == "manhattan" else float(np.hypot(rx, ry))
         # far above the rounding of the measures at both steps (for the squared distance, above its square root)
-        slack = 1e-6 * (1.0 + self._scale + 2.0 * (self._umax + max(x1, -x0, y1, -y0)))
+        slack = 1e-6 * (1.0 + self._scale + 2.0 * (self._umax + max(hi.max(), -lo.min())))
         return motion + slack < self.margin  # False also for a spread that is not finite
 
     def _noted(self, broken) -> np.ndarray:
