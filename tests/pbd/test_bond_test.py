@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.case import Fracture
-from pbd_vs_fem.pbd import build_model
+from pbd_vs_fem.pbd import Bonds, build_model
 from pbd_vs_fem.pbd.engine import Engine
 from pbd_vs_fem.pbd.fracture import BondTest, newly_broken
 
@@ -49,12 +49,12 @@ def test_a_fracture_run_is_the_same_as_with_every_bond_measured_each_step(monkey
 
     def advance(eng):
         u, out = np.zeros((2, m.n_sites)), np.zeros((2, m.n_sites))
-        seen = []
+        bonds, seen = Bonds.of(m), []
         for t in range(1, c.steps + 1):
-            eng.advance(u, out, t)
+            eng.advance(u, out, t, bonds)
             seen.append(out.copy())
             u, out = out, u
-        return np.array(seen), eng.break_step.copy()
+        return np.array(seen), bonds.steps()
 
     fast = Engine(m, backend="scipy")
     plain = Engine(m, backend="scipy")
