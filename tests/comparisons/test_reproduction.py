@@ -493,7 +493,8 @@ def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_ch
     """Under the default, tensile_rect_centred_cn5_fracture never breaks
     (premise failed); the frame at rest reproduces it and the -x tie-break
     breaks it without reproducing it: both are named. Figs. 4-6 rest on
-    choices no reading varies (da's form, the leader rows: a variant)."""
+    choices no reading varies; da's form and the leader rows are variants,
+    each named with its verdict."""
     from pbd_vs_fem.comparisons.studies.reproduction import Reproduction
 
     res = rp.reproduce(cases=["tensile_rect_centred_cn5_fracture", "shear_square_poisson"],
@@ -503,10 +504,11 @@ def test_the_unstated_column_names_the_readings_that_change_a_verdict_and_the_ch
     assert fig14 and all(r["verdict"] == "premise failed" for r in fig14)
     assert all("other readings: frame static reproduced, tie -x not" in r["unstated"] for r in fig14)
     fig4 = [r for r in rows if r["figure"] == "Figs. 4-6"]
-    assert fig4 and all("not varied yet: the form of da" in r["unstated"] for r in fig4)
+    assert fig4 and not any("not varied yet" in r["unstated"] for r in fig4)
+    assert all("varied, da's form in the Poisson rule" in r["unstated"] for r in fig4 if r["reading"] == "default")
     # the leader rows are a variant now, tried under the default reading
     assert all("varied, which rows lead" in r["unstated"] for r in fig4 if r["reading"] == "default")
-    assert isinstance(res, Reproduction) and "the form of da" in reproduction_page.markdown(res)
+    assert isinstance(res, Reproduction) and "da's form" in reproduction_page.markdown(res)
 
 
 

@@ -158,10 +158,10 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "shear_square_poisson": (
         Claim("Figs. 4-6", "the y coordinate of points above this axis decrease, with shear, while below they are increased",
               (_c("dy", "<", 0.0, step=100, label="j=133"), _c("dy", ">", 0.0, step=100, label="j=4")),
-              left_open=("the form of da",),
-              why_not=("underspecified", "the form of da: u_y is exactly linear in K, so no K flips the sign of "
-                       "j=4's dy (-0.014 at step 100), and the bottom row moving instead of the top only mirrors "
-                       "the pair (still partly); da's form is what is left")),
+              why_not=("underspecified", "da's form and the leader rows: u_y is exactly linear in K, so no K "
+                       "flips the sign of j=4's dy (-0.014 at step 100); the bottom row moving instead of the top "
+                       "only mirrors the pair, and da's sign form moves j=133 further down (-1.94) while j=4 still "
+                       "goes down (-0.017): partly under every variant tried")),
         Claim("Fig. 6", "Note the delay reaction time",
               (_c("first_move", ">", 1.0, label="j=133"),),
               by_construction="a Jacobi step moves a follower k layers from the leaders first at step k, under "
@@ -296,9 +296,10 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
     "astm_rect_centred_cn5_poisson": (
         Claim("Figs. 28-29", "the collapse of the points occurs crossing the central line ... The cross each other",
               (_c("crossed_columns", ">=", 1, step=160), _c("tracked_cross", "==", 1, step=2500, a="j=344", b="j=354")),
-              why_not=("underspecified", "the Poisson K: at K = 3e-4 and at twice it the points cross the centre "
-                       "line only after the figure's last step (no column crossed at step 160), the tracked pair by "
-                       "step 2500")),
+              why_not=("underspecified", "the Poisson K and da's form: under the linear da (the default) at "
+                       "K = 3e-4 and at twice it the points cross the centre line only after the figure's last step "
+                       "(no column crossed at step 160), the tracked pair by step 2500; under da's sign form (a "
+                       "variant) 22 columns cross by step 160 and the claim holds")),
         Claim("Fig. 28", "We can obtain also auxetic behavior ... but not interpenetration of the particles",
               (_c("crossed_columns", ">=", 1, step=2500), _c("closest_pair", ">", 0.1, step=2500)),
               why_not=("does not hold", "wherever the points cross the centre line (307 columns at step 2500 by "
