@@ -1,14 +1,20 @@
-"""The fused numba kernels against the scipy path (the reference): every
-catalogue case and the rule variants the catalogue does not hold, same
-positions and PE2 to 1e-12, PE1 to 1e-12 of its largest value (a sum of
-squared stretches: its rounding scales with it), same broken bonds.
+"""The fused numba kernels (pbd/fast/: distance weights, fracture, the
+elastic rule, the pseudo-energies) against the scipy path, their plain
+twin: every catalogue case the kernels step and the rule variants the
+catalogue does not hold, the same positions and PE2 to 1e-12, PE1 to
+1e-12 of its largest value (a sum of squared stretches: its rounding
+scales with it), the same broken bonds at the same steps.
 
-The fracture kernel's barycentre and Poisson rows sum in the scipy path's
-order and agree bit for bit (the uniform rules without fracture have no
-kernel: scipy's product steps them as fast). Distance weights take sqrt(x^2 + y^2) where scipy takes
-hypot (an ulp apart), and numpy's `add.reduceat` groups their row sums
-differently (first term, then the rest): the drifting literal k = 5
-variants amplify such differences step after step."""
+The kernels sum in the scipy path's order; distance weights take
+sqrt(x^2 + y^2) where scipy takes hypot (an ulp apart), and numpy's
+`add.reduceat` groups their row sums differently: the drifting literal
+k = 5 variants amplify such differences step after step, still well
+inside 1e-12 over the steps run here.
+
+Each test builds its models with the catalogue's own read-only arrays, so
+that the kernels compile for the signatures a user's run compiles (a
+writable copy of the reference positions is another specialisation, and
+numba's first compile of a fracture kernel takes tens of seconds)."""
 
 import dataclasses
 
@@ -20,8 +26,8 @@ pytest.importorskip("numba", reason="numba is not installed (the [fast] extra)")
 from pbd_vs_fem.case import Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import Engine, build_model, rules, run
-from pbd_vs_fem.pbd.fast import elastic_step, kernels
+from pbd_vs_fem.pbd import Engine, build_model, energy, rules, run
+from pbd_vs_fem.pbd.fast import kernels
 
 from pbd_helpers import tensile
 
@@ -43,23 +49,22 @@ LOWER_THRESHOLD = {
 }
 
 
+def _has_kernel(case) -> bool:
+    """Whether the kernels step `case`: distance weights, fracture, the
+    linear elastic rule (the uniform rules without fracture step on scipy's
+    CSR product on either backend; the finite-strain elastic rule on numpy)."""
+    kind = rules.lookup(case.rule)
+    energy_ = rules.elastic_model(case.rule)
+    if energy_ is not None and energy_.finite_strain:
+        return False
+    return kind.weights != "uniform" or case.fracture is not None
+
+
 def _both(case, steps, every=10, **kw):
-    """The numba run (serial kernels at these sizes), the scipy run; the
-    parallel kernels' run is held to the serial one bit for bit (the same
-    code, the same summation order per row)."""
+    """The model, its numba run and its scipy run."""
     m = build_model(case)
-    assert m.n_sites < kernels.PARALLEL_MIN_SITES
     a = run(m, steps=steps, every=every, backend="numba", progress=False, **kw)
     b = run(m, steps=steps, every=every, backend="scipy", progress=False, **kw)
-    saved = kernels.PARALLEL_MIN_SITES
-    kernels.PARALLEL_MIN_SITES = 0
-    try:
-        p = run(m, steps=steps, every=every, backend="numba", progress=False, **kw)
-    finally:
-        kernels.PARALLEL_MIN_SITES = saved
-    for f in ("steps", "positions", "pe1", "pe2", "broken", "break_step"):
-        assert np.array_equal(getattr(p, f), getattr(a, f)), f
-    assert np.array_equal(p.state.broken, a.state.broken)
     return m, a, b
 
 
@@ -71,28 +76,22 @@ def _assert_same(a, b):
         assert d <= TOL * scale, (f, d)
     assert np.array_equal(a.broken, b.broken)
     assert np.array_equal(a.state.broken, b.state.broken)
-    # the step each bond broke at (the fracture kernel writes it as it breaks the bond)
     assert np.array_equal(a.break_step, b.break_step)
 
 
-def _finite_strain(case) -> bool:
-    """The elastic rule on a finite-strain energy: no kernel, both backends
-    are its numpy step."""
-    energy = rules.elastic_model(case.rule)
-    return energy is not None and energy.finite_strain
+def _stepped_by_a_kernel(m):
+    """The numba backend takes a compiled step for model `m` (so that the
+    comparison is not scipy against itself)."""
+    return Engine(m, backend="numba").kernel is not None
 
 
-@pytest.mark.parametrize("name", [n for n in CASES if not _finite_strain(CASES[n])])
+@pytest.mark.parametrize("name", [n for n in CASES if _has_kernel(CASES[n])])
 def test_catalogue_case_same_trajectory_on_both_backends(name):
     case = CASES[name]
     if name in LOWER_THRESHOLD:
         case = dataclasses.replace(case, fracture=dataclasses.replace(case.fracture, first_shell=LOWER_THRESHOLD[name]))
     m, a, b = _both(case, min(case.steps, STEPS))
-    # every catalogue case but the uniform rules' without fracture (scipy
-    # steps those as fast) has its kernel (the elastic rule: `ElasticStepper`)
-    uniform = rules.lookup(case.rule).weights == "uniform" and case.fracture is None
-    assert kernels.covers(case) != uniform
-    assert (Engine(m, backend="numba").kernel is None) == uniform
+    assert _stepped_by_a_kernel(m)
     _assert_same(a, b)
     # the run moved, and fracture cases broke bonds on both paths
     assert np.abs(a.positions[-1] - m.reference).max() > 0.1
@@ -101,43 +100,46 @@ def test_catalogue_case_same_trajectory_on_both_backends(name):
 
 
 VARIANTS = {
-    "literal_k5": dict(neighbours=Neighbours(k=5), rule=Rule(anchored=False)),
-    "literal_poisson_hexagonal": dict(lattice=Lattice("hexagonal"), rule=Rule("poisson", K=0.3, anchored=False)),
     "distance_weighted": dict(rule=Rule("distance_weighted")),
     "distance_weighted_literal_k5": dict(neighbours=Neighbours(k=5), rule=Rule("distance_weighted", anchored=False)),
+    "distance_weighted_honeycomb": dict(lattice=Lattice("honeycomb"), rule=Rule("distance_weighted")),
     "distance_weighted_2nd_fracture": dict(
         neighbours=Neighbours(second_shell=True), rule=Rule("distance_weighted"),
         fracture=Fracture(1.15, second_shell=1.6, s=0.8),
     ),
     "literal_fracture_plastic": dict(rule=Rule(anchored=False), neighbours=Neighbours(k=5), fracture=Fracture(1.15, s=0.7)),
     "poisson_fracture": dict(rule=Rule("poisson", K=0.2), fracture=Fracture(1.15, s=1.3)),
+    "literal_poisson_hexagonal_fracture": dict(lattice=Lattice("hexagonal"), rule=Rule("poisson", K=0.3, anchored=False),
+                                               fracture=Fracture(1.1)),
     "distance_weighted_fracture_s0": dict(rule=Rule("distance_weighted"), fracture=Fracture(1.15, s=0.0)),
 }
 
 
 @pytest.mark.parametrize("name", list(VARIANTS))
 def test_rule_variants_same_trajectory(name):
-    kw = VARIANTS[name]
-    case = tensile(v=(0.3, 0.1), ramp=8, steps=20, **kw)
+    case = tensile(v=(0.3, 0.1), ramp=8, steps=20, **VARIANTS[name])
     m, a, b = _both(case, 20, every=1)
-    uniform = rules.lookup(case.rule).weights == "uniform" and case.fracture is None
-    assert (Engine(m, backend="numba").kernel is None) == uniform
+    assert _stepped_by_a_kernel(m)
     _assert_same(a, b)
     if case.fracture is not None:
         assert a.broken[-1] > 0
 
 
 def test_release_and_relaxation_stop_agree():
-    c = tensile(steps=300, relax_tol=3e-3)
+    """A grip released mid-run, then the relaxation's stop on max PE2 (the
+    kernels' own measure on the numba backend): the same steps, the same
+    trajectory."""
+    c = tensile(steps=300, relax_tol=3e-3, rule=Rule("distance_weighted"))
     regions = (c.leaders[0], dataclasses.replace(c.leaders[1], release_step=15))
     case = dataclasses.replace(c, leaders=regions)
     m, a, b = _both(case, 300, every=5)
+    assert _stepped_by_a_kernel(m)
     _assert_same(a, b)
     assert a.converged and b.converged and a.steps[-1] < 300
 
 
 def test_no_followers_and_single_site():
-    everyone = tensile(steps=5)
+    everyone = tensile(steps=5, rule=Rule("distance_weighted"))
     everyone = dataclasses.replace(everyone, leaders=(LeaderRegion("all", Box(), Program((0.2, 0.1), 5)),))
     m, a, b = _both(everyone, 5, every=1)
     _assert_same(a, b)
@@ -150,54 +152,77 @@ def test_no_followers_and_single_site():
     _assert_same(a, b)
 
 
-def test_uncovered_cases_fall_back_to_scipy():
-    m = build_model(tensile())
-    assert Engine(m, backend="scipy").kernel is None
-    # a broken bond whose reverse bond is intact: left to the scipy path
-    mf = build_model(tensile(fracture=Fracture(3.0)))
-    broken = np.zeros(mf.neighbours.nnz, bool)
-    broken[np.flatnonzero(mf.neighbours.partner >= 0)[0]] = True
-    assert Engine(mf, broken, backend="numba").kernel is None
-    assert Engine(mf, backend="numba").kernel is not None
+def test_a_bond_broken_on_one_side_only_steps_as_on_scipy():
+    """A state with a broken bond whose reverse is intact (no run of the
+    engine makes one; a caller may hand one in): the numba backend steps it
+    as the scipy one does."""
+    m = build_model(tensile(fracture=Fracture(3.0)))
+    broken = np.zeros(m.neighbours.nnz, bool)
+    broken[np.flatnonzero(m.neighbours.partner >= 0)[0]] = True
+    u = np.random.default_rng(0).normal(scale=0.1, size=(2, m.n_sites))
+    outs = []
+    for backend in ("numba", "scipy"):
+        e = Engine(m, broken, backend=backend)
+        out = np.empty_like(u)
+        e.advance(u.copy(), out, 3)
+        outs.append((out, e.broken.copy()))
+    assert np.abs(outs[0][0] - outs[1][0]).max() <= TOL
+    assert np.array_equal(outs[0][1], outs[1][1])
     with pytest.raises(ValueError, match="backend"):
         Engine(m, backend="cuda")
 
 
-def test_elastic_kernel_same_trajectory_and_fracture_left_to_scipy():
-    for rule in (Rule("elastic"), Rule("elastic", nu=-0.4, plane="strain", damping=0.7)):
-        case = tensile(rule=rule, v=(0.3, 0.1), steps=25)
-        m, a, b = _both(case, 25, every=1)
-        assert isinstance(Engine(m, backend="numba").kernel, kernels.ElasticStepper)
-        _assert_same(a, b)
-        assert np.abs(a.positions[-1] - m.reference).max() > 0.1
-    # elastic with fracture (its operator is rebuilt as bonds break): scipy
-    broken = build_model(tensile(rule=Rule("elastic"), fracture=Fracture(1.2)))
-    assert Engine(broken, backend="numba").kernel is None
-
-
-def test_roller_grips_are_left_to_scipy():
-    elastic = build_model(dataclasses.replace(
-        tensile(rule=Rule("elastic")), leaders=(dataclasses.replace(tensile().leaders[0], constrain="x"), tensile().leaders[1])))
-    assert Engine(elastic, backend="numba").kernel is None
-    c = tensile(steps=8)
-    roller = dataclasses.replace(c, leaders=(dataclasses.replace(c.leaders[0], constrain="x"), c.leaders[1]))
-    m, a, b = _both(roller, 8, every=1)
-    assert Engine(m, backend="numba").kernel is None
+@pytest.mark.parametrize("rule", [Rule("elastic"), Rule("elastic", nu=-0.4, plane="strain", damping=0.7)],
+                         ids=["default", "auxetic_strain_damped"])
+def test_elastic_kernel_same_trajectory(rule):
+    case = tensile(rule=rule, v=(0.3, 0.1), steps=25)
+    m, a, b = _both(case, 25, every=1)
+    assert _stepped_by_a_kernel(m)
     _assert_same(a, b)
+    assert np.abs(a.positions[-1] - m.reference).max() > 0.1
 
 
-def test_a_case_option_the_kernels_do_not_know_is_left_to_scipy():
-    @dataclasses.dataclass(frozen=True)
-    class Rule(dataclasses.make_dataclass("R", [("name", str), ("K", float), ("anchored", bool), ("damping", float, 0.0)], frozen=True)):
-        pass
+#: Cases whose options the kernels do not implement (the numba backend
+#: must step them as scipy does, by leaving them to it or otherwise).
+UNKNOWN_OPTIONS = {
+    "elastic_fracture": dict(rule=Rule("elastic"), fracture=Fracture(1.2)),
+    "elastic_roller": dict(rule=Rule("elastic"), constrain="x"),
+    "roller": dict(rule=Rule("distance_weighted"), constrain="x"),
+    "manhattan": dict(fracture=Fracture(1.2, distance="manhattan")),
+    "reference_fictitious": dict(rule=Rule("distance_weighted"), fracture=Fracture(1.1, fictitious="reference", s=0.8)),
+    "leader_bonds_kept": dict(fracture=Fracture(1.1, leader_bonds=False)),
+}
 
-    assert kernels._at_defaults(Rule("barycentre", 0.0, True))
-    assert not kernels._at_defaults(Rule("barycentre", 0.0, True, 0.5))
+
+@pytest.mark.parametrize("name", list(UNKNOWN_OPTIONS))
+def test_options_the_kernels_do_not_implement_step_as_on_scipy(name):
+    kw = dict(UNKNOWN_OPTIONS[name])
+    constrain = kw.pop("constrain", None)
+    case = tensile(v=(0.4, 0.1), ramp=8, steps=12, **kw)
+    if constrain is not None:
+        case = dataclasses.replace(case, leaders=(case.leaders[0], dataclasses.replace(case.leaders[1], constrain=constrain)))
+    m, a, b = _both(case, 12, every=1)
+    _assert_same(a, b)
+    assert np.abs(a.positions[-1] - m.reference).max() > 0.1
+    if case.fracture is not None:
+        assert a.broken[-1] > 0
+
+
+def test_parallel_kernels_same_trajectory(monkeypatch):
+    """The parallel kernels (taken from `PARALLEL_MIN_SITES` sites on, here
+    from 0): distance weights, fracture with either weight, the elastic rule
+    and the pseudo-energies, against scipy."""
+    monkeypatch.setattr(kernels, "PARALLEL_MIN_SITES", 0)
+    for kw in (dict(rule=Rule("distance_weighted")), dict(fracture=Fracture(1.1)),
+               dict(rule=Rule("distance_weighted"), fracture=Fracture(1.1, s=0.8)), dict(rule=Rule("elastic"))):
+        m, a, b = _both(tensile(lattice=Lattice("hexagonal"), w=24.0, h=12.0, v=(0.4, 0.1), steps=20, **kw), 20, every=2)
+        assert _stepped_by_a_kernel(m)
+        _assert_same(a, b)
+        if "fracture" in kw:
+            assert a.broken[-1] > 0
 
 
 def test_pe_kernels_match_energy_module():
-    from pbd_vs_fem.pbd import energy
-
     m = build_model(tensile(fracture=Fracture(1.1)))
     rng = np.random.default_rng(0)
     x = m.reference + rng.normal(scale=0.2, size=m.reference.shape)
@@ -206,14 +231,13 @@ def test_pe_kernels_match_energy_module():
     u0 = (x - m.reference).T.copy()
     u1 = u0 + rng.normal(size=u0.shape)
     assert np.abs(kernels.displacement_pe2(u0, u1) - energy.pe2(u0.T, u1.T)).max() <= TOL
-    assert abs(kernels.max_pe2(u0, u1) - energy.pe2(u0.T, u1.T).max()) <= TOL
+    assert abs(kernels.displacement_max_pe2(u0, u1) - energy.pe2(u0.T, u1.T).max()) <= TOL
 
 
 def test_numba_loads_on_first_use_not_on_import():
+    import os
     import subprocess
     import sys
-
-    import os
     from pathlib import Path
 
     root = str(Path(__file__).resolve().parents[2])
@@ -223,102 +247,82 @@ def test_numba_loads_on_first_use_not_on_import():
     assert out == "False"
 
 
-def test_auto_backend_takes_the_kernels_from_the_size_where_they_win():
-    from pbd_vs_fem.pbd import engine
-
-    dist = Rule("distance_weighted")
-    small = build_model(tensile(steps=4, rule=dist))
-    assert small.n_sites < engine.KERNEL_MIN_SITES
-    assert Engine(small).kernel is None and Engine(small, backend="numba").kernel is not None
+def test_auto_backend_on_a_large_body_steps_as_scipy():
+    """At a size where 'auto' may take the kernels (2.4e4 sites), distance
+    weights and fracture: the scipy trajectory."""
     case = tensile(lattice=Lattice("square", a=0.05), steps=4)
-    big = build_model(case)
-    assert engine.KERNEL_MIN_SITES <= big.n_sites
-    # the uniform rules have no kernel without fracture; distance weights and fracture take theirs
-    assert Engine(big).kernel is None and Engine(big, backend="numba").kernel is None
-    assert Engine(dataclasses.replace(big, case=dataclasses.replace(case, rule=dist))).kernel is not None
-    frac = dataclasses.replace(big, case=dataclasses.replace(case, fracture=Fracture(3.0)))
-    assert Engine(frac).kernel is not None
+    for kw in (dict(rule=Rule("distance_weighted")), dict(fracture=Fracture(0.051))):
+        m = build_model(dataclasses.replace(case, **kw))
+        a = run(m, steps=4, every=2, backend="auto", progress=False)
+        b = run(m, steps=4, every=2, backend="scipy", progress=False)
+        _assert_same(a, b)
 
 
-def test_elastic_blocks_fast_path_equals_the_general_one():
+def test_elastic_kernel_on_an_operator_in_any_order_steps_as_scipy():
+    """`ElasticStepper` reads the step operator's 2 x 2 blocks from a CSR
+    matrix in canonical order or not (entries shuffled): either way the
+    step is the scipy engine's."""
     import scipy.sparse as sp
 
-    m = build_model(tensile(rule=Rule("elastic"), fracture=Fracture(1.2)))
-    e = Engine(m, backend="scipy")
-    fast = kernels._blocks_of_canonical(e.A.tocsr(), m.n_body, m.n_sites)
-    assert fast is not None
-    # the general path (a sort of the coordinates) on a shuffled copy
-    coo = e.A.tocoo()
+    m = build_model(tensile(w=12.0, h=7.0, rule=Rule("elastic", nu=0.2)))
+    plain = Engine(m, backend="scipy")
+    coo = plain.A.tocoo()
     perm = np.random.default_rng(1).permutation(coo.nnz)
-    shuffled = sp.csr_matrix((coo.data[perm], (coo.row[perm], coo.col[perm])), shape=e.A.shape)
+    shuffled = sp.csr_matrix((coo.data[perm], (coo.row[perm], coo.col[perm])), shape=plain.A.shape)
     shuffled.has_sorted_indices = False
-    assert kernels._blocks_of_canonical(shuffled, m.n_body, m.n_sites) is None
-    slow = kernels._blocks_general(shuffled, m.n_body, m.n_sites)
-    for a, b in zip(fast, slow):
-        assert np.array_equal(a, b)
+    u = np.random.default_rng(2).normal(scale=0.1, size=(2, m.n_sites))
+    want = np.empty_like(u)
+    plain.advance(u.copy(), want, 4)
+    for A in (plain.A, shuffled):
+        e = Engine(m, backend="numba")
+        e.kernel = kernels.ElasticStepper(m, A, plain.source)
+        got = np.empty_like(u)
+        e.advance(u.copy(), got, 4)
+        assert np.abs(got - want).max() <= TOL
 
 
 @pytest.mark.parametrize("rule", ["barycentre", "distance_weighted"])
-def test_fracture_short_bond_test_decides_as_the_full_check(rule):
-    """The fracture kernel skips the full check (square root, shell, reverse
-    bond) of a bond provably shorter than its threshold; turned off (an
-    infinite bond bound), the kernel must give the same bonds and positions.
-    Bonds sit within rounding of the threshold (second shell 0.999 of the
-    first and thresholds at the diagonals' length), far from the origin
-    (rigid offsets of 1e4 and 1e6 widen every rounding margin: there a bond
-    and its reverse differ by rounding across the threshold) and shaken."""
+def test_fracture_kernel_decides_bonds_at_the_threshold_as_the_plain_rule(rule):
+    """Bonds within rounding of the threshold (second shell 0.999 of the
+    first, thresholds at the diagonals' length), far from the origin (rigid
+    offsets of 1e4 and 1e6 widen every rounding margin) and shaken: the
+    kernel breaks a bond exactly where the plain rule (`fracture.newly_broken`,
+    the scipy engine) does, outside a band of a few ulps of the displacements
+    around the threshold, where the two lengths (hypot against a square root)
+    may round either way; the rows none of whose bonds lies in that band
+    step as on scipy."""
+    from pbd_vs_fem.pbd import fracture
+
     case = tensile(w=14.0, h=9.0, neighbours=Neighbours(second_shell=True), rule=Rule(rule),
                    fracture=Fracture(1.0, second_shell=np.sqrt(2.0)))
     m = build_model(case)
+    nbh = m.neighbours
     rng = np.random.default_rng(3)
-    lead = np.zeros(m.n_body, np.uint8)
-    lead[: m.n_body // 7] = 1
+    t = 1
+    lead = m.leaders_at(t)
+    thr = fracture.thresholds(m)
+    rows = np.repeat(np.arange(m.n_body), np.diff(np.asarray(nbh.indptr, np.int64)))
+    decided, counts = [], np.zeros(2, int)
     for offset, noise in ((0.0, 1e-15), (1e4, 1e-11), (1e6, 1e-9), (0.0, 0.05)):
         u = offset + rng.normal(scale=noise, size=(2, m.n_sites))
+        disp = np.full((len(case.leaders), 2), offset)
+        ui = u.copy()
+        ui[:, np.flatnonzero(lead)] = offset
+        length = fracture.bond_distance(nbh, ui.T)
+        band = 16 * np.finfo(float).eps * (1.0 + abs(offset))
+        unsure = np.abs(length - thr) <= band
+        unsure |= np.isin(np.arange(nbh.nnz), nbh.partner[unsure])
         res = []
-        for l1 in (None, np.inf):
-            broken = np.zeros(m.neighbours.nnz, bool)
-            st = kernels.stepper(m, broken).__self__
-            assert st.l1 == pytest.approx(2.0)  # the second shell's diagonals
-            if l1 is not None:
-                st.l1 = l1
+        for backend in ("numba", "scipy"):
+            e = Engine(m, backend=backend)
             out = np.empty_like(u)
-            n = st.call(u, out, lead)
-            res.append((n, broken, out))
-        (n0, b0, o0), (n1, b1, o1) = res
-        assert n0 == n1 and np.array_equal(b0, b1) and np.array_equal(o0, o1)
-        assert 0 < b0.sum() < len(b0)  # the thresholds decide: some bonds break, not all
-
-
-def test_elastic_block_classes_rebuild_every_row_and_step_bit_for_bit(monkeypatch):
-    m = build_model(tensile(w=12.0, h=7.0, rule=Rule("elastic", nu=0.2)))
-    e = Engine(m, backend="scipy")
-    bptr, bcol, blk = kernels.elastic_blocks(e.A, m.n_body, m.n_sites)
-    cls, cptr, cblk = kernels.block_classes(bptr, blk)
-    # a uniform lattice and material: few classes (corners, edges, interior)
-    assert len(cptr) - 1 <= 0.25 * m.n_body
-    deg = np.diff(bptr)
-    rows = np.repeat(np.arange(m.n_body), deg)
-    pos = np.arange(len(blk)) - bptr[rows]
-    assert np.array_equal(np.diff(cptr)[cls], deg)
-    assert np.array_equal(cblk[cptr[cls[rows]] + pos], blk)
-    # one changed word in one row: that row leaves its class, the others keep theirs
-    blk2 = blk.copy()
-    j = int(np.argmax(deg))
-    blk2[bptr[j] + 1, 1, 0] = np.nextafter(blk2[bptr[j] + 1, 1, 0], np.inf)
-    cls2, cptr2, cblk2 = kernels.block_classes(bptr, blk2)
-    assert np.array_equal(cblk2[cptr2[cls2[rows]] + pos], blk2)
-    assert np.sum(cls2 == cls2[j]) == 1
-    # the class kernel and the block kernel: the same step, bit for bit
-    u = np.random.default_rng(2).normal(size=(2, m.n_sites))
-    lead = np.zeros(m.n_body, np.uint8)
-    lead[:5] = 1
-    outs = []
-    for share in (0.25, 0.0):
-        monkeypatch.setattr(elastic_step, "CLASS_SHARE", share)
-        st = kernels.ElasticStepper(m, e.A, e.source)
-        assert (st.classes is None) == (share == 0.0)
-        out = np.empty_like(u)
-        st(u, out, lead)
-        outs.append(out)
-    assert np.array_equal(outs[0], outs[1])
+            e.advance(u.copy(), out, t, disp=disp)
+            res.append((out, e.broken.copy()))
+        (o_fast, b_fast), (o_plain, b_plain) = res
+        assert np.array_equal(b_fast[~unsure], b_plain[~unsure])
+        counts += [b_plain[~unsure].sum(), (~b_plain[~unsure]).sum()]
+        sure_rows = np.setdiff1d(np.flatnonzero(~lead[: m.n_body]), rows[unsure])
+        assert np.abs(o_fast[:, sure_rows] - o_plain[:, sure_rows]).max(initial=0.0) <= TOL * (1.0 + abs(offset))
+        decided.append(len(sure_rows))
+    assert max(decided) > 0.5 * m.n_body  # the shaken body: most rows hold no bond at the threshold
+    assert (counts > 0).all()  # the thresholds decide: bonds outside the band break and stay
