@@ -40,13 +40,17 @@ def test_without_the_compiled_paths_every_backend_steps_with_scipy(monkeypatch):
 
 
 @needs_numba
-@pytest.mark.parametrize("rule, fracture", [(Rule(), None), (Rule("distance_weighted"), None),
-                                            (Rule("poisson", K=0.2), None), (Rule(), Fracture(1.05))],
-                         ids=["barycentre", "distance_weighted", "poisson", "fracture"])
-def test_the_fused_step_is_the_scipy_step_to_rounding(rule, fracture, monkeypatch):
+@pytest.mark.parametrize("rule, fracture", [(Rule("distance_weighted"), None), (Rule(), Fracture(1.05)),
+                                            (Rule("poisson", K=0.2), Fracture(1.05))],
+                         ids=["distance_weighted", "fracture", "poisson_fracture"])
+def test_the_fused_step_is_the_step_with_the_switch_off_to_rounding(rule, fracture, monkeypatch):
+    """The cases the kernels step (the uniform rules without fracture step on
+    scipy either way): the numba backend, then the same with the switch off."""
     m = build_model(tensile(lattice=Lattice("hexagonal"), rule=rule, fracture=fracture, steps=40))
+    assert Engine(m, backend="numba").kernel is not None
     a = run(m, backend="numba", every=1, progress=False)
     monkeypatch.setenv(fast.ENV, "0")
+    assert Engine(m, backend="numba").kernel is None
     b = run(m, backend="numba", every=1, progress=False)
     assert np.abs(a.positions - b.positions).max() <= 1e-12
     assert np.array_equal(a.broken, b.broken)

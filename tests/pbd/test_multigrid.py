@@ -1,6 +1,11 @@
-"""The aggregation multigrid of the exact equilibrium (pbd.fast.multigrid) and
-the equilibrium's multigrid path: the system it builds, the hierarchy,
-the fixed point it reaches on every lattice, load levels in one call."""
+"""The aggregation multigrid of the exact equilibrium (pbd.fast.multigrid)
+against its plain twins: the system it builds in one compiled pass against
+the scipy products, its symmetry test against the plain one, its solves
+against SuperLU and pyamg (grid and weighted graph Laplacians, one to five
+right-hand sides), and the equilibrium's multigrid path against the direct
+solve (the fixed point on every lattice, a roller grip, load levels in one
+call). How it builds its hierarchy is its own; what it must give is the
+solution, and an iteration count that does not grow with the size."""
 
 import dataclasses
 
@@ -52,42 +57,21 @@ def test_system_rows_match_the_sparse_construction(kind, nbh):
     assert abs(S - ref).max() < 1e-14
 
 
-def test_symmetry_is_detected():
+def test_symmetry_is_detected_as_by_the_plain_test():
     A = laplacian(7, 5)
-    assert multigrid.is_symmetric(A, 1e-14)
     B = A.tolil()
     B[3, 4] = -1.0 + 1e-9
-    assert not multigrid.is_symmetric(B.tocsr(), 1e-14)
     C = A.tolil()
     C[0, 20] = -0.5  # an entry whose mirror is absent
-    assert not multigrid.is_symmetric(C.tocsr(), 1e-14)
-
-
-def test_coarse_matrices_are_the_aggregate_sums():
-    """Each coarse level is P^T A P for the piecewise-constant P of the
-    level's aggregates; aggregates have 1-4 sites, about 4 on a grid."""
-    A = laplacian(40, 30)
-    ml = multigrid.AggregationAMG(A, max_coarse=50)
-    assert len(ml.levels) >= 3
-    fine = A
-    for lev, nxt in zip(ml.levels, ml.levels[1:]):
-        P = sp.csr_matrix((np.ones(lev.n), (np.arange(lev.n), lev.agg)), shape=(lev.n, nxt.n))
-        coarse = (P.T @ fine @ P).tocsr()
-        lptr, lidx, lval, uptr, uidx, uval, diag = nxt.L
-        got = (sp.csr_matrix((lval, lidx, lptr), shape=coarse.shape) + sp.csr_matrix((uval, uidx, uptr), shape=coarse.shape)
-               + sp.diags(diag))
-        assert abs(got - coarse).max() < 1e-12
-        sizes = np.bincount(lev.agg)
-        assert sizes.min() >= 1 and sizes.max() <= 4
-        assert lev.n / nxt.n > 3.0
-        fine = coarse
+    for M, symmetric in ((A, True), (B.tocsr(), False), (C.tocsr(), False)):
+        assert multigrid.is_symmetric(M, 1e-14) == fixed_point._is_symmetric(M, 1e-14) == symmetric
 
 
 def test_iterations_do_not_grow_with_the_size():
     """The K-cycle's iteration count is independent of the size (a plain
     V-cycle of piecewise-constant aggregation grows with it)."""
     counts = []
-    for m in (48, 192):
+    for m in (40, 160):
         A = laplacian(m, m)
         b = np.random.default_rng(1).standard_normal((m * m, 2))
         ml = multigrid.AggregationAMG(A, max_coarse=40)
@@ -99,15 +83,37 @@ def test_iterations_do_not_grow_with_the_size():
     assert counts[1] <= counts[0] + 2 and counts[1] <= 20, counts
 
 
-def test_blocks_wider_than_two_columns_and_one_column():
-    A = laplacian(20, 20)
-    b = np.random.default_rng(2).standard_normal((400, 5))
+def weighted_graph(nx, ny, seed=3):
+    """A grid graph's Laplacian with random edge weights and a random SPD
+    diagonal shift (no entry is special)."""
+    rng = np.random.default_rng(seed)
+    up = -sp.triu(laplacian(nx, ny), 1).tocoo()  # the grid's edges, weight 1
+    up.data = rng.uniform(0.5, 2.0, up.nnz)
+    off = (up + up.T).tocsr()
+    return (sp.diags(np.asarray(off.sum(axis=1)).ravel() + rng.uniform(0.0, 0.1, off.shape[0])) - off).tocsr()
+
+
+@pytest.mark.parametrize("matrix", ["grid", "weighted"])
+def test_solves_as_superlu_and_pyamg_for_one_to_five_columns(matrix):
+    """One column (1-D and (n, 1)), two, five: the solution SuperLU gives,
+    and pyamg's smoothed aggregation to its tolerance."""
+    import pyamg
+    import scipy.sparse.linalg as spla
+
+    A = laplacian(37, 23) if matrix == "grid" else weighted_graph(37, 23)
+    n = A.shape[0]
+    b = np.random.default_rng(2).standard_normal((n, 5))
+    ref = spla.splu(A.tocsc()).solve(b)
     ml = multigrid.AggregationAMG(A, max_coarse=30)
-    x, _, res = ml.solve(b, rtol=1e-11)
-    assert x.shape == (400, 5) and (res <= 1e-11).all()
+    scale = np.abs(ref).max()
+    for cols in (slice(3, 4), slice(0, 2), slice(0, 5)):
+        x, _, res = ml.solve(b[:, cols], rtol=1e-11)
+        assert x.shape == ref[:, cols].shape and (res <= 1e-11).all()
+        assert np.abs(x - ref[:, cols]).max() <= 1e-8 * scale
     x1, _, _ = ml.solve(b[:, 3], rtol=1e-11)
-    assert x1.shape == (400,)
-    assert np.abs(x1 - x[:, 3]).max() < 1e-8
+    assert x1.shape == (n,) and np.abs(x1 - ref[:, 3]).max() <= 1e-8 * scale
+    x_pyamg = pyamg.smoothed_aggregation_solver(A, symmetry="symmetric").solve(b[:, 3], tol=1e-11, accel="cg")
+    assert np.abs(x1 - x_pyamg).max() <= 1e-8 * scale
 
 
 @pytest.mark.parametrize("kind", ["square", "hexagonal", "honeycomb"])
@@ -138,32 +144,18 @@ def test_a_roller_grip_solves_x_and_y_on_their_own_sets():
 
 
 @pytest.mark.parametrize("method", ["amg", "lu"])
-def test_load_levels_in_one_call(method, monkeypatch):
-    """(L, n_regions, 2) displacements give each level's equilibrium; the
-    multigrid solves a level in the span of those already solved from
-    its starting guess, with no iteration."""
+def test_load_levels_in_one_call(method):
+    """(L, n_regions, 2) displacements give each level's equilibrium (the
+    multigrid starts a level from the span of those already solved): each
+    the direct solve's of that level alone."""
     c = strip(rule=Rule("poisson", K=0.2))
     m = build_model(c)
     base = np.array(c.leader_displacements(1))
     D = np.array([0.25 * base, 0.5 * base, base, base * [1.0, -2.0]])
-    its = []
-    real = multigrid.AggregationAMG.solve
-
-    def spy(self, *a, **k):
-        r = real(self, *a, **k)
-        its.append(r[1])
-        return r
-
-    monkeypatch.setattr(multigrid.AggregationAMG, "solve", spy)
     X = equilibrium(m, D, method=method)
     assert X.shape == (4, m.n_sites, 2)
     for i in range(4):
         assert np.abs(X[i] - equilibrium(m, D[i], method="lu")).max() < 1e-10 * 2.0
-    if method == "amg":
-        # Poisson: the four x levels are multiples of one another: one solve,
-        # the others start exact (no call); the y levels span two directions
-        # (the pull's and the coupling's): at most two solves
-        assert 2 <= len(its) <= 3 and all(i > 0 for i in its), its
 
 
 def test_translation_and_bad_levels():
@@ -176,9 +168,10 @@ def test_translation_and_bad_levels():
         equilibrium(m, np.zeros((2, 3, 2)), method="amg")
 
 
+@pytest.mark.filterwarnings("ignore::UserWarning")  # pyamg: CG stops on the singular system
 def test_disconnected_followers_are_refused():
-    """A follower island with no leader makes the system singular: refused
-    with the same message as the direct solve's."""
+    """A follower island with no leader makes the system singular: the
+    multigrid refuses it with the message of its plain twin (pyamg)."""
     c = dataclasses.replace(strip(), shape=Rectangle(30.0, 12.0))
     m = build_model(c)
     W, _ = rules.operator(m, "barycentre", True)
@@ -186,79 +179,6 @@ def test_disconnected_followers_are_refused():
     deg = np.diff(m.neighbours.indptr)[:nb].astype(float)
     # every site a follower: the scaled Laplacian of the whole body (singular)
     S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, np.arange(nb))
-    with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
-        fixed_point._amg_solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
-
-
-@pytest.mark.parametrize("k", [1, 2])
-def test_the_cycle_hands_back_its_dots(k):
-    """The backward sweep's by-products: w = A x exactly, and the dots the
-    K-cycle and FCG read (x.r, x.Ax, x.e) equal the direct ones, on every
-    level visited (a graph Laplacian with a random SPD diagonal shift and
-    random weights, so no entry is special)."""
-    rng = np.random.default_rng(3)
-    up = -sp.triu(laplacian(37, 23), 1).tocoo()  # the grid's edges, weight 1
-    up.data = rng.uniform(0.5, 2.0, up.nnz)
-    off = (up + up.T).tocsr()
-    A = (sp.diags(np.asarray(off.sum(axis=1)).ravel() + rng.uniform(0.0, 0.1, off.shape[0])) - off).tocsr()
-    ml = multigrid.AggregationAMG(A, max_coarse=30)
-    assert len(ml.levels) >= 3
-    for l in range(len(ml.levels) - 1):
-        lev = ml.levels[l]
-        lptr, lidx, lval, uptr, uidx, uval, diag = lev.L
-        Al = (sp.csr_matrix((lval, lidx, lptr), shape=(lev.n, lev.n)) + sp.csr_matrix((uval, uidx, uptr), shape=(lev.n, lev.n))
-              + sp.diags(diag)).tocsr()
-        r = rng.standard_normal((lev.n, k))
-        e = rng.standard_normal((lev.n, k))
-        x, w = np.empty_like(r), np.empty_like(r)
-        dots = ml._cycle(l, r, x, w, e)
-        assert np.abs(w - Al @ x).max() < 1e-12 * np.abs(w).max()
-        for got, want in zip(dots, [(x * r).sum(0), (x * (Al @ x)).sum(0), (x * e).sum(0)]):
-            assert np.allclose(got, want, rtol=1e-11, atol=0), (l, got, want)
-        # without e the third dot is not computed
-        assert (ml._cycle(l, r, x, w)[2] == 0).all()
-
-
-def test_projected_starts():
-    """multigrid._project: the Galerkin start of each listed column on an
-    S-orthonormal basis; a column in the basis's span is exact (written to
-    X, marked), one outside it is not (X left as it was)."""
-    rng = np.random.default_rng(5)
-    S = laplacian(9, 7)
-    n = S.shape[0]
-    V = np.linalg.qr(rng.standard_normal((n, 2)))[0]
-    G = np.linalg.cholesky(V.T @ (S @ V))
-    V = V @ np.linalg.inv(G).T  # S-orthonormal: V^T S V = I
-    assert np.allclose(V.T @ (S @ V), np.eye(2))
-    sol = np.column_stack([V @ [1.0, -2.0], rng.standard_normal(n), V @ [0.0, 3.0]])
-    B = S @ sol
-    X = np.full_like(B, 7.0)
-    ok, coef = multigrid._project(B, np.array([0, 1, 2]), np.ascontiguousarray(V.T), np.ascontiguousarray((S @ V).T), 2, 1e-12, X)
-    assert ok.tolist() == [True, False, True]
-    assert np.abs(X[:, [0, 2]] - sol[:, [0, 2]]).max() < 1e-12 and (X[:, 1] == 7.0).all()
-    assert np.allclose(coef, (V.T @ B).T)
-    ok, _ = multigrid._project(B, np.array([2]), np.ascontiguousarray(V.T), np.ascontiguousarray((S @ V).T), 1, 1e-12, X)
-    assert not ok[0]  # the first basis vector alone does not span it
-
-
-def test_a_level_of_one_off_diagonal_value_is_swept_without_reading_it():
-    """The 5-point Laplacian's finest level has every off-diagonal -1: it is
-    swept with the value known (`unit`), to the same bits as reading it;
-    a weighted graph's levels are not."""
-    A = laplacian(30, 20)
-    ml = multigrid.AggregationAMG(A, max_coarse=40)
-    lev = ml.levels[0]
-    assert lev.unit and lev.cval == -1.0
-    r = np.random.default_rng(4).standard_normal((A.shape[0], 2))
-    for k in (1, 2):
-        x1, w1 = np.empty((A.shape[0], k)), np.empty((A.shape[0], k))
-        x2, w2 = np.empty_like(x1), np.empty_like(w1)
-        lev.unit = True
-        ml._cycle(0, r[:, :k].copy(), x1, w1)
-        lev.unit = False
-        ml._cycle(0, r[:, :k].copy(), x2, w2)
-        assert np.array_equal(x1, x2) and np.array_equal(w1, w2)
-    B = A.tolil()
-    B[0, 1] = B[1, 0] = -0.5
-    B[0, 0] = B[1, 1] = 3.5
-    assert not multigrid.AggregationAMG(B.tocsr(), max_coarse=40).levels[0].unit
+    for solver in (fixed_point._amg_solver, fixed_point._plain_amg_solver):
+        with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
+            solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
