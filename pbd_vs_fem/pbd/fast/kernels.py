@@ -135,6 +135,11 @@ def covers(case) -> bool:
     return (kind.weights, case.fracture is not None) in KERNELS
 
 
+#: The `da` of a rule without the Poisson coupling (`_Stepper`).
+_NO_DA = np.zeros(0)
+_NO_DA.flags.writeable = False
+
+
 class _Stepper:
     """The kernel arguments of one engine, prepared once."""
 
@@ -163,8 +168,10 @@ class _Stepper:
         self.lam = 0.0 if case.rule.anchored else 1.0
         self.K = case.poisson_K
         # da is read only where K != 0 (the Poisson rule): elsewhere an empty
-        # array of its type, so the model never computes it
-        self.da = model.da if self.K != 0.0 else np.zeros(0)
+        # array of its type, read-only as the model's, so the model never
+        # computes it and the kernels compile once for both (numba
+        # specialises on the flag: a fracture kernel's compile takes 10-30 s)
+        self.da = model.da if self.K != 0.0 else _NO_DA
         self.broken = broken
         f = case.fracture
         if f is not None:
