@@ -8,7 +8,6 @@ call). How it builds its hierarchy is its own; what it must give is the
 solution, and an iteration count that does not grow with the size."""
 
 import dataclasses
-import warnings
 
 import numpy as np
 import pytest
@@ -180,6 +179,5 @@ def test_disconnected_followers_are_refused():
     # every site a follower: the scaled Laplacian of the whole body (singular)
     S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, np.arange(nb))
     for solver in (fixed_point._amg_solver, fixed_point._plain_amg_solver):
-        with pytest.raises(ValueError, match="not connected to any leader|did not converge"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # pyamg's CG stops on the singular system and says so
+        with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
             solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
