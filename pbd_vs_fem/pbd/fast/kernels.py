@@ -39,12 +39,7 @@ import numpy as np
 
 from ... import case as _case
 from ...rule_kinds import elastic_model, lookup
-from .elastic_step import (  # noqa: F401  (read from here by the tests and benchmarks)
-    _blocks_general,
-    _blocks_of_canonical,
-    block_classes,
-    elastic_blocks,
-)
+from .elastic_step import block_classes, elastic_blocks
 from .energies import bond_l1_bound, max_pe2, pe1, pe2
 from .fracture import run_vectors, step_fracture
 from .rows import (  # noqa: F401
