@@ -18,7 +18,7 @@ pytest.importorskip("numba", reason="numba is not installed (the [fast] extra)")
 
 from pbd_vs_fem.case import Fracture, LeaderRegion, Lattice, Rule
 from pbd_vs_fem.geometry import Box
-from pbd_vs_fem.pbd import Engine, build_model, run
+from pbd_vs_fem.pbd import Bonds, Engine, State, build_model, run
 
 from pbd_helpers import tensile
 
@@ -36,8 +36,9 @@ def _step_both(m, u, t=1, broken=None, disp=None):
         if backend == "numba":
             assert e.kernel is not None
         out = np.full_like(u, np.nan)
-        newly = e.advance(u.copy(), out, t, disp=disp)
-        res.append((out, e.broken.copy(), newly))
+        bonds = Bonds.of(m, None if broken is None else State(t - 1, m.reference, broken))
+        newly = e.advance(u.copy(), out, t, bonds, disp=disp)
+        res.append((out, bonds.broken.copy(), newly))
     return res
 
 

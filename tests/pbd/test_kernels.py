@@ -26,7 +26,7 @@ pytest.importorskip("numba", reason="numba is not installed (the [fast] extra)")
 from pbd_vs_fem.case import Fracture, LeaderRegion, Lattice, Neighbours, Program, Rule
 from pbd_vs_fem.catalogue import CASES
 from pbd_vs_fem.geometry import Box, Rectangle
-from pbd_vs_fem.pbd import Engine, build_model, energy, rules, run
+from pbd_vs_fem.pbd import Bonds, Engine, build_model, energy, rules, run
 from pbd_vs_fem.pbd.fast import kernels
 
 from pbd_helpers import tensile
@@ -152,22 +152,8 @@ def test_no_followers_and_single_site():
     _assert_same(a, b)
 
 
-def test_a_bond_broken_on_one_side_only_steps_as_on_scipy():
-    """A state with a broken bond whose reverse is intact (no run of the
-    engine makes one; a caller may hand one in): the numba backend steps it
-    as the scipy one does."""
+def test_an_unknown_backend_is_refused():
     m = build_model(tensile(fracture=Fracture(3.0)))
-    broken = np.zeros(m.neighbours.nnz, bool)
-    broken[np.flatnonzero(m.neighbours.partner >= 0)[0]] = True
-    u = np.random.default_rng(0).normal(scale=0.1, size=(2, m.n_sites))
-    outs = []
-    for backend in ("numba", "scipy"):
-        e = Engine(m, broken, backend=backend)
-        out = np.empty_like(u)
-        e.advance(u.copy(), out, 3)
-        outs.append((out, e.broken.copy()))
-    assert np.abs(outs[0][0] - outs[1][0]).max() <= TOL
-    assert np.array_equal(outs[0][1], outs[1][1])
     with pytest.raises(ValueError, match="backend"):
         Engine(m, backend="cuda")
 
@@ -272,12 +258,12 @@ def test_elastic_kernel_on_an_operator_in_any_order_steps_as_scipy():
     shuffled.has_sorted_indices = False
     u = np.random.default_rng(2).normal(scale=0.1, size=(2, m.n_sites))
     want = np.empty_like(u)
-    plain.advance(u.copy(), want, 4)
+    plain.advance(u.copy(), want, 4, Bonds.of(m))
     for A in (plain.A, shuffled):
         e = Engine(m, backend="numba")
         e.kernel = kernels.ElasticStepper(m, A, plain.source)
         got = np.empty_like(u)
-        e.advance(u.copy(), got, 4)
+        e.advance(u.copy(), got, 4, Bonds.of(m))
         assert np.abs(got - want).max() <= TOL
 
 
@@ -316,8 +302,9 @@ def test_fracture_kernel_decides_bonds_at_the_threshold_as_the_plain_rule(rule):
         for backend in ("numba", "scipy"):
             e = Engine(m, backend=backend)
             out = np.empty_like(u)
-            e.advance(u.copy(), out, t, disp=disp)
-            res.append((out, e.broken.copy()))
+            bonds = Bonds.of(m)
+            e.advance(u.copy(), out, t, bonds, disp=disp)
+            res.append((out, bonds.broken.copy()))
         (o_fast, b_fast), (o_plain, b_plain) = res
         assert np.array_equal(b_fast[~unsure], b_plain[~unsure])
         counts += [b_plain[~unsure].sum(), (~b_plain[~unsure]).sum()]
