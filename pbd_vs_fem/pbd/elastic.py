@@ -228,7 +228,7 @@ def _cells(model) -> Triangulation | None:
     else:
         add(c00, c10, c01, 1.0)
         add(c10, c11, c01, 1.0)
-    return Triangulation(np.concatenate(tris).astype(np.int64), np.concatenate(ws))
+    return Triangulation(np.concatenate(tris).astype(np.int64, copy=False), np.concatenate(ws))
 
 
 def triangulate(model, method: str = "auto") -> Triangulation:
@@ -290,29 +290,145 @@ class Stiffness:
 
     def matrix(self) -> sp.csr_matrix:
         """K as a CSR (2 n_body, 2 n_body) on stacked [u_x; u_y]."""
-        nb = self.n_body
-        r = np.concatenate([self.rows, np.arange(nb)])
-        c = np.concatenate([self.cols, np.arange(nb)])
-        b = np.concatenate([self.blocks, self.diag])
-        R = np.concatenate([r + a * nb for a in (0, 1) for _ in (0, 1)])
-        C = np.concatenate([c + q * nb for _ in (0, 1) for q in (0, 1)])
-        V = np.concatenate([b[:, a, q] for a in (0, 1) for q in (0, 1)])
-        return sp.csr_matrix((V, (R, C)), shape=(2 * nb, 2 * nb))
+        return stacked_csr(self.rows, self.cols, self.blocks, self.diag, self.n_body)
+
+
+def stacked_csr(rows, cols, blocks, own, n_cols: int) -> sp.csr_matrix:
+    """The CSR (2 n, 2 n_cols) on stacked [x; y] of the 2x2 blocks of
+    pairs (rows, cols (P,), blocks (P, 2, 2); CSR order: rows ascending,
+    columns ascending within a row, no pair j -> j) and each row's own
+    block `own` (n, 2, 2) at column j. Row a n + j holds, columns
+    ascending, entry (a, 0) of each block of block row j at its column k,
+    then entry (a, 1) at n_cols + k; the own block sits between the
+    columns below and above j. Every block is stored whole (explicit
+    zeros too)."""
+    n, P = len(own), len(rows)
+    m = P + n  # blocks stored
+    site = np.arange(n)
+    start = np.zeros(n + 1, dtype=np.int64)  # the pairs of block row j: start[j]:start[j + 1]
+    np.cumsum(np.bincount(rows, minlength=n), out=start[1:])
+    first = start + np.arange(n + 1)  # the blocks stored before block row j
+    # a block's place among the m: a pair follows the own blocks of the
+    # rows before it, and its own row's where its column is above the row
+    at = np.arange(P) + rows + (cols > rows)
+    at_own = first[:-1] + np.bincount(rows[cols < rows], minlength=n)
+    kind = np.int32 if max(4 * m, 2 * n_cols) < 2**31 else np.int64
+    indices = np.empty(4 * m, dtype=kind)
+    data = np.empty(4 * m)
+    for e, j, col, blk in ((at, rows, cols, blocks), (at_own, site, site, own)):
+        # block e of block row j: entry (0, 0) at slot first[j] + e of row
+        # j (column k), entry (0, 1) at first[j + 1] + e (column n_cols + k);
+        # entries (1, .) 2 m slots further, in row n + j
+        lo, hi = e + first[j], e + first[j + 1]
+        indices[lo] = col
+        indices[hi] = col + n_cols
+        for a in (0, 1):
+            data[2 * m * a + lo] = blk[:, a, 0]
+            data[2 * m * a + hi] = blk[:, a, 1]
+    indices[2 * m:] = indices[: 2 * m]
+    indptr = np.concatenate([2 * first, 2 * m + 2 * first[1:]]).astype(kind)
+    A = sp.csr_matrix((data, indices, indptr), shape=(2 * n, 2 * n_cols))
+    A.has_sorted_indices = True
+    return A
+
+
+def p1_gradients(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The P1 shape functions' reference gradients gx, gy (T, 3) of
+    triangles t (T, 3) over sites p (n, 2), and twice their signed areas (T,)."""
+    x, y = p[t, 0], p[t, 1]  # (T, 3)
+    a2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
+    inv = 1.0 / a2
+    gx = np.empty_like(x)
+    gy = np.empty_like(y)
+    for i in range(3):  # the three corners
+        j, k = (i + 1) % 3, (i + 2) % 3
+        np.multiply(y[:, j] - y[:, k], inv, out=gx[:, i])
+        np.multiply(x[:, k] - x[:, j], inv, out=gy[:, i])
+    return gx, gy, a2
+
+
+def _entries(c_axial, c_shear, c_cross, xa, ya, xb, yb):
+    """The P1 blocks K_ab of corners a, b (gradients xa, ya and xb, yb)
+    entry by entry (00, 01, 10, 11; one array alive at a time), from
+    K_{ia,jb} = A (lam g_ia g_jb + mu (delta_ij g_a.g_b + g_ib g_ja)):
+    c_axial = A (lam + 2 mu), c_shear = A mu, c_cross = A lam per triangle."""
+    xx, yy = xa * xb, ya * yb
+    out = c_axial * xx
+    out += c_shear * yy
+    yield out
+    xy, yx = xa * yb, ya * xb
+    out = c_cross * xy
+    out += c_shear * yx
+    yield out
+    out = c_cross * yx
+    out += c_shear * xy
+    yield out
+    out = c_axial * yy
+    out += c_shear * xx
+    yield out
+
+
+#: The entries of a 2x2 block in `_entries` order.
+_ENTRIES = ((0, 0), (0, 1), (1, 0), (1, 1))
+
+
+def _numbered_edges(t: np.ndarray, nb: int) -> tuple[sp.csr_array, np.ndarray]:
+    """The undirected edges of triangles t (T, 3) over nb sites, numbered
+    in (lower, higher) site order: a CSR (nb, nb) holding at (lower,
+    higher) the edge's number, and the edge (3 T,) of each triangle side
+    (side i from corner i to corner i + 1, triangle by triangle)."""
+    ta, tb = t, t[:, [1, 2, 0]]
+    lo, hi = np.minimum(ta, tb).ravel(), np.maximum(ta, tb).ravel()
+    # scipy's COO -> CSR sorts and merges the sides without a global sort
+    G = sp.csr_array((np.ones(len(lo), dtype=np.int8), (lo, hi)), shape=(nb, nb))
+    G.sum_duplicates()
+    numbered = sp.csr_array((np.arange(G.nnz, dtype=float), G.indices, G.indptr), shape=(nb, nb))
+    numbered.has_canonical_format = True
+    return numbered, numbered[lo, hi].astype(np.int64)
+
+
+def _pairs(numbered: sp.csr_array) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The directed stencil pairs of the edges of `_numbered_edges`: rows,
+    cols (P = 2 E,) in CSR order (rows ascending, columns ascending within
+    a row) and the edge of each pair (P,). Row r holds its pairs to lower
+    sites, then those to higher ones."""
+    nb, E = numbered.shape[0], numbered.nnz
+    by_lower = numbered  # row lo: the edges to higher sites, ascending
+    by_higher = numbered.tocsc()  # column hi: the edges to lower sites, ascending
+    n_up, n_down = np.diff(by_lower.indptr), np.diff(by_higher.indptr)
+    start = np.zeros(nb + 1, dtype=np.int64)
+    np.cumsum(n_down + n_up, out=start[1:])
+    rows = np.empty(2 * E, dtype=np.int64)
+    cols = np.empty(2 * E, dtype=np.int64)
+    edge = np.empty(2 * E, dtype=np.int64)
+    for g, before in ((by_higher, np.zeros(nb, dtype=np.int64)), (by_lower, n_down)):
+        r = np.repeat(np.arange(nb), np.diff(g.indptr))
+        at = start[r] + before[r] + (np.arange(E) - g.indptr[r])
+        rows[at], cols[at], edge[at] = r, g.indices, g.data.astype(np.int64)
+    return rows, cols, edge
 
 
 #: Body sites from which `stiffness` assembles with the compiled passes of
-#: `fast.elastic_assembly` (numba) instead of numpy. Measured (square lattice,
-#: one process, load 3-4): 2e5 sites numpy 3.7 s, compiled 0.1 s; at 1e6
-#: 24 s against 0.5 s. Below this size numpy takes well under a second and
-#: a process that steps with scipy need not import numba for it.
+#: `fast.elastic_assembly` (numba) instead of numpy. Measured (square
+#: lattice, paired, median of the numpy / compiled ratio of triangulation +
+#: stiffness + step operator, CPU time, loads 4-5 on 2 shared cores):
+#: 1e5 sites 1.2 (0.3 s against 0.25 s), 1e6 sites 3.5 (8-10 s against
+#: 2.3 s). Below this size numpy takes well under a second and a process
+#: that steps with scipy need not import numba for it.
 ASSEMBLY_MIN_SITES = 20_000
 
 
 def stiffness(model, nu: float, plane: str, compiled: bool | None = None) -> Stiffness:
     """Assemble the rule's stiffness on `model`'s body: vectorised numpy,
     or (`compiled`; by default from `ASSEMBLY_MIN_SITES` body sites on)
-    the compiled passes of `fast.elastic_assembly`, which give the same pairs,
-    edges and blocks to rounding."""
+    the compiled passes of `fast.elastic_assembly`, which give the same
+    pairs, edges and blocks to rounding.
+
+    Each undirected stencil edge sums the blocks of its triangles (in
+    triangle order) from its lower to its higher site; the block the other
+    way is its transpose, so K is symmetric to the bit. The edges are
+    numbered in (lower, higher) site order, the pairs j -> k stored rows
+    ascending, columns ascending within a row."""
     nb = model.n_body
     tr = triangulate(model)
     t, w = tr.triangles, tr.weights
@@ -323,45 +439,33 @@ def stiffness(model, nu: float, plane: str, compiled: bool | None = None) -> Sti
     if compiled:
         diag, rows, cols, blocks, edge, n_edges = fast.load_elastic_assembly().assemble(t, w, p, lam, mu, nb)
         return Stiffness(nb, diag, rows, cols, blocks, edge, n_edges, tr)
-    x, y = p[t, 0], p[t, 1]  # (T, 3)
-    a2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
-    gx = np.column_stack([y[:, 1] - y[:, 2], y[:, 2] - y[:, 0], y[:, 0] - y[:, 1]]) / a2[:, None]
-    gy = np.column_stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]]) / a2[:, None]
-    area = 0.5 * np.abs(a2) * w
-    g = np.stack([gx, gy], axis=2)  # (T, 3 nodes, 2 comps)
-    # pairs (i, j) of every triangle's nodes, in (T, 3, 3) order
-    I = np.repeat(t, 3, axis=1).ravel()
-    J = np.tile(t, (1, 3)).ravel()
-    on = I == J
-    key = I[~on] * nb + J[~on]
-    ukey, inv = np.unique(key, return_inverse=True)
-    inv = inv.ravel()
-    pos = np.full(len(I), -1, dtype=np.int64)
-    pos[~on] = inv
-    diag = np.zeros((nb, 2, 2))
-    blocks = np.zeros((len(ukey), 2, 2))
-    eye = np.eye(2)
-    # element blocks in chunks of triangles (bounded memory at 1e6 sites)
-    chunk = 200_000
-    for lo in range(0, len(t), chunk):
-        sl = slice(lo, min(lo + chunk, len(t)))
-        gc = g[sl]
-        gg = gc[:, :, None, :, None] * gc[:, None, :, None, :]  # g_ia g_jb
-        dc = gg[..., 0, 0] + gg[..., 1, 1]  # g_i . g_j
-        # K_{ia,jb} = A (lam g_ia g_jb + mu (delta_ab g_i.g_j + g_ib g_ja))
-        Ke = lam * gg + mu * (dc[:, :, :, None, None] * eye + gg.transpose(0, 1, 2, 4, 3))
-        Ke *= area[sl, None, None, None, None]
-        B = Ke.reshape(-1, 2, 2)
-        r = slice(9 * sl.start, 9 * sl.stop)
-        o, pc, Ic = on[r], pos[r], I[r]
-        for a in (0, 1):
-            for q in (0, 1):
-                diag[:, a, q] += np.bincount(Ic[o], B[o, a, q], minlength=nb)
-                blocks[:, a, q] += np.bincount(pc[~o], B[~o, a, q], minlength=len(ukey))
-    rows, cols = ukey // nb, ukey % nb
-    ekey = np.minimum(rows, cols) * nb + np.maximum(rows, cols)
-    ue, edge = np.unique(ekey, return_inverse=True)
-    return Stiffness(nb, diag, rows, cols, blocks, edge.ravel(), len(ue), tr)
+    gx, gy, a2 = p1_gradients(p, t)
+    area = (0.5 * np.abs(a2) * w)[:, None]
+    c = (area * (lam + 2.0 * mu), area * mu, area * lam)  # axial, shear, cross
+    # (T, 3) corner order: the sums run triangle by triangle
+    flat = t.ravel()
+    diag = np.empty((nb, 2, 2))
+    for (a, q), k in zip(_ENTRIES, _entries(*c, gx, gy, gx, gy)):
+        if (a, q) != (1, 0):  # K_jj is symmetric: its 10 entry is its 01 one
+            diag[:, a, q] = np.bincount(flat, k.ravel(), minlength=nb)
+    diag[:, 1, 0] = diag[:, 0, 1]
+    # the triangles' sides: corners (a, b) = (0, 1), (1, 2), (2, 0)
+    nxt = [1, 2, 0]
+    numbered, side = _numbered_edges(t, nb)
+    n_edges = numbered.nnz
+    forward = (t < t[:, nxt]).ravel()  # corner a is the lower site
+    # each edge's block from its lower to its higher site; the other
+    # direction is its transpose (K is symmetric)
+    up = np.empty((n_edges, 2, 2))
+    k = list(_entries(*c, gx, gy, gx[:, nxt], gy[:, nxt]))
+    for (a, q), ka, kb in zip(_ENTRIES, k, [k[0], k[2], k[1], k[3]]):
+        up[:, a, q] = np.bincount(side, np.where(forward, ka.ravel(), kb.ravel()), minlength=n_edges)
+    del k
+    rows, cols, edge = _pairs(numbered)
+    blocks = up[edge]
+    lower = rows > cols
+    blocks[lower] = blocks[lower].transpose(0, 2, 1)
+    return Stiffness(nb, diag, rows, cols, blocks, edge, n_edges, tr)
 
 
 def _safe_inverse(D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -454,9 +558,9 @@ def step_operator(
         A = sp.csr_matrix((data, indices, indptr), shape=(2 * nb, 2 * n_sites))
         A.has_sorted_indices = True
         return A, (c if with_src else None)
-    M = np.einsum("pab,pbc->pac", Dinv[stiff.rows], stiff.blocks)  # P_j^-1 K_jk
+    M = _products(Dinv[stiff.rows], stiff.blocks)  # P_j^-1 K_jk
     intact = ~brk
-    diag = np.eye(2)[None] - omega * np.einsum("nab,nbc->nac", Dinv, stiff.diag)
+    diag = np.eye(2)[None] - omega * _products(Dinv, stiff.diag)
     diag[~ok] = np.eye(2)
     src = None
     if brk.any():
@@ -466,14 +570,20 @@ def step_operator(
         if s != 1.0:
             f = (s - 1.0) * np.einsum("pab,pb->pa", M[brk], vector[brk])
             src = np.concatenate([-omega * np.bincount(stiff.rows[brk], f[:, a], minlength=nb) for a in (0, 1)])
-    r = np.concatenate([stiff.rows[intact], np.arange(nb)])
-    c = np.concatenate([stiff.cols[intact], np.arange(nb)])
-    b = np.concatenate([-omega * M[intact], diag])
-    R = np.concatenate([r + a * nb for a in (0, 1) for _ in (0, 1)])
-    C = np.concatenate([c + q * n_sites for _ in (0, 1) for q in (0, 1)])
-    V = np.concatenate([b[:, a, q] for a in (0, 1) for q in (0, 1)])
-    A = sp.csr_matrix((V, (R, C)), shape=(2 * nb, 2 * n_sites))
-    return A, src
+    if brk.any():
+        keep = np.flatnonzero(intact)
+        return stacked_csr(stiff.rows[keep], stiff.cols[keep], -omega * M[keep], diag, n_sites), src
+    M *= -omega
+    return stacked_csr(stiff.rows, stiff.cols, M, diag, n_sites), src
+
+
+def _products(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The 2x2 products A @ B of blocks (n, 2, 2), entry by entry."""
+    out = np.empty(np.broadcast_shapes(A.shape, B.shape))
+    for a in (0, 1):
+        for c in (0, 1):
+            out[:, a, c] = A[:, a, 0] * B[:, 0, c] + A[:, a, 1] * B[:, 1, c]
+    return out
 
 
 def jacobi_spectrum(stiff: Stiffness, followers: np.ndarray) -> tuple[float, float]:

@@ -609,3 +609,57 @@ def test_elastic_equilibrium_on_the_compiled_system_is_the_sliced_one(monkeypatc
         got = equilibrium(m)
         monkeypatch.setattr(el, "ASSEMBLY_MIN_SITES", 10**9)
         assert np.abs(got - ref).max() < 1e-12 and np.abs(equilibrium(m) - ref).max() < 1e-12
+
+
+# ------------------------------------------------ reference assembly ---
+def _reference_stiffness(m, nu, plane):
+    """Dense K (stacked [x; y]) assembled triangle by triangle, as written:
+    K_{ia,jb} = A w (lam g_ia g_jb + mu (delta_ab g_i.g_j + g_ib g_ja))."""
+    nb = m.n_body
+    tr = el.triangulate(m)
+    lam, mu = el.lame(nu, plane)
+    p = m.reference[:nb]
+    K = np.zeros((2 * nb, 2 * nb))
+    for tri, w in zip(tr.triangles, tr.weights):
+        x, y = p[tri, 0], p[tri, 1]
+        a2 = (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
+        g = np.array([[y[1] - y[2], x[2] - x[1]], [y[2] - y[0], x[0] - x[2]], [y[0] - y[1], x[1] - x[0]]]) / a2
+        for i in range(3):
+            for j in range(3):
+                for a in range(2):
+                    for b in range(2):
+                        k = lam * g[i, a] * g[j, b] + mu * ((a == b) * g[i] @ g[j] + g[i, b] * g[j, a])
+                        K[tri[i] + a * nb, tri[j] + b * nb] += 0.5 * abs(a2) * w * k
+    return K
+
+
+@pytest.mark.parametrize("lattice", [Lattice("square"), Lattice("hexagonal"), Lattice("oblique"), Lattice("honeycomb")],
+                         ids=["square", "hexagonal", "oblique", "honeycomb"])
+def test_vectorised_stiffness_and_step_operator_are_the_triangle_by_triangle_assembly(lattice):
+    m = build_model(tensile(lattice, rule=Rule("elastic", nu=0.3), L=7.0, H=4.0))
+    nb, N = m.n_body, m.n_sites
+    K = _reference_stiffness(m, 0.3, "stress")
+    st = el.stiffness(m, 0.3, "stress", compiled=False)
+    assert abs(st.matrix().toarray() - K).max() <= 1e-14 * abs(K).max()
+    assert (st.matrix() != st.matrix().T).nnz == 0  # symmetric to the bit
+    # the pairs: CSR order, one per nonzero off-diagonal block, edges by (lower, higher)
+    assert (np.diff(st.rows) >= 0).all() and len(st.rows) == len(set(zip(st.rows, st.cols)))
+    blocks = np.abs(K[:nb, :nb]) + np.abs(K[:nb, nb:]) + np.abs(K[nb:, :nb]) + np.abs(K[nb:, nb:])
+    np.fill_diagonal(blocks, 0.0)
+    assert set(zip(*np.nonzero(blocks))) <= set(zip(st.rows.tolist(), st.cols.tolist()))
+    lo, hi = np.minimum(st.rows, st.cols), np.maximum(st.rows, st.cols)
+    assert np.array_equal(np.unique(lo * nb + hi, return_inverse=True)[1].ravel(), st.edge)
+    # the step: u <- u - omega P^-1 K u at every body site (frame columns zero)
+    omega = 0.7
+    A, c = el.step_operator(st, N, omega, compiled=False)
+    D = np.zeros((2 * nb, 2 * nb))
+    for j in range(nb):
+        blk = K[np.ix_([j, j + nb], [j, j + nb])]
+        D[np.ix_([j, j + nb], [j, j + nb])] = np.linalg.inv(blk)
+    ref = np.eye(2 * nb) - omega * D @ K
+    body = np.r_[np.arange(nb), N + np.arange(nb)]
+    Ad = A.toarray()
+    assert c is None and abs(Ad[:, body] - ref).max() <= 1e-13
+    assert not Ad[:, np.setdiff1d(np.arange(2 * N), body)].any()
+    # every block stored whole, columns ascending
+    assert A.has_sorted_indices and all((np.diff(A.indices[A.indptr[r]:A.indptr[r + 1]]) > 0).all() for r in range(2 * nb))
