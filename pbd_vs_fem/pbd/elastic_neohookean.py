@@ -42,7 +42,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..fast import pardiso
-from ..neohookean_energy import Material, jacobian, material, response
+from ..neohookean_energy import Material, jacobian, material, out_of_plane_stretch, response
 from . import elastic
 
 #: Newton iterations of a follower's 2x2 balance per step.
@@ -101,9 +101,13 @@ def rule_material(rule) -> Material:
 
 def gradients(tri: Triangles, ub: np.ndarray) -> np.ndarray:
     """Displacement gradients H (2, 2, T) of body displacements ub (n_body, 2)."""
-    U = ub[tri.nodes].transpose(1, 2, 0)  # (3, 2, T)
-    G = tri.grad.transpose(1, 2, 0)  # (3, 2, T)
-    return (U[:, :, None, :] * G[:, None, :, :]).sum(axis=0)
+    U = ub[tri.nodes]  # (T, 3 corners, 2)
+    G = tri.grad
+    H = np.empty((2, 2, len(G)))
+    for i in (0, 1):
+        for J in (0, 1):  # H_iJ = sum over corners a of U_ai G_aJ
+            H[i, J] = U[:, 0, i] * G[:, 0, J] + U[:, 1, i] * G[:, 1, J] + U[:, 2, i] * G[:, 2, J]
+    return H
 
 
 def energy(tri: Triangles, mat: Material, ub: np.ndarray) -> float:
@@ -188,15 +192,56 @@ class Stepper:
         nb = self.tri.n_body
         ub = u[:, :nb].T
         free, ti, site, G, vol = self._incidences(t)
-        H0 = gradients(self.tri, ub)[:, :, ti]  # (2, 2, M): each incidence's triangle
-        if not (jacobian(H0) > 0).all():
-            bad = np.unique(site[jacobian(H0) <= 0])
+        H = gradients(self.tri, ub)
+        inverted = (jacobian(H) <= 0)[ti]
+        if inverted.any():
+            bad = np.unique(site[inverted])
             raise ValueError(
                 f"the leaders' motion inverts the triangles of {len(bad)} follower(s) (J <= 0) at step {t}, "
                 f"e.g. site {int(bad[0])}; accepted: smaller leader displacements per step (a lower speed)"
             )
-        dx = balance(self.mat, H0, site, G, vol, free, self.newton_steps)
+        dx = balance(self.mat, H[:, :, ti], site, G, vol, free, self.newton_steps)
         out[:, :nb] = u[:, :nb] + self.omega * dx.T
+
+
+def site_terms(mat: Material, H: np.ndarray, G: np.ndarray, vol: np.ndarray, tangent: bool = True):
+    """One triangle's share of a site's balance, per incidence: the energy
+    ``vol W`` (M,), the force on the site ``g_i = vol P_iJ G_J`` (2, M) and
+    (`tangent`) its 2x2 stiffness ``vol G_J A_iJkL G_L`` as (k00, k01, k11)
+    (3, M), at displacement gradients H (2, 2, M) with the site's
+    shape-function gradient G (2, M) and weighted area vol (M,).
+
+    The contraction in closed form (W, P, A of `response`): with
+    f = F^-T G, ``G A G = mu |G|^2 I + (lam + mu - lam ln J - c) f f^T``
+    (c the plane-stress condensation, 0 otherwise), and
+    ``P G = mu (F - F^-T) G + lam ln J f``; no (2, 2, 2, 2, M) tangent."""
+    lam, mu = mat.lam, mat.mu
+    h00, h01, h10, h11 = H[0, 0], H[0, 1], H[1, 0], H[1, 1]
+    j = h00 + h11 + (h00 * h11 - h01 * h10)  # J2 - 1
+    J2 = 1.0 + j
+    lnJ2 = np.log1p(j)
+    s = out_of_plane_stretch(lnJ2, lam, mu) if mat.condense else np.zeros_like(j)
+    lnJ = lnJ2 + s
+    trC3 = 2.0 * (h00 + h11) + (h00 * h00 + h01 * h01 + h10 * h10 + h11 * h11) + np.expm1(2.0 * s)
+    W = vol * (0.5 * mu * trC3 - mu * lnJ + 0.5 * lam * lnJ * lnJ)
+    G0, G1 = G
+    # f = F^-T G = (I + cof H) G / J2, cof H = [[h11, -h10], [-h01, h00]]
+    c0 = h11 * G0 - h10 * G1
+    c1 = h00 * G1 - h01 * G0
+    f0, f1 = (G0 + c0) / J2, (G1 + c1) / J2
+    # (F - F^-T) G = (j G + J2 H G - cof H G) / J2: no cancellation at small strain
+    d0 = (j * G0 + J2 * (h00 * G0 + h01 * G1) - c0) / J2
+    d1 = (j * G1 + J2 * (h10 * G0 + h11 * G1) - c1) / J2
+    g = np.stack([vol * (mu * d0 + lam * lnJ * f0), vol * (mu * d1 + lam * lnJ * f1)])
+    if not tangent:
+        return W, g, None
+    beta = lam + mu - lam * lnJ
+    if mat.condense:
+        l3 = np.exp(s)
+        beta = beta - (lam / l3) ** 2 / (2.0 * mu + lam / l3**2)
+    iso = mu * (G0 * G0 + G1 * G1)
+    K = np.stack([vol * (iso + beta * f0 * f0), vol * (beta * f0 * f1), vol * (iso + beta * f1 * f1)])
+    return W, g, K
 
 
 def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndarray:
@@ -209,42 +254,39 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
     the start; free (n_body, 2) the components that may move."""
     nb = len(free)
     dx = np.zeros((nb, 2))
-    eye = np.eye(2)
-    both = free[:, :, None] & free[:, None, :]
     GT = np.ascontiguousarray(G.T)  # (2, M)
-    Gv = GT * vol
-    GG = GT[:, None, :] * Gv[None, :, :]  # (2, 2, M): G_J G_L vol
 
-    def sums(v):  # per-site sums (nb, ...) of per-incidence values (..., M)
-        flat = v.reshape(-1, v.shape[-1])
-        return np.stack([np.bincount(site, f, minlength=nb) for f in flat], axis=-1).reshape((nb,) + v.shape[:-1])
+    def sums(v):  # per-site sums (k, nb) of per-incidence values (k, M)
+        return np.stack([np.bincount(site, row, minlength=nb) for row in v])
 
     # energy rounding allowance of a site: its triangles' energy at unit strain
     slack = 1e-14 * mat.mu * np.bincount(site, vol, minlength=nb)
-    W, P, A, _ = response(mat, H0)
+    W, g, K = site_terms(mat, H0, GT, vol)
     for it in range(newton_steps):
         last = it == newton_steps - 1  # its trial's tangent is not needed
-        g = sums((P * Gv[None]).sum(axis=1))
-        K = sums((A * GG[None, :, None, :, :]).sum(axis=(1, 3)))
-        g = np.where(free, g, 0.0)
+        gs = np.where(free, sums(g).T, 0.0)  # (nb, 2)
+        k00, k01, k11 = sums(K)
         # a prescribed component: its row and column become the identity
-        K = np.where(both, K, eye)
-        det = K[:, 0, 0] * K[:, 1, 1] - K[:, 0, 1] * K[:, 1, 0]
-        spd = (det > 0) & (K[:, 0, 0] > 0)
+        k01 = np.where(free.all(axis=1), k01, 0.0)
+        k00 = np.where(free[:, 0], k00, 1.0)
+        k11 = np.where(free[:, 1], k11, 1.0)
+        det = k00 * k11 - k01 * k01
+        spd = (det > 0) & (k00 > 0)
         dd = np.where(spd, det, 1.0)
         d = np.empty((nb, 2))
-        d[:, 0] = -(K[:, 1, 1] * g[:, 0] - K[:, 0, 1] * g[:, 1]) / dd
-        d[:, 1] = -(K[:, 0, 0] * g[:, 1] - K[:, 1, 0] * g[:, 0]) / dd
+        d[:, 0] = -(k11 * gs[:, 0] - k01 * gs[:, 1]) / dd
+        d[:, 1] = -(k00 * gs[:, 1] - k01 * gs[:, 0]) / dd
         # an indefinite 2x2 tangent (far from balance): steepest descent
         # scaled by the largest diagonal entry
-        scale = np.maximum(np.abs(K).max(axis=(1, 2)), 1e-300)
-        d[~spd] = -g[~spd] / scale[~spd, None]
+        scale = np.maximum(np.maximum(np.abs(k00), np.abs(k11)), np.abs(k01))
+        scale = np.maximum(scale, 1e-300)
+        d[~spd] = -gs[~spd] / scale[~spd, None]
         d = np.where(free, d, 0.0)
         todo = np.abs(d).max(axis=1) > 0
         if not todo.any():
             break
-        E0 = np.bincount(site, W * vol, minlength=nb)
-        slope = (g * d).sum(axis=1)
+        E0 = np.bincount(site, W, minlength=nb)
+        slope = (gs * d).sum(axis=1)
         alpha = np.ones(nb)
         for _ in range(STEP_HALVINGS):
             # only the incidences of the sites still searching
@@ -252,18 +294,17 @@ def balance(mat: Material, H0, site, G, vol, free, newton_steps: int) -> np.ndar
             sm = site[m]
             trial = dx[sm] + alpha[sm, None] * d[sm]
             Ht = H0[:, :, m] + trial.T[:, None, :] * GT[None, :, m]
-            Jt = jacobian(Ht)
-            good = Jt > 0
+            good = jacobian(Ht) > 0
             inverted = np.bincount(sm, ~good, minlength=nb) > 0
-            Wt, Pt, At, _ = response(mat, np.where(good, Ht, 0.0), tangent=not last)
-            Et = np.bincount(sm, np.where(good, Wt, 0.0) * vol[m], minlength=nb)
+            Wt, gt, Kt = site_terms(mat, np.where(good, Ht, 0.0), GT[:, m], vol[m], tangent=not last)
+            Et = np.bincount(sm, np.where(good, Wt, 0.0), minlength=nb)
             ok = todo & ~inverted & (Et <= E0 + 1e-4 * alpha * slope + slack)
             dx[ok] += alpha[ok, None] * d[ok]
             take = ok[sm]
             mt = m[take]
-            W[mt], P[..., mt] = Wt[take], Pt[..., take]
+            W[mt], g[:, mt] = Wt[take], gt[:, take]
             if not last:
-                A[..., mt] = At[..., take]
+                K[:, mt] = Kt[:, take]
             todo &= ~ok
             if not todo.any():
                 break

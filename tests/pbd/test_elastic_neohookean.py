@@ -189,3 +189,24 @@ def test_every_parameter_of_the_rule_changes_what_it_reads():
     runs = [run(build_model(tensile(dataclasses.replace(base, damping=om), d=(1.0, 0.0))), steps=12, every=None,
                 progress=False).positions[-1] for om in (0.6, 0.3)]
     assert np.abs(runs[0] - runs[1]).max() > 1e-3
+
+
+@pytest.mark.parametrize("nu, plane", [(0.3, "stress"), (0.3, "strain"), (0.5, "stress"), (-0.4, "stress")])
+def test_a_sites_terms_are_the_energy_stress_and_tangent_contracted_with_its_gradient(nu, plane):
+    # the step's closed form (no 2x2x2x2 tangent) against `response`:
+    # vol W, vol P G and vol G A G at strains up to ~30 % and rotations
+    mat = energy.material(nu, plane)
+    rng = np.random.default_rng(4)
+    M = 500
+    H = 0.3 * rng.uniform(-1, 1, size=(2, 2, M))
+    H = H[:, :, energy.jacobian(H) > 0.2]
+    G = rng.normal(size=(2, H.shape[2]))
+    vol = rng.uniform(0.1, 1.0, size=H.shape[2])
+    W, P, A, _ = energy.response(mat, H)
+    w, g, K = enh.site_terms(mat, H, G, vol)
+    assert np.allclose(w, vol * W, rtol=1e-13, atol=0)
+    assert np.abs(g - vol * np.einsum("iJm,Jm->im", P, G)).max() < 1e-13 * np.abs(g).max()
+    ref = vol * np.einsum("Jm,iJkLm,Lm->ikm", G, A, G)
+    assert np.abs(K - np.stack([ref[0, 0], ref[0, 1], ref[1, 1]])).max() < 1e-13 * np.abs(K).max()
+    w2, g2, none = enh.site_terms(mat, H, G, vol, tangent=False)
+    assert none is None and np.array_equal(w2, w) and np.array_equal(g2, g)
