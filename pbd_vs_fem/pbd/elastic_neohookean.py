@@ -43,7 +43,7 @@ import scipy.sparse.linalg as spla
 
 from ..fast import pardiso
 from ..neohookean_energy import Material, jacobian, material, out_of_plane_stretch, response
-from . import elastic
+from . import elastic, fast
 
 #: Newton iterations of a follower's 2x2 balance per step.
 NEWTON_STEPS = 3
@@ -163,7 +163,7 @@ class Stepper:
     ``out[:, :n_body]`` (the leaders' rows are the engine's to overwrite).
     """
 
-    def __init__(self, model, newton_steps: int = NEWTON_STEPS):
+    def __init__(self, model, newton_steps: int = NEWTON_STEPS, compiled: bool | None = None):
         case = model.case
         _refuse_fracture(case)
         self.model = model
@@ -172,6 +172,9 @@ class Stepper:
         self.newton_steps = int(newton_steps)
         self.tri = triangles(model)
         self._free: dict[tuple, tuple] = {}
+        # the compiled twin of `balance` (`fast.neohookean_step`), where numba loads
+        self.compiled = fast.available() if compiled is None else bool(compiled)
+        self._kernel = fast.load_neohookean_step() if self.compiled else None
 
     def _incidences(self, t: int):
         """The (triangle, corner) pairs of the sites free at step t, and the
@@ -185,13 +188,19 @@ class Stepper:
             ti, ci = np.nonzero(moving)
             site = tri.nodes[ti, ci]
             hit = (free, ti, site, tri.grad[ti, ci], tri.volume[ti])
+            if self.compiled:  # the incidences grouped by site, in triangle order
+                order = np.argsort(site, kind="stable")
+                iptr = np.zeros(tri.n_body + 1, dtype=np.int64)
+                np.cumsum(np.bincount(site, minlength=tri.n_body), out=iptr[1:])
+                slack = 1e-14 * self.mat.mu * np.bincount(site, tri.volume[ti], minlength=tri.n_body)
+                hit += (ti[order], np.ascontiguousarray(tri.grad[ti, ci][order]), tri.volume[ti][order], iptr, slack)
             self._free[key] = hit
         return hit
 
     def __call__(self, u: np.ndarray, out: np.ndarray, t: int) -> None:
         nb = self.tri.n_body
         ub = u[:, :nb].T
-        free, ti, site, G, vol = self._incidences(t)
+        free, ti, site, G, vol, *grouped = self._incidences(t)
         H = gradients(self.tri, ub)
         inverted = (jacobian(H) <= 0)[ti]
         if inverted.any():
@@ -200,7 +209,12 @@ class Stepper:
                 f"the leaders' motion inverts the triangles of {len(bad)} follower(s) (J <= 0) at step {t}, "
                 f"e.g. site {int(bad[0])}; accepted: smaller leader displacements per step (a lower speed)"
             )
-        dx = balance(self.mat, H[:, :, ti], site, G, vol, free, self.newton_steps)
+        if self.compiled:
+            mat = self.mat
+            dx = self._kernel.balance(mat.lam, mat.mu, mat.condense, H, *grouped[:4], free, grouped[4],
+                                      self.newton_steps, STEP_HALVINGS)
+        else:
+            dx = balance(self.mat, H[:, :, ti], site, G, vol, free, self.newton_steps)
         out[:, :nb] = u[:, :nb] + self.omega * dx.T
 
 

@@ -21,6 +21,8 @@ from pbd_vs_fem.pbd import elastic_neohookean as enh
 from pbd_vs_fem.pbd import rules
 from pbd_vs_fem.pbd.engine import State
 
+from pbd_helpers import needs_numba
+
 NEO = Rule("elastic", model="neo-hookean")
 LATTICES = [Lattice("square"), Lattice("hexagonal")]
 IDS = [lat.kind for lat in LATTICES]
@@ -210,3 +212,27 @@ def test_a_sites_terms_are_the_energy_stress_and_tangent_contracted_with_its_gra
     assert np.abs(K - np.stack([ref[0, 0], ref[0, 1], ref[1, 1]])).max() < 1e-13 * np.abs(K).max()
     w2, g2, none = enh.site_terms(mat, H, G, vol, tangent=False)
     assert none is None and np.array_equal(w2, w) and np.array_equal(g2, g)
+
+
+@needs_numba
+@pytest.mark.parametrize("nu, plane", [(0.3, "stress"), (0.3, "strain"), (0.5, "stress"), (-0.4, "stress")])
+def test_the_compiled_step_is_the_plain_one(nu, plane):
+    # a sheared, pulled and jittered state: the Newton, its line search and
+    # (plane stress) the out-of-plane stretch all have work; a roller grip
+    # (x prescribed only) leaves one component of its sites to the step
+    rule = Rule("elastic", model="neo-hookean", nu=nu, plane=plane)
+    case = dataclasses.replace(tensile(rule, L=12.0, H=6.0), leaders=(
+        LeaderRegion("left", Box(xmax=0.5), constrain="x"),
+        LeaderRegion("right", Box(xmin=11.5), Program((0.04, 0.01), 10))))
+    m = build_model(case)
+    rng = np.random.default_rng(7)
+    ref = m.reference[: m.n_body]
+    u = np.zeros((2, m.n_sites))
+    u[:, : m.n_body] = (ref @ np.array([[0.15, 0.1], [-0.05, -0.04]])).T + 0.04 * rng.normal(size=(2, m.n_body))
+    plain, compiled = np.zeros_like(u), np.zeros_like(u)
+    for t in (1, 10):
+        enh.Stepper(m, compiled=False)(u, plain, t)
+        enh.Stepper(m, compiled=True)(u, compiled, t)
+        moved = np.abs(plain - u).max()
+        assert moved > 1e-2
+        assert np.abs(compiled - plain).max() <= 1e-12 * moved
