@@ -4,7 +4,9 @@
   step on the same model: time per step, their ratio, and the bytes each
   step must move against the measured memory-copy bandwidth (roofline
   ratio = measured time / (bytes / bandwidth));
-- the set-up: triangulation + P1 stiffness + step operator;
+- the set-up: triangulation + P1 stiffness + step operator (`--setup`:
+  only that, numpy against the compiled assembly, paired, at each of
+  `--setup-sites`);
 - `--spectrum`: the block-Jacobi spectrum per lattice, nu and plane (the
   convergence condition lambda_max(D^-1 K_ff) < 2 / omega);
 - the exact equilibrium (MKL PARDISO's Cholesky where MKL loads, else sparse
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -90,9 +93,15 @@ def main(argv=None):
     ap.add_argument("--eq-sites", type=float, default=2.5e5)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--spectrum", action="store_true", help="only print the Jacobi spectrum table")
+    ap.add_argument("--setup", action="store_true", help="only time the set-up, numpy against compiled")
+    ap.add_argument("--setup-sites", type=float, nargs="+", default=[1e5, 1e6])
     args = ap.parse_args(argv)
     if args.spectrum:
         spectrum_table()
+        return
+    if args.setup:
+        for n in args.setup_sites:
+            setup_table(int(n))
         return
     bw = copy_bandwidth()
     print(f"copy bandwidth: {bw / 1e9:.2f} GB/s (np.copyto, read + write)")
@@ -160,6 +169,37 @@ def main(argv=None):
     print(f"FEM P1 linear solve (mesh + assembly + solve): {dofs} DOFs, {t_fem:.1f} s; "
           f"elastic equilibrium / FEM = {t_eq / t_fem:.2f}")
     del sol
+
+
+def setup_table(n: int, rounds: int = 3) -> None:
+    """Triangulation, stiffness and step operator of the elastic rule on
+    ~n sites: numpy against the compiled assembly (`fast.elastic_assembly`,
+    compiled and cached beforehand), their rounds taken in turn; wall and
+    CPU seconds, best of `rounds`."""
+    from pbd_vs_fem.pbd import elastic as el
+
+    m = build_model(case(n, Rule("elastic")))
+    el.stiffness(m, 0.3, "stress", compiled=True)  # the compiled passes loaded
+    best = {}
+    for _ in range(rounds):
+        for compiled in (False, True):
+            parts = []
+            for part in ("triangulation", "stiffness", "operator"):
+                w, c = time.perf_counter(), time.process_time()
+                if part == "triangulation":
+                    el.triangulate(m)
+                elif part == "stiffness":
+                    st = el.stiffness(m, 0.3, "stress", compiled=compiled)
+                else:
+                    el.step_operator(st, m.n_sites, 1.0, compiled=compiled)
+                parts.append((time.perf_counter() - w, time.process_time() - c))
+            old = best.get(compiled)
+            best[compiled] = parts if old is None else [min(a, b) for a, b in zip(old, parts)]
+    print(f"\n{m.n_sites} sites, load {os.getloadavg()[0]:.1f}; seconds wall (CPU), best of {rounds}; "
+          "the stiffness includes its triangulation")
+    for compiled, parts in best.items():
+        cells = "  ".join(f"{name} {w:6.2f} ({c:.2f})" for name, (w, c) in zip(("triangulation", "stiffness", "operator"), parts))
+        print(f"  {'compiled' if compiled else 'numpy':9s} {cells}")
 
 
 def spectrum_table(nus=(-0.9, 0.0, 0.3, 0.45, 0.49), L=16.0, H=8.0):
