@@ -21,7 +21,14 @@ equilibrium of the whole lattice whatever the number of iterations. A
 follower whose triangles are already inverted (J <= 0) in the intermediate
 configuration (the leaders moved through it in one step) is refused with
 a `ValueError`. The energy is frame-indifferent, so a rigid motion of the
-leaders has the rigid motion of the body as its fixed point.
+leaders has the rigid motion of the body as its fixed point. Each
+incidence's share (`site_terms`) is the energy, the force and the 2x2
+stiffness of the site in closed form; where numba loads, the step runs
+site by site compiled (`fast.neohookean_step`, the same step to rounding;
+`balance` is its plain twin). Measured on astm_square_neo_hookean (6701
+body sites): `pbd-vs-fem run ... --no-figures`, its 2650 steps, 275 s
+plain against 126 s compiled (one run each, loads 3.5 and 2.9 on 2 shared
+cores); 200 steps of `pbd.run`, paired, load ~4: 1.41x.
 
 **Equilibrium**: Newton on the whole lattice, the leaders' components as
 Dirichlet data, with load stepping (the first increment `FIRST_INCREMENT`
