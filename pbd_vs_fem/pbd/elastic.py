@@ -337,14 +337,20 @@ def p1_gradients(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     triangles t (T, 3) over sites p (n, 2), and twice their signed areas (T,)."""
     x, y = p[t, 0], p[t, 1]  # (T, 3)
     a2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
-    inv = 1.0 / a2
-    gx = np.empty_like(x)
-    gy = np.empty_like(y)
-    for i in range(3):  # the three corners
-        j, k = (i + 1) % 3, (i + 2) % 3
-        np.multiply(y[:, j] - y[:, k], inv, out=gx[:, i])
-        np.multiply(x[:, k] - x[:, j], inv, out=gy[:, i])
+    inv = _per_corner(1.0 / a2)
+    nxt, prv = [1, 2, 0], [2, 0, 1]  # corner i's gradient: its opposite side turned
+    gx = y[:, nxt] - y[:, prv]
+    gx *= inv
+    gy = x[:, prv] - x[:, nxt]
+    gy *= inv
     return gx, gy, a2
+
+
+def _per_corner(v: np.ndarray) -> np.ndarray:
+    """A per-triangle value (T,) repeated on its three corners (T, 3): a
+    whole array, so that products with (T, 3) arrays run as one flat loop
+    rather than T broadcasts of three."""
+    return np.repeat(v[:, None], 3, axis=1)
 
 
 def _entries(c_axial, c_shear, c_cross, xa, ya, xb, yb):
@@ -408,13 +414,18 @@ def _pairs(numbered: sp.csr_array) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows, cols, edge
 
 
+#: Triangles per chunk of `stiffness`'s element arithmetic.
+_CHUNK = 1 << 15
+
+
 #: Body sites from which `stiffness` assembles with the compiled passes of
-#: `fast.elastic_assembly` (numba) instead of numpy. Measured (square
-#: lattice, paired, median of the numpy / compiled ratio of triangulation +
-#: stiffness + step operator, CPU time, loads 4-5 on 2 shared cores):
-#: 1e5 sites 1.2 (0.3 s against 0.25 s), 1e6 sites 3.5 (8-10 s against
-#: 2.3 s). Below this size numpy takes well under a second and a process
-#: that steps with scipy need not import numba for it.
+#: `fast.elastic_assembly` (numba) instead of numpy. Measured
+#: (`bench_elastic.py --setup`, square lattice, triangulation + stiffness +
+#: step operator, best of 3, numpy and compiled in turn, load ~3 on 2 shared
+#: cores): 1e5 sites numpy 0.34 s, compiled 0.16 s; 1e6 sites 5.8 s against
+#: 1.9 s (the numpy path before this one: 1.4-2.5 s and 29.5 s). Below
+#: this size numpy takes well under a second and a process that steps with
+#: scipy need not import numba for it.
 ASSEMBLY_MIN_SITES = 20_000
 
 
@@ -439,28 +450,37 @@ def stiffness(model, nu: float, plane: str, compiled: bool | None = None) -> Sti
     if compiled:
         diag, rows, cols, blocks, edge, n_edges = fast.load_elastic_assembly().assemble(t, w, p, lam, mu, nb)
         return Stiffness(nb, diag, rows, cols, blocks, edge, n_edges, tr)
-    gx, gy, a2 = p1_gradients(p, t)
-    area = (0.5 * np.abs(a2) * w)[:, None]
-    c = (area * (lam + 2.0 * mu), area * mu, area * lam)  # axial, shear, cross
-    # (T, 3) corner order: the sums run triangle by triangle
-    flat = t.ravel()
-    diag = np.empty((nb, 2, 2))
-    for (a, q), k in zip(_ENTRIES, _entries(*c, gx, gy, gx, gy)):
-        if (a, q) != (1, 0):  # K_jj is symmetric: its 10 entry is its 01 one
-            diag[:, a, q] = np.bincount(flat, k.ravel(), minlength=nb)
-    diag[:, 1, 0] = diag[:, 0, 1]
     # the triangles' sides: corners (a, b) = (0, 1), (1, 2), (2, 0)
     nxt = [1, 2, 0]
     numbered, side = _numbered_edges(t, nb)
     n_edges = numbered.nnz
-    forward = (t < t[:, nxt]).ravel()  # corner a is the lower site
+    # per corner (T, 3): K_aa's entries 00, 01, 11, and the side's block
+    # from its lower to its higher site, in chunks of triangles (the
+    # temporaries stay small; only these seven arrays are whole)
+    own = np.empty((3,) + t.shape)
+    sides = np.empty((4,) + t.shape)
+    for lo in range(0, len(t), _CHUNK):
+        sl = slice(lo, lo + _CHUNK)
+        gx, gy, a2 = p1_gradients(p, t[sl])
+        area = 0.5 * np.abs(a2) * w[sl]
+        c = [_per_corner(area * k) for k in (lam + 2.0 * mu, mu, lam)]  # axial, shear, cross
+        k = list(_entries(*c, gx, gy, gx, gy))
+        own[0, sl], own[1, sl], own[2, sl] = k[0], k[1], k[3]  # K_aa is symmetric: 10 is 01
+        forward = t[sl] < t[sl][:, nxt]  # corner a is the lower site
+        k = list(_entries(*c, gx, gy, gx[:, nxt], gy[:, nxt]))
+        for e, (ka, kb) in enumerate(zip(k, [k[0], k[2], k[1], k[3]])):
+            sides[e, sl] = np.where(forward, ka, kb)
+    # the sums run triangle by triangle ((T, 3) corner order)
+    flat = t.ravel()
+    diag = np.empty((nb, 2, 2))
+    for (a, q), v in zip(((0, 0), (0, 1), (1, 1)), own):
+        diag[:, a, q] = np.bincount(flat, v.ravel(), minlength=nb)
+    diag[:, 1, 0] = diag[:, 0, 1]
     # each edge's block from its lower to its higher site; the other
     # direction is its transpose (K is symmetric)
     up = np.empty((n_edges, 2, 2))
-    k = list(_entries(*c, gx, gy, gx[:, nxt], gy[:, nxt]))
-    for (a, q), ka, kb in zip(_ENTRIES, k, [k[0], k[2], k[1], k[3]]):
-        up[:, a, q] = np.bincount(side, np.where(forward, ka.ravel(), kb.ravel()), minlength=n_edges)
-    del k
+    for (a, q), v in zip(_ENTRIES, sides):
+        up[:, a, q] = np.bincount(side, v.ravel(), minlength=n_edges)
     rows, cols, edge = _pairs(numbered)
     blocks = up[edge]
     lower = rows > cols
