@@ -181,7 +181,7 @@ class Stepper:
         self._free: dict[tuple, tuple] = {}
         # the compiled twin of `balance` (`fast.neohookean_step`), where numba loads
         self.compiled = fast.available() if compiled is None else bool(compiled)
-        self._kernel = fast.load_neohookean_step() if self.compiled else None
+        self._kernel = fast.load_kernels().neohookean_step if self.compiled else None
 
     def _incidences(self, t: int):
         """The (triangle, corner) pairs of the sites free at step t, and the

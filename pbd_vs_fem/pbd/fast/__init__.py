@@ -69,13 +69,6 @@ def load_elastic_assembly():
     return module
 
 
-def load_neohookean_step():
-    """The neo-Hookean elastic rule's compiled follower step (`fast.neohookean_step`)."""
-    from . import neohookean_step as module  # lazy: numba, an optional dependency (~0.2 s to load)
-
-    return module
-
-
 def load_multigrid():
     """The aggregation multigrid (`fast.multigrid`)."""
     from . import multigrid as module  # lazy: numba, an optional dependency (~0.2 s to load)

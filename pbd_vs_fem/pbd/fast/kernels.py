@@ -39,6 +39,7 @@ import numpy as np
 
 from ... import case as _case
 from ...rule_kinds import elastic_model, lookup
+from . import neohookean_step  # noqa: F401  (the neo-Hookean rule's step, loaded with the kernels)
 from .elastic_step import (  # noqa: F401  (read from here by the tests and benchmarks)
     _blocks_general,
     _blocks_of_canonical,

@@ -9,8 +9,8 @@ per incidence to the same tolerance as `out_of_plane_stretch` (which stops
 when all its elements have converged), so the two agree to rounding, not
 to the bit; the tests compare them.
 
-numba is imported by this module only; `elastic_neohookean.Stepper` loads
-it through `fast.load_neohookean_step`.
+numba is imported here; `elastic_neohookean.Stepper` loads this module
+with the step kernels (`fast.load_kernels().neohookean_step`).
 """
 
 from __future__ import annotations
