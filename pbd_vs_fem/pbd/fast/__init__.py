@@ -58,12 +58,13 @@ def auto_kernel_min_sites(case) -> int:
 
 
 def compiled() -> types.SimpleNamespace:
-    """The compiled modules, `kernels`, `elastic_assembly` and `multigrid`,
-    imported together on first use: numba is what costs (0.14 s of CPU,
-    0.4 s wall at load 7); the three modules add 0.04 s on top of it."""
-    from . import elastic_assembly, kernels, multigrid  # lazy: numba, an optional dependency (0.14 s of CPU to load)
+    """The compiled modules, `kernels`, `elastic_assembly`, `multigrid` and
+    `neohookean_step`, imported together on first use: numba is what costs
+    (0.14 s of CPU, 0.4 s wall at load 7); the modules add 0.04 s on top of it."""
+    from . import elastic_assembly, kernels, multigrid, neohookean_step  # lazy: numba, an optional dependency (0.14 s of CPU to load)
 
-    return types.SimpleNamespace(kernels=kernels, elastic_assembly=elastic_assembly, multigrid=multigrid)
+    return types.SimpleNamespace(kernels=kernels, elastic_assembly=elastic_assembly, multigrid=multigrid,
+                                 neohookean_step=neohookean_step)
 
 
 def load_kernels():
