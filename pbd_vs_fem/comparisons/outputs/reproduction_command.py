@@ -93,8 +93,8 @@ def readme_number_specs(res: Optional[Reproduction] = None, progress: bool = Tru
         "repro.best_reproduced": (b["reproduced"], "int", c + f": claims reproduced under the best reading ({best})"),
         "repro.never": (len(res.never_reproduced()), "int", c + ": claims no reading tried reproduces"),
     }
-    when = (f"with the ASTM pair search and thumbnails, all cores of a {os.cpu_count()}-core machine shared with other "
-            f"work (load average {os.getloadavg()[0]:.1f} at the end)")
+    when = (f"with the ASTM pair search and thumbnails, on all cores of a {os.cpu_count()}-core machine "
+            f"(load average {os.getloadavg()[0]:.1f} at the end, its own workers included)")
     out["repro.wall_seconds"] = (res.seconds, "int", c + ": wall time of the whole command " + when)
     out["repro.cpu_seconds"] = (res.cpu_seconds, "int", c + ": CPU time of the whole command, its worker processes "
                                 "included, " + when)
