@@ -37,7 +37,6 @@ import argparse
 import json
 import math
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -61,6 +60,7 @@ from ..studies.compare import compare_case, loading_axis
 from ..studies.cost import STEP_CASES, RelaxationCost, fem_cost, relaxation_step_table
 from ..studies.refinement import HELD_H, HELD_SPACINGS, bent_and_sheared, held_refinement, local_orders
 from ..studies.solve import solve_both
+from .marked_numbers import DOCUMENTS, MARK, PATH, README, ROOT, entry, fmt, marked, mismatches, sync  # noqa: F401  (read from here)
 from .reproduction_command import readme_number_specs
 from ..studies.relaxation import (
     PAPER_STEPS,
@@ -71,15 +71,6 @@ from ..studies.relaxation import (
     symmetry_table,
 )
 
-#: The published file and the README of a source checkout.
-ROOT = Path(__file__).resolve().parents[3]
-PATH = ROOT / "docs" / "numbers.json"
-README = ROOT / "README.md"
-#: The documents whose marked numbers come from the file: the README and
-#: every page of docs/.
-DOCUMENTS = (README, *sorted((ROOT / "docs").glob("*.md")))
-#: A marked number: <!--#key-->text<!--/-->.
-MARK = re.compile(r"<!--#([A-Za-z0-9_.\-]+)-->(.*?)<!--/-->", re.S)
 #: The cases and runs the numbers come from.
 ASTM_CASE = "astm_square"
 RELAX_EVERY = 500
@@ -88,64 +79,30 @@ COST_REFERENCE_H = 0.5
 #: The PBD relaxation tolerance the cost sentence quotes (/ d).
 COST_TOL = 1e-3
 
-_SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
-
-
-def fmt(value, spec: str) -> str:
-    """`value` as README text. Specs: ``sig:N`` (N significant figures),
-    ``fixed:N`` (N decimals), ``pct:N`` (100 x value, N significant),
-    ``thousands`` (rounded to the nearest thousand, thin-spaced groups),
-    ``int``, ``sci:N`` (N significant, as a·10ⁿ)."""
-    kind, _, n = spec.partition(":")
-    v = float(value)
-    if not math.isfinite(v):
-        return "n/a"
-    if kind == "sig":
-        return f"{v:.{int(n)}g}"
-    if kind == "fixed":
-        return f"{v + 0.0:.{int(n)}f}"
-    if kind == "pct":
-        return f"{100 * v:.{int(n)}g}"
-    if kind == "int":
-        return str(int(round(v)))
-    if kind == "thousands":
-        return f"{int(round(v / 1000.0)) * 1000:,}".replace(",", " ")
-    if kind == "sci":
-        m, e = f"{v:.{int(n) - 1}e}".split("e")
-        return f"{m}·10{str(int(e)).translate(_SUP)}"
-    raise ValueError(f"unknown number format {spec!r}; accepted: sig:N, fixed:N, pct:N, int, thousands, sci:N")
-
-
-def _entry(value, spec: str, condition: str) -> dict:
-    value = None if value is None or not math.isfinite(float(value)) else float(value)
-    return {"value": value, "format": spec, "text": fmt(math.nan if value is None else value, spec),
-            "condition": condition}
-
-
 # ------------------------------------------------------------ sources ---
 def astm_numbers(comp, wall_seconds=None) -> dict:
     """The main job's numbers from its `Comparison` (lag curve on)."""
     m = comp.metrics
     c = f"{ASTM_CASE}, exact PBD equilibrium against linear FEM P{m['fem_order']} h = {m['fem_h']:g}, plane {m['fem_plane']}"
     out = {
-        "astm.nu": _entry(m["nu"], "sig:3", c + ": the case's ν"),
-        "astm.error_rms_pct": _entry(m["error_rms"], "pct:2", c + ": RMS error over the followers / pull, at the case's ν"),
-        "astm.nu_fit": _entry(m["nu_fit"], "fixed:3", c + ": ν minimising the RMS error"),
-        "astm.error_rms_at_fit_pct": _entry(m["error_rms_at_fit"], "pct:2", c + ": RMS error at ν_fit / pull"),
-        "astm.energy_ratio_mean": _entry(m["energy_ratio_mean"], "sig:3",
+        "astm.nu": entry(m["nu"], "sig:3", c + ": the case's ν"),
+        "astm.error_rms_pct": entry(m["error_rms"], "pct:2", c + ": RMS error over the followers / pull, at the case's ν"),
+        "astm.nu_fit": entry(m["nu_fit"], "fixed:3", c + ": ν minimising the RMS error"),
+        "astm.error_rms_at_fit_pct": entry(m["error_rms_at_fit"], "pct:2", c + ": RMS error at ν_fit / pull"),
+        "astm.energy_ratio_mean": entry(m["energy_ratio_mean"], "sig:3",
                                          c + ": total PE1 / FEM strain energy (E = 1, ν_fit), mean over the load levels"),
-        "astm.energy_ratio_spread": _entry(m["energy_ratio_spread"], "sci:1",
+        "astm.energy_ratio_spread": entry(m["energy_ratio_spread"], "sci:1",
                                            c + ": (max − min) / mean of that ratio over the load levels"),
-        "astm.error_rms_lattice_pct": _entry(m["error_rms_lattice"], "pct:2",
+        "astm.error_rms_lattice_pct": entry(m["error_rms_lattice"], "pct:2",
                                              c + ": RMS of PBD equilibrium − the rule's continuum limit (on the "
                                              "specimen's shape) / pull"),
-        "astm.error_rms_model_pct": _entry(m["error_rms_model"], "pct:2",
+        "astm.error_rms_model_pct": entry(m["error_rms_model"], "pct:2",
                                            c + ": RMS of the continuum limit (on the specimen's shape) − FEM at "
                                            "ν_fit / pull"),
         **_lateral_entries(m, c),
     }
     if wall_seconds is not None:
-        out["astm.wall_seconds"] = _entry(wall_seconds, "sig:2",
+        out["astm.wall_seconds"] = entry(wall_seconds, "sig:2",
                                           "wall time of the whole command `pbd-vs-fem compare astm_square` in a fresh "
                                           "process (imports and the 11 files included; mesh cached; the least of "
                                           f"{WALL_ROUNDS} runs), 2-core machine shared with other work")
@@ -155,15 +112,15 @@ def astm_numbers(comp, wall_seconds=None) -> dict:
 def _lateral_entries(m: dict, c: str, prefix: str = "astm.") -> dict:
     """The lateral measures of a comparison's metrics (`lateral`), as entries."""
     return {
-        prefix + "error_rms_axial_pct": _entry(m["error_rms_axial"], "pct:2",
+        prefix + "error_rms_axial_pct": entry(m["error_rms_axial"], "pct:2",
                                               c + ": RMS of u_x,PBD − u_x,FEM over the followers / RMS of the FEM's u_x"),
-        prefix + "error_rms_lateral_pct": _entry(m["error_rms_lateral"], "pct:3",
+        prefix + "error_rms_lateral_pct": entry(m["error_rms_lateral"], "pct:3",
                                                 c + ": RMS of u_y,PBD − u_y,FEM over the followers / RMS of the FEM's u_y"),
-        prefix + "neck_ratio_pbd": _entry(m["neck_ratio_pbd"], "fixed:2",
+        prefix + "neck_ratio_pbd": entry(m["neck_ratio_pbd"], "fixed:2",
                                          c + ": PBD gauge width at mid-span (column nearest the gauge centre), deformed / reference"),
-        prefix + "neck_ratio_fem": _entry(m["neck_ratio_fem"], "fixed:2",
+        prefix + "neck_ratio_fem": entry(m["neck_ratio_fem"], "fixed:2",
                                          c + ": FEM gauge width at mid-span (the outline's points there), deformed / reference"),
-        prefix + "nominal_strain": _entry(m["nominal_strain"], "fixed:2",
+        prefix + "nominal_strain": entry(m["nominal_strain"], "fixed:2",
                                          c + ": pull / reference gap between the grips' leader sites"),
     }
 
@@ -211,11 +168,11 @@ def calibration_numbers(rows, side: float) -> dict:
     per_k = [np.median([r["nu_gauge_pbd"] for r in pois if r["K"] == k]) / k for k in ks]
     c = f"calibration sweep on the {side:g}-unit square"
     return {
-        "cal.side": _entry(side, "sig:3", "side of the calibration specimen (lattice units)"),
-        "cal.poisson_gauge_per_K": _entry(float(np.mean(per_k)) if per_k else math.nan, "sig:3",
+        "cal.side": entry(side, "sig:3", "side of the calibration specimen (lattice units)"),
+        "cal.poisson_gauge_per_K": entry(float(np.mean(per_k)) if per_k else math.nan, "sig:3",
                                           c + ": poisson rule, k = CN, tension x: median ν_gauge over the lattices / K, "
                                           f"mean over K = {', '.join(f'{k:g}' for k in ks)}"),
-        "cal.cut_error_max_pct": _entry(max(cut) if cut else math.nan, "pct:2",
+        "cal.cut_error_max_pct": entry(max(cut) if cut else math.nan, "pct:2",
                                         c + ": largest RMS error at ν_fit / pull over the barycentre rule's k = CN − 1 tension rows"),
         **_material_numbers(rows, c),
         **_elastic_numbers(rows, c),
@@ -234,10 +191,10 @@ def _elastic_numbers(rows, c: str) -> dict:
     dev = [abs(r["nu_roller_column"] - ELASTIC_NU) for r in cfg if math.isfinite(r["nu_roller_column"])]
     band = [r["nu_roller"] for r in cfg if r["lattice"] == "square" and math.isfinite(r["nu_roller"])]
     return {
-        "cal.elastic_roller_column_dev": _entry(max(dev) if dev else math.nan, "fixed:3",
+        "cal.elastic_roller_column_dev": entry(max(dev) if dev else math.nan, "fixed:3",
                                                 c + f": elastic rule (ν = {ELASTIC_NU:g}), k = CN, roller grips on single-"
                                                 "column ends at a: largest |ν_roller − ν| over the lattices"),
-        "cal.elastic_roller_band": _entry(band[0] if band else math.nan, "fixed:3",
+        "cal.elastic_roller_band": entry(band[0] if band else math.nan, "fixed:3",
                                           c + f": elastic rule (ν = {ELASTIC_NU:g}), square lattice, roller grips on the "
                                           "sweep's leader bands: ν_roller"),
     }
@@ -265,18 +222,18 @@ def neo_calibration_numbers(rows, c: str) -> dict:
     rot_lin = [r["rotation_strain_30"] for r in lin.values() if math.isfinite(r["rotation_strain_30"])]
     e = f"{c}: elastic rule (ν = {ELASTIC_NU:g}), k = CN, neo-Hookean energy against the linear one, at strain {sweep.STRAIN:g}"
     return {
-        "cal.neo_roller_shift_min": _entry(min(shifts) if shifts else math.nan, "fixed:2",
+        "cal.neo_roller_shift_min": entry(min(shifts) if shifts else math.nan, "fixed:2",
                                            e + ": least |ν_roller(neo-Hookean) − ν_roller(linear)| / strain over the "
                                            "lattices, band and single-column roller ends"),
-        "cal.neo_roller_shift_max": _entry(max(shifts) if shifts else math.nan, "fixed:2",
+        "cal.neo_roller_shift_max": entry(max(shifts) if shifts else math.nan, "fixed:2",
                                            e + ": the same, largest"),
-        "cal.neo_roller_column_dev": _entry(max(dev) if dev else math.nan, "fixed:3",
+        "cal.neo_roller_column_dev": entry(max(dev) if dev else math.nan, "fixed:3",
                                             e + ": largest |ν_roller − ν| on single-column ends over the lattices "
                                             "(neo-Hookean)"),
-        "cal.neo_rotation_strain_30": _entry(max(rot) if rot else math.nan, "sci:1",
+        "cal.neo_rotation_strain_30": entry(max(rot) if rot else math.nan, "sci:1",
                                              e + ": largest bond stretch a 30° rigid rotation of four corner leaders "
                                              "leaves (neo-Hookean), over the lattices"),
-        "cal.linear_rotation_strain_30": _entry(min(rot_lin) if rot_lin else math.nan, "fixed:2",
+        "cal.linear_rotation_strain_30": entry(min(rot_lin) if rot_lin else math.nan, "fixed:2",
                                                 e + ": least bond stretch the same rotation leaves under the linear "
                                                 "energy, over the lattices"),
     }
@@ -289,9 +246,9 @@ def _shear_numbers(rows, c: str) -> dict:
     at_bound = sum(r.get("fit_status") == "at bound" for r in shear)
     no_fit = sum(r.get("fit_status") == "no isotropic continuum fits" for r in shear)
     return {
-        "cal.shear_rows": _entry(len(shear), "int", c + ": shear rows computed"),
-        "cal.shear_at_bound": _entry(at_bound, "int", c + ": shear rows whose ν_fit ends at the search bound"),
-        "cal.shear_no_fit": _entry(no_fit, "int",
+        "cal.shear_rows": entry(len(shear), "int", c + ": shear rows computed"),
+        "cal.shear_at_bound": entry(at_bound, "int", c + ": shear rows whose ν_fit ends at the search bound"),
+        "cal.shear_no_fit": entry(no_fit, "int",
                                    c + ": shear rows flagged 'no isotropic continuum fits' (residual at the fit "
                                    "beyond the stated fraction of the pull)"),
     }
@@ -307,7 +264,7 @@ def _material_numbers(rows, c: str) -> dict:
     for lat in ("rectangular", "centred_rectangular", "oblique"):
         d = [r["elastic_distance"] for r in cfg if r["lattice"] == lat and r["neighbourhood"] == "cn"
              and r["rule"] == "barycentre" and math.isfinite(r["elastic_distance"])]
-        out[f"cal.elastic_distance_{lat}"] = _entry(d[0] if d else math.nan, "fixed:3",
+        out[f"cal.elastic_distance_{lat}"] = entry(d[0] if d else math.nan, "fixed:3",
                                                     f"stencil of the barycentre rule, k = CN, {lat} lattice of the "
                                                     "sweep: relative distance of D from the nearest Navier operator")
     pois = [r for r in cfg if r["rule"] == "poisson" and isinstance(r["nu_roller"], float)
@@ -317,11 +274,11 @@ def _material_numbers(rows, c: str) -> dict:
         v = [r[key] / r["nu_roller"] for r in pois if math.isfinite(r.get(key, math.nan))]
         return float(np.median(v)) if v else math.nan
 
-    out["cal.poisson_roller_half"] = _entry(med("nu_roller_half"), "sig:2",
+    out["cal.poisson_roller_half"] = entry(med("nu_roller_half"), "sig:2",
                                             c + ": poisson rule, roller-grip ν_gauge at a/2 over that at a, same K, median")
-    out["cal.poisson_roller_size"] = _entry(med("nu_roller_2L"), "sig:2",
+    out["cal.poisson_roller_size"] = entry(med("nu_roller_2L"), "sig:2",
                                             c + ": poisson rule, roller-grip ν_gauge on twice the side over that on the side, median")
-    out["cal.poisson_roller_K_a2"] = _entry(med("nu_roller_half_K_a2"), "sig:2",
+    out["cal.poisson_roller_K_a2"] = entry(med("nu_roller_half_K_a2"), "sig:2",
                                             c + ": poisson rule, roller-grip ν_gauge at a/2 with K/4 over that at a, median")
     return out
 
@@ -337,22 +294,22 @@ def relaxation_numbers(case, model, tr, x_eq, u_fem) -> dict:
     d = case.max_leader_displacement()
     r2650, r10000 = rows["step 2650"], rows["step 10000"]
     return {
-        "dogbone.pull": _entry(d, "sig:3", f"{case.name}: the largest leader displacement (lattice units)"),
-        "dogbone.distance_max_2650": _entry(r2650.distance_max, "sig:2",
+        "dogbone.pull": entry(d, "sig:3", f"{case.name}: the largest leader displacement (lattice units)"),
+        "dogbone.distance_max_2650": entry(r2650.distance_max, "sig:2",
                                             c + ": largest distance of a follower at step 2650 from the fixed point / pull"),
-        "dogbone.distance_max_2650_units": _entry(r2650.distance_max * d, "sig:3", c + ": the same in lattice units"),
-        "dogbone.distance_max_10000": _entry(r10000.distance_max, "sig:2", c + ": the same at step 10 000 / pull"),
-        "dogbone.distance_max_10000_units": _entry(r10000.distance_max * d, "sig:3",
+        "dogbone.distance_max_2650_units": entry(r2650.distance_max * d, "sig:3", c + ": the same in lattice units"),
+        "dogbone.distance_max_10000": entry(r10000.distance_max, "sig:2", c + ": the same at step 10 000 / pull"),
+        "dogbone.distance_max_10000_units": entry(r10000.distance_max * d, "sig:3",
                                                    c + ": the same at step 10 000 in lattice units"),
-        "dogbone.asymmetry_lr_max_pct": _entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))) / d, "pct:1",
+        "dogbone.asymmetry_lr_max_pct": entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))) / d, "pct:1",
                                                f"{case.name}, exact fixed point: largest left-right mirror defect / pull"),
-        "dogbone.distance_2650": _entry(rows["step 2650"].distance_rms, "sig:2",
+        "dogbone.distance_2650": entry(rows["step 2650"].distance_rms, "sig:2",
                                         c + ": RMS distance of the followers at step 2650 from the exact fixed point / pull"),
-        "dogbone.distance_10000": _entry(rows["step 10000"].distance_rms, "sig:2",
+        "dogbone.distance_10000": entry(rows["step 10000"].distance_rms, "sig:2",
                                          c + ": the same at step 10 000"),
-        "dogbone.asymmetry_lr_pct": _entry(rows["exact equilibrium"].asymmetry_lr, "pct:2",
+        "dogbone.asymmetry_lr_pct": entry(rows["exact equilibrium"].asymmetry_lr, "pct:2",
                                            f"{case.name}, exact fixed point: RMS left-right mirror defect / pull"),
-        "dogbone.asymmetry_lr_max": _entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))), "sig:2",
+        "dogbone.asymmetry_lr_max": entry(float(np.nanmax(np.hypot(lr[:, 0], lr[:, 1]))), "sig:2",
                                            f"{case.name}, exact fixed point: largest left-right mirror defect (lattice units)"),
     }
 
@@ -365,16 +322,16 @@ def cost_numbers(relax, fem) -> dict:
     c = f"{ASTM_CASE}, each method against its own converged answer (RMS / pull at the followers)"
     run = f"P{int(fem.order[i])} h = {fem.h[i]:g}" if i is not None else "none"
     return {
-        "cost.tol": _entry(COST_TOL, "sci:1", c + ": the tolerance"),
-        "cost.pbd_steps": _entry(relax.steps_to(COST_TOL), "thousands",
+        "cost.tol": entry(COST_TOL, "sci:1", c + ": the tolerance"),
+        "cost.pbd_steps": entry(relax.steps_to(COST_TOL), "thousands",
                                  c + f": Jacobi steps to get within the tolerance (saved every {RELAX_EVERY})"),
-        "cost.pbd_seconds": _entry(relax.seconds_to(COST_TOL), "sig:2", c + ": their wall time"),
-        "cost.fem_error": _entry(fem.error_rms[i] if i is not None else math.nan, "sci:1",
+        "cost.pbd_seconds": entry(relax.seconds_to(COST_TOL), "sig:2", c + ": their wall time"),
+        "cost.fem_error": entry(fem.error_rms[i] if i is not None else math.nan, "sci:1",
                                  c + f": error of the cheapest FEM run within the tolerance ({run}) against P2 on "
                                  f"h = {fem.reference_h:g}"),
-        "cost.fem_seconds": _entry(fem.seconds[i] if i is not None else math.nan, "sig:1",
+        "cost.fem_seconds": entry(fem.seconds[i] if i is not None else math.nan, "sig:1",
                                    c + f": wall time of that cold FEM run ({run}: mesh, assembly, solve, evaluation)"),
-        "cost.pbd_equilibrium_seconds": _entry(relax.equilibrium_seconds, "sig:1",
+        "cost.pbd_equilibrium_seconds": entry(relax.equilibrium_seconds, "sig:1",
                                                c + ": wall time of the exact PBD fixed point (model build and direct solve)"),
     }
 
@@ -389,12 +346,12 @@ def relaxation_steps_numbers(results) -> dict:
         else:
             how = (f"extrapolated on the slowest mode (rho = 1 − {1.0 - r.rho:.3g}) from the distance "
                    f"{r.distance:.3g} left after {r.run_steps} steps: an upper estimate")
-        out[f"relax.{r.method}.{r.case}"] = _entry(
+        out[f"relax.{r.method}.{r.case}"] = entry(
             r.steps, "int" if r.measured else "sci:2",
             f"{r.case}, {r.method} relaxation: steps from the reference state (loading included) to an RMS distance "
             f"over the followers of {r.tol:g} of the pull from the exact fixed point ({how})")
     if results:
-        out["relax.tol"] = _entry(results[0].tol, "sci:1", "the tolerance of the relaxation step counts: RMS distance "
+        out["relax.tol"] = entry(results[0].tol, "sci:1", "the tolerance of the relaxation step counts: RMS distance "
                                   "over the followers to the exact fixed point / pull")
     return out
 
@@ -445,17 +402,17 @@ def held_numbers(runs: dict, h: float = HELD_H) -> dict:
         cn = c.format(rule=rule.replace("hookean", "Hookean"), fem=fem.replace("hookean", "Hookean"))
         n = [round(1 / lv.a) for lv in levels]
         for k, lv in zip(n, levels):
-            out[f"held.{name}.error_{k}"] = _entry(lv.error_rms, "sci:3", cn + err.format(n=k))
+            out[f"held.{name}.error_{k}"] = entry(lv.error_rms, "sci:3", cn + err.format(n=k))
         if rule == fem:
             for m, k, o in zip(n, n[1:], local_orders(levels)):
-                out[f"held.{name}.order_{k}"] = _entry(o, "fixed:2", cn + order.format(m=m, n=k))
+                out[f"held.{name}.order_{k}"] = entry(o, "fixed:2", cn + order.format(m=m, n=k))
     for lv in runs["linear"]:
         k = round(1 / lv.a)
-        out[f"held.sites_{k}"] = _entry(lv.n_sites, "int", f"held square at a = 1/{k}: body sites, boundary included")
+        out[f"held.sites_{k}"] = entry(lv.n_sites, "int", f"held square at a = 1/{k}: body sites, boundary included")
     gradient, green = map_strain()
     m = f"`bent_and_sheared` on the unit square (central differences on a {HELD_MAP_GRID}² grid)"
-    out["held.map.gradient_max"] = _entry(gradient, "fixed:2", m + ": largest displacement-gradient component")
-    out["held.map.green_strain_max"] = _entry(green, "fixed:2", m + ": largest principal Green strain")
+    out["held.map.gradient_max"] = entry(gradient, "fixed:2", m + ": largest displacement-gradient component")
+    out["held.map.green_strain_max"] = entry(green, "fixed:2", m + ": largest principal Green strain")
     return out
 
 
@@ -518,7 +475,7 @@ def compute(calibration_dir=None, progress: bool = True, only=None) -> dict:
     if "neo_rule" in only:
         out.update(neo_rule_numbers(get_case(NEO_RULE_CASE)))
     if "reproduction" in only:
-        out.update({k: _entry(*v) for k, v in readme_number_specs(progress=progress).items()})
+        out.update({k: entry(*v) for k, v in readme_number_specs(progress=progress).items()})
     if "poisson" in only:
         out.update(poisson_bound_numbers())
     if "held" in only:
@@ -541,42 +498,11 @@ def poisson_bound_numbers() -> dict:
         model = P.build_model(case)
         b = inversion.poisson_k_bound(model)
         c = f"{name}: smallest Poisson K whose exact relaxed state flips a lattice triangle (any load level)"
-        out[f"poisson.bound.{name}"] = _entry(b.K, "sig:3", c)
+        out[f"poisson.bound.{name}"] = entry(b.K, "sig:3", c)
         flipped = float(np.mean(inversion.area_ratios(model, P.equilibrium(model)) <= 0))
-        out[f"poisson.flipped.{name}"] = _entry(flipped, "pct:2", f"{name}: share of lattice triangles flipped "
+        out[f"poisson.flipped.{name}"] = entry(flipped, "pct:2", f"{name}: share of lattice triangles flipped "
                                                 f"at the exact relaxed state under the case's K = {case.rule.K:g}")
     return out
-
-
-# ------------------------------------------------------------ README ---
-def marked(text: str) -> list[tuple[str, str]]:
-    """The (key, text) pairs marked in `text`, in order."""
-    return [(m.group(1), m.group(2)) for m in MARK.finditer(text)]
-
-
-def mismatches(readme, numbers: dict) -> list[str]:
-    """Lines naming each marked number whose text is not the file's, each
-    marker with no entry, and each entry no document uses. `readme` is one
-    document's text or a dict name -> text of several."""
-    docs = {"README": readme} if isinstance(readme, str) else dict(readme)
-    out = []
-    used = set()
-    for name, text_of_doc in docs.items():
-        for key, text in marked(text_of_doc):
-            used.add(key)
-            if key not in numbers:
-                out.append(f"{name} marks {key!r}, which the numbers file does not hold")
-            elif text != numbers[key]["text"]:
-                out.append(f"{name} {key}: {text!r}, numbers file {numbers[key]['text']!r}")
-    where = "the README" if len(docs) == 1 else "any document"
-    out += [f"numbers file entry {k!r} is not used in {where}" for k in numbers if k not in used]
-    return out
-
-
-def sync(readme: str, numbers: dict) -> str:
-    """`readme` with every marked text replaced by the file's."""
-    return MARK.sub(lambda m: f"<!--#{m.group(1)}-->{numbers[m.group(1)]['text'] if m.group(1) in numbers else m.group(2)}<!--/-->",
-                    readme)
 
 
 def main(argv=None) -> int:
