@@ -2,7 +2,7 @@
 (``[rule] name = "elastic"``, ``model = "neo-hookean"``).
 
 The same weighted P1 triangles of the lattice as the linear rule
-(`elastic.triangulate`), each carrying the strain energy
+(`triangulation.triangulate`), each carrying the strain energy
 ``w_T A_T W(F_T)`` of `neohookean_energy` (the FEM's neo-Hookean energy,
 the rule's nu and plane, E = 1): F_T the affine map of the triangle's
 reference corners onto their current positions.
@@ -50,7 +50,7 @@ import scipy.sparse.linalg as spla
 
 from ..fast import pardiso
 from ..neohookean_energy import Material, jacobian, material, out_of_plane_stretch, response
-from . import elastic, fast
+from . import fast, triangulation
 
 #: Newton iterations of a follower's 2x2 balance per step.
 NEWTON_STEPS = 3
@@ -85,7 +85,7 @@ class Triangles:
 def triangles(model) -> Triangles:
     """The linear rule's triangulation of `model`'s body with P1 gradients."""
     nb = model.n_body
-    tr = elastic.triangulate(model)
+    tr = triangulation.triangulate(model)
     t = tr.triangles
     p = np.asarray(model.reference[:nb], dtype=float)
     x, y = p[t, 0], p[t, 1]

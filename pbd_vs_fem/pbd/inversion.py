@@ -9,7 +9,7 @@ affine in it,
 
     u(K) = u(0) + K v,    v = (0, v_y),
 
-so on every triangle of the lattice (`elastic.triangulate`) the deformed
+so on every triangle of the lattice (`triangulation.triangulate`) the deformed
 signed area is affine in K too (v has no x part, so the K^2 term is
 exactly zero):
 
@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import elastic, fixed_point, rules
+from . import elastic, fixed_point, rules, triangulation
 from .model import PBDModel
 
 
@@ -68,7 +68,7 @@ DEGENERATE = 1e-9
 def area_ratios(model: PBDModel, positions: np.ndarray, triangles: np.ndarray | None = None) -> np.ndarray:
     """Signed deformed / reference area (T,) of every triangle of the body:
     det F of the piecewise-affine map; <= 0 where a triangle has flipped."""
-    T = elastic.triangulate(model).triangles if triangles is None else triangles
+    T = triangulation.triangulate(model).triangles if triangles is None else triangles
     P = model.reference
     X = np.asarray(positions, dtype=float)
     ref = _cross(P[T[:, 1]] - P[T[:, 0]], P[T[:, 2]] - P[T[:, 0]])
@@ -115,7 +115,7 @@ def poisson_k_bound(model: PBDModel) -> KBound | None:
     except ValueError:  # no relaxed state (followers cut off from every leader): nothing to bound
         return None
     v[:, 0] = 0.0  # exactly zero already: the x solve never reads K
-    T = elastic.triangulate(model).triangles
+    T = triangulation.triangulate(model).triangles
     if not len(T):
         return KBound(float("inf"), 1.0, (float("nan"), float("nan")), 0)
     e1, e2 = P[T[:, 1]] - P[T[:, 0]], P[T[:, 2]] - P[T[:, 0]]

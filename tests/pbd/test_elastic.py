@@ -16,6 +16,7 @@ from pbd_vs_fem.geometry import Box, Rectangle
 from pbd_vs_fem.pbd import FOLLOWER, build_model, equilibrium, run, step
 from pbd_vs_fem.pbd import elastic as el
 from pbd_vs_fem.pbd import rules
+from pbd_vs_fem.pbd import triangulation as tg
 from pbd_vs_fem.pbd.engine import Bonds, Engine, State, _disp
 
 from pbd_helpers import needs_numba
@@ -283,8 +284,8 @@ def test_square_cells_average_both_diagonals_so_the_stencil_has_the_cells_symmet
 
     def tris(q):
         t = Delaunay(q).simplices
-        t = t[el._edges(q, t).max(1) <= math.sqrt(2) + 1e-9]
-        t, w = el._symmetrised(q, t, 1.0)
+        t = t[tg._edges(q, t).max(1) <= math.sqrt(2) + 1e-9]
+        t, w = tg._symmetrised(q, t, 1.0)
         return t, w
 
     q = p[: m.n_body]
@@ -414,10 +415,10 @@ def test_cell_triangulation_equals_the_symmetrised_delaunay_one(lattice):
              leaders=(LeaderRegion("l", Box(xmax=3.0)),))
     m = build_model(c)
     canon = lambda tr: sorted(zip(map(tuple, np.sort(tr.triangles, axis=1)), np.round(tr.weights, 12)))
-    a, b = el.triangulate(m, "cells"), el.triangulate(m, "delaunay")
+    a, b = tg.triangulate(m, "cells"), tg.triangulate(m, "delaunay")
     assert len(a.triangles) > 100 and canon(a) == canon(b)
     with pytest.raises(ValueError, match="needs a lattice without a basis"):
-        el.triangulate(build_model(tensile(Lattice("centred_rectangular"))), "cells")
+        tg.triangulate(build_model(tensile(Lattice("centred_rectangular"))), "cells")
 
 
 @pytest.mark.parametrize("kind, plane, nu, lmax", [
@@ -565,9 +566,9 @@ def test_compiled_assembly_has_the_energy_of_an_affine_field_and_the_step_fixes_
 
 def test_cell_lookup_by_sorted_keys_equals_the_table_over_the_box(monkeypatch):
     m = _astm_model(Lattice("square"))
-    table = el._cells(m)
-    monkeypatch.setattr(el, "_DENSE_BOX", -10**12)  # every box too large for the table
-    keys = el._cells(m)
+    table = tg._cells(m)
+    monkeypatch.setattr(tg, "_DENSE_BOX", -10**12)  # every box too large for the table
+    keys = tg._cells(m)
     assert len(table.triangles) > 100
     assert np.array_equal(table.triangles, keys.triangles) and np.array_equal(table.weights, keys.weights)
 
@@ -617,7 +618,7 @@ def _reference_stiffness(m, nu, plane):
     """Dense K (stacked [x; y]) assembled triangle by triangle, as written:
     K_{ia,jb} = A w (lam g_ia g_jb + mu (delta_ab g_i.g_j + g_ib g_ja))."""
     nb = m.n_body
-    tr = el.triangulate(m)
+    tr = tg.triangulate(m)
     lam, mu = el.lame(nu, plane)
     p = m.reference[:nb]
     K = np.zeros((2 * nb, 2 * nb))

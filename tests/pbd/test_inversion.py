@@ -40,7 +40,7 @@ def test_the_bound_is_where_the_relaxed_state_first_flips_a_triangle(small):
     # J is affine in K: the midpoint's ratios are the mean of the ends'
     np.testing.assert_allclose(r[0.5], 0.5 * (r[0.0] + r[1.0]), atol=1e-12)
     # the reported triangle is one that degenerates (the body is symmetric: so is its mirror image)
-    from pbd_vs_fem.pbd.elastic import triangulate
+    from pbd_vs_fem.pbd.triangulation import triangulate
 
     c = model.reference[triangulate(model).triangles[np.abs(r[1.0]) < 1e-9]].mean(axis=1)
     assert np.abs(c - np.asarray(b.where)).max(axis=1).min() < 1e-12
