@@ -41,130 +41,17 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit
 
+from .aggregation import galerkin, pair_match, split
 from .system import fixed_point_rows, is_symmetric  # noqa: F401  (the system the multigrid solves)
 
 _opts = dict(cache=True, nogil=True)
 
 #: The coarsest level has at most this many unknowns (SuperLU there).
 MAX_COARSE = 1500
-#: A neighbour is matched only if its connection is at least this fraction
-#: of the row's strongest (Notay's beta).
-STRONG = 0.25
 #: The levels whose coarse problem gets two flexible-CG iterations (the
 #: K-cycle); the others one, a V-cycle with the coarse correction scaled
 #: by its optimal step.
 KCYCLE = frozenset((1, 3, 5, 7, 9, 11, 13, 15))
-
-
-@njit(**_opts)
-def _pair_match(indptr, indices, data, agg):
-    """Pair each site with its strongest unmatched neighbour (natural order).
-    agg (n,) int32 is filled with the pair index; returns the pair count."""
-    n = indptr.shape[0] - 1
-    for i in range(n):
-        agg[i] = -1
-    nc = 0
-    for i in range(n):
-        if agg[i] >= 0:
-            continue
-        strongest = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and -data[p] > strongest:
-                strongest = -data[p]
-        best = -1
-        bestv = 0.0
-        bv = STRONG * strongest
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and agg[j] < 0 and -data[p] >= bv and -data[p] > 0.0:
-                if best < 0 or -data[p] > bestv:
-                    best = j
-                    bestv = -data[p]
-        agg[i] = nc
-        if best >= 0:
-            agg[best] = nc
-        nc += 1
-    return nc
-
-
-@njit(**_opts)
-def _galerkin(indptr, indices, data, agg, nc):
-    """P^T A P for the piecewise-constant P of `agg`: entry (I, J) is the
-    sum of a_ij over i in I, j in J. Returns CSR arrays (unsorted columns)."""
-    n = indptr.shape[0] - 1
-    # members of each aggregate (counting sort)
-    start = np.zeros(nc + 1, np.int64)
-    for i in range(n):
-        start[agg[i] + 1] += 1
-    for c in range(nc):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    members = np.empty(n, np.int64)
-    for i in range(n):
-        members[fill[agg[i]]] = i
-        fill[agg[i]] += 1
-    cptr = np.zeros(nc + 1, np.int32)
-    cidx = np.empty(indptr[n], np.int32)
-    cval = np.empty(indptr[n], np.float64)
-    pos = np.full(nc, -1, np.int64)
-    q = 0
-    for c in range(nc):
-        row0 = q
-        for m in range(start[c], start[c + 1]):
-            i = members[m]
-            for p in range(indptr[i], indptr[i + 1]):
-                J = agg[indices[p]]
-                if pos[J] < row0:
-                    pos[J] = q
-                    cidx[q] = J
-                    cval[q] = data[p]
-                    q += 1
-                else:
-                    cval[pos[J]] += data[p]
-        cptr[c + 1] = q
-    return cptr, cidx[:q].copy(), cval[:q].copy()
-
-
-@njit(**_opts)
-def _split(indptr, indices, data):
-    """The strictly lower and strictly upper parts (CSR arrays, int32
-    pointers) and the diagonal of a CSR matrix (duplicates summed on the
-    diagonal)."""
-    n = indptr.shape[0] - 1
-    nl = 0
-    nu = 0
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            if indices[p] < i:
-                nl += 1
-            elif indices[p] > i:
-                nu += 1
-    lptr = np.zeros(n + 1, np.int32)
-    uptr = np.zeros(n + 1, np.int32)
-    lidx = np.empty(nl, np.int32)
-    uidx = np.empty(nu, np.int32)
-    lval = np.empty(nl)
-    uval = np.empty(nu)
-    diag = np.zeros(n)
-    ql = 0
-    qu = 0
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j < i:
-                lidx[ql] = j
-                lval[ql] = data[p]
-                ql += 1
-            elif j > i:
-                uidx[qu] = j
-                uval[qu] = data[p]
-                qu += 1
-            else:
-                diag[i] += data[p]
-        lptr[i + 1] = ql
-        uptr[i + 1] = qu
-    return lptr, lidx, lval, uptr, uidx, uval, diag
 
 
 # The cycle's kernels take (n, k) arrays with k = 1 or 2 (two scalar
@@ -458,7 +345,7 @@ def _project(B, cols, VT, SVT, k, rtol, X):
 
 
 class _Level:
-    """One level: L, U, d of its matrix (`_split`), its size, and the map
+    """One level: L, U, d of its matrix (`aggregation.split`), its size, and the map
     of its sites to the next level's aggregates; `K` the same arrays as
     the kernels read them (unsigned indices, 1 / d appended), `unit`
     whether every off-diagonal equals `cval`, `work` the cycle's buffers
@@ -467,7 +354,7 @@ class _Level:
     __slots__ = ("L", "K", "n", "agg", "uagg", "nnz", "work", "unit", "cval")
 
     def __init__(self, A: sp.csr_matrix):
-        self.L = _split(_unsigned(A.indptr), _unsigned(A.indices), A.data)
+        self.L = split(_unsigned(A.indptr), _unsigned(A.indices), A.data)
         lptr, lidx, lval, uptr, uidx, uval, diag = self.L
         self.K = (_unsigned(lptr), _unsigned(lidx), lval, _unsigned(uptr), _unsigned(uidx), uval, diag, 1.0 / diag)
         self.n = A.shape[0]
@@ -514,14 +401,14 @@ class AggregationAMG:
         while lev.n > max_coarse:
             a1 = np.empty(lev.n, np.int32)
             ap, ai = _unsigned(A.indptr), _unsigned(A.indices)
-            n1 = _pair_match(ap, ai, A.data, a1)
-            p1, i1, v1 = _galerkin(ap, ai, A.data, _unsigned(a1), n1)
+            n1 = pair_match(ap, ai, A.data, a1)
+            p1, i1, v1 = galerkin(ap, ai, A.data, _unsigned(a1), n1)
             p1, i1 = _unsigned(p1), _unsigned(i1)
             a2 = np.empty(n1, np.int32)
-            n2 = _pair_match(p1, i1, v1, a2)
+            n2 = pair_match(p1, i1, v1, a2)
             if n2 > 0.6 * lev.n:  # coarsening stalled (no strong connections left)
                 break
-            pc, ic, vc = _galerkin(p1, i1, v1, _unsigned(a2), n2)
+            pc, ic, vc = galerkin(p1, i1, v1, _unsigned(a2), n2)
             lev.agg = a2[a1]
             lev.uagg = _unsigned(lev.agg)
             A = sp.csr_matrix((vc, ic, pc), shape=(n2, n2))
