@@ -178,6 +178,9 @@ def test_disconnected_followers_are_refused():
     deg = np.diff(m.neighbours.indptr)[:nb].astype(float)
     # every site a follower: the scaled Laplacian of the whole body (singular)
     S = multigrid.fixed_point_rows(W, m.frame_matrix, deg, np.arange(nb))
-    for solver in (amg.solver, amg.plain_solver):
-        with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
-            solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
+    with pytest.raises(ValueError, match="not connected to any leader|did not converge"):
+        amg.solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
+    # pyamg's CG says so before the refusal
+    with pytest.raises(ValueError, match="not connected to any leader|did not converge"), \
+            pytest.warns(UserWarning, match="Indefinite matrix"):
+        amg.plain_solver(S, 1e-12, True)(S @ np.ones(nb) + 1.0)
