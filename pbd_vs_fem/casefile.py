@@ -106,8 +106,6 @@ import tomli_w
 
 from .case import Case, Fracture, LeaderRegion, Program, Tracked
 from .casefile_keys import MISSING, SECTIONS, SHAPES, TABLES, key_checks, keys, required_keys
-from .casefile_keys import keys as _keys  # noqa: F401  (the names tests/test_casefile.py reads)
-from .casefile_keys import unknown_checks as _unknown_checks  # noqa: F401
 from .catalogue import get_case
 from .geometry import Box
 

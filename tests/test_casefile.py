@@ -113,16 +113,16 @@ def test_unreadable_and_malformed_files(tmp_path):
 
 
 def test_the_schema_names_only_dataclass_fields():
-    from pbd_vs_fem import casefile
+    from pbd_vs_fem import casefile_keys
 
-    assert casefile._unknown_checks() == []
+    assert casefile_keys.unknown_checks() == []
     # the keys of each table are its dataclass's fields
     from dataclasses import fields
 
     from pbd_vs_fem.case import FEMSettings, Fracture, Lattice, Rule
 
     for name, cls in [("lattice", Lattice), ("rule", Rule), ("fracture", Fracture), ("fem", FEMSettings)]:
-        assert casefile._keys(name) == tuple(f.name for f in fields(cls))
+        assert casefile_keys.keys(name) == tuple(f.name for f in fields(cls))
 
 
 def test_a_field_added_to_a_dataclass_is_a_case_file_key(monkeypatch):

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pbd_vs_fem.catalogue import get_case
-from pbd_vs_fem.comparisons.outputs import numbers as nb
+from pbd_vs_fem.comparisons.outputs import marked_numbers as mn, numbers as nb
 from pbd_vs_fem.comparisons.measures import engines
 from pbd_vs_fem.comparisons.studies import roller, sweep
 from pbd_vs_fem.comparisons.studies.compare import compare_case
@@ -23,21 +23,21 @@ from pbd_vs_fem.comparisons.studies.relaxation import relaxation_run
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
-DOCUMENTS = {p.name: p.read_text(encoding="utf-8") for p in nb.DOCUMENTS}
+DOCUMENTS = {p.name: p.read_text(encoding="utf-8") for p in mn.DOCUMENTS}
 NUMBERS = json.loads((ROOT / "docs" / "numbers.json").read_text(encoding="utf-8"))
 
 
 def test_readme_numbers_are_the_files():
-    assert len(nb.marked(README)) >= 5 and len(nb.marked(DOCUMENTS["results.md"])) >= 40
-    assert len(nb.marked(DOCUMENTS["model.md"])) >= 5
-    assert nb.mismatches(DOCUMENTS, NUMBERS) == []
+    assert len(mn.marked(README)) >= 5 and len(mn.marked(DOCUMENTS["results.md"])) >= 40
+    assert len(mn.marked(DOCUMENTS["model.md"])) >= 5
+    assert mn.mismatches(DOCUMENTS, NUMBERS) == []
 
 
 def test_every_document_with_markers_is_synced_and_checked():
     """`--sync` and the check above cover every page that marks a number:
     the README and each page of docs/ that holds a marker is a document."""
     marking = {p.name for p in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
-               if nb.marked(p.read_text(encoding="utf-8"))}
+               if mn.marked(p.read_text(encoding="utf-8"))}
     assert {"README.md", "results.md", "model.md"} <= marking <= set(DOCUMENTS)
 
 
@@ -69,28 +69,28 @@ def test_the_readmes_quoted_table_is_what_compare_prints(astm):
 def test_each_text_is_its_value_formatted_and_has_a_condition():
     for key, e in NUMBERS.items():
         assert e["value"] is not None, key
-        assert e["text"] == nb.fmt(e["value"], e["format"]), key
+        assert e["text"] == mn.fmt(e["value"], e["format"]), key
         assert len(e["condition"]) > 20, key
 
 
 def test_the_check_can_fail():
     num = {"a.b": {"text": "1.5"}}
-    assert nb.mismatches("x <!--#a.b-->1.5<!--/--> y", num) == []
-    assert nb.mismatches("x <!--#a.b-->1.6<!--/--> y", num) == ["README a.b: '1.6', numbers file '1.5'"]
-    assert nb.mismatches("x", num) == ["numbers file entry 'a.b' is not used in the README"]
-    assert nb.mismatches("<!--#c-->2<!--/-->", {}) == ["README marks 'c', which the numbers file does not hold"]
-    assert nb.sync("x <!--#a.b-->1.6<!--/--> y", num) == "x <!--#a.b-->1.5<!--/--> y"
+    assert mn.mismatches("x <!--#a.b-->1.5<!--/--> y", num) == []
+    assert mn.mismatches("x <!--#a.b-->1.6<!--/--> y", num) == ["README a.b: '1.6', numbers file '1.5'"]
+    assert mn.mismatches("x", num) == ["numbers file entry 'a.b' is not used in the README"]
+    assert mn.mismatches("<!--#c-->2<!--/-->", {}) == ["README marks 'c', which the numbers file does not hold"]
+    assert mn.sync("x <!--#a.b-->1.6<!--/--> y", num) == "x <!--#a.b-->1.5<!--/--> y"
 
 
 def test_formats():
-    assert nb.fmt(0.010822, "pct:2") == "1.1"
-    assert nb.fmt(0.000932, "fixed:3") == "0.001"
-    assert nb.fmt(-0.0, "fixed:3") == "0.000"
-    assert nb.fmt(71_234.0, "thousands") == "71 000"
-    assert nb.fmt(1.6e-4, "sci:1") == "2·10⁻⁴" and nb.fmt(1e-3, "sci:1") == "1·10⁻³"
-    assert nb.fmt(4.0331, "sig:3") == "4.03" and nb.fmt(4.6, "int") == "5"
+    assert mn.fmt(0.010822, "pct:2") == "1.1"
+    assert mn.fmt(0.000932, "fixed:3") == "0.001"
+    assert mn.fmt(-0.0, "fixed:3") == "0.000"
+    assert mn.fmt(71_234.0, "thousands") == "71 000"
+    assert mn.fmt(1.6e-4, "sci:1") == "2·10⁻⁴" and mn.fmt(1e-3, "sci:1") == "1·10⁻³"
+    assert mn.fmt(4.0331, "sig:3") == "4.03" and mn.fmt(4.6, "int") == "5"
     with pytest.raises(ValueError, match="accepted"):
-        nb.fmt(1.0, "percent")
+        mn.fmt(1.0, "percent")
 
 
 def _close(key, got, want):

@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from pbd_vs_fem.comparisons.outputs import numbers as nb
+from pbd_vs_fem.comparisons.outputs import marked_numbers as mn, numbers as nb
 from pbd_vs_fem.comparisons.studies import refinement as R
 
-NUMBERS = json.loads(nb.PATH.read_text(encoding="utf-8"))
+NUMBERS = json.loads(mn.PATH.read_text(encoding="utf-8"))
 HELD = {k: e for k, e in NUMBERS.items() if k.startswith("held.")}
 
 

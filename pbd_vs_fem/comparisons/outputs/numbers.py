@@ -60,7 +60,7 @@ from ..studies.compare import compare_case, loading_axis
 from ..studies.cost import STEP_CASES, RelaxationCost, fem_cost, relaxation_step_table
 from ..studies.refinement import HELD_H, HELD_SPACINGS, bent_and_sheared, held_refinement, local_orders
 from ..studies.solve import solve_both
-from .marked_numbers import DOCUMENTS, MARK, PATH, README, ROOT, entry, fmt, marked, mismatches, sync  # noqa: F401  (read from here)
+from .marked_numbers import DOCUMENTS, PATH, entry, mismatches, sync
 from .reproduction_command import readme_number_specs
 from ..studies.relaxation import (
     PAPER_STEPS,
